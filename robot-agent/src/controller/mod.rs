@@ -1,0 +1,34 @@
+//! The thesis's controllers and the layers they share.
+//!
+//! Layer order (thesis §4.4, §5.5): collision avoidance, then bridge avoidance, then the
+//! control input, then the coherence rules. A layer that fires suppresses the ones below
+//! it for that tick.
+
+pub mod alpha_grid;
+pub mod avoidance;
+pub mod control_input;
+
+use crate::Controller;
+use shared::controller_config::ControllerConfig;
+use shared::scenario::Algorithm;
+
+/// The controller `cfg` names.
+pub fn build(cfg: &ControllerConfig) -> Box<dyn Controller> {
+    match cfg.algorithm {
+        Algorithm::Alpha => Box::new(alpha_grid::AlphaGrid::new(cfg)),
+        // Until the continuous controllers land, the others fall back to grid alpha.
+        Algorithm::AlphaContinuous | Algorithm::Beta | Algorithm::Improved => {
+            Box::new(alpha_grid::AlphaGrid::new(cfg))
+        }
+    }
+}
+
+/// Number of sensed neighbours whose measured range is within `r` (the robot's own
+/// Connect count: with noise, a neighbour in radio range can look out of range).
+pub fn connections(frame: &shared::wire::Frame, r: f64) -> usize {
+    frame
+        .neighbours()
+        .iter()
+        .filter(|n| shared::geometry::within_radius(n.range, r))
+        .count()
+}

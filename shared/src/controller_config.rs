@@ -1,0 +1,57 @@
+//! What a robot process is told at start: its id, its own seed and the controller's
+//! parameters. Never the layout or anyone else's state (rule 1).
+
+use crate::rng::{derive, Domain};
+use crate::scenario::{Algorithm, ControlInput, Scenario};
+use crate::RobotId;
+use serde::{Deserialize, Serialize};
+
+/// A robot's configuration, passed to its process as JSON.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ControllerConfig {
+    /// The robot's own id.
+    pub id: RobotId,
+    /// Fleet size, so the robot can reject ids outside it.
+    pub robots: u32,
+    /// The robot's own seed, derived from (run seed, id).
+    pub seed: u64,
+    /// Which controller to run.
+    pub algorithm: Algorithm,
+    /// α.
+    pub alpha: u32,
+    /// β.
+    pub beta: u32,
+    /// Connectivity radius `r` (the robot's own sensing threshold).
+    pub radius: f64,
+    /// Avoidance radius `r_a`.
+    pub avoid_radius: f64,
+    /// Inner radius of the bridge-avoidance annulus.
+    pub bridge_inner_radius: f64,
+    /// Collision-avoidance layer on.
+    pub collision_avoidance: bool,
+    /// Bridge-avoidance layer on.
+    pub bridge_avoidance: bool,
+    /// Control input, if any.
+    pub control: Option<ControlInput>,
+}
+
+impl ControllerConfig {
+    /// The configuration of robot `id` in `scenario`.
+    pub fn for_robot(scenario: &Scenario, id: RobotId) -> Self {
+        Self {
+            id,
+            robots: scenario.robots,
+            seed: derive(scenario.seed, Domain::Robot, &[u64::from(id)]),
+            algorithm: scenario.algorithm,
+            alpha: scenario.alpha,
+            beta: scenario.beta,
+            radius: scenario.radius,
+            avoid_radius: scenario.avoid_radius,
+            bridge_inner_radius: scenario.bridge_inner_radius,
+            collision_avoidance: scenario.collision_avoidance,
+            bridge_avoidance: scenario.bridge_avoidance,
+            control: scenario.control,
+        }
+    }
+}

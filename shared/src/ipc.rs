@@ -1,0 +1,76 @@
+//! iceoryx2 settings and service names for one isolated run.
+//!
+//! Every run has its own `prefix` (see [`run_prefix`]), so two runs never see each other's
+//! files. The config is built in code so no process looks for a config file, and automatic
+//! dead-node cleanup is off: the medium cleans up from one place (it would otherwise make
+//! fleet start-up O(N²)).
+
+use iceoryx2::config::Config;
+use iceoryx2::prelude::{FileName, SemanticString};
+use std::time::Duration;
+
+/// All run prefixes start with this, so stale runs can be found and swept.
+pub const PREFIX_STEM: &str = "swarm_";
+
+/// The prefix of a run started by process `pid` with a random `nonce`:
+/// `swarm_<pid>_<nonce>_`. The pid lets a later run tell whether the owner is still alive.
+pub fn run_prefix(pid: u32, nonce: u32) -> String {
+    format!("{PREFIX_STEM}{pid}_{nonce:08x}_")
+}
+
+/// The owner pid encoded in a run prefix or in a file name starting with one.
+pub fn prefix_owner(name: &str) -> Option<u32> {
+    let rest = name.strip_prefix(PREFIX_STEM)?;
+    rest.split('_').next()?.parse().ok()
+}
+
+/// Builds the iceoryx2 config of a run.
+pub fn config(prefix: &str) -> Result<Config, String> {
+    let mut c = Config::default();
+    c.global.prefix = FileName::new(prefix.as_bytes())
+        .map_err(|e| format!("invalid iceoryx2 prefix {prefix:?}: {e:?}"))?;
+    c.global.node.cleanup_dead_nodes_on_creation = false;
+    c.global.node.cleanup_dead_nodes_on_destruction = false;
+    c.global.service.cleanup_dead_nodes_on_open = false;
+    c.global.creation_timeout = Duration::from_secs(5);
+    Ok(c)
+}
+
+/// Service name of robot `id`'s frames (pub-sub and its paired event).
+pub fn frame_service(id: u32) -> String {
+    format!("frame/{id}")
+}
+
+/// Service name of robot `id`'s actions (pub-sub and its paired event).
+pub fn action_service(id: u32) -> String {
+    format!("action/{id}")
+}
+
+/// Service name of the truth snapshots (pub-sub and its paired event).
+pub const SNAPSHOT_SERVICE: &str = "snapshot";
+/// Service name of the supervisor's acknowledgements of snapshots (flow control).
+pub const ACK_SERVICE: &str = "snapshot-ack";
+
+/// Node name of robot `id`.
+pub fn robot_node_name(id: u32) -> String {
+    format!("robot-{id}")
+}
+
+/// Node name of the medium.
+pub const MEDIUM_NODE: &str = "radio-medium";
+/// Node name of the supervisor.
+pub const SUPERVISOR_NODE: &str = "supervisor";
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_owner_pid_is_recovered_from_a_prefix_and_from_a_file_name() {
+        let p = run_prefix(4242, 0xabc);
+        assert_eq!(prefix_owner(&p), Some(4242));
+        assert_eq!(prefix_owner(&format!("{p}frame_3.dynamic")), Some(4242));
+        assert_eq!(prefix_owner("iox2_x"), None);
+        assert!(config(&p).is_ok());
+    }
+}

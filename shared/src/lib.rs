@@ -1,0 +1,25 @@
+//! The swarm's vocabulary, shared by every process of a run.
+//!
+//! - [`wire`]: the `#[repr(C)]` messages that cross shared memory — [`wire::Frame`]
+//!   (medium → robot: only what the robot can sense and hear), [`wire::Action`]
+//!   (robot → medium: the heading it turns to and what it broadcasts) and
+//!   [`wire::RobotTruth`]/[`wire::SnapshotHeader`] (medium → supervisor: ground truth).
+//!   Each has a validator, because a sample in shared memory is input from outside.
+//! - [`scenario`]: the run's configuration as read from TOML and flags, and its validation.
+//! - [`controller_config`]: the part of the scenario a robot is allowed to know.
+//! - [`geometry`]: angles, BOM sectors, grid directions and the connectivity predicate.
+//! - [`rng`]: deterministic seed derivation, so results do not depend on message order.
+//! - [`ipc`]: iceoryx2 configuration and service names for one isolated run.
+//!
+//! No behaviour lives here: stepping, sensing and control are in their own crates.
+#![warn(missing_docs)]
+
+pub mod controller_config;
+pub mod geometry;
+pub mod ipc;
+pub mod rng;
+pub mod scenario;
+pub mod wire;
+
+/// A robot's identity: its index in the fleet, `0..robots`.
+pub type RobotId = u32;

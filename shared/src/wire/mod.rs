@@ -1,0 +1,137 @@
+//! Messages that cross shared memory, one file per family.
+//!
+//! All are `#[repr(C)]`, fixed-size, pointer-free and [`ZeroCopySend`] with an explicit
+//! type name, so processes built separately agree on the layout. A reader never trusts
+//! one: every family has a `validate` that checks numbers are finite, ids in range,
+//! counts within capacity and ticks as expected ([`InvalidSample`]).
+//!
+//! [`ZeroCopySend`]: iceoryx2::prelude::ZeroCopySend
+
+mod action;
+mod frame;
+mod snapshot;
+
+pub use action::{Action, ActionKind};
+pub use frame::{Broadcast, Frame, HeardNeighbour, Neighbour, FRAME_STOP};
+pub use snapshot::{RobotTruth, SnapshotHeader};
+
+/// How many neighbours one frame (and one broadcast) can carry. A robot with more
+/// neighbours in range gets the nearest ones; the medium counts the truncations.
+pub const MAX_NEIGHBOURS: usize = 32;
+
+/// A robot's behavioural state, as reported in its action and recorded in the truth.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
+#[repr(u8)]
+pub enum RobotState {
+    /// Moving forward, connected.
+    Forward = 0,
+    /// Lost connection; turned back toward the swarm.
+    Coherence = 1,
+    /// Collision avoidance fired this tick.
+    Avoidance = 2,
+    /// Adopted a bridge robot's heading (Follow signal).
+    BridgeAvoidance = 3,
+}
+
+impl RobotState {
+    /// Decodes a wire byte.
+    pub fn from_u8(v: u8) -> Option<Self> {
+        Some(match v {
+            0 => Self::Forward,
+            1 => Self::Coherence,
+            2 => Self::Avoidance,
+            3 => Self::BridgeAvoidance,
+            _ => return None,
+        })
+    }
+
+    /// The short name used in CSV files.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Forward => "forward",
+            Self::Coherence => "coherence",
+            Self::Avoidance => "avoidance",
+            Self::BridgeAvoidance => "bridge",
+        }
+    }
+}
+
+/// Why a sample read from shared memory was dropped.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+pub enum InvalidSample {
+    /// A field that must be a finite number was NaN or infinite.
+    #[error("field `{0}` is not a finite number")]
+    NotFinite(&'static str),
+    /// A robot id outside the fleet.
+    #[error("field `{field}` holds robot id {id}, outside 0..{robots}")]
+    IdOutOfRange {
+        /// The offending field.
+        field: &'static str,
+        /// The id found.
+        id: u32,
+        /// The fleet size.
+        robots: u32,
+    },
+    /// The sample speaks for a robot other than the one bound to this service.
+    #[error("sample claims robot {claimed} on the service of robot {bound}")]
+    WrongSender {
+        /// The id in the sample.
+        claimed: u32,
+        /// The robot this service belongs to.
+        bound: u32,
+    },
+    /// A count larger than the fixed capacity.
+    #[error("field `{field}` is {count}, over the capacity {capacity}")]
+    OverCapacity {
+        /// The offending count.
+        field: &'static str,
+        /// The count found.
+        count: u32,
+        /// The capacity.
+        capacity: usize,
+    },
+    /// A tick other than the expected one.
+    #[error("tick {got}, expected {expected}")]
+    WrongTick {
+        /// The tick found.
+        got: u64,
+        /// The tick expected.
+        expected: u64,
+    },
+    /// An enum byte with no meaning.
+    #[error("field `{field}` has unknown code {code}")]
+    UnknownCode {
+        /// The offending field.
+        field: &'static str,
+        /// The code found.
+        code: u8,
+    },
+}
+
+pub(crate) fn check_finite(v: f64, field: &'static str) -> Result<(), InvalidSample> {
+    if v.is_finite() {
+        Ok(())
+    } else {
+        Err(InvalidSample::NotFinite(field))
+    }
+}
+
+pub(crate) fn check_id(id: u32, robots: u32, field: &'static str) -> Result<(), InvalidSample> {
+    if id < robots {
+        Ok(())
+    } else {
+        Err(InvalidSample::IdOutOfRange { field, id, robots })
+    }
+}
+
+pub(crate) fn check_count(count: u32, field: &'static str) -> Result<(), InvalidSample> {
+    if (count as usize) <= MAX_NEIGHBOURS {
+        Ok(())
+    } else {
+        Err(InvalidSample::OverCapacity {
+            field,
+            count,
+            capacity: MAX_NEIGHBOURS,
+        })
+    }
+}
