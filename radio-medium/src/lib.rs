@@ -1,1 +1,24 @@
+//! The radio medium: sole owner of ground truth, and the only place sensing happens.
+//!
+//! - [`World`]: every robot's true pose, state and alive flag.
+//! - [`reach`]: who is within whose range (a spatial index, not an O(N²) scan).
+//! - [`sensor`]: what a receiver measures of a neighbour — range noise and BOM
+//!   quantisation — seeded per (tick, receiver, sender) so nothing depends on arrival order.
+//! - [`Medium`]: one tick's sensing ([`Medium::sense_into`]) and stepping
+//!   ([`Medium::step`]), pure functions of (world, actions, seed, tick). Both transports —
+//!   the `radio-medium` process and the supervisor's in-process engine — run this code.
+//! - [`process`]: the `radio-medium` process loop over iceoryx2.
+//!
+//! Tick order: at tick `n` the medium senses every live robot's frame from the world at
+//! `n` and the broadcasts sent with the actions of `n − 1`; each robot answers with its
+//! action for `n`; [`Medium::step`] then turns each robot to its new heading and moves
+//! it `d` along it, giving the world at `n + 1`. A robot that did not answer keeps its
+//! heading and broadcasts nothing that tick.
+#![warn(missing_docs)]
 
+pub mod process;
+pub mod reach;
+pub mod sensor;
+mod world;
+
+pub use world::{Medium, MediumParams, SenseStats, World};

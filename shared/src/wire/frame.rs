@@ -146,6 +146,12 @@ pub struct Frame {
     pub broadcasts: [Broadcast; MAX_NEIGHBOURS],
 }
 
+impl Default for Frame {
+    fn default() -> Self {
+        Self::empty(0, 0)
+    }
+}
+
 impl Frame {
     /// An empty frame for `robot` at `tick`.
     pub fn empty(robot: RobotId, tick: u64) -> Self {

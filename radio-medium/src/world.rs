@@ -1,0 +1,268 @@
+//! Ground truth and the pure per-tick functions over it.
+
+use crate::reach::Reach;
+use crate::sensor::{bom_readings, measured_range};
+use shared::geometry::{distance, wrap_angle, within_radius, GridDirection};
+use shared::scenario::{Noise, Scenario};
+use shared::wire::{Action, Broadcast, Frame, Neighbour, RobotTruth, MAX_NEIGHBOURS};
+
+/// What the medium needs of a scenario.
+#[derive(Clone, Debug, PartialEq)]
+pub struct MediumParams {
+    /// Fleet size.
+    pub robots: u32,
+    /// Connectivity radius `r`.
+    pub radius: f64,
+    /// Step length `d`.
+    pub step_length: f64,
+    /// Range noise.
+    pub noise: Noise,
+    /// Run seed.
+    pub seed: u64,
+    /// Exact axis-aligned moves (grid alpha).
+    pub grid: bool,
+}
+
+impl MediumParams {
+    /// The medium's part of a scenario.
+    pub fn from_scenario(s: &Scenario) -> Self {
+        Self { robots: s.robots, radius: s.radius, step_length: s.step_length, noise: s.noise, seed: s.seed, grid: s.algorithm.is_grid() }
+    }
+}
+
+/// Every robot's truth, indexed by id.
+#[derive(Clone, Debug, PartialEq)]
+pub struct World {
+    /// Poses, states and alive flags.
+    pub robots: Vec<RobotTruth>,
+}
+
+/// Counters of one frame's sensing.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct SenseStats {
+    /// Neighbours left out for lack of frame capacity.
+    pub truncated: u32,
+}
+
+/// The medium's state across ticks: the world, the broadcasts in flight, and scratch.
+#[derive(Debug)]
+pub struct Medium {
+    params: MediumParams,
+    world: World,
+    /// Broadcast of each robot sent with its last action, heard at the next tick.
+    in_flight: Vec<Option<Broadcast>>,
+    reach: Reach,
+    scratch: Vec<(f64, u32, f64)>,
+}
+
+impl Medium {
+    /// A medium over the initial truth.
+    pub fn new(params: MediumParams, initial: Vec<RobotTruth>) -> Self {
+        let n = initial.len();
+        let mut m = Self { params, world: World { robots: initial }, in_flight: vec![None; n], reach: Reach::default(), scratch: Vec::new() };
+        m.reindex();
+        m
+    }
+
+    /// The current truth.
+    pub fn world(&self) -> &World {
+        &self.world
+    }
+
+    /// The parameters.
+    pub fn params(&self) -> &MediumParams {
+        &self.params
+    }
+
+    /// Number of live robots.
+    pub fn live(&self) -> u32 {
+        self.world.robots.iter().filter(|r| r.alive == 1).count() as u32
+    }
+
+    /// Whether robot `id` is alive.
+    pub fn is_alive(&self, id: u32) -> bool {
+        self.world.robots.get(id as usize).is_some_and(|r| r.alive == 1)
+    }
+
+    /// Marks a robot dead: it stops moving and radiating from now on.
+    pub fn kill(&mut self, id: u32) {
+        if let Some(r) = self.world.robots.get_mut(id as usize) {
+            r.alive = 0;
+            self.in_flight[id as usize] = None;
+            self.reindex();
+        }
+    }
+
+    /// Brings a robot back at `pose` (or where it died).
+    pub fn revive(&mut self, id: u32, pose: Option<(f64, f64, f64)>) {
+        if let Some(r) = self.world.robots.get_mut(id as usize) {
+            if let Some((x, y, h)) = pose {
+                (r.x, r.y, r.heading) = (x, y, wrap_angle(h));
+            }
+            r.alive = 1;
+            self.reindex();
+        }
+    }
+
+    fn reindex(&mut self) {
+        let pts = self.world.robots.iter().enumerate().filter(|(_, r)| r.alive == 1).map(|(i, r)| (i as u32, r.x, r.y));
+        self.reach = Reach::build(pts);
+    }
+
+    /// Fills `frame` with what live robot `id` senses and hears at `tick`: neighbours
+    /// whose measured range is within `r` (nearest first, at most [`MAX_NEIGHBOURS`]),
+    /// and the broadcasts in flight from exactly those neighbours.
+    pub fn sense_into(&mut self, tick: u64, id: u32, frame: &mut Frame) -> SenseStats {
+        let p = &self.params;
+        let me = self.world.robots[id as usize];
+        let (factor, extra) = p.noise.max_excess();
+        let search = p.radius * factor + extra;
+        let scratch = &mut self.scratch;
+        scratch.clear();
+        let robots = &self.world.robots;
+        self.reach.within(me.x, me.y, search, |j| {
+            if j == id {
+                return;
+            }
+            let o = &robots[j as usize];
+            let d = distance(me.x, me.y, o.x, o.y);
+            let m = measured_range(p.noise, p.seed, tick, id, j, d);
+            if within_radius(m, p.radius) {
+                scratch.push((m, j, d));
+            }
+        });
+        // Deterministic order whatever the index returns: nearest measured first, then id.
+        scratch.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+        let kept = scratch.len().min(MAX_NEIGHBOURS);
+        frame.tick = tick;
+        frame.robot = id;
+        frame.flags = 0;
+        frame.compass = me.heading;
+        frame.neighbour_count = kept as u32;
+        let mut heard = 0usize;
+        for (k, &(m, j, _)) in scratch[..kept].iter().enumerate() {
+            let o = &robots[j as usize];
+            let (bearing_sector, orientation_sector) = bom_readings(o.x - me.x, o.y - me.y, me.heading, o.heading);
+            frame.neighbours[k] = Neighbour { id: j, bearing_sector, orientation_sector, _pad: [0; 2], range: m };
+            if let Some(b) = &self.in_flight[j as usize] {
+                frame.broadcasts[heard] = *b;
+                heard += 1;
+            }
+        }
+        frame.broadcast_count = heard as u32;
+        SenseStats { truncated: (scratch.len() - kept) as u32 }
+    }
+
+    /// Steps the world from `tick` to `tick + 1`. `actions[i]` is robot `i`'s valid
+    /// action for `tick`, or `None` when it missed the deadline or is dead.
+    pub fn step(&mut self, actions: &[Option<Action>]) {
+        let p = &self.params;
+        for (i, r) in self.world.robots.iter_mut().enumerate() {
+            if r.alive != 1 {
+                self.in_flight[i] = None;
+                continue;
+            }
+            match actions.get(i).copied().flatten() {
+                Some(a) => {
+                    r.heading = wrap_angle(a.heading);
+                    r.state = a.state;
+                    self.in_flight[i] = Some(a.broadcast);
+                }
+                None => self.in_flight[i] = None,
+            }
+            let (dx, dy) = if p.grid {
+                GridDirection::nearest(r.heading).displacement(p.step_length)
+            } else {
+                (p.step_length * r.heading.cos(), p.step_length * r.heading.sin())
+            };
+            r.x += dx;
+            r.y += dy;
+        }
+        self.reindex();
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use shared::wire::RobotState;
+
+    fn truth(x: f64, y: f64, heading: f64) -> RobotTruth {
+        RobotTruth { x, y, heading, state: 0, alive: 1, _pad: [0; 6] }
+    }
+
+    fn params(noise: Noise) -> MediumParams {
+        MediumParams { robots: 4, radius: 1.0, step_length: 0.1, noise, seed: 7, grid: false }
+    }
+
+    #[test]
+    fn a_frame_holds_exactly_the_robots_within_the_radius_nearest_first() {
+        let world = vec![truth(0.0, 0.0, 0.0), truth(1.0, 0.0, 0.0), truth(0.0, 0.5, 0.0), truth(0.0, -1.0001, 0.0)];
+        let mut m = Medium::new(params(Noise::None), world);
+        let mut f = Frame::empty(0, 0);
+        m.sense_into(3, 0, &mut f);
+        let ids: Vec<u32> = f.neighbours().iter().map(|n| n.id).collect();
+        assert_eq!(ids, vec![2, 1], "robot 3 is just outside r; robot at exactly r is in");
+        assert_eq!(f.neighbours()[0].range, 0.5);
+        assert_eq!((f.tick, f.robot, f.compass), (3, 0, 0.0));
+    }
+
+    #[test]
+    fn broadcasts_reach_only_robots_that_sense_the_sender_and_dead_robots_are_silent() {
+        let world = vec![truth(0.0, 0.0, 0.0), truth(0.5, 0.0, 0.0), truth(3.0, 0.0, 0.0), truth(3.5, 0.0, 0.0)];
+        let mut m = Medium::new(params(Noise::None), world);
+        let actions: Vec<Option<Action>> = (0..4).map(|i| Some(Action::new(i, 0, 0.0, RobotState::Forward))).collect();
+        m.step(&actions);
+        let mut f = Frame::empty(0, 1);
+        m.sense_into(1, 0, &mut f);
+        assert_eq!(f.broadcasts().iter().map(|b| b.sender).collect::<Vec<_>>(), vec![1]);
+        m.kill(1);
+        m.sense_into(1, 0, &mut f);
+        assert_eq!(f.neighbour_count, 0);
+        assert_eq!(f.broadcast_count, 0);
+        let before = m.world().robots[1];
+        m.step(&actions);
+        assert_eq!(m.world().robots[1], before, "a dead robot does not move");
+    }
+
+    #[test]
+    fn noisy_ranges_can_hide_a_robot_in_range_and_reveal_one_outside() {
+        let world = vec![truth(0.0, 0.0, 0.0), truth(0.9, 0.0, 0.0), truth(-1.1, 0.0, 0.0)];
+        let mut m = Medium::new(MediumParams { robots: 3, ..params(Noise::Thesis { percent: 25.0 }) }, world);
+        let (mut saw_far, mut missed_near) = (false, false);
+        let mut f = Frame::empty(0, 0);
+        for t in 0..200 {
+            m.sense_into(t, 0, &mut f);
+            let ids: Vec<u32> = f.neighbours().iter().map(|n| n.id).collect();
+            saw_far |= ids.contains(&2);
+            missed_near |= !ids.contains(&1);
+            assert!(f.neighbours().iter().all(|n| n.range <= 1.0));
+        }
+        assert!(saw_far && missed_near);
+    }
+
+    #[test]
+    fn grid_moves_are_exact_and_continuous_moves_follow_the_heading() {
+        let mut g = Medium::new(MediumParams { grid: true, robots: 1, ..params(Noise::None) }, vec![truth(0.0, 0.0, 0.0)]);
+        g.step(&[Some(Action::new(0, 0, GridDirection::North.heading(), RobotState::Forward))]);
+        assert_eq!((g.world().robots[0].x, g.world().robots[0].y), (0.0, 0.1));
+        let mut c = Medium::new(MediumParams { robots: 1, ..params(Noise::None) }, vec![truth(0.0, 0.0, 0.0)]);
+        c.step(&[Some(Action::new(0, 0, std::f64::consts::FRAC_PI_4, RobotState::Forward))]);
+        let r = c.world().robots[0];
+        assert!((r.x - 0.1 * 0.5f64.sqrt()).abs() < 1e-15 && (r.y - r.x).abs() < 1e-15);
+        c.step(&[None]);
+        assert_eq!(c.world().robots[0].heading, std::f64::consts::FRAC_PI_4, "a missed action keeps the heading");
+    }
+
+    #[test]
+    fn a_crowded_frame_keeps_the_nearest_and_counts_the_rest() {
+        let n = MAX_NEIGHBOURS + 5;
+        let world: Vec<RobotTruth> = (0..=n).map(|i| truth(i as f64 * 0.01, 0.0, 0.0)).collect();
+        let mut m = Medium::new(MediumParams { robots: n as u32 + 1, ..params(Noise::None) }, world);
+        let mut f = Frame::empty(0, 0);
+        let s = m.sense_into(0, 0, &mut f);
+        assert_eq!(f.neighbour_count as usize, MAX_NEIGHBOURS);
+        assert_eq!(s.truncated, 5);
+        assert_eq!(f.neighbours().last().unwrap().id, MAX_NEIGHBOURS as u32);
+    }
+}
