@@ -7,6 +7,7 @@
 //! - [`Medium`]: one tick's sensing ([`Medium::sense_into`]) and stepping
 //!   ([`Medium::step`]), pure functions of (world, actions, seed, tick). Both transports —
 //!   the `radio-medium` process and the supervisor's in-process engine — run this code.
+//! - [`cleanup`]: removing a run's iceoryx2 files when it is over.
 //! - [`process`]: the `radio-medium` process loop over iceoryx2.
 //!
 //! Tick order: at tick `n` the medium senses every live robot's frame from the world at
@@ -16,6 +17,7 @@
 //! heading and broadcasts nothing that tick.
 #![warn(missing_docs)]
 
+pub mod cleanup;
 pub mod process;
 pub mod reach;
 pub mod sensor;

@@ -14,8 +14,12 @@ pub struct Reach {
 impl Reach {
     /// Indexes `(id, x, y)` points.
     pub fn build(points: impl Iterator<Item = (u32, f64, f64)>) -> Self {
-        let items: Vec<Point> = points.map(|(id, x, y)| GeomWithData::new([x, y], id)).collect();
-        Self { tree: RTree::bulk_load(items) }
+        let items: Vec<Point> = points
+            .map(|(id, x, y)| GeomWithData::new([x, y], id))
+            .collect();
+        Self {
+            tree: RTree::bulk_load(items),
+        }
     }
 
     /// Calls `f(id)` for every indexed robot within `radius` of `(x, y)` (the point's own
@@ -33,7 +37,12 @@ mod tests {
 
     #[test]
     fn finds_exactly_the_points_within_the_radius() {
-        let pts = [(0, 0.0, 0.0), (1, 1.0, 0.0), (2, 0.0, 1.0000001), (3, 5.0, 5.0)];
+        let pts = [
+            (0, 0.0, 0.0),
+            (1, 1.0, 0.0),
+            (2, 0.0, 1.0000001),
+            (3, 5.0, 5.0),
+        ];
         let r = Reach::build(pts.iter().copied());
         let mut got = vec![];
         r.within(0.0, 0.0, 1.0, |id| got.push(id));

@@ -8,17 +8,32 @@ use shared::scenario::Noise;
 ///
 /// `thesis:P` is the thesis's model (§6.5): `d · (1 ± P/100)`, the sign drawn fresh for
 /// every reading. `gaussian:σ` adds a normal error (Box–Muller), cut at 6σ and at 0.
-pub fn measured_range(noise: Noise, seed: u64, tick: u64, receiver: u32, sender: u32, d: f64) -> f64 {
+pub fn measured_range(
+    noise: Noise,
+    seed: u64,
+    tick: u64,
+    receiver: u32,
+    sender: u32,
+    d: f64,
+) -> f64 {
     let ids = [tick, u64::from(receiver), u64::from(sender)];
     match noise {
         Noise::None => d,
         Noise::Thesis { percent } => {
-            let sign = if unit(seed, Domain::RangeNoise, &ids) < 0.5 { -1.0 } else { 1.0 };
+            let sign = if unit(seed, Domain::RangeNoise, &ids) < 0.5 {
+                -1.0
+            } else {
+                1.0
+            };
             d * (1.0 + sign * percent / 100.0)
         }
         Noise::Gaussian { sigma } => {
             let u1 = unit(seed, Domain::RangeNoise, &ids).max(f64::MIN_POSITIVE);
-            let u2 = unit(seed, Domain::RangeNoise, &[tick, u64::from(receiver), u64::from(sender), 1]);
+            let u2 = unit(
+                seed,
+                Domain::RangeNoise,
+                &[tick, u64::from(receiver), u64::from(sender), 1],
+            );
             let z = ((-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()).clamp(-6.0, 6.0);
             (d + sigma * z).max(0.0)
         }
@@ -55,14 +70,23 @@ mod tests {
                 panic!("reading {m} is neither +25 % nor -25 %");
             }
         }
-        assert!(up > 400 && down > 400, "signs should be balanced: {up} up, {down} down");
-        assert_eq!(measured_range(n, 9, 5, 1, 2, 0.8), measured_range(n, 9, 5, 1, 2, 0.8), "seeded");
+        assert!(
+            up > 400 && down > 400,
+            "signs should be balanced: {up} up, {down} down"
+        );
+        assert_eq!(
+            measured_range(n, 9, 5, 1, 2, 0.8),
+            measured_range(n, 9, 5, 1, 2, 0.8),
+            "seeded"
+        );
     }
 
     #[test]
     fn gaussian_noise_has_the_asked_spread() {
         let sigma = 0.05;
-        let xs: Vec<f64> = (0..20_000).map(|t| measured_range(Noise::Gaussian { sigma }, 3, t, 0, 1, 1.0) - 1.0).collect();
+        let xs: Vec<f64> = (0..20_000)
+            .map(|t| measured_range(Noise::Gaussian { sigma }, 3, t, 0, 1, 1.0) - 1.0)
+            .collect();
         let mean = xs.iter().sum::<f64>() / xs.len() as f64;
         let sd = (xs.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / xs.len() as f64).sqrt();
         assert!(mean.abs() < 0.002, "mean error {mean}");
@@ -78,6 +102,9 @@ mod tests {
         // Sector edges at ±11.25°: just inside stays 0, on the edge goes counter-clockwise.
         let edge = 11.25f64.to_radians();
         assert_eq!(bom_readings(edge.cos(), (edge - 1e-9).sin(), 0.0, 0.0).0, 0);
-        assert_eq!(bom_readings((-edge).cos(), (-edge - 1e-9).sin(), 0.0, 0.0).0, 15);
+        assert_eq!(
+            bom_readings((-edge).cos(), (-edge - 1e-9).sin(), 0.0, 0.0).0,
+            15
+        );
     }
 }

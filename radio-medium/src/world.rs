@@ -2,7 +2,7 @@
 
 use crate::reach::Reach;
 use crate::sensor::{bom_readings, measured_range};
-use shared::geometry::{distance, wrap_angle, within_radius, GridDirection};
+use shared::geometry::{distance, within_radius, wrap_angle, GridDirection};
 use shared::scenario::{Noise, Scenario};
 use shared::wire::{Action, Broadcast, Frame, Neighbour, RobotTruth, MAX_NEIGHBOURS};
 
@@ -26,7 +26,14 @@ pub struct MediumParams {
 impl MediumParams {
     /// The medium's part of a scenario.
     pub fn from_scenario(s: &Scenario) -> Self {
-        Self { robots: s.robots, radius: s.radius, step_length: s.step_length, noise: s.noise, seed: s.seed, grid: s.algorithm.is_grid() }
+        Self {
+            robots: s.robots,
+            radius: s.radius,
+            step_length: s.step_length,
+            noise: s.noise,
+            seed: s.seed,
+            grid: s.algorithm.is_grid(),
+        }
     }
 }
 
@@ -59,7 +66,13 @@ impl Medium {
     /// A medium over the initial truth.
     pub fn new(params: MediumParams, initial: Vec<RobotTruth>) -> Self {
         let n = initial.len();
-        let mut m = Self { params, world: World { robots: initial }, in_flight: vec![None; n], reach: Reach::default(), scratch: Vec::new() };
+        let mut m = Self {
+            params,
+            world: World { robots: initial },
+            in_flight: vec![None; n],
+            reach: Reach::default(),
+            scratch: Vec::new(),
+        };
         m.reindex();
         m
     }
@@ -81,7 +94,10 @@ impl Medium {
 
     /// Whether robot `id` is alive.
     pub fn is_alive(&self, id: u32) -> bool {
-        self.world.robots.get(id as usize).is_some_and(|r| r.alive == 1)
+        self.world
+            .robots
+            .get(id as usize)
+            .is_some_and(|r| r.alive == 1)
     }
 
     /// Marks a robot dead: it stops moving and radiating from now on.
@@ -105,7 +121,13 @@ impl Medium {
     }
 
     fn reindex(&mut self) {
-        let pts = self.world.robots.iter().enumerate().filter(|(_, r)| r.alive == 1).map(|(i, r)| (i as u32, r.x, r.y));
+        let pts = self
+            .world
+            .robots
+            .iter()
+            .enumerate()
+            .filter(|(_, r)| r.alive == 1)
+            .map(|(i, r)| (i as u32, r.x, r.y));
         self.reach = Reach::build(pts);
     }
 
@@ -142,15 +164,24 @@ impl Medium {
         let mut heard = 0usize;
         for (k, &(m, j, _)) in scratch[..kept].iter().enumerate() {
             let o = &robots[j as usize];
-            let (bearing_sector, orientation_sector) = bom_readings(o.x - me.x, o.y - me.y, me.heading, o.heading);
-            frame.neighbours[k] = Neighbour { id: j, bearing_sector, orientation_sector, _pad: [0; 2], range: m };
+            let (bearing_sector, orientation_sector) =
+                bom_readings(o.x - me.x, o.y - me.y, me.heading, o.heading);
+            frame.neighbours[k] = Neighbour {
+                id: j,
+                bearing_sector,
+                orientation_sector,
+                _pad: [0; 2],
+                range: m,
+            };
             if let Some(b) = &self.in_flight[j as usize] {
                 frame.broadcasts[heard] = *b;
                 heard += 1;
             }
         }
         frame.broadcast_count = heard as u32;
-        SenseStats { truncated: (scratch.len() - kept) as u32 }
+        SenseStats {
+            truncated: (scratch.len() - kept) as u32,
+        }
     }
 
     /// Steps the world from `tick` to `tick + 1`. `actions[i]` is robot `i`'s valid
@@ -173,7 +204,10 @@ impl Medium {
             let (dx, dy) = if p.grid {
                 GridDirection::nearest(r.heading).displacement(p.step_length)
             } else {
-                (p.step_length * r.heading.cos(), p.step_length * r.heading.sin())
+                (
+                    p.step_length * r.heading.cos(),
+                    p.step_length * r.heading.sin(),
+                )
             };
             r.x += dx;
             r.y += dy;
@@ -188,34 +222,67 @@ mod tests {
     use shared::wire::RobotState;
 
     fn truth(x: f64, y: f64, heading: f64) -> RobotTruth {
-        RobotTruth { x, y, heading, state: 0, alive: 1, _pad: [0; 6] }
+        RobotTruth {
+            x,
+            y,
+            heading,
+            state: 0,
+            alive: 1,
+            _pad: [0; 6],
+        }
     }
 
     fn params(noise: Noise) -> MediumParams {
-        MediumParams { robots: 4, radius: 1.0, step_length: 0.1, noise, seed: 7, grid: false }
+        MediumParams {
+            robots: 4,
+            radius: 1.0,
+            step_length: 0.1,
+            noise,
+            seed: 7,
+            grid: false,
+        }
     }
 
     #[test]
     fn a_frame_holds_exactly_the_robots_within_the_radius_nearest_first() {
-        let world = vec![truth(0.0, 0.0, 0.0), truth(1.0, 0.0, 0.0), truth(0.0, 0.5, 0.0), truth(0.0, -1.0001, 0.0)];
+        let world = vec![
+            truth(0.0, 0.0, 0.0),
+            truth(1.0, 0.0, 0.0),
+            truth(0.0, 0.5, 0.0),
+            truth(0.0, -1.0001, 0.0),
+        ];
         let mut m = Medium::new(params(Noise::None), world);
         let mut f = Frame::empty(0, 0);
         m.sense_into(3, 0, &mut f);
         let ids: Vec<u32> = f.neighbours().iter().map(|n| n.id).collect();
-        assert_eq!(ids, vec![2, 1], "robot 3 is just outside r; robot at exactly r is in");
+        assert_eq!(
+            ids,
+            vec![2, 1],
+            "robot 3 is just outside r; robot at exactly r is in"
+        );
         assert_eq!(f.neighbours()[0].range, 0.5);
         assert_eq!((f.tick, f.robot, f.compass), (3, 0, 0.0));
     }
 
     #[test]
     fn broadcasts_reach_only_robots_that_sense_the_sender_and_dead_robots_are_silent() {
-        let world = vec![truth(0.0, 0.0, 0.0), truth(0.5, 0.0, 0.0), truth(3.0, 0.0, 0.0), truth(3.5, 0.0, 0.0)];
+        let world = vec![
+            truth(0.0, 0.0, 0.0),
+            truth(0.5, 0.0, 0.0),
+            truth(3.0, 0.0, 0.0),
+            truth(3.5, 0.0, 0.0),
+        ];
         let mut m = Medium::new(params(Noise::None), world);
-        let actions: Vec<Option<Action>> = (0..4).map(|i| Some(Action::new(i, 0, 0.0, RobotState::Forward))).collect();
+        let actions: Vec<Option<Action>> = (0..4)
+            .map(|i| Some(Action::new(i, 0, 0.0, RobotState::Forward)))
+            .collect();
         m.step(&actions);
         let mut f = Frame::empty(0, 1);
         m.sense_into(1, 0, &mut f);
-        assert_eq!(f.broadcasts().iter().map(|b| b.sender).collect::<Vec<_>>(), vec![1]);
+        assert_eq!(
+            f.broadcasts().iter().map(|b| b.sender).collect::<Vec<_>>(),
+            vec![1]
+        );
         m.kill(1);
         m.sense_into(1, 0, &mut f);
         assert_eq!(f.neighbour_count, 0);
@@ -227,8 +294,18 @@ mod tests {
 
     #[test]
     fn noisy_ranges_can_hide_a_robot_in_range_and_reveal_one_outside() {
-        let world = vec![truth(0.0, 0.0, 0.0), truth(0.9, 0.0, 0.0), truth(-1.1, 0.0, 0.0)];
-        let mut m = Medium::new(MediumParams { robots: 3, ..params(Noise::Thesis { percent: 25.0 }) }, world);
+        let world = vec![
+            truth(0.0, 0.0, 0.0),
+            truth(0.9, 0.0, 0.0),
+            truth(-1.1, 0.0, 0.0),
+        ];
+        let mut m = Medium::new(
+            MediumParams {
+                robots: 3,
+                ..params(Noise::Thesis { percent: 25.0 })
+            },
+            world,
+        );
         let (mut saw_far, mut missed_near) = (false, false);
         let mut f = Frame::empty(0, 0);
         for t in 0..200 {
@@ -243,22 +320,55 @@ mod tests {
 
     #[test]
     fn grid_moves_are_exact_and_continuous_moves_follow_the_heading() {
-        let mut g = Medium::new(MediumParams { grid: true, robots: 1, ..params(Noise::None) }, vec![truth(0.0, 0.0, 0.0)]);
-        g.step(&[Some(Action::new(0, 0, GridDirection::North.heading(), RobotState::Forward))]);
+        let mut g = Medium::new(
+            MediumParams {
+                grid: true,
+                robots: 1,
+                ..params(Noise::None)
+            },
+            vec![truth(0.0, 0.0, 0.0)],
+        );
+        g.step(&[Some(Action::new(
+            0,
+            0,
+            GridDirection::North.heading(),
+            RobotState::Forward,
+        ))]);
         assert_eq!((g.world().robots[0].x, g.world().robots[0].y), (0.0, 0.1));
-        let mut c = Medium::new(MediumParams { robots: 1, ..params(Noise::None) }, vec![truth(0.0, 0.0, 0.0)]);
-        c.step(&[Some(Action::new(0, 0, std::f64::consts::FRAC_PI_4, RobotState::Forward))]);
+        let mut c = Medium::new(
+            MediumParams {
+                robots: 1,
+                ..params(Noise::None)
+            },
+            vec![truth(0.0, 0.0, 0.0)],
+        );
+        c.step(&[Some(Action::new(
+            0,
+            0,
+            std::f64::consts::FRAC_PI_4,
+            RobotState::Forward,
+        ))]);
         let r = c.world().robots[0];
         assert!((r.x - 0.1 * 0.5f64.sqrt()).abs() < 1e-15 && (r.y - r.x).abs() < 1e-15);
         c.step(&[None]);
-        assert_eq!(c.world().robots[0].heading, std::f64::consts::FRAC_PI_4, "a missed action keeps the heading");
+        assert_eq!(
+            c.world().robots[0].heading,
+            std::f64::consts::FRAC_PI_4,
+            "a missed action keeps the heading"
+        );
     }
 
     #[test]
     fn a_crowded_frame_keeps_the_nearest_and_counts_the_rest() {
         let n = MAX_NEIGHBOURS + 5;
         let world: Vec<RobotTruth> = (0..=n).map(|i| truth(i as f64 * 0.01, 0.0, 0.0)).collect();
-        let mut m = Medium::new(MediumParams { robots: n as u32 + 1, ..params(Noise::None) }, world);
+        let mut m = Medium::new(
+            MediumParams {
+                robots: n as u32 + 1,
+                ..params(Noise::None)
+            },
+            world,
+        );
         let mut f = Frame::empty(0, 0);
         let s = m.sense_into(0, 0, &mut f);
         assert_eq!(f.neighbour_count as usize, MAX_NEIGHBOURS);

@@ -1,1 +1,162 @@
+//! The `robot-agent` process: one robot over iceoryx2.
+//!
+//! It opens the per-robot services the medium created — `frame/<id>` (it is the one
+//! subscriber) and `action/<id>` (it is the one publisher), each paired with an event
+//! service of the same name — says hello, then answers every frame with its controller's
+//! action until the medium sends a stop frame, a termination signal arrives, or its parent
+//! dies. It waits in a WaitSet with a bounded timeout and drains its subscriber on every
+//! wake-up, including timeouts (iceoryx2 0.10 can lose a wake-up).
 
+use crate::{build, ControllerConfig};
+use anyhow::{bail, Context, Result};
+use iceoryx2::prelude::*;
+use iceoryx2::waitset::WaitSetRunResult;
+use shared::ipc;
+use shared::wire::{Action, Frame};
+use std::time::{Duration, Instant};
+
+/// How long one WaitSet wait may block before the loop re-checks everything.
+const WAKE_BOUND: Duration = Duration::from_millis(100);
+/// How long to wait for the medium's services to appear.
+const OPEN_TIMEOUT: Duration = Duration::from_secs(30);
+
+/// Why the loop ended.
+#[derive(Debug, PartialEq, Eq)]
+pub enum Exit {
+    /// The medium sent a stop frame.
+    Stopped,
+    /// SIGTERM or SIGINT.
+    Signalled,
+    /// The supervisor that started us is gone.
+    Orphaned,
+}
+
+/// Whether `parent` is still our parent (a re-parented orphan has another ppid).
+fn parent_alive(parent: Option<u32>) -> bool {
+    parent.is_none_or(|p| nix::unistd::getppid().as_raw() as u32 == p)
+}
+
+fn open_with_retry<T>(what: &str, mut f: impl FnMut() -> Result<T>) -> Result<T> {
+    let start = Instant::now();
+    loop {
+        match f() {
+            Ok(v) => return Ok(v),
+            Err(e) if start.elapsed() > OPEN_TIMEOUT => {
+                return Err(e.context(format!("opening {what}")))
+            }
+            Err(_) => std::thread::sleep(Duration::from_millis(10)),
+        }
+    }
+}
+
+/// Runs robot `cfg.id` in the run with iceoryx2 prefix `prefix`.
+pub fn run(prefix: &str, cfg: &ControllerConfig, parent: Option<u32>) -> Result<Exit> {
+    if cfg.id >= cfg.robots {
+        bail!(
+            "--config: id {} is outside the fleet 0..{}",
+            cfg.id,
+            cfg.robots
+        );
+    }
+    let config = ipc::config(prefix).map_err(anyhow::Error::msg)?;
+    let name = NodeName::new(&ipc::robot_node_name(cfg.id)).context("node name")?;
+    let node = NodeBuilder::new()
+        .name(&name)
+        .config(&config)
+        .create::<ipc::Service>()
+        .context("creating node")?;
+    let frame_name: ServiceName = ipc::frame_service(cfg.id)
+        .as_str()
+        .try_into()
+        .context("service name")?;
+    let action_name: ServiceName = ipc::action_service(cfg.id)
+        .as_str()
+        .try_into()
+        .context("service name")?;
+
+    let frames = open_with_retry("frame service", || {
+        Ok(node
+            .service_builder(&frame_name)
+            .publish_subscribe::<Frame>()
+            .open()?)
+    })?;
+    let frame_events = open_with_retry("frame event", || {
+        Ok(node.service_builder(&frame_name).event().open()?)
+    })?;
+    let actions = open_with_retry("action service", || {
+        Ok(node
+            .service_builder(&action_name)
+            .publish_subscribe::<Action>()
+            .open()?)
+    })?;
+    let action_events = open_with_retry("action event", || {
+        Ok(node.service_builder(&action_name).event().open()?)
+    })?;
+    let subscriber = frames
+        .subscriber_builder()
+        .create()
+        .context("frame subscriber")?;
+    let listener = frame_events
+        .listener_builder()
+        .create()
+        .context("frame listener")?;
+    let publisher = actions
+        .publisher_builder()
+        .create()
+        .context("action publisher")?;
+    let notifier = action_events
+        .notifier_builder()
+        .create()
+        .context("action notifier")?;
+
+    let send = |a: Action| -> Result<()> {
+        let delivered = publisher.send_copy(a).context("sending action")?;
+        if delivered == 0 {
+            tracing::debug!(tick = a.tick, "action reached no subscriber");
+        }
+        notifier.notify().context("notifying action")?;
+        Ok(())
+    };
+    send(Action::hello(cfg.id))?;
+
+    let mut controller = build(cfg);
+    let waitset = WaitSetBuilder::new()
+        .create::<ipc::Service>()
+        .context("waitset")?;
+    let _guard = waitset
+        .attach_notification(&listener)
+        .context("attaching listener")?;
+    let mut next_tick = 0u64;
+    loop {
+        match waitset
+            .wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, WAKE_BOUND)
+        {
+            Ok(WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt) => {
+                return Ok(Exit::Signalled)
+            }
+            Ok(_) => {}
+            Err(e) => bail!("waitset: {e:?}"),
+        }
+        listener.try_wait(|_| {}).context("draining listener")?;
+        while let Some(sample) = subscriber.receive().context("receiving frame")? {
+            let frame: &Frame = sample.payload();
+            if let Err(e) = frame.validate(cfg.id, cfg.robots) {
+                tracing::warn!(error = %e, "dropping invalid frame");
+                continue;
+            }
+            if frame.is_stop() {
+                return Ok(Exit::Stopped);
+            }
+            if frame.tick < next_tick {
+                continue;
+            }
+            let mut action = controller.step(frame);
+            action.frame_sent_at_ns = frame.sent_at_ns;
+            next_tick = frame.tick + 1;
+            send(action)?;
+        }
+        if !parent_alive(parent) {
+            return Ok(Exit::Orphaned);
+        }
+    }
+}

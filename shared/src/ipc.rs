@@ -74,3 +74,6 @@ mod tests {
         assert!(config(&p).is_ok());
     }
 }
+
+/// The iceoryx2 service type every process of a run uses.
+pub type Service = iceoryx2::service::ipc::Service;

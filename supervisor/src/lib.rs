@@ -1,1 +1,21 @@
+//! The user's entry point: launches a run, computes the swarm metrics, writes results.
+//!
+//! - [`cli`]: the command line; [`run`]: resolving a scenario, the output folder and the
+//!   summary.
+//! - [`placement`]: the seeded, connected initial layout.
+//! - [`engine`]: the [`engine::TickSink`] every transport feeds, and the in-process transport.
+//! - [`multiprocess`] and [`fleet`]: the iceoryx2 transport — starting, watching, reaping.
+//! - [`metrics`]: connected robots, sub-swarms and distance travelled, from truth.
+//! - [`output`]: `metrics.csv`, `poses.csv`, `summary.json`.
+//! - [`matrix_run`]: the matrix model as a transport.
+#![warn(missing_docs)]
 
+pub mod cli;
+pub mod engine;
+pub mod fleet;
+pub mod matrix_run;
+pub mod metrics;
+pub mod multiprocess;
+pub mod output;
+pub mod placement;
+pub mod run;

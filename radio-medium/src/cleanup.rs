@@ -1,0 +1,62 @@
+//! Removing a run's iceoryx2 files once none of its processes is left.
+//!
+//! iceoryx2 keeps a run's shared memory in `/dev/shm` and its service and node records
+//! under its root path, every file name starting with the run's prefix. Removing them
+//! is only safe when every process of the run is gone; callers make sure of that.
+
+use std::path::{Path, PathBuf};
+
+/// Where iceoryx2 keeps files: shared memory, and its root path (`/tmp/iceoryx2`).
+pub fn iceoryx2_dirs() -> Vec<PathBuf> {
+    vec![PathBuf::from("/dev/shm"), PathBuf::from("/tmp/iceoryx2")]
+}
+
+/// Every file (recursively) under `dirs` whose name starts with `prefix`.
+pub fn files_with_prefix(dirs: &[PathBuf], prefix: &str) -> Vec<PathBuf> {
+    let mut out = Vec::new();
+    for d in dirs {
+        walk(d, prefix, &mut out);
+    }
+    out
+}
+
+fn walk(dir: &Path, prefix: &str, out: &mut Vec<PathBuf>) {
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return;
+    };
+    for e in entries.flatten() {
+        let p = e.path();
+        let Ok(ft) = e.file_type() else { continue };
+        if ft.is_dir() {
+            walk(&p, prefix, out);
+        } else if e.file_name().to_string_lossy().starts_with(prefix) {
+            out.push(p);
+        }
+    }
+}
+
+/// Removes every iceoryx2 file of the run with `prefix`; returns how many it removed.
+pub fn remove_run_files(prefix: &str) -> usize {
+    files_with_prefix(&iceoryx2_dirs(), prefix)
+        .into_iter()
+        .filter(|p| std::fs::remove_file(p).is_ok())
+        .count()
+}
+
+/// Removes the files of runs whose owning process (the pid in the prefix) is gone, so a
+/// run killed with SIGKILL leaves nothing for long. Returns how many files it removed.
+pub fn sweep_stale_runs() -> usize {
+    let mut removed = 0;
+    for p in files_with_prefix(&iceoryx2_dirs(), shared::ipc::PREFIX_STEM) {
+        let name = p
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        if let Some(pid) = shared::ipc::prefix_owner(&name) {
+            if !Path::new(&format!("/proc/{pid}")).exists() && std::fs::remove_file(&p).is_ok() {
+                removed += 1;
+            }
+        }
+    }
+    removed
+}

@@ -1,0 +1,149 @@
+//! Command-line definitions (clap). Every flag can also be set in the scenario TOML under
+//! the same name with underscores; flags override the file.
+
+use clap::{Args, Parser, Subcommand, ValueEnum};
+use shared::scenario::{Algorithm, ControlInput, Noise, Transport};
+use std::path::PathBuf;
+
+/// Run robot swarms as real processes over shared memory.
+#[derive(Parser, Debug)]
+#[command(version, about, propagate_version = true)]
+pub struct Cli {
+    /// What to do.
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+/// Subcommands.
+#[derive(Subcommand, Debug)]
+pub enum Command {
+    /// Run one scenario and write its results.
+    Run(RunArgs),
+}
+
+/// `on` or `off`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum Switch {
+    /// Enabled.
+    On,
+    /// Disabled.
+    Off,
+}
+
+impl Switch {
+    fn on(self) -> bool {
+        self == Switch::On
+    }
+}
+
+/// `supervisor run` flags.
+#[derive(Args, Debug, Default)]
+pub struct RunArgs {
+    /// Scenario file (TOML); flags override its fields.
+    #[arg(long, value_name = "FILE.toml")]
+    pub config: Option<PathBuf>,
+    /// Number of robots [default: 20].
+    #[arg(long, value_name = "N")]
+    pub robots: Option<u32>,
+    /// Steps to run; ticks 0..=T are recorded [default: 500].
+    #[arg(long, value_name = "T")]
+    pub steps: Option<u64>,
+    /// Run seed [default: 1].
+    #[arg(long, value_name = "S")]
+    pub seed: Option<u64>,
+    /// Controller: alpha (grid alpha; alias alpha-grid), alpha-continuous, beta, improved [default: improved].
+    #[arg(long, value_name = "NAME", value_parser = clap::builder::ValueParser::new(parse_from_str::<Algorithm>))]
+    pub algorithm: Option<Algorithm>,
+    /// α, the neighbours a robot must keep [default: 1; 1..robots-1].
+    #[arg(long, value_name = "A")]
+    pub alpha: Option<u32>,
+    /// β, shared connections the beta algorithm keeps [default: 1].
+    #[arg(long, value_name = "B")]
+    pub beta: Option<u32>,
+    /// Connectivity radius r [default: 1.0].
+    #[arg(long, value_name = "R")]
+    pub radius: Option<f64>,
+    /// Step length d per tick [default: 0.1].
+    #[arg(long, value_name = "D")]
+    pub step_length: Option<f64>,
+    /// Range noise: none, thesis:P (±P % with random sign), gaussian:SIGMA [default: none].
+    #[arg(long, value_name = "MODEL", value_parser = clap::builder::ValueParser::new(parse_from_str::<Noise>))]
+    pub noise: Option<Noise>,
+    /// Avoidance radius r_a [default: 0.2; less than r].
+    #[arg(long, value_name = "RA")]
+    pub avoid_radius: Option<f64>,
+    /// Inner radius of the bridge-avoidance annulus [default: 0.8; less than r].
+    #[arg(long, value_name = "RB")]
+    pub bridge_inner_radius: Option<f64>,
+    /// Collision-avoidance layer [default: on].
+    #[arg(long, value_name = "on|off")]
+    pub collision_avoidance: Option<Switch>,
+    /// Bridge-avoidance layer (improved) [default: on].
+    #[arg(long, value_name = "on|off")]
+    pub bridge_avoidance: Option<Switch>,
+    /// Control input HEADING@TICK, heading in degrees (East 0, North 90) or N/S/E/W [default: none].
+    #[arg(long, value_name = "HEADING@TICK", value_parser = clap::builder::ValueParser::new(parse_from_str::<ControlInput>))]
+    pub control: Option<ControlInput>,
+    /// Transport: iceoryx2 (one process per robot), inproc (one process), matrix (grid alpha's matrix model) [default: iceoryx2].
+    #[arg(long, value_name = "NAME", value_parser = clap::builder::ValueParser::new(parse_from_str::<Transport>))]
+    pub transport: Option<Transport>,
+    /// Lockstep deadline for a robot's action, ms [default: 2000].
+    #[arg(long, value_name = "MS")]
+    pub deadline_ms: Option<u64>,
+    /// Which seeded initial layout to use [default: 0].
+    #[arg(long, value_name = "K")]
+    pub placement: Option<u32>,
+    /// Output folder; must not exist or be empty [default: a fresh folder under runs/].
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+    /// Also write poses.csv (every robot's true pose at every tick).
+    #[arg(long)]
+    pub poses: bool,
+    /// Folder holding radio-medium and robot-agent [default: next to this executable; env SWARM_BIN_DIR].
+    #[arg(long, value_name = "DIR")]
+    pub bin_dir: Option<PathBuf>,
+}
+
+fn parse_from_str<T: std::str::FromStr<Err = String>>(s: &str) -> Result<T, String> {
+    s.parse::<T>()
+}
+
+impl RunArgs {
+    /// Applies the flags given over `s`.
+    pub fn apply(&self, s: &mut shared::scenario::Scenario) {
+        macro_rules! set {
+            ($($f:ident),*) => { $( if let Some(v) = self.$f.clone() { s.$f = v; } )* };
+        }
+        set!(
+            robots,
+            steps,
+            seed,
+            algorithm,
+            alpha,
+            beta,
+            radius,
+            step_length,
+            noise,
+            avoid_radius,
+            bridge_inner_radius,
+            transport,
+            deadline_ms
+        );
+        if let Some(v) = self.collision_avoidance {
+            s.collision_avoidance = v.on();
+        }
+        if let Some(v) = self.bridge_avoidance {
+            s.bridge_avoidance = v.on();
+        }
+        if self.control.is_some() {
+            s.control = self.control;
+        }
+        if let Some(k) = self.placement {
+            s.placement.index = k;
+        }
+        if self.out.is_some() {
+            s.out = self.out.clone();
+        }
+        s.poses |= self.poses;
+    }
+}

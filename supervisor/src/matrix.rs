@@ -1,0 +1,1173 @@
+//! The thesis's macroscopic matrix model of grid alpha (chapters 3 and 4), as a transport.
+//!
+//! One [`MatrixModel`] holds the whole swarm as the thesis writes it: the proximity
+//! matrix `A = [a_ij]` (§3.3.1), `B` (all `r`), `C = A − B`, the binary `D`, the column
+//! `Connect`, the column `State` (§3.3.2), the `N × 2` `Direction` (§3.3.3), the
+//! State-Connect augmented matrix (§3.3.5), and the observer of §4.1: `E` (`r_a` off the
+//! diagonal), `F = A − E`, `InRadius`, `G = A(n) − A(n−1)`, `DistanceChange`,
+//! `H = InRadius NAND DistanceChange`, the column `Observer` and Observer-Dummy, plus the
+//! control input's Input-Direction (§4.2). Encodings are the thesis's: `d_ij` 0 =
+//! connected, `Connect` 0 = connected to the swarm, `State` 0 = Forward, directions
+//! N `00`, S `01`, E `10`, W `11` ([`GridDirection::bits`]), `h_ij` 0 = heading for a
+//! collision, `Observer` 0 = threatened.
+//!
+//! # One tick
+//!
+//! [`MatrixModel::step`] takes the world at tick `n` (the positions `X(n)`, `Y(n)`) to
+//! `n + 1`:
+//!
+//! 1. every matrix of tick `n` is computed from `X(n)`, `Y(n)` and the kept `A(n−1)`;
+//! 2. `State(n+1) = (State(n) ∧ Connect(n)) ⊕ Connect(n)` (Table 1), for every robot;
+//! 3. `Direction(n+1)` by the layered architecture of §4.4, one layer per robot, highest
+//!    first: collision avoidance (`Observer-Dummy ⊕ Direction(n)`, Table 3) when the
+//!    layer is on and `observer_i = 0`; else the control input
+//!    (`(Input-Direction ⊕ Direction(n)) ⊕ Direction(n)`, Table 4) once it is active;
+//!    else the coherence rules (`State-Connect ⊕ Direction(n)`, Table 2);
+//! 4. `X(n+1) = X(n) + dx`, `Y(n+1) = Y(n) + dy` with
+//!    `(dx, dy) = GridDirection::displacement(Direction(n+1), d)` (figure 2).
+//!
+//! This is exactly what the microscopic model computes robot by robot
+//! (`robot_agent::controller::alpha_grid` over `radio_medium::Medium` with no noise and
+//! `grid: true`), so both produce bit-identical trajectories; the tests check it.
+//!
+//! # Modelling choices
+//!
+//! - `a_ij` is [`shared::geometry::distance`]`(x_i, y_i, x_j, y_j)`, the medium's own
+//!   expression, so every entry equals the micro robot's noiseless range bit for bit.
+//! - `d_ij = 0` iff [`within_radius`]`(a_ij, r)`, i.e. `c_ij ≤ 0`: the thesis leaves
+//!   `c_ij = 0` open and the workspace counts a distance of exactly `r` as connected.
+//! - `Connect_i = 0` iff row `i` of `D` holds at least `α + 1` zeros; the diagonal is
+//!   always zero (`a_ii = 0`), so that is "at least α *other* robots within `r`".
+//! - `State(0)` is all Forward and `Direction(0)` is the nearest grid direction of each
+//!   initial heading, as a freshly started micro robot has it.
+//! - At the first computed tick there is no `A(n−1)`: `G` is then all zeros, so
+//!   `DistanceChange` is all zeros and the observer cannot fire (the micro robot has no
+//!   previous reading either).
+//! - The diagonal of `H` is 1 by construction (`e_ii = 0` makes `f_ii = 0`, not
+//!   negative; `g_ii = 0`), so a robot never threatens itself, as the micro robot never
+//!   senses itself.
+//! - Input-Direction is every row the nearest grid direction of the control heading; it
+//!   applies from `from_tick` on and is all `00` (and inactive) without a control input.
+//! - A robot whose initial truth says dead (`alive == 0`) neither senses nor is sensed
+//!   (its off-diagonal `d_ij` is 1, its `InRadius` entries 0) and never moves, as in the
+//!   medium.
+//! - All `N × N` matrices are symmetric bit for bit (the distance expression is symmetric
+//!   under swapping the two robots), so row reductions (`Connect`, `Observer`) are
+//!   computed over columns, which nalgebra stores contiguously.
+//! - The world at `n + 1` records, in [`RobotTruth::state`], the state reported for the
+//!   step `n → n + 1`: Avoidance when that layer fired, else Coherence when
+//!   `State(n+1) = 1`, else Forward; the truth at tick 0 is the initial truth verbatim.
+//!
+//! # Where the micro model can differ
+//!
+//! The matrix model sees every robot; a micro frame holds the nearest
+//! [`shared::wire::MAX_NEIGHBOURS`] (32). `Connect` still agrees while `α ≤ 32`, but the
+//! observer can differ for a robot with more than 32 neighbours within `r`. The medium
+//! also pre-selects candidates with its R*-tree test `dx² + dy² ≤ r²` before applying
+//! [`within_radius`]; for a radius whose square rounds down, a pair within one ulp of
+//! `r` can pass one test and fail the other. Neither happens in fleets of at most 33
+//! robots with `r = 1`.
+//!
+//! # Cost
+//!
+//! Time and memory are `O(N²)` per tick: eleven `N × N` matrices, about `60 N²` bytes
+//! (240 MB for 2,000 robots). Buffers are allocated once, in [`MatrixModel::try_new`],
+//! and reused; `A(n−1)` is kept by swapping two buffers, never by copying.
+
+use nalgebra::{DMatrix, DVector};
+use shared::geometry::{distance, within_radius, wrap_angle, GridDirection};
+use shared::scenario::Scenario;
+use shared::wire::{RobotState, RobotTruth};
+
+/// The matrices could not be allocated: `N²` entries do not fit in memory.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+#[error(
+    "the matrix model of {robots} robots needs about {} MB, which could not be allocated",
+    bytes / 1_000_000
+)]
+pub struct MatrixTooLarge {
+    /// Fleet size asked for.
+    pub robots: usize,
+    /// Bytes the matrices need (saturated at `u64::MAX`).
+    pub bytes: u64,
+}
+
+/// The whole swarm as the thesis's matrices, stepped by the thesis's equations.
+///
+/// The `N × N` matrices, `Connect`, State-Connect, `Observer`, Observer-Dummy and
+/// Input-Direction are those of the tick last computed — by
+/// [`MatrixModel::matrices_at_current_tick`] or as the first part of
+/// [`MatrixModel::step`] — so after `step(n)` they still show tick `n`, while `State`,
+/// `Direction`, `X` and `Y` are already those of `n + 1`.
+#[derive(Clone, Debug)]
+pub struct MatrixModel {
+    alpha: u32,
+    radius: f64,
+    avoid_radius: f64,
+    step_length: f64,
+    collision_avoidance: bool,
+    /// First tick of the control input, when there is one.
+    control_from: Option<u64>,
+    /// 1 for a live robot, 0 for a dead one (fixed at construction).
+    alive: Vec<u8>,
+    /// The current world as the medium would report it (pads, alive flags and the
+    /// initial headings carried verbatim).
+    world: Vec<RobotTruth>,
+
+    x: DVector<f64>,
+    y: DVector<f64>,
+    a: DMatrix<f64>,
+    a_prev: DMatrix<f64>,
+    b: DMatrix<f64>,
+    c: DMatrix<f64>,
+    d: DMatrix<u8>,
+    e: DMatrix<f64>,
+    f: DMatrix<f64>,
+    g: DMatrix<f64>,
+    in_radius: DMatrix<u8>,
+    distance_change: DMatrix<u8>,
+    h: DMatrix<u8>,
+    connect: DMatrix<u8>,
+    state: DMatrix<u8>,
+    direction: DMatrix<u8>,
+    state_connect: DMatrix<u8>,
+    observer: DMatrix<u8>,
+    observer_dummy: DMatrix<u8>,
+    input_direction: DMatrix<u8>,
+    /// Scratch for the candidate `Direction(n+1)` of each layer and `State(n+1)`.
+    next_coherence: DMatrix<u8>,
+    next_avoidance: DMatrix<u8>,
+    next_input: DMatrix<u8>,
+    next_state: DMatrix<u8>,
+
+    /// `A` holds a reading (of the previous world, once the world has moved on).
+    a_valid: bool,
+    /// `a_prev` holds `A(n−1)` of the tick last computed.
+    has_previous: bool,
+    /// The `N × N` matrices are those of the current world.
+    fresh: bool,
+    /// The control input is active at the tick last computed.
+    input_active: bool,
+}
+
+/// A zeroed `rows × cols` matrix, allocated fallibly.
+fn try_zeros<T: nalgebra::Scalar + Copy>(
+    rows: usize,
+    cols: usize,
+    zero: T,
+) -> Result<DMatrix<T>, ()> {
+    let len = rows.checked_mul(cols).ok_or(())?;
+    let mut v = Vec::new();
+    v.try_reserve_exact(len).map_err(|_| ())?;
+    v.resize(len, zero);
+    Ok(DMatrix::from_vec(rows, cols, v))
+}
+
+/// `State(n+1) = (State(n) ∧ Connect(n)) ⊕ Connect(n)` (Table 1), row by row into `out`.
+///
+/// All three are `N × 1` columns of 0/1.
+pub fn next_state(state: &DMatrix<u8>, connect: &DMatrix<u8>, out: &mut DMatrix<u8>) {
+    for ((o, &s), &c) in out.iter_mut().zip(state.iter()).zip(connect.iter()) {
+        *o = (s & c) ^ c;
+    }
+}
+
+/// The State-Connect augmented matrix `[State | Connect]` with every all-ones row turned
+/// to all zeros (§3.3.5), into the `N × 2` `out`.
+pub fn state_connect(state: &DMatrix<u8>, connect: &DMatrix<u8>, out: &mut DMatrix<u8>) {
+    for i in 0..out.nrows() {
+        let (s, c) = (state[i], connect[i]);
+        // Coh + ~con acts like Fw + con (move on forward), so `1 1` becomes `0 0`.
+        let keep = !(s & c) & 1;
+        out[(i, 0)] = s & keep;
+        out[(i, 1)] = c & keep;
+    }
+}
+
+/// `out = m ⊕ Direction(n)`, the form of both Table 2 (`m` = State-Connect) and Table 3
+/// (`m` = Observer-Dummy). All are `N × 2`.
+pub fn xor_direction(m: &DMatrix<u8>, direction: &DMatrix<u8>, out: &mut DMatrix<u8>) {
+    for ((o, &a), &b) in out.iter_mut().zip(m.iter()).zip(direction.iter()) {
+        *o = a ^ b;
+    }
+}
+
+/// `out = (Input-Direction ⊕ Direction(n)) ⊕ Direction(n)` (Table 4). All are `N × 2`.
+pub fn input_direction_update(
+    input: &DMatrix<u8>,
+    direction: &DMatrix<u8>,
+    out: &mut DMatrix<u8>,
+) {
+    for ((o, &i), &d) in out.iter_mut().zip(input.iter()).zip(direction.iter()) {
+        *o = (i ^ d) ^ d;
+    }
+}
+
+/// The per-tick results of one column `j` of the `N × N` matrices.
+struct ColumnOut {
+    /// Zeros in column `j` of `D` (= row `j`, by symmetry), diagonal included.
+    zeros: u64,
+    /// Every entry of column `j` of `H` is 1.
+    all_h: bool,
+}
+
+/// Fills column `j` of every `N × N` matrix. `PREV`: whether `A(n−1)` exists.
+///
+/// Kept free of the struct so the borrows of the many buffers stay disjoint, and
+/// generic over `PREV` so the inner loop has no tick-invariant branch.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn column<const PREV: bool>(
+    j: usize,
+    xs: &[f64],
+    ys: &[f64],
+    alive: &[u8],
+    r: f64,
+    r_a: f64,
+    a: &mut [f64],
+    a_prev: &[f64],
+    c: &mut [f64],
+    f: &mut [f64],
+    g: &mut [f64],
+    d: &mut [u8],
+    in_radius: &mut [u8],
+    distance_change: &mut [u8],
+    h: &mut [u8],
+) -> ColumnOut {
+    let n = xs.len();
+    // Equal lengths up front let the compiler drop the bounds checks below.
+    let (ys, alive) = (&ys[..n], &alive[..n]);
+    let (a, a_prev, c, f, g) = (
+        &mut a[..n],
+        &a_prev[..n],
+        &mut c[..n],
+        &mut f[..n],
+        &mut g[..n],
+    );
+    let (d, in_radius, distance_change, h) = (
+        &mut d[..n],
+        &mut in_radius[..n],
+        &mut distance_change[..n],
+        &mut h[..n],
+    );
+    let (xj, yj, live_j) = (xs[j], ys[j], alive[j]);
+    let mut zeros = 0u64;
+    let mut all_h = 1u8;
+    for i in 0..n {
+        // Entry (i, j): robot i's row, robot j's column, exactly the medium's range.
+        let aij = distance(xs[i], ys[i], xj, yj);
+        a[i] = aij;
+        c[i] = aij - r;
+        let diagonal = i == j;
+        // E has r_a off the diagonal only, so f_ii = a_ii = 0 and never "inside".
+        let e_ij = if diagonal { 0.0 } else { r_a };
+        let fij = aij - e_ij;
+        f[i] = fij;
+        let gij = if PREV { aij - a_prev[i] } else { 0.0 };
+        g[i] = gij;
+        // A pair of live robots senses each other; a dead robot is invisible.
+        let pair = u8::from(!diagonal) & alive[i] & live_j;
+        // `within_radius(a, r)` is `a − r ≤ 0`, the sign of c_ij (IEEE subtraction of
+        // distinct doubles is never zero), so D is C with the thesis's 0/1 mapping.
+        let dij = u8::from(!((diagonal || pair == 1) && within_radius(aij, r)));
+        d[i] = dij;
+        let ir = pair & u8::from(fij < 0.0);
+        in_radius[i] = ir;
+        let dc = pair & u8::from(PREV && gij < 0.0);
+        distance_change[i] = dc;
+        let hij = !(ir & dc) & 1;
+        h[i] = hij;
+        zeros += u64::from(1 - dij);
+        all_h &= hij;
+    }
+    ColumnOut {
+        zeros,
+        all_h: all_h == 1,
+    }
+}
+
+impl MatrixModel {
+    /// The model of `scenario` over the `initial` truth (one record per robot; its
+    /// length is the fleet size). Headings become the nearest grid direction, every
+    /// robot starts in the Forward state.
+    ///
+    /// # Panics
+    ///
+    /// Only if the `N × N` matrices cannot be allocated; [`MatrixModel::try_new`]
+    /// returns that as an error instead.
+    pub fn new(scenario: &Scenario, initial: &[RobotTruth]) -> Self {
+        match Self::try_new(scenario, initial) {
+            Ok(m) => m,
+            Err(e) => panic!("{e}"),
+        }
+    }
+
+    /// Bytes the matrices of an `robots`-robot model take (`None` on overflow).
+    pub fn memory_bytes(robots: usize) -> Option<u64> {
+        let n = robots as u64;
+        let square = n.checked_mul(n)?;
+        // Seven f64 and four u8 N × N matrices, plus O(N) columns.
+        square.checked_mul(7 * 8 + 4)?.checked_add(n.checked_mul(64)?)
+    }
+
+    /// Like [`MatrixModel::new`], but reports a fleet too large for memory.
+    pub fn try_new(scenario: &Scenario, initial: &[RobotTruth]) -> Result<Self, MatrixTooLarge> {
+        let n = initial.len();
+        let too_large = || MatrixTooLarge {
+            robots: n,
+            bytes: Self::memory_bytes(n).unwrap_or(u64::MAX),
+        };
+        let square = |zero_f: f64| try_zeros(n, n, zero_f).map_err(|_| too_large());
+        let square_u8 = || try_zeros(n, n, 0u8).map_err(|_| too_large());
+        let column = |cols: usize| try_zeros(n, cols, 0u8).map_err(|_| too_large());
+
+        let mut e = square(scenario.avoid_radius)?;
+        e.fill_diagonal(0.0);
+        let mut direction = column(2)?;
+        let mut x = DVector::zeros(n);
+        let mut y = DVector::zeros(n);
+        for (i, t) in initial.iter().enumerate() {
+            let (b1, b2) = GridDirection::nearest(t.heading).bits();
+            direction[(i, 0)] = u8::from(b1);
+            direction[(i, 1)] = u8::from(b2);
+            x[i] = t.x;
+            y[i] = t.y;
+        }
+        let control = scenario.control;
+        let mut input_direction = column(2)?;
+        if let Some(c) = control {
+            // The same expression as the micro robot's `active_heading` + `nearest`.
+            let (b1, b2) = GridDirection::nearest(wrap_angle(c.heading_deg.to_radians())).bits();
+            for i in 0..n {
+                input_direction[(i, 0)] = u8::from(b1);
+                input_direction[(i, 1)] = u8::from(b2);
+            }
+        }
+        let mut observer_dummy = column(2)?;
+        observer_dummy.column_mut(1).fill(1);
+        Ok(Self {
+            alpha: scenario.alpha,
+            radius: scenario.radius,
+            avoid_radius: scenario.avoid_radius,
+            step_length: scenario.step_length,
+            collision_avoidance: scenario.collision_avoidance,
+            control_from: control.map(|c| c.from_tick),
+            alive: initial.iter().map(|t| u8::from(t.alive == 1)).collect(),
+            world: initial.to_vec(),
+            x,
+            y,
+            a: square(0.0)?,
+            a_prev: square(0.0)?,
+            b: square(scenario.radius)?,
+            c: square(0.0)?,
+            d: square_u8()?,
+            e,
+            f: square(0.0)?,
+            g: square(0.0)?,
+            in_radius: square_u8()?,
+            distance_change: square_u8()?,
+            h: square_u8()?,
+            connect: column(1)?,
+            state: column(1)?,
+            direction,
+            state_connect: column(2)?,
+            observer: column(1)?,
+            observer_dummy,
+            input_direction,
+            next_coherence: column(2)?,
+            next_avoidance: column(2)?,
+            next_input: column(2)?,
+            next_state: column(1)?,
+            a_valid: false,
+            has_previous: false,
+            fresh: false,
+            input_active: false,
+        })
+    }
+
+    /// Fleet size `N`.
+    pub fn len(&self) -> usize {
+        self.world.len()
+    }
+
+    /// Whether the fleet is empty.
+    pub fn is_empty(&self) -> bool {
+        self.world.is_empty()
+    }
+
+    /// The current world, as the medium reports it: positions `X`, `Y`, the grid heading
+    /// of `Direction`, the state reported for the last step, the alive flag.
+    pub fn truth(&self) -> Vec<RobotTruth> {
+        self.world.clone()
+    }
+
+    /// The current world, into a reused buffer.
+    pub fn truth_into(&self, out: &mut Vec<RobotTruth>) {
+        out.clear();
+        out.extend_from_slice(&self.world);
+    }
+
+    /// Computes every matrix of tick `tick` for the current world (once per world; a
+    /// second call only re-evaluates whether the control input is active) and returns
+    /// the model so the matrices can be read.
+    pub fn matrices_at_current_tick(&mut self, tick: u64) -> &Self {
+        if !self.fresh {
+            self.compute_pairwise();
+            self.fresh = true;
+        }
+        self.input_active = self.control_from.is_some_and(|from| tick >= from);
+        // O(N) columns from the State of this world.
+        state_connect(&self.state, &self.connect, &mut self.state_connect);
+        self.observer_dummy
+            .column_mut(0)
+            .copy_from(&self.observer.column(0));
+        self
+    }
+
+    /// The `N × N` part of tick `n`: `A` to `H`, `Connect` and `Observer`.
+    fn compute_pairwise(&mut self) {
+        if self.a_valid {
+            // The reading of the previous world becomes A(n−1); its buffer is reused.
+            std::mem::swap(&mut self.a, &mut self.a_prev);
+            self.has_previous = true;
+        }
+        let n = self.len();
+        let (r, r_a) = (self.radius, self.avoid_radius);
+        let xs = self.x.as_slice();
+        let ys = self.y.as_slice();
+        let alive = &self.alive[..];
+        let a = self.a.as_mut_slice();
+        let a_prev = self.a_prev.as_slice();
+        let c = self.c.as_mut_slice();
+        let f = self.f.as_mut_slice();
+        let g = self.g.as_mut_slice();
+        let d = self.d.as_mut_slice();
+        let in_radius = self.in_radius.as_mut_slice();
+        let distance_change = self.distance_change.as_mut_slice();
+        let h = self.h.as_mut_slice();
+        let alpha_plus_one = u64::from(self.alpha) + 1;
+        for j in 0..n {
+            let s = j * n..(j + 1) * n;
+            let args = (
+                &mut a[s.clone()],
+                &a_prev[s.clone()],
+                &mut c[s.clone()],
+                &mut f[s.clone()],
+                &mut g[s.clone()],
+                &mut d[s.clone()],
+                &mut in_radius[s.clone()],
+                &mut distance_change[s.clone()],
+                &mut h[s],
+            );
+            let out = if self.has_previous {
+                column::<true>(
+                    j, xs, ys, alive, r, r_a, args.0, args.1, args.2, args.3, args.4, args.5,
+                    args.6, args.7, args.8,
+                )
+            } else {
+                column::<false>(
+                    j, xs, ys, alive, r, r_a, args.0, args.1, args.2, args.3, args.4, args.5,
+                    args.6, args.7, args.8,
+                )
+            };
+            // D and H are symmetric, so column j reduces like row j (the thesis's rows).
+            self.connect[j] = u8::from(out.zeros < alpha_plus_one);
+            self.observer[j] = u8::from(out.all_h);
+        }
+        self.a_valid = true;
+    }
+
+    /// Advances the world from tick `tick` to `tick + 1`: computes the matrices of
+    /// `tick` (unless [`MatrixModel::matrices_at_current_tick`] already did), then
+    /// `State(n+1)`, `Direction(n+1)` layer by layer, and the new positions.
+    pub fn step(&mut self, tick: u64) {
+        self.matrices_at_current_tick(tick);
+        next_state(&self.state, &self.connect, &mut self.next_state);
+        // Each layer's equation over the whole swarm; the layer order picks per robot.
+        xor_direction(&self.state_connect, &self.direction, &mut self.next_coherence);
+        xor_direction(
+            &self.observer_dummy,
+            &self.direction,
+            &mut self.next_avoidance,
+        );
+        input_direction_update(&self.input_direction, &self.direction, &mut self.next_input);
+        let d = self.step_length;
+        for i in 0..self.len() {
+            if self.alive[i] == 0 {
+                continue;
+            }
+            // Table 3 applies only where the observer reads 0 (Observer-Dummy `0 1`).
+            let avoid = self.collision_avoidance && self.observer[i] == 0;
+            let chosen = if avoid {
+                &self.next_avoidance
+            } else if self.input_active {
+                &self.next_input
+            } else {
+                &self.next_coherence
+            };
+            let (b1, b2) = (chosen[(i, 0)], chosen[(i, 1)]);
+            self.direction[(i, 0)] = b1;
+            self.direction[(i, 1)] = b2;
+            self.state[i] = self.next_state[i];
+            let dir = GridDirection::from_bits(b1 == 1, b2 == 1);
+            // Same order of operations as the medium: x += dx, then y += dy.
+            let (dx, dy) = dir.displacement(d);
+            self.x[i] += dx;
+            self.y[i] += dy;
+            let reported = if avoid {
+                RobotState::Avoidance
+            } else if self.state[i] == 1 {
+                RobotState::Coherence
+            } else {
+                RobotState::Forward
+            };
+            let t = &mut self.world[i];
+            t.x = self.x[i];
+            t.y = self.y[i];
+            t.heading = wrap_angle(dir.heading());
+            t.state = reported as u8;
+        }
+        self.fresh = false;
+    }
+
+    /// The grid direction of robot `i` in `Direction` (`None` out of range).
+    pub fn grid_direction(&self, i: usize) -> Option<GridDirection> {
+        (i < self.len())
+            .then(|| GridDirection::from_bits(self.direction[(i, 0)] == 1, self.direction[(i, 1)] == 1))
+    }
+
+    /// Whether the control input is active at the tick last computed.
+    pub fn input_active(&self) -> bool {
+        self.input_active
+    }
+
+    /// Whether `A(n−1)` exists for the tick last computed (false at the first one).
+    pub fn has_previous(&self) -> bool {
+        self.has_previous
+    }
+
+    /// `X(n)`: every robot's x coordinate.
+    pub fn x(&self) -> &DVector<f64> {
+        &self.x
+    }
+
+    /// `Y(n)`: every robot's y coordinate.
+    pub fn y(&self) -> &DVector<f64> {
+        &self.y
+    }
+
+    /// `A`: the proximity matrix, `a_ij` the distance between robots `i` and `j`.
+    pub fn a(&self) -> &DMatrix<f64> {
+        &self.a
+    }
+
+    /// `A(n−1)`: the proximity matrix of the previous tick (zeros before there is one).
+    pub fn a_previous(&self) -> &DMatrix<f64> {
+        &self.a_prev
+    }
+
+    /// `B`: every entry `r`.
+    pub fn b(&self) -> &DMatrix<f64> {
+        &self.b
+    }
+
+    /// `C = A − B`.
+    pub fn c(&self) -> &DMatrix<f64> {
+        &self.c
+    }
+
+    /// `D`: `d_ij = 0` when robots `i` and `j` are connected (`c_ij ≤ 0`), else 1.
+    pub fn d(&self) -> &DMatrix<u8> {
+        &self.d
+    }
+
+    /// `E`: every off-diagonal entry `r_a`, the diagonal 0.
+    pub fn e(&self) -> &DMatrix<f64> {
+        &self.e
+    }
+
+    /// `F = A − E`.
+    pub fn f(&self) -> &DMatrix<f64> {
+        &self.f
+    }
+
+    /// `G = A(n) − A(n−1)` (all zeros at the first tick).
+    pub fn g(&self) -> &DMatrix<f64> {
+        &self.g
+    }
+
+    /// `InRadius`: 1 where `f_ij < 0`, the pair inside the avoidance radius.
+    pub fn in_radius(&self) -> &DMatrix<u8> {
+        &self.in_radius
+    }
+
+    /// `DistanceChange`: 1 where `g_ij < 0`, the pair getting closer.
+    pub fn distance_change(&self) -> &DMatrix<u8> {
+        &self.distance_change
+    }
+
+    /// `H = InRadius NAND DistanceChange`: 0 where the pair heads for a collision.
+    pub fn h(&self) -> &DMatrix<u8> {
+        &self.h
+    }
+
+    /// `Connect` (`N × 1`): 0 when the robot is connected to at least α others.
+    pub fn connect(&self) -> &DMatrix<u8> {
+        &self.connect
+    }
+
+    /// `State` (`N × 1`): 0 Forward, 1 Coherence.
+    pub fn state(&self) -> &DMatrix<u8> {
+        &self.state
+    }
+
+    /// `Direction` (`N × 2`): N `00`, S `01`, E `10`, W `11`.
+    pub fn direction(&self) -> &DMatrix<u8> {
+        &self.direction
+    }
+
+    /// The State-Connect augmented matrix (`N × 2`), all-ones rows zeroed.
+    pub fn state_connect(&self) -> &DMatrix<u8> {
+        &self.state_connect
+    }
+
+    /// `Observer` (`N × 1`): 1 when every off-diagonal `h_ij` of the row is 1, 0 when
+    /// the robot heads for a collision.
+    pub fn observer(&self) -> &DMatrix<u8> {
+        &self.observer
+    }
+
+    /// The Observer-Dummy augmented matrix (`N × 2`): `[Observer | 1]`.
+    pub fn observer_dummy(&self) -> &DMatrix<u8> {
+        &self.observer_dummy
+    }
+
+    /// Input-Direction (`N × 2`): the control heading's bits in every row (`00` without
+    /// a control input).
+    pub fn input_direction(&self) -> &DMatrix<u8> {
+        &self.input_direction
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use radio_medium::{Medium, MediumParams};
+    use robot_agent::controller::alpha_grid::AlphaGrid;
+    use robot_agent::Controller;
+    use shared::controller_config::ControllerConfig;
+    use shared::geometry::GridDirection::{East as E, North as N, South as S, West as W};
+    use shared::rng::mix;
+    use shared::scenario::{Algorithm, ControlInput, Noise};
+    use shared::wire::{Action, Frame};
+
+    fn truth(x: f64, y: f64, dir: GridDirection) -> RobotTruth {
+        RobotTruth {
+            x,
+            y,
+            heading: dir.heading(),
+            state: 0,
+            alive: 1,
+            _pad: [0; 6],
+        }
+    }
+
+    fn scenario(robots: u32, alpha: u32) -> Scenario {
+        let s = Scenario {
+            robots,
+            alpha,
+            algorithm: Algorithm::Alpha,
+            radius: 1.0,
+            step_length: 0.1,
+            avoid_radius: 0.2,
+            collision_avoidance: true,
+            control: None,
+            ..Scenario::default()
+        };
+        s.validate().unwrap();
+        s
+    }
+
+    fn col(m: &DMatrix<u8>) -> Vec<u8> {
+        m.iter().copied().collect()
+    }
+
+    fn rows2(m: &DMatrix<u8>) -> Vec<(u8, u8)> {
+        (0..m.nrows()).map(|i| (m[(i, 0)], m[(i, 1)])).collect()
+    }
+
+    fn dirs(m: &MatrixModel) -> Vec<GridDirection> {
+        (0..m.len()).map(|i| m.grid_direction(i).unwrap()).collect()
+    }
+
+    fn dir_matrix(ds: &[GridDirection]) -> DMatrix<u8> {
+        DMatrix::from_fn(ds.len(), 2, |i, k| {
+            let (b1, b2) = ds[i].bits();
+            u8::from(if k == 0 { b1 } else { b2 })
+        })
+    }
+
+    /// R1 (0, 0), R2 (0.5, 0), R3 (0, 0.9) heading North; R4 (1.55, 0) heading East.
+    /// With r = 1: a12 = 0.5, a13 = 0.9, a14 = 1.55, a23 ≈ 1.03, a24 = 1.05, a34 ≈ 1.79,
+    /// so R1 is connected to R2 and R3, R2 and R3 only to R1, and R4 to nobody.
+    fn four_robots() -> Vec<RobotTruth> {
+        vec![
+            truth(0.0, 0.0, N),
+            truth(0.5, 0.0, N),
+            truth(0.0, 0.9, N),
+            truth(1.55, 0.0, E),
+        ]
+    }
+
+    #[test]
+    fn the_hand_worked_four_robot_swarm_has_the_expected_a_d_and_connect_for_alpha_1() {
+        let mut m = MatrixModel::new(&scenario(4, 1), &four_robots());
+        let m = m.matrices_at_current_tick(0);
+        let a = m.a();
+        assert_eq!(a[(0, 1)], 0.5);
+        assert_eq!(a[(0, 2)], 0.9);
+        assert_eq!(a[(0, 3)], 1.55);
+        assert_eq!(a[(1, 3)], 1.55 - 0.5);
+        assert!((a[(1, 2)] - 1.06f64.sqrt()).abs() < 1e-15);
+        assert!((a[(2, 3)] - (1.55f64 * 1.55 + 0.81).sqrt()).abs() < 1e-15);
+        for i in 0..4 {
+            assert_eq!(a[(i, i)], 0.0);
+            for j in 0..4 {
+                assert_eq!(m.b()[(i, j)], 1.0);
+                assert_eq!(m.c()[(i, j)], a[(i, j)] - 1.0, "C = A − B");
+            }
+        }
+        #[rustfmt::skip]
+        let d = DMatrix::from_row_slice(4, 4, &[
+            0, 0, 0, 1,
+            0, 0, 1, 1,
+            0, 1, 0, 1,
+            1, 1, 1, 0u8,
+        ]);
+        assert_eq!(m.d(), &d);
+        assert_eq!(col(m.connect()), vec![0, 0, 0, 1]);
+        assert_eq!(col(m.state()), vec![0, 0, 0, 0], "everyone starts Forward");
+        assert_eq!(rows2(m.direction()), vec![(0, 0), (0, 0), (0, 0), (1, 0)]);
+    }
+
+    #[test]
+    fn with_alpha_2_only_the_robot_with_two_neighbours_is_connected() {
+        let mut m = MatrixModel::new(&scenario(4, 2), &four_robots());
+        assert_eq!(
+            col(m.matrices_at_current_tick(0).connect()),
+            vec![0, 1, 1, 1]
+        );
+    }
+
+    #[test]
+    fn over_two_ticks_the_lost_robot_turns_back_then_turns_left_on_reconnecting() {
+        let mut m = MatrixModel::new(&scenario(4, 1), &four_robots());
+        // Tick 0: R4 is Fw + ~con → 180° turn (E → W) and Coherence.
+        m.step(0);
+        assert_eq!(col(m.connect()), vec![0, 0, 0, 1], "Connect(0)");
+        assert_eq!(
+            rows2(m.state_connect()),
+            vec![(0, 0), (0, 0), (0, 0), (0, 1)]
+        );
+        assert_eq!(col(m.state()), vec![0, 0, 0, 1], "State(1)");
+        assert_eq!(dirs(&m), vec![N, N, N, W], "Direction(1)");
+        assert_eq!(m.truth()[3].state, RobotState::Coherence as u8);
+        assert_eq!((m.x()[3], m.y()[3]), (1.55 - 0.1, 0.0));
+        assert_eq!((m.x()[1], m.y()[1]), (0.5, 0.1));
+        // Tick 1: R4 is 0.955 from R2, so Coh + con → left turn (W → S) and Forward.
+        m.step(1);
+        assert_eq!(col(m.connect()), vec![0, 0, 0, 0], "Connect(1)");
+        assert_eq!(
+            rows2(m.state_connect()),
+            vec![(0, 0), (0, 0), (0, 0), (1, 0)]
+        );
+        assert_eq!(col(m.state()), vec![0, 0, 0, 0], "State(2)");
+        assert_eq!(dirs(&m), vec![N, N, N, S], "Direction(2)");
+        assert!(m.truth().iter().all(|t| t.state == RobotState::Forward as u8));
+        assert_eq!(m.g(), &(m.a() - m.a_previous()), "G = A(1) − A(0)");
+    }
+
+    #[test]
+    fn a_robot_that_stays_lost_goes_from_coherence_back_to_forward_without_turning() {
+        // Coh + ~con → Fw: the all-ones State-Connect row is zeroed.
+        let mut m = MatrixModel::new(
+            &scenario(2, 1),
+            &[truth(0.0, 0.0, W), truth(1.5, 0.0, E)],
+        );
+        m.step(0);
+        assert_eq!(col(m.state()), vec![1, 1]);
+        assert_eq!(dirs(&m), vec![E, W]);
+        m.step(1);
+        assert_eq!(col(m.connect()), vec![1, 1], "1.3 apart, still lost");
+        assert_eq!(rows2(m.state_connect()), vec![(0, 0), (0, 0)]);
+        assert_eq!(col(m.state()), vec![0, 0]);
+        assert_eq!(dirs(&m), vec![E, W], "no turn");
+    }
+
+    #[test]
+    fn two_robots_closing_inside_the_avoidance_radius_make_the_observer_fire_and_u_turn() {
+        // 0.3 apart, heading for each other: outside r_a = 0.2 at tick 0, 0.1 at tick 1.
+        let mut m = MatrixModel::new(
+            &scenario(2, 1),
+            &[truth(0.0, 0.0, E), truth(0.3, 0.0, W)],
+        );
+        m.step(0);
+        assert_eq!(col(m.in_radius()), vec![0, 0, 0, 0]);
+        assert_eq!(col(m.observer()), vec![1, 1]);
+        let m1 = m.matrices_at_current_tick(1);
+        assert!(m1.has_previous());
+        assert!(m1.a()[(0, 1)] < 0.2);
+        assert_eq!(m1.f()[(0, 1)], m1.a()[(0, 1)] - 0.2, "F = A − E");
+        assert_eq!(m1.e()[(0, 0)], 0.0);
+        assert_eq!(m1.e()[(0, 1)], 0.2);
+        assert!(m1.g()[(0, 1)] < 0.0);
+        #[rustfmt::skip]
+        let ones_off_diagonal = DMatrix::from_row_slice(2, 2, &[0, 1, 1, 0u8]);
+        assert_eq!(m1.in_radius(), &ones_off_diagonal);
+        assert_eq!(m1.distance_change(), &ones_off_diagonal);
+        assert_eq!(m1.h(), &DMatrix::from_row_slice(2, 2, &[1, 0, 0, 1u8]));
+        assert_eq!(col(m1.observer()), vec![0, 0]);
+        assert_eq!(rows2(m1.observer_dummy()), vec![(0, 1), (0, 1)]);
+        m.step(1);
+        assert_eq!(dirs(&m), vec![W, E], "Table 3: a U-turn each");
+        assert!(m
+            .truth()
+            .iter()
+            .all(|t| t.state == RobotState::Avoidance as u8));
+        // Now moving apart inside r_a: G > 0, nothing fires.
+        let m2 = m.matrices_at_current_tick(2);
+        assert_eq!(col(m2.distance_change()), vec![0, 0, 0, 0]);
+        assert_eq!(col(m2.observer()), vec![1, 1]);
+    }
+
+    #[test]
+    fn nothing_fires_at_the_first_tick_even_inside_the_avoidance_radius() {
+        let mut m = MatrixModel::new(
+            &scenario(2, 1),
+            &[truth(0.0, 0.0, E), truth(0.15, 0.0, W)],
+        );
+        let m0 = m.matrices_at_current_tick(0);
+        assert!(!m0.has_previous());
+        assert_eq!(col(m0.in_radius()), vec![0, 1, 1, 0]);
+        assert_eq!(col(m0.distance_change()), vec![0; 4]);
+        assert_eq!(m0.g(), &DMatrix::zeros(2, 2));
+        assert_eq!(col(m0.observer()), vec![1, 1]);
+        m.step(0);
+        assert_eq!(dirs(&m), vec![E, W]);
+        // They pass within 0.05 of each other; now the observer fires.
+        assert_eq!(col(m.matrices_at_current_tick(1).observer()), vec![0, 0]);
+    }
+
+    #[test]
+    fn with_collision_avoidance_off_the_observer_still_reads_but_the_coherence_rules_steer() {
+        let s = Scenario {
+            collision_avoidance: false,
+            ..scenario(2, 1)
+        };
+        let mut m = MatrixModel::new(&s, &[truth(0.0, 0.0, E), truth(0.3, 0.0, W)]);
+        m.step(0);
+        m.step(1);
+        assert_eq!(col(m.observer()), vec![0, 0]);
+        assert_eq!(dirs(&m), vec![E, W], "connected Forward robots keep going");
+        assert!(m.truth().iter().all(|t| t.state == RobotState::Forward as u8));
+    }
+
+    #[test]
+    fn the_control_input_steers_everyone_from_its_tick_but_avoidance_still_wins() {
+        let s = Scenario {
+            control: Some(ControlInput {
+                heading_deg: 90.0,
+                from_tick: 1,
+            }),
+            steps: 10,
+            ..scenario(3, 1)
+        };
+        let mut m = MatrixModel::new(
+            &s,
+            &[truth(0.0, 0.0, E), truth(0.3, 0.0, W), truth(0.0, 0.8, S)],
+        );
+        assert_eq!(rows2(m.input_direction()), vec![(0, 0); 3]);
+        m.step(0);
+        assert!(!m.input_active());
+        assert_eq!(dirs(&m), vec![E, W, S]);
+        m.step(1);
+        assert!(m.input_active());
+        assert_eq!(col(m.observer()), vec![0, 0, 1]);
+        assert_eq!(dirs(&m), vec![W, E, N], "R1, R2 avoid; R3 follows the input");
+    }
+
+    #[test]
+    fn table_1_rows_follow_the_state_equation() {
+        let state = DMatrix::from_column_slice(4, 1, &[0, 0, 1, 1u8]);
+        let connect = DMatrix::from_column_slice(4, 1, &[0, 1, 1, 0u8]);
+        let mut out = DMatrix::zeros(4, 1);
+        next_state(&state, &connect, &mut out);
+        assert_eq!(col(&out), vec![0, 1, 0, 0]);
+    }
+
+    #[test]
+    fn table_2_rows_follow_the_state_connect_equation() {
+        // (State, Connect) and, per Direction(n) N, S, E, W, the Direction(n+1).
+        let table = [
+            ((0, 0), [N, S, E, W]),
+            ((0, 1), [S, N, W, E]),
+            ((1, 1), [N, S, E, W]),
+            ((1, 0), [E, W, N, S]),
+        ];
+        let mut state = DMatrix::zeros(16, 1);
+        let mut connect = DMatrix::zeros(16, 1);
+        let mut from = Vec::new();
+        let mut want = Vec::new();
+        for (k, ((s, c), to)) in table.iter().enumerate() {
+            for (l, d) in [N, S, E, W].into_iter().enumerate() {
+                state[4 * k + l] = *s;
+                connect[4 * k + l] = *c;
+                from.push(d);
+                want.push(to[l]);
+            }
+        }
+        let mut sc = DMatrix::zeros(16, 2);
+        state_connect(&state, &connect, &mut sc);
+        assert_eq!(rows2(&sc)[8..12], [(0, 0); 4], "all-ones rows zeroed");
+        let mut out = DMatrix::zeros(16, 2);
+        xor_direction(&sc, &dir_matrix(&from), &mut out);
+        assert_eq!(out, dir_matrix(&want));
+    }
+
+    #[test]
+    fn table_3_rows_follow_the_observer_dummy_equation() {
+        let od = DMatrix::from_row_slice(4, 2, &[0, 1, 0, 1, 0, 1, 0, 1u8]);
+        let mut out = DMatrix::zeros(4, 2);
+        xor_direction(&od, &dir_matrix(&[N, S, E, W]), &mut out);
+        assert_eq!(out, dir_matrix(&[S, N, W, E]));
+    }
+
+    #[test]
+    fn table_4_rows_follow_the_input_direction_equation() {
+        for input in GridDirection::ALL {
+            let inputs = dir_matrix(&[input; 4]);
+            let mut out = DMatrix::zeros(4, 2);
+            input_direction_update(&inputs, &dir_matrix(&[N, S, E, W]), &mut out);
+            assert_eq!(out, dir_matrix(&[input; 4]), "input {input:?}");
+        }
+    }
+
+    #[test]
+    fn every_pairwise_matrix_is_symmetric_and_c_f_g_are_the_thesis_differences() {
+        let (s, init) = random_case(25, 3, 2);
+        let mut m = MatrixModel::new(&s, &init);
+        for tick in 0..40 {
+            m.step(tick);
+        }
+        let m = m.matrices_at_current_tick(40);
+        assert_eq!(m.a(), &m.a().transpose());
+        assert_eq!(m.d(), &m.d().transpose());
+        assert_eq!(m.h(), &m.h().transpose());
+        assert_eq!(m.in_radius(), &m.in_radius().transpose());
+        assert_eq!(m.distance_change(), &m.distance_change().transpose());
+        assert_eq!(m.c(), &(m.a() - m.b()));
+        assert_eq!(m.f(), &(m.a() - m.e()));
+        assert_eq!(m.g(), &(m.a() - m.a_previous()));
+        for i in 0..m.len() {
+            let zeros = m.d().row(i).iter().filter(|&&v| v == 0).count();
+            assert_eq!(m.connect()[i], u8::from(zeros < 3), "row {i}");
+            let all_ones = m.h().row(i).iter().all(|&v| v == 1);
+            assert_eq!(m.observer()[i], u8::from(all_ones), "row {i}");
+        }
+    }
+
+    #[test]
+    fn the_buffers_are_reused_from_tick_to_tick() {
+        let (s, init) = random_case(10, 5, 1);
+        let mut m = MatrixModel::new(&s, &init);
+        let ptrs = [m.a().as_ptr(), m.a_previous().as_ptr()];
+        let d = m.d().as_ptr();
+        for tick in 0..5 {
+            m.step(tick);
+            assert!(ptrs.contains(&m.a().as_ptr()) && ptrs.contains(&m.a_previous().as_ptr()));
+            assert_ne!(m.a().as_ptr(), m.a_previous().as_ptr());
+            assert_eq!(m.d().as_ptr(), d);
+        }
+    }
+
+    #[test]
+    fn a_single_robot_and_alpha_of_robots_minus_one_step_without_panicking() {
+        let mut one = MatrixModel::new(&scenario(1, 1), &[truth(0.0, 0.0, N)]);
+        one.step(0);
+        one.step(1);
+        assert_eq!(col(one.connect()), vec![1], "no one to connect to");
+        let (s, init) = random_case(6, 9, 5);
+        let mut m = MatrixModel::new(&s, &init);
+        for tick in 0..20 {
+            m.step(tick);
+        }
+        let mut empty = MatrixModel::new(&scenario(1, 1), &[]);
+        empty.step(0);
+        assert!(empty.truth().is_empty());
+    }
+
+    #[test]
+    fn a_fleet_too_large_for_memory_is_an_error_not_a_crash() {
+        assert_eq!(MatrixModel::memory_bytes(2000), Some(240_128_000));
+        assert_eq!(MatrixModel::memory_bytes(usize::MAX), None);
+    }
+
+    /// A connected layout on the 0.1 lattice: each robot within 0.8 of an earlier one,
+    /// no two on the same point, random grid headings.
+    fn random_case(robots: u32, seed: u64, alpha: u32) -> (Scenario, Vec<RobotTruth>) {
+        let mut k = 0u64;
+        let mut next = move || {
+            k += 1;
+            mix(seed.wrapping_mul(0x1000_0001) ^ k)
+        };
+        let mut cells: Vec<(i64, i64)> = vec![(0, 0)];
+        while cells.len() < robots as usize {
+            let base = cells[(next() % cells.len() as u64) as usize];
+            let (dx, dy) = ((next() % 17) as i64 - 8, (next() % 17) as i64 - 8);
+            let cell = (base.0 + dx, base.1 + dy);
+            if dx * dx + dy * dy <= 64 && !cells.contains(&cell) {
+                cells.push(cell);
+            }
+        }
+        let init = cells
+            .iter()
+            .map(|&(cx, cy)| {
+                let dir = GridDirection::ALL[(next() % 4) as usize];
+                truth(cx as f64 * 0.1, cy as f64 * 0.1, dir)
+            })
+            .collect();
+        let s = Scenario {
+            seed,
+            steps: 300,
+            ..scenario(robots, alpha)
+        };
+        (s, init)
+    }
+
+    /// The microscopic model: one `AlphaGrid` per robot over the noiseless grid medium.
+    fn micro_run(s: &Scenario, init: &[RobotTruth], ticks: u64) -> Vec<Vec<RobotTruth>> {
+        let params = MediumParams {
+            robots: s.robots,
+            radius: s.radius,
+            step_length: s.step_length,
+            noise: Noise::None,
+            seed: s.seed,
+            grid: true,
+        };
+        let mut medium = Medium::new(params, init.to_vec());
+        let mut ctrls: Vec<AlphaGrid> = (0..s.robots)
+            .map(|id| AlphaGrid::new(&ControllerConfig::for_robot(s, id)))
+            .collect();
+        let mut frame = Frame::empty(0, 0);
+        let mut out = vec![medium.world().robots.clone()];
+        for tick in 0..ticks {
+            let actions: Vec<Option<Action>> = (0..s.robots)
+                .map(|id| {
+                    medium.is_alive(id).then(|| {
+                        let stats = medium.sense_into(tick, id, &mut frame);
+                        assert_eq!(stats.truncated, 0);
+                        ctrls[id as usize].step(&frame)
+                    })
+                })
+                .collect();
+            medium.step(&actions);
+            out.push(medium.world().robots.clone());
+        }
+        out
+    }
+
+    fn assert_macro_equals_micro(s: &Scenario, init: &[RobotTruth], ticks: u64) {
+        let micro = micro_run(s, init, ticks);
+        let mut m = MatrixModel::new(s, init);
+        let mut states = [0usize; 3];
+        for (tick, want) in micro.iter().enumerate() {
+            let got = m.truth();
+            for (id, (g, w)) in got.iter().zip(want).enumerate() {
+                assert_eq!(
+                    (g.x.to_bits(), g.y.to_bits(), g.heading.to_bits(), g.state),
+                    (w.x.to_bits(), w.y.to_bits(), w.heading.to_bits(), w.state),
+                    "tick {tick}, robot {id}: macro {g:?} micro {w:?}"
+                );
+                states[usize::from(g.state.min(2))] += 1;
+            }
+            assert_eq!(&got, want);
+            m.step(tick as u64);
+        }
+        // The run must exercise the rules, not just drive straight.
+        assert!(states[1] > 0, "no Coherence in {states:?}");
+        if s.collision_avoidance {
+            assert!(states[2] > 0, "no Avoidance in {states:?}");
+        }
+    }
+
+    #[test]
+    fn macro_equals_micro_bit_for_bit_with_collision_avoidance_on() {
+        for seed in 1..=3 {
+            let (s, init) = random_case(20, seed, 1);
+            assert_macro_equals_micro(&s, &init, 300);
+        }
+        let (s, init) = random_case(20, 11, 2);
+        assert_macro_equals_micro(&s, &init, 300);
+    }
+
+    #[test]
+    fn macro_equals_micro_bit_for_bit_with_collision_avoidance_off() {
+        for seed in 4..=6 {
+            let (mut s, init) = random_case(20, seed, 1);
+            s.collision_avoidance = false;
+            assert_macro_equals_micro(&s, &init, 300);
+        }
+    }
+
+    #[test]
+    fn macro_equals_micro_bit_for_bit_with_a_control_input_from_tick_100() {
+        for (seed, heading_deg) in [(7, 90.0), (8, 180.0), (9, 270.0)] {
+            let (mut s, init) = random_case(20, seed, 1);
+            s.control = Some(ControlInput {
+                heading_deg,
+                from_tick: 100,
+            });
+            s.validate().unwrap();
+            assert_macro_equals_micro(&s, &init, 300);
+        }
+    }
+
+    #[test]
+    fn macro_equals_micro_with_a_dead_robot_that_neither_moves_nor_counts() {
+        let (s, mut init) = random_case(20, 12, 1);
+        init[3].alive = 0;
+        init[3].state = RobotState::Coherence as u8;
+        assert_macro_equals_micro(&s, &init, 300);
+    }
+
+    /// `cargo test --release -p supervisor matrix::tests::measure -- --ignored --nocapture`
+    #[test]
+    #[ignore = "a speed measurement, not a check"]
+    fn measure_ticks_per_second() {
+        for robots in [20u32, 200, 2000] {
+            // A dense blob, so the thresholds are exercised (layout does not change the cost).
+            let side = (robots as f64).sqrt().ceil() as u32;
+            let init: Vec<RobotTruth> = (0..robots)
+                .map(|i| {
+                    let dir = GridDirection::ALL[(mix(u64::from(i)) % 4) as usize];
+                    truth(f64::from(i % side) * 0.3, f64::from(i / side) * 0.3, dir)
+                })
+                .collect();
+            let s = Scenario {
+                robots,
+                ..scenario(2, 1)
+            };
+            let mut m = MatrixModel::new(&s, &init);
+            let ticks = (2_000_000 / (u64::from(robots) * u64::from(robots))).clamp(5, 5000);
+            let t0 = std::time::Instant::now();
+            for tick in 0..ticks {
+                m.step(tick);
+            }
+            let secs = t0.elapsed().as_secs_f64();
+            println!(
+                "{robots:>5} robots: {ticks} ticks in {secs:.3} s = {:.1} ticks/s",
+                ticks as f64 / secs
+            );
+        }
+    }
+}

@@ -1,0 +1,239 @@
+//! The iceoryx2 transport: one `radio-medium` and N `robot-agent` processes.
+//!
+//! The supervisor starts the medium (scenario and layout on its stdin), waits for its
+//! `READY`, starts the robots, then consumes the truth snapshots, acknowledging them so
+//! the medium never runs too far ahead. It watches the medium and stops on SIGINT/SIGTERM.
+//! On the way out, however the run ends, it stops and reaps every child and removes the
+//! run's iceoryx2 files.
+
+use crate::engine::{Ending, TickSink};
+use crate::fleet::{child_command, reap_all, Binaries, Tracked};
+use anyhow::{bail, Context, Result};
+use iceoryx2::prelude::*;
+use iceoryx2::waitset::WaitSetRunResult;
+use nix::sys::signal::Signal;
+use radio_medium::process::MediumInput;
+use shared::controller_config::ControllerConfig;
+use shared::ipc::{self, Service};
+use shared::scenario::Scenario;
+use shared::wire::{RobotTruth, SnapshotHeader};
+use std::io::{BufRead, BufReader, Write};
+use std::process::Stdio;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+/// Bound on one wait for snapshots; on each timeout the supervisor checks its children.
+const WAKE_BOUND: Duration = Duration::from_millis(50);
+
+/// What the multi-process run reports besides the ticks.
+#[derive(Debug, Default)]
+pub struct ProcessStats {
+    /// Spawn of the medium to the first snapshot, s.
+    pub startup_seconds: f64,
+    /// Snapshots dropped as invalid.
+    pub invalid_snapshots: u64,
+    /// The run's iceoryx2 prefix.
+    pub prefix: String,
+    /// Pids of the medium and the robots, in that order.
+    pub pids: Vec<u32>,
+}
+
+fn raise_fd_limit(robots: u32) {
+    // A publisher keeps one fd per subscriber connection; give the fleet room.
+    use nix::sys::resource::{getrlimit, setrlimit, Resource};
+    if let Ok((soft, hard)) = getrlimit(Resource::RLIMIT_NOFILE) {
+        let want = (u64::from(robots) * 16 + 1024).min(hard);
+        if soft < want {
+            let _ = setrlimit(Resource::RLIMIT_NOFILE, want, hard);
+        }
+    }
+}
+
+/// Runs `s` as real processes.
+pub fn run_processes(
+    s: &Scenario,
+    initial: &[(f64, f64, f64)],
+    bins: &Binaries,
+    sink: &mut dyn TickSink,
+    stop: &AtomicBool,
+    stats: &mut ProcessStats,
+) -> Result<Ending> {
+    raise_fd_limit(s.robots);
+    radio_medium::cleanup::sweep_stale_runs();
+    let prefix = ipc::run_prefix(std::process::id(), rand::random::<u32>());
+    stats.prefix = prefix.clone();
+    let mut medium: Option<Tracked> = None;
+    let mut robots: Vec<Tracked> = Vec::new();
+    let result = drive(
+        s,
+        initial,
+        bins,
+        sink,
+        stop,
+        stats,
+        &prefix,
+        &mut medium,
+        &mut robots,
+    );
+    // Teardown, whatever happened: the medium first (it stops the robots), then the rest.
+    if let Some(m) = medium.as_mut() {
+        if !m.poll() {
+            m.signal(Signal::SIGTERM);
+        }
+        reap_all(std::slice::from_mut(m), Duration::from_secs(3));
+    }
+    reap_all(&mut robots, Duration::from_secs(2));
+    radio_medium::cleanup::remove_run_files(&prefix);
+    result
+}
+
+#[allow(clippy::too_many_arguments)]
+fn drive(
+    s: &Scenario,
+    initial: &[(f64, f64, f64)],
+    bins: &Binaries,
+    sink: &mut dyn TickSink,
+    stop: &AtomicBool,
+    stats: &mut ProcessStats,
+    prefix: &str,
+    medium_slot: &mut Option<Tracked>,
+    robots: &mut Vec<Tracked>,
+) -> Result<Ending> {
+    let t_start = Instant::now();
+    let mut cmd = child_command(&bins.medium, prefix);
+    cmd.stdin(Stdio::piped()).stdout(Stdio::piped());
+    let mut child = cmd
+        .spawn()
+        .with_context(|| format!("starting {}", bins.medium.display()))?;
+    let input = serde_json::to_vec(&MediumInput {
+        scenario: s.clone(),
+        initial: initial.to_vec(),
+    })?;
+    let mut stdin = child.stdin.take().context("medium stdin")?;
+    let stdout = child.stdout.take().context("medium stdout")?;
+    stats.pids.push(child.id());
+    *medium_slot = Some(Tracked::new(child));
+    stdin
+        .write_all(&input)
+        .context("sending the scenario to the medium")?;
+    drop(stdin);
+    let mut line = String::new();
+    BufReader::new(stdout)
+        .read_line(&mut line)
+        .context("waiting for the medium")?;
+    if line.trim() != "READY" {
+        bail!("the medium exited before it was ready (see its message above)");
+    }
+
+    let config = ipc::config(prefix).map_err(anyhow::Error::msg)?;
+    let node = NodeBuilder::new()
+        .name(&NodeName::new(ipc::SUPERVISOR_NODE)?)
+        .config(&config)
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<Service>()?;
+    let snap_name: ServiceName = ipc::SNAPSHOT_SERVICE.try_into()?;
+    let snapshots = node
+        .service_builder(&snap_name)
+        .publish_subscribe::<[RobotTruth]>()
+        .user_header::<SnapshotHeader>()
+        .open()?;
+    let subscriber = snapshots.subscriber_builder().create()?;
+    let listener = node
+        .service_builder(&snap_name)
+        .event()
+        .open()?
+        .listener_builder()
+        .create()?;
+    let ack_name: ServiceName = ipc::ACK_SERVICE.try_into()?;
+    let ack_pub = node
+        .service_builder(&ack_name)
+        .publish_subscribe::<u64>()
+        .open()?
+        .publisher_builder()
+        .create()?;
+    let ack_notifier = node
+        .service_builder(&ack_name)
+        .event()
+        .open()?
+        .notifier_builder()
+        .create()?;
+
+    for i in 0..s.robots {
+        let cfg = serde_json::to_string(&ControllerConfig::for_robot(s, i))?;
+        let mut c = child_command(&bins.robot, prefix);
+        c.arg("--config").arg(cfg);
+        let child = c.spawn().with_context(|| format!("starting robot {i}"))?;
+        stats.pids.push(child.id());
+        robots.push(Tracked::new(child));
+    }
+
+    let waitset = WaitSetBuilder::new()
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<Service>()?;
+    let _guard = waitset.attach_notification(&listener)?;
+    let mut expected = 0u64;
+    let mut first = true;
+    loop {
+        match waitset
+            .wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, WAKE_BOUND)
+        {
+            Ok(WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt) => {
+                return Ok(Ending::Interrupted)
+            }
+            Ok(_) => {}
+            Err(e) => bail!("waitset: {e:?}"),
+        }
+        let _ = listener.try_wait(|_| {});
+        let mut got_any = false;
+        while let Some(sample) = subscriber.receive()? {
+            let h = *sample.user_header();
+            let truth = sample.payload();
+            if h.tick != expected
+                || truth.len() != s.robots as usize
+                || truth.iter().any(|t| t.validate().is_err())
+            {
+                stats.invalid_snapshots += 1;
+                tracing::warn!(tick = h.tick, expected, "dropping invalid snapshot");
+                continue;
+            }
+            if first {
+                stats.startup_seconds = t_start.elapsed().as_secs_f64();
+                first = false;
+            }
+            sink.tick(&h, truth)?;
+            got_any = true;
+            expected += 1;
+            if h.last == 1 {
+                let _ = ack_pub.send_copy(h.tick);
+                return Ok(Ending::Completed);
+            }
+        }
+        if got_any {
+            ack_pub.send_copy(expected - 1)?;
+            ack_notifier.notify()?;
+        }
+        if stop.load(Ordering::Relaxed) {
+            return Ok(Ending::Interrupted);
+        }
+        if let Some(m) = medium_slot.as_mut() {
+            if m.poll() {
+                // Take what it published before it died.
+                while let Some(sample) = subscriber.receive()? {
+                    let h = *sample.user_header();
+                    if h.tick == expected && sample.payload().len() == s.robots as usize {
+                        sink.tick(&h, sample.payload())?;
+                        expected += 1;
+                    }
+                }
+                return Ok(Ending::MediumDied(format!(
+                    "radio-medium exited with {} after tick {}",
+                    m.status.map_or("?".into(), |s| s.to_string()),
+                    expected as i64 - 1
+                )));
+            }
+        }
+        for r in robots.iter_mut() {
+            r.poll();
+        }
+    }
+}

@@ -1,0 +1,164 @@
+//! The run's files: `metrics.csv` and `poses.csv`, written and flushed every tick, and
+//! `summary.json` at the end, however the run ends.
+
+use crate::metrics::TickMetrics;
+use anyhow::{Context, Result};
+use serde::Serialize;
+use shared::wire::{RobotState, RobotTruth};
+use std::fs::File;
+use std::io::BufWriter;
+use std::path::{Path, PathBuf};
+
+/// Header of `metrics.csv`.
+pub const METRICS_HEADER: [&str; 9] = [
+    "tick",
+    "alive",
+    "connected",
+    "subswarms",
+    "distance",
+    "deadline_misses",
+    "invalid_samples",
+    "truncated",
+    "step_wall_us",
+];
+
+/// Writes `metrics.csv` (and `poses.csv` when asked), one flush per tick.
+pub struct Outputs {
+    dir: PathBuf,
+    metrics: csv::Writer<File>,
+    poses: Option<csv::Writer<BufWriter<File>>>,
+    last: Option<TickMetrics>,
+    rows: u64,
+}
+
+impl Outputs {
+    /// Creates the files in `dir` (which must exist).
+    pub fn create(dir: &Path, poses: bool) -> Result<Self> {
+        let mut metrics =
+            csv::Writer::from_path(dir.join("metrics.csv")).context("creating metrics.csv")?;
+        metrics.write_record(METRICS_HEADER)?;
+        metrics.flush()?;
+        let poses = if poses {
+            let f = File::create(dir.join("poses.csv")).context("creating poses.csv")?;
+            let mut w = csv::Writer::from_writer(BufWriter::new(f));
+            w.write_record(["tick", "id", "x", "y", "heading", "state", "alive"])?;
+            Some(w)
+        } else {
+            None
+        };
+        Ok(Self {
+            dir: dir.to_path_buf(),
+            metrics,
+            poses,
+            last: None,
+            rows: 0,
+        })
+    }
+
+    /// The output folder.
+    pub fn dir(&self) -> &Path {
+        &self.dir
+    }
+
+    /// Appends one tick and flushes it to disk.
+    pub fn write_tick(&mut self, m: &TickMetrics, truth: &[RobotTruth]) -> Result<()> {
+        let d = m.distance.to_string();
+        self.metrics.write_record([
+            m.tick.to_string().as_str(),
+            &m.alive.to_string(),
+            &m.connected.to_string(),
+            &m.subswarms.to_string(),
+            &d,
+            &m.deadline_misses.to_string(),
+            &m.invalid_samples.to_string(),
+            &m.truncated.to_string(),
+            &m.step_wall_us.to_string(),
+        ])?;
+        self.metrics.flush()?;
+        if let Some(p) = &mut self.poses {
+            let tick = m.tick.to_string();
+            for (i, r) in truth.iter().enumerate() {
+                // `{}` on f64 is Rust's shortest round-trip form: files compare byte for byte.
+                let state = RobotState::from_u8(r.state).map_or("?", |s| s.name());
+                p.write_record([
+                    tick.as_str(),
+                    &i.to_string(),
+                    &r.x.to_string(),
+                    &r.y.to_string(),
+                    &r.heading.to_string(),
+                    state,
+                    &r.alive.to_string(),
+                ])?;
+            }
+            p.flush()?;
+        }
+        self.last = Some(*m);
+        self.rows += 1;
+        Ok(())
+    }
+
+    /// The last row written.
+    pub fn last(&self) -> Option<TickMetrics> {
+        self.last
+    }
+
+    /// Rows written.
+    pub fn rows(&self) -> u64 {
+        self.rows
+    }
+}
+
+/// `summary.json`.
+#[derive(Debug, Serialize)]
+pub struct Summary {
+    /// Fleet size.
+    pub robots: u32,
+    /// Steps asked for.
+    pub steps: u64,
+    /// Run seed.
+    pub seed: u64,
+    /// Algorithm name.
+    pub algorithm: String,
+    /// Transport name.
+    pub transport: String,
+    /// How the run ended: `completed`, `interrupted`, `medium-died`, `error`.
+    pub reason: String,
+    /// Details of the reason, if any.
+    pub detail: Option<String>,
+    /// The last metrics row.
+    pub r#final: Option<TickMetrics>,
+    /// Rows in `metrics.csv`.
+    pub ticks_recorded: u64,
+    /// Wall time from the first to the last tick, s.
+    pub wall_seconds: f64,
+    /// Steps per second over `wall_seconds`.
+    pub ticks_per_second: f64,
+    /// Wall time of fleet start-up (spawn to every robot registered), s.
+    pub startup_seconds: f64,
+    /// Deadline misses over the run.
+    pub deadline_misses: u64,
+    /// Invalid samples dropped, per service family.
+    pub invalid_samples: InvalidCounts,
+    /// The resolved scenario.
+    pub scenario: shared::scenario::Scenario,
+}
+
+/// Invalid samples dropped, per service family.
+#[derive(Debug, Default, Clone, Serialize)]
+pub struct InvalidCounts {
+    /// Actions dropped by the medium.
+    pub action: u64,
+    /// Snapshots dropped by the supervisor.
+    pub snapshot: u64,
+}
+
+impl Summary {
+    /// Writes `summary.json` into `dir` atomically (write, then rename).
+    pub fn write(&self, dir: &Path) -> Result<()> {
+        let tmp = dir.join(".summary.json.tmp");
+        std::fs::write(&tmp, serde_json::to_string_pretty(self)? + "\n")
+            .context("writing summary.json")?;
+        std::fs::rename(&tmp, dir.join("summary.json")).context("writing summary.json")?;
+        Ok(())
+    }
+}

@@ -1,0 +1,132 @@
+//! The seeded initial layout: a connected swarm by construction.
+//!
+//! Robot 0 is at the origin. Each next robot is put at a uniformly random angle and at a
+//! distance uniform in `[min_separation, spread × r]` from a uniformly chosen earlier
+//! robot, and kept only if it is at least `min_separation` from every robot placed so
+//! far (up to 1,000 tries, then the separation is waived). Every robot is thus within `r`
+//! of an earlier one, so the initial radius graph is connected. For grid alpha positions
+//! are snapped to the lattice of step `d` (a snapped candidate is kept only if it is still
+//! within `r` of its anchor). Headings are uniform in `[0, 2π)` (grid: one of N/S/E/W).
+//! The layout depends on (seed, placement index) only. With the defaults (`r` = 1,
+//! spread 0.8, separation 0.25) 20 robots cover about 4-6 r², i.e. 3-5 robots per r².
+
+use rand::Rng;
+use rstar::RTree;
+use shared::geometry::{distance, within_radius, GridDirection};
+use shared::rng::{rng_for, Domain};
+use shared::scenario::Scenario;
+use std::f64::consts::TAU;
+
+const TRIES: usize = 1000;
+
+/// The initial `(x, y, heading)` of every robot of `s`.
+pub fn place(s: &Scenario) -> Vec<(f64, f64, f64)> {
+    let mut rng = rng_for(s.seed, Domain::Placement, &[u64::from(s.placement.index)]);
+    let n = s.robots as usize;
+    let (r, d) = (s.radius, s.step_length);
+    let (sep, reach) = (s.placement.min_separation, s.placement.spread * s.radius);
+    let grid = s.algorithm.is_grid();
+    let snap = |v: f64| if grid { (v / d).round() * d } else { v };
+    let mut pts: Vec<(f64, f64)> = Vec::with_capacity(n);
+    let mut tree: RTree<[f64; 2]> = RTree::new();
+    for i in 0..n {
+        let p = if i == 0 {
+            (0.0, 0.0)
+        } else {
+            let mut chosen = None;
+            let mut fallback = None;
+            for _ in 0..TRIES {
+                let (ax, ay) = pts[rng.random_range(0..i)];
+                let a = rng.random::<f64>() * TAU;
+                let dist = sep + rng.random::<f64>() * (reach - sep);
+                let (x, y) = (snap(ax + dist * a.cos()), snap(ay + dist * a.sin()));
+                if !within_radius(distance(ax, ay, x, y), r) || (x, y) == (ax, ay) {
+                    continue;
+                }
+                fallback.get_or_insert((x, y));
+                let crowded = tree
+                    .locate_within_distance([x, y], sep * sep)
+                    .any(|q| distance(q[0], q[1], x, y) < sep);
+                if !crowded {
+                    chosen = Some((x, y));
+                    break;
+                }
+            }
+            // Waive the separation rather than fail: connectivity matters more.
+            chosen.or(fallback).unwrap_or(pts[i - 1])
+        };
+        tree.insert([p.0, p.1]);
+        pts.push(p);
+    }
+    pts.into_iter()
+        .map(|(x, y)| {
+            let h = if grid {
+                GridDirection::ALL[rng.random_range(0..4)].heading()
+            } else {
+                rng.random::<f64>() * TAU
+            };
+            (x, y, h)
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::metrics::components;
+    use proptest::prelude::*;
+    use shared::scenario::Algorithm;
+    use shared::wire::RobotTruth;
+
+    fn truths(p: &[(f64, f64, f64)]) -> Vec<RobotTruth> {
+        p.iter()
+            .map(|&(x, y, heading)| RobotTruth {
+                x,
+                y,
+                heading,
+                state: 0,
+                alive: 1,
+                _pad: [0; 6],
+            })
+            .collect()
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(64))]
+        #[test]
+        fn the_initial_swarm_is_always_connected(seed in any::<u64>(), robots in 1u32..60, index in 0u32..3, grid in any::<bool>()) {
+            let s = Scenario { seed, robots, alpha: 1, algorithm: if grid { Algorithm::Alpha } else { Algorithm::Improved }, placement: shared::scenario::Placement { index, ..Default::default() }, ..Scenario::default() };
+            let p = place(&s);
+            prop_assert_eq!(p.len(), robots as usize);
+            prop_assert_eq!(components(&truths(&p), s.radius), 1);
+            if grid {
+                for &(x, y, _) in &p {
+                    prop_assert!(((x / s.step_length).round() * s.step_length - x).abs() < 1e-12);
+                    prop_assert!(((y / s.step_length).round() * s.step_length - y).abs() < 1e-12);
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn the_layout_depends_on_seed_and_index_only() {
+        let s = Scenario::default();
+        assert_eq!(
+            place(&s),
+            place(&Scenario {
+                alpha: 3,
+                ..s.clone()
+            })
+        );
+        assert_ne!(
+            place(&s),
+            place(&Scenario {
+                seed: 2,
+                ..s.clone()
+            })
+        );
+        let mut t = s.clone();
+        t.placement.index = 1;
+        assert_ne!(place(&s), place(&t));
+    }
+}
