@@ -35,12 +35,24 @@ fn walk(dir: &Path, prefix: &str, out: &mut Vec<PathBuf>) {
     }
 }
 
-/// Removes every iceoryx2 file of the run with `prefix`; returns how many it removed.
+/// Removes every iceoryx2 file of the run with `prefix`, and the per-node folders they
+/// leave empty; returns how many files it removed.
 pub fn remove_run_files(prefix: &str) -> usize {
     files_with_prefix(&iceoryx2_dirs(), prefix)
         .into_iter()
-        .filter(|p| std::fs::remove_file(p).is_ok())
+        .filter(|p| remove_with_empty_node_dir(p))
         .count()
+}
+
+fn remove_with_empty_node_dir(p: &Path) -> bool {
+    let removed = std::fs::remove_file(p).is_ok();
+    // iceoryx2 keeps each node's files in `nodes/<node id>/`; only an empty one goes.
+    if let Some(dir) = p.parent() {
+        if dir.parent().and_then(Path::file_name).is_some_and(|n| n == "nodes") {
+            let _ = std::fs::remove_dir(dir);
+        }
+    }
+    removed
 }
 
 /// Removes the files of runs whose owning process (the pid in the prefix) is gone, so a
@@ -53,7 +65,7 @@ pub fn sweep_stale_runs() -> usize {
             .map(|n| n.to_string_lossy().into_owned())
             .unwrap_or_default();
         if let Some(pid) = shared::ipc::prefix_owner(&name) {
-            if !Path::new(&format!("/proc/{pid}")).exists() && std::fs::remove_file(&p).is_ok() {
+            if !Path::new(&format!("/proc/{pid}")).exists() && remove_with_empty_node_dir(&p) {
                 removed += 1;
             }
         }
