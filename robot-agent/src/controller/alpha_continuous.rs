@@ -57,7 +57,11 @@ impl Controller for AlphaContinuous {
             match (self.coherence, connected) {
                 (false, false) => frame.compass + PI,
                 (true, true) => {
-                    let turn = if self.rng.random_bool(0.5) { FRAC_PI_2 } else { -FRAC_PI_2 };
+                    let turn = if self.rng.random_bool(0.5) {
+                        FRAC_PI_2
+                    } else {
+                        -FRAC_PI_2
+                    };
                     frame.compass + turn
                 }
                 _ => frame.compass,
@@ -141,7 +145,10 @@ mod tests {
     #[test]
     fn collision_avoidance_beats_the_control_input_which_beats_coherence() {
         let mut cfg = config(0, Algorithm::AlphaContinuous);
-        cfg.control = Some(ControlInput { heading_deg: 90.0, from_tick: 0 });
+        cfg.control = Some(ControlInput {
+            heading_deg: 90.0,
+            from_tick: 0,
+        });
         let mut r = AlphaContinuous::new(&cfg);
         // Disconnected, but the input steers.
         let a = r.step(&frame(0, None));

@@ -186,7 +186,10 @@ mod tests {
         let (_, a) = run(&cfg, &after, &before);
         let (_, b) = run(&cfg, &after, &before);
         assert_eq!(a.robot_state(), RobotState::Forward);
-        assert!(wrap_signed(a.heading - HEADING).abs() > 1e-6, "heading changed");
+        assert!(
+            wrap_signed(a.heading - HEADING).abs() > 1e-6,
+            "heading changed"
+        );
         assert!((0.0..TAU).contains(&a.heading));
         assert_eq!(a.heading, b.heading, "deterministic for a seed");
     }

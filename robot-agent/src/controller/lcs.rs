@@ -5,9 +5,9 @@
 //!
 //! The body frame has x straight ahead and y to the left (angles counter-clockwise from
 //! the heading, as BOM sectors). Choices the thesis leaves open:
-//! - Radio: every robot broadcasts every neighbour it senses (id, measured range), even one
-//!   whose noisy range is beyond `r`; receivers filter. Broadcasts from robots the
-//!   receiver does not sense are ignored (they cannot be placed).
+//! - Radio: every robot broadcasts every neighbour its frame reports (id, measured range;
+//!   the medium reports those measured within `r`). Broadcasts from robots the receiver
+//!   does not sense are ignored (they cannot be placed).
 //! - Distances: `d_ab` is a's broadcast range to b, or b's to a, the mean when both are heard.
 //! - Pair (r, s): among pairs with known `d_rs > 0` and `|sin θ_rs| ≥ min_sin` (default
 //!   sin 15°), the one that localises most neighbours directly, then larger `|sin θ_rs|`,
@@ -19,8 +19,10 @@
 //!   range ≤ [`MIN_RANGE`], keeps its BOM position (sector centre at the measured range).
 //! - Body frame: rotation and mirror fitted to the BOM bearings of *all* localised robots
 //!   (r, s and the rest) by a circular mean; of the two mirror options the one with the
-//!   smaller squared bearing residual wins, ties unmirrored. With no usable pair, every
-//!   1-hop robot takes its BOM position.
+//!   smaller squared bearing residual wins, ties unmirrored. Each localised bearing is then
+//!   clamped into the robot's own BOM sector (`clamp_to_sector`, default on: 25 % range
+//!   noise otherwise makes the LCS bearings worse than the BOM's). With no usable pair,
+//!   every 1-hop robot takes its BOM position.
 //! - 2-hop robots (in a sensed neighbour's list, neither self nor sensed): trilaterated
 //!   from the two hearers farthest apart, the candidate chosen by the other hearers'
 //!   ranges or, with none, the one farther from m; heard by one robot only, placed beyond
@@ -30,7 +32,7 @@
 //!   (the smallest turn), then to the lowest index. The mean angle is the unweighted
 //!   circular mean.
 
-use shared::geometry::{bom_sector_centre, wrap_angle, wrap_signed};
+use shared::geometry::{bom_sector_centre, wrap_angle, wrap_signed, BOM_SECTOR_WIDTH};
 use shared::wire::{Action, Broadcast, Frame, HeardNeighbour, Neighbour};
 use std::collections::{BTreeMap, BTreeSet};
 use std::f64::consts::FRAC_PI_2;
@@ -61,6 +63,10 @@ pub struct LcsParams {
     /// How far, in radians, `θ_sn` may differ from `|θ_rn − θ_rs|` and still put n on s's
     /// side outright (§5.4: "some difference needs to be tolerated").
     pub side_tolerance: f64,
+    /// Whether a localised robot's bearing is clamped into its own BOM sector. The true
+    /// bearing lies in that sector, so with exact readings clamping only moves an estimate
+    /// closer; with noisy ranges it caps the bearing error at one sector width.
+    pub clamp_to_sector: bool,
 }
 
 impl Default for LcsParams {
@@ -68,6 +74,7 @@ impl Default for LcsParams {
         Self {
             min_sin: 15f64.to_radians().sin(),
             side_tolerance: 1f64.to_radians(),
+            clamp_to_sector: true,
         }
     }
 }
@@ -256,7 +263,12 @@ impl BodyFit {
 
 /// Fits the LCS to the BOM bearings of its localised robots (§5.6), trying both mirrors.
 pub fn fit_body_frame(lcs: &Lcs, neighbours: &[Neighbour]) -> BodyFit {
-    let sector = |id: u32| neighbours.iter().find(|n| n.id == id).map(|n| n.bearing_sector);
+    let sector = |id: u32| {
+        neighbours
+            .iter()
+            .find(|n| n.id == id)
+            .map(|n| n.bearing_sector)
+    };
     let fit = |mirrored: bool| {
         let deltas: Vec<f64> = lcs
             .positions
@@ -331,6 +343,15 @@ pub struct LocalMap {
     pub fit: Option<BodyFit>,
 }
 
+/// The point at the same distance whose bearing is the nearest one inside BOM `sector`.
+fn clamp_into_sector(x: f64, y: f64, sector: u8) -> (f64, f64) {
+    let c = bom_sector_centre(sector);
+    let half = BOM_SECTOR_WIDTH / 2.0;
+    let a = c + wrap_signed(y.atan2(x) - c).clamp(-half, half);
+    let rho = x.hypot(y);
+    (rho * a.cos(), rho * a.sin())
+}
+
 fn bom_position(n: &Neighbour) -> (f64, f64) {
     let (s, c) = bom_sector_centre(n.bearing_sector).sin_cos();
     (n.range * c, n.range * s)
@@ -353,22 +374,41 @@ pub fn local_map(
     let one_hop: Vec<Placed> = own
         .iter()
         .map(|n| {
-            let located = lcs
-                .as_ref()
-                .zip(fit)
-                .and_then(|(l, f)| l.positions.iter().find(|p| p.0 == n.id).map(|p| f.apply(p.1, p.2)));
+            let located = lcs.as_ref().zip(fit).and_then(|(l, f)| {
+                l.positions
+                    .iter()
+                    .find(|p| p.0 == n.id)
+                    .map(|p| f.apply(p.1, p.2))
+                    .map(|(x, y)| {
+                        if params.clamp_to_sector {
+                            clamp_into_sector(x, y, n.bearing_sector)
+                        } else {
+                            (x, y)
+                        }
+                    })
+            });
             match located {
-                Some((x, y)) => Placed { id: n.id, x, y, fix: Fix::Lcs },
+                Some((x, y)) => Placed {
+                    id: n.id,
+                    x,
+                    y,
+                    fix: Fix::Lcs,
+                },
                 None => {
                     let (x, y) = bom_position(n);
-                    Placed { id: n.id, x, y, fix: Fix::Bom }
+                    Placed {
+                        id: n.id,
+                        x,
+                        y,
+                        fix: Fix::Bom,
+                    }
                 }
             }
         })
         .collect();
 
     // 2-hop id → (hearer position, hearer's range to it), hearers in id order.
-    let mut heard: BTreeMap<u32, Vec<((f64, f64), f64)>> = BTreeMap::new();
+    let mut heard: BTreeMap<u32, Vec<Hearing>> = BTreeMap::new();
     let mut hearers: Vec<&Broadcast> = broadcasts
         .iter()
         .filter(|b| b.sender != me && one_hop.iter().any(|p| p.id == b.sender))
@@ -376,7 +416,10 @@ pub fn local_map(
     hearers.sort_by_key(|b| b.sender);
     hearers.dedup_by_key(|b| b.sender);
     for b in hearers {
-        let h = one_hop.iter().find(|p| p.id == b.sender).expect("filtered above");
+        let h = one_hop
+            .iter()
+            .find(|p| p.id == b.sender)
+            .expect("filtered above");
         for e in b.entries() {
             if e.id == me || e.id == b.sender || !e.range.is_finite() {
                 continue;
@@ -402,7 +445,10 @@ pub fn local_map(
     }
 }
 
-fn place_two_hop(id: u32, hearers: &[((f64, f64), f64)]) -> Placed {
+/// A hearer's body-frame position and the range it broadcast to a 2-hop robot.
+type Hearing = ((f64, f64), f64);
+
+fn place_two_hop(id: u32, hearers: &[Hearing]) -> Placed {
     // The two hearers farthest apart give the best-conditioned circle intersection.
     let mut pair: Option<(usize, usize, f64)> = None;
     for i in 0..hearers.len() {
@@ -437,7 +483,12 @@ fn place_two_hop(id: u32, hearers: &[((f64, f64), f64)]) -> Placed {
         };
         let (s0, s1) = (score(cands[0]), score(cands[1]));
         let (x, y) = if s1 < s0 { cands[1] } else { cands[0] };
-        return Placed { id, x, y, fix: Fix::Trilaterated };
+        return Placed {
+            id,
+            x,
+            y,
+            fix: Fix::Trilaterated,
+        };
     }
     let ((hx, hy), dh) = hearers[0];
     let norm = hx.hypot(hy);
@@ -446,7 +497,12 @@ fn place_two_hop(id: u32, hearers: &[((f64, f64), f64)]) -> Placed {
     } else {
         (hx, hy)
     };
-    Placed { id, x, y, fix: Fix::Hearer }
+    Placed {
+        id,
+        x,
+        y,
+        fix: Fix::Hearer,
+    }
 }
 
 /// The quadrant `0..4` of a body-frame angle; 0 is 0°..90° counter-clockwise of the
@@ -505,7 +561,7 @@ pub fn densest_quadrant(map: &LocalMap) -> Option<Density> {
     })
 }
 
-/// Where robot `me` should turn to reconnect: the mean bearing of its densest quadrant,
+/// Where the frame's robot should turn to reconnect: the mean bearing of its densest quadrant,
 /// relative to its heading. `None` when it knows of no robot at all.
 pub fn density_turn(frame: &Frame, params: &LcsParams) -> Option<Density> {
     let map = local_map(frame.robot, frame.neighbours(), frame.broadcasts(), params);
@@ -518,7 +574,6 @@ mod tests {
     use crate::controller::test_world::World;
     use proptest::prelude::*;
     use rand::{Rng, SeedableRng};
-    use shared::geometry::BOM_SECTOR_WIDTH;
     use std::f64::consts::{PI, TAU};
 
     const HALF_SECTOR: f64 = BOM_SECTOR_WIDTH / 2.0;
@@ -543,19 +598,24 @@ mod tests {
     }
 
     fn map_of(world: &World, tick: u64) -> LocalMap {
-        let heard = world.neighbour_lists(tick);
-        let f = world.frame(0, tick, &heard);
-        local_map(0, f.neighbours(), f.broadcasts(), &LcsParams::default())
+        map_with(world, tick, &LcsParams::default())
     }
 
-    /// Errors (distance, |angle|) of every 1-hop position against the truth.
+    fn map_with(world: &World, tick: u64, params: &LcsParams) -> LocalMap {
+        let heard = world.neighbour_lists(tick);
+        let f = world.frame(0, tick, &heard);
+        local_map(0, f.neighbours(), f.broadcasts(), params)
+    }
+
+    /// (position error, |bearing error|, true distance) of every sensed neighbour; with
+    /// noise a neighbour measured beyond the radius is not sensed and is left out.
     fn errors(map: &LocalMap, truth: &[(u32, f64, f64)]) -> Vec<(f64, f64, f64)> {
         truth
             .iter()
-            .map(|&(id, x, y)| {
-                let p = map.one_hop.iter().find(|p| p.id == id).expect("every neighbour placed");
+            .filter_map(|&(id, x, y)| {
+                let p = map.one_hop.iter().find(|p| p.id == id)?;
                 let e = (p.x - x).hypot(p.y - y);
-                (e, wrap_signed(p.angle() - y.atan2(x)).abs(), x.hypot(y))
+                Some((e, wrap_signed(p.angle() - y.atan2(x)).abs(), x.hypot(y)))
             })
             .collect()
     }
@@ -595,13 +655,18 @@ mod tests {
         fn exact_readings_localise_every_neighbour_within_the_bom_error(
             (heading, polar) in separated_layout()
         ) {
-            // Radius 2: every neighbour hears every other, so all distances are known.
-            let map = map_of(&layout(heading, &polar, 2.0), 0);
-            prop_assert!(map.lcs.is_some());
-            prop_assert!(map.one_hop.iter().all(|p| p.fix == Fix::Lcs), "{:?}", map.one_hop);
-            for (e, ang, d) in errors(&map, &truth(&polar)) {
-                prop_assert!(ang <= HALF_SECTOR + 1e-6, "angle error {}°", ang.to_degrees());
-                prop_assert!(e <= chord_bound(d), "error {e} at distance {d}");
+            // Radius 2: every neighbour hears every other, so all distances are known. The
+            // bound holds for the fitted LCS itself, not only after clamping to sectors.
+            for clamp_to_sector in [false, true] {
+                let params = LcsParams { clamp_to_sector, ..LcsParams::default() };
+                let map = map_with(&layout(heading, &polar, 2.0), 0, &params);
+                prop_assert!(map.lcs.is_some());
+                prop_assert_eq!(map.one_hop.len(), polar.len());
+                prop_assert!(map.one_hop.iter().all(|p| p.fix == Fix::Lcs), "{:?}", map.one_hop);
+                for (e, ang, d) in errors(&map, &truth(&polar)) {
+                    prop_assert!(ang <= HALF_SECTOR + 1e-6, "angle error {}°", ang.to_degrees());
+                    prop_assert!(e <= chord_bound(d), "error {e} at distance {d}");
+                }
             }
         }
 
@@ -612,6 +677,7 @@ mod tests {
             // Radius 1: neighbours farther than 1 apart do not hear each other; those not
             // localisable keep their BOM position, which obeys the same bound.
             let map = map_of(&layout(heading, &polar, 1.0), 0);
+            prop_assert_eq!(map.one_hop.len(), polar.len());
             for (e, _, d) in errors(&map, &truth(&polar)) {
                 prop_assert!(e <= chord_bound(d), "error {e} at distance {d}");
             }
@@ -650,7 +716,11 @@ mod tests {
     #[test]
     fn the_thesis_side_test_puts_robots_below_the_x_axis_when_the_angles_disagree() {
         // m at origin, r on +x at 1, s at 90°, n at −60° (below the axis).
-        let pos = [(1u32, 1.0, 0.0), (2, 0.0, 0.8), (3, 0.5 * 0.6, -0.6 * 0.866_025_403_784_438_6)];
+        let pos: [(u32, f64, f64); 3] = [
+            (1u32, 1.0, 0.0),
+            (2, 0.0, 0.8),
+            (3, 0.5 * 0.6, -0.6 * 0.866_025_403_784_438_6),
+        ];
         let mut d = Distances::default();
         for i in 0..3 {
             for j in i + 1..3 {
@@ -660,13 +730,20 @@ mod tests {
         }
         let readings: Vec<Neighbour> = pos
             .iter()
-            .map(|&(id, x, y)| Neighbour { id, range: x.hypot(y), ..Neighbour::EMPTY })
+            .map(|&(id, x, y)| Neighbour {
+                id,
+                range: x.hypot(y),
+                ..Neighbour::EMPTY
+            })
             .collect();
         let lcs = build_lcs(&readings, &d, &LcsParams::default()).expect("a usable pair");
         assert_eq!((lcs.r, lcs.s), (1, 2));
         for &(id, x, y) in &pos {
             let got = lcs.positions.iter().find(|p| p.0 == id).unwrap();
-            assert!((got.1 - x).abs() < 1e-9 && (got.2 - y).abs() < 1e-9, "{id}: {got:?}");
+            assert!(
+                (got.1 - x).abs() < 1e-9 && (got.2 - y).abs() < 1e-9,
+                "{id}: {got:?}"
+            );
         }
     }
 
@@ -710,7 +787,10 @@ mod tests {
         assert_eq!(ids, vec![3, 4]);
         let three = map.two_hop[0];
         assert_eq!(three.fix, Fix::Trilaterated);
-        assert!((three.x - 1.3).abs() < 0.25 && three.y.abs() < 0.25, "{three:?}");
+        assert!(
+            (three.x - 1.3).abs() < 0.25 && three.y.abs() < 0.25,
+            "{three:?}"
+        );
         let four = map.two_hop[1];
         assert_eq!(four.fix, Fix::Hearer);
         assert_eq!(quadrant_of(four.angle()), quadrant_of(PI));
@@ -720,7 +800,12 @@ mod tests {
     fn a_quadrant_tie_goes_to_the_smaller_turn() {
         let at = |id, deg: f64| {
             let a = deg.to_radians();
-            Placed { id, x: a.cos(), y: a.sin(), fix: Fix::Bom }
+            Placed {
+                id,
+                x: a.cos(),
+                y: a.sin(),
+                fix: Fix::Bom,
+            }
         };
         let map = LocalMap {
             one_hop: vec![at(1, 100.0), at(2, 120.0), at(3, 300.0), at(4, 340.0)],
@@ -732,17 +817,37 @@ mod tests {
         assert_eq!(d.counts, [0, 2, 0, 2]);
         assert_eq!(d.quadrant, 3);
         assert!((d.mean_angle.to_degrees() + 40.0).abs() < 1e-9);
-        let empty = LocalMap { one_hop: vec![], ..map };
+        let empty = LocalMap {
+            one_hop: vec![],
+            ..map
+        };
         assert_eq!(densest_quadrant(&empty), None);
     }
 
-    /// Run with `cargo test -p robot-agent --lib range_noise -- --nocapture` for figures.
-    #[test]
-    fn with_25_percent_range_noise_the_localisation_error_stays_bounded() {
+    /// Figures of one noisy batch: position error (p50, p90, max), bearing error in
+    /// degrees (p50, p90, max), the share of clear-cut quadrants picked right, and the
+    /// same for BOM positions alone (position p50, p90; bearing p50, p90).
+    struct NoiseFigures {
+        pos: [f64; 3],
+        bearing: [f64; 3],
+        quadrant_right: f64,
+        bom_pos: [f64; 2],
+        bom_bearing: [f64; 2],
+        positions: usize,
+    }
+
+    fn pct(v: &mut [f64], p: f64) -> f64 {
+        v.sort_by(f64::total_cmp);
+        v[((v.len() - 1) as f64 * p).round() as usize]
+    }
+
+    /// 2000 random separated layouts (r = 1) and 2000 clear-cut density layouts, all
+    /// ranges and broadcast ranges with the thesis's `noise` (0.25 = 25 %), fixed seed.
+    fn noisy_batch(params: &LcsParams, noise: f64) -> NoiseFigures {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(20_250_601);
-        let (mut errs, mut angs, mut rel) = (Vec::new(), Vec::new(), Vec::new());
-        let (mut quad_ok, mut quad_runs) = (0, 0);
-        for trial in 0..2000u64 {
+        let (mut errs, mut angs, mut bom_errs, mut bom_angs) = (vec![], vec![], vec![], vec![]);
+        let (mut quad_ok, trials) = (0u32, 2000u64);
+        for trial in 0..trials {
             let k = rng.random_range(3..=10);
             let heading = rng.random::<f64>() * TAU;
             let mut slots: Vec<u32> = (0..12).collect();
@@ -753,45 +858,106 @@ mod tests {
                     (rng.random_range(0.25..1.0), a)
                 })
                 .collect();
-            let world = layout(heading, &polar, 1.0).with_noise(0.25, trial);
-            let map = map_of(&world, trial);
-            for (e, a, d) in errors(&map, &truth(&polar)) {
+            let world = layout(heading, &polar, 1.0).with_noise(noise, trial);
+            let heard = world.neighbour_lists(trial);
+            let f = world.frame(0, trial, &heard);
+            let map = local_map(0, f.neighbours(), f.broadcasts(), params);
+            for (e, a, _) in errors(&map, &truth(&polar)) {
                 errs.push(e);
                 angs.push(a.to_degrees());
-                rel.push(e / d);
+            }
+            let bom = local_map(0, f.neighbours(), &[], params);
+            for (e, a, _) in errors(&bom, &truth(&polar)) {
+                bom_errs.push(e);
+                bom_angs.push(a.to_degrees());
             }
             // Clear-cut density: 5 in one quadrant, 1 elsewhere, 15° margins.
             let q = rng.random_range(0..4usize);
             let mut polar: Vec<(f64, f64)> = (0..5)
-                .map(|_| (rng.random_range(0.3..1.0), (q as f64 * 90.0 + rng.random_range(15.0..75.0)).to_radians()))
+                .map(|_| {
+                    let a = q as f64 * 90.0 + rng.random_range(15.0..75.0);
+                    (rng.random_range(0.3..1.0), a.to_radians())
+                })
                 .collect();
             let other = (q + rng.random_range(1..4)) % 4;
-            polar.push((rng.random_range(0.3..1.0), (other as f64 * 90.0 + rng.random_range(15.0..75.0)).to_radians()));
-            let world = layout(heading, &polar, 1.0).with_noise(0.25, trial + 1_000_000);
-            quad_runs += 1;
-            if densest_quadrant(&map_of(&world, trial)).map(|d| d.quadrant) == Some(q) {
+            let a = other as f64 * 90.0 + rng.random_range(15.0..75.0);
+            polar.push((rng.random_range(0.3..1.0), a.to_radians()));
+            let world = layout(heading, &polar, 1.0).with_noise(noise, trial + 1_000_000);
+            let heard = world.neighbour_lists(trial);
+            let f = world.frame(0, trial, &heard);
+            let map = local_map(0, f.neighbours(), f.broadcasts(), params);
+            if densest_quadrant(&map).map(|d| d.quadrant) == Some(q) {
                 quad_ok += 1;
             }
         }
-        let pct = |v: &mut Vec<f64>, p: f64| {
-            v.sort_by(f64::total_cmp);
-            v[((v.len() - 1) as f64 * p).round() as usize]
+        NoiseFigures {
+            positions: errs.len(),
+            pos: [
+                pct(&mut errs, 0.5),
+                pct(&mut errs, 0.9),
+                pct(&mut errs, 1.0),
+            ],
+            bearing: [
+                pct(&mut angs, 0.5),
+                pct(&mut angs, 0.9),
+                pct(&mut angs, 1.0),
+            ],
+            quadrant_right: f64::from(quad_ok) / trials as f64,
+            bom_pos: [pct(&mut bom_errs, 0.5), pct(&mut bom_errs, 0.9)],
+            bom_bearing: [pct(&mut bom_angs, 0.5), pct(&mut bom_angs, 0.9)],
+        }
+    }
+
+    /// Run with `cargo test -p robot-agent --lib range_noise -- --nocapture` for figures.
+    #[test]
+    fn with_25_percent_range_noise_the_localisation_error_stays_bounded() {
+        let raw_params = LcsParams {
+            clamp_to_sector: false,
+            ..LcsParams::default()
         };
-        let (e50, e90, emax) = (pct(&mut errs, 0.5), pct(&mut errs, 0.9), pct(&mut errs, 1.0));
-        let (a50, a90, amax) = (pct(&mut angs, 0.5), pct(&mut angs, 0.9), pct(&mut angs, 1.0));
-        let (r50, r90) = (pct(&mut rel, 0.5), pct(&mut rel, 0.9));
-        let quad_rate = f64::from(quad_ok) / f64::from(quad_runs);
-        println!(
-            "LCS with 25% thesis range noise over {} positions: position error median {e50:.3}, \
-             p90 {e90:.3}, max {emax:.3} (range units, r = 1); relative to distance median \
-             {r50:.3}, p90 {r90:.3}; bearing error median {a50:.1}°, p90 {a90:.1}°, max \
-             {amax:.1}°; clear-cut quadrant right in {:.1}% of {quad_runs}",
-            errs.len(),
-            100.0 * quad_rate
+        let clamped = noisy_batch(&LcsParams::default(), 0.25);
+        let raw = noisy_batch(&raw_params, 0.25);
+        let exact = noisy_batch(&raw_params, 0.0);
+        for (name, f) in [
+            ("25% noise, clamped to BOM sector (default)", &clamped),
+            ("25% noise, raw LCS", &raw),
+            ("exact ranges, raw LCS", &exact),
+        ] {
+            println!(
+                "LCS, r = 1, {} positions, {name}: position error p50 {:.3} p90 {:.3} max \
+                 {:.3}; bearing error p50 {:.1}° p90 {:.1}° max {:.1}°; clear-cut quadrant \
+                 right {:.1}%; BOM alone: position p50 {:.3} p90 {:.3}, bearing p50 {:.1}° \
+                 p90 {:.1}°",
+                f.positions,
+                f.pos[0],
+                f.pos[1],
+                f.pos[2],
+                f.bearing[0],
+                f.bearing[1],
+                f.bearing[2],
+                100.0 * f.quadrant_right,
+                f.bom_pos[0],
+                f.bom_pos[1],
+                f.bom_bearing[0],
+                f.bom_bearing[1],
+            );
+        }
+        // Clamped: the range error is at most 25 % of d ≤ 1 and the bearing error at most
+        // one sector (22.5°), so a position error of at most 0.25 + 2·sin(11.25°) ≈ 0.64.
+        assert!(clamped.pos[2] <= 0.25 + 2.0 * HALF_SECTOR.sin() + 1e-9);
+        assert!(clamped.bearing[2] <= 2.0 * HALF_SECTOR.to_degrees() + 1e-6);
+        assert!(
+            clamped.pos[0] < 0.2,
+            "median position error {}",
+            clamped.pos[0]
         );
-        assert!(e50 < 0.2, "median position error {e50}");
-        assert!(e90 < 0.5, "p90 position error {e90}");
-        assert!(a50 < 20.0, "median bearing error {a50}°");
-        assert!(quad_rate > 0.8, "quadrant right in {quad_rate}");
+        assert!(
+            clamped.quadrant_right > 0.9,
+            "quadrant {}",
+            clamped.quadrant_right
+        );
+        // Unclamped the LCS may fold a robot to the wrong side; generous bounds only.
+        assert!(raw.pos[0] < 0.4 && raw.bearing[0] < 30.0);
+        assert!(raw.quadrant_right > 0.8);
     }
 }

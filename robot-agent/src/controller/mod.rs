@@ -4,9 +4,15 @@
 //! control input, then the coherence rules. A layer that fires suppresses the ones below
 //! it for that tick.
 
+pub mod alpha_continuous;
 pub mod alpha_grid;
 pub mod avoidance;
+pub mod beta;
 pub mod control_input;
+pub mod improved;
+pub mod lcs;
+#[cfg(test)]
+pub(crate) mod test_world;
 
 use crate::Controller;
 use shared::controller_config::ControllerConfig;
@@ -16,10 +22,9 @@ use shared::scenario::Algorithm;
 pub fn build(cfg: &ControllerConfig) -> Box<dyn Controller> {
     match cfg.algorithm {
         Algorithm::Alpha => Box::new(alpha_grid::AlphaGrid::new(cfg)),
-        // Until the continuous controllers land, the others fall back to grid alpha.
-        Algorithm::AlphaContinuous | Algorithm::Beta | Algorithm::Improved => {
-            Box::new(alpha_grid::AlphaGrid::new(cfg))
-        }
+        Algorithm::AlphaContinuous => Box::new(alpha_continuous::AlphaContinuous::new(cfg)),
+        Algorithm::Beta => Box::new(beta::Beta::new(cfg)),
+        Algorithm::Improved => Box::new(improved::Improved::new(cfg)),
     }
 }
 

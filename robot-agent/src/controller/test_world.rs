@@ -1,8 +1,9 @@
 //! A tiny world for controller tests: true poses in, the frames the robots would sense
 //! out, as the medium would build them (ranges, BOM sectors, heard broadcasts).
 //!
-//! Robots sense each other when their true distance is within `radius`; ranges get the
-//! thesis's noise (`±noise` of the truth, random sign per tick and ordered pair).
+//! As in the medium, ranges get the thesis's noise (`±noise` of the truth, random sign per
+//! tick and ordered pair) and a robot senses those whose measured range is within `radius`,
+//! hearing the broadcasts of exactly those.
 
 use crate::Controller;
 use shared::controller_config::ControllerConfig;
@@ -49,23 +50,25 @@ impl World {
         self
     }
 
-    /// What robot `from` senses of robot `to` at `tick`, if in range.
+    /// What robot `from` senses of robot `to` at `tick`: as the medium, a neighbour whose
+    /// measured range is within the radius.
     pub fn sense(&self, tick: u64, from: usize, to: usize) -> Option<Neighbour> {
         let (a, b) = (self.robots[from], self.robots[to]);
         let d = distance(a.x, a.y, b.x, b.y);
-        if from == to || !within_radius(d, self.radius) {
+        let up = unit(
+            self.seed,
+            Domain::RangeNoise,
+            &[tick, from as u64, to as u64],
+        ) >= 0.5;
+        let range = d * (1.0 + if up { self.noise } else { -self.noise });
+        if from == to || !within_radius(range, self.radius) {
             return None;
         }
-        let sign = if unit(self.seed, Domain::RangeNoise, &[tick, from as u64, to as u64]) < 0.5 {
-            -1.0
-        } else {
-            1.0
-        };
         Some(Neighbour {
             id: to as u32,
             bearing_sector: bom_sector((b.y - a.y).atan2(b.x - a.x) - a.heading),
             orientation_sector: bom_sector(b.heading - a.heading),
-            range: d * (1.0 + sign * self.noise),
+            range,
             ..Neighbour::EMPTY
         })
     }
