@@ -6,6 +6,7 @@
 //!   [`wire::RobotTruth`]/[`wire::SnapshotHeader`] (medium → supervisor: ground truth).
 //!   Each has a validator, because a sample in shared memory is input from outside.
 //! - [`scenario`]: the run's configuration as read from TOML and flags, and its validation.
+//! - [`faults`]: the fault schedule (kill, pause, respawn, chaos) and its syntax.
 //! - [`controller_config`]: the part of the scenario a robot is allowed to know.
 //! - [`geometry`]: angles, BOM sectors, grid directions and the connectivity predicate.
 //! - [`rng`]: deterministic seed derivation, so results do not depend on message order.
@@ -15,6 +16,7 @@
 #![warn(missing_docs)]
 
 pub mod controller_config;
+pub mod faults;
 pub mod geometry;
 pub mod ipc;
 pub mod rng;

@@ -297,6 +297,8 @@ pub struct Scenario {
     pub out: Option<PathBuf>,
     /// Write `poses.csv`. Default false.
     pub poses: bool,
+    /// Faults to inject. Default none.
+    pub faults: crate::faults::FaultSchedule,
 }
 
 impl Default for Scenario {
@@ -322,6 +324,7 @@ impl Default for Scenario {
             placement: Placement::default(),
             out: None,
             poses: false,
+            faults: crate::faults::FaultSchedule::default(),
         }
     }
 }
@@ -462,6 +465,13 @@ impl Scenario {
                     self.algorithm
                 ),
             ));
+        }
+        if let Err((field, value, allowed)) = self.faults.check(self.robots, self.steps) {
+            return Err(ScenarioError {
+                field,
+                value,
+                allowed,
+            });
         }
         let p = &self.placement;
         if !(p.spread.is_finite() && p.spread > 0.0 && p.spread <= 1.0) {

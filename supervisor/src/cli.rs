@@ -19,6 +19,14 @@ pub struct Cli {
 pub enum Command {
     /// Run one scenario and write its results.
     Run(RunArgs),
+    /// Run a grid of scenarios (the thesis's chapter-6 protocol by default).
+    Sweep(crate::sweep::SweepArgs),
+    /// Redraw the plots of a sweep folder without rerunning it.
+    Plot(crate::plot::PlotArgs),
+    /// Rebuild a run's outputs from its recording.
+    Replay(crate::replay::ReplayArgs),
+    /// Watch a running run or a recording in the terminal.
+    Watch(crate::watch::WatchArgs),
 }
 
 /// `on` or `off`.
@@ -99,6 +107,12 @@ pub struct RunArgs {
     /// Also write poses.csv (every robot's true pose at every tick).
     #[arg(long)]
     pub poses: bool,
+    /// Record the run to FILE as it happens (replay it with `supervisor replay FILE`).
+    #[arg(long, value_name = "FILE")]
+    pub record: Option<PathBuf>,
+    /// Open the live terminal view on the run.
+    #[arg(long)]
+    pub watch: bool,
     /// Folder holding radio-medium and robot-agent [default: next to this executable; env SWARM_BIN_DIR].
     #[arg(long, value_name = "DIR")]
     pub bin_dir: Option<PathBuf>,

@@ -7,15 +7,24 @@
 //! - [`multiprocess`] and [`fleet`]: the iceoryx2 transport — starting, watching, reaping.
 //! - [`metrics`]: connected robots, sub-swarms and distance travelled, from truth.
 //! - [`output`]: `metrics.csv`, `poses.csv`, `summary.json`.
+//! - [`events`]: fault and detection events.
+//! - [`sweep`] and [`plot`]: parameter sweeps and the thesis's figures.
+//! - [`record`], [`replay`] and [`watch`]: recordings and the live view.
 //! - [`matrix_run`]: the matrix model as a transport.
 #![warn(missing_docs)]
 
 pub mod cli;
 pub mod engine;
+pub mod events;
 pub mod fleet;
 pub mod matrix_run;
 pub mod metrics;
 pub mod multiprocess;
 pub mod output;
 pub mod placement;
+pub mod plot;
+pub mod record;
+pub mod replay;
 pub mod run;
+pub mod sweep;
+pub mod watch;

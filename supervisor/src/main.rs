@@ -43,5 +43,25 @@ fn main() -> ExitCode {
                 }
             }
         }
+        Command::Sweep(a) => exit(supervisor::sweep::main(&a, &stop)),
+        Command::Plot(a) => exit(supervisor::plot::main(&a)),
+        Command::Replay(a) => exit(supervisor::replay::main(&a)),
+        Command::Watch(a) => exit(supervisor::watch::main(&a)),
+    }
+}
+
+fn exit(r: anyhow::Result<u8>) -> ExitCode {
+    match r {
+        Ok(code) => ExitCode::from(code),
+        Err(e) => {
+            eprintln!("supervisor: {e:#}");
+            ExitCode::from(
+                if e.downcast_ref::<supervisor::run::UsageError>().is_some() {
+                    2
+                } else {
+                    1
+                },
+            )
+        }
     }
 }

@@ -1,0 +1,271 @@
+//! The fault schedule: kills, pauses, respawns and random chaos.
+//!
+//! Syntax (flags and TOML strings alike):
+//! - `--kill ID@TICK`, `--kill ID,ID,...@TICK`: SIGKILL those robots at TICK;
+//!   `--kill #N@TICK`: N robots drawn at random among the live; `--kill P%@TICK`: P % of
+//!   the live robots (rounded down, at least one when P > 0).
+//! - `--pause TARGET@TICK+DURATION`: SIGSTOP at TICK, SIGCONT DURATION ticks later.
+//! - `--respawn-after T`: every dead robot is started again T ticks after it died, with
+//!   its identity and its last true pose, at most `max_restarts` times within
+//!   `restart_window` ticks (then it stays dead).
+//! - `--chaos-kill-rate R`: each live robot is killed with probability R per tick (seeded).
+
+use serde::{Deserialize, Serialize};
+use std::fmt;
+use std::str::FromStr;
+
+/// Which robots a fault hits.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Target {
+    /// These robots.
+    Ids(Vec<u32>),
+    /// This many live robots, drawn at random.
+    Count(u32),
+    /// This percentage of the live robots, drawn at random.
+    Percent(f64),
+}
+
+impl FromStr for Target {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        if let Some(n) = s.strip_prefix('#') {
+            return n
+                .parse()
+                .map(Target::Count)
+                .map_err(|_| format!("{s:?}: #N needs a whole number"));
+        }
+        if let Some(p) = s.strip_suffix('%') {
+            let v: f64 = p.parse().map_err(|_| format!("{s:?}: P% needs a number"))?;
+            if !(v.is_finite() && v > 0.0 && v <= 100.0) {
+                return Err(format!("{s:?}: the percentage must be in (0, 100]"));
+            }
+            return Ok(Target::Percent(v));
+        }
+        let ids: Result<Vec<u32>, _> = s.split(',').map(str::parse).collect();
+        ids.map(Target::Ids)
+            .map_err(|_| format!("{s:?} is not ID[,ID...], #N or P%"))
+    }
+}
+
+impl fmt::Display for Target {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Target::Ids(ids) => {
+                f.write_str(&ids.iter().map(u32::to_string).collect::<Vec<_>>().join(","))
+            }
+            Target::Count(n) => write!(f, "#{n}"),
+            Target::Percent(p) => write!(f, "{p}%"),
+        }
+    }
+}
+
+/// `TARGET@TICK`: kill.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(try_from = "String", into = "String")]
+pub struct KillSpec {
+    /// Who.
+    pub target: Target,
+    /// When.
+    pub tick: u64,
+}
+
+/// `TARGET@TICK+DURATION`: pause, then resume.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(try_from = "String", into = "String")]
+pub struct PauseSpec {
+    /// Who.
+    pub target: Target,
+    /// When the pause starts.
+    pub tick: u64,
+    /// How many ticks it lasts.
+    pub duration: u64,
+}
+
+impl FromStr for KillSpec {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        let (t, tick) = s
+            .rsplit_once('@')
+            .ok_or_else(|| format!("{s:?} is not TARGET@TICK (e.g. 3@200, #5@200, 50%@400)"))?;
+        Ok(Self {
+            target: t.parse()?,
+            tick: tick
+                .parse()
+                .map_err(|_| format!("{s:?}: TICK must be a whole number"))?,
+        })
+    }
+}
+
+impl FromStr for PauseSpec {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        let bad = || format!("{s:?} is not TARGET@TICK+DURATION (e.g. 7@100+50)");
+        let (t, rest) = s.rsplit_once('@').ok_or_else(bad)?;
+        let (tick, dur) = rest.split_once('+').ok_or_else(bad)?;
+        Ok(Self {
+            target: t.parse()?,
+            tick: tick.parse().map_err(|_| bad())?,
+            duration: dur.parse().map_err(|_| bad())?,
+        })
+    }
+}
+
+macro_rules! string_serde {
+    ($t:ty, $fmt:expr) => {
+        impl TryFrom<String> for $t {
+            type Error = String;
+            fn try_from(s: String) -> Result<Self, String> {
+                s.parse()
+            }
+        }
+        impl From<$t> for String {
+            fn from(v: $t) -> String {
+                #[allow(clippy::redundant_closure_call)]
+                ($fmt)(&v)
+            }
+        }
+    };
+}
+string_serde!(KillSpec, |k: &KillSpec| format!("{}@{}", k.target, k.tick));
+string_serde!(PauseSpec, |p: &PauseSpec| format!(
+    "{}@{}+{}",
+    p.target, p.tick, p.duration
+));
+
+/// All faults of a run.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct FaultSchedule {
+    /// Kills. Default none.
+    pub kill: Vec<KillSpec>,
+    /// Pauses. Default none.
+    pub pause: Vec<PauseSpec>,
+    /// Respawn a dead robot this many ticks after its death. Default: never.
+    pub respawn_after: Option<u64>,
+    /// Restart limit: at most this many respawns of one robot ... Default 3.
+    pub max_restarts: u32,
+    /// ... within this many ticks. Default 1000.
+    pub restart_window: u64,
+    /// Probability per live robot per tick of a random kill. Default 0.
+    pub chaos_kill_rate: f64,
+}
+
+impl Default for FaultSchedule {
+    fn default() -> Self {
+        Self {
+            kill: vec![],
+            pause: vec![],
+            respawn_after: None,
+            max_restarts: 3,
+            restart_window: 1000,
+            chaos_kill_rate: 0.0,
+        }
+    }
+}
+
+impl FaultSchedule {
+    /// Whether any fault is scheduled.
+    pub fn is_empty(&self) -> bool {
+        self.kill.is_empty()
+            && self.pause.is_empty()
+            && self.respawn_after.is_none()
+            && self.chaos_kill_rate == 0.0
+    }
+
+    /// Checks the schedule against the run: `Err((field, value, allowed))`.
+    pub fn check(&self, robots: u32, steps: u64) -> Result<(), (String, String, String)> {
+        let target_ok = |t: &Target| match t {
+            Target::Ids(ids) => ids
+                .iter()
+                .find(|&&i| i >= robots)
+                .map(|i| format!("robot {i} does not exist (robots are 0..{robots})")),
+            Target::Count(n) if *n == 0 || *n > robots => {
+                Some(format!("#{n}: the count must be 1..={robots}"))
+            }
+            _ => None,
+        };
+        for k in &self.kill {
+            if k.tick > steps {
+                return Err((
+                    "faults.kill".into(),
+                    String::from(k.clone()),
+                    format!("a tick within the run (0..={steps})"),
+                ));
+            }
+            if let Some(why) = target_ok(&k.target) {
+                return Err(("faults.kill".into(), String::from(k.clone()), why));
+            }
+        }
+        for p in &self.pause {
+            if p.tick > steps || p.duration == 0 {
+                return Err((
+                    "faults.pause".into(),
+                    String::from(p.clone()),
+                    format!("a start within the run (0..={steps}) and a duration >= 1"),
+                ));
+            }
+            if let Some(why) = target_ok(&p.target) {
+                return Err(("faults.pause".into(), String::from(p.clone()), why));
+            }
+        }
+        if self.respawn_after == Some(0) {
+            return Err((
+                "faults.respawn_after".into(),
+                "0".into(),
+                "at least 1 tick".into(),
+            ));
+        }
+        if self.restart_window == 0 {
+            return Err((
+                "faults.restart_window".into(),
+                "0".into(),
+                "at least 1 tick".into(),
+            ));
+        }
+        if !(self.chaos_kill_rate.is_finite() && (0.0..=1.0).contains(&self.chaos_kill_rate)) {
+            return Err((
+                "faults.chaos_kill_rate".into(),
+                self.chaos_kill_rate.to_string(),
+                "a probability in [0, 1]".into(),
+            ));
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_flag_syntax_parses_and_prints_back() {
+        for s in ["3@200", "1,4,7@5", "#5@300", "50%@400"] {
+            let k: KillSpec = s.parse().unwrap();
+            assert_eq!(String::from(k), s);
+        }
+        let p: PauseSpec = "7@100+50".parse().unwrap();
+        assert_eq!(
+            (p.target.clone(), p.tick, p.duration),
+            (Target::Ids(vec![7]), 100, 50)
+        );
+        assert!("7@100".parse::<PauseSpec>().is_err());
+        assert!("x@1".parse::<KillSpec>().is_err());
+        assert!("150%@1".parse::<KillSpec>().is_err());
+    }
+
+    #[test]
+    fn schedule_entries_outside_the_run_or_the_fleet_are_rejected() {
+        let f = FaultSchedule {
+            kill: vec!["3@200".parse().unwrap()],
+            ..Default::default()
+        };
+        assert!(f.check(4, 200).is_ok());
+        assert_eq!(f.check(3, 200).unwrap_err().0, "faults.kill");
+        assert_eq!(f.check(4, 100).unwrap_err().0, "faults.kill");
+        let g = FaultSchedule {
+            chaos_kill_rate: 2.0,
+            ..Default::default()
+        };
+        assert_eq!(g.check(4, 100).unwrap_err().0, "faults.chaos_kill_rate");
+    }
+}

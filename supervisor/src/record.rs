@@ -1,0 +1,1 @@
+//! Recording a run to a file (placeholder until it lands).
