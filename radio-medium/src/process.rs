@@ -6,8 +6,10 @@
 //! `READY` on stdout, waits for every robot's hello, then runs the ticks: publish the
 //! truth, send each live robot its frame, collect the actions until all live robots
 //! answered or the deadline passed, step. A robot whose iceoryx2 node is dead is marked
-//! dead at once. The supervisor acknowledges snapshots; the medium never runs more than
-//! [`ACK_WINDOW`] ticks ahead of it, so no snapshot is dropped.
+//! dead at once, and a dead robot that says hello again (a respawn) is revived where it
+//! died. The supervisor acknowledges snapshots; the medium never starts a tick more than
+//! `ack_window` ticks ahead of them, so no snapshot is dropped. With a window of 1 the
+//! supervisor acts on snapshot `n` (faults) before any robot sees frame `n`.
 
 use crate::{Medium, MediumParams};
 use anyhow::{bail, Context, Result};
@@ -24,10 +26,11 @@ use std::collections::BTreeMap;
 use std::io::Write;
 use std::time::{Duration, Instant};
 
-/// How far ahead of the supervisor's acknowledgements the medium may run.
-pub const ACK_WINDOW: u64 = 256;
-/// Subscriber buffer of the snapshot service (> [`ACK_WINDOW`], so nothing overflows).
-pub const SNAPSHOT_BUFFER: usize = 2 * ACK_WINDOW as usize;
+/// The largest ack window: how far ahead of the supervisor's acknowledgements the medium
+/// may run.
+pub const MAX_ACK_WINDOW: u64 = 256;
+/// Subscriber buffer of the snapshot service (> [`MAX_ACK_WINDOW`], so nothing overflows).
+pub const SNAPSHOT_BUFFER: usize = 2 * MAX_ACK_WINDOW as usize;
 /// Bound on one WaitSet wait; every timeout drains everything (lost wake-ups).
 const WAKE_BOUND: Duration = Duration::from_millis(20);
 
@@ -39,6 +42,8 @@ pub struct MediumInput {
     pub scenario: Scenario,
     /// Initial `(x, y, heading)` of every robot.
     pub initial: Vec<(f64, f64, f64)>,
+    /// Ticks the medium may run ahead of the supervisor's acks, `1..=MAX_ACK_WINDOW`.
+    pub ack_window: u64,
 }
 
 /// Counters the medium reports at the end.
@@ -108,25 +113,28 @@ fn create_robot_ports(node: &Node<Service>, id: u32) -> Result<RobotPorts> {
     })
 }
 
-/// Robot ids whose iceoryx2 node is dead (its process is gone).
-fn dead_robot_nodes(config: &iceoryx2::config::Config) -> Vec<u32> {
-    let mut dead = Vec::new();
+/// Robot ids whose iceoryx2 node is present and not dead. A robot missing from it has
+/// died (a dead node) or exited (its node is gone).
+fn present_robot_nodes(config: &iceoryx2::config::Config, robots: usize) -> Vec<bool> {
+    let mut present = vec![false; robots];
     let _ = Node::<Service>::list(config, |state| {
-        if let NodeState::Dead(view) = &state {
-            if let Some(details) = view.details() {
-                if let Some(id) = details
-                    .name()
-                    .as_str()
-                    .strip_prefix("robot-")
-                    .and_then(|s| s.parse().ok())
-                {
-                    dead.push(id);
-                }
+        let name = match &state {
+            NodeState::Alive(v) => v.details().as_ref().map(|d| d.name().as_str().to_string()),
+            NodeState::Dead(_) => None,
+            // Not readable right now: do not declare anything dead on its account.
+            NodeState::Inaccessible(_) | NodeState::Undefined(_) => {
+                present.iter_mut().for_each(|p| *p = true);
+                return CallbackProgression::Stop;
+            }
+        };
+        if let Some(id) = name.and_then(|n| n.strip_prefix("robot-").and_then(|s| s.parse::<usize>().ok())) {
+            if id < robots {
+                present[id] = true;
             }
         }
         CallbackProgression::Continue
     });
-    dead
+    present
 }
 
 /// Runs the medium of the run with iceoryx2 prefix `prefix`.
@@ -147,6 +155,10 @@ pub fn run(prefix: &str, input: MediumInput) -> Result<MediumReport> {
     {
         bail!("initial layout holds a non-finite number");
     }
+    if !(1..=MAX_ACK_WINDOW).contains(&input.ack_window) {
+        bail!("ack_window {} outside 1..={MAX_ACK_WINDOW}", input.ack_window);
+    }
+    let window = input.ack_window;
     let n = s.robots as usize;
     let config = ipc::config(prefix).map_err(anyhow::Error::msg)?;
     let node = NodeBuilder::new()
@@ -329,23 +341,9 @@ pub fn run(prefix: &str, input: MediumInput) -> Result<MediumReport> {
     };
     let mut actions: Vec<Option<Action>> = vec![None; n];
     let mut step_wall = Duration::ZERO;
+    let period = Duration::from_millis(s.tick_period_ms);
+    let mut tick_started: Option<Instant> = None;
     for tick in 0..=s.steps {
-        // Flow control: never run more than ACK_WINDOW ticks ahead of the supervisor.
-        while last_ack.map_or(tick, |a| tick.saturating_sub(a + 1)) >= ACK_WINDOW {
-            if !pump(
-                WAKE_BOUND,
-                &mut std::iter::empty(),
-                &mut |_, _| {},
-                &mut invalid,
-                &mut last_ack,
-            )? {
-                signalled = true;
-                break;
-            }
-        }
-        if signalled {
-            break;
-        }
         header.tick = tick;
         header.live = medium.live();
         header.invalid_samples = std::mem::take(&mut invalid);
@@ -358,6 +356,37 @@ pub fn run(prefix: &str, input: MediumInput) -> Result<MediumReport> {
         snap_notifier.notify()?;
         report.ticks = tick;
         if tick == s.steps {
+            break;
+        }
+        // Flow control: start tick n only once snapshot n + 1 - window is acknowledged.
+        while last_ack.map_or(tick + 1 > window, |a| a + window < tick + 1) {
+            if !pump(WAKE_BOUND, &mut std::iter::empty(), &mut |i, a| revive_on_hello(&mut medium, i, a), &mut invalid, &mut last_ack)? {
+                signalled = true;
+                break;
+            }
+        }
+        if signalled {
+            break;
+        }
+        // Pacing: a tick takes at least tick_period_ms of wall time.
+        if let Some(prev) = tick_started {
+            let until = prev + period;
+            while Instant::now() < until {
+                let slice = (until - Instant::now()).min(WAKE_BOUND);
+                if !pump(slice, &mut std::iter::empty(), &mut |i, a| revive_on_hello(&mut medium, i, a), &mut invalid, &mut last_ack)? {
+                    signalled = true;
+                    break;
+                }
+            }
+        }
+        if signalled {
+            break;
+        }
+        tick_started = Some(Instant::now());
+        // A respawned robot's hello can miss its wake-up (iceoryx2 0.10 loses wake-ups
+        // when a listener has had several notifiers): look at the dead robots every tick.
+        let dead: Vec<usize> = (0..n).filter(|&i| !medium.is_alive(i as u32)).collect();
+        if !dead.is_empty() && !pump(Duration::ZERO, &mut dead.into_iter(), &mut |i, a| revive_on_hello(&mut medium, i, a), &mut invalid, &mut last_ack)? {
             break;
         }
 
@@ -401,6 +430,8 @@ pub fn run(prefix: &str, input: MediumInput) -> Result<MediumReport> {
                         actions[i] = Some(a);
                         pending[i] = false;
                         waiting -= 1;
+                    } else {
+                        revive_on_hello(&mut medium, i, a);
                     }
                 },
                 &mut invalid,
@@ -412,17 +443,21 @@ pub fn run(prefix: &str, input: MediumInput) -> Result<MediumReport> {
             }
             if waiting > 0 && last_liveness.elapsed() >= WAKE_BOUND {
                 last_liveness = Instant::now();
-                for id in dead_robot_nodes(&config) {
-                    if medium.is_alive(id) {
-                        tracing::info!(robot = id, tick, "robot's node is dead");
-                        medium.kill(id);
-                        if pending[id as usize] {
-                            pending[id as usize] = false;
-                            waiting -= 1;
-                        }
+                let present = present_robot_nodes(&config, n);
+                let dead: Vec<u32> = (0..n as u32).filter(|&i| medium.is_alive(i) && !present[i as usize]).collect();
+                for &id in &dead {
+                    tracing::info!(robot = id, tick, "robot's node is dead or gone");
+                    medium.kill(id);
+                    if pending[id as usize] {
+                        pending[id as usize] = false;
+                        waiting -= 1;
                     }
                 }
-                let _ = node.try_cleanup_dead_nodes();
+                if !dead.is_empty() {
+                    // Free the dead robot's ports so that a respawned one can take them.
+                    let c = node.try_cleanup_dead_nodes();
+                    tracing::info!(?c, "dead-node cleanup");
+                }
             }
         }
         if signalled {
@@ -463,4 +498,12 @@ pub fn any_robot_alive(prefix: &str) -> bool {
         CallbackProgression::Continue
     });
     alive
+}
+
+/// A hello from a robot the medium considers dead is a respawn: it rejoins where it died.
+fn revive_on_hello(medium: &mut Medium, id: usize, a: Action) {
+    if a.kind() == Some(ActionKind::Hello) && !medium.is_alive(id as u32) {
+        tracing::info!(robot = id, "respawned robot said hello");
+        medium.revive(id as u32, None);
+    }
 }

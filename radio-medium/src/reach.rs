@@ -22,10 +22,14 @@ impl Reach {
         }
     }
 
-    /// Calls `f(id)` for every indexed robot within `radius` of `(x, y)` (the point's own
-    /// robot included; the caller skips it). The order is unspecified.
+    /// Calls `f(id)` for every indexed robot within `radius` of `(x, y)`, and possibly a
+    /// few a rounding error beyond it (the point's own robot included; the caller skips
+    /// it and filters by exact distance). The order is unspecified.
     pub fn within(&self, x: f64, y: f64, radius: f64, mut f: impl FnMut(u32)) {
-        for p in self.tree.locate_within_distance([x, y], radius * radius) {
+        // A hair wider than asked: `dx² + dy²` can round just above `r²` while the
+        // square root (what callers compare) is exactly `r`. Callers filter exactly.
+        let r = radius * (1.0 + 4.0 * f64::EPSILON);
+        for p in self.tree.locate_within_distance([x, y], r * r) {
             f(p.data);
         }
     }

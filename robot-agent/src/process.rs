@@ -44,7 +44,10 @@ fn open_with_retry<T>(what: &str, mut f: impl FnMut() -> Result<T>) -> Result<T>
             Err(e) if start.elapsed() > OPEN_TIMEOUT => {
                 return Err(e.context(format!("opening {what}")))
             }
-            Err(_) => std::thread::sleep(Duration::from_millis(10)),
+            Err(e) => {
+                tracing::debug!(what, error = %e, "retrying");
+                std::thread::sleep(Duration::from_millis(10));
+            }
         }
     }
 }
@@ -92,22 +95,11 @@ pub fn run(prefix: &str, cfg: &ControllerConfig, parent: Option<u32>) -> Result<
     let action_events = open_with_retry("action event", || {
         Ok(node.service_builder(&action_name).event().open()?)
     })?;
-    let subscriber = frames
-        .subscriber_builder()
-        .create()
-        .context("frame subscriber")?;
-    let listener = frame_events
-        .listener_builder()
-        .create()
-        .context("frame listener")?;
-    let publisher = actions
-        .publisher_builder()
-        .create()
-        .context("action publisher")?;
-    let notifier = action_events
-        .notifier_builder()
-        .create()
-        .context("action notifier")?;
+    // A respawned robot may find its predecessor's ports not yet cleaned up: retry.
+    let subscriber = open_with_retry("frame subscriber", || Ok(frames.subscriber_builder().create()?))?;
+    let listener = open_with_retry("frame listener", || Ok(frame_events.listener_builder().create()?))?;
+    let publisher = open_with_retry("action publisher", || Ok(actions.publisher_builder().create()?))?;
+    let notifier = open_with_retry("action notifier", || Ok(action_events.notifier_builder().create()?))?;
 
     let send = |a: Action| -> Result<()> {
         let delivered = publisher.send_copy(a).context("sending action")?;
@@ -131,9 +123,8 @@ pub fn run(prefix: &str, cfg: &ControllerConfig, parent: Option<u32>) -> Result<
         match waitset
             .wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, WAKE_BOUND)
         {
-            Ok(WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt) => {
-                return Ok(Exit::Signalled)
-            }
+            // EINTR (e.g. SIGCONT after a pause) is not a request to stop.
+            Ok(WaitSetRunResult::TerminationRequest) => return Ok(Exit::Signalled),
             Ok(_) => {}
             Err(e) => bail!("waitset: {e:?}"),
         }

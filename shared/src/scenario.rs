@@ -291,6 +291,8 @@ pub struct Scenario {
     pub timing: Timing,
     /// Lockstep: how long the medium waits for a robot's action, ms. Default 2000; > 0.
     pub deadline_ms: u64,
+    /// Lockstep: shortest wall time of one tick, ms; 0 runs as fast as possible. Default 0.
+    pub tick_period_ms: u64,
     /// Initial layout.
     pub placement: Placement,
     /// Output folder. Default a fresh folder under `runs/`.
@@ -321,6 +323,7 @@ impl Default for Scenario {
             transport: Transport::Iceoryx2,
             timing: Timing::Lockstep,
             deadline_ms: 2000,
+            tick_period_ms: 0,
             placement: Placement::default(),
             out: None,
             poses: false,
@@ -374,27 +377,33 @@ impl Scenario {
         if self.steps > 100_000_000 {
             return Err(err("steps", self.steps, "0..=100000000"));
         }
-        if self.robots > 1 && (self.alpha < 1 || self.alpha > self.robots - 1) {
-            return Err(err(
-                "alpha",
-                self.alpha,
-                format!("1..={} (1 to robots - 1)", self.robots - 1),
-            ));
+        // A robot senses at most MAX_NEIGHBOURS neighbours (the frame's capacity), so an
+        // α or β above it could never be met; a single robot keeps the neighbourless 1.
+        let cap = crate::wire::MAX_NEIGHBOURS as u32;
+        let most = self.robots.saturating_sub(1).clamp(1, cap);
+        for (field, v) in [("alpha", self.alpha), ("beta", self.beta)] {
+            if !(1..=most).contains(&v) {
+                let why = if self.robots == 1 {
+                    "1 for a single robot".to_string()
+                } else if self.robots - 1 > cap {
+                    format!("1..={most} (at most the {cap} neighbours a frame holds)")
+                } else {
+                    format!("1..={most} (1 to robots - 1)")
+                };
+                return Err(err(field, v, why));
+            }
         }
-        if self.robots == 1 && self.alpha != 1 {
-            return Err(err("alpha", self.alpha, "1 for a single robot"));
-        }
-        if self.beta < 1 || (self.robots > 1 && self.beta > self.robots - 1) {
-            return Err(err(
-                "beta",
-                self.beta,
-                format!(
-                    "1..={} (1 to robots - 1)",
-                    self.robots.saturating_sub(1).max(1)
-                ),
-            ));
-        }
+        // Distances stay well inside f64: squared ranges (spatial queries, placement) must
+        // not overflow to infinity, and every other length is below `radius`.
+        const MAX_DISTANCE: f64 = 1e9;
         positive("radius", self.radius)?;
+        if self.radius > MAX_DISTANCE {
+            return Err(err(
+                "radius",
+                self.radius,
+                format!("0 < radius <= {MAX_DISTANCE:e}"),
+            ));
+        }
         positive("step_length", self.step_length)?;
         if self.step_length >= self.radius {
             return Err(err(
@@ -428,14 +437,21 @@ impl Scenario {
             Noise::Gaussian { sigma } if !(sigma.is_finite() && sigma >= 0.0) => {
                 return Err(err("noise", self.noise, NOISE_ALLOWED));
             }
+            Noise::Gaussian { sigma } if sigma > MAX_DISTANCE => {
+                return Err(err(
+                    "noise",
+                    self.noise,
+                    format!("gaussian:SIGMA with 0 <= SIGMA <= {MAX_DISTANCE:e}"),
+                ));
+            }
             _ => {}
         }
         if let Some(c) = self.control {
-            if !c.heading_deg.is_finite() {
+            if !(c.heading_deg.is_finite() && c.heading_deg.abs() <= 360.0) {
                 return Err(err(
                     "control",
                     String::from(c),
-                    "HEADING@TICK with a finite heading",
+                    "HEADING@TICK with a heading in degrees, -360..=360",
                 ));
             }
             if c.from_tick > self.steps {
@@ -452,6 +468,9 @@ impl Scenario {
                     "a multiple of 90 degrees (N/S/E/W) for the grid algorithm",
                 ));
             }
+        }
+        if self.tick_period_ms > 60_000 {
+            return Err(err("tick_period_ms", self.tick_period_ms, "0..=60000"));
         }
         if self.deadline_ms == 0 || self.deadline_ms > 3_600_000 {
             return Err(err("deadline_ms", self.deadline_ms, "1..=3600000"));
@@ -493,6 +512,14 @@ impl Scenario {
                     p.spread * self.radius
                 ),
             ));
+        }
+        // `placement.index` only seeds the layout generator: every u32 is a valid layout.
+        if let Some(out) = &self.out {
+            // An empty path would be the current folder: results would land beside the
+            // user's files.
+            if out.as_os_str().is_empty() {
+                return Err(err("out", "\"\"", "a folder path (not empty)"));
+            }
         }
         Ok(())
     }
@@ -563,5 +590,444 @@ mod tests {
             }
         );
         assert!("45".parse::<ControlInput>().is_err());
+    }
+
+    /// The field a TOML text is rejected for, by the parser or by `validate`.
+    fn rejected_field(text: &str) -> String {
+        match Scenario::from_toml(text) {
+            Err(e) => format!("parse: {e}"),
+            Ok(s) => s
+                .validate()
+                .map_or_else(|e| e.field, |()| "accepted".into()),
+        }
+    }
+
+    #[test]
+    fn every_hostile_value_is_named_by_its_field() {
+        for (text, field) in [
+            ("robots = 0", "robots"),
+            ("robots = 1000001", "robots"),
+            ("steps = 100000001", "steps"),
+            ("alpha = 0", "alpha"),
+            ("robots = 5\nalpha = 5", "alpha"),
+            ("robots = 100\nalpha = 33", "alpha"),
+            ("robots = 1\nalpha = 2", "alpha"),
+            ("robots = 1\nbeta = 2", "beta"),
+            ("beta = 0", "beta"),
+            ("robots = 100\nbeta = 40", "beta"),
+            ("radius = 0.0", "radius"),
+            ("radius = -1.0", "radius"),
+            ("radius = nan", "radius"),
+            ("radius = inf", "radius"),
+            ("radius = -inf", "radius"),
+            ("radius = 1e10", "radius"),
+            ("step_length = 0.0", "step_length"),
+            ("step_length = 1.0", "step_length"),
+            ("step_length = nan", "step_length"),
+            ("avoid_radius = 1.0", "avoid_radius"),
+            ("avoid_radius = -0.0", "avoid_radius"),
+            ("avoid_radius = nan", "avoid_radius"),
+            ("bridge_inner_radius = 1.5", "bridge_inner_radius"),
+            ("bridge_inner_radius = inf", "bridge_inner_radius"),
+            ("noise = \"gaussian:1e10\"", "noise"),
+            ("control = \"400@1\"", "control"),
+            ("control = \"-361@1\"", "control"),
+            ("control = \"90@501\"", "control"),
+            ("algorithm = \"alpha\"\ncontrol = \"45@10\"", "control"),
+            ("deadline_ms = 0", "deadline_ms"),
+            ("deadline_ms = 3600001", "deadline_ms"),
+            ("transport = \"matrix\"", "transport"),
+            ("out = \"\"", "out"),
+            ("[placement]\nspread = 0.0", "placement.spread"),
+            ("[placement]\nspread = nan", "placement.spread"),
+            (
+                "[placement]\nmin_separation = 0.8",
+                "placement.min_separation",
+            ),
+            (
+                "[placement]\nmin_separation = -inf",
+                "placement.min_separation",
+            ),
+            ("[faults]\nkill = [\"20@5\"]", "faults.kill"),
+            ("[faults]\nkill = [\"#21@5\"]", "faults.kill"),
+            ("[faults]\nkill = [\"3@501\"]", "faults.kill"),
+            ("[faults]\npause = [\"3@5+0\"]", "faults.pause"),
+            ("[faults]\npause = [\"3@450+51\"]", "faults.pause"),
+            ("[faults]\npause = [\"3@5+10\", \"3@10+1\"]", "faults.pause"),
+            ("[faults]\nrespawn_after = 0", "faults.respawn_after"),
+            ("[faults]\nrespawn_after = 501", "faults.respawn_after"),
+            (
+                "[faults]\nrespawn_after = 5\nmax_restarts = 0",
+                "faults.max_restarts",
+            ),
+            ("[faults]\nrestart_window = 0", "faults.restart_window"),
+            ("[faults]\nchaos_kill_rate = 2.0", "faults.chaos_kill_rate"),
+            ("[faults]\nchaos_kill_rate = nan", "faults.chaos_kill_rate"),
+        ] {
+            assert_eq!(rejected_field(text), field, "{text}");
+        }
+    }
+
+    #[test]
+    fn values_at_the_edges_of_their_ranges_are_accepted() {
+        for text in [
+            "robots = 1",
+            "robots = 1\nalpha = 1\nbeta = 1",
+            "robots = 2\nalpha = 1",
+            "robots = 33\nalpha = 32\nbeta = 32",
+            "robots = 1000\nalpha = 32",
+            "steps = 0",
+            "steps = 0\ncontrol = \"N@0\"",
+            "radius = 1e9\nstep_length = 1.0\navoid_radius = 1.0\nbridge_inner_radius = 2.0",
+            "noise = \"thesis:99.9\"",
+            "noise = \"gaussian:0\"",
+            "control = \"-360@500\"",
+            "algorithm = \"alpha\"\ncontrol = \"-90@0\"",
+            "deadline_ms = 1",
+            "[placement]\nindex = 4294967295\nspread = 1.0\nmin_separation = 0.0",
+            "[faults]\nkill = [\"19@500\", \"#20@0\", \"100%@3\"]\npause = [\"7@0+500\"]",
+            "[faults]\npause = [\"7@1+10\", \"7@12+1\", \"8@1+10\"]",
+            "[faults]\nrespawn_after = 500\nmax_restarts = 1\nrestart_window = 1",
+            "[faults]\nchaos_kill_rate = 1.0",
+            "seed = 18446744073709551615",
+        ] {
+            assert_eq!(rejected_field(text), "accepted", "{text}");
+        }
+    }
+
+    #[test]
+    fn unknown_keys_and_wrong_types_are_rejected_by_the_parser_with_the_key() {
+        for (text, key) in [
+            ("robotz = 3", "robotz"),
+            ("[placement]\nindx = 1", "indx"),
+            ("[faults]\nkil = []", "kil"),
+            ("[extra]\nx = 1", "extra"),
+            ("robots = \"many\"", "robots"),
+            ("robots = -1", "robots"),
+            ("robots = 4294967296", "robots"),
+            ("radius = \"1\"", "radius"),
+            ("poses = 1", "poses"),
+            ("algorithm = \"gamma\"", "algorithm"),
+            ("transport = \"tcp\"", "transport"),
+            ("noise = \"thesis:nan\"", "noise"),
+            ("control = \"nan@1\"", "control"),
+            ("[faults]\nkill = [\"nan%@1\"]", "kill"),
+            ("[faults]\nkill = \"3@1\"", "kill"),
+        ] {
+            let e = Scenario::from_toml(text).expect_err(text);
+            assert!(e.contains(key), "{text}: {e}");
+        }
+    }
+
+    mod properties {
+        use super::super::*;
+        use proptest::prelude::*;
+
+        /// A TOML value literal of any type, biased toward the ones the scenario uses.
+        fn literal() -> BoxedStrategy<String> {
+            prop_oneof![
+                any::<i64>().prop_map(|v| v.to_string()),
+                (0i64..40).prop_map(|v| v.to_string()),
+                any::<f64>().prop_map(|v| format!("{v:?}")),
+                (0.0f64..2.0).prop_map(|v| format!("{v:?}")),
+                prop_oneof![
+                    Just("nan"),
+                    Just("+inf"),
+                    Just("-inf"),
+                    Just("-0.0"),
+                    Just("1e400"),
+                    Just("true"),
+                    Just("false"),
+                    Just("[]"),
+                    Just("{}"),
+                ]
+                .prop_map(String::from),
+                prop_oneof![
+                    Just("alpha"),
+                    Just("alpha-grid"),
+                    Just("alpha-continuous"),
+                    Just("beta"),
+                    Just("improved"),
+                    Just("iceoryx2"),
+                    Just("inproc"),
+                    Just("matrix"),
+                    Just("lockstep"),
+                    Just("none"),
+                    Just("thesis:25"),
+                    Just("thesis:nan"),
+                    Just("gaussian:0.05"),
+                    Just("gaussian:-1"),
+                    Just("N@10"),
+                    Just("45@10"),
+                    Just("inf@1"),
+                    Just("out-folder"),
+                    Just(""),
+                ]
+                .prop_map(|s| format!("{s:?}")),
+                "\\PC{0,12}".prop_map(|s| format!("{s:?}")),
+                prop::collection::vec(fault_spec(), 0..4)
+                    .prop_map(|v| format!("[{}]", v.join(", "))),
+            ]
+            .boxed()
+        }
+
+        /// A kill or pause string, mostly well-formed.
+        fn fault_spec() -> BoxedStrategy<String> {
+            let target = prop_oneof![
+                (0u32..25).prop_map(|i| i.to_string()),
+                (0u32..25, 0u32..25).prop_map(|(a, b)| format!("{a},{b}")),
+                (0u32..25).prop_map(|n| format!("#{n}")),
+                (-10.0f64..120.0).prop_map(|p| format!("{p}%")),
+                "\\PC{0,5}",
+            ];
+            prop_oneof![
+                (target.clone(), 0u64..600).prop_map(|(t, k)| format!("{t}@{k}")),
+                (target, 0u64..600, 0u64..600).prop_map(|(t, k, d)| format!("{t}@{k}+{d}")),
+                any::<u64>().prop_map(|d| format!("1@1+{d}")),
+            ]
+            .prop_map(|s| format!("{s:?}"))
+            .boxed()
+        }
+
+        const KEYS: &[&str] = &[
+            "robots",
+            "steps",
+            "seed",
+            "algorithm",
+            "alpha",
+            "beta",
+            "radius",
+            "step_length",
+            "noise",
+            "avoid_radius",
+            "bridge_inner_radius",
+            "collision_avoidance",
+            "bridge_avoidance",
+            "control",
+            "transport",
+            "timing",
+            "deadline_ms",
+            "tick_period_ms",
+            "out",
+            "poses",
+            "bogus",
+        ];
+        const PLACEMENT: &[&str] = &["index", "spread", "min_separation", "bogus"];
+        const FAULTS: &[&str] = &[
+            "kill",
+            "pause",
+            "respawn_after",
+            "max_restarts",
+            "restart_window",
+            "chaos_kill_rate",
+            "bogus",
+        ];
+
+        fn lines(keys: &'static [&'static str]) -> impl Strategy<Value = String> {
+            prop::collection::vec((prop::sample::select(keys), literal()), 0..6).prop_map(|kv| {
+                kv.into_iter()
+                    .map(|(k, v)| format!("{k} = {v}\n"))
+                    .collect::<String>()
+            })
+        }
+
+        /// Scenario-shaped TOML: known and unknown keys, any value types, optional tables.
+        fn tomlish() -> impl Strategy<Value = String> {
+            (
+                lines(KEYS),
+                prop::option::of(lines(PLACEMENT)),
+                prop::option::of(lines(FAULTS)),
+            )
+                .prop_map(|(top, placement, faults)| {
+                    let mut t = top;
+                    if let Some(p) = placement {
+                        t.push_str("[placement]\n");
+                        t.push_str(&p);
+                    }
+                    if let Some(f) = faults {
+                        t.push_str("[faults]\n");
+                        t.push_str(&f);
+                    }
+                    t
+                })
+        }
+
+        /// Any accepted scenario survives a TOML round trip unchanged and still valid.
+        fn round_trips(text: &str) -> Result<bool, TestCaseError> {
+            let Ok(s) = Scenario::from_toml(text) else {
+                return Ok(false);
+            };
+            if s.validate().is_err() {
+                return Ok(false);
+            }
+            let back = toml::to_string(&s)
+                .map_err(|e| TestCaseError::fail(format!("serialising {s:?}: {e}")))?;
+            let again = Scenario::from_toml(&back)
+                .map_err(|e| TestCaseError::fail(format!("reparsing {back:?}: {e}")))?;
+            prop_assert_eq!(&again, &s, "{}", back);
+            prop_assert!(again.validate().is_ok());
+            Ok(true)
+        }
+
+        proptest! {
+            #![proptest_config(ProptestConfig::with_cases(512))]
+
+            #[test]
+            fn the_parser_never_panics_on_arbitrary_text(text in "\\PC{0,200}") {
+                round_trips(&text)?;
+            }
+
+            #[test]
+            fn the_parser_never_panics_on_arbitrary_bytes(bytes in prop::collection::vec(any::<u8>(), 0..200)) {
+                round_trips(&String::from_utf8_lossy(&bytes))?;
+            }
+
+            #[test]
+            fn accepted_toml_ish_scenarios_survive_a_round_trip(text in tomlish()) {
+                round_trips(&text)?;
+            }
+
+            #[test]
+            fn scenarios_built_from_arbitrary_fields_validate_without_panic_and_round_trip(s in scenario()) {
+                if s.validate().is_ok() {
+                    let text = toml::to_string(&s).map_err(|e| TestCaseError::fail(e.to_string()))?;
+                    prop_assert!(round_trips(&text)?, "{}", text);
+                }
+            }
+
+            #[test]
+            fn edited_scenario_files_never_panic_and_round_trip_when_accepted(
+                s in scenario(),
+                edits in prop::collection::vec((any::<prop::sample::Index>(), 0u8..4, literal()), 0..3),
+            ) {
+                let Ok(text) = toml::to_string(&s) else { return Ok(()) };
+                let mut lines: Vec<String> = text.lines().map(String::from).collect();
+                for (at, how, value) in edits {
+                    if lines.is_empty() {
+                        break;
+                    }
+                    let i = at.index(lines.len());
+                    match how {
+                        // Another value for the same key.
+                        0 | 1 => if let Some((k, _)) = lines[i].split_once(" = ") {
+                            lines[i] = format!("{k} = {value}");
+                        },
+                        2 => { lines.remove(i); }
+                        _ => lines.insert(i, format!("bogus = {value}")),
+                    }
+                }
+                round_trips(&lines.join("\n"))?;
+            }
+        }
+
+        /// Each field is the default's or, now and then, an arbitrary (often hostile) one.
+        fn scenario() -> BoxedStrategy<Scenario> {
+            fn maybe<T: std::fmt::Debug>(
+                s: impl Strategy<Value = T>,
+            ) -> impl Strategy<Value = Option<T>> {
+                prop::option::weighted(0.12, s)
+            }
+            let small = || prop_oneof![4 => 0u32..40, 1 => any::<u32>()];
+            let ticks = || prop_oneof![4 => 0u64..700, 1 => any::<u64>()];
+            (
+                (
+                    maybe(small()),
+                    maybe(ticks()),
+                    maybe(any::<u64>()),
+                    maybe(prop::sample::select(vec![
+                        Algorithm::Alpha,
+                        Algorithm::AlphaContinuous,
+                        Algorithm::Beta,
+                        Algorithm::Improved,
+                    ])),
+                    maybe(small()),
+                    maybe(small()),
+                )
+                    .boxed(),
+                (
+                    maybe(float()),
+                    maybe(float()),
+                    maybe(float()),
+                    maybe(float()),
+                    maybe(prop_oneof![
+                        Just(Noise::None),
+                        float().prop_map(|percent| Noise::Thesis { percent: percent * 50.0 }),
+                        float().prop_map(|sigma| Noise::Gaussian { sigma }),
+                    ]),
+                    maybe((float(), ticks()).prop_map(|(h, t)| ControlInput {
+                        heading_deg: if h.is_finite() { (h * 200.0).round() } else { h },
+                        from_tick: t,
+                    })),
+                )
+                    .boxed(),
+                (
+                    maybe(prop::sample::select(vec![
+                        Transport::Iceoryx2,
+                        Transport::Inproc,
+                        Transport::Matrix,
+                    ])),
+                    maybe(prop_oneof![0u64..5000, any::<u64>()]),
+                    maybe((any::<u32>(), float(), float())),
+                    maybe(prop_oneof![
+                        Just(std::path::PathBuf::new()),
+                        "[a-z/]{1,12}".prop_map(std::path::PathBuf::from),
+                    ]),
+                    any::<bool>(),
+                )
+                    .boxed(),
+                (
+                    maybe(prop::collection::vec(fault_spec(), 1..3)),
+                    maybe(prop::collection::vec(fault_spec(), 1..3)),
+                    maybe(ticks()),
+                    maybe(small()),
+                    maybe(ticks()),
+                    maybe(float()),
+                )
+                    .boxed(),
+            )
+                .prop_map(|(a, b, c, d)| {
+                    let mut s = Scenario::default();
+                    macro_rules! set {
+                        ($($v:expr => $f:expr),* $(,)?) => { $( if let Some(v) = $v { $f = v; } )* };
+                    }
+                    set!(a.0 => s.robots, a.1 => s.steps, a.2 => s.seed, a.3 => s.algorithm,
+                        a.4 => s.alpha, a.5 => s.beta, b.0 => s.radius, b.1 => s.step_length,
+                        b.2 => s.avoid_radius, b.3 => s.bridge_inner_radius, b.4 => s.noise,
+                        c.0 => s.transport, c.1 => s.deadline_ms,
+                        d.3 => s.faults.max_restarts, d.4 => s.faults.restart_window,
+                        d.5 => s.faults.chaos_kill_rate);
+                    s.faults.respawn_after = d.2;
+                    s.control = b.5.or(s.control);
+                    if let Some((index, spread, min_separation)) = c.2 {
+                        s.placement = Placement { index, spread, min_separation };
+                    }
+                    s.out = c.3.or(s.out);
+                    s.poses = c.4;
+                    // Kill and pause strings that parse; the others are the parser's business.
+                    let unquote = |v: &String| v.trim_matches('"').to_string();
+                    s.faults.kill = d.0.unwrap_or_default().iter().filter_map(|k| unquote(k).parse().ok()).collect();
+                    s.faults.pause = d.1.unwrap_or_default().iter().filter_map(|p| unquote(p).parse().ok()).collect();
+                    s
+                })
+                .boxed()
+        }
+
+        /// Floats with the hostile ones well represented.
+        fn float() -> BoxedStrategy<f64> {
+            prop_oneof![
+                4 => 0.0f64..1.5,
+                1 => any::<f64>(),
+                1 => prop_oneof![
+                    Just(f64::NAN),
+                    Just(f64::INFINITY),
+                    Just(f64::NEG_INFINITY),
+                    Just(-0.0),
+                    Just(f64::MIN_POSITIVE),
+                    Just(5e-324),
+                    Just(f64::MAX),
+                ],
+            ]
+            .boxed()
+        }
     }
 }

@@ -2,6 +2,7 @@
 //! the same name with underscores; flags override the file.
 
 use clap::{Args, Parser, Subcommand, ValueEnum};
+use shared::faults::{KillSpec, PauseSpec};
 use shared::scenario::{Algorithm, ControlInput, Noise, Transport};
 use std::path::PathBuf;
 
@@ -98,6 +99,27 @@ pub struct RunArgs {
     /// Lockstep deadline for a robot's action, ms [default: 2000].
     #[arg(long, value_name = "MS")]
     pub deadline_ms: Option<u64>,
+    /// Lockstep: shortest wall time of a tick, ms (0 = as fast as possible) [default: 0].
+    #[arg(long, value_name = "MS")]
+    pub tick_period_ms: Option<u64>,
+    /// Kill robots: ID[,ID...]@TICK, #N@TICK (N random live robots) or P%@TICK; repeatable.
+    #[arg(long, value_name = "TARGET@TICK", value_parser = clap::builder::ValueParser::new(parse_from_str::<KillSpec>))]
+    pub kill: Vec<KillSpec>,
+    /// Pause robots (SIGSTOP, then SIGCONT): TARGET@TICK+DURATION, e.g. 7@100+50; repeatable.
+    #[arg(long, value_name = "TARGET@TICK+D", value_parser = clap::builder::ValueParser::new(parse_from_str::<PauseSpec>))]
+    pub pause: Vec<PauseSpec>,
+    /// Respawn every dead robot this many ticks after its death, at its last pose [default: never].
+    #[arg(long, value_name = "TICKS")]
+    pub respawn_after: Option<u64>,
+    /// Restart limit: at most K respawns of one robot within --restart-window ticks [default: 3].
+    #[arg(long, value_name = "K")]
+    pub max_restarts: Option<u32>,
+    /// Window of the restart limit, ticks [default: 1000].
+    #[arg(long, value_name = "TICKS")]
+    pub restart_window: Option<u64>,
+    /// Random kills: probability per live robot per tick, seeded [default: 0].
+    #[arg(long, value_name = "RATE")]
+    pub chaos_kill_rate: Option<f64>,
     /// Which seeded initial layout to use [default: 0].
     #[arg(long, value_name = "K")]
     pub placement: Option<u32>,
@@ -159,5 +181,23 @@ impl RunArgs {
             s.out = self.out.clone();
         }
         s.poses |= self.poses;
+        if let Some(v) = self.tick_period_ms {
+            s.tick_period_ms = v;
+        }
+        let f = &mut s.faults;
+        f.kill.extend(self.kill.iter().cloned());
+        f.pause.extend(self.pause.iter().cloned());
+        if self.respawn_after.is_some() {
+            f.respawn_after = self.respawn_after;
+        }
+        if let Some(v) = self.max_restarts {
+            f.max_restarts = v;
+        }
+        if let Some(v) = self.restart_window {
+            f.restart_window = v;
+        }
+        if let Some(v) = self.chaos_kill_rate {
+            f.chaos_kill_rate = v;
+        }
     }
 }

@@ -52,3 +52,47 @@ pub struct Event {
     /// Why, or who caused it (`schedule`, `chaos`, `external`, `restart-policy`, ...).
     pub cause: String,
 }
+
+/// `events.csv`, flushed after every event, and the counts for `summary.json`.
+pub struct EventLog {
+    writer: Option<csv::Writer<std::fs::File>>,
+    counts: std::collections::BTreeMap<&'static str, u64>,
+    all: Vec<Event>,
+}
+
+impl EventLog {
+    /// A log writing `events.csv` in `dir`.
+    pub fn create(dir: &std::path::Path) -> anyhow::Result<Self> {
+        use anyhow::Context;
+        let mut w = csv::Writer::from_path(dir.join("events.csv")).context("creating events.csv")?;
+        w.write_record(["tick", "wall_seconds", "robot", "kind", "cause"])?;
+        w.flush()?;
+        Ok(Self { writer: Some(w), counts: Default::default(), all: vec![] })
+    }
+
+    /// A log that keeps events in memory only.
+    pub fn in_memory() -> Self {
+        Self { writer: None, counts: Default::default(), all: vec![] }
+    }
+
+    /// Appends an event and flushes it.
+    pub fn push(&mut self, e: Event) -> anyhow::Result<()> {
+        if let Some(w) = &mut self.writer {
+            w.write_record([e.tick.to_string(), format!("{:.6}", e.wall_seconds), e.robot.map_or(String::new(), |r| r.to_string()), e.kind.name().to_string(), e.cause.clone()])?;
+            w.flush()?;
+        }
+        *self.counts.entry(e.kind.name()).or_default() += 1;
+        self.all.push(e);
+        Ok(())
+    }
+
+    /// Events per kind.
+    pub fn counts(&self) -> &std::collections::BTreeMap<&'static str, u64> {
+        &self.counts
+    }
+
+    /// Every event so far.
+    pub fn events(&self) -> &[Event] {
+        &self.all
+    }
+}

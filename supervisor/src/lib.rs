@@ -7,16 +7,18 @@
 //! - [`multiprocess`] and [`fleet`]: the iceoryx2 transport — starting, watching, reaping.
 //! - [`metrics`]: connected robots, sub-swarms and distance travelled, from truth.
 //! - [`output`]: `metrics.csv`, `poses.csv`, `summary.json`.
-//! - [`events`]: fault and detection events.
+//! - [`events`] and [`faults`]: fault injection and the events log.
 //! - [`sweep`] and [`plot`]: parameter sweeps and the thesis's figures.
 //! - [`record`], [`replay`] and [`watch`]: recordings and the live view.
-//! - [`matrix_run`]: the matrix model as a transport.
+//! - [`matrix`] and [`matrix_run`]: the thesis's macroscopic matrix model, as a transport.
 #![warn(missing_docs)]
 
 pub mod cli;
 pub mod engine;
 pub mod events;
+pub mod faults;
 pub mod fleet;
+pub mod matrix;
 pub mod matrix_run;
 pub mod metrics;
 pub mod multiprocess;

@@ -1,6 +1,7 @@
 //! `supervisor`: the command line.
 
 use clap::Parser;
+use std::io::Write;
 use std::process::ExitCode;
 use std::sync::atomic::AtomicBool;
 use std::sync::Arc;
@@ -34,7 +35,7 @@ fn main() -> ExitCode {
             let (s, dir) = scenario;
             match execute(&s, &dir, args.bin_dir.as_deref(), &stop) {
                 Ok(o) => {
-                    println!("{}", describe(&o));
+                    let _ = writeln!(std::io::stdout(), "{}", describe(&o));
                     ExitCode::from(o.exit_code)
                 }
                 Err(e) => {

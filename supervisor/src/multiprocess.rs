@@ -2,17 +2,20 @@
 //!
 //! The supervisor starts the medium (scenario and layout on its stdin), waits for its
 //! `READY`, starts the robots, then consumes the truth snapshots, acknowledging them so
-//! the medium never runs too far ahead. It watches the medium and stops on SIGINT/SIGTERM.
-//! On the way out, however the run ends, it stops and reaps every child and removes the
-//! run's iceoryx2 files.
+//! the medium never runs too far ahead (with a fault schedule it runs in step, so faults
+//! land on their tick). It injects faults, logs deaths, watches the medium, and stops on
+//! SIGINT/SIGTERM. SIGCHLD wakes it, so a dead child is reaped at once (an unreaped
+//! zombie's iceoryx2 node would never look dead). On the way out, however the run ends,
+//! it stops and reaps every child and removes the run's iceoryx2 files.
 
 use crate::engine::{Ending, TickSink};
+use crate::events::{Event, EventKind, EventLog};
+use crate::faults::{FaultInjector, FleetControl};
 use crate::fleet::{child_command, reap_all, Binaries, Tracked};
 use anyhow::{bail, Context, Result};
 use iceoryx2::prelude::*;
-use iceoryx2::waitset::WaitSetRunResult;
 use nix::sys::signal::Signal;
-use radio_medium::process::MediumInput;
+use radio_medium::process::{MediumInput, MAX_ACK_WINDOW};
 use shared::controller_config::ControllerConfig;
 use shared::ipc::{self, Service};
 use shared::scenario::Scenario;
@@ -20,6 +23,7 @@ use shared::wire::{RobotTruth, SnapshotHeader};
 use std::io::{BufRead, BufReader, Write};
 use std::process::Stdio;
 use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 /// Bound on one wait for snapshots; on each timeout the supervisor checks its children.
@@ -34,8 +38,12 @@ pub struct ProcessStats {
     pub invalid_snapshots: u64,
     /// The run's iceoryx2 prefix.
     pub prefix: String,
-    /// Pids of the medium and the robots, in that order.
+    /// Pids of the medium and the robots, in that order (respawns appended).
     pub pids: Vec<u32>,
+    /// Detection latency of injected kills, ticks.
+    pub detection_ticks: Vec<u64>,
+    /// Detection latency of injected kills, s.
+    pub detection_seconds: Vec<f64>,
 }
 
 fn raise_fd_limit(robots: u32) {
@@ -49,149 +57,140 @@ fn raise_fd_limit(robots: u32) {
     }
 }
 
+/// The robot processes, by id.
+struct Fleet<'a> {
+    bins: &'a Binaries,
+    prefix: &'a str,
+    scenario: &'a Scenario,
+    robots: Vec<Tracked>,
+    /// Processes replaced by a respawn, still to be reaped.
+    retired: Vec<Tracked>,
+    pids: Vec<u32>,
+}
+
+impl Fleet<'_> {
+    fn spawn(&mut self, id: u32) -> Result<Tracked> {
+        let cfg = serde_json::to_string(&ControllerConfig::for_robot(self.scenario, id))?;
+        let mut c = child_command(&self.bins.robot, self.prefix);
+        c.arg("--config").arg(cfg);
+        let child = c.spawn().with_context(|| format!("starting robot {id}"))?;
+        self.pids.push(child.id());
+        Ok(Tracked::new(child))
+    }
+
+    fn reap(&mut self) {
+        self.robots.iter_mut().chain(self.retired.iter_mut()).for_each(|r| {
+            r.poll();
+        });
+    }
+}
+
+impl FleetControl for Fleet<'_> {
+    fn kill(&mut self, id: u32) {
+        self.robots[id as usize].signal(Signal::SIGKILL);
+    }
+    fn pause(&mut self, id: u32) {
+        self.robots[id as usize].signal(Signal::SIGSTOP);
+    }
+    fn resume(&mut self, id: u32) {
+        self.robots[id as usize].signal(Signal::SIGCONT);
+    }
+    fn respawn(&mut self, id: u32) -> Result<()> {
+        let fresh = self.spawn(id)?;
+        let old = std::mem::replace(&mut self.robots[id as usize], fresh);
+        self.retired.push(old);
+        Ok(())
+    }
+}
+
 /// Runs `s` as real processes.
-pub fn run_processes(
-    s: &Scenario,
-    initial: &[(f64, f64, f64)],
-    bins: &Binaries,
-    sink: &mut dyn TickSink,
-    stop: &AtomicBool,
-    stats: &mut ProcessStats,
-) -> Result<Ending> {
+pub fn run_processes(s: &Scenario, initial: &[(f64, f64, f64)], bins: &Binaries, sink: &mut dyn TickSink, events: &mut EventLog, stop: &AtomicBool, stats: &mut ProcessStats) -> Result<Ending> {
     raise_fd_limit(s.robots);
     radio_medium::cleanup::sweep_stale_runs();
     let prefix = ipc::run_prefix(std::process::id(), rand::random::<u32>());
     stats.prefix = prefix.clone();
     let mut medium: Option<Tracked> = None;
-    let mut robots: Vec<Tracked> = Vec::new();
-    let result = drive(
-        s,
-        initial,
-        bins,
-        sink,
-        stop,
-        stats,
-        &prefix,
-        &mut medium,
-        &mut robots,
-    );
+    let mut fleet = Fleet { bins, prefix: &prefix, scenario: s, robots: vec![], retired: vec![], pids: vec![] };
+    let result = drive(s, initial, sink, events, stop, stats, &mut medium, &mut fleet);
     // Teardown, whatever happened: the medium first (it stops the robots), then the rest.
     if let Some(m) = medium.as_mut() {
-        if !m.poll() {
-            m.signal(Signal::SIGTERM);
-        }
+        m.signal(Signal::SIGTERM);
         reap_all(std::slice::from_mut(m), Duration::from_secs(3));
     }
-    reap_all(&mut robots, Duration::from_secs(2));
+    for r in fleet.robots.iter_mut() {
+        // A paused robot must be resumed to act on SIGTERM.
+        r.signal(Signal::SIGTERM);
+        r.signal(Signal::SIGCONT);
+    }
+    reap_all(&mut fleet.robots, Duration::from_secs(2));
+    reap_all(&mut fleet.retired, Duration::from_secs(1));
+    stats.pids.extend(fleet.pids);
     radio_medium::cleanup::remove_run_files(&prefix);
     result
 }
 
 #[allow(clippy::too_many_arguments)]
-fn drive(
-    s: &Scenario,
-    initial: &[(f64, f64, f64)],
-    bins: &Binaries,
-    sink: &mut dyn TickSink,
-    stop: &AtomicBool,
-    stats: &mut ProcessStats,
-    prefix: &str,
-    medium_slot: &mut Option<Tracked>,
-    robots: &mut Vec<Tracked>,
-) -> Result<Ending> {
+fn drive(s: &Scenario, initial: &[(f64, f64, f64)], sink: &mut dyn TickSink, events: &mut EventLog, stop: &AtomicBool, stats: &mut ProcessStats, medium_slot: &mut Option<Tracked>, fleet: &mut Fleet) -> Result<Ending> {
     let t_start = Instant::now();
-    let mut cmd = child_command(&bins.medium, prefix);
+    let mut injector = FaultInjector::new(s.faults.clone(), s.seed, s.robots);
+    let ack_window = if injector.active() { 1 } else { MAX_ACK_WINDOW };
+    // SIGCHLD interrupts the wait below, so deaths are reaped without delay.
+    let child_exited = Arc::new(AtomicBool::new(false));
+    signal_hook::flag::register(signal_hook::consts::SIGCHLD, Arc::clone(&child_exited)).context("SIGCHLD handler")?;
+
+    let mut cmd = child_command(&fleet.bins.medium, fleet.prefix);
     cmd.stdin(Stdio::piped()).stdout(Stdio::piped());
-    let mut child = cmd
-        .spawn()
-        .with_context(|| format!("starting {}", bins.medium.display()))?;
-    let input = serde_json::to_vec(&MediumInput {
-        scenario: s.clone(),
-        initial: initial.to_vec(),
-    })?;
+    let mut child = cmd.spawn().with_context(|| format!("starting {}", fleet.bins.medium.display()))?;
+    let input = serde_json::to_vec(&MediumInput { scenario: s.clone(), initial: initial.to_vec(), ack_window })?;
     let mut stdin = child.stdin.take().context("medium stdin")?;
     let stdout = child.stdout.take().context("medium stdout")?;
     stats.pids.push(child.id());
     *medium_slot = Some(Tracked::new(child));
-    stdin
-        .write_all(&input)
-        .context("sending the scenario to the medium")?;
+    stdin.write_all(&input).context("sending the scenario to the medium")?;
     drop(stdin);
     let mut line = String::new();
-    BufReader::new(stdout)
-        .read_line(&mut line)
-        .context("waiting for the medium")?;
+    BufReader::new(stdout).read_line(&mut line).context("waiting for the medium")?;
     if line.trim() != "READY" {
         bail!("the medium exited before it was ready (see its message above)");
     }
 
-    let config = ipc::config(prefix).map_err(anyhow::Error::msg)?;
+    let config = ipc::config(fleet.prefix).map_err(anyhow::Error::msg)?;
     let node = NodeBuilder::new()
         .name(&NodeName::new(ipc::SUPERVISOR_NODE)?)
         .config(&config)
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<Service>()?;
     let snap_name: ServiceName = ipc::SNAPSHOT_SERVICE.try_into()?;
-    let snapshots = node
-        .service_builder(&snap_name)
-        .publish_subscribe::<[RobotTruth]>()
-        .user_header::<SnapshotHeader>()
-        .open()?;
+    let snapshots = node.service_builder(&snap_name).publish_subscribe::<[RobotTruth]>().user_header::<SnapshotHeader>().open()?;
     let subscriber = snapshots.subscriber_builder().create()?;
-    let listener = node
-        .service_builder(&snap_name)
-        .event()
-        .open()?
-        .listener_builder()
-        .create()?;
+    let listener = node.service_builder(&snap_name).event().open()?.listener_builder().create()?;
     let ack_name: ServiceName = ipc::ACK_SERVICE.try_into()?;
-    let ack_pub = node
-        .service_builder(&ack_name)
-        .publish_subscribe::<u64>()
-        .open()?
-        .publisher_builder()
-        .create()?;
-    let ack_notifier = node
-        .service_builder(&ack_name)
-        .event()
-        .open()?
-        .notifier_builder()
-        .create()?;
+    let ack_pub = node.service_builder(&ack_name).publish_subscribe::<u64>().open()?.publisher_builder().create()?;
+    let ack_notifier = node.service_builder(&ack_name).event().open()?.notifier_builder().create()?;
 
     for i in 0..s.robots {
-        let cfg = serde_json::to_string(&ControllerConfig::for_robot(s, i))?;
-        let mut c = child_command(&bins.robot, prefix);
-        c.arg("--config").arg(cfg);
-        let child = c.spawn().with_context(|| format!("starting robot {i}"))?;
-        stats.pids.push(child.id());
-        robots.push(Tracked::new(child));
+        let r = fleet.spawn(i)?;
+        fleet.robots.push(r);
     }
 
-    let waitset = WaitSetBuilder::new()
-        .signal_handling_mode(SignalHandlingMode::Disabled)
-        .create::<Service>()?;
+    let waitset = WaitSetBuilder::new().signal_handling_mode(SignalHandlingMode::Disabled).create::<Service>()?;
     let _guard = waitset.attach_notification(&listener)?;
     let mut expected = 0u64;
     let mut first = true;
     loop {
-        match waitset
-            .wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, WAKE_BOUND)
-        {
-            Ok(WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt) => {
-                return Ok(Ending::Interrupted)
-            }
-            Ok(_) => {}
-            Err(e) => bail!("waitset: {e:?}"),
+        // An interrupted wait (SIGCHLD, SIGINT) is fine: the flags are checked below.
+        if let Err(e) = waitset.wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, WAKE_BOUND) {
+            bail!("waitset: {e:?}");
+        }
+        if child_exited.swap(false, Ordering::Relaxed) {
+            fleet.reap();
         }
         let _ = listener.try_wait(|_| {});
         let mut got_any = false;
         while let Some(sample) = subscriber.receive()? {
             let h = *sample.user_header();
             let truth = sample.payload();
-            if h.tick != expected
-                || truth.len() != s.robots as usize
-                || truth.iter().any(|t| t.validate().is_err())
-            {
+            if h.tick != expected || truth.len() != s.robots as usize || truth.iter().any(|t| t.validate().is_err()) {
                 stats.invalid_snapshots += 1;
                 tracing::warn!(tick = h.tick, expected, "dropping invalid snapshot");
                 continue;
@@ -201,20 +200,29 @@ fn drive(
                 first = false;
             }
             sink.tick(&h, truth)?;
+            injector.on_tick(h.tick, truth, t_start.elapsed().as_secs_f64(), fleet, events)?;
             got_any = true;
             expected += 1;
             if h.last == 1 {
                 let _ = ack_pub.send_copy(h.tick);
+                stats.detection_ticks = injector.detection_ticks.clone();
+                stats.detection_seconds = injector.detection_seconds.clone();
                 return Ok(Ending::Completed);
+            }
+            if ack_window == 1 {
+                break;
             }
         }
         if got_any {
             ack_pub.send_copy(expected - 1)?;
             ack_notifier.notify()?;
         }
+        stats.detection_ticks = injector.detection_ticks.clone();
+        stats.detection_seconds = injector.detection_seconds.clone();
         if stop.load(Ordering::Relaxed) {
             return Ok(Ending::Interrupted);
         }
+        fleet.reap();
         if let Some(m) = medium_slot.as_mut() {
             if m.poll() {
                 // Take what it published before it died.
@@ -225,15 +233,10 @@ fn drive(
                         expected += 1;
                     }
                 }
-                return Ok(Ending::MediumDied(format!(
-                    "radio-medium exited with {} after tick {}",
-                    m.status.map_or("?".into(), |s| s.to_string()),
-                    expected as i64 - 1
-                )));
+                let detail = format!("radio-medium exited with {} after tick {}", m.status.map_or("?".into(), |s| s.to_string()), expected as i64 - 1);
+                events.push(Event { tick: expected.saturating_sub(1), wall_seconds: t_start.elapsed().as_secs_f64(), robot: None, kind: EventKind::MediumDeath, cause: detail.clone() })?;
+                return Ok(Ending::MediumDied(detail));
             }
-        }
-        for r in robots.iter_mut() {
-            r.poll();
         }
     }
 }

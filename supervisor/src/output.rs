@@ -139,8 +139,52 @@ pub struct Summary {
     pub deadline_misses: u64,
     /// Invalid samples dropped, per service family.
     pub invalid_samples: InvalidCounts,
+    /// Fault and detection events, per kind (see `events.csv`).
+    pub events: std::collections::BTreeMap<String, u64>,
+    /// How fast the medium detected the deaths the supervisor caused.
+    pub detection: Option<Detection>,
     /// The resolved scenario.
     pub scenario: shared::scenario::Scenario,
+}
+
+/// Detection latency of injected kills: kill sent → death seen in the truth.
+#[derive(Debug, Clone, Serialize)]
+pub struct Detection {
+    /// Kills measured.
+    pub kills: usize,
+    /// Median, ticks.
+    pub median_ticks: f64,
+    /// Worst, ticks.
+    pub max_ticks: u64,
+    /// Median, ms.
+    pub median_ms: f64,
+    /// Worst, ms.
+    pub max_ms: f64,
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    if n == 0 {
+        0.0
+    } else if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        (v[n / 2 - 1] + v[n / 2]) / 2.0
+    }
+}
+
+impl Detection {
+    /// Summarises latencies, if there are any.
+    pub fn from(ticks: &[u64], seconds: &[f64]) -> Option<Self> {
+        (!ticks.is_empty()).then(|| Self {
+            kills: ticks.len(),
+            median_ticks: median(ticks.iter().map(|&t| t as f64).collect()),
+            max_ticks: ticks.iter().copied().max().unwrap_or(0),
+            median_ms: median(seconds.iter().map(|s| s * 1e3).collect()),
+            max_ms: seconds.iter().copied().fold(0.0, f64::max) * 1e3,
+        })
+    }
 }
 
 /// Invalid samples dropped, per service family.

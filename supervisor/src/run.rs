@@ -3,6 +3,7 @@
 
 use crate::cli::RunArgs;
 use crate::engine::{run_inproc, Ending, TickSink};
+use crate::events::EventLog;
 use crate::fleet::Binaries;
 use crate::metrics::{centroid, compute};
 use crate::multiprocess::{run_processes, ProcessStats};
@@ -163,11 +164,12 @@ pub fn execute(
     let initial = place(s);
     let mut rec = Recorder::new(dir, s)?;
     let mut stats = ProcessStats::default();
+    let mut events = EventLog::create(dir)?;
     let t0 = Instant::now();
     let ending = match s.transport {
         Transport::Inproc => run_inproc(s, &initial, &mut rec, stop),
         Transport::Iceoryx2 => Binaries::locate(bin_dir)
-            .and_then(|b| run_processes(s, &initial, &b, &mut rec, stop, &mut stats)),
+            .and_then(|b| run_processes(s, &initial, &b, &mut rec, &mut events, stop, &mut stats)),
         Transport::Matrix => crate::matrix_run::run_matrix(s, &initial, &mut rec, stop),
     };
     if s.transport == Transport::Inproc || s.transport == Transport::Matrix {
@@ -200,6 +202,8 @@ pub fn execute(
         },
         startup_seconds: stats.startup_seconds,
         deadline_misses: rec.deadline_misses,
+        events: events.counts().iter().map(|(k, v)| (k.to_string(), *v)).collect(),
+        detection: crate::output::Detection::from(&stats.detection_ticks, &stats.detection_seconds),
         invalid_samples: InvalidCounts {
             action: rec.invalid_actions,
             snapshot: stats.invalid_snapshots,

@@ -1,0 +1,243 @@
+//! Fault injection and death bookkeeping for a multi-process run.
+//!
+//! After each snapshot the [`FaultInjector`] compares the alive flags with the previous
+//! tick's to log every death the medium detected (whoever caused it), then applies what
+//! the schedule says for this tick: kills (SIGKILL), pauses (SIGSTOP, then SIGCONT),
+//! respawns after a delay under an Erlang/OTP-style restart limit, and seeded chaos kills.
+
+use crate::events::{Event, EventKind, EventLog};
+use anyhow::Result;
+use rand::seq::SliceRandom;
+use shared::faults::{FaultSchedule, Target};
+use shared::rng::{rng_for, unit, Domain};
+use shared::wire::RobotTruth;
+use std::collections::BTreeMap;
+
+/// What the injector asks the fleet to do to robot processes.
+pub trait FleetControl {
+    /// SIGKILL robot `id`.
+    fn kill(&mut self, id: u32);
+    /// SIGSTOP robot `id`.
+    fn pause(&mut self, id: u32);
+    /// SIGCONT robot `id`.
+    fn resume(&mut self, id: u32);
+    /// Start robot `id` again.
+    fn respawn(&mut self, id: u32) -> Result<()>;
+}
+
+/// Schedule state across ticks.
+pub struct FaultInjector {
+    schedule: FaultSchedule,
+    seed: u64,
+    alive: Vec<bool>,
+    /// Robots we killed and the tick, to tell our kills from external ones.
+    killed_by_us: BTreeMap<u32, (u64, &'static str)>,
+    /// Pending resumes: robot → tick.
+    resumes: BTreeMap<u32, u64>,
+    /// Pending respawns: robot → tick.
+    respawns: BTreeMap<u32, u64>,
+    /// Respawn ticks per robot, for the restart limit.
+    restarts: BTreeMap<u32, Vec<u64>>,
+    /// Detection latency of our kills, ticks.
+    pub detection_ticks: Vec<u64>,
+    /// Detection latency of our kills, wall seconds.
+    pub detection_seconds: Vec<f64>,
+    kill_wall: BTreeMap<u32, f64>,
+}
+
+impl FaultInjector {
+    /// An injector for `schedule` in a fleet of `robots`.
+    pub fn new(schedule: FaultSchedule, seed: u64, robots: u32) -> Self {
+        Self {
+            schedule,
+            seed,
+            alive: vec![true; robots as usize],
+            killed_by_us: BTreeMap::new(),
+            resumes: BTreeMap::new(),
+            respawns: BTreeMap::new(),
+            restarts: BTreeMap::new(),
+            detection_ticks: vec![],
+            detection_seconds: vec![],
+            kill_wall: BTreeMap::new(),
+        }
+    }
+
+    fn pick(&self, target: &Target, tick: u64, salt: u64) -> Vec<u32> {
+        let live: Vec<u32> = (0..self.alive.len() as u32).filter(|&i| self.alive[i as usize]).collect();
+        let mut rng = rng_for(self.seed, Domain::Faults, &[tick, salt]);
+        let n = match target {
+            Target::Ids(ids) => return ids.iter().copied().filter(|&i| self.alive.get(i as usize) == Some(&true)).collect(),
+            Target::Count(n) => (*n as usize).min(live.len()),
+            Target::Percent(p) => ((live.len() as f64 * p / 100.0).floor() as usize).max(1).min(live.len()),
+        };
+        let mut chosen = live;
+        chosen.shuffle(&mut rng);
+        chosen.truncate(n);
+        chosen.sort_unstable();
+        chosen
+    }
+
+    /// Handles the snapshot of `tick`; `wall` is seconds since the run started.
+    pub fn on_tick(&mut self, tick: u64, truth: &[RobotTruth], wall: f64, fleet: &mut dyn FleetControl, log: &mut EventLog) -> Result<()> {
+        // Deaths and returns the medium detected.
+        for (i, t) in truth.iter().enumerate() {
+            let now = t.alive == 1;
+            if self.alive[i] && !now {
+                let id = i as u32;
+                let cause = match self.killed_by_us.remove(&id) {
+                    Some((at, why)) => {
+                        self.detection_ticks.push(tick - at);
+                        if let Some(w) = self.kill_wall.remove(&id) {
+                            self.detection_seconds.push(wall - w);
+                        }
+                        why
+                    }
+                    None => "external",
+                };
+                log.push(Event { tick, wall_seconds: wall, robot: Some(id), kind: EventKind::Death, cause: cause.into() })?;
+                self.resumes.remove(&id);
+                if let Some(after) = self.schedule.respawn_after {
+                    let window_start = tick.saturating_sub(self.schedule.restart_window);
+                    let recent = self.restarts.entry(id).or_default();
+                    recent.retain(|&t| t > window_start);
+                    if recent.len() as u32 >= self.schedule.max_restarts {
+                        log.push(Event { tick, wall_seconds: wall, robot: Some(id), kind: EventKind::RestartLimit, cause: format!("{} restarts within {} ticks", recent.len(), self.schedule.restart_window) })?;
+                    } else {
+                        self.respawns.insert(id, tick + after);
+                    }
+                }
+            }
+            self.alive[i] = now;
+        }
+        let kill = |me: &mut Self, id: u32, why: &'static str, log: &mut EventLog, fleet: &mut dyn FleetControl| -> Result<()> {
+            if me.alive[id as usize] && !me.killed_by_us.contains_key(&id) {
+                fleet.kill(id);
+                me.killed_by_us.insert(id, (tick, why));
+                me.kill_wall.insert(id, wall);
+                log.push(Event { tick, wall_seconds: wall, robot: Some(id), kind: EventKind::Kill, cause: why.into() })?;
+            }
+            Ok(())
+        };
+        let kills: Vec<Vec<u32>> = self.schedule.kill.iter().enumerate().filter(|(_, k)| k.tick == tick).map(|(j, k)| self.pick(&k.target, tick, j as u64)).collect();
+        for id in kills.into_iter().flatten() {
+            kill(self, id, "schedule", log, fleet)?;
+        }
+        if self.schedule.chaos_kill_rate > 0.0 {
+            for id in 0..self.alive.len() as u32 {
+                if unit(self.seed, Domain::Faults, &[tick, u64::from(id), 0xC4A05]) < self.schedule.chaos_kill_rate {
+                    kill(self, id, "chaos", log, fleet)?;
+                }
+            }
+        }
+        let pauses: Vec<(Vec<u32>, u64)> = self.schedule.pause.iter().enumerate().filter(|(_, p)| p.tick == tick).map(|(j, p)| (self.pick(&p.target, tick, 1000 + j as u64), p.duration)).collect();
+        for (ids, duration) in pauses {
+            for id in ids {
+                if !self.resumes.contains_key(&id) && !self.killed_by_us.contains_key(&id) {
+                    fleet.pause(id);
+                    self.resumes.insert(id, tick + duration);
+                    log.push(Event { tick, wall_seconds: wall, robot: Some(id), kind: EventKind::Pause, cause: format!("schedule, {duration} ticks") })?;
+                }
+            }
+        }
+        let due: Vec<u32> = self.resumes.iter().filter(|(_, &t)| t <= tick).map(|(&id, _)| id).collect();
+        for id in due {
+            self.resumes.remove(&id);
+            fleet.resume(id);
+            log.push(Event { tick, wall_seconds: wall, robot: Some(id), kind: EventKind::Resume, cause: "schedule".into() })?;
+        }
+        let due: Vec<u32> = self.respawns.iter().filter(|(_, &t)| t <= tick).map(|(&id, _)| id).collect();
+        for id in due {
+            self.respawns.remove(&id);
+            fleet.respawn(id)?;
+            self.restarts.entry(id).or_default().push(tick);
+            log.push(Event { tick, wall_seconds: wall, robot: Some(id), kind: EventKind::Respawn, cause: "restart-policy".into() })?;
+        }
+        Ok(())
+    }
+
+    /// Whether the schedule asks for any action at all (then the medium runs in step
+    /// with the supervisor so faults land on the tick they are scheduled for).
+    pub fn active(&self) -> bool {
+        !self.schedule.is_empty()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[derive(Default)]
+    struct Fake {
+        log: Vec<String>,
+    }
+    impl FleetControl for Fake {
+        fn kill(&mut self, id: u32) {
+            self.log.push(format!("kill {id}"));
+        }
+        fn pause(&mut self, id: u32) {
+            self.log.push(format!("pause {id}"));
+        }
+        fn resume(&mut self, id: u32) {
+            self.log.push(format!("resume {id}"));
+        }
+        fn respawn(&mut self, id: u32) -> Result<()> {
+            self.log.push(format!("respawn {id}"));
+            Ok(())
+        }
+    }
+
+    fn truth(alive: &[bool]) -> Vec<RobotTruth> {
+        alive.iter().map(|&a| RobotTruth { alive: u8::from(a), ..Default::default() }).collect()
+    }
+
+    #[test]
+    fn kills_pauses_and_respawns_happen_on_their_ticks_until_the_restart_limit() {
+        let sched = FaultSchedule {
+            kill: vec!["1@2".parse().unwrap()],
+            pause: vec!["0@1+3".parse().unwrap()],
+            respawn_after: Some(2),
+            max_restarts: 1,
+            restart_window: 100,
+            ..Default::default()
+        };
+        let mut f = FaultInjector::new(sched, 1, 3);
+        let mut fleet = Fake::default();
+        let mut log = EventLog::in_memory();
+        let mut alive = [true, true, true];
+        for tick in 0..12u64 {
+            if tick == 3 || tick == 8 {
+                alive[1] = false; // the medium detects the death one tick later
+            }
+            if tick == 6 {
+                alive[1] = true;
+            }
+            f.on_tick(tick, &truth(&alive), tick as f64, &mut fleet, &mut log).unwrap();
+        }
+        assert_eq!(fleet.log, ["pause 0", "kill 1", "resume 0", "respawn 1"]);
+        let kinds: Vec<_> = log.events().iter().map(|e| (e.tick, e.kind, e.cause.as_str())).collect();
+        assert_eq!(kinds, [
+            (1, EventKind::Pause, "schedule, 3 ticks"),
+            (2, EventKind::Kill, "schedule"),
+            (3, EventKind::Death, "schedule"),
+            (4, EventKind::Resume, "schedule"),
+            (5, EventKind::Respawn, "restart-policy"),
+            (8, EventKind::Death, "external"),
+            (8, EventKind::RestartLimit, "1 restarts within 100 ticks"),
+        ]);
+        assert_eq!(f.detection_ticks, [1]);
+    }
+
+    #[test]
+    fn a_fraction_kills_that_share_of_the_live_robots_reproducibly() {
+        let sched = FaultSchedule { kill: vec!["50%@0".parse().unwrap()], ..Default::default() };
+        let run = || {
+            let mut f = FaultInjector::new(sched.clone(), 9, 10);
+            let mut fleet = Fake::default();
+            f.on_tick(0, &truth(&[true; 10]), 0.0, &mut fleet, &mut EventLog::in_memory()).unwrap();
+            fleet.log
+        };
+        let a = run();
+        assert_eq!(a.len(), 5);
+        assert_eq!(a, run());
+    }
+}
