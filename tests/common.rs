@@ -160,3 +160,51 @@ pub fn assert_one_row_per_tick(dir: &Path, n: usize) {
         assert_eq!(r[0].parse::<usize>().unwrap(), i, "tick column");
     }
 }
+
+/// Pids of the robot processes of supervisor `pid`, by robot id.
+pub fn robot_pids(pid: u32) -> std::collections::BTreeMap<u32, u32> {
+    let mut out = std::collections::BTreeMap::new();
+    for (p, name) in children_of_run(pid) {
+        if name != "robot-agent" {
+            continue;
+        }
+        let Ok(cmd) = std::fs::read(format!("/proc/{p}/cmdline")) else { continue };
+        let text = String::from_utf8_lossy(&cmd);
+        if let Some(id) = text.split("\"id\":").nth(1).and_then(|r| r.split(|c: char| !c.is_ascii_digit()).next()).and_then(|d| d.parse().ok()) {
+            out.insert(id, p);
+        }
+    }
+    out
+}
+
+/// Pid of the medium of supervisor `pid`.
+pub fn medium_pid(pid: u32) -> Option<u32> {
+    children_of_run(pid).into_iter().find(|(_, n)| n == "radio-medium").map(|(p, _)| p)
+}
+
+/// Children of `pid` that are zombies (exited, not reaped).
+pub fn zombies_of(pid: u32) -> Vec<u32> {
+    let mut out = vec![];
+    let Ok(entries) = std::fs::read_dir("/proc") else { return out };
+    for e in entries.flatten() {
+        let Some(p) = e.file_name().to_str().and_then(|s| s.parse::<u32>().ok()) else { continue };
+        let Ok(stat) = std::fs::read_to_string(format!("/proc/{p}/stat")) else { continue };
+        // Fields after the parenthesised name: state, ppid, ...
+        let Some(rest) = stat.rsplit_once(')').map(|(_, r)| r.trim().to_string()) else { continue };
+        let f: Vec<&str> = rest.split_whitespace().collect();
+        if f.len() > 1 && f[0] == "Z" && f[1] == pid.to_string() {
+            out.push(p);
+        }
+    }
+    out
+}
+
+/// Number of data rows in a CSV file written so far (0 if absent).
+pub fn rows_so_far(path: &Path) -> usize {
+    std::fs::read_to_string(path).map_or(0, |t| t.lines().count().saturating_sub(1))
+}
+
+/// Sends `sig` to process `pid`.
+pub fn signal_pid(pid: u32, sig: nix::sys::signal::Signal) {
+    let _ = nix::sys::signal::kill(nix::unistd::Pid::from_raw(pid as i32), sig);
+}
