@@ -1,0 +1,120 @@
+//! Identity and isolation: a rogue cannot join a run, and runs never meet.
+
+use crate::common::*;
+use iceoryx2::prelude::*;
+use shared::wire::{Action, Frame, RobotTruth, SnapshotHeader};
+use std::time::Duration;
+
+/// The iceoryx2 prefix of the run of supervisor `pid`, from its files.
+fn prefix_of(pid: u32) -> Option<String> {
+    run_files(pid).iter().find_map(|p| {
+        let name = p.file_name()?.to_string_lossy().into_owned();
+        let mut parts = name.splitn(4, '_');
+        let (a, b, c) = (parts.next()?, parts.next()?, parts.next()?);
+        Some(format!("{a}_{b}_{c}_"))
+    })
+}
+
+/// Tries to speak in the run with `prefix` every way a robot or the medium could.
+/// Returns what it managed to do.
+fn rogue_attempts(prefix: &str) -> Vec<String> {
+    let config = shared::ipc::config(prefix).unwrap();
+    let node = NodeBuilder::new().config(&config).create::<ipc::Service>().unwrap();
+    let mut got_in = vec![];
+    let name = |s: &str| -> ServiceName { s.try_into().unwrap() };
+    for id in [0u32, 3] {
+        let a = name(&shared::ipc::action_service(id));
+        if let Ok(svc) = node.service_builder(&a).publish_subscribe::<Action>().open() {
+            if let Ok(p) = svc.publisher_builder().create() {
+                let mut bad = Action::new(id + 1, 0, f64::NAN, shared::wire::RobotState::Forward);
+                bad.broadcast.len = 10_000;
+                let _ = p.send_copy(bad);
+                got_in.push(format!("published on {a}"));
+            }
+        }
+        if let Ok(svc) = node.service_builder(&a).event().open() {
+            if svc.notifier_builder().create().is_ok() {
+                got_in.push(format!("notifier on {a}"));
+            }
+        }
+        let f = name(&shared::ipc::frame_service(id));
+        if let Ok(svc) = node.service_builder(&f).publish_subscribe::<Frame>().open() {
+            if svc.publisher_builder().create().is_ok() {
+                got_in.push(format!("publisher on {f}"));
+            }
+            if svc.subscriber_builder().create().is_ok() {
+                got_in.push(format!("subscriber on {f}"));
+            }
+        }
+    }
+    let s = name(shared::ipc::SNAPSHOT_SERVICE);
+    if let Ok(svc) = node.service_builder(&s).publish_subscribe::<[RobotTruth]>().user_header::<SnapshotHeader>().open() {
+        if svc.publisher_builder().initial_max_slice_len(64).create().is_ok() {
+            got_in.push("publisher on snapshot".into());
+        }
+    }
+    let k = name(shared::ipc::ACK_SERVICE);
+    if let Ok(svc) = node.service_builder(&k).publish_subscribe::<u64>().open() {
+        if let Ok(p) = svc.publisher_builder().create() {
+            let _ = p.send_copy(u64::MAX);
+            got_in.push("publisher on snapshot-ack".into());
+        }
+    }
+    got_in
+}
+
+#[test]
+fn a_rogue_process_is_refused_by_every_service_and_the_run_is_unchanged() {
+    let dir = scratch("rogue");
+    let args = ["run", "--robots", "20", "--steps", "300", "--seed", "21", "--tick-period-ms", "5", "--poses"];
+    let out = dir.join("with-rogue");
+    let mut a: Vec<&str> = args.to_vec();
+    a.extend(["--out", out.to_str().unwrap()]);
+    let mut sup = Running::start(&a);
+    let metrics = out.join("metrics.csv");
+    eventually("the run is under way", Duration::from_secs(60), || rows_so_far(&metrics) > 10);
+    let prefix = prefix_of(sup.pid()).expect("the run's prefix");
+    // The rogue really found the run: it may listen to the truth (one spare slot, for a
+    // viewer), it just cannot speak.
+    {
+        let config = shared::ipc::config(&prefix).unwrap();
+        let node = NodeBuilder::new().config(&config).create::<ipc::Service>().unwrap();
+        let s: ServiceName = shared::ipc::SNAPSHOT_SERVICE.try_into().unwrap();
+        let svc = node.service_builder(&s).publish_subscribe::<[RobotTruth]>().user_header::<SnapshotHeader>().open().expect("the rogue finds the run's snapshot service");
+        assert!(svc.subscriber_builder().create().is_ok());
+    }
+    let got_in = rogue_attempts(&prefix);
+    assert!(got_in.is_empty(), "the rogue got in: {got_in:?}");
+    assert!(rows_so_far(&metrics) < 300, "the rogue tried while the run went on");
+    assert!(sup.wait().success());
+    let alone = dir.join("alone");
+    let mut b: Vec<&str> = args.to_vec();
+    b.extend(["--transport", "inproc", "--out", alone.to_str().unwrap()]);
+    assert!(run(&b).status.success());
+    assert!(std::fs::read(out.join("poses.csv")).unwrap() == std::fs::read(alone.join("poses.csv")).unwrap(), "the rogue changed the run");
+    assert_eq!(summary(&out)["invalid_samples"]["action"], 0);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn two_concurrent_runs_with_the_same_seed_give_what_each_gives_alone() {
+    let dir = scratch("concurrent");
+    let args = |out: &std::path::Path| -> Vec<String> {
+        ["run", "--robots", "20", "--steps", "200", "--seed", "5", "--poses", "--out", out.to_str().unwrap()].iter().map(|s| s.to_string()).collect()
+    };
+    let (a, b, c) = (dir.join("a"), dir.join("b"), dir.join("alone"));
+    let aa = args(&a);
+    let bb = args(&b);
+    let mut ra = Running::start(&aa.iter().map(String::as_str).collect::<Vec<_>>());
+    let mut rb = Running::start(&bb.iter().map(String::as_str).collect::<Vec<_>>());
+    assert!(ra.wait().success() && rb.wait().success());
+    let cc = args(&c);
+    assert!(run(&cc.iter().map(String::as_str).collect::<Vec<_>>()).status.success());
+    let pa = std::fs::read(a.join("poses.csv")).unwrap();
+    assert!(pa == std::fs::read(b.join("poses.csv")).unwrap(), "concurrent runs differ");
+    assert!(pa == std::fs::read(c.join("poses.csv")).unwrap(), "a concurrent run differs from the same run alone");
+    for d in [&a, &b, &c] {
+        assert_eq!(summary(d)["deadline_misses"], 0);
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
