@@ -227,6 +227,88 @@ impl From<ControlInput> for String {
 pub enum Timing {
     /// Tick by tick, every live robot answers each frame before the world steps.
     Lockstep,
+    /// Free-running robots and a real-time medium (see [`AsyncTiming`]).
+    Async,
+}
+
+impl FromStr for Timing {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "lockstep" => Ok(Self::Lockstep),
+            "async" => Ok(Self::Async),
+            _ => Err("one of lockstep, async".into()),
+        }
+    }
+}
+
+/// A per-message delay: `FIXED[+RANDOM]` milliseconds, the random part uniform in
+/// `[0, RANDOM]`, e.g. `20+10`.
+#[derive(Clone, Copy, Debug, PartialEq, Default, Serialize, Deserialize)]
+#[serde(try_from = "String", into = "String")]
+pub struct Delay {
+    /// Fixed part, ms.
+    pub fixed_ms: f64,
+    /// Upper bound of the uniform random part, ms.
+    pub random_ms: f64,
+}
+
+impl FromStr for Delay {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        let bad = || format!("{s:?} is not FIXED[+RANDOM] milliseconds (e.g. 20 or 20+10)");
+        let (f, r) = s.split_once('+').unwrap_or((s, "0"));
+        let fixed_ms: f64 = f.parse().map_err(|_| bad())?;
+        let random_ms: f64 = r.parse().map_err(|_| bad())?;
+        if !(fixed_ms.is_finite() && random_ms.is_finite() && fixed_ms >= 0.0 && random_ms >= 0.0) {
+            return Err(bad());
+        }
+        Ok(Self { fixed_ms, random_ms })
+    }
+}
+
+impl TryFrom<String> for Delay {
+    type Error = String;
+    fn try_from(s: String) -> Result<Self, String> {
+        s.parse()
+    }
+}
+
+impl From<Delay> for String {
+    fn from(d: Delay) -> String {
+        format!("{}+{}", d.fixed_ms, d.random_ms)
+    }
+}
+
+/// Settings of `timing = "async"`. All rates are in run-clock Hz; the run clock runs
+/// `time_scale` times faster than the wall clock.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct AsyncTiming {
+    /// Physics steps per run-clock second; one step moves a robot `step_length`. Default 50.
+    pub physics_hz: f64,
+    /// Run clock / wall clock. Default 1.
+    pub time_scale: f64,
+    /// Frames each robot is sent per run-clock second. Default 50.
+    pub sense_hz: f64,
+    /// Each robot's control-loop rate. Default 50.
+    pub control_hz: f64,
+    /// Each control period varies uniformly by ± this fraction of it. Default 0.
+    pub jitter: f64,
+    /// Each robot's clock runs fast or slow by up to this many ppm (seeded). Default 0.
+    pub drift_ppm: f64,
+    /// Delay of radio broadcasts and frames. Default none.
+    pub radio_delay: Delay,
+    /// Probability that a broadcast or a frame is lost. Default 0.
+    pub radio_loss: f64,
+    /// A robot silent this long (run-clock ms) is declared dead. Default 2000.
+    pub liveness_ms: f64,
+}
+
+impl Default for AsyncTiming {
+    fn default() -> Self {
+        Self { physics_hz: 50.0, time_scale: 1.0, sense_hz: 50.0, control_hz: 50.0, jitter: 0.0, drift_ppm: 0.0, radio_delay: Delay::default(), radio_loss: 0.0, liveness_ms: 2000.0 }
+    }
 }
 
 /// The seeded initial layout (see the supervisor's placement generator).
@@ -293,6 +375,8 @@ pub struct Scenario {
     pub deadline_ms: u64,
     /// Lockstep: shortest wall time of one tick, ms; 0 runs as fast as possible. Default 0.
     pub tick_period_ms: u64,
+    /// Async timing settings (used when `timing = "async"`).
+    pub asynchronous: AsyncTiming,
     /// Initial layout.
     pub placement: Placement,
     /// Output folder. Default a fresh folder under `runs/`.
@@ -324,6 +408,7 @@ impl Default for Scenario {
             timing: Timing::Lockstep,
             deadline_ms: 2000,
             tick_period_ms: 0,
+            asynchronous: AsyncTiming::default(),
             placement: Placement::default(),
             out: None,
             poses: false,
@@ -468,6 +553,25 @@ impl Scenario {
                     "a multiple of 90 degrees (N/S/E/W) for the grid algorithm",
                 ));
             }
+        }
+        let a = &self.asynchronous;
+        for (field, v, lo, hi) in [
+            ("asynchronous.physics_hz", a.physics_hz, 0.1, 100_000.0),
+            ("asynchronous.time_scale", a.time_scale, 0.001, 1000.0),
+            ("asynchronous.sense_hz", a.sense_hz, 0.1, 100_000.0),
+            ("asynchronous.control_hz", a.control_hz, 0.1, 100_000.0),
+            ("asynchronous.jitter", a.jitter, 0.0, 1.0),
+            ("asynchronous.drift_ppm", a.drift_ppm, 0.0, 1_000_000.0),
+            ("asynchronous.radio_loss", a.radio_loss, 0.0, 1.0),
+            ("asynchronous.liveness_ms", a.liveness_ms, 1.0, 3_600_000.0),
+            ("asynchronous.radio_delay", a.radio_delay.fixed_ms + a.radio_delay.random_ms, 0.0, 60_000.0),
+        ] {
+            if !(v.is_finite() && v >= lo && v <= hi) {
+                return Err(err(field, v, format!("{lo}..={hi}")));
+            }
+        }
+        if self.timing == Timing::Async && self.transport != Transport::Iceoryx2 {
+            return Err(err("timing", "async", format!("only with transport iceoryx2, not {}", self.transport)));
         }
         if self.tick_period_ms > 60_000 {
             return Err(err("tick_period_ms", self.tick_period_ms, "0..=60000"));

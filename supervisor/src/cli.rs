@@ -3,7 +3,7 @@
 
 use clap::{Args, Parser, Subcommand, ValueEnum};
 use shared::faults::{KillSpec, PauseSpec};
-use shared::scenario::{Algorithm, ControlInput, Noise, Transport};
+use shared::scenario::{Algorithm, ControlInput, Delay, Noise, Timing, Transport};
 use std::path::PathBuf;
 
 /// Run robot swarms as real processes over shared memory.
@@ -28,6 +28,8 @@ pub enum Command {
     Replay(crate::replay::ReplayArgs),
     /// Watch a running run or a recording in the terminal.
     Watch(crate::watch::WatchArgs),
+    /// Sweep one timing parameter and plot what it does to the swarm.
+    Study(crate::study::StudyArgs),
 }
 
 /// `on` or `off`.
@@ -99,6 +101,36 @@ pub struct RunArgs {
     /// Lockstep deadline for a robot's action, ms [default: 2000].
     #[arg(long, value_name = "MS")]
     pub deadline_ms: Option<u64>,
+    /// Timing mode: lockstep (deterministic) or async (free-running robots, real-time medium) [default: lockstep].
+    #[arg(long, value_name = "MODE", value_parser = clap::builder::ValueParser::new(parse_from_str::<Timing>))]
+    pub timing: Option<Timing>,
+    /// Async: physics steps per run-clock second [default: 50].
+    #[arg(long, value_name = "HZ")]
+    pub physics_hz: Option<f64>,
+    /// Async: run clock / wall clock, > 1 runs faster than real time [default: 1].
+    #[arg(long, value_name = "X")]
+    pub time_scale: Option<f64>,
+    /// Async: frames per robot per run-clock second [default: 50].
+    #[arg(long, value_name = "HZ")]
+    pub sense_hz: Option<f64>,
+    /// Async: each robot's control-loop rate [default: 50].
+    #[arg(long, value_name = "HZ")]
+    pub control_hz: Option<f64>,
+    /// Async: control-period jitter as a fraction of the period, 0..1 [default: 0].
+    #[arg(long, value_name = "FRACTION")]
+    pub jitter: Option<f64>,
+    /// Async: largest per-robot clock drift, ppm (each robot draws its own, seeded) [default: 0].
+    #[arg(long, value_name = "PPM")]
+    pub drift: Option<f64>,
+    /// Async: delay of broadcasts and frames, FIXED[+RANDOM] ms [default: 0].
+    #[arg(long, value_name = "MS[+MS]", value_parser = clap::builder::ValueParser::new(parse_from_str::<Delay>))]
+    pub radio_delay: Option<Delay>,
+    /// Async: probability a broadcast or frame is lost, 0..1 [default: 0].
+    #[arg(long, value_name = "P")]
+    pub radio_loss: Option<f64>,
+    /// Async: a robot silent this long (run-clock ms) is declared dead [default: 2000].
+    #[arg(long, value_name = "MS")]
+    pub liveness_ms: Option<f64>,
     /// Lockstep: shortest wall time of a tick, ms (0 = as fast as possible) [default: 0].
     #[arg(long, value_name = "MS")]
     pub tick_period_ms: Option<u64>,
@@ -184,6 +216,14 @@ impl RunArgs {
         if let Some(v) = self.tick_period_ms {
             s.tick_period_ms = v;
         }
+        if let Some(v) = self.timing {
+            s.timing = v;
+        }
+        let a = &mut s.asynchronous;
+        macro_rules! set_async {
+            ($($flag:ident => $f:ident),*) => { $( if let Some(v) = self.$flag { a.$f = v; } )* };
+        }
+        set_async!(physics_hz => physics_hz, time_scale => time_scale, sense_hz => sense_hz, control_hz => control_hz, jitter => jitter, drift => drift_ppm, radio_delay => radio_delay, radio_loss => radio_loss, liveness_ms => liveness_ms);
         let f = &mut s.faults;
         f.kill.extend(self.kill.iter().cloned());
         f.pause.extend(self.pause.iter().cloned());

@@ -8,6 +8,7 @@
 //! - [`metrics`]: connected robots, sub-swarms and distance travelled, from truth.
 //! - [`output`]: `metrics.csv`, `poses.csv`, `summary.json`.
 //! - [`events`] and [`faults`]: fault injection and the events log.
+//! - [`study`]: timing studies (asynchrony, delay, loss).
 //! - [`sweep`] and [`plot`]: parameter sweeps and the thesis's figures.
 //! - [`record`], [`replay`] and [`watch`]: recordings and the live view.
 //! - [`matrix`] and [`matrix_run`]: the thesis's macroscopic matrix model, as a transport.
@@ -28,5 +29,6 @@ pub mod plot;
 pub mod record;
 pub mod replay;
 pub mod run;
+pub mod study;
 pub mod sweep;
 pub mod watch;

@@ -48,6 +48,7 @@ fn main() -> ExitCode {
         Command::Plot(a) => exit(supervisor::plot::main(&a)),
         Command::Replay(a) => exit(supervisor::replay::main(&a)),
         Command::Watch(a) => exit(supervisor::watch::main(&a)),
+        Command::Study(a) => exit(supervisor::study::main(&a, &stop)),
     }
 }
 

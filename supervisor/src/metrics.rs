@@ -32,6 +32,18 @@ pub struct TickMetrics {
     pub truncated: u32,
     /// Wall time of the step into this tick, µs.
     pub step_wall_us: u64,
+    /// Age of information, median over live robots, µs.
+    pub aoi_p50_us: u32,
+    /// Age of information, 99th percentile, µs.
+    pub aoi_p99_us: u32,
+    /// Control-loop latency (frame sent → action received), median, µs.
+    pub latency_p50_us: u32,
+    /// Control-loop latency, 99th percentile, µs.
+    pub latency_p99_us: u32,
+    /// Frames the channel dropped.
+    pub dropped_frames: u32,
+    /// Broadcasts the channel dropped.
+    pub dropped_broadcasts: u32,
 }
 
 /// The live robots' centroid, if any is alive.

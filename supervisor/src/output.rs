@@ -10,17 +10,7 @@ use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 
 /// Header of `metrics.csv`.
-pub const METRICS_HEADER: [&str; 9] = [
-    "tick",
-    "alive",
-    "connected",
-    "subswarms",
-    "distance",
-    "deadline_misses",
-    "invalid_samples",
-    "truncated",
-    "step_wall_us",
-];
+pub const METRICS_HEADER: [&str; 15] = ["tick", "alive", "connected", "subswarms", "distance", "deadline_misses", "invalid_samples", "truncated", "step_wall_us", "aoi_p50_us", "aoi_p99_us", "latency_p50_us", "latency_p99_us", "dropped_frames", "dropped_broadcasts"];
 
 /// Writes `metrics.csv` (and `poses.csv` when asked), one flush per tick.
 pub struct Outputs {
@@ -73,6 +63,12 @@ impl Outputs {
             &m.invalid_samples.to_string(),
             &m.truncated.to_string(),
             &m.step_wall_us.to_string(),
+            &m.aoi_p50_us.to_string(),
+            &m.aoi_p99_us.to_string(),
+            &m.latency_p50_us.to_string(),
+            &m.latency_p99_us.to_string(),
+            &m.dropped_frames.to_string(),
+            &m.dropped_broadcasts.to_string(),
         ])?;
         self.metrics.flush()?;
         if let Some(p) = &mut self.poses {

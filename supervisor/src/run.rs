@@ -132,6 +132,12 @@ impl TickSink for Recorder {
         m.invalid_samples = h.invalid_samples;
         m.truncated = h.truncated_neighbours;
         m.step_wall_us = h.step_wall_ns / 1000;
+        m.aoi_p50_us = h.aoi_p50_us;
+        m.aoi_p99_us = h.aoi_p99_us;
+        m.latency_p50_us = h.latency_p50_us;
+        m.latency_p99_us = h.latency_p99_us;
+        m.dropped_frames = h.dropped_frames;
+        m.dropped_broadcasts = h.dropped_broadcasts;
         self.deadline_misses += u64::from(h.deadline_misses);
         self.invalid_actions += u64::from(h.invalid_samples);
         self.outputs.write_tick(&m, truth)

@@ -72,4 +72,18 @@ pub struct SnapshotHeader {
     pub truncated_neighbours: u32,
     /// 1 on the last snapshot of the run.
     pub last: u32,
+    /// Age of information: median over live robots of (now − send time of the frame their
+    /// current action was based on), µs. 0 when unknown.
+    pub aoi_p50_us: u32,
+    /// Age of information, 99th percentile over live robots, µs.
+    pub aoi_p99_us: u32,
+    /// Control-loop latency (frame sent → action received), median over the actions
+    /// received during the previous tick, µs.
+    pub latency_p50_us: u32,
+    /// Control-loop latency, 99th percentile, µs.
+    pub latency_p99_us: u32,
+    /// Frames dropped by the channel model during the previous tick.
+    pub dropped_frames: u32,
+    /// Broadcasts dropped by the channel model during the previous tick.
+    pub dropped_broadcasts: u32,
 }
