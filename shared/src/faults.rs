@@ -173,14 +173,24 @@ impl FaultSchedule {
     }
 
     /// Checks the schedule against the run: `Err((field, value, allowed))`.
+    ///
+    /// Every kill and every whole pause (start and resume) falls within ticks
+    /// `0..=steps`, every robot named exists, counts and percentages are in range, two
+    /// pauses of the same robot neither overlap nor touch (a resume and a new pause at
+    /// the same tick would depend on the order they are applied in), a respawn delay and
+    /// restart window are at least one tick, and the chaos rate is a probability.
     pub fn check(&self, robots: u32, steps: u64) -> Result<(), (String, String, String)> {
         let target_ok = |t: &Target| match t {
+            Target::Ids(ids) if ids.is_empty() => Some("at least one robot id".to_string()),
             Target::Ids(ids) => ids
                 .iter()
                 .find(|&&i| i >= robots)
-                .map(|i| format!("robot {i} does not exist (robots are 0..{robots})")),
+                .map(|i| format!("robot ids below {robots}; robot {i} does not exist")),
             Target::Count(n) if *n == 0 || *n > robots => {
-                Some(format!("#{n}: the count must be 1..={robots}"))
+                Some(format!("#N with 1 <= N <= {robots} (the fleet size)"))
+            }
+            Target::Percent(p) if !(p.is_finite() && *p > 0.0 && *p <= 100.0) => {
+                Some("P% with 0 < P <= 100".to_string())
             }
             _ => None,
         };
@@ -196,24 +206,56 @@ impl FaultSchedule {
                 return Err(("faults.kill".into(), String::from(k.clone()), why));
             }
         }
-        for p in &self.pause {
-            if p.tick > steps || p.duration == 0 {
+        // (robot, start, resume, entry) of every pause naming its robots, to find overlaps.
+        let mut spans: Vec<(u32, u64, u64, usize)> = Vec::new();
+        for (i, p) in self.pause.iter().enumerate() {
+            let resume = p.tick.checked_add(p.duration);
+            if p.duration == 0 || resume.is_none_or(|r| r > steps) {
                 return Err((
                     "faults.pause".into(),
                     String::from(p.clone()),
-                    format!("a start within the run (0..={steps}) and a duration >= 1"),
+                    format!(
+                        "TARGET@TICK+DURATION with DURATION >= 1 and TICK + DURATION <= {steps} (the pause ends within the run)"
+                    ),
                 ));
             }
             if let Some(why) = target_ok(&p.target) {
                 return Err(("faults.pause".into(), String::from(p.clone()), why));
             }
+            if let Target::Ids(ids) = &p.target {
+                let resume = p.tick + p.duration;
+                spans.extend(ids.iter().map(|&id| (id, p.tick, resume, i)));
+            }
         }
-        if self.respawn_after == Some(0) {
-            return Err((
-                "faults.respawn_after".into(),
-                "0".into(),
-                "at least 1 tick".into(),
-            ));
+        spans.sort_unstable();
+        for w in spans.windows(2) {
+            let ((id, _, resume, a), (next_id, start, _, b)) = (w[0], w[1]);
+            if id == next_id && start <= resume {
+                return Err((
+                    "faults.pause".into(),
+                    String::from(self.pause[b].clone()),
+                    format!(
+                        "pauses of robot {id} that do not overlap: {} resumes it at tick {resume}, so the next pause must start after it",
+                        String::from(self.pause[a].clone())
+                    ),
+                ));
+            }
+        }
+        if let Some(after) = self.respawn_after {
+            if after == 0 || after > steps {
+                return Err((
+                    "faults.respawn_after".into(),
+                    after.to_string(),
+                    format!("1..={steps} ticks (at least 1, and within the run)"),
+                ));
+            }
+            if self.max_restarts == 0 {
+                return Err((
+                    "faults.max_restarts".into(),
+                    "0".into(),
+                    "at least 1 when respawn_after is set".into(),
+                ));
+            }
         }
         if self.restart_window == 0 {
             return Err((
@@ -267,5 +309,118 @@ mod tests {
             ..Default::default()
         };
         assert_eq!(g.check(4, 100).unwrap_err().0, "faults.chaos_kill_rate");
+    }
+
+    fn pauses(specs: &[&str]) -> FaultSchedule {
+        FaultSchedule {
+            pause: specs.iter().map(|p| p.parse().unwrap()).collect(),
+            ..Default::default()
+        }
+    }
+
+    #[test]
+    fn a_pause_must_end_within_the_run_and_never_overflow() {
+        assert!(pauses(&["7@100+50"]).check(8, 150).is_ok());
+        assert_eq!(
+            pauses(&["7@100+51"]).check(8, 150).unwrap_err().0,
+            "faults.pause"
+        );
+        assert_eq!(
+            pauses(&["7@100+0"]).check(8, 150).unwrap_err().0,
+            "faults.pause"
+        );
+        assert_eq!(
+            pauses(&["7@151+1"]).check(8, 150).unwrap_err().0,
+            "faults.pause"
+        );
+        let huge = format!("1@5+{}", u64::MAX);
+        assert_eq!(
+            pauses(&[&huge]).check(8, 150).unwrap_err().0,
+            "faults.pause"
+        );
+        let e = pauses(&["8@1+1"]).check(8, 150).unwrap_err();
+        assert!(e.2.contains("robot 8 does not exist"), "{e:?}");
+    }
+
+    #[test]
+    fn pauses_of_one_robot_may_not_overlap_or_touch() {
+        assert!(pauses(&["7@100+50", "7@151+10", "6@100+50"])
+            .check(8, 500)
+            .is_ok());
+        for pair in [
+            ["7@100+50", "7@120+10"],
+            ["7@100+50", "7@150+10"],
+            ["7@120+10", "7@100+50"],
+            ["3,7@100+50", "1,7@90+20"],
+        ] {
+            let e = pauses(&pair).check(8, 500).unwrap_err();
+            assert_eq!(e.0, "faults.pause");
+            assert!(e.2.contains("robot 7"), "{e:?}");
+        }
+        let e = pauses(&["2,2@10+5"]).check(8, 500).unwrap_err();
+        assert!(e.2.contains("robot 2"), "{e:?}");
+        // Random targets cannot be checked ahead; they are allowed to coincide.
+        assert!(pauses(&["#2@100+50", "#2@110+50"]).check(8, 500).is_ok());
+    }
+
+    #[test]
+    fn targets_built_in_code_are_checked_like_parsed_ones() {
+        for target in [
+            Target::Ids(vec![]),
+            Target::Percent(f64::NAN),
+            Target::Percent(0.0),
+            Target::Percent(150.0),
+            Target::Count(0),
+            Target::Count(9),
+        ] {
+            let f = FaultSchedule {
+                kill: vec![KillSpec {
+                    target: target.clone(),
+                    tick: 1,
+                }],
+                ..Default::default()
+            };
+            assert_eq!(f.check(8, 10).unwrap_err().0, "faults.kill", "{target:?}");
+        }
+    }
+
+    #[test]
+    fn respawn_needs_a_delay_within_the_run_and_a_restart_budget() {
+        let f = |after, max_restarts, restart_window| FaultSchedule {
+            respawn_after: Some(after),
+            max_restarts,
+            restart_window,
+            ..Default::default()
+        };
+        assert!(f(10, 3, 1000).check(4, 100).is_ok());
+        assert_eq!(
+            f(0, 3, 1000).check(4, 100).unwrap_err().0,
+            "faults.respawn_after"
+        );
+        assert_eq!(
+            f(101, 3, 1000).check(4, 100).unwrap_err().0,
+            "faults.respawn_after"
+        );
+        assert_eq!(
+            f(10, 0, 1000).check(4, 100).unwrap_err().0,
+            "faults.max_restarts"
+        );
+        assert_eq!(
+            f(10, 3, 0).check(4, 100).unwrap_err().0,
+            "faults.restart_window"
+        );
+        // Without respawns the restart budget is unused, so 0 is fine.
+        let g = FaultSchedule {
+            max_restarts: 0,
+            ..Default::default()
+        };
+        assert!(g.check(4, 100).is_ok());
+        for rate in [f64::NAN, f64::INFINITY, -0.1, 1.0000001] {
+            let h = FaultSchedule {
+                chaos_kill_rate: rate,
+                ..Default::default()
+            };
+            assert_eq!(h.check(4, 100).unwrap_err().0, "faults.chaos_kill_rate");
+        }
     }
 }

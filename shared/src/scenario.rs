@@ -570,6 +570,29 @@ impl Scenario {
                 return Err(err(field, v, format!("{lo}..={hi}")));
             }
         }
+        // A jitter of ±100 % allows a control period of zero and a drift of 10^6 ppm a
+        // stopped clock; and each part of a delay must be a time by itself, not only
+        // their sum.
+        for (field, v, hi) in [
+            ("asynchronous.jitter", a.jitter, 1.0),
+            ("asynchronous.drift_ppm", a.drift_ppm, 1_000_000.0),
+        ] {
+            if v >= hi {
+                return Err(err(field, v, format!("0 <= value < {hi}")));
+            }
+        }
+        let d = a.radio_delay;
+        if !(d.fixed_ms.is_finite()
+            && d.random_ms.is_finite()
+            && d.fixed_ms >= 0.0
+            && d.random_ms >= 0.0)
+        {
+            return Err(err(
+                "asynchronous.radio_delay",
+                String::from(d),
+                "FIXED[+RANDOM] ms with FIXED, RANDOM >= 0 and FIXED + RANDOM <= 60000",
+            ));
+        }
         if self.timing == Timing::Async && self.transport != Transport::Iceoryx2 {
             return Err(err("timing", "async", format!("only with transport iceoryx2, not {}", self.transport)));
         }
@@ -823,6 +846,40 @@ mod tests {
         }
     }
 
+    #[test]
+    fn async_settings_that_would_stop_a_clock_or_go_back_in_time_are_rejected() {
+        for (text, field) in [
+            ("[asynchronous]\njitter = 1.0", "asynchronous.jitter"),
+            (
+                "[asynchronous]\ndrift_ppm = 1000000.0",
+                "asynchronous.drift_ppm",
+            ),
+            (
+                "[asynchronous]\nradio_loss = nan",
+                "asynchronous.radio_loss",
+            ),
+            (
+                "[asynchronous]\nradio_delay = \"50000+20000\"",
+                "asynchronous.radio_delay",
+            ),
+        ] {
+            assert_eq!(rejected_field(text), field, "{text}");
+        }
+        for text in [
+            "[asynchronous]\njitter = 0.999\ndrift_ppm = 999999.0",
+            "[asynchronous]\nradio_delay = \"40000+20000\"",
+        ] {
+            assert_eq!(rejected_field(text), "accepted", "{text}");
+        }
+        // A delay built in code with a negative part whose sum looks fine.
+        let mut s = Scenario::default();
+        s.asynchronous.radio_delay = Delay {
+            fixed_ms: -10.0,
+            random_ms: 20.0,
+        };
+        assert_eq!(s.validate().unwrap_err().field, "asynchronous.radio_delay");
+    }
+
     mod properties {
         use super::super::*;
         use proptest::prelude::*;
@@ -856,6 +913,9 @@ mod tests {
                     Just("inproc"),
                     Just("matrix"),
                     Just("lockstep"),
+                    Just("async"),
+                    Just("20+10"),
+                    Just("-1+5"),
                     Just("none"),
                     Just("thesis:25"),
                     Just("thesis:nan"),
@@ -916,6 +976,18 @@ mod tests {
             "poses",
             "bogus",
         ];
+        const ASYNC: &[&str] = &[
+            "physics_hz",
+            "time_scale",
+            "sense_hz",
+            "control_hz",
+            "jitter",
+            "drift_ppm",
+            "radio_delay",
+            "radio_loss",
+            "liveness_ms",
+            "bogus",
+        ];
         const PLACEMENT: &[&str] = &["index", "spread", "min_separation", "bogus"];
         const FAULTS: &[&str] = &[
             "kill",
@@ -941,9 +1013,14 @@ mod tests {
                 lines(KEYS),
                 prop::option::of(lines(PLACEMENT)),
                 prop::option::of(lines(FAULTS)),
+                prop::option::of(lines(ASYNC)),
             )
-                .prop_map(|(top, placement, faults)| {
+                .prop_map(|(top, placement, faults, asynchronous)| {
                     let mut t = top;
+                    if let Some(a) = asynchronous {
+                        t.push_str("[asynchronous]\n");
+                        t.push_str(&a);
+                    }
                     if let Some(p) = placement {
                         t.push_str("[placement]\n");
                         t.push_str(&p);

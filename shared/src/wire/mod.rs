@@ -9,6 +9,7 @@
 
 mod action;
 mod frame;
+#[cfg(test)] mod proptests;
 mod snapshot;
 
 pub use action::{Action, ActionKind};

@@ -1,0 +1,418 @@
+//! Property tests of the wire validators: whatever a sample in shared memory holds —
+//! arbitrary bytes, arbitrary counts, NaNs, foreign ids, junk past the valid entries —
+//! the validators and accessors never panic or read out of bounds, and a sample they
+//! accept satisfies every invariant a reader relies on. Each validator is compared with
+//! an independent statement of those invariants, so it neither accepts a bad sample nor
+//! rejects a good one.
+
+use super::*;
+use crate::geometry::BOM_SECTORS;
+use proptest::prelude::*;
+use std::mem::size_of;
+
+const CAP: u32 = MAX_NEIGHBOURS as u32;
+
+// Every field of the wire types is an integer, an f64 or a byte array, and the explicit
+// padding fields leave no implicit padding: so every bit pattern of the right size is a
+// valid value, which makes `read_unaligned` from arbitrary bytes sound.
+const _: () = {
+    assert!(size_of::<Neighbour>() == 4 + 1 + 1 + 2 + 8);
+    assert!(size_of::<HeardNeighbour>() == 4 + 1 + 3 + 8);
+    assert!(size_of::<Broadcast>() == 4 + 4 + MAX_NEIGHBOURS * size_of::<HeardNeighbour>());
+    assert!(
+        size_of::<Frame>()
+            == 8 + 8
+                + 4
+                + 4
+                + 8
+                + 4
+                + 4
+                + MAX_NEIGHBOURS * size_of::<Neighbour>()
+                + MAX_NEIGHBOURS * size_of::<Broadcast>()
+    );
+    assert!(size_of::<Action>() == 8 + 8 + 8 + 4 + 1 + 1 + 2 + 8 + size_of::<Broadcast>());
+    assert!(size_of::<RobotTruth>() == 8 * 3 + 1 + 1 + 6);
+};
+
+/// A value of `T` from the first `size_of::<T>()` bytes of `bytes` (zero-filled if short).
+///
+/// Only for the `#[repr(C)]` wire types above, which have no invalid bit patterns.
+fn from_bytes<T: Copy>(bytes: &[u8]) -> T {
+    let mut buf = vec![0u8; size_of::<T>()];
+    let n = bytes.len().min(buf.len());
+    buf[..n].copy_from_slice(&bytes[..n]);
+    // SAFETY: `buf` holds `size_of::<T>()` initialised bytes and every bit pattern is a
+    // valid `T` (see the layout assertions); `read_unaligned` needs no alignment.
+    unsafe { std::ptr::read_unaligned(buf.as_ptr().cast::<T>()) }
+}
+
+// --- The invariants, stated independently of the validators ---
+
+fn broadcast_ok(b: &Broadcast, robots: u32) -> bool {
+    b.sender < robots
+        && b.len <= CAP
+        && b.entries[..b.len.min(CAP) as usize]
+            .iter()
+            .all(|e| e.id < robots && e.range.is_finite() && e.follow <= 1)
+}
+
+fn frame_ok(f: &Frame, bound: u32, robots: u32) -> bool {
+    f.robot == bound
+        && f.compass.is_finite()
+        && f.neighbour_count <= CAP
+        && f.broadcast_count <= CAP
+        && f.neighbours[..f.neighbour_count as usize].iter().all(|n| {
+            n.id < robots
+                && n.range.is_finite()
+                && n.bearing_sector < BOM_SECTORS
+                && n.orientation_sector < BOM_SECTORS
+        })
+        && f.broadcasts[..f.broadcast_count as usize]
+            .iter()
+            .all(|b| broadcast_ok(b, robots))
+}
+
+fn action_ok(a: &Action, bound: u32, robots: u32) -> bool {
+    a.robot == bound
+        && a.broadcast.sender == bound
+        && bound < robots
+        && a.kind <= 1
+        && a.state <= 3
+        && a.heading.is_finite()
+        && broadcast_ok(&a.broadcast, robots)
+}
+
+fn truth_ok(t: &RobotTruth) -> bool {
+    t.x.is_finite() && t.y.is_finite() && t.heading.is_finite() && t.state <= 3 && t.alive <= 1
+}
+
+/// Uses every accessor; none may panic or read past capacity, whatever the counts say.
+fn touch_frame(f: &Frame) {
+    assert_eq!(
+        f.neighbours().len(),
+        (f.neighbour_count as usize).min(MAX_NEIGHBOURS)
+    );
+    assert_eq!(
+        f.broadcasts().len(),
+        (f.broadcast_count as usize).min(MAX_NEIGHBOURS)
+    );
+    for b in f.broadcasts().iter().chain(&f.broadcasts) {
+        assert_eq!(b.entries().len(), (b.len as usize).min(MAX_NEIGHBOURS));
+    }
+    let _ = f.is_stop();
+}
+
+fn touch_action(a: &Action) {
+    assert_eq!(
+        a.broadcast.entries().len(),
+        (a.broadcast.len as usize).min(MAX_NEIGHBOURS)
+    );
+    let _ = (a.kind(), a.robot_state());
+}
+
+// --- Strategies: field-wise construction biased toward the edges ---
+
+fn robots() -> BoxedStrategy<u32> {
+    prop_oneof![8 => 1u32..12, 1 => Just(0u32), 1 => any::<u32>()].boxed()
+}
+
+fn id(robots: u32) -> BoxedStrategy<u32> {
+    prop_oneof![
+        30 => 0..robots.max(1),
+        1 => Just(robots),
+        1 => any::<u32>(),
+    ]
+    .boxed()
+}
+
+fn count() -> BoxedStrategy<u32> {
+    prop_oneof![
+        6 => 0u32..=4,
+        2 => 0u32..=CAP,
+        1 => CAP + 1..=CAP + 8,
+        1 => any::<u32>(),
+    ]
+    .boxed()
+}
+
+fn real() -> BoxedStrategy<f64> {
+    prop_oneof![
+        30 => -10.0f64..10.0,
+        1 => any::<f64>(),
+        1 => prop::sample::select(vec![
+            f64::NAN,
+            -f64::NAN,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::MAX,
+            f64::MIN_POSITIVE,
+            -0.0,
+        ]),
+    ]
+    .boxed()
+}
+
+fn code(valid: u8) -> BoxedStrategy<u8> {
+    prop_oneof![30 => 0..valid, 1 => Just(valid), 1 => any::<u8>()].boxed()
+}
+
+/// Junk past the valid entries: a reader that looks there rejects the sample.
+const JUNK_NEIGHBOUR: Neighbour = Neighbour {
+    id: u32::MAX,
+    bearing_sector: 255,
+    orientation_sector: 255,
+    _pad: [0xAA; 2],
+    range: f64::NAN,
+};
+const JUNK_HEARD: HeardNeighbour = HeardNeighbour {
+    id: u32::MAX,
+    follow: 255,
+    _pad: [0xAA; 3],
+    range: f64::NAN,
+};
+
+fn neighbour(robots: u32) -> BoxedStrategy<Neighbour> {
+    (id(robots), code(BOM_SECTORS), code(BOM_SECTORS), real())
+        .prop_map(|(id, b, o, range)| Neighbour {
+            id,
+            bearing_sector: b,
+            orientation_sector: o,
+            _pad: [0; 2],
+            range,
+        })
+        .boxed()
+}
+
+/// The count a sample states: mostly its number of live entries, now and then a lie.
+fn told() -> BoxedStrategy<Option<u32>> {
+    prop::option::weighted(0.15, count()).boxed()
+}
+
+fn broadcast(robots: u32, sender: BoxedStrategy<u32>) -> BoxedStrategy<Broadcast> {
+    (
+        sender,
+        told(),
+        prop::collection::vec(
+            (id(robots), code(2), real()).prop_map(|(id, follow, range)| HeardNeighbour {
+                id,
+                follow,
+                _pad: [0; 3],
+                range,
+            }),
+            0..6,
+        ),
+    )
+        .prop_map(|(sender, len, live)| {
+            let mut b = Broadcast {
+                sender,
+                len: len.unwrap_or(live.len() as u32),
+                entries: [JUNK_HEARD; MAX_NEIGHBOURS],
+            };
+            b.entries[..live.len()].copy_from_slice(&live);
+            b
+        })
+        .boxed()
+}
+
+/// (frame, bound robot, fleet size).
+fn frame() -> BoxedStrategy<(Frame, u32, u32)> {
+    robots()
+        .prop_flat_map(|robots| {
+            (
+                (
+                    id(robots),
+                    prop::bool::weighted(0.9),
+                    any::<u64>(),
+                    any::<u32>(),
+                    real(),
+                ),
+                (told(), told()),
+                prop::collection::vec(neighbour(robots), 0..6),
+                prop::collection::vec(broadcast(robots, id(robots)), 0..4),
+                Just(robots),
+                any::<u32>(),
+            )
+        })
+        .prop_map(
+            |((robot, honest, tick, flags, compass), (nc, bc), ns, bs, robots, other)| {
+                let mut f = Frame::empty(robot, tick);
+                f.flags = flags;
+                f.compass = compass;
+                f.neighbour_count = nc.unwrap_or(ns.len() as u32);
+                f.broadcast_count = bc.unwrap_or(bs.len() as u32);
+                f.neighbours = [JUNK_NEIGHBOUR; MAX_NEIGHBOURS];
+                f.neighbours[..ns.len()].copy_from_slice(&ns);
+                let junk = Broadcast {
+                    sender: u32::MAX,
+                    len: u32::MAX,
+                    entries: [JUNK_HEARD; MAX_NEIGHBOURS],
+                };
+                f.broadcasts = [junk; MAX_NEIGHBOURS];
+                f.broadcasts[..bs.len()].copy_from_slice(&bs);
+                (f, if honest { robot } else { other }, robots)
+            },
+        )
+        .boxed()
+}
+
+/// (action, bound robot, fleet size).
+fn action() -> BoxedStrategy<(Action, u32, u32)> {
+    robots()
+        .prop_flat_map(|robots| {
+            id(robots).prop_flat_map(move |robot| {
+                (
+                    Just(robot),
+                    (any::<u64>(), code(2), code(4), real()),
+                    broadcast(
+                        robots,
+                        prop_oneof![4 => Just(robot), 1 => id(robots)].boxed(),
+                    ),
+                    Just(robots),
+                    prop_oneof![4 => Just(robot), 1 => id(robots)],
+                )
+            })
+        })
+        .prop_map(
+            |(robot, (tick, kind, state, heading), broadcast, robots, bound)| {
+                let mut a = Action::new(robot, tick, heading, RobotState::Forward);
+                a.kind = kind;
+                a.state = state;
+                a.broadcast = broadcast;
+                (a, bound, robots)
+            },
+        )
+        .boxed()
+}
+
+fn truth() -> BoxedStrategy<RobotTruth> {
+    (real(), real(), real(), code(4), code(2), any::<[u8; 6]>())
+        .prop_map(|(x, y, heading, state, alive, _pad)| RobotTruth {
+            x,
+            y,
+            heading,
+            state,
+            alive,
+            _pad,
+        })
+        .boxed()
+}
+
+/// Raw bytes of `size_of::<T>()`, some of them with small counts patched in at `offsets`
+/// so that raw samples also get past the count checks.
+fn raw(len: usize, offsets: &'static [usize]) -> BoxedStrategy<Vec<u8>> {
+    (
+        prop::collection::vec(any::<u8>(), len),
+        prop::option::of(prop::collection::vec(0u32..=CAP + 1, offsets.len())),
+    )
+        .prop_map(move |(mut bytes, counts)| {
+            for (&at, c) in offsets.iter().zip(counts.unwrap_or_default()) {
+                bytes[at..at + 4].copy_from_slice(&c.to_ne_bytes());
+            }
+            bytes
+        })
+        .boxed()
+}
+
+const FRAME_COUNTS: &[usize] = &[32, 36];
+const ACTION_COUNTS: &[usize] = &[44];
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(512))]
+
+    #[test]
+    fn frame_validation_matches_the_invariants((f, bound, robots) in frame()) {
+        touch_frame(&f);
+        prop_assert_eq!(f.validate(bound, robots).is_ok(), frame_ok(&f, bound, robots), "{:?}", f.validate(bound, robots));
+    }
+
+    #[test]
+    fn action_validation_matches_the_invariants((a, bound, robots) in action()) {
+        touch_action(&a);
+        prop_assert_eq!(a.validate(bound, robots).is_ok(), action_ok(&a, bound, robots), "{:?}", a.validate(bound, robots));
+        if a.validate(bound, robots).is_ok() {
+            prop_assert_eq!(a.robot_state() as u8, a.state);
+        }
+    }
+
+    #[test]
+    fn truth_validation_matches_the_invariants(t in truth()) {
+        prop_assert_eq!(t.validate().is_ok(), truth_ok(&t));
+        if t.validate().is_ok() {
+            prop_assert_eq!(RobotState::from_u8(t.state).map(|s| s as u8), Some(t.state));
+        }
+    }
+
+    #[test]
+    fn arbitrary_bytes_read_as_a_frame_never_panic_and_are_judged_right(
+        bytes in raw(size_of::<Frame>(), FRAME_COUNTS),
+        robots in robots(),
+        bound in prop::option::of(any::<u32>()),
+    ) {
+        let f: Frame = from_bytes(&bytes);
+        touch_frame(&f);
+        let bound = bound.unwrap_or(f.robot);
+        prop_assert_eq!(f.validate(bound, robots).is_ok(), frame_ok(&f, bound, robots));
+    }
+
+    #[test]
+    fn arbitrary_bytes_read_as_an_action_never_panic_and_are_judged_right(
+        bytes in raw(size_of::<Action>(), ACTION_COUNTS),
+        robots in robots(),
+        bound in prop::option::of(any::<u32>()),
+    ) {
+        let a: Action = from_bytes(&bytes);
+        touch_action(&a);
+        let bound = bound.unwrap_or(a.robot);
+        prop_assert_eq!(a.validate(bound, robots).is_ok(), action_ok(&a, bound, robots));
+    }
+
+    #[test]
+    fn arbitrary_bytes_read_as_a_truth_never_panic_and_are_judged_right(
+        bytes in prop::collection::vec(any::<u8>(), size_of::<RobotTruth>()),
+    ) {
+        let t: RobotTruth = from_bytes(&bytes);
+        prop_assert_eq!(t.validate().is_ok(), truth_ok(&t));
+    }
+}
+
+#[test]
+fn the_count_offsets_used_above_are_the_real_ones() {
+    let f = Frame::default();
+    let base = std::ptr::addr_of!(f) as usize;
+    assert_eq!(
+        std::ptr::addr_of!(f.neighbour_count) as usize - base,
+        FRAME_COUNTS[0]
+    );
+    assert_eq!(
+        std::ptr::addr_of!(f.broadcast_count) as usize - base,
+        FRAME_COUNTS[1]
+    );
+    let a = Action::hello(0);
+    let base = std::ptr::addr_of!(a) as usize;
+    assert_eq!(
+        std::ptr::addr_of!(a.broadcast.len) as usize - base,
+        ACTION_COUNTS[0]
+    );
+}
+
+#[test]
+fn a_sample_every_count_of_which_lies_is_rejected_and_still_readable() {
+    let mut f = Frame::empty(1, 0);
+    for c in [CAP + 1, u32::MAX] {
+        f.neighbour_count = c;
+        f.broadcast_count = c;
+        f.broadcasts[0].len = c;
+        touch_frame(&f);
+        assert!(matches!(
+            f.validate(1, 4),
+            Err(InvalidSample::OverCapacity { .. })
+        ));
+    }
+    let mut a = Action::new(1, 0, 0.0, RobotState::Forward);
+    a.broadcast.len = u32::MAX;
+    touch_action(&a);
+    assert!(matches!(
+        a.validate(1, 4),
+        Err(InvalidSample::OverCapacity { .. })
+    ));
+}
