@@ -280,7 +280,7 @@ const FILES: &[Case] = &[
         name: "a flag makes a valid file invalid",
         config: Config::Toml("robots = 10\n"),
         args: &["--alpha", "10"],
-        needles: &["invalid value for `alpha`", "[flag --alpha]"],
+        needles: &["invalid value for `alpha`", "[flag --alpha,"],
         out: Out::Both,
     },
     Case {
@@ -305,7 +305,7 @@ const FLAGS: &[Case] = &[
     flags(
         "robots 0",
         &["--robots", "0"],
-        &["invalid value for `robots`", "[flag --robots]"],
+        &["invalid value for `robots`", "[flag --robots,"],
     ),
     flags(
         "robots above the maximum",
@@ -315,12 +315,12 @@ const FLAGS: &[Case] = &[
     flags(
         "steps above the maximum",
         &["--steps", "100000001"],
-        &["invalid value for `steps`", "[flag --steps]"],
+        &["invalid value for `steps`", "[flag --steps,"],
     ),
     flags(
         "alpha 0",
         &["--alpha", "0"],
-        &["invalid value for `alpha`", "[flag --alpha]"],
+        &["invalid value for `alpha`", "[flag --alpha,"],
     ),
     flags(
         "alpha >= robots",
@@ -335,12 +335,12 @@ const FLAGS: &[Case] = &[
     flags(
         "beta 0",
         &["--beta", "0"],
-        &["invalid value for `beta`", "[flag --beta]"],
+        &["invalid value for `beta`", "[flag --beta,"],
     ),
     flags(
         "negative radius",
         &["--radius=-1"],
-        &["invalid value for `radius`", "[flag --radius]"],
+        &["invalid value for `radius`", "[flag --radius,"],
     ),
     flags(
         "radius NaN",
@@ -360,19 +360,19 @@ const FLAGS: &[Case] = &[
     flags(
         "step_length >= radius",
         &["--step-length", "1"],
-        &["invalid value for `step_length`", "[flag --step-length]"],
+        &["invalid value for `step_length`", "[flag --step-length,"],
     ),
     flags(
         "avoid_radius >= radius",
         &["--avoid-radius", "1.0"],
-        &["invalid value for `avoid_radius`", "[flag --avoid-radius]"],
+        &["invalid value for `avoid_radius`", "[flag --avoid-radius,"],
     ),
     flags(
         "bridge_inner_radius >= radius",
         &["--bridge-inner-radius", "1.5"],
         &[
             "invalid value for `bridge_inner_radius`",
-            "[flag --bridge-inner-radius]",
+            "[flag --bridge-inner-radius,",
         ],
     ),
     flags(
@@ -389,7 +389,7 @@ const FLAGS: &[Case] = &[
     flags(
         "noise gaussian too wide",
         &["--noise", "gaussian:1e12"],
-        &["invalid value for `noise`", "[flag --noise]"],
+        &["invalid value for `noise`", "[flag --noise,"],
     ),
     flags(
         "control bad syntax",
@@ -409,7 +409,7 @@ const FLAGS: &[Case] = &[
     flags(
         "control tick beyond steps",
         &["--steps", "100", "--control", "90@101"],
-        &["invalid value for `control`", "[flag --control]"],
+        &["invalid value for `control`", "[flag --control,"],
     ),
     flags(
         "grid alpha with control 45@10",
@@ -429,7 +429,7 @@ const FLAGS: &[Case] = &[
     flags(
         "transport matrix with improved",
         &["--transport", "matrix", "--algorithm", "improved"],
-        &["invalid value for `transport`", "[flag --transport]"],
+        &["invalid value for `transport`", "[flag --transport,"],
     ),
     flags(
         "switch neither on nor off",
@@ -439,12 +439,12 @@ const FLAGS: &[Case] = &[
     flags(
         "deadline 0",
         &["--deadline-ms", "0"],
-        &["invalid value for `deadline_ms`", "[flag --deadline-ms]"],
+        &["invalid value for `deadline_ms`", "[flag --deadline-ms,"],
     ),
     flags(
         "kill tick beyond steps",
         &["--steps", "100", "--kill", "3@101"],
-        &["invalid value for `faults.kill`", "3@101"],
+        &["invalid value for `faults.kill`", "3@101", "flag --kill,"],
     ),
     flags(
         "kill robot id >= robots",

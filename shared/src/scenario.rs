@@ -417,6 +417,9 @@ impl Default for Scenario {
     }
 }
 
+/// The largest fleet of robot processes (transport iceoryx2) a scenario may ask for.
+pub const MAX_PROCESS_ROBOTS: u32 = 10_000;
+
 /// The largest fleet a scenario may ask for.
 pub const MAX_ROBOTS: u32 = 1_000_000;
 
@@ -456,6 +459,9 @@ impl Scenario {
 
     /// Checks every field's range and the relations between fields.
     pub fn validate(&self) -> Result<(), ScenarioError> {
+        if self.transport == Transport::Iceoryx2 && self.robots > MAX_PROCESS_ROBOTS {
+            return Err(err("robots", self.robots, format!("1..={MAX_PROCESS_ROBOTS} with transport iceoryx2 (one process per robot); use inproc for more")));
+        }
         if self.robots < 1 || self.robots > MAX_ROBOTS {
             return Err(err("robots", self.robots, format!("1..={MAX_ROBOTS}")));
         }

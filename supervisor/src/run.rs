@@ -33,9 +33,28 @@ pub fn resolve(args: &RunArgs) -> Result<Scenario, UsageError> {
         None => Scenario::default(),
     };
     args.apply(&mut s);
-    s.validate()
-        .map_err(|e| UsageError(format!("{e} [flag --{}]", e.field.replace('_', "-"))))?;
+    s.validate().map_err(|e| {
+        let hint = match flag_for(&e.field) {
+            Some(flag) => format!("flag {flag}, or `{}` in the scenario file", e.field),
+            None => format!("`{}` in the scenario file", e.field),
+        };
+        UsageError(format!("{e} [{hint}]"))
+    })?;
+    if s.transport == Transport::Iceoryx2 {
+        Binaries::locate(args.bin_dir.as_deref()).map_err(|e| UsageError(format!("{e:#}")))?;
+    }
     Ok(s)
+}
+
+/// The command-line flag that sets a scenario field, if one does.
+pub fn flag_for(field: &str) -> Option<String> {
+    let flag = match field {
+        "placement.spread" | "placement.min_separation" => return None,
+        "placement.index" => "placement",
+        "asynchronous.drift_ppm" => "drift",
+        f => f.strip_prefix("faults.").or_else(|| f.strip_prefix("asynchronous.")).unwrap_or(f),
+    };
+    Some(format!("--{}", flag.replace('_', "-")))
 }
 
 /// Checks the output folder can be used without overwriting anything, and creates it.
@@ -64,6 +83,7 @@ pub fn prepare_out(s: &Scenario) -> Result<PathBuf, UsageError> {
             return Err(UsageError(format!("--out {}: folder exists and is not empty; nothing is overwritten (choose another folder)", dir.display())));
         }
     }
+    let created = !dir.exists();
     std::fs::create_dir_all(&dir).map_err(|e| {
         UsageError(format!(
             "--out {}: cannot create folder: {e}",
@@ -72,6 +92,10 @@ pub fn prepare_out(s: &Scenario) -> Result<PathBuf, UsageError> {
     })?;
     let probe = dir.join(".write-test");
     std::fs::write(&probe, b"").map_err(|e| {
+        if created {
+            // Leave nothing behind: remove the folder this call made.
+            let _ = std::fs::remove_dir(&dir);
+        }
         UsageError(format!(
             "--out {}: folder is not writable: {e}",
             dir.display()
