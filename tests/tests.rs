@@ -1,6 +1,11 @@
 //! Integration tests: each starts the real `supervisor`, `radio-medium` and `robot-agent`
 //! binaries and checks what they leave on disk and on the machine.
 
+mod algorithms;
 mod common;
+mod faults;
+mod isolation;
 mod lockstep;
+mod sweep;
 mod teardown;
+mod validation;

@@ -1,0 +1,466 @@
+//! `supervisor sweep` and `supervisor plot` on a small grid.
+
+use crate::common::*;
+use std::collections::BTreeSet;
+use std::path::{Path, PathBuf};
+
+/// Checks that `text` is well-formed XML as far as elements go: one root, every start tag
+/// closed in order, attributes quoted, nothing after the root. Returns the root's name.
+fn well_formed_xml(text: &str) -> Result<String, String> {
+    let mut rest = text.trim_start();
+    if let Some(r) = rest.strip_prefix("<?xml") {
+        rest = &r[r.find("?>").ok_or("unterminated XML declaration")? + 2..];
+    }
+    let mut stack: Vec<String> = Vec::new();
+    let mut root = None;
+    while let Some(lt) = rest.find('<') {
+        let between = &rest[..lt];
+        if stack.is_empty() && !between.trim().is_empty() {
+            return Err(format!(
+                "text outside the root: {:?}",
+                &between[..between.len().min(40)]
+            ));
+        }
+        if between.contains('&') {
+            for (i, _) in between.match_indices('&') {
+                let ent = &between[i..];
+                let end = ent.find(';').ok_or("unterminated entity")?;
+                let name = &ent[1..end];
+                let known =
+                    ["amp", "lt", "gt", "quot", "apos"].contains(&name) || name.starts_with('#');
+                if !known {
+                    return Err(format!("unknown entity &{name};"));
+                }
+            }
+        }
+        rest = &rest[lt..];
+        if let Some(r) = rest.strip_prefix("<!--") {
+            rest = &r[r.find("-->").ok_or("unterminated comment")? + 3..];
+            continue;
+        }
+        let gt = {
+            // The end of the tag, skipping quoted attribute values.
+            let mut quote = None;
+            let mut end = None;
+            for (i, c) in rest.char_indices().skip(1) {
+                match (quote, c) {
+                    (None, '"' | '\'') => quote = Some(c),
+                    (Some(q), c) if c == q => quote = None,
+                    (None, '<') => return Err("'<' inside a tag".into()),
+                    (None, '>') => {
+                        end = Some(i);
+                        break;
+                    }
+                    _ => {}
+                }
+            }
+            end.ok_or("unterminated tag")?
+        };
+        let tag = &rest[1..gt];
+        rest = &rest[gt + 1..];
+        if let Some(name) = tag.strip_prefix('/') {
+            let open = stack
+                .pop()
+                .ok_or_else(|| format!("</{name}> closes nothing"))?;
+            if open != name.trim() {
+                return Err(format!("<{open}> closed by </{name}>"));
+            }
+            if stack.is_empty() && !rest.trim().is_empty() {
+                return Err("content after the root element".into());
+            }
+            continue;
+        }
+        let self_closing = tag.ends_with('/');
+        let name: String = tag
+            .trim_end_matches('/')
+            .split_whitespace()
+            .next()
+            .unwrap_or("")
+            .to_string();
+        if name.is_empty()
+            || !name
+                .chars()
+                .all(|c| c.is_alphanumeric() || "-_:.".contains(c))
+        {
+            return Err(format!("bad element name in <{tag}>"));
+        }
+        if stack.is_empty() {
+            if root.is_some() {
+                return Err("two root elements".into());
+            }
+            root = Some(name.clone());
+        }
+        if !self_closing {
+            stack.push(name);
+        } else if stack.is_empty() && !rest.trim().is_empty() {
+            return Err("content after the root element".into());
+        }
+    }
+    if !stack.is_empty() {
+        return Err(format!("unclosed elements {stack:?}"));
+    }
+    root.ok_or_else(|| "no root element".into())
+}
+
+fn assert_valid_svg(p: &Path) {
+    let text = std::fs::read_to_string(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+    assert_eq!(
+        well_formed_xml(&text).unwrap_or_else(|e| panic!("{}: {e}", p.display())),
+        "svg",
+        "{}",
+        p.display()
+    );
+    assert!(
+        text.contains("<text"),
+        "{}: an SVG plot without any text (labels, legend)",
+        p.display()
+    );
+}
+
+/// A valid PNG of non-zero size: the signature, then the IHDR chunk; returns (w, h).
+fn assert_valid_png(p: &Path) -> (u32, u32) {
+    let b = std::fs::read(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+    assert!(b.len() > 33, "{}: too short for a PNG", p.display());
+    assert_eq!(
+        &b[..8],
+        b"\x89PNG\r\n\x1a\n",
+        "{}: PNG signature",
+        p.display()
+    );
+    assert_eq!(&b[12..16], b"IHDR", "{}: IHDR first", p.display());
+    assert_eq!(
+        &b[b.len() - 8..b.len() - 4],
+        b"IEND",
+        "{}: IEND last",
+        p.display()
+    );
+    let w = u32::from_be_bytes(b[16..20].try_into().unwrap());
+    let h = u32::from_be_bytes(b[20..24].try_into().unwrap());
+    assert!(w > 0 && h > 0);
+    (w, h)
+}
+
+fn plot_files(dir: &Path) -> BTreeSet<PathBuf> {
+    std::fs::read_dir(dir.join("plots"))
+        .map(|rd| rd.flatten().map(|e| e.path()).collect())
+        .unwrap_or_default()
+}
+
+#[test]
+fn the_well_formedness_check_rejects_broken_xml() {
+    assert_eq!(
+        well_formed_xml("<?xml version=\"1.0\"?><svg a=\"1>2\"><g/><text>x &amp; y</text></svg>")
+            .unwrap(),
+        "svg"
+    );
+    for bad in [
+        "<svg><g></svg>",
+        "<svg></svg><svg></svg>",
+        "<svg>",
+        "<svg a=\"1></svg>",
+        "<svg>&nbsp;</svg>",
+        "x<svg/>",
+    ] {
+        assert!(well_formed_xml(bad).is_err(), "{bad:?} passed");
+    }
+}
+
+#[test]
+fn a_small_sweep_writes_one_row_per_run_and_plots_that_plot_redraws_identically() {
+    let dir = scratch("sweep");
+    let out = dir.join("results");
+    let o = run(&[
+        "sweep",
+        "--algorithms",
+        "alpha,improved",
+        "--sizes",
+        "5,8",
+        "--alphas",
+        "1-2",
+        "--placements",
+        "2",
+        "--repetitions",
+        "1",
+        "--steps",
+        "40",
+        "--seed",
+        "11",
+        "--transport",
+        "inproc",
+        "--jobs",
+        "2",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(
+        o.status.success(),
+        "sweep failed: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+
+    // One row per run: 2 algorithms × 2 sizes × 2 α × 2 placements × 1 repetition.
+    let text = std::fs::read_to_string(out.join("sweep.csv")).unwrap();
+    let header: Vec<&str> = text.lines().next().unwrap().split(',').collect();
+    for c in [
+        "algorithm",
+        "robots",
+        "alpha",
+        "beta",
+        "placement",
+        "repetition",
+        "seed",
+        "final_subswarms",
+        "final_connected",
+        "final_distance",
+        "time_to_stabilise",
+        "time_to_settle",
+        "mean_speed",
+    ] {
+        assert!(
+            header.contains(&c),
+            "sweep.csv lacks column {c}: {header:?}"
+        );
+    }
+    let col = |name: &str| header.iter().position(|c| *c == name).unwrap();
+    let rows = csv_rows(&out.join("sweep.csv"));
+    assert_eq!(rows.len(), 16);
+    let mut keys = BTreeSet::new();
+    for r in &rows {
+        let key = (
+            r[col("algorithm")].to_string(),
+            r[col("robots")].parse::<u32>().unwrap(),
+            r[col("alpha")].parse::<u32>().unwrap(),
+            r[col("placement")].parse::<u32>().unwrap(),
+        );
+        assert_eq!(&r[col("repetition")], "0");
+        assert_eq!(&r[col("reason")], "completed");
+        assert_eq!(&r[col("transport")], "inproc");
+        // Seed S + p·K + k with S = 11, K = 1.
+        assert_eq!(
+            r[col("seed")].parse::<u64>().unwrap(),
+            11 + u64::from(key.3)
+        );
+        // The row's numbers are the run's: its folder, its scenario, its last metrics row.
+        let run_dir = out.join(&r[col("dir")]);
+        let scenario = std::fs::read_to_string(run_dir.join("scenario.toml")).unwrap();
+        assert!(
+            scenario.contains(&format!("robots = {}", key.1)),
+            "{scenario}"
+        );
+        assert!(
+            scenario.contains(&format!("alpha = {}", key.2)),
+            "{scenario}"
+        );
+        assert!(
+            scenario.contains(&format!("algorithm = \"{}\"", key.0)),
+            "{scenario}"
+        );
+        let m = csv_rows(&run_dir.join("metrics.csv"));
+        assert_eq!(m.len(), 41, "ticks 0..=40");
+        let last = m.last().unwrap();
+        assert_eq!(&r[col("final_connected")], &last[2]);
+        assert_eq!(&r[col("final_subswarms")], &last[3]);
+        assert_eq!(
+            r[col("final_distance")].parse::<f64>().unwrap(),
+            last[4].parse::<f64>().unwrap()
+        );
+        let speed: f64 = r[col("mean_speed")].parse().unwrap();
+        assert!((speed - last[4].parse::<f64>().unwrap() / 40.0).abs() < 1e-12);
+        let t: u64 = r[col("time_to_stabilise")].parse().unwrap();
+        assert!(t <= 40);
+        // From that tick on nothing changes, and just before it something did.
+        let cs: Vec<(&str, &str)> = m
+            .iter()
+            .map(|x| (x.get(2).unwrap(), x.get(3).unwrap()))
+            .collect();
+        assert!(cs[t as usize..].iter().all(|&v| v == cs[40]));
+        if t > 0 {
+            assert_ne!(cs[t as usize - 1], cs[40]);
+        }
+        assert!(keys.insert(key), "duplicate run");
+    }
+    let expected: BTreeSet<_> = ["alpha", "improved"]
+        .iter()
+        .flat_map(|a| {
+            [5u32, 8].into_iter().flat_map(move |n| {
+                [1u32, 2].into_iter().flat_map(move |al| {
+                    [0u32, 1]
+                        .into_iter()
+                        .map(move |p| (a.to_string(), n, al, p))
+                })
+            })
+        })
+        .collect();
+    assert_eq!(keys, expected);
+    assert!(out.join("means.csv").is_file() && out.join("sweep.json").is_file());
+    assert_eq!(
+        csv_rows(&out.join("means.csv")).len(),
+        8,
+        "one line per (algorithm, size, α)"
+    );
+
+    // The plots: for each (algorithm, size), the four figures as SVG and PNG.
+    let files = plot_files(&out);
+    for alg in ["alpha", "improved"] {
+        for n in [5, 8] {
+            for kind in ["connected", "subswarms", "dual", "distance"] {
+                for ext in ["svg", "png"] {
+                    let f = out
+                        .join("plots")
+                        .join(format!("{kind}_{alg}_n{n}_ca-on_noise-none.{ext}"));
+                    assert!(
+                        files.contains(&f),
+                        "missing {}; have {files:?}",
+                        f.display()
+                    );
+                }
+            }
+        }
+    }
+    assert_eq!(files.len(), 2 * 2 * 4 * 2, "{files:?}");
+    let mut before = Vec::new();
+    for f in &files {
+        if f.extension().is_some_and(|e| e == "svg") {
+            assert_valid_svg(f);
+        } else {
+            assert_eq!(assert_valid_png(f), (1100, 640));
+        }
+        before.push((f.clone(), std::fs::read(f).unwrap()));
+    }
+    let dual =
+        std::fs::read_to_string(out.join("plots/dual_improved_n8_ca-on_noise-none.svg")).unwrap();
+    for label in [
+        "α = 1",
+        "α = 2",
+        "time (ticks)",
+        "connected robots",
+        "sub-swarms",
+    ] {
+        assert!(dual.contains(label), "the dual plot lacks {label:?}");
+    }
+
+    // `supervisor plot DIR` redraws them from the folder alone, byte for byte.
+    std::fs::remove_dir_all(out.join("plots")).unwrap();
+    let o = run(&["plot", out.to_str().unwrap()]);
+    assert!(
+        o.status.success(),
+        "plot failed: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    assert_eq!(plot_files(&out), files);
+    for (f, bytes) in before {
+        assert!(
+            std::fs::read(&f).unwrap() == bytes,
+            "{} differs when redrawn",
+            f.display()
+        );
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn bad_sweep_flags_exit_2_naming_the_flag_and_start_nothing() {
+    let dir = scratch("sweep-bad");
+    let out = dir.join("never");
+    let o = out.to_str().unwrap();
+    for (args, flag) in [
+        (vec!["--alphas", "3-1"], "--alphas"),
+        (vec!["--alphas", "0"], "--alphas"),
+        (vec!["--sizes", "x"], "--sizes"),
+        (vec!["--algorithms", "alpha,gamma"], "--algorithms"),
+        (vec!["--jobs", "0"], "--jobs"),
+        (vec!["--placements", "0"], "--placements"),
+        (vec!["--noise", "thesis:150"], "--noise"),
+        (
+            vec!["--collision-avoidance", "maybe"],
+            "--collision-avoidance",
+        ),
+        (
+            vec!["--algorithms", "improved", "--sizes", "3", "--alphas", "5"],
+            "--alphas",
+        ),
+    ] {
+        let mut full = vec!["sweep"];
+        full.extend(&args);
+        full.extend(["--out", o]);
+        let r = run(&full);
+        assert_eq!(r.status.code(), Some(2), "{args:?}");
+        let err = String::from_utf8_lossy(&r.stderr);
+        assert!(
+            err.contains(flag),
+            "{args:?}: message does not name {flag}: {err}"
+        );
+        assert!(!out.exists(), "{args:?} created the results folder");
+    }
+    // A folder that is not a sweep's.
+    let r = run(&["plot", dir.to_str().unwrap()]);
+    assert_eq!(r.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&r.stderr).contains("sweep.csv"));
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn an_interrupted_sweep_starts_no_new_run_and_writes_sweep_csv_for_what_ran() {
+    let dir = scratch("sweep-stop");
+    let out = dir.join("results");
+    // 210 runs, one at a time: far more than can finish before the signal.
+    let mut sup = Running::start(&[
+        "sweep",
+        "--algorithms",
+        "improved",
+        "--sizes",
+        "8",
+        "--alphas",
+        "1-7",
+        "--placements",
+        "10",
+        "--repetitions",
+        "3",
+        "--steps",
+        "300",
+        "--transport",
+        "inproc",
+        "--jobs",
+        "1",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    let finished = || {
+        std::fs::read_dir(out.join("runs"))
+            .map(|rd| {
+                rd.flatten()
+                    .filter(|e| e.path().join("summary.json").is_file())
+                    .count()
+            })
+            .unwrap_or(0)
+    };
+    eventually(
+        "two runs have finished",
+        std::time::Duration::from_secs(60),
+        || finished() >= 2,
+    );
+    sup.signal(nix::sys::signal::Signal::SIGINT);
+    let status = sup.wait();
+    assert_eq!(status.code(), Some(130), "an interrupted sweep exits 130");
+    let rows = csv_rows(&out.join("sweep.csv"));
+    let on_disk = std::fs::read_dir(out.join("runs")).unwrap().count();
+    assert!(rows.len() >= 2 && rows.len() < 210, "{} rows", rows.len());
+    assert_eq!(
+        on_disk,
+        rows.len(),
+        "every run started is in sweep.csv, and none started after the signal"
+    );
+    let header = std::fs::read_to_string(out.join("sweep.csv")).unwrap();
+    let cols: Vec<&str> = header.lines().next().unwrap().split(',').collect();
+    let reason = cols.iter().position(|c| *c == "reason").unwrap();
+    let completed = rows.iter().filter(|r| &r[reason] == "completed").count();
+    assert!(completed >= 2);
+    assert!(rows
+        .iter()
+        .all(|r| &r[reason] == "completed" || &r[reason] == "interrupted"));
+    assert!(
+        rows.len() - completed <= 1,
+        "with --jobs 1 at most one run is cut short"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
