@@ -323,12 +323,17 @@ pub struct Placement {
     /// Smallest allowed distance between two robots at start, distance units.
     /// Default 0.25 (above the default avoidance radius).
     pub min_separation: f64,
+    /// Seed of the positions. Default: the run seed. Set it to keep one layout across
+    /// repetitions with different run seeds (the thesis's "3 readings in each position");
+    /// headings then still come from the run seed.
+    pub seed: Option<u64>,
 }
 
 impl Default for Placement {
     fn default() -> Self {
         Self {
             index: 0,
+            seed: None,
             spread: 0.8,
             min_separation: 0.25,
         }

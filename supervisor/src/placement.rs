@@ -7,7 +7,8 @@
 //! of an earlier one, so the initial radius graph is connected. For grid alpha positions
 //! are snapped to the lattice of step `d` (a snapped candidate is kept only if it is still
 //! within `r` of its anchor). Headings are uniform in `[0, 2π)` (grid: one of N/S/E/W).
-//! The layout depends on (seed, placement index) only. With the defaults (`r` = 1,
+//! The layout depends on (seed, placement index) only; `placement.seed` fixes the positions
+//! across run seeds. With the defaults (`r` = 1,
 //! spread 0.8, separation 0.25) 20 robots cover about 4-6 r², i.e. 3-5 robots per r².
 
 use rand::Rng;
@@ -21,7 +22,10 @@ const TRIES: usize = 1000;
 
 /// The initial `(x, y, heading)` of every robot of `s`.
 pub fn place(s: &Scenario) -> Vec<(f64, f64, f64)> {
-    let mut rng = rng_for(s.seed, Domain::Placement, &[u64::from(s.placement.index)]);
+    let index = u64::from(s.placement.index);
+    let mut rng = rng_for(s.placement.seed.unwrap_or(s.seed), Domain::Placement, &[index]);
+    // With a fixed layout seed, headings come from the run seed so repetitions differ.
+    let mut heading_rng = s.placement.seed.map(|_| rng_for(s.seed, Domain::Placement, &[index, 1]));
     let n = s.robots as usize;
     let (r, d) = (s.radius, s.step_length);
     let (sep, reach) = (s.placement.min_separation, s.placement.spread * s.radius);
@@ -58,6 +62,7 @@ pub fn place(s: &Scenario) -> Vec<(f64, f64, f64)> {
         tree.insert([p.0, p.1]);
         pts.push(p);
     }
+    let rng = heading_rng.as_mut().unwrap_or(&mut rng);
     pts.into_iter()
         .map(|(x, y)| {
             let h = if grid {
@@ -106,6 +111,16 @@ mod tests {
                 }
             }
         }
+    }
+
+    #[test]
+    fn a_fixed_layout_seed_keeps_positions_and_varies_headings_with_the_run_seed() {
+        let mut a = Scenario::default();
+        a.placement.seed = Some(77);
+        let b = Scenario { seed: 2, ..a.clone() };
+        let (pa, pb) = (place(&a), place(&b));
+        assert!(pa.iter().zip(&pb).all(|(p, q)| (p.0, p.1) == (q.0, q.1)));
+        assert!(pa.iter().zip(&pb).any(|(p, q)| p.2 != q.2));
     }
 
     #[test]
