@@ -6,6 +6,7 @@ mod common;
 mod faults;
 mod isolation;
 mod lockstep;
+mod record;
 mod sweep;
 mod teardown;
 mod validation;

@@ -6,7 +6,7 @@ use std::process::ExitCode;
 use std::sync::atomic::AtomicBool;
 use std::sync::Arc;
 use supervisor::cli::{Cli, Command};
-use supervisor::run::{describe, execute, prepare_out, resolve};
+use supervisor::run::{describe, execute_with, prepare_out, resolve};
 
 fn main() -> ExitCode {
     tracing_subscriber::fmt()
@@ -33,7 +33,7 @@ fn main() -> ExitCode {
                 }
             };
             let (s, dir) = scenario;
-            match execute(&s, &dir, args.bin_dir.as_deref(), &stop) {
+            match execute_with(&s, &dir, args.bin_dir.as_deref(), &stop, args.record.as_deref(), args.watch) {
                 Ok(o) => {
                     let _ = writeln!(std::io::stdout(), "{}", describe(&o));
                     ExitCode::from(o.exit_code)

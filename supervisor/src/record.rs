@@ -1,1 +1,1011 @@
-//! Recording a run to a file (placeholder until it lands).
+//! Recording a run to a file as it happens: `supervisor run --record FILE`.
+//!
+//! A [`Recording`] is a [`TickSink`]: fed every tick's snapshot, it appends one frame per
+//! tick (every robot's true pose, state and alive flag, and the snapshot counters) with a
+//! single `write`, so a run killed at any moment leaves a file readable up to its last
+//! complete tick. Fault and detection events go in with [`Recording::event`]; the end of
+//! the run (what `summary.json` needs beyond the ticks) with [`Recording::finish`].
+//!
+//! The layout is in [`format`]; the structured parts go through [`codec`], the only module
+//! that names the serialisation library. [`Reader`] and [`scan`] read a recording back,
+//! stopping at the first torn or corrupt frame and saying up to which tick it is readable.
+
+pub mod codec;
+pub mod format;
+pub mod reader;
+
+pub use format::{FileHeader, RunEnd, TickMeta};
+pub use reader::{scan, Damage, Item, ReadError, Reader, Scan, TickRecord};
+
+use crate::engine::TickSink;
+use crate::events::{Event, EventKind};
+use crate::output::Summary;
+use anyhow::{bail, Context, Result};
+use format::{kind, FrameError, TruthCodec, KEYFRAME_INTERVAL};
+use shared::scenario::Scenario;
+use shared::wire::{RobotTruth, SnapshotHeader};
+use std::fs::File;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// The file name a run's recording has in its output folder (or a link of that name to
+/// the `--record` file elsewhere), where `supervisor watch --run DIR` looks.
+pub const RUN_RECORDING: &str = "recording.swarm";
+
+/// How a recording is written (the defaults are what `--record` uses).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct RecordOptions {
+    /// Compress frames with lz4 when that makes them smaller.
+    pub compress: bool,
+    /// Ticks per group (1: every tick a key frame, no deltas).
+    pub keyframe_interval: u32,
+}
+
+impl Default for RecordOptions {
+    fn default() -> Self {
+        Self {
+            compress: true,
+            keyframe_interval: KEYFRAME_INTERVAL,
+        }
+    }
+}
+
+/// What a recording wrote.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct RecordingStats {
+    /// Tick frames.
+    pub ticks: u64,
+    /// Event frames.
+    pub events: u64,
+    /// Bytes in the file.
+    pub bytes: u64,
+    /// What the frames would take uncompressed and without deltas (26 bytes a robot).
+    pub plain_bytes: u64,
+    /// Time spent in [`Recording`]'s `tick` (encoding, compressing, writing), ns.
+    pub tick_ns: u64,
+}
+
+/// Writes a recording.
+pub struct Recording {
+    file: File,
+    path: PathBuf,
+    opts: RecordOptions,
+    codec: TruthCodec,
+    cols: Vec<u8>,
+    raw: Vec<u8>,
+    frame: Vec<u8>,
+    t0: Option<Instant>,
+    next_tick: u64,
+    since_key: u32,
+    stats: RecordingStats,
+    failed: Option<String>,
+}
+
+/// The code an event kind has in a recording.
+pub fn event_code(k: EventKind) -> u8 {
+    match k {
+        EventKind::Kill => 1,
+        EventKind::Pause => 2,
+        EventKind::Resume => 3,
+        EventKind::Respawn => 4,
+        EventKind::Death => 5,
+        EventKind::RestartLimit => 6,
+        EventKind::MediumDeath => 7,
+    }
+}
+
+fn event_kind(code: u8) -> Option<EventKind> {
+    Some(match code {
+        1 => EventKind::Kill,
+        2 => EventKind::Pause,
+        3 => EventKind::Resume,
+        4 => EventKind::Respawn,
+        5 => EventKind::Death,
+        6 => EventKind::RestartLimit,
+        7 => EventKind::MediumDeath,
+        _ => return None,
+    })
+}
+
+pub(crate) fn event_from_record(tick: u64, r: &format::EventRecord) -> Result<Event, FrameError> {
+    Ok(Event {
+        tick,
+        wall_seconds: r.wall_seconds,
+        robot: r.robot,
+        kind: event_kind(r.kind)
+            .ok_or_else(|| FrameError::Corrupt(format!("unknown event kind {}", r.kind)))?,
+        cause: r.cause.clone(),
+    })
+}
+
+/// Declares the snapshot counters a recording keeps, with their stable tags (never reuse
+/// or renumber a tag; add new counters with new tags).
+macro_rules! counters {
+    ($($tag:literal => $field:ident: $t:ty),* $(,)?) => {
+        /// (tag, field) of every `SnapshotHeader` counter a recording keeps.
+        pub const COUNTERS: &[(u8, &str)] = &[$(($tag, stringify!($field))),*];
+
+        fn meta_from_header(h: &SnapshotHeader, wall_ns: u64, n: usize) -> TickMeta {
+            let mut counters = vec![];
+            $(
+                if h.$field != 0 {
+                    counters.push(($tag, u64::from(h.$field)));
+                }
+            )*
+            TickMeta { wall_ns, n: n as u32, counters }
+        }
+
+        pub(crate) fn header_from_meta(tick: u64, m: &TickMeta) -> Result<SnapshotHeader, FrameError> {
+            let mut h = SnapshotHeader { tick, ..Default::default() };
+            for &(tag, v) in &m.counters {
+                match tag {
+                    $(
+                        $tag => {
+                            h.$field = <$t>::try_from(v).map_err(|_| {
+                                FrameError::Corrupt(format!("counter {} = {v} out of range", stringify!($field)))
+                            })?
+                        }
+                    )*
+                    _ => {} // written by a newer program: not ours to show
+                }
+            }
+            Ok(h)
+        }
+    };
+}
+
+counters! {
+    1 => step_wall_ns: u64,
+    2 => published_at_ns: u64,
+    3 => robots: u32,
+    4 => live: u32,
+    5 => deadline_misses: u32,
+    6 => invalid_samples: u32,
+    7 => frames_sent: u32,
+    8 => actions_received: u32,
+    9 => truncated_neighbours: u32,
+    10 => last: u32,
+    11 => aoi_p50_us: u32,
+    12 => aoi_p99_us: u32,
+    13 => latency_p50_us: u32,
+    14 => latency_p99_us: u32,
+    15 => dropped_frames: u32,
+    16 => dropped_broadcasts: u32,
+}
+
+impl Recording {
+    /// Creates `path` (which must not exist: nothing is overwritten) and writes the header.
+    pub fn create(path: &Path, s: &Scenario) -> Result<Self> {
+        Self::with_options(path, s, RecordOptions::default())
+    }
+
+    /// Creates the recording of a run whose output folder is `dir`: at `record` if given
+    /// (then `dir/recording.swarm` links to it when it is elsewhere), else at
+    /// `dir/recording.swarm`.
+    pub fn create_for_run(dir: &Path, record: Option<&Path>, s: &Scenario) -> Result<Self> {
+        let default = dir.join(RUN_RECORDING);
+        let path = record.map_or_else(|| default.clone(), Path::to_path_buf);
+        let rec = Self::create(&path, s)?;
+        if record.is_some() {
+            let abs = std::fs::canonicalize(&path).unwrap_or_else(|_| path.clone());
+            let same = std::fs::canonicalize(&default).is_ok_and(|d| d == abs);
+            if !same {
+                if let Err(e) = std::os::unix::fs::symlink(&abs, &default) {
+                    tracing::warn!(
+                        "cannot link {} to {}: {e}",
+                        default.display(),
+                        abs.display()
+                    );
+                }
+            }
+        }
+        Ok(rec)
+    }
+
+    /// [`Recording::create`] with explicit options.
+    pub fn with_options(path: &Path, s: &Scenario, opts: RecordOptions) -> Result<Self> {
+        let header = FileHeader {
+            program: "supervisor".into(),
+            program_version: env!("CARGO_PKG_VERSION").into(),
+            seed: s.seed,
+            robots: s.robots,
+            keyframe_interval: opts.keyframe_interval.max(1),
+            step_length: s.step_length,
+            created_unix_s: std::time::SystemTime::now()
+                .duration_since(std::time::UNIX_EPOCH)
+                .map_or(0, |d| d.as_secs()),
+            scenario_json: serde_json::to_string(s).context("serialising the scenario")?,
+        };
+        let prefix = format::encode_prefix(&header)?;
+        let mut file = std::fs::OpenOptions::new()
+            .write(true)
+            .create_new(true)
+            .open(path)
+            .with_context(|| {
+                if path.exists() {
+                    format!(
+                        "--record {}: file exists; nothing is overwritten",
+                        path.display()
+                    )
+                } else {
+                    format!("--record {}: cannot create the recording", path.display())
+                }
+            })?;
+        file.write_all(&prefix)
+            .with_context(|| format!("writing {}", path.display()))?;
+        Ok(Self {
+            file,
+            path: path.to_path_buf(),
+            opts: RecordOptions {
+                keyframe_interval: opts.keyframe_interval.max(1),
+                ..opts
+            },
+            codec: TruthCodec::new(s.step_length),
+            cols: vec![],
+            raw: vec![],
+            frame: vec![],
+            t0: None,
+            next_tick: 0,
+            since_key: 0,
+            stats: RecordingStats {
+                bytes: prefix.len() as u64,
+                plain_bytes: prefix.len() as u64,
+                ..Default::default()
+            },
+            failed: None,
+        })
+    }
+
+    /// The file.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// What was written so far.
+    pub fn stats(&self) -> RecordingStats {
+        self.stats
+    }
+
+    /// Why the recording stopped early, if it did (a write failed).
+    pub fn failed(&self) -> Option<&str> {
+        self.failed.as_deref()
+    }
+
+    fn write_frame(&mut self) -> Result<()> {
+        if let Some(f) = &self.failed {
+            bail!("recording {} stopped earlier: {f}", self.path.display());
+        }
+        if let Err(e) = self.file.write_all(&self.frame) {
+            let msg = format!("writing {}: {e}", self.path.display());
+            self.failed = Some(msg.clone());
+            bail!(msg);
+        }
+        self.stats.bytes += self.frame.len() as u64;
+        Ok(())
+    }
+
+    /// Appends a fault or detection event.
+    pub fn event(&mut self, e: &Event) -> Result<()> {
+        let rec = format::EventRecord {
+            wall_seconds: e.wall_seconds,
+            robot: e.robot,
+            kind: event_code(e.kind),
+            cause: e.cause.clone(),
+        };
+        self.raw.clear();
+        codec::encode(&rec, &mut self.raw)?;
+        self.frame.clear();
+        format::push_frame(&mut self.frame, kind::EVENT, e.tick, &self.raw, false);
+        self.stats.plain_bytes += self.frame.len() as u64;
+        self.write_frame()?;
+        self.stats.events += 1;
+        Ok(())
+    }
+
+    /// Writes the end record from the run's summary and syncs the file to disk. If a write
+    /// failed earlier, returns that failure (the file is readable up to its last tick).
+    pub fn finish(mut self, summary: &Summary) -> Result<RecordingStats> {
+        let end = RunEnd {
+            reason: summary.reason.clone(),
+            detail: summary.detail.clone(),
+            ticks_recorded: summary.ticks_recorded,
+            wall_seconds: summary.wall_seconds,
+            ticks_per_second: summary.ticks_per_second,
+            startup_seconds: summary.startup_seconds,
+            invalid_snapshots: summary.invalid_samples.snapshot,
+            summary_json: serde_json::to_string(summary).unwrap_or_default(),
+        };
+        self.raw.clear();
+        codec::encode(&end, &mut self.raw)?;
+        self.frame.clear();
+        let last = self.next_tick.saturating_sub(1);
+        format::push_frame(&mut self.frame, kind::END, last, &self.raw, false);
+        self.stats.plain_bytes += self.frame.len() as u64;
+        self.write_frame()?;
+        self.file
+            .sync_data()
+            .with_context(|| format!("syncing {}", self.path.display()))?;
+        Ok(self.stats)
+    }
+}
+
+impl TickSink for Recording {
+    fn tick(&mut self, h: &SnapshotHeader, truth: &[RobotTruth]) -> Result<()> {
+        let started = Instant::now();
+        if h.tick != self.next_tick {
+            bail!(
+                "recording {}: tick {} arrived where tick {} was due",
+                self.path.display(),
+                h.tick,
+                self.next_tick
+            );
+        }
+        let t0 = *self.t0.get_or_insert(started);
+        let wall_ns = started.duration_since(t0).as_nanos() as u64;
+        let key = self.since_key == 0 || !self.codec.can_delta(truth.len());
+        if key {
+            self.since_key = 0;
+        }
+        self.cols.clear();
+        self.codec.encode(truth, key, &mut self.cols);
+        format::build_tick(
+            &meta_from_header(h, wall_ns, truth.len()),
+            &self.cols,
+            &mut self.raw,
+        )?;
+        self.frame.clear();
+        let k = if key { kind::KEY } else { kind::DELTA };
+        format::push_frame(&mut self.frame, k, h.tick, &self.raw, self.opts.compress);
+        self.stats.plain_bytes += (format::FRAME_HEAD + self.raw.len()) as u64;
+        self.write_frame()?;
+        self.since_key = (self.since_key + 1) % self.opts.keyframe_interval;
+        self.next_tick += 1;
+        self.stats.ticks += 1;
+        self.stats.tick_ns += started.elapsed().as_nanos() as u64;
+        Ok(())
+    }
+}
+
+/// Feeds every tick to a sink (the run's `Recorder`) and then to an optional recording.
+/// The sink comes first so metrics reach disk whatever the recording does; a recording
+/// that fails is logged, stops, and reports its failure from [`Recording::finish`] — the
+/// run goes on.
+pub struct Tee<'a> {
+    sink: &'a mut dyn TickSink,
+    recording: Option<Recording>,
+}
+
+impl<'a> Tee<'a> {
+    /// Tees `sink` and `recording`.
+    pub fn new(sink: &'a mut dyn TickSink, recording: Option<Recording>) -> Self {
+        Self { sink, recording }
+    }
+
+    /// Records an event (a failure is logged; the run goes on).
+    pub fn event(&mut self, e: &Event) {
+        if let Some(r) = &mut self.recording {
+            if r.failed.is_none() {
+                if let Err(err) = r.event(e) {
+                    tracing::error!("{err:#}; the recording stops here, the run goes on");
+                }
+            }
+        }
+    }
+
+    /// Gives the recording back (to [`Recording::finish`] it).
+    pub fn into_recording(self) -> Option<Recording> {
+        self.recording
+    }
+}
+
+impl TickSink for Tee<'_> {
+    fn tick(&mut self, h: &SnapshotHeader, truth: &[RobotTruth]) -> Result<()> {
+        self.sink.tick(h, truth)?;
+        if let Some(r) = &mut self.recording {
+            if r.failed.is_none() {
+                if let Err(e) = r.tick(h, truth) {
+                    tracing::error!("{e:#}; the recording stops here, the run goes on");
+                    r.failed.get_or_insert_with(|| format!("{e:#}"));
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+pub(crate) mod tests {
+    use super::*;
+    use crate::output::InvalidCounts;
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    /// A synthetic run: robots going straight at 0.1 a tick, turning now and then,
+    /// changing state, a few dying.
+    #[allow(clippy::needless_update)] // SnapshotHeader may grow
+    pub(crate) fn synthetic(n: usize, ticks: u64, seed: u64) -> World {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let mut t: Vec<RobotTruth> = (0..n)
+            .map(|_| RobotTruth {
+                x: rng.random_range(-10.0..10.0),
+                y: rng.random_range(-10.0..10.0),
+                heading: rng.random_range(0.0..std::f64::consts::TAU),
+                state: 0,
+                alive: 1,
+                _pad: [0; 6],
+            })
+            .collect();
+        let mut out = vec![];
+        for tick in 0..ticks {
+            let h = SnapshotHeader {
+                tick,
+                step_wall_ns: rng.random_range(1_000..100_000),
+                published_at_ns: tick * 1_000_000,
+                robots: n as u32,
+                live: t.iter().filter(|r| r.alive == 1).count() as u32,
+                deadline_misses: u32::from(rng.random_bool(0.01)),
+                frames_sent: n as u32,
+                actions_received: n as u32,
+                last: u32::from(tick + 1 == ticks),
+                aoi_p50_us: rng.random_range(0..300),
+                aoi_p99_us: rng.random_range(300..3000),
+                latency_p50_us: rng.random_range(0..300),
+                latency_p99_us: rng.random_range(300..3000),
+                dropped_frames: u32::from(rng.random_bool(0.1)),
+                dropped_broadcasts: u32::from(rng.random_bool(0.1)),
+                truncated_neighbours: u32::from(rng.random_bool(0.02)),
+                invalid_samples: u32::from(rng.random_bool(0.02)),
+                ..Default::default()
+            };
+            out.push((h, t.clone()));
+            for r in &mut t {
+                if r.alive == 0 {
+                    continue;
+                }
+                if rng.random_bool(0.0005) {
+                    r.alive = 0;
+                    continue;
+                }
+                if rng.random_bool(0.05) {
+                    r.heading = rng.random_range(0.0..std::f64::consts::TAU);
+                    r.state = rng.random_range(0..4);
+                } else if rng.random_bool(0.05) {
+                    r.state = 0;
+                }
+                r.x += 0.1 * r.heading.cos();
+                r.y += 0.1 * r.heading.sin();
+            }
+        }
+        out
+    }
+
+    pub(crate) fn summary_for(s: &Scenario, ticks: u64) -> Summary {
+        Summary {
+            robots: s.robots,
+            steps: s.steps,
+            seed: s.seed,
+            algorithm: s.algorithm.to_string(),
+            transport: s.transport.to_string(),
+            reason: "completed".into(),
+            detail: None,
+            r#final: None,
+            ticks_recorded: ticks,
+            wall_seconds: 1.25,
+            ticks_per_second: 1234.5,
+            startup_seconds: 0.5,
+            deadline_misses: 0,
+            invalid_samples: InvalidCounts {
+                action: 0,
+                snapshot: 3,
+            },
+            events: Default::default(),
+            detection: None,
+            scenario: s.clone(),
+        }
+    }
+
+    pub(crate) fn event_at(tick: u64, i: u32) -> Event {
+        Event {
+            tick,
+            wall_seconds: tick as f64 * 0.01,
+            robot: Some(i),
+            kind: EventKind::Kill,
+            cause: "schedule".into(),
+        }
+    }
+
+    /// Writes a synthetic recording (events after ticks 5 and 17) and returns its bytes
+    /// and the ticks.
+    pub(crate) type World = Vec<(SnapshotHeader, Vec<RobotTruth>)>;
+
+    pub(crate) fn sample(
+        n: usize,
+        ticks: u64,
+        opts: RecordOptions,
+        finish: bool,
+    ) -> (Vec<u8>, Scenario, World) {
+        let dir = tempdir("sample");
+        let path = dir.join("r.swarm");
+        let s = Scenario {
+            robots: n as u32,
+            steps: ticks.saturating_sub(1),
+            seed: 42,
+            ..Default::default()
+        };
+        let world = synthetic(n, ticks, 9);
+        let mut rec = Recording::with_options(&path, &s, opts).unwrap();
+        for (h, t) in &world {
+            rec.tick(h, t).unwrap();
+            if h.tick == 5 || h.tick == 17 {
+                rec.event(&event_at(h.tick, 1)).unwrap();
+            }
+        }
+        if finish {
+            rec.finish(&summary_for(&s, ticks)).unwrap();
+        } else {
+            drop(rec);
+        }
+        let bytes = std::fs::read(&path).unwrap();
+        let _ = std::fs::remove_dir_all(&dir);
+        (bytes, s, world)
+    }
+
+    pub(crate) fn tempdir(name: &str) -> PathBuf {
+        use std::sync::atomic::{AtomicU32, Ordering};
+        static N: AtomicU32 = AtomicU32::new(0);
+        let d = std::env::temp_dir().join(format!(
+            "swarm-rec-{}-{name}-{}",
+            std::process::id(),
+            N.fetch_add(1, Ordering::Relaxed)
+        ));
+        let _ = std::fs::remove_dir_all(&d);
+        std::fs::create_dir_all(&d).unwrap();
+        d
+    }
+
+    fn same_truth(a: &[RobotTruth], b: &[RobotTruth]) -> bool {
+        a.len() == b.len()
+            && a.iter().zip(b).all(|(p, q)| {
+                p.x.to_bits() == q.x.to_bits()
+                    && p.y.to_bits() == q.y.to_bits()
+                    && p.heading.to_bits() == q.heading.to_bits()
+                    && p.state == q.state
+                    && p.alive == q.alive
+            })
+    }
+
+    #[test]
+    fn a_recording_reads_back_bit_for_bit_with_its_events_and_end() {
+        for opts in [
+            RecordOptions::default(),
+            RecordOptions {
+                compress: false,
+                keyframe_interval: 1,
+            },
+            RecordOptions {
+                compress: true,
+                keyframe_interval: 7,
+            },
+        ] {
+            let (bytes, s, world) = sample(30, 150, opts, true);
+            let mut rd = Reader::new(&bytes[..]).unwrap();
+            assert_eq!(rd.scenario(), &s);
+            assert_eq!(rd.header().seed, 42);
+            assert_eq!(rd.header().program_version, env!("CARGO_PKG_VERSION"));
+            let (mut ticks, mut events) = (0usize, vec![]);
+            while let Some(it) = rd.next_item().unwrap() {
+                match it {
+                    Item::Tick(t) => {
+                        let (h, truth) = &world[ticks];
+                        assert_eq!(&t.header, h);
+                        assert!(same_truth(&t.truth, truth), "tick {ticks}");
+                        ticks += 1;
+                    }
+                    Item::Event(e) => {
+                        assert_eq!(e.tick + 1, ticks as u64, "an event follows its tick");
+                        events.push(e);
+                    }
+                    Item::End(end) => {
+                        assert_eq!(end.reason, "completed");
+                        assert_eq!(end.ticks_recorded, 150);
+                        assert_eq!(end.invalid_snapshots, 3);
+                    }
+                }
+            }
+            assert_eq!(ticks, 150);
+            assert_eq!(events, vec![event_at(5, 1), event_at(17, 1)]);
+            let sc = scan(&bytes[..]).unwrap();
+            assert!(sc.complete(), "{:?}", sc.problem);
+            assert_eq!(sc.ticks(), 150);
+            assert_eq!(sc.good_bytes, bytes.len() as u64);
+        }
+    }
+
+    #[test]
+    fn every_snapshot_header_field_is_recorded() {
+        // The tick plus the counters: 3 u64 and the rest u32. If this fails, a field was
+        // added to SnapshotHeader: give it a new tag in `counters!` and update the count.
+        let u64s = 3;
+        assert_eq!(
+            std::mem::size_of::<SnapshotHeader>(),
+            8 * u64s + 4 * (COUNTERS.len() + 1 - u64s),
+            "SnapshotHeader changed: record the new field in record.rs `counters!`"
+        );
+        let mut tags: Vec<u8> = COUNTERS.iter().map(|c| c.0).collect();
+        tags.sort_unstable();
+        tags.dedup();
+        assert_eq!(tags.len(), COUNTERS.len(), "tags are unique");
+    }
+
+    #[test]
+    fn odd_values_survive_the_deltas() {
+        let dir = tempdir("odd");
+        let path = dir.join("r.swarm");
+        let s = Scenario::default();
+        let vals = [
+            0.0,
+            -0.0,
+            f64::MAX,
+            -f64::MAX,
+            f64::MIN_POSITIVE,
+            1e-310,
+            f64::NAN,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            1.0,
+        ];
+        let mut world = vec![];
+        for tick in 0..20u64 {
+            let truth: Vec<RobotTruth> = (0..vals.len())
+                .map(|i| RobotTruth {
+                    x: vals[(i + tick as usize) % vals.len()],
+                    y: vals[(i * 3 + tick as usize) % vals.len()],
+                    heading: vals[(i * 7 + 2 * tick as usize) % vals.len()],
+                    state: (i + tick as usize) as u8,
+                    alive: (i % 2) as u8,
+                    _pad: [0; 6],
+                })
+                .collect();
+            world.push((
+                SnapshotHeader {
+                    tick,
+                    ..Default::default()
+                },
+                truth,
+            ));
+        }
+        // The fleet size changes too (a key frame is forced).
+        world.push((
+            SnapshotHeader {
+                tick: 20,
+                ..Default::default()
+            },
+            world[3].1[..4].to_vec(),
+        ));
+        let mut rec = Recording::create(&path, &s).unwrap();
+        for (h, t) in &world {
+            rec.tick(h, t).unwrap();
+        }
+        assert!(
+            rec.tick(
+                &SnapshotHeader {
+                    tick: 30,
+                    ..Default::default()
+                },
+                &[]
+            )
+            .is_err(),
+            "a tick out of order is refused"
+        );
+        drop(rec);
+        assert!(
+            Recording::create(&path, &s).is_err(),
+            "an existing file is not overwritten"
+        );
+        let bytes = std::fs::read(&path).unwrap();
+        let mut rd = Reader::new(&bytes[..]).unwrap();
+        let mut i = 0;
+        while let Some(Item::Tick(t)) = rd.next_item().unwrap() {
+            assert!(same_truth(&t.truth, &world[i].1), "tick {i}");
+            i += 1;
+        }
+        assert_eq!(i, world.len());
+        assert!(rd.end().is_none());
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    /// (end offset, tick) of every tick frame, and the header's length.
+    pub(crate) fn tick_ends(bytes: &[u8]) -> (u64, Vec<(u64, u64)>) {
+        let mut rd = Reader::new(bytes).unwrap();
+        let start = rd.offset();
+        let mut ends = vec![];
+        while let Some(it) = rd.next_item().unwrap() {
+            if let Item::Tick(t) = it {
+                ends.push((rd.offset(), t.header.tick));
+            }
+        }
+        (start, ends)
+    }
+
+    pub(crate) fn expected_last(ends: &[(u64, u64)], cut: u64) -> Option<u64> {
+        ends.iter()
+            .take_while(|(e, _)| *e <= cut)
+            .last()
+            .map(|&(_, t)| t)
+    }
+
+    #[test]
+    fn a_recording_cut_anywhere_reads_up_to_its_last_complete_tick() {
+        let (bytes, _, _) = sample(6, 80, RecordOptions::default(), true);
+        let (start, ends) = tick_ends(&bytes);
+        for cut in 0..bytes.len() as u64 {
+            let part = &bytes[..cut as usize];
+            match scan(part) {
+                Err(e) => {
+                    assert!(cut < start, "cut {cut}: {e}");
+                    assert_eq!(e.last_tick, None);
+                    assert!(e.to_string().contains("no tick is readable"), "{e}");
+                }
+                Ok(sc) => {
+                    assert!(cut >= start);
+                    assert!(!sc.complete(), "cut {cut}");
+                    let want = expected_last(&ends, cut);
+                    assert_eq!(sc.last_tick, want, "cut {cut}");
+                    let text = sc.problem_text().unwrap();
+                    match want {
+                        Some(t) => assert!(
+                            text.contains(&format!("readable up to tick {t} ")),
+                            "{text}"
+                        ),
+                        None => assert!(text.contains("no tick"), "{text}"),
+                    }
+                    if let Some(p) = &sc.problem {
+                        assert_eq!(p.damage, Damage::Torn, "cut {cut}: {p}");
+                    }
+                }
+            }
+        }
+        assert!(scan(&bytes[..]).unwrap().complete());
+    }
+
+    #[test]
+    fn a_flipped_byte_anywhere_is_detected_and_the_ticks_before_it_stay_readable() {
+        let (bytes, _, _) = sample(5, 40, RecordOptions::default(), true);
+        let (start, ends) = tick_ends(&bytes);
+        // Frame starts: the header end and every frame end.
+        let mut rd = Reader::new(&bytes[..]).unwrap();
+        let mut starts = vec![rd.offset()];
+        while rd.next_item().unwrap().is_some() {
+            starts.push(rd.offset());
+        }
+        for pos in 0..bytes.len() {
+            for flip in [0x01u8, 0x80, 0xff] {
+                let mut b = bytes.clone();
+                b[pos] ^= flip;
+                match scan(&b[..]) {
+                    Err(e) => assert!((pos as u64) < start, "byte {pos}: {e}"),
+                    Ok(sc) => {
+                        assert!(
+                            pos as u64 >= start,
+                            "byte {pos} in the header went unnoticed"
+                        );
+                        let frame_start = *starts.iter().rfind(|&&s| s <= pos as u64).unwrap();
+                        let p = sc
+                            .problem
+                            .as_ref()
+                            .unwrap_or_else(|| panic!("byte {pos} ^ {flip:#x} went unnoticed"));
+                        assert_eq!(p.offset, frame_start, "byte {pos}");
+                        assert_eq!(
+                            sc.last_tick,
+                            expected_last(&ends, frame_start),
+                            "byte {pos}"
+                        );
+                    }
+                }
+            }
+        }
+    }
+
+    proptest::proptest! {
+        #![proptest_config(proptest::prelude::ProptestConfig::with_cases(2000))]
+        #[test]
+        fn any_bytes_never_panic(data in proptest::collection::vec(proptest::prelude::any::<u8>(), 0..4000), magic in proptest::prelude::any::<bool>()) {
+            let mut b = if magic { bytes_prefix() } else { vec![] };
+            b.extend_from_slice(&data);
+            let _ = scan(&b[..]);
+        }
+
+        #[test]
+        fn mutated_recordings_never_panic(edits in proptest::collection::vec((0usize..100_000, proptest::prelude::any::<u8>()), 1..8), cut in 0usize..100_000) {
+            let base = sample_bytes();
+            let mut b = base.to_vec();
+            for (p, v) in edits {
+                let i = p % b.len();
+                b[i] = v;
+            }
+            b.truncate(cut % (b.len() + 1));
+            if let Ok(sc) = scan(&b[..]) {
+                let _ = sc.problem_text();
+            }
+        }
+    }
+
+    fn sample_bytes() -> &'static [u8] {
+        static B: std::sync::OnceLock<Vec<u8>> = std::sync::OnceLock::new();
+        B.get_or_init(|| sample(7, 70, RecordOptions::default(), true).0)
+    }
+
+    /// A valid prefix and header followed by frames (so random data reaches the frame code).
+    fn bytes_prefix() -> Vec<u8> {
+        let b = sample_bytes();
+        let (start, _) = tick_ends(b);
+        b[..start as usize].to_vec()
+    }
+
+    /// The size and cost of recording a real in-process run: 1,000 robots, improved
+    /// algorithm, 10,000 steps (`SWARM_REC_STEPS` to change). Run with
+    /// `cargo test -p supervisor --release -- --ignored --nocapture recording_a_real`.
+    #[test]
+    #[ignore]
+    fn recording_a_real_inproc_run_of_1000_robots() {
+        let steps: u64 = std::env::var("SWARM_REC_STEPS")
+            .ok()
+            .and_then(|v| v.parse().ok())
+            .unwrap_or(10_000);
+        let dir = tempdir("real");
+        let s = Scenario {
+            robots: 1000,
+            steps,
+            transport: shared::scenario::Transport::Inproc,
+            ..Default::default()
+        };
+        let initial = crate::placement::place(&s);
+        let mut metrics = crate::run::Recorder::new(&dir, &s).unwrap();
+        let rec = Recording::create(&dir.join("r.swarm"), &s).unwrap();
+        struct Diag<'a> {
+            inner: Tee<'a>,
+            prev: Vec<RobotTruth>,
+            changed: u64,
+            total: u64,
+        }
+        impl TickSink for Diag<'_> {
+            fn tick(&mut self, h: &SnapshotHeader, t: &[RobotTruth]) -> Result<()> {
+                if !self.prev.is_empty() {
+                    for (a, b) in t.iter().zip(&self.prev) {
+                        self.total += 1;
+                        self.changed += u64::from(a.heading.to_bits() != b.heading.to_bits());
+                    }
+                }
+                self.prev = t.to_vec();
+                self.inner.tick(h, t)
+            }
+        }
+        let mut diag = Diag {
+            inner: Tee::new(&mut metrics, Some(rec)),
+            prev: vec![],
+            changed: 0,
+            total: 0,
+        };
+        let stop = std::sync::atomic::AtomicBool::new(false);
+        let t0 = Instant::now();
+        crate::engine::run_inproc(&s, &initial, &mut diag, &stop).unwrap();
+        let wall = t0.elapsed().as_secs_f64();
+        println!(
+            "headings changed: {:.1} % of robot-ticks",
+            100.0 * diag.changed as f64 / diag.total.max(1) as f64
+        );
+        let rec = diag.inner.into_recording().unwrap();
+        let st = rec.finish(&summary_for(&s, steps + 1)).unwrap();
+        println!(
+            "real run: {} robots, {} ticks: {:.1} MB (plain {:.1} MB, ratio {:.2}); recording {:.1} µs/tick of {:.1} µs/tick run ({:.2} %)",
+            s.robots,
+            st.ticks,
+            st.bytes as f64 / 1e6,
+            st.plain_bytes as f64 / 1e6,
+            st.plain_bytes as f64 / st.bytes as f64,
+            st.tick_ns as f64 / 1e3 / st.ticks as f64,
+            wall * 1e6 / st.ticks as f64,
+            100.0 * st.tick_ns as f64 / 1e9 / wall
+        );
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    /// The size and cost of recording 1,000 robots for 10,000 steps (10,001 ticks), with
+    /// and without deltas and compression. Run with
+    /// `cargo test -p supervisor --release -- --ignored --nocapture recording_size`.
+    #[test]
+    #[ignore]
+    fn recording_size_of_1000_robots_for_10000_steps() {
+        let n = 1000;
+        let ticks = 10_001;
+        let world = synthetic(n, ticks, 3);
+        let dir = tempdir("size");
+        let s = Scenario {
+            robots: n as u32,
+            steps: ticks - 1,
+            ..Default::default()
+        };
+        for (name, opts) in [
+            (
+                "plain (no deltas, no lz4)",
+                RecordOptions {
+                    compress: false,
+                    keyframe_interval: 1,
+                },
+            ),
+            (
+                "lz4, no deltas",
+                RecordOptions {
+                    compress: true,
+                    keyframe_interval: 1,
+                },
+            ),
+            (
+                "deltas, no lz4",
+                RecordOptions {
+                    compress: false,
+                    keyframe_interval: 64,
+                },
+            ),
+            (
+                "deltas + lz4, K=16",
+                RecordOptions {
+                    compress: true,
+                    keyframe_interval: 16,
+                },
+            ),
+            ("deltas + lz4, K=64 (default)", RecordOptions::default()),
+            (
+                "deltas + lz4, K=256",
+                RecordOptions {
+                    compress: true,
+                    keyframe_interval: 256,
+                },
+            ),
+        ] {
+            let path = dir.join(format!(
+                "{}.swarm",
+                opts.keyframe_interval * 2 + u32::from(opts.compress)
+            ));
+            let mut rec = Recording::with_options(&path, &s, opts).unwrap();
+            for (h, t) in &world {
+                rec.tick(h, t).unwrap();
+            }
+            let st = rec.finish(&summary_for(&s, ticks)).unwrap();
+            let t0 = Instant::now();
+            let sc = scan(std::io::BufReader::new(File::open(&path).unwrap())).unwrap();
+            let read = t0.elapsed();
+            assert!(sc.complete());
+            println!(
+                "{name:32} {:>8.1} MB  ratio {:.2}  write {:>6.1} µs/tick  read {:>6.1} µs/tick",
+                st.bytes as f64 / 1e6,
+                st.plain_bytes as f64 / st.bytes as f64,
+                st.tick_ns as f64 / 1e3 / ticks as f64,
+                read.as_secs_f64() * 1e6 / ticks as f64
+            );
+            let _ = std::fs::remove_file(&path);
+        }
+        // Small fleets: the fixed cost per tick.
+        for n in [8usize, 100] {
+            let world = synthetic(n, 10_001, 3);
+            let path = dir.join(format!("small{n}.swarm"));
+            let s = Scenario {
+                robots: n as u32,
+                ..Default::default()
+            };
+            let mut rec = Recording::create(&path, &s).unwrap();
+            for (h, t) in &world {
+                rec.tick(h, t).unwrap();
+            }
+            let st = rec.finish(&summary_for(&s, 10_001)).unwrap();
+            println!(
+                "{n:>4} robots, 10,001 ticks: {:>6.2} MB  ratio {:.2}  write {:>5.1} µs/tick",
+                st.bytes as f64 / 1e6,
+                st.plain_bytes as f64 / st.bytes as f64,
+                st.tick_ns as f64 / 1e3 / 10_001.0
+            );
+        }
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}

@@ -43,6 +43,14 @@ pub fn resolve(args: &RunArgs) -> Result<Scenario, UsageError> {
     if s.transport == Transport::Iceoryx2 {
         Binaries::locate(args.bin_dir.as_deref()).map_err(|e| UsageError(format!("{e:#}")))?;
     }
+    if let Some(r) = &args.record {
+        if r.exists() {
+            return Err(UsageError(format!("--record {}: file exists; nothing is overwritten (choose another name)", r.display())));
+        }
+    }
+    if args.watch && !std::io::IsTerminal::is_terminal(&std::io::stdout()) {
+        return Err(UsageError("--watch: stdout is not a terminal".into()));
+    }
     Ok(s)
 }
 
@@ -134,6 +142,16 @@ impl Recorder {
         })
     }
 
+    /// The last metrics row written.
+    pub fn last(&self) -> Option<crate::metrics::TickMetrics> {
+        self.outputs.last()
+    }
+
+    /// Rows written.
+    pub fn rows(&self) -> u64 {
+        self.outputs.rows()
+    }
+
     /// Seconds from the first tick to the last.
     pub fn wall_seconds(&self) -> f64 {
         match (self.first_at, self.last_at) {
@@ -186,6 +204,19 @@ pub fn execute(
     bin_dir: Option<&Path>,
     stop: &AtomicBool,
 ) -> Result<RunOutcome> {
+    execute_with(s, dir, bin_dir, stop, None, false)
+}
+
+/// [`execute`], also recording the run to `record` (or, for `watch`, to
+/// `DIR/recording.swarm`) and showing the live view while it runs.
+pub fn execute_with(
+    s: &Scenario,
+    dir: &Path,
+    bin_dir: Option<&Path>,
+    stop: &AtomicBool,
+    record: Option<&Path>,
+    watch: bool,
+) -> Result<RunOutcome> {
     std::fs::write(
         dir.join("scenario.toml"),
         toml::to_string(s).context("serialising scenario")?,
@@ -195,17 +226,23 @@ pub fn execute(
     let mut rec = Recorder::new(dir, s)?;
     let mut stats = ProcessStats::default();
     let mut events = EventLog::create(dir)?;
-    let t0 = Instant::now();
-    let ending = match s.transport {
-        Transport::Inproc => run_inproc(s, &initial, &mut rec, stop),
-        Transport::Iceoryx2 => Binaries::locate(bin_dir)
-            .and_then(|b| run_processes(s, &initial, &b, &mut rec, &mut events, stop, &mut stats)),
-        Transport::Matrix => crate::matrix_run::run_matrix(s, &initial, &mut rec, stop),
+    let recording = if record.is_some() || watch {
+        Some(crate::record::Recording::create_for_run(dir, record, s)?)
+    } else {
+        None
     };
-    if s.transport == Transport::Inproc || s.transport == Transport::Matrix {
-        stats.startup_seconds = 0.0;
-    }
-    let _ = t0;
+    let view = match (&recording, watch) {
+        (Some(r), true) => Some(crate::watch::LiveView::start(r.path(), format!("run {}", dir.display()))?),
+        _ => None,
+    };
+    let mut sink = crate::record::Tee::new(&mut rec, recording);
+    let ending = match s.transport {
+        Transport::Inproc => run_inproc(s, &initial, &mut sink, stop),
+        Transport::Iceoryx2 => Binaries::locate(bin_dir)
+            .and_then(|b| run_processes(s, &initial, &b, &mut sink, &mut events, stop, &mut stats)),
+        Transport::Matrix => crate::matrix_run::run_matrix(s, &initial, &mut sink, stop),
+    };
+    let recording = sink.into_recording();
     let (reason, detail, code) = match &ending {
         Ok(Ending::Completed) => ("completed", None, 0),
         Ok(Ending::Interrupted) => ("interrupted", None, 130),
@@ -241,6 +278,21 @@ pub fn execute(
         scenario: s.clone(),
     };
     summary.write(dir)?;
+    if let Some(mut r) = recording {
+        for e in events.events() {
+            if let Err(err) = r.event(e) {
+                tracing::error!("recording: {err:#}");
+                break;
+            }
+        }
+        if let Err(err) = r.finish(&summary) {
+            tracing::error!("recording: {err:#}");
+        }
+    }
+    if let Some(v) = view {
+        // The user closes the view (q); the summary prints after.
+        v.wait()?;
+    }
     Ok(RunOutcome {
         dir: dir.to_path_buf(),
         summary,

@@ -1,12 +1,487 @@
-//! `supervisor watch` (placeholder until it lands).
+//! `supervisor watch (--recording FILE | --run DIR)`: the live terminal view.
+//!
+//! It reads a recording file — a finished one, or the one a run is writing (`--run DIR`
+//! reads `DIR/recording.swarm`) — and never talks to the run: the run does not wait for
+//! it, and when the run goes faster than the view, the view shows the newest tick and
+//! skips the rest. Keys: space play/pause, ←/→ step one tick, Home/End first/newest tick
+//! (End follows a file that is still growing), +/- (and PageDown/PageUp) seek by a
+//! twentieth of the ticks, </> halve/double the playback speed, q (or Esc, Ctrl-C) quits.
+//!
+//! [`view::render`] draws a frame from a [`view::ViewState`] and nothing else; [`App`]
+//! turns the file, the clock and the keys into that state; [`main`] and [`LiveView`] run
+//! the terminal loop.
 
+pub mod source;
+pub mod view;
+
+use crate::metrics::{centroid, compute};
+use crate::record::RUN_RECORDING;
+use crate::run::UsageError;
+use anyhow::{bail, Result};
 use clap::Args;
+use crossterm::event::{self, Event as TermEvent, KeyCode, KeyEvent, KeyEventKind, KeyModifiers};
+use source::Source;
+use std::collections::VecDeque;
+use std::io::IsTerminal;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+use view::{Bounds, Mode, ViewState};
 
 /// `supervisor watch` flags.
 #[derive(Args, Debug)]
-pub struct WatchArgs {}
+#[command(group(clap::ArgGroup::new("what").required(true).args(["recording", "run"])))]
+pub struct WatchArgs {
+    /// Play a recording file (one still being written is followed as it grows).
+    #[arg(long, value_name = "FILE")]
+    pub recording: Option<PathBuf>,
+    /// Follow a run by its output folder (reads DIR/recording.swarm as the run writes it).
+    #[arg(long, value_name = "DIR")]
+    pub run: Option<PathBuf>,
+    /// Playback speed, ticks per second.
+    #[arg(long, value_name = "TPS", default_value_t = 30.0)]
+    pub speed: f64,
+}
 
 /// Opens the live view; returns the exit code.
-pub fn main(_args: &WatchArgs) -> anyhow::Result<u8> {
-    anyhow::bail!("watch is not built yet")
+pub fn main(args: &WatchArgs) -> Result<u8> {
+    if !(args.speed.is_finite() && args.speed > 0.0) {
+        return Err(UsageError(format!("--speed {}: must be a number > 0", args.speed)).into());
+    }
+    let (path, label, follow) = match (&args.recording, &args.run) {
+        (Some(f), _) => {
+            if !f.is_file() {
+                return Err(
+                    UsageError(format!("--recording {}: no such file", f.display())).into(),
+                );
+            }
+            (f.clone(), f.display().to_string(), false)
+        }
+        (None, Some(d)) => {
+            if !d.is_dir() {
+                return Err(UsageError(format!("--run {}: no such folder", d.display())).into());
+            }
+            (d.join(RUN_RECORDING), format!("run {}", d.display()), true)
+        }
+        (None, None) => return Err(UsageError("give --recording FILE or --run DIR".into()).into()),
+    };
+    if !std::io::stdout().is_terminal() {
+        bail!("watch needs a terminal (standard output is not one)");
+    }
+    let quit = Arc::new(AtomicBool::new(false));
+    for sig in [
+        signal_hook::consts::SIGINT,
+        signal_hook::consts::SIGTERM,
+        signal_hook::consts::SIGHUP,
+    ] {
+        signal_hook::flag::register(sig, Arc::clone(&quit))?;
+    }
+    let mut app = App::new(Source::new(&path), label, follow, args.speed);
+    let mut term = ratatui::try_init()?;
+    let r = run_loop(&mut app, &mut term, &quit, &|| {});
+    ratatui::restore();
+    r.map(|()| 0)
+}
+
+/// The live view of `supervisor run --watch`, on its own thread: it reads the run's
+/// recording like `supervisor watch --run` does. Ctrl-C in the view interrupts the run
+/// (SIGINT to this process); q closes the view and lets the run go on.
+pub struct LiveView {
+    handle: std::thread::JoinHandle<Result<()>>,
+}
+
+impl LiveView {
+    /// Opens the view on the recording at `path` (which the run is about to write).
+    pub fn start(path: &Path, label: String) -> Result<Self> {
+        if !std::io::stdout().is_terminal() {
+            bail!("--watch needs a terminal (standard output is not one)");
+        }
+        let path = path.to_path_buf();
+        let handle = std::thread::Builder::new()
+            .name("watch".into())
+            .spawn(move || {
+                let quit = AtomicBool::new(false);
+                let mut app = App::new(Source::new(&path), label, true, 30.0);
+                let mut term = ratatui::try_init()?;
+                let interrupt = || {
+                    let _ =
+                        nix::sys::signal::kill(nix::unistd::Pid::this(), nix::sys::signal::SIGINT);
+                };
+                let r = run_loop(&mut app, &mut term, &quit, &interrupt);
+                ratatui::restore();
+                r
+            })?;
+        Ok(Self { handle })
+    }
+
+    /// Waits until the user closes the view.
+    pub fn wait(self) -> Result<()> {
+        match self.handle.join() {
+            Ok(r) => r,
+            Err(_) => bail!("the watch view panicked"),
+        }
+    }
+}
+
+fn run_loop(
+    app: &mut App,
+    term: &mut ratatui::DefaultTerminal,
+    quit: &AtomicBool,
+    on_ctrl_c: &dyn Fn(),
+) -> Result<()> {
+    let mut prev = Instant::now();
+    loop {
+        let now = Instant::now();
+        app.step(now - prev);
+        prev = now;
+        term.draw(|f| view::render(f, app.view()))?;
+        if quit.load(Ordering::Relaxed) {
+            return Ok(());
+        }
+        let mut wait = Duration::from_millis(33);
+        while event::poll(wait)? {
+            wait = Duration::ZERO;
+            if let TermEvent::Key(k) = event::read()? {
+                if k.kind != KeyEventKind::Press {
+                    continue;
+                }
+                if k.code == KeyCode::Char('c') && k.modifiers.contains(KeyModifiers::CONTROL) {
+                    on_ctrl_c();
+                    return Ok(());
+                }
+                if app.key(k) {
+                    return Ok(());
+                }
+            }
+        }
+    }
+}
+
+/// The view's logic: what tick to show, when, and the state to draw it from.
+pub struct App {
+    source: Source,
+    mode: Mode,
+    speed: f64,
+    pos: f64,
+    shown: Option<u64>,
+    view: ViewState,
+    bounds: Option<Bounds>,
+    rates: VecDeque<(u64, u64)>,
+    start: Option<Option<(f64, f64)>>,
+}
+
+impl App {
+    /// An app on `source`; `follow` starts at the newest tick, else it plays from tick 0
+    /// at `speed` ticks/s.
+    pub fn new(source: Source, label: String, follow: bool, speed: f64) -> Self {
+        Self {
+            source,
+            mode: if follow {
+                Mode::Following
+            } else {
+                Mode::Playing
+            },
+            speed,
+            pos: 0.0,
+            shown: None,
+            view: ViewState {
+                source: label,
+                speed,
+                ..Default::default()
+            },
+            bounds: None,
+            rates: VecDeque::new(),
+            start: None,
+        }
+    }
+
+    /// The state to draw.
+    pub fn view(&self) -> &ViewState {
+        &self.view
+    }
+
+    /// The tick shown.
+    pub fn shown(&self) -> Option<u64> {
+        self.shown
+    }
+
+    /// Reads what the file gained, moves the play position by `dt`, loads the tick to show.
+    pub fn step(&mut self, dt: Duration) {
+        self.source.poll(Duration::from_millis(25));
+        let last = self.source.last_tick();
+        if let Some(l) = last {
+            match self.mode {
+                Mode::Following => {
+                    self.pos = l as f64;
+                    if self.source.finished() {
+                        self.mode = Mode::Paused;
+                    }
+                }
+                Mode::Playing => {
+                    self.pos += self.speed * dt.as_secs_f64();
+                    if self.pos >= l as f64 {
+                        self.pos = l as f64;
+                        if self.source.finished() {
+                            self.mode = Mode::Paused;
+                        }
+                    }
+                }
+                Mode::Paused => self.pos = self.pos.min(l as f64),
+            }
+            self.pos = self.pos.max(0.0);
+            let target = self.pos.floor() as u64;
+            if self.shown != Some(target) {
+                self.show(target);
+            }
+        }
+        self.refresh();
+    }
+
+    fn show(&mut self, t: u64) {
+        if self.start.is_none() {
+            self.start = self.source.load(0).ok().map(|r| centroid(&r.truth));
+        }
+        let (radius, alpha) = self
+            .source
+            .scenario()
+            .map_or((1.0, 1), |s| (s.radius, s.alpha));
+        let start = self.start.flatten();
+        let (tick, wall_ns, truth) = match self.source.load(t) {
+            Ok(r) => (r.header.tick, r.wall_ns, r.truth.clone()),
+            Err(e) => {
+                self.view.status = format!("tick {t}: {e}");
+                return;
+            }
+        };
+        let m = compute(tick, &truth, radius, alpha, start);
+        match self.rates.back() {
+            Some(&(bt, _)) if bt < tick => {}
+            _ => self.rates.clear(),
+        }
+        self.rates.push_back((tick, wall_ns));
+        while self.rates.len() > 2 && wall_ns - self.rates[0].1 > 2_000_000_000 {
+            self.rates.pop_front();
+        }
+        let (t0, w0) = self.rates[0];
+        self.view.run_rate = if wall_ns > w0 {
+            Some((tick - t0) as f64 / ((wall_ns - w0) as f64 / 1e9))
+        } else if wall_ns > 0 {
+            Some(tick as f64 / (wall_ns as f64 / 1e9))
+        } else {
+            None
+        };
+        if let Some(bb) = Bounds::around(&truth, radius * 0.5) {
+            let refit = match &self.bounds {
+                None => true,
+                Some(b) => !b.contains(&bb) || bb.area() < 0.2 * b.area(),
+            };
+            if refit {
+                self.bounds = Bounds::around(&truth, radius * 1.5);
+            }
+        }
+        self.view.truth = truth;
+        self.view.tick = Some(tick);
+        self.view.metrics = Some(m);
+        self.view.radius = radius;
+        self.view.bounds = self.bounds;
+        self.shown = Some(tick);
+    }
+
+    fn refresh(&mut self) {
+        let v = &mut self.view;
+        v.last_tick = self.source.last_tick();
+        v.steps = self.source.scenario().map_or(0, |s| s.steps);
+        v.mode = self.mode;
+        v.speed = self.speed;
+        let mut status = self.source.status();
+        if self.source.end().is_some() && self.mode != Mode::Playing && self.shown == v.last_tick {
+            status.push_str(" — end; q quits");
+        }
+        v.status = status;
+        let upto = self.shown.unwrap_or(0);
+        let seen: Vec<&crate::events::Event> = self
+            .source
+            .events()
+            .iter()
+            .filter(|e| e.tick <= upto)
+            .collect();
+        v.events = seen[seen.len().saturating_sub(3)..]
+            .iter()
+            .map(|e| {
+                let who = e.robot.map_or_else(String::new, |r| format!(" robot {r}"));
+                format!("{} {}{who} ({})", e.tick, e.kind.name(), e.cause)
+            })
+            .collect();
+    }
+
+    /// Handles a key; `true` to quit.
+    pub fn key(&mut self, k: KeyEvent) -> bool {
+        let last = self.source.last_tick().unwrap_or(0) as f64;
+        let jump = (last / 20.0).max(10.0).floor();
+        match k.code {
+            KeyCode::Char('q') | KeyCode::Esc => return true,
+            KeyCode::Char(' ') => {
+                self.mode = match self.mode {
+                    Mode::Paused => {
+                        if self.pos >= last && self.source.finished() {
+                            self.pos = 0.0;
+                        }
+                        Mode::Playing
+                    }
+                    Mode::Playing | Mode::Following => Mode::Paused,
+                };
+            }
+            KeyCode::Right => {
+                self.mode = Mode::Paused;
+                self.pos = (self.pos.floor() + 1.0).min(last);
+            }
+            KeyCode::Left => {
+                self.mode = Mode::Paused;
+                self.pos = (self.pos.floor() - 1.0).max(0.0);
+            }
+            KeyCode::Home => {
+                if self.mode == Mode::Following {
+                    self.mode = Mode::Paused;
+                }
+                self.pos = 0.0;
+            }
+            KeyCode::End => {
+                self.pos = last;
+                self.mode = if self.source.finished() {
+                    Mode::Paused
+                } else {
+                    Mode::Following
+                };
+            }
+            KeyCode::Char('+') | KeyCode::Char('=') | KeyCode::PageDown => {
+                if self.mode == Mode::Following {
+                    self.mode = Mode::Paused;
+                }
+                self.pos = (self.pos.floor() + jump).min(last);
+            }
+            KeyCode::Char('-') | KeyCode::PageUp => {
+                if self.mode == Mode::Following {
+                    self.mode = Mode::Paused;
+                }
+                self.pos = (self.pos.floor() - jump).max(0.0);
+            }
+            KeyCode::Char('>') | KeyCode::Char('.') => self.speed = (self.speed * 2.0).min(1e6),
+            KeyCode::Char('<') | KeyCode::Char(',') => self.speed = (self.speed / 2.0).max(0.25),
+            _ => {}
+        }
+        self.step(Duration::ZERO);
+        false
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::engine::TickSink;
+    use crate::record::tests::{summary_for, synthetic, tempdir};
+    use crate::record::Recording;
+    use ratatui::backend::TestBackend;
+    use ratatui::Terminal;
+    use shared::scenario::Scenario;
+
+    fn press(app: &mut App, code: KeyCode) -> bool {
+        app.key(KeyEvent::new(code, KeyModifiers::NONE))
+    }
+
+    #[test]
+    fn keys_play_pause_step_and_seek_a_recording() {
+        let dir = tempdir("app");
+        let path = dir.join("r.swarm");
+        let s = Scenario {
+            robots: 6,
+            steps: 199,
+            ..Default::default()
+        };
+        let world = synthetic(6, 200, 2);
+        let mut rec = Recording::create(&path, &s).unwrap();
+        for (h, t) in &world {
+            rec.tick(h, t).unwrap();
+        }
+        rec.finish(&summary_for(&s, 200)).unwrap();
+        let mut app = App::new(Source::new(&path), "r".into(), false, 10.0);
+        app.step(Duration::ZERO);
+        assert_eq!(app.shown(), Some(0));
+        app.step(Duration::from_millis(500));
+        assert_eq!(app.shown(), Some(5), "10 ticks/s for half a second");
+        press(&mut app, KeyCode::Char(' '));
+        app.step(Duration::from_secs(3));
+        assert_eq!(app.shown(), Some(5), "paused");
+        press(&mut app, KeyCode::Right);
+        assert_eq!(app.shown(), Some(6));
+        press(&mut app, KeyCode::Left);
+        press(&mut app, KeyCode::Left);
+        assert_eq!(app.shown(), Some(4));
+        press(&mut app, KeyCode::End);
+        assert_eq!(app.shown(), Some(199));
+        assert!(
+            app.view().status.contains("q quits"),
+            "{}",
+            app.view().status
+        );
+        press(&mut app, KeyCode::Char('-'));
+        assert_eq!(app.shown(), Some(189));
+        press(&mut app, KeyCode::Home);
+        assert_eq!(app.shown(), Some(0));
+        press(&mut app, KeyCode::Char('+'));
+        assert_eq!(app.shown(), Some(10));
+        press(&mut app, KeyCode::Char('>'));
+        press(&mut app, KeyCode::Char(' '));
+        app.step(Duration::from_secs(1));
+        assert_eq!(app.shown(), Some(30), "20 ticks/s now");
+        app.step(Duration::from_secs(100));
+        assert_eq!(app.shown(), Some(199), "stops at the end");
+        assert_eq!(app.view().mode, Mode::Paused);
+        assert_eq!(app.view().metrics.unwrap().tick, 199);
+        // It renders.
+        let mut term = Terminal::new(TestBackend::new(80, 24)).unwrap();
+        term.draw(|f| view::render(f, app.view())).unwrap();
+        let top: String = (0..80)
+            .map(|x| term.backend().buffer()[(x, 0)].symbol().to_string())
+            .collect();
+        assert!(top.contains("tick 199 / 199"), "{top}");
+        assert!(press(&mut app, KeyCode::Char('q')));
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn following_shows_the_newest_tick_of_a_growing_file_and_skips_the_rest() {
+        let dir = tempdir("follow");
+        let path = dir.join("r.swarm");
+        let s = Scenario {
+            robots: 4,
+            ..Default::default()
+        };
+        let world = synthetic(4, 500, 4);
+        let mut app = App::new(Source::new(&path), "run".into(), true, 30.0);
+        app.step(Duration::ZERO);
+        assert_eq!(app.shown(), None);
+        assert!(app.view().status.starts_with("waiting"));
+        let mut rec = Recording::create(&path, &s).unwrap();
+        for (h, t) in &world[..100] {
+            rec.tick(h, t).unwrap();
+        }
+        app.step(Duration::from_millis(10));
+        assert_eq!(app.shown(), Some(99));
+        for (h, t) in &world[100..400] {
+            rec.tick(h, t).unwrap();
+        }
+        app.step(Duration::from_millis(10));
+        assert_eq!(app.shown(), Some(399), "jumps to the newest");
+        press(&mut app, KeyCode::Char(' '));
+        for (h, t) in &world[400..] {
+            rec.tick(h, t).unwrap();
+        }
+        app.step(Duration::from_millis(10));
+        assert_eq!(app.shown(), Some(399), "paused");
+        press(&mut app, KeyCode::End);
+        assert_eq!(app.shown(), Some(499));
+        assert_eq!(app.view().mode, Mode::Following);
+        let _ = std::fs::remove_dir_all(&dir);
+    }
 }

@@ -1,0 +1,359 @@
+//! A recording file opened for viewing: indexed frame by frame as far as it is written,
+//! re-polled while it grows, ticks decoded on demand (from the key frame of their group).
+
+use crate::events::Event;
+use crate::record::format::{
+    kind, read_frame, read_prefix, split_tick, unpack, FileHeader, FrameError, HeaderError, RunEnd,
+    TruthCodec,
+};
+use crate::record::reader::scenario_of;
+use crate::record::{event_from_record, header_from_meta, Damage, ReadError, TickRecord};
+use shared::scenario::Scenario;
+use std::fs::File;
+use std::io::Read;
+use std::os::unix::fs::FileExt;
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+/// Reads a file from a position with `pread`, never moving a shared cursor.
+struct At<'a> {
+    file: &'a File,
+    pos: u64,
+}
+
+impl Read for At<'_> {
+    fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+        let n = self.file.read_at(buf, self.pos)?;
+        self.pos += n as u64;
+        Ok(n)
+    }
+}
+
+/// Buffers `At` for the indexing scan.
+fn buffered(file: &File, pos: u64) -> std::io::BufReader<At<'_>> {
+    std::io::BufReader::with_capacity(1 << 20, At { file, pos })
+}
+
+#[derive(Clone, Copy, Debug)]
+struct TickRef {
+    offset: u64,
+    key: bool,
+}
+
+/// A recording being viewed.
+pub struct Source {
+    path: PathBuf,
+    file: Option<File>,
+    header: Option<(FileHeader, Scenario)>,
+    /// Offset of the next frame to index.
+    next: u64,
+    ticks: Vec<TickRef>,
+    events: Vec<Event>,
+    end: Option<RunEnd>,
+    damage: Option<ReadError>,
+    fatal: Option<String>,
+    last_growth: Option<Instant>,
+    size: u64,
+    codec: TruthCodec,
+    cached: Option<TickRecord>,
+    payload: Vec<u8>,
+    scratch: Vec<u8>,
+}
+
+impl Source {
+    /// A source on `path` (which may not exist yet).
+    pub fn new(path: &Path) -> Self {
+        Self {
+            path: path.to_path_buf(),
+            file: None,
+            header: None,
+            next: 0,
+            ticks: vec![],
+            events: vec![],
+            end: None,
+            damage: None,
+            fatal: None,
+            last_growth: None,
+            size: 0,
+            codec: TruthCodec::default(),
+            cached: None,
+            payload: vec![],
+            scratch: vec![],
+        }
+    }
+
+    /// The file.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// The recorded scenario, once the header is read.
+    pub fn scenario(&self) -> Option<&Scenario> {
+        self.header.as_ref().map(|h| &h.1)
+    }
+
+    /// The last tick indexed.
+    pub fn last_tick(&self) -> Option<u64> {
+        (self.ticks.len() as u64).checked_sub(1)
+    }
+
+    /// The events indexed.
+    pub fn events(&self) -> &[Event] {
+        &self.events
+    }
+
+    /// The end record, once indexed.
+    pub fn end(&self) -> Option<&RunEnd> {
+        self.end.as_ref()
+    }
+
+    /// Whether nothing more will come: the end record is in, or the file is damaged.
+    pub fn finished(&self) -> bool {
+        self.end.is_some() || self.damage.is_some() || self.fatal.is_some()
+    }
+
+    /// One phrase on the state of the file.
+    pub fn status(&self) -> String {
+        if let Some(f) = &self.fatal {
+            return f.clone();
+        }
+        if let Some(d) = &self.damage {
+            return format!("damaged: {d}");
+        }
+        if let Some(e) = &self.end {
+            return format!("complete ({})", e.reason);
+        }
+        if self.file.is_none() {
+            return format!("waiting for {}", self.path.display());
+        }
+        match self.last_growth {
+            Some(t) if t.elapsed() < Duration::from_secs(3) => "live".into(),
+            _ => "no end record yet (run still going, stalled or killed)".into(),
+        }
+    }
+
+    /// Indexes what was written since the last call, for at most `budget`.
+    pub fn poll(&mut self, budget: Duration) {
+        if self.finished() {
+            return;
+        }
+        let t0 = Instant::now();
+        if self.file.is_none() {
+            match File::open(&self.path) {
+                Ok(f) => self.file = Some(f),
+                Err(_) => return,
+            }
+        }
+        let Some(file) = self.file.as_ref() else {
+            return;
+        };
+        let size = file.metadata().map_or(0, |m| m.len());
+        if size != self.size {
+            self.size = size;
+            self.last_growth = Some(Instant::now());
+        }
+        if self.header.is_none() {
+            let mut r = At { file, pos: 0 };
+            match read_prefix(&mut r) {
+                Ok((h, off)) => match scenario_of(&h) {
+                    Ok(s) => {
+                        self.codec = TruthCodec::new(h.step_length);
+                        self.header = Some((h, s));
+                        self.next = off;
+                    }
+                    Err(e) => {
+                        self.fatal = Some(format!("not a readable recording: {e}"));
+                        return;
+                    }
+                },
+                Err(HeaderError::Torn) => return,
+                Err(HeaderError::Bad(e)) => {
+                    self.fatal = Some(format!("not a readable recording: {e}"));
+                    return;
+                }
+                Err(HeaderError::Io(e)) => {
+                    self.fatal = Some(format!("reading: {e}"));
+                    return;
+                }
+            }
+        }
+        if self.next >= size {
+            return;
+        }
+        let Some(file) = self.file.as_ref() else {
+            return;
+        };
+        let mut r = buffered(file, self.next);
+        let mut payload = std::mem::take(&mut self.payload);
+        let mut scratch = std::mem::take(&mut self.scratch);
+        while t0.elapsed() < budget {
+            let at = self.next;
+            let damage = match read_frame(&mut r, &mut payload) {
+                Ok(None) | Err(FrameError::Torn) => break, // not written yet
+                Ok(Some(head)) => match head.base() {
+                    kind::KEY | kind::DELTA => {
+                        if head.tick != self.ticks.len() as u64 {
+                            Some(Damage::Corrupt(format!(
+                                "tick {} where tick {} was expected",
+                                head.tick,
+                                self.ticks.len()
+                            )))
+                        } else {
+                            self.ticks.push(TickRef {
+                                offset: at,
+                                key: head.base() == kind::KEY,
+                            });
+                            self.next += head.disk_len;
+                            None
+                        }
+                    }
+                    base => {
+                        let decoded = unpack(&head, &payload, &mut scratch).and_then(|raw| {
+                            if base == kind::EVENT {
+                                let rec = crate::record::codec::decode(raw)?;
+                                self.events.push(event_from_record(head.tick, &rec)?);
+                            } else {
+                                self.end = Some(crate::record::codec::decode(raw)?);
+                            }
+                            Ok(())
+                        });
+                        match decoded {
+                            Ok(()) => {
+                                self.next += head.disk_len;
+                                None
+                            }
+                            Err(FrameError::Corrupt(s)) => Some(Damage::Corrupt(s)),
+                            Err(FrameError::Io(e)) => Some(Damage::Io(e.to_string())),
+                            Err(FrameError::Torn) => Some(Damage::Torn),
+                        }
+                    }
+                },
+                Err(FrameError::Corrupt(s)) => Some(Damage::Corrupt(s)),
+                Err(FrameError::Io(e)) => Some(Damage::Io(e.to_string())),
+            };
+            if let Some(d) = damage {
+                self.damage = Some(ReadError {
+                    offset: at,
+                    last_tick: self.last_tick(),
+                    damage: d,
+                });
+                break;
+            }
+            if self.end.is_some() {
+                break;
+            }
+        }
+        self.payload = payload;
+        self.scratch = scratch;
+    }
+
+    /// The truth of tick `t` (an indexed tick). Decodes from the group's key frame unless
+    /// `t` follows the tick decoded last.
+    pub fn load(&mut self, t: u64) -> Result<&TickRecord, String> {
+        let idx = usize::try_from(t).map_err(|_| "tick out of range".to_string())?;
+        if idx >= self.ticks.len() {
+            return Err(format!("tick {t} is not recorded (yet)"));
+        }
+        let cached = self.cached.as_ref().map(|c| c.header.tick);
+        if cached == Some(t) {
+            return self.cached.as_ref().ok_or_else(String::new);
+        }
+        let from = if cached.is_some_and(|c| c + 1 == t) || self.ticks[idx].key {
+            idx
+        } else {
+            (0..=idx)
+                .rev()
+                .find(|&i| self.ticks[i].key)
+                .ok_or("no key frame before this tick")?
+        };
+        if !self.ticks[from].key && cached.map(|c| c + 1) != Some(t) {
+            return Err("no key frame before this tick".into());
+        }
+        for i in from..=idx {
+            let rec = self.decode(i)?;
+            self.cached = Some(rec);
+        }
+        self.cached.as_ref().ok_or_else(String::new)
+    }
+
+    fn decode(&mut self, i: usize) -> Result<TickRecord, String> {
+        let file = self.file.as_ref().ok_or("no file")?;
+        let r = self.ticks[i];
+        let mut at = At {
+            file,
+            pos: r.offset,
+        };
+        let err = |e: FrameError| match e {
+            FrameError::Torn => "frame vanished (file truncated?)".to_string(),
+            FrameError::Corrupt(s) => s,
+            FrameError::Io(e) => e.to_string(),
+        };
+        let head = read_frame(&mut at, &mut self.payload)
+            .map_err(err)?
+            .ok_or("frame vanished (file truncated?)")?;
+        let raw = unpack(&head, &self.payload, &mut self.scratch).map_err(err)?;
+        let (meta, cols) = split_tick(raw).map_err(err)?;
+        let mut truth = vec![];
+        if let Err(e) = self.codec.decode(cols, meta.n as usize, r.key, &mut truth) {
+            self.cached = None;
+            return Err(e);
+        }
+        Ok(TickRecord {
+            header: header_from_meta(head.tick, &meta).map_err(err)?,
+            wall_ns: meta.wall_ns,
+            truth,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::engine::TickSink;
+    use crate::record::tests::{synthetic, tempdir};
+    use crate::record::Recording;
+
+    #[test]
+    fn a_growing_recording_is_indexed_as_it_is_written_and_ticks_load_in_any_order() {
+        let dir = tempdir("source");
+        let path = dir.join("live.swarm");
+        let mut src = Source::new(&path);
+        src.poll(Duration::from_millis(50));
+        assert!(src.status().starts_with("waiting"), "{}", src.status());
+        let s = Scenario {
+            robots: 10,
+            ..Default::default()
+        };
+        let world = synthetic(10, 300, 5);
+        let mut rec = Recording::create(&path, &s).unwrap();
+        for (h, t) in &world[..150] {
+            rec.tick(h, t).unwrap();
+        }
+        src.poll(Duration::from_secs(1));
+        assert_eq!(src.last_tick(), Some(149));
+        assert_eq!(src.status(), "live");
+        for (h, t) in &world[150..] {
+            rec.tick(h, t).unwrap();
+        }
+        src.poll(Duration::from_secs(1));
+        assert_eq!(src.last_tick(), Some(299));
+        assert!(!src.finished());
+        for t in [299u64, 0, 1, 2, 77, 64, 63, 200, 201, 150, 5] {
+            let got = src.load(t).unwrap();
+            assert_eq!(got.header, world[t as usize].0);
+            assert!(got
+                .truth
+                .iter()
+                .zip(&world[t as usize].1)
+                .all(|(a, b)| a.x.to_bits() == b.x.to_bits()
+                    && a.heading.to_bits() == b.heading.to_bits()));
+        }
+        assert!(src.load(300).is_err());
+        rec.finish(&crate::record::tests::summary_for(&s, 300))
+            .unwrap();
+        src.poll(Duration::from_secs(1));
+        assert!(src.finished());
+        assert_eq!(src.status(), "complete (completed)");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}

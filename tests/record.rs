@@ -1,0 +1,414 @@
+//! Recordings: `run --record`, `replay` and `watch` with the real binaries.
+
+use crate::common::*;
+use std::path::Path;
+use std::process::Command;
+use std::time::{Duration, Instant};
+
+fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+fn stderr(o: &std::process::Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+fn stdout(o: &std::process::Output) -> String {
+    String::from_utf8_lossy(&o.stdout).into_owned()
+}
+
+/// "readable up to tick T" → T.
+fn readable_up_to(text: &str) -> Option<u64> {
+    let at = text.find("readable up to tick ")? + "readable up to tick ".len();
+    text[at..]
+        .split(|c: char| !c.is_ascii_digit())
+        .next()?
+        .parse()
+        .ok()
+}
+
+#[test]
+fn a_recorded_run_replays_to_byte_identical_metrics_and_the_same_summary() {
+    let dir = scratch("record-replay");
+    let (f, d, d2) = (
+        dir.join("run.swarm"),
+        dir.join("live"),
+        dir.join("replayed"),
+    );
+    let o = run(&[
+        "run",
+        "--robots",
+        "8",
+        "--steps",
+        "60",
+        "--transport",
+        "iceoryx2",
+        // Faults, so the recording holds kill, death and respawn events too.
+        "--kill",
+        "2@10",
+        "--kill",
+        "#2@30",
+        "--respawn-after",
+        "5",
+        "--record",
+        s(&f),
+        "--out",
+        s(&d),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(
+        d.join("recording.swarm").exists(),
+        "the run folder links to the recording"
+    );
+    let o = run(&["replay", s(&f), "--out", s(&d2)]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    for file in ["metrics.csv", "scenario.toml", "events.csv"] {
+        let a = std::fs::read(d.join(file)).unwrap();
+        let b = std::fs::read(d2.join(file)).unwrap_or_else(|e| panic!("{file}: {e}"));
+        assert!(a == b, "{file} differs between the live run and its replay");
+    }
+    assert_one_row_per_tick(&d2, 61);
+    assert_eq!(
+        summary(&d),
+        summary(&d2),
+        "summary.json: the end record carries the wall-clock fields"
+    );
+    assert!(
+        stdout(&o).contains("identical to the live run's"),
+        "{}",
+        stdout(&o)
+    );
+
+    // With poses, over the in-process transport: poses.csv too.
+    let (f, d, d2) = (
+        dir.join("poses.swarm"),
+        dir.join("live-poses"),
+        dir.join("replayed-poses"),
+    );
+    let o = run(&[
+        "run",
+        "--robots",
+        "20",
+        "--steps",
+        "100",
+        "--transport",
+        "inproc",
+        "--poses",
+        "--record",
+        s(&f),
+        "--out",
+        s(&d),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let o = run(&["replay", s(&f), "--out", s(&d2)]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    for file in ["metrics.csv", "poses.csv"] {
+        assert!(
+            std::fs::read(d.join(file)).unwrap() == std::fs::read(d2.join(file)).unwrap(),
+            "{file} differs"
+        );
+    }
+    // An existing recording is never overwritten.
+    let o = run(&[
+        "run",
+        "--robots",
+        "4",
+        "--steps",
+        "5",
+        "--transport",
+        "inproc",
+        "--record",
+        s(&f),
+        "--out",
+        s(&dir.join("again")),
+    ]);
+    assert!(!o.status.success());
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_cut_recording_is_refused_with_its_last_tick_and_partial_replays_that_much() {
+    let dir = scratch("record-cut");
+    let (f, d) = (dir.join("run.swarm"), dir.join("live"));
+    let o = run(&[
+        "run",
+        "--robots",
+        "8",
+        "--steps",
+        "200",
+        "--transport",
+        "inproc",
+        "--record",
+        s(&f),
+        "--out",
+        s(&d),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let bytes = std::fs::read(&f).unwrap();
+    let live: Vec<String> = std::fs::read_to_string(d.join("metrics.csv"))
+        .unwrap()
+        .lines()
+        .map(String::from)
+        .collect();
+    for (i, cut) in [bytes.len() / 3, bytes.len() / 2 + 7, bytes.len() - 1]
+        .into_iter()
+        .enumerate()
+    {
+        let g = dir.join(format!("cut{i}.swarm"));
+        std::fs::write(&g, &bytes[..cut]).unwrap();
+        let o = run(&[
+            "replay",
+            s(&g),
+            "--out",
+            s(&dir.join(format!("refused{i}"))),
+        ]);
+        assert_eq!(o.status.code(), Some(1), "a damaged recording is an error");
+        let t = readable_up_to(&stderr(&o)).unwrap_or_else(|| panic!("no tick in: {}", stderr(&o)));
+        assert!(stderr(&o).contains("--partial"), "{}", stderr(&o));
+        let out = dir.join(format!("partial{i}"));
+        let o = run(&["replay", s(&g), "--partial", "--out", s(&out)]);
+        assert!(o.status.success(), "{}", stderr(&o));
+        let got: Vec<String> = std::fs::read_to_string(out.join("metrics.csv"))
+            .unwrap()
+            .lines()
+            .map(String::from)
+            .collect();
+        assert_eq!(got.len() as u64, t + 2, "header and ticks 0..={t}");
+        assert_eq!(
+            got[..],
+            live[..got.len()],
+            "the readable ticks are the live run's"
+        );
+        assert_eq!(summary(&out)["reason"], "partial-recording");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_run_killed_with_sigkill_leaves_a_recording_readable_to_its_last_tick() {
+    let dir = scratch("record-kill");
+    let (f, d) = (dir.join("run.swarm"), dir.join("live"));
+    let mut sup = Running::start(&[
+        "run",
+        "--robots",
+        "8",
+        "--steps",
+        "1000000",
+        "--record",
+        s(&f),
+        "--out",
+        s(&d),
+    ]);
+    let metrics = d.join("metrics.csv");
+    eventually(
+        "the run has recorded 40 ticks",
+        Duration::from_secs(60),
+        || std::fs::read_to_string(&metrics).is_ok_and(|t| t.lines().count() > 40),
+    );
+    sup.signal(nix::sys::signal::Signal::SIGKILL);
+    let _ = sup.wait();
+    eventually(
+        "the run's processes are gone",
+        Duration::from_secs(20),
+        || children_of_run(sup.pid()).is_empty(),
+    );
+    let o = run(&["replay", s(&f), "--out", s(&dir.join("refused"))]);
+    assert_eq!(o.status.code(), Some(1));
+    let t = readable_up_to(&stderr(&o)).unwrap_or_else(|| panic!("{}", stderr(&o)));
+    assert!(t >= 39, "readable up to tick {t}");
+    let out = dir.join("partial");
+    let o = run(&["replay", s(&f), "--partial", "--out", s(&out)]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let live = std::fs::read_to_string(&metrics).unwrap();
+    let got = std::fs::read_to_string(out.join("metrics.csv")).unwrap();
+    assert_eq!(got.lines().count() as u64, t + 2);
+    assert!(
+        live.starts_with(&got),
+        "the replayed rows are the live run's"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// A private tmux server for one test, killed when dropped.
+struct Tmux {
+    socket: String,
+}
+
+impl Tmux {
+    fn available() -> bool {
+        Command::new("tmux")
+            .arg("-V")
+            .output()
+            .is_ok_and(|o| o.status.success())
+    }
+
+    fn new(name: &str) -> Self {
+        Self {
+            socket: format!("swarm-it-{}-{name}", std::process::id()),
+        }
+    }
+
+    fn cmd(&self, args: &[&str]) -> std::process::Output {
+        Command::new("tmux")
+            .arg("-L")
+            .arg(&self.socket)
+            .args(args)
+            .output()
+            .expect("running tmux")
+    }
+
+    fn start(&self, command: &str) {
+        let o = self.cmd(&[
+            "new-session",
+            "-d",
+            "-s",
+            "w",
+            "-x",
+            "120",
+            "-y",
+            "40",
+            command,
+        ]);
+        assert!(o.status.success(), "tmux new-session: {}", stderr(&o));
+    }
+
+    fn screen(&self) -> String {
+        stdout(&self.cmd(&["capture-pane", "-p", "-t", "w"]))
+    }
+
+    fn keys(&self, keys: &[&str]) {
+        let mut a = vec!["send-keys", "-t", "w"];
+        a.extend_from_slice(keys);
+        assert!(self.cmd(&a).status.success());
+    }
+
+    fn alive(&self) -> bool {
+        self.cmd(&["has-session", "-t", "w"]).status.success()
+    }
+
+    /// The tick on the view's first line.
+    fn tick(&self) -> Option<u64> {
+        let screen = self.screen();
+        let first = screen.lines().next()?;
+        let at = first.find("tick ")? + 5;
+        first[at..]
+            .split(|c: char| !c.is_ascii_digit())
+            .next()?
+            .parse()
+            .ok()
+    }
+
+    fn wait_tick(&self, what: &str, cond: impl Fn(u64) -> bool) -> u64 {
+        let start = Instant::now();
+        loop {
+            if let Some(t) = self.tick() {
+                if cond(t) {
+                    return t;
+                }
+            }
+            assert!(
+                start.elapsed() < Duration::from_secs(20),
+                "timed out waiting until {what}; screen:\n{}",
+                self.screen()
+            );
+            std::thread::sleep(Duration::from_millis(50));
+        }
+    }
+}
+
+impl Drop for Tmux {
+    fn drop(&mut self) {
+        let _ = self.cmd(&["kill-server"]);
+    }
+}
+
+#[test]
+fn watch_in_tmux_plays_pauses_steps_seeks_and_quits() {
+    if !Tmux::available() {
+        eprintln!("SKIPPED watch_in_tmux_plays_pauses_steps_seeks_and_quits: tmux is not installed (apt-get install -y tmux)");
+        return;
+    }
+    let dir = scratch("watch-tmux");
+    let f = dir.join("run.swarm");
+    let o = run(&[
+        "run",
+        "--robots",
+        "12",
+        "--steps",
+        "3000",
+        "--transport",
+        "inproc",
+        "--record",
+        s(&f),
+        "--out",
+        s(&dir.join("live")),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let tm = Tmux::new("watch");
+    tm.start(&format!(
+        "{} watch --recording {} --speed 40",
+        s(&bin_dir().join("supervisor")),
+        s(&f)
+    ));
+    let t1 = tm.wait_tick("the view shows a tick", |_| true);
+    let t2 = tm.wait_tick("the tick advances", |t| t > t1 + 5);
+    assert!(tm.screen().contains("playing"), "{}", tm.screen());
+    assert!(tm.screen().contains("alive 12/12"), "{}", tm.screen());
+    tm.keys(&["Space"]);
+    let paused = tm.wait_tick("paused", |t| t >= t2 && tm.screen().contains("paused"));
+    std::thread::sleep(Duration::from_millis(400));
+    assert_eq!(tm.tick(), Some(paused), "paused: the tick stands still");
+    tm.keys(&["Right"]);
+    tm.wait_tick("one step forward", |t| t == paused + 1);
+    tm.keys(&["Left", "Left"]);
+    tm.wait_tick("two steps back", |t| t + 1 == paused);
+    tm.keys(&["End"]);
+    tm.wait_tick("the last tick", |t| t == 3000);
+    tm.keys(&["Home"]);
+    tm.wait_tick("the first tick", |t| t == 0);
+    tm.keys(&["+"]);
+    tm.wait_tick("a seek forward", |t| t == 150);
+    tm.keys(&["q"]);
+    eventually("q closes the view", Duration::from_secs(10), || !tm.alive());
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn watch_in_tmux_follows_a_running_run_by_its_folder() {
+    if !Tmux::available() {
+        eprintln!("SKIPPED watch_in_tmux_follows_a_running_run_by_its_folder: tmux is not installed (apt-get install -y tmux)");
+        return;
+    }
+    let dir = scratch("watch-live");
+    let d = dir.join("live");
+    let mut sup = Running::start(&[
+        "run",
+        "--robots",
+        "8",
+        "--steps",
+        "1000000",
+        "--out",
+        s(&d),
+        "--record",
+        s(&d.join("recording.swarm")),
+    ]);
+    eventually(
+        "the run's recording exists",
+        Duration::from_secs(60),
+        || d.join("recording.swarm").exists(),
+    );
+    let tm = Tmux::new("live");
+    tm.start(&format!(
+        "{} watch --run {}",
+        s(&bin_dir().join("supervisor")),
+        s(&d)
+    ));
+    let t1 = tm.wait_tick("the view shows the run", |_| true);
+    tm.wait_tick("the view follows the run", |t| t > t1 + 10);
+    assert!(tm.screen().contains("following"), "{}", tm.screen());
+    tm.keys(&["q"]);
+    eventually("q closes the view", Duration::from_secs(10), || !tm.alive());
+    sup.signal(nix::sys::signal::Signal::SIGTERM);
+    let _ = sup.wait();
+    let _ = std::fs::remove_dir_all(&dir);
+}
