@@ -1191,7 +1191,7 @@ mod tests {
                     s.faults.respawn_after = d.2;
                     s.control = b.5.or(s.control);
                     if let Some((index, spread, min_separation)) = c.2 {
-                        s.placement = Placement { index, spread, min_separation };
+                        s.placement = Placement { index, spread, min_separation, seed: None };
                     }
                     s.out = c.3.or(s.out);
                     s.poses = c.4;
