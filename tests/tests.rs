@@ -9,4 +9,5 @@ mod lockstep;
 mod record;
 mod sweep;
 mod teardown;
+mod timing;
 mod validation;

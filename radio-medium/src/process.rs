@@ -1,26 +1,46 @@
-//! The `radio-medium` process: the lockstep clock over iceoryx2.
+//! The `radio-medium` process: the clock of a run over iceoryx2.
 //!
 //! It creates every service of the run, sized for the fleet: per robot `frame/<id>` and
 //! `action/<id>` (one publisher, one subscriber, two nodes: nobody else can join) with
 //! paired event services, and the `snapshot` slice service to the supervisor. It says
-//! `READY` on stdout, waits for every robot's hello, then runs the ticks: publish the
-//! truth, send each live robot its frame, collect the actions until all live robots
-//! answered or the deadline passed, step. A robot whose iceoryx2 node is dead is marked
-//! dead at once, and a dead robot that says hello again (a respawn) is revived where it
-//! died. The supervisor acknowledges snapshots; the medium never starts a tick more than
-//! `ack_window` ticks ahead of them, so no snapshot is dropped. With a window of 1 the
-//! supervisor acts on snapshot `n` (faults) before any robot sees frame `n`.
+//! `READY` on stdout, waits for every robot's hello, then runs the run in one of two
+//! timing modes:
+//!
+//! - [`lockstep`] (default, deterministic): tick by tick — publish the truth, send each
+//!   live robot its frame, collect the actions until all live robots answered or the
+//!   deadline passed, step.
+//! - [`asynchronous`]: physics on a fixed run-clock period, frames at their own rate,
+//!   each robot's latest action applied at the next step, frames and broadcasts delayed
+//!   and lost by the [`channel`] model.
+//!
+//! In both, a robot whose iceoryx2 node is dead is marked dead, and a dead robot that says
+//! hello again (a respawn) is revived where it died. The supervisor acknowledges
+//! snapshots; the medium never steps more than `ack_window` snapshots ahead of them, so no
+//! snapshot is dropped. With a window of 1 the supervisor acts on snapshot `n` (faults)
+//! before the world steps past it. At the end every robot gets a stop frame.
+//!
+//! Every message carries run-clock timestamps ([`shared::clock`]); the snapshot reports
+//! the age of information and the control-loop latency. In lockstep they are figures
+//! only: no decision reads a clock.
+
+mod asynchronous;
+mod channel;
+mod lockstep;
 
 use crate::{Medium, MediumParams};
 use anyhow::{bail, Context, Result};
 use iceoryx2::node::NodeView;
 use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
+use iceoryx2::service::attribute::{AttributeKey, AttributeValue};
 use iceoryx2::waitset::WaitSetRunResult;
 use serde::{Deserialize, Serialize};
+use shared::clock::{RobotTiming, RunClock, TIMING_ATTRIBUTE};
 use shared::ipc::{self, Service};
-use shared::scenario::Scenario;
+use shared::scenario::{Scenario, Timing};
 use shared::wire::{Action, ActionKind, Frame, RobotTruth, SnapshotHeader, FRAME_STOP};
 use std::collections::BTreeMap;
 use std::io::Write;
@@ -51,26 +71,46 @@ pub struct MediumInput {
 pub struct MediumReport {
     /// Ticks completed.
     pub ticks: u64,
-    /// Deadline misses over the run.
+    /// Deadline misses over the run (lockstep).
     pub deadline_misses: u64,
     /// Invalid samples dropped over the run.
     pub invalid_samples: u64,
+    /// Frames published to robots.
+    pub frames_sent: u64,
+    /// Frames the channel model dropped (async).
+    pub frames_dropped: u64,
+    /// Broadcasts the robots sent (one per valid action).
+    pub broadcasts_sent: u64,
+    /// Broadcasts the channel model dropped (async).
+    pub broadcasts_dropped: u64,
+    /// Physics steps that started more than one period late (async).
+    pub late_steps: u64,
+    /// Robots declared dead because they stopped answering (async liveness).
+    pub silent_deaths: u64,
 }
 
-struct RobotPorts {
-    frames: iceoryx2::port::publisher::Publisher<Service, Frame, ()>,
-    frame_notifier: iceoryx2::port::notifier::Notifier<Service>,
-    actions: Subscriber<Service, Action, ()>,
-    action_listener: Listener<Service>,
+/// The ports of one robot's services, medium side.
+pub(crate) struct RobotPorts {
+    pub(crate) frames: Publisher<Service, Frame, ()>,
+    pub(crate) frame_notifier: Notifier<Service>,
+    pub(crate) actions: Subscriber<Service, Action, ()>,
+    pub(crate) action_listener: Listener<Service>,
 }
 
 fn service_name(s: &str) -> Result<ServiceName> {
     s.try_into().with_context(|| format!("service name {s:?}"))
 }
 
-fn create_robot_ports(node: &Node<Service>, id: u32) -> Result<RobotPorts> {
+fn create_robot_ports(node: &Node<Service>, id: u32, timing: &str) -> Result<RobotPorts> {
     let f = service_name(&ipc::frame_service(id))?;
     let a = service_name(&ipc::action_service(id))?;
+    let key = AttributeKey::try_from(TIMING_ATTRIBUTE)
+        .map_err(|e| anyhow::anyhow!("attribute key: {e:?}"))?;
+    let value = AttributeValue::try_from(timing)
+        .map_err(|e| anyhow::anyhow!("attribute value {timing:?}: {e:?}"))?;
+    let attributes = AttributeSpecifier::new()
+        .define(&key, &value)
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
     let frame_svc = node
         .service_builder(&f)
         .publish_subscribe::<Frame>()
@@ -79,7 +119,7 @@ fn create_robot_ports(node: &Node<Service>, id: u32) -> Result<RobotPorts> {
         .max_nodes(2)
         .subscriber_max_buffer_size(2)
         .history_size(0)
-        .create()
+        .create_with_attributes(&attributes)
         .with_context(|| format!("creating {f}"))?;
     let frame_evt = node
         .service_builder(&f)
@@ -127,7 +167,10 @@ fn present_robot_nodes(config: &iceoryx2::config::Config, robots: usize) -> Vec<
                 return CallbackProgression::Stop;
             }
         };
-        if let Some(id) = name.and_then(|n| n.strip_prefix("robot-").and_then(|s| s.parse::<usize>().ok())) {
+        if let Some(id) = name.and_then(|n| {
+            n.strip_prefix("robot-")
+                .and_then(|s| s.parse::<usize>().ok())
+        }) {
             if id < robots {
                 present[id] = true;
             }
@@ -135,6 +178,165 @@ fn present_robot_nodes(config: &iceoryx2::config::Config, robots: usize) -> Vec<
         CallbackProgression::Continue
     });
     present
+}
+
+/// `CLOCK_MONOTONIC`, ns: the time base every process of the run shares.
+pub(crate) fn monotonic_ns() -> u64 {
+    use nix::time::{clock_gettime, ClockId};
+    clock_gettime(ClockId::CLOCK_MONOTONIC).map_or(0, |t| {
+        t.tv_sec() as u64 * 1_000_000_000 + t.tv_nsec() as u64
+    })
+}
+
+/// Everything the timing loops share: the scenario, the ports, the WaitSet, the clock and
+/// the counters the supervisor's acks and the validators feed.
+pub(crate) struct Io<'a> {
+    pub(crate) s: &'a Scenario,
+    pub(crate) n: usize,
+    pub(crate) node: &'a Node<Service>,
+    pub(crate) config: &'a iceoryx2::config::Config,
+    pub(crate) ports: &'a [RobotPorts],
+    waitset: &'a WaitSet<Service>,
+    guard_ids: BTreeMap<WaitSetAttachmentId<Service>, usize>,
+    ack_id: WaitSetAttachmentId<Service>,
+    ack_listener: &'a Listener<Service>,
+    ack_sub: &'a Subscriber<Service, u64, ()>,
+    snap_pub: &'a Publisher<Service, [RobotTruth], SnapshotHeader>,
+    snap_notifier: &'a Notifier<Service>,
+    /// The run clock.
+    pub(crate) clock: RunClock,
+    /// Invalid samples since the last snapshot.
+    pub(crate) invalid: u32,
+    /// The newest snapshot the supervisor acknowledged.
+    pub(crate) last_ack: Option<u64>,
+    /// The ack window.
+    pub(crate) window: u64,
+}
+
+impl Io<'_> {
+    /// Run-clock time now, ns.
+    pub(crate) fn now_ns(&self) -> u64 {
+        self.clock.run_ns(monotonic_ns())
+    }
+
+    /// Whether the flow control lets the world step from `tick` to `tick + 1`: snapshot
+    /// `tick + 1 − window` must be acknowledged.
+    pub(crate) fn may_step(&self, tick: u64) -> bool {
+        !self
+            .last_ack
+            .map_or(tick + 1 > self.window, |a| a + self.window < tick + 1)
+    }
+
+    /// One wait of at most `wait`, then drains the acks and the listeners and subscribers
+    /// of the robots that fired and of those in `which` (a wake-up can be lost). Calls
+    /// `on_action(robot, action, received_at_ns)` with each valid action. Returns false on
+    /// a termination request.
+    pub(crate) fn pump(
+        &mut self,
+        wait: Duration,
+        which: &mut dyn Iterator<Item = usize>,
+        on_action: &mut dyn FnMut(usize, Action, u64),
+    ) -> Result<bool> {
+        let mut fired: Vec<usize> = Vec::new();
+        let (ack_id, guard_ids) = (&self.ack_id, &self.guard_ids);
+        let r = self.waitset.wait_and_process_once_with_timeout(
+            |id| {
+                if id == *ack_id {
+                    // Acks are drained below on every wake-up anyway.
+                } else if let Some(&i) = guard_ids.get(&id) {
+                    fired.push(i);
+                }
+                CallbackProgression::Continue
+            },
+            wait,
+        );
+        match r {
+            Ok(WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt) => {
+                return Ok(false)
+            }
+            Ok(_) => {}
+            Err(e) => bail!("waitset: {e:?}"),
+        }
+        let _ = self.ack_listener.try_wait(|_| {});
+        while let Ok(Some(a)) = self.ack_sub.receive() {
+            self.last_ack = Some(self.last_ack.map_or(*a.payload(), |l| l.max(*a.payload())));
+        }
+        for i in fired.into_iter().chain(which) {
+            self.drain(i, on_action);
+        }
+        Ok(true)
+    }
+
+    /// Drains robot `i`'s listener and action subscriber.
+    pub(crate) fn drain(&mut self, i: usize, on_action: &mut dyn FnMut(usize, Action, u64)) {
+        let p = &self.ports[i];
+        let _ = p.action_listener.try_wait(|_| {});
+        loop {
+            match p.actions.receive() {
+                Ok(Some(sample)) => {
+                    let a = *sample.payload();
+                    match a.validate(i as u32, self.s.robots) {
+                        Ok(()) => on_action(i, a, self.clock.run_ns(monotonic_ns())),
+                        Err(e) => {
+                            self.invalid += 1;
+                            tracing::warn!(robot = i, error = %e, "dropping invalid action");
+                        }
+                    }
+                }
+                Ok(None) => break,
+                Err(e) => {
+                    tracing::warn!(robot = i, error = ?e, "receive failed");
+                    break;
+                }
+            }
+        }
+    }
+
+    /// Publishes the truth with `header` (stamped now) and wakes the supervisor.
+    pub(crate) fn publish_snapshot(
+        &self,
+        header: &mut SnapshotHeader,
+        medium: &Medium,
+    ) -> Result<()> {
+        header.published_at_ns = self.now_ns();
+        let mut sample = self.snap_pub.loan_slice_uninit(self.n)?;
+        *sample.user_header_mut() = *header;
+        let sample = sample.write_from_fn(|i| medium.world().robots[i]);
+        sample.send()?;
+        self.snap_notifier.notify()?;
+        Ok(())
+    }
+
+    /// Robots whose node is dead or gone while the medium thinks them alive: marks them
+    /// dead, frees their ports for a respawn, and returns them.
+    pub(crate) fn reap_dead_nodes(&self, medium: &mut Medium, tick: u64) -> Vec<u32> {
+        let present = present_robot_nodes(self.config, self.n);
+        let dead: Vec<u32> = (0..self.n as u32)
+            .filter(|&i| medium.is_alive(i) && !present[i as usize])
+            .collect();
+        for &id in &dead {
+            tracing::info!(robot = id, tick, "robot's node is dead or gone");
+            medium.kill(id);
+        }
+        if !dead.is_empty() {
+            let c = self.node.try_cleanup_dead_nodes();
+            tracing::info!(?c, "dead-node cleanup");
+        }
+        dead
+    }
+}
+
+/// The median and the 99th percentile (nearest rank) of `ns` values, in µs; 0 when empty.
+pub(crate) fn percentiles_us(values: &mut [u64]) -> (u32, u32) {
+    if values.is_empty() {
+        return (0, 0);
+    }
+    values.sort_unstable();
+    let rank = |p: f64| {
+        let k = ((p * values.len() as f64).ceil() as usize).clamp(1, values.len());
+        (values[k - 1] / 1000).min(u64::from(u32::MAX)) as u32
+    };
+    (rank(0.5), rank(0.99))
 }
 
 /// Runs the medium of the run with iceoryx2 prefix `prefix`.
@@ -156,10 +358,21 @@ pub fn run(prefix: &str, input: MediumInput) -> Result<MediumReport> {
         bail!("initial layout holds a non-finite number");
     }
     if !(1..=MAX_ACK_WINDOW).contains(&input.ack_window) {
-        bail!("ack_window {} outside 1..={MAX_ACK_WINDOW}", input.ack_window);
+        bail!(
+            "ack_window {} outside 1..={MAX_ACK_WINDOW}",
+            input.ack_window
+        );
     }
-    let window = input.ack_window;
     let n = s.robots as usize;
+    let clock = RunClock {
+        epoch_ns: monotonic_ns(),
+        time_scale: if s.timing == Timing::Async {
+            s.asynchronous.time_scale
+        } else {
+            1.0
+        },
+    };
+    let timing = RobotTiming::for_scenario(&s, clock).to_attribute();
     let config = ipc::config(prefix).map_err(anyhow::Error::msg)?;
     let node = NodeBuilder::new()
         .name(&NodeName::new(ipc::MEDIUM_NODE)?)
@@ -167,7 +380,7 @@ pub fn run(prefix: &str, input: MediumInput) -> Result<MediumReport> {
         .create::<Service>()
         .context("creating node")?;
     let ports: Vec<RobotPorts> = (0..n as u32)
-        .map(|i| create_robot_ports(&node, i))
+        .map(|i| create_robot_ports(&node, i, &timing))
         .collect::<Result<_>>()?;
     let snap_name = service_name(ipc::SNAPSHOT_SERVICE)?;
     let snapshots = node
@@ -240,67 +453,25 @@ pub fn run(prefix: &str, input: MediumInput) -> Result<MediumReport> {
     println!("READY");
     std::io::stdout().flush()?;
 
-    let mut report = MediumReport::default();
-    let mut invalid = 0u32;
-    let mut last_ack: Option<u64> = None;
-    let mut signalled = false;
-    // One wait, then drain the given robots' listeners and subscribers; calls `on_action`
-    // with each valid action. Returns false on a termination request.
-    let pump = |wait: Duration,
-                which: &mut dyn Iterator<Item = usize>,
-                on_action: &mut dyn FnMut(usize, Action),
-                invalid: &mut u32,
-                last_ack: &mut Option<u64>|
-     -> Result<bool> {
-        let mut fired: Vec<usize> = Vec::new();
-        let r = waitset.wait_and_process_once_with_timeout(
-            |id| {
-                if id == ack_id {
-                    // Acks are drained below on every wake-up anyway.
-                } else if let Some(&i) = guard_ids.get(&id) {
-                    fired.push(i);
-                }
-                CallbackProgression::Continue
-            },
-            wait,
-        );
-        match r {
-            Ok(WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt) => {
-                return Ok(false)
-            }
-            Ok(_) => {}
-            Err(e) => bail!("waitset: {e:?}"),
-        }
-        let _ = ack_listener.try_wait(|_| {});
-        while let Ok(Some(a)) = ack_sub.receive() {
-            *last_ack = Some(last_ack.map_or(*a.payload(), |l| l.max(*a.payload())));
-        }
-        // Drain the robots that fired and, since a wake-up can be lost, the ones asked for.
-        for i in fired.into_iter().chain(which) {
-            let p = &ports[i];
-            let _ = p.action_listener.try_wait(|_| {});
-            loop {
-                match p.actions.receive() {
-                    Ok(Some(sample)) => {
-                        let a = *sample.payload();
-                        match a.validate(i as u32, s.robots) {
-                            Ok(()) => on_action(i, a),
-                            Err(e) => {
-                                *invalid += 1;
-                                tracing::warn!(robot = i, error = %e, "dropping invalid action");
-                            }
-                        }
-                    }
-                    Ok(None) => break,
-                    Err(e) => {
-                        tracing::warn!(robot = i, error = ?e, "receive failed");
-                        break;
-                    }
-                }
-            }
-        }
-        Ok(true)
+    let mut io = Io {
+        s: &s,
+        n,
+        node: &node,
+        config: &config,
+        ports: &ports,
+        waitset: &waitset,
+        guard_ids,
+        ack_id,
+        ack_listener: &ack_listener,
+        ack_sub: &ack_sub,
+        snap_pub: &snap_pub,
+        snap_notifier: &snap_notifier,
+        clock,
+        invalid: 0,
+        last_ack: None,
+        window: input.ack_window,
     };
+    let mut report = MediumReport::default();
 
     // Start-up: every robot says hello.
     let start = Instant::now();
@@ -312,18 +483,12 @@ pub fn run(prefix: &str, input: MediumInput) -> Result<MediumReport> {
             bail!("only {greeted} of {n} robots said hello within {startup_limit:?}");
         }
         let missing: Vec<usize> = (0..n).filter(|&i| !hello[i]).collect();
-        let ok = pump(
-            WAKE_BOUND,
-            &mut missing.into_iter(),
-            &mut |i, a| {
-                if a.kind() == Some(ActionKind::Hello) && !hello[i] {
-                    hello[i] = true;
-                    greeted += 1;
-                }
-            },
-            &mut invalid,
-            &mut last_ack,
-        )?;
+        let ok = io.pump(WAKE_BOUND, &mut missing.into_iter(), &mut |i, a, _| {
+            if a.kind() == Some(ActionKind::Hello) && !hello[i] {
+                hello[i] = true;
+                greeted += 1;
+            }
+        })?;
         if !ok {
             return Ok(report);
         }
@@ -334,142 +499,19 @@ pub fn run(prefix: &str, input: MediumInput) -> Result<MediumReport> {
         "fleet registered"
     );
 
-    let deadline = Duration::from_millis(s.deadline_ms);
-    let mut header = SnapshotHeader {
-        robots: s.robots,
-        ..Default::default()
-    };
-    let mut actions: Vec<Option<Action>> = vec![None; n];
-    let mut step_wall = Duration::ZERO;
-    let period = Duration::from_millis(s.tick_period_ms);
-    let mut tick_started: Option<Instant> = None;
-    for tick in 0..=s.steps {
-        header.tick = tick;
-        header.live = medium.live();
-        header.invalid_samples = std::mem::take(&mut invalid);
-        header.step_wall_ns = step_wall.as_nanos() as u64;
-        header.last = u32::from(tick == s.steps);
-        let mut sample = snap_pub.loan_slice_uninit(n)?;
-        *sample.user_header_mut() = header;
-        let sample = sample.write_from_fn(|i| medium.world().robots[i]);
-        sample.send()?;
-        snap_notifier.notify()?;
-        report.ticks = tick;
-        if tick == s.steps {
-            break;
-        }
-        // Flow control: start tick n only once snapshot n + 1 - window is acknowledged.
-        while last_ack.map_or(tick + 1 > window, |a| a + window < tick + 1) {
-            if !pump(WAKE_BOUND, &mut std::iter::empty(), &mut |i, a| revive_on_hello(&mut medium, i, a), &mut invalid, &mut last_ack)? {
-                signalled = true;
-                break;
-            }
-        }
-        if signalled {
-            break;
-        }
-        // Pacing: a tick takes at least tick_period_ms of wall time.
-        if let Some(prev) = tick_started {
-            let until = prev + period;
-            while Instant::now() < until {
-                let slice = (until - Instant::now()).min(WAKE_BOUND);
-                if !pump(slice, &mut std::iter::empty(), &mut |i, a| revive_on_hello(&mut medium, i, a), &mut invalid, &mut last_ack)? {
-                    signalled = true;
-                    break;
-                }
-            }
-        }
-        if signalled {
-            break;
-        }
-        tick_started = Some(Instant::now());
-        // A respawned robot's hello can miss its wake-up (iceoryx2 0.10 loses wake-ups
-        // when a listener has had several notifiers): look at the dead robots every tick.
-        let dead: Vec<usize> = (0..n).filter(|&i| !medium.is_alive(i as u32)).collect();
-        if !dead.is_empty() && !pump(Duration::ZERO, &mut dead.into_iter(), &mut |i, a| revive_on_hello(&mut medium, i, a), &mut invalid, &mut last_ack)? {
-            break;
-        }
-
-        let t0 = Instant::now();
-        header = SnapshotHeader {
-            robots: s.robots,
-            ..Default::default()
-        };
-        actions.iter_mut().for_each(|a| *a = None);
-        let mut pending: Vec<bool> = (0..n as u32).map(|i| medium.is_alive(i)).collect();
-        let mut waiting = pending.iter().filter(|&&p| p).count();
-        for i in 0..n {
-            if !pending[i] {
-                continue;
-            }
-            let mut f = ports[i].frames.loan()?;
-            let st = medium.sense_into(tick, i as u32, f.payload_mut());
-            header.truncated_neighbours += st.truncated;
-            f.send()?;
-            ports[i].frame_notifier.notify()?;
-            header.frames_sent += 1;
-        }
-        let tick_deadline = t0 + deadline;
-        let mut last_liveness = Instant::now();
-        while waiting > 0 {
-            let now = Instant::now();
-            if now >= tick_deadline {
-                break;
-            }
-            let slice = (tick_deadline - now).min(WAKE_BOUND);
-            let stragglers: Vec<usize> = if last_liveness.elapsed() >= WAKE_BOUND {
-                (0..n).filter(|&i| pending[i]).collect()
-            } else {
-                Vec::new()
-            };
-            let ok = pump(
-                slice,
-                &mut stragglers.into_iter(),
-                &mut |i, a| {
-                    if a.kind() == Some(ActionKind::Act) && a.tick == tick && pending[i] {
-                        actions[i] = Some(a);
-                        pending[i] = false;
-                        waiting -= 1;
-                    } else {
-                        revive_on_hello(&mut medium, i, a);
-                    }
-                },
-                &mut invalid,
-                &mut last_ack,
-            )?;
-            if !ok {
-                signalled = true;
-                break;
-            }
-            if waiting > 0 && last_liveness.elapsed() >= WAKE_BOUND {
-                last_liveness = Instant::now();
-                let present = present_robot_nodes(&config, n);
-                let dead: Vec<u32> = (0..n as u32).filter(|&i| medium.is_alive(i) && !present[i as usize]).collect();
-                for &id in &dead {
-                    tracing::info!(robot = id, tick, "robot's node is dead or gone");
-                    medium.kill(id);
-                    if pending[id as usize] {
-                        pending[id as usize] = false;
-                        waiting -= 1;
-                    }
-                }
-                if !dead.is_empty() {
-                    // Free the dead robot's ports so that a respawned one can take them.
-                    let c = node.try_cleanup_dead_nodes();
-                    tracing::info!(?c, "dead-node cleanup");
-                }
-            }
-        }
-        if signalled {
-            break;
-        }
-        header.deadline_misses = waiting as u32;
-        report.deadline_misses += waiting as u64;
-        header.actions_received = actions.iter().filter(|a| a.is_some()).count() as u32;
-        medium.step(&actions);
-        step_wall = t0.elapsed();
+    match s.timing {
+        Timing::Lockstep => lockstep::run(&mut io, &mut medium, &mut report)?,
+        Timing::Async => asynchronous::run(&mut io, &mut medium, &mut report)?,
     }
-    report.invalid_samples += u64::from(header.invalid_samples);
+    tracing::info!(
+        frames_sent = report.frames_sent,
+        frames_dropped = report.frames_dropped,
+        broadcasts_sent = report.broadcasts_sent,
+        broadcasts_dropped = report.broadcasts_dropped,
+        late_steps = report.late_steps,
+        silent_deaths = report.silent_deaths,
+        "channel totals"
+    );
 
     // Tell every robot to stop; they exit on their own and the supervisor reaps them.
     for (i, p) in ports.iter().enumerate() {
@@ -477,10 +519,12 @@ pub fn run(prefix: &str, input: MediumInput) -> Result<MediumReport> {
             let fr = f.payload_mut();
             fr.robot = i as u32;
             fr.flags = FRAME_STOP;
+            fr.sent_at_ns = io.now_ns();
             let _ = f.send();
             let _ = p.frame_notifier.notify();
         }
     }
+    drop(guards);
     Ok(report)
 }
 
@@ -501,9 +545,31 @@ pub fn any_robot_alive(prefix: &str) -> bool {
 }
 
 /// A hello from a robot the medium considers dead is a respawn: it rejoins where it died.
-fn revive_on_hello(medium: &mut Medium, id: usize, a: Action) {
+/// Returns whether it did.
+fn revive_on_hello(medium: &mut Medium, id: usize, a: Action) -> bool {
     if a.kind() == Some(ActionKind::Hello) && !medium.is_alive(id as u32) {
         tracing::info!(robot = id, "respawned robot said hello");
         medium.revive(id as u32, None);
+        return true;
+    }
+    false
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn percentiles_are_nearest_rank_in_microseconds() {
+        assert_eq!(percentiles_us(&mut []), (0, 0));
+        assert_eq!(percentiles_us(&mut [5_000]), (5, 5));
+        let mut v: Vec<u64> = (1..=100).rev().map(|k| k * 1000).collect();
+        assert_eq!(percentiles_us(&mut v), (50, 99));
+        let mut w: Vec<u64> = (1..=12).map(|k| k * 1000).collect();
+        assert_eq!(
+            percentiles_us(&mut w),
+            (6, 12),
+            "with few robots p99 is the largest"
+        );
     }
 }

@@ -2,16 +2,29 @@
 //!
 //! It opens the per-robot services the medium created — `frame/<id>` (it is the one
 //! subscriber) and `action/<id>` (it is the one publisher), each paired with an event
-//! service of the same name — says hello, then answers every frame with its controller's
-//! action until the medium sends a stop frame, a termination signal arrives, or its parent
-//! dies. It waits in a WaitSet with a bounded timeout and drains its subscriber on every
-//! wake-up, including timeouts (iceoryx2 0.10 can lose a wake-up).
+//! service of the same name — reads its timing from the frame service's
+//! [`TIMING_ATTRIBUTE`], says hello, then runs until the medium sends a stop frame, a
+//! termination signal arrives, or its parent dies:
+//!
+//! - lockstep: it answers every frame with its controller's action, at once;
+//! - async ([`async_loop`]): it runs its own control loop and acts on the newest frame it
+//!   has, when it has a new one.
+//!
+//! It waits in a WaitSet with a bounded timeout and drains its subscriber on every
+//! wake-up, including timeouts (iceoryx2 0.10 can lose a wake-up). Every action is
+//! stamped with the run clock and with the `sent_at_ns` of the frame it answers; the
+//! controller never sees a clock.
+
+#[path = "async_loop.rs"]
+pub mod async_loop;
 
 use crate::{build, ControllerConfig};
 use anyhow::{bail, Context, Result};
 use iceoryx2::prelude::*;
 use iceoryx2::waitset::WaitSetRunResult;
+use shared::clock::{RobotTiming, RunClock, TIMING_ATTRIBUTE};
 use shared::ipc;
+use shared::scenario::Timing;
 use shared::wire::{Action, Frame};
 use std::time::{Duration, Instant};
 
@@ -34,6 +47,34 @@ pub enum Exit {
 /// Whether `parent` is still our parent (a re-parented orphan has another ppid).
 fn parent_alive(parent: Option<u32>) -> bool {
     parent.is_none_or(|p| nix::unistd::getppid().as_raw() as u32 == p)
+}
+
+/// `CLOCK_MONOTONIC`, ns: the time base every process of the run shares.
+pub(crate) fn monotonic_ns() -> u64 {
+    use nix::time::{clock_gettime, ClockId};
+    clock_gettime(ClockId::CLOCK_MONOTONIC).map_or(0, |t| {
+        t.tv_sec() as u64 * 1_000_000_000 + t.tv_nsec() as u64
+    })
+}
+
+/// The timing the medium set on the frame service; lockstep on the plain monotonic clock
+/// when it set none.
+fn timing_of(attributes: &AttributeSet) -> Result<RobotTiming> {
+    let key = iceoryx2::service::attribute::AttributeKey::try_from(TIMING_ATTRIBUTE)
+        .map_err(|e| anyhow::anyhow!("attribute key: {e:?}"))?;
+    match attributes.key_value(&key, 0) {
+        Some(v) => RobotTiming::from_attribute(&v.to_string()).map_err(anyhow::Error::msg),
+        None => Ok(RobotTiming {
+            timing: Timing::Lockstep,
+            clock: RunClock {
+                epoch_ns: 0,
+                time_scale: 1.0,
+            },
+            control_hz: 1.0,
+            jitter: 0.0,
+            drift_ppm: 0.0,
+        }),
+    }
 }
 
 fn open_with_retry<T>(what: &str, mut f: impl FnMut() -> Result<T>) -> Result<T> {
@@ -96,12 +137,23 @@ pub fn run(prefix: &str, cfg: &ControllerConfig, parent: Option<u32>) -> Result<
         Ok(node.service_builder(&action_name).event().open()?)
     })?;
     // A respawned robot may find its predecessor's ports not yet cleaned up: retry.
-    let subscriber = open_with_retry("frame subscriber", || Ok(frames.subscriber_builder().create()?))?;
-    let listener = open_with_retry("frame listener", || Ok(frame_events.listener_builder().create()?))?;
-    let publisher = open_with_retry("action publisher", || Ok(actions.publisher_builder().create()?))?;
-    let notifier = open_with_retry("action notifier", || Ok(action_events.notifier_builder().create()?))?;
+    let subscriber = open_with_retry("frame subscriber", || {
+        Ok(frames.subscriber_builder().create()?)
+    })?;
+    let listener = open_with_retry("frame listener", || {
+        Ok(frame_events.listener_builder().create()?)
+    })?;
+    let publisher = open_with_retry("action publisher", || {
+        Ok(actions.publisher_builder().create()?)
+    })?;
+    let notifier = open_with_retry("action notifier", || {
+        Ok(action_events.notifier_builder().create()?)
+    })?;
 
-    let send = |a: Action| -> Result<()> {
+    let timing = timing_of(frames.attributes())?;
+    let clock = timing.clock;
+    let send = |mut a: Action| -> Result<()> {
+        a.sent_at_ns = clock.run_ns(monotonic_ns());
         let delivered = publisher.send_copy(a).context("sending action")?;
         if delivered == 0 {
             tracing::debug!(tick = a.tick, "action reached no subscriber");
@@ -118,6 +170,15 @@ pub fn run(prefix: &str, cfg: &ControllerConfig, parent: Option<u32>) -> Result<
     let _guard = waitset
         .attach_notification(&listener)
         .context("attaching listener")?;
+    if timing.timing == Timing::Async {
+        let io = async_loop::Io {
+            subscriber: &subscriber,
+            listener: &listener,
+            waitset: &waitset,
+            send: &send,
+        };
+        return async_loop::run(&io, controller.as_mut(), cfg, &timing, parent);
+    }
     let mut next_tick = 0u64;
     loop {
         match waitset

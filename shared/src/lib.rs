@@ -15,6 +15,7 @@
 //! No behaviour lives here: stepping, sensing and control are in their own crates.
 #![warn(missing_docs)]
 
+pub mod clock;
 pub mod controller_config;
 pub mod faults;
 pub mod geometry;

@@ -96,6 +96,11 @@ impl FleetControl for Fleet<'_> {
         self.robots[id as usize].signal(Signal::SIGCONT);
     }
     fn respawn(&mut self, id: u32) -> Result<()> {
+        // The medium may have declared a frozen but running robot dead (async liveness):
+        // end and reap the old process first, or the two fight over the ports.
+        let old = &mut self.robots[id as usize];
+        old.signal(Signal::SIGKILL);
+        reap_all(std::slice::from_mut(old), Duration::from_secs(1));
         let fresh = self.spawn(id)?;
         let old = std::mem::replace(&mut self.robots[id as usize], fresh);
         self.retired.push(old);

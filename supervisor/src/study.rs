@@ -1,12 +1,1226 @@
-//! `supervisor study timing` (placeholder until it lands).
+//! `supervisor study timing`: sweeps one timing parameter of async runs and plots what it
+//! does to the swarm.
+//!
+//! ```text
+//! supervisor study timing --parameter jitter|delay|loss|control-hz --values LIST
+//!     [--algorithm A] [--robots N] [--steps T] [--repetitions K] [--seed S] [--jobs J]
+//!     [--out DIR] [--config FILE.toml] [--bin-dir DIR] [--no-plots]
+//! supervisor study plot DIR      # redraw a study's plots from its study.csv
+//! ```
+//!
+//! Every run is `timing = "async"` over iceoryx2, starting from `--config` (or the
+//! defaults) with the parameter set to one value:
+//!
+//! | `--parameter` | sets | a value is |
+//! |---|---|---|
+//! | `jitter` | `asynchronous.jitter` | a fraction of the control period (`0.25`) or a percentage (`25%`) |
+//! | `delay` | `asynchronous.radio_delay` | the fixed delay, ms (the random part is the config's) |
+//! | `loss` | `asynchronous.radio_loss` | a probability (`0.1`) or a percentage (`10%`) |
+//! | `control-hz` | `asynchronous.control_hz` | the robots' control rate, run-clock Hz |
+//!
+//! Repetition `k` of every value has seed `S + k` (placement index 0), so the values are
+//! compared on the same K layouts and seeds. Runs are real time: `--jobs` defaults to 1 so
+//! that runs do not compete for the CPU (which would itself add timing noise).
+//!
+//! Outputs, as `supervisor sweep` lays them out: `DIR/runs/<parameter>-<value>-r<k>/` (each
+//! run's own files), `DIR/study.csv` (one row per run started: [`COLUMNS`]),
+//! `DIR/study.json` (command, counts, wall time) and in `DIR/plots/` the SVG and PNG
+//! figures `subswarms_vs_<parameter>`, `connected_vs_<parameter>`, `speed_vs_<parameter>`
+//! and `aoi_vs_<parameter>`: the mean over the completed repetitions of each value, with
+//! the band from their minimum to their maximum.
+//!
+//! Definitions: final values are those of the last recorded tick. **Speed** is the final
+//! distance (centroid displacement) over the run time `final_tick / physics_hz` (run-clock
+//! seconds), in distance units per run-clock second. The age of information and latency
+//! columns are the medians over the run's ticks of the per-tick figures (ticks where they
+//! are 0, i.e. unknown, left out); dropped counts are sums over the run.
 
-use clap::Args;
+use crate::run::{execute, prepare_out, UsageError};
+use anyhow::{anyhow, Context, Result};
+use clap::{Args, Subcommand, ValueEnum};
+use plotters::coord::Shift;
+use plotters::prelude::*;
+use plotters::style::text_anchor::{HPos, Pos, VPos};
+use shared::scenario::{Algorithm, Delay, Scenario, Timing, Transport};
+use std::collections::{BTreeMap, VecDeque};
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Mutex;
+use std::time::Instant;
 
 /// `supervisor study` flags.
 #[derive(Args, Debug)]
-pub struct StudyArgs {}
+pub struct StudyArgs {
+    /// Which study.
+    #[command(subcommand)]
+    pub study: Study,
+}
 
-/// Runs a timing study; returns the exit code.
-pub fn main(_args: &StudyArgs, _stop: &std::sync::atomic::AtomicBool) -> anyhow::Result<u8> {
-    anyhow::bail!("study is not built yet")
+/// The studies.
+#[derive(Subcommand, Debug)]
+pub enum Study {
+    /// Sweep one timing parameter of async runs over values.
+    Timing(TimingArgs),
+    /// Redraw the plots of a timing study's folder without rerunning it.
+    Plot(PlotArgs),
+}
+
+/// `supervisor study plot` flags.
+#[derive(Args, Debug, Clone)]
+pub struct PlotArgs {
+    /// A timing study's folder (the one holding study.csv); plots go to DIR/plots/.
+    #[arg(value_name = "DIR")]
+    pub dir: PathBuf,
+}
+
+/// The timing parameter a study sweeps.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum Parameter {
+    /// Control-period jitter, a fraction of the period (or N%).
+    Jitter,
+    /// Fixed radio delay of frames and broadcasts, ms.
+    Delay,
+    /// Loss probability of frames and broadcasts (or N%).
+    Loss,
+    /// The robots' control rate, Hz.
+    ControlHz,
+}
+
+impl Parameter {
+    /// Its name on the command line and in files.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Jitter => "jitter",
+            Self::Delay => "delay",
+            Self::Loss => "loss",
+            Self::ControlHz => "control-hz",
+        }
+    }
+
+    /// Axis label, with the unit plotted.
+    fn axis(self) -> &'static str {
+        match self {
+            Self::Jitter => "control-period jitter (% of the period)",
+            Self::Delay => "radio delay of frames and broadcasts (ms)",
+            Self::Loss => "radio loss of frames and broadcasts (%)",
+            Self::ControlHz => "control rate (Hz)",
+        }
+    }
+
+    /// The value as plotted (fractions as percentages).
+    fn shown(self, v: f64) -> f64 {
+        match self {
+            Self::Jitter | Self::Loss => v * 100.0,
+            _ => v,
+        }
+    }
+
+    /// Parses one value of `--values`.
+    pub fn parse_value(self, text: &str) -> Result<f64, String> {
+        let t = text.trim();
+        let (num, percent) = match t.strip_suffix('%') {
+            Some(n) => (n.trim(), true),
+            None => (t, false),
+        };
+        let v: f64 = num.parse().map_err(|_| format!("{t:?} is not a number"))?;
+        if !v.is_finite() {
+            return Err(format!("{t:?} is not a finite number"));
+        }
+        let v = match (self, percent) {
+            (Self::Jitter | Self::Loss, true) => v / 100.0,
+            (_, true) => return Err(format!("{t:?}: a percentage only for jitter and loss")),
+            _ => v,
+        };
+        Ok(v)
+    }
+
+    /// Sets the parameter in `s`.
+    pub fn apply(self, s: &mut Scenario, v: f64) {
+        let a = &mut s.asynchronous;
+        match self {
+            Self::Jitter => a.jitter = v,
+            Self::Delay => {
+                a.radio_delay = Delay {
+                    fixed_ms: v,
+                    random_ms: a.radio_delay.random_ms,
+                }
+            }
+            Self::Loss => a.radio_loss = v,
+            Self::ControlHz => a.control_hz = v,
+        }
+    }
+
+    /// The scenario field it sets, for error messages.
+    fn field(self) -> &'static str {
+        match self {
+            Self::Jitter => "asynchronous.jitter",
+            Self::Delay => "asynchronous.radio_delay",
+            Self::Loss => "asynchronous.radio_loss",
+            Self::ControlHz => "asynchronous.control_hz",
+        }
+    }
+}
+
+/// `supervisor study timing` flags.
+#[derive(Args, Debug, Clone)]
+pub struct TimingArgs {
+    /// The parameter to sweep: jitter, delay, loss, control-hz.
+    #[arg(long, value_enum)]
+    pub parameter: Parameter,
+    /// Its values, comma-separated (jitter and loss as fractions or N%, delay in ms of fixed delay, control-hz in Hz).
+    #[arg(long, value_name = "LIST")]
+    pub values: String,
+    /// Base scenario (TOML); the flags and the swept parameter override its fields.
+    #[arg(long, value_name = "FILE.toml")]
+    pub config: Option<PathBuf>,
+    /// Controller [default: improved, or the config's].
+    #[arg(long, value_name = "NAME", value_parser = clap::builder::ValueParser::new(parse_algorithm))]
+    pub algorithm: Option<Algorithm>,
+    /// Robots per run [default: 20, or the config's].
+    #[arg(long, value_name = "N")]
+    pub robots: Option<u32>,
+    /// Physics steps per run [default: 500, or the config's].
+    #[arg(long, value_name = "T")]
+    pub steps: Option<u64>,
+    /// Runs per value; repetition k has seed S + k [default: 3].
+    #[arg(long, value_name = "K", default_value_t = 3)]
+    pub repetitions: u32,
+    /// Base seed S [default: 1, or the config's].
+    #[arg(long, value_name = "S")]
+    pub seed: Option<u64>,
+    /// Runs at a time (runs are real time: more than one makes them compete for the CPU) [default: 1].
+    #[arg(long, value_name = "J", default_value_t = 1)]
+    pub jobs: usize,
+    /// Results folder; must not exist or be empty [default: a fresh folder under runs/].
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+    /// Folder holding radio-medium and robot-agent [default: next to this executable; env SWARM_BIN_DIR].
+    #[arg(long, value_name = "DIR")]
+    pub bin_dir: Option<PathBuf>,
+    /// Do not draw the plots.
+    #[arg(long)]
+    pub no_plots: bool,
+}
+
+fn parse_algorithm(s: &str) -> Result<Algorithm, String> {
+    s.parse()
+}
+
+/// One run of a study.
+#[derive(Clone, Debug)]
+pub struct Job {
+    /// Folder name under `runs/`.
+    pub name: String,
+    /// The parameter's value.
+    pub value: f64,
+    /// Repetition index.
+    pub repetition: u32,
+    /// The scenario, validated, `out` set.
+    pub scenario: Scenario,
+}
+
+fn usage(msg: impl Into<String>) -> UsageError {
+    UsageError(msg.into())
+}
+
+/// The base scenario and the runs of a study, validated; nothing is started.
+pub fn plan(a: &TimingArgs) -> Result<(Scenario, Vec<Job>, PathBuf), UsageError> {
+    let mut base = match &a.config {
+        Some(p) => {
+            let text = std::fs::read_to_string(p)
+                .map_err(|e| usage(format!("--config {}: {e}", p.display())))?;
+            Scenario::from_toml(&text)
+                .map_err(|e| usage(format!("--config {}: {e}", p.display())))?
+        }
+        None => Scenario::default(),
+    };
+    base.timing = Timing::Async;
+    base.transport = Transport::Iceoryx2;
+    base.poses = false;
+    if let Some(v) = a.algorithm {
+        base.algorithm = v;
+    }
+    if let Some(v) = a.robots {
+        base.robots = v;
+    }
+    if let Some(v) = a.steps {
+        base.steps = v;
+    }
+    if let Some(v) = a.seed {
+        base.seed = v;
+    }
+    if a.repetitions == 0 {
+        return Err(usage("--repetitions: must be at least 1"));
+    }
+    if a.jobs == 0 {
+        return Err(usage("--jobs: must be at least 1"));
+    }
+    let mut values: Vec<f64> = Vec::new();
+    for item in a.values.split(',') {
+        let v = a
+            .parameter
+            .parse_value(item)
+            .map_err(|e| usage(format!("--values: {e}")))?;
+        if !values.contains(&v) {
+            values.push(v);
+        }
+    }
+    if values.len() > 1000 {
+        return Err(usage("--values: more than 1000 values"));
+    }
+    let out = a.out.clone().unwrap_or_else(|| {
+        let secs = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map_or(0, |d| d.as_secs());
+        PathBuf::from("runs").join(format!(
+            "study-{}-{secs}-{:04x}",
+            a.parameter.name(),
+            rand::random::<u16>()
+        ))
+    });
+    let mut jobs = Vec::new();
+    for &v in &values {
+        for k in 0..a.repetitions {
+            let name = format!("{}-{}-r{k}", a.parameter.name(), value_tag(v));
+            let mut s = base.clone();
+            a.parameter.apply(&mut s, v);
+            s.seed = base.seed.wrapping_add(u64::from(k));
+            s.out = Some(out.join("runs").join(&name));
+            s.validate().map_err(|e| {
+                let flag = if e.field == a.parameter.field() {
+                    "--values".to_string()
+                } else {
+                    match e.field.as_str() {
+                        "robots" | "steps" | "seed" | "algorithm" => format!("--{}", e.field),
+                        "alpha" | "beta" => {
+                            format!("--config (field {}; --robots {})", e.field, s.robots)
+                        }
+                        other => format!("--config (field {other})"),
+                    }
+                };
+                usage(format!("{name}: {e} [flag {flag}]"))
+            })?;
+            jobs.push(Job {
+                name,
+                value: v,
+                repetition: k,
+                scenario: s,
+            });
+        }
+    }
+    Ok((base, jobs, out))
+}
+
+/// A value as a folder-name tag: `0.25` → `0.25`, `20` → `20`.
+fn value_tag(v: f64) -> String {
+    format!("{v}")
+}
+
+/// The columns of `study.csv`, in order.
+pub const COLUMNS: [&str; 34] = [
+    "parameter",
+    "value",
+    "repetition",
+    "seed",
+    "algorithm",
+    "robots",
+    "steps",
+    "physics_hz",
+    "time_scale",
+    "sense_hz",
+    "control_hz",
+    "jitter",
+    "drift_ppm",
+    "radio_delay",
+    "radio_loss",
+    "liveness_ms",
+    "reason",
+    "ticks_recorded",
+    "final_tick",
+    "final_alive",
+    "final_subswarms",
+    "final_connected",
+    "final_distance",
+    "run_seconds",
+    "speed",
+    "aoi_p50_us",
+    "aoi_p99_us",
+    "latency_p50_us",
+    "latency_p99_us",
+    "dropped_frames",
+    "dropped_broadcasts",
+    "deadline_misses",
+    "wall_seconds",
+    "dir",
+];
+
+/// One row of `study.csv`.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Row {
+    /// The job's value and repetition.
+    pub value: f64,
+    /// Repetition.
+    pub repetition: u32,
+    /// The run's scenario.
+    pub scenario: Scenario,
+    /// How the run ended.
+    pub reason: String,
+    /// Rows of `metrics.csv`.
+    pub ticks_recorded: u64,
+    /// Last recorded tick.
+    pub final_tick: u64,
+    /// Live robots then.
+    pub final_alive: u32,
+    /// Sub-swarms then.
+    pub final_subswarms: u32,
+    /// Connected robots then.
+    pub final_connected: u32,
+    /// Centroid displacement then.
+    pub final_distance: f64,
+    /// Median over ticks of the per-tick medians and 99th percentiles, µs.
+    pub aoi: (u64, u64),
+    /// The same for the loop latency.
+    pub latency: (u64, u64),
+    /// Dropped frames and broadcasts over the run.
+    pub dropped: (u64, u64),
+    /// Deadline misses (lockstep only; 0 here).
+    pub deadline_misses: u64,
+    /// Wall time of the run, s.
+    pub wall_seconds: f64,
+    /// The run's folder, relative to the study folder.
+    pub dir: String,
+}
+
+impl Row {
+    /// Run-clock seconds the physics covered.
+    pub fn run_seconds(&self) -> f64 {
+        self.final_tick as f64 / self.scenario.asynchronous.physics_hz
+    }
+
+    /// Final distance per run-clock second.
+    pub fn speed(&self) -> f64 {
+        let t = self.run_seconds();
+        if t > 0.0 {
+            self.final_distance / t
+        } else {
+            0.0
+        }
+    }
+
+    fn record(&self, parameter: Parameter) -> Vec<String> {
+        let s = &self.scenario;
+        let a = &s.asynchronous;
+        vec![
+            parameter.name().into(),
+            self.value.to_string(),
+            self.repetition.to_string(),
+            s.seed.to_string(),
+            s.algorithm.to_string(),
+            s.robots.to_string(),
+            s.steps.to_string(),
+            a.physics_hz.to_string(),
+            a.time_scale.to_string(),
+            a.sense_hz.to_string(),
+            a.control_hz.to_string(),
+            a.jitter.to_string(),
+            a.drift_ppm.to_string(),
+            String::from(a.radio_delay),
+            a.radio_loss.to_string(),
+            a.liveness_ms.to_string(),
+            self.reason.clone(),
+            self.ticks_recorded.to_string(),
+            self.final_tick.to_string(),
+            self.final_alive.to_string(),
+            self.final_subswarms.to_string(),
+            self.final_connected.to_string(),
+            self.final_distance.to_string(),
+            format!("{:.3}", self.run_seconds()),
+            format!("{:.5}", self.speed()),
+            self.aoi.0.to_string(),
+            self.aoi.1.to_string(),
+            self.latency.0.to_string(),
+            self.latency.1.to_string(),
+            self.dropped.0.to_string(),
+            self.dropped.1.to_string(),
+            self.deadline_misses.to_string(),
+            format!("{:.3}", self.wall_seconds),
+            self.dir.clone(),
+        ]
+    }
+}
+
+/// Per-run figures read from `metrics.csv`: (aoi p50, aoi p99, latency p50, latency p99)
+/// medians over ticks (zeros left out), and the dropped sums.
+fn timing_figures(path: &Path) -> Result<((u64, u64), (u64, u64), (u64, u64))> {
+    let mut r =
+        csv::Reader::from_path(path).with_context(|| format!("reading {}", path.display()))?;
+    let h = r.headers()?.clone();
+    let col = |name: &str| {
+        h.iter()
+            .position(|c| c == name)
+            .with_context(|| format!("{}: no column {name}", path.display()))
+    };
+    let cols = [
+        col("aoi_p50_us")?,
+        col("aoi_p99_us")?,
+        col("latency_p50_us")?,
+        col("latency_p99_us")?,
+        col("dropped_frames")?,
+        col("dropped_broadcasts")?,
+    ];
+    let mut series: [Vec<u64>; 4] = Default::default();
+    let mut dropped = (0u64, 0u64);
+    for rec in r.records() {
+        let rec = rec.with_context(|| format!("reading {}", path.display()))?;
+        let v = |k: usize| {
+            rec.get(cols[k])
+                .and_then(|x| x.parse::<u64>().ok())
+                .unwrap_or(0)
+        };
+        for (k, s) in series.iter_mut().enumerate() {
+            if v(k) > 0 {
+                s.push(v(k));
+            }
+        }
+        dropped.0 += v(4);
+        dropped.1 += v(5);
+    }
+    let median = |v: &mut Vec<u64>| {
+        v.sort_unstable();
+        if v.is_empty() {
+            0
+        } else {
+            v[(v.len() - 1) / 2]
+        }
+    };
+    let [mut a, mut b, mut c, mut d] = series;
+    Ok((
+        (median(&mut a), median(&mut b)),
+        (median(&mut c), median(&mut d)),
+        dropped,
+    ))
+}
+
+fn run_job(job: &Job, bin_dir: Option<&Path>, stop: &AtomicBool) -> (Row, Option<String>) {
+    let mut row = Row {
+        value: job.value,
+        repetition: job.repetition,
+        scenario: job.scenario.clone(),
+        reason: "error".into(),
+        dir: format!("runs/{}", job.name),
+        ..Default::default()
+    };
+    let run_dir = match prepare_out(&job.scenario) {
+        Ok(d) => d,
+        Err(e) => return (row, Some(format!("{}: {e}", job.name))),
+    };
+    match execute(&job.scenario, &run_dir, bin_dir, stop) {
+        Ok(o) => {
+            let s = &o.summary;
+            row.reason = s.reason.clone();
+            row.ticks_recorded = s.ticks_recorded;
+            row.wall_seconds = s.wall_seconds;
+            row.deadline_misses = s.deadline_misses;
+            if let Some(f) = s.r#final {
+                row.final_tick = f.tick;
+                row.final_alive = f.alive;
+                row.final_subswarms = f.subswarms;
+                row.final_connected = f.connected;
+                row.final_distance = f.distance;
+            }
+            let note = s
+                .detail
+                .as_ref()
+                .map(|d| format!("{}: {} ({d})", job.name, s.reason));
+            match timing_figures(&run_dir.join("metrics.csv")) {
+                Ok((aoi, latency, dropped)) => {
+                    row.aoi = aoi;
+                    row.latency = latency;
+                    row.dropped = dropped;
+                    (row, note)
+                }
+                Err(e) => (row, Some(format!("{}: {e:#}", job.name))),
+            }
+        }
+        Err(e) => (row, Some(format!("{}: {e:#}", job.name))),
+    }
+}
+
+/// Writes `study.csv` into `dir` (write, then rename).
+pub fn write_study_csv(dir: &Path, parameter: Parameter, rows: &[Row]) -> Result<()> {
+    let tmp = dir.join(".study.csv.tmp");
+    {
+        let mut w = csv::Writer::from_path(&tmp).context("writing study.csv")?;
+        w.write_record(COLUMNS)?;
+        for r in rows {
+            w.write_record(r.record(parameter))?;
+        }
+        w.flush()?;
+    }
+    std::fs::rename(&tmp, dir.join("study.csv")).context("writing study.csv")
+}
+
+/// Runs a study; returns the exit code: 0 when every run completed, 130 when stopped by a
+/// signal, 1 when some run failed.
+pub fn main(args: &StudyArgs, stop: &AtomicBool) -> anyhow::Result<u8> {
+    let a = match &args.study {
+        Study::Timing(a) => a,
+        Study::Plot(p) => return replot(&p.dir),
+    };
+    let (base, jobs, out) = plan(a)?;
+    let mut marker = base.clone();
+    marker.out = Some(out.clone());
+    let dir = prepare_out(&marker)?;
+    let started = Instant::now();
+    let n = jobs.len();
+    let queue: Mutex<VecDeque<usize>> = Mutex::new((0..n).collect());
+    let results: Mutex<Vec<Option<Row>>> = Mutex::new(vec![None; n]);
+    let done = Mutex::new(0usize);
+    let workers = a.jobs.min(n).max(1);
+    eprintln!(
+        "supervisor study: {n} runs ({} values × {} repetitions), {workers} at a time, into {}",
+        n / a.repetitions as usize,
+        a.repetitions,
+        dir.display()
+    );
+    std::thread::scope(|sc| {
+        for _ in 0..workers {
+            sc.spawn(|| loop {
+                if stop.load(Ordering::Relaxed) {
+                    break;
+                }
+                let Some(i) = queue.lock().map_or(None, |mut q| q.pop_front()) else {
+                    break;
+                };
+                let job = &jobs[i];
+                let (row, note) = run_job(job, a.bin_dir.as_deref(), stop);
+                let k = done.lock().map_or(0, |mut d| {
+                    *d += 1;
+                    *d
+                });
+                eprintln!(
+                    "supervisor study: {k}/{n} {}: {}, sub-swarms {}, connected {}, speed {:.4}{}",
+                    job.name,
+                    row.reason,
+                    row.final_subswarms,
+                    row.final_connected,
+                    row.speed(),
+                    note.map_or(String::new(), |x| format!(" — {x}"))
+                );
+                if let Ok(mut r) = results.lock() {
+                    r[i] = Some(row);
+                }
+            });
+        }
+    });
+    let rows: Vec<Row> = results
+        .into_inner()
+        .unwrap_or_default()
+        .into_iter()
+        .flatten()
+        .collect();
+    let wall = started.elapsed().as_secs_f64();
+    write_study_csv(&dir, a.parameter, &rows)?;
+    let completed = rows.iter().filter(|r| r.reason == "completed").count();
+    let interrupted = stop.load(Ordering::Relaxed);
+    let argv: Vec<String> = std::env::args().collect();
+    let mut json = String::from("{\n");
+    let _ = writeln!(
+        json,
+        "  \"command\": {},",
+        serde_json::to_string(&argv).unwrap_or_else(|_| "[]".into())
+    );
+    let _ = writeln!(json, "  \"parameter\": \"{}\",", a.parameter.name());
+    let _ = writeln!(json, "  \"jobs\": {workers},");
+    let _ = writeln!(json, "  \"runs_planned\": {n},");
+    let _ = writeln!(json, "  \"runs_recorded\": {},", rows.len());
+    let _ = writeln!(json, "  \"runs_completed\": {completed},");
+    let _ = writeln!(json, "  \"interrupted\": {interrupted},");
+    let _ = writeln!(json, "  \"wall_seconds\": {wall:.3}");
+    json.push_str("}\n");
+    std::fs::write(dir.join("study.json"), json).context("writing study.json")?;
+    let mut plot_note = String::new();
+    if !a.no_plots && completed > 0 {
+        let files = draw(&dir, a.parameter, &rows).context("drawing the plots")?;
+        plot_note = format!(
+            "; {} plot files in {}",
+            files.len(),
+            dir.join("plots").display()
+        );
+    }
+    println!("{} of {n} runs recorded ({completed} completed{}) in {wall:.1} s; results in {}{plot_note}", rows.len(), if interrupted { ", interrupted" } else { "" }, dir.display());
+    for line in summary_lines(a.parameter, &rows) {
+        println!("  {line}");
+    }
+    Ok(if interrupted {
+        130
+    } else if completed < n {
+        1
+    } else {
+        0
+    })
+}
+
+/// Reads a study folder's `study.csv` back (each run's scenario from its
+/// `scenario.toml`).
+pub fn read_study_csv(dir: &Path) -> Result<(Parameter, Vec<Row>)> {
+    let path = dir.join("study.csv");
+    let mut r =
+        csv::Reader::from_path(&path).with_context(|| format!("reading {}", path.display()))?;
+    let h = r.headers()?.clone();
+    let col = |name: &str| {
+        h.iter()
+            .position(|c| c == name)
+            .with_context(|| format!("{}: no column {name}", path.display()))
+    };
+    let names = [
+        "parameter",
+        "value",
+        "repetition",
+        "reason",
+        "ticks_recorded",
+        "final_tick",
+        "final_alive",
+        "final_subswarms",
+        "final_connected",
+        "final_distance",
+        "aoi_p50_us",
+        "aoi_p99_us",
+        "latency_p50_us",
+        "latency_p99_us",
+        "dropped_frames",
+        "dropped_broadcasts",
+        "deadline_misses",
+        "wall_seconds",
+        "dir",
+    ];
+    let c: Vec<usize> = names.iter().map(|n| col(n)).collect::<Result<_>>()?;
+    let mut parameter = None;
+    let mut rows = Vec::new();
+    for rec in r.records() {
+        let rec = rec.with_context(|| format!("reading {}", path.display()))?;
+        let f = |k: usize| rec.get(c[k]).unwrap_or("");
+        let bad = |k: usize| format!("{}: bad {} {:?}", path.display(), names[k], f(k));
+        let p = Parameter::from_str(f(0), true).map_err(|_| anyhow!(bad(0)))?;
+        if parameter.is_some_and(|q| q != p) {
+            anyhow::bail!("{}: more than one parameter", path.display());
+        }
+        parameter = Some(p);
+        let num = |k: usize| -> Result<f64> { f(k).parse::<f64>().with_context(|| bad(k)) };
+        let scenario = std::fs::read_to_string(dir.join(f(18)).join("scenario.toml"))
+            .ok()
+            .and_then(|t| Scenario::from_toml(&t).ok())
+            .unwrap_or_default();
+        rows.push(Row {
+            value: num(1)?,
+            repetition: num(2)? as u32,
+            scenario,
+            reason: f(3).to_string(),
+            ticks_recorded: num(4)? as u64,
+            final_tick: num(5)? as u64,
+            final_alive: num(6)? as u32,
+            final_subswarms: num(7)? as u32,
+            final_connected: num(8)? as u32,
+            final_distance: num(9)?,
+            aoi: (num(10)? as u64, num(11)? as u64),
+            latency: (num(12)? as u64, num(13)? as u64),
+            dropped: (num(14)? as u64, num(15)? as u64),
+            deadline_misses: num(16)? as u64,
+            wall_seconds: num(17)?,
+            dir: f(18).to_string(),
+        });
+    }
+    let parameter = parameter.with_context(|| format!("{}: no runs", path.display()))?;
+    Ok((parameter, rows))
+}
+
+/// `supervisor study plot DIR`.
+fn replot(dir: &Path) -> Result<u8> {
+    if !dir.join("study.csv").is_file() {
+        return Err(UsageError(format!(
+            "DIR {}: no study.csv there (give the folder a `supervisor study timing` wrote)",
+            dir.display()
+        ))
+        .into());
+    }
+    let (parameter, rows) = read_study_csv(dir)?;
+    let files = draw(dir, parameter, &rows)?;
+    println!(
+        "{} plot files in {}",
+        files.len(),
+        dir.join("plots").display()
+    );
+    for line in summary_lines(parameter, &rows) {
+        println!("  {line}");
+    }
+    Ok(0)
+}
+
+/// Mean, minimum and maximum of one metric at one value, over completed runs.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Point {
+    /// The value, as plotted.
+    pub x: f64,
+    /// Mean.
+    pub mean: f64,
+    /// Minimum.
+    pub lo: f64,
+    /// Maximum.
+    pub hi: f64,
+    /// Runs.
+    pub runs: usize,
+}
+
+/// Per value (ascending), the statistics of `metric` over the completed runs.
+pub fn points(parameter: Parameter, rows: &[Row], metric: impl Fn(&Row) -> f64) -> Vec<Point> {
+    let mut by: BTreeMap<u64, (f64, Vec<f64>)> = BTreeMap::new();
+    for r in rows.iter().filter(|r| r.reason == "completed") {
+        // Order by value; the key is the value's bits made monotonic.
+        let bits = r.value.to_bits();
+        let key = if r.value >= 0.0 {
+            bits | (1 << 63)
+        } else {
+            !bits
+        };
+        by.entry(key)
+            .or_insert((r.value, Vec::new()))
+            .1
+            .push(metric(r));
+    }
+    by.values()
+        .map(|(v, xs)| Point {
+            x: parameter.shown(*v),
+            mean: xs.iter().sum::<f64>() / xs.len() as f64,
+            lo: xs.iter().cloned().fold(f64::INFINITY, f64::min),
+            hi: xs.iter().cloned().fold(f64::NEG_INFINITY, f64::max),
+            runs: xs.len(),
+        })
+        .collect()
+}
+
+fn summary_lines(parameter: Parameter, rows: &[Row]) -> Vec<String> {
+    let sub = points(parameter, rows, |r| f64::from(r.final_subswarms));
+    let con = points(parameter, rows, |r| f64::from(r.final_connected));
+    let spd = points(parameter, rows, Row::speed);
+    let aoi = points(parameter, rows, |r| r.aoi.0 as f64 / 1000.0);
+    sub.iter()
+        .zip(&con)
+        .zip(&spd)
+        .zip(&aoi)
+        .map(|(((s, c), v), a)| {
+            format!(
+                "{} {}: sub-swarms {:.2} [{}-{}], connected {:.1} [{}-{}], speed {:.4} [{:.4}-{:.4}], AoI p50 {:.1} ms ({} runs)",
+                parameter.name(),
+                label_number(&s.x),
+                s.mean,
+                s.lo,
+                s.hi,
+                c.mean,
+                c.lo,
+                c.hi,
+                v.mean,
+                v.lo,
+                v.hi,
+                a.mean,
+                s.runs
+            )
+        })
+        .collect()
+}
+
+const WIDTH: u32 = 1000;
+const HEIGHT: u32 = 560;
+const FONT: &str = "sans-serif";
+static DEJAVU: &[u8] = include_bytes!("../assets/DejaVuSans.ttf");
+
+fn register_font() -> Result<()> {
+    plotters::style::register_font(FONT, FontStyle::Normal, DEJAVU)
+        .map_err(|_| anyhow!("the built-in font could not be loaded"))
+}
+
+fn label_number(v: &f64) -> String {
+    if (v - v.round()).abs() < 1e-9 {
+        format!("{}", v.round() as i64)
+    } else {
+        let s = if v.abs() >= 10.0 {
+            format!("{v:.1}")
+        } else {
+            format!("{v:.2}")
+        };
+        s.trim_end_matches('0').trim_end_matches('.').to_string()
+    }
+}
+
+struct Figure<'a> {
+    title: String,
+    subtitle: String,
+    x_label: &'a str,
+    y_label: &'a str,
+    points: Vec<Point>,
+    y_floor: f64,
+}
+
+fn render<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, f: &Figure) -> Result<(), String>
+where
+    DB::ErrorType: 'static,
+{
+    let e = |x: DrawingAreaErrorKind<DB::ErrorType>| x.to_string();
+    root.fill(&WHITE).map_err(e)?;
+    let (top, plot) = root.split_vertically(60);
+    top.draw_text(&f.title, &(FONT, 22).into_font().color(&BLACK), (14, 8))
+        .map_err(e)?;
+    top.draw_text(
+        &f.subtitle,
+        &(FONT, 14).into_font().color(&RGBColor(60, 60, 60)),
+        (14, 36),
+    )
+    .map_err(e)?;
+    let (x0, x1) = f
+        .points
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| {
+            (a.min(p.x), b.max(p.x))
+        });
+    let pad = if x1 > x0 { (x1 - x0) * 0.05 } else { 1.0 };
+    let y_hi = f.points.iter().map(|p| p.hi).fold(f.y_floor, f64::max) * 1.1;
+    let y_hi = if y_hi > 0.0 { y_hi } else { 1.0 };
+    let mut chart = ChartBuilder::on(&plot)
+        .margin(14)
+        .x_label_area_size(50)
+        .y_label_area_size(70)
+        .build_cartesian_2d((x0 - pad)..(x1 + pad), 0f64..y_hi)
+        .map_err(e)?;
+    chart
+        .configure_mesh()
+        .x_desc(f.x_label)
+        .y_desc(f.y_label)
+        .x_label_formatter(&label_number)
+        .y_label_formatter(&label_number)
+        .label_style((FONT, 14))
+        .axis_desc_style((FONT, 16))
+        .max_light_lines(1)
+        .light_line_style(RGBColor(242, 242, 242))
+        .bold_line_style(RGBColor(215, 215, 215))
+        .draw()
+        .map_err(e)?;
+    let blue = RGBColor(0x1f, 0x77, 0xb4);
+    let band: Vec<(f64, f64)> = f
+        .points
+        .iter()
+        .map(|p| (p.x, p.hi))
+        .chain(f.points.iter().rev().map(|p| (p.x, p.lo)))
+        .collect();
+    chart
+        .draw_series(std::iter::once(Polygon::new(band, blue.mix(0.18).filled())))
+        .map_err(e)?;
+    for p in &f.points {
+        chart
+            .draw_series(std::iter::once(PathElement::new(
+                vec![(p.x, p.lo), (p.x, p.hi)],
+                blue.mix(0.5).stroke_width(1),
+            )))
+            .map_err(e)?;
+    }
+    chart
+        .draw_series(LineSeries::new(
+            f.points.iter().map(|p| (p.x, p.mean)),
+            blue.stroke_width(2),
+        ))
+        .map_err(e)?;
+    chart
+        .draw_series(
+            f.points
+                .iter()
+                .map(|p| Circle::new((p.x, p.mean), 4, blue.filled())),
+        )
+        .map_err(e)?;
+    // The legend sits in the header, where it can hide no data.
+    let text = (FONT, 14)
+        .into_font()
+        .color(&BLACK)
+        .pos(Pos::new(HPos::Left, VPos::Center));
+    let x = WIDTH as i32 - 200;
+    top.draw(&PathElement::new(
+        vec![(x, 16), (x + 28, 16)],
+        blue.stroke_width(2),
+    ))
+    .map_err(e)?;
+    top.draw(&Circle::new((x + 14, 16), 4, blue.filled()))
+        .map_err(e)?;
+    top.draw_text("mean over runs", &text, (x + 36, 16))
+        .map_err(e)?;
+    top.draw(&Rectangle::new(
+        [(x, 32), (x + 28, 44)],
+        blue.mix(0.18).filled(),
+    ))
+    .map_err(e)?;
+    top.draw_text("min–max over runs", &text, (x + 36, 38))
+        .map_err(e)?;
+    root.present().map_err(e)?;
+    Ok(())
+}
+
+fn draw_figure(stem: &Path, f: &Figure) -> Result<Vec<PathBuf>> {
+    let svg = stem.with_extension("svg");
+    let png = stem.with_extension("png");
+    let mut buf = String::new();
+    {
+        let root = SVGBackend::with_string(&mut buf, (WIDTH, HEIGHT)).into_drawing_area();
+        render(&root, f).map_err(|e| anyhow!("drawing {}: {e}", svg.display()))?;
+    }
+    std::fs::write(&svg, buf).with_context(|| format!("writing {}", svg.display()))?;
+    {
+        let root = BitMapBackend::new(&png, (WIDTH, HEIGHT)).into_drawing_area();
+        render(&root, f).map_err(|e| anyhow!("drawing {}: {e}", png.display()))?;
+    }
+    Ok(vec![svg, png])
+}
+
+/// Draws the study's figures into `dir/plots/`; returns the files.
+pub fn draw(dir: &Path, parameter: Parameter, rows: &[Row]) -> Result<Vec<PathBuf>> {
+    register_font()?;
+    let out = dir.join("plots");
+    std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
+    let Some(first) = rows.iter().find(|r| r.reason == "completed") else {
+        return Ok(Vec::new());
+    };
+    let s = &first.scenario;
+    let a = &s.asynchronous;
+    let reps = points(parameter, rows, |_| 0.0)
+        .iter()
+        .map(|p| p.runs)
+        .max()
+        .unwrap_or(0);
+    let fixed = match parameter {
+        Parameter::Jitter => format!(
+            "control {} Hz, delay {} ms, loss {}",
+            a.control_hz,
+            String::from(a.radio_delay),
+            a.radio_loss
+        ),
+        Parameter::Delay => format!(
+            "control {} Hz, jitter {}, loss {}",
+            a.control_hz, a.jitter, a.radio_loss
+        ),
+        Parameter::Loss => format!(
+            "control {} Hz, jitter {}, delay {} ms",
+            a.control_hz,
+            a.jitter,
+            String::from(a.radio_delay)
+        ),
+        Parameter::ControlHz => format!(
+            "jitter {}, delay {} ms, loss {}",
+            a.jitter,
+            String::from(a.radio_delay),
+            a.radio_loss
+        ),
+    };
+    let subtitle = format!(
+        "async, physics {} Hz, sense {} Hz, {fixed}; {} steps; {} runs per value (seeds {}..)",
+        a.physics_hz,
+        a.sense_hz,
+        s.steps,
+        reps,
+        rows.iter().map(|r| r.scenario.seed).min().unwrap_or(0)
+    );
+    let who = format!("{}, {} robots", s.algorithm, s.robots);
+    let p = parameter.name();
+    let figures = [
+        (
+            "subswarms",
+            format!("Sub-swarms against {p} — {who}"),
+            "sub-swarms at the end (count)",
+            points(parameter, rows, |r| f64::from(r.final_subswarms)),
+            1.0,
+        ),
+        (
+            "connected",
+            format!("Connected robots against {p} — {who}"),
+            "connected robots at the end (robots)",
+            points(parameter, rows, |r| f64::from(r.final_connected)),
+            f64::from(s.robots),
+        ),
+        (
+            "speed",
+            format!("Speed against {p} — {who}"),
+            "final distance / run time (units per s)",
+            points(parameter, rows, Row::speed),
+            0.0,
+        ),
+        (
+            "aoi",
+            format!("Age of information against {p} — {who}"),
+            "age of information, median (ms)",
+            points(parameter, rows, |r| r.aoi.0 as f64 / 1000.0),
+            0.0,
+        ),
+    ];
+    let mut files = Vec::new();
+    for (stem, title, y_label, pts, floor) in figures {
+        let f = Figure {
+            title,
+            subtitle: subtitle.clone(),
+            x_label: parameter.axis(),
+            y_label,
+            points: pts,
+            y_floor: floor,
+        };
+        files.extend(draw_figure(
+            &out.join(format!("{stem}_vs_{}", p.replace('-', "_"))),
+            &f,
+        )?);
+    }
+    Ok(files)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn args(parameter: Parameter, values: &str) -> TimingArgs {
+        TimingArgs {
+            parameter,
+            values: values.into(),
+            config: None,
+            algorithm: None,
+            robots: Some(8),
+            steps: Some(50),
+            repetitions: 2,
+            seed: Some(10),
+            jobs: 1,
+            out: Some(PathBuf::from("/nonexistent/study")),
+            bin_dir: None,
+            no_plots: true,
+        }
+    }
+
+    #[test]
+    fn values_take_fractions_percentages_and_milliseconds() {
+        assert_eq!(Parameter::Jitter.parse_value("25%"), Ok(0.25));
+        assert_eq!(Parameter::Loss.parse_value(" 0.1 "), Ok(0.1));
+        assert_eq!(Parameter::Delay.parse_value("40"), Ok(40.0));
+        assert!(Parameter::Delay.parse_value("40%").is_err());
+        assert!(Parameter::ControlHz.parse_value("fast").is_err());
+        assert!(Parameter::Jitter.parse_value("nan").is_err());
+    }
+
+    #[test]
+    fn a_plan_has_one_async_run_per_value_and_repetition_on_shared_seeds() {
+        let (_, jobs, out) = plan(&args(Parameter::Delay, "0,20,20,50")).unwrap();
+        assert_eq!(jobs.len(), 3 * 2, "duplicates dropped");
+        assert!(jobs
+            .iter()
+            .all(|j| j.scenario.timing == Timing::Async
+                && j.scenario.transport == Transport::Iceoryx2));
+        let seeds: Vec<u64> = jobs.iter().map(|j| j.scenario.seed).collect();
+        assert_eq!(seeds, [10, 11, 10, 11, 10, 11]);
+        assert_eq!(jobs[3].scenario.asynchronous.radio_delay.fixed_ms, 20.0);
+        assert_eq!(
+            jobs[3].scenario.out,
+            Some(out.join("runs").join("delay-20-r1"))
+        );
+        let (_, jobs, _) = plan(&args(Parameter::ControlHz, "5,25")).unwrap();
+        assert_eq!(jobs[2].scenario.asynchronous.control_hz, 25.0);
+    }
+
+    #[test]
+    fn out_of_range_values_and_counts_name_their_flag() {
+        let e = plan(&args(Parameter::Jitter, "0,150%")).unwrap_err().0;
+        assert!(e.contains("--values") && e.contains("jitter"), "{e}");
+        let e = plan(&args(Parameter::Loss, "0,x")).unwrap_err().0;
+        assert!(e.contains("--values"), "{e}");
+        let e = plan(&TimingArgs {
+            repetitions: 0,
+            ..args(Parameter::Loss, "0")
+        })
+        .unwrap_err()
+        .0;
+        assert!(e.contains("--repetitions"), "{e}");
+        let e = plan(&TimingArgs {
+            robots: Some(0),
+            ..args(Parameter::Loss, "0")
+        })
+        .unwrap_err()
+        .0;
+        assert!(e.contains("--robots"), "{e}");
+    }
+
+    #[test]
+    fn points_are_per_value_in_order_over_completed_runs_and_speed_is_distance_per_second() {
+        let row = |value: f64, sub: u32, reason: &str| Row {
+            value,
+            final_subswarms: sub,
+            reason: reason.into(),
+            ..Default::default()
+        };
+        let rows = [
+            row(0.5, 2, "completed"),
+            row(0.0, 1, "completed"),
+            row(0.5, 4, "completed"),
+            row(0.5, 9, "error"),
+        ];
+        let p = points(Parameter::Jitter, &rows, |r| f64::from(r.final_subswarms));
+        assert_eq!(p.len(), 2);
+        assert_eq!((p[0].x, p[0].mean, p[0].runs), (0.0, 1.0, 1));
+        assert_eq!(
+            (p[1].x, p[1].mean, p[1].lo, p[1].hi, p[1].runs),
+            (50.0, 3.0, 2.0, 4.0, 2)
+        );
+        let mut r = row(0.0, 1, "completed");
+        r.final_tick = 100;
+        r.final_distance = 4.0;
+        assert_eq!(r.run_seconds(), 2.0, "100 steps at the default 50 Hz");
+        assert_eq!(r.speed(), 2.0);
+    }
+
+    #[test]
+    fn figures_are_drawn_as_svg_and_png() {
+        let dir = std::env::temp_dir().join(format!("study-plot-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        let mut s = Scenario::default();
+        s.timing = Timing::Async;
+        let rows: Vec<Row> = [(0.0, 1), (0.0, 2), (0.3, 3), (0.3, 5)]
+            .iter()
+            .map(|&(value, sub)| Row {
+                value,
+                final_subswarms: sub,
+                final_connected: 10,
+                final_tick: 50,
+                final_distance: 1.0,
+                reason: "completed".into(),
+                scenario: s.clone(),
+                ..Default::default()
+            })
+            .collect();
+        let files = draw(&dir, Parameter::Loss, &rows).unwrap();
+        assert_eq!(files.len(), 8);
+        write_study_csv(&dir, Parameter::Loss, &rows).unwrap();
+        let (p, back) = read_study_csv(&dir).unwrap();
+        assert_eq!(p, Parameter::Loss);
+        assert_eq!(back.len(), 4);
+        assert_eq!(
+            back.iter()
+                .map(|r| (r.value, r.final_subswarms, r.final_tick))
+                .collect::<Vec<_>>(),
+            rows.iter()
+                .map(|r| (r.value, r.final_subswarms, r.final_tick))
+                .collect::<Vec<_>>()
+        );
+        assert_eq!(replot(&dir).unwrap(), 0);
+        for f in &files {
+            assert!(
+                std::fs::metadata(f).unwrap().len() > 1000,
+                "{}",
+                f.display()
+            );
+        }
+        assert!(
+            std::fs::read_to_string(dir.join("plots/subswarms_vs_loss.svg"))
+                .unwrap()
+                .contains("Sub-swarms against loss")
+        );
+        let _ = std::fs::remove_dir_all(&dir);
+    }
 }

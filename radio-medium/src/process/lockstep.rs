@@ -1,0 +1,177 @@
+//! Lockstep: tick `n` — publish the truth of `n`, send every live robot its frame of `n`,
+//! wait for each live robot's action for `n` up to the deadline, step. A robot that misses
+//! the deadline keeps its heading and broadcasts nothing that tick. With no misses the run
+//! is reproducible bit for bit (the in-process engine gives the same trajectory).
+//!
+//! Timestamps are stamped and summarised (age of information, loop latency) but never
+//! read by a decision: which action counts is decided by its tick alone.
+
+use super::{percentiles_us, revive_on_hello, Io, MediumReport, WAKE_BOUND};
+use crate::Medium;
+use anyhow::Result;
+use shared::wire::{Action, ActionKind, SnapshotHeader};
+use std::time::{Duration, Instant};
+
+/// Runs ticks `0..=steps`.
+pub(crate) fn run(io: &mut Io, medium: &mut Medium, report: &mut MediumReport) -> Result<()> {
+    let s = io.s;
+    let n = io.n;
+    let deadline = Duration::from_millis(s.deadline_ms);
+    let mut header = SnapshotHeader {
+        robots: s.robots,
+        ..Default::default()
+    };
+    let mut actions: Vec<Option<Action>> = vec![None; n];
+    // `frame_sent_at_ns` of the frame each robot's current heading was decided on.
+    let mut basis: Vec<u64> = vec![0; n];
+    let mut latencies: Vec<u64> = Vec::with_capacity(n);
+    let mut ages: Vec<u64> = Vec::with_capacity(n);
+    let mut step_wall = Duration::ZERO;
+    let period = Duration::from_millis(s.tick_period_ms);
+    let mut tick_started: Option<Instant> = None;
+    let mut signalled = false;
+    for tick in 0..=s.steps {
+        header.tick = tick;
+        header.live = medium.live();
+        header.invalid_samples = std::mem::take(&mut io.invalid);
+        report.invalid_samples += u64::from(header.invalid_samples);
+        header.step_wall_ns = step_wall.as_nanos() as u64;
+        header.last = u32::from(tick == s.steps);
+        (header.latency_p50_us, header.latency_p99_us) = percentiles_us(&mut latencies);
+        latencies.clear();
+        let now = io.now_ns();
+        ages.clear();
+        ages.extend(
+            (0..n)
+                .filter(|&i| medium.is_alive(i as u32) && basis[i] != 0)
+                .map(|i| now.saturating_sub(basis[i])),
+        );
+        (header.aoi_p50_us, header.aoi_p99_us) = percentiles_us(&mut ages);
+        io.publish_snapshot(&mut header, medium)?;
+        report.ticks = tick;
+        if tick == s.steps {
+            break;
+        }
+        // Flow control: start tick n only once snapshot n + 1 - window is acknowledged.
+        while !io.may_step(tick) {
+            if !io.pump(WAKE_BOUND, &mut std::iter::empty(), &mut |i, a, _| {
+                revive_on_hello(medium, i, a);
+            })? {
+                signalled = true;
+                break;
+            }
+        }
+        if signalled {
+            break;
+        }
+        // Pacing: a tick takes at least tick_period_ms of wall time.
+        if let Some(prev) = tick_started {
+            let until = prev + period;
+            while Instant::now() < until {
+                let slice = (until - Instant::now()).min(WAKE_BOUND);
+                if !io.pump(slice, &mut std::iter::empty(), &mut |i, a, _| {
+                    revive_on_hello(medium, i, a);
+                })? {
+                    signalled = true;
+                    break;
+                }
+            }
+        }
+        if signalled {
+            break;
+        }
+        tick_started = Some(Instant::now());
+        // A respawned robot's hello can miss its wake-up (iceoryx2 0.10 loses wake-ups
+        // when a listener has had several notifiers): look at the dead robots every tick.
+        let dead: Vec<usize> = (0..n).filter(|&i| !medium.is_alive(i as u32)).collect();
+        if !dead.is_empty()
+            && !io.pump(Duration::ZERO, &mut dead.into_iter(), &mut |i, a, _| {
+                if revive_on_hello(medium, i, a) {
+                    basis[i] = 0;
+                }
+            })?
+        {
+            break;
+        }
+
+        let t0 = Instant::now();
+        header = SnapshotHeader {
+            robots: s.robots,
+            ..Default::default()
+        };
+        actions.iter_mut().for_each(|a| *a = None);
+        let mut pending: Vec<bool> = (0..n as u32).map(|i| medium.is_alive(i)).collect();
+        let mut waiting = pending.iter().filter(|&&p| p).count();
+        for i in 0..n {
+            if !pending[i] {
+                continue;
+            }
+            let mut f = io.ports[i].frames.loan()?;
+            let st = medium.sense_into(tick, i as u32, f.payload_mut());
+            f.payload_mut().sent_at_ns = io.now_ns();
+            header.truncated_neighbours += st.truncated;
+            f.send()?;
+            io.ports[i].frame_notifier.notify()?;
+            header.frames_sent += 1;
+        }
+        report.frames_sent += u64::from(header.frames_sent);
+        let tick_deadline = t0 + deadline;
+        let mut last_liveness = Instant::now();
+        while waiting > 0 {
+            let now = Instant::now();
+            if now >= tick_deadline {
+                break;
+            }
+            let slice = (tick_deadline - now).min(WAKE_BOUND);
+            let stragglers: Vec<usize> = if last_liveness.elapsed() >= WAKE_BOUND {
+                (0..n).filter(|&i| pending[i]).collect()
+            } else {
+                Vec::new()
+            };
+            let ok = io.pump(
+                slice,
+                &mut stragglers.into_iter(),
+                &mut |i, a, received_at| {
+                    if a.kind() == Some(ActionKind::Act) && a.tick == tick && pending[i] {
+                        actions[i] = Some(a);
+                        pending[i] = false;
+                        waiting -= 1;
+                        if a.frame_sent_at_ns != 0 {
+                            latencies.push(received_at.saturating_sub(a.frame_sent_at_ns));
+                        }
+                    } else if revive_on_hello(medium, i, a) {
+                        basis[i] = 0;
+                    }
+                },
+            )?;
+            if !ok {
+                signalled = true;
+                break;
+            }
+            if waiting > 0 && last_liveness.elapsed() >= WAKE_BOUND {
+                last_liveness = Instant::now();
+                for id in io.reap_dead_nodes(medium, tick) {
+                    if pending[id as usize] {
+                        pending[id as usize] = false;
+                        waiting -= 1;
+                    }
+                }
+            }
+        }
+        if signalled {
+            break;
+        }
+        header.deadline_misses = waiting as u32;
+        report.deadline_misses += waiting as u64;
+        header.actions_received = actions.iter().filter(|a| a.is_some()).count() as u32;
+        report.broadcasts_sent += u64::from(header.actions_received);
+        for (i, a) in actions.iter().enumerate() {
+            if let Some(a) = a {
+                basis[i] = a.frame_sent_at_ns;
+            }
+        }
+        medium.step(&actions);
+        step_wall = t0.elapsed();
+    }
+    Ok(())
+}

@@ -1,0 +1,209 @@
+//! The robot's own control loop in async runs.
+//!
+//! The robot wakes at its own control instants. Its nominal period is `1 / control_hz`
+//! run-clock seconds; each period varies uniformly by `± jitter` of it, and the robot's
+//! clock runs fast or slow by a drift drawn once, uniformly in `± drift_ppm`, from the
+//! robot's own seed; the first instant falls at a seeded phase within one period of the
+//! first frame. So robots are out of step with the medium and with each other.
+//!
+//! Between instants it keeps only the newest frame it was sent (by `sent_at_ns`, then
+//! tick: a random radio delay can reorder frames). At an instant, if that frame is one it
+//! has not acted on, it runs the controller on it and sends the action; otherwise it does
+//! nothing. A stop frame ends the loop at once. When the robot falls more than a period
+//! behind (it was paused, say), it does not catch up: the next instant is one period from
+//! now. The controller decides on frames only; the clock only says when.
+
+use super::{parent_alive, Exit, WAKE_BOUND};
+use crate::Controller;
+use anyhow::{bail, Context, Result};
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::*;
+use iceoryx2::waitset::WaitSetRunResult;
+use rand::Rng;
+use rand_chacha::ChaCha8Rng;
+use shared::clock::RobotTiming;
+use shared::controller_config::ControllerConfig;
+use shared::ipc;
+use shared::rng::{rng_for, unit, Domain};
+use shared::wire::{Action, Frame};
+use std::time::{Duration, Instant};
+
+/// Salt of the robot's timing draws (its controller uses its seed directly).
+const TIMING_STREAM: u64 = 0x7131_4E00;
+
+/// The robot's control instants.
+#[derive(Debug)]
+pub struct Pacer {
+    /// Nominal period on the wall clock, drift included, ns.
+    period_ns: f64,
+    jitter: f64,
+    rng: ChaCha8Rng,
+}
+
+impl Pacer {
+    /// The pacer of the robot with seed `seed` (its [`ControllerConfig::seed`]).
+    pub fn new(seed: u64, t: &RobotTiming) -> Self {
+        let run_period_ns = 1e9 / t.control_hz;
+        let drift = Self::drift_ppm(seed, t.drift_ppm);
+        Self {
+            period_ns: run_period_ns / (1.0 + drift * 1e-6) / t.clock.time_scale,
+            jitter: t.jitter,
+            rng: rng_for(seed, Domain::Robot, &[TIMING_STREAM]),
+        }
+    }
+
+    /// The robot's clock drift, ppm: uniform in `± max_ppm`, from its seed.
+    pub fn drift_ppm(seed: u64, max_ppm: f64) -> f64 {
+        (2.0 * unit(seed, Domain::Robot, &[TIMING_STREAM, 1]) - 1.0) * max_ppm
+    }
+
+    /// The nominal wall period, drift included.
+    pub fn period(&self) -> Duration {
+        Duration::from_nanos(self.period_ns as u64)
+    }
+
+    /// The delay of the first instant after the first frame: uniform in one period.
+    pub fn phase(&mut self) -> Duration {
+        Duration::from_nanos((self.period_ns * self.rng.random::<f64>()) as u64)
+    }
+
+    /// The next period: nominal × (1 + jitter × u), u uniform in [−1, 1].
+    pub fn next_period(&mut self) -> Duration {
+        let u = 2.0 * self.rng.random::<f64>() - 1.0;
+        Duration::from_nanos((self.period_ns * (1.0 + self.jitter * u)).max(0.0) as u64)
+    }
+}
+
+/// The robot's ports.
+pub struct Io<'a> {
+    /// Frames from the medium.
+    pub subscriber: &'a Subscriber<ipc::Service, Frame, ()>,
+    /// Their wake-ups.
+    pub listener: &'a Listener<ipc::Service>,
+    /// The WaitSet the listener is attached to.
+    pub waitset: &'a WaitSet<ipc::Service>,
+    /// Stamps, sends and notifies an action.
+    pub send: &'a dyn Fn(Action) -> Result<()>,
+}
+
+/// Runs the control loop until the stop frame, a termination request or the parent's death.
+pub fn run(
+    io: &Io,
+    controller: &mut dyn Controller,
+    cfg: &ControllerConfig,
+    timing: &RobotTiming,
+    parent: Option<u32>,
+) -> Result<Exit> {
+    let mut pacer = Pacer::new(cfg.seed, timing);
+    let mut newest = Box::<Frame>::default();
+    // (sent_at_ns, tick) of the newest frame held, and whether it is still to be acted on.
+    let mut newest_key: Option<(u64, u64)> = None;
+    let mut fresh = false;
+    let mut next: Option<Instant> = None;
+    tracing::debug!(robot = cfg.id, period = ?pacer.period(), "async control loop");
+    loop {
+        let timeout = next.map_or(WAKE_BOUND, |w| {
+            w.saturating_duration_since(Instant::now()).min(WAKE_BOUND)
+        });
+        match io
+            .waitset
+            .wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, timeout)
+        {
+            // EINTR (e.g. SIGCONT after a pause) is not a request to stop.
+            Ok(WaitSetRunResult::TerminationRequest) => return Ok(Exit::Signalled),
+            Ok(_) => {}
+            Err(e) => bail!("waitset: {e:?}"),
+        }
+        io.listener.try_wait(|_| {}).context("draining listener")?;
+        while let Some(sample) = io.subscriber.receive().context("receiving frame")? {
+            let frame: &Frame = sample.payload();
+            if let Err(e) = frame.validate(cfg.id, cfg.robots) {
+                tracing::warn!(error = %e, "dropping invalid frame");
+                continue;
+            }
+            if frame.is_stop() {
+                return Ok(Exit::Stopped);
+            }
+            let key = (frame.sent_at_ns, frame.tick);
+            if newest_key.is_none_or(|k| key > k) {
+                *newest = *frame;
+                newest_key = Some(key);
+                fresh = true;
+            }
+        }
+        let now = Instant::now();
+        if next.is_none() && newest_key.is_some() {
+            next = Some(now + pacer.phase());
+        }
+        if let Some(at) = next.filter(|&at| now >= at) {
+            if fresh {
+                let mut action = controller.step(&newest);
+                action.frame_sent_at_ns = newest.sent_at_ns;
+                fresh = false;
+                (io.send)(action)?;
+            }
+            let mut following = at + pacer.next_period();
+            if following <= now {
+                following = now + pacer.next_period();
+            }
+            next = Some(following);
+        }
+        if !parent_alive(parent) {
+            return Ok(Exit::Orphaned);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use shared::clock::RunClock;
+    use shared::scenario::Timing;
+
+    fn timing(control_hz: f64, jitter: f64, drift_ppm: f64, time_scale: f64) -> RobotTiming {
+        RobotTiming {
+            timing: Timing::Async,
+            clock: RunClock {
+                epoch_ns: 0,
+                time_scale,
+            },
+            control_hz,
+            jitter,
+            drift_ppm,
+        }
+    }
+
+    #[test]
+    fn without_jitter_or_drift_every_period_is_the_nominal_one_scaled_to_the_wall() {
+        let mut p = Pacer::new(5, &timing(50.0, 0.0, 0.0, 2.0));
+        for _ in 0..10 {
+            assert_eq!(p.next_period(), Duration::from_millis(10));
+        }
+        assert!(p.phase() < Duration::from_millis(10));
+    }
+
+    #[test]
+    fn jitter_spreads_periods_uniformly_around_the_nominal_one() {
+        let mut p = Pacer::new(5, &timing(10.0, 0.5, 0.0, 1.0));
+        let v: Vec<f64> = (0..4000).map(|_| p.next_period().as_secs_f64()).collect();
+        assert!(v.iter().all(|&x| (0.05..=0.15).contains(&x)));
+        let mean = v.iter().sum::<f64>() / v.len() as f64;
+        // Uniform on [0.05, 0.15]: sd 0.029, sd of the mean 0.00046.
+        assert!((mean - 0.1).abs() < 0.003, "{mean}");
+        assert!(v.iter().any(|&x| x < 0.06) && v.iter().any(|&x| x > 0.14));
+    }
+
+    #[test]
+    fn drift_is_per_robot_seeded_and_bounded() {
+        let d: Vec<f64> = (0..200).map(|s| Pacer::drift_ppm(s, 100.0)).collect();
+        assert!(d.iter().all(|x| x.abs() <= 100.0));
+        assert!(d.iter().any(|&x| x > 50.0) && d.iter().any(|&x| x < -50.0));
+        assert_eq!(Pacer::drift_ppm(7, 100.0), Pacer::drift_ppm(7, 100.0));
+        assert_eq!(Pacer::drift_ppm(7, 0.0), 0.0);
+        // A fast clock (positive drift) ticks sooner.
+        let seed = (0..200).find(|&s| Pacer::drift_ppm(s, 1e5) > 5e4).unwrap();
+        let mut p = Pacer::new(seed, &timing(1.0, 0.0, 1e5, 1.0));
+        assert!(p.next_period() < Duration::from_millis(953));
+    }
+}
