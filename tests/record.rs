@@ -215,7 +215,10 @@ fn a_run_killed_with_sigkill_leaves_a_recording_readable_to_its_last_tick() {
     let o = run(&["replay", s(&f), "--out", s(&dir.join("refused"))]);
     assert_eq!(o.status.code(), Some(1));
     let t = readable_up_to(&stderr(&o)).unwrap_or_else(|| panic!("{}", stderr(&o)));
-    assert!(t >= 39, "readable up to tick {t}");
+    // The recording is written right after metrics.csv, so a kill between the two
+    // leaves it at most one tick behind.
+    let rows = rows_so_far(&metrics) as u64;
+    assert!(t >= 38 && t + 2 >= rows, "readable up to tick {t}, metrics.csv has {rows} rows");
     let out = dir.join("partial");
     let o = run(&["replay", s(&f), "--partial", "--out", s(&out)]);
     assert!(o.status.success(), "{}", stderr(&o));
