@@ -228,9 +228,10 @@ fn async_runs_without_jitter_delay_or_loss_agree_with_lockstep_on_sub_swarms() {
 /// Two async runs differ only by `--radio-delay 100`. Hard bound: a robot can only act on
 /// a frame 100 ms after it was sensed, so once every robot acts on delayed frames the
 /// median age is at least 100 ms at every tick. Soft bound: the medians over the run of
-/// the per-tick medians differ by the delay within ± 30 ms (1.5 control periods: each
-/// run's own median age is about one physics period plus the wait for the robot's next
-/// control instant, and that wait is the same on average in both runs).
+/// the per-tick medians differ by at least the delay less 30 ms (1.5 control periods:
+/// each run's own median age is about one physics period plus the wait for the robot's
+/// next control instant, the same on average in both runs) and at most 250 ms: CPU
+/// contention on a loaded machine (measured: +152 ms in a parallel CI run) only adds age.
 #[test]
 fn radio_delay_shows_up_in_the_age_of_information_by_the_amount_added() {
     let dir = scratch("delay");
@@ -277,13 +278,15 @@ fn radio_delay_shows_up_in_the_age_of_information_by_the_amount_added() {
         median(&aoi_plain),
         median(&aoi_slow)
     );
+    // At least the 100 ms added (less 30 ms of measurement slack); on a loaded 2-core
+    // CI machine robots also lag, which can only add age, so the upper bound is generous.
     assert!(
-        (added - 100_000.0).abs() <= 30_000.0,
+        (70_000.0..=250_000.0).contains(&added),
         "the delay added {added} µs to the age of information"
     );
     let lat = median(&settled(slow, "latency_p50_us")) - median(&settled(plain, "latency_p50_us"));
     assert!(
-        (lat - 100_000.0).abs() <= 30_000.0,
+        (70_000.0..=250_000.0).contains(&lat),
         "the delay added {lat} µs to the loop latency"
     );
     assert!(
