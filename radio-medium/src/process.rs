@@ -436,18 +436,7 @@ pub fn run(prefix: &str, input: MediumInput) -> Result<MediumReport> {
     let ack_guard = waitset.attach_notification(&ack_listener)?;
     let ack_id = WaitSetAttachmentId::from_guard(&ack_guard);
 
-    let initial: Vec<RobotTruth> = input
-        .initial
-        .iter()
-        .map(|&(x, y, h)| RobotTruth {
-            x,
-            y,
-            heading: shared::geometry::wrap_angle(h),
-            state: 0,
-            alive: 1,
-            _pad: [0; 6],
-        })
-        .collect();
+    let initial = crate::initial_truth(&input.initial);
     let mut medium = Medium::new(MediumParams::from_scenario(&s), initial);
 
     println!("READY");

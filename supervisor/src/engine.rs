@@ -29,20 +29,7 @@ pub enum Ending {
     MediumDied(String),
 }
 
-/// The initial truth for `(x, y, heading)` triples.
-pub fn initial_truth(initial: &[(f64, f64, f64)]) -> Vec<RobotTruth> {
-    initial
-        .iter()
-        .map(|&(x, y, h)| RobotTruth {
-            x,
-            y,
-            heading: shared::geometry::wrap_angle(h),
-            state: 0,
-            alive: 1,
-            _pad: [0; 6],
-        })
-        .collect()
-}
+pub use radio_medium::initial_truth;
 
 /// Runs `s` in this process.
 pub fn run_inproc(

@@ -23,7 +23,7 @@
 
 use crate::engine::TickSink;
 use crate::events::EventLog;
-use crate::metrics::{centroid, compute, TickMetrics};
+use crate::metrics::{centroid, TickMetrics};
 use crate::output::{Detection, InvalidCounts, Summary};
 use crate::record::{self, Item, Reader, RunEnd, Scan};
 use crate::run::{Recorder, UsageError};
@@ -121,25 +121,8 @@ fn scan_file(file: &Path) -> Result<Scan> {
 }
 
 /// The `final` row of `summary.json`, as the live `Recorder` computes it.
-// TODO(run.rs owner): once `Recorder` exposes its last row (`outputs.last()`), use it here.
-fn final_row(
-    s: &Scenario,
-    start: Option<(f64, f64)>,
-    h: &SnapshotHeader,
-    truth: &[RobotTruth],
-) -> TickMetrics {
-    let mut m = compute(h.tick, truth, s.radius, s.alpha, start);
-    m.deadline_misses = h.deadline_misses;
-    m.invalid_samples = h.invalid_samples;
-    m.truncated = h.truncated_neighbours;
-    m.step_wall_us = h.step_wall_ns / 1000;
-    m.aoi_p50_us = h.aoi_p50_us;
-    m.aoi_p99_us = h.aoi_p99_us;
-    m.latency_p50_us = h.latency_p50_us;
-    m.latency_p99_us = h.latency_p99_us;
-    m.dropped_frames = h.dropped_frames;
-    m.dropped_broadcasts = h.dropped_broadcasts;
-    m
+fn final_row(s: &Scenario, start: Option<(f64, f64)>, h: &SnapshotHeader, truth: &[RobotTruth]) -> TickMetrics {
+    crate::run::tick_metrics(h, truth, s.radius, s.alpha, start)
 }
 
 /// `detection` of the live run's summary, from the end record.

@@ -113,6 +113,22 @@ pub fn prepare_out(s: &Scenario) -> Result<PathBuf, UsageError> {
     Ok(dir)
 }
 
+/// One `metrics.csv` row: the truth-derived columns plus the snapshot's counters.
+pub fn tick_metrics(h: &SnapshotHeader, truth: &[RobotTruth], radius: f64, alpha: u32, start: Option<(f64, f64)>) -> crate::metrics::TickMetrics {
+    let mut m = compute(h.tick, truth, radius, alpha, start);
+    m.deadline_misses = h.deadline_misses;
+    m.invalid_samples = h.invalid_samples;
+    m.truncated = h.truncated_neighbours;
+    m.step_wall_us = h.step_wall_ns / 1000;
+    m.aoi_p50_us = h.aoi_p50_us;
+    m.aoi_p99_us = h.aoi_p99_us;
+    m.latency_p50_us = h.latency_p50_us;
+    m.latency_p99_us = h.latency_p99_us;
+    m.dropped_frames = h.dropped_frames;
+    m.dropped_broadcasts = h.dropped_broadcasts;
+    m
+}
+
 /// Turns snapshots into metrics rows and files.
 pub struct Recorder {
     outputs: Outputs,
@@ -169,17 +185,7 @@ impl TickSink for Recorder {
         if h.tick == 0 {
             self.start = centroid(truth);
         }
-        let mut m = compute(h.tick, truth, self.radius, self.alpha, self.start);
-        m.deadline_misses = h.deadline_misses;
-        m.invalid_samples = h.invalid_samples;
-        m.truncated = h.truncated_neighbours;
-        m.step_wall_us = h.step_wall_ns / 1000;
-        m.aoi_p50_us = h.aoi_p50_us;
-        m.aoi_p99_us = h.aoi_p99_us;
-        m.latency_p50_us = h.latency_p50_us;
-        m.latency_p99_us = h.latency_p99_us;
-        m.dropped_frames = h.dropped_frames;
-        m.dropped_broadcasts = h.dropped_broadcasts;
+        let m = tick_metrics(h, truth, self.radius, self.alpha, self.start);
         self.deadline_misses += u64::from(h.deadline_misses);
         self.invalid_actions += u64::from(h.invalid_samples);
         self.outputs.write_tick(&m, truth)
