@@ -3,11 +3,22 @@
 use crate::common::*;
 
 fn poses(args: &[&str], transport: &str, out: &std::path::Path) -> Vec<u8> {
-    let mut a: Vec<&str> = vec!["run", "--transport", transport, "--poses", "--out", out.to_str().unwrap()];
+    let mut a: Vec<&str> = vec![
+        "run",
+        "--transport",
+        transport,
+        "--poses",
+        "--out",
+        out.to_str().unwrap(),
+    ];
     a.extend_from_slice(args);
     let o = run(&a);
     assert!(o.status.success(), "{transport} {args:?}");
-    assert_eq!(summary(out)["deadline_misses"], 0, "a deadline miss would break determinism");
+    assert_eq!(
+        summary(out)["deadline_misses"],
+        0,
+        "a deadline miss would break determinism"
+    );
     std::fs::read(out.join("poses.csv")).unwrap()
 }
 
@@ -15,10 +26,54 @@ fn poses(args: &[&str], transport: &str, out: &std::path::Path) -> Vec<u8> {
 fn each_continuous_controller_gives_identical_poses_in_processes_and_in_process() {
     let dir = scratch("algorithms");
     for (k, args) in [
-        vec!["--algorithm", "alpha-continuous", "--robots", "20", "--steps", "200", "--seed", "3"],
-        vec!["--algorithm", "beta", "--robots", "20", "--steps", "200", "--seed", "4", "--collision-avoidance", "off"],
-        vec!["--algorithm", "improved", "--robots", "20", "--steps", "200", "--seed", "5", "--alpha", "2"],
-        vec!["--algorithm", "improved", "--robots", "12", "--steps", "200", "--seed", "6", "--noise", "thesis:25", "--control", "45@120"],
+        vec![
+            "--algorithm",
+            "alpha-continuous",
+            "--robots",
+            "20",
+            "--steps",
+            "200",
+            "--seed",
+            "3",
+        ],
+        vec![
+            "--algorithm",
+            "beta",
+            "--robots",
+            "20",
+            "--steps",
+            "200",
+            "--seed",
+            "4",
+            "--collision-avoidance",
+            "off",
+        ],
+        vec![
+            "--algorithm",
+            "improved",
+            "--robots",
+            "20",
+            "--steps",
+            "200",
+            "--seed",
+            "5",
+            "--alpha",
+            "2",
+        ],
+        vec![
+            "--algorithm",
+            "improved",
+            "--robots",
+            "12",
+            "--steps",
+            "200",
+            "--seed",
+            "6",
+            "--noise",
+            "thesis:25",
+            "--control",
+            "45@120",
+        ],
     ]
     .iter()
     .enumerate()
@@ -27,7 +82,10 @@ fn each_continuous_controller_gives_identical_poses_in_processes_and_in_process(
         let b = poses(args, "inproc", &dir.join(format!("{k}-inproc")));
         assert!(a == b, "poses differ between transports for {args:?}");
         let states = String::from_utf8_lossy(&a);
-        assert!(states.contains("coherence") || states.contains("bridge"), "{args:?}: the rules never fired, so the test would prove little");
+        assert!(
+            states.contains("coherence") || states.contains("bridge"),
+            "{args:?}: the rules never fired, so the test would prove little"
+        );
     }
     let _ = std::fs::remove_dir_all(&dir);
 }
@@ -36,9 +94,40 @@ fn each_continuous_controller_gives_identical_poses_in_processes_and_in_process(
 fn matrix_model_robots_in_process_and_robot_processes_agree_on_grid_alpha() {
     let dir = scratch("matrix");
     for (k, args) in [
-        vec!["--algorithm", "alpha", "--robots", "20", "--steps", "300", "--seed", "11"],
-        vec!["--algorithm", "alpha", "--robots", "20", "--steps", "300", "--seed", "12", "--collision-avoidance", "off"],
-        vec!["--algorithm", "alpha", "--robots", "20", "--steps", "300", "--seed", "13", "--control", "W@150"],
+        vec![
+            "--algorithm",
+            "alpha",
+            "--robots",
+            "20",
+            "--steps",
+            "300",
+            "--seed",
+            "11",
+        ],
+        vec![
+            "--algorithm",
+            "alpha",
+            "--robots",
+            "20",
+            "--steps",
+            "300",
+            "--seed",
+            "12",
+            "--collision-avoidance",
+            "off",
+        ],
+        vec![
+            "--algorithm",
+            "alpha",
+            "--robots",
+            "20",
+            "--steps",
+            "300",
+            "--seed",
+            "13",
+            "--control",
+            "W@150",
+        ],
     ]
     .iter()
     .enumerate()
@@ -49,13 +138,31 @@ fn matrix_model_robots_in_process_and_robot_processes_agree_on_grid_alpha() {
         assert!(m == i, "matrix and inproc differ for {args:?}");
         assert!(i == p, "inproc and iceoryx2 differ for {args:?}");
         let text = String::from_utf8_lossy(&m);
-        assert!(text.contains("coherence"), "{args:?}: coherence never fired");
+        assert!(
+            text.contains("coherence"),
+            "{args:?}: coherence never fired"
+        );
         if k == 0 {
-            assert!(text.contains("avoidance"), "collision avoidance never fired");
+            assert!(
+                text.contains("avoidance"),
+                "collision avoidance never fired"
+            );
         }
     }
-    let o = run(&["run", "--algorithm", "improved", "--transport", "matrix", "--out", dir.join("bad").to_str().unwrap()]);
-    assert_eq!(o.status.code(), Some(2), "the matrix model is grid alpha only");
+    let o = run(&[
+        "run",
+        "--algorithm",
+        "improved",
+        "--transport",
+        "matrix",
+        "--out",
+        dir.join("bad").to_str().unwrap(),
+    ]);
+    assert_eq!(
+        o.status.code(),
+        Some(2),
+        "the matrix model is grid alpha only"
+    );
     assert!(String::from_utf8_lossy(&o.stderr).contains("transport"));
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -9,16 +9,30 @@ use std::time::{Duration, Instant};
 pub fn bin_dir() -> &'static Path {
     static DIR: OnceLock<PathBuf> = OnceLock::new();
     DIR.get_or_init(|| {
-        let root = Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap().to_path_buf();
+        let root = Path::new(env!("CARGO_MANIFEST_DIR"))
+            .parent()
+            .unwrap()
+            .to_path_buf();
         let release = !cfg!(debug_assertions);
         let mut c = Command::new(env!("CARGO"));
-        c.current_dir(&root).args(["build", "--bins", "-p", "supervisor", "-p", "robot-agent", "-p", "radio-medium"]);
+        c.current_dir(&root).args([
+            "build",
+            "--bins",
+            "-p",
+            "supervisor",
+            "-p",
+            "robot-agent",
+            "-p",
+            "radio-medium",
+        ]);
         if release {
             c.arg("--release");
         }
         let st = c.status().expect("running cargo build");
         assert!(st.success(), "building the binaries failed");
-        let target = std::env::var_os("CARGO_TARGET_DIR").map(PathBuf::from).unwrap_or_else(|| root.join("target"));
+        let target = std::env::var_os("CARGO_TARGET_DIR")
+            .map(PathBuf::from)
+            .unwrap_or_else(|| root.join("target"));
         target.join(if release { "release" } else { "debug" })
     })
 }
@@ -44,7 +58,11 @@ pub fn run(args: &[&str]) -> Output {
     c.args(args);
     let out = c.output().expect("starting supervisor");
     if !out.status.success() {
-        eprintln!("supervisor {args:?} failed: {}\n{}", out.status, String::from_utf8_lossy(&out.stderr));
+        eprintln!(
+            "supervisor {args:?} failed: {}\n{}",
+            out.status,
+            String::from_utf8_lossy(&out.stderr)
+        );
     }
     out
 }
@@ -60,7 +78,9 @@ impl Running {
     pub fn start(args: &[&str]) -> Self {
         let mut c = supervisor();
         c.args(args).stdout(Stdio::null()).stderr(Stdio::inherit());
-        Self { child: c.spawn().expect("starting supervisor") }
+        Self {
+            child: c.spawn().expect("starting supervisor"),
+        }
     }
 
     /// Its pid.
@@ -80,7 +100,10 @@ impl Running {
             if let Some(s) = self.child.try_wait().unwrap() {
                 return s;
             }
-            assert!(start.elapsed() < Duration::from_secs(60), "supervisor did not exit");
+            assert!(
+                start.elapsed() < Duration::from_secs(60),
+                "supervisor did not exit"
+            );
             std::thread::sleep(Duration::from_millis(10));
         }
     }
@@ -106,14 +129,29 @@ pub fn eventually(what: &str, limit: Duration, mut cond: impl FnMut() -> bool) {
 /// `--parent-pid <pid>` on their command line).
 pub fn children_of_run(pid: u32) -> Vec<(u32, String)> {
     let mut out = vec![];
-    let Ok(entries) = std::fs::read_dir("/proc") else { return out };
+    let Ok(entries) = std::fs::read_dir("/proc") else {
+        return out;
+    };
     for e in entries.flatten() {
-        let Some(p) = e.file_name().to_str().and_then(|s| s.parse::<u32>().ok()) else { continue };
-        let Ok(cmd) = std::fs::read(format!("/proc/{p}/cmdline")) else { continue };
-        let args: Vec<String> = cmd.split(|&b| b == 0).map(|a| String::from_utf8_lossy(a).into_owned()).collect();
-        if args.windows(2).any(|w| w[0] == "--parent-pid" && w[1] == pid.to_string()) {
+        let Some(p) = e.file_name().to_str().and_then(|s| s.parse::<u32>().ok()) else {
+            continue;
+        };
+        let Ok(cmd) = std::fs::read(format!("/proc/{p}/cmdline")) else {
+            continue;
+        };
+        let args: Vec<String> = cmd
+            .split(|&b| b == 0)
+            .map(|a| String::from_utf8_lossy(a).into_owned())
+            .collect();
+        if args
+            .windows(2)
+            .any(|w| w[0] == "--parent-pid" && w[1] == pid.to_string())
+        {
             // A zombie still counts: it was not reaped.
-            let name = Path::new(&args[0]).file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+            let name = Path::new(&args[0])
+                .file_name()
+                .map(|n| n.to_string_lossy().into_owned())
+                .unwrap_or_default();
             out.push((p, name));
         }
         let _ = cmd;
@@ -168,9 +206,16 @@ pub fn robot_pids(pid: u32) -> std::collections::BTreeMap<u32, u32> {
         if name != "robot-agent" {
             continue;
         }
-        let Ok(cmd) = std::fs::read(format!("/proc/{p}/cmdline")) else { continue };
+        let Ok(cmd) = std::fs::read(format!("/proc/{p}/cmdline")) else {
+            continue;
+        };
         let text = String::from_utf8_lossy(&cmd);
-        if let Some(id) = text.split("\"id\":").nth(1).and_then(|r| r.split(|c: char| !c.is_ascii_digit()).next()).and_then(|d| d.parse().ok()) {
+        if let Some(id) = text
+            .split("\"id\":")
+            .nth(1)
+            .and_then(|r| r.split(|c: char| !c.is_ascii_digit()).next())
+            .and_then(|d| d.parse().ok())
+        {
             out.insert(id, p);
         }
     }
@@ -179,18 +224,29 @@ pub fn robot_pids(pid: u32) -> std::collections::BTreeMap<u32, u32> {
 
 /// Pid of the medium of supervisor `pid`.
 pub fn medium_pid(pid: u32) -> Option<u32> {
-    children_of_run(pid).into_iter().find(|(_, n)| n == "radio-medium").map(|(p, _)| p)
+    children_of_run(pid)
+        .into_iter()
+        .find(|(_, n)| n == "radio-medium")
+        .map(|(p, _)| p)
 }
 
 /// Children of `pid` that are zombies (exited, not reaped).
 pub fn zombies_of(pid: u32) -> Vec<u32> {
     let mut out = vec![];
-    let Ok(entries) = std::fs::read_dir("/proc") else { return out };
+    let Ok(entries) = std::fs::read_dir("/proc") else {
+        return out;
+    };
     for e in entries.flatten() {
-        let Some(p) = e.file_name().to_str().and_then(|s| s.parse::<u32>().ok()) else { continue };
-        let Ok(stat) = std::fs::read_to_string(format!("/proc/{p}/stat")) else { continue };
+        let Some(p) = e.file_name().to_str().and_then(|s| s.parse::<u32>().ok()) else {
+            continue;
+        };
+        let Ok(stat) = std::fs::read_to_string(format!("/proc/{p}/stat")) else {
+            continue;
+        };
         // Fields after the parenthesised name: state, ppid, ...
-        let Some(rest) = stat.rsplit_once(')').map(|(_, r)| r.trim().to_string()) else { continue };
+        let Some(rest) = stat.rsplit_once(')').map(|(_, r)| r.trim().to_string()) else {
+            continue;
+        };
         let f: Vec<&str> = rest.split_whitespace().collect();
         if f.len() > 1 && f[0] == "Z" && f[1] == pid.to_string() {
             out.push(p);

@@ -5,35 +5,67 @@ use nix::sys::signal::Signal;
 use std::time::Duration;
 
 fn column(dir: &std::path::Path, file: &str, col: usize) -> Vec<String> {
-    csv_rows(&dir.join(file)).iter().map(|r| r[col].to_string()).collect()
+    csv_rows(&dir.join(file))
+        .iter()
+        .map(|r| r[col].to_string())
+        .collect()
 }
 
 #[test]
 fn half_the_fleet_killed_from_outside_is_detected_within_two_ticks_and_nothing_is_lost() {
     let dir = scratch("external-kills");
     let out = dir.join("r");
-    let mut sup = Running::start(&["run", "--robots", "40", "--steps", "600", "--tick-period-ms", "15", "--transport", "iceoryx2", "--out", out.to_str().unwrap()]);
+    let mut sup = Running::start(&[
+        "run",
+        "--robots",
+        "40",
+        "--steps",
+        "600",
+        "--tick-period-ms",
+        "15",
+        "--transport",
+        "iceoryx2",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
     let metrics = out.join("metrics.csv");
-    eventually("the fleet is up", Duration::from_secs(60), || robot_pids(sup.pid()).len() == 40);
+    eventually("the fleet is up", Duration::from_secs(60), || {
+        robot_pids(sup.pid()).len() == 40
+    });
     let pids = robot_pids(sup.pid());
     // 20 victims at ticks spread over the run (fixed, so the test is repeatable).
-    let victims: Vec<(u32, usize)> = (0..20u32).map(|k| ((k * 7) % 40, 30 + (k as usize * 97) % 500)).collect();
+    let victims: Vec<(u32, usize)> = (0..20u32)
+        .map(|k| ((k * 7) % 40, 30 + (k as usize * 97) % 500))
+        .collect();
     let mut observed = vec![];
     for &(id, at) in &victims {
-        eventually(&format!("tick {at} is recorded"), Duration::from_secs(120), || rows_so_far(&metrics) > at);
+        eventually(
+            &format!("tick {at} is recorded"),
+            Duration::from_secs(120),
+            || rows_so_far(&metrics) > at,
+        );
         let seen = rows_so_far(&metrics) - 1;
         signal_pid(pids[&id], Signal::SIGKILL);
         observed.push(seen);
     }
     assert!(sup.wait().success(), "the run completes");
     assert_one_row_per_tick(&out, 601);
-    let alive: Vec<usize> = column(&out, "metrics.csv", 1).iter().map(|v| v.parse().unwrap()).collect();
+    let alive: Vec<usize> = column(&out, "metrics.csv", 1)
+        .iter()
+        .map(|v| v.parse().unwrap())
+        .collect();
     for (t, &a) in alive.iter().enumerate() {
         let killed_before = observed.iter().filter(|&&s| s < t).count();
         // `seen` may lag the medium by a tick, hence 3 = the 2-tick bound + that lag.
         let surely_dead = observed.iter().filter(|&&s| s + 3 <= t).count();
-        assert!(a >= 40 - killed_before, "tick {t}: {a} alive but only {killed_before} kills sent");
-        assert!(a <= 40 - surely_dead, "tick {t}: {a} alive, {surely_dead} kills older than 3 ticks");
+        assert!(
+            a >= 40 - killed_before,
+            "tick {t}: {a} alive but only {killed_before} kills sent"
+        );
+        assert!(
+            a <= 40 - surely_dead,
+            "tick {t}: {a} alive, {surely_dead} kills older than 3 ticks"
+        );
     }
     let kinds = column(&out, "events.csv", 3);
     let causes = column(&out, "events.csv", 4);
@@ -41,8 +73,16 @@ fn half_the_fleet_killed_from_outside_is_detected_within_two_ticks_and_nothing_i
     assert!(causes.iter().all(|c| c == "external"));
     assert_eq!(summary(&out)["events"]["death"], 20);
     assert!(zombies_of(sup.pid()).is_empty());
-    eventually("no process of the run is left", Duration::from_secs(20), || children_of_run(sup.pid()).is_empty());
-    assert!(run_files(sup.pid()).is_empty(), "iceoryx2 files left: {:?}", run_files(sup.pid()));
+    eventually(
+        "no process of the run is left",
+        Duration::from_secs(20),
+        || children_of_run(sup.pid()).is_empty(),
+    );
+    assert!(
+        run_files(sup.pid()).is_empty(),
+        "iceoryx2 files left: {:?}",
+        run_files(sup.pid())
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }
 
@@ -50,22 +90,65 @@ fn half_the_fleet_killed_from_outside_is_detected_within_two_ticks_and_nothing_i
 fn a_paused_robot_misses_deadlines_is_not_declared_dead_and_carries_on_after() {
     let dir = scratch("pause");
     let out = dir.join("r");
-    let o = run(&["run", "--robots", "8", "--steps", "80", "--pause", "2@20+10", "--deadline-ms", "50", "--poses", "--out", out.to_str().unwrap()]);
+    let o = run(&[
+        "run",
+        "--robots",
+        "8",
+        "--steps",
+        "80",
+        "--pause",
+        "2@20+10",
+        "--deadline-ms",
+        "50",
+        "--poses",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
     assert!(o.status.success());
-    let events: Vec<(String, String, String)> = csv_rows(&out.join("events.csv")).iter().map(|r| (r[0].to_string(), r[2].to_string(), r[3].to_string())).collect();
-    assert_eq!(events, [("20".into(), "2".into(), "pause".into()), ("30".into(), "2".into(), "resume".into())]);
-    let misses: Vec<u32> = column(&out, "metrics.csv", 5).iter().map(|v| v.parse().unwrap()).collect();
+    let events: Vec<(String, String, String)> = csv_rows(&out.join("events.csv"))
+        .iter()
+        .map(|r| (r[0].to_string(), r[2].to_string(), r[3].to_string()))
+        .collect();
+    assert_eq!(
+        events,
+        [
+            ("20".into(), "2".into(), "pause".into()),
+            ("30".into(), "2".into(), "resume".into())
+        ]
+    );
+    let misses: Vec<u32> = column(&out, "metrics.csv", 5)
+        .iter()
+        .map(|v| v.parse().unwrap())
+        .collect();
     let during: u32 = misses[21..=30].iter().sum();
-    assert!(during >= 9, "the frozen robot misses the deadline while paused: {:?}", &misses[18..34]);
-    assert_eq!(misses[35..].iter().sum::<u32>(), 0, "and answers again after");
+    assert!(
+        during >= 9,
+        "the frozen robot misses the deadline while paused: {:?}",
+        &misses[18..34]
+    );
+    assert_eq!(
+        misses[35..].iter().sum::<u32>(),
+        0,
+        "and answers again after"
+    );
     let alive = column(&out, "metrics.csv", 1);
-    assert!(alive.iter().all(|a| a == "8"), "a paused robot is not declared dead");
+    assert!(
+        alive.iter().all(|a| a == "8"),
+        "a paused robot is not declared dead"
+    );
     // It moves again after the resume.
     let poses = csv_rows(&out.join("poses.csv"));
-    let mut after: Vec<(String, String)> = poses.iter().filter(|r| &r[1] == "2" && r[0].parse::<usize>().unwrap() >= 35).map(|r| (r[2].to_string(), r[3].to_string())).collect();
+    let mut after: Vec<(String, String)> = poses
+        .iter()
+        .filter(|r| &r[1] == "2" && r[0].parse::<usize>().unwrap() >= 35)
+        .map(|r| (r[2].to_string(), r[3].to_string()))
+        .collect();
     after.sort();
     after.dedup();
-    assert!(after.len() > 2, "robot 2 should keep moving after its resume: {after:?}");
+    assert!(
+        after.len() > 2,
+        "robot 2 should keep moving after its resume: {after:?}"
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }
 
@@ -73,15 +156,53 @@ fn a_paused_robot_misses_deadlines_is_not_declared_dead_and_carries_on_after() {
 fn respawns_stop_at_the_restart_limit() {
     let dir = scratch("restarts");
     let out = dir.join("r");
-    let o = run(&["run", "--robots", "6", "--steps", "260", "--tick-period-ms", "10", "--kill", "1@10", "--kill", "1@90", "--kill", "1@170", "--respawn-after", "5", "--max-restarts", "2", "--restart-window", "1000", "--out", out.to_str().unwrap()]);
+    let o = run(&[
+        "run",
+        "--robots",
+        "6",
+        "--steps",
+        "260",
+        "--tick-period-ms",
+        "10",
+        "--kill",
+        "1@10",
+        "--kill",
+        "1@90",
+        "--kill",
+        "1@170",
+        "--respawn-after",
+        "5",
+        "--max-restarts",
+        "2",
+        "--restart-window",
+        "1000",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
     assert!(o.status.success());
     let kinds = column(&out, "events.csv", 3);
     let robots = column(&out, "events.csv", 2);
     assert!(robots.iter().all(|r| r == "1"));
-    assert_eq!(kinds, ["kill", "death", "respawn", "kill", "death", "respawn", "kill", "death", "restart-limit"]);
+    assert_eq!(
+        kinds,
+        [
+            "kill",
+            "death",
+            "respawn",
+            "kill",
+            "death",
+            "respawn",
+            "kill",
+            "death",
+            "restart-limit"
+        ]
+    );
     let alive = column(&out, "metrics.csv", 1);
     assert_eq!(alive.last().unwrap(), "5", "it stays dead after the limit");
-    assert!(alive[60..80].iter().all(|a| a == "6"), "it was back between the kills");
+    assert!(
+        alive[60..80].iter().all(|a| a == "6"),
+        "it was back between the kills"
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }
 
@@ -89,9 +210,19 @@ fn respawns_stop_at_the_restart_limit() {
 fn a_medium_killed_mid_run_is_noticed_and_what_was_recorded_is_saved() {
     let dir = scratch("medium-kill");
     let out = dir.join("r");
-    let mut sup = Running::start(&["run", "--robots", "6", "--steps", "1000000", "--out", out.to_str().unwrap()]);
+    let mut sup = Running::start(&[
+        "run",
+        "--robots",
+        "6",
+        "--steps",
+        "1000000",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
     let metrics = out.join("metrics.csv");
-    eventually("the run is under way", Duration::from_secs(60), || rows_so_far(&metrics) > 20);
+    eventually("the run is under way", Duration::from_secs(60), || {
+        rows_so_far(&metrics) > 20
+    });
     signal_pid(medium_pid(sup.pid()).unwrap(), Signal::SIGKILL);
     let status = sup.wait();
     assert!(!status.success(), "a run whose medium died exits non-zero");
@@ -99,25 +230,55 @@ fn a_medium_killed_mid_run_is_noticed_and_what_was_recorded_is_saved() {
     assert_eq!(s["reason"], "medium-died");
     assert_one_row_per_tick(&out, s["ticks_recorded"].as_u64().unwrap() as usize);
     assert!(column(&out, "events.csv", 3).contains(&"medium-death".to_string()));
-    eventually("no process of the run is left", Duration::from_secs(20), || children_of_run(sup.pid()).is_empty());
-    eventually("no iceoryx2 file of the run is left", Duration::from_secs(20), || run_files(sup.pid()).is_empty());
+    eventually(
+        "no process of the run is left",
+        Duration::from_secs(20),
+        || children_of_run(sup.pid()).is_empty(),
+    );
+    eventually(
+        "no iceoryx2 file of the run is left",
+        Duration::from_secs(20),
+        || run_files(sup.pid()).is_empty(),
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]
 fn after_the_supervisor_is_killed_the_next_run_starts_and_ends_cleanly() {
     let dir = scratch("next-run");
-    let mut sup = Running::start(&["run", "--robots", "6", "--steps", "1000000", "--out", dir.join("a").to_str().unwrap()]);
+    let mut sup = Running::start(&[
+        "run",
+        "--robots",
+        "6",
+        "--steps",
+        "1000000",
+        "--out",
+        dir.join("a").to_str().unwrap(),
+    ]);
     let metrics = dir.join("a").join("metrics.csv");
-    eventually("the run is under way", Duration::from_secs(60), || rows_so_far(&metrics) > 20);
+    eventually("the run is under way", Duration::from_secs(60), || {
+        rows_so_far(&metrics) > 20
+    });
     sup.signal(Signal::SIGKILL);
     sup.wait();
-    let mut next = Running::start(&["run", "--robots", "6", "--steps", "40", "--out", dir.join("b").to_str().unwrap()]);
+    let mut next = Running::start(&[
+        "run",
+        "--robots",
+        "6",
+        "--steps",
+        "40",
+        "--out",
+        dir.join("b").to_str().unwrap(),
+    ]);
     assert!(next.wait().success());
     assert_one_row_per_tick(&dir.join("b"), 41);
     for p in [sup.pid(), next.pid()] {
-        eventually("no process is left", Duration::from_secs(20), || children_of_run(p).is_empty());
-        eventually("no iceoryx2 file is left", Duration::from_secs(20), || run_files(p).is_empty());
+        eventually("no process is left", Duration::from_secs(20), || {
+            children_of_run(p).is_empty()
+        });
+        eventually("no iceoryx2 file is left", Duration::from_secs(20), || {
+            run_files(p).is_empty()
+        });
     }
     let _ = std::fs::remove_dir_all(&dir);
 }

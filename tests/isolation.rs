@@ -19,12 +19,19 @@ fn prefix_of(pid: u32) -> Option<String> {
 /// Returns what it managed to do.
 fn rogue_attempts(prefix: &str) -> Vec<String> {
     let config = shared::ipc::config(prefix).unwrap();
-    let node = NodeBuilder::new().config(&config).create::<ipc::Service>().unwrap();
+    let node = NodeBuilder::new()
+        .config(&config)
+        .create::<ipc::Service>()
+        .unwrap();
     let mut got_in = vec![];
     let name = |s: &str| -> ServiceName { s.try_into().unwrap() };
     for id in [0u32, 3] {
         let a = name(&shared::ipc::action_service(id));
-        if let Ok(svc) = node.service_builder(&a).publish_subscribe::<Action>().open() {
+        if let Ok(svc) = node
+            .service_builder(&a)
+            .publish_subscribe::<Action>()
+            .open()
+        {
             if let Ok(p) = svc.publisher_builder().create() {
                 let mut bad = Action::new(id + 1, 0, f64::NAN, shared::wire::RobotState::Forward);
                 bad.broadcast.len = 10_000;
@@ -48,8 +55,18 @@ fn rogue_attempts(prefix: &str) -> Vec<String> {
         }
     }
     let s = name(shared::ipc::SNAPSHOT_SERVICE);
-    if let Ok(svc) = node.service_builder(&s).publish_subscribe::<[RobotTruth]>().user_header::<SnapshotHeader>().open() {
-        if svc.publisher_builder().initial_max_slice_len(64).create().is_ok() {
+    if let Ok(svc) = node
+        .service_builder(&s)
+        .publish_subscribe::<[RobotTruth]>()
+        .user_header::<SnapshotHeader>()
+        .open()
+    {
+        if svc
+            .publisher_builder()
+            .initial_max_slice_len(64)
+            .create()
+            .is_ok()
+        {
             got_in.push("publisher on snapshot".into());
         }
     }
@@ -66,32 +83,60 @@ fn rogue_attempts(prefix: &str) -> Vec<String> {
 #[test]
 fn a_rogue_process_is_refused_by_every_service_and_the_run_is_unchanged() {
     let dir = scratch("rogue");
-    let args = ["run", "--robots", "20", "--steps", "300", "--seed", "21", "--tick-period-ms", "5", "--poses"];
+    let args = [
+        "run",
+        "--robots",
+        "20",
+        "--steps",
+        "300",
+        "--seed",
+        "21",
+        "--tick-period-ms",
+        "5",
+        "--poses",
+    ];
     let out = dir.join("with-rogue");
     let mut a: Vec<&str> = args.to_vec();
     a.extend(["--out", out.to_str().unwrap()]);
     let mut sup = Running::start(&a);
     let metrics = out.join("metrics.csv");
-    eventually("the run is under way", Duration::from_secs(60), || rows_so_far(&metrics) > 10);
+    eventually("the run is under way", Duration::from_secs(60), || {
+        rows_so_far(&metrics) > 10
+    });
     let prefix = prefix_of(sup.pid()).expect("the run's prefix");
     // The rogue really found the run: it may listen to the truth (one spare slot, for a
     // viewer), it just cannot speak.
     {
         let config = shared::ipc::config(&prefix).unwrap();
-        let node = NodeBuilder::new().config(&config).create::<ipc::Service>().unwrap();
+        let node = NodeBuilder::new()
+            .config(&config)
+            .create::<ipc::Service>()
+            .unwrap();
         let s: ServiceName = shared::ipc::SNAPSHOT_SERVICE.try_into().unwrap();
-        let svc = node.service_builder(&s).publish_subscribe::<[RobotTruth]>().user_header::<SnapshotHeader>().open().expect("the rogue finds the run's snapshot service");
+        let svc = node
+            .service_builder(&s)
+            .publish_subscribe::<[RobotTruth]>()
+            .user_header::<SnapshotHeader>()
+            .open()
+            .expect("the rogue finds the run's snapshot service");
         assert!(svc.subscriber_builder().create().is_ok());
     }
     let got_in = rogue_attempts(&prefix);
     assert!(got_in.is_empty(), "the rogue got in: {got_in:?}");
-    assert!(rows_so_far(&metrics) < 300, "the rogue tried while the run went on");
+    assert!(
+        rows_so_far(&metrics) < 300,
+        "the rogue tried while the run went on"
+    );
     assert!(sup.wait().success());
     let alone = dir.join("alone");
     let mut b: Vec<&str> = args.to_vec();
     b.extend(["--transport", "inproc", "--out", alone.to_str().unwrap()]);
     assert!(run(&b).status.success());
-    assert!(std::fs::read(out.join("poses.csv")).unwrap() == std::fs::read(alone.join("poses.csv")).unwrap(), "the rogue changed the run");
+    assert!(
+        std::fs::read(out.join("poses.csv")).unwrap()
+            == std::fs::read(alone.join("poses.csv")).unwrap(),
+        "the rogue changed the run"
+    );
     assert_eq!(summary(&out)["invalid_samples"]["action"], 0);
     let _ = std::fs::remove_dir_all(&dir);
 }
@@ -100,7 +145,21 @@ fn a_rogue_process_is_refused_by_every_service_and_the_run_is_unchanged() {
 fn two_concurrent_runs_with_the_same_seed_give_what_each_gives_alone() {
     let dir = scratch("concurrent");
     let args = |out: &std::path::Path| -> Vec<String> {
-        ["run", "--robots", "20", "--steps", "200", "--seed", "5", "--poses", "--out", out.to_str().unwrap()].iter().map(|s| s.to_string()).collect()
+        [
+            "run",
+            "--robots",
+            "20",
+            "--steps",
+            "200",
+            "--seed",
+            "5",
+            "--poses",
+            "--out",
+            out.to_str().unwrap(),
+        ]
+        .iter()
+        .map(|s| s.to_string())
+        .collect()
     };
     let (a, b, c) = (dir.join("a"), dir.join("b"), dir.join("alone"));
     let aa = args(&a);
@@ -109,10 +168,18 @@ fn two_concurrent_runs_with_the_same_seed_give_what_each_gives_alone() {
     let mut rb = Running::start(&bb.iter().map(String::as_str).collect::<Vec<_>>());
     assert!(ra.wait().success() && rb.wait().success());
     let cc = args(&c);
-    assert!(run(&cc.iter().map(String::as_str).collect::<Vec<_>>()).status.success());
+    assert!(run(&cc.iter().map(String::as_str).collect::<Vec<_>>())
+        .status
+        .success());
     let pa = std::fs::read(a.join("poses.csv")).unwrap();
-    assert!(pa == std::fs::read(b.join("poses.csv")).unwrap(), "concurrent runs differ");
-    assert!(pa == std::fs::read(c.join("poses.csv")).unwrap(), "a concurrent run differs from the same run alone");
+    assert!(
+        pa == std::fs::read(b.join("poses.csv")).unwrap(),
+        "concurrent runs differ"
+    );
+    assert!(
+        pa == std::fs::read(c.join("poses.csv")).unwrap(),
+        "a concurrent run differs from the same run alone"
+    );
     for d in [&a, &b, &c] {
         assert_eq!(summary(d)["deadline_misses"], 0);
     }

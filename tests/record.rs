@@ -218,7 +218,10 @@ fn a_run_killed_with_sigkill_leaves_a_recording_readable_to_its_last_tick() {
     // The recording is written right after metrics.csv, so a kill between the two
     // leaves it at most one tick behind.
     let rows = rows_so_far(&metrics) as u64;
-    assert!(t >= 38 && t + 2 >= rows, "readable up to tick {t}, metrics.csv has {rows} rows");
+    assert!(
+        t >= 38 && t + 2 >= rows,
+        "readable up to tick {t}, metrics.csv has {rows} rows"
+    );
     let out = dir.join("partial");
     let o = run(&["replay", s(&f), "--partial", "--out", s(&out)]);
     assert!(o.status.success(), "{}", stderr(&o));

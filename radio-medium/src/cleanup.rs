@@ -48,7 +48,11 @@ fn remove_with_empty_node_dir(p: &Path) -> bool {
     let removed = std::fs::remove_file(p).is_ok();
     // iceoryx2 keeps each node's files in `nodes/<node id>/`; only an empty one goes.
     if let Some(dir) = p.parent() {
-        if dir.parent().and_then(Path::file_name).is_some_and(|n| n == "nodes") {
+        if dir
+            .parent()
+            .and_then(Path::file_name)
+            .is_some_and(|n| n == "nodes")
+        {
             let _ = std::fs::remove_dir(dir);
         }
     }

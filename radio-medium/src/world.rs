@@ -39,7 +39,17 @@ impl MediumParams {
 
 /// The initial truth of robots at `(x, y, heading)`: alive, Forward, headings wrapped.
 pub fn initial_truth(initial: &[(f64, f64, f64)]) -> Vec<RobotTruth> {
-    initial.iter().map(|&(x, y, h)| RobotTruth { x, y, heading: wrap_angle(h), state: 0, alive: 1, _pad: [0; 6] }).collect()
+    initial
+        .iter()
+        .map(|&(x, y, h)| RobotTruth {
+            x,
+            y,
+            heading: wrap_angle(h),
+            state: 0,
+            alive: 1,
+            _pad: [0; 6],
+        })
+        .collect()
 }
 
 /// Every robot's truth, indexed by id.

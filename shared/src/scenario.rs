@@ -263,7 +263,10 @@ impl FromStr for Delay {
         if !(fixed_ms.is_finite() && random_ms.is_finite() && fixed_ms >= 0.0 && random_ms >= 0.0) {
             return Err(bad());
         }
-        Ok(Self { fixed_ms, random_ms })
+        Ok(Self {
+            fixed_ms,
+            random_ms,
+        })
     }
 }
 
@@ -307,7 +310,17 @@ pub struct AsyncTiming {
 
 impl Default for AsyncTiming {
     fn default() -> Self {
-        Self { physics_hz: 50.0, time_scale: 1.0, sense_hz: 50.0, control_hz: 50.0, jitter: 0.0, drift_ppm: 0.0, radio_delay: Delay::default(), radio_loss: 0.0, liveness_ms: 2000.0 }
+        Self {
+            physics_hz: 50.0,
+            time_scale: 1.0,
+            sense_hz: 50.0,
+            control_hz: 50.0,
+            jitter: 0.0,
+            drift_ppm: 0.0,
+            radio_delay: Delay::default(),
+            radio_loss: 0.0,
+            liveness_ms: 2000.0,
+        }
     }
 }
 
@@ -575,7 +588,12 @@ impl Scenario {
             ("asynchronous.drift_ppm", a.drift_ppm, 0.0, 1_000_000.0),
             ("asynchronous.radio_loss", a.radio_loss, 0.0, 1.0),
             ("asynchronous.liveness_ms", a.liveness_ms, 1.0, 3_600_000.0),
-            ("asynchronous.radio_delay", a.radio_delay.fixed_ms + a.radio_delay.random_ms, 0.0, 60_000.0),
+            (
+                "asynchronous.radio_delay",
+                a.radio_delay.fixed_ms + a.radio_delay.random_ms,
+                0.0,
+                60_000.0,
+            ),
         ] {
             if !(v.is_finite() && v >= lo && v <= hi) {
                 return Err(err(field, v, format!("{lo}..={hi}")));
@@ -605,7 +623,11 @@ impl Scenario {
             ));
         }
         if self.timing == Timing::Async && self.transport != Transport::Iceoryx2 {
-            return Err(err("timing", "async", format!("only with transport iceoryx2, not {}", self.transport)));
+            return Err(err(
+                "timing",
+                "async",
+                format!("only with transport iceoryx2, not {}", self.transport),
+            ));
         }
         if self.tick_period_ms > 60_000 {
             return Err(err("tick_period_ms", self.tick_period_ms, "0..=60000"));

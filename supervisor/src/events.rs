@@ -64,21 +64,36 @@ impl EventLog {
     /// A log writing `events.csv` in `dir`.
     pub fn create(dir: &std::path::Path) -> anyhow::Result<Self> {
         use anyhow::Context;
-        let mut w = csv::Writer::from_path(dir.join("events.csv")).context("creating events.csv")?;
+        let mut w =
+            csv::Writer::from_path(dir.join("events.csv")).context("creating events.csv")?;
         w.write_record(["tick", "wall_seconds", "robot", "kind", "cause"])?;
         w.flush()?;
-        Ok(Self { writer: Some(w), counts: Default::default(), all: vec![] })
+        Ok(Self {
+            writer: Some(w),
+            counts: Default::default(),
+            all: vec![],
+        })
     }
 
     /// A log that keeps events in memory only.
     pub fn in_memory() -> Self {
-        Self { writer: None, counts: Default::default(), all: vec![] }
+        Self {
+            writer: None,
+            counts: Default::default(),
+            all: vec![],
+        }
     }
 
     /// Appends an event and flushes it.
     pub fn push(&mut self, e: Event) -> anyhow::Result<()> {
         if let Some(w) = &mut self.writer {
-            w.write_record([e.tick.to_string(), format!("{:.6}", e.wall_seconds), e.robot.map_or(String::new(), |r| r.to_string()), e.kind.name().to_string(), e.cause.clone()])?;
+            w.write_record([
+                e.tick.to_string(),
+                format!("{:.6}", e.wall_seconds),
+                e.robot.map_or(String::new(), |r| r.to_string()),
+                e.kind.name().to_string(),
+                e.cause.clone(),
+            ])?;
             w.flush()?;
         }
         *self.counts.entry(e.kind.name()).or_default() += 1;

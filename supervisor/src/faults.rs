@@ -63,12 +63,22 @@ impl FaultInjector {
     }
 
     fn pick(&self, target: &Target, tick: u64, salt: u64) -> Vec<u32> {
-        let live: Vec<u32> = (0..self.alive.len() as u32).filter(|&i| self.alive[i as usize]).collect();
+        let live: Vec<u32> = (0..self.alive.len() as u32)
+            .filter(|&i| self.alive[i as usize])
+            .collect();
         let mut rng = rng_for(self.seed, Domain::Faults, &[tick, salt]);
         let n = match target {
-            Target::Ids(ids) => return ids.iter().copied().filter(|&i| self.alive.get(i as usize) == Some(&true)).collect(),
+            Target::Ids(ids) => {
+                return ids
+                    .iter()
+                    .copied()
+                    .filter(|&i| self.alive.get(i as usize) == Some(&true))
+                    .collect()
+            }
             Target::Count(n) => (*n as usize).min(live.len()),
-            Target::Percent(p) => ((live.len() as f64 * p / 100.0).floor() as usize).max(1).min(live.len()),
+            Target::Percent(p) => ((live.len() as f64 * p / 100.0).floor() as usize)
+                .max(1)
+                .min(live.len()),
         };
         let mut chosen = live;
         chosen.shuffle(&mut rng);
@@ -78,7 +88,14 @@ impl FaultInjector {
     }
 
     /// Handles the snapshot of `tick`; `wall` is seconds since the run started.
-    pub fn on_tick(&mut self, tick: u64, truth: &[RobotTruth], wall: f64, fleet: &mut dyn FleetControl, log: &mut EventLog) -> Result<()> {
+    pub fn on_tick(
+        &mut self,
+        tick: u64,
+        truth: &[RobotTruth],
+        wall: f64,
+        fleet: &mut dyn FleetControl,
+        log: &mut EventLog,
+    ) -> Result<()> {
         // Deaths and returns the medium detected.
         for (i, t) in truth.iter().enumerate() {
             let now = t.alive == 1;
@@ -94,14 +111,30 @@ impl FaultInjector {
                     }
                     None => "external",
                 };
-                log.push(Event { tick, wall_seconds: wall, robot: Some(id), kind: EventKind::Death, cause: cause.into() })?;
+                log.push(Event {
+                    tick,
+                    wall_seconds: wall,
+                    robot: Some(id),
+                    kind: EventKind::Death,
+                    cause: cause.into(),
+                })?;
                 self.resumes.remove(&id);
                 if let Some(after) = self.schedule.respawn_after {
                     let window_start = tick.saturating_sub(self.schedule.restart_window);
                     let recent = self.restarts.entry(id).or_default();
                     recent.retain(|&t| t > window_start);
                     if recent.len() as u32 >= self.schedule.max_restarts {
-                        log.push(Event { tick, wall_seconds: wall, robot: Some(id), kind: EventKind::RestartLimit, cause: format!("{} restarts within {} ticks", recent.len(), self.schedule.restart_window) })?;
+                        log.push(Event {
+                            tick,
+                            wall_seconds: wall,
+                            robot: Some(id),
+                            kind: EventKind::RestartLimit,
+                            cause: format!(
+                                "{} restarts within {} ticks",
+                                recent.len(),
+                                self.schedule.restart_window
+                            ),
+                        })?;
                     } else {
                         self.respawns.insert(id, tick + after);
                     }
@@ -109,48 +142,103 @@ impl FaultInjector {
             }
             self.alive[i] = now;
         }
-        let kill = |me: &mut Self, id: u32, why: &'static str, log: &mut EventLog, fleet: &mut dyn FleetControl| -> Result<()> {
+        let kill = |me: &mut Self,
+                    id: u32,
+                    why: &'static str,
+                    log: &mut EventLog,
+                    fleet: &mut dyn FleetControl|
+         -> Result<()> {
             if me.alive[id as usize] && !me.killed_by_us.contains_key(&id) {
                 fleet.kill(id);
                 me.killed_by_us.insert(id, (tick, why));
                 me.kill_wall.insert(id, wall);
-                log.push(Event { tick, wall_seconds: wall, robot: Some(id), kind: EventKind::Kill, cause: why.into() })?;
+                log.push(Event {
+                    tick,
+                    wall_seconds: wall,
+                    robot: Some(id),
+                    kind: EventKind::Kill,
+                    cause: why.into(),
+                })?;
             }
             Ok(())
         };
-        let kills: Vec<Vec<u32>> = self.schedule.kill.iter().enumerate().filter(|(_, k)| k.tick == tick).map(|(j, k)| self.pick(&k.target, tick, j as u64)).collect();
+        let kills: Vec<Vec<u32>> = self
+            .schedule
+            .kill
+            .iter()
+            .enumerate()
+            .filter(|(_, k)| k.tick == tick)
+            .map(|(j, k)| self.pick(&k.target, tick, j as u64))
+            .collect();
         for id in kills.into_iter().flatten() {
             kill(self, id, "schedule", log, fleet)?;
         }
         if self.schedule.chaos_kill_rate > 0.0 {
             for id in 0..self.alive.len() as u32 {
-                if unit(self.seed, Domain::Faults, &[tick, u64::from(id), 0xC4A05]) < self.schedule.chaos_kill_rate {
+                if unit(self.seed, Domain::Faults, &[tick, u64::from(id), 0xC4A05])
+                    < self.schedule.chaos_kill_rate
+                {
                     kill(self, id, "chaos", log, fleet)?;
                 }
             }
         }
-        let pauses: Vec<(Vec<u32>, u64)> = self.schedule.pause.iter().enumerate().filter(|(_, p)| p.tick == tick).map(|(j, p)| (self.pick(&p.target, tick, 1000 + j as u64), p.duration)).collect();
+        let pauses: Vec<(Vec<u32>, u64)> = self
+            .schedule
+            .pause
+            .iter()
+            .enumerate()
+            .filter(|(_, p)| p.tick == tick)
+            .map(|(j, p)| (self.pick(&p.target, tick, 1000 + j as u64), p.duration))
+            .collect();
         for (ids, duration) in pauses {
             for id in ids {
                 if !self.resumes.contains_key(&id) && !self.killed_by_us.contains_key(&id) {
                     fleet.pause(id);
                     self.resumes.insert(id, tick + duration);
-                    log.push(Event { tick, wall_seconds: wall, robot: Some(id), kind: EventKind::Pause, cause: format!("schedule, {duration} ticks") })?;
+                    log.push(Event {
+                        tick,
+                        wall_seconds: wall,
+                        robot: Some(id),
+                        kind: EventKind::Pause,
+                        cause: format!("schedule, {duration} ticks"),
+                    })?;
                 }
             }
         }
-        let due: Vec<u32> = self.resumes.iter().filter(|(_, &t)| t <= tick).map(|(&id, _)| id).collect();
+        let due: Vec<u32> = self
+            .resumes
+            .iter()
+            .filter(|(_, &t)| t <= tick)
+            .map(|(&id, _)| id)
+            .collect();
         for id in due {
             self.resumes.remove(&id);
             fleet.resume(id);
-            log.push(Event { tick, wall_seconds: wall, robot: Some(id), kind: EventKind::Resume, cause: "schedule".into() })?;
+            log.push(Event {
+                tick,
+                wall_seconds: wall,
+                robot: Some(id),
+                kind: EventKind::Resume,
+                cause: "schedule".into(),
+            })?;
         }
-        let due: Vec<u32> = self.respawns.iter().filter(|(_, &t)| t <= tick).map(|(&id, _)| id).collect();
+        let due: Vec<u32> = self
+            .respawns
+            .iter()
+            .filter(|(_, &t)| t <= tick)
+            .map(|(&id, _)| id)
+            .collect();
         for id in due {
             self.respawns.remove(&id);
             fleet.respawn(id)?;
             self.restarts.entry(id).or_default().push(tick);
-            log.push(Event { tick, wall_seconds: wall, robot: Some(id), kind: EventKind::Respawn, cause: "restart-policy".into() })?;
+            log.push(Event {
+                tick,
+                wall_seconds: wall,
+                robot: Some(id),
+                kind: EventKind::Respawn,
+                cause: "restart-policy".into(),
+            })?;
         }
         Ok(())
     }
@@ -187,7 +275,13 @@ mod tests {
     }
 
     fn truth(alive: &[bool]) -> Vec<RobotTruth> {
-        alive.iter().map(|&a| RobotTruth { alive: u8::from(a), ..Default::default() }).collect()
+        alive
+            .iter()
+            .map(|&a| RobotTruth {
+                alive: u8::from(a),
+                ..Default::default()
+            })
+            .collect()
     }
 
     #[test]
@@ -211,29 +305,47 @@ mod tests {
             if tick == 6 {
                 alive[1] = true;
             }
-            f.on_tick(tick, &truth(&alive), tick as f64, &mut fleet, &mut log).unwrap();
+            f.on_tick(tick, &truth(&alive), tick as f64, &mut fleet, &mut log)
+                .unwrap();
         }
         assert_eq!(fleet.log, ["pause 0", "kill 1", "resume 0", "respawn 1"]);
-        let kinds: Vec<_> = log.events().iter().map(|e| (e.tick, e.kind, e.cause.as_str())).collect();
-        assert_eq!(kinds, [
-            (1, EventKind::Pause, "schedule, 3 ticks"),
-            (2, EventKind::Kill, "schedule"),
-            (3, EventKind::Death, "schedule"),
-            (4, EventKind::Resume, "schedule"),
-            (5, EventKind::Respawn, "restart-policy"),
-            (8, EventKind::Death, "external"),
-            (8, EventKind::RestartLimit, "1 restarts within 100 ticks"),
-        ]);
+        let kinds: Vec<_> = log
+            .events()
+            .iter()
+            .map(|e| (e.tick, e.kind, e.cause.as_str()))
+            .collect();
+        assert_eq!(
+            kinds,
+            [
+                (1, EventKind::Pause, "schedule, 3 ticks"),
+                (2, EventKind::Kill, "schedule"),
+                (3, EventKind::Death, "schedule"),
+                (4, EventKind::Resume, "schedule"),
+                (5, EventKind::Respawn, "restart-policy"),
+                (8, EventKind::Death, "external"),
+                (8, EventKind::RestartLimit, "1 restarts within 100 ticks"),
+            ]
+        );
         assert_eq!(f.detection_ticks, [1]);
     }
 
     #[test]
     fn a_fraction_kills_that_share_of_the_live_robots_reproducibly() {
-        let sched = FaultSchedule { kill: vec!["50%@0".parse().unwrap()], ..Default::default() };
+        let sched = FaultSchedule {
+            kill: vec!["50%@0".parse().unwrap()],
+            ..Default::default()
+        };
         let run = || {
             let mut f = FaultInjector::new(sched.clone(), 9, 10);
             let mut fleet = Fake::default();
-            f.on_tick(0, &truth(&[true; 10]), 0.0, &mut fleet, &mut EventLog::in_memory()).unwrap();
+            f.on_tick(
+                0,
+                &truth(&[true; 10]),
+                0.0,
+                &mut fleet,
+                &mut EventLog::in_memory(),
+            )
+            .unwrap();
             fleet.log
         };
         let a = run();

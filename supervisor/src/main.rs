@@ -33,7 +33,14 @@ fn main() -> ExitCode {
                 }
             };
             let (s, dir) = scenario;
-            match execute_with(&s, &dir, args.bin_dir.as_deref(), &stop, args.record.as_deref(), args.watch) {
+            match execute_with(
+                &s,
+                &dir,
+                args.bin_dir.as_deref(),
+                &stop,
+                args.record.as_deref(),
+                args.watch,
+            ) {
                 Ok(o) => {
                     let _ = writeln!(std::io::stdout(), "{}", describe(&o));
                     ExitCode::from(o.exit_code)

@@ -9,8 +9,15 @@ use shared::wire::{RobotTruth, SnapshotHeader};
 use std::sync::atomic::{AtomicBool, Ordering};
 
 /// Runs `s` with the matrix model.
-pub fn run_matrix(s: &Scenario, initial: &[(f64, f64, f64)], sink: &mut dyn TickSink, stop: &AtomicBool) -> Result<Ending> {
-    let mut model = MatrixModel::try_new(s, &initial_truth(initial)).map_err(|e| anyhow::anyhow!("{e}")).context("--transport matrix")?;
+pub fn run_matrix(
+    s: &Scenario,
+    initial: &[(f64, f64, f64)],
+    sink: &mut dyn TickSink,
+    stop: &AtomicBool,
+) -> Result<Ending> {
+    let mut model = MatrixModel::try_new(s, &initial_truth(initial))
+        .map_err(|e| anyhow::anyhow!("{e}"))
+        .context("--transport matrix")?;
     let mut truth: Vec<RobotTruth> = Vec::with_capacity(s.robots as usize);
     let mut step_wall_ns = 0;
     for tick in 0..=s.steps {
@@ -19,7 +26,14 @@ pub fn run_matrix(s: &Scenario, initial: &[(f64, f64, f64)], sink: &mut dyn Tick
         }
         model.truth_into(&mut truth);
         let live = truth.iter().filter(|t| t.alive == 1).count() as u32;
-        let header = SnapshotHeader { tick, robots: s.robots, live, step_wall_ns, last: u32::from(tick == s.steps), ..Default::default() };
+        let header = SnapshotHeader {
+            tick,
+            robots: s.robots,
+            live,
+            step_wall_ns,
+            last: u32::from(tick == s.steps),
+            ..Default::default()
+        };
         sink.tick(&header, &truth)?;
         if tick == s.steps {
             break;

@@ -79,9 +79,12 @@ impl Fleet<'_> {
     }
 
     fn reap(&mut self) {
-        self.robots.iter_mut().chain(self.retired.iter_mut()).for_each(|r| {
-            r.poll();
-        });
+        self.robots
+            .iter_mut()
+            .chain(self.retired.iter_mut())
+            .for_each(|r| {
+                r.poll();
+            });
     }
 }
 
@@ -109,14 +112,38 @@ impl FleetControl for Fleet<'_> {
 }
 
 /// Runs `s` as real processes.
-pub fn run_processes(s: &Scenario, initial: &[(f64, f64, f64)], bins: &Binaries, sink: &mut dyn TickSink, events: &mut EventLog, stop: &AtomicBool, stats: &mut ProcessStats) -> Result<Ending> {
+pub fn run_processes(
+    s: &Scenario,
+    initial: &[(f64, f64, f64)],
+    bins: &Binaries,
+    sink: &mut dyn TickSink,
+    events: &mut EventLog,
+    stop: &AtomicBool,
+    stats: &mut ProcessStats,
+) -> Result<Ending> {
     raise_fd_limit(s.robots);
     radio_medium::cleanup::sweep_stale_runs();
     let prefix = ipc::run_prefix(std::process::id(), rand::random::<u32>());
     stats.prefix = prefix.clone();
     let mut medium: Option<Tracked> = None;
-    let mut fleet = Fleet { bins, prefix: &prefix, scenario: s, robots: vec![], retired: vec![], pids: vec![] };
-    let result = drive(s, initial, sink, events, stop, stats, &mut medium, &mut fleet);
+    let mut fleet = Fleet {
+        bins,
+        prefix: &prefix,
+        scenario: s,
+        robots: vec![],
+        retired: vec![],
+        pids: vec![],
+    };
+    let result = drive(
+        s,
+        initial,
+        sink,
+        events,
+        stop,
+        stats,
+        &mut medium,
+        &mut fleet,
+    );
     // Teardown, whatever happened: the medium first (it stops the robots), then the rest.
     if let Some(m) = medium.as_mut() {
         m.signal(Signal::SIGTERM);
@@ -135,26 +162,46 @@ pub fn run_processes(s: &Scenario, initial: &[(f64, f64, f64)], bins: &Binaries,
 }
 
 #[allow(clippy::too_many_arguments)]
-fn drive(s: &Scenario, initial: &[(f64, f64, f64)], sink: &mut dyn TickSink, events: &mut EventLog, stop: &AtomicBool, stats: &mut ProcessStats, medium_slot: &mut Option<Tracked>, fleet: &mut Fleet) -> Result<Ending> {
+fn drive(
+    s: &Scenario,
+    initial: &[(f64, f64, f64)],
+    sink: &mut dyn TickSink,
+    events: &mut EventLog,
+    stop: &AtomicBool,
+    stats: &mut ProcessStats,
+    medium_slot: &mut Option<Tracked>,
+    fleet: &mut Fleet,
+) -> Result<Ending> {
     let t_start = Instant::now();
     let mut injector = FaultInjector::new(s.faults.clone(), s.seed, s.robots);
     let ack_window = if injector.active() { 1 } else { MAX_ACK_WINDOW };
     // SIGCHLD interrupts the wait below, so deaths are reaped without delay.
     let child_exited = Arc::new(AtomicBool::new(false));
-    signal_hook::flag::register(signal_hook::consts::SIGCHLD, Arc::clone(&child_exited)).context("SIGCHLD handler")?;
+    signal_hook::flag::register(signal_hook::consts::SIGCHLD, Arc::clone(&child_exited))
+        .context("SIGCHLD handler")?;
 
     let mut cmd = child_command(&fleet.bins.medium, fleet.prefix);
     cmd.stdin(Stdio::piped()).stdout(Stdio::piped());
-    let mut child = cmd.spawn().with_context(|| format!("starting {}", fleet.bins.medium.display()))?;
-    let input = serde_json::to_vec(&MediumInput { scenario: s.clone(), initial: initial.to_vec(), ack_window })?;
+    let mut child = cmd
+        .spawn()
+        .with_context(|| format!("starting {}", fleet.bins.medium.display()))?;
+    let input = serde_json::to_vec(&MediumInput {
+        scenario: s.clone(),
+        initial: initial.to_vec(),
+        ack_window,
+    })?;
     let mut stdin = child.stdin.take().context("medium stdin")?;
     let stdout = child.stdout.take().context("medium stdout")?;
     stats.pids.push(child.id());
     *medium_slot = Some(Tracked::new(child));
-    stdin.write_all(&input).context("sending the scenario to the medium")?;
+    stdin
+        .write_all(&input)
+        .context("sending the scenario to the medium")?;
     drop(stdin);
     let mut line = String::new();
-    BufReader::new(stdout).read_line(&mut line).context("waiting for the medium")?;
+    BufReader::new(stdout)
+        .read_line(&mut line)
+        .context("waiting for the medium")?;
     if line.trim() != "READY" {
         bail!("the medium exited before it was ready (see its message above)");
     }
@@ -166,25 +213,48 @@ fn drive(s: &Scenario, initial: &[(f64, f64, f64)], sink: &mut dyn TickSink, eve
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<Service>()?;
     let snap_name: ServiceName = ipc::SNAPSHOT_SERVICE.try_into()?;
-    let snapshots = node.service_builder(&snap_name).publish_subscribe::<[RobotTruth]>().user_header::<SnapshotHeader>().open()?;
+    let snapshots = node
+        .service_builder(&snap_name)
+        .publish_subscribe::<[RobotTruth]>()
+        .user_header::<SnapshotHeader>()
+        .open()?;
     let subscriber = snapshots.subscriber_builder().create()?;
-    let listener = node.service_builder(&snap_name).event().open()?.listener_builder().create()?;
+    let listener = node
+        .service_builder(&snap_name)
+        .event()
+        .open()?
+        .listener_builder()
+        .create()?;
     let ack_name: ServiceName = ipc::ACK_SERVICE.try_into()?;
-    let ack_pub = node.service_builder(&ack_name).publish_subscribe::<u64>().open()?.publisher_builder().create()?;
-    let ack_notifier = node.service_builder(&ack_name).event().open()?.notifier_builder().create()?;
+    let ack_pub = node
+        .service_builder(&ack_name)
+        .publish_subscribe::<u64>()
+        .open()?
+        .publisher_builder()
+        .create()?;
+    let ack_notifier = node
+        .service_builder(&ack_name)
+        .event()
+        .open()?
+        .notifier_builder()
+        .create()?;
 
     for i in 0..s.robots {
         let r = fleet.spawn(i)?;
         fleet.robots.push(r);
     }
 
-    let waitset = WaitSetBuilder::new().signal_handling_mode(SignalHandlingMode::Disabled).create::<Service>()?;
+    let waitset = WaitSetBuilder::new()
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<Service>()?;
     let _guard = waitset.attach_notification(&listener)?;
     let mut expected = 0u64;
     let mut first = true;
     loop {
         // An interrupted wait (SIGCHLD, SIGINT) is fine: the flags are checked below.
-        if let Err(e) = waitset.wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, WAKE_BOUND) {
+        if let Err(e) = waitset
+            .wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, WAKE_BOUND)
+        {
             bail!("waitset: {e:?}");
         }
         if child_exited.swap(false, Ordering::Relaxed) {
@@ -195,7 +265,10 @@ fn drive(s: &Scenario, initial: &[(f64, f64, f64)], sink: &mut dyn TickSink, eve
         while let Some(sample) = subscriber.receive()? {
             let h = *sample.user_header();
             let truth = sample.payload();
-            if h.tick != expected || truth.len() != s.robots as usize || truth.iter().any(|t| t.validate().is_err()) {
+            if h.tick != expected
+                || truth.len() != s.robots as usize
+                || truth.iter().any(|t| t.validate().is_err())
+            {
                 stats.invalid_snapshots += 1;
                 tracing::warn!(tick = h.tick, expected, "dropping invalid snapshot");
                 continue;
@@ -205,7 +278,13 @@ fn drive(s: &Scenario, initial: &[(f64, f64, f64)], sink: &mut dyn TickSink, eve
                 first = false;
             }
             sink.tick(&h, truth)?;
-            injector.on_tick(h.tick, truth, t_start.elapsed().as_secs_f64(), fleet, events)?;
+            injector.on_tick(
+                h.tick,
+                truth,
+                t_start.elapsed().as_secs_f64(),
+                fleet,
+                events,
+            )?;
             got_any = true;
             expected += 1;
             if h.last == 1 {
@@ -238,8 +317,18 @@ fn drive(s: &Scenario, initial: &[(f64, f64, f64)], sink: &mut dyn TickSink, eve
                         expected += 1;
                     }
                 }
-                let detail = format!("radio-medium exited with {} after tick {}", m.status.map_or("?".into(), |s| s.to_string()), expected as i64 - 1);
-                events.push(Event { tick: expected.saturating_sub(1), wall_seconds: t_start.elapsed().as_secs_f64(), robot: None, kind: EventKind::MediumDeath, cause: detail.clone() })?;
+                let detail = format!(
+                    "radio-medium exited with {} after tick {}",
+                    m.status.map_or("?".into(), |s| s.to_string()),
+                    expected as i64 - 1
+                );
+                events.push(Event {
+                    tick: expected.saturating_sub(1),
+                    wall_seconds: t_start.elapsed().as_secs_f64(),
+                    robot: None,
+                    kind: EventKind::MediumDeath,
+                    cause: detail.clone(),
+                })?;
                 return Ok(Ending::MediumDied(detail));
             }
         }

@@ -10,7 +10,23 @@ use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 
 /// Header of `metrics.csv`.
-pub const METRICS_HEADER: [&str; 15] = ["tick", "alive", "connected", "subswarms", "distance", "deadline_misses", "invalid_samples", "truncated", "step_wall_us", "aoi_p50_us", "aoi_p99_us", "latency_p50_us", "latency_p99_us", "dropped_frames", "dropped_broadcasts"];
+pub const METRICS_HEADER: [&str; 15] = [
+    "tick",
+    "alive",
+    "connected",
+    "subswarms",
+    "distance",
+    "deadline_misses",
+    "invalid_samples",
+    "truncated",
+    "step_wall_us",
+    "aoi_p50_us",
+    "aoi_p99_us",
+    "latency_p50_us",
+    "latency_p99_us",
+    "dropped_frames",
+    "dropped_broadcasts",
+];
 
 /// Writes `metrics.csv` (and `poses.csv` when asked), one flush per tick.
 pub struct Outputs {

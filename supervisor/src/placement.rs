@@ -23,9 +23,16 @@ const TRIES: usize = 1000;
 /// The initial `(x, y, heading)` of every robot of `s`.
 pub fn place(s: &Scenario) -> Vec<(f64, f64, f64)> {
     let index = u64::from(s.placement.index);
-    let mut rng = rng_for(s.placement.seed.unwrap_or(s.seed), Domain::Placement, &[index]);
+    let mut rng = rng_for(
+        s.placement.seed.unwrap_or(s.seed),
+        Domain::Placement,
+        &[index],
+    );
     // With a fixed layout seed, headings come from the run seed so repetitions differ.
-    let mut heading_rng = s.placement.seed.map(|_| rng_for(s.seed, Domain::Placement, &[index, 1]));
+    let mut heading_rng = s
+        .placement
+        .seed
+        .map(|_| rng_for(s.seed, Domain::Placement, &[index, 1]));
     let n = s.robots as usize;
     let (r, d) = (s.radius, s.step_length);
     let (sep, reach) = (s.placement.min_separation, s.placement.spread * s.radius);
@@ -117,7 +124,10 @@ mod tests {
     fn a_fixed_layout_seed_keeps_positions_and_varies_headings_with_the_run_seed() {
         let mut a = Scenario::default();
         a.placement.seed = Some(77);
-        let b = Scenario { seed: 2, ..a.clone() };
+        let b = Scenario {
+            seed: 2,
+            ..a.clone()
+        };
         let (pa, pb) = (place(&a), place(&b));
         assert!(pa.iter().zip(&pb).all(|(p, q)| (p.0, p.1) == (q.0, q.1)));
         assert!(pa.iter().zip(&pb).any(|(p, q)| p.2 != q.2));

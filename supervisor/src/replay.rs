@@ -121,7 +121,12 @@ fn scan_file(file: &Path) -> Result<Scan> {
 }
 
 /// The `final` row of `summary.json`, as the live `Recorder` computes it.
-fn final_row(s: &Scenario, start: Option<(f64, f64)>, h: &SnapshotHeader, truth: &[RobotTruth]) -> TickMetrics {
+fn final_row(
+    s: &Scenario,
+    start: Option<(f64, f64)>,
+    h: &SnapshotHeader,
+    truth: &[RobotTruth],
+) -> TickMetrics {
     crate::run::tick_metrics(h, truth, s.radius, s.alpha, start)
 }
 

@@ -45,7 +45,10 @@ pub fn resolve(args: &RunArgs) -> Result<Scenario, UsageError> {
     }
     if let Some(r) = &args.record {
         if r.exists() {
-            return Err(UsageError(format!("--record {}: file exists; nothing is overwritten (choose another name)", r.display())));
+            return Err(UsageError(format!(
+                "--record {}: file exists; nothing is overwritten (choose another name)",
+                r.display()
+            )));
         }
     }
     if args.watch && !std::io::IsTerminal::is_terminal(&std::io::stdout()) {
@@ -60,7 +63,10 @@ pub fn flag_for(field: &str) -> Option<String> {
         "placement.spread" | "placement.min_separation" => return None,
         "placement.index" => "placement",
         "asynchronous.drift_ppm" => "drift",
-        f => f.strip_prefix("faults.").or_else(|| f.strip_prefix("asynchronous.")).unwrap_or(f),
+        f => f
+            .strip_prefix("faults.")
+            .or_else(|| f.strip_prefix("asynchronous."))
+            .unwrap_or(f),
     };
     Some(format!("--{}", flag.replace('_', "-")))
 }
@@ -114,7 +120,13 @@ pub fn prepare_out(s: &Scenario) -> Result<PathBuf, UsageError> {
 }
 
 /// One `metrics.csv` row: the truth-derived columns plus the snapshot's counters.
-pub fn tick_metrics(h: &SnapshotHeader, truth: &[RobotTruth], radius: f64, alpha: u32, start: Option<(f64, f64)>) -> crate::metrics::TickMetrics {
+pub fn tick_metrics(
+    h: &SnapshotHeader,
+    truth: &[RobotTruth],
+    radius: f64,
+    alpha: u32,
+    start: Option<(f64, f64)>,
+) -> crate::metrics::TickMetrics {
     let mut m = compute(h.tick, truth, radius, alpha, start);
     m.deadline_misses = h.deadline_misses;
     m.invalid_samples = h.invalid_samples;
@@ -238,7 +250,10 @@ pub fn execute_with(
         None
     };
     let view = match (&recording, watch) {
-        (Some(r), true) => Some(crate::watch::LiveView::start(r.path(), format!("run {}", dir.display()))?),
+        (Some(r), true) => Some(crate::watch::LiveView::start(
+            r.path(),
+            format!("run {}", dir.display()),
+        )?),
         _ => None,
     };
     let mut sink = crate::record::Tee::new(&mut rec, recording);
@@ -275,7 +290,11 @@ pub fn execute_with(
         },
         startup_seconds: stats.startup_seconds,
         deadline_misses: rec.deadline_misses,
-        events: events.counts().iter().map(|(k, v)| (k.to_string(), *v)).collect(),
+        events: events
+            .counts()
+            .iter()
+            .map(|(k, v)| (k.to_string(), *v))
+            .collect(),
         detection: crate::output::Detection::from(&stats.detection_ticks, &stats.detection_seconds),
         invalid_samples: InvalidCounts {
             action: rec.invalid_actions,

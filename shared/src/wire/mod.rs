@@ -9,7 +9,8 @@
 
 mod action;
 mod frame;
-#[cfg(test)] mod proptests;
+#[cfg(test)]
+mod proptests;
 mod snapshot;
 
 pub use action::{Action, ActionKind};
