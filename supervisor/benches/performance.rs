@@ -21,7 +21,8 @@
 //!
 //! Options after `--`: `--quick`; `--only system,memory,floor,frames` to run some parts;
 //! `--reps K` to override the repetitions of part 1; `--no-build` to use the binaries
-//! already in `target/release` instead of running `cargo build --release` first.
+//! already in `target/release` instead of running `cargo build --release` first;
+//! `--sizes 20,100` to measure only these fleet sizes (parts 1, 3 and 4).
 
 use anyhow::{anyhow, bail, Context, Result};
 use iceoryx2::port::event_id::EventId;
@@ -50,6 +51,7 @@ const PREFIX_ENV: &str = "SWARM_BENCH_PREFIX";
 const ID_ENV: &str = "SWARM_BENCH_ID";
 const SIZE_ENV: &str = "SWARM_BENCH_SIZE";
 const SOCK_ENV: &str = "SWARM_BENCH_SOCK";
+const TAG_ENV: &str = "SWARM_BENCH_TAG";
 
 /// Event ids of the floor and frame services.
 const PING: usize = 1;
@@ -138,7 +140,9 @@ impl Plan {
         let reps = value("--reps")
             .and_then(|v| v.parse().ok())
             .unwrap_or(if quick { 1 } else { 3 });
-        if quick {
+        let sizes: Option<Vec<u32>> =
+            value("--sizes").map(|v| v.split(',').filter_map(|x| x.parse().ok()).collect());
+        let mut plan = if quick {
             Self {
                 quick,
                 no_build,
@@ -166,7 +170,14 @@ impl Plan {
                 floor_secs: 2.0,
                 frame_round_trips: 20_000,
             }
+        };
+        if let Some(n) = sizes {
+            plan.both = n.clone();
+            plan.inproc_only.clear();
+            plan.memory = n.clone();
+            plan.floor = n;
         }
+        plan
     }
 
     fn wants(&self, part: &str) -> bool {
@@ -234,6 +245,9 @@ struct FrameRow {
     size: usize,
     iox: Stats,
     uds: Stats,
+    /// Both processes on one CPU.
+    iox_one: Stats,
+    uds_one: Stats,
     spin: Stats,
     iox_timeouts: u64,
 }
@@ -461,23 +475,28 @@ impl Report {
                 o,
                 "## 5. One frame medium → robot → medium (round trip, µs, p50 / p99)\n"
             );
-            let _ = writeln!(o, "| payload | iceoryx2 events + WaitSet | Unix socket (blocking) | iceoryx2 / UDS (p50) | iceoryx2 busy-poll | round trips each |");
-            let _ = writeln!(o, "|---:|---:|---:|---:|---:|---:|");
+            let _ = writeln!(o, "| payload | iceoryx2 events + WaitSet | Unix socket (blocking) | iceoryx2 / UDS (p50) | iceoryx2, both on one CPU | UDS, both on one CPU | iceoryx2 / UDS on one CPU (p50) | iceoryx2 busy-poll | round trips each |");
+            let _ = writeln!(o, "|---:|---:|---:|---:|---:|---:|---:|---:|---:|");
+            let pq = |s: &Stats| {
+                if s.n == 0 {
+                    "—".to_string()
+                } else {
+                    format!("{:.1} / {:.1}", s.p50_us, s.p99_us)
+                }
+            };
             for f in &self.frames {
                 let _ = writeln!(
                     o,
-                    "| {} | {:.1} / {:.1} | {:.1} / {:.1} | {:.2} | {:.1} / {:.1} | {} / {} / {} |",
+                    "| {} | {} | {} | {:.2} | {} | {} | {:.2} | {} | {} |",
                     human_size(f.size),
-                    f.iox.p50_us,
-                    f.iox.p99_us,
-                    f.uds.p50_us,
-                    f.uds.p99_us,
+                    pq(&f.iox),
+                    pq(&f.uds),
                     f.iox.p50_us / f.uds.p50_us,
-                    f.spin.p50_us,
-                    f.spin.p99_us,
-                    f.iox.n,
-                    f.uds.n,
-                    f.spin.n
+                    pq(&f.iox_one),
+                    pq(&f.uds_one),
+                    f.iox_one.p50_us / f.uds_one.p50_us,
+                    pq(&f.spin),
+                    f.iox.n
                 );
             }
             let t: u64 = self.frames.iter().map(|f| f.iox_timeouts).sum();
@@ -559,32 +578,46 @@ impl Report {
             worst_floor.map(|(n, r)| format!("worst {r:.1}× at N = {n}")),
             worst_floor.map(|(_, r)| r <= 1.5),
         );
+        let ratios = |one: bool| {
+            self.frames
+                .iter()
+                .map(|f| {
+                    let r = if one {
+                        f.iox_one.p50_us / f.uds_one.p50_us
+                    } else {
+                        f.iox.p50_us / f.uds.p50_us
+                    };
+                    format!("{} {r:.2}×", human_size(f.size))
+                })
+                .collect::<Vec<_>>()
+                .join(", ")
+        };
         let frames_ok = (!self.frames.is_empty())
             .then(|| self.frames.iter().all(|f| f.iox.p50_us <= f.uds.p50_us));
-        let flat = (self.frames.len() >= 2).then(|| {
-            let p: Vec<f64> = self.frames.iter().map(|f| f.iox.p50_us).collect();
-            max(&p) / p.iter().copied().fold(f64::INFINITY, f64::min)
-        });
+        let frames_one_ok = self
+            .frames
+            .iter()
+            .all(|f| f.iox_one.p50_us <= f.uds_one.p50_us);
         t(
-            "iceoryx2 frame exchange no slower than UDS at any size",
+            "iceoryx2 frame exchange no slower than UDS at any size (p50 ratio iceoryx2 / UDS)",
             frames_ok.map(|_| {
-                self.frames
-                    .iter()
-                    .map(|f| {
-                        format!(
-                            "{}: {:.2}×",
-                            human_size(f.size),
-                            f.iox.p50_us / f.uds.p50_us
-                        )
-                    })
-                    .collect::<Vec<_>>()
-                    .join(", ")
+                format!(
+                    "{}; both on one CPU: {} ({})",
+                    ratios(false),
+                    ratios(true),
+                    if frames_one_ok { "met" } else { "missed" }
+                )
             }),
             frames_ok,
         );
+        let spread = |p: Vec<f64>| max(&p) / p.iter().copied().fold(f64::INFINITY, f64::min);
+        let flat = (self.frames.len() >= 2)
+            .then(|| spread(self.frames.iter().map(|f| f.iox.p50_us).collect()));
+        let flat_one = spread(self.frames.iter().map(|f| f.iox_one.p50_us).collect());
+        let flat_uds = spread(self.frames.iter().map(|f| f.uds.p50_us).collect());
         t(
-            "… and flat in size",
-            flat.map(|r| format!("largest / smallest p50 over the sizes = {r:.2}")),
+            "… and flat in size (largest / smallest iceoryx2 p50, ≤ 1.5)",
+            flat.map(|r| format!("{r:.2} (one CPU {flat_one:.2}; UDS {flat_uds:.2})")),
             flat.map(|r| r <= 1.5),
         );
         let _ = writeln!(o, "\n## Left behind\n");
@@ -1492,122 +1525,45 @@ fn frames_inner(
     let mut src: Vec<u8> = (0..size).map(|i| (i * 31 % 251) as u8).collect();
     let mut dst = vec![0u8; size];
     let extra = [(SIZE_ENV, size.to_string())];
-
-    // iceoryx2 with events and WaitSet wake-ups, and the UDS child, alive side by side.
-    let ev = iox_side(&node, "ev", size)?;
-    let waitset = WaitSetBuilder::new().create::<Service>()?;
-    let _g = waitset.attach_notification(&ev.listener)?;
-    let _ = std::fs::remove_file(sock);
-    let uds_listener = UnixListener::bind(sock)?;
-    children.push(spawn_child("frames-iox", prefix, 0, &extra)?);
-    children.push(spawn_child(
-        "frames-uds",
-        prefix,
-        1,
-        &[
-            (SIZE_ENV, size.to_string()),
-            (SOCK_ENV, sock.display().to_string()),
-        ],
-    )?);
-    // The iceoryx2 child says hello with a sample.
-    let start = Instant::now();
-    loop {
-        if let Some(s) = ev.subscriber.receive()? {
-            if *s.user_header() == HELLO {
-                break;
-            }
-        }
-        if start.elapsed() > Duration::from_secs(30) {
-            bail!("the iceoryx2 child did not say hello");
-        }
-        let _ = waitset
-            .wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, PARENT_WAKE);
-        let _ = ev.listener.try_wait(|_| {});
-    }
-    uds_listener.set_nonblocking(true)?;
-    let mut stream = loop {
-        match uds_listener.accept() {
-            Ok((s, _)) => break s,
-            Err(e)
-                if e.kind() == std::io::ErrorKind::WouldBlock
-                    && start.elapsed() < Duration::from_secs(30) =>
-            {
-                std::thread::sleep(Duration::from_millis(2))
-            }
-            Err(e) => return Err(e).context("accepting the UDS child"),
-        }
-    };
-    stream.set_nonblocking(false)?;
-
-    let mut timeouts = 0u64;
-    let iox_rt = |src: &[u8], dst: &mut [u8], timeouts: &mut u64| -> Result<u64> {
-        let t = Instant::now();
-        send_iox(&ev.publisher, DATA, src)?;
-        ev.notifier.notify()?;
-        loop {
-            let r = waitset
-                .wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, CHILD_WAKE);
-            if matches!(r, Ok(WaitSetRunResult::TerminationRequest)) {
-                bail!("interrupted");
-            }
-            let got = ev.listener.try_wait(|_| {})?;
-            if let Some(s) = ev.subscriber.receive()? {
-                dst.copy_from_slice(s.payload());
-                break;
-            }
-            if got == 0 {
-                *timeouts += 1;
-            }
-        }
-        Ok(t.elapsed().as_nanos() as u64)
-    };
-    let uds_rt = |stream: &mut UnixStream, src: &[u8], dst: &mut [u8]| -> Result<u64> {
-        let t = Instant::now();
-        stream.write_all(src)?;
-        stream.read_exact(dst)?;
-        Ok(t.elapsed().as_nanos() as u64)
-    };
-    // Interleaved blocks, so a noisy neighbour hits both transports alike; the first block
-    // of each is a warm-up.
-    let blocks = 10;
-    let per = (round_trips / blocks).max(1);
-    let (mut a, mut b) = (
-        Vec::with_capacity(round_trips),
-        Vec::with_capacity(round_trips),
-    );
     let mut seq = 0u64;
-    for blk in 0..=blocks {
-        for _ in 0..per {
-            seq += 1;
-            src[..8].copy_from_slice(&seq.to_le_bytes());
-            let ns = iox_rt(&src, &mut dst, &mut timeouts)?;
-            if dst[..8] != src[..8] || dst[size - 1] != src[size - 1] {
-                bail!("iceoryx2 echo mismatch");
-            }
-            if blk > 0 {
-                a.push(ns);
-            }
+    let per = (round_trips / 10).max(1);
+
+    // Where the scheduler puts the two processes, then both on one CPU (children inherit
+    // the affinity of the parent at fork).
+    let (iox, uds, timeouts) = events_vs_uds(
+        &node,
+        "ev",
+        size,
+        round_trips,
+        prefix,
+        sock,
+        &mut src,
+        &mut dst,
+        &mut seq,
+        children,
+        report,
+    )?;
+    let (iox_one, uds_one) = match OneCpu::pin() {
+        Some(pin) => {
+            let r = events_vs_uds(
+                &node,
+                "ev1",
+                size,
+                round_trips,
+                prefix,
+                sock,
+                &mut src,
+                &mut dst,
+                &mut seq,
+                children,
+                report,
+            );
+            drop(pin);
+            let (a, b, _) = r?;
+            (a, b)
         }
-        for _ in 0..per {
-            seq += 1;
-            src[..8].copy_from_slice(&seq.to_le_bytes());
-            let ns = uds_rt(&mut stream, &src, &mut dst)?;
-            if dst[..8] != src[..8] || dst[size - 1] != src[size - 1] {
-                bail!("UDS echo mismatch");
-            }
-            if blk > 0 {
-                b.push(ns);
-            }
-        }
-    }
-    if dst != src {
-        bail!("echo mismatch");
-    }
-    send_iox(&ev.publisher, QUIT, &src[..1])?;
-    ev.notifier
-        .notify_with_custom_event_id(EventId::new(STOP))?;
-    drop(stream);
-    reap_children(children, Duration::from_secs(10), report);
+        None => (Stats::default(), Stats::default()),
+    };
 
     // Busy polling: both sides spin on `receive()`, no events.
     let sp = iox_side(&node, "spin", size)?;
@@ -1652,11 +1608,185 @@ fn frames_inner(
     reap_children(children, Duration::from_secs(10), report);
     Ok(FrameRow {
         size,
-        iox: percentiles(&mut a),
-        uds: percentiles(&mut b),
+        iox,
+        uds,
+        iox_one,
+        uds_one,
         spin: percentiles(&mut c),
         iox_timeouts: timeouts,
     })
+}
+
+/// The calling thread's CPU affinity narrowed to one CPU, restored on drop.
+struct OneCpu {
+    saved: libc::cpu_set_t,
+}
+
+impl OneCpu {
+    fn pin() -> Option<Self> {
+        // SAFETY: plain syscalls on a zeroed cpu_set_t owned by this frame.
+        unsafe {
+            let mut saved: libc::cpu_set_t = std::mem::zeroed();
+            if libc::sched_getaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &mut saved) != 0 {
+                return None;
+            }
+            let cpu = (0..libc::CPU_SETSIZE as usize).find(|&c| libc::CPU_ISSET(c, &saved))?;
+            let mut one: libc::cpu_set_t = std::mem::zeroed();
+            libc::CPU_SET(cpu, &mut one);
+            if libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &one) != 0 {
+                return None;
+            }
+            Some(Self { saved })
+        }
+    }
+}
+
+impl Drop for OneCpu {
+    fn drop(&mut self) {
+        // SAFETY: restores the mask read in `pin`.
+        unsafe {
+            libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &self.saved);
+        }
+    }
+}
+
+/// One iceoryx2 child (events and WaitSet) and one UDS child alive side by side, measured
+/// in interleaved blocks so that a noisy neighbour hits both alike; both are stopped and
+/// reaped before returning. Returns (iceoryx2, UDS, waits that timed out).
+#[allow(clippy::too_many_arguments)]
+fn events_vs_uds(
+    node: &iceoryx2::node::Node<Service>,
+    tag: &str,
+    size: usize,
+    round_trips: usize,
+    prefix: &str,
+    sock: &Path,
+    src: &mut [u8],
+    dst: &mut [u8],
+    seq: &mut u64,
+    children: &mut Vec<Child>,
+    report: &mut Report,
+) -> Result<(Stats, Stats, u64)> {
+    let ev = iox_side(node, tag, size)?;
+    let waitset = WaitSetBuilder::new().create::<Service>()?;
+    let _g = waitset.attach_notification(&ev.listener)?;
+    let _ = std::fs::remove_file(sock);
+    let uds_listener = UnixListener::bind(sock)?;
+    children.push(spawn_child(
+        "frames-iox",
+        prefix,
+        0,
+        &[(SIZE_ENV, size.to_string()), (TAG_ENV, tag.to_string())],
+    )?);
+    children.push(spawn_child(
+        "frames-uds",
+        prefix,
+        1,
+        &[
+            (SIZE_ENV, size.to_string()),
+            (SOCK_ENV, sock.display().to_string()),
+        ],
+    )?);
+    // The iceoryx2 child says hello with a sample.
+    let start = Instant::now();
+    loop {
+        if let Some(s) = ev.subscriber.receive()? {
+            if *s.user_header() == HELLO {
+                break;
+            }
+        }
+        if start.elapsed() > Duration::from_secs(30) {
+            bail!("the iceoryx2 child did not say hello");
+        }
+        let _ = waitset
+            .wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, PARENT_WAKE);
+        let _ = ev.listener.try_wait(|_| {});
+    }
+    uds_listener.set_nonblocking(true)?;
+    let mut stream = loop {
+        match uds_listener.accept() {
+            Ok((s, _)) => break s,
+            Err(e)
+                if e.kind() == std::io::ErrorKind::WouldBlock
+                    && start.elapsed() < Duration::from_secs(30) =>
+            {
+                std::thread::sleep(Duration::from_millis(2))
+            }
+            Err(e) => return Err(e).context("accepting the UDS child"),
+        }
+    };
+    stream.set_nonblocking(false)?;
+    drop(uds_listener);
+    let _ = std::fs::remove_file(sock);
+
+    let mut timeouts = 0u64;
+    let iox_rt = |src: &[u8], dst: &mut [u8], timeouts: &mut u64| -> Result<u64> {
+        let t = Instant::now();
+        send_iox(&ev.publisher, DATA, src)?;
+        ev.notifier.notify()?;
+        loop {
+            let r = waitset
+                .wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, CHILD_WAKE);
+            if matches!(r, Ok(WaitSetRunResult::TerminationRequest)) {
+                bail!("interrupted");
+            }
+            let got = ev.listener.try_wait(|_| {})?;
+            if let Some(s) = ev.subscriber.receive()? {
+                dst.copy_from_slice(s.payload());
+                break;
+            }
+            if got == 0 {
+                *timeouts += 1;
+            }
+        }
+        Ok(t.elapsed().as_nanos() as u64)
+    };
+    let uds_rt = |stream: &mut UnixStream, src: &[u8], dst: &mut [u8]| -> Result<u64> {
+        let t = Instant::now();
+        stream.write_all(src)?;
+        stream.read_exact(dst)?;
+        Ok(t.elapsed().as_nanos() as u64)
+    };
+    // The first block of each is a warm-up.
+    let blocks = 10;
+    let per = (round_trips / blocks).max(1);
+    let (mut a, mut b) = (
+        Vec::with_capacity(round_trips),
+        Vec::with_capacity(round_trips),
+    );
+    for blk in 0..=blocks {
+        for _ in 0..per {
+            *seq += 1;
+            src[..8].copy_from_slice(&seq.to_le_bytes());
+            let ns = iox_rt(src, dst, &mut timeouts)?;
+            if dst[..8] != src[..8] || dst[size - 1] != src[size - 1] {
+                bail!("iceoryx2 echo mismatch");
+            }
+            if blk > 0 {
+                a.push(ns);
+            }
+        }
+        for _ in 0..per {
+            *seq += 1;
+            src[..8].copy_from_slice(&seq.to_le_bytes());
+            let ns = uds_rt(&mut stream, src, dst)?;
+            if dst[..8] != src[..8] || dst[size - 1] != src[size - 1] {
+                bail!("UDS echo mismatch");
+            }
+            if blk > 0 {
+                b.push(ns);
+            }
+        }
+    }
+    if dst != src {
+        bail!("echo mismatch");
+    }
+    send_iox(&ev.publisher, QUIT, &src[..1])?;
+    ev.notifier
+        .notify_with_custom_event_id(EventId::new(STOP))?;
+    drop(stream);
+    reap_children(children, Duration::from_secs(10), report);
+    Ok((percentiles(&mut a), percentiles(&mut b), timeouts))
 }
 
 // ---------------------------------------------------------------------------------------
@@ -1809,7 +1939,11 @@ mod child {
     fn frames_iox(spin: bool) -> Result<()> {
         let size: usize = env(SIZE_ENV)?.parse()?;
         let node = node()?;
-        let tag = if spin { "spin" } else { "ev" };
+        let tag = if spin {
+            "spin".to_string()
+        } else {
+            env(TAG_ENV)?
+        };
         let down = service_name(&format!("fx/{tag}/down"))?;
         let up = service_name(&format!("fx/{tag}/up"))?;
         let d = retry(|| {
