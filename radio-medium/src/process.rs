@@ -157,7 +157,7 @@ fn create_robot_ports(node: &Node<Service>, id: u32, timing: &str) -> Result<Rob
 /// died (a dead node) or exited (its node is gone).
 fn present_robot_nodes(config: &iceoryx2::config::Config, robots: usize) -> Vec<bool> {
     let mut present = vec![false; robots];
-    let _ = Node::<Service>::list(config, |state| {
+    let listed = Node::<Service>::list(config, |state| {
         let name = match &state {
             NodeState::Alive(v) => v.details().as_ref().map(|d| d.name().as_str().to_string()),
             NodeState::Dead(_) => None,
@@ -177,6 +177,11 @@ fn present_robot_nodes(config: &iceoryx2::config::Config, robots: usize) -> Vec<
         }
         CallbackProgression::Continue
     });
+    // A failed listing (e.g. out of fds) says nothing about who died.
+    if listed.is_err() {
+        tracing::warn!("node listing failed; no robot declared dead this time");
+        return vec![true; robots];
+    }
     present
 }
 

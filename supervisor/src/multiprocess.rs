@@ -50,7 +50,8 @@ fn raise_fd_limit(robots: u32) {
     // A publisher keeps one fd per subscriber connection; give the fleet room.
     use nix::sys::resource::{getrlimit, setrlimit, Resource};
     if let Ok((soft, hard)) = getrlimit(Resource::RLIMIT_NOFILE) {
-        let want = (u64::from(robots) * 16 + 1024).min(hard);
+        // The medium holds about 21 fds per robot (measured).
+        let want = (u64::from(robots) * 24 + 1024).min(hard);
         if soft < want {
             let _ = setrlimit(Resource::RLIMIT_NOFILE, want, hard);
         }
