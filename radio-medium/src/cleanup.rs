@@ -6,9 +6,11 @@
 
 use std::path::{Path, PathBuf};
 
-/// Where iceoryx2 keeps files: shared memory, and its root path (`/tmp/iceoryx2`).
+/// Where iceoryx2 keeps files: shared memory, which holds its root path
+/// ([`shared::ipc::ROOT_PATH`]) too; the walk is recursive.
 pub fn iceoryx2_dirs() -> Vec<PathBuf> {
-    vec![PathBuf::from("/dev/shm"), PathBuf::from("/tmp/iceoryx2")]
+    debug_assert!(shared::ipc::ROOT_PATH.starts_with("/dev/shm/"));
+    vec![PathBuf::from("/dev/shm")]
 }
 
 /// Every file (recursively) under `dirs` whose name starts with `prefix`.

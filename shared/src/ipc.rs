@@ -24,9 +24,17 @@ pub fn prefix_owner(name: &str) -> Option<u32> {
     rest.split('_').next()?.parse().ok()
 }
 
+/// iceoryx2's root path (service and node records, event sockets): on tmpfs, because on
+/// a disk every record is written with `fsync` (about 12 per robot; at 100 robots 2.6 s
+/// of a 5 s start-up in `/tmp/iceoryx2` on ext4).
+pub const ROOT_PATH: &str = "/dev/shm/iceoryx2-swarm/";
+
 /// Builds the iceoryx2 config of a run.
 pub fn config(prefix: &str) -> Result<Config, String> {
     let mut c = Config::default();
+    let root = iceoryx2::prelude::Path::new(ROOT_PATH.as_bytes())
+        .map_err(|e| format!("invalid iceoryx2 root path {ROOT_PATH:?}: {e:?}"))?;
+    c.global.set_root_path(&root);
     c.global.prefix = FileName::new(prefix.as_bytes())
         .map_err(|e| format!("invalid iceoryx2 prefix {prefix:?}: {e:?}"))?;
     c.global.node.cleanup_dead_nodes_on_creation = false;
