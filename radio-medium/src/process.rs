@@ -1,10 +1,11 @@
 //! The `radio-medium` process: the clock of a run over iceoryx2.
 //!
 //! It creates every service of the run, sized for the fleet: per robot `frame/<id>` and
-//! `action/<id>` (one publisher, one subscriber, two nodes: nobody else can join) with
-//! paired event services, and the `snapshot` slice service to the supervisor. It says
-//! `READY` on stdout, waits for every robot's hello, then runs the run in one of two
-//! timing modes:
+//! `action/<id>` (one publisher, one subscriber, two nodes: nobody else can join), the
+//! `snapshot` slice service to the supervisor, and the run's [`Doorbell`] for wake-ups
+//! (futex words in shared memory instead of iceoryx2 event services, which cost four
+//! system calls and two sockets per wake-up). It says `READY` on stdout, waits for every
+//! robot's hello, then runs the run in one of two timing modes:
 //!
 //! - [`lockstep`] (default, deterministic): tick by tick — publish the truth, send each
 //!   live robot its frame, collect the actions until all live robots answered or the
@@ -30,19 +31,17 @@ mod lockstep;
 use crate::{Medium, MediumParams};
 use anyhow::{bail, Context, Result};
 use iceoryx2::node::NodeView;
-use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use iceoryx2::service::attribute::{AttributeKey, AttributeValue};
-use iceoryx2::waitset::WaitSetRunResult;
 use serde::{Deserialize, Serialize};
 use shared::clock::{RobotTiming, RunClock, TIMING_ATTRIBUTE};
+use shared::doorbell::Doorbell;
 use shared::ipc::{self, Service};
 use shared::scenario::{Scenario, Timing};
 use shared::wire::{Action, ActionKind, Frame, RobotTruth, SnapshotHeader, FRAME_STOP};
-use std::collections::BTreeMap;
 use std::io::Write;
 use std::time::{Duration, Instant};
 
@@ -51,8 +50,10 @@ use std::time::{Duration, Instant};
 pub const MAX_ACK_WINDOW: u64 = 256;
 /// Subscriber buffer of the snapshot service (> [`MAX_ACK_WINDOW`], so nothing overflows).
 pub const SNAPSHOT_BUFFER: usize = 2 * MAX_ACK_WINDOW as usize;
-/// Bound on one WaitSet wait; every timeout drains everything (lost wake-ups).
+/// Bound on one wait; every timeout drains what is pending.
 const WAKE_BOUND: Duration = Duration::from_millis(20);
+/// The supervisor is woken at least every this many snapshots.
+const SNAPSHOT_WAKE_EVERY: u64 = 16;
 
 /// What the supervisor hands the medium on stdin.
 #[derive(Clone, Debug, Serialize, Deserialize)]
@@ -92,9 +93,7 @@ pub struct MediumReport {
 /// The ports of one robot's services, medium side.
 pub(crate) struct RobotPorts {
     pub(crate) frames: Publisher<Service, Frame, ()>,
-    pub(crate) frame_notifier: Notifier<Service>,
     pub(crate) actions: Subscriber<Service, Action, ()>,
-    pub(crate) action_listener: Listener<Service>,
 }
 
 fn service_name(s: &str) -> Result<ServiceName> {
@@ -121,13 +120,6 @@ fn create_robot_ports(node: &Node<Service>, id: u32, timing: &str) -> Result<Rob
         .history_size(0)
         .create_with_attributes(&attributes)
         .with_context(|| format!("creating {f}"))?;
-    let frame_evt = node
-        .service_builder(&f)
-        .event()
-        .max_notifiers(1)
-        .max_listeners(1)
-        .max_nodes(2)
-        .create()?;
     let action_svc = node
         .service_builder(&a)
         .publish_subscribe::<Action>()
@@ -138,18 +130,9 @@ fn create_robot_ports(node: &Node<Service>, id: u32, timing: &str) -> Result<Rob
         .history_size(0)
         .create()
         .with_context(|| format!("creating {a}"))?;
-    let action_evt = node
-        .service_builder(&a)
-        .event()
-        .max_notifiers(1)
-        .max_listeners(1)
-        .max_nodes(2)
-        .create()?;
     Ok(RobotPorts {
         frames: frame_svc.publisher_builder().create()?,
-        frame_notifier: frame_evt.notifier_builder().create()?,
         actions: action_svc.subscriber_builder().create()?,
-        action_listener: action_evt.listener_builder().create()?,
     })
 }
 
@@ -193,7 +176,7 @@ pub(crate) fn monotonic_ns() -> u64 {
     })
 }
 
-/// Everything the timing loops share: the scenario, the ports, the WaitSet, the clock and
+/// Everything the timing loops share: the scenario, the ports, the doorbell, the clock and
 /// the counters the supervisor's acks and the validators feed.
 pub(crate) struct Io<'a> {
     pub(crate) s: &'a Scenario,
@@ -201,10 +184,9 @@ pub(crate) struct Io<'a> {
     pub(crate) node: &'a Node<Service>,
     pub(crate) config: &'a iceoryx2::config::Config,
     pub(crate) ports: &'a [RobotPorts],
-    waitset: &'a WaitSet<Service>,
-    guard_ids: BTreeMap<WaitSetAttachmentId<Service>, usize>,
-    ack_id: WaitSetAttachmentId<Service>,
-    ack_listener: &'a Listener<Service>,
+    /// Wake-ups to and from the robots and the supervisor.
+    pub(crate) bell: &'a Doorbell,
+    mail: Vec<usize>,
     ack_sub: &'a Subscriber<Service, u64, ()>,
     snap_pub: &'a Publisher<Service, [RobotTruth], SnapshotHeader>,
     snap_notifier: &'a Notifier<Service>,
@@ -232,50 +214,53 @@ impl Io<'_> {
             .map_or(tick + 1 > self.window, |a| a + self.window < tick + 1)
     }
 
-    /// One wait of at most `wait`, then drains the acks and the listeners and subscribers
-    /// of the robots that fired and of those in `which` (a wake-up can be lost). Calls
-    /// `on_action(robot, action, received_at_ns)` with each valid action. Returns false on
-    /// a termination request.
+    /// Unless something is already waiting, one wait of at most `wait` for the doorbell;
+    /// then drains the acks and the subscribers of the robots that posted and of those in
+    /// `which` (a post may have been missed). Calls `on_action(robot, action,
+    /// received_at_ns)` with each valid action. Returns false on a termination request.
     pub(crate) fn pump(
         &mut self,
         wait: Duration,
         which: &mut dyn Iterator<Item = usize>,
         on_action: &mut dyn FnMut(usize, Action, u64),
     ) -> Result<bool> {
-        let mut fired: Vec<usize> = Vec::new();
-        let (ack_id, guard_ids) = (&self.ack_id, &self.guard_ids);
-        let r = self.waitset.wait_and_process_once_with_timeout(
-            |id| {
-                if id == *ack_id {
-                    // Acks are drained below on every wake-up anyway.
-                } else if let Some(&i) = guard_ids.get(&id) {
-                    fired.push(i);
-                }
-                CallbackProgression::Continue
-            },
-            wait,
-        );
-        match r {
-            Ok(WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt) => {
-                return Ok(false)
-            }
-            Ok(_) => {}
-            Err(e) => bail!("waitset: {e:?}"),
+        let mut mail = std::mem::take(&mut self.mail);
+        mail.clear();
+        // Read the word before looking, so a post after the look moves it and ends the wait.
+        let seen = self.bell.medium_seq();
+        self.bell.take_mail(|i| mail.push(i as usize));
+        if mail.is_empty() && !self.drain_acks() && !wait.is_zero() {
+            self.bell.wait_medium(seen, wait);
+            self.bell.take_mail(|i| mail.push(i as usize));
+            self.drain_acks();
         }
-        let _ = self.ack_listener.try_wait(|_| {});
-        while let Ok(Some(a)) = self.ack_sub.receive() {
-            self.last_ack = Some(self.last_ack.map_or(*a.payload(), |l| l.max(*a.payload())));
+        if ipc::termination_requested() {
+            self.mail = mail;
+            return Ok(false);
         }
-        for i in fired.into_iter().chain(which) {
+        for &i in &mail {
             self.drain(i, on_action);
         }
+        for i in which {
+            self.drain(i, on_action);
+        }
+        self.mail = mail;
         Ok(true)
     }
 
-    /// Drains robot `i`'s listener and action subscriber.
+    /// Takes the supervisor's acks; whether there was one.
+    fn drain_acks(&mut self) -> bool {
+        let mut any = false;
+        while let Ok(Some(a)) = self.ack_sub.receive() {
+            self.last_ack = Some(self.last_ack.map_or(*a.payload(), |l| l.max(*a.payload())));
+            any = true;
+        }
+        any
+    }
+
+    /// Drains robot `i`'s action subscriber.
     pub(crate) fn drain(&mut self, i: usize, on_action: &mut dyn FnMut(usize, Action, u64)) {
         let p = &self.ports[i];
-        let _ = p.action_listener.try_wait(|_| {});
         loop {
             match p.actions.receive() {
                 Ok(Some(sample)) => {
@@ -297,7 +282,10 @@ impl Io<'_> {
         }
     }
 
-    /// Publishes the truth with `header` (stamped now) and wakes the supervisor.
+    /// Publishes the truth with `header` (stamped now). Wakes the supervisor only every
+    /// [`SNAPSHOT_WAKE_EVERY`] ticks, at the last and when it acts on each snapshot
+    /// (window 1): it drains all it has when it wakes, and one wake-up per tick would be
+    /// a third process woken per tick.
     pub(crate) fn publish_snapshot(
         &self,
         header: &mut SnapshotHeader,
@@ -308,6 +296,14 @@ impl Io<'_> {
         *sample.user_header_mut() = *header;
         let sample = sample.write_from_fn(|i| medium.world().robots[i]);
         sample.send()?;
+        if self.window == 1 || header.last == 1 || header.tick % SNAPSHOT_WAKE_EVERY == 0 {
+            self.wake_supervisor()?;
+        }
+        Ok(())
+    }
+
+    /// Wakes the supervisor (before waiting for its acks).
+    pub(crate) fn wake_supervisor(&self) -> Result<()> {
         self.snap_notifier.notify()?;
         Ok(())
     }
@@ -421,25 +417,11 @@ pub fn run(prefix: &str, input: MediumInput) -> Result<MediumReport> {
         .subscriber_max_buffer_size(16)
         .create()?;
     let ack_sub = acks.subscriber_builder().create()?;
-    let ack_evt = node
-        .service_builder(&ack_name)
-        .event()
-        .max_notifiers(1)
-        .max_listeners(1)
-        .max_nodes(2)
-        .create()?;
-    let ack_listener = ack_evt.listener_builder().create()?;
-
-    let waitset = WaitSetBuilder::new().create::<Service>()?;
-    let mut guard_ids = BTreeMap::new();
-    let mut guards = Vec::with_capacity(n);
-    for (i, p) in ports.iter().enumerate() {
-        let g = waitset.attach_notification(&p.action_listener)?;
-        guard_ids.insert(WaitSetAttachmentId::from_guard(&g), i);
-        guards.push(g);
-    }
-    let ack_guard = waitset.attach_notification(&ack_listener)?;
-    let ack_id = WaitSetAttachmentId::from_guard(&ack_guard);
+    let bell = Doorbell::create(prefix, s.robots)?;
+    // Start-up and async: every post wakes the medium.
+    bell.expect(0);
+    // Installs the signal handler before anyone can signal us.
+    let _ = ipc::termination_requested();
 
     let initial = crate::initial_truth(&input.initial);
     let mut medium = Medium::new(MediumParams::from_scenario(&s), initial);
@@ -453,10 +435,8 @@ pub fn run(prefix: &str, input: MediumInput) -> Result<MediumReport> {
         node: &node,
         config: &config,
         ports: &ports,
-        waitset: &waitset,
-        guard_ids,
-        ack_id,
-        ack_listener: &ack_listener,
+        bell: &bell,
+        mail: Vec::with_capacity(n),
         ack_sub: &ack_sub,
         snap_pub: &snap_pub,
         snap_notifier: &snap_notifier,
@@ -515,10 +495,10 @@ pub fn run(prefix: &str, input: MediumInput) -> Result<MediumReport> {
             fr.flags = FRAME_STOP;
             fr.sent_at_ns = io.now_ns();
             let _ = f.send();
-            let _ = p.frame_notifier.notify();
+            bell.ring_robot(i as u32);
         }
     }
-    drop(guards);
+    bell.ring_all_robots();
     Ok(report)
 }
 

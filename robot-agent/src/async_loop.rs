@@ -15,15 +15,13 @@
 
 use super::{parent_alive, Exit, WAKE_BOUND};
 use crate::Controller;
-use anyhow::{bail, Context, Result};
-use iceoryx2::port::listener::Listener;
+use anyhow::{Context, Result};
 use iceoryx2::port::subscriber::Subscriber;
-use iceoryx2::prelude::*;
-use iceoryx2::waitset::WaitSetRunResult;
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use shared::clock::RobotTiming;
 use shared::controller_config::ControllerConfig;
+use shared::doorbell::Doorbell;
 use shared::ipc;
 use shared::rng::{rng_for, unit, Domain};
 use shared::wire::{Action, Frame};
@@ -79,11 +77,9 @@ impl Pacer {
 pub struct Io<'a> {
     /// Frames from the medium.
     pub subscriber: &'a Subscriber<ipc::Service, Frame, ()>,
-    /// Their wake-ups.
-    pub listener: &'a Listener<ipc::Service>,
-    /// The WaitSet the listener is attached to.
-    pub waitset: &'a WaitSet<ipc::Service>,
-    /// Stamps, sends and notifies an action.
+    /// Wake-ups: the medium rings our word with each frame.
+    pub bell: &'a Doorbell,
+    /// Stamps, sends and posts an action.
     pub send: &'a dyn Fn(Action) -> Result<()>,
 }
 
@@ -102,20 +98,18 @@ pub fn run(
     let mut fresh = false;
     let mut next: Option<Instant> = None;
     tracing::debug!(robot = cfg.id, period = ?pacer.period(), "async control loop");
+    let mut seen = io.bell.robot_seq(cfg.id);
     loop {
         let timeout = next.map_or(WAKE_BOUND, |w| {
             w.saturating_duration_since(Instant::now()).min(WAKE_BOUND)
         });
-        match io
-            .waitset
-            .wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, timeout)
-        {
-            // EINTR (e.g. SIGCONT after a pause) is not a request to stop.
-            Ok(WaitSetRunResult::TerminationRequest) => return Ok(Exit::Signalled),
-            Ok(_) => {}
-            Err(e) => bail!("waitset: {e:?}"),
+        io.bell.wait_robot(cfg.id, seen, timeout);
+        // EINTR (e.g. SIGCONT after a pause) is not a request to stop.
+        if ipc::termination_requested() {
+            return Ok(Exit::Signalled);
         }
-        io.listener.try_wait(|_| {}).context("draining listener")?;
+        // Read before looking, so a ring after the look ends the next wait at once.
+        seen = io.bell.robot_seq(cfg.id);
         while let Some(sample) = io.subscriber.receive().context("receiving frame")? {
             let frame: &Frame = sample.payload();
             if let Err(e) = frame.validate(cfg.id, cfg.robots) {

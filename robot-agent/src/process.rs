@@ -1,17 +1,16 @@
 //! The `robot-agent` process: one robot over iceoryx2.
 //!
 //! It opens the per-robot services the medium created — `frame/<id>` (it is the one
-//! subscriber) and `action/<id>` (it is the one publisher), each paired with an event
-//! service of the same name — reads its timing from the frame service's
-//! [`TIMING_ATTRIBUTE`], says hello, then runs until the medium sends a stop frame, a
-//! termination signal arrives, or its parent dies:
+//! subscriber) and `action/<id>` (it is the one publisher) — and the run's [`Doorbell`],
+//! reads its timing from the frame service's [`TIMING_ATTRIBUTE`], says hello, then runs
+//! until the medium sends a stop frame, a termination signal arrives, or its parent dies:
 //!
 //! - lockstep: it answers every frame with its controller's action, at once;
 //! - async ([`async_loop`]): it runs its own control loop and acts on the newest frame it
 //!   has, when it has a new one.
 //!
-//! It waits in a WaitSet with a bounded timeout and drains its subscriber on every
-//! wake-up, including timeouts (iceoryx2 0.10 can lose a wake-up). Every action is
+//! It waits on its doorbell word with a bounded timeout and drains its subscriber on every
+//! wake-up, including timeouts; after each action it posts to the medium. Every action is
 //! stamped with the run clock and with the `sent_at_ns` of the frame it answers; the
 //! controller never sees a clock.
 
@@ -21,14 +20,14 @@ pub mod async_loop;
 use crate::{build, ControllerConfig};
 use anyhow::{bail, Context, Result};
 use iceoryx2::prelude::*;
-use iceoryx2::waitset::WaitSetRunResult;
 use shared::clock::{RobotTiming, RunClock, TIMING_ATTRIBUTE};
+use shared::doorbell::Doorbell;
 use shared::ipc;
 use shared::scenario::Timing;
 use shared::wire::{Action, Frame};
 use std::time::{Duration, Instant};
 
-/// How long one WaitSet wait may block before the loop re-checks everything.
+/// How long one wait may block before the loop re-checks everything.
 const WAKE_BOUND: Duration = Duration::from_millis(100);
 /// How long to wait for the medium's services to appear.
 const OPEN_TIMEOUT: Duration = Duration::from_secs(30);
@@ -124,31 +123,22 @@ pub fn run(prefix: &str, cfg: &ControllerConfig, parent: Option<u32>) -> Result<
             .publish_subscribe::<Frame>()
             .open()?)
     })?;
-    let frame_events = open_with_retry("frame event", || {
-        Ok(node.service_builder(&frame_name).event().open()?)
-    })?;
     let actions = open_with_retry("action service", || {
         Ok(node
             .service_builder(&action_name)
             .publish_subscribe::<Action>()
             .open()?)
     })?;
-    let action_events = open_with_retry("action event", || {
-        Ok(node.service_builder(&action_name).event().open()?)
-    })?;
     // A respawned robot may find its predecessor's ports not yet cleaned up: retry.
     let subscriber = open_with_retry("frame subscriber", || {
         Ok(frames.subscriber_builder().create()?)
     })?;
-    let listener = open_with_retry("frame listener", || {
-        Ok(frame_events.listener_builder().create()?)
-    })?;
     let publisher = open_with_retry("action publisher", || {
         Ok(actions.publisher_builder().create()?)
     })?;
-    let notifier = open_with_retry("action notifier", || {
-        Ok(action_events.notifier_builder().create()?)
-    })?;
+    let bell = open_with_retry("doorbell", || Ok(Doorbell::open(prefix, cfg.robots)?))?;
+    // Installs the signal handler before anyone can signal us.
+    let _ = ipc::termination_requested();
 
     let timing = timing_of(frames.attributes())?;
     let clock = timing.clock;
@@ -158,38 +148,24 @@ pub fn run(prefix: &str, cfg: &ControllerConfig, parent: Option<u32>) -> Result<
         if delivered == 0 {
             tracing::debug!(tick = a.tick, "action reached no subscriber");
         }
-        notifier.notify().context("notifying action")?;
+        bell.post(cfg.id);
         Ok(())
     };
     send(Action::hello(cfg.id))?;
 
     let mut controller = build(cfg);
-    let waitset = WaitSetBuilder::new()
-        .create::<ipc::Service>()
-        .context("waitset")?;
-    let _guard = waitset
-        .attach_notification(&listener)
-        .context("attaching listener")?;
     if timing.timing == Timing::Async {
         let io = async_loop::Io {
             subscriber: &subscriber,
-            listener: &listener,
-            waitset: &waitset,
+            bell: &bell,
             send: &send,
         };
         return async_loop::run(&io, controller.as_mut(), cfg, &timing, parent);
     }
     let mut next_tick = 0u64;
+    // Read before looking, so a ring after the look ends the wait at once.
+    let mut seen = bell.all_robots_seq();
     loop {
-        match waitset
-            .wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, WAKE_BOUND)
-        {
-            // EINTR (e.g. SIGCONT after a pause) is not a request to stop.
-            Ok(WaitSetRunResult::TerminationRequest) => return Ok(Exit::Signalled),
-            Ok(_) => {}
-            Err(e) => bail!("waitset: {e:?}"),
-        }
-        listener.try_wait(|_| {}).context("draining listener")?;
         while let Some(sample) = subscriber.receive().context("receiving frame")? {
             let frame: &Frame = sample.payload();
             if let Err(e) = frame.validate(cfg.id, cfg.robots) {
@@ -207,8 +183,17 @@ pub fn run(prefix: &str, cfg: &ControllerConfig, parent: Option<u32>) -> Result<
             next_tick = frame.tick + 1;
             send(action)?;
         }
-        if !parent_alive(parent) {
+        // EINTR (e.g. SIGCONT after a pause) is not a request to stop.
+        if ipc::termination_requested() {
+            return Ok(Exit::Signalled);
+        }
+        let before = Instant::now();
+        bell.wait_all_robots(seen, WAKE_BOUND);
+        let now = bell.all_robots_seq();
+        // A timeout, not a ring: the time to look at our parent (not once per tick).
+        if now == seen && before.elapsed() >= WAKE_BOUND && !parent_alive(parent) {
             return Ok(Exit::Orphaned);
         }
+        seen = now;
     }
 }

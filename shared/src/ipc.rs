@@ -44,6 +44,18 @@ pub fn config(prefix: &str) -> Result<Config, String> {
     Ok(c)
 }
 
+/// Whether SIGTERM or SIGINT arrived. iceoryx2's handler (installed by the first call)
+/// records the signal and forgets it once read, so the answer is latched here.
+pub fn termination_requested() -> bool {
+    static REQUESTED: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
+    use std::sync::atomic::Ordering::Relaxed;
+    if !REQUESTED.load(Relaxed) && iceoryx2_bb_posix::signal::SignalHandler::termination_requested()
+    {
+        REQUESTED.store(true, Relaxed);
+    }
+    REQUESTED.load(Relaxed)
+}
+
 /// Service name of robot `id`'s frames (pub-sub and its paired event).
 pub fn frame_service(id: u32) -> String {
     format!("frame/{id}")

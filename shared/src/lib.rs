@@ -17,6 +17,7 @@
 
 pub mod clock;
 pub mod controller_config;
+pub mod doorbell;
 pub mod faults;
 pub mod geometry;
 pub mod ipc;

@@ -233,12 +233,8 @@ fn drive(
         .open()?
         .publisher_builder()
         .create()?;
-    let ack_notifier = node
-        .service_builder(&ack_name)
-        .event()
-        .open()?
-        .notifier_builder()
-        .create()?;
+    // The medium waits on the run's doorbell, which an ack rings.
+    let bell = shared::doorbell::Doorbell::open(fleet.prefix, s.robots)?;
 
     for i in 0..s.robots {
         let r = fleet.spawn(i)?;
@@ -300,7 +296,7 @@ fn drive(
         }
         if got_any {
             ack_pub.send_copy(expected - 1)?;
-            ack_notifier.notify()?;
+            bell.ring_medium();
         }
         stats.detection_ticks = injector.detection_ticks.clone();
         stats.detection_seconds = injector.detection_seconds.clone();

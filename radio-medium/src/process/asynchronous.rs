@@ -231,6 +231,8 @@ pub(crate) fn run(io: &mut Io, medium: &mut Medium, report: &mut MediumReport) -
     let node_interval = Duration::from_millis(100) + Duration::from_micros(100 * n as u64);
     let mut last_node_check = Instant::now();
     let mut last_full_drain = Instant::now();
+    // Whether the last pass waited for acks (the supervisor is woken once per stall).
+    let mut blocked_before = false;
 
     let t0 = io.now_ns();
     let mut physics = Schedule::new(t0, 1e9 / a.physics_hz, 1);
@@ -305,6 +307,9 @@ pub(crate) fn run(io: &mut Io, medium: &mut Medium, report: &mut MediumReport) -
                     report.late_steps += 1;
                 }
             } else {
+                if !blocked_before {
+                    io.wake_supervisor()?;
+                }
                 blocked = true;
             }
         }
@@ -328,7 +333,7 @@ pub(crate) fn run(io: &mut Io, medium: &mut Medium, report: &mut MediumReport) -
                     f.payload_mut().sent_at_ns = now;
                     st.period.truncated += stats.truncated;
                     f.send()?;
-                    io.ports[i].frame_notifier.notify()?;
+                    io.bell.ring_robot(i as u32);
                     st.period.frames_sent += 1;
                     report.frames_sent += 1;
                     st.delivered(i, io.now_ns());
@@ -350,7 +355,7 @@ pub(crate) fn run(io: &mut Io, medium: &mut Medium, report: &mut MediumReport) -
             let mut f = io.ports[i].frames.loan()?;
             cf.write_into(f.payload_mut());
             f.send()?;
-            io.ports[i].frame_notifier.notify()?;
+            io.bell.ring_robot(i as u32);
             st.period.frames_sent += 1;
             report.frames_sent += 1;
             st.delivered(i, io.now_ns());
@@ -378,6 +383,7 @@ pub(crate) fn run(io: &mut Io, medium: &mut Medium, report: &mut MediumReport) -
             }
         }
 
+        blocked_before = blocked;
         let mut next = sense.next();
         if !blocked {
             next = next.min(physics.next());

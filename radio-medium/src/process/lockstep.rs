@@ -53,6 +53,9 @@ pub(crate) fn run(io: &mut Io, medium: &mut Medium, report: &mut MediumReport) -
             break;
         }
         // Flow control: start tick n only once snapshot n + 1 - window is acknowledged.
+        if !io.may_step(tick) {
+            io.wake_supervisor()?;
+        }
         while !io.may_step(tick) {
             if !io.pump(WAKE_BOUND, &mut std::iter::empty(), &mut |i, a, _| {
                 revive_on_hello(medium, i, a);
@@ -102,6 +105,8 @@ pub(crate) fn run(io: &mut Io, medium: &mut Medium, report: &mut MediumReport) -
         actions.iter_mut().for_each(|a| *a = None);
         let mut pending: Vec<bool> = (0..n as u32).map(|i| medium.is_alive(i)).collect();
         let mut waiting = pending.iter().filter(|&&p| p).count();
+        // Set before any frame goes out: only the last answer wakes the medium.
+        io.bell.expect(waiting as u32);
         for i in 0..n {
             if !pending[i] {
                 continue;
@@ -111,9 +116,10 @@ pub(crate) fn run(io: &mut Io, medium: &mut Medium, report: &mut MediumReport) -
             f.payload_mut().sent_at_ns = io.now_ns();
             header.truncated_neighbours += st.truncated;
             f.send()?;
-            io.ports[i].frame_notifier.notify()?;
             header.frames_sent += 1;
         }
+        // One system call wakes every robot.
+        io.bell.ring_all_robots();
         report.frames_sent += u64::from(header.frames_sent);
         let tick_deadline = t0 + deadline;
         let mut last_liveness = Instant::now();

@@ -1,0 +1,412 @@
+//! The wake-ups of a run: futex words in one shared-memory segment.
+//!
+//! iceoryx2 0.10 events are Unix datagram sockets: a wake-up costs a `sendto`, an
+//! `epoll_wait`, an `fcntl` and a `recvfrom`, and every robot needs two event services
+//! (about 8 of the medium's 21 fds per robot). Here a wake-up is one futex word:
+//!
+//! - **all robots** (lockstep): the medium publishes every frame, bumps one word and wakes
+//!   every robot with a single `FUTEX_WAKE`;
+//! - **one robot** (async frames, stop frames): a word per robot;
+//! - **the medium**: robots set their bit in a mail bitset (so the medium drains only the
+//!   robots that sent) and count themselves in `arrived`; only the post that brings
+//!   `arrived` to `expected` wakes the medium, so a lockstep tick costs the medium one
+//!   wake-up, not one per robot. The supervisor wakes it after an ack.
+//!
+//! The payloads still travel over iceoryx2; a word only says "look now". Every wait is
+//! bounded and callers drain what they own on every timeout, so a word written wrong by a
+//! faulty process costs time, never a decision. The segment is `/dev/shm/<prefix>doorbell`
+//! and goes with the run's other files.
+
+use rustix::fd::OwnedFd;
+use rustix::fs::Mode;
+use rustix::mm::{mmap, munmap, MapFlags, ProtFlags};
+use rustix::shm;
+use rustix::thread::futex;
+use std::ptr::NonNull;
+use std::sync::atomic::{AtomicU32, AtomicU64, Ordering};
+use std::time::Duration;
+
+const MAGIC: u32 = 0x5357_4442; // "SWDB"
+const LINE: usize = 64;
+const HEADER: usize = 0; // magic, robots
+const ALL_ROBOTS: usize = LINE;
+const MEDIUM: usize = 2 * LINE;
+const ARRIVED: usize = 3 * LINE;
+const EXPECTED: usize = 3 * LINE + 4;
+const ROBOT_WORDS: usize = 4 * LINE;
+
+/// Why a doorbell could not be made or opened.
+#[derive(Debug, thiserror::Error)]
+pub enum DoorbellError {
+    /// A system call failed.
+    #[error("doorbell {name}: {what}: {err}")]
+    Os {
+        /// The segment.
+        name: String,
+        /// The call.
+        what: &'static str,
+        /// The error.
+        err: rustix::io::Errno,
+    },
+    /// The segment is not one of a run of this size.
+    #[error("doorbell {name}: {why}")]
+    Invalid {
+        /// The segment.
+        name: String,
+        /// What is wrong.
+        why: String,
+    },
+}
+
+/// The shared-memory name of the doorbell of the run with `prefix`.
+pub fn name(prefix: &str) -> String {
+    format!("/{prefix}doorbell")
+}
+
+fn layout(robots: u32) -> (usize, usize) {
+    let words = (ROBOT_WORDS + 4 * robots as usize).div_ceil(LINE) * LINE;
+    let mail_len = 8 * (robots as usize).div_ceil(64);
+    (words, words + mail_len)
+}
+
+/// One run's doorbell, mapped.
+pub struct Doorbell {
+    base: NonNull<u8>,
+    len: usize,
+    mail: usize,
+    robots: u32,
+}
+
+// Only atomics are accessed through the mapping.
+unsafe impl Send for Doorbell {}
+unsafe impl Sync for Doorbell {}
+
+impl std::fmt::Debug for Doorbell {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Doorbell")
+            .field("robots", &self.robots)
+            .finish()
+    }
+}
+
+impl Doorbell {
+    /// Creates the doorbell of a run of `robots` (it must not exist yet).
+    pub fn create(prefix: &str, robots: u32) -> Result<Self, DoorbellError> {
+        let name = name(prefix);
+        let os = |what, err| DoorbellError::Os {
+            name: name.clone(),
+            what,
+            err,
+        };
+        let fd = shm::open(
+            name.as_str(),
+            shm::OFlags::CREATE | shm::OFlags::EXCL | shm::OFlags::RDWR,
+            Mode::RUSR | Mode::WUSR,
+        )
+        .map_err(|e| os("shm_open", e))?;
+        let (mail, len) = layout(robots);
+        rustix::fs::ftruncate(&fd, len as u64).map_err(|e| os("ftruncate", e))?;
+        let bell = Self::map(&fd, len, mail, robots).map_err(|e| os("mmap", e))?;
+        bell.word(HEADER + 4).store(robots, Ordering::Relaxed);
+        bell.word(HEADER).store(MAGIC, Ordering::Release);
+        Ok(bell)
+    }
+
+    /// Opens the doorbell the medium of a run of `robots` created.
+    pub fn open(prefix: &str, robots: u32) -> Result<Self, DoorbellError> {
+        let name = name(prefix);
+        let os = |what, err| DoorbellError::Os {
+            name: name.clone(),
+            what,
+            err,
+        };
+        let fd = shm::open(name.as_str(), shm::OFlags::RDWR, Mode::empty())
+            .map_err(|e| os("shm_open", e))?;
+        let (mail, len) = layout(robots);
+        let size = rustix::fs::fstat(&fd).map_err(|e| os("fstat", e))?.st_size;
+        if size != len as i64 {
+            return Err(DoorbellError::Invalid {
+                name,
+                why: format!("{size} bytes, a run of {robots} robots needs {len}"),
+            });
+        }
+        let bell = Self::map(&fd, len, mail, robots).map_err(|e| os("mmap", e))?;
+        let (magic, n) = (
+            bell.word(HEADER).load(Ordering::Acquire),
+            bell.word(HEADER + 4).load(Ordering::Relaxed),
+        );
+        if magic != MAGIC || n != robots {
+            return Err(DoorbellError::Invalid {
+                name,
+                why: format!("not ready or not this run's (magic {magic:#x}, robots {n})"),
+            });
+        }
+        Ok(bell)
+    }
+
+    fn map(fd: &OwnedFd, len: usize, mail: usize, robots: u32) -> rustix::io::Result<Self> {
+        // SAFETY: a fresh shared mapping of the whole segment; unmapped in Drop only.
+        let p = unsafe {
+            mmap(
+                std::ptr::null_mut(),
+                len,
+                ProtFlags::READ | ProtFlags::WRITE,
+                MapFlags::SHARED,
+                fd,
+                0,
+            )?
+        };
+        Ok(Self {
+            base: NonNull::new(p.cast()).ok_or(rustix::io::Errno::NOMEM)?,
+            len,
+            mail,
+            robots,
+        })
+    }
+
+    fn word(&self, offset: usize) -> &AtomicU32 {
+        debug_assert!(offset % 4 == 0 && offset + 4 <= self.mail);
+        // SAFETY: in bounds and aligned (page-aligned base); any bit pattern is a valid u32.
+        unsafe { &*self.base.as_ptr().add(offset).cast::<AtomicU32>() }
+    }
+
+    fn mail_word(&self, k: usize) -> &AtomicU64 {
+        debug_assert!(self.mail + 8 * k + 8 <= self.len);
+        // SAFETY: as `word`; `mail` is a multiple of 64.
+        unsafe {
+            &*self
+                .base
+                .as_ptr()
+                .add(self.mail + 8 * k)
+                .cast::<AtomicU64>()
+        }
+    }
+
+    fn robot_word(&self, id: u32) -> Option<&AtomicU32> {
+        (id < self.robots).then(|| self.word(ROBOT_WORDS + 4 * id as usize))
+    }
+
+    /// Fleet size.
+    pub fn robots(&self) -> u32 {
+        self.robots
+    }
+
+    /// The all-robots word now (read it before looking for frames, then wait on it).
+    pub fn all_robots_seq(&self) -> u32 {
+        self.word(ALL_ROBOTS).load(Ordering::Acquire)
+    }
+
+    /// Wakes every robot waiting on the all-robots word: one system call.
+    pub fn ring_all_robots(&self) {
+        // The kernel reads the count as an int: u32::MAX would be -1, one waiter.
+        ring(self.word(ALL_ROBOTS), i32::MAX as u32);
+    }
+
+    /// Waits until the all-robots word moves from `seen`, at most `timeout`.
+    pub fn wait_all_robots(&self, seen: u32, timeout: Duration) {
+        wait(self.word(ALL_ROBOTS), seen, timeout);
+    }
+
+    /// Robot `id`'s word now.
+    pub fn robot_seq(&self, id: u32) -> u32 {
+        self.robot_word(id).map_or(0, |w| w.load(Ordering::Acquire))
+    }
+
+    /// Wakes robot `id`.
+    pub fn ring_robot(&self, id: u32) {
+        if let Some(w) = self.robot_word(id) {
+            ring(w, 1);
+        }
+    }
+
+    /// Waits until robot `id`'s word moves from `seen`, at most `timeout`.
+    pub fn wait_robot(&self, id: u32, seen: u32, timeout: Duration) {
+        match self.robot_word(id) {
+            Some(w) => wait(w, seen, timeout),
+            None => std::thread::sleep(timeout),
+        }
+    }
+
+    /// The medium's word now (read it before draining, then wait on it).
+    pub fn medium_seq(&self) -> u32 {
+        self.word(MEDIUM).load(Ordering::Acquire)
+    }
+
+    /// Waits until the medium's word moves from `seen`, at most `timeout`.
+    pub fn wait_medium(&self, seen: u32, timeout: Duration) {
+        wait(self.word(MEDIUM), seen, timeout);
+    }
+
+    /// Wakes the medium (the supervisor, after an ack).
+    pub fn ring_medium(&self) {
+        ring(self.word(MEDIUM), 1);
+    }
+
+    /// Medium: the next `n` posts complete a round; the post that completes it, and every
+    /// one after, wakes the medium. `n = 0`: every post wakes it.
+    pub fn expect(&self, n: u32) {
+        self.word(ARRIVED).store(0, Ordering::Relaxed);
+        self.word(EXPECTED).store(n, Ordering::Release);
+    }
+
+    /// Robot `id`, after sending: "I sent something".
+    pub fn post(&self, id: u32) {
+        if id >= self.robots {
+            return;
+        }
+        self.mail_word(id as usize / 64)
+            .fetch_or(1 << (id % 64), Ordering::Release);
+        let arrived = self
+            .word(ARRIVED)
+            .fetch_add(1, Ordering::AcqRel)
+            .wrapping_add(1);
+        if arrived >= self.word(EXPECTED).load(Ordering::Acquire) {
+            self.ring_medium();
+        }
+    }
+
+    /// Medium: calls `f(id)` for every robot that posted since the last call.
+    pub fn take_mail(&self, mut f: impl FnMut(u32)) {
+        for k in 0..(self.robots as usize).div_ceil(64) {
+            let mut bits = self.mail_word(k).swap(0, Ordering::Acquire);
+            while bits != 0 {
+                let b = bits.trailing_zeros();
+                bits &= bits - 1;
+                let id = 64 * k as u32 + b;
+                if id < self.robots {
+                    f(id);
+                }
+            }
+        }
+    }
+}
+
+impl Drop for Doorbell {
+    fn drop(&mut self) {
+        // SAFETY: the mapping made in `map`, unmapped once.
+        let _ = unsafe { munmap(self.base.as_ptr().cast(), self.len) };
+    }
+}
+
+fn ring(w: &AtomicU32, waiters: u32) {
+    w.fetch_add(1, Ordering::Release);
+    let _ = futex::wake(w, futex::Flags::empty(), waiters);
+}
+
+fn wait(w: &AtomicU32, seen: u32, timeout: Duration) {
+    let ts = rustix::time::Timespec {
+        tv_sec: timeout.as_secs() as _,
+        tv_nsec: timeout.subsec_nanos() as _,
+    };
+    // A moved word (EAGAIN), a timeout, a signal: the caller looks again either way.
+    let _ = futex::wait(w, futex::Flags::empty(), seen, Some(&ts));
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::time::Instant;
+
+    fn prefix(tag: &str) -> String {
+        crate::ipc::run_prefix(std::process::id(), rand::random::<u32>()) + tag
+    }
+
+    struct Unlink(String);
+    impl Drop for Unlink {
+        fn drop(&mut self) {
+            let _ = shm::unlink(self.0.as_str());
+        }
+    }
+
+    #[test]
+    fn mail_names_exactly_the_robots_that_posted_once_each() {
+        let p = prefix("mail");
+        let _u = Unlink(name(&p));
+        let medium = Doorbell::create(&p, 130).unwrap();
+        let robot = Doorbell::open(&p, 130).unwrap();
+        for id in [0, 63, 64, 129, 129, 500] {
+            robot.post(id);
+        }
+        let mut got = vec![];
+        medium.take_mail(|i| got.push(i));
+        assert_eq!(got, vec![0, 63, 64, 129]);
+        got.clear();
+        medium.take_mail(|i| got.push(i));
+        assert!(got.is_empty());
+    }
+
+    #[test]
+    fn only_the_post_that_completes_the_round_rings_the_medium() {
+        let p = prefix("round");
+        let _u = Unlink(name(&p));
+        let bell = Doorbell::create(&p, 4).unwrap();
+        bell.expect(3);
+        let s0 = bell.medium_seq();
+        bell.post(0);
+        bell.post(1);
+        assert_eq!(bell.medium_seq(), s0, "two of three: no wake-up");
+        bell.post(2);
+        assert_eq!(bell.medium_seq(), s0.wrapping_add(1));
+        bell.post(2);
+        assert_eq!(
+            bell.medium_seq(),
+            s0.wrapping_add(2),
+            "a late post still rings"
+        );
+        bell.expect(0);
+        bell.post(3);
+        assert_eq!(
+            bell.medium_seq(),
+            s0.wrapping_add(3),
+            "expect(0): every post"
+        );
+    }
+
+    #[test]
+    fn one_ring_wakes_every_waiter_and_waits_are_bounded() {
+        let p = prefix("all");
+        let _u = Unlink(name(&p));
+        let bell = &Doorbell::create(&p, 2).unwrap();
+        let t = Instant::now();
+        bell.wait_all_robots(bell.all_robots_seq(), Duration::from_millis(30));
+        assert!(t.elapsed() >= Duration::from_millis(25), "a wait times out");
+        std::thread::scope(|sc| {
+            let seen = bell.all_robots_seq();
+            let waiters: Vec<_> = (0..3)
+                .map(|_| {
+                    sc.spawn(move || {
+                        let t = Instant::now();
+                        while bell.all_robots_seq() == seen && t.elapsed() < Duration::from_secs(20)
+                        {
+                            bell.wait_all_robots(seen, Duration::from_secs(20));
+                        }
+                        t.elapsed()
+                    })
+                })
+                .collect();
+            bell.ring_all_robots();
+            for w in waiters {
+                // Without the wake every waiter sits out its 20 s bound.
+                assert!(
+                    w.join().unwrap() < Duration::from_secs(10),
+                    "woken by the ring"
+                );
+            }
+        });
+    }
+
+    #[test]
+    fn a_segment_of_another_size_or_not_yet_made_is_refused() {
+        let p = prefix("size");
+        let _u = Unlink(name(&p));
+        assert!(matches!(
+            Doorbell::open(&p, 3),
+            Err(DoorbellError::Os { .. })
+        ));
+        let _bell = Doorbell::create(&p, 3).unwrap();
+        let e = Doorbell::open(&p, 200).unwrap_err().to_string();
+        assert!(e.contains("200 robots"), "{e}");
+        assert!(Doorbell::create(&p, 3).is_err(), "never two for one run");
+        assert!(Doorbell::open(&p, 3).is_ok());
+    }
+}
