@@ -296,7 +296,7 @@ impl Io<'_> {
         *sample.user_header_mut() = *header;
         let sample = sample.write_from_fn(|i| medium.world().robots[i]);
         sample.send()?;
-        if self.window == 1 || header.last == 1 || header.tick % SNAPSHOT_WAKE_EVERY == 0 {
+        if self.window == 1 || header.last == 1 || header.tick.is_multiple_of(SNAPSHOT_WAKE_EVERY) {
             self.wake_supervisor()?;
         }
         Ok(())

@@ -165,7 +165,7 @@ impl Doorbell {
     }
 
     fn word(&self, offset: usize) -> &AtomicU32 {
-        debug_assert!(offset % 4 == 0 && offset + 4 <= self.mail);
+        debug_assert!(offset.is_multiple_of(4) && offset + 4 <= self.mail);
         // SAFETY: in bounds and aligned (page-aligned base); any bit pattern is a valid u32.
         unsafe { &*self.base.as_ptr().add(offset).cast::<AtomicU32>() }
     }
