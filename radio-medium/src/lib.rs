@@ -23,4 +23,4 @@ pub mod reach;
 pub mod sensor;
 mod world;
 
-pub use world::{initial_truth, Medium, MediumParams, SenseStats, World};
+pub use world::{initial_truth, Medium, MediumParams, SenseScratch, SenseStats, World};

@@ -74,8 +74,12 @@ pub struct Medium {
     /// Broadcast of each robot sent with its last action, heard at the next tick.
     in_flight: Vec<Option<Broadcast>>,
     reach: Reach,
-    scratch: Vec<(f64, u32, f64)>,
+    scratch: SenseScratch,
 }
+
+/// Working memory of one sensing: the candidates of a frame. One per thread that senses.
+#[derive(Debug, Default)]
+pub struct SenseScratch(Vec<(f64, u32)>);
 
 impl Medium {
     /// A medium over the initial truth.
@@ -86,7 +90,7 @@ impl Medium {
             world: World { robots: initial },
             in_flight: vec![None; n],
             reach: Reach::default(),
-            scratch: Vec::new(),
+            scratch: SenseScratch::default(),
         };
         m.reindex();
         m
@@ -143,21 +147,40 @@ impl Medium {
             .enumerate()
             .filter(|(_, r)| r.alive == 1)
             .map(|(i, r)| (i as u32, r.x, r.y));
-        self.reach = Reach::build(pts);
+        self.reach = Reach::build(pts, self.search_radius());
+    }
+
+    /// How far sensing looks: the radius widened by the most the noise can shrink a range.
+    fn search_radius(&self) -> f64 {
+        let (factor, extra) = self.params.noise.max_excess();
+        self.params.radius * factor + extra
     }
 
     /// Fills `frame` with what live robot `id` senses and hears at `tick`: neighbours
     /// whose measured range is within `r` (nearest first, at most [`MAX_NEIGHBOURS`]),
     /// and the broadcasts in flight from exactly those neighbours.
     pub fn sense_into(&mut self, tick: u64, id: u32, frame: &mut Frame) -> SenseStats {
+        let mut scratch = std::mem::take(&mut self.scratch);
+        let stats = self.sense_with(tick, id, frame, &mut scratch);
+        self.scratch = scratch;
+        stats
+    }
+
+    /// [`Medium::sense_into`] with the caller's scratch, so that threads can sense at once.
+    /// Only the valid entries of `frame` are written (a frame is ~17 KB, mostly unused).
+    pub fn sense_with(
+        &self,
+        tick: u64,
+        id: u32,
+        frame: &mut Frame,
+        scratch: &mut SenseScratch,
+    ) -> SenseStats {
         let p = &self.params;
         let me = self.world.robots[id as usize];
-        let (factor, extra) = p.noise.max_excess();
-        let search = p.radius * factor + extra;
-        let scratch = &mut self.scratch;
+        let scratch = &mut scratch.0;
         scratch.clear();
         let robots = &self.world.robots;
-        self.reach.within(me.x, me.y, search, |j| {
+        self.reach.within(me.x, me.y, self.search_radius(), |j| {
             if j == id {
                 return;
             }
@@ -165,19 +188,24 @@ impl Medium {
             let d = distance(me.x, me.y, o.x, o.y);
             let m = measured_range(p.noise, p.seed, tick, id, j, d);
             if within_radius(m, p.radius) {
-                scratch.push((m, j, d));
+                scratch.push((m, j));
             }
         });
         // Deterministic order whatever the index returns: nearest measured first, then id.
-        scratch.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+        // The order is total, so selecting the nearest before sorting them changes nothing.
+        let nearest = |a: &(f64, u32), b: &(f64, u32)| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1));
         let kept = scratch.len().min(MAX_NEIGHBOURS);
+        if scratch.len() > kept {
+            scratch.select_nth_unstable_by(kept, nearest);
+        }
+        scratch[..kept].sort_unstable_by(nearest);
         frame.tick = tick;
         frame.robot = id;
         frame.flags = 0;
         frame.compass = me.heading;
         frame.neighbour_count = kept as u32;
         let mut heard = 0usize;
-        for (k, &(m, j, _)) in scratch[..kept].iter().enumerate() {
+        for (k, &(m, j)) in scratch[..kept].iter().enumerate() {
             let o = &robots[j as usize];
             let (bearing_sector, orientation_sector) =
                 bom_readings(o.x - me.x, o.y - me.y, me.heading, o.heading);
@@ -189,7 +217,10 @@ impl Medium {
                 range: m,
             };
             if let Some(b) = &self.in_flight[j as usize] {
-                frame.broadcasts[heard] = *b;
+                let to = &mut frame.broadcasts[heard];
+                (to.sender, to.len) = (b.sender, b.len);
+                let valid = b.entries();
+                to.entries[..valid.len()].copy_from_slice(valid);
                 heard += 1;
             }
         }

@@ -66,15 +66,15 @@ fn edges(truth: &[RobotTruth], r: f64, mut f: impl FnMut(usize, usize)) {
             .enumerate()
             .filter(|(_, t)| t.alive == 1)
             .map(|(i, t)| (i as u32, t.x, t.y)),
+        r,
     );
-    for (i, t) in truth.iter().enumerate().filter(|(_, t)| t.alive == 1) {
-        reach.within(t.x, t.y, r, |j| {
-            let j = j as usize;
-            if j > i && within_radius(distance(t.x, t.y, truth[j].x, truth[j].y), r) {
-                f(i, j);
-            }
-        });
-    }
+    reach.pairs(r, |a, b| {
+        let (i, j) = (a.min(b) as usize, a.max(b) as usize);
+        let (p, q) = (&truth[i], &truth[j]);
+        if within_radius(distance(p.x, p.y, q.x, q.y), r) {
+            f(i, j);
+        }
+    });
 }
 
 /// Number of connected components among live robots.

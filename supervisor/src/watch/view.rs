@@ -224,6 +224,7 @@ pub fn links(truth: &[RobotTruth], r: f64) -> Vec<(usize, usize)> {
             .enumerate()
             .filter(|(_, t)| t.alive == 1 && t.x.is_finite() && t.y.is_finite())
             .map(|(i, t)| (i as u32, t.x, t.y)),
+        r,
     );
     let mut out = vec![];
     for (i, t) in truth.iter().enumerate() {
