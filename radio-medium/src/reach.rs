@@ -94,6 +94,12 @@ impl Reach {
         grid
     }
 
+    /// The indexed ids, cell by cell: robots near each other are mostly near in this
+    /// order, so visiting robots in it keeps their neighbours' data in cache.
+    pub fn ids(&self) -> impl Iterator<Item = u32> + '_ {
+        self.entries.iter().map(|e| e.id)
+    }
+
     /// Column of `x`, clamped to the grid (saturating casts: NaN and -inf give 0).
     fn col(&self, x: f64) -> usize {
         (((x - self.x0) * self.inv).floor() as usize).min(self.nx - 1)

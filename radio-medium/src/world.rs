@@ -119,6 +119,11 @@ impl Medium {
             .is_some_and(|r| r.alive == 1)
     }
 
+    /// The live robots' ids, neighbours mostly close together (see [`Reach::ids`]).
+    pub fn live_by_place(&self) -> impl Iterator<Item = u32> + '_ {
+        self.reach.ids()
+    }
+
     /// Marks a robot dead: it stops moving and radiating from now on.
     pub fn kill(&mut self, id: u32) {
         if let Some(r) = self.world.robots.get_mut(id as usize) {
@@ -233,13 +238,19 @@ impl Medium {
     /// Steps the world from `tick` to `tick + 1`. `actions[i]` is robot `i`'s valid
     /// action for `tick`, or `None` when it missed the deadline or is dead.
     pub fn step(&mut self, actions: &[Option<Action>]) {
+        self.step_with(|i| actions.get(i).and_then(Option::as_ref));
+    }
+
+    /// [`Medium::step`] with robot `i`'s action given by `action_of(i)`, for callers that
+    /// keep actions in another order.
+    pub fn step_with<'a>(&mut self, action_of: impl Fn(usize) -> Option<&'a Action>) {
         let p = &self.params;
         for (i, r) in self.world.robots.iter_mut().enumerate() {
             if r.alive != 1 {
                 self.in_flight[i] = None;
                 continue;
             }
-            match actions.get(i).copied().flatten() {
+            match action_of(i) {
                 Some(a) => {
                     r.heading = wrap_angle(a.heading);
                     r.state = a.state;

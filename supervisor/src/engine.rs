@@ -6,11 +6,14 @@
 //! bit-identical trajectories.
 
 use anyhow::Result;
-use radio_medium::{Medium, MediumParams};
+use radio_medium::{Medium, MediumParams, SenseScratch};
+use rayon::prelude::*;
+use robot_agent::Controller;
 use shared::controller_config::ControllerConfig;
 use shared::scenario::Scenario;
 use shared::wire::{Action, Frame, RobotTruth, SnapshotHeader};
 use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
 
 /// Consumes the snapshots of a run, tick by tick.
 pub trait TickSink {
@@ -31,6 +34,99 @@ pub enum Ending {
 
 pub use radio_medium::initial_truth;
 
+/// What deciding one tick counted.
+#[derive(Clone, Copy, Debug, Default)]
+struct Decided {
+    frames: u32,
+    truncated: u32,
+    wall: Duration,
+}
+
+/// One robot's controller.
+struct Slot {
+    id: u32,
+    controller: Box<dyn Controller>,
+}
+
+/// The controllers in the order robots are decided: by place, so that a robot's
+/// neighbours' poses and broadcasts were mostly just read for the robots before it.
+/// The order changes nothing but speed.
+struct Fleet {
+    slots: Vec<Slot>,
+    /// `actions[k]` is the action of `slots[k]`.
+    actions: Vec<Option<Action>>,
+    /// Robot id → its slot.
+    slot_of: Vec<u32>,
+    rank: Vec<u32>,
+}
+
+impl Fleet {
+    fn new(s: &Scenario) -> Self {
+        let n = s.robots as usize;
+        Self {
+            slots: (0..s.robots)
+                .map(|id| Slot {
+                    id,
+                    controller: robot_agent::build(&ControllerConfig::for_robot(s, id)),
+                })
+                .collect(),
+            actions: vec![None; n],
+            slot_of: (0..s.robots).collect(),
+            rank: vec![0; n],
+        }
+    }
+
+    /// Follows the robots' moves: the medium's place order, dead robots last.
+    fn order_by_place(&mut self, medium: &Medium) {
+        self.rank.fill(u32::MAX);
+        for (k, id) in medium.live_by_place().enumerate() {
+            self.rank[id as usize] = k as u32;
+        }
+        let rank = &self.rank;
+        self.slots
+            .sort_unstable_by_key(|s| (rank[s.id as usize], s.id));
+        for (k, s) in self.slots.iter().enumerate() {
+            self.slot_of[s.id as usize] = k as u32;
+        }
+    }
+
+    /// Robot `id`'s action.
+    fn action(&self, id: usize) -> Option<&Action> {
+        self.actions[self.slot_of[id] as usize].as_ref()
+    }
+
+    /// Senses every live robot's frame and runs its controller, robots in parallel: each
+    /// robot reads only the world and writes only its own controller and action, and
+    /// the counters are sums, so the result does not depend on the number of threads.
+    fn decide(&mut self, medium: &Medium, tick: u64) -> Decided {
+        let t0 = Instant::now();
+        let (frames, truncated) = self
+            .slots
+            .par_iter_mut()
+            .zip(self.actions.par_iter_mut())
+            // A frame is ~17 KB: one per batch of robots, not one per robot.
+            .with_min_len(256)
+            .map_init(
+                || (Box::<Frame>::default(), SenseScratch::default()),
+                |(frame, scratch), (slot, action)| {
+                    if !medium.is_alive(slot.id) {
+                        *action = None;
+                        return (0, 0);
+                    }
+                    let truncated = medium.sense_with(tick, slot.id, frame, scratch).truncated;
+                    *action = Some(slot.controller.step(frame));
+                    (1u32, truncated)
+                },
+            )
+            .reduce(|| (0, 0), |a, b| (a.0 + b.0, a.1 + b.1));
+        Decided {
+            frames,
+            truncated,
+            wall: t0.elapsed(),
+        }
+    }
+}
+
 /// Runs `s` in this process.
 pub fn run_inproc(
     s: &Scenario,
@@ -38,13 +134,8 @@ pub fn run_inproc(
     sink: &mut dyn TickSink,
     stop: &AtomicBool,
 ) -> Result<Ending> {
-    let n = s.robots as usize;
     let mut medium = Medium::new(MediumParams::from_scenario(s), initial_truth(initial));
-    let mut controllers: Vec<_> = (0..s.robots)
-        .map(|i| robot_agent::build(&ControllerConfig::for_robot(s, i)))
-        .collect();
-    let mut frame = Box::<Frame>::default();
-    let mut actions: Vec<Option<Action>> = vec![None; n];
+    let mut fleet = Fleet::new(s);
     let mut header = SnapshotHeader {
         robots: s.robots,
         ..Default::default()
@@ -56,28 +147,32 @@ pub fn run_inproc(
         header.tick = tick;
         header.live = medium.live();
         header.last = u32::from(tick == s.steps);
-        sink.tick(&header, &medium.world().robots)?;
         if tick == s.steps {
+            sink.tick(&header, &medium.world().robots)?;
             break;
         }
-        let t0 = std::time::Instant::now();
+        let t0 = Instant::now();
+        fleet.order_by_place(&medium);
+        let ordering = t0.elapsed();
+        let mut decided = Decided::default();
+        // The sink (metrics, files) reads the same world the robots sense: it runs on
+        // this thread while the pool decides.
+        let sunk = rayon::in_place_scope(|scope| {
+            let (m, f, d) = (&medium, &mut fleet, &mut decided);
+            scope.spawn(move |_| *d = f.decide(m, tick));
+            sink.tick(&header, &medium.world().robots)
+        });
+        sunk?;
+        let t0 = Instant::now();
+        medium.step_with(|i| fleet.action(i));
         header = SnapshotHeader {
             robots: s.robots,
+            frames_sent: decided.frames,
+            actions_received: decided.frames,
+            truncated_neighbours: decided.truncated,
+            step_wall_ns: (ordering + decided.wall + t0.elapsed()).as_nanos() as u64,
             ..Default::default()
         };
-        for (i, c) in controllers.iter_mut().enumerate() {
-            actions[i] = if medium.is_alive(i as u32) {
-                header.truncated_neighbours +=
-                    medium.sense_into(tick, i as u32, &mut frame).truncated;
-                header.frames_sent += 1;
-                Some(c.step(&frame))
-            } else {
-                None
-            };
-        }
-        header.actions_received = header.frames_sent;
-        medium.step(&actions);
-        header.step_wall_ns = t0.elapsed().as_nanos() as u64;
     }
     Ok(Ending::Completed)
 }
