@@ -136,6 +136,17 @@ fn create_robot_ports(node: &Node<Service>, id: u32, timing: &str) -> Result<Rob
     })
 }
 
+/// A frame sample to fill, without first writing all 17 KB of it: sensing writes the
+/// header and the valid entries, and readers never look past the counts.
+pub(crate) fn loan_frame(
+    frames: &Publisher<Service, Frame, ()>,
+) -> Result<iceoryx2::sample_mut::SampleMut<Service, Frame, ()>> {
+    let sample = frames.loan_uninit()?;
+    // SAFETY: a chunk is shared memory, zeroed by the OS when mapped and since holding
+    // earlier frames; every bit pattern is a valid `Frame` (numbers and byte arrays only).
+    Ok(unsafe { sample.assume_init() })
+}
+
 /// Robot ids whose iceoryx2 node is present and not dead. A robot missing from it has
 /// died (a dead node) or exited (its node is gone).
 fn present_robot_nodes(config: &iceoryx2::config::Config, robots: usize) -> Vec<bool> {

@@ -121,7 +121,7 @@ pub fn run(
             }
             let key = (frame.sent_at_ns, frame.tick);
             if newest_key.is_none_or(|k| key > k) {
-                *newest = *frame;
+                newest.copy_valid_from(frame);
                 newest_key = Some(key);
                 fresh = true;
             }

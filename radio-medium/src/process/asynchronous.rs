@@ -327,7 +327,7 @@ pub(crate) fn run(io: &mut Io, medium: &mut Medium, report: &mut MediumReport) -
                 }
                 let delay = st.channel.delay_ns(Kind::Frame, tick, id, k);
                 if delay == 0 {
-                    let mut f = io.ports[i].frames.loan()?;
+                    let mut f = super::loan_frame(&io.ports[i].frames)?;
                     let stats = medium.sense_into(tick, id, f.payload_mut());
                     st.fill_broadcasts(f.payload_mut(), now);
                     f.payload_mut().sent_at_ns = now;
@@ -352,7 +352,7 @@ pub(crate) fn run(io: &mut Io, medium: &mut Medium, report: &mut MediumReport) -
             if !medium.is_alive(i as u32) {
                 continue;
             }
-            let mut f = io.ports[i].frames.loan()?;
+            let mut f = super::loan_frame(&io.ports[i].frames)?;
             cf.write_into(f.payload_mut());
             f.send()?;
             io.bell.ring_robot(i as u32);

@@ -111,7 +111,7 @@ pub(crate) fn run(io: &mut Io, medium: &mut Medium, report: &mut MediumReport) -
             if !pending[i] {
                 continue;
             }
-            let mut f = io.ports[i].frames.loan()?;
+            let mut f = super::loan_frame(&io.ports[i].frames)?;
             let st = medium.sense_into(tick, i as u32, f.payload_mut());
             f.payload_mut().sent_at_ns = io.now_ns();
             header.truncated_neighbours += st.truncated;
@@ -122,14 +122,26 @@ pub(crate) fn run(io: &mut Io, medium: &mut Medium, report: &mut MediumReport) -
         io.bell.ring_all_robots();
         report.frames_sent += u64::from(header.frames_sent);
         let tick_deadline = t0 + deadline;
+        // Stragglers are looked for (their subscribers drained, the nodes listed) only
+        // after WAKE_BOUND without progress: a big fleet's tick is longer than that, and a
+        // node listing costs a few syscalls per node.
         let mut last_liveness = Instant::now();
+        let mut waiting_at_last_look = waiting;
         while waiting > 0 {
             let now = Instant::now();
             if now >= tick_deadline {
                 break;
             }
             let slice = (tick_deadline - now).min(WAKE_BOUND);
-            let stragglers: Vec<usize> = if last_liveness.elapsed() >= WAKE_BOUND {
+            let mut stalled = false;
+            if last_liveness.elapsed() >= WAKE_BOUND {
+                stalled = waiting >= waiting_at_last_look;
+                if !stalled {
+                    last_liveness = Instant::now();
+                    waiting_at_last_look = waiting;
+                }
+            }
+            let stragglers: Vec<usize> = if stalled {
                 (0..n).filter(|&i| pending[i]).collect()
             } else {
                 Vec::new()
@@ -154,8 +166,9 @@ pub(crate) fn run(io: &mut Io, medium: &mut Medium, report: &mut MediumReport) -
                 signalled = true;
                 break;
             }
-            if waiting > 0 && last_liveness.elapsed() >= WAKE_BOUND {
+            if waiting > 0 && stalled {
                 last_liveness = Instant::now();
+                waiting_at_last_look = waiting;
                 for id in io.reap_dead_nodes(medium, tick) {
                     if pending[id as usize] {
                         pending[id as usize] = false;

@@ -161,7 +161,7 @@ impl Controller for Improved {
             (h, s)
         };
         match &mut self.previous {
-            Some(p) => **p = *frame,
+            Some(p) => p.copy_valid_from(frame),
             None => self.previous = Some(Box::new(*frame)),
         }
         let mut action = Action::new(frame.robot, frame.tick, wrap_angle(heading), state);

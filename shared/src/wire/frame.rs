@@ -178,6 +178,27 @@ impl Frame {
         &self.broadcasts[..(self.broadcast_count as usize).min(MAX_NEIGHBOURS)]
     }
 
+    /// Copies `src`'s header and valid entries, and nothing past its counts (a whole
+    /// frame is 17 KB, its valid part usually a few hundred bytes). Counts are clamped.
+    pub fn copy_valid_from(&mut self, src: &Frame) {
+        self.tick = src.tick;
+        self.sent_at_ns = src.sent_at_ns;
+        self.robot = src.robot;
+        self.flags = src.flags;
+        self.compass = src.compass;
+        let n = src.neighbours();
+        self.neighbour_count = n.len() as u32;
+        self.neighbours[..n.len()].copy_from_slice(n);
+        let b = src.broadcasts();
+        self.broadcast_count = b.len() as u32;
+        for (d, b) in self.broadcasts.iter_mut().zip(b) {
+            let e = b.entries();
+            d.sender = b.sender;
+            d.len = e.len() as u32;
+            d.entries[..e.len()].copy_from_slice(e);
+        }
+    }
+
     /// Whether the medium asks the robot to stop.
     pub fn is_stop(&self) -> bool {
         self.flags & FRAME_STOP != 0

@@ -326,6 +326,29 @@ proptest! {
     }
 
     #[test]
+    fn a_valid_copy_reads_the_same_as_the_frame_over_any_stale_content(
+        (f, _, _) in frame(),
+        stale in raw(size_of::<Frame>(), FRAME_COUNTS),
+    ) {
+        let mut g: Frame = from_bytes(&stale);
+        g.copy_valid_from(&f);
+        prop_assert_eq!(
+            (g.tick, g.sent_at_ns, g.robot, g.flags, g.compass.to_bits()),
+            (f.tick, f.sent_at_ns, f.robot, f.flags, f.compass.to_bits())
+        );
+        // Debug text compares NaNs equal.
+        prop_assert_eq!(format!("{:?}", g.neighbours()), format!("{:?}", f.neighbours()));
+        prop_assert_eq!(g.broadcasts().len(), f.broadcasts().len());
+        for (x, y) in g.broadcasts().iter().zip(f.broadcasts()) {
+            prop_assert_eq!(format!("{:?}", (x.sender, x.entries())), format!("{:?}", (y.sender, y.entries())));
+        }
+        let robots = f.robot.saturating_add(1);
+        if f.validate(f.robot, robots).is_ok() {
+            prop_assert!(g.validate(f.robot, robots).is_ok());
+        }
+    }
+
+    #[test]
     fn action_validation_matches_the_invariants((a, bound, robots) in action()) {
         touch_action(&a);
         prop_assert_eq!(a.validate(bound, robots).is_ok(), action_ok(&a, bound, robots), "{:?}", a.validate(bound, robots));
