@@ -221,6 +221,50 @@ impl From<ControlInput> for String {
     }
 }
 
+/// Where the medium and robot processes may run (transport iceoryx2).
+///
+/// On this kind of machine (a 2-vCPU VM) waking a process on the other, idle vCPU costs
+/// tens of µs, so a small lockstep fleet runs 2.5-3.7x faster on one CPU than spread
+/// over two; from about 100 robots both CPUs pay (measured: BENCHMARKS.md).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Affinity {
+    /// `single` for lockstep runs of at most [`Affinity::SINGLE_UP_TO`] robots, else
+    /// `spread`. Async runs spread: their timing is what they study.
+    #[default]
+    Auto,
+    /// The medium and every robot on one CPU (the one the supervisor is on at start).
+    Single,
+    /// Wherever the scheduler puts them.
+    Spread,
+}
+
+impl Affinity {
+    /// Largest lockstep fleet `auto` keeps on one CPU.
+    pub const SINGLE_UP_TO: u32 = 64;
+
+    /// Whether the run's processes go on one CPU.
+    pub fn single_cpu(self, robots: u32, timing: Timing) -> bool {
+        match self {
+            Self::Auto => timing == Timing::Lockstep && robots <= Self::SINGLE_UP_TO,
+            Self::Single => true,
+            Self::Spread => false,
+        }
+    }
+}
+
+impl FromStr for Affinity {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "auto" => Ok(Self::Auto),
+            "single" => Ok(Self::Single),
+            "spread" => Ok(Self::Spread),
+            _ => Err("one of auto, single, spread".into()),
+        }
+    }
+}
+
 /// Timing mode.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
@@ -393,6 +437,8 @@ pub struct Scenario {
     pub deadline_ms: u64,
     /// Lockstep: shortest wall time of one tick, ms; 0 runs as fast as possible. Default 0.
     pub tick_period_ms: u64,
+    /// CPUs of the medium and robot processes. Default `auto`.
+    pub affinity: Affinity,
     /// Async timing settings (used when `timing = "async"`).
     pub asynchronous: AsyncTiming,
     /// Initial layout.
@@ -426,6 +472,7 @@ impl Default for Scenario {
             timing: Timing::Lockstep,
             deadline_ms: 2000,
             tick_period_ms: 0,
+            affinity: Affinity::Auto,
             asynchronous: AsyncTiming::default(),
             placement: Placement::default(),
             out: None,
@@ -1005,6 +1052,7 @@ mod tests {
             "timing",
             "deadline_ms",
             "tick_period_ms",
+            "affinity",
             "out",
             "poses",
             "bogus",

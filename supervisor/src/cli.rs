@@ -3,7 +3,7 @@
 
 use clap::{Args, Parser, Subcommand, ValueEnum};
 use shared::faults::{KillSpec, PauseSpec};
-use shared::scenario::{Algorithm, ControlInput, Delay, Noise, Timing, Transport};
+use shared::scenario::{Affinity, Algorithm, ControlInput, Delay, Noise, Timing, Transport};
 use std::path::PathBuf;
 
 /// Run robot swarms as real processes over shared memory.
@@ -98,6 +98,9 @@ pub struct RunArgs {
     /// Transport: iceoryx2 (one process per robot), inproc (one process), matrix (grid alpha's matrix model) [default: iceoryx2].
     #[arg(long, value_name = "NAME", value_parser = clap::builder::ValueParser::new(parse_from_str::<Transport>))]
     pub transport: Option<Transport>,
+    /// CPUs of the medium and robots: auto (one CPU for lockstep fleets up to 64), single, spread [default: auto].
+    #[arg(long, value_name = "MODE", value_parser = clap::builder::ValueParser::new(parse_from_str::<Affinity>))]
+    pub affinity: Option<Affinity>,
     /// Lockstep deadline for a robot's action, ms [default: 2000].
     #[arg(long, value_name = "MS")]
     pub deadline_ms: Option<u64>,
@@ -195,6 +198,7 @@ impl RunArgs {
             avoid_radius,
             bridge_inner_radius,
             transport,
+            affinity,
             deadline_ms
         );
         if let Some(v) = self.collision_avoidance {

@@ -14,6 +14,7 @@
 //! - [`matrix`] and [`matrix_run`]: the thesis's macroscopic matrix model, as a transport.
 #![warn(missing_docs)]
 
+pub mod affinity;
 pub mod cli;
 pub mod engine;
 pub mod events;

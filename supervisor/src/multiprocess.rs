@@ -8,6 +8,7 @@
 //! zombie's iceoryx2 node would never look dead). On the way out, however the run ends,
 //! it stops and reaps every child and removes the run's iceoryx2 files.
 
+use crate::affinity::CpuPlan;
 use crate::engine::{Ending, TickSink};
 use crate::events::{Event, EventKind, EventLog};
 use crate::faults::{FaultInjector, FleetControl};
@@ -36,6 +37,8 @@ pub struct ProcessStats {
     pub startup_seconds: f64,
     /// Snapshots dropped as invalid.
     pub invalid_snapshots: u64,
+    /// The CPU the medium and robots were kept on, if they were.
+    pub cpu: Option<usize>,
     /// The run's iceoryx2 prefix.
     pub prefix: String,
     /// Pids of the medium and the robots, in that order (respawns appended).
@@ -67,6 +70,7 @@ struct Fleet<'a> {
     /// Processes replaced by a respawn, still to be reaped.
     retired: Vec<Tracked>,
     pids: Vec<u32>,
+    cpus: CpuPlan,
 }
 
 impl Fleet<'_> {
@@ -75,6 +79,7 @@ impl Fleet<'_> {
         let mut c = child_command(&self.bins.robot, self.prefix);
         c.arg("--config").arg(cfg);
         let child = c.spawn().with_context(|| format!("starting robot {id}"))?;
+        self.cpus.apply(child.id());
         self.pids.push(child.id());
         Ok(Tracked::new(child))
     }
@@ -134,7 +139,9 @@ pub fn run_processes(
         robots: vec![],
         retired: vec![],
         pids: vec![],
+        cpus: CpuPlan::for_scenario(s),
     };
+    stats.cpu = fleet.cpus.cpu();
     let result = drive(
         s,
         initial,
@@ -193,6 +200,7 @@ fn drive(
     })?;
     let mut stdin = child.stdin.take().context("medium stdin")?;
     let stdout = child.stdout.take().context("medium stdout")?;
+    fleet.cpus.apply(child.id());
     stats.pids.push(child.id());
     *medium_slot = Some(Tracked::new(child));
     stdin

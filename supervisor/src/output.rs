@@ -147,6 +147,8 @@ pub struct Summary {
     pub ticks_per_second: f64,
     /// Wall time of fleet start-up (spawn to every robot registered), s.
     pub startup_seconds: f64,
+    /// The one CPU the medium and robots were kept on (`affinity`), if they were.
+    pub cpu: Option<usize>,
     /// Deadline misses over the run.
     pub deadline_misses: u64,
     /// Invalid samples dropped, per service family.

@@ -494,6 +494,7 @@ pub(crate) mod tests {
             wall_seconds: 1.25,
             ticks_per_second: 1234.5,
             startup_seconds: 0.5,
+            cpu: None,
             deadline_misses: 0,
             invalid_samples: InvalidCounts {
                 action: 0,

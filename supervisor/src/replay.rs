@@ -262,6 +262,12 @@ pub fn replay(file: &Path, out: Option<&Path>, partial: bool) -> Result<Replayed
             )
         }
     };
+    // Where the live run's processes ran is not in the ticks: carry it over.
+    let cpu = end
+        .as_ref()
+        .and_then(|e| serde_json::from_str::<serde_json::Value>(&e.summary_json).ok())
+        .and_then(|v| v.get("cpu")?.as_u64())
+        .map(|c| c as usize);
     let summary = Summary {
         robots: s.robots,
         steps: s.steps,
@@ -275,6 +281,7 @@ pub fn replay(file: &Path, out: Option<&Path>, partial: bool) -> Result<Replayed
         wall_seconds: wall,
         ticks_per_second: tps,
         startup_seconds: startup,
+        cpu,
         deadline_misses: rec.deadline_misses,
         events: counts,
         detection,

@@ -289,6 +289,7 @@ pub fn execute_with(
             0.0
         },
         startup_seconds: stats.startup_seconds,
+        cpu: stats.cpu,
         deadline_misses: rec.deadline_misses,
         events: events
             .counts()
