@@ -142,6 +142,63 @@ fn a_rogue_process_is_refused_by_every_service_and_the_run_is_unchanged() {
 }
 
 #[test]
+fn a_rogue_ringing_the_doorbell_costs_time_never_a_decision() {
+    let dir = scratch("rogue-bell");
+    let args = [
+        "run",
+        "--robots",
+        "12",
+        "--steps",
+        "150",
+        "--seed",
+        "8",
+        "--poses",
+        "--tick-period-ms",
+        "2",
+    ];
+    let out = dir.join("with-rogue");
+    let mut a: Vec<&str> = args.to_vec();
+    a.extend(["--out", out.to_str().unwrap()]);
+    let mut sup = Running::start(&a);
+    let metrics = out.join("metrics.csv");
+    eventually("the run is under way", Duration::from_secs(60), || {
+        rows_so_far(&metrics) > 5
+    });
+    let prefix = prefix_of(sup.pid()).expect("the run's prefix");
+    let bell = shared::doorbell::Doorbell::open(&prefix, 12).expect("the doorbell");
+    // Same user, so it can write every word: false posts for every robot (and ids past
+    // the fleet), rounds that never complete or complete at once, rings of every kind.
+    let mut rounds = 0u64;
+    while rows_so_far(&metrics) < 151 && rounds < 2_000_000 {
+        bell.expect(if rounds % 2 == 0 { u32::MAX } else { 0 });
+        for id in 0..20 {
+            bell.post(id);
+        }
+        bell.ring_all_robots();
+        bell.ring_robot((rounds % 12) as u32);
+        bell.ring_medium();
+        rounds += 1;
+    }
+    drop(bell);
+    assert!(sup.wait().success());
+    assert!(
+        rounds > 100,
+        "the rogue rang while the run went on ({rounds} rounds)"
+    );
+    let alone = dir.join("alone");
+    let mut b: Vec<&str> = args.to_vec();
+    b.extend(["--transport", "inproc", "--out", alone.to_str().unwrap()]);
+    assert!(run(&b).status.success());
+    assert!(
+        std::fs::read(out.join("poses.csv")).unwrap()
+            == std::fs::read(alone.join("poses.csv")).unwrap(),
+        "the rogue changed the run"
+    );
+    assert_eq!(summary(&out)["deadline_misses"], 0);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
 fn two_concurrent_runs_with_the_same_seed_give_what_each_gives_alone() {
     let dir = scratch("concurrent");
     let args = |out: &std::path::Path| -> Vec<String> {
