@@ -170,7 +170,11 @@ fn a_rogue_ringing_the_doorbell_costs_time_never_a_decision() {
     // the fleet), rounds that never complete or complete at once, rings of every kind.
     let mut rounds = 0u64;
     while rows_so_far(&metrics) < 151 && rounds < 2_000_000 {
-        bell.expect(if rounds % 2 == 0 { u32::MAX } else { 0 });
+        bell.expect(if rounds.is_multiple_of(2) {
+            u32::MAX
+        } else {
+            0
+        });
         for id in 0..20 {
             bell.post(id);
         }

@@ -509,7 +509,7 @@ pub fn run(prefix: &str, input: MediumInput) -> Result<MediumReport> {
             bell.ring_robot(i as u32);
         }
     }
-    bell.ring_all_robots();
+    bell.ring_everyone();
     Ok(report)
 }
 

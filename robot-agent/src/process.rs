@@ -164,7 +164,7 @@ pub fn run(prefix: &str, cfg: &ControllerConfig, parent: Option<u32>) -> Result<
     }
     let mut next_tick = 0u64;
     // Read before looking, so a ring after the look ends the wait at once.
-    let mut seen = bell.all_robots_seq();
+    let mut seen = bell.group_seq(cfg.id);
     loop {
         while let Some(sample) = subscriber.receive().context("receiving frame")? {
             let frame: &Frame = sample.payload();
@@ -188,8 +188,8 @@ pub fn run(prefix: &str, cfg: &ControllerConfig, parent: Option<u32>) -> Result<
             return Ok(Exit::Signalled);
         }
         let before = Instant::now();
-        bell.wait_all_robots(seen, WAKE_BOUND);
-        let now = bell.all_robots_seq();
+        bell.wait_group(cfg.id, seen, WAKE_BOUND);
+        let now = bell.group_seq(cfg.id);
         // A timeout, not a ring: the time to look at our parent (not once per tick).
         if now == seen && before.elapsed() >= WAKE_BOUND && !parent_alive(parent) {
             return Ok(Exit::Orphaned);

@@ -4,8 +4,11 @@
 //! `epoll_wait`, an `fcntl` and a `recvfrom`, and every robot needs two event services
 //! (about 8 of the medium's 21 fds per robot). Here a wake-up is one futex word:
 //!
-//! - **all robots** (lockstep): the medium publishes every frame, bumps one word and wakes
-//!   every robot with a single `FUTEX_WAKE`;
+//! - **a group of robots** (lockstep): robots wait on the word of their group of
+//!   [`GROUP`]; the medium rings a group with a single `FUTEX_WAKE` as soon as the group's
+//!   frames are out, so the first robots answer while it still senses for the rest;
+//! - **all robots**: one word every robot may wait on (and [`Doorbell::ring_everyone`]
+//!   rings it with every group, at the end of a run);
 //! - **one robot** (async frames, stop frames): a word per robot;
 //! - **the medium**: robots set their bit in a mail bitset (so the medium drains only the
 //!   robots that sent) and count themselves in `arrived`; only the post that brings
@@ -63,10 +66,23 @@ pub fn name(prefix: &str) -> String {
     format!("/{prefix}doorbell")
 }
 
+/// Robots per group word: a lockstep medium wakes a group as soon as its frames are out,
+/// so the first robots answer while it still senses for the rest.
+pub const GROUP: u32 = 32;
+
+fn groups(robots: u32) -> usize {
+    robots.div_ceil(GROUP) as usize
+}
+
+fn group_words(robots: u32) -> usize {
+    (ROBOT_WORDS + 4 * robots as usize).div_ceil(LINE) * LINE
+}
+
+/// (offset of the mail bitset, total length). Group words get a line each.
 fn layout(robots: u32) -> (usize, usize) {
-    let words = (ROBOT_WORDS + 4 * robots as usize).div_ceil(LINE) * LINE;
+    let mail = group_words(robots) + LINE * groups(robots);
     let mail_len = 8 * (robots as usize).div_ceil(64);
-    (words, words + mail_len)
+    (mail, mail + mail_len)
 }
 
 /// One run's doorbell, mapped.
@@ -205,6 +221,39 @@ impl Doorbell {
     /// Waits until the all-robots word moves from `seen`, at most `timeout`.
     pub fn wait_all_robots(&self, seen: u32, timeout: Duration) {
         wait(self.word(ALL_ROBOTS), seen, timeout);
+    }
+
+    fn group_word(&self, id: u32) -> Option<&AtomicU32> {
+        (id < self.robots)
+            .then(|| self.word(group_words(self.robots) + LINE * (id / GROUP) as usize))
+    }
+
+    /// The word of robot `id`'s group now (read it before looking for frames).
+    pub fn group_seq(&self, id: u32) -> u32 {
+        self.group_word(id).map_or(0, |w| w.load(Ordering::Acquire))
+    }
+
+    /// Wakes every robot of the group of robot `id`: one system call.
+    pub fn ring_group_of(&self, id: u32) {
+        if let Some(w) = self.group_word(id) {
+            ring(w, i32::MAX as u32);
+        }
+    }
+
+    /// Waits until the word of robot `id`'s group moves from `seen`, at most `timeout`.
+    pub fn wait_group(&self, id: u32, seen: u32, timeout: Duration) {
+        match self.group_word(id) {
+            Some(w) => wait(w, seen, timeout),
+            None => std::thread::sleep(timeout),
+        }
+    }
+
+    /// Wakes every group and the all-robots word (the end of a run).
+    pub fn ring_everyone(&self) {
+        self.ring_all_robots();
+        for g in 0..groups(self.robots) as u32 {
+            self.ring_group_of(g * GROUP);
+        }
     }
 
     /// Robot `id`'s word now.
@@ -393,6 +442,30 @@ mod tests {
                 );
             }
         });
+    }
+
+    #[test]
+    fn a_group_ring_moves_its_group_only_and_everyone_moves_all() {
+        let p = prefix("groups");
+        let _u = Unlink(name(&p));
+        let n = 2 * GROUP + 5;
+        let bell = Doorbell::create(&p, n).unwrap();
+        let before: Vec<u32> = (0..n).map(|i| bell.group_seq(i)).collect();
+        bell.ring_group_of(GROUP + 3);
+        for i in 0..n {
+            let moved = bell.group_seq(i) != before[i as usize];
+            assert_eq!(moved, (GROUP..2 * GROUP).contains(&i), "robot {i}");
+        }
+        let (all, robot) = (bell.all_robots_seq(), bell.robot_seq(n - 1));
+        bell.ring_everyone();
+        assert!((0..n).all(|i| bell.group_seq(i) != before[i as usize]));
+        assert_ne!(bell.all_robots_seq(), all);
+        assert_eq!(
+            bell.robot_seq(n - 1),
+            robot,
+            "robot words are rung one by one"
+        );
+        assert_eq!(bell.group_seq(n), 0, "no group past the fleet");
     }
 
     #[test]

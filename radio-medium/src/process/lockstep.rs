@@ -9,6 +9,7 @@
 use super::{percentiles_us, revive_on_hello, Io, MediumReport, WAKE_BOUND};
 use crate::Medium;
 use anyhow::Result;
+use shared::doorbell::GROUP;
 use shared::wire::{Action, ActionKind, SnapshotHeader};
 use std::time::{Duration, Instant};
 
@@ -107,19 +108,20 @@ pub(crate) fn run(io: &mut Io, medium: &mut Medium, report: &mut MediumReport) -
         let mut waiting = pending.iter().filter(|&&p| p).count();
         // Set before any frame goes out: only the last answer wakes the medium.
         io.bell.expect(waiting as u32);
-        for i in 0..n {
-            if !pending[i] {
-                continue;
+        for (i, &p) in pending.iter().enumerate() {
+            if p {
+                let mut f = super::loan_frame(&io.ports[i].frames)?;
+                let st = medium.sense_into(tick, i as u32, f.payload_mut());
+                f.payload_mut().sent_at_ns = io.now_ns();
+                header.truncated_neighbours += st.truncated;
+                f.send()?;
+                header.frames_sent += 1;
             }
-            let mut f = super::loan_frame(&io.ports[i].frames)?;
-            let st = medium.sense_into(tick, i as u32, f.payload_mut());
-            f.payload_mut().sent_at_ns = io.now_ns();
-            header.truncated_neighbours += st.truncated;
-            f.send()?;
-            header.frames_sent += 1;
+            // One system call per group, as soon as the group's frames are out.
+            if (i as u32 + 1).is_multiple_of(GROUP) || i + 1 == n {
+                io.bell.ring_group_of(i as u32);
+            }
         }
-        // One system call wakes every robot.
-        io.bell.ring_all_robots();
         report.frames_sent += u64::from(header.frames_sent);
         let tick_deadline = t0 + deadline;
         // Stragglers are looked for (their subscribers drained, the nodes listed) only
