@@ -36,7 +36,9 @@ fn main() -> ExitCode {
             return ExitCode::from(if e.use_stderr() { 2 } else { 0 });
         }
     };
-    // SIGTERM, not SIGKILL, on the supervisor's death: the medium cleans up after the run.
+    // SIGTERM, not SIGKILL, on the supervisor's death: the medium cleans up after the run,
+    // also when the signal comes while it creates the services.
+    shared::ipc::catch_termination();
     if let Err(e) = nix::sys::prctl::set_pdeathsig(nix::sys::signal::Signal::SIGTERM) {
         eprintln!("radio-medium: cannot set parent-death signal: {e}");
         return ExitCode::from(1);

@@ -432,7 +432,7 @@ pub fn run(prefix: &str, input: MediumInput) -> Result<MediumReport> {
     // Start-up and async: every post wakes the medium.
     bell.expect(0);
     // Installs the signal handler before anyone can signal us.
-    let _ = ipc::termination_requested();
+    ipc::catch_termination();
 
     let initial = crate::initial_truth(&input.initial);
     let mut medium = Medium::new(MediumParams::from_scenario(&s), initial);

@@ -138,7 +138,7 @@ pub fn run(prefix: &str, cfg: &ControllerConfig, parent: Option<u32>) -> Result<
     })?;
     let bell = open_with_retry("doorbell", || Ok(Doorbell::open(prefix, cfg.robots)?))?;
     // Installs the signal handler before anyone can signal us.
-    let _ = ipc::termination_requested();
+    ipc::catch_termination();
 
     let timing = timing_of(frames.attributes())?;
     let clock = timing.clock;

@@ -44,16 +44,29 @@ pub fn config(prefix: &str) -> Result<Config, String> {
     Ok(c)
 }
 
-/// Whether SIGTERM or SIGINT arrived. iceoryx2's handler (installed by the first call)
-/// records the signal and forgets it once read, so the answer is latched here.
+static TERMINATION: std::sync::OnceLock<std::sync::Arc<std::sync::atomic::AtomicBool>> =
+    std::sync::OnceLock::new();
+
+/// From now on SIGTERM and SIGINT only set a flag the loops read at their next bounded
+/// wait ([`termination_requested`]), so they can end in order. A plain load per loop:
+/// iceoryx2's own signal flag takes a mutex on every read.
+pub fn catch_termination() {
+    TERMINATION.get_or_init(|| {
+        let flag = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+        for sig in [signal_hook::consts::SIGTERM, signal_hook::consts::SIGINT] {
+            if let Err(e) = signal_hook::flag::register(sig, std::sync::Arc::clone(&flag)) {
+                eprintln!("cannot catch signal {sig}: {e}");
+            }
+        }
+        flag
+    });
+}
+
+/// Whether SIGTERM or SIGINT arrived since [`catch_termination`].
 pub fn termination_requested() -> bool {
-    static REQUESTED: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
-    use std::sync::atomic::Ordering::Relaxed;
-    if !REQUESTED.load(Relaxed) && iceoryx2_bb_posix::signal::SignalHandler::termination_requested()
-    {
-        REQUESTED.store(true, Relaxed);
-    }
-    REQUESTED.load(Relaxed)
+    TERMINATION
+        .get()
+        .is_some_and(|f| f.load(std::sync::atomic::Ordering::Relaxed))
 }
 
 /// Service name of robot `id`'s frames (pub-sub and its paired event).
