@@ -1,23 +1,32 @@
-//! Performance and scale: `cargo bench -p supervisor` (full, ~15 min on 2 cores) or
-//! `cargo bench -p supervisor --bench performance -- --quick` (a smoke run, < 2 min; also
-//! `SWARM_BENCH_QUICK=1 cargo bench -p supervisor`: plain `cargo bench -p supervisor --
-//! --quick` also hands `--quick` to the lib's and bin's libtest harness, which rejects it).
+//! Performance and scale: `cargo bench -p supervisor` (full, ~8 min on 2 cores) or
+//! `cargo bench -p supervisor -- --quick` (a short run, < 2 min; also
+//! `SWARM_BENCH_QUICK=1 cargo bench -p supervisor`). The supervisor's lib and bin are
+//! `bench = false`, so `--quick` reaches only this suite.
+//!
+//! `tests/bench_smoke.rs` includes this file as the `bench_smoke` test target, which
+//! `cargo test --workspace` (CI) runs: built without optimisations (or run as
+//! `bench_smoke`) it runs a smaller quick plan against the binaries next to
+//! `CARGO_BIN_EXE_supervisor` (no `cargo build`), prints the tables and exits non-zero if
+//! a measurement failed or anything was left behind. It asserts no timings.
 //!
 //! Five parts, each printed as a Markdown table (and written to
-//! `target/swarm-bench-report.md`):
+//! `target/swarm-bench-report.md`, the smoke run to `target/swarm-bench-smoke-report.md`):
 //!
 //! 1. lockstep ticks/s of the real `supervisor run` over iceoryx2 and in-process, side by
-//!    side per fleet size, medians over repetitions;
+//!    side per fleet size, medians over repetitions, and whether the run was pinned to one
+//!    CPU (`cpu` of `summary.json`);
 //! 2. fleet start-up (medium spawn → first snapshot, every robot registered);
 //! 3. private memory of each `robot-agent` process during a long run;
-//! 4. the floor: a bare iceoryx2 event ping from one process to N child processes and
-//!    back, and the full system's ratio to it;
+//! 4. the floor: a bare wake-up ping from one process to N child processes and back,
+//!    through the run's doorbell (futex words, as the system wakes up; on one CPU when the
+//!    system's `affinity = auto` would pin) and through iceoryx2 events (the former wake-up
+//!    path, as a second reference), and the full system's ratio to them;
 //! 5. one frame medium → robot → medium over iceoryx2 (events + WaitSet, and busy
 //!    polling) against a Unix domain socket, at 64 B, 4 KiB and 64 KiB.
 //!
 //! The child processes of parts 4 and 5 are this executable, re-executed with
-//! `SWARM_BENCH_CHILD` set. Every child is reaped and every iceoryx2 file is removed; the
-//! bench checks and reports that at the end.
+//! `SWARM_BENCH_CHILD` set. Every child is reaped and every iceoryx2 and doorbell file is
+//! removed; the bench checks and reports that at the end.
 //!
 //! Options after `--`: `--quick`; `--only system,memory,floor,frames` to run some parts;
 //! `--reps K` to override the repetitions of part 1; `--no-build` to use the binaries
@@ -35,7 +44,9 @@ use iceoryx2::prelude::{
 };
 use iceoryx2::waitset::WaitSetRunResult;
 use nix::sys::signal::Signal;
+use shared::doorbell::Doorbell;
 use shared::ipc::{self, Service};
+use shared::scenario::Scenario;
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::io::{Read, Write};
@@ -44,6 +55,7 @@ use std::os::unix::process::CommandExt;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
+use supervisor::affinity::CpuPlan;
 
 /// Set in a child's environment: which child role to play.
 const CHILD_ENV: &str = "SWARM_BENCH_CHILD";
@@ -65,15 +77,16 @@ const PARENT_WAKE: Duration = Duration::from_millis(20);
 const CHILD_WAKE: Duration = Duration::from_millis(100);
 const FRAME_SIZES: [usize; 3] = [64, 4096, 65536];
 /// The RLIMIT_NOFILE the bench gives itself and its children if it may: the medium of a
-/// 1,000-robot run holds about 20 fds per robot.
+/// 1,000-robot run holds about 10 fds per robot, the event floor's parent 8 per child.
 const WANT_NOFILE: u64 = 65_536;
 
-fn main() {
+/// Also the entry point of the `bench_smoke` test target (`tests/bench_smoke.rs`).
+pub fn main() {
     if let Ok(role) = std::env::var(CHILD_ENV) {
         std::process::exit(child::main(&role));
     }
     let args: Vec<String> = std::env::args().skip(1).collect();
-    let plan = Plan::from_args(&args);
+    let plan = Plan::from_args(&args, is_smoke());
     let started = Instant::now();
     let mut report = Report::default();
     let code = match run_all(&plan, &mut report) {
@@ -87,12 +100,29 @@ fn main() {
     let text = report.render(&plan, started.elapsed());
     println!("\n{text}");
     if let Some(dir) = target_dir() {
-        let p = dir.join("swarm-bench-report.md");
+        // The smoke run must not overwrite the last real report.
+        let p = dir.join(if plan.smoke {
+            "swarm-bench-smoke-report.md"
+        } else {
+            "swarm-bench-report.md"
+        });
         if std::fs::write(&p, &text).is_ok() {
             eprintln!("bench: report written to {}", p.display());
         }
     }
-    std::process::exit(if report.failures.is_empty() { code } else { 1 });
+    // Something left behind is a bug of the bench or of the product: fail on it too.
+    let clean = report.failures.is_empty() && report.leftovers.is_empty();
+    std::process::exit(if clean { code } else { 1 });
+}
+
+/// The CI smoke run: this file built as the `bench_smoke` test target. `cargo test` builds
+/// it without optimisations; `cargo test --release` still names it `bench_smoke-<hash>`.
+fn is_smoke() -> bool {
+    cfg!(debug_assertions)
+        || std::env::current_exe()
+            .ok()
+            .and_then(|e| e.file_name().map(|n| n.to_string_lossy().into_owned()))
+            .is_some_and(|n| n.starts_with("bench_smoke"))
 }
 
 // ---------------------------------------------------------------------------------------
@@ -101,6 +131,8 @@ fn main() {
 
 struct Plan {
     quick: bool,
+    /// The CI smoke run (see [`is_smoke`]): the quick plan, smaller, no `cargo build`.
+    smoke: bool,
     /// `--no-build`: use the binaries already in target/release.
     no_build: bool,
     parts: Vec<String>,
@@ -118,12 +150,11 @@ struct Plan {
 }
 
 impl Plan {
-    fn from_args(args: &[String]) -> Self {
-        // `SWARM_BENCH_QUICK=1` for `cargo bench -p supervisor`, whose other targets' libtest
-        // harness rejects `-- --quick`.
-        let quick = args.iter().any(|a| a == "--quick")
+    fn from_args(args: &[String], smoke: bool) -> Self {
+        let quick = smoke
+            || args.iter().any(|a| a == "--quick")
             || std::env::var("SWARM_BENCH_QUICK").is_ok_and(|v| !v.is_empty() && v != "0");
-        let no_build = args.iter().any(|a| a == "--no-build");
+        let no_build = smoke || args.iter().any(|a| a == "--no-build");
         let value = |k: &str| {
             args.iter()
                 .position(|a| a == k)
@@ -142,9 +173,26 @@ impl Plan {
             .unwrap_or(if quick { 1 } else { 3 });
         let sizes: Option<Vec<u32>> =
             value("--sizes").map(|v| v.split(',').filter_map(|x| x.parse().ok()).collect());
-        let mut plan = if quick {
+        let mut plan = if smoke {
+            // Every part once at one small N: it has to run, not to measure.
             Self {
                 quick,
+                smoke,
+                no_build,
+                parts,
+                reps: 1,
+                both: vec![8],
+                inproc_only: vec![],
+                target_secs: 0.2,
+                memory: vec![8],
+                floor: vec![8],
+                floor_secs: 0.2,
+                frame_round_trips: 400,
+            }
+        } else if quick {
+            Self {
+                quick,
+                smoke,
                 no_build,
                 parts,
                 reps,
@@ -159,6 +207,7 @@ impl Plan {
         } else {
             Self {
                 quick,
+                smoke,
                 no_build,
                 parts,
                 reps,
@@ -193,6 +242,7 @@ struct Report {
     system: BTreeMap<u32, SystemRow>,
     memory: Vec<MemRow>,
     floor: Vec<FloorRow>,
+    bell: Vec<BellRow>,
     frames: Vec<FrameRow>,
     leftovers: Vec<String>,
     failures: Vec<String>,
@@ -214,6 +264,8 @@ struct RunResult {
     misses: u64,
     /// The supervisor process's wall time, s (start-up, placement, ticks, teardown).
     process_secs: f64,
+    /// `cpu` of summary.json: the CPU the run's processes were pinned to, if any.
+    cpu: Option<u64>,
 }
 
 struct MemRow {
@@ -239,6 +291,18 @@ struct FloorRow {
     startup_s: f64,
     recovered: u64,
     parent_fds: usize,
+}
+
+/// The doorbell floor at one N.
+struct BellRow {
+    n: u32,
+    rounds_per_s: f64,
+    p50_us: f64,
+    p99_us: f64,
+    /// Parent waits that ran out their 20 ms bound during the measured rounds.
+    timeouts: u64,
+    /// The CPU parent and children were pinned to (`CpuPlan` of a lockstep run of N).
+    cpu: Option<usize>,
 }
 
 struct FrameRow {
@@ -302,6 +366,20 @@ fn fmt_rate(x: f64) -> String {
     }
 }
 
+/// "CPU 1", "no", or the mix, of the runs' `cpu` fields.
+fn pinned(v: &[RunResult]) -> String {
+    let mut seen: Vec<String> = v
+        .iter()
+        .map(|r| r.cpu.map_or("no".into(), |c| format!("CPU {c}")))
+        .collect();
+    seen.dedup();
+    if seen.is_empty() {
+        "—".into()
+    } else {
+        seen.join(", ")
+    }
+}
+
 fn verdict(ok: bool) -> &'static str {
     if ok {
         "met"
@@ -335,7 +413,13 @@ impl Report {
         let _ = writeln!(
             o,
             "# swarm benchmarks ({} mode, {} repetitions of part 1, {} cores, took {:.0} s)\n",
-            if plan.quick { "quick" } else { "full" },
+            if plan.smoke {
+                "smoke (CI; figures not comparable)"
+            } else if plan.quick {
+                "quick"
+            } else {
+                "full"
+            },
             plan.reps,
             std::thread::available_parallelism().map_or(0, |n| n.get()),
             took.as_secs_f64()
@@ -347,8 +431,8 @@ impl Report {
         );
         if !self.system.is_empty() {
             let _ = writeln!(o, "## 1. Lockstep throughput, `supervisor run --algorithm improved` (median ticks/s)\n");
-            let _ = writeln!(o, "| N | iceoryx2 ticks/s | inproc ticks/s | iceoryx2 / inproc | inproc is × faster | steps (iceoryx2 / inproc) | runs | deadline misses |");
-            let _ = writeln!(o, "|---:|---:|---:|---:|---:|---:|---:|---:|");
+            let _ = writeln!(o, "| N | iceoryx2 ticks/s | inproc ticks/s | iceoryx2 / inproc | inproc is × faster | steps (iceoryx2 / inproc) | runs | deadline misses | iceoryx2 runs pinned (summary `cpu`) |");
+            let _ = writeln!(o, "|---:|---:|---:|---:|---:|---:|---:|---:|---|");
             for (n, r) in &self.system {
                 let a = self.iox_tps(*n);
                 let b = self.inproc_tps(*n);
@@ -363,7 +447,7 @@ impl Report {
                 let misses: u64 = r.iox.iter().map(|x| x.misses).sum();
                 let _ = writeln!(
                     o,
-                    "| {n} | {} | {} | {} | {} | {} / {} | {} + {} | {} |",
+                    "| {n} | {} | {} | {} | {} | {} / {} | {} + {} | {} | {} |",
                     a.map_or("—".into(), fmt_rate),
                     b.map_or("—".into(), fmt_rate),
                     a.zip(b)
@@ -374,17 +458,21 @@ impl Report {
                     steps(&r.inproc),
                     r.iox.len(),
                     r.inproc.len(),
-                    misses
+                    misses,
+                    pinned(&r.iox)
                 );
             }
             let _ = writeln!(
                 o,
-                "\nPer-run ticks/s (iceoryx2 | inproc), supervisor process wall s in brackets:\n"
+                "\nPer-run ticks/s (iceoryx2 | inproc), supervisor process wall s and the pinned CPU in brackets:\n"
             );
             for (n, r) in &self.system {
                 let l = |v: &[RunResult]| {
                     v.iter()
-                        .map(|x| format!("{} [{:.1}]", fmt_rate(x.tps), x.process_secs))
+                        .map(|x| {
+                            let cpu = x.cpu.map_or(String::new(), |c| format!(", cpu {c}"));
+                            format!("{} [{:.1}{cpu}]", fmt_rate(x.tps), x.process_secs)
+                        })
                         .collect::<Vec<_>>()
                         .join(", ")
                 };
@@ -447,25 +535,47 @@ impl Report {
             }
             let _ = writeln!(o, "\nPrivate = Private_Clean + Private_Dirty (pages mapped by this process alone, shared memory included), sampled after 20 ticks.\n");
         }
-        if !self.floor.is_empty() {
-            let _ = writeln!(o, "## 4. The floor: bare iceoryx2 event ping 1 → N processes → 1, and the full system against it\n");
-            let _ = writeln!(o, "| N | floor rounds/s | round p50 µs | round p99 µs | lost wake-ups recovered | parent fds | system ticks/s | floor / system | ≤ 1.5× |");
-            let _ = writeln!(o, "|---:|---:|---:|---:|---:|---:|---:|---:|---|");
-            for f in &self.floor {
-                let sys = self.iox_tps(f.n);
-                let ratio = sys.map(|s| f.rounds_per_s / s);
+        if !self.floor.is_empty() || !self.bell.is_empty() {
+            let _ = writeln!(o, "## 4. The floor: bare wake-up ping 1 → N processes → 1, and the full system against it\n");
+            let _ = writeln!(o, "Doorbell floor: one futex segment, `expect(N)` + one `ring_all_robots()`, each child `post(id)`; parent and children on one CPU when `affinity = auto` pins a lockstep run of N (as the system). The system wakes up this way: its ratio to this floor is the target. iceoryx2-event floor: one event service pair per child, WaitSets, no pinning (the former wake-up path), for reference.\n");
+            let _ = writeln!(o, "| N | doorbell floor rounds/s | round p50 µs | round p99 µs | 20 ms timeouts | doorbell floor CPU | system ticks/s | system pinned | doorbell floor / system | ≤ 1.5× | iceoryx2-event floor rounds/s | event round p50 µs | event round p99 µs | lost wake-ups recovered | parent fds | event floor / system |");
+            let _ = writeln!(
+                o,
+                "|---:|---:|---:|---:|---:|---|---:|---|---:|---|---:|---:|---:|---:|---:|---:|"
+            );
+            let mut ns: Vec<u32> = self
+                .bell
+                .iter()
+                .map(|b| b.n)
+                .chain(self.floor.iter().map(|f| f.n))
+                .collect();
+            ns.sort_unstable();
+            ns.dedup();
+            let dash = || "—".to_string();
+            for n in ns {
+                let sys = self.iox_tps(n);
+                let b = self.bell.iter().find(|b| b.n == n);
+                let f = self.floor.iter().find(|f| f.n == n);
+                let b_ratio = b.zip(sys).map(|(b, s)| b.rounds_per_s / s);
+                let f_ratio = f.zip(sys).map(|(f, s)| f.rounds_per_s / s);
                 let _ = writeln!(
                     o,
-                    "| {} | {} | {:.1} | {:.1} | {} | {} | {} | {} | {} |",
-                    f.n,
-                    fmt_rate(f.rounds_per_s),
-                    f.p50_us,
-                    f.p99_us,
-                    f.recovered,
-                    f.parent_fds,
-                    sys.map_or("—".into(), fmt_rate),
-                    ratio.map_or("—".into(), |r| format!("{r:.1}×")),
-                    ratio.map_or("—", |r| verdict(r <= 1.5))
+                    "| {n} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
+                    b.map_or(dash(), |b| fmt_rate(b.rounds_per_s)),
+                    b.map_or(dash(), |b| format!("{:.1}", b.p50_us)),
+                    b.map_or(dash(), |b| format!("{:.1}", b.p99_us)),
+                    b.map_or(dash(), |b| b.timeouts.to_string()),
+                    b.map_or(dash(), |b| b.cpu.map_or("not pinned".into(), |c| format!("CPU {c}"))),
+                    sys.map_or(dash(), fmt_rate),
+                    self.system.get(&n).map_or(dash(), |r| pinned(&r.iox)),
+                    b_ratio.map_or(dash(), |r| format!("{r:.1}×")),
+                    b_ratio.map_or("—", |r| verdict(r <= 1.5)),
+                    f.map_or(dash(), |f| fmt_rate(f.rounds_per_s)),
+                    f.map_or(dash(), |f| format!("{:.1}", f.p50_us)),
+                    f.map_or(dash(), |f| format!("{:.1}", f.p99_us)),
+                    f.map_or(dash(), |f| f.recovered.to_string()),
+                    f.map_or(dash(), |f| f.parent_fds.to_string()),
+                    f_ratio.map_or(dash(), |r| format!("{r:.1}×")),
                 );
             }
             let _ = writeln!(o);
@@ -563,7 +673,7 @@ impl Report {
             (!self.memory.is_empty()).then_some(worst_mem <= 4.0),
         );
         let worst_floor = self
-            .floor
+            .bell
             .iter()
             .filter_map(|f| self.iox_tps(f.n).map(|s| (f.n, f.rounds_per_s / s)))
             .fold(None, |a: Option<(u32, f64)>, b| {
@@ -574,9 +684,19 @@ impl Report {
                 }
             });
         t(
-            "full system within 1.5× of the floor at every N",
+            "full system within 1.5× of the doorbell floor at every N",
             worst_floor.map(|(n, r)| format!("worst {r:.1}× at N = {n}")),
             worst_floor.map(|(_, r)| r <= 1.5),
+        );
+        let worst_event = self
+            .floor
+            .iter()
+            .filter_map(|f| self.iox_tps(f.n).map(|s| (f.n, f.rounds_per_s / s)))
+            .max_by(|a, b| a.1.total_cmp(&b.1));
+        t(
+            "(reference) full system against the iceoryx2-event floor",
+            worst_event.map(|(n, r)| format!("worst {r:.1}× at N = {n}")),
+            None,
         );
         let ratios = |one: bool| {
             self.frames
@@ -622,7 +742,7 @@ impl Report {
         );
         let _ = writeln!(o, "\n## Left behind\n");
         if self.leftovers.is_empty() {
-            let _ = writeln!(o, "Nothing: every child reaped, no zombie, no iceoryx2 file of the bench or of its {} supervisor runs in /dev/shm or /tmp/iceoryx2.", self.supervisor_pids.len());
+            let _ = writeln!(o, "Nothing: every child reaped, no zombie, no iceoryx2 or doorbell file of the bench or of its {} supervisor runs in /dev/shm (iceoryx2's root {} included).", self.supervisor_pids.len(), ipc::ROOT_PATH);
         } else {
             for l in &self.leftovers {
                 let _ = writeln!(o, "- {l}");
@@ -656,19 +776,33 @@ fn target_dir() -> Option<PathBuf> {
     Some(exe.parent()?.parent()?.parent()?.to_path_buf())
 }
 
-/// Builds the three release binaries and returns their folder.
-fn build_binaries(build: bool) -> Result<PathBuf> {
-    let exe = std::env::current_exe()?;
-    let dir = exe
-        .parent()
-        .and_then(Path::parent)
-        .context("locating target/release")?
-        .to_path_buf();
+/// Builds the three release binaries and returns their folder. The smoke run uses the
+/// folder of the supervisor cargo built for this test target, as it is.
+fn build_binaries(build: bool, smoke: bool) -> Result<PathBuf> {
+    let dir = if smoke {
+        Path::new(env!("CARGO_BIN_EXE_supervisor"))
+            .parent()
+            .context("locating the supervisor binary's folder")?
+            .to_path_buf()
+    } else {
+        let exe = std::env::current_exe()?;
+        exe.parent()
+            .and_then(Path::parent)
+            .context("locating target/release")?
+            .to_path_buf()
+    };
     if build {
         cargo_build()?;
     }
     for b in ["supervisor", "robot-agent", "radio-medium"] {
         if !dir.join(b).is_file() {
+            if smoke {
+                // Cargo builds other packages' binaries only for a workspace-wide test run.
+                bail!(
+                    "{} not found: the bench smoke test needs every binary of the workspace; run the tests for the whole workspace (`cargo test --workspace`)",
+                    dir.join(b).display()
+                );
+            }
             bail!("{} not found", dir.join(b).display());
         }
     }
@@ -751,7 +885,7 @@ fn run_all(plan: &Plan, report: &mut Report) -> Result<()> {
         let needs_bins = plan.wants("system") || plan.wants("memory");
         let ctx = Ctx {
             bins: if needs_bins {
-                build_binaries(!plan.no_build)?
+                build_binaries(!plan.no_build, plan.smoke)?
             } else {
                 PathBuf::new()
             },
@@ -787,7 +921,21 @@ fn run_all(plan: &Plan, report: &mut Report) -> Result<()> {
         if plan.wants("floor") {
             report.load.push(("floor".into(), loadavg()));
             for &n in &plan.floor {
-                eprintln!("bench: floor at N = {n}");
+                eprintln!("bench: doorbell floor at N = {n}");
+                match floor_doorbell(n, plan.floor_secs, report) {
+                    Ok(b) => {
+                        eprintln!(
+                            "bench:   {} rounds/s, cpu {:?}",
+                            fmt_rate(b.rounds_per_s),
+                            b.cpu
+                        );
+                        report.bell.push(b)
+                    }
+                    Err(e) => report
+                        .failures
+                        .push(format!("doorbell floor at N = {n}: {e:#}")),
+                }
+                eprintln!("bench: iceoryx2-event floor at N = {n}");
                 match floor(n, plan.floor_secs, report) {
                     Ok(f) => {
                         eprintln!(
@@ -797,11 +945,13 @@ fn run_all(plan: &Plan, report: &mut Report) -> Result<()> {
                         );
                         report.floor.push(f)
                     }
-                    Err(e) => report.failures.push(format!("floor at N = {n}: {e:#}")),
+                    Err(e) => report
+                        .failures
+                        .push(format!("iceoryx2-event floor at N = {n}: {e:#}")),
                 }
             }
             if let Some(f) = report.floor.iter().max_by_key(|f| f.n) {
-                let _ = write!(report.nofile, " The floor parent held {} fds at N = {} (one listener socket per child, plus notifier sockets and the epoll fd).", f.parent_fds, f.n);
+                let _ = write!(report.nofile, " The iceoryx2-event floor parent held {} fds at N = {} (one listener socket per child, plus notifier sockets and the epoll fd).", f.parent_fds, f.n);
             }
         }
         if plan.wants("frames") {
@@ -1012,6 +1162,7 @@ fn run_supervisor(
         steps,
         misses: s["deadline_misses"].as_u64().unwrap_or(0),
         process_secs,
+        cpu: s["cpu"].as_u64(),
     };
     let _ = std::fs::remove_dir_all(&out);
     let _ = std::fs::remove_file(&err_path);
@@ -1440,6 +1591,160 @@ fn floor_inner(
     })
 }
 
+/// The calling thread's CPU mask, put back on drop (after a floor pinned the bench).
+struct SavedAffinity(libc::cpu_set_t);
+
+impl SavedAffinity {
+    fn save() -> Option<Self> {
+        // SAFETY: a plain syscall on a zeroed cpu_set_t owned by this frame.
+        unsafe {
+            let mut saved: libc::cpu_set_t = std::mem::zeroed();
+            (libc::sched_getaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &mut saved) == 0)
+                .then_some(Self(saved))
+        }
+    }
+}
+
+impl Drop for SavedAffinity {
+    fn drop(&mut self) {
+        // SAFETY: restores the mask read in `save`.
+        unsafe {
+            libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &self.0);
+        }
+    }
+}
+
+/// The doorbell floor: the system's wake-up path and CPU rule without payload or
+/// controller. Children are stopped, reaped, the bench's affinity restored and the
+/// segment removed whatever happened.
+fn floor_doorbell(n: u32, secs: f64, report: &mut Report) -> Result<BellRow> {
+    let prefix = fresh_prefix(report);
+    // What `affinity = auto` does for a lockstep run of N robots.
+    let plan = CpuPlan::for_scenario(&Scenario {
+        robots: n,
+        ..Scenario::default()
+    });
+    let restore = SavedAffinity::save().context("reading the bench's CPU affinity")?;
+    plan.apply(std::process::id());
+    let mut children = Vec::new();
+    let r = Doorbell::create(&prefix, n)
+        .map_err(anyhow::Error::from)
+        .and_then(|bell| {
+            let r = bell_rounds(n, secs, &prefix, &bell, &plan, &mut children);
+            // Stop: every child's own word moves, then one ring makes every waiter look.
+            for i in 0..n {
+                bell.ring_robot(i);
+            }
+            bell.ring_all_robots();
+            r
+        });
+    reap_children(&mut children, Duration::from_secs(10), report);
+    drop(restore);
+    radio_medium::cleanup::remove_run_files(&prefix);
+    // The run's cleanup must take the doorbell too (its name starts with the prefix).
+    let seg = Path::new("/dev/shm").join(shared::doorbell::name(&prefix).trim_start_matches('/'));
+    if seg.exists() {
+        report.leftovers.push(format!(
+            "remove_run_files left the doorbell {}",
+            seg.display()
+        ));
+        let _ = std::fs::remove_file(&seg);
+    }
+    let (rounds_per_s, st, timeouts) = r?;
+    Ok(BellRow {
+        n,
+        rounds_per_s,
+        p50_us: st.p50_us,
+        p99_us: st.p99_us,
+        timeouts,
+        cpu: plan.cpu(),
+    })
+}
+
+/// Starts the children, waits for their hellos, then times rounds. Returns (rounds/s,
+/// round times, parent waits that timed out while measuring).
+fn bell_rounds(
+    n: u32,
+    secs: f64,
+    prefix: &str,
+    bell: &Doorbell,
+    plan: &CpuPlan,
+    children: &mut Vec<Child>,
+) -> Result<(f64, Stats, u64)> {
+    let mut answered = vec![false; n as usize];
+    let mut timeouts = 0u64;
+    // Hellos: each child posts once it has the doorbell open.
+    bell.expect(n);
+    for i in 0..n {
+        let c = spawn_child("bell", prefix, i, &[(SIZE_ENV, n.to_string())])?;
+        plan.apply(c.id());
+        children.push(c);
+    }
+    collect_posts(
+        bell,
+        &mut answered,
+        Duration::from_secs(60) + Duration::from_millis(30 * u64::from(n)),
+        &mut timeouts,
+    )?;
+    let round = |answered: &mut [bool], timeouts: &mut u64| -> Result<()> {
+        answered.fill(false);
+        bell.expect(n);
+        bell.ring_all_robots();
+        collect_posts(bell, answered, Duration::from_secs(30), timeouts)
+    };
+    let warm = Instant::now();
+    while warm.elapsed().as_secs_f64() < secs / 10.0 {
+        round(&mut answered, &mut timeouts)?;
+    }
+    timeouts = 0;
+    let mut times = Vec::new();
+    let t0 = Instant::now();
+    while t0.elapsed().as_secs_f64() < secs || times.len() < 20 {
+        let r0 = Instant::now();
+        round(&mut answered, &mut timeouts)?;
+        times.push(r0.elapsed().as_nanos() as u64);
+    }
+    let total = t0.elapsed().as_secs_f64();
+    let rounds = times.len();
+    Ok((rounds as f64 / total, percentiles(&mut times), timeouts))
+}
+
+/// The medium's wait: drain the mail, then wait on the medium's word (20 ms bound) until
+/// every child not yet `answered` posted; a timeout drains again, like a ring.
+fn collect_posts(
+    bell: &Doorbell,
+    answered: &mut [bool],
+    limit: Duration,
+    timeouts: &mut u64,
+) -> Result<()> {
+    let mut pending = answered.iter().filter(|a| !**a).count();
+    let start = Instant::now();
+    loop {
+        let seen = bell.medium_seq();
+        bell.take_mail(|id| {
+            if let Some(a) = answered.get_mut(id as usize) {
+                if !*a {
+                    *a = true;
+                    pending -= 1;
+                }
+            }
+        });
+        if pending == 0 {
+            return Ok(());
+        }
+        if start.elapsed() > limit {
+            bail!(
+                "{pending} of {} children did not post within {limit:?}",
+                answered.len()
+            );
+        }
+        bell.wait_medium(seen, PARENT_WAKE);
+        if bell.medium_seq() == seen {
+            *timeouts += 1;
+        }
+    }
+}
+
 // ---------------------------------------------------------------------------------------
 // Part 5: frame exchange
 // ---------------------------------------------------------------------------------------
@@ -1864,6 +2169,7 @@ mod child {
         }
         let r = match role {
             "floor" => floor(),
+            "bell" => bell(),
             "frames-iox" => frames_iox(false),
             "frames-spin" => frames_iox(true),
             "frames-uds" => frames_uds(),
@@ -1931,6 +2237,28 @@ mod child {
             }
             if ping {
                 notifier.notify()?;
+            }
+        }
+    }
+
+    /// A doorbell floor child: one post per move of the all-robots word; its own word
+    /// moving (from 0, as created) means stop.
+    fn bell() -> Result<()> {
+        let id: u32 = env(ID_ENV)?.parse()?;
+        let n: u32 = env(SIZE_ENV)?.parse()?;
+        let bell = Doorbell::open(&env(PREFIX_ENV)?, n)?;
+        // Read before the hello: the parent rings only after every hello.
+        let mut seen = bell.all_robots_seq();
+        bell.post(id); // hello
+        loop {
+            bell.wait_all_robots(seen, CHILD_WAKE);
+            if bell.robot_seq(id) != 0 {
+                return Ok(());
+            }
+            let now = bell.all_robots_seq();
+            if now != seen {
+                seen = now;
+                bell.post(id);
             }
         }
     }
