@@ -6,8 +6,10 @@
 //! `tests/bench_smoke.rs` includes this file as the `bench_smoke` test target, which
 //! `cargo test --workspace` (CI) runs: built without optimisations (or run as
 //! `bench_smoke`) it runs a smaller quick plan against the binaries next to
-//! `CARGO_BIN_EXE_supervisor` (no `cargo build`), prints the tables and exits non-zero if
-//! a measurement failed or anything was left behind. It asserts no timings.
+//! `CARGO_BIN_EXE_supervisor`, built in the test's own profile (`cargo build --bins`, as
+//! the `tests` package does: `cargo test` builds no other package's binary), prints the
+//! tables and exits non-zero if a measurement failed or anything was left behind. It
+//! asserts no timings.
 //!
 //! Five parts, each printed as a Markdown table (and written to
 //! `target/swarm-bench-report.md`, the smoke run to `target/swarm-bench-smoke-report.md`):
@@ -131,7 +133,7 @@ fn is_smoke() -> bool {
 
 struct Plan {
     quick: bool,
-    /// The CI smoke run (see [`is_smoke`]): the quick plan, smaller, no `cargo build`.
+    /// The CI smoke run (see [`is_smoke`]): the quick plan, smaller, the test's profile.
     smoke: bool,
     /// `--no-build`: use the binaries already in target/release.
     no_build: bool,
@@ -154,7 +156,7 @@ impl Plan {
         let quick = smoke
             || args.iter().any(|a| a == "--quick")
             || std::env::var("SWARM_BENCH_QUICK").is_ok_and(|v| !v.is_empty() && v != "0");
-        let no_build = smoke || args.iter().any(|a| a == "--no-build");
+        let no_build = args.iter().any(|a| a == "--no-build");
         let value = |k: &str| {
             args.iter()
                 .position(|a| a == k)
@@ -776,8 +778,10 @@ fn target_dir() -> Option<PathBuf> {
     Some(exe.parent()?.parent()?.parent()?.to_path_buf())
 }
 
-/// Builds the three release binaries and returns their folder. The smoke run uses the
-/// folder of the supervisor cargo built for this test target, as it is.
+/// Builds the three release binaries and returns their folder. The smoke run builds them
+/// in its own profile, next to the supervisor cargo built for this test target: `cargo
+/// test --workspace` builds no `robot-agent` or `radio-medium` binary (those packages have
+/// no integration test), and the `tests` package builds them the same way.
 fn build_binaries(build: bool, smoke: bool) -> Result<PathBuf> {
     let dir = if smoke {
         Path::new(env!("CARGO_BIN_EXE_supervisor"))
@@ -792,12 +796,11 @@ fn build_binaries(build: bool, smoke: bool) -> Result<PathBuf> {
             .to_path_buf()
     };
     if build {
-        cargo_build()?;
+        cargo_build(!smoke || !cfg!(debug_assertions))?;
     }
     for b in ["supervisor", "robot-agent", "radio-medium"] {
         if !dir.join(b).is_file() {
             if smoke {
-                // Cargo builds other packages' binaries only for a workspace-wide test run.
                 bail!(
                     "{} not found: the bench smoke test needs every binary of the workspace; run the tests for the whole workspace (`cargo test --workspace`)",
                     dir.join(b).display()
@@ -809,17 +812,22 @@ fn build_binaries(build: bool, smoke: bool) -> Result<PathBuf> {
     Ok(dir)
 }
 
-fn cargo_build() -> Result<()> {
+fn cargo_build(release: bool) -> Result<()> {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"))
         .parent()
         .context("workspace root")?;
     let cargo = std::env::var_os("CARGO").unwrap_or_else(|| env!("CARGO").into());
-    eprintln!("bench: cargo build --release -p supervisor -p robot-agent -p radio-medium");
+    let profile = if release {
+        "--release"
+    } else {
+        "--profile=dev"
+    };
+    eprintln!("bench: cargo build {profile} -p supervisor -p robot-agent -p radio-medium");
     let st = Command::new(cargo)
         .current_dir(root)
         .args([
             "build",
-            "--release",
+            profile,
             "--bins",
             "-p",
             "supervisor",
@@ -831,7 +839,7 @@ fn cargo_build() -> Result<()> {
         .status()
         .context("running cargo build")?;
     if !st.success() {
-        bail!("building the release binaries failed ({st})");
+        bail!("building the binaries failed ({st})");
     }
     Ok(())
 }
