@@ -539,7 +539,7 @@ impl Report {
         }
         if !self.floor.is_empty() || !self.bell.is_empty() {
             let _ = writeln!(o, "## 4. The floor: bare wake-up ping 1 → N processes → 1, and the full system against it\n");
-            let _ = writeln!(o, "Doorbell floor: one futex segment, `expect(N)` + one `ring_all_robots()`, each child `post(id)`; parent and children on one CPU when `affinity = auto` pins a lockstep run of N (as the system). The system wakes up this way: its ratio to this floor is the target. iceoryx2-event floor: one event service pair per child, WaitSets, no pinning (the former wake-up path), for reference.\n");
+            let _ = writeln!(o, "Doorbell floor: one futex segment, `expect(N)` + one ring per group of 32 (`ring_group_of`, as the lockstep medium), each child `post(id)`; parent and children on one CPU when `affinity = auto` pins a lockstep run of N (as the system). The system wakes up this way: its ratio to this floor is the target. iceoryx2-event floor: one event service pair per child, WaitSets, no pinning (the former wake-up path), for reference.\n");
             let _ = writeln!(o, "| N | doorbell floor rounds/s | round p50 µs | round p99 µs | 20 ms timeouts | doorbell floor CPU | system ticks/s | system pinned | doorbell floor / system | ≤ 1.5× | iceoryx2-event floor rounds/s | event round p50 µs | event round p99 µs | lost wake-ups recovered | parent fds | event floor / system |");
             let _ = writeln!(
                 o,
@@ -1643,7 +1643,7 @@ fn floor_doorbell(n: u32, secs: f64, report: &mut Report) -> Result<BellRow> {
             for i in 0..n {
                 bell.ring_robot(i);
             }
-            bell.ring_all_robots();
+            bell.ring_everyone();
             r
         });
     reap_children(&mut children, Duration::from_secs(10), report);
@@ -1697,7 +1697,10 @@ fn bell_rounds(
     let round = |answered: &mut [bool], timeouts: &mut u64| -> Result<()> {
         answered.fill(false);
         bell.expect(n);
-        bell.ring_all_robots();
+        // As the lockstep medium: one ring per group of robots.
+        for first in (0..n).step_by(shared::doorbell::GROUP as usize) {
+            bell.ring_group_of(first);
+        }
         collect_posts(bell, answered, Duration::from_secs(30), timeouts)
     };
     let warm = Instant::now();
@@ -2249,21 +2252,21 @@ mod child {
         }
     }
 
-    /// A doorbell floor child: one post per move of the all-robots word; its own word
-    /// moving (from 0, as created) means stop.
+    /// A doorbell floor child: one post per move of its group's word (as a lockstep
+    /// robot); its own word moving (from 0, as created) means stop.
     fn bell() -> Result<()> {
         let id: u32 = env(ID_ENV)?.parse()?;
         let n: u32 = env(SIZE_ENV)?.parse()?;
         let bell = Doorbell::open(&env(PREFIX_ENV)?, n)?;
         // Read before the hello: the parent rings only after every hello.
-        let mut seen = bell.all_robots_seq();
+        let mut seen = bell.group_seq(id);
         bell.post(id); // hello
         loop {
-            bell.wait_all_robots(seen, CHILD_WAKE);
+            bell.wait_group(id, seen, CHILD_WAKE);
             if bell.robot_seq(id) != 0 {
                 return Ok(());
             }
-            let now = bell.all_robots_seq();
+            let now = bell.group_seq(id);
             if now != seen {
                 seen = now;
                 bell.post(id);

@@ -58,6 +58,8 @@ struct Fleet {
     /// Robot id → its slot.
     slot_of: Vec<u32>,
     rank: Vec<u32>,
+    /// The frame and sensing scratch of the single-threaded path.
+    scratch: (Box<Frame>, SenseScratch),
 }
 
 impl Fleet {
@@ -73,6 +75,7 @@ impl Fleet {
             actions: vec![None; n],
             slot_of: (0..s.robots).collect(),
             rank: vec![0; n],
+            scratch: (Box::default(), SenseScratch::default()),
         }
     }
 
@@ -100,31 +103,56 @@ impl Fleet {
     /// the counters are sums, so the result does not depend on the number of threads.
     fn decide(&mut self, medium: &Medium, tick: u64) -> Decided {
         let t0 = Instant::now();
-        let (frames, truncated) = self
-            .slots
-            .par_iter_mut()
-            .zip(self.actions.par_iter_mut())
-            // A frame is ~17 KB: one per batch of robots, not one per robot.
-            .with_min_len(256)
-            .map_init(
-                || (Box::<Frame>::default(), SenseScratch::default()),
-                |(frame, scratch), (slot, action)| {
-                    if !medium.is_alive(slot.id) {
-                        *action = None;
-                        return (0, 0);
-                    }
-                    let truncated = medium.sense_with(tick, slot.id, frame, scratch).truncated;
-                    *action = Some(slot.controller.step(frame));
-                    (1u32, truncated)
-                },
-            )
-            .reduce(|| (0, 0), |a, b| (a.0 + b.0, a.1 + b.1));
+        let (frames, truncated) = if self.slots.len() < PARALLEL_FROM {
+            let (frame, scratch) = &mut self.scratch;
+            self.slots
+                .iter_mut()
+                .zip(self.actions.iter_mut())
+                .map(|(slot, action)| decide_one(medium, tick, slot, action, frame, scratch))
+                .fold((0, 0), |a, b| (a.0 + b.0, a.1 + b.1))
+        } else {
+            self.slots
+                .par_iter_mut()
+                .zip(self.actions.par_iter_mut())
+                // A frame is ~17 KB: one per batch of robots, not one per robot.
+                .with_min_len(256)
+                .map_init(
+                    || (Box::<Frame>::default(), SenseScratch::default()),
+                    |(frame, scratch), (slot, action)| {
+                        decide_one(medium, tick, slot, action, frame, scratch)
+                    },
+                )
+                .reduce(|| (0, 0), |a, b| (a.0 + b.0, a.1 + b.1))
+        };
         Decided {
             frames,
             truncated,
             wall: t0.elapsed(),
         }
     }
+}
+
+/// Below this many robots a tick is too short for the thread pool: handing work to the
+/// other CPU cost more than it saved (measured here: 8 robots 4x, 20 3x, 300 2.3x slower
+/// in parallel; 1,000 1.3x faster).
+const PARALLEL_FROM: usize = 700;
+
+/// Senses robot `slot`'s frame and runs its controller; (frames sent, neighbours cut).
+fn decide_one(
+    medium: &Medium,
+    tick: u64,
+    slot: &mut Slot,
+    action: &mut Option<Action>,
+    frame: &mut Frame,
+    scratch: &mut SenseScratch,
+) -> (u32, u32) {
+    if !medium.is_alive(slot.id) {
+        *action = None;
+        return (0, 0);
+    }
+    let truncated = medium.sense_with(tick, slot.id, frame, scratch).truncated;
+    *action = Some(slot.controller.step(frame));
+    (1, truncated)
 }
 
 /// Runs `s` in this process.
@@ -157,11 +185,17 @@ pub fn run_inproc(
         let mut decided = Decided::default();
         // The sink (metrics, files) reads the same world the robots sense: it runs on
         // this thread while the pool decides.
-        let sunk = rayon::in_place_scope(|scope| {
-            let (m, f, d) = (&medium, &mut fleet, &mut decided);
-            scope.spawn(move |_| *d = f.decide(m, tick));
-            sink.tick(&header, &medium.world().robots)
-        });
+        let sunk = if s.robots as usize >= PARALLEL_FROM {
+            rayon::in_place_scope(|scope| {
+                let (m, f, d) = (&medium, &mut fleet, &mut decided);
+                scope.spawn(move |_| *d = f.decide(m, tick));
+                sink.tick(&header, &medium.world().robots)
+            })
+        } else {
+            let r = sink.tick(&header, &medium.world().robots);
+            decided = fleet.decide(&medium, tick);
+            r
+        };
         sunk?;
         let t0 = Instant::now();
         medium.step_with(|i| fleet.action(i));
