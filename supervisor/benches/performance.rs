@@ -315,6 +315,9 @@ struct FrameRow {
     iox_one: Stats,
     uds_one: Stats,
     spin: Stats,
+    /// iceoryx2 pub-sub with the doorbell's futex wake-ups (the system's path).
+    bell: Stats,
+    bell_one: Stats,
     iox_timeouts: u64,
 }
 
@@ -587,8 +590,11 @@ impl Report {
                 o,
                 "## 5. One frame medium → robot → medium (round trip, µs, p50 / p99)\n"
             );
-            let _ = writeln!(o, "| payload | iceoryx2 events + WaitSet | Unix socket (blocking) | iceoryx2 / UDS (p50) | iceoryx2, both on one CPU | UDS, both on one CPU | iceoryx2 / UDS on one CPU (p50) | iceoryx2 busy-poll | round trips each |");
-            let _ = writeln!(o, "|---:|---:|---:|---:|---:|---:|---:|---:|---:|");
+            let _ = writeln!(o, "| payload | iceoryx2 events + WaitSet | Unix socket (blocking) | iceoryx2 / UDS (p50) | iceoryx2, both on one CPU | UDS, both on one CPU | iceoryx2 / UDS on one CPU (p50) | iceoryx2 + doorbell (the system's path) | doorbell / UDS (p50) | iceoryx2 + doorbell, one CPU | doorbell / UDS on one CPU (p50) | iceoryx2 busy-poll | round trips each |");
+            let _ = writeln!(
+                o,
+                "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"
+            );
             let pq = |s: &Stats| {
                 if s.n == 0 {
                     "—".to_string()
@@ -599,7 +605,7 @@ impl Report {
             for f in &self.frames {
                 let _ = writeln!(
                     o,
-                    "| {} | {} | {} | {:.2} | {} | {} | {:.2} | {} | {} |",
+                    "| {} | {} | {} | {:.2} | {} | {} | {:.2} | {} | {:.2} | {} | {:.2} | {} | {} |",
                     human_size(f.size),
                     pq(&f.iox),
                     pq(&f.uds),
@@ -607,6 +613,10 @@ impl Report {
                     pq(&f.iox_one),
                     pq(&f.uds_one),
                     f.iox_one.p50_us / f.uds_one.p50_us,
+                    pq(&f.bell),
+                    f.bell.p50_us / f.uds.p50_us,
+                    pq(&f.bell_one),
+                    f.bell_one.p50_us / f.uds_one.p50_us,
                     pq(&f.spin),
                     f.iox.n
                 );
@@ -741,6 +751,47 @@ impl Report {
             "… and flat in size (largest / smallest iceoryx2 p50, ≤ 1.5)",
             flat.map(|r| format!("{r:.2} (one CPU {flat_one:.2}; UDS {flat_uds:.2})")),
             flat.map(|r| r <= 1.5),
+        );
+        // The system's own path: pub-sub woken by the doorbell.
+        let bell_ok = (!self.frames.is_empty() && self.frames.iter().all(|f| f.bell.n > 0))
+            .then(|| self.frames.iter().all(|f| f.bell.p50_us <= f.uds.p50_us));
+        let bell_one_ok = self
+            .frames
+            .iter()
+            .all(|f| f.bell_one.p50_us <= f.uds_one.p50_us);
+        let bell_ratios = |one: bool| {
+            self.frames
+                .iter()
+                .map(|f| {
+                    let r = if one {
+                        f.bell_one.p50_us / f.uds_one.p50_us
+                    } else {
+                        f.bell.p50_us / f.uds.p50_us
+                    };
+                    format!("{} {r:.2}×", human_size(f.size))
+                })
+                .collect::<Vec<_>>()
+                .join(", ")
+        };
+        t(
+            "iceoryx2 + doorbell (the system's path) no slower than UDS at any size",
+            bell_ok.map(|_| {
+                format!(
+                    "{}; both on one CPU: {} ({})",
+                    bell_ratios(false),
+                    bell_ratios(true),
+                    if bell_one_ok { "met" } else { "missed" }
+                )
+            }),
+            bell_ok,
+        );
+        let bell_flat = (self.frames.len() >= 2)
+            .then(|| spread(self.frames.iter().map(|f| f.bell.p50_us).collect()));
+        let bell_flat_one = spread(self.frames.iter().map(|f| f.bell_one.p50_us).collect());
+        t(
+            "… and flat in size (largest / smallest iceoryx2 + doorbell p50, ≤ 1.5)",
+            bell_flat.map(|r| format!("{r:.2} (one CPU {bell_flat_one:.2})")),
+            bell_flat.map(|r| r <= 1.5),
         );
         let _ = writeln!(o, "\n## Left behind\n");
         if self.leftovers.is_empty() {
@@ -1881,6 +1932,42 @@ fn frames_inner(
         None => (Stats::default(), Stats::default()),
     };
 
+    // The system's path: the same pub-sub, woken through a doorbell (one robot).
+    let bell = Doorbell::create(prefix, 1)?;
+    let bell_spread = bell_echo(
+        &node,
+        &bell,
+        "bell",
+        size,
+        round_trips,
+        prefix,
+        &mut src,
+        &mut dst,
+        &mut seq,
+        children,
+        report,
+    )?;
+    let bell_one = match OneCpu::pin() {
+        Some(pin) => {
+            let r = bell_echo(
+                &node,
+                &bell,
+                "bell1",
+                size,
+                round_trips,
+                prefix,
+                &mut src,
+                &mut dst,
+                &mut seq,
+                children,
+                report,
+            );
+            drop(pin);
+            r?
+        }
+        None => Stats::default(),
+    };
+
     // Busy polling: both sides spin on `receive()`, no events.
     let sp = iox_side(&node, "spin", size)?;
     children.push(spawn_child("frames-spin", prefix, 2, &extra)?);
@@ -1929,8 +2016,73 @@ fn frames_inner(
         iox_one,
         uds_one,
         spin: percentiles(&mut c),
+        bell: bell_spread,
+        bell_one,
         iox_timeouts: timeouts,
     })
+}
+
+/// Round trips medium → robot → medium over the pub-sub pair `fx/<tag>/…`, woken as the
+/// system wakes: the parent rings the child's robot word after sending, the child posts
+/// after answering. The child is stopped and reaped before returning.
+#[allow(clippy::too_many_arguments)]
+fn bell_echo(
+    node: &iceoryx2::node::Node<Service>,
+    bell: &Doorbell,
+    tag: &str,
+    size: usize,
+    round_trips: usize,
+    prefix: &str,
+    src: &mut [u8],
+    dst: &mut [u8],
+    seq: &mut u64,
+    children: &mut Vec<Child>,
+    report: &mut Report,
+) -> Result<Stats> {
+    let side = iox_side(node, tag, size)?;
+    let extra = [(SIZE_ENV, size.to_string()), (TAG_ENV, tag.to_string())];
+    bell.expect(0);
+    children.push(spawn_child("frames-bell", prefix, 0, &extra)?);
+    // Waits for the child's next sample: (header, whether it came in time).
+    let answer = |dst: &mut [u8]| -> Result<u64> {
+        let start = Instant::now();
+        loop {
+            let seen = bell.medium_seq();
+            bell.take_mail(|_| {});
+            if let Some(s) = side.subscriber.receive()? {
+                let n = s.payload().len().min(dst.len());
+                dst[..n].copy_from_slice(&s.payload()[..n]);
+                return Ok(*s.user_header());
+            }
+            if start.elapsed() > Duration::from_secs(30) {
+                bail!("the doorbell child stopped answering");
+            }
+            bell.wait_medium(seen, PARENT_WAKE);
+        }
+    };
+    if answer(dst)? != HELLO {
+        bail!("the doorbell child did not say hello first");
+    }
+    let per = (round_trips / 10).max(1);
+    let mut c = Vec::with_capacity(round_trips);
+    for i in 0..round_trips + per {
+        *seq += 1;
+        src[..8].copy_from_slice(&seq.to_le_bytes());
+        let t = Instant::now();
+        send_iox(&side.publisher, DATA, src)?;
+        bell.ring_robot(0);
+        answer(dst)?;
+        if i >= per {
+            c.push(t.elapsed().as_nanos() as u64);
+        }
+        if dst[..8] != src[..8] {
+            bail!("doorbell echo mismatch");
+        }
+    }
+    send_iox(&side.publisher, QUIT, &src[..1])?;
+    bell.ring_robot(0);
+    reap_children(children, Duration::from_secs(10), report);
+    Ok(percentiles(&mut c))
 }
 
 /// The calling thread's CPU affinity narrowed to one CPU, restored on drop.
@@ -2183,6 +2335,7 @@ mod child {
             "bell" => bell(),
             "frames-iox" => frames_iox(false),
             "frames-spin" => frames_iox(true),
+            "frames-bell" => frames_bell(),
             "frames-uds" => frames_uds(),
             other => Err(anyhow!("unknown child role {other:?}")),
         };
@@ -2337,6 +2490,44 @@ mod child {
                 send_iox(&publisher, DATA, s.payload())?;
                 notifier.notify()?;
             }
+        }
+    }
+
+    /// The robot's side woken by the doorbell: echo every frame, post, wait on its word.
+    fn frames_bell() -> Result<()> {
+        let tag = env(TAG_ENV)?;
+        let size: usize = env(SIZE_ENV)?.parse()?;
+        let node = node()?;
+        let bell = retry(|| Ok(Doorbell::open(&env(PREFIX_ENV)?, 1)?))?;
+        let down = service_name(&format!("fx/{tag}/down"))?;
+        let up = service_name(&format!("fx/{tag}/up"))?;
+        let open = |name: &ServiceName| {
+            retry(|| {
+                Ok(node
+                    .service_builder(name)
+                    .publish_subscribe::<[u8]>()
+                    .user_header::<u64>()
+                    .open()?)
+            })
+        };
+        let subscriber = open(&down)?.subscriber_builder().create()?;
+        let publisher = open(&up)?
+            .publisher_builder()
+            .initial_max_slice_len(size)
+            .create()?;
+        let mut seen = bell.robot_seq(0);
+        send_iox(&publisher, HELLO, &[0])?;
+        bell.post(0);
+        loop {
+            while let Some(s) = subscriber.receive()? {
+                if *s.user_header() == QUIT {
+                    return Ok(());
+                }
+                send_iox(&publisher, DATA, s.payload())?;
+                bell.post(0);
+            }
+            bell.wait_robot(0, seen, CHILD_WAKE);
+            seen = bell.robot_seq(0);
         }
     }
 
