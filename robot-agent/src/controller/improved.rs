@@ -162,7 +162,11 @@ impl Controller for Improved {
         };
         match &mut self.previous {
             Some(p) => p.copy_valid_from(frame),
-            None => self.previous = Some(Box::new(*frame)),
+            None => {
+                let mut p = Frame::boxed_zeroed();
+                p.copy_valid_from(frame);
+                self.previous = Some(p);
+            }
         }
         let mut action = Action::new(frame.robot, frame.tick, wrap_angle(heading), state);
         fill_broadcast(&mut action, frame, |n| flagging.contains(&n.id));

@@ -178,6 +178,15 @@ impl Frame {
         &self.broadcasts[..(self.broadcast_count as usize).min(MAX_NEIGHBOURS)]
     }
 
+    /// An empty frame on the heap whose pages the allocator may leave untouched (all
+    /// zeros, as fresh memory is): with [`Frame::copy_valid_from`] a copy touches only
+    /// the valid part. 100,000 full copies on a first tick were 1.7 GB of page faults.
+    pub fn boxed_zeroed() -> Box<Frame> {
+        // SAFETY: every field is an integer, an f64 or a byte array (layout asserted in
+        // the wire proptests), so all-zero bytes are a valid `Frame`.
+        unsafe { Box::<Frame>::new_zeroed().assume_init() }
+    }
+
     /// Copies `src`'s header and valid entries, and nothing past its counts (a whole
     /// frame is 17 KB, its valid part usually a few hundred bytes). Counts are clamped.
     pub fn copy_valid_from(&mut self, src: &Frame) {

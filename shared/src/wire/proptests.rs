@@ -332,6 +332,11 @@ proptest! {
     ) {
         let mut g: Frame = from_bytes(&stale);
         g.copy_valid_from(&f);
+        let mut z = Frame::boxed_zeroed();
+        prop_assert_eq!(z.validate(0, 1), Ok(()));
+        prop_assert!(z.neighbours().is_empty() && z.broadcasts().is_empty());
+        z.copy_valid_from(&f);
+        prop_assert_eq!(format!("{:?}", z.neighbours()), format!("{:?}", f.neighbours()));
         prop_assert_eq!(
             (g.tick, g.sent_at_ns, g.robot, g.flags, g.compass.to_bits()),
             (f.tick, f.sent_at_ns, f.robot, f.flags, f.compass.to_bits())
