@@ -1619,21 +1619,9 @@ fn floor_inner(
         collect(answered, Duration::from_secs(30), recovered)
     };
     // Warm-up, then the measured rounds.
-    let warm = Instant::now();
-    while warm.elapsed().as_secs_f64() < secs / 10.0 {
-        round(&mut answered, &mut recovered)?;
-    }
+    timed(secs / 10.0, || round(&mut answered, &mut recovered))?;
     recovered = 0;
-    let mut times = Vec::new();
-    let t0 = Instant::now();
-    while t0.elapsed().as_secs_f64() < secs || times.len() < 20 {
-        let r0 = Instant::now();
-        round(&mut answered, &mut recovered)?;
-        times.push(r0.elapsed().as_nanos() as u64);
-    }
-    let total = t0.elapsed().as_secs_f64();
-    let rounds = times.len();
-    let st = percentiles(&mut times);
+    let (rounds_per_s, st) = timed(secs, || round(&mut answered, &mut recovered))?;
     for nt in &notifiers {
         let _ = nt.notify_with_custom_event_id(EventId::new(STOP));
     }
@@ -1641,7 +1629,7 @@ fn floor_inner(
     drop(guards);
     Ok(FloorRow {
         n,
-        rounds_per_s: rounds as f64 / total,
+        rounds_per_s,
         p50_us: st.p50_us,
         p99_us: st.p99_us,
         startup_s,
@@ -1754,21 +1742,23 @@ fn bell_rounds(
         }
         collect_posts(bell, answered, Duration::from_secs(30), timeouts)
     };
-    let warm = Instant::now();
-    while warm.elapsed().as_secs_f64() < secs / 10.0 {
-        round(&mut answered, &mut timeouts)?;
-    }
+    timed(secs / 10.0, || round(&mut answered, &mut timeouts))?;
     timeouts = 0;
+    let (rounds_per_s, st) = timed(secs, || round(&mut answered, &mut timeouts))?;
+    Ok((rounds_per_s, st, timeouts))
+}
+
+/// Runs `round` for `secs` of wall time and at least 20 times: rounds/s and round times.
+fn timed(secs: f64, mut round: impl FnMut() -> Result<()>) -> Result<(f64, Stats)> {
     let mut times = Vec::new();
     let t0 = Instant::now();
     while t0.elapsed().as_secs_f64() < secs || times.len() < 20 {
         let r0 = Instant::now();
-        round(&mut answered, &mut timeouts)?;
+        round()?;
         times.push(r0.elapsed().as_nanos() as u64);
     }
     let total = t0.elapsed().as_secs_f64();
-    let rounds = times.len();
-    Ok((rounds as f64 / total, percentiles(&mut times), timeouts))
+    Ok((times.len() as f64 / total, percentiles(&mut times)))
 }
 
 /// The medium's wait: drain the mail, then wait on the medium's word (20 ms bound) until
