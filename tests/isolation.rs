@@ -80,6 +80,37 @@ fn rogue_attempts(prefix: &str) -> Vec<String> {
     got_in
 }
 
+/// Runs `args` over iceoryx2 while `intrude(prefix, metrics.csv)` acts on it (once ten
+/// rows are written), then the same run in-process and alone; asserts the poses are
+/// equal and returns the two run folders.
+fn run_with_intruder(
+    dir: &std::path::Path,
+    args: &[&str],
+    intrude: impl FnOnce(&str, &std::path::Path),
+) -> (std::path::PathBuf, std::path::PathBuf) {
+    let out = dir.join("with-rogue");
+    let mut a: Vec<&str> = args.to_vec();
+    a.extend(["--out", out.to_str().unwrap()]);
+    let mut sup = Running::start(&a);
+    let metrics = out.join("metrics.csv");
+    eventually("the run is under way", Duration::from_secs(60), || {
+        rows_so_far(&metrics) > 10
+    });
+    let prefix = prefix_of(sup.pid()).expect("the run's prefix");
+    intrude(&prefix, &metrics);
+    assert!(sup.wait().success());
+    let alone = dir.join("alone");
+    let mut b: Vec<&str> = args.to_vec();
+    b.extend(["--transport", "inproc", "--out", alone.to_str().unwrap()]);
+    assert!(run(&b).status.success());
+    assert!(
+        std::fs::read(out.join("poses.csv")).unwrap()
+            == std::fs::read(alone.join("poses.csv")).unwrap(),
+        "the rogue changed the run"
+    );
+    (out, alone)
+}
+
 #[test]
 fn a_rogue_process_is_refused_by_every_service_and_the_run_is_unchanged() {
     let dir = scratch("rogue");
@@ -95,15 +126,13 @@ fn a_rogue_process_is_refused_by_every_service_and_the_run_is_unchanged() {
         "5",
         "--poses",
     ];
-    let out = dir.join("with-rogue");
-    let mut a: Vec<&str> = args.to_vec();
-    a.extend(["--out", out.to_str().unwrap()]);
-    let mut sup = Running::start(&a);
-    let metrics = out.join("metrics.csv");
-    eventually("the run is under way", Duration::from_secs(60), || {
-        rows_so_far(&metrics) > 10
-    });
-    let prefix = prefix_of(sup.pid()).expect("the run's prefix");
+    let (out, _) = run_with_intruder(&dir, &args, rogue_in_every_service);
+    assert_eq!(summary(&out)["invalid_samples"]["action"], 0);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// The rogue of the test above: it finds the run, may listen, cannot speak.
+fn rogue_in_every_service(prefix: &str, metrics: &std::path::Path) {
     // The rogue really found the run: it may listen to the truth (one spare slot, for a
     // viewer), it just cannot speak.
     {
@@ -121,24 +150,12 @@ fn a_rogue_process_is_refused_by_every_service_and_the_run_is_unchanged() {
             .expect("the rogue finds the run's snapshot service");
         assert!(svc.subscriber_builder().create().is_ok());
     }
-    let got_in = rogue_attempts(&prefix);
+    let got_in = rogue_attempts(prefix);
     assert!(got_in.is_empty(), "the rogue got in: {got_in:?}");
     assert!(
-        rows_so_far(&metrics) < 300,
+        rows_so_far(metrics) < 300,
         "the rogue tried while the run went on"
     );
-    assert!(sup.wait().success());
-    let alone = dir.join("alone");
-    let mut b: Vec<&str> = args.to_vec();
-    b.extend(["--transport", "inproc", "--out", alone.to_str().unwrap()]);
-    assert!(run(&b).status.success());
-    assert!(
-        std::fs::read(out.join("poses.csv")).unwrap()
-            == std::fs::read(alone.join("poses.csv")).unwrap(),
-        "the rogue changed the run"
-    );
-    assert_eq!(summary(&out)["invalid_samples"]["action"], 0);
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]
@@ -156,47 +173,29 @@ fn a_rogue_ringing_the_doorbell_costs_time_never_a_decision() {
         "--tick-period-ms",
         "2",
     ];
-    let out = dir.join("with-rogue");
-    let mut a: Vec<&str> = args.to_vec();
-    a.extend(["--out", out.to_str().unwrap()]);
-    let mut sup = Running::start(&a);
-    let metrics = out.join("metrics.csv");
-    eventually("the run is under way", Duration::from_secs(60), || {
-        rows_so_far(&metrics) > 5
-    });
-    let prefix = prefix_of(sup.pid()).expect("the run's prefix");
-    let bell = shared::doorbell::Doorbell::open(&prefix, 12).expect("the doorbell");
-    // Same user, so it can write every word: false posts for every robot (and ids past
-    // the fleet), rounds that never complete or complete at once, rings of every kind.
     let mut rounds = 0u64;
-    while rows_so_far(&metrics) < 151 && rounds < 2_000_000 {
-        bell.expect(if rounds.is_multiple_of(2) {
-            u32::MAX
-        } else {
-            0
-        });
-        for id in 0..20 {
-            bell.post(id);
+    let (out, _) = run_with_intruder(&dir, &args, |prefix, metrics| {
+        let bell = shared::doorbell::Doorbell::open(prefix, 12).expect("the doorbell");
+        // Same user, so it can write every word: false posts for every robot (and ids
+        // past the fleet), rounds that never complete or complete at once, every ring.
+        while rows_so_far(metrics) < 151 && rounds < 2_000_000 {
+            bell.expect(if rounds.is_multiple_of(2) {
+                u32::MAX
+            } else {
+                0
+            });
+            for id in 0..20 {
+                bell.post(id);
+            }
+            bell.ring_everyone();
+            bell.ring_robot((rounds % 12) as u32);
+            bell.ring_medium();
+            rounds += 1;
         }
-        bell.ring_all_robots();
-        bell.ring_robot((rounds % 12) as u32);
-        bell.ring_medium();
-        rounds += 1;
-    }
-    drop(bell);
-    assert!(sup.wait().success());
+    });
     assert!(
         rounds > 100,
         "the rogue rang while the run went on ({rounds} rounds)"
-    );
-    let alone = dir.join("alone");
-    let mut b: Vec<&str> = args.to_vec();
-    b.extend(["--transport", "inproc", "--out", alone.to_str().unwrap()]);
-    assert!(run(&b).status.success());
-    assert!(
-        std::fs::read(out.join("poses.csv")).unwrap()
-            == std::fs::read(alone.join("poses.csv")).unwrap(),
-        "the rogue changed the run"
     );
     assert_eq!(summary(&out)["deadline_misses"], 0);
     let _ = std::fs::remove_dir_all(&dir);
