@@ -136,7 +136,7 @@ fn rogue_in_every_service(prefix: &str, metrics: &std::path::Path) {
     // The rogue really found the run: it may listen to the truth (one spare slot, for a
     // viewer), it just cannot speak.
     {
-        let config = shared::ipc::config(&prefix).unwrap();
+        let config = shared::ipc::config(prefix).unwrap();
         let node = NodeBuilder::new()
             .config(&config)
             .create::<ipc::Service>()

@@ -710,89 +710,60 @@ impl Report {
             worst_event.map(|(n, r)| format!("worst {r:.1}× at N = {n}")),
             None,
         );
-        let ratios = |one: bool| {
-            self.frames
-                .iter()
-                .map(|f| {
-                    let r = if one {
-                        f.iox_one.p50_us / f.uds_one.p50_us
-                    } else {
-                        f.iox.p50_us / f.uds.p50_us
-                    };
-                    format!("{} {r:.2}×", human_size(f.size))
-                })
-                .collect::<Vec<_>>()
-                .join(", ")
-        };
-        let frames_ok = (!self.frames.is_empty())
-            .then(|| self.frames.iter().all(|f| f.iox.p50_us <= f.uds.p50_us));
-        let frames_one_ok = self
-            .frames
-            .iter()
-            .all(|f| f.iox_one.p50_us <= f.uds_one.p50_us);
-        t(
-            "iceoryx2 frame exchange no slower than UDS at any size (p50 ratio iceoryx2 / UDS)",
-            frames_ok.map(|_| {
-                format!(
-                    "{}; both on one CPU: {} ({})",
-                    ratios(false),
-                    ratios(true),
-                    if frames_one_ok { "met" } else { "missed" }
-                )
-            }),
-            frames_ok,
-        );
         let spread = |p: Vec<f64>| max(&p) / p.iter().copied().fold(f64::INFINITY, f64::min);
-        let flat = (self.frames.len() >= 2)
-            .then(|| spread(self.frames.iter().map(|f| f.iox.p50_us).collect()));
-        let flat_one = spread(self.frames.iter().map(|f| f.iox_one.p50_us).collect());
-        let flat_uds = spread(self.frames.iter().map(|f| f.uds.p50_us).collect());
-        t(
-            "… and flat in size (largest / smallest iceoryx2 p50, ≤ 1.5)",
-            flat.map(|r| format!("{r:.2} (one CPU {flat_one:.2}; UDS {flat_uds:.2})")),
-            flat.map(|r| r <= 1.5),
-        );
-        // The system's own path: pub-sub woken by the doorbell.
-        let bell_ok = (!self.frames.is_empty() && self.frames.iter().all(|f| f.bell.n > 0))
-            .then(|| self.frames.iter().all(|f| f.bell.p50_us <= f.uds.p50_us));
-        let bell_one_ok = self
-            .frames
-            .iter()
-            .all(|f| f.bell_one.p50_us <= f.uds_one.p50_us);
-        let bell_ratios = |one: bool| {
-            self.frames
-                .iter()
-                .map(|f| {
-                    let r = if one {
-                        f.bell_one.p50_us / f.uds_one.p50_us
-                    } else {
-                        f.bell.p50_us / f.uds.p50_us
-                    };
-                    format!("{} {r:.2}×", human_size(f.size))
-                })
-                .collect::<Vec<_>>()
-                .join(", ")
-        };
-        t(
-            "iceoryx2 + doorbell (the system's path) no slower than UDS at any size",
-            bell_ok.map(|_| {
-                format!(
-                    "{}; both on one CPU: {} ({})",
-                    bell_ratios(false),
-                    bell_ratios(true),
-                    if bell_one_ok { "met" } else { "missed" }
-                )
+        // iceoryx2 events (the former path), then the system's path (pub-sub woken by the
+        // doorbell), each against the socket, spread and on one CPU, and flat in size.
+        type Path = fn(&FrameRow) -> (&Stats, &Stats);
+        let paths: [(&str, Path); 2] = [
+            ("iceoryx2 frame exchange", |f| (&f.iox, &f.iox_one)),
+            ("iceoryx2 + doorbell (the system's path)", |f| {
+                (&f.bell, &f.bell_one)
             }),
-            bell_ok,
-        );
-        let bell_flat = (self.frames.len() >= 2)
-            .then(|| spread(self.frames.iter().map(|f| f.bell.p50_us).collect()));
-        let bell_flat_one = spread(self.frames.iter().map(|f| f.bell_one.p50_us).collect());
-        t(
-            "… and flat in size (largest / smallest iceoryx2 + doorbell p50, ≤ 1.5)",
-            bell_flat.map(|r| format!("{r:.2} (one CPU {bell_flat_one:.2})")),
-            bell_flat.map(|r| r <= 1.5),
-        );
+        ];
+        for (name, path) in paths {
+            let measured = !self.frames.is_empty() && self.frames.iter().all(|f| path(f).0.n > 0);
+            let ratios = |one: bool| {
+                self.frames
+                    .iter()
+                    .map(|f| {
+                        let (s, s1) = path(f);
+                        let r = if one {
+                            s1.p50_us / f.uds_one.p50_us
+                        } else {
+                            s.p50_us / f.uds.p50_us
+                        };
+                        format!("{} {r:.2}×", human_size(f.size))
+                    })
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            };
+            let ok = measured.then(|| self.frames.iter().all(|f| path(f).0.p50_us <= f.uds.p50_us));
+            let one_ok = self
+                .frames
+                .iter()
+                .all(|f| path(f).1.p50_us <= f.uds_one.p50_us);
+            t(
+                &format!("{name} no slower than UDS at any size (p50 ratio / UDS)"),
+                ok.map(|_| {
+                    format!(
+                        "{}; both on one CPU: {} ({})",
+                        ratios(false),
+                        ratios(true),
+                        if one_ok { "met" } else { "missed" }
+                    )
+                }),
+                ok,
+            );
+            let flat = (measured && self.frames.len() >= 2)
+                .then(|| spread(self.frames.iter().map(|f| path(f).0.p50_us).collect()));
+            let flat_one = spread(self.frames.iter().map(|f| path(f).1.p50_us).collect());
+            let flat_uds = spread(self.frames.iter().map(|f| f.uds.p50_us).collect());
+            t(
+                "… and flat in size (largest / smallest p50, ≤ 1.5)",
+                flat.map(|r| format!("{r:.2} (one CPU {flat_one:.2}; UDS {flat_uds:.2})")),
+                flat.map(|r| r <= 1.5),
+            );
+        }
         let _ = writeln!(o, "\n## Left behind\n");
         if self.leftovers.is_empty() {
             let _ = writeln!(o, "Nothing: every child reaped, no zombie, no iceoryx2 or doorbell file of the bench or of its {} supervisor runs in /dev/shm (iceoryx2's root {} included).", self.supervisor_pids.len(), ipc::ROOT_PATH);
