@@ -81,6 +81,11 @@ const fn flags(
 const FILES: &[Case] = &[
     file("unknown key", "robotz = 3\n", &["robotz", "unknown field"]),
     file(
+        "unknown affinity",
+        "affinity = \"fast\"\n",
+        &["affinity", "fast", "`spread`"],
+    ),
+    file(
         "unknown key in [placement]",
         "[placement]\nindx = 1\n",
         &["indx", "unknown field"],
@@ -295,6 +300,11 @@ const FILES: &[Case] = &[
 /// Malformed flag sets: clap refuses what it cannot parse, `Scenario::validate` the rest.
 const FLAGS: &[Case] = &[
     flags("unknown flag", &["--bogus"], &["--bogus"]),
+    flags(
+        "unknown affinity",
+        &["--affinity", "bogus"],
+        &["--affinity", "bogus", "auto, single, spread"],
+    ),
     flags("flag without its value", &["--robots"], &["--robots"]),
     flags(
         "robots not a number",
