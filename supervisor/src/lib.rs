@@ -27,6 +27,7 @@ pub mod multiprocess;
 pub mod output;
 pub mod placement;
 pub mod plot;
+pub mod pool;
 pub mod record;
 pub mod replay;
 pub mod run;

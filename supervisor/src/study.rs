@@ -42,11 +42,10 @@ use plotters::coord::Shift;
 use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
 use shared::scenario::{Algorithm, Delay, Scenario, Timing, Transport};
-use std::collections::{BTreeMap, VecDeque};
+use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::Mutex;
 use std::time::Instant;
 
 /// `supervisor study` flags.
@@ -574,9 +573,6 @@ pub fn main(args: &StudyArgs, stop: &AtomicBool) -> anyhow::Result<u8> {
     let dir = prepare_out(&marker)?;
     let started = Instant::now();
     let n = jobs.len();
-    let queue: Mutex<VecDeque<usize>> = Mutex::new((0..n).collect());
-    let results: Mutex<Vec<Option<Row>>> = Mutex::new(vec![None; n]);
-    let done = Mutex::new(0usize);
     let workers = a.jobs.min(n).max(1);
     eprintln!(
         "supervisor study: {n} runs ({} values × {} repetitions), {workers} at a time, into {}",
@@ -584,42 +580,24 @@ pub fn main(args: &StudyArgs, stop: &AtomicBool) -> anyhow::Result<u8> {
         a.repetitions,
         dir.display()
     );
-    std::thread::scope(|sc| {
-        for _ in 0..workers {
-            sc.spawn(|| loop {
-                if stop.load(Ordering::Relaxed) {
-                    break;
-                }
-                let Some(i) = queue.lock().map_or(None, |mut q| q.pop_front()) else {
-                    break;
-                };
-                let job = &jobs[i];
-                let (row, note) = run_job(job, a.bin_dir.as_deref(), stop);
-                let k = done.lock().map_or(0, |mut d| {
-                    *d += 1;
-                    *d
-                });
-                eprintln!(
-                    "supervisor study: {k}/{n} {}: {}, sub-swarms {}, connected {}, speed {:.4}{}",
-                    job.name,
-                    row.reason,
-                    row.final_subswarms,
-                    row.final_connected,
-                    row.speed(),
-                    note.map_or(String::new(), |x| format!(" — {x}"))
-                );
-                if let Ok(mut r) = results.lock() {
-                    r[i] = Some(row);
-                }
-            });
-        }
-    });
-    let rows: Vec<Row> = results
-        .into_inner()
-        .unwrap_or_default()
-        .into_iter()
-        .flatten()
-        .collect();
+    let results = crate::pool::run_all(
+        &jobs,
+        workers,
+        stop,
+        |job| run_job(job, a.bin_dir.as_deref(), stop),
+        |k, job, (row, note)| {
+            eprintln!(
+                "supervisor study: {k}/{n} {}: {}, sub-swarms {}, connected {}, speed {:.4}{}",
+                job.name,
+                row.reason,
+                row.final_subswarms,
+                row.final_connected,
+                row.speed(),
+                note.as_ref().map_or(String::new(), |x| format!(" — {x}"))
+            );
+        },
+    )?;
+    let rows: Vec<Row> = results.into_iter().flatten().map(|(row, _)| row).collect();
     let wall = started.elapsed().as_secs_f64();
     write_study_csv(&dir, a.parameter, &rows)?;
     let completed = rows.iter().filter(|r| r.reason == "completed").count();

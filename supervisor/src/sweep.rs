@@ -60,12 +60,11 @@ use crate::run::{execute, UsageError};
 use anyhow::{Context, Result};
 use clap::Args;
 use shared::scenario::{Algorithm, Noise, Scenario, Transport};
-use std::collections::{BTreeMap, HashSet, VecDeque};
+use std::collections::{BTreeMap, HashSet};
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use std::str::FromStr;
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::Mutex;
 use std::time::Instant;
 
 /// Default `--steps`.
@@ -860,43 +859,22 @@ pub fn main(args: &SweepArgs, stop: &AtomicBool) -> anyhow::Result<u8> {
     );
     let n = jobs.len();
     pb.set_message(format!("0/{n} runs"));
-    let queue: Mutex<VecDeque<usize>> = Mutex::new((0..n).collect());
-    let results: Mutex<Vec<Option<Row>>> = Mutex::new(vec![None; n]);
-    let done = Mutex::new(0usize);
     let workers = plan.jobs.min(n).max(1);
-    std::thread::scope(|sc| {
-        for _ in 0..workers {
-            sc.spawn(|| loop {
-                if stop.load(Ordering::Relaxed) {
-                    break;
-                }
-                let Some(i) = queue.lock().map_or(None, |mut q| q.pop_front()) else {
-                    break;
-                };
-                let job = &jobs[i];
-                let (row, note) = run_job(job, &dir, args.bin_dir.as_deref(), stop);
-                if let Some(note) = note {
-                    pb.println(format!("supervisor sweep: {note}"));
-                }
-                if let Ok(mut r) = results.lock() {
-                    r[i] = Some(row);
-                }
-                let k = done.lock().map_or(0, |mut d| {
-                    *d += 1;
-                    *d
-                });
-                pb.set_message(format!("{k}/{n} runs"));
-                pb.inc(u64::from(job.scenario.robots) * (job.scenario.steps + 1));
-            });
-        }
-    });
+    let results = crate::pool::run_all(
+        &jobs,
+        workers,
+        stop,
+        |job| run_job(job, &dir, args.bin_dir.as_deref(), stop),
+        |k, job, (_, note)| {
+            if let Some(note) = note {
+                pb.println(format!("supervisor sweep: {note}"));
+            }
+            pb.set_message(format!("{k}/{n} runs"));
+            pb.inc(u64::from(job.scenario.robots) * (job.scenario.steps + 1));
+        },
+    )?;
     pb.finish_and_clear();
-    let rows: Vec<Row> = results
-        .into_inner()
-        .unwrap_or_default()
-        .into_iter()
-        .flatten()
-        .collect();
+    let rows: Vec<Row> = results.into_iter().flatten().map(|(row, _)| row).collect();
     let wall = started.elapsed().as_secs_f64();
     write_sweep_csv(&dir, &rows)?;
     write_means_csv(&dir, &rows)?;
