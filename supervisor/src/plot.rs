@@ -64,11 +64,13 @@ const WIDTH: u32 = 1100;
 const HEIGHT: u32 = 640;
 const LEGEND_WIDTH: u32 = 210;
 const MAX_POINTS: usize = 1000;
-const FONT: &str = "sans-serif";
+/// The font every figure uses (the built-in DejaVu Sans, see [`register_font`]).
+pub(crate) const FONT: &str = "sans-serif";
 
 static DEJAVU: &[u8] = include_bytes!("../assets/DejaVuSans.ttf");
 
-fn register_font() -> Result<()> {
+/// Makes [`FONT`] the built-in font (once per process).
+pub(crate) fn register_font() -> Result<()> {
     static ONCE: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
     let ok = *ONCE
         .get_or_init(|| plotters::style::register_font(FONT, FontStyle::Normal, DEJAVU).is_ok());
@@ -252,16 +254,7 @@ where
     DB::ErrorType: 'static,
 {
     let e = |x: DrawingAreaErrorKind<DB::ErrorType>| x.to_string();
-    root.fill(&WHITE).map_err(e)?;
-    let (top, rest) = root.split_vertically(60);
-    top.draw_text(&spec.title, &(FONT, 22).into_font().color(&BLACK), (14, 8))
-        .map_err(e)?;
-    top.draw_text(
-        &spec.subtitle,
-        &(FONT, 14).into_font().color(&RGBColor(60, 60, 60)),
-        (14, 36),
-    )
-    .map_err(e)?;
+    let (_, rest) = draw_header(root, &spec.title, &spec.subtitle)?;
     let (plot, legend) = rest.split_horizontally(WIDTH - LEGEND_WIDTH);
     let right_area = if spec.right.is_some() { 60 } else { 10 };
     let mut chart = ChartBuilder::on(&plot)
@@ -427,19 +420,58 @@ impl Axis {
 /// Writes `stem.svg` and `stem.png`.
 fn draw(stem: &Path, spec: &Spec) -> Result<Vec<PathBuf>> {
     register_font()?;
+    write_svg_and_png(
+        stem,
+        (WIDTH, HEIGHT),
+        |root| render(root, spec),
+        |root| render(root, spec),
+    )
+}
+
+/// Draws one figure twice, as `stem.svg` and `stem.png` of `size`; returns the files.
+pub(crate) fn write_svg_and_png(
+    stem: &Path,
+    size: (u32, u32),
+    svg_figure: impl FnOnce(&DrawingArea<SVGBackend, Shift>) -> Result<(), String>,
+    png_figure: impl FnOnce(&DrawingArea<BitMapBackend, Shift>) -> Result<(), String>,
+) -> Result<Vec<PathBuf>> {
     let svg = stem.with_extension("svg");
     let png = stem.with_extension("png");
     let mut buf = String::new();
     {
-        let root = SVGBackend::with_string(&mut buf, (WIDTH, HEIGHT)).into_drawing_area();
-        render(&root, spec).map_err(|e| anyhow!("drawing {}: {e}", svg.display()))?;
+        let root = SVGBackend::with_string(&mut buf, size).into_drawing_area();
+        svg_figure(&root).map_err(|e| anyhow!("drawing {}: {e}", svg.display()))?;
     }
     std::fs::write(&svg, buf).with_context(|| format!("writing {}", svg.display()))?;
     {
-        let root = BitMapBackend::new(&png, (WIDTH, HEIGHT)).into_drawing_area();
-        render(&root, spec).map_err(|e| anyhow!("drawing {}: {e}", png.display()))?;
+        let root = BitMapBackend::new(&png, size).into_drawing_area();
+        png_figure(&root).map_err(|e| anyhow!("drawing {}: {e}", png.display()))?;
     }
     Ok(vec![svg, png])
+}
+
+/// Fills `root` white and writes the title and subtitle into its top 60 pixels; returns
+/// (that header, the rest).
+pub(crate) fn draw_header<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    title: &str,
+    subtitle: &str,
+) -> Result<(DrawingArea<DB, Shift>, DrawingArea<DB, Shift>), String>
+where
+    DB::ErrorType: 'static,
+{
+    let e = |x: DrawingAreaErrorKind<DB::ErrorType>| x.to_string();
+    root.fill(&WHITE).map_err(e)?;
+    let (top, rest) = root.split_vertically(60);
+    top.draw_text(title, &(FONT, 22).into_font().color(&BLACK), (14, 8))
+        .map_err(e)?;
+    top.draw_text(
+        subtitle,
+        &(FONT, 14).into_font().color(&RGBColor(60, 60, 60)),
+        (14, 36),
+    )
+    .map_err(e)?;
+    Ok((top, rest))
 }
 
 fn algorithm_title(a: &str) -> &str {

@@ -809,13 +809,7 @@ fn summary_lines(parameter: Parameter, rows: &[Row]) -> Vec<String> {
 
 const WIDTH: u32 = 1000;
 const HEIGHT: u32 = 560;
-const FONT: &str = "sans-serif";
-static DEJAVU: &[u8] = include_bytes!("../assets/DejaVuSans.ttf");
-
-fn register_font() -> Result<()> {
-    plotters::style::register_font(FONT, FontStyle::Normal, DEJAVU)
-        .map_err(|_| anyhow!("the built-in font could not be loaded"))
-}
+use crate::plot::{draw_header, register_font, write_svg_and_png, FONT};
 
 fn label_number(v: &f64) -> String {
     if (v - v.round()).abs() < 1e-9 {
@@ -844,16 +838,7 @@ where
     DB::ErrorType: 'static,
 {
     let e = |x: DrawingAreaErrorKind<DB::ErrorType>| x.to_string();
-    root.fill(&WHITE).map_err(e)?;
-    let (top, plot) = root.split_vertically(60);
-    top.draw_text(&f.title, &(FONT, 22).into_font().color(&BLACK), (14, 8))
-        .map_err(e)?;
-    top.draw_text(
-        &f.subtitle,
-        &(FONT, 14).into_font().color(&RGBColor(60, 60, 60)),
-        (14, 36),
-    )
-    .map_err(e)?;
+    let (top, plot) = draw_header(root, &f.title, &f.subtitle)?;
     let (x0, x1) = f
         .points
         .iter()
@@ -940,19 +925,12 @@ where
 }
 
 fn draw_figure(stem: &Path, f: &Figure) -> Result<Vec<PathBuf>> {
-    let svg = stem.with_extension("svg");
-    let png = stem.with_extension("png");
-    let mut buf = String::new();
-    {
-        let root = SVGBackend::with_string(&mut buf, (WIDTH, HEIGHT)).into_drawing_area();
-        render(&root, f).map_err(|e| anyhow!("drawing {}: {e}", svg.display()))?;
-    }
-    std::fs::write(&svg, buf).with_context(|| format!("writing {}", svg.display()))?;
-    {
-        let root = BitMapBackend::new(&png, (WIDTH, HEIGHT)).into_drawing_area();
-        render(&root, f).map_err(|e| anyhow!("drawing {}: {e}", png.display()))?;
-    }
-    Ok(vec![svg, png])
+    write_svg_and_png(
+        stem,
+        (WIDTH, HEIGHT),
+        |root| render(root, f),
+        |root| render(root, f),
+    )
 }
 
 /// Draws the study's figures into `dir/plots/`; returns the files.
