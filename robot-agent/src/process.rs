@@ -187,11 +187,10 @@ pub fn run(prefix: &str, cfg: &ControllerConfig, parent: Option<u32>) -> Result<
         if ipc::termination_requested() {
             return Ok(Exit::Signalled);
         }
-        let before = Instant::now();
         bell.wait_group(cfg.id, seen, WAKE_BOUND);
         let now = bell.group_seq(cfg.id);
-        // A timeout, not a ring: the time to look at our parent (not once per tick).
-        if now == seen && before.elapsed() >= WAKE_BOUND && !parent_alive(parent) {
+        // No ring (a timeout, a signal): the time to look at our parent, not every tick.
+        if now == seen && !parent_alive(parent) {
             return Ok(Exit::Orphaned);
         }
         seen = now;

@@ -69,12 +69,12 @@ pub fn termination_requested() -> bool {
         .is_some_and(|f| f.load(std::sync::atomic::Ordering::Relaxed))
 }
 
-/// Service name of robot `id`'s frames (pub-sub and its paired event).
+/// Service name of robot `id`'s frames (pub-sub; wake-ups go through the doorbell).
 pub fn frame_service(id: u32) -> String {
     format!("frame/{id}")
 }
 
-/// Service name of robot `id`'s actions (pub-sub and its paired event).
+/// Service name of robot `id`'s actions (pub-sub; wake-ups go through the doorbell).
 pub fn action_service(id: u32) -> String {
     format!("action/{id}")
 }

@@ -93,6 +93,11 @@ impl Fleet {
         }
     }
 
+    /// Whether ticks are decided on the thread pool (see [`PARALLEL_FROM`]).
+    fn parallel(&self) -> bool {
+        self.slots.len() >= PARALLEL_FROM
+    }
+
     /// Robot `id`'s action.
     fn action(&self, id: usize) -> Option<&Action> {
         self.actions[self.slot_of[id] as usize].as_ref()
@@ -103,7 +108,7 @@ impl Fleet {
     /// the counters are sums, so the result does not depend on the number of threads.
     fn decide(&mut self, medium: &Medium, tick: u64) -> Decided {
         let t0 = Instant::now();
-        let (frames, truncated) = if self.slots.len() < PARALLEL_FROM {
+        let (frames, truncated) = if !self.parallel() {
             let (frame, scratch) = &mut self.scratch;
             self.slots
                 .iter_mut()
@@ -185,7 +190,7 @@ pub fn run_inproc(
         let mut decided = Decided::default();
         // The sink (metrics, files) reads the same world the robots sense: it runs on
         // this thread while the pool decides.
-        let sunk = if s.robots as usize >= PARALLEL_FROM {
+        let sunk = if fleet.parallel() {
             rayon::in_place_scope(|scope| {
                 let (m, f, d) = (&medium, &mut fleet, &mut decided);
                 scope.spawn(move |_| *d = f.decide(m, tick));

@@ -13,6 +13,14 @@ use shared::doorbell::GROUP;
 use shared::wire::{Action, ActionKind, SnapshotHeader};
 use std::time::{Duration, Instant};
 
+/// One wait between ticks (for acks or pacing): a hello revives a respawned robot, any
+/// other action is stale. False on a termination request.
+fn between_ticks(io: &mut Io, wait: Duration, medium: &mut Medium) -> Result<bool> {
+    io.pump(wait, &mut std::iter::empty(), &mut |i, a, _| {
+        revive_on_hello(medium, i, a);
+    })
+}
+
 /// Runs ticks `0..=steps`.
 pub(crate) fn run(io: &mut Io, medium: &mut Medium, report: &mut MediumReport) -> Result<()> {
     let s = io.s;
@@ -58,9 +66,7 @@ pub(crate) fn run(io: &mut Io, medium: &mut Medium, report: &mut MediumReport) -
             io.wake_supervisor()?;
         }
         while !io.may_step(tick) {
-            if !io.pump(WAKE_BOUND, &mut std::iter::empty(), &mut |i, a, _| {
-                revive_on_hello(medium, i, a);
-            })? {
+            if !between_ticks(io, WAKE_BOUND, medium)? {
                 signalled = true;
                 break;
             }
@@ -73,9 +79,7 @@ pub(crate) fn run(io: &mut Io, medium: &mut Medium, report: &mut MediumReport) -
             let until = prev + period;
             while Instant::now() < until {
                 let slice = (until - Instant::now()).min(WAKE_BOUND);
-                if !io.pump(slice, &mut std::iter::empty(), &mut |i, a, _| {
-                    revive_on_hello(medium, i, a);
-                })? {
+                if !between_ticks(io, slice, medium)? {
                     signalled = true;
                     break;
                 }
@@ -85,8 +89,8 @@ pub(crate) fn run(io: &mut Io, medium: &mut Medium, report: &mut MediumReport) -
             break;
         }
         tick_started = Some(Instant::now());
-        // A respawned robot's hello can miss its wake-up (iceoryx2 0.10 loses wake-ups
-        // when a listener has had several notifiers): look at the dead robots every tick.
+        // Look at the dead robots every tick too, so a respawned robot rejoins even if the
+        // mail bit of its hello was not set (a robot can write the doorbell wrong).
         let dead: Vec<usize> = (0..n).filter(|&i| !medium.is_alive(i as u32)).collect();
         if !dead.is_empty()
             && !io.pump(Duration::ZERO, &mut dead.into_iter(), &mut |i, a, _| {
