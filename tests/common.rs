@@ -125,17 +125,24 @@ pub fn eventually(what: &str, limit: Duration, mut cond: impl FnMut() -> bool) {
     }
 }
 
+/// Every pid in /proc now.
+fn all_pids() -> Vec<u32> {
+    std::fs::read_dir("/proc").map_or_else(
+        |_| Vec::new(),
+        |entries| {
+            entries
+                .flatten()
+                .filter_map(|e| e.file_name().to_str()?.parse().ok())
+                .collect()
+        },
+    )
+}
+
 /// Pids and names of the live processes started by supervisor `pid` (they carry
 /// `--parent-pid <pid>` on their command line).
 pub fn children_of_run(pid: u32) -> Vec<(u32, String)> {
     let mut out = vec![];
-    let Ok(entries) = std::fs::read_dir("/proc") else {
-        return out;
-    };
-    for e in entries.flatten() {
-        let Some(p) = e.file_name().to_str().and_then(|s| s.parse::<u32>().ok()) else {
-            continue;
-        };
+    for p in all_pids() {
         let Ok(cmd) = std::fs::read(format!("/proc/{p}/cmdline")) else {
             continue;
         };
@@ -154,7 +161,6 @@ pub fn children_of_run(pid: u32) -> Vec<(u32, String)> {
                 .unwrap_or_default();
             out.push((p, name));
         }
-        let _ = cmd;
     }
     out
 }
@@ -233,13 +239,7 @@ pub fn medium_pid(pid: u32) -> Option<u32> {
 /// Children of `pid` that are zombies (exited, not reaped).
 pub fn zombies_of(pid: u32) -> Vec<u32> {
     let mut out = vec![];
-    let Ok(entries) = std::fs::read_dir("/proc") else {
-        return out;
-    };
-    for e in entries.flatten() {
-        let Some(p) = e.file_name().to_str().and_then(|s| s.parse::<u32>().ok()) else {
-            continue;
-        };
+    for p in all_pids() {
         let Ok(stat) = std::fs::read_to_string(format!("/proc/{p}/stat")) else {
             continue;
         };
