@@ -13,9 +13,9 @@
 //! behind (it was paused, say), it does not catch up: the next instant is one period from
 //! now. The controller decides on frames only; the clock only says when.
 
-use super::{parent_alive, Exit, WAKE_BOUND};
+use super::{drain_frames, parent_alive, Exit, WAKE_BOUND};
 use crate::Controller;
-use anyhow::{Context, Result};
+use anyhow::Result;
 use iceoryx2::port::subscriber::Subscriber;
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
@@ -110,21 +110,17 @@ pub fn run(
         }
         // Read before looking, so a ring after the look ends the next wait at once.
         seen = io.bell.robot_seq(cfg.id);
-        while let Some(sample) = io.subscriber.receive().context("receiving frame")? {
-            let frame: &Frame = sample.payload();
-            if let Err(e) = frame.validate(cfg.id, cfg.robots) {
-                tracing::warn!(error = %e, "dropping invalid frame");
-                continue;
-            }
-            if frame.is_stop() {
-                return Ok(Exit::Stopped);
-            }
+        let stopped = drain_frames(io.subscriber, cfg, |frame| {
             let key = (frame.sent_at_ns, frame.tick);
             if newest_key.is_none_or(|k| key > k) {
                 newest.copy_valid_from(frame);
                 newest_key = Some(key);
                 fresh = true;
             }
+            Ok(())
+        })?;
+        if stopped {
+            return Ok(Exit::Stopped);
         }
         let now = Instant::now();
         if next.is_none() && newest_key.is_some() {

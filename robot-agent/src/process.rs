@@ -19,6 +19,7 @@ pub mod async_loop;
 
 use crate::{build, ControllerConfig};
 use anyhow::{bail, Context, Result};
+use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use shared::clock::{RobotTiming, RunClock, TIMING_ATTRIBUTE};
 use shared::doorbell::Doorbell;
@@ -90,6 +91,27 @@ fn open_with_retry<T>(what: &str, mut f: impl FnMut() -> Result<T>) -> Result<T>
             }
         }
     }
+}
+
+/// Takes every frame waiting for robot `cfg.id`, dropping invalid ones, and calls
+/// `on_frame` with each valid one; true when the medium sent a stop frame.
+pub(crate) fn drain_frames(
+    subscriber: &Subscriber<ipc::Service, Frame, ()>,
+    cfg: &ControllerConfig,
+    mut on_frame: impl FnMut(&Frame) -> Result<()>,
+) -> Result<bool> {
+    while let Some(sample) = subscriber.receive().context("receiving frame")? {
+        let frame: &Frame = sample.payload();
+        if let Err(e) = frame.validate(cfg.id, cfg.robots) {
+            tracing::warn!(error = %e, "dropping invalid frame");
+            continue;
+        }
+        if frame.is_stop() {
+            return Ok(true);
+        }
+        on_frame(frame)?;
+    }
+    Ok(false)
 }
 
 /// Runs robot `cfg.id` in the run with iceoryx2 prefix `prefix`.
@@ -166,22 +188,17 @@ pub fn run(prefix: &str, cfg: &ControllerConfig, parent: Option<u32>) -> Result<
     // Read before looking, so a ring after the look ends the wait at once.
     let mut seen = bell.group_seq(cfg.id);
     loop {
-        while let Some(sample) = subscriber.receive().context("receiving frame")? {
-            let frame: &Frame = sample.payload();
-            if let Err(e) = frame.validate(cfg.id, cfg.robots) {
-                tracing::warn!(error = %e, "dropping invalid frame");
-                continue;
-            }
-            if frame.is_stop() {
-                return Ok(Exit::Stopped);
-            }
+        let stopped = drain_frames(&subscriber, cfg, |frame| {
             if frame.tick < next_tick {
-                continue;
+                return Ok(());
             }
             let mut action = controller.step(frame);
             action.frame_sent_at_ns = frame.sent_at_ns;
             next_tick = frame.tick + 1;
-            send(action)?;
+            send(action)
+        })?;
+        if stopped {
+            return Ok(Exit::Stopped);
         }
         // EINTR (e.g. SIGCONT after a pause) is not a request to stop.
         if ipc::termination_requested() {
