@@ -57,7 +57,7 @@ use std::os::unix::process::CommandExt;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
-use supervisor::affinity::CpuPlan;
+use supervisor::fleet::affinity::CpuPlan;
 
 /// Set in a child's environment: which child role to play.
 const CHILD_ENV: &str = "SWARM_BENCH_CHILD";

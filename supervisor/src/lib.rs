@@ -1,36 +1,33 @@
 //! The user's entry point: launches a run, computes the swarm metrics, writes results.
 //!
-//! - [`cli`]: the command line; [`run`]: resolving a scenario, the output folder and the
-//!   summary.
-//! - [`placement`]: the seeded, connected initial layout.
-//! - [`engine`]: the [`engine::TickSink`] every transport feeds, and the in-process transport.
-//! - [`multiprocess`] and [`fleet`]: the iceoryx2 transport — starting, watching, reaping.
-//! - [`metrics`]: connected robots, sub-swarms and distance travelled, from truth.
-//! - [`output`]: `metrics.csv`, `poses.csv`, `summary.json`.
-//! - [`events`] and [`faults`]: fault injection and the events log.
-//! - [`study`]: timing studies (asynchrony, delay, loss).
-//! - [`sweep`] and [`plot`]: parameter sweeps and the thesis's figures.
-//! - [`record`], [`replay`] and [`watch`]: recordings and the live view.
-//! - [`matrix`] and [`matrix_run`]: the thesis's macroscopic matrix model, as a transport.
+//! The folders are the rooms a run goes through, in the order it meets them:
+//!
+//! - [`cli`]: the top of the command line; it only composes each room's arguments.
+//! - [`lab`]: many runs at once — sweeps, timing studies, their plots and worker pool.
+//! - [`run`]: one run, start to end (`supervisor run`).
+//! - [`engines`]: the in-process transports — the inproc engine and the matrix model.
+//! - [`fleet`]: the iceoryx2 transport — medium and robot processes, CPUs, faults.
+//! - [`observe`]: what looks at a run — the tick sink, metrics, files, events,
+//!   recordings, replay and the terminal view.
+//! - [`scenario`]: what the user asked for — flags and TOML resolved into a `Scenario`,
+//!   where the binaries are, the initial layout.
+//! - [`usage`]: the bad-input error every room may raise.
+//!
+//! **Dependency direction:** each room uses only rooms below it in this list, except
+//! that `engines` and `fleet` are peers that never use each other (`cli` → `lab` → `run` →
+//! `engines` | `fleet` → `observe` → `scenario` → `usage`). The unit test
+//! `rooms::no_room_uses_a_room_above_it` reads every `crate::` path in the crate's
+//! non-test code and fails on any that points the other way.
 #![warn(missing_docs)]
 
-pub mod affinity;
 pub mod cli;
-pub mod engine;
-pub mod events;
-pub mod faults;
+pub mod engines;
 pub mod fleet;
-pub mod matrix;
-pub mod matrix_run;
-pub mod metrics;
-pub mod multiprocess;
-pub mod output;
-pub mod placement;
-pub mod plot;
-pub mod pool;
-pub mod record;
-pub mod replay;
+pub mod lab;
+pub mod observe;
 pub mod run;
-pub mod study;
-pub mod sweep;
-pub mod watch;
+pub mod scenario;
+pub mod usage;
+
+#[cfg(test)]
+mod rooms;

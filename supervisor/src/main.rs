@@ -1,12 +1,12 @@
-//! `supervisor`: the command line.
+//! `supervisor`: the command line. Each subcommand's room does the work; this maps its
+//! result to an exit code (0 done, 2 bad input, 1 error, or the run's own code).
 
 use clap::Parser;
-use std::io::Write;
 use std::process::ExitCode;
 use std::sync::atomic::AtomicBool;
 use std::sync::Arc;
 use supervisor::cli::{Cli, Command};
-use supervisor::run::{describe, execute_with, prepare_out, resolve};
+use supervisor::{lab, observe, run};
 
 fn main() -> ExitCode {
     tracing_subscriber::fmt()
@@ -23,40 +23,14 @@ fn main() -> ExitCode {
             return ExitCode::from(1);
         }
     }
-    match cli.command {
-        Command::Run(args) => {
-            let scenario = match resolve(&args).and_then(|s| prepare_out(&s).map(|d| (s, d))) {
-                Ok(v) => v,
-                Err(e) => {
-                    eprintln!("supervisor: {e}");
-                    return ExitCode::from(2);
-                }
-            };
-            let (s, dir) = scenario;
-            match execute_with(
-                &s,
-                &dir,
-                args.bin_dir.as_deref(),
-                &stop,
-                args.record.as_deref(),
-                args.watch,
-            ) {
-                Ok(o) => {
-                    let _ = writeln!(std::io::stdout(), "{}", describe(&o));
-                    ExitCode::from(o.exit_code)
-                }
-                Err(e) => {
-                    eprintln!("supervisor: {e:#}");
-                    ExitCode::from(1)
-                }
-            }
-        }
-        Command::Sweep(a) => exit(supervisor::sweep::main(&a, &stop)),
-        Command::Plot(a) => exit(supervisor::plot::main(&a)),
-        Command::Replay(a) => exit(supervisor::replay::main(&a)),
-        Command::Watch(a) => exit(supervisor::watch::main(&a)),
-        Command::Study(a) => exit(supervisor::study::main(&a, &stop)),
-    }
+    exit(match cli.command {
+        Command::Run(a) => run::main(&a, &stop),
+        Command::Sweep(a) => lab::sweep::main(&a, &stop),
+        Command::Plot(a) => lab::plot::main(&a),
+        Command::Replay(a) => observe::replay::main(&a),
+        Command::Watch(a) => observe::watch::main(&a),
+        Command::Study(a) => lab::study::main(&a, &stop),
+    })
 }
 
 fn exit(r: anyhow::Result<u8>) -> ExitCode {
@@ -65,7 +39,7 @@ fn exit(r: anyhow::Result<u8>) -> ExitCode {
         Err(e) => {
             eprintln!("supervisor: {e:#}");
             ExitCode::from(
-                if e.downcast_ref::<supervisor::run::UsageError>().is_some() {
+                if e.downcast_ref::<supervisor::usage::UsageError>().is_some() {
                     2
                 } else {
                     1

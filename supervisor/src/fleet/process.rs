@@ -5,50 +5,12 @@
 //! kernel to signal it when the supervisor dies (`PR_SET_PDEATHSIG`): robots get SIGKILL,
 //! the medium SIGTERM so that it can remove the run's files. Every child is reaped.
 
-use anyhow::{bail, Context, Result};
 use nix::sys::signal::{kill, Signal};
 use nix::unistd::Pid;
 use std::os::unix::process::CommandExt;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::{Child, Command, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
-
-/// Where the `radio-medium` and `robot-agent` executables are.
-#[derive(Clone, Debug)]
-pub struct Binaries {
-    /// `radio-medium`.
-    pub medium: PathBuf,
-    /// `robot-agent`.
-    pub robot: PathBuf,
-}
-
-impl Binaries {
-    /// The binaries in `dir`, or next to the running executable; `SWARM_BIN_DIR` overrides
-    /// the default.
-    pub fn locate(dir: Option<&Path>) -> Result<Self> {
-        let dir = match dir
-            .map(Path::to_path_buf)
-            .or_else(|| std::env::var_os("SWARM_BIN_DIR").map(PathBuf::from))
-        {
-            Some(d) => d,
-            None => std::env::current_exe()
-                .context("locating own executable")?
-                .parent()
-                .map(Path::to_path_buf)
-                .context("executable has no folder")?,
-        };
-        let b = Self {
-            medium: dir.join("radio-medium"),
-            robot: dir.join("robot-agent"),
-        };
-        for p in [&b.medium, &b.robot] {
-            if !p.is_file() {
-                bail!("--bin-dir: {} not found (build with `cargo build --release` or pass --bin-dir)", p.display());
-            }
-        }
-        Ok(b)
-    }
-}
 
 /// A command for a child of the run: own process group, parent pid passed along.
 pub fn child_command(bin: &Path, prefix: &str) -> Command {

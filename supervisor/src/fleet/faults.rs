@@ -5,7 +5,7 @@
 //! the schedule says for this tick: kills (SIGKILL), pauses (SIGSTOP, then SIGCONT),
 //! respawns after a delay under an Erlang/OTP-style restart limit, and seeded chaos kills.
 
-use crate::events::{Event, EventKind, EventLog};
+use crate::observe::events::{Event, EventKind, EventLog};
 use anyhow::Result;
 use rand::seq::SliceRandom;
 use shared::faults::{FaultSchedule, Target};

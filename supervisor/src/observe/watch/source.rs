@@ -1,13 +1,13 @@
 //! A recording file opened for viewing: indexed frame by frame as far as it is written,
 //! re-polled while it grows, ticks decoded on demand (from the key frame of their group).
 
-use crate::events::Event;
-use crate::record::format::{
+use crate::observe::events::Event;
+use crate::observe::record::format::{
     kind, read_frame, read_prefix, split_tick, unpack, FileHeader, FrameError, HeaderError, RunEnd,
     TruthCodec,
 };
-use crate::record::reader::scenario_of;
-use crate::record::{event_from_record, header_from_meta, Damage, ReadError, TickRecord};
+use crate::observe::record::reader::scenario_of;
+use crate::observe::record::{event_from_record, header_from_meta, Damage, ReadError, TickRecord};
 use shared::scenario::Scenario;
 use std::fs::File;
 use std::io::Read;
@@ -210,10 +210,10 @@ impl Source {
                     base => {
                         let decoded = unpack(&head, &payload, &mut scratch).and_then(|raw| {
                             if base == kind::EVENT {
-                                let rec = crate::record::codec::decode(raw)?;
+                                let rec = crate::observe::record::codec::decode(raw)?;
                                 self.events.push(event_from_record(head.tick, &rec)?);
                             } else {
-                                self.end = Some(crate::record::codec::decode(raw)?);
+                                self.end = Some(crate::observe::record::codec::decode(raw)?);
                             }
                             Ok(())
                         });
@@ -309,9 +309,9 @@ impl Source {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::engine::TickSink;
-    use crate::record::tests::{synthetic, tempdir};
-    use crate::record::Recording;
+    use crate::observe::record::tests::{synthetic, tempdir};
+    use crate::observe::record::Recording;
+    use crate::observe::sink::TickSink;
 
     #[test]
     fn a_growing_recording_is_indexed_as_it_is_written_and_ticks_load_in_any_order() {
@@ -349,7 +349,7 @@ mod tests {
                     && a.heading.to_bits() == b.heading.to_bits()));
         }
         assert!(src.load(300).is_err());
-        rec.finish(&crate::record::tests::summary_for(&s, 300))
+        rec.finish(&crate::observe::record::tests::summary_for(&s, 300))
             .unwrap();
         src.poll(Duration::from_secs(1));
         assert!(src.finished());

@@ -8,11 +8,12 @@
 //! zombie's iceoryx2 node would never look dead). On the way out, however the run ends,
 //! it stops and reaps every child and removes the run's iceoryx2 files.
 
-use crate::affinity::CpuPlan;
-use crate::engine::{Ending, TickSink};
-use crate::events::{Event, EventKind, EventLog};
-use crate::faults::{FaultInjector, FleetControl};
-use crate::fleet::{child_command, reap_all, Binaries, Tracked};
+use crate::fleet::affinity::CpuPlan;
+use crate::fleet::faults::{FaultInjector, FleetControl};
+use crate::fleet::process::{child_command, reap_all, Tracked};
+use crate::observe::events::{Event, EventKind, EventLog};
+use crate::observe::sink::{Ending, TickSink};
+use crate::scenario::Binaries;
 use anyhow::{bail, Context, Result};
 use iceoryx2::prelude::*;
 use nix::sys::signal::Signal;

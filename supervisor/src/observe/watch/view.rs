@@ -10,7 +10,7 @@
 //! Braille lines; each robot is one cell, at [`cell`]: an arrow by heading octant (→ East,
 //! ↑ North, ...), coloured by state, or `×` when dead.
 
-use crate::metrics::TickMetrics;
+use crate::observe::metrics::TickMetrics;
 use ratatui::layout::{Constraint, Layout, Rect};
 use ratatui::style::{Color, Modifier, Style};
 use ratatui::text::{Line, Span};

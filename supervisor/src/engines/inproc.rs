@@ -5,32 +5,16 @@
 //! `robot_agent` controllers as the processes do, so with the same seed both give
 //! bit-identical trajectories.
 
+use crate::observe::sink::{Ending, TickSink};
 use anyhow::Result;
 use radio_medium::{Medium, MediumParams, SenseScratch};
 use rayon::prelude::*;
 use robot_agent::Controller;
 use shared::controller_config::ControllerConfig;
 use shared::scenario::Scenario;
-use shared::wire::{Action, Frame, RobotTruth, SnapshotHeader};
+use shared::wire::{Action, Frame, SnapshotHeader};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
-
-/// Consumes the snapshots of a run, tick by tick.
-pub trait TickSink {
-    /// Called once per tick, ticks in order from 0.
-    fn tick(&mut self, header: &SnapshotHeader, truth: &[RobotTruth]) -> Result<()>;
-}
-
-/// How a transport's run ended.
-#[derive(Debug, Clone, PartialEq, Eq)]
-pub enum Ending {
-    /// Every tick ran.
-    Completed,
-    /// SIGINT or SIGTERM.
-    Interrupted,
-    /// The medium process died before the end.
-    MediumDied(String),
-}
 
 pub use radio_medium::initial_truth;
 

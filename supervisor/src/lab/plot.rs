@@ -25,7 +25,7 @@
 //! into the binary, so no system font library is needed. Drawing is deterministic: the
 //! same folder gives byte-identical files.
 
-use crate::run::UsageError;
+use crate::usage::UsageError;
 use anyhow::{anyhow, Context, Result};
 use clap::Args;
 use plotters::coord::Shift;
@@ -67,7 +67,7 @@ const MAX_POINTS: usize = 1000;
 /// The font every figure uses (the built-in DejaVu Sans, see [`register_font`]).
 pub(crate) const FONT: &str = "sans-serif";
 
-static DEJAVU: &[u8] = include_bytes!("../assets/DejaVuSans.ttf");
+static DEJAVU: &[u8] = include_bytes!("../../assets/DejaVuSans.ttf");
 
 /// Makes [`FONT`] the built-in font (once per process).
 pub(crate) fn register_font() -> Result<()> {
@@ -533,7 +533,7 @@ pub fn draw_folder(dir: &Path) -> Result<Vec<PathBuf>> {
             let mut ticks: Vec<u64> = Vec::new();
             let mut cols: [Vec<Vec<f64>>; 3] = [vec![], vec![], vec![]];
             for r in rs {
-                let m = crate::sweep::read_metrics(&r.dir.join("metrics.csv"))?;
+                let m = crate::lab::sweep::read_metrics(&r.dir.join("metrics.csv"))?;
                 if m.len() > ticks.len() {
                     ticks = m.iter().map(|x| x.0).collect();
                 }

@@ -14,9 +14,9 @@
 pub mod source;
 pub mod view;
 
-use crate::metrics::{centroid, compute};
-use crate::record::RUN_RECORDING;
-use crate::run::UsageError;
+use crate::observe::metrics::{centroid, compute};
+use crate::observe::record::RUN_RECORDING;
+use crate::usage::UsageError;
 use anyhow::{bail, Result};
 use clap::Args;
 use crossterm::event::{self, Event as TermEvent, KeyCode, KeyEvent, KeyEventKind, KeyModifiers};
@@ -300,7 +300,7 @@ impl App {
         }
         v.status = status;
         let upto = self.shown.unwrap_or(0);
-        let seen: Vec<&crate::events::Event> = self
+        let seen: Vec<&crate::observe::events::Event> = self
             .source
             .events()
             .iter()
@@ -378,9 +378,9 @@ impl App {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::engine::TickSink;
-    use crate::record::tests::{summary_for, synthetic, tempdir};
-    use crate::record::Recording;
+    use crate::observe::record::tests::{summary_for, synthetic, tempdir};
+    use crate::observe::record::Recording;
+    use crate::observe::sink::TickSink;
     use ratatui::backend::TestBackend;
     use ratatui::Terminal;
     use shared::scenario::Scenario;

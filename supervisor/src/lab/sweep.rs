@@ -37,7 +37,7 @@
 //! `DIR/sweep.csv` has one row per run that was started (see [`COLUMNS`]);
 //! `DIR/means.csv` aggregates the completed runs of each parameter set;
 //! `DIR/sweep.json` the command, the grid size and the wall time; `DIR/plots/` the figures
-//! ([`crate::plot`]).
+//! ([`crate::lab::plot`]).
 //!
 //! # Definitions
 //!
@@ -55,8 +55,9 @@
 //!   tick, where distance is the displacement of the live robots' centroid from tick 0
 //!   (not the path length). The step length `d` (default 0.1) bounds it.
 
-use crate::cli::Switch;
-use crate::run::{execute, UsageError};
+use crate::run::execute;
+use crate::scenario::Switch;
+use crate::usage::UsageError;
 use anyhow::{Context, Result};
 use clap::Args;
 use shared::scenario::{Algorithm, Noise, Scenario, Transport};
@@ -843,7 +844,7 @@ pub fn main(args: &SweepArgs, stop: &AtomicBool) -> anyhow::Result<u8> {
     let jobs = grid(&plan)?;
     let mut marker = plan.base.clone();
     marker.out = Some(plan.out.clone());
-    let dir = crate::run::prepare_out(&marker)?;
+    let dir = crate::observe::output::prepare_out(&marker)?;
     let started = Instant::now();
     let total_work: u64 = jobs
         .iter()
@@ -860,7 +861,7 @@ pub fn main(args: &SweepArgs, stop: &AtomicBool) -> anyhow::Result<u8> {
     let n = jobs.len();
     pb.set_message(format!("0/{n} runs"));
     let workers = plan.jobs.min(n).max(1);
-    let results = crate::pool::run_all(
+    let results = crate::lab::pool::run_all(
         &jobs,
         workers,
         stop,
@@ -905,7 +906,7 @@ pub fn main(args: &SweepArgs, stop: &AtomicBool) -> anyhow::Result<u8> {
     std::fs::write(dir.join("sweep.json"), json).context("writing sweep.json")?;
     let mut plot_note = String::new();
     if !args.no_plots && completed > 0 {
-        match crate::plot::draw_folder(&dir) {
+        match crate::lab::plot::draw_folder(&dir) {
             Ok(files) => {
                 plot_note = format!(
                     "; {} plot files in {}",
@@ -1052,7 +1053,7 @@ mod tests {
         })
         .unwrap();
         let jobs = grid(&p).unwrap();
-        let place = |j: &Job| crate::placement::place(&j.scenario);
+        let place = |j: &Job| crate::scenario::placement::place(&j.scenario);
         let (a, b) = (&jobs[0], &jobs[1]);
         assert_eq!((a.placement, b.placement), (0, 0));
         assert_ne!(

@@ -17,9 +17,9 @@ pub mod reader;
 pub use format::{FileHeader, RunEnd, TickMeta};
 pub use reader::{scan, Damage, Item, ReadError, Reader, Scan, TickRecord};
 
-use crate::engine::TickSink;
-use crate::events::{Event, EventKind};
-use crate::output::Summary;
+use crate::observe::events::{Event, EventKind};
+use crate::observe::output::Summary;
+use crate::observe::sink::TickSink;
 use anyhow::{bail, Context, Result};
 use format::{kind, FrameError, TruthCodec, KEYFRAME_INTERVAL};
 use shared::scenario::Scenario;
@@ -417,7 +417,7 @@ impl TickSink for Tee<'_> {
 #[cfg(test)]
 pub(crate) mod tests {
     use super::*;
-    use crate::output::InvalidCounts;
+    use crate::observe::output::InvalidCounts;
     use rand::{Rng, SeedableRng};
     use rand_chacha::ChaCha8Rng;
 
@@ -861,8 +861,8 @@ pub(crate) mod tests {
             transport: shared::scenario::Transport::Inproc,
             ..Default::default()
         };
-        let initial = crate::placement::place(&s);
-        let mut metrics = crate::run::Recorder::new(&dir, &s).unwrap();
+        let initial = crate::scenario::placement::place(&s);
+        let mut metrics = crate::observe::sink::Recorder::new(&dir, &s).unwrap();
         let rec = Recording::create(&dir.join("r.swarm"), &s).unwrap();
         struct Diag<'a> {
             inner: Tee<'a>,
@@ -890,7 +890,7 @@ pub(crate) mod tests {
         };
         let stop = std::sync::atomic::AtomicBool::new(false);
         let t0 = Instant::now();
-        crate::engine::run_inproc(&s, &initial, &mut diag, &stop).unwrap();
+        crate::engines::inproc::run_inproc(&s, &initial, &mut diag, &stop).unwrap();
         let wall = t0.elapsed().as_secs_f64();
         println!(
             "headings changed: {:.1} % of robot-ticks",

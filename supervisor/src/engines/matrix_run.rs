@@ -1,9 +1,10 @@
 //! The matrix transport: the macroscopic model of thesis chapters 3-4 stepping the whole
 //! grid-alpha swarm, feeding the same sink (and so writing the same files) as the others.
 
-use crate::engine::{initial_truth, Ending, TickSink};
-use crate::matrix::MatrixModel;
+use crate::engines::matrix::MatrixModel;
+use crate::observe::sink::{Ending, TickSink};
 use anyhow::{Context, Result};
+use radio_medium::initial_truth;
 use shared::scenario::Scenario;
 use shared::wire::{RobotTruth, SnapshotHeader};
 use std::sync::atomic::{AtomicBool, Ordering};

@@ -35,7 +35,9 @@
 //! columns are the medians over the run's ticks of the per-tick figures (ticks where they
 //! are 0, i.e. unknown, left out); dropped counts are sums over the run.
 
-use crate::run::{execute, prepare_out, UsageError};
+use crate::observe::output::prepare_out;
+use crate::run::execute;
+use crate::usage::UsageError;
 use anyhow::{anyhow, Context, Result};
 use clap::{Args, Subcommand, ValueEnum};
 use plotters::coord::Shift;
@@ -580,7 +582,7 @@ pub fn main(args: &StudyArgs, stop: &AtomicBool) -> anyhow::Result<u8> {
         a.repetitions,
         dir.display()
     );
-    let results = crate::pool::run_all(
+    let results = crate::lab::pool::run_all(
         &jobs,
         workers,
         stop,
@@ -809,7 +811,7 @@ fn summary_lines(parameter: Parameter, rows: &[Row]) -> Vec<String> {
 
 const WIDTH: u32 = 1000;
 const HEIGHT: u32 = 560;
-use crate::plot::{draw_header, register_font, write_svg_and_png, FONT};
+use crate::lab::plot::{draw_header, register_font, write_svg_and_png, FONT};
 
 fn label_number(v: &f64) -> String {
     if (v - v.round()).abs() < 1e-9 {

@@ -85,7 +85,7 @@ pub fn place(s: &Scenario) -> Vec<(f64, f64, f64)> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::metrics::components;
+    use crate::observe::metrics::components;
     use proptest::prelude::*;
     use shared::scenario::Algorithm;
     use shared::wire::RobotTruth;

@@ -19,14 +19,15 @@
 //! written), and `startup_seconds`, `invalid_samples.snapshot` 0 and `detection` null
 //! (unknown).
 //!
-//! No plots: `crate::plot` draws sweep folders only.
+//! No plots: `crate::lab::plot` draws sweep folders only.
 
-use crate::engine::TickSink;
-use crate::events::EventLog;
-use crate::metrics::{centroid, TickMetrics};
-use crate::output::{Detection, InvalidCounts, Summary};
-use crate::record::{self, Item, Reader, RunEnd, Scan};
-use crate::run::{Recorder, UsageError};
+use crate::observe::events::EventLog;
+use crate::observe::metrics::{centroid, TickMetrics};
+use crate::observe::output::{Detection, InvalidCounts, Summary};
+use crate::observe::record::{self, Item, Reader, RunEnd, Scan};
+use crate::observe::sink::Recorder;
+use crate::observe::sink::TickSink;
+use crate::usage::UsageError;
 use anyhow::{anyhow, Context, Result};
 use clap::Args;
 use shared::scenario::Scenario;
@@ -127,7 +128,7 @@ fn final_row(
     h: &SnapshotHeader,
     truth: &[RobotTruth],
 ) -> TickMetrics {
-    crate::run::tick_metrics(h, truth, s.radius, s.alpha, start)
+    crate::observe::sink::tick_metrics(h, truth, s.radius, s.alpha, start)
 }
 
 /// `detection` of the live run's summary, from the end record.
@@ -186,7 +187,7 @@ pub fn replay(file: &Path, out: Option<&Path>, partial: bool) -> Result<Replayed
     let mut s = scan.scenario.clone();
     let recorded_out = s.out.take();
     s.out = Some(dir.clone());
-    let dir = crate::run::prepare_out(&s)?;
+    let dir = crate::observe::output::prepare_out(&s)?;
     s.out = recorded_out;
 
     std::fs::write(
@@ -309,8 +310,8 @@ pub fn replay(file: &Path, out: Option<&Path>, partial: bool) -> Result<Replayed
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::record::tests::{expected_last, sample, tempdir, tick_ends};
-    use crate::record::RecordOptions;
+    use crate::observe::record::tests::{expected_last, sample, tempdir, tick_ends};
+    use crate::observe::record::RecordOptions;
 
     fn lines(p: &Path) -> Vec<String> {
         std::fs::read_to_string(p)

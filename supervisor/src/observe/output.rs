@@ -1,7 +1,8 @@
 //! The run's files: `metrics.csv` and `poses.csv`, written and flushed every tick, and
 //! `summary.json` at the end, however the run ends.
 
-use crate::metrics::TickMetrics;
+use crate::observe::metrics::TickMetrics;
+use crate::usage::UsageError;
 use anyhow::{Context, Result};
 use serde::Serialize;
 use shared::wire::{RobotState, RobotTruth};
@@ -219,4 +220,52 @@ impl Summary {
         std::fs::rename(&tmp, dir.join("summary.json")).context("writing summary.json")?;
         Ok(())
     }
+}
+
+/// Checks the output folder can be used without overwriting anything, and creates it.
+pub fn prepare_out(s: &shared::scenario::Scenario) -> Result<PathBuf, UsageError> {
+    let dir = match &s.out {
+        Some(d) => d.clone(),
+        None => {
+            let secs = std::time::SystemTime::now()
+                .duration_since(std::time::UNIX_EPOCH)
+                .map_or(0, |d| d.as_secs());
+            PathBuf::from("runs").join(format!(
+                "{secs}-{}-{}r-s{}-{:04x}",
+                s.algorithm,
+                s.robots,
+                s.seed,
+                rand::random::<u16>()
+            ))
+        }
+    };
+    if dir.exists() {
+        let empty = std::fs::read_dir(&dir)
+            .map_err(|e| UsageError(format!("--out {}: {e}", dir.display())))?
+            .next()
+            .is_none();
+        if !empty {
+            return Err(UsageError(format!("--out {}: folder exists and is not empty; nothing is overwritten (choose another folder)", dir.display())));
+        }
+    }
+    let created = !dir.exists();
+    std::fs::create_dir_all(&dir).map_err(|e| {
+        UsageError(format!(
+            "--out {}: cannot create folder: {e}",
+            dir.display()
+        ))
+    })?;
+    let probe = dir.join(".write-test");
+    std::fs::write(&probe, b"").map_err(|e| {
+        if created {
+            // Leave nothing behind: remove the folder this call made.
+            let _ = std::fs::remove_dir(&dir);
+        }
+        UsageError(format!(
+            "--out {}: folder is not writable: {e}",
+            dir.display()
+        ))
+    })?;
+    let _ = std::fs::remove_file(probe);
+    Ok(dir)
 }

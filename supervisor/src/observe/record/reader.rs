@@ -5,7 +5,7 @@ use super::format::{
     TruthCodec,
 };
 use super::{event_from_record, header_from_meta};
-use crate::events::Event;
+use crate::observe::events::Event;
 use shared::scenario::Scenario;
 use shared::wire::{RobotTruth, SnapshotHeader};
 use std::fmt;

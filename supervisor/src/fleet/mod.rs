@@ -1,0 +1,12 @@
+//! **fleet** — the iceoryx2 transport: starting one `radio-medium` and N `robot-agent`
+//! processes ([`multiprocess`]), watching and reaping them ([`process`]), their CPUs
+//! ([`affinity`]) and the faults injected into them ([`faults`]). It feeds the run's
+//! [`TickSink`](crate::observe::sink::TickSink) and logs to its
+//! [`EventLog`](crate::observe::events::EventLog).
+//!
+//! May use: `observe`, `scenario`, `usage`.
+
+pub mod affinity;
+pub mod faults;
+pub mod multiprocess;
+pub mod process;

@@ -1,0 +1,65 @@
+//! **scenario** — what the user asked for: the `run` command line ([`RunArgs`]) and a TOML
+//! file resolved into one validated [`Scenario`], where the binaries are ([`Binaries`]),
+//! and the seeded initial layout ([`placement`]).
+//!
+//! May use: `usage` only. Every other room may use it.
+
+mod args;
+mod binaries;
+pub mod placement;
+
+pub use args::{RunArgs, Switch};
+pub use binaries::Binaries;
+
+use crate::usage::UsageError;
+use shared::scenario::{Scenario, Transport};
+
+/// The scenario a `run` command line describes, validated.
+pub fn resolve(args: &RunArgs) -> Result<Scenario, UsageError> {
+    let mut s = match &args.config {
+        Some(p) => {
+            let text = std::fs::read_to_string(p)
+                .map_err(|e| UsageError(format!("--config {}: {e}", p.display())))?;
+            Scenario::from_toml(&text)
+                .map_err(|e| UsageError(format!("--config {}: {e}", p.display())))?
+        }
+        None => Scenario::default(),
+    };
+    args.apply(&mut s);
+    s.validate().map_err(|e| {
+        let hint = match flag_for(&e.field) {
+            Some(flag) => format!("flag {flag}, or `{}` in the scenario file", e.field),
+            None => format!("`{}` in the scenario file", e.field),
+        };
+        UsageError(format!("{e} [{hint}]"))
+    })?;
+    if s.transport == Transport::Iceoryx2 {
+        Binaries::locate(args.bin_dir.as_deref()).map_err(|e| UsageError(format!("{e:#}")))?;
+    }
+    if let Some(r) = &args.record {
+        if r.exists() {
+            return Err(UsageError(format!(
+                "--record {}: file exists; nothing is overwritten (choose another name)",
+                r.display()
+            )));
+        }
+    }
+    if args.watch && !std::io::IsTerminal::is_terminal(&std::io::stdout()) {
+        return Err(UsageError("--watch: stdout is not a terminal".into()));
+    }
+    Ok(s)
+}
+
+/// The command-line flag that sets a scenario field, if one does.
+pub fn flag_for(field: &str) -> Option<String> {
+    let flag = match field {
+        "placement.spread" | "placement.min_separation" => return None,
+        "placement.index" => "placement",
+        "asynchronous.drift_ppm" => "drift",
+        f => f
+            .strip_prefix("faults.")
+            .or_else(|| f.strip_prefix("asynchronous."))
+            .unwrap_or(f),
+    };
+    Some(format!("--{}", flag.replace('_', "-")))
+}
