@@ -8,3 +8,26 @@ pub mod plot;
 pub mod pool;
 pub mod study;
 pub mod sweep;
+
+use anyhow::{Context, Result};
+use std::fs::File;
+use std::path::Path;
+
+/// A CSV file with the positions of the named columns; a missing column is an error
+/// naming the file and the column.
+fn open_csv<const N: usize>(
+    path: &Path,
+    names: [&str; N],
+) -> Result<(csv::Reader<File>, [usize; N])> {
+    let mut r =
+        csv::Reader::from_path(path).with_context(|| format!("reading {}", path.display()))?;
+    let h = r.headers()?;
+    let mut cols = [0; N];
+    for (c, name) in cols.iter_mut().zip(names) {
+        *c = h
+            .iter()
+            .position(|h| h == name)
+            .with_context(|| format!("{}: no column {name}", path.display()))?;
+    }
+    Ok((r, cols))
+}

@@ -97,26 +97,19 @@ struct RunRef {
 
 fn read_sweep(dir: &Path) -> Result<Vec<RunRef>> {
     let path = dir.join("sweep.csv");
-    let mut r =
-        csv::Reader::from_path(&path).with_context(|| format!("reading {}", path.display()))?;
-    let h = r.headers()?.clone();
-    let col = |name: &str| {
-        h.iter()
-            .position(|c| c == name)
-            .with_context(|| format!("{}: no column {name}", path.display()))
-    };
-    let c = [
-        col("algorithm")?,
-        col("robots")?,
-        col("alpha")?,
-        col("beta")?,
-        col("placement")?,
-        col("repetition")?,
-        col("noise")?,
-        col("collision_avoidance")?,
-        col("reason")?,
-        col("dir")?,
+    let names = [
+        "algorithm",
+        "robots",
+        "alpha",
+        "beta",
+        "placement",
+        "repetition",
+        "noise",
+        "collision_avoidance",
+        "reason",
+        "dir",
     ];
+    let (mut r, c) = super::open_csv(&path, names)?;
     let mut out = Vec::new();
     for rec in r.records() {
         let rec = rec.with_context(|| format!("reading {}", path.display()))?;
@@ -125,14 +118,8 @@ fn read_sweep(dir: &Path) -> Result<Vec<RunRef>> {
             continue;
         }
         let num = |i: usize| -> Result<u32> {
-            f(i).parse().with_context(|| {
-                format!(
-                    "{}: bad {} {:?}",
-                    path.display(),
-                    h.get(c[i]).unwrap_or(""),
-                    f(i)
-                )
-            })
+            f(i).parse()
+                .with_context(|| format!("{}: bad {} {:?}", path.display(), names[i], f(i)))
         };
         out.push(RunRef {
             algorithm: f(0),

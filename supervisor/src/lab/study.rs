@@ -454,22 +454,17 @@ impl Row {
 /// Per-run figures read from `metrics.csv`: (aoi p50, aoi p99, latency p50, latency p99)
 /// medians over ticks (zeros left out), and the dropped sums.
 fn timing_figures(path: &Path) -> Result<((u64, u64), (u64, u64), (u64, u64))> {
-    let mut r =
-        csv::Reader::from_path(path).with_context(|| format!("reading {}", path.display()))?;
-    let h = r.headers()?.clone();
-    let col = |name: &str| {
-        h.iter()
-            .position(|c| c == name)
-            .with_context(|| format!("{}: no column {name}", path.display()))
-    };
-    let cols = [
-        col("aoi_p50_us")?,
-        col("aoi_p99_us")?,
-        col("latency_p50_us")?,
-        col("latency_p99_us")?,
-        col("dropped_frames")?,
-        col("dropped_broadcasts")?,
-    ];
+    let (mut r, cols) = super::open_csv(
+        path,
+        [
+            "aoi_p50_us",
+            "aoi_p99_us",
+            "latency_p50_us",
+            "latency_p99_us",
+            "dropped_frames",
+            "dropped_broadcasts",
+        ],
+    )?;
     let mut series: [Vec<u64>; 4] = Default::default();
     let mut dropped = (0u64, 0u64);
     for rec in r.records() {
@@ -646,14 +641,6 @@ pub fn main(args: &StudyArgs, stop: &AtomicBool) -> anyhow::Result<u8> {
 /// `scenario.toml`).
 pub fn read_study_csv(dir: &Path) -> Result<(Parameter, Vec<Row>)> {
     let path = dir.join("study.csv");
-    let mut r =
-        csv::Reader::from_path(&path).with_context(|| format!("reading {}", path.display()))?;
-    let h = r.headers()?.clone();
-    let col = |name: &str| {
-        h.iter()
-            .position(|c| c == name)
-            .with_context(|| format!("{}: no column {name}", path.display()))
-    };
     let names = [
         "parameter",
         "value",
@@ -675,7 +662,7 @@ pub fn read_study_csv(dir: &Path) -> Result<(Parameter, Vec<Row>)> {
         "wall_seconds",
         "dir",
     ];
-    let c: Vec<usize> = names.iter().map(|n| col(n)).collect::<Result<_>>()?;
+    let (mut r, c) = super::open_csv(&path, names)?;
     let mut parameter = None;
     let mut rows = Vec::new();
     for rec in r.records() {

@@ -609,20 +609,8 @@ pub fn grid(p: &Plan) -> Result<Vec<Job>, UsageError> {
 
 /// `(tick, connected, subswarms, distance)` of every row of a run's `metrics.csv`.
 pub fn read_metrics(path: &Path) -> Result<Vec<(u64, u32, u32, f64)>> {
-    let mut r =
-        csv::Reader::from_path(path).with_context(|| format!("reading {}", path.display()))?;
-    let h = r.headers()?.clone();
-    let col = |name: &str| {
-        h.iter()
-            .position(|c| c == name)
-            .with_context(|| format!("{}: no column {name}", path.display()))
-    };
-    let (t, c, s, d) = (
-        col("tick")?,
-        col("connected")?,
-        col("subswarms")?,
-        col("distance")?,
-    );
+    let (mut r, [t, c, s, d]) =
+        super::open_csv(path, ["tick", "connected", "subswarms", "distance"])?;
     let mut out = Vec::new();
     for rec in r.records() {
         let rec = rec.with_context(|| format!("reading {}", path.display()))?;
