@@ -26,11 +26,11 @@
 
 mod asynchronous;
 mod channel;
+mod liveness;
 mod lockstep;
 
 use crate::{Medium, MediumParams};
 use anyhow::{bail, Context, Result};
-use iceoryx2::node::NodeView;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
@@ -147,38 +147,6 @@ pub(crate) fn loan_frame(
     Ok(unsafe { sample.assume_init() })
 }
 
-/// Robot ids whose iceoryx2 node is present and not dead. A robot missing from it has
-/// died (a dead node) or exited (its node is gone).
-fn present_robot_nodes(config: &iceoryx2::config::Config, robots: usize) -> Vec<bool> {
-    let mut present = vec![false; robots];
-    let listed = Node::<Service>::list(config, |state| {
-        let name = match &state {
-            NodeState::Alive(v) => v.details().as_ref().map(|d| d.name().as_str().to_string()),
-            NodeState::Dead(_) => None,
-            // Not readable right now: do not declare anything dead on its account.
-            NodeState::Inaccessible(_) | NodeState::Undefined(_) => {
-                present.iter_mut().for_each(|p| *p = true);
-                return CallbackProgression::Stop;
-            }
-        };
-        if let Some(id) = name.and_then(|n| {
-            n.strip_prefix("robot-")
-                .and_then(|s| s.parse::<usize>().ok())
-        }) {
-            if id < robots {
-                present[id] = true;
-            }
-        }
-        CallbackProgression::Continue
-    });
-    // A failed listing (e.g. out of fds) says nothing about who died.
-    if listed.is_err() {
-        tracing::warn!("node listing failed; no robot declared dead this time");
-        return vec![true; robots];
-    }
-    present
-}
-
 /// `CLOCK_MONOTONIC`, ns: the time base every process of the run shares.
 pub(crate) fn monotonic_ns() -> u64 {
     use nix::time::{clock_gettime, ClockId};
@@ -192,7 +160,6 @@ pub(crate) fn monotonic_ns() -> u64 {
 pub(crate) struct Io<'a> {
     pub(crate) s: &'a Scenario,
     pub(crate) n: usize,
-    pub(crate) node: &'a Node<Service>,
     pub(crate) config: &'a iceoryx2::config::Config,
     pub(crate) ports: &'a [RobotPorts],
     /// Wake-ups to and from the robots and the supervisor.
@@ -209,6 +176,10 @@ pub(crate) struct Io<'a> {
     pub(crate) last_ack: Option<u64>,
     /// The ack window.
     pub(crate) window: u64,
+    /// Which robots' processes are gone.
+    liveness: liveness::Liveness,
+    /// Removes dead robots' iceoryx2 resources off the tick.
+    cleaner: liveness::Cleaner,
 }
 
 impl Io<'_> {
@@ -319,20 +290,33 @@ impl Io<'_> {
         Ok(())
     }
 
-    /// Robots whose node is dead or gone while the medium thinks them alive: marks them
-    /// dead, frees their ports for a respawn, and returns them.
-    pub(crate) fn reap_dead_nodes(&self, medium: &mut Medium, tick: u64) -> Vec<u32> {
-        let present = present_robot_nodes(self.config, self.n);
-        let dead: Vec<u32> = (0..self.n as u32)
-            .filter(|&i| medium.is_alive(i) && !present[i as usize])
+    /// Of `candidates`, the robots the medium thinks alive whose node is dead or gone:
+    /// marks them dead, frees their ports for a respawn, and returns them.
+    pub(crate) fn reap_dead_nodes(
+        &mut self,
+        medium: &mut Medium,
+        tick: u64,
+        candidates: &[usize],
+    ) -> Vec<u32> {
+        let alive: Vec<usize> = candidates
+            .iter()
+            .copied()
+            .filter(|&i| medium.is_alive(i as u32))
+            .collect();
+        let t0 = Instant::now();
+        let dead: Vec<u32> = self
+            .liveness
+            .gone(self.config, &alive, |i| medium.revivals(i as u32))
+            .into_iter()
+            .map(|i| i as u32)
             .collect();
         for &id in &dead {
             tracing::info!(robot = id, tick, "robot's node is dead or gone");
             medium.kill(id);
         }
         if !dead.is_empty() {
-            let c = self.node.try_cleanup_dead_nodes();
-            tracing::info!(?c, "dead-node cleanup");
+            tracing::info!(checked = ?t0.elapsed(), "liveness check");
+            self.cleaner.request();
         }
         dead
     }
@@ -443,7 +427,6 @@ pub fn run(prefix: &str, input: MediumInput) -> Result<MediumReport> {
     let mut io = Io {
         s: &s,
         n,
-        node: &node,
         config: &config,
         ports: &ports,
         bell: &bell,
@@ -455,6 +438,8 @@ pub fn run(prefix: &str, input: MediumInput) -> Result<MediumReport> {
         invalid: 0,
         last_ack: None,
         window: input.ack_window,
+        liveness: liveness::Liveness::new(n),
+        cleaner: liveness::Cleaner::new(&config),
     };
     let mut report = MediumReport::default();
 

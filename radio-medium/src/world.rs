@@ -73,6 +73,8 @@ pub struct Medium {
     world: World,
     /// Broadcast of each robot sent with its last action, heard at the next tick.
     in_flight: Vec<Option<Broadcast>>,
+    /// How often each robot was revived: a revived robot is another process.
+    revivals: Vec<u32>,
     reach: Reach,
     scratch: SenseScratch,
 }
@@ -89,6 +91,7 @@ impl Medium {
             params,
             world: World { robots: initial },
             in_flight: vec![None; n],
+            revivals: vec![0; n],
             reach: Reach::default(),
             scratch: SenseScratch::default(),
         };
@@ -124,6 +127,11 @@ impl Medium {
         self.reach.ids()
     }
 
+    /// How often robot `id` was revived (0 for an unknown id).
+    pub fn revivals(&self, id: u32) -> u32 {
+        self.revivals.get(id as usize).copied().unwrap_or(0)
+    }
+
     /// Marks a robot dead: it stops moving and radiating from now on.
     pub fn kill(&mut self, id: u32) {
         if let Some(r) = self.world.robots.get_mut(id as usize) {
@@ -140,6 +148,7 @@ impl Medium {
                 (r.x, r.y, r.heading) = (x, y, wrap_angle(h));
             }
             r.alive = 1;
+            self.revivals[id as usize] += 1;
             self.reindex();
         }
     }

@@ -378,7 +378,8 @@ pub(crate) fn run(io: &mut Io, medium: &mut Medium, report: &mut MediumReport) -
         }
         if last_node_check.elapsed() >= node_interval {
             last_node_check = Instant::now();
-            for id in io.reap_dead_nodes(medium, tick) {
+            let all: Vec<usize> = (0..n).collect();
+            for id in io.reap_dead_nodes(medium, tick, &all) {
                 st.forget(id as usize);
             }
         }

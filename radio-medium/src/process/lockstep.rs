@@ -175,7 +175,8 @@ pub(crate) fn run(io: &mut Io, medium: &mut Medium, report: &mut MediumReport) -
             if waiting > 0 && stalled {
                 last_liveness = Instant::now();
                 waiting_at_last_look = waiting;
-                for id in io.reap_dead_nodes(medium, tick) {
+                let asked: Vec<usize> = (0..n).filter(|&i| pending[i]).collect();
+                for id in io.reap_dead_nodes(medium, tick, &asked) {
                     if pending[id as usize] {
                         pending[id as usize] = false;
                         waiting -= 1;

@@ -312,7 +312,8 @@ fn drive(
         if stop.load(Ordering::Relaxed) {
             return Ok(Ending::Interrupted);
         }
-        fleet.reap();
+        // Robots are reaped only after a SIGCHLD (above); polling 1,000 of them every
+        // snapshot cost a waitpid each.
         if let Some(m) = medium_slot.as_mut() {
             if m.poll() {
                 // Take what it published before it died.
