@@ -74,6 +74,25 @@ fn each_continuous_controller_gives_identical_poses_in_processes_and_in_process(
             "--control",
             "45@120",
         ],
+        // The first reading of §5.3, kept as options.
+        vec![
+            "--algorithm",
+            "improved",
+            "--robots",
+            "20",
+            "--steps",
+            "200",
+            "--seed",
+            "7",
+            "--follow-heading",
+            "bom",
+            "--follow-timing",
+            "signal",
+            "--follow-priority",
+            "pair",
+            "--lone-turn",
+            "uturn",
+        ],
     ]
     .iter()
     .enumerate()

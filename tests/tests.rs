@@ -2,6 +2,7 @@
 //! binaries and checks what they leave on disk and on the machine.
 
 mod algorithms;
+mod coherence;
 mod common;
 mod faults;
 mod isolation;

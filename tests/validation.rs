@@ -86,6 +86,26 @@ const FILES: &[Case] = &[
         &["affinity", "fast", "`spread`"],
     ),
     file(
+        "unknown follow heading",
+        "follow_heading = \"sector\"\n",
+        &["follow_heading", "sector", "`exact`", "`bom`"],
+    ),
+    file(
+        "follow timing not a string",
+        "follow_timing = 1\n",
+        &["follow_timing"],
+    ),
+    file(
+        "unknown follow priority",
+        "follow_priority = \"age\"\n",
+        &["follow_priority", "age", "`chain`", "`pair`"],
+    ),
+    file(
+        "unknown lone turn",
+        "lone_turn = \"spin\"\n",
+        &["lone_turn", "spin", "`keep`", "`uturn`"],
+    ),
+    file(
         "unknown key in [placement]",
         "[placement]\nindx = 1\n",
         &["indx", "unknown field"],
@@ -304,6 +324,26 @@ const FLAGS: &[Case] = &[
         "unknown affinity",
         &["--affinity", "bogus"],
         &["--affinity", "bogus", "auto, single, spread"],
+    ),
+    flags(
+        "unknown follow heading",
+        &["--follow-heading", "sector"],
+        &["--follow-heading", "sector", "exact, bom"],
+    ),
+    flags(
+        "unknown follow timing",
+        &["--follow-timing", "late"],
+        &["--follow-timing", "late", "sensed, signal"],
+    ),
+    flags(
+        "unknown follow priority",
+        &["--follow-priority", "age"],
+        &["--follow-priority", "age", "chain, pair"],
+    ),
+    flags(
+        "unknown lone turn",
+        &["--lone-turn", "spin"],
+        &["--lone-turn", "spin", "uturn, keep"],
     ),
     flags("flag without its value", &["--robots"], &["--robots"]),
     flags(

@@ -222,10 +222,7 @@ impl Medium {
                 range: m,
             };
             if let Some(b) = &self.in_flight[j as usize] {
-                let to = &mut frame.broadcasts[heard];
-                (to.sender, to.len) = (b.sender, b.len);
-                let valid = b.entries();
-                to.entries[..valid.len()].copy_from_slice(valid);
+                frame.broadcasts[heard].copy_valid_from(b);
                 heard += 1;
             }
         }

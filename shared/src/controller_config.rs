@@ -2,7 +2,9 @@
 //! parameters. Never the layout or anyone else's state (rule 1).
 
 use crate::rng::{derive, Domain};
-use crate::scenario::{Algorithm, ControlInput, Scenario};
+use crate::scenario::{
+    Algorithm, ControlInput, FollowHeading, FollowPriority, FollowTiming, LoneTurn, Scenario,
+};
 use crate::RobotId;
 use serde::{Deserialize, Serialize};
 
@@ -32,6 +34,14 @@ pub struct ControllerConfig {
     pub collision_avoidance: bool,
     /// Bridge-avoidance layer on.
     pub bridge_avoidance: bool,
+    /// Improved: the heading a follower adopts.
+    pub follow_heading: FollowHeading,
+    /// Improved: when a follower knows it is in a bridge robot's annulus.
+    pub follow_timing: FollowTiming,
+    /// Improved: how Follow priority is decided.
+    pub follow_priority: FollowPriority,
+    /// Improved: the density turn of a robot that senses no one.
+    pub lone_turn: LoneTurn,
     /// Control input, if any.
     pub control: Option<ControlInput>,
 }
@@ -51,6 +61,10 @@ impl ControllerConfig {
             bridge_inner_radius: scenario.bridge_inner_radius,
             collision_avoidance: scenario.collision_avoidance,
             bridge_avoidance: scenario.bridge_avoidance,
+            follow_heading: scenario.follow_heading,
+            follow_timing: scenario.follow_timing,
+            follow_priority: scenario.follow_priority,
+            lone_turn: scenario.lone_turn,
             control: scenario.control,
         }
     }

@@ -62,6 +62,94 @@ impl fmt::Display for Algorithm {
     }
 }
 
+/// Defines a scenario option: a kebab-case enum with its names, `FromStr` (the error
+/// lists the names) and `Display`.
+macro_rules! named_option {
+    ($(#[$doc:meta])* $name:ident { $($(#[$vdoc:meta])* $variant:ident = $text:literal),+ $(,)? }) => {
+        $(#[$doc])*
+        #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+        #[serde(rename_all = "kebab-case")]
+        pub enum $name {
+            $($(#[$vdoc])* $variant),+
+        }
+
+        impl $name {
+            /// The name used on the command line and in files.
+            pub fn name(self) -> &'static str {
+                match self { $(Self::$variant => $text),+ }
+            }
+        }
+
+        impl FromStr for $name {
+            type Err = String;
+            fn from_str(s: &str) -> Result<Self, String> {
+                match s {
+                    $($text => Ok(Self::$variant),)+
+                    _ => Err(format!("one of {}", [$($text),+].join(", "))),
+                }
+            }
+        }
+
+        impl fmt::Display for $name {
+            fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+                f.write_str(self.name())
+            }
+        }
+    };
+}
+
+named_option! {
+    /// Which heading a robot asked to Follow turns to (improved, §5.3: robots in the
+    /// zone "should change its angle to the same as the bridged robot in the center").
+    FollowHeading {
+        /// The leader's own compass heading, carried in its broadcast. Default.
+        Exact = "exact",
+        /// The follower's compass plus the centre of the leader's BOM orientation sector:
+        /// the leader's heading to within ±11.25° (the reading before the broadcast
+        /// carried the heading).
+        Bom = "bom",
+    }
+}
+
+named_option! {
+    /// When a robot knows it is in a bridge robot's annulus (improved, §5.3).
+    FollowTiming {
+        /// From its own ranges of this tick: it senses the bridge robot at a range in the
+        /// annulus (ranges are symmetric), and that robot's broadcast shows it has
+        /// another connection. Default.
+        Sensed = "sensed",
+        /// From the Follow flag in the bridge robot's broadcast, which that robot set
+        /// from its frame of the tick before: one tick late.
+        Signal = "signal",
+    }
+}
+
+named_option! {
+    /// How "the robot with higher ID gets priority" (improved, §5.3) is applied.
+    FollowPriority {
+        /// Along chains: each broadcast names the root of the Follow chain its sender is
+        /// in and the hops to it; a robot follows the asker with the highest root, and in
+        /// a mutual Follow the side whose root is higher wins. Default.
+        Chain = "chain",
+        /// Within a pair: in a mutual Follow the higher id wins; asked by several, a
+        /// robot follows the highest id.
+        Pair = "pair",
+    }
+}
+
+named_option! {
+    /// What the density turn of a disconnected robot does when it senses no one now or
+    /// at the tick before (improved, transition 2 with an empty neighbourhood).
+    LoneTurn {
+        /// A 180° U-turn, the thesis's blind turn (§5.3). With α = 1 a lost robot then
+        /// turns back every second tick and stays where it is.
+        Uturn = "uturn",
+        /// No turn: with no neighbour to turn towards the robot keeps the heading it
+        /// took towards the last density it saw. Default.
+        Keep = "keep",
+    }
+}
+
 /// How the processes of a run talk.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
@@ -427,6 +515,14 @@ pub struct Scenario {
     pub collision_avoidance: bool,
     /// Bridge-avoidance layer on (improved only). Default true.
     pub bridge_avoidance: bool,
+    /// Improved: the heading a follower adopts. Default `exact`.
+    pub follow_heading: FollowHeading,
+    /// Improved: when a follower knows it is in a bridge robot's annulus. Default `sensed`.
+    pub follow_timing: FollowTiming,
+    /// Improved: how Follow priority is decided. Default `chain`.
+    pub follow_priority: FollowPriority,
+    /// Improved: the density turn of a robot that senses no one. Default `keep`.
+    pub lone_turn: LoneTurn,
     /// Control input, off by default.
     pub control: Option<ControlInput>,
     /// Transport. Default `iceoryx2`.
@@ -467,6 +563,10 @@ impl Default for Scenario {
             bridge_inner_radius: 0.8,
             collision_avoidance: true,
             bridge_avoidance: true,
+            follow_heading: FollowHeading::Exact,
+            follow_timing: FollowTiming::Sensed,
+            follow_priority: FollowPriority::Chain,
+            lone_turn: LoneTurn::Keep,
             control: None,
             transport: Transport::Iceoryx2,
             timing: Timing::Lockstep,
@@ -770,6 +870,30 @@ mod tests {
     }
 
     #[test]
+    fn follow_options_parse_from_their_names_and_todays_reading_is_reachable() {
+        let s = Scenario::from_toml(
+            "follow_heading = \"bom\"\nfollow_timing = \"signal\"\nfollow_priority = \"pair\"\nlone_turn = \"uturn\"",
+        )
+        .unwrap();
+        assert_eq!(
+            (s.follow_heading, s.follow_timing, s.follow_priority, s.lone_turn),
+            (
+                FollowHeading::Bom,
+                FollowTiming::Signal,
+                FollowPriority::Pair,
+                LoneTurn::Uturn
+            )
+        );
+        s.validate().unwrap();
+        assert_eq!("exact".parse::<FollowHeading>(), Ok(FollowHeading::Exact));
+        assert_eq!(
+            "late".parse::<FollowTiming>(),
+            Err("one of sensed, signal".to_string())
+        );
+        assert_eq!(FollowPriority::Chain.to_string(), "chain");
+    }
+
+    #[test]
     fn noise_and_control_parse_from_their_flag_syntax() {
         assert_eq!("none".parse::<Noise>().unwrap(), Noise::None);
         assert_eq!(
@@ -916,6 +1040,10 @@ mod tests {
             ("poses = 1", "poses"),
             ("algorithm = \"gamma\"", "algorithm"),
             ("transport = \"tcp\"", "transport"),
+            ("follow_heading = \"sector\"", "follow_heading"),
+            ("follow_timing = \"late\"", "follow_timing"),
+            ("follow_priority = 1", "follow_priority"),
+            ("lone_turn = \"spin\"", "lone_turn"),
             ("noise = \"thesis:nan\"", "noise"),
             ("control = \"nan@1\"", "control"),
             ("[faults]\nkill = [\"nan%@1\"]", "kill"),
@@ -989,6 +1117,14 @@ mod tests {
                     Just("alpha-continuous"),
                     Just("beta"),
                     Just("improved"),
+                    Just("exact"),
+                    Just("bom"),
+                    Just("sensed"),
+                    Just("signal"),
+                    Just("chain"),
+                    Just("pair"),
+                    Just("uturn"),
+                    Just("keep"),
                     Just("iceoryx2"),
                     Just("inproc"),
                     Just("matrix"),
@@ -1047,6 +1183,10 @@ mod tests {
             "bridge_inner_radius",
             "collision_avoidance",
             "bridge_avoidance",
+            "follow_heading",
+            "follow_timing",
+            "follow_priority",
+            "lone_turn",
             "control",
             "transport",
             "timing",

@@ -4,6 +4,7 @@
 use clap::{Args, Parser, Subcommand, ValueEnum};
 use shared::faults::{KillSpec, PauseSpec};
 use shared::scenario::{Affinity, Algorithm, ControlInput, Delay, Noise, Timing, Transport};
+use shared::scenario::{FollowHeading, FollowPriority, FollowTiming, LoneTurn};
 use std::path::PathBuf;
 
 /// Run robot swarms as real processes over shared memory.
@@ -92,6 +93,18 @@ pub struct RunArgs {
     /// Bridge-avoidance layer (improved) [default: on].
     #[arg(long, value_name = "on|off")]
     pub bridge_avoidance: Option<Switch>,
+    /// Improved, Follow (§5.3): the heading a follower adopts, exact (the leader's broadcast heading) or bom (its BOM orientation sector, ±11.25°) [default: exact].
+    #[arg(long, value_name = "exact|bom", value_parser = clap::builder::ValueParser::new(parse_from_str::<FollowHeading>))]
+    pub follow_heading: Option<FollowHeading>,
+    /// Improved, Follow: when a follower knows it is in a bridge robot's annulus, sensed (its own ranges this tick) or signal (the leader's flag, a tick late) [default: sensed].
+    #[arg(long, value_name = "sensed|signal", value_parser = clap::builder::ValueParser::new(parse_from_str::<FollowTiming>))]
+    pub follow_timing: Option<FollowTiming>,
+    /// Improved, Follow: priority along chains (highest root) or within a pair (highest id) [default: chain].
+    #[arg(long, value_name = "chain|pair", value_parser = clap::builder::ValueParser::new(parse_from_str::<FollowPriority>))]
+    pub follow_priority: Option<FollowPriority>,
+    /// Improved: the density turn of a lost robot that senses no one, keep (no turn) or uturn (180°) [default: keep].
+    #[arg(long, value_name = "keep|uturn", value_parser = clap::builder::ValueParser::new(parse_from_str::<LoneTurn>))]
+    pub lone_turn: Option<LoneTurn>,
     /// Control input HEADING@TICK, heading in degrees (East 0, North 90) or N/S/E/W [default: none].
     #[arg(long, value_name = "HEADING@TICK", value_parser = clap::builder::ValueParser::new(parse_from_str::<ControlInput>))]
     pub control: Option<ControlInput>,
@@ -201,6 +214,7 @@ impl RunArgs {
             affinity,
             deadline_ms
         );
+        set!(follow_heading, follow_timing, follow_priority, lone_turn);
         if let Some(v) = self.collision_avoidance {
             s.collision_avoidance = v.on();
         }

@@ -151,7 +151,8 @@ pub(crate) struct CompactFrame {
     flags: u32,
     compass: f64,
     neighbours: Vec<Neighbour>,
-    broadcasts: Vec<(u32, Vec<HeardNeighbour>)>,
+    /// (sender, root, hops, heading, valid entries) of each broadcast.
+    broadcasts: Vec<(u32, u32, u32, f64, Vec<HeardNeighbour>)>,
 }
 
 impl CompactFrame {
@@ -167,7 +168,7 @@ impl CompactFrame {
             broadcasts: f
                 .broadcasts()
                 .iter()
-                .map(|b| (b.sender, b.entries().to_vec()))
+                .map(|b| (b.sender, b.root, b.hops, b.heading, b.entries().to_vec()))
                 .collect(),
         }
     }
@@ -187,8 +188,10 @@ impl CompactFrame {
         f.neighbour_count = self.neighbours.len() as u32;
         f.neighbours[..self.neighbours.len()].copy_from_slice(&self.neighbours);
         f.broadcast_count = self.broadcasts.len() as u32;
-        for (slot, (sender, entries)) in f.broadcasts.iter_mut().zip(&self.broadcasts) {
-            slot.sender = *sender;
+        for (slot, (sender, root, hops, heading, entries)) in
+            f.broadcasts.iter_mut().zip(&self.broadcasts)
+        {
+            (slot.sender, slot.root, slot.hops, slot.heading) = (*sender, *root, *hops, *heading);
             slot.len = entries.len() as u32;
             slot.entries[..entries.len()].copy_from_slice(entries);
         }
@@ -289,7 +292,9 @@ mod tests {
             range: 0.9,
         };
         f.broadcast_count = 1;
-        f.broadcasts[0].sender = 7;
+        f.broadcasts[0] = Broadcast::empty(7);
+        (f.broadcasts[0].root, f.broadcasts[0].hops) = (6, 2);
+        f.broadcasts[0].heading = 0.75;
         f.broadcasts[0].push(HeardNeighbour {
             id: 4,
             follow: 1,

@@ -8,18 +8,17 @@
 //! U-turn) > bridge avoidance > control input > coherence rules.
 //!
 //! Choices the thesis leaves open:
-//! - Follow (§5.3): m flags a neighbour n in its annulus (`bridge_inner_radius < range ≤ r`)
-//!   only when m has another connection besides n, i.e. m is acting as a bridge for n. With
-//!   symmetric ranges every annulus pair would otherwise flag each other, and the robot
-//!   whose only link is m could never follow m.
-//! - Deadlock: when n flags m and m flags n, the higher id wins: the lower follows, the
-//!   higher ignores the lower's Follow. Asked by several, n follows the highest id.
-//! - Transition 5 fires while n still senses m (any measured range): the new heading is
-//!   the compass plus the centre of m's orientation sector, so it is m's heading ±11.25°.
+//! - Follow (§5.3): who asks whom, when, which heading and whose priority are in
+//!   [`super::follow`], each a scenario option (`follow_heading`, `follow_timing`,
+//!   `follow_priority`).
 //! - Density: the LCS uses every sensed neighbour, also those measured beyond `r`. With
 //!   none sensed (α = 1 means a disconnected robot senses none), the robot uses the frame
-//!   of the previous tick, the one proximity reading it may remember (§3.1), turning
-//!   towards that tick's compass plus its density bearing; with none then either, U-turn.
+//!   of the previous tick, the one proximity reading it may remember (§3.1: robots "can
+//!   store proximity sensor data of one previous state"), turning towards that tick's
+//!   compass plus its density bearing; with none then either, `lone_turn` decides:
+//!   `keep` (default) makes no turn, so a robot that has just turned towards where its
+//!   last neighbour was keeps going there; `uturn` is the thesis's blind 180° turn, which
+//!   at α = 1 turns such a robot back every second tick ("Fw + ~con" then "Coh + ~con").
 //! - The ±90° of transition 4 is a fair coin; the Fw/Coh state follows Table 1 on ticks
 //!   collision avoidance or the control input steer, and bridge avoidance leaves Forward.
 
@@ -27,43 +26,16 @@ use super::alpha_grid::next_state;
 use super::avoidance::CollisionObserver;
 use super::connections;
 use super::control_input::active_heading;
+use super::follow::{adopted_heading, askers, chain_after, follow_targets, leader};
 use super::lcs::{density_turn, fill_broadcast, LcsParams};
 use crate::Controller;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use shared::controller_config::ControllerConfig;
-use shared::geometry::{bom_sector_centre, within_radius, wrap_angle};
-use shared::wire::{Action, Frame, Neighbour, RobotState};
+use shared::geometry::wrap_angle;
+use shared::scenario::LoneTurn;
+use shared::wire::{Action, Frame, RobotState};
 use std::f64::consts::{FRAC_PI_2, PI};
-
-/// Ids this robot asks to Follow: neighbours in its bridge-avoidance annulus
-/// `(inner, radius]`, provided it has another connection within `radius` besides each.
-pub fn follow_targets(frame: &Frame, radius: f64, inner: f64) -> Vec<u32> {
-    let ns = frame.neighbours();
-    ns.iter()
-        .filter(|n| n.range > inner && within_radius(n.range, radius))
-        .filter(|n| {
-            ns.iter()
-                .any(|o| o.id != n.id && within_radius(o.range, radius))
-        })
-        .map(|n| n.id)
-        .collect()
-}
-
-/// The robot this one should follow: among the senders of heard broadcasts that flag it
-/// and that it still senses, the highest id, except that a lower-id sender it flags
-/// itself (`flagging`) is ignored (deadlock: the higher id wins).
-pub fn leader<'a>(frame: &'a Frame, flagging: &[u32]) -> Option<&'a Neighbour> {
-    let me = frame.robot;
-    frame
-        .broadcasts()
-        .iter()
-        .filter(|b| b.sender != me)
-        .filter(|b| b.entries().iter().any(|e| e.id == me && e.follow == 1))
-        .filter(|b| !(b.sender < me && flagging.contains(&b.sender)))
-        .filter_map(|b| frame.neighbours().iter().find(|n| n.id == b.sender))
-        .max_by_key(|n| n.id)
-}
 
 /// The improved algorithm for one robot.
 #[derive(Debug)]
@@ -108,7 +80,10 @@ impl Improved {
     fn coherence_rules(&mut self, frame: &Frame, connected: bool) -> f64 {
         let heading = match (self.coherence, connected) {
             (false, true) | (true, false) => frame.compass,
-            (false, false) => self.density_heading(frame).unwrap_or(frame.compass + PI),
+            (false, false) => self.density_heading(frame).unwrap_or(match self.cfg.lone_turn {
+                LoneTurn::Uturn => frame.compass + PI,
+                LoneTurn::Keep => frame.compass,
+            }),
             (true, true) => {
                 let turn = if self.rng.random_bool(0.5) {
                     FRAC_PI_2
@@ -133,17 +108,18 @@ impl Controller for Improved {
         } else {
             Vec::new()
         };
-        let lead = if cfg.bridge_avoidance {
-            leader(frame, &flagging).copied()
+        let asking = if cfg.bridge_avoidance {
+            askers(frame, cfg, &flagging)
         } else {
-            None
+            Vec::new()
         };
+        let lead = leader(frame.robot, cfg.robots, &asking, cfg.follow_priority);
         let (heading, state) = if cfg.collision_avoidance && threatened {
             self.coherence = next_state(self.coherence, !connected);
             (frame.compass + PI, RobotState::Avoidance)
-        } else if let Some(m) = lead {
+        } else if let Some(m) = &lead {
             self.coherence = false;
-            let h = frame.compass + bom_sector_centre(m.orientation_sector);
+            let h = adopted_heading(frame, m, cfg.follow_heading);
             (h, RobotState::BridgeAvoidance)
         } else {
             let h = match active_heading(cfg.control, frame.tick) {
@@ -168,7 +144,11 @@ impl Controller for Improved {
                 self.previous = Some(p);
             }
         }
+        // The chain is the one this robot follows now, whether or not a higher layer
+        // steers it this tick: it stays part of the chain.
+        let (root, hops) = chain_after(frame.robot, self.cfg.robots, lead.as_ref());
         let mut action = Action::new(frame.robot, frame.tick, wrap_angle(heading), state);
+        (action.broadcast.root, action.broadcast.hops) = (root, hops);
         fill_broadcast(&mut action, frame, |n| flagging.contains(&n.id));
         action
     }
@@ -179,7 +159,7 @@ mod tests {
     use super::*;
     use crate::controller::test_world::{broadcasts, config, World};
     use shared::geometry::{wrap_signed, BOM_SECTOR_WIDTH};
-    use shared::scenario::Algorithm;
+    use shared::scenario::{Algorithm, FollowHeading, FollowPriority, FollowTiming};
 
     const HALF_SECTOR: f64 = BOM_SECTOR_WIDTH / 2.0;
 
@@ -240,11 +220,9 @@ mod tests {
         assert_eq!(flagged(&a0[0]), vec![1], "A asks B, not C, to follow");
         assert!(flagged(&a0[1]).is_empty(), "B bridges nobody");
         assert_eq!(a1[1].robot_state(), RobotState::BridgeAvoidance);
-        assert!(
-            near(a1[1].heading, deg(30.0), HALF_SECTOR),
-            "B heads {}°",
-            a1[1].heading.to_degrees()
-        );
+        assert_eq!(a1[1].heading, a0[0].broadcast.heading, "B copies A exactly");
+        assert!(near(a1[1].heading, deg(30.0), 0.0));
+        assert_eq!((a1[1].broadcast.root, a1[1].broadcast.hops), (0, 1));
         assert_eq!(a1[0].robot_state(), RobotState::Forward);
         assert!(near(a1[0].heading, deg(30.0), 0.0));
     }
@@ -263,10 +241,13 @@ mod tests {
         );
         let (a0, a1) = two_ticks(&world, |_| {});
         assert_eq!((flagged(&a0[1]), flagged(&a0[2])), (vec![2], vec![1]));
-        assert_eq!(a1[1].robot_state(), RobotState::BridgeAvoidance);
-        assert!(near(a1[1].heading, 2.0, HALF_SECTOR));
-        assert_eq!(a1[2].robot_state(), RobotState::Forward);
-        assert!(near(a1[2].heading, 2.0, 0.0));
+        for priority in [FollowPriority::Chain, FollowPriority::Pair] {
+            let (_, a1) = two_ticks(&world, |c| c.follow_priority = priority);
+            assert_eq!(a1[1].robot_state(), RobotState::BridgeAvoidance);
+            assert_eq!(a1[1].heading, 2.0);
+            assert_eq!(a1[2].robot_state(), RobotState::Forward);
+            assert_eq!(a1[2].heading, 2.0);
+        }
     }
 
     #[test]
@@ -282,9 +263,11 @@ mod tests {
                 (1.2, 0.0, 4.0),
             ],
         );
-        let (_, a1) = two_ticks(&world, |_| {});
-        assert_eq!(a1[0].robot_state(), RobotState::BridgeAvoidance);
-        assert!(near(a1[0].heading, 2.0, HALF_SECTOR));
+        for priority in [FollowPriority::Chain, FollowPriority::Pair] {
+            let (_, a1) = two_ticks(&world, |c| c.follow_priority = priority);
+            assert_eq!(a1[0].robot_state(), RobotState::BridgeAvoidance);
+            assert_eq!(a1[0].heading, 2.0);
+        }
     }
 
     #[test]
@@ -331,14 +314,15 @@ mod tests {
         assert!(near(with[0].heading, deg(70.0), 0.0));
         let without = run(false);
         assert_eq!(without[0].robot_state(), RobotState::BridgeAvoidance);
-        assert!(near(without[0].heading, deg(30.0), HALF_SECTOR));
+        assert!(near(without[0].heading, deg(30.0), 0.0));
     }
 
     #[test]
     fn losing_connection_turns_towards_the_densest_quadrant() {
-        // α = 5 with four neighbours: three behind-left (Q2), one front-right (Q4).
+        // α = 5 with four neighbours: three behind-left (Q2), one front-right (Q4), none
+        // in the bridge annulus (which would steer first).
         let h = 0.3;
-        let polar = [(0.5, 120.0), (0.7, 135.0), (0.9, 150.0), (0.6, -60.0)];
+        let polar = [(0.5, 120.0), (0.7, 135.0), (0.75, 150.0), (0.6, -60.0)];
         let mut robots = vec![(0.0, 0.0, h)];
         robots.extend(polar.iter().map(|&(r, a): &(f64, f64)| {
             let a = h + deg(a);
@@ -377,15 +361,193 @@ mod tests {
     }
 
     #[test]
-    fn with_no_neighbours_now_or_before_it_makes_a_u_turn_then_goes_forward() {
+    fn with_no_neighbours_now_or_before_it_keeps_its_heading_or_makes_a_u_turn() {
         let world = World::new(1.0, &[(0.0, 0.0, 0.5)]);
-        let mut r = Improved::new(&config(0, Algorithm::Improved));
-        let a = r.step(&world.frame(0, 0, &[]));
+        let mut keep = Improved::new(&config(0, Algorithm::Improved));
+        let a = keep.step(&world.frame(0, 0, &[]));
+        assert_eq!(a.robot_state(), RobotState::Coherence);
+        assert!(near(a.heading, 0.5, 0.0));
+        let mut uturn = Improved::new(&{
+            let mut c = config(0, Algorithm::Improved);
+            c.lone_turn = LoneTurn::Uturn;
+            c
+        });
+        let a = uturn.step(&world.frame(0, 0, &[]));
         assert_eq!(a.robot_state(), RobotState::Coherence);
         assert!(near(a.heading, 0.5 + PI, 0.0));
-        let b = r.step(&world.frame(0, 1, &[]));
+        let b = uturn.step(&world.frame(0, 1, &[]));
         assert_eq!(b.robot_state(), RobotState::Forward);
         assert!(near(b.heading, 0.5, 0.0));
+    }
+
+    #[test]
+    fn exact_copies_the_leaders_heading_where_bom_leaves_a_follower_inside_its_sector() {
+        // B heads 8° off A's heading: inside A's orientation sector 0, so BOM reads 0.
+        let world = World::new(
+            1.0,
+            &[
+                (0.0, 0.0, deg(30.0)),
+                (0.9, 0.0, deg(38.0)),
+                (-0.3, 0.0, deg(100.0)),
+            ],
+        );
+        let (_, exact) = two_ticks(&world, |_| {});
+        assert_eq!(exact[1].robot_state(), RobotState::BridgeAvoidance);
+        assert!(near(exact[1].heading, deg(30.0), 0.0));
+        let (_, bom) = two_ticks(&world, |c| c.follow_heading = FollowHeading::Bom);
+        assert_eq!(bom[1].robot_state(), RobotState::BridgeAvoidance);
+        assert!(near(bom[1].heading, deg(38.0), 0.0), "BOM never corrects");
+    }
+
+    #[test]
+    fn sensed_timing_follows_on_the_tick_the_follower_enters_the_annulus() {
+        // Tick 0: B (id 1) 0.7 from A, inside the annulus's inner edge: A asks no one.
+        // Tick 1: B is 0.9 from A, in the annulus.
+        let at = |x: f64| {
+            World::new(
+                1.0,
+                &[
+                    (0.0, 0.0, deg(30.0)),
+                    (x, 0.0, deg(200.0)),
+                    (-0.3, 0.0, deg(100.0)),
+                ],
+            )
+        };
+        let run = |timing: FollowTiming| {
+            let mut c = fleet(3, |c| c.follow_timing = timing);
+            let a0 = at(0.7).step(&mut c, 0, &[]);
+            assert!(flagged(&a0[0]).is_empty());
+            at(0.9).step(&mut c, 1, &broadcasts(&a0))
+        };
+        let sensed = run(FollowTiming::Sensed);
+        assert_eq!(sensed[1].robot_state(), RobotState::BridgeAvoidance);
+        assert!(near(sensed[1].heading, deg(30.0), 0.0));
+        let signal = run(FollowTiming::Signal);
+        assert_eq!(signal[1].robot_state(), RobotState::Forward, "the flag is a tick late");
+    }
+
+    /// Runs a static world for `ticks` ticks and returns every tick's actions.
+    fn ticks(
+        world: &World,
+        ticks: u64,
+        tweak: impl Fn(&mut ControllerConfig),
+    ) -> Vec<Vec<Action>> {
+        let mut c = fleet(world.robots.len(), tweak);
+        let mut heard = Vec::new();
+        (0..ticks)
+            .map(|t| {
+                let a = world.step(&mut c, t, &heard);
+                heard = broadcasts(&a);
+                a
+            })
+            .collect()
+    }
+
+    #[test]
+    fn on_a_four_robot_ring_chain_priority_gives_everyone_the_highest_ids_heading() {
+        // A square of side 0.9 (diagonals 1.27, out of range), ids 0, 2, 1, 3 around it:
+        // every link is in both robots' annuli and every robot is a bridge (mutual).
+        // With pair priority robot 2 has two lower-id neighbours and keeps its heading
+        // while they follow robot 3: 2 leaves them. With chain priority they carry root 3,
+        // which outranks 2, so 2 follows them too.
+        let world = World::new(
+            1.0,
+            &[
+                (0.0, 0.0, 0.0),
+                (0.9, 0.9, 1.0),
+                (0.9, 0.0, 2.0),
+                (0.0, 0.9, 3.0),
+            ],
+        );
+        let chain = ticks(&world, 4, |_| {});
+        let last = chain.last().unwrap();
+        for a in last {
+            assert!(near(a.heading, 3.0, 0.0), "robot {} heads {}", a.robot, a.heading);
+            assert_eq!(a.broadcast.root, 3);
+        }
+        assert_eq!(last[2].robot_state(), RobotState::BridgeAvoidance);
+        assert_eq!(last[2].broadcast.hops, 2);
+        let pair = ticks(&world, 4, |c| c.follow_priority = FollowPriority::Pair);
+        let last = pair.last().unwrap();
+        assert!(near(last[0].heading, 3.0, 0.0) && near(last[1].heading, 3.0, 0.0));
+        assert_eq!(last[2].robot_state(), RobotState::Forward);
+        assert!(near(last[2].heading, 2.0, 0.0), "pair: robot 2 keeps its own heading");
+    }
+
+    #[test]
+    fn along_a_four_robot_chain_root_and_hops_travel_one_hop_per_tick() {
+        // 3 ~~ 0 ~~ 2 ~~ 1 on a line, 0.9 apart. The interior robots 0 and 2 are bridges;
+        // 2 outranks 0; the ends obey their only link.
+        let world = World::new(
+            1.0,
+            &[
+                (0.9, 0.0, 0.0),
+                (2.7, 0.0, 1.0),
+                (1.8, 0.0, 2.0),
+                (0.0, 0.0, 3.0),
+            ],
+        );
+        let t = ticks(&world, 4, |_| {});
+        let chain = |k: usize| -> Vec<(u32, u32)> {
+            t[k].iter()
+                .map(|a| (a.broadcast.root, a.broadcast.hops))
+                .collect()
+        };
+        assert_eq!(chain(0), vec![(0, 0), (1, 0), (2, 0), (3, 0)]);
+        // Tick 1: 0 follows 2, 1 follows 2, 3 follows 0 (whose root was still 0).
+        assert_eq!(chain(1), vec![(2, 1), (2, 1), (2, 0), (0, 1)]);
+        // Tick 2: 3 learns the root through 0.
+        assert_eq!(chain(2), vec![(2, 1), (2, 1), (2, 0), (2, 2)]);
+        for a in &t[3] {
+            assert!(near(a.heading, 2.0, 0.0), "robot {} heads {}", a.robot, a.heading);
+        }
+    }
+
+    #[test]
+    fn a_chain_never_loops_back_to_the_follower() {
+        // B (id 0) hears A (id 1) ask it, but A's chain has B as its root: following A
+        // would make a loop, so B keeps its heading; the same for a chain as long as the
+        // fleet (a stale loop counting up).
+        let world = cut_vertex();
+        let mut b = Improved::new(&config(1, Algorithm::Improved));
+        let mut heard = broadcasts(&world.step(&mut fleet(3, |_| {}), 0, &[]));
+        (heard[0].root, heard[0].hops) = (1, 2);
+        let a = b.step(&world.frame(1, 1, &heard));
+        assert_eq!(a.robot_state(), RobotState::Forward);
+        (heard[0].root, heard[0].hops) = (2, 15);
+        let a = b.step(&world.frame(1, 2, &heard));
+        assert_eq!(a.robot_state(), RobotState::Forward, "16 robots: 15 hops is too long");
+        (heard[0].root, heard[0].hops) = (2, 14);
+        let a = b.step(&world.frame(1, 3, &heard));
+        assert_eq!(a.robot_state(), RobotState::BridgeAvoidance);
+        assert_eq!((a.broadcast.root, a.broadcast.hops), (2, 15));
+    }
+
+    #[test]
+    fn asked_by_several_with_chains_it_follows_the_highest_root_not_the_highest_id() {
+        // Robot 0 between bridges 1 and 2 (as above), but 1's broadcast says it follows
+        // a chain rooted at 4: chain priority prefers 1, pair priority 2.
+        let world = World::new(
+            1.0,
+            &[
+                (0.0, 0.0, 0.0),
+                (-0.9, 0.0, 1.0),
+                (0.9, 0.0, 2.0),
+                (-1.2, 0.0, 3.0),
+                (1.2, 0.0, 4.0),
+            ],
+        );
+        let mut heard = broadcasts(&world.step(&mut fleet(5, |_| {}), 0, &[]));
+        (heard[1].root, heard[1].hops) = (4, 3);
+        let step = |priority| {
+            let mut cfg = config(0, Algorithm::Improved);
+            cfg.follow_priority = priority;
+            Improved::new(&cfg).step(&world.frame(0, 1, &heard))
+        };
+        let chain = step(FollowPriority::Chain);
+        assert_eq!(chain.heading, 1.0);
+        assert_eq!((chain.broadcast.root, chain.broadcast.hops), (4, 4));
+        assert_eq!(step(FollowPriority::Pair).heading, 2.0);
     }
 
     #[test]

@@ -9,6 +9,7 @@ pub mod alpha_grid;
 pub mod avoidance;
 pub mod beta;
 pub mod control_input;
+pub mod follow;
 pub mod improved;
 pub mod lcs;
 #[cfg(test)]

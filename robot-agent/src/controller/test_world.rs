@@ -138,6 +138,10 @@ pub(crate) fn config(id: u32, algorithm: Algorithm) -> ControllerConfig {
         bridge_inner_radius: 0.8,
         collision_avoidance: true,
         bridge_avoidance: true,
+        follow_heading: shared::scenario::FollowHeading::Exact,
+        follow_timing: shared::scenario::FollowTiming::Sensed,
+        follow_priority: shared::scenario::FollowPriority::Chain,
+        lone_turn: shared::scenario::LoneTurn::Keep,
         control: None,
     }
 }

@@ -41,8 +41,15 @@ pub struct Action {
 }
 
 impl Action {
-    /// An action for `robot` at `tick` that turns to `heading` and broadcasts nothing.
+    /// An action for `robot` at `tick` that turns to `heading` and broadcasts no
+    /// neighbours: its broadcast carries only that heading (wrapped into `[0, 2π)`; 0
+    /// when it is not finite, which [`Action::validate`] rejects anyway) and names the
+    /// robot as the head of its own Follow chain.
     pub fn new(robot: RobotId, tick: u64, heading: f64, state: RobotState) -> Self {
+        let mut broadcast = Broadcast::empty(robot);
+        if heading.is_finite() {
+            broadcast.heading = crate::geometry::wrap_angle(heading);
+        }
         Self {
             tick,
             sent_at_ns: 0,
@@ -52,7 +59,7 @@ impl Action {
             kind: ActionKind::Act as u8,
             _pad: [0; 2],
             heading,
-            broadcast: Broadcast::empty(robot),
+            broadcast,
         }
     }
 

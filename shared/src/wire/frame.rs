@@ -4,6 +4,7 @@ use super::{check_count, check_finite, check_id, InvalidSample, MAX_NEIGHBOURS};
 use crate::geometry::BOM_SECTORS;
 use crate::RobotId;
 use iceoryx2::prelude::ZeroCopySend;
+use std::f64::consts::TAU;
 
 /// Set in [`Frame::flags`] when the run is over and the robot should exit.
 pub const FRAME_STOP: u32 = 1;
@@ -62,8 +63,9 @@ impl HeardNeighbour {
     };
 }
 
-/// A robot's radio broadcast: its 1-hop neighbour list with ranges (thesis §5.4) and any
-/// Follow signals (§5.3).
+/// A robot's radio broadcast: its 1-hop neighbour list with ranges (thesis §5.4), any
+/// Follow signals (§5.3), and what a follower needs to adopt the sender's direction: the
+/// sender's own compass heading and the chain of Follows it belongs to.
 #[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend)]
 #[type_name("swarm::Broadcast")]
 #[repr(C)]
@@ -72,18 +74,43 @@ pub struct Broadcast {
     pub sender: u32,
     /// Number of valid entries.
     pub len: u32,
+    /// The robot at the head of the Follow chain the sender is in: the sender itself when
+    /// it follows nobody. A robot id, `< robots`.
+    pub root: u32,
+    /// Follows between the sender and `root`: 0 exactly when `root == sender`, and fewer
+    /// than the fleet size (a longer chain would have to visit a robot twice).
+    pub hops: u32,
+    /// The sender's heading for the step this broadcast was sent with: its compass
+    /// heading when the broadcast is heard (§5.3: a follower changes "its angle to the
+    /// same as the bridged robot"). Radians in `[0, 2π)`, East 0, counter-clockwise.
+    pub heading: f64,
     /// The entries; only the first `len` count.
     pub entries: [HeardNeighbour; MAX_NEIGHBOURS],
 }
 
 impl Broadcast {
-    /// An empty broadcast from `sender`.
+    /// An empty broadcast from `sender`: heading 0, the head of its own chain.
     pub const fn empty(sender: RobotId) -> Self {
         Self {
             sender,
             len: 0,
+            root: sender,
+            hops: 0,
+            heading: 0.0,
             entries: [HeardNeighbour::EMPTY; MAX_NEIGHBOURS],
         }
+    }
+
+    /// Copies the header (sender, count, chain, heading) and the valid entries of `src`,
+    /// nothing past its count.
+    pub fn copy_valid_from(&mut self, src: &Broadcast) {
+        let e = src.entries();
+        self.sender = src.sender;
+        self.len = e.len() as u32;
+        self.root = src.root;
+        self.hops = src.hops;
+        self.heading = src.heading;
+        self.entries[..e.len()].copy_from_slice(e);
     }
 
     /// The valid entries (clamped to capacity, so a bad `len` never reads out of bounds).
@@ -102,10 +129,21 @@ impl Broadcast {
         true
     }
 
-    /// Checks ids, count and numbers.
+    /// Checks ids, count, chain and numbers.
     pub fn validate(&self, robots: u32) -> Result<(), InvalidSample> {
         check_id(self.sender, robots, "broadcast.sender")?;
         check_count(self.len, "broadcast.len")?;
+        check_id(self.root, robots, "broadcast.root")?;
+        if self.hops >= robots || (self.hops == 0) != (self.root == self.sender) {
+            return Err(InvalidSample::BadChain {
+                root: self.root,
+                hops: self.hops,
+            });
+        }
+        check_finite(self.heading, "broadcast.heading")?;
+        if !(0.0..TAU).contains(&self.heading) {
+            return Err(InvalidSample::OutOfRange("broadcast.heading"));
+        }
         for e in self.entries() {
             check_id(e.id, robots, "broadcast.entries.id")?;
             check_finite(e.range, "broadcast.entries.range")?;
@@ -201,10 +239,7 @@ impl Frame {
         let b = src.broadcasts();
         self.broadcast_count = b.len() as u32;
         for (d, b) in self.broadcasts.iter_mut().zip(b) {
-            let e = b.entries();
-            d.sender = b.sender;
-            d.len = e.len() as u32;
-            d.entries[..e.len()].copy_from_slice(e);
+            d.copy_valid_from(b);
         }
     }
 
@@ -256,6 +291,63 @@ mod tests {
             f.validate(3, 8),
             Err(InvalidSample::OverCapacity { .. })
         ));
+    }
+
+    #[test]
+    fn a_broadcast_heading_outside_its_range_or_an_impossible_chain_is_rejected() {
+        let mut b = Broadcast::empty(2);
+        assert_eq!(b.validate(4), Ok(()));
+        b.heading = 6.0;
+        assert_eq!(b.validate(4), Ok(()));
+        for bad in [f64::NAN, f64::INFINITY] {
+            b.heading = bad;
+            assert_eq!(
+                b.validate(4),
+                Err(InvalidSample::NotFinite("broadcast.heading"))
+            );
+        }
+        for bad in [-0.1, std::f64::consts::TAU, 7.0] {
+            b.heading = bad;
+            assert_eq!(
+                b.validate(4),
+                Err(InvalidSample::OutOfRange("broadcast.heading"))
+            );
+        }
+        b.heading = 1.0;
+        // A follower names another root and at least one hop, fewer hops than robots.
+        for (root, hops, ok) in [
+            (3, 1, true),
+            (3, 3, true),
+            (3, 4, false),
+            (3, 0, false),
+            (2, 1, false),
+            (2, 0, true),
+        ] {
+            (b.root, b.hops) = (root, hops);
+            assert_eq!(b.validate(4).is_ok(), ok, "root {root} hops {hops}");
+        }
+        b.root = 4;
+        assert!(matches!(
+            b.validate(4),
+            Err(InvalidSample::IdOutOfRange {
+                field: "broadcast.root",
+                ..
+            })
+        ));
+    }
+
+    #[test]
+    fn copying_a_broadcast_keeps_its_heading_and_chain() {
+        let mut b = Broadcast::empty(1);
+        (b.root, b.hops, b.heading) = (3, 2, 0.5);
+        b.push(HeardNeighbour {
+            id: 0,
+            range: 0.9,
+            ..HeardNeighbour::EMPTY
+        });
+        let mut c = Broadcast::empty(0);
+        c.copy_valid_from(&b);
+        assert_eq!(c, b);
     }
 
     #[test]

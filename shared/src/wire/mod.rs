@@ -100,6 +100,18 @@ pub enum InvalidSample {
         /// The tick expected.
         expected: u64,
     },
+    /// A finite number outside its documented range.
+    #[error("field `{0}` is outside its range")]
+    OutOfRange(&'static str),
+    /// A Follow chain that cannot exist: hops 0 for a root other than the sender, a
+    /// root equal to the sender with hops, or more hops than robots.
+    #[error("broadcast chain root {root} with {hops} hops is impossible")]
+    BadChain {
+        /// The root found.
+        root: u32,
+        /// The hop count found.
+        hops: u32,
+    },
     /// An enum byte with no meaning.
     #[error("field `{field}` has unknown code {code}")]
     UnknownCode {

@@ -18,7 +18,9 @@ const CAP: u32 = MAX_NEIGHBOURS as u32;
 const _: () = {
     assert!(size_of::<Neighbour>() == 4 + 1 + 1 + 2 + 8);
     assert!(size_of::<HeardNeighbour>() == 4 + 1 + 3 + 8);
-    assert!(size_of::<Broadcast>() == 4 + 4 + MAX_NEIGHBOURS * size_of::<HeardNeighbour>());
+    assert!(
+        size_of::<Broadcast>() == 4 + 4 + 4 + 4 + 8 + MAX_NEIGHBOURS * size_of::<HeardNeighbour>()
+    );
     assert!(
         size_of::<Frame>()
             == 8 + 8
@@ -51,6 +53,12 @@ fn from_bytes<T: Copy>(bytes: &[u8]) -> T {
 fn broadcast_ok(b: &Broadcast, robots: u32) -> bool {
     b.sender < robots
         && b.len <= CAP
+        && b.root < robots
+        && b.hops < robots
+        && (b.hops == 0) == (b.root == b.sender)
+        && b.heading.is_finite()
+        && b.heading >= 0.0
+        && b.heading < std::f64::consts::TAU
         && b.entries[..b.len.min(CAP) as usize]
             .iter()
             .all(|e| e.id < robots && e.range.is_finite() && e.follow <= 1)
@@ -188,9 +196,32 @@ fn told() -> BoxedStrategy<Option<u32>> {
     prop::option::weighted(0.15, count()).boxed()
 }
 
+/// A compass heading: mostly in `[0, 2π)`, with its edges and any real now and then.
+fn heading() -> BoxedStrategy<f64> {
+    use std::f64::consts::TAU;
+    prop_oneof![
+        20 => 0.0f64..TAU,
+        1 => prop::sample::select(vec![0.0, -0.0, TAU, TAU - 1e-12, -1e-12]),
+        2 => real(),
+    ]
+    .boxed()
+}
+
+/// (root, hops) of a Follow chain: `None` for the sender's own chain (hops 0), mostly
+/// a plausible chain, sometimes anything.
+fn chain(robots: u32) -> BoxedStrategy<(Option<u32>, u32)> {
+    prop_oneof![
+        4 => Just((None, 0)),
+        4 => (id(robots), 1..robots.max(2)).prop_map(|(r, h)| (Some(r), h)),
+        1 => (any::<u32>(), any::<u32>()).prop_map(|(r, h)| (Some(r), h)),
+        1 => (Just(None), any::<u32>()),
+    ]
+    .boxed()
+}
+
 fn broadcast(robots: u32, sender: BoxedStrategy<u32>) -> BoxedStrategy<Broadcast> {
     (
-        sender,
+        (sender, chain(robots), heading()),
         told(),
         prop::collection::vec(
             (id(robots), code(2), real()).prop_map(|(id, follow, range)| HeardNeighbour {
@@ -202,10 +233,13 @@ fn broadcast(robots: u32, sender: BoxedStrategy<u32>) -> BoxedStrategy<Broadcast
             0..6,
         ),
     )
-        .prop_map(|(sender, len, live)| {
+        .prop_map(|((sender, (root, hops), heading), len, live)| {
             let mut b = Broadcast {
                 sender,
                 len: len.unwrap_or(live.len() as u32),
+                root: root.unwrap_or(sender),
+                hops,
+                heading,
                 entries: [JUNK_HEARD; MAX_NEIGHBOURS],
             };
             b.entries[..live.len()].copy_from_slice(&live);
@@ -245,6 +279,9 @@ fn frame() -> BoxedStrategy<(Frame, u32, u32)> {
                 let junk = Broadcast {
                     sender: u32::MAX,
                     len: u32::MAX,
+                    root: u32::MAX,
+                    hops: u32::MAX,
+                    heading: f64::NAN,
                     entries: [JUNK_HEARD; MAX_NEIGHBOURS],
                 };
                 f.broadcasts = [junk; MAX_NEIGHBOURS];

@@ -1,0 +1,153 @@
+//! Bridge avoidance (thesis §5.3): who asks whom to Follow, whom a robot follows, and
+//! which heading it adopts.
+//!
+//! The thesis, in full: "Whenever the robot in the center finds any robot(s) in shaded
+//! zone, it sends 'Follow' signal to this robot, meaning that robot(s) in this zone should
+//! change its angle to the same as the bridged robot in the center." and "If deadlock
+//! occurs between two robots acting as bridge, than the robot with higher ID gets
+//! priority." Transition 5: "Bridge Avoidance + con → Adopt bridge robot direction → Fw".
+//!
+//! What the thesis leaves open, and the options that choose (scenario fields
+//! `follow_heading`, `follow_timing`, `follow_priority`; today's first reading is
+//! `bom`, `signal`, `pair`):
+//! - **Who asks** (both timings): m asks n when n is in m's annulus
+//!   (`bridge_inner_radius < range ≤ r`) and m has another connection besides n, i.e. m
+//!   is acting as a bridge for n. Without that condition every annulus pair would ask
+//!   each other, and the robot whose only link is m could never follow m.
+//! - **Timing** ([`FollowTiming`]). `signal`: n follows when m's broadcast flags it; m
+//!   set the flag from its frame of the tick before, so n acts a tick late, by which time
+//!   the pair may have separated by 2·d, the whole annulus width at the defaults.
+//!   `sensed` (default): n decides from its own range of this tick (ranges are symmetric:
+//!   n is in m's zone when m is in n's), and from m's broadcast only whether m has another
+//!   connection. Both read m's heading from m's broadcast, so n learns it only from a robot
+//!   it hears (rule 1).
+//! - **Heading** ([`FollowHeading`]). `exact` (default): the heading m broadcasts, "the
+//!   same as the bridged robot". `bom`: n's compass plus the centre of m's BOM orientation
+//!   sector, m's heading to within ±11.25°; a follower already inside m's sector reads
+//!   sector 0 and never corrects.
+//! - **Priority** ([`FollowPriority`]). A *mutual* Follow (n asks m and m asks n: both
+//!   are bridges, the thesis's deadlock) is won by the side with priority; a one-sided ask
+//!   is always obeyed (n's only link is m). `pair`: priority is the id; asked by several,
+//!   n follows the highest id. `chain` (default): each broadcast carries the root of the
+//!   Follow chain its sender is in (itself when it follows nobody) and the hops to it; n
+//!   follows the asker with the highest root (then fewest hops, then highest id), and a
+//!   mutual asker only if its root is higher than n's own id. Never an asker whose root
+//!   is n (a loop), nor one whose chain is as long as the fleet (a stale loop counting
+//!   up). This is an interpretation: the thesis speaks of two robots only. With `pair`
+//!   a robot can keep its heading while its neighbours leave to follow a third.
+//! - **Transition 5's "+ con"**: a robot follows whenever it senses an asker, also below
+//!   α neighbours (sensing one means it is connected to someone); Fig 18's α = 15 runs,
+//!   with no robot connected yet moving "at a common direction", need that.
+
+use shared::controller_config::ControllerConfig;
+use shared::geometry::{bom_sector_centre, within_radius};
+use shared::scenario::{FollowHeading, FollowPriority, FollowTiming};
+use shared::wire::{Broadcast, Frame, Neighbour};
+use std::cmp::Reverse;
+
+/// Ids this robot asks to Follow: neighbours in its bridge-avoidance annulus
+/// `(inner, radius]`, provided it has another connection within `radius` besides each.
+pub fn follow_targets(frame: &Frame, radius: f64, inner: f64) -> Vec<u32> {
+    let ns = frame.neighbours();
+    ns.iter()
+        .filter(|n| in_annulus(n.range, radius, inner))
+        .filter(|n| {
+            ns.iter()
+                .any(|o| o.id != n.id && within_radius(o.range, radius))
+        })
+        .map(|n| n.id)
+        .collect()
+}
+
+fn in_annulus(range: f64, radius: f64, inner: f64) -> bool {
+    range > inner && within_radius(range, radius)
+}
+
+/// A sensed neighbour that asks this robot to Follow, with the broadcast it was heard by.
+#[derive(Clone, Copy, Debug)]
+pub struct Asker<'a> {
+    /// The neighbour as sensed this tick.
+    pub neighbour: &'a Neighbour,
+    /// Its broadcast (sent at the tick before).
+    pub broadcast: &'a Broadcast,
+    /// Whether this robot asks it too (a deadlock between two bridges).
+    pub mutual: bool,
+}
+
+/// The sensed neighbours asking this robot to Follow, by `timing`; `flagging` is whom
+/// this robot asks itself ([`follow_targets`]).
+pub fn askers<'a>(
+    frame: &'a Frame,
+    cfg: &ControllerConfig,
+    flagging: &[u32],
+) -> Vec<Asker<'a>> {
+    let me = frame.robot;
+    frame
+        .broadcasts()
+        .iter()
+        .filter(|b| b.sender != me)
+        .filter_map(|b| {
+            let n = frame.neighbours().iter().find(|n| n.id == b.sender)?;
+            let asks = match cfg.follow_timing {
+                FollowTiming::Signal => b.entries().iter().any(|e| e.id == me && e.follow == 1),
+                FollowTiming::Sensed => {
+                    in_annulus(n.range, cfg.radius, cfg.bridge_inner_radius)
+                        && b.entries().iter().any(|e| e.id != me)
+                }
+            };
+            asks.then_some(Asker {
+                neighbour: n,
+                broadcast: b,
+                mutual: flagging.contains(&b.sender),
+            })
+        })
+        .collect()
+}
+
+/// The asker this robot follows, by `priority`, or none.
+pub fn leader<'a>(
+    me: u32,
+    robots: u32,
+    askers: &[Asker<'a>],
+    priority: FollowPriority,
+) -> Option<Asker<'a>> {
+    match priority {
+        FollowPriority::Pair => askers
+            .iter()
+            .filter(|a| !(a.mutual && a.broadcast.sender < me))
+            .max_by_key(|a| a.broadcast.sender)
+            .copied(),
+        FollowPriority::Chain => askers
+            .iter()
+            .filter(|a| {
+                let b = a.broadcast;
+                b.root != me
+                    && b.hops.saturating_add(1) < robots
+                    && (!a.mutual || b.root > me)
+            })
+            .max_by_key(|a| {
+                let b = a.broadcast;
+                (b.root, Reverse(b.hops), b.sender)
+            })
+            .copied(),
+    }
+}
+
+/// The heading a follower of `lead` turns to.
+pub fn adopted_heading(frame: &Frame, lead: &Asker<'_>, heading: FollowHeading) -> f64 {
+    match heading {
+        FollowHeading::Exact => lead.broadcast.heading,
+        FollowHeading::Bom => frame.compass + bom_sector_centre(lead.neighbour.orientation_sector),
+    }
+}
+
+/// The (root, hops) this robot broadcasts: its leader's chain one hop longer, or its own
+/// (root itself, 0 hops) when it follows nobody or the chain would be impossible.
+pub fn chain_after(me: u32, robots: u32, lead: Option<&Asker<'_>>) -> (u32, u32) {
+    match lead {
+        Some(a) if a.broadcast.root != me && a.broadcast.hops.saturating_add(1) < robots => {
+            (a.broadcast.root, a.broadcast.hops + 1)
+        }
+        _ => (me, 0),
+    }
+}
