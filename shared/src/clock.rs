@@ -129,8 +129,10 @@ mod tests {
 
     #[test]
     fn robot_timing_round_trips_through_its_attribute_and_fits_in_one() {
-        let mut s = Scenario::default();
-        s.timing = Timing::Async;
+        let mut s = Scenario {
+            timing: Timing::Async,
+            ..Scenario::default()
+        };
         s.asynchronous.jitter = 0.25;
         let t = RobotTiming::for_scenario(
             &s,

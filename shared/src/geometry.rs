@@ -137,6 +137,15 @@ impl GridDirection {
     }
 }
 
+/// Euclidean distance between two points. Every crate computes distances with this one
+/// expression, so the matrix model, the medium and the metrics agree bit for bit.
+#[inline]
+pub fn distance(ax: f64, ay: f64, bx: f64, by: f64) -> f64 {
+    let dx = bx - ax;
+    let dy = by - ay;
+    (dx * dx + dy * dy).sqrt()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -172,13 +181,4 @@ mod tests {
         assert!(within_radius(1.0, 1.0));
         assert!(!within_radius(1.0 + 1e-12, 1.0));
     }
-}
-
-/// Euclidean distance between two points. Every crate computes distances with this one
-/// expression, so the matrix model, the medium and the metrics agree bit for bit.
-#[inline]
-pub fn distance(ax: f64, ay: f64, bx: f64, by: f64) -> f64 {
-    let dx = bx - ax;
-    let dy = by - ay;
-    (dx * dx + dy * dy).sqrt()
 }

@@ -94,6 +94,9 @@ pub const MEDIUM_NODE: &str = "radio-medium";
 /// Node name of the supervisor.
 pub const SUPERVISOR_NODE: &str = "supervisor";
 
+/// The iceoryx2 service type every process of a run uses.
+pub type Service = iceoryx2::service::ipc::Service;
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -107,6 +110,3 @@ mod tests {
         assert!(config(&p).is_ok());
     }
 }
-
-/// The iceoryx2 service type every process of a run uses.
-pub type Service = iceoryx2::service::ipc::Service;

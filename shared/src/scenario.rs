@@ -876,7 +876,12 @@ mod tests {
         )
         .unwrap();
         assert_eq!(
-            (s.follow_heading, s.follow_timing, s.follow_priority, s.lone_turn),
+            (
+                s.follow_heading,
+                s.follow_timing,
+                s.follow_priority,
+                s.lone_turn
+            ),
             (
                 FollowHeading::Bom,
                 FollowTiming::Signal,

@@ -76,11 +76,7 @@ pub struct Asker<'a> {
 
 /// The sensed neighbours asking this robot to Follow, by `timing`; `flagging` is whom
 /// this robot asks itself ([`follow_targets`]).
-pub fn askers<'a>(
-    frame: &'a Frame,
-    cfg: &ControllerConfig,
-    flagging: &[u32],
-) -> Vec<Asker<'a>> {
+pub fn askers<'a>(frame: &'a Frame, cfg: &ControllerConfig, flagging: &[u32]) -> Vec<Asker<'a>> {
     let me = frame.robot;
     frame
         .broadcasts()
@@ -121,9 +117,7 @@ pub fn leader<'a>(
             .iter()
             .filter(|a| {
                 let b = a.broadcast;
-                b.root != me
-                    && b.hops.saturating_add(1) < robots
-                    && (!a.mutual || b.root > me)
+                b.root != me && b.hops.saturating_add(1) < robots && (!a.mutual || b.root > me)
             })
             .max_by_key(|a| {
                 let b = a.broadcast;

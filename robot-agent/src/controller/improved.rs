@@ -80,10 +80,12 @@ impl Improved {
     fn coherence_rules(&mut self, frame: &Frame, connected: bool) -> f64 {
         let heading = match (self.coherence, connected) {
             (false, true) | (true, false) => frame.compass,
-            (false, false) => self.density_heading(frame).unwrap_or(match self.cfg.lone_turn {
-                LoneTurn::Uturn => frame.compass + PI,
-                LoneTurn::Keep => frame.compass,
-            }),
+            (false, false) => self
+                .density_heading(frame)
+                .unwrap_or(match self.cfg.lone_turn {
+                    LoneTurn::Uturn => frame.compass + PI,
+                    LoneTurn::Keep => frame.compass,
+                }),
             (true, true) => {
                 let turn = if self.rng.random_bool(0.5) {
                     FRAC_PI_2
@@ -239,7 +241,7 @@ mod tests {
                 (1.2, 0.0, 3.0),
             ],
         );
-        let (a0, a1) = two_ticks(&world, |_| {});
+        let (a0, _) = two_ticks(&world, |_| {});
         assert_eq!((flagged(&a0[1]), flagged(&a0[2])), (vec![2], vec![1]));
         for priority in [FollowPriority::Chain, FollowPriority::Pair] {
             let (_, a1) = two_ticks(&world, |c| c.follow_priority = priority);
@@ -423,15 +425,15 @@ mod tests {
         assert_eq!(sensed[1].robot_state(), RobotState::BridgeAvoidance);
         assert!(near(sensed[1].heading, deg(30.0), 0.0));
         let signal = run(FollowTiming::Signal);
-        assert_eq!(signal[1].robot_state(), RobotState::Forward, "the flag is a tick late");
+        assert_eq!(
+            signal[1].robot_state(),
+            RobotState::Forward,
+            "the flag is a tick late"
+        );
     }
 
     /// Runs a static world for `ticks` ticks and returns every tick's actions.
-    fn ticks(
-        world: &World,
-        ticks: u64,
-        tweak: impl Fn(&mut ControllerConfig),
-    ) -> Vec<Vec<Action>> {
+    fn ticks(world: &World, ticks: u64, tweak: impl Fn(&mut ControllerConfig)) -> Vec<Vec<Action>> {
         let mut c = fleet(world.robots.len(), tweak);
         let mut heard = Vec::new();
         (0..ticks)
@@ -462,7 +464,12 @@ mod tests {
         let chain = ticks(&world, 4, |_| {});
         let last = chain.last().unwrap();
         for a in last {
-            assert!(near(a.heading, 3.0, 0.0), "robot {} heads {}", a.robot, a.heading);
+            assert!(
+                near(a.heading, 3.0, 0.0),
+                "robot {} heads {}",
+                a.robot,
+                a.heading
+            );
             assert_eq!(a.broadcast.root, 3);
         }
         assert_eq!(last[2].robot_state(), RobotState::BridgeAvoidance);
@@ -471,7 +478,10 @@ mod tests {
         let last = pair.last().unwrap();
         assert!(near(last[0].heading, 3.0, 0.0) && near(last[1].heading, 3.0, 0.0));
         assert_eq!(last[2].robot_state(), RobotState::Forward);
-        assert!(near(last[2].heading, 2.0, 0.0), "pair: robot 2 keeps its own heading");
+        assert!(
+            near(last[2].heading, 2.0, 0.0),
+            "pair: robot 2 keeps its own heading"
+        );
     }
 
     #[test]
@@ -499,7 +509,12 @@ mod tests {
         // Tick 2: 3 learns the root through 0.
         assert_eq!(chain(2), vec![(2, 1), (2, 1), (2, 0), (2, 2)]);
         for a in &t[3] {
-            assert!(near(a.heading, 2.0, 0.0), "robot {} heads {}", a.robot, a.heading);
+            assert!(
+                near(a.heading, 2.0, 0.0),
+                "robot {} heads {}",
+                a.robot,
+                a.heading
+            );
         }
     }
 
@@ -516,7 +531,11 @@ mod tests {
         assert_eq!(a.robot_state(), RobotState::Forward);
         (heard[0].root, heard[0].hops) = (2, 15);
         let a = b.step(&world.frame(1, 2, &heard));
-        assert_eq!(a.robot_state(), RobotState::Forward, "16 robots: 15 hops is too long");
+        assert_eq!(
+            a.robot_state(),
+            RobotState::Forward,
+            "16 robots: 15 hops is too long"
+        );
         (heard[0].root, heard[0].hops) = (2, 14);
         let a = b.step(&world.frame(1, 3, &heard));
         assert_eq!(a.robot_state(), RobotState::BridgeAvoidance);
