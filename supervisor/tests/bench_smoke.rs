@@ -1,7 +1,7 @@
-//! The CI smoke run of the benchmark suite: `benches/performance.rs` as a test target, so
-//! that `cargo test --workspace` runs every part once (see that file's header).
+//! The CI smoke run of the benchmark suite: `benches/performance/` as a test target, so
+//! that `cargo test --workspace` runs every part once (see that folder's `main.rs`).
 
-#[path = "../benches/performance.rs"]
+#[path = "../benches/performance/main.rs"]
 mod performance;
 
 fn main() {

@@ -1,0 +1,168 @@
+//! Performance and scale: `cargo bench -p supervisor` (full, ~8 min on 2 cores) or
+//! `cargo bench -p supervisor -- --quick` (a short run, < 2 min; also
+//! `SWARM_BENCH_QUICK=1 cargo bench -p supervisor`). The supervisor's lib and bin are
+//! `bench = false`, so `--quick` reaches only this suite.
+//!
+//! `tests/bench_smoke.rs` includes this folder as the `bench_smoke` test target, which
+//! `cargo test --workspace` (CI) runs: built without optimisations (or run as
+//! `bench_smoke`) it runs a smaller quick plan against the binaries next to
+//! `CARGO_BIN_EXE_supervisor`, built in the test's own profile (`cargo build --bins`, as
+//! the `tests` package does: `cargo test` builds no other package's binary), prints the
+//! tables and exits non-zero if a measurement failed or anything was left behind. It
+//! asserts no timings.
+//!
+//! Five parts, each printed as a Markdown table (and written to
+//! `target/swarm-bench-report.md`, the smoke run to `target/swarm-bench-smoke-report.md`):
+//!
+//! 1. lockstep ticks/s of the real `supervisor run` over iceoryx2 and in-process, side by
+//!    side per fleet size, medians over repetitions, and whether the run was pinned to one
+//!    CPU (`cpu` of `summary.json`);
+//! 2. fleet start-up (medium spawn → first snapshot, every robot registered);
+//! 3. private memory of each `robot-agent` process during a long run;
+//! 4. the floor: a bare wake-up ping from one process to N child processes and back,
+//!    through the run's doorbell (futex words, as the system wakes up; on one CPU when the
+//!    system's `affinity = auto` would pin) and through iceoryx2 events (the former wake-up
+//!    path, as a second reference), and the full system's ratio to them;
+//! 5. one frame medium → robot → medium over iceoryx2 (events + WaitSet, and busy
+//!    polling) against a Unix domain socket, at 64 B, 4 KiB and 64 KiB.
+//!
+//! The child processes of parts 4 and 5 are this executable, re-executed with
+//! `SWARM_BENCH_CHILD` set. Every child is reaped and every iceoryx2 and doorbell file is
+//! removed; the bench checks and reports that at the end.
+//!
+//! Options after `--`: `--quick`; `--only system,memory,floor,frames` to run some parts;
+//! `--reps K` to override the repetitions of part 1; `--no-build` to use the binaries
+//! already in `target/release` instead of running `cargo build --release` first;
+//! `--sizes 20,100` to measure only these fleet sizes (parts 1, 3 and 4).
+//!
+//! The modules, in the order a bench run goes through them:
+//!
+//! - [`plan`]: the options above, turned into what to measure;
+//! - [`setup`]: the binaries, the file-descriptor limit, the scratch folder, the load;
+//! - [`system`] (part 1), [`startup`] (part 2), [`memory`] (part 3), [`floor`] (part 4),
+//!   [`frames`] (part 5): each measures its part, and prints its table and its targets;
+//! - [`common`]: what the parts share: starting K child processes of this executable and
+//!   reaping them, timing rounds and round trips, CPU pinning, signals;
+//! - [`leftovers`]: what a run or the bench left on the machine;
+//! - [`report`]: the rows of every part and the report they make.
+
+mod common;
+mod floor;
+mod frames;
+mod leftovers;
+mod memory;
+mod plan;
+mod report;
+mod setup;
+mod startup;
+mod system;
+
+use anyhow::{anyhow, Result};
+use plan::Plan;
+use report::Report;
+use std::time::Instant;
+
+/// Also the entry point of the `bench_smoke` test target (`tests/bench_smoke.rs`).
+pub fn main() {
+    if let Ok(role) = std::env::var(common::CHILD_ENV) {
+        std::process::exit(child_main(&role));
+    }
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let plan = Plan::from_args(&args, is_smoke());
+    let started = Instant::now();
+    let mut report = Report::default();
+    let code = match run_all(&plan, &mut report) {
+        Ok(()) => 0,
+        Err(e) => {
+            eprintln!("bench: {e:#}");
+            report.failures.push(format!("{e:#}"));
+            1
+        }
+    };
+    let text = report.render(&plan, started.elapsed());
+    println!("\n{text}");
+    if let Some(dir) = setup::target_dir() {
+        // The smoke run must not overwrite the last real report.
+        let p = dir.join(if plan.smoke {
+            "swarm-bench-smoke-report.md"
+        } else {
+            "swarm-bench-report.md"
+        });
+        if std::fs::write(&p, &text).is_ok() {
+            eprintln!("bench: report written to {}", p.display());
+        }
+    }
+    // Something left behind is a bug of the bench or of the product: fail on it too.
+    let clean = report.failures.is_empty() && report.leftovers.is_empty();
+    std::process::exit(if clean { code } else { 1 });
+}
+
+/// The CI smoke run: this folder built as the `bench_smoke` test target. `cargo test`
+/// builds it without optimisations; `cargo test --release` still names it
+/// `bench_smoke-<hash>`.
+fn is_smoke() -> bool {
+    cfg!(debug_assertions)
+        || std::env::current_exe()
+            .ok()
+            .and_then(|e| e.file_name().map(|n| n.to_string_lossy().into_owned()))
+            .is_some_and(|n| n.starts_with("bench_smoke"))
+}
+
+/// Every part the plan wants, in order; the leftovers are checked whatever happened.
+fn run_all(plan: &Plan, report: &mut Report) -> Result<()> {
+    let (soft0, hard0, soft1, hard1) = setup::raise_nofile();
+    report.nofile = format!("The bench found RLIMIT_NOFILE soft {soft0} / hard {hard0} and set it to soft {soft1} / hard {hard1} before starting any child (part 1, part 4 and part 5 children inherit it; part 3 starts the supervisor with soft 1024 to exercise its own raise).");
+    let scratch = std::env::temp_dir().join(format!("swarm-bench-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&scratch);
+    std::fs::create_dir_all(&scratch)?;
+    let result = (|| -> Result<()> {
+        let needs_bins = plan.wants("system") || plan.wants("memory");
+        let ctx = setup::Ctx::new(plan, needs_bins, &scratch)?;
+        if plan.wants("system") {
+            report.load.push(("system".into(), setup::loadavg()));
+            system::run(plan, &ctx, report);
+        }
+        if plan.wants("memory") {
+            report.load.push(("memory".into(), setup::loadavg()));
+            memory::run(plan, &ctx, report);
+        }
+        if plan.wants("floor") {
+            report.load.push(("floor".into(), setup::loadavg()));
+            floor::run(plan, report);
+        }
+        if plan.wants("frames") {
+            report.load.push(("frames".into(), setup::loadavg()));
+            frames::run(plan, &scratch, report);
+        }
+        Ok(())
+    })();
+    let _ = std::fs::remove_dir_all(&scratch);
+    report.load.push(("end".into(), setup::loadavg()));
+    leftovers::check_bench(report);
+    result
+}
+
+/// A child process of parts 4 and 5: plays `role`, returns its exit code.
+fn child_main(role: &str) -> i32 {
+    // Die with the bench, even if it is SIGKILLed.
+    if let Err(e) = nix::sys::prctl::set_pdeathsig(nix::sys::signal::Signal::SIGKILL) {
+        eprintln!("bench child: set_pdeathsig: {e}");
+        return 1;
+    }
+    let r = match role {
+        "floor" => floor::child_events(),
+        "bell" => floor::child_bell(),
+        "frames-iox" => frames::child_iox(false),
+        "frames-spin" => frames::child_iox(true),
+        "frames-bell" => frames::child_bell(),
+        "frames-uds" => frames::child_uds(),
+        other => Err(anyhow!("unknown child role {other:?}")),
+    };
+    match r {
+        Ok(()) => 0,
+        Err(e) => {
+            eprintln!("bench child {role}: {e:#}");
+            1
+        }
+    }
+}

@@ -1,0 +1,108 @@
+//! The suite's options (`--quick`, `--only`, `--reps`, `--no-build`, `--sizes`, and the
+//! smoke run) turned into what to measure.
+
+pub struct Plan {
+    pub quick: bool,
+    /// The CI smoke run (see `is_smoke` in `main.rs`): the quick plan, smaller, the
+    /// test's profile.
+    pub smoke: bool,
+    /// `--no-build`: use the binaries already in target/release.
+    pub no_build: bool,
+    pub parts: Vec<String>,
+    pub reps: usize,
+    /// Fleet sizes measured over both transports.
+    pub both: Vec<u32>,
+    /// Fleet sizes measured in-process only, with a fixed step count (None: adaptive).
+    pub inproc_only: Vec<(u32, Option<u64>)>,
+    /// Seconds of ticking a part-1 run aims at.
+    pub target_secs: f64,
+    pub memory: Vec<u32>,
+    pub floor: Vec<u32>,
+    pub floor_secs: f64,
+    pub frame_round_trips: usize,
+}
+
+impl Plan {
+    pub fn from_args(args: &[String], smoke: bool) -> Self {
+        let quick = smoke
+            || args.iter().any(|a| a == "--quick")
+            || std::env::var("SWARM_BENCH_QUICK").is_ok_and(|v| !v.is_empty() && v != "0");
+        let no_build = args.iter().any(|a| a == "--no-build");
+        let value = |k: &str| {
+            args.iter()
+                .position(|a| a == k)
+                .and_then(|i| args.get(i + 1))
+                .cloned()
+        };
+        let parts = value("--only")
+            .map(|v| v.split(',').map(str::to_string).collect())
+            .unwrap_or_else(|| {
+                ["system", "memory", "floor", "frames"]
+                    .map(String::from)
+                    .to_vec()
+            });
+        let reps = value("--reps")
+            .and_then(|v| v.parse().ok())
+            .unwrap_or(if quick { 1 } else { 3 });
+        let sizes: Option<Vec<u32>> =
+            value("--sizes").map(|v| v.split(',').filter_map(|x| x.parse().ok()).collect());
+        let mut plan = if smoke {
+            // Every part once at one small N: it has to run, not to measure.
+            Self {
+                quick,
+                smoke,
+                no_build,
+                parts,
+                reps: 1,
+                both: vec![8],
+                inproc_only: vec![],
+                target_secs: 0.2,
+                memory: vec![8],
+                floor: vec![8],
+                floor_secs: 0.2,
+                frame_round_trips: 400,
+            }
+        } else if quick {
+            Self {
+                quick,
+                smoke,
+                no_build,
+                parts,
+                reps,
+                both: vec![8, 20],
+                inproc_only: vec![],
+                target_secs: 0.5,
+                memory: vec![20, 100],
+                floor: vec![8, 20],
+                floor_secs: 0.5,
+                frame_round_trips: 3000,
+            }
+        } else {
+            Self {
+                quick,
+                smoke,
+                no_build,
+                parts,
+                reps,
+                both: vec![8, 20, 100, 500, 1000],
+                inproc_only: vec![(10_000, None), (100_000, Some(3))],
+                target_secs: 3.0,
+                memory: vec![20, 100, 1000],
+                floor: vec![8, 20, 100, 500, 1000],
+                floor_secs: 2.0,
+                frame_round_trips: 20_000,
+            }
+        };
+        if let Some(n) = sizes {
+            plan.both = n.clone();
+            plan.inproc_only.clear();
+            plan.memory = n.clone();
+            plan.floor = n;
+        }
+        plan
+    }
+
+    pub fn wants(&self, part: &str) -> bool {
+        self.parts.iter().any(|p| p == part)
+    }
+}
