@@ -2,26 +2,6 @@
 
 use crate::common::*;
 
-fn poses(args: &[&str], transport: &str, out: &std::path::Path) -> Vec<u8> {
-    let mut a: Vec<&str> = vec![
-        "run",
-        "--transport",
-        transport,
-        "--poses",
-        "--out",
-        out.to_str().unwrap(),
-    ];
-    a.extend_from_slice(args);
-    let o = run(&a);
-    assert!(o.status.success(), "{transport} {args:?}");
-    assert_eq!(
-        summary(out)["deadline_misses"],
-        0,
-        "a deadline miss would break determinism"
-    );
-    std::fs::read(out.join("poses.csv")).unwrap()
-}
-
 #[test]
 fn each_continuous_controller_gives_identical_poses_in_processes_and_in_process() {
     let dir = scratch("algorithms");
@@ -78,8 +58,8 @@ fn each_continuous_controller_gives_identical_poses_in_processes_and_in_process(
     .iter()
     .enumerate()
     {
-        let a = poses(args, "iceoryx2", &dir.join(format!("{k}-ipc")));
-        let b = poses(args, "inproc", &dir.join(format!("{k}-inproc")));
+        let a = poses_of_run(args, "iceoryx2", &dir.join(format!("{k}-ipc")));
+        let b = poses_of_run(args, "inproc", &dir.join(format!("{k}-inproc")));
         assert!(a == b, "poses differ between transports for {args:?}");
         let states = String::from_utf8_lossy(&a);
         assert!(
@@ -132,9 +112,9 @@ fn matrix_model_robots_in_process_and_robot_processes_agree_on_grid_alpha() {
     .iter()
     .enumerate()
     {
-        let m = poses(args, "matrix", &dir.join(format!("{k}-matrix")));
-        let i = poses(args, "inproc", &dir.join(format!("{k}-inproc")));
-        let p = poses(args, "iceoryx2", &dir.join(format!("{k}-ipc")));
+        let m = poses_of_run(args, "matrix", &dir.join(format!("{k}-matrix")));
+        let i = poses_of_run(args, "inproc", &dir.join(format!("{k}-inproc")));
+        let p = poses_of_run(args, "iceoryx2", &dir.join(format!("{k}-ipc")));
         assert!(m == i, "matrix and inproc differ for {args:?}");
         assert!(i == p, "inproc and iceoryx2 differ for {args:?}");
         let text = String::from_utf8_lossy(&m);

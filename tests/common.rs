@@ -71,6 +71,8 @@ pub fn run(args: &[&str]) -> Output {
 pub struct Running {
     /// The child.
     pub child: Child,
+    /// The folder after `--out`, if the arguments name one.
+    out: Option<PathBuf>,
 }
 
 impl Running {
@@ -80,7 +82,21 @@ impl Running {
         c.args(args).stdout(Stdio::null()).stderr(Stdio::inherit());
         Self {
             child: c.spawn().expect("starting supervisor"),
+            out: args
+                .windows(2)
+                .find(|w| w[0] == "--out")
+                .map(|w| PathBuf::from(w[1])),
         }
+    }
+
+    /// Starts `supervisor run --robots <robots> --steps 1000000 <extra> --out <out>`: a
+    /// run that goes on until the test stops it.
+    pub fn long_run(robots: u32, extra: &[&str], out: &Path) -> Self {
+        let robots = robots.to_string();
+        let mut args = vec!["run", "--robots", &robots, "--steps", "1000000"];
+        args.extend_from_slice(extra);
+        args.extend(["--out", out.to_str().unwrap()]);
+        Self::start(&args)
     }
 
     /// Its pid.
@@ -106,6 +122,30 @@ impl Running {
             );
             std::thread::sleep(Duration::from_millis(10));
         }
+    }
+
+    /// Sends `sig` and waits for it to exit (watchdog: 60 s).
+    pub fn stop(&mut self, sig: nix::sys::signal::Signal) -> std::process::ExitStatus {
+        self.signal(sig);
+        self.wait()
+    }
+
+    /// Waits until its `metrics.csv` holds more than `rows` rows (watchdog: 60 s).
+    pub fn wait_for_rows(&self, rows: usize) {
+        let out = self.out.as_ref().expect("a run started with --out");
+        let metrics = out.join("metrics.csv");
+        eventually(
+            &format!("the run has recorded more than {rows} ticks"),
+            Duration::from_secs(60),
+            || rows_so_far(&metrics) > rows,
+        );
+    }
+
+    /// Waits until its `robots` robot processes are all up (watchdog: 60 s).
+    pub fn wait_for_fleet(&self, robots: usize) {
+        eventually("the fleet is up", Duration::from_secs(60), || {
+            robot_pids(self.pid()).len() == robots
+        });
     }
 }
 
@@ -165,6 +205,27 @@ pub fn children_of_run(pid: u32) -> Vec<(u32, String)> {
     out
 }
 
+/// Waits until no process of supervisor `pid`'s run is left (watchdog: 20 s, for the
+/// medium's cleanup after a SIGKILLed supervisor).
+pub fn assert_no_process_left(pid: u32) {
+    eventually(
+        "no process of the run is left",
+        Duration::from_secs(20),
+        || children_of_run(pid).is_empty(),
+    );
+}
+
+/// Waits until no process and no iceoryx2 file of supervisor `pid`'s run is left
+/// (watchdog: 20 s each).
+pub fn assert_nothing_left(pid: u32) {
+    assert_no_process_left(pid);
+    eventually(
+        "no iceoryx2 file of the run is left",
+        Duration::from_secs(20),
+        || run_files(pid).is_empty(),
+    );
+}
+
 /// iceoryx2 files of runs started by supervisor `pid`.
 pub fn run_files(pid: u32) -> Vec<PathBuf> {
     let stem = format!("swarm_{pid}_");
@@ -183,6 +244,29 @@ pub fn run_files(pid: u32) -> Vec<PathBuf> {
     walk(Path::new("/dev/shm"), &stem, &mut out);
     walk(Path::new("/tmp/iceoryx2"), &stem, &mut out);
     out
+}
+
+/// Runs `supervisor run --transport <transport> --poses --out <out> <args>` to the end and
+/// returns its `poses.csv`; asserts it succeeded without a deadline miss (a miss would
+/// break determinism, which is what the poses are compared for).
+pub fn poses_of_run(args: &[&str], transport: &str, out: &Path) -> Vec<u8> {
+    let mut a: Vec<&str> = vec![
+        "run",
+        "--transport",
+        transport,
+        "--poses",
+        "--out",
+        out.to_str().unwrap(),
+    ];
+    a.extend_from_slice(args);
+    let o = run(&a);
+    assert!(o.status.success(), "{transport} {args:?}");
+    assert_eq!(
+        summary(out)["deadline_misses"],
+        0,
+        "a deadline miss would break determinism"
+    );
+    std::fs::read(out.join("poses.csv")).unwrap()
 }
 
 /// The rows of a CSV file as string records, header excluded.

@@ -29,9 +29,7 @@ fn half_the_fleet_killed_from_outside_is_detected_within_two_ticks_and_nothing_i
         out.to_str().unwrap(),
     ]);
     let metrics = out.join("metrics.csv");
-    eventually("the fleet is up", Duration::from_secs(60), || {
-        robot_pids(sup.pid()).len() == 40
-    });
+    sup.wait_for_fleet(40);
     let pids = robot_pids(sup.pid());
     // 20 victims at ticks spread over the run (fixed, so the test is repeatable).
     let victims: Vec<(u32, usize)> = (0..20u32)
@@ -73,11 +71,7 @@ fn half_the_fleet_killed_from_outside_is_detected_within_two_ticks_and_nothing_i
     assert!(causes.iter().all(|c| c == "external"));
     assert_eq!(summary(&out)["events"]["death"], 20);
     assert!(zombies_of(sup.pid()).is_empty());
-    eventually(
-        "no process of the run is left",
-        Duration::from_secs(20),
-        || children_of_run(sup.pid()).is_empty(),
-    );
+    assert_no_process_left(sup.pid());
     assert!(
         run_files(sup.pid()).is_empty(),
         "iceoryx2 files left: {:?}",
@@ -210,19 +204,8 @@ fn respawns_stop_at_the_restart_limit() {
 fn a_medium_killed_mid_run_is_noticed_and_what_was_recorded_is_saved() {
     let dir = scratch("medium-kill");
     let out = dir.join("r");
-    let mut sup = Running::start(&[
-        "run",
-        "--robots",
-        "6",
-        "--steps",
-        "1000000",
-        "--out",
-        out.to_str().unwrap(),
-    ]);
-    let metrics = out.join("metrics.csv");
-    eventually("the run is under way", Duration::from_secs(60), || {
-        rows_so_far(&metrics) > 20
-    });
+    let mut sup = Running::long_run(6, &[], &out);
+    sup.wait_for_rows(20);
     signal_pid(medium_pid(sup.pid()).unwrap(), Signal::SIGKILL);
     let status = sup.wait();
     assert!(!status.success(), "a run whose medium died exits non-zero");
@@ -230,37 +213,16 @@ fn a_medium_killed_mid_run_is_noticed_and_what_was_recorded_is_saved() {
     assert_eq!(s["reason"], "medium-died");
     assert_one_row_per_tick(&out, s["ticks_recorded"].as_u64().unwrap() as usize);
     assert!(column(&out, "events.csv", 3).contains(&"medium-death".to_string()));
-    eventually(
-        "no process of the run is left",
-        Duration::from_secs(20),
-        || children_of_run(sup.pid()).is_empty(),
-    );
-    eventually(
-        "no iceoryx2 file of the run is left",
-        Duration::from_secs(20),
-        || run_files(sup.pid()).is_empty(),
-    );
+    assert_nothing_left(sup.pid());
     let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]
 fn after_the_supervisor_is_killed_the_next_run_starts_and_ends_cleanly() {
     let dir = scratch("next-run");
-    let mut sup = Running::start(&[
-        "run",
-        "--robots",
-        "6",
-        "--steps",
-        "1000000",
-        "--out",
-        dir.join("a").to_str().unwrap(),
-    ]);
-    let metrics = dir.join("a").join("metrics.csv");
-    eventually("the run is under way", Duration::from_secs(60), || {
-        rows_so_far(&metrics) > 20
-    });
-    sup.signal(Signal::SIGKILL);
-    sup.wait();
+    let mut sup = Running::long_run(6, &[], &dir.join("a"));
+    sup.wait_for_rows(20);
+    sup.stop(Signal::SIGKILL);
     let mut next = Running::start(&[
         "run",
         "--robots",
@@ -273,12 +235,7 @@ fn after_the_supervisor_is_killed_the_next_run_starts_and_ends_cleanly() {
     assert!(next.wait().success());
     assert_one_row_per_tick(&dir.join("b"), 41);
     for p in [sup.pid(), next.pid()] {
-        eventually("no process is left", Duration::from_secs(20), || {
-            children_of_run(p).is_empty()
-        });
-        eventually("no iceoryx2 file is left", Duration::from_secs(20), || {
-            run_files(p).is_empty()
-        });
+        assert_nothing_left(p);
     }
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -3,7 +3,6 @@
 use crate::common::*;
 use iceoryx2::prelude::*;
 use shared::wire::{Action, Frame, RobotTruth, SnapshotHeader};
-use std::time::Duration;
 
 /// The iceoryx2 prefix of the run of supervisor `pid`, from its files.
 fn prefix_of(pid: u32) -> Option<String> {
@@ -93,9 +92,7 @@ fn run_with_intruder(
     a.extend(["--out", out.to_str().unwrap()]);
     let mut sup = Running::start(&a);
     let metrics = out.join("metrics.csv");
-    eventually("the run is under way", Duration::from_secs(60), || {
-        rows_so_far(&metrics) > 10
-    });
+    sup.wait_for_rows(10);
     let prefix = prefix_of(sup.pid()).expect("the run's prefix");
     intrude(&prefix, &metrics);
     assert!(sup.wait().success());

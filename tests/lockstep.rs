@@ -1,29 +1,13 @@
 //! Lockstep runs over both transports.
 
 use crate::common::*;
-use std::time::Duration;
 
 #[test]
 fn an_eight_robot_run_is_eight_robot_processes_and_one_medium_with_one_metrics_row_per_tick() {
     let dir = scratch("eight");
     let out = dir.join("run");
-    let mut sup = Running::start(&[
-        "run",
-        "--robots",
-        "8",
-        "--steps",
-        "1000000",
-        "--algorithm",
-        "alpha",
-        "--out",
-        out.to_str().unwrap(),
-    ]);
-    let metrics = out.join("metrics.csv");
-    eventually(
-        "the run has recorded 20 ticks",
-        Duration::from_secs(60),
-        || std::fs::read_to_string(&metrics).is_ok_and(|t| t.lines().count() > 20),
-    );
+    let mut sup = Running::long_run(8, &["--algorithm", "alpha"], &out);
+    sup.wait_for_rows(19);
     let kids = children_of_run(sup.pid());
     assert_eq!(
         kids.iter().filter(|(_, n)| n == "robot-agent").count(),
@@ -35,8 +19,8 @@ fn an_eight_robot_run_is_eight_robot_processes_and_one_medium_with_one_metrics_r
         1,
         "{kids:?}"
     );
-    sup.signal(nix::sys::signal::Signal::SIGTERM);
-    assert!(!sup.wait().success(), "an interrupted run exits non-zero");
+    let status = sup.stop(nix::sys::signal::Signal::SIGTERM);
+    assert!(!status.success(), "an interrupted run exits non-zero");
     let s = summary(&out);
     assert_eq!(s["reason"], "interrupted");
     let n = s["ticks_recorded"].as_u64().unwrap() as usize;
@@ -79,32 +63,18 @@ fn an_eight_robot_run_is_eight_robot_processes_and_one_medium_with_one_metrics_r
 fn both_transports_give_identical_poses_for_alpha_with_twenty_robots() {
     let dir = scratch("twins");
     let (a, b) = (dir.join("ipc"), dir.join("inproc"));
-    for (out, t) in [(&a, "iceoryx2"), (&b, "inproc")] {
-        let o = run(&[
-            "run",
-            "--robots",
-            "20",
-            "--steps",
-            "300",
-            "--algorithm",
-            "alpha",
-            "--seed",
-            "7",
-            "--transport",
-            t,
-            "--poses",
-            "--out",
-            out.to_str().unwrap(),
-        ]);
-        assert!(o.status.success());
-        assert_eq!(
-            summary(out)["deadline_misses"],
-            0,
-            "a deadline miss would break determinism"
-        );
-    }
-    let pa = std::fs::read(a.join("poses.csv")).unwrap();
-    let pb = std::fs::read(b.join("poses.csv")).unwrap();
+    let args = [
+        "--robots",
+        "20",
+        "--steps",
+        "300",
+        "--algorithm",
+        "alpha",
+        "--seed",
+        "7",
+    ];
+    let pa = poses_of_run(&args, "iceoryx2", &a);
+    let pb = poses_of_run(&args, "inproc", &b);
     assert_eq!(
         pa.iter().filter(|&&c| c == b'\n').count(),
         1 + 301 * 20,

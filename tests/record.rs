@@ -188,30 +188,11 @@ fn a_cut_recording_is_refused_with_its_last_tick_and_partial_replays_that_much()
 fn a_run_killed_with_sigkill_leaves_a_recording_readable_to_its_last_tick() {
     let dir = scratch("record-kill");
     let (f, d) = (dir.join("run.swarm"), dir.join("live"));
-    let mut sup = Running::start(&[
-        "run",
-        "--robots",
-        "8",
-        "--steps",
-        "1000000",
-        "--record",
-        s(&f),
-        "--out",
-        s(&d),
-    ]);
+    let mut sup = Running::long_run(8, &["--record", s(&f)], &d);
     let metrics = d.join("metrics.csv");
-    eventually(
-        "the run has recorded 40 ticks",
-        Duration::from_secs(60),
-        || std::fs::read_to_string(&metrics).is_ok_and(|t| t.lines().count() > 40),
-    );
-    sup.signal(nix::sys::signal::Signal::SIGKILL);
-    let _ = sup.wait();
-    eventually(
-        "the run's processes are gone",
-        Duration::from_secs(20),
-        || children_of_run(sup.pid()).is_empty(),
-    );
+    sup.wait_for_rows(39);
+    let _ = sup.stop(nix::sys::signal::Signal::SIGKILL);
+    assert_no_process_left(sup.pid());
     let o = run(&["replay", s(&f), "--out", s(&dir.join("refused"))]);
     assert_eq!(o.status.code(), Some(1));
     let t = readable_up_to(&stderr(&o)).unwrap_or_else(|| panic!("{}", stderr(&o)));
@@ -387,17 +368,7 @@ fn watch_in_tmux_follows_a_running_run_by_its_folder() {
     }
     let dir = scratch("watch-live");
     let d = dir.join("live");
-    let mut sup = Running::start(&[
-        "run",
-        "--robots",
-        "8",
-        "--steps",
-        "1000000",
-        "--out",
-        s(&d),
-        "--record",
-        s(&d.join("recording.swarm")),
-    ]);
+    let mut sup = Running::long_run(8, &["--record", s(&d.join("recording.swarm"))], &d);
     eventually(
         "the run's recording exists",
         Duration::from_secs(60),
@@ -414,7 +385,6 @@ fn watch_in_tmux_follows_a_running_run_by_its_folder() {
     assert!(tm.screen().contains("following"), "{}", tm.screen());
     tm.keys(&["q"]);
     eventually("q closes the view", Duration::from_secs(10), || !tm.alive());
-    sup.signal(nix::sys::signal::Signal::SIGTERM);
-    let _ = sup.wait();
+    let _ = sup.stop(nix::sys::signal::Signal::SIGTERM);
     let _ = std::fs::remove_dir_all(&dir);
 }

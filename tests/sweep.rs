@@ -439,8 +439,7 @@ fn an_interrupted_sweep_starts_no_new_run_and_writes_sweep_csv_for_what_ran() {
         std::time::Duration::from_secs(60),
         || finished() >= 2,
     );
-    sup.signal(nix::sys::signal::Signal::SIGINT);
-    let status = sup.wait();
+    let status = sup.stop(nix::sys::signal::Signal::SIGINT);
     assert_eq!(status.code(), Some(130), "an interrupted sweep exits 130");
     let rows = csv_rows(&out.join("sweep.csv"));
     let on_disk = std::fs::read_dir(out.join("runs")).unwrap().count();

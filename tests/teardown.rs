@@ -2,22 +2,6 @@
 
 use crate::common::*;
 use nix::sys::signal::Signal;
-use std::time::Duration;
-
-fn assert_nothing_left(pid: u32) {
-    // Processes and files go away right after the supervisor; allow the medium's cleanup
-    // (after a SIGKILLed supervisor) a bounded time.
-    eventually(
-        "no process of the run is left",
-        Duration::from_secs(20),
-        || children_of_run(pid).is_empty(),
-    );
-    eventually(
-        "no iceoryx2 file of the run is left",
-        Duration::from_secs(20),
-        || run_files(pid).is_empty(),
-    );
-}
 
 #[test]
 fn a_run_that_ends_normally_leaves_nothing_behind() {
@@ -47,26 +31,16 @@ fn a_run_that_ends_normally_leaves_nothing_behind() {
 fn interrupt_mid_run(sig: Signal, name: &str) {
     let dir = scratch(name);
     let out = dir.join("r");
-    let mut sup = Running::start(&[
-        "run",
-        "--robots",
-        "6",
-        "--steps",
-        "1000000",
-        "--out",
-        out.to_str().unwrap(),
-    ]);
-    let metrics = out.join("metrics.csv");
-    eventually("the run is under way", Duration::from_secs(60), || {
-        std::fs::read_to_string(&metrics).is_ok_and(|t| t.lines().count() > 10)
-    });
+    let mut sup = Running::long_run(6, &[], &out);
+    sup.wait_for_rows(9);
     assert!(
         !run_files(sup.pid()).is_empty(),
         "the run should have iceoryx2 files while it runs"
     );
     assert_eq!(children_of_run(sup.pid()).len(), 7);
-    sup.signal(sig);
-    sup.wait();
+    sup.stop(sig);
+    // Processes and files go away right after the supervisor; the medium's cleanup after
+    // a SIGKILLed supervisor has a bounded time.
     assert_nothing_left(sup.pid());
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -381,12 +381,8 @@ fn paused_run(
         out.to_str().unwrap(),
     ]);
     let metrics = out.join("metrics.csv");
-    eventually("the fleet is up", Duration::from_secs(60), || {
-        robot_pids(sup.pid()).len() == 10
-    });
-    eventually("the run is under way", Duration::from_secs(60), || {
-        rows_so_far(&metrics) > 50
-    });
+    sup.wait_for_fleet(10);
+    sup.wait_for_rows(50);
     let pid = robot_pids(sup.pid())[&3];
     signal_pid(pid, Signal::SIGSTOP);
     let from = rows_so_far(&metrics);
@@ -497,13 +493,8 @@ fn an_idle_async_fleet_of_fifty_robots_uses_well_under_one_core() {
         "--out",
         out.to_str().unwrap(),
     ]);
-    let metrics = out.join("metrics.csv");
-    eventually("the fleet is up", Duration::from_secs(60), || {
-        robot_pids(sup.pid()).len() == 50
-    });
-    eventually("the run is under way", Duration::from_secs(60), || {
-        rows_so_far(&metrics) > 25
-    });
+    sup.wait_for_fleet(50);
+    sup.wait_for_rows(25);
     let pids: Vec<u32> = robot_pids(sup.pid()).into_values().collect();
     let total = || pids.iter().map(|&p| cpu_ticks(p)).sum::<u64>();
     let (c0, t0) = (total(), Instant::now());
@@ -518,8 +509,7 @@ fn an_idle_async_fleet_of_fifty_robots_uses_well_under_one_core() {
         50,
         "every robot was alive throughout"
     );
-    sup.signal(Signal::SIGTERM);
-    sup.wait();
+    sup.stop(Signal::SIGTERM);
     assert!(cores < 0.5, "the idle fleet used {cores:.3} cores");
     let _ = std::fs::remove_dir_all(&dir);
 }
