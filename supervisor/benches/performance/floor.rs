@@ -60,9 +60,7 @@ pub fn run(plan: &Plan, report: &mut Report) {
                 );
                 report.bell.push(b)
             }
-            Err(e) => report
-                .failures
-                .push(format!("doorbell floor at N = {n}: {e:#}")),
+            Err(e) => report.fail(format!("doorbell floor at N = {n}"), e),
         }
         eprintln!("bench: iceoryx2-event floor at N = {n}");
         match event_floor(n, plan.floor_secs, report) {
@@ -74,9 +72,7 @@ pub fn run(plan: &Plan, report: &mut Report) {
                 );
                 report.floor.push(f)
             }
-            Err(e) => report
-                .failures
-                .push(format!("iceoryx2-event floor at N = {n}: {e:#}")),
+            Err(e) => report.fail(format!("iceoryx2-event floor at N = {n}"), e),
         }
     }
     if let Some(f) = report.floor.iter().max_by_key(|f| f.n) {

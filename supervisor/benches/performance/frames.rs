@@ -52,7 +52,7 @@ pub fn run(plan: &Plan, scratch: &Path, report: &mut Report) {
         eprintln!("bench: frame exchange at {}", human_size(size));
         match frames(size, plan.frame_round_trips, scratch, report) {
             Ok(f) => report.frames.push(f),
-            Err(e) => report.failures.push(format!("frames at {size} B: {e:#}")),
+            Err(e) => report.fail(format!("frames at {size} B"), e),
         }
     }
 }
@@ -104,6 +104,22 @@ fn iox_side(node: &iceoryx2::node::Node<Service>, tag: &str, size: usize) -> Res
         subscriber: u.subscriber_builder().create()?,
         listener: ue.listener_builder().create()?,
     })
+}
+
+/// Waits up to 30 s from `start` for the `who` child's hello sample on `side`, calling
+/// `between` after each look.
+fn await_hello(side: &IoxSide, start: Instant, who: &str, mut between: impl FnMut()) -> Result<()> {
+    loop {
+        if let Some(s) = side.subscriber.receive()? {
+            if *s.user_header() == HELLO {
+                return Ok(());
+            }
+        }
+        if start.elapsed() > Duration::from_secs(30) {
+            bail!("the {who} child did not say hello");
+        }
+        between();
+    }
 }
 
 fn send_iox(p: &Publisher<Service, [u8], u64>, header: u64, data: &[u8]) -> Result<()> {
@@ -187,18 +203,9 @@ fn busy_poll(
 ) -> Result<Stats> {
     let sp = iox_side(node, "spin", p.src.len())?;
     kids.spawn("frames-spin", 2, &[(SIZE_ENV, p.src.len().to_string())])?;
-    let start = Instant::now();
-    loop {
-        if let Some(s) = sp.subscriber.receive()? {
-            if *s.user_header() == HELLO {
-                break;
-            }
-        }
-        if start.elapsed() > Duration::from_secs(30) {
-            bail!("the spinning child did not say hello");
-        }
-        std::thread::sleep(Duration::from_micros(200));
-    }
+    await_hello(&sp, Instant::now(), "spinning", || {
+        std::thread::sleep(Duration::from_micros(200))
+    })?;
     let spin = timed_round_trips(round_trips, || {
         p.round_trip("busy-poll", |src, dst| {
             send_iox(&sp.publisher, DATA, src)?;
@@ -303,21 +310,12 @@ fn events_vs_uds(
             (SOCK_ENV, sock.display().to_string()),
         ],
     )?;
-    // The iceoryx2 child says hello with a sample.
     let start = Instant::now();
-    loop {
-        if let Some(s) = ev.subscriber.receive()? {
-            if *s.user_header() == HELLO {
-                break;
-            }
-        }
-        if start.elapsed() > Duration::from_secs(30) {
-            bail!("the iceoryx2 child did not say hello");
-        }
+    await_hello(&ev, start, "iceoryx2", || {
         let _ = waitset
             .wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, PARENT_WAKE);
         let _ = ev.listener.try_wait(|_| {});
-    }
+    })?;
     uds_listener.set_nonblocking(true)?;
     let mut stream = loop {
         match uds_listener.accept() {

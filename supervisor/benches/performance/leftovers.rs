@@ -68,14 +68,21 @@ pub fn check_run(pid: u32, report: &mut Report) {
             signal(p, Signal::SIGKILL);
         }
     }
-    let files = files_of(pid);
-    if !files.is_empty() {
-        report.leftovers.push(format!(
-            "supervisor {pid} left {} iceoryx2 files, e.g. {}",
-            files.len(),
-            files[0].display()
-        ));
-    }
+    note_files(report, &files_of(pid), |k| {
+        format!("supervisor {pid} left {k} iceoryx2 files")
+    });
+}
+
+/// Records `files` as left behind, if there are any: `what(how many)`, then the first.
+/// True if there were any.
+fn note_files(report: &mut Report, files: &[PathBuf], what: impl FnOnce(usize) -> String) -> bool {
+    let Some(first) = files.first() else {
+        return false;
+    };
+    report
+        .leftovers
+        .push(format!("{}, e.g. {}", what(files.len()), first.display()));
+    true
 }
 
 /// At the end: no child of the bench (zombies included), no file of the bench's own
@@ -107,26 +114,17 @@ pub fn check_bench(report: &mut Report) {
             kids.join(", ")
         ));
     }
-    let mine = files_of(me);
-    if !mine.is_empty() {
-        report.leftovers.push(format!(
-            "{} iceoryx2 files of the bench, e.g. {}",
-            mine.len(),
-            mine[0].display()
-        ));
+    if note_files(report, &files_of(me), |k| {
+        format!("{k} iceoryx2 files of the bench")
+    }) {
         for p in &report.prefixes {
             radio_medium::cleanup::remove_run_files(p);
         }
     }
     for &pid in &report.supervisor_pids.clone() {
-        let f = files_of(pid);
-        if !f.is_empty() {
-            report.leftovers.push(format!(
-                "{} iceoryx2 files of supervisor {pid}, e.g. {}",
-                f.len(),
-                f[0].display()
-            ));
-        }
+        note_files(report, &files_of(pid), |k| {
+            format!("{k} iceoryx2 files of supervisor {pid}")
+        });
         let c = children_of_run(pid);
         if !c.is_empty() {
             report

@@ -46,7 +46,7 @@ pub fn run(plan: &Plan, ctx: &Ctx, report: &mut Report) {
                 );
                 match measure(ctx, n, false, report) {
                     Ok(m) => report.memory.push(m),
-                    Err(e) => report.failures.push(format!("memory at N = {n}: {e:#}")),
+                    Err(e) => report.fail(format!("memory at N = {n}"), e),
                 }
             }
         }

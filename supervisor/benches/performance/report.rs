@@ -113,6 +113,11 @@ impl Targets<'_> {
 }
 
 impl Report {
+    /// Records a measurement that failed: `what`, then the error.
+    pub fn fail(&mut self, what: String, e: anyhow::Error) {
+        self.failures.push(format!("{what}: {e:#}"));
+    }
+
     pub fn render(&self, plan: &Plan, took: Duration) -> String {
         let mut o = String::new();
         let _ = writeln!(

@@ -9,10 +9,7 @@ use std::fmt::Write as _;
 impl Report {
     /// The median start-up of the iceoryx2 runs of `n` robots.
     pub fn startup(&self, n: u32) -> Option<f64> {
-        self.system
-            .get(&n)
-            .filter(|r| !r.iox.is_empty())
-            .map(|r| median(&r.iox.iter().map(|x| x.startup).collect::<Vec<_>>()))
+        self.median_of(n, |r| &r.iox, |x| x.startup)
     }
 }
 

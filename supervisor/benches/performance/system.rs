@@ -34,18 +34,26 @@ pub struct RunResult {
 }
 
 impl Report {
-    pub fn iox_tps(&self, n: u32) -> Option<f64> {
+    /// The median of `field` over the runs `runs` picks at `n` robots; None without any.
+    pub fn median_of(
+        &self,
+        n: u32,
+        runs: fn(&SystemRow) -> &[RunResult],
+        field: fn(&RunResult) -> f64,
+    ) -> Option<f64> {
         self.system
             .get(&n)
-            .filter(|r| !r.iox.is_empty())
-            .map(|r| median(&r.iox.iter().map(|x| x.tps).collect::<Vec<_>>()))
+            .map(runs)
+            .filter(|v| !v.is_empty())
+            .map(|v| median(&v.iter().map(field).collect::<Vec<_>>()))
+    }
+
+    pub fn iox_tps(&self, n: u32) -> Option<f64> {
+        self.median_of(n, |r| &r.iox, |x| x.tps)
     }
 
     pub fn inproc_tps(&self, n: u32) -> Option<f64> {
-        self.system
-            .get(&n)
-            .filter(|r| !r.inproc.is_empty())
-            .map(|r| median(&r.inproc.iter().map(|x| x.tps).collect::<Vec<_>>()))
+        self.median_of(n, |r| &r.inproc, |x| x.tps)
     }
 
     /// A 1,000-robot run over iceoryx2 was tried and none was valid.
@@ -147,9 +155,7 @@ pub fn run(plan: &Plan, ctx: &Ctx, report: &mut Report) {
                     }
                     row.inproc.push(r)
                 }
-                Err(e) => report
-                    .failures
-                    .push(format!("inproc N = {n} rep {}: {e:#}", rep + 1)),
+                Err(e) => report.fail(format!("inproc N = {n} rep {}", rep + 1), e),
             }
         }
         report.system.insert(n, row);
