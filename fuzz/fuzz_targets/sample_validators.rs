@@ -1,7 +1,8 @@
 //! Bytes → `Frame` / `Action` / `RobotTruth` → `validate` and every accessor: nothing may
 //! panic or read out of bounds, and the validators accept exactly the samples that hold
 //! the invariants a reader relies on (finite numbers, ids < robots, counts <= capacity,
-//! known codes, the right sender).
+//! known codes, the right sender), as `shared::wire::invariants` states them (the
+//! property tests use the same statement).
 //!
 //! The first byte picks the type and how the rest is read: raw (`read_unaligned` of the
 //! whole struct, zero-filled when short) or field by field from a compact encoding that
@@ -10,13 +11,11 @@
 #![no_main]
 
 use libfuzzer_sys::fuzz_target;
-use shared::geometry::BOM_SECTORS;
-use shared::wire::{
-    Action, Broadcast, Frame, HeardNeighbour, Neighbour, RobotState, RobotTruth, MAX_NEIGHBOURS,
+use shared::wire::invariants::{
+    action_ok, assert_action_accessors_in_bounds, assert_frame_accessors_in_bounds, frame_ok,
+    from_bytes, truth_ok,
 };
-use std::mem::size_of;
-
-const CAP: u32 = MAX_NEIGHBOURS as u32;
+use shared::wire::{Action, Broadcast, Frame, HeardNeighbour, Neighbour, RobotState, RobotTruth};
 
 /// Reads fields from the input, then zeros when it runs out.
 struct Bytes<'a>(&'a [u8]);
@@ -55,20 +54,6 @@ impl Bytes<'_> {
             _ => self.f64(),
         }
     }
-}
-
-/// A value of `T` from raw bytes.
-///
-/// Sound for the wire types only: they are `#[repr(C)]`, made of integers, f64 and byte
-/// arrays with explicit padding fields, so every bit pattern is a valid value (the main
-/// crate's `wire::proptests` asserts there is no implicit padding).
-fn raw<T: Copy>(data: &[u8]) -> T {
-    let mut buf = vec![0u8; size_of::<T>()];
-    let n = data.len().min(buf.len());
-    buf[..n].copy_from_slice(&data[..n]);
-    // SAFETY: `buf` holds `size_of::<T>()` initialised bytes, every bit pattern is a valid
-    // `T`, and `read_unaligned` needs no alignment.
-    unsafe { std::ptr::read_unaligned(buf.as_ptr().cast::<T>()) }
 }
 
 fn broadcast(b: &mut Bytes, sender: Option<u32>) -> Broadcast {
@@ -141,57 +126,8 @@ fn structured_action(b: &mut Bytes) -> Action {
     a
 }
 
-fn broadcast_ok(b: &Broadcast, robots: u32) -> bool {
-    b.sender < robots
-        && b.len <= CAP
-        && b.entries[..b.len as usize]
-            .iter()
-            .all(|e| e.id < robots && e.range.is_finite() && e.follow <= 1)
-}
-
-fn frame_ok(f: &Frame, bound: u32, robots: u32) -> bool {
-    f.robot == bound
-        && f.compass.is_finite()
-        && f.neighbour_count <= CAP
-        && f.broadcast_count <= CAP
-        && f.neighbours[..f.neighbour_count as usize].iter().all(|n| {
-            n.id < robots
-                && n.range.is_finite()
-                && n.bearing_sector < BOM_SECTORS
-                && n.orientation_sector < BOM_SECTORS
-        })
-        && f.broadcasts[..f.broadcast_count as usize]
-            .iter()
-            .all(|b| broadcast_ok(b, robots))
-}
-
-fn action_ok(a: &Action, bound: u32, robots: u32) -> bool {
-    a.robot == bound
-        && a.broadcast.sender == bound
-        && bound < robots
-        && a.kind <= 1
-        && a.state <= 3
-        && a.heading.is_finite()
-        && broadcast_ok(&a.broadcast, robots)
-}
-
-fn truth_ok(t: &RobotTruth) -> bool {
-    t.x.is_finite() && t.y.is_finite() && t.heading.is_finite() && t.state <= 3 && t.alive <= 1
-}
-
 fn check_frame(f: &Frame, bound: u32, robots: u32) {
-    assert_eq!(
-        f.neighbours().len(),
-        (f.neighbour_count as usize).min(MAX_NEIGHBOURS)
-    );
-    assert_eq!(
-        f.broadcasts().len(),
-        (f.broadcast_count as usize).min(MAX_NEIGHBOURS)
-    );
-    for b in &f.broadcasts {
-        assert_eq!(b.entries().len(), (b.len as usize).min(MAX_NEIGHBOURS));
-    }
-    let _ = f.is_stop();
+    assert_frame_accessors_in_bounds(f);
     let verdict = f.validate(bound, robots);
     assert_eq!(
         verdict.is_ok(),
@@ -204,11 +140,7 @@ fn check_frame(f: &Frame, bound: u32, robots: u32) {
 }
 
 fn check_action(a: &Action, bound: u32, robots: u32) {
-    assert_eq!(
-        a.broadcast.entries().len(),
-        (a.broadcast.len as usize).min(MAX_NEIGHBOURS)
-    );
-    let _ = (a.kind(), a.robot_state());
+    assert_action_accessors_in_bounds(a);
     let verdict = a.validate(bound, robots);
     assert_eq!(
         verdict.is_ok(),
@@ -235,14 +167,14 @@ fuzz_target!(|data: &[u8]| {
     let rest = b.0;
     match mode % 5 {
         0 => {
-            let f: Frame = raw(rest);
+            let f: Frame = from_bytes(rest);
             check_frame(&f, bound.unwrap_or(f.robot), robots);
         }
         1 => {
-            let a: Action = raw(rest);
+            let a: Action = from_bytes(rest);
             check_action(&a, bound.unwrap_or(a.robot), robots);
         }
-        2 => check_truth(&raw(rest)),
+        2 => check_truth(&from_bytes(rest)),
         3 => {
             let f = structured_frame(&mut b);
             check_frame(&f, bound.unwrap_or(f.robot), robots);

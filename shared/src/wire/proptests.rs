@@ -2,113 +2,19 @@
 //! arbitrary bytes, arbitrary counts, NaNs, foreign ids, junk past the valid entries —
 //! the validators and accessors never panic or read out of bounds, and a sample they
 //! accept satisfies every invariant a reader relies on. Each validator is compared with
-//! an independent statement of those invariants, so it neither accepts a bad sample nor
-//! rejects a good one.
+//! an independent statement of those invariants ([`super::invariants`], which the fuzz
+//! target uses too), so it neither accepts a bad sample nor rejects a good one.
 
+use super::invariants::{
+    action_ok, assert_action_accessors_in_bounds, assert_frame_accessors_in_bounds, frame_ok,
+    from_bytes, truth_ok,
+};
 use super::*;
 use crate::geometry::BOM_SECTORS;
 use proptest::prelude::*;
 use std::mem::size_of;
 
 const CAP: u32 = MAX_NEIGHBOURS as u32;
-
-// Every field of the wire types is an integer, an f64 or a byte array, and the explicit
-// padding fields leave no implicit padding: so every bit pattern of the right size is a
-// valid value, which makes `read_unaligned` from arbitrary bytes sound.
-const _: () = {
-    assert!(size_of::<Neighbour>() == 4 + 1 + 1 + 2 + 8);
-    assert!(size_of::<HeardNeighbour>() == 4 + 1 + 3 + 8);
-    assert!(size_of::<Broadcast>() == 4 + 4 + MAX_NEIGHBOURS * size_of::<HeardNeighbour>());
-    assert!(
-        size_of::<Frame>()
-            == 8 + 8
-                + 4
-                + 4
-                + 8
-                + 4
-                + 4
-                + MAX_NEIGHBOURS * size_of::<Neighbour>()
-                + MAX_NEIGHBOURS * size_of::<Broadcast>()
-    );
-    assert!(size_of::<Action>() == 8 + 8 + 8 + 4 + 1 + 1 + 2 + 8 + size_of::<Broadcast>());
-    assert!(size_of::<RobotTruth>() == 8 * 3 + 1 + 1 + 6);
-};
-
-/// A value of `T` from the first `size_of::<T>()` bytes of `bytes` (zero-filled if short).
-///
-/// Only for the `#[repr(C)]` wire types above, which have no invalid bit patterns.
-fn from_bytes<T: Copy>(bytes: &[u8]) -> T {
-    let mut buf = vec![0u8; size_of::<T>()];
-    let n = bytes.len().min(buf.len());
-    buf[..n].copy_from_slice(&bytes[..n]);
-    // SAFETY: `buf` holds `size_of::<T>()` initialised bytes and every bit pattern is a
-    // valid `T` (see the layout assertions); `read_unaligned` needs no alignment.
-    unsafe { std::ptr::read_unaligned(buf.as_ptr().cast::<T>()) }
-}
-
-// --- The invariants, stated independently of the validators ---
-
-fn broadcast_ok(b: &Broadcast, robots: u32) -> bool {
-    b.sender < robots
-        && b.len <= CAP
-        && b.entries[..b.len.min(CAP) as usize]
-            .iter()
-            .all(|e| e.id < robots && e.range.is_finite() && e.follow <= 1)
-}
-
-fn frame_ok(f: &Frame, bound: u32, robots: u32) -> bool {
-    f.robot == bound
-        && f.compass.is_finite()
-        && f.neighbour_count <= CAP
-        && f.broadcast_count <= CAP
-        && f.neighbours[..f.neighbour_count as usize].iter().all(|n| {
-            n.id < robots
-                && n.range.is_finite()
-                && n.bearing_sector < BOM_SECTORS
-                && n.orientation_sector < BOM_SECTORS
-        })
-        && f.broadcasts[..f.broadcast_count as usize]
-            .iter()
-            .all(|b| broadcast_ok(b, robots))
-}
-
-fn action_ok(a: &Action, bound: u32, robots: u32) -> bool {
-    a.robot == bound
-        && a.broadcast.sender == bound
-        && bound < robots
-        && a.kind <= 1
-        && a.state <= 3
-        && a.heading.is_finite()
-        && broadcast_ok(&a.broadcast, robots)
-}
-
-fn truth_ok(t: &RobotTruth) -> bool {
-    t.x.is_finite() && t.y.is_finite() && t.heading.is_finite() && t.state <= 3 && t.alive <= 1
-}
-
-/// Uses every accessor; none may panic or read past capacity, whatever the counts say.
-fn touch_frame(f: &Frame) {
-    assert_eq!(
-        f.neighbours().len(),
-        (f.neighbour_count as usize).min(MAX_NEIGHBOURS)
-    );
-    assert_eq!(
-        f.broadcasts().len(),
-        (f.broadcast_count as usize).min(MAX_NEIGHBOURS)
-    );
-    for b in f.broadcasts().iter().chain(&f.broadcasts) {
-        assert_eq!(b.entries().len(), (b.len as usize).min(MAX_NEIGHBOURS));
-    }
-    let _ = f.is_stop();
-}
-
-fn touch_action(a: &Action) {
-    assert_eq!(
-        a.broadcast.entries().len(),
-        (a.broadcast.len as usize).min(MAX_NEIGHBOURS)
-    );
-    let _ = (a.kind(), a.robot_state());
-}
 
 // --- Strategies: field-wise construction biased toward the edges ---
 
@@ -321,7 +227,7 @@ proptest! {
 
     #[test]
     fn frame_validation_matches_the_invariants((f, bound, robots) in frame()) {
-        touch_frame(&f);
+        assert_frame_accessors_in_bounds(&f);
         prop_assert_eq!(f.validate(bound, robots).is_ok(), frame_ok(&f, bound, robots), "{:?}", f.validate(bound, robots));
     }
 
@@ -355,7 +261,7 @@ proptest! {
 
     #[test]
     fn action_validation_matches_the_invariants((a, bound, robots) in action()) {
-        touch_action(&a);
+        assert_action_accessors_in_bounds(&a);
         prop_assert_eq!(a.validate(bound, robots).is_ok(), action_ok(&a, bound, robots), "{:?}", a.validate(bound, robots));
         if a.validate(bound, robots).is_ok() {
             prop_assert_eq!(a.robot_state() as u8, a.state);
@@ -377,7 +283,7 @@ proptest! {
         bound in prop::option::of(any::<u32>()),
     ) {
         let f: Frame = from_bytes(&bytes);
-        touch_frame(&f);
+        assert_frame_accessors_in_bounds(&f);
         let bound = bound.unwrap_or(f.robot);
         prop_assert_eq!(f.validate(bound, robots).is_ok(), frame_ok(&f, bound, robots));
     }
@@ -389,7 +295,7 @@ proptest! {
         bound in prop::option::of(any::<u32>()),
     ) {
         let a: Action = from_bytes(&bytes);
-        touch_action(&a);
+        assert_action_accessors_in_bounds(&a);
         let bound = bound.unwrap_or(a.robot);
         prop_assert_eq!(a.validate(bound, robots).is_ok(), action_ok(&a, bound, robots));
     }
@@ -430,7 +336,7 @@ fn a_sample_every_count_of_which_lies_is_rejected_and_still_readable() {
         f.neighbour_count = c;
         f.broadcast_count = c;
         f.broadcasts[0].len = c;
-        touch_frame(&f);
+        assert_frame_accessors_in_bounds(&f);
         assert!(matches!(
             f.validate(1, 4),
             Err(InvalidSample::OverCapacity { .. })
@@ -438,7 +344,7 @@ fn a_sample_every_count_of_which_lies_is_rejected_and_still_readable() {
     }
     let mut a = Action::new(1, 0, 0.0, RobotState::Forward);
     a.broadcast.len = u32::MAX;
-    touch_action(&a);
+    assert_action_accessors_in_bounds(&a);
     assert!(matches!(
         a.validate(1, 4),
         Err(InvalidSample::OverCapacity { .. })
