@@ -16,6 +16,8 @@ pub struct Cli {
 }
 
 /// Subcommands.
+// One value per process: the size difference between variants costs nothing.
+#[allow(clippy::large_enum_variant)]
 #[derive(Subcommand, Debug)]
 pub enum Command {
     /// Run one scenario and write its results.

@@ -1188,12 +1188,11 @@ mod tests {
 
     /// With `r = 1` the 0.1 lattice puts pairs at exactly `r` (3-4-5 triangles), where
     /// drift makes `dx² + dy²` one ulp above 1 while its square root rounds to 1: the
-    /// matrix model (and `within_radius`) counts the pair as connected, but the medium's
-    /// R*-tree pre-selection (`dx² + dy² ≤ r²`) drops it, so the micro robot does not
-    /// sense it (first seen: seed 1, tick 28, robots 19 and 9). Passes once the medium
-    /// searches slightly wider than `r` and leaves the decision to `within_radius`.
+    /// matrix model (and `within_radius`) counts the pair as connected. The medium's old
+    /// R*-tree pre-selection (`dx² + dy² ≤ r²`) dropped it (seed 1, tick 28, robots 19
+    /// and 9); its uniform grid searches wider and leaves the decision to
+    /// `within_radius`, so both agree.
     #[test]
-    #[ignore = "radio-medium's R*-tree pre-selection disagrees with within_radius one ulp above r"]
     fn macro_equals_micro_on_a_lattice_where_distances_hit_the_radius_exactly() {
         let runs = [1, 2, 3].map(|seed| {
             let (s, init) = random_case_with_radius(20, seed, 1, 1.0);

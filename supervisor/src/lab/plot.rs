@@ -437,13 +437,16 @@ pub(crate) fn write_svg_and_png(
     Ok(vec![svg, png])
 }
 
+/// A figure split in two: (header, the rest).
+pub(crate) type HeaderAndBody<DB> = (DrawingArea<DB, Shift>, DrawingArea<DB, Shift>);
+
 /// Fills `root` white and writes the title and subtitle into its top 60 pixels; returns
 /// (that header, the rest).
 pub(crate) fn draw_header<DB: DrawingBackend>(
     root: &DrawingArea<DB, Shift>,
     title: &str,
     subtitle: &str,
-) -> Result<(DrawingArea<DB, Shift>, DrawingArea<DB, Shift>), String>
+) -> Result<HeaderAndBody<DB>, String>
 where
     DB::ErrorType: 'static,
 {

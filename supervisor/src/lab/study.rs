@@ -451,9 +451,12 @@ impl Row {
     }
 }
 
+/// (aoi (p50, p99), latency (p50, p99), dropped (frames, broadcasts)).
+type TimingFigures = ((u64, u64), (u64, u64), (u64, u64));
+
 /// Per-run figures read from `metrics.csv`: (aoi p50, aoi p99, latency p50, latency p99)
 /// medians over ticks (zeros left out), and the dropped sums.
-fn timing_figures(path: &Path) -> Result<((u64, u64), (u64, u64), (u64, u64))> {
+fn timing_figures(path: &Path) -> Result<TimingFigures> {
     let (mut r, cols) = super::open_csv(
         path,
         [
@@ -1124,8 +1127,10 @@ mod tests {
         let dir = std::env::temp_dir().join(format!("study-plot-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&dir);
         std::fs::create_dir_all(&dir).unwrap();
-        let mut s = Scenario::default();
-        s.timing = Timing::Async;
+        let s = Scenario {
+            timing: Timing::Async,
+            ..Scenario::default()
+        };
         let rows: Vec<Row> = [(0.0, 1), (0.0, 2), (0.3, 3), (0.3, 5)]
             .iter()
             .map(|&(value, sub)| Row {

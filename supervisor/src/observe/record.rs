@@ -848,7 +848,7 @@ pub(crate) mod tests {
     /// algorithm, 10,000 steps (`SWARM_REC_STEPS` to change). Run with
     /// `cargo test -p supervisor --release -- --ignored --nocapture recording_a_real`.
     #[test]
-    #[ignore]
+    #[ignore = "a size and speed measurement (prints), not a check"]
     fn recording_a_real_inproc_run_of_1000_robots() {
         let steps: u64 = std::env::var("SWARM_REC_STEPS")
             .ok()
@@ -916,7 +916,7 @@ pub(crate) mod tests {
     /// and without deltas and compression. Run with
     /// `cargo test -p supervisor --release -- --ignored --nocapture recording_size`.
     #[test]
-    #[ignore]
+    #[ignore = "a size measurement (prints), not a check"]
     fn recording_size_of_1000_robots_for_10000_steps() {
         let n = 1000;
         let ticks = 10_001;
