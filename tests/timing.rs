@@ -134,6 +134,10 @@ fn cpu_ticks(pid: u32) -> u64 {
 /// Async runs with zero jitter, delay and loss end with as many sub-swarms as lockstep
 /// runs do, statistically.
 ///
+/// The comparison needs outcomes that vary between seeds: the improved default keeps
+/// every seed at one sub-swarm, so this test runs the first reading of §5.3
+/// (`bom,signal,pair`, lone U-turn), whose sub-swarm counts spread.
+///
 /// Lockstep: M = 24 seeds over the in-process transport (bit-identical to lockstep over
 /// iceoryx2, which tests/algorithms.rs checks). Async: K = 6 seeds over iceoryx2, 3 at a
 /// time. The tolerance is 4 standard errors of the difference of the two means, with the
@@ -155,6 +159,14 @@ fn async_runs_without_jitter_delay_or_loss_agree_with_lockstep_on_sub_swarms() {
         "150",
         "--algorithm",
         "improved",
+        "--follow-heading",
+        "bom",
+        "--follow-timing",
+        "signal",
+        "--follow-priority",
+        "pair",
+        "--lone-turn",
+        "uturn",
     ];
     let lockstep: Vec<f64> = (1..=24)
         .map(|seed| {
