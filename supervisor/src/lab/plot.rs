@@ -28,6 +28,8 @@
 use crate::usage::UsageError;
 use anyhow::{anyhow, Context, Result};
 use clap::Args;
+use plotters::chart::MeshStyle;
+use plotters::coord::types::RangedCoordf64;
 use plotters::coord::Shift;
 use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
@@ -255,19 +257,14 @@ where
             0f64..spec.x_max.max(1.0),
             0f64..spec.right.as_ref().map_or(1.0, |a| a.max.max(1.0)),
         );
-    chart
-        .configure_mesh()
-        .x_desc("time (ticks)")
-        .y_desc(spec.left.label.as_str())
-        .y_label_formatter(&label_number)
-        .x_label_formatter(&label_number)
-        .label_style((FONT, 14))
-        .axis_desc_style((FONT, 16))
-        .max_light_lines(1)
-        .light_line_style(RGBColor(242, 242, 242))
-        .bold_line_style(RGBColor(215, 215, 215))
-        .draw()
-        .map_err(e)?;
+    house_grid(
+        chart
+            .configure_mesh()
+            .x_desc("time (ticks)")
+            .y_desc(spec.left.label.as_str()),
+    )
+    .draw()
+    .map_err(e)?;
     if let Some(r) = &spec.right {
         chart
             .configure_secondary_axes()
@@ -435,6 +432,19 @@ pub(crate) fn write_svg_and_png(
         png_figure(&root).map_err(|e| anyhow!("drawing {}: {e}", png.display()))?;
     }
     Ok(vec![svg, png])
+}
+
+/// The grid, labels and fonts every figure shares.
+pub(crate) fn house_grid<'m, 'a, 'b, DB: DrawingBackend>(
+    m: &'m mut MeshStyle<'a, 'b, RangedCoordf64, RangedCoordf64, DB>,
+) -> &'m mut MeshStyle<'a, 'b, RangedCoordf64, RangedCoordf64, DB> {
+    m.x_label_formatter(&label_number)
+        .y_label_formatter(&label_number)
+        .label_style((FONT, 14))
+        .axis_desc_style((FONT, 16))
+        .max_light_lines(1)
+        .light_line_style(RGBColor(242, 242, 242))
+        .bold_line_style(RGBColor(215, 215, 215))
 }
 
 /// A figure split in two: (header, the rest).

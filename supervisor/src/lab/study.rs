@@ -801,7 +801,7 @@ fn summary_lines(parameter: Parameter, rows: &[Row]) -> Vec<String> {
 
 const WIDTH: u32 = 1000;
 const HEIGHT: u32 = 560;
-use crate::lab::plot::{draw_header, register_font, write_svg_and_png, FONT};
+use crate::lab::plot::{draw_header, house_grid, register_font, write_svg_and_png, FONT};
 
 fn label_number(v: &f64) -> String {
     if (v - v.round()).abs() < 1e-9 {
@@ -846,17 +846,7 @@ where
         .y_label_area_size(70)
         .build_cartesian_2d((x0 - pad)..(x1 + pad), 0f64..y_hi)
         .map_err(e)?;
-    chart
-        .configure_mesh()
-        .x_desc(f.x_label)
-        .y_desc(f.y_label)
-        .x_label_formatter(&label_number)
-        .y_label_formatter(&label_number)
-        .label_style((FONT, 14))
-        .axis_desc_style((FONT, 16))
-        .max_light_lines(1)
-        .light_line_style(RGBColor(242, 242, 242))
-        .bold_line_style(RGBColor(215, 215, 215))
+    house_grid(chart.configure_mesh().x_desc(f.x_label).y_desc(f.y_label))
         .draw()
         .map_err(e)?;
     let blue = RGBColor(0x1f, 0x77, 0xb4);
