@@ -12,3 +12,4 @@ mod sweep;
 mod teardown;
 mod timing;
 mod validation;
+mod view;

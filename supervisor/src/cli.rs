@@ -4,6 +4,7 @@
 use crate::lab::{plot::PlotArgs, study::StudyArgs, sweep::SweepArgs};
 use crate::observe::{replay::ReplayArgs, watch::WatchArgs};
 use crate::scenario::RunArgs;
+use crate::view::{render::RenderArgs, server::ServeArgs};
 use clap::{Parser, Subcommand};
 
 /// Run robot swarms as real processes over shared memory.
@@ -32,4 +33,8 @@ pub enum Command {
     Watch(WatchArgs),
     /// Sweep one timing parameter and plot what it does to the swarm.
     Study(StudyArgs),
+    /// Serve the runs of a folder to a browser: index, replay and live view, JSON API.
+    Serve(ServeArgs),
+    /// Draw a recording as an animated GIF or an MP4 video.
+    Render(RenderArgs),
 }

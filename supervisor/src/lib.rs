@@ -7,6 +7,7 @@
 //! - [`run`]: one run, start to end (`supervisor run`).
 //! - [`engines`]: the in-process transports — the inproc engine and the matrix model.
 //! - [`fleet`]: the iceoryx2 transport — medium and robot processes, CPUs, faults.
+//! - [`view`]: the browser view (`serve`) and video export (`render`).
 //! - [`observe`]: what looks at a run — the tick sink, metrics, files, events,
 //!   recordings, replay and the terminal view.
 //! - [`scenario`]: what the user asked for — flags and TOML resolved into a `Scenario`,
@@ -14,8 +15,8 @@
 //! - [`usage`]: the bad-input error every room may raise.
 //!
 //! **Dependency direction:** each room uses only rooms below it in this list, except
-//! that `engines` and `fleet` are peers that never use each other (`cli` → `lab` → `run` →
-//! `engines` | `fleet` → `observe` → `scenario` → `usage`). The unit test
+//! that `engines`, `fleet` and `view` are peers that never use each other (`cli` → `lab` →
+//! `run` → `engines` | `fleet` | `view` → `observe` → `scenario` → `usage`). The unit test
 //! `rooms::no_room_uses_a_room_above_it` reads every `crate::` path in the crate's
 //! non-test code and fails on any that points the other way.
 #![warn(missing_docs)]
@@ -28,6 +29,7 @@ pub mod observe;
 pub mod run;
 pub mod scenario;
 pub mod usage;
+pub mod view;
 
 #[cfg(test)]
 mod rooms;

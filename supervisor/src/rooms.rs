@@ -8,7 +8,7 @@ const RANKS: &[&[&str]] = &[
     &["cli"],
     &["lab"],
     &["run"],
-    &["engines", "fleet"],
+    &["engines", "fleet", "view"],
     &["observe"],
     &["scenario"],
     &["usage"],

@@ -25,16 +25,35 @@ use std::sync::atomic::AtomicBool;
 pub fn main(args: &RunArgs, stop: &AtomicBool) -> Result<u8> {
     let s = resolve(args)?;
     let dir = prepare_out(&s)?;
-    let o = execute_with(
-        &s,
-        &dir,
-        args.bin_dir.as_deref(),
-        stop,
-        args.record.as_deref(),
-        args.watch,
-    )?;
+    // The browser view reads the run's recording, so serving implies one.
+    let own_recording = dir.join(crate::observe::record::RUN_RECORDING);
+    let record = match (&args.record, args.serve) {
+        (Some(r), _) => Some(r.as_path()),
+        (None, Some(_)) => Some(own_recording.as_path()),
+        (None, None) => None,
+    };
+    let _server = match args.serve {
+        Some(addr) => Some(start_server(&dir, addr)?),
+        None => None,
+    };
+    let o = execute_with(&s, &dir, args.bin_dir.as_deref(), stop, record, args.watch)?;
     let _ = writeln!(std::io::stdout(), "{}", describe(&o));
     Ok(o.exit_code)
+}
+
+/// Serves the folder holding `dir`, and says where to look.
+fn start_server(dir: &Path, addr: std::net::SocketAddr) -> Result<crate::view::server::Server> {
+    let root = dir.parent().unwrap_or(Path::new("."));
+    let server = crate::view::server::Server::start(root, addr)?;
+    let id = dir
+        .file_name()
+        .map_or_else(String::new, |n| n.to_string_lossy().into_owned());
+    let _ = writeln!(
+        std::io::stdout(),
+        "live view: http://{}/runs/{id} (served until the run ends)",
+        server.addr
+    );
+    Ok(server)
 }
 
 /// What a finished run tells the caller.

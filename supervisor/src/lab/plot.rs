@@ -25,6 +25,7 @@
 //! into the binary, so no system font library is needed. Drawing is deterministic: the
 //! same folder gives byte-identical files.
 
+pub(crate) use crate::observe::font::{register_font, FONT};
 use crate::usage::UsageError;
 use anyhow::{anyhow, Context, Result};
 use clap::Args;
@@ -66,23 +67,6 @@ const WIDTH: u32 = 1100;
 const HEIGHT: u32 = 640;
 const LEGEND_WIDTH: u32 = 210;
 const MAX_POINTS: usize = 1000;
-/// The font every figure uses (the built-in DejaVu Sans, see [`register_font`]).
-pub(crate) const FONT: &str = "sans-serif";
-
-static DEJAVU: &[u8] = include_bytes!("../../assets/DejaVuSans.ttf");
-
-/// Makes [`FONT`] the built-in font (once per process).
-pub(crate) fn register_font() -> Result<()> {
-    static ONCE: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
-    let ok = *ONCE
-        .get_or_init(|| plotters::style::register_font(FONT, FontStyle::Normal, DEJAVU).is_ok());
-    if ok {
-        Ok(())
-    } else {
-        Err(anyhow!("the built-in font could not be loaded"))
-    }
-}
-
 /// One completed run listed in `sweep.csv`.
 #[derive(Clone, Debug)]
 struct RunRef {

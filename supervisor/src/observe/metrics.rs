@@ -94,6 +94,30 @@ pub fn components(truth: &[RobotTruth], r: f64) -> u32 {
     roots.len() as u32
 }
 
+/// Each robot's sub-swarm (components numbered in the order of their smallest robot id;
+/// `None` for the dead) and the edges `[i, j]`, `i < j`, sorted.
+pub fn component_labels(truth: &[RobotTruth], r: f64) -> (Vec<Option<u32>>, Vec<[u32; 2]>) {
+    let mut uf = UnionFind::<usize>::new(truth.len());
+    let mut links = Vec::new();
+    edges(truth, r, |i, j| {
+        uf.union(i, j);
+        links.push([i as u32, j as u32]);
+    });
+    links.sort_unstable();
+    let mut label_of_root = std::collections::HashMap::new();
+    let labels = truth
+        .iter()
+        .enumerate()
+        .map(|(i, t)| {
+            (t.alive == 1).then(|| {
+                let next = label_of_root.len() as u32;
+                *label_of_root.entry(uf.find(i)).or_insert(next)
+            })
+        })
+        .collect();
+    (labels, links)
+}
+
 /// Computes the truth-derived columns of one tick.
 pub fn compute(
     tick: u64,

@@ -1,14 +1,17 @@
 //! **observe** — everything that looks at a run without steering it: the [`sink`] every
 //! transport feeds, the swarm [`metrics`] from truth (thesis §6.2), the run's files
 //! ([`output`]: `metrics.csv`, `poses.csv`, `summary.json`, the output folder), the
-//! [`events`] log, [`record`]ings, their [`replay`], and the terminal view ([`watch`]).
+//! [`events`] log, [`record`]ings, their [`replay`], the terminal view ([`watch`]), and
+//! the display list every picture of a tick is drawn from ([`scene`]).
 //!
 //! May use: `scenario`, `usage`.
 
 pub mod events;
+pub mod font;
 pub mod metrics;
 pub mod output;
 pub mod record;
 pub mod replay;
+pub mod scene;
 pub mod sink;
 pub mod watch;
