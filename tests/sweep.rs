@@ -463,3 +463,64 @@ fn an_interrupted_sweep_starts_no_new_run_and_writes_sweep_csv_for_what_ran() {
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// Runs `supervisor args` with a watchdog: killed (and the test failed) after 60 s.
+fn run_bounded(args: &[&str]) -> std::process::Output {
+    let mut c = supervisor();
+    c.args(args)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped());
+    let mut child = c.spawn().expect("starting supervisor");
+    let start = std::time::Instant::now();
+    while child.try_wait().unwrap().is_none() {
+        if start.elapsed() > std::time::Duration::from_secs(60) {
+            let _ = child.kill();
+            let _ = child.wait();
+            panic!("supervisor {args:?} did not exit within 60 s");
+        }
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    child.wait_with_output().unwrap()
+}
+
+#[test]
+fn sweeps_and_studies_past_the_run_limit_exit_2_naming_the_flags_and_write_nothing() {
+    let dir = scratch("sweep-huge");
+    let out = dir.join("never");
+    let o = out.to_str().unwrap();
+    for (args, flags) in [
+        (
+            vec!["sweep", "--repetitions", "4294967295"],
+            &["--repetitions", "--placements"][..],
+        ),
+        (
+            vec!["sweep", "--placements", "4294967295"],
+            &["--placements", "--repetitions"][..],
+        ),
+        (
+            vec![
+                "study",
+                "timing",
+                "--parameter",
+                "jitter",
+                "--values",
+                "0,0.1",
+                "--repetitions",
+                "4294967295",
+            ],
+            &["--repetitions", "--values"][..],
+        ),
+    ] {
+        let mut full = args.clone();
+        full.extend(["--out", o]);
+        let r = run_bounded(&full);
+        let err = String::from_utf8_lossy(&r.stderr);
+        assert_eq!(r.status.code(), Some(2), "{args:?}: {err}");
+        for flag in flags {
+            assert!(err.contains(flag), "{args:?}: does not name {flag}: {err}");
+        }
+        assert!(err.contains("100000"), "{args:?}: no limit named: {err}");
+        assert!(!out.exists(), "{args:?} created the results folder");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}

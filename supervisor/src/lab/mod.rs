@@ -10,6 +10,12 @@ pub mod study;
 pub mod sweep;
 
 use anyhow::{Context, Result};
+
+/// The most runs one sweep or one study may plan. A larger grid is refused before
+/// anything is written (exit 2, naming the flags whose product passes it): each run
+/// leaves a folder and a row held in memory until the end, and 100,000 runs like the
+/// default sweep's (1000 steps, inproc) already take well over an hour on two cores.
+pub const MAX_RUNS: u64 = 100_000;
 use std::fs::File;
 use std::path::Path;
 

@@ -3,13 +3,15 @@
 use rayon::prelude::*;
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 
-/// Runs `run(job)` for every job, `workers` at a time, until `stop` is set, and calls
-/// `done(k, job, &result)` after each, `k` counting the finished ones. The results come
-/// in job order; a job not started because of `stop` has none.
-pub fn run_all<J: Sync, R: Send>(
-    jobs: &[J],
+/// Runs `run(&job(i))` for every `i` in `0..n`, `workers` at a time, until `stop` is set,
+/// and calls `done(k, job, &result)` after each, `k` counting the finished ones. A job is
+/// built by `job(i)` only when its turn comes, so a long batch costs no memory before it
+/// runs. The results come in job order; a job not started because of `stop` has none.
+pub fn run_all<J, R: Send>(
+    n: usize,
     workers: usize,
     stop: &AtomicBool,
+    job: impl Fn(usize) -> J + Sync,
     run: impl Fn(&J) -> R + Sync,
     done: impl Fn(usize, &J, &R) + Sync,
 ) -> anyhow::Result<Vec<Option<R>>> {
@@ -18,13 +20,16 @@ pub fn run_all<J: Sync, R: Send>(
         .build()?;
     let finished = AtomicUsize::new(0);
     Ok(pool.install(|| {
-        jobs.par_iter()
+        (0..n)
+            .into_par_iter()
             // One run per task: runs are long and uneven.
             .with_max_len(1)
-            .map(|job| {
+            .map(|i| {
                 if stop.load(Ordering::Relaxed) {
                     return None;
                 }
+                let job = job(i);
+                let job = &job;
                 let r = run(job);
                 done(finished.fetch_add(1, Ordering::Relaxed) + 1, job, &r);
                 Some(r)
@@ -43,9 +48,10 @@ mod tests {
         let stop = AtomicBool::new(false);
         let counted = AtomicUsize::new(0);
         let r = run_all(
-            &jobs,
+            jobs.len(),
             3,
             &stop,
+            |i| jobs[i],
             |j| j * 2,
             |k, _, _| {
                 counted.fetch_max(k, Ordering::Relaxed);
@@ -55,9 +61,10 @@ mod tests {
         assert_eq!(r, jobs.iter().map(|j| Some(j * 2)).collect::<Vec<_>>());
         assert_eq!(counted.load(Ordering::Relaxed), 40);
         let r = run_all(
-            &jobs,
+            jobs.len(),
             1,
             &stop,
+            |i| jobs[i],
             |&j| {
                 if j == 4 {
                     stop.store(true, Ordering::Relaxed);

@@ -225,8 +225,55 @@ fn usage(msg: impl Into<String>) -> UsageError {
     UsageError(msg.into())
 }
 
-/// The base scenario and the runs of a study, validated; nothing is started.
-pub fn plan(a: &TimingArgs) -> Result<(Scenario, Vec<Job>, PathBuf), UsageError> {
+/// The resolved study: its base scenario, the values, the repetitions and where it goes.
+/// Each run's [`Job`] is built when it is asked for ([`Plan::job`]).
+#[derive(Clone, Debug)]
+pub struct Plan {
+    /// The scenario every run starts from (async, iceoryx2).
+    pub base: Scenario,
+    /// The swept parameter.
+    pub parameter: Parameter,
+    /// Its values, in the order given, duplicates dropped.
+    pub values: Vec<f64>,
+    /// Runs per value.
+    pub repetitions: u32,
+    /// Results folder.
+    pub out: PathBuf,
+}
+
+impl Plan {
+    /// The number of runs.
+    pub fn len(&self) -> usize {
+        self.values.len() * self.repetitions as usize
+    }
+
+    /// Whether there is no run (never, for a plan [`plan`] returned).
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// Run `i` (`i < len()`): value `i / K`, repetition `i % K`.
+    pub fn job(&self, i: usize) -> Job {
+        let v = self.values[i / self.repetitions as usize];
+        let k = (i % self.repetitions as usize) as u32;
+        let name = format!("{}-{}-r{k}", self.parameter.name(), value_tag(v));
+        let mut s = self.base.clone();
+        self.parameter.apply(&mut s, v);
+        s.seed = self.base.seed.wrapping_add(u64::from(k));
+        s.out = Some(self.out.join("runs").join(&name));
+        Job {
+            name,
+            value: v,
+            repetition: k,
+            scenario: s,
+        }
+    }
+}
+
+/// The base scenario and the runs of a study, validated (one run per value: the seed, all
+/// a value's repetitions differ by, never makes a scenario invalid); refused when it
+/// would be more than [`MAX_RUNS`](crate::lab::MAX_RUNS) runs. Nothing is started.
+pub fn plan(a: &TimingArgs) -> Result<Plan, UsageError> {
     let mut base = match &a.config {
         Some(p) => {
             let text = std::fs::read_to_string(p)
@@ -266,9 +313,20 @@ pub fn plan(a: &TimingArgs) -> Result<(Scenario, Vec<Job>, PathBuf), UsageError>
         if !values.contains(&v) {
             values.push(v);
         }
+        if values.len() > 1000 {
+            return Err(usage("--values: more than 1000 values"));
+        }
     }
-    if values.len() > 1000 {
-        return Err(usage("--values: more than 1000 values"));
+    let runs = values.len() as u128 * u128::from(a.repetitions);
+    if runs > u128::from(crate::lab::MAX_RUNS) {
+        return Err(crate::lab::sweep::too_many_runs(
+            "study",
+            runs,
+            &[
+                (values.len() as u128, "values (--values)"),
+                (u128::from(a.repetitions), "repetitions (--repetitions)"),
+            ],
+        ));
     }
     let out = a.out.clone().unwrap_or_else(|| {
         let secs = std::time::SystemTime::now()
@@ -280,37 +338,31 @@ pub fn plan(a: &TimingArgs) -> Result<(Scenario, Vec<Job>, PathBuf), UsageError>
             rand::random::<u16>()
         ))
     });
-    let mut jobs = Vec::new();
-    for &v in &values {
-        for k in 0..a.repetitions {
-            let name = format!("{}-{}-r{k}", a.parameter.name(), value_tag(v));
-            let mut s = base.clone();
-            a.parameter.apply(&mut s, v);
-            s.seed = base.seed.wrapping_add(u64::from(k));
-            s.out = Some(out.join("runs").join(&name));
-            s.validate().map_err(|e| {
-                let flag = if e.field == a.parameter.field() {
-                    "--values".to_string()
-                } else {
-                    match e.field.as_str() {
-                        "robots" | "steps" | "seed" | "algorithm" => format!("--{}", e.field),
-                        "alpha" | "beta" => {
-                            format!("--config (field {}; --robots {})", e.field, s.robots)
-                        }
-                        other => format!("--config (field {other})"),
+    let p = Plan {
+        base,
+        parameter: a.parameter,
+        values,
+        repetitions: a.repetitions,
+        out,
+    };
+    for i in (0..p.len()).step_by(p.repetitions as usize) {
+        let Job { name, scenario, .. } = p.job(i);
+        scenario.validate().map_err(|e| {
+            let flag = if e.field == a.parameter.field() {
+                "--values".to_string()
+            } else {
+                match e.field.as_str() {
+                    "robots" | "steps" | "seed" | "algorithm" => format!("--{}", e.field),
+                    "alpha" | "beta" => {
+                        format!("--config (field {}; --robots {})", e.field, scenario.robots)
                     }
-                };
-                usage(format!("{name}: {e} [flag {flag}]"))
-            })?;
-            jobs.push(Job {
-                name,
-                value: v,
-                repetition: k,
-                scenario: s,
-            });
-        }
+                    other => format!("--config (field {other})"),
+                }
+            };
+            usage(format!("{name}: {e} [flag {flag}]"))
+        })?;
     }
-    Ok((base, jobs, out))
+    Ok(p)
 }
 
 /// A value as a folder-name tag: `0.25` → `0.25`, `20` → `20`.
@@ -567,12 +619,12 @@ pub fn main(args: &StudyArgs, stop: &AtomicBool) -> anyhow::Result<u8> {
         Study::Timing(a) => a,
         Study::Plot(p) => return replot(&p.dir),
     };
-    let (base, jobs, out) = plan(a)?;
-    let mut marker = base.clone();
-    marker.out = Some(out.clone());
+    let plan = plan(a)?;
+    let mut marker = plan.base.clone();
+    marker.out = Some(plan.out.clone());
     let dir = prepare_out(&marker)?;
     let started = Instant::now();
-    let n = jobs.len();
+    let n = plan.len();
     let workers = a.jobs.min(n).max(1);
     eprintln!(
         "supervisor study: {n} runs ({} values × {} repetitions), {workers} at a time, into {}",
@@ -581,9 +633,10 @@ pub fn main(args: &StudyArgs, stop: &AtomicBool) -> anyhow::Result<u8> {
         dir.display()
     );
     let results = crate::lab::pool::run_all(
-        &jobs,
+        n,
         workers,
         stop,
+        |i| plan.job(i),
         |job| run_job(job, a.bin_dir.as_deref(), stop),
         |k, job, (row, note)| {
             eprintln!(
@@ -1055,7 +1108,10 @@ mod tests {
 
     #[test]
     fn a_plan_has_one_async_run_per_value_and_repetition_on_shared_seeds() {
-        let (_, jobs, out) = plan(&args(Parameter::Delay, "0,20,20,50")).unwrap();
+        let jobs_of = |p: Plan| (0..p.len()).map(|i| p.job(i)).collect::<Vec<_>>();
+        let p = plan(&args(Parameter::Delay, "0,20,20,50")).unwrap();
+        let out = p.out.clone();
+        let jobs = jobs_of(p);
         assert_eq!(jobs.len(), 3 * 2, "duplicates dropped");
         assert!(jobs
             .iter()
@@ -1068,7 +1124,7 @@ mod tests {
             jobs[3].scenario.out,
             Some(out.join("runs").join("delay-20-r1"))
         );
-        let (_, jobs, _) = plan(&args(Parameter::ControlHz, "5,25")).unwrap();
+        let jobs = jobs_of(plan(&args(Parameter::ControlHz, "5,25")).unwrap());
         assert_eq!(jobs[2].scenario.asynchronous.control_hz, 25.0);
     }
 
@@ -1092,6 +1148,18 @@ mod tests {
         .unwrap_err()
         .0;
         assert!(e.contains("--robots"), "{e}");
+        let e = plan(&TimingArgs {
+            repetitions: u32::MAX,
+            ..args(Parameter::Loss, "0,0.1")
+        })
+        .unwrap_err()
+        .0;
+        assert!(
+            e.contains("--repetitions")
+                && e.contains("--values")
+                && e.contains(&crate::lab::MAX_RUNS.to_string()),
+            "{e}"
+        );
     }
 
     #[test]

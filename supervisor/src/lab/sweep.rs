@@ -5,7 +5,8 @@
 //!
 //! For every algorithm in `--algorithms`, every size `N` in `--sizes`, every parameter
 //! value, every placement `p` in `0..--placements` and every repetition `k` in
-//! `0..--repetitions` there is one run. The parameter is α (from `--alphas`) for alpha,
+//! `0..--repetitions` there is one run, at most [`MAX_RUNS`](crate::lab::MAX_RUNS) in
+//! all (a larger grid is refused, naming the flags that multiply past it). The parameter is α (from `--alphas`) for alpha,
 //! alpha-continuous and improved, and β (from `--betas`) for beta, whose runs use α = 1 for
 //! the "connected" metric. Values above `N − 1` are skipped for size `N` (so the default
 //! `1-15` means α 1-7 at size 8 and 1-15 at size 20).
@@ -556,55 +557,159 @@ fn parameters(p: &Plan, algorithm: Algorithm, n: u32) -> Vec<(u32, u32)> {
     }
 }
 
-/// Every run of the plan, in grid order, each scenario validated.
-pub fn grid(p: &Plan) -> Result<Vec<Job>, UsageError> {
-    let fixed_layouts = layout_seed_supported();
-    let mut jobs = Vec::new();
-    for &algorithm in &p.algorithms {
-        for &n in &p.sizes {
-            for (alpha, beta) in parameters(p, algorithm, n) {
-                for placement in 0..p.placements {
-                    for repetition in 0..p.repetitions {
-                        let seed = run_seed(p.seed, placement, repetition, p.repetitions);
-                        let name =
-                            format!("{algorithm}-n{n}-a{alpha}-b{beta}-p{placement}-r{repetition}");
-                        let mut s = p.base.clone();
-                        s.robots = n;
-                        s.algorithm = algorithm;
-                        s.alpha = alpha;
-                        s.beta = beta;
-                        s.seed = seed;
-                        s.placement.index = placement;
-                        s.out = Some(p.out.join("runs").join(&name));
-                        let (s, layout_seed) = match fixed_layouts
-                            .then(|| with_layout_seed(&s, p.seed))
-                            .flatten()
-                        {
-                            Some(fixed) => (fixed, p.seed),
-                            None => (s, seed),
-                        };
-                        s.validate().map_err(|e| {
-                            usage(format!("{name}: {e} [flag {}]", flag_of(&e.field)))
-                        })?;
-                        jobs.push(Job {
-                            name,
-                            placement,
-                            repetition,
-                            layout_seed,
-                            scenario: s,
-                        });
-                    }
-                }
-            }
+/// The runs of a plan, in grid order. Only the parameter sets (algorithm, size, α, β) are
+/// held; each run's [`Job`] is built when it is asked for ([`Grid::job`]).
+#[derive(Clone, Debug)]
+pub struct Grid {
+    plan: Plan,
+    /// `(algorithm, size, α, β)` of every parameter set, in grid order.
+    sets: Vec<(Algorithm, u32, u32, u32)>,
+    fixed_layouts: bool,
+}
+
+impl Grid {
+    /// The number of runs.
+    pub fn len(&self) -> usize {
+        self.sets.len() * self.per_set()
+    }
+
+    /// Whether there is no run (never, for a grid [`grid`] returned).
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    fn per_set(&self) -> usize {
+        self.plan.placements as usize * self.plan.repetitions as usize
+    }
+
+    /// Run `i` (`i < len()`): parameter set `i / (P·K)`, then placement, then repetition.
+    pub fn job(&self, i: usize) -> Job {
+        let p = &self.plan;
+        let (algorithm, n, alpha, beta) = self.sets[i / self.per_set()];
+        let within = i % self.per_set();
+        let placement = (within / p.repetitions as usize) as u32;
+        let repetition = (within % p.repetitions as usize) as u32;
+        let seed = run_seed(p.seed, placement, repetition, p.repetitions);
+        let name = format!("{algorithm}-n{n}-a{alpha}-b{beta}-p{placement}-r{repetition}");
+        let mut s = p.base.clone();
+        s.robots = n;
+        s.algorithm = algorithm;
+        s.alpha = alpha;
+        s.beta = beta;
+        s.seed = seed;
+        s.placement.index = placement;
+        s.out = Some(p.out.join("runs").join(&name));
+        let (scenario, layout_seed) = match self
+            .fixed_layouts
+            .then(|| with_layout_seed(&s, p.seed))
+            .flatten()
+        {
+            Some(fixed) => (fixed, p.seed),
+            None => (s, seed),
+        };
+        Job {
+            name,
+            placement,
+            repetition,
+            layout_seed,
+            scenario,
         }
     }
-    if jobs.is_empty() {
+
+    /// The plan it was built from.
+    pub fn plan(&self) -> &Plan {
+        &self.plan
+    }
+}
+
+/// The runs of the plan: refused (naming the flags) when the grid is empty or larger than
+/// [`MAX_RUNS`](crate::lab::MAX_RUNS), and one run of every parameter set validated
+/// (the seed and the placement index, all a set's runs differ by, never make a scenario
+/// invalid). Stops early, with what it has, once `stop` is set: the caller checks it.
+pub fn grid(p: &Plan, stop: &AtomicBool) -> Result<Grid, UsageError> {
+    // Count before building anything: the axes' product can be far beyond memory.
+    let sorted = |v: &[u32]| {
+        let mut v = v.to_vec();
+        v.sort_unstable();
+        v
+    };
+    let (alphas, betas) = (sorted(&p.alphas), sorted(&p.betas));
+    let mut sets: u128 = 0;
+    for &algorithm in &p.algorithms {
+        for &n in &p.sizes {
+            let cap = n.saturating_sub(1).max(1);
+            let values = if algorithm == Algorithm::Beta {
+                &betas
+            } else {
+                &alphas
+            };
+            sets += values.partition_point(|&v| v <= cap) as u128;
+        }
+    }
+    if sets == 0 {
         return Err(usage(format!(
             "--alphas/--betas: no value is ≤ size − 1 for any of --sizes {:?}; the grid is empty",
             p.sizes
         )));
     }
-    Ok(jobs)
+    let runs = sets * u128::from(p.placements) * u128::from(p.repetitions);
+    if runs > u128::from(crate::lab::MAX_RUNS) {
+        return Err(too_many_runs(
+            "sweep",
+            runs,
+            &[
+                (
+                    sets,
+                    "parameter sets (--algorithms × --sizes × --alphas/--betas)",
+                ),
+                (u128::from(p.placements), "placements (--placements)"),
+                (u128::from(p.repetitions), "repetitions (--repetitions)"),
+            ],
+        ));
+    }
+    let mut g = Grid {
+        plan: p.clone(),
+        sets: Vec::with_capacity(sets as usize),
+        fixed_layouts: layout_seed_supported(),
+    };
+    for &algorithm in &p.algorithms {
+        for &n in &p.sizes {
+            for (alpha, beta) in parameters(p, algorithm, n) {
+                g.sets.push((algorithm, n, alpha, beta));
+            }
+        }
+    }
+    for set in 0..g.sets.len() {
+        if stop.load(Ordering::Relaxed) {
+            break;
+        }
+        let job = g.job(set * g.per_set());
+        job.scenario
+            .validate()
+            .map_err(|e| usage(format!("{}: {e} [flag {}]", job.name, flag_of(&e.field))))?;
+    }
+    Ok(g)
+}
+
+/// The error for a batch past [`MAX_RUNS`](crate::lab::MAX_RUNS): its size as the product
+/// of its `factors` (count, what and which flag), naming the flags that multiply past it.
+pub(crate) fn too_many_runs(what: &str, runs: u128, factors: &[(u128, &str)]) -> UsageError {
+    let product = factors
+        .iter()
+        .map(|(n, name)| format!("{n} {name}"))
+        .collect::<Vec<_>>()
+        .join(" × ");
+    let largest = factors
+        .iter()
+        .max_by_key(|(n, _)| *n)
+        .map_or("", |(_, name)| name);
+    usage(format!(
+        "the {what} would be {runs} runs ({product}), more than the {} runs one {what} may plan; lower {}",
+        crate::lab::MAX_RUNS,
+        largest
+            .split_once('(')
+            .map_or(largest, |(_, f)| f.trim_end_matches(')'))
+    ))
 }
 
 /// `(tick, connected, subswarms, distance)` of every row of a run's `metrics.csv`.
@@ -829,15 +934,25 @@ fn json_escape(s: &str) -> String {
 /// a signal, 1 when some run failed.
 pub fn main(args: &SweepArgs, stop: &AtomicBool) -> anyhow::Result<u8> {
     let plan = plan(args)?;
-    let jobs = grid(&plan)?;
+    let grid = grid(&plan, stop)?;
+    if stop.load(Ordering::Relaxed) {
+        eprintln!("supervisor sweep: interrupted while planning; nothing was started");
+        return Ok(130);
+    }
     let mut marker = plan.base.clone();
     marker.out = Some(plan.out.clone());
     let dir = crate::observe::output::prepare_out(&marker)?;
     let started = Instant::now();
-    let total_work: u64 = jobs
+    let per_set = (plan.placements as usize * plan.repetitions as usize) as u64;
+    let total_work: u64 = grid
+        .sets
         .iter()
-        .map(|j| u64::from(j.scenario.robots) * (j.scenario.steps + 1))
-        .sum();
+        .map(|&(_, robots, _, _)| {
+            u64::from(robots)
+                .saturating_mul(plan.base.steps.saturating_add(1))
+                .saturating_mul(per_set)
+        })
+        .fold(0, u64::saturating_add);
     let pb = indicatif::ProgressBar::new(total_work);
     pb.set_style(
         indicatif::ProgressStyle::with_template(
@@ -846,20 +961,23 @@ pub fn main(args: &SweepArgs, stop: &AtomicBool) -> anyhow::Result<u8> {
         .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
         .progress_chars("=> "),
     );
-    let n = jobs.len();
+    let n = grid.len();
     pb.set_message(format!("0/{n} runs"));
     let workers = plan.jobs.min(n).max(1);
     let results = crate::lab::pool::run_all(
-        &jobs,
+        n,
         workers,
         stop,
+        |i| grid.job(i),
         |job| run_job(job, &dir, args.bin_dir.as_deref(), stop),
         |k, job, (_, note)| {
             if let Some(note) = note {
                 pb.println(format!("supervisor sweep: {note}"));
             }
             pb.set_message(format!("{k}/{n} runs"));
-            pb.inc(u64::from(job.scenario.robots) * (job.scenario.steps + 1));
+            pb.inc(
+                u64::from(job.scenario.robots).saturating_mul(job.scenario.steps.saturating_add(1)),
+            );
         },
     )?;
     pb.finish_and_clear();
@@ -1006,7 +1124,8 @@ mod tests {
         .unwrap();
         assert_eq!(p.base.steps, DEFAULT_STEPS);
         assert_eq!(p.base.transport, Transport::Inproc);
-        let jobs = grid(&p).unwrap();
+        let g = grid(&p, &AtomicBool::new(false)).unwrap();
+        let jobs: Vec<Job> = (0..g.len()).map(|i| g.job(i)).collect();
         // alpha and improved: α 1-7 at 8 robots, 1-15 at 20; beta: β 1, 2 at both sizes.
         assert_eq!(jobs.len(), (2 * (7 + 15) + 2 * 2) * 9);
         let names: HashSet<&str> = jobs.iter().map(|j| j.name.as_str()).collect();
@@ -1040,7 +1159,8 @@ mod tests {
             ..Default::default()
         })
         .unwrap();
-        let jobs = grid(&p).unwrap();
+        let g = grid(&p, &AtomicBool::new(false)).unwrap();
+        let jobs: Vec<Job> = (0..g.len()).map(|i| g.job(i)).collect();
         let place = |j: &Job| crate::scenario::placement::place(&j.scenario);
         let (a, b) = (&jobs[0], &jobs[1]);
         assert_eq!((a.placement, b.placement), (0, 0));
@@ -1066,7 +1186,12 @@ mod tests {
             out: Some(PathBuf::from("/nonexistent/x")),
             ..Default::default()
         };
-        let err = |a: SweepArgs| plan(&a).and_then(|p| grid(&p)).unwrap_err().0;
+        let err = |a: SweepArgs| {
+            plan(&a)
+                .and_then(|p| grid(&p, &AtomicBool::new(false)))
+                .unwrap_err()
+                .0
+        };
         assert!(err(SweepArgs {
             alphas: Some(NumList(vec![0])),
             ..base()
@@ -1110,5 +1235,42 @@ mod tests {
             ..base()
         })
         .contains("--steps"));
+    }
+
+    #[test]
+    fn a_grid_past_the_run_limit_is_refused_naming_the_flags_that_multiply_it() {
+        let big = |placements, repetitions| SweepArgs {
+            placements: Some(placements),
+            repetitions: Some(repetitions),
+            out: Some(PathBuf::from("/nonexistent/x")),
+            ..Default::default()
+        };
+        let e = grid(&plan(&big(u32::MAX, 3)).unwrap(), &AtomicBool::new(false))
+            .unwrap_err()
+            .0;
+        assert!(
+            e.contains("--placements")
+                && e.contains("--repetitions")
+                && e.contains(&crate::lab::MAX_RUNS.to_string()),
+            "{e}"
+        );
+        assert!(e.contains("lower --placements"), "{e}");
+        let e = grid(&plan(&big(3, u32::MAX)).unwrap(), &AtomicBool::new(false))
+            .unwrap_err()
+            .0;
+        assert!(e.contains("lower --repetitions"), "{e}");
+        // At the limit itself the grid is planned, and its runs are built one at a time.
+        let one = SweepArgs {
+            algorithms: Some(AlgorithmList(vec![Algorithm::Improved])),
+            sizes: Some(NumList(vec![8])),
+            alphas: Some(NumList(vec![1])),
+            ..big(1, crate::lab::MAX_RUNS as u32)
+        };
+        let g = grid(&plan(&one).unwrap(), &AtomicBool::new(false)).unwrap();
+        assert_eq!(g.len() as u64, crate::lab::MAX_RUNS);
+        assert_eq!(
+            g.job(g.len() - 1).repetition,
+            crate::lab::MAX_RUNS as u32 - 1
+        );
     }
 }
