@@ -59,3 +59,16 @@ fn sigint_to_the_supervisor_leaves_nothing_behind() {
 fn sigkill_to_the_supervisor_leaves_nothing_behind() {
     interrupt_mid_run(Signal::SIGKILL, "sigkill");
 }
+
+#[test]
+fn sighup_ends_a_run_like_sigterm_with_its_summary_and_exit_130() {
+    let dir = scratch("sighup");
+    let out = dir.join("r");
+    let mut sup = Running::long_run(6, &[], &out);
+    sup.wait_for_rows(9);
+    let status = sup.stop(Signal::SIGHUP);
+    assert_eq!(status.code(), Some(130), "a hangup is an interruption");
+    assert_eq!(summary(&out)["reason"], "interrupted");
+    assert_nothing_left(sup.pid());
+    let _ = std::fs::remove_dir_all(&dir);
+}

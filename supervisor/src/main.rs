@@ -17,7 +17,13 @@ fn main() -> ExitCode {
         .init();
     let cli = Cli::parse();
     let stop = Arc::new(AtomicBool::new(false));
-    for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+    // A closed terminal or a dropped ssh session (SIGHUP) ends a run as SIGTERM does:
+    // summary written, reason `interrupted`, exit 130.
+    for sig in [
+        signal_hook::consts::SIGINT,
+        signal_hook::consts::SIGTERM,
+        signal_hook::consts::SIGHUP,
+    ] {
         if let Err(e) = signal_hook::flag::register(sig, Arc::clone(&stop)) {
             eprintln!("supervisor: cannot install signal handler: {e}");
             return ExitCode::from(1);
