@@ -273,6 +273,26 @@ impl Tmux {
         self.cmd(&["has-session", "-t", "w"]).status.success()
     }
 
+    /// The pid of the pane's process (the command, when started with `exec`).
+    fn pane_pid(&self) -> u32 {
+        let o = self.cmd(&["display-message", "-p", "-t", "w", "#{pane_pid}"]);
+        stdout(&o)
+            .trim()
+            .parse()
+            .unwrap_or_else(|_| panic!("no pane pid: {}", stdout(&o)))
+    }
+
+    /// Kills the session: its terminal goes away.
+    fn kill_session(&self) {
+        let _ = self.cmd(&["kill-session", "-t", "w"]);
+    }
+
+    fn wait_screen(&self, what: &str, needle: &str) {
+        eventually(what, Duration::from_secs(20), || {
+            self.screen().contains(needle)
+        });
+    }
+
     /// The tick on the view's first line.
     fn tick(&self) -> Option<u64> {
         let screen = self.screen();
@@ -386,5 +406,96 @@ fn watch_in_tmux_follows_a_running_run_by_its_folder() {
     tm.keys(&["q"]);
     eventually("q closes the view", Duration::from_secs(10), || !tm.alive());
     let _ = sup.stop(nix::sys::signal::Signal::SIGTERM);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Whether process `pid` has exited (gone, or a zombie nobody reaped yet).
+fn exited(pid: u32) -> bool {
+    std::fs::read_to_string(format!("/proc/{pid}/stat")).map_or(true, |st| {
+        st.rsplit_once(')')
+            .is_some_and(|(_, rest)| rest.trim_start().starts_with('Z'))
+    })
+}
+
+#[test]
+fn watch_ends_when_its_terminal_goes_away() {
+    if !Tmux::available() {
+        eprintln!("SKIPPED watch_ends_when_its_terminal_goes_away: tmux is not installed (apt-get install -y tmux)");
+        return;
+    }
+    let dir = scratch("watch-hangup");
+    let f = dir.join("run.swarm");
+    let o = run(&[
+        "run",
+        "--robots",
+        "6",
+        "--steps",
+        "2000",
+        "--transport",
+        "inproc",
+        "--record",
+        s(&f),
+        "--out",
+        s(&dir.join("live")),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let tm = Tmux::new("hangup");
+    tm.start(&format!(
+        "exec {} watch --recording {} --speed 5",
+        s(&bin_dir().join("supervisor")),
+        s(&f)
+    ));
+    tm.wait_tick("the view shows a tick", |_| true);
+    let pid = tm.pane_pid();
+    tm.kill_session();
+    let gone = std::panic::catch_unwind(|| {
+        eventually(
+            "the watcher exits after its terminal went away",
+            Duration::from_secs(20),
+            || exited(pid),
+        )
+    });
+    if gone.is_err() {
+        signal_pid(pid, nix::sys::signal::Signal::SIGKILL);
+        panic!("supervisor watch (pid {pid}) outlived its terminal");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn run_watch_prints_progress_after_q_and_ends_interrupted_when_its_terminal_goes_away() {
+    if !Tmux::available() {
+        eprintln!("SKIPPED run_watch_prints_progress_after_q_and_ends_interrupted_when_its_terminal_goes_away: tmux is not installed (apt-get install -y tmux)");
+        return;
+    }
+    let dir = scratch("run-watch-hangup");
+    let d = dir.join("live");
+    let tm = Tmux::new("run-watch");
+    tm.start(&format!(
+        "exec {} run --robots 4 --steps 1000000 --tick-period-ms 5 --watch --bin-dir {} --out {}",
+        s(&bin_dir().join("supervisor")),
+        s(bin_dir()),
+        s(&d)
+    ));
+    tm.wait_tick("the view shows the run", |_| true);
+    let pid = tm.pane_pid();
+    tm.keys(&["q"]);
+    tm.wait_screen("the terminal is back and says the run goes on", "the run goes on");
+    tm.wait_screen("the progress line shows a tick", " of 1000000");
+    assert!(tm.alive(), "q closes the view, not the run");
+    tm.kill_session();
+    let gone = std::panic::catch_unwind(|| {
+        eventually(
+            "the run exits after its terminal went away",
+            Duration::from_secs(30),
+            || exited(pid),
+        )
+    });
+    if gone.is_err() {
+        signal_pid(pid, nix::sys::signal::Signal::SIGKILL);
+        panic!("supervisor run --watch (pid {pid}) outlived its terminal");
+    }
+    assert_eq!(summary(&d)["reason"], "interrupted");
+    assert_nothing_left(pid);
     let _ = std::fs::remove_dir_all(&dir);
 }

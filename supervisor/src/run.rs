@@ -154,7 +154,11 @@ pub fn execute_with(
         }
     }
     if let Some(v) = view {
-        // The user closes the view (q); the summary prints after.
+        // The user closes the view (q); the summary prints after. A run stopped by a
+        // signal closes it: nobody may be there to press q.
+        if stop.load(std::sync::atomic::Ordering::Relaxed) {
+            v.close();
+        }
         v.wait()?;
     }
     Ok(RunOutcome {

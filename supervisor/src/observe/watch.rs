@@ -6,11 +6,14 @@
 //! skips the rest. Keys: space play/pause, ←/→ step one tick, Home/End first/newest tick
 //! (End follows a file that is still growing), +/- (and PageDown/PageUp) seek by a
 //! twentieth of the ticks, </> halve/double the playback speed, q (or Esc, Ctrl-C) quits.
+//! So do SIGINT, SIGTERM and SIGHUP, and the terminal going away (end of file or a hangup
+//! on it, [`keys`]): the quit flags are checked between two bounded waits of the loop.
 //!
 //! [`view::render`] draws a frame from a [`view::ViewState`] and nothing else; [`App`]
 //! turns the file, the clock and the keys into that state; [`main`] and [`LiveView`] run
 //! the terminal loop.
 
+pub mod keys;
 pub mod source;
 pub mod view;
 
@@ -19,7 +22,8 @@ use crate::observe::record::RUN_RECORDING;
 use crate::usage::UsageError;
 use anyhow::{bail, Result};
 use clap::Args;
-use crossterm::event::{self, Event as TermEvent, KeyCode, KeyEvent, KeyEventKind, KeyModifiers};
+use crossterm::event::{KeyCode, KeyEvent, KeyModifiers};
+use keys::{Input, Keyboard};
 use source::Source;
 use std::collections::VecDeque;
 use std::io::IsTerminal;
@@ -78,17 +82,22 @@ pub fn main(args: &WatchArgs) -> Result<u8> {
         signal_hook::flag::register(sig, Arc::clone(&quit))?;
     }
     let mut app = App::new(Source::new(&path), label, follow, args.speed);
+    let mut keys = Keyboard::open()?;
     let mut term = ratatui::try_init()?;
-    let r = run_loop(&mut app, &mut term, &quit, &|| {});
+    let r = run_loop(&mut app, &mut term, &mut keys, &quit, &|| {});
     ratatui::restore();
-    r.map(|()| 0)
+    r.map(|_| 0)
 }
 
 /// The live view of `supervisor run --watch`, on its own thread: it reads the run's
 /// recording like `supervisor watch --run` does. Ctrl-C in the view interrupts the run
-/// (SIGINT to this process); q closes the view and lets the run go on.
+/// (SIGINT to this process), and so does the terminal going away (SIGHUP); q closes the
+/// view, restores the terminal and lets the run go on, printing its progress on one line
+/// of standard error until it ends.
 pub struct LiveView {
     handle: std::thread::JoinHandle<Result<()>>,
+    quit: Arc<AtomicBool>,
+    done: Arc<AtomicBool>,
 }
 
 impl LiveView {
@@ -97,26 +106,41 @@ impl LiveView {
         if !std::io::stdout().is_terminal() {
             bail!("--watch needs a terminal (standard output is not one)");
         }
+        let mut keys = Keyboard::open()?;
         let path = path.to_path_buf();
+        let quit = Arc::new(AtomicBool::new(false));
+        let done = Arc::new(AtomicBool::new(false));
+        let (q, d) = (Arc::clone(&quit), Arc::clone(&done));
         let handle = std::thread::Builder::new()
             .name("watch".into())
             .spawn(move || {
-                let quit = AtomicBool::new(false);
                 let mut app = App::new(Source::new(&path), label, true, 30.0);
                 let mut term = ratatui::try_init()?;
-                let interrupt = || {
-                    let _ =
-                        nix::sys::signal::kill(nix::unistd::Pid::this(), nix::sys::signal::SIGINT);
+                let signal = |sig| {
+                    let _ = nix::sys::signal::kill(nix::unistd::Pid::this(), sig);
                 };
-                let r = run_loop(&mut app, &mut term, &quit, &interrupt);
+                let r = run_loop(&mut app, &mut term, &mut keys, &q, &|| {
+                    signal(nix::sys::signal::SIGINT)
+                });
                 ratatui::restore();
-                r
+                match r? {
+                    Closed::Terminal => signal(nix::sys::signal::SIGHUP),
+                    Closed::Key if !q.load(Ordering::Relaxed) => progress(&mut app, &d),
+                    Closed::Key | Closed::Interrupt | Closed::Flag => {}
+                }
+                Ok(())
             })?;
-        Ok(Self { handle })
+        Ok(Self { handle, quit, done })
     }
 
-    /// Waits until the user closes the view.
+    /// Closes the view now (the run was stopped by a signal: nobody waits for a q).
+    pub fn close(&self) {
+        self.quit.store(true, Ordering::Relaxed);
+    }
+
+    /// Tells the view the run is over and waits until the user closes it.
     pub fn wait(self) -> Result<()> {
+        self.done.store(true, Ordering::Relaxed);
         match self.handle.join() {
             Ok(r) => r,
             Err(_) => bail!("the watch view panicked"),
@@ -124,35 +148,78 @@ impl LiveView {
     }
 }
 
+/// After q in `run --watch`: one line on standard error, rewritten twice a second, with
+/// the tick the run has reached, until the run is over (`done`) or standard error fails.
+fn progress(app: &mut App, done: &AtomicBool) {
+    use std::io::Write;
+    let mut err = std::io::stderr();
+    let steps = app.source.scenario().map_or(0, |s| s.steps);
+    let _ = writeln!(
+        err,
+        "supervisor: view closed; the run goes on (Ctrl-C stops it), the summary follows when it ends"
+    );
+    while !done.load(Ordering::Relaxed) {
+        app.source.poll(Duration::from_millis(25));
+        let tick = app
+            .source
+            .last_tick()
+            .map_or("no tick yet".to_string(), |t| format!("tick {t} of {steps}"));
+        if write!(err, "\r  {tick}   ").and_then(|()| err.flush()).is_err() {
+            return;
+        }
+        let until = Instant::now() + Duration::from_millis(500);
+        while !done.load(Ordering::Relaxed) && Instant::now() < until {
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+    let _ = writeln!(err);
+}
+
+/// Why the loop ended.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Closed {
+    /// q or Esc.
+    Key,
+    /// Ctrl-C.
+    Interrupt,
+    /// The quit flag (a signal, or the caller).
+    Flag,
+    /// The terminal went away.
+    Terminal,
+}
+
 fn run_loop(
     app: &mut App,
     term: &mut ratatui::DefaultTerminal,
+    keys: &mut Keyboard,
     quit: &AtomicBool,
     on_ctrl_c: &dyn Fn(),
-) -> Result<()> {
+) -> Result<Closed> {
     let mut prev = Instant::now();
     loop {
+        if quit.load(Ordering::Relaxed) {
+            return Ok(Closed::Flag);
+        }
         let now = Instant::now();
         app.step(now - prev);
         prev = now;
-        term.draw(|f| view::render(f, app.view()))?;
-        if quit.load(Ordering::Relaxed) {
-            return Ok(());
+        if let Err(e) = term.draw(|f| view::render(f, app.view())) {
+            if keys.hung_up() {
+                return Ok(Closed::Terminal);
+            }
+            return Err(e.into());
         }
-        let mut wait = Duration::from_millis(33);
-        while event::poll(wait)? {
-            wait = Duration::ZERO;
-            if let TermEvent::Key(k) = event::read()? {
-                if k.kind != KeyEventKind::Press {
-                    continue;
-                }
-                if k.code == KeyCode::Char('c') && k.modifiers.contains(KeyModifiers::CONTROL) {
-                    on_ctrl_c();
-                    return Ok(());
-                }
-                if app.key(k) {
-                    return Ok(());
-                }
+        let pressed = match keys.wait(Duration::from_millis(33)) {
+            Input::Gone => return Ok(Closed::Terminal),
+            Input::Keys(k) => k,
+        };
+        for k in pressed {
+            if k.code == KeyCode::Char('c') && k.modifiers.contains(KeyModifiers::CONTROL) {
+                on_ctrl_c();
+                return Ok(Closed::Interrupt);
+            }
+            if app.key(k) {
+                return Ok(Closed::Key);
             }
         }
     }
