@@ -499,3 +499,50 @@ fn run_watch_prints_progress_after_q_and_ends_interrupted_when_its_terminal_goes
     assert_nothing_left(pid);
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn bad_record_paths_and_garbage_recordings_exit_2_and_write_nothing() {
+    let dir = scratch("record-bad-input");
+    let base = ["run", "--robots", "4", "--steps", "5", "--transport", "inproc"];
+    for (record, out) in [
+        (dir.join("missing").join("x.swarm"), dir.join("o1")),
+        (dir.join("o2").join("metrics.csv"), dir.join("o2")),
+        (dir.join("o3").join("sub").join("x.swarm"), dir.join("o3")),
+    ] {
+        let mut a = base.to_vec();
+        a.extend(["--record", s(&record), "--out", s(&out)]);
+        let o = run(&a);
+        assert_eq!(o.status.code(), Some(2), "{record:?}: {}", stderr(&o));
+        assert!(stderr(&o).contains("--record"), "{}", stderr(&o));
+        assert!(!out.exists(), "{record:?}: --out was created");
+        assert!(!record.exists());
+    }
+    let garbage = dir.join("garbage.swarm");
+    std::fs::write(&garbage, b"this is not a recording\n".repeat(100)).unwrap();
+    let folder = dir.join("folder.swarm");
+    std::fs::create_dir(&folder).unwrap();
+    for f in [&garbage, &folder] {
+        let out = dir.join("replayed");
+        let o = run(&["replay", s(f), "--out", s(&out)]);
+        assert_eq!(o.status.code(), Some(2), "replay {f:?}: {}", stderr(&o));
+        assert!(!out.exists(), "replay {f:?} wrote its folder");
+        let o = run(&["watch", "--recording", s(f)]);
+        assert_eq!(o.status.code(), Some(2), "watch {f:?}: {}", stderr(&o));
+    }
+    // In a terminal too, garbage is refused before the view opens.
+    if Tmux::available() {
+        let tm = Tmux::new("garbage");
+        tm.start(&format!(
+            "{} watch --recording {}; echo exit=$?; sleep 60",
+            s(&bin_dir().join("supervisor")),
+            s(&garbage)
+        ));
+        tm.wait_screen("watch refuses the garbage and exits 2", "exit=2");
+        assert!(
+            tm.screen().contains("not a readable recording"),
+            "{}",
+            tm.screen()
+        );
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}

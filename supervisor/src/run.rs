@@ -24,6 +24,9 @@ use std::sync::atomic::AtomicBool;
 /// interrupted); bad input is a [`UsageError`].
 pub fn main(args: &RunArgs, stop: &AtomicBool) -> Result<u8> {
     let s = resolve(args)?;
+    if let Some(r) = &args.record {
+        crate::observe::record::check_record_path(r, s.out.as_deref())?;
+    }
     let dir = prepare_out(&s)?;
     let o = execute_with(
         &s,

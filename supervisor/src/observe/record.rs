@@ -174,6 +174,63 @@ counters! {
     16 => dropped_broadcasts: u32,
 }
 
+/// The files a run writes into its output folder, which `--record` may not name.
+pub const RUN_FILES: [&str; 7] = [
+    "scenario.toml",
+    "metrics.csv",
+    "events.csv",
+    "poses.csv",
+    "summary.json",
+    ".summary.json.tmp",
+    ".write-test",
+];
+
+/// Checks a `--record FILE` before anything is written: its folder exists (or is the
+/// run's `out` folder, which the run is about to create), the file does not (nothing is
+/// overwritten), and inside `out` it is none of the run's own files ([`RUN_FILES`]).
+pub fn check_record_path(
+    record: &Path,
+    out: Option<&Path>,
+) -> std::result::Result<(), crate::usage::UsageError> {
+    let bad = |why: String| {
+        Err(crate::usage::UsageError(format!(
+            "--record {}: {why}; nothing was written",
+            record.display()
+        )))
+    };
+    let lexical = |p: &Path| -> PathBuf {
+        std::path::absolute(p)
+            .unwrap_or_else(|_| p.to_path_buf())
+            .components()
+            .filter(|c| !matches!(c, std::path::Component::CurDir))
+            .collect()
+    };
+    if record.exists() || record.is_symlink() {
+        return bad("exists (a recording never overwrites a file; choose another name)".into());
+    }
+    let Some(name) = record.file_name() else {
+        return bad("not a file name".into());
+    };
+    let parent = match record.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p,
+        _ => Path::new("."),
+    };
+    let in_out = out.is_some_and(|o| lexical(o) == lexical(parent));
+    if in_out {
+        if let Some(own) = RUN_FILES.iter().find(|f| name == **f) {
+            return bad(format!(
+                "{own} is one of the run's own files in --out; choose another name"
+            ));
+        }
+    } else if !parent.is_dir() {
+        return bad(format!(
+            "folder {} does not exist (create it first, or record into --out)",
+            parent.display()
+        ));
+    }
+    Ok(())
+}
+
 impl Recording {
     /// Creates `path` (which must not exist: nothing is overwritten) and writes the header.
     pub fn create(path: &Path, s: &Scenario) -> Result<Self> {

@@ -106,10 +106,11 @@ pub fn default_out(file: &Path) -> PathBuf {
 fn open(file: &Path) -> Result<Reader<std::io::BufReader<std::fs::File>>> {
     match Reader::open(file) {
         Err(e) => Err(UsageError(format!("FILE {}: {e}", file.display())).into()),
-        Ok(Err(e)) => Err(anyhow!(
-            "{} is not a readable recording: {e}",
+        Ok(Err(e)) => Err(UsageError(format!(
+            "FILE {} is not a readable recording: {e}",
             file.display()
-        )),
+        ))
+        .into()),
         Ok(Ok(r)) => Ok(r),
     }
 }
@@ -117,8 +118,15 @@ fn open(file: &Path) -> Result<Reader<std::io::BufReader<std::fs::File>>> {
 fn scan_file(file: &Path) -> Result<Scan> {
     let f = std::fs::File::open(file)
         .map_err(|e| UsageError(format!("FILE {}: {e}", file.display())))?;
-    record::scan(std::io::BufReader::with_capacity(1 << 20, f))
-        .map_err(|e| anyhow!("{} is not a readable recording: {e}", file.display()))
+    // The scan fails only on the header: not a recording at all (bad input, exit 2). A
+    // recording damaged after its header is the scan's `problem` (an error, exit 1).
+    record::scan(std::io::BufReader::with_capacity(1 << 20, f)).map_err(|e| {
+        UsageError(format!(
+            "FILE {} is not a readable recording: {e}",
+            file.display()
+        ))
+        .into()
+    })
 }
 
 /// The `final` row of `summary.json`, as the live `Recorder` computes it.

@@ -56,9 +56,23 @@ pub fn main(args: &WatchArgs) -> Result<u8> {
     let (path, label, follow) = match (&args.recording, &args.run) {
         (Some(f), _) => {
             if !f.is_file() {
-                return Err(
-                    UsageError(format!("--recording {}: no such file", f.display())).into(),
-                );
+                let why = if f.exists() { "not a file" } else { "no such file" };
+                return Err(UsageError(format!("--recording {}: {why}", f.display())).into());
+            }
+            // Refused before the view opens: a file that is not a recording (or cannot be
+            // read) is bad input.
+            match crate::observe::record::reader::Reader::open(f) {
+                Err(e) => {
+                    return Err(UsageError(format!("--recording {}: {e}", f.display())).into())
+                }
+                Ok(Err(e)) => {
+                    return Err(UsageError(format!(
+                        "--recording {} is not a readable recording: {e}",
+                        f.display()
+                    ))
+                    .into())
+                }
+                Ok(Ok(_)) => {}
             }
             (f.clone(), f.display().to_string(), false)
         }

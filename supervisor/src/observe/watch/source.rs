@@ -53,6 +53,9 @@ pub struct Source {
     damage: Option<ReadError>,
     fatal: Option<String>,
     last_growth: Option<Instant>,
+    /// Whether a poll found no file: a file that appears afterwards was written while
+    /// watched. A file there from the first poll has not grown until its size changes.
+    seen_missing: bool,
     size: u64,
     codec: TruthCodec,
     cached: Option<TickRecord>,
@@ -74,6 +77,7 @@ impl Source {
             damage: None,
             fatal: None,
             last_growth: None,
+            seen_missing: false,
             size: 0,
             codec: TruthCodec::default(),
             cached: None,
@@ -140,8 +144,17 @@ impl Source {
         let t0 = Instant::now();
         if self.file.is_none() {
             match File::open(&self.path) {
-                Ok(f) => self.file = Some(f),
-                Err(_) => return,
+                Ok(f) => {
+                    if !self.seen_missing {
+                        // A cut or stalled file is not live just because it was opened.
+                        self.size = f.metadata().map_or(0, |m| m.len());
+                    }
+                    self.file = Some(f);
+                }
+                Err(_) => {
+                    self.seen_missing = true;
+                    return;
+                }
             }
         }
         let Some(file) = self.file.as_ref() else {
@@ -354,6 +367,31 @@ mod tests {
         src.poll(Duration::from_secs(1));
         assert!(src.finished());
         assert_eq!(src.status(), "complete (completed)");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn a_cut_recording_opened_later_is_not_shown_as_live() {
+        let dir = tempdir("source-cut");
+        let path = dir.join("cut.swarm");
+        let s = Scenario {
+            robots: 5,
+            ..Default::default()
+        };
+        let mut rec = Recording::create(&path, &s).unwrap();
+        for (h, t) in &synthetic(5, 40, 3) {
+            rec.tick(h, t).unwrap();
+        }
+        drop(rec);
+        let mut src = Source::new(&path);
+        src.poll(Duration::from_secs(1));
+        assert_eq!(src.last_tick(), Some(39));
+        assert!(!src.finished());
+        assert!(
+            src.status().starts_with("no end record yet"),
+            "{}",
+            src.status()
+        );
         let _ = std::fs::remove_dir_all(&dir);
     }
 }
