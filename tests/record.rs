@@ -480,7 +480,10 @@ fn run_watch_prints_progress_after_q_and_ends_interrupted_when_its_terminal_goes
     tm.wait_tick("the view shows the run", |_| true);
     let pid = tm.pane_pid();
     tm.keys(&["q"]);
-    tm.wait_screen("the terminal is back and says the run goes on", "the run goes on");
+    tm.wait_screen(
+        "the terminal is back and says the run goes on",
+        "the run goes on",
+    );
     tm.wait_screen("the progress line shows a tick", " of 1000000");
     assert!(tm.alive(), "q closes the view, not the run");
     tm.kill_session();
@@ -503,7 +506,15 @@ fn run_watch_prints_progress_after_q_and_ends_interrupted_when_its_terminal_goes
 #[test]
 fn bad_record_paths_and_garbage_recordings_exit_2_and_write_nothing() {
     let dir = scratch("record-bad-input");
-    let base = ["run", "--robots", "4", "--steps", "5", "--transport", "inproc"];
+    let base = [
+        "run",
+        "--robots",
+        "4",
+        "--steps",
+        "5",
+        "--transport",
+        "inproc",
+    ];
     for (record, out) in [
         (dir.join("missing").join("x.swarm"), dir.join("o1")),
         (dir.join("o2").join("metrics.csv"), dir.join("o2")),

@@ -353,6 +353,50 @@ const FLAGS: &[Case] = &[
     ),
     flags("negative seed", &["--seed=-1"], &["--seed"]),
     flags(
+        "negative robots, with a space",
+        &["--robots", "-4"],
+        &[
+            "invalid value for `robots`",
+            "-4",
+            "1..=",
+            "[flag --robots,",
+        ],
+    ),
+    flags(
+        "negative radius, with a space",
+        &["--radius", "-2.5"],
+        &["invalid value for `radius`", "-2.5", "[flag --radius,"],
+    ),
+    flags(
+        "negative steps, with a space",
+        &["--steps", "-1"],
+        &["invalid value for `steps`", "-1", "0..=100000000"],
+    ),
+    flags(
+        "negative seed, with a space",
+        &["--seed", "-1"],
+        &["invalid value for `seed`", "-1", "[flag --seed,"],
+    ),
+    flags(
+        "negative deadline with a unit",
+        &["--deadline-ms", "-2s"],
+        &[
+            "invalid value for `deadline_ms`",
+            "-2000",
+            "[flag --deadline-ms,",
+        ],
+    ),
+    flags(
+        "a time in an unknown unit",
+        &["--tick-period-ms", "5min"],
+        &["--tick-period-ms", "5min", "ms or s"],
+    ),
+    flags(
+        "a deadline in seconds past its range",
+        &["--deadline-ms", "3601s"],
+        &["invalid value for `deadline_ms`", "3601000"],
+    ),
+    flags(
         "robots 0",
         &["--robots", "0"],
         &["invalid value for `robots`", "[flag --robots,"],

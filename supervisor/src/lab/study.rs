@@ -124,7 +124,11 @@ impl Parameter {
             Some(n) => (n.trim(), true),
             None => (t, false),
         };
-        let v: f64 = num.parse().map_err(|_| format!("{t:?} is not a number"))?;
+        let v: f64 = if self == Self::Delay && !percent {
+            crate::scenario::parse_ms(num)?
+        } else {
+            num.parse().map_err(|_| format!("{t:?} is not a number"))?
+        };
         if !v.is_finite() {
             return Err(format!("{t:?} is not a finite number"));
         }
@@ -1101,6 +1105,8 @@ mod tests {
         assert_eq!(Parameter::Jitter.parse_value("25%"), Ok(0.25));
         assert_eq!(Parameter::Loss.parse_value(" 0.1 "), Ok(0.1));
         assert_eq!(Parameter::Delay.parse_value("40"), Ok(40.0));
+        assert_eq!(Parameter::Delay.parse_value("40ms"), Ok(40.0));
+        assert_eq!(Parameter::Delay.parse_value("0.04s"), Ok(40.0));
         assert!(Parameter::Delay.parse_value("40%").is_err());
         assert!(Parameter::ControlHz.parse_value("fast").is_err());
         assert!(Parameter::Jitter.parse_value("nan").is_err());

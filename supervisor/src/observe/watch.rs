@@ -56,7 +56,11 @@ pub fn main(args: &WatchArgs) -> Result<u8> {
     let (path, label, follow) = match (&args.recording, &args.run) {
         (Some(f), _) => {
             if !f.is_file() {
-                let why = if f.exists() { "not a file" } else { "no such file" };
+                let why = if f.exists() {
+                    "not a file"
+                } else {
+                    "no such file"
+                };
                 return Err(UsageError(format!("--recording {}: {why}", f.display())).into());
             }
             // Refused before the view opens: a file that is not a recording (or cannot be
@@ -177,8 +181,13 @@ fn progress(app: &mut App, done: &AtomicBool) {
         let tick = app
             .source
             .last_tick()
-            .map_or("no tick yet".to_string(), |t| format!("tick {t} of {steps}"));
-        if write!(err, "\r  {tick}   ").and_then(|()| err.flush()).is_err() {
+            .map_or("no tick yet".to_string(), |t| {
+                format!("tick {t} of {steps}")
+            });
+        if write!(err, "\r  {tick}   ")
+            .and_then(|()| err.flush())
+            .is_err()
+        {
             return;
         }
         let until = Instant::now() + Duration::from_millis(500);

@@ -31,37 +31,37 @@ pub struct RunArgs {
     #[arg(long, value_name = "FILE.toml")]
     pub config: Option<PathBuf>,
     /// Number of robots [default: 20].
-    #[arg(long, value_name = "N")]
-    pub robots: Option<u32>,
+    #[arg(long, value_name = "N", allow_negative_numbers = true, value_parser = parse_whole)]
+    pub robots: Option<Whole>,
     /// Steps to run; ticks 0..=T are recorded [default: 500].
-    #[arg(long, value_name = "T")]
-    pub steps: Option<u64>,
+    #[arg(long, value_name = "T", allow_negative_numbers = true, value_parser = parse_whole)]
+    pub steps: Option<Whole>,
     /// Run seed [default: 1].
-    #[arg(long, value_name = "S")]
-    pub seed: Option<u64>,
+    #[arg(long, value_name = "S", allow_negative_numbers = true, value_parser = parse_whole)]
+    pub seed: Option<Whole>,
     /// Controller: alpha (grid alpha; alias alpha-grid), alpha-continuous, beta, improved [default: improved].
     #[arg(long, value_name = "NAME", value_parser = clap::builder::ValueParser::new(parse_from_str::<Algorithm>))]
     pub algorithm: Option<Algorithm>,
     /// α, the neighbours a robot must keep [default: 1; 1..robots-1].
-    #[arg(long, value_name = "A")]
-    pub alpha: Option<u32>,
+    #[arg(long, value_name = "A", allow_negative_numbers = true, value_parser = parse_whole)]
+    pub alpha: Option<Whole>,
     /// β, shared connections the beta algorithm keeps [default: 1].
-    #[arg(long, value_name = "B")]
-    pub beta: Option<u32>,
+    #[arg(long, value_name = "B", allow_negative_numbers = true, value_parser = parse_whole)]
+    pub beta: Option<Whole>,
     /// Connectivity radius r [default: 1.0].
-    #[arg(long, value_name = "R")]
+    #[arg(long, value_name = "R", allow_negative_numbers = true)]
     pub radius: Option<f64>,
     /// Step length d per tick [default: 0.1].
-    #[arg(long, value_name = "D")]
+    #[arg(long, value_name = "D", allow_negative_numbers = true)]
     pub step_length: Option<f64>,
     /// Range noise: none, thesis:P (±P % with random sign), gaussian:SIGMA [default: none].
     #[arg(long, value_name = "MODEL", value_parser = clap::builder::ValueParser::new(parse_from_str::<Noise>))]
     pub noise: Option<Noise>,
     /// Avoidance radius r_a [default: 0.2; less than r].
-    #[arg(long, value_name = "RA")]
+    #[arg(long, value_name = "RA", allow_negative_numbers = true)]
     pub avoid_radius: Option<f64>,
     /// Inner radius of the bridge-avoidance annulus [default: 0.8; less than r].
-    #[arg(long, value_name = "RB")]
+    #[arg(long, value_name = "RB", allow_negative_numbers = true)]
     pub bridge_inner_radius: Option<f64>,
     /// Collision-avoidance layer [default: on].
     #[arg(long, value_name = "on|off")]
@@ -90,42 +90,42 @@ pub struct RunArgs {
     /// CPUs of the medium and robots: auto (one CPU for lockstep fleets up to 64), single, spread [default: auto].
     #[arg(long, value_name = "MODE", value_parser = clap::builder::ValueParser::new(parse_from_str::<Affinity>))]
     pub affinity: Option<Affinity>,
-    /// Lockstep deadline for a robot's action, ms [default: 2000].
-    #[arg(long, value_name = "MS")]
-    pub deadline_ms: Option<u64>,
+    /// Lockstep deadline for a robot's action, ms (or 2s) [default: 2000].
+    #[arg(long, value_name = "MS", allow_hyphen_values = true, value_parser = parse_whole_ms)]
+    pub deadline_ms: Option<Whole>,
     /// Timing mode: lockstep (deterministic) or async (free-running robots, real-time medium) [default: lockstep].
     #[arg(long, value_name = "MODE", value_parser = clap::builder::ValueParser::new(parse_from_str::<Timing>))]
     pub timing: Option<Timing>,
     /// Async: physics steps per run-clock second [default: 50].
-    #[arg(long, value_name = "HZ")]
+    #[arg(long, value_name = "HZ", allow_negative_numbers = true)]
     pub physics_hz: Option<f64>,
     /// Async: run clock / wall clock, > 1 runs faster than real time [default: 1].
-    #[arg(long, value_name = "X")]
+    #[arg(long, value_name = "X", allow_negative_numbers = true)]
     pub time_scale: Option<f64>,
     /// Async: frames per robot per run-clock second [default: 50].
-    #[arg(long, value_name = "HZ")]
+    #[arg(long, value_name = "HZ", allow_negative_numbers = true)]
     pub sense_hz: Option<f64>,
     /// Async: each robot's control-loop rate [default: 50].
-    #[arg(long, value_name = "HZ")]
+    #[arg(long, value_name = "HZ", allow_negative_numbers = true)]
     pub control_hz: Option<f64>,
     /// Async: control-period jitter as a fraction of the period, 0..1 [default: 0].
-    #[arg(long, value_name = "FRACTION")]
+    #[arg(long, value_name = "FRACTION", allow_negative_numbers = true)]
     pub jitter: Option<f64>,
     /// Async: largest per-robot clock drift, ppm (each robot draws its own, seeded) [default: 0].
-    #[arg(long, value_name = "PPM")]
+    #[arg(long, value_name = "PPM", allow_negative_numbers = true)]
     pub drift: Option<f64>,
-    /// Async: delay of broadcasts and frames, FIXED[+RANDOM] ms [default: 0].
-    #[arg(long, value_name = "MS[+MS]", value_parser = clap::builder::ValueParser::new(parse_from_str::<Delay>))]
+    /// Async: delay of broadcasts and frames, FIXED[+RANDOM] ms (or with units: 20ms+5ms, 0.02s) [default: 0].
+    #[arg(long, value_name = "MS[+MS]", allow_hyphen_values = true, value_parser = parse_delay)]
     pub radio_delay: Option<Delay>,
     /// Async: probability a broadcast or frame is lost, 0..1 [default: 0].
-    #[arg(long, value_name = "P")]
+    #[arg(long, value_name = "P", allow_negative_numbers = true)]
     pub radio_loss: Option<f64>,
-    /// Async: a robot silent this long (run-clock ms) is declared dead [default: 2000].
-    #[arg(long, value_name = "MS")]
+    /// Async: a robot silent this long (run-clock ms, or 2s) is declared dead [default: 2000].
+    #[arg(long, value_name = "MS", allow_hyphen_values = true, value_parser = parse_ms)]
     pub liveness_ms: Option<f64>,
-    /// Lockstep: shortest wall time of a tick, ms (0 = as fast as possible) [default: 0].
-    #[arg(long, value_name = "MS")]
-    pub tick_period_ms: Option<u64>,
+    /// Lockstep: shortest wall time of a tick, ms (or 0.5s; 0 = as fast as possible) [default: 0].
+    #[arg(long, value_name = "MS", allow_hyphen_values = true, value_parser = parse_whole_ms)]
+    pub tick_period_ms: Option<Whole>,
     /// Kill robots: ID[,ID...]@TICK, #N@TICK (N random live robots) or P%@TICK; repeatable.
     #[arg(long, value_name = "TARGET@TICK", value_parser = clap::builder::ValueParser::new(parse_from_str::<KillSpec>))]
     pub kill: Vec<KillSpec>,
@@ -133,20 +133,20 @@ pub struct RunArgs {
     #[arg(long, value_name = "TARGET@TICK+D", value_parser = clap::builder::ValueParser::new(parse_from_str::<PauseSpec>))]
     pub pause: Vec<PauseSpec>,
     /// Respawn every dead robot this many ticks after its death, at its last pose [default: never].
-    #[arg(long, value_name = "TICKS")]
-    pub respawn_after: Option<u64>,
+    #[arg(long, value_name = "TICKS", allow_negative_numbers = true, value_parser = parse_whole)]
+    pub respawn_after: Option<Whole>,
     /// Restart limit: at most K respawns of one robot within --restart-window ticks [default: 3].
-    #[arg(long, value_name = "K")]
-    pub max_restarts: Option<u32>,
+    #[arg(long, value_name = "K", allow_negative_numbers = true, value_parser = parse_whole)]
+    pub max_restarts: Option<Whole>,
     /// Window of the restart limit, ticks [default: 1000].
-    #[arg(long, value_name = "TICKS")]
-    pub restart_window: Option<u64>,
+    #[arg(long, value_name = "TICKS", allow_negative_numbers = true, value_parser = parse_whole)]
+    pub restart_window: Option<Whole>,
     /// Random kills: probability per live robot per tick, seeded [default: 0].
-    #[arg(long, value_name = "RATE")]
+    #[arg(long, value_name = "RATE", allow_negative_numbers = true)]
     pub chaos_kill_rate: Option<f64>,
     /// Which seeded initial layout to use [default: 0].
-    #[arg(long, value_name = "K")]
-    pub placement: Option<u32>,
+    #[arg(long, value_name = "K", allow_negative_numbers = true, value_parser = parse_whole)]
+    pub placement: Option<Whole>,
     /// Output folder; must not exist or be empty [default: a fresh folder under runs/].
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
@@ -168,27 +168,105 @@ fn parse_from_str<T: std::str::FromStr<Err = String>>(s: &str) -> Result<T, Stri
     s.parse::<T>()
 }
 
+/// A whole-number flag as typed, sign and all. The parser takes any whole number, so that
+/// a negative one (or one past its field's type) reaches validation, which names the
+/// field and what it allows, instead of clap's "unexpected argument '-4'".
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Whole(pub i128);
+
+fn parse_whole(s: &str) -> Result<Whole, String> {
+    s.trim()
+        .parse::<i128>()
+        .map(Whole)
+        .map_err(|_| format!("{s:?} is not a whole number"))
+}
+
+/// A time in milliseconds: a number (milliseconds), or a number with `ms` or `s`.
+pub fn parse_ms(s: &str) -> Result<f64, String> {
+    let t = s.trim();
+    let (num, scale) = if let Some(n) = t.strip_suffix("ms") {
+        (n, 1.0)
+    } else if let Some(n) = t.strip_suffix('s') {
+        (n, 1000.0)
+    } else {
+        (t, 1.0)
+    };
+    num.trim().parse::<f64>().map(|v| v * scale).map_err(|_| {
+        format!("{s:?} is not a time: milliseconds (20), or a number with ms or s (20ms, 1.5s)")
+    })
+}
+
+fn parse_whole_ms(s: &str) -> Result<Whole, String> {
+    let ms = parse_ms(s)?;
+    if !(ms.is_finite() && ms.fract() == 0.0 && ms.abs() < 1e30) {
+        return Err(format!("{s:?} is not a whole number of milliseconds"));
+    }
+    Ok(Whole(ms as i128))
+}
+
+/// `FIXED[+RANDOM]` milliseconds, each part a time as [`parse_ms`] reads it.
+fn parse_delay(s: &str) -> Result<Delay, String> {
+    let (f, r) = s.split_once('+').unwrap_or((s, "0"));
+    Ok(Delay {
+        fixed_ms: parse_ms(f)?,
+        random_ms: parse_ms(r)?,
+    })
+}
+
+/// A whole-number flag's value that its field's type cannot hold: the field (as
+/// `Scenario::validate` names it), the value, and what the type allows.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct OutOfType {
+    /// The scenario field.
+    pub field: &'static str,
+    /// The value given.
+    pub value: i128,
+    /// The type's range, `0..=MAX`.
+    pub range: String,
+}
+
 impl RunArgs {
-    /// Applies the flags given over `s`.
-    pub fn apply(&self, s: &mut shared::scenario::Scenario) {
+    /// Applies the flags given over `s`. A whole-number flag its field's type cannot hold
+    /// (a negative count, say) sets the field to the type's maximum and is returned, the
+    /// first such one, so that the caller reports it with the validator's range.
+    pub fn apply(&self, s: &mut shared::scenario::Scenario) -> Option<OutOfType> {
+        let mut bad = None;
+        fn whole<T: TryFrom<i128> + Copy + std::fmt::Display>(
+            v: Option<Whole>,
+            field: &'static str,
+            max: T,
+            bad: &mut Option<OutOfType>,
+        ) -> Option<T> {
+            let v = v?;
+            Some(T::try_from(v.0).unwrap_or_else(|_| {
+                bad.get_or_insert(OutOfType {
+                    field,
+                    value: v.0,
+                    range: format!("0..={max}"),
+                });
+                max
+            }))
+        }
+        macro_rules! set_whole {
+            ($($f:ident => $field:literal as $t:ty),*) => { $(
+                if let Some(v) = whole(self.$f, $field, <$t>::MAX, &mut bad) { s.$f = v; }
+            )* };
+        }
+        set_whole!(robots => "robots" as u32, steps => "steps" as u64, seed => "seed" as u64,
+            alpha => "alpha" as u32, beta => "beta" as u32, deadline_ms => "deadline_ms" as u64,
+            tick_period_ms => "tick_period_ms" as u64);
         macro_rules! set {
             ($($f:ident),*) => { $( if let Some(v) = self.$f.clone() { s.$f = v; } )* };
         }
         set!(
-            robots,
-            steps,
-            seed,
             algorithm,
-            alpha,
-            beta,
             radius,
             step_length,
             noise,
             avoid_radius,
             bridge_inner_radius,
             transport,
-            affinity,
-            deadline_ms
+            affinity
         );
         set!(follow_heading, follow_timing, follow_priority, lone_turn);
         if let Some(v) = self.collision_avoidance {
@@ -200,16 +278,13 @@ impl RunArgs {
         if self.control.is_some() {
             s.control = self.control;
         }
-        if let Some(k) = self.placement {
+        if let Some(k) = whole(self.placement, "placement.index", u32::MAX, &mut bad) {
             s.placement.index = k;
         }
         if self.out.is_some() {
             s.out = self.out.clone();
         }
         s.poses |= self.poses;
-        if let Some(v) = self.tick_period_ms {
-            s.tick_period_ms = v;
-        }
         if let Some(v) = self.timing {
             s.timing = v;
         }
@@ -221,17 +296,61 @@ impl RunArgs {
         let f = &mut s.faults;
         f.kill.extend(self.kill.iter().cloned());
         f.pause.extend(self.pause.iter().cloned());
-        if self.respawn_after.is_some() {
-            f.respawn_after = self.respawn_after;
+        if let Some(v) = whole(
+            self.respawn_after,
+            "faults.respawn_after",
+            u64::MAX,
+            &mut bad,
+        ) {
+            f.respawn_after = Some(v);
         }
-        if let Some(v) = self.max_restarts {
+        if let Some(v) = whole(self.max_restarts, "faults.max_restarts", u32::MAX, &mut bad) {
             f.max_restarts = v;
         }
-        if let Some(v) = self.restart_window {
+        if let Some(v) = whole(
+            self.restart_window,
+            "faults.restart_window",
+            u64::MAX,
+            &mut bad,
+        ) {
             f.restart_window = v;
         }
         if let Some(v) = self.chaos_kill_rate {
             f.chaos_kill_rate = v;
         }
+        bad
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn times_take_ms_or_s_and_whole_numbers_keep_their_sign() {
+        assert_eq!(parse_ms("20"), Ok(20.0));
+        assert_eq!(parse_ms("20ms"), Ok(20.0));
+        assert_eq!(parse_ms(" 1.5s "), Ok(1500.0));
+        assert_eq!(parse_ms("-1s"), Ok(-1000.0));
+        assert!(parse_ms("5min").unwrap_err().contains("ms or s"));
+        assert_eq!(parse_whole_ms("2s"), Ok(Whole(2000)));
+        assert!(parse_whole_ms("1.5ms").is_err());
+        assert_eq!(
+            parse_delay("20ms+0.01s"),
+            Ok(Delay {
+                fixed_ms: 20.0,
+                random_ms: 10.0
+            })
+        );
+        assert_eq!(parse_whole("-4"), Ok(Whole(-4)));
+        let mut s = shared::scenario::Scenario::default();
+        let args = RunArgs {
+            robots: Some(Whole(-4)),
+            seed: Some(Whole(7)),
+            ..Default::default()
+        };
+        let bad = args.apply(&mut s).unwrap();
+        assert_eq!((bad.field, bad.value), ("robots", -4));
+        assert_eq!(s.seed, 7);
     }
 }

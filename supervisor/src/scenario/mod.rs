@@ -8,7 +8,7 @@ mod args;
 mod binaries;
 pub mod placement;
 
-pub use args::{RunArgs, Switch};
+pub use args::{parse_ms, OutOfType, RunArgs, Switch, Whole};
 pub use binaries::Binaries;
 
 use crate::usage::UsageError;
@@ -25,14 +25,27 @@ pub fn resolve(args: &RunArgs) -> Result<Scenario, UsageError> {
         }
         None => Scenario::default(),
     };
-    args.apply(&mut s);
-    s.validate().map_err(|e| {
-        let hint = match flag_for(&e.field) {
-            Some(flag) => format!("flag {flag}, or `{}` in the scenario file", e.field),
-            None => format!("`{}` in the scenario file", e.field),
+    let out_of_type = args.apply(&mut s);
+    let hint = |field: &str| match flag_for(field) {
+        Some(flag) => format!("flag {flag}, or `{field}` in the scenario file"),
+        None => format!("`{field}` in the scenario file"),
+    };
+    if let Some(o) = out_of_type {
+        // The field holds its type's maximum now: the validator's range for it, if the
+        // maximum is out of range too, else the type's.
+        let allowed = match s.validate() {
+            Err(e) if e.field == o.field => e.allowed,
+            _ => o.range,
         };
-        UsageError(format!("{e} [{hint}]"))
-    })?;
+        let e = shared::scenario::ScenarioError {
+            field: o.field.into(),
+            value: o.value.to_string(),
+            allowed,
+        };
+        return Err(UsageError(format!("{e} [{}]", hint(o.field))));
+    }
+    s.validate()
+        .map_err(|e| UsageError(format!("{e} [{}]", hint(&e.field))))?;
     if s.transport == Transport::Iceoryx2 {
         Binaries::locate(args.bin_dir.as_deref()).map_err(|e| UsageError(format!("{e:#}")))?;
     }

@@ -185,8 +185,16 @@ mod tests {
         );
         assert_eq!(codes(b"\x1b"), [KeyCode::Esc]);
         assert_eq!(codes(b"\x1b[1;5C"), [KeyCode::Right]);
-        assert_eq!(codes(b"\x1b[2~x"), [KeyCode::Char('x')], "unknown sequence skipped");
-        assert_eq!(codes(b"a\x1b[1"), [KeyCode::Char('a')], "cut sequence dropped");
+        assert_eq!(
+            codes(b"\x1b[2~x"),
+            [KeyCode::Char('x')],
+            "unknown sequence skipped"
+        );
+        assert_eq!(
+            codes(b"a\x1b[1"),
+            [KeyCode::Char('a')],
+            "cut sequence dropped"
+        );
         assert_eq!(codes("é q".as_bytes()), [' ', 'q'].map(KeyCode::Char));
         let ctrl_c = parse(b"\x03");
         assert_eq!(ctrl_c[0].code, KeyCode::Char('c'));
