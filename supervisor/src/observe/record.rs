@@ -828,6 +828,19 @@ pub(crate) mod tests {
     }
 
     #[test]
+    fn bytes_after_the_end_record_are_reported_not_dropped() {
+        let (mut bytes, _, _) = sample(5, 40, RecordOptions::default(), true);
+        assert!(scan(&bytes[..]).unwrap().complete());
+        bytes.extend_from_slice(b"appended");
+        let sc = scan(&bytes[..]).unwrap();
+        assert!(!sc.complete());
+        assert_eq!(sc.trailing, 8);
+        let text = sc.problem_text().unwrap();
+        assert!(text.contains("8 bytes follow the end record"), "{text}");
+        assert!(text.contains("readable up to tick 39"), "{text}");
+    }
+
+    #[test]
     fn a_flipped_byte_anywhere_is_detected_and_the_ticks_before_it_stay_readable() {
         let (bytes, _, _) = sample(5, 40, RecordOptions::default(), true);
         let (start, ends) = tick_ends(&bytes);

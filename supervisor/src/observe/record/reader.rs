@@ -247,6 +247,8 @@ pub struct Scan {
     pub problem: Option<ReadError>,
     /// Bytes readable (header and good frames).
     pub good_bytes: u64,
+    /// Bytes after the end record (a whole recording has none).
+    pub trailing: u64,
 }
 
 impl Scan {
@@ -255,9 +257,10 @@ impl Scan {
         self.last_tick.map_or(0, |t| t + 1)
     }
 
-    /// Whether the file is whole: every frame good, up to the end record.
+    /// Whether the file is whole: every frame good, up to the end record, and nothing
+    /// after it.
     pub fn complete(&self) -> bool {
-        self.problem.is_none() && self.end.is_some()
+        self.problem.is_none() && self.end.is_some() && self.trailing == 0
     }
 
     /// One sentence on what is missing, if anything.
@@ -268,6 +271,12 @@ impl Scan {
                 Some(t) => format!("the recording stops after tick {t} without its end record (the run was killed, or is still running); readable up to tick {t} ({} ticks)", t + 1),
                 None => "the recording holds no tick and no end record".to_string(),
             }),
+            (None, Some(_)) if self.trailing > 0 => Some(format!(
+                "{} bytes follow the end record at byte {} (the file was appended to or damaged); readable up to tick {}",
+                self.trailing,
+                self.good_bytes,
+                self.last_tick.map_or("none".to_string(), |t| t.to_string())
+            )),
             (None, Some(_)) => None,
         }
     }
@@ -286,7 +295,14 @@ pub fn scan<R: Read>(r: R) -> Result<Scan, ReadError> {
             Err(e) => break Some(e),
         }
     };
+    // Anything after the end record is counted, not silently dropped.
+    let trailing = if problem.is_none() && rd.end.is_some() {
+        std::io::copy(&mut rd.r, &mut std::io::sink()).unwrap_or(0)
+    } else {
+        0
+    };
     Ok(Scan {
+        trailing,
         header: rd.header.clone(),
         scenario: rd.scenario.clone(),
         last_tick: rd.last_tick,
