@@ -591,3 +591,25 @@ fn a_timing_study_writes_its_table_runs_and_plots() {
     assert!(!dir.join("bad").exists());
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn the_summary_line_of_an_async_run_says_async() {
+    let dir = scratch("async-summary-line");
+    let out = dir.join("r");
+    let o = run(&[
+        "run",
+        "--timing",
+        "async",
+        "--robots",
+        "4",
+        "--steps",
+        "20",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success());
+    let text = String::from_utf8_lossy(&o.stdout);
+    let first = text.lines().next().unwrap_or("");
+    assert!(first.contains("over iceoryx2 (async)"), "{text}");
+    let _ = std::fs::remove_dir_all(&dir);
+}

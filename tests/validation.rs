@@ -387,6 +387,16 @@ const FLAGS: &[Case] = &[
         ],
     ),
     flags(
+        "an async-only flag in a lockstep run",
+        &["--jitter", "0.2"],
+        &["--jitter", "--timing async", "lockstep"],
+    ),
+    flags(
+        "an async-only delay in a lockstep run",
+        &["--radio-delay", "20ms"],
+        &["--radio-delay", "--timing async"],
+    ),
+    flags(
         "a time in an unknown unit",
         &["--tick-period-ms", "5min"],
         &["--tick-period-ms", "5min", "ms or s"],

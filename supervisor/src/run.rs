@@ -176,8 +176,8 @@ pub fn describe(o: &RunOutcome) -> String {
     let s = &o.summary;
     let f = s.r#final.unwrap_or_default();
     let mut out = format!(
-        "{} robots, {} steps, {} over {}, seed {}: {}\n  final tick {}: alive {}, connected {}, sub-swarms {}, distance {:.3}\n  {:.0} ticks/s over {:.2} s wall; {} deadline misses; {} invalid samples\n  results in {}",
-        s.robots, s.steps, s.algorithm, s.transport, s.seed, s.reason, f.tick, f.alive, f.connected, f.subswarms, f.distance, s.ticks_per_second, s.wall_seconds, s.deadline_misses, s.invalid_samples.action + s.invalid_samples.snapshot, o.dir.display()
+        "{} robots, {} steps, {} over {}{}, seed {}: {}\n  final tick {}: alive {}, connected {}, sub-swarms {}, distance {:.3}\n  {:.0} ticks/s over {:.2} s wall; {} deadline misses; {} invalid samples\n  results in {}",
+        s.robots, s.steps, s.algorithm, s.transport, if s.scenario.timing == shared::scenario::Timing::Async { " (async)" } else { "" }, s.seed, s.reason, f.tick, f.alive, f.connected, f.subswarms, f.distance, s.ticks_per_second, s.wall_seconds, s.deadline_misses, s.invalid_samples.action + s.invalid_samples.snapshot, o.dir.display()
     );
     if let Some(d) = &s.detail {
         out.push_str(&format!("\n  {d}"));

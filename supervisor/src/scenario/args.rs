@@ -226,6 +226,24 @@ pub struct OutOfType {
 }
 
 impl RunArgs {
+    /// The async-only flags given (they mean nothing in lockstep, which refuses them).
+    pub fn async_only_flags(&self) -> Vec<&'static str> {
+        [
+            ("--physics-hz", self.physics_hz.is_some()),
+            ("--time-scale", self.time_scale.is_some()),
+            ("--sense-hz", self.sense_hz.is_some()),
+            ("--control-hz", self.control_hz.is_some()),
+            ("--jitter", self.jitter.is_some()),
+            ("--drift", self.drift.is_some()),
+            ("--radio-delay", self.radio_delay.is_some()),
+            ("--radio-loss", self.radio_loss.is_some()),
+            ("--liveness-ms", self.liveness_ms.is_some()),
+        ]
+        .into_iter()
+        .filter_map(|(f, given)| given.then_some(f))
+        .collect()
+    }
+
     /// Applies the flags given over `s`. A whole-number flag its field's type cannot hold
     /// (a negative count, say) sets the field to the type's maximum and is returned, the
     /// first such one, so that the caller reports it with the validator's range.

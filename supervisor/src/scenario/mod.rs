@@ -46,6 +46,13 @@ pub fn resolve(args: &RunArgs) -> Result<Scenario, UsageError> {
     }
     s.validate()
         .map_err(|e| UsageError(format!("{e} [{}]", hint(&e.field))))?;
+    if s.timing == shared::scenario::Timing::Lockstep {
+        if let Some(flag) = args.async_only_flags().first() {
+            return Err(UsageError(format!(
+                "{flag}: only with --timing async; this run is lockstep, where it would be stored and ignored (add --timing async, or drop {flag})"
+            )));
+        }
+    }
     if s.transport == Transport::Iceoryx2 {
         Binaries::locate(args.bin_dir.as_deref()).map_err(|e| UsageError(format!("{e:#}")))?;
     }
