@@ -333,12 +333,10 @@ pub fn plan(a: &TimingArgs) -> Result<Plan, UsageError> {
         ));
     }
     let out = a.out.clone().unwrap_or_else(|| {
-        let secs = std::time::SystemTime::now()
-            .duration_since(std::time::UNIX_EPOCH)
-            .map_or(0, |d| d.as_secs());
         PathBuf::from("runs").join(format!(
-            "study-{}-{secs}-{:04x}",
+            "study-{}-{}-{:04x}",
             a.parameter.name(),
+            crate::observe::output::local_stamp(),
             rand::random::<u16>()
         ))
     });

@@ -519,10 +519,11 @@ pub fn plan(args: &SweepArgs) -> Result<Plan, UsageError> {
         None => std::thread::available_parallelism().map_or(1, |n| n.get()),
     };
     let out = args.out.clone().unwrap_or_else(|| {
-        let secs = std::time::SystemTime::now()
-            .duration_since(std::time::UNIX_EPOCH)
-            .map_or(0, |d| d.as_secs());
-        PathBuf::from("runs").join(format!("sweep-{secs}-{:04x}", rand::random::<u16>()))
+        PathBuf::from("runs").join(format!(
+            "sweep-{}-{:04x}",
+            crate::observe::output::local_stamp(),
+            rand::random::<u16>()
+        ))
     });
     Ok(Plan {
         base,

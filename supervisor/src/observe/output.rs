@@ -222,22 +222,38 @@ impl Summary {
     }
 }
 
+/// Now as a sortable local date-time for folder names, `2026-12-14T22-05-31` (dashes,
+/// not colons, so that the name is a valid file name everywhere). UTC, marked `Z`, when
+/// the local offset cannot be known (the `time` crate refuses to read it once the process
+/// has several threads).
+pub fn local_stamp() -> String {
+    let (t, zone) = match time::OffsetDateTime::now_local() {
+        Ok(t) => (t, ""),
+        Err(_) => (time::OffsetDateTime::now_utc(), "Z"),
+    };
+    format!(
+        "{:04}-{:02}-{:02}T{:02}-{:02}-{:02}{zone}",
+        t.year(),
+        u8::from(t.month()),
+        t.day(),
+        t.hour(),
+        t.minute(),
+        t.second()
+    )
+}
+
 /// Checks the output folder can be used without overwriting anything, and creates it.
 pub fn prepare_out(s: &shared::scenario::Scenario) -> Result<PathBuf, UsageError> {
     let dir = match &s.out {
         Some(d) => d.clone(),
-        None => {
-            let secs = std::time::SystemTime::now()
-                .duration_since(std::time::UNIX_EPOCH)
-                .map_or(0, |d| d.as_secs());
-            PathBuf::from("runs").join(format!(
-                "{secs}-{}-{}r-s{}-{:04x}",
-                s.algorithm,
-                s.robots,
-                s.seed,
-                rand::random::<u16>()
-            ))
-        }
+        None => PathBuf::from("runs").join(format!(
+            "{}-{}-{}r-s{}-{:04x}",
+            local_stamp(),
+            s.algorithm,
+            s.robots,
+            s.seed,
+            rand::random::<u16>()
+        )),
     };
     if dir.exists() {
         let empty = std::fs::read_dir(&dir)
@@ -268,4 +284,23 @@ pub fn prepare_out(s: &shared::scenario::Scenario) -> Result<PathBuf, UsageError
     })?;
     let _ = std::fs::remove_file(probe);
     Ok(dir)
+}
+
+#[cfg(test)]
+mod stamp_tests {
+    #[test]
+    fn run_folders_are_stamped_with_a_sortable_date_time() {
+        let t = super::local_stamp();
+        let b = t.as_bytes();
+        assert!(t.len() == 19 || (t.len() == 20 && t.ends_with('Z')), "{t}");
+        for (i, c) in b[..19].iter().enumerate() {
+            match i {
+                4 | 7 | 13 | 16 => assert_eq!(*c, b'-', "{t}"),
+                10 => assert_eq!(*c, b'T', "{t}"),
+                _ => assert!(c.is_ascii_digit(), "{t}"),
+            }
+        }
+        let year: i32 = t[..4].parse().unwrap();
+        assert!(year >= 2024, "{t}");
+    }
 }
