@@ -593,7 +593,7 @@ fn a_timing_study_writes_its_table_runs_and_plots() {
 }
 
 #[test]
-fn the_summary_line_of_an_async_run_says_async() {
+fn the_printed_summary_says_async_defines_its_metrics_and_ends_with_the_folder() {
     let dir = scratch("async-summary-line");
     let out = dir.join("r");
     let o = run(&[
@@ -611,5 +611,15 @@ fn the_summary_line_of_an_async_run_says_async() {
     let text = String::from_utf8_lossy(&o.stdout);
     let first = text.lines().next().unwrap_or("");
     assert!(first.contains("over iceoryx2 (async)"), "{text}");
+    for term in ["connected:", "sub-swarms:", "distance:"] {
+        assert!(
+            text.lines().any(|l| l.trim_start().starts_with(term)),
+            "{term} is not defined: {text}"
+        );
+    }
+    assert!(
+        text.trim_end().ends_with(out.to_str().unwrap()),
+        "the summary ends with the results folder: {text}"
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }

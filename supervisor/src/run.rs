@@ -182,5 +182,12 @@ pub fn describe(o: &RunOutcome) -> String {
     if let Some(d) = &s.detail {
         out.push_str(&format!("\n  {d}"));
     }
+    // The definitions go before the last line: the summary ends with the results folder.
+    let defs = format!(
+        "\n  connected: robots with at least α = {} neighbours within r = {}\n  sub-swarms: groups of robots linked by chains within r; an isolated robot counts as one\n  distance: how far the swarm's centroid moved from tick 0, in the units of r",
+        s.scenario.alpha, s.scenario.radius
+    );
+    let at = out.find("\n  results in ").unwrap_or(out.len());
+    out.insert_str(at, &defs);
     out
 }
