@@ -19,6 +19,11 @@ pub const MAX_RUNS: u64 = 100_000;
 use std::fs::File;
 use std::path::Path;
 
+/// `n` and the noun, singular for one: `1 run`, `3 runs`.
+pub(crate) fn count(n: usize, one: &str, many: &str) -> String {
+    format!("{n} {}", if n == 1 { one } else { many })
+}
+
 /// A CSV file with the positions of the named columns; a missing column is an error
 /// naming the file and the column.
 fn open_csv<const N: usize>(

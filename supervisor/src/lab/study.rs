@@ -188,13 +188,13 @@ pub struct TimingArgs {
     /// Physics steps per run [default: 500, or the config's].
     #[arg(long, value_name = "T")]
     pub steps: Option<u64>,
-    /// Runs per value; repetition k has seed S + k [default: 3].
+    /// Runs per value; repetition k has seed S + k.
     #[arg(long, value_name = "K", default_value_t = 3)]
     pub repetitions: u32,
     /// Base seed S [default: 1, or the config's].
     #[arg(long, value_name = "S")]
     pub seed: Option<u64>,
-    /// Runs at a time (runs are real time: more than one makes them compete for the CPU) [default: 1].
+    /// Runs at a time (runs are real time: more than one makes them compete for the CPU).
     #[arg(long, value_name = "J", default_value_t = 1)]
     pub jobs: usize,
     /// Results folder; must not exist or be empty [default: a fresh folder under runs/].
@@ -629,9 +629,10 @@ pub fn main(args: &StudyArgs, stop: &AtomicBool) -> anyhow::Result<u8> {
     let n = plan.len();
     let workers = a.jobs.min(n).max(1);
     eprintln!(
-        "supervisor study: {n} runs ({} values × {} repetitions), {workers} at a time, into {}",
-        n / a.repetitions as usize,
-        a.repetitions,
+        "supervisor study: {} ({} × {}), {workers} at a time, into {}",
+        super::count(n, "run", "runs"),
+        super::count(n / a.repetitions as usize, "value", "values"),
+        super::count(a.repetitions as usize, "repetition", "repetitions"),
         dir.display()
     );
     let results = crate::lab::pool::run_all(
@@ -682,7 +683,13 @@ pub fn main(args: &StudyArgs, stop: &AtomicBool) -> anyhow::Result<u8> {
             dir.join("plots").display()
         );
     }
-    println!("{} of {n} runs recorded ({completed} completed{}) in {wall:.1} s; results in {}{plot_note}", rows.len(), if interrupted { ", interrupted" } else { "" }, dir.display());
+    println!(
+        "{} of {} recorded ({completed} completed{}) in {wall:.1} s; results in {}{plot_note}",
+        rows.len(),
+        super::count(n, "run", "runs"),
+        if interrupted { ", interrupted" } else { "" },
+        dir.display()
+    );
     for line in summary_lines(a.parameter, &rows) {
         println!("  {line}");
     }

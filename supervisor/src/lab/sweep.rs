@@ -1028,8 +1028,9 @@ pub fn main(args: &SweepArgs, stop: &AtomicBool) -> anyhow::Result<u8> {
         }
     }
     println!(
-        "{} of {n} runs recorded ({completed} completed{}{}) in {wall:.1} s with {workers} at a time; results in {}{plot_note}",
+        "{} of {} recorded ({completed} completed{}{}) in {wall:.1} s with {workers} at a time; results in {}{plot_note}",
         rows.len(),
+        super::count(n, "run", "runs"),
         if failed > 0 { format!(", {failed} failed") } else { String::new() },
         if interrupted { ", interrupted" } else { "" },
         dir.display()
