@@ -10,8 +10,19 @@ pub mod study;
 pub mod sweep;
 
 use anyhow::{Context, Result};
+
+/// The most runs one sweep or one study may plan. A larger grid is refused before
+/// anything is written (exit 2, naming the flags whose product passes it): each run
+/// leaves a folder and a row held in memory until the end, and 100,000 runs like the
+/// default sweep's (1000 steps, inproc) already take well over an hour on two cores.
+pub const MAX_RUNS: u64 = 100_000;
 use std::fs::File;
 use std::path::Path;
+
+/// `n` and the noun, singular for one: `1 run`, `3 runs`.
+pub(crate) fn count(n: usize, one: &str, many: &str) -> String {
+    format!("{n} {}", if n == 1 { one } else { many })
+}
 
 /// A CSV file with the positions of the named columns; a missing column is an error
 /// naming the file and the column.
