@@ -5,6 +5,7 @@ mod algorithms;
 mod coherence;
 mod common;
 mod faults;
+mod hostile;
 mod isolation;
 mod lockstep;
 mod record;

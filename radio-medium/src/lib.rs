@@ -8,6 +8,7 @@
 //!   ([`Medium::step`]), pure functions of (world, actions, seed, tick). Both transports —
 //!   the `radio-medium` process and the supervisor's in-process engine — run this code.
 //! - [`cleanup`]: removing a run's iceoryx2 files when it is over.
+//! - [`fatal`]: a message on stderr before a fault in shared memory ends the process.
 //! - [`process`]: the `radio-medium` process loop over iceoryx2.
 //!
 //! Tick order: at tick `n` the medium senses every live robot's frame from the world at
@@ -18,6 +19,7 @@
 #![warn(missing_docs)]
 
 pub mod cleanup;
+pub mod fatal;
 pub mod process;
 pub mod reach;
 pub mod sensor;

@@ -36,6 +36,8 @@ fn main() -> ExitCode {
             return ExitCode::from(if e.use_stderr() { 2 } else { 0 });
         }
     };
+    // A file of the run truncated or overwritten by another process: say so, then die.
+    radio_medium::fatal::announce_fatal_faults("radio-medium");
     // SIGTERM, not SIGKILL, on the supervisor's death: the medium cleans up after the run,
     // also when the signal comes while it creates the services.
     shared::ipc::catch_termination();

@@ -1,6 +1,7 @@
 //! The top of the command line (clap): it only composes the subcommands, whose arguments
 //! live next to the code that runs them.
 
+use crate::fleet::relay::RelayArgs;
 use crate::lab::{plot::PlotArgs, study::StudyArgs, sweep::SweepArgs};
 use crate::observe::{replay::ReplayArgs, watch::WatchArgs};
 use crate::scenario::RunArgs;
@@ -32,4 +33,7 @@ pub enum Command {
     Watch(WatchArgs),
     /// Sweep one timing parameter and plot what it does to the swarm.
     Study(StudyArgs),
+    /// Internal: the process of a run that maps its shared memory (started by `run`).
+    #[command(name = "fleet-relay", hide = true)]
+    FleetRelay(RelayArgs),
 }

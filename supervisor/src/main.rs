@@ -6,7 +6,7 @@ use std::process::ExitCode;
 use std::sync::atomic::AtomicBool;
 use std::sync::Arc;
 use supervisor::cli::{Cli, Command};
-use supervisor::{lab, observe, run};
+use supervisor::{fleet, lab, observe, run};
 
 fn main() -> ExitCode {
     tracing_subscriber::fmt()
@@ -30,6 +30,7 @@ fn main() -> ExitCode {
         Command::Replay(a) => observe::replay::main(&a),
         Command::Watch(a) => observe::watch::main(&a),
         Command::Study(a) => lab::study::main(&a, &stop),
+        Command::FleetRelay(a) => fleet::relay::main(&a, &stop),
     })
 }
 

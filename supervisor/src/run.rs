@@ -103,6 +103,7 @@ pub fn execute_with(
         Ok(Ending::Completed) => ("completed", None, 0),
         Ok(Ending::Interrupted) => ("interrupted", None, 130),
         Ok(Ending::MediumDied(d)) => ("medium-died", Some(d.clone()), 1),
+        Ok(Ending::SharedMemoryDamaged(d)) => ("shared-memory-damaged", Some(d.clone()), 1),
         Err(e) => ("error", Some(format!("{e:#}")), 1),
     };
     let wall = rec.wall_seconds();

@@ -13,7 +13,9 @@
 //! ([`MAX_NEIGHBOURS`]), codes known, and the sample from the robot the service is bound
 //! to.
 
-use super::{Action, Broadcast, Frame, HeardNeighbour, Neighbour, RobotTruth, MAX_NEIGHBOURS};
+use super::{
+    Action, Broadcast, Frame, HeardNeighbour, Neighbour, RobotTruth, SnapshotHeader, MAX_NEIGHBOURS,
+};
 use crate::geometry::BOM_SECTORS;
 use std::mem::size_of;
 
@@ -41,6 +43,7 @@ const _: () = {
     );
     assert!(size_of::<Action>() == 8 + 8 + 8 + 4 + 1 + 1 + 2 + 8 + size_of::<Broadcast>());
     assert!(size_of::<RobotTruth>() == 8 * 3 + 1 + 1 + 6);
+    assert!(size_of::<SnapshotHeader>() == 8 * 3 + 4 * 14);
 };
 
 mod sealed {
@@ -63,7 +66,8 @@ any_bit_pattern!(
     Broadcast,
     Frame,
     Action,
-    RobotTruth
+    RobotTruth,
+    SnapshotHeader
 );
 
 /// A value of `T` from the first `size_of::<T>()` bytes of `bytes` (zero-filled if short).
@@ -74,6 +78,14 @@ pub fn from_bytes<T: AnyBitPattern>(bytes: &[u8]) -> T {
     // SAFETY: `buf` holds `size_of::<T>()` initialised bytes and every bit pattern is a
     // valid `T` (see the layout assertions); `read_unaligned` needs no alignment.
     unsafe { std::ptr::read_unaligned(buf.as_ptr().cast::<T>()) }
+}
+
+/// The bytes of `values`, as [`from_bytes`] reads them back (the wire types have no
+/// implicit padding, so every byte is initialised).
+pub fn as_bytes<T: AnyBitPattern>(values: &[T]) -> &[u8] {
+    // SAFETY: `values` is `size_of_val(values)` initialised bytes (no implicit padding, see
+    // the layout assertions), and `u8` needs no alignment.
+    unsafe { std::slice::from_raw_parts(values.as_ptr().cast::<u8>(), size_of_val(values)) }
 }
 
 /// A broadcast a reader may use in a fleet of `robots`: a sender and heard ids in the

@@ -1,5 +1,6 @@
 //! **fleet** — the iceoryx2 transport: starting one `radio-medium` and N `robot-agent`
-//! processes ([`multiprocess`]), watching and reaping them ([`process`]), their CPUs
+//! processes ([`multiprocess`]), watching and reaping them ([`process`]), the one process that maps the run's shared
+//! memory ([`relay`]), their CPUs
 //! ([`affinity`]) and the faults injected into them ([`faults`]). It feeds the run's
 //! [`TickSink`](crate::observe::sink::TickSink) and logs to its
 //! [`EventLog`](crate::observe::events::EventLog).
@@ -10,3 +11,4 @@ pub mod affinity;
 pub mod faults;
 pub mod multiprocess;
 pub mod process;
+pub mod relay;

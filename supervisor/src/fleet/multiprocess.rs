@@ -1,7 +1,9 @@
 //! The iceoryx2 transport: one `radio-medium` and N `robot-agent` processes.
 //!
 //! The supervisor starts the medium (scenario and layout on its stdin), waits for its
-//! `READY`, starts the robots, then consumes the truth snapshots, acknowledging them so
+//! `READY`, starts its snapshot [`relay`](crate::fleet::relay) (the one process of the
+//! supervisor's that maps the run's shared memory, so damage to it cannot crash this one)
+//! and the robots, then consumes the truth snapshots, acknowledging them so
 //! the medium never runs too far ahead (with a fault schedule it runs in step, so faults
 //! land on their tick). It injects faults, logs deaths, watches the medium, and stops on
 //! SIGINT/SIGTERM. SIGCHLD wakes it, so a dead child is reaped at once (an unreaped
@@ -11,17 +13,16 @@
 use crate::fleet::affinity::CpuPlan;
 use crate::fleet::faults::{FaultInjector, FleetControl};
 use crate::fleet::process::{child_command, reap_all, Tracked};
+use crate::fleet::relay::{Message, Relay, DRAIN};
 use crate::observe::events::{Event, EventKind, EventLog};
 use crate::observe::sink::{Ending, TickSink};
 use crate::scenario::Binaries;
 use anyhow::{bail, Context, Result};
-use iceoryx2::prelude::*;
 use nix::sys::signal::Signal;
 use radio_medium::process::{MediumInput, MAX_ACK_WINDOW};
 use shared::controller_config::ControllerConfig;
-use shared::ipc::{self, Service};
+use shared::ipc;
 use shared::scenario::Scenario;
-use shared::wire::{RobotTruth, SnapshotHeader};
 use std::io::{BufRead, BufReader, Write};
 use std::process::Stdio;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -118,6 +119,42 @@ impl FleetControl for Fleet<'_> {
     }
 }
 
+/// A run's processes, torn down when this goes out of scope however the run ended (a
+/// panic included): the medium first (it stops the robots), then the relay, the robots
+/// and their predecessors; then the run's files go.
+struct Live<'a> {
+    prefix: String,
+    medium: Option<Tracked>,
+    relay: Option<Relay>,
+    fleet: Fleet<'a>,
+}
+
+impl Drop for Live<'_> {
+    fn drop(&mut self) {
+        if let Some(m) = self.medium.as_mut() {
+            // A medium stopped from outside must be resumed to act on SIGTERM.
+            m.signal(Signal::SIGTERM);
+            m.signal(Signal::SIGCONT);
+            reap_all(std::slice::from_mut(m), Duration::from_secs(3));
+        }
+        if let Some(r) = self.relay.as_mut() {
+            r.close();
+            r.process.signal(Signal::SIGTERM);
+        }
+        for r in self.fleet.robots.iter_mut() {
+            // A paused robot must be resumed to act on SIGTERM.
+            r.signal(Signal::SIGTERM);
+            r.signal(Signal::SIGCONT);
+        }
+        if let Some(r) = self.relay.as_mut() {
+            reap_all(std::slice::from_mut(&mut r.process), Duration::from_secs(1));
+        }
+        reap_all(&mut self.fleet.robots, Duration::from_secs(2));
+        reap_all(&mut self.fleet.retired, Duration::from_secs(1));
+        radio_medium::cleanup::remove_run_files(&self.prefix);
+    }
+}
+
 /// Runs `s` as real processes.
 pub fn run_processes(
     s: &Scenario,
@@ -132,45 +169,60 @@ pub fn run_processes(
     radio_medium::cleanup::sweep_stale_runs();
     let prefix = ipc::run_prefix(std::process::id(), rand::random::<u32>());
     stats.prefix = prefix.clone();
-    let mut medium: Option<Tracked> = None;
-    let mut fleet = Fleet {
-        bins,
-        prefix: &prefix,
-        scenario: s,
-        robots: vec![],
-        retired: vec![],
-        pids: vec![],
-        cpus: CpuPlan::for_scenario(s),
+    let cpus = CpuPlan::for_scenario(s);
+    stats.cpu = cpus.cpu();
+    let mut live = Live {
+        prefix: prefix.clone(),
+        medium: None,
+        relay: None,
+        fleet: Fleet {
+            bins,
+            prefix: &prefix,
+            scenario: s,
+            robots: vec![],
+            retired: vec![],
+            pids: vec![],
+            cpus,
+        },
     };
-    stats.cpu = fleet.cpus.cpu();
-    let result = drive(
-        s,
-        initial,
-        sink,
-        events,
-        stop,
-        stats,
-        &mut medium,
-        &mut fleet,
-    );
-    // Teardown, whatever happened: the medium first (it stops the robots), then the rest.
-    if let Some(m) = medium.as_mut() {
-        m.signal(Signal::SIGTERM);
-        reap_all(std::slice::from_mut(m), Duration::from_secs(3));
-    }
-    for r in fleet.robots.iter_mut() {
-        // A paused robot must be resumed to act on SIGTERM.
-        r.signal(Signal::SIGTERM);
-        r.signal(Signal::SIGCONT);
-    }
-    reap_all(&mut fleet.robots, Duration::from_secs(2));
-    reap_all(&mut fleet.retired, Duration::from_secs(1));
-    stats.pids.extend(fleet.pids);
-    radio_medium::cleanup::remove_run_files(&prefix);
+    // A panic still ends in a summary (reason `error`) and a teardown.
+    let result = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+        drive(s, initial, sink, events, stop, stats, &mut live)
+    }))
+    .unwrap_or_else(|p| {
+        let what = p
+            .downcast_ref::<&str>()
+            .map(|s| s.to_string())
+            .or_else(|| p.downcast_ref::<String>().cloned())
+            .unwrap_or_default();
+        Err(anyhow::anyhow!("internal error: panic: {what}"))
+    });
+    stats.pids.extend(live.fleet.pids.iter().copied());
+    drop(live);
     result
 }
 
-#[allow(clippy::too_many_arguments)]
+/// How a relay that closed its pipe ended, for the summary.
+fn relay_death(relay: &mut Relay, after_tick: i64) -> String {
+    reap_all(
+        std::slice::from_mut(&mut relay.process),
+        Duration::from_secs(1),
+    );
+    let how = match relay.process.status {
+        Some(st) => match std::os::unix::process::ExitStatusExt::signal(&st) {
+            Some(sig) => format!(
+                "was killed by {}",
+                Signal::try_from(sig).map_or(format!("signal {sig}"), |s| s.to_string())
+            ),
+            None => format!("exited with {st}"),
+        },
+        None => "closed its pipe".into(),
+    };
+    format!(
+        "the supervisor's snapshot relay (the process that maps the run's shared memory) {how} after tick {after_tick}: a file of the run in /dev/shm was truncated or overwritten by another process"
+    )
+}
+
 fn drive(
     s: &Scenario,
     initial: &[(f64, f64, f64)],
@@ -178,8 +230,7 @@ fn drive(
     events: &mut EventLog,
     stop: &AtomicBool,
     stats: &mut ProcessStats,
-    medium_slot: &mut Option<Tracked>,
-    fleet: &mut Fleet,
+    live: &mut Live,
 ) -> Result<Ending> {
     let t_start = Instant::now();
     let mut injector = FaultInjector::new(s.faults.clone(), s.seed, s.robots);
@@ -189,6 +240,7 @@ fn drive(
     signal_hook::flag::register(signal_hook::consts::SIGCHLD, Arc::clone(&child_exited))
         .context("SIGCHLD handler")?;
 
+    let fleet = &mut live.fleet;
     let mut cmd = child_command(&fleet.bins.medium, fleet.prefix);
     cmd.stdin(Stdio::piped()).stdout(Stdio::piped());
     let mut child = cmd
@@ -203,7 +255,7 @@ fn drive(
     let stdout = child.stdout.take().context("medium stdout")?;
     fleet.cpus.apply(child.id());
     stats.pids.push(child.id());
-    *medium_slot = Some(Tracked::new(child));
+    live.medium = Some(Tracked::new(child));
     stdin
         .write_all(&input)
         .context("sending the scenario to the medium")?;
@@ -216,61 +268,34 @@ fn drive(
         bail!("the medium exited before it was ready (see its message above)");
     }
 
-    let config = ipc::config(fleet.prefix).map_err(anyhow::Error::msg)?;
-    let node = NodeBuilder::new()
-        .name(&NodeName::new(ipc::SUPERVISOR_NODE)?)
-        .config(&config)
-        .signal_handling_mode(SignalHandlingMode::Disabled)
-        .create::<Service>()?;
-    let snap_name: ServiceName = ipc::SNAPSHOT_SERVICE.try_into()?;
-    let snapshots = node
-        .service_builder(&snap_name)
-        .publish_subscribe::<[RobotTruth]>()
-        .user_header::<SnapshotHeader>()
-        .open()?;
-    let subscriber = snapshots.subscriber_builder().create()?;
-    let listener = node
-        .service_builder(&snap_name)
-        .event()
-        .open()?
-        .listener_builder()
-        .create()?;
-    let ack_name: ServiceName = ipc::ACK_SERVICE.try_into()?;
-    let ack_pub = node
-        .service_builder(&ack_name)
-        .publish_subscribe::<u64>()
-        .open()?
-        .publisher_builder()
-        .create()?;
-    // The medium waits on the run's doorbell, which an ack rings.
-    let bell = shared::doorbell::Doorbell::open(fleet.prefix, s.robots)?;
+    // Everything in shared memory goes through the relay; this process maps none of it.
+    let creation = ipc::config(fleet.prefix)
+        .map_err(anyhow::Error::msg)?
+        .global
+        .creation_timeout;
+    let relay = live
+        .relay
+        .insert(Relay::start(fleet.prefix, s.robots, 2 * creation)?);
+    stats.pids.push(relay.process.pid());
 
     for i in 0..s.robots {
         let r = fleet.spawn(i)?;
         fleet.robots.push(r);
     }
 
-    let waitset = WaitSetBuilder::new()
-        .signal_handling_mode(SignalHandlingMode::Disabled)
-        .create::<Service>()?;
-    let _guard = waitset.attach_notification(&listener)?;
     let mut expected = 0u64;
     let mut first = true;
     loop {
         // An interrupted wait (SIGCHLD, SIGINT) is fine: the flags are checked below.
-        if let Err(e) = waitset
-            .wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, WAKE_BOUND)
-        {
-            bail!("waitset: {e:?}");
-        }
+        relay.fill(WAKE_BOUND)?;
         if child_exited.swap(false, Ordering::Relaxed) {
             fleet.reap();
         }
-        let _ = listener.try_wait(|_| {});
         let mut got_any = false;
-        while let Some(sample) = subscriber.receive()? {
-            let h = *sample.user_header();
-            let truth = sample.payload();
+        while let Some(m) = relay.next(s.robots)? {
+            let Message::Snapshot(h, truth) = m else {
+                continue;
+            };
             if h.tick != expected
                 || truth.len() != s.robots as usize
                 || truth.iter().any(|t| t.validate().is_err())
@@ -283,10 +308,10 @@ fn drive(
                 stats.startup_seconds = t_start.elapsed().as_secs_f64();
                 first = false;
             }
-            sink.tick(&h, truth)?;
+            sink.tick(&h, &truth)?;
             injector.on_tick(
                 h.tick,
-                truth,
+                &truth,
                 t_start.elapsed().as_secs_f64(),
                 fleet,
                 events,
@@ -294,7 +319,7 @@ fn drive(
             got_any = true;
             expected += 1;
             if h.last == 1 {
-                let _ = ack_pub.send_copy(h.tick);
+                relay.ack(h.tick);
                 stats.detection_ticks = injector.detection_ticks.clone();
                 stats.detection_seconds = injector.detection_seconds.clone();
                 return Ok(Ending::Completed);
@@ -304,24 +329,37 @@ fn drive(
             }
         }
         if got_any {
-            ack_pub.send_copy(expected - 1)?;
-            bell.ring_medium();
+            relay.ack(expected - 1);
         }
         stats.detection_ticks = injector.detection_ticks.clone();
         stats.detection_seconds = injector.detection_seconds.clone();
         if stop.load(Ordering::Relaxed) {
             return Ok(Ending::Interrupted);
         }
+        if relay.closed() {
+            // Whatever it managed to pass on was taken above.
+            let detail = relay_death(relay, expected as i64 - 1);
+            return Ok(Ending::SharedMemoryDamaged(detail));
+        }
         // Robots are reaped only after a SIGCHLD (above); polling 1,000 of them every
         // snapshot cost a waitpid each.
-        if let Some(m) = medium_slot.as_mut() {
+        if let Some(m) = live.medium.as_mut() {
             if m.poll() {
                 // Take what it published before it died.
-                while let Some(sample) = subscriber.receive()? {
-                    let h = *sample.user_header();
-                    if h.tick == expected && sample.payload().len() == s.robots as usize {
-                        sink.tick(&h, sample.payload())?;
-                        expected += 1;
+                if relay.ack(DRAIN) {
+                    let t0 = Instant::now();
+                    'drain: while t0.elapsed() < Duration::from_secs(1) && relay.fill(WAKE_BOUND)? {
+                        while let Some(m) = relay.next(s.robots)? {
+                            match m {
+                                Message::Drained => break 'drain,
+                                Message::Snapshot(h, truth) => {
+                                    if h.tick == expected && truth.len() == s.robots as usize {
+                                        sink.tick(&h, &truth)?;
+                                        expected += 1;
+                                    }
+                                }
+                            }
+                        }
                     }
                 }
                 let detail = format!(

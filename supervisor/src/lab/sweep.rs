@@ -338,7 +338,7 @@ pub struct Row {
     pub collision_avoidance: String,
     /// Transport name.
     pub transport: String,
-    /// `completed`, `interrupted`, `medium-died` or `error`.
+    /// `completed`, `interrupted`, `medium-died`, `shared-memory-damaged` or `error`.
     pub reason: String,
     /// Rows of the run's `metrics.csv`.
     pub ticks_recorded: u64,

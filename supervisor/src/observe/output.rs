@@ -134,7 +134,7 @@ pub struct Summary {
     pub algorithm: String,
     /// Transport name.
     pub transport: String,
-    /// How the run ended: `completed`, `interrupted`, `medium-died`, `error`.
+    /// How the run ended: `completed`, `interrupted`, `medium-died`, `shared-memory-damaged`, `error`.
     pub reason: String,
     /// Details of the reason, if any.
     pub detail: Option<String>,

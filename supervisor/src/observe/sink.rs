@@ -25,6 +25,8 @@ pub enum Ending {
     Interrupted,
     /// The medium process died before the end.
     MediumDied(String),
+    /// The run's shared memory was damaged from outside (the supervisor's relay died).
+    SharedMemoryDamaged(String),
 }
 
 /// One `metrics.csv` row: the truth-derived columns plus the snapshot's counters.

@@ -1,0 +1,200 @@
+//! A hostile machine: what another local process can do to a run's files, a robot binary
+//! that cannot start, other users, and limits. The supervisor must survive all of it,
+//! say what happened and leave nothing behind.
+
+use crate::common::*;
+use nix::sys::signal::Signal;
+use std::path::{Path, PathBuf};
+
+/// The snapshot service's connection segment (medium → the supervisor's subscriber) and
+/// the medium's snapshot data segment, of supervisor `pid`'s run.
+fn snapshot_segments(pid: u32) -> (PathBuf, PathBuf) {
+    let stem = format!("swarm_{pid}_");
+    let nodes = Path::new(shared::ipc::ROOT_PATH).join("nodes");
+    let mut ports = vec![];
+    for dir in std::fs::read_dir(&nodes).unwrap().flatten() {
+        let files: Vec<PathBuf> = std::fs::read_dir(dir.path())
+            .map(|r| r.flatten().map(|e| e.path()).collect())
+            .unwrap_or_default();
+        let ours = files.iter().any(|f| {
+            let name = f.file_name().unwrap().to_string_lossy();
+            name.starts_with(&stem)
+                && name.ends_with("node.details")
+                && std::fs::read_to_string(f).is_ok_and(|t| t.contains("name = \"supervisor\""))
+        });
+        if ours {
+            ports.extend(files.iter().filter_map(|f| {
+                let name = f.file_name()?.to_string_lossy().into_owned();
+                let id = name.strip_suffix(".port_tag")?.rsplit('_').next()?;
+                Some(id.to_string())
+            }));
+        }
+    }
+    let shm: Vec<PathBuf> = std::fs::read_dir("/dev/shm")
+        .unwrap()
+        .flatten()
+        .map(|e| e.path())
+        .filter(|p| p.file_name().unwrap().to_string_lossy().starts_with(&stem))
+        .collect();
+    let connection = shm
+        .iter()
+        .find(|p| {
+            let name = p.file_name().unwrap().to_string_lossy();
+            name.ends_with(".connection")
+                && ports
+                    .iter()
+                    .any(|id| name.ends_with(&format!("_{id}.connection")))
+        })
+        .expect("the snapshot connection segment")
+        .clone();
+    let name = connection
+        .file_name()
+        .unwrap()
+        .to_string_lossy()
+        .into_owned();
+    let publisher = name.split('_').nth(4).unwrap().to_string();
+    let data = shm
+        .iter()
+        .find(|p| {
+            p.file_name()
+                .unwrap()
+                .to_string_lossy()
+                .ends_with(&format!("_{publisher}.data"))
+        })
+        .expect("the snapshot data segment")
+        .clone();
+    (connection, data)
+}
+
+fn overwrite_start_with_random_bytes(path: &Path) {
+    use std::io::{Read, Write};
+    let mut bytes = [0u8; 4096];
+    std::fs::File::open("/dev/urandom")
+        .unwrap()
+        .read_exact(&mut bytes)
+        .unwrap();
+    let len = std::fs::metadata(path).unwrap().len().min(4096) as usize;
+    std::fs::OpenOptions::new()
+        .write(true)
+        .open(path)
+        .unwrap()
+        .write_all(&bytes[..len])
+        .unwrap();
+}
+
+fn truncate(path: &Path) {
+    std::fs::OpenOptions::new()
+        .write(true)
+        .open(path)
+        .unwrap()
+        .set_len(0)
+        .unwrap();
+}
+
+/// Starts a run, lets it record some ticks, damages its files with `damage` (given the
+/// supervisor's pid) and checks that the supervisor ends it in order: exit 1, a summary
+/// with one of `reasons`, one metrics row per recorded tick, nothing left. Returns the
+/// summary.
+fn damage_a_run(name: &str, reasons: &[&str], damage: impl FnOnce(u32)) -> serde_json::Value {
+    let dir = scratch(name);
+    let out = dir.join("r");
+    let mut sup = Running::long_run(3, &["--tick-period-ms", "5"], &out);
+    sup.wait_for_rows(10);
+    damage(sup.pid());
+    let status = sup.wait();
+    assert_eq!(
+        status.code(),
+        Some(1),
+        "{name}: the supervisor itself survives"
+    );
+    let s = summary(&out);
+    assert!(
+        reasons.contains(&s["reason"].as_str().unwrap()),
+        "{name}: reason {} ({})",
+        s["reason"],
+        s["detail"]
+    );
+    assert_one_row_per_tick(&out, s["ticks_recorded"].as_u64().unwrap() as usize);
+    assert_nothing_left(sup.pid());
+    let _ = std::fs::remove_dir_all(&dir);
+    s
+}
+
+#[test]
+fn random_bytes_over_the_snapshot_connection_end_the_run_with_a_summary_and_nothing_left() {
+    // With the medium stopped, only the supervisor's side reads the damaged segment.
+    let s = damage_a_run("conn-random", &["shared-memory-damaged"], |pid| {
+        signal_pid(medium_pid(pid).unwrap(), Signal::SIGSTOP);
+        overwrite_start_with_random_bytes(&snapshot_segments(pid).0);
+    });
+    assert!(s["detail"].as_str().unwrap().contains("/dev/shm"));
+}
+
+#[test]
+fn a_truncated_snapshot_connection_ends_the_run_with_a_summary_and_nothing_left() {
+    let s = damage_a_run("conn-trunc", &["shared-memory-damaged"], |pid| {
+        signal_pid(medium_pid(pid).unwrap(), Signal::SIGSTOP);
+        truncate(&snapshot_segments(pid).0);
+    });
+    assert!(s["detail"].as_str().unwrap().contains("SIGBUS"));
+}
+
+#[test]
+fn random_bytes_over_a_running_runs_snapshot_connection_do_not_crash_the_supervisor() {
+    // Medium and relay both read it: whichever falls first ends the run.
+    damage_a_run(
+        "conn-random-live",
+        &["shared-memory-damaged", "medium-died"],
+        |pid| overwrite_start_with_random_bytes(&snapshot_segments(pid).0),
+    );
+}
+
+#[test]
+fn a_truncated_snapshot_data_segment_does_not_crash_the_supervisor() {
+    damage_a_run(
+        "data-trunc",
+        &["shared-memory-damaged", "medium-died"],
+        |pid| truncate(&snapshot_segments(pid).1),
+    );
+}
+
+#[test]
+fn a_truncated_doorbell_does_not_crash_the_supervisor() {
+    damage_a_run(
+        "bell-trunc",
+        &["shared-memory-damaged", "medium-died"],
+        |pid| {
+            let bell = std::fs::read_dir("/dev/shm")
+                .unwrap()
+                .flatten()
+                .map(|e| e.path())
+                .find(|p| {
+                    let n = p.file_name().unwrap().to_string_lossy();
+                    n.starts_with(&format!("swarm_{pid}_")) && n.ends_with("doorbell")
+                })
+                .expect("the doorbell");
+            truncate(&bell);
+        },
+    );
+}
+
+#[test]
+fn random_bytes_over_the_mediums_data_segments_end_the_run_with_a_summary() {
+    damage_a_run(
+        "medium-data-random",
+        &["shared-memory-damaged", "medium-died"],
+        |pid| {
+            let stem = format!("swarm_{pid}_");
+            for p in std::fs::read_dir("/dev/shm")
+                .unwrap()
+                .flatten()
+                .map(|e| e.path())
+            {
+                let n = p.file_name().unwrap().to_string_lossy().into_owned();
+                if n.starts_with(&stem) && n.ends_with(".data") {
+                    overwrite_start_with_random_bytes(&p);
+                }
+            }
+        },
+    );
+}
