@@ -198,3 +198,73 @@ fn random_bytes_over_the_mediums_data_segments_end_the_run_with_a_summary() {
         },
     );
 }
+
+#[test]
+fn a_respawn_that_never_says_hello_is_a_death_and_counts_against_the_restart_limit() {
+    use std::os::unix::fs::PermissionsExt;
+    let dir = scratch("respawn-fails");
+    let bins = dir.join("bin");
+    std::fs::create_dir_all(&bins).unwrap();
+    std::os::unix::fs::symlink(bin_dir().join("radio-medium"), bins.join("radio-medium")).unwrap();
+    // The first fleet starts for real; once `broken` exists every start exits at once.
+    let broken = dir.join("broken");
+    let agent = bins.join("robot-agent");
+    std::fs::write(
+        &agent,
+        format!(
+            "#!/bin/sh\n[ -e '{}' ] && exit 0\nexec '{}' \"$@\"\n",
+            broken.display(),
+            bin_dir().join("robot-agent").display()
+        ),
+    )
+    .unwrap();
+    std::fs::set_permissions(&agent, std::fs::Permissions::from_mode(0o755)).unwrap();
+    let out = dir.join("r");
+    let mut sup = Running::start(&[
+        "run",
+        "--robots",
+        "4",
+        "--steps",
+        "150",
+        "--tick-period-ms",
+        "10",
+        "--kill",
+        "3@40",
+        "--respawn-after",
+        "10",
+        "--max-restarts",
+        "2",
+        "--bin-dir",
+        bins.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    sup.wait_for_fleet(4);
+    std::fs::write(&broken, b"").unwrap();
+    assert!(sup.wait().success());
+    let events = csv_rows(&out.join("events.csv"));
+    let seen: Vec<(&str, &str, &str)> = events.iter().map(|e| (&e[2], &e[3], &e[4])).collect();
+    assert_eq!(
+        seen,
+        [
+            ("3", "kill", "schedule"),
+            ("3", "death", "schedule"),
+            ("3", "respawn", "restart-policy"),
+            ("3", "death", "respawn-failed"),
+            ("3", "respawn", "restart-policy"),
+            ("3", "death", "respawn-failed"),
+            ("3", "restart-limit", "2 restarts within 1000 ticks"),
+        ]
+    );
+    let ticks: Vec<u64> = events.iter().map(|e| e[0].parse().unwrap()).collect();
+    assert_eq!(
+        ticks[2],
+        ticks[1] + 10,
+        "respawned --respawn-after ticks after"
+    );
+    let alive = csv_rows(&out.join("metrics.csv"));
+    assert_eq!(&alive.last().unwrap()[1], "3", "it stays dead");
+    assert_eq!(summary(&out)["events"]["death"], 3);
+    assert_nothing_left(sup.pid());
+    let _ = std::fs::remove_dir_all(&dir);
+}

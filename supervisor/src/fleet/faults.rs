@@ -23,7 +23,13 @@ pub trait FleetControl {
     fn resume(&mut self, id: u32);
     /// Start robot `id` again.
     fn respawn(&mut self, id: u32) -> Result<()>;
+    /// Whether robot `id`'s process has exited (checked only for respawned robots that
+    /// have not said hello yet).
+    fn exited(&mut self, id: u32) -> bool;
 }
+
+/// The cause of the death of a respawned robot that never said hello.
+pub const RESPAWN_FAILED: &str = "respawn-failed";
 
 /// Schedule state across ticks.
 pub struct FaultInjector {
@@ -38,6 +44,10 @@ pub struct FaultInjector {
     respawns: BTreeMap<u32, u64>,
     /// Respawn ticks per robot, for the restart limit.
     restarts: BTreeMap<u32, Vec<u64>>,
+    /// Respawned robots that have not said hello yet: robot → wall seconds of the respawn.
+    awaiting_hello: BTreeMap<u32, f64>,
+    /// How long a respawned robot has to say hello, s.
+    hello_limit: f64,
     /// Detection latency of our kills, ticks.
     pub detection_ticks: Vec<u64>,
     /// Detection latency of our kills, wall seconds.
@@ -46,9 +56,12 @@ pub struct FaultInjector {
 }
 
 impl FaultInjector {
-    /// An injector for `schedule` in a fleet of `robots`.
-    pub fn new(schedule: FaultSchedule, seed: u64, robots: u32) -> Self {
+    /// An injector for `schedule` in a fleet of `robots`; a respawned robot that has
+    /// not said hello `hello_limit` seconds after its respawn is dead.
+    pub fn new(schedule: FaultSchedule, seed: u64, robots: u32, hello_limit: f64) -> Self {
         Self {
+            awaiting_hello: BTreeMap::new(),
+            hello_limit,
             schedule,
             seed,
             alive: vec![true; robots as usize],
@@ -111,36 +124,26 @@ impl FaultInjector {
                     }
                     None => "external",
                 };
-                log.push(Event {
-                    tick,
-                    wall_seconds: wall,
-                    robot: Some(id),
-                    kind: EventKind::Death,
-                    cause: cause.into(),
-                })?;
-                self.resumes.remove(&id);
-                if let Some(after) = self.schedule.respawn_after {
-                    let window_start = tick.saturating_sub(self.schedule.restart_window);
-                    let recent = self.restarts.entry(id).or_default();
-                    recent.retain(|&t| t > window_start);
-                    if recent.len() as u32 >= self.schedule.max_restarts {
-                        log.push(Event {
-                            tick,
-                            wall_seconds: wall,
-                            robot: Some(id),
-                            kind: EventKind::RestartLimit,
-                            cause: format!(
-                                "{} restarts within {} ticks",
-                                recent.len(),
-                                self.schedule.restart_window
-                            ),
-                        })?;
-                    } else {
-                        self.respawns.insert(id, tick + after);
-                    }
-                }
+                self.death(id, cause, tick, wall, log)?;
+            }
+            if now {
+                self.awaiting_hello.remove(&(i as u32));
             }
             self.alive[i] = now;
+        }
+        // Respawns that failed: the process ended, or said nothing in time.
+        let limit = self.hello_limit;
+        let failed: Vec<u32> = self
+            .awaiting_hello
+            .iter()
+            .filter(|(&id, &at)| wall - at > limit || fleet.exited(id))
+            .map(|(&id, _)| id)
+            .collect();
+        for id in failed {
+            self.awaiting_hello.remove(&id);
+            // A late hello must not bring it back behind the restart policy's back.
+            fleet.kill(id);
+            self.death(id, RESPAWN_FAILED, tick, wall, log)?;
         }
         let kill = |me: &mut Self,
                     id: u32,
@@ -230,7 +233,6 @@ impl FaultInjector {
             .collect();
         for id in due {
             self.respawns.remove(&id);
-            fleet.respawn(id)?;
             self.restarts.entry(id).or_default().push(tick);
             log.push(Event {
                 tick,
@@ -239,6 +241,55 @@ impl FaultInjector {
                 kind: EventKind::Respawn,
                 cause: "restart-policy".into(),
             })?;
+            match fleet.respawn(id) {
+                Ok(()) => {
+                    self.awaiting_hello.insert(id, wall);
+                }
+                Err(e) => {
+                    tracing::warn!(robot = id, "respawn failed: {e:#}");
+                    self.death(id, RESPAWN_FAILED, tick, wall, log)?;
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Logs robot `id`'s death and applies the restart policy to it.
+    fn death(
+        &mut self,
+        id: u32,
+        cause: &str,
+        tick: u64,
+        wall: f64,
+        log: &mut EventLog,
+    ) -> Result<()> {
+        log.push(Event {
+            tick,
+            wall_seconds: wall,
+            robot: Some(id),
+            kind: EventKind::Death,
+            cause: cause.into(),
+        })?;
+        self.resumes.remove(&id);
+        if let Some(after) = self.schedule.respawn_after {
+            let window_start = tick.saturating_sub(self.schedule.restart_window);
+            let recent = self.restarts.entry(id).or_default();
+            recent.retain(|&t| t > window_start);
+            if recent.len() as u32 >= self.schedule.max_restarts {
+                log.push(Event {
+                    tick,
+                    wall_seconds: wall,
+                    robot: Some(id),
+                    kind: EventKind::RestartLimit,
+                    cause: format!(
+                        "{} restarts within {} ticks",
+                        recent.len(),
+                        self.schedule.restart_window
+                    ),
+                })?;
+            } else {
+                self.respawns.insert(id, tick + after);
+            }
         }
         Ok(())
     }
@@ -257,6 +308,7 @@ mod tests {
     #[derive(Default)]
     struct Fake {
         log: Vec<String>,
+        exited: Vec<u32>,
     }
     impl FleetControl for Fake {
         fn kill(&mut self, id: u32) {
@@ -271,6 +323,9 @@ mod tests {
         fn respawn(&mut self, id: u32) -> Result<()> {
             self.log.push(format!("respawn {id}"));
             Ok(())
+        }
+        fn exited(&mut self, id: u32) -> bool {
+            self.exited.contains(&id)
         }
     }
 
@@ -294,7 +349,7 @@ mod tests {
             restart_window: 100,
             ..Default::default()
         };
-        let mut f = FaultInjector::new(sched, 1, 3);
+        let mut f = FaultInjector::new(sched, 1, 3, 1000.0);
         let mut fleet = Fake::default();
         let mut log = EventLog::in_memory();
         let mut alive = [true, true, true];
@@ -330,13 +385,77 @@ mod tests {
     }
 
     #[test]
+    fn a_respawn_that_never_says_hello_is_a_death_counted_against_the_restart_limit() {
+        let sched = FaultSchedule {
+            kill: vec!["0@1".parse().unwrap()],
+            respawn_after: Some(2),
+            max_restarts: 2,
+            restart_window: 100,
+            ..Default::default()
+        };
+        // Robot 0's respawns exit at once; robot 1 never dies. One tick per second, a
+        // limit of 2.5 s: the process exit is noticed first.
+        let mut f = FaultInjector::new(sched, 1, 2, 2.5);
+        let mut fleet = Fake {
+            exited: vec![0],
+            ..Default::default()
+        };
+        let mut log = EventLog::in_memory();
+        for tick in 0..12u64 {
+            let alive = [tick < 2, true];
+            f.on_tick(tick, &truth(&alive), tick as f64, &mut fleet, &mut log)
+                .unwrap();
+        }
+        let kinds: Vec<_> = log
+            .events()
+            .iter()
+            .map(|e| (e.tick, e.kind, e.cause.as_str()))
+            .collect();
+        assert_eq!(
+            kinds,
+            [
+                (1, EventKind::Kill, "schedule"),
+                (2, EventKind::Death, "schedule"),
+                (4, EventKind::Respawn, "restart-policy"),
+                (5, EventKind::Death, RESPAWN_FAILED),
+                (7, EventKind::Respawn, "restart-policy"),
+                (8, EventKind::Death, RESPAWN_FAILED),
+                (8, EventKind::RestartLimit, "2 restarts within 100 ticks"),
+            ]
+        );
+
+        // A respawned process that runs but stays silent dies at the limit.
+        let sched = FaultSchedule {
+            kill: vec!["0@1".parse().unwrap()],
+            respawn_after: Some(1),
+            max_restarts: 1,
+            ..Default::default()
+        };
+        let mut f = FaultInjector::new(sched, 1, 1, 2.5);
+        let mut fleet = Fake::default();
+        let mut log = EventLog::in_memory();
+        for tick in 0..10u64 {
+            f.on_tick(tick, &truth(&[tick < 2]), tick as f64, &mut fleet, &mut log)
+                .unwrap();
+        }
+        let deaths: Vec<_> = log
+            .events()
+            .iter()
+            .filter(|e| e.kind == EventKind::Death)
+            .map(|e| (e.tick, e.cause.as_str()))
+            .collect();
+        assert_eq!(deaths, [(2, "schedule"), (6, RESPAWN_FAILED)]);
+        assert_eq!(fleet.log, ["kill 0", "respawn 0", "kill 0"]);
+    }
+
+    #[test]
     fn a_fraction_kills_that_share_of_the_live_robots_reproducibly() {
         let sched = FaultSchedule {
             kill: vec!["50%@0".parse().unwrap()],
             ..Default::default()
         };
         let run = || {
-            let mut f = FaultInjector::new(sched.clone(), 9, 10);
+            let mut f = FaultInjector::new(sched.clone(), 9, 10, 1000.0);
             let mut fleet = Fake::default();
             f.on_tick(
                 0,

@@ -117,6 +117,9 @@ impl FleetControl for Fleet<'_> {
         self.retired.push(old);
         Ok(())
     }
+    fn exited(&mut self, id: u32) -> bool {
+        self.robots[id as usize].poll()
+    }
 }
 
 /// A run's processes, torn down when this goes out of scope however the run ended (a
@@ -233,7 +236,13 @@ fn drive(
     live: &mut Live,
 ) -> Result<Ending> {
     let t_start = Instant::now();
-    let mut injector = FaultInjector::new(s.faults.clone(), s.seed, s.robots);
+    // A respawned robot that has not said hello within the liveness limit is dead.
+    let mut injector = FaultInjector::new(
+        s.faults.clone(),
+        s.seed,
+        s.robots,
+        s.asynchronous.liveness_ms / 1000.0,
+    );
     let ack_window = if injector.active() { 1 } else { MAX_ACK_WINDOW };
     // SIGCHLD interrupts the wait below, so deaths are reaped without delay.
     let child_exited = Arc::new(AtomicBool::new(false));
