@@ -268,3 +268,43 @@ fn a_respawn_that_never_says_hello_is_a_death_and_counts_against_the_restart_lim
     assert_nothing_left(sup.pid());
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn no_file_of_a_run_is_writable_by_another_user() {
+    use std::os::unix::fs::{MetadataExt, PermissionsExt};
+    use std::os::unix::process::CommandExt;
+    let dir = scratch("private-files");
+    let out = dir.join("r");
+    let mut sup = Running::long_run(3, &[], &out);
+    sup.wait_for_rows(5);
+    let files = run_files(sup.pid());
+    assert!(files.len() > 10, "a run has files: {files:?}");
+    let open: Vec<String> = files
+        .iter()
+        .filter_map(|f| {
+            let m = std::fs::symlink_metadata(f).ok()?;
+            (m.permissions().mode() & 0o022 != 0).then(|| format!("{} {:o}", f.display(), m.mode()))
+        })
+        .collect();
+    assert!(open.is_empty(), "group- or world-writable: {open:?}");
+    if std::fs::metadata("/proc/self").unwrap().uid() == 0 {
+        // As user `nobody`, try to open each file for writing (no create, no truncate).
+        let o = std::process::Command::new("/bin/sh")
+            .arg("-c")
+            .arg(r#"for f in "$@"; do dd of="$f" conv=notrunc,nocreat count=0 status=none 2>/dev/null </dev/null && echo "$f"; done; true"#)
+            .arg("sh")
+            .args(&files)
+            .uid(65534)
+            .gid(65534)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let written = String::from_utf8_lossy(&o.stdout);
+        assert!(written.trim().is_empty(), "nobody could write: {written}");
+    } else {
+        eprintln!("not root: the check as another user is skipped");
+    }
+    assert_eq!(sup.stop(Signal::SIGTERM).code(), Some(130));
+    assert_nothing_left(sup.pid());
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -4,6 +4,7 @@
 //! under its root path, every file name starting with the run's prefix. Removing them
 //! is only safe when every process of the run is gone; callers make sure of that.
 
+use std::os::unix::fs::{MetadataExt, OpenOptionsExt, PermissionsExt};
 use std::path::{Path, PathBuf};
 
 /// Where iceoryx2 keeps files: shared memory, which holds its root path
@@ -77,4 +78,47 @@ pub fn sweep_stale_runs() -> usize {
         }
     }
     removed
+}
+
+/// Makes every file of the run with `prefix` private to its owner; returns how many it
+/// changed.
+///
+/// iceoryx2 creates its global management segment (`…node.<version>.global_mgmt`, the node
+/// counter behind unique node ids) mode 0666, and a stranger who writes it breaks every
+/// later node of the run (`UnableToGenerateUniqueNodeId`). A chmod would not shut out a
+/// descriptor opened before it, so a small file is copied to a new mode-0600 file that
+/// then replaces it (rename): whoever opened the old one holds a file nobody else reads.
+/// Only the medium's node has it open when this runs (before `READY`). Files not owned
+/// by this user, and links, are left alone.
+pub fn make_run_files_private(prefix: &str) -> std::io::Result<usize> {
+    let me = std::fs::metadata("/proc/self")?.uid();
+    let mut changed = 0;
+    for p in files_with_prefix(&iceoryx2_dirs(), prefix) {
+        let Ok(file) = std::fs::OpenOptions::new()
+            .read(true)
+            .custom_flags(nix::libc::O_NOFOLLOW | nix::libc::O_NONBLOCK)
+            .open(&p)
+        else {
+            continue;
+        };
+        let meta = file.metadata()?;
+        if !meta.is_file() || meta.uid() != me || meta.mode() & 0o077 == 0 {
+            continue;
+        }
+        if meta.len() > 64 * 1024 {
+            file.set_permissions(std::fs::Permissions::from_mode(meta.mode() & 0o700))?;
+        } else {
+            let bytes = std::fs::read(&p)?;
+            let tmp = p.with_extension("private-tmp");
+            let mut fresh = std::fs::OpenOptions::new()
+                .write(true)
+                .create_new(true)
+                .mode(0o600)
+                .open(&tmp)?;
+            std::io::Write::write_all(&mut fresh, &bytes)?;
+            std::fs::rename(&tmp, &p)?;
+        }
+        changed += 1;
+    }
+    Ok(changed)
 }

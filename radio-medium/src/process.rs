@@ -375,6 +375,8 @@ pub fn run(prefix: &str, input: MediumInput) -> Result<MediumReport> {
         .config(&config)
         .create::<Service>()
         .context("creating node")?;
+    // Before anyone else opens them: no other user may write a file of the run.
+    crate::cleanup::make_run_files_private(prefix).context("making the run's files private")?;
     let ports: Vec<RobotPorts> = (0..n as u32)
         .map(|i| create_robot_ports(&node, i, &timing))
         .collect::<Result<_>>()?;
@@ -421,6 +423,7 @@ pub fn run(prefix: &str, input: MediumInput) -> Result<MediumReport> {
     let initial = crate::initial_truth(&input.initial);
     let mut medium = Medium::new(MediumParams::from_scenario(&s), initial);
 
+    crate::cleanup::make_run_files_private(prefix).context("making the run's files private")?;
     println!("READY");
     std::io::stdout().flush()?;
 
