@@ -308,3 +308,30 @@ fn no_file_of_a_run_is_writable_by_another_user() {
     assert_nothing_left(sup.pid());
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn a_fleet_past_the_file_limit_is_refused_before_anything_starts() {
+    use std::os::unix::process::CommandExt;
+    let dir = scratch("fd-limit");
+    let out = dir.join("r");
+    // The machine's hard limit may be anything: give the supervisor one of 5,000.
+    let mut c = supervisor();
+    c.args(["run", "--robots", "600", "--out", out.to_str().unwrap()]);
+    // SAFETY: setrlimit only, between fork and exec.
+    unsafe {
+        c.pre_exec(|| {
+            nix::sys::resource::setrlimit(nix::sys::resource::Resource::RLIMIT_NOFILE, 1024, 5000)
+                .map_err(std::io::Error::from)
+        });
+    }
+    let o = c.output().unwrap();
+    assert_eq!(o.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("6124 open files") && err.contains("hard limit is 5000"),
+        "{err}"
+    );
+    assert!(err.contains("at most 487 robots"), "{err}");
+    assert!(!out.exists(), "nothing is written");
+    let _ = std::fs::remove_dir_all(&dir);
+}

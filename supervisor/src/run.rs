@@ -24,6 +24,8 @@ use std::sync::atomic::AtomicBool;
 /// interrupted); bad input is a [`UsageError`].
 pub fn main(args: &RunArgs, stop: &AtomicBool) -> Result<u8> {
     let s = resolve(args)?;
+    // Before anything is written: a fleet the machine cannot hold is bad input.
+    crate::fleet::limits::check(&s, &crate::fleet::limits::Limits::here())?;
     let dir = prepare_out(&s)?;
     let o = execute_with(
         &s,

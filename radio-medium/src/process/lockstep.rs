@@ -8,10 +8,15 @@
 
 use super::{percentiles_us, revive_on_hello, Io, MediumReport, WAKE_BOUND};
 use crate::Medium;
-use anyhow::Result;
+use anyhow::{bail, Result};
 use shared::doorbell::GROUP;
 use shared::wire::{Action, ActionKind, SnapshotHeader};
 use std::time::{Duration, Instant};
+
+/// A live robot whose frames reach no subscriber this many ticks in a row was never
+/// connected (a dead robot is declared dead sooner): the run fails rather than "completes"
+/// without it.
+const UNSERVED_LIMIT: u32 = 5;
 
 /// One wait between ticks (for acks or pacing): a hello revives a respawned robot, any
 /// other action is stale. False on a termination request.
@@ -39,6 +44,8 @@ pub(crate) fn run(io: &mut Io, medium: &mut Medium, report: &mut MediumReport) -
     let period = Duration::from_millis(s.tick_period_ms);
     let mut tick_started: Option<Instant> = None;
     let mut signalled = false;
+    // Ticks in a row each live robot's frame reached nobody.
+    let mut unserved: Vec<u32> = vec![0; n];
     for tick in 0..=s.steps {
         header.tick = tick;
         header.live = medium.live();
@@ -118,7 +125,16 @@ pub(crate) fn run(io: &mut Io, medium: &mut Medium, report: &mut MediumReport) -
                 let st = medium.sense_into(tick, i as u32, f.payload_mut());
                 f.payload_mut().sent_at_ns = io.now_ns();
                 header.truncated_neighbours += st.truncated;
-                f.send()?;
+                if f.send()? == 0 {
+                    unserved[i] += 1;
+                    if unserved[i] >= UNSERVED_LIMIT {
+                        bail!(
+                            "robot {i} said hello but its frames reached no subscriber for {UNSERVED_LIMIT} ticks: iceoryx2 could not connect to it (out of file descriptors?)"
+                        );
+                    }
+                } else {
+                    unserved[i] = 0;
+                }
                 header.frames_sent += 1;
             }
             // One system call per group, as soon as the group's frames are out.

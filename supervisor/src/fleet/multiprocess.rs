@@ -12,6 +12,7 @@
 
 use crate::fleet::affinity::CpuPlan;
 use crate::fleet::faults::{FaultInjector, FleetControl};
+use crate::fleet::limits;
 use crate::fleet::process::{child_command, reap_all, Tracked};
 use crate::fleet::relay::{Message, Relay, DRAIN};
 use crate::observe::events::{Event, EventKind, EventLog};
@@ -52,11 +53,11 @@ pub struct ProcessStats {
 }
 
 fn raise_fd_limit(robots: u32) {
-    // A publisher keeps one fd per subscriber connection; give the fleet room.
+    // A publisher keeps one fd per subscriber connection; give the fleet room (the
+    // children inherit the limit).
     use nix::sys::resource::{getrlimit, setrlimit, Resource};
     if let Ok((soft, hard)) = getrlimit(Resource::RLIMIT_NOFILE) {
-        // The medium holds about 21 fds per robot (measured).
-        let want = (u64::from(robots) * 24 + 1024).min(hard);
+        let want = (limits::Needs::of(robots).medium_fds + 1024).min(hard);
         if soft < want {
             let _ = setrlimit(Resource::RLIMIT_NOFILE, want, hard);
         }
@@ -168,6 +169,7 @@ pub fn run_processes(
     stop: &AtomicBool,
     stats: &mut ProcessStats,
 ) -> Result<Ending> {
+    limits::check(s, &limits::Limits::here())?;
     raise_fd_limit(s.robots);
     radio_medium::cleanup::sweep_stale_runs();
     let prefix = ipc::run_prefix(std::process::id(), rand::random::<u32>());

@@ -1,0 +1,172 @@
+//! What a fleet of N robot processes needs from the machine, checked before anything
+//! starts: file descriptors in the medium, memory, process ids.
+//!
+//! The figures are measured, not guessed (debug build, 20 and 120 robots, `ls
+//! /proc/<pid>/fd`, `/proc/<pid>/smaps_rollup`):
+//!
+//! - the `radio-medium` holds 24 + 10·N descriptors (224 at 20 robots, 1,224 at 120): per
+//!   robot a publisher and a subscriber with their data and connection segments, and the
+//!   service and node records; the supervisor holds 9 and its relay 24 whatever N, a
+//!   robot 19;
+//! - a robot process costs about 2 MiB of its own (Pss), the medium 0.54 MiB more per
+//!   robot, and the run's shared memory about 0.25 MiB per robot;
+//! - one pid per robot, plus the medium, the relay and the supervisor.
+//!
+//! Past the hard `RLIMIT_NOFILE` the medium's iceoryx2 ports fail one by one (at 2,100
+//! robots under a limit of 20,000: 1,024 robots never served); past the others, processes
+//! fail to start. So [`check`] refuses such a fleet with the numbers and what to change.
+
+use crate::usage::UsageError;
+use shared::scenario::{Scenario, Transport};
+
+/// Descriptors of the medium, fixed part (measured: 24) and margin for the transient ones
+/// (node listings, the cleanup thread, a respawn's ports while the old ones go).
+const MEDIUM_FDS_BASE: u64 = 24 + 100;
+/// Descriptors of the medium per robot (measured: 10).
+const MEDIUM_FDS_PER_ROBOT: u64 = 10;
+/// Memory per robot (robot process, medium, shared memory), KiB (measured: about 2.8 MiB).
+const KIB_PER_ROBOT: u64 = 3 * 1024;
+/// Processes besides the robots: medium, relay, supervisor.
+const OTHER_PROCESSES: u64 = 3;
+
+/// What a fleet of `robots` needs.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Needs {
+    /// Open files in the medium.
+    pub medium_fds: u64,
+    /// Memory, KiB.
+    pub memory_kib: u64,
+    /// Process ids.
+    pub pids: u64,
+}
+
+impl Needs {
+    /// The needs of a fleet of `robots` (the one formula; see the module's measurements).
+    pub fn of(robots: u32) -> Self {
+        let n = u64::from(robots);
+        Self {
+            medium_fds: MEDIUM_FDS_BASE + MEDIUM_FDS_PER_ROBOT * n,
+            memory_kib: KIB_PER_ROBOT * n,
+            pids: n + OTHER_PROCESSES,
+        }
+    }
+}
+
+/// What the machine allows now.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Limits {
+    /// Hard `RLIMIT_NOFILE` (the soft one is raised to what the fleet needs).
+    pub nofile_hard: u64,
+    /// `MemAvailable`, KiB.
+    pub memory_kib: Option<u64>,
+    /// Pids left: `kernel/pid_max` minus the processes running.
+    pub pids: Option<u64>,
+}
+
+impl Limits {
+    /// This machine's, now.
+    pub fn here() -> Self {
+        use nix::sys::resource::{getrlimit, Resource};
+        let nofile_hard = getrlimit(Resource::RLIMIT_NOFILE).map_or(u64::MAX, |(_, h)| h);
+        let memory_kib = std::fs::read_to_string("/proc/meminfo").ok().and_then(|t| {
+            t.lines()
+                .find_map(|l| l.strip_prefix("MemAvailable:"))
+                .and_then(|v| v.trim().trim_end_matches("kB").trim().parse().ok())
+        });
+        let pid_max: Option<u64> = std::fs::read_to_string("/proc/sys/kernel/pid_max")
+            .ok()
+            .and_then(|t| t.trim().parse().ok());
+        let running = std::fs::read_dir("/proc").ok().map(|d| {
+            d.flatten()
+                .filter(|e| e.file_name().to_string_lossy().parse::<u32>().is_ok())
+                .count() as u64
+        });
+        Self {
+            nofile_hard,
+            memory_kib,
+            pids: pid_max.zip(running).map(|(m, r)| m.saturating_sub(r)),
+        }
+    }
+}
+
+/// Refuses an iceoryx2 fleet the machine cannot hold, naming the numbers and what to
+/// change; other transports start no processes.
+pub fn check(s: &Scenario, limits: &Limits) -> Result<(), UsageError> {
+    if s.transport != Transport::Iceoryx2 {
+        return Ok(());
+    }
+    let need = Needs::of(s.robots);
+    let most = |per: u64, base: u64, have: u64| have.saturating_sub(base) / per;
+    let mut problems = vec![];
+    if need.medium_fds > limits.nofile_hard {
+        problems.push(format!(
+            "the radio-medium needs {} open files ({MEDIUM_FDS_PER_ROBOT} per robot + {MEDIUM_FDS_BASE}) and the hard limit is {} (`ulimit -Hn`): use at most {} robots, or raise the hard limit (`ulimit -Hn`, `nofile` in /etc/security/limits.conf, `LimitNOFILE=` for a service)",
+            need.medium_fds,
+            limits.nofile_hard,
+            most(MEDIUM_FDS_PER_ROBOT, MEDIUM_FDS_BASE, limits.nofile_hard)
+        ));
+    }
+    if let Some(have) = limits.memory_kib.filter(|&m| need.memory_kib > m) {
+        problems.push(format!(
+            "the fleet needs about {} MiB of memory ({} MiB per robot) and {} MiB are available: use at most {} robots, or free memory",
+            need.memory_kib / 1024,
+            KIB_PER_ROBOT / 1024,
+            have / 1024,
+            most(KIB_PER_ROBOT, 0, have)
+        ));
+    }
+    if let Some(have) = limits.pids.filter(|&p| need.pids > p) {
+        problems.push(format!(
+            "the fleet needs {} processes and only {have} more pids are free (kernel.pid_max): use at most {} robots, or raise kernel.pid_max",
+            need.pids,
+            most(1, OTHER_PROCESSES, have)
+        ));
+    }
+    if problems.is_empty() {
+        return Ok(());
+    }
+    Err(UsageError(format!(
+        "robots: {} robot processes do not fit on this machine: {} (or use --transport inproc)",
+        s.robots,
+        problems.join("; ")
+    )))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_fleet_past_the_file_limit_is_refused_with_the_numbers_and_the_remedy() {
+        let roomy = Limits {
+            nofile_hard: 20_000,
+            memory_kib: Some(u64::MAX),
+            pids: Some(u64::MAX),
+        };
+        let s = |robots| Scenario {
+            robots,
+            ..Scenario::default()
+        };
+        assert!(check(&s(1_980), &roomy).is_ok());
+        let e = check(&s(2_100), &roomy).unwrap_err().0;
+        assert!(e.contains("21124 open files"), "{e}");
+        assert!(e.contains("hard limit is 20000"), "{e}");
+        assert!(e.contains("at most 1987 robots"), "{e}");
+        let inproc = Scenario {
+            transport: Transport::Inproc,
+            ..s(100_000)
+        };
+        assert!(check(&inproc, &roomy).is_ok());
+        let tight = Limits {
+            nofile_hard: u64::MAX,
+            memory_kib: Some(30 * 1024),
+            pids: Some(8),
+        };
+        let e = check(&s(20), &tight).unwrap_err().0;
+        assert!(e.contains("at most 10 robots, or free memory"), "{e}");
+        assert!(
+            e.contains("at most 5 robots, or raise kernel.pid_max"),
+            "{e}"
+        );
+    }
+}
