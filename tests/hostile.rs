@@ -335,3 +335,45 @@ fn a_fleet_past_the_file_limit_is_refused_before_anything_starts() {
     assert!(!out.exists(), "nothing is written");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn the_stale_run_sweep_keeps_a_run_whose_owner_lock_is_held_whatever_its_pid() {
+    use rustix::fs::{flock, FlockOperation};
+    // Runs started in another pid namespace (/dev/shm shared): their pid means nothing
+    // here. 4,000,000 is above this machine's pid_max.
+    let shm = Path::new("/dev/shm");
+    let nonce = std::process::id();
+    let [live, dead, legacy] =
+        [1, 2, 3].map(|k| format!("swarm_4000000_{:04x}{k:04x}_", nonce & 0xffff));
+    for p in [&live, &dead, &legacy] {
+        std::fs::write(shm.join(format!("{p}segment.data")), b"x").unwrap();
+    }
+    let held = std::fs::File::create(shm.join(format!("{live}owner"))).unwrap();
+    flock(&held, FlockOperation::LockShared).unwrap();
+    std::fs::File::create(shm.join(format!("{dead}owner"))).unwrap();
+
+    // Every iceoryx2 run sweeps when it starts.
+    let dir = scratch("sweep-lock");
+    let o = run(&[
+        "run",
+        "--robots",
+        "2",
+        "--steps",
+        "3",
+        "--out",
+        dir.join("r").to_str().unwrap(),
+    ]);
+    let left = |p: &str| shm.join(format!("{p}segment.data")).exists();
+    let (kept, swept, legacy_swept) = (left(&live), !left(&dead), !left(&legacy));
+    let dead_owner_swept = !shm.join(format!("{dead}owner")).exists();
+    for p in [&live, &dead, &legacy] {
+        for f in ["segment.data", "owner"] {
+            let _ = std::fs::remove_file(shm.join(format!("{p}{f}")));
+        }
+    }
+    assert!(o.status.success());
+    assert!(kept, "a run whose owner holds its lock is kept");
+    assert!(swept && dead_owner_swept, "a run nobody holds is swept");
+    assert!(legacy_swept, "a run without a lock file goes by its pid");
+    let _ = std::fs::remove_dir_all(&dir);
+}

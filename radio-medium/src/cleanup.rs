@@ -1,8 +1,10 @@
-//! Removing a run's iceoryx2 files once none of its processes is left.
+//! A run's files: removing them once none of its processes is left, telling a live run
+//! from a dead one ([`RunLock`]), keeping them private.
 //!
 //! iceoryx2 keeps a run's shared memory in `/dev/shm` and its service and node records
 //! under its root path, every file name starting with the run's prefix. Removing them
-//! is only safe when every process of the run is gone; callers make sure of that.
+//! is only safe when every process of the run is gone; callers make sure of that, and the
+//! stale-run sweep asks the run's owner lock.
 
 use std::os::unix::fs::{MetadataExt, OpenOptionsExt, PermissionsExt};
 use std::path::{Path, PathBuf};
@@ -62,19 +64,96 @@ fn remove_with_empty_node_dir(p: &Path) -> bool {
     removed
 }
 
-/// Removes the files of runs whose owning process (the pid in the prefix) is gone, so a
-/// run killed with SIGKILL leaves nothing for long. Returns how many files it removed.
+/// The file of the run with `prefix` whose shared locks say the run is alive.
+pub fn owner_lock_path(prefix: &str) -> PathBuf {
+    PathBuf::from(format!("/dev/shm/{prefix}owner"))
+}
+
+/// A shared `flock` on the run's owner file, held while this lives. The supervisor
+/// creates it before anything else of the run exists and the medium joins it, so the run
+/// counts as alive until the last of the two is gone (the medium outlives a SIGKILLed
+/// supervisor to clean up). A lock is the kernel's, whichever pid namespace looks.
+#[derive(Debug)]
+pub struct RunLock {
+    _held: std::fs::File,
+}
+
+impl RunLock {
+    /// Creates and locks the owner file of a new run (it appears under its name already
+    /// locked, so no sweep can take it in between).
+    pub fn create(prefix: &str) -> std::io::Result<Self> {
+        let tmp = PathBuf::from(format!("/dev/shm/.{prefix}owner-{}", std::process::id()));
+        let f = std::fs::OpenOptions::new()
+            .read(true)
+            .write(true)
+            .create_new(true)
+            .mode(0o600)
+            .open(&tmp)?;
+        rustix::fs::flock(&f, rustix::fs::FlockOperation::LockShared)?;
+        if let Err(e) = std::fs::rename(&tmp, owner_lock_path(prefix)) {
+            let _ = std::fs::remove_file(&tmp);
+            return Err(e);
+        }
+        Ok(Self { _held: f })
+    }
+
+    /// Joins the lock of the run with `prefix`.
+    pub fn join(prefix: &str) -> std::io::Result<Self> {
+        let f = std::fs::OpenOptions::new()
+            .read(true)
+            .custom_flags(nix::libc::O_NOFOLLOW)
+            .open(owner_lock_path(prefix))?;
+        rustix::fs::flock(&f, rustix::fs::FlockOperation::NonBlockingLockShared)?;
+        Ok(Self { _held: f })
+    }
+}
+
+/// Whether the run with `prefix`, started by process `pid`, is alive: someone holds its
+/// owner lock. A run without an owner file is one of an older version: its pid decides.
+fn run_alive(prefix: &str, pid: u32) -> bool {
+    match std::fs::OpenOptions::new()
+        .read(true)
+        .custom_flags(nix::libc::O_NOFOLLOW)
+        .open(owner_lock_path(prefix))
+    {
+        Ok(f) => {
+            rustix::fs::flock(&f, rustix::fs::FlockOperation::NonBlockingLockExclusive).is_err()
+        }
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+            Path::new(&format!("/proc/{pid}")).exists()
+        }
+        // Unreadable: not ours to judge.
+        Err(_) => true,
+    }
+}
+
+/// The run prefix (`swarm_<pid>_<nonce>_`) a file name starts with.
+fn prefix_of(name: &str) -> Option<String> {
+    let mut parts = name.splitn(4, '_');
+    let (stem, pid, nonce) = (parts.next()?, parts.next()?, parts.next()?);
+    parts.next()?;
+    Some(format!("{stem}_{pid}_{nonce}_"))
+}
+
+/// Removes the files of runs nobody holds any more (no process holds the run's owner
+/// lock, [`RunLock`]), so a run killed with SIGKILL leaves nothing for long. Returns how
+/// many files it removed.
 pub fn sweep_stale_runs() -> usize {
     let mut removed = 0;
+    let mut alive = std::collections::HashMap::<String, bool>::new();
     for p in files_with_prefix(&iceoryx2_dirs(), shared::ipc::PREFIX_STEM) {
         let name = p
             .file_name()
             .map(|n| n.to_string_lossy().into_owned())
             .unwrap_or_default();
-        if let Some(pid) = shared::ipc::prefix_owner(&name) {
-            if !Path::new(&format!("/proc/{pid}")).exists() && remove_with_empty_node_dir(&p) {
-                removed += 1;
-            }
+        let (Some(pid), Some(prefix)) = (shared::ipc::prefix_owner(&name), prefix_of(&name)) else {
+            continue;
+        };
+        let live = *alive
+            .entry(prefix.clone())
+            .or_insert_with(|| run_alive(&prefix, pid));
+        if !live && remove_with_empty_node_dir(&p) {
+            removed += 1;
         }
     }
     removed

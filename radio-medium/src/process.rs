@@ -369,6 +369,10 @@ pub fn run(prefix: &str, input: MediumInput) -> Result<MediumReport> {
         },
     };
     let timing = RobotTiming::for_scenario(&s, clock).to_attribute();
+    // The run counts as alive while the medium lives (see `cleanup::RunLock`).
+    let _lock = crate::cleanup::RunLock::join(prefix)
+        .map_err(|e| tracing::warn!("cannot join the run's owner lock: {e}"))
+        .ok();
     let config = ipc::config(prefix).map_err(anyhow::Error::msg)?;
     let node = NodeBuilder::new()
         .name(&NodeName::new(ipc::MEDIUM_NODE)?)

@@ -174,6 +174,9 @@ pub fn run_processes(
     radio_medium::cleanup::sweep_stale_runs();
     let prefix = ipc::run_prefix(std::process::id(), rand::random::<u32>());
     stats.prefix = prefix.clone();
+    // Before any file of the run exists: the run is alive while this lock is held.
+    let lock = radio_medium::cleanup::RunLock::create(&prefix)
+        .with_context(|| format!("creating the run's owner lock for {prefix}"))?;
     let cpus = CpuPlan::for_scenario(s);
     stats.cpu = cpus.cpu();
     let mut live = Live {
@@ -204,6 +207,7 @@ pub fn run_processes(
     });
     stats.pids.extend(live.fleet.pids.iter().copied());
     drop(live);
+    drop(lock);
     result
 }
 
