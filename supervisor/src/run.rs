@@ -27,6 +27,8 @@ pub fn main(args: &RunArgs, stop: &AtomicBool) -> Result<u8> {
     if let Some(r) = &args.record {
         crate::observe::record::check_record_path(r, s.out.as_deref())?;
     }
+    // Before anything is written: a fleet the machine cannot hold is bad input.
+    crate::fleet::limits::check(&s, &crate::fleet::limits::Limits::here())?;
     let dir = prepare_out(&s)?;
     let o = execute_with(
         &s,
@@ -106,6 +108,7 @@ pub fn execute_with(
         Ok(Ending::Completed) => ("completed", None, 0),
         Ok(Ending::Interrupted) => ("interrupted", None, 130),
         Ok(Ending::MediumDied(d)) => ("medium-died", Some(d.clone()), 1),
+        Ok(Ending::SharedMemoryDamaged(d)) => ("shared-memory-damaged", Some(d.clone()), 1),
         Err(e) => ("error", Some(format!("{e:#}")), 1),
     };
     let wall = rec.wall_seconds();
