@@ -37,7 +37,8 @@ fn interrupt_mid_run(sig: Signal, name: &str) {
         !run_files(sup.pid()).is_empty(),
         "the run should have iceoryx2 files while it runs"
     );
-    assert_eq!(children_of_run(sup.pid()).len(), 7);
+    // The medium, the supervisor's snapshot relay and 6 robots.
+    assert_eq!(children_of_run(sup.pid()).len(), 8);
     sup.stop(sig);
     // Processes and files go away right after the supervisor; the medium's cleanup after
     // a SIGKILLed supervisor has a bounded time.
@@ -58,4 +59,17 @@ fn sigint_to_the_supervisor_leaves_nothing_behind() {
 #[test]
 fn sigkill_to_the_supervisor_leaves_nothing_behind() {
     interrupt_mid_run(Signal::SIGKILL, "sigkill");
+}
+
+#[test]
+fn sighup_ends_a_run_like_sigterm_with_its_summary_and_exit_130() {
+    let dir = scratch("sighup");
+    let out = dir.join("r");
+    let mut sup = Running::long_run(6, &[], &out);
+    sup.wait_for_rows(9);
+    let status = sup.stop(Signal::SIGHUP);
+    assert_eq!(status.code(), Some(130), "a hangup is an interruption");
+    assert_eq!(summary(&out)["reason"], "interrupted");
+    assert_nothing_left(sup.pid());
+    let _ = std::fs::remove_dir_all(&dir);
 }

@@ -603,3 +603,35 @@ fn a_timing_study_writes_its_table_runs_and_plots() {
     assert!(!dir.join("bad").exists());
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn the_printed_summary_says_async_defines_its_metrics_and_ends_with_the_folder() {
+    let dir = scratch("async-summary-line");
+    let out = dir.join("r");
+    let o = run(&[
+        "run",
+        "--timing",
+        "async",
+        "--robots",
+        "4",
+        "--steps",
+        "20",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success());
+    let text = String::from_utf8_lossy(&o.stdout);
+    let first = text.lines().next().unwrap_or("");
+    assert!(first.contains("over iceoryx2 (async)"), "{text}");
+    for term in ["connected:", "sub-swarms:", "distance:"] {
+        assert!(
+            text.lines().any(|l| l.trim_start().starts_with(term)),
+            "{term} is not defined: {text}"
+        );
+    }
+    assert!(
+        text.trim_end().ends_with(out.to_str().unwrap()),
+        "the summary ends with the results folder: {text}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -369,12 +369,18 @@ pub fn run(prefix: &str, input: MediumInput) -> Result<MediumReport> {
         },
     };
     let timing = RobotTiming::for_scenario(&s, clock).to_attribute();
+    // The run counts as alive while the medium lives (see `cleanup::RunLock`).
+    let _lock = crate::cleanup::RunLock::join(prefix)
+        .map_err(|e| tracing::warn!("cannot join the run's owner lock: {e}"))
+        .ok();
     let config = ipc::config(prefix).map_err(anyhow::Error::msg)?;
     let node = NodeBuilder::new()
         .name(&NodeName::new(ipc::MEDIUM_NODE)?)
         .config(&config)
         .create::<Service>()
         .context("creating node")?;
+    // Before anyone else opens them: no other user may write a file of the run.
+    crate::cleanup::make_run_files_private(prefix).context("making the run's files private")?;
     let ports: Vec<RobotPorts> = (0..n as u32)
         .map(|i| create_robot_ports(&node, i, &timing))
         .collect::<Result<_>>()?;
@@ -421,6 +427,7 @@ pub fn run(prefix: &str, input: MediumInput) -> Result<MediumReport> {
     let initial = crate::initial_truth(&input.initial);
     let mut medium = Medium::new(MediumParams::from_scenario(&s), initial);
 
+    crate::cleanup::make_run_files_private(prefix).context("making the run's files private")?;
     println!("READY");
     std::io::stdout().flush()?;
 

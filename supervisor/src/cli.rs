@@ -1,6 +1,7 @@
 //! The top of the command line (clap): it only composes the subcommands, whose arguments
 //! live next to the code that runs them.
 
+use crate::fleet::relay::RelayArgs;
 use crate::lab::{plot::PlotArgs, study::StudyArgs, sweep::SweepArgs};
 use crate::observe::{replay::ReplayArgs, watch::WatchArgs};
 use crate::scenario::RunArgs;
@@ -37,4 +38,7 @@ pub enum Command {
     Serve(ServeArgs),
     /// Draw a recording as an animated GIF or an MP4 video.
     Render(RenderArgs),
+    /// Internal: the process of a run that maps its shared memory (started by `run`).
+    #[command(name = "fleet-relay", hide = true)]
+    FleetRelay(RelayArgs),
 }

@@ -6,7 +6,7 @@ use std::process::ExitCode;
 use std::sync::atomic::AtomicBool;
 use std::sync::Arc;
 use supervisor::cli::{Cli, Command};
-use supervisor::{lab, observe, run, view};
+use supervisor::{fleet, lab, observe, run, view};
 
 fn main() -> ExitCode {
     tracing_subscriber::fmt()
@@ -17,7 +17,13 @@ fn main() -> ExitCode {
         .init();
     let cli = Cli::parse();
     let stop = Arc::new(AtomicBool::new(false));
-    for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+    // A closed terminal or a dropped ssh session (SIGHUP) ends a run as SIGTERM does:
+    // summary written, reason `interrupted`, exit 130.
+    for sig in [
+        signal_hook::consts::SIGINT,
+        signal_hook::consts::SIGTERM,
+        signal_hook::consts::SIGHUP,
+    ] {
         if let Err(e) = signal_hook::flag::register(sig, Arc::clone(&stop)) {
             eprintln!("supervisor: cannot install signal handler: {e}");
             return ExitCode::from(1);
@@ -32,6 +38,7 @@ fn main() -> ExitCode {
         Command::Study(a) => lab::study::main(&a, &stop),
         Command::Serve(a) => view::server::main(&a, &stop),
         Command::Render(a) => view::render::main(&a, &stop),
+        Command::FleetRelay(a) => fleet::relay::main(&a, &stop),
     })
 }
 

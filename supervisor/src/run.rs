@@ -24,6 +24,11 @@ use std::sync::atomic::AtomicBool;
 /// interrupted); bad input is a [`UsageError`].
 pub fn main(args: &RunArgs, stop: &AtomicBool) -> Result<u8> {
     let s = resolve(args)?;
+    if let Some(r) = &args.record {
+        crate::observe::record::check_record_path(r, s.out.as_deref())?;
+    }
+    // Before anything is written: a fleet the machine cannot hold is bad input.
+    crate::fleet::limits::check(&s, &crate::fleet::limits::Limits::here())?;
     let dir = prepare_out(&s)?;
     // The browser view reads the run's recording, so serving implies one.
     let own_recording = dir.join(crate::observe::record::RUN_RECORDING);
@@ -122,6 +127,7 @@ pub fn execute_with(
         Ok(Ending::Completed) => ("completed", None, 0),
         Ok(Ending::Interrupted) => ("interrupted", None, 130),
         Ok(Ending::MediumDied(d)) => ("medium-died", Some(d.clone()), 1),
+        Ok(Ending::SharedMemoryDamaged(d)) => ("shared-memory-damaged", Some(d.clone()), 1),
         Err(e) => ("error", Some(format!("{e:#}")), 1),
     };
     let wall = rec.wall_seconds();
@@ -173,7 +179,11 @@ pub fn execute_with(
         }
     }
     if let Some(v) = view {
-        // The user closes the view (q); the summary prints after.
+        // The user closes the view (q); the summary prints after. A run stopped by a
+        // signal closes it: nobody may be there to press q.
+        if stop.load(std::sync::atomic::Ordering::Relaxed) {
+            v.close();
+        }
         v.wait()?;
     }
     Ok(RunOutcome {
@@ -188,11 +198,18 @@ pub fn describe(o: &RunOutcome) -> String {
     let s = &o.summary;
     let f = s.r#final.unwrap_or_default();
     let mut out = format!(
-        "{} robots, {} steps, {} over {}, seed {}: {}\n  final tick {}: alive {}, connected {}, sub-swarms {}, distance {:.3}\n  {:.0} ticks/s over {:.2} s wall; {} deadline misses; {} invalid samples\n  results in {}",
-        s.robots, s.steps, s.algorithm, s.transport, s.seed, s.reason, f.tick, f.alive, f.connected, f.subswarms, f.distance, s.ticks_per_second, s.wall_seconds, s.deadline_misses, s.invalid_samples.action + s.invalid_samples.snapshot, o.dir.display()
+        "{} robots, {} steps, {} over {}{}, seed {}: {}\n  final tick {}: alive {}, connected {}, sub-swarms {}, distance {:.3}\n  {:.0} ticks/s over {:.2} s wall; {} deadline misses; {} invalid samples\n  results in {}",
+        s.robots, s.steps, s.algorithm, s.transport, if s.scenario.timing == shared::scenario::Timing::Async { " (async)" } else { "" }, s.seed, s.reason, f.tick, f.alive, f.connected, f.subswarms, f.distance, s.ticks_per_second, s.wall_seconds, s.deadline_misses, s.invalid_samples.action + s.invalid_samples.snapshot, o.dir.display()
     );
     if let Some(d) = &s.detail {
         out.push_str(&format!("\n  {d}"));
     }
+    // The definitions go before the last line: the summary ends with the results folder.
+    let defs = format!(
+        "\n  connected: robots with at least α = {} neighbours within r = {}\n  sub-swarms: groups of robots linked by chains within r; an isolated robot counts as one\n  distance: how far the swarm's centroid moved from tick 0, in the units of r",
+        s.scenario.alpha, s.scenario.radius
+    );
+    let at = out.find("\n  results in ").unwrap_or(out.len());
+    out.insert_str(at, &defs);
     out
 }

@@ -124,7 +124,11 @@ impl Parameter {
             Some(n) => (n.trim(), true),
             None => (t, false),
         };
-        let v: f64 = num.parse().map_err(|_| format!("{t:?} is not a number"))?;
+        let v: f64 = if self == Self::Delay && !percent {
+            crate::scenario::parse_ms(num)?
+        } else {
+            num.parse().map_err(|_| format!("{t:?} is not a number"))?
+        };
         if !v.is_finite() {
             return Err(format!("{t:?} is not a finite number"));
         }
@@ -184,13 +188,13 @@ pub struct TimingArgs {
     /// Physics steps per run [default: 500, or the config's].
     #[arg(long, value_name = "T")]
     pub steps: Option<u64>,
-    /// Runs per value; repetition k has seed S + k [default: 3].
+    /// Runs per value; repetition k has seed S + k.
     #[arg(long, value_name = "K", default_value_t = 3)]
     pub repetitions: u32,
     /// Base seed S [default: 1, or the config's].
     #[arg(long, value_name = "S")]
     pub seed: Option<u64>,
-    /// Runs at a time (runs are real time: more than one makes them compete for the CPU) [default: 1].
+    /// Runs at a time (runs are real time: more than one makes them compete for the CPU).
     #[arg(long, value_name = "J", default_value_t = 1)]
     pub jobs: usize,
     /// Results folder; must not exist or be empty [default: a fresh folder under runs/].
@@ -225,8 +229,55 @@ fn usage(msg: impl Into<String>) -> UsageError {
     UsageError(msg.into())
 }
 
-/// The base scenario and the runs of a study, validated; nothing is started.
-pub fn plan(a: &TimingArgs) -> Result<(Scenario, Vec<Job>, PathBuf), UsageError> {
+/// The resolved study: its base scenario, the values, the repetitions and where it goes.
+/// Each run's [`Job`] is built when it is asked for ([`Plan::job`]).
+#[derive(Clone, Debug)]
+pub struct Plan {
+    /// The scenario every run starts from (async, iceoryx2).
+    pub base: Scenario,
+    /// The swept parameter.
+    pub parameter: Parameter,
+    /// Its values, in the order given, duplicates dropped.
+    pub values: Vec<f64>,
+    /// Runs per value.
+    pub repetitions: u32,
+    /// Results folder.
+    pub out: PathBuf,
+}
+
+impl Plan {
+    /// The number of runs.
+    pub fn len(&self) -> usize {
+        self.values.len() * self.repetitions as usize
+    }
+
+    /// Whether there is no run (never, for a plan [`plan`] returned).
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// Run `i` (`i < len()`): value `i / K`, repetition `i % K`.
+    pub fn job(&self, i: usize) -> Job {
+        let v = self.values[i / self.repetitions as usize];
+        let k = (i % self.repetitions as usize) as u32;
+        let name = format!("{}-{}-r{k}", self.parameter.name(), value_tag(v));
+        let mut s = self.base.clone();
+        self.parameter.apply(&mut s, v);
+        s.seed = self.base.seed.wrapping_add(u64::from(k));
+        s.out = Some(self.out.join("runs").join(&name));
+        Job {
+            name,
+            value: v,
+            repetition: k,
+            scenario: s,
+        }
+    }
+}
+
+/// The base scenario and the runs of a study, validated (one run per value: the seed, all
+/// a value's repetitions differ by, never makes a scenario invalid); refused when it
+/// would be more than [`MAX_RUNS`](crate::lab::MAX_RUNS) runs. Nothing is started.
+pub fn plan(a: &TimingArgs) -> Result<Plan, UsageError> {
     let mut base = match &a.config {
         Some(p) => {
             let text = std::fs::read_to_string(p)
@@ -266,51 +317,54 @@ pub fn plan(a: &TimingArgs) -> Result<(Scenario, Vec<Job>, PathBuf), UsageError>
         if !values.contains(&v) {
             values.push(v);
         }
+        if values.len() > 1000 {
+            return Err(usage("--values: more than 1000 values"));
+        }
     }
-    if values.len() > 1000 {
-        return Err(usage("--values: more than 1000 values"));
+    let runs = values.len() as u128 * u128::from(a.repetitions);
+    if runs > u128::from(crate::lab::MAX_RUNS) {
+        return Err(crate::lab::sweep::too_many_runs(
+            "study",
+            runs,
+            &[
+                (values.len() as u128, "values (--values)"),
+                (u128::from(a.repetitions), "repetitions (--repetitions)"),
+            ],
+        ));
     }
     let out = a.out.clone().unwrap_or_else(|| {
-        let secs = std::time::SystemTime::now()
-            .duration_since(std::time::UNIX_EPOCH)
-            .map_or(0, |d| d.as_secs());
         PathBuf::from("runs").join(format!(
-            "study-{}-{secs}-{:04x}",
+            "study-{}-{}-{:04x}",
             a.parameter.name(),
+            crate::observe::output::local_stamp(),
             rand::random::<u16>()
         ))
     });
-    let mut jobs = Vec::new();
-    for &v in &values {
-        for k in 0..a.repetitions {
-            let name = format!("{}-{}-r{k}", a.parameter.name(), value_tag(v));
-            let mut s = base.clone();
-            a.parameter.apply(&mut s, v);
-            s.seed = base.seed.wrapping_add(u64::from(k));
-            s.out = Some(out.join("runs").join(&name));
-            s.validate().map_err(|e| {
-                let flag = if e.field == a.parameter.field() {
-                    "--values".to_string()
-                } else {
-                    match e.field.as_str() {
-                        "robots" | "steps" | "seed" | "algorithm" => format!("--{}", e.field),
-                        "alpha" | "beta" => {
-                            format!("--config (field {}; --robots {})", e.field, s.robots)
-                        }
-                        other => format!("--config (field {other})"),
+    let p = Plan {
+        base,
+        parameter: a.parameter,
+        values,
+        repetitions: a.repetitions,
+        out,
+    };
+    for i in (0..p.len()).step_by(p.repetitions as usize) {
+        let Job { name, scenario, .. } = p.job(i);
+        scenario.validate().map_err(|e| {
+            let flag = if e.field == a.parameter.field() {
+                "--values".to_string()
+            } else {
+                match e.field.as_str() {
+                    "robots" | "steps" | "seed" | "algorithm" => format!("--{}", e.field),
+                    "alpha" | "beta" => {
+                        format!("--config (field {}; --robots {})", e.field, scenario.robots)
                     }
-                };
-                usage(format!("{name}: {e} [flag {flag}]"))
-            })?;
-            jobs.push(Job {
-                name,
-                value: v,
-                repetition: k,
-                scenario: s,
-            });
-        }
+                    other => format!("--config (field {other})"),
+                }
+            };
+            usage(format!("{name}: {e} [flag {flag}]"))
+        })?;
     }
-    Ok((base, jobs, out))
+    Ok(p)
 }
 
 /// A value as a folder-name tag: `0.25` → `0.25`, `20` → `20`.
@@ -567,23 +621,25 @@ pub fn main(args: &StudyArgs, stop: &AtomicBool) -> anyhow::Result<u8> {
         Study::Timing(a) => a,
         Study::Plot(p) => return replot(&p.dir),
     };
-    let (base, jobs, out) = plan(a)?;
-    let mut marker = base.clone();
-    marker.out = Some(out.clone());
+    let plan = plan(a)?;
+    let mut marker = plan.base.clone();
+    marker.out = Some(plan.out.clone());
     let dir = prepare_out(&marker)?;
     let started = Instant::now();
-    let n = jobs.len();
+    let n = plan.len();
     let workers = a.jobs.min(n).max(1);
     eprintln!(
-        "supervisor study: {n} runs ({} values × {} repetitions), {workers} at a time, into {}",
-        n / a.repetitions as usize,
-        a.repetitions,
+        "supervisor study: {} ({} × {}), {workers} at a time, into {}",
+        super::count(n, "run", "runs"),
+        super::count(n / a.repetitions as usize, "value", "values"),
+        super::count(a.repetitions as usize, "repetition", "repetitions"),
         dir.display()
     );
     let results = crate::lab::pool::run_all(
-        &jobs,
+        n,
         workers,
         stop,
+        |i| plan.job(i),
         |job| run_job(job, a.bin_dir.as_deref(), stop),
         |k, job, (row, note)| {
             eprintln!(
@@ -627,7 +683,13 @@ pub fn main(args: &StudyArgs, stop: &AtomicBool) -> anyhow::Result<u8> {
             dir.join("plots").display()
         );
     }
-    println!("{} of {n} runs recorded ({completed} completed{}) in {wall:.1} s; results in {}{plot_note}", rows.len(), if interrupted { ", interrupted" } else { "" }, dir.display());
+    println!(
+        "{} of {} recorded ({completed} completed{}) in {wall:.1} s; results in {}{plot_note}",
+        rows.len(),
+        super::count(n, "run", "runs"),
+        if interrupted { ", interrupted" } else { "" },
+        dir.display()
+    );
     for line in summary_lines(a.parameter, &rows) {
         println!("  {line}");
     }
@@ -1038,6 +1100,8 @@ mod tests {
         assert_eq!(Parameter::Jitter.parse_value("25%"), Ok(0.25));
         assert_eq!(Parameter::Loss.parse_value(" 0.1 "), Ok(0.1));
         assert_eq!(Parameter::Delay.parse_value("40"), Ok(40.0));
+        assert_eq!(Parameter::Delay.parse_value("40ms"), Ok(40.0));
+        assert_eq!(Parameter::Delay.parse_value("0.04s"), Ok(40.0));
         assert!(Parameter::Delay.parse_value("40%").is_err());
         assert!(Parameter::ControlHz.parse_value("fast").is_err());
         assert!(Parameter::Jitter.parse_value("nan").is_err());
@@ -1045,7 +1109,10 @@ mod tests {
 
     #[test]
     fn a_plan_has_one_async_run_per_value_and_repetition_on_shared_seeds() {
-        let (_, jobs, out) = plan(&args(Parameter::Delay, "0,20,20,50")).unwrap();
+        let jobs_of = |p: Plan| (0..p.len()).map(|i| p.job(i)).collect::<Vec<_>>();
+        let p = plan(&args(Parameter::Delay, "0,20,20,50")).unwrap();
+        let out = p.out.clone();
+        let jobs = jobs_of(p);
         assert_eq!(jobs.len(), 3 * 2, "duplicates dropped");
         assert!(jobs
             .iter()
@@ -1058,7 +1125,7 @@ mod tests {
             jobs[3].scenario.out,
             Some(out.join("runs").join("delay-20-r1"))
         );
-        let (_, jobs, _) = plan(&args(Parameter::ControlHz, "5,25")).unwrap();
+        let jobs = jobs_of(plan(&args(Parameter::ControlHz, "5,25")).unwrap());
         assert_eq!(jobs[2].scenario.asynchronous.control_hz, 25.0);
     }
 
@@ -1082,6 +1149,18 @@ mod tests {
         .unwrap_err()
         .0;
         assert!(e.contains("--robots"), "{e}");
+        let e = plan(&TimingArgs {
+            repetitions: u32::MAX,
+            ..args(Parameter::Loss, "0,0.1")
+        })
+        .unwrap_err()
+        .0;
+        assert!(
+            e.contains("--repetitions")
+                && e.contains("--values")
+                && e.contains(&crate::lab::MAX_RUNS.to_string()),
+            "{e}"
+        );
     }
 
     #[test]
