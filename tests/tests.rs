@@ -13,3 +13,4 @@ mod sweep;
 mod teardown;
 mod timing;
 mod validation;
+mod view;

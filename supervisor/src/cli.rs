@@ -5,6 +5,7 @@ use crate::fleet::relay::RelayArgs;
 use crate::lab::{plot::PlotArgs, study::StudyArgs, sweep::SweepArgs};
 use crate::observe::{replay::ReplayArgs, watch::WatchArgs};
 use crate::scenario::RunArgs;
+use crate::view::{render::RenderArgs, server::ServeArgs};
 use clap::{Parser, Subcommand};
 
 /// Run robot swarms as real processes over shared memory.
@@ -33,6 +34,10 @@ pub enum Command {
     Watch(WatchArgs),
     /// Sweep one timing parameter and plot what it does to the swarm.
     Study(StudyArgs),
+    /// Serve the runs of a folder to a browser: index, replay and live view, JSON API.
+    Serve(ServeArgs),
+    /// Draw a recording as an animated GIF or an MP4 video.
+    Render(RenderArgs),
     /// Internal: the process of a run that maps its shared memory (started by `run`).
     #[command(name = "fleet-relay", hide = true)]
     FleetRelay(RelayArgs),
