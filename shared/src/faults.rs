@@ -132,6 +132,10 @@ string_serde!(PauseSpec, |p: &PauseSpec| format!(
     p.target, p.tick, p.duration
 ));
 
+/// The most kills, and the most pauses, one schedule may hold (a scheduled fault per
+/// tick of a 100,000-tick run; a chaos rate covers anything denser).
+pub const MAX_SCHEDULED: usize = 100_000;
+
 /// All faults of a run.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -194,6 +198,18 @@ impl FaultSchedule {
             }
             _ => None,
         };
+        for (field, n) in [
+            ("faults.kill", self.kill.len()),
+            ("faults.pause", self.pause.len()),
+        ] {
+            if n > MAX_SCHEDULED {
+                return Err((
+                    field.into(),
+                    format!("{n} entries"),
+                    format!("at most {MAX_SCHEDULED} entries (use chaos_kill_rate for more)"),
+                ));
+            }
+        }
         for k in &self.kill {
             if k.tick > steps {
                 return Err((
@@ -303,6 +319,15 @@ mod tests {
         };
         assert!(f.check(4, 200).is_ok());
         assert_eq!(f.check(3, 200).unwrap_err().0, "faults.kill");
+        let many = FaultSchedule {
+            kill: vec!["0@1".parse().unwrap(); MAX_SCHEDULED + 1],
+            ..FaultSchedule::default()
+        };
+        let (field, value, _) = many.check(3, 200).unwrap_err();
+        assert_eq!(
+            (field.as_str(), value),
+            ("faults.kill", format!("{} entries", MAX_SCHEDULED + 1))
+        );
         assert_eq!(f.check(4, 100).unwrap_err().0, "faults.kill");
         let g = FaultSchedule {
             chaos_kill_rate: 2.0,

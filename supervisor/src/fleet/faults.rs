@@ -34,6 +34,10 @@ pub const RESPAWN_FAILED: &str = "respawn-failed";
 /// Schedule state across ticks.
 pub struct FaultInjector {
     schedule: FaultSchedule,
+    /// Tick → indices into the schedule's kills and pauses, so a tick costs what it holds
+    /// (scanning a 3-million-entry schedule every tick cost most of the run).
+    kills_at: BTreeMap<u64, Vec<usize>>,
+    pauses_at: BTreeMap<u64, Vec<usize>>,
     seed: u64,
     alive: Vec<bool>,
     /// Robots we killed and the tick, to tell our kills from external ones.
@@ -59,7 +63,17 @@ impl FaultInjector {
     /// An injector for `schedule` in a fleet of `robots`; a respawned robot that has
     /// not said hello `hello_limit` seconds after its respawn is dead.
     pub fn new(schedule: FaultSchedule, seed: u64, robots: u32, hello_limit: f64) -> Self {
+        let mut kills_at: BTreeMap<u64, Vec<usize>> = BTreeMap::new();
+        for (j, k) in schedule.kill.iter().enumerate() {
+            kills_at.entry(k.tick).or_default().push(j);
+        }
+        let mut pauses_at: BTreeMap<u64, Vec<usize>> = BTreeMap::new();
+        for (j, p) in schedule.pause.iter().enumerate() {
+            pauses_at.entry(p.tick).or_default().push(j);
+        }
         Self {
+            kills_at,
+            pauses_at,
             awaiting_hello: BTreeMap::new(),
             hello_limit,
             schedule,
@@ -166,12 +180,11 @@ impl FaultInjector {
             Ok(())
         };
         let kills: Vec<Vec<u32>> = self
-            .schedule
-            .kill
-            .iter()
-            .enumerate()
-            .filter(|(_, k)| k.tick == tick)
-            .map(|(j, k)| self.pick(&k.target, tick, j as u64))
+            .kills_at
+            .get(&tick)
+            .into_iter()
+            .flatten()
+            .map(|&j| self.pick(&self.schedule.kill[j].target, tick, j as u64))
             .collect();
         for id in kills.into_iter().flatten() {
             kill(self, id, "schedule", log, fleet)?;
@@ -186,12 +199,14 @@ impl FaultInjector {
             }
         }
         let pauses: Vec<(Vec<u32>, u64)> = self
-            .schedule
-            .pause
-            .iter()
-            .enumerate()
-            .filter(|(_, p)| p.tick == tick)
-            .map(|(j, p)| (self.pick(&p.target, tick, 1000 + j as u64), p.duration))
+            .pauses_at
+            .get(&tick)
+            .into_iter()
+            .flatten()
+            .map(|&j| {
+                let p = &self.schedule.pause[j];
+                (self.pick(&p.target, tick, 1000 + j as u64), p.duration)
+            })
             .collect();
         for (ids, duration) in pauses {
             for id in ids {
