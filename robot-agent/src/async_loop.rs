@@ -13,7 +13,7 @@
 //! behind (it was paused, say), it does not catch up: the next instant is one period from
 //! now. The controller decides on frames only; the clock only says when.
 
-use super::{drain_frames, parent_alive, Exit, WAKE_BOUND};
+use super::{decide, drain_frames, parent_alive, Exit, WAKE_BOUND};
 use crate::Controller;
 use anyhow::Result;
 use iceoryx2::port::subscriber::Subscriber;
@@ -96,6 +96,7 @@ pub fn run(
     // (sent_at_ns, tick) of the newest frame held, and whether it is still to be acted on.
     let mut newest_key: Option<(u64, u64)> = None;
     let mut fresh = false;
+    let mut warned = false;
     let mut next: Option<Instant> = None;
     tracing::debug!(robot = cfg.id, period = ?pacer.period(), "async control loop");
     let mut seen = io.bell.robot_seq(cfg.id);
@@ -128,7 +129,7 @@ pub fn run(
         }
         if let Some(at) = next.filter(|&at| now >= at) {
             if fresh {
-                let mut action = controller.step(&newest);
+                let mut action = decide(controller, &newest, &mut warned)?;
                 action.frame_sent_at_ns = newest.sent_at_ns;
                 fresh = false;
                 (io.send)(action)?;

@@ -7,12 +7,15 @@
 //!
 //! - [`controller`]: the thesis's controllers (grid alpha, continuous alpha, beta,
 //!   improved) and the layers they share (collision avoidance, control input).
+//! - [`python`]: the Python door: a class in a user's file as a controller, run by an
+//!   embedded CPython that is handed the same frame, as plain values.
 //! - [`build`]: picks the controller a [`ControllerConfig`] names.
 //! - [`process`]: the `robot-agent` process loop over iceoryx2.
 #![warn(missing_docs)]
 
 pub mod controller;
 pub mod process;
+pub mod python;
 
 pub use controller::build;
 pub use shared::controller_config::ControllerConfig;
@@ -24,4 +27,33 @@ pub trait Controller: Send {
     /// One control step: the frame sensed at tick `n` in, the action for tick `n` out.
     /// The action takes effect in the step from `n` to `n + 1`.
     fn step(&mut self, frame: &Frame) -> Action;
+
+    /// [`Controller::step`] for hosts that must survive their controller: a controller
+    /// written outside Rust can raise, or answer with something that is not an action.
+    /// The robot hosts call this; Rust controllers cannot fail, and keep the default.
+    fn try_step(&mut self, frame: &Frame) -> Result<Action, StepError> {
+        Ok(self.step(frame))
+    }
+}
+
+/// Why a controller gave no action for a frame.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum StepError {
+    /// It raised: the robot stops (its process exits; in-process it is marked dead).
+    #[error("{0}")]
+    Raised(ControllerError),
+    /// It answered with something that is not a valid action: the answer is dropped and
+    /// counted as an invalid sample, as the medium does with any garbage sample.
+    #[error("not an action: {0}")]
+    Garbage(String),
+}
+
+/// An error raised inside a controller (a Python exception), with its traceback.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+#[error("{last_line}")]
+pub struct ControllerError {
+    /// The exception's last line, e.g. `ZeroDivisionError: division by zero`.
+    pub last_line: String,
+    /// The whole traceback, as Python prints it.
+    pub traceback: String,
 }

@@ -2,7 +2,7 @@
 
 use anyhow::Context;
 use clap::Parser;
-use robot_agent::process::{run, Exit};
+use robot_agent::process::{run, write_traceback, ControllerFailed, Exit, CONTROLLER_ERROR_EXIT};
 use robot_agent::ControllerConfig;
 use std::process::ExitCode;
 
@@ -19,6 +19,9 @@ struct Args {
     /// The supervisor's pid: the robot exits when its parent is no longer this process.
     #[arg(long)]
     parent_pid: Option<u32>,
+    /// Where a controller's traceback goes (`robot-<id>.traceback`); stderr without it.
+    #[arg(long)]
+    log_dir: Option<std::path::PathBuf>,
 }
 
 fn main() -> ExitCode {
@@ -48,9 +51,25 @@ fn main() -> ExitCode {
     match run(&args.prefix, &cfg, args.parent_pid) {
         Ok(Exit::Stopped | Exit::Signalled) => ExitCode::SUCCESS,
         Ok(Exit::Orphaned) => ExitCode::from(3),
-        Err(e) => {
-            eprintln!("robot-agent {}: {e:#}", cfg.id);
-            ExitCode::from(1)
-        }
+        Err(e) => match e.downcast_ref::<ControllerFailed>() {
+            Some(failed) => {
+                let kept = match &args.log_dir {
+                    Some(dir) => match write_traceback(dir, cfg.id, failed) {
+                        Ok(p) => format!("traceback in {}", p.display()),
+                        Err(w) => format!(
+                            "cannot write the traceback ({w}):\n{}",
+                            failed.error.traceback
+                        ),
+                    },
+                    None => failed.error.traceback.clone(),
+                };
+                eprintln!("robot-agent {}: {failed}; the robot stops; {kept}", cfg.id);
+                ExitCode::from(CONTROLLER_ERROR_EXIT)
+            }
+            None => {
+                eprintln!("robot-agent {}: {e:#}", cfg.id);
+                ExitCode::from(1)
+            }
+        },
     }
 }

@@ -9,6 +9,14 @@
 //! - async ([`async_loop`]): it runs its own control loop and acts on the newest frame it
 //!   has, when it has a new one.
 //!
+//! The controller is built before the hello, so a slow one (a Python interpreter and
+//! its file) is ready for tick 0. When it raises — at construction or in a step — the
+//! robot stops: [`run`] returns [`ControllerFailed`], and `main` appends the traceback
+//! to `<log dir>/robot-<id>.traceback` and exits with [`CONTROLLER_ERROR_EXIT`]; the
+//! medium then finds its node gone and marks it dead, as for any dead robot. An answer
+//! that is not an action is sent as one the medium drops and counts (a non-finite
+//! heading): the robot keeps its heading that tick.
+//!
 //! It waits on its doorbell word with a bounded timeout and drains its subscriber on every
 //! wake-up, including timeouts; after each action it posts to the medium. Every action is
 //! stamped with the run clock and with the `sent_at_ns` of the frame it answers; the
@@ -17,7 +25,7 @@
 #[path = "async_loop.rs"]
 pub mod async_loop;
 
-use crate::{build, ControllerConfig};
+use crate::{build, Controller, ControllerConfig, ControllerError, StepError};
 use anyhow::{bail, Context, Result};
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
@@ -25,8 +33,89 @@ use shared::clock::{RobotTiming, RunClock, TIMING_ATTRIBUTE};
 use shared::doorbell::Doorbell;
 use shared::ipc;
 use shared::scenario::Timing;
-use shared::wire::{Action, Frame};
+use shared::wire::{Action, Frame, RobotState};
+use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
+
+/// Exit code of a robot whose controller raised; its traceback is in the log folder.
+pub const CONTROLLER_ERROR_EXIT: u8 = 4;
+
+/// The robot's controller raised: the robot stops.
+#[derive(Debug, thiserror::Error)]
+#[error("controller error {}: {error}", at(*.tick))]
+pub struct ControllerFailed {
+    /// The tick of the frame it raised on; `None` when it raised at construction.
+    pub tick: Option<u64>,
+    /// What it raised.
+    pub error: ControllerError,
+}
+
+fn at(tick: Option<u64>) -> String {
+    tick.map_or("at construction".into(), |t| format!("at tick {t}"))
+}
+
+/// Where robot `id`'s tracebacks go in a log folder.
+pub fn traceback_path(log_dir: &Path, id: u32) -> PathBuf {
+    log_dir.join(format!("robot-{id}.traceback"))
+}
+
+/// Appends `failed`'s traceback for robot `id` to its file in `log_dir` (created if
+/// needed); the file's last line is then the exception's last line.
+pub fn write_traceback(
+    log_dir: &Path,
+    id: u32,
+    failed: &ControllerFailed,
+) -> std::io::Result<PathBuf> {
+    use std::io::Write;
+    std::fs::create_dir_all(log_dir)?;
+    let path = traceback_path(log_dir, id);
+    let mut f = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(&path)?;
+    let tb = failed.error.traceback.trim_end();
+    write!(
+        f,
+        "robot {id}: controller error {}\n{tb}\n",
+        at(failed.tick)
+    )?;
+    if !tb.ends_with(failed.error.last_line.as_str()) {
+        writeln!(f, "{}", failed.error.last_line)?;
+    }
+    Ok(path)
+}
+
+/// Runs the controller on one frame: the action to send. An answer that is not an
+/// action becomes one the medium drops and counts (reported on stderr the first time);
+/// a raise is [`ControllerFailed`].
+pub(crate) fn decide(
+    controller: &mut dyn Controller,
+    frame: &Frame,
+    warned: &mut bool,
+) -> Result<Action> {
+    match controller.try_step(frame) {
+        Ok(a) => Ok(a),
+        Err(StepError::Garbage(why)) => {
+            if !std::mem::replace(warned, true) {
+                eprintln!(
+                    "robot-agent {}: tick {}: {why}; the answer is dropped (and every such one after it)",
+                    frame.robot, frame.tick
+                );
+            }
+            Ok(Action::new(
+                frame.robot,
+                frame.tick,
+                f64::NAN,
+                RobotState::Forward,
+            ))
+        }
+        Err(StepError::Raised(error)) => Err(ControllerFailed {
+            tick: Some(frame.tick),
+            error,
+        }
+        .into()),
+    }
+}
 
 /// How long one wait may block before the loop re-checks everything.
 const WAKE_BOUND: Duration = Duration::from_millis(100);
@@ -173,9 +262,12 @@ pub fn run(prefix: &str, cfg: &ControllerConfig, parent: Option<u32>) -> Result<
         bell.post(cfg.id);
         Ok(())
     };
+    // Built before the hello, so that it is ready for tick 0; a robot whose controller
+    // cannot be built still says hello (the medium waits for every robot), then stops.
+    let built = build(cfg);
     send(Action::hello(cfg.id))?;
-
-    let mut controller = build(cfg);
+    let mut controller = built.map_err(|error| ControllerFailed { tick: None, error })?;
+    let mut warned = false;
     if timing.timing == Timing::Async {
         let io = async_loop::Io {
             subscriber: &subscriber,
@@ -192,7 +284,7 @@ pub fn run(prefix: &str, cfg: &ControllerConfig, parent: Option<u32>) -> Result<
             if frame.tick < next_tick {
                 return Ok(());
             }
-            let mut action = controller.step(frame);
+            let mut action = decide(controller.as_mut(), frame, &mut warned)?;
             action.frame_sent_at_ns = frame.sent_at_ns;
             next_tick = frame.tick + 1;
             send(action)

@@ -26,6 +26,8 @@ pub struct ControllerConfig {
     pub beta: u32,
     /// Connectivity radius `r` (the robot's own sensing threshold).
     pub radius: f64,
+    /// Step length `d`: how far the robot moves along its heading each tick.
+    pub step_length: f64,
     /// Avoidance radius `r_a`.
     pub avoid_radius: f64,
     /// Inner radius of the bridge-avoidance annulus.
@@ -53,10 +55,11 @@ impl ControllerConfig {
             id,
             robots: scenario.robots,
             seed: derive(scenario.seed, Domain::Robot, &[u64::from(id)]),
-            algorithm: scenario.algorithm,
+            algorithm: scenario.algorithm_of(id).clone(),
             alpha: scenario.alpha,
             beta: scenario.beta,
             radius: scenario.radius,
+            step_length: scenario.step_length,
             avoid_radius: scenario.avoid_radius,
             bridge_inner_radius: scenario.bridge_inner_radius,
             collision_avoidance: scenario.collision_avoidance,

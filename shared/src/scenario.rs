@@ -9,12 +9,15 @@ use std::path::PathBuf;
 use std::str::FromStr;
 
 /// The controller every robot runs.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
+///
+/// In files and on the command line it is a name (`alpha`, `improved`, ...) or
+/// `python:PATH.py[:CLASS]`. The Python form is also written, and read, as a table
+/// `{ python = "PATH", class = "CLASS", grid = BOOL }`: that is how a resolved scenario
+/// carries whether the class moves on the grid (its `GRID` attribute) to the medium.
+#[derive(Clone, Debug, PartialEq, Eq, Hash)]
 pub enum Algorithm {
     /// The thesis's alpha algorithm on the grid (chapter 3): headings N/S/E/W. Also
     /// accepted as `alpha-grid`.
-    #[serde(alias = "alpha-grid")]
     Alpha,
     /// The alpha rules with continuous headings (turns of 180° and ±90°).
     AlphaContinuous,
@@ -22,44 +25,144 @@ pub enum Algorithm {
     Beta,
     /// The thesis's improved algorithm (chapter 5).
     Improved,
+    /// A class in a Python file, run by each robot's embedded interpreter.
+    Python(PythonController),
+}
+
+/// A Python controller: `python:PATH.py[:CLASS]`.
+#[derive(Clone, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PythonController {
+    /// The file (made absolute when the supervisor checks it).
+    #[serde(rename = "python")]
+    pub path: PathBuf,
+    /// The class; `None`: the one class the file defines with a `step` method.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub class: Option<String>,
+    /// Whether robots move on the grid (the class's `GRID` attribute), set by the
+    /// supervisor's check. Default false.
+    #[serde(default)]
+    pub grid: bool,
+}
+
+impl fmt::Display for PythonController {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "python:{}", self.path.display())?;
+        match &self.class {
+            Some(c) => write!(f, ":{c}"),
+            None => Ok(()),
+        }
+    }
 }
 
 impl Algorithm {
-    /// The name used on the command line and in files.
-    pub fn name(self) -> &'static str {
+    /// The built-in names (the Python form is not among them).
+    pub const NAMES: &'static str =
+        "alpha (= alpha-grid), alpha-continuous, beta, improved, or python:FILE.py[:CLASS]";
+
+    /// The name used on the command line and in files (`python:PATH[:CLASS]` for Python).
+    pub fn name(&self) -> String {
         match self {
-            Self::Alpha => "alpha",
-            Self::AlphaContinuous => "alpha-continuous",
-            Self::Beta => "beta",
-            Self::Improved => "improved",
+            Self::Alpha => "alpha".into(),
+            Self::AlphaContinuous => "alpha-continuous".into(),
+            Self::Beta => "beta".into(),
+            Self::Improved => "improved".into(),
+            Self::Python(p) => p.to_string(),
         }
     }
 
     /// Whether robots move on the grid (exact axis-aligned steps).
-    pub fn is_grid(self) -> bool {
-        matches!(self, Self::Alpha)
+    pub fn is_grid(&self) -> bool {
+        match self {
+            Self::Alpha => true,
+            Self::Python(p) => p.grid,
+            _ => false,
+        }
+    }
+
+    /// The Python controller, if it is one.
+    pub fn python(&self) -> Option<&PythonController> {
+        match self {
+            Self::Python(p) => Some(p),
+            _ => None,
+        }
     }
 }
 
 impl FromStr for Algorithm {
     type Err = String;
     fn from_str(s: &str) -> Result<Self, String> {
+        if let Some(rest) = s.strip_prefix("python:") {
+            // PATH[:CLASS]: the class is what follows the last ':' after the `.py`.
+            let (path, class) = match rest.rfind(':') {
+                Some(i) if rest[..i].ends_with(".py") => (&rest[..i], Some(&rest[i + 1..])),
+                _ => (rest, None),
+            };
+            if path.is_empty() {
+                return Err("python:FILE.py[:CLASS] with a file".into());
+            }
+            if let Some(c) = class {
+                if c.is_empty() || !c.chars().all(|ch| ch.is_alphanumeric() || ch == '_') {
+                    return Err(format!("{c:?} is not a Python class name"));
+                }
+            }
+            return Ok(Self::Python(PythonController {
+                path: PathBuf::from(path),
+                class: class.map(str::to_string),
+                grid: false,
+            }));
+        }
         Ok(match s {
             "alpha" | "alpha-grid" => Self::Alpha,
             "alpha-continuous" => Self::AlphaContinuous,
             "beta" => Self::Beta,
             "improved" => Self::Improved,
-            _ => {
-                return Err("one of alpha (= alpha-grid), alpha-continuous, beta, improved".into())
-            }
+            _ => return Err(format!("one of {}", Self::NAMES)),
         })
     }
 }
 
 impl fmt::Display for Algorithm {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(self.name())
+        f.write_str(&self.name())
     }
+}
+
+impl Serialize for Algorithm {
+    fn serialize<S: serde::Serializer>(&self, ser: S) -> Result<S::Ok, S::Error> {
+        match self {
+            Self::Python(p) => p.serialize(ser),
+            other => ser.serialize_str(&other.name()),
+        }
+    }
+}
+
+impl<'de> Deserialize<'de> for Algorithm {
+    fn deserialize<D: serde::Deserializer<'de>>(de: D) -> Result<Self, D::Error> {
+        #[derive(Deserialize)]
+        #[serde(untagged)]
+        enum Form {
+            Name(String),
+            Python(PythonController),
+        }
+        match Form::deserialize(de)
+            .map_err(|_| serde::de::Error::custom(format!("an algorithm: {}", Algorithm::NAMES)))?
+        {
+            Form::Name(n) => n.parse().map_err(serde::de::Error::custom),
+            Form::Python(p) => Ok(Self::Python(p)),
+        }
+    }
+}
+
+/// Robots that run another controller than the scenario's `algorithm` (a mixed fleet):
+/// `[[overrides]]` with `robots = [ids]` and `algorithm = "..."`.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Override {
+    /// The robots, by id.
+    pub robots: Vec<u32>,
+    /// Their controller.
+    pub algorithm: Algorithm,
 }
 
 /// Defines a scenario option: a kebab-case enum with its names, `FromStr` (the error
@@ -497,6 +600,8 @@ pub struct Scenario {
     pub seed: u64,
     /// The controller. Default `improved`.
     pub algorithm: Algorithm,
+    /// Robots that run another controller (a mixed fleet). Default none.
+    pub overrides: Vec<Override>,
     /// α: minimum number of neighbours to count as connected. Default 1; `1..robots`.
     pub alpha: u32,
     /// β: shared connections to keep (beta only). Default 1; at least 1.
@@ -554,6 +659,7 @@ impl Default for Scenario {
             steps: 500,
             seed: 1,
             algorithm: Algorithm::Improved,
+            overrides: Vec::new(),
             alpha: 1,
             beta: 1,
             radius: 1.0,
@@ -617,6 +723,29 @@ fn positive(field: &str, v: f64) -> Result<(), ScenarioError> {
 }
 
 impl Scenario {
+    /// The controller robot `id` runs: its override's, else `algorithm`.
+    pub fn algorithm_of(&self, id: u32) -> &Algorithm {
+        self.overrides
+            .iter()
+            .find(|o| o.robots.contains(&id))
+            .map_or(&self.algorithm, |o| &o.algorithm)
+    }
+
+    /// Whether any robot runs a Python controller.
+    pub fn has_python(&self) -> bool {
+        self.algorithm.python().is_some()
+            || self
+                .overrides
+                .iter()
+                .any(|o| o.algorithm.python().is_some())
+    }
+
+    /// Every controller the scenario names: `algorithm`, then the overrides'.
+    pub fn algorithms_mut(&mut self) -> impl Iterator<Item = &mut Algorithm> {
+        std::iter::once(&mut self.algorithm)
+            .chain(self.overrides.iter_mut().map(|o| &mut o.algorithm))
+    }
+
     /// Parses TOML text, rejecting unknown keys.
     pub fn from_toml(text: &str) -> Result<Self, String> {
         toml::from_str(text).map_err(|e| e.to_string())
@@ -782,7 +911,47 @@ impl Scenario {
         if self.deadline_ms == 0 || self.deadline_ms > 3_600_000 {
             return Err(err("deadline_ms", self.deadline_ms, "1..=3600000"));
         }
-        if self.transport == Transport::Matrix && self.algorithm != Algorithm::Alpha {
+        let mut seen = std::collections::BTreeSet::new();
+        for o in &self.overrides {
+            if o.robots.is_empty() {
+                return Err(err("overrides.robots", "[]", "at least one robot id"));
+            }
+            for &id in &o.robots {
+                if id >= self.robots {
+                    return Err(err(
+                        "overrides.robots",
+                        id,
+                        format!("robot ids 0..{}", self.robots),
+                    ));
+                }
+                if !seen.insert(id) {
+                    return Err(err(
+                        "overrides.robots",
+                        id,
+                        "each robot in one override only",
+                    ));
+                }
+            }
+            // The medium moves the whole fleet one way: on the grid or not.
+            if o.algorithm.is_grid() != self.algorithm.is_grid() {
+                return Err(err(
+                    "overrides.algorithm",
+                    &o.algorithm,
+                    format!(
+                        "a controller that moves like `algorithm` ({}): {}",
+                        self.algorithm,
+                        if self.algorithm.is_grid() {
+                            "on the grid"
+                        } else {
+                            "off the grid"
+                        }
+                    ),
+                ));
+            }
+        }
+        if self.transport == Transport::Matrix
+            && (self.algorithm != Algorithm::Alpha || !self.overrides.is_empty())
+        {
             return Err(err(
                 "transport",
                 "matrix",

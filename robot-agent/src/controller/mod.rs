@@ -15,18 +15,20 @@ pub mod lcs;
 #[cfg(test)]
 pub(crate) mod test_world;
 
-use crate::Controller;
+use crate::{Controller, ControllerError};
 use shared::controller_config::ControllerConfig;
 use shared::scenario::Algorithm;
 
-/// The controller `cfg` names.
-pub fn build(cfg: &ControllerConfig) -> Box<dyn Controller> {
-    match cfg.algorithm {
+/// The controller `cfg` names. Only a Python controller can fail: its file, its class or
+/// its constructor can raise.
+pub fn build(cfg: &ControllerConfig) -> Result<Box<dyn Controller>, ControllerError> {
+    Ok(match &cfg.algorithm {
         Algorithm::Alpha => Box::new(alpha_grid::AlphaGrid::new(cfg)),
         Algorithm::AlphaContinuous => Box::new(alpha_continuous::AlphaContinuous::new(cfg)),
         Algorithm::Beta => Box::new(beta::Beta::new(cfg)),
         Algorithm::Improved => Box::new(improved::Improved::new(cfg)),
-    }
+        Algorithm::Python(spec) => Box::new(crate::python::PythonRobot::new(cfg, spec)?),
+    })
 }
 
 /// Number of sensed neighbours whose measured range is within `r` (the robot's own

@@ -134,6 +134,7 @@ pub(crate) fn config(id: u32, algorithm: Algorithm) -> ControllerConfig {
         alpha: 1,
         beta: 1,
         radius: 1.0,
+        step_length: 0.1,
         avoid_radius: 0.2,
         bridge_inner_radius: 0.8,
         collision_avoidance: true,

@@ -4,12 +4,21 @@
 //! files). The in-process transport runs the very same `radio_medium::Medium` and
 //! `robot_agent` controllers as the processes do, so with the same seed both give
 //! bit-identical trajectories.
+//!
+//! A controller that raises (a Python one) stops its robot as a dead process would: the
+//! robot is marked dead in the world at that tick, its traceback is written to the run's
+//! `logs/robot-<id>.traceback` and a `controller-error` event (and a `death`) logged. An
+//! answer that is not an action is dropped and counted as an invalid sample; the robot
+//! keeps its heading. There is no deadline in one process: a controller that never
+//! returns stops the run (use transport iceoryx2 for controllers you do not trust).
 
+use crate::observe::events::{Event, EventKind, EventLog};
 use crate::observe::sink::{Ending, TickSink};
-use anyhow::Result;
+use anyhow::{Context, Result};
 use radio_medium::{Medium, MediumParams, SenseScratch};
 use rayon::prelude::*;
-use robot_agent::Controller;
+use robot_agent::process::{write_traceback, ControllerFailed};
+use robot_agent::{Controller, StepError};
 use shared::controller_config::ControllerConfig;
 use shared::scenario::Scenario;
 use shared::wire::{Action, Frame, SnapshotHeader};
@@ -23,6 +32,8 @@ pub use radio_medium::initial_truth;
 struct Decided {
     frames: u32,
     truncated: u32,
+    /// Answers that were not actions.
+    invalid: u32,
     wall: Duration,
 }
 
@@ -30,6 +41,8 @@ struct Decided {
 struct Slot {
     id: u32,
     controller: Box<dyn Controller>,
+    /// What the controller raised this tick.
+    failed: Option<ControllerFailed>,
 }
 
 /// The controllers in the order robots are decided: by place, so that a robot's
@@ -47,20 +60,30 @@ struct Fleet {
 }
 
 impl Fleet {
-    fn new(s: &Scenario) -> Self {
+    /// The fleet, and the robots whose controller raised at construction.
+    fn new(s: &Scenario) -> (Self, Vec<(u32, ControllerFailed)>) {
         let n = s.robots as usize;
-        Self {
-            slots: (0..s.robots)
-                .map(|id| Slot {
-                    id,
-                    controller: robot_agent::build(&ControllerConfig::for_robot(s, id)),
-                })
-                .collect(),
+        let mut unbuilt = Vec::new();
+        let slots = (0..s.robots)
+            .map(|id| Slot {
+                id,
+                controller: robot_agent::build(&ControllerConfig::for_robot(s, id)).unwrap_or_else(
+                    |error| {
+                        unbuilt.push((id, ControllerFailed { tick: None, error }));
+                        Box::new(Stopped)
+                    },
+                ),
+                failed: None,
+            })
+            .collect();
+        let fleet = Self {
+            slots,
             actions: vec![None; n],
             slot_of: (0..s.robots).collect(),
             rank: vec![0; n],
             scratch: (Box::default(), SenseScratch::default()),
-        }
+        };
+        (fleet, unbuilt)
     }
 
     /// Follows the robots' moves: the medium's place order, dead robots last.
@@ -92,13 +115,13 @@ impl Fleet {
     /// the counters are sums, so the result does not depend on the number of threads.
     fn decide(&mut self, medium: &Medium, tick: u64) -> Decided {
         let t0 = Instant::now();
-        let (frames, truncated) = if !self.parallel() {
+        let (frames, truncated, invalid) = if !self.parallel() {
             let (frame, scratch) = &mut self.scratch;
             self.slots
                 .iter_mut()
                 .zip(self.actions.iter_mut())
                 .map(|(slot, action)| decide_one(medium, tick, slot, action, frame, scratch))
-                .fold((0, 0), |a, b| (a.0 + b.0, a.1 + b.1))
+                .fold((0, 0, 0), |a, b| (a.0 + b.0, a.1 + b.1, a.2 + b.2))
         } else {
             self.slots
                 .par_iter_mut()
@@ -111,14 +134,67 @@ impl Fleet {
                         decide_one(medium, tick, slot, action, frame, scratch)
                     },
                 )
-                .reduce(|| (0, 0), |a, b| (a.0 + b.0, a.1 + b.1))
+                .reduce(|| (0, 0, 0), |a, b| (a.0 + b.0, a.1 + b.1, a.2 + b.2))
         };
         Decided {
             frames,
             truncated,
+            invalid,
             wall: t0.elapsed(),
         }
     }
+
+    /// The robots whose controller raised this tick, with what it raised.
+    fn failures(&mut self) -> Vec<(u32, ControllerFailed)> {
+        self.slots
+            .iter_mut()
+            .filter_map(|s| Some((s.id, s.failed.take()?)))
+            .collect()
+    }
+}
+
+/// The controller of a robot whose own could not be built: the robot is dead from the
+/// start, so this is never asked.
+struct Stopped;
+
+impl Controller for Stopped {
+    fn step(&mut self, frame: &Frame) -> Action {
+        Action::new(
+            frame.robot,
+            frame.tick,
+            f64::NAN,
+            shared::wire::RobotState::Forward,
+        )
+    }
+}
+
+/// Stops robot `id` whose controller raised: dead in the world, traceback in the run's
+/// log folder, `controller-error` and `death` events.
+fn stop_robot(
+    medium: &mut Medium,
+    events: &mut EventLog,
+    tick: u64,
+    wall: f64,
+    id: u32,
+    failed: &ControllerFailed,
+) -> Result<()> {
+    medium.kill(id);
+    if let Some(dir) = events.log_dir() {
+        write_traceback(&dir, id, failed).context("writing a controller's traceback")?;
+    }
+    for (kind, cause) in [
+        (EventKind::ControllerError, failed.error.last_line.clone()),
+        (EventKind::Death, "controller-error".to_string()),
+    ] {
+        events.push(Event {
+            tick,
+            wall_seconds: wall,
+            robot: Some(id),
+            kind,
+            cause,
+        })?;
+    }
+    Ok(())
 }
 
 /// Below this many robots a tick is too short for the thread pool: handing work to the
@@ -126,7 +202,8 @@ impl Fleet {
 /// in parallel; 1,000 1.3x faster).
 const PARALLEL_FROM: usize = 700;
 
-/// Senses robot `slot`'s frame and runs its controller; (frames sent, neighbours cut).
+/// Senses robot `slot`'s frame and runs its controller; (frames sent, neighbours cut,
+/// answers dropped).
 fn decide_one(
     medium: &Medium,
     tick: u64,
@@ -134,14 +211,29 @@ fn decide_one(
     action: &mut Option<Action>,
     frame: &mut Frame,
     scratch: &mut SenseScratch,
-) -> (u32, u32) {
+) -> (u32, u32, u32) {
+    *action = None;
     if !medium.is_alive(slot.id) {
-        *action = None;
-        return (0, 0);
+        return (0, 0, 0);
     }
     let truncated = medium.sense_with(tick, slot.id, frame, scratch).truncated;
-    *action = Some(slot.controller.step(frame));
-    (1, truncated)
+    match slot.controller.try_step(frame) {
+        Ok(a) => {
+            *action = Some(a);
+            (1, truncated, 0)
+        }
+        Err(StepError::Garbage(why)) => {
+            tracing::warn!(robot = slot.id, tick, %why, "dropping an answer that is not an action");
+            (1, truncated, 1)
+        }
+        Err(StepError::Raised(error)) => {
+            slot.failed = Some(ControllerFailed {
+                tick: Some(tick),
+                error,
+            });
+            (1, truncated, 0)
+        }
+    }
 }
 
 /// Runs `s` in this process.
@@ -150,9 +242,14 @@ pub fn run_inproc(
     initial: &[(f64, f64, f64)],
     sink: &mut dyn TickSink,
     stop: &AtomicBool,
+    events: &mut EventLog,
 ) -> Result<Ending> {
+    let started = Instant::now();
     let mut medium = Medium::new(MediumParams::from_scenario(s), initial_truth(initial));
-    let mut fleet = Fleet::new(s);
+    let (mut fleet, unbuilt) = Fleet::new(s);
+    for (id, failed) in &unbuilt {
+        stop_robot(&mut medium, events, 0, 0.0, *id, failed)?;
+    }
     let mut header = SnapshotHeader {
         robots: s.robots,
         ..Default::default()
@@ -187,11 +284,17 @@ pub fn run_inproc(
         };
         sunk?;
         let t0 = Instant::now();
+        let wall = started.elapsed().as_secs_f64();
+        let failures = fleet.failures();
+        for (id, failed) in &failures {
+            stop_robot(&mut medium, events, tick, wall, *id, failed)?;
+        }
         medium.step_with(|i| fleet.action(i));
         header = SnapshotHeader {
             robots: s.robots,
             frames_sent: decided.frames,
-            actions_received: decided.frames,
+            actions_received: decided.frames - decided.invalid - failures.len() as u32,
+            invalid_samples: decided.invalid,
             truncated_neighbours: decided.truncated,
             step_wall_ns: (ordering + decided.wall + t0.elapsed()).as_nanos() as u64,
             ..Default::default()

@@ -43,6 +43,8 @@ pub struct FaultInjector {
     /// Detection latency of our kills, wall seconds.
     pub detection_seconds: Vec<f64>,
     kill_wall: BTreeMap<u32, f64>,
+    /// Robots whose controller raised, until their death is detected.
+    failed: std::collections::BTreeSet<u32>,
 }
 
 impl FaultInjector {
@@ -59,7 +61,13 @@ impl FaultInjector {
             detection_ticks: vec![],
             detection_seconds: vec![],
             kill_wall: BTreeMap::new(),
+            failed: Default::default(),
         }
+    }
+
+    /// Robot `id`'s controller raised: its coming death has that cause.
+    pub fn note_controller_error(&mut self, id: u32) {
+        self.failed.insert(id);
     }
 
     fn pick(&self, target: &Target, tick: u64, salt: u64) -> Vec<u32> {
@@ -109,6 +117,7 @@ impl FaultInjector {
                         }
                         why
                     }
+                    None if self.failed.remove(&id) => "controller-error",
                     None => "external",
                 };
                 log.push(Event {

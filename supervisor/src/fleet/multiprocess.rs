@@ -7,6 +7,11 @@
 //! SIGINT/SIGTERM. SIGCHLD wakes it, so a dead child is reaped at once (an unreaped
 //! zombie's iceoryx2 node would never look dead). On the way out, however the run ends,
 //! it stops and reaps every child and removes the run's iceoryx2 files.
+//!
+//! A robot whose controller raised exits with [`CONTROLLER_ERROR_EXIT`] after writing
+//! its traceback to the run's `logs/`; when it is reaped the supervisor logs a
+//! `controller-error` event with the traceback's last line, and the death the medium
+//! then detects has the cause `controller-error`.
 
 use crate::fleet::affinity::CpuPlan;
 use crate::fleet::faults::{FaultInjector, FleetControl};
@@ -18,11 +23,13 @@ use anyhow::{bail, Context, Result};
 use iceoryx2::prelude::*;
 use nix::sys::signal::Signal;
 use radio_medium::process::{MediumInput, MAX_ACK_WINDOW};
+use robot_agent::process::{traceback_path, CONTROLLER_ERROR_EXIT};
 use shared::controller_config::ControllerConfig;
 use shared::ipc::{self, Service};
 use shared::scenario::Scenario;
 use shared::wire::{RobotTruth, SnapshotHeader};
 use std::io::{BufRead, BufReader, Write};
+use std::path::PathBuf;
 use std::process::Stdio;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
@@ -72,6 +79,10 @@ struct Fleet<'a> {
     retired: Vec<Tracked>,
     pids: Vec<u32>,
     cpus: CpuPlan,
+    /// The run's log folder, passed to the robots for their controllers' tracebacks.
+    log_dir: Option<PathBuf>,
+    /// Pids whose controller error was already logged.
+    reported: std::collections::BTreeSet<u32>,
 }
 
 impl Fleet<'_> {
@@ -79,10 +90,39 @@ impl Fleet<'_> {
         let cfg = serde_json::to_string(&ControllerConfig::for_robot(self.scenario, id))?;
         let mut c = child_command(&self.bins.robot, self.prefix);
         c.arg("--config").arg(cfg);
+        if let Some(dir) = &self.log_dir {
+            c.arg("--log-dir").arg(dir);
+        }
         let child = c.spawn().with_context(|| format!("starting robot {id}"))?;
         self.cpus.apply(child.id());
         self.pids.push(child.id());
         Ok(Tracked::new(child))
+    }
+
+    /// Robots whose process exited after its controller raised, not yet reported, with
+    /// the last line of their traceback.
+    fn controller_errors(&mut self) -> Vec<(u32, String)> {
+        let mut out = vec![];
+        for (id, r) in self.robots.iter().enumerate() {
+            let failed = r
+                .status
+                .is_some_and(|st| st.code() == Some(i32::from(CONTROLLER_ERROR_EXIT)));
+            if failed && self.reported.insert(r.pid()) {
+                let last = self
+                    .log_dir
+                    .as_ref()
+                    .and_then(|d| std::fs::read_to_string(traceback_path(d, id as u32)).ok())
+                    .and_then(|t| {
+                        t.lines()
+                            .rev()
+                            .find(|l| !l.trim().is_empty())
+                            .map(str::to_string)
+                    })
+                    .unwrap_or_else(|| "the controller raised (no traceback written)".into());
+                out.push((id as u32, last));
+            }
+        }
+        out
     }
 
     fn reap(&mut self) {
@@ -141,6 +181,8 @@ pub fn run_processes(
         retired: vec![],
         pids: vec![],
         cpus: CpuPlan::for_scenario(s),
+        log_dir: events.log_dir(),
+        reported: Default::default(),
     };
     stats.cpu = fleet.cpus.cpu();
     let result = drive(
@@ -265,6 +307,16 @@ fn drive(
         }
         if child_exited.swap(false, Ordering::Relaxed) {
             fleet.reap();
+            for (id, last_line) in fleet.controller_errors() {
+                injector.note_controller_error(id);
+                events.push(Event {
+                    tick: expected.saturating_sub(1),
+                    wall_seconds: t_start.elapsed().as_secs_f64(),
+                    robot: Some(id),
+                    kind: EventKind::ControllerError,
+                    cause: last_line,
+                })?;
+            }
         }
         let _ = listener.try_wait(|_| {});
         let mut got_any = false;

@@ -205,7 +205,14 @@ pub struct TimingArgs {
 }
 
 fn parse_algorithm(s: &str) -> Result<Algorithm, String> {
-    s.parse()
+    let a: Algorithm = s.parse()?;
+    if a.python().is_some() {
+        return Err(
+            "a study takes a built-in algorithm; run a Python controller with `supervisor run`"
+                .into(),
+        );
+    }
+    Ok(a)
 }
 
 /// One run of a study.
@@ -239,8 +246,8 @@ pub fn plan(a: &TimingArgs) -> Result<(Scenario, Vec<Job>, PathBuf), UsageError>
     base.timing = Timing::Async;
     base.transport = Transport::Iceoryx2;
     base.poses = false;
-    if let Some(v) = a.algorithm {
-        base.algorithm = v;
+    if let Some(v) = &a.algorithm {
+        base.algorithm = v.clone();
     }
     if let Some(v) = a.robots {
         base.robots = v;
@@ -288,6 +295,9 @@ pub fn plan(a: &TimingArgs) -> Result<(Scenario, Vec<Job>, PathBuf), UsageError>
             a.parameter.apply(&mut s, v);
             s.seed = base.seed.wrapping_add(u64::from(k));
             s.out = Some(out.join("runs").join(&name));
+            if s.has_python() {
+                return Err(UsageError(format!("{name}: a study takes built-in algorithms; run a Python controller with `supervisor run`")));
+            }
             s.validate().map_err(|e| {
                 let flag = if e.field == a.parameter.field() {
                     "--values".to_string()

@@ -205,6 +205,12 @@ impl FromStr for AlgorithmList {
                 .trim()
                 .parse()
                 .map_err(|e| format!("{:?} is not an algorithm: {e}", item.trim()))?;
+            if a.python().is_some() {
+                return Err(format!(
+                    "{:?}: a sweep takes built-in algorithms; run a Python controller with `supervisor run`",
+                    item.trim()
+                ));
+            }
             if !out.contains(&a) {
                 out.push(a);
             }
@@ -538,9 +544,9 @@ pub fn plan(args: &SweepArgs) -> Result<Plan, UsageError> {
 }
 
 /// The parameter values swept for `algorithm` at size `n`: `(α, β)` pairs.
-fn parameters(p: &Plan, algorithm: Algorithm, n: u32) -> Vec<(u32, u32)> {
+fn parameters(p: &Plan, algorithm: &Algorithm, n: u32) -> Vec<(u32, u32)> {
     let cap = n.saturating_sub(1).max(1);
-    if algorithm == Algorithm::Beta {
+    if *algorithm == Algorithm::Beta {
         p.betas
             .iter()
             .filter(|&&b| b <= cap)
@@ -560,7 +566,7 @@ fn parameters(p: &Plan, algorithm: Algorithm, n: u32) -> Vec<(u32, u32)> {
 pub fn grid(p: &Plan) -> Result<Vec<Job>, UsageError> {
     let fixed_layouts = layout_seed_supported();
     let mut jobs = Vec::new();
-    for &algorithm in &p.algorithms {
+    for algorithm in &p.algorithms {
         for &n in &p.sizes {
             for (alpha, beta) in parameters(p, algorithm, n) {
                 for placement in 0..p.placements {
@@ -570,7 +576,7 @@ pub fn grid(p: &Plan) -> Result<Vec<Job>, UsageError> {
                             format!("{algorithm}-n{n}-a{alpha}-b{beta}-p{placement}-r{repetition}");
                         let mut s = p.base.clone();
                         s.robots = n;
-                        s.algorithm = algorithm;
+                        s.algorithm = algorithm.clone();
                         s.alpha = alpha;
                         s.beta = beta;
                         s.seed = seed;
@@ -583,6 +589,9 @@ pub fn grid(p: &Plan) -> Result<Vec<Job>, UsageError> {
                             Some(fixed) => (fixed, p.seed),
                             None => (s, seed),
                         };
+                        if s.has_python() {
+                            return Err(usage(format!("{name}: a sweep takes built-in algorithms; run a Python controller with `supervisor run`")));
+                        }
                         s.validate().map_err(|e| {
                             usage(format!("{name}: {e} [flag {}]", flag_of(&e.field)))
                         })?;

@@ -1,5 +1,6 @@
-//! Fault and detection events: injected kills, pauses and respawns, and deaths detected.
-//! They go to `events.csv` as they happen and into the recording.
+//! Fault and detection events: injected kills, pauses and respawns, deaths detected, and
+//! controllers that raised. They go to `events.csv` as they happen and into the
+//! recording; a controller's traceback goes to `logs/robot-<id>.traceback` beside it.
 
 use serde::{Deserialize, Serialize};
 
@@ -21,6 +22,8 @@ pub enum EventKind {
     RestartLimit,
     /// The medium died.
     MediumDeath,
+    /// A robot's controller raised (cause: the exception's last line); the robot stops.
+    ControllerError,
 }
 
 impl EventKind {
@@ -34,6 +37,7 @@ impl EventKind {
             Self::Death => "death",
             Self::RestartLimit => "restart-limit",
             Self::MediumDeath => "medium-death",
+            Self::ControllerError => "controller-error",
         }
     }
 }
@@ -55,6 +59,7 @@ pub struct Event {
 
 /// `events.csv`, flushed after every event, and the counts for `summary.json`.
 pub struct EventLog {
+    dir: Option<std::path::PathBuf>,
     writer: Option<csv::Writer<std::fs::File>>,
     counts: std::collections::BTreeMap<&'static str, u64>,
     all: Vec<Event>,
@@ -69,6 +74,7 @@ impl EventLog {
         w.write_record(["tick", "wall_seconds", "robot", "kind", "cause"])?;
         w.flush()?;
         Ok(Self {
+            dir: Some(dir.to_path_buf()),
             writer: Some(w),
             counts: Default::default(),
             all: vec![],
@@ -78,10 +84,17 @@ impl EventLog {
     /// A log that keeps events in memory only.
     pub fn in_memory() -> Self {
         Self {
+            dir: None,
             writer: None,
             counts: Default::default(),
             all: vec![],
         }
+    }
+
+    /// The run's log folder (`logs/` beside `events.csv`), for controllers' tracebacks;
+    /// `None` for a log kept in memory.
+    pub fn log_dir(&self) -> Option<std::path::PathBuf> {
+        self.dir.as_ref().map(|d| d.join("logs"))
     }
 
     /// Appends an event and flushes it.

@@ -92,6 +92,7 @@ pub fn event_code(k: EventKind) -> u8 {
         EventKind::Death => 5,
         EventKind::RestartLimit => 6,
         EventKind::MediumDeath => 7,
+        EventKind::ControllerError => 8,
     }
 }
 
@@ -104,6 +105,7 @@ fn event_kind(code: u8) -> Option<EventKind> {
         5 => EventKind::Death,
         6 => EventKind::RestartLimit,
         7 => EventKind::MediumDeath,
+        8 => EventKind::ControllerError,
         _ => return None,
     })
 }
@@ -890,7 +892,14 @@ pub(crate) mod tests {
         };
         let stop = std::sync::atomic::AtomicBool::new(false);
         let t0 = Instant::now();
-        crate::engines::inproc::run_inproc(&s, &initial, &mut diag, &stop).unwrap();
+        crate::engines::inproc::run_inproc(
+            &s,
+            &initial,
+            &mut diag,
+            &stop,
+            &mut crate::observe::events::EventLog::in_memory(),
+        )
+        .unwrap();
         let wall = t0.elapsed().as_secs_f64();
         println!(
             "headings changed: {:.1} % of robot-ticks",

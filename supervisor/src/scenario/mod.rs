@@ -12,7 +12,8 @@ pub use args::{RunArgs, Switch};
 pub use binaries::Binaries;
 
 use crate::usage::UsageError;
-use shared::scenario::{Scenario, Transport};
+use shared::controller_config::ControllerConfig;
+use shared::scenario::{Algorithm, Scenario, Transport};
 
 /// The scenario a `run` command line describes, validated.
 pub fn resolve(args: &RunArgs) -> Result<Scenario, UsageError> {
@@ -26,6 +27,7 @@ pub fn resolve(args: &RunArgs) -> Result<Scenario, UsageError> {
         None => Scenario::default(),
     };
     args.apply(&mut s);
+    check_python(&mut s)?;
     s.validate().map_err(|e| {
         let hint = match flag_for(&e.field) {
             Some(flag) => format!("flag {flag}, or `{}` in the scenario file", e.field),
@@ -48,6 +50,43 @@ pub fn resolve(args: &RunArgs) -> Result<Scenario, UsageError> {
         return Err(UsageError("--watch: stdout is not a terminal".into()));
     }
     Ok(s)
+}
+
+/// Loads every Python controller `s` names and constructs its class once, for the first
+/// robot that runs it, so that a missing file, a syntax error, a missing class or a
+/// constructor that raises is exit 2 with nothing started; then makes each path absolute
+/// (the robots load the same file wherever they run) and records the class's `GRID`.
+pub fn check_python(s: &mut Scenario) -> Result<(), UsageError> {
+    let overridden: Vec<u32> = s.overrides.iter().flat_map(|o| o.robots.clone()).collect();
+    let first = (0..s.robots).find(|i| !overridden.contains(i)).unwrap_or(0);
+    let firsts: Vec<u32> = std::iter::once(first)
+        .chain(
+            s.overrides
+                .iter()
+                .map(|o| o.robots.first().copied().unwrap_or(0)),
+        )
+        .collect();
+    let mut resolved = Vec::new();
+    let everyone: Vec<Algorithm> = std::iter::once(s.algorithm.clone())
+        .chain(s.overrides.iter().map(|o| o.algorithm.clone()))
+        .collect();
+    for (a, &id) in everyone.iter().zip(&firsts) {
+        resolved.push(match a.python() {
+            Some(spec) => {
+                let cfg = ControllerConfig::for_robot(s, id.min(s.robots.saturating_sub(1)));
+                let checked = robot_agent::python::check(spec, &cfg)
+                    .map_err(|e| UsageError(format!("python controller {spec}: {e}")))?;
+                Some(checked)
+            }
+            None => None,
+        });
+    }
+    for (slot, r) in s.algorithms_mut().zip(resolved) {
+        if let Some(p) = r {
+            *slot = Algorithm::Python(p);
+        }
+    }
+    Ok(())
 }
 
 /// The command-line flag that sets a scenario field, if one does.
