@@ -7,6 +7,7 @@ mod common;
 mod faults;
 mod isolation;
 mod lockstep;
+mod python;
 mod record;
 mod sweep;
 mod teardown;

@@ -51,9 +51,10 @@ fn swarm(py: Python<'_>) -> PyResult<&Bound<'_, PyModule>> {
 
 /// The traceback and last line of a Python error, for a Rust error.
 fn controller_error(py: Python<'_>, e: &PyErr) -> ControllerError {
+    // On 3.11 the traceback is held beside the exception, not on it.
     let formatted = swarm(py).and_then(|m| {
         m.getattr("_format")?
-            .call1((e.value(py),))?
+            .call1((e.value(py), e.traceback(py)))?
             .extract::<(String, String)>()
     });
     match formatted {

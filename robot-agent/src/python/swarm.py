@@ -169,8 +169,8 @@ def _frame(robot, tick, compass, neighbours, broadcasts):
     )
 
 
-def _format(exc):
-    """(whole traceback, last line) of an exception."""
-    text = "".join(traceback.format_exception(exc))
+def _format(exc, tb):
+    """(whole traceback, last line) of an exception raised with traceback `tb`."""
+    text = "".join(traceback.format_exception(type(exc), exc, tb))
     last = traceback.format_exception_only(exc)[-1].strip()
     return text, last

@@ -99,27 +99,33 @@ impl Fleet<'_> {
         Ok(Tracked::new(child))
     }
 
-    /// Robots whose process exited after its controller raised, not yet reported, with
-    /// the last line of their traceback.
-    fn controller_errors(&mut self) -> Vec<(u32, String)> {
+    /// Robots whose process exited after its controller raised, not yet reported: the
+    /// id, the tick it raised at (if its traceback says) and the traceback's last line.
+    fn controller_errors(&mut self) -> Vec<(u32, Option<u64>, String)> {
         let mut out = vec![];
         for (id, r) in self.robots.iter().enumerate() {
             let failed = r
                 .status
                 .is_some_and(|st| st.code() == Some(i32::from(CONTROLLER_ERROR_EXIT)));
             if failed && self.reported.insert(r.pid()) {
-                let last = self
+                let text = self
                     .log_dir
                     .as_ref()
                     .and_then(|d| std::fs::read_to_string(traceback_path(d, id as u32)).ok())
-                    .and_then(|t| {
-                        t.lines()
-                            .rev()
-                            .find(|l| !l.trim().is_empty())
-                            .map(str::to_string)
-                    })
-                    .unwrap_or_else(|| "the controller raised (no traceback written)".into());
-                out.push((id as u32, last));
+                    .unwrap_or_default();
+                let tick = text
+                    .lines()
+                    .rev()
+                    .find_map(|l| l.split_once("controller error at tick ")?.1.parse().ok());
+                let last = text
+                    .lines()
+                    .rev()
+                    .find(|l| !l.trim().is_empty())
+                    .map_or_else(
+                        || "the controller raised (no traceback written)".into(),
+                        str::to_string,
+                    );
+                out.push((id as u32, tick, last));
             }
         }
         out
@@ -307,10 +313,10 @@ fn drive(
         }
         if child_exited.swap(false, Ordering::Relaxed) {
             fleet.reap();
-            for (id, last_line) in fleet.controller_errors() {
+            for (id, tick, last_line) in fleet.controller_errors() {
                 injector.note_controller_error(id);
                 events.push(Event {
-                    tick: expected.saturating_sub(1),
+                    tick: tick.unwrap_or(expected.saturating_sub(1)),
                     wall_seconds: t_start.elapsed().as_secs_f64(),
                     robot: Some(id),
                     kind: EventKind::ControllerError,
