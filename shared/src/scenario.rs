@@ -1014,6 +1014,81 @@ mod tests {
     }
 
     #[test]
+    fn a_python_algorithm_parses_from_a_string_and_round_trips_as_a_table() {
+        let a: Algorithm = "python:ctl/my.py:Mine".parse().unwrap();
+        let p = a.python().unwrap();
+        assert_eq!(
+            (p.path.to_str(), p.class.as_deref(), p.grid),
+            (Some("ctl/my.py"), Some("Mine"), false)
+        );
+        assert_eq!(a.to_string(), "python:ctl/my.py:Mine");
+        let b: Algorithm = "python:/x/y.py".parse().unwrap();
+        assert_eq!(b.python().unwrap().class, None);
+        assert!("python:".parse::<Algorithm>().is_err());
+        assert!("python:a.py:not a class".parse::<Algorithm>().is_err());
+        let s = Scenario::from_toml(
+            "algorithm = \"python:a.py:A\"\n[[overrides]]\nrobots = [1]\nalgorithm = \"beta\"\n",
+        )
+        .unwrap();
+        assert_eq!(
+            s.algorithm,
+            Algorithm::Python(PythonController {
+                path: "a.py".into(),
+                class: Some("A".into()),
+                grid: false
+            })
+        );
+        assert_eq!(s.algorithm_of(1), &Algorithm::Beta);
+        assert_eq!(s.algorithm_of(0), &s.algorithm);
+        let mut g = s.clone();
+        if let Algorithm::Python(p) = &mut g.algorithm {
+            p.grid = true;
+        }
+        // The resolved form (with the grid flag) survives TOML and JSON.
+        let back = Scenario::from_toml(&toml::to_string(&g).unwrap()).unwrap();
+        assert_eq!(back, g);
+        assert!(back.algorithm.is_grid());
+        let json: Scenario = serde_json::from_str(&serde_json::to_string(&g).unwrap()).unwrap();
+        assert_eq!(json, g);
+        assert!(Scenario::from_toml("algorithm = \"gamma\"")
+            .unwrap_err()
+            .contains("python:FILE.py"));
+    }
+
+    #[test]
+    fn overrides_name_robots_of_the_fleet_once_and_move_like_the_rest() {
+        let with = |robots: Vec<u32>, algorithm: Algorithm| Scenario {
+            robots: 4,
+            alpha: 1,
+            overrides: vec![Override { robots, algorithm }],
+            ..Scenario::default()
+        };
+        assert_eq!(with(vec![1, 2], Algorithm::Beta).validate(), Ok(()));
+        assert_eq!(
+            with(vec![4], Algorithm::Beta).validate().unwrap_err().field,
+            "overrides.robots"
+        );
+        assert_eq!(
+            with(vec![], Algorithm::Beta).validate().unwrap_err().field,
+            "overrides.robots"
+        );
+        assert_eq!(
+            with(vec![1, 1], Algorithm::Beta)
+                .validate()
+                .unwrap_err()
+                .field,
+            "overrides.robots"
+        );
+        assert_eq!(
+            with(vec![1], Algorithm::Alpha)
+                .validate()
+                .unwrap_err()
+                .field,
+            "overrides.algorithm"
+        );
+    }
+
+    #[test]
     fn unknown_keys_and_bad_values_are_named() {
         assert!(Scenario::from_toml("robotz = 3")
             .unwrap_err()
