@@ -8,6 +8,7 @@ mod faults;
 mod hostile;
 mod isolation;
 mod lockstep;
+mod python;
 mod record;
 mod sweep;
 mod teardown;

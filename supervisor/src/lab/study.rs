@@ -209,7 +209,14 @@ pub struct TimingArgs {
 }
 
 fn parse_algorithm(s: &str) -> Result<Algorithm, String> {
-    s.parse()
+    let a: Algorithm = s.parse()?;
+    if a.python().is_some() {
+        return Err(
+            "a study takes a built-in algorithm; run a Python controller with `supervisor run`"
+                .into(),
+        );
+    }
+    Ok(a)
 }
 
 /// One run of a study.
@@ -290,8 +297,8 @@ pub fn plan(a: &TimingArgs) -> Result<Plan, UsageError> {
     base.timing = Timing::Async;
     base.transport = Transport::Iceoryx2;
     base.poses = false;
-    if let Some(v) = a.algorithm {
-        base.algorithm = v;
+    if let Some(v) = &a.algorithm {
+        base.algorithm = v.clone();
     }
     if let Some(v) = a.robots {
         base.robots = v;
@@ -349,6 +356,9 @@ pub fn plan(a: &TimingArgs) -> Result<Plan, UsageError> {
     };
     for i in (0..p.len()).step_by(p.repetitions as usize) {
         let Job { name, scenario, .. } = p.job(i);
+        if scenario.has_python() {
+            return Err(UsageError(format!("{name}: a study takes built-in algorithms; run a Python controller with `supervisor run`")));
+        }
         scenario.validate().map_err(|e| {
             let flag = if e.field == a.parameter.field() {
                 "--values".to_string()

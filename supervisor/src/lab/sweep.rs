@@ -206,6 +206,12 @@ impl FromStr for AlgorithmList {
                 .trim()
                 .parse()
                 .map_err(|e| format!("{:?} is not an algorithm: {e}", item.trim()))?;
+            if a.python().is_some() {
+                return Err(format!(
+                    "{:?}: a sweep takes built-in algorithms; run a Python controller with `supervisor run`",
+                    item.trim()
+                ));
+            }
             if !out.contains(&a) {
                 out.push(a);
             }
@@ -540,9 +546,9 @@ pub fn plan(args: &SweepArgs) -> Result<Plan, UsageError> {
 }
 
 /// The parameter values swept for `algorithm` at size `n`: `(α, β)` pairs.
-fn parameters(p: &Plan, algorithm: Algorithm, n: u32) -> Vec<(u32, u32)> {
+fn parameters(p: &Plan, algorithm: &Algorithm, n: u32) -> Vec<(u32, u32)> {
     let cap = n.saturating_sub(1).max(1);
-    if algorithm == Algorithm::Beta {
+    if *algorithm == Algorithm::Beta {
         p.betas
             .iter()
             .filter(|&&b| b <= cap)
@@ -586,7 +592,7 @@ impl Grid {
     /// Run `i` (`i < len()`): parameter set `i / (P·K)`, then placement, then repetition.
     pub fn job(&self, i: usize) -> Job {
         let p = &self.plan;
-        let (algorithm, n, alpha, beta) = self.sets[i / self.per_set()];
+        let (algorithm, n, alpha, beta) = self.sets[i / self.per_set()].clone();
         let within = i % self.per_set();
         let placement = (within / p.repetitions as usize) as u32;
         let repetition = (within % p.repetitions as usize) as u32;
@@ -636,10 +642,10 @@ pub fn grid(p: &Plan, stop: &AtomicBool) -> Result<Grid, UsageError> {
     };
     let (alphas, betas) = (sorted(&p.alphas), sorted(&p.betas));
     let mut sets: u128 = 0;
-    for &algorithm in &p.algorithms {
+    for algorithm in &p.algorithms {
         for &n in &p.sizes {
             let cap = n.saturating_sub(1).max(1);
-            let values = if algorithm == Algorithm::Beta {
+            let values = if *algorithm == Algorithm::Beta {
                 &betas
             } else {
                 &alphas
@@ -673,10 +679,10 @@ pub fn grid(p: &Plan, stop: &AtomicBool) -> Result<Grid, UsageError> {
         sets: Vec::with_capacity(sets as usize),
         fixed_layouts: layout_seed_supported(),
     };
-    for &algorithm in &p.algorithms {
+    for algorithm in &p.algorithms {
         for &n in &p.sizes {
             for (alpha, beta) in parameters(p, algorithm, n) {
-                g.sets.push((algorithm, n, alpha, beta));
+                g.sets.push((algorithm.clone(), n, alpha, beta));
             }
         }
     }
@@ -685,6 +691,9 @@ pub fn grid(p: &Plan, stop: &AtomicBool) -> Result<Grid, UsageError> {
             break;
         }
         let job = g.job(set * g.per_set());
+        if job.scenario.has_python() {
+            return Err(usage(format!("{}: a sweep takes built-in algorithms; run a Python controller with `supervisor run`", job.name)));
+        }
         job.scenario
             .validate()
             .map_err(|e| usage(format!("{}: {e} [flag {}]", job.name, flag_of(&e.field))))?;
