@@ -173,9 +173,9 @@ async fn live(
             if done {
                 return None;
             }
-            let mut tick = tokio::time::interval(Duration::from_millis(1000 / LIVE_FPS));
             loop {
-                tick.tick().await;
+                // A fresh wait each time: an interval made here would fire at once.
+                tokio::time::sleep(Duration::from_millis(1000 / LIVE_FPS)).await;
                 let (r2, id2) = (r.clone(), id.clone());
                 let next = blocking(move || {
                     r2.with_source(&id2, |src| {
