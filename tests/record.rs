@@ -540,6 +540,15 @@ fn bad_record_paths_and_garbage_recordings_exit_2_and_write_nothing() {
         let o = run(&["watch", "--recording", s(f)]);
         assert_eq!(o.status.code(), Some(2), "watch {f:?}: {}", stderr(&o));
     }
+    // A FIFO is refused at once, not opened (an open blocks past every signal).
+    let fifo = dir.join("fifo.swarm");
+    assert!(std::process::Command::new("mkfifo")
+        .arg(&fifo)
+        .status()
+        .unwrap()
+        .success());
+    let mut r = Running::start(&["replay", s(&fifo), "--out", s(&dir.join("replayed"))]);
+    assert_eq!(r.wait().code(), Some(2), "replay of a FIFO");
     // In a terminal too, garbage is refused before the view opens.
     if Tmux::available() {
         let tm = Tmux::new("garbage");

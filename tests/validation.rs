@@ -881,3 +881,32 @@ fn valid_inputs_in_the_same_harness_run_and_write_their_folder() {
     );
     let _ = std::fs::remove_dir_all(&root);
 }
+
+/// A full disk: the error names the file whose write failed (not only `summary.json`),
+/// and no half-written `.summary.json.tmp` stays. The disk is a 64 KiB tmpfs in a mount
+/// namespace of the test's own (CI runs as root).
+#[test]
+fn a_full_disk_names_the_file_that_failed_and_leaves_no_temporary_file() {
+    let dir = scratch("full-disk");
+    let mnt = dir.join("mnt");
+    std::fs::create_dir_all(&mnt).unwrap();
+    let script = format!(
+        "mount -t tmpfs -o size=64k tmpfs {m} && {sup} run --robots 20 --steps 2000 \
+         --transport inproc --poses --out {m}/run; echo rc=$?; ls -a {m}/run",
+        m = mnt.display(),
+        sup = bin_dir().join("supervisor").display()
+    );
+    let o = std::process::Command::new("timeout")
+        .args(["120", "unshare", "--mount", "sh", "-c", &script])
+        .output()
+        .expect("unshare (util-linux)");
+    let (out, err) = (
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr),
+    );
+    assert!(out.contains("rc=1"), "stdout: {out}\nstderr: {err}");
+    assert!(err.contains("writing poses.csv"), "{err}");
+    assert!(out.contains("metrics.csv"), "{out}");
+    assert!(!out.contains(".summary.json.tmp"), "{out}");
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -709,9 +709,23 @@ pub struct ScenarioError {
 fn err(field: &str, value: impl fmt::Display, allowed: impl Into<String>) -> ScenarioError {
     ScenarioError {
         field: field.into(),
-        value: value.to_string(),
+        value: shown(&value.to_string()),
         allowed: allowed.into(),
     }
+}
+
+/// A value as an error shows it: a long number in exponent form (`1e308`, not 309
+/// digits), anything else longer than 80 characters cut, with its length.
+pub fn shown(value: &str) -> String {
+    const MOST: usize = 80;
+    if value.len() <= MOST {
+        return value.to_string();
+    }
+    if let Ok(v) = value.parse::<f64>() {
+        return format!("{v:e}");
+    }
+    let cut: String = value.chars().take(MOST).collect();
+    format!("{cut}… ({} characters)", value.chars().count())
 }
 
 fn positive(field: &str, v: f64) -> Result<(), ScenarioError> {
@@ -748,7 +762,21 @@ impl Scenario {
 
     /// Parses TOML text, rejecting unknown keys.
     pub fn from_toml(text: &str) -> Result<Self, String> {
-        toml::from_str(text).map_err(|e| e.to_string())
+        // The parser quotes the offending line: a 200 KB line would be echoed whole.
+        toml::from_str(text).map_err(|e| {
+            e.to_string()
+                .lines()
+                .map(|l| {
+                    if l.chars().count() > 120 {
+                        let cut: String = l.chars().take(120).collect();
+                        format!("{cut}… (line of {} characters)", l.chars().count())
+                    } else {
+                        l.to_string()
+                    }
+                })
+                .collect::<Vec<_>>()
+                .join("\n")
+        })
     }
 
     /// Checks every field's range and the relations between fields.
@@ -860,8 +888,6 @@ impl Scenario {
             ("asynchronous.time_scale", a.time_scale, 0.001, 1000.0),
             ("asynchronous.sense_hz", a.sense_hz, 0.1, 100_000.0),
             ("asynchronous.control_hz", a.control_hz, 0.1, 100_000.0),
-            ("asynchronous.jitter", a.jitter, 0.0, 1.0),
-            ("asynchronous.drift_ppm", a.drift_ppm, 0.0, 1_000_000.0),
             ("asynchronous.radio_loss", a.radio_loss, 0.0, 1.0),
             ("asynchronous.liveness_ms", a.liveness_ms, 1.0, 3_600_000.0),
             (
@@ -882,8 +908,8 @@ impl Scenario {
             ("asynchronous.jitter", a.jitter, 1.0),
             ("asynchronous.drift_ppm", a.drift_ppm, 1_000_000.0),
         ] {
-            if v >= hi {
-                return Err(err(field, v, format!("0 <= value < {hi}")));
+            if !(v.is_finite() && v >= 0.0 && v < hi) {
+                return Err(err(field, v, format!("0..{hi} ({hi} excluded)")));
             }
         }
         let d = a.radio_delay;
@@ -1004,6 +1030,29 @@ impl Scenario {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn long_values_and_lines_are_shown_short_and_ranges_one_way() {
+        assert_eq!(shown("111"), "111");
+        let big = format!("1{}", "0".repeat(308));
+        assert_eq!(shown(&big), "1e308");
+        let long = "x".repeat(1000);
+        assert!(shown(&long).ends_with("… (1000 characters)"));
+        let text = format!("robots = {}", "9".repeat(200_000));
+        let e = Scenario::from_toml(&text).unwrap_err();
+        assert!(e.len() < 2000, "{} characters", e.len());
+        let s = Scenario {
+            timing: Timing::Async,
+            ..Scenario::default()
+        };
+        let jitter = |v: f64| {
+            let mut t = s.clone();
+            t.asynchronous.jitter = v;
+            t.validate().unwrap_err().allowed
+        };
+        assert_eq!(jitter(f64::NAN), jitter(1.0));
+        assert_eq!(jitter(-1.0), "0..1 (1 excluded)");
+    }
 
     #[test]
     fn defaults_are_valid_and_round_trip_through_toml() {

@@ -166,7 +166,13 @@ pub fn execute_with(
         },
         scenario: s.clone(),
     };
-    summary.write(dir)?;
+    if let Err(w) = summary.write(dir) {
+        // Say what ended the run too, not only that the summary could not follow it.
+        return Err(match &summary.detail {
+            Some(d) if summary.reason == "error" => anyhow::anyhow!("{d}; then {w:#}"),
+            _ => w,
+        });
+    }
     if let Some(mut r) = recording {
         for e in events.events() {
             if let Err(err) = r.event(e) {

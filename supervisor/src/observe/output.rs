@@ -70,24 +70,26 @@ impl Outputs {
     /// Appends one tick and flushes it to disk.
     pub fn write_tick(&mut self, m: &TickMetrics, truth: &[RobotTruth]) -> Result<()> {
         let d = m.distance.to_string();
-        self.metrics.write_record([
-            m.tick.to_string().as_str(),
-            &m.alive.to_string(),
-            &m.connected.to_string(),
-            &m.subswarms.to_string(),
-            &d,
-            &m.deadline_misses.to_string(),
-            &m.invalid_samples.to_string(),
-            &m.truncated.to_string(),
-            &m.step_wall_us.to_string(),
-            &m.aoi_p50_us.to_string(),
-            &m.aoi_p99_us.to_string(),
-            &m.latency_p50_us.to_string(),
-            &m.latency_p99_us.to_string(),
-            &m.dropped_frames.to_string(),
-            &m.dropped_broadcasts.to_string(),
-        ])?;
-        self.metrics.flush()?;
+        self.metrics
+            .write_record([
+                m.tick.to_string().as_str(),
+                &m.alive.to_string(),
+                &m.connected.to_string(),
+                &m.subswarms.to_string(),
+                &d,
+                &m.deadline_misses.to_string(),
+                &m.invalid_samples.to_string(),
+                &m.truncated.to_string(),
+                &m.step_wall_us.to_string(),
+                &m.aoi_p50_us.to_string(),
+                &m.aoi_p99_us.to_string(),
+                &m.latency_p50_us.to_string(),
+                &m.latency_p99_us.to_string(),
+                &m.dropped_frames.to_string(),
+                &m.dropped_broadcasts.to_string(),
+            ])
+            .and_then(|()| Ok(self.metrics.flush()?))
+            .context("writing metrics.csv")?;
         if let Some(p) = &mut self.poses {
             let tick = m.tick.to_string();
             for (i, r) in truth.iter().enumerate() {
@@ -101,9 +103,10 @@ impl Outputs {
                     &r.heading.to_string(),
                     state,
                     &r.alive.to_string(),
-                ])?;
+                ])
+                .context("writing poses.csv")?;
             }
-            p.flush()?;
+            p.flush().context("writing poses.csv")?;
         }
         self.last = Some(*m);
         self.rows += 1;
@@ -215,9 +218,13 @@ impl Summary {
     /// Writes `summary.json` into `dir` atomically (write, then rename).
     pub fn write(&self, dir: &Path) -> Result<()> {
         let tmp = dir.join(".summary.json.tmp");
-        std::fs::write(&tmp, serde_json::to_string_pretty(self)? + "\n")
-            .context("writing summary.json")?;
-        std::fs::rename(&tmp, dir.join("summary.json")).context("writing summary.json")?;
+        let written = std::fs::write(&tmp, serde_json::to_string_pretty(self)? + "\n")
+            .and_then(|()| std::fs::rename(&tmp, dir.join("summary.json")));
+        if let Err(e) = written {
+            // A full disk: leave no half file behind.
+            let _ = std::fs::remove_file(&tmp);
+            return Err(anyhow::Error::from(e).context("writing summary.json"));
+        }
         Ok(())
     }
 }

@@ -177,6 +177,15 @@ fn differing_keys(a: &serde_json::Value, b: &serde_json::Value) -> Vec<String> {
 /// Replays `file` into `out` (default [`default_out`]); `partial` accepts a torn or
 /// damaged recording and replays what is readable.
 pub fn replay(file: &Path, out: Option<&Path>, partial: bool) -> Result<Replayed> {
+    // Before opening it: opening a FIFO blocks, where no signal reaches the run's flag.
+    if !file.is_file() {
+        let why = if file.exists() {
+            "not a regular file (a replay reads the file twice: a FIFO, device or folder cannot be replayed)"
+        } else {
+            "no such file"
+        };
+        return Err(UsageError(format!("FILE {}: {why}", file.display())).into());
+    }
     let scan = scan_file(file)?;
     let problem = scan.problem_text();
     if let Some(p) = &problem {
