@@ -910,3 +910,41 @@ fn a_full_disk_names_the_file_that_failed_and_leaves_no_temporary_file() {
     assert!(!out.contains(".summary.json.tmp"), "{out}");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// Negative numbers reach the range check in sweeps and studies too (clap would read
+/// `-3` as an unknown flag): exit 2, the flag named, nothing written.
+#[test]
+fn negative_counts_for_sweep_and_study_exit_2_naming_the_flag() {
+    let dir = scratch("negative-lab");
+    let cases: [(&[&str], &str); 5] = [
+        (&["sweep", "--repetitions", "-3"], "--repetitions"),
+        (&["sweep", "--placements", "-1"], "--placements"),
+        (&["sweep", "--seed", "-1"], "--seed"),
+        (&["sweep", "--sizes", "-8"], "--sizes"),
+        (
+            &[
+                "study",
+                "timing",
+                "--parameter",
+                "jitter",
+                "--values",
+                "0",
+                "--repetitions",
+                "-2",
+            ],
+            "--repetitions",
+        ),
+    ];
+    for (i, (args, flag)) in cases.iter().enumerate() {
+        let out = dir.join(format!("out-{i}"));
+        let mut a = args.to_vec();
+        a.extend(["--out", out.to_str().unwrap()]);
+        let o = run(&a);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {err}");
+        assert!(err.contains(flag), "{args:?}: {err}");
+        assert!(!err.contains("unexpected argument"), "{args:?}: {err}");
+        assert!(!out.exists(), "{args:?} wrote its folder");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -174,7 +174,7 @@ pub struct TimingArgs {
     #[arg(long, value_enum)]
     pub parameter: Parameter,
     /// Its values, comma-separated (jitter and loss as fractions or N%, delay in ms of fixed delay, control-hz in Hz).
-    #[arg(long, value_name = "LIST")]
+    #[arg(long, value_name = "LIST", allow_hyphen_values = true)]
     pub values: String,
     /// Base scenario (TOML); the flags and the swept parameter override its fields.
     #[arg(long, value_name = "FILE.toml")]
@@ -183,19 +183,19 @@ pub struct TimingArgs {
     #[arg(long, value_name = "NAME", value_parser = clap::builder::ValueParser::new(parse_algorithm))]
     pub algorithm: Option<Algorithm>,
     /// Robots per run [default: 20, or the config's].
-    #[arg(long, value_name = "N")]
+    #[arg(long, value_name = "N", allow_negative_numbers = true, value_parser = super::whole::<u32>)]
     pub robots: Option<u32>,
     /// Physics steps per run [default: 500, or the config's].
-    #[arg(long, value_name = "T")]
+    #[arg(long, value_name = "T", allow_negative_numbers = true, value_parser = super::whole::<u64>)]
     pub steps: Option<u64>,
     /// Runs per value; repetition k has seed S + k.
-    #[arg(long, value_name = "K", default_value_t = 3)]
+    #[arg(long, value_name = "K", default_value_t = 3, allow_negative_numbers = true, value_parser = super::whole::<u32>)]
     pub repetitions: u32,
     /// Base seed S [default: 1, or the config's].
-    #[arg(long, value_name = "S")]
+    #[arg(long, value_name = "S", allow_negative_numbers = true, value_parser = super::whole::<u64>)]
     pub seed: Option<u64>,
     /// Runs at a time (runs are real time: more than one makes them compete for the CPU).
-    #[arg(long, value_name = "J", default_value_t = 1)]
+    #[arg(long, value_name = "J", default_value_t = 1, allow_negative_numbers = true, value_parser = super::whole::<usize>)]
     pub jobs: usize,
     /// Results folder; must not exist or be empty [default: a fresh folder under runs/].
     #[arg(long, value_name = "DIR")]

@@ -97,25 +97,25 @@ pub struct SweepArgs {
     #[arg(long, value_name = "LIST", value_parser = clap::builder::ValueParser::new(parse_from_str::<AlgorithmList>))]
     pub algorithms: Option<AlgorithmList>,
     /// Swarm sizes: numbers and ranges, comma-separated (8,20 or 5-10) [default: 8,20].
-    #[arg(long, value_name = "LIST", value_parser = clap::builder::ValueParser::new(parse_from_str::<NumList>))]
+    #[arg(long, value_name = "LIST", allow_hyphen_values = true, value_parser = clap::builder::ValueParser::new(parse_from_str::<NumList>))]
     pub sizes: Option<NumList>,
     /// α values for alpha, alpha-continuous and improved; those above size-1 are skipped for that size [default: 1-15].
-    #[arg(long, value_name = "LIST", value_parser = clap::builder::ValueParser::new(parse_from_str::<NumList>))]
+    #[arg(long, value_name = "LIST", allow_hyphen_values = true, value_parser = clap::builder::ValueParser::new(parse_from_str::<NumList>))]
     pub alphas: Option<NumList>,
     /// β values for beta (whose runs count connected robots with α = 1) [default: 1,2].
-    #[arg(long, value_name = "LIST", value_parser = clap::builder::ValueParser::new(parse_from_str::<NumList>))]
+    #[arg(long, value_name = "LIST", allow_hyphen_values = true, value_parser = clap::builder::ValueParser::new(parse_from_str::<NumList>))]
     pub betas: Option<NumList>,
     /// Initial layouts per parameter set (placement index 0..K) [default: 3].
-    #[arg(long, value_name = "K")]
+    #[arg(long, value_name = "K", allow_negative_numbers = true, value_parser = super::whole::<u32>)]
     pub placements: Option<u32>,
     /// Runs per layout, differing by seed [default: 3].
-    #[arg(long, value_name = "K")]
+    #[arg(long, value_name = "K", allow_negative_numbers = true, value_parser = super::whole::<u32>)]
     pub repetitions: Option<u32>,
     /// Steps per run; ticks 0..=T are recorded [default: 1000, or the config's steps].
-    #[arg(long, value_name = "T")]
+    #[arg(long, value_name = "T", allow_negative_numbers = true, value_parser = super::whole::<u64>)]
     pub steps: Option<u64>,
     /// Base seed S; run (placement p, repetition k) has seed S + p·K + k [default: 1, or the config's seed].
-    #[arg(long, value_name = "S")]
+    #[arg(long, value_name = "S", allow_negative_numbers = true, value_parser = super::whole::<u64>)]
     pub seed: Option<u64>,
     /// Range noise: none, thesis:P (±P % with random sign), gaussian:SIGMA [default: none, or the config's].
     #[arg(long, value_name = "MODEL", value_parser = clap::builder::ValueParser::new(parse_from_str::<Noise>))]
@@ -127,7 +127,7 @@ pub struct SweepArgs {
     #[arg(long, value_name = "NAME", value_parser = clap::builder::ValueParser::new(parse_from_str::<Transport>))]
     pub transport: Option<Transport>,
     /// Runs at a time [default: the number of cores].
-    #[arg(long, value_name = "J")]
+    #[arg(long, value_name = "J", allow_negative_numbers = true, value_parser = super::whole::<usize>)]
     pub jobs: Option<usize>,
     /// Results folder; must not exist or be empty [default: a fresh folder under runs/].
     #[arg(long, value_name = "DIR")]
