@@ -566,3 +566,76 @@ fn bad_record_paths_and_garbage_recordings_exit_2_and_write_nothing() {
     }
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// `watch --run DIR` works on any run folder: without a recording it follows
+/// `metrics.csv`, a line per new tick, and ends with the run's reason — for a finished run
+/// at once, for a live one when the run ends.
+#[test]
+fn watch_follows_a_run_folder_without_a_recording_from_its_metrics() {
+    let dir = scratch("watch-metrics");
+    let done = dir.join("done");
+    assert!(run(&[
+        "run",
+        "--robots",
+        "8",
+        "--steps",
+        "50",
+        "--transport",
+        "inproc",
+        "--out",
+        s(&done)
+    ])
+    .status
+    .success());
+    let o = run(&["watch", "--run", s(&done)]);
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert_eq!(o.status.code(), Some(0), "{text}");
+    assert!(text.contains("no recording"), "{text}");
+    assert!(text.contains("tick 50: alive 8"), "{text}");
+    assert!(text.contains("run ended: completed"), "{text}");
+
+    let live = dir.join("live");
+    let mut r = Running::long_run(4, &["--tick-period-ms", "5"], &live);
+    r.wait_for_rows(5);
+    let mut w = supervisor()
+        .args(["watch", "--run", s(&live)])
+        .stdout(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let stdout = w.stdout.take().unwrap();
+    let (tx, rx) = std::sync::mpsc::channel();
+    let reader = std::thread::spawn(move || {
+        use std::io::BufRead;
+        for line in std::io::BufReader::new(stdout)
+            .lines()
+            .map_while(Result::ok)
+        {
+            let _ = tx.send(line);
+        }
+    });
+    let first_tick = rx
+        .iter()
+        .find(|l| l.starts_with("tick "))
+        .expect("a tick line while the run goes");
+    assert!(first_tick.contains("alive 4"), "{first_tick}");
+    r.stop(nix::sys::signal::Signal::SIGTERM);
+    let start = Instant::now();
+    let status = loop {
+        if let Some(s) = w.try_wait().unwrap() {
+            break s;
+        }
+        assert!(
+            start.elapsed() < Duration::from_secs(30),
+            "watch did not end with the run"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    assert!(status.success());
+    reader.join().unwrap();
+    let rest: Vec<String> = rx.try_iter().collect();
+    assert!(
+        rest.iter().any(|l| l == "run ended: interrupted"),
+        "{rest:?}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}

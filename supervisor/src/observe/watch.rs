@@ -17,7 +17,7 @@ pub mod keys;
 pub mod source;
 pub mod view;
 
-use crate::observe::metrics::{centroid, compute};
+use crate::observe::metrics::{centroid, compute, TickMetrics};
 use crate::observe::record::RUN_RECORDING;
 use crate::usage::UsageError;
 use anyhow::{bail, Result};
@@ -26,7 +26,7 @@ use crossterm::event::{KeyCode, KeyEvent, KeyModifiers};
 use keys::{Input, Keyboard};
 use source::Source;
 use std::collections::VecDeque;
-use std::io::IsTerminal;
+use std::io::{IsTerminal, Write};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
@@ -84,6 +84,9 @@ pub fn main(args: &WatchArgs) -> Result<u8> {
             if !d.is_dir() {
                 return Err(UsageError(format!("--run {}: no such folder", d.display())).into());
             }
+            if !d.join(RUN_RECORDING).exists() {
+                return follow_metrics(d);
+            }
             (d.join(RUN_RECORDING), format!("run {}", d.display()), true)
         }
         (None, None) => return Err(UsageError("give --recording FILE or --run DIR".into()).into()),
@@ -105,6 +108,95 @@ pub fn main(args: &WatchArgs) -> Result<u8> {
     let r = run_loop(&mut app, &mut term, &mut keys, &quit, &|| {});
     ratatui::restore();
     r.map(|_| 0)
+}
+
+/// A run folder without a recording: what its `metrics.csv` says, one line whenever it
+/// grows (checked every 200 ms), until `summary.json` appears (then its reason), a
+/// signal, or 10 s without a new row from a run that never wrote its summary. Works in
+/// any terminal, or none.
+fn follow_metrics(dir: &Path) -> Result<u8> {
+    let quit = Arc::new(AtomicBool::new(false));
+    for sig in [
+        signal_hook::consts::SIGINT,
+        signal_hook::consts::SIGTERM,
+        signal_hook::consts::SIGHUP,
+    ] {
+        signal_hook::flag::register(sig, Arc::clone(&quit))?;
+    }
+    let mut out = std::io::stdout();
+    writeln!(
+        out,
+        "{}: no recording (run with --record FILE or --watch to see the robots); following metrics.csv",
+        dir.display()
+    )?;
+    let (mut shown, mut changed) = (None::<u64>, Instant::now());
+    loop {
+        let finished = dir.join("summary.json").exists();
+        if let Some(m) = last_metrics_row(&dir.join("metrics.csv")) {
+            if shown != Some(m.tick) {
+                shown = Some(m.tick);
+                changed = Instant::now();
+                writeln!(
+                    out,
+                    "tick {}: alive {}, connected {}, sub-swarms {}, distance {:.3}",
+                    m.tick, m.alive, m.connected, m.subswarms, m.distance
+                )?;
+            }
+        }
+        if finished {
+            let reason = std::fs::read_to_string(dir.join("summary.json"))
+                .ok()
+                .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
+                .and_then(|v| v["reason"].as_str().map(str::to_string))
+                .unwrap_or_else(|| "?".into());
+            writeln!(out, "run ended: {reason}")?;
+            return Ok(0);
+        }
+        if quit.load(Ordering::Relaxed) {
+            return Ok(0);
+        }
+        if changed.elapsed() > Duration::from_secs(10) {
+            writeln!(
+                out,
+                "no new tick for 10 s and no summary.json: the run stopped without ending (killed?)"
+            )?;
+            return Ok(1);
+        }
+        std::thread::park_timeout(Duration::from_millis(200));
+    }
+}
+
+/// The last whole row of a `metrics.csv` (a row being written is skipped).
+fn last_metrics_row(path: &Path) -> Option<TickMetrics> {
+    let mut r = csv::Reader::from_path(path).ok()?;
+    let h = r.headers().ok()?.clone();
+    let col = |n: &str| h.iter().position(|c| c == n);
+    let (t, a, c, s, d) = (
+        col("tick")?,
+        col("alive")?,
+        col("connected")?,
+        col("subswarms")?,
+        col("distance")?,
+    );
+    let mut last = None;
+    for rec in r.records() {
+        let Ok(rec) = rec else { break };
+        let num = |i: usize| rec.get(i).and_then(|v| v.parse::<f64>().ok());
+        let (Some(tick), Some(alive), Some(conn), Some(sub), Some(dist)) =
+            (num(t), num(a), num(c), num(s), num(d))
+        else {
+            break;
+        };
+        last = Some(TickMetrics {
+            tick: tick as u64,
+            alive: alive as u32,
+            connected: conn as u32,
+            subswarms: sub as u32,
+            distance: dist,
+            ..TickMetrics::default()
+        });
+    }
+    last
 }
 
 /// The live view of `supervisor run --watch`, on its own thread: it reads the run's
