@@ -59,8 +59,9 @@ pub fn run(args: &[&str]) -> Output {
     let out = c.output().expect("starting supervisor");
     if !out.status.success() {
         eprintln!(
-            "supervisor {args:?} failed: {}\n{}",
+            "supervisor {args:?} failed: {}\n{}{}",
             out.status,
+            String::from_utf8_lossy(&out.stdout),
             String::from_utf8_lossy(&out.stderr)
         );
     }
