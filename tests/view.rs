@@ -538,6 +538,21 @@ fn render_writes_a_gif_whose_frames_are_the_scenes_of_the_chosen_ticks() {
     });
     assert!(share >= 0.9, "only {share:.2} of the robots drawn in place");
     assert!(colours >= 2, "{colours} colour(s)");
+    // MP4 without ffmpeg on the PATH: refused up front, naming the program.
+    let mp4 = dir.join("r1.mp4");
+    let o = supervisor()
+        .env("PATH", "")
+        .args([
+            "render",
+            rec.to_str().unwrap(),
+            "--out",
+            mp4.to_str().unwrap(),
+        ])
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("`ffmpeg`"));
+    assert!(!mp4.exists());
     let missing = run(&[
         "render",
         "nope.swarm",
