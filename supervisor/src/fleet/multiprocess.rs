@@ -418,7 +418,9 @@ fn drive(
         // snapshot cost a waitpid each.
         if let Some(m) = live.medium.as_mut() {
             if m.poll() {
-                // Take what it published before it died.
+                // Take what it published before it died. A medium that ended normally
+                // exits right after its last snapshot, which may still be on its way.
+                let mut completed = false;
                 if relay.ack(DRAIN) {
                     let t0 = Instant::now();
                     'drain: while t0.elapsed() < Duration::from_secs(1) && relay.fill(WAKE_BOUND)? {
@@ -429,11 +431,15 @@ fn drive(
                                     if h.tick == expected && truth.len() == s.robots as usize {
                                         sink.tick(&h, &truth)?;
                                         expected += 1;
+                                        completed |= h.last == 1;
                                     }
                                 }
                             }
                         }
                     }
+                }
+                if completed && m.status.is_some_and(|st| st.success()) {
+                    return Ok(Ending::Completed);
                 }
                 let detail = format!(
                     "radio-medium exited with {} after tick {}",
