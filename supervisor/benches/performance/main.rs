@@ -52,6 +52,7 @@ mod frames;
 mod leftovers;
 mod memory;
 mod plan;
+mod python;
 mod report;
 mod setup;
 mod startup;
@@ -116,7 +117,7 @@ fn run_all(plan: &Plan, report: &mut Report) -> Result<()> {
     let _ = std::fs::remove_dir_all(&scratch);
     std::fs::create_dir_all(&scratch)?;
     let result = (|| -> Result<()> {
-        let needs_bins = plan.wants("system") || plan.wants("memory");
+        let needs_bins = plan.wants("system") || plan.wants("memory") || plan.wants("python");
         let ctx = setup::Ctx::new(plan, needs_bins, &scratch)?;
         if plan.wants("system") {
             report.load.push(("system".into(), setup::loadavg()));
@@ -133,6 +134,10 @@ fn run_all(plan: &Plan, report: &mut Report) -> Result<()> {
         if plan.wants("frames") {
             report.load.push(("frames".into(), setup::loadavg()));
             frames::run(plan, &scratch, report);
+        }
+        if plan.wants("python") {
+            report.load.push(("python".into(), setup::loadavg()));
+            python::run(plan, &ctx, report);
         }
         Ok(())
     })();

@@ -113,7 +113,7 @@ fn measure(ctx: &Ctx, n: u32, low_soft: bool, report: &mut Report) -> Result<Mem
 
 /// Once every robot is registered and 20 ticks are done: the memory of every process of
 /// the run.
-fn sample(run: &mut SupervisorRun, n: u32, low_soft: bool) -> Result<MemRow> {
+pub fn sample(run: &mut SupervisorRun, n: u32, low_soft: bool) -> Result<MemRow> {
     let pid = run.pid;
     let metrics = run.out.join("metrics.csv");
     let alive;

@@ -17,6 +17,10 @@ pub struct Plan {
     /// Seconds of ticking a part-1 run aims at.
     pub target_secs: f64,
     pub memory: Vec<u32>,
+    /// Fleet sizes of part 6 (Python against Rust controllers).
+    pub python: Vec<u32>,
+    /// Steps of a part-6 throughput run.
+    pub python_steps: u64,
     pub floor: Vec<u32>,
     pub floor_secs: f64,
     pub frame_round_trips: usize,
@@ -37,7 +41,7 @@ impl Plan {
         let parts = value("--only")
             .map(|v| v.split(',').map(str::to_string).collect())
             .unwrap_or_else(|| {
-                ["system", "memory", "floor", "frames"]
+                ["system", "memory", "floor", "frames", "python"]
                     .map(String::from)
                     .to_vec()
             });
@@ -58,6 +62,8 @@ impl Plan {
                 inproc_only: vec![],
                 target_secs: 0.2,
                 memory: vec![8],
+                python: vec![8],
+                python_steps: 20,
                 floor: vec![8],
                 floor_secs: 0.2,
                 frame_round_trips: 400,
@@ -73,6 +79,8 @@ impl Plan {
                 inproc_only: vec![],
                 target_secs: 0.5,
                 memory: vec![20, 100],
+                python: vec![20],
+                python_steps: 200,
                 floor: vec![8, 20],
                 floor_secs: 0.5,
                 frame_round_trips: 3000,
@@ -88,6 +96,8 @@ impl Plan {
                 inproc_only: vec![(10_000, None), (100_000, Some(3))],
                 target_secs: 3.0,
                 memory: vec![20, 100, 1000],
+                python: vec![20, 100],
+                python_steps: 1000,
                 floor: vec![8, 20, 100, 500, 1000],
                 floor_secs: 2.0,
                 frame_round_trips: 20_000,
@@ -97,6 +107,7 @@ impl Plan {
             plan.both = n.clone();
             plan.inproc_only.clear();
             plan.memory = n.clone();
+            plan.python = n.clone();
             plan.floor = n;
         }
         plan

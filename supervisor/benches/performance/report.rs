@@ -6,8 +6,9 @@ use super::floor::{BellRow, FloorRow};
 use super::frames::FrameRow;
 use super::memory::MemRow;
 use super::plan::Plan;
+use super::python::PyRow;
 use super::system::SystemRow;
-use super::{floor, frames, memory, startup, system};
+use super::{floor, frames, memory, python, startup, system};
 use shared::ipc;
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
@@ -23,6 +24,7 @@ pub struct Report {
     pub floor: Vec<FloorRow>,
     pub bell: Vec<BellRow>,
     pub frames: Vec<FrameRow>,
+    pub python: Vec<PyRow>,
     pub leftovers: Vec<String>,
     pub failures: Vec<String>,
     pub supervisor_pids: Vec<u32>,
@@ -151,6 +153,9 @@ impl Report {
         }
         if !self.frames.is_empty() {
             frames::table(self, &mut o);
+        }
+        if !self.python.is_empty() {
+            python::table(self, &mut o);
         }
         let _ = writeln!(o, "## RLIMIT_NOFILE\n\n{}\n", self.nofile);
         let _ = writeln!(o, "## Targets\n");

@@ -185,6 +185,21 @@ impl SupervisorRun {
         report: &mut Report,
         adjust: impl FnOnce(&mut Command),
     ) -> Result<Self> {
+        Self::start_algorithm(ctx, n, steps, transport, "improved", tag, report, adjust)
+    }
+
+    /// [`SupervisorRun::start`] with another `--algorithm`.
+    #[allow(clippy::too_many_arguments)]
+    pub fn start_algorithm(
+        ctx: &Ctx,
+        n: u32,
+        steps: u64,
+        transport: &str,
+        algorithm: &str,
+        tag: &str,
+        report: &mut Report,
+        adjust: impl FnOnce(&mut Command),
+    ) -> Result<Self> {
         let out = ctx.out_dir(tag);
         let err_path = ctx.scratch.join(format!(
             "{}.stderr",
@@ -199,7 +214,7 @@ impl SupervisorRun {
                 "--steps",
                 &steps.to_string(),
                 "--algorithm",
-                "improved",
+                algorithm,
                 "--transport",
                 transport,
                 "--out",
