@@ -724,8 +724,17 @@ pub fn shown(value: &str) -> String {
     if let Ok(v) = value.parse::<f64>() {
         return format!("{v:e}");
     }
-    let cut: String = value.chars().take(MOST).collect();
-    format!("{cut}… ({} characters)", value.chars().count())
+    clip(value, MOST)
+}
+
+/// `text` cut to its first `most` characters, saying how long it was.
+fn clip(text: &str, most: usize) -> String {
+    let n = text.chars().count();
+    if n <= most {
+        return text.to_string();
+    }
+    let cut: String = text.chars().take(most).collect();
+    format!("{cut}… ({n} characters)")
 }
 
 fn positive(field: &str, v: f64) -> Result<(), ScenarioError> {
@@ -766,14 +775,7 @@ impl Scenario {
         toml::from_str(text).map_err(|e| {
             e.to_string()
                 .lines()
-                .map(|l| {
-                    if l.chars().count() > 120 {
-                        let cut: String = l.chars().take(120).collect();
-                        format!("{cut}… (line of {} characters)", l.chars().count())
-                    } else {
-                        l.to_string()
-                    }
-                })
+                .map(|l| clip(l, 120))
                 .collect::<Vec<_>>()
                 .join("\n")
         })

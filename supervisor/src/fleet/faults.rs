@@ -61,21 +61,22 @@ pub struct FaultInjector {
     failed: std::collections::BTreeSet<u32>,
 }
 
+/// Tick → the indices of the entries scheduled at it.
+fn by_tick(ticks: impl Iterator<Item = u64>) -> BTreeMap<u64, Vec<usize>> {
+    let mut at: BTreeMap<u64, Vec<usize>> = BTreeMap::new();
+    for (j, t) in ticks.enumerate() {
+        at.entry(t).or_default().push(j);
+    }
+    at
+}
+
 impl FaultInjector {
     /// An injector for `schedule` in a fleet of `robots`; a respawned robot that has
     /// not said hello `hello_limit` seconds after its respawn is dead.
     pub fn new(schedule: FaultSchedule, seed: u64, robots: u32, hello_limit: f64) -> Self {
-        let mut kills_at: BTreeMap<u64, Vec<usize>> = BTreeMap::new();
-        for (j, k) in schedule.kill.iter().enumerate() {
-            kills_at.entry(k.tick).or_default().push(j);
-        }
-        let mut pauses_at: BTreeMap<u64, Vec<usize>> = BTreeMap::new();
-        for (j, p) in schedule.pause.iter().enumerate() {
-            pauses_at.entry(p.tick).or_default().push(j);
-        }
         Self {
-            kills_at,
-            pauses_at,
+            kills_at: by_tick(schedule.kill.iter().map(|k| k.tick)),
+            pauses_at: by_tick(schedule.pause.iter().map(|p| p.tick)),
             awaiting_hello: BTreeMap::new(),
             hello_limit,
             schedule,

@@ -24,33 +24,18 @@ pub(crate) fn count(n: usize, one: &str, many: &str) -> String {
     format!("{n} {}", if n == 1 { one } else { many })
 }
 
-/// A whole-number flag of a sweep or study: a negative or too large value is refused
-/// with the range (clap then names the flag and exits 2), instead of clap reading `-3` as
-/// an unknown flag.
-pub(crate) fn whole<T: TryFrom<i128> + num_bounds::Bounded>(s: &str) -> Result<T, String> {
+/// A whole-number flag of a sweep or study (all unsigned): a negative or too large value
+/// is refused with what is allowed (clap then names the flag and exits 2), instead of
+/// clap reading `-3` as an unknown flag.
+pub(crate) fn whole<T: TryFrom<i128>>(s: &str) -> Result<T, String> {
     let v: i128 = s
         .trim()
         .parse()
         .map_err(|_| format!("{s:?} is not a whole number"))?;
-    T::try_from(v).map_err(|_| format!("{v} is out of range: {}..={}", T::MIN_I, T::MAX_I))
-}
-
-/// The range of an unsigned type, for [`whole`]'s message.
-pub(crate) mod num_bounds {
-    /// The smallest and largest value, widened.
-    pub trait Bounded {
-        /// The smallest value.
-        const MIN_I: i128;
-        /// The largest value.
-        const MAX_I: i128;
+    if v < 0 {
+        return Err(format!("{v} is out of range: a whole number >= 0"));
     }
-    macro_rules! bounded {
-        ($($t:ty),*) => {$(impl Bounded for $t {
-            const MIN_I: i128 = <$t>::MIN as i128;
-            const MAX_I: i128 = <$t>::MAX as i128;
-        })*};
-    }
-    bounded!(u32, u64, usize);
+    T::try_from(v).map_err(|_| format!("{v} is out of range: too large"))
 }
 
 /// A CSV file with the positions of the named columns; a missing column is an error

@@ -166,37 +166,43 @@ fn follow_metrics(dir: &Path) -> Result<u8> {
     }
 }
 
-/// The last whole row of a `metrics.csv` (a row being written is skipped).
+/// The last whole row of a `metrics.csv` (a row being written is skipped). Only the header
+/// and the file's last 8 KiB are read: the follower asks five times a second, and a long
+/// run's file holds millions of rows.
 fn last_metrics_row(path: &Path) -> Option<TickMetrics> {
-    let mut r = csv::Reader::from_path(path).ok()?;
-    let h = r.headers().ok()?.clone();
-    let col = |n: &str| h.iter().position(|c| c == n);
-    let (t, a, c, s, d) = (
-        col("tick")?,
-        col("alive")?,
-        col("connected")?,
-        col("subswarms")?,
-        col("distance")?,
-    );
-    let mut last = None;
-    for rec in r.records() {
-        let Ok(rec) = rec else { break };
-        let num = |i: usize| rec.get(i).and_then(|v| v.parse::<f64>().ok());
-        let (Some(tick), Some(alive), Some(conn), Some(sub), Some(dist)) =
-            (num(t), num(a), num(c), num(s), num(d))
-        else {
-            break;
-        };
-        last = Some(TickMetrics {
-            tick: tick as u64,
-            alive: alive as u32,
-            connected: conn as u32,
-            subswarms: sub as u32,
-            distance: dist,
-            ..TickMetrics::default()
-        });
-    }
-    last
+    use std::io::{BufRead, Read, Seek, SeekFrom};
+    let mut f = std::fs::File::open(path).ok()?;
+    let mut header = String::new();
+    std::io::BufReader::new(&mut f)
+        .read_line(&mut header)
+        .ok()?;
+    let start = header.len() as u64;
+    let from = f.metadata().ok()?.len().saturating_sub(8192).max(start);
+    f.seek(SeekFrom::Start(from)).ok()?;
+    let mut tail = Vec::new();
+    f.read_to_end(&mut tail).ok()?;
+    let tail = String::from_utf8_lossy(&tail);
+    let whole = &tail[..tail.rfind('\n')?];
+    // Read from inside the file, the first line may be cut: only a line after a newline.
+    let line = match whole.rfind('\n') {
+        Some(i) => &whole[i + 1..],
+        None if from == start => whole,
+        None => return None,
+    };
+    let names: Vec<&str> = header.trim_end().split(',').collect();
+    let cells: Vec<&str> = line.split(',').collect();
+    let num = |n: &str| -> Option<f64> {
+        let i = names.iter().position(|c| *c == n)?;
+        cells.get(i)?.parse().ok()
+    };
+    Some(TickMetrics {
+        tick: num("tick")? as u64,
+        alive: num("alive")? as u32,
+        connected: num("connected")? as u32,
+        subswarms: num("subswarms")? as u32,
+        distance: num("distance")?,
+        ..TickMetrics::default()
+    })
 }
 
 /// The live view of `supervisor run --watch`, on its own thread: it reads the run's
@@ -664,6 +670,34 @@ mod tests {
         press(&mut app, KeyCode::End);
         assert_eq!(app.shown(), Some(499));
         assert_eq!(app.view().mode, Mode::Following);
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}
+
+#[cfg(test)]
+mod metrics_tail_tests {
+    use super::*;
+
+    #[test]
+    fn the_last_whole_row_is_found_in_short_and_long_files() {
+        let dir = std::env::temp_dir().join(format!("metrics-tail-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let p = dir.join("metrics.csv");
+        let header = "tick,alive,connected,subswarms,distance\n";
+        std::fs::write(&p, header).unwrap();
+        assert_eq!(last_metrics_row(&p), None);
+        std::fs::write(&p, format!("{header}0,3,3,1,0\n1,3,2,2,0.5\n2,3")).unwrap();
+        let m = last_metrics_row(&p).unwrap();
+        assert_eq!(
+            (m.tick, m.connected, m.subswarms, m.distance),
+            (1, 2, 2, 0.5)
+        );
+        let rows: String = (0..100_000)
+            .map(|t| format!("{t},3,3,1,{t}.25\n"))
+            .collect();
+        std::fs::write(&p, format!("{header}{rows}")).unwrap();
+        let m = last_metrics_row(&p).unwrap();
+        assert_eq!((m.tick, m.distance), (99_999, 99_999.25));
         let _ = std::fs::remove_dir_all(&dir);
     }
 }

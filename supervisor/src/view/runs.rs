@@ -170,6 +170,8 @@ impl Runs {
 
     /// What the page needs first: the scenario, the recorded ticks, the events, the state.
     pub fn meta(&self, id: &str) -> Result<Value, Refusal> {
+        // The id is checked before any of its files is read.
+        self.dir(id)?;
         let info = self.info(id);
         self.with_source(id, |src| {
             Ok(json!({
