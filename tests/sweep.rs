@@ -524,3 +524,171 @@ fn sweeps_and_studies_past_the_run_limit_exit_2_naming_the_flags_and_write_nothi
     }
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// The columns of `path` (a CSV file) named in `keep`, row by row.
+fn columns(path: &Path, keep: &[&str]) -> Vec<Vec<String>> {
+    let text = std::fs::read_to_string(path).unwrap();
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let at: Vec<usize> = keep
+        .iter()
+        .map(|k| header.iter().position(|h| h == k).unwrap())
+        .collect();
+    lines
+        .map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            at.iter().map(|&i| f[i].to_string()).collect()
+        })
+        .collect()
+}
+
+#[test]
+fn a_sweep_run_in_three_shards_and_merged_equals_the_unsharded_sweep() {
+    let dir = scratch("sweep-shard");
+    let grid = [
+        "sweep",
+        "--algorithms",
+        "alpha,improved",
+        "--sizes",
+        "5,8",
+        "--alphas",
+        "1-2",
+        "--placements",
+        "2",
+        "--repetitions",
+        "1",
+        "--steps",
+        "40",
+        "--seed",
+        "11",
+        "--jobs",
+        "1",
+        "--no-plots",
+    ];
+    let at = |name: &str| dir.join(name).to_str().unwrap().to_string();
+    let with = |extra: &[&str]| -> Vec<String> {
+        grid.iter().chain(extra).map(|s| s.to_string()).collect()
+    };
+    let whole = with(&["--out", &at("whole")]);
+    assert!(run(&whole.iter().map(String::as_str).collect::<Vec<_>>())
+        .status
+        .success());
+    // The three parts at once, as three machines would run them.
+    let mut parts: Vec<_> = (1..=3)
+        .map(|i| {
+            let shard = format!("{i}/3");
+            let mut c = supervisor();
+            c.args(with(&[
+                "--shard",
+                &shard,
+                "--out",
+                &at(&format!("part{i}")),
+            ]));
+            c.stdout(std::process::Stdio::null());
+            c.spawn().unwrap()
+        })
+        .collect();
+    for p in &mut parts {
+        assert!(p.wait().unwrap().success());
+    }
+    let counts: Vec<usize> = (1..=3)
+        .map(|i| csv_rows(&dir.join(format!("part{i}/sweep.csv"))).len())
+        .collect();
+    assert_eq!(counts, [6, 5, 5], "16 runs dealt out over 3 parts");
+
+    let merged = at("merged");
+    let o = run(&[
+        "sweep",
+        "merge",
+        &at("part3"),
+        &at("part1"),
+        &at("part2"),
+        "--out",
+        &merged,
+    ]);
+    assert!(o.status.success());
+    let merged = PathBuf::from(merged);
+    let whole = dir.join("whole");
+    // Every column but the run's wall time, in the same order.
+    let results: Vec<&str> = supervisor_sweep_columns()
+        .into_iter()
+        .filter(|c| *c != "wall_seconds")
+        .collect();
+    let a = columns(&whole.join("sweep.csv"), &results);
+    assert_eq!(a.len(), 16);
+    assert_eq!(a, columns(&merged.join("sweep.csv"), &results));
+    assert_eq!(
+        std::fs::read(whole.join("means.csv")).unwrap(),
+        std::fs::read(merged.join("means.csv")).unwrap(),
+        "means.csv differs"
+    );
+    let names = |d: &Path| -> BTreeSet<_> {
+        std::fs::read_dir(d.join("runs"))
+            .unwrap()
+            .map(|e| e.unwrap().file_name())
+            .collect()
+    };
+    assert_eq!(names(&whole), names(&merged));
+    for name in names(&whole) {
+        let m = |d: &Path| {
+            columns(
+                &d.join("runs").join(&name).join("metrics.csv"),
+                &["tick", "alive", "connected", "subswarms", "distance"],
+            )
+        };
+        assert_eq!(m(&whole), m(&merged), "{name:?}");
+    }
+    let meta: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(merged.join("sweep.json")).unwrap()).unwrap();
+    assert_eq!(meta["runs_completed"], 16);
+
+    // Merges that must be refused, writing nothing.
+    // A part of another grid (seed 12), and a part that lost a row.
+    let mut other = with(&["--shard", "2/3", "--out", &at("other")]);
+    let seed = other.iter().position(|a| a == "11").unwrap();
+    other[seed] = "12".into();
+    assert!(run(&other.iter().map(String::as_str).collect::<Vec<_>>())
+        .status
+        .success());
+    let short = dir.join("short");
+    std::fs::create_dir_all(&short).unwrap();
+    std::fs::copy(dir.join("part2/sweep.json"), short.join("sweep.json")).unwrap();
+    let text = std::fs::read_to_string(dir.join("part2/sweep.csv")).unwrap();
+    let kept: Vec<&str> = text.lines().take(text.lines().count() - 1).collect();
+    std::fs::write(short.join("sweep.csv"), kept.join("\n") + "\n").unwrap();
+    let never = at("never");
+    for (parts, says) in [
+        (vec![at("part1"), at("short"), at("part3")], "4 rows"),
+        (vec![at("part1"), at("part3")], "2/3"),
+        (
+            vec![at("part1"), at("other"), at("part3")],
+            "different sweeps",
+        ),
+        (vec![at("part1"), at("part1"), at("part2")], "both part 1/3"),
+        (vec![at("whole")], "shard"),
+    ] {
+        let mut args = vec!["sweep".to_string(), "merge".into()];
+        args.extend(parts.iter().cloned());
+        args.extend(["--out".into(), never.clone()]);
+        let r = run(&args.iter().map(String::as_str).collect::<Vec<_>>());
+        assert_eq!(r.status.code(), Some(2), "{parts:?}");
+        let err = String::from_utf8_lossy(&r.stderr);
+        assert!(err.contains(says), "{parts:?}: {err}");
+        assert!(!Path::new(&never).exists());
+    }
+    for bad in ["0/3", "4/3", "1/0", "x"] {
+        let r = run(&with(&["--shard", bad, "--out", &never])
+            .iter()
+            .map(String::as_str)
+            .collect::<Vec<_>>());
+        assert_eq!(r.status.code(), Some(2), "{bad}");
+        assert!(String::from_utf8_lossy(&r.stderr).contains("--shard"));
+        assert!(!Path::new(&never).exists());
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// The header of `sweep.csv`, as the supervisor writes it.
+fn supervisor_sweep_columns() -> Vec<&'static str> {
+    supervisor::lab::sweep::COLUMNS.to_vec()
+}

@@ -6,6 +6,7 @@
 
 pub mod plot;
 pub mod pool;
+pub mod shard;
 pub mod study;
 pub mod sweep;
 

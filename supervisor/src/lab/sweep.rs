@@ -56,6 +56,7 @@
 //!   tick, where distance is the displacement of the live robots' centroid from tick 0
 //!   (not the path length). The step length `d` (default 0.1) bounds it.
 
+use super::shard::{grid_identity, MergeArgs, Shard};
 use crate::run::execute;
 use crate::scenario::Switch;
 use crate::usage::UsageError;
@@ -89,7 +90,11 @@ pub const MAX_LIST: usize = 10_000;
 
 /// `supervisor sweep` flags.
 #[derive(Args, Debug, Default)]
+#[command(args_conflicts_with_subcommands = true)]
 pub struct SweepArgs {
+    /// `sweep merge`: join the parts of a sharded sweep.
+    #[command(subcommand)]
+    pub command: Option<SweepCommand>,
     /// Base scenario (TOML) for every run; the flags and the grid override its fields.
     #[arg(long, value_name = "FILE.toml")]
     pub config: Option<PathBuf>,
@@ -138,6 +143,16 @@ pub struct SweepArgs {
     /// Do not draw the plots at the end (`supervisor plot DIR` draws them later).
     #[arg(long)]
     pub no_plots: bool,
+    /// Run only part I of N of the grid (runs i with i mod N = I-1); `sweep merge` joins the parts [default: 1/1].
+    #[arg(long, value_name = "I/N", value_parser = clap::builder::ValueParser::new(parse_from_str::<Shard>))]
+    pub shard: Option<Shard>,
+}
+
+/// What `supervisor sweep` can do besides running a grid.
+#[derive(clap::Subcommand, Debug)]
+pub enum SweepCommand {
+    /// Join the folders of `sweep --shard 1/N` … `N/N` into the one the whole sweep writes.
+    Merge(MergeArgs),
 }
 
 fn parse_from_str<T: FromStr<Err = String>>(s: &str) -> Result<T, String> {
@@ -943,7 +958,11 @@ fn json_escape(s: &str) -> String {
 /// Runs a sweep; returns the exit code: 0 when every run completed, 130 when stopped by
 /// a signal, 1 when some run failed.
 pub fn main(args: &SweepArgs, stop: &AtomicBool) -> anyhow::Result<u8> {
+    if let Some(SweepCommand::Merge(m)) = &args.command {
+        return super::shard::merge(m);
+    }
     let plan = plan(args)?;
+    let shard = args.shard.unwrap_or(Shard::WHOLE);
     let grid = grid(&plan, stop)?;
     if stop.load(Ordering::Relaxed) {
         eprintln!("supervisor sweep: interrupted while planning; nothing was started");
@@ -953,14 +972,11 @@ pub fn main(args: &SweepArgs, stop: &AtomicBool) -> anyhow::Result<u8> {
     marker.out = Some(plan.out.clone());
     let dir = crate::observe::output::prepare_out(&marker)?;
     let started = Instant::now();
-    let per_set = (plan.placements as usize * plan.repetitions as usize) as u64;
-    let total_work: u64 = grid
-        .sets
-        .iter()
-        .map(|&(_, robots, _, _)| {
-            u64::from(robots)
-                .saturating_mul(plan.base.steps.saturating_add(1))
-                .saturating_mul(per_set)
+    let n = shard.len(grid.len());
+    let total_work: u64 = (0..n)
+        .map(|k| {
+            let robots = grid.sets[shard.grid_index(k) / grid.per_set()].1;
+            u64::from(robots).saturating_mul(plan.base.steps.saturating_add(1))
         })
         .fold(0, u64::saturating_add);
     let pb = indicatif::ProgressBar::new(total_work);
@@ -971,14 +987,13 @@ pub fn main(args: &SweepArgs, stop: &AtomicBool) -> anyhow::Result<u8> {
         .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
         .progress_chars("=> "),
     );
-    let n = grid.len();
     pb.set_message(format!("0/{n} runs"));
     let workers = plan.jobs.min(n).max(1);
     let results = crate::lab::pool::run_all(
         n,
         workers,
         stop,
-        |i| grid.job(i),
+        |k| grid.job(shard.grid_index(k)),
         |job| run_job(job, &dir, args.bin_dir.as_deref(), stop),
         |k, job, (_, note)| {
             if let Some(note) = note {
@@ -1012,12 +1027,17 @@ pub fn main(args: &SweepArgs, stop: &AtomicBool) -> anyhow::Result<u8> {
             .join(", ")
     );
     let _ = writeln!(json, "  \"jobs\": {workers},");
+    if args.shard.is_some() {
+        let _ = writeln!(json, "  \"shard\": \"{shard}\",");
+    }
+    let _ = writeln!(json, "  \"runs_in_grid\": {},", grid.len());
     let _ = writeln!(json, "  \"runs_planned\": {n},");
     let _ = writeln!(json, "  \"runs_recorded\": {},", rows.len());
     let _ = writeln!(json, "  \"runs_completed\": {completed},");
     let _ = writeln!(json, "  \"interrupted\": {interrupted},");
     let _ = writeln!(json, "  \"fixed_layouts\": {},", layout_seed_supported());
-    let _ = writeln!(json, "  \"wall_seconds\": {wall:.3}");
+    let _ = writeln!(json, "  \"wall_seconds\": {wall:.3},");
+    let _ = writeln!(json, "  \"grid\": {}", grid_identity(&plan));
     json.push_str("}\n");
     std::fs::write(dir.join("sweep.json"), json).context("writing sweep.json")?;
     let mut plot_note = String::new();
