@@ -73,6 +73,9 @@ pub struct Medium {
     world: World,
     /// Broadcast of each robot sent with its last action, heard at the next tick.
     in_flight: Vec<Option<Broadcast>>,
+    /// What `in_flight` was before the last step: the broadcasts heard at the tick
+    /// before, from which [`Medium::recall_into`] rebuilds a robot's previous frame.
+    heard_before: Vec<Option<Broadcast>>,
     /// How often each robot was revived: a revived robot is another process.
     revivals: Vec<u32>,
     reach: Reach,
@@ -91,6 +94,7 @@ impl Medium {
             params,
             world: World { robots: initial },
             in_flight: vec![None; n],
+            heard_before: vec![None; n],
             revivals: vec![0; n],
             reach: Reach::default(),
             scratch: SenseScratch::default(),
@@ -132,11 +136,12 @@ impl Medium {
         self.revivals.get(id as usize).copied().unwrap_or(0)
     }
 
-    /// Marks a robot dead: it stops moving and radiating from now on.
+    /// Marks a robot dead: it stops moving and radiating from now on. Its broadcast in
+    /// flight stays (no one hears it: only sensed robots are heard, and it is no longer
+    /// indexed; the next step drops it), so a frame sensed before the kill can be recalled.
     pub fn kill(&mut self, id: u32) {
         if let Some(r) = self.world.robots.get_mut(id as usize) {
             r.alive = 0;
-            self.in_flight[id as usize] = None;
             self.reindex();
         }
     }
@@ -146,6 +151,10 @@ impl Medium {
         if let Some(r) = self.world.robots.get_mut(id as usize) {
             if let Some((x, y, h)) = pose {
                 (r.x, r.y, r.heading) = (x, y, wrap_angle(h));
+            }
+            if r.alive != 1 {
+                // Killed since the last step: its old broadcast is not the new robot's.
+                self.in_flight[id as usize] = None;
             }
             r.alive = 1;
             self.revivals[id as usize] += 1;
@@ -241,6 +250,35 @@ impl Medium {
         }
     }
 
+    /// Rebuilds the frame robot `id` was sensed at `tick`, the tick before the last step,
+    /// from what it sensed then (`compass`, `neighbours` as that frame held them) and the
+    /// broadcasts in flight then: equal to that frame but for `sent_at_ns` (0).
+    pub fn recall_into(
+        &self,
+        tick: u64,
+        id: u32,
+        compass: f64,
+        neighbours: &[Neighbour],
+        frame: &mut Frame,
+    ) {
+        let kept = neighbours.len().min(MAX_NEIGHBOURS);
+        frame.tick = tick;
+        frame.sent_at_ns = 0;
+        frame.robot = id;
+        frame.flags = 0;
+        frame.compass = compass;
+        frame.neighbour_count = kept as u32;
+        frame.neighbours[..kept].copy_from_slice(&neighbours[..kept]);
+        let mut heard = 0usize;
+        for n in &neighbours[..kept] {
+            if let Some(b) = self.heard_before.get(n.id as usize).and_then(Option::as_ref) {
+                frame.broadcasts[heard].copy_valid_from(b);
+                heard += 1;
+            }
+        }
+        frame.broadcast_count = heard as u32;
+    }
+
     /// Steps the world from `tick` to `tick + 1`. `actions[i]` is robot `i`'s valid
     /// action for `tick`, or `None` when it missed the deadline or is dead.
     pub fn step(&mut self, actions: &[Option<Action>]) {
@@ -251,6 +289,8 @@ impl Medium {
     /// keep actions in another order.
     pub fn step_with<'a>(&mut self, action_of: impl Fn(usize) -> Option<&'a Action>) {
         let p = &self.params;
+        // Every entry of `in_flight` is written below.
+        std::mem::swap(&mut self.in_flight, &mut self.heard_before);
         for (i, r) in self.world.robots.iter_mut().enumerate() {
             if r.alive != 1 {
                 self.in_flight[i] = None;

@@ -34,6 +34,27 @@ pub trait Controller: Send {
     fn try_step(&mut self, frame: &Frame) -> Result<Action, StepError> {
         Ok(self.step(frame))
     }
+
+    /// [`Controller::try_step`] for a host that keeps the robot's previous frame itself
+    /// and hands it over through `recall` when asked, so that the controller need not
+    /// copy every frame (the in-process engine: 17 KB per robot-tick). A host calls either
+    /// this or the other steps for a robot, never both. Controllers that remember no
+    /// frame keep the default.
+    fn try_step_recalling(
+        &mut self,
+        frame: &Frame,
+        recall: &mut dyn Recall,
+    ) -> Result<Action, StepError> {
+        let _ = recall;
+        self.try_step(frame)
+    }
+}
+
+/// The frame a robot stepped on before this one, kept by its host (rule 1 holds: it is
+/// what the robot itself sensed and heard).
+pub trait Recall {
+    /// The previous frame, `None` before the first step.
+    fn previous(&mut self) -> Option<&Frame>;
 }
 
 /// Why a controller gave no action for a frame.

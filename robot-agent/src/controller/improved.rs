@@ -28,7 +28,7 @@ use super::connections;
 use super::control_input::active_heading;
 use super::follow::{adopted_heading, askers, chain_after, follow_targets, leader};
 use super::lcs::{density_turn, fill_broadcast, LcsParams};
-use crate::Controller;
+use crate::{Controller, Recall, StepError};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use shared::controller_config::ControllerConfig;
@@ -67,9 +67,9 @@ impl Improved {
     }
 
     /// The absolute heading towards neighbour density, from this frame or the last.
-    fn density_heading(&self, frame: &Frame) -> Option<f64> {
+    fn density_heading(&self, frame: &Frame, recall: &mut dyn Recall) -> Option<f64> {
         let source = if frame.neighbours().is_empty() {
-            self.previous.as_deref()?
+            recall.previous()?
         } else {
             frame
         };
@@ -77,11 +77,11 @@ impl Improved {
     }
 
     /// Transitions 1-4.
-    fn coherence_rules(&mut self, frame: &Frame, connected: bool) -> f64 {
+    fn coherence_rules(&mut self, frame: &Frame, connected: bool, recall: &mut dyn Recall) -> f64 {
         let heading = match (self.coherence, connected) {
             (false, true) | (true, false) => frame.compass,
             (false, false) => self
-                .density_heading(frame)
+                .density_heading(frame, recall)
                 .unwrap_or(match self.cfg.lone_turn {
                     LoneTurn::Uturn => frame.compass + PI,
                     LoneTurn::Keep => frame.compass,
@@ -100,8 +100,37 @@ impl Improved {
     }
 }
 
+/// The previous frame kept by the controller itself.
+struct Kept(Option<Box<Frame>>);
+
+impl Recall for Kept {
+    fn previous(&mut self) -> Option<&Frame> {
+        self.0.as_deref()
+    }
+}
+
 impl Controller for Improved {
     fn step(&mut self, frame: &Frame) -> Action {
+        let mut kept = Kept(self.previous.take());
+        let action = self.decide(frame, &mut kept);
+        let mut p = kept.0.unwrap_or_else(Frame::boxed_zeroed);
+        p.copy_valid_from(frame);
+        self.previous = Some(p);
+        action
+    }
+
+    fn try_step_recalling(
+        &mut self,
+        frame: &Frame,
+        recall: &mut dyn Recall,
+    ) -> Result<Action, StepError> {
+        Ok(self.decide(frame, recall))
+    }
+}
+
+impl Improved {
+    /// One step, the previous frame (needed only when this one senses no one) from `recall`.
+    fn decide(&mut self, frame: &Frame, recall: &mut dyn Recall) -> Action {
         let cfg = &self.cfg;
         let connected = connections(frame, cfg.radius) >= cfg.alpha as usize;
         let threatened = self.observer.threatened(frame, cfg.avoid_radius);
@@ -129,7 +158,7 @@ impl Controller for Improved {
                     self.coherence = next_state(self.coherence, !connected);
                     h
                 }
-                None => self.coherence_rules(frame, connected),
+                None => self.coherence_rules(frame, connected, recall),
             };
             let s = if self.coherence {
                 RobotState::Coherence
@@ -138,14 +167,6 @@ impl Controller for Improved {
             };
             (h, s)
         };
-        match &mut self.previous {
-            Some(p) => p.copy_valid_from(frame),
-            None => {
-                let mut p = Frame::boxed_zeroed();
-                p.copy_valid_from(frame);
-                self.previous = Some(p);
-            }
-        }
         // The chain is the one this robot follows now, whether or not a higher layer
         // steers it this tick: it stays part of the chain.
         let (root, hops) = chain_after(frame.robot, self.cfg.robots, lead.as_ref());

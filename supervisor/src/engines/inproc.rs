@@ -18,10 +18,10 @@ use anyhow::{Context, Result};
 use radio_medium::{Medium, MediumParams, SenseScratch};
 use rayon::prelude::*;
 use robot_agent::process::{write_traceback, ControllerFailed};
-use robot_agent::{Controller, StepError};
+use robot_agent::{Controller, Recall, StepError};
 use shared::controller_config::ControllerConfig;
 use shared::scenario::Scenario;
-use shared::wire::{Action, Frame, SnapshotHeader};
+use shared::wire::{Action, Frame, Neighbour, SnapshotHeader};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
@@ -43,6 +43,45 @@ struct Slot {
     controller: Box<dyn Controller>,
     /// What the controller raised this tick.
     failed: Option<ControllerFailed>,
+    /// What its last frame held, for [`Recalled`].
+    sensed: Sensed,
+}
+
+/// The part of a robot's last frame the medium cannot rebuild: the rest are the
+/// broadcasts then in flight, which the medium keeps for one step.
+#[derive(Default)]
+struct Sensed {
+    /// The tick, `None` before the first frame.
+    tick: Option<u64>,
+    compass: f64,
+    neighbours: Vec<Neighbour>,
+}
+
+/// A robot's previous frame, rebuilt by the medium only when its controller asks (an
+/// improved robot that senses no one): a controller need not copy every frame.
+struct Recalled<'a> {
+    medium: &'a Medium,
+    id: u32,
+    /// The tick being decided.
+    tick: u64,
+    sensed: &'a Sensed,
+    frame: &'a mut Frame,
+}
+
+impl Recall for Recalled<'_> {
+    fn previous(&mut self) -> Option<&Frame> {
+        let then = self.sensed.tick?;
+        // In one process a live robot was decided at every tick since its first (none
+        // is revived), so its last frame is the previous tick's, whose broadcasts the
+        // medium still holds.
+        if then + 1 != self.tick {
+            return None;
+        }
+        let s = self.sensed;
+        self.medium
+            .recall_into(then, self.id, s.compass, &s.neighbours, self.frame);
+        Some(self.frame)
+    }
 }
 
 /// The controllers in the order robots are decided: by place, so that a robot's
@@ -55,8 +94,8 @@ struct Fleet {
     /// Robot id → its slot.
     slot_of: Vec<u32>,
     rank: Vec<u32>,
-    /// The frame and sensing scratch of the single-threaded path.
-    scratch: (Box<Frame>, SenseScratch),
+    /// The frames and sensing scratch of the single-threaded path.
+    scratch: Scratch,
 }
 
 impl Fleet {
@@ -74,6 +113,7 @@ impl Fleet {
                     },
                 ),
                 failed: None,
+                sensed: Sensed::default(),
             })
             .collect();
         let fleet = Self {
@@ -81,7 +121,7 @@ impl Fleet {
             actions: vec![None; n],
             slot_of: (0..s.robots).collect(),
             rank: vec![0; n],
-            scratch: (Box::default(), SenseScratch::default()),
+            scratch: Scratch::default(),
         };
         (fleet, unbuilt)
     }
@@ -116,11 +156,11 @@ impl Fleet {
     fn decide(&mut self, medium: &Medium, tick: u64) -> Decided {
         let t0 = Instant::now();
         let (frames, truncated, invalid) = if !self.parallel() {
-            let (frame, scratch) = &mut self.scratch;
+            let scratch = &mut self.scratch;
             self.slots
                 .iter_mut()
                 .zip(self.actions.iter_mut())
-                .map(|(slot, action)| decide_one(medium, tick, slot, action, frame, scratch))
+                .map(|(slot, action)| decide_one(medium, tick, slot, action, scratch))
                 .fold((0, 0, 0), |a, b| (a.0 + b.0, a.1 + b.1, a.2 + b.2))
         } else {
             self.slots
@@ -128,12 +168,9 @@ impl Fleet {
                 .zip(self.actions.par_iter_mut())
                 // A frame is ~17 KB: one per batch of robots, not one per robot.
                 .with_min_len(256)
-                .map_init(
-                    || (Box::<Frame>::default(), SenseScratch::default()),
-                    |(frame, scratch), (slot, action)| {
-                        decide_one(medium, tick, slot, action, frame, scratch)
-                    },
-                )
+                .map_init(Scratch::default, |scratch, (slot, action)| {
+                    decide_one(medium, tick, slot, action, scratch)
+                })
                 .reduce(|| (0, 0, 0), |a, b| (a.0 + b.0, a.1 + b.1, a.2 + b.2))
         };
         Decided {
@@ -202,6 +239,14 @@ fn stop_robot(
 /// in parallel; 1,000 1.3x faster).
 const PARALLEL_FROM: usize = 700;
 
+/// One thread's working memory: the frame sensed, a previous frame rebuilt, sensing.
+#[derive(Default)]
+struct Scratch {
+    frame: Box<Frame>,
+    previous: Box<Frame>,
+    sense: SenseScratch,
+}
+
 /// Senses robot `slot`'s frame and runs its controller; (frames sent, neighbours cut,
 /// answers dropped).
 fn decide_one(
@@ -209,15 +254,30 @@ fn decide_one(
     tick: u64,
     slot: &mut Slot,
     action: &mut Option<Action>,
-    frame: &mut Frame,
-    scratch: &mut SenseScratch,
+    scratch: &mut Scratch,
 ) -> (u32, u32, u32) {
     *action = None;
     if !medium.is_alive(slot.id) {
         return (0, 0, 0);
     }
-    let truncated = medium.sense_with(tick, slot.id, frame, scratch).truncated;
-    match slot.controller.try_step(frame) {
+    let frame = &mut *scratch.frame;
+    let truncated = medium
+        .sense_with(tick, slot.id, frame, &mut scratch.sense)
+        .truncated;
+    let mut recall = Recalled {
+        medium,
+        id: slot.id,
+        tick,
+        sensed: &slot.sensed,
+        frame: &mut scratch.previous,
+    };
+    let stepped = slot.controller.try_step_recalling(frame, &mut recall);
+    let sensed = &mut slot.sensed;
+    sensed.tick = Some(tick);
+    sensed.compass = frame.compass;
+    sensed.neighbours.clear();
+    sensed.neighbours.extend_from_slice(frame.neighbours());
+    match stepped {
         Ok(a) => {
             *action = Some(a);
             (1, truncated, 0)
