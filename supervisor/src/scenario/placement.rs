@@ -12,13 +12,63 @@
 //! spread 0.8, separation 0.25) 20 robots cover about 4-6 r², i.e. 3-5 robots per r².
 
 use rand::Rng;
-use rstar::RTree;
+use rustc_hash::FxHashMap;
 use shared::geometry::{distance, within_radius, GridDirection};
 use shared::rng::{rng_for, Domain};
 use shared::scenario::Scenario;
 use std::f64::consts::TAU;
 
 const TRIES: usize = 1000;
+
+/// The robots placed so far, in square cells twice the separation wide: every robot
+/// closer than the separation to a point is in the 3×3 cells around it. (An R*-tree
+/// spent ~95 % of a 1,000,000-robot start-up in these queries.)
+struct Placed {
+    sep: f64,
+    cell: f64,
+    cells: FxHashMap<(i64, i64), Vec<(f64, f64)>>,
+}
+
+impl Placed {
+    fn new(sep: f64) -> Self {
+        Self {
+            sep,
+            cell: 2.0 * sep,
+            cells: FxHashMap::default(),
+        }
+    }
+
+    fn key(&self, x: f64, y: f64) -> (i64, i64) {
+        ((x / self.cell).floor() as i64, (y / self.cell).floor() as i64)
+    }
+
+    fn insert(&mut self, x: f64, y: f64) {
+        if self.sep > 0.0 {
+            let k = self.key(x, y);
+            self.cells.entry(k).or_default().push((x, y));
+        }
+    }
+
+    /// Whether a robot is closer than the separation to `(x, y)`: squared distance at
+    /// most `sep²` (the test the R*-tree's radius query made), then distance below it.
+    fn crowded(&self, x: f64, y: f64) -> bool {
+        let sep = self.sep;
+        if !(sep > 0.0) {
+            return false;
+        }
+        let (cx, cy) = self.key(x, y);
+        (cx - 1..=cx + 1).any(|i| {
+            (cy - 1..=cy + 1).any(|j| {
+                self.cells.get(&(i, j)).is_some_and(|v| {
+                    v.iter().any(|&(qx, qy)| {
+                        let (dx, dy) = (qx - x, qy - y);
+                        dx * dx + dy * dy <= sep * sep && distance(qx, qy, x, y) < sep
+                    })
+                })
+            })
+        })
+    }
+}
 
 /// The initial `(x, y, heading)` of every robot of `s`.
 pub fn place(s: &Scenario) -> Vec<(f64, f64, f64)> {
@@ -39,7 +89,7 @@ pub fn place(s: &Scenario) -> Vec<(f64, f64, f64)> {
     let grid = s.algorithm.is_grid();
     let snap = |v: f64| if grid { (v / d).round() * d } else { v };
     let mut pts: Vec<(f64, f64)> = Vec::with_capacity(n);
-    let mut tree: RTree<[f64; 2]> = RTree::new();
+    let mut placed = Placed::new(sep);
     for i in 0..n {
         let p = if i == 0 {
             (0.0, 0.0)
@@ -55,10 +105,7 @@ pub fn place(s: &Scenario) -> Vec<(f64, f64, f64)> {
                     continue;
                 }
                 fallback.get_or_insert((x, y));
-                let crowded = tree
-                    .locate_within_distance([x, y], sep * sep)
-                    .any(|q| distance(q[0], q[1], x, y) < sep);
-                if !crowded {
+                if !placed.crowded(x, y) {
                     chosen = Some((x, y));
                     break;
                 }
@@ -66,7 +113,7 @@ pub fn place(s: &Scenario) -> Vec<(f64, f64, f64)> {
             // Waive the separation rather than fail: connectivity matters more.
             chosen.or(fallback).unwrap_or(pts[i - 1])
         };
-        tree.insert([p.0, p.1]);
+        placed.insert(p.0, p.1);
         pts.push(p);
     }
     let rng = heading_rng.as_mut().unwrap_or(&mut rng);
