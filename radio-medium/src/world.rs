@@ -271,7 +271,11 @@ impl Medium {
         frame.neighbours[..kept].copy_from_slice(&neighbours[..kept]);
         let mut heard = 0usize;
         for n in &neighbours[..kept] {
-            if let Some(b) = self.heard_before.get(n.id as usize).and_then(Option::as_ref) {
+            if let Some(b) = self
+                .heard_before
+                .get(n.id as usize)
+                .and_then(Option::as_ref)
+            {
                 frame.broadcasts[heard].copy_valid_from(b);
                 heard += 1;
             }
@@ -393,6 +397,46 @@ mod tests {
         let before = m.world().robots[1];
         m.step(&actions);
         assert_eq!(m.world().robots[1], before, "a dead robot does not move");
+    }
+
+    #[test]
+    fn a_recalled_frame_equals_the_one_sensed_the_tick_before_even_after_a_kill() {
+        let world = vec![
+            truth(0.0, 0.0, 0.0),
+            truth(0.5, 0.0, 1.0),
+            truth(0.0, 0.6, 2.0),
+            truth(3.0, 0.0, 0.0),
+        ];
+        let mut m = Medium::new(params(Noise::Thesis { percent: 10.0 }), world);
+        let actions: Vec<Option<Action>> = (0..4)
+            .map(|i| {
+                let mut a = Action::new(i, 0, 0.5, RobotState::Forward);
+                a.broadcast.heading = f64::from(i);
+                Some(a)
+            })
+            .collect();
+        m.step(&actions);
+        let mut sensed = Frame::empty(0, 0);
+        m.sense_into(1, 0, &mut sensed);
+        assert_eq!((sensed.neighbour_count, sensed.broadcast_count), (2, 2));
+        m.kill(1);
+        m.step(&actions);
+        let mut recalled = Frame::empty(0, 0);
+        m.recall_into(1, 0, sensed.compass, sensed.neighbours(), &mut recalled);
+        assert_eq!(recalled, sensed);
+        let mut now = Frame::empty(0, 0);
+        m.sense_into(2, 0, &mut now);
+        assert_eq!(
+            now.neighbours().iter().map(|n| n.id).collect::<Vec<_>>(),
+            vec![2]
+        );
+        assert_eq!(
+            now.broadcasts()
+                .iter()
+                .map(|b| b.sender)
+                .collect::<Vec<_>>(),
+            vec![2]
+        );
     }
 
     #[test]

@@ -80,12 +80,13 @@ impl Improved {
     fn coherence_rules(&mut self, frame: &Frame, connected: bool, recall: &mut dyn Recall) -> f64 {
         let heading = match (self.coherence, connected) {
             (false, true) | (true, false) => frame.compass,
-            (false, false) => self
-                .density_heading(frame, recall)
-                .unwrap_or(match self.cfg.lone_turn {
-                    LoneTurn::Uturn => frame.compass + PI,
-                    LoneTurn::Keep => frame.compass,
-                }),
+            (false, false) => {
+                self.density_heading(frame, recall)
+                    .unwrap_or(match self.cfg.lone_turn {
+                        LoneTurn::Uturn => frame.compass + PI,
+                        LoneTurn::Keep => frame.compass,
+                    })
+            }
             (true, true) => {
                 let turn = if self.rng.random_bool(0.5) {
                     FRAC_PI_2

@@ -1,5 +1,6 @@
-//! The suite's options (`--quick`, `--only`, `--reps`, `--no-build`, `--sizes`, and the
-//! smoke run) turned into what to measure.
+//! The suite's options (`--quick`, `--only` — parts `system`, `memory`, `floor`,
+//! `frames`, `python`, and `million`, which is not in the default run —, `--reps`,
+//! `--no-build`, `--sizes`, and the smoke run) turned into what to measure.
 
 pub struct Plan {
     pub quick: bool,
@@ -109,6 +110,19 @@ impl Plan {
             plan.memory = n.clone();
             plan.python = n.clone();
             plan.floor = n;
+        }
+        // `--only million`: one in-process run of 1,000,000 robots in part 1's table
+        // (about 3 minutes here, most of it start-up), alone unless part 1 is asked too.
+        if plan.wants("million") {
+            if !plan.wants("system") {
+                plan.both.clear();
+                plan.inproc_only.clear();
+                plan.parts.push("system".into());
+                if value("--reps").is_none() {
+                    plan.reps = 1;
+                }
+            }
+            plan.inproc_only.push((1_000_000, Some(2)));
         }
         plan
     }

@@ -384,4 +384,11 @@ pub fn targets(report: &Report, t: &mut Targets) {
         p100k.map(|v| format!("{} ticks/s", fmt_rate(v))),
         p100k.map(|v| v >= 10.0),
     );
+    if let Some(v) = report.inproc_tps(1_000_000) {
+        t.row(
+            "inproc 1,000,000 robots runs (improved; `--only million`)",
+            Some(format!("{} ticks/s", fmt_rate(v))),
+            Some(true),
+        );
+    }
 }

@@ -39,7 +39,10 @@ impl Placed {
     }
 
     fn key(&self, x: f64, y: f64) -> (i64, i64) {
-        ((x / self.cell).floor() as i64, (y / self.cell).floor() as i64)
+        (
+            (x / self.cell).floor() as i64,
+            (y / self.cell).floor() as i64,
+        )
     }
 
     fn insert(&mut self, x: f64, y: f64) {
