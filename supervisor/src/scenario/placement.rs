@@ -55,13 +55,14 @@ impl Placed {
     /// Whether a robot is closer than the separation to `(x, y)`: squared distance at
     /// most `sep²` (the test the R*-tree's radius query made), then distance below it.
     fn crowded(&self, x: f64, y: f64) -> bool {
-        let sep = self.sep;
-        if !(sep > 0.0) {
+        // Empty also when the separation is not positive: then nothing is ever crowded.
+        if self.cells.is_empty() {
             return false;
         }
+        let sep = self.sep;
         let (cx, cy) = self.key(x, y);
-        (cx - 1..=cx + 1).any(|i| {
-            (cy - 1..=cy + 1).any(|j| {
+        (cx.saturating_sub(1)..=cx.saturating_add(1)).any(|i| {
+            (cy.saturating_sub(1)..=cy.saturating_add(1)).any(|j| {
                 self.cells.get(&(i, j)).is_some_and(|v| {
                     v.iter().any(|&(qx, qy)| {
                         let (dx, dy) = (qx - x, qy - y);
