@@ -24,12 +24,16 @@ impl CollisionObserver {
     pub fn threatened(&mut self, frame: &Frame, r_a: f64) -> bool {
         let fires = match &self.previous {
             None => false,
+            // The previous reading is looked up only for a neighbour inside `r_a`: most
+            // are not, and the lookup is a scan.
             Some(prev) => frame.neighbours().iter().any(|n| {
-                let before = prev
-                    .iter()
-                    .find(|(id, _)| *id == n.id)
-                    .map_or(f64::INFINITY, |p| p.1);
-                n.range - r_a < 0.0 && n.range - before < 0.0
+                n.range - r_a < 0.0 && {
+                    let before = prev
+                        .iter()
+                        .find(|(id, _)| *id == n.id)
+                        .map_or(f64::INFINITY, |p| p.1);
+                    n.range - before < 0.0
+                }
             }),
         };
         let mut now = self.previous.take().unwrap_or_default();
