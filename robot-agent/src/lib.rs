@@ -10,6 +10,9 @@
 //! - [`python`]: the Python door: a class in a user's file as a controller, run by an
 //!   embedded CPython that is handed the same frame, as plain values.
 //! - [`build`]: picks the controller a [`ControllerConfig`] names.
+//! - [`Recall`]: a host that keeps a robot's previous frame hands it over on request
+//!   ([`Controller::try_step_recalling`]); the in-process engine does, so that no
+//!   controller copies every frame it sees.
 //! - [`process`]: the `robot-agent` process loop over iceoryx2.
 #![warn(missing_docs)]
 
