@@ -3,6 +3,7 @@
 
 use anyhow::Context;
 use clap::Parser;
+use radio_medium::process::ports::WorkerInput;
 use radio_medium::process::{any_robot_alive, run, MediumInput};
 use std::io::Read;
 use std::process::ExitCode;
@@ -18,10 +19,38 @@ struct Args {
     /// The supervisor's pid: when it dies the medium cleans up the run and exits.
     #[arg(long)]
     parent_pid: Option<u32>,
+    /// Run as a port worker of the medium with pid `--parent-pid` (started by it; reads
+    /// its robots as JSON on stdin).
+    #[arg(long)]
+    port_worker: bool,
 }
 
 fn orphaned(parent: Option<u32>) -> bool {
     parent.is_some_and(|p| nix::unistd::getppid().as_raw() as u32 != p)
+}
+
+/// A port worker: the medium's side of a group of robots' services.
+fn port_worker(args: &Args) -> ExitCode {
+    let mut text = String::new();
+    let input: WorkerInput = match std::io::stdin()
+        .read_to_string(&mut text)
+        .context("reading stdin")
+        .and_then(|_| serde_json::from_str(&text).context("parsing stdin"))
+    {
+        Ok(i) => i,
+        Err(e) => {
+            eprintln!("radio-medium port worker: invalid input: {e:#}");
+            return ExitCode::from(2);
+        }
+    };
+    let parent = args.parent_pid;
+    match radio_medium::process::ports::worker::run(&args.prefix, &input, || !orphaned(parent)) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("radio-medium port worker {}: {e:#}", input.index);
+            ExitCode::from(1)
+        }
+    }
 }
 
 fn main() -> ExitCode {
@@ -44,6 +73,9 @@ fn main() -> ExitCode {
     if let Err(e) = nix::sys::prctl::set_pdeathsig(nix::sys::signal::Signal::SIGTERM) {
         eprintln!("radio-medium: cannot set parent-death signal: {e}");
         return ExitCode::from(1);
+    }
+    if args.port_worker {
+        return port_worker(&args);
     }
     let mut text = String::new();
     let input: MediumInput = match std::io::stdin()

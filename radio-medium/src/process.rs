@@ -28,6 +28,7 @@ mod asynchronous;
 mod channel;
 mod liveness;
 mod lockstep;
+pub mod ports;
 
 use crate::{Medium, MediumParams};
 use anyhow::{bail, Context, Result};
@@ -100,7 +101,11 @@ fn service_name(s: &str) -> Result<ServiceName> {
     s.try_into().with_context(|| format!("service name {s:?}"))
 }
 
-fn create_robot_ports(node: &Node<Service>, id: u32, timing: &str) -> Result<RobotPorts> {
+pub(crate) fn create_robot_ports(
+    node: &Node<Service>,
+    id: u32,
+    timing: &str,
+) -> Result<RobotPorts> {
     let f = service_name(&ipc::frame_service(id))?;
     let a = service_name(&ipc::action_service(id))?;
     let key = AttributeKey::try_from(TIMING_ATTRIBUTE)
@@ -161,10 +166,11 @@ pub(crate) struct Io<'a> {
     pub(crate) s: &'a Scenario,
     pub(crate) n: usize,
     pub(crate) config: &'a iceoryx2::config::Config,
-    pub(crate) ports: &'a [RobotPorts],
+    pub(crate) ports: &'a ports::Ports,
     /// Wake-ups to and from the robots and the supervisor.
     pub(crate) bell: &'a Doorbell,
     mail: Vec<usize>,
+    forwarded: Vec<(usize, Action)>,
     ack_sub: &'a Subscriber<Service, u64, ()>,
     snap_pub: &'a Publisher<Service, [RobotTruth], SnapshotHeader>,
     snap_notifier: &'a Notifier<Service>,
@@ -208,25 +214,46 @@ impl Io<'_> {
     ) -> Result<bool> {
         let mut mail = std::mem::take(&mut self.mail);
         mail.clear();
+        let ports = self.ports;
+        // Workers forward what their robots sent: drain them all, the robots are theirs.
+        let mut forwarded = std::mem::take(&mut self.forwarded);
+        forwarded.clear();
+        let take = |mail: &mut Vec<usize>, forwarded: &mut Vec<(usize, Action)>| {
+            if ports.direct() {
+                self.bell.take_mail(|i| mail.push(i as usize));
+                Ok(())
+            } else {
+                ports
+                    .drain_forwarded(&mut |i, a| forwarded.push((i, a)))
+                    .map(|_| ())
+            }
+        };
         // Read the word before looking, so a post after the look moves it and ends the wait.
         let seen = self.bell.medium_seq();
-        self.bell.take_mail(|i| mail.push(i as usize));
-        if mail.is_empty() && !self.drain_acks() && !wait.is_zero() {
+        take(&mut mail, &mut forwarded)?;
+        if mail.is_empty() && forwarded.is_empty() && !self.drain_acks() && !wait.is_zero() {
             self.bell.wait_medium(seen, wait);
-            self.bell.take_mail(|i| mail.push(i as usize));
+            take(&mut mail, &mut forwarded)?;
             self.drain_acks();
         }
         if ipc::termination_requested() {
             self.mail = mail;
+            self.forwarded = forwarded;
             return Ok(false);
+        }
+        for &(i, a) in &forwarded {
+            self.accept(i, a, on_action);
         }
         for &i in &mail {
             self.drain(i, on_action);
         }
-        for i in which {
-            self.drain(i, on_action);
+        if ports.direct() {
+            for i in which {
+                self.drain(i, on_action);
+            }
         }
         self.mail = mail;
+        self.forwarded = forwarded;
         Ok(true)
     }
 
@@ -240,26 +267,20 @@ impl Io<'_> {
         any
     }
 
-    /// Drains robot `i`'s action subscriber.
+    /// Drains robot `i`'s action subscriber (with workers: everything its worker
+    /// forwarded).
     pub(crate) fn drain(&mut self, i: usize, on_action: &mut dyn FnMut(usize, Action, u64)) {
-        let p = &self.ports[i];
-        loop {
-            match p.actions.receive() {
-                Ok(Some(sample)) => {
-                    let a = *sample.payload();
-                    match a.validate(i as u32, self.s.robots) {
-                        Ok(()) => on_action(i, a, self.clock.run_ns(monotonic_ns())),
-                        Err(e) => {
-                            self.invalid += 1;
-                            tracing::warn!(robot = i, error = %e, "dropping invalid action");
-                        }
-                    }
-                }
-                Ok(None) => break,
-                Err(e) => {
-                    tracing::warn!(robot = i, error = ?e, "receive failed");
-                    break;
-                }
+        let ports = self.ports;
+        ports.drain(i, &mut |r, a| self.accept(r, a, on_action));
+    }
+
+    /// Hands robot `i`'s action on if it is valid for robot `i`, else drops and counts it.
+    fn accept(&mut self, i: usize, a: Action, on_action: &mut dyn FnMut(usize, Action, u64)) {
+        match a.validate(i as u32, self.s.robots) {
+            Ok(()) => on_action(i, a, self.clock.run_ns(monotonic_ns())),
+            Err(e) => {
+                self.invalid += 1;
+                tracing::warn!(robot = i, error = %e, "dropping invalid action");
             }
         }
     }
@@ -381,9 +402,10 @@ pub fn run(prefix: &str, input: MediumInput) -> Result<MediumReport> {
         .context("creating node")?;
     // Before anyone else opens them: no other user may write a file of the run.
     crate::cleanup::make_run_files_private(prefix).context("making the run's files private")?;
-    let ports: Vec<RobotPorts> = (0..n as u32)
-        .map(|i| create_robot_ports(&node, i, &timing))
-        .collect::<Result<_>>()?;
+    let per_worker = ports::robots_per_worker(s.robots, s.robots_per_port_worker);
+    // Before the ports: port workers open it.
+    let bell = Doorbell::create_with_ports(prefix, s.robots, per_worker)?;
+    let ports = ports::Ports::create(&node, prefix, s.robots, per_worker, &timing)?;
     let snap_name = service_name(ipc::SNAPSHOT_SERVICE)?;
     let snapshots = node
         .service_builder(&snap_name)
@@ -418,7 +440,6 @@ pub fn run(prefix: &str, input: MediumInput) -> Result<MediumReport> {
         .subscriber_max_buffer_size(16)
         .create()?;
     let ack_sub = acks.subscriber_builder().create()?;
-    let bell = Doorbell::create(prefix, s.robots)?;
     // Start-up and async: every post wakes the medium.
     bell.expect(0);
     // Installs the signal handler before anyone can signal us.
@@ -438,6 +459,7 @@ pub fn run(prefix: &str, input: MediumInput) -> Result<MediumReport> {
         ports: &ports,
         bell: &bell,
         mail: Vec::with_capacity(n),
+        forwarded: Vec::with_capacity(n),
         ack_sub: &ack_sub,
         snap_pub: &snap_pub,
         snap_notifier: &snap_notifier,
@@ -491,16 +513,18 @@ pub fn run(prefix: &str, input: MediumInput) -> Result<MediumReport> {
     );
 
     // Tell every robot to stop; they exit on their own and the supervisor reaps them.
-    for (i, p) in ports.iter().enumerate() {
-        if let Ok(mut f) = p.frames.loan() {
-            let fr = f.payload_mut();
-            fr.robot = i as u32;
+    for i in 0..n {
+        let now = io.now_ns();
+        let sent = ports.send_frame(i, ports::Wake::Robot, |fr| {
+            *fr = Frame::empty(i as u32, 0);
             fr.flags = FRAME_STOP;
-            fr.sent_at_ns = io.now_ns();
-            let _ = f.send();
+            fr.sent_at_ns = now;
+        });
+        if sent.is_ok() && ports.direct() {
             bell.ring_robot(i as u32);
         }
     }
+    ports.shutdown(&bell);
     bell.ring_everyone();
     Ok(report)
 }

@@ -14,6 +14,11 @@
 //!   robots that sent) and count themselves in `arrived`; only the post that brings
 //!   `arrived` to `expected` wakes the medium, so a lockstep tick costs the medium one
 //!   wake-up, not one per robot. The supervisor wakes it after an ack.
+//! - **a port worker** (big fleets, see `radio-medium`'s `ports`): when the medium's side
+//!   of the robots' services lives in worker processes of [`Doorbell::robots_per_port`]
+//!   robots each, a robot's post counts in its worker's `arrived` and wakes the worker
+//!   instead; the worker drains the robot and forwards with [`Doorbell::post_forwarded`],
+//!   which counts in the medium's `arrived`. A robot posts the same way in both cases.
 //!
 //! The payloads still travel over iceoryx2; a word only says "look now". Every wait is
 //! bounded and callers drain what they own on every timeout, so a word written wrong by a
@@ -31,7 +36,7 @@ use std::time::Duration;
 
 const MAGIC: u32 = 0x5357_4442; // "SWDB"
 const LINE: usize = 64;
-const HEADER: usize = 0; // magic, robots
+const HEADER: usize = 0; // magic, robots, robots per port worker
 const ALL_ROBOTS: usize = LINE;
 const MEDIUM: usize = 2 * LINE;
 const ARRIVED: usize = 3 * LINE;
@@ -78,11 +83,21 @@ fn group_words(robots: u32) -> usize {
     (ROBOT_WORDS + 4 * robots as usize).div_ceil(LINE) * LINE
 }
 
-/// (offset of the mail bitset, total length). Group words get a line each.
-fn layout(robots: u32) -> (usize, usize) {
+/// Port workers own whole mail words, so their robot counts are multiples of this.
+pub const PORT_ALIGN: u32 = 64;
+
+/// (offset of the mail bitset, offset of the port-worker lines, total length). Group
+/// words get a line each; so does every possible port worker (one per [`PORT_ALIGN`]
+/// robots at most), each holding its word, `arrived` and `expected`.
+fn layout(robots: u32) -> (usize, usize, usize) {
     let mail = group_words(robots) + LINE * groups(robots);
     let mail_len = 8 * (robots as usize).div_ceil(64);
-    (mail, mail + mail_len)
+    let ports = (mail + mail_len).div_ceil(LINE) * LINE;
+    (
+        mail,
+        ports,
+        ports + LINE * robots.div_ceil(PORT_ALIGN) as usize,
+    )
 }
 
 /// One run's doorbell, mapped.
@@ -90,7 +105,10 @@ pub struct Doorbell {
     base: NonNull<u8>,
     len: usize,
     mail: usize,
+    ports: usize,
     robots: u32,
+    /// Robots per port worker; 0 when the medium holds every robot's ports itself.
+    per_port: u32,
 }
 
 // Only atomics are accessed through the mapping.
@@ -106,9 +124,26 @@ impl std::fmt::Debug for Doorbell {
 }
 
 impl Doorbell {
-    /// Creates the doorbell of a run of `robots` (it must not exist yet).
+    /// Creates the doorbell of a run of `robots` (it must not exist yet) whose medium
+    /// holds every robot's ports itself.
     pub fn create(prefix: &str, robots: u32) -> Result<Self, DoorbellError> {
+        Self::create_with_ports(prefix, robots, 0)
+    }
+
+    /// Creates the doorbell of a run of `robots` whose robots' ports live in port workers
+    /// of `per_port` robots each (a multiple of [`PORT_ALIGN`]; 0: no workers).
+    pub fn create_with_ports(
+        prefix: &str,
+        robots: u32,
+        per_port: u32,
+    ) -> Result<Self, DoorbellError> {
         let name = name(prefix);
+        if !per_port.is_multiple_of(PORT_ALIGN) {
+            return Err(DoorbellError::Invalid {
+                name,
+                why: format!("{per_port} robots per port worker is not a multiple of {PORT_ALIGN}"),
+            });
+        }
         let os = |what, err| DoorbellError::Os {
             name: name.clone(),
             what,
@@ -120,10 +155,12 @@ impl Doorbell {
             Mode::RUSR | Mode::WUSR,
         )
         .map_err(|e| os("shm_open", e))?;
-        let (mail, len) = layout(robots);
+        let (mail, ports, len) = layout(robots);
         rustix::fs::ftruncate(&fd, len as u64).map_err(|e| os("ftruncate", e))?;
-        let bell = Self::map(&fd, len, mail, robots).map_err(|e| os("mmap", e))?;
+        let mut bell = Self::map(&fd, len, (mail, ports), robots).map_err(|e| os("mmap", e))?;
+        bell.per_port = per_port;
         bell.word(HEADER + 4).store(robots, Ordering::Relaxed);
+        bell.word(HEADER + 8).store(per_port, Ordering::Relaxed);
         bell.word(HEADER).store(MAGIC, Ordering::Release);
         Ok(bell)
     }
@@ -138,7 +175,7 @@ impl Doorbell {
         };
         let fd = shm::open(name.as_str(), shm::OFlags::RDWR, Mode::empty())
             .map_err(|e| os("shm_open", e))?;
-        let (mail, len) = layout(robots);
+        let (mail, ports, len) = layout(robots);
         let size = rustix::fs::fstat(&fd).map_err(|e| os("fstat", e))?.st_size;
         if size != len as i64 {
             return Err(DoorbellError::Invalid {
@@ -146,7 +183,7 @@ impl Doorbell {
                 why: format!("{size} bytes, a run of {robots} robots needs {len}"),
             });
         }
-        let bell = Self::map(&fd, len, mail, robots).map_err(|e| os("mmap", e))?;
+        let mut bell = Self::map(&fd, len, (mail, ports), robots).map_err(|e| os("mmap", e))?;
         let (magic, n) = (
             bell.word(HEADER).load(Ordering::Acquire),
             bell.word(HEADER + 4).load(Ordering::Relaxed),
@@ -157,10 +194,24 @@ impl Doorbell {
                 why: format!("not ready or not this run's (magic {magic:#x}, robots {n})"),
             });
         }
+        // Read once: a value written wrong later cannot send posts out of bounds.
+        let per_port = bell.word(HEADER + 8).load(Ordering::Relaxed);
+        if !per_port.is_multiple_of(PORT_ALIGN) {
+            return Err(DoorbellError::Invalid {
+                name,
+                why: format!("{per_port} robots per port worker"),
+            });
+        }
+        bell.per_port = per_port;
         Ok(bell)
     }
 
-    fn map(fd: &OwnedFd, len: usize, mail: usize, robots: u32) -> rustix::io::Result<Self> {
+    fn map(
+        fd: &OwnedFd,
+        len: usize,
+        (mail, ports): (usize, usize),
+        robots: u32,
+    ) -> rustix::io::Result<Self> {
         // SAFETY: a fresh shared mapping of the whole segment; unmapped in Drop only.
         let p = unsafe {
             mmap(
@@ -176,12 +227,17 @@ impl Doorbell {
             base: NonNull::new(p.cast()).ok_or(rustix::io::Errno::NOMEM)?,
             len,
             mail,
+            ports,
             robots,
+            per_port: 0,
         })
     }
 
     fn word(&self, offset: usize) -> &AtomicU32 {
-        debug_assert!(offset.is_multiple_of(4) && offset + 4 <= self.mail);
+        debug_assert!(
+            offset.is_multiple_of(4)
+                && (offset + 4 <= self.mail || (offset >= self.ports && offset + 4 <= self.len))
+        );
         // SAFETY: in bounds and aligned (page-aligned base); any bit pattern is a valid u32.
         unsafe { &*self.base.as_ptr().add(offset).cast::<AtomicU32>() }
     }
@@ -298,25 +354,83 @@ impl Doorbell {
         self.word(EXPECTED).store(n, Ordering::Release);
     }
 
-    /// Robot `id`, after sending: "I sent something".
+    /// Robot `id`, after sending: "I sent something". Counts for the robot's port worker
+    /// when there are workers, for the medium otherwise.
     pub fn post(&self, id: u32) {
         if id >= self.robots {
             return;
         }
         self.mail_word(id as usize / 64)
             .fetch_or(1 << (id % 64), Ordering::Release);
-        let arrived = self
-            .word(ARRIVED)
-            .fetch_add(1, Ordering::AcqRel)
-            .wrapping_add(1);
-        if arrived >= self.word(EXPECTED).load(Ordering::Acquire) {
+        match self.port_of(id) {
+            Some(k) => {
+                let line = self.port_line(k);
+                if count_in(self.word(line + 4), self.word(line + 8), 1) {
+                    ring(self.word(line), 1);
+                }
+            }
+            None => {
+                if count_in(self.word(ARRIVED), self.word(EXPECTED), 1) {
+                    self.ring_medium();
+                }
+            }
+        }
+    }
+
+    /// Robots per port worker; 0 when the medium holds every robot's ports itself.
+    pub fn robots_per_port(&self) -> u32 {
+        self.per_port
+    }
+
+    /// The port worker of robot `id`, if there are workers.
+    pub fn port_of(&self, id: u32) -> Option<u32> {
+        (self.per_port > 0 && id < self.robots).then(|| id / self.per_port)
+    }
+
+    fn port_line(&self, k: u32) -> usize {
+        debug_assert!(k < self.robots.div_ceil(PORT_ALIGN));
+        self.ports + LINE * k as usize
+    }
+
+    /// Port worker `k`'s word now (read it before draining, then wait on it).
+    pub fn port_seq(&self, k: u32) -> u32 {
+        self.word(self.port_line(k)).load(Ordering::Acquire)
+    }
+
+    /// Waits until port worker `k`'s word moves from `seen`, at most `timeout`.
+    pub fn wait_port(&self, k: u32, seen: u32, timeout: Duration) {
+        wait(self.word(self.port_line(k)), seen, timeout);
+    }
+
+    /// Wakes port worker `k` (the medium, after handing it frames).
+    pub fn ring_port(&self, k: u32) {
+        ring(self.word(self.port_line(k)), 1);
+    }
+
+    /// Port worker `k`: from now on the post that brings its robots' posts since the last
+    /// [`Doorbell::restart_port_round`] to `n` wakes it, and every one after. `n = 0`:
+    /// every post.
+    pub fn expect_at_port(&self, k: u32, n: u32) {
+        self.word(self.port_line(k) + 8).store(n, Ordering::Release);
+    }
+
+    /// Port worker `k`: a new round, no post counted yet.
+    pub fn restart_port_round(&self, k: u32) {
+        self.word(self.port_line(k) + 4).store(0, Ordering::Release);
+    }
+
+    /// Port worker: "I forwarded `m` robots' samples to the medium", counted as `m` posts.
+    pub fn post_forwarded(&self, m: u32) {
+        if m > 0 && count_in(self.word(ARRIVED), self.word(EXPECTED), m) {
             self.ring_medium();
         }
     }
 
-    /// Medium: calls `f(id)` for every robot that posted since the last call.
-    pub fn take_mail(&self, mut f: impl FnMut(u32)) {
-        for k in 0..(self.robots as usize).div_ceil(64) {
+    /// Port worker: calls `f(id)` for every robot of `range` (whole mail words) that
+    /// posted since the last call.
+    pub fn take_mail_of(&self, range: std::ops::Range<u32>, mut f: impl FnMut(u32)) {
+        let words = range.start as usize / 64..(range.end.min(self.robots) as usize).div_ceil(64);
+        for k in words {
             let mut bits = self.mail_word(k).swap(0, Ordering::Acquire);
             while bits != 0 {
                 let b = bits.trailing_zeros();
@@ -328,6 +442,11 @@ impl Doorbell {
             }
         }
     }
+
+    /// Medium: calls `f(id)` for every robot that posted since the last call.
+    pub fn take_mail(&self, f: impl FnMut(u32)) {
+        self.take_mail_of(0..self.robots, f);
+    }
 }
 
 impl Drop for Doorbell {
@@ -335,6 +454,12 @@ impl Drop for Doorbell {
         // SAFETY: the mapping made in `map`, unmapped once.
         let _ = unsafe { munmap(self.base.as_ptr().cast(), self.len) };
     }
+}
+
+/// Adds `m` to `arrived`; whether that reached `expected`.
+fn count_in(arrived: &AtomicU32, expected: &AtomicU32, m: u32) -> bool {
+    let now = arrived.fetch_add(m, Ordering::AcqRel).wrapping_add(m);
+    now >= expected.load(Ordering::Acquire)
 }
 
 fn ring(w: &AtomicU32, waiters: u32) {
@@ -466,6 +591,37 @@ mod tests {
             "robot words are rung one by one"
         );
         assert_eq!(bell.group_seq(n), 0, "no group past the fleet");
+    }
+
+    #[test]
+    fn with_port_workers_a_robot_wakes_its_worker_and_the_worker_the_medium() {
+        let p = prefix("ports");
+        let _u = Unlink(name(&p));
+        let n = 3 * PORT_ALIGN;
+        assert!(Doorbell::create_with_ports(&p, n, 65).is_err());
+        let medium = Doorbell::create_with_ports(&p, n, 2 * PORT_ALIGN).unwrap();
+        let robot = Doorbell::open(&p, n).unwrap();
+        assert_eq!(robot.robots_per_port(), 2 * PORT_ALIGN);
+        assert_eq!(robot.port_of(2 * PORT_ALIGN), Some(1));
+        medium.expect(2);
+        medium.restart_port_round(1);
+        medium.expect_at_port(1, 2);
+        let (m0, w0, w1) = (medium.medium_seq(), medium.port_seq(0), medium.port_seq(1));
+        robot.post(2 * PORT_ALIGN);
+        assert_eq!(medium.port_seq(1), w1, "one of two: no wake-up");
+        robot.post(2 * PORT_ALIGN + 1);
+        assert_eq!(medium.port_seq(1), w1.wrapping_add(1));
+        assert_eq!(medium.port_seq(0), w0, "another worker's word stays");
+        assert_eq!(medium.medium_seq(), m0, "robots never ring the medium then");
+        let mut got = vec![];
+        medium.take_mail_of(2 * PORT_ALIGN..n, |i| got.push(i));
+        assert_eq!(got, vec![2 * PORT_ALIGN, 2 * PORT_ALIGN + 1]);
+        medium.post_forwarded(1);
+        assert_eq!(medium.medium_seq(), m0);
+        medium.post_forwarded(1);
+        assert_eq!(medium.medium_seq(), m0.wrapping_add(1));
+        medium.post_forwarded(0);
+        assert_eq!(medium.medium_seq(), m0.wrapping_add(1), "nothing forwarded");
     }
 
     #[test]

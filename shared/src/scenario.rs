@@ -640,6 +640,12 @@ pub struct Scenario {
     pub tick_period_ms: u64,
     /// CPUs of the medium and robot processes. Default `auto`.
     pub affinity: Affinity,
+    /// Robots whose iceoryx2 ports one port worker process holds on the medium's side
+    /// (transport iceoryx2), a multiple of 64; 0 (default): the medium holds them itself
+    /// up to 1,024 robots and puts bigger fleets in workers of 1,024. iceoryx2 keeps ten
+    /// descriptors per robot open on that side, so one process holds at most about
+    /// 1,900 robots under a hard `RLIMIT_NOFILE` of 20,000.
+    pub robots_per_port_worker: u32,
     /// Async timing settings (used when `timing = "async"`).
     pub asynchronous: AsyncTiming,
     /// Initial layout.
@@ -679,6 +685,7 @@ impl Default for Scenario {
             deadline_ms: 2000,
             tick_period_ms: 0,
             affinity: Affinity::Auto,
+            robots_per_port_worker: 0,
             asynchronous: AsyncTiming::default(),
             placement: Placement::default(),
             out: None,
@@ -931,6 +938,15 @@ impl Scenario {
                 "timing",
                 "async",
                 format!("only with transport iceoryx2, not {}", self.transport),
+            ));
+        }
+        if !self.robots_per_port_worker.is_multiple_of(64)
+            || self.robots_per_port_worker > MAX_PROCESS_ROBOTS
+        {
+            return Err(err(
+                "robots_per_port_worker",
+                self.robots_per_port_worker,
+                format!("0 (auto) or a multiple of 64 up to {MAX_PROCESS_ROBOTS}"),
             ));
         }
         if self.tick_period_ms > 60_000 {
@@ -1493,6 +1509,7 @@ mod tests {
             "deadline_ms",
             "tick_period_ms",
             "affinity",
+            "robots_per_port_worker",
             "out",
             "poses",
             "bogus",

@@ -32,6 +32,7 @@
 //! broadcasts dropped since the previous snapshot.
 
 use super::channel::{Channel, CompactFrame, DelayQueue, InAir, Kind};
+use super::ports::Wake;
 use super::{percentiles_us, revive_on_hello, Io, MediumReport, WAKE_BOUND};
 use crate::Medium;
 use anyhow::Result;
@@ -327,13 +328,14 @@ pub(crate) fn run(io: &mut Io, medium: &mut Medium, report: &mut MediumReport) -
                 }
                 let delay = st.channel.delay_ns(Kind::Frame, tick, id, k);
                 if delay == 0 {
-                    let mut f = super::loan_frame(&io.ports[i].frames)?;
-                    let stats = medium.sense_into(tick, id, f.payload_mut());
-                    st.fill_broadcasts(f.payload_mut(), now);
-                    f.payload_mut().sent_at_ns = now;
-                    st.period.truncated += stats.truncated;
-                    f.send()?;
-                    io.bell.ring_robot(i as u32);
+                    let mut truncated = 0;
+                    io.ports.send_frame(i, Wake::Robot, |f| {
+                        truncated = medium.sense_into(tick, id, f).truncated;
+                        st.fill_broadcasts(f, now);
+                        f.sent_at_ns = now;
+                    })?;
+                    st.period.truncated += truncated;
+                    io.ports.ring_robot(io.bell, i as u32);
                     st.period.frames_sent += 1;
                     report.frames_sent += 1;
                     st.delivered(i, io.now_ns());
@@ -352,10 +354,8 @@ pub(crate) fn run(io: &mut Io, medium: &mut Medium, report: &mut MediumReport) -
             if !medium.is_alive(i as u32) {
                 continue;
             }
-            let mut f = super::loan_frame(&io.ports[i].frames)?;
-            cf.write_into(f.payload_mut());
-            f.send()?;
-            io.bell.ring_robot(i as u32);
+            io.ports.send_frame(i, Wake::Robot, |f| cf.write_into(f))?;
+            io.ports.ring_robot(io.bell, i as u32);
             st.period.frames_sent += 1;
             report.frames_sent += 1;
             st.delivered(i, io.now_ns());

@@ -6,6 +6,7 @@
 //! Timestamps are stamped and summarised (age of information, loop latency) but never
 //! read by a decision: which action counts is decided by its tick alone.
 
+use super::ports::Wake;
 use super::{percentiles_us, revive_on_hello, Io, MediumReport, WAKE_BOUND};
 use crate::Medium;
 use anyhow::{bail, Result};
@@ -121,11 +122,14 @@ pub(crate) fn run(io: &mut Io, medium: &mut Medium, report: &mut MediumReport) -
         io.bell.expect(waiting as u32);
         for (i, &p) in pending.iter().enumerate() {
             if p {
-                let mut f = super::loan_frame(&io.ports[i].frames)?;
-                let st = medium.sense_into(tick, i as u32, f.payload_mut());
-                f.payload_mut().sent_at_ns = io.now_ns();
-                header.truncated_neighbours += st.truncated;
-                if f.send()? == 0 {
+                let mut truncated = 0;
+                let clock = io.clock;
+                let served = io.ports.send_frame(i, Wake::Group, |f| {
+                    truncated = medium.sense_into(tick, i as u32, f).truncated;
+                    f.sent_at_ns = clock.run_ns(super::monotonic_ns());
+                })?;
+                header.truncated_neighbours += truncated;
+                if !served {
                     unserved[i] += 1;
                     if unserved[i] >= UNSERVED_LIMIT {
                         bail!(
@@ -139,7 +143,7 @@ pub(crate) fn run(io: &mut Io, medium: &mut Medium, report: &mut MediumReport) -
             }
             // One system call per group, as soon as the group's frames are out.
             if (i as u32 + 1).is_multiple_of(GROUP) || i + 1 == n {
-                io.bell.ring_group_of(i as u32);
+                io.ports.ring_group_of(io.bell, i as u32);
             }
         }
         report.frames_sent += u64::from(header.frames_sent);

@@ -90,6 +90,9 @@ pub struct RunArgs {
     /// CPUs of the medium and robots: auto (one CPU for lockstep fleets up to 64), single, spread [default: auto].
     #[arg(long, value_name = "MODE", value_parser = clap::builder::ValueParser::new(parse_from_str::<Affinity>))]
     pub affinity: Option<Affinity>,
+    /// Robots per port worker process on the medium's side, a multiple of 64; 0: auto (workers of 1,024 above 1,024 robots) [default: 0].
+    #[arg(long, value_name = "N", allow_hyphen_values = true, value_parser = parse_whole)]
+    pub robots_per_port_worker: Option<Whole>,
     /// Lockstep deadline for a robot's action, ms (or 2s) [default: 2000].
     #[arg(long, value_name = "MS", allow_hyphen_values = true, value_parser = parse_whole_ms)]
     pub deadline_ms: Option<Whole>,
@@ -275,7 +278,8 @@ impl RunArgs {
         }
         set_whole!(robots => "robots" as u32, steps => "steps" as u64, seed => "seed" as u64,
             alpha => "alpha" as u32, beta => "beta" as u32, deadline_ms => "deadline_ms" as u64,
-            tick_period_ms => "tick_period_ms" as u64);
+            tick_period_ms => "tick_period_ms" as u64,
+            robots_per_port_worker => "robots_per_port_worker" as u32);
         macro_rules! set {
             ($($f:ident),*) => { $( if let Some(v) = self.$f.clone() { s.$f = v; } )* };
         }

@@ -1,0 +1,420 @@
+//! Where the medium's side of the robots' services lives.
+//!
+//! Each robot has its own `frame/<id>` and `action/<id>` services (one publisher, one
+//! subscriber: a robot reads only its frame and speaks only as itself). iceoryx2 keeps a
+//! file descriptor open for every segment a port maps — ten per robot on the medium's
+//! side — so the medium alone cannot hold more than about 1,900 robots under a hard
+//! `RLIMIT_NOFILE` of 20,000. So:
+//!
+//! - [`Ports::Direct`]: small fleets (up to [`DIRECT_UP_TO`] robots, unless the scenario
+//!   asks for workers): the medium holds every robot's publisher and subscriber;
+//! - [`Ports::Workers`]: bigger fleets: port worker processes ([`worker`]) of
+//!   `robots_per_port_worker` robots each hold them, and the medium talks to each worker
+//!   over two iceoryx2 services, `port/<k>/frame` and `port/<k>/action` (ten descriptors
+//!   per worker, not per robot). Robots see exactly the same services either way.
+//!
+//! A frame for a worker carries a [`PortFrame`] header saying how to wake its robot once
+//! it is out; a forwarded action carries the robot it came from (the worker took it from
+//! that robot's own service, so a robot still cannot speak as another).
+
+pub mod worker;
+
+use super::{create_robot_ports, loan_frame, RobotPorts};
+use anyhow::{bail, Context, Result};
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::*;
+use serde::{Deserialize, Serialize};
+use shared::doorbell::{Doorbell, GROUP};
+use shared::ipc::Service;
+use shared::wire::{Action, Frame};
+use std::cell::RefCell;
+use std::io::{BufRead, BufReader, Write};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+/// Robots per port worker when the scenario leaves it to the medium: a worker then
+/// holds about 10,300 descriptors, half the hard limit seen here.
+pub const AUTO_ROBOTS_PER_WORKER: u32 = 1024;
+/// Largest fleet whose ports the medium holds itself when the scenario leaves it to the
+/// medium (10 descriptors per robot: 10,250 at 1,024 robots). Below it a worker would
+/// only add two hops per tick.
+pub const DIRECT_UP_TO: u32 = 1024;
+
+/// How to wake the robot of a frame once it is out.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[repr(u32)]
+pub enum Wake {
+    /// A lockstep frame: its group word, once per group, after the group's frames.
+    Group = 1,
+    /// An async or stop frame: the robot's own word.
+    Robot = 2,
+}
+
+/// Header of a frame the medium hands a port worker.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, ZeroCopySend)]
+#[type_name("swarm::PortFrame")]
+#[repr(C)]
+pub struct PortFrame {
+    /// [`Wake`] as a number; [`PortFrame::QUIT`]: no frame, the worker ends.
+    pub wake: u32,
+    /// 1 when a frame that reaches no robot counts towards "never connected" (lockstep).
+    pub check_served: u32,
+}
+
+impl PortFrame {
+    /// The last sample a worker gets: forward what came before, then end.
+    pub const QUIT: u32 = 0xdead;
+}
+
+/// Service names of port worker `k`.
+pub fn port_frame_service(k: u32) -> String {
+    format!("port/{k}/frame")
+}
+
+/// See [`port_frame_service`].
+pub fn port_action_service(k: u32) -> String {
+    format!("port/{k}/action")
+}
+
+/// Node name of port worker `k`.
+pub fn port_node_name(k: u32) -> String {
+    format!("medium-port-{k}")
+}
+
+/// Robots per port worker for a fleet of `robots` with the scenario's setting
+/// (`0`: decide from the fleet size); 0 means no workers.
+pub fn robots_per_worker(robots: u32, setting: u32) -> u32 {
+    match setting {
+        0 if robots > DIRECT_UP_TO => AUTO_ROBOTS_PER_WORKER,
+        0 => 0,
+        k => k,
+    }
+}
+
+/// What the medium hands a port worker on stdin.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct WorkerInput {
+    /// The worker's index.
+    pub index: u32,
+    /// Its robots: `first..first + count`.
+    pub first: u32,
+    /// See `first`.
+    pub count: u32,
+    /// Fleet size.
+    pub robots: u32,
+    /// The timing attribute of the frame services.
+    pub timing: String,
+}
+
+/// The medium's side of one port worker.
+pub(crate) struct Worker {
+    child: RefCell<Option<Child>>,
+    frames: Publisher<Service, Frame, PortFrame>,
+    actions: Subscriber<Service, Action, u32>,
+    index: u32,
+}
+
+/// Every robot's ports, held by the medium or by port workers.
+pub(crate) enum Ports {
+    /// The medium holds them.
+    Direct(Vec<RobotPorts>),
+    /// Workers of `per` robots each hold them.
+    Workers { per: u32, workers: Vec<Worker> },
+}
+
+fn service_name(s: &str) -> Result<ServiceName> {
+    s.try_into().with_context(|| format!("service name {s:?}"))
+}
+
+impl Ports {
+    /// Creates the ports of `robots`: directly, or by starting workers of `per` robots.
+    pub(crate) fn create(
+        node: &Node<Service>,
+        prefix: &str,
+        robots: u32,
+        per: u32,
+        timing: &str,
+    ) -> Result<Self> {
+        if per == 0 {
+            return Ok(Self::Direct(
+                (0..robots)
+                    .map(|i| create_robot_ports(node, i, timing))
+                    .collect::<Result<_>>()?,
+            ));
+        }
+        let exe = std::env::current_exe().context("locating the radio-medium binary")?;
+        let count = robots.div_ceil(per);
+        let mut children: Vec<Child> = Vec::new();
+        let started = (|| -> Result<()> {
+            for k in 0..count {
+                let first = k * per;
+                let input = WorkerInput {
+                    index: k,
+                    first,
+                    count: per.min(robots - first),
+                    robots,
+                    timing: timing.to_string(),
+                };
+                let mut child = Command::new(&exe)
+                    .arg("--prefix")
+                    .arg(prefix)
+                    .arg("--parent-pid")
+                    .arg(std::process::id().to_string())
+                    .arg("--port-worker")
+                    .stdin(Stdio::piped())
+                    .stdout(Stdio::piped())
+                    .stderr(Stdio::inherit())
+                    .spawn()
+                    .with_context(|| format!("starting port worker {k}"))?;
+                let mut stdin = child.stdin.take().context("port worker stdin")?;
+                children.push(child);
+                stdin.write_all(serde_json::to_string(&input)?.as_bytes())?;
+            }
+            for (k, child) in children.iter_mut().enumerate() {
+                let out = child.stdout.take().context("port worker stdout")?;
+                let mut line = String::new();
+                BufReader::new(out).read_line(&mut line)?;
+                if line.trim() != "READY" {
+                    bail!("port worker {k} did not start (said {line:?})");
+                }
+            }
+            Ok(())
+        })();
+        if let Err(e) = started {
+            stop_children(children.into_iter().map(Some).collect());
+            return Err(e);
+        }
+        let mut workers = Vec::with_capacity(count as usize);
+        let mut children = children.into_iter();
+        for k in 0..count {
+            let child = children.next();
+            let open = || -> Result<Worker> {
+                let frames = node
+                    .service_builder(&service_name(&port_frame_service(k))?)
+                    .publish_subscribe::<Frame>()
+                    .user_header::<PortFrame>()
+                    .open()
+                    .with_context(|| format!("opening port/{k}/frame"))?
+                    .publisher_builder()
+                    .create()?;
+                let actions = node
+                    .service_builder(&service_name(&port_action_service(k))?)
+                    .publish_subscribe::<Action>()
+                    .user_header::<u32>()
+                    .open()
+                    .with_context(|| format!("opening port/{k}/action"))?
+                    .subscriber_builder()
+                    .create()?;
+                Ok(Worker {
+                    child: RefCell::new(None),
+                    frames,
+                    actions,
+                    index: k,
+                })
+            };
+            match open() {
+                Ok(w) => {
+                    *w.child.borrow_mut() = child;
+                    workers.push(w);
+                }
+                Err(e) => {
+                    let mut rest: Vec<Option<Child>> = vec![child];
+                    rest.extend(children.map(Some));
+                    rest.extend(workers.iter().map(|w: &Worker| w.child.borrow_mut().take()));
+                    stop_children(rest);
+                    return Err(e);
+                }
+            }
+        }
+        tracing::info!(workers = count, per, "robots' ports in port workers");
+        Ok(Self::Workers { per, workers })
+    }
+
+    /// Whether the medium takes the robots' mail itself (no workers).
+    pub(crate) fn direct(&self) -> bool {
+        matches!(self, Self::Direct(_))
+    }
+
+    /// Sends robot `i` the frame `fill` writes (into a loaned sample: no 17 KB zeroing).
+    /// Whether it reached a subscriber: a worker checks that itself (`check_served`).
+    pub(crate) fn send_frame(
+        &self,
+        i: usize,
+        wake: Wake,
+        fill: impl FnOnce(&mut Frame),
+    ) -> Result<bool> {
+        match self {
+            Self::Direct(p) => {
+                let mut f = loan_frame(&p[i].frames)?;
+                fill(f.payload_mut());
+                Ok(f.send()? > 0)
+            }
+            Self::Workers { per, workers } => {
+                let w = &workers[i / *per as usize];
+                let sample = w.frames.loan_uninit()?;
+                // SAFETY: as in `loan_frame`: every bit pattern is a valid `Frame`.
+                let mut f = unsafe { sample.assume_init() };
+                *f.user_header_mut() = PortFrame {
+                    wake: wake as u32,
+                    check_served: u32::from(wake == Wake::Group),
+                };
+                fill(f.payload_mut());
+                if f.send()? == 0 {
+                    bail!("port worker {} is gone", w.index);
+                }
+                Ok(true)
+            }
+        }
+    }
+
+    /// After the frames of robot `i`'s group are out (lockstep): wake the group, or its
+    /// worker, which wakes the group once the frames are forwarded.
+    pub(crate) fn ring_group_of(&self, bell: &Doorbell, i: u32) {
+        match self {
+            Self::Direct(_) => bell.ring_group_of(i),
+            Self::Workers { per, .. } => bell.ring_port(i / per),
+        }
+    }
+
+    /// After robot `i`'s frame is out (async, stop): wake it, or its worker.
+    pub(crate) fn ring_robot(&self, bell: &Doorbell, i: u32) {
+        match self {
+            Self::Direct(_) => bell.ring_robot(i),
+            Self::Workers { per, .. } => bell.ring_port(i / per),
+        }
+    }
+
+    /// Calls `on(robot, action)` with what robot `i` sent (direct), or with everything
+    /// robot `i`'s worker forwarded (workers).
+    pub(crate) fn drain(&self, i: usize, on: &mut dyn FnMut(usize, Action)) {
+        match self {
+            Self::Direct(p) => loop {
+                match p[i].actions.receive() {
+                    Ok(Some(s)) => on(i, *s.payload()),
+                    Ok(None) => break,
+                    Err(e) => {
+                        tracing::warn!(robot = i, error = ?e, "receive failed");
+                        break;
+                    }
+                }
+            },
+            Self::Workers { per, workers } => {
+                drain_worker(&workers[i / *per as usize], *per, on);
+            }
+        }
+    }
+
+    /// Workers: calls `on(robot, action)` with everything every worker forwarded, and
+    /// fails if a worker has ended. Returns how many actions there were.
+    pub(crate) fn drain_forwarded(&self, on: &mut dyn FnMut(usize, Action)) -> Result<usize> {
+        let Self::Workers { per, workers } = self else {
+            return Ok(0);
+        };
+        let mut got = 0;
+        for w in workers {
+            if let Some(c) = w.child.borrow_mut().as_mut() {
+                if let Ok(Some(status)) = c.try_wait() {
+                    bail!("port worker {} ended ({status})", w.index);
+                }
+            }
+            got += drain_worker(w, *per, on);
+        }
+        Ok(got)
+    }
+
+    /// Workers: forward what is pending, then end and reap every worker (bounded).
+    pub(crate) fn shutdown(&self, bell: &Doorbell) {
+        let Self::Workers { workers, .. } = self else {
+            return;
+        };
+        for w in workers {
+            if let Ok(mut s) = w.frames.loan_uninit() {
+                *s.user_header_mut() = PortFrame {
+                    wake: PortFrame::QUIT,
+                    check_served: 0,
+                };
+                let s = s.write_payload(Frame::empty(0, 0));
+                let _ = s.send();
+            }
+            bell.ring_port(w.index);
+        }
+        stop_children(
+            workers
+                .iter()
+                .map(|w| w.child.borrow_mut().take())
+                .collect(),
+        );
+    }
+}
+
+impl Drop for Ports {
+    /// A medium that fails still ends and reaps its workers.
+    fn drop(&mut self) {
+        if let Self::Workers { workers, .. } = self {
+            let rest: Vec<Option<Child>> = workers
+                .iter()
+                .map(|w| w.child.borrow_mut().take())
+                .collect();
+            for c in rest.iter().flatten() {
+                let _ = nix::sys::signal::kill(
+                    nix::unistd::Pid::from_raw(c.id() as i32),
+                    nix::sys::signal::Signal::SIGTERM,
+                );
+            }
+            stop_children(rest);
+        }
+    }
+}
+
+fn drain_worker(w: &Worker, per: u32, on: &mut dyn FnMut(usize, Action)) -> usize {
+    let first = w.index * per;
+    let mut got = 0;
+    loop {
+        match w.actions.receive() {
+            Ok(Some(s)) => {
+                let robot = *s.user_header();
+                // Only the worker writes the header; a robot outside its range is a bug.
+                if (first..first + per).contains(&robot) {
+                    on(robot as usize, *s.payload());
+                    got += 1;
+                } else {
+                    tracing::warn!(
+                        worker = w.index,
+                        robot,
+                        "forwarded action of a robot not its own"
+                    );
+                }
+            }
+            Ok(None) => break,
+            Err(e) => {
+                tracing::warn!(worker = w.index, error = ?e, "receive failed");
+                break;
+            }
+        }
+    }
+    got
+}
+
+/// Waits up to 5 s for each child to end (a worker ends after the QUIT sample or on
+/// SIGTERM), then kills and reaps the rest.
+fn stop_children(children: Vec<Option<Child>>) {
+    let deadline = Instant::now() + Duration::from_secs(5);
+    for mut c in children.into_iter().flatten() {
+        loop {
+            match c.try_wait() {
+                Ok(Some(_)) | Err(_) => break,
+                Ok(None) if Instant::now() >= deadline => {
+                    let _ = c.kill();
+                    let _ = c.wait();
+                    break;
+                }
+                Ok(None) => std::thread::sleep(Duration::from_millis(2)),
+            }
+        }
+    }
+}
+
+/// The ports' groups are whole doorbell groups: a group ring never spans two workers.
+const _: () = assert!(shared::doorbell::PORT_ALIGN.is_multiple_of(GROUP));

@@ -1,0 +1,212 @@
+//! A port worker: the medium's side of the services of robots `first..first + count`.
+//!
+//! It creates each robot's `frame/<id>` and `action/<id>` exactly as the medium does for
+//! a small fleet, and `port/<k>/frame` and `port/<k>/action` to talk to the medium; says
+//! `READY` on stdout; then, on every wake-up of its doorbell word (and at least every
+//! [`WAKE_BOUND`]):
+//!
+//! - forwards each frame the medium handed it into its robot's service, then wakes the
+//!   robots as the frame's [`PortFrame`] says (a lockstep group once per batch, after
+//!   counting the round's frames in its `expected`, so only the post completing them
+//!   wakes the worker);
+//! - drains the robots that posted (all of them after a timeout: a post may be lost) and
+//!   forwards their actions, each with the robot it came from, then counts them in the
+//!   medium's `arrived` ([`Doorbell::post_forwarded`]).
+//!
+//! It decides nothing: validation, deadlines and liveness stay in the medium. It ends on
+//! the medium's QUIT sample, on SIGTERM, or when the medium is gone.
+
+use super::{
+    port_action_service, port_frame_service, port_node_name, PortFrame, Wake, WorkerInput,
+};
+use crate::process::{create_robot_ports, loan_frame, RobotPorts};
+use anyhow::{bail, Context, Result};
+use iceoryx2::prelude::*;
+use shared::doorbell::{Doorbell, GROUP, PORT_ALIGN};
+use shared::ipc::{self, Service};
+use shared::wire::{Action, Frame};
+use std::io::Write;
+use std::time::Duration;
+
+/// Bound on one wait; a timeout drains every robot.
+const WAKE_BOUND: Duration = Duration::from_millis(20);
+/// A lockstep frame that reaches no robot this many times in a row: never connected.
+const UNSERVED_LIMIT: u32 = 5;
+
+fn service_name(s: &str) -> Result<ServiceName> {
+    s.try_into().with_context(|| format!("service name {s:?}"))
+}
+
+/// Runs the port worker `input` describes in the run with iceoryx2 prefix `prefix`;
+/// `parent_alive` says whether the medium still runs.
+pub fn run(prefix: &str, input: &WorkerInput, parent_alive: impl Fn() -> bool) -> Result<()> {
+    let WorkerInput {
+        index: k,
+        first,
+        count,
+        robots,
+        ..
+    } = *input;
+    if count == 0
+        || first.checked_add(count).is_none_or(|end| end > robots)
+        || !first.is_multiple_of(PORT_ALIGN)
+    {
+        bail!("port worker {k}: robots {first}..+{count} of {robots} are not a worker's range");
+    }
+    let config = ipc::config(prefix).map_err(anyhow::Error::msg)?;
+    let node = NodeBuilder::new()
+        .name(&NodeName::new(&port_node_name(k))?)
+        .config(&config)
+        .create::<Service>()
+        .context("creating node")?;
+    let ports: Vec<RobotPorts> = (first..first + count)
+        .map(|i| create_robot_ports(&node, i, &input.timing))
+        .collect::<Result<_>>()?;
+    let frames_in = node
+        .service_builder(&service_name(&port_frame_service(k))?)
+        .publish_subscribe::<Frame>()
+        .user_header::<PortFrame>()
+        .max_publishers(1)
+        .max_subscribers(1)
+        .max_nodes(2)
+        // A whole round and the stop frames fit: nothing is ever overwritten.
+        .subscriber_max_buffer_size(2 * count as usize + 8)
+        .history_size(0)
+        .create()
+        .context("creating the worker's frame service")?
+        .subscriber_builder()
+        .create()?;
+    let actions_out = node
+        .service_builder(&service_name(&port_action_service(k))?)
+        .publish_subscribe::<Action>()
+        .user_header::<u32>()
+        .max_publishers(1)
+        .max_subscribers(1)
+        .max_nodes(2)
+        .subscriber_max_buffer_size(4 * count as usize + 8)
+        .history_size(0)
+        .create()
+        .context("creating the worker's action service")?
+        .publisher_builder()
+        .create()?;
+    let bell = Doorbell::open(prefix, robots)?;
+    if bell.port_of(first) != Some(k) {
+        bail!("port worker {k}: the doorbell puts robot {first} elsewhere");
+    }
+    ipc::catch_termination();
+    crate::cleanup::make_run_files_private(prefix).context("making the run's files private")?;
+    println!("READY");
+    std::io::stdout().flush()?;
+
+    let range = first..first + count;
+    let mut unserved = vec![0u32; count as usize];
+    let mut mail: Vec<u32> = Vec::with_capacity(count as usize);
+    let mut groups: Vec<u32> = Vec::new();
+    let mut woken: Vec<u32> = Vec::new();
+    // The lockstep round being counted: its tick and its frames so far.
+    let mut round: Option<(u64, u32)> = None;
+    let mut timed_out = false;
+    loop {
+        // Read the word before looking, so a ring after the look ends the wait.
+        let seen = bell.port_seq(k);
+        let mut quit = false;
+        let mut moved = false;
+        while let Some(sample) = frames_in.receive().context("receiving from the medium")? {
+            moved = true;
+            let h = *sample.user_header();
+            if h.wake == PortFrame::QUIT {
+                quit = true;
+                break;
+            }
+            let f: &Frame = sample.payload();
+            if !range.contains(&f.robot) {
+                tracing::warn!(worker = k, robot = f.robot, "frame for a robot not ours");
+                continue;
+            }
+            let j = (f.robot - first) as usize;
+            let mut out = loan_frame(&ports[j].frames)?;
+            out.payload_mut().copy_valid_from(f);
+            let delivered = out.send()?;
+            if h.check_served == 1 {
+                unserved[j] = if delivered == 0 { unserved[j] + 1 } else { 0 };
+                if unserved[j] >= UNSERVED_LIMIT {
+                    bail!(
+                        "robot {} said hello but its frames reached no subscriber for {UNSERVED_LIMIT} ticks: iceoryx2 could not connect to it (out of file descriptors?)",
+                        f.robot
+                    );
+                }
+            }
+            if h.wake == Wake::Group as u32 {
+                let n = match round {
+                    Some((t, n)) if t == f.tick => n + 1,
+                    _ => {
+                        bell.restart_port_round(k);
+                        1
+                    }
+                };
+                round = Some((f.tick, n));
+                if groups.last() != Some(&(f.robot / GROUP)) {
+                    groups.push(f.robot / GROUP);
+                }
+            } else {
+                round = None;
+                bell.expect_at_port(k, 0);
+                woken.push(f.robot);
+            }
+        }
+        // Counted before the ring: only the post completing the round wakes us.
+        if let Some((_, n)) = round {
+            if !groups.is_empty() {
+                bell.expect_at_port(k, n);
+            }
+        }
+        for g in groups.drain(..) {
+            bell.ring_group_of(g * GROUP);
+        }
+        for r in woken.drain(..) {
+            bell.ring_robot(r);
+        }
+        mail.clear();
+        bell.take_mail_of(range.clone(), |i| mail.push(i));
+        if timed_out {
+            mail.clear();
+            mail.extend(range.clone());
+        }
+        let mut forwarded = 0u32;
+        for &i in &mail {
+            let sub = &ports[(i - first) as usize].actions;
+            loop {
+                match sub.receive() {
+                    Ok(Some(s)) => {
+                        let mut out = actions_out.loan_uninit()?;
+                        *out.user_header_mut() = i;
+                        out.write_payload(*s.payload()).send()?;
+                        forwarded += 1;
+                    }
+                    Ok(None) => break,
+                    Err(e) => {
+                        tracing::warn!(robot = i, error = ?e, "receive failed");
+                        break;
+                    }
+                }
+            }
+        }
+        bell.post_forwarded(forwarded);
+        if quit {
+            return Ok(());
+        }
+        if ipc::termination_requested() {
+            return Ok(());
+        }
+        timed_out = false;
+        if !moved && forwarded == 0 {
+            bell.wait_port(k, seen, WAKE_BOUND);
+            if bell.port_seq(k) == seen {
+                timed_out = true;
+                if !parent_alive() {
+                    return Ok(());
+                }
+            }
+        }
+    }
+}
