@@ -53,6 +53,36 @@ fn rogue_attempts(prefix: &str) -> Vec<String> {
             }
         }
     }
+    // With port workers: the medium's and the workers' own services.
+    use radio_medium::process::ports::{port_action_service, port_frame_service, PortFrame};
+    let pf = name(&port_frame_service(0));
+    if let Ok(svc) = node
+        .service_builder(&pf)
+        .publish_subscribe::<Frame>()
+        .user_header::<PortFrame>()
+        .open()
+    {
+        if svc.publisher_builder().create().is_ok() {
+            got_in.push(format!("publisher on {pf}"));
+        }
+        if svc.subscriber_builder().create().is_ok() {
+            got_in.push(format!("subscriber on {pf}"));
+        }
+    }
+    let pa = name(&port_action_service(0));
+    if let Ok(svc) = node
+        .service_builder(&pa)
+        .publish_subscribe::<Action>()
+        .user_header::<u32>()
+        .open()
+    {
+        if svc.publisher_builder().create().is_ok() {
+            got_in.push(format!("publisher on {pa}"));
+        }
+        if svc.subscriber_builder().create().is_ok() {
+            got_in.push(format!("subscriber on {pa}"));
+        }
+    }
     let s = name(shared::ipc::SNAPSHOT_SERVICE);
     if let Ok(svc) = node
         .service_builder(&s)
@@ -124,6 +154,46 @@ fn a_rogue_process_is_refused_by_every_service_and_the_run_is_unchanged() {
         "--poses",
     ];
     let (out, _) = run_with_intruder(&dir, &args, rogue_in_every_service);
+    assert_eq!(summary(&out)["invalid_samples"]["action"], 0);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn with_port_workers_a_rogue_is_refused_by_every_service_and_the_run_is_unchanged() {
+    let dir = scratch("rogue-ports");
+    let args = [
+        "run",
+        "--robots",
+        "70",
+        "--robots-per-port-worker",
+        "64",
+        "--steps",
+        "300",
+        "--seed",
+        "22",
+        "--tick-period-ms",
+        "5",
+        "--poses",
+    ];
+    let (out, _) = run_with_intruder(&dir, &args, |prefix, metrics| {
+        // The workers' services exist, so the attempts on them below mean something.
+        let config = shared::ipc::config(prefix).unwrap();
+        let node = NodeBuilder::new()
+            .config(&config)
+            .create::<ipc::Service>()
+            .unwrap();
+        let pf: ServiceName = radio_medium::process::ports::port_frame_service(1)
+            .as_str()
+            .try_into()
+            .unwrap();
+        assert!(node
+            .service_builder(&pf)
+            .publish_subscribe::<Frame>()
+            .user_header::<radio_medium::process::ports::PortFrame>()
+            .open()
+            .is_ok());
+        rogue_in_every_service(prefix, metrics);
+    });
     assert_eq!(summary(&out)["invalid_samples"]["action"], 0);
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -86,3 +86,37 @@ fn both_transports_give_identical_poses_for_alpha_with_twenty_robots() {
     assert!(rows.last().unwrap()[4].parse::<f64>().unwrap() > 0.0);
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn port_workers_give_the_same_run_and_hold_the_medium_s_descriptors() {
+    let dir = scratch("ports");
+    // 130 robots in workers of 64: three workers, the last with two robots.
+    let args = [
+        "--robots",
+        "130",
+        "--robots-per-port-worker",
+        "64",
+        "--steps",
+        "60",
+        "--seed",
+        "5",
+    ];
+    let pa = poses_of_run(&args, "iceoryx2", &dir.join("ipc"));
+    let pb = poses_of_run(&args, "inproc", &dir.join("inproc"));
+    assert!(pa == pb, "poses.csv differ between port workers and inproc");
+
+    let out = dir.join("long");
+    let mut sup = Running::long_run(130, &["--robots-per-port-worker", "64"], &out);
+    sup.wait_for_rows(5);
+    let medium = medium_pid(sup.pid()).expect("the medium");
+    let workers = children_of_run(medium);
+    assert_eq!(workers.len(), 3, "{workers:?}");
+    // The medium holds ten descriptors per robot without workers (1,300+ here).
+    let fds = std::fs::read_dir(format!("/proc/{medium}/fd")).unwrap().count();
+    assert!(fds < 200, "the medium holds {fds} descriptors");
+    let status = sup.stop(nix::sys::signal::Signal::SIGTERM);
+    assert!(!status.success(), "an interrupted run exits non-zero");
+    assert_nothing_left(sup.pid());
+    assert!(children_of_run(medium).is_empty(), "a port worker is left");
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -41,6 +41,13 @@ pub fn config(prefix: &str) -> Result<Config, String> {
     c.global.node.cleanup_dead_nodes_on_destruction = false;
     c.global.service.cleanup_dead_nodes_on_open = false;
     c.global.creation_timeout = Duration::from_secs(5);
+    // Every subscriber allocates (and touches) room for this many connections of
+    // publishers that left with samples unread: 128 by default, 460 KiB per subscriber
+    // (measured: one anonymous mapping of 471,040 bytes per robot in the medium and in each
+    // robot). Our services have one publisher each, which leaves only when its process
+    // ends; two (the borrowed samples' bound, below which iceoryx2 warns) are plenty.
+    c.defaults.publish_subscribe.subscriber_expired_connection_buffer =
+        c.defaults.publish_subscribe.subscriber_max_borrowed_samples;
     Ok(c)
 }
 

@@ -22,8 +22,10 @@ use shared::scenario::{Scenario, Transport};
 /// Descriptors of the medium, fixed part (measured: 24) and margin for the transient ones
 /// (node listings, the cleanup thread, a respawn's ports while the old ones go).
 const MEDIUM_FDS_BASE: u64 = 24 + 100;
-/// Descriptors of the medium per robot (measured: 10).
+/// Descriptors per robot in the process holding its ports (measured: 10).
 const MEDIUM_FDS_PER_ROBOT: u64 = 10;
+/// Descriptors of the medium per port worker (two services: measured 10).
+const MEDIUM_FDS_PER_WORKER: u64 = 10;
 /// Memory per robot (robot process, medium, shared memory), KiB (measured: about 2.8 MiB).
 const KIB_PER_ROBOT: u64 = 3 * 1024;
 /// Processes besides the robots: medium, relay, supervisor.
@@ -32,8 +34,11 @@ const OTHER_PROCESSES: u64 = 3;
 /// What a fleet of `robots` needs.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Needs {
-    /// Open files in the medium.
+    /// Open files in the process holding the most robots' ports: the medium, or one
+    /// port worker.
     pub medium_fds: u64,
+    /// Port worker processes (0: the medium holds every robot's ports).
+    pub port_workers: u64,
     /// Memory, KiB.
     pub memory_kib: u64,
     /// Process ids.
@@ -41,14 +46,31 @@ pub struct Needs {
 }
 
 impl Needs {
-    /// The needs of a fleet of `robots` (the one formula; see the module's measurements).
-    pub fn of(robots: u32) -> Self {
+    /// The needs of a fleet of `robots` whose port workers hold `per_worker` robots each
+    /// (0: none; see `radio_medium::process::ports::robots_per_worker`), the one formula
+    /// (see the module's measurements).
+    pub fn of(robots: u32, per_worker: u32) -> Self {
         let n = u64::from(robots);
+        let (workers, most) = match per_worker {
+            0 => (0, n),
+            k => (n.div_ceil(u64::from(k)), n.min(u64::from(k))),
+        };
+        let busiest = MEDIUM_FDS_BASE
+            + (MEDIUM_FDS_PER_ROBOT * most).max(MEDIUM_FDS_PER_WORKER * workers);
         Self {
-            medium_fds: MEDIUM_FDS_BASE + MEDIUM_FDS_PER_ROBOT * n,
+            medium_fds: busiest,
+            port_workers: workers,
             memory_kib: KIB_PER_ROBOT * n,
-            pids: n + OTHER_PROCESSES,
+            pids: n + workers + OTHER_PROCESSES,
         }
+    }
+
+    /// The needs of scenario `s`'s fleet.
+    pub fn of_scenario(s: &Scenario) -> Self {
+        Self::of(
+            s.robots,
+            radio_medium::process::ports::robots_per_worker(s.robots, s.robots_per_port_worker),
+        )
     }
 }
 
@@ -95,12 +117,17 @@ pub fn check(s: &Scenario, limits: &Limits) -> Result<(), UsageError> {
     if s.transport != Transport::Iceoryx2 {
         return Ok(());
     }
-    let need = Needs::of(s.robots);
+    let need = Needs::of_scenario(s);
     let most = |per: u64, base: u64, have: u64| have.saturating_sub(base) / per;
     let mut problems = vec![];
     if need.medium_fds > limits.nofile_hard {
+        let holder = if need.port_workers == 0 {
+            "the radio-medium"
+        } else {
+            "each port worker"
+        };
         problems.push(format!(
-            "the radio-medium needs {} open files ({MEDIUM_FDS_PER_ROBOT} per robot + {MEDIUM_FDS_BASE}) and the hard limit is {} (`ulimit -Hn`): use at most {} robots, or raise the hard limit (`ulimit -Hn`, `nofile` in /etc/security/limits.conf, `LimitNOFILE=` for a service)",
+            "{holder} needs {} open files ({MEDIUM_FDS_PER_ROBOT} per robot + {MEDIUM_FDS_BASE}) and the hard limit is {} (`ulimit -Hn`): use at most {} robots per process (`robots_per_port_worker`), or raise the hard limit (`ulimit -Hn`, `nofile` in /etc/security/limits.conf, `LimitNOFILE=` for a service)",
             need.medium_fds,
             limits.nofile_hard,
             most(MEDIUM_FDS_PER_ROBOT, MEDIUM_FDS_BASE, limits.nofile_hard)
@@ -119,7 +146,7 @@ pub fn check(s: &Scenario, limits: &Limits) -> Result<(), UsageError> {
         problems.push(format!(
             "the fleet needs {} processes and only {have} more pids are free (kernel.pid_max): use at most {} robots, or raise kernel.pid_max",
             need.pids,
-            most(1, OTHER_PROCESSES, have)
+            most(1, OTHER_PROCESSES + need.port_workers, have)
         ));
     }
     if problems.is_empty() {
@@ -148,10 +175,19 @@ mod tests {
             ..Scenario::default()
         };
         assert!(check(&s(1_980), &roomy).is_ok());
-        let e = check(&s(2_100), &roomy).unwrap_err().0;
-        assert!(e.contains("21124 open files"), "{e}");
+        // Above 1,024 robots port workers of 1,024 hold the ports: 10,000 fit.
+        assert!(check(&s(10_000), &roomy).is_ok());
+        let need = Needs::of_scenario(&s(10_000));
+        assert_eq!(need.port_workers, 10);
+        assert_eq!(need.pids, 10_000 + 10 + 3);
+        let one_big_worker = Scenario {
+            robots_per_port_worker: 2_048,
+            ..s(2_100)
+        };
+        let e = check(&one_big_worker, &roomy).unwrap_err().0;
+        assert!(e.contains("each port worker needs 20604 open files"), "{e}");
         assert!(e.contains("hard limit is 20000"), "{e}");
-        assert!(e.contains("at most 1987 robots"), "{e}");
+        assert!(e.contains("at most 1987 robots per process"), "{e}");
         let inproc = Scenario {
             transport: Transport::Inproc,
             ..s(100_000)

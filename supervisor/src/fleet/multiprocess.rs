@@ -59,12 +59,12 @@ pub struct ProcessStats {
     pub detection_seconds: Vec<f64>,
 }
 
-fn raise_fd_limit(robots: u32) {
+fn raise_fd_limit(s: &Scenario) {
     // A publisher keeps one fd per subscriber connection; give the fleet room (the
     // children inherit the limit).
     use nix::sys::resource::{getrlimit, setrlimit, Resource};
     if let Ok((soft, hard)) = getrlimit(Resource::RLIMIT_NOFILE) {
-        let want = (limits::Needs::of(robots).medium_fds + 1024).min(hard);
+        let want = (limits::Needs::of_scenario(s).medium_fds + 1024).min(hard);
         if soft < want {
             let _ = setrlimit(Resource::RLIMIT_NOFILE, want, hard);
         }
@@ -216,7 +216,7 @@ pub fn run_processes(
     stats: &mut ProcessStats,
 ) -> Result<Ending> {
     limits::check(s, &limits::Limits::here())?;
-    raise_fd_limit(s.robots);
+    raise_fd_limit(s);
     radio_medium::cleanup::sweep_stale_runs();
     let prefix = ipc::run_prefix(std::process::id(), rand::random::<u32>());
     stats.prefix = prefix.clone();
