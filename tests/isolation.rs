@@ -178,20 +178,18 @@ fn with_port_workers_a_rogue_is_refused_by_every_service_and_the_run_is_unchange
     let (out, _) = run_with_intruder(&dir, &args, |prefix, metrics| {
         // The workers' services exist, so the attempts on them below mean something.
         let config = shared::ipc::config(prefix).unwrap();
-        let node = NodeBuilder::new()
-            .config(&config)
-            .create::<ipc::Service>()
-            .unwrap();
-        let pf: ServiceName = radio_medium::process::ports::port_frame_service(1)
-            .as_str()
-            .try_into()
-            .unwrap();
-        assert!(node
-            .service_builder(&pf)
-            .publish_subscribe::<Frame>()
-            .user_header::<radio_medium::process::ports::PortFrame>()
-            .open()
-            .is_ok());
+        for k in [0, 1] {
+            let pf: ServiceName = radio_medium::process::ports::port_frame_service(k)
+                .as_str()
+                .try_into()
+                .unwrap();
+            let exists = <ipc::Service as iceoryx2::service::Service>::does_exist(
+                &pf,
+                &config,
+                iceoryx2::service::messaging_pattern::MessagingPattern::PublishSubscribe,
+            );
+            assert!(matches!(exists, Ok(true)), "{pf}: {exists:?}");
+        }
         rogue_in_every_service(prefix, metrics);
     });
     assert_eq!(summary(&out)["invalid_samples"]["action"], 0);

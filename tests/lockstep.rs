@@ -112,7 +112,9 @@ fn port_workers_give_the_same_run_and_hold_the_medium_s_descriptors() {
     let workers = children_of_run(medium);
     assert_eq!(workers.len(), 3, "{workers:?}");
     // The medium holds ten descriptors per robot without workers (1,300+ here).
-    let fds = std::fs::read_dir(format!("/proc/{medium}/fd")).unwrap().count();
+    let fds = std::fs::read_dir(format!("/proc/{medium}/fd"))
+        .unwrap()
+        .count();
     assert!(fds < 200, "the medium holds {fds} descriptors");
     let status = sup.stop(nix::sys::signal::Signal::SIGTERM);
     assert!(!status.success(), "an interrupted run exits non-zero");

@@ -46,7 +46,9 @@ pub fn config(prefix: &str) -> Result<Config, String> {
     // (measured: one anonymous mapping of 471,040 bytes per robot in the medium and in each
     // robot). Our services have one publisher each, which leaves only when its process
     // ends; two (the borrowed samples' bound, below which iceoryx2 warns) are plenty.
-    c.defaults.publish_subscribe.subscriber_expired_connection_buffer =
+    c.defaults
+        .publish_subscribe
+        .subscriber_expired_connection_buffer =
         c.defaults.publish_subscribe.subscriber_max_borrowed_samples;
     Ok(c)
 }

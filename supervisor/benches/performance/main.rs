@@ -30,7 +30,12 @@
 //! `SWARM_BENCH_CHILD` set. Every child is reaped and every iceoryx2 and doorbell file is
 //! removed; the bench checks and reports that at the end.
 //!
-//! Options after `--`: `--quick`; `--only system,memory,floor,frames` to run some parts;
+//! 7. (only with `--only scale`) the biggest fleet of robot processes: 10,000 (quick:
+//!    2,000) — start-up, ticks/s, every robot alive, descriptors and private memory of the
+//!    medium, its port workers and the robots, nothing left after SIGTERM.
+//!
+//! Options after `--`: `--quick`; `--only system,memory,floor,frames,python,scale` to run
+//! some parts;
 //! `--reps K` to override the repetitions of part 1; `--no-build` to use the binaries
 //! already in `target/release` instead of running `cargo build --release` first;
 //! `--sizes 20,100` to measure only these fleet sizes (parts 1, 3 and 4).
@@ -54,6 +59,7 @@ mod memory;
 mod plan;
 mod python;
 mod report;
+mod scale;
 mod setup;
 mod startup;
 mod system;
@@ -117,7 +123,10 @@ fn run_all(plan: &Plan, report: &mut Report) -> Result<()> {
     let _ = std::fs::remove_dir_all(&scratch);
     std::fs::create_dir_all(&scratch)?;
     let result = (|| -> Result<()> {
-        let needs_bins = plan.wants("system") || plan.wants("memory") || plan.wants("python");
+        let needs_bins = plan.wants("system")
+            || plan.wants("memory")
+            || plan.wants("python")
+            || plan.wants("scale");
         let ctx = setup::Ctx::new(plan, needs_bins, &scratch)?;
         if plan.wants("system") {
             report.load.push(("system".into(), setup::loadavg()));
@@ -138,6 +147,10 @@ fn run_all(plan: &Plan, report: &mut Report) -> Result<()> {
         if plan.wants("python") {
             report.load.push(("python".into(), setup::loadavg()));
             python::run(plan, &ctx, report);
+        }
+        if plan.wants("scale") {
+            report.load.push(("scale".into(), setup::loadavg()));
+            scale::run(plan, &ctx, report);
         }
         Ok(())
     })();

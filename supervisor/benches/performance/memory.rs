@@ -54,7 +54,7 @@ pub fn run(plan: &Plan, ctx: &Ctx, report: &mut Report) {
 }
 
 /// (Rss, Pss, Private_Clean + Private_Dirty) of process `pid`, MiB.
-fn smaps_rollup(pid: u32) -> Option<(f64, f64, f64)> {
+pub fn smaps_rollup(pid: u32) -> Option<(f64, f64, f64)> {
     let text = std::fs::read_to_string(format!("/proc/{pid}/smaps_rollup")).ok()?;
     let kb = |key: &str| -> f64 {
         text.lines()

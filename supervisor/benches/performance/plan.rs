@@ -23,6 +23,8 @@ pub struct Plan {
     pub python_steps: u64,
     pub floor: Vec<u32>,
     pub floor_secs: f64,
+    /// Fleet sizes of part 7 (`--only scale`: not in the default parts).
+    pub scale: Vec<u32>,
     pub frame_round_trips: usize,
 }
 
@@ -66,6 +68,7 @@ impl Plan {
                 python_steps: 20,
                 floor: vec![8],
                 floor_secs: 0.2,
+                scale: vec![8],
                 frame_round_trips: 400,
             }
         } else if quick {
@@ -83,6 +86,7 @@ impl Plan {
                 python_steps: 200,
                 floor: vec![8, 20],
                 floor_secs: 0.5,
+                scale: vec![2_000],
                 frame_round_trips: 3000,
             }
         } else {
@@ -100,6 +104,7 @@ impl Plan {
                 python_steps: 1000,
                 floor: vec![8, 20, 100, 500, 1000],
                 floor_secs: 2.0,
+                scale: vec![10_000],
                 frame_round_trips: 20_000,
             }
         };
@@ -108,6 +113,7 @@ impl Plan {
             plan.inproc_only.clear();
             plan.memory = n.clone();
             plan.python = n.clone();
+            plan.scale = n.clone();
             plan.floor = n;
         }
         plan

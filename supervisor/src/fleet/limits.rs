@@ -1,20 +1,28 @@
 //! What a fleet of N robot processes needs from the machine, checked before anything
-//! starts: file descriptors in the medium, memory, process ids.
+//! starts: file descriptors, memory, process ids.
 //!
-//! The figures are measured, not guessed (debug build, 20 and 120 robots, `ls
-//! /proc/<pid>/fd`, `/proc/<pid>/smaps_rollup`):
+//! The figures are measured, not guessed (release build, 300 to 2,000 robots, `ls
+//! /proc/<pid>/fd`, `/proc/<pid>/smaps_rollup`, `MemAvailable` before and during a run):
 //!
-//! - the `radio-medium` holds 24 + 10·N descriptors (224 at 20 robots, 1,224 at 120): per
-//!   robot a publisher and a subscriber with their data and connection segments, and the
-//!   service and node records; the supervisor holds 9 and its relay 24 whatever N, a
-//!   robot 19;
-//! - a robot process costs about 2 MiB of its own (Pss), the medium 0.54 MiB more per
-//!   robot, and the run's shared memory about 0.25 MiB per robot;
-//! - one pid per robot, plus the medium, the relay and the supervisor.
+//! - the process holding a robot's iceoryx2 ports holds 10 descriptors for it (per robot
+//!   a publisher and a subscriber with their data and connection segments, and the
+//!   service and node records; iceoryx2 keeps each segment's descriptor open). Up to
+//!   1,024 robots that is the `radio-medium` (24 + 10·N); above, port workers of 1,024
+//!   robots each (10,263 descriptors each), and the medium holds 45 at 2,000 robots (10
+//!   per worker). A robot holds 19, the supervisor 9, its relay 24;
+//! - a robot costs 2,149 KiB of `MemAvailable` (2,000 robots: 4,198 MiB): 1.78 MiB private,
+//!   of which 1.17 MiB is the relocated data of libpython3.11 (the robot-agent embeds
+//!   CPython for the Python door), its page tables (~75 KiB), its share of the run's
+//!   shared memory (~60 KiB), and ~50 KiB in the medium and its port workers;
+//! - one pid per robot, one per port worker, plus the medium, the relay and the supervisor.
 //!
-//! Past the hard `RLIMIT_NOFILE` the medium's iceoryx2 ports fail one by one (at 2,100
-//! robots under a limit of 20,000: 1,024 robots never served); past the others, processes
-//! fail to start. So [`check`] refuses such a fleet with the numbers and what to change.
+//! So on this machine (hard `RLIMIT_NOFILE` 20,000, `kernel.pid_max` 32,768,
+//! `vm.max_map_count` 65,530, 24 GiB) memory is the first limit: ~10,000 robots need
+//! ~21 GiB. Then pids (~32,700 minus what else runs), then the map count of one port
+//! worker (~3.5 maps per robot: 1,024 robots use ~3,600 of 65,530). Past the hard
+//! `RLIMIT_NOFILE` in one process its iceoryx2 ports fail one by one (at 2,100 robots in
+//! the medium alone: 1,024 robots never served); past the others, processes fail to
+//! start. So [`check`] refuses such a fleet with the numbers and what to change.
 
 use crate::usage::UsageError;
 use shared::scenario::{Scenario, Transport};
@@ -26,8 +34,9 @@ const MEDIUM_FDS_BASE: u64 = 24 + 100;
 const MEDIUM_FDS_PER_ROBOT: u64 = 10;
 /// Descriptors of the medium per port worker (two services: measured 10).
 const MEDIUM_FDS_PER_WORKER: u64 = 10;
-/// Memory per robot (robot process, medium, shared memory), KiB (measured: about 2.8 MiB).
-const KIB_PER_ROBOT: u64 = 3 * 1024;
+/// Memory per robot (robot process and its page tables, medium and port workers, shared
+/// memory), KiB (measured: 2,149).
+const KIB_PER_ROBOT: u64 = 2_200;
 /// Processes besides the robots: medium, relay, supervisor.
 const OTHER_PROCESSES: u64 = 3;
 
@@ -55,8 +64,8 @@ impl Needs {
             0 => (0, n),
             k => (n.div_ceil(u64::from(k)), n.min(u64::from(k))),
         };
-        let busiest = MEDIUM_FDS_BASE
-            + (MEDIUM_FDS_PER_ROBOT * most).max(MEDIUM_FDS_PER_WORKER * workers);
+        let busiest =
+            MEDIUM_FDS_BASE + (MEDIUM_FDS_PER_ROBOT * most).max(MEDIUM_FDS_PER_WORKER * workers);
         Self {
             medium_fds: busiest,
             port_workers: workers,
@@ -199,7 +208,7 @@ mod tests {
             pids: Some(8),
         };
         let e = check(&s(20), &tight).unwrap_err().0;
-        assert!(e.contains("at most 10 robots, or free memory"), "{e}");
+        assert!(e.contains("at most 13 robots, or free memory"), "{e}");
         assert!(
             e.contains("at most 5 robots, or raise kernel.pid_max"),
             "{e}"

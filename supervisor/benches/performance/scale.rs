@@ -1,0 +1,239 @@
+//! Part 7, only with `--only scale` (it holds ~10,000 processes and ~20 GB): the biggest
+//! fleet of robot processes, `supervisor run` as a user starts it. Measured: start-up
+//! (medium spawn → every robot registered, `startup_seconds`), lockstep ticks/s after it,
+//! the fewest robots alive over the run, descriptors and private memory of the medium,
+//! of its port workers and of every robot (after 20 ticks), and what is left after a
+//! SIGTERM to the supervisor.
+
+use super::common::stop_child;
+use super::leftovers::{self, children_of_run};
+use super::memory::{sample, smaps_rollup};
+use super::plan::Plan;
+use super::report::{max, median, Report, Targets};
+use super::setup::Ctx;
+use super::system::SupervisorRun;
+use anyhow::{Context, Result};
+use std::fmt::Write as _;
+use std::time::{Duration, Instant};
+
+pub struct ScaleRow {
+    pub n: u32,
+    pub startup_s: f64,
+    pub tps: f64,
+    pub ticks: u64,
+    pub alive_min: u32,
+    pub medium_fds: usize,
+    pub medium_private_mib: f64,
+    pub workers: usize,
+    pub worker_fds_max: usize,
+    pub workers_private_mib: f64,
+    pub robot_private_median: f64,
+    pub robot_private_max: f64,
+    pub robot_pss_median: f64,
+    /// Whether the SIGTERM left no process (workers included) and no file.
+    pub clean: bool,
+    pub mem_available_gib: f64,
+}
+
+pub fn run(plan: &Plan, ctx: &Ctx, report: &mut Report) {
+    for &n in &plan.scale {
+        eprintln!("bench: scale at N = {n}");
+        match measure(ctx, n, report) {
+            Ok(r) => report.scale.push(r),
+            Err(e) => report.fail(format!("scale at N = {n}"), e),
+        }
+    }
+}
+
+fn mem_available_gib() -> f64 {
+    std::fs::read_to_string("/proc/meminfo")
+        .ok()
+        .and_then(|t| {
+            t.lines()
+                .find_map(|l| l.strip_prefix("MemAvailable:"))
+                .and_then(|v| v.trim().trim_end_matches("kB").trim().parse::<f64>().ok())
+        })
+        .map_or(f64::NAN, |kb| kb / 1024.0 / 1024.0)
+}
+
+fn measure(ctx: &Ctx, n: u32, report: &mut Report) -> Result<ScaleRow> {
+    let mem_available_gib = mem_available_gib();
+    let mut run = SupervisorRun::start(
+        ctx,
+        n,
+        100_000_000,
+        "iceoryx2",
+        &format!("scale-{n}"),
+        report,
+        |_| {},
+    )?;
+    let pid = run.pid;
+    let measured = (|| -> Result<ScaleRow> {
+        let mem = sample(&mut run, n, false)?;
+        let medium = children_of_run(pid)
+            .into_iter()
+            .find(|(_, name)| name == "radio-medium")
+            .map(|(p, _)| p)
+            .context("no medium")?;
+        let workers = children_of_run(medium);
+        let fds = |p: u32| std::fs::read_dir(format!("/proc/{p}/fd")).map_or(0, |d| d.count());
+        let row = ScaleRow {
+            n,
+            startup_s: f64::NAN,
+            tps: f64::NAN,
+            ticks: 0,
+            alive_min: 0,
+            medium_fds: mem.medium_fds,
+            medium_private_mib: mem.medium_private_mib,
+            workers: workers.len(),
+            worker_fds_max: workers.iter().map(|(p, _)| fds(*p)).max().unwrap_or(0),
+            workers_private_mib: workers
+                .iter()
+                .filter_map(|(p, _)| smaps_rollup(*p).map(|m| m.2))
+                .sum(),
+            robot_private_median: median(&mem.private_mib),
+            robot_private_max: max(&mem.private_mib),
+            robot_pss_median: median(&mem.pss_mib),
+            clean: false,
+            mem_available_gib,
+        };
+        // Ten more seconds of ticks for the rate.
+        std::thread::sleep(Duration::from_secs(10));
+        Ok(row)
+    })();
+    let medium = children_of_run(pid)
+        .into_iter()
+        .find(|(_, name)| name == "radio-medium")
+        .map(|(p, _)| p);
+    let t0 = Instant::now();
+    let stopped = stop_child(&mut run.child, Duration::from_secs(60));
+    eprintln!("bench:   stopped in {:.1} s", t0.elapsed().as_secs_f64());
+    let before = report.leftovers.len();
+    if !stopped {
+        report.leftovers.push(format!(
+            "scale run {pid} did not stop within 60 s of SIGTERM; killed"
+        ));
+    }
+    leftovers::check_run(pid, report);
+    if let Some(m) = medium {
+        let left = children_of_run(m);
+        if !left.is_empty() {
+            report
+                .leftovers
+                .push(format!("scale run {pid}: port workers left: {left:?}"));
+        }
+    }
+    let clean = report.leftovers.len() == before;
+    let mut row = measured?;
+    row.clean = clean;
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(run.out.join("summary.json"))?)?;
+    row.startup_s = summary["startup_seconds"].as_f64().unwrap_or(f64::NAN);
+    row.tps = summary["ticks_per_second"].as_f64().unwrap_or(f64::NAN);
+    let metrics = std::fs::read_to_string(run.out.join("metrics.csv"))?;
+    let alive: Vec<u32> = metrics
+        .lines()
+        .skip(1)
+        .filter_map(|l| l.split(',').nth(1)?.parse().ok())
+        .collect();
+    row.ticks = alive.len() as u64;
+    row.alive_min = alive.iter().copied().min().unwrap_or(0);
+    run.remove_files();
+    eprintln!(
+        "bench:   start-up {:.1} s, {:.2} ticks/s, alive ≥ {}",
+        row.startup_s, row.tps, row.alive_min
+    );
+    Ok(row)
+}
+
+pub fn table(report: &Report, o: &mut String) {
+    let _ = writeln!(
+        o,
+        "## 7. The biggest fleet of robot processes (`--only scale`)\n"
+    );
+    let _ = writeln!(o, "| N | MemAvailable before, GiB | start-up s | ticks/s | ticks | fewest alive | medium fds (per robot) | medium private MiB (KiB per robot) | port workers | worker fds, most | workers private MiB (KiB per robot) | robot private median / max MiB | robot PSS median MiB | nothing left after SIGTERM |");
+    let _ = writeln!(
+        o,
+        "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|"
+    );
+    for r in &report.scale {
+        let n = f64::from(r.n);
+        let _ = writeln!(
+            o,
+            "| {} | {:.1} | {:.1} | {:.2} | {} | {} | {} ({:.3}) | {:.1} ({:.1}) | {} | {} | {:.1} ({:.1}) | {:.2} / {:.2} | {:.2} | {} |",
+            r.n,
+            r.mem_available_gib,
+            r.startup_s,
+            r.tps,
+            r.ticks,
+            r.alive_min,
+            r.medium_fds,
+            r.medium_fds as f64 / n,
+            r.medium_private_mib,
+            r.medium_private_mib * 1024.0 / n,
+            r.workers,
+            r.worker_fds_max,
+            r.workers_private_mib,
+            r.workers_private_mib * 1024.0 / n,
+            r.robot_private_median,
+            r.robot_private_max,
+            r.robot_pss_median,
+            if r.clean { "yes" } else { "**no**" }
+        );
+    }
+    let _ = writeln!(o, "\nThe medium's side of the robots' iceoryx2 ports lives in port workers above 1,024 robots (ten descriptors per robot there, under the hard limit per process); private memory sampled after 20 ticks.\n");
+}
+
+pub fn targets(report: &Report, t: &mut Targets) {
+    let r = report.scale.iter().max_by_key(|r| r.n);
+    let at = |f: &dyn Fn(&ScaleRow) -> String| r.map(|r| format!("{} at N = {}", f(r), r.n));
+    // Only a 10,000-robot run says met or missed; a smaller one is shown, not judged.
+    let ok = |c: &dyn Fn(&ScaleRow) -> bool| r.filter(|r| r.n >= 10_000).map(c);
+    t.row(
+        "10,000 robot processes up and registered ≤ 30 s",
+        at(&|r| format!("{:.1} s", r.startup_s)),
+        ok(&|r| r.startup_s <= 30.0),
+    );
+    t.row(
+        "… ≥ 5 ticks/s with every robot alive",
+        at(&|r| format!("{:.2} ticks/s, fewest alive {}", r.tps, r.alive_min)),
+        ok(&|r| r.tps >= 5.0 && r.alive_min == r.n),
+    );
+    t.row(
+        "… ≤ 2 fds per robot in the medium",
+        at(&|r| {
+            format!(
+                "{:.3} per robot (port workers: {} fds for up to 1,024 robots each)",
+                r.medium_fds as f64 / f64::from(r.n),
+                r.worker_fds_max
+            )
+        }),
+        ok(&|r| r.medium_fds as f64 <= 2.0 * f64::from(r.n)),
+    );
+    t.row(
+        "… ≤ 1 MiB private memory per robot",
+        at(&|r| format!("max {:.2} MiB", r.robot_private_max)),
+        ok(&|r| r.robot_private_max <= 1.0),
+    );
+    t.row(
+        "… ≤ 64 KiB per robot in the medium (port workers included)",
+        at(&|r| {
+            format!(
+                "{:.1} KiB",
+                (r.medium_private_mib + r.workers_private_mib) * 1024.0 / f64::from(r.n)
+            )
+        }),
+        ok(&|r| (r.medium_private_mib + r.workers_private_mib) * 1024.0 / f64::from(r.n) <= 64.0),
+    );
+    t.row(
+        "… nothing left after SIGTERM",
+        at(&|r| {
+            if r.clean {
+                "nothing".into()
+            } else {
+                "something (see Left behind)".into()
+            }
+        }),
+        ok(&|r| r.clean),
+    );
+}
