@@ -695,8 +695,13 @@ impl Default for Scenario {
     }
 }
 
-/// The largest fleet of robot processes (transport iceoryx2) a scenario may ask for.
-pub const MAX_PROCESS_ROBOTS: u32 = 10_000;
+/// The largest fleet of robot processes (transport iceoryx2) a scenario may ask for: one
+/// pid each under a `kernel.pid_max` of 32,768 (the default), with room for what else
+/// runs. File descriptors no longer bound it (port workers hold the medium's side of the
+/// ports, 1,024 robots each); whether a machine holds a fleet is the supervisor's limits
+/// check (memory, pids, descriptors), and on a 24 GiB machine memory comes first, at
+/// about 10,500 robots (2.1 MiB each, most of it the robot-agent's CPython).
+pub const MAX_PROCESS_ROBOTS: u32 = 30_000;
 
 /// The largest fleet a scenario may ask for.
 pub const MAX_ROBOTS: u32 = 1_000_000;
