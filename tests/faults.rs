@@ -239,3 +239,46 @@ fn after_the_supervisor_is_killed_the_next_run_starts_and_ends_cleanly() {
     }
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn with_port_workers_killed_robots_are_detected_and_respawned_and_a_paused_one_carries_on() {
+    let dir = scratch("ports-faults");
+    let out = dir.join("r");
+    // 130 robots in three workers; kills in the first and the last worker, a pause in the
+    // first (the medium's dead-node cleanup runs, and must leave the workers alone).
+    let o = run(&[
+        "run",
+        "--robots",
+        "130",
+        "--robots-per-port-worker",
+        "64",
+        "--steps",
+        "150",
+        "--tick-period-ms",
+        "5",
+        "--kill",
+        "3,129@30",
+        "--pause",
+        "7@40+10",
+        "--respawn-after",
+        "20",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let kinds = column(&out, "events.csv", 3);
+    assert_eq!(
+        kinds.iter().filter(|k| *k == "death").count(),
+        2,
+        "{kinds:?}"
+    );
+    assert_eq!(
+        kinds.iter().filter(|k| *k == "respawn").count(),
+        2,
+        "{kinds:?}"
+    );
+    let alive = column(&out, "metrics.csv", 1);
+    assert_eq!(alive[35], "128", "the two killed are dead");
+    assert_eq!(alive.last().unwrap(), "130", "both are back");
+    let _ = std::fs::remove_dir_all(&dir);
+}

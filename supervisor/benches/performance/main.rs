@@ -11,7 +11,7 @@
 //! tables and exits non-zero if a measurement failed or anything was left behind. It
 //! asserts no timings.
 //!
-//! Five parts, each printed as a Markdown table (and written to
+//! Seven parts, each printed as a Markdown table (and written to
 //! `target/swarm-bench-report.md`, the smoke run to `target/swarm-bench-smoke-report.md`):
 //!
 //! 1. lockstep ticks/s of the real `supervisor run` over iceoryx2 and in-process, side by
@@ -24,28 +24,29 @@
 //!    system's `affinity = auto` would pin) and through iceoryx2 events (the former wake-up
 //!    path, as a second reference), and the full system's ratio to them;
 //! 5. one frame medium → robot → medium over iceoryx2 (events + WaitSet, and busy
-//!    polling) against a Unix domain socket, at 64 B, 4 KiB and 64 KiB.
+//!    polling) against a Unix domain socket, at 64 B, 4 KiB and 64 KiB;
+//! 6. (see [`python`]) a Python controller against the Rust one;
+//! 7. only with `--only scale` (it holds ~21 GB): the biggest fleet of robot processes,
+//!    10,000 (quick: 2,000) — start-up, ticks/s, every robot alive, descriptors and
+//!    private memory of the medium, its port workers and the robots, nothing left after
+//!    SIGTERM.
 //!
 //! The child processes of parts 4 and 5 are this executable, re-executed with
 //! `SWARM_BENCH_CHILD` set. Every child is reaped and every iceoryx2 and doorbell file is
 //! removed; the bench checks and reports that at the end.
 //!
-//! 7. (only with `--only scale`) the biggest fleet of robot processes: 10,000 (quick:
-//!    2,000) — start-up, ticks/s, every robot alive, descriptors and private memory of the
-//!    medium, its port workers and the robots, nothing left after SIGTERM.
-//!
 //! Options after `--`: `--quick`; `--only system,memory,floor,frames,python,scale` to run
-//! some parts;
-//! `--reps K` to override the repetitions of part 1; `--no-build` to use the binaries
-//! already in `target/release` instead of running `cargo build --release` first;
-//! `--sizes 20,100` to measure only these fleet sizes (parts 1, 3 and 4).
+//! some parts; `--reps K` to override the repetitions of part 1; `--no-build` to use the
+//! binaries already in `target/release` instead of running `cargo build --release`
+//! first; `--sizes 20,100` to measure only these fleet sizes (parts 1, 3, 4, 6 and 7).
 //!
 //! The modules, in the order a bench run goes through them:
 //!
 //! - [`plan`]: the options above, turned into what to measure;
 //! - [`setup`]: the binaries, the file-descriptor limit, the scratch folder, the load;
 //! - [`system`] (part 1), [`startup`] (part 2), [`memory`] (part 3), [`floor`] (part 4),
-//!   [`frames`] (part 5): each measures its part, and prints its table and its targets;
+//!   [`frames`] (part 5), [`python`] (part 6), [`scale`] (part 7): each measures its
+//!   part, and prints its table and its targets;
 //! - [`common`]: what the parts share: starting K child processes of this executable and
 //!   reaping them, timing rounds and round trips, CPU pinning, signals;
 //! - [`leftovers`]: what a run or the bench left on the machine;

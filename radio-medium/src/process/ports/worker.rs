@@ -94,7 +94,10 @@ pub fn run(prefix: &str, input: &WorkerInput, parent_alive: impl Fn() -> bool) -
         bail!("port worker {k}: the doorbell puts robot {first} elsewhere");
     }
     ipc::catch_termination();
-    crate::cleanup::make_run_files_private(prefix).context("making the run's files private")?;
+    // Not `make_run_files_private` here: it opens every file of the run, and closing one
+    // drops this process's fcntl locks on it — iceoryx2's node monitor among them, and
+    // the medium's cleaner then takes the worker for dead. The medium makes the files
+    // private before it says READY, once the workers have said it.
     println!("READY");
     std::io::stdout().flush()?;
 
