@@ -640,6 +640,12 @@ pub struct Scenario {
     pub tick_period_ms: u64,
     /// CPUs of the medium and robot processes. Default `auto`.
     pub affinity: Affinity,
+    /// Robots whose iceoryx2 ports one port worker process holds on the medium's side
+    /// (transport iceoryx2), a multiple of 64; 0 (default): the medium holds them itself
+    /// up to 1,024 robots and puts bigger fleets in workers of 1,024. iceoryx2 keeps ten
+    /// descriptors per robot open on that side, so one process holds at most about
+    /// 1,900 robots under a hard `RLIMIT_NOFILE` of 20,000.
+    pub robots_per_port_worker: u32,
     /// Async timing settings (used when `timing = "async"`).
     pub asynchronous: AsyncTiming,
     /// Initial layout.
@@ -679,6 +685,7 @@ impl Default for Scenario {
             deadline_ms: 2000,
             tick_period_ms: 0,
             affinity: Affinity::Auto,
+            robots_per_port_worker: 0,
             asynchronous: AsyncTiming::default(),
             placement: Placement::default(),
             out: None,
@@ -688,8 +695,13 @@ impl Default for Scenario {
     }
 }
 
-/// The largest fleet of robot processes (transport iceoryx2) a scenario may ask for.
-pub const MAX_PROCESS_ROBOTS: u32 = 10_000;
+/// The largest fleet of robot processes (transport iceoryx2) a scenario may ask for: one
+/// pid each under a `kernel.pid_max` of 32,768 (the default), with room for what else
+/// runs. File descriptors no longer bound it (port workers hold the medium's side of the
+/// ports, 1,024 robots each); whether a machine holds a fleet is the supervisor's limits
+/// check (memory, pids, descriptors), and on a 24 GiB machine memory comes first, at
+/// about 10,500 robots (2.1 MiB each, most of it the robot-agent's CPython).
+pub const MAX_PROCESS_ROBOTS: u32 = 30_000;
 
 /// The largest fleet a scenario may ask for.
 pub const MAX_ROBOTS: u32 = 1_000_000;
@@ -931,6 +943,15 @@ impl Scenario {
                 "timing",
                 "async",
                 format!("only with transport iceoryx2, not {}", self.transport),
+            ));
+        }
+        if !self.robots_per_port_worker.is_multiple_of(64)
+            || self.robots_per_port_worker > MAX_PROCESS_ROBOTS
+        {
+            return Err(err(
+                "robots_per_port_worker",
+                self.robots_per_port_worker,
+                format!("0 (auto) or a multiple of 64 up to {MAX_PROCESS_ROBOTS}"),
             ));
         }
         if self.tick_period_ms > 60_000 {
@@ -1493,6 +1514,7 @@ mod tests {
             "deadline_ms",
             "tick_period_ms",
             "affinity",
+            "robots_per_port_worker",
             "out",
             "poses",
             "bogus",

@@ -24,6 +24,8 @@ pub struct Plan {
     pub python_steps: u64,
     pub floor: Vec<u32>,
     pub floor_secs: f64,
+    /// Fleet sizes of part 7 (`--only scale`: not in the default parts).
+    pub scale: Vec<u32>,
     pub frame_round_trips: usize,
 }
 
@@ -67,6 +69,7 @@ impl Plan {
                 python_steps: 20,
                 floor: vec![8],
                 floor_secs: 0.2,
+                scale: vec![8],
                 frame_round_trips: 400,
             }
         } else if quick {
@@ -84,6 +87,7 @@ impl Plan {
                 python_steps: 200,
                 floor: vec![8, 20],
                 floor_secs: 0.5,
+                scale: vec![2_000],
                 frame_round_trips: 3000,
             }
         } else {
@@ -101,6 +105,7 @@ impl Plan {
                 python_steps: 1000,
                 floor: vec![8, 20, 100, 500, 1000],
                 floor_secs: 2.0,
+                scale: vec![10_000],
                 frame_round_trips: 20_000,
             }
         };
@@ -109,6 +114,7 @@ impl Plan {
             plan.inproc_only.clear();
             plan.memory = n.clone();
             plan.python = n.clone();
+            plan.scale = n.clone();
             plan.floor = n;
         }
         // `--only million`: one in-process run of 1,000,000 robots in part 1's table
