@@ -1017,6 +1017,24 @@ impl Scenario {
                 allowed,
             });
         }
+        // Faults signal robot processes; the in-process engines have none, and a run that
+        // quietly ignored them would look like a swarm that survived them.
+        if self.transport != Transport::Iceoryx2 {
+            let f = &self.faults;
+            let scheduled = [
+                ("faults.kill", !f.kill.is_empty()),
+                ("faults.pause", !f.pause.is_empty()),
+                ("faults.respawn_after", f.respawn_after.is_some()),
+                ("faults.chaos_kill_rate", f.chaos_kill_rate > 0.0),
+            ];
+            if let Some((field, _)) = scheduled.iter().find(|(_, on)| *on) {
+                return Err(err(
+                    field,
+                    format!("a fault with transport {}", self.transport),
+                    "faults only with transport iceoryx2 (they kill, pause and respawn robot processes)",
+                ));
+            }
+        }
         let p = &self.placement;
         if !(p.spread.is_finite() && p.spread > 0.0 && p.spread <= 1.0) {
             return Err(err(
@@ -1315,6 +1333,23 @@ mod tests {
             ("[faults]\nrestart_window = 0", "faults.restart_window"),
             ("[faults]\nchaos_kill_rate = 2.0", "faults.chaos_kill_rate"),
             ("[faults]\nchaos_kill_rate = nan", "faults.chaos_kill_rate"),
+            // Faults signal processes: the in-process engines refuse them.
+            (
+                "transport = \"inproc\"\n[faults]\nkill = [\"3@5\"]",
+                "faults.kill",
+            ),
+            (
+                "transport = \"inproc\"\n[faults]\npause = [\"3@5+2\"]",
+                "faults.pause",
+            ),
+            (
+                "transport = \"matrix\"\nalgorithm = \"alpha\"\n[faults]\nrespawn_after = 5",
+                "faults.respawn_after",
+            ),
+            (
+                "transport = \"inproc\"\n[faults]\nchaos_kill_rate = 0.1",
+                "faults.chaos_kill_rate",
+            ),
         ] {
             assert_eq!(rejected_field(text), field, "{text}");
         }
