@@ -31,6 +31,10 @@ use shared::wire::{Action, Frame};
 use std::cell::RefCell;
 use std::io::{BufRead, BufReader, Write};
 use std::process::{Child, Command, Stdio};
+
+/// How long a port worker may take to open its robots' services and say READY (a bound
+/// against a hung worker, far above the seconds a loaded machine takes).
+const READY_TIMEOUT_MS: i32 = 180_000;
 use std::time::{Duration, Instant};
 
 /// Robots per port worker when the scenario leaves it to the medium: a worker then
@@ -174,6 +178,17 @@ impl Ports {
             }
             for (k, child) in children.iter_mut().enumerate() {
                 let out = child.stdout.take().context("port worker stdout")?;
+                // Bounded: a worker that hangs before READY must not hang the medium.
+                let mut fds = [nix::poll::PollFd::new(
+                    std::os::fd::AsFd::as_fd(&out),
+                    nix::poll::PollFlags::POLLIN,
+                )];
+                let timeout = nix::poll::PollTimeout::try_from(READY_TIMEOUT_MS)?;
+                let ready = nix::poll::poll(&mut fds, timeout)
+                    .with_context(|| format!("waiting for port worker {k}"))?;
+                if ready == 0 {
+                    bail!("port worker {k} did not start within {READY_TIMEOUT_MS} ms");
+                }
                 let mut line = String::new();
                 BufReader::new(out).read_line(&mut line)?;
                 if line.trim() != "READY" {
