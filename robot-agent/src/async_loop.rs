@@ -13,10 +13,10 @@
 //! behind (it was paused, say), it does not catch up: the next instant is one period from
 //! now. The controller decides on frames only; the clock only says when.
 
-use super::{decide, drain_frames, parent_alive, Exit, WAKE_BOUND};
+use super::{decide, parent_alive, Exit, WAKE_BOUND};
+use crate::port::FrameInbox;
 use crate::Controller;
 use anyhow::Result;
-use iceoryx2::port::subscriber::Subscriber;
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use shared::clock::RobotTiming;
@@ -76,7 +76,7 @@ impl Pacer {
 /// The robot's ports.
 pub struct Io<'a> {
     /// Frames from the medium.
-    pub subscriber: &'a Subscriber<ipc::Service, Frame, ()>,
+    pub frames: &'a FrameInbox,
     /// Wake-ups: the medium rings our word with each frame.
     pub bell: &'a Doorbell,
     /// Stamps, sends and posts an action.
@@ -97,6 +97,7 @@ pub fn run(
     let mut newest_key: Option<(u64, u64)> = None;
     let mut fresh = false;
     let mut warned = false;
+    let mut invalid = 0u64;
     let mut next: Option<Instant> = None;
     tracing::debug!(robot = cfg.id, period = ?pacer.period(), "async control loop");
     let mut seen = io.bell.robot_seq(cfg.id);
@@ -111,7 +112,7 @@ pub fn run(
         }
         // Read before looking, so a ring after the look ends the next wait at once.
         seen = io.bell.robot_seq(cfg.id);
-        let stopped = drain_frames(io.subscriber, cfg, |frame| {
+        let stopped = io.frames.drain(&mut invalid, |frame| {
             let key = (frame.sent_at_ns, frame.tick);
             if newest_key.is_none_or(|k| key > k) {
                 newest.copy_valid_from(frame);

@@ -10,10 +10,12 @@
 //! - [`python`]: the Python door: a class in a user's file as a controller, run by an
 //!   embedded CPython that is handed the same frame, as plain values.
 //! - [`build`]: picks the controller a [`ControllerConfig`] names.
+//! - [`port`]: the robot's side of the transport (its two services and the doorbell).
 //! - [`process`]: the `robot-agent` process loop over iceoryx2.
 #![warn(missing_docs)]
 
 pub mod controller;
+pub mod port;
 pub mod process;
 pub mod python;
 

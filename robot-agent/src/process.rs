@@ -1,8 +1,7 @@
 //! The `robot-agent` process: one robot over iceoryx2.
 //!
-//! It opens the per-robot services the medium created — `frame/<id>` (it is the one
-//! subscriber) and `action/<id>` (it is the one publisher) — and the run's [`Doorbell`],
-//! reads its timing from the frame service's [`TIMING_ATTRIBUTE`], says hello, then runs
+//! It opens its [`RobotPort`] (the per-robot services the medium created and the run's
+//! doorbell), reads its timing from the frame service, says hello, then runs
 //! until the medium sends a stop frame, a termination signal arrives, or its parent dies:
 //!
 //! - lockstep: it answers every frame with its controller's action, at once;
@@ -26,16 +25,13 @@
 pub mod async_loop;
 
 use crate::{build, Controller, ControllerConfig, ControllerError, StepError};
-use anyhow::{bail, Context, Result};
-use iceoryx2::port::subscriber::Subscriber;
-use iceoryx2::prelude::*;
-use shared::clock::{RobotTiming, RunClock, TIMING_ATTRIBUTE};
-use shared::doorbell::Doorbell;
+use crate::port::RobotPort;
+use anyhow::{bail, Result};
 use shared::ipc;
 use shared::scenario::Timing;
 use shared::wire::{Action, Frame, RobotState};
 use std::path::{Path, PathBuf};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 /// Exit code of a robot whose controller raised; its traceback is in the log folder.
 pub const CONTROLLER_ERROR_EXIT: u8 = 4;
@@ -119,8 +115,6 @@ pub(crate) fn decide(
 
 /// How long one wait may block before the loop re-checks everything.
 const WAKE_BOUND: Duration = Duration::from_millis(100);
-/// How long to wait for the medium's services to appear.
-const OPEN_TIMEOUT: Duration = Duration::from_secs(30);
 
 /// Why the loop ended.
 #[derive(Debug, PartialEq, Eq)]
@@ -146,63 +140,6 @@ pub(crate) fn monotonic_ns() -> u64 {
     })
 }
 
-/// The timing the medium set on the frame service; lockstep on the plain monotonic clock
-/// when it set none.
-fn timing_of(attributes: &AttributeSet) -> Result<RobotTiming> {
-    let key = iceoryx2::service::attribute::AttributeKey::try_from(TIMING_ATTRIBUTE)
-        .map_err(|e| anyhow::anyhow!("attribute key: {e:?}"))?;
-    match attributes.key_value(&key, 0) {
-        Some(v) => RobotTiming::from_attribute(&v.to_string()).map_err(anyhow::Error::msg),
-        None => Ok(RobotTiming {
-            timing: Timing::Lockstep,
-            clock: RunClock {
-                epoch_ns: 0,
-                time_scale: 1.0,
-            },
-            control_hz: 1.0,
-            jitter: 0.0,
-            drift_ppm: 0.0,
-        }),
-    }
-}
-
-fn open_with_retry<T>(what: &str, mut f: impl FnMut() -> Result<T>) -> Result<T> {
-    let start = Instant::now();
-    loop {
-        match f() {
-            Ok(v) => return Ok(v),
-            Err(e) if start.elapsed() > OPEN_TIMEOUT => {
-                return Err(e.context(format!("opening {what}")))
-            }
-            Err(e) => {
-                tracing::debug!(what, error = %e, "retrying");
-                std::thread::sleep(Duration::from_millis(10));
-            }
-        }
-    }
-}
-
-/// Takes every frame waiting for robot `cfg.id`, dropping invalid ones, and calls
-/// `on_frame` with each valid one; true when the medium sent a stop frame.
-pub(crate) fn drain_frames(
-    subscriber: &Subscriber<ipc::Service, Frame, ()>,
-    cfg: &ControllerConfig,
-    mut on_frame: impl FnMut(&Frame) -> Result<()>,
-) -> Result<bool> {
-    while let Some(sample) = subscriber.receive().context("receiving frame")? {
-        let frame: &Frame = sample.payload();
-        if let Err(e) = frame.validate(cfg.id, cfg.robots) {
-            tracing::warn!(error = %e, "dropping invalid frame");
-            continue;
-        }
-        if frame.is_stop() {
-            return Ok(true);
-        }
-        on_frame(frame)?;
-    }
-    Ok(false)
-}
-
 /// Runs robot `cfg.id` in the run with iceoryx2 prefix `prefix`.
 pub fn run(prefix: &str, cfg: &ControllerConfig, parent: Option<u32>) -> Result<Exit> {
     if cfg.id >= cfg.robots {
@@ -212,55 +149,16 @@ pub fn run(prefix: &str, cfg: &ControllerConfig, parent: Option<u32>) -> Result<
             cfg.robots
         );
     }
-    let config = ipc::config(prefix).map_err(anyhow::Error::msg)?;
-    let name = NodeName::new(&ipc::robot_node_name(cfg.id)).context("node name")?;
-    let node = NodeBuilder::new()
-        .name(&name)
-        .config(&config)
-        .create::<ipc::Service>()
-        .context("creating node")?;
-    let frame_name: ServiceName = ipc::frame_service(cfg.id)
-        .as_str()
-        .try_into()
-        .context("service name")?;
-    let action_name: ServiceName = ipc::action_service(cfg.id)
-        .as_str()
-        .try_into()
-        .context("service name")?;
-
-    let frames = open_with_retry("frame service", || {
-        Ok(node
-            .service_builder(&frame_name)
-            .publish_subscribe::<Frame>()
-            .open()?)
-    })?;
-    let actions = open_with_retry("action service", || {
-        Ok(node
-            .service_builder(&action_name)
-            .publish_subscribe::<Action>()
-            .open()?)
-    })?;
-    // A respawned robot may find its predecessor's ports not yet cleaned up: retry.
-    let subscriber = open_with_retry("frame subscriber", || {
-        Ok(frames.subscriber_builder().create()?)
-    })?;
-    let publisher = open_with_retry("action publisher", || {
-        Ok(actions.publisher_builder().create()?)
-    })?;
-    let bell = open_with_retry("doorbell", || Ok(Doorbell::open(prefix, cfg.robots)?))?;
+    let port = RobotPort::open(prefix, cfg.id, cfg.robots)?;
     // Installs the signal handler before anyone can signal us.
     ipc::catch_termination();
 
-    let timing = timing_of(frames.attributes())?;
+    let timing = *port.frames.timing();
     let clock = timing.clock;
+    let bell = &port.bell;
     let send = |mut a: Action| -> Result<()> {
         a.sent_at_ns = clock.run_ns(monotonic_ns());
-        let delivered = publisher.send_copy(a).context("sending action")?;
-        if delivered == 0 {
-            tracing::debug!(tick = a.tick, "action reached no subscriber");
-        }
-        bell.post(cfg.id);
-        Ok(())
+        port.actions.send(bell, a)
     };
     // Built before the hello, so that it is ready for tick 0; a robot whose controller
     // cannot be built still says hello (the medium waits for every robot), then stops.
@@ -270,17 +168,18 @@ pub fn run(prefix: &str, cfg: &ControllerConfig, parent: Option<u32>) -> Result<
     let mut warned = false;
     if timing.timing == Timing::Async {
         let io = async_loop::Io {
-            subscriber: &subscriber,
-            bell: &bell,
+            frames: &port.frames,
+            bell,
             send: &send,
         };
         return async_loop::run(&io, controller.as_mut(), cfg, &timing, parent);
     }
     let mut next_tick = 0u64;
+    let mut invalid = 0u64;
     // Read before looking, so a ring after the look ends the wait at once.
     let mut seen = bell.group_seq(cfg.id);
     loop {
-        let stopped = drain_frames(&subscriber, cfg, |frame| {
+        let stopped = port.frames.drain(&mut invalid, |frame| {
             if frame.tick < next_tick {
                 return Ok(());
             }

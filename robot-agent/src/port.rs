@@ -1,0 +1,197 @@
+//! The robot's side of the transport: what a robot opens in a run and how it talks.
+//!
+//! A robot is the one subscriber of `frame/<id>` and the one publisher of `action/<id>`,
+//! both created by the medium, and after every action it posts to the run's [`Doorbell`].
+//! The `robot-agent` process opens all of it at once ([`RobotPort::open`]); a process that
+//! stands in for robots of another host (the supervisor's bridge) opens the two halves
+//! ([`FrameInbox`], [`ActionOutbox`]) on its own nodes and threads, so each half may wait
+//! on its own source.
+
+use anyhow::{Context, Result};
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::*;
+use shared::clock::{RobotTiming, RunClock, TIMING_ATTRIBUTE};
+use shared::doorbell::Doorbell;
+use shared::ipc;
+use shared::scenario::Timing;
+use shared::wire::{Action, Frame};
+use std::time::{Duration, Instant};
+
+/// How long to wait for the medium's services to appear.
+const OPEN_TIMEOUT: Duration = Duration::from_secs(30);
+
+/// A node of the run with iceoryx2 prefix `prefix`, named `name`.
+pub fn node(prefix: &str, name: &str) -> Result<Node<ipc::Service>> {
+    let config = ipc::config(prefix).map_err(anyhow::Error::msg)?;
+    let name = NodeName::new(name).context("node name")?;
+    NodeBuilder::new()
+        .name(&name)
+        .config(&config)
+        .create::<ipc::Service>()
+        .context("creating node")
+}
+
+/// The run's doorbell, retried until the medium has made it.
+pub fn doorbell(prefix: &str, robots: u32) -> Result<Doorbell> {
+    open_with_retry("doorbell", || Ok(Doorbell::open(prefix, robots)?))
+}
+
+fn open_with_retry<T>(what: &str, mut f: impl FnMut() -> Result<T>) -> Result<T> {
+    let start = Instant::now();
+    loop {
+        match f() {
+            Ok(v) => return Ok(v),
+            Err(e) if start.elapsed() > OPEN_TIMEOUT => {
+                return Err(e.context(format!("opening {what}")))
+            }
+            Err(e) => {
+                tracing::debug!(what, error = %e, "retrying");
+                std::thread::sleep(Duration::from_millis(10));
+            }
+        }
+    }
+}
+
+fn service_name(s: &str) -> Result<ServiceName> {
+    s.try_into().context("service name")
+}
+
+/// The timing the medium set on the frame service; lockstep on the plain monotonic clock
+/// when it set none.
+fn timing_of(attributes: &AttributeSet) -> Result<RobotTiming> {
+    let key = iceoryx2::service::attribute::AttributeKey::try_from(TIMING_ATTRIBUTE)
+        .map_err(|e| anyhow::anyhow!("attribute key: {e:?}"))?;
+    match attributes.key_value(&key, 0) {
+        Some(v) => RobotTiming::from_attribute(&v.to_string()).map_err(anyhow::Error::msg),
+        None => Ok(RobotTiming {
+            timing: Timing::Lockstep,
+            clock: RunClock {
+                epoch_ns: 0,
+                time_scale: 1.0,
+            },
+            control_hz: 1.0,
+            jitter: 0.0,
+            drift_ppm: 0.0,
+        }),
+    }
+}
+
+/// Robot `id`'s frames: the one subscriber of `frame/<id>`.
+pub struct FrameInbox {
+    subscriber: Subscriber<ipc::Service, Frame, ()>,
+    timing: RobotTiming,
+    id: u32,
+    robots: u32,
+}
+
+impl FrameInbox {
+    /// Opens robot `id`'s frame subscriber in a run of `robots` (retried: a respawned
+    /// robot may find its predecessor's port not yet cleaned up).
+    pub fn open(node: &Node<ipc::Service>, id: u32, robots: u32) -> Result<Self> {
+        let name = service_name(&ipc::frame_service(id))?;
+        let service = open_with_retry("frame service", || {
+            Ok(node
+                .service_builder(&name)
+                .publish_subscribe::<Frame>()
+                .open()?)
+        })?;
+        let subscriber = open_with_retry("frame subscriber", || {
+            Ok(service.subscriber_builder().create()?)
+        })?;
+        Ok(Self {
+            timing: timing_of(service.attributes())?,
+            subscriber,
+            id,
+            robots,
+        })
+    }
+
+    /// The timing the medium set for the run.
+    pub fn timing(&self) -> &RobotTiming {
+        &self.timing
+    }
+
+    /// Takes every frame waiting, dropping invalid ones (counted in `invalid`), and calls
+    /// `on_frame` with each valid one; true when the medium sent a stop frame.
+    pub fn drain(
+        &self,
+        invalid: &mut u64,
+        mut on_frame: impl FnMut(&Frame) -> Result<()>,
+    ) -> Result<bool> {
+        while let Some(sample) = self.subscriber.receive().context("receiving frame")? {
+            let frame: &Frame = sample.payload();
+            if let Err(e) = frame.validate(self.id, self.robots) {
+                *invalid += 1;
+                tracing::warn!(error = %e, "dropping invalid frame");
+                continue;
+            }
+            if frame.is_stop() {
+                return Ok(true);
+            }
+            on_frame(frame)?;
+        }
+        Ok(false)
+    }
+}
+
+/// Robot `id`'s actions: the one publisher of `action/<id>`.
+pub struct ActionOutbox {
+    publisher: Publisher<ipc::Service, Action, ()>,
+    id: u32,
+}
+
+impl ActionOutbox {
+    /// Opens robot `id`'s action publisher (retried, as [`FrameInbox::open`]).
+    pub fn open(node: &Node<ipc::Service>, id: u32) -> Result<Self> {
+        let name = service_name(&ipc::action_service(id))?;
+        let service = open_with_retry("action service", || {
+            Ok(node
+                .service_builder(&name)
+                .publish_subscribe::<Action>()
+                .open()?)
+        })?;
+        let publisher = open_with_retry("action publisher", || {
+            Ok(service.publisher_builder().create()?)
+        })?;
+        Ok(Self { publisher, id })
+    }
+
+    /// Sends `a` as it is and posts to the medium.
+    pub fn send(&self, bell: &Doorbell, a: Action) -> Result<()> {
+        let delivered = self.publisher.send_copy(a).context("sending action")?;
+        if delivered == 0 {
+            tracing::debug!(tick = a.tick, "action reached no subscriber");
+        }
+        bell.post(self.id);
+        Ok(())
+    }
+}
+
+/// Everything one robot process opens in a run.
+pub struct RobotPort {
+    /// The robot's node (`robot-<id>`): the medium watches its liveness.
+    pub node: Node<ipc::Service>,
+    /// Its frames.
+    pub frames: FrameInbox,
+    /// Its actions.
+    pub actions: ActionOutbox,
+    /// The run's wake-ups.
+    pub bell: Doorbell,
+}
+
+impl RobotPort {
+    /// Opens robot `id`'s node, ports and the doorbell in the run with prefix `prefix`.
+    pub fn open(prefix: &str, id: u32, robots: u32) -> Result<Self> {
+        let node = node(prefix, &ipc::robot_node_name(id))?;
+        let frames = FrameInbox::open(&node, id, robots)?;
+        let actions = ActionOutbox::open(&node, id)?;
+        let bell = doorbell(prefix, robots)?;
+        Ok(Self {
+            node,
+            frames,
+            actions,
+            bell,
+        })
+    }
+}
