@@ -2,6 +2,7 @@
 //! live next to the code that runs them.
 
 use crate::fleet::relay::RelayArgs;
+use crate::hosts::{agent::HostArgs, bridge::StandInArgs};
 use crate::lab::{plot::PlotArgs, study::StudyArgs, sweep::SweepArgs};
 use crate::observe::{replay::ReplayArgs, watch::WatchArgs};
 use crate::scenario::RunArgs;
@@ -41,4 +42,13 @@ pub enum Command {
     /// Internal: the process of a run that maps its shared memory (started by `run`).
     #[command(name = "fleet-relay", hide = true)]
     FleetRelay(RelayArgs),
+    /// Serve runs on this machine: robots of a supervisor elsewhere (see README,
+    /// "Several machines").
+    Host(HostArgs),
+    /// Internal: the process that stands in for one remote host's robots (started by `run`).
+    #[command(name = "bridge", hide = true)]
+    Bridge,
+    /// Internal: holds one remote robot's node for the medium (started by a bridge).
+    #[command(name = "stand-in", hide = true)]
+    StandIn(StandInArgs),
 }

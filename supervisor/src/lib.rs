@@ -24,6 +24,7 @@
 pub mod cli;
 pub mod engines;
 pub mod fleet;
+pub mod hosts;
 pub mod lab;
 pub mod observe;
 pub mod run;

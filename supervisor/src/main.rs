@@ -6,7 +6,7 @@ use std::process::ExitCode;
 use std::sync::atomic::AtomicBool;
 use std::sync::Arc;
 use supervisor::cli::{Cli, Command};
-use supervisor::{fleet, lab, observe, run, view};
+use supervisor::{fleet, hosts, lab, observe, run, view};
 
 fn main() -> ExitCode {
     tracing_subscriber::fmt()
@@ -39,6 +39,9 @@ fn main() -> ExitCode {
         Command::Serve(a) => view::server::main(&a, &stop),
         Command::Render(a) => view::render::main(&a, &stop),
         Command::FleetRelay(a) => fleet::relay::main(&a, &stop),
+        Command::Host(a) => hosts::agent::main(&a),
+        Command::Bridge => hosts::bridge::main(),
+        Command::StandIn(a) => hosts::bridge::stand_in_main(&a),
     })
 }
 

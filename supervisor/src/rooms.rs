@@ -9,6 +9,7 @@ const RANKS: &[&[&str]] = &[
     &["lab"],
     &["run"],
     &["engines", "fleet", "view"],
+    &["hosts"],
     &["observe"],
     &["scenario"],
     &["usage"],
