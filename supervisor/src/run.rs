@@ -3,7 +3,7 @@
 //! [`engines`](crate::engines) one or the [`fleet`](crate::fleet)), writes the results and
 //! prints the summary.
 //!
-//! May use: `engines`, `fleet`, `observe`, `scenario`, `usage`.
+//! May use: `engines`, `fleet`, `hosts`, `observe`, `scenario`, `usage`.
 
 use crate::engines::inproc::run_inproc;
 use crate::fleet::multiprocess::{run_processes, ProcessStats};
@@ -24,6 +24,9 @@ use std::sync::atomic::AtomicBool;
 /// interrupted); bad input is a [`UsageError`].
 pub fn main(args: &RunArgs, stop: &AtomicBool) -> Result<u8> {
     let s = resolve(args)?;
+    if let (false, Some(f)) = (s.hosts.is_empty(), &s.secret_file) {
+        crate::hosts::protocol::Secret::read(f, "--secret-file")?;
+    }
     if let Some(r) = &args.record {
         crate::observe::record::check_record_path(r, s.out.as_deref())?;
     }
@@ -101,6 +104,9 @@ pub fn execute_with(
     let mut rec = Recorder::new(dir, s)?;
     let mut stats = ProcessStats::default();
     let mut events = EventLog::create(dir)?;
+    for (h, ids) in s.hosts.iter().zip(s.host_ids()) {
+        events.set_host(ids, &h.name);
+    }
     let recording = if record.is_some() || watch {
         Some(crate::observe::record::Recording::create_for_run(
             dir, record, s,
@@ -165,6 +171,7 @@ pub fn execute_with(
             snapshot: stats.invalid_snapshots,
         },
         scenario: s.clone(),
+        hosts: std::mem::take(&mut stats.hosts),
     };
     if let Err(w) = summary.write(dir) {
         // Say what ended the run too, not only that the summary could not follow it.

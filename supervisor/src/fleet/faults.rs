@@ -59,6 +59,8 @@ pub struct FaultInjector {
     kill_wall: BTreeMap<u32, f64>,
     /// Robots whose controller raised, until their death is detected.
     failed: std::collections::BTreeSet<u32>,
+    /// Robots whose host was lost, their deaths not yet logged.
+    host_lost: std::collections::BTreeSet<u32>,
 }
 
 /// Tick → the indices of the entries scheduled at it.
@@ -90,12 +92,18 @@ impl FaultInjector {
             detection_seconds: vec![],
             kill_wall: BTreeMap::new(),
             failed: Default::default(),
+            host_lost: Default::default(),
         }
     }
 
     /// Robot `id`'s controller raised: its coming death has that cause.
     pub fn note_controller_error(&mut self, id: u32) {
         self.failed.insert(id);
+    }
+
+    /// Robot `id`'s host was lost: its coming death has that cause.
+    pub fn note_host_lost(&mut self, id: u32) {
+        self.host_lost.insert(id);
     }
 
     fn pick(&self, target: &Target, tick: u64, salt: u64) -> Vec<u32> {
@@ -146,6 +154,7 @@ impl FaultInjector {
                         why
                     }
                     None if self.failed.remove(&id) => "controller-error",
+                    None if self.host_lost.remove(&id) => "host-lost",
                     None => "external",
                 };
                 self.death(id, cause, tick, wall, log)?;

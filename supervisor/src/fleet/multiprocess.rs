@@ -20,6 +20,8 @@ use crate::fleet::faults::{FaultInjector, FleetControl};
 use crate::fleet::limits;
 use crate::fleet::process::{child_command, reap_all, Tracked};
 use crate::fleet::relay::{Message, Relay, DRAIN};
+use crate::hosts::remote::{HostEvent, Remote};
+use crate::observe::output::HostReport;
 use crate::observe::events::{Event, EventKind, EventLog};
 use crate::observe::sink::{Ending, TickSink};
 use crate::scenario::Binaries;
@@ -57,6 +59,8 @@ pub struct ProcessStats {
     pub detection_ticks: Vec<u64>,
     /// Detection latency of injected kills, s.
     pub detection_seconds: Vec<f64>,
+    /// The remote hosts of the run.
+    pub hosts: Vec<HostReport>,
 }
 
 fn raise_fd_limit(robots: u32) {
@@ -85,6 +89,10 @@ struct Fleet<'a> {
     log_dir: Option<PathBuf>,
     /// Pids whose controller error was already logged.
     reported: std::collections::BTreeSet<u32>,
+    /// Robots `0..local` run here; the rest on the remote hosts.
+    local: u32,
+    /// The remote hosts, in the scenario's order.
+    remotes: Vec<Remote>,
 }
 
 impl Fleet<'_> {
@@ -143,17 +151,37 @@ impl Fleet<'_> {
     }
 }
 
+impl Fleet<'_> {
+    /// The remote host of robot `id`, if it is not local.
+    fn remote(&mut self, id: u32) -> Option<&mut Remote> {
+        self.remotes.iter_mut().find(|r| r.ids.contains(&id))
+    }
+}
+
 impl FleetControl for Fleet<'_> {
     fn kill(&mut self, id: u32) {
-        self.robots[id as usize].signal(Signal::SIGKILL);
+        match self.remote(id) {
+            Some(r) => r.order("kill", id),
+            None => self.robots[id as usize].signal(Signal::SIGKILL),
+        }
     }
     fn pause(&mut self, id: u32) {
-        self.robots[id as usize].signal(Signal::SIGSTOP);
+        match self.remote(id) {
+            Some(r) => r.order("pause", id),
+            None => self.robots[id as usize].signal(Signal::SIGSTOP),
+        }
     }
     fn resume(&mut self, id: u32) {
-        self.robots[id as usize].signal(Signal::SIGCONT);
+        match self.remote(id) {
+            Some(r) => r.order("resume", id),
+            None => self.robots[id as usize].signal(Signal::SIGCONT),
+        }
     }
     fn respawn(&mut self, id: u32) -> Result<()> {
+        if let Some(r) = self.remote(id) {
+            r.order("respawn", id);
+            return Ok(());
+        }
         // The medium may have declared a frozen but running robot dead (async liveness):
         // end and reap the old process first, or the two fight over the ports.
         let old = &mut self.robots[id as usize];
@@ -165,7 +193,8 @@ impl FleetControl for Fleet<'_> {
         Ok(())
     }
     fn exited(&mut self, id: u32) -> bool {
-        self.robots[id as usize].poll()
+        // A remote robot's end is seen by the medium through its stand-in.
+        id < self.local && self.robots[id as usize].poll()
     }
 }
 
@@ -186,6 +215,9 @@ impl Drop for Live<'_> {
             m.signal(Signal::SIGTERM);
             m.signal(Signal::SIGCONT);
             reap_all(std::slice::from_mut(m), Duration::from_secs(3));
+        }
+        for r in self.fleet.remotes.iter_mut() {
+            r.finish(Duration::from_secs(5));
         }
         if let Some(r) = self.relay.as_mut() {
             r.close();
@@ -239,6 +271,8 @@ pub fn run_processes(
             cpus,
             log_dir: events.log_dir(),
             reported: Default::default(),
+            local: s.robots - s.host_ids().iter().map(|r| r.len() as u32).sum::<u32>(),
+            remotes: vec![],
         },
     };
     // A panic still ends in a summary (reason `error`) and a teardown.
@@ -254,6 +288,15 @@ pub fn run_processes(
         Err(anyhow::anyhow!("internal error: panic: {what}"))
     });
     stats.pids.extend(live.fleet.pids.iter().copied());
+    if let Some(m) = live.medium.as_mut() {
+        m.signal(Signal::SIGTERM);
+        m.signal(Signal::SIGCONT);
+        reap_all(std::slice::from_mut(m), Duration::from_secs(3));
+    }
+    for r in live.fleet.remotes.iter_mut() {
+        r.finish(Duration::from_secs(5));
+        stats.hosts.push(r.report.clone());
+    }
     drop(live);
     drop(lock);
     result
@@ -341,7 +384,16 @@ fn drive(
         .insert(Relay::start(fleet.prefix, s.robots, 2 * creation)?);
     stats.pids.push(relay.process.pid());
 
-    for i in 0..s.robots {
+    if !s.hosts.is_empty() {
+        let secret = s.secret_file.clone().context("secret_file")?;
+        let run = fleet.prefix.trim_end_matches('_').to_string();
+        for (h, ids) in s.hosts.iter().zip(s.host_ids()) {
+            let r = Remote::start(s, h, ids, fleet.prefix, &run, &secret)?;
+            stats.pids.push(r.pid());
+            fleet.remotes.push(r);
+        }
+    }
+    for i in 0..fleet.local {
         let r = fleet.spawn(i)?;
         fleet.robots.push(r);
     }
@@ -362,6 +414,14 @@ fn drive(
                     kind: EventKind::ControllerError,
                     cause: last_line,
                 })?;
+            }
+        }
+        for r in fleet.remotes.iter_mut() {
+            for e in r.poll() {
+                if e == HostEvent::Lost {
+                    tracing::warn!(host = %r.report.name, "host lost: its robots are dead");
+                    r.ids.clone().for_each(|id| injector.note_host_lost(id));
+                }
             }
         }
         let mut got_any = false;

@@ -244,6 +244,30 @@ pub fn run() -> Result<()> {
         host: input.host.clone(),
         counter: 0,
     };
+    // Listening before the start order: the robots' hellos follow it at once.
+    let stand_ins = Arc::new(Mutex::new(StandIns {
+        prefix: input.prefix.clone(),
+        exe: std::env::current_exe()?,
+        live: BTreeMap::new(),
+    }));
+    let (ready_tx, ready_rx) = mpsc::channel::<Result<()>>();
+    let actions = {
+        let (input, bell, stop) = (input.clone(), Arc::clone(&bell), Arc::clone(&stop));
+        let (session, invalid, offset) = (session.clone(), Arc::clone(&invalid), Arc::clone(&offset_ns));
+        let stand_ins = Arc::clone(&stand_ins);
+        std::thread::spawn(move || {
+            let r = actions_in(&input, &session, &bell, &stop, &invalid, &offset, &stand_ins, &ready_tx);
+            if let Err(e) = r {
+                eprintln!("bridge {}: action relay: {e:#}", input.host);
+                let _ = ready_tx.send(Err(e));
+            }
+        })
+    };
+    ready_rx.recv().map_err(|_| anyhow!("the action relay ended"))??;
+    let deaths = session
+        .declare_subscriber(run_key(&input.run, "dead/*"))
+        .wait()
+        .map_err(|e| anyhow!("subscribing to deaths: {e}"))?;
     let challenge = get(&session, &host_key(&input.host, "challenge"), vec![])
         .ok()
         .and_then(|b| u64_of(&b));
@@ -297,29 +321,6 @@ pub fn run() -> Result<()> {
             .wait()
             .map_err(|e| anyhow!("watching the host: {e}"))?
     };
-    let stand_ins = Arc::new(Mutex::new(StandIns {
-        prefix: input.prefix.clone(),
-        exe: std::env::current_exe()?,
-        live: BTreeMap::new(),
-    }));
-    let (ready_tx, ready_rx) = mpsc::channel::<Result<()>>();
-    let actions = {
-        let (input, bell, stop) = (input.clone(), Arc::clone(&bell), Arc::clone(&stop));
-        let (session, invalid, offset) = (session.clone(), Arc::clone(&invalid), Arc::clone(&offset_ns));
-        let stand_ins = Arc::clone(&stand_ins);
-        std::thread::spawn(move || {
-            let r = actions_in(&input, &session, &bell, &stop, &invalid, &offset, &stand_ins, &ready_tx);
-            if let Err(e) = r {
-                eprintln!("bridge {}: action relay: {e:#}", input.host);
-                let _ = ready_tx.send(Err(e));
-            }
-        })
-    };
-    ready_rx.recv().map_err(|_| anyhow!("the action relay ended"))??;
-    let deaths = session
-        .declare_subscriber(run_key(&input.run, "dead/*"))
-        .wait()
-        .map_err(|e| anyhow!("subscribing to deaths: {e}"))?;
     let (o_ns, o_unc) = offset.map_or((0, 0), |o| (o.offset_ns, o.uncertainty_ns));
     say(&format!(
         "READY {o_ns} {o_unc} {}",

@@ -12,3 +12,4 @@ pub mod bridge;
 pub mod clock;
 pub mod net;
 pub mod protocol;
+pub mod remote;

@@ -18,7 +18,6 @@ fn base(mode: &str) -> Result<zenoh::Config> {
     };
     set(&mut c, "mode", &format!("\"{mode}\""))?;
     set(&mut c, "scouting/multicast/enabled", "false")?;
-    set(&mut c, "scouting/gossip/enabled", "false")?;
     set(&mut c, "transport/link/tx/lease", &LEASE_MS.to_string())?;
     set(&mut c, "transport/link/tx/keep_alive", "4")?;
     set(&mut c, "timestamping/enabled", "false")?;

@@ -63,6 +63,7 @@ pub struct EventLog {
     writer: Option<csv::Writer<std::fs::File>>,
     counts: std::collections::BTreeMap<&'static str, u64>,
     all: Vec<Event>,
+    hosts: Vec<(std::ops::Range<u32>, String)>,
 }
 
 impl EventLog {
@@ -71,13 +72,14 @@ impl EventLog {
         use anyhow::Context;
         let mut w =
             csv::Writer::from_path(dir.join("events.csv")).context("creating events.csv")?;
-        w.write_record(["tick", "wall_seconds", "robot", "kind", "cause"])?;
+        w.write_record(["tick", "wall_seconds", "robot", "kind", "cause", "host"])?;
         w.flush()?;
         Ok(Self {
             dir: Some(dir.to_path_buf()),
             writer: Some(w),
             counts: Default::default(),
             all: vec![],
+            hosts: vec![],
         })
     }
 
@@ -88,7 +90,21 @@ impl EventLog {
             writer: None,
             counts: Default::default(),
             all: vec![],
+            hosts: vec![],
         }
+    }
+
+    /// Names the machine of robots `ids` (robots not named ran here, `local`).
+    pub fn set_host(&mut self, ids: std::ops::Range<u32>, name: &str) {
+        self.hosts.push((ids, name.to_string()));
+    }
+
+    /// The machine robot `id` runs on: a host's name, or `local`.
+    pub fn host_of(&self, id: u32) -> &str {
+        self.hosts
+            .iter()
+            .find(|(r, _)| r.contains(&id))
+            .map_or("local", |(_, n)| n.as_str())
     }
 
     /// The run's log folder (`logs/` beside `events.csv`), for controllers' tracebacks;
@@ -99,6 +115,9 @@ impl EventLog {
 
     /// Appends an event and flushes it.
     pub fn push(&mut self, e: Event) -> anyhow::Result<()> {
+        let host = e
+            .robot
+            .map_or(String::new(), |r| self.host_of(r).to_string());
         if let Some(w) = &mut self.writer {
             w.write_record([
                 e.tick.to_string(),
@@ -106,6 +125,7 @@ impl EventLog {
                 e.robot.map_or(String::new(), |r| r.to_string()),
                 e.kind.name().to_string(),
                 e.cause.clone(),
+                host,
             ])?;
             w.flush()?;
         }

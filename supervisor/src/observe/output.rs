@@ -163,6 +163,32 @@ pub struct Summary {
     pub detection: Option<Detection>,
     /// The resolved scenario.
     pub scenario: shared::scenario::Scenario,
+    /// The machines that ran robots besides this one (none: all ran here).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub hosts: Vec<HostReport>,
+}
+
+/// One remote host of a run, as `summary.json` names it.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct HostReport {
+    /// Its name.
+    pub name: String,
+    /// Its agent's endpoint.
+    pub endpoint: String,
+    /// The robots it ran (every other robot ran on this machine, named `local`).
+    pub robots: Vec<u32>,
+    /// Its clock minus this machine's, estimated from request/response pairs, ns.
+    pub clock_offset_ns: i64,
+    /// The true offset is within ± this (half the fastest round trip), ns.
+    pub clock_uncertainty_ns: u64,
+    /// Round trips the estimate used.
+    pub clock_samples: u32,
+    /// Whether the host was lost during the run (its robots' deaths have cause `host-lost`).
+    pub lost: bool,
+    /// Messages of the run the host agent dropped as invalid.
+    pub invalid_messages_host: u64,
+    /// Messages from the host the bridge dropped as invalid.
+    pub invalid_messages_bridge: u64,
 }
 
 /// Detection latency of injected kills: kill sent → death seen in the truth.

@@ -562,6 +562,7 @@ pub(crate) mod tests {
             events: Default::default(),
             detection: None,
             scenario: s.clone(),
+            hosts: vec![],
         }
     }
 

@@ -162,9 +162,50 @@ pub struct RunArgs {
     /// Serve the run to a browser while it runs (records it to DIR/recording.swarm) [default address: 127.0.0.1:8080].
     #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = "127.0.0.1:8080")]
     pub serve: Option<std::net::SocketAddr>,
+    /// Run robots on another machine running `supervisor host`: NAME=tcp/ADDRESS:PORT[:SHARE], SHARE a count or a percentage (e.g. b=tcp/10.0.0.2:7447:20, or :50%) [default share: an equal one]; repeatable, the rest stay local.
+    #[arg(long, value_name = "NAME=ENDPOINT[:SHARE]", value_parser = clap::builder::ValueParser::new(parse_host))]
+    pub host: Vec<shared::scenario::RemoteHost>,
+    /// The secret shared with the hosts (a file of 16+ bytes, mode 0600); required with hosts.
+    #[arg(long, value_name = "FILE")]
+    pub secret_file: Option<PathBuf>,
     /// Folder holding radio-medium and robot-agent [default: next to this executable; env SWARM_BIN_DIR].
     #[arg(long, value_name = "DIR")]
     pub bin_dir: Option<PathBuf>,
+}
+
+/// `NAME=tcp/ADDRESS:PORT[:SHARE]`: a third colon-separated part is the share.
+fn parse_host(s: &str) -> Result<shared::scenario::RemoteHost, String> {
+    let (name, endpoint) = s
+        .split_once('=')
+        .ok_or_else(|| format!("{s:?}: NAME=tcp/ADDRESS:PORT[:SHARE]"))?;
+    let mut endpoint = endpoint.to_string();
+    let (mut robots, mut percent) = (None, None);
+    if endpoint.matches(':').count() >= 2 {
+        let (e, share) = endpoint.rsplit_once(':').unwrap_or_default();
+        let share = share.to_string();
+        endpoint = e.to_string();
+        match share.strip_suffix('%') {
+            Some(p) => {
+                percent = Some(
+                    p.parse::<f64>()
+                        .map_err(|_| format!("share {share:?}: a count or a percentage"))?,
+                )
+            }
+            None => {
+                robots = Some(
+                    share
+                        .parse::<u32>()
+                        .map_err(|_| format!("share {share:?}: a count or a percentage"))?,
+                )
+            }
+        }
+    }
+    Ok(shared::scenario::RemoteHost {
+        name: name.to_string(),
+        endpoint,
+        robots,
+        percent,
+    })
 }
 
 fn parse_from_str<T: std::str::FromStr<Err = String>>(s: &str) -> Result<T, String> {
@@ -338,6 +379,12 @@ impl RunArgs {
         }
         if let Some(v) = self.chaos_kill_rate {
             f.chaos_kill_rate = v;
+        }
+        if !self.host.is_empty() {
+            s.hosts = self.host.clone();
+        }
+        if self.secret_file.is_some() {
+            s.secret_file = self.secret_file.clone();
         }
         bad
     }
