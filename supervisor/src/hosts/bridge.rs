@@ -146,7 +146,8 @@ fn say(line: &str) {
     let _ = out.flush();
 }
 
-fn get(session: &zenoh::Session, key: &str, payload: Vec<u8>) -> Result<Vec<u8>> {
+/// One query to a host agent: the first reply's payload.
+pub fn ask(session: &zenoh::Session, key: &str, payload: Vec<u8>) -> Result<Vec<u8>> {
     let replies = session
         .get(key)
         .payload(payload)
@@ -170,7 +171,7 @@ fn clock_offset(session: &zenoh::Session, host: &str) -> Option<Offset> {
     let mut pairs = Vec::with_capacity(PINGS);
     for _ in 0..PINGS {
         let t0 = crate::hosts::agent::monotonic_ns();
-        let th = get(session, &host_key(host, "clock"), vec![]).ok().and_then(|b| u64_of(&b));
+        let th = ask(session, &host_key(host, "clock"), vec![]).ok().and_then(|b| u64_of(&b));
         let t1 = crate::hosts::agent::monotonic_ns();
         if let Some(th) = th {
             pairs.push((t0, th, t1));
@@ -191,7 +192,7 @@ impl Orders {
     fn send(&mut self, order: &Order) -> Result<Reply> {
         self.counter += 1;
         let bytes = seal(&self.secret, &self.host, self.counter, order);
-        let b = get(&self.session, &host_key(&self.host, "order"), bytes)?;
+        let b = ask(&self.session, &host_key(&self.host, "order"), bytes)?;
         decode_reply(&b).ok_or_else(|| anyhow!("the host's reply is garbage"))
     }
 }
@@ -268,7 +269,7 @@ pub fn run() -> Result<()> {
         .declare_subscriber(run_key(&input.run, "dead/*"))
         .wait()
         .map_err(|e| anyhow!("subscribing to deaths: {e}"))?;
-    let challenge = get(&session, &host_key(&input.host, "challenge"), vec![])
+    let challenge = ask(&session, &host_key(&input.host, "challenge"), vec![])
         .ok()
         .and_then(|b| u64_of(&b));
     let Some(challenge) = challenge else {

@@ -1,0 +1,267 @@
+//! Robots on other machines: host agents in network namespaces (see `netns`), reached
+//! over Zenoh TCP on veth links.
+
+use crate::common::{
+    assert_nothing_left, csv_rows, eventually, poses_of_run, run, scratch, summary, Running,
+};
+use crate::netns::{secret, Machine};
+use std::time::Duration;
+use zenoh::Wait;
+
+const SECRET: &str = "a-shared-secret-for-the-host-tests\n";
+
+fn out_of(dir: &std::path::Path, name: &str) -> std::path::PathBuf {
+    dir.join(name)
+}
+
+#[test]
+fn forty_robots_split_twenty_and_twenty_give_the_poses_of_one_host_and_of_inproc() {
+    let dir = scratch("hosts-lockstep");
+    let key = secret(&dir, "secret", SECRET);
+    let mut b = Machine::new("b", &dir);
+    b.start_agent(&key, &[]);
+    for algorithm in ["improved", "alpha"] {
+        let common = ["--robots", "40", "--steps", "60", "--algorithm", algorithm];
+        let host = b.host_flag(20);
+        let mut split: Vec<&str> = common.to_vec();
+        split.extend(["--host", &host, "--secret-file", key.to_str().unwrap()]);
+        let two = poses_of_run(&split, "iceoryx2", &out_of(&dir, &format!("two-{algorithm}")));
+        let one = poses_of_run(&common, "iceoryx2", &out_of(&dir, &format!("one-{algorithm}")));
+        let inproc = poses_of_run(&common, "inproc", &out_of(&dir, &format!("in-{algorithm}")));
+        assert!(two.len() > 1000, "poses.csv too short");
+        assert!(two == one, "{algorithm}: two hosts differ from one");
+        assert!(two == inproc, "{algorithm}: two hosts differ from inproc");
+        let s = summary(&out_of(&dir, &format!("two-{algorithm}")));
+        let hosts = s["hosts"].as_array().expect("summary names the hosts");
+        assert_eq!(hosts.len(), 1);
+        assert_eq!(hosts[0]["name"], "b");
+        let ids: Vec<u64> = hosts[0]["robots"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|v| v.as_u64().unwrap())
+            .collect();
+        assert_eq!(ids, (20..40).collect::<Vec<u64>>());
+        assert!(b.log_text().contains("started robots [20, 21,"));
+    }
+    b.assert_nothing_left();
+}
+
+#[test]
+fn a_host_obeys_only_the_secret_and_a_valid_scenario_and_drops_garbage() {
+    let dir = scratch("hosts-security");
+    let key = secret(&dir, "secret", SECRET);
+    let wrong = secret(&dir, "wrong", "another-secret-of-enough-length\n");
+    let mut b = Machine::new("b", &dir);
+    b.start_agent(&key, &[]);
+    let host = b.host_flag(4);
+    let base = ["run", "--robots", "8", "--steps", "20", "--host", &host];
+
+    // Wrong secret: refused and logged on the host, nothing started there.
+    let out = out_of(&dir, "wrong");
+    let mut a = base.to_vec();
+    a.extend(["--secret-file", wrong.to_str().unwrap(), "--out", out.to_str().unwrap()]);
+    let o = run(&a);
+    assert_eq!(o.status.code(), Some(1));
+    let s = summary(&out);
+    assert_eq!(s["reason"], "error");
+    assert!(
+        s["detail"].as_str().unwrap().contains("refused the run: wrong secret"),
+        "{}",
+        s["detail"]
+    );
+    assert!(b.log_text().contains("order refused: wrong secret"));
+    assert!(!b.log_text().contains("started robots"));
+    assert!(b.robots().is_empty());
+
+    // No secret, or one others may read: bad input, nothing started anywhere.
+    let o = run(&base);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("secret_file"));
+    let open = dir.join("open");
+    std::fs::write(&open, SECRET).unwrap();
+    let mut a = base.to_vec();
+    a.extend(["--secret-file", open.to_str().unwrap()]);
+    let o = run(&a);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("--secret-file"));
+    // An agent without a secret does not start.
+    let o = crate::common::supervisor().args(["host"]).output().unwrap();
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("--secret-file"));
+
+    // Straight to the agent: garbage, a replay-free order with the right secret but an
+    // out-of-range scenario, and a robot id outside the run.
+    use supervisor::hosts::bridge::ask;
+    use supervisor::hosts::protocol::{decode_reply, host_key, seal, Order, Reply, Secret, Start};
+    let session = supervisor::hosts::net::connect(&b.endpoint()).expect("reaching the host");
+    let good = Secret::read(&key, "secret").unwrap();
+    let order = host_key("b", "order");
+    let reply = decode_reply(&ask(&session, &order, vec![0xff; 300]).unwrap()).unwrap();
+    assert!(matches!(reply, Reply::Refused(ref w) if w.contains("not a sealed order")));
+    let timing = r#"{"timing":"lockstep","clock":{"epoch_ns":0,"time_scale":1.0},"control_hz":1.0,"jitter":0.0,"drift_ppm":0.0}"#;
+    let mut bad = serde_json::to_value(shared::scenario::Scenario::default()).unwrap();
+    bad["robots"] = 0.into();
+    for (scenario, ids, what) in [
+        (bad.to_string(), vec![0], "robots"),
+        (
+            serde_json::to_string(&shared::scenario::Scenario::default()).unwrap(),
+            vec![3, 25],
+            "outside the run",
+        ),
+    ] {
+        let challenge = ask(&session, &host_key("b", "challenge"), vec![]).unwrap();
+        let c = u64::from_le_bytes(challenge.try_into().unwrap());
+        let start = Order::Start(Start {
+            run: "probe".into(),
+            scenario,
+            ids,
+            timing: timing.into(),
+        });
+        let reply = decode_reply(&ask(&session, &order, seal(&good, "b", c, &start)).unwrap());
+        assert!(
+            matches!(reply, Some(Reply::Refused(ref w)) if w.contains(what)),
+            "{reply:?}"
+        );
+    }
+    assert!(!b.log_text().contains("started robots"));
+    assert!(b.robots().is_empty());
+
+    // Random bytes on a running run's keys: dropped and counted; the run completes.
+    let out = out_of(&dir, "garbage");
+    let host = b.host_flag(4);
+    let mut r = Running::start(&[
+        "run", "--robots", "8", "--steps", "400", "--tick-period-ms", "5", "--host", &host,
+        "--secret-file", key.to_str().unwrap(), "--out", out.to_str().unwrap(),
+    ]);
+    eventually("the host runs its robots", Duration::from_secs(30), || {
+        b.log_text().contains("started robots")
+    });
+    let run_id = b
+        .log_text()
+        .lines()
+        .find_map(|l| l.split("run ").nth(1)?.split(':').next().map(str::to_string))
+        .expect("the run's id in the host's log");
+    for key in ["f/4", "f/5", "a/4", "a/6", "dead/99", "f/77"] {
+        for n in [0usize, 3, 64, 5000] {
+            let bytes: Vec<u8> = (0..n).map(|i| (i * 37 + 11) as u8).collect();
+            session
+                .put(format!("swarm/run/{run_id}/{key}"), bytes)
+                .wait()
+                .unwrap();
+        }
+    }
+    let st = r.wait();
+    assert!(st.success(), "{st}");
+    let s = summary(&out);
+    assert_eq!(s["reason"], "completed");
+    let h = &s["hosts"][0];
+    let (on_host, on_bridge) = (
+        h["invalid_messages_host"].as_u64().unwrap(),
+        h["invalid_messages_bridge"].as_u64().unwrap(),
+    );
+    // 12 frames on the host's keys; 8 actions and 4 deaths on the bridge's.
+    assert_eq!(on_host, 12, "{h}");
+    assert_eq!(on_bridge, 12, "{h}");
+    assert_nothing_left(r.pid());
+    b.assert_nothing_left();
+    let _ = session.close().wait();
+}
+
+#[test]
+fn remote_deaths_are_detected_and_a_lost_host_loses_only_its_robots() {
+    let dir = scratch("hosts-faults");
+    let key = secret(&dir, "secret", SECRET);
+    let mut b = Machine::new("b", &dir);
+    let mut c = Machine::new("c", &dir);
+    b.start_agent(&key, &[]);
+    c.start_agent(&key, &[]);
+    let (hb, hc) = (b.host_flag(4), c.host_flag(4));
+    let out = out_of(&dir, "faults");
+    let mut r = Running::start(&[
+        "run", "--robots", "12", "--steps", "300", "--tick-period-ms", "20", "--deadline-ms",
+        "3000", "--host", &hb, "--host", &hc, "--kill", "9@5", "--secret-file",
+        key.to_str().unwrap(), "--out", out.to_str().unwrap(),
+    ]);
+    eventually("both hosts run their robots", Duration::from_secs(30), || {
+        b.robots().len() == 4 && c.robots().len() == 4
+    });
+    let rows = || crate::common::rows_so_far(&out.join("metrics.csv"));
+    eventually("the run is going", Duration::from_secs(30), || rows() > 20);
+    // A robot on b killed from outside.
+    let victim = b.robots()[0];
+    crate::common::signal_pid(victim, nix::sys::signal::Signal::SIGKILL);
+    eventually("b's robot is dead", Duration::from_secs(10), || {
+        csv_rows(&out.join("events.csv"))
+            .iter()
+            .any(|e| &e[3] == "death" && &e[4] == "external" && &e[5] == "b")
+    });
+    // c's agent killed: c's robots still alive (9 was killed by the schedule) dead, cause
+    // host-lost; the run goes on.
+    let c_agent = c.agent_pid();
+    c.kill_agent();
+    eventually("c's robots are dead", Duration::from_secs(10), || {
+        csv_rows(&out.join("events.csv"))
+            .iter()
+            .filter(|e| &e[3] == "death" && &e[4] == "host-lost" && &e[5] == "c")
+            .count()
+            == 3
+    });
+    let st = r.wait();
+    assert!(st.success(), "{st}");
+    let s = summary(&out);
+    assert_eq!(s["reason"], "completed");
+    crate::common::assert_one_row_per_tick(&out, 301);
+    let f = &s["final"];
+    // Robots 0..4 here, 4..8 on b, 8..12 on c: 9 killed by the schedule, one of b's
+    // from outside, the other three of c's with their host.
+    assert_eq!(f["alive"], 12 - 1 - 1 - 3);
+    let events = csv_rows(&out.join("events.csv"));
+    let kill = events.iter().find(|e| &e[3] == "kill").expect("the scheduled kill");
+    assert_eq!(&kill[2], "9");
+    assert_eq!(&kill[5], "c");
+    assert_nothing_left(r.pid());
+    b.assert_nothing_left();
+    eventually("c's robots died with their agent", Duration::from_secs(10), || {
+        crate::common::children_of_run(c_agent).is_empty()
+    });
+
+    // A link cut: b's robots are lost; when the run ends, b ends its part on its own.
+    let out2 = out_of(&dir, "link");
+    let mut r = Running::start(&[
+        "run", "--robots", "8", "--steps", "200", "--tick-period-ms", "20", "--deadline-ms",
+        "3000", "--host", &hb, "--secret-file", key.to_str().unwrap(), "--out",
+        out2.to_str().unwrap(),
+    ]);
+    eventually("b runs its robots", Duration::from_secs(30), || b.robots().len() == 4);
+    eventually("the run is going", Duration::from_secs(30), || {
+        crate::common::rows_so_far(&out2.join("metrics.csv")) > 10
+    });
+    b.link(false);
+    eventually("b's robots are dead", Duration::from_secs(10), || {
+        csv_rows(&out2.join("events.csv"))
+            .iter()
+            .filter(|e| &e[4] == "host-lost" && &e[5] == "b")
+            .count()
+            == 4
+    });
+    let st = r.wait();
+    assert!(st.success(), "{st}");
+    crate::common::assert_one_row_per_tick(&out2, 201);
+    assert_eq!(summary(&out2)["hosts"][0]["lost"], true);
+    assert_nothing_left(r.pid());
+    b.assert_nothing_left();
+
+    // The link back, and c's agent again: both serve a later run.
+    b.link(true);
+    c.start_agent(&key, &[]);
+    let out3 = out_of(&dir, "again");
+    let o = run(&[
+        "run", "--robots", "12", "--steps", "20", "--host", &hb, "--host", &hc, "--secret-file",
+        key.to_str().unwrap(), "--out", out3.to_str().unwrap(),
+    ]);
+    assert!(o.status.success());
+    assert_eq!(summary(&out3)["final"]["alive"], 12);
+    b.assert_nothing_left();
+    c.assert_nothing_left();
+}
