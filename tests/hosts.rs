@@ -58,7 +58,7 @@ fn a_host_obeys_only_the_secret_and_a_valid_scenario_and_drops_garbage() {
     let base = ["run", "--robots", "8", "--steps", "20", "--host", &host];
 
     // Wrong secret: refused and logged on the host, nothing started there.
-    let out = out_of(&dir, "wrong");
+    let out = out_of(&dir, "wrong-run");
     let mut a = base.to_vec();
     a.extend(["--secret-file", wrong.to_str().unwrap(), "--out", out.to_str().unwrap()]);
     let o = run(&a);
