@@ -19,7 +19,7 @@ fn forty_robots_split_twenty_and_twenty_give_the_poses_of_one_host_and_of_inproc
     let dir = scratch("hosts-lockstep");
     let key = secret(&dir, "secret", SECRET);
     let mut b = Machine::new("b", &dir);
-    b.start_agent(&key, &[]);
+    b.start_agent(&key, None);
     for algorithm in ["improved", "alpha"] {
         let common = ["--robots", "40", "--steps", "60", "--algorithm", algorithm];
         let host = b.host_flag(20);
@@ -53,7 +53,7 @@ fn a_host_obeys_only_the_secret_and_a_valid_scenario_and_drops_garbage() {
     let key = secret(&dir, "secret", SECRET);
     let wrong = secret(&dir, "wrong", "another-secret-of-enough-length\n");
     let mut b = Machine::new("b", &dir);
-    b.start_agent(&key, &[]);
+    b.start_agent(&key, None);
     let host = b.host_flag(4);
     let base = ["run", "--robots", "8", "--steps", "20", "--host", &host];
 
@@ -117,6 +117,7 @@ fn a_host_obeys_only_the_secret_and_a_valid_scenario_and_drops_garbage() {
             scenario,
             ids,
             timing: timing.into(),
+            clock_offset_ns: 0,
         });
         let reply = decode_reply(&ask(&session, &order, seal(&good, "b", c, &start)).unwrap());
         assert!(
@@ -174,8 +175,8 @@ fn remote_deaths_are_detected_and_a_lost_host_loses_only_its_robots() {
     let key = secret(&dir, "secret", SECRET);
     let mut b = Machine::new("b", &dir);
     let mut c = Machine::new("c", &dir);
-    b.start_agent(&key, &[]);
-    c.start_agent(&key, &[]);
+    b.start_agent(&key, None);
+    c.start_agent(&key, None);
     let (hb, hc) = (b.host_flag(4), c.host_flag(4));
     let out = out_of(&dir, "faults");
     let mut r = Running::start(&[
@@ -254,7 +255,7 @@ fn remote_deaths_are_detected_and_a_lost_host_loses_only_its_robots() {
 
     // The link back, and c's agent again: both serve a later run.
     b.link(true);
-    c.start_agent(&key, &[]);
+    c.start_agent(&key, None);
     let out3 = out_of(&dir, "again");
     let o = run(&[
         "run", "--robots", "12", "--steps", "20", "--host", &hb, "--host", &hc, "--secret-file",
@@ -264,4 +265,63 @@ fn remote_deaths_are_detected_and_a_lost_host_loses_only_its_robots() {
     assert_eq!(summary(&out3)["final"]["alive"], 12);
     b.assert_nothing_left();
     c.assert_nothing_left();
+}
+
+/// The median of a column of `metrics.csv` over ticks where it is above zero.
+fn median_of(dir: &std::path::Path, column: &str) -> f64 {
+    let mut r = csv::Reader::from_path(dir.join("metrics.csv")).unwrap();
+    let at = r.headers().unwrap().iter().position(|h| h == column).unwrap();
+    let mut v: Vec<f64> = r
+        .records()
+        .map(|x| x.unwrap()[at].parse::<f64>().unwrap())
+        .filter(|&x| x > 0.0)
+        .collect();
+    assert!(v.len() > 50, "{column}: only {} ticks with a value", v.len());
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+#[test]
+fn async_over_a_delayed_link_measures_the_delay_and_the_hosts_clock_offset() {
+    let dir = scratch("hosts-async");
+    let key = secret(&dir, "secret", SECRET);
+    // The host's clock 5 s ahead of ours.
+    let mut b = Machine::new("b", &dir);
+    b.start_agent(&key, Some(5));
+    let direct = b.host_flag(8);
+    let relay = crate::netns::DelayRelay::start(&format!("{}:{}", b.addr, crate::netns::PORT), 2000, 1000);
+    let delayed_host = format!("b={}:8", relay.endpoint);
+    let run_async = |name: &str, host: &str| {
+        let out = out_of(&dir, name);
+        let o = run(&[
+            // Physics at 1 kHz: an action late by the delay lands at most 1 ms later than
+            // that (at 50 Hz it would lose a whole 20 ms step).
+            "run", "--robots", "8", "--steps", "3000", "--timing", "async", "--physics-hz",
+            "1000", "--sense-hz", "500", "--host", host,
+            "--secret-file", key.to_str().unwrap(), "--out", out.to_str().unwrap(),
+        ]);
+        assert!(o.status.success());
+        assert_eq!(summary(&out)["reason"], "completed");
+        out
+    };
+    let plain = run_async("plain", &direct);
+    let delayed = run_async("delayed", &delayed_host);
+    for out in [&plain, &delayed] {
+        let h = &summary(out)["hosts"][0];
+        let off = h["clock_offset_ns"].as_i64().unwrap();
+        let unc = h["clock_uncertainty_ns"].as_i64().unwrap();
+        // The estimate's bound holds by construction; 5 s ± what a ping round trip allows.
+        assert!((off - 5_000_000_000).abs() <= unc + 1_000, "offset {off} ± {unc}");
+        assert!(unc < 20_000_000, "uncertainty {unc} ns");
+    }
+    // Every robot is on b: each applied action came back over the link, 2 ms later
+    // through the relay. Tolerance -1/+1.5 ms (the delay's jitter is ±1 ms; medians of
+    // 3000 ticks).
+    let (before, after) = (median_of(&plain, "aoi_p50_us"), median_of(&delayed, "aoi_p50_us"));
+    let rise = after - before;
+    assert!(
+        (1000.0..=3500.0).contains(&rise),
+        "median age of information rose {rise} µs ({before} → {after})"
+    );
+    b.assert_nothing_left();
 }

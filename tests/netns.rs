@@ -91,9 +91,10 @@ impl Machine {
         format!("{}={}:{share}", self.name, self.endpoint())
     }
 
-    /// Starts `supervisor host` inside, with a private `/dev/shm`; `env` is added to its
-    /// environment. Waits until it listens.
-    pub fn start_agent(&mut self, secret: &Path, env: &[(&str, &str)]) {
+    /// Starts `supervisor host` inside, with a private `/dev/shm`, and with a clock
+    /// `clock_ahead_s` seconds ahead of ours when given (a time namespace: the agent and
+    /// its robots all read the moved `CLOCK_MONOTONIC`). Waits until it listens.
+    pub fn start_agent(&mut self, secret: &Path, clock_ahead_s: Option<u32>) {
         let exe = bin_dir().join("supervisor");
         let script = format!(
             "mount -t tmpfs tmpfs /dev/shm && exec '{}' host --listen tcp/{}:{PORT} --name {} --secret-file '{}'",
@@ -108,14 +109,15 @@ impl Machine {
             .open(&self.log)
             .unwrap();
         let mut c = Command::new("ip");
-        c.args(["netns", "exec", &self.ns, "unshare", "--mount", "--propagation", "private"])
-            .args(["sh", "-c", &script])
+        c.args(["netns", "exec", &self.ns, "unshare", "--mount", "--propagation", "private"]);
+        if let Some(s) = clock_ahead_s {
+            // A time namespace holds only the children of who made it.
+            c.args(["--time", "--monotonic", &s.to_string(), "--fork", "--kill-child"]);
+        }
+        c.args(["sh", "-c", &script])
             .stdin(Stdio::null())
             .stdout(Stdio::null())
             .stderr(log);
-        for (k, v) in env {
-            c.env(k, v);
-        }
         self.agent = Some(c.spawn().expect("starting the host agent"));
         let log = self.log.clone();
         eventually("the host agent listens", Duration::from_secs(20), || {
@@ -123,9 +125,21 @@ impl Machine {
         });
     }
 
-    /// The agent's pid.
+    /// The agent's pid (the child of `unshare --fork`, when it forked).
     pub fn agent_pid(&self) -> u32 {
-        self.agent.as_ref().expect("agent running").id()
+        let pid = self.agent.as_ref().expect("agent running").id();
+        let comm = std::fs::read_to_string(format!("/proc/{pid}/comm")).unwrap_or_default();
+        if comm.trim() != "unshare" {
+            return pid;
+        }
+        let mut found = None;
+        eventually("the forked agent", Duration::from_secs(10), || {
+            let kids = std::fs::read_to_string(format!("/proc/{pid}/task/{pid}/children"))
+                .unwrap_or_default();
+            found = kids.split_whitespace().next().and_then(|k| k.parse().ok());
+            found.is_some()
+        });
+        found.unwrap()
     }
 
     /// What the agent logged so far.
@@ -185,6 +199,7 @@ impl Machine {
     }
 
     /// Stops the agent with SIGTERM and reaps it (killed after 10 s).
+    #[allow(dead_code)]
     pub fn stop_agent(&mut self) {
         if let Some(mut a) = self.agent.take() {
             crate::common::signal_pid(a.id(), nix::sys::signal::Signal::SIGTERM);
@@ -201,21 +216,6 @@ impl Machine {
     pub fn link(&self, up: bool) {
         ip(&["link", "set", &self.link, if up { "up" } else { "down" }]);
     }
-
-    /// Delays what the machine sends by `delay`, ± `jitter` (netem, on its end).
-    pub fn delay_outgoing(&self, delay: &str, jitter: &str) {
-        let peer = self.link.replace('v', "p");
-        let out = Command::new("ip")
-            .args(["netns", "exec", &self.ns, "tc", "qdisc", "add", "dev", &peer])
-            .args(["root", "netem", "delay", delay, jitter])
-            .output()
-            .expect("running tc (install iproute2)");
-        assert!(
-            out.status.success(),
-            "tc netem: {}",
-            String::from_utf8_lossy(&out.stderr)
-        );
-    }
 }
 
 impl Drop for Machine {
@@ -229,5 +229,98 @@ impl Drop for Machine {
             .args(["netns", "del", &self.ns])
             .stderr(Stdio::null())
             .status();
+    }
+}
+
+/// A TCP relay on this machine that passes bytes on to `target` at once one way and
+/// `delay_us` ± `jitter_us` (uniform, order kept) late the other way (what the target
+/// sends). A real delay in the link's path: this test kernel has no `sch_netem`.
+pub struct DelayRelay {
+    /// `tcp/127.0.0.1:PORT` to connect to instead of the target.
+    pub endpoint: String,
+    stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
+}
+
+impl DelayRelay {
+    /// Starts relaying to `target` (`ADDRESS:PORT`).
+    pub fn start(target: &str, delay_us: u64, jitter_us: u64) -> Self {
+        use std::io::{Read, Write};
+        use std::net::{TcpListener, TcpStream};
+        use std::sync::atomic::AtomicBool;
+        use std::sync::Arc;
+        use std::time::Instant;
+        let listener = TcpListener::bind("127.0.0.1:0").unwrap();
+        listener.set_nonblocking(true).unwrap();
+        let endpoint = format!("tcp/{}", listener.local_addr().unwrap());
+        let stop = Arc::new(AtomicBool::new(false));
+        let (target, halt) = (target.to_string(), Arc::clone(&stop));
+        std::thread::spawn(move || {
+            let mut seed = 0x9E37_79B9_7F4A_7C15u64;
+            while !halt.load(Ordering::Relaxed) {
+                let Ok((inbound, _)) = listener.accept() else {
+                    std::thread::sleep(Duration::from_millis(5));
+                    continue;
+                };
+                inbound.set_nonblocking(false).unwrap();
+                let Ok(outbound) = TcpStream::connect(&target) else {
+                    continue;
+                };
+                let _ = inbound.set_nodelay(true);
+                let _ = outbound.set_nodelay(true);
+                // Ours → target: at once.
+                let (mut from, mut to) = (inbound.try_clone().unwrap(), outbound.try_clone().unwrap());
+                std::thread::spawn(move || {
+                    let mut buf = vec![0u8; 65536];
+                    while let Ok(n) = from.read(&mut buf) {
+                        if n == 0 || to.write_all(&buf[..n]).is_err() {
+                            break;
+                        }
+                    }
+                    let _ = to.shutdown(std::net::Shutdown::Both);
+                });
+                // Target → ours: each chunk held until its time, never before the last.
+                let (tx, rx) = std::sync::mpsc::channel::<(Instant, Vec<u8>)>();
+                let (mut from, mut to) = (outbound, inbound);
+                seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+                let mut rng = seed;
+                std::thread::spawn(move || {
+                    let mut last = Instant::now();
+                    let mut buf = vec![0u8; 65536];
+                    while let Ok(n) = from.read(&mut buf) {
+                        if n == 0 {
+                            break;
+                        }
+                        rng ^= rng << 13;
+                        rng ^= rng >> 7;
+                        rng ^= rng << 17;
+                        let spread = 2 * jitter_us + 1;
+                        let d = delay_us + (rng % spread) - jitter_us;
+                        last = last.max(Instant::now() + Duration::from_micros(d));
+                        if tx.send((last, buf[..n].to_vec())).is_err() {
+                            break;
+                        }
+                    }
+                });
+                std::thread::spawn(move || {
+                    for (at, bytes) in rx {
+                        let now = Instant::now();
+                        if at > now {
+                            std::thread::sleep(at - now);
+                        }
+                        if to.write_all(&bytes).is_err() {
+                            break;
+                        }
+                    }
+                    let _ = to.shutdown(std::net::Shutdown::Both);
+                });
+            }
+        });
+        Self { endpoint, stop }
+    }
+}
+
+impl Drop for DelayRelay {
+    fn drop(&mut self) {
+        self.stop.store(true, Ordering::Relaxed);
     }
 }

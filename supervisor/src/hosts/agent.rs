@@ -37,10 +37,6 @@ use zenoh::Wait;
 /// How long one wait may block before the loops look at everything again.
 const WAKE_BOUND: Duration = Duration::from_millis(20);
 
-/// Test-only: added to this agent's clock readings (ns), to stand for a machine whose
-/// clock is off. Not for use outside tests.
-pub const TEST_CLOCK_OFFSET_ENV: &str = "SWARM_TEST_ONLY_CLOCK_OFFSET_NS";
-
 /// `CLOCK_MONOTONIC` now, ns.
 pub fn monotonic_ns() -> u64 {
     use nix::time::{clock_gettime, ClockId};
@@ -73,14 +69,10 @@ pub fn serve(cfg: &HostConfig) -> Result<()> {
         );
     }
     let session = crate::hosts::net::listen(&cfg.listen)?;
-    let clock_skew: i64 = std::env::var(TEST_CLOCK_OFFSET_ENV)
-        .ok()
-        .and_then(|v| v.parse().ok())
-        .unwrap_or(0);
     let _clock = session
         .declare_queryable(host_key(&cfg.name, "clock"))
         .callback(move |q| {
-            let now = monotonic_ns().saturating_add_signed(clock_skew);
+            let now = monotonic_ns();
             let _ = q.reply(q.key_expr().clone(), now.to_le_bytes().to_vec()).wait();
         })
         .wait()
@@ -211,7 +203,11 @@ fn check_start(start: &Start) -> Result<(Scenario, RobotTiming), String> {
     let s: Scenario =
         serde_json::from_str(&start.scenario).map_err(|e| format!("scenario: {e}"))?;
     s.validate().map_err(|e| format!("scenario: {e}"))?;
-    let timing = RobotTiming::from_attribute(&start.timing)?;
+    let mut timing = RobotTiming::from_attribute(&start.timing)?;
+    timing.clock.epoch_ns = timing
+        .clock
+        .epoch_ns
+        .saturating_add_signed(start.clock_offset_ns);
     if start.ids.is_empty() {
         return Err("ids: empty".into());
     }

@@ -286,6 +286,7 @@ pub fn run() -> Result<()> {
         scenario: input.scenario.clone(),
         ids: input.ids.clone(),
         timing,
+        clock_offset_ns: offset.map_or(0, |o| o.offset_ns),
     });
     let _medium_token = session
         .liveliness()

@@ -132,6 +132,9 @@ pub struct Start {
     pub ids: Vec<u32>,
     /// The robots' timing as the medium set it (the `frame/<id>` attribute, JSON).
     pub timing: String,
+    /// The host's clock minus the medium's, as estimated: the host moves the run clock's
+    /// epoch by it, so its robots' stamps differ from the medium's time by exactly this.
+    pub clock_offset_ns: i64,
 }
 
 /// A sealed order: who it is for is in the MAC, not in the message.
@@ -387,6 +390,7 @@ mod tests {
             scenario: "{}".into(),
             ids: vec![3, 4],
             timing: "{}".into(),
+            clock_offset_ns: -5,
         })
     }
 
