@@ -325,3 +325,43 @@ fn async_over_a_delayed_link_measures_the_delay_and_the_hosts_clock_offset() {
     );
     b.assert_nothing_left();
 }
+
+#[test]
+fn remote_robots_obey_pause_resume_kill_and_respawn_orders() {
+    let dir = scratch("hosts-orders");
+    let key = secret(&dir, "secret", SECRET);
+    let mut b = Machine::new("b", &dir);
+    b.start_agent(&key, None);
+    let host = b.host_flag(4);
+    let out = out_of(&dir, "orders");
+    // Robots 4..8 on b: 5 paused, 6 killed and respawned.
+    let o = run(&[
+        "run", "--robots", "8", "--steps", "80", "--deadline-ms", "100", "--pause", "5@10+20",
+        "--kill", "6@15", "--respawn-after", "10", "--host", &host, "--secret-file",
+        key.to_str().unwrap(), "--out", out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success());
+    let s = summary(&out);
+    assert_eq!(s["reason"], "completed");
+    assert_eq!(s["final"]["alive"], 8, "the respawned robot is back");
+    let events = csv_rows(&out.join("events.csv"));
+    let seen = |kind: &str, robot: &str| {
+        events
+            .iter()
+            .any(|e| &e[3] == kind && &e[2] == robot && &e[5] == "b")
+    };
+    for (kind, robot) in [
+        ("pause", "5"),
+        ("resume", "5"),
+        ("kill", "6"),
+        ("death", "6"),
+        ("respawn", "6"),
+    ] {
+        assert!(seen(kind, robot), "no {kind} of robot {robot} on b: {events:?}");
+    }
+    assert!(
+        s["deadline_misses"].as_u64().unwrap() >= 15,
+        "the paused remote robot missed its ticks"
+    );
+    b.assert_nothing_left();
+}
