@@ -24,13 +24,17 @@
 //!    system's `affinity = auto` would pin) and through iceoryx2 events (the former wake-up
 //!    path, as a second reference), and the full system's ratio to them;
 //! 5. one frame medium → robot → medium over iceoryx2 (events + WaitSet, and busy
-//!    polling) against a Unix domain socket, at 64 B, 4 KiB and 64 KiB.
+//!    polling) against a Unix domain socket, at 64 B, 4 KiB and 64 KiB;
+//! 6. a Python controller against the Rust one;
+//! 7. robots on another host: a network namespace with its own `/dev/shm` and a
+//!    `supervisor host` in it (needs root, as CI has), one host against N/2 + N/2, the
+//!    CPU per relayed frame, and a Zenoh TCP round trip next to part 5's.
 //!
 //! The child processes of parts 4 and 5 are this executable, re-executed with
 //! `SWARM_BENCH_CHILD` set. Every child is reaped and every iceoryx2 and doorbell file is
 //! removed; the bench checks and reports that at the end.
 //!
-//! Options after `--`: `--quick`; `--only system,memory,floor,frames` to run some parts;
+//! Options after `--`: `--quick`; `--only system,memory,floor,frames,python,hosts` to run some parts;
 //! `--reps K` to override the repetitions of part 1; `--no-build` to use the binaries
 //! already in `target/release` instead of running `cargo build --release` first;
 //! `--sizes 20,100` to measure only these fleet sizes (parts 1, 3 and 4).
@@ -40,7 +44,8 @@
 //! - [`plan`]: the options above, turned into what to measure;
 //! - [`setup`]: the binaries, the file-descriptor limit, the scratch folder, the load;
 //! - [`system`] (part 1), [`startup`] (part 2), [`memory`] (part 3), [`floor`] (part 4),
-//!   [`frames`] (part 5): each measures its part, and prints its table and its targets;
+//!   [`frames`] (part 5), [`python`] (part 6), [`hosts`] (part 7): each measures its
+//!   part, and prints its table and its targets;
 //! - [`common`]: what the parts share: starting K child processes of this executable and
 //!   reaping them, timing rounds and round trips, CPU pinning, signals;
 //! - [`leftovers`]: what a run or the bench left on the machine;
@@ -49,6 +54,7 @@
 mod common;
 mod floor;
 mod frames;
+mod hosts;
 mod leftovers;
 mod memory;
 mod plan;
@@ -117,7 +123,10 @@ fn run_all(plan: &Plan, report: &mut Report) -> Result<()> {
     let _ = std::fs::remove_dir_all(&scratch);
     std::fs::create_dir_all(&scratch)?;
     let result = (|| -> Result<()> {
-        let needs_bins = plan.wants("system") || plan.wants("memory") || plan.wants("python");
+        let needs_bins = plan.wants("system")
+            || plan.wants("memory")
+            || plan.wants("python")
+            || plan.wants("hosts");
         let ctx = setup::Ctx::new(plan, needs_bins, &scratch)?;
         if plan.wants("system") {
             report.load.push(("system".into(), setup::loadavg()));
@@ -138,6 +147,10 @@ fn run_all(plan: &Plan, report: &mut Report) -> Result<()> {
         if plan.wants("python") {
             report.load.push(("python".into(), setup::loadavg()));
             python::run(plan, &ctx, report);
+        }
+        if plan.wants("hosts") {
+            report.load.push(("hosts".into(), setup::loadavg()));
+            hosts::run(plan, &ctx, report);
         }
         Ok(())
     })();
@@ -161,6 +174,7 @@ fn child_main(role: &str) -> i32 {
         "frames-spin" => frames::child_iox(true),
         "frames-bell" => frames::child_bell(),
         "frames-uds" => frames::child_uds(),
+        "hosts-echo" => hosts::child_echo(),
         other => Err(anyhow!("unknown child role {other:?}")),
     };
     match r {

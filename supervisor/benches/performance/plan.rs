@@ -24,6 +24,10 @@ pub struct Plan {
     pub floor: Vec<u32>,
     pub floor_secs: f64,
     pub frame_round_trips: usize,
+    /// Fleet sizes of part 7 (one host against two).
+    pub hosts: Vec<u32>,
+    /// Steps of a part-7 run.
+    pub hosts_steps: u64,
 }
 
 impl Plan {
@@ -41,7 +45,7 @@ impl Plan {
         let parts = value("--only")
             .map(|v| v.split(',').map(str::to_string).collect())
             .unwrap_or_else(|| {
-                ["system", "memory", "floor", "frames", "python"]
+                ["system", "memory", "floor", "frames", "python", "hosts"]
                     .map(String::from)
                     .to_vec()
             });
@@ -67,6 +71,8 @@ impl Plan {
                 floor: vec![8],
                 floor_secs: 0.2,
                 frame_round_trips: 400,
+                hosts: vec![8],
+                hosts_steps: 20,
             }
         } else if quick {
             Self {
@@ -84,6 +90,8 @@ impl Plan {
                 floor: vec![8, 20],
                 floor_secs: 0.5,
                 frame_round_trips: 3000,
+                hosts: vec![40],
+                hosts_steps: 200,
             }
         } else {
             Self {
@@ -101,6 +109,8 @@ impl Plan {
                 floor: vec![8, 20, 100, 500, 1000],
                 floor_secs: 2.0,
                 frame_round_trips: 20_000,
+                hosts: vec![40, 200],
+                hosts_steps: 500,
             }
         };
         if let Some(n) = sizes {

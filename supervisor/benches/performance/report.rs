@@ -4,11 +4,12 @@
 
 use super::floor::{BellRow, FloorRow};
 use super::frames::FrameRow;
+use super::hosts::{EchoRow, HostRow};
 use super::memory::MemRow;
 use super::plan::Plan;
 use super::python::PyRow;
 use super::system::SystemRow;
-use super::{floor, frames, memory, python, startup, system};
+use super::{floor, frames, hosts, memory, python, startup, system};
 use shared::ipc;
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
@@ -25,6 +26,8 @@ pub struct Report {
     pub bell: Vec<BellRow>,
     pub frames: Vec<FrameRow>,
     pub python: Vec<PyRow>,
+    pub hosts: Vec<HostRow>,
+    pub host_echo: Vec<EchoRow>,
     pub leftovers: Vec<String>,
     pub failures: Vec<String>,
     pub supervisor_pids: Vec<u32>,
@@ -157,6 +160,9 @@ impl Report {
         if !self.python.is_empty() {
             python::table(self, &mut o);
         }
+        if !self.hosts.is_empty() || !self.host_echo.is_empty() {
+            hosts::table(self, &mut o);
+        }
         let _ = writeln!(o, "## RLIMIT_NOFILE\n\n{}\n", self.nofile);
         let _ = writeln!(o, "## Targets\n");
         let _ = writeln!(o, "| target | measured | |\n|---|---|---|");
@@ -166,6 +172,7 @@ impl Report {
         memory::targets(self, &mut t);
         floor::targets(self, &mut t);
         frames::targets(self, &mut t);
+        hosts::targets(self, &mut t);
         let _ = writeln!(o, "\n## Left behind\n");
         if self.leftovers.is_empty() {
             let _ = writeln!(o, "Nothing: every child reaped, no zombie, no iceoryx2 or doorbell file of the bench or of its {} supervisor runs in /dev/shm (iceoryx2's root {} included).", self.supervisor_pids.len(), ipc::ROOT_PATH);

@@ -12,8 +12,8 @@
 //! file of the run goes. It serves one run at a time.
 
 use crate::hosts::protocol::{
-    decode_frame, encode_action, encode_reply, host_key, id_of_key, run_key, unseal, valid_name,
-    Order, Reply, Secret, Start,
+    decode_frame, encode_action, encode_reply, host_key, id_of_key, own_cpu_seconds, run_key,
+    unseal, valid_name, Order, Reply, Secret, Start,
 };
 use anyhow::{anyhow, Context, Result};
 use iceoryx2::prelude::*;
@@ -181,9 +181,13 @@ fn obey(
             match other {
                 Order::End => {
                     let invalid = r.invalid.load(Ordering::Relaxed);
+                    let cpu_seconds = own_cpu_seconds() - r.cpu_at_start;
                     eprintln!("host {}: run {} ended; {invalid} invalid messages dropped", cfg.name, r.run);
                     run.take().map(HostRun::end);
-                    Reply::Ended { invalid }
+                    Reply::Ended {
+                        invalid,
+                        cpu_seconds,
+                    }
                 }
                 Order::Kill(id) => r.signal(id, nix::sys::signal::Signal::SIGKILL),
                 Order::Pause(id) => r.signal(id, nix::sys::signal::Signal::SIGSTOP),
@@ -254,6 +258,7 @@ struct HostRun {
     robots: BTreeMap<u32, Robot>,
     retired: Vec<Child>,
     counter: u64,
+    cpu_at_start: f64,
     invalid: Arc<AtomicU64>,
     stop: Arc<AtomicBool>,
     medium_lost: Arc<AtomicBool>,
@@ -315,6 +320,7 @@ impl HostRun {
             robots: BTreeMap::new(),
             retired: vec![],
             counter,
+            cpu_at_start: own_cpu_seconds(),
             invalid,
             stop,
             medium_lost,

@@ -17,8 +17,8 @@
 
 use crate::hosts::clock::{estimate, Offset};
 use crate::hosts::protocol::{
-    decode_action, decode_reply, encode_frame, host_key, id_of_key, run_key, seal, Order, Reply,
-    Secret, Start,
+    decode_action, decode_reply, encode_frame, host_key, id_of_key, own_cpu_seconds, run_key, seal,
+    Order, Reply, Secret, Start,
 };
 use anyhow::{anyhow, bail, Context, Result};
 use robot_agent::port::{ActionOutbox, FrameInbox};
@@ -211,14 +211,16 @@ pub fn run() -> Result<()> {
     let stop = Arc::new(AtomicBool::new(false));
     let invalid = Arc::new(AtomicU64::new(0));
     let offset_ns = Arc::new(AtomicU64::new(0));
+    let relayed = Arc::new(AtomicU64::new(0));
 
     // The frames side first: it learns the run's timing from the medium's services.
     let (timing_tx, timing_rx) = mpsc::channel::<Result<String>>();
     let (publish_tx, publish_rx) = mpsc::channel::<zenoh::Session>();
     let frames = {
         let (input, bell, stop) = (input.clone(), Arc::clone(&bell), Arc::clone(&stop));
+        let relayed = Arc::clone(&relayed);
         std::thread::spawn(move || {
-            if let Err(e) = frames_out(&input, &bell, &stop, &timing_tx, &publish_rx) {
+            if let Err(e) = frames_out(&input, &bell, &stop, &relayed, &timing_tx, &publish_rx) {
                 let _ = timing_tx.send(Err(e));
             }
         })
@@ -391,12 +393,15 @@ pub fn run() -> Result<()> {
             say("lost");
         }
     }
-    let host_invalid = if host_gone {
-        0
+    let (host_invalid, host_cpu) = if host_gone {
+        (0, 0.0)
     } else {
         match orders.send(&Order::End) {
-            Ok(Reply::Ended { invalid }) => invalid,
-            _ => 0,
+            Ok(Reply::Ended {
+                invalid,
+                cpu_seconds,
+            }) => (invalid, cpu_seconds),
+            _ => (0, 0.0),
         }
     };
     stop.store(true, Ordering::Relaxed);
@@ -408,8 +413,10 @@ pub fn run() -> Result<()> {
         .unwrap_or_else(|e| e.into_inner())
         .close();
     say(&format!(
-        "ended {host_invalid} {}",
-        invalid.load(Ordering::Relaxed)
+        "ended {host_invalid} {} {host_cpu} {} {}",
+        invalid.load(Ordering::Relaxed),
+        own_cpu_seconds(),
+        relayed.load(Ordering::Relaxed)
     ));
     let _ = session.close().wait();
     Ok(())
@@ -420,6 +427,7 @@ fn frames_out(
     input: &BridgeInput,
     bell: &Doorbell,
     stop: &AtomicBool,
+    relayed: &AtomicU64,
     timing: &mpsc::Sender<Result<String>>,
     session: &mpsc::Receiver<zenoh::Session>,
 ) -> Result<()> {
@@ -453,6 +461,7 @@ fn frames_out(
         for (k, (id, inbox)) in inboxes.iter().enumerate() {
             let publisher = &publishers[k];
             let ended = inbox.drain(&mut invalid, |f| {
+                relayed.fetch_add(1, Ordering::Relaxed);
                 buf.clear();
                 encode_frame(f, &mut buf);
                 publisher

@@ -200,6 +200,8 @@ pub enum Reply {
     Ended {
         /// Frames, orders and other messages dropped.
         invalid: u64,
+        /// CPU time the agent spent during the run (its own, not its robots'), s.
+        cpu_seconds: f64,
     },
 }
 
@@ -379,6 +381,14 @@ pub fn decode_action(bytes: &[u8]) -> Result<Action, Malformed> {
     Ok(a)
 }
 
+/// CPU time (user + system) this process has used so far, s.
+pub fn own_cpu_seconds() -> f64 {
+    nix::sys::resource::getrusage(nix::sys::resource::UsageWho::RUSAGE_SELF).map_or(0.0, |u| {
+        let t = |v: nix::sys::time::TimeVal| v.tv_sec() as f64 + v.tv_usec() as f64 * 1e-6;
+        t(u.user_time()) + t(u.system_time())
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -465,3 +475,4 @@ mod tests {
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }
+

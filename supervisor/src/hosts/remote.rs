@@ -149,13 +149,16 @@ impl Remote {
 
     fn note(&mut self, line: &str) {
         if let Some(rest) = line.strip_prefix("ended ") {
-            let v: Vec<u64> = rest
+            let v: Vec<f64> = rest
                 .split_whitespace()
                 .filter_map(|x| x.parse().ok())
                 .collect();
-            if let [h, b] = v[..] {
-                self.report.invalid_messages_host = h;
-                self.report.invalid_messages_bridge = b;
+            if let [h, b, host_cpu, bridge_cpu, frames] = v[..] {
+                self.report.invalid_messages_host = h as u64;
+                self.report.invalid_messages_bridge = b as u64;
+                self.report.host_cpu_seconds = host_cpu;
+                self.report.bridge_cpu_seconds = bridge_cpu;
+                self.report.frames_relayed = frames as u64;
             }
         }
     }

@@ -189,6 +189,12 @@ pub struct HostReport {
     pub invalid_messages_host: u64,
     /// Messages from the host the bridge dropped as invalid.
     pub invalid_messages_bridge: u64,
+    /// Frames the bridge relayed to the host.
+    pub frames_relayed: u64,
+    /// CPU time of the bridge process (this machine), s.
+    pub bridge_cpu_seconds: f64,
+    /// CPU time of the host agent during the run (not its robots'), s.
+    pub host_cpu_seconds: f64,
 }
 
 /// Detection latency of injected kills: kill sent → death seen in the truth.

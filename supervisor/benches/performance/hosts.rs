@@ -1,0 +1,305 @@
+//! Part 7: robots on another machine. A network namespace with its own `/dev/shm` stands
+//! for the second host (veth link, no added delay), its `supervisor host` reached over
+//! Zenoh TCP. Side by side in one run: lockstep ticks/s of N robots on one host and of
+//! N/2 + N/2 split over the two; the CPU the bridge and the host agent spend per relayed
+//! frame; and one payload's round trip bench → echo in the namespace → bench over Zenoh
+//! TCP at 64 B, 4 KiB and a full frame (as the bridge encodes it), next to part 5's
+//! iceoryx2 + doorbell round trip of the same size when part 4 ran.
+
+use super::common::{stop_child, wait_timeout, CHILD_ENV};
+use super::leftovers;
+use super::plan::Plan;
+use super::report::{median, percentiles, Report, Stats};
+use super::setup::Ctx;
+use super::system::SupervisorRun;
+use anyhow::{bail, Context, Result};
+use std::fmt::Write as _;
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+use zenoh::Wait;
+
+const SECRET: &str = "the-bench-secret-of-part-seven\n";
+const PORT: u16 = 7447;
+const ECHO_PORT: u16 = 7448;
+
+pub struct HostRow {
+    pub n: u32,
+    pub one: Vec<f64>,
+    pub split: Vec<f64>,
+    /// µs of CPU per relayed frame: bridge, host agent.
+    pub bridge_us: Vec<f64>,
+    pub agent_us: Vec<f64>,
+}
+
+pub struct EchoRow {
+    pub size: usize,
+    pub zenoh: Stats,
+}
+
+/// A network namespace linked to this one, deleted on drop.
+struct Machine {
+    ns: String,
+    link: String,
+    addr: String,
+    agent: Option<Child>,
+}
+
+fn ip(args: &[&str]) -> Result<()> {
+    let out = Command::new("ip").args(args).output().context("running ip (iproute2)")?;
+    if !out.status.success() {
+        bail!(
+            "ip {}: {} (part 7 needs root for network namespaces)",
+            args.join(" "),
+            String::from_utf8_lossy(&out.stderr).trim()
+        );
+    }
+    Ok(())
+}
+
+impl Machine {
+    fn new() -> Result<Self> {
+        let pid = std::process::id();
+        let (ns, link, peer) = (format!("swb{pid}n"), format!("swb{pid}v"), format!("swb{pid}p"));
+        let net = 200 + pid % 50;
+        let m = Self {
+            ns: ns.clone(),
+            link: link.clone(),
+            addr: format!("10.214.{net}.2"),
+            agent: None,
+        };
+        ip(&["netns", "add", &ns])?;
+        ip(&["link", "add", &link, "type", "veth", "peer", "name", &peer])?;
+        ip(&["link", "set", &peer, "netns", &ns])?;
+        ip(&["addr", "add", &format!("10.214.{net}.1/24"), "dev", &link])?;
+        ip(&["link", "set", &link, "up"])?;
+        ip(&["-n", &ns, "addr", "add", &format!("{}/24", m.addr), "dev", &peer])?;
+        ip(&["-n", &ns, "link", "set", &peer, "up"])?;
+        ip(&["-n", &ns, "link", "set", "lo", "up"])?;
+        Ok(m)
+    }
+
+    /// `cmd` inside, with a private `/dev/shm`.
+    fn command(&self, script: &str) -> Command {
+        let mut c = Command::new("ip");
+        c.args(["netns", "exec", &self.ns, "unshare", "--mount", "--propagation", "private"])
+            .args(["sh", "-c", &format!("mount -t tmpfs tmpfs /dev/shm && exec {script}")])
+            .stdin(Stdio::null())
+            .stdout(Stdio::null());
+        c
+    }
+}
+
+impl Drop for Machine {
+    fn drop(&mut self) {
+        if let Some(mut a) = self.agent.take() {
+            let _ = a.kill();
+            let _ = a.wait();
+        }
+        let _ = Command::new("ip").args(["link", "del", &self.link]).stderr(Stdio::null()).status();
+        let _ = Command::new("ip").args(["netns", "del", &self.ns]).stderr(Stdio::null()).status();
+    }
+}
+
+pub fn run(plan: &Plan, ctx: &Ctx, report: &mut Report) {
+    if let Err(e) = measure(plan, ctx, report) {
+        report.fail("hosts part".into(), e);
+    }
+}
+
+fn measure(plan: &Plan, ctx: &Ctx, report: &mut Report) -> Result<()> {
+    let mut m = Machine::new()?;
+    let secret = ctx.scratch.join("host-secret");
+    std::fs::write(&secret, SECRET)?;
+    std::fs::set_permissions(&secret, std::os::unix::fs::PermissionsExt::from_mode(0o600))?;
+    let log = ctx.scratch.join("host-agent.log");
+    let mut c = m.command(&format!(
+        "'{}' host --listen tcp/{}:{PORT} --name b --secret-file '{}'",
+        ctx.bins.join("supervisor").display(),
+        m.addr,
+        secret.display()
+    ));
+    c.stderr(std::fs::File::create(&log)?);
+    m.agent = Some(c.spawn().context("starting the host agent")?);
+    let t0 = Instant::now();
+    while !std::fs::read_to_string(&log)?.contains("waiting for a run") {
+        if t0.elapsed() > Duration::from_secs(20) {
+            bail!("the host agent did not come up: {}", std::fs::read_to_string(&log)?);
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    for &n in &plan.hosts {
+        eprintln!("bench: {n} robots on one host and split over two");
+        let mut row = HostRow {
+            n,
+            one: vec![],
+            split: vec![],
+            bridge_us: vec![],
+            agent_us: vec![],
+        };
+        let host = format!("b=tcp/{}:{PORT}:{}", m.addr, n / 2);
+        for _ in 0..plan.reps {
+            match lockstep(ctx, n, plan.hosts_steps, None, report) {
+                Ok((tps, _)) => row.one.push(tps),
+                Err(e) => report.fail(format!("hosts part, one host, N = {n}"), e),
+            }
+            match lockstep(ctx, n, plan.hosts_steps, Some((&host, &secret)), report) {
+                Ok((tps, h)) => {
+                    row.split.push(tps);
+                    let frames = h["frames_relayed"].as_f64().unwrap_or(0.0).max(1.0);
+                    row.bridge_us.push(h["bridge_cpu_seconds"].as_f64().unwrap_or(f64::NAN) * 1e6 / frames);
+                    row.agent_us.push(h["host_cpu_seconds"].as_f64().unwrap_or(f64::NAN) * 1e6 / frames);
+                }
+                Err(e) => report.fail(format!("hosts part, split, N = {n}"), e),
+            }
+        }
+        report.hosts.push(row);
+    }
+    echo(plan, ctx, &m, report)
+}
+
+/// ticks/s of one lockstep run, and its `hosts[0]` when split.
+fn lockstep(
+    ctx: &Ctx,
+    n: u32,
+    steps: u64,
+    host: Option<(&str, &std::path::Path)>,
+    report: &mut Report,
+) -> Result<(f64, serde_json::Value)> {
+    let mut run = SupervisorRun::start(ctx, n, steps, "iceoryx2", &format!("hosts-{n}"), report, |c| {
+        if let Some((h, s)) = host {
+            c.args(["--host", h, "--secret-file"]).arg(s);
+        }
+    })?;
+    let limit = Duration::from_secs(300);
+    let Some(status) = wait_timeout(&mut run.child, limit)? else {
+        stop_child(&mut run.child, Duration::from_secs(10));
+        bail!("supervisor overran {limit:?}");
+    };
+    leftovers::check_run(run.pid, report);
+    if !status.success() {
+        bail!("supervisor exited with {status}: {}", run.stderr());
+    }
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(run.out.join("summary.json"))?)?;
+    run.remove_files();
+    if s["reason"] != "completed" || s["deadline_misses"] != 0 {
+        bail!("run ended with reason {} and {} deadline misses", s["reason"], s["deadline_misses"]);
+    }
+    Ok((
+        s["ticks_per_second"].as_f64().context("ticks_per_second")?,
+        s["hosts"][0].clone(),
+    ))
+}
+
+/// The encoded size of a frame holding every neighbour and every broadcast entry.
+fn full_frame_bytes() -> usize {
+    use shared::wire::{Broadcast, Frame, MAX_NEIGHBOURS};
+    let mut f = Frame::boxed_zeroed();
+    f.neighbour_count = MAX_NEIGHBOURS as u32;
+    f.broadcast_count = MAX_NEIGHBOURS as u32;
+    for b in f.broadcasts.iter_mut() {
+        *b = Broadcast::empty(0);
+        b.len = MAX_NEIGHBOURS as u32;
+    }
+    let mut out = vec![];
+    supervisor::hosts::protocol::encode_frame(&f, &mut out);
+    out.len()
+}
+
+fn echo(plan: &Plan, ctx: &Ctx, m: &Machine, report: &mut Report) -> Result<()> {
+    let exe = std::env::current_exe()?;
+    let mut c = m.command(&format!("'{}'", exe.display()));
+    c.env(CHILD_ENV, "hosts-echo")
+        .env("SWARM_BENCH_ECHO", format!("tcp/{}:{ECHO_PORT}", m.addr))
+        .stderr(Stdio::inherit());
+    let mut child = c.spawn().context("starting the echo")?;
+    let r = (|| -> Result<()> {
+        let session = supervisor::hosts::net::connect(&format!("tcp/{}:{ECHO_PORT}", m.addr))
+            .or_else(|_| {
+                std::thread::sleep(Duration::from_millis(500));
+                supervisor::hosts::net::connect(&format!("tcp/{}:{ECHO_PORT}", m.addr))
+            })?;
+        let pong = session.declare_subscriber("bench/pong").wait().map_err(|e| anyhow::anyhow!("{e}"))?;
+        let ping = session.declare_publisher("bench/ping").wait().map_err(|e| anyhow::anyhow!("{e}"))?;
+        for size in [64, 4096, full_frame_bytes()] {
+            let payload = vec![0x5au8; size];
+            let mut times = Vec::with_capacity(plan.frame_round_trips);
+            let warm = plan.frame_round_trips / 10 + 1;
+            for k in 0..plan.frame_round_trips + warm {
+                let t0 = Instant::now();
+                ping.put(payload.clone()).wait().map_err(|e| anyhow::anyhow!("{e}"))?;
+                match pong.recv_timeout(Duration::from_secs(2)) {
+                    Ok(Some(_)) => {}
+                    _ => bail!("no echo within 2 s at {size} B"),
+                }
+                if k >= warm {
+                    times.push(t0.elapsed().as_nanos() as u64);
+                }
+            }
+            report.host_echo.push(EchoRow {
+                size,
+                zenoh: percentiles(&mut times),
+            });
+        }
+        let _ = session.close().wait();
+        Ok(())
+    })();
+    let _ = child.kill();
+    let _ = child.wait();
+    let _ = ctx;
+    r
+}
+
+/// The echo in the namespace: every `bench/ping` back as `bench/pong`.
+pub fn child_echo() -> Result<()> {
+    let endpoint = std::env::var("SWARM_BENCH_ECHO")?;
+    let session = supervisor::hosts::net::listen(&endpoint)?;
+    let publisher = session.declare_publisher("bench/pong").wait().map_err(|e| anyhow::anyhow!("{e}"))?;
+    let sub = session.declare_subscriber("bench/ping").wait().map_err(|e| anyhow::anyhow!("{e}"))?;
+    while let Ok(s) = sub.recv() {
+        publisher.put(s.payload().clone()).wait().map_err(|e| anyhow::anyhow!("{e}"))?;
+    }
+    Ok(())
+}
+
+pub fn table(report: &Report, o: &mut String) {
+    let _ = writeln!(o, "## 7. Robots on another host (Zenoh TCP over a veth link to a network namespace, no added delay)\n");
+    let _ = writeln!(o, "| N | one host, ticks/s | N/2 + N/2, ticks/s | one / split | bridge CPU µs per frame | host agent CPU µs per frame |");
+    let _ = writeln!(o, "|---:|---:|---:|---:|---:|---:|");
+    for r in &report.hosts {
+        let (a, b) = (median(&r.one), median(&r.split));
+        let _ = writeln!(
+            o,
+            "| {} | {a:.0} | {b:.0} | {:.2}× | {:.1} | {:.1} |",
+            r.n,
+            a / b,
+            median(&r.bridge_us),
+            median(&r.agent_us)
+        );
+    }
+    let _ = writeln!(o, "\nLockstep, improved, the run's own `ticks_per_second`, medians over the repetitions (the two alternating). CPU per frame: the bridge's whole CPU time and the host agent's during the run, over the frames the bridge relayed (each frame's action comes back through both too).\n");
+    let _ = writeln!(o, "| payload | Zenoh TCP round trip p50 µs | p99 µs | iceoryx2 + doorbell (part 5) p50 µs | p99 µs |");
+    let _ = writeln!(o, "|---:|---:|---:|---:|---:|");
+    for e in &report.host_echo {
+        let local = report.frames.iter().find(|f| f.size == e.size).map(|f| f.bell);
+        let (l50, l99) = local.map_or(("—".into(), "—".into()), |s| {
+            (format!("{:.1}", s.p50_us), format!("{:.1}", s.p99_us))
+        });
+        let _ = writeln!(
+            o,
+            "| {} B | {:.1} | {:.1} | {l50} | {l99} |",
+            e.size, e.zenoh.p50_us, e.zenoh.p99_us
+        );
+    }
+    let _ = writeln!(o, "\nOne payload at a time, bench → echo process in the namespace → bench, {} round trips after a warm-up; the full frame is a frame with every neighbour and broadcast entry as the bridge encodes it (header and valid entries only).\n", report.host_echo.first().map_or(0, |e| e.zenoh.n));
+}
+
+pub fn targets(report: &Report, t: &mut super::report::Targets) {
+    let r = report.hosts.iter().find(|r| r.n == 40);
+    let ratio = r.map(|r| median(&r.one) / median(&r.split));
+    t.row(
+        "two-host lockstep within 3× of one host at 40 robots",
+        ratio.map(|x| format!("{x:.2}× slower")),
+        ratio.map(|x| x <= 3.0),
+    );
+}
