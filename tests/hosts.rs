@@ -25,8 +25,16 @@ fn forty_robots_split_twenty_and_twenty_give_the_poses_of_one_host_and_of_inproc
         let host = b.host_flag(20);
         let mut split: Vec<&str> = common.to_vec();
         split.extend(["--host", &host, "--secret-file", key.to_str().unwrap()]);
-        let two = poses_of_run(&split, "iceoryx2", &out_of(&dir, &format!("two-{algorithm}")));
-        let one = poses_of_run(&common, "iceoryx2", &out_of(&dir, &format!("one-{algorithm}")));
+        let two = poses_of_run(
+            &split,
+            "iceoryx2",
+            &out_of(&dir, &format!("two-{algorithm}")),
+        );
+        let one = poses_of_run(
+            &common,
+            "iceoryx2",
+            &out_of(&dir, &format!("one-{algorithm}")),
+        );
         let inproc = poses_of_run(&common, "inproc", &out_of(&dir, &format!("in-{algorithm}")));
         assert!(two.len() > 1000, "poses.csv too short");
         assert!(two == one, "{algorithm}: two hosts differ from one");
@@ -60,13 +68,21 @@ fn a_host_obeys_only_the_secret_and_a_valid_scenario_and_drops_garbage() {
     // Wrong secret: refused and logged on the host, nothing started there.
     let out = out_of(&dir, "wrong-run");
     let mut a = base.to_vec();
-    a.extend(["--secret-file", wrong.to_str().unwrap(), "--out", out.to_str().unwrap()]);
+    a.extend([
+        "--secret-file",
+        wrong.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
     let o = run(&a);
     assert_eq!(o.status.code(), Some(1));
     let s = summary(&out);
     assert_eq!(s["reason"], "error");
     assert!(
-        s["detail"].as_str().unwrap().contains("refused the run: wrong secret"),
+        s["detail"]
+            .as_str()
+            .unwrap()
+            .contains("refused the run: wrong secret"),
         "{}",
         s["detail"]
     );
@@ -132,8 +148,19 @@ fn a_host_obeys_only_the_secret_and_a_valid_scenario_and_drops_garbage() {
     let out = out_of(&dir, "garbage");
     let host = b.host_flag(4);
     let mut r = Running::start(&[
-        "run", "--robots", "8", "--steps", "400", "--tick-period-ms", "5", "--host", &host,
-        "--secret-file", key.to_str().unwrap(), "--out", out.to_str().unwrap(),
+        "run",
+        "--robots",
+        "8",
+        "--steps",
+        "400",
+        "--tick-period-ms",
+        "5",
+        "--host",
+        &host,
+        "--secret-file",
+        key.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
     ]);
     eventually("the host runs its robots", Duration::from_secs(30), || {
         b.log_text().contains("started robots")
@@ -141,7 +168,13 @@ fn a_host_obeys_only_the_secret_and_a_valid_scenario_and_drops_garbage() {
     let run_id = b
         .log_text()
         .lines()
-        .find_map(|l| l.split("run ").nth(1)?.split(':').next().map(str::to_string))
+        .find_map(|l| {
+            l.split("run ")
+                .nth(1)?
+                .split(':')
+                .next()
+                .map(str::to_string)
+        })
         .expect("the run's id in the host's log");
     for key in ["f/4", "f/5", "a/4", "a/6", "dead/99", "f/77"] {
         for n in [0usize, 3, 64, 5000] {
@@ -180,13 +213,31 @@ fn remote_deaths_are_detected_and_a_lost_host_loses_only_its_robots() {
     let (hb, hc) = (b.host_flag(4), c.host_flag(4));
     let out = out_of(&dir, "faults");
     let mut r = Running::start(&[
-        "run", "--robots", "12", "--steps", "300", "--tick-period-ms", "20", "--deadline-ms",
-        "3000", "--host", &hb, "--host", &hc, "--kill", "9@5", "--secret-file",
-        key.to_str().unwrap(), "--out", out.to_str().unwrap(),
+        "run",
+        "--robots",
+        "12",
+        "--steps",
+        "300",
+        "--tick-period-ms",
+        "20",
+        "--deadline-ms",
+        "3000",
+        "--host",
+        &hb,
+        "--host",
+        &hc,
+        "--kill",
+        "9@5",
+        "--secret-file",
+        key.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
     ]);
-    eventually("both hosts run their robots", Duration::from_secs(30), || {
-        b.robots().len() == 4 && c.robots().len() == 4
-    });
+    eventually(
+        "both hosts run their robots",
+        Duration::from_secs(30),
+        || b.robots().len() == 4 && c.robots().len() == 4,
+    );
     let rows = || crate::common::rows_so_far(&out.join("metrics.csv"));
     eventually("the run is going", Duration::from_secs(30), || rows() > 20);
     // A robot on b killed from outside.
@@ -218,23 +269,42 @@ fn remote_deaths_are_detected_and_a_lost_host_loses_only_its_robots() {
     // from outside, the other three of c's with their host.
     assert_eq!(f["alive"], 12 - 1 - 1 - 3);
     let events = csv_rows(&out.join("events.csv"));
-    let kill = events.iter().find(|e| &e[3] == "kill").expect("the scheduled kill");
+    let kill = events
+        .iter()
+        .find(|e| &e[3] == "kill")
+        .expect("the scheduled kill");
     assert_eq!(&kill[2], "9");
     assert_eq!(&kill[5], "c");
     assert_nothing_left(r.pid());
     b.assert_nothing_left();
-    eventually("c's robots died with their agent", Duration::from_secs(10), || {
-        crate::common::children_of_run(c_agent).is_empty()
-    });
+    eventually(
+        "c's robots died with their agent",
+        Duration::from_secs(10),
+        || crate::common::children_of_run(c_agent).is_empty(),
+    );
 
     // A link cut: b's robots are lost; when the run ends, b ends its part on its own.
     let out2 = out_of(&dir, "link");
     let mut r = Running::start(&[
-        "run", "--robots", "8", "--steps", "200", "--tick-period-ms", "20", "--deadline-ms",
-        "3000", "--host", &hb, "--secret-file", key.to_str().unwrap(), "--out",
+        "run",
+        "--robots",
+        "8",
+        "--steps",
+        "200",
+        "--tick-period-ms",
+        "20",
+        "--deadline-ms",
+        "3000",
+        "--host",
+        &hb,
+        "--secret-file",
+        key.to_str().unwrap(),
+        "--out",
         out2.to_str().unwrap(),
     ]);
-    eventually("b runs its robots", Duration::from_secs(30), || b.robots().len() == 4);
+    eventually("b runs its robots", Duration::from_secs(30), || {
+        b.robots().len() == 4
+    });
     eventually("the run is going", Duration::from_secs(30), || {
         crate::common::rows_so_far(&out2.join("metrics.csv")) > 10
     });
@@ -258,8 +328,19 @@ fn remote_deaths_are_detected_and_a_lost_host_loses_only_its_robots() {
     c.start_agent(&key, None);
     let out3 = out_of(&dir, "again");
     let o = run(&[
-        "run", "--robots", "12", "--steps", "20", "--host", &hb, "--host", &hc, "--secret-file",
-        key.to_str().unwrap(), "--out", out3.to_str().unwrap(),
+        "run",
+        "--robots",
+        "12",
+        "--steps",
+        "20",
+        "--host",
+        &hb,
+        "--host",
+        &hc,
+        "--secret-file",
+        key.to_str().unwrap(),
+        "--out",
+        out3.to_str().unwrap(),
     ]);
     assert!(o.status.success());
     assert_eq!(summary(&out3)["final"]["alive"], 12);
@@ -270,13 +351,22 @@ fn remote_deaths_are_detected_and_a_lost_host_loses_only_its_robots() {
 /// The median of a column of `metrics.csv` over ticks where it is above zero.
 fn median_of(dir: &std::path::Path, column: &str) -> f64 {
     let mut r = csv::Reader::from_path(dir.join("metrics.csv")).unwrap();
-    let at = r.headers().unwrap().iter().position(|h| h == column).unwrap();
+    let at = r
+        .headers()
+        .unwrap()
+        .iter()
+        .position(|h| h == column)
+        .unwrap();
     let mut v: Vec<f64> = r
         .records()
         .map(|x| x.unwrap()[at].parse::<f64>().unwrap())
         .filter(|&x| x > 0.0)
         .collect();
-    assert!(v.len() > 50, "{column}: only {} ticks with a value", v.len());
+    assert!(
+        v.len() > 50,
+        "{column}: only {} ticks with a value",
+        v.len()
+    );
     v.sort_by(f64::total_cmp);
     v[v.len() / 2]
 }
@@ -289,16 +379,31 @@ fn async_over_a_delayed_link_measures_the_delay_and_the_hosts_clock_offset() {
     let mut b = Machine::new("b", &dir);
     b.start_agent(&key, Some(5));
     let direct = b.host_flag(8);
-    let relay = crate::netns::DelayRelay::start(&format!("{}:{}", b.addr, crate::netns::PORT), 2000, 1000);
+    let relay =
+        crate::netns::DelayRelay::start(&format!("{}:{}", b.addr, crate::netns::PORT), 2000, 1000);
     let delayed_host = format!("b={}:8", relay.endpoint);
     let run_async = |name: &str, host: &str| {
         let out = out_of(&dir, name);
         let o = run(&[
             // Physics at 1 kHz: an action late by the delay lands at most 1 ms later than
             // that (at 50 Hz it would lose a whole 20 ms step).
-            "run", "--robots", "8", "--steps", "3000", "--timing", "async", "--physics-hz",
-            "1000", "--sense-hz", "500", "--host", host,
-            "--secret-file", key.to_str().unwrap(), "--out", out.to_str().unwrap(),
+            "run",
+            "--robots",
+            "8",
+            "--steps",
+            "3000",
+            "--timing",
+            "async",
+            "--physics-hz",
+            "1000",
+            "--sense-hz",
+            "500",
+            "--host",
+            host,
+            "--secret-file",
+            key.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
         ]);
         assert!(o.status.success());
         assert_eq!(summary(&out)["reason"], "completed");
@@ -311,13 +416,19 @@ fn async_over_a_delayed_link_measures_the_delay_and_the_hosts_clock_offset() {
         let off = h["clock_offset_ns"].as_i64().unwrap();
         let unc = h["clock_uncertainty_ns"].as_i64().unwrap();
         // The estimate's bound holds by construction; 5 s ± what a ping round trip allows.
-        assert!((off - 5_000_000_000).abs() <= unc + 1_000, "offset {off} ± {unc}");
+        assert!(
+            (off - 5_000_000_000).abs() <= unc + 1_000,
+            "offset {off} ± {unc}"
+        );
         assert!(unc < 20_000_000, "uncertainty {unc} ns");
     }
     // Every robot is on b: each applied action came back over the link, 2 ms later
     // through the relay. Tolerance -1/+1.5 ms (the delay's jitter is ±1 ms; medians of
     // 3000 ticks).
-    let (before, after) = (median_of(&plain, "aoi_p50_us"), median_of(&delayed, "aoi_p50_us"));
+    let (before, after) = (
+        median_of(&plain, "aoi_p50_us"),
+        median_of(&delayed, "aoi_p50_us"),
+    );
     let rise = after - before;
     assert!(
         (1000.0..=3500.0).contains(&rise),
@@ -336,9 +447,25 @@ fn remote_robots_obey_pause_resume_kill_and_respawn_orders() {
     let out = out_of(&dir, "orders");
     // Robots 4..8 on b: 5 paused, 6 killed and respawned.
     let o = run(&[
-        "run", "--robots", "8", "--steps", "80", "--deadline-ms", "100", "--pause", "5@10+20",
-        "--kill", "6@15", "--respawn-after", "10", "--host", &host, "--secret-file",
-        key.to_str().unwrap(), "--out", out.to_str().unwrap(),
+        "run",
+        "--robots",
+        "8",
+        "--steps",
+        "80",
+        "--deadline-ms",
+        "100",
+        "--pause",
+        "5@10+20",
+        "--kill",
+        "6@15",
+        "--respawn-after",
+        "10",
+        "--host",
+        &host,
+        "--secret-file",
+        key.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
     ]);
     assert!(o.status.success());
     let s = summary(&out);
@@ -357,7 +484,10 @@ fn remote_robots_obey_pause_resume_kill_and_respawn_orders() {
         ("death", "6"),
         ("respawn", "6"),
     ] {
-        assert!(seen(kind, robot), "no {kind} of robot {robot} on b: {events:?}");
+        assert!(
+            seen(kind, robot),
+            "no {kind} of robot {robot} on b: {events:?}"
+        );
     }
     assert!(
         s["deadline_misses"].as_u64().unwrap() >= 15,

@@ -75,7 +75,15 @@ impl Machine {
         ip(&["link", "set", &peer, "netns", &ns]);
         ip(&["addr", "add", &format!("10.213.{net}.1/24"), "dev", &link]);
         ip(&["link", "set", &link, "up"]);
-        ip(&["-n", &ns, "addr", "add", &format!("10.213.{net}.2/24"), "dev", &peer]);
+        ip(&[
+            "-n",
+            &ns,
+            "addr",
+            "add",
+            &format!("10.213.{net}.2/24"),
+            "dev",
+            &peer,
+        ]);
         ip(&["-n", &ns, "link", "set", &peer, "up"]);
         ip(&["-n", &ns, "link", "set", "lo", "up"]);
         m
@@ -109,10 +117,24 @@ impl Machine {
             .open(&self.log)
             .unwrap();
         let mut c = Command::new("ip");
-        c.args(["netns", "exec", &self.ns, "unshare", "--mount", "--propagation", "private"]);
+        c.args([
+            "netns",
+            "exec",
+            &self.ns,
+            "unshare",
+            "--mount",
+            "--propagation",
+            "private",
+        ]);
         if let Some(s) = clock_ahead_s {
             // A time namespace holds only the children of who made it.
-            c.args(["--time", "--monotonic", &s.to_string(), "--fork", "--kill-child"]);
+            c.args([
+                "--time",
+                "--monotonic",
+                &s.to_string(),
+                "--fork",
+                "--kill-child",
+            ]);
         }
         c.args(["sh", "-c", &script])
             .stdin(Stdio::null())
@@ -268,7 +290,8 @@ impl DelayRelay {
                 let _ = inbound.set_nodelay(true);
                 let _ = outbound.set_nodelay(true);
                 // Ours → target: at once.
-                let (mut from, mut to) = (inbound.try_clone().unwrap(), outbound.try_clone().unwrap());
+                let (mut from, mut to) =
+                    (inbound.try_clone().unwrap(), outbound.try_clone().unwrap());
                 std::thread::spawn(move || {
                     let mut buf = vec![0u8; 65536];
                     while let Ok(n) = from.read(&mut buf) {
@@ -281,7 +304,9 @@ impl DelayRelay {
                 // Target → ours: each chunk held until its time, never before the last.
                 let (tx, rx) = std::sync::mpsc::channel::<(Instant, Vec<u8>)>();
                 let (mut from, mut to) = (outbound, inbound);
-                seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+                seed = seed
+                    .wrapping_mul(6364136223846793005)
+                    .wrapping_add(1442695040888963407);
                 let mut rng = seed;
                 std::thread::spawn(move || {
                     let mut last = Instant::now();

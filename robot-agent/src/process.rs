@@ -24,8 +24,8 @@
 #[path = "async_loop.rs"]
 pub mod async_loop;
 
-use crate::{build, Controller, ControllerConfig, ControllerError, StepError};
 use crate::port::RobotPort;
+use crate::{build, Controller, ControllerConfig, ControllerError, StepError};
 use anyhow::{bail, Result};
 use shared::ipc;
 use shared::scenario::Timing;

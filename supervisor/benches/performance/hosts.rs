@@ -45,7 +45,10 @@ struct Machine {
 }
 
 fn ip(args: &[&str]) -> Result<()> {
-    let out = Command::new("ip").args(args).output().context("running ip (iproute2)")?;
+    let out = Command::new("ip")
+        .args(args)
+        .output()
+        .context("running ip (iproute2)")?;
     if !out.status.success() {
         bail!(
             "ip {}: {} (part 7 needs root for network namespaces)",
@@ -59,7 +62,11 @@ fn ip(args: &[&str]) -> Result<()> {
 impl Machine {
     fn new() -> Result<Self> {
         let pid = std::process::id();
-        let (ns, link, peer) = (format!("swb{pid}n"), format!("swb{pid}v"), format!("swb{pid}p"));
+        let (ns, link, peer) = (
+            format!("swb{pid}n"),
+            format!("swb{pid}v"),
+            format!("swb{pid}p"),
+        );
         let net = 200 + pid % 50;
         let m = Self {
             ns: ns.clone(),
@@ -72,7 +79,15 @@ impl Machine {
         ip(&["link", "set", &peer, "netns", &ns])?;
         ip(&["addr", "add", &format!("10.214.{net}.1/24"), "dev", &link])?;
         ip(&["link", "set", &link, "up"])?;
-        ip(&["-n", &ns, "addr", "add", &format!("{}/24", m.addr), "dev", &peer])?;
+        ip(&[
+            "-n",
+            &ns,
+            "addr",
+            "add",
+            &format!("{}/24", m.addr),
+            "dev",
+            &peer,
+        ])?;
         ip(&["-n", &ns, "link", "set", &peer, "up"])?;
         ip(&["-n", &ns, "link", "set", "lo", "up"])?;
         Ok(m)
@@ -81,10 +96,22 @@ impl Machine {
     /// `cmd` inside, with a private `/dev/shm`.
     fn command(&self, script: &str) -> Command {
         let mut c = Command::new("ip");
-        c.args(["netns", "exec", &self.ns, "unshare", "--mount", "--propagation", "private"])
-            .args(["sh", "-c", &format!("mount -t tmpfs tmpfs /dev/shm && exec {script}")])
-            .stdin(Stdio::null())
-            .stdout(Stdio::null());
+        c.args([
+            "netns",
+            "exec",
+            &self.ns,
+            "unshare",
+            "--mount",
+            "--propagation",
+            "private",
+        ])
+        .args([
+            "sh",
+            "-c",
+            &format!("mount -t tmpfs tmpfs /dev/shm && exec {script}"),
+        ])
+        .stdin(Stdio::null())
+        .stdout(Stdio::null());
         c
     }
 }
@@ -95,8 +122,14 @@ impl Drop for Machine {
             let _ = a.kill();
             let _ = a.wait();
         }
-        let _ = Command::new("ip").args(["link", "del", &self.link]).stderr(Stdio::null()).status();
-        let _ = Command::new("ip").args(["netns", "del", &self.ns]).stderr(Stdio::null()).status();
+        let _ = Command::new("ip")
+            .args(["link", "del", &self.link])
+            .stderr(Stdio::null())
+            .status();
+        let _ = Command::new("ip")
+            .args(["netns", "del", &self.ns])
+            .stderr(Stdio::null())
+            .status();
     }
 }
 
@@ -123,7 +156,10 @@ fn measure(plan: &Plan, ctx: &Ctx, report: &mut Report) -> Result<()> {
     let t0 = Instant::now();
     while !std::fs::read_to_string(&log)?.contains("waiting for a run") {
         if t0.elapsed() > Duration::from_secs(20) {
-            bail!("the host agent did not come up: {}", std::fs::read_to_string(&log)?);
+            bail!(
+                "the host agent did not come up: {}",
+                std::fs::read_to_string(&log)?
+            );
         }
         std::thread::sleep(Duration::from_millis(20));
     }
@@ -146,8 +182,10 @@ fn measure(plan: &Plan, ctx: &Ctx, report: &mut Report) -> Result<()> {
                 Ok((tps, h)) => {
                     row.split.push(tps);
                     let frames = h["frames_relayed"].as_f64().unwrap_or(0.0).max(1.0);
-                    row.bridge_us.push(h["bridge_cpu_seconds"].as_f64().unwrap_or(f64::NAN) * 1e6 / frames);
-                    row.agent_us.push(h["host_cpu_seconds"].as_f64().unwrap_or(f64::NAN) * 1e6 / frames);
+                    row.bridge_us
+                        .push(h["bridge_cpu_seconds"].as_f64().unwrap_or(f64::NAN) * 1e6 / frames);
+                    row.agent_us
+                        .push(h["host_cpu_seconds"].as_f64().unwrap_or(f64::NAN) * 1e6 / frames);
                 }
                 Err(e) => report.fail(format!("hosts part, split, N = {n}"), e),
             }
@@ -165,11 +203,19 @@ fn lockstep(
     host: Option<(&str, &std::path::Path)>,
     report: &mut Report,
 ) -> Result<(f64, serde_json::Value)> {
-    let mut run = SupervisorRun::start(ctx, n, steps, "iceoryx2", &format!("hosts-{n}"), report, |c| {
-        if let Some((h, s)) = host {
-            c.args(["--host", h, "--secret-file"]).arg(s);
-        }
-    })?;
+    let mut run = SupervisorRun::start(
+        ctx,
+        n,
+        steps,
+        "iceoryx2",
+        &format!("hosts-{n}"),
+        report,
+        |c| {
+            if let Some((h, s)) = host {
+                c.args(["--host", h, "--secret-file"]).arg(s);
+            }
+        },
+    )?;
     let limit = Duration::from_secs(300);
     let Some(status) = wait_timeout(&mut run.child, limit)? else {
         stop_child(&mut run.child, Duration::from_secs(10));
@@ -183,7 +229,11 @@ fn lockstep(
         serde_json::from_str(&std::fs::read_to_string(run.out.join("summary.json"))?)?;
     run.remove_files();
     if s["reason"] != "completed" || s["deadline_misses"] != 0 {
-        bail!("run ended with reason {} and {} deadline misses", s["reason"], s["deadline_misses"]);
+        bail!(
+            "run ended with reason {} and {} deadline misses",
+            s["reason"],
+            s["deadline_misses"]
+        );
     }
     Ok((
         s["ticks_per_second"].as_f64().context("ticks_per_second")?,
@@ -219,15 +269,23 @@ fn echo(plan: &Plan, ctx: &Ctx, m: &Machine, report: &mut Report) -> Result<()> 
                 std::thread::sleep(Duration::from_millis(500));
                 supervisor::hosts::net::connect(&format!("tcp/{}:{ECHO_PORT}", m.addr))
             })?;
-        let pong = session.declare_subscriber("bench/pong").wait().map_err(|e| anyhow::anyhow!("{e}"))?;
-        let ping = session.declare_publisher("bench/ping").wait().map_err(|e| anyhow::anyhow!("{e}"))?;
+        let pong = session
+            .declare_subscriber("bench/pong")
+            .wait()
+            .map_err(|e| anyhow::anyhow!("{e}"))?;
+        let ping = session
+            .declare_publisher("bench/ping")
+            .wait()
+            .map_err(|e| anyhow::anyhow!("{e}"))?;
         for size in [64, 4096, full_frame_bytes()] {
             let payload = vec![0x5au8; size];
             let mut times = Vec::with_capacity(plan.frame_round_trips);
             let warm = plan.frame_round_trips / 10 + 1;
             for k in 0..plan.frame_round_trips + warm {
                 let t0 = Instant::now();
-                ping.put(payload.clone()).wait().map_err(|e| anyhow::anyhow!("{e}"))?;
+                ping.put(payload.clone())
+                    .wait()
+                    .map_err(|e| anyhow::anyhow!("{e}"))?;
                 match pong.recv_timeout(Duration::from_secs(2)) {
                     Ok(Some(_)) => {}
                     _ => bail!("no echo within 2 s at {size} B"),
@@ -254,10 +312,19 @@ fn echo(plan: &Plan, ctx: &Ctx, m: &Machine, report: &mut Report) -> Result<()> 
 pub fn child_echo() -> Result<()> {
     let endpoint = std::env::var("SWARM_BENCH_ECHO")?;
     let session = supervisor::hosts::net::listen(&endpoint)?;
-    let publisher = session.declare_publisher("bench/pong").wait().map_err(|e| anyhow::anyhow!("{e}"))?;
-    let sub = session.declare_subscriber("bench/ping").wait().map_err(|e| anyhow::anyhow!("{e}"))?;
+    let publisher = session
+        .declare_publisher("bench/pong")
+        .wait()
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
+    let sub = session
+        .declare_subscriber("bench/ping")
+        .wait()
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
     while let Ok(s) = sub.recv() {
-        publisher.put(s.payload().clone()).wait().map_err(|e| anyhow::anyhow!("{e}"))?;
+        publisher
+            .put(s.payload().clone())
+            .wait()
+            .map_err(|e| anyhow::anyhow!("{e}"))?;
     }
     Ok(())
 }
@@ -281,7 +348,11 @@ pub fn table(report: &Report, o: &mut String) {
     let _ = writeln!(o, "| payload | Zenoh TCP round trip p50 µs | p99 µs | iceoryx2 + doorbell (part 5) p50 µs | p99 µs |");
     let _ = writeln!(o, "|---:|---:|---:|---:|---:|");
     for e in &report.host_echo {
-        let local = report.frames.iter().find(|f| f.size == e.size).map(|f| f.bell);
+        let local = report
+            .frames
+            .iter()
+            .find(|f| f.size == e.size)
+            .map(|f| f.bell);
         let (l50, l99) = local.map_or(("—".into(), "—".into()), |s| {
             (format!("{:.1}", s.p50_us), format!("{:.1}", s.p99_us))
         });

@@ -73,7 +73,9 @@ pub fn serve(cfg: &HostConfig) -> Result<()> {
         .declare_queryable(host_key(&cfg.name, "clock"))
         .callback(move |q| {
             let now = monotonic_ns();
-            let _ = q.reply(q.key_expr().clone(), now.to_le_bytes().to_vec()).wait();
+            let _ = q
+                .reply(q.key_expr().clone(), now.to_le_bytes().to_vec())
+                .wait();
         })
         .wait()
         .map_err(|e| anyhow!("declaring the clock queryable: {e}"))?;
@@ -84,7 +86,9 @@ pub fn serve(cfg: &HostConfig) -> Result<()> {
         .callback(move |q| {
             let c: u64 = rand::random();
             *issued.lock().unwrap_or_else(|e| e.into_inner()) = Some(c);
-            let _ = q.reply(q.key_expr().clone(), c.to_le_bytes().to_vec()).wait();
+            let _ = q
+                .reply(q.key_expr().clone(), c.to_le_bytes().to_vec())
+                .wait();
         })
         .wait()
         .map_err(|e| anyhow!("declaring the challenge queryable: {e}"))?;
@@ -100,11 +104,17 @@ pub fn serve(cfg: &HostConfig) -> Result<()> {
     let mut refused = 0u64;
     while !ipc::termination_requested() {
         if let Ok(Some(q)) = orders.recv_timeout(WAKE_BOUND) {
-            let bytes = q.payload().map(|p| p.to_bytes().to_vec()).unwrap_or_default();
+            let bytes = q
+                .payload()
+                .map(|p| p.to_bytes().to_vec())
+                .unwrap_or_default();
             let reply = match unseal(&cfg.secret, &cfg.name, &bytes) {
                 Err(why) => {
                     refused += 1;
-                    eprintln!("host {}: order refused: {why} ({refused} refused so far); nothing started", cfg.name);
+                    eprintln!(
+                        "host {}: order refused: {why} ({refused} refused so far); nothing started",
+                        cfg.name
+                    );
                     Reply::Refused(why.to_string())
                 }
                 Ok((counter, order)) => {
@@ -121,7 +131,9 @@ pub fn serve(cfg: &HostConfig) -> Result<()> {
                     "host {}: run {}: the supervisor's side is gone; ending the run",
                     cfg.name, r.run
                 );
-                run.take().map(HostRun::end);
+                if let Some(r) = run.take() {
+                    r.end();
+                }
             }
         }
     }
@@ -182,8 +194,13 @@ fn obey(
                 Order::End => {
                     let invalid = r.invalid.load(Ordering::Relaxed);
                     let cpu_seconds = own_cpu_seconds() - r.cpu_at_start;
-                    eprintln!("host {}: run {} ended; {invalid} invalid messages dropped", cfg.name, r.run);
-                    run.take().map(HostRun::end);
+                    eprintln!(
+                        "host {}: run {} ended; {invalid} invalid messages dropped",
+                        cfg.name, r.run
+                    );
+                    if let Some(r) = run.take() {
+                        r.end();
+                    }
                     Reply::Ended {
                         invalid,
                         cpu_seconds,
@@ -220,7 +237,10 @@ fn check_start(start: &Start) -> Result<(Scenario, RobotTiming), String> {
         return Err("ids: a robot named twice".into());
     }
     if let Some(bad) = start.ids.iter().find(|&&i| i >= s.robots) {
-        return Err(format!("ids: robot {bad} is outside the run's 0..{}", s.robots));
+        return Err(format!(
+            "ids: robot {bad} is outside the run's 0..{}",
+            s.robots
+        ));
     }
     Ok((s, timing))
 }
@@ -484,12 +504,17 @@ impl Relay {
     }
 
     /// Zenoh → each robot's `frame/<id>`, then the robot's doorbell word.
-    fn frames_in(&self, attribute: &str, timing: Timing, ready: &mpsc::Sender<Result<()>>) -> Result<()> {
+    fn frames_in(
+        &self,
+        attribute: &str,
+        timing: Timing,
+        ready: &mpsc::Sender<Result<()>>,
+    ) -> Result<()> {
         let node = robot_agent::port::node(&self.prefix, "host-frames")?;
         let key = AttributeKey::try_from(TIMING_ATTRIBUTE)
             .map_err(|e| anyhow!("attribute key: {e:?}"))?;
-        let value = AttributeValue::try_from(attribute)
-            .map_err(|e| anyhow!("attribute value: {e:?}"))?;
+        let value =
+            AttributeValue::try_from(attribute).map_err(|e| anyhow!("attribute value: {e:?}"))?;
         let attributes = AttributeSpecifier::new()
             .define(&key, &value)
             .map_err(|e| anyhow!("{e}"))?;
@@ -522,17 +547,19 @@ impl Relay {
             let mut next = Some(first);
             while let Some(sample) = next.take() {
                 let id = id_of_key(sample.key_expr().as_str());
-                let ok = id.and_then(|id| publishers.get(&id).map(|p| (id, p))).and_then(|(id, p)| {
-                    decode_frame(&sample.payload().to_bytes(), &mut scratch).ok()?;
-                    scratch.validate(id, self.robots).ok()?;
-                    let out = p.loan_uninit().ok()?;
-                    // SAFETY: all-zero or earlier-frame bytes are a valid `Frame`
-                    // (integers, f64s and byte arrays only), as the medium's own loans.
-                    let mut out = unsafe { out.assume_init() };
-                    out.payload_mut().copy_valid_from(&scratch);
-                    out.send().ok()?;
-                    Some(id)
-                });
+                let ok = id
+                    .and_then(|id| publishers.get(&id).map(|p| (id, p)))
+                    .and_then(|(id, p)| {
+                        decode_frame(&sample.payload().to_bytes(), &mut scratch).ok()?;
+                        scratch.validate(id, self.robots).ok()?;
+                        let out = p.loan_uninit().ok()?;
+                        // SAFETY: all-zero or earlier-frame bytes are a valid `Frame`
+                        // (integers, f64s and byte arrays only), as the medium's own loans.
+                        let mut out = unsafe { out.assume_init() };
+                        out.payload_mut().copy_valid_from(&scratch);
+                        out.send().ok()?;
+                        Some(id)
+                    });
                 match ok {
                     Some(id) if timing == Timing::Async || scratch.is_stop() => {
                         self.bell.ring_robot(id);

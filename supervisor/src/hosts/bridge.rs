@@ -90,10 +90,16 @@ impl StandIns {
             }
         }
         let mut c = Command::new(&self.exe);
-        c.args(["stand-in", "--prefix", &self.prefix, "--id", &id.to_string()])
-            .stdin(Stdio::piped())
-            .stdout(Stdio::piped())
-            .process_group(0);
+        c.args([
+            "stand-in",
+            "--prefix",
+            &self.prefix,
+            "--id",
+            &id.to_string(),
+        ])
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .process_group(0);
         // SAFETY: only an async-signal-safe prctl between fork and exec.
         unsafe {
             c.pre_exec(|| {
@@ -171,7 +177,9 @@ fn clock_offset(session: &zenoh::Session, host: &str) -> Option<Offset> {
     let mut pairs = Vec::with_capacity(PINGS);
     for _ in 0..PINGS {
         let t0 = crate::hosts::agent::monotonic_ns();
-        let th = ask(session, &host_key(host, "clock"), vec![]).ok().and_then(|b| u64_of(&b));
+        let th = ask(session, &host_key(host, "clock"), vec![])
+            .ok()
+            .and_then(|b| u64_of(&b));
         let t1 = crate::hosts::agent::monotonic_ns();
         if let Some(th) = th {
             pairs.push((t0, th, t1));
@@ -256,17 +264,25 @@ pub fn run() -> Result<()> {
     let (ready_tx, ready_rx) = mpsc::channel::<Result<()>>();
     let actions = {
         let (input, bell, stop) = (input.clone(), Arc::clone(&bell), Arc::clone(&stop));
-        let (session, invalid, offset) = (session.clone(), Arc::clone(&invalid), Arc::clone(&offset_ns));
+        let (session, invalid, offset) = (
+            session.clone(),
+            Arc::clone(&invalid),
+            Arc::clone(&offset_ns),
+        );
         let stand_ins = Arc::clone(&stand_ins);
         std::thread::spawn(move || {
-            let r = actions_in(&input, &session, &bell, &stop, &invalid, &offset, &stand_ins, &ready_tx);
+            let r = actions_in(
+                &input, &session, &bell, &stop, &invalid, &offset, &stand_ins, &ready_tx,
+            );
             if let Err(e) = r {
                 eprintln!("bridge {}: action relay: {e:#}", input.host);
                 let _ = ready_tx.send(Err(e));
             }
         })
     };
-    ready_rx.recv().map_err(|_| anyhow!("the action relay ended"))??;
+    ready_rx
+        .recv()
+        .map_err(|_| anyhow!("the action relay ended"))??;
     let deaths = session
         .declare_subscriber(run_key(&input.run, "dead/*"))
         .wait()
@@ -408,10 +424,7 @@ pub fn run() -> Result<()> {
     let _ = frames.join();
     let _ = actions.join();
     drop(host_watch);
-    stand_ins
-        .lock()
-        .unwrap_or_else(|e| e.into_inner())
-        .close();
+    stand_ins.lock().unwrap_or_else(|e| e.into_inner()).close();
     say(&format!(
         "ended {host_invalid} {} {host_cpu} {} {}",
         invalid.load(Ordering::Relaxed),

@@ -152,7 +152,11 @@ fn config() -> impl bincode::config::Config {
 /// `order` for host `host`, sealed with `secret` and `counter`.
 pub fn seal(secret: &Secret, host: &str, counter: u64, order: &Order) -> Vec<u8> {
     let body = bincode::serde::encode_to_vec(order, config()).unwrap_or_default();
-    let mac = secret.mac(host, counter, &body).finalize().into_bytes().to_vec();
+    let mac = secret
+        .mac(host, counter, &body)
+        .finalize()
+        .into_bytes()
+        .to_vec();
     bincode::serde::encode_to_vec(&Sealed { counter, body, mac }, config()).unwrap_or_default()
 }
 
@@ -471,8 +475,10 @@ mod tests {
         std::fs::set_permissions(&p, std::fs::Permissions::from_mode(0o600)).unwrap();
         assert!(Secret::read(&p, "--secret-file").is_ok());
         std::fs::write(&p, "short").unwrap();
-        assert!(Secret::read(&p, "--secret-file").unwrap_err().0.contains("shorter"));
+        assert!(Secret::read(&p, "--secret-file")
+            .unwrap_err()
+            .0
+            .contains("shorter"));
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }
-

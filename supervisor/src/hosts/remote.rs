@@ -117,7 +117,11 @@ impl Remote {
             }
             if let Some(why) = line.strip_prefix("REFUSED ") {
                 let _ = r.child.wait();
-                return Err(anyhow!("host {} at {} refused the run: {why}", h.name, h.endpoint));
+                return Err(anyhow!(
+                    "host {} at {} refused the run: {why}",
+                    h.name,
+                    h.endpoint
+                ));
             }
         }
     }
@@ -182,7 +186,8 @@ impl Remote {
         if matches!(self.child.try_wait(), Ok(None)) {
             let _ = kill(Pid::from_raw(self.child.id() as i32), Signal::SIGTERM);
             let t1 = Instant::now();
-            while matches!(self.child.try_wait(), Ok(None)) && t1.elapsed() < Duration::from_secs(1) {
+            while matches!(self.child.try_wait(), Ok(None)) && t1.elapsed() < Duration::from_secs(1)
+            {
                 std::thread::sleep(Duration::from_millis(5));
             }
             let _ = self.child.kill();

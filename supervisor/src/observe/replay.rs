@@ -308,7 +308,7 @@ pub fn replay(file: &Path, out: Option<&Path>, partial: bool) -> Result<Replayed
             snapshot,
         },
         scenario: s.clone(),
-            hosts: vec![],
+        hosts: vec![],
     };
     summary.write(&dir)?;
     let differs = end.map(|e| {
