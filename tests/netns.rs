@@ -221,7 +221,6 @@ impl Machine {
     }
 
     /// Stops the agent with SIGTERM and reaps it (killed after 10 s).
-    #[allow(dead_code)]
     pub fn stop_agent(&mut self) {
         if let Some(mut a) = self.agent.take() {
             crate::common::signal_pid(a.id(), nix::sys::signal::Signal::SIGTERM);

@@ -1430,9 +1430,31 @@ mod tests {
             ("[faults]\nrestart_window = 0", "faults.restart_window"),
             ("[faults]\nchaos_kill_rate = 2.0", "faults.chaos_kill_rate"),
             ("[faults]\nchaos_kill_rate = nan", "faults.chaos_kill_rate"),
+            ("[[hosts]]\nname = \"b\"\nendpoint = \"tcp/h:7447\"", "secret_file"),
+            ("secret_file = \"s\"\n[[hosts]]\nname = \"b/*\"\nendpoint = \"tcp/h:7447\"", "hosts.name"),
+            ("secret_file = \"s\"\n[[hosts]]\nname = \"b\"\nendpoint = \"udp/h:7447\"", "hosts.endpoint"),
+            ("secret_file = \"s\"\n[[hosts]]\nname = \"b\"\nendpoint = \"tcp/h:0\"", "hosts.endpoint"),
+            ("secret_file = \"s\"\n[[hosts]]\nname = \"b\"\nendpoint = \"tcp/h:1\"\nrobots = 21", "hosts.robots"),
+            ("secret_file = \"s\"\n[[hosts]]\nname = \"b\"\nendpoint = \"tcp/h:1\"\nrobots = 0", "hosts.robots"),
+            ("secret_file = \"s\"\n[[hosts]]\nname = \"b\"\nendpoint = \"tcp/h:1\"\npercent = 101.0", "hosts.percent"),
+            ("secret_file = \"s\"\n[[hosts]]\nname = \"b\"\nendpoint = \"tcp/h:1\"\npercent = nan", "hosts.percent"),
+            ("secret_file = \"s\"\n[[hosts]]\nname = \"b\"\nendpoint = \"tcp/h:1\"\nrobots = 2\npercent = 5.0", "hosts.percent"),
+            ("secret_file = \"s\"\n[[hosts]]\nname = \"b\"\nendpoint = \"tcp/h:1\"\n[[hosts]]\nname = \"b\"\nendpoint = \"tcp/i:1\"", "hosts.name"),
+            ("transport = \"inproc\"\nsecret_file = \"s\"\n[[hosts]]\nname = \"b\"\nendpoint = \"tcp/h:1\"", "hosts"),
         ] {
             assert_eq!(rejected_field(text), field, "{text}");
         }
+    }
+
+    #[test]
+    fn hosts_take_the_last_ids_by_count_percentage_or_an_equal_share() {
+        let s = Scenario::from_toml(
+            "robots = 40\nsecret_file = \"s\"\n[[hosts]]\nname = \"b\"\nendpoint = \"tcp/h:1\"\nrobots = 10\n[[hosts]]\nname = \"c\"\nendpoint = \"tcp/i:1\"\npercent = 25.0\n[[hosts]]\nname = \"d\"\nendpoint = \"tcp/j:1\"",
+        )
+        .unwrap();
+        assert_eq!(s.validate(), Ok(()));
+        assert_eq!(s.host_shares(), vec![10, 10, 10]);
+        assert_eq!(s.host_ids(), vec![10..20, 20..30, 30..40]);
     }
 
     #[test]

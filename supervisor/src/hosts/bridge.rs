@@ -401,12 +401,13 @@ pub fn run() -> Result<()> {
         }
         if !host_gone && lost.load(Ordering::Relaxed) {
             host_gone = true;
+            // Said first, so the supervisor knows the cause before the medium sees deaths.
+            say("lost");
             let mut s = stand_ins.lock().unwrap_or_else(|e| e.into_inner());
             let ids: Vec<u32> = s.live.keys().copied().collect();
             for id in ids {
                 s.kill(id);
             }
-            say("lost");
         }
     }
     let (host_invalid, host_cpu) = if host_gone {
