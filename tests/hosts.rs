@@ -498,13 +498,29 @@ fn remote_robots_obey_pause_resume_kill_and_respawn_orders() {
     // An agent stopped (SIGTERM) mid-run ends its part: its robots gone, the run goes on.
     let out = out_of(&dir, "stopped");
     let mut r = Running::start(&[
-        "run", "--robots", "8", "--steps", "300", "--tick-period-ms", "10", "--host", &host,
-        "--secret-file", key.to_str().unwrap(), "--out", out.to_str().unwrap(),
+        "run",
+        "--robots",
+        "8",
+        "--steps",
+        "300",
+        "--tick-period-ms",
+        "10",
+        "--host",
+        &host,
+        "--secret-file",
+        key.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
     ]);
-    eventually("b runs its robots", Duration::from_secs(30), || b.robots().len() == 4);
+    eventually("b runs its robots", Duration::from_secs(30), || {
+        b.robots().len() == 4
+    });
     let agent = b.agent_pid();
     b.stop_agent();
-    assert!(crate::common::children_of_run(agent).is_empty(), "robots left by the agent");
+    assert!(
+        crate::common::children_of_run(agent).is_empty(),
+        "robots left by the agent"
+    );
     assert!(b.log_text().contains("stopped; ending run"));
     let st = r.wait();
     assert!(st.success(), "{st}");

@@ -37,6 +37,8 @@ use zenoh::Wait;
 
 /// How long one wait may block before the loops look at everything again.
 const WAKE_BOUND: Duration = Duration::from_millis(20);
+/// How often async frames are looked for.
+const ASYNC_POLL: Duration = Duration::from_millis(1);
 /// Clock pings per estimate.
 const PINGS: usize = 16;
 /// How long a query to the host may take.
@@ -465,8 +467,14 @@ fn frames_out(
                 .map_err(|e| anyhow!("declaring a frame publisher: {e}"))?,
         );
     }
-    // The medium rings groups in id order: the last group of ours is rung last.
+    // The medium rings groups in id order: the last group of ours is rung last. Async
+    // frames ring only each robot's own word, of which one wait can watch one: there the
+    // wait is a 1 ms poll, so a frame waits at most that long here.
     let watch = input.ids.iter().copied().max().unwrap_or(0);
+    let bound = match first.map(|t| t.timing) {
+        Some(shared::scenario::Timing::Async) => ASYNC_POLL,
+        _ => WAKE_BOUND,
+    };
     let mut invalid = 0u64;
     let mut buf = Vec::with_capacity(4096);
     let mut stopped = vec![false; inboxes.len()];
@@ -492,8 +500,7 @@ fn frames_out(
                 let _ = publisher.put(buf.clone()).wait();
             }
         }
-        // Async frames ring each robot's own word; a short bound keeps them moving.
-        bell.wait_group(watch, seen, WAKE_BOUND);
+        bell.wait_group(watch, seen, bound);
     }
     Ok(())
 }

@@ -397,14 +397,22 @@ mod tests {
     #[test]
     fn a_host_flag_takes_an_optional_count_or_percentage_after_the_port() {
         let h = parse_host("b=tcp/10.0.0.2:7447:20").unwrap();
-        assert_eq!((h.name.as_str(), h.endpoint.as_str()), ("b", "tcp/10.0.0.2:7447"));
+        assert_eq!(
+            (h.name.as_str(), h.endpoint.as_str()),
+            ("b", "tcp/10.0.0.2:7447")
+        );
         assert_eq!((h.robots, h.percent), (Some(20), None));
         let h = parse_host("c=tcp/host-c:7447:25%").unwrap();
         assert_eq!((h.robots, h.percent), (None, Some(25.0)));
         let h = parse_host("d=tcp/host-d:7447").unwrap();
-        assert_eq!((h.endpoint.as_str(), h.robots, h.percent), ("tcp/host-d:7447", None, None));
+        assert_eq!(
+            (h.endpoint.as_str(), h.robots, h.percent),
+            ("tcp/host-d:7447", None, None)
+        );
         assert!(parse_host("tcp/host:7447").unwrap_err().contains("NAME="));
-        assert!(parse_host("b=tcp/h:7447:many").unwrap_err().contains("share"));
+        assert!(parse_host("b=tcp/h:7447:many")
+            .unwrap_err()
+            .contains("share"));
     }
 
     #[test]
