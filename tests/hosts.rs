@@ -375,18 +375,20 @@ fn median_of(dir: &std::path::Path, column: &str) -> f64 {
 fn async_over_a_delayed_link_measures_the_delay_and_the_hosts_clock_offset() {
     let dir = scratch("hosts-async");
     let key = secret(&dir, "secret", SECRET);
-    // The host's clock 5 s ahead of ours.
+    // Two hosts whose clocks are 5 s ahead of ours; c is reached through a link that
+    // delays what it sends by 2 ms ± 1 ms. Both runs at once, so load hits both alike.
     let mut b = Machine::new("b", &dir);
+    let mut c = Machine::new("c", &dir);
     b.start_agent(&key, Some(5));
-    let direct = b.host_flag(8);
+    c.start_agent(&key, Some(5));
     let relay =
-        crate::netns::DelayRelay::start(&format!("{}:{}", b.addr, crate::netns::PORT), 2000, 1000);
-    let delayed_host = format!("b={}:8", relay.endpoint);
-    let run_async = |name: &str, host: &str| {
+        crate::netns::DelayRelay::start(&format!("{}:{}", c.addr, crate::netns::PORT), 2000, 1000);
+    let (direct, delayed_host) = (b.host_flag(8), format!("c={}:8", relay.endpoint));
+    let start = |name: &str, host: &str| {
         let out = out_of(&dir, name);
-        let o = run(&[
-            // Physics at 1 kHz: an action late by the delay lands at most 1 ms later than
-            // that (at 50 Hz it would lose a whole 20 ms step).
+        // Every robot remote; physics at 1 kHz: an action late by the delay lands at most
+        // 1 ms later than that (at 50 Hz it would lose a whole 20 ms step).
+        let r = Running::start(&[
             "run",
             "--robots",
             "8",
@@ -405,13 +407,16 @@ fn async_over_a_delayed_link_measures_the_delay_and_the_hosts_clock_offset() {
             "--out",
             out.to_str().unwrap(),
         ]);
-        assert!(o.status.success());
-        assert_eq!(summary(&out)["reason"], "completed");
-        out
+        (r, out)
     };
-    let plain = run_async("plain", &direct);
-    let delayed = run_async("delayed", &delayed_host);
+    let (mut rp, plain) = start("plain", &direct);
+    let (mut rd, delayed) = start("delayed", &delayed_host);
+    for r in [&mut rp, &mut rd] {
+        let st = r.wait();
+        assert!(st.success(), "{st}");
+    }
     for out in [&plain, &delayed] {
+        assert_eq!(summary(out)["reason"], "completed");
         let h = &summary(out)["hosts"][0];
         let off = h["clock_offset_ns"].as_i64().unwrap();
         let unc = h["clock_uncertainty_ns"].as_i64().unwrap();
@@ -422,19 +427,25 @@ fn async_over_a_delayed_link_measures_the_delay_and_the_hosts_clock_offset() {
         );
         assert!(unc < 20_000_000, "uncertainty {unc} ns");
     }
-    // Every robot is on b: each applied action came back over the link, 2 ms later
-    // through the relay. Tolerance -1/+1.5 ms (the delay's jitter is ±1 ms; medians of
-    // 3000 ticks).
+    // Each applied action came back over its link: through the relay, later by what the
+    // relay held it (2 ms median when the machine is idle). Tolerance -1 / +1.5 ms (the
+    // physics step, and the medians of 3000 ticks).
+    let held = relay.median_held_us();
     let (before, after) = (
         median_of(&plain, "aoi_p50_us"),
         median_of(&delayed, "aoi_p50_us"),
     );
     let rise = after - before;
     assert!(
-        (1000.0..=3500.0).contains(&rise),
-        "median age of information rose {rise} µs ({before} → {after})"
+        (held - 1000.0..=held + 1500.0).contains(&rise),
+        "median age of information rose {rise} µs ({before} → {after}); the relay held {held} µs"
+    );
+    assert!(
+        (1500.0..=4000.0).contains(&held),
+        "the relay held {held} µs"
     );
     b.assert_nothing_left();
+    c.assert_nothing_left();
 }
 
 #[test]
@@ -514,6 +525,10 @@ fn remote_robots_obey_pause_resume_kill_and_respawn_orders() {
     ]);
     eventually("b runs its robots", Duration::from_secs(30), || {
         b.robots().len() == 4
+    });
+    // Once ticking: a run whose robots never all said hello does not start.
+    eventually("the run is going", Duration::from_secs(30), || {
+        crate::common::rows_so_far(&out.join("metrics.csv")) > 10
     });
     let agent = b.agent_pid();
     b.stop_agent();

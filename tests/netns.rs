@@ -260,6 +260,8 @@ pub struct DelayRelay {
     /// `tcp/127.0.0.1:PORT` to connect to instead of the target.
     pub endpoint: String,
     stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
+    /// How long each delayed chunk was really held, µs.
+    held: std::sync::Arc<std::sync::Mutex<Vec<u64>>>,
 }
 
 impl DelayRelay {
@@ -274,7 +276,8 @@ impl DelayRelay {
         listener.set_nonblocking(true).unwrap();
         let endpoint = format!("tcp/{}", listener.local_addr().unwrap());
         let stop = Arc::new(AtomicBool::new(false));
-        let (target, halt) = (target.to_string(), Arc::clone(&stop));
+        let held = Arc::new(std::sync::Mutex::new(Vec::new()));
+        let (target, halt, record) = (target.to_string(), Arc::clone(&stop), Arc::clone(&held));
         std::thread::spawn(move || {
             let mut seed = 0x9E37_79B9_7F4A_7C15u64;
             while !halt.load(Ordering::Relaxed) {
@@ -301,7 +304,8 @@ impl DelayRelay {
                     let _ = to.shutdown(std::net::Shutdown::Both);
                 });
                 // Target → ours: each chunk held until its time, never before the last.
-                let (tx, rx) = std::sync::mpsc::channel::<(Instant, Vec<u8>)>();
+                let (tx, rx) = std::sync::mpsc::channel::<(Instant, Instant, Vec<u8>)>();
+                let record = Arc::clone(&record);
                 let (mut from, mut to) = (outbound, inbound);
                 seed = seed
                     .wrapping_mul(6364136223846793005)
@@ -319,14 +323,15 @@ impl DelayRelay {
                         rng ^= rng << 17;
                         let spread = 2 * jitter_us + 1;
                         let d = delay_us + (rng % spread) - jitter_us;
-                        last = last.max(Instant::now() + Duration::from_micros(d));
-                        if tx.send((last, buf[..n].to_vec())).is_err() {
+                        let now = Instant::now();
+                        last = last.max(now + Duration::from_micros(d));
+                        if tx.send((now, last, buf[..n].to_vec())).is_err() {
                             break;
                         }
                     }
                 });
                 std::thread::spawn(move || {
-                    for (at, bytes) in rx {
+                    for (read, at, bytes) in rx {
                         let now = Instant::now();
                         if at > now {
                             std::thread::sleep(at - now);
@@ -334,12 +339,26 @@ impl DelayRelay {
                         if to.write_all(&bytes).is_err() {
                             break;
                         }
+                        let h = read.elapsed().as_micros() as u64;
+                        record.lock().unwrap().push(h);
                     }
                     let _ = to.shutdown(std::net::Shutdown::Both);
                 });
             }
         });
-        Self { endpoint, stop }
+        Self {
+            endpoint,
+            stop,
+            held,
+        }
+    }
+
+    /// The median of how long chunks were really held, µs.
+    pub fn median_held_us(&self) -> f64 {
+        let mut v = self.held.lock().unwrap().clone();
+        assert!(!v.is_empty(), "nothing went through the relay");
+        v.sort_unstable();
+        v[v.len() / 2] as f64
     }
 }
 
