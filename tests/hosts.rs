@@ -428,8 +428,10 @@ fn async_over_a_delayed_link_measures_the_delay_and_the_hosts_clock_offset() {
         assert!(unc < 20_000_000, "uncertainty {unc} ns");
     }
     // Each applied action came back over its link: through the relay, later by what the
-    // relay held it (2 ms median when the machine is idle). Tolerance -1 / +1.5 ms (the
-    // physics step, and the medians of 3000 ticks).
+    // relay held it (2 ms median when the machine is idle). Tolerance -1 / +3 ms: the
+    // physics step (1 ms), and the relay's extra hop, whose own scheduling delay it cannot
+    // see and which grows with the load (alone: +1.87 ms for 2.0 ms held; under the whole
+    // test suite: +4.3 ms for 2.4 ms held).
     let held = relay.median_held_us();
     let (before, after) = (
         median_of(&plain, "aoi_p50_us"),
@@ -437,7 +439,7 @@ fn async_over_a_delayed_link_measures_the_delay_and_the_hosts_clock_offset() {
     );
     let rise = after - before;
     assert!(
-        (held - 1000.0..=held + 1500.0).contains(&rise),
+        (held - 1000.0..=held + 3000.0).contains(&rise),
         "median age of information rose {rise} µs ({before} → {after}); the relay held {held} µs"
     );
     assert!(
