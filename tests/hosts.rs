@@ -375,15 +375,20 @@ fn median_of(dir: &std::path::Path, column: &str) -> f64 {
 fn async_over_a_delayed_link_measures_the_delay_and_the_hosts_clock_offset() {
     let dir = scratch("hosts-async");
     let key = secret(&dir, "secret", SECRET);
-    // Two hosts whose clocks are 5 s ahead of ours; c is reached through a link that
-    // delays what it sends by 2 ms ± 1 ms. Both runs at once, so load hits both alike.
+    // Two hosts whose clocks are 5 s ahead of ours, each reached through a relay on its
+    // link: b's adds nothing, c's delays what c sends by 20 ms ± 1 ms (2 ms, measured alone,
+    // rose the median by 1.87 ms, but under a loaded 2-vCPU CI machine the noise of
+    // either run's median is a few ms). The same extra hop on
+    // both, and both runs at once, so the hop's own cost and the load hit both alike.
     let mut b = Machine::new("b", &dir);
     let mut c = Machine::new("c", &dir);
     b.start_agent(&key, Some(5));
     c.start_agent(&key, Some(5));
-    let relay =
-        crate::netns::DelayRelay::start(&format!("{}:{}", c.addr, crate::netns::PORT), 2000, 1000);
-    let (direct, delayed_host) = (b.host_flag(8), format!("c={}:8", relay.endpoint));
+    let to = |m: &Machine| format!("{}:{}", m.addr, crate::netns::PORT);
+    let relay_b = crate::netns::DelayRelay::start(&to(&b), 0, 0);
+    let relay_c = crate::netns::DelayRelay::start(&to(&c), 20_000, 1000);
+    let direct = format!("b={}:8", relay_b.endpoint);
+    let delayed_host = format!("c={}:8", relay_c.endpoint);
     let start = |name: &str, host: &str| {
         let out = out_of(&dir, name);
         // Every robot remote; physics at 1 kHz: an action late by the delay lands at most
@@ -427,23 +432,22 @@ fn async_over_a_delayed_link_measures_the_delay_and_the_hosts_clock_offset() {
         );
         assert!(unc < 20_000_000, "uncertainty {unc} ns");
     }
-    // Each applied action came back over its link: through the relay, later by what the
-    // relay held it (2 ms median when the machine is idle). Tolerance -1 / +3 ms: the
-    // physics step (1 ms), and the relay's extra hop, whose own scheduling delay it cannot
-    // see and which grows with the load (alone: +1.87 ms for 2.0 ms held; under the whole
-    // test suite: +4.3 ms for 2.4 ms held).
-    let held = relay.median_held_us();
+    // Each applied action came back through its relay; c's held it longer by `held`
+    // (20 ms median). Tolerance -5 / +8 ms: the physics step (1 ms), the load's noise on
+    // each median, and what the relays cannot see of their own delay (the time a chunk
+    // waits to be read), which grows with the load.
+    let held = relay_c.median_held_us() - relay_b.median_held_us();
     let (before, after) = (
         median_of(&plain, "aoi_p50_us"),
         median_of(&delayed, "aoi_p50_us"),
     );
     let rise = after - before;
     assert!(
-        (held - 1000.0..=held + 3000.0).contains(&rise),
-        "median age of information rose {rise} µs ({before} → {after}); the relay held {held} µs"
+        (held - 5000.0..=held + 8000.0).contains(&rise),
+        "median age of information rose {rise} µs ({before} → {after}); c's relay held {held} µs more"
     );
     assert!(
-        (1500.0..=4000.0).contains(&held),
+        (19_000.0..=24_000.0).contains(&held),
         "the relay held {held} µs"
     );
     b.assert_nothing_left();
