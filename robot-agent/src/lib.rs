@@ -10,6 +10,7 @@
 //! - [`python`]: the Python door: a class in a user's file as a controller, run by an
 //!   embedded CPython that is handed the same frame, as plain values.
 //! - [`build`]: picks the controller a [`ControllerConfig`] names.
+//! - [`port`]: the robot's side of the transport (its two services and the doorbell).
 //! - [`Recall`]: a host that keeps a robot's previous frame hands it over on request
 //!   ([`Controller::try_step_recalling`]); the in-process engine does, so that no
 //!   controller copies every frame it sees.
@@ -17,6 +18,7 @@
 #![warn(missing_docs)]
 
 pub mod controller;
+pub mod port;
 pub mod process;
 pub mod python;
 

@@ -30,12 +30,15 @@
 //!    10,000 (quick: 2,000) — start-up, ticks/s, every robot alive, descriptors and
 //!    private memory of the medium, its port workers and the robots, nothing left after
 //!    SIGTERM.
+//! 8. robots on another host: a network namespace with its own `/dev/shm` and a
+//!    `supervisor host` in it (needs root, as CI has), one host against N/2 + N/2, the
+//!    CPU per relayed frame, and a Zenoh TCP round trip next to part 5's.
 //!
 //! The child processes of parts 4 and 5 are this executable, re-executed with
 //! `SWARM_BENCH_CHILD` set. Every child is reaped and every iceoryx2 and doorbell file is
 //! removed; the bench checks and reports that at the end.
 //!
-//! Options after `--`: `--quick`; `--only system,memory,floor,frames,python,scale` to run
+//! Options after `--`: `--quick`; `--only system,memory,floor,frames,python,scale,hosts` to run
 //! some parts; `--reps K` to override the repetitions of part 1; `--no-build` to use the
 //! binaries already in `target/release` instead of running `cargo build --release`
 //! first; `--sizes 20,100` to measure only these fleet sizes (parts 1, 3, 4, 6 and 7).
@@ -45,7 +48,7 @@
 //! - [`plan`]: the options above, turned into what to measure;
 //! - [`setup`]: the binaries, the file-descriptor limit, the scratch folder, the load;
 //! - [`system`] (part 1), [`startup`] (part 2), [`memory`] (part 3), [`floor`] (part 4),
-//!   [`frames`] (part 5), [`python`] (part 6), [`scale`] (part 7): each measures its
+//!   [`frames`] (part 5), [`python`] (part 6), [`scale`] (part 7), [`hosts`] (part 8): each measures its
 //!   part, and prints its table and its targets;
 //! - [`common`]: what the parts share: starting K child processes of this executable and
 //!   reaping them, timing rounds and round trips, CPU pinning, signals;
@@ -55,6 +58,7 @@
 mod common;
 mod floor;
 mod frames;
+mod hosts;
 mod leftovers;
 mod memory;
 mod plan;
@@ -127,7 +131,8 @@ fn run_all(plan: &Plan, report: &mut Report) -> Result<()> {
         let needs_bins = plan.wants("system")
             || plan.wants("memory")
             || plan.wants("python")
-            || plan.wants("scale");
+            || plan.wants("scale")
+            || plan.wants("hosts");
         let ctx = setup::Ctx::new(plan, needs_bins, &scratch)?;
         if plan.wants("system") {
             report.load.push(("system".into(), setup::loadavg()));
@@ -153,6 +158,10 @@ fn run_all(plan: &Plan, report: &mut Report) -> Result<()> {
             report.load.push(("scale".into(), setup::loadavg()));
             scale::run(plan, &ctx, report);
         }
+        if plan.wants("hosts") {
+            report.load.push(("hosts".into(), setup::loadavg()));
+            hosts::run(plan, &ctx, report);
+        }
         Ok(())
     })();
     let _ = std::fs::remove_dir_all(&scratch);
@@ -175,6 +184,7 @@ fn child_main(role: &str) -> i32 {
         "frames-spin" => frames::child_iox(true),
         "frames-bell" => frames::child_bell(),
         "frames-uds" => frames::child_uds(),
+        "hosts-echo" => hosts::child_echo(),
         other => Err(anyhow!("unknown child role {other:?}")),
     };
     match r {

@@ -1,5 +1,5 @@
 //! The suite's options (`--quick`, `--only` — parts `system`, `memory`, `floor`,
-//! `frames`, `python`, and `million`, which is not in the default run —, `--reps`,
+//! `frames`, `python`, `hosts`, and `scale` and `million`, which are not in the default run —, `--reps`,
 //! `--no-build`, `--sizes`, and the smoke run) turned into what to measure.
 
 pub struct Plan {
@@ -27,6 +27,10 @@ pub struct Plan {
     /// Fleet sizes of part 7 (`--only scale`: not in the default parts).
     pub scale: Vec<u32>,
     pub frame_round_trips: usize,
+    /// Fleet sizes of part 7 (one host against two).
+    pub hosts: Vec<u32>,
+    /// Steps of a part-7 run.
+    pub hosts_steps: u64,
 }
 
 impl Plan {
@@ -44,7 +48,7 @@ impl Plan {
         let parts = value("--only")
             .map(|v| v.split(',').map(str::to_string).collect())
             .unwrap_or_else(|| {
-                ["system", "memory", "floor", "frames", "python"]
+                ["system", "memory", "floor", "frames", "python", "hosts"]
                     .map(String::from)
                     .to_vec()
             });
@@ -71,6 +75,8 @@ impl Plan {
                 floor_secs: 0.2,
                 scale: vec![8],
                 frame_round_trips: 400,
+                hosts: vec![8],
+                hosts_steps: 20,
             }
         } else if quick {
             Self {
@@ -89,6 +95,8 @@ impl Plan {
                 floor_secs: 0.5,
                 scale: vec![2_000],
                 frame_round_trips: 3000,
+                hosts: vec![40],
+                hosts_steps: 200,
             }
         } else {
             Self {
@@ -107,6 +115,8 @@ impl Plan {
                 floor_secs: 2.0,
                 scale: vec![10_000],
                 frame_round_trips: 20_000,
+                hosts: vec![40, 200],
+                hosts_steps: 500,
             }
         };
         if let Some(n) = sizes {

@@ -4,12 +4,13 @@
 
 use super::floor::{BellRow, FloorRow};
 use super::frames::FrameRow;
+use super::hosts::{EchoRow, HostRow};
 use super::memory::MemRow;
 use super::plan::Plan;
 use super::python::PyRow;
 use super::scale::ScaleRow;
 use super::system::SystemRow;
-use super::{floor, frames, memory, python, scale, startup, system};
+use super::{floor, frames, hosts, memory, python, scale, startup, system};
 use shared::ipc;
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
@@ -27,6 +28,8 @@ pub struct Report {
     pub frames: Vec<FrameRow>,
     pub python: Vec<PyRow>,
     pub scale: Vec<ScaleRow>,
+    pub hosts: Vec<HostRow>,
+    pub host_echo: Vec<EchoRow>,
     pub leftovers: Vec<String>,
     pub failures: Vec<String>,
     pub supervisor_pids: Vec<u32>,
@@ -162,6 +165,9 @@ impl Report {
         if !self.scale.is_empty() {
             scale::table(self, &mut o);
         }
+        if !self.hosts.is_empty() || !self.host_echo.is_empty() {
+            hosts::table(self, &mut o);
+        }
         let _ = writeln!(o, "## RLIMIT_NOFILE\n\n{}\n", self.nofile);
         let _ = writeln!(o, "## Targets\n");
         let _ = writeln!(o, "| target | measured | |\n|---|---|---|");
@@ -172,6 +178,7 @@ impl Report {
         floor::targets(self, &mut t);
         frames::targets(self, &mut t);
         scale::targets(self, &mut t);
+        hosts::targets(self, &mut t);
         let _ = writeln!(o, "\n## Left behind\n");
         if self.leftovers.is_empty() {
             let _ = writeln!(o, "Nothing: every child reaped, no zombie, no iceoryx2 or doorbell file of the bench or of its {} supervisor runs in /dev/shm (iceoryx2's root {} included).", self.supervisor_pids.len(), ipc::ROOT_PATH);
