@@ -294,7 +294,7 @@ pub fn assert_one_row_per_tick(dir: &Path, n: usize) {
 pub fn robot_pids(pid: u32) -> std::collections::BTreeMap<u32, u32> {
     let mut out = std::collections::BTreeMap::new();
     for (p, name) in children_of_run(pid) {
-        if name != "robot-agent" {
+        if name != "robot-agent" && name != "robot-agent-python" {
             continue;
         }
         let Ok(cmd) = std::fs::read(format!("/proc/{p}/cmdline")) else {

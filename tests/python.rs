@@ -161,6 +161,95 @@ fn a_mixed_fleet_of_python_and_rust_robots_shares_one_run() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// Whether process `pid` has libpython mapped.
+fn maps_libpython(pid: u32) -> bool {
+    std::fs::read_to_string(format!("/proc/{pid}/maps"))
+        .unwrap_or_else(|e| panic!("/proc/{pid}/maps: {e}"))
+        .contains("libpython")
+}
+
+#[test]
+fn only_the_python_robots_of_a_mixed_fleet_run_robot_agent_python_and_load_libpython() {
+    let dir = scratch("py-binaries");
+    let cfg = write(
+        &dir,
+        "mixed.toml",
+        &format!(
+            "robots = 6\nseed = 5\nalgorithm = \"alpha\"\n\n[[overrides]]\nrobots = [1, 4]\nalgorithm = \"python:{}\"\n",
+            example("alpha_grid.py")
+        ),
+    );
+    let out = dir.join("run");
+    let mut sup = Running::start(&[
+        "run",
+        "--config",
+        cfg.to_str().unwrap(),
+        "--steps",
+        "1000000",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    // Ticks recorded: every robot said hello, so each has loaded all it links.
+    sup.wait_for_rows(5);
+    let pids = robot_pids(sup.pid());
+    assert_eq!(pids.len(), 6, "{pids:?}");
+    let names: std::collections::BTreeMap<u32, String> =
+        children_of_run(sup.pid()).into_iter().collect();
+    for (id, pid) in &pids {
+        let python = [1, 4].contains(id);
+        let want = if python {
+            "robot-agent-python"
+        } else {
+            "robot-agent"
+        };
+        assert_eq!(names[pid], want, "robot {id}");
+        assert_eq!(
+            maps_libpython(*pid),
+            python,
+            "robot {id} ({want}) and libpython"
+        );
+    }
+    sup.stop(nix::sys::signal::Signal::SIGTERM);
+    assert_nothing_left(sup.pid());
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_python_scenario_without_robot_agent_python_exits_2_naming_it() {
+    let dir = scratch("py-no-binary");
+    let bins = dir.join("bin");
+    std::fs::create_dir_all(&bins).unwrap();
+    for b in ["radio-medium", "robot-agent"] {
+        std::os::unix::fs::symlink(bin_dir().join(b), bins.join(b)).unwrap();
+    }
+    let with = |algorithm: &str, out: &str| {
+        run(&[
+            "run",
+            "--robots",
+            "3",
+            "--steps",
+            "5",
+            "--algorithm",
+            algorithm,
+            "--bin-dir",
+            bins.to_str().unwrap(),
+            "--out",
+            dir.join(out).to_str().unwrap(),
+        ])
+    };
+    let o = with(&format!("python:{}", example("alpha_grid.py")), "never");
+    assert_eq!(o.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains(&bins.join("robot-agent-python").display().to_string()),
+        "{err}"
+    );
+    assert!(!dir.join("never").exists());
+    // A fleet of Rust controllers does not need it.
+    assert!(with("alpha", "rust").status.success());
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 #[test]
 fn a_python_controller_runs_in_async_timing() {
     let dir = scratch("py-async");

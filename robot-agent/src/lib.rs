@@ -9,17 +9,24 @@
 //!   improved) and the layers they share (collision avoidance, control input).
 //! - [`python`]: the Python door: a class in a user's file as a controller, run by an
 //!   embedded CPython that is handed the same frame, as plain values.
-//! - [`build`]: picks the controller a [`ControllerConfig`] names.
-//! - [`process`]: the `robot-agent` process loop over iceoryx2.
+//! - [`build`]: picks the controller a [`ControllerConfig`] names; [`build_rust`] the
+//!   same without the Python door.
+//! - [`process`]: the robot process loop over iceoryx2, and [`cli`] its command line,
+//!   shared by the two robot binaries: `robot-agent` (Rust controllers; it never loads
+//!   libpython, ~1.2 MiB less private memory per robot) and `robot-agent-python`.
 #![warn(missing_docs)]
 
+pub mod cli;
 pub mod controller;
 pub mod process;
 pub mod python;
 
-pub use controller::build;
+pub use controller::{build, build_rust, PYTHON_BINARY};
 pub use shared::controller_config::ControllerConfig;
 use shared::wire::{Action, Frame};
+
+/// Makes the controller a configuration names: what a robot binary can run.
+pub type Builder = fn(&ControllerConfig) -> Result<Box<dyn Controller>, ControllerError>;
 
 /// A robot controller, in the spirit of ARGoS's `CCI_Controller`: sensors in, actuators
 /// out, nothing else.

@@ -1,4 +1,4 @@
-//! The `robot-agent` process: one robot over iceoryx2.
+//! A robot process (`robot-agent` or `robot-agent-python`): one robot over iceoryx2.
 //!
 //! It opens the per-robot services the medium created — `frame/<id>` (it is the one
 //! subscriber) and `action/<id>` (it is the one publisher) — and the run's [`Doorbell`],
@@ -25,7 +25,7 @@
 #[path = "async_loop.rs"]
 pub mod async_loop;
 
-use crate::{build, Controller, ControllerConfig, ControllerError, StepError};
+use crate::{Builder, Controller, ControllerConfig, ControllerError, StepError};
 use anyhow::{bail, Context, Result};
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
@@ -203,8 +203,14 @@ pub(crate) fn drain_frames(
     Ok(false)
 }
 
-/// Runs robot `cfg.id` in the run with iceoryx2 prefix `prefix`.
-pub fn run(prefix: &str, cfg: &ControllerConfig, parent: Option<u32>) -> Result<Exit> {
+/// Runs robot `cfg.id` in the run with iceoryx2 prefix `prefix`, its controller made by
+/// `build`.
+pub fn run(
+    prefix: &str,
+    cfg: &ControllerConfig,
+    parent: Option<u32>,
+    build: Builder,
+) -> Result<Exit> {
     if cfg.id >= cfg.robots {
         bail!(
             "--config: id {} is outside the fleet 0..{}",

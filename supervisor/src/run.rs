@@ -118,7 +118,7 @@ pub fn execute_with(
     let mut sink = crate::observe::record::Tee::new(&mut rec, recording);
     let ending = match s.transport {
         Transport::Inproc => run_inproc(s, &initial, &mut sink, stop, &mut events),
-        Transport::Iceoryx2 => Binaries::locate(bin_dir)
+        Transport::Iceoryx2 => Binaries::locate(bin_dir, s)
             .and_then(|b| run_processes(s, &initial, &b, &mut sink, &mut events, stop, &mut stats)),
         Transport::Matrix => crate::engines::matrix_run::run_matrix(s, &initial, &mut sink, stop),
     };

@@ -22,14 +22,35 @@ use shared::scenario::Algorithm;
 /// The controller `cfg` names. Only a Python controller can fail: its file, its class or
 /// its constructor can raise.
 pub fn build(cfg: &ControllerConfig) -> Result<Box<dyn Controller>, ControllerError> {
+    match &cfg.algorithm {
+        Algorithm::Python(spec) => Ok(Box::new(crate::python::PythonRobot::new(cfg, spec)?)),
+        _ => build_rust(cfg),
+    }
+}
+
+/// The Rust controller `cfg` names, without the Python door: what the plain
+/// `robot-agent` runs. Nothing of it refers to the Python door, so that binary does not
+/// load libpython. A Python controller is an error naming the binary that runs it.
+pub fn build_rust(cfg: &ControllerConfig) -> Result<Box<dyn Controller>, ControllerError> {
     Ok(match &cfg.algorithm {
         Algorithm::Alpha => Box::new(alpha_grid::AlphaGrid::new(cfg)),
         Algorithm::AlphaContinuous => Box::new(alpha_continuous::AlphaContinuous::new(cfg)),
         Algorithm::Beta => Box::new(beta::Beta::new(cfg)),
         Algorithm::Improved => Box::new(improved::Improved::new(cfg)),
-        Algorithm::Python(spec) => Box::new(crate::python::PythonRobot::new(cfg, spec)?),
+        Algorithm::Python(_) => {
+            let line = format!(
+                "robot-agent runs only Rust controllers; a Python controller runs in {PYTHON_BINARY}"
+            );
+            return Err(ControllerError {
+                traceback: line.clone(),
+                last_line: line,
+            });
+        }
     })
 }
+
+/// The executable that runs Python controllers (the plain `robot-agent` runs the rest).
+pub const PYTHON_BINARY: &str = "robot-agent-python";
 
 /// Number of sensed neighbours whose measured range is within `r` (the robot's own
 /// Connect count: with noise, a neighbour in radio range can look out of range).
@@ -39,4 +60,39 @@ pub fn connections(frame: &shared::wire::Frame, r: f64) -> usize {
         .iter()
         .filter(|n| shared::geometry::within_radius(n.range, r))
         .count()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use shared::scenario::{PythonController, Scenario};
+
+    fn config(algorithm: Algorithm) -> ControllerConfig {
+        let s = Scenario {
+            algorithm,
+            ..Scenario::default()
+        };
+        ControllerConfig::for_robot(&s, 0)
+    }
+
+    #[test]
+    fn build_rust_builds_every_rust_controller_and_refuses_python_naming_its_binary() {
+        for a in [
+            Algorithm::Alpha,
+            Algorithm::AlphaContinuous,
+            Algorithm::Beta,
+            Algorithm::Improved,
+        ] {
+            assert!(build_rust(&config(a.clone())).is_ok(), "{a}");
+        }
+        let python = Algorithm::Python(PythonController {
+            path: "/nowhere/c.py".into(),
+            class: None,
+            grid: false,
+        });
+        let e = build_rust(&config(python))
+            .err()
+            .expect("a Python controller");
+        assert!(e.last_line.contains(PYTHON_BINARY), "{e}");
+    }
 }

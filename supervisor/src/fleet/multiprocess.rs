@@ -89,9 +89,9 @@ struct Fleet<'a> {
 
 impl Fleet<'_> {
     fn spawn(&mut self, id: u32) -> Result<Tracked> {
-        let cfg = serde_json::to_string(&ControllerConfig::for_robot(self.scenario, id))?;
-        let mut c = child_command(&self.bins.robot, self.prefix);
-        c.arg("--config").arg(cfg);
+        let cfg = ControllerConfig::for_robot(self.scenario, id);
+        let mut c = child_command(self.bins.robot_for(&cfg.algorithm), self.prefix);
+        c.arg("--config").arg(serde_json::to_string(&cfg)?);
         if let Some(dir) = &self.log_dir {
             c.arg("--log-dir").arg(dir);
         }

@@ -56,7 +56,7 @@ pub fn resolve(args: &RunArgs) -> Result<Scenario, UsageError> {
         }
     }
     if s.transport == Transport::Iceoryx2 {
-        Binaries::locate(args.bin_dir.as_deref()).map_err(|e| UsageError(format!("{e:#}")))?;
+        Binaries::locate(args.bin_dir.as_deref(), &s).map_err(|e| UsageError(format!("{e:#}")))?;
     }
     if let Some(r) = &args.record {
         if r.exists() {

@@ -1,0 +1,84 @@
+//! The command line of the robot binaries: `robot-agent` runs the Rust controllers,
+//! `robot-agent-python` the Python door as well. They differ only in their [`Builder`],
+//! so that the plain one refers to nothing of libpython and the loader never maps it.
+
+use crate::process::{run, write_traceback, ControllerFailed, Exit, CONTROLLER_ERROR_EXIT};
+use crate::{Builder, ControllerConfig};
+use anyhow::Context;
+use clap::{CommandFactory, FromArgMatches, Parser};
+use std::process::ExitCode;
+
+/// One robot of a swarm run. Started by the supervisor, not by hand.
+#[derive(Parser, Debug)]
+#[command(version, about)]
+struct Args {
+    /// The run's iceoryx2 prefix.
+    #[arg(long)]
+    prefix: String,
+    /// The robot's configuration as JSON (id, seed, controller parameters).
+    #[arg(long)]
+    config: String,
+    /// The supervisor's pid: the robot exits when its parent is no longer this process.
+    #[arg(long)]
+    parent_pid: Option<u32>,
+    /// Where a controller's traceback goes (`robot-<id>.traceback`); stderr without it.
+    #[arg(long)]
+    log_dir: Option<std::path::PathBuf>,
+}
+
+/// The robot binary `name`, with controllers made by `build`: parses the arguments,
+/// runs the robot, and says how it ended as an exit code (2: bad arguments, 3: orphaned,
+/// [`CONTROLLER_ERROR_EXIT`]: the controller raised, 1: any other failure).
+pub fn main(name: &'static str, build: Builder) -> ExitCode {
+    tracing_subscriber::fmt()
+        .with_env_filter(tracing_subscriber::EnvFilter::from_default_env())
+        .with_writer(std::io::stderr)
+        .init();
+    let args = match Args::command()
+        .name(name)
+        .try_get_matches()
+        .and_then(|m| Args::from_arg_matches(&m))
+    {
+        Ok(a) => a,
+        Err(e) => {
+            let _ = e.print();
+            return ExitCode::from(if e.use_stderr() { 2 } else { 0 });
+        }
+    };
+    // Die with the supervisor even if it is SIGKILLed.
+    if let Err(e) = nix::sys::prctl::set_pdeathsig(nix::sys::signal::Signal::SIGKILL) {
+        eprintln!("{name}: cannot set parent-death signal: {e}");
+        return ExitCode::from(1);
+    }
+    let cfg: ControllerConfig = match serde_json::from_str(&args.config).context("--config") {
+        Ok(c) => c,
+        Err(e) => {
+            eprintln!("{name}: invalid --config: {e:#}");
+            return ExitCode::from(2);
+        }
+    };
+    match run(&args.prefix, &cfg, args.parent_pid, build) {
+        Ok(Exit::Stopped | Exit::Signalled) => ExitCode::SUCCESS,
+        Ok(Exit::Orphaned) => ExitCode::from(3),
+        Err(e) => match e.downcast_ref::<ControllerFailed>() {
+            Some(failed) => {
+                let kept = match &args.log_dir {
+                    Some(dir) => match write_traceback(dir, cfg.id, failed) {
+                        Ok(p) => format!("traceback in {}", p.display()),
+                        Err(w) => format!(
+                            "cannot write the traceback ({w}):\n{}",
+                            failed.error.traceback
+                        ),
+                    },
+                    None => failed.error.traceback.clone(),
+                };
+                eprintln!("{name} {}: {failed}; the robot stops; {kept}", cfg.id);
+                ExitCode::from(CONTROLLER_ERROR_EXIT)
+            }
+            None => {
+                eprintln!("{name} {}: {e:#}", cfg.id);
+                ExitCode::from(1)
+            }
+        },
+    }
+}
