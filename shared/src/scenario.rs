@@ -699,8 +699,8 @@ impl Default for Scenario {
 /// pid each under a `kernel.pid_max` of 32,768 (the default), with room for what else
 /// runs. File descriptors no longer bound it (port workers hold the medium's side of the
 /// ports, 1,024 robots each); whether a machine holds a fleet is the supervisor's limits
-/// check (memory, pids, descriptors), and on a 24 GiB machine memory comes first, at
-/// about 10,500 robots (2.1 MiB each, most of it the robot-agent's CPython).
+/// check (memory, pids, descriptors). On a 24 GiB machine memory comes first, near 25,000
+/// robots with Rust controllers (0.9 MiB each) or 3,500 with Python ones (6 MiB each).
 pub const MAX_PROCESS_ROBOTS: u32 = 30_000;
 
 /// The largest fleet a scenario may ask for.

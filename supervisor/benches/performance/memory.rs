@@ -168,7 +168,8 @@ pub fn sample(run: &mut SupervisorRun, n: u32, low_soft: bool) -> Result<MemRow>
         let Some((rss, pss, private)) = smaps_rollup(*p) else {
             continue;
         };
-        if name == "robot-agent" {
+        // A robot: `robot-agent`, or `robot-agent-python` for a Python controller.
+        if name == "robot-agent" || name == "robot-agent-python" {
             row.rss_mib.push(rss);
             row.pss_mib.push(pss);
             row.private_mib.push(private);

@@ -65,7 +65,12 @@ fn build_binaries(build: bool, smoke: bool) -> Result<PathBuf> {
     if build {
         cargo_build(!smoke || !cfg!(debug_assertions))?;
     }
-    for b in ["supervisor", "robot-agent", "radio-medium"] {
+    for b in [
+        "supervisor",
+        "robot-agent",
+        "robot-agent-python",
+        "radio-medium",
+    ] {
         if !dir.join(b).is_file() {
             if smoke {
                 bail!(

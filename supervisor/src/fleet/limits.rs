@@ -10,16 +10,20 @@
 //!   1,024 robots that is the `radio-medium` (24 + 10·N); above, port workers of 1,024
 //!   robots each (10,263 descriptors each), and the medium holds 45 at 2,000 robots (10
 //!   per worker). A robot holds 19, the supervisor 9, its relay 24;
-//! - a robot costs 2,149 KiB of `MemAvailable` (2,000 robots: 4,198 MiB): 1.78 MiB private,
-//!   of which 1.17 MiB is the relocated data of libpython3.11 (the robot-agent embeds
-//!   CPython for the Python door), its page tables (~75 KiB), its share of the run's
-//!   shared memory (~60 KiB), and ~50 KiB in the medium and its port workers;
+//! - a robot with a Rust controller (`robot-agent`, no libpython) costs 772-835 KiB of
+//!   `MemAvailable` (2,000 robots: 1,508-1,631 MiB): 560 KiB private, its page tables,
+//!   its share of the run's shared memory (~60 KiB), and ~50 KiB in the medium and its
+//!   port workers. A robot with a Python controller (`robot-agent-python`) holds 5.7 MiB
+//!   private (its interpreter; 20-100 robots), the rest as a Rust one's. (When every
+//!   robot linked libpython a Rust robot cost 1,775-2,149 KiB: its 1.17 MiB of relocated
+//!   data was written in every process);
 //! - one pid per robot, one per port worker, plus the medium, the relay and the supervisor.
 //!
 //! So on this machine (hard `RLIMIT_NOFILE` 20,000, `kernel.pid_max` 32,768,
-//! `vm.max_map_count` 65,530, 24 GiB) memory is the first limit: ~10,000 robots need
-//! ~21 GiB. Then pids (~32,700 minus what else runs), then the map count of one port
-//! worker (~3.5 maps per robot: 1,024 robots use ~3,600 of 65,530). Past the hard
+//! `vm.max_map_count` 65,530, 24 GiB) memory is the first limit: ~25,000 robots with Rust
+//! controllers (10,000 need ~9 GiB), ~3,500 with Python ones. Then pids (~32,700 minus
+//! what else runs), then the map count of one port worker (~3.5 maps per robot: 1,024
+//! robots use ~3,600 of 65,530). Past the hard
 //! `RLIMIT_NOFILE` in one process its iceoryx2 ports fail one by one (at 2,100 robots in
 //! the medium alone: 1,024 robots never served); past the others, processes fail to
 //! start. So [`check`] refuses such a fleet with the numbers and what to change.
@@ -34,9 +38,12 @@ const MEDIUM_FDS_BASE: u64 = 24 + 100;
 const MEDIUM_FDS_PER_ROBOT: u64 = 10;
 /// Descriptors of the medium per port worker (two services: measured 10).
 const MEDIUM_FDS_PER_WORKER: u64 = 10;
-/// Memory per robot (robot process and its page tables, medium and port workers, shared
-/// memory), KiB (measured: 2,149).
-const KIB_PER_ROBOT: u64 = 2_200;
+/// Memory per robot with a Rust controller (robot process and its page tables, medium and
+/// port workers, shared memory), KiB (measured: 772-835).
+const KIB_PER_ROBOT: u64 = 900;
+/// Memory per robot with a Python controller: its 5.7 MiB private (measured) and the rest
+/// as a Rust robot's, KiB.
+const KIB_PER_PYTHON_ROBOT: u64 = 6_200;
 /// Processes besides the robots: medium, relay, supervisor.
 const OTHER_PROCESSES: u64 = 3;
 
@@ -55,11 +62,13 @@ pub struct Needs {
 }
 
 impl Needs {
-    /// The needs of a fleet of `robots` whose port workers hold `per_worker` robots each
-    /// (0: none; see `radio_medium::process::ports::robots_per_worker`), the one formula
-    /// (see the module's measurements).
-    pub fn of(robots: u32, per_worker: u32) -> Self {
+    /// The needs of a fleet of `robots`, `python` of them with a Python controller, whose
+    /// port workers hold `per_worker` robots each (0: none; see
+    /// `radio_medium::process::ports::robots_per_worker`), the one formula (see the
+    /// module's measurements).
+    pub fn of(robots: u32, python: u32, per_worker: u32) -> Self {
         let n = u64::from(robots);
+        let py = u64::from(python.min(robots));
         let (workers, most) = match per_worker {
             0 => (0, n),
             k => (n.div_ceil(u64::from(k)), n.min(u64::from(k))),
@@ -69,15 +78,23 @@ impl Needs {
         Self {
             medium_fds: busiest,
             port_workers: workers,
-            memory_kib: KIB_PER_ROBOT * n,
+            memory_kib: KIB_PER_ROBOT * (n - py) + KIB_PER_PYTHON_ROBOT * py,
             pids: n + workers + OTHER_PROCESSES,
         }
     }
 
     /// The needs of scenario `s`'s fleet.
     pub fn of_scenario(s: &Scenario) -> Self {
+        let python = if s.has_python() {
+            (0..s.robots)
+                .filter(|&id| s.algorithm_of(id).python().is_some())
+                .count() as u32
+        } else {
+            0
+        };
         Self::of(
             s.robots,
+            python,
             radio_medium::process::ports::robots_per_worker(s.robots, s.robots_per_port_worker),
         )
     }
@@ -144,11 +161,12 @@ pub fn check(s: &Scenario, limits: &Limits) -> Result<(), UsageError> {
     }
     if let Some(have) = limits.memory_kib.filter(|&m| need.memory_kib > m) {
         problems.push(format!(
-            "the fleet needs about {} MiB of memory ({} MiB per robot) and {} MiB are available: use at most {} robots, or free memory",
+            "the fleet needs about {} MiB of memory ({:.1} MiB per robot, {:.1} per Python robot) and {} MiB are available: use at most {} robots, or free memory",
             need.memory_kib / 1024,
-            KIB_PER_ROBOT / 1024,
+            KIB_PER_ROBOT as f64 / 1024.0,
+            KIB_PER_PYTHON_ROBOT as f64 / 1024.0,
             have / 1024,
-            most(KIB_PER_ROBOT, 0, have)
+            most(need.memory_kib.div_ceil(u64::from(s.robots.max(1))), 0, have)
         ));
     }
     if let Some(have) = limits.pids.filter(|&p| need.pids > p) {
@@ -207,11 +225,31 @@ mod tests {
             memory_kib: Some(30 * 1024),
             pids: Some(8),
         };
-        let e = check(&s(20), &tight).unwrap_err().0;
-        assert!(e.contains("at most 13 robots, or free memory"), "{e}");
+        let e = check(&s(40), &tight).unwrap_err().0;
+        assert!(e.contains("at most 34 robots, or free memory"), "{e}");
         assert!(
             e.contains("at most 5 robots, or raise kernel.pid_max"),
             "{e}"
         );
+        // Python robots count their interpreter: 4 of 40 bring the most down to 21.
+        let mixed = Scenario {
+            overrides: vec![shared::scenario::Override {
+                robots: vec![1, 2, 3, 4],
+                algorithm: shared::scenario::Algorithm::Python(
+                    shared::scenario::PythonController {
+                        path: "c.py".into(),
+                        class: None,
+                        grid: false,
+                    },
+                ),
+            }],
+            ..s(40)
+        };
+        assert_eq!(
+            Needs::of_scenario(&mixed).memory_kib,
+            36 * KIB_PER_ROBOT + 4 * KIB_PER_PYTHON_ROBOT
+        );
+        let e = check(&mixed, &tight).unwrap_err().0;
+        assert!(e.contains("at most 21 robots, or free memory"), "{e}");
     }
 }

@@ -200,7 +200,7 @@ pub struct TimingArgs {
     /// Results folder; must not exist or be empty [default: a fresh folder under runs/].
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
-    /// Folder holding radio-medium and robot-agent [default: next to this executable; env SWARM_BIN_DIR].
+    /// Folder holding radio-medium, robot-agent and robot-agent-python (for Python controllers) [default: next to this executable; env SWARM_BIN_DIR].
     #[arg(long, value_name = "DIR")]
     pub bin_dir: Option<PathBuf>,
     /// Do not draw the plots.

@@ -132,7 +132,7 @@ pub struct SweepArgs {
     /// Results folder; must not exist or be empty [default: a fresh folder under runs/].
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
-    /// Folder holding radio-medium and robot-agent (iceoryx2 transport) [default: next to this executable; env SWARM_BIN_DIR].
+    /// Folder holding radio-medium, robot-agent and robot-agent-python (iceoryx2 transport) [default: next to this executable; env SWARM_BIN_DIR].
     #[arg(long, value_name = "DIR")]
     pub bin_dir: Option<PathBuf>,
     /// Do not draw the plots at the end (`supervisor plot DIR` draws them later).

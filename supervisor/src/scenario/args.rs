@@ -165,7 +165,7 @@ pub struct RunArgs {
     /// Serve the run to a browser while it runs (records it to DIR/recording.swarm) [default address: 127.0.0.1:8080].
     #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = "127.0.0.1:8080")]
     pub serve: Option<std::net::SocketAddr>,
-    /// Folder holding radio-medium and robot-agent [default: next to this executable; env SWARM_BIN_DIR].
+    /// Folder holding radio-medium, robot-agent and robot-agent-python (for Python controllers) [default: next to this executable; env SWARM_BIN_DIR].
     #[arg(long, value_name = "DIR")]
     pub bin_dir: Option<PathBuf>,
 }
