@@ -11,11 +11,11 @@
 //!
 //! The controller is built before the hello, so a slow one (a Python interpreter and
 //! its file) is ready for tick 0. When it raises — at construction or in a step — the
-//! robot stops: [`run`] returns [`ControllerFailed`], and `main` appends the traceback
-//! to `<log dir>/robot-<id>.traceback` and exits with [`CONTROLLER_ERROR_EXIT`]; the
-//! medium then finds its node gone and marks it dead, as for any dead robot. An answer
-//! that is not an action is sent as one the medium drops and counts (a non-finite
-//! heading): the robot keeps its heading that tick.
+//! robot stops: [`run`] returns [`ControllerFailed`], and [`crate::cli::main`] appends
+//! the traceback to `<log dir>/robot-<id>.traceback` and exits with
+//! [`CONTROLLER_ERROR_EXIT`]; the medium then finds its node gone and marks it dead, as
+//! for any dead robot. An answer that is not an action is sent as one the medium drops
+//! and counts (a non-finite heading): the robot keeps its heading that tick.
 //!
 //! It waits on its doorbell word with a bounded timeout and drains its subscriber on every
 //! wake-up, including timeouts; after each action it posts to the medium. Every action is
