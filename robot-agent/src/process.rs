@@ -1,4 +1,4 @@
-//! The `robot-agent` process: one robot over iceoryx2.
+//! A robot process (`robot-agent` or `robot-agent-python`): one robot over iceoryx2.
 //!
 //! It opens its [`RobotPort`] (the per-robot services the medium created and the run's
 //! doorbell), reads its timing from the frame service, says hello, then runs
@@ -10,11 +10,11 @@
 //!
 //! The controller is built before the hello, so a slow one (a Python interpreter and
 //! its file) is ready for tick 0. When it raises — at construction or in a step — the
-//! robot stops: [`run`] returns [`ControllerFailed`], and `main` appends the traceback
-//! to `<log dir>/robot-<id>.traceback` and exits with [`CONTROLLER_ERROR_EXIT`]; the
-//! medium then finds its node gone and marks it dead, as for any dead robot. An answer
-//! that is not an action is sent as one the medium drops and counts (a non-finite
-//! heading): the robot keeps its heading that tick.
+//! robot stops: [`run`] returns [`ControllerFailed`], and [`crate::cli::main`] appends
+//! the traceback to `<log dir>/robot-<id>.traceback` and exits with
+//! [`CONTROLLER_ERROR_EXIT`]; the medium then finds its node gone and marks it dead, as
+//! for any dead robot. An answer that is not an action is sent as one the medium drops
+//! and counts (a non-finite heading): the robot keeps its heading that tick.
 //!
 //! It waits on its doorbell word with a bounded timeout and drains its subscriber on every
 //! wake-up, including timeouts; after each action it posts to the medium. Every action is
@@ -25,7 +25,7 @@
 pub mod async_loop;
 
 use crate::port::RobotPort;
-use crate::{build, Controller, ControllerConfig, ControllerError, StepError};
+use crate::{Builder, Controller, ControllerConfig, ControllerError, StepError};
 use anyhow::{bail, Result};
 use shared::ipc;
 use shared::scenario::Timing;
@@ -140,8 +140,14 @@ pub(crate) fn monotonic_ns() -> u64 {
     })
 }
 
-/// Runs robot `cfg.id` in the run with iceoryx2 prefix `prefix`.
-pub fn run(prefix: &str, cfg: &ControllerConfig, parent: Option<u32>) -> Result<Exit> {
+/// Runs robot `cfg.id` in the run with iceoryx2 prefix `prefix`, its controller made by
+/// `build`.
+pub fn run(
+    prefix: &str,
+    cfg: &ControllerConfig,
+    parent: Option<u32>,
+    build: Builder,
+) -> Result<Exit> {
     if cfg.id >= cfg.robots {
         bail!(
             "--config: id {} is outside the fleet 0..{}",

@@ -4,8 +4,8 @@
 //! over the agent's latest challenge; its scenario is validated as `run` validates one,
 //! and its robot ids must be the run's. For the run it plays the medium's part on this
 //! machine: it creates the robots' `frame/<id>` and `action/<id>` services and a doorbell
-//! under its own iceoryx2 prefix, starts the `robot-agent` next to its own executable for
-//! each of its robots (each dies with it), relays frames from Zenoh into the robots'
+//! under its own iceoryx2 prefix, starts the `robot-agent` (`robot-agent-python` for a
+//! Python controller) next to its own executable for each of its robots (each dies with it), relays frames from Zenoh into the robots'
 //! services and their actions back out, reports each robot's death as it reaps it, and
 //! obeys kill, pause, resume and respawn orders. The run ends on an end order, when the
 //! supervisor's side disappears, or when the agent is stopped; then every process and
@@ -296,6 +296,13 @@ impl HostRun {
         (scenario, timing): (Scenario, RobotTiming),
         counter: u64,
     ) -> Result<Self> {
+        let python = robot_bin.with_file_name(robot_agent::PYTHON_BINARY);
+        if scenario.has_python() && !python.is_file() {
+            anyhow::bail!(
+                "no {} next to this executable: it runs the scenario's Python controllers",
+                python.display()
+            );
+        }
         radio_medium::cleanup::sweep_stale_runs();
         let prefix = ipc::run_prefix(std::process::id(), rand::random::<u32>());
         let lock = radio_medium::cleanup::RunLock::create(&prefix)
@@ -382,8 +389,16 @@ impl HostRun {
     }
 
     fn spawn(&self, id: u32) -> Result<Child> {
-        let cfg = serde_json::to_string(&ControllerConfig::for_robot(&self.scenario, id))?;
-        let mut c = Command::new(&self.robot_bin);
+        let cfg = ControllerConfig::for_robot(&self.scenario, id);
+        // As the supervisor does: only a Python robot pays for libpython.
+        let bin = match cfg.algorithm {
+            shared::scenario::Algorithm::Python(_) => {
+                self.robot_bin.with_file_name(robot_agent::PYTHON_BINARY)
+            }
+            _ => self.robot_bin.clone(),
+        };
+        let cfg = serde_json::to_string(&cfg)?;
+        let mut c = Command::new(&bin);
         c.arg("--prefix")
             .arg(&self.prefix)
             .arg("--parent-pid")

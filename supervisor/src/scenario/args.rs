@@ -171,7 +171,7 @@ pub struct RunArgs {
     /// The secret shared with the hosts (a file of 16+ bytes, mode 0600); required with hosts.
     #[arg(long, value_name = "FILE")]
     pub secret_file: Option<PathBuf>,
-    /// Folder holding radio-medium and robot-agent [default: next to this executable; env SWARM_BIN_DIR].
+    /// Folder holding radio-medium, robot-agent and robot-agent-python (for Python controllers) [default: next to this executable; env SWARM_BIN_DIR].
     #[arg(long, value_name = "DIR")]
     pub bin_dir: Option<PathBuf>,
 }
