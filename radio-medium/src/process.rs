@@ -106,8 +106,21 @@ pub(crate) fn create_robot_ports(
     id: u32,
     timing: &str,
 ) -> Result<RobotPorts> {
+    Ok(RobotPorts {
+        frames: create_frame_port(node, id, timing)?,
+        actions: create_action_port(node, id)?,
+    })
+}
+
+/// Creates robot `id`'s `frame/<id>` (one publisher, one subscriber: the robot's, so no
+/// one else can listen) with the run's timing attribute, and returns its publisher. The
+/// host agent creates remote robots' services with it too.
+pub fn create_frame_port(
+    node: &Node<Service>,
+    id: u32,
+    timing: &str,
+) -> Result<Publisher<Service, Frame, ()>> {
     let f = service_name(&ipc::frame_service(id))?;
-    let a = service_name(&ipc::action_service(id))?;
     let key = AttributeKey::try_from(TIMING_ATTRIBUTE)
         .map_err(|e| anyhow::anyhow!("attribute key: {e:?}"))?;
     let value = AttributeValue::try_from(timing)
@@ -115,7 +128,7 @@ pub(crate) fn create_robot_ports(
     let attributes = AttributeSpecifier::new()
         .define(&key, &value)
         .map_err(|e| anyhow::anyhow!("{e}"))?;
-    let frame_svc = node
+    let svc = node
         .service_builder(&f)
         .publish_subscribe::<Frame>()
         .max_publishers(1)
@@ -125,7 +138,17 @@ pub(crate) fn create_robot_ports(
         .history_size(0)
         .create_with_attributes(&attributes)
         .with_context(|| format!("creating {f}"))?;
-    let action_svc = node
+    Ok(svc.publisher_builder().create()?)
+}
+
+/// Creates robot `id`'s `action/<id>` (one publisher: the robot's, so no one can speak
+/// as it) and returns its subscriber.
+pub fn create_action_port(
+    node: &Node<Service>,
+    id: u32,
+) -> Result<Subscriber<Service, Action, ()>> {
+    let a = service_name(&ipc::action_service(id))?;
+    let svc = node
         .service_builder(&a)
         .publish_subscribe::<Action>()
         .max_publishers(1)
@@ -135,15 +158,12 @@ pub(crate) fn create_robot_ports(
         .history_size(0)
         .create()
         .with_context(|| format!("creating {a}"))?;
-    Ok(RobotPorts {
-        frames: frame_svc.publisher_builder().create()?,
-        actions: action_svc.subscriber_builder().create()?,
-    })
+    Ok(svc.subscriber_builder().create()?)
 }
 
 /// A frame sample to fill, without first writing all 17 KB of it: sensing writes the
 /// header and the valid entries, and readers never look past the counts.
-pub(crate) fn loan_frame(
+pub fn loan_frame(
     frames: &Publisher<Service, Frame, ()>,
 ) -> Result<iceoryx2::sample_mut::SampleMut<Service, Frame, ()>> {
     let sample = frames.loan_uninit()?;

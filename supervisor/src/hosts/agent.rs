@@ -17,13 +17,13 @@ use crate::hosts::protocol::{
 };
 use anyhow::{anyhow, Context, Result};
 use iceoryx2::prelude::*;
-use iceoryx2::service::attribute::{AttributeKey, AttributeSpecifier, AttributeValue};
-use shared::clock::{RobotTiming, TIMING_ATTRIBUTE};
+use radio_medium::process::{create_action_port, create_frame_port, loan_frame};
+use shared::clock::RobotTiming;
 use shared::controller_config::ControllerConfig;
 use shared::doorbell::Doorbell;
 use shared::ipc;
 use shared::scenario::{Scenario, Timing};
-use shared::wire::{Action, Frame};
+use shared::wire::Frame;
 use std::collections::{BTreeMap, BTreeSet};
 use std::os::unix::process::CommandExt;
 use std::path::PathBuf;
@@ -509,10 +509,6 @@ struct Relay {
     invalid: Arc<AtomicU64>,
 }
 
-fn service_name(s: &str) -> Result<ServiceName> {
-    s.try_into().with_context(|| format!("service name {s:?}"))
-}
-
 impl Relay {
     fn done(&self) -> bool {
         self.stop.load(Ordering::Relaxed) || ipc::termination_requested()
@@ -526,26 +522,9 @@ impl Relay {
         ready: &mpsc::Sender<Result<()>>,
     ) -> Result<()> {
         let node = robot_agent::port::node(&self.prefix, "host-frames")?;
-        let key = AttributeKey::try_from(TIMING_ATTRIBUTE)
-            .map_err(|e| anyhow!("attribute key: {e:?}"))?;
-        let value =
-            AttributeValue::try_from(attribute).map_err(|e| anyhow!("attribute value: {e:?}"))?;
-        let attributes = AttributeSpecifier::new()
-            .define(&key, &value)
-            .map_err(|e| anyhow!("{e}"))?;
         let mut publishers = BTreeMap::new();
         for &id in &self.ids {
-            let svc = node
-                .service_builder(&service_name(&ipc::frame_service(id))?)
-                .publish_subscribe::<Frame>()
-                .max_publishers(1)
-                .max_subscribers(1)
-                .max_nodes(2)
-                .subscriber_max_buffer_size(2)
-                .history_size(0)
-                .create_with_attributes(&attributes)
-                .with_context(|| format!("creating frame/{id}"))?;
-            publishers.insert(id, svc.publisher_builder().create()?);
+            publishers.insert(id, create_frame_port(&node, id, attribute)?);
         }
         let sub = self
             .session
@@ -567,10 +546,7 @@ impl Relay {
                     .and_then(|(id, p)| {
                         decode_frame(&sample.payload().to_bytes(), &mut scratch).ok()?;
                         scratch.validate(id, self.robots).ok()?;
-                        let out = p.loan_uninit().ok()?;
-                        // SAFETY: all-zero or earlier-frame bytes are a valid `Frame`
-                        // (integers, f64s and byte arrays only), as the medium's own loans.
-                        let mut out = unsafe { out.assume_init() };
+                        let mut out = loan_frame(p).ok()?;
                         out.payload_mut().copy_valid_from(&scratch);
                         out.send().ok()?;
                         Some(id)
@@ -601,23 +577,13 @@ impl Relay {
         let node = robot_agent::port::node(&self.prefix, "host-actions")?;
         let mut ports = BTreeMap::new();
         for &id in &self.ids {
-            let svc = node
-                .service_builder(&service_name(&ipc::action_service(id))?)
-                .publish_subscribe::<Action>()
-                .max_publishers(1)
-                .max_subscribers(1)
-                .max_nodes(2)
-                .subscriber_max_buffer_size(4)
-                .history_size(0)
-                .create()
-                .with_context(|| format!("creating action/{id}"))?;
             let publisher = self
                 .session
                 .declare_publisher(run_key(&self.run, &format!("a/{id}")))
                 .congestion_control(zenoh::qos::CongestionControl::Block)
                 .wait()
                 .map_err(|e| anyhow!("declaring the action publisher: {e}"))?;
-            ports.insert(id, (svc.subscriber_builder().create()?, publisher));
+            ports.insert(id, (create_action_port(&node, id)?, publisher));
         }
         let _ = ready.send(Ok(()));
         let mut mail = Vec::new();
