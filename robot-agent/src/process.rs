@@ -113,8 +113,16 @@ pub(crate) fn decide(
     }
 }
 
-/// How long one wait may block before the loop re-checks everything.
+/// How long one wait of the async loop may block before it re-checks everything.
 const WAKE_BOUND: Duration = Duration::from_millis(100);
+
+/// How long a lockstep robot's wait for its group's ring may block. Nothing is lost to
+/// a long one: a ring always moves the word, SIGTERM interrupts the wait, and the kernel
+/// kills the robot with its supervisor (`PR_SET_PDEATHSIG`); the bound only re-checks the
+/// parent and drains the subscriber in case a faulty process wrote the word wrong. It is
+/// long because a fleet of 10,000 waits between ticks that last longer than 100 ms, and
+/// every robot waking on its own ten times a second is a run queue thousands deep.
+const LOCKSTEP_WAKE_BOUND: Duration = Duration::from_secs(1);
 
 /// Why the loop ended.
 #[derive(Debug, PartialEq, Eq)]
@@ -201,7 +209,7 @@ pub fn run(
         if ipc::termination_requested() {
             return Ok(Exit::Signalled);
         }
-        bell.wait_group(cfg.id, seen, WAKE_BOUND);
+        bell.wait_group(cfg.id, seen, LOCKSTEP_WAKE_BOUND);
         let now = bell.group_seq(cfg.id);
         // No ring (a timeout, a signal): the time to look at our parent, not every tick.
         if now == seen && !parent_alive(parent) {

@@ -9,7 +9,8 @@
 //!   robots as the frame's [`PortFrame`] says (a lockstep group once per batch, after
 //!   counting the round's frames in its `expected`, so only the post completing them
 //!   wakes the worker);
-//! - drains the robots that posted (all of them after a timeout: a post may be lost) and
+//! - drains the robots that posted (all of them after a timeout, at most every
+//!   [`FULL_DRAIN_EVERY`]: a faulty process may have written the mail wrong) and
 //!   forwards their actions, each with the robot it came from, then counts them in the
 //!   medium's `arrived` ([`Doorbell::post_forwarded`]).
 //!
@@ -26,10 +27,15 @@ use shared::doorbell::{Doorbell, GROUP, PORT_ALIGN};
 use shared::ipc::{self, Service};
 use shared::wire::{Action, Frame};
 use std::io::Write;
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
-/// Bound on one wait; a timeout drains every robot.
+/// Bound on one wait; a timeout forwards what the robots that posted sent, so a robot
+/// that died mid-round holds the others' actions back this long at most.
 const WAKE_BOUND: Duration = Duration::from_millis(20);
+/// How often a timeout also drains every robot. Not every timeout: in a fleet of
+/// 10,000 a round is longer than [`WAKE_BOUND`], and ten workers draining 1,024
+/// subscribers 50 times a second is half a million receives a second.
+const FULL_DRAIN_EVERY: Duration = Duration::from_secs(1);
 /// A lockstep frame that reaches no robot this many times in a row: never connected.
 const UNSERVED_LIMIT: u32 = 5;
 
@@ -109,6 +115,7 @@ pub fn run(prefix: &str, input: &WorkerInput, parent_alive: impl Fn() -> bool) -
     // The lockstep round being counted: its tick and its frames so far.
     let mut round: Option<(u64, u32)> = None;
     let mut timed_out = false;
+    let mut last_full_drain = Instant::now();
     loop {
         // Read the word before looking, so a ring after the look ends the wait.
         let seen = bell.port_seq(k);
@@ -171,7 +178,8 @@ pub fn run(prefix: &str, input: &WorkerInput, parent_alive: impl Fn() -> bool) -
         }
         mail.clear();
         bell.take_mail_of(range.clone(), |i| mail.push(i));
-        if timed_out {
+        if timed_out && last_full_drain.elapsed() >= FULL_DRAIN_EVERY {
+            last_full_drain = Instant::now();
             mail.clear();
             mail.extend(range.clone());
         }
