@@ -122,7 +122,7 @@ const WAKE_BOUND: Duration = Duration::from_millis(100);
 /// parent and drains the subscriber in case a faulty process wrote the word wrong. It is
 /// long because a fleet of 10,000 waits between ticks that last longer than 100 ms, and
 /// every robot waking on its own ten times a second is a run queue thousands deep.
-const LOCKSTEP_WAKE_BOUND: Duration = Duration::from_secs(1);
+pub const LOCKSTEP_WAKE_BOUND: Duration = Duration::from_secs(1);
 
 /// Why the loop ended.
 #[derive(Debug, PartialEq, Eq)]

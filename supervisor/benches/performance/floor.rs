@@ -354,7 +354,7 @@ pub fn child_bell() -> Result<()> {
     let mut seen = bell.group_seq(id);
     bell.post(id); // hello
     loop {
-        bell.wait_group(id, seen, CHILD_WAKE);
+        bell.wait_group(id, seen, robot_agent::process::LOCKSTEP_WAKE_BOUND);
         if bell.robot_seq(id) != 0 {
             return Ok(());
         }
