@@ -198,7 +198,7 @@ fn event_rounds(n: u32, secs: f64, kids: &mut Children, report: &mut Report) -> 
 /// The doorbell floor: the system's wake-up path and CPU rule without payload or
 /// controller. Children are stopped, reaped, the bench's affinity restored and the
 /// segment removed whatever happened.
-fn doorbell_floor(n: u32, secs: f64, report: &mut Report) -> Result<BellRow> {
+pub fn doorbell_floor(n: u32, secs: f64, report: &mut Report) -> Result<BellRow> {
     let mut kids = Children::new(report);
     // What `affinity = auto` does for a lockstep run of N robots.
     let plan = CpuPlan::for_scenario(&Scenario {

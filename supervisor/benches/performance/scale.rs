@@ -33,13 +33,23 @@ pub struct ScaleRow {
     /// Whether the SIGTERM left no process (workers included) and no file.
     pub clean: bool,
     pub mem_available_gib: f64,
+    /// The doorbell floor at the same N, measured right after the run.
+    pub floor_rounds_per_s: f64,
 }
 
 pub fn run(plan: &Plan, ctx: &Ctx, report: &mut Report) {
     for &n in &plan.scale {
         eprintln!("bench: scale at N = {n}");
         match measure(ctx, n, report) {
-            Ok(r) => report.scale.push(r),
+            Ok(mut r) => {
+                // Side by side: the bare wake-up of N processes bounds the ticks/s.
+                eprintln!("bench: doorbell floor at N = {n} (for part 7)");
+                match super::floor::doorbell_floor(n, plan.floor_secs, report) {
+                    Ok(b) => r.floor_rounds_per_s = b.rounds_per_s,
+                    Err(e) => report.fail(format!("doorbell floor at N = {n} (part 7)"), e),
+                }
+                report.scale.push(r)
+            }
             Err(e) => report.fail(format!("scale at N = {n}"), e),
         }
     }
@@ -96,6 +106,7 @@ fn measure(ctx: &Ctx, n: u32, report: &mut Report) -> Result<ScaleRow> {
             robot_pss_median: median(&mem.pss_mib),
             clean: false,
             mem_available_gib,
+            floor_rounds_per_s: f64::NAN,
         };
         // Ten more seconds of ticks for the rate.
         std::thread::sleep(Duration::from_secs(10));
@@ -151,16 +162,16 @@ pub fn table(report: &Report, o: &mut String) {
         o,
         "## 7. The biggest fleet of robot processes (`--only scale`)\n"
     );
-    let _ = writeln!(o, "| N | MemAvailable before, GiB | start-up s | ticks/s | ticks | fewest alive | medium fds (per robot) | medium private MiB (KiB per robot) | port workers | worker fds, most | workers private MiB (KiB per robot) | robot private median / max MiB | robot PSS median MiB | nothing left after SIGTERM |");
+    let _ = writeln!(o, "| N | MemAvailable before, GiB | start-up s | ticks/s | ticks | fewest alive | medium fds (per robot) | medium private MiB (KiB per robot) | port workers | worker fds, most | workers private MiB (KiB per robot) | robot private median / max MiB | robot PSS median MiB | nothing left after SIGTERM | doorbell floor at N, rounds/s | floor / system |");
     let _ = writeln!(
         o,
-        "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|"
+        "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|---:|---:|"
     );
     for r in &report.scale {
         let n = f64::from(r.n);
         let _ = writeln!(
             o,
-            "| {} | {:.1} | {:.1} | {:.2} | {} | {} | {} ({:.3}) | {:.1} ({:.1}) | {} | {} | {:.1} ({:.1}) | {:.2} / {:.2} | {:.2} | {} |",
+            "| {} | {:.1} | {:.1} | {:.2} | {} | {} | {} ({:.3}) | {:.1} ({:.1}) | {} | {} | {:.1} ({:.1}) | {:.2} / {:.2} | {:.2} | {} | {:.1} | {:.1}× |",
             r.n,
             r.mem_available_gib,
             r.startup_s,
@@ -178,10 +189,12 @@ pub fn table(report: &Report, o: &mut String) {
             r.robot_private_median,
             r.robot_private_max,
             r.robot_pss_median,
-            if r.clean { "yes" } else { "**no**" }
+            if r.clean { "yes" } else { "**no**" },
+            r.floor_rounds_per_s,
+            r.floor_rounds_per_s / r.tps
         );
     }
-    let _ = writeln!(o, "\nThe medium's side of the robots' iceoryx2 ports lives in port workers above 1,024 robots (ten descriptors per robot there, under the hard limit per process); private memory sampled after 20 ticks.\n");
+    let _ = writeln!(o, "\nThe medium's side of the robots' iceoryx2 ports lives in port workers above 1,024 robots (ten descriptors per robot there, under the hard limit per process); private memory sampled after 20 ticks. The doorbell floor (part 4's) runs right after at the same N: N bare processes woken by group and posting back, no payload, no controller; the system's ticks/s cannot pass it.\n");
 }
 
 pub fn targets(report: &Report, t: &mut Targets) {
@@ -196,7 +209,12 @@ pub fn targets(report: &Report, t: &mut Targets) {
     );
     t.row(
         "… ≥ 5 ticks/s with every robot alive",
-        at(&|r| format!("{:.2} ticks/s, fewest alive {}", r.tps, r.alive_min)),
+        at(&|r| {
+            format!(
+                "{:.2} ticks/s, fewest alive {} (doorbell floor at N: {:.1} rounds/s)",
+                r.tps, r.alive_min, r.floor_rounds_per_s
+            )
+        }),
         ok(&|r| r.tps >= 5.0 && r.alive_min == r.n),
     );
     t.row(
