@@ -1,8 +1,10 @@
 //! Identity and isolation: a rogue cannot join a run, and runs never meet.
 
 use crate::common::*;
+use iceoryx2::node::NodeView;
 use iceoryx2::prelude::*;
 use shared::wire::{Action, Frame, RobotTruth, SnapshotHeader};
+use std::time::Duration;
 
 /// The iceoryx2 prefix of the run of supervisor `pid`, from its files.
 fn prefix_of(pid: u32) -> Option<String> {
@@ -193,6 +195,64 @@ fn with_port_workers_a_rogue_is_refused_by_every_service_and_the_run_is_unchange
         rogue_in_every_service(prefix, metrics);
     });
     assert_eq!(summary(&out)["invalid_samples"]["action"], 0);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// The names and states of the nodes of the run with `prefix`, as iceoryx2 lists them.
+fn node_states(prefix: &str) -> Vec<(String, &'static str)> {
+    let config = shared::ipc::config(prefix).unwrap();
+    let mut nodes = vec![];
+    let _ = Node::<ipc::Service>::list(&config, |state| {
+        let (name, what) = match &state {
+            NodeState::Alive(v) => (v.details().as_ref().map(|d| d.name().to_string()), "alive"),
+            NodeState::Dead(v) => (v.details().as_ref().map(|d| d.name().to_string()), "dead"),
+            NodeState::Inaccessible(_) => (None, "inaccessible"),
+            NodeState::Undefined(_) => (None, "undefined"),
+        };
+        nodes.push((name.unwrap_or_default(), what));
+        CallbackProgression::Continue
+    });
+    nodes
+}
+
+#[test]
+fn after_a_robot_dies_and_its_node_is_cleaned_up_the_medium_still_holds_every_port() {
+    // The medium removes a dead robot's node with iceoryx2's dead-node cleanup, which
+    // removes every node that looks dead: the medium's own node must look alive, or its
+    // ports are freed for anyone to take.
+    let dir = scratch("rogue-after-death");
+    let out = dir.join("r");
+    let mut sup = Running::start(&[
+        "run",
+        "--robots",
+        "8",
+        "--steps",
+        "100000",
+        "--tick-period-ms",
+        "5",
+        "--kill",
+        "5@3",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    sup.wait_for_rows(10);
+    let prefix = prefix_of(sup.pid()).expect("the run's prefix");
+    let robot5 = shared::ipc::robot_node_name(5);
+    eventually(
+        "the killed robot's node is cleaned up",
+        Duration::from_secs(60),
+        || !node_states(&prefix).iter().any(|(n, _)| *n == robot5),
+    );
+    let nodes = node_states(&prefix);
+    assert!(
+        nodes.iter().any(|(n, _)| n == shared::ipc::MEDIUM_NODE),
+        "the medium's node is listed: {nodes:?}"
+    );
+    let not_alive: Vec<_> = nodes.iter().filter(|(_, s)| *s != "alive").collect();
+    assert!(not_alive.is_empty(), "nodes that look dead: {not_alive:?}");
+    let got_in = rogue_attempts(&prefix);
+    assert!(got_in.is_empty(), "the rogue got in: {got_in:?}");
+    sup.stop(nix::sys::signal::Signal::SIGTERM);
     let _ = std::fs::remove_dir_all(&dir);
 }
 

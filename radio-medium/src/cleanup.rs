@@ -169,10 +169,28 @@ pub fn sweep_stale_runs() -> usize {
 /// then replaces it (rename): whoever opened the old one holds a file nobody else reads.
 /// Only the medium's node has it open when this runs (before `READY`). Files not owned
 /// by this user, and links, are left alone.
+///
+/// A file this process holds a POSIX lock on is never opened: closing any descriptor of
+/// it drops the lock, and iceoryx2's node monitor is such a lock — without it the
+/// medium's node looks dead, and the dead-node cleanup after a robot's death would free
+/// the medium's ports for anyone to take. Such a file is made private in place.
 pub fn make_run_files_private(prefix: &str) -> std::io::Result<usize> {
     let me = std::fs::metadata("/proc/self")?.uid();
+    let locked = posix_locks_of(std::process::id());
     let mut changed = 0;
     for p in files_with_prefix(&iceoryx2_dirs(), prefix) {
+        // Looked at before opening: most files are private already.
+        let Ok(seen) = std::fs::symlink_metadata(&p) else {
+            continue;
+        };
+        if !seen.is_file() || seen.uid() != me || seen.mode() & 0o077 == 0 {
+            continue;
+        }
+        if locked.contains(&(seen.dev(), seen.ino())) {
+            std::fs::set_permissions(&p, std::fs::Permissions::from_mode(seen.mode() & 0o700))?;
+            changed += 1;
+            continue;
+        }
         let Ok(file) = std::fs::OpenOptions::new()
             .read(true)
             .custom_flags(nix::libc::O_NOFOLLOW | nix::libc::O_NONBLOCK)
@@ -200,4 +218,89 @@ pub fn make_run_files_private(prefix: &str) -> std::io::Result<usize> {
         changed += 1;
     }
     Ok(changed)
+}
+
+/// The files (device, inode) process `pid` holds a POSIX record lock on, from
+/// `/proc/locks` (`1: POSIX ADVISORY WRITE <pid> <major>:<minor>:<inode> 0 EOF`, the
+/// device numbers in hex). Nothing when it cannot be read.
+fn posix_locks_of(pid: u32) -> std::collections::HashSet<(u64, u64)> {
+    let text = std::fs::read_to_string("/proc/locks").unwrap_or_default();
+    text.lines()
+        .filter_map(|l| {
+            let f: Vec<&str> = l.split_whitespace().collect();
+            // A blocked request ("->") has one field more; it holds nothing.
+            if f.get(1) != Some(&"POSIX") || f.get(4)?.parse::<u32>().ok()? != pid {
+                return None;
+            }
+            let mut id = f.get(5)?.split(':');
+            let major = u32::from_str_radix(id.next()?, 16).ok()?;
+            let minor = u32::from_str_radix(id.next()?, 16).ok()?;
+            let inode = id.next()?.parse().ok()?;
+            Some((nix::libc::makedev(major, minor), inode))
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::os::fd::AsRawFd;
+
+    fn lock(file: &std::fs::File) {
+        // SAFETY: a plain fcntl on a descriptor we own, with a zeroed then filled flock.
+        let rc = unsafe {
+            let mut fl: nix::libc::flock = std::mem::zeroed();
+            fl.l_type = nix::libc::F_WRLCK as _;
+            fl.l_whence = nix::libc::SEEK_SET as _;
+            nix::libc::fcntl(file.as_raw_fd(), nix::libc::F_SETLK, &fl)
+        };
+        assert_eq!(rc, 0, "F_SETLK");
+    }
+
+    #[test]
+    fn a_file_this_process_locks_is_made_private_in_place_and_keeps_its_lock() {
+        let prefix = format!("swarm_{}_locktest_", std::process::id());
+        let locked_path = PathBuf::from(format!("/dev/shm/{prefix}monitor"));
+        let plain_path = PathBuf::from(format!("/dev/shm/{prefix}plain"));
+        let open = |p: &Path| {
+            std::fs::OpenOptions::new()
+                .read(true)
+                .write(true)
+                .create_new(true)
+                .mode(0o644)
+                .open(p)
+                .unwrap()
+        };
+        let locked = open(&locked_path);
+        let _plain = open(&plain_path);
+        lock(&locked);
+        let id = |p: &Path| {
+            let m = std::fs::metadata(p).unwrap();
+            (m.dev(), m.ino())
+        };
+        let (locked_id, plain_id) = (id(&locked_path), id(&plain_path));
+        assert!(posix_locks_of(std::process::id()).contains(&locked_id));
+
+        assert_eq!(make_run_files_private(&prefix).unwrap(), 2);
+
+        let mode = |p: &Path| std::fs::metadata(p).unwrap().mode() & 0o777;
+        assert_eq!((mode(&locked_path), mode(&plain_path)), (0o600, 0o600));
+        assert_eq!(
+            id(&locked_path),
+            locked_id,
+            "the locked file stays where it is"
+        );
+        assert!(
+            posix_locks_of(std::process::id()).contains(&locked_id),
+            "and keeps its lock"
+        );
+        assert_ne!(
+            id(&plain_path),
+            plain_id,
+            "an unlocked one is copied and replaced"
+        );
+        for p in [&locked_path, &plain_path] {
+            std::fs::remove_file(p).unwrap();
+        }
+    }
 }
