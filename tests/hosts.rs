@@ -481,6 +481,8 @@ fn remote_robots_obey_pause_resume_kill_and_respawn_orders() {
         &host,
         "--secret-file",
         key.to_str().unwrap(),
+        "--record",
+        dir.join("orders.swarm").to_str().unwrap(),
         "--out",
         out.to_str().unwrap(),
     ]);
@@ -488,6 +490,21 @@ fn remote_robots_obey_pause_resume_kill_and_respawn_orders() {
     let s = summary(&out);
     assert_eq!(s["reason"], "completed");
     assert_eq!(s["final"]["alive"], 8, "the respawned robot is back");
+    // Its replay names the same hosts: in events.csv and in summary.json.
+    let replayed = out_of(&dir, "orders-replayed");
+    let o = run(&[
+        "replay",
+        dir.join("orders.swarm").to_str().unwrap(),
+        "--out",
+        replayed.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_eq!(
+        std::fs::read_to_string(out.join("events.csv")).unwrap(),
+        std::fs::read_to_string(replayed.join("events.csv")).unwrap(),
+        "events.csv of the replay"
+    );
+    assert_eq!(summary(&replayed), s, "summary.json of the replay");
     let events = csv_rows(&out.join("events.csv"));
     let seen = |kind: &str, robot: &str| {
         events

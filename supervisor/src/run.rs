@@ -104,9 +104,7 @@ pub fn execute_with(
     let mut rec = Recorder::new(dir, s)?;
     let mut stats = ProcessStats::default();
     let mut events = EventLog::create(dir)?;
-    for (h, ids) in s.hosts.iter().zip(s.host_ids()) {
-        events.set_host(ids, &h.name);
-    }
+    events.name_hosts(s);
     let recording = if record.is_some() || watch {
         Some(crate::observe::record::Recording::create_for_run(
             dir, record, s,

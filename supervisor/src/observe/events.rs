@@ -94,9 +94,12 @@ impl EventLog {
         }
     }
 
-    /// Names the machine of robots `ids` (robots not named ran here, `local`).
-    pub fn set_host(&mut self, ids: std::ops::Range<u32>, name: &str) {
-        self.hosts.push((ids, name.to_string()));
+    /// Names the machine of every robot of `s` that runs on one of its hosts (the others
+    /// run here, `local`).
+    pub fn name_hosts(&mut self, s: &shared::scenario::Scenario) {
+        for (h, ids) in s.hosts.iter().zip(s.host_ids()) {
+            self.hosts.push((ids, h.name.clone()));
+        }
     }
 
     /// The machine robot `id` runs on: a host's name, or `local`.
@@ -142,5 +145,29 @@ impl EventLog {
     /// Every event so far.
     pub fn events(&self) -> &[Event] {
         &self.all
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use shared::scenario::{RemoteHost, Scenario};
+
+    #[test]
+    fn robots_of_the_scenario_s_hosts_are_named_by_host_and_the_rest_local() {
+        let s = Scenario {
+            robots: 10,
+            hosts: vec![RemoteHost {
+                name: "b".into(),
+                endpoint: "tcp/10.0.0.2:7447".into(),
+                robots: Some(4),
+                percent: None,
+            }],
+            ..Scenario::default()
+        };
+        let mut log = EventLog::in_memory();
+        log.name_hosts(&s);
+        let hosts: Vec<&str> = (0..10).map(|i| log.host_of(i)).collect();
+        assert_eq!(hosts, [&["local"; 6][..], &["b"; 4][..]].concat());
     }
 }

@@ -169,7 +169,7 @@ pub struct Summary {
 }
 
 /// One remote host of a run, as `summary.json` names it.
-#[derive(Clone, Debug, Default, Serialize)]
+#[derive(Clone, Debug, Default, Serialize, serde::Deserialize)]
 pub struct HostReport {
     /// Its name.
     pub name: String,

@@ -214,6 +214,7 @@ pub fn replay(file: &Path, out: Option<&Path>, partial: bool) -> Result<Replayed
     .context("writing scenario.toml")?;
     let mut rec = Recorder::new(&dir, &s)?;
     let mut events = EventLog::create(&dir)?;
+    events.name_hosts(&s);
     let mut reader = open(file)?;
     let last_tick = scan.last_tick;
     let mut start = None;
@@ -281,11 +282,17 @@ pub fn replay(file: &Path, out: Option<&Path>, partial: bool) -> Result<Replayed
         }
     };
     // Where the live run's processes ran is not in the ticks: carry it over.
-    let cpu = end
+    let live = end
         .as_ref()
-        .and_then(|e| serde_json::from_str::<serde_json::Value>(&e.summary_json).ok())
+        .and_then(|e| serde_json::from_str::<serde_json::Value>(&e.summary_json).ok());
+    let cpu = live
+        .as_ref()
         .and_then(|v| v.get("cpu")?.as_u64())
         .map(|c| c as usize);
+    let hosts = live
+        .as_ref()
+        .and_then(|v| serde_json::from_value(v.get("hosts")?.clone()).ok())
+        .unwrap_or_default();
     let summary = Summary {
         robots: s.robots,
         steps: s.steps,
@@ -308,7 +315,7 @@ pub fn replay(file: &Path, out: Option<&Path>, partial: bool) -> Result<Replayed
             snapshot,
         },
         scenario: s.clone(),
-        hosts: vec![],
+        hosts,
     };
     summary.write(&dir)?;
     let differs = end.map(|e| {
