@@ -19,6 +19,13 @@ use std::time::{Duration, Instant};
 /// without it.
 const UNSERVED_LIMIT: u32 = 5;
 
+/// The first tick's deadline is longer by this per robot: every robot's first frame and
+/// action touch their shared memory for the first time (its pages are allocated and
+/// mapped then), which took 2-5 times a steady tick at 10,000-15,000 robots (3.7 s at
+/// 15,000, against 0.8-1.0 s after) and missed the 2 s default deadline. A small fleet
+/// barely notices: 20 ms at 20 robots.
+const FIRST_TICK_SLACK_PER_ROBOT: Duration = Duration::from_millis(1);
+
 /// One wait between ticks (for acks or pacing): a hello revives a respawned robot, any
 /// other action is stale. False on a termination request.
 fn between_ticks(io: &mut Io, wait: Duration, medium: &mut Medium) -> Result<bool> {
@@ -32,6 +39,7 @@ pub(crate) fn run(io: &mut Io, medium: &mut Medium, report: &mut MediumReport) -
     let s = io.s;
     let n = io.n;
     let deadline = Duration::from_millis(s.deadline_ms);
+    let first_tick_slack = FIRST_TICK_SLACK_PER_ROBOT * n as u32;
     let mut header = SnapshotHeader {
         robots: s.robots,
         ..Default::default()
@@ -147,7 +155,13 @@ pub(crate) fn run(io: &mut Io, medium: &mut Medium, report: &mut MediumReport) -
             }
         }
         report.frames_sent += u64::from(header.frames_sent);
-        let tick_deadline = t0 + deadline;
+        let tick_deadline = t0
+            + deadline
+            + if tick == 0 {
+                first_tick_slack
+            } else {
+                Duration::ZERO
+            };
         // Stragglers are looked for (their subscribers drained, the nodes listed) only
         // after WAKE_BOUND without progress: a big fleet's tick is longer than that, and a
         // node listing costs a few syscalls per node.
