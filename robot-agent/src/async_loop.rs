@@ -130,7 +130,7 @@ pub fn run(
         }
         if let Some(at) = next.filter(|&at| now >= at) {
             if fresh {
-                let mut action = decide(controller, &newest, &mut warned)?;
+                let mut action = decide(&newest, &mut warned, |f| controller.try_step(f))?;
                 action.frame_sent_at_ns = newest.sent_at_ns;
                 fresh = false;
                 (io.send)(action)?;

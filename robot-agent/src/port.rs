@@ -11,6 +11,7 @@ use anyhow::{Context, Result};
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
+use iceoryx2::sample::Sample;
 use shared::clock::{RobotTiming, RunClock, TIMING_ATTRIBUTE};
 use shared::doorbell::Doorbell;
 use shared::ipc;
@@ -77,6 +78,10 @@ fn timing_of(attributes: &AttributeSet) -> Result<RobotTiming> {
     }
 }
 
+/// A received frame that passed [`Frame::validate`], still in the medium's shared memory
+/// (a robot may hold it to recall it a tick later instead of copying it).
+pub type FrameSample = Sample<ipc::Service, Frame, ()>;
+
 /// Robot `id`'s frames: the one subscriber of `frame/<id>`.
 pub struct FrameInbox {
     subscriber: Subscriber<ipc::Service, Frame, ()>,
@@ -112,6 +117,21 @@ impl FrameInbox {
         &self.timing
     }
 
+    /// The next valid frame waiting, if any: invalid ones are dropped (counted in
+    /// `invalid`).
+    pub fn next(&self, invalid: &mut u64) -> Result<Option<FrameSample>> {
+        while let Some(sample) = self.subscriber.receive().context("receiving frame")? {
+            match sample.payload().validate(self.id, self.robots) {
+                Ok(()) => return Ok(Some(sample)),
+                Err(e) => {
+                    *invalid += 1;
+                    tracing::warn!(error = %e, "dropping invalid frame");
+                }
+            }
+        }
+        Ok(None)
+    }
+
     /// Takes every frame waiting, dropping invalid ones (counted in `invalid`), and calls
     /// `on_frame` with each valid one; true when the medium sent a stop frame.
     pub fn drain(
@@ -119,17 +139,11 @@ impl FrameInbox {
         invalid: &mut u64,
         mut on_frame: impl FnMut(&Frame) -> Result<()>,
     ) -> Result<bool> {
-        while let Some(sample) = self.subscriber.receive().context("receiving frame")? {
-            let frame: &Frame = sample.payload();
-            if let Err(e) = frame.validate(self.id, self.robots) {
-                *invalid += 1;
-                tracing::warn!(error = %e, "dropping invalid frame");
-                continue;
-            }
-            if frame.is_stop() {
+        while let Some(sample) = self.next(invalid)? {
+            if sample.is_stop() {
                 return Ok(true);
             }
-            on_frame(frame)?;
+            on_frame(&sample)?;
         }
         Ok(false)
     }

@@ -24,8 +24,8 @@
 #[path = "async_loop.rs"]
 pub mod async_loop;
 
-use crate::port::RobotPort;
-use crate::{Builder, Controller, ControllerConfig, ControllerError, StepError};
+use crate::port::{FrameSample, RobotPort};
+use crate::{Builder, ControllerConfig, ControllerError, Recall, StepError};
 use anyhow::{bail, Result};
 use shared::ipc;
 use shared::scenario::Timing;
@@ -81,15 +81,15 @@ pub fn write_traceback(
     Ok(path)
 }
 
-/// Runs the controller on one frame: the action to send. An answer that is not an
+/// Runs the controller's `step` on one frame: the action to send. An answer that is not an
 /// action becomes one the medium drops and counts (reported on stderr the first time);
 /// a raise is [`ControllerFailed`].
 pub(crate) fn decide(
-    controller: &mut dyn Controller,
     frame: &Frame,
     warned: &mut bool,
+    step: impl FnOnce(&Frame) -> Result<Action, StepError>,
 ) -> Result<Action> {
-    match controller.try_step(frame) {
+    match step(frame) {
         Ok(a) => Ok(a),
         Err(StepError::Garbage(why)) => {
             if !std::mem::replace(warned, true) {
@@ -110,6 +110,16 @@ pub(crate) fn decide(
             error,
         }
         .into()),
+    }
+}
+
+/// The frame the robot last stepped on, held in shared memory (two borrowed samples at a
+/// time, iceoryx2's default bound): a controller that recalls it needs no copy per step.
+struct Held(Option<FrameSample>);
+
+impl Recall for Held {
+    fn previous(&mut self) -> Option<&Frame> {
+        self.0.as_deref()
     }
 }
 
@@ -182,18 +192,29 @@ pub fn run(
     }
     let mut next_tick = 0u64;
     let mut invalid = 0u64;
+    let mut held = Held(None);
     // Read before looking, so a ring after the look ends the wait at once.
     let mut seen = bell.group_seq(cfg.id);
     loop {
-        let stopped = port.frames.drain(&mut invalid, |frame| {
-            if frame.tick < next_tick {
-                return Ok(());
+        let stopped = loop {
+            let Some(frame) = port.frames.next(&mut invalid)? else {
+                break false;
+            };
+            if frame.is_stop() {
+                break true;
             }
-            let mut action = decide(controller.as_mut(), frame, &mut warned)?;
+            if frame.tick < next_tick {
+                continue;
+            }
+            let mut action = decide(&frame, &mut warned, |f| {
+                controller.try_step_recalling(f, &mut held)
+            })?;
             action.frame_sent_at_ns = frame.sent_at_ns;
             next_tick = frame.tick + 1;
-            send(action)
-        })?;
+            send(action)?;
+            // After the send: releasing the older sample is off the medium's wait.
+            held.0 = Some(frame);
+        };
         if stopped {
             return Ok(Exit::Stopped);
         }
