@@ -61,6 +61,7 @@ mod frames;
 mod hosts;
 mod leftovers;
 mod memory;
+mod payload_floor;
 mod plan;
 mod python;
 mod report;
@@ -180,6 +181,7 @@ fn child_main(role: &str) -> i32 {
     let r = match role {
         "floor" => floor::child_events(),
         "bell" => floor::child_bell(),
+        "payload" => payload_floor::child(),
         "frames-iox" => frames::child_iox(false),
         "frames-spin" => frames::child_iox(true),
         "frames-bell" => frames::child_bell(),

@@ -25,6 +25,8 @@ pub struct Report {
     pub memory: Vec<MemRow>,
     pub floor: Vec<FloorRow>,
     pub bell: Vec<BellRow>,
+    /// The payload floor (doorbell + one frame and one action per child per round).
+    pub payload: Vec<BellRow>,
     pub frames: Vec<FrameRow>,
     pub python: Vec<PyRow>,
     pub scale: Vec<ScaleRow>,
