@@ -17,9 +17,11 @@
 //! and counts (a non-finite heading): the robot keeps its heading that tick.
 //!
 //! It waits on its doorbell word with a bounded timeout and drains its subscriber on every
-//! wake-up, including timeouts; after each action it posts to the medium. Every action is
-//! stamped with the run clock and with the `sent_at_ns` of the frame it answers; the
-//! controller never sees a clock.
+//! wake-up, including timeouts; after each action it posts to the medium. Every action
+//! carries the `sent_at_ns` of the frame it answers; in async runs it is also stamped with
+//! the run clock (in lockstep nothing reads that stamp, and the clock read was ~2 % of a
+//! 1,000-robot run's CPU: a cold vDSO page after every wake-up). The controller never
+//! sees a clock.
 
 #[path = "async_loop.rs"]
 pub mod async_loop;
@@ -172,8 +174,11 @@ pub fn run(
     let timing = *port.frames.timing();
     let clock = timing.clock;
     let bell = &port.bell;
+    let stamped = timing.timing == Timing::Async;
     let send = |mut a: Action| -> Result<()> {
-        a.sent_at_ns = clock.run_ns(monotonic_ns());
+        if stamped {
+            a.sent_at_ns = clock.run_ns(monotonic_ns());
+        }
         port.actions.send(bell, a)
     };
     // Built before the hello, so that it is ready for tick 0; a robot whose controller

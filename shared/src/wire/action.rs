@@ -22,7 +22,7 @@ pub enum ActionKind {
 pub struct Action {
     /// The tick of the frame this action answers.
     pub tick: u64,
-    /// Run-clock time (ns) the robot sent it.
+    /// Run-clock time (ns) the robot sent it; 0 in lockstep runs, where nothing reads it.
     pub sent_at_ns: u64,
     /// `sent_at_ns` of the frame it answers, for loop latency and age of information.
     pub frame_sent_at_ns: u64,
