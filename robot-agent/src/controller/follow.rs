@@ -47,16 +47,15 @@ use std::cmp::Reverse;
 
 /// Ids this robot asks to Follow: neighbours in its bridge-avoidance annulus
 /// `(inner, radius]`, provided it has another connection within `radius` besides each.
-pub fn follow_targets(frame: &Frame, radius: f64, inner: f64) -> Vec<u32> {
+pub fn follow_targets(frame: &Frame, radius: f64, inner: f64) -> impl Iterator<Item = u32> + '_ {
     let ns = frame.neighbours();
     ns.iter()
-        .filter(|n| in_annulus(n.range, radius, inner))
-        .filter(|n| {
+        .filter(move |n| in_annulus(n.range, radius, inner))
+        .filter(move |n| {
             ns.iter()
                 .any(|o| o.id != n.id && within_radius(o.range, radius))
         })
         .map(|n| n.id)
-        .collect()
 }
 
 fn in_annulus(range: f64, radius: f64, inner: f64) -> bool {

@@ -46,6 +46,8 @@ pub struct Improved {
     observer: CollisionObserver,
     rng: ChaCha8Rng,
     previous: Option<Box<Frame>>,
+    /// Whom this robot asks to Follow, kept between steps so a step allocates nothing.
+    flagging: Vec<u32>,
 }
 
 impl Improved {
@@ -63,6 +65,7 @@ impl Improved {
             observer: CollisionObserver::new(),
             rng: ChaCha8Rng::seed_from_u64(cfg.seed),
             previous: None,
+            flagging: Vec::new(),
         }
     }
 
@@ -132,14 +135,14 @@ impl Controller for Improved {
 impl Improved {
     /// One step, the previous frame (needed only when this one senses no one) from `recall`.
     fn decide(&mut self, frame: &Frame, recall: &mut dyn Recall) -> Action {
+        let mut flagging = std::mem::take(&mut self.flagging);
+        flagging.clear();
         let cfg = &self.cfg;
         let connected = connections(frame, cfg.radius) >= cfg.alpha as usize;
         let threatened = self.observer.threatened(frame, cfg.avoid_radius);
-        let flagging = if cfg.bridge_avoidance {
-            follow_targets(frame, cfg.radius, cfg.bridge_inner_radius)
-        } else {
-            Vec::new()
-        };
+        if cfg.bridge_avoidance {
+            flagging.extend(follow_targets(frame, cfg.radius, cfg.bridge_inner_radius));
+        }
         let asking = if cfg.bridge_avoidance {
             askers(frame, cfg, &flagging)
         } else {
@@ -174,6 +177,7 @@ impl Improved {
         let mut action = Action::new(frame.robot, frame.tick, wrap_angle(heading), state);
         (action.broadcast.root, action.broadcast.hops) = (root, hops);
         fill_broadcast(&mut action, frame, |n| flagging.contains(&n.id));
+        self.flagging = flagging;
         action
     }
 }
