@@ -4,6 +4,7 @@
 //! - [`reach`]: who is within whose range (a spatial index, not an O(N²) scan).
 //! - [`sensor`]: what a receiver measures of a neighbour — range noise and BOM
 //!   quantisation — seeded per (tick, receiver, sender) so nothing depends on arrival order.
+//! - [`bom`]: the same BOM sectors computed without an `atan2` per neighbour.
 //! - [`Medium`]: one tick's sensing ([`Medium::sense_into`]) and stepping
 //!   ([`Medium::step`]), pure functions of (world, actions, seed, tick). Both transports —
 //!   the `radio-medium` process and the supervisor's in-process engine — run this code.
@@ -18,6 +19,7 @@
 //! heading and broadcasts nothing that tick.
 #![warn(missing_docs)]
 
+pub mod bom;
 pub mod cleanup;
 pub mod fatal;
 pub mod process;

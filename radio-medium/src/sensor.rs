@@ -41,7 +41,9 @@ pub fn measured_range(
 }
 
 /// BOM readings of a neighbour at `(dx, dy)` from the receiver with heading `own`, the
-/// neighbour heading `other`: (bearing sector, relative-orientation sector).
+/// neighbour heading `other`: (bearing sector, relative-orientation sector). The
+/// definition: sensing uses [`crate::bom::BomRing`], which gives the same without an
+/// `atan2` per neighbour.
 pub fn bom_readings(dx: f64, dy: f64, own: f64, other: f64) -> (u8, u8) {
     (bom_sector(dy.atan2(dx) - own), bom_sector(other - own))
 }

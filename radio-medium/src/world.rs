@@ -1,7 +1,8 @@
 //! Ground truth and the pure per-tick functions over it.
 
+use crate::bom::BomRing;
 use crate::reach::Reach;
-use crate::sensor::{bom_readings, measured_range};
+use crate::sensor::measured_range;
 use shared::geometry::{distance, within_radius, wrap_angle, GridDirection};
 use shared::scenario::{Noise, Scenario};
 use shared::wire::{Action, Broadcast, Frame, Neighbour, RobotTruth, MAX_NEIGHBOURS};
@@ -228,10 +229,11 @@ impl Medium {
         frame.compass = me.heading;
         frame.neighbour_count = kept as u32;
         let mut heard = 0usize;
+        let ring = BomRing::new(me.heading);
         for (k, &(m, j)) in scratch[..kept].iter().enumerate() {
             let o = &robots[j as usize];
             let (bearing_sector, orientation_sector) =
-                bom_readings(o.x - me.x, o.y - me.y, me.heading, o.heading);
+                ring.readings(o.x - me.x, o.y - me.y, o.heading);
             frame.neighbours[k] = Neighbour {
                 id: j,
                 bearing_sector,
