@@ -47,16 +47,19 @@ use std::cmp::Reverse;
 
 /// Ids this robot asks to Follow: neighbours in its bridge-avoidance annulus
 /// `(inner, radius]`, provided it has another connection within `radius` besides each.
-pub fn follow_targets(frame: &Frame, radius: f64, inner: f64) -> Vec<u32> {
+/// Written into `targets` (cleared first), so a controller reuses one buffer.
+pub fn follow_targets_into(frame: &Frame, radius: f64, inner: f64, targets: &mut Vec<u32>) {
     let ns = frame.neighbours();
-    ns.iter()
-        .filter(|n| in_annulus(n.range, radius, inner))
-        .filter(|n| {
-            ns.iter()
-                .any(|o| o.id != n.id && within_radius(o.range, radius))
-        })
-        .map(|n| n.id)
-        .collect()
+    targets.clear();
+    targets.extend(
+        ns.iter()
+            .filter(|n| in_annulus(n.range, radius, inner))
+            .filter(|n| {
+                ns.iter()
+                    .any(|o| o.id != n.id && within_radius(o.range, radius))
+            })
+            .map(|n| n.id),
+    );
 }
 
 fn in_annulus(range: f64, radius: f64, inner: f64) -> bool {
@@ -74,15 +77,22 @@ pub struct Asker<'a> {
     pub mutual: bool,
 }
 
-/// The sensed neighbours asking this robot to Follow, by `timing`; `flagging` is whom
-/// this robot asks itself ([`follow_targets`]).
-pub fn askers<'a>(frame: &'a Frame, cfg: &ControllerConfig, flagging: &[u32]) -> Vec<Asker<'a>> {
+/// The sensed neighbours asking this robot to Follow, by `timing`, in broadcast order;
+/// `flagging` is whom this robot asks itself ([`follow_targets_into`]).
+pub fn askers<'a, 'b>(
+    frame: &'a Frame,
+    cfg: &'b ControllerConfig,
+    flagging: &'b [u32],
+) -> impl Iterator<Item = Asker<'a>> + 'b
+where
+    'a: 'b,
+{
     let me = frame.robot;
     frame
         .broadcasts()
         .iter()
-        .filter(|b| b.sender != me)
-        .filter_map(|b| {
+        .filter(move |b| b.sender != me)
+        .filter_map(move |b| {
             let n = frame.neighbours().iter().find(|n| n.id == b.sender)?;
             let asks = match cfg.follow_timing {
                 FollowTiming::Signal => b.entries().iter().any(|e| e.id == me && e.follow == 1),
@@ -97,24 +107,20 @@ pub fn askers<'a>(frame: &'a Frame, cfg: &ControllerConfig, flagging: &[u32]) ->
                 mutual: flagging.contains(&b.sender),
             })
         })
-        .collect()
 }
 
-/// The asker this robot follows, by `priority`, or none.
+/// The asker this robot follows, by `priority`, or none (of equal askers, the last).
 pub fn leader<'a>(
     me: u32,
     robots: u32,
-    askers: &[Asker<'a>],
+    askers: impl Iterator<Item = Asker<'a>>,
     priority: FollowPriority,
 ) -> Option<Asker<'a>> {
     match priority {
         FollowPriority::Pair => askers
-            .iter()
             .filter(|a| !(a.mutual && a.broadcast.sender < me))
-            .max_by_key(|a| a.broadcast.sender)
-            .copied(),
+            .max_by_key(|a| a.broadcast.sender),
         FollowPriority::Chain => askers
-            .iter()
             .filter(|a| {
                 let b = a.broadcast;
                 b.root != me && b.hops.saturating_add(1) < robots && (!a.mutual || b.root > me)
@@ -122,8 +128,7 @@ pub fn leader<'a>(
             .max_by_key(|a| {
                 let b = a.broadcast;
                 (b.root, Reverse(b.hops), b.sender)
-            })
-            .copied(),
+            }),
     }
 }
 

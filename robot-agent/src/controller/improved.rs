@@ -26,7 +26,7 @@ use super::alpha_grid::next_state;
 use super::avoidance::CollisionObserver;
 use super::connections;
 use super::control_input::active_heading;
-use super::follow::{adopted_heading, askers, chain_after, follow_targets, leader};
+use super::follow::{adopted_heading, askers, chain_after, follow_targets_into, leader};
 use super::lcs::{density_turn, fill_broadcast, LcsParams};
 use crate::{Controller, Recall, StepError};
 use rand::{Rng, SeedableRng};
@@ -46,6 +46,8 @@ pub struct Improved {
     observer: CollisionObserver,
     rng: ChaCha8Rng,
     previous: Option<Box<Frame>>,
+    /// Whom this robot asks to Follow this tick; kept to reuse its buffer.
+    flagging: Vec<u32>,
 }
 
 impl Improved {
@@ -63,6 +65,7 @@ impl Improved {
             observer: CollisionObserver::new(),
             rng: ChaCha8Rng::seed_from_u64(cfg.seed),
             previous: None,
+            flagging: Vec::new(),
         }
     }
 
@@ -135,17 +138,21 @@ impl Improved {
         let cfg = &self.cfg;
         let connected = connections(frame, cfg.radius) >= cfg.alpha as usize;
         let threatened = self.observer.threatened(frame, cfg.avoid_radius);
-        let flagging = if cfg.bridge_avoidance {
-            follow_targets(frame, cfg.radius, cfg.bridge_inner_radius)
+        let mut flagging = std::mem::take(&mut self.flagging);
+        flagging.clear();
+        if cfg.bridge_avoidance {
+            follow_targets_into(frame, cfg.radius, cfg.bridge_inner_radius, &mut flagging);
+        }
+        let lead = if cfg.bridge_avoidance {
+            leader(
+                frame.robot,
+                cfg.robots,
+                askers(frame, cfg, &flagging),
+                cfg.follow_priority,
+            )
         } else {
-            Vec::new()
+            None
         };
-        let asking = if cfg.bridge_avoidance {
-            askers(frame, cfg, &flagging)
-        } else {
-            Vec::new()
-        };
-        let lead = leader(frame.robot, cfg.robots, &asking, cfg.follow_priority);
         let (heading, state) = if cfg.collision_avoidance && threatened {
             self.coherence = next_state(self.coherence, !connected);
             (frame.compass + PI, RobotState::Avoidance)
@@ -174,6 +181,7 @@ impl Improved {
         let mut action = Action::new(frame.robot, frame.tick, wrap_angle(heading), state);
         (action.broadcast.root, action.broadcast.hops) = (root, hops);
         fill_broadcast(&mut action, frame, |n| flagging.contains(&n.id));
+        self.flagging = flagging;
         action
     }
 }
