@@ -83,9 +83,28 @@ pub struct Medium {
     scratch: SenseScratch,
 }
 
-/// Working memory of one sensing: the candidates of a frame. One per thread that senses.
+/// Working memory of one sensing: the candidates of a frame as [`nearness`] keys. One
+/// per thread that senses.
 #[derive(Debug, Default)]
-pub struct SenseScratch(Vec<(f64, u32)>);
+pub struct SenseScratch(Vec<u128>);
+
+/// A key whose unsigned order is nearest measured range first (`f64::total_cmp`), then
+/// lowest id: one integer comparison where a closure compared a float and an id.
+fn nearness(range: f64, id: u32) -> u128 {
+    // `total_cmp`'s own mapping of a float to an ordered signed integer, then the sign
+    // bit flipped so that unsigned order agrees.
+    let mut b = range.to_bits() as i64;
+    b ^= (((b >> 63) as u64) >> 1) as i64;
+    (u128::from(b as u64 ^ (1 << 63)) << 32) | u128::from(id)
+}
+
+/// The (range, id) of a [`nearness`] key.
+fn range_and_id(key: u128) -> (f64, u32) {
+    let mut b = ((key >> 32) as u64 ^ (1 << 63)) as i64;
+    // The mapping leaves the sign bit alone, so it is its own inverse.
+    b ^= (((b >> 63) as u64) >> 1) as i64;
+    (f64::from_bits(b as u64), key as u32)
+}
 
 impl Medium {
     /// A medium over the initial truth.
@@ -212,17 +231,16 @@ impl Medium {
             let d = distance(me.x, me.y, o.x, o.y);
             let m = measured_range(p.noise, p.seed, tick, id, j, d);
             if within_radius(m, p.radius) {
-                scratch.push((m, j));
+                scratch.push(nearness(m, j));
             }
         });
         // Deterministic order whatever the index returns: nearest measured first, then id.
         // The order is total, so selecting the nearest before sorting them changes nothing.
-        let nearest = |a: &(f64, u32), b: &(f64, u32)| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1));
         let kept = scratch.len().min(MAX_NEIGHBOURS);
         if scratch.len() > kept {
-            scratch.select_nth_unstable_by(kept, nearest);
+            scratch.select_nth_unstable(kept);
         }
-        scratch[..kept].sort_unstable_by(nearest);
+        scratch[..kept].sort_unstable();
         frame.tick = tick;
         frame.robot = id;
         frame.flags = 0;
@@ -230,7 +248,8 @@ impl Medium {
         frame.neighbour_count = kept as u32;
         let mut heard = 0usize;
         let ring = BomRing::new(me.heading);
-        for (k, &(m, j)) in scratch[..kept].iter().enumerate() {
+        for (k, &key) in scratch[..kept].iter().enumerate() {
+            let (m, j) = range_and_id(key);
             let o = &robots[j as usize];
             let (bearing_sector, orientation_sector) =
                 ring.readings(o.x - me.x, o.y - me.y, o.heading);
@@ -505,6 +524,41 @@ mod tests {
             std::f64::consts::FRAC_PI_4,
             "a missed action keeps the heading"
         );
+    }
+
+    #[test]
+    fn nearness_keys_order_as_total_cmp_then_id_and_give_back_range_and_id() {
+        let ranges = [
+            -f64::INFINITY,
+            -1.0,
+            -0.0,
+            0.0,
+            5e-324,
+            f64::MIN_POSITIVE,
+            0.3,
+            0.30000000000000004,
+            1.0,
+            f64::MAX,
+            f64::INFINITY,
+            f64::NAN,
+        ];
+        let ids = [0, 1, 7, u32::MAX];
+        let all: Vec<(f64, u32)> = ranges
+            .iter()
+            .flat_map(|&r| ids.iter().map(move |&i| (r, i)))
+            .collect();
+        for &(ra, ia) in &all {
+            let key = nearness(ra, ia);
+            let (r, i) = range_and_id(key);
+            assert_eq!((r.to_bits(), i), (ra.to_bits(), ia));
+            for &(rb, ib) in &all {
+                assert_eq!(
+                    key.cmp(&nearness(rb, ib)),
+                    ra.total_cmp(&rb).then(ia.cmp(&ib)),
+                    "({ra}, {ia}) against ({rb}, {ib})"
+                );
+            }
+        }
     }
 
     #[test]
