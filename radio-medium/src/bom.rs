@@ -121,7 +121,7 @@ fn guess(u: f64, v: f64) -> usize {
 /// `|relative| < 2π` (a difference of two wrapped headings): `rem_euclid` there is the
 /// identity or one exact-result addition, and `floor` of a non-negative number is a cast.
 pub fn orientation(relative: f64) -> u8 {
-    if !(relative.abs() < TAU) {
+    if relative.is_nan() || relative.abs() >= TAU {
         return bom_sector(relative);
     }
     // `rem_euclid(TAU)`: `relative % TAU` is `relative` itself here.

@@ -218,6 +218,35 @@ impl Medium {
         frame: &mut Frame,
         scratch: &mut SenseScratch,
     ) -> SenseStats {
+        let (kept, stats) = self.sense_neighbours(tick, id, &mut frame.neighbours, scratch);
+        frame.tick = tick;
+        frame.robot = id;
+        frame.flags = 0;
+        frame.compass = self.world.robots[id as usize].heading;
+        frame.neighbour_count = kept as u32;
+        let mut heard = 0usize;
+        for n in &frame.neighbours[..kept] {
+            if let Some(b) = self.in_flight(n.id) {
+                frame.broadcasts[heard].copy_valid_from(b);
+                heard += 1;
+            }
+        }
+        frame.broadcast_count = heard as u32;
+        stats
+    }
+
+    /// The neighbours live robot `id` senses at `tick`, nearest first, into
+    /// `neighbours[..kept]`; (kept, counters). Its frame is these, its compass (its
+    /// heading) and [`Medium::in_flight`] of each of them that has a broadcast, in their
+    /// order: [`Medium::sense_with`] writes exactly that, and the in-process engine reads
+    /// the broadcasts in place instead.
+    pub fn sense_neighbours(
+        &self,
+        tick: u64,
+        id: u32,
+        neighbours: &mut [Neighbour; MAX_NEIGHBOURS],
+        scratch: &mut SenseScratch,
+    ) -> (usize, SenseStats) {
         let p = &self.params;
         let me = self.world.robots[id as usize];
         let scratch = &mut scratch.0;
@@ -241,34 +270,30 @@ impl Medium {
             scratch.select_nth_unstable(kept);
         }
         scratch[..kept].sort_unstable();
-        frame.tick = tick;
-        frame.robot = id;
-        frame.flags = 0;
-        frame.compass = me.heading;
-        frame.neighbour_count = kept as u32;
-        let mut heard = 0usize;
         let ring = BomRing::new(me.heading);
-        for (k, &key) in scratch[..kept].iter().enumerate() {
+        for (slot, &key) in neighbours.iter_mut().zip(&scratch[..kept]) {
             let (m, j) = range_and_id(key);
             let o = &robots[j as usize];
             let (bearing_sector, orientation_sector) =
                 ring.readings(o.x - me.x, o.y - me.y, o.heading);
-            frame.neighbours[k] = Neighbour {
+            *slot = Neighbour {
                 id: j,
                 bearing_sector,
                 orientation_sector,
                 _pad: [0; 2],
                 range: m,
             };
-            if let Some(b) = &self.in_flight[j as usize] {
-                frame.broadcasts[heard].copy_valid_from(b);
-                heard += 1;
-            }
         }
-        frame.broadcast_count = heard as u32;
-        SenseStats {
+        let stats = SenseStats {
             truncated: (scratch.len() - kept) as u32,
-        }
+        };
+        (kept, stats)
+    }
+
+    /// The broadcast robot `sender` sent with its last action, heard at this tick by the
+    /// robots that sense it; `None` for none or an unknown id.
+    pub fn in_flight(&self, sender: u32) -> Option<&Broadcast> {
+        self.in_flight.get(sender as usize)?.as_ref()
     }
 
     /// Rebuilds the frame robot `id` was sensed at `tick`, the tick before the last step,

@@ -15,6 +15,8 @@
 //! - [`Recall`]: a host that keeps a robot's previous frame hands it over on request
 //!   ([`Controller::try_step_recalling`]); the in-process engine does, so that no
 //!   controller copies every frame it sees.
+//! - [`Senses`]: what a controller reads — a frame, or the in-process engine's view of
+//!   the medium's buffers ([`Controller::try_step_senses`]), so that no frame is filled.
 //! - [`process`]: the robot process loop over iceoryx2, and [`cli`] its command line,
 //!   shared by the two robot binaries: `robot-agent` (Rust controllers; it never loads
 //!   libpython, ~1.2 MiB less private memory per robot) and `robot-agent-python`.
@@ -25,8 +27,10 @@ pub mod controller;
 pub mod port;
 pub mod process;
 pub mod python;
+pub mod senses;
 
 pub use controller::{build, build_rust, PYTHON_BINARY};
+pub use senses::Senses;
 pub use shared::controller_config::ControllerConfig;
 use shared::wire::{Action, Frame};
 
@@ -59,6 +63,20 @@ pub trait Controller: Send {
     ) -> Result<Action, StepError> {
         let _ = recall;
         self.try_step(frame)
+    }
+
+    /// [`Controller::try_step_recalling`] for a host that holds the readings elsewhere
+    /// (the in-process engine reads the medium's buffers in place). The default fills
+    /// `frame`, the host's scratch, from `senses` and steps on it; a controller that
+    /// reads [`Senses`] directly overrides it and never touches `frame`.
+    fn try_step_senses(
+        &mut self,
+        senses: &dyn Senses,
+        recall: &mut dyn Recall,
+        frame: &mut Frame,
+    ) -> Result<Action, StepError> {
+        senses::fill_frame(senses, frame);
+        self.try_step_recalling(frame, recall)
     }
 }
 

@@ -6,7 +6,7 @@
 //! neighbour it did not sense at `n − 1` has the thesis's "infinity" previous value, and
 //! at the first tick there is no previous reading at all, so nothing fires.
 
-use shared::wire::Frame;
+use crate::Senses;
 
 /// Remembers the previous tick's ranges and says when to U-turn.
 #[derive(Clone, Debug, Default)]
@@ -21,7 +21,7 @@ impl CollisionObserver {
     }
 
     /// Whether a neighbour is inside `r_a` and getting closer; then remembers this frame.
-    pub fn threatened(&mut self, frame: &Frame, r_a: f64) -> bool {
+    pub fn threatened<S: Senses + ?Sized>(&mut self, frame: &S, r_a: f64) -> bool {
         let fires = match &self.previous {
             None => false,
             // The previous reading is looked up only for a neighbour inside `r_a`: most
@@ -47,7 +47,7 @@ impl CollisionObserver {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use shared::wire::Neighbour;
+    use shared::wire::{Frame, Neighbour};
 
     fn frame_with(ranges: &[(u32, f64)]) -> Frame {
         let mut f = Frame::empty(0, 0);

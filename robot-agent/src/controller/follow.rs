@@ -39,16 +39,22 @@
 //!   α neighbours (sensing one means it is connected to someone); Fig 18's α = 15 runs,
 //!   with no robot connected yet moving "at a common direction", need that.
 
+use crate::senses::{broadcasts, Senses};
 use shared::controller_config::ControllerConfig;
 use shared::geometry::{bom_sector_centre, within_radius};
 use shared::scenario::{FollowHeading, FollowPriority, FollowTiming};
-use shared::wire::{Broadcast, Frame, Neighbour};
+use shared::wire::{Broadcast, Neighbour};
 use std::cmp::Reverse;
 
 /// Ids this robot asks to Follow: neighbours in its bridge-avoidance annulus
 /// `(inner, radius]`, provided it has another connection within `radius` besides each.
 /// Written into `targets` (cleared first), so a controller reuses one buffer.
-pub fn follow_targets_into(frame: &Frame, radius: f64, inner: f64, targets: &mut Vec<u32>) {
+pub fn follow_targets_into<S: Senses + ?Sized>(
+    frame: &S,
+    radius: f64,
+    inner: f64,
+    targets: &mut Vec<u32>,
+) {
     let ns = frame.neighbours();
     targets.clear();
     targets.extend(
@@ -79,18 +85,16 @@ pub struct Asker<'a> {
 
 /// The sensed neighbours asking this robot to Follow, by `timing`, in broadcast order;
 /// `flagging` is whom this robot asks itself ([`follow_targets_into`]).
-pub fn askers<'a, 'b>(
-    frame: &'a Frame,
+pub fn askers<'a, 'b, S: Senses + ?Sized>(
+    frame: &'a S,
     cfg: &'b ControllerConfig,
     flagging: &'b [u32],
 ) -> impl Iterator<Item = Asker<'a>> + 'b
 where
     'a: 'b,
 {
-    let me = frame.robot;
-    frame
-        .broadcasts()
-        .iter()
+    let me = frame.robot();
+    broadcasts(frame)
         .filter(move |b| b.sender != me)
         .filter_map(move |b| {
             let n = frame.neighbours().iter().find(|n| n.id == b.sender)?;
@@ -133,10 +137,16 @@ pub fn leader<'a>(
 }
 
 /// The heading a follower of `lead` turns to.
-pub fn adopted_heading(frame: &Frame, lead: &Asker<'_>, heading: FollowHeading) -> f64 {
+pub fn adopted_heading<S: Senses + ?Sized>(
+    frame: &S,
+    lead: &Asker<'_>,
+    heading: FollowHeading,
+) -> f64 {
     match heading {
         FollowHeading::Exact => lead.broadcast.heading,
-        FollowHeading::Bom => frame.compass + bom_sector_centre(lead.neighbour.orientation_sector),
+        FollowHeading::Bom => {
+            frame.compass() + bom_sector_centre(lead.neighbour.orientation_sector)
+        }
     }
 }
 

@@ -28,7 +28,7 @@ use super::connections;
 use super::control_input::active_heading;
 use super::follow::{adopted_heading, askers, chain_after, follow_targets_into, leader};
 use super::lcs::{density_turn, fill_broadcast, LcsParams};
-use crate::{Controller, Recall, StepError};
+use crate::{Controller, Recall, Senses, StepError};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use shared::controller_config::ControllerConfig;
@@ -70,24 +70,34 @@ impl Improved {
     }
 
     /// The absolute heading towards neighbour density, from this frame or the last.
-    fn density_heading(&self, frame: &Frame, recall: &mut dyn Recall) -> Option<f64> {
-        let source = if frame.neighbours().is_empty() {
-            recall.previous()?
+    fn density_heading<S: Senses + ?Sized>(
+        &self,
+        frame: &S,
+        recall: &mut dyn Recall,
+    ) -> Option<f64> {
+        if frame.neighbours().is_empty() {
+            let source = recall.previous()?;
+            density_turn(source, &self.params).map(|d| source.compass + d.mean_angle)
         } else {
-            frame
-        };
-        density_turn(source, &self.params).map(|d| source.compass + d.mean_angle)
+            density_turn(frame, &self.params).map(|d| frame.compass() + d.mean_angle)
+        }
     }
 
     /// Transitions 1-4.
-    fn coherence_rules(&mut self, frame: &Frame, connected: bool, recall: &mut dyn Recall) -> f64 {
+    fn coherence_rules<S: Senses + ?Sized>(
+        &mut self,
+        frame: &S,
+        connected: bool,
+        recall: &mut dyn Recall,
+    ) -> f64 {
+        let compass = frame.compass();
         let heading = match (self.coherence, connected) {
-            (false, true) | (true, false) => frame.compass,
+            (false, true) | (true, false) => compass,
             (false, false) => {
                 self.density_heading(frame, recall)
                     .unwrap_or(match self.cfg.lone_turn {
-                        LoneTurn::Uturn => frame.compass + PI,
-                        LoneTurn::Keep => frame.compass,
+                        LoneTurn::Uturn => compass + PI,
+                        LoneTurn::Keep => compass,
                     })
             }
             (true, true) => {
@@ -96,7 +106,7 @@ impl Improved {
                 } else {
                     -FRAC_PI_2
                 };
-                frame.compass + turn
+                compass + turn
             }
         };
         self.coherence = next_state(self.coherence, !connected);
@@ -130,11 +140,20 @@ impl Controller for Improved {
     ) -> Result<Action, StepError> {
         Ok(self.decide(frame, recall))
     }
+
+    fn try_step_senses(
+        &mut self,
+        senses: &dyn Senses,
+        recall: &mut dyn Recall,
+        _frame: &mut Frame,
+    ) -> Result<Action, StepError> {
+        Ok(self.decide(senses, recall))
+    }
 }
 
 impl Improved {
     /// One step, the previous frame (needed only when this one senses no one) from `recall`.
-    fn decide(&mut self, frame: &Frame, recall: &mut dyn Recall) -> Action {
+    fn decide<S: Senses + ?Sized>(&mut self, frame: &S, recall: &mut dyn Recall) -> Action {
         let cfg = &self.cfg;
         let connected = connections(frame, cfg.radius) >= cfg.alpha as usize;
         let threatened = self.observer.threatened(frame, cfg.avoid_radius);
@@ -145,7 +164,7 @@ impl Improved {
         }
         let lead = if cfg.bridge_avoidance {
             leader(
-                frame.robot,
+                frame.robot(),
                 cfg.robots,
                 askers(frame, cfg, &flagging),
                 cfg.follow_priority,
@@ -155,13 +174,13 @@ impl Improved {
         };
         let (heading, state) = if cfg.collision_avoidance && threatened {
             self.coherence = next_state(self.coherence, !connected);
-            (frame.compass + PI, RobotState::Avoidance)
+            (frame.compass() + PI, RobotState::Avoidance)
         } else if let Some(m) = &lead {
             self.coherence = false;
             let h = adopted_heading(frame, m, cfg.follow_heading);
             (h, RobotState::BridgeAvoidance)
         } else {
-            let h = match active_heading(cfg.control, frame.tick) {
+            let h = match active_heading(cfg.control, frame.tick()) {
                 Some(h) => {
                     self.coherence = next_state(self.coherence, !connected);
                     h
@@ -177,8 +196,8 @@ impl Improved {
         };
         // The chain is the one this robot follows now, whether or not a higher layer
         // steers it this tick: it stays part of the chain.
-        let (root, hops) = chain_after(frame.robot, self.cfg.robots, lead.as_ref());
-        let mut action = Action::new(frame.robot, frame.tick, wrap_angle(heading), state);
+        let (root, hops) = chain_after(frame.robot(), self.cfg.robots, lead.as_ref());
+        let mut action = Action::new(frame.robot(), frame.tick(), wrap_angle(heading), state);
         (action.broadcast.root, action.broadcast.hops) = (root, hops);
         fill_broadcast(&mut action, frame, |n| flagging.contains(&n.id));
         self.flagging = flagging;

@@ -32,8 +32,9 @@
 //!   (the smallest turn), then to the lowest index. The mean angle is the unweighted
 //!   circular mean.
 
+use crate::senses::{broadcasts, Senses};
 use shared::geometry::{bom_sector_centre, wrap_angle, wrap_signed, BOM_SECTOR_WIDTH};
-use shared::wire::{Action, Broadcast, Frame, HeardNeighbour, Neighbour};
+use shared::wire::{Action, Broadcast, HeardNeighbour, Neighbour};
 use std::collections::{BTreeMap, BTreeSet};
 use std::f64::consts::FRAC_PI_2;
 
@@ -42,7 +43,11 @@ pub const MIN_RANGE: f64 = 1e-9;
 
 /// Fills `action.broadcast` with every neighbour the frame reports, with its measured
 /// range (the `K_m` and `D_m` of §5.4), flagging `follow` where `follow` says so (§5.3).
-pub fn fill_broadcast(action: &mut Action, frame: &Frame, follow: impl Fn(&Neighbour) -> bool) {
+pub fn fill_broadcast<S: Senses + ?Sized>(
+    action: &mut Action,
+    frame: &S,
+    follow: impl Fn(&Neighbour) -> bool,
+) {
     for n in frame.neighbours() {
         // Frame and broadcast share the capacity, so this never runs out of room.
         action.broadcast.push(HeardNeighbour {
@@ -88,7 +93,11 @@ pub struct Distances {
 
 impl Distances {
     /// Collects `d_ab` from every broadcast of a robot in `neighbours` (not `me`).
-    pub fn heard(me: u32, neighbours: &[Neighbour], broadcasts: &[Broadcast]) -> Self {
+    pub fn heard<'b>(
+        me: u32,
+        neighbours: &[Neighbour],
+        broadcasts: impl IntoIterator<Item = &'b Broadcast>,
+    ) -> Self {
         let sensed: BTreeSet<u32> = neighbours.iter().map(|n| n.id).collect();
         let mut map = BTreeMap::new();
         for b in broadcasts {
@@ -358,16 +367,16 @@ fn bom_position(n: &Neighbour) -> (f64, f64) {
 }
 
 /// Places every 1-hop and 2-hop robot of robot `me` in its body frame.
-pub fn local_map(
+pub fn local_map<'b>(
     me: u32,
     neighbours: &[Neighbour],
-    broadcasts: &[Broadcast],
+    broadcasts: impl IntoIterator<Item = &'b Broadcast> + Clone,
     params: &LcsParams,
 ) -> LocalMap {
     let mut own: Vec<Neighbour> = neighbours.iter().copied().filter(|n| n.id != me).collect();
     own.sort_by_key(|n| n.id);
     own.dedup_by_key(|n| n.id);
-    let d = Distances::heard(me, &own, broadcasts);
+    let d = Distances::heard(me, &own, broadcasts.clone());
     let lcs = build_lcs(&own, &d, params);
     let fit = lcs.as_ref().map(|l| fit_body_frame(l, &own));
 
@@ -410,7 +419,7 @@ pub fn local_map(
     // 2-hop id → (hearer position, hearer's range to it), hearers in id order.
     let mut heard: BTreeMap<u32, Vec<Hearing>> = BTreeMap::new();
     let mut hearers: Vec<&Broadcast> = broadcasts
-        .iter()
+        .into_iter()
         .filter(|b| b.sender != me && one_hop.iter().any(|p| p.id == b.sender))
         .collect();
     hearers.sort_by_key(|b| b.sender);
@@ -563,8 +572,8 @@ pub fn densest_quadrant(map: &LocalMap) -> Option<Density> {
 
 /// Where the frame's robot should turn to reconnect: the mean bearing of its densest quadrant,
 /// relative to its heading. `None` when it knows of no robot at all.
-pub fn density_turn(frame: &Frame, params: &LcsParams) -> Option<Density> {
-    let map = local_map(frame.robot, frame.neighbours(), frame.broadcasts(), params);
+pub fn density_turn<S: Senses + ?Sized>(frame: &S, params: &LcsParams) -> Option<Density> {
+    let map = local_map(frame.robot(), frame.neighbours(), broadcasts(frame), params);
     densest_quadrant(&map)
 }
 
@@ -866,7 +875,7 @@ mod tests {
                 errs.push(e);
                 angs.push(a.to_degrees());
             }
-            let bom = local_map(0, f.neighbours(), &[], params);
+            let bom = local_map(0, f.neighbours(), &[] as &[Broadcast], params);
             for (e, a, _) in errors(&bom, &truth(&polar)) {
                 bom_errs.push(e);
                 bom_angs.push(a.to_degrees());

@@ -54,7 +54,7 @@ pub const PYTHON_BINARY: &str = "robot-agent-python";
 
 /// Number of sensed neighbours whose measured range is within `r` (the robot's own
 /// Connect count: with noise, a neighbour in radio range can look out of range).
-pub fn connections(frame: &shared::wire::Frame, r: f64) -> usize {
+pub fn connections<S: crate::Senses + ?Sized>(frame: &S, r: f64) -> usize {
     frame
         .neighbours()
         .iter()

@@ -18,10 +18,10 @@ use anyhow::{Context, Result};
 use radio_medium::{Medium, MediumParams, SenseScratch};
 use rayon::prelude::*;
 use robot_agent::process::{write_traceback, ControllerFailed};
-use robot_agent::{Controller, Recall, StepError};
+use robot_agent::{Controller, Recall, Senses, StepError};
 use shared::controller_config::ControllerConfig;
 use shared::scenario::Scenario;
-use shared::wire::{Action, Frame, Neighbour, SnapshotHeader};
+use shared::wire::{Action, Broadcast, Frame, Neighbour, SnapshotHeader, MAX_NEIGHBOURS};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
@@ -234,17 +234,64 @@ fn stop_robot(
     Ok(())
 }
 
+/// One robot's readings read in place: the neighbours just sensed and the medium's own
+/// broadcasts in flight from them, so that a controller reading [`Senses`] gets no
+/// frame filled (~14 KB of heard entries per robot in a dense swarm).
+struct View<'a> {
+    robot: u32,
+    tick: u64,
+    compass: f64,
+    neighbours: &'a [Neighbour],
+    heard: &'a [&'a Broadcast],
+}
+
+impl Senses for View<'_> {
+    fn robot(&self) -> u32 {
+        self.robot
+    }
+    fn tick(&self) -> u64 {
+        self.tick
+    }
+    fn compass(&self) -> f64 {
+        self.compass
+    }
+    fn neighbours(&self) -> &[Neighbour] {
+        self.neighbours
+    }
+    fn heard(&self) -> usize {
+        self.heard.len()
+    }
+    fn broadcast(&self, k: usize) -> &Broadcast {
+        self.heard[k]
+    }
+}
+
+/// A placeholder for the unused slots of a [`View`]'s broadcast list.
+static NO_BROADCAST: Broadcast = Broadcast::empty(0);
+
 /// Below this many robots a tick is too short for the thread pool: handing work to the
 /// other CPU cost more than it saved (measured here: 8 robots 4x, 20 3x, 300 2.3x slower
 /// in parallel; 1,000 1.3x faster).
 const PARALLEL_FROM: usize = 700;
 
-/// One thread's working memory: the frame sensed, a previous frame rebuilt, sensing.
-#[derive(Default)]
+/// One thread's working memory: the neighbours sensed, a frame for controllers that
+/// read one, a previous frame rebuilt, sensing.
 struct Scratch {
+    neighbours: [Neighbour; MAX_NEIGHBOURS],
     frame: Box<Frame>,
     previous: Box<Frame>,
     sense: SenseScratch,
+}
+
+impl Default for Scratch {
+    fn default() -> Self {
+        Self {
+            neighbours: [Neighbour::EMPTY; MAX_NEIGHBOURS],
+            frame: Box::default(),
+            previous: Box::default(),
+            sense: SenseScratch::default(),
+        }
+    }
 }
 
 /// Senses robot `slot`'s frame and runs its controller; (frames sent, neighbours cut,
@@ -260,10 +307,23 @@ fn decide_one(
     if !medium.is_alive(slot.id) {
         return (0, 0, 0);
     }
-    let frame = &mut *scratch.frame;
-    let truncated = medium
-        .sense_with(tick, slot.id, frame, &mut scratch.sense)
-        .truncated;
+    let (kept, stats) =
+        medium.sense_neighbours(tick, slot.id, &mut scratch.neighbours, &mut scratch.sense);
+    let neighbours = &scratch.neighbours[..kept];
+    let mut heard = [&NO_BROADCAST; MAX_NEIGHBOURS];
+    let mut count = 0;
+    for b in neighbours.iter().filter_map(|n| medium.in_flight(n.id)) {
+        heard[count] = b;
+        count += 1;
+    }
+    let compass = medium.world().robots[slot.id as usize].heading;
+    let view = View {
+        robot: slot.id,
+        tick,
+        compass,
+        neighbours,
+        heard: &heard[..count],
+    };
     let mut recall = Recalled {
         medium,
         id: slot.id,
@@ -271,12 +331,15 @@ fn decide_one(
         sensed: &slot.sensed,
         frame: &mut scratch.previous,
     };
-    let stepped = slot.controller.try_step_recalling(frame, &mut recall);
+    let stepped = slot
+        .controller
+        .try_step_senses(&view, &mut recall, &mut scratch.frame);
+    let truncated = stats.truncated;
     let sensed = &mut slot.sensed;
     sensed.tick = Some(tick);
-    sensed.compass = frame.compass;
+    sensed.compass = compass;
     sensed.neighbours.clear();
-    sensed.neighbours.extend_from_slice(frame.neighbours());
+    sensed.neighbours.extend_from_slice(neighbours);
     match stepped {
         Ok(a) => {
             *action = Some(a);
@@ -361,4 +424,76 @@ pub fn run_inproc(
         };
     }
     Ok(Ending::Completed)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use shared::scenario::{Algorithm, FollowTiming, Noise};
+    use shared::wire::RobotState;
+
+    /// `n` robots on a jittered lattice 0.3 apart, headings all different: dense enough
+    /// that frames hold many neighbours and broadcasts.
+    fn crowd(n: u32) -> Vec<(f64, f64, f64)> {
+        (0..n)
+            .map(|i| {
+                let (row, col) = (f64::from(i / 8), f64::from(i % 8));
+                let j = f64::from(i);
+                (
+                    col * 0.3 + 0.01 * (j * 1.7).sin(),
+                    row * 0.3 + 0.01 * (j * 2.3).cos(),
+                    j * 0.77,
+                )
+            })
+            .collect()
+    }
+
+    #[test]
+    fn controllers_reading_the_medium_in_place_decide_as_on_the_sensed_frame() {
+        let variants: [(Algorithm, u32, FollowTiming); 6] = [
+            (Algorithm::Improved, 2, FollowTiming::Sensed),
+            (Algorithm::Improved, 2, FollowTiming::Signal),
+            // More than anyone senses: every robot runs the LCS on the heard broadcasts.
+            (Algorithm::Improved, 40, FollowTiming::Sensed),
+            (Algorithm::Beta, 2, FollowTiming::Sensed),
+            (Algorithm::AlphaContinuous, 2, FollowTiming::Sensed),
+            (Algorithm::Alpha, 2, FollowTiming::Sensed),
+        ];
+        for (algorithm, alpha, follow_timing) in variants {
+            let s = Scenario {
+                robots: 48,
+                algorithm: algorithm.clone(),
+                alpha,
+                follow_timing,
+                noise: Noise::Thesis { percent: 10.0 },
+                ..Scenario::default()
+            };
+            let mut medium = Medium::new(MediumParams::from_scenario(&s), initial_truth(&crowd(48)));
+            let build = |id| robot_agent::build(&ControllerConfig::for_robot(&s, id)).unwrap();
+            // On frames, each controller keeping its own previous frame: the robot process.
+            let mut on_frames: Vec<Box<dyn Controller>> = (0..s.robots).map(build).collect();
+            let (mut fleet, unbuilt) = Fleet::new(&s);
+            assert!(unbuilt.is_empty());
+            let (mut frame, mut scratch) = (Frame::boxed_zeroed(), SenseScratch::default());
+            let (mut engine_scratch, mut heard, mut states) = (Scratch::default(), 0, Vec::new());
+            for tick in 0..6 {
+                let mut actions = vec![None; s.robots as usize];
+                for (id, slot) in fleet.slots.iter_mut().enumerate() {
+                    medium.sense_with(tick, id as u32, &mut frame, &mut scratch);
+                    heard += frame.broadcast_count;
+                    let want = on_frames[id].step(&frame);
+                    let mut got = None;
+                    decide_one(&medium, tick, slot, &mut got, &mut engine_scratch);
+                    assert_eq!(got, Some(want), "{algorithm:?} robot {id} tick {tick}");
+                    states.push(want.state);
+                    actions[id] = got;
+                }
+                medium.step(&actions);
+            }
+            assert!(heard > 1000, "{algorithm:?}: frames should hold broadcasts ({heard})");
+            if algorithm == Algorithm::Improved && alpha == 40 {
+                assert!(states.contains(&(RobotState::Coherence as u8)));
+            }
+        }
+    }
 }
