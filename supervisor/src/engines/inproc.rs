@@ -468,7 +468,8 @@ mod tests {
                 noise: Noise::Thesis { percent: 10.0 },
                 ..Scenario::default()
             };
-            let mut medium = Medium::new(MediumParams::from_scenario(&s), initial_truth(&crowd(48)));
+            let mut medium =
+                Medium::new(MediumParams::from_scenario(&s), initial_truth(&crowd(48)));
             let build = |id| robot_agent::build(&ControllerConfig::for_robot(&s, id)).unwrap();
             // On frames, each controller keeping its own previous frame: the robot process.
             let mut on_frames: Vec<Box<dyn Controller>> = (0..s.robots).map(build).collect();
@@ -490,7 +491,10 @@ mod tests {
                 }
                 medium.step(&actions);
             }
-            assert!(heard > 1000, "{algorithm:?}: frames should hold broadcasts ({heard})");
+            assert!(
+                heard > 1000,
+                "{algorithm:?}: frames should hold broadcasts ({heard})"
+            );
             if algorithm == Algorithm::Improved && alpha == 40 {
                 assert!(states.contains(&(RobotState::Coherence as u8)));
             }
