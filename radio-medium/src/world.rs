@@ -1,7 +1,8 @@
 //! Ground truth and the pure per-tick functions over it.
 
+use crate::bom::BomRing;
 use crate::reach::Reach;
-use crate::sensor::{bom_readings, measured_range};
+use crate::sensor::measured_range;
 use shared::geometry::{distance, within_radius, wrap_angle, GridDirection};
 use shared::scenario::{Noise, Scenario};
 use shared::wire::{Action, Broadcast, Frame, Neighbour, RobotTruth, MAX_NEIGHBOURS};
@@ -82,9 +83,28 @@ pub struct Medium {
     scratch: SenseScratch,
 }
 
-/// Working memory of one sensing: the candidates of a frame. One per thread that senses.
+/// Working memory of one sensing: the candidates of a frame as [`nearness`] keys. One
+/// per thread that senses.
 #[derive(Debug, Default)]
-pub struct SenseScratch(Vec<(f64, u32)>);
+pub struct SenseScratch(Vec<u128>);
+
+/// A key whose unsigned order is nearest measured range first (`f64::total_cmp`), then
+/// lowest id: one integer comparison where a closure compared a float and an id.
+fn nearness(range: f64, id: u32) -> u128 {
+    // `total_cmp`'s own mapping of a float to an ordered signed integer, then the sign
+    // bit flipped so that unsigned order agrees.
+    let mut b = range.to_bits() as i64;
+    b ^= (((b >> 63) as u64) >> 1) as i64;
+    (u128::from(b as u64 ^ (1 << 63)) << 32) | u128::from(id)
+}
+
+/// The (range, id) of a [`nearness`] key.
+fn range_and_id(key: u128) -> (f64, u32) {
+    let mut b = ((key >> 32) as u64 ^ (1 << 63)) as i64;
+    // The mapping leaves the sign bit alone, so it is its own inverse.
+    b ^= (((b >> 63) as u64) >> 1) as i64;
+    (f64::from_bits(b as u64), key as u32)
+}
 
 impl Medium {
     /// A medium over the initial truth.
@@ -198,6 +218,35 @@ impl Medium {
         frame: &mut Frame,
         scratch: &mut SenseScratch,
     ) -> SenseStats {
+        let (kept, stats) = self.sense_neighbours(tick, id, &mut frame.neighbours, scratch);
+        frame.tick = tick;
+        frame.robot = id;
+        frame.flags = 0;
+        frame.compass = self.world.robots[id as usize].heading;
+        frame.neighbour_count = kept as u32;
+        let mut heard = 0usize;
+        for n in &frame.neighbours[..kept] {
+            if let Some(b) = self.in_flight(n.id) {
+                frame.broadcasts[heard].copy_valid_from(b);
+                heard += 1;
+            }
+        }
+        frame.broadcast_count = heard as u32;
+        stats
+    }
+
+    /// The neighbours live robot `id` senses at `tick`, nearest first, into
+    /// `neighbours[..kept]`; (kept, counters). Its frame is these, its compass (its
+    /// heading) and [`Medium::in_flight`] of each of them that has a broadcast, in their
+    /// order: [`Medium::sense_with`] writes exactly that, and the in-process engine reads
+    /// the broadcasts in place instead.
+    pub fn sense_neighbours(
+        &self,
+        tick: u64,
+        id: u32,
+        neighbours: &mut [Neighbour; MAX_NEIGHBOURS],
+        scratch: &mut SenseScratch,
+    ) -> (usize, SenseStats) {
         let p = &self.params;
         let me = self.world.robots[id as usize];
         let scratch = &mut scratch.0;
@@ -211,43 +260,40 @@ impl Medium {
             let d = distance(me.x, me.y, o.x, o.y);
             let m = measured_range(p.noise, p.seed, tick, id, j, d);
             if within_radius(m, p.radius) {
-                scratch.push((m, j));
+                scratch.push(nearness(m, j));
             }
         });
         // Deterministic order whatever the index returns: nearest measured first, then id.
         // The order is total, so selecting the nearest before sorting them changes nothing.
-        let nearest = |a: &(f64, u32), b: &(f64, u32)| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1));
         let kept = scratch.len().min(MAX_NEIGHBOURS);
         if scratch.len() > kept {
-            scratch.select_nth_unstable_by(kept, nearest);
+            scratch.select_nth_unstable(kept);
         }
-        scratch[..kept].sort_unstable_by(nearest);
-        frame.tick = tick;
-        frame.robot = id;
-        frame.flags = 0;
-        frame.compass = me.heading;
-        frame.neighbour_count = kept as u32;
-        let mut heard = 0usize;
-        for (k, &(m, j)) in scratch[..kept].iter().enumerate() {
+        scratch[..kept].sort_unstable();
+        let ring = BomRing::new(me.heading);
+        for (slot, &key) in neighbours.iter_mut().zip(&scratch[..kept]) {
+            let (m, j) = range_and_id(key);
             let o = &robots[j as usize];
             let (bearing_sector, orientation_sector) =
-                bom_readings(o.x - me.x, o.y - me.y, me.heading, o.heading);
-            frame.neighbours[k] = Neighbour {
+                ring.readings(o.x - me.x, o.y - me.y, o.heading);
+            *slot = Neighbour {
                 id: j,
                 bearing_sector,
                 orientation_sector,
                 _pad: [0; 2],
                 range: m,
             };
-            if let Some(b) = &self.in_flight[j as usize] {
-                frame.broadcasts[heard].copy_valid_from(b);
-                heard += 1;
-            }
         }
-        frame.broadcast_count = heard as u32;
-        SenseStats {
+        let stats = SenseStats {
             truncated: (scratch.len() - kept) as u32,
-        }
+        };
+        (kept, stats)
+    }
+
+    /// The broadcast robot `sender` sent with its last action, heard at this tick by the
+    /// robots that sense it; `None` for none or an unknown id.
+    pub fn in_flight(&self, sender: u32) -> Option<&Broadcast> {
+        self.in_flight.get(sender as usize)?.as_ref()
     }
 
     /// Rebuilds the frame robot `id` was sensed at `tick`, the tick before the last step,
@@ -503,6 +549,41 @@ mod tests {
             std::f64::consts::FRAC_PI_4,
             "a missed action keeps the heading"
         );
+    }
+
+    #[test]
+    fn nearness_keys_order_as_total_cmp_then_id_and_give_back_range_and_id() {
+        let ranges = [
+            -f64::INFINITY,
+            -1.0,
+            -0.0,
+            0.0,
+            5e-324,
+            f64::MIN_POSITIVE,
+            0.3,
+            0.30000000000000004,
+            1.0,
+            f64::MAX,
+            f64::INFINITY,
+            f64::NAN,
+        ];
+        let ids = [0, 1, 7, u32::MAX];
+        let all: Vec<(f64, u32)> = ranges
+            .iter()
+            .flat_map(|&r| ids.iter().map(move |&i| (r, i)))
+            .collect();
+        for &(ra, ia) in &all {
+            let key = nearness(ra, ia);
+            let (r, i) = range_and_id(key);
+            assert_eq!((r.to_bits(), i), (ra.to_bits(), ia));
+            for &(rb, ib) in &all {
+                assert_eq!(
+                    key.cmp(&nearness(rb, ib)),
+                    ra.total_cmp(&rb).then(ia.cmp(&ib)),
+                    "({ra}, {ia}) against ({rb}, {ib})"
+                );
+            }
+        }
     }
 
     #[test]

@@ -39,23 +39,33 @@
 //!   α neighbours (sensing one means it is connected to someone); Fig 18's α = 15 runs,
 //!   with no robot connected yet moving "at a common direction", need that.
 
+use crate::senses::{broadcasts, Senses};
 use shared::controller_config::ControllerConfig;
 use shared::geometry::{bom_sector_centre, within_radius};
 use shared::scenario::{FollowHeading, FollowPriority, FollowTiming};
-use shared::wire::{Broadcast, Frame, Neighbour};
+use shared::wire::{Broadcast, Neighbour};
 use std::cmp::Reverse;
 
 /// Ids this robot asks to Follow: neighbours in its bridge-avoidance annulus
 /// `(inner, radius]`, provided it has another connection within `radius` besides each.
-pub fn follow_targets(frame: &Frame, radius: f64, inner: f64) -> impl Iterator<Item = u32> + '_ {
+/// Written into `targets` (cleared first), so a controller reuses one buffer.
+pub fn follow_targets_into<S: Senses + ?Sized>(
+    frame: &S,
+    radius: f64,
+    inner: f64,
+    targets: &mut Vec<u32>,
+) {
     let ns = frame.neighbours();
-    ns.iter()
-        .filter(move |n| in_annulus(n.range, radius, inner))
-        .filter(move |n| {
-            ns.iter()
-                .any(|o| o.id != n.id && within_radius(o.range, radius))
-        })
-        .map(|n| n.id)
+    targets.clear();
+    targets.extend(
+        ns.iter()
+            .filter(|n| in_annulus(n.range, radius, inner))
+            .filter(|n| {
+                ns.iter()
+                    .any(|o| o.id != n.id && within_radius(o.range, radius))
+            })
+            .map(|n| n.id),
+    );
 }
 
 fn in_annulus(range: f64, radius: f64, inner: f64) -> bool {
@@ -73,15 +83,20 @@ pub struct Asker<'a> {
     pub mutual: bool,
 }
 
-/// The sensed neighbours asking this robot to Follow, by `timing`; `flagging` is whom
-/// this robot asks itself ([`follow_targets`]).
-pub fn askers<'a>(frame: &'a Frame, cfg: &ControllerConfig, flagging: &[u32]) -> Vec<Asker<'a>> {
-    let me = frame.robot;
-    frame
-        .broadcasts()
-        .iter()
-        .filter(|b| b.sender != me)
-        .filter_map(|b| {
+/// The sensed neighbours asking this robot to Follow, by `timing`, in broadcast order;
+/// `flagging` is whom this robot asks itself ([`follow_targets_into`]).
+pub fn askers<'a, 'b, S: Senses + ?Sized>(
+    frame: &'a S,
+    cfg: &'b ControllerConfig,
+    flagging: &'b [u32],
+) -> impl Iterator<Item = Asker<'a>> + 'b
+where
+    'a: 'b,
+{
+    let me = frame.robot();
+    broadcasts(frame)
+        .filter(move |b| b.sender != me)
+        .filter_map(move |b| {
             let n = frame.neighbours().iter().find(|n| n.id == b.sender)?;
             let asks = match cfg.follow_timing {
                 FollowTiming::Signal => b.entries().iter().any(|e| e.id == me && e.follow == 1),
@@ -96,24 +111,20 @@ pub fn askers<'a>(frame: &'a Frame, cfg: &ControllerConfig, flagging: &[u32]) ->
                 mutual: flagging.contains(&b.sender),
             })
         })
-        .collect()
 }
 
-/// The asker this robot follows, by `priority`, or none.
+/// The asker this robot follows, by `priority`, or none (of equal askers, the last).
 pub fn leader<'a>(
     me: u32,
     robots: u32,
-    askers: &[Asker<'a>],
+    askers: impl Iterator<Item = Asker<'a>>,
     priority: FollowPriority,
 ) -> Option<Asker<'a>> {
     match priority {
         FollowPriority::Pair => askers
-            .iter()
             .filter(|a| !(a.mutual && a.broadcast.sender < me))
-            .max_by_key(|a| a.broadcast.sender)
-            .copied(),
+            .max_by_key(|a| a.broadcast.sender),
         FollowPriority::Chain => askers
-            .iter()
             .filter(|a| {
                 let b = a.broadcast;
                 b.root != me && b.hops.saturating_add(1) < robots && (!a.mutual || b.root > me)
@@ -121,16 +132,21 @@ pub fn leader<'a>(
             .max_by_key(|a| {
                 let b = a.broadcast;
                 (b.root, Reverse(b.hops), b.sender)
-            })
-            .copied(),
+            }),
     }
 }
 
 /// The heading a follower of `lead` turns to.
-pub fn adopted_heading(frame: &Frame, lead: &Asker<'_>, heading: FollowHeading) -> f64 {
+pub fn adopted_heading<S: Senses + ?Sized>(
+    frame: &S,
+    lead: &Asker<'_>,
+    heading: FollowHeading,
+) -> f64 {
     match heading {
         FollowHeading::Exact => lead.broadcast.heading,
-        FollowHeading::Bom => frame.compass + bom_sector_centre(lead.neighbour.orientation_sector),
+        FollowHeading::Bom => {
+            frame.compass() + bom_sector_centre(lead.neighbour.orientation_sector)
+        }
     }
 }
 
