@@ -418,19 +418,21 @@ pub fn local_map<'b>(
 
     // 2-hop id → (hearer position, hearer's range to it), hearers in id order.
     let mut heard: BTreeMap<u32, Vec<Hearing>> = BTreeMap::new();
-    let mut hearers: Vec<&Broadcast> = broadcasts
+    // Each sender read once: a frame may sit in shared memory that another process can
+    // still write, so a second read could disagree with the first.
+    let mut hearers: Vec<(u32, &Placed, &Broadcast)> = broadcasts
         .into_iter()
-        .filter(|b| b.sender != me && one_hop.iter().any(|p| p.id == b.sender))
+        .filter_map(|b| {
+            let sender = b.sender;
+            let h = one_hop.iter().find(|p| p.id == sender)?;
+            (sender != me).then_some((sender, h, b))
+        })
         .collect();
-    hearers.sort_by_key(|b| b.sender);
-    hearers.dedup_by_key(|b| b.sender);
-    for b in hearers {
-        let h = one_hop
-            .iter()
-            .find(|p| p.id == b.sender)
-            .expect("filtered above");
+    hearers.sort_by_key(|&(sender, ..)| sender);
+    hearers.dedup_by_key(|&mut (sender, ..)| sender);
+    for (sender, h, b) in hearers {
         for e in b.entries() {
-            if e.id == me || e.id == b.sender || !e.range.is_finite() {
+            if e.id == me || e.id == sender || !e.range.is_finite() {
                 continue;
             }
             if one_hop.iter().any(|p| p.id == e.id) {
