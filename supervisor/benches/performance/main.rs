@@ -64,6 +64,7 @@ mod memory;
 mod payload_floor;
 mod plan;
 mod python;
+mod record;
 mod report;
 mod scale;
 mod setup;
@@ -133,7 +134,8 @@ fn run_all(plan: &Plan, report: &mut Report) -> Result<()> {
             || plan.wants("memory")
             || plan.wants("python")
             || plan.wants("scale")
-            || plan.wants("hosts");
+            || plan.wants("hosts")
+            || plan.wants("record");
         let ctx = setup::Ctx::new(plan, needs_bins, &scratch)?;
         if plan.wants("system") {
             report.load.push(("system".into(), setup::loadavg()));
@@ -162,6 +164,10 @@ fn run_all(plan: &Plan, report: &mut Report) -> Result<()> {
         if plan.wants("hosts") {
             report.load.push(("hosts".into(), setup::loadavg()));
             hosts::run(plan, &ctx, report);
+        }
+        if plan.wants("record") {
+            report.load.push(("record".into(), setup::loadavg()));
+            record::run(plan, &ctx, report);
         }
         Ok(())
     })();

@@ -1,5 +1,5 @@
 //! The suite's options (`--quick`, `--only` — parts `system`, `memory`, `floor`,
-//! `frames`, `python`, `hosts`, and `scale` and `million`, which are not in the default run —, `--reps`,
+//! `frames`, `python`, `hosts`, `record`, and `scale` and `million`, which are not in the default run —, `--reps`,
 //! `--no-build`, `--sizes`, and the smoke run) turned into what to measure.
 
 pub struct Plan {
@@ -31,6 +31,10 @@ pub struct Plan {
     pub hosts: Vec<u32>,
     /// Steps of a part-7 run.
     pub hosts_steps: u64,
+    /// Part 9: robots and steps of the in-process runs with and without `--record`.
+    pub record: (u32, u64),
+    /// Part 9: robots and steps of the matrix-model runs.
+    pub matrix: Vec<(u32, u64)>,
 }
 
 impl Plan {
@@ -48,9 +52,11 @@ impl Plan {
         let parts = value("--only")
             .map(|v| v.split(',').map(str::to_string).collect())
             .unwrap_or_else(|| {
-                ["system", "memory", "floor", "frames", "python", "hosts"]
-                    .map(String::from)
-                    .to_vec()
+                [
+                    "system", "memory", "floor", "frames", "python", "hosts", "record",
+                ]
+                .map(String::from)
+                .to_vec()
             });
         let reps = value("--reps")
             .and_then(|v| v.parse().ok())
@@ -77,6 +83,8 @@ impl Plan {
                 frame_round_trips: 400,
                 hosts: vec![8],
                 hosts_steps: 20,
+                record: (8, 20),
+                matrix: vec![(8, 20)],
             }
         } else if quick {
             Self {
@@ -97,6 +105,8 @@ impl Plan {
                 frame_round_trips: 3000,
                 hosts: vec![40],
                 hosts_steps: 200,
+                record: (1000, 500),
+                matrix: vec![(20, 2000), (200, 200)],
             }
         } else {
             Self {
@@ -117,6 +127,8 @@ impl Plan {
                 frame_round_trips: 20_000,
                 hosts: vec![40, 200],
                 hosts_steps: 500,
+                record: (1000, 10_000),
+                matrix: vec![(20, 20_000), (200, 2_000), (2000, 50)],
             }
         };
         if let Some(n) = sizes {

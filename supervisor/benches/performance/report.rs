@@ -8,9 +8,10 @@ use super::hosts::{EchoRow, HostRow};
 use super::memory::MemRow;
 use super::plan::Plan;
 use super::python::PyRow;
+use super::record::{MatrixRow, RecordRow};
 use super::scale::ScaleRow;
 use super::system::SystemRow;
-use super::{floor, frames, hosts, memory, python, scale, startup, system};
+use super::{floor, frames, hosts, memory, python, record, scale, startup, system};
 use shared::ipc;
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
@@ -32,6 +33,8 @@ pub struct Report {
     pub scale: Vec<ScaleRow>,
     pub hosts: Vec<HostRow>,
     pub host_echo: Vec<EchoRow>,
+    pub record: Vec<RecordRow>,
+    pub matrix: Vec<MatrixRow>,
     pub leftovers: Vec<String>,
     pub failures: Vec<String>,
     pub supervisor_pids: Vec<u32>,
@@ -169,6 +172,9 @@ impl Report {
         }
         if !self.hosts.is_empty() || !self.host_echo.is_empty() {
             hosts::table(self, &mut o);
+        }
+        if !self.record.is_empty() || !self.matrix.is_empty() {
+            record::table(self, &mut o);
         }
         let _ = writeln!(o, "## RLIMIT_NOFILE\n\n{}\n", self.nofile);
         let _ = writeln!(o, "## Targets\n");

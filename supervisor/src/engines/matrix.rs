@@ -1200,35 +1200,4 @@ mod tests {
         });
         exercised(runs, true);
     }
-
-    /// `cargo test --release -p supervisor matrix::tests::measure -- --ignored --nocapture`
-    #[test]
-    #[ignore = "a speed measurement, not a check"]
-    fn measure_ticks_per_second() {
-        for robots in [20u32, 200, 2000] {
-            // A dense blob, so the thresholds are exercised (layout does not change the cost).
-            let side = (robots as f64).sqrt().ceil() as u32;
-            let init: Vec<RobotTruth> = (0..robots)
-                .map(|i| {
-                    let dir = GridDirection::ALL[(mix(u64::from(i)) % 4) as usize];
-                    truth(f64::from(i % side) * 0.3, f64::from(i / side) * 0.3, dir)
-                })
-                .collect();
-            let s = Scenario {
-                robots,
-                ..scenario(2, 1)
-            };
-            let mut m = MatrixModel::new(&s, &init);
-            let ticks = (200_000_000 / (u64::from(robots) * u64::from(robots))).clamp(20, 20_000);
-            let t0 = std::time::Instant::now();
-            for tick in 0..ticks {
-                m.step(tick);
-            }
-            let secs = t0.elapsed().as_secs_f64();
-            println!(
-                "{robots:>5} robots: {ticks} ticks in {secs:.3} s = {:.1} ticks/s",
-                ticks as f64 / secs
-            );
-        }
-    }
 }

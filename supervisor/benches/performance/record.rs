@@ -1,0 +1,156 @@
+//! Part 9: what recording costs, and the macroscopic model's speed, both with
+//! `supervisor run` as a user starts it:
+//! - `--transport inproc --robots N --steps S` without and with `--record FILE`,
+//!   alternating: ticks/s of both and the file's size (bytes per tick, MB per 10,000
+//!   ticks);
+//! - `--transport matrix --algorithm alpha --robots N --steps S`: ticks/s of the
+//!   thesis's matrix model.
+
+use super::common::{stop_child, wait_timeout};
+use super::leftovers;
+use super::plan::Plan;
+use super::report::{median, Report};
+use super::setup::Ctx;
+use super::system::SupervisorRun;
+use anyhow::{bail, Context, Result};
+use std::fmt::Write as _;
+use std::time::Duration;
+
+pub struct RecordRow {
+    pub n: u32,
+    pub steps: u64,
+    pub plain_tps: Vec<f64>,
+    pub recorded_tps: Vec<f64>,
+    /// Size of the last recording, bytes.
+    pub bytes: u64,
+}
+
+pub struct MatrixRow {
+    pub n: u32,
+    pub steps: u64,
+    pub tps: Vec<f64>,
+}
+
+pub fn run(plan: &Plan, ctx: &Ctx, report: &mut Report) {
+    let (n, steps) = plan.record;
+    eprintln!("bench: recording at N = {n}, {steps} steps");
+    let mut row = RecordRow {
+        n,
+        steps,
+        plain_tps: vec![],
+        recorded_tps: vec![],
+        bytes: 0,
+    };
+    for rep in 0..plan.reps {
+        for record in [false, true] {
+            let file = ctx.scratch.join(format!("record-{n}-{rep}.swarm"));
+            match one_run(
+                ctx,
+                n,
+                steps,
+                "inproc",
+                "improved",
+                record.then_some(&file),
+                report,
+            ) {
+                Ok(tps) if record => {
+                    row.recorded_tps.push(tps);
+                    row.bytes = std::fs::metadata(&file).map_or(0, |m| m.len());
+                }
+                Ok(tps) => row.plain_tps.push(tps),
+                Err(e) => report.fail(format!("recording part at N = {n} (record {record})"), e),
+            }
+            let _ = std::fs::remove_file(&file);
+        }
+    }
+    report.record.push(row);
+    for &(n, steps) in &plan.matrix {
+        eprintln!("bench: matrix model at N = {n}");
+        let mut row = MatrixRow {
+            n,
+            steps,
+            tps: vec![],
+        };
+        for _ in 0..plan.reps {
+            match one_run(ctx, n, steps, "matrix", "alpha", None, report) {
+                Ok(tps) => row.tps.push(tps),
+                Err(e) => report.fail(format!("matrix model at N = {n}"), e),
+            }
+        }
+        report.matrix.push(row);
+    }
+}
+
+/// One completed run's `ticks_per_second`.
+fn one_run(
+    ctx: &Ctx,
+    n: u32,
+    steps: u64,
+    transport: &str,
+    algorithm: &str,
+    record: Option<&std::path::PathBuf>,
+    report: &mut Report,
+) -> Result<f64> {
+    let tag = format!("{transport}-{algorithm}-{n}");
+    let mut run =
+        SupervisorRun::start_algorithm(ctx, n, steps, transport, algorithm, &tag, report, |c| {
+            if let Some(f) = record {
+                c.arg("--record").arg(f);
+            }
+        })?;
+    let limit = Duration::from_secs(600);
+    let status = match wait_timeout(&mut run.child, limit)? {
+        Some(s) => s,
+        None => {
+            stop_child(&mut run.child, Duration::from_secs(10));
+            bail!("supervisor overran {limit:?}");
+        }
+    };
+    leftovers::check_run(run.pid, report);
+    if !status.success() {
+        bail!("supervisor exited with {status}: {}", run.stderr());
+    }
+    let s: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(run.out.join("summary.json")).context("reading summary.json")?,
+    )?;
+    run.remove_files();
+    if s["reason"] != "completed" {
+        bail!("run ended with reason {}", s["reason"]);
+    }
+    let tps = s["ticks_per_second"].as_f64().context("ticks_per_second")?;
+    if tps <= 0.0 {
+        bail!("no ticks measured");
+    }
+    Ok(tps)
+}
+
+pub fn table(report: &Report, o: &mut String) {
+    let _ = writeln!(o, "## 9. Recording, and the matrix model\n");
+    let _ = writeln!(o, "| N | steps | in-process ticks/s | with `--record` | recording's cost | file MB | bytes per tick | MB per 10,000 ticks |");
+    let _ = writeln!(o, "|---:|---:|---:|---:|---:|---:|---:|---:|");
+    for r in &report.record {
+        let (a, b) = (median(&r.plain_tps), median(&r.recorded_tps));
+        let per_tick = r.bytes as f64 / (r.steps + 1) as f64;
+        let _ = writeln!(
+            o,
+            "| {} | {} | {a:.1} | {b:.1} | {:+.1} % | {:.2} | {per_tick:.0} | {:.1} |",
+            r.n,
+            r.steps,
+            100.0 * (a / b - 1.0),
+            r.bytes as f64 / 1e6,
+            per_tick * 10_000.0 / 1e6
+        );
+    }
+    let _ = writeln!(
+        o,
+        "\nImproved algorithm in process, the two alternating; medians of `ticks_per_second`; the cost is the time per tick the recording adds.\n"
+    );
+    let _ = writeln!(o, "| N | steps | matrix model ticks/s |\n|---:|---:|---:|");
+    for r in &report.matrix {
+        let _ = writeln!(o, "| {} | {} | {:.1} |", r.n, r.steps, median(&r.tps));
+    }
+    let _ = writeln!(
+        o,
+        "\n`--transport matrix --algorithm alpha` (the thesis's chapters 3-4 model); medians of `ticks_per_second`.\n"
+    );
+}
