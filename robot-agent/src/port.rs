@@ -12,10 +12,9 @@ use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use iceoryx2::sample::Sample;
-use shared::clock::{RobotTiming, RunClock, TIMING_ATTRIBUTE};
+use shared::clock::{RobotTiming, TIMING_ATTRIBUTE};
 use shared::doorbell::Doorbell;
 use shared::ipc;
-use shared::scenario::Timing;
 use shared::wire::{Action, Frame};
 use std::time::{Duration, Instant};
 
@@ -65,16 +64,7 @@ fn timing_of(attributes: &AttributeSet) -> Result<RobotTiming> {
         .map_err(|e| anyhow::anyhow!("attribute key: {e:?}"))?;
     match attributes.key_value(&key, 0) {
         Some(v) => RobotTiming::from_attribute(&v.to_string()).map_err(anyhow::Error::msg),
-        None => Ok(RobotTiming {
-            timing: Timing::Lockstep,
-            clock: RunClock {
-                epoch_ns: 0,
-                time_scale: 1.0,
-            },
-            control_hz: 1.0,
-            jitter: 0.0,
-            drift_ppm: 0.0,
-        }),
+        None => Ok(RobotTiming::plain_lockstep()),
     }
 }
 

@@ -81,6 +81,21 @@ impl RobotTiming {
         }
     }
 
+    /// Lockstep on the plain monotonic clock (epoch 0, scale 1): what a robot assumes
+    /// when the frame service carries no timing.
+    pub fn plain_lockstep() -> Self {
+        Self {
+            timing: Timing::Lockstep,
+            clock: RunClock {
+                epoch_ns: 0,
+                time_scale: 1.0,
+            },
+            control_hz: 1.0,
+            jitter: 0.0,
+            drift_ppm: 0.0,
+        }
+    }
+
     /// The attribute value (JSON).
     pub fn to_attribute(&self) -> String {
         serde_json::to_string(self).unwrap_or_default()

@@ -285,24 +285,41 @@ fn collect_posts(
     limit: Duration,
     timeouts: &mut u64,
 ) -> Result<()> {
-    let mut pending = answered.iter().filter(|a| !**a).count();
-    let start = Instant::now();
-    loop {
-        let seen = bell.medium_seq();
+    collect_until_all(bell, answered, limit, timeouts, |answered| {
+        let mut newly = 0;
         bell.take_mail(|id| {
             if let Some(a) = answered.get_mut(id as usize) {
                 if !*a {
                     *a = true;
-                    pending -= 1;
+                    newly += 1;
                 }
             }
         });
+        Ok(newly)
+    })
+}
+
+/// Calls `drain` (it marks the children that answered in `answered` and says how many it
+/// newly marked), then waits on the medium's word (20 ms bound), until every child is
+/// marked or `limit` has passed; a timeout drains again, like a ring.
+pub fn collect_until_all(
+    bell: &Doorbell,
+    answered: &mut [bool],
+    limit: Duration,
+    timeouts: &mut u64,
+    mut drain: impl FnMut(&mut [bool]) -> Result<usize>,
+) -> Result<()> {
+    let mut pending = answered.iter().filter(|a| !**a).count();
+    let start = Instant::now();
+    loop {
+        let seen = bell.medium_seq();
+        pending -= drain(answered)?;
         if pending == 0 {
             return Ok(());
         }
         if start.elapsed() > limit {
             bail!(
-                "{pending} of {} children did not post within {limit:?}",
+                "{pending} of {} children did not answer within {limit:?}",
                 answered.len()
             );
         }

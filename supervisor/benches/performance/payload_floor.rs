@@ -6,22 +6,20 @@
 //! cost nothing. A frame carries its header only (no neighbours), so it measures the
 //! sample's path, not the copy of sensed entries.
 
-use super::common::{
-    child_env, hello_limit, Children, CHILD_WAKE, ID_ENV, PARENT_WAKE, PREFIX_ENV, SIZE_ENV,
-};
-use super::floor::BellRow;
+use super::common::{child_env, hello_limit, Children, CHILD_WAKE, ID_ENV, PREFIX_ENV, SIZE_ENV};
+use super::floor::{collect_until_all, BellRow};
 use super::report::{Report, Stats};
-use anyhow::{bail, Context, Result};
+use anyhow::{Context, Result};
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use radio_medium::process::{create_action_port, create_frame_port, loan_frame};
 use robot_agent::port::RobotPort;
-use shared::clock::{RobotTiming, RunClock};
+use shared::clock::RobotTiming;
 use shared::doorbell::{Doorbell, GROUP};
 use shared::ipc::{self, Service};
-use shared::scenario::{Scenario, Timing};
+use shared::scenario::Scenario;
 use shared::wire::{Action, ActionKind, Frame, RobotState, FRAME_STOP};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 use supervisor::fleet::affinity::CpuPlan;
 
 /// The parent's side of one child: its frame publisher and action subscriber.
@@ -62,17 +60,7 @@ fn rounds_with_children(
     kids: &mut Children,
 ) -> Result<(f64, Stats, u64)> {
     let node = super::common::node(&kids.prefix)?;
-    let timing = RobotTiming {
-        timing: Timing::Lockstep,
-        clock: RunClock {
-            epoch_ns: 0,
-            time_scale: 1.0,
-        },
-        control_hz: 1.0,
-        jitter: 0.0,
-        drift_ppm: 0.0,
-    }
-    .to_attribute();
+    let timing = RobotTiming::plain_lockstep().to_attribute();
     let ports = (0..n)
         .map(|i| {
             Ok(Port {
@@ -154,11 +142,9 @@ fn collect(
     timeouts: &mut u64,
 ) -> Result<()> {
     let robots = ports.len() as u32;
-    let mut pending = answered.iter().filter(|a| !**a).count();
-    let start = Instant::now();
     let mut mail = Vec::with_capacity(ports.len());
-    loop {
-        let seen = bell.medium_seq();
+    collect_until_all(bell, answered, limit, timeouts, |answered| {
+        let mut newly = 0;
         mail.clear();
         bell.take_mail(|id| mail.push(id as usize));
         for &i in &mail {
@@ -171,24 +157,12 @@ fn collect(
                 };
                 if a.validate(i as u32, robots).is_ok() && wanted && !answered[i] {
                     answered[i] = true;
-                    pending -= 1;
+                    newly += 1;
                 }
             }
         }
-        if pending == 0 {
-            return Ok(());
-        }
-        if start.elapsed() > limit {
-            bail!(
-                "{pending} of {} children did not answer within {limit:?}",
-                answered.len()
-            );
-        }
-        bell.wait_medium(seen, PARENT_WAKE);
-        if bell.medium_seq() == seen {
-            *timeouts += 1;
-        }
-    }
+        Ok(newly)
+    })
 }
 
 /// A payload floor child: the robot process's loop without a controller or clock — its

@@ -4,7 +4,7 @@
 //! robot-tick (median of the repetitions), and the private memory of one robot process of
 //! each kind after 20 ticks (part 3's sampling).
 
-use super::common::{stop_child, wait_timeout};
+use super::common::stop_child;
 use super::leftovers;
 use super::memory::sample;
 use super::plan::Plan;
@@ -75,26 +75,8 @@ fn us_per_robot_tick(ctx: &Ctx, n: u32, steps: u64, alg: &str, report: &mut Repo
         report,
         |_| {},
     )?;
-    let limit = Duration::from_secs(300);
-    let status = match wait_timeout(&mut run.child, limit)? {
-        Some(s) => s,
-        None => {
-            stop_child(&mut run.child, Duration::from_secs(10));
-            bail!("supervisor overran {limit:?}");
-        }
-    };
-    leftovers::check_run(run.pid, report);
-    if !status.success() {
-        bail!("supervisor exited with {status}: {}", run.stderr());
-    }
-    let s: serde_json::Value = serde_json::from_str(
-        &std::fs::read_to_string(run.out.join("summary.json")).context("reading summary.json")?,
-    )?;
-    if s["reason"] != "completed" {
-        bail!("run ended with reason {}", s["reason"]);
-    }
+    let s = run.completed_summary(Duration::from_secs(300), report)?;
     let tps = s["ticks_per_second"].as_f64().context("ticks_per_second")?;
-    run.remove_files();
     if tps <= 0.0 {
         bail!("no ticks measured");
     }

@@ -6,8 +6,6 @@
 //! - `--transport matrix --algorithm alpha --robots N --steps S`: ticks/s of the
 //!   thesis's matrix model.
 
-use super::common::{stop_child, wait_timeout};
-use super::leftovers;
 use super::plan::Plan;
 use super::report::{median, Report};
 use super::setup::Ctx;
@@ -98,25 +96,7 @@ fn one_run(
                 c.arg("--record").arg(f);
             }
         })?;
-    let limit = Duration::from_secs(600);
-    let status = match wait_timeout(&mut run.child, limit)? {
-        Some(s) => s,
-        None => {
-            stop_child(&mut run.child, Duration::from_secs(10));
-            bail!("supervisor overran {limit:?}");
-        }
-    };
-    leftovers::check_run(run.pid, report);
-    if !status.success() {
-        bail!("supervisor exited with {status}: {}", run.stderr());
-    }
-    let s: serde_json::Value = serde_json::from_str(
-        &std::fs::read_to_string(run.out.join("summary.json")).context("reading summary.json")?,
-    )?;
-    run.remove_files();
-    if s["reason"] != "completed" {
-        bail!("run ended with reason {}", s["reason"]);
-    }
+    let s = run.completed_summary(Duration::from_secs(600), report)?;
     let tps = s["ticks_per_second"].as_f64().context("ticks_per_second")?;
     if tps <= 0.0 {
         bail!("no ticks measured");

@@ -237,6 +237,35 @@ impl SupervisorRun {
         })
     }
 
+    /// Waits up to `limit` for the run to end (stopping it past that), checks it left
+    /// nothing behind, removes its files and returns its `summary.json` if it completed.
+    pub fn completed_summary(
+        &mut self,
+        limit: Duration,
+        report: &mut Report,
+    ) -> Result<serde_json::Value> {
+        let status = match wait_timeout(&mut self.child, limit)? {
+            Some(s) => s,
+            None => {
+                stop_child(&mut self.child, Duration::from_secs(10));
+                bail!("supervisor overran {limit:?}");
+            }
+        };
+        leftovers::check_run(self.pid, report);
+        if !status.success() {
+            bail!("supervisor exited with {status}: {}", self.stderr());
+        }
+        let s: serde_json::Value = serde_json::from_str(
+            &std::fs::read_to_string(self.out.join("summary.json"))
+                .context("reading summary.json")?,
+        )?;
+        self.remove_files();
+        if s["reason"] != "completed" {
+            bail!("run ended with reason {}", s["reason"]);
+        }
+        Ok(s)
+    }
+
     /// What it wrote to stderr so far.
     pub fn stderr(&self) -> String {
         std::fs::read_to_string(&self.err_path).unwrap_or_default()
