@@ -111,6 +111,25 @@ fn port_workers_give_the_same_run_and_hold_the_medium_s_descriptors() {
     let medium = medium_pid(sup.pid()).expect("the medium");
     let workers = children_of_run(medium);
     assert_eq!(workers.len(), 3, "{workers:?}");
+    // `auto` splits a lockstep run of 130: each worker and its 64 robots on one CPU, the
+    // blocks dealt round the CPUs, the medium left to the scheduler.
+    let allowed = cpus_of(std::process::id());
+    let of_block = |b: u32| vec![allowed[b as usize % allowed.len()]];
+    assert_eq!(cpus_of(medium), allowed, "the medium is not pinned");
+    let mut worker_cpus: Vec<Vec<usize>> = workers.iter().map(|(w, _)| cpus_of(*w)).collect();
+    worker_cpus.sort();
+    let mut wanted: Vec<Vec<usize>> = (0..3).map(of_block).collect();
+    wanted.sort();
+    assert_eq!(worker_cpus, wanted);
+    let robots: Vec<(u32, u32)> = children_of_run(sup.pid())
+        .into_iter()
+        .filter(|(_, name)| name == "robot-agent")
+        .map(|(pid, _)| (pid, robot_id_of(pid)))
+        .collect();
+    assert_eq!(robots.len(), 130);
+    for (pid, id) in robots {
+        assert_eq!(cpus_of(pid), of_block(id / 64), "robot {id}");
+    }
     // The medium holds ten descriptors per robot without workers (1,300+ here).
     let fds = std::fs::read_dir(format!("/proc/{medium}/fd"))
         .unwrap()
@@ -121,4 +140,29 @@ fn port_workers_give_the_same_run_and_hold_the_medium_s_descriptors() {
     assert_nothing_left(sup.pid());
     assert!(children_of_run(medium).is_empty(), "a port worker is left");
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// The CPUs process `pid` may run on, ascending.
+fn cpus_of(pid: u32) -> Vec<usize> {
+    use nix::sched::{sched_getaffinity, CpuSet};
+    let set = sched_getaffinity(nix::unistd::Pid::from_raw(pid as i32)).unwrap();
+    (0..CpuSet::count())
+        .filter(|&c| set.is_set(c).unwrap())
+        .collect()
+}
+
+/// The id in robot process `pid`'s `--config`.
+fn robot_id_of(pid: u32) -> u32 {
+    let cmd = std::fs::read(format!("/proc/{pid}/cmdline")).unwrap();
+    let args: Vec<String> = cmd
+        .split(|&b| b == 0)
+        .map(|a| String::from_utf8_lossy(a).into_owned())
+        .collect();
+    let config = args
+        .windows(2)
+        .find(|w| w[0] == "--config")
+        .map(|w| w[1].clone())
+        .unwrap();
+    let v: serde_json::Value = serde_json::from_str(&config).unwrap();
+    v["id"].as_u64().unwrap() as u32
 }

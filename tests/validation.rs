@@ -323,7 +323,7 @@ const FLAGS: &[Case] = &[
     flags(
         "unknown affinity",
         &["--affinity", "bogus"],
-        &["--affinity", "bogus", "auto, single, spread"],
+        &["--affinity", "bogus", "auto, single, split, spread"],
     ),
     flags(
         "unknown follow heading",

@@ -9,6 +9,7 @@
 //!   ([`Medium::step`]), pure functions of (world, actions, seed, tick). Both transports —
 //!   the `radio-medium` process and the supervisor's in-process engine — run this code.
 //! - [`cleanup`]: removing a run's iceoryx2 files when it is over.
+//! - [`cpus`]: which CPU a process of a `split` run goes on.
 //! - [`fatal`]: a message on stderr before a fault in shared memory ends the process.
 //! - [`process`]: the `radio-medium` process loop over iceoryx2.
 //!
@@ -21,6 +22,7 @@
 
 pub mod bom;
 pub mod cleanup;
+pub mod cpus;
 pub mod fatal;
 pub mod process;
 pub mod reach;

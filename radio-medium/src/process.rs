@@ -425,7 +425,8 @@ pub fn run(prefix: &str, input: MediumInput) -> Result<MediumReport> {
     let per_worker = ports::robots_per_worker(s.robots, s.robots_per_port_worker);
     // Before the ports: port workers open it.
     let bell = Doorbell::create_with_ports(prefix, s.robots, per_worker)?;
-    let ports = ports::Ports::create(&node, prefix, s.robots, per_worker, &timing)?;
+    let layout = s.affinity.layout(s.robots, s.timing);
+    let ports = ports::Ports::create(&node, prefix, s.robots, per_worker, &timing, layout)?;
     let snap_name = service_name(ipc::SNAPSHOT_SERVICE)?;
     let snapshots = node
         .service_builder(&snap_name)

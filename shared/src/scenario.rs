@@ -416,30 +416,48 @@ impl From<ControlInput> for String {
 ///
 /// On this kind of machine (a 2-vCPU VM) waking a process on the other, idle vCPU costs
 /// tens of µs, so a small lockstep fleet runs 2.5-3.7x faster on one CPU than spread
-/// over two; from about 100 robots both CPUs pay (measured: BENCHMARKS.md).
+/// over two; from about 100 robots both CPUs pay, and a bigger fleet is fastest when
+/// the robots a process wakes together share its CPU (measured: BENCHMARKS.md).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum Affinity {
-    /// `single` for lockstep runs of at most [`Affinity::SINGLE_UP_TO`] robots, else
-    /// `spread`. Async runs spread: their timing is what they study.
+    /// `single` for lockstep runs of at most [`Affinity::SINGLE_UP_TO`] robots, `split`
+    /// for bigger lockstep runs. Async runs spread: their timing is what they study.
     #[default]
     Auto,
     /// The medium and every robot on one CPU (the one the supervisor is on at start).
     Single,
+    /// The robots dealt over the CPUs in blocks that are woken together — each port
+    /// worker's robots, with their worker, or else each doorbell group — so that a wake-up
+    /// stays on its CPU; the medium wherever the scheduler puts it.
+    Split,
     /// Wherever the scheduler puts them.
     Spread,
+}
+
+/// What [`Affinity`] comes to for a run.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum CpuLayout {
+    /// Every process of the run on one CPU.
+    One,
+    /// Robots (and port workers) on the CPU of their block; see [`Affinity::Split`].
+    Split,
+    /// No pinning.
+    Any,
 }
 
 impl Affinity {
     /// Largest lockstep fleet `auto` keeps on one CPU.
     pub const SINGLE_UP_TO: u32 = 64;
 
-    /// Whether the run's processes go on one CPU.
-    pub fn single_cpu(self, robots: u32, timing: Timing) -> bool {
+    /// The layout of a run of `robots` with `timing`.
+    pub fn layout(self, robots: u32, timing: Timing) -> CpuLayout {
         match self {
-            Self::Auto => timing == Timing::Lockstep && robots <= Self::SINGLE_UP_TO,
-            Self::Single => true,
-            Self::Spread => false,
+            Self::Auto if timing != Timing::Lockstep => CpuLayout::Any,
+            Self::Auto if robots <= Self::SINGLE_UP_TO => CpuLayout::One,
+            Self::Auto | Self::Split => CpuLayout::Split,
+            Self::Single => CpuLayout::One,
+            Self::Spread => CpuLayout::Any,
         }
     }
 }
@@ -450,8 +468,9 @@ impl FromStr for Affinity {
         match s {
             "auto" => Ok(Self::Auto),
             "single" => Ok(Self::Single),
+            "split" => Ok(Self::Split),
             "spread" => Ok(Self::Spread),
-            _ => Err("one of auto, single, spread".into()),
+            _ => Err("one of auto, single, split, spread".into()),
         }
     }
 }

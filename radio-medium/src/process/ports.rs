@@ -27,6 +27,7 @@ use iceoryx2::prelude::*;
 use serde::{Deserialize, Serialize};
 use shared::doorbell::{Doorbell, GROUP};
 use shared::ipc::Service;
+use shared::scenario::CpuLayout;
 use shared::wire::{Action, Frame};
 use std::cell::RefCell;
 use std::io::{BufRead, BufReader, Write};
@@ -133,13 +134,15 @@ fn service_name(s: &str) -> Result<ServiceName> {
 }
 
 impl Ports {
-    /// Creates the ports of `robots`: directly, or by starting workers of `per` robots.
+    /// Creates the ports of `robots`: directly, or by starting workers of `per` robots,
+    /// each on its block's CPU when `layout` is split ([`crate::cpus`]).
     pub(crate) fn create(
         node: &Node<Service>,
         prefix: &str,
         robots: u32,
         per: u32,
         timing: &str,
+        layout: CpuLayout,
     ) -> Result<Self> {
         if per == 0 {
             return Ok(Self::Direct(
@@ -150,6 +153,10 @@ impl Ports {
         }
         let exe = std::env::current_exe().context("locating the radio-medium binary")?;
         let count = robots.div_ceil(per);
+        let cpus = match layout {
+            CpuLayout::Split => crate::cpus::allowed(),
+            CpuLayout::One | CpuLayout::Any => vec![],
+        };
         let mut children: Vec<Child> = Vec::new();
         let started = (|| -> Result<()> {
             for k in 0..count {
@@ -172,6 +179,9 @@ impl Ports {
                     .stderr(Stdio::inherit())
                     .spawn()
                     .with_context(|| format!("starting port worker {k}"))?;
+                if let Some(cpu) = crate::cpus::of_block(&cpus, k) {
+                    crate::cpus::pin(child.id(), cpu);
+                }
                 let mut stdin = child.stdin.take().context("port worker stdin")?;
                 children.push(child);
                 stdin.write_all(serde_json::to_string(&input)?.as_bytes())?;

@@ -262,7 +262,7 @@ fn bell_rounds(
     // Hellos: each child posts once it has the doorbell open.
     bell.expect(n);
     for i in 0..n {
-        plan.apply(kids.spawn("bell", i, &[(SIZE_ENV, n.to_string())])?);
+        plan.apply_robot(kids.spawn("bell", i, &[(SIZE_ENV, n.to_string())])?, i);
     }
     collect_posts(bell, &mut answered, hello_limit(n), &mut 0)?;
     let round = |answered: &mut [bool], timeouts: &mut u64| -> Result<()> {

@@ -101,7 +101,7 @@ fn measure(
     let mut answered = vec![false; n as usize];
     bell.expect(n);
     for i in 0..n {
-        plan.apply(kids.spawn("payload", i, &[(SIZE_ENV, n.to_string())])?);
+        plan.apply_robot(kids.spawn("payload", i, &[(SIZE_ENV, n.to_string())])?, i);
     }
     collect(bell, ports, None, &mut answered, hello_limit(n), &mut 0)?;
     let mut tick = 0u64;

@@ -1,55 +1,97 @@
-//! Keeping a run's medium and robots on one CPU when that is faster
-//! ([`shared::scenario::Affinity`]).
+//! Where a run's medium and robots run ([`shared::scenario::Affinity`]): on one CPU when
+//! that is faster, or split over the CPUs by the blocks of robots woken together.
 
 use nix::sched::{sched_getaffinity, sched_getcpu, sched_setaffinity, CpuSet};
 use nix::unistd::Pid;
-use shared::scenario::Scenario;
+use radio_medium::cpus;
+use radio_medium::process::ports::robots_per_worker;
+use shared::scenario::{CpuLayout, Scenario};
 
-/// The CPU set every child of the run gets, if any.
+/// The CPUs the run's children get.
 #[derive(Debug)]
 pub struct CpuPlan {
-    set: Option<(usize, CpuSet)>,
+    kind: Kind,
+}
+
+#[derive(Debug)]
+enum Kind {
+    /// The scheduler decides.
+    Any,
+    /// Everything on this CPU.
+    One(usize, CpuSet),
+    /// Robot `i` on `cpus[(i / block) mod cpus.len()]` ([`radio_medium::cpus`]); the medium
+    /// not pinned (it pins its port workers by the same rule).
+    Split { cpus: Vec<usize>, block: u32 },
 }
 
 impl CpuPlan {
-    /// The plan for `s`: one CPU — the one the supervisor runs on, if it may use it — or
-    /// none (the scheduler decides).
+    /// The plan for `s`: one CPU — the one the supervisor runs on, if it may use it —,
+    /// split, or none.
     pub fn for_scenario(s: &Scenario) -> Self {
-        if !s.affinity.single_cpu(s.robots, s.timing) {
-            return Self { set: None };
-        }
-        let Ok(allowed) = sched_getaffinity(Pid::from_raw(0)) else {
-            return Self { set: None };
+        let kind = match s.affinity.layout(s.robots, s.timing) {
+            CpuLayout::Any => Kind::Any,
+            CpuLayout::One => one_cpu().map_or(Kind::Any, |(c, set)| Kind::One(c, set)),
+            CpuLayout::Split => Kind::Split {
+                cpus: cpus::allowed(),
+                block: cpus::block(robots_per_worker(s.robots, s.robots_per_port_worker)),
+            },
         };
-        let here = sched_getcpu()
-            .ok()
-            .filter(|&c| allowed.is_set(c).unwrap_or(false));
-        let cpu =
-            here.or_else(|| (0..CpuSet::count()).find(|&c| allowed.is_set(c).unwrap_or(false)));
-        let set = cpu.and_then(|c| {
-            let mut one = CpuSet::new();
-            one.set(c).ok()?;
-            Some((c, one))
-        });
-        if let Some((c, _)) = &set {
-            tracing::info!(cpu = c, "medium and robots on one CPU");
+        match &kind {
+            Kind::One(c, _) => tracing::info!(cpu = c, "medium and robots on one CPU"),
+            Kind::Split { cpus, block } => {
+                tracing::info!(?cpus, block, "robots split over the CPUs by block")
+            }
+            Kind::Any => {}
         }
-        Self { set }
+        Self { kind }
     }
 
-    /// The CPU, when the run is pinned.
+    /// The CPU, when the whole run is pinned to one.
     pub fn cpu(&self) -> Option<usize> {
-        self.set.as_ref().map(|(c, _)| *c)
+        match &self.kind {
+            Kind::One(c, _) => Some(*c),
+            Kind::Any | Kind::Split { .. } => None,
+        }
     }
 
-    /// Puts process `pid` on the plan's CPU (a failure only costs speed).
+    /// The CPU robot `id` goes on, if the plan pins it.
+    pub fn cpu_of_robot(&self, id: u32) -> Option<usize> {
+        match &self.kind {
+            Kind::Any => None,
+            Kind::One(c, _) => Some(*c),
+            Kind::Split { cpus, block } => cpus::of_block(cpus, id / block),
+        }
+    }
+
+    /// Puts a process of the run that is not a robot (the medium) where the plan says
+    /// (a failure only costs speed).
     pub fn apply(&self, pid: u32) {
-        if let Some((c, set)) = &self.set {
+        if let Kind::One(c, set) = &self.kind {
             if let Err(e) = sched_setaffinity(Pid::from_raw(pid as i32), set) {
                 tracing::warn!(pid, cpu = c, error = %e, "could not pin process");
             }
         }
     }
+
+    /// Puts robot `id`'s process `pid` where the plan says.
+    pub fn apply_robot(&self, pid: u32, id: u32) {
+        if let Some(c) = self.cpu_of_robot(id) {
+            cpus::pin(pid, c);
+        }
+    }
+}
+
+/// The CPU this process runs on if it may use it, else its first allowed one.
+fn one_cpu() -> Option<(usize, CpuSet)> {
+    let allowed = sched_getaffinity(Pid::from_raw(0)).ok()?;
+    let here = sched_getcpu()
+        .ok()
+        .filter(|&c| allowed.is_set(c).unwrap_or(false));
+    let cpu =
+        here.or_else(|| (0..CpuSet::count()).find(|&c| allowed.is_set(c).unwrap_or(false)))?;
+    let mut one = CpuSet::new();
+    one.set(cpu).ok()?;
+    Some((cpu, one))
 }
 
 #[cfg(test)]
@@ -66,12 +108,18 @@ mod tests {
         );
         s.robots = Affinity::SINGLE_UP_TO + 1;
         assert!(CpuPlan::for_scenario(&s).cpu().is_none());
+        assert_eq!(
+            CpuPlan::for_scenario(&s).cpu_of_robot(0),
+            cpus::allowed().first().copied(),
+            "a bigger lockstep fleet is split"
+        );
         s.robots = 20;
         s.timing = Timing::Async;
         assert!(
             CpuPlan::for_scenario(&s).cpu().is_none(),
             "async keeps its timing"
         );
+        assert_eq!(CpuPlan::for_scenario(&s).cpu_of_robot(0), None);
         s.affinity = Affinity::Single;
         let plan = CpuPlan::for_scenario(&s);
         let cpu = plan.cpu().expect("single always pins");
@@ -90,5 +138,47 @@ mod tests {
         s.affinity = Affinity::Spread;
         s.timing = Timing::Lockstep;
         assert!(CpuPlan::for_scenario(&s).cpu().is_none());
+        assert_eq!(CpuPlan::for_scenario(&s).cpu_of_robot(0), None);
+    }
+
+    #[test]
+    fn split_deals_doorbell_groups_or_port_workers_round_the_cpus_and_pins_a_robot_there() {
+        let allowed = cpus::allowed();
+        let mut s = Scenario {
+            robots: 200,
+            affinity: Affinity::Split,
+            ..Scenario::default()
+        };
+        let plan = CpuPlan::for_scenario(&s);
+        let of = |b: usize| allowed[b % allowed.len()];
+        // Without workers a block is a doorbell group of 32.
+        assert_eq!(plan.cpu_of_robot(31), Some(of(0)));
+        assert_eq!(plan.cpu_of_robot(32), Some(of(1)));
+        assert_eq!(plan.cpu_of_robot(64), Some(of(2)));
+        s.robots_per_port_worker = 64;
+        let plan = CpuPlan::for_scenario(&s);
+        assert_eq!(plan.cpu_of_robot(63), Some(of(0)));
+        assert_eq!(plan.cpu_of_robot(64), Some(of(1)));
+        let mut child = std::process::Command::new("sleep")
+            .arg("5")
+            .spawn()
+            .unwrap();
+        plan.apply(child.id());
+        let medium = sched_getaffinity(Pid::from_raw(child.id() as i32)).unwrap();
+        plan.apply_robot(child.id(), 64);
+        let robot = sched_getaffinity(Pid::from_raw(child.id() as i32)).unwrap();
+        let _ = child.kill();
+        let _ = child.wait();
+        let on = |set: CpuSet| -> Vec<usize> {
+            (0..CpuSet::count())
+                .filter(|&c| set.is_set(c).unwrap_or(false))
+                .collect()
+        };
+        assert_eq!(
+            on(medium),
+            allowed,
+            "the medium of a split run is not pinned"
+        );
+        assert_eq!(on(robot), vec![of(1)]);
     }
 }

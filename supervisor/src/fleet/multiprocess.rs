@@ -104,7 +104,7 @@ impl Fleet<'_> {
             c.arg("--log-dir").arg(dir);
         }
         let child = c.spawn().with_context(|| format!("starting robot {id}"))?;
-        self.cpus.apply(child.id());
+        self.cpus.apply_robot(child.id(), id);
         self.pids.push(child.id());
         Ok(Tracked::new(child))
     }
