@@ -128,6 +128,7 @@ pub(crate) fn run(io: &mut Io, medium: &mut Medium, report: &mut MediumReport) -
         let mut waiting = pending.iter().filter(|&&p| p).count();
         // Set before any frame goes out: only the last answer wakes the medium.
         io.bell.expect(waiting as u32);
+        io.ports.begin_round(&pending);
         for (i, &p) in pending.iter().enumerate() {
             if p {
                 let mut truncated = 0;

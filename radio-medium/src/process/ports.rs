@@ -65,6 +65,10 @@ pub struct PortFrame {
     pub wake: u32,
     /// 1 when a frame that reaches no robot counts towards "never connected" (lockstep).
     pub check_served: u32,
+    /// A lockstep frame: how many frames the worker gets this round, so that it can wake
+    /// each group as soon as the group's frames are out and still be woken only by the
+    /// post that completes the round.
+    pub round_frames: u32,
 }
 
 impl PortFrame {
@@ -116,6 +120,8 @@ pub struct WorkerInput {
 /// The medium's side of one port worker.
 pub(crate) struct Worker {
     child: RefCell<Option<Child>>,
+    /// Frames of the lockstep round being sent ([`Ports::begin_round`]).
+    round_frames: std::cell::Cell<u32>,
     frames: Publisher<Service, Frame, PortFrame>,
     actions: Subscriber<Service, Action, u32>,
     index: u32,
@@ -234,6 +240,7 @@ impl Ports {
                     .create()?;
                 Ok(Worker {
                     child: RefCell::new(None),
+                    round_frames: std::cell::Cell::new(0),
                     frames,
                     actions,
                     index: k,
@@ -284,12 +291,25 @@ impl Ports {
                 *f.user_header_mut() = PortFrame {
                     wake: wake as u32,
                     check_served: u32::from(wake == Wake::Group),
+                    round_frames: w.round_frames.get(),
                 };
                 fill(f.payload_mut());
                 if f.send()? == 0 {
                     bail!("port worker {} is gone", w.index);
                 }
                 Ok(true)
+            }
+        }
+    }
+
+    /// Before a lockstep round's frames: the robots that get one (`pending[i]`), so that
+    /// each worker knows its round's size from the first frame.
+    pub(crate) fn begin_round(&self, pending: &[bool]) {
+        if let Self::Workers { per, workers } = self {
+            for (k, w) in workers.iter().enumerate() {
+                let first = k * *per as usize;
+                let mine = pending.iter().skip(first).take(*per as usize);
+                w.round_frames.set(mine.filter(|&&p| p).count() as u32);
             }
         }
     }
@@ -358,7 +378,7 @@ impl Ports {
             if let Ok(mut s) = w.frames.loan_uninit() {
                 *s.user_header_mut() = PortFrame {
                     wake: PortFrame::QUIT,
-                    check_served: 0,
+                    ..PortFrame::default()
                 };
                 let s = s.write_payload(Frame::empty(0, 0));
                 let _ = s.send();

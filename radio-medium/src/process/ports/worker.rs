@@ -5,10 +5,10 @@
 //! `READY` on stdout; then, on every wake-up of its doorbell word (and at least every
 //! [`WAKE_BOUND`]):
 //!
-//! - forwards each frame the medium handed it into its robot's service, then wakes the
-//!   robots as the frame's [`PortFrame`] says (a lockstep group once per batch, after
-//!   counting the round's frames in its `expected`, so only the post completing them
-//!   wakes the worker);
+//! - forwards each frame the medium handed it into its robot's service, and wakes the
+//!   robots as the frame's [`PortFrame`] says (a lockstep group as soon as its frames
+//!   are out, the round's size — from the first frame's header — counted in its
+//!   `expected` before, so only the post completing the round wakes the worker);
 //! - drains the robots that posted (all of them after a timeout, at most every
 //!   [`FULL_DRAIN_EVERY`]: a faulty process may have written the mail wrong) and
 //!   forwards their actions, each with the robot it came from, then counts them in the
@@ -110,10 +110,11 @@ pub fn run(prefix: &str, input: &WorkerInput, parent_alive: impl Fn() -> bool) -
     let range = first..first + count;
     let mut unserved = vec![0u32; count as usize];
     let mut mail: Vec<u32> = Vec::with_capacity(count as usize);
-    let mut groups: Vec<u32> = Vec::new();
+    // The group whose frames are being forwarded, rung once they are out.
+    let mut group: Option<u32> = None;
     let mut woken: Vec<u32> = Vec::new();
-    // The lockstep round being counted: its tick and its frames so far.
-    let mut round: Option<(u64, u32)> = None;
+    // The tick of the lockstep round being counted.
+    let mut round: Option<u64> = None;
     let mut timed_out = false;
     let mut last_full_drain = Instant::now();
     loop {
@@ -147,16 +148,20 @@ pub fn run(prefix: &str, input: &WorkerInput, parent_alive: impl Fn() -> bool) -
                 }
             }
             if h.wake == Wake::Group as u32 {
-                let n = match round {
-                    Some((t, n)) if t == f.tick => n + 1,
-                    _ => {
-                        bell.restart_port_round(k);
-                        1
+                if !matches!(round, Some(t) if t == f.tick) {
+                    // Counted before the first ring: only the post completing the round
+                    // wakes us.
+                    bell.restart_port_round(k);
+                    bell.expect_at_port(k, h.round_frames);
+                    round = Some(f.tick);
+                }
+                // A group's frames come together: wake it once the next group starts, so
+                // that its robots read frames still in this CPU's cache.
+                let g = f.robot / GROUP;
+                if group != Some(g) {
+                    if let Some(done) = group.replace(g) {
+                        bell.ring_group_of(done * GROUP);
                     }
-                };
-                round = Some((f.tick, n));
-                if groups.last() != Some(&(f.robot / GROUP)) {
-                    groups.push(f.robot / GROUP);
                 }
             } else {
                 round = None;
@@ -164,13 +169,7 @@ pub fn run(prefix: &str, input: &WorkerInput, parent_alive: impl Fn() -> bool) -
                 woken.push(f.robot);
             }
         }
-        // Counted before the ring: only the post completing the round wakes us.
-        if let Some((_, n)) = round {
-            if !groups.is_empty() {
-                bell.expect_at_port(k, n);
-            }
-        }
-        for g in groups.drain(..) {
+        if let Some(g) = group.take() {
             bell.ring_group_of(g * GROUP);
         }
         for r in woken.drain(..) {
