@@ -422,7 +422,8 @@ impl From<ControlInput> for String {
 #[serde(rename_all = "kebab-case")]
 pub enum Affinity {
     /// `single` for lockstep runs of at most [`Affinity::SINGLE_UP_TO`] robots, `split`
-    /// for bigger lockstep runs. Async runs spread: their timing is what they study.
+    /// from [`Affinity::SPLIT_FROM`], `spread` between. Async runs spread: their timing is
+    /// what they study.
     #[default]
     Auto,
     /// The medium and every robot on one CPU (the one the supervisor is on at start).
@@ -449,12 +450,17 @@ pub enum CpuLayout {
 impl Affinity {
     /// Largest lockstep fleet `auto` keeps on one CPU.
     pub const SINGLE_UP_TO: u32 = 64;
+    /// Smallest lockstep fleet `auto` splits (measured here: split was 3-13 % slower
+    /// than spread at 100 robots, 4-29 % faster at 200, and faster at every size up to
+    /// 10,000).
+    pub const SPLIT_FROM: u32 = 128;
 
     /// The layout of a run of `robots` with `timing`.
     pub fn layout(self, robots: u32, timing: Timing) -> CpuLayout {
         match self {
             Self::Auto if timing != Timing::Lockstep => CpuLayout::Any,
             Self::Auto if robots <= Self::SINGLE_UP_TO => CpuLayout::One,
+            Self::Auto if robots < Self::SPLIT_FROM => CpuLayout::Any,
             Self::Auto | Self::Split => CpuLayout::Split,
             Self::Single => CpuLayout::One,
             Self::Spread => CpuLayout::Any,

@@ -110,6 +110,12 @@ mod tests {
         assert!(CpuPlan::for_scenario(&s).cpu().is_none());
         assert_eq!(
             CpuPlan::for_scenario(&s).cpu_of_robot(0),
+            None,
+            "spread between"
+        );
+        s.robots = Affinity::SPLIT_FROM;
+        assert_eq!(
+            CpuPlan::for_scenario(&s).cpu_of_robot(0),
             cpus::allowed().first().copied(),
             "a bigger lockstep fleet is split"
         );

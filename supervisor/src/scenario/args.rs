@@ -87,7 +87,7 @@ pub struct RunArgs {
     /// Transport: iceoryx2 (one process per robot), inproc (one process), matrix (grid alpha's matrix model) [default: iceoryx2].
     #[arg(long, value_name = "NAME", value_parser = clap::builder::ValueParser::new(parse_from_str::<Transport>))]
     pub transport: Option<Transport>,
-    /// CPUs of the medium and robots: auto (lockstep: one CPU up to 64 robots, split above), single, split, spread [default: auto].
+    /// CPUs of the medium and robots: auto (lockstep: one CPU up to 64 robots, split from 128), single, split, spread [default: auto].
     #[arg(long, value_name = "MODE", value_parser = clap::builder::ValueParser::new(parse_from_str::<Affinity>))]
     pub affinity: Option<Affinity>,
     /// Robots per port worker process on the medium's side, a multiple of 64; 0: auto (workers of 1,024 above 1,024 robots) [default: 0].
