@@ -17,6 +17,8 @@ pub const ID_ENV: &str = "SWARM_BENCH_ID";
 pub const SIZE_ENV: &str = "SWARM_BENCH_SIZE";
 pub const SOCK_ENV: &str = "SWARM_BENCH_SOCK";
 pub const TAG_ENV: &str = "SWARM_BENCH_TAG";
+/// A payload floor shard's children per shard.
+pub const PER_ENV: &str = "SWARM_BENCH_PER";
 
 /// Event ids of the floor and frame services.
 pub const PING: usize = 1;
@@ -68,6 +70,14 @@ impl Children {
         let pid = child.id();
         self.live.push(child);
         Ok(pid)
+    }
+
+    /// The first of the children `pids` that has exited, with its status.
+    pub fn exited(&mut self, pids: &[u32]) -> Option<(u32, ExitStatus)> {
+        self.live
+            .iter_mut()
+            .filter(|c| pids.contains(&c.id()))
+            .find_map(|c| Some((c.id(), c.try_wait().ok()??)))
     }
 
     /// Waits up to 10 s for every child to exit (they were sent their stop signal), then

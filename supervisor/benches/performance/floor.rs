@@ -63,10 +63,14 @@ pub fn run(plan: &Plan, report: &mut Report) {
             Err(e) => report.fail(format!("doorbell floor at N = {n}"), e),
         }
         eprintln!("bench: payload floor at N = {n}");
-        match super::payload_floor::payload_floor(n, plan.floor_secs, report) {
-            Ok(b) => {
-                eprintln!("bench:   {} rounds/s", fmt_rate(b.rounds_per_s));
-                report.payload.push(b)
+        match super::payload_floor::payload_floor(n, plan.sharding, plan.floor_secs, report) {
+            Ok(p) => {
+                eprintln!(
+                    "bench:   {} rounds/s, {} shards",
+                    fmt_rate(p.floor.rounds_per_s),
+                    p.shards
+                );
+                report.payload.push(p)
             }
             Err(e) => report.fail(format!("payload floor at N = {n}"), e),
         }
@@ -396,17 +400,17 @@ pub fn table(report: &Report, o: &mut String) {
         o,
         "## 4. The floor: bare wake-up ping 1 → N processes → 1, and the full system against it\n"
     );
-    let _ = writeln!(o, "Doorbell floor: one futex segment, `expect(N)` + one ring per group of 32 (`ring_group_of`, as the lockstep medium), each child `post(id)`; parent and children on one CPU when `affinity = auto` pins a lockstep run of N (as the system). The system wakes up this way: its ratio to this floor is the target. Payload floor: the doorbell floor plus one header-only `Frame` sample per child per round on its own `frame/<id>` and one `Action` back on its own `action/<id>` (the medium's port functions, the robot's `RobotPort`, both sides validating), pinned the same way: the transport a tick cannot do without, no sensing, controller, world step or snapshot; it bounds the system when the target is out of reach. iceoryx2-event floor: one event service pair per child, WaitSets, no pinning (the former wake-up path), for reference.\n");
-    let _ = writeln!(o, "| N | doorbell floor rounds/s | round p50 µs | round p99 µs | 20 ms timeouts | doorbell floor CPU | system ticks/s | system pinned | doorbell floor / system | ≤ 1.5× | payload floor rounds/s | payload round p50 µs | payload round p99 µs | payload floor / system | iceoryx2-event floor rounds/s | event round p50 µs | event round p99 µs | lost wake-ups recovered | parent fds | event floor / system |");
+    let _ = writeln!(o, "Doorbell floor: one futex segment, `expect(N)` + one ring per group of 32 (`ring_group_of`, as the lockstep medium), each child `post(id)`; parent and children on one CPU when `affinity = auto` pins a lockstep run of N (as the system). The system wakes up this way: its ratio to this floor is the target. Payload floor: the doorbell floor plus one header-only `Frame` sample per child per round on its own `frame/<id>` and one `Action` back on its own `action/<id>` (the medium's port functions, the robot's `RobotPort`, both sides validating), pinned the same way: the transport a tick cannot do without, no sensing, controller, world step or snapshot; it bounds the system when the target is out of reach. Above 1,024 children its parent holds no port: shard processes of 1,024 children each (as the medium's port workers) hold them, the parent publishes each round's tick to every shard and rings its port word, each shard sends its children's frames, rings their groups, takes and validates their actions and counts them in the parent's `arrived` (`post_forwarded`); no action reaches the parent. iceoryx2-event floor: one event service pair per child, WaitSets, no pinning (the former wake-up path), for reference.\n");
+    let _ = writeln!(o, "| N | doorbell floor rounds/s | round p50 µs | round p99 µs | 20 ms timeouts | doorbell floor CPU | system ticks/s | system pinned | doorbell floor / system | ≤ 1.5× | payload floor rounds/s | payload floor shards | payload round p50 µs | payload round p99 µs | payload floor / system | iceoryx2-event floor rounds/s | event round p50 µs | event round p99 µs | lost wake-ups recovered | parent fds | event floor / system |");
     let _ = writeln!(
         o,
-        "|---:|---:|---:|---:|---:|---|---:|---|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"
+        "|---:|---:|---:|---:|---:|---|---:|---|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"
     );
     let mut ns: Vec<u32> = report
         .bell
         .iter()
         .map(|b| b.n)
-        .chain(report.payload.iter().map(|p| p.n))
+        .chain(report.payload.iter().map(|p| p.floor.n))
         .chain(report.floor.iter().map(|f| f.n))
         .collect();
     ns.sort_unstable();
@@ -416,14 +420,16 @@ pub fn table(report: &Report, o: &mut String) {
         let sys = report.iox_tps(n);
         let b = report.bell.iter().find(|b| b.n == n);
         let f = report.floor.iter().find(|f| f.n == n);
-        let p = report.payload.iter().find(|p| p.n == n);
+        let p = report.payload.iter().find(|p| p.floor.n == n);
+        let shards = p.map(|p| p.shards);
+        let p = p.map(|p| &p.floor);
         let p_ratio = p.zip(sys).map(|(p, s)| p.rounds_per_s / s);
         let b_ratio = b.zip(sys).map(|(b, s)| b.rounds_per_s / s);
         let f_ratio = f.zip(sys).map(|(f, s)| f.rounds_per_s / s);
         let _ =
             writeln!(
             o,
-            "| {n} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
+            "| {n} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
             b.map_or(dash(), |b| fmt_rate(b.rounds_per_s)),
             b.map_or(dash(), |b| format!("{:.1}", b.p50_us)),
             b.map_or(dash(), |b| format!("{:.1}", b.p99_us)),
@@ -434,6 +440,7 @@ pub fn table(report: &Report, o: &mut String) {
             b_ratio.map_or(dash(), |r| format!("{r:.1}×")),
             b_ratio.map_or("—", |r| verdict(r <= 1.5)),
             p.map_or(dash(), |p| fmt_rate(p.rounds_per_s)),
+            shards.map_or(dash(), |s| if s == 0 { "none (parent)".into() } else { s.to_string() }),
             p.map_or(dash(), |p| format!("{:.1}", p.p50_us)),
             p.map_or(dash(), |p| format!("{:.1}", p.p99_us)),
             p_ratio.map_or(dash(), |r| format!("{r:.1}×")),
@@ -468,6 +475,7 @@ pub fn targets(report: &Report, t: &mut Targets) {
     let worst_payload = report
         .payload
         .iter()
+        .map(|p| &p.floor)
         .filter_map(|p| report.iox_tps(p.n).map(|s| (p.n, p.rounds_per_s / s)))
         .max_by(|a, b| a.1.total_cmp(&b.1));
     t.row(

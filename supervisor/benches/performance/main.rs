@@ -62,6 +62,7 @@ mod hosts;
 mod leftovers;
 mod memory;
 mod payload_floor;
+mod payload_shard;
 mod plan;
 mod python;
 mod record;
@@ -188,6 +189,7 @@ fn child_main(role: &str) -> i32 {
         "floor" => floor::child_events(),
         "bell" => floor::child_bell(),
         "payload" => payload_floor::child(),
+        "payload-shard" => payload_shard::shard(),
         "frames-iox" => frames::child_iox(false),
         "frames-spin" => frames::child_iox(true),
         "frames-bell" => frames::child_bell(),

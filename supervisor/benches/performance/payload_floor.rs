@@ -5,6 +5,10 @@
 //! sensing, no controller, no world step, no snapshot: what is left of a tick when those
 //! cost nothing. A frame carries its header only (no neighbours), so it measures the
 //! sample's path, not the copy of sensed entries.
+//!
+//! Above [`DIRECT_UP_TO`] children one process cannot hold every child's ports (ten
+//! descriptors each, under the hard `RLIMIT_NOFILE`), so, as the medium hands them to
+//! port workers, the parent hands them to shard processes ([`super::payload_shard`]).
 
 use super::common::{child_env, hello_limit, Children, CHILD_WAKE, ID_ENV, PREFIX_ENV, SIZE_ENV};
 use super::floor::{collect_until_all, BellRow};
@@ -12,6 +16,7 @@ use super::report::{Report, Stats};
 use anyhow::{Context, Result};
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
+use radio_medium::process::ports::{AUTO_ROBOTS_PER_WORKER, DIRECT_UP_TO};
 use radio_medium::process::{create_action_port, create_frame_port, loan_frame};
 use robot_agent::port::RobotPort;
 use shared::clock::RobotTiming;
@@ -22,15 +27,90 @@ use shared::wire::{Action, ActionKind, Frame, RobotState, FRAME_STOP};
 use std::time::Duration;
 use supervisor::fleet::affinity::CpuPlan;
 
-/// The parent's side of one child: its frame publisher and action subscriber.
-struct Port {
-    frames: Publisher<Service, Frame, ()>,
-    actions: Subscriber<Service, Action, ()>,
+/// The payload floor at one N.
+pub struct PayloadRow {
+    pub floor: BellRow,
+    /// Shard processes that held the children's ports (0: the parent held them).
+    pub shards: u32,
 }
 
-/// The payload floor at N = `n`. Children are stopped, reaped, the bench's affinity
-/// restored and every file of the prefix removed whatever happened.
-pub fn payload_floor(n: u32, secs: f64, report: &mut Report) -> Result<BellRow> {
+/// Bound on one round's actions (the direct parent's and a shard's wait).
+pub const ROUND_LIMIT: Duration = Duration::from_secs(30);
+
+/// Who holds the ports of `n` children: `(direct_up_to, per_shard)` as the medium
+/// decides (see [`robots_per_shard`]).
+pub const AUTO_SHARDING: (u32, u32) = (DIRECT_UP_TO, AUTO_ROBOTS_PER_WORKER);
+
+/// Children per shard for `n` children: 0 (the parent holds every port) up to
+/// `direct_up_to`, `per_shard` above it, as the medium splits robots among port workers.
+pub fn robots_per_shard(n: u32, (direct_up_to, per_shard): (u32, u32)) -> u32 {
+    if n > direct_up_to {
+        per_shard
+    } else {
+        0
+    }
+}
+
+/// The medium's side of one child: its frame publisher and action subscriber.
+pub struct Port {
+    pub frames: Publisher<Service, Frame, ()>,
+    pub actions: Subscriber<Service, Action, ()>,
+}
+
+impl Port {
+    /// Creates child `i`'s `frame/<i>` and `action/<i>` as the medium does.
+    pub fn create(node: &iceoryx2::node::Node<Service>, i: u32) -> Result<Self> {
+        let timing = RobotTiming::plain_lockstep().to_attribute();
+        Ok(Self {
+            frames: create_frame_port(node, i, &timing)?,
+            actions: create_action_port(node, i)?,
+        })
+    }
+
+    /// Sends child `i` a header-only frame for `tick` (with `flags`).
+    pub fn send(&self, i: u32, tick: u64, flags: u32) -> Result<()> {
+        let mut f = loan_frame(&self.frames)?;
+        write_header(f.payload_mut(), i, tick);
+        f.payload_mut().flags = flags;
+        f.send()?;
+        Ok(())
+    }
+
+    /// Takes what child `i` of a fleet of `robots` sent; marks it in `answered` (false
+    /// before) if one of them is valid and what `tick` wants: an `Act` for that tick, its
+    /// hello when `None`. Whether it newly marked it.
+    pub fn take_answer(
+        &self,
+        i: u32,
+        robots: u32,
+        tick: Option<u64>,
+        answered: &mut bool,
+    ) -> Result<bool> {
+        let mut newly = false;
+        while let Some(s) = self.actions.receive()? {
+            let a: &Action = s.payload();
+            let wanted = match tick {
+                None => a.kind() == Some(ActionKind::Hello),
+                Some(t) => a.kind() == Some(ActionKind::Act) && a.tick == t,
+            };
+            if a.validate(i, robots).is_ok() && wanted && !*answered {
+                *answered = true;
+                newly = true;
+            }
+        }
+        Ok(newly)
+    }
+}
+
+/// The payload floor at N = `n`, its ports split as `sharding` says. Children and shards
+/// are stopped, reaped, the bench's affinity restored and every file of the prefix removed
+/// whatever happened.
+pub fn payload_floor(
+    n: u32,
+    sharding: (u32, u32),
+    secs: f64,
+    report: &mut Report,
+) -> Result<PayloadRow> {
     let mut kids = Children::new(report);
     let plan = CpuPlan::for_scenario(&Scenario {
         robots: n,
@@ -39,17 +119,25 @@ pub fn payload_floor(n: u32, secs: f64, report: &mut Report) -> Result<BellRow> 
     let restore =
         super::common::SavedAffinity::save().context("reading the bench's CPU affinity")?;
     plan.apply(std::process::id());
-    let r = rounds_with_children(n, secs, &plan, &mut kids);
+    let per = robots_per_shard(n, sharding);
+    let r = if per == 0 {
+        rounds_with_children(n, secs, &plan, &mut kids)
+    } else {
+        super::payload_shard::rounds_with_shards(n, per, secs, &plan, &mut kids)
+    };
     kids.finish(report);
     drop(restore);
     let (rounds_per_s, st, timeouts) = r?;
-    Ok(BellRow {
-        n,
-        rounds_per_s,
-        p50_us: st.p50_us,
-        p99_us: st.p99_us,
-        timeouts,
-        cpu: plan.cpu(),
+    Ok(PayloadRow {
+        floor: BellRow {
+            n,
+            rounds_per_s,
+            p50_us: st.p50_us,
+            p99_us: st.p99_us,
+            timeouts,
+            cpu: plan.cpu(),
+        },
+        shards: if per == 0 { 0 } else { n.div_ceil(per) },
     })
 }
 
@@ -60,24 +148,14 @@ fn rounds_with_children(
     kids: &mut Children,
 ) -> Result<(f64, Stats, u64)> {
     let node = super::common::node(&kids.prefix)?;
-    let timing = RobotTiming::plain_lockstep().to_attribute();
     let ports = (0..n)
-        .map(|i| {
-            Ok(Port {
-                frames: create_frame_port(&node, i, &timing)?,
-                actions: create_action_port(&node, i)?,
-            })
-        })
+        .map(|i| Port::create(&node, i))
         .collect::<Result<Vec<_>>>()?;
     let bell = Doorbell::create(&kids.prefix, n)?;
     let r = measure(n, secs, &ports, &bell, plan, kids);
     // Stop: a stop frame to every child, then one ring makes every waiter look.
-    for (i, p) in ports.iter().enumerate() {
-        if let Ok(mut f) = loan_frame(&p.frames) {
-            write_header(f.payload_mut(), i as u32, 0);
-            f.payload_mut().flags = FRAME_STOP;
-            let _ = f.send();
-        }
+    for (i, p) in (0..).zip(&ports) {
+        let _ = p.send(i, 0, FRAME_STOP);
     }
     bell.ring_everyone();
     r
@@ -108,22 +186,13 @@ fn measure(
     let mut round = |answered: &mut [bool], timeouts: &mut u64| -> Result<()> {
         answered.fill(false);
         bell.expect(n);
-        for (i, p) in ports.iter().enumerate() {
-            let mut f = loan_frame(&p.frames)?;
-            write_header(f.payload_mut(), i as u32, tick);
-            f.send()?;
-            if (i as u32 + 1).is_multiple_of(GROUP) || i + 1 == ports.len() {
-                bell.ring_group_of(i as u32);
+        for (i, p) in (0..).zip(ports) {
+            p.send(i, tick, 0)?;
+            if (i + 1).is_multiple_of(GROUP) || i + 1 == n {
+                bell.ring_group_of(i);
             }
         }
-        collect(
-            bell,
-            ports,
-            Some(tick),
-            answered,
-            Duration::from_secs(30),
-            timeouts,
-        )?;
+        collect(bell, ports, Some(tick), answered, ROUND_LIMIT, timeouts)?;
         tick += 1;
         Ok(())
     };
@@ -149,16 +218,8 @@ fn collect(
         bell.take_mail(|id| mail.push(id as usize));
         for &i in &mail {
             let Some(p) = ports.get(i) else { continue };
-            while let Some(s) = p.actions.receive()? {
-                let a: &Action = s.payload();
-                let wanted = match tick {
-                    None => a.kind() == Some(ActionKind::Hello),
-                    Some(t) => a.kind() == Some(ActionKind::Act) && a.tick == t,
-                };
-                if a.validate(i as u32, robots).is_ok() && wanted && !answered[i] {
-                    answered[i] = true;
-                    newly += 1;
-                }
+            if p.take_answer(i as u32, robots, tick, &mut answered[i])? {
+                newly += 1;
             }
         }
         Ok(newly)

@@ -1,6 +1,8 @@
 //! The suite's options (`--quick`, `--only` — parts `system`, `memory`, `floor`,
 //! `frames`, `python`, `hosts`, `record`, and `scale` and `million`, which are not in the default run —, `--reps`,
-//! `--no-build`, `--sizes`, and the smoke run) turned into what to measure.
+//! `--no-build`, `--sizes`, `--shards-of`, and the smoke run) turned into what to measure.
+
+use super::payload_floor::AUTO_SHARDING;
 
 pub struct Plan {
     pub quick: bool,
@@ -24,6 +26,10 @@ pub struct Plan {
     pub python_steps: u64,
     pub floor: Vec<u32>,
     pub floor_secs: f64,
+    /// The payload floor's `(direct_up_to, per_shard)`: its parent holds the ports of up
+    /// to `direct_up_to` children, shards of `per_shard` hold them above (as the medium
+    /// and its port workers; the smoke run shards at its small N to run that path).
+    pub sharding: (u32, u32),
     /// Fleet sizes of part 7 (`--only scale`: not in the default parts).
     pub scale: Vec<u32>,
     pub frame_round_trips: usize,
@@ -79,6 +85,7 @@ impl Plan {
                 python_steps: 20,
                 floor: vec![8],
                 floor_secs: 0.2,
+                sharding: AUTO_SHARDING,
                 scale: vec![8],
                 frame_round_trips: 400,
                 hosts: vec![8],
@@ -101,6 +108,7 @@ impl Plan {
                 python_steps: 200,
                 floor: vec![8, 20],
                 floor_secs: 0.5,
+                sharding: AUTO_SHARDING,
                 scale: vec![2_000],
                 frame_round_trips: 3000,
                 hosts: vec![40],
@@ -123,6 +131,7 @@ impl Plan {
                 python_steps: 1000,
                 floor: vec![8, 20, 100, 500, 1000],
                 floor_secs: 2.0,
+                sharding: AUTO_SHARDING,
                 scale: vec![10_000],
                 frame_round_trips: 20_000,
                 hosts: vec![40, 200],
@@ -131,6 +140,11 @@ impl Plan {
                 matrix: vec![(20, 20_000), (200, 2_000), (2000, 50)],
             }
         };
+        // `--shards-of K`: the payload floor in shards of K children above K (K a
+        // multiple of 64), to compare with the direct parent at the same N.
+        if let Some(k) = value("--shards-of").and_then(|v| v.parse().ok()) {
+            plan.sharding = (k, k);
+        }
         if let Some(n) = sizes {
             plan.both = n.clone();
             plan.inproc_only.clear();

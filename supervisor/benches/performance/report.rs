@@ -6,6 +6,7 @@ use super::floor::{BellRow, FloorRow};
 use super::frames::FrameRow;
 use super::hosts::{EchoRow, HostRow};
 use super::memory::MemRow;
+use super::payload_floor::PayloadRow;
 use super::plan::Plan;
 use super::python::PyRow;
 use super::record::{MatrixRow, RecordRow};
@@ -27,7 +28,7 @@ pub struct Report {
     pub floor: Vec<FloorRow>,
     pub bell: Vec<BellRow>,
     /// The payload floor (doorbell + one frame and one action per child per round).
-    pub payload: Vec<BellRow>,
+    pub payload: Vec<PayloadRow>,
     pub frames: Vec<FrameRow>,
     pub python: Vec<PyRow>,
     pub scale: Vec<ScaleRow>,

@@ -3,7 +3,8 @@
 //! (medium spawn → every robot registered, `startup_seconds`), lockstep ticks/s after it,
 //! the fewest robots alive over the run, descriptors and private memory of the medium,
 //! of its port workers and of every robot (after 20 ticks), and what is left after a
-//! SIGTERM to the supervisor.
+//! SIGTERM to the supervisor. Then part 4's doorbell floor and payload floor at the same N,
+//! side by side with the system's ticks/s.
 
 use super::common::stop_child;
 use super::leftovers::{self, children_of_run};
@@ -35,6 +36,10 @@ pub struct ScaleRow {
     pub mem_available_gib: f64,
     /// The doorbell floor at the same N, measured right after the run.
     pub floor_rounds_per_s: f64,
+    /// Part 4's payload floor at the same N, right after the doorbell floor, and its
+    /// shards (0: its parent held every port).
+    pub payload_rounds_per_s: f64,
+    pub payload_shards: u32,
 }
 
 pub fn run(plan: &Plan, ctx: &Ctx, report: &mut Report) {
@@ -47,6 +52,17 @@ pub fn run(plan: &Plan, ctx: &Ctx, report: &mut Report) {
                 match super::floor::doorbell_floor(n, plan.floor_secs, report) {
                     Ok(b) => r.floor_rounds_per_s = b.rounds_per_s,
                     Err(e) => report.fail(format!("doorbell floor at N = {n} (part 7)"), e),
+                }
+                // And what the transport allows: a header-only frame and an action each.
+                eprintln!("bench: payload floor at N = {n} (for part 7)");
+                let p =
+                    super::payload_floor::payload_floor(n, plan.sharding, plan.floor_secs, report);
+                match p {
+                    Ok(p) => {
+                        r.payload_rounds_per_s = p.floor.rounds_per_s;
+                        r.payload_shards = p.shards;
+                    }
+                    Err(e) => report.fail(format!("payload floor at N = {n} (part 7)"), e),
                 }
                 report.scale.push(r)
             }
@@ -107,6 +123,8 @@ fn measure(ctx: &Ctx, n: u32, report: &mut Report) -> Result<ScaleRow> {
             clean: false,
             mem_available_gib,
             floor_rounds_per_s: f64::NAN,
+            payload_rounds_per_s: f64::NAN,
+            payload_shards: 0,
         };
         // Ten more seconds of ticks for the rate.
         std::thread::sleep(Duration::from_secs(10));
@@ -162,16 +180,16 @@ pub fn table(report: &Report, o: &mut String) {
         o,
         "## 7. The biggest fleet of robot processes (`--only scale`)\n"
     );
-    let _ = writeln!(o, "| N | MemAvailable before, GiB | start-up s | ticks/s | ticks | fewest alive | medium fds (per robot) | medium private MiB (KiB per robot) | port workers | worker fds, most | workers private MiB (KiB per robot) | robot private median / max MiB | robot PSS median MiB | nothing left after SIGTERM | doorbell floor at N, rounds/s | floor / system |");
+    let _ = writeln!(o, "| N | MemAvailable before, GiB | start-up s | ticks/s | ticks | fewest alive | medium fds (per robot) | medium private MiB (KiB per robot) | port workers | worker fds, most | workers private MiB (KiB per robot) | robot private median / max MiB | robot PSS median MiB | nothing left after SIGTERM | doorbell floor at N, rounds/s | floor / system | payload floor at N, rounds/s | payload floor shards | payload floor / system |");
     let _ = writeln!(
         o,
-        "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|---:|---:|"
+        "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|---:|---:|---:|---:|---:|"
     );
     for r in &report.scale {
         let n = f64::from(r.n);
         let _ = writeln!(
             o,
-            "| {} | {:.1} | {:.1} | {:.2} | {} | {} | {} ({:.3}) | {:.1} ({:.1}) | {} | {} | {:.1} ({:.1}) | {:.2} / {:.2} | {:.2} | {} | {:.1} | {:.1}× |",
+            "| {} | {:.1} | {:.1} | {:.2} | {} | {} | {} ({:.3}) | {:.1} ({:.1}) | {} | {} | {:.1} ({:.1}) | {:.2} / {:.2} | {:.2} | {} | {:.1} | {:.1}× | {:.1} | {} | {:.1}× |",
             r.n,
             r.mem_available_gib,
             r.startup_s,
@@ -191,10 +209,13 @@ pub fn table(report: &Report, o: &mut String) {
             r.robot_pss_median,
             if r.clean { "yes" } else { "**no**" },
             r.floor_rounds_per_s,
-            r.floor_rounds_per_s / r.tps
+            r.floor_rounds_per_s / r.tps,
+            r.payload_rounds_per_s,
+            r.payload_shards,
+            r.payload_rounds_per_s / r.tps
         );
     }
-    let _ = writeln!(o, "\nThe medium's side of the robots' iceoryx2 ports lives in port workers above 1,024 robots (ten descriptors per robot there, under the hard limit per process); private memory sampled after 20 ticks. The doorbell floor (part 4's) runs right after at the same N: N bare processes woken by group and posting back, no payload, no controller; the system's ticks/s cannot pass it.\n");
+    let _ = writeln!(o, "\nThe medium's side of the robots' iceoryx2 ports lives in port workers above 1,024 robots (ten descriptors per robot there, under the hard limit per process); private memory sampled after 20 ticks. The doorbell floor (part 4's) runs right after at the same N: N bare processes woken by group and posting back, no payload, no controller; the system's ticks/s cannot pass it. Then part 4's payload floor at the same N: the doorbell floor plus one header-only frame and one action per child per round, its parent's side in shards of 1,024 children above 1,024 (as the medium's port workers): what the transport allows here, without sensing, controller or world step.\n");
 }
 
 pub fn targets(report: &Report, t: &mut Targets) {
@@ -211,8 +232,8 @@ pub fn targets(report: &Report, t: &mut Targets) {
         "… ≥ 5 ticks/s with every robot alive",
         at(&|r| {
             format!(
-                "{:.2} ticks/s, fewest alive {} (doorbell floor at N: {:.1} rounds/s)",
-                r.tps, r.alive_min, r.floor_rounds_per_s
+                "{:.2} ticks/s, fewest alive {} (doorbell floor at N: {:.1} rounds/s; payload floor: {:.1})",
+                r.tps, r.alive_min, r.floor_rounds_per_s, r.payload_rounds_per_s
             )
         }),
         ok(&|r| r.tps >= 5.0 && r.alive_min == r.n),
