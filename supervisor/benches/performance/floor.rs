@@ -62,18 +62,7 @@ pub fn run(plan: &Plan, report: &mut Report) {
             }
             Err(e) => report.fail(format!("doorbell floor at N = {n}"), e),
         }
-        eprintln!("bench: payload floor at N = {n}");
-        match super::payload_floor::payload_floor(n, plan.sharding, plan.floor_secs, report) {
-            Ok(p) => {
-                eprintln!(
-                    "bench:   {} rounds/s, {} shards",
-                    fmt_rate(p.floor.rounds_per_s),
-                    p.shards
-                );
-                report.payload.push(p)
-            }
-            Err(e) => report.fail(format!("payload floor at N = {n}"), e),
-        }
+        payload_floor(n, plan.sharding, plan, report);
         eprintln!("bench: iceoryx2-event floor at N = {n}");
         match event_floor(n, plan.floor_secs, report) {
             Ok(f) => {
@@ -87,8 +76,26 @@ pub fn run(plan: &Plan, report: &mut Report) {
             Err(e) => report.fail(format!("iceoryx2-event floor at N = {n}"), e),
         }
     }
+    for &(n, sharding) in &plan.payload_only {
+        payload_floor(n, sharding, plan, report);
+    }
     if let Some(f) = report.floor.iter().max_by_key(|f| f.n) {
         let _ = write!(report.nofile, " The iceoryx2-event floor parent held {} fds at N = {} (one listener socket per child, plus notifier sockets and the epoll fd).", f.parent_fds, f.n);
+    }
+}
+
+fn payload_floor(n: u32, sharding: (u32, u32), plan: &Plan, report: &mut Report) {
+    eprintln!("bench: payload floor at N = {n}");
+    match super::payload_floor::payload_floor(n, sharding, plan.floor_secs, report) {
+        Ok(p) => {
+            eprintln!(
+                "bench:   {} rounds/s, {} shards",
+                fmt_rate(p.floor.rounds_per_s),
+                p.shards
+            );
+            report.payload.push(p)
+        }
+        Err(e) => report.fail(format!("payload floor at N = {n}"), e),
     }
 }
 

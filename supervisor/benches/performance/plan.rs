@@ -30,6 +30,9 @@ pub struct Plan {
     /// to `direct_up_to` children, shards of `per_shard` hold them above (as the medium
     /// and its port workers; the smoke run shards at its small N to run that path).
     pub sharding: (u32, u32),
+    /// Part 4: sizes at which only the payload floor runs, with the sharding given (the smoke
+    /// run's two-shard case).
+    pub payload_only: Vec<(u32, (u32, u32))>,
     /// Fleet sizes of part 7 (`--only scale`: not in the default parts).
     pub scale: Vec<u32>,
     pub frame_round_trips: usize,
@@ -86,6 +89,8 @@ impl Plan {
                 floor: vec![8],
                 floor_secs: 0.2,
                 sharding: AUTO_SHARDING,
+                // Two shards (64 + 8 children): the sharded path at a smoke test's size.
+                payload_only: vec![(72, (64, 64))],
                 scale: vec![8],
                 frame_round_trips: 400,
                 hosts: vec![8],
@@ -109,6 +114,7 @@ impl Plan {
                 floor: vec![8, 20],
                 floor_secs: 0.5,
                 sharding: AUTO_SHARDING,
+                payload_only: vec![],
                 scale: vec![2_000],
                 frame_round_trips: 3000,
                 hosts: vec![40],
@@ -132,6 +138,7 @@ impl Plan {
                 floor: vec![8, 20, 100, 500, 1000],
                 floor_secs: 2.0,
                 sharding: AUTO_SHARDING,
+                payload_only: vec![],
                 scale: vec![10_000],
                 frame_round_trips: 20_000,
                 hosts: vec![40, 200],
