@@ -16,6 +16,7 @@ use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::prelude::{CallbackProgression, WaitSetAttachmentId, WaitSetBuilder};
 use iceoryx2::waitset::WaitSetRunResult;
+use radio_medium::process::ports::DIRECT_UP_TO;
 use shared::doorbell::Doorbell;
 use shared::ipc::Service;
 use shared::scenario::Scenario;
@@ -63,6 +64,11 @@ pub fn run(plan: &Plan, report: &mut Report) {
             Err(e) => report.fail(format!("doorbell floor at N = {n}"), e),
         }
         payload_floor(n, plan.sharding, plan, report);
+        // Its one parent holds 8 fds per child: 2,000 reach the hard limit of 20,000.
+        if n > DIRECT_UP_TO {
+            eprintln!("bench: iceoryx2-event floor at N = {n}: not run (above {DIRECT_UP_TO})");
+            continue;
+        }
         eprintln!("bench: iceoryx2-event floor at N = {n}");
         match event_floor(n, plan.floor_secs, report) {
             Ok(f) => {
@@ -407,7 +413,7 @@ pub fn table(report: &Report, o: &mut String) {
         o,
         "## 4. The floor: bare wake-up ping 1 → N processes → 1, and the full system against it\n"
     );
-    let _ = writeln!(o, "Doorbell floor: one futex segment, `expect(N)` + one ring per group of 32 (`ring_group_of`, as the lockstep medium), each child `post(id)`; parent and children on one CPU when `affinity = auto` pins a lockstep run of N (as the system). The system wakes up this way: its ratio to this floor is the target. Payload floor: the doorbell floor plus one header-only `Frame` sample per child per round on its own `frame/<id>` and one `Action` back on its own `action/<id>` (the medium's port functions, the robot's `RobotPort`, both sides validating), pinned the same way: the transport a tick cannot do without, no sensing, controller, world step or snapshot; it bounds the system when the target is out of reach. Above 1,024 children its parent holds no port: shard processes of 1,024 children each (as the medium's port workers) hold them, the parent publishes each round's tick to every shard and rings its port word, each shard sends its children's frames, rings their groups, takes and validates their actions and counts them in the parent's `arrived` (`post_forwarded`); no action reaches the parent. iceoryx2-event floor: one event service pair per child, WaitSets, no pinning (the former wake-up path), for reference.\n");
+    let _ = writeln!(o, "Doorbell floor: one futex segment, `expect(N)` + one ring per group of 32 (`ring_group_of`, as the lockstep medium), each child `post(id)`; parent and children on one CPU when `affinity = auto` pins a lockstep run of N (as the system). The system wakes up this way: its ratio to this floor is the target. Payload floor: the doorbell floor plus one header-only `Frame` sample per child per round on its own `frame/<id>` and one `Action` back on its own `action/<id>` (the medium's port functions, the robot's `RobotPort`, both sides validating), pinned the same way: the transport a tick cannot do without, no sensing, controller, world step or snapshot; it bounds the system when the target is out of reach. Above 1,024 children its parent holds no port: shard processes of 1,024 children each (as the medium's port workers) hold them, the parent publishes each round's tick to every shard and rings its port word, each shard sends its children's frames, rings their groups, takes and validates their actions and counts them in the parent's `arrived` (`post_forwarded`); no action reaches the parent. iceoryx2-event floor: one event service pair per child, WaitSets, no pinning (the former wake-up path), for reference; not run above 1,024 children (its one parent holds 8 fds per child and reached the hard limit of 20,000 at 2,000).\n");
     let _ = writeln!(o, "| N | doorbell floor rounds/s | round p50 µs | round p99 µs | 20 ms timeouts | doorbell floor CPU | system ticks/s | system pinned | doorbell floor / system | ≤ 1.5× | payload floor rounds/s | payload floor shards | payload round p50 µs | payload round p99 µs | payload floor / system | iceoryx2-event floor rounds/s | event round p50 µs | event round p99 µs | lost wake-ups recovered | parent fds | event floor / system |");
     let _ = writeln!(
         o,
