@@ -22,14 +22,16 @@
 //! 4. the floor: a bare wake-up ping from one process to N child processes and back,
 //!    through the run's doorbell (futex words, as the system wakes up; on one CPU when the
 //!    system's `affinity = auto` would pin) and through iceoryx2 events (the former wake-up
-//!    path, as a second reference), and the full system's ratio to them;
+//!    path, as a second reference), and the full system's ratio to them; and the payload
+//!    floor, the doorbell floor plus one header-only frame and one action per child, its
+//!    parent's side in shard processes above 1,024 children (as the medium's port workers);
 //! 5. one frame medium → robot → medium over iceoryx2 (events + WaitSet, and busy
 //!    polling) against a Unix domain socket, at 64 B, 4 KiB and 64 KiB;
 //! 6. (see [`python`]) a Python controller against the Rust one;
 //! 7. only with `--only scale` (it holds ~21 GB): the biggest fleet of robot processes,
 //!    10,000 (quick: 2,000) — start-up, ticks/s, every robot alive, descriptors and
 //!    private memory of the medium, its port workers and the robots, nothing left after
-//!    SIGTERM.
+//!    SIGTERM; then part 4's doorbell and payload floors at the same N.
 //! 8. robots on another host: a network namespace with its own `/dev/shm` and a
 //!    `supervisor host` in it (needs root, as CI has), one host against N/2 + N/2, the
 //!    CPU per relayed frame, and a Zenoh TCP round trip next to part 5's.
@@ -39,7 +41,7 @@
 //! removed; the bench checks and reports that at the end.
 //!
 //! Options after `--`: `--quick`; `--only system,memory,floor,frames,python,scale,hosts` to run
-//! some parts; `--reps K` to override the repetitions of part 1; `--no-build` to use the
+//! some parts; `--shards-of K` to shard the payload floor above K children; `--reps K` to override the repetitions of part 1; `--no-build` to use the
 //! binaries already in `target/release` instead of running `cargo build --release`
 //! first; `--sizes 20,100` to measure only these fleet sizes (parts 1, 3, 4, 6 and 7).
 //!
@@ -47,7 +49,8 @@
 //!
 //! - [`plan`]: the options above, turned into what to measure;
 //! - [`setup`]: the binaries, the file-descriptor limit, the scratch folder, the load;
-//! - [`system`] (part 1), [`startup`] (part 2), [`memory`] (part 3), [`floor`] (part 4),
+//! - [`system`] (part 1), [`startup`] (part 2), [`memory`] (part 3), [`floor`] (part 4;
+//!   its payload floor in [`payload_floor`], sharded in [`payload_shard`]),
 //!   [`frames`] (part 5), [`python`] (part 6), [`scale`] (part 7), [`hosts`] (part 8): each measures its
 //!   part, and prints its table and its targets;
 //! - [`common`]: what the parts share: starting K child processes of this executable and

@@ -34,7 +34,7 @@ pub struct PayloadRow {
     pub shards: u32,
 }
 
-/// Bound on one round's actions (the direct parent's and a shard's wait).
+/// Bound on one round's actions in the parent's wait, direct or sharded.
 pub const ROUND_LIMIT: Duration = Duration::from_secs(30);
 
 /// Who holds the ports of `n` children: `(direct_up_to, per_shard)` as the medium
