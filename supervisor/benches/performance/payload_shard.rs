@@ -131,7 +131,8 @@ fn measure(
         plan.apply(pid);
         shards.push(pid);
     }
-    wait_all(bell, seen, hello_limit(per), kids, shards, &mut 0).context("shards' hellos")?;
+    // Bounded by N: the shards share the machine's cores creating every child's ports.
+    wait_all(bell, seen, hello_limit(n), kids, shards, &mut 0).context("shards' hellos")?;
     // The children's hellos, forwarded by their shards.
     let seen = bell.medium_seq();
     bell.expect(n);
