@@ -19,7 +19,7 @@ use iceoryx2::waitset::WaitSetRunResult;
 use radio_medium::process::ports::DIRECT_UP_TO;
 use shared::doorbell::Doorbell;
 use shared::ipc::Service;
-use shared::scenario::Scenario;
+use shared::scenario::{Affinity, CpuLayout, Scenario, Timing};
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::path::Path;
@@ -447,7 +447,7 @@ pub fn table(report: &Report, o: &mut String) {
             b.map_or(dash(), |b| format!("{:.1}", b.p50_us)),
             b.map_or(dash(), |b| format!("{:.1}", b.p99_us)),
             b.map_or(dash(), |b| b.timeouts.to_string()),
-            b.map_or(dash(), |b| b.cpu.map_or("not pinned".into(), |c| format!("CPU {c}"))),
+            b.map_or(dash(), |b| cpu_label(b.n, b.cpu)),
             sys.map_or(dash(), fmt_rate),
             report.system.get(&n).map_or(dash(), |r| pinned(&r.iox)),
             b_ratio.map_or(dash(), |r| format!("{r:.1}×")),
@@ -506,4 +506,14 @@ pub fn targets(report: &Report, t: &mut Targets) {
         worst_event.map(|(n, r)| format!("worst {r:.1}× at N = {n}")),
         None,
     );
+}
+
+/// Where a floor of `n` children ran: its CPU, split by block (`affinity = auto` from
+/// [`Affinity::SPLIT_FROM`]), or wherever the scheduler put it.
+fn cpu_label(n: u32, cpu: Option<usize>) -> String {
+    match (cpu, Affinity::Auto.layout(n, Timing::Lockstep)) {
+        (Some(c), _) => format!("CPU {c}"),
+        (None, CpuLayout::Split) => "split".into(),
+        (None, _) => "not pinned".into(),
+    }
 }

@@ -112,14 +112,16 @@ pub fn payload_floor(
     report: &mut Report,
 ) -> Result<PayloadRow> {
     let mut kids = Children::new(report);
+    let per = robots_per_shard(n, sharding);
+    // The system's CPU rule, the shards in the place of port workers.
     let plan = CpuPlan::for_scenario(&Scenario {
         robots: n,
+        robots_per_port_worker: per,
         ..Scenario::default()
     });
     let restore =
         super::common::SavedAffinity::save().context("reading the bench's CPU affinity")?;
     plan.apply(std::process::id());
-    let per = robots_per_shard(n, sharding);
     let r = if per == 0 {
         rounds_with_children(n, secs, &plan, &mut kids)
     } else {

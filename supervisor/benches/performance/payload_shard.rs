@@ -128,7 +128,7 @@ fn measure(
     for k in 0..orders.len() as u32 {
         let extra = [(SIZE_ENV, n.to_string()), (PER_ENV, per.to_string())];
         let pid = kids.spawn("payload-shard", k, &extra)?;
-        plan.apply(pid);
+        plan.apply_port_worker(pid, k);
         shards.push(pid);
     }
     // Bounded by N: the shards share the machine's cores creating every child's ports.
@@ -138,7 +138,7 @@ fn measure(
     bell.expect(n);
     for i in 0..n {
         let pid = kids.spawn("payload", i, &[(SIZE_ENV, n.to_string())])?;
-        plan.apply(pid);
+        plan.apply_robot(pid, i);
         children.push(pid);
     }
     wait_all(bell, seen, hello_limit(n), kids, shards, &mut 0).context("children's hellos")?;

@@ -73,6 +73,20 @@ impl CpuPlan {
         }
     }
 
+    /// Puts port worker `k`'s process `pid` where the plan says: with its robots (the
+    /// medium pins its workers itself; this is for processes in their place).
+    pub fn apply_port_worker(&self, pid: u32, k: u32) {
+        match &self.kind {
+            Kind::Any => {}
+            Kind::One(..) => self.apply(pid),
+            Kind::Split { cpus, .. } => {
+                if let Some(c) = cpus::of_block(cpus, k) {
+                    cpus::pin(pid, c);
+                }
+            }
+        }
+    }
+
     /// Puts robot `id`'s process `pid` where the plan says.
     pub fn apply_robot(&self, pid: u32, id: u32) {
         if let Some(c) = self.cpu_of_robot(id) {
