@@ -10,7 +10,7 @@
 //! descriptors each, under the hard `RLIMIT_NOFILE`), so, as the medium hands them to
 //! port workers, the parent hands them to shard processes ([`super::payload_shard`]).
 
-use super::common::{child_env, hello_limit, Children, CHILD_WAKE, ID_ENV, PREFIX_ENV, SIZE_ENV};
+use super::common::{child_env, hello_limit, Children, ID_ENV, PREFIX_ENV, SIZE_ENV};
 use super::floor::{collect_until_all, BellRow};
 use super::report::{Report, Stats};
 use anyhow::{Context, Result};
@@ -248,7 +248,9 @@ pub fn child() -> Result<()> {
         if stopped || ipc::termination_requested() {
             return Ok(());
         }
-        port.bell.wait_group(id, seen, CHILD_WAKE);
+        // As a lockstep robot: at 10,000 a 100 ms bound is 100,000 idle wake-ups a second.
+        port.bell
+            .wait_group(id, seen, robot_agent::process::LOCKSTEP_WAKE_BOUND);
         seen = port.bell.group_seq(id);
     }
 }
