@@ -176,7 +176,7 @@ pub fn sweep_stale_runs() -> usize {
 /// the medium's ports for anyone to take. Such a file is made private in place.
 pub fn make_run_files_private(prefix: &str) -> std::io::Result<usize> {
     let me = std::fs::metadata("/proc/self")?.uid();
-    let locked = posix_locks_of(std::process::id());
+    let locked = files_this_process_locks();
     let mut changed = 0;
     for p in files_with_prefix(&iceoryx2_dirs(), prefix) {
         // Looked at before opening: most files are private already.
@@ -220,23 +220,32 @@ pub fn make_run_files_private(prefix: &str) -> std::io::Result<usize> {
     Ok(changed)
 }
 
-/// The files (device, inode) process `pid` holds a POSIX record lock on, from
-/// `/proc/locks` (`1: POSIX ADVISORY WRITE <pid> <major>:<minor>:<inode> 0 EOF`, the
-/// device numbers in hex). Nothing when it cannot be read.
-fn posix_locks_of(pid: u32) -> std::collections::HashSet<(u64, u64)> {
-    let text = std::fs::read_to_string("/proc/locks").unwrap_or_default();
-    text.lines()
-        .filter_map(|l| {
-            let f: Vec<&str> = l.split_whitespace().collect();
-            // A blocked request ("->") has one field more; it holds nothing.
-            if f.get(1) != Some(&"POSIX") || f.get(4)?.parse::<u32>().ok()? != pid {
-                return None;
-            }
-            let mut id = f.get(5)?.split(':');
-            let major = u32::from_str_radix(id.next()?, 16).ok()?;
-            let minor = u32::from_str_radix(id.next()?, 16).ok()?;
-            let inode = id.next()?.parse().ok()?;
-            Some((nix::libc::makedev(major, minor), inode))
+/// The files (device, inode) this process holds a POSIX record lock on, from the
+/// `lock:` lines of its descriptors' `/proc/self/fdinfo` (`lock: 1: POSIX ADVISORY WRITE
+/// <pid> <major>:<minor>:<inode> 0 EOF`, the device numbers in hex; the kernel lists
+/// there only the locks of this process). Not `/proc/locks`: a read of it is no snapshot,
+/// and with thousands of nodes locking and unlocking a line can slip between two reads.
+fn files_this_process_locks() -> std::collections::HashSet<(u64, u64)> {
+    let Ok(dir) = std::fs::read_dir("/proc/self/fdinfo") else {
+        return Default::default();
+    };
+    dir.flatten()
+        .filter_map(|e| std::fs::read_to_string(e.path()).ok())
+        .flat_map(|text| {
+            text.lines()
+                .filter_map(|l| {
+                    let f: Vec<&str> = l.split_whitespace().collect();
+                    // A blocked request ("->") holds nothing.
+                    if f.first() != Some(&"lock:") || f.get(2) != Some(&"POSIX") {
+                        return None;
+                    }
+                    let mut id = f.get(6)?.split(':');
+                    let major = u32::from_str_radix(id.next()?, 16).ok()?;
+                    let minor = u32::from_str_radix(id.next()?, 16).ok()?;
+                    let inode = id.next()?.parse().ok()?;
+                    Some((nix::libc::makedev(major, minor), inode))
+                })
+                .collect::<Vec<_>>()
         })
         .collect()
 }
@@ -279,7 +288,7 @@ mod tests {
             (m.dev(), m.ino())
         };
         let (locked_id, plain_id) = (id(&locked_path), id(&plain_path));
-        assert!(posix_locks_of(std::process::id()).contains(&locked_id));
+        assert!(files_this_process_locks().contains(&locked_id));
 
         assert_eq!(make_run_files_private(&prefix).unwrap(), 2);
 
@@ -291,7 +300,7 @@ mod tests {
             "the locked file stays where it is"
         );
         assert!(
-            posix_locks_of(std::process::id()).contains(&locked_id),
+            files_this_process_locks().contains(&locked_id),
             "and keeps its lock"
         );
         assert_ne!(
