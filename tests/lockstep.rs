@@ -1,6 +1,7 @@
 //! Lockstep runs over both transports.
 
 use crate::common::*;
+use radio_medium::cpus;
 
 #[test]
 fn an_eight_robot_run_is_eight_robot_processes_and_one_medium_with_one_metrics_row_per_tick() {
@@ -113,10 +114,15 @@ fn port_workers_give_the_same_run_and_hold_the_medium_s_descriptors() {
     assert_eq!(workers.len(), 3, "{workers:?}");
     // `auto` splits a lockstep run of 130: each worker and its 64 robots on one CPU, the
     // blocks dealt round the CPUs, the medium left to the scheduler.
-    let allowed = cpus_of(std::process::id());
+    let allowed = cpus::allowed();
     let of_block = |b: u32| vec![allowed[b as usize % allowed.len()]];
-    assert_eq!(cpus_of(medium), allowed, "the medium is not pinned");
-    let mut worker_cpus: Vec<Vec<usize>> = workers.iter().map(|(w, _)| cpus_of(*w)).collect();
+    assert_eq!(
+        cpus::of_process(medium),
+        allowed,
+        "the medium is not pinned"
+    );
+    let mut worker_cpus: Vec<Vec<usize>> =
+        workers.iter().map(|(w, _)| cpus::of_process(*w)).collect();
     worker_cpus.sort();
     let mut wanted: Vec<Vec<usize>> = (0..3).map(of_block).collect();
     wanted.sort();
@@ -128,7 +134,7 @@ fn port_workers_give_the_same_run_and_hold_the_medium_s_descriptors() {
         .collect();
     assert_eq!(robots.len(), 130);
     for (pid, id) in robots {
-        assert_eq!(cpus_of(pid), of_block(id / 64), "robot {id}");
+        assert_eq!(cpus::of_process(pid), of_block(id / 64), "robot {id}");
     }
     // The medium holds ten descriptors per robot without workers (1,300+ here).
     let fds = std::fs::read_dir(format!("/proc/{medium}/fd"))
@@ -140,15 +146,6 @@ fn port_workers_give_the_same_run_and_hold_the_medium_s_descriptors() {
     assert_nothing_left(sup.pid());
     assert!(children_of_run(medium).is_empty(), "a port worker is left");
     let _ = std::fs::remove_dir_all(&dir);
-}
-
-/// The CPUs process `pid` may run on, ascending.
-fn cpus_of(pid: u32) -> Vec<usize> {
-    use nix::sched::{sched_getaffinity, CpuSet};
-    let set = sched_getaffinity(nix::unistd::Pid::from_raw(pid as i32)).unwrap();
-    (0..CpuSet::count())
-        .filter(|&c| set.is_set(c).unwrap())
-        .collect()
 }
 
 /// The id in robot process `pid`'s `--config`.

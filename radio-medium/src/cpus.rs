@@ -11,7 +11,12 @@ use shared::doorbell::GROUP;
 
 /// The CPUs this process may run on, ascending.
 pub fn allowed() -> Vec<usize> {
-    let Ok(set) = sched_getaffinity(Pid::from_raw(0)) else {
+    of_process(0)
+}
+
+/// The CPUs process `pid` may run on, ascending (0: this process; none when unknown).
+pub fn of_process(pid: u32) -> Vec<usize> {
+    let Ok(set) = sched_getaffinity(Pid::from_raw(pid as i32)) else {
         return vec![];
     };
     (0..CpuSet::count())

@@ -306,10 +306,9 @@ impl Ports {
     /// each worker knows its round's size from the first frame.
     pub(crate) fn begin_round(&self, pending: &[bool]) {
         if let Self::Workers { per, workers } = self {
-            for (k, w) in workers.iter().enumerate() {
-                let first = k * *per as usize;
-                let mine = pending.iter().skip(first).take(*per as usize);
-                w.round_frames.set(mine.filter(|&&p| p).count() as u32);
+            for (w, mine) in workers.iter().zip(pending.chunks(*per as usize)) {
+                w.round_frames
+                    .set(mine.iter().filter(|&&p| p).count() as u32);
             }
         }
     }

@@ -9,6 +9,7 @@ use nix::sys::signal::Signal;
 use shared::ipc::{self, Service};
 use std::process::{Child, Command, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
+use supervisor::fleet::affinity::CpuPlan;
 
 /// Set in a child's environment: which child role to play.
 pub const CHILD_ENV: &str = "SWARM_BENCH_CHILD";
@@ -70,6 +71,23 @@ impl Children {
         let pid = child.id();
         self.live.push(child);
         Ok(pid)
+    }
+
+    /// Starts children `0..n` playing `role` (told the size `n`), each put where `plan`
+    /// puts that robot; their pids go to `pids` as they start.
+    pub fn spawn_robots(
+        &mut self,
+        role: &str,
+        n: u32,
+        plan: &CpuPlan,
+        pids: &mut Vec<u32>,
+    ) -> Result<()> {
+        for i in 0..n {
+            let pid = self.spawn(role, i, &[(SIZE_ENV, n.to_string())])?;
+            plan.apply_robot(pid, i);
+            pids.push(pid);
+        }
+        Ok(())
     }
 
     /// The first of the children `pids` that has exited, with its status.

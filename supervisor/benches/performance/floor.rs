@@ -278,9 +278,7 @@ fn bell_rounds(
     let mut answered = vec![false; n as usize];
     // Hellos: each child posts once it has the doorbell open.
     bell.expect(n);
-    for i in 0..n {
-        plan.apply_robot(kids.spawn("bell", i, &[(SIZE_ENV, n.to_string())])?, i);
-    }
+    kids.spawn_robots("bell", n, plan, &mut Vec::new())?;
     collect_posts(bell, &mut answered, hello_limit(n), &mut 0)?;
     let round = |answered: &mut [bool], timeouts: &mut u64| -> Result<()> {
         answered.fill(false);

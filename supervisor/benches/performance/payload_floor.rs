@@ -180,9 +180,7 @@ fn measure(
 ) -> Result<(f64, Stats, u64)> {
     let mut answered = vec![false; n as usize];
     bell.expect(n);
-    for i in 0..n {
-        plan.apply_robot(kids.spawn("payload", i, &[(SIZE_ENV, n.to_string())])?, i);
-    }
+    kids.spawn_robots("payload", n, plan, &mut Vec::new())?;
     collect(bell, ports, None, &mut answered, hello_limit(n), &mut 0)?;
     let mut tick = 0u64;
     let mut round = |answered: &mut [bool], timeouts: &mut u64| -> Result<()> {

@@ -136,11 +136,7 @@ fn measure(
     // The children's hellos, forwarded by their shards.
     let seen = bell.medium_seq();
     bell.expect(n);
-    for i in 0..n {
-        let pid = kids.spawn("payload", i, &[(SIZE_ENV, n.to_string())])?;
-        plan.apply_robot(pid, i);
-        children.push(pid);
-    }
+    kids.spawn_robots("payload", n, plan, children)?;
     wait_all(bell, seen, hello_limit(n), kids, shards, &mut 0).context("children's hellos")?;
     let mut tick = 0u64;
     let shards = &shards[..];

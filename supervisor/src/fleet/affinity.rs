@@ -1,8 +1,7 @@
 //! Where a run's medium and robots run ([`shared::scenario::Affinity`]): on one CPU when
 //! that is faster, or split over the CPUs by the blocks of robots woken together.
 
-use nix::sched::{sched_getaffinity, sched_getcpu, sched_setaffinity, CpuSet};
-use nix::unistd::Pid;
+use nix::sched::sched_getcpu;
 use radio_medium::cpus;
 use radio_medium::process::ports::robots_per_worker;
 use shared::scenario::{CpuLayout, Scenario};
@@ -18,7 +17,7 @@ enum Kind {
     /// The scheduler decides.
     Any,
     /// Everything on this CPU.
-    One(usize, CpuSet),
+    One(usize),
     /// Robot `i` on `cpus[(i / block) mod cpus.len()]` ([`radio_medium::cpus`]); the medium
     /// not pinned (it pins its port workers by the same rule).
     Split { cpus: Vec<usize>, block: u32 },
@@ -30,14 +29,14 @@ impl CpuPlan {
     pub fn for_scenario(s: &Scenario) -> Self {
         let kind = match s.affinity.layout(s.robots, s.timing) {
             CpuLayout::Any => Kind::Any,
-            CpuLayout::One => one_cpu().map_or(Kind::Any, |(c, set)| Kind::One(c, set)),
+            CpuLayout::One => one_cpu().map_or(Kind::Any, Kind::One),
             CpuLayout::Split => Kind::Split {
                 cpus: cpus::allowed(),
                 block: cpus::block(robots_per_worker(s.robots, s.robots_per_port_worker)),
             },
         };
         match &kind {
-            Kind::One(c, _) => tracing::info!(cpu = c, "medium and robots on one CPU"),
+            Kind::One(c) => tracing::info!(cpu = c, "medium and robots on one CPU"),
             Kind::Split { cpus, block } => {
                 tracing::info!(?cpus, block, "robots split over the CPUs by block")
             }
@@ -49,7 +48,7 @@ impl CpuPlan {
     /// The CPU, when the whole run is pinned to one.
     pub fn cpu(&self) -> Option<usize> {
         match &self.kind {
-            Kind::One(c, _) => Some(*c),
+            Kind::One(c) => Some(*c),
             Kind::Any | Kind::Split { .. } => None,
         }
     }
@@ -58,7 +57,7 @@ impl CpuPlan {
     pub fn cpu_of_robot(&self, id: u32) -> Option<usize> {
         match &self.kind {
             Kind::Any => None,
-            Kind::One(c, _) => Some(*c),
+            Kind::One(c) => Some(*c),
             Kind::Split { cpus, block } => cpus::of_block(cpus, id / block),
         }
     }
@@ -66,24 +65,21 @@ impl CpuPlan {
     /// Puts a process of the run that is not a robot (the medium) where the plan says
     /// (a failure only costs speed).
     pub fn apply(&self, pid: u32) {
-        if let Kind::One(c, set) = &self.kind {
-            if let Err(e) = sched_setaffinity(Pid::from_raw(pid as i32), set) {
-                tracing::warn!(pid, cpu = c, error = %e, "could not pin process");
-            }
+        if let Kind::One(c) = self.kind {
+            cpus::pin(pid, c);
         }
     }
 
     /// Puts port worker `k`'s process `pid` where the plan says: with its robots (the
     /// medium pins its workers itself; this is for processes in their place).
     pub fn apply_port_worker(&self, pid: u32, k: u32) {
-        match &self.kind {
-            Kind::Any => {}
-            Kind::One(..) => self.apply(pid),
-            Kind::Split { cpus, .. } => {
-                if let Some(c) = cpus::of_block(cpus, k) {
-                    cpus::pin(pid, c);
-                }
-            }
+        let cpu = match &self.kind {
+            Kind::Any => None,
+            Kind::One(c) => Some(*c),
+            Kind::Split { cpus, .. } => cpus::of_block(cpus, k),
+        };
+        if let Some(c) = cpu {
+            cpus::pin(pid, c);
         }
     }
 
@@ -96,16 +92,10 @@ impl CpuPlan {
 }
 
 /// The CPU this process runs on if it may use it, else its first allowed one.
-fn one_cpu() -> Option<(usize, CpuSet)> {
-    let allowed = sched_getaffinity(Pid::from_raw(0)).ok()?;
-    let here = sched_getcpu()
-        .ok()
-        .filter(|&c| allowed.is_set(c).unwrap_or(false));
-    let cpu =
-        here.or_else(|| (0..CpuSet::count()).find(|&c| allowed.is_set(c).unwrap_or(false)))?;
-    let mut one = CpuSet::new();
-    one.set(cpu).ok()?;
-    Some((cpu, one))
+fn one_cpu() -> Option<usize> {
+    let allowed = cpus::allowed();
+    let here = sched_getcpu().ok().filter(|c| allowed.contains(c));
+    here.or_else(|| allowed.first().copied())
 }
 
 #[cfg(test)]
@@ -148,12 +138,9 @@ mod tests {
             .spawn()
             .unwrap();
         plan.apply(child.id());
-        let got = sched_getaffinity(Pid::from_raw(child.id() as i32)).unwrap();
+        let on = cpus::of_process(child.id());
         let _ = child.kill();
         let _ = child.wait();
-        let on: Vec<usize> = (0..CpuSet::count())
-            .filter(|&c| got.is_set(c).unwrap_or(false))
-            .collect();
         assert_eq!(on, vec![cpu]);
         s.affinity = Affinity::Spread;
         s.timing = Timing::Lockstep;
@@ -184,21 +171,12 @@ mod tests {
             .spawn()
             .unwrap();
         plan.apply(child.id());
-        let medium = sched_getaffinity(Pid::from_raw(child.id() as i32)).unwrap();
+        let medium = cpus::of_process(child.id());
         plan.apply_robot(child.id(), 64);
-        let robot = sched_getaffinity(Pid::from_raw(child.id() as i32)).unwrap();
+        let robot = cpus::of_process(child.id());
         let _ = child.kill();
         let _ = child.wait();
-        let on = |set: CpuSet| -> Vec<usize> {
-            (0..CpuSet::count())
-                .filter(|&c| set.is_set(c).unwrap_or(false))
-                .collect()
-        };
-        assert_eq!(
-            on(medium),
-            allowed,
-            "the medium of a split run is not pinned"
-        );
-        assert_eq!(on(robot), vec![of(1)]);
+        assert_eq!(medium, allowed, "the medium of a split run is not pinned");
+        assert_eq!(robot, vec![of(1)]);
     }
 }
