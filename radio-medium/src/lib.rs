@@ -1,4 +1,5 @@
-//! The radio medium: sole owner of ground truth, and the only place sensing happens.
+//! The radio medium: sole owner of ground truth, and the only place sensing happens (in
+//! its own process, or in its port workers from the world it hands them).
 //!
 //! - [`World`]: every robot's true pose, state and alive flag.
 //! - [`reach`]: who is within whose range (a spatial index, not an O(N²) scan).
@@ -29,4 +30,6 @@ pub mod reach;
 pub mod sensor;
 mod world;
 
-pub use world::{initial_truth, Medium, MediumParams, SenseScratch, SenseStats, World};
+pub use world::{
+    initial_truth, Medium, MediumParams, SenseScratch, SenseStats, Sensing, World, WorldView,
+};

@@ -8,7 +8,8 @@ use shared::scenario::{Noise, Scenario};
 use shared::wire::{Action, Broadcast, Frame, Neighbour, RobotTruth, MAX_NEIGHBOURS};
 
 /// What the medium needs of a scenario.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct MediumParams {
     /// Fleet size.
     pub robots: u32,
@@ -25,6 +26,22 @@ pub struct MediumParams {
 }
 
 impl MediumParams {
+    /// How far sensing looks: the radius widened by the most the noise can shrink a range.
+    pub fn search_radius(&self) -> f64 {
+        let (factor, extra) = self.noise.max_excess();
+        self.radius * factor + extra
+    }
+
+    /// The spatial index sensing queries: the live robots of `truths` (robot `i` the
+    /// `i`-th).
+    pub fn reach_of<'a>(&self, truths: impl Iterator<Item = &'a RobotTruth>) -> Reach {
+        let pts = truths
+            .enumerate()
+            .filter(|(_, r)| r.alive == 1)
+            .map(|(i, r)| (i as u32, r.x, r.y));
+        Reach::build(pts, self.search_radius())
+    }
+
     /// The medium's part of a scenario.
     pub fn from_scenario(s: &Scenario) -> Self {
         Self {
@@ -106,6 +123,122 @@ fn range_and_id(key: u128) -> (f64, u32) {
     (f64::from_bits(b as u64), key as u32)
 }
 
+/// What sensing reads of the world at one tick: every robot's truth and the broadcast
+/// each sent with its last action. The medium reads its own vectors; a port worker reads
+/// the world the medium handed it for the tick (`process::ports::sky`).
+pub trait WorldView {
+    /// Robot `id`'s truth; `id` is below the fleet size.
+    fn truth(&self, id: u32) -> &RobotTruth;
+    /// The broadcast robot `id` sent with its last action, heard at this tick.
+    fn in_flight(&self, id: u32) -> Option<&Broadcast>;
+}
+
+impl WorldView for Medium {
+    fn truth(&self, id: u32) -> &RobotTruth {
+        &self.world.robots[id as usize]
+    }
+
+    fn in_flight(&self, id: u32) -> Option<&Broadcast> {
+        Medium::in_flight(self, id)
+    }
+}
+
+/// One tick's sensing: a world, its index ([`MediumParams::reach_of`]) and the run's
+/// parameters. The same code senses in the medium, in its port workers and in process.
+pub struct Sensing<'a, W: ?Sized> {
+    /// The run's parameters.
+    pub params: &'a MediumParams,
+    /// The live robots of `world`, indexed.
+    pub reach: &'a Reach,
+    /// The world of the tick.
+    pub world: &'a W,
+}
+
+impl<W: WorldView + ?Sized> Sensing<'_, W> {
+    /// Fills `frame` with what live robot `id` senses and hears at `tick`: neighbours
+    /// whose measured range is within `r` (nearest first, at most [`MAX_NEIGHBOURS`]),
+    /// and the broadcasts in flight from exactly those neighbours. Only the valid
+    /// entries of `frame` are written (a frame is ~17 KB, mostly unused).
+    pub fn frame(
+        &self,
+        tick: u64,
+        id: u32,
+        frame: &mut Frame,
+        scratch: &mut SenseScratch,
+    ) -> SenseStats {
+        let (kept, stats) = self.neighbours(tick, id, &mut frame.neighbours, scratch);
+        frame.tick = tick;
+        frame.robot = id;
+        frame.flags = 0;
+        frame.compass = self.world.truth(id).heading;
+        frame.neighbour_count = kept as u32;
+        let mut heard = 0usize;
+        for n in &frame.neighbours[..kept] {
+            if let Some(b) = self.world.in_flight(n.id) {
+                frame.broadcasts[heard].copy_valid_from(b);
+                heard += 1;
+            }
+        }
+        frame.broadcast_count = heard as u32;
+        stats
+    }
+
+    /// The neighbours live robot `id` senses at `tick`, nearest first, into
+    /// `neighbours[..kept]`; (kept, counters). Its frame is these, its compass (its
+    /// heading) and [`WorldView::in_flight`] of each of them that has a broadcast, in
+    /// their order: [`Sensing::frame`] writes exactly that, and the in-process engine
+    /// reads the broadcasts in place instead.
+    pub fn neighbours(
+        &self,
+        tick: u64,
+        id: u32,
+        neighbours: &mut [Neighbour; MAX_NEIGHBOURS],
+        scratch: &mut SenseScratch,
+    ) -> (usize, SenseStats) {
+        let p = self.params;
+        let me = *self.world.truth(id);
+        let scratch = &mut scratch.0;
+        scratch.clear();
+        let world = self.world;
+        self.reach.within(me.x, me.y, p.search_radius(), |j| {
+            if j == id {
+                return;
+            }
+            let o = world.truth(j);
+            let d = distance(me.x, me.y, o.x, o.y);
+            let m = measured_range(p.noise, p.seed, tick, id, j, d);
+            if within_radius(m, p.radius) {
+                scratch.push(nearness(m, j));
+            }
+        });
+        // Deterministic order whatever the index returns: nearest measured first, then id.
+        // The order is total, so selecting the nearest before sorting them changes nothing.
+        let kept = scratch.len().min(MAX_NEIGHBOURS);
+        if scratch.len() > kept {
+            scratch.select_nth_unstable(kept);
+        }
+        scratch[..kept].sort_unstable();
+        let ring = BomRing::new(me.heading);
+        for (slot, &key) in neighbours.iter_mut().zip(&scratch[..kept]) {
+            let (m, j) = range_and_id(key);
+            let o = world.truth(j);
+            let (bearing_sector, orientation_sector) =
+                ring.readings(o.x - me.x, o.y - me.y, o.heading);
+            *slot = Neighbour {
+                id: j,
+                bearing_sector,
+                orientation_sector,
+                _pad: [0; 2],
+                range: m,
+            };
+        }
+        let stats = SenseStats {
+            truncated: (scratch.len() - kept) as u32,
+        };
+        (kept, stats)
+    }
+}
+
 impl Medium {
     /// A medium over the initial truth.
     pub fn new(params: MediumParams, initial: Vec<RobotTruth>) -> Self {
@@ -183,25 +316,10 @@ impl Medium {
     }
 
     fn reindex(&mut self) {
-        let pts = self
-            .world
-            .robots
-            .iter()
-            .enumerate()
-            .filter(|(_, r)| r.alive == 1)
-            .map(|(i, r)| (i as u32, r.x, r.y));
-        self.reach = Reach::build(pts, self.search_radius());
+        self.reach = self.params.reach_of(self.world.robots.iter());
     }
 
-    /// How far sensing looks: the radius widened by the most the noise can shrink a range.
-    fn search_radius(&self) -> f64 {
-        let (factor, extra) = self.params.noise.max_excess();
-        self.params.radius * factor + extra
-    }
-
-    /// Fills `frame` with what live robot `id` senses and hears at `tick`: neighbours
-    /// whose measured range is within `r` (nearest first, at most [`MAX_NEIGHBOURS`]),
-    /// and the broadcasts in flight from exactly those neighbours.
+    /// Fills `frame` with what live robot `id` senses and hears at `tick` ([`Sensing::frame`]).
     pub fn sense_into(&mut self, tick: u64, id: u32, frame: &mut Frame) -> SenseStats {
         let mut scratch = std::mem::take(&mut self.scratch);
         let stats = self.sense_with(tick, id, frame, &mut scratch);
@@ -210,7 +328,6 @@ impl Medium {
     }
 
     /// [`Medium::sense_into`] with the caller's scratch, so that threads can sense at once.
-    /// Only the valid entries of `frame` are written (a frame is ~17 KB, mostly unused).
     pub fn sense_with(
         &self,
         tick: u64,
@@ -218,28 +335,10 @@ impl Medium {
         frame: &mut Frame,
         scratch: &mut SenseScratch,
     ) -> SenseStats {
-        let (kept, stats) = self.sense_neighbours(tick, id, &mut frame.neighbours, scratch);
-        frame.tick = tick;
-        frame.robot = id;
-        frame.flags = 0;
-        frame.compass = self.world.robots[id as usize].heading;
-        frame.neighbour_count = kept as u32;
-        let mut heard = 0usize;
-        for n in &frame.neighbours[..kept] {
-            if let Some(b) = self.in_flight(n.id) {
-                frame.broadcasts[heard].copy_valid_from(b);
-                heard += 1;
-            }
-        }
-        frame.broadcast_count = heard as u32;
-        stats
+        self.sensing().frame(tick, id, frame, scratch)
     }
 
-    /// The neighbours live robot `id` senses at `tick`, nearest first, into
-    /// `neighbours[..kept]`; (kept, counters). Its frame is these, its compass (its
-    /// heading) and [`Medium::in_flight`] of each of them that has a broadcast, in their
-    /// order: [`Medium::sense_with`] writes exactly that, and the in-process engine reads
-    /// the broadcasts in place instead.
+    /// [`Sensing::neighbours`] of this world.
     pub fn sense_neighbours(
         &self,
         tick: u64,
@@ -247,47 +346,15 @@ impl Medium {
         neighbours: &mut [Neighbour; MAX_NEIGHBOURS],
         scratch: &mut SenseScratch,
     ) -> (usize, SenseStats) {
-        let p = &self.params;
-        let me = self.world.robots[id as usize];
-        let scratch = &mut scratch.0;
-        scratch.clear();
-        let robots = &self.world.robots;
-        self.reach.within(me.x, me.y, self.search_radius(), |j| {
-            if j == id {
-                return;
-            }
-            let o = &robots[j as usize];
-            let d = distance(me.x, me.y, o.x, o.y);
-            let m = measured_range(p.noise, p.seed, tick, id, j, d);
-            if within_radius(m, p.radius) {
-                scratch.push(nearness(m, j));
-            }
-        });
-        // Deterministic order whatever the index returns: nearest measured first, then id.
-        // The order is total, so selecting the nearest before sorting them changes nothing.
-        let kept = scratch.len().min(MAX_NEIGHBOURS);
-        if scratch.len() > kept {
-            scratch.select_nth_unstable(kept);
+        self.sensing().neighbours(tick, id, neighbours, scratch)
+    }
+
+    fn sensing(&self) -> Sensing<'_, Self> {
+        Sensing {
+            params: &self.params,
+            reach: &self.reach,
+            world: self,
         }
-        scratch[..kept].sort_unstable();
-        let ring = BomRing::new(me.heading);
-        for (slot, &key) in neighbours.iter_mut().zip(&scratch[..kept]) {
-            let (m, j) = range_and_id(key);
-            let o = &robots[j as usize];
-            let (bearing_sector, orientation_sector) =
-                ring.readings(o.x - me.x, o.y - me.y, o.heading);
-            *slot = Neighbour {
-                id: j,
-                bearing_sector,
-                orientation_sector,
-                _pad: [0; 2],
-                range: m,
-            };
-        }
-        let stats = SenseStats {
-            truncated: (scratch.len() - kept) as u32,
-        };
-        (kept, stats)
     }
 
     /// The broadcast robot `sender` sent with its last action, heard at this tick by the
