@@ -56,7 +56,9 @@ fn rogue_attempts(prefix: &str) -> Vec<String> {
         }
     }
     // With port workers: the medium's and the workers' own services.
-    use radio_medium::process::ports::{port_action_service, port_frame_service, PortFrame};
+    use radio_medium::process::ports::{
+        port_action_service, port_frame_service, world, Forwarded, PortFrame,
+    };
     let pf = name(&port_frame_service(0));
     if let Ok(svc) = node
         .service_builder(&pf)
@@ -75,7 +77,7 @@ fn rogue_attempts(prefix: &str) -> Vec<String> {
     if let Ok(svc) = node
         .service_builder(&pa)
         .publish_subscribe::<Action>()
-        .user_header::<u32>()
+        .user_header::<Forwarded>()
         .open()
     {
         if svc.publisher_builder().create().is_ok() {
@@ -83,6 +85,26 @@ fn rogue_attempts(prefix: &str) -> Vec<String> {
         }
         if svc.subscriber_builder().create().is_ok() {
             got_in.push(format!("subscriber on {pa}"));
+        }
+    }
+    // The world the medium hands its sensing workers: every robot's truth.
+    let w = name(world::SERVICE);
+    if let Ok(svc) = node
+        .service_builder(&w)
+        .publish_subscribe::<[world::Entry]>()
+        .user_header::<world::Header>()
+        .open()
+    {
+        if svc
+            .publisher_builder()
+            .initial_max_slice_len(64)
+            .create()
+            .is_ok()
+        {
+            got_in.push(format!("publisher on {w}"));
+        }
+        if svc.subscriber_builder().create().is_ok() {
+            got_in.push(format!("subscriber on {w}"));
         }
     }
     let s = name(shared::ipc::SNAPSHOT_SERVICE);
@@ -180,11 +202,12 @@ fn with_port_workers_a_rogue_is_refused_by_every_service_and_the_run_is_unchange
     let (out, _) = run_with_intruder(&dir, &args, |prefix, metrics| {
         // The workers' services exist, so the attempts on them below mean something.
         let config = shared::ipc::config(prefix).unwrap();
-        for k in [0, 1] {
-            let pf: ServiceName = radio_medium::process::ports::port_frame_service(k)
-                .as_str()
-                .try_into()
-                .unwrap();
+        let names = [0, 1]
+            .map(radio_medium::process::ports::port_frame_service)
+            .into_iter()
+            .chain([radio_medium::process::ports::world::SERVICE.to_string()]);
+        for name in names {
+            let pf: ServiceName = name.as_str().try_into().unwrap();
             let exists = <ipc::Service as iceoryx2::service::Service>::does_exist(
                 &pf,
                 &config,

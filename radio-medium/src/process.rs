@@ -426,7 +426,12 @@ pub fn run(prefix: &str, input: MediumInput) -> Result<MediumReport> {
     // Before the ports: port workers open it.
     let bell = Doorbell::create_with_ports(prefix, s.robots, per_worker)?;
     let layout = s.affinity.layout(s.robots, s.timing);
-    let ports = ports::Ports::create(&node, prefix, s.robots, per_worker, &timing, layout)?;
+    let params = MediumParams::from_scenario(&s);
+    // Lockstep workers sense their robots' frames; async frames are the channel's.
+    let sensing = (s.timing == Timing::Lockstep).then_some(&params);
+    let ports = ports::Ports::create(
+        &node, prefix, s.robots, per_worker, &timing, layout, sensing,
+    )?;
     let snap_name = service_name(ipc::SNAPSHOT_SERVICE)?;
     let snapshots = node
         .service_builder(&snap_name)
@@ -467,7 +472,7 @@ pub fn run(prefix: &str, input: MediumInput) -> Result<MediumReport> {
     ipc::catch_termination();
 
     let initial = crate::initial_truth(&input.initial);
-    let mut medium = Medium::new(MediumParams::from_scenario(&s), initial);
+    let mut medium = Medium::new(params, initial);
 
     crate::cleanup::make_run_files_private(prefix).context("making the run's files private")?;
     println!("READY");

@@ -128,32 +128,12 @@ pub(crate) fn run(io: &mut Io, medium: &mut Medium, report: &mut MediumReport) -
         let mut waiting = pending.iter().filter(|&&p| p).count();
         // Set before any frame goes out: only the last answer wakes the medium.
         io.bell.expect(waiting as u32);
-        io.ports.begin_round(&pending);
-        for (i, &p) in pending.iter().enumerate() {
-            if p {
-                let mut truncated = 0;
-                let clock = io.clock;
-                let served = io.ports.send_frame(i, Wake::Group, |f| {
-                    truncated = medium.sense_into(tick, i as u32, f).truncated;
-                    f.sent_at_ns = clock.run_ns(super::monotonic_ns());
-                })?;
-                header.truncated_neighbours += truncated;
-                if !served {
-                    unserved[i] += 1;
-                    if unserved[i] >= UNSERVED_LIMIT {
-                        bail!(
-                            "robot {i} said hello but its frames reached no subscriber for {UNSERVED_LIMIT} ticks: iceoryx2 could not connect to it (out of file descriptors?)"
-                        );
-                    }
-                } else {
-                    unserved[i] = 0;
-                }
-                header.frames_sent += 1;
-            }
-            // One system call per group, as soon as the group's frames are out.
-            if (i as u32 + 1).is_multiple_of(GROUP) || i + 1 == n {
-                io.ports.ring_group_of(io.bell, i as u32);
-            }
+        if io.ports.senses() {
+            // The workers sense the frames; each checks its frames reach its robots.
+            io.ports.send_world(tick, medium, io.bell)?;
+            header.frames_sent = waiting as u32;
+        } else {
+            send_frames(io, medium, tick, &pending, &mut unserved, &mut header)?;
         }
         report.frames_sent += u64::from(header.frames_sent);
         let tick_deadline = t0
@@ -222,6 +202,7 @@ pub(crate) fn run(io: &mut Io, medium: &mut Medium, report: &mut MediumReport) -
         if signalled {
             break;
         }
+        header.truncated_neighbours += io.ports.take_truncated();
         header.deadline_misses = waiting as u32;
         report.deadline_misses += waiting as u64;
         header.actions_received = actions.iter().filter(|a| a.is_some()).count() as u32;
@@ -233,6 +214,47 @@ pub(crate) fn run(io: &mut Io, medium: &mut Medium, report: &mut MediumReport) -
         }
         medium.step(&actions);
         step_wall = t0.elapsed();
+    }
+    Ok(())
+}
+
+/// Senses every pending robot's frame and sends it, waking each group once its frames are
+/// out (the medium's own sensing: no port workers, or workers that only forward).
+fn send_frames(
+    io: &mut Io,
+    medium: &mut Medium,
+    tick: u64,
+    pending: &[bool],
+    unserved: &mut [u32],
+    header: &mut SnapshotHeader,
+) -> Result<()> {
+    let n = pending.len();
+    io.ports.begin_round(pending);
+    for (i, &p) in pending.iter().enumerate() {
+        if p {
+            let mut truncated = 0;
+            let clock = io.clock;
+            let served = io.ports.send_frame(i, Wake::Group, |f| {
+                truncated = medium.sense_into(tick, i as u32, f).truncated;
+                f.sent_at_ns = clock.run_ns(super::monotonic_ns());
+            })?;
+            header.truncated_neighbours += truncated;
+            if !served {
+                unserved[i] += 1;
+                if unserved[i] >= UNSERVED_LIMIT {
+                    bail!(
+                        "robot {i} said hello but its frames reached no subscriber for {UNSERVED_LIMIT} ticks: iceoryx2 could not connect to it (out of file descriptors?)"
+                    );
+                }
+            } else {
+                unserved[i] = 0;
+            }
+            header.frames_sent += 1;
+        }
+        // One system call per group, as soon as the group's frames are out.
+        if (i as u32 + 1).is_multiple_of(GROUP) || i + 1 == n {
+            io.ports.ring_group_of(io.bell, i as u32);
+        }
     }
     Ok(())
 }

@@ -14,12 +14,16 @@
 //!   per worker, not per robot). Robots see exactly the same services either way.
 //!
 //! A frame for a worker carries a [`PortFrame`] header saying how to wake its robot once
-//! it is out; a forwarded action carries the robot it came from (the worker took it from
-//! that robot's own service, so a robot still cannot speak as another).
+//! it is out; a forwarded action carries the robot it came from ([`Forwarded`]: the
+//! worker took it from that robot's own service, so a robot still cannot speak as
+//! another). In lockstep the medium hands the workers the [`world`] of each tick instead
+//! of frames, and each worker senses its own robots' frames.
 
 pub mod worker;
+pub mod world;
 
 use super::{create_robot_ports, loan_frame, RobotPorts};
+use crate::{Medium, MediumParams};
 use anyhow::{bail, Context, Result};
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
@@ -76,6 +80,25 @@ impl PortFrame {
     pub const QUIT: u32 = 0xdead;
 }
 
+/// Header of a sample a port worker hands the medium: a robot's action, or the end of a
+/// lockstep round's frames.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, ZeroCopySend)]
+#[type_name("swarm::Forwarded")]
+#[repr(C)]
+pub struct Forwarded {
+    /// The robot whose service the action came from; [`Forwarded::ROUND`]: no action,
+    /// the worker sensed and sent the round's frames.
+    pub robot: u32,
+    /// With [`Forwarded::ROUND`]: neighbours left out of those frames for lack of
+    /// capacity.
+    pub truncated: u32,
+}
+
+impl Forwarded {
+    /// See [`Forwarded::robot`].
+    pub const ROUND: u32 = u32::MAX;
+}
+
 /// Service names of port worker `k`.
 pub fn port_frame_service(k: u32) -> String {
     format!("port/{k}/frame")
@@ -115,6 +138,9 @@ pub struct WorkerInput {
     pub robots: u32,
     /// The timing attribute of the frame services.
     pub timing: String,
+    /// Lockstep: the parameters to sense the robots' frames with, from the [`world`]
+    /// the medium hands over each tick. `None`: the medium sends frames.
+    pub sensing: Option<MediumParams>,
 }
 
 /// The medium's side of one port worker.
@@ -122,17 +148,26 @@ pub(crate) struct Worker {
     child: RefCell<Option<Child>>,
     /// Frames of the lockstep round being sent ([`Ports::begin_round`]).
     round_frames: std::cell::Cell<u32>,
+    /// Truncated neighbours the worker reported since [`Ports::take_truncated`].
+    truncated: std::cell::Cell<u32>,
     frames: Publisher<Service, Frame, PortFrame>,
-    actions: Subscriber<Service, Action, u32>,
+    actions: Subscriber<Service, Action, Forwarded>,
     index: u32,
 }
+
+/// The medium's publisher of the [`world`] of each lockstep tick.
+type WorldPublisher = Publisher<Service, [world::Entry], world::Header>;
 
 /// Every robot's ports, held by the medium or by port workers.
 pub(crate) enum Ports {
     /// The medium holds them.
     Direct(Vec<RobotPorts>),
-    /// Workers of `per` robots each hold them.
-    Workers { per: u32, workers: Vec<Worker> },
+    /// Workers of `per` robots each hold them; with `world`, they sense in lockstep.
+    Workers {
+        per: u32,
+        workers: Vec<Worker>,
+        world: Option<WorldPublisher>,
+    },
 }
 
 fn service_name(s: &str) -> Result<ServiceName> {
@@ -141,7 +176,8 @@ fn service_name(s: &str) -> Result<ServiceName> {
 
 impl Ports {
     /// Creates the ports of `robots`: directly, or by starting workers of `per` robots,
-    /// each on its block's CPU when `layout` is split ([`crate::cpus`]).
+    /// each on its block's CPU when `layout` is split ([`crate::cpus`]). Workers sense
+    /// their robots' frames with `sensing` (lockstep) from the [`world`] of each tick.
     pub(crate) fn create(
         node: &Node<Service>,
         prefix: &str,
@@ -149,6 +185,7 @@ impl Ports {
         per: u32,
         timing: &str,
         layout: CpuLayout,
+        sensing: Option<&MediumParams>,
     ) -> Result<Self> {
         if per == 0 {
             return Ok(Self::Direct(
@@ -159,6 +196,30 @@ impl Ports {
         }
         let exe = std::env::current_exe().context("locating the radio-medium binary")?;
         let count = robots.div_ceil(per);
+        // Before the workers: they open it.
+        let world = sensing
+            .map(|_| -> Result<WorldPublisher> {
+                let service = node
+                    .service_builder(&service_name(world::SERVICE)?)
+                    .publish_subscribe::<[world::Entry]>()
+                    .user_header::<world::Header>()
+                    .max_publishers(1)
+                    .max_subscribers(count as usize)
+                    .max_nodes(count as usize + 1)
+                    // One tick's world each: a worker still on an older one has no use
+                    // for it (safe overflow replaces it).
+                    .subscriber_max_buffer_size(1)
+                    .subscriber_max_borrowed_samples(1)
+                    .history_size(0)
+                    .create()
+                    .context("creating port/world")?;
+                Ok(service
+                    .publisher_builder()
+                    .initial_max_slice_len(robots as usize)
+                    .max_loaned_samples(1)
+                    .create()?)
+            })
+            .transpose()?;
         let cpus = match layout {
             CpuLayout::Split => crate::cpus::allowed(),
             CpuLayout::One | CpuLayout::Any => vec![],
@@ -173,6 +234,7 @@ impl Ports {
                     count: per.min(robots - first),
                     robots,
                     timing: timing.to_string(),
+                    sensing: sensing.cloned(),
                 };
                 let mut child = Command::new(&exe)
                     .arg("--prefix")
@@ -233,7 +295,7 @@ impl Ports {
                 let actions = node
                     .service_builder(&service_name(&port_action_service(k))?)
                     .publish_subscribe::<Action>()
-                    .user_header::<u32>()
+                    .user_header::<Forwarded>()
                     .open()
                     .with_context(|| format!("opening port/{k}/action"))?
                     .subscriber_builder()
@@ -241,6 +303,7 @@ impl Ports {
                 Ok(Worker {
                     child: RefCell::new(None),
                     round_frames: std::cell::Cell::new(0),
+                    truncated: std::cell::Cell::new(0),
                     frames,
                     actions,
                     index: k,
@@ -261,7 +324,11 @@ impl Ports {
             }
         }
         tracing::info!(workers = count, per, "robots' ports in port workers");
-        Ok(Self::Workers { per, workers })
+        Ok(Self::Workers {
+            per,
+            workers,
+            world,
+        })
     }
 
     /// Whether the medium takes the robots' mail itself (no workers).
@@ -283,7 +350,7 @@ impl Ports {
                 fill(f.payload_mut());
                 Ok(f.send()? > 0)
             }
-            Self::Workers { per, workers } => {
+            Self::Workers { per, workers, .. } => {
                 let w = &workers[i / *per as usize];
                 let sample = w.frames.loan_uninit()?;
                 // SAFETY: as in `loan_frame`: every bit pattern is a valid `Frame`.
@@ -305,7 +372,7 @@ impl Ports {
     /// Before a lockstep round's frames: the robots that get one (`pending[i]`), so that
     /// each worker knows its round's size from the first frame.
     pub(crate) fn begin_round(&self, pending: &[bool]) {
-        if let Self::Workers { per, workers } = self {
+        if let Self::Workers { per, workers, .. } = self {
             for (w, mine) in workers.iter().zip(pending.chunks(*per as usize)) {
                 w.round_frames
                     .set(mine.iter().filter(|&&p| p).count() as u32);
@@ -344,7 +411,7 @@ impl Ports {
                     }
                 }
             },
-            Self::Workers { per, workers } => {
+            Self::Workers { per, workers, .. } => {
                 drain_worker(&workers[i / *per as usize], *per, on);
             }
         }
@@ -353,7 +420,7 @@ impl Ports {
     /// Workers: calls `on(robot, action)` with everything every worker forwarded, and
     /// fails if a worker has ended. Returns how many actions there were.
     pub(crate) fn drain_forwarded(&self, on: &mut dyn FnMut(usize, Action)) -> Result<usize> {
-        let Self::Workers { per, workers } = self else {
+        let Self::Workers { per, workers, .. } = self else {
             return Ok(0);
         };
         let mut got = 0;
@@ -366,6 +433,46 @@ impl Ports {
             got += drain_worker(w, *per, on);
         }
         Ok(got)
+    }
+
+    /// Whether the workers sense the lockstep frames ([`Ports::send_world`]).
+    pub(crate) fn senses(&self) -> bool {
+        matches!(self, Self::Workers { world: Some(_), .. })
+    }
+
+    /// Lockstep with sensing workers: hands every worker the world of `tick` and wakes
+    /// it; each senses and sends its live robots' frames and wakes their groups.
+    pub(crate) fn send_world(&self, tick: u64, medium: &Medium, bell: &Doorbell) -> Result<()> {
+        let Self::Workers {
+            workers,
+            world: Some(world),
+            ..
+        } = self
+        else {
+            bail!("the port workers do not sense");
+        };
+        let robots = &medium.world().robots;
+        let sample = world.loan_slice_uninit(robots.len())?;
+        // SAFETY: as in `loan_frame`: every bit pattern is a valid `Entry` (numbers only),
+        // and `write_entry` writes all that a reader looks at.
+        let mut sample = unsafe { sample.assume_init() };
+        *sample.user_header_mut() = world::Header { tick };
+        for (i, (e, truth)) in sample.payload_mut().iter_mut().zip(robots).enumerate() {
+            world::write_entry(e, truth, medium.in_flight(i as u32));
+        }
+        sample.send()?;
+        for w in workers {
+            bell.ring_port(w.index);
+        }
+        Ok(())
+    }
+
+    /// The truncated neighbours the sensing workers reported since the last call.
+    pub(crate) fn take_truncated(&self) -> u32 {
+        match self {
+            Self::Direct(_) => 0,
+            Self::Workers { workers, .. } => workers.iter().map(|w| w.truncated.take()).sum(),
+        }
     }
 
     /// Workers: forward what is pending, then end and reap every worker (bounded).
@@ -418,7 +525,11 @@ fn drain_worker(w: &Worker, per: u32, on: &mut dyn FnMut(usize, Action)) -> usiz
     loop {
         match w.actions.receive() {
             Ok(Some(s)) => {
-                let robot = *s.user_header();
+                let Forwarded { robot, truncated } = *s.user_header();
+                if robot == Forwarded::ROUND {
+                    w.truncated.set(w.truncated.get().saturating_add(truncated));
+                    continue;
+                }
                 // Only the worker writes the header; a robot outside its range is a bug.
                 if (first..first + per).contains(&robot) {
                     on(robot as usize, *s.payload());

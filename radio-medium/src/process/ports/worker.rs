@@ -5,6 +5,9 @@
 //! `READY` on stdout; then, on every wake-up of its doorbell word (and at least every
 //! [`WAKE_BOUND`]):
 //!
+//! - lockstep: senses each live robot's frame from the [`world`] of the tick the medium
+//!   handed it, straight into the robot's service, waking each group as soon as its
+//!   frames are out; then tells the medium the round's frames are out ([`Forwarded::ROUND`]);
 //! - forwards each frame the medium handed it into its robot's service, and wakes the
 //!   robots as the frame's [`PortFrame`] says (a lockstep group as soon as its frames
 //!   are out, the round's size — from the first frame's header — counted in its
@@ -18,14 +21,17 @@
 //! the medium's QUIT sample, on SIGTERM, or when the medium is gone.
 
 use super::{
-    port_action_service, port_frame_service, port_node_name, PortFrame, Wake, WorkerInput,
+    port_action_service, port_frame_service, port_node_name, world, Forwarded, PortFrame, Wake,
+    WorkerInput,
 };
-use crate::process::{create_robot_ports, loan_frame, RobotPorts};
+use crate::process::{create_robot_ports, loan_frame, monotonic_ns, RobotPorts};
+use crate::{MediumParams, SenseScratch, Sensing};
 use anyhow::{bail, Context, Result};
 use iceoryx2::prelude::*;
+use shared::clock::{RobotTiming, RunClock};
 use shared::doorbell::{Doorbell, GROUP, PORT_ALIGN};
 use shared::ipc::{self, Service};
-use shared::wire::{Action, Frame};
+use shared::wire::{Action, Frame, RobotState};
 use std::io::Write;
 use std::time::{Duration, Instant};
 
@@ -85,7 +91,7 @@ pub fn run(prefix: &str, input: &WorkerInput, parent_alive: impl Fn() -> bool) -
     let actions_out = node
         .service_builder(&service_name(&port_action_service(k))?)
         .publish_subscribe::<Action>()
-        .user_header::<u32>()
+        .user_header::<Forwarded>()
         .max_publishers(1)
         .max_subscribers(1)
         .max_nodes(2)
@@ -95,6 +101,22 @@ pub fn run(prefix: &str, input: &WorkerInput, parent_alive: impl Fn() -> bool) -
         .context("creating the worker's action service")?
         .publisher_builder()
         .create()?;
+    let world_in = match &input.sensing {
+        Some(_) => Some(
+            node.service_builder(&service_name(world::SERVICE)?)
+                .publish_subscribe::<[world::Entry]>()
+                .user_header::<world::Header>()
+                .open()
+                .context("opening port/world")?
+                .subscriber_builder()
+                .create()?,
+        ),
+        None => None,
+    };
+    let clock = RobotTiming::from_attribute(&input.timing)
+        .map_err(anyhow::Error::msg)
+        .context("the timing attribute")?
+        .clock;
     let bell = Doorbell::open(prefix, robots)?;
     if bell.port_of(first) != Some(k) {
         bail!("port worker {k}: the doorbell puts robot {first} elsewhere");
@@ -117,11 +139,39 @@ pub fn run(prefix: &str, input: &WorkerInput, parent_alive: impl Fn() -> bool) -
     let mut round: Option<u64> = None;
     let mut timed_out = false;
     let mut last_full_drain = Instant::now();
+    let mut sensing = input.sensing.as_ref().map(|params| Senser {
+        params,
+        clock,
+        scratch: SenseScratch::default(),
+    });
     loop {
         // Read the word before looking, so a ring after the look ends the wait.
         let seen = bell.port_seq(k);
         let mut quit = false;
         let mut moved = false;
+        if let (Some(sub), Some(senser)) = (&world_in, &mut sensing) {
+            while let Some(sample) = sub.receive().context("receiving the world")? {
+                moved = true;
+                let tick = sample.user_header().tick;
+                let entries = sample.payload();
+                if entries.len() != robots as usize {
+                    bail!(
+                        "port worker {k}: a world of {} robots, not {robots}",
+                        entries.len()
+                    );
+                }
+                let truncated =
+                    senser.round(tick, entries, &ports, first, &mut unserved, &bell, k)?;
+                round = Some(tick);
+                let mut out = actions_out.loan_uninit()?;
+                *out.user_header_mut() = Forwarded {
+                    robot: Forwarded::ROUND,
+                    truncated,
+                };
+                out.write_payload(Action::new(0, tick, 0.0, RobotState::Forward))
+                    .send()?;
+            }
+        }
         while let Some(sample) = frames_in.receive().context("receiving from the medium")? {
             moved = true;
             let h = *sample.user_header();
@@ -139,13 +189,7 @@ pub fn run(prefix: &str, input: &WorkerInput, parent_alive: impl Fn() -> bool) -
             out.payload_mut().copy_valid_from(f);
             let delivered = out.send()?;
             if h.check_served == 1 {
-                unserved[j] = if delivered == 0 { unserved[j] + 1 } else { 0 };
-                if unserved[j] >= UNSERVED_LIMIT {
-                    bail!(
-                        "robot {} said hello but its frames reached no subscriber for {UNSERVED_LIMIT} ticks: iceoryx2 could not connect to it (out of file descriptors?)",
-                        f.robot
-                    );
-                }
+                count_served(&mut unserved[j], delivered, f.robot)?;
             }
             if h.wake == Wake::Group as u32 {
                 if !matches!(round, Some(t) if t == f.tick) {
@@ -189,7 +233,10 @@ pub fn run(prefix: &str, input: &WorkerInput, parent_alive: impl Fn() -> bool) -
                 match sub.receive() {
                     Ok(Some(s)) => {
                         let mut out = actions_out.loan_uninit()?;
-                        *out.user_header_mut() = i;
+                        *out.user_header_mut() = Forwarded {
+                            robot: i,
+                            truncated: 0,
+                        };
                         out.write_payload(*s.payload()).send()?;
                         forwarded += 1;
                     }
@@ -218,5 +265,75 @@ pub fn run(prefix: &str, input: &WorkerInput, parent_alive: impl Fn() -> bool) -
                 }
             }
         }
+    }
+}
+
+/// Counts a lockstep frame that reached no robot (`delivered == 0`); fails once robot
+/// `robot`'s frames reached none [`UNSERVED_LIMIT`] times in a row.
+fn count_served(unserved: &mut u32, delivered: usize, robot: u32) -> Result<()> {
+    *unserved = if delivered == 0 { *unserved + 1 } else { 0 };
+    if *unserved >= UNSERVED_LIMIT {
+        bail!(
+            "robot {robot} said hello but its frames reached no subscriber for {UNSERVED_LIMIT} ticks: iceoryx2 could not connect to it (out of file descriptors?)"
+        );
+    }
+    Ok(())
+}
+
+/// A worker's sensing of its robots' lockstep frames.
+struct Senser<'a> {
+    params: &'a MediumParams,
+    clock: RunClock,
+    scratch: SenseScratch,
+}
+
+impl Senser<'_> {
+    /// Senses and sends the frame of tick `tick` of every live robot of `first..` (one
+    /// per port) from `entries`, waking each doorbell group once its frames are out; the
+    /// round is counted before the first ring, so only the post completing it wakes
+    /// the worker. Returns the neighbours truncated.
+    #[allow(clippy::too_many_arguments)]
+    fn round(
+        &mut self,
+        tick: u64,
+        entries: &[world::Entry],
+        ports: &[RobotPorts],
+        first: u32,
+        unserved: &mut [u32],
+        bell: &Doorbell,
+        k: u32,
+    ) -> Result<u32> {
+        let reach = self.params.reach_of(entries.iter().map(|e| &e.truth));
+        let view = world::View(entries);
+        let sensing = Sensing {
+            params: self.params,
+            reach: &reach,
+            world: &view,
+        };
+        let mine = &entries[first as usize..first as usize + ports.len()];
+        let live = mine.iter().filter(|e| e.truth.alive == 1).count() as u32;
+        bell.restart_port_round(k);
+        bell.expect_at_port(k, live);
+        let mut truncated = 0u32;
+        for (g, group) in ports.chunks(GROUP as usize).enumerate() {
+            let mut any = false;
+            for (j, port) in group.iter().enumerate() {
+                let i = first + (g * GROUP as usize + j) as u32;
+                if entries[i as usize].truth.alive != 1 {
+                    continue;
+                }
+                let mut out = loan_frame(&port.frames)?;
+                let f = out.payload_mut();
+                truncated += sensing.frame(tick, i, f, &mut self.scratch).truncated;
+                f.sent_at_ns = self.clock.run_ns(monotonic_ns());
+                let delivered = out.send()?;
+                count_served(&mut unserved[i as usize - first as usize], delivered, i)?;
+                any = true;
+            }
+            if any {
+                bell.ring_group_of(first + (g as u32) * GROUP);
+            }
+        }
+        Ok(truncated)
     }
 }
