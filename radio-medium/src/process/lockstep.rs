@@ -144,8 +144,13 @@ pub(crate) fn run(io: &mut Io, medium: &mut Medium, report: &mut MediumReport) -
                 Duration::ZERO
             };
         // Stragglers are looked for (their subscribers drained, the nodes listed) only
-        // after WAKE_BOUND without progress: a big fleet's tick is longer than that, and a
-        // node listing costs a few syscalls per node.
+        // after WAKE_BOUND without progress, and not before the round has taken twice as
+        // long as the last one (a quarter of the deadline at most): a big fleet's tick is
+        // longer than WAKE_BOUND, its answers come in bursts (a port worker forwards its
+        // robots' once they are all in), and a look costs a few syscalls per robot asked
+        // about (at 10,000 robots looking after WAKE_BOUND took most of the medium's
+        // time, and looking after one round's time still added 50 ms to one tick in three).
+        let look_after = (2 * step_wall).min(deadline / 4);
         let mut last_liveness = Instant::now();
         let mut waiting_at_last_look = waiting;
         while waiting > 0 {
@@ -155,7 +160,7 @@ pub(crate) fn run(io: &mut Io, medium: &mut Medium, report: &mut MediumReport) -
             }
             let slice = (tick_deadline - now).min(WAKE_BOUND);
             let mut stalled = false;
-            if last_liveness.elapsed() >= WAKE_BOUND {
+            if last_liveness.elapsed() >= WAKE_BOUND && t0.elapsed() >= look_after {
                 stalled = waiting >= waiting_at_last_look;
                 if !stalled {
                     last_liveness = Instant::now();
