@@ -1,6 +1,7 @@
 //! Part 7, only with `--only scale` (it holds ~10,000 processes and ~20 GB): the biggest
 //! fleet of robot processes, `supervisor run` as a user starts it. Measured: start-up
-//! (medium spawn → every robot registered, `startup_seconds`), lockstep ticks/s after it,
+//! (medium spawn → every robot registered, `startup_seconds`), lockstep ticks/s after it
+//! (over the whole run, and running: over the 10 s after the memory sample),
 //! the fewest robots alive over the run, descriptors and private memory of the medium,
 //! of its port workers and of every robot (after 20 ticks), and what is left after a
 //! SIGTERM to the supervisor. Then part 4's doorbell floor and payload floor at the same N,
@@ -21,6 +22,10 @@ pub struct ScaleRow {
     pub n: u32,
     pub startup_s: f64,
     pub tps: f64,
+    /// Ticks/s over the 10 s after the memory sample (rows of `metrics.csv`, flushed
+    /// every tick): the rate the fleet runs at, without its first tick (when every
+    /// robot first touches its shared memory, 1 ms per robot of slack) and the sample.
+    pub running_tps: f64,
     pub ticks: u64,
     pub alive_min: u32,
     pub medium_fds: usize,
@@ -103,10 +108,11 @@ fn measure(ctx: &Ctx, n: u32, report: &mut Report) -> Result<ScaleRow> {
             .context("no medium")?;
         let workers = children_of_run(medium);
         let fds = |p: u32| std::fs::read_dir(format!("/proc/{p}/fd")).map_or(0, |d| d.count());
-        let row = ScaleRow {
+        let mut row = ScaleRow {
             n,
             startup_s: f64::NAN,
             tps: f64::NAN,
+            running_tps: f64::NAN,
             ticks: 0,
             alive_min: 0,
             medium_fds: mem.medium_fds,
@@ -127,7 +133,12 @@ fn measure(ctx: &Ctx, n: u32, report: &mut Report) -> Result<ScaleRow> {
             payload_shards: 0,
         };
         // Ten more seconds of ticks for the rate.
+        let metrics = run.out.join("metrics.csv");
+        let rows = || std::fs::read_to_string(&metrics).map_or(0, |t| t.lines().count());
+        let (r0, t0) = (rows(), Instant::now());
         std::thread::sleep(Duration::from_secs(10));
+        let (r1, secs) = (rows(), t0.elapsed().as_secs_f64());
+        row.running_tps = r1.saturating_sub(r0) as f64 / secs;
         Ok(row)
     })();
     let medium = children_of_run(pid)
@@ -169,8 +180,8 @@ fn measure(ctx: &Ctx, n: u32, report: &mut Report) -> Result<ScaleRow> {
     row.alive_min = alive.iter().copied().min().unwrap_or(0);
     run.remove_files();
     eprintln!(
-        "bench:   start-up {:.1} s, {:.2} ticks/s, alive ≥ {}",
-        row.startup_s, row.tps, row.alive_min
+        "bench:   start-up {:.1} s, {:.2} ticks/s over the run, {:.2} running, alive ≥ {}",
+        row.startup_s, row.tps, row.running_tps, row.alive_min
     );
     Ok(row)
 }
@@ -180,20 +191,21 @@ pub fn table(report: &Report, o: &mut String) {
         o,
         "## 7. The biggest fleet of robot processes (`--only scale`)\n"
     );
-    let _ = writeln!(o, "| N | MemAvailable before, GiB | start-up s | ticks/s | ticks | fewest alive | medium fds (per robot) | medium private MiB (KiB per robot) | port workers | worker fds, most | workers private MiB (KiB per robot) | robot private median / max MiB | robot PSS median MiB | nothing left after SIGTERM | doorbell floor at N, rounds/s | floor / system | payload floor at N, rounds/s | payload floor shards | payload floor / system |");
+    let _ = writeln!(o, "| N | MemAvailable before, GiB | start-up s | ticks/s over the run | ticks/s running | ticks | fewest alive | medium fds (per robot) | medium private MiB (KiB per robot) | port workers | worker fds, most | workers private MiB (KiB per robot) | robot private median / max MiB | robot PSS median MiB | nothing left after SIGTERM | doorbell floor at N, rounds/s | floor / system | payload floor at N, rounds/s | payload floor shards | payload floor / system |");
     let _ = writeln!(
         o,
-        "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|---:|---:|---:|---:|---:|"
+        "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|---:|---:|---:|---:|---:|"
     );
     for r in &report.scale {
         let n = f64::from(r.n);
         let _ = writeln!(
             o,
-            "| {} | {:.1} | {:.1} | {:.2} | {} | {} | {} ({:.3}) | {:.1} ({:.1}) | {} | {} | {:.1} ({:.1}) | {:.2} / {:.2} | {:.2} | {} | {:.1} | {:.1}× | {:.1} | {} | {:.1}× |",
+            "| {} | {:.1} | {:.1} | {:.2} | {:.2} | {} | {} | {} ({:.3}) | {:.1} ({:.1}) | {} | {} | {:.1} ({:.1}) | {:.2} / {:.2} | {:.2} | {} | {:.1} | {:.1}× | {:.1} | {} | {:.1}× |",
             r.n,
             r.mem_available_gib,
             r.startup_s,
             r.tps,
+            r.running_tps,
             r.ticks,
             r.alive_min,
             r.medium_fds,
@@ -209,13 +221,13 @@ pub fn table(report: &Report, o: &mut String) {
             r.robot_pss_median,
             if r.clean { "yes" } else { "**no**" },
             r.floor_rounds_per_s,
-            r.floor_rounds_per_s / r.tps,
+            r.floor_rounds_per_s / r.running_tps,
             r.payload_rounds_per_s,
             r.payload_shards,
-            r.payload_rounds_per_s / r.tps
+            r.payload_rounds_per_s / r.running_tps
         );
     }
-    let _ = writeln!(o, "\nThe medium's side of the robots' iceoryx2 ports lives in port workers above 1,024 robots (ten descriptors per robot there, under the hard limit per process); private memory sampled after 20 ticks. The doorbell floor (part 4's) runs right after at the same N: N bare processes woken by group and posting back, no payload, no controller; the system's ticks/s cannot pass it. Then part 4's payload floor at the same N: the doorbell floor plus one header-only frame and one action per child per round, its parent's side in shards of 1,024 children above 1,024 (as the medium's port workers): what the transport allows here, without sensing, controller or world step.\n");
+    let _ = writeln!(o, "\nThe medium's side of the robots' iceoryx2 ports lives in port workers above 1,024 robots (ten descriptors per robot there, under the hard limit per process); private memory sampled after 20 ticks. Ticks/s over the run is the run's own `ticks_per_second` (its first tick, when every robot first touches its shared memory, and the memory sample included); running is the rows of `metrics.csv` over the 10 s after the sample, and the floors (measured after a warm-up too) are compared with it. The doorbell floor (part 4's) runs right after at the same N: N bare processes woken by group and posting back, no payload, no controller; the system's ticks/s cannot pass it. Then part 4's payload floor at the same N: the doorbell floor plus one header-only frame and one action per child per round, its parent's side in shards of 1,024 children above 1,024 (as the medium's port workers): what the transport allows here, without sensing, controller or world step.\n");
 }
 
 pub fn targets(report: &Report, t: &mut Targets) {
@@ -232,11 +244,11 @@ pub fn targets(report: &Report, t: &mut Targets) {
         "… ≥ 5 ticks/s with every robot alive",
         at(&|r| {
             format!(
-                "{:.2} ticks/s, fewest alive {} (doorbell floor at N: {:.1} rounds/s; payload floor: {:.1})",
-                r.tps, r.alive_min, r.floor_rounds_per_s, r.payload_rounds_per_s
+                "{:.2} ticks/s running ({:.2} over the whole run, first tick included), fewest alive {} (doorbell floor at N: {:.1} rounds/s; payload floor: {:.1})",
+                r.running_tps, r.tps, r.alive_min, r.floor_rounds_per_s, r.payload_rounds_per_s
             )
         }),
-        ok(&|r| r.tps >= 5.0 && r.alive_min == r.n),
+        ok(&|r| r.running_tps >= 5.0 && r.alive_min == r.n),
     );
     t.row(
         "… ≤ 2 fds per robot in the medium",
