@@ -367,6 +367,44 @@ fn radio_loss_shows_up_in_the_dropped_counts() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+#[test]
+fn async_runs_with_port_workers_forward_the_medium_s_frames_and_every_robot_answers() {
+    // In lockstep port workers sense from the world the medium hands them; in async the
+    // channel model delays frames, so the medium senses and the workers forward them.
+    let dir = scratch("async-ports");
+    let out = dir.join("r");
+    let log = run_logged(&[
+        "run",
+        "--timing",
+        "async",
+        "--robots",
+        "70",
+        "--robots-per-port-worker",
+        "64",
+        "--steps",
+        "150",
+        "--seed",
+        "6",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_one_row_per_tick(&out, 151);
+    let (frames, broadcasts) = (total(&log, "frames_sent"), total(&log, "broadcasts_sent"));
+    assert!(
+        frames >= 70.0 * 140.0,
+        "about one frame per robot per step: {frames}"
+    );
+    assert!(
+        broadcasts >= 70.0 * 100.0,
+        "the robots of both workers answered: {broadcasts}"
+    );
+    assert!(
+        column(&out, "distance").last().copied().unwrap_or(0.0) > 0.0,
+        "the swarm moved"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 /// Starts an async run of 10 robots, pauses robot 3 with SIGSTOP for `pause` once the run
 /// is under way, resumes it, waits for the end. Returns the folder and the rows recorded
 /// when the pause began and ended.
