@@ -6,18 +6,13 @@
 //! Timestamps are stamped and summarised (age of information, loop latency) but never
 //! read by a decision: which action counts is decided by its tick alone.
 
-use super::ports::Wake;
+use super::ports::{count_unserved, Wake};
 use super::{percentiles_us, revive_on_hello, Io, MediumReport, WAKE_BOUND};
 use crate::Medium;
-use anyhow::{bail, Result};
+use anyhow::Result;
 use shared::doorbell::GROUP;
 use shared::wire::{Action, ActionKind, SnapshotHeader};
 use std::time::{Duration, Instant};
-
-/// A live robot whose frames reach no subscriber this many ticks in a row was never
-/// connected (a dead robot is declared dead sooner): the run fails rather than "completes"
-/// without it.
-const UNSERVED_LIMIT: u32 = 5;
 
 /// The first tick's deadline is longer by this per robot: every robot's first frame and
 /// action touch their shared memory for the first time (its pages are allocated and
@@ -149,7 +144,7 @@ pub(crate) fn run(io: &mut Io, medium: &mut Medium, report: &mut MediumReport) -
         // longer than WAKE_BOUND, its answers come in bursts (a port worker forwards its
         // robots' once they are all in), and a look costs a few syscalls per robot asked
         // about (at 10,000 robots looking after WAKE_BOUND took most of the medium's
-        // time, and looking after one round's time still added 50 ms to one tick in three).
+        // time, and looking after one round's time still made one tick in three ~100 ms longer).
         let look_after = (2 * step_wall).min(deadline / 4);
         let mut last_liveness = Instant::now();
         let mut waiting_at_last_look = waiting;
@@ -244,16 +239,7 @@ fn send_frames(
                 f.sent_at_ns = clock.run_ns(super::monotonic_ns());
             })?;
             header.truncated_neighbours += truncated;
-            if !served {
-                unserved[i] += 1;
-                if unserved[i] >= UNSERVED_LIMIT {
-                    bail!(
-                        "robot {i} said hello but its frames reached no subscriber for {UNSERVED_LIMIT} ticks: iceoryx2 could not connect to it (out of file descriptors?)"
-                    );
-                }
-            } else {
-                unserved[i] = 0;
-            }
+            count_unserved(&mut unserved[i], served, i as u32)?;
             header.frames_sent += 1;
         }
         // One system call per group, as soon as the group's frames are out.

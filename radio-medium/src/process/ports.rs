@@ -99,6 +99,24 @@ impl Forwarded {
     pub const ROUND: u32 = u32::MAX;
 }
 
+/// A live robot whose lockstep frames reach no subscriber this many ticks in a row was
+/// never connected (a dead robot is declared dead sooner): the run fails rather than
+/// "completes" without it.
+const UNSERVED_LIMIT: u32 = 5;
+
+/// Counts robot `robot`'s lockstep frame that reached no subscriber (`served` false) in
+/// `unserved`, its misses in a row; fails at [`UNSERVED_LIMIT`]. The medium checks the
+/// frames it sends itself, a port worker those it sends.
+pub(crate) fn count_unserved(unserved: &mut u32, served: bool, robot: u32) -> Result<()> {
+    *unserved = if served { 0 } else { *unserved + 1 };
+    if *unserved >= UNSERVED_LIMIT {
+        bail!(
+            "robot {robot} said hello but its frames reached no subscriber for {UNSERVED_LIMIT} ticks: iceoryx2 could not connect to it (out of file descriptors?)"
+        );
+    }
+    Ok(())
+}
+
 /// Service names of port worker `k`.
 pub fn port_frame_service(k: u32) -> String {
     format!("port/{k}/frame")

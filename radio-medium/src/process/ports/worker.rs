@@ -21,8 +21,8 @@
 //! the medium's QUIT sample, on SIGTERM, or when the medium is gone.
 
 use super::{
-    port_action_service, port_frame_service, port_node_name, world, Forwarded, PortFrame, Wake,
-    WorkerInput,
+    count_unserved, port_action_service, port_frame_service, port_node_name, world, Forwarded,
+    PortFrame, Wake, WorkerInput,
 };
 use crate::process::{create_robot_ports, loan_frame, monotonic_ns, RobotPorts};
 use crate::{MediumParams, SenseScratch, Sensing};
@@ -42,8 +42,6 @@ const WAKE_BOUND: Duration = Duration::from_millis(20);
 /// 10,000 a round is longer than [`WAKE_BOUND`], and ten workers draining 1,024
 /// subscribers 50 times a second is half a million receives a second.
 const FULL_DRAIN_EVERY: Duration = Duration::from_secs(1);
-/// A lockstep frame that reaches no robot this many times in a row: never connected.
-const UNSERVED_LIMIT: u32 = 5;
 
 fn service_name(s: &str) -> Result<ServiceName> {
     s.try_into().with_context(|| format!("service name {s:?}"))
@@ -189,7 +187,7 @@ pub fn run(prefix: &str, input: &WorkerInput, parent_alive: impl Fn() -> bool) -
             out.payload_mut().copy_valid_from(f);
             let delivered = out.send()?;
             if h.check_served == 1 {
-                count_served(&mut unserved[j], delivered, f.robot)?;
+                count_unserved(&mut unserved[j], delivered > 0, f.robot)?;
             }
             if h.wake == Wake::Group as u32 {
                 if !matches!(round, Some(t) if t == f.tick) {
@@ -268,18 +266,6 @@ pub fn run(prefix: &str, input: &WorkerInput, parent_alive: impl Fn() -> bool) -
     }
 }
 
-/// Counts a lockstep frame that reached no robot (`delivered == 0`); fails once robot
-/// `robot`'s frames reached none [`UNSERVED_LIMIT`] times in a row.
-fn count_served(unserved: &mut u32, delivered: usize, robot: u32) -> Result<()> {
-    *unserved = if delivered == 0 { *unserved + 1 } else { 0 };
-    if *unserved >= UNSERVED_LIMIT {
-        bail!(
-            "robot {robot} said hello but its frames reached no subscriber for {UNSERVED_LIMIT} ticks: iceoryx2 could not connect to it (out of file descriptors?)"
-        );
-    }
-    Ok(())
-}
-
 /// A worker's sensing of its robots' lockstep frames.
 struct Senser<'a> {
     params: &'a MediumParams,
@@ -327,7 +313,7 @@ impl Senser<'_> {
                 truncated += sensing.frame(tick, i, f, &mut self.scratch).truncated;
                 f.sent_at_ns = self.clock.run_ns(monotonic_ns());
                 let delivered = out.send()?;
-                count_served(&mut unserved[i as usize - first as usize], delivered, i)?;
+                count_unserved(&mut unserved[i as usize - first as usize], delivered > 0, i)?;
                 any = true;
             }
             if any {
