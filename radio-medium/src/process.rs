@@ -541,7 +541,7 @@ pub fn run(prefix: &str, input: MediumInput) -> Result<MediumReport> {
     // Tell every robot to stop; they exit on their own and the supervisor reaps them.
     for i in 0..n {
         let now = io.now_ns();
-        let sent = ports.send_frame(i, ports::Wake::Robot, |fr| {
+        let sent = ports.send_frame(i, |fr| {
             *fr = Frame::empty(i as u32, 0);
             fr.flags = FRAME_STOP;
             fr.sent_at_ns = now;

@@ -32,7 +32,6 @@
 //! broadcasts dropped since the previous snapshot.
 
 use super::channel::{Channel, CompactFrame, DelayQueue, InAir, Kind};
-use super::ports::Wake;
 use super::{percentiles_us, revive_on_hello, Io, MediumReport, WAKE_BOUND};
 use crate::Medium;
 use anyhow::Result;
@@ -329,7 +328,7 @@ pub(crate) fn run(io: &mut Io, medium: &mut Medium, report: &mut MediumReport) -
                 let delay = st.channel.delay_ns(Kind::Frame, tick, id, k);
                 if delay == 0 {
                     let mut truncated = 0;
-                    io.ports.send_frame(i, Wake::Robot, |f| {
+                    io.ports.send_frame(i, |f| {
                         truncated = medium.sense_into(tick, id, f).truncated;
                         st.fill_broadcasts(f, now);
                         f.sent_at_ns = now;
@@ -354,7 +353,7 @@ pub(crate) fn run(io: &mut Io, medium: &mut Medium, report: &mut MediumReport) -
             if !medium.is_alive(i as u32) {
                 continue;
             }
-            io.ports.send_frame(i, Wake::Robot, |f| cf.write_into(f))?;
+            io.ports.send_frame(i, |f| cf.write_into(f))?;
             io.ports.ring_robot(io.bell, i as u32);
             st.period.frames_sent += 1;
             report.frames_sent += 1;

@@ -6,7 +6,7 @@
 //! Timestamps are stamped and summarised (age of information, loop latency) but never
 //! read by a decision: which action counts is decided by its tick alone.
 
-use super::ports::{count_unserved, Wake};
+use super::ports::count_unserved;
 use super::{percentiles_us, revive_on_hello, Io, MediumReport, WAKE_BOUND};
 use crate::Medium;
 use anyhow::Result;
@@ -219,7 +219,7 @@ pub(crate) fn run(io: &mut Io, medium: &mut Medium, report: &mut MediumReport) -
 }
 
 /// Senses every pending robot's frame and sends it, waking each group once its frames are
-/// out (the medium's own sensing: no port workers, or workers that only forward).
+/// out: the medium senses itself when it holds the ports (with workers, they sense).
 fn send_frames(
     io: &mut Io,
     medium: &mut Medium,
@@ -229,12 +229,11 @@ fn send_frames(
     header: &mut SnapshotHeader,
 ) -> Result<()> {
     let n = pending.len();
-    io.ports.begin_round(pending);
     for (i, &p) in pending.iter().enumerate() {
         if p {
             let mut truncated = 0;
             let clock = io.clock;
-            let served = io.ports.send_frame(i, Wake::Group, |f| {
+            let served = io.ports.send_frame(i, |f| {
                 truncated = medium.sense_into(tick, i as u32, f).truncated;
                 f.sent_at_ns = clock.run_ns(super::monotonic_ns());
             })?;

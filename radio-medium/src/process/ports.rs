@@ -13,8 +13,8 @@
 //!   over two iceoryx2 services, `port/<k>/frame` and `port/<k>/action` (ten descriptors
 //!   per worker, not per robot). Robots see exactly the same services either way.
 //!
-//! A frame for a worker carries a [`PortFrame`] header saying how to wake its robot once
-//! it is out; a forwarded action carries the robot it came from ([`Forwarded`]: the
+//! A frame for a worker (async, and the stop frames) carries a [`PortFrame`] header; the
+//! worker forwards it and wakes its robot. A forwarded action carries the robot it came from ([`Forwarded`]: the
 //! worker took it from that robot's own service, so a robot still cannot speak as
 //! another). In lockstep the medium hands the workers the [`world`] of each tick instead
 //! of frames, and each worker senses its own robots' frames.
@@ -50,32 +50,19 @@ pub const AUTO_ROBOTS_PER_WORKER: u32 = 1024;
 /// only add two hops per tick.
 pub const DIRECT_UP_TO: u32 = 1024;
 
-/// How to wake the robot of a frame once it is out.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-#[repr(u32)]
-pub enum Wake {
-    /// A lockstep frame: its group word, once per group, after the group's frames.
-    Group = 1,
-    /// An async or stop frame: the robot's own word.
-    Robot = 2,
-}
-
 /// Header of a frame the medium hands a port worker.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, ZeroCopySend)]
 #[type_name("swarm::PortFrame")]
 #[repr(C)]
 pub struct PortFrame {
-    /// [`Wake`] as a number; [`PortFrame::QUIT`]: no frame, the worker ends.
-    pub wake: u32,
-    /// 1 when a frame that reaches no robot counts towards "never connected" (lockstep).
-    pub check_served: u32,
-    /// A lockstep frame: how many frames the worker gets this round, so that it can wake
-    /// each group as soon as the group's frames are out and still be woken only by the
-    /// post that completes the round.
-    pub round_frames: u32,
+    /// [`PortFrame::FRAME`]: forward it and wake its robot; [`PortFrame::QUIT`]: no
+    /// frame, the worker ends.
+    pub kind: u32,
 }
 
 impl PortFrame {
+    /// A frame for one of the worker's robots.
+    pub const FRAME: u32 = 2;
     /// The last sample a worker gets: forward what came before, then end.
     pub const QUIT: u32 = 0xdead;
 }
@@ -164,8 +151,6 @@ pub struct WorkerInput {
 /// The medium's side of one port worker.
 pub(crate) struct Worker {
     child: RefCell<Option<Child>>,
-    /// Frames of the lockstep round being sent ([`Ports::begin_round`]).
-    round_frames: std::cell::Cell<u32>,
     /// Truncated neighbours the worker reported since [`Ports::take_truncated`].
     truncated: std::cell::Cell<u32>,
     frames: Publisher<Service, Frame, PortFrame>,
@@ -320,7 +305,6 @@ impl Ports {
                     .create()?;
                 Ok(Worker {
                     child: RefCell::new(None),
-                    round_frames: std::cell::Cell::new(0),
                     truncated: std::cell::Cell::new(0),
                     frames,
                     actions,
@@ -356,12 +340,7 @@ impl Ports {
 
     /// Sends robot `i` the frame `fill` writes (into a loaned sample: no 17 KB zeroing).
     /// Whether it reached a subscriber: a worker checks that itself (`check_served`).
-    pub(crate) fn send_frame(
-        &self,
-        i: usize,
-        wake: Wake,
-        fill: impl FnOnce(&mut Frame),
-    ) -> Result<bool> {
+    pub(crate) fn send_frame(&self, i: usize, fill: impl FnOnce(&mut Frame)) -> Result<bool> {
         match self {
             Self::Direct(p) => {
                 let mut f = loan_frame(&p[i].frames)?;
@@ -374,26 +353,13 @@ impl Ports {
                 // SAFETY: as in `loan_frame`: every bit pattern is a valid `Frame`.
                 let mut f = unsafe { sample.assume_init() };
                 *f.user_header_mut() = PortFrame {
-                    wake: wake as u32,
-                    check_served: u32::from(wake == Wake::Group),
-                    round_frames: w.round_frames.get(),
+                    kind: PortFrame::FRAME,
                 };
                 fill(f.payload_mut());
                 if f.send()? == 0 {
                     bail!("port worker {} is gone", w.index);
                 }
                 Ok(true)
-            }
-        }
-    }
-
-    /// Before a lockstep round's frames: the robots that get one (`pending[i]`), so that
-    /// each worker knows its round's size from the first frame.
-    pub(crate) fn begin_round(&self, pending: &[bool]) {
-        if let Self::Workers { per, workers, .. } = self {
-            for (w, mine) in workers.iter().zip(pending.chunks(*per as usize)) {
-                w.round_frames
-                    .set(mine.iter().filter(|&&p| p).count() as u32);
             }
         }
     }
@@ -501,8 +467,7 @@ impl Ports {
         for w in workers {
             if let Ok(mut s) = w.frames.loan_uninit() {
                 *s.user_header_mut() = PortFrame {
-                    wake: PortFrame::QUIT,
-                    ..PortFrame::default()
+                    kind: PortFrame::QUIT,
                 };
                 let s = s.write_payload(Frame::empty(0, 0));
                 let _ = s.send();

@@ -8,10 +8,8 @@
 //! - lockstep: senses each live robot's frame from the [`world`] of the tick the medium
 //!   handed it, straight into the robot's service, waking each group as soon as its
 //!   frames are out; then tells the medium the round's frames are out ([`Forwarded::ROUND`]);
-//! - forwards each frame the medium handed it into its robot's service, and wakes the
-//!   robots as the frame's [`PortFrame`] says (a lockstep group as soon as its frames
-//!   are out, the round's size — from the first frame's header — counted in its
-//!   `expected` before, so only the post completing the round wakes the worker);
+//! - forwards each frame the medium handed it (async, and the stop frames) into its
+//!   robot's service and wakes that robot;
 //! - drains the robots that posted (all of them after a timeout, at most every
 //!   [`FULL_DRAIN_EVERY`]: a faulty process may have written the mail wrong) and
 //!   forwards their actions, each with the robot it came from, then counts them in the
@@ -22,7 +20,7 @@
 
 use super::{
     count_unserved, port_action_service, port_frame_service, port_node_name, world, Forwarded,
-    PortFrame, Wake, WorkerInput,
+    PortFrame, WorkerInput,
 };
 use crate::process::{create_robot_ports, loan_frame, monotonic_ns, RobotPorts};
 use crate::{MediumParams, SenseScratch, Sensing};
@@ -130,11 +128,7 @@ pub fn run(prefix: &str, input: &WorkerInput, parent_alive: impl Fn() -> bool) -
     let range = first..first + count;
     let mut unserved = vec![0u32; count as usize];
     let mut mail: Vec<u32> = Vec::with_capacity(count as usize);
-    // The group whose frames are being forwarded, rung once they are out.
-    let mut group: Option<u32> = None;
     let mut woken: Vec<u32> = Vec::new();
-    // The tick of the lockstep round being counted.
-    let mut round: Option<u64> = None;
     let mut timed_out = false;
     let mut last_full_drain = Instant::now();
     let mut sensing = input.sensing.as_ref().map(|params| Senser {
@@ -160,7 +154,6 @@ pub fn run(prefix: &str, input: &WorkerInput, parent_alive: impl Fn() -> bool) -
                 }
                 let truncated =
                     senser.round(tick, entries, &ports, first, &mut unserved, &bell, k)?;
-                round = Some(tick);
                 let mut out = actions_out.loan_uninit()?;
                 *out.user_header_mut() = Forwarded {
                     robot: Forwarded::ROUND,
@@ -173,7 +166,7 @@ pub fn run(prefix: &str, input: &WorkerInput, parent_alive: impl Fn() -> bool) -
         while let Some(sample) = frames_in.receive().context("receiving from the medium")? {
             moved = true;
             let h = *sample.user_header();
-            if h.wake == PortFrame::QUIT {
+            if h.kind == PortFrame::QUIT {
                 quit = true;
                 break;
             }
@@ -185,34 +178,10 @@ pub fn run(prefix: &str, input: &WorkerInput, parent_alive: impl Fn() -> bool) -
             let j = (f.robot - first) as usize;
             let mut out = loan_frame(&ports[j].frames)?;
             out.payload_mut().copy_valid_from(f);
-            let delivered = out.send()?;
-            if h.check_served == 1 {
-                count_unserved(&mut unserved[j], delivered > 0, f.robot)?;
-            }
-            if h.wake == Wake::Group as u32 {
-                if !matches!(round, Some(t) if t == f.tick) {
-                    // Counted before the first ring: only the post completing the round
-                    // wakes us.
-                    bell.restart_port_round(k);
-                    bell.expect_at_port(k, h.round_frames);
-                    round = Some(f.tick);
-                }
-                // A group's frames come together: wake it once the next group starts, so
-                // that its robots read frames still in this CPU's cache.
-                let g = f.robot / GROUP;
-                if group != Some(g) {
-                    if let Some(done) = group.replace(g) {
-                        bell.ring_group_of(done * GROUP);
-                    }
-                }
-            } else {
-                round = None;
-                bell.expect_at_port(k, 0);
-                woken.push(f.robot);
-            }
-        }
-        if let Some(g) = group.take() {
-            bell.ring_group_of(g * GROUP);
+            out.send()?;
+            // Async and stop: every post wakes the worker.
+            bell.expect_at_port(k, 0);
+            woken.push(f.robot);
         }
         for r in woken.drain(..) {
             bell.ring_robot(r);
