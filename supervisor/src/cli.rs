@@ -42,7 +42,7 @@ pub enum Command {
     /// Internal: the process of a run that maps its shared memory (started by `run`).
     #[command(name = "fleet-relay", hide = true)]
     FleetRelay(RelayArgs),
-    /// Serve runs on this machine: robots of a supervisor elsewhere (see README,
+    /// Serve runs on this machine: robots of a supervisor elsewhere (see docs/hosts.md,
     /// "Several machines").
     Host(HostArgs),
     /// Internal: the process that stands in for one remote host's robots (started by `run`).

@@ -1,7 +1,7 @@
 //! `supervisor serve`: the web server (axum on tokio) of the browser view.
 //!
 //! Pages and assets are embedded in the binary; nothing is fetched from elsewhere. The
-//! API (documented in the README) answers JSON; the live stream is server-sent events,
+//! API (documented in docs/view.md) answers JSON; the live stream is server-sent events,
 //! at most [`LIVE_FPS`] a second, each the newest tick's scene: a slow page skips ticks,
 //! it never slows the run, which does not know the server exists (the server only reads
 //! the run's files). Bad requests get a 4xx status and a message.
