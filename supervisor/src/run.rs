@@ -3,17 +3,20 @@
 //! [`engines`](crate::engines) one or the [`fleet`](crate::fleet)), writes the results and
 //! prints the summary.
 //!
-//! May use: `engines`, `fleet`, `hosts`, `observe`, `scenario`, `usage`.
+//! May use: `engines`, `fleet`, `hosts`, `observe`, `scenario`, `usage`, `view`.
 
 use crate::engines::inproc::run_inproc;
 use crate::fleet::multiprocess::{run_processes, ProcessStats};
 use crate::observe::events::EventLog;
+use crate::observe::files::RunFolderLock;
 use crate::observe::output::prepare_out;
 use crate::observe::output::{InvalidCounts, Summary};
 use crate::observe::sink::{Ending, Recorder};
 use crate::scenario::placement::place;
 use crate::scenario::Binaries;
 use crate::scenario::{resolve, RunArgs};
+use crate::view::runs::Runs;
+use crate::view::server::Bound;
 use anyhow::{Context, Result};
 use shared::scenario::{Scenario, Transport};
 use std::io::Write;
@@ -30,8 +33,13 @@ pub fn main(args: &RunArgs, stop: &AtomicBool) -> Result<u8> {
     if let Some(r) = &args.record {
         crate::observe::record::check_record_path(r, s.out.as_deref())?;
     }
-    // Before anything is written: a fleet the machine cannot hold is bad input.
+    // Before anything is written: a fleet the machine cannot hold is bad input, and so
+    // is a busy `--serve` port.
     crate::fleet::limits::check(&s, &crate::fleet::limits::Limits::here())?;
+    let bound = match args.serve {
+        Some(addr) => Some(crate::view::server::bind(addr, "--serve")?),
+        None => None,
+    };
     let dir = prepare_out(&s)?;
     // The browser view reads the run's recording, so serving implies one.
     let own_recording = dir.join(crate::observe::record::RUN_RECORDING);
@@ -40,19 +48,27 @@ pub fn main(args: &RunArgs, stop: &AtomicBool) -> Result<u8> {
         (None, Some(_)) => Some(own_recording.as_path()),
         (None, None) => None,
     };
-    let _server = match args.serve {
-        Some(addr) => Some(start_server(&dir, addr)?),
-        None => None,
-    };
-    let o = execute_with(&s, &dir, args.bin_dir.as_deref(), stop, record, args.watch)?;
+    let o = execute_with(
+        &s,
+        &dir,
+        args.bin_dir.as_deref(),
+        stop,
+        record,
+        args.watch,
+        bound,
+    )?;
     let _ = writeln!(std::io::stdout(), "{}", describe(&o));
     Ok(o.exit_code)
 }
 
-/// Serves the folder holding `dir`, and says where to look.
-fn start_server(dir: &Path, addr: std::net::SocketAddr) -> Result<crate::view::server::Server> {
-    let root = dir.parent().unwrap_or(Path::new("."));
-    let server = crate::view::server::Server::start(root, addr)?;
+/// Serves exactly the run folder `dir`, and says where to look.
+fn start_server(dir: &Path, bound: Bound) -> Result<crate::view::server::Server> {
+    let runs = Runs::single(dir).with_context(|| format!("--out {}", dir.display()))?;
+    let addr = bound.addr;
+    let server = crate::view::server::Server::start(runs, bound, &[])?;
+    if let Some(w) = crate::view::server::exposure_warning(addr, "this run") {
+        eprintln!("{w}");
+    }
     let id = dir
         .file_name()
         .map_or_else(String::new, |n| n.to_string_lossy().into_owned());
@@ -82,11 +98,15 @@ pub fn execute(
     bin_dir: Option<&Path>,
     stop: &AtomicBool,
 ) -> Result<RunOutcome> {
-    execute_with(s, dir, bin_dir, stop, None, false)
+    execute_with(s, dir, bin_dir, stop, None, false, None)
 }
 
 /// [`execute`], also recording the run to `record` (or, for `watch`, to
-/// `DIR/recording.swarm`) and showing the live view while it runs.
+/// `DIR/recording.swarm`), showing the live view while it runs, and serving the run to a
+/// browser on `serve` (which needs `record`).
+///
+/// The run folder is locked ([`RunFolderLock`]) from before its first file to the end:
+/// readers (`serve`) see the run as running exactly while the lock is held.
 pub fn execute_with(
     s: &Scenario,
     dir: &Path,
@@ -94,7 +114,10 @@ pub fn execute_with(
     stop: &AtomicBool,
     record: Option<&Path>,
     watch: bool,
+    serve: Option<Bound>,
 ) -> Result<RunOutcome> {
+    let _lock = RunFolderLock::take(dir)
+        .with_context(|| format!("locking the run folder {}", dir.display()))?;
     std::fs::write(
         dir.join("scenario.toml"),
         toml::to_string(s).context("serialising scenario")?,
@@ -111,6 +134,10 @@ pub fn execute_with(
         )?)
     } else {
         None
+    };
+    let _server = match serve {
+        Some(b) => Some(start_server(dir, b)?),
+        None => None,
     };
     let view = match (&recording, watch) {
         (Some(r), true) => Some(crate::observe::watch::LiveView::start(
@@ -154,6 +181,7 @@ pub fn execute_with(
         },
         startup_seconds: stats.startup_seconds,
         cpu: stats.cpu,
+        cpus: std::mem::take(&mut stats.cpus),
         deadline_misses: rec.deadline_misses,
         events: events
             .counts()

@@ -96,8 +96,11 @@ def _load(path, class_name):
     path = os.path.abspath(path)
     module = _modules.get(path)
     if module is None:
+        if os.path.isdir(path):
+            raise LoadError(f"{path}: a folder; python:FILE.py[:CLASS] names a Python file")
         if not os.path.isfile(path):
-            raise LoadError(f"{path}: no such file")
+            raise LoadError(f"{path}: no such file" if not os.path.exists(path)
+                            else f"{path}: not a regular file; python:FILE.py[:CLASS] names a Python file")
         name = "swarm_controller_" + str(len(_modules))
         spec = importlib.util.spec_from_file_location(name, path)
         if spec is None or spec.loader is None:

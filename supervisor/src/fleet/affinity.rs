@@ -53,6 +53,14 @@ impl CpuPlan {
         }
     }
 
+    /// The CPUs robots are split over (empty unless the plan splits).
+    pub fn split_cpus(&self) -> &[usize] {
+        match &self.kind {
+            Kind::Split { cpus, .. } => cpus,
+            Kind::Any | Kind::One(_) => &[],
+        }
+    }
+
     /// The CPU robot `id` goes on, if the plan pins it.
     pub fn cpu_of_robot(&self, id: u32) -> Option<usize> {
         match &self.kind {

@@ -51,6 +51,8 @@ pub struct ProcessStats {
     pub invalid_snapshots: u64,
     /// The CPU the medium and robots were kept on, if they were.
     pub cpu: Option<usize>,
+    /// The CPUs a split run's robots were dealt round (empty unless split).
+    pub cpus: Vec<usize>,
     /// The run's iceoryx2 prefix.
     pub prefix: String,
     /// Pids of the medium and the robots, in that order (respawns appended).
@@ -257,6 +259,7 @@ pub fn run_processes(
         .with_context(|| format!("creating the run's owner lock for {prefix}"))?;
     let cpus = CpuPlan::for_scenario(s);
     stats.cpu = cpus.cpu();
+    stats.cpus = cpus.split_cpus().to_vec();
     let mut live = Live {
         prefix: prefix.clone(),
         medium: None,

@@ -87,7 +87,7 @@ pub struct MergeArgs {
     /// The parts' folders (written by `sweep --shard I/N`), in any order.
     #[arg(required = true, value_name = "DIR")]
     pub parts: Vec<PathBuf>,
-    /// The merged folder; must not exist or be empty [default: a fresh folder under runs/].
+    /// The merged folder; must not exist or be empty [default: runs/sweep-merge-<date>-<hex>].
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
     /// Do not draw the plots (`supervisor plot DIR` draws them later).
@@ -321,7 +321,43 @@ fn link_tree(from: &Path, to: &Path) -> Result<()> {
     Ok(())
 }
 
+/// Checks that every row's run folder is in its part: `runs/<name>`, a real folder (not a
+/// link) holding a regular `metrics.csv` (what the merged plots read).
+fn check_run_folders(p: &Part) -> Result<(), UsageError> {
+    let runs = crate::observe::files::Folder::open(&p.dir.join("runs"));
+    for (i, row) in p.rows.iter().enumerate() {
+        let at = || format!("{} row {}", p.dir.join("sweep.csv").display(), i + 2);
+        let name = row
+            .dir
+            .strip_prefix("runs/")
+            .filter(|n| crate::observe::files::plain_name(n))
+            .ok_or_else(|| usage(format!("{}: dir {:?} is not runs/<name>", at(), row.dir)))?;
+        let folder = runs
+            .as_ref()
+            .map_err(|e| usage(format!("{}: {}: {e}", at(), p.dir.join("runs").display())))?
+            .folder(name)
+            .map_err(|e| {
+                usage(format!(
+                    "{}: its run folder {} {e}",
+                    at(),
+                    p.dir.join(&row.dir).display()
+                ))
+            })?;
+        folder.file("metrics.csv").map_err(|e| {
+            usage(format!(
+                "{}: {} {e}",
+                at(),
+                p.dir.join(&row.dir).join("metrics.csv").display()
+            ))
+        })?;
+    }
+    Ok(())
+}
+
 /// `supervisor sweep merge`: exit 0 when every run of the grid completed, 1 otherwise.
+/// Every part is checked whole (its `sweep.json`, `sweep.csv` and each run folder)
+/// before anything is written, and the merged folder is written under a hidden name and
+/// renamed into place at the end, so a merge that fails leaves nothing.
 pub fn merge(args: &MergeArgs) -> Result<u8> {
     let parts = args
         .parts
@@ -329,6 +365,9 @@ pub fn merge(args: &MergeArgs) -> Result<u8> {
         .map(|d| read_part(d))
         .collect::<Result<Vec<_>, _>>()?;
     let parts = check_parts(parts)?;
+    for p in &parts {
+        check_run_folders(p)?;
+    }
     let n = parts[0].runs_in_grid;
     let rows: Vec<Row> = (0..n)
         .map(|i| {
@@ -336,19 +375,23 @@ pub fn merge(args: &MergeArgs) -> Result<u8> {
             part.rows[i / parts.len()].clone()
         })
         .collect();
-    let marker = shared::scenario::Scenario {
-        out: args.out.clone(),
-        ..Default::default()
-    };
-    let dir = crate::observe::output::prepare_out(&marker)?;
+    let out = args.out.clone().unwrap_or_else(|| {
+        PathBuf::from("runs").join(format!(
+            "sweep-merge-{}-{:04x}",
+            crate::observe::output::local_stamp(),
+            rand::random::<u16>()
+        ))
+    });
+    let staged = crate::observe::output::Staged::create(&out, "--out")?;
+    let dir = staged.path();
     for p in &parts {
         let runs = p.dir.join("runs");
         if runs.is_dir() {
             link_tree(&runs, &dir.join("runs"))?;
         }
     }
-    write_sweep_csv(&dir, &rows)?;
-    write_means_csv(&dir, &rows)?;
+    write_sweep_csv(dir, &rows)?;
+    write_means_csv(dir, &rows)?;
     let completed = rows.iter().filter(|r| r.reason == "completed").count();
     let wall = parts
         .iter()
@@ -372,9 +415,10 @@ pub fn merge(args: &MergeArgs) -> Result<u8> {
     .context("writing sweep.json")?;
     let mut plot_note = String::new();
     if !args.no_plots && completed > 0 {
-        let files = crate::lab::plot::draw_folder(&dir)?;
+        let files = crate::lab::plot::draw_folder(dir)?;
         plot_note = format!("; {} plot files", files.len());
     }
+    let dir = staged.commit()?;
     println!(
         "{} parts merged: {} ({completed} completed); results in {}{plot_note}",
         parts.len(),

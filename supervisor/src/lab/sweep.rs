@@ -144,7 +144,7 @@ pub struct SweepArgs {
     #[arg(long)]
     pub no_plots: bool,
     /// Run only part I of N of the grid (runs i with i mod N = I-1); `sweep merge` joins the parts [default: 1/1].
-    #[arg(long, value_name = "I/N", value_parser = clap::builder::ValueParser::new(parse_from_str::<Shard>))]
+    #[arg(long, value_name = "I/N", allow_hyphen_values = true, value_parser = clap::builder::ValueParser::new(parse_from_str::<Shard>))]
     pub shard: Option<Shard>,
 }
 
@@ -967,6 +967,16 @@ pub fn main(args: &SweepArgs, stop: &AtomicBool) -> anyhow::Result<u8> {
     if stop.load(Ordering::Relaxed) {
         eprintln!("supervisor sweep: interrupted while planning; nothing was started");
         return Ok(130);
+    }
+    if args.shard.is_some() && shard.index > grid.len() {
+        return Err(crate::usage::UsageError(format!(
+            "--shard {shard}: the grid has {}, so part {} would be empty; split it into at \
+             most {} parts; nothing was written",
+            super::count(grid.len(), "run", "runs"),
+            shard.index,
+            grid.len().max(1)
+        ))
+        .into());
     }
     let mut marker = plan.base.clone();
     marker.out = Some(plan.out.clone());

@@ -2,11 +2,14 @@
 //! transport feeds, the swarm [`metrics`] from truth (thesis §6.2), the run's files
 //! ([`output`]: `metrics.csv`, `poses.csv`, `summary.json`, the output folder), the
 //! [`events`] log, [`record`]ings, their [`replay`], the terminal view ([`watch`]), and
-//! the display list every picture of a tick is drawn from ([`scene`]).
+//! the display list every picture of a tick is drawn from ([`scene`]), and how a reader
+//! opens the files it is pointed at ([`files`]: no link followed, only regular files,
+//! bounded reads; the run folder's lock that says a run is live).
 //!
 //! May use: `scenario`, `usage`.
 
 pub mod events;
+pub mod files;
 pub mod font;
 pub mod metrics;
 pub mod output;

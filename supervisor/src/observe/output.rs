@@ -153,6 +153,10 @@ pub struct Summary {
     pub startup_seconds: f64,
     /// The one CPU the medium and robots were kept on (`affinity`), if they were.
     pub cpu: Option<usize>,
+    /// The CPUs a split run dealt its robots' blocks round (`affinity` split; left out
+    /// of the file otherwise).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub cpus: Vec<usize>,
     /// Deadline misses over the run.
     pub deadline_misses: u64,
     /// Invalid samples dropped, per service family.
@@ -323,6 +327,113 @@ pub fn prepare_out(s: &shared::scenario::Scenario) -> Result<PathBuf, UsageError
     })?;
     let _ = std::fs::remove_file(probe);
     Ok(dir)
+}
+
+/// An output folder written whole or not at all: filled under a hidden name beside it,
+/// renamed into place by [`Staged::commit`], removed if dropped before (an error, a
+/// panic, Ctrl-C). The folder it becomes must not exist or be empty, as [`prepare_out`]
+/// wants.
+#[derive(Debug)]
+pub struct Staged {
+    tmp: PathBuf,
+    out: PathBuf,
+    flag: &'static str,
+}
+
+impl Staged {
+    /// Checks `out` (named `flag` in messages) and creates the hidden folder beside it.
+    pub fn create(out: &Path, flag: &'static str) -> Result<Self, UsageError> {
+        let bad = |why: String| UsageError(format!("{flag} {}: {why}", out.display()));
+        if out.is_symlink() {
+            return Err(bad(
+                "is a symbolic link; nothing is written through one".into()
+            ));
+        }
+        if out.exists() {
+            let empty = std::fs::read_dir(out)
+                .map_err(|e| bad(e.to_string()))?
+                .next()
+                .is_none();
+            if !empty {
+                return Err(bad("folder exists and is not empty; nothing is overwritten (choose another folder)".into()));
+            }
+        }
+        let name = out
+            .file_name()
+            .ok_or_else(|| bad("not a folder name".into()))?
+            .to_string_lossy()
+            .into_owned();
+        let parent = match out.parent() {
+            Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
+            _ => PathBuf::from("."),
+        };
+        std::fs::create_dir_all(&parent)
+            .map_err(|e| bad(format!("cannot create {}: {e}", parent.display())))?;
+        let tmp = parent.join(format!(".{name}.{}.partial", std::process::id()));
+        std::fs::create_dir(&tmp)
+            .map_err(|e| bad(format!("cannot write in {}: {e}", parent.display())))?;
+        Ok(Self {
+            tmp,
+            out: out.to_path_buf(),
+            flag,
+        })
+    }
+
+    /// Where to write meanwhile.
+    pub fn path(&self) -> &Path {
+        &self.tmp
+    }
+
+    /// Where it goes.
+    pub fn out(&self) -> &Path {
+        &self.out
+    }
+
+    /// Renames the written folder into place (over an empty folder, never a full one).
+    pub fn commit(self) -> Result<PathBuf> {
+        std::fs::rename(&self.tmp, &self.out).with_context(|| {
+            format!(
+                "{} {}: moving the finished folder into place (nothing was written there)",
+                self.flag,
+                self.out.display()
+            )
+        })?;
+        let out = self.out.clone();
+        // Renamed: nothing left to remove.
+        std::mem::forget(self);
+        Ok(out)
+    }
+}
+
+impl Drop for Staged {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.tmp);
+    }
+}
+
+#[cfg(test)]
+mod staged_tests {
+    use super::*;
+
+    #[test]
+    fn a_staged_folder_appears_whole_or_not_at_all() {
+        let root = std::env::temp_dir().join(format!("staged-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&root);
+        let out = root.join("merged");
+        let s = Staged::create(&out, "--out").unwrap();
+        std::fs::write(s.path().join("a"), b"1").unwrap();
+        assert!(!out.exists());
+        drop(s);
+        assert_eq!(std::fs::read_dir(&root).unwrap().count(), 0, "nothing left");
+        std::fs::create_dir(&out).unwrap();
+        let s = Staged::create(&out, "--out").unwrap();
+        std::fs::write(s.path().join("a"), b"1").unwrap();
+        assert_eq!(s.commit().unwrap(), out);
+        assert_eq!(std::fs::read(out.join("a")).unwrap(), b"1");
+        assert_eq!(std::fs::read_dir(&root).unwrap().count(), 1);
+        assert!(Staged::create(&out, "--out").is_err(), "not empty");
+        let _ = std::fs::remove_dir_all(&root);
+    }
 }
 
 #[cfg(test)]

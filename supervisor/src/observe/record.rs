@@ -554,6 +554,7 @@ pub(crate) mod tests {
             ticks_per_second: 1234.5,
             startup_seconds: 0.5,
             cpu: None,
+            cpus: vec![],
             deadline_misses: 0,
             invalid_samples: InvalidCounts {
                 action: 0,

@@ -289,6 +289,10 @@ pub fn replay(file: &Path, out: Option<&Path>, partial: bool) -> Result<Replayed
         .as_ref()
         .and_then(|v| v.get("cpu")?.as_u64())
         .map(|c| c as usize);
+    let cpus = live
+        .as_ref()
+        .and_then(|v| serde_json::from_value(v.get("cpus")?.clone()).ok())
+        .unwrap_or_default();
     let hosts = live
         .as_ref()
         .and_then(|v| serde_json::from_value(v.get("hosts")?.clone()).ok())
@@ -307,6 +311,7 @@ pub fn replay(file: &Path, out: Option<&Path>, partial: bool) -> Result<Replayed
         ticks_per_second: tps,
         startup_seconds: startup,
         cpu,
+        cpus,
         deadline_misses: rec.deadline_misses,
         events: counts,
         detection,

@@ -92,7 +92,10 @@ pub fn main(args: &WatchArgs) -> Result<u8> {
         (None, None) => return Err(UsageError("give --recording FILE or --run DIR".into()).into()),
     };
     if !std::io::stdout().is_terminal() {
-        bail!("watch needs a terminal (standard output is not one)");
+        // As `run --watch`: bad input, exit 2.
+        return Err(
+            UsageError("watch needs a terminal (standard output is not one)".into()).into(),
+        );
     }
     let quit = Arc::new(AtomicBool::new(false));
     for sig in [

@@ -1,9 +1,13 @@
 //! `supervisor render RECORDING --out FILE.gif|FILE.mp4`: a recording as a video, frame by
-//! frame with the browser view's drawing ([`super::draw`]). GIF through plotters' GIF
-//! backend; MP4 by piping raw frames to `ffmpeg` (a clear error when it is missing).
+//! frame with the browser view's drawing ([`super::draw`]). GIF through the `gif` encoder;
+//! MP4 by piping raw frames to `ffmpeg` (a clear error when it is missing). Frames go to
+//! a hidden file beside `--out`, renamed to it only when complete, so a failure (a full
+//! disk, Ctrl-C, ffmpeg) leaves nothing. A damaged or unfinished recording is refused as
+//! `replay` refuses it, unless `--partial`.
 
 use super::draw::{camera_for, draw_scene};
 use super::runs::scene_of;
+use crate::observe::files::OpenError;
 use crate::observe::font::register_font;
 use crate::observe::watch::source::Source;
 use crate::usage::UsageError;
@@ -30,18 +34,22 @@ pub struct RenderArgs {
     /// Last tick [default: the last recorded].
     #[arg(long, value_name = "T")]
     pub to: Option<u64>,
-    /// Frames per second of the video [default: 20; 1..=60].
+    /// Frames per second of the video (1..=60).
     #[arg(long, value_name = "F", default_value_t = 20)]
     pub fps: u32,
-    /// Frame size in pixels, WxH [default: 640x480].
+    /// Frame size in pixels, WxH.
     #[arg(long, value_name = "WxH", default_value = "640x480", value_parser = parse_size)]
     pub size: (u32, u32),
-    /// Every K-th tick becomes a frame [default: 1].
+    /// Every K-th tick becomes a frame.
     #[arg(long, value_name = "K", default_value_t = 1)]
     pub every: u64,
-    /// Ticks of trail behind each robot [default: 20].
+    /// Ticks of trail behind each robot.
     #[arg(long, value_name = "T", default_value_t = 20)]
     pub trail: u64,
+    /// Draw as much of a damaged or unfinished recording as is readable, instead of
+    /// refusing it.
+    #[arg(long)]
+    pub partial: bool,
 }
 
 fn parse_size(s: &str) -> Result<(u32, u32), String> {
@@ -68,6 +76,71 @@ pub fn frame_ticks(from: u64, to: u64, every: u64) -> Vec<u64> {
     (from..=to).step_by(every.max(1) as usize).collect()
 }
 
+/// Where the video goes: a hidden file beside `--out` while frames are written, renamed
+/// to `--out` (never over a file) when the last frame is in; removed on any failure.
+struct Staged {
+    tmp: PathBuf,
+    out: PathBuf,
+}
+
+impl Staged {
+    /// Creates the hidden file: a missing or unwritable folder is bad input.
+    fn create(out: &Path) -> Result<Self, UsageError> {
+        let bad = |why: String| {
+            UsageError(format!(
+                "--out {}: {why}; nothing was written",
+                out.display()
+            ))
+        };
+        let folder = match out.parent() {
+            Some(p) if !p.as_os_str().is_empty() => p,
+            _ => Path::new("."),
+        };
+        if !folder.is_dir() {
+            return Err(bad(format!(
+                "the folder {} does not exist",
+                folder.display()
+            )));
+        }
+        let name = out
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        let ext = out.extension().and_then(|e| e.to_str()).unwrap_or_default();
+        // The extension stays last: ffmpeg picks the container from it.
+        let tmp = folder.join(format!(".{name}.{}.partial.{ext}", std::process::id()));
+        std::fs::OpenOptions::new()
+            .write(true)
+            .create_new(true)
+            .open(&tmp)
+            .map_err(|e| bad(format!("cannot write in {}: {e}", folder.display())))?;
+        Ok(Self {
+            tmp,
+            out: out.to_path_buf(),
+        })
+    }
+
+    /// Puts the finished file at `--out`.
+    fn commit(self) -> Result<()> {
+        let linked = std::fs::hard_link(&self.tmp, &self.out);
+        let _ = std::fs::remove_file(&self.tmp);
+        let out = self.out.clone();
+        std::mem::forget(self);
+        linked.map_err(|e| {
+            anyhow::Error::from(UsageError(format!(
+                "--out {}: {e}; nothing was written",
+                out.display()
+            )))
+        })
+    }
+}
+
+impl Drop for Staged {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_file(&self.tmp);
+    }
+}
+
 /// `supervisor render`.
 pub fn main(args: &RenderArgs, stop: &AtomicBool) -> Result<u8> {
     let format = match args.out.extension().and_then(|e| e.to_str()) {
@@ -81,7 +154,7 @@ pub fn main(args: &RenderArgs, stop: &AtomicBool) -> Result<u8> {
             .into())
         }
     };
-    if args.out.exists() {
+    if args.out.exists() || args.out.is_symlink() {
         return Err(UsageError(format!(
             "--out {}: file exists; nothing is overwritten",
             args.out.display()
@@ -102,19 +175,26 @@ pub fn main(args: &RenderArgs, stop: &AtomicBool) -> Result<u8> {
         ))
         .into());
     }
-    let mut src = open_whole(&args.recording)?;
+    let mut src = open_whole(&args.recording, args.partial)?;
     let last = src
         .last_tick()
         .ok_or_else(|| UsageError(format!("{}: no tick recorded", args.recording.display())))?;
     let from = args.from.unwrap_or(0);
     let to = args.to.unwrap_or(last);
-    if from > to || to > last {
-        return Err(UsageError(format!(
-            "--from {from} --to {to}: the recording has ticks 0..={last}"
-        ))
-        .into());
+    for (flag, value) in [("--from", from), ("--to", to)] {
+        if value > last {
+            return Err(UsageError(format!(
+                "{flag} {value}: {} has ticks 0..={last} only",
+                args.recording.display()
+            ))
+            .into());
+        }
+    }
+    if from > to {
+        return Err(UsageError(format!("--from {from} is after --to {to}")).into());
     }
     register_font()?;
+    let staged = Staged::create(&args.out)?;
     let s = src.scenario().cloned().unwrap_or_default();
     let ticks = frame_ticks(from, to, args.every);
     let (w, h) = args.size;
@@ -134,34 +214,13 @@ pub fn main(args: &RenderArgs, stop: &AtomicBool) -> Result<u8> {
         )
     };
     let result = match format {
-        Format::Gif => {
-            let delay = 1000 / args.fps;
-            let root = BitMapBackend::gif(&args.out, (w, h), delay)
-                .map_err(|e| anyhow::anyhow!("{}: {e}", args.out.display()))?
-                .into_drawing_area();
-            (|| -> Result<()> {
-                for &t in &ticks {
-                    if stop.load(Ordering::Relaxed) {
-                        bail!("interrupted");
-                    }
-                    let scene = scene_of(&mut src, Some(t), args.trail.min(t))
-                        .map_err(|r| anyhow::anyhow!(r.message))?;
-                    let cam = camera_for(&scene, w, h);
-                    draw_scene(&root, &scene, &cam, &title(t, scene.subswarms))
-                        .map_err(anyhow::Error::msg)?;
-                    root.present().map_err(|e| anyhow::anyhow!("{e}"))?;
-                    bar.inc(1);
-                }
-                Ok(())
-            })()
-        }
-        Format::Mp4 => mp4(args, &mut src, &ticks, stop, &bar, &title),
+        Format::Gif => write_gif(args, &staged.tmp, &mut src, &ticks, stop, &bar, &title),
+        Format::Mp4 => write_mp4(args, &staged.tmp, &mut src, &ticks, stop, &bar, &title),
     };
     bar.finish_and_clear();
-    if let Err(e) = result {
-        let _ = std::fs::remove_file(&args.out);
-        return Err(e);
-    }
+    // The hidden file goes with `staged` on failure: nothing is left at --out.
+    result.with_context(|| format!("--out {}: nothing was written", args.out.display()))?;
+    staged.commit()?;
     println!(
         "{} frames ({}x{}, {} fps) written to {}",
         ticks.len(),
@@ -173,8 +232,63 @@ pub fn main(args: &RenderArgs, stop: &AtomicBool) -> Result<u8> {
     Ok(0)
 }
 
-fn mp4(
+/// Draws tick `t` into an RGB buffer of the frame size.
+fn frame(
     args: &RenderArgs,
+    src: &mut Source,
+    t: u64,
+    buf: &mut [u8],
+    title: &dyn Fn(u64, u32) -> String,
+) -> Result<()> {
+    let (w, h) = args.size;
+    let scene =
+        scene_of(src, Some(t), args.trail.min(t)).map_err(|r| anyhow::anyhow!(r.message))?;
+    let root = BitMapBackend::with_buffer(buf, (w, h)).into_drawing_area();
+    let cam = camera_for(&scene, w, h);
+    draw_scene(&root, &scene, &cam, &title(t, scene.subswarms)).map_err(anyhow::Error::msg)?;
+    root.present().map_err(|e| anyhow::anyhow!("{e}"))?;
+    Ok(())
+}
+
+fn write_gif(
+    args: &RenderArgs,
+    path: &Path,
+    src: &mut Source,
+    ticks: &[u64],
+    stop: &AtomicBool,
+    bar: &indicatif::ProgressBar,
+    title: &dyn Fn(u64, u32) -> String,
+) -> Result<()> {
+    let (w, h) = args.size;
+    let file = std::fs::File::create(path).context("creating the file")?;
+    let mut enc = gif::Encoder::new(std::io::BufWriter::new(file), w as u16, h as u16, &[])
+        .context("writing")?;
+    enc.set_repeat(gif::Repeat::Infinite).context("writing")?;
+    // GIF delays are in hundredths of a second.
+    let delay = ((1000 / args.fps + 5) / 10) as u16;
+    let mut buf = vec![0u8; (w * h * 3) as usize];
+    for &t in ticks {
+        if stop.load(Ordering::Relaxed) {
+            bail!("interrupted");
+        }
+        frame(args, src, t, &mut buf, title)?;
+        let mut f = gif::Frame::from_rgb_speed(w as u16, h as u16, &buf, 10);
+        f.delay = delay;
+        enc.write_frame(&f).context("writing")?;
+        bar.inc(1);
+    }
+    let file = enc.into_inner().context("writing")?;
+    let file = file
+        .into_inner()
+        .map_err(|e| e.into_error())
+        .context("writing")?;
+    file.sync_all().context("writing")?;
+    Ok(())
+}
+
+fn write_mp4(
+    args: &RenderArgs,
+    path: &Path,
     src: &mut Source,
     ticks: &[u64],
     stop: &AtomicBool,
@@ -183,7 +297,15 @@ fn mp4(
 ) -> Result<()> {
     let (w, h) = args.size;
     let mut child = Command::new("ffmpeg")
-        .args(["-loglevel", "error", "-f", "rawvideo", "-pix_fmt", "rgb24"])
+        .args([
+            "-y",
+            "-loglevel",
+            "error",
+            "-f",
+            "rawvideo",
+            "-pix_fmt",
+            "rgb24",
+        ])
         .args([
             "-s",
             &format!("{w}x{h}"),
@@ -198,7 +320,7 @@ fn mp4(
             "-vf",
             "pad=ceil(iw/2)*2:ceil(ih/2)*2",
         ])
-        .arg(&args.out)
+        .arg(path)
         .stdin(Stdio::piped())
         .spawn()
         .context("starting ffmpeg")?;
@@ -209,15 +331,7 @@ fn mp4(
             if stop.load(Ordering::Relaxed) {
                 bail!("interrupted");
             }
-            let scene = scene_of(src, Some(t), args.trail.min(t))
-                .map_err(|r| anyhow::anyhow!(r.message))?;
-            {
-                let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
-                let cam = camera_for(&scene, w, h);
-                draw_scene(&root, &scene, &cam, &title(t, scene.subswarms))
-                    .map_err(anyhow::Error::msg)?;
-                root.present().map_err(|e| anyhow::anyhow!("{e}"))?;
-            }
+            frame(args, src, t, &mut buf, title)?;
             pipe.write_all(&buf).context("writing to ffmpeg")?;
             bar.inc(1);
         }
@@ -232,12 +346,24 @@ fn mp4(
     Ok(())
 }
 
-/// A recording indexed to its end; exit 2 when it cannot be read.
-fn open_whole(path: &Path) -> Result<Source> {
-    if !path.is_file() {
-        return Err(UsageError(format!("{}: no such recording", path.display())).into());
+/// A recording indexed to its end; bad input (exit 2) when it cannot be read, and a
+/// damaged or unfinished one unless `partial` (then a warning says what is left out).
+fn open_whole(path: &Path, partial: bool) -> Result<Source> {
+    let shown = path.display();
+    let file = crate::observe::files::open_named(path).map_err(|e| {
+        UsageError(match e {
+            OpenError::Missing => format!("{shown}: no such recording"),
+            OpenError::Kind(k) => format!("{shown}: {k}, not a recording file"),
+            e => format!("{shown}: {e}"),
+        })
+    })?;
+    let size = file.metadata().map(|m| m.len()).unwrap_or(0);
+    if size == 0 {
+        return Err(
+            UsageError(format!("{shown}: an empty file (0 bytes), not a recording")).into(),
+        );
     }
-    let mut src = Source::new(path);
+    let mut src = Source::opened(path, file);
     loop {
         let before = src.last_tick();
         src.poll(Duration::from_millis(500));
@@ -246,7 +372,30 @@ fn open_whole(path: &Path) -> Result<Source> {
         }
     }
     if src.scenario().is_none() {
-        return Err(UsageError(format!("{}: {}", path.display(), src.status())).into());
+        let why = if src.unreadable() {
+            src.status()
+        } else {
+            format!("the file ends inside its header ({size} bytes): not a whole recording")
+        };
+        return Err(UsageError(format!("{shown}: {why}")).into());
+    }
+    if src.end().is_none() {
+        let upto = src
+            .last_tick()
+            .map_or("no tick".to_string(), |t| format!("ticks 0..={t}"));
+        let why = match src.damage() {
+            Some(d) => d.to_string(),
+            None => {
+                format!("no end record (the run was killed or is still going); readable: {upto}")
+            }
+        };
+        if !partial {
+            return Err(UsageError(format!(
+                "{shown}: {why}; `supervisor render --partial` draws {upto}; nothing written"
+            ))
+            .into());
+        }
+        eprintln!("warning: {shown}: {why}; drawing {upto} only (--partial)");
     }
     Ok(src)
 }

@@ -1,19 +1,29 @@
 //! The runs under the served folder: which exist, what they were, whether they are still
 //! being written, and their recordings, opened once and followed while they grow.
 //!
-//! A run id is the name of a folder directly under the served folder, nothing else: no
-//! separator, no `.` or `..`, and it must resolve inside that folder. Only a run's own
-//! files are read (`summary.json`, `scenario.toml`, `metrics.csv`, `events.csv` and its
-//! recording, which may be the link `supervisor run --record` leaves); nothing is written.
+//! The served folder is opened once; a run id is the name of a real folder directly in
+//! it (no link, no separator, not `.` or `..`). Only a run's own regular files are read,
+//! through [`Folder`] (no link followed, nothing but a regular file opened, never a
+//! blocking open): `summary.json`, `scenario.toml` (each at most [`SMALL_FILE`] bytes),
+//! `metrics.csv` and `events.csv` (a page at a time, [`super::table`]) and the recording,
+//! which may be the link `supervisor run --record` leaves ([`Folder::recording`]).
+//! Nothing is written.
+//!
+//! A run is `live` exactly while its writer holds the run folder's lock
+//! ([`crate::observe::files::RunFolderLock`]); its `reason` is `summary.json`'s, else
+//! `running` while live, else `incomplete` (with the `problem`), the same in the index,
+//! the run's JSON and the live stream.
 
+use crate::observe::files::{read_capped, Folder, OpenError};
 use crate::observe::record::RUN_RECORDING;
 use crate::observe::scene::Scene;
 use crate::observe::watch::source::Source;
 use serde::Serialize;
 use serde_json::{json, Value};
 use std::collections::HashMap;
-use std::path::{Path, PathBuf};
-use std::sync::Mutex;
+use std::os::unix::fs::MetadataExt;
+use std::path::Path;
+use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 /// Why a request about runs fails: the status it answers with and a message.
@@ -25,7 +35,8 @@ pub struct Refusal {
     pub message: String,
 }
 
-fn refuse(status: u16, message: impl Into<String>) -> Refusal {
+/// A [`Refusal`].
+pub fn refuse(status: u16, message: impl Into<String>) -> Refusal {
     Refusal {
         status,
         message: message.into(),
@@ -36,11 +47,38 @@ fn refuse(status: u16, message: impl Into<String>) -> Refusal {
 pub const MAX_TICKS_PER_REQUEST: u64 = 500;
 /// Trails are at most this many ticks long.
 pub const MAX_TRAIL: u64 = 200;
+/// `summary.json` and `scenario.toml` are read only up to this size, bytes.
+pub const SMALL_FILE: u64 = 1 << 20;
+/// The index lists at most this many runs (the newest names).
+pub const MAX_LISTED: usize = 1000;
+/// Recordings kept open at most (the least recently used is closed first).
+pub const MAX_OPEN_RECORDINGS: usize = 16;
+/// A run's JSON carries at most this many events.
+pub const MAX_EVENTS: usize = 10_000;
+
+/// A recording opened for one run, and which file it is.
+struct Opened {
+    source: Arc<Mutex<Source>>,
+    file_id: (u64, u64),
+    used: u64,
+}
 
 /// The served folder and the recordings opened so far.
 pub struct Runs {
-    root: PathBuf,
-    sources: Mutex<HashMap<String, Source>>,
+    root: Folder,
+    only: Option<String>,
+    sources: Mutex<(HashMap<String, Opened>, u64)>,
+}
+
+/// How a run stands, from what is on disk.
+#[derive(Debug, Clone, Serialize, PartialEq, Eq)]
+pub struct RunState {
+    /// `summary.json`'s `reason`; else `running` while live, else `incomplete`.
+    pub reason: String,
+    /// Whether its writer holds the run folder's lock now.
+    pub live: bool,
+    /// What is wrong with the run's files, if anything.
+    pub problem: Option<String>,
 }
 
 /// One line of the index.
@@ -50,68 +88,147 @@ pub struct RunInfo {
     pub id: String,
     /// The resolved scenario's main fields (from `scenario.toml`), if readable.
     pub scenario: Value,
-    /// `summary.json`'s `reason`, or `running` while there is no summary yet.
+    /// See [`RunState::reason`].
     pub reason: String,
     /// The last metrics row (`summary.json`'s `final`).
     pub r#final: Value,
-    /// Whether a recording exists.
+    /// Whether a readable recording file is there.
     pub recording: bool,
-    /// Whether the run is still being written (no `summary.json` yet).
+    /// See [`RunState::live`].
     pub live: bool,
+    /// See [`RunState::problem`].
+    pub problem: Option<String>,
+}
+
+/// The refusal for a file of run `id` that cannot be read.
+fn file_refusal(id: &str, name: &str, e: &OpenError) -> Refusal {
+    match e {
+        OpenError::Missing => refuse(404, format!("run {id:?} has no {name}")),
+        OpenError::Link | OpenError::Kind(_) | OpenError::BadName => refuse(
+            403,
+            format!("run {id:?}: {name} {e}; the server reads only regular files inside --runs"),
+        ),
+        OpenError::TooLarge(_) => refuse(422, format!("run {id:?}: {name} {e}")),
+        OpenError::Io(err) if err.kind() == std::io::ErrorKind::PermissionDenied => {
+            refuse(403, format!("run {id:?}: {name}: {err}"))
+        }
+        OpenError::Io(err) => refuse(500, format!("run {id:?}: {name}: {err}")),
+    }
 }
 
 impl Runs {
-    /// The runs under `root` (which must be a folder).
-    pub fn new(root: &Path) -> std::io::Result<Self> {
+    /// The runs under `root` (a folder).
+    pub fn new(root: &Path) -> Result<Self, OpenError> {
         Ok(Self {
-            root: std::fs::canonicalize(root)?,
-            sources: Mutex::new(HashMap::new()),
+            root: Folder::open(root)?,
+            only: None,
+            sources: Mutex::new((HashMap::new(), 0)),
         })
+    }
+
+    /// Exactly the one run folder `dir` (`run --serve`): no other run of its parent.
+    pub fn single(dir: &Path) -> Result<Self, OpenError> {
+        let id = dir
+            .file_name()
+            .and_then(|n| n.to_str())
+            .ok_or(OpenError::BadName)?
+            .to_string();
+        let parent = match dir.parent() {
+            Some(p) if !p.as_os_str().is_empty() => p,
+            _ => Path::new("."),
+        };
+        let mut runs = Self::new(parent)?;
+        runs.root.folder(&id)?;
+        runs.only = Some(id);
+        Ok(runs)
     }
 
     /// The folder served.
     pub fn root(&self) -> &Path {
-        &self.root
+        self.root.path()
     }
 
     /// The folder of run `id`, or why there is none.
-    pub fn dir(&self, id: &str) -> Result<PathBuf, Refusal> {
-        let plain = !id.is_empty()
-            && id != "."
-            && id != ".."
-            && !id.contains(['/', '\\', '\0'])
-            && id.len() <= 255;
-        if !plain {
+    pub fn dir(&self, id: &str) -> Result<Folder, Refusal> {
+        if !crate::observe::files::plain_name(id) {
             return Err(refuse(400, format!("{id:?} is not a run id")));
         }
-        let dir = self.root.join(id);
-        match std::fs::canonicalize(&dir) {
-            Ok(d) if d.parent() == Some(self.root.as_path()) && d.is_dir() => Ok(d),
-            Ok(_) => Err(refuse(400, format!("{id:?} is not a run folder"))),
-            Err(_) => Err(refuse(404, format!("no run {id:?}"))),
+        if self.only.as_deref().is_some_and(|o| o != id) {
+            return Err(refuse(
+                404,
+                format!("no run {id:?} (this server shows one run)"),
+            ));
+        }
+        self.root.folder(id).map_err(|e| match e {
+            OpenError::Missing => refuse(404, format!("no run {id:?}")),
+            e => refuse(400, format!("{id:?} {e}: not a run folder")),
+        })
+    }
+
+    /// Every run folder, newest name first, at most [`MAX_LISTED`].
+    pub fn list(&self) -> Vec<RunInfo> {
+        let mut ids = match &self.only {
+            Some(id) => vec![id.clone()],
+            None => self.root.folders().unwrap_or_default(),
+        };
+        ids.sort_unstable_by(|a, b| b.cmp(a));
+        ids.truncate(MAX_LISTED);
+        ids.iter()
+            .filter_map(|id| Some(self.info(id, &self.dir(id).ok()?)))
+            .collect()
+    }
+
+    /// `name` of a run as a small text file.
+    fn small(run: &Folder, id: &str, name: &str) -> Result<String, Refusal> {
+        let f = run.file(name).map_err(|e| file_refusal(id, name, &e))?;
+        let bytes = read_capped(f, SMALL_FILE).map_err(|e| file_refusal(id, name, &e))?;
+        String::from_utf8(bytes).map_err(|_| refuse(422, format!("run {id:?}: {name} is not text")))
+    }
+
+    /// How run `id` stands, and its summary if readable.
+    pub fn state(&self, run: &Folder, id: &str) -> (RunState, Option<Value>) {
+        let live = run.held();
+        let summary = Self::small(run, id, "summary.json").and_then(|t| {
+            let v: Value = serde_json::from_str(&t)
+                .map_err(|e| refuse(422, format!("summary.json is not valid JSON ({e})")))?;
+            match v.get("reason").and_then(Value::as_str) {
+                Some(_) => Ok(v),
+                None => Err(refuse(422, "summary.json has no \"reason\"")),
+            }
+        });
+        match summary {
+            Ok(v) => (
+                RunState {
+                    reason: v["reason"].as_str().unwrap_or_default().to_string(),
+                    live,
+                    problem: None,
+                },
+                Some(v),
+            ),
+            Err(r) => {
+                let problem = match (live, r.status) {
+                    (true, 404) => None,
+                    (false, 404) => Some(
+                        "no summary.json, and no process holds the run folder (killed, or \
+                         written by a version without the run folder lock)"
+                            .to_string(),
+                    ),
+                    _ => Some(r.message),
+                };
+                let reason = if live { "running" } else { "incomplete" };
+                let state = RunState {
+                    reason: reason.into(),
+                    live,
+                    problem,
+                };
+                (state, None)
+            }
         }
     }
 
-    /// Every run folder, newest name first.
-    pub fn list(&self) -> Vec<RunInfo> {
-        let mut ids: Vec<String> = std::fs::read_dir(&self.root)
-            .into_iter()
-            .flatten()
-            .flatten()
-            .filter(|e| e.file_type().is_ok_and(|t| t.is_dir()))
-            .filter_map(|e| e.file_name().into_string().ok())
-            .filter(|id| self.dir(id).is_ok())
-            .collect();
-        ids.sort_unstable_by(|a, b| b.cmp(a));
-        ids.into_iter().map(|id| self.info(&id)).collect()
-    }
-
-    fn info(&self, id: &str) -> RunInfo {
-        let dir = self.root.join(id);
-        let summary: Option<Value> = std::fs::read_to_string(dir.join("summary.json"))
-            .ok()
-            .and_then(|t| serde_json::from_str(&t).ok());
-        let scenario: Option<toml::Value> = std::fs::read_to_string(dir.join("scenario.toml"))
+    fn info(&self, id: &str, run: &Folder) -> RunInfo {
+        let (state, summary) = self.state(run, id);
+        let scenario: Option<toml::Value> = Self::small(run, id, "scenario.toml")
             .ok()
             .and_then(|t| toml::from_str(&t).ok());
         let field = |k: &str| {
@@ -133,56 +250,90 @@ impl Runs {
                 "timing": field("timing"),
                 "radius": field("radius"),
             }),
-            reason: summary
-                .as_ref()
-                .and_then(|s| s["reason"].as_str().map(str::to_string))
-                .unwrap_or_else(|| "running".into()),
-            r#final: summary.as_ref().map_or(Value::Null, |s| s["final"].clone()),
-            recording: dir.join(RUN_RECORDING).exists(),
-            live: summary.is_none(),
+            reason: state.reason,
+            r#final: summary.map_or(Value::Null, |s| s["final"].clone()),
+            recording: run.recording(RUN_RECORDING).is_ok(),
+            live: state.live,
+            problem: state.problem,
         }
     }
 
-    /// Runs `f` on run `id`'s recording, indexed as far as it is written now.
-    pub fn with_source<T>(
-        &self,
-        id: &str,
-        f: impl FnOnce(&mut Source) -> Result<T, Refusal>,
-    ) -> Result<T, Refusal> {
-        let dir = self.dir(id)?;
-        let path = dir.join(RUN_RECORDING);
-        if !path.exists() {
-            return Err(refuse(404, format!("run {id:?} has no recording")));
-        }
-        let mut sources = self
+    /// The source of run `id`'s recording: the one opened before if it is the same file.
+    fn source(&self, id: &str, run: &Folder) -> Result<Arc<Mutex<Source>>, Refusal> {
+        let file = run
+            .recording(RUN_RECORDING)
+            .map_err(|e| file_refusal(id, RUN_RECORDING, &e))?;
+        let meta = file.metadata().map_err(|e| refuse(500, e.to_string()))?;
+        let file_id = (meta.dev(), meta.ino());
+        let mut guard = self
             .sources
             .lock()
             .map_err(|_| refuse(500, "recording cache poisoned"))?;
-        let src = sources
-            .entry(id.to_string())
-            .or_insert_with(|| Source::new(&path));
+        let (cache, clock) = &mut *guard;
+        *clock += 1;
+        if let Some(o) = cache.get_mut(id).filter(|o| o.file_id == file_id) {
+            o.used = *clock;
+            return Ok(o.source.clone());
+        }
+        if cache.len() >= MAX_OPEN_RECORDINGS && !cache.contains_key(id) {
+            if let Some(oldest) = cache
+                .iter()
+                .min_by_key(|(_, o)| o.used)
+                .map(|(k, _)| k.clone())
+            {
+                cache.remove(&oldest);
+            }
+        }
+        let label = run.path().join(RUN_RECORDING);
+        let source = Arc::new(Mutex::new(Source::opened(&label, file)));
+        cache.insert(
+            id.to_string(),
+            Opened {
+                source: source.clone(),
+                file_id,
+                used: *clock,
+            },
+        );
+        Ok(source)
+    }
+
+    /// Runs `f` on run `id`'s recording, indexed as far as it is written now, and says
+    /// whether the run is live. Only this run's recording is locked meanwhile.
+    pub fn with_source<T>(
+        &self,
+        id: &str,
+        f: impl FnOnce(&mut Source, bool) -> Result<T, Refusal>,
+    ) -> Result<T, Refusal> {
+        let run = self.dir(id)?;
+        let source = self.source(id, &run)?;
+        let live = run.held();
+        let mut src = source
+            .lock()
+            .map_err(|_| refuse(500, "recording poisoned"))?;
         src.poll(Duration::from_millis(500));
         if src.scenario().is_none() {
             return Err(refuse(422, format!("run {id:?}: {}", src.status())));
         }
-        f(src)
+        f(&mut src, live)
     }
 
     /// What the page needs first: the scenario, the recorded ticks, the events, the state.
     pub fn meta(&self, id: &str) -> Result<Value, Refusal> {
-        // The id is checked before any of its files is read.
-        self.dir(id)?;
-        let info = self.info(id);
-        self.with_source(id, |src| {
+        let run = self.dir(id)?;
+        let (state, _) = self.state(&run, id);
+        self.with_source(id, |src, _| {
+            let events = src.events();
             Ok(json!({
                 "id": id,
                 "scenario": src.scenario(),
                 "last_tick": src.last_tick(),
                 "finished": src.finished(),
                 "status": src.status(),
-                "events": src.events(),
-                "reason": info.reason,
-                "live": !src.finished(),
+                "events": &events[..events.len().min(MAX_EVENTS)],
+                "events_left_out": events.len().saturating_sub(MAX_EVENTS),
+                "reason": state.reason,
+                "live": state.live,
+                "problem": state.problem,
             }))
         })
     }
@@ -198,7 +349,7 @@ impl Runs {
                 format!("at most {MAX_TICKS_PER_REQUEST} ticks per request (asked {from}..={to})"),
             ));
         }
-        self.with_source(id, |src| {
+        self.with_source(id, |src, _| {
             let last = in_range(src, to)?;
             let mut out = Vec::new();
             for t in from..=to.min(last) {
@@ -220,11 +371,30 @@ impl Runs {
     /// The display list of tick `t` (the newest with `None`), with `trail` ticks of
     /// trails.
     pub fn scene(&self, id: &str, t: Option<u64>, trail: u64) -> Result<Scene, Refusal> {
-        if trail > MAX_TRAIL {
-            return Err(refuse(400, format!("trail is at most {MAX_TRAIL} ticks")));
-        }
-        self.with_source(id, |src| scene_of(src, t, trail))
+        check_trail(trail)?;
+        self.with_source(id, |src, _| scene_of(src, t, trail))
     }
+
+    /// A page of run `id`'s CSV file `name` (see [`super::table::page`]).
+    pub fn table(
+        &self,
+        id: &str,
+        name: &str,
+        cursor: Option<u64>,
+        limit: usize,
+    ) -> Result<Value, Refusal> {
+        let run = self.dir(id)?;
+        let f = run.file(name).map_err(|e| file_refusal(id, name, &e))?;
+        super::table::page(&f, name, cursor, limit)
+    }
+}
+
+/// A trail longer than [`MAX_TRAIL`] is refused (the scene and the live stream alike).
+pub fn check_trail(trail: u64) -> Result<(), Refusal> {
+    if trail > MAX_TRAIL {
+        return Err(refuse(400, format!("trail is at most {MAX_TRAIL} ticks")));
+    }
+    Ok(())
 }
 
 /// The scene of tick `t` of `src` (the newest with `None`).
@@ -268,43 +438,6 @@ fn in_range(src: &Source, t: u64) -> Result<u64, Refusal> {
     }
 }
 
-/// A run's CSV file as JSON: `{"columns": [...], "rows": [[...], ...]}`, numbers where
-/// the cell parses as one.
-pub fn csv_json(path: &Path) -> Result<Value, Refusal> {
-    let mut r =
-        csv::Reader::from_path(path).map_err(|_| refuse(404, format!("no {}", file_name(path))))?;
-    let columns: Vec<String> = r
-        .headers()
-        .map_err(|e| refuse(500, e.to_string()))?
-        .iter()
-        .map(str::to_string)
-        .collect();
-    let mut rows = Vec::new();
-    for rec in r.records() {
-        // A row being written is torn: stop before it.
-        let Ok(rec) = rec else { break };
-        if rec.len() != columns.len() {
-            break;
-        }
-        rows.push(Value::Array(
-            rec.iter()
-                .map(|c| {
-                    c.parse::<f64>()
-                        .ok()
-                        .and_then(serde_json::Number::from_f64)
-                        .map_or_else(|| Value::String(c.to_string()), Value::Number)
-                })
-                .collect(),
-        ));
-    }
-    Ok(json!({"columns": columns, "rows": rows}))
-}
-
-fn file_name(p: &Path) -> String {
-    p.file_name()
-        .map_or_else(String::new, |n| n.to_string_lossy().into_owned())
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -315,6 +448,7 @@ mod tests {
         let _ = std::fs::remove_dir_all(&root);
         std::fs::create_dir_all(root.join("a-run")).unwrap();
         std::fs::write(root.join("a-file"), b"x").unwrap();
+        std::os::unix::fs::symlink(root.join("a-run"), root.join("a-link")).unwrap();
         let runs = Runs::new(&root).unwrap();
         assert!(runs.dir("a-run").is_ok());
         for (id, status) in [
@@ -324,11 +458,52 @@ mod tests {
             ("a-run/../..", 400),
             ("", 400),
             ("a-file", 400),
+            ("a-link", 400),
             ("nope", 404),
         ] {
-            assert_eq!(runs.dir(id).map_err(|r| r.status), Err(status), "{id:?}");
+            assert_eq!(
+                runs.dir(id).map_err(|r| r.status).err(),
+                Some(status),
+                "{id:?}"
+            );
         }
         assert_eq!(runs.list().len(), 1);
+        let one = Runs::single(&root.join("a-run")).unwrap();
+        assert_eq!(one.list().len(), 1);
+        assert_eq!(one.dir("a-link").map_err(|r| r.status).err(), Some(404));
+        let _ = std::fs::remove_dir_all(&root);
+    }
+
+    #[test]
+    fn a_run_is_live_only_while_its_folder_is_held_and_its_reason_is_from_disk() {
+        let root = std::env::temp_dir().join(format!("runs-state-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&root);
+        for d in ["empty", "corrupt", "done", "going"] {
+            std::fs::create_dir_all(root.join(d)).unwrap();
+        }
+        std::fs::write(root.join("corrupt/summary.json"), b"{\"reason\": \"compl").unwrap();
+        std::fs::write(
+            root.join("done/summary.json"),
+            b"{\"reason\": \"completed\"}",
+        )
+        .unwrap();
+        let _lock = crate::observe::files::RunFolderLock::take(&root.join("going")).unwrap();
+        let runs = Runs::new(&root).unwrap();
+        let state = |id: &str| runs.state(&runs.dir(id).unwrap(), id).0;
+        assert_eq!(
+            (state("empty").reason.as_str(), state("empty").live),
+            ("incomplete", false)
+        );
+        assert!(state("empty").problem.is_some());
+        let c = state("corrupt");
+        assert_eq!((c.reason.as_str(), c.live), ("incomplete", false));
+        assert!(c.problem.unwrap().contains("not valid JSON"));
+        assert_eq!(state("done").reason, "completed");
+        let g = state("going");
+        assert_eq!(
+            (g.reason.as_str(), g.live, g.problem),
+            ("running", true, None)
+        );
         let _ = std::fs::remove_dir_all(&root);
     }
 }

@@ -86,6 +86,16 @@ impl Source {
         }
     }
 
+    /// A source on a file the caller opened (and checked: a reader of untrusted folders
+    /// opens it without following links, see `observe::files`); `path` names it in
+    /// messages. It counts as growing only once its size changes.
+    pub fn opened(path: &Path, file: File) -> Self {
+        let mut s = Self::new(path);
+        s.size = file.metadata().map_or(0, |m| m.len());
+        s.file = Some(file);
+        s
+    }
+
     /// The file.
     pub fn path(&self) -> &Path {
         &self.path
@@ -109,6 +119,16 @@ impl Source {
     /// The end record, once indexed.
     pub fn end(&self) -> Option<&RunEnd> {
         self.end.as_ref()
+    }
+
+    /// Where and how the file is damaged, once a damaged frame is indexed.
+    pub fn damage(&self) -> Option<&ReadError> {
+        self.damage.as_ref()
+    }
+
+    /// Whether the file could not be read as a recording at all (why is in [`Self::status`]).
+    pub fn unreadable(&self) -> bool {
+        self.fatal.is_some()
     }
 
     /// Whether nothing more will come: the end record is in, or the file is damaged.

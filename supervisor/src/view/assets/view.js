@@ -132,7 +132,7 @@ function drawChart() {
   const ticks = metrics.rows.map((r) => r[col('tick')]);
   const tMax = Math.max(meta.scenario.steps, ticks[ticks.length - 1], 1);
   const nMax = Math.max(meta.scenario.robots, 1);
-  const dMax = Math.max(...metrics.rows.map((r) => r[col('distance')]), 1e-9);
+  const dMax = metrics.rows.reduce((m, r) => Math.max(m, r[col('distance')]), 1e-9);
   const x = (t) => L + (W - L - R) * t / tMax;
   const yN = (v) => H - B - (H - T - B) * v / nMax;
   const yD = (v) => H - B - (H - T - B) * v / dMax;
@@ -161,9 +161,21 @@ function drawChart() {
     ' (distance on the right axis) &nbsp; <span style="color:#d62728">▮</span> kill/death <span style="color:#2ca02c">▮</span> respawn <span style="color:#9467bd">▮</span> other event';
 }
 
+// metrics.csv comes a page at a time (at most 5,000 rows each); the next page starts at
+// the cursor the last one gave, so a live run only asks for its new rows.
+let metricsNext = null;
 function loadMetrics() {
-  return fetch(`/api/runs/${encodeURIComponent(id)}/metrics`).then((r) => r.ok ? r.json() : null)
-    .then((m) => { metrics = m; });
+  const page = () => fetch(`/api/runs/${encodeURIComponent(id)}/metrics` +
+      (metricsNext === null ? '' : `?cursor=${metricsNext}`))
+    .then((r) => r.ok ? r.json() : null)
+    .then((m) => {
+      if (!m || !m.columns.length) return;
+      if (metricsNext === null || !metrics) metrics = { columns: m.columns, rows: [] };
+      for (const row of m.rows) metrics.rows.push(row);
+      metricsNext = m.next;
+      if (m.more) return page();
+    });
+  return page();
 }
 
 function goLive() {
