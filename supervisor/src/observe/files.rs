@@ -48,7 +48,7 @@ impl fmt::Display for OpenError {
         match self {
             Self::Missing => write!(f, "does not exist"),
             Self::Link => write!(f, "is a symbolic link (not followed)"),
-            Self::Kind(k) => write!(f, "is {k}, not what was expected"),
+            Self::Kind(k) => write!(f, "is {k}"),
             Self::BadName => write!(f, "is not a plain file name"),
             Self::TooLarge(cap) => write!(f, "is larger than the {cap} bytes read at most"),
             Self::Io(e) => write!(f, "{e}"),

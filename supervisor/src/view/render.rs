@@ -261,9 +261,11 @@ fn write_gif(
 ) -> Result<()> {
     let (w, h) = args.size;
     let file = std::fs::File::create(path).context("creating the file")?;
+    // The encoder's error is the I/O error and has it as its source: say it once.
+    let writing = |e: gif::EncodingError| anyhow::anyhow!("writing: {e}");
     let mut enc = gif::Encoder::new(std::io::BufWriter::new(file), w as u16, h as u16, &[])
-        .context("writing")?;
-    enc.set_repeat(gif::Repeat::Infinite).context("writing")?;
+        .map_err(writing)?;
+    enc.set_repeat(gif::Repeat::Infinite).map_err(writing)?;
     // GIF delays are in hundredths of a second.
     let delay = ((1000 / args.fps + 5) / 10) as u16;
     let mut buf = vec![0u8; (w * h * 3) as usize];
@@ -274,10 +276,10 @@ fn write_gif(
         frame(args, src, t, &mut buf, title)?;
         let mut f = gif::Frame::from_rgb_speed(w as u16, h as u16, &buf, 10);
         f.delay = delay;
-        enc.write_frame(&f).context("writing")?;
+        enc.write_frame(&f).map_err(writing)?;
         bar.inc(1);
     }
-    let file = enc.into_inner().context("writing")?;
+    let file = enc.into_inner().map_err(|e| anyhow::anyhow!("writing: {e}"))?;
     let file = file
         .into_inner()
         .map_err(|e| e.into_error())

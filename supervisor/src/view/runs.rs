@@ -92,7 +92,8 @@ pub struct RunInfo {
     pub reason: String,
     /// The last metrics row (`summary.json`'s `final`).
     pub r#final: Value,
-    /// Whether a readable recording file is there.
+    /// Whether a recording file is there (a regular file, or the `--record` link to one,
+    /// that starts as a recording does).
     pub recording: bool,
     /// See [`RunState::live`].
     pub live: bool,
@@ -252,7 +253,9 @@ impl Runs {
             }),
             reason: state.reason,
             r#final: summary.map_or(Value::Null, |s| s["final"].clone()),
-            recording: run.recording(RUN_RECORDING).is_ok(),
+            recording: run
+                .recording(RUN_RECORDING)
+                .is_ok_and(|f| starts_with_magic(&f)),
             live: state.live,
             problem: state.problem,
         }
@@ -387,6 +390,13 @@ impl Runs {
         let f = run.file(name).map_err(|e| file_refusal(id, name, &e))?;
         super::table::page(&f, name, cursor, limit)
     }
+}
+
+/// Whether `f` begins as a recording does.
+fn starts_with_magic(f: &std::fs::File) -> bool {
+    let mut head = [0u8; 8];
+    std::os::unix::fs::FileExt::read_exact_at(f, &mut head, 0).is_ok()
+        && head == crate::observe::record::format::MAGIC
 }
 
 /// A trail longer than [`MAX_TRAIL`] is refused (the scene and the live stream alike).
