@@ -656,8 +656,35 @@ fn a_sweep_run_in_three_shards_and_merged_equals_the_unsharded_sweep() {
     let text = std::fs::read_to_string(dir.join("part2/sweep.csv")).unwrap();
     let kept: Vec<&str> = text.lines().take(text.lines().count() - 1).collect();
     std::fs::write(short.join("sweep.csv"), kept.join("\n") + "\n").unwrap();
+    // A part whose run folder is gone: found before anything is written.
+    let lost = dir.join("lost");
+    std::fs::create_dir_all(lost.join("runs")).unwrap();
+    for f in ["sweep.json", "sweep.csv"] {
+        std::fs::copy(dir.join("part2").join(f), lost.join(f)).unwrap();
+    }
+    let gone = csv_rows(&dir.join("part2/sweep.csv"))[1]
+        .get(
+            supervisor_sweep_columns()
+                .iter()
+                .position(|c| *c == "dir")
+                .unwrap(),
+        )
+        .unwrap()
+        .to_string();
+    for e in std::fs::read_dir(dir.join("part2/runs")).unwrap().flatten() {
+        if !gone.ends_with(&*e.file_name().to_string_lossy()) {
+            let copied = std::process::Command::new("cp")
+                .arg("-a")
+                .arg(e.path())
+                .arg(lost.join("runs"))
+                .status()
+                .unwrap();
+            assert!(copied.success());
+        }
+    }
     let never = at("never");
     for (parts, says) in [
+        (vec![at("part1"), at("lost"), at("part3")], "does not exist"),
         (vec![at("part1"), at("short"), at("part3")], "4 rows"),
         (vec![at("part1"), at("part3")], "2/3"),
         (
@@ -676,7 +703,37 @@ fn a_sweep_run_in_three_shards_and_merged_equals_the_unsharded_sweep() {
         assert!(err.contains(says), "{parts:?}: {err}");
         assert!(!Path::new(&never).exists());
     }
-    for bad in ["0/3", "4/3", "1/0", "x"] {
+    let hidden: Vec<_> = std::fs::read_dir(&dir)
+        .unwrap()
+        .flatten()
+        .filter(|e| e.file_name().to_string_lossy().starts_with('.'))
+        .collect();
+    assert!(hidden.is_empty(), "a failed merge left {hidden:?}");
+    // Without --out: a sweep-merge folder under runs/ of the current folder.
+    let o = supervisor()
+        .current_dir(&dir)
+        .args([
+            "sweep",
+            "merge",
+            &at("part1"),
+            &at("part2"),
+            &at("part3"),
+            "--no-plots",
+        ])
+        .output()
+        .unwrap();
+    assert!(o.status.success());
+    let made: Vec<String> = std::fs::read_dir(dir.join("runs"))
+        .unwrap()
+        .flatten()
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .collect();
+    assert!(
+        made.len() == 1 && made[0].starts_with("sweep-merge-"),
+        "{made:?}"
+    );
+    // A part beyond the grid's 16 runs would be empty; a negative part is a bad part.
+    for bad in ["0/3", "4/3", "1/0", "x", "-1/3", "17/20"] {
         let r = run(&with(&["--shard", bad, "--out", &never])
             .iter()
             .map(String::as_str)

@@ -11,6 +11,7 @@ mod isolation;
 mod lockstep;
 mod netns;
 mod python;
+mod readers;
 mod record;
 mod sweep;
 mod teardown;

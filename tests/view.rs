@@ -14,18 +14,20 @@ use supervisor::view::draw::camera_for;
 use supervisor::view::runs::scene_of;
 
 /// A child whose first stdout line holds `http://ADDR/`; killed and reaped when dropped.
-struct Served {
-    child: Child,
-    base: String,
+pub(crate) struct Served {
+    pub(crate) child: Child,
+    pub(crate) base: String,
 }
 
 impl Served {
-    fn start(mut c: Command) -> Self {
-        let mut child = c
-            .stdout(Stdio::piped())
-            .stderr(Stdio::inherit())
-            .spawn()
-            .expect("start");
+    pub(crate) fn start(mut c: Command) -> Self {
+        c.stderr(Stdio::inherit());
+        Self::spawn(c)
+    }
+
+    /// [`Served::start`] leaving standard error as `c` has it.
+    pub(crate) fn spawn(mut c: Command) -> Self {
+        let mut child = c.stdout(Stdio::piped()).spawn().expect("start");
         let out = child.stdout.take().expect("stdout");
         let (tx, rx) = std::sync::mpsc::channel();
         // The rest of stdout is drained by this thread until the child exits.
@@ -47,6 +49,10 @@ impl Served {
 
 impl Drop for Served {
     fn drop(&mut self) {
+        // Reaped already: its pid may be another process's now.
+        if let Ok(Some(_)) = self.child.try_wait() {
+            return;
+        }
         let _ = nix::sys::signal::kill(
             nix::unistd::Pid::from_raw(self.child.id() as i32),
             nix::sys::signal::Signal::SIGTERM,
@@ -61,7 +67,7 @@ impl Drop for Served {
     }
 }
 
-fn http(method: &str, url: &str, body: Option<&Value>) -> (u16, String) {
+pub(crate) fn http(method: &str, url: &str, body: Option<&Value>) -> (u16, String) {
     let req = ureq::request(method, url).timeout(Duration::from_secs(30));
     let res = match body {
         Some(b) => req.send_json(b.clone()),
@@ -74,7 +80,7 @@ fn http(method: &str, url: &str, body: Option<&Value>) -> (u16, String) {
     }
 }
 
-fn get_json(url: &str) -> Value {
+pub(crate) fn get_json(url: &str) -> Value {
     let (status, body) = http("GET", url, None);
     assert_eq!(status, 200, "GET {url}: {body}");
     serde_json::from_str(&body).expect("json")
@@ -82,7 +88,7 @@ fn get_json(url: &str) -> Value {
 
 /// A recorded inproc run of grid alpha under `root/runs/<id>` (it splits into several
 /// sub-swarms, which the colour checks need).
-fn recorded_run(root: &Path, id: &str, steps: &str) -> PathBuf {
+pub(crate) fn recorded_run(root: &Path, id: &str, steps: &str) -> PathBuf {
     let runs = root.join("runs");
     std::fs::create_dir_all(&runs).unwrap();
     let out = runs.join(id);
@@ -107,7 +113,7 @@ fn recorded_run(root: &Path, id: &str, steps: &str) -> PathBuf {
     rec
 }
 
-fn serve(runs: &Path) -> Served {
+pub(crate) fn serve(runs: &Path) -> Served {
     let mut c = supervisor();
     c.args([
         "serve",
@@ -119,7 +125,7 @@ fn serve(runs: &Path) -> Served {
     Served::start(c)
 }
 
-fn listing(dir: &Path) -> Vec<(PathBuf, u64)> {
+pub(crate) fn listing(dir: &Path) -> Vec<(PathBuf, u64)> {
     let mut v: Vec<(PathBuf, u64)> = std::fs::read_dir(dir)
         .unwrap()
         .flatten()
@@ -439,11 +445,12 @@ fn the_live_view_advances_while_a_run_goes_and_does_not_change_it() {
         "--poses",
     ];
     let watched = runs.join("watched");
+    // The browser first: on a loaded machine its start can outlast the 6 s run.
+    let b = Browser::start();
     let mut c = supervisor();
     c.args(common)
         .args(["--serve", "127.0.0.1:0", "--out", watched.to_str().unwrap()]);
     let served = Served::start(c);
-    let b = Browser::start();
     b.open(&format!("{}/runs/watched", served.base));
     let shown = || {
         b.js("return window.swarmView && window.swarmView.ready ? window.swarmView.tick : null")

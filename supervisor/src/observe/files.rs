@@ -187,6 +187,10 @@ impl Folder {
         }
         let target = rustix::fs::readlinkat(&self.fd, name, Vec::new())?;
         let target = Path::new(OsStr::from_bytes(target.as_bytes()));
+        // `--record` links to the file's absolute path; a relative link is someone else's.
+        if !target.is_absolute() {
+            return Err(OpenError::Link);
+        }
         open_without_links(target)
     }
 

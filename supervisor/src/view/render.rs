@@ -279,7 +279,9 @@ fn write_gif(
         enc.write_frame(&f).map_err(writing)?;
         bar.inc(1);
     }
-    let file = enc.into_inner().map_err(|e| anyhow::anyhow!("writing: {e}"))?;
+    let file = enc
+        .into_inner()
+        .map_err(|e| anyhow::anyhow!("writing: {e}"))?;
     let file = file
         .into_inner()
         .map_err(|e| e.into_error())
