@@ -163,7 +163,15 @@ impl Source {
         }
         let t0 = Instant::now();
         if self.file.is_none() {
-            match File::open(&self.path) {
+            // Never a blocking open: a FIFO or a device there is refused, not waited on.
+            match crate::observe::files::open_named(&self.path) {
+                Err(crate::observe::files::OpenError::Kind(k)) => {
+                    self.fatal = Some(format!(
+                        "{} is {k}, not a recording file",
+                        self.path.display()
+                    ));
+                    return;
+                }
                 Ok(f) => {
                     if !self.seen_missing {
                         // A cut or stalled file is not live just because it was opened.
