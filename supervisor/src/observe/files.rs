@@ -299,12 +299,13 @@ pub fn read_capped(file: File, cap: u64) -> Result<Vec<u8>, OpenError> {
 /// ends, however it ends).
 #[derive(Debug)]
 pub struct RunFolderLock {
-    _held: OwnedFd,
+    _held: Option<OwnedFd>,
 }
 
 impl RunFolderLock {
     /// Locks `dir`. A reader's probe holds a shared lock for an instant, so this waits up
-    /// to a second for those; a writer holding it is an error.
+    /// to a second for those; a writer holding it is an error. A file system without
+    /// `flock` (some network ones) costs only the live flag: a warning, and the run goes on.
     pub fn take(dir: &Path) -> std::io::Result<Self> {
         let fd = rustix::fs::open(
             dir,
@@ -314,7 +315,7 @@ impl RunFolderLock {
         let t0 = Instant::now();
         loop {
             match rustix::fs::flock(&fd, FlockOperation::NonBlockingLockExclusive) {
-                Ok(()) => return Ok(Self { _held: fd }),
+                Ok(()) => return Ok(Self { _held: Some(fd) }),
                 Err(rustix::io::Errno::WOULDBLOCK) if t0.elapsed() < Duration::from_secs(1) => {
                     std::thread::sleep(Duration::from_millis(5));
                 }
@@ -323,7 +324,13 @@ impl RunFolderLock {
                         "another process is writing a run in this folder",
                     ))
                 }
-                Err(e) => return Err(e.into()),
+                Err(e) => {
+                    tracing::warn!(
+                        "{}: cannot lock the run folder ({e}); viewers will not see the run as live",
+                        dir.display()
+                    );
+                    return Ok(Self { _held: None });
+                }
             }
         }
     }

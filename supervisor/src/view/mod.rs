@@ -8,6 +8,7 @@
 //! May use: `observe`, `scenario`, `usage`.
 
 pub mod draw;
+pub mod listener;
 pub mod render;
 pub mod runs;
 pub mod server;

@@ -55,6 +55,10 @@ pub const MAX_LISTED: usize = 1000;
 pub const MAX_OPEN_RECORDINGS: usize = 16;
 /// A run's JSON carries at most this many events.
 pub const MAX_EVENTS: usize = 10_000;
+/// A recording is indexed to at most this many ticks (16 bytes each: 32 MB).
+pub const MAX_INDEXED_TICKS: usize = 2_000_000;
+/// A recording's events are indexed to at most this many.
+pub const MAX_INDEXED_EVENTS: usize = 100_000;
 
 /// A recording opened for one run, and which file it is.
 struct Opened {
@@ -288,7 +292,9 @@ impl Runs {
             }
         }
         let label = run.path().join(RUN_RECORDING);
-        let source = Arc::new(Mutex::new(Source::opened(&label, file)));
+        let source = Arc::new(Mutex::new(
+            Source::opened(&label, file).limited(MAX_INDEXED_TICKS, MAX_INDEXED_EVENTS),
+        ));
         cache.insert(
             id.to_string(),
             Opened {

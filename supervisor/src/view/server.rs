@@ -11,7 +11,8 @@
 //! through DNS rebinding. What it costs: two worker threads and at most
 //! [`FILE_THREADS`] threads reading files; at most [`IN_FLIGHT`] answers being computed
 //! or sent at once (others wait) and [`MAX_LIVE`] live streams (others get 503), each
-//! answer bounded by the readers' caps. Every refusal is a 4xx (or 503) with
+//! answer bounded by the readers' caps; connections bounded and idle ones closed
+//! ([`super::listener`]). Every refusal is a 4xx (or 503) with
 //! `{"error": "..."}`, axum's own rejections included.
 
 use super::runs::{check_trail, refuse, scene_of, Refusal, Runs};
@@ -424,7 +425,7 @@ impl Server {
             .name("web-view".into())
             .spawn(move || {
                 let served = rt.block_on(async move {
-                    axum::serve(listener, app)
+                    axum::serve(super::listener::Bounded::new(listener), app)
                         .with_graceful_shutdown(async {
                             let _ = rx.await;
                         })

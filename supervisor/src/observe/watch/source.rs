@@ -61,6 +61,8 @@ pub struct Source {
     cached: Option<TickRecord>,
     payload: Vec<u8>,
     scratch: Vec<u8>,
+    /// Ticks and events indexed at most ([`Source::limited`]).
+    limits: (usize, usize),
 }
 
 impl Source {
@@ -83,7 +85,15 @@ impl Source {
             cached: None,
             payload: vec![],
             scratch: vec![],
+            limits: (usize::MAX, usize::MAX),
         }
+    }
+
+    /// Indexes at most `ticks` ticks and `events` events (a server's memory bound): a
+    /// longer file reads as damaged after them, saying so.
+    pub fn limited(mut self, ticks: usize, events: usize) -> Self {
+        self.limits = (ticks, events);
+        self
     }
 
     /// A source on a file the caller opened (and checked: a reader of untrusted folders
@@ -232,6 +242,12 @@ impl Source {
             let damage = match read_frame(&mut r, &mut payload) {
                 Ok(None) | Err(FrameError::Torn) => break, // not written yet
                 Ok(Some(head)) => match head.base() {
+                    _ if self.ticks.len() >= self.limits.0 || self.events.len() >= self.limits.1 => {
+                        Some(Damage::Corrupt(format!(
+                            "more than {} ticks or {} events: this reader indexes no more",
+                            self.limits.0, self.limits.1
+                        )))
+                    }
                     kind::KEY | kind::DELTA => {
                         if head.tick != self.ticks.len() as u64 {
                             Some(Damage::Corrupt(format!(
