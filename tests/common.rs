@@ -5,35 +5,63 @@ use std::process::{Child, Command, Output, Stdio};
 use std::sync::OnceLock;
 use std::time::{Duration, Instant};
 
-/// The folder holding the built binaries (same profile as the tests).
+/// The folder holding the built binaries (same profile as the tests), the Python door
+/// included (`robot-agent-python`, and the supervisor's in-process door).
 pub fn bin_dir() -> &'static Path {
-    static DIR: OnceLock<PathBuf> = OnceLock::new();
-    DIR.get_or_init(|| {
+    &built().0
+}
+
+/// A folder holding `supervisor`, `robot-agent` and `radio-medium` built without the
+/// Python door, as a plain `cargo build` makes them.
+pub fn bin_dir_without_python() -> &'static Path {
+    &built().1
+}
+
+/// Builds the binaries twice, without the Python door and then with it (the binaries of
+/// the first build are copied aside), before any test starts one: each build overwrites
+/// the other's files in `target/<profile>/`. Cargo keeps both builds, so only the first
+/// test run compiles twice.
+fn built() -> &'static (PathBuf, PathBuf) {
+    static DIRS: OnceLock<(PathBuf, PathBuf)> = OnceLock::new();
+    DIRS.get_or_init(|| {
         let root = Path::new(env!("CARGO_MANIFEST_DIR"))
             .parent()
             .unwrap()
             .to_path_buf();
         let release = !cfg!(debug_assertions);
-        let mut c = Command::new(env!("CARGO"));
-        c.current_dir(&root).args([
-            "build",
-            "--bins",
-            "-p",
-            "supervisor",
-            "-p",
-            "robot-agent",
-            "-p",
-            "radio-medium",
-        ]);
-        if release {
-            c.arg("--release");
-        }
-        let st = c.status().expect("running cargo build");
-        assert!(st.success(), "building the binaries failed");
         let target = std::env::var_os("CARGO_TARGET_DIR")
             .map(PathBuf::from)
             .unwrap_or_else(|| root.join("target"));
-        target.join(if release { "release" } else { "debug" })
+        let dir = target.join(if release { "release" } else { "debug" });
+        let plain = dir.join("without-python");
+        let build = |features: &[&str]| {
+            let mut c = Command::new(env!("CARGO"));
+            c.current_dir(&root).args([
+                "build",
+                "--bins",
+                "-p",
+                "supervisor",
+                "-p",
+                "robot-agent",
+                "-p",
+                "radio-medium",
+            ]);
+            c.args(features);
+            if release {
+                c.arg("--release");
+            }
+            let st = c.status().expect("running cargo build");
+            assert!(st.success(), "building the binaries failed ({features:?})");
+        };
+        build(&[]);
+        std::fs::create_dir_all(&plain).unwrap();
+        for b in ["supervisor", "robot-agent", "radio-medium"] {
+            let to = plain.join(b);
+            let _ = std::fs::remove_file(&to);
+            std::fs::copy(dir.join(b), &to).unwrap_or_else(|e| panic!("copying {b}: {e}"));
+        }
+        build(&["--features", "robot-agent/python"]);
+        (dir, plain)
     })
 }
 
@@ -80,13 +108,21 @@ impl Running {
     /// Starts `supervisor args` in the background.
     pub fn start(args: &[&str]) -> Self {
         let mut c = supervisor();
-        c.args(args).stdout(Stdio::null()).stderr(Stdio::inherit());
+        c.args(args);
+        Self::spawn(c)
+    }
+
+    /// Starts `c`, a supervisor command, in the background.
+    pub fn spawn(mut c: Command) -> Self {
+        c.stdout(Stdio::null()).stderr(Stdio::inherit());
+        let args: Vec<&std::ffi::OsStr> = c.get_args().collect();
+        let out = args
+            .windows(2)
+            .find(|w| w[0] == "--out")
+            .map(|w| PathBuf::from(w[1]));
         Self {
             child: c.spawn().expect("starting supervisor"),
-            out: args
-                .windows(2)
-                .find(|w| w[0] == "--out")
-                .map(|w| PathBuf::from(w[1])),
+            out,
         }
     }
 

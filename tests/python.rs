@@ -251,6 +251,69 @@ fn a_python_scenario_without_robot_agent_python_exits_2_naming_it() {
 }
 
 #[test]
+fn a_build_without_the_python_door_runs_rust_robots_without_libpython_and_refuses_python_naming_the_build(
+) {
+    // What a plain `cargo build` makes: the front page's main job.
+    let bins = bin_dir_without_python();
+    let dir = scratch("py-not-built");
+    let plain = |args: &[&str]| {
+        let mut c = std::process::Command::new(bins.join("supervisor"));
+        c.env("SWARM_BIN_DIR", bins).args(args);
+        c
+    };
+    for transport in ["iceoryx2", "inproc"] {
+        let out = dir.join(transport);
+        let o = plain(&[
+            "run",
+            "--robots",
+            "3",
+            "--steps",
+            "5",
+            "--transport",
+            transport,
+            "--algorithm",
+            &format!("python:{}", example("alpha_grid.py")),
+            "--out",
+            out.to_str().unwrap(),
+        ])
+        .output()
+        .unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{transport}: {err}");
+        assert!(err.contains("no Python door"), "{transport}: {err}");
+        assert!(
+            err.contains("cargo build --release --features python"),
+            "{transport}: {err}"
+        );
+        assert!(!out.exists(), "{transport}: nothing is written");
+    }
+    // Rust robots run, and nothing of the run maps libpython.
+    let out = dir.join("rust");
+    let mut sup = Running::spawn(plain(&[
+        "run",
+        "--robots",
+        "3",
+        "--steps",
+        "1000000",
+        "--out",
+        out.to_str().unwrap(),
+    ]));
+    sup.wait_for_rows(3);
+    let mut pids: Vec<u32> = children_of_run(sup.pid())
+        .into_iter()
+        .map(|(p, _)| p)
+        .collect();
+    pids.push(sup.pid());
+    assert!(pids.len() >= 5, "supervisor, medium and 3 robots: {pids:?}");
+    for pid in pids {
+        assert!(!maps_libpython(pid), "pid {pid} maps libpython");
+    }
+    sup.stop(nix::sys::signal::Signal::SIGTERM);
+    assert_nothing_left(sup.pid());
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
 fn a_python_controller_runs_in_async_timing() {
     let dir = scratch("py-async");
     let out = dir.join("run");

@@ -8,7 +8,9 @@
 //! - [`controller`]: the thesis's controllers (grid alpha, continuous alpha, beta,
 //!   improved) and the layers they share (collision avoidance, control input).
 //! - [`python`]: the Python door: a class in a user's file as a controller, run by an
-//!   embedded CPython that is handed the same frame, as plain values.
+//!   embedded CPython that is handed the same frame, as plain values. Only with the cargo
+//!   feature `python` (it needs libpython); [`python_door`] is what callers use, and
+//!   refuses a Python controller with how to build the door when it is not built.
 //! - [`build`]: picks the controller a [`ControllerConfig`] names; [`build_rust`] the
 //!   same without the Python door.
 //! - [`port`]: the robot's side of the transport (its two services and the doorbell).
@@ -19,14 +21,17 @@
 //!   the medium's buffers ([`Controller::try_step_senses`]), so that no frame is filled.
 //! - [`process`]: the robot process loop over iceoryx2, and [`cli`] its command line,
 //!   shared by the two robot binaries: `robot-agent` (Rust controllers; it never loads
-//!   libpython, ~1.2 MiB less private memory per robot) and `robot-agent-python`.
+//!   libpython, ~1.2 MiB less private memory per robot) and `robot-agent-python` (built only
+//!   with the feature `python`).
 #![warn(missing_docs)]
 
 pub mod cli;
 pub mod controller;
 pub mod port;
 pub mod process;
+#[cfg(feature = "python")]
 pub mod python;
+pub mod python_door;
 pub mod senses;
 
 pub use controller::{build, build_rust, PYTHON_BINARY};

@@ -20,10 +20,10 @@ use shared::controller_config::ControllerConfig;
 use shared::scenario::Algorithm;
 
 /// The controller `cfg` names. Only a Python controller can fail: its file, its class or
-/// its constructor can raise.
+/// its constructor can raise, or the build has no Python door.
 pub fn build(cfg: &ControllerConfig) -> Result<Box<dyn Controller>, ControllerError> {
     match &cfg.algorithm {
-        Algorithm::Python(spec) => Ok(Box::new(crate::python::PythonRobot::new(cfg, spec)?)),
+        Algorithm::Python(spec) => crate::python_door::robot(cfg, spec),
         _ => build_rust(cfg),
     }
 }

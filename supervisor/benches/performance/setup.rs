@@ -94,7 +94,7 @@ fn cargo_build(release: bool) -> Result<()> {
     } else {
         "--profile=dev"
     };
-    eprintln!("bench: cargo build {profile} -p supervisor -p robot-agent -p radio-medium");
+    eprintln!("bench: cargo build {profile} --bins -p supervisor -p robot-agent -p radio-medium --features robot-agent/python");
     let st = Command::new(cargo)
         .current_dir(root)
         .args([
@@ -107,6 +107,10 @@ fn cargo_build(release: bool) -> Result<()> {
             "robot-agent",
             "-p",
             "radio-medium",
+            // Part 6 runs `robot-agent-python`; the features of a test build, so that
+            // the smoke run rebuilds nothing.
+            "--features",
+            "robot-agent/python",
         ])
         .status()
         .context("running cargo build")?;

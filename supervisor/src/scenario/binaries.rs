@@ -45,7 +45,7 @@ impl Binaries {
         }
         if s.has_python() && !b.python.is_file() {
             bail!(
-                "--bin-dir: {} not found: it runs this scenario's Python controllers (build with `cargo build --release` or pass --bin-dir)",
+                "--bin-dir: {} not found: it runs this scenario's Python controllers (build with `cargo build --release --features python` or pass --bin-dir)",
                 b.python.display()
             );
         }

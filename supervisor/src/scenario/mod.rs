@@ -94,7 +94,7 @@ pub fn check_python(s: &mut Scenario) -> Result<(), UsageError> {
         resolved.push(match a.python() {
             Some(spec) => {
                 let cfg = ControllerConfig::for_robot(s, id.min(s.robots.saturating_sub(1)));
-                let checked = robot_agent::python::check(spec, &cfg)
+                let checked = robot_agent::python_door::check(spec, &cfg)
                     .map_err(|e| UsageError(format!("python controller {spec}: {e}")))?;
                 Some(checked)
             }
