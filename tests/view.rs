@@ -9,7 +9,7 @@ use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
-use supervisor::observe::watch::source::Source;
+use supervisor::observe::record::Source;
 use supervisor::view::draw::camera_for;
 use supervisor::view::runs::scene_of;
 

@@ -8,14 +8,18 @@
 //!
 //! The layout is in [`format`]; the structured parts go through [`codec`], the only module
 //! that names the serialisation library. [`Reader`] and [`scan`] read a recording back,
-//! stopping at the first torn or corrupt frame and saying up to which tick it is readable.
+//! stopping at the first torn or corrupt frame and saying up to which tick it is readable;
+//! a [`Source`] opens one for viewers (watch, serve, render): indexed as it grows, any
+//! tick loaded on demand.
 
 pub mod codec;
 pub mod format;
 pub mod reader;
+pub mod source;
 
 pub use format::{FileHeader, RunEnd, TickMeta};
 pub use reader::{scan, Damage, Item, ReadError, Reader, Scan, TickRecord};
+pub use source::Source;
 
 use crate::observe::events::{Event, EventKind};
 use crate::observe::output::Summary;

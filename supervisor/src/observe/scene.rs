@@ -9,6 +9,7 @@
 //! nothing about the swarm itself.
 
 use super::metrics::component_labels;
+use super::record::Source;
 use serde::Serialize;
 use shared::wire::{RobotState, RobotTruth};
 
@@ -130,6 +131,26 @@ impl Scene {
             robots,
             bounds: b,
         }
+    }
+}
+
+impl Scene {
+    /// The scene of recorded tick `t` of `src`, with the live robots' positions of the
+    /// `trail` ticks before it as trails: what every viewer of a recording draws.
+    pub fn recorded(src: &mut Source, t: u64, trail: u64) -> Result<Self, String> {
+        let radius = src.scenario().map_or(1.0, |s| s.radius);
+        let mut trails: Vec<Vec<[f64; 2]>> = Vec::new();
+        for k in t.saturating_sub(trail)..t {
+            let rec = src.load(k)?;
+            trails.resize(rec.truth.len(), Vec::new());
+            for (i, r) in rec.truth.iter().enumerate() {
+                if r.alive == 1 {
+                    trails[i].push([r.x, r.y]);
+                }
+            }
+        }
+        let rec = src.load(t)?;
+        Ok(Self::new(t, &rec.truth, radius, trails))
     }
 }
 

@@ -14,17 +14,16 @@
 //! the terminal loop.
 
 pub mod keys;
-pub mod source;
 pub mod view;
 
 use crate::observe::metrics::{centroid, compute, TickMetrics};
+use crate::observe::record::Source;
 use crate::observe::record::RUN_RECORDING;
 use crate::usage::UsageError;
 use anyhow::{bail, Result};
 use clap::Args;
 use crossterm::event::{KeyCode, KeyEvent, KeyModifiers};
 use keys::{Input, Keyboard};
-use source::Source;
 use std::collections::VecDeque;
 use std::io::{IsTerminal, Write};
 use std::path::{Path, PathBuf};

@@ -5,7 +5,7 @@
 use super::draw::{camera_for, draw_scene};
 use super::runs::scene_of;
 use crate::observe::font::register_font;
-use crate::observe::watch::source::Source;
+use crate::observe::record::Source;
 use crate::usage::UsageError;
 use anyhow::{bail, Context, Result};
 use clap::Args;

@@ -6,9 +6,9 @@
 //! files are read (`summary.json`, `scenario.toml`, `metrics.csv`, `events.csv` and its
 //! recording, which may be the link `supervisor run --record` leaves); nothing is written.
 
+use crate::observe::record::Source;
 use crate::observe::record::RUN_RECORDING;
 use crate::observe::scene::Scene;
-use crate::observe::watch::source::Source;
 use serde::Serialize;
 use serde_json::{json, Value};
 use std::collections::HashMap;
@@ -229,7 +229,6 @@ impl Runs {
 
 /// The scene of tick `t` of `src` (the newest with `None`).
 pub fn scene_of(src: &mut Source, t: Option<u64>, trail: u64) -> Result<Scene, Refusal> {
-    let radius = src.scenario().map_or(1.0, |s| s.radius);
     let t = match t {
         Some(t) => {
             in_range(src, t)?;
@@ -239,19 +238,7 @@ pub fn scene_of(src: &mut Source, t: Option<u64>, trail: u64) -> Result<Scene, R
             .last_tick()
             .ok_or_else(|| refuse(404, "no tick recorded yet"))?,
     };
-    let first = t.saturating_sub(trail);
-    let mut trails: Vec<Vec<[f64; 2]>> = Vec::new();
-    for k in first..t {
-        let rec = src.load(k).map_err(|e| refuse(500, e))?;
-        trails.resize(rec.truth.len(), Vec::new());
-        for (i, r) in rec.truth.iter().enumerate() {
-            if r.alive == 1 {
-                trails[i].push([r.x, r.y]);
-            }
-        }
-    }
-    let rec = src.load(t).map_err(|e| refuse(500, e))?;
-    Ok(Scene::new(t, &rec.truth, radius, trails))
+    Scene::recorded(src, t, trail).map_err(|e| refuse(500, e))
 }
 
 fn in_range(src: &Source, t: u64) -> Result<u64, Refusal> {
