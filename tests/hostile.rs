@@ -302,7 +302,7 @@ fn no_file_of_a_run_is_writable_by_another_user() {
         let written = String::from_utf8_lossy(&o.stdout);
         assert!(written.trim().is_empty(), "nobody could write: {written}");
     } else {
-        eprintln!("not root: the check as another user is skipped");
+        panic!("not root: the check as another user needs root (CI runs as root)");
     }
     assert_eq!(sup.stop(Signal::SIGTERM).code(), Some(130));
     assert_nothing_left(sup.pid());

@@ -4,6 +4,7 @@ use crate::common::*;
 use std::path::Path;
 use std::process::Command;
 use std::time::{Duration, Instant};
+use supervisor::observe::scene::{GROUND, LINK, PALETTE};
 
 fn s(p: &Path) -> &str {
     p.to_str().unwrap()
@@ -222,11 +223,17 @@ struct Tmux {
 }
 
 impl Tmux {
-    fn available() -> bool {
-        Command::new("tmux")
+    /// Fails the test when tmux is missing (`.ci/provision` installs it): a watch test
+    /// never passes without having watched.
+    fn require() {
+        let ok = Command::new("tmux")
             .arg("-V")
             .output()
-            .is_ok_and(|o| o.status.success())
+            .is_ok_and(|o| o.status.success());
+        assert!(
+            ok,
+            "tmux is not installed (bash .ci/provision, or apt-get install tmux)"
+        );
     }
 
     fn new(name: &str) -> Self {
@@ -261,6 +268,11 @@ impl Tmux {
 
     fn screen(&self) -> String {
         stdout(&self.cmd(&["capture-pane", "-p", "-t", "w"]))
+    }
+
+    /// The screen with its colours, as escape sequences.
+    fn colours(&self) -> String {
+        stdout(&self.cmd(&["capture-pane", "-p", "-e", "-t", "w"]))
     }
 
     fn keys(&self, keys: &[&str]) {
@@ -331,10 +343,7 @@ impl Drop for Tmux {
 
 #[test]
 fn watch_in_tmux_plays_pauses_steps_seeks_and_quits() {
-    if !Tmux::available() {
-        eprintln!("SKIPPED watch_in_tmux_plays_pauses_steps_seeks_and_quits: tmux is not installed (apt-get install -y tmux)");
-        return;
-    }
+    Tmux::require();
     let dir = scratch("watch-tmux");
     let f = dir.join("run.swarm");
     let o = run(&[
@@ -361,6 +370,17 @@ fn watch_in_tmux_plays_pauses_steps_seeks_and_quits() {
     let t2 = tm.wait_tick("the tick advances", |t| t > t1 + 5);
     assert!(tm.screen().contains("playing"), "{}", tm.screen());
     assert!(tm.screen().contains("alive 12/12"), "{}", tm.screen());
+    // The robots of the first sub-swarm in its colour, on the white ground, as the browser
+    // and the video draw them (24-bit colour, which tmux keeps).
+    let rgb = |c: [u8; 3]| format!("{};{};{}", c[0], c[1], c[2]);
+    let colours = tm.colours();
+    for (what, code) in [
+        ("sub-swarm 0", format!("38;2;{}", rgb(PALETTE[0]))),
+        ("ground", format!("48;2;{}", rgb(GROUND))),
+        ("links", format!("38;2;{}", rgb(LINK))),
+    ] {
+        assert!(colours.contains(&code), "{what} ({code}):\n{colours}");
+    }
     tm.keys(&["Space"]);
     let paused = tm.wait_tick("paused", |t| t >= t2 && tm.screen().contains("paused"));
     std::thread::sleep(Duration::from_millis(400));
@@ -382,10 +402,7 @@ fn watch_in_tmux_plays_pauses_steps_seeks_and_quits() {
 
 #[test]
 fn watch_in_tmux_follows_a_running_run_by_its_folder() {
-    if !Tmux::available() {
-        eprintln!("SKIPPED watch_in_tmux_follows_a_running_run_by_its_folder: tmux is not installed (apt-get install -y tmux)");
-        return;
-    }
+    Tmux::require();
     let dir = scratch("watch-live");
     let d = dir.join("live");
     let mut sup = Running::long_run(8, &["--record", s(&d.join("recording.swarm"))], &d);
@@ -419,10 +436,7 @@ fn exited(pid: u32) -> bool {
 
 #[test]
 fn watch_ends_when_its_terminal_goes_away() {
-    if !Tmux::available() {
-        eprintln!("SKIPPED watch_ends_when_its_terminal_goes_away: tmux is not installed (apt-get install -y tmux)");
-        return;
-    }
+    Tmux::require();
     let dir = scratch("watch-hangup");
     let f = dir.join("run.swarm");
     let o = run(&[
@@ -464,10 +478,7 @@ fn watch_ends_when_its_terminal_goes_away() {
 
 #[test]
 fn run_watch_prints_progress_after_q_and_ends_interrupted_when_its_terminal_goes_away() {
-    if !Tmux::available() {
-        eprintln!("SKIPPED run_watch_prints_progress_after_q_and_ends_interrupted_when_its_terminal_goes_away: tmux is not installed (apt-get install -y tmux)");
-        return;
-    }
+    Tmux::require();
     let dir = scratch("run-watch-hangup");
     let d = dir.join("live");
     let tm = Tmux::new("run-watch");
@@ -550,7 +561,8 @@ fn bad_record_paths_and_garbage_recordings_exit_2_and_write_nothing() {
     let mut r = Running::start(&["replay", s(&fifo), "--out", s(&dir.join("replayed"))]);
     assert_eq!(r.wait().code(), Some(2), "replay of a FIFO");
     // In a terminal too, garbage is refused before the view opens.
-    if Tmux::available() {
+    Tmux::require();
+    {
         let tm = Tmux::new("garbage");
         tm.start(&format!(
             "{} watch --recording {}; echo exit=$?; sleep 60",

@@ -5,8 +5,11 @@
 //! robots within `r`, trails, and one marker per robot (a triangle pointing along its
 //! heading) coloured by its sub-swarm, grey when dead. Sub-swarms are numbered by their
 //! smallest robot id, so a group keeps its colour while it keeps that robot. A viewer
-//! maps the scene to its pixels with a [`Camera`] and draws the items in order; it decides
-//! nothing about the swarm itself.
+//! maps the scene to its pixels with a [`Camera`] fitted to the scene's bounds padded by
+//! [`PAD`] and draws the items in order — trails (in their robot's colour, [`faded`]),
+//! links, markers; it decides nothing about the swarm itself. The viewers: the browser
+//! (`view/assets/view.js`), the video (`view::draw`) and the terminal
+//! (`observe::watch::view`, whose camera counts Braille dots instead of pixels).
 
 use super::metrics::component_labels;
 use super::record::Source;
@@ -26,12 +29,23 @@ pub const PALETTE: [[u8; 3]; 10] = [
     [0xbc, 0xbd, 0x22],
     [0x17, 0xbe, 0xcf],
 ];
+/// The ground the scene is drawn on.
+pub const GROUND: [u8; 3] = [0xff, 0xff, 0xff];
 /// Dead robots.
 pub const DEAD: [u8; 3] = [0xb0, 0xb0, 0xb0];
 /// Links between robots within `r`.
 pub const LINK: [u8; 3] = [0xc8, 0xd0, 0xd8];
 /// A marker's length, world units.
 pub const MARKER: f64 = 0.22;
+/// Padding around the swarm in a fitted camera, world units.
+pub const PAD: f64 = 0.6;
+/// Ticks of trail a viewer shows unless told otherwise.
+pub const TRAIL: u64 = 20;
+
+/// A trail's colour: its robot's, two thirds of the way to white.
+pub fn faded(c: [u8; 3]) -> [u8; 3] {
+    c.map(|v| ((u16::from(v) + 2 * 255) / 3) as u8)
+}
 
 /// One robot as drawn.
 #[derive(Clone, Debug, PartialEq, Serialize)]

@@ -19,6 +19,7 @@ pub mod view;
 use crate::observe::metrics::{centroid, compute, TickMetrics};
 use crate::observe::record::Source;
 use crate::observe::record::RUN_RECORDING;
+use crate::observe::scene::{Scene, TRAIL};
 use crate::usage::UsageError;
 use anyhow::{bail, Result};
 use clap::Args;
@@ -30,7 +31,7 @@ use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
-use view::{Bounds, Mode, ViewState};
+use view::{Mode, ViewState};
 
 /// `supervisor watch` flags.
 #[derive(Args, Debug)]
@@ -353,7 +354,6 @@ pub struct App {
     pos: f64,
     shown: Option<u64>,
     view: ViewState,
-    bounds: Option<Bounds>,
     rates: VecDeque<(u64, u64)>,
     start: Option<Option<(f64, f64)>>,
 }
@@ -377,7 +377,6 @@ impl App {
                 speed,
                 ..Default::default()
             },
-            bounds: None,
             rates: VecDeque::new(),
             start: None,
         }
@@ -434,14 +433,19 @@ impl App {
             .scenario()
             .map_or((1.0, 1), |s| (s.radius, s.alpha));
         let start = self.start.flatten();
-        let (tick, wall_ns, truth) = match self.source.load(t) {
-            Ok(r) => (r.header.tick, r.wall_ns, r.truth.clone()),
+        // The scene first: it loads the trail's ticks up to `t`, so `t` is then cached.
+        let scene = Scene::recorded(&mut self.source, t, TRAIL);
+        let (scene, tick, wall_ns, m) = match scene.and_then(|sc| {
+            let r = self.source.load(t)?;
+            let m = compute(r.header.tick, &r.truth, radius, alpha, start);
+            Ok((sc, r.header.tick, r.wall_ns, m))
+        }) {
+            Ok(v) => v,
             Err(e) => {
                 self.view.status = format!("tick {t}: {e}");
                 return;
             }
         };
-        let m = compute(tick, &truth, radius, alpha, start);
         match self.rates.back() {
             Some(&(bt, _)) if bt < tick => {}
             _ => self.rates.clear(),
@@ -458,20 +462,9 @@ impl App {
         } else {
             None
         };
-        if let Some(bb) = Bounds::around(&truth, radius * 0.5) {
-            let refit = match &self.bounds {
-                None => true,
-                Some(b) => !b.contains(&bb) || bb.area() < 0.2 * b.area(),
-            };
-            if refit {
-                self.bounds = Bounds::around(&truth, radius * 1.5);
-            }
-        }
-        self.view.truth = truth;
+        self.view.scene = Some(scene);
         self.view.tick = Some(tick);
         self.view.metrics = Some(m);
-        self.view.radius = radius;
-        self.view.bounds = self.bounds;
         self.shown = Some(tick);
     }
 

@@ -2,12 +2,11 @@
 //! browser view uses (`assets/view.js` follows the same list): white ground, trails,
 //! links, markers, title line.
 
-use crate::observe::scene::{Camera, Scene, LINK};
+pub use crate::observe::scene::PAD;
+use crate::observe::scene::{faded, Camera, Scene, GROUND, LINK};
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
-/// Padding around the swarm in the fitted camera, world units.
-pub const PAD: f64 = 0.6;
 /// Height of the title line, pixels.
 pub const TITLE_PX: u32 = 28;
 /// A marker is drawn at least this long, pixels: its corners are scaled about the robot
@@ -50,12 +49,11 @@ where
         let (a, b) = camera.to_px(x, y);
         (a.round() as i32, b.round() as i32)
     };
-    area.fill(&WHITE).map_err(e)?;
+    area.fill(&rgb(GROUND)).map_err(e)?;
     for (i, t) in scene.trails.iter().enumerate() {
         let colour = scene.robots.get(i).map_or(LINK, |r| r.colour);
-        let faded = colour.map(|c| ((u16::from(c) + 2 * 255) / 3) as u8);
         let pts: Vec<(i32, i32)> = t.iter().map(|p| px(p[0], p[1])).collect();
-        area.draw(&PathElement::new(pts, rgb(faded).stroke_width(2)))
+        area.draw(&PathElement::new(pts, rgb(faded(colour)).stroke_width(2)))
             .map_err(e)?;
     }
     for [a, b] in &scene.links {
@@ -90,4 +88,37 @@ where
     ))
     .map_err(e)?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::observe::scene::{MARKER, TRAIL};
+
+    #[test]
+    fn the_page_draws_with_the_constants_the_video_and_the_terminal_use() {
+        let js = include_str!("assets/view.js");
+        for (name, v) in [
+            ("PAD", PAD.to_string()),
+            ("TITLE_PX", TITLE_PX.to_string()),
+            ("TRAIL", TRAIL.to_string()),
+            ("MARKER", MARKER.to_string()),
+            ("MIN_MARKER_PX", MIN_MARKER_PX.to_string()),
+        ] {
+            assert!(
+                js.contains(&format!("{name} = {v}")),
+                "view.js: {name} = {v}"
+            );
+        }
+        let [r, g, b] = LINK;
+        assert!(
+            js.contains(&format!("'#{r:02x}{g:02x}{b:02x}'")),
+            "view.js: links"
+        );
+        assert!(
+            js.contains("Math.floor((v + 2 * 255) / 3)"),
+            "view.js: faded"
+        );
+        assert_eq!(faded([0, 255, 30]), [170, 255, 180]);
+    }
 }

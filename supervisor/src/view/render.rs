@@ -40,7 +40,7 @@ pub struct RenderArgs {
     #[arg(long, value_name = "K", default_value_t = 1)]
     pub every: u64,
     /// Ticks of trail behind each robot [default: 20].
-    #[arg(long, value_name = "T", default_value_t = 20)]
+    #[arg(long, value_name = "T", default_value_t = crate::observe::scene::TRAIL)]
     pub trail: u64,
 }
 

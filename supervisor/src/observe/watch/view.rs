@@ -1,73 +1,26 @@
-//! Drawing one frame of the live view from a [`ViewState`]: pure, so it can be tested on
+//! Drawing one frame of the terminal view from a [`ViewState`]: pure, so it can be tested on
 //! ratatui's `TestBackend`.
 //!
 //! Screen layout: two status lines (tick, play mode, rates; alive, connected, sub-swarms,
 //! distance), the map in a box, a line of recent events, and a line of keys and legend.
 //!
-//! The map shows the world rectangle [`ViewState::bounds`] (or the robots' bounding box)
-//! at equal scale on both axes, centred, on the Braille grid of the box's inside (2 × 4
-//! dots a cell, about square dots). Links between live robots within the radius are
-//! Braille lines; each robot is one cell, at [`cell`]: an arrow by heading octant (→ East,
-//! ↑ North, ...), coloured by state, or `×` when dead.
+//! The map draws the tick's [`Scene`], the display list the browser view and the video draw,
+//! through a [`CellCamera`]: the scene's [`Camera`] fitted to the scene's bounds padded by
+//! [`PAD`], as theirs is, but over the Braille dots of the box's inside (2 × 4 dots a cell,
+//! about square) instead of pixels. On their white [`GROUND`], in the scene's order:
+//! trails in their robot's colour [`faded`], links in [`LINK`] (Braille lines), then each
+//! robot as one bold cell: an arrow by heading octant (→ East, ↑ North, ...) in its
+//! sub-swarm's colour, or `×` in [`DEAD`] grey when dead. A cell holds one robot: the dead
+//! are drawn first, so a live robot that shares a cell with a dead one shows.
 
 use crate::observe::metrics::TickMetrics;
+use crate::observe::scene::{faded, Camera, Scene, DEAD, GROUND, LINK, PAD};
 use ratatui::layout::{Constraint, Layout, Rect};
 use ratatui::style::{Color, Modifier, Style};
 use ratatui::text::{Line, Span};
 use ratatui::widgets::canvas::{Canvas, Line as CanvasLine};
 use ratatui::widgets::{Block, Borders, Paragraph};
 use ratatui::Frame;
-use shared::geometry::{distance, within_radius};
-use shared::wire::{RobotState, RobotTruth};
-
-/// A world rectangle.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Bounds {
-    /// Left.
-    pub x0: f64,
-    /// Right.
-    pub x1: f64,
-    /// Bottom.
-    pub y0: f64,
-    /// Top.
-    pub y1: f64,
-}
-
-impl Bounds {
-    /// The robots' bounding box padded by `pad` on every side (`None` without robots).
-    pub fn around(truth: &[RobotTruth], pad: f64) -> Option<Self> {
-        let mut it = truth.iter().filter(|r| r.x.is_finite() && r.y.is_finite());
-        let f = it.next()?;
-        let mut b = Bounds {
-            x0: f.x,
-            x1: f.x,
-            y0: f.y,
-            y1: f.y,
-        };
-        for r in it {
-            b.x0 = b.x0.min(r.x);
-            b.x1 = b.x1.max(r.x);
-            b.y0 = b.y0.min(r.y);
-            b.y1 = b.y1.max(r.y);
-        }
-        Some(Bounds {
-            x0: b.x0 - pad,
-            x1: b.x1 + pad,
-            y0: b.y0 - pad,
-            y1: b.y1 + pad,
-        })
-    }
-
-    /// Whether `inner` lies inside.
-    pub fn contains(&self, inner: &Bounds) -> bool {
-        inner.x0 >= self.x0 && inner.x1 <= self.x1 && inner.y0 >= self.y0 && inner.y1 <= self.y1
-    }
-
-    /// Width × height.
-    pub fn area(&self) -> f64 {
-        (self.x1 - self.x0) * (self.y1 - self.y0)
-    }
-}
 
 /// Play mode.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -91,10 +44,8 @@ pub struct ViewState {
     pub last_tick: Option<u64>,
     /// Steps the run was asked for.
     pub steps: u64,
-    /// The robots at the tick shown.
-    pub truth: Vec<RobotTruth>,
-    /// Connectivity radius.
-    pub radius: f64,
+    /// The scene of the tick shown.
+    pub scene: Option<Scene>,
     /// Metrics of the tick shown.
     pub metrics: Option<TickMetrics>,
     /// Play mode.
@@ -107,8 +58,6 @@ pub struct ViewState {
     pub status: String,
     /// Recent events, newest last.
     pub events: Vec<String>,
-    /// World rectangle to show; `None`: the robots' bounding box.
-    pub bounds: Option<Bounds>,
 }
 
 impl Default for ViewState {
@@ -118,47 +67,64 @@ impl Default for ViewState {
             tick: None,
             last_tick: None,
             steps: 0,
-            truth: vec![],
-            radius: 1.0,
+            scene: None,
             metrics: None,
             mode: Mode::Paused,
             speed: 30.0,
             run_rate: None,
             status: String::new(),
             events: vec![],
-            bounds: None,
         }
     }
 }
 
-/// The part of the world a map area shows: `bounds` at equal scale, centred.
+/// A character-cell camera: the scene's [`Camera`] with Braille dots for pixels (x right,
+/// y down, dot 0 at the area's top-left), and the cell each dot lies in.
 #[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Viewport {
-    /// Left edge (world x of the first dot column).
-    pub left: f64,
-    /// Right edge (world x of the last dot column).
-    pub right: f64,
-    /// Bottom edge.
-    pub bottom: f64,
-    /// Top edge.
-    pub top: f64,
+pub struct CellCamera {
+    /// World → dots.
+    pub camera: Camera,
+    /// The cells drawn on.
+    pub area: Rect,
 }
 
-impl Viewport {
-    /// Fits `b` into `area` (cells), keeping world units square on the Braille dots.
-    pub fn fit(b: &Bounds, area: Rect) -> Self {
-        let (dw, dh) = dots(area);
-        let (cx, cy) = ((b.x0 + b.x1) / 2.0, (b.y0 + b.y1) / 2.0);
-        let span_x = (b.x1 - b.x0).max(1e-9);
-        let span_y = (b.y1 - b.y0).max(1e-9);
-        let s = (span_x / dw).max(span_y / dh);
-        let s = if s.is_finite() && s > 0.0 { s } else { 1.0 };
-        Viewport {
-            left: cx - s * dw / 2.0,
-            right: cx + s * dw / 2.0,
-            bottom: cy - s * dh / 2.0,
-            top: cy + s * dh / 2.0,
+impl CellCamera {
+    /// The camera that fits `bounds` (`[x0, y0, x1, y1]`, padded by [`PAD`]) into `area`,
+    /// centred, with equal scale on both axes; `None` for an empty area or a bounds box
+    /// that is not finite.
+    pub fn fit(bounds: [f64; 4], area: Rect) -> Option<Self> {
+        if area.width == 0 || area.height == 0 || !bounds.iter().all(|b| b.is_finite()) {
+            return None;
         }
+        let (dw, dh) = dots(area);
+        let camera = Camera::fit(bounds, PAD, dw, dh);
+        (camera.scale.is_finite() && camera.scale > 0.0).then_some(Self { camera, area })
+    }
+
+    /// The world rectangle the dot grid spans, `([left, right], [bottom, top])`: the bounds
+    /// that make ratatui's canvas put a point on the same dot as [`CellCamera::cell`].
+    pub fn canvas_bounds(&self) -> ([f64; 2], [f64; 2]) {
+        let (dw, dh) = dots(self.area);
+        let c = &self.camera;
+        (
+            [-c.ox / c.scale, (dw - c.ox) / c.scale],
+            [(c.oy - dh) / c.scale, c.oy / c.scale],
+        )
+    }
+
+    /// The cell (column, row) that world point `(x, y)` falls in, if inside: the Braille
+    /// dot nearest to it (as the canvas draws lines), then that dot's cell.
+    pub fn cell(&self, x: f64, y: f64) -> Option<(u16, u16)> {
+        let (dw, dh) = dots(self.area);
+        let (px, py) = self.camera.to_px(x, y);
+        // The canvas's own test, on its bounds: a hair of rounding either side is inside.
+        let eps = 1e-9 * dw.max(dh);
+        if !(px >= -eps && px <= dw + eps && py >= -eps && py <= dh + eps) {
+            return None;
+        }
+        let col = ((px.max(0.0).round() as u32) / 2).min(u32::from(self.area.width) - 1) as u16;
+        let row = ((py.max(0.0).round() as u32) / 4).min(u32::from(self.area.height) - 1) as u16;
+        Some((self.area.x + col, self.area.y + row))
     }
 }
 
@@ -170,28 +136,6 @@ fn dots(area: Rect) -> (f64, f64) {
     )
 }
 
-/// The cell (column, row) that world point `(x, y)` falls in, if inside the viewport: the
-/// Braille dot nearest to it (as the canvas draws lines), then that dot's cell.
-pub fn cell(vp: &Viewport, area: Rect, x: f64, y: f64) -> Option<(u16, u16)> {
-    if area.width == 0 || area.height == 0 {
-        return None;
-    }
-    if !(x >= vp.left && x <= vp.right && y >= vp.bottom && y <= vp.top) {
-        return None;
-    }
-    let (dw, dh) = dots(area);
-    let w = vp.right - vp.left;
-    let h = vp.top - vp.bottom;
-    if w <= 0.0 || h <= 0.0 {
-        return None;
-    }
-    let px = ((x - vp.left) * dw / w).round() as u32;
-    let py = ((vp.top - y) * dh / h).round() as u32;
-    let col = (px / 2).min(u32::from(area.width) - 1) as u16;
-    let row = (py / 4).min(u32::from(area.height) - 1) as u16;
-    Some((area.x + col, area.y + row))
-}
-
 /// The arrow for a heading (radians, East 0, counter-clockwise), by octant.
 pub fn arrow(heading: f64) -> char {
     const A: [char; 8] = ['→', '↗', '↑', '↖', '←', '↙', '↓', '↘'];
@@ -200,49 +144,13 @@ pub fn arrow(heading: f64) -> char {
     A[o.rem_euclid(8) as usize]
 }
 
-/// The colour of a state byte.
-pub fn state_color(state: u8) -> Color {
-    match RobotState::from_u8(state) {
-        Some(RobotState::Forward) => Color::Green,
-        Some(RobotState::Coherence) => Color::Yellow,
-        Some(RobotState::Avoidance) => Color::Red,
-        Some(RobotState::BridgeAvoidance) => Color::Magenta,
-        None => Color::White,
-    }
+/// A scene colour as a terminal colour (24-bit).
+pub fn rgb(c: [u8; 3]) -> Color {
+    Color::Rgb(c[0], c[1], c[2])
 }
 
-/// The colour of dead robots.
-pub const DEAD: Color = Color::DarkGray;
 /// The glyph of dead robots.
 pub const DEAD_GLYPH: &str = "×";
-
-/// Links of the radius graph: pairs of live robots within `r`.
-pub fn links(truth: &[RobotTruth], r: f64) -> Vec<(usize, usize)> {
-    let reach = radio_medium::reach::Reach::build(
-        truth
-            .iter()
-            .enumerate()
-            .filter(|(_, t)| t.alive == 1 && t.x.is_finite() && t.y.is_finite())
-            .map(|(i, t)| (i as u32, t.x, t.y)),
-        r,
-    );
-    let mut out = vec![];
-    for (i, t) in truth.iter().enumerate() {
-        if t.alive != 1 || !t.x.is_finite() || !t.y.is_finite() {
-            continue;
-        }
-        reach.within(t.x, t.y, r, |j| {
-            let j = j as usize;
-            if j > i
-                && j < truth.len()
-                && within_radius(distance(t.x, t.y, truth[j].x, truth[j].y), r)
-            {
-                out.push((i, j));
-            }
-        });
-    }
-    out
-}
 
 fn fmt_rate(r: f64) -> String {
     if r >= 100.0 {
@@ -252,7 +160,7 @@ fn fmt_rate(r: f64) -> String {
     }
 }
 
-/// The three parts of the screen below the status lines: map box, events line, keys line.
+/// The parts of the screen: two status lines, map box, events line, keys line.
 pub fn layout(area: Rect) -> [Rect; 5] {
     let [a, b, map, ev, keys] = Layout::vertical([
         Constraint::Length(1),
@@ -263,6 +171,65 @@ pub fn layout(area: Rect) -> [Rect; 5] {
     ])
     .areas(area);
     [a, b, map, ev, keys]
+}
+
+/// Draws `scene` into `area` of `frame` (see the module header).
+pub fn draw_scene(frame: &mut Frame, scene: &Scene, area: Rect) {
+    let Some(cam) = CellCamera::fit(scene.bounds, area) else {
+        return;
+    };
+    let (xb, yb) = cam.canvas_bounds();
+    frame.render_widget(
+        Canvas::default()
+            .background_color(rgb(GROUND))
+            .x_bounds(xb)
+            .y_bounds(yb)
+            .paint(|ctx| {
+                for (i, t) in scene.trails.iter().enumerate() {
+                    let colour = scene.robots.get(i).map_or(LINK, |r| r.colour);
+                    for w in t.windows(2) {
+                        ctx.draw(&CanvasLine {
+                            x1: w[0][0],
+                            y1: w[0][1],
+                            x2: w[1][0],
+                            y2: w[1][1],
+                            color: rgb(faded(colour)),
+                        });
+                    }
+                }
+                for &[a, b] in &scene.links {
+                    let (Some(p), Some(q)) =
+                        (scene.robots.get(a as usize), scene.robots.get(b as usize))
+                    else {
+                        continue;
+                    };
+                    ctx.draw(&CanvasLine {
+                        x1: p.x,
+                        y1: p.y,
+                        x2: q.x,
+                        y2: q.y,
+                        color: rgb(LINK),
+                    });
+                }
+            }),
+        area,
+    );
+    let buf = frame.buffer_mut();
+    for pass in [false, true] {
+        for m in scene.robots.iter().filter(|m| m.alive == pass) {
+            let Some(pos) = cam.cell(m.x, m.y) else {
+                continue;
+            };
+            if let Some(c) = buf.cell_mut(pos) {
+                if m.alive {
+                    c.set_char(arrow(m.heading));
+                } else {
+                    c.set_symbol(DEAD_GLYPH);
+                }
+                c.set_fg(rgb(m.colour)).modifier.insert(Modifier::BOLD);
+            }
+        }
+    }
 }
 
 /// Draws one frame.
@@ -289,13 +256,14 @@ pub fn render(frame: &mut Frame, st: &ViewState) {
         l1,
     );
     let m = st.metrics.unwrap_or_default();
-    let dead = st.truth.iter().filter(|r| r.alive != 1).count();
+    let robots = st.scene.as_ref().map_or(&[][..], |s| &s.robots[..]);
+    let dead = robots.iter().filter(|r| !r.alive).count();
     frame.render_widget(
         Paragraph::new(Line::from(vec![
             Span::raw(format!(
                 "alive {}/{}  connected {}  sub-swarms {}  distance {:.3}  dead {dead}   ",
                 m.alive,
-                st.truth.len(),
+                robots.len(),
                 m.connected,
                 m.subswarms,
                 m.distance
@@ -309,46 +277,8 @@ pub fn render(frame: &mut Frame, st: &ViewState) {
         .title(format!(" {} ", st.source));
     let inner = block.inner(map);
     frame.render_widget(block, map);
-    let bounds = st
-        .bounds
-        .or_else(|| Bounds::around(&st.truth, st.radius * 0.5));
-    if let (Some(b), true) = (bounds, inner.width > 0 && inner.height > 0) {
-        let vp = Viewport::fit(&b, inner);
-        let pairs = links(&st.truth, st.radius);
-        let truth = &st.truth;
-        frame.render_widget(
-            Canvas::default()
-                .x_bounds([vp.left, vp.right])
-                .y_bounds([vp.bottom, vp.top])
-                .paint(|ctx| {
-                    for &(i, j) in &pairs {
-                        ctx.draw(&CanvasLine {
-                            x1: truth[i].x,
-                            y1: truth[i].y,
-                            x2: truth[j].x,
-                            y2: truth[j].y,
-                            color: Color::DarkGray,
-                        });
-                    }
-                }),
-            inner,
-        );
-        let buf = frame.buffer_mut();
-        // Dead first, so the living are drawn over them.
-        for pass in [false, true] {
-            for r in st.truth.iter().filter(|r| (r.alive == 1) == pass) {
-                let Some(pos) = cell(&vp, inner, r.x, r.y) else {
-                    continue;
-                };
-                if let Some(c) = buf.cell_mut(pos) {
-                    if pass {
-                        c.set_char(arrow(r.heading)).set_fg(state_color(r.state));
-                    } else {
-                        c.set_symbol(DEAD_GLYPH).set_fg(DEAD);
-                    }
-                }
-            }
-        }
+    if let Some(scene) = &st.scene {
+        draw_scene(frame, scene, inner);
     }
     let events = if st.events.is_empty() {
         "events: none".to_string()
@@ -356,37 +286,42 @@ pub fn render(frame: &mut Frame, st: &ViewState) {
         format!("events: {}", st.events.join(" · "))
     };
     frame.render_widget(Paragraph::new(events), ev);
-    let mut legend = vec![Span::raw(
-        "space play/pause  ←/→ step  home/end  +/- seek  </> speed  q quit   ",
-    )];
-    for (name, c) in [
-        ("forward", Color::Green),
-        ("coherence", Color::Yellow),
-        ("avoidance", Color::Red),
-        ("bridge", Color::Magenta),
-    ] {
-        legend.push(Span::styled(format!("→ {name} "), Style::default().fg(c)));
-    }
-    legend.push(Span::styled("× dead", Style::default().fg(DEAD)));
+    let legend = vec![
+        Span::raw("space play/pause  ←/→ step  home/end  +/- seek  </> speed  q quit   "),
+        Span::raw("→ colour: sub-swarm  "),
+        Span::styled(
+            format!("{DEAD_GLYPH} dead  "),
+            Style::default().fg(rgb(DEAD)),
+        ),
+        Span::styled("⠤ links", Style::default().fg(rgb(LINK))),
+    ];
     frame.render_widget(Paragraph::new(Line::from(legend)), keys);
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::observe::scene::PALETTE;
     use ratatui::backend::TestBackend;
     use ratatui::Terminal;
+    use shared::wire::RobotTruth;
     use std::f64::consts::PI;
 
-    fn robot(x: f64, y: f64, heading: f64, state: u8, alive: u8) -> RobotTruth {
+    fn robot(x: f64, y: f64, heading: f64, alive: u8) -> RobotTruth {
         RobotTruth {
             x,
             y,
             heading,
-            state,
+            state: 0,
             alive,
             _pad: [0; 6],
         }
+    }
+
+    fn draw(st: &ViewState) -> ratatui::buffer::Buffer {
+        let mut term = Terminal::new(TestBackend::new(40, 20)).unwrap();
+        term.draw(|f| render(f, st)).unwrap();
+        term.backend().buffer().clone()
     }
 
     #[test]
@@ -400,53 +335,60 @@ mod tests {
         assert_eq!(arrow(f64::NAN), '→');
     }
 
+    /// The world of the cell tests: robots at the corners of 0.6..74.4 × 0.6..54.4, so
+    /// that with the padding the box is 0..75 × 0..55. A 40 × 20 terminal has rows 0-1
+    /// status, the map box rows 2-17 (inside: columns 1-38, rows 3-16, i.e. 38 × 14 cells
+    /// = 75 × 55 dot spans), row 18 events, row 19 keys: one world unit per dot, so world
+    /// (x, y) is dot (round(x), round(55 - y)) and cell (1 + round(x) / 2,
+    /// 3 + round(55 - y) / 4).
+    fn corners(mut more: Vec<RobotTruth>) -> Vec<RobotTruth> {
+        let mut t = vec![robot(0.6, 0.6, 0.0, 1), robot(74.4, 54.4, PI / 2.0, 1)];
+        t.append(&mut more);
+        t
+    }
+
     #[test]
-    fn a_hand_made_world_is_drawn_at_the_expected_cells() {
-        // 40 × 20 terminal: rows 0-1 status, the map box rows 2-17 (inside: columns 1-38,
-        // rows 3-16, i.e. 38 × 14 cells = 75 × 55 dot spans), row 18 events, row 19 keys.
-        // Bounds 0..75 × 0..55 fit exactly: one world unit per dot, so world (x, y) is dot
-        // (round(x), round(55 - y)) and cell (1 + round(x) / 2, 3 + round(55 - y) / 4).
+    fn a_hand_made_scene_is_drawn_at_the_expected_cells_in_its_sub_swarm_colours() {
+        let truth = corners(vec![
+            robot(37.5, 27.5, PI, 1),             // ← dot (38, 28) → cell (20, 10)
+            robot(10.0, 40.0, 5.0 * PI / 4.0, 1), // ↙ dot (10, 15) → cell (6, 6)
+            robot(60.0, 12.0, 7.0 * PI / 4.0, 0), // × dead: dot (60, 43) → cell (31, 13)
+            robot(61.0, 12.0, 0.0, 1),            // → alive: dot (61, 43), the same cell
+        ]);
+        let scene = Scene::new(7, &truth, 1.5, vec![]);
         let st = ViewState {
             source: "test".into(),
             tick: Some(7),
             last_tick: Some(9),
             steps: 9,
-            truth: vec![
-                robot(0.0, 0.0, 0.0, 0, 1),              // → green, bottom-left corner
-                robot(75.0, 55.0, PI / 2.0, 1, 1),       // ↑ yellow, top-right corner
-                robot(37.5, 27.5, PI, 2, 1),             // ← red: dot (38, 28) → cell (20, 10)
-                robot(10.0, 40.0, 5.0 * PI / 4.0, 3, 1), // ↙ magenta: dot (10, 15) → (6, 6)
-                robot(60.0, 12.0, 7.0 * PI / 4.0, 0, 0), // × dead: dot (60, 43) → (31, 13)
-                robot(61.0, 12.0, 0.0, 0, 1),            // → alive: dot (61, 43) → the same cell
-            ],
-            radius: 1.5,
+            scene: Some(scene.clone()),
             metrics: Some(TickMetrics {
                 tick: 7,
                 alive: 5,
                 connected: 2,
-                subswarms: 4,
+                subswarms: 5,
                 ..Default::default()
-            }),
-            mode: Mode::Paused,
-            bounds: Some(Bounds {
-                x0: 0.0,
-                x1: 75.0,
-                y0: 0.0,
-                y1: 55.0,
             }),
             status: "complete".into(),
             ..Default::default()
         };
-        let mut term = Terminal::new(TestBackend::new(40, 20)).unwrap();
-        term.draw(|f| render(f, &st)).unwrap();
-        let buf = term.backend().buffer().clone();
+        let buf = draw(&st);
         let at = |x: u16, y: u16| (buf[(x, y)].symbol().to_string(), buf[(x, y)].fg);
-        assert_eq!(at(1, 16), ("→".into(), Color::Green));
-        assert_eq!(at(38, 3), ("↑".into(), Color::Yellow));
-        assert_eq!(at(20, 10), ("←".into(), Color::Red));
-        assert_eq!(at(6, 6), ("↙".into(), Color::Magenta));
+        // Each robot alone is its own sub-swarm, numbered by smallest id: the palette in
+        // order, the colours the browser and the video use.
+        let c = |g: usize| rgb(PALETTE[g]);
+        assert_eq!(at(1, 16), ("→".into(), c(0)));
+        assert_eq!(at(38, 3), ("↑".into(), c(1)));
+        assert_eq!(at(20, 10), ("←".into(), c(2)));
+        assert_eq!(at(6, 6), ("↙".into(), c(3)));
         // The live robot at x 61 shares the dead one's cell and is drawn over it.
-        assert_eq!(at(31, 13), ("→".into(), Color::Green));
+        assert_eq!(at(31, 13), ("→".into(), c(4)));
+        // On the scene's ground, inside the map box only.
+        assert_eq!(buf[(2, 4)].bg, rgb(GROUND));
+        assert_eq!(buf[(31, 13)].bg, rgb(GROUND));
+        assert_ne!(buf[(0, 0)].bg, rgb(GROUND));
+        let colours: Vec<Color> = scene.robots.iter().map(|m| rgb(m.colour)).collect();
+        assert_eq!(colours, [c(0), c(1), c(2), c(3), rgb(DEAD), c(4)]);
         let row = |y: u16| {
             (0..40)
                 .map(|x| buf[(x, y)].symbol().to_string())
@@ -455,76 +397,79 @@ mod tests {
         assert!(row(0).contains("tick 7 / 9"), "{}", row(0));
         assert!(row(0).contains("paused"), "{}", row(0));
         assert!(row(1).contains("alive 5/6"), "{}", row(1));
-        assert!(row(1).contains("sub-swarms 4"), "{}", row(1));
-        // The mapping agrees with the hand arithmetic.
-        let vp = Viewport::fit(&st.bounds.unwrap(), Rect::new(1, 3, 38, 14));
-        assert_eq!(
-            cell(&vp, Rect::new(1, 3, 38, 14), 60.0, 12.0),
-            Some((31, 13))
-        );
-        assert_eq!(cell(&vp, Rect::new(1, 3, 38, 14), 76.0, 12.0), None);
+        // The camera agrees with the hand arithmetic.
+        let cam = CellCamera::fit(scene.bounds, Rect::new(1, 3, 38, 14)).unwrap();
+        assert_eq!(cam.cell(60.0, 12.0), Some((31, 13)));
+        assert_eq!(cam.cell(76.0, 12.0), None);
+        let ([l, r], [b, t]) = cam.canvas_bounds();
+        for (got, want) in [(l, 0.0), (r, 75.0), (b, 0.0), (t, 55.0)] {
+            assert!((got - want).abs() < 1e-9, "{got} vs {want}");
+        }
 
-        // Alone, the dead robot shows as ×.
-        let mut st2 = st.clone();
-        st2.truth.pop();
-        term.draw(|f| render(f, &st2)).unwrap();
-        let buf = term.backend().buffer();
+        // Alone, the dead robot shows as a grey ×.
+        let mut alone = truth.clone();
+        alone.pop();
+        let st2 = ViewState {
+            scene: Some(Scene::new(7, &alone, 1.5, vec![])),
+            ..st
+        };
+        let buf = draw(&st2);
         assert_eq!(buf[(31, 13)].symbol(), "×");
-        assert_eq!(buf[(31, 13)].fg, DEAD);
+        assert_eq!(buf[(31, 13)].fg, rgb(DEAD));
+    }
+
+    fn braille(buf: &ratatui::buffer::Buffer, x: u16, y: u16) -> bool {
+        let c = buf[(x, y)].symbol().chars().next().unwrap();
+        ('\u{2801}'..='\u{28ff}').contains(&c)
     }
 
     #[test]
-    fn links_join_robots_within_the_radius_as_braille_between_them() {
-        // Two robots 20 units apart on one row, radius 25: the cells between them hold
-        // Braille dots; a third robot far away is not linked.
+    fn links_and_trails_are_braille_in_the_scene_s_colours() {
+        // Robots 2 and 3, 20 units apart on the row of y 27 within radius 25, are linked:
+        // dot row 28 → cell row 10; x 10 → column 6, x 30 → column 16. Robot 2 has a trail
+        // along y 47 (dot row 8 → cell row 5) from x 10 to x 30.
+        let truth = corners(vec![robot(10.0, 27.0, 0.0, 1), robot(30.0, 27.0, PI, 1)]);
+        let mut trails = vec![vec![]; 4];
+        trails[2] = vec![[10.0, 47.0], [20.0, 47.0], [30.0, 47.0]];
+        let scene = Scene::new(3, &truth, 25.0, trails);
+        assert!(scene.links.contains(&[2, 3]), "{:?}", scene.links);
+        let colour = scene.robots[2].colour;
         let st = ViewState {
-            truth: vec![
-                robot(10.0, 27.0, 0.0, 0, 1),
-                robot(30.0, 27.0, PI, 0, 1),
-                robot(70.0, 50.0, 0.0, 0, 1),
-            ],
-            radius: 25.0,
-            bounds: Some(Bounds {
-                x0: 0.0,
-                x1: 75.0,
-                y0: 0.0,
-                y1: 55.0,
-            }),
+            scene: Some(scene),
             ..Default::default()
         };
-        assert_eq!(links(&st.truth, st.radius), vec![(0, 1)]);
-        let mut term = Terminal::new(TestBackend::new(40, 20)).unwrap();
-        term.draw(|f| render(f, &st)).unwrap();
-        let buf = term.backend().buffer();
-        // Row of y 27: dot 28 → cell row 3 + 7 = 10; x 10 → col 6, x 30 → col 16.
+        let buf = draw(&st);
         assert_eq!(buf[(6, 10)].symbol(), "→");
         assert_eq!(buf[(16, 10)].symbol(), "←");
         for x in 8..15 {
-            let c = buf[(x, 10)].symbol().chars().next().unwrap();
-            assert!(('\u{2800}'..='\u{28ff}').contains(&c), "cell {x}: {c:?}");
+            assert!(braille(&buf, x, 10), "link, cell {x}: {:?}", buf[(x, 10)]);
+            assert_eq!(buf[(x, 10)].fg, rgb(LINK), "cell {x}");
+            assert!(braille(&buf, x, 5), "trail, cell {x}: {:?}", buf[(x, 5)]);
+            assert_eq!(buf[(x, 5)].fg, rgb(faded(colour)), "cell {x}");
         }
     }
 
     #[test]
-    fn fitting_keeps_the_scale_equal_and_the_bounds_inside() {
+    fn the_fit_keeps_the_scale_equal_and_the_padded_bounds_inside() {
         let area = Rect::new(0, 0, 50, 10);
-        let b = Bounds {
-            x0: -3.0,
-            x1: 5.0,
-            y0: 1.0,
-            y1: 2.0,
-        };
-        let vp = Viewport::fit(&b, area);
+        let b = [-3.0, 1.0, 5.0, 2.0];
+        let cam = CellCamera::fit(b, area).unwrap();
+        let ([l, r], [bot, top]) = cam.canvas_bounds();
         let (dw, dh) = dots(area);
-        let sx = (vp.right - vp.left) / dw;
-        let sy = (vp.top - vp.bottom) / dh;
-        assert!((sx - sy).abs() < 1e-12);
-        assert!(vp.left <= b.x0 && vp.right >= b.x1 && vp.bottom <= b.y0 && vp.top >= b.y1);
-        // Degenerate: one robot, empty area.
-        let one = Bounds::around(&[robot(1.0, 1.0, 0.0, 0, 1)], 0.0).unwrap();
-        let vp = Viewport::fit(&one, area);
-        assert!(cell(&vp, area, 1.0, 1.0).is_some());
-        assert!(cell(&vp, Rect::new(0, 0, 0, 0), 1.0, 1.0).is_none());
-        assert!(Bounds::around(&[], 1.0).is_none());
+        assert!(
+            ((r - l) / dw - (top - bot) / dh).abs() < 1e-12,
+            "equal scale"
+        );
+        let e = 1e-9;
+        assert!(l <= b[0] - PAD + e && r >= b[2] + PAD - e, "{l} {r}");
+        assert!(
+            bot <= b[1] - PAD + e && top >= b[3] + PAD - e,
+            "{bot} {top}"
+        );
+        // Degenerate: one robot, an empty area, bounds that are not finite.
+        let cam = CellCamera::fit([1.0, 1.0, 1.0, 1.0], area).unwrap();
+        assert!(cam.cell(1.0, 1.0).is_some());
+        assert!(CellCamera::fit([1.0; 4], Rect::new(0, 0, 0, 0)).is_none());
+        assert!(CellCamera::fit([f64::NAN, 0.0, 1.0, 1.0], area).is_none());
     }
 }
