@@ -562,3 +562,64 @@ fn render_writes_a_gif_whose_frames_are_the_scenes_of_the_chosen_ticks() {
     assert_eq!(missing.status.code(), Some(2));
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn render_writes_an_mp4_through_ffmpeg_whose_frames_are_the_scenes_of_the_chosen_ticks() {
+    let dir = scratch("render-mp4");
+    let rec = recorded_run(&dir, "r1", "80");
+    let mp4 = dir.join("r1.mp4");
+    let o = run(&[
+        "render",
+        rec.to_str().unwrap(),
+        "--out",
+        mp4.to_str().unwrap(),
+        "--from",
+        "20",
+        "--to",
+        "80",
+        "--every",
+        "20",
+        "--size",
+        "400x300",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    // Read back by ffmpeg's own prober: one H.264 stream, 400 × 300, ticks 20-80.
+    let probe = Command::new("ffprobe")
+        .args(["-v", "error", "-count_frames", "-select_streams", "v:0"])
+        .args([
+            "-show_entries",
+            "stream=codec_name,width,height,nb_read_frames",
+        ])
+        .args(["-of", "csv=p=0"])
+        .arg(&mp4)
+        .output()
+        .expect("ffprobe (Debian's ffmpeg; .ci/provision installs it)");
+    assert!(probe.status.success(), "{probe:?}");
+    assert_eq!(
+        String::from_utf8_lossy(&probe.stdout).trim(),
+        "h264,400,300,4"
+    );
+    // The last frame (tick 80) decoded to RGB: the robots in their sub-swarms' colours
+    // where the scene puts them (the nearest palette colour, so compression does not count).
+    let raw = Command::new("ffmpeg")
+        .args(["-v", "error", "-i"])
+        .arg(&mp4)
+        .args(["-vf", "select=eq(n\\,3)", "-frames:v", "1"])
+        .args(["-f", "rawvideo", "-pix_fmt", "rgba", "-"])
+        .output()
+        .unwrap();
+    assert!(raw.status.success(), "{raw:?}");
+    assert_eq!(raw.stdout.len(), 400 * 300 * 4);
+    let mut src = Source::new(&rec);
+    src.poll(Duration::from_secs(5));
+    let scene = scene_of(&mut src, Some(80), 20).unwrap();
+    let cam = camera_for(&scene, 400, 300);
+    let v = serde_json::to_value(&scene).unwrap();
+    let img = (400u32, 300u32, raw.stdout);
+    let (share, _) = markers_found(&v, |x, y| {
+        let (px, py) = cam.to_px(x, y);
+        pixel(&img, px, py)
+    });
+    assert!(share >= 0.9, "only {share:.2} of the robots drawn in place");
+    let _ = std::fs::remove_dir_all(&dir);
+}
