@@ -4,6 +4,7 @@
 mod algorithms;
 mod coherence;
 mod common;
+mod docs;
 mod faults;
 mod hostile;
 mod hosts;
