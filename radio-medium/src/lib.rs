@@ -27,6 +27,7 @@ pub mod cpus;
 pub mod fatal;
 pub mod process;
 pub mod reach;
+pub mod run_group;
 pub mod sensor;
 mod world;
 

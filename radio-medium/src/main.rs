@@ -95,8 +95,15 @@ fn main() -> ExitCode {
         run(&args.prefix, input)
     };
     if orphaned(args.parent_pid) {
-        // The supervisor is gone and cannot clean up: wait for the robots (they die with
-        // it) and remove the run's files ourselves.
+        // The supervisor is gone and cannot clean up: end the run's cgroup (robots and
+        // whatever they started; we step out of it first), wait for the robots (they die
+        // with it anyway) and remove the run's files ourselves.
+        if let Some(group) = radio_medium::run_group::RunCgroup::from_env() {
+            if group.leave().is_ok() {
+                group.kill(Duration::from_secs(5));
+                group.remove();
+            }
+        }
         let start = Instant::now();
         while any_robot_alive(&args.prefix) && start.elapsed() < Duration::from_secs(5) {
             std::thread::sleep(Duration::from_millis(10));

@@ -2,8 +2,8 @@
 //! `robot-agent-python` the Python door as well. They differ only in their [`Builder`],
 //! so that the plain one refers to nothing of libpython and the loader never maps it.
 
-use crate::process::{run, write_traceback, ControllerFailed, Exit, CONTROLLER_ERROR_EXIT};
-use crate::{Builder, ControllerConfig};
+use crate::process::{run, traceback_text, ControllerFailed, Exit, CONTROLLER_ERROR_EXIT};
+use crate::{Builder, ControllerConfig, Readable};
 use anyhow::Context;
 use clap::{CommandFactory, FromArgMatches, Parser};
 use std::process::ExitCode;
@@ -21,15 +21,18 @@ struct Args {
     /// The supervisor's pid: the robot exits when its parent is no longer this process.
     #[arg(long)]
     parent_pid: Option<u32>,
-    /// Where a controller's traceback goes (`robot-<id>.traceback`); stderr without it.
+    /// The run's log folder. Unused by the robot itself: its box lets it open no file, so
+    /// a traceback goes to stderr (its log), and the supervisor keeps it in
+    /// `robot-<id>.traceback` there. Accepted for the callers that still pass it.
     #[arg(long)]
     log_dir: Option<std::path::PathBuf>,
 }
 
-/// The robot binary `name`, with controllers made by `build`: parses the arguments,
-/// runs the robot, and says how it ended as an exit code (2: bad arguments, 3: orphaned,
-/// [`CONTROLLER_ERROR_EXIT`]: the controller raised, 1: any other failure).
-pub fn main(name: &'static str, build: Builder) -> ExitCode {
+/// The robot binary `name`, with controllers made by `build` that may read what
+/// `readable` says in their box: parses the arguments, runs the robot, and says how it
+/// ended as an exit code (2: bad arguments, 3: orphaned, [`CONTROLLER_ERROR_EXIT`]: the
+/// controller raised, 1: any other failure).
+pub fn main(name: &'static str, build: Builder, readable: Readable) -> ExitCode {
     tracing_subscriber::fmt()
         .with_env_filter(tracing_subscriber::EnvFilter::from_default_env())
         .with_writer(std::io::stderr)
@@ -57,22 +60,17 @@ pub fn main(name: &'static str, build: Builder) -> ExitCode {
             return ExitCode::from(2);
         }
     };
-    match run(&args.prefix, &cfg, args.parent_pid, build) {
+    match run(name, &args.prefix, &cfg, args.parent_pid, build, readable) {
         Ok(Exit::Stopped | Exit::Signalled) => ExitCode::SUCCESS,
         Ok(Exit::Orphaned) => ExitCode::from(3),
         Err(e) => match e.downcast_ref::<ControllerFailed>() {
             Some(failed) => {
-                let kept = match &args.log_dir {
-                    Some(dir) => match write_traceback(dir, cfg.id, failed) {
-                        Ok(p) => format!("traceback in {}", p.display()),
-                        Err(w) => format!(
-                            "cannot write the traceback ({w}):\n{}",
-                            failed.error.traceback
-                        ),
-                    },
-                    None => failed.error.traceback.clone(),
-                };
-                eprintln!("{name} {}: {failed}; the robot stops; {kept}", cfg.id);
+                // One write, so that nothing the controller printed lands inside it.
+                eprint!(
+                    "{name} {}: {failed}; the robot stops; its traceback:\n{}",
+                    cfg.id,
+                    traceback_text(cfg.id, failed)
+                );
                 ExitCode::from(CONTROLLER_ERROR_EXIT)
             }
             None => {

@@ -17,6 +17,7 @@
 //!   controller copies every frame it sees.
 //! - [`Senses`]: what a controller reads — a frame, or the in-process engine's view of
 //!   the medium's buffers ([`Controller::try_step_senses`]), so that no frame is filled.
+//! - [`sandbox`]: the box a robot process enters before its controller's first line.
 //! - [`process`]: the robot process loop over iceoryx2, and [`cli`] its command line,
 //!   shared by the two robot binaries: `robot-agent` (Rust controllers; it never loads
 //!   libpython, ~1.2 MiB less private memory per robot) and `robot-agent-python`.
@@ -27,6 +28,7 @@ pub mod controller;
 pub mod port;
 pub mod process;
 pub mod python;
+pub mod sandbox;
 pub mod senses;
 
 pub use controller::{build, build_rust, PYTHON_BINARY};
@@ -36,6 +38,15 @@ use shared::wire::{Action, Frame};
 
 /// Makes the controller a configuration names: what a robot binary can run.
 pub type Builder = fn(&ControllerConfig) -> Result<Box<dyn Controller>, ControllerError>;
+
+/// What the controller a configuration names may read inside its box (see [`sandbox`]):
+/// nothing for a Rust one, [`python::readable`] for a Python one.
+pub type Readable = fn(&ControllerConfig) -> Vec<std::path::PathBuf>;
+
+/// The [`Readable`] of controllers that read no file.
+pub fn reads_nothing(_: &ControllerConfig) -> Vec<std::path::PathBuf> {
+    Vec::new()
+}
 
 /// A robot controller, in the spirit of ARGoS's `CCI_Controller`: sensors in, actuators
 /// out, nothing else.

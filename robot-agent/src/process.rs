@@ -27,8 +27,8 @@
 pub mod async_loop;
 
 use crate::port::{FrameSample, RobotPort};
-use crate::{Builder, ControllerConfig, ControllerError, Recall, StepError};
-use anyhow::{bail, Result};
+use crate::{sandbox, Builder, ControllerConfig, ControllerError, Readable, Recall, StepError};
+use anyhow::{bail, Context, Result};
 use shared::ipc;
 use shared::scenario::Timing;
 use shared::wire::{Action, Frame, RobotState};
@@ -57,6 +57,37 @@ pub fn traceback_path(log_dir: &Path, id: u32) -> PathBuf {
     log_dir.join(format!("robot-{id}.traceback"))
 }
 
+/// The first words of a traceback block of robot `id`, as [`traceback_text`] writes it.
+pub fn traceback_marker(id: u32) -> String {
+    format!("robot {id}: controller error ")
+}
+
+/// `failed`'s traceback for robot `id` as a block whose first line starts with
+/// [`traceback_marker`] and whose last line is the exception's last line.
+pub fn traceback_text(id: u32, failed: &ControllerFailed) -> String {
+    let tb = failed.error.traceback.trim_end();
+    let mut text = format!("{}{}\n{tb}\n", traceback_marker(id), at(failed.tick));
+    if !tb.ends_with(failed.error.last_line.as_str()) {
+        text.push_str(&failed.error.last_line);
+        text.push('\n');
+    }
+    text
+}
+
+/// Appends `text` (a [`traceback_text`]) to robot `id`'s traceback file in `log_dir`
+/// (created if needed).
+pub fn append_traceback(log_dir: &Path, id: u32, text: &str) -> std::io::Result<PathBuf> {
+    use std::io::Write;
+    std::fs::create_dir_all(log_dir)?;
+    let path = traceback_path(log_dir, id);
+    std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(&path)?
+        .write_all(text.as_bytes())?;
+    Ok(path)
+}
+
 /// Appends `failed`'s traceback for robot `id` to its file in `log_dir` (created if
 /// needed); the file's last line is then the exception's last line.
 pub fn write_traceback(
@@ -64,23 +95,14 @@ pub fn write_traceback(
     id: u32,
     failed: &ControllerFailed,
 ) -> std::io::Result<PathBuf> {
-    use std::io::Write;
-    std::fs::create_dir_all(log_dir)?;
-    let path = traceback_path(log_dir, id);
-    let mut f = std::fs::OpenOptions::new()
-        .create(true)
-        .append(true)
-        .open(&path)?;
-    let tb = failed.error.traceback.trim_end();
-    write!(
-        f,
-        "robot {id}: controller error {}\n{tb}\n",
-        at(failed.tick)
-    )?;
-    if !tb.ends_with(failed.error.last_line.as_str()) {
-        writeln!(f, "{}", failed.error.last_line)?;
-    }
-    Ok(path)
+    append_traceback(log_dir, id, &traceback_text(id, failed))
+}
+
+static NAME: std::sync::OnceLock<&'static str> = std::sync::OnceLock::new();
+
+/// The robot binary's name, for its messages.
+pub fn binary_name() -> &'static str {
+    NAME.get().copied().unwrap_or("robot-agent")
 }
 
 /// Runs the controller's `step` on one frame: the action to send. An answer that is not an
@@ -96,8 +118,10 @@ pub(crate) fn decide(
         Err(StepError::Garbage(why)) => {
             if !std::mem::replace(warned, true) {
                 eprintln!(
-                    "robot-agent {}: tick {}: {why}; the answer is dropped (and every such one after it)",
-                    frame.robot, frame.tick
+                    "{} {}: tick {}: {why}; the answer is dropped (and every such one after it)",
+                    binary_name(),
+                    frame.robot,
+                    frame.tick
                 );
             }
             Ok(Action::new(
@@ -160,14 +184,18 @@ pub(crate) fn monotonic_ns() -> u64 {
     })
 }
 
-/// Runs robot `cfg.id` in the run with iceoryx2 prefix `prefix`, its controller made by
-/// `build`.
+/// Runs robot `cfg.id` of binary `name` in the run with iceoryx2 prefix `prefix`, its
+/// controller made by `build` once the robot is in its box ([`crate::sandbox`]), which
+/// lets the controller read what `readable` names.
 pub fn run(
+    name: &'static str,
     prefix: &str,
     cfg: &ControllerConfig,
     parent: Option<u32>,
     build: Builder,
+    readable: Readable,
 ) -> Result<Exit> {
+    let _ = NAME.set(name);
     if cfg.id >= cfg.robots {
         bail!(
             "--config: id {} is outside the fleet 0..{}",
@@ -178,6 +206,19 @@ pub fn run(
     let port = RobotPort::open(prefix, cfg.id, cfg.robots)?;
     // Installs the signal handler before anyone can signal us.
     ipc::catch_termination();
+    // Everything is open: from here on the process can open nothing, so neither can its
+    // controller, which is built (a Python file imported) only inside the box.
+    let policy = sandbox::Policy {
+        read: readable(cfg),
+        processes: cfg.processes,
+    };
+    let entered = sandbox::enter(&policy).context("entering the robot's box")?;
+    if entered.landlock != landlock::RulesetStatus::FullyEnforced {
+        eprintln!(
+            "{name} {}: this kernel enforces Landlock {:?}: the box's file rules hold only in part",
+            cfg.id, entered.landlock
+        );
+    }
 
     let timing = *port.frames.timing();
     let clock = timing.clock;

@@ -46,6 +46,10 @@ pub struct ControllerConfig {
     pub lone_turn: LoneTurn,
     /// Control input, if any.
     pub control: Option<ControlInput>,
+    /// Whether the controller may start processes in its box (the scenario's
+    /// `robot_processes`).
+    #[serde(default)]
+    pub processes: bool,
 }
 
 impl ControllerConfig {
@@ -69,6 +73,7 @@ impl ControllerConfig {
             follow_priority: scenario.follow_priority,
             lone_turn: scenario.lone_turn,
             control: scenario.control,
+            processes: scenario.robot_processes,
         }
     }
 }

@@ -679,6 +679,10 @@ pub struct Scenario {
     pub out: Option<PathBuf>,
     /// Write `poses.csv`. Default false.
     pub poses: bool,
+    /// Whether a robot's controller may start processes (fork, exec) inside its box.
+    /// Default false: every robot process enters a box that refuses them (see
+    /// `docs/robots.md`).
+    pub robot_processes: bool,
     /// Faults to inject. Default none.
     pub faults: crate::faults::FaultSchedule,
     /// Robots run on other machines (`[[hosts]]`); the rest stay local. Default none.
@@ -848,6 +852,7 @@ impl Default for Scenario {
             placement: Placement::default(),
             out: None,
             poses: false,
+            robot_processes: false,
             faults: crate::faults::FaultSchedule::default(),
             hosts: Vec::new(),
             secret_file: None,
@@ -1735,6 +1740,7 @@ mod tests {
             "robots_per_port_worker",
             "out",
             "poses",
+            "robot_processes",
             "bogus",
         ];
         const ASYNC: &[&str] = &[

@@ -144,6 +144,7 @@ pub(crate) fn config(id: u32, algorithm: Algorithm) -> ControllerConfig {
         follow_priority: shared::scenario::FollowPriority::Chain,
         lone_turn: shared::scenario::LoneTurn::Keep,
         control: None,
+        processes: false,
     }
 }
 

@@ -167,6 +167,30 @@ fn construct<'py>(
         .map_err(|e| load_error(py, &e))
 }
 
+/// What a Python controller may read in its robot's box: its own folder and the
+/// interpreter's import path (the standard library, site packages). Starts the
+/// interpreter (before the box: its start-up reads files the box would refuse); a
+/// configuration that names no Python controller reads nothing.
+pub fn readable(cfg: &ControllerConfig) -> Vec<std::path::PathBuf> {
+    let shared::scenario::Algorithm::Python(spec) = &cfg.algorithm else {
+        return Vec::new();
+    };
+    let own = std::path::PathBuf::from(absolute(spec));
+    let mut paths: Vec<std::path::PathBuf> = own.parent().map(Into::into).into_iter().collect();
+    Python::attach(|py| {
+        let listed = py
+            .import("sys")
+            .and_then(|sys| sys.getattr("path"))
+            .and_then(|p| p.extract::<Vec<String>>());
+        // The interpreter's own files: loaded before the box, readable after it.
+        if swarm(py).is_ok() {
+            paths.extend(listed.unwrap_or_default().into_iter().map(Into::into));
+        }
+    });
+    paths.retain(|p| p.is_absolute());
+    paths
+}
+
 /// One robot's Python controller.
 pub struct PythonRobot {
     id: u32,

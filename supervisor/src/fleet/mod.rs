@@ -1,8 +1,8 @@
 //! **fleet** — the iceoryx2 transport: starting one `radio-medium` and N `robot-agent`
 //! processes ([`multiprocess`]), watching and reaping them ([`process`]), the one process that maps the run's shared
 //! memory ([`relay`]), their CPUs
-//! ([`affinity`]), what the machine must have for them ([`limits`]) and the faults
-//! injected into them ([`faults`]). It feeds the run's
+//! ([`affinity`]), what the machine must have for them ([`limits`]), the robots' output
+//! ([`logs`]) and the faults injected into them ([`faults`]). It feeds the run's
 //! [`TickSink`](crate::observe::sink::TickSink) and logs to its
 //! [`EventLog`](crate::observe::events::EventLog).
 //!
@@ -11,6 +11,7 @@
 pub mod affinity;
 pub mod faults;
 pub mod limits;
+pub mod logs;
 pub mod multiprocess;
 pub mod process;
 pub mod relay;

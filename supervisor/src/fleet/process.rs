@@ -4,9 +4,21 @@
 //! only the supervisor, which then tears the run down in order. Each child also asks the
 //! kernel to signal it when the supervisor dies (`PR_SET_PDEATHSIG`): robots get SIGKILL,
 //! the medium SIGTERM so that it can remove the run's files. Every child is reaped.
+//!
+//! Every child also joins the run's [`RunGroup`] before it runs a line of its own: the
+//! run's cgroup where one can be made (see `radio_medium::run_group`), so that whatever a
+//! robot starts dies with the run; elsewhere the supervisor is a child subreaper, so
+//! that such processes become its children and are ended with the run. A robot is
+//! started by [`robot_command`], the one place that says how (the host agent's robots
+//! too): its box is its own business (it enters it at start-up), its output goes to its
+//! log ([`crate::fleet::logs`]).
 
+use crate::fleet::logs::RobotLogs;
 use nix::sys::signal::{kill, Signal};
 use nix::unistd::Pid;
+use radio_medium::run_group::RunCgroup;
+use shared::controller_config::ControllerConfig;
+use std::os::fd::AsRawFd;
 use std::os::unix::process::CommandExt;
 use std::path::Path;
 use std::process::{Child, Command, ExitStatus, Stdio};
@@ -22,6 +34,141 @@ pub fn child_command(bin: &Path, prefix: &str) -> Command {
     c.process_group(0);
     c.stdin(Stdio::null());
     c
+}
+
+/// A command for robot `cfg.id` of the run with `prefix`, binary `bin`: in the run's
+/// group, its output to its log in `logs` (to nothing without one).
+pub fn robot_command(
+    bin: &Path,
+    prefix: &str,
+    cfg: &ControllerConfig,
+    group: &RunGroup,
+    logs: Option<&RobotLogs>,
+) -> anyhow::Result<Command> {
+    let mut c = child_command(bin, prefix);
+    c.arg("--config").arg(serde_json::to_string(cfg)?);
+    match logs {
+        Some(logs) => {
+            let out = logs.pipe_for(cfg.id)?;
+            c.stdout(Stdio::from(out.try_clone()?))
+                .stderr(Stdio::from(out))
+                .arg("--log-dir")
+                .arg(logs.dir());
+        }
+        None => {
+            c.stdout(Stdio::null()).stderr(Stdio::null());
+        }
+    }
+    group.enrol(&mut c);
+    Ok(c)
+}
+
+/// What every process of a run belongs to, so that they all end together.
+#[derive(Debug)]
+pub struct RunGroup {
+    /// The run's prefix, in every child's environment (as [`RUN_ENV`]): how the orphans
+    /// of this run are told from another's without a cgroup.
+    prefix: String,
+    /// The run's cgroup and its `cgroup.procs`, open for the children to join.
+    cgroup: Option<(RunCgroup, std::fs::File)>,
+    /// Why there is none.
+    pub fallback: Option<String>,
+}
+
+impl RunGroup {
+    /// The group of the run with `prefix`: its cgroup, or else the supervisor becomes a
+    /// child subreaper (what a child starts becomes ours when the child dies).
+    pub fn create(prefix: &str) -> Self {
+        let made = RunCgroup::create(prefix).and_then(|g| {
+            let procs = g.procs().map_err(|e| format!("{}: {e}", g.path().display()));
+            match procs {
+                Ok(p) => Ok((g, p)),
+                Err(e) => {
+                    g.remove();
+                    Err(e)
+                }
+            }
+        });
+        match made {
+            Ok(g) => Self {
+                prefix: prefix.into(),
+                cgroup: Some(g),
+                fallback: None,
+            },
+            Err(why) => {
+                tracing::info!("no cgroup for the run ({why}): process groups and a subreaper");
+                let _ = nix::sys::prctl::set_child_subreaper(true);
+                Self {
+                    prefix: prefix.into(),
+                    cgroup: None,
+                    fallback: Some(why),
+                }
+            }
+        }
+    }
+
+    /// The run's cgroup, if it has one.
+    pub fn cgroup(&self) -> Option<&RunCgroup> {
+        self.cgroup.as_ref().map(|(g, _)| g)
+    }
+
+    /// Makes `c`'s process join the group before it runs (and tells it the cgroup).
+    pub fn enrol(&self, c: &mut Command) {
+        c.env(RUN_ENV, &self.prefix);
+        let Some((g, procs)) = &self.cgroup else {
+            return;
+        };
+        c.env(radio_medium::run_group::ENV, g.path());
+        let fd = procs.as_raw_fd();
+        // SAFETY: between fork and exec only `write(2)` runs, on a descriptor this process
+        // holds open for the whole run.
+        unsafe {
+            c.pre_exec(move || {
+                let procs = std::os::fd::BorrowedFd::borrow_raw(fd);
+                nix::unistd::write(procs, b"0")
+                    .map(|_| ())
+                    .map_err(std::io::Error::from)
+            });
+        }
+    }
+
+    /// Ends every process left in the group: `cgroup.kill` and the cgroup removed; without
+    /// one, the orphans that came to us (SIGKILLed and reaped).
+    pub fn end(&self) {
+        match self.cgroup() {
+            Some(g) => g.remove(),
+            None => reap_orphans(&self.prefix),
+        }
+    }
+}
+
+/// The variable naming the run in the environment of each of its processes.
+pub const RUN_ENV: &str = "SWARM_RUN";
+
+/// Kills and reaps this process's children of run `prefix` (by their environment) that
+/// no [`Tracked`] holds any more: once every tracked child is reaped, only orphans of
+/// the run's children can be left.
+fn reap_orphans(prefix: &str) {
+    let mark = format!("{RUN_ENV}={prefix}");
+    let children = std::fs::read_dir("/proc/self/task")
+        .into_iter()
+        .flatten()
+        .flatten()
+        .filter_map(|t| std::fs::read_to_string(t.path().join("children")).ok())
+        .flat_map(|t| {
+            t.split_whitespace()
+                .filter_map(|p| p.parse::<i32>().ok())
+                .collect::<Vec<_>>()
+        });
+    let of_run = |pid: i32| {
+        std::fs::read(format!("/proc/{pid}/environ"))
+            .is_ok_and(|e| e.split(|&b| b == 0).any(|v| v == mark.as_bytes()))
+    };
+    for pid in children.filter(|&p| of_run(p)) {
+        let pid = Pid::from_raw(pid);
+        let _ = kill(pid, Signal::SIGKILL);
+        let _ = nix::sys::wait::waitpid(pid, None);
+    }
 }
 
 /// A child process and its last known status.

@@ -156,6 +156,10 @@ pub struct RunArgs {
     /// Also write poses.csv (every robot's true pose at every tick).
     #[arg(long)]
     pub poses: bool,
+    /// Let robot controllers start processes inside their box (fork, exec); refused by
+    /// default (see docs/robots.md).
+    #[arg(long)]
+    pub robot_processes: bool,
     /// Record the run to FILE as it happens (replay it with `supervisor replay FILE`).
     #[arg(long, value_name = "FILE")]
     pub record: Option<PathBuf>,
@@ -351,6 +355,7 @@ impl RunArgs {
             s.out = self.out.clone();
         }
         s.poses |= self.poses;
+        s.robot_processes |= self.robot_processes;
         if let Some(v) = self.timing {
             s.timing = v;
         }

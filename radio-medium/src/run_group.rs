@@ -1,0 +1,180 @@
+//! The run's cgroup: every process of a run, and whatever they start, in one cgroup v2
+//! that `cgroup.kill` ends at once.
+//!
+//! The supervisor makes `<cgroup v2 mount><its own cgroup>/<run prefix>` (the mount is
+//! read from `/proc/self/mountinfo`: `/sys/fs/cgroup` on a pure v2 machine,
+//! `/sys/fs/cgroup/unified` on a hybrid one) and each child joins it between `fork` and
+//! `exec`, so a process a controller forks, even one that calls `setsid` and ignores
+//! SIGTERM, is in it too. The run ends with `cgroup.kill`; a medium that outlives its
+//! supervisor (SIGKILLed) leaves the cgroup and kills it before it removes the run's
+//! files; the next run kills and removes any cgroup whose owner is gone. Where no cgroup
+//! can be made (no v2 mount, no right to write one), the supervisor falls back to one
+//! process group for the run and becomes a child subreaper (see the supervisor's
+//! `fleet::process`).
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+/// The environment variable that names the run's cgroup to the medium.
+pub const ENV: &str = "SWARM_RUN_CGROUP";
+
+/// One run's cgroup.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct RunCgroup {
+    path: PathBuf,
+}
+
+/// The mount point of the cgroup v2 hierarchy, from `mountinfo` text.
+fn v2_mount(mountinfo: &str) -> Option<PathBuf> {
+    mountinfo.lines().find_map(|l| {
+        let (left, right) = l.split_once(" - ")?;
+        (right.split_whitespace().next()? == "cgroup2")
+            .then(|| left.split_whitespace().nth(4).map(PathBuf::from))?
+    })
+}
+
+/// This process's cgroup v2 path (`0::<path>` in `/proc/self/cgroup`).
+fn own_v2_path(cgroup: &str) -> Option<String> {
+    cgroup
+        .lines()
+        .find_map(|l| l.strip_prefix("0::"))
+        .map(str::to_string)
+}
+
+/// The folder this process's run cgroups go in: its own cgroup v2.
+fn parent_dir() -> Result<PathBuf, String> {
+    let info = std::fs::read_to_string("/proc/self/mountinfo")
+        .map_err(|e| format!("/proc/self/mountinfo: {e}"))?;
+    let mount = v2_mount(&info).ok_or("no cgroup v2 hierarchy is mounted")?;
+    let own = std::fs::read_to_string("/proc/self/cgroup")
+        .ok()
+        .and_then(|t| own_v2_path(&t))
+        .ok_or("this process is in no cgroup v2")?;
+    Ok(mount.join(own.trim_start_matches('/')))
+}
+
+impl RunCgroup {
+    /// Makes the cgroup of the run with `prefix`, or says why it cannot.
+    pub fn create(prefix: &str) -> Result<Self, String> {
+        let dir = parent_dir()?;
+        sweep_stale(&dir);
+        let path = dir.join(prefix.trim_end_matches('_'));
+        std::fs::create_dir(&path).map_err(|e| format!("{}: {e}", path.display()))?;
+        Ok(Self { path })
+    }
+
+    /// The cgroup the supervisor named in [`ENV`], if it exists.
+    pub fn from_env() -> Option<Self> {
+        let path = PathBuf::from(std::env::var_os(ENV)?);
+        path.join("cgroup.procs").exists().then_some(Self { path })
+    }
+
+    /// Its folder.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// Its `cgroup.procs`, opened for writing (close-on-exec): writing `0` to it moves the
+    /// writer in, which a child does between `fork` and `exec`.
+    pub fn procs(&self) -> std::io::Result<std::fs::File> {
+        std::fs::OpenOptions::new()
+            .write(true)
+            .open(self.path.join("cgroup.procs"))
+    }
+
+    /// Moves this process out of the run's cgroup (into the one above), so that it can
+    /// end the run without ending itself.
+    pub fn leave(&self) -> std::io::Result<()> {
+        let parent = self.path.parent().unwrap_or(Path::new("/"));
+        std::fs::OpenOptions::new()
+            .write(true)
+            .open(parent.join("cgroup.procs"))?
+            .write_all(std::process::id().to_string().as_bytes())
+    }
+
+    /// Whether a process is still in it.
+    pub fn populated(&self) -> bool {
+        std::fs::read_to_string(self.path.join("cgroup.events")).map_or_else(
+            |_| self.pids().next().is_some(),
+            |t| t.lines().any(|l| l == "populated 1"),
+        )
+    }
+
+    fn pids(&self) -> impl Iterator<Item = i32> {
+        std::fs::read_to_string(self.path.join("cgroup.procs"))
+            .unwrap_or_default()
+            .lines()
+            .filter_map(|l| l.trim().parse().ok())
+            .collect::<Vec<i32>>()
+            .into_iter()
+    }
+
+    /// Kills every process in it (`cgroup.kill`; SIGKILL to each where the kernel has no
+    /// `cgroup.kill`) and waits up to `limit` for it to empty; whether it did.
+    pub fn kill(&self, limit: Duration) -> bool {
+        let killed = std::fs::OpenOptions::new()
+            .write(true)
+            .open(self.path.join("cgroup.kill"))
+            .and_then(|mut f| f.write_all(b"1"));
+        let start = Instant::now();
+        while self.populated() {
+            if killed.is_err() {
+                for pid in self.pids() {
+                    let _ = nix::sys::signal::kill(
+                        nix::unistd::Pid::from_raw(pid),
+                        nix::sys::signal::Signal::SIGKILL,
+                    );
+                }
+            }
+            if start.elapsed() > limit {
+                return false;
+            }
+            std::thread::sleep(Duration::from_millis(2));
+        }
+        true
+    }
+
+    /// Kills what is left and removes the cgroup.
+    pub fn remove(&self) {
+        if self.populated() {
+            self.kill(Duration::from_secs(5));
+        }
+        let _ = std::fs::remove_dir(&self.path);
+    }
+}
+
+/// Kills and removes the run cgroups in `dir` whose owner (the pid in the run prefix) is
+/// gone: what a SIGKILLed supervisor whose medium could not clean up left.
+fn sweep_stale(dir: &Path) {
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return;
+    };
+    for e in entries.flatten() {
+        let name = e.file_name().to_string_lossy().into_owned();
+        let Some(owner) = shared::ipc::prefix_owner(&name) else {
+            continue;
+        };
+        let alive = std::path::Path::new(&format!("/proc/{owner}")).exists();
+        if !alive {
+            RunCgroup { path: e.path() }.remove();
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_v2_mount_is_found_in_a_hybrid_and_a_pure_layout() {
+        let hybrid = "35 25 0:30 / /sys/fs/cgroup/cpu rw,relatime shared:10 - cgroup cgroup rw,cpu\n\
+                      40 25 0:35 / /sys/fs/cgroup/unified rw,relatime shared:15 - cgroup2 cgroup2 rw\n";
+        assert_eq!(v2_mount(hybrid), Some("/sys/fs/cgroup/unified".into()));
+        let pure = "30 23 0:26 / /sys/fs/cgroup rw,nosuid shared:4 - cgroup2 cgroup2 rw,nsdelegate\n";
+        assert_eq!(v2_mount(pure), Some("/sys/fs/cgroup".into()));
+        assert_eq!(v2_mount("1 2 0:1 / /proc rw - proc proc rw\n"), None);
+        assert_eq!(own_v2_path("4:memory:/x\n0::/user.slice/a.scope\n"), Some("/user.slice/a.scope".into()));
+        assert_eq!(own_v2_path("4:memory:/x\n"), None);
+    }
+}
