@@ -100,6 +100,36 @@ impl Running {
         Self::start(&args)
     }
 
+    /// Takes over a supervisor the test started itself, its run folder `out`.
+    pub fn adopt(child: Child, out: &Path) -> Self {
+        Self {
+            child,
+            out: Some(out.to_path_buf()),
+        }
+    }
+
+    /// Sends `sig`, waits for it to exit (watchdog: 60 s) and returns what it wrote on
+    /// its piped stdout and stderr.
+    pub fn stop_with_output(&mut self, sig: nix::sys::signal::Signal) -> Output {
+        fn drain(r: Option<impl std::io::Read + Send + 'static>) -> std::thread::JoinHandle<Vec<u8>> {
+            std::thread::spawn(move || {
+                let mut v = vec![];
+                if let Some(mut r) = r {
+                    let _ = r.read_to_end(&mut v);
+                }
+                v
+            })
+        }
+        let out = drain(self.child.stdout.take());
+        let err = drain(self.child.stderr.take());
+        let status = self.stop(sig);
+        Output {
+            status,
+            stdout: out.join().unwrap_or_default(),
+            stderr: err.join().unwrap_or_default(),
+        }
+    }
+
     /// Its pid.
     pub fn pid(&self) -> u32 {
         self.child.id()

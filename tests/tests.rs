@@ -12,6 +12,7 @@ mod lockstep;
 mod netns;
 mod python;
 mod record;
+mod robots;
 mod sweep;
 mod teardown;
 mod timing;

@@ -203,7 +203,9 @@ pub fn run(
             cfg.robots
         );
     }
-    let port = RobotPort::open(prefix, cfg.id, cfg.robots)?;
+    // Never dropped: its files cannot be removed from inside the box (iceoryx2 would log
+    // each failure); the medium removes a dead node's, the supervisor the run's.
+    let port = std::mem::ManuallyDrop::new(RobotPort::open(prefix, cfg.id, cfg.robots)?);
     // Installs the signal handler before anyone can signal us.
     ipc::catch_termination();
     // Everything is open: from here on the process can open nothing, so neither can its
