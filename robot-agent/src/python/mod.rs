@@ -191,6 +191,34 @@ pub fn readable(cfg: &ControllerConfig) -> Vec<std::path::PathBuf> {
     paths
 }
 
+/// Raises `KeyboardInterrupt` in every other thread running Python code in this
+/// process, at its next bytecode: what ends an in-process run whose controller never
+/// returns (the interpreter's own signal handling is off, and only its main thread would
+/// see one). A controller blocked in a C call sees it when the call returns.
+pub fn interrupt() {
+    Python::attach(|py| {
+        let frames = py.import("sys").and_then(|s| s.call_method0("_current_frames"));
+        let me = py
+            .import("threading")
+            .and_then(|t| t.call_method0("get_ident"))
+            .and_then(|i| i.extract::<u64>())
+            .ok();
+        let Ok(frames) = frames.and_then(|f| f.call_method0("keys")) else {
+            return;
+        };
+        let exc = py.get_type::<pyo3::exceptions::PyKeyboardInterrupt>();
+        for id in frames.try_iter().into_iter().flatten().flatten() {
+            let Ok(id) = id.extract::<u64>() else { continue };
+            if Some(id) != me {
+                // SAFETY: the GIL is held and `exc` is a live exception type.
+                unsafe {
+                    pyo3::ffi::PyThreadState_SetAsyncExc(id as std::ffi::c_long, exc.as_ptr());
+                }
+            }
+        }
+    });
+}
+
 /// One robot's Python controller.
 pub struct PythonRobot {
     id: u32,

@@ -10,7 +10,9 @@
 //! `logs/robot-<id>.traceback` and a `controller-error` event (and a `death`) logged. An
 //! answer that is not an action is dropped and counted as an invalid sample; the robot
 //! keeps its heading. There is no deadline in one process: a controller that never
-//! returns stops the run (use transport iceoryx2 for controllers you do not trust).
+//! returns holds the run (use transport iceoryx2 for controllers you do not trust), but
+//! Ctrl-C or SIGTERM still end it: a watcher raises `KeyboardInterrupt` in every thread
+//! running Python until the run loop sees the request and ends it `interrupted`.
 
 use crate::observe::events::{Event, EventKind, EventLog};
 use crate::observe::sink::{Ending, TickSink};
@@ -368,6 +370,36 @@ pub fn run_inproc(
     events: &mut EventLog,
 ) -> Result<Ending> {
     let started = Instant::now();
+    let done = AtomicBool::new(false);
+    std::thread::scope(|scope| {
+        if s.has_python() {
+            scope.spawn(|| interrupt_python_on_stop(stop, &done));
+        }
+        let ended = run_loop(s, initial, sink, stop, events, started);
+        done.store(true, Ordering::Relaxed);
+        ended
+    })
+}
+
+/// Until `done`: once `stop` is set, interrupts the Python controllers every 100 ms (a
+/// controller may catch one), so that a step that never returns ends.
+fn interrupt_python_on_stop(stop: &AtomicBool, done: &AtomicBool) {
+    while !done.load(Ordering::Relaxed) {
+        if stop.load(Ordering::Relaxed) {
+            robot_agent::python::interrupt();
+        }
+        std::thread::sleep(std::time::Duration::from_millis(100));
+    }
+}
+
+fn run_loop(
+    s: &Scenario,
+    initial: &[(f64, f64, f64)],
+    sink: &mut dyn TickSink,
+    stop: &AtomicBool,
+    events: &mut EventLog,
+    started: Instant,
+) -> Result<Ending> {
     let mut medium = Medium::new(MediumParams::from_scenario(s), initial_truth(initial));
     let (mut fleet, unbuilt) = Fleet::new(s);
     for (id, failed) in &unbuilt {
