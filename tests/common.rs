@@ -111,7 +111,9 @@ impl Running {
     /// Sends `sig`, waits for it to exit (watchdog: 60 s) and returns what it wrote on
     /// its piped stdout and stderr.
     pub fn stop_with_output(&mut self, sig: nix::sys::signal::Signal) -> Output {
-        fn drain(r: Option<impl std::io::Read + Send + 'static>) -> std::thread::JoinHandle<Vec<u8>> {
+        fn drain(
+            r: Option<impl std::io::Read + Send + 'static>,
+        ) -> std::thread::JoinHandle<Vec<u8>> {
             std::thread::spawn(move || {
                 let mut v = vec![];
                 if let Some(mut r) = r {

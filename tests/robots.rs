@@ -92,18 +92,26 @@ fn a_boxed_python_robot_opens_no_file_of_its_run_truncates_nothing_starts_nothin
         .into_iter()
         .map(|p| p.display().to_string())
         .collect();
-    assert!(targets.iter().any(|t| t.ends_with("doorbell")), "{targets:?}");
+    assert!(
+        targets.iter().any(|t| t.ends_with("doorbell")),
+        "{targets:?}"
+    );
     std::fs::write(dir.join("targets.txt"), targets.join("\n")).unwrap();
     eventually("robot 0 tried everything", Duration::from_secs(60), || {
         log(&out, 0).contains("HOSTILE done")
     });
-    eventually("robot 1 printed its 100 MB", Duration::from_secs(120), || {
-        log(&out, 1).contains("LAST LINE OF ROBOT 1")
-    });
+    eventually(
+        "robot 1 printed its 100 MB",
+        Duration::from_secs(120),
+        || log(&out, 1).contains("LAST LINE OF ROBOT 1"),
+    );
     sup.wait_for_rows(rows_so_far(&out.join("metrics.csv")) + 5);
     let output = sup.stop_with_output(Signal::SIGTERM);
     let tried = log(&out, 0);
-    let lines: Vec<&str> = tried.lines().filter(|l| l.starts_with("HOSTILE ")).collect();
+    let lines: Vec<&str> = tried
+        .lines()
+        .filter(|l| l.starts_with("HOSTILE "))
+        .collect();
     assert!(lines.len() >= 2 * targets.len() + 6, "{lines:#?}");
     for l in &lines[..lines.len() - 1] {
         assert!(l.contains(": refused "), "the box let this through: {l}");
@@ -112,13 +120,25 @@ fn a_boxed_python_robot_opens_no_file_of_its_run_truncates_nothing_starts_nothin
     let s = summary(&out);
     assert_eq!(s["reason"], "interrupted", "{s}");
     let alive = csv_rows(&out.join("metrics.csv"));
-    assert_eq!(&alive.last().unwrap()[1], "3", "every robot alive at the end");
+    assert_eq!(
+        &alive.last().unwrap()[1],
+        "3",
+        "every robot alive at the end"
+    );
     // 100 MB printed: the log keeps a bounded tail; the terminal got none of it.
     let printed = log(&out, 1);
-    assert!(printed.len() as u64 <= supervisor::fleet::logs::LOG_LIMIT, "{}", printed.len());
+    assert!(
+        printed.len() as u64 <= supervisor::fleet::logs::LOG_LIMIT,
+        "{}",
+        printed.len()
+    );
     assert!(printed.starts_with("[… "), "the cut is said");
     assert!(printed.trim_end().ends_with("LAST LINE OF ROBOT 1"));
-    assert!(output.stdout.len() < 10_000, "{} bytes on stdout", output.stdout.len());
+    assert!(
+        output.stdout.len() < 10_000,
+        "{} bytes on stdout",
+        output.stdout.len()
+    );
     assert!(!String::from_utf8_lossy(&output.stdout).contains("HOSTILE"));
     assert!(!String::from_utf8_lossy(&output.stderr).contains("HOSTILE"));
     assert!(!Path::new("/tmp/robot-box-escape").exists());
@@ -154,11 +174,7 @@ fn forked_and_stopped(sig: Signal, name: &str) {
     std::fs::write(&ctl, FORKER).unwrap();
     let out = dir.join("r");
     let algorithm = format!("python:{}", ctl.display());
-    let mut sup = Running::long_run(
-        2,
-        &["--algorithm", &algorithm, "--robot-processes"],
-        &out,
-    );
+    let mut sup = Running::long_run(2, &["--algorithm", &algorithm, "--robot-processes"], &out);
     // The medium, the relay, 2 robots and the 5 forked (they carry the robot's command
     // line: a fork does not exec).
     eventually("the forks run", Duration::from_secs(60), || {

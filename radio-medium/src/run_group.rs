@@ -171,10 +171,14 @@ mod tests {
         let hybrid = "35 25 0:30 / /sys/fs/cgroup/cpu rw,relatime shared:10 - cgroup cgroup rw,cpu\n\
                       40 25 0:35 / /sys/fs/cgroup/unified rw,relatime shared:15 - cgroup2 cgroup2 rw\n";
         assert_eq!(v2_mount(hybrid), Some("/sys/fs/cgroup/unified".into()));
-        let pure = "30 23 0:26 / /sys/fs/cgroup rw,nosuid shared:4 - cgroup2 cgroup2 rw,nsdelegate\n";
+        let pure =
+            "30 23 0:26 / /sys/fs/cgroup rw,nosuid shared:4 - cgroup2 cgroup2 rw,nsdelegate\n";
         assert_eq!(v2_mount(pure), Some("/sys/fs/cgroup".into()));
         assert_eq!(v2_mount("1 2 0:1 / /proc rw - proc proc rw\n"), None);
-        assert_eq!(own_v2_path("4:memory:/x\n0::/user.slice/a.scope\n"), Some("/user.slice/a.scope".into()));
+        assert_eq!(
+            own_v2_path("4:memory:/x\n0::/user.slice/a.scope\n"),
+            Some("/user.slice/a.scope".into())
+        );
         assert_eq!(own_v2_path("4:memory:/x\n"), None);
     }
 }

@@ -2,5 +2,9 @@
 //! not by hand. It links no Python: a Python controller runs in `robot-agent-python`.
 
 fn main() -> std::process::ExitCode {
-    robot_agent::cli::main("robot-agent", robot_agent::build_rust, robot_agent::reads_nothing)
+    robot_agent::cli::main(
+        "robot-agent",
+        robot_agent::build_rust,
+        robot_agent::reads_nothing,
+    )
 }

@@ -98,8 +98,8 @@ fn drop_capabilities() -> Result<(), SandboxError> {
 
 fn landlock_rules(read: &[PathBuf]) -> Result<landlock::RulesetStatus, SandboxError> {
     use landlock::{
-        Access, AccessFs, AccessNet, PathBeneath, PathFd, Ruleset, RulesetAttr,
-        RulesetCreatedAttr, Scope, ABI,
+        Access, AccessFs, AccessNet, PathBeneath, PathFd, Ruleset, RulesetAttr, RulesetCreatedAttr,
+        Scope, ABI,
     };
     let abi = ABI::V10;
     let readable = AccessFs::from_read(abi) & !AccessFs::Execute;
@@ -126,8 +126,8 @@ fn landlock_rules(read: &[PathBuf]) -> Result<landlock::RulesetStatus, SandboxEr
 /// filter can read).
 fn seccomp(processes: bool) -> Result<(), SandboxError> {
     use seccompiler::{
-        apply_filter, BpfProgram, SeccompAction, SeccompCmpArgLen, SeccompCmpOp,
-        SeccompCondition, SeccompFilter, SeccompRule,
+        apply_filter, BpfProgram, SeccompAction, SeccompCmpArgLen, SeccompCmpOp, SeccompCondition,
+        SeccompFilter, SeccompRule,
     };
     use std::collections::BTreeMap;
     let arch: seccompiler::TargetArch = std::env::consts::ARCH.try_into()?;

@@ -197,7 +197,9 @@ pub fn readable(cfg: &ControllerConfig) -> Vec<std::path::PathBuf> {
 /// see one). A controller blocked in a C call sees it when the call returns.
 pub fn interrupt() {
     Python::attach(|py| {
-        let frames = py.import("sys").and_then(|s| s.call_method0("_current_frames"));
+        let frames = py
+            .import("sys")
+            .and_then(|s| s.call_method0("_current_frames"));
         let me = py
             .import("threading")
             .and_then(|t| t.call_method0("get_ident"))
@@ -208,7 +210,9 @@ pub fn interrupt() {
         };
         let exc = py.get_type::<pyo3::exceptions::PyKeyboardInterrupt>();
         for id in frames.try_iter().into_iter().flatten().flatten() {
-            let Ok(id) = id.extract::<u64>() else { continue };
+            let Ok(id) = id.extract::<u64>() else {
+                continue;
+            };
             if Some(id) != me {
                 // SAFETY: the GIL is held and `exc` is a live exception type.
                 unsafe {

@@ -115,10 +115,7 @@ impl RobotLogs {
     }
 
     fn lock(&self) -> std::sync::MutexGuard<'_, State> {
-        self.shared
-            .state
-            .lock()
-            .unwrap_or_else(|e| e.into_inner())
+        self.shared.state.lock().unwrap_or_else(|e| e.into_inner())
     }
 }
 
@@ -161,7 +158,11 @@ fn keep(dir: &Path, shared: &Shared, mut wake: std::fs::File) {
         }
         let mut fds: Vec<PollFd> = Vec::with_capacity(pipes.len() + 1);
         fds.push(PollFd::new(wake.as_fd(), PollFlags::POLLIN));
-        fds.extend(pipes.iter().map(|p| PollFd::new(p.fd.as_fd(), PollFlags::POLLIN)));
+        fds.extend(
+            pipes
+                .iter()
+                .map(|p| PollFd::new(p.fd.as_fd(), PollFlags::POLLIN)),
+        );
         if poll(&mut fds, PollTimeout::from(1000u16)).is_err() {
             continue;
         }
@@ -197,9 +198,9 @@ fn keep(dir: &Path, shared: &Shared, mut wake: std::fs::File) {
 /// Appends `bytes` to robot `id`'s file, cutting it back when it passes the limit.
 fn append(dir: &Path, id: u32, bytes: &[u8], sizes: &mut Sizes) {
     let path = log_path(dir, id);
-    let size = sizes.entry(id).or_insert_with(|| {
-        std::fs::metadata(&path).map_or(0, |m| m.len())
-    });
+    let size = sizes
+        .entry(id)
+        .or_insert_with(|| std::fs::metadata(&path).map_or(0, |m| m.len()));
     let written = std::fs::OpenOptions::new()
         .create(true)
         .append(true)
@@ -219,16 +220,17 @@ fn append(dir: &Path, id: u32, bytes: &[u8], sizes: &mut Sizes) {
 /// Keeps the newest `keep` bytes of the file of `size` bytes at `path`, from the first
 /// line start in them, under a line saying how much was dropped; the new size.
 fn cut_to_tail(path: &Path, size: u64, keep: u64) -> std::io::Result<u64> {
-    let mut f = std::fs::OpenOptions::new().read(true).write(true).open(path)?;
+    let mut f = std::fs::OpenOptions::new()
+        .read(true)
+        .write(true)
+        .open(path)?;
     f.seek(SeekFrom::Start(size.saturating_sub(keep)))?;
     let mut tail = Vec::with_capacity(keep as usize);
     f.read_to_end(&mut tail)?;
-    let from = tail
-        .iter()
-        .position(|&b| b == b'\n')
-        .map_or(0, |i| i + 1);
+    let from = tail.iter().position(|&b| b == b'\n').map_or(0, |i| i + 1);
     let dropped = size - (tail.len() - from) as u64;
-    let mut text = format!("[… {dropped} earlier bytes of this robot's output dropped …]\n").into_bytes();
+    let mut text =
+        format!("[… {dropped} earlier bytes of this robot's output dropped …]\n").into_bytes();
     text.extend_from_slice(&tail[from..]);
     f.set_len(0)?;
     f.seek(SeekFrom::Start(0))?;

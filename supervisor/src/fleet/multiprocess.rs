@@ -151,9 +151,10 @@ impl Fleet<'_> {
         logs.wait_closed(id, Duration::from_secs(2));
         let log = std::fs::read_to_string(log_path(dir, id)).ok()?;
         let marker = traceback_marker(id);
-        let start = log.rfind(&format!("\n{marker}")).map(|i| i + 1).or_else(|| {
-            log.starts_with(&marker).then_some(0)
-        })?;
+        let start = log
+            .rfind(&format!("\n{marker}"))
+            .map(|i| i + 1)
+            .or_else(|| log.starts_with(&marker).then_some(0))?;
         let text = &log[start..];
         if let Err(e) = append_traceback(dir, id, text) {
             tracing::warn!(robot = id, "cannot keep the traceback: {e}");
@@ -285,7 +286,8 @@ pub fn run_processes(
     let log_dir = events.log_dir();
     let logs = match &log_dir {
         Some(d) => Some(
-            RobotLogs::start(d).with_context(|| format!("starting the robots' logs in {}", d.display()))?,
+            RobotLogs::start(d)
+                .with_context(|| format!("starting the robots' logs in {}", d.display()))?,
         ),
         None => None,
     };

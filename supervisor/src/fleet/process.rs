@@ -80,7 +80,9 @@ impl RunGroup {
     /// child subreaper (what a child starts becomes ours when the child dies).
     pub fn create(prefix: &str) -> Self {
         let made = RunCgroup::create(prefix).and_then(|g| {
-            let procs = g.procs().map_err(|e| format!("{}: {e}", g.path().display()));
+            let procs = g
+                .procs()
+                .map_err(|e| format!("{}: {e}", g.path().display()));
             match procs {
                 Ok(p) => Ok((g, p)),
                 Err(e) => {
