@@ -9,9 +9,11 @@
 //!   has, when it has a new one.
 //!
 //! The controller is built before the hello, so a slow one (a Python interpreter and
-//! its file) is ready for tick 0. When it raises — at construction or in a step — the
-//! robot stops: [`run`] returns [`ControllerFailed`], and [`crate::cli::main`] appends
-//! the traceback to `<log dir>/robot-<id>.traceback` and exits with
+//! its file) is ready for tick 0, and after the robot entered its box
+//! ([`crate::sandbox`]), so its first line already runs boxed. When it raises — at
+//! construction or in a step — the robot stops: [`run`] returns [`ControllerFailed`],
+//! and [`crate::cli::main`] writes the traceback ([`traceback_text`]) to stderr, the
+//! robot's log (the supervisor keeps it in `robot-<id>.traceback`), and exits with
 //! [`CONTROLLER_ERROR_EXIT`]; the medium then finds its node gone and marks it dead, as
 //! for any dead robot. An answer that is not an action is sent as one the medium drops
 //! and counts (a non-finite heading): the robot keeps its heading that tick.
