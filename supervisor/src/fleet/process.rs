@@ -49,7 +49,19 @@ pub fn robot_command(
     c.arg("--config").arg(serde_json::to_string(cfg)?);
     match logs {
         Some(logs) => {
-            let out = logs.pipe_for(cfg.id)?;
+            let out: std::os::fd::OwnedFd = match logs.pipe_for(cfg.id) {
+                Ok(p) => p,
+                // Past this process's descriptors (a fleet near the hard limit): straight
+                // to its file, unbounded.
+                Err(e) => {
+                    tracing::warn!(robot = cfg.id, "no log pipe ({e}): output unbounded");
+                    std::fs::OpenOptions::new()
+                        .create(true)
+                        .append(true)
+                        .open(crate::fleet::logs::log_path(logs.dir(), cfg.id))?
+                        .into()
+                }
+            };
             c.stdout(Stdio::from(out.try_clone()?))
                 .stderr(Stdio::from(out))
                 .arg("--log-dir")
@@ -140,6 +152,15 @@ impl RunGroup {
         match self.cgroup() {
             Some(g) => g.remove(),
             None => reap_orphans(&self.prefix),
+        }
+    }
+}
+
+impl Drop for RunGroup {
+    /// A run that failed before its teardown leaves no cgroup either.
+    fn drop(&mut self) {
+        if let Some(g) = self.cgroup() {
+            g.remove();
         }
     }
 }
