@@ -13,6 +13,7 @@ mod lockstep;
 mod netns;
 mod python;
 mod record;
+mod robots;
 mod sweep;
 mod teardown;
 mod timing;

@@ -43,3 +43,10 @@ pub fn robot(
         })
     }
 }
+
+/// Interrupts the Python controllers of this process (see [`crate::python::interrupt`]);
+/// nothing without the door, where there are none.
+pub fn interrupt() {
+    #[cfg(feature = "python")]
+    crate::python::interrupt();
+}
