@@ -9,7 +9,7 @@ use super::draw::{camera_for, draw_scene};
 use super::runs::scene_of;
 use crate::observe::files::OpenError;
 use crate::observe::font::register_font;
-use crate::observe::watch::source::Source;
+use crate::observe::record::Source;
 use crate::usage::UsageError;
 use anyhow::{bail, Context, Result};
 use clap::Args;
@@ -34,7 +34,7 @@ pub struct RenderArgs {
     /// Last tick [default: the last recorded].
     #[arg(long, value_name = "T")]
     pub to: Option<u64>,
-    /// Frames per second of the video (1..=60).
+    /// Frames per second of the video, 1..=60.
     #[arg(long, value_name = "F", default_value_t = 20)]
     pub fps: u32,
     /// Frame size in pixels, WxH.
@@ -44,7 +44,7 @@ pub struct RenderArgs {
     #[arg(long, value_name = "K", default_value_t = 1)]
     pub every: u64,
     /// Ticks of trail behind each robot.
-    #[arg(long, value_name = "T", default_value_t = 20)]
+    #[arg(long, value_name = "T", default_value_t = crate::observe::scene::TRAIL)]
     pub trail: u64,
     /// Draw as much of a damaged or unfinished recording as is readable, instead of
     /// refusing it.

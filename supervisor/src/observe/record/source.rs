@@ -242,7 +242,9 @@ impl Source {
             let damage = match read_frame(&mut r, &mut payload) {
                 Ok(None) | Err(FrameError::Torn) => break, // not written yet
                 Ok(Some(head)) => match head.base() {
-                    _ if self.ticks.len() >= self.limits.0 || self.events.len() >= self.limits.1 => {
+                    _ if self.ticks.len() >= self.limits.0
+                        || self.events.len() >= self.limits.1 =>
+                    {
                         Some(Damage::Corrupt(format!(
                             "more than {} ticks or {} events: this reader indexes no more",
                             self.limits.0, self.limits.1
