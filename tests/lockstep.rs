@@ -156,6 +156,10 @@ fn port_workers_give_the_same_run_and_hold_the_medium_s_descriptors() {
     assert!(!status.success(), "an interrupted run exits non-zero");
     assert_nothing_left(sup.pid());
     assert!(children_of_run(medium).is_empty(), "a port worker is left");
+    // summary.json names the CPUs a split run dealt its blocks round (`cpu` is null).
+    let s = summary(&out);
+    assert!(s["cpu"].is_null(), "{}", s["cpu"]);
+    assert_eq!(s["cpus"], serde_json::json!(allowed), "summary.json's cpus");
     let _ = std::fs::remove_dir_all(&dir);
 }
 

@@ -242,12 +242,16 @@ impl Source {
             let damage = match read_frame(&mut r, &mut payload) {
                 Ok(None) | Err(FrameError::Torn) => break, // not written yet
                 Ok(Some(head)) => match head.base() {
-                    _ if self.ticks.len() >= self.limits.0
-                        || self.events.len() >= self.limits.1 =>
-                    {
+                    kind::KEY | kind::DELTA if self.ticks.len() >= self.limits.0 => {
                         Some(Damage::Corrupt(format!(
-                            "more than {} ticks or {} events: this reader indexes no more",
-                            self.limits.0, self.limits.1
+                            "more than {} ticks: this reader indexes no more",
+                            self.limits.0
+                        )))
+                    }
+                    kind::EVENT if self.events.len() >= self.limits.1 => {
+                        Some(Damage::Corrupt(format!(
+                            "more than {} events: this reader indexes no more",
+                            self.limits.1
                         )))
                     }
                     kind::KEY | kind::DELTA => {
@@ -438,6 +442,37 @@ mod tests {
             "{}",
             src.status()
         );
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn a_limited_source_indexes_no_more_than_its_limit_and_says_so() {
+        let dir = tempdir("source-limit");
+        let path = dir.join("long.swarm");
+        let s = Scenario {
+            robots: 5,
+            ..Default::default()
+        };
+        let mut rec = Recording::create(&path, &s).unwrap();
+        for (h, t) in &synthetic(5, 100, 3) {
+            rec.tick(h, t).unwrap();
+        }
+        rec.finish(&crate::observe::record::tests::summary_for(&s, 100))
+            .unwrap();
+        let mut src = Source::opened(&path, std::fs::File::open(&path).unwrap()).limited(64, 1000);
+        src.poll(Duration::from_secs(1));
+        assert_eq!(src.last_tick(), Some(63));
+        assert!(!src.finished());
+        assert!(
+            src.status().contains("more than 64 ticks"),
+            "{}",
+            src.status()
+        );
+        let mut whole =
+            Source::opened(&path, std::fs::File::open(&path).unwrap()).limited(100, 1000);
+        whole.poll(Duration::from_secs(1));
+        assert_eq!(whole.last_tick(), Some(99));
+        assert!(whole.finished(), "{}", whole.status());
         let _ = std::fs::remove_dir_all(&dir);
     }
 }
