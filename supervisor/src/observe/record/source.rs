@@ -462,9 +462,10 @@ mod tests {
         let mut src = Source::opened(&path, std::fs::File::open(&path).unwrap()).limited(64, 1000);
         src.poll(Duration::from_secs(1));
         assert_eq!(src.last_tick(), Some(63));
-        assert!(!src.finished());
+        // Damaged from there on: nothing more will come, as after a corrupt frame.
+        assert!(src.finished());
         assert!(
-            src.status().contains("more than 64 ticks"),
+            src.status().starts_with("damaged") && src.status().contains("more than 64 ticks"),
             "{}",
             src.status()
         );
@@ -472,7 +473,7 @@ mod tests {
             Source::opened(&path, std::fs::File::open(&path).unwrap()).limited(100, 1000);
         whole.poll(Duration::from_secs(1));
         assert_eq!(whole.last_tick(), Some(99));
-        assert!(whole.finished(), "{}", whole.status());
+        assert_eq!(whole.status(), "complete (completed)");
         let _ = std::fs::remove_dir_all(&dir);
     }
 }
