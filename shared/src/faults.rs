@@ -10,6 +10,8 @@
 //!   `restart_window` ticks (then it stays dead).
 //! - `--chaos-kill-rate R`: each live robot is killed with probability R per tick (seeded).
 
+use crate::scenario::settings::{Allowed, Flag, Parsed, Shown, Syntax, Value};
+use crate::scenario::ScenarioError;
 use serde::{Deserialize, Serialize};
 use std::fmt;
 use std::str::FromStr;
@@ -136,34 +138,31 @@ string_serde!(PauseSpec, |p: &PauseSpec| format!(
 /// tick of a 100,000-tick run; a chaos rate covers anything denser).
 pub const MAX_SCHEDULED: usize = 100_000;
 
-/// All faults of a run.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct FaultSchedule {
-    /// Kills. Default none.
-    pub kill: Vec<KillSpec>,
-    /// Pauses. Default none.
-    pub pause: Vec<PauseSpec>,
-    /// Respawn a dead robot this many ticks after its death. Default: never.
-    pub respawn_after: Option<u64>,
-    /// Restart limit: at most this many respawns of one robot ... Default 3.
-    pub max_restarts: u32,
-    /// ... within this many ticks. Default 1000.
-    pub restart_window: u64,
-    /// Probability per live robot per tick of a random kill. Default 0.
-    pub chaos_kill_rate: f64,
-}
-
-impl Default for FaultSchedule {
-    fn default() -> Self {
-        Self {
-            kill: vec![],
-            pause: vec![],
-            respawn_after: None,
-            max_restarts: 3,
-            restart_window: 1000,
-            chaos_kill_rate: 0.0,
-        }
+crate::scenario::settings::settings! {
+    /// All faults of a run (`[faults]`).
+    #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+    #[serde(deny_unknown_fields, default)]
+    pub struct FaultSchedule in faults {
+        kill: Vec<KillSpec> = Vec::new(),
+            "Kill robots: ID[,ID...]@TICK, #N@TICK (N random live robots) or P%@TICK; repeatable"
+            => Flag::new("TARGET@TICK")
+                .syntax(Syntax::Append)
+                .allowed(Allowed::Text("ticks within the run, robots of the fleet".into()));
+        pause: Vec<PauseSpec> = Vec::new(),
+            "Pause robots (SIGSTOP, then SIGCONT): TARGET@TICK+DURATION, e.g. 7@100+50; repeatable"
+            => Flag::new("TARGET@TICK+D").syntax(Syntax::Append).allowed(Allowed::Text(
+                "whole pauses within the run; one robot's pauses neither overlap nor touch".into(),
+            ));
+        respawn_after: Option<u64> = None,
+            "Respawn every dead robot this many ticks after its death, at its last pose"
+            => Flag::new("TICKS").unset("never").allowed(Allowed::Text("1..=steps".into()));
+        max_restarts: u32 = 3,
+            "Restart limit: at most K respawns of one robot within --restart-window ticks"
+            => Flag::new("K").allowed(Allowed::Text("at least 1 with respawn_after".into()));
+        restart_window: u64 = 1000, "Window of the restart limit, ticks"
+            => Flag::new("TICKS").allowed(Allowed::Text("at least 1".into()));
+        chaos_kill_rate: f64 = 0.0, "Random kills: probability per live robot per tick, seeded"
+            => Flag::new("RATE").allowed(Allowed::Text("a probability in [0, 1]".into()));
     }
 }
 
@@ -176,14 +175,14 @@ impl FaultSchedule {
             && self.chaos_kill_rate == 0.0
     }
 
-    /// Checks the schedule against the run: `Err((field, value, allowed))`.
+    /// Checks the schedule against the run; the error names the field.
     ///
     /// Every kill and every whole pause (start and resume) falls within ticks
     /// `0..=steps`, every robot named exists, counts and percentages are in range, two
     /// pauses of the same robot neither overlap nor touch (a resume and a new pause at
     /// the same tick would depend on the order they are applied in), a respawn delay and
     /// restart window are at least one tick, and the chaos rate is a probability.
-    pub fn check(&self, robots: u32, steps: u64) -> Result<(), (String, String, String)> {
+    pub fn check(&self, robots: u32, steps: u64) -> Result<(), ScenarioError> {
         let target_ok = |t: &Target| match t {
             Target::Ids(ids) if ids.is_empty() => Some("at least one robot id".to_string()),
             Target::Ids(ids) => ids
@@ -203,8 +202,8 @@ impl FaultSchedule {
             ("faults.pause", self.pause.len()),
         ] {
             if n > MAX_SCHEDULED {
-                return Err((
-                    field.into(),
+                return Err(fault(
+                    field,
                     format!("{n} entries"),
                     format!("at most {MAX_SCHEDULED} entries (use chaos_kill_rate for more)"),
                 ));
@@ -212,14 +211,14 @@ impl FaultSchedule {
         }
         for k in &self.kill {
             if k.tick > steps {
-                return Err((
-                    "faults.kill".into(),
+                return Err(fault(
+                    "faults.kill",
                     String::from(k.clone()),
                     format!("a tick within the run (0..={steps})"),
                 ));
             }
             if let Some(why) = target_ok(&k.target) {
-                return Err(("faults.kill".into(), String::from(k.clone()), why));
+                return Err(fault("faults.kill", String::from(k.clone()), why));
             }
         }
         // (robot, start, resume, entry) of every pause naming its robots, to find overlaps.
@@ -227,8 +226,8 @@ impl FaultSchedule {
         for (i, p) in self.pause.iter().enumerate() {
             let resume = p.tick.checked_add(p.duration);
             if p.duration == 0 || resume.is_none_or(|r| r > steps) {
-                return Err((
-                    "faults.pause".into(),
+                return Err(fault(
+                    "faults.pause",
                     String::from(p.clone()),
                     format!(
                         "TARGET@TICK+DURATION with DURATION >= 1 and TICK + DURATION <= {steps} (the pause ends within the run)"
@@ -236,7 +235,7 @@ impl FaultSchedule {
                 ));
             }
             if let Some(why) = target_ok(&p.target) {
-                return Err(("faults.pause".into(), String::from(p.clone()), why));
+                return Err(fault("faults.pause", String::from(p.clone()), why));
             }
             if let Target::Ids(ids) = &p.target {
                 let resume = p.tick + p.duration;
@@ -247,8 +246,8 @@ impl FaultSchedule {
         for w in spans.windows(2) {
             let ((id, _, resume, a), (next_id, start, _, b)) = (w[0], w[1]);
             if id == next_id && start <= resume {
-                return Err((
-                    "faults.pause".into(),
+                return Err(fault(
+                    "faults.pause",
                     String::from(self.pause[b].clone()),
                     format!(
                         "pauses of robot {id} that do not overlap: {} resumes it at tick {resume}, so the next pause must start after it",
@@ -259,37 +258,58 @@ impl FaultSchedule {
         }
         if let Some(after) = self.respawn_after {
             if after == 0 || after > steps {
-                return Err((
-                    "faults.respawn_after".into(),
+                return Err(fault(
+                    "faults.respawn_after",
                     after.to_string(),
                     format!("1..={steps} ticks (at least 1, and within the run)"),
                 ));
             }
             if self.max_restarts == 0 {
-                return Err((
-                    "faults.max_restarts".into(),
-                    "0".into(),
-                    "at least 1 when respawn_after is set".into(),
+                return Err(fault(
+                    "faults.max_restarts",
+                    "0",
+                    "at least 1 when respawn_after is set",
                 ));
             }
         }
         if self.restart_window == 0 {
-            return Err((
-                "faults.restart_window".into(),
-                "0".into(),
-                "at least 1 tick".into(),
-            ));
+            return Err(fault("faults.restart_window", "0", "at least 1 tick"));
         }
         if !(self.chaos_kill_rate.is_finite() && (0.0..=1.0).contains(&self.chaos_kill_rate)) {
-            return Err((
-                "faults.chaos_kill_rate".into(),
+            return Err(fault(
+                "faults.chaos_kill_rate",
                 self.chaos_kill_rate.to_string(),
-                "a probability in [0, 1]".into(),
+                "a probability in [0, 1]",
             ));
         }
         Ok(())
     }
 }
+
+/// A fault setting's error, the value as given (a schedule's text is the user's own).
+fn fault(field: &str, value: impl Into<String>, allowed: impl Into<String>) -> ScenarioError {
+    ScenarioError {
+        field: field.into(),
+        value: value.into(),
+        allowed: allowed.into(),
+    }
+}
+
+macro_rules! spec_value {
+    ($($t:ty),*) => {$(
+        impl Shown for $t {
+            fn show(&self) -> String {
+                String::from(self.clone())
+            }
+        }
+        impl Value for $t {
+            fn parse(text: &str) -> Parsed<Self> {
+                text.parse().map(|v| (v, None))
+            }
+        }
+    )*};
+}
+spec_value!(KillSpec, PauseSpec);
 
 #[cfg(test)]
 mod tests {
@@ -318,22 +338,22 @@ mod tests {
             ..Default::default()
         };
         assert!(f.check(4, 200).is_ok());
-        assert_eq!(f.check(3, 200).unwrap_err().0, "faults.kill");
+        assert_eq!(f.check(3, 200).unwrap_err().field, "faults.kill");
         let many = FaultSchedule {
             kill: vec!["0@1".parse().unwrap(); MAX_SCHEDULED + 1],
             ..FaultSchedule::default()
         };
-        let (field, value, _) = many.check(3, 200).unwrap_err();
+        let ScenarioError { field, value, .. } = many.check(3, 200).unwrap_err();
         assert_eq!(
             (field.as_str(), value),
             ("faults.kill", format!("{} entries", MAX_SCHEDULED + 1))
         );
-        assert_eq!(f.check(4, 100).unwrap_err().0, "faults.kill");
+        assert_eq!(f.check(4, 100).unwrap_err().field, "faults.kill");
         let g = FaultSchedule {
             chaos_kill_rate: 2.0,
             ..Default::default()
         };
-        assert_eq!(g.check(4, 100).unwrap_err().0, "faults.chaos_kill_rate");
+        assert_eq!(g.check(4, 100).unwrap_err().field, "faults.chaos_kill_rate");
     }
 
     fn pauses(specs: &[&str]) -> FaultSchedule {
@@ -347,24 +367,24 @@ mod tests {
     fn a_pause_must_end_within_the_run_and_never_overflow() {
         assert!(pauses(&["7@100+50"]).check(8, 150).is_ok());
         assert_eq!(
-            pauses(&["7@100+51"]).check(8, 150).unwrap_err().0,
+            pauses(&["7@100+51"]).check(8, 150).unwrap_err().field,
             "faults.pause"
         );
         assert_eq!(
-            pauses(&["7@100+0"]).check(8, 150).unwrap_err().0,
+            pauses(&["7@100+0"]).check(8, 150).unwrap_err().field,
             "faults.pause"
         );
         assert_eq!(
-            pauses(&["7@151+1"]).check(8, 150).unwrap_err().0,
+            pauses(&["7@151+1"]).check(8, 150).unwrap_err().field,
             "faults.pause"
         );
         let huge = format!("1@5+{}", u64::MAX);
         assert_eq!(
-            pauses(&[&huge]).check(8, 150).unwrap_err().0,
+            pauses(&[&huge]).check(8, 150).unwrap_err().field,
             "faults.pause"
         );
         let e = pauses(&["8@1+1"]).check(8, 150).unwrap_err();
-        assert!(e.2.contains("robot 8 does not exist"), "{e:?}");
+        assert!(e.allowed.contains("robot 8 does not exist"), "{e:?}");
     }
 
     #[test]
@@ -379,11 +399,11 @@ mod tests {
             ["3,7@100+50", "1,7@90+20"],
         ] {
             let e = pauses(&pair).check(8, 500).unwrap_err();
-            assert_eq!(e.0, "faults.pause");
-            assert!(e.2.contains("robot 7"), "{e:?}");
+            assert_eq!(e.field, "faults.pause");
+            assert!(e.allowed.contains("robot 7"), "{e:?}");
         }
         let e = pauses(&["2,2@10+5"]).check(8, 500).unwrap_err();
-        assert!(e.2.contains("robot 2"), "{e:?}");
+        assert!(e.allowed.contains("robot 2"), "{e:?}");
         // Random targets cannot be checked ahead; they are allowed to coincide.
         assert!(pauses(&["#2@100+50", "#2@110+50"]).check(8, 500).is_ok());
     }
@@ -405,7 +425,11 @@ mod tests {
                 }],
                 ..Default::default()
             };
-            assert_eq!(f.check(8, 10).unwrap_err().0, "faults.kill", "{target:?}");
+            assert_eq!(
+                f.check(8, 10).unwrap_err().field,
+                "faults.kill",
+                "{target:?}"
+            );
         }
     }
 
@@ -419,19 +443,19 @@ mod tests {
         };
         assert!(f(10, 3, 1000).check(4, 100).is_ok());
         assert_eq!(
-            f(0, 3, 1000).check(4, 100).unwrap_err().0,
+            f(0, 3, 1000).check(4, 100).unwrap_err().field,
             "faults.respawn_after"
         );
         assert_eq!(
-            f(101, 3, 1000).check(4, 100).unwrap_err().0,
+            f(101, 3, 1000).check(4, 100).unwrap_err().field,
             "faults.respawn_after"
         );
         assert_eq!(
-            f(10, 0, 1000).check(4, 100).unwrap_err().0,
+            f(10, 0, 1000).check(4, 100).unwrap_err().field,
             "faults.max_restarts"
         );
         assert_eq!(
-            f(10, 3, 0).check(4, 100).unwrap_err().0,
+            f(10, 3, 0).check(4, 100).unwrap_err().field,
             "faults.restart_window"
         );
         // Without respawns the restart budget is unused, so 0 is fine.
@@ -445,7 +469,7 @@ mod tests {
                 chaos_kill_rate: rate,
                 ..Default::default()
             };
-            assert_eq!(h.check(4, 100).unwrap_err().0, "faults.chaos_kill_rate");
+            assert_eq!(h.check(4, 100).unwrap_err().field, "faults.chaos_kill_rate");
         }
     }
 }

@@ -20,6 +20,13 @@ pub const MAX_RUNS: u64 = 100_000;
 use std::fs::File;
 use std::path::Path;
 
+/// The help of a batch flag that sets scenario setting `key`: `what`, and the default the
+/// settings table gives it (a `--config` file's value wins).
+pub(crate) fn with_default(what: &str, key: &str) -> String {
+    let default = shared::scenario::settings::setting(key).map_or("?", |s| s.default.as_str());
+    format!("{what} [default: {default}, or the config's]")
+}
+
 /// `n` and the noun, singular for one: `1 run`, `3 runs`.
 pub(crate) fn count(n: usize, one: &str, many: &str) -> String {
     format!("{n} {}", if n == 1 { one } else { many })

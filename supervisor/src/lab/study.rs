@@ -125,7 +125,7 @@ impl Parameter {
             None => (t, false),
         };
         let v: f64 = if self == Self::Delay && !percent {
-            crate::scenario::parse_ms(num)?
+            shared::scenario::parse_ms(num)?
         } else {
             num.parse().map_err(|_| format!("{t:?} is not a number"))?
         };
@@ -156,14 +156,13 @@ impl Parameter {
         }
     }
 
-    /// The scenario field it sets, for error messages.
+    /// The scenario field it sets (the settings table's row whose study flag names it).
     fn field(self) -> &'static str {
-        match self {
-            Self::Jitter => "asynchronous.jitter",
-            Self::Delay => "asynchronous.radio_delay",
-            Self::Loss => "asynchronous.radio_loss",
-            Self::ControlHz => "asynchronous.control_hz",
-        }
+        let flag = format!("--parameter {}", self.name());
+        shared::scenario::settings::table()
+            .iter()
+            .find(|s| s.study == Some(flag.as_str()))
+            .map_or("", |s| s.key)
     }
 }
 
@@ -179,20 +178,20 @@ pub struct TimingArgs {
     /// Base scenario (TOML); the flags and the swept parameter override its fields.
     #[arg(long, value_name = "FILE.toml")]
     pub config: Option<PathBuf>,
-    /// Controller [default: improved, or the config's].
-    #[arg(long, value_name = "NAME", value_parser = clap::builder::ValueParser::new(parse_algorithm))]
+    /// Controller.
+    #[arg(long, value_name = "NAME", help = super::with_default("Controller", "algorithm"), value_parser = clap::builder::ValueParser::new(parse_algorithm))]
     pub algorithm: Option<Algorithm>,
-    /// Robots per run [default: 20, or the config's].
-    #[arg(long, value_name = "N", allow_negative_numbers = true, value_parser = super::whole::<u32>)]
+    /// Robots per run.
+    #[arg(long, value_name = "N", help = super::with_default("Robots per run", "robots"), allow_negative_numbers = true, value_parser = super::whole::<u32>)]
     pub robots: Option<u32>,
-    /// Physics steps per run [default: 500, or the config's].
-    #[arg(long, value_name = "T", allow_negative_numbers = true, value_parser = super::whole::<u64>)]
+    /// Physics steps per run.
+    #[arg(long, value_name = "T", help = super::with_default("Physics steps per run", "steps"), allow_negative_numbers = true, value_parser = super::whole::<u64>)]
     pub steps: Option<u64>,
     /// Runs per value; repetition k has seed S + k.
     #[arg(long, value_name = "K", default_value_t = 3, allow_negative_numbers = true, value_parser = super::whole::<u32>)]
     pub repetitions: u32,
-    /// Base seed S [default: 1, or the config's].
-    #[arg(long, value_name = "S", allow_negative_numbers = true, value_parser = super::whole::<u64>)]
+    /// Base seed.
+    #[arg(long, value_name = "S", help = super::with_default("Base seed S", "seed"), allow_negative_numbers = true, value_parser = super::whole::<u64>)]
     pub seed: Option<u64>,
     /// Runs at a time (runs are real time: more than one makes them compete for the CPU).
     #[arg(long, value_name = "J", default_value_t = 1, allow_negative_numbers = true, value_parser = super::whole::<usize>)]
@@ -360,16 +359,14 @@ pub fn plan(a: &TimingArgs) -> Result<Plan, UsageError> {
             return Err(UsageError(format!("{name}: a study takes built-in algorithms; run a Python controller with `supervisor run`")));
         }
         scenario.validate().map_err(|e| {
-            let flag = if e.field == a.parameter.field() {
-                "--values".to_string()
-            } else {
-                match e.field.as_str() {
-                    "robots" | "steps" | "seed" | "algorithm" => format!("--{}", e.field),
-                    "alpha" | "beta" => {
-                        format!("--config (field {}; --robots {})", e.field, scenario.robots)
-                    }
-                    other => format!("--config (field {other})"),
+            let flag = match shared::scenario::settings::setting(&e.field).and_then(|s| s.study) {
+                _ if e.field == a.parameter.field() => "--values".to_string(),
+                Some(f) if !f.starts_with("--parameter") => f.to_string(),
+                // α and β are bounded by the size, which a study sets.
+                _ if e.field == "alpha" || e.field == "beta" => {
+                    format!("--config (field {}; --robots {})", e.field, scenario.robots)
                 }
+                _ => format!("--config (field {})", e.field),
             };
             usage(format!("{name}: {e} [flag {flag}]"))
         })?;
@@ -1087,6 +1084,18 @@ pub fn draw(dir: &Path, parameter: Parameter, rows: &[Row]) -> Result<Vec<PathBu
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn every_parameter_is_a_setting_the_settings_table_says_a_study_varies() {
+        for p in Parameter::value_variants() {
+            let key = p.field();
+            assert!(key.starts_with("asynchronous."), "{}: {key:?}", p.name());
+            let mut s = Scenario::default();
+            p.apply(&mut s, 0.5);
+            let row = shared::scenario::settings::setting(key).unwrap();
+            assert_ne!(row.shown(&s), row.default, "{} sets {key}", p.name());
+        }
+    }
 
     fn args(parameter: Parameter, values: &str) -> TimingArgs {
         TimingArgs {

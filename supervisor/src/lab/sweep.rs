@@ -58,7 +58,6 @@
 
 use super::shard::{grid_identity, MergeArgs, Shard};
 use crate::run::execute;
-use crate::scenario::Switch;
 use crate::usage::UsageError;
 use anyhow::{Context, Result};
 use clap::Args;
@@ -81,6 +80,8 @@ pub const DEFAULT_SIZES: [u32; 2] = [8, 20];
 pub const DEFAULT_BETAS: [u32; 2] = [1, 2];
 /// Default `--alphas` (1-15).
 pub const DEFAULT_ALPHA_MAX: u32 = 15;
+/// Default `--transport`.
+pub const DEFAULT_TRANSPORT: Transport = Transport::Inproc;
 /// Default `--placements`.
 pub const DEFAULT_PLACEMENTS: u32 = 3;
 /// Default `--repetitions`.
@@ -98,38 +99,38 @@ pub struct SweepArgs {
     /// Base scenario (TOML) for every run; the flags and the grid override its fields.
     #[arg(long, value_name = "FILE.toml")]
     pub config: Option<PathBuf>,
-    /// Controllers, comma-separated: alpha (grid), alpha-continuous, beta, improved [default: alpha,beta,improved].
-    #[arg(long, value_name = "LIST", value_parser = clap::builder::ValueParser::new(parse_from_str::<AlgorithmList>))]
+    /// Controllers, comma-separated.
+    #[arg(long, value_name = "LIST", help = format!("Controllers, comma-separated: alpha (grid), alpha-continuous, beta, improved [default: {}]", DEFAULT_ALGORITHMS.map(|a| a.name()).join(",")), value_parser = clap::builder::ValueParser::new(parse_from_str::<AlgorithmList>))]
     pub algorithms: Option<AlgorithmList>,
-    /// Swarm sizes: numbers and ranges, comma-separated (8,20 or 5-10) [default: 8,20].
-    #[arg(long, value_name = "LIST", allow_hyphen_values = true, value_parser = clap::builder::ValueParser::new(parse_from_str::<NumList>))]
+    /// Swarm sizes.
+    #[arg(long, value_name = "LIST", help = format!("Swarm sizes: numbers and ranges, comma-separated (8,20 or 5-10) [default: {}]", DEFAULT_SIZES.map(|n| n.to_string()).join(",")), allow_hyphen_values = true, value_parser = clap::builder::ValueParser::new(parse_from_str::<NumList>))]
     pub sizes: Option<NumList>,
-    /// α values for alpha, alpha-continuous and improved; those above size-1 are skipped for that size [default: 1-15].
-    #[arg(long, value_name = "LIST", allow_hyphen_values = true, value_parser = clap::builder::ValueParser::new(parse_from_str::<NumList>))]
+    /// α values.
+    #[arg(long, value_name = "LIST", help = format!("α values for alpha, alpha-continuous and improved; those above size-1 are skipped for that size [default: 1-{DEFAULT_ALPHA_MAX}]"), allow_hyphen_values = true, value_parser = clap::builder::ValueParser::new(parse_from_str::<NumList>))]
     pub alphas: Option<NumList>,
-    /// β values for beta (whose runs count connected robots with α = 1) [default: 1,2].
-    #[arg(long, value_name = "LIST", allow_hyphen_values = true, value_parser = clap::builder::ValueParser::new(parse_from_str::<NumList>))]
+    /// β values.
+    #[arg(long, value_name = "LIST", help = format!("β values for beta (whose runs count connected robots with α = 1) [default: {}]", DEFAULT_BETAS.map(|n| n.to_string()).join(",")), allow_hyphen_values = true, value_parser = clap::builder::ValueParser::new(parse_from_str::<NumList>))]
     pub betas: Option<NumList>,
-    /// Initial layouts per parameter set (placement index 0..K) [default: 3].
-    #[arg(long, value_name = "K", allow_negative_numbers = true, value_parser = super::whole::<u32>)]
+    /// Initial layouts per parameter set.
+    #[arg(long, value_name = "K", help = format!("Initial layouts per parameter set (placement index 0..K) [default: {DEFAULT_PLACEMENTS}]"), allow_negative_numbers = true, value_parser = super::whole::<u32>)]
     pub placements: Option<u32>,
-    /// Runs per layout, differing by seed [default: 3].
-    #[arg(long, value_name = "K", allow_negative_numbers = true, value_parser = super::whole::<u32>)]
+    /// Runs per layout.
+    #[arg(long, value_name = "K", help = format!("Runs per layout, differing by seed [default: {DEFAULT_REPETITIONS}]"), allow_negative_numbers = true, value_parser = super::whole::<u32>)]
     pub repetitions: Option<u32>,
-    /// Steps per run; ticks 0..=T are recorded [default: 1000, or the config's steps].
-    #[arg(long, value_name = "T", allow_negative_numbers = true, value_parser = super::whole::<u64>)]
+    /// Steps per run.
+    #[arg(long, value_name = "T", help = format!("Steps per run; ticks 0..=T are recorded [default: {DEFAULT_STEPS}, or the config's]"), allow_negative_numbers = true, value_parser = super::whole::<u64>)]
     pub steps: Option<u64>,
-    /// Base seed S; run (placement p, repetition k) has seed S + p·K + k [default: 1, or the config's seed].
-    #[arg(long, value_name = "S", allow_negative_numbers = true, value_parser = super::whole::<u64>)]
+    /// Base seed.
+    #[arg(long, value_name = "S", help = super::with_default("Base seed S; run (placement p, repetition k) has seed S + p·K + k", "seed"), allow_negative_numbers = true, value_parser = super::whole::<u64>)]
     pub seed: Option<u64>,
-    /// Range noise: none, thesis:P (±P % with random sign), gaussian:SIGMA [default: none, or the config's].
-    #[arg(long, value_name = "MODEL", value_parser = clap::builder::ValueParser::new(parse_from_str::<Noise>))]
+    /// Range noise.
+    #[arg(long, value_name = "MODEL", help = super::with_default("Range noise: none, thesis:P (±P % with random sign), gaussian:SIGMA", "noise"), value_parser = clap::builder::ValueParser::new(parse_from_str::<Noise>))]
     pub noise: Option<Noise>,
-    /// Collision-avoidance layer [default: on, or the config's].
-    #[arg(long, value_name = "on|off")]
+    /// Collision-avoidance layer.
+    #[arg(long, value_name = "on|off", help = super::with_default("Collision-avoidance layer", "collision_avoidance"))]
     pub collision_avoidance: Option<Switch>,
-    /// Transport: inproc (one process, bit-identical to iceoryx2), iceoryx2 (one process per robot), matrix (grid alpha only) [default: inproc, or the config's].
-    #[arg(long, value_name = "NAME", value_parser = clap::builder::ValueParser::new(parse_from_str::<Transport>))]
+    /// Transport.
+    #[arg(long, value_name = "NAME", help = format!("Transport: inproc (one process, bit-identical to iceoryx2), iceoryx2 (one process per robot), matrix (grid alpha only) [default: {DEFAULT_TRANSPORT}, or the config's]"), value_parser = clap::builder::ValueParser::new(parse_from_str::<Transport>))]
     pub transport: Option<Transport>,
     /// Runs at a time [default: the number of cores].
     #[arg(long, value_name = "J", allow_negative_numbers = true, value_parser = super::whole::<usize>)]
@@ -153,6 +154,15 @@ pub struct SweepArgs {
 pub enum SweepCommand {
     /// Join the folders of `sweep --shard 1/N` … `N/N` into the one the whole sweep writes.
     Merge(MergeArgs),
+}
+
+/// `on` or `off`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum Switch {
+    /// Enabled.
+    On,
+    /// Disabled.
+    Off,
 }
 
 fn parse_from_str<T: FromStr<Err = String>>(s: &str) -> Result<T, String> {
@@ -456,18 +466,11 @@ fn usage(msg: impl Into<String>) -> UsageError {
     UsageError(msg.into())
 }
 
-/// The flag a scenario field is set by in a sweep.
+/// The flag a scenario field is set by in a sweep (the settings table says which).
 fn flag_of(field: &str) -> String {
-    match field {
-        "robots" => "--sizes".into(),
-        "alpha" => "--alphas".into(),
-        "beta" => "--betas".into(),
-        "steps" | "seed" | "noise" | "transport" | "collision_avoidance" => {
-            format!("--{}", field.replace('_', "-"))
-        }
-        "placement.index" => "--placements".into(),
-        other => format!("--config (field {other})"),
-    }
+    shared::scenario::settings::setting(field)
+        .and_then(|s| s.sweep)
+        .map_or_else(|| format!("--config (field {field})"), str::to_string)
 }
 
 /// Resolves the flags (and the base scenario file) into a plan; nothing is started.
@@ -494,7 +497,7 @@ pub fn plan(args: &SweepArgs) -> Result<Plan, UsageError> {
     base.transport = args.transport.unwrap_or(if keys.contains("transport") {
         base.transport
     } else {
-        Transport::Inproc
+        DEFAULT_TRANSPORT
     });
     if let Some(n) = args.noise {
         base.noise = n;
@@ -502,9 +505,7 @@ pub fn plan(args: &SweepArgs) -> Result<Plan, UsageError> {
     if let Some(c) = args.collision_avoidance {
         base.collision_avoidance = c == Switch::On;
     }
-    let seed = args
-        .seed
-        .unwrap_or(if keys.contains("seed") { base.seed } else { 1 });
+    let seed = args.seed.unwrap_or(base.seed);
     let algorithms = args
         .algorithms
         .clone()

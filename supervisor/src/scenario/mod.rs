@@ -8,7 +8,7 @@ mod args;
 mod binaries;
 pub mod placement;
 
-pub use args::{parse_ms, OutOfType, RunArgs, Switch, Whole};
+pub use args::{Given, RunArgs, SERVE_ADDR};
 pub use binaries::Binaries;
 
 use crate::usage::UsageError;
@@ -26,7 +26,7 @@ pub fn resolve(args: &RunArgs) -> Result<Scenario, UsageError> {
         }
         None => Scenario::default(),
     };
-    let out_of_type = args.apply(&mut s);
+    let out_of_type = args.settings.apply(&mut s).map_err(UsageError)?;
     check_python(&mut s)?;
     let hint = |field: &str| match flag_for(field) {
         Some(flag) => format!("flag {flag}, or `{field}` in the scenario file"),
@@ -49,7 +49,7 @@ pub fn resolve(args: &RunArgs) -> Result<Scenario, UsageError> {
     s.validate()
         .map_err(|e| UsageError(format!("{e} [{}]", hint(&e.field))))?;
     if s.timing == shared::scenario::Timing::Lockstep {
-        if let Some(flag) = args.async_only_flags().first() {
+        if let Some(flag) = args.settings.async_only_flags().first() {
             return Err(UsageError(format!(
                 "{flag}: only with --timing async; this run is lockstep, where it would be stored and ignored (add --timing async, or drop {flag})"
             )));
@@ -109,16 +109,8 @@ pub fn check_python(s: &mut Scenario) -> Result<(), UsageError> {
     Ok(())
 }
 
-/// The command-line flag that sets a scenario field, if one does.
+/// The command-line flag that sets a scenario field, if one does (a field of a list of
+/// tables, `hosts.name`, is set by the list's flag).
 pub fn flag_for(field: &str) -> Option<String> {
-    let flag = match field {
-        "placement.spread" | "placement.min_separation" => return None,
-        "placement.index" => "placement",
-        "asynchronous.drift_ppm" => "drift",
-        f => f
-            .strip_prefix("faults.")
-            .or_else(|| f.strip_prefix("asynchronous."))
-            .unwrap_or(f),
-    };
-    Some(format!("--{}", flag.replace('_', "-")))
+    shared::scenario::settings::setting(field)?.flag.clone()
 }

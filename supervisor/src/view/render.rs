@@ -30,16 +30,16 @@ pub struct RenderArgs {
     /// Last tick [default: the last recorded].
     #[arg(long, value_name = "T")]
     pub to: Option<u64>,
-    /// Frames per second of the video [default: 20; 1..=60].
+    /// Frames per second of the video, 1..=60.
     #[arg(long, value_name = "F", default_value_t = 20)]
     pub fps: u32,
-    /// Frame size in pixels, WxH [default: 640x480].
+    /// Frame size in pixels, WxH.
     #[arg(long, value_name = "WxH", default_value = "640x480", value_parser = parse_size)]
     pub size: (u32, u32),
-    /// Every K-th tick becomes a frame [default: 1].
+    /// Every K-th tick becomes a frame.
     #[arg(long, value_name = "K", default_value_t = 1)]
     pub every: u64,
-    /// Ticks of trail behind each robot [default: 20].
+    /// Ticks of trail behind each robot.
     #[arg(long, value_name = "T", default_value_t = 20)]
     pub trail: u64,
 }

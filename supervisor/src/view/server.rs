@@ -36,10 +36,10 @@ const STYLE_CSS: &str = include_str!("assets/style.css");
 /// `supervisor serve` flags.
 #[derive(Args, Debug, Clone)]
 pub struct ServeArgs {
-    /// Address to listen on (port 0 picks a free one; the address is printed) [default: 127.0.0.1:8080].
-    #[arg(long, value_name = "ADDR", default_value = "127.0.0.1:8080")]
+    /// Address to listen on (port 0 picks a free one; the address is printed).
+    #[arg(long, value_name = "ADDR", default_value = crate::scenario::SERVE_ADDR)]
     pub listen: SocketAddr,
-    /// Folder of run folders to serve [default: runs].
+    /// Folder of run folders to serve.
     #[arg(long, value_name = "DIR", default_value = "runs")]
     pub runs: PathBuf,
 }

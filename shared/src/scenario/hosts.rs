@@ -1,0 +1,176 @@
+//! Robots on other machines (`[[hosts]]`, `--host`): each host's share of the fleet,
+//! which ids it runs, and the checks of the host list.
+
+use super::error::{clip, err, shown, ScenarioError};
+use super::settings::{Parsed, Shown, Value};
+use super::{Scenario, Transport};
+use serde::{Deserialize, Serialize};
+use std::str::FromStr;
+
+/// A machine running some of the robots (a `supervisor host` agent).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RemoteHost {
+    /// The host's name, as its agent's `--name` says.
+    pub name: String,
+    /// Its agent's Zenoh endpoint, `tcp/ADDRESS:PORT`.
+    pub endpoint: String,
+    /// How many robots it runs; with neither this nor `percent`, an equal share of the
+    /// fleet among the local machine and every host.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub robots: Option<u32>,
+    /// Or: the percentage of the fleet it runs (rounded down).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub percent: Option<f64>,
+}
+
+impl Scenario {
+    /// How many robots each of [`Scenario::hosts`] runs, in order.
+    pub fn host_shares(&self) -> Vec<u32> {
+        let even = self.robots / (self.hosts.len() as u32 + 1);
+        self.hosts
+            .iter()
+            .map(|h| match (h.robots, h.percent) {
+                (Some(n), _) => n,
+                (None, Some(p)) if p.is_finite() => {
+                    (f64::from(self.robots) * p.clamp(0.0, 100.0) / 100.0).floor() as u32
+                }
+                _ => even,
+            })
+            .collect()
+    }
+
+    /// The robot ids each host runs: the last ids of the fleet, hosts in order.
+    pub fn host_ids(&self) -> Vec<std::ops::Range<u32>> {
+        let shares = self.host_shares();
+        let mut at = self.robots.saturating_sub(shares.iter().sum());
+        shares
+            .into_iter()
+            .map(|n| {
+                let r = at..at.saturating_add(n).min(self.robots);
+                at = r.end;
+                r
+            })
+            .collect()
+    }
+
+    pub(super) fn check_hosts(&self) -> Result<(), ScenarioError> {
+        if self.hosts.is_empty() {
+            return Ok(());
+        }
+        if self.transport != Transport::Iceoryx2 {
+            return Err(err(
+                "hosts",
+                self.hosts.len(),
+                "none with transport inproc (remote robots are processes)",
+            ));
+        }
+        let plain = |n: &str| {
+            !n.is_empty()
+                && n.len() <= 64
+                && n.chars()
+                    .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_' || c == '.')
+        };
+        let mut names = std::collections::BTreeSet::new();
+        for h in &self.hosts {
+            if !plain(&h.name) {
+                return Err(err(
+                    "hosts.name",
+                    format!("{:?}", clip(&h.name, 40)),
+                    "1 to 64 letters, digits, '-', '_' or '.'",
+                ));
+            }
+            if !names.insert(h.name.as_str()) {
+                return Err(err("hosts.name", &h.name, "each host once"));
+            }
+            let port_ok = h
+                .endpoint
+                .strip_prefix("tcp/")
+                .and_then(|a| a.rsplit_once(':'))
+                .is_some_and(|(addr, port)| {
+                    !addr.is_empty() && port.parse::<u16>().is_ok_and(|p| p > 0)
+                });
+            if !port_ok {
+                return Err(err(
+                    "hosts.endpoint",
+                    format!("{:?}", clip(&h.endpoint, 60)),
+                    "tcp/ADDRESS:PORT, e.g. tcp/10.0.0.2:7447",
+                ));
+            }
+            match (h.robots, h.percent) {
+                (Some(_), Some(_)) => {
+                    return Err(err("hosts.percent", &h.name, "either robots or percent"))
+                }
+                (None, Some(p)) if !(p.is_finite() && p > 0.0 && p <= 100.0) => {
+                    return Err(err("hosts.percent", shown(&p.to_string()), "(0, 100]"))
+                }
+                _ => {}
+            }
+        }
+        if self.secret_file.is_none() {
+            return Err(err(
+                "secret_file",
+                "none",
+                "a file of the secret shared with the hosts (mode 0600)",
+            ));
+        }
+        let shares = self.host_shares();
+        if let Some(i) = shares.iter().position(|&n| n == 0) {
+            return Err(err(
+                "hosts.robots",
+                format!("0 for host {}", self.hosts[i].name),
+                "at least 1 robot per host",
+            ));
+        }
+        let total: u64 = shares.iter().map(|&n| u64::from(n)).sum();
+        if total > u64::from(self.robots) {
+            return Err(err(
+                "hosts.robots",
+                format!("{total} in all"),
+                format!("at most the fleet's {}", self.robots),
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// `NAME=tcp/ADDRESS:PORT[:SHARE]` (the `--host` flag): a third colon-separated part is
+/// the share, a count or a percentage.
+impl FromStr for RemoteHost {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        let (name, endpoint) = s
+            .split_once('=')
+            .ok_or_else(|| format!("{s:?}: NAME=tcp/ADDRESS:PORT[:SHARE]"))?;
+        let mut endpoint = endpoint.to_string();
+        let (mut robots, mut percent) = (None, None);
+        if endpoint.matches(':').count() >= 2 {
+            let (e, share) = endpoint.rsplit_once(':').unwrap_or_default();
+            let share = share.to_string();
+            endpoint = e.to_string();
+            let bad = || format!("share {share:?}: a count or a percentage");
+            match share.strip_suffix('%') {
+                Some(p) => percent = Some(p.parse::<f64>().map_err(|_| bad())?),
+                None => robots = Some(share.parse::<u32>().map_err(|_| bad())?),
+            }
+        }
+        Ok(RemoteHost {
+            name: name.to_string(),
+            endpoint,
+            robots,
+            percent,
+        })
+    }
+}
+
+impl Shown for RemoteHost {
+    fn show(&self) -> String {
+        format!("{}={}", self.name, self.endpoint)
+    }
+}
+
+impl Value for RemoteHost {
+    fn parse(text: &str) -> Parsed<Self> {
+        super::values::parsed(text)
+    }
+}

@@ -1,0 +1,220 @@
+//! The run's configuration: every field has a default, a unit and a validated range.
+//!
+//! A scenario comes from a TOML file and/or command-line flags (flags win). Unknown keys
+//! are rejected, and [`Scenario::validate`] names the field, the value and what is allowed.
+//!
+//! Each setting is declared once, in the [`settings!`](settings) blocks below and in
+//! [`timing`], [`Placement`] and [`crate::faults`]: its key, type, default, doc line and
+//! flag; [`settings::table`] is every setting, from which the command line, its help, the
+//! validator's plain ranges, the sweep and study hints and the defaults table of
+//! `docs/run.md` are made. The rest, one idea a file:
+//!
+//! - [`algorithm`]: the controller a robot runs ([`Algorithm`]) and the mixed fleet's
+//!   [`Override`]s;
+//! - [`options`]: the settings that are one of a few names (Follow, transport, timing,
+//!   CPU affinity), declared by `named_option!`;
+//! - [`values`]: settings written as text with a syntax of their own (noise, control
+//!   input, radio delay) and how a flag reads each type;
+//! - [`timing`]: the settings of async runs;
+//! - [`hosts`]: robots on other machines and each one's share of the fleet;
+//! - [`validate`](Scenario::validate): the ranges and the relations between fields;
+//! - [`error`]: the error that names a field, and how a long value is shown in it.
+
+mod algorithm;
+mod error;
+mod hosts;
+mod options;
+pub mod settings;
+mod timing;
+mod validate;
+mod values;
+
+pub use algorithm::{Algorithm, Override, PythonController};
+pub use error::{shown, ScenarioError};
+pub use hosts::RemoteHost;
+pub use options::{Affinity, CpuLayout, FollowHeading, FollowPriority, FollowTiming, LoneTurn};
+pub use options::{Timing, Transport};
+pub use settings::OutOfType;
+pub use timing::AsyncTiming;
+pub use values::{parse_ms, ControlInput, Delay, Noise, NOISE_ALLOWED};
+
+use crate::faults::FaultSchedule;
+use serde::{Deserialize, Serialize};
+use settings::{Allowed, File, Flag, Group, Syntax};
+use std::path::PathBuf;
+
+/// The largest fleet of robot processes (transport iceoryx2) a scenario may ask for: one
+/// pid each under a `kernel.pid_max` of 32,768 (the default), with room for what else
+/// runs. File descriptors no longer bound it (port workers hold the medium's side of the
+/// ports, 1,024 robots each); whether a machine holds a fleet is the supervisor's limits
+/// check (memory, pids, descriptors). On a 24 GiB machine memory comes first, near 25,000
+/// robots with Rust controllers (0.9 MiB each) or 3,500 with Python ones (6 MiB each).
+pub const MAX_PROCESS_ROBOTS: u32 = 30_000;
+
+/// The largest fleet a scenario may ask for.
+pub const MAX_ROBOTS: u32 = 1_000_000;
+
+settings::settings! {
+    /// A whole run's configuration. Distances are in the thesis's unitless distance units.
+    #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+    #[serde(deny_unknown_fields, default)]
+    pub struct Scenario {
+        robots: u32 = 20, "Number of robots"
+            => Flag::new("N")
+                .allowed(Allowed::Text(format!("1..={MAX_ROBOTS}; 1..={MAX_PROCESS_ROBOTS} with transport iceoryx2").into()))
+                .sweep("--sizes")
+                .study("--robots");
+        steps: u64 = 500, "Steps to run; ticks 0..=T are recorded"
+            => Flag::new("T").allowed(Allowed::Range(0.0, 1e8)).sweep("--steps").study("--steps");
+        seed: u64 = 1, "Run seed" => Flag::new("S").sweep("--seed").study("--seed");
+        algorithm: Algorithm = Algorithm::Improved,
+            "Controller: alpha (grid alpha; alias alpha-grid), alpha-continuous, beta, improved, or python:FILE.py[:CLASS]"
+            => Flag::new("NAME")
+                .allowed(Allowed::Text(Algorithm::NAMES.into()))
+                .sweep("--algorithms")
+                .study("--algorithm");
+        overrides: Vec<Override> = Vec::new(),
+            "Robots that run another controller (a mixed fleet): [[overrides]] with robots = [ids] and algorithm = \"...\""
+            => File::new(Allowed::Text("ids of the fleet, each robot in one override; a controller that moves like `algorithm`".into()));
+        alpha: u32 = 1, "α, the neighbours a robot must keep"
+            => Flag::new("A").allowed(neighbours()).sweep("--alphas");
+        beta: u32 = 1, "β, shared connections the beta algorithm keeps"
+            => Flag::new("B").allowed(neighbours()).sweep("--betas");
+        radius: f64 = 1.0, "Connectivity radius r"
+            => Flag::new("R").allowed(Allowed::Text(format!("0 < r <= {:e}", validate::MAX_DISTANCE).into()));
+        step_length: f64 = 0.1, "Step length d per tick"
+            => Flag::new("D").allowed(Allowed::Text("0 < d < r".into()));
+        noise: Noise = Noise::None, "Range noise: none, thesis:P (±P % with random sign), gaussian:SIGMA"
+            => Flag::new("MODEL").allowed(Allowed::Text(NOISE_ALLOWED.into())).sweep("--noise");
+        avoid_radius: f64 = 0.2, "Avoidance radius r_a (§4.1)"
+            => Flag::new("RA").allowed(Allowed::Text("0 < r_a < r".into()));
+        bridge_inner_radius: f64 = 0.8, "Inner radius of the bridge-avoidance annulus (§5.3)"
+            => Flag::new("RB").allowed(Allowed::Text("0 < RB < r".into()));
+        collision_avoidance: bool = true, "Collision-avoidance layer"
+            => Flag::new("on|off").sweep("--collision-avoidance");
+        bridge_avoidance: bool = true, "Bridge-avoidance layer (improved)" => Flag::new("on|off");
+        follow_heading: FollowHeading = FollowHeading::Exact,
+            "Improved, Follow (§5.3): the heading a follower adopts, exact (the leader's broadcast heading) or bom (its BOM orientation sector, ±11.25°)"
+            => Flag::new("exact|bom");
+        follow_timing: FollowTiming = FollowTiming::Sensed,
+            "Improved, Follow: when a follower knows it is in a bridge robot's annulus, sensed (its own ranges this tick) or signal (the leader's flag, a tick late)"
+            => Flag::new("sensed|signal");
+        follow_priority: FollowPriority = FollowPriority::Chain,
+            "Improved, Follow: priority along chains (highest root) or within a pair (highest id)"
+            => Flag::new("chain|pair");
+        lone_turn: LoneTurn = LoneTurn::Keep,
+            "Improved: the density turn of a lost robot that senses no one, keep (no turn) or uturn (180°)"
+            => Flag::new("keep|uturn");
+        control: Option<ControlInput> = None,
+            "Control input HEADING@TICK (§4.2), heading in degrees (East 0, North 90) or N/S/E/W"
+            => Flag::new("HEADING@TICK").allowed(Allowed::Text(
+                "a heading in -360..=360 (a multiple of 90 for the grid alpha), a tick within the run".into(),
+            ));
+        transport: Transport = Transport::Iceoryx2,
+            "Transport: iceoryx2 (one process per robot), inproc (one process), matrix (grid alpha's matrix model)"
+            => Flag::new("NAME").sweep("--transport");
+        timing: Timing = Timing::Lockstep,
+            "Timing mode: lockstep (deterministic) or async (free-running robots, real-time medium)"
+            => Flag::new("MODE");
+        deadline_ms: u64 = 2000, "Lockstep: how long the medium waits for a robot's action, ms (or 2s)"
+            => Flag::new("MS").syntax(Syntax::Millis).allowed(Allowed::Range(1.0, 3_600_000.0));
+        tick_period_ms: u64 = 0, "Lockstep: shortest wall time of a tick, ms (or 0.5s; 0 = as fast as possible)"
+            => Flag::new("MS").syntax(Syntax::Millis).allowed(Allowed::Range(0.0, 60_000.0));
+        affinity: Affinity = Affinity::Auto,
+            "CPUs of the medium and robots: auto (lockstep: one CPU for a small fleet, split for a big one), single, split, spread"
+            => Flag::new("MODE");
+        /// iceoryx2 keeps ten descriptors per robot open on the medium's side, so one
+        /// process holds at most about 1,900 robots under a hard `RLIMIT_NOFILE` of 20,000.
+        robots_per_port_worker: u32 = 0,
+            "Robots per port worker process on the medium's side (transport iceoryx2), a multiple of 64; 0: auto (the medium holds them up to 1,024 robots, bigger fleets go in workers of 1,024)"
+            => Flag::new("N").allowed(Allowed::Text(format!("0 or a multiple of 64 up to {MAX_PROCESS_ROBOTS}").into()));
+        asynchronous: AsyncTiming = AsyncTiming::default(), "Async timing settings (used when timing = \"async\")"
+            => Group;
+        placement: Placement = Placement::default(), "Initial layout" => Group;
+        out: Option<PathBuf> = None, "Output folder; must not exist or be empty"
+            => Flag::new("DIR").unset("a fresh folder under runs/");
+        poses: bool = false, "Also write poses.csv (every robot's true pose at every tick)"
+            => Flag::present();
+        faults: FaultSchedule = FaultSchedule::default(), "Faults to inject" => Group;
+        #[serde(skip_serializing_if = "Vec::is_empty")]
+        hosts: Vec<RemoteHost> = Vec::new(),
+            "Run robots on another machine running `supervisor host`: NAME=tcp/ADDRESS:PORT[:SHARE], SHARE a count or a percentage (e.g. b=tcp/10.0.0.2:7447:20, or :50%), an equal share without; repeatable, the rest stay local ([[hosts]] in the file)"
+            => Flag::new("NAME=ENDPOINT[:SHARE]").named("host").syntax(Syntax::Replace);
+        #[serde(skip_serializing_if = "Option::is_none")]
+        secret_file: Option<PathBuf> = None,
+            "The secret shared with the hosts (a file of 16+ bytes, mode 0600); required with hosts"
+            => Flag::new("FILE");
+    }
+}
+
+/// What α and β allow: a frame holds at most `MAX_NEIGHBOURS` neighbours.
+fn neighbours() -> Allowed {
+    Allowed::Text(
+        format!(
+            "1..=robots-1, at most {} (1 for a single robot)",
+            crate::wire::MAX_NEIGHBOURS
+        )
+        .into(),
+    )
+}
+
+settings::settings! {
+    /// The seeded initial layout (see the supervisor's placement generator).
+    #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+    #[serde(deny_unknown_fields, default)]
+    pub struct Placement in placement {
+        index: u32 = 0,
+            "Which seeded initial layout to use (the thesis uses 3 per parameter set)"
+            => Flag::new("K").named("placement").sweep("--placements");
+        spread: f64 = 0.8, "Each new robot is put within spread × radius of an earlier one"
+            => File::new(Allowed::Text("0 < spread <= 1 (a fraction of radius)".into()));
+        min_separation: f64 = 0.25,
+            "Smallest distance between two robots at start (above the default avoidance radius)"
+            => File::new(Allowed::Text("0 <= min_separation < spread × radius".into()));
+        /// Set it to keep one layout across repetitions with different run seeds (the
+        /// thesis's "3 readings in each position"); headings then still come from the run
+        /// seed.
+        seed: Option<u64> = None, "Seed of the positions"
+            => File::new(Allowed::Any).unset("the run seed");
+    }
+}
+
+impl Scenario {
+    /// The controller robot `id` runs: its override's, else `algorithm`.
+    pub fn algorithm_of(&self, id: u32) -> &Algorithm {
+        self.overrides
+            .iter()
+            .find(|o| o.robots.contains(&id))
+            .map_or(&self.algorithm, |o| &o.algorithm)
+    }
+
+    /// Whether any robot runs a Python controller.
+    pub fn has_python(&self) -> bool {
+        self.algorithm.python().is_some()
+            || self
+                .overrides
+                .iter()
+                .any(|o| o.algorithm.python().is_some())
+    }
+
+    /// Every controller the scenario names: `algorithm`, then the overrides'.
+    pub fn algorithms_mut(&mut self) -> impl Iterator<Item = &mut Algorithm> {
+        std::iter::once(&mut self.algorithm)
+            .chain(self.overrides.iter_mut().map(|o| &mut o.algorithm))
+    }
+
+    /// Parses TOML text, rejecting unknown keys.
+    pub fn from_toml(text: &str) -> Result<Self, String> {
+        // The parser quotes the offending line: a 200 KB line would be echoed whole.
+        toml::from_str(text).map_err(|e| {
+            e.to_string()
+                .lines()
+                .map(|l| error::clip(l, 120))
+                .collect::<Vec<_>>()
+                .join("\n")
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,55 @@
+//! The settings of async runs (`[asynchronous]`): the rates of the physics, the frames
+//! and the robots' loops, their jitter and drift, and the radio's delay and loss.
+
+use super::settings::{Allowed, Flag, Syntax};
+use super::Delay;
+use serde::{Deserialize, Serialize};
+
+super::settings::settings! {
+    /// Settings of `timing = "async"`. All rates are in run-clock Hz; the run clock runs
+    /// `time_scale` times faster than the wall clock.
+    #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+    #[serde(deny_unknown_fields, default)]
+    pub struct AsyncTiming in asynchronous {
+        physics_hz: f64 = 50.0,
+            "Physics steps per run-clock second; one step moves a robot step_length"
+            => Flag::new("HZ").allowed(Allowed::Range(0.1, 100_000.0)).async_only();
+        time_scale: f64 = 1.0, "Run clock / wall clock, > 1 runs faster than real time"
+            => Flag::new("X").allowed(Allowed::Range(0.001, 1000.0)).async_only();
+        sense_hz: f64 = 50.0, "Frames per robot per run-clock second"
+            => Flag::new("HZ").allowed(Allowed::Range(0.1, 100_000.0)).async_only();
+        control_hz: f64 = 50.0, "Each robot's control-loop rate"
+            => Flag::new("HZ")
+                .allowed(Allowed::Range(0.1, 100_000.0))
+                .async_only()
+                .study("--parameter control-hz");
+        // A jitter of ±100 % allows a control period of zero, and a drift of 10^6 ppm a
+        // stopped clock.
+        jitter: f64 = 0.0, "Control-period jitter as a fraction of the period"
+            => Flag::new("FRACTION")
+                .allowed(Allowed::Below(0.0, 1.0))
+                .async_only()
+                .study("--parameter jitter");
+        drift_ppm: f64 = 0.0,
+            "Largest per-robot clock drift, ppm (each robot draws its own, seeded)"
+            => Flag::new("PPM").named("drift").allowed(Allowed::Below(0.0, 1e6)).async_only();
+        radio_delay: Delay = Delay::default(),
+            "Delay of broadcasts and frames, FIXED[+RANDOM] ms (or with units: 20ms+5ms, 0.02s)"
+            => Flag::new("MS[+MS]")
+                .syntax(Syntax::Millis)
+                .allowed(Allowed::Text("FIXED, RANDOM >= 0 and FIXED + RANDOM <= 60000".into()))
+                .async_only()
+                .study("--parameter delay");
+        radio_loss: f64 = 0.0, "Probability a broadcast or frame is lost"
+            => Flag::new("P")
+                .allowed(Allowed::Range(0.0, 1.0))
+                .async_only()
+                .study("--parameter loss");
+        liveness_ms: f64 = 2000.0,
+            "A robot silent this long (run-clock ms, or 2s) is declared dead"
+            => Flag::new("MS")
+                .syntax(Syntax::Millis)
+                .allowed(Allowed::Range(1.0, 3_600_000.0))
+                .async_only();
+    }
+}

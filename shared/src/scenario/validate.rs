@@ -1,0 +1,249 @@
+//! [`Scenario::validate`]: every field's range and the relations between fields.
+
+use super::error::{err, positive, ScenarioError};
+use super::{settings, Algorithm, Noise, Scenario, Timing, Transport, NOISE_ALLOWED};
+use super::{MAX_PROCESS_ROBOTS, MAX_ROBOTS};
+
+/// Distances stay well inside f64: squared ranges (spatial queries, placement) must not
+/// overflow to infinity, and every other length is below `radius`.
+pub(super) const MAX_DISTANCE: f64 = 1e9;
+
+impl Scenario {
+    /// Checks every field's range and the relations between fields.
+    pub fn validate(&self) -> Result<(), ScenarioError> {
+        if self.transport == Transport::Iceoryx2 && self.robots > MAX_PROCESS_ROBOTS {
+            return Err(err("robots", self.robots, format!("1..={MAX_PROCESS_ROBOTS} with transport iceoryx2 (one process per robot); use inproc for more")));
+        }
+        if self.robots < 1 || self.robots > MAX_ROBOTS {
+            return Err(err("robots", self.robots, format!("1..={MAX_ROBOTS}")));
+        }
+        // The plain ranges, as the settings table declares them.
+        for row in settings::table() {
+            if row.number_in(self).is_some_and(|v| !row.allowed.admits(v)) {
+                return Err(err(row.key, row.shown(self), row.allowed.text()));
+            }
+        }
+        // A robot senses at most MAX_NEIGHBOURS neighbours (the frame's capacity), so an
+        // α or β above it could never be met; a single robot keeps the neighbourless 1.
+        let cap = crate::wire::MAX_NEIGHBOURS as u32;
+        let most = self.robots.saturating_sub(1).clamp(1, cap);
+        for (field, v) in [("alpha", self.alpha), ("beta", self.beta)] {
+            if !(1..=most).contains(&v) {
+                let why = if self.robots == 1 {
+                    "1 for a single robot".to_string()
+                } else if self.robots - 1 > cap {
+                    format!("1..={most} (at most the {cap} neighbours a frame holds)")
+                } else {
+                    format!("1..={most} (1 to robots - 1)")
+                };
+                return Err(err(field, v, why));
+            }
+        }
+        positive("radius", self.radius)?;
+        if self.radius > MAX_DISTANCE {
+            return Err(err(
+                "radius",
+                self.radius,
+                format!("0 < radius <= {MAX_DISTANCE:e}"),
+            ));
+        }
+        positive("step_length", self.step_length)?;
+        if self.step_length >= self.radius {
+            return Err(err(
+                "step_length",
+                self.step_length,
+                format!("less than radius ({})", self.radius),
+            ));
+        }
+        positive("avoid_radius", self.avoid_radius)?;
+        if self.avoid_radius >= self.radius {
+            return Err(err(
+                "avoid_radius",
+                self.avoid_radius,
+                format!("less than radius ({})", self.radius),
+            ));
+        }
+        positive("bridge_inner_radius", self.bridge_inner_radius)?;
+        if self.bridge_inner_radius >= self.radius {
+            return Err(err(
+                "bridge_inner_radius",
+                self.bridge_inner_radius,
+                format!("less than radius ({})", self.radius),
+            ));
+        }
+        match self.noise {
+            Noise::Thesis { percent }
+                if !(percent.is_finite() && (0.0..100.0).contains(&percent)) =>
+            {
+                return Err(err("noise", self.noise, NOISE_ALLOWED));
+            }
+            Noise::Gaussian { sigma } if !(sigma.is_finite() && sigma >= 0.0) => {
+                return Err(err("noise", self.noise, NOISE_ALLOWED));
+            }
+            Noise::Gaussian { sigma } if sigma > MAX_DISTANCE => {
+                return Err(err(
+                    "noise",
+                    self.noise,
+                    format!("gaussian:SIGMA with 0 <= SIGMA <= {MAX_DISTANCE:e}"),
+                ));
+            }
+            _ => {}
+        }
+        if let Some(c) = self.control {
+            if !(c.heading_deg.is_finite() && c.heading_deg.abs() <= 360.0) {
+                return Err(err(
+                    "control",
+                    String::from(c),
+                    "HEADING@TICK with a heading in degrees, -360..=360",
+                ));
+            }
+            if c.from_tick > self.steps {
+                return Err(err(
+                    "control",
+                    String::from(c),
+                    format!("a tick within the run (0..={})", self.steps),
+                ));
+            }
+            if self.algorithm.is_grid() && (c.heading_deg.rem_euclid(90.0) != 0.0) {
+                return Err(err(
+                    "control",
+                    String::from(c),
+                    "a multiple of 90 degrees (N/S/E/W) for the grid algorithm",
+                ));
+            }
+        }
+        // Each part of a delay must be a time by itself, not only their sum.
+        let d = self.asynchronous.radio_delay;
+        let sum = d.fixed_ms + d.random_ms;
+        if !(sum.is_finite() && (0.0..=60_000.0).contains(&sum)) {
+            return Err(err("asynchronous.radio_delay", sum, "0..=60000"));
+        }
+        if !(d.fixed_ms.is_finite()
+            && d.random_ms.is_finite()
+            && d.fixed_ms >= 0.0
+            && d.random_ms >= 0.0)
+        {
+            return Err(err(
+                "asynchronous.radio_delay",
+                String::from(d),
+                "FIXED[+RANDOM] ms with FIXED, RANDOM >= 0 and FIXED + RANDOM <= 60000",
+            ));
+        }
+        if self.timing == Timing::Async && self.transport != Transport::Iceoryx2 {
+            return Err(err(
+                "timing",
+                "async",
+                format!("only with transport iceoryx2, not {}", self.transport),
+            ));
+        }
+        if !self.robots_per_port_worker.is_multiple_of(64)
+            || self.robots_per_port_worker > MAX_PROCESS_ROBOTS
+        {
+            return Err(err(
+                "robots_per_port_worker",
+                self.robots_per_port_worker,
+                format!("0 (auto) or a multiple of 64 up to {MAX_PROCESS_ROBOTS}"),
+            ));
+        }
+        let mut seen = std::collections::BTreeSet::new();
+        for o in &self.overrides {
+            if o.robots.is_empty() {
+                return Err(err("overrides.robots", "[]", "at least one robot id"));
+            }
+            for &id in &o.robots {
+                if id >= self.robots {
+                    return Err(err(
+                        "overrides.robots",
+                        id,
+                        format!("robot ids 0..{}", self.robots),
+                    ));
+                }
+                if !seen.insert(id) {
+                    return Err(err(
+                        "overrides.robots",
+                        id,
+                        "each robot in one override only",
+                    ));
+                }
+            }
+            // The medium moves the whole fleet one way: on the grid or not.
+            if o.algorithm.is_grid() != self.algorithm.is_grid() {
+                return Err(err(
+                    "overrides.algorithm",
+                    &o.algorithm,
+                    format!(
+                        "a controller that moves like `algorithm` ({}): {}",
+                        self.algorithm,
+                        if self.algorithm.is_grid() {
+                            "on the grid"
+                        } else {
+                            "off the grid"
+                        }
+                    ),
+                ));
+            }
+        }
+        if self.transport == Transport::Matrix
+            && (self.algorithm != Algorithm::Alpha || !self.overrides.is_empty())
+        {
+            return Err(err(
+                "transport",
+                "matrix",
+                format!(
+                    "only with algorithm alpha (the grid alpha), not {}",
+                    self.algorithm
+                ),
+            ));
+        }
+        self.check_hosts()?;
+        self.faults.check(self.robots, self.steps)?;
+        // Faults signal robot processes; the in-process engines have none, and a run that
+        // quietly ignored them would look like a swarm that survived them.
+        if self.transport != Transport::Iceoryx2 {
+            let f = &self.faults;
+            let scheduled = [
+                ("faults.kill", !f.kill.is_empty()),
+                ("faults.pause", !f.pause.is_empty()),
+                ("faults.respawn_after", f.respawn_after.is_some()),
+                ("faults.chaos_kill_rate", f.chaos_kill_rate > 0.0),
+            ];
+            if let Some((field, _)) = scheduled.iter().find(|(_, on)| *on) {
+                return Err(err(
+                    field,
+                    format!("a fault with transport {}", self.transport),
+                    "faults only with transport iceoryx2 (they kill, pause and respawn robot processes)",
+                ));
+            }
+        }
+        let p = &self.placement;
+        if !(p.spread.is_finite() && p.spread > 0.0 && p.spread <= 1.0) {
+            return Err(err(
+                "placement.spread",
+                p.spread,
+                "0 < spread <= 1 (a fraction of radius)",
+            ));
+        }
+        if !(p.min_separation.is_finite()
+            && p.min_separation >= 0.0
+            && p.min_separation < p.spread * self.radius)
+        {
+            return Err(err(
+                "placement.min_separation",
+                p.min_separation,
+                format!(
+                    "0 <= min_separation < spread × radius ({})",
+                    p.spread * self.radius
+                ),
+            ));
+        }
+        // `placement.index` only seeds the layout generator: every u32 is a valid layout.
+        if let Some(out) = &self.out {
+            // An empty path would be the current folder: results would land beside the
+            // user's files.
+            if out.as_os_str().is_empty() {
+                return Err(err("out", "\"\"", "a folder path (not empty)"));
+            }
+        }
+        Ok(())
+    }
+}

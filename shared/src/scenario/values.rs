@@ -1,0 +1,369 @@
+//! Values written as text: the noise model, the control input and a radio delay, each
+//! with its syntax, and how a flag reads every type a setting has ([`Value`]).
+
+use super::settings::{Parsed, Shown, Value};
+use serde::{Deserialize, Serialize};
+use std::fmt;
+use std::path::PathBuf;
+use std::str::FromStr;
+
+/// Range-sensor noise model.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(try_from = "String", into = "String")]
+pub enum Noise {
+    /// Exact ranges.
+    None,
+    /// The thesis's model (§6.5): true distance plus or minus `percent` %, random sign.
+    Thesis {
+        /// Percentage, `0..100`.
+        percent: f64,
+    },
+    /// True distance plus a normal error with standard deviation `sigma` (distance units).
+    Gaussian {
+        /// Standard deviation, ≥ 0.
+        sigma: f64,
+    },
+}
+
+impl Noise {
+    /// The largest factor by which a measured range can exceed the truth, used to size
+    /// the medium's candidate search. Gaussian tails are cut at 6σ.
+    pub fn max_excess(&self) -> (f64, f64) {
+        match *self {
+            Self::None => (1.0, 0.0),
+            Self::Thesis { percent } => (1.0 + percent / 100.0, 0.0),
+            Self::Gaussian { sigma } => (1.0, 6.0 * sigma),
+        }
+    }
+}
+
+/// The noise models a scenario allows.
+pub const NOISE_ALLOWED: &str =
+    "none, thesis:P with 0 <= P < 100, or gaussian:SIGMA with SIGMA >= 0";
+
+impl FromStr for Noise {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        let bad = || format!("{s:?} is not a noise model; allowed: {NOISE_ALLOWED}");
+        if s == "none" {
+            return Ok(Self::None);
+        }
+        let (kind, value) = s.split_once(':').ok_or_else(bad)?;
+        let v: f64 = value.parse().map_err(|_| bad())?;
+        match kind {
+            "thesis" if v.is_finite() && (0.0..100.0).contains(&v) => {
+                Ok(Self::Thesis { percent: v })
+            }
+            "gaussian" if v.is_finite() && v >= 0.0 => Ok(Self::Gaussian { sigma: v }),
+            _ => Err(bad()),
+        }
+    }
+}
+
+impl fmt::Display for Noise {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Self::None => f.write_str("none"),
+            Self::Thesis { percent } => write!(f, "thesis:{percent}"),
+            Self::Gaussian { sigma } => write!(f, "gaussian:{sigma}"),
+        }
+    }
+}
+
+/// The control input of thesis §4.2: from `from_tick` on, every robot is steered to
+/// `heading_deg` (as the layer order allows).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(try_from = "String", into = "String")]
+pub struct ControlInput {
+    /// Desired compass heading, degrees (East 0, North 90).
+    pub heading_deg: f64,
+    /// First tick at which the input is active.
+    pub from_tick: u64,
+}
+
+impl FromStr for ControlInput {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        let bad = || {
+            format!(
+                "{s:?} is not HEADING@TICK (HEADING in degrees or N/S/E/W, e.g. 90@100 or N@100)"
+            )
+        };
+        let (h, t) = s.split_once('@').ok_or_else(bad)?;
+        let heading_deg = match h {
+            "N" | "n" => 90.0,
+            "S" | "s" => 270.0,
+            "E" | "e" => 0.0,
+            "W" | "w" => 180.0,
+            _ => h.parse::<f64>().map_err(|_| bad())?,
+        };
+        if !heading_deg.is_finite() {
+            return Err(bad());
+        }
+        let from_tick = t.parse().map_err(|_| bad())?;
+        Ok(Self {
+            heading_deg,
+            from_tick,
+        })
+    }
+}
+
+impl From<ControlInput> for String {
+    fn from(c: ControlInput) -> String {
+        format!("{}@{}", c.heading_deg, c.from_tick)
+    }
+}
+
+/// A per-message delay: `FIXED[+RANDOM]` milliseconds, the random part uniform in
+/// `[0, RANDOM]`, e.g. `20+10`.
+#[derive(Clone, Copy, Debug, PartialEq, Default, Serialize, Deserialize)]
+#[serde(try_from = "String", into = "String")]
+pub struct Delay {
+    /// Fixed part, ms.
+    pub fixed_ms: f64,
+    /// Upper bound of the uniform random part, ms.
+    pub random_ms: f64,
+}
+
+impl FromStr for Delay {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        let bad = || format!("{s:?} is not FIXED[+RANDOM] milliseconds (e.g. 20 or 20+10)");
+        let (f, r) = s.split_once('+').unwrap_or((s, "0"));
+        let fixed_ms: f64 = f.parse().map_err(|_| bad())?;
+        let random_ms: f64 = r.parse().map_err(|_| bad())?;
+        if !(fixed_ms.is_finite() && random_ms.is_finite() && fixed_ms >= 0.0 && random_ms >= 0.0) {
+            return Err(bad());
+        }
+        Ok(Self {
+            fixed_ms,
+            random_ms,
+        })
+    }
+}
+
+impl From<Delay> for String {
+    fn from(d: Delay) -> String {
+        format!("{}+{}", d.fixed_ms, d.random_ms)
+    }
+}
+
+/// `TryFrom<String>` through `FromStr`, for the types serde reads as strings.
+macro_rules! from_string {
+    ($($t:ty),*) => {$(
+        impl TryFrom<String> for $t {
+            type Error = String;
+            fn try_from(s: String) -> Result<Self, String> {
+                s.parse()
+            }
+        }
+    )*};
+}
+from_string!(Noise, ControlInput, Delay);
+
+impl From<Noise> for String {
+    fn from(n: Noise) -> String {
+        n.to_string()
+    }
+}
+
+/// A time in milliseconds: a number (milliseconds), or a number with `ms` or `s`.
+pub fn parse_ms(s: &str) -> Result<f64, String> {
+    let t = s.trim();
+    let (num, scale) = if let Some(n) = t.strip_suffix("ms") {
+        (n, 1.0)
+    } else if let Some(n) = t.strip_suffix('s') {
+        (n, 1000.0)
+    } else {
+        (t, 1.0)
+    };
+    num.trim().parse::<f64>().map(|v| v * scale).map_err(|_| {
+        format!("{s:?} is not a time: milliseconds (20), or a number with ms or s (20ms, 1.5s)")
+    })
+}
+
+/// A value of a type with a `FromStr` that says what it allows.
+pub(crate) fn parsed<T: FromStr<Err = String>>(text: &str) -> Parsed<T> {
+    text.parse().map(|v| (v, None))
+}
+
+/// A whole number of type `T`: any whole number is read, and one past the type is its
+/// maximum, with what was given (the validator then names the field's range).
+fn whole<T: TryFrom<i128> + fmt::Display>(v: i128, max: T) -> (T, Option<(i128, String)>) {
+    match T::try_from(v) {
+        Ok(t) => (t, None),
+        Err(_) => {
+            let range = format!("0..={max}");
+            (max, Some((v, range)))
+        }
+    }
+}
+
+macro_rules! unsigned {
+    ($($t:ty),*) => {$(
+        impl Shown for $t {
+            fn show(&self) -> String {
+                self.to_string()
+            }
+            fn number(&self) -> Option<f64> {
+                Some(*self as f64)
+            }
+        }
+        impl Value for $t {
+            fn parse(text: &str) -> Parsed<Self> {
+                let v = text
+                    .trim()
+                    .parse::<i128>()
+                    .map_err(|_| format!("{text:?} is not a whole number"))?;
+                Ok(whole(v, <$t>::MAX))
+            }
+            fn parse_millis(text: &str) -> Parsed<Self> {
+                let ms = parse_ms(text)?;
+                if !(ms.is_finite() && ms.fract() == 0.0 && ms.abs() < 1e30) {
+                    return Err(format!("{text:?} is not a whole number of milliseconds"));
+                }
+                Ok(whole(ms as i128, <$t>::MAX))
+            }
+            const NUMBER: bool = true;
+        }
+    )*};
+}
+unsigned!(u32, u64);
+
+impl Shown for f64 {
+    fn show(&self) -> String {
+        self.to_string()
+    }
+    fn number(&self) -> Option<f64> {
+        Some(*self)
+    }
+}
+
+impl Value for f64 {
+    fn parse(text: &str) -> Parsed<Self> {
+        text.parse()
+            .map(|v| (v, None))
+            .map_err(|e: std::num::ParseFloatError| e.to_string())
+    }
+    fn parse_millis(text: &str) -> Parsed<Self> {
+        parse_ms(text).map(|v| (v, None))
+    }
+    const NUMBER: bool = true;
+}
+
+/// A switch: `on` or `off` on the command line.
+impl Shown for bool {
+    fn show(&self) -> String {
+        if *self { "on" } else { "off" }.into()
+    }
+    fn names() -> Option<&'static [&'static str]> {
+        Some(&["on", "off"])
+    }
+}
+
+impl Value for bool {
+    fn parse(text: &str) -> Parsed<Self> {
+        match text {
+            "on" => Ok((true, None)),
+            "off" => Ok((false, None)),
+            _ => Err("one of on, off".into()),
+        }
+    }
+}
+
+impl Shown for PathBuf {
+    fn show(&self) -> String {
+        self.display().to_string()
+    }
+}
+
+impl Value for PathBuf {
+    fn parse(text: &str) -> Parsed<Self> {
+        Ok((PathBuf::from(text), None))
+    }
+}
+
+impl<T: Shown> Shown for Option<T> {
+    fn show(&self) -> String {
+        self.as_ref().map_or_else(|| "none".into(), Shown::show)
+    }
+    fn number(&self) -> Option<f64> {
+        self.as_ref().and_then(Shown::number)
+    }
+}
+
+impl<T: Value> Value for Option<T> {
+    fn parse(text: &str) -> Parsed<Self> {
+        T::parse(text).map(|(v, bad)| (Some(v), bad))
+    }
+    fn parse_millis(text: &str) -> Parsed<Self> {
+        T::parse_millis(text).map(|(v, bad)| (Some(v), bad))
+    }
+    const NUMBER: bool = T::NUMBER;
+}
+
+impl<T: Shown> Shown for Vec<T> {
+    fn show(&self) -> String {
+        if self.is_empty() {
+            return "none".into();
+        }
+        self.iter().map(Shown::show).collect::<Vec<_>>().join(" ")
+    }
+}
+
+impl<T: Value> Value for Vec<T> {
+    fn parse(text: &str) -> Parsed<Self> {
+        T::parse(text).map(|(v, bad)| (vec![v], bad))
+    }
+    fn append(&mut self, more: Self) {
+        self.extend(more);
+    }
+}
+
+/// `Shown` and `Value` through `Display`-like text and `FromStr`.
+macro_rules! text_value {
+    ($($t:ty => $show:expr),* $(,)?) => {$(
+        impl Shown for $t {
+            fn show(&self) -> String {
+                #[allow(clippy::redundant_closure_call)]
+                ($show)(self)
+            }
+        }
+        impl Value for $t {
+            fn parse(text: &str) -> Parsed<Self> {
+                parsed(text)
+            }
+        }
+    )*};
+}
+text_value!(
+    Noise => |n: &Noise| n.to_string(),
+    ControlInput => |c: &ControlInput| String::from(*c),
+);
+
+impl Shown for Delay {
+    fn show(&self) -> String {
+        if self.random_ms == 0.0 {
+            self.fixed_ms.to_string()
+        } else {
+            String::from(*self)
+        }
+    }
+}
+
+impl Value for Delay {
+    fn parse(text: &str) -> Parsed<Self> {
+        parsed(text)
+    }
+    /// `FIXED[+RANDOM]`, each part a time as [`parse_ms`] reads it.
+    fn parse_millis(text: &str) -> Parsed<Self> {
+        let (f, r) = text.split_once('+').unwrap_or((text, "0"));
+        Ok((
+            Delay {
+                fixed_ms: parse_ms(f)?,
+                random_ms: parse_ms(r)?,
+            },
+            None,
+        ))
+    }
+}
