@@ -135,6 +135,11 @@ settings::settings! {
             => Flag::new("DIR").unset("a fresh folder under runs/");
         poses: bool = false, "Also write poses.csv (every robot's true pose at every tick)"
             => Flag::present();
+        /// Refused by default: every robot process enters a box that refuses them (see
+        /// `docs/robots.md`).
+        robot_processes: bool = false,
+            "Let robot controllers start processes inside their box (fork, exec); refused by default (see docs/robots.md)"
+            => Flag::present();
         faults: FaultSchedule = FaultSchedule::default(), "Faults to inject" => Group;
         #[serde(skip_serializing_if = "Vec::is_empty")]
         hosts: Vec<RemoteHost> = Vec::new(),

@@ -501,6 +501,7 @@ mod properties {
         "robots_per_port_worker",
         "out",
         "poses",
+        "robot_processes",
         "bogus",
     ];
     const ASYNC: &[&str] = &[

@@ -5,7 +5,7 @@
 use super::draw::{camera_for, draw_scene};
 use super::runs::scene_of;
 use crate::observe::font::register_font;
-use crate::observe::watch::source::Source;
+use crate::observe::record::Source;
 use crate::usage::UsageError;
 use anyhow::{bail, Context, Result};
 use clap::Args;
@@ -40,7 +40,7 @@ pub struct RenderArgs {
     #[arg(long, value_name = "K", default_value_t = 1)]
     pub every: u64,
     /// Ticks of trail behind each robot.
-    #[arg(long, value_name = "T", default_value_t = 20)]
+    #[arg(long, value_name = "T", default_value_t = crate::observe::scene::TRAIL)]
     pub trail: u64,
 }
 
