@@ -57,7 +57,7 @@ const STYLE_CSS: &str = include_str!("assets/style.css");
 pub struct ServeArgs {
     /// Address to listen on (port 0 picks a free one; the address is printed); anything
     /// but a loopback address is reachable from the network.
-    #[arg(long, value_name = "ADDR", default_value = "127.0.0.1:8080")]
+    #[arg(long, value_name = "ADDR", default_value = crate::scenario::SERVE_ADDR)]
     pub listen: SocketAddr,
     /// Folder of run folders to serve.
     #[arg(long, value_name = "DIR", default_value = "runs")]
