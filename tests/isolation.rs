@@ -27,7 +27,7 @@ fn rogue_attempts(prefix: &str) -> Vec<String> {
     let mut got_in = vec![];
     let name = |s: &str| -> ServiceName { s.try_into().unwrap() };
     for id in [0u32, 3] {
-        let a = name(&shared::ipc::action_service(id));
+        let a = name(&shared::ipc::action_service(id, 0));
         if let Ok(svc) = node
             .service_builder(&a)
             .publish_subscribe::<Action>()
@@ -45,7 +45,7 @@ fn rogue_attempts(prefix: &str) -> Vec<String> {
                 got_in.push(format!("notifier on {a}"));
             }
         }
-        let f = name(&shared::ipc::frame_service(id));
+        let f = name(&shared::ipc::frame_service(id, 0));
         if let Ok(svc) = node.service_builder(&f).publish_subscribe::<Frame>().open() {
             if svc.publisher_builder().create().is_ok() {
                 got_in.push(format!("publisher on {f}"));

@@ -1,6 +1,7 @@
 //! Hostile controllers: what a robot's box refuses, tried from inside (see
 //! `robot-agent/src/sandbox.rs` and docs/robots.md), where its output goes, and that
-//! what a controller starts when the scenario allows it dies with the run.
+//! what a controller starts when the scenario allows it dies with the run; and that a
+//! process outside the run cannot take a dead robot's place.
 
 use crate::common::*;
 use nix::sys::signal::Signal;
@@ -193,4 +194,114 @@ fn with_robot_processes_allowed_what_a_controller_forks_dies_with_a_sigtermed_ru
 #[test]
 fn with_robot_processes_allowed_what_a_controller_forks_dies_with_a_sigkilled_supervisor() {
     forked_and_stopped(Signal::SIGKILL, "forks-kill");
+}
+
+/// A rogue outside the run on the official iceoryx2 Python binding: every 5 ms a fresh
+/// node (its creation removes dead nodes' resources), then robot ID's frame subscriber
+/// and action publisher of every life it finds; it logs what it reads and sends an
+/// action of its own on every publisher it holds, until STOP exists.
+const ROGUE: &str = include_str!("rogue_lives.py");
+
+#[test]
+fn a_rogue_chasing_a_dead_robots_ports_reads_nothing_moves_nothing_is_counted_and_the_respawn_gets_in(
+) {
+    let dir = scratch("port-takeover");
+    let rogue_py = dir.join("rogue.py");
+    std::fs::write(&rogue_py, ROGUE).unwrap();
+    let (rogue_log, stop) = (dir.join("rogue.log"), dir.join("stop"));
+    let out = dir.join("r");
+    let (kill_at, respawn_after, steps) = (30u64, 40u64, 150u64);
+    let mut sup = supervisor();
+    sup.args([
+        "run",
+        "--robots",
+        "4",
+        "--steps",
+        &steps.to_string(),
+        "--tick-period-ms",
+        "20",
+        "--poses",
+        "--kill",
+        &format!("3@{kill_at}"),
+        "--respawn-after",
+        &respawn_after.to_string(),
+        "--out",
+        out.to_str().unwrap(),
+    ])
+    .stdout(std::process::Stdio::null());
+    let child = sup.spawn().unwrap();
+    let pid = child.id();
+    let mut sup = Running::adopt(child, &out);
+    sup.wait_for_rows(2);
+    let prefix = run_files(pid)
+        .iter()
+        .find_map(|p| {
+            let name = p.file_name()?.to_str()?;
+            let rest = name.strip_prefix(&format!("swarm_{pid}_"))?;
+            Some(format!("swarm_{pid}_{}_", rest.split('_').next()?))
+        })
+        .expect("the run's prefix");
+    let mut rogue = std::process::Command::new("python3")
+        .arg(&rogue_py)
+        .args([&prefix, "3"])
+        .arg(&rogue_log)
+        .arg(&stop)
+        .spawn()
+        .expect("python3 with the iceoryx2 package");
+    // Past the respawn, with time for the rogue to chase the respawned robot's lives.
+    sup.wait_for_rows((kill_at + respawn_after + 30) as usize);
+    std::fs::write(&stop, "").unwrap();
+    eventually("the rogue ends", Duration::from_secs(30), || {
+        rogue.try_wait().unwrap().is_some()
+    });
+    let status = sup.wait();
+    assert!(status.success(), "{status}");
+    let said = std::fs::read_to_string(&rogue_log).unwrap_or_default();
+    assert!(said.contains("rogue done"), "the rogue ran to its end: {said}");
+
+    // It got ports (the lives made while robot 3 was dead), and they were counted...
+    assert!(said.contains(" got "), "the rogue never got a port: {said}");
+    let s = summary(&out);
+    let counted = &s["invalid_samples"];
+    assert!(counted["foreign_ports"].as_u64().unwrap() >= 1, "{s}");
+    if said.contains("sent action") {
+        assert!(counted["foreign_samples"].as_u64().unwrap() >= 1, "{s}");
+    }
+    // ...but it read no frame and moved nothing.
+    assert!(!said.contains("read frame"), "{said}");
+    let events = csv_rows(&out.join("events.csv"));
+    let at = |kind: &str| -> Vec<u64> {
+        events
+            .iter()
+            .filter(|e| &e[2] == "3" && &e[3] == kind)
+            .map(|e| e[0].parse().unwrap())
+            .collect()
+    };
+    let (deaths, respawns) = (at("death"), at("respawn"));
+    assert_eq!(at("kill"), vec![kill_at], "{events:?}");
+    assert!(
+        deaths.len() == 1 && deaths[0] <= kill_at + 2,
+        "the death seen within two ticks, once: {events:?}"
+    );
+    assert_eq!(respawns.len(), 1, "{events:?}");
+    let poses = csv_rows(&out.join("poses.csv"));
+    let dead: Vec<(&str, &str)> = poses
+        .iter()
+        .filter(|p| &p[1] == "3")
+        .filter(|p| {
+            let t: u64 = p[0].parse().unwrap();
+            t >= deaths[0] && t < respawns[0]
+        })
+        .map(|p| (&p[2], &p[3]))
+        .collect();
+    assert!(dead.len() as u64 >= respawns[0] - deaths[0] - 1, "{}", dead.len());
+    assert!(
+        dead.windows(2).all(|w| w[0] == w[1]),
+        "the dead robot moved: {dead:?}"
+    );
+    // The respawned robot got in and is alive at the end.
+    let last = poses.iter().rev().find(|p| &p[1] == "3").unwrap();
+    assert_eq!((&last[0], &last[6]), (steps.to_string().as_str(), "1"));
+    assert_nothing_left(pid);
+    let _ = std::fs::remove_dir_all(&dir);
 }

@@ -26,6 +26,7 @@
 
 mod asynchronous;
 mod channel;
+pub mod life;
 mod liveness;
 mod lockstep;
 pub mod ports;
@@ -36,11 +37,12 @@ use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
-use iceoryx2::service::attribute::{AttributeKey, AttributeValue};
 use serde::{Deserialize, Serialize};
-use shared::clock::{RobotTiming, RunClock, TIMING_ATTRIBUTE};
+use shared::clock::{RobotTiming, RunClock};
+use ports::Mail;
 use shared::doorbell::Doorbell;
 use shared::ipc::{self, Service};
+use shared::lives::Lives;
 use shared::scenario::{Scenario, Timing};
 use shared::wire::{Action, ActionKind, Frame, RobotTruth, SnapshotHeader, FRAME_STOP};
 use std::io::Write;
@@ -53,6 +55,8 @@ pub const MAX_ACK_WINDOW: u64 = 256;
 pub const SNAPSHOT_BUFFER: usize = 2 * MAX_ACK_WINDOW as usize;
 /// Bound on one wait; every timeout drains what is pending.
 const WAKE_BOUND: Duration = Duration::from_millis(20);
+/// How often the nodes on lives not bound yet are looked at (a file each).
+const NODES_EVERY: Duration = Duration::from_secs(1);
 /// The supervisor is woken at least every this many snapshots.
 const SNAPSHOT_WAKE_EVERY: u64 = 16;
 
@@ -97,68 +101,34 @@ pub(crate) struct RobotPorts {
     pub(crate) actions: Subscriber<Service, Action, ()>,
 }
 
-fn service_name(s: &str) -> Result<ServiceName> {
+pub(crate) fn service_name(s: &str) -> Result<ServiceName> {
     s.try_into().with_context(|| format!("service name {s:?}"))
 }
 
-pub(crate) fn create_robot_ports(
-    node: &Node<Service>,
-    id: u32,
-    timing: &str,
-) -> Result<RobotPorts> {
-    Ok(RobotPorts {
-        frames: create_frame_port(node, id, timing)?,
-        actions: create_action_port(node, id)?,
-    })
-}
-
-/// Creates robot `id`'s `frame/<id>` (one publisher, one subscriber: the robot's, so no
-/// one else can listen) with the run's timing attribute, and returns its publisher. The
-/// host agent creates remote robots' services with it too.
+/// Creates robot `id`'s `frame/<id>/<life>` (one publisher, one subscriber: the robot's, so
+/// no one else can listen) with the run's timing attribute, and returns its publisher.
+/// The host agent creates remote robots' services with it too.
 pub fn create_frame_port(
     node: &Node<Service>,
     id: u32,
+    life: u32,
     timing: &str,
 ) -> Result<Publisher<Service, Frame, ()>> {
-    let f = service_name(&ipc::frame_service(id))?;
-    let key = AttributeKey::try_from(TIMING_ATTRIBUTE)
-        .map_err(|e| anyhow::anyhow!("attribute key: {e:?}"))?;
-    let value = AttributeValue::try_from(timing)
-        .map_err(|e| anyhow::anyhow!("attribute value {timing:?}: {e:?}"))?;
-    let attributes = AttributeSpecifier::new()
-        .define(&key, &value)
-        .map_err(|e| anyhow::anyhow!("{e}"))?;
-    let svc = node
-        .service_builder(&f)
-        .publish_subscribe::<Frame>()
-        .max_publishers(1)
-        .max_subscribers(1)
-        .max_nodes(2)
-        .subscriber_max_buffer_size(2)
-        .history_size(0)
-        .create_with_attributes(&attributes)
-        .with_context(|| format!("creating {f}"))?;
-    Ok(svc.publisher_builder().create()?)
+    Ok(life::frame_service(node, id, life, timing)?
+        .publisher_builder()
+        .create()?)
 }
 
-/// Creates robot `id`'s `action/<id>` (one publisher: the robot's, so no one can speak
-/// as it) and returns its subscriber.
+/// Creates robot `id`'s `action/<id>/<life>` (one publisher: the robot's, so no one can
+/// speak as it) and returns its subscriber.
 pub fn create_action_port(
     node: &Node<Service>,
     id: u32,
+    life: u32,
 ) -> Result<Subscriber<Service, Action, ()>> {
-    let a = service_name(&ipc::action_service(id))?;
-    let svc = node
-        .service_builder(&a)
-        .publish_subscribe::<Action>()
-        .max_publishers(1)
-        .max_subscribers(1)
-        .max_nodes(2)
-        .subscriber_max_buffer_size(4)
-        .history_size(0)
-        .create()
-        .with_context(|| format!("creating {a}"))?;
-    Ok(svc.subscriber_builder().create()?)
+    Ok(life::action_service(node, id, life)?
+        .subscriber_builder()
+        .create()?)
 }
 
 /// A frame sample to fill, without first writing all 17 KB of it: sensing writes the
@@ -190,7 +160,13 @@ pub(crate) struct Io<'a> {
     /// Wake-ups to and from the robots and the supervisor.
     pub(crate) bell: &'a Doorbell,
     mail: Vec<usize>,
-    forwarded: Vec<(usize, Action)>,
+    forwarded: Vec<(usize, Mail)>,
+    /// Every robot's current life (this process writes it).
+    pub(crate) lives: &'a Lives,
+    /// Ports of processes that are not the run's found on robots' services since the
+    /// last snapshot, and their samples dropped.
+    pub(crate) foreign_ports: u32,
+    pub(crate) foreign_samples: u32,
     ack_sub: &'a Subscriber<Service, u64, ()>,
     snap_pub: &'a Publisher<Service, [RobotTruth], SnapshotHeader>,
     snap_notifier: &'a Notifier<Service>,
@@ -206,6 +182,9 @@ pub(crate) struct Io<'a> {
     liveness: liveness::Liveness,
     /// Removes dead robots' iceoryx2 resources off the tick.
     cleaner: liveness::Cleaner,
+    /// When the lives not bound yet were last looked at, and their nodes.
+    guarded: Instant,
+    guarded_nodes: Instant,
 }
 
 impl Io<'_> {
@@ -238,7 +217,7 @@ impl Io<'_> {
         // Workers forward what their robots sent: drain them all, the robots are theirs.
         let mut forwarded = std::mem::take(&mut self.forwarded);
         forwarded.clear();
-        let take = |mail: &mut Vec<usize>, forwarded: &mut Vec<(usize, Action)>| {
+        let take = |mail: &mut Vec<usize>, forwarded: &mut Vec<(usize, Mail)>| {
             if ports.direct() {
                 self.bell.take_mail(|i| mail.push(i as usize));
                 Ok(())
@@ -261,8 +240,8 @@ impl Io<'_> {
             self.forwarded = forwarded;
             return Ok(false);
         }
-        for &(i, a) in &forwarded {
-            self.accept(i, a, on_action);
+        for &(i, m) in &forwarded {
+            self.accept(i, m, on_action);
         }
         for &i in &mail {
             self.drain(i, on_action);
@@ -291,17 +270,65 @@ impl Io<'_> {
     /// forwarded).
     pub(crate) fn drain(&mut self, i: usize, on_action: &mut dyn FnMut(usize, Action, u64)) {
         let ports = self.ports;
-        ports.drain(i, &mut |r, a| self.accept(r, a, on_action));
+        ports.drain(i, &mut |r, m| self.accept(r, m, on_action));
     }
 
-    /// Hands robot `i`'s action on if it is valid for robot `i`, else drops and counts it.
-    fn accept(&mut self, i: usize, a: Action, on_action: &mut dyn FnMut(usize, Action, u64)) {
+    /// Hands robot `i`'s action on if it is valid for robot `i`, else drops and counts it;
+    /// learns the process of a hello, counts what foreign processes sent, and moves a
+    /// robot whose life they hold to its next one.
+    fn accept(&mut self, i: usize, m: Mail, on_action: &mut dyn FnMut(usize, Action, u64)) {
+        let a = match m {
+            Mail::Action(a) => a,
+            Mail::Hello(a, pid) => {
+                self.liveness.bind(i, pid);
+                a
+            }
+            Mail::Foreign(k) => {
+                self.foreign_samples = self.foreign_samples.saturating_add(k);
+                return;
+            }
+            Mail::Intruded(k) => {
+                self.foreign_ports = self.foreign_ports.saturating_add(k);
+                tracing::warn!(robot = i, foreign = k, "a robot's life held by another process: its next life");
+                self.next_life(i as u32);
+                return;
+            }
+        };
         match a.validate(i as u32, self.s.robots) {
             Ok(()) => on_action(i, a, self.clock.run_ns(monotonic_ns())),
             Err(e) => {
                 self.invalid += 1;
                 tracing::warn!(robot = i, error = %e, "dropping invalid action");
             }
+        }
+    }
+
+    /// Moves robot `i` to its next life ([`ports::Ports::next_life`]); a failure to make
+    /// the new services leaves it where it is (it said no hello there: it stays dead).
+    pub(crate) fn next_life(&mut self, i: u32) {
+        match self.ports.next_life(i, self.lives, self.bell) {
+            Ok(k) => self.foreign_ports = self.foreign_ports.saturating_add(k),
+            Err(e) => tracing::warn!(robot = i, error = %e, "cannot make the robot's next life"),
+        }
+    }
+
+    /// Without port workers: gives up every life not bound yet that processes other than
+    /// the run's hold (ports at most every [`WAKE_BOUND`], nodes every [`NODES_EVERY`]).
+    /// Workers do it for their robots and say so.
+    pub(crate) fn guard_lives(&mut self) {
+        if self.guarded.elapsed() < WAKE_BOUND || !self.ports.direct() {
+            return;
+        }
+        self.guarded = Instant::now();
+        let nodes = self.guarded_nodes.elapsed() >= NODES_EVERY;
+        if nodes {
+            self.guarded_nodes = self.guarded;
+        }
+        let ports = self.ports;
+        for (i, found) in ports.intruded(&mut (0..self.n), nodes) {
+            self.foreign_ports = self.foreign_ports.saturating_add(found.foreign);
+            tracing::warn!(robot = i, ?found, "a robot's life held by another process: its next life");
+            self.next_life(i);
         }
     }
 
@@ -331,6 +358,13 @@ impl Io<'_> {
         Ok(())
     }
 
+    /// Robot `id` is dead: it stops moving, and the services of its life go (nothing it or
+    /// anyone sends there is read any more); its next life's are made for a respawn.
+    pub(crate) fn declare_dead(&mut self, medium: &mut Medium, id: u32) {
+        medium.kill(id);
+        self.next_life(id);
+    }
+
     /// Of `candidates`, the robots the medium thinks alive whose node is dead or gone:
     /// marks them dead, frees their ports for a respawn, and returns them.
     pub(crate) fn reap_dead_nodes(
@@ -353,7 +387,7 @@ impl Io<'_> {
             .collect();
         for &id in &dead {
             tracing::info!(robot = id, tick, "robot's node is dead or gone");
-            medium.kill(id);
+            self.declare_dead(medium, id);
         }
         if !dead.is_empty() {
             tracing::info!(checked = ?t0.elapsed(), "liveness check");
@@ -423,14 +457,18 @@ pub fn run(prefix: &str, input: MediumInput) -> Result<MediumReport> {
     // Before anyone else opens them: no other user may write a file of the run.
     crate::cleanup::make_run_files_private(prefix).context("making the run's files private")?;
     let per_worker = ports::robots_per_worker(s.robots, s.robots_per_port_worker);
-    // Before the ports: port workers open it.
+    // Before the ports: port workers open them.
     let bell = Doorbell::create_with_ports(prefix, s.robots, per_worker)?;
+    let lives = Lives::create(prefix, s.robots)?;
+    // The robots are the supervisor's (children, or a fork server's children): only its
+    // kin may hold a robot's life.
+    let root = nix::unistd::getppid().as_raw() as u32;
     let layout = s.affinity.layout(s.robots, s.timing);
     let params = MediumParams::from_scenario(&s);
     // Lockstep workers sense their robots' frames; async frames are the channel's.
     let sensing = (s.timing == Timing::Lockstep).then_some(&params);
     let ports = ports::Ports::create(
-        &node, prefix, s.robots, per_worker, &timing, layout, sensing,
+        &node, &config, prefix, s.robots, per_worker, &timing, layout, sensing, root,
     )?;
     let snap_name = service_name(ipc::SNAPSHOT_SERVICE)?;
     let snapshots = node
@@ -486,6 +524,11 @@ pub fn run(prefix: &str, input: MediumInput) -> Result<MediumReport> {
         bell: &bell,
         mail: Vec::with_capacity(n),
         forwarded: Vec::with_capacity(n),
+        lives: &lives,
+        foreign_ports: 0,
+        foreign_samples: 0,
+        guarded: Instant::now(),
+        guarded_nodes: Instant::now(),
         ack_sub: &ack_sub,
         snap_pub: &snap_pub,
         snap_notifier: &snap_notifier,
@@ -493,7 +536,7 @@ pub fn run(prefix: &str, input: MediumInput) -> Result<MediumReport> {
         invalid: 0,
         last_ack: None,
         window: input.ack_window,
-        liveness: liveness::Liveness::new(n),
+        liveness: liveness::Liveness::new(n, root),
         cleaner: liveness::Cleaner::new(&config),
     };
     let mut report = MediumReport::default();
@@ -507,6 +550,7 @@ pub fn run(prefix: &str, input: MediumInput) -> Result<MediumReport> {
         if start.elapsed() > startup_limit {
             bail!("only {greeted} of {n} robots said hello within {startup_limit:?}");
         }
+        io.guard_lives();
         let missing: Vec<usize> = (0..n).filter(|&i| !hello[i]).collect();
         let ok = io.pump(WAKE_BOUND, &mut missing.into_iter(), &mut |i, a, _| {
             if a.kind() == Some(ActionKind::Hello) && !hello[i] {

@@ -81,6 +81,8 @@ pub struct Io<'a> {
     pub bell: &'a Doorbell,
     /// Stamps, sends and posts an action.
     pub send: &'a dyn Fn(Action) -> Result<()>,
+    /// Whether the medium ended the robot's life (it declared it dead).
+    pub life_ended: &'a dyn Fn() -> bool,
 }
 
 /// Runs the control loop until the stop frame, a termination request or the parent's death.
@@ -109,6 +111,9 @@ pub fn run(
         // EINTR (e.g. SIGCONT after a pause) is not a request to stop.
         if ipc::termination_requested() {
             return Ok(Exit::Signalled);
+        }
+        if (io.life_ended)() {
+            return Ok(Exit::LifeEnded);
         }
         // Read before looking, so a ring after the look ends the next wait at once.
         seen = io.bell.robot_seq(cfg.id);

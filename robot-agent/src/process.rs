@@ -1,8 +1,9 @@
 //! A robot process (`robot-agent` or `robot-agent-python`): one robot over iceoryx2.
 //!
-//! It opens its [`RobotPort`] (the per-robot services the medium created and the run's
-//! doorbell), reads its timing from the frame service, says hello, then runs
-//! until the medium sends a stop frame, a termination signal arrives, or its parent dies:
+//! It opens its [`RobotPort`] (the per-robot services the medium created for its current
+//! life and the run's doorbell), reads its timing from the frame service, says hello, then
+//! runs until the medium sends a stop frame, a termination signal arrives, its parent
+//! dies, or the medium ends its life (it declared the robot dead):
 //!
 //! - lockstep: it answers every frame with its controller's action, at once;
 //! - async ([`async_loop`]): it runs its own control loop and acts on the newest frame it
@@ -39,6 +40,8 @@ use std::time::Duration;
 
 /// Exit code of a robot whose controller raised; its traceback is in the log folder.
 pub const CONTROLLER_ERROR_EXIT: u8 = 4;
+/// Exit code of a robot whose life the medium ended ([`Exit::LifeEnded`]).
+pub const LIFE_ENDED_EXIT: u8 = 5;
 
 /// The robot's controller raised: the robot stops.
 #[derive(Debug, thiserror::Error)]
@@ -171,6 +174,10 @@ pub enum Exit {
     Signalled,
     /// The supervisor that started us is gone.
     Orphaned,
+    /// The medium ended the robot's life (it declared it dead, or gave the life up
+    /// before the robot's hello bound it): its services are gone, and a boxed robot
+    /// cannot open its next life's.
+    LifeEnded,
 }
 
 /// Whether `parent` is still our parent (a re-parented orphan has another ppid).
@@ -245,6 +252,7 @@ pub fn run(
             frames: &port.frames,
             bell,
             send: &send,
+            life_ended: &|| port.life_ended(),
         };
         return async_loop::run(&io, controller.as_mut(), cfg, &timing, parent);
     }
@@ -279,6 +287,9 @@ pub fn run(
         // EINTR (e.g. SIGCONT after a pause) is not a request to stop.
         if ipc::termination_requested() {
             return Ok(Exit::Signalled);
+        }
+        if port.life_ended() {
+            return Ok(Exit::LifeEnded);
         }
         bell.wait_group(cfg.id, seen, LOCKSTEP_WAKE_BOUND);
         let now = bell.group_seq(cfg.id);

@@ -78,14 +78,16 @@ pub fn termination_requested() -> bool {
         .is_some_and(|f| f.load(std::sync::atomic::Ordering::Relaxed))
 }
 
-/// Service name of robot `id`'s frames (pub-sub; wake-ups go through the doorbell).
-pub fn frame_service(id: u32) -> String {
-    format!("frame/{id}")
+/// Service name of robot `id`'s frames in its life `life` (pub-sub; wake-ups go through
+/// the doorbell; lives: [`crate::lives`]).
+pub fn frame_service(id: u32, life: u32) -> String {
+    format!("frame/{id}/{life}")
 }
 
-/// Service name of robot `id`'s actions (pub-sub; wake-ups go through the doorbell).
-pub fn action_service(id: u32) -> String {
-    format!("action/{id}")
+/// Service name of robot `id`'s actions in its life `life` (pub-sub; wake-ups go through
+/// the doorbell).
+pub fn action_service(id: u32, life: u32) -> String {
+    format!("action/{id}/{life}")
 }
 
 /// Service name of the truth snapshots (pub-sub and its paired event).

@@ -11,6 +11,7 @@
 //! - [`geometry`]: angles, BOM sectors, grid directions and the connectivity predicate.
 //! - [`rng`]: deterministic seed derivation, so results do not depend on message order.
 //! - [`ipc`]: iceoryx2 configuration and service names for one isolated run.
+//! - [`lives`]: which life (generation of its services) each robot of a run is in.
 //!
 //! No behaviour lives here: stepping, sensing and control are in their own crates.
 #![warn(missing_docs)]
@@ -21,6 +22,7 @@ pub mod doorbell;
 pub mod faults;
 pub mod geometry;
 pub mod ipc;
+pub mod lives;
 pub mod rng;
 pub mod scenario;
 pub mod wire;

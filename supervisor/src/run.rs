@@ -166,6 +166,8 @@ pub fn execute_with(
         ),
         invalid_samples: InvalidCounts {
             action: rec.invalid_actions,
+            foreign_ports: rec.foreign_ports,
+            foreign_samples: rec.foreign_samples,
             snapshot: stats.invalid_snapshots,
         },
         scenario: s.clone(),

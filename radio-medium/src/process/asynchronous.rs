@@ -278,6 +278,8 @@ pub(crate) fn run(io: &mut Io, medium: &mut Medium, report: &mut MediumReport) -
                     robots: s.robots,
                     live: medium.live(),
                     invalid_samples: std::mem::take(&mut io.invalid),
+                    foreign_ports: std::mem::take(&mut io.foreign_ports),
+                    foreign_samples: std::mem::take(&mut io.foreign_samples),
                     frames_sent: p.frames_sent,
                     actions_received: p.actions_received,
                     truncated_neighbours: p.truncated,
@@ -369,12 +371,13 @@ pub(crate) fn run(io: &mut Io, medium: &mut Medium, report: &mut MediumReport) -
                         silent_ms = (now - since) / 1_000_000,
                         "robot stopped answering: declared dead"
                     );
-                    medium.kill(i as u32);
+                    io.declare_dead(medium, i as u32);
                     st.forget(i);
                     report.silent_deaths += 1;
                 }
             }
         }
+        io.guard_lives();
         if last_node_check.elapsed() >= node_interval {
             last_node_check = Instant::now();
             let all: Vec<usize> = (0..n).collect();

@@ -1,5 +1,11 @@
 //! Which robots' processes are gone, checked for just the robots asked about.
 //!
+//! A robot's process is known from its hello (the process that bound its life, see
+//! [`super::life`]); it is gone when that process ended. A robot is also gone when its
+//! node `robot-<id>` is: the bridge that stands in for another host's robots says hello
+//! for all of them from one process, and ends a robot's stand-in process (which holds
+//! that node) when the robot dies there.
+//!
 //! iceoryx2's node list deserialises every node's details (its whole config, as TOML) on
 //! each call: a few ms per node, most of a second at 200 robots, and a lockstep tick with
 //! a death paid it. So the list is read only to learn which process owns each robot's
@@ -26,15 +32,28 @@ struct Identity {
 }
 
 /// The process owning each robot's node, once learned, with the robot's revival count
-/// then (a revived robot is a new process, to be learned again).
+/// then (a revived robot is a new process, to be learned again), and the process that
+/// said its last hello.
 pub(crate) struct Liveness {
     known: Vec<Option<(Identity, u32)>>,
+    bound: Vec<Option<Identity>>,
+    /// Only the nodes of this process's kin count ([`super::life::kin`]).
+    root: u32,
 }
 
 impl Liveness {
-    pub(crate) fn new(robots: usize) -> Self {
+    pub(crate) fn new(robots: usize, root: u32) -> Self {
         Self {
             known: vec![None; robots],
+            bound: vec![None; robots],
+            root,
+        }
+    }
+
+    /// Robot `i`'s hello came from process `pid`.
+    pub(crate) fn bind(&mut self, i: usize, pid: u32) {
+        if let Some(b) = self.bound.get_mut(i) {
+            *b = start_time(pid).map(|start| Identity { pid, start });
         }
     }
 
@@ -57,7 +76,8 @@ impl Liveness {
             .any(|&i| learned(&self.known[i], i).is_none())
         {
             // Nothing readable says nothing about who died.
-            let Some(listed) = listed_robot_processes(config, self.known.len()) else {
+            let Some(listed) = listed_robot_processes(config, self.known.len(), self.root)
+            else {
                 return Vec::new();
             };
             for (i, p) in listed.into_iter().enumerate() {
@@ -69,7 +89,10 @@ impl Liveness {
         candidates
             .iter()
             .copied()
-            .filter(|&i| learned(&self.known[i], i).is_none_or(|p| !running(p)))
+            .filter(|&i| {
+                learned(&self.known[i], i).is_none_or(|p| !running(p))
+                    || self.bound[i].is_some_and(|p| !running(p))
+            })
             .collect()
     }
 }
@@ -79,6 +102,7 @@ impl Liveness {
 fn listed_robot_processes(
     config: &iceoryx2::config::Config,
     robots: usize,
+    root: u32,
 ) -> Option<Vec<Option<Identity>>> {
     let mut found = vec![None; robots];
     let mut readable = true;
@@ -99,8 +123,10 @@ fn listed_robot_processes(
                 .and_then(|s| s.parse::<usize>().ok());
             if let Some(id) = id.filter(|&id| id < robots) {
                 let pid = d.process_id().value() as u32;
-                // A node whose process has already ended (a zombie's) is left out: gone.
-                if let Some(start) = start_time(pid) {
+                // A node whose process has already ended (a zombie's) is left out: gone;
+                // so is one of a process that is not the run's (anyone may name a node).
+                let kin = super::life::kin(pid, root) == super::life::Kin::Robot;
+                if let Some(start) = start_time(pid).filter(|_| kin) {
                     found[id] = Some(Identity { pid, start });
                 }
             }

@@ -54,6 +54,8 @@ pub(crate) fn run(io: &mut Io, medium: &mut Medium, report: &mut MediumReport) -
         header.tick = tick;
         header.live = medium.live();
         header.invalid_samples = std::mem::take(&mut io.invalid);
+        header.foreign_ports = std::mem::take(&mut io.foreign_ports);
+        header.foreign_samples = std::mem::take(&mut io.foreign_samples);
         report.invalid_samples += u64::from(header.invalid_samples);
         header.step_wall_ns = step_wall.as_nanos() as u64;
         header.last = u32::from(tick == s.steps);
@@ -100,6 +102,8 @@ pub(crate) fn run(io: &mut Io, medium: &mut Medium, report: &mut MediumReport) -
             break;
         }
         tick_started = Some(Instant::now());
+        // The lives not bound yet: nobody but their robot may hold them.
+        io.guard_lives();
         // Look at the dead robots every tick too, so a respawned robot rejoins even if the
         // mail bit of its hello was not set (a robot can write the doorbell wrong).
         let dead: Vec<usize> = (0..n).filter(|&i| !medium.is_alive(i as u32)).collect();

@@ -14,15 +14,23 @@
 //!   per worker, not per robot). Robots see exactly the same services either way.
 //!
 //! A frame for a worker (async, and the stop frames) carries a [`PortFrame`] header; the
-//! worker forwards it and wakes its robot. A forwarded action carries the robot it came from ([`Forwarded`]: the
-//! worker took it from that robot's own service, so a robot still cannot speak as
-//! another). In lockstep the medium hands the workers the [`world`] of each tick instead
-//! of frames, and each worker senses its own robots' frames.
+//! worker forwards it and wakes its robot. A forwarded action carries the robot it came
+//! from ([`Forwarded`]: the worker took it from that robot's own service, so a robot
+//! still cannot speak as another). In lockstep the medium hands the workers the
+//! [`world`] of each tick instead of frames, and each worker senses its own robots' frames.
+//!
+//! Whoever holds a robot's services binds each of its lives to the robot process that
+//! said hello on it ([`super::life`]); the medium alone moves a robot to its next life
+//! (in the run's [`Lives`]): when it declares the robot dead, and when a process that is
+//! not the run's holds a port of a life not bound yet. A worker follows the lives
+//! segment, binds, and tells the medium what it bound ([`Forwarded::HELLO`], with the
+//! robot's pid), what foreign samples it dropped and which life was intruded on.
 
 pub mod worker;
 pub mod world;
 
-use super::{create_robot_ports, loan_frame, RobotPorts};
+use super::life::{Intruders, LifePorts, Received};
+use super::loan_frame;
 use crate::{Medium, MediumParams};
 use anyhow::{bail, Context, Result};
 use iceoryx2::port::publisher::Publisher;
@@ -31,6 +39,7 @@ use iceoryx2::prelude::*;
 use serde::{Deserialize, Serialize};
 use shared::doorbell::{Doorbell, GROUP};
 use shared::ipc::Service;
+use shared::lives::Lives;
 use shared::scenario::CpuLayout;
 use shared::wire::{Action, Frame};
 use std::cell::RefCell;
@@ -67,23 +76,58 @@ impl PortFrame {
     pub const QUIT: u32 = 0xdead;
 }
 
-/// Header of a sample a port worker hands the medium: a robot's action, or the end of a
-/// lockstep round's frames.
+/// Header of a sample a port worker hands the medium: what one of its robots sent, or
+/// what the worker has to say.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, ZeroCopySend)]
 #[type_name("swarm::Forwarded")]
 #[repr(C)]
 pub struct Forwarded {
-    /// The robot whose service the action came from; [`Forwarded::ROUND`]: no action,
-    /// the worker sensed and sent the round's frames.
+    /// The robot it is about (the worker took the sample from that robot's own service).
     pub robot: u32,
-    /// With [`Forwarded::ROUND`]: neighbours left out of those frames for lack of
-    /// capacity.
-    pub truncated: u32,
+    /// What it is: [`Forwarded::ACTION`], [`Forwarded::HELLO`], [`Forwarded::FOREIGN`],
+    /// [`Forwarded::INTRUDED`] or [`Forwarded::ROUND`].
+    pub kind: u32,
+    /// With `HELLO` the robot's pid, with `FOREIGN` and `INTRUDED` how many, with
+    /// `ROUND` the neighbours left out of its frames for lack of capacity.
+    pub value: u32,
 }
 
 impl Forwarded {
-    /// See [`Forwarded::robot`].
-    pub const ROUND: u32 = u32::MAX;
+    /// The payload is an action of the robot bound to its life.
+    pub const ACTION: u32 = 0;
+    /// The payload is the hello that bound the robot's life, `value` its pid.
+    pub const HELLO: u32 = 1;
+    /// `value` samples of processes other than the robot were dropped.
+    pub const FOREIGN: u32 = 2;
+    /// `value` ports of processes that are not the run's (or gone) hold the robot's life
+    /// before its hello: the medium moves it to its next life.
+    pub const INTRUDED: u32 = 3;
+    /// No action: the worker sensed and sent the round's frames.
+    pub const ROUND: u32 = 4;
+}
+
+/// What the medium learns about robot `i` from its ports, in either layout.
+#[derive(Clone, Copy, Debug)]
+pub(crate) enum Mail {
+    /// An action of the robot bound to its life.
+    Action(Action),
+    /// The hello that bound its life, from process `pid`.
+    Hello(Action, u32),
+    /// Samples of other processes, dropped.
+    Foreign(u32),
+    /// Its life is held by processes that are not the run's: `foreign` of them (and
+    /// ports of processes gone).
+    Intruded(u32),
+}
+
+impl From<Received> for Mail {
+    fn from(r: Received) -> Self {
+        match r {
+            Received::Action(a) => Self::Action(a),
+            Received::Hello(a, pid) => Self::Hello(a, pid),
+            Received::Foreign => Self::Foreign(1),
+        }
+    }
 }
 
 /// A live robot whose lockstep frames reach no subscriber this many ticks in a row was
@@ -103,6 +147,9 @@ pub(crate) fn count_unserved(unserved: &mut u32, served: bool, robot: u32) -> Re
     }
     Ok(())
 }
+
+/// Node name of the medium's side of the robots' services when it holds them itself.
+pub const MEDIUM_PORTS_NODE: &str = "radio-medium-robots";
 
 /// Service names of port worker `k`.
 pub fn port_frame_service(k: u32) -> String {
@@ -146,6 +193,9 @@ pub struct WorkerInput {
     /// Lockstep: the parameters to sense the robots' frames with, from the [`world`]
     /// the medium hands over each tick. `None`: the medium sends frames.
     pub sensing: Option<MediumParams>,
+    /// The process the run's robots descend from (the supervisor): only its kin may
+    /// hold a robot's life ([`super::life::kin`]).
+    pub root: u32,
 }
 
 /// The medium's side of one port worker.
@@ -161,10 +211,19 @@ pub(crate) struct Worker {
 /// The medium's publisher of the [`world`] of each lockstep tick.
 type WorldPublisher = Publisher<Service, [world::Entry], world::Header>;
 
+/// The medium's own side of every robot's services (a fleet without port workers).
+pub(crate) struct Direct {
+    /// The node the robots' services are made on, also for the lives after the first.
+    node: Node<Service>,
+    timing: String,
+    robots: Vec<RefCell<LifePorts>>,
+    root: u32,
+}
+
 /// Every robot's ports, held by the medium or by port workers.
 pub(crate) enum Ports {
     /// The medium holds them.
-    Direct(Vec<RobotPorts>),
+    Direct(Direct),
     /// Workers of `per` robots each hold them; with `world`, they sense in lockstep.
     Workers {
         per: u32,
@@ -181,21 +240,33 @@ impl Ports {
     /// Creates the ports of `robots`: directly, or by starting workers of `per` robots,
     /// each on its block's CPU when `layout` is split ([`crate::cpus`]). Workers sense
     /// their robots' frames with `sensing` (lockstep) from the [`world`] of each tick.
+    #[allow(clippy::too_many_arguments)]
     pub(crate) fn create(
         node: &Node<Service>,
+        config: &iceoryx2::config::Config,
         prefix: &str,
         robots: u32,
         per: u32,
         timing: &str,
         layout: CpuLayout,
         sensing: Option<&MediumParams>,
+        root: u32,
     ) -> Result<Self> {
         if per == 0 {
-            return Ok(Self::Direct(
-                (0..robots)
-                    .map(|i| create_robot_ports(node, i, timing))
-                    .collect::<Result<_>>()?,
-            ));
+            let node = NodeBuilder::new()
+                .name(&NodeName::new(MEDIUM_PORTS_NODE)?)
+                .config(config)
+                .create::<Service>()
+                .context("creating the node of the robots' services")?;
+            let robots = (0..robots)
+                .map(|i| LifePorts::create(&node, i, 0, timing).map(RefCell::new))
+                .collect::<Result<_>>()?;
+            return Ok(Self::Direct(Direct {
+                node,
+                timing: timing.to_string(),
+                robots,
+                root,
+            }));
         }
         let exe = std::env::current_exe().context("locating the radio-medium binary")?;
         let count = robots.div_ceil(per);
@@ -238,6 +309,7 @@ impl Ports {
                     robots,
                     timing: timing.to_string(),
                     sensing: sensing.cloned(),
+                    root,
                 };
                 let mut child = Command::new(&exe)
                     .arg("--prefix")
@@ -342,8 +414,13 @@ impl Ports {
     /// Whether it reached a subscriber: a worker checks that itself (`check_served`).
     pub(crate) fn send_frame(&self, i: usize, fill: impl FnOnce(&mut Frame)) -> Result<bool> {
         match self {
-            Self::Direct(p) => {
-                let mut f = loan_frame(&p[i].frames)?;
+            Self::Direct(d) => {
+                let p = d.robots[i].borrow();
+                // Nothing to a life not bound, nor to one whose subscriber is another's.
+                if !p.may_send() {
+                    return Ok(false);
+                }
+                let mut f = loan_frame(&p.ports.frames)?;
                 fill(f.payload_mut());
                 Ok(f.send()? > 0)
             }
@@ -381,29 +458,22 @@ impl Ports {
         }
     }
 
-    /// Calls `on(robot, action)` with what robot `i` sent (direct), or with everything
+    /// Calls `on(robot, mail)` with what robot `i` sent (direct), or with everything
     /// robot `i`'s worker forwarded (workers).
-    pub(crate) fn drain(&self, i: usize, on: &mut dyn FnMut(usize, Action)) {
+    pub(crate) fn drain(&self, i: usize, on: &mut dyn FnMut(usize, Mail)) {
         match self {
-            Self::Direct(p) => loop {
-                match p[i].actions.receive() {
-                    Ok(Some(s)) => on(i, *s.payload()),
-                    Ok(None) => break,
-                    Err(e) => {
-                        tracing::warn!(robot = i, error = ?e, "receive failed");
-                        break;
-                    }
-                }
-            },
+            Self::Direct(d) => d.robots[i]
+                .borrow_mut()
+                .drain(d.root, &mut |r| on(i, r.into())),
             Self::Workers { per, workers, .. } => {
                 drain_worker(&workers[i / *per as usize], *per, on);
             }
         }
     }
 
-    /// Workers: calls `on(robot, action)` with everything every worker forwarded, and
-    /// fails if a worker has ended. Returns how many actions there were.
-    pub(crate) fn drain_forwarded(&self, on: &mut dyn FnMut(usize, Action)) -> Result<usize> {
+    /// Workers: calls `on(robot, mail)` with everything every worker forwarded, and
+    /// fails if a worker has ended. Returns how many there were.
+    pub(crate) fn drain_forwarded(&self, on: &mut dyn FnMut(usize, Mail)) -> Result<usize> {
         let Self::Workers { per, workers, .. } = self else {
             return Ok(0);
         };
@@ -417,6 +487,53 @@ impl Ports {
             got += drain_worker(w, *per, on);
         }
         Ok(got)
+    }
+
+    /// Moves robot `i` to its next life in `lives`: the services of the one it was in
+    /// go (nothing sent on them is read any more), the next one's are made (by its
+    /// worker, which follows `lives`), and whoever waits for them is woken. Returns the
+    /// ports of processes that are not the run's found on the old life (direct only:
+    /// a worker reports its own).
+    pub(crate) fn next_life(&self, i: u32, lives: &Lives, bell: &Doorbell) -> Result<u32> {
+        let next = lives.life(i).wrapping_add(1);
+        match self {
+            Self::Direct(d) => {
+                let fresh = LifePorts::create(&d.node, i, next, &d.timing)?;
+                let old = d.robots[i as usize].replace(fresh);
+                let foreign = old.intruders(d.root, false, true).foreign;
+                drop(old);
+                lives.set(i, next);
+                bell.ring_robot(i);
+                bell.ring_group_of(i);
+                Ok(foreign)
+            }
+            Self::Workers { per, .. } => {
+                lives.set(i, next);
+                bell.ring_port(i / per);
+                Ok(0)
+            }
+        }
+    }
+
+    /// Direct: of the robots `which`, those whose life (not bound yet) is held by
+    /// processes that are not the run's or that are gone, with what was found; with
+    /// `nodes`, the services' nodes are looked at too (a file each: not every time).
+    /// Workers look at their own robots and tell ([`Mail::Intruded`]).
+    pub(crate) fn intruded(
+        &self,
+        which: &mut dyn Iterator<Item = usize>,
+        nodes: bool,
+    ) -> Vec<(u32, Intruders)> {
+        let Self::Direct(d) = self else {
+            return vec![];
+        };
+        which
+            .filter_map(|i| {
+                let p = d.robots[i].borrow();
+                let found = p.intruders(d.root, nodes && p.life > 0, false);
+                found.any().then_some((i as u32, found))
+            })
+            .collect()
     }
 
     /// Whether the workers sense the lockstep frames ([`Ports::send_world`]).
@@ -502,28 +619,34 @@ impl Drop for Ports {
     }
 }
 
-fn drain_worker(w: &Worker, per: u32, on: &mut dyn FnMut(usize, Action)) -> usize {
+fn drain_worker(w: &Worker, per: u32, on: &mut dyn FnMut(usize, Mail)) -> usize {
     let first = w.index * per;
     let mut got = 0;
     loop {
         match w.actions.receive() {
             Ok(Some(s)) => {
-                let Forwarded { robot, truncated } = *s.user_header();
-                if robot == Forwarded::ROUND {
-                    w.truncated.set(w.truncated.get().saturating_add(truncated));
+                let Forwarded { robot, kind, value } = *s.user_header();
+                if kind == Forwarded::ROUND {
+                    w.truncated.set(w.truncated.get().saturating_add(value));
                     continue;
                 }
                 // Only the worker writes the header; a robot outside its range is a bug.
-                if (first..first + per).contains(&robot) {
-                    on(robot as usize, *s.payload());
-                    got += 1;
-                } else {
-                    tracing::warn!(
-                        worker = w.index,
-                        robot,
-                        "forwarded action of a robot not its own"
-                    );
+                if !(first..first + per).contains(&robot) {
+                    tracing::warn!(worker = w.index, robot, "forwarded for a robot not its own");
+                    continue;
                 }
+                let mail = match kind {
+                    Forwarded::ACTION => Mail::Action(*s.payload()),
+                    Forwarded::HELLO => Mail::Hello(*s.payload(), value),
+                    Forwarded::FOREIGN => Mail::Foreign(value),
+                    Forwarded::INTRUDED => Mail::Intruded(value),
+                    _ => {
+                        tracing::warn!(worker = w.index, kind, "unknown forwarded kind");
+                        continue;
+                    }
+                };
+                on(robot as usize, mail);
+                got += 1;
             }
             Ok(None) => break,
             Err(e) => {

@@ -86,4 +86,10 @@ pub struct SnapshotHeader {
     pub dropped_frames: u32,
     /// Broadcasts dropped by the channel model during the previous tick.
     pub dropped_broadcasts: u32,
+    /// Ports of processes that are not the run's found on robots' services during the
+    /// previous tick (someone tried to take a robot's place; the life they held was
+    /// given up).
+    pub foreign_ports: u32,
+    /// Samples of processes that are not the run's dropped during the previous tick.
+    pub foreign_samples: u32,
 }

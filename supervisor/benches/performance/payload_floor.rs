@@ -58,12 +58,13 @@ pub struct Port {
 }
 
 impl Port {
-    /// Creates child `i`'s `frame/<i>` and `action/<i>` as the medium does.
+    /// Creates child `i`'s `frame/<i>/0` and `action/<i>/0` as the medium does (the
+    /// children stay in their first life).
     pub fn create(node: &iceoryx2::node::Node<Service>, i: u32) -> Result<Self> {
         let timing = RobotTiming::plain_lockstep().to_attribute();
         Ok(Self {
-            frames: create_frame_port(node, i, &timing)?,
-            actions: create_action_port(node, i)?,
+            frames: create_frame_port(node, i, 0, &timing)?,
+            actions: create_action_port(node, i, 0)?,
         })
     }
 
@@ -154,6 +155,8 @@ fn rounds_with_children(
         .map(|i| Port::create(&node, i))
         .collect::<Result<Vec<_>>>()?;
     let bell = Doorbell::create(&kids.prefix, n)?;
+    // Every child in its first life, as `RobotPort::open` reads it.
+    let _lives = shared::lives::Lives::create(&kids.prefix, n)?;
     let r = measure(n, secs, &ports, &bell, plan, kids);
     // Stop: a stop frame to every child, then one ring makes every waiter look.
     for (i, p) in (0..).zip(&ports) {

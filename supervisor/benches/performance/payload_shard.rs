@@ -65,6 +65,8 @@ pub fn rounds_with_shards(
 ) -> Result<(f64, Stats, u64)> {
     let node = super::common::node(&kids.prefix)?;
     let bell = Doorbell::create_with_ports(&kids.prefix, n, per)?;
+    // Every child in its first life, as `RobotPort::open` reads it.
+    let _lives = shared::lives::Lives::create(&kids.prefix, n)?;
     let orders = (0..n.div_ceil(per))
         .map(|k| -> Result<Publisher<Service, u64, ()>> {
             Ok(node

@@ -3,7 +3,8 @@
 //! It starts nothing until a run asks. A start order must be sealed with the shared secret
 //! over the agent's latest challenge; its scenario is validated as `run` validates one,
 //! and its robot ids must be the run's. For the run it plays the medium's part on this
-//! machine: it creates the robots' `frame/<id>` and `action/<id>` services and a doorbell
+//! machine: it creates the robots' `frame/<id>/0` and `action/<id>/0` services, a doorbell
+//! and the lives segment
 //! under its own iceoryx2 prefix, starts the `robot-agent` (`robot-agent-python` for a
 //! Python controller) next to its own executable for each of its robots (each dies with it), relays frames from Zenoh into the robots'
 //! services and their actions back out, reports each robot's death as it reaps it, and
@@ -285,6 +286,7 @@ struct HostRun {
     threads: Vec<JoinHandle<()>>,
     _token: zenoh::liveliness::LivelinessToken,
     _medium_watch: zenoh::pubsub::Subscriber<()>,
+    _lives: shared::lives::Lives,
     _lock: radio_medium::cleanup::RunLock,
 }
 
@@ -309,6 +311,9 @@ impl HostRun {
             .with_context(|| format!("creating the run's owner lock for {prefix}"))?;
         let bell = Arc::new(Doorbell::create(&prefix, scenario.robots)?);
         bell.expect(0);
+        // Its robots stay in their first life: a respawn here first removes the dead
+        // robot's node, and the medium's side binds each life (see the bridge).
+        let lives = shared::lives::Lives::create(&prefix, scenario.robots)?;
         let invalid = Arc::new(AtomicU64::new(0));
         let stop = Arc::new(AtomicBool::new(false));
         let (ready_tx, ready_rx) = mpsc::channel::<Result<()>>();
@@ -354,6 +359,7 @@ impl HostRun {
             threads: vec![],
             _token: token,
             _medium_watch: medium_watch,
+            _lives: lives,
             _lock: lock,
         };
         let attribute = timing.to_attribute();
@@ -524,7 +530,7 @@ impl Relay {
         let node = robot_agent::port::node(&self.prefix, "host-frames")?;
         let mut publishers = BTreeMap::new();
         for &id in &self.ids {
-            publishers.insert(id, create_frame_port(&node, id, attribute)?);
+            publishers.insert(id, create_frame_port(&node, id, 0, attribute)?);
         }
         let sub = self
             .session
@@ -583,7 +589,7 @@ impl Relay {
                 .congestion_control(zenoh::qos::CongestionControl::Block)
                 .wait()
                 .map_err(|e| anyhow!("declaring the action publisher: {e}"))?;
-            ports.insert(id, (create_action_port(&node, id)?, publisher));
+            ports.insert(id, (create_action_port(&node, id, 0)?, publisher));
         }
         let _ = ready.send(Ok(()));
         let mut mail = Vec::new();

@@ -1,9 +1,11 @@
 //! The bridge: on the medium's machine, one process per remote host that stands in for
 //! that host's robots.
 //!
-//! For each of them it is the one subscriber of `frame/<id>` and the one publisher of
-//! `action/<id>`, and it posts to the run's doorbell as a `robot-agent` would, so the
-//! medium and the lockstep protocol do not know the robot is elsewhere. The medium tells a
+//! For each of them it is the one subscriber of `frame/<id>/<life>` and the one publisher
+//! of `action/<id>/<life>`, following each robot's life as the medium moves it on (a
+//! respawned robot's hello goes out on the new life's services), and it posts to the
+//! run's doorbell as a `robot-agent` would, so the medium and the lockstep protocol do not
+//! know the robot is elsewhere. The medium tells a
 //! robot's death from its node `robot-<id>`'s process; the bridge keeps one tiny
 //! stand-in process per remote robot holding that node ([`stand_in`]), started when the
 //! robot's hello arrives and killed when the host reports the robot dead or the host is
@@ -448,9 +450,10 @@ fn frames_out(
     session: &mpsc::Receiver<zenoh::Session>,
 ) -> Result<()> {
     let node = robot_agent::port::node(&input.prefix, &format!("bridge-{}-frames", input.host))?;
+    let lives = robot_agent::port::lives(&input.prefix, input.robots)?;
     let mut inboxes = Vec::with_capacity(input.ids.len());
     for &id in &input.ids {
-        inboxes.push((id, FrameInbox::open(&node, id, input.robots)?));
+        inboxes.push((id, FrameInbox::open(&node, id, input.robots, &lives)?));
     }
     let first = inboxes.first().map(|(_, i)| *i.timing());
     let _ = timing.send(Ok(first.map(|t| t.to_attribute()).unwrap_or_default()));
@@ -480,6 +483,17 @@ fn frames_out(
     let mut stopped = vec![false; inboxes.len()];
     while !stop.load(Ordering::Relaxed) && !ipc::termination_requested() {
         let seen = bell.group_seq(watch);
+        for (id, inbox) in inboxes.iter_mut() {
+            let life = lives.life(*id);
+            if life != inbox.life() {
+                // The medium moved the robot on (it died here or there): the new life's
+                // services exist once its word says so.
+                match FrameInbox::try_open(&node, *id, input.robots, life) {
+                    Ok(fresh) => *inbox = fresh,
+                    Err(e) => tracing::debug!(robot = id, life, error = %e, "next life not open yet"),
+                }
+            }
+        }
         for (k, (id, inbox)) in inboxes.iter().enumerate() {
             let publisher = &publishers[k];
             let ended = inbox.drain(&mut invalid, |f| {
@@ -518,9 +532,10 @@ fn actions_in(
     ready: &mpsc::Sender<Result<()>>,
 ) -> Result<()> {
     let node = robot_agent::port::node(&input.prefix, &format!("bridge-{}-actions", input.host))?;
+    let lives = robot_agent::port::lives(&input.prefix, input.robots)?;
     let mut outboxes = BTreeMap::new();
     for &id in &input.ids {
-        outboxes.insert(id, ActionOutbox::open(&node, id)?);
+        outboxes.insert(id, ActionOutbox::open(&node, id, &lives)?);
     }
     let sub = session
         .declare_subscriber(run_key(&input.run, "a/*"))
@@ -532,6 +547,9 @@ fn actions_in(
             continue;
         };
         let id = id_of_key(sample.key_expr().as_str());
+        if let Some(id) = id {
+            follow_life(&node, &lives, id, &mut outboxes);
+        }
         let checked = id.and_then(|id| {
             let out = outboxes.get(&id)?;
             let a = decode_action(&sample.payload().to_bytes()).ok()?;
@@ -559,6 +577,31 @@ fn actions_in(
         out.send(bell, a)?;
     }
     Ok(())
+}
+
+/// Moves robot `id`'s outbox to the robot's current life, if the medium moved it on
+/// (tried for a moment: the new life's services exist once its word says so, unless
+/// another process holds them, when the medium moves it on again).
+fn follow_life(
+    node: &iceoryx2::prelude::Node<ipc::Service>,
+    lives: &shared::lives::Lives,
+    id: u32,
+    outboxes: &mut BTreeMap<u32, ActionOutbox>,
+) {
+    let Some(mine) = outboxes.get(&id).map(ActionOutbox::life) else {
+        return;
+    };
+    let t0 = Instant::now();
+    while lives.life(id) != mine && t0.elapsed() < Duration::from_secs(1) {
+        let life = lives.life(id);
+        match ActionOutbox::try_open(node, id, life) {
+            Ok(fresh) => {
+                outboxes.insert(id, fresh);
+                return;
+            }
+            Err(_) => lives.wait_change(id, life, Duration::from_millis(5)),
+        }
+    }
 }
 
 /// `supervisor stand-in` (internal): its arguments.

@@ -237,13 +237,19 @@ impl Detection {
     }
 }
 
-/// Invalid samples dropped, per service family.
+/// Invalid samples dropped, per service family, and what processes that are not the
+/// run's tried on the robots' services.
 #[derive(Debug, Default, Clone, Serialize)]
 pub struct InvalidCounts {
     /// Actions dropped by the medium.
     pub action: u64,
     /// Snapshots dropped by the supervisor.
     pub snapshot: u64,
+    /// Ports of processes that are not the run's found on a robot's services (someone
+    /// tried to take a robot's place; every life they held was given up).
+    pub foreign_ports: u64,
+    /// Samples of such processes the medium dropped.
+    pub foreign_samples: u64,
 }
 
 impl Summary {

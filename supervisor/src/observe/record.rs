@@ -174,6 +174,8 @@ counters! {
     14 => latency_p99_us: u32,
     15 => dropped_frames: u32,
     16 => dropped_broadcasts: u32,
+    17 => foreign_ports: u32,
+    18 => foreign_samples: u32,
 }
 
 /// The files a run writes into its output folder, which `--record` may not name.
@@ -558,6 +560,7 @@ pub(crate) mod tests {
             invalid_samples: InvalidCounts {
                 action: 0,
                 snapshot: 3,
+                ..Default::default()
             },
             events: Default::default(),
             detection: None,

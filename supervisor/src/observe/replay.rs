@@ -312,6 +312,8 @@ pub fn replay(file: &Path, out: Option<&Path>, partial: bool) -> Result<Replayed
         detection,
         invalid_samples: InvalidCounts {
             action: rec.invalid_actions,
+            foreign_ports: rec.foreign_ports,
+            foreign_samples: rec.foreign_samples,
             snapshot,
         },
         scenario: s.clone(),

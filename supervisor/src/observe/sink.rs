@@ -63,6 +63,10 @@ pub struct Recorder {
     pub deadline_misses: u64,
     /// Invalid actions so far (as counted by the medium).
     pub invalid_actions: u64,
+    /// Foreign ports and samples so far (as counted by the medium).
+    pub foreign_ports: u64,
+    /// See `foreign_ports`.
+    pub foreign_samples: u64,
 }
 
 impl Recorder {
@@ -77,6 +81,8 @@ impl Recorder {
             last_at: None,
             deadline_misses: 0,
             invalid_actions: 0,
+            foreign_ports: 0,
+            foreign_samples: 0,
         })
     }
 
@@ -110,6 +116,8 @@ impl TickSink for Recorder {
         let m = tick_metrics(h, truth, self.radius, self.alpha, self.start);
         self.deadline_misses += u64::from(h.deadline_misses);
         self.invalid_actions += u64::from(h.invalid_samples);
+        self.foreign_ports += u64::from(h.foreign_ports);
+        self.foreign_samples += u64::from(h.foreign_samples);
         self.outputs.write_tick(&m, truth)
     }
 }

@@ -15,20 +15,26 @@
 //!   forwards their actions, each with the robot it came from, then counts them in the
 //!   medium's `arrived` ([`Doorbell::post_forwarded`]).
 //!
-//! It decides nothing: validation, deadlines and liveness stay in the medium. It ends on
-//! the medium's QUIT sample, on SIGTERM, or when the medium is gone.
+//! It binds each robot's life as the medium would ([`crate::process::life`]): only the
+//! robot that said hello on it is forwarded, with its pid on the hello; it follows the
+//! run's [`Lives`] (the medium moves a robot to its next life), and tells the medium of
+//! foreign samples it dropped and of lives not bound yet that foreign processes hold.
+//! It decides nothing else: validation, deadlines and liveness stay in the medium. It
+//! ends on the medium's QUIT sample, on SIGTERM, or when the medium is gone.
 
 use super::{
     count_unserved, port_action_service, port_frame_service, port_node_name, world, Forwarded,
     PortFrame, WorkerInput,
 };
-use crate::process::{create_robot_ports, loan_frame, monotonic_ns, RobotPorts};
+use crate::process::life::{LifePorts, Received};
+use crate::process::{loan_frame, monotonic_ns};
 use crate::{MediumParams, SenseScratch, Sensing};
 use anyhow::{bail, Context, Result};
 use iceoryx2::prelude::*;
 use shared::clock::{RobotTiming, RunClock};
 use shared::doorbell::{Doorbell, GROUP, PORT_ALIGN};
 use shared::ipc::{self, Service};
+use shared::lives::Lives;
 use shared::wire::{Action, Frame, RobotState};
 use std::io::Write;
 use std::time::{Duration, Instant};
@@ -40,6 +46,9 @@ const WAKE_BOUND: Duration = Duration::from_millis(20);
 /// 10,000 a round is longer than [`WAKE_BOUND`], and ten workers draining 1,024
 /// subscribers 50 times a second is half a million receives a second.
 const FULL_DRAIN_EVERY: Duration = Duration::from_secs(1);
+/// How often the lives not bound yet are looked at for foreign ports, and their nodes.
+const INTRUDERS_EVERY: Duration = Duration::from_millis(20);
+const NODES_EVERY: Duration = Duration::from_secs(1);
 
 fn service_name(s: &str) -> Result<ServiceName> {
     s.try_into().with_context(|| format!("service name {s:?}"))
@@ -67,8 +76,9 @@ pub fn run(prefix: &str, input: &WorkerInput, parent_alive: impl Fn() -> bool) -
         .config(&config)
         .create::<Service>()
         .context("creating node")?;
-    let ports: Vec<RobotPorts> = (first..first + count)
-        .map(|i| create_robot_ports(&node, i, &input.timing))
+    let lives = Lives::open(prefix, robots)?;
+    let mut ports: Vec<LifePorts> = (first..first + count)
+        .map(|i| LifePorts::create(&node, i, lives.life(i), &input.timing))
         .collect::<Result<_>>()?;
     let frames_in = node
         .service_builder(&service_name(&port_frame_service(k))?)
@@ -136,11 +146,62 @@ pub fn run(prefix: &str, input: &WorkerInput, parent_alive: impl Fn() -> bool) -
         clock,
         scratch: SenseScratch::default(),
     });
+    let root = input.root;
+    let tell = |robot: u32, kind: u32, value: u32, payload: Action| -> Result<()> {
+        let mut out = actions_out.loan_uninit()?;
+        *out.user_header_mut() = Forwarded { robot, kind, value };
+        out.write_payload(payload).send()?;
+        Ok(())
+    };
+    let mut last_intruders = Instant::now();
+    let mut last_nodes = Instant::now();
+    // The life each robot's intrusion was told for (once per life).
+    let mut told: Vec<Option<u32>> = vec![None; count as usize];
     loop {
         // Read the word before looking, so a ring after the look ends the wait.
         let seen = bell.port_seq(k);
         let mut quit = false;
         let mut moved = false;
+        let mut forwarded = 0u32;
+        // The medium moved robots to their next life: the old one's services go.
+        for (j, p) in ports.iter_mut().enumerate() {
+            let i = first + j as u32;
+            let life = lives.life(i);
+            if life == p.life {
+                continue;
+            }
+            let fresh = LifePorts::create(&node, i, life, &input.timing)?;
+            let old = std::mem::replace(p, fresh);
+            let foreign = old.intruders(root, false, true).foreign;
+            drop(old);
+            if foreign > 0 {
+                tell(i, Forwarded::FOREIGN, foreign, no_action())?;
+                forwarded += 1;
+            }
+            bell.ring_robot(i);
+            bell.ring_group_of(i);
+            moved = true;
+        }
+        if last_intruders.elapsed() >= INTRUDERS_EVERY {
+            last_intruders = Instant::now();
+            let nodes = last_nodes.elapsed() >= NODES_EVERY;
+            if nodes {
+                last_nodes = Instant::now();
+            }
+            for (j, p) in ports.iter_mut().enumerate() {
+                if p.bound().is_some() || told[j] == Some(p.life) {
+                    continue;
+                }
+                let found = p.intruders(root, nodes && p.life > 0, false);
+                if found.any() {
+                    told[j] = Some(p.life);
+                    // The medium moves it on; until then no hello binds it.
+                    p.condemn();
+                    tell(first + j as u32, Forwarded::INTRUDED, found.foreign, no_action())?;
+                    forwarded += 1;
+                }
+            }
+        }
         if let (Some(sub), Some(senser)) = (&world_in, &mut sensing) {
             while let Some(sample) = sub.receive().context("receiving the world")? {
                 moved = true;
@@ -154,13 +215,12 @@ pub fn run(prefix: &str, input: &WorkerInput, parent_alive: impl Fn() -> bool) -
                 }
                 let truncated =
                     senser.round(tick, entries, &ports, first, &mut unserved, &bell, k)?;
-                let mut out = actions_out.loan_uninit()?;
-                *out.user_header_mut() = Forwarded {
-                    robot: Forwarded::ROUND,
+                tell(
+                    0,
+                    Forwarded::ROUND,
                     truncated,
-                };
-                out.write_payload(Action::new(0, tick, 0.0, RobotState::Forward))
-                    .send()?;
+                    Action::new(0, tick, 0.0, RobotState::Forward),
+                )?;
             }
         }
         while let Some(sample) = frames_in.receive().context("receiving from the medium")? {
@@ -176,7 +236,11 @@ pub fn run(prefix: &str, input: &WorkerInput, parent_alive: impl Fn() -> bool) -
                 continue;
             }
             let j = (f.robot - first) as usize;
-            let mut out = loan_frame(&ports[j].frames)?;
+            // Nothing to a life not bound, nor to one whose subscriber is another's.
+            if !ports[j].may_send() {
+                continue;
+            }
+            let mut out = loan_frame(&ports[j].ports.frames)?;
             out.payload_mut().copy_valid_from(f);
             out.send()?;
             // Async and stop: every post wakes the worker.
@@ -193,27 +257,20 @@ pub fn run(prefix: &str, input: &WorkerInput, parent_alive: impl Fn() -> bool) -
             mail.clear();
             mail.extend(range.clone());
         }
-        let mut forwarded = 0u32;
         for &i in &mail {
-            let sub = &ports[(i - first) as usize].actions;
-            loop {
-                match sub.receive() {
-                    Ok(Some(s)) => {
-                        let mut out = actions_out.loan_uninit()?;
-                        *out.user_header_mut() = Forwarded {
-                            robot: i,
-                            truncated: 0,
-                        };
-                        out.write_payload(*s.payload()).send()?;
-                        forwarded += 1;
-                    }
-                    Ok(None) => break,
-                    Err(e) => {
-                        tracing::warn!(robot = i, error = ?e, "receive failed");
-                        break;
-                    }
+            let mut sent: Result<()> = Ok(());
+            ports[(i - first) as usize].drain(root, &mut |r| {
+                let told = match r {
+                    Received::Action(a) => tell(i, Forwarded::ACTION, 0, a),
+                    Received::Hello(a, pid) => tell(i, Forwarded::HELLO, pid, a),
+                    Received::Foreign => tell(i, Forwarded::FOREIGN, 1, no_action()),
+                };
+                if sent.is_ok() {
+                    sent = told;
                 }
-            }
+                forwarded += 1;
+            });
+            sent?;
         }
         bell.post_forwarded(forwarded);
         if quit {
@@ -252,7 +309,7 @@ impl Senser<'_> {
         &mut self,
         tick: u64,
         entries: &[world::Entry],
-        ports: &[RobotPorts],
+        ports: &[LifePorts],
         first: u32,
         unserved: &mut [u32],
         bell: &Doorbell,
@@ -277,7 +334,11 @@ impl Senser<'_> {
                 if entries[i as usize].truth.alive != 1 {
                     continue;
                 }
-                let mut out = loan_frame(&port.frames)?;
+                if !port.may_send() {
+                    count_unserved(&mut unserved[i as usize - first as usize], false, i)?;
+                    continue;
+                }
+                let mut out = loan_frame(&port.ports.frames)?;
                 let f = out.payload_mut();
                 truncated += sensing.frame(tick, i, f, &mut self.scratch).truncated;
                 f.sent_at_ns = self.clock.run_ns(monotonic_ns());
@@ -291,4 +352,9 @@ impl Senser<'_> {
         }
         Ok(truncated)
     }
+}
+
+/// The payload of a sample that only its header speaks for.
+fn no_action() -> Action {
+    Action::new(0, 0, 0.0, RobotState::Forward)
 }
