@@ -386,7 +386,7 @@ pub fn run_inproc(
 fn interrupt_python_on_stop(stop: &AtomicBool, done: &AtomicBool) {
     while !done.load(Ordering::Relaxed) {
         if stop.load(Ordering::Relaxed) {
-            robot_agent::python::interrupt();
+            robot_agent::python_door::interrupt();
         }
         std::thread::sleep(std::time::Duration::from_millis(100));
     }
