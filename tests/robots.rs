@@ -305,3 +305,62 @@ fn a_rogue_chasing_a_dead_robots_ports_reads_nothing_moves_nothing_is_counted_an
     assert_nothing_left(pid);
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// A user's own robot binary (`robot-agent/examples/hostile_robot.rs`, on
+/// `robot_agent::cli::main`) in a `--bin-dir` of its own, beside the real medium.
+fn hostile_bin_dir(dir: &Path) -> std::path::PathBuf {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap();
+    let mut c = std::process::Command::new(env!("CARGO"));
+    c.current_dir(root)
+        .args(["build", "--example", "hostile_robot", "-p", "robot-agent"]);
+    if !cfg!(debug_assertions) {
+        c.arg("--release");
+    }
+    assert!(c.status().unwrap().success(), "building the hostile robot");
+    let bins = dir.join("bin");
+    std::fs::create_dir_all(&bins).unwrap();
+    let link = |from: &Path, name: &str| std::os::unix::fs::symlink(from, bins.join(name)).unwrap();
+    link(&bin_dir().join("examples/hostile_robot"), "robot-agent");
+    link(&bin_dir().join("radio-medium"), "radio-medium");
+    bins
+}
+
+#[test]
+fn a_hostile_rust_robot_binary_is_boxed_too_and_the_run_lives_on() {
+    let dir = scratch("rust-box");
+    let bins = hostile_bin_dir(&dir);
+    let out = dir.join("r");
+    let _ = std::fs::remove_file("/tmp/robot-box-escape-rust");
+    let o = run(&[
+        "run",
+        "--robots",
+        "2",
+        "--steps",
+        "40",
+        "--tick-period-ms",
+        "20",
+        "--bin-dir",
+        bins.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success());
+    let tried = log(&out, 0);
+    let lines: Vec<&str> = tried
+        .lines()
+        .filter(|l| l.starts_with("HOSTILE "))
+        .collect();
+    assert_eq!(lines.last(), Some(&"HOSTILE done"), "{tried}");
+    // The doorbell and the lives at least, each opened two ways, and the five others.
+    assert!(lines.len() >= 2 * 2 + 6, "{lines:#?}");
+    assert!(tried.contains("HOSTILE truncate doorbell"), "{tried}");
+    for l in &lines[..lines.len() - 1] {
+        assert!(l.contains(": refused "), "the box let this through: {l}");
+    }
+    let s = summary(&out);
+    assert_eq!(s["reason"], "completed", "{s}");
+    assert_eq!(s["final"]["alive"], 2, "{s}");
+    assert!(!Path::new("/tmp/robot-box-escape-rust").exists());
+    assert!(!String::from_utf8_lossy(&o.stdout).contains("HOSTILE"));
+    let _ = std::fs::remove_dir_all(&dir);
+}
