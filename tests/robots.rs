@@ -257,16 +257,18 @@ fn a_rogue_chasing_a_dead_robots_ports_reads_nothing_moves_nothing_is_counted_an
     let status = sup.wait();
     assert!(status.success(), "{status}");
     let said = std::fs::read_to_string(&rogue_log).unwrap_or_default();
-    assert!(said.contains("rogue done"), "the rogue ran to its end: {said}");
+    assert!(
+        said.contains("rogue done"),
+        "the rogue ran to its end: {said}"
+    );
 
     // It got ports (the lives made while robot 3 was dead), and they were counted...
     assert!(said.contains(" got "), "the rogue never got a port: {said}");
     let s = summary(&out);
     let counted = &s["invalid_samples"];
     assert!(counted["foreign_ports"].as_u64().unwrap() >= 1, "{s}");
-    if said.contains("sent action") {
-        assert!(counted["foreign_samples"].as_u64().unwrap() >= 1, "{s}");
-    }
+    // (What it sent is dropped, counted when the medium reads it: a life it holds is
+    // given up first, so most of it is never read at all.)
     // ...but it read no frame and moved nothing.
     assert!(!said.contains("read frame"), "{said}");
     let events = csv_rows(&out.join("events.csv"));
@@ -294,7 +296,11 @@ fn a_rogue_chasing_a_dead_robots_ports_reads_nothing_moves_nothing_is_counted_an
         })
         .map(|p| (&p[2], &p[3]))
         .collect();
-    assert!(dead.len() as u64 >= respawns[0] - deaths[0] - 1, "{}", dead.len());
+    assert!(
+        dead.len() as u64 >= respawns[0] - deaths[0] - 1,
+        "{}",
+        dead.len()
+    );
     assert!(
         dead.windows(2).all(|w| w[0] == w[1]),
         "the dead robot moved: {dead:?}"

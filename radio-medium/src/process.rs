@@ -37,9 +37,9 @@ use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
+use ports::Mail;
 use serde::{Deserialize, Serialize};
 use shared::clock::{RobotTiming, RunClock};
-use ports::Mail;
 use shared::doorbell::Doorbell;
 use shared::ipc::{self, Service};
 use shared::lives::Lives;
@@ -287,9 +287,17 @@ impl Io<'_> {
                 self.foreign_samples = self.foreign_samples.saturating_add(k);
                 return;
             }
-            Mail::Intruded(k) => {
+            Mail::ForeignPorts(k) => {
                 self.foreign_ports = self.foreign_ports.saturating_add(k);
-                tracing::warn!(robot = i, foreign = k, "a robot's life held by another process: its next life");
+                return;
+            }
+            // Counted when the worker drops the life (`ForeignPorts`).
+            Mail::Intruded(k) => {
+                tracing::warn!(
+                    robot = i,
+                    foreign = k,
+                    "a robot's life held by another process: its next life"
+                );
                 self.next_life(i as u32);
                 return;
             }
@@ -325,9 +333,13 @@ impl Io<'_> {
             self.guarded_nodes = self.guarded;
         }
         let ports = self.ports;
+        // Counted as each life goes (`next_life`).
         for (i, found) in ports.intruded(&mut (0..self.n), nodes) {
-            self.foreign_ports = self.foreign_ports.saturating_add(found.foreign);
-            tracing::warn!(robot = i, ?found, "a robot's life held by another process: its next life");
+            tracing::warn!(
+                robot = i,
+                ?found,
+                "a robot's life held by another process: its next life"
+            );
             self.next_life(i);
         }
     }

@@ -56,10 +56,16 @@ impl Hostile {
             let rw = std::fs::OpenOptions::new().read(true).write(true).open(t);
             attempt(&format!("open-rw {d}"), rw.map(|_| ()));
         }
-        if let Some(bell) = targets.iter().find(|t| t.to_string_lossy().ends_with("doorbell")) {
+        if let Some(bell) = targets
+            .iter()
+            .find(|t| t.to_string_lossy().ends_with("doorbell"))
+        {
             let c = std::ffi::CString::new(bell.as_os_str().as_encoded_bytes()).unwrap();
             // SAFETY: a valid C string; the box is to refuse it.
-            attempt("truncate doorbell", os(unsafe { libc::truncate(c.as_ptr(), 0) }));
+            attempt(
+                "truncate doorbell",
+                os(unsafe { libc::truncate(c.as_ptr(), 0) }),
+            );
         }
         // SAFETY: the child, if there is one, only exits.
         let pid = unsafe { libc::fork() };

@@ -114,7 +114,10 @@ impl Lives {
         if size != len(robots) as i64 {
             return Err(LivesError::Invalid {
                 name,
-                why: format!("{size} bytes, a run of {robots} robots needs {}", len(robots)),
+                why: format!(
+                    "{size} bytes, a run of {robots} robots needs {}",
+                    len(robots)
+                ),
             });
         }
         let lives = Self::map(&fd, robots, false).map_err(|e| os("mmap", e))?;

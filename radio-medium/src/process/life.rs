@@ -204,7 +204,11 @@ impl LifePorts {
                 continue;
             };
             if let Received::Foreign = got {
-                tracing::warn!(robot = self.id, life = self.life, "dropping a foreign sample");
+                tracing::warn!(
+                    robot = self.id,
+                    life = self.life,
+                    "dropping a foreign sample"
+                );
             }
             on(got);
         }
@@ -327,7 +331,11 @@ pub(crate) fn frame_service(
         .with_context(|| format!("creating {f}"))
 }
 
-pub(crate) fn action_service(node: &Node<Service>, id: u32, life: u32) -> Result<PubSub<Service, Action, ()>> {
+pub(crate) fn action_service(
+    node: &Node<Service>,
+    id: u32,
+    life: u32,
+) -> Result<PubSub<Service, Action, ()>> {
     let a = service_name(&ipc::action_service(id, life))?;
     node.service_builder(&a)
         .publish_subscribe::<Action>()

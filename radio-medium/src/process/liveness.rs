@@ -76,8 +76,7 @@ impl Liveness {
             .any(|&i| learned(&self.known[i], i).is_none())
         {
             // Nothing readable says nothing about who died.
-            let Some(listed) = listed_robot_processes(config, self.known.len(), self.root)
-            else {
+            let Some(listed) = listed_robot_processes(config, self.known.len(), self.root) else {
                 return Vec::new();
             };
             for (i, p) in listed.into_iter().enumerate() {

@@ -85,9 +85,10 @@ pub struct Forwarded {
     /// The robot it is about (the worker took the sample from that robot's own service).
     pub robot: u32,
     /// What it is: [`Forwarded::ACTION`], [`Forwarded::HELLO`], [`Forwarded::FOREIGN`],
-    /// [`Forwarded::INTRUDED`] or [`Forwarded::ROUND`].
+    /// [`Forwarded::INTRUDED`], [`Forwarded::FOREIGN_PORTS`] or [`Forwarded::ROUND`].
     pub kind: u32,
-    /// With `HELLO` the robot's pid, with `FOREIGN` and `INTRUDED` how many, with
+    /// With `HELLO` the robot's pid, with `FOREIGN`, `INTRUDED` and `FOREIGN_PORTS` how
+    /// many, with
     /// `ROUND` the neighbours left out of its frames for lack of capacity.
     pub value: u32,
 }
@@ -104,6 +105,9 @@ impl Forwarded {
     pub const INTRUDED: u32 = 3;
     /// No action: the worker sensed and sent the round's frames.
     pub const ROUND: u32 = 4;
+    /// `value` ports of processes that are not the run's were on the life the worker
+    /// just dropped (counted once per life, as it goes).
+    pub const FOREIGN_PORTS: u32 = 5;
 }
 
 /// What the medium learns about robot `i` from its ports, in either layout.
@@ -116,8 +120,10 @@ pub(crate) enum Mail {
     /// Samples of other processes, dropped.
     Foreign(u32),
     /// Its life is held by processes that are not the run's: `foreign` of them (and
-    /// ports of processes gone).
+    /// ports of processes gone). Moves it to its next life; counted as the life goes.
     Intruded(u32),
+    /// Ports of processes that are not the run's on a life just dropped.
+    ForeignPorts(u32),
 }
 
 impl From<Received> for Mail {
@@ -640,6 +646,7 @@ fn drain_worker(w: &Worker, per: u32, on: &mut dyn FnMut(usize, Mail)) -> usize 
                     Forwarded::HELLO => Mail::Hello(*s.payload(), value),
                     Forwarded::FOREIGN => Mail::Foreign(value),
                     Forwarded::INTRUDED => Mail::Intruded(value),
+                    Forwarded::FOREIGN_PORTS => Mail::ForeignPorts(value),
                     _ => {
                         tracing::warn!(worker = w.index, kind, "unknown forwarded kind");
                         continue;

@@ -490,7 +490,9 @@ fn frames_out(
                 // services exist once its word says so.
                 match FrameInbox::try_open(&node, *id, input.robots, life) {
                     Ok(fresh) => *inbox = fresh,
-                    Err(e) => tracing::debug!(robot = id, life, error = %e, "next life not open yet"),
+                    Err(e) => {
+                        tracing::debug!(robot = id, life, error = %e, "next life not open yet")
+                    }
                 }
             }
         }

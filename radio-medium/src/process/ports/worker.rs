@@ -175,7 +175,7 @@ pub fn run(prefix: &str, input: &WorkerInput, parent_alive: impl Fn() -> bool) -
             let foreign = old.intruders(root, false, true).foreign;
             drop(old);
             if foreign > 0 {
-                tell(i, Forwarded::FOREIGN, foreign, no_action())?;
+                tell(i, Forwarded::FOREIGN_PORTS, foreign, no_action())?;
                 forwarded += 1;
             }
             bell.ring_robot(i);
@@ -197,7 +197,12 @@ pub fn run(prefix: &str, input: &WorkerInput, parent_alive: impl Fn() -> bool) -
                     told[j] = Some(p.life);
                     // The medium moves it on; until then no hello binds it.
                     p.condemn();
-                    tell(first + j as u32, Forwarded::INTRUDED, found.foreign, no_action())?;
+                    tell(
+                        first + j as u32,
+                        Forwarded::INTRUDED,
+                        found.foreign,
+                        no_action(),
+                    )?;
                     forwarded += 1;
                 }
             }
