@@ -7,7 +7,9 @@ use shared::scenario::Noise;
 /// The range robot `receiver` measures to `sender` at `tick`, truly `d` away.
 ///
 /// `thesis:P` is the thesis's model (§6.5): `d · (1 ± P/100)`, the sign drawn fresh for
-/// every reading. `gaussian:σ` adds a normal error (Box–Muller), cut at 6σ and at 0.
+/// every reading. `uniform:P`: `d · (1 + e)`, `e` uniform in `[−P, +P] %`. The `-pair`
+/// forms draw once per unordered pair and tick, so both robots read the same range.
+/// `gaussian:σ` adds a normal error (Box–Muller), cut at 6σ and at 0.
 pub fn measured_range(
     noise: Noise,
     seed: u64,
@@ -17,16 +19,23 @@ pub fn measured_range(
     d: f64,
 ) -> f64 {
     let ids = [tick, u64::from(receiver), u64::from(sender)];
+    let (low, high) = (receiver.min(sender), receiver.max(sender));
+    // The pair's own stream, apart from every ordered reading's (a fourth id).
+    let pair = [tick, u64::from(low), u64::from(high), 2];
+    let sign = |ids: &[u64]| {
+        if unit(seed, Domain::RangeNoise, ids) < 0.5 {
+            -1.0
+        } else {
+            1.0
+        }
+    };
+    let spread = |ids: &[u64]| 2.0 * unit(seed, Domain::RangeNoise, ids) - 1.0;
     match noise {
         Noise::None => d,
-        Noise::Thesis { percent } => {
-            let sign = if unit(seed, Domain::RangeNoise, &ids) < 0.5 {
-                -1.0
-            } else {
-                1.0
-            };
-            d * (1.0 + sign * percent / 100.0)
-        }
+        Noise::Thesis { percent } => d * (1.0 + sign(&ids) * percent / 100.0),
+        Noise::ThesisPair { percent } => d * (1.0 + sign(&pair) * percent / 100.0),
+        Noise::Uniform { percent } => d * (1.0 + spread(&ids) * percent / 100.0),
+        Noise::UniformPair { percent } => d * (1.0 + spread(&pair) * percent / 100.0),
         Noise::Gaussian { sigma } => {
             let u1 = unit(seed, Domain::RangeNoise, &ids).max(f64::MIN_POSITIVE);
             let u2 = unit(
@@ -81,6 +90,56 @@ mod tests {
             measured_range(n, 9, 5, 1, 2, 0.8),
             "seeded"
         );
+    }
+
+    #[test]
+    fn uniform_noise_spreads_over_the_whole_band_and_never_past_it() {
+        let n = Noise::Uniform { percent: 25.0 };
+        let ms: Vec<f64> = (0..4000).map(|t| measured_range(n, 9, t, 1, 2, 0.8)).collect();
+        assert!(ms.iter().all(|m| (0.6..=1.0).contains(m)), "inside 0.8 ± 25 %");
+        let mean = ms.iter().sum::<f64>() / ms.len() as f64;
+        assert!((mean - 0.8).abs() < 0.005, "unbiased: {mean}");
+        // Each fifth of the band gets about a fifth of the readings: not two spikes.
+        for k in 0..5 {
+            let lo = 0.6 + 0.08 * f64::from(k);
+            let share = ms.iter().filter(|m| (lo..lo + 0.08).contains(*m)).count();
+            assert!((650..950).contains(&share), "fifth {k}: {share} of 4000");
+        }
+    }
+
+    #[test]
+    fn pair_noise_gives_both_robots_of_a_pair_the_same_reading_and_other_pairs_their_own() {
+        for n in [
+            Noise::ThesisPair { percent: 25.0 },
+            Noise::UniformPair { percent: 25.0 },
+        ] {
+            let mut differ = 0;
+            for t in 0..200 {
+                let ab = measured_range(n, 4, t, 3, 8, 0.9);
+                assert_eq!(ab, measured_range(n, 4, t, 8, 3, 0.9), "{n} tick {t}");
+                differ += usize::from(ab != measured_range(n, 4, t, 3, 9, 0.9));
+            }
+            assert!(differ > 50, "{n}: another pair draws its own error ({differ})");
+        }
+        // The ordered models draw each robot's reading on its own.
+        let t = Noise::Thesis { percent: 25.0 };
+        let same = (0..200)
+            .filter(|&k| measured_range(t, 4, k, 3, 8, 0.9) == measured_range(t, 4, k, 8, 3, 0.9))
+            .count();
+        assert!((60..140).contains(&same), "thesis: about half agree ({same})");
+    }
+
+    #[test]
+    fn the_thesis_and_gaussian_models_draw_what_they_always_drew() {
+        // Pinned values: committed results must redraw the same.
+        let t = measured_range(Noise::Thesis { percent: 25.0 }, 7, 11, 2, 5, 0.8);
+        let g = measured_range(Noise::Gaussian { sigma: 0.1 }, 7, 11, 2, 5, 0.8);
+        let up = unit(7, Domain::RangeNoise, &[11, 2, 5]) >= 0.5;
+        assert_eq!(t, if up { 0.8 * 1.25 } else { 0.8 * 0.75 });
+        let u1 = unit(7, Domain::RangeNoise, &[11, 2, 5]);
+        let u2 = unit(7, Domain::RangeNoise, &[11, 2, 5, 1]);
+        let z = (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos();
+        assert_eq!(g, 0.8 + 0.1 * z);
     }
 
     #[test]

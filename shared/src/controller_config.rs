@@ -5,6 +5,7 @@ use crate::rng::{derive, Domain};
 use crate::scenario::{
     Algorithm, ControlInput, FollowHeading, FollowPriority, FollowTiming, LoneTurn, Scenario,
 };
+use crate::rules::Rules;
 use crate::RobotId;
 use serde::{Deserialize, Serialize};
 
@@ -44,6 +45,8 @@ pub struct ControllerConfig {
     pub follow_priority: FollowPriority,
     /// Improved: the density turn of a robot that senses no one.
     pub lone_turn: LoneTurn,
+    /// Improved: its rules, resolved from the scenario's variant and choices.
+    pub rules: Rules,
     /// Control input, if any.
     pub control: Option<ControlInput>,
 }
@@ -68,6 +71,7 @@ impl ControllerConfig {
             follow_timing: scenario.follow_timing,
             follow_priority: scenario.follow_priority,
             lone_turn: scenario.lone_turn,
+            rules: scenario.rules(),
             control: scenario.control,
         }
     }

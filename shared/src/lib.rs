@@ -6,6 +6,7 @@
 //!   [`wire::RobotTruth`]/[`wire::SnapshotHeader`] (medium → supervisor: ground truth).
 //!   Each has a validator, because a sample in shared memory is input from outside.
 //! - [`scenario`]: the run's configuration as read from TOML and flags, and its validation.
+//! - [`rules`]: the improved algorithm's variants (`thesis`, `robust`) and their rules.
 //! - [`faults`]: the fault schedule (kill, pause, respawn, chaos) and its syntax.
 //! - [`controller_config`]: the part of the scenario a robot is allowed to know.
 //! - [`geometry`]: angles, BOM sectors, grid directions and the connectivity predicate.
@@ -22,6 +23,7 @@ pub mod faults;
 pub mod geometry;
 pub mod ipc;
 pub mod rng;
+pub mod rules;
 pub mod scenario;
 pub mod wire;
 

@@ -3,6 +3,10 @@
 //! A scenario comes from a TOML file and/or command-line flags (flags win). Unknown keys
 //! are rejected, and [`Scenario::validate`] names the field, the value and what is allowed.
 
+use crate::rules::{
+    Annulus, AvoidBroadcast, AvoidClosing, AvoidContact, AvoidUntil, BroadcastGap, RangeEstimate, RangeSharing, RuleChoices,
+    Rules, Vanished, Variant,
+};
 use serde::{Deserialize, Serialize};
 use std::fmt;
 use std::path::PathBuf;
@@ -200,6 +204,7 @@ macro_rules! named_option {
         }
     };
 }
+pub(crate) use named_option;
 
 named_option! {
     /// Which heading a robot asked to Follow turns to (improved, §5.3: robots in the
@@ -288,6 +293,13 @@ impl fmt::Display for Transport {
 }
 
 /// Range-sensor noise model.
+///
+/// The thesis (§6.5) adds noise "by randomly adding or subtracting 25% distance, from the
+/// normal Euclidian distance computed for that time step". Its readings are named models:
+/// `thesis:P` (exactly ±P %, a fresh sign per reading), `uniform:P` (an error uniform in
+/// [−P, +P] %), and the pair readings `thesis-pair:P` and `uniform-pair:P` (the same, but
+/// both robots of a pair measure the same noisy distance in a tick: "the distance" of a
+/// pair is perturbed, not each robot's reading of it).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(try_from = "String", into = "String")]
 pub enum Noise {
@@ -295,6 +307,21 @@ pub enum Noise {
     None,
     /// The thesis's model (§6.5): true distance plus or minus `percent` %, random sign.
     Thesis {
+        /// Percentage, `0..100`.
+        percent: f64,
+    },
+    /// True distance times `1 + e`, `e` uniform in `[−percent, +percent] %`.
+    Uniform {
+        /// Percentage, `0..100`.
+        percent: f64,
+    },
+    /// [`Noise::Thesis`] drawn once per pair and tick: both robots read the same range.
+    ThesisPair {
+        /// Percentage, `0..100`.
+        percent: f64,
+    },
+    /// [`Noise::Uniform`] drawn once per pair and tick: both robots read the same range.
+    UniformPair {
         /// Percentage, `0..100`.
         percent: f64,
     },
@@ -311,13 +338,27 @@ impl Noise {
     pub fn max_excess(&self) -> (f64, f64) {
         match *self {
             Self::None => (1.0, 0.0),
-            Self::Thesis { percent } => (1.0 + percent / 100.0, 0.0),
+            Self::Thesis { percent }
+            | Self::Uniform { percent }
+            | Self::ThesisPair { percent }
+            | Self::UniformPair { percent } => (1.0 + percent / 100.0, 0.0),
             Self::Gaussian { sigma } => (1.0, 6.0 * sigma),
+        }
+    }
+
+    /// The percentage of a percentage model.
+    pub fn percent(&self) -> Option<f64> {
+        match *self {
+            Self::Thesis { percent }
+            | Self::Uniform { percent }
+            | Self::ThesisPair { percent }
+            | Self::UniformPair { percent } => Some(percent),
+            Self::None | Self::Gaussian { .. } => None,
         }
     }
 }
 
-const NOISE_ALLOWED: &str = "none, thesis:P with 0 <= P < 100, or gaussian:SIGMA with SIGMA >= 0";
+const NOISE_ALLOWED: &str = "none, thesis:P, uniform:P, thesis-pair:P or uniform-pair:P with 0 <= P < 100, or gaussian:SIGMA with SIGMA >= 0";
 
 impl FromStr for Noise {
     type Err = String;
@@ -328,10 +369,12 @@ impl FromStr for Noise {
         }
         let (kind, value) = s.split_once(':').ok_or_else(bad)?;
         let v: f64 = value.parse().map_err(|_| bad())?;
+        let percent = v.is_finite() && (0.0..100.0).contains(&v);
         match kind {
-            "thesis" if v.is_finite() && (0.0..100.0).contains(&v) => {
-                Ok(Self::Thesis { percent: v })
-            }
+            "thesis" if percent => Ok(Self::Thesis { percent: v }),
+            "uniform" if percent => Ok(Self::Uniform { percent: v }),
+            "thesis-pair" if percent => Ok(Self::ThesisPair { percent: v }),
+            "uniform-pair" if percent => Ok(Self::UniformPair { percent: v }),
             "gaussian" if v.is_finite() && v >= 0.0 => Ok(Self::Gaussian { sigma: v }),
             _ => Err(bad()),
         }
@@ -356,6 +399,9 @@ impl fmt::Display for Noise {
         match self {
             Self::None => f.write_str("none"),
             Self::Thesis { percent } => write!(f, "thesis:{percent}"),
+            Self::Uniform { percent } => write!(f, "uniform:{percent}"),
+            Self::ThesisPair { percent } => write!(f, "thesis-pair:{percent}"),
+            Self::UniformPair { percent } => write!(f, "uniform-pair:{percent}"),
             Self::Gaussian { sigma } => write!(f, "gaussian:{sigma}"),
         }
     }
@@ -653,6 +699,36 @@ pub struct Scenario {
     pub follow_priority: FollowPriority,
     /// Improved: the density turn of a robot that senses no one. Default `keep`.
     pub lone_turn: LoneTurn,
+    /// Improved: which reading of its rules ([`crate::rules`]) a run uses. Default
+    /// `thesis`; each rule below, when given, overrides the variant's.
+    pub variant: Variant,
+    /// Improved: see [`RangeEstimate`]. Default: the variant's.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub range_estimate: Option<RangeEstimate>,
+    /// Improved: see [`RangeSharing`]. Default: the variant's.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub range_sharing: Option<RangeSharing>,
+    /// Improved: see [`Vanished`]. Default: the variant's.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub vanished: Option<Vanished>,
+    /// Improved: see [`AvoidClosing`]. Default: the variant's.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub avoid_closing: Option<AvoidClosing>,
+    /// Improved: see [`AvoidContact`]. Default: the variant's.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub avoid_contact: Option<AvoidContact>,
+    /// Improved: see [`AvoidUntil`]. Default: the variant's.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub avoid_until: Option<AvoidUntil>,
+    /// Improved: see [`AvoidBroadcast`]. Default: the variant's.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub avoid_broadcast: Option<AvoidBroadcast>,
+    /// Improved: see [`Annulus`]. Default: the variant's.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub annulus: Option<Annulus>,
+    /// Improved: see [`BroadcastGap`]. Default: the variant's.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub broadcast_gap: Option<BroadcastGap>,
     /// Control input, off by default.
     pub control: Option<ControlInput>,
     /// Transport. Default `iceoryx2`.
@@ -837,6 +913,16 @@ impl Default for Scenario {
             follow_timing: FollowTiming::Sensed,
             follow_priority: FollowPriority::Chain,
             lone_turn: LoneTurn::Keep,
+            variant: Variant::Thesis,
+            range_estimate: None,
+            range_sharing: None,
+            vanished: None,
+            avoid_closing: None,
+            avoid_contact: None,
+            avoid_until: None,
+            avoid_broadcast: None,
+            annulus: None,
+            broadcast_gap: None,
             control: None,
             transport: Transport::Iceoryx2,
             timing: Timing::Lockstep,
@@ -918,6 +1004,23 @@ fn positive(field: &str, v: f64) -> Result<(), ScenarioError> {
 }
 
 impl Scenario {
+    /// The improved algorithm's rules: the variant's, with the rules given on their own
+    /// laid over them.
+    pub fn rules(&self) -> Rules {
+        RuleChoices {
+            range_estimate: self.range_estimate,
+            range_sharing: self.range_sharing,
+            vanished: self.vanished,
+            avoid_closing: self.avoid_closing,
+            avoid_contact: self.avoid_contact,
+            avoid_until: self.avoid_until,
+            avoid_broadcast: self.avoid_broadcast,
+            annulus: self.annulus,
+            broadcast_gap: self.broadcast_gap,
+        }
+        .resolve(self.variant)
+    }
+
     /// The controller robot `id` runs: its override's, else `algorithm`.
     pub fn algorithm_of(&self, id: u32) -> &Algorithm {
         self.overrides
@@ -1016,8 +1119,9 @@ impl Scenario {
             ));
         }
         match self.noise {
-            Noise::Thesis { percent }
-                if !(percent.is_finite() && (0.0..100.0).contains(&percent)) =>
+            n if n
+                .percent()
+                .is_some_and(|p| !(p.is_finite() && (0.0..100.0).contains(&p))) =>
             {
                 return Err(err("noise", self.noise, NOISE_ALLOWED));
             }
@@ -1406,6 +1510,18 @@ mod tests {
         );
         assert!("gaussian:-1".parse::<Noise>().is_err());
         assert!("thesis".parse::<Noise>().is_err());
+        for (text, noise) in [
+            ("uniform:25", Noise::Uniform { percent: 25.0 }),
+            ("thesis-pair:25", Noise::ThesisPair { percent: 25.0 }),
+            ("uniform-pair:10", Noise::UniformPair { percent: 10.0 }),
+        ] {
+            assert_eq!(text.parse::<Noise>().unwrap(), noise);
+            assert_eq!(noise.to_string(), text, "round trip");
+        }
+        for bad in ["uniform:100", "thesis-pair:-1", "uniform-pair:nan", "pair:25"] {
+            let e = bad.parse::<Noise>().unwrap_err();
+            assert!(e.contains("uniform-pair:P"), "{bad}: {e}");
+        }
         assert_eq!(
             "N@100".parse::<ControlInput>().unwrap(),
             ControlInput {

@@ -5,8 +5,25 @@
 //! `a_ij(n) − a_ij(n−1) < 0`). The robot keeps one previous reading per neighbour; a
 //! neighbour it did not sense at `n − 1` has the thesis's "infinity" previous value, and
 //! at the first tick there is no previous reading at all, so nothing fires.
+//!
+//! With `avoid_closing = heading` "closer" is read from the two robots' headings instead of
+//! two noisy ranges: the neighbour's BOM bearing `β` and relative orientation `φ` (sector
+//! centres) say whether the steps of the two bring them closer, `cos(β − φ) < cos β` (the
+//! relative velocity `d·(u(φ) − u(0))` points towards the neighbour). A pair heading
+//! within a sector of each other (a follower and its leader) is never closing.
+//!
+//! With `avoid_contact = yield` a pair closer than half of `r_a` that is not moving apart
+//! (closing, or side by side on one heading, which no closing test ever fires for) makes
+//! its lower-id robot U-turn: the thesis's priority rule ("the robot with higher ID gets
+//! priority") applied to two robots about to touch, so that a Follow cannot glue them.
+//!
+//! With `avoid_until = clear` a robot that turned away keeps its new heading, above every
+//! other layer, while a robot it turned from is still inside `r_a`.
 
-use crate::Senses;
+use crate::senses::{broadcasts, Senses};
+use shared::geometry::{bom_sector_centre, wrap_signed, BOM_SECTOR_WIDTH};
+use shared::rules::{AvoidClosing, AvoidContact, AvoidUntil};
+use shared::wire::Neighbour;
 
 /// Remembers the previous tick's ranges and says when to U-turn.
 #[derive(Clone, Debug, Default)]
@@ -44,10 +61,103 @@ impl CollisionObserver {
     }
 }
 
+/// What collision avoidance does this tick.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Threat {
+    /// Nothing: the lower layers steer.
+    None,
+    /// A neighbour inside `r_a` is closing in: U-turn.
+    Turn,
+    /// Still inside `r_a` of a robot it turned from (`avoid_until = clear`): keep going.
+    Hold,
+}
+
+/// The collision-avoidance layer as the rules read it.
+#[derive(Clone, Debug)]
+pub struct Avoider {
+    observer: CollisionObserver,
+    closing: AvoidClosing,
+    contact: AvoidContact,
+    until: AvoidUntil,
+    /// The robots it turned from, while the avoidance lasts.
+    avoided: Vec<u32>,
+}
+
+/// Pairs closer than this fraction of `r_a` are about to touch (`avoid_contact`).
+pub const CONTACT_FRACTION: f64 = 0.5;
+
+impl Avoider {
+    /// A layer with no history.
+    pub fn new(closing: AvoidClosing, contact: AvoidContact, until: AvoidUntil) -> Self {
+        Self {
+            observer: CollisionObserver::new(),
+            closing,
+            contact,
+            until,
+            avoided: Vec::new(),
+        }
+    }
+
+    /// What to do on `frame`, with avoidance radius `r_a`.
+    pub fn check<S: Senses + ?Sized>(&mut self, frame: &S, r_a: f64) -> Threat {
+        let turn = match self.closing {
+            AvoidClosing::Range => self.observer.threatened(frame, r_a),
+            AvoidClosing::Heading => frame
+                .neighbours()
+                .iter()
+                .any(|n| n.range - r_a < 0.0 && closing_rate(n) < -1e-12),
+        };
+        let me = frame.robot();
+        let turn = turn
+            || (self.contact == AvoidContact::Yield
+                && frame.neighbours().iter().any(|n| {
+                    n.id > me && n.range < CONTACT_FRACTION * r_a && closing_rate(n) <= 1e-12
+                }));
+        if self.until == AvoidUntil::Turn {
+            return if turn { Threat::Turn } else { Threat::None };
+        }
+        let inside = |id: u32| frame.neighbours().iter().any(|n| n.id == id && n.range < r_a);
+        if turn {
+            self.avoided.clear();
+            let near = frame.neighbours().iter().filter(|n| n.range < r_a);
+            self.avoided.extend(near.map(|n| n.id));
+            return Threat::Turn;
+        }
+        self.avoided.retain(|&id| inside(id));
+        if self.avoided.is_empty() {
+            Threat::None
+        } else {
+            Threat::Hold
+        }
+    }
+}
+
+/// The compass heading `n` moves along, as far as this robot knows: the one it broadcast,
+/// kept within the BOM orientation sector it is seen in; unheard, that sector's centre.
+pub fn heading_of<S: Senses + ?Sized>(frame: &S, n: &Neighbour) -> f64 {
+    let seen = frame.compass() + bom_sector_centre(n.orientation_sector);
+    match broadcasts(frame).find(|b| b.sender == n.id) {
+        Some(b) => {
+            let half = BOM_SECTOR_WIDTH / 2.0;
+            seen + wrap_signed(b.heading - seen).clamp(-half, half)
+        }
+        None => seen,
+    }
+}
+
+/// How fast the two robots' steps change their distance, per `d`, from the neighbour's
+/// BOM bearing `β` and relative orientation `φ` (sector centres): `cos(β − φ) − cos β`,
+/// negative when closing in, zero on one heading.
+pub fn closing_rate(n: &Neighbour) -> f64 {
+    let beta = bom_sector_centre(n.bearing_sector);
+    let phi = bom_sector_centre(n.orientation_sector);
+    (beta - phi).cos() - beta.cos()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
-    use shared::wire::{Frame, Neighbour};
+    use shared::wire::Frame;
 
     fn frame_with(ranges: &[(u32, f64)]) -> Frame {
         let mut f = Frame::empty(0, 0);

@@ -46,20 +46,21 @@ use shared::scenario::{FollowHeading, FollowPriority, FollowTiming};
 use shared::wire::{Broadcast, Neighbour};
 use std::cmp::Reverse;
 
-/// Ids this robot asks to Follow: neighbours in its bridge-avoidance annulus
-/// `(inner, radius]`, provided it has another connection within `radius` besides each.
-/// Written into `targets` (cleared first), so a controller reuses one buffer.
+/// Ids this robot asks to Follow: neighbours in its bridge-avoidance annulus (`annulus`
+/// says who is; the thesis's is `(inner, radius]`, [`in_annulus`]), provided it has
+/// another connection within `radius` besides each. Written into `targets` (cleared
+/// first), so a controller reuses one buffer.
 pub fn follow_targets_into<S: Senses + ?Sized>(
     frame: &S,
     radius: f64,
-    inner: f64,
+    annulus: impl Fn(&Neighbour) -> bool,
     targets: &mut Vec<u32>,
 ) {
     let ns = frame.neighbours();
     targets.clear();
     targets.extend(
         ns.iter()
-            .filter(|n| in_annulus(n.range, radius, inner))
+            .filter(|n| annulus(n))
             .filter(|n| {
                 ns.iter()
                     .any(|o| o.id != n.id && within_radius(o.range, radius))
@@ -68,7 +69,8 @@ pub fn follow_targets_into<S: Senses + ?Sized>(
     );
 }
 
-fn in_annulus(range: f64, radius: f64, inner: f64) -> bool {
+/// Whether a range is in the thesis's annulus `(inner, radius]`.
+pub fn in_annulus(range: f64, radius: f64, inner: f64) -> bool {
     range > inner && within_radius(range, radius)
 }
 
@@ -84,11 +86,13 @@ pub struct Asker<'a> {
 }
 
 /// The sensed neighbours asking this robot to Follow, by `timing`, in broadcast order;
-/// `flagging` is whom this robot asks itself ([`follow_targets_into`]).
+/// `flagging` is whom this robot asks itself ([`follow_targets_into`]) and `annulus` who
+/// is in its annulus.
 pub fn askers<'a, 'b, S: Senses + ?Sized>(
     frame: &'a S,
     cfg: &'b ControllerConfig,
     flagging: &'b [u32],
+    annulus: impl Fn(&Neighbour) -> bool + 'b,
 ) -> impl Iterator<Item = Asker<'a>> + 'b
 where
     'a: 'b,
@@ -100,10 +104,7 @@ where
             let n = frame.neighbours().iter().find(|n| n.id == b.sender)?;
             let asks = match cfg.follow_timing {
                 FollowTiming::Signal => b.entries().iter().any(|e| e.id == me && e.follow == 1),
-                FollowTiming::Sensed => {
-                    in_annulus(n.range, cfg.radius, cfg.bridge_inner_radius)
-                        && b.entries().iter().any(|e| e.id != me)
-                }
+                FollowTiming::Sensed => annulus(n) && b.entries().iter().any(|e| e.id != me),
             };
             asks.then_some(Asker {
                 neighbour: n,

@@ -23,18 +23,22 @@
 //!   collision avoidance or the control input steer, and bridge avoidance leaves Forward.
 
 use super::alpha_grid::next_state;
-use super::avoidance::CollisionObserver;
+use super::avoidance::{Avoider, Threat};
 use super::connections;
 use super::control_input::active_heading;
-use super::follow::{adopted_heading, askers, chain_after, follow_targets_into, leader};
+use super::follow::{
+    adopted_heading, askers, chain_after, follow_targets_into, in_annulus, leader,
+};
 use super::lcs::{density_turn, fill_broadcast, LcsParams};
+use super::tracker::{TrackParams, Tracker};
 use crate::{Controller, Recall, Senses, StepError};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use shared::controller_config::ControllerConfig;
-use shared::geometry::wrap_angle;
+use shared::geometry::{wrap_angle, within_radius};
+use shared::rules::{Annulus, AvoidBroadcast, BroadcastGap, RangeEstimate, RangeSharing, Rules, Vanished};
 use shared::scenario::LoneTurn;
-use shared::wire::{Action, Frame, RobotState};
+use shared::wire::{Action, Broadcast, Frame, Neighbour, RobotState, MAX_NEIGHBOURS};
 use std::f64::consts::{FRAC_PI_2, PI};
 
 /// The improved algorithm for one robot.
@@ -43,11 +47,19 @@ pub struct Improved {
     cfg: ControllerConfig,
     params: LcsParams,
     coherence: bool,
-    observer: CollisionObserver,
+    avoider: Avoider,
+    /// The heading broadcast while avoiding (`avoid_broadcast = kept`).
+    kept: f64,
     rng: ChaCha8Rng,
     previous: Option<Box<Frame>>,
     /// Whom this robot asks to Follow this tick; kept to reuse its buffer.
     flagging: Vec<u32>,
+    /// The robust rules' state: tracks of the neighbours (none with the thesis's rules).
+    tracker: Option<Tracker>,
+    /// Neighbours in the annulus this tick (robust rules); kept to reuse its buffer.
+    in_annulus: Vec<u32>,
+    /// Whether the rules keep tracks (then `in_annulus` says who is in the annulus).
+    tracked: bool,
 }
 
 impl Improved {
@@ -58,14 +70,25 @@ impl Improved {
 
     /// The same with a chosen LCS tuning.
     pub fn with_params(cfg: &ControllerConfig, params: LcsParams) -> Self {
+        let tracked = cfg.rules.range_estimate == RangeEstimate::Tracked
+            || cfg.rules.vanished == Vanished::Hold
+            || cfg.rules.annulus == Annulus::Hysteresis;
         Self {
             cfg: cfg.clone(),
             params,
             coherence: false,
-            observer: CollisionObserver::new(),
+            avoider: Avoider::new(
+                cfg.rules.avoid_closing,
+                cfg.rules.avoid_contact,
+                cfg.rules.avoid_until,
+            ),
+            kept: 0.0,
             rng: ChaCha8Rng::seed_from_u64(cfg.seed),
             previous: None,
             flagging: Vec::new(),
+            tracker: tracked.then(Tracker::new),
+            in_annulus: Vec::with_capacity(if tracked { MAX_NEIGHBOURS } else { 0 }),
+            tracked,
         }
     }
 
@@ -123,6 +146,82 @@ impl Recall for Kept {
     }
 }
 
+/// A previous frame already fetched.
+struct Fetched<'a>(Option<&'a Frame>);
+
+impl Recall for Fetched<'_> {
+    fn previous(&mut self) -> Option<&Frame> {
+        self.0
+    }
+}
+
+/// What a robot with the robust rules acts on: its frame with each neighbour at its
+/// tracked range (and, held, the vanished ones), and the broadcasts of its frame plus, for
+/// a neighbour whose broadcast is missing, the one of the previous frame.
+struct Acting<'a, S: ?Sized> {
+    frame: &'a S,
+    neighbours: &'a [Neighbour],
+    broadcasts: [Option<&'a Broadcast>; MAX_NEIGHBOURS],
+    heard: usize,
+}
+
+impl<'a, S: Senses + ?Sized> Acting<'a, S> {
+    fn new(frame: &'a S, neighbours: &'a [Neighbour], previous: Option<&'a Frame>) -> Self {
+        let mut broadcasts = [None; MAX_NEIGHBOURS];
+        let mut heard = 0;
+        for k in 0..frame.heard().min(MAX_NEIGHBOURS) {
+            broadcasts[heard] = Some(frame.broadcast(k));
+            heard += 1;
+        }
+        if let Some(prev) = previous {
+            for n in neighbours {
+                if heard == MAX_NEIGHBOURS {
+                    break;
+                }
+                let has = broadcasts[..heard]
+                    .iter()
+                    .any(|b| b.is_some_and(|b| b.sender == n.id));
+                if has {
+                    continue;
+                }
+                if let Some(b) = prev.broadcasts().iter().find(|b| b.sender == n.id) {
+                    broadcasts[heard] = Some(b);
+                    heard += 1;
+                }
+            }
+        }
+        Self {
+            frame,
+            neighbours,
+            broadcasts,
+            heard,
+        }
+    }
+}
+
+static NO_BROADCAST: Broadcast = Broadcast::empty(0);
+
+impl<S: Senses + ?Sized> Senses for Acting<'_, S> {
+    fn robot(&self) -> u32 {
+        self.frame.robot()
+    }
+    fn tick(&self) -> u64 {
+        self.frame.tick()
+    }
+    fn compass(&self) -> f64 {
+        self.frame.compass()
+    }
+    fn neighbours(&self) -> &[Neighbour] {
+        self.neighbours
+    }
+    fn heard(&self) -> usize {
+        self.heard
+    }
+    fn broadcast(&self, k: usize) -> &Broadcast {
+        self.broadcasts[k].unwrap_or(&NO_BROADCAST)
+    }
+}
+
 impl Controller for Improved {
     fn step(&mut self, frame: &Frame) -> Action {
         let mut kept = Kept(self.previous.take());
@@ -152,29 +251,107 @@ impl Controller for Improved {
 }
 
 impl Improved {
-    /// One step, the previous frame (needed only when this one senses no one) from `recall`.
+    /// One step, the previous frame (needed only when this one senses no one, or with
+    /// held broadcasts) from `recall`.
     fn decide<S: Senses + ?Sized>(&mut self, frame: &S, recall: &mut dyn Recall) -> Action {
+        let Some(mut tracker) = self.tracker.take() else {
+            let gap = self.cfg.rules.broadcast_gap == BroadcastGap::Hold;
+            if !gap {
+                return self.decide_on(frame, recall);
+            }
+            let previous = if missing_broadcast(frame, frame.neighbours()) {
+                recall.previous()
+            } else {
+                None
+            };
+            let acting = Acting::new(frame, frame.neighbours(), previous);
+            return self.decide_on(&acting, &mut Fetched(previous));
+        };
+        let rules = self.cfg.rules;
+        let (r, inner, d) = (
+            self.cfg.radius,
+            self.cfg.bridge_inner_radius,
+            self.cfg.step_length,
+        );
+        tracker.update(
+            frame,
+            &TrackParams {
+                radius: r,
+                step: d,
+                sharing: rules.range_sharing == RangeSharing::Shared,
+                hold: rules.vanished == Vanished::Hold,
+            },
+            rules.range_estimate == RangeEstimate::Tracked || rules.vanished == Vanished::Hold,
+        );
+        // Who is in the annulus this tick: past the inner radius, or, with hysteresis and
+        // inside it at the last tick, not yet a step length inside it.
+        let hysteresis = rules.annulus == Annulus::Hysteresis;
+        tracker.mark_annulus(
+            |n, was| {
+                let edge = if hysteresis && was { inner - d } else { inner };
+                n.range > edge && within_radius(n.range, r)
+            },
+            &mut self.in_annulus,
+        );
+        let neighbours = tracker.neighbours();
+        let gap = rules.broadcast_gap == BroadcastGap::Hold;
+        let previous = if neighbours.is_empty() || (gap && missing_broadcast(frame, neighbours))
+        {
+            recall.previous()
+        } else {
+            None
+        };
+        let acting = Acting::new(frame, neighbours, previous.filter(|_| gap));
+        let action = self.decide_on(&acting, &mut Fetched(previous));
+        self.tracker = Some(tracker);
+        action
+    }
+
+    /// Whether the robot is in its annulus with `n` this tick.
+    fn annulus(&self, n: &Neighbour) -> bool {
+        if self.tracked {
+            return self.in_annulus.contains(&n.id);
+        }
+        in_annulus(n.range, self.cfg.radius, self.cfg.bridge_inner_radius)
+    }
+
+    /// The thesis's layers on `frame`, as the rules read them.
+    fn decide_on<S: Senses + ?Sized>(&mut self, frame: &S, recall: &mut dyn Recall) -> Action {
         let cfg = &self.cfg;
+        let rules: Rules = cfg.rules;
         let connected = connections(frame, cfg.radius) >= cfg.alpha as usize;
-        let threatened = self.observer.threatened(frame, cfg.avoid_radius);
+        let threat = self.avoider.check(frame, cfg.avoid_radius);
         let mut flagging = std::mem::take(&mut self.flagging);
         flagging.clear();
+        let annulus = |n: &Neighbour| self.annulus(n);
         if cfg.bridge_avoidance {
-            follow_targets_into(frame, cfg.radius, cfg.bridge_inner_radius, &mut flagging);
+            follow_targets_into(frame, cfg.radius, annulus, &mut flagging);
         }
         let lead = if cfg.bridge_avoidance {
             leader(
                 frame.robot(),
                 cfg.robots,
-                askers(frame, cfg, &flagging),
+                askers(frame, cfg, &flagging, annulus),
                 cfg.follow_priority,
             )
         } else {
             None
         };
-        let (heading, state) = if cfg.collision_avoidance && threatened {
+        let mut broadcast_heading = None;
+        let (heading, state) = if cfg.collision_avoidance && threat != Threat::None {
             self.coherence = next_state(self.coherence, !connected);
-            (frame.compass() + PI, RobotState::Avoidance)
+            if threat == Threat::Turn {
+                // The heading it would take but for the avoidance.
+                self.kept = match &lead {
+                    Some(m) => adopted_heading(frame, m, cfg.follow_heading),
+                    None => frame.compass(),
+                };
+            }
+            if rules.avoid_broadcast == AvoidBroadcast::Kept {
+                broadcast_heading = Some(self.kept);
+            }
+            let turn = if threat == Threat::Turn { PI } else { 0.0 };
+            (frame.compass() + turn, RobotState::Avoidance)
         } else if let Some(m) = &lead {
             self.coherence = false;
             let h = adopted_heading(frame, m, cfg.follow_heading);
@@ -198,11 +375,21 @@ impl Improved {
         // steers it this tick: it stays part of the chain.
         let (root, hops) = chain_after(frame.robot(), self.cfg.robots, lead.as_ref());
         let mut action = Action::new(frame.robot(), frame.tick(), wrap_angle(heading), state);
+        if let Some(h) = broadcast_heading {
+            action.broadcast.heading = wrap_angle(h);
+        }
         (action.broadcast.root, action.broadcast.hops) = (root, hops);
         fill_broadcast(&mut action, frame, |n| flagging.contains(&n.id));
         self.flagging = flagging;
         action
     }
+}
+
+/// Whether a neighbour in `neighbours` has no broadcast in `frame`.
+fn missing_broadcast<S: Senses + ?Sized>(frame: &S, neighbours: &[Neighbour]) -> bool {
+    neighbours
+        .iter()
+        .any(|n| !(0..frame.heard()).any(|k| frame.broadcast(k).sender == n.id))
 }
 
 #[cfg(test)]

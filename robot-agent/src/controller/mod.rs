@@ -12,6 +12,7 @@ pub mod control_input;
 pub mod follow;
 pub mod improved;
 pub mod lcs;
+pub mod tracker;
 #[cfg(test)]
 pub(crate) mod test_world;
 

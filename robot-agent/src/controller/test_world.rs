@@ -143,6 +143,7 @@ pub(crate) fn config(id: u32, algorithm: Algorithm) -> ControllerConfig {
         follow_timing: shared::scenario::FollowTiming::Sensed,
         follow_priority: shared::scenario::FollowPriority::Chain,
         lone_turn: shared::scenario::LoneTurn::Keep,
+        rules: shared::rules::Rules::default(),
         control: None,
     }
 }

@@ -249,6 +249,13 @@ fn read_rows(path: &Path) -> Result<Vec<Row>> {
             deadline_misses: num(24)?,
             wall_seconds: real(25)?,
             dir: at(26).into(),
+            variant: at(27).into(),
+            near_contacts: num(28)?,
+            min_distance: if at(29).is_empty() {
+                None
+            } else {
+                Some(real(29)?)
+            },
         });
     }
     Ok(rows)

@@ -288,7 +288,7 @@ pub fn layout_seed_supported() -> bool {
 }
 
 /// The columns of `sweep.csv`, in order.
-pub const COLUMNS: [&str; 27] = [
+pub const COLUMNS: [&str; 30] = [
     "algorithm",
     "robots",
     "alpha",
@@ -316,6 +316,9 @@ pub const COLUMNS: [&str; 27] = [
     "deadline_misses",
     "wall_seconds",
     "dir",
+    "variant",
+    "near_contacts",
+    "min_distance",
 ];
 
 /// One run of the grid.
@@ -390,6 +393,13 @@ pub struct Row {
     pub wall_seconds: f64,
     /// The run's folder, relative to the sweep folder.
     pub dir: String,
+    /// The improved algorithm's variant (`thesis` or `robust`).
+    pub variant: String,
+    /// Near contacts summed over the recorded ticks (pair-ticks; see `metrics.csv`).
+    pub near_contacts: u64,
+    /// The smallest distance between two live robots at any recorded tick; `None` when
+    /// no two were ever within `r`.
+    pub min_distance: Option<f64>,
 }
 
 impl Row {
@@ -423,6 +433,9 @@ impl Row {
             self.deadline_misses.to_string(),
             format!("{:.3}", self.wall_seconds),
             self.dir.clone(),
+            self.variant.clone(),
+            self.near_contacts.to_string(),
+            self.min_distance.map_or(String::new(), |d| d.to_string()),
         ]
     }
 }
@@ -759,6 +772,30 @@ pub fn read_metrics(path: &Path) -> Result<Vec<(u64, u32, u32, f64)>> {
     Ok(out)
 }
 
+/// The near contacts summed over every row of a run's `metrics.csv` and the smallest
+/// `min_distance` of any row.
+pub fn read_contacts(path: &Path) -> Result<(u64, Option<f64>)> {
+    let (mut r, [n, m]) = super::open_csv(path, ["near_contacts", "min_distance"])?;
+    let (mut sum, mut least) = (0u64, None::<f64>);
+    for rec in r.records() {
+        let rec = rec.with_context(|| format!("reading {}", path.display()))?;
+        let near: u64 = rec
+            .get(n)
+            .unwrap_or("")
+            .parse()
+            .with_context(|| format!("{}: bad near_contacts", path.display()))?;
+        sum += near;
+        let d = rec.get(m).unwrap_or("");
+        if !d.is_empty() {
+            let d: f64 = d
+                .parse()
+                .with_context(|| format!("{}: bad min_distance", path.display()))?;
+            least = Some(least.map_or(d, |l| l.min(d)));
+        }
+    }
+    Ok((sum, least))
+}
+
 fn row_for(job: &Job, sweep_dir: &Path) -> Row {
     let s = &job.scenario;
     Row {
@@ -774,6 +811,7 @@ fn row_for(job: &Job, sweep_dir: &Path) -> Row {
         noise: s.noise.to_string(),
         collision_avoidance: if s.collision_avoidance { "on" } else { "off" }.into(),
         transport: s.transport.to_string(),
+        variant: s.variant.to_string(),
         dir: s
             .out
             .as_deref()
@@ -831,6 +869,12 @@ fn run_job(
             note.get_or_insert(format!("{}: {e:#}", job.name));
         }
     }
+    match read_contacts(&dir.join("metrics.csv")) {
+        Ok((near, least)) => (row.near_contacts, row.min_distance) = (near, least),
+        Err(e) => {
+            note.get_or_insert(format!("{}: {e:#}", job.name));
+        }
+    }
     (row, note)
 }
 
@@ -849,7 +893,7 @@ pub fn write_sweep_csv(dir: &Path, rows: &[Row]) -> Result<()> {
 }
 
 /// Columns of `means.csv`.
-pub const MEANS_COLUMNS: [&str; 23] = [
+pub const MEANS_COLUMNS: [&str; 26] = [
     "algorithm",
     "robots",
     "alpha",
@@ -873,11 +917,14 @@ pub const MEANS_COLUMNS: [&str; 23] = [
     "final_distance_mean",
     "mean_speed_mean",
     "max_subswarms_max",
+    "variant",
+    "near_contacts_per_robot_tick_mean",
+    "min_distance_min",
 ];
 
 /// Writes `means.csv`: per parameter set, the completed runs' mean, min and max.
 pub fn write_means_csv(dir: &Path, rows: &[Row]) -> Result<()> {
-    type Key = (String, u32, u32, u32, String, String, u64);
+    type Key = (String, u32, u32, u32, String, String, u64, String);
     let mut groups: BTreeMap<Key, Vec<&Row>> = BTreeMap::new();
     let order: Vec<Key> = {
         let mut seen = HashSet::new();
@@ -891,6 +938,7 @@ pub fn write_means_csv(dir: &Path, rows: &[Row]) -> Result<()> {
                 r.noise.clone(),
                 r.collision_avoidance.clone(),
                 r.steps,
+                r.variant.clone(),
             );
             if seen.insert(k.clone()) {
                 v.push(k.clone());
@@ -919,6 +967,14 @@ pub fn write_means_csv(dir: &Path, rows: &[Row]) -> Result<()> {
             let dist = stats(&|r| r.final_distance);
             let speed = stats(&|r| r.mean_speed);
             let maxsub = stats(&|r| f64::from(r.max_subswarms));
+            // Pair-ticks per robot-tick: near contacts over robots × recorded ticks.
+            let near = stats(&|r| {
+                r.near_contacts as f64 / (f64::from(r.robots) * r.ticks_recorded.max(1) as f64)
+            });
+            let least = g
+                .iter()
+                .filter_map(|r| r.min_distance)
+                .fold(None::<f64>, |m, d| Some(m.map_or(d, |m| m.min(d))));
             let f = |v: f64| format!("{v:.3}");
             w.write_record([
                 k.0.clone(),
@@ -944,6 +1000,9 @@ pub fn write_means_csv(dir: &Path, rows: &[Row]) -> Result<()> {
                 f(dist.0),
                 format!("{:.5}", speed.0),
                 f(maxsub.2),
+                k.7.clone(),
+                format!("{:.6}", near.0),
+                least.map_or(String::new(), |d| format!("{d:.4}")),
             ])?;
         }
         w.flush()?;

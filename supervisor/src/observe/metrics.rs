@@ -3,7 +3,9 @@
 //! Edges join live robots whose true distance is within `r` ([`within_radius`]).
 //! Connected robots have at least α such neighbours; sub-swarms are the connected
 //! components ("1-connected swarms"); distance travelled is the displacement of the live
-//! robots' centroid from the tick-0 centroid.
+//! robots' centroid from the tick-0 centroid. Beyond the thesis, for collision avoidance:
+//! near contacts (pairs of live robots closer than `r_a / 4`) and the smallest distance
+//! between two live robots.
 
 use petgraph::unionfind::UnionFind;
 use radio_medium::reach::Reach;
@@ -24,6 +26,12 @@ pub struct TickMetrics {
     pub subswarms: u32,
     /// Centroid displacement from tick 0.
     pub distance: f64,
+    /// Pairs of live robots truly closer than a quarter of the avoidance radius
+    /// ([`NEAR_CONTACT_FRACTION`] of `r_a`): what collision avoidance is meant to prevent.
+    pub near_contacts: u32,
+    /// The smallest true distance between two live robots; `None` when no two are
+    /// within `r` of each other.
+    pub min_distance: Option<f64>,
     /// Robots that missed the lockstep deadline in the step into this tick.
     pub deadline_misses: u32,
     /// Samples dropped as invalid in the step into this tick.
@@ -46,6 +54,9 @@ pub struct TickMetrics {
     pub dropped_broadcasts: u32,
 }
 
+/// A near contact is a pair closer than this fraction of the avoidance radius `r_a`.
+pub const NEAR_CONTACT_FRACTION: f64 = 0.25;
+
 /// The live robots' centroid, if any is alive.
 pub fn centroid(truth: &[RobotTruth]) -> Option<(f64, f64)> {
     let live = truth.iter().filter(|r| r.alive == 1);
@@ -58,8 +69,8 @@ pub fn centroid(truth: &[RobotTruth]) -> Option<(f64, f64)> {
     (n > 0).then(|| (sx / n as f64, sy / n as f64))
 }
 
-/// Calls `f(i, j)` once for every edge `i < j` of the live robots' radius graph.
-fn edges(truth: &[RobotTruth], r: f64, mut f: impl FnMut(usize, usize)) {
+/// Calls `f(i, j, distance)` once for every edge `i < j` of the live robots' radius graph.
+fn edges(truth: &[RobotTruth], r: f64, mut f: impl FnMut(usize, usize, f64)) {
     let reach = Reach::build(
         truth
             .iter()
@@ -71,8 +82,9 @@ fn edges(truth: &[RobotTruth], r: f64, mut f: impl FnMut(usize, usize)) {
     reach.pairs(r, |a, b| {
         let (i, j) = (a.min(b) as usize, a.max(b) as usize);
         let (p, q) = (&truth[i], &truth[j]);
-        if within_radius(distance(p.x, p.y, q.x, q.y), r) {
-            f(i, j);
+        let d = distance(p.x, p.y, q.x, q.y);
+        if within_radius(d, r) {
+            f(i, j, d);
         }
     });
 }
@@ -80,7 +92,7 @@ fn edges(truth: &[RobotTruth], r: f64, mut f: impl FnMut(usize, usize)) {
 /// Number of connected components among live robots.
 pub fn components(truth: &[RobotTruth], r: f64) -> u32 {
     let mut uf = UnionFind::<usize>::new(truth.len());
-    edges(truth, r, |i, j| {
+    edges(truth, r, |i, j, _| {
         uf.union(i, j);
     });
     let mut roots: Vec<usize> = truth
@@ -99,7 +111,7 @@ pub fn components(truth: &[RobotTruth], r: f64) -> u32 {
 pub fn component_labels(truth: &[RobotTruth], r: f64) -> (Vec<Option<u32>>, Vec<[u32; 2]>) {
     let mut uf = UnionFind::<usize>::new(truth.len());
     let mut links = Vec::new();
-    edges(truth, r, |i, j| {
+    edges(truth, r, |i, j, _| {
         uf.union(i, j);
         links.push([i as u32, j as u32]);
     });
@@ -118,20 +130,46 @@ pub fn component_labels(truth: &[RobotTruth], r: f64) -> (Vec<Option<u32>>, Vec<
     (labels, links)
 }
 
+/// What the metrics of a run depend on, from its scenario.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct MetricParams {
+    /// Connectivity radius `r`.
+    pub radius: f64,
+    /// α.
+    pub alpha: u32,
+    /// Avoidance radius `r_a`.
+    pub avoid_radius: f64,
+}
+
+impl MetricParams {
+    /// The scenario's.
+    pub fn of(s: &shared::scenario::Scenario) -> Self {
+        Self {
+            radius: s.radius,
+            alpha: s.alpha,
+            avoid_radius: s.avoid_radius,
+        }
+    }
+}
+
 /// Computes the truth-derived columns of one tick.
 pub fn compute(
     tick: u64,
     truth: &[RobotTruth],
-    r: f64,
-    alpha: u32,
+    p: MetricParams,
     start: Option<(f64, f64)>,
 ) -> TickMetrics {
+    let (r, alpha) = (p.radius, p.alpha);
     let mut degree = vec![0u32; truth.len()];
     let mut uf = UnionFind::<usize>::new(truth.len());
-    edges(truth, r, |i, j| {
+    let near = p.avoid_radius * NEAR_CONTACT_FRACTION;
+    let (mut near_contacts, mut min_distance) = (0u32, None::<f64>);
+    edges(truth, r, |i, j, d| {
         degree[i] += 1;
         degree[j] += 1;
         uf.union(i, j);
+        near_contacts += u32::from(d < near);
+        min_distance = Some(min_distance.map_or(d, |m| m.min(d)));
     });
     let live: Vec<usize> = truth
         .iter()
@@ -152,6 +190,8 @@ pub fn compute(
         connected: live.iter().filter(|&&i| degree[i] >= alpha).count() as u32,
         subswarms: roots.len() as u32,
         distance,
+        near_contacts,
+        min_distance,
         ..Default::default()
     }
 }
@@ -159,6 +199,14 @@ pub fn compute(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    fn p(alpha: u32) -> MetricParams {
+        MetricParams {
+            radius: 1.0,
+            alpha,
+            avoid_radius: 0.2,
+        }
+    }
 
     fn at(pts: &[(f64, f64)]) -> Vec<RobotTruth> {
         pts.iter()
@@ -183,9 +231,9 @@ mod tests {
             (20.0, 0.0),
         ]);
         assert_eq!(components(&t, 1.0), 3);
-        let m = compute(0, &t, 1.0, 1, centroid(&t));
+        let m = compute(0, &t, p(1), centroid(&t));
         assert_eq!((m.alive, m.connected, m.subswarms), (6, 5, 3));
-        let m2 = compute(0, &t, 1.0, 2, None);
+        let m2 = compute(0, &t, p(2), None);
         assert_eq!(
             m2.connected, 1,
             "only the middle of the chain has two neighbours"
@@ -202,6 +250,27 @@ mod tests {
     fn distance_is_the_centroid_displacement() {
         let t0 = at(&[(0.0, 0.0), (2.0, 0.0)]);
         let t1 = at(&[(3.0, 4.0), (5.0, 4.0)]);
-        assert_eq!(compute(1, &t1, 1.0, 1, centroid(&t0)).distance, 5.0);
+        assert_eq!(compute(1, &t1, p(1), centroid(&t0)).distance, 5.0);
+    }
+
+    #[test]
+    fn near_contacts_count_pairs_closer_than_a_quarter_of_the_avoidance_radius() {
+        // r_a = 0.2: a near contact is closer than 0.05. Pairs (0,1) at 0.04 and (2,3)
+        // at 0.049 are; (3,4) at 0.05 is not; the dead robot 5 beside 0 counts for nothing.
+        let mut t = at(&[
+            (0.0, 0.0),
+            (0.04, 0.0),
+            (5.0, 0.0),
+            (5.049, 0.0),
+            (5.099, 0.0),
+            (0.01, 0.0),
+        ]);
+        t[5].alive = 0;
+        let m = compute(0, &t, p(1), None);
+        assert_eq!(m.near_contacts, 2);
+        assert!((m.min_distance.unwrap() - 0.04).abs() < 1e-12);
+        let apart = at(&[(0.0, 0.0), (3.0, 0.0)]);
+        let m = compute(0, &apart, p(1), None);
+        assert_eq!((m.near_contacts, m.min_distance), (0, None));
     }
 }

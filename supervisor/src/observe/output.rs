@@ -11,7 +11,7 @@ use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 
 /// Header of `metrics.csv`.
-pub const METRICS_HEADER: [&str; 15] = [
+pub const METRICS_HEADER: [&str; 17] = [
     "tick",
     "alive",
     "connected",
@@ -27,6 +27,8 @@ pub const METRICS_HEADER: [&str; 15] = [
     "latency_p99_us",
     "dropped_frames",
     "dropped_broadcasts",
+    "near_contacts",
+    "min_distance",
 ];
 
 /// Writes `metrics.csv` (and `poses.csv` when asked), one flush per tick.
@@ -87,6 +89,8 @@ impl Outputs {
                 &m.latency_p99_us.to_string(),
                 &m.dropped_frames.to_string(),
                 &m.dropped_broadcasts.to_string(),
+                &m.near_contacts.to_string(),
+                &m.min_distance.map_or(String::new(), |d| d.to_string()),
             ])
             .and_then(|()| Ok(self.metrics.flush()?))
             .context("writing metrics.csv")?;

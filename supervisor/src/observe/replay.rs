@@ -136,7 +136,12 @@ fn final_row(
     h: &SnapshotHeader,
     truth: &[RobotTruth],
 ) -> TickMetrics {
-    crate::observe::sink::tick_metrics(h, truth, s.radius, s.alpha, start)
+    crate::observe::sink::tick_metrics(
+        h,
+        truth,
+        crate::observe::metrics::MetricParams::of(s),
+        start,
+    )
 }
 
 /// `detection` of the live run's summary, from the end record.

@@ -2,7 +2,7 @@
 //! and the run's own sink, the [`Recorder`], which turns snapshots into metrics rows and
 //! files.
 
-use super::metrics::{centroid, compute, TickMetrics};
+use super::metrics::{centroid, compute, MetricParams, TickMetrics};
 use super::output::Outputs;
 use anyhow::Result;
 use shared::scenario::Scenario;
@@ -33,11 +33,10 @@ pub enum Ending {
 pub fn tick_metrics(
     h: &SnapshotHeader,
     truth: &[RobotTruth],
-    radius: f64,
-    alpha: u32,
+    p: MetricParams,
     start: Option<(f64, f64)>,
 ) -> TickMetrics {
-    let mut m = compute(h.tick, truth, radius, alpha, start);
+    let mut m = compute(h.tick, truth, p, start);
     m.deadline_misses = h.deadline_misses;
     m.invalid_samples = h.invalid_samples;
     m.truncated = h.truncated_neighbours;
@@ -54,8 +53,7 @@ pub fn tick_metrics(
 /// Turns snapshots into metrics rows and files.
 pub struct Recorder {
     outputs: Outputs,
-    radius: f64,
-    alpha: u32,
+    params: MetricParams,
     start: Option<(f64, f64)>,
     first_at: Option<Instant>,
     last_at: Option<Instant>,
@@ -70,8 +68,7 @@ impl Recorder {
     pub fn new(dir: &Path, s: &Scenario) -> Result<Self> {
         Ok(Self {
             outputs: Outputs::create(dir, s.poses)?,
-            radius: s.radius,
-            alpha: s.alpha,
+            params: MetricParams::of(s),
             start: None,
             first_at: None,
             last_at: None,
@@ -107,7 +104,7 @@ impl TickSink for Recorder {
         if h.tick == 0 {
             self.start = centroid(truth);
         }
-        let m = tick_metrics(h, truth, self.radius, self.alpha, self.start);
+        let m = tick_metrics(h, truth, self.params, self.start);
         self.deadline_misses += u64::from(h.deadline_misses);
         self.invalid_actions += u64::from(h.invalid_samples);
         self.outputs.write_tick(&m, truth)

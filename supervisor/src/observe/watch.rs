@@ -17,7 +17,7 @@ pub mod keys;
 pub mod source;
 pub mod view;
 
-use crate::observe::metrics::{centroid, compute, TickMetrics};
+use crate::observe::metrics::{centroid, compute, MetricParams, TickMetrics};
 use crate::observe::record::RUN_RECORDING;
 use crate::usage::UsageError;
 use anyhow::{bail, Result};
@@ -430,10 +430,11 @@ impl App {
         if self.start.is_none() {
             self.start = self.source.load(0).ok().map(|r| centroid(&r.truth));
         }
-        let (radius, alpha) = self
-            .source
-            .scenario()
-            .map_or((1.0, 1), |s| (s.radius, s.alpha));
+        let params = self.source.scenario().map_or(
+            MetricParams::of(&shared::scenario::Scenario::default()),
+            MetricParams::of,
+        );
+        let radius = params.radius;
         let start = self.start.flatten();
         let (tick, wall_ns, truth) = match self.source.load(t) {
             Ok(r) => (r.header.tick, r.wall_ns, r.truth.clone()),
@@ -442,7 +443,7 @@ impl App {
                 return;
             }
         };
-        let m = compute(tick, &truth, radius, alpha, start);
+        let m = compute(tick, &truth, params, start);
         match self.rates.back() {
             Some(&(bt, _)) if bt < tick => {}
             _ => self.rates.clear(),

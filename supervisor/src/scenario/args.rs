@@ -5,6 +5,10 @@
 use clap::{Args, ValueEnum};
 use shared::faults::{KillSpec, PauseSpec};
 use shared::scenario::{Affinity, Algorithm, ControlInput, Delay, Noise, Timing, Transport};
+use shared::rules::{
+    Annulus, AvoidBroadcast, AvoidClosing, AvoidContact, AvoidUntil, BroadcastGap, RangeEstimate, RangeSharing, Vanished,
+    Variant,
+};
 use shared::scenario::{FollowHeading, FollowPriority, FollowTiming, LoneTurn};
 use std::path::PathBuf;
 
@@ -81,6 +85,36 @@ pub struct RunArgs {
     /// Improved: the density turn of a lost robot that senses no one, keep (no turn) or uturn (180°) [default: keep].
     #[arg(long, value_name = "keep|uturn", value_parser = clap::builder::ValueParser::new(parse_from_str::<LoneTurn>))]
     pub lone_turn: Option<LoneTurn>,
+    /// Improved: the reading of its rules, thesis or robust (range tracking, kinematic collision test, annulus hysteresis, held broadcasts; docs/algorithms.md); each rule flag below overrides it [default: thesis].
+    #[arg(long, value_name = "thesis|robust", value_parser = clap::builder::ValueParser::new(parse_from_str::<Variant>))]
+    pub variant: Option<Variant>,
+    /// Improved: the range acted on, raw (this tick's reading) or tracked (last estimate moved by both robots' steps, pulled towards the reading) [default: the variant's: raw | tracked].
+    #[arg(long, value_name = "raw|tracked", value_parser = clap::builder::ValueParser::new(parse_from_str::<RangeEstimate>))]
+    pub range_estimate: Option<RangeEstimate>,
+    /// Improved: a track uses own readings only, or shared (also the neighbour's broadcast estimate of the pair) [default: the variant's: own | shared].
+    #[arg(long, value_name = "own|shared", value_parser = clap::builder::ValueParser::new(parse_from_str::<RangeSharing>))]
+    pub range_sharing: Option<RangeSharing>,
+    /// Improved: a tracked neighbour not sensed this tick is dropped, or held while its track is within r [default: the variant's: drop | hold].
+    #[arg(long, value_name = "drop|hold", value_parser = clap::builder::ValueParser::new(parse_from_str::<Vanished>))]
+    pub vanished: Option<Vanished>,
+    /// Improved: collision avoidance's closing test, range (shorter than last tick) or heading (the BOM bearing and orientation say the steps close in) [default: the variant's: range | heading].
+    #[arg(long, value_name = "range|heading", value_parser = clap::builder::ValueParser::new(parse_from_str::<AvoidClosing>))]
+    pub avoid_closing: Option<AvoidClosing>,
+    /// Improved: two robots closer than r_a/2 and not moving apart, ignore (only the closing test) or yield (the lower id U-turns) [default: the variant's: ignore | yield].
+    #[arg(long, value_name = "ignore|yield", value_parser = clap::builder::ValueParser::new(parse_from_str::<AvoidContact>))]
+    pub avoid_contact: Option<AvoidContact>,
+    /// Improved: collision avoidance steers for the U-turn's tick only (turn), or until the robots turned from are outside r_a (clear) [default: the variant's: turn | clear].
+    #[arg(long, value_name = "turn|clear", value_parser = clap::builder::ValueParser::new(parse_from_str::<AvoidUntil>))]
+    pub avoid_until: Option<AvoidUntil>,
+    /// Improved: the heading broadcast on an avoidance tick, turned (the U-turn) or kept (the heading before it) [default: the variant's: turned | kept].
+    #[arg(long, value_name = "turned|kept", value_parser = clap::builder::ValueParser::new(parse_from_str::<AvoidBroadcast>))]
+    pub avoid_broadcast: Option<AvoidBroadcast>,
+    /// Improved: the bridge annulus, fixed or hysteresis (a pair leaves one step length d inside the inner radius) [default: the variant's: fixed | hysteresis].
+    #[arg(long, value_name = "fixed|hysteresis", value_parser = clap::builder::ValueParser::new(parse_from_str::<Annulus>))]
+    pub annulus: Option<Annulus>,
+    /// Improved: a sensed neighbour's lost broadcast, drop or hold (its last one, a few ticks old at most, stands in) [default: the variant's: drop | hold].
+    #[arg(long, value_name = "drop|hold", value_parser = clap::builder::ValueParser::new(parse_from_str::<BroadcastGap>))]
+    pub broadcast_gap: Option<BroadcastGap>,
     /// Control input HEADING@TICK, heading in degrees (East 0, North 90) or N/S/E/W [default: none].
     #[arg(long, value_name = "HEADING@TICK", value_parser = clap::builder::ValueParser::new(parse_from_str::<ControlInput>))]
     pub control: Option<ControlInput>,
@@ -334,7 +368,21 @@ impl RunArgs {
             transport,
             affinity
         );
-        set!(follow_heading, follow_timing, follow_priority, lone_turn);
+        set!(follow_heading, follow_timing, follow_priority, lone_turn, variant);
+        macro_rules! choose {
+            ($($f:ident),*) => { $( if self.$f.is_some() { s.$f = self.$f; } )* };
+        }
+        choose!(
+            range_estimate,
+            range_sharing,
+            vanished,
+            avoid_closing,
+            avoid_contact,
+            avoid_until,
+            avoid_broadcast,
+            annulus,
+            broadcast_gap
+        );
         if let Some(v) = self.collision_avoidance {
             s.collision_avoidance = v.on();
         }

@@ -1,0 +1,248 @@
+//! The improved algorithm's variants: the thesis's reading of each rule, or a reading that
+//! holds in an imperfect world (range noise, lost broadcasts, jitter).
+//!
+//! Each rule is a named option whose first value is the thesis's reading. A
+//! [`Variant`] sets all of them at once; a rule given on its own overrides its variant's
+//! value. Every rule uses only what a robot senses or hears (architecture rule 1): its
+//! own ranges, BOM sectors and compass, its step length, and its neighbours' broadcasts.
+//! Why each robust reading exists, and what it measured, is in `docs/algorithms.md`.
+
+use crate::scenario::named_option;
+use serde::{Deserialize, Serialize};
+use std::fmt;
+use std::str::FromStr;
+
+named_option! {
+    /// Which reading of the improved algorithm's rules a run uses by default.
+    Variant {
+        /// The thesis's reading of every rule (the default: this is a reproduction).
+        Thesis = "thesis",
+        /// The readings that keep the swarm whole under noise, loss and jitter.
+        Robust = "robust",
+    }
+}
+
+named_option! {
+    /// What range a robot acts on for each neighbour.
+    RangeEstimate {
+        /// This tick's reading, as measured (the thesis).
+        Raw = "raw",
+        /// A track of the neighbour's relative position: last tick's estimate moved by
+        /// both robots' known steps (own compass and step length, the neighbour's heading),
+        /// then pulled a quarter of the way towards this tick's reading.
+        Tracked = "tracked",
+    }
+}
+
+named_option! {
+    /// Whether a robot's track of a neighbour also uses that neighbour's reading of it.
+    RangeSharing {
+        /// Only its own readings.
+        Own = "own",
+        /// The mean of its own estimate and the one the neighbour broadcast of it (the
+        /// two robots measure the same distance; with independent errors the mean halves
+        /// their variance, and both robots come to agree on it). Needs `tracked`.
+        Shared = "shared",
+    }
+}
+
+named_option! {
+    /// A tracked neighbour that is not sensed this tick (its reading came out beyond `r`).
+    Vanished {
+        /// It is gone (the thesis: a robot knows only what it senses now).
+        Drop = "drop",
+        /// It still counts, at its track's range, while that is within `r` and it was
+        /// sensed within the last few ticks; its missing reading pulls the track out.
+        Hold = "hold",
+    }
+}
+
+named_option! {
+    /// How collision avoidance decides that a neighbour inside `r_a` is closing in.
+    AvoidClosing {
+        /// Its range is shorter than at the previous tick (the thesis's `DistanceChange`,
+        /// §4.1): two noisy readings compared.
+        Range = "range",
+        /// From the two headings: the neighbour's BOM bearing and relative orientation
+        /// say that the two robots' steps bring them closer.
+        Heading = "heading",
+    }
+}
+
+named_option! {
+    /// Two robots about to touch (closer than half of `r_a`) that are not moving apart.
+    AvoidContact {
+        /// Nothing beyond the closing test (the thesis): a pair side by side on one
+        /// heading is never closing, however close.
+        Ignore = "ignore",
+        /// The robot with the lower id U-turns (the thesis's priority rule, §5.3).
+        Yield = "yield",
+    }
+}
+
+named_option! {
+    /// How long collision avoidance steers a robot that turned away.
+    AvoidUntil {
+        /// The tick of the U-turn only (the thesis); the other layers steer after it.
+        Turn = "turn",
+        /// Until the robots it turned from are outside `r_a`: it keeps its new heading.
+        Clear = "clear",
+    }
+}
+
+named_option! {
+    /// The heading a robot broadcasts on a tick collision avoidance turns it.
+    AvoidBroadcast {
+        /// Its new heading, the U-turn: followers copy it (the thesis's reading).
+        Turned = "turned",
+        /// The heading it had before the U-turn (its leader's, when it follows one), so
+        /// that a Follow chain does not copy an avoidance turn.
+        Kept = "kept",
+    }
+}
+
+named_option! {
+    /// The edges of the bridge-avoidance annulus (§5.3).
+    Annulus {
+        /// A neighbour is in the annulus when `bridge_inner_radius < range ≤ r`.
+        Fixed = "fixed",
+        /// A pair enters at `bridge_inner_radius` and leaves only once its range is a
+        /// step length `d` below it: a noisy tick does not break a Follow.
+        Hysteresis = "hysteresis",
+    }
+}
+
+named_option! {
+    /// A sensed neighbour whose broadcast did not arrive this tick.
+    BroadcastGap {
+        /// Nothing is known of it beyond what is sensed (the thesis).
+        Drop = "drop",
+        /// Its last broadcast, heard within the last few ticks, stands in for the lost one
+        /// (its heading and Follow chain).
+        Hold = "hold",
+    }
+}
+
+/// The rules a run's improved robots use, resolved from a variant and the rules given on
+/// their own.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Rules {
+    /// See [`RangeEstimate`].
+    pub range_estimate: RangeEstimate,
+    /// See [`RangeSharing`].
+    pub range_sharing: RangeSharing,
+    /// See [`Vanished`].
+    pub vanished: Vanished,
+    /// See [`AvoidClosing`].
+    pub avoid_closing: AvoidClosing,
+    /// See [`AvoidContact`].
+    pub avoid_contact: AvoidContact,
+    /// See [`AvoidUntil`].
+    pub avoid_until: AvoidUntil,
+    /// See [`AvoidBroadcast`].
+    pub avoid_broadcast: AvoidBroadcast,
+    /// See [`Annulus`].
+    pub annulus: Annulus,
+    /// See [`BroadcastGap`].
+    pub broadcast_gap: BroadcastGap,
+}
+
+impl Rules {
+    /// Every rule as `variant` reads it.
+    pub const fn of(variant: Variant) -> Self {
+        match variant {
+            Variant::Thesis => Self {
+                range_estimate: RangeEstimate::Raw,
+                range_sharing: RangeSharing::Own,
+                vanished: Vanished::Drop,
+                avoid_closing: AvoidClosing::Range,
+                avoid_contact: AvoidContact::Ignore,
+                avoid_until: AvoidUntil::Turn,
+                avoid_broadcast: AvoidBroadcast::Turned,
+                annulus: Annulus::Fixed,
+                broadcast_gap: BroadcastGap::Drop,
+            },
+            Variant::Robust => Self {
+                range_estimate: RangeEstimate::Tracked,
+                range_sharing: RangeSharing::Shared,
+                vanished: Vanished::Hold,
+                avoid_closing: AvoidClosing::Heading,
+                avoid_contact: AvoidContact::Yield,
+                avoid_until: AvoidUntil::Clear,
+                avoid_broadcast: AvoidBroadcast::Kept,
+                annulus: Annulus::Hysteresis,
+                broadcast_gap: BroadcastGap::Hold,
+            },
+        }
+    }
+}
+
+impl Default for Rules {
+    fn default() -> Self {
+        Self::of(Variant::Thesis)
+    }
+}
+
+/// The rules a scenario gives on their own, over its variant's (`None`: the variant's).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct RuleChoices {
+    /// See [`RangeEstimate`].
+    pub range_estimate: Option<RangeEstimate>,
+    /// See [`RangeSharing`].
+    pub range_sharing: Option<RangeSharing>,
+    /// See [`Vanished`].
+    pub vanished: Option<Vanished>,
+    /// See [`AvoidClosing`].
+    pub avoid_closing: Option<AvoidClosing>,
+    /// See [`AvoidContact`].
+    pub avoid_contact: Option<AvoidContact>,
+    /// See [`AvoidUntil`].
+    pub avoid_until: Option<AvoidUntil>,
+    /// See [`AvoidBroadcast`].
+    pub avoid_broadcast: Option<AvoidBroadcast>,
+    /// See [`Annulus`].
+    pub annulus: Option<Annulus>,
+    /// See [`BroadcastGap`].
+    pub broadcast_gap: Option<BroadcastGap>,
+}
+
+impl RuleChoices {
+    /// `variant`'s rules with these choices laid over them.
+    pub fn resolve(&self, variant: Variant) -> Rules {
+        let v = Rules::of(variant);
+        Rules {
+            range_estimate: self.range_estimate.unwrap_or(v.range_estimate),
+            range_sharing: self.range_sharing.unwrap_or(v.range_sharing),
+            vanished: self.vanished.unwrap_or(v.vanished),
+            avoid_closing: self.avoid_closing.unwrap_or(v.avoid_closing),
+            avoid_contact: self.avoid_contact.unwrap_or(v.avoid_contact),
+            avoid_until: self.avoid_until.unwrap_or(v.avoid_until),
+            avoid_broadcast: self.avoid_broadcast.unwrap_or(v.avoid_broadcast),
+            annulus: self.annulus.unwrap_or(v.annulus),
+            broadcast_gap: self.broadcast_gap.unwrap_or(v.broadcast_gap),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn each_rules_first_value_is_the_thesis_reading_and_a_choice_overrides_its_variant() {
+        assert_eq!(Rules::default(), Rules::of(Variant::Thesis));
+        let robust = Rules::of(Variant::Robust);
+        assert_ne!(robust, Rules::default());
+        let c = RuleChoices {
+            avoid_closing: Some(AvoidClosing::Range),
+            ..RuleChoices::default()
+        };
+        let r = c.resolve(Variant::Robust);
+        assert_eq!(r.avoid_closing, AvoidClosing::Range);
+        assert_eq!(r.range_estimate, robust.range_estimate);
+        assert_eq!(RuleChoices::default().resolve(Variant::Thesis), Rules::default());
+        assert_eq!("robust".parse::<Variant>(), Ok(Variant::Robust));
+        assert!("strong".parse::<Variant>().unwrap_err().contains("thesis, robust"));
+    }
+}
