@@ -4,6 +4,7 @@
 mod algorithms;
 mod coherence;
 mod common;
+mod docs;
 mod faults;
 mod hostile;
 mod hosts;
@@ -12,6 +13,7 @@ mod lockstep;
 mod netns;
 mod python;
 mod record;
+mod robots;
 mod sweep;
 mod teardown;
 mod timing;

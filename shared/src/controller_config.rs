@@ -49,6 +49,10 @@ pub struct ControllerConfig {
     pub rules: Rules,
     /// Control input, if any.
     pub control: Option<ControlInput>,
+    /// Whether the controller may start processes in its box (the scenario's
+    /// `robot_processes`).
+    #[serde(default)]
+    pub processes: bool,
 }
 
 impl ControllerConfig {
@@ -73,6 +77,7 @@ impl ControllerConfig {
             lone_turn: scenario.lone_turn,
             rules: scenario.rules(),
             control: scenario.control,
+            processes: scenario.robot_processes,
         }
     }
 }

@@ -145,6 +145,7 @@ pub(crate) fn config(id: u32, algorithm: Algorithm) -> ControllerConfig {
         lone_turn: shared::scenario::LoneTurn::Keep,
         rules: shared::rules::Rules::default(),
         control: None,
+        processes: false,
     }
 }
 
