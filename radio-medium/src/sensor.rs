@@ -95,8 +95,13 @@ mod tests {
     #[test]
     fn uniform_noise_spreads_over_the_whole_band_and_never_past_it() {
         let n = Noise::Uniform { percent: 25.0 };
-        let ms: Vec<f64> = (0..4000).map(|t| measured_range(n, 9, t, 1, 2, 0.8)).collect();
-        assert!(ms.iter().all(|m| (0.6..=1.0).contains(m)), "inside 0.8 ± 25 %");
+        let ms: Vec<f64> = (0..4000)
+            .map(|t| measured_range(n, 9, t, 1, 2, 0.8))
+            .collect();
+        assert!(
+            ms.iter().all(|m| (0.6..=1.0).contains(m)),
+            "inside 0.8 ± 25 %"
+        );
         let mean = ms.iter().sum::<f64>() / ms.len() as f64;
         assert!((mean - 0.8).abs() < 0.005, "unbiased: {mean}");
         // Each fifth of the band gets about a fifth of the readings: not two spikes.
@@ -119,14 +124,20 @@ mod tests {
                 assert_eq!(ab, measured_range(n, 4, t, 8, 3, 0.9), "{n} tick {t}");
                 differ += usize::from(ab != measured_range(n, 4, t, 3, 9, 0.9));
             }
-            assert!(differ > 50, "{n}: another pair draws its own error ({differ})");
+            assert!(
+                differ > 50,
+                "{n}: another pair draws its own error ({differ})"
+            );
         }
         // The ordered models draw each robot's reading on its own.
         let t = Noise::Thesis { percent: 25.0 };
         let same = (0..200)
             .filter(|&k| measured_range(t, 4, k, 3, 8, 0.9) == measured_range(t, 4, k, 8, 3, 0.9))
             .count();
-        assert!((60..140).contains(&same), "thesis: about half agree ({same})");
+        assert!(
+            (60..140).contains(&same),
+            "thesis: about half agree ({same})"
+        );
     }
 
     #[test]

@@ -2,10 +2,10 @@
 //! parameters. Never the layout or anyone else's state (rule 1).
 
 use crate::rng::{derive, Domain};
+use crate::rules::Rules;
 use crate::scenario::{
     Algorithm, ControlInput, FollowHeading, FollowPriority, FollowTiming, LoneTurn, Scenario,
 };
-use crate::rules::Rules;
 use crate::RobotId;
 use serde::{Deserialize, Serialize};
 

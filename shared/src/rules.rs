@@ -241,8 +241,14 @@ mod tests {
         let r = c.resolve(Variant::Robust);
         assert_eq!(r.avoid_closing, AvoidClosing::Range);
         assert_eq!(r.range_estimate, robust.range_estimate);
-        assert_eq!(RuleChoices::default().resolve(Variant::Thesis), Rules::default());
+        assert_eq!(
+            RuleChoices::default().resolve(Variant::Thesis),
+            Rules::default()
+        );
         assert_eq!("robust".parse::<Variant>(), Ok(Variant::Robust));
-        assert!("strong".parse::<Variant>().unwrap_err().contains("thesis, robust"));
+        assert!("strong"
+            .parse::<Variant>()
+            .unwrap_err()
+            .contains("thesis, robust"));
     }
 }

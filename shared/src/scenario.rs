@@ -4,8 +4,8 @@
 //! are rejected, and [`Scenario::validate`] names the field, the value and what is allowed.
 
 use crate::rules::{
-    Annulus, AvoidBroadcast, AvoidClosing, AvoidContact, AvoidUntil, BroadcastGap, RangeEstimate, RangeSharing, RuleChoices,
-    Rules, Vanished, Variant,
+    Annulus, AvoidBroadcast, AvoidClosing, AvoidContact, AvoidUntil, BroadcastGap, RangeEstimate,
+    RangeSharing, RuleChoices, Rules, Vanished, Variant,
 };
 use serde::{Deserialize, Serialize};
 use std::fmt;
@@ -1523,7 +1523,12 @@ mod tests {
             assert_eq!(text.parse::<Noise>().unwrap(), noise);
             assert_eq!(noise.to_string(), text, "round trip");
         }
-        for bad in ["uniform:100", "thesis-pair:-1", "uniform-pair:nan", "pair:25"] {
+        for bad in [
+            "uniform:100",
+            "thesis-pair:-1",
+            "uniform-pair:nan",
+            "pair:25",
+        ] {
             let e = bad.parse::<Noise>().unwrap_err();
             assert!(e.contains("uniform-pair:P"), "{bad}: {e}");
         }

@@ -116,7 +116,12 @@ impl Avoider {
         if self.until == AvoidUntil::Turn {
             return if turn { Threat::Turn } else { Threat::None };
         }
-        let inside = |id: u32| frame.neighbours().iter().any(|n| n.id == id && n.range < r_a);
+        let inside = |id: u32| {
+            frame
+                .neighbours()
+                .iter()
+                .any(|n| n.id == id && n.range < r_a)
+        };
         if turn {
             self.avoided.clear();
             let near = frame.neighbours().iter().filter(|n| n.range < r_a);
@@ -200,5 +205,67 @@ mod tests {
             o.threatened(&frame_with(&[(1, 0.3), (2, 0.1)]), 0.2),
             "new neighbour inside: previous is infinity"
         );
+    }
+
+    fn beside(range: f64, bearing: u8, orientation: u8) -> Frame {
+        let mut f = frame_with(&[(1, range)]);
+        f.neighbours[0].bearing_sector = bearing;
+        f.neighbours[0].orientation_sector = orientation;
+        f
+    }
+
+    #[test]
+    fn the_heading_test_ignores_noisy_ranges_of_a_neighbour_on_the_same_heading() {
+        // A neighbour abeam (sector 4 of 16 = 90°) on the same heading, its noisy range
+        // jumping 0.18 / 0.12 inside r_a = 0.2.
+        let ranges = [0.18, 0.12, 0.18, 0.12];
+        let fires = |closing: AvoidClosing| {
+            let mut a = Avoider::new(closing, AvoidContact::Ignore, AvoidUntil::Turn);
+            ranges
+                .iter()
+                .filter(|&&r| a.check(&beside(r, 4, 0), 0.2) == Threat::Turn)
+                .count()
+        };
+        assert_eq!(
+            fires(AvoidClosing::Range),
+            2,
+            "the thesis's test fires on noise"
+        );
+        assert_eq!(fires(AvoidClosing::Heading), 0);
+        // Head-on (ahead, facing it): closing whatever the ranges say.
+        let mut a = Avoider::new(
+            AvoidClosing::Heading,
+            AvoidContact::Ignore,
+            AvoidUntil::Turn,
+        );
+        assert_eq!(a.check(&beside(0.15, 0, 8), 0.2), Threat::Turn);
+        assert_eq!(
+            a.check(&beside(0.5, 0, 8), 0.2),
+            Threat::None,
+            "outside r_a"
+        );
+    }
+
+    #[test]
+    fn too_close_on_one_heading_the_lower_id_yields_and_clear_holds_until_outside() {
+        let mut a = Avoider::new(
+            AvoidClosing::Heading,
+            AvoidContact::Yield,
+            AvoidUntil::Clear,
+        );
+        // Robot 0 beside robot 1, 0.05 apart (below r_a / 2), same heading.
+        assert_eq!(a.check(&beside(0.05, 4, 0), 0.2), Threat::Turn);
+        assert_eq!(
+            a.check(&beside(0.15, 4, 0), 0.2),
+            Threat::Hold,
+            "still inside r_a"
+        );
+        assert_eq!(a.check(&beside(0.25, 4, 0), 0.2), Threat::None, "clear");
+        let mut ignore = Avoider::new(
+            AvoidClosing::Heading,
+            AvoidContact::Ignore,
+            AvoidUntil::Turn,
+        );
+        assert_eq!(ignore.check(&beside(0.05, 4, 0), 0.2), Threat::None);
     }
 }

@@ -35,8 +35,10 @@ use crate::{Controller, Recall, Senses, StepError};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use shared::controller_config::ControllerConfig;
-use shared::geometry::{wrap_angle, within_radius};
-use shared::rules::{Annulus, AvoidBroadcast, BroadcastGap, RangeEstimate, RangeSharing, Rules, Vanished};
+use shared::geometry::{within_radius, wrap_angle};
+use shared::rules::{
+    Annulus, AvoidBroadcast, BroadcastGap, RangeEstimate, RangeSharing, Rules, Vanished,
+};
 use shared::scenario::LoneTurn;
 use shared::wire::{Action, Broadcast, Frame, Neighbour, RobotState, MAX_NEIGHBOURS};
 use std::f64::consts::{FRAC_PI_2, PI};
@@ -295,8 +297,7 @@ impl Improved {
         );
         let neighbours = tracker.neighbours();
         let gap = rules.broadcast_gap == BroadcastGap::Hold;
-        let previous = if neighbours.is_empty() || (gap && missing_broadcast(frame, neighbours))
-        {
+        let previous = if neighbours.is_empty() || (gap && missing_broadcast(frame, neighbours)) {
             recall.previous()
         } else {
             None
@@ -831,5 +832,56 @@ mod tests {
             out
         };
         assert_eq!(run(), run());
+    }
+
+    #[test]
+    fn annulus_hysteresis_keeps_a_follower_following_across_a_tick_just_inside_the_edge() {
+        // Tick 0: B (id 1) 0.9 from A, in the annulus; tick 1: it reads 0.78, just inside
+        // the inner radius 0.8 (as a noisy tick would), a step length from leaving.
+        let at = |x: f64| {
+            World::new(
+                1.0,
+                &[
+                    (0.0, 0.0, deg(30.0)),
+                    (x, 0.0, deg(200.0)),
+                    (-0.3, 0.0, deg(100.0)),
+                ],
+            )
+        };
+        let run = |annulus: Annulus| {
+            let mut c = fleet(3, |c| c.rules.annulus = annulus);
+            let a0 = at(0.9).step(&mut c, 0, &[]);
+            assert_eq!(flagged(&a0[0]), vec![1]);
+            at(0.78).step(&mut c, 1, &broadcasts(&a0))
+        };
+        let kept = run(Annulus::Hysteresis);
+        assert_eq!(kept[1].robot_state(), RobotState::BridgeAvoidance);
+        assert!(near(kept[1].heading, deg(30.0), 0.0));
+        assert_eq!(flagged(&kept[0]), vec![1], "A still asks B");
+        let fixed = run(Annulus::Fixed);
+        assert_ne!(fixed[1].robot_state(), RobotState::BridgeAvoidance);
+        assert!(flagged(&fixed[0]).is_empty());
+    }
+
+    #[test]
+    fn a_lost_broadcast_is_bridged_by_the_last_one_heard() {
+        let world = cut_vertex();
+        let run = |gap: BroadcastGap| {
+            let mut c = fleet(3, |c| c.rules.broadcast_gap = gap);
+            let a0 = world.step(&mut c, 0, &[]);
+            let a1 = world.step(&mut c, 1, &broadcasts(&a0));
+            assert_eq!(a1[1].robot_state(), RobotState::BridgeAvoidance);
+            // Tick 2: A's broadcast is lost; B still senses A.
+            let heard: Vec<_> = broadcasts(&a1)
+                .into_iter()
+                .filter(|b| b.sender != 0)
+                .collect();
+            world.step(&mut c, 2, &heard)
+        };
+        let held = run(BroadcastGap::Hold);
+        assert_eq!(held[1].robot_state(), RobotState::BridgeAvoidance);
+        assert!(near(held[1].heading, deg(30.0), 0.0), "A's last heading");
+        let dropped = run(BroadcastGap::Drop);
+        assert_ne!(dropped[1].robot_state(), RobotState::BridgeAvoidance);
     }
 }

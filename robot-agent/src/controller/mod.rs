@@ -12,9 +12,9 @@ pub mod control_input;
 pub mod follow;
 pub mod improved;
 pub mod lcs;
-pub mod tracker;
 #[cfg(test)]
 pub(crate) mod test_world;
+pub mod tracker;
 
 use crate::{Controller, ControllerError};
 use shared::controller_config::ControllerConfig;

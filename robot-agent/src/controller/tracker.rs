@@ -137,7 +137,11 @@ impl Tracker {
             self.learn(innovation, p_pred);
         }
         let r = self.noise();
-        let gain = if p_pred + r > 0.0 { p_pred / (p_pred + r) } else { 1.0 };
+        let gain = if p_pred + r > 0.0 {
+            p_pred / (p_pred + r)
+        } else {
+            1.0
+        };
         t.var = (1.0 - gain) * p_pred;
         pred + gain * innovation
     }
@@ -209,8 +213,7 @@ impl Tracker {
                 if next.len() == MAX_TRACKS {
                     break;
                 }
-                if next.iter().any(|t| t.id == old.id)
-                    || tick.saturating_sub(old.seen) > HOLD_TICKS
+                if next.iter().any(|t| t.id == old.id) || tick.saturating_sub(old.seen) > HOLD_TICKS
                 {
                     continue;
                 }
@@ -248,7 +251,11 @@ impl Tracker {
 
     /// Writes into `inside` (cleared first) the neighbours in the bridge annulus this
     /// tick, by `annulus(neighbour, was inside at the last tick)`, and remembers it.
-    pub fn mark_annulus(&mut self, annulus: impl Fn(&Neighbour, bool) -> bool, inside: &mut Vec<u32>) {
+    pub fn mark_annulus(
+        &mut self,
+        annulus: impl Fn(&Neighbour, bool) -> bool,
+        inside: &mut Vec<u32>,
+    ) {
         inside.clear();
         for n in &self.neighbours {
             if let Some(t) = self.tracks.iter_mut().find(|t| t.id == n.id) {
@@ -301,4 +308,82 @@ fn reading_of(b: &Broadcast, me: u32) -> Option<f64> {
         .find(|e| e.id == me)
         .map(|e| e.range)
         .filter(|r| r.is_finite() && *r > 0.0)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::controller::test_world::World;
+    use std::f64::consts::FRAC_PI_2;
+
+    const PARAMS: TrackParams = TrackParams {
+        radius: 1.0,
+        step: 0.1,
+        sharing: false,
+        hold: false,
+    };
+
+    /// Robot 0 and robot 1, 0.8 apart side by side, both heading East: their offset stays.
+    fn pair() -> World {
+        World::new(1.0, &[(0.0, 0.0, 0.0), (0.0, 0.8, 0.0)])
+    }
+
+    #[test]
+    fn under_noise_a_single_outlier_reading_barely_moves_the_track() {
+        let world = pair().with_noise(0.25, 5);
+        let mut t = Tracker::new();
+        for tick in 0..80 {
+            t.update(&world.frame(0, tick, &[]), &PARAMS, true);
+        }
+        let before = t.neighbours()[0].range;
+        assert!(
+            (before - 0.8).abs() < 0.08,
+            "the track has settled: {before}"
+        );
+        let mut f = world.frame(0, 80, &[]);
+        f.neighbours[0].range = 0.3;
+        t.update(&f, &PARAMS, true);
+        let after = t.neighbours()[0].range;
+        assert!(
+            (after - 0.8).abs() < 0.1,
+            "a reading 0.5 short moves the estimate by {}",
+            before - after
+        );
+    }
+
+    #[test]
+    fn with_exact_readings_the_track_is_the_reading() {
+        let mut t = Tracker::new();
+        // Robot 0 heads East, robot 1 North from 0.5 above it: they separate by steps.
+        for tick in 0..4u32 {
+            let k = f64::from(tick);
+            let (x, y) = (0.1 * k, 0.5 + 0.1 * k);
+            let w = World::new(1.0, &[(x, 0.0, 0.0), (0.0, y, FRAC_PI_2)]);
+            t.update(&w.frame(0, u64::from(tick), &[]), &PARAMS, true);
+            let (r, truth) = (t.neighbours()[0].range, x.hypot(y));
+            assert!(
+                (r - truth).abs() < 1e-9,
+                "tick {tick}: {r} for {truth}, no lag"
+            );
+        }
+    }
+
+    #[test]
+    fn a_held_neighbour_counts_for_a_few_ticks_and_a_dropped_one_does_not() {
+        let world = pair().with_noise(0.25, 3);
+        let gone = World::new(1.0, &[(0.0, 0.0, 0.0)]);
+        for hold in [false, true] {
+            let p = TrackParams { hold, ..PARAMS };
+            let mut t = Tracker::new();
+            for tick in 0..40 {
+                t.update(&world.frame(0, tick, &[]), &p, true);
+            }
+            t.update(&gone.frame(0, 40, &[]), &p, true);
+            assert_eq!(t.neighbours().len(), usize::from(hold), "hold {hold}");
+            for tick in 41..41 + HOLD_TICKS + 1 {
+                t.update(&gone.frame(0, tick, &[]), &p, true);
+            }
+            assert!(t.neighbours().is_empty(), "held {HOLD_TICKS} ticks at most");
+        }
+    }
 }

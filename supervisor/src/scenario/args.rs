@@ -4,11 +4,11 @@
 
 use clap::{Args, ValueEnum};
 use shared::faults::{KillSpec, PauseSpec};
-use shared::scenario::{Affinity, Algorithm, ControlInput, Delay, Noise, Timing, Transport};
 use shared::rules::{
-    Annulus, AvoidBroadcast, AvoidClosing, AvoidContact, AvoidUntil, BroadcastGap, RangeEstimate, RangeSharing, Vanished,
-    Variant,
+    Annulus, AvoidBroadcast, AvoidClosing, AvoidContact, AvoidUntil, BroadcastGap, RangeEstimate,
+    RangeSharing, Vanished, Variant,
 };
+use shared::scenario::{Affinity, Algorithm, ControlInput, Delay, Noise, Timing, Transport};
 use shared::scenario::{FollowHeading, FollowPriority, FollowTiming, LoneTurn};
 use std::path::PathBuf;
 
@@ -372,7 +372,13 @@ impl RunArgs {
             transport,
             affinity
         );
-        set!(follow_heading, follow_timing, follow_priority, lone_turn, variant);
+        set!(
+            follow_heading,
+            follow_timing,
+            follow_priority,
+            lone_turn,
+            variant
+        );
         macro_rules! choose {
             ($($f:ident),*) => { $( if self.$f.is_some() { s.$f = self.$f; } )* };
         }
