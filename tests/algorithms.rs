@@ -73,6 +73,22 @@ fn each_continuous_controller_gives_identical_poses_in_processes_and_in_process(
             "--lone-turn",
             "uturn",
         ],
+        // The robust variant: per-neighbour tracks, held broadcasts and avoidance state
+        // are robot-local, so they too must not depend on the transport.
+        vec![
+            "--algorithm",
+            "improved",
+            "--robots",
+            "20",
+            "--steps",
+            "200",
+            "--seed",
+            "8",
+            "--variant",
+            "robust",
+            "--noise",
+            "gaussian:0.1",
+        ],
     ]
     .iter()
     .enumerate()

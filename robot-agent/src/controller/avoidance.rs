@@ -100,17 +100,22 @@ impl Avoider {
 
     /// What to do on `frame`, with avoidance radius `r_a`.
     pub fn check<S: Senses + ?Sized>(&mut self, frame: &S, r_a: f64) -> Threat {
+        // A robot it already turned from does not turn it again: after a U-turn a pair
+        // abeam is still "not moving apart" by the sector centres, and turning back
+        // every tick would hold the two together in place.
+        let fresh = |n: &&Neighbour| !self.avoided.contains(&n.id);
         let turn = match self.closing {
             AvoidClosing::Range => self.observer.threatened(frame, r_a),
             AvoidClosing::Heading => frame
                 .neighbours()
                 .iter()
+                .filter(fresh)
                 .any(|n| n.range - r_a < 0.0 && closing_rate(n) < -1e-12),
         };
         let me = frame.robot();
         let turn = turn
             || (self.contact == AvoidContact::Yield
-                && frame.neighbours().iter().any(|n| {
+                && frame.neighbours().iter().filter(fresh).any(|n| {
                     n.id > me && n.range < CONTACT_FRACTION * r_a && closing_rate(n) <= 1e-12
                 }));
         if self.until == AvoidUntil::Turn {
@@ -255,12 +260,15 @@ mod tests {
         );
         // Robot 0 beside robot 1, 0.05 apart (below r_a / 2), same heading.
         assert_eq!(a.check(&beside(0.05, 4, 0), 0.2), Threat::Turn);
+        // Turned round, the neighbour now abeam on the other side and facing the other
+        // way: still "not moving apart" by the sector centres, but it is not turned again.
+        assert_eq!(a.check(&beside(0.06, 12, 8), 0.2), Threat::Hold);
         assert_eq!(
-            a.check(&beside(0.15, 4, 0), 0.2),
+            a.check(&beside(0.15, 12, 8), 0.2),
             Threat::Hold,
             "still inside r_a"
         );
-        assert_eq!(a.check(&beside(0.25, 4, 0), 0.2), Threat::None, "clear");
+        assert_eq!(a.check(&beside(0.25, 12, 8), 0.2), Threat::None, "clear");
         let mut ignore = Avoider::new(
             AvoidClosing::Heading,
             AvoidContact::Ignore,

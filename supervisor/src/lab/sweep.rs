@@ -122,7 +122,7 @@ pub struct SweepArgs {
     /// Base seed S; run (placement p, repetition k) has seed S + p·K + k [default: 1, or the config's seed].
     #[arg(long, value_name = "S", allow_negative_numbers = true, value_parser = super::whole::<u64>)]
     pub seed: Option<u64>,
-    /// Range noise: none, thesis:P (±P % with random sign), gaussian:SIGMA [default: none, or the config's].
+    /// Range noise: none, thesis:P (±P % with random sign), uniform:P (uniform in ±P %), thesis-pair:P / uniform-pair:P (one draw per pair and tick), gaussian:SIGMA [default: none, or the config's].
     #[arg(long, value_name = "MODEL", value_parser = clap::builder::ValueParser::new(parse_from_str::<Noise>))]
     pub noise: Option<Noise>,
     /// Collision-avoidance layer [default: on, or the config's].

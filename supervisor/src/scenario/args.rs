@@ -58,7 +58,7 @@ pub struct RunArgs {
     /// Step length d per tick [default: 0.1].
     #[arg(long, value_name = "D", allow_negative_numbers = true)]
     pub step_length: Option<f64>,
-    /// Range noise: none, thesis:P (±P % with random sign), gaussian:SIGMA [default: none].
+    /// Range noise: none, thesis:P (±P % with random sign), uniform:P (uniform in ±P %), thesis-pair:P / uniform-pair:P (one draw per pair and tick), gaussian:SIGMA [default: none].
     #[arg(long, value_name = "MODEL", value_parser = clap::builder::ValueParser::new(parse_from_str::<Noise>))]
     pub noise: Option<Noise>,
     /// Avoidance radius r_a [default: 0.2; less than r].
