@@ -23,8 +23,8 @@ pub mod faults;
 pub mod geometry;
 pub mod ipc;
 pub mod rng;
-pub mod rules;
 pub mod scenario;
+pub use scenario::rules;
 pub mod wire;
 
 /// A robot's identity: its index in the fleet, `0..robots`.

@@ -7,7 +7,7 @@
 //! own ranges, BOM sectors and compass, its step length, and its neighbours' broadcasts.
 //! Why each robust reading exists, and what it measured, is in `docs/algorithms.md`.
 
-use crate::scenario::named_option;
+use super::options::named_option;
 use serde::{Deserialize, Serialize};
 use std::fmt;
 use std::str::FromStr;
