@@ -2,6 +2,7 @@
 //! parameters. Never the layout or anyone else's state (rule 1).
 
 use crate::rng::{derive, Domain};
+use crate::rules::Rules;
 use crate::scenario::{
     Algorithm, ControlInput, FollowHeading, FollowPriority, FollowTiming, LoneTurn, Scenario,
 };
@@ -44,6 +45,8 @@ pub struct ControllerConfig {
     pub follow_priority: FollowPriority,
     /// Improved: the density turn of a robot that senses no one.
     pub lone_turn: LoneTurn,
+    /// Improved: its rules, resolved from the scenario's variant and choices.
+    pub rules: Rules,
     /// Control input, if any.
     pub control: Option<ControlInput>,
     /// Whether the controller may start processes in its box (the scenario's
@@ -72,6 +75,7 @@ impl ControllerConfig {
             follow_timing: scenario.follow_timing,
             follow_priority: scenario.follow_priority,
             lone_turn: scenario.lone_turn,
+            rules: scenario.rules(),
             control: scenario.control,
             processes: scenario.robot_processes,
         }

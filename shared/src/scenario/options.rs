@@ -70,6 +70,7 @@ macro_rules! named_option {
         })?
     };
 }
+pub(super) use named_option;
 
 named_option! {
     /// Which heading a robot asked to Follow turns to (improved, §5.3: robots in the

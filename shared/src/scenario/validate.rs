@@ -72,8 +72,9 @@ impl Scenario {
             ));
         }
         match self.noise {
-            Noise::Thesis { percent }
-                if !(percent.is_finite() && (0.0..100.0).contains(&percent)) =>
+            n if n
+                .percent()
+                .is_some_and(|p| !(p.is_finite() && (0.0..100.0).contains(&p))) =>
             {
                 return Err(err("noise", self.noise, NOISE_ALLOWED));
             }

@@ -8,6 +8,13 @@ use std::path::PathBuf;
 use std::str::FromStr;
 
 /// Range-sensor noise model.
+///
+/// The thesis (§6.5) adds noise "by randomly adding or subtracting 25% distance, from the
+/// normal Euclidian distance computed for that time step". Its readings are named models:
+/// `thesis:P` (exactly ±P %, a fresh sign per reading), `uniform:P` (an error uniform in
+/// [−P, +P] %), and the pair readings `thesis-pair:P` and `uniform-pair:P` (the same, but
+/// both robots of a pair measure the same noisy distance in a tick: "the distance" of a
+/// pair is perturbed, not each robot's reading of it).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(try_from = "String", into = "String")]
 pub enum Noise {
@@ -15,6 +22,21 @@ pub enum Noise {
     None,
     /// The thesis's model (§6.5): true distance plus or minus `percent` %, random sign.
     Thesis {
+        /// Percentage, `0..100`.
+        percent: f64,
+    },
+    /// True distance times `1 + e`, `e` uniform in `[−percent, +percent] %`.
+    Uniform {
+        /// Percentage, `0..100`.
+        percent: f64,
+    },
+    /// [`Noise::Thesis`] drawn once per pair and tick: both robots read the same range.
+    ThesisPair {
+        /// Percentage, `0..100`.
+        percent: f64,
+    },
+    /// [`Noise::Uniform`] drawn once per pair and tick: both robots read the same range.
+    UniformPair {
         /// Percentage, `0..100`.
         percent: f64,
     },
@@ -31,15 +53,28 @@ impl Noise {
     pub fn max_excess(&self) -> (f64, f64) {
         match *self {
             Self::None => (1.0, 0.0),
-            Self::Thesis { percent } => (1.0 + percent / 100.0, 0.0),
+            Self::Thesis { percent }
+            | Self::Uniform { percent }
+            | Self::ThesisPair { percent }
+            | Self::UniformPair { percent } => (1.0 + percent / 100.0, 0.0),
             Self::Gaussian { sigma } => (1.0, 6.0 * sigma),
+        }
+    }
+
+    /// The percentage of a percentage model.
+    pub fn percent(&self) -> Option<f64> {
+        match *self {
+            Self::Thesis { percent }
+            | Self::Uniform { percent }
+            | Self::ThesisPair { percent }
+            | Self::UniformPair { percent } => Some(percent),
+            Self::None | Self::Gaussian { .. } => None,
         }
     }
 }
 
 /// The noise models a scenario allows.
-pub const NOISE_ALLOWED: &str =
-    "none, thesis:P with 0 <= P < 100, or gaussian:SIGMA with SIGMA >= 0";
+pub const NOISE_ALLOWED: &str = "none, thesis:P, uniform:P, thesis-pair:P or uniform-pair:P with 0 <= P < 100, or gaussian:SIGMA with SIGMA >= 0";
 
 impl FromStr for Noise {
     type Err = String;
@@ -50,10 +85,12 @@ impl FromStr for Noise {
         }
         let (kind, value) = s.split_once(':').ok_or_else(bad)?;
         let v: f64 = value.parse().map_err(|_| bad())?;
+        let percent = v.is_finite() && (0.0..100.0).contains(&v);
         match kind {
-            "thesis" if v.is_finite() && (0.0..100.0).contains(&v) => {
-                Ok(Self::Thesis { percent: v })
-            }
+            "thesis" if percent => Ok(Self::Thesis { percent: v }),
+            "uniform" if percent => Ok(Self::Uniform { percent: v }),
+            "thesis-pair" if percent => Ok(Self::ThesisPair { percent: v }),
+            "uniform-pair" if percent => Ok(Self::UniformPair { percent: v }),
             "gaussian" if v.is_finite() && v >= 0.0 => Ok(Self::Gaussian { sigma: v }),
             _ => Err(bad()),
         }
@@ -65,6 +102,9 @@ impl fmt::Display for Noise {
         match self {
             Self::None => f.write_str("none"),
             Self::Thesis { percent } => write!(f, "thesis:{percent}"),
+            Self::Uniform { percent } => write!(f, "uniform:{percent}"),
+            Self::ThesisPair { percent } => write!(f, "thesis-pair:{percent}"),
+            Self::UniformPair { percent } => write!(f, "uniform-pair:{percent}"),
             Self::Gaussian { sigma } => write!(f, "gaussian:{sigma}"),
         }
     }
