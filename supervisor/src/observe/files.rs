@@ -399,8 +399,8 @@ mod tests {
             Err(OpenError::Kind("a character device"))
         ));
         assert!(
-            matches!(f.recording("in"), Err(OpenError::BadName)),
-            "relative link"
+            matches!(f.recording("in"), Err(OpenError::Link)),
+            "a relative link is not one --record wrote"
         );
         assert!(matches!(
             open_named(&d.join("fifo")),

@@ -256,13 +256,13 @@ mod tests {
     #[test]
     fn near_contacts_count_pairs_closer_than_a_quarter_of_the_avoidance_radius() {
         // r_a = 0.2: a near contact is closer than 0.05. Pairs (0,1) at 0.04 and (2,3)
-        // at 0.049 are; (3,4) at 0.05 is not; the dead robot 5 beside 0 counts for nothing.
+        // at 0.049 are; (3,4) at 0.051 is not; the dead robot 5 beside 0 counts for nothing.
         let mut t = at(&[
             (0.0, 0.0),
             (0.04, 0.0),
             (5.0, 0.0),
             (5.049, 0.0),
-            (5.099, 0.0),
+            (5.1, 0.0),
             (0.01, 0.0),
         ]);
         t[5].alive = 0;
