@@ -443,11 +443,16 @@ mod tests {
     /// A (id 0) at the origin heading 30° with C (id 2) close behind; B (id 1) at 0.9, in
     /// A's annulus, heading 200°, with A as its only link: A is a cut vertex.
     fn cut_vertex() -> World {
+        cut_vertex_with_b_at(0.9)
+    }
+
+    /// [`cut_vertex`] with B at `x` from A.
+    fn cut_vertex_with_b_at(x: f64) -> World {
         World::new(
             1.0,
             &[
                 (0.0, 0.0, deg(30.0)),
-                (0.9, 0.0, deg(200.0)),
+                (x, 0.0, deg(200.0)),
                 (-0.3, 0.0, deg(100.0)),
             ],
         )
@@ -642,16 +647,7 @@ mod tests {
     fn sensed_timing_follows_on_the_tick_the_follower_enters_the_annulus() {
         // Tick 0: B (id 1) 0.7 from A, inside the annulus's inner edge: A asks no one.
         // Tick 1: B is 0.9 from A, in the annulus.
-        let at = |x: f64| {
-            World::new(
-                1.0,
-                &[
-                    (0.0, 0.0, deg(30.0)),
-                    (x, 0.0, deg(200.0)),
-                    (-0.3, 0.0, deg(100.0)),
-                ],
-            )
-        };
+        let at = cut_vertex_with_b_at;
         let run = |timing: FollowTiming| {
             let mut c = fleet(3, |c| c.follow_timing = timing);
             let a0 = at(0.7).step(&mut c, 0, &[]);
@@ -838,16 +834,7 @@ mod tests {
     fn annulus_hysteresis_keeps_a_follower_following_across_a_tick_just_inside_the_edge() {
         // Tick 0: B (id 1) 0.9 from A, in the annulus; tick 1: it reads 0.78, just inside
         // the inner radius 0.8 (as a noisy tick would), a step length from leaving.
-        let at = |x: f64| {
-            World::new(
-                1.0,
-                &[
-                    (0.0, 0.0, deg(30.0)),
-                    (x, 0.0, deg(200.0)),
-                    (-0.3, 0.0, deg(100.0)),
-                ],
-            )
-        };
+        let at = cut_vertex_with_b_at;
         let run = |annulus: Annulus| {
             let mut c = fleet(3, |c| c.rules.annulus = annulus);
             let a0 = at(0.9).step(&mut c, 0, &[]);
