@@ -62,6 +62,7 @@ mod common;
 mod floor;
 mod frames;
 mod hosts;
+mod inproc;
 mod leftovers;
 mod memory;
 mod payload_floor;
@@ -139,7 +140,8 @@ fn run_all(plan: &Plan, report: &mut Report) -> Result<()> {
             || plan.wants("python")
             || plan.wants("scale")
             || plan.wants("hosts")
-            || plan.wants("record");
+            || plan.wants("record")
+            || plan.wants("inproc");
         let ctx = setup::Ctx::new(plan, needs_bins, &scratch)?;
         if plan.wants("system") {
             report.load.push(("system".into(), setup::loadavg()));
@@ -172,6 +174,10 @@ fn run_all(plan: &Plan, report: &mut Report) -> Result<()> {
         if plan.wants("record") {
             report.load.push(("record".into(), setup::loadavg()));
             record::run(plan, &ctx, report);
+        }
+        if plan.wants("inproc") {
+            report.load.push(("inproc".into(), setup::loadavg()));
+            inproc::run(plan, &ctx, report);
         }
         Ok(())
     })();

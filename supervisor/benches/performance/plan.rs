@@ -44,6 +44,12 @@ pub struct Plan {
     pub record: (u32, u64),
     /// Part 9: robots and steps of the matrix-model runs.
     pub matrix: Vec<(u32, u64)>,
+    /// Part 9: fleet sizes of the kernel-floor comparison, its repetitions, the whole
+    /// in-process runs (robots, steps), and the supervisor build to compare against.
+    pub inproc_floor: Vec<u32>,
+    pub inproc_reps: usize,
+    pub inproc_ticks: Vec<(u32, u64)>,
+    pub before: Option<std::path::PathBuf>,
 }
 
 impl Plan {
@@ -97,6 +103,10 @@ impl Plan {
                 hosts_steps: 20,
                 record: (8, 20),
                 matrix: vec![(8, 20)],
+                inproc_floor: vec![500],
+                inproc_reps: 1,
+                inproc_ticks: vec![(100, 5)],
+                before: None,
             }
         } else if quick {
             Self {
@@ -121,6 +131,10 @@ impl Plan {
                 hosts_steps: 200,
                 record: (1000, 500),
                 matrix: vec![(20, 2000), (200, 200)],
+                inproc_floor: vec![10_000],
+                inproc_reps: 3,
+                inproc_ticks: vec![(10_000, 50)],
+                before: None,
             }
         } else {
             Self {
@@ -145,10 +159,15 @@ impl Plan {
                 hosts_steps: 500,
                 record: (1000, 10_000),
                 matrix: vec![(20, 20_000), (200, 2_000), (2000, 50)],
+                inproc_floor: vec![10_000, 100_000],
+                inproc_reps: 5,
+                inproc_ticks: vec![(10_000, 300), (100_000, 30), (1_000_000, 4)],
+                before: None,
             }
         };
         // `--shards-of K`: the payload floor in shards of K children above K (K a
         // multiple of 64), to compare with the direct parent at the same N.
+        plan.before = value("--before").map(std::path::PathBuf::from);
         if let Some(k) = value("--shards-of").and_then(|v| v.parse().ok()) {
             plan.sharding = (k, k);
         }

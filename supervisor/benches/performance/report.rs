@@ -5,6 +5,7 @@
 use super::floor::{BellRow, FloorRow};
 use super::frames::FrameRow;
 use super::hosts::{EchoRow, HostRow};
+use super::inproc::{FloorCmp, TickRun};
 use super::memory::MemRow;
 use super::payload_floor::PayloadRow;
 use super::plan::Plan;
@@ -12,7 +13,7 @@ use super::python::PyRow;
 use super::record::{MatrixRow, RecordRow};
 use super::scale::ScaleRow;
 use super::system::SystemRow;
-use super::{floor, frames, hosts, memory, python, record, scale, startup, system};
+use super::{floor, frames, hosts, inproc, memory, python, record, scale, startup, system};
 use shared::ipc;
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
@@ -36,6 +37,8 @@ pub struct Report {
     pub host_echo: Vec<EchoRow>,
     pub record: Vec<RecordRow>,
     pub matrix: Vec<MatrixRow>,
+    pub inproc_floor: Vec<FloorCmp>,
+    pub inproc_ticks: Vec<TickRun>,
     pub leftovers: Vec<String>,
     pub failures: Vec<String>,
     pub supervisor_pids: Vec<u32>,
@@ -177,6 +180,7 @@ impl Report {
         if !self.record.is_empty() || !self.matrix.is_empty() {
             record::table(self, &mut o);
         }
+        inproc::table(self, &mut o);
         let _ = writeln!(o, "## RLIMIT_NOFILE\n\n{}\n", self.nofile);
         let _ = writeln!(o, "## Targets\n");
         let _ = writeln!(o, "| target | measured | |\n|---|---|---|");
@@ -188,6 +192,7 @@ impl Report {
         frames::targets(self, &mut t);
         scale::targets(self, &mut t);
         hosts::targets(self, &mut t);
+        inproc::targets(self, &mut t);
         let _ = writeln!(o, "\n## Left behind\n");
         if self.leftovers.is_empty() {
             let _ = writeln!(o, "Nothing: every child reaped, no zombie, no iceoryx2 or doorbell file of the bench or of its {} supervisor runs in /dev/shm (iceoryx2's root {} included).", self.supervisor_pids.len(), ipc::ROOT_PATH);
