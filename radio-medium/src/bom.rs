@@ -8,7 +8,7 @@
 //! with non-finite, huge or tiny numbers takes the exact formula.
 
 use shared::geometry::{bom_sector, BOM_SECTORS, BOM_SECTOR_WIDTH};
-use std::f64::consts::{FRAC_PI_2, PI, TAU};
+use std::f64::consts::TAU;
 
 /// How close to a sector edge (radians, as a sine of the angle to it) a reading is taken
 /// exactly: far above the exact formula's rounding and this one's.
@@ -94,27 +94,27 @@ fn clear_sector(u: f64, v: f64) -> Option<u8> {
     (lo.0 * v - lo.1 * u > m && hi.0 * v - hi.1 * u < -m).then_some(k as u8)
 }
 
-/// A sector for `(u, v)` from an approximate angle (within ~1e-5 rad): only a guess,
+/// tan 11.25° and tan 33.75°: where the sector edges cross the first octant.
+const TAN_1: f64 = 0.198_912_367_379_658;
+const TAN_3: f64 = 0.668_178_637_919_298_9;
+
+/// A sector for `(u, v)` by sign tests and comparisons against the edges' tangents (no
+/// division, no polynomial): exact but within a rounding of an edge, so only a guess,
 /// checked by the caller.
 fn guess(u: f64, v: f64) -> usize {
-    let (ax, ay) = (u.abs(), v.abs());
-    let t = ax.min(ay) / ax.max(ay);
-    let s = t * t;
-    let mut a = t
-        * (0.999_866_04
-            + s * (-0.330_299_5 + s * (0.180_141 + s * (-0.085_133 + s * 0.020_835_1))));
-    if ay > ax {
-        a = FRAC_PI_2 - a;
+    let (a, b) = (u.abs(), v.abs());
+    // The sector from the quadrant's first axis, 0..=4.
+    let q = usize::from(b > a * TAN_1)
+        + usize::from(b > a * TAN_3)
+        + usize::from(a < b * TAN_3)
+        + usize::from(a < b * TAN_1);
+    let n = BOM_SECTORS as usize;
+    match (u >= 0.0, v >= 0.0) {
+        (true, true) => q,
+        (false, true) => n / 2 - q,
+        (false, false) => n / 2 + q,
+        (true, false) => (n - q) % n,
     }
-    if u < 0.0 {
-        a = PI - a;
-    }
-    if v < 0.0 {
-        a = -a;
-    }
-    // a ∈ [−π, π]: shift by half a sector and a whole turn to stay positive.
-    let k = (a / BOM_SECTOR_WIDTH + 0.5 + f64::from(BOM_SECTORS)) as usize;
-    k % BOM_SECTORS as usize
 }
 
 /// [`bom_sector`] of `relative`, with the wrap and floor written out for
@@ -141,6 +141,7 @@ pub fn orientation(relative: f64) -> u8 {
 mod tests {
     use super::*;
     use rand::{Rng, SeedableRng};
+    use std::f64::consts::PI;
     use rand_chacha::ChaCha8Rng;
 
     use crate::sensor::bom_readings as exact;
@@ -160,6 +161,12 @@ mod tests {
         }
         let b = x.to_bits() as i64;
         f64::from_bits((b + if x > 0.0 { n } else { -n }) as u64)
+    }
+
+    #[test]
+    fn the_tangents_are_the_edges_tangents() {
+        assert!((TAN_1 - (BOM_SECTOR_WIDTH / 2.0).tan()).abs() < 1e-16);
+        assert!((TAN_3 - (1.5 * BOM_SECTOR_WIDTH).tan()).abs() < 1e-16);
     }
 
     #[test]

@@ -9,7 +9,25 @@
 struct Entry {
     x: f64,
     y: f64,
+    /// The robot's heading when indexed with one ([`Reach::build_headed`]), else 0.
+    heading: f64,
     id: u32,
+}
+
+/// A robot [`Reach::within_near`] found: its id and heading, and its offset from the
+/// query point as the index computed it.
+#[derive(Clone, Copy, Debug)]
+pub struct Near {
+    /// The robot's id.
+    pub id: u32,
+    /// `x − x₀`: the very difference [`shared::geometry::distance`] takes.
+    pub dx: f64,
+    /// `y − y₀`, likewise.
+    pub dy: f64,
+    /// `dx² + dy²`, whose square root is that distance.
+    pub d2: f64,
+    /// Its heading as indexed (0 unless built with [`Reach::build_headed`]).
+    pub heading: f64,
 }
 
 /// A spatial index over the live robots of one tick.
@@ -37,9 +55,15 @@ impl Reach {
     /// Indexes `(id, x, y)` points for queries of about `radius` (any radius works; one
     /// near it is fastest). Points with a non-finite coordinate are never found.
     pub fn build(points: impl Iterator<Item = (u32, f64, f64)>, radius: f64) -> Self {
+        Self::build_headed(points.map(|(id, x, y)| (id, x, y, 0.0)), radius)
+    }
+
+    /// [`Reach::build`] of `(id, x, y, heading)` points: [`Reach::within_near`] gives
+    /// each found robot's heading with it, so that a caller need not look it up.
+    pub fn build_headed(points: impl Iterator<Item = (u32, f64, f64, f64)>, radius: f64) -> Self {
         let mut entries: Vec<Entry> = points
-            .filter(|&(_, x, y)| x.is_finite() && y.is_finite())
-            .map(|(id, x, y)| Entry { x, y, id })
+            .filter(|&(_, x, y, _)| x.is_finite() && y.is_finite())
+            .map(|(id, x, y, heading)| Entry { x, y, heading, id })
             .collect();
         if entries.is_empty() {
             return Self::default();
@@ -119,6 +143,13 @@ impl Reach {
     /// it and filters by exact distance). The order is unspecified. A non-finite
     /// `(x, y)` finds nothing.
     pub fn within(&self, x: f64, y: f64, radius: f64, mut f: impl FnMut(u32)) {
+        self.within_near(x, y, radius, |n| f(n.id));
+    }
+
+    /// [`Reach::within`], giving what the index knows of each robot found ([`Near`]), so
+    /// that a caller need not look its position or heading up again.
+    #[inline]
+    pub fn within_near(&self, x: f64, y: f64, radius: f64, mut f: impl FnMut(Near)) {
         if self.entries.is_empty() || !(x.is_finite() && y.is_finite()) {
             return;
         }
@@ -137,8 +168,15 @@ impl Reach {
             let base = row * self.nx;
             for e in &self.entries[self.start[base + c0]..self.start[base + c1 + 1]] {
                 let (dx, dy) = (e.x - x, e.y - y);
-                if dx * dx + dy * dy <= r2 {
-                    f(e.id);
+                let d2 = dx * dx + dy * dy;
+                if d2 <= r2 {
+                    f(Near {
+                        id: e.id,
+                        dx,
+                        dy,
+                        d2,
+                        heading: e.heading,
+                    });
                 }
             }
         }

@@ -1,7 +1,7 @@
 //! What a receiver measures: range noise and BOM quantisation.
 
 use shared::geometry::bom_sector;
-use shared::rng::{unit, Domain};
+use shared::rng::{derive, mix, unit, unit_of, Domain};
 use shared::scenario::Noise;
 
 /// The range robot `receiver` measures to `sender` at `tick`, truly `d` away.
@@ -45,6 +45,48 @@ pub fn measured_range(
             );
             let z = ((-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()).clamp(-6.0, 6.0);
             (d + sigma * z).max(0.0)
+        }
+    }
+}
+
+/// [`measured_range`] of one receiver at one tick, for many senders: the hash of
+/// (seed, tick, receiver) is derived once, leaving one SplitMix64 step per reading of the
+/// per-reading models. Every reading is bit for bit [`measured_range`]'s (tested).
+#[derive(Clone, Copy, Debug)]
+pub struct Ranges {
+    noise: Noise,
+    seed: u64,
+    tick: u64,
+    receiver: u32,
+    /// `derive(seed, RangeNoise, [tick, receiver])`.
+    prefix: u64,
+}
+
+impl Ranges {
+    /// The readings of `receiver` at `tick`.
+    pub fn new(noise: Noise, seed: u64, tick: u64, receiver: u32) -> Self {
+        Self {
+            noise,
+            seed,
+            tick,
+            receiver,
+            prefix: derive(seed, Domain::RangeNoise, &[tick, u64::from(receiver)]),
+        }
+    }
+
+    /// What `receiver` measures to `sender`, truly `d` away: `measured_range`.
+    #[inline]
+    pub fn range(&self, sender: u32, d: f64) -> f64 {
+        // The per-reading draw: `unit(seed, RangeNoise, [tick, receiver, sender])`.
+        let draw = || unit_of(mix(self.prefix ^ u64::from(sender)));
+        match self.noise {
+            Noise::None => d,
+            Noise::Thesis { percent } => {
+                let sign = if draw() < 0.5 { -1.0 } else { 1.0 };
+                d * (1.0 + sign * percent / 100.0)
+            }
+            Noise::Uniform { percent } => d * (1.0 + (2.0 * draw() - 1.0) * percent / 100.0),
+            _ => measured_range(self.noise, self.seed, self.tick, self.receiver, sender, d),
         }
     }
 }
@@ -151,6 +193,32 @@ mod tests {
         let u2 = unit(7, Domain::RangeNoise, &[11, 2, 5, 1]);
         let z = (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos();
         assert_eq!(g, 0.8 + 0.1 * z);
+    }
+
+    #[test]
+    fn ranges_read_what_measured_range_reads_bit_for_bit() {
+        for noise in [
+            Noise::None,
+            Noise::Thesis { percent: 10.0 },
+            Noise::Thesis { percent: 33.3 },
+            Noise::Uniform { percent: 25.0 },
+            Noise::ThesisPair { percent: 25.0 },
+            Noise::UniformPair { percent: 5.0 },
+            Noise::Gaussian { sigma: 0.1 },
+        ] {
+            for (seed, tick, receiver) in [(7, 0, 0), (1, 11, 5), (u64::MAX, 1 << 40, u32::MAX)] {
+                let r = Ranges::new(noise, seed, tick, receiver);
+                for sender in [0, 1, 2, 99, 12_345, u32::MAX - 1] {
+                    for d in [0.0, 0.3, 0.999_999, 1.0, 1.7] {
+                        assert_eq!(
+                            r.range(sender, d).to_bits(),
+                            measured_range(noise, seed, tick, receiver, sender, d).to_bits(),
+                            "{noise} seed {seed} tick {tick} {receiver} -> {sender} d {d}"
+                        );
+                    }
+                }
+            }
+        }
     }
 
     #[test]

@@ -1,9 +1,9 @@
 //! Ground truth and the pure per-tick functions over it.
 
 use crate::bom::BomRing;
-use crate::reach::Reach;
-use crate::sensor::measured_range;
-use shared::geometry::{distance, within_radius, wrap_angle, GridDirection};
+use crate::reach::{Near, Reach};
+use crate::sensor::Ranges;
+use shared::geometry::{within_radius, wrap_angle, GridDirection};
 use shared::scenario::{Noise, Scenario};
 use shared::wire::{Action, Broadcast, Frame, Neighbour, RobotTruth, MAX_NEIGHBOURS};
 
@@ -38,8 +38,8 @@ impl MediumParams {
         let pts = truths
             .enumerate()
             .filter(|(_, r)| r.alive == 1)
-            .map(|(i, r)| (i as u32, r.x, r.y));
-        Reach::build(pts, self.search_radius())
+            .map(|(i, r)| (i as u32, r.x, r.y, r.heading));
+        Reach::build_headed(pts, self.search_radius())
     }
 
     /// The medium's part of a scenario.
@@ -100,10 +100,15 @@ pub struct Medium {
     scratch: SenseScratch,
 }
 
-/// Working memory of one sensing: the candidates of a frame as [`nearness`] keys. One
-/// per thread that senses.
+/// Working memory of one sensing: the candidates of a frame as [`nearness`] keys, each
+/// shifted up by 32 bits over its place in `found` (ids are unique in a frame, so the
+/// place never decides an order), and what the index gave of each. One per thread that
+/// senses.
 #[derive(Debug, Default)]
-pub struct SenseScratch(Vec<u128>);
+pub struct SenseScratch {
+    keys: Vec<u128>,
+    found: Vec<Near>,
+}
 
 /// A key whose unsigned order is nearest measured range first (`f64::total_cmp`), then
 /// lowest id: one integer comparison where a closure compared a float and an id.
@@ -197,33 +202,34 @@ impl<W: WorldView + ?Sized> Sensing<'_, W> {
     ) -> (usize, SenseStats) {
         let p = self.params;
         let me = *self.world.truth(id);
-        let scratch = &mut scratch.0;
-        scratch.clear();
-        let world = self.world;
-        self.reach.within(me.x, me.y, p.search_radius(), |j| {
-            if j == id {
+        let SenseScratch { keys, found } = scratch;
+        keys.clear();
+        found.clear();
+        let ranges = Ranges::new(p.noise, p.seed, tick, id);
+        // The index holds the truth's own poses: its offsets are the ones `distance`
+        // and the BOM readings would compute from the truth.
+        self.reach.within_near(me.x, me.y, p.search_radius(), |n| {
+            if n.id == id {
                 return;
             }
-            let o = world.truth(j);
-            let d = distance(me.x, me.y, o.x, o.y);
-            let m = measured_range(p.noise, p.seed, tick, id, j, d);
+            let m = ranges.range(n.id, n.d2.sqrt());
             if within_radius(m, p.radius) {
-                scratch.push(nearness(m, j));
+                keys.push((nearness(m, n.id) << 32) | found.len() as u128);
+                found.push(n);
             }
         });
         // Deterministic order whatever the index returns: nearest measured first, then id.
         // The order is total, so selecting the nearest before sorting them changes nothing.
-        let kept = scratch.len().min(MAX_NEIGHBOURS);
-        if scratch.len() > kept {
-            scratch.select_nth_unstable(kept);
+        let kept = keys.len().min(MAX_NEIGHBOURS);
+        if keys.len() > kept {
+            keys.select_nth_unstable(kept);
         }
-        scratch[..kept].sort_unstable();
+        keys[..kept].sort_unstable();
         let ring = BomRing::new(me.heading);
-        for (slot, &key) in neighbours.iter_mut().zip(&scratch[..kept]) {
-            let (m, j) = range_and_id(key);
-            let o = world.truth(j);
-            let (bearing_sector, orientation_sector) =
-                ring.readings(o.x - me.x, o.y - me.y, o.heading);
+        for (slot, &key) in neighbours.iter_mut().zip(&keys[..kept]) {
+            let (m, j) = range_and_id(key >> 32);
+            let o = found[key as u32 as usize];
+            let (bearing_sector, orientation_sector) = ring.readings(o.dx, o.dy, o.heading);
             *slot = Neighbour {
                 id: j,
                 bearing_sector,
@@ -233,7 +239,7 @@ impl<W: WorldView + ?Sized> Sensing<'_, W> {
             };
         }
         let stats = SenseStats {
-            truncated: (scratch.len() - kept) as u32,
+            truncated: (keys.len() - kept) as u32,
         };
         (kept, stats)
     }
@@ -417,7 +423,11 @@ impl Medium {
                 Some(a) => {
                     r.heading = wrap_angle(a.heading);
                     r.state = a.state;
-                    self.in_flight[i] = Some(a.broadcast);
+                    // Only the valid entries: a broadcast is ~0.5 KB, mostly unused.
+                    match &mut self.in_flight[i] {
+                        Some(b) => b.copy_valid_from(&a.broadcast),
+                        slot => *slot = Some(a.broadcast),
+                    }
                 }
                 None => self.in_flight[i] = None,
             }

@@ -48,7 +48,15 @@ pub fn rng_for(seed: u64, domain: Domain, ids: &[u64]) -> ChaCha8Rng {
 /// A uniform draw in `[0, 1)` from a derived seed, without building a generator.
 #[inline]
 pub fn unit(seed: u64, domain: Domain, ids: &[u64]) -> f64 {
-    (derive(seed, domain, ids) >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
+    unit_of(derive(seed, domain, ids))
+}
+
+/// [`unit`] of an already derived seed: `derive(seed, d, &[a, b, c])` is
+/// `mix(derive(seed, d, &[a, b]) ^ c)`, so a caller drawing for many `c` derives the
+/// prefix once.
+#[inline]
+pub fn unit_of(derived: u64) -> f64 {
+    (derived >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
 }
 
 #[cfg(test)]
@@ -64,5 +72,7 @@ mod tests {
         assert_eq!(base, derive(7, Domain::Robot, &[1]));
         let u = unit(1, Domain::Channel, &[3, 4]);
         assert!((0.0..1.0).contains(&u));
+        let prefix = derive(1, Domain::Channel, &[3]);
+        assert_eq!(unit_of(mix(prefix ^ 4)).to_bits(), u.to_bits());
     }
 }

@@ -6,7 +6,8 @@
 //!    world step, over the same world (placed as `supervisor run` places it, two ticks
 //!    of the real controllers run so that broadcasts are in flight): CPU seconds of this
 //!    process per tick, medians of interleaved repetitions, and their ratio.
-//! 2. Whole `supervisor run --transport inproc --algorithm improved` runs (every robot
+//! 2. (also `--only inproc-ticks`; the first alone is `--only inproc-floor`) Whole
+//!    `supervisor run --transport inproc --algorithm improved` runs (every robot
 //!    deciding) at 10,000 / 100,000 / 1,000,000 robots: ticks/s of the ticking and the
 //!    process's peak resident memory; with `--before DIR` the supervisor in `DIR` too,
 //!    the two runs alternating (A B A B).
@@ -43,6 +44,8 @@ pub struct FloorCmp {
     pub kernel_step: f64,
     pub engine_sense: f64,
     pub engine_step: f64,
+    /// Sensing and every controller deciding (the engine's tick but for the step).
+    pub engine_decide: f64,
 }
 
 impl FloorCmp {
@@ -101,7 +104,18 @@ fn scenario(n: u32) -> Scenario {
 }
 
 pub fn run(plan: &Plan, ctx: &Ctx, report: &mut Report) {
-    for &n in &plan.inproc_floor {
+    let all = plan.wants("inproc");
+    let floor: &[u32] = if all || plan.wants("inproc-floor") {
+        &plan.inproc_floor
+    } else {
+        &[]
+    };
+    let ticks: &[(u32, u64)] = if all || plan.wants("inproc-ticks") {
+        &plan.inproc_ticks
+    } else {
+        &[]
+    };
+    for &n in floor {
         eprintln!("bench: inproc floor N = {n}");
         match compare(n, plan.inproc_reps) {
             Ok(row) => {
@@ -116,12 +130,14 @@ pub fn run(plan: &Plan, ctx: &Ctx, report: &mut Report) {
             Err(e) => report.fail(format!("inproc floor N = {n}"), e),
         }
     }
-    for &(n, steps) in &plan.inproc_ticks {
+    for &(n, steps) in ticks {
         let mut bins: Vec<(&'static str, PathBuf)> = vec![("after", ctx.bins.clone())];
         if let Some(b) = &plan.before {
             bins.insert(0, ("before", b.clone()));
         }
-        for rep in 0..plan.inproc_reps.min(3) {
+        // A million robots take minutes a run (placement alone about one).
+        let reps = if n >= 1_000_000 { 1 } else { plan.inproc_reps.min(3) };
+        for rep in 0..reps {
             for (which, dir) in &bins {
                 eprintln!("bench: inproc {which} N = {n} rep {} steps {steps}", rep + 1);
                 match tick_run(ctx, dir, n, steps, which, report) {
@@ -141,34 +157,47 @@ pub fn run(plan: &Plan, ctx: &Ctx, report: &mut Report) {
 }
 
 /// The world after two warm ticks, and the actions of the last one.
-fn warm(s: &Scenario) -> Result<(Medium, Vec<Option<Action>>)> {
+type Controllers = Vec<Mutex<Box<dyn Controller>>>;
+
+fn warm(s: &Scenario) -> Result<(Medium, Vec<Option<Action>>, Controllers)> {
     let mut medium = Medium::new(MediumParams::from_scenario(s), initial_truth(&place(s)));
-    let controllers: Vec<Mutex<Box<dyn Controller>>> = (0..s.robots)
+    let controllers: Controllers = (0..s.robots)
         .map(|id| robot_agent::build(&ControllerConfig::for_robot(s, id)).map(Mutex::new))
         .collect::<Result<_, _>>()
         .map_err(|e| anyhow::anyhow!("building a controller: {}", e.last_line))?;
     let mut actions = vec![None; s.robots as usize];
     for tick in 0..2 {
         let order: Vec<u32> = medium.live_by_place().collect();
-        let decided: Vec<(u32, Option<Action>)> = order
-            .par_iter()
-            .with_min_len(256)
-            .map_init(
-                || (Frame::boxed_zeroed(), SenseScratch::default()),
-                |(frame, scratch), &id| {
-                    medium.sense_with(tick, id, frame, scratch);
-                    let mut c = controllers[id as usize].lock().expect("one user per robot");
-                    (id, c.try_step_recalling(frame, &mut Forgotten).ok())
-                },
-            )
-            .collect();
-        actions = vec![None; s.robots as usize];
-        for (id, a) in decided {
-            actions[id as usize] = a;
-        }
+        actions = decide(&medium, &controllers, tick, &order);
         medium.step(&actions);
     }
-    Ok((medium, actions))
+    Ok((medium, actions, controllers))
+}
+
+/// Every robot of `order` senses its frame and decides on it; the actions by id.
+fn decide(
+    medium: &Medium,
+    controllers: &Controllers,
+    tick: u64,
+    order: &[u32],
+) -> Vec<Option<Action>> {
+    let decided: Vec<(u32, Option<Action>)> = order
+        .par_iter()
+        .with_min_len(256)
+        .map_init(
+            || (Frame::boxed_zeroed(), SenseScratch::default()),
+            |(frame, scratch), &id| {
+                medium.sense_with(tick, id, frame, scratch);
+                let mut c = controllers[id as usize].lock().expect("one user per robot");
+                (id, c.try_step_recalling(frame, &mut Forgotten).ok())
+            },
+        )
+        .collect();
+    let mut actions = vec![None; medium.params().robots as usize];
+    for (id, a) in decided {
+        actions[id as usize] = a;
+    }
+    actions
 }
 
 /// The engine's sensing of every live robot at `tick`, as the in-process engine senses
@@ -194,7 +223,7 @@ fn engine_sense(medium: &Medium, tick: u64, order: &[u32]) -> (u64, u64) {
 
 fn compare(n: u32, reps: usize) -> Result<FloorCmp> {
     let s = scenario(n);
-    let (mut medium, actions) = warm(&s)?;
+    let (mut medium, actions, controllers) = warm(&s)?;
     let tick = 2;
     let order: Vec<u32> = medium.live_by_place().collect();
     let p = medium.params().clone();
@@ -207,7 +236,8 @@ fn compare(n: u32, reps: usize) -> Result<FloorCmp> {
         p.seed,
         p.noise.percent().unwrap_or(0.0),
     );
-    let (mut ks, mut kn, mut kt, mut es, mut et) = (vec![], vec![], vec![], vec![], vec![]);
+    let (mut ks, mut kn, mut kt, mut es, mut et, mut ed) =
+        (vec![], vec![], vec![], vec![], vec![], vec![]);
     let (mut kept, mut candidates) = (0, 0);
     for _ in 0..reps {
         ks.push(cpu_of(|| k.sort()));
@@ -217,6 +247,10 @@ fn compare(n: u32, reps: usize) -> Result<FloorCmp> {
         es.push(cpu_of(|| engine_kept = engine_sense(&medium, tick, &order).0));
         std::hint::black_box(engine_kept);
         et.push(cpu_of(|| medium.step(&actions)));
+        // The controllers decide on filled frames, as a robot process gets them.
+        ed.push(cpu_of(|| {
+            std::hint::black_box(decide(&medium, &controllers, tick, &order));
+        }));
     }
     Ok(FloorCmp {
         n,
@@ -227,6 +261,7 @@ fn compare(n: u32, reps: usize) -> Result<FloorCmp> {
         kernel_step: median(&kt),
         engine_sense: median(&es),
         engine_step: median(&et),
+        engine_decide: median(&ed),
     })
 }
 
@@ -262,7 +297,8 @@ fn tick_run(
         .context("starting supervisor")?;
     let pid = child.id();
     report.supervisor_pids.push(pid);
-    let limit = Duration::from_secs(60) + Duration::from_millis(steps * u64::from(n) / 100);
+    // Placing a million robots alone takes about a minute here.
+    let limit = Duration::from_secs(120) + Duration::from_micros((steps + 10) * u64::from(n) * 20);
     let mut peak = 0.0f64;
     let status = loop {
         if let Some(s) = child.try_wait()? {
@@ -305,7 +341,8 @@ fn tick_run(
     })
 }
 
-fn ticks_median(report: &Report, n: u32, which: &str) -> Option<(f64, f64, usize)> {
+/// (ticks/s, peak MiB, process wall s) medians and the number of runs.
+fn ticks_median(report: &Report, n: u32, which: &str) -> Option<(f64, f64, f64, usize)> {
     let runs: Vec<&TickRun> = report
         .inproc_ticks
         .iter()
@@ -316,19 +353,20 @@ fn ticks_median(report: &Report, n: u32, which: &str) -> Option<(f64, f64, usize
     }
     let tps: Vec<f64> = runs.iter().map(|r| r.tps).collect();
     let mem: Vec<f64> = runs.iter().map(|r| r.peak_mib).collect();
-    Some((median(&tps), median(&mem), runs.len()))
+    let wall: Vec<f64> = runs.iter().map(|r| r.process_secs).collect();
+    Some((median(&tps), median(&mem), median(&wall), runs.len()))
 }
 
 pub fn table(report: &Report, o: &mut String) {
     if !report.inproc_floor.is_empty() {
         let _ = writeln!(o, "## 9. In-process sensing + step against a kernel floor (CPU s of this process per tick, medians)\n");
         let _ = writeln!(o, "Same world (placed as `supervisor run` places it, defaults with `--noise thesis:10`, two ticks of the improved controllers run); the kernel is `benches/performance/inproc/kernel.rs` (f64, structure of arrays, counting sort into cells, 3×3 runs, one SplitMix64 hash per reading, ≤ 32 nearest kept in order, sectors by sign tests and tangent comparisons, a step).\n");
-        let _ = writeln!(o, "| N | neighbours / candidates per robot | kernel: sort + sense + step | kernel total | engine: sense + step | engine total | engine / kernel |");
-        let _ = writeln!(o, "|---:|---:|---:|---:|---:|---:|---:|");
+        let _ = writeln!(o, "| N | neighbours / candidates per robot (kernel) | kernel: sort + sense + step | kernel total | engine: sense + step | engine total | engine / kernel | engine: frames sensed + every controller deciding |");
+        let _ = writeln!(o, "|---:|---:|---:|---:|---:|---:|---:|---:|");
         for r in &report.inproc_floor {
             let _ = writeln!(
                 o,
-                "| {} | {:.1} / {:.1} | {:.4} + {:.4} + {:.4} | {:.4} | {:.4} + {:.4} | {:.4} | {:.2} |",
+                "| {} | {:.1} / {:.1} | {:.4} + {:.4} + {:.4} | {:.4} | {:.4} + {:.4} | {:.4} | {:.2} | {:.4} |",
                 r.n,
                 r.neighbours,
                 r.candidates,
@@ -339,7 +377,8 @@ pub fn table(report: &Report, o: &mut String) {
                 r.engine_sense,
                 r.engine_step,
                 r.engine(),
-                r.ratio()
+                r.ratio(),
+                r.engine_decide
             );
         }
         let _ = writeln!(o);
@@ -348,18 +387,18 @@ pub fn table(report: &Report, o: &mut String) {
         let _ = writeln!(o, "## 9b. `supervisor run --transport inproc --algorithm improved`, every robot deciding (medians)\n");
         let _ = writeln!(
             o,
-            "| N | steps | build | ticks/s | peak resident memory | runs |"
+            "| N | steps | build | ticks/s | peak resident memory | process wall s (placement included) | runs |"
         );
-        let _ = writeln!(o, "|---:|---:|---|---:|---:|---:|");
+        let _ = writeln!(o, "|---:|---:|---|---:|---:|---:|---:|");
         let mut sizes: Vec<(u32, u64)> =
             report.inproc_ticks.iter().map(|r| (r.n, r.steps)).collect();
         sizes.dedup();
         for (n, steps) in sizes {
             for which in ["before", "after"] {
-                if let Some((tps, mem, k)) = ticks_median(report, n, which) {
+                if let Some((tps, mem, wall, k)) = ticks_median(report, n, which) {
                     let _ = writeln!(
                         o,
-                        "| {n} | {steps} | {which} | {} | {mem:.0} MiB | {k} |",
+                        "| {n} | {steps} | {which} | {} | {mem:.0} MiB | {wall:.1} | {k} |",
                         fmt_rate(tps)
                     );
                 }
@@ -381,7 +420,7 @@ pub fn targets(report: &Report, t: &mut Targets) {
         );
     }
     for (n, want) in [(10_000, 100.0), (100_000, 10.0), (1_000_000, 1.0)] {
-        if let Some((tps, mem, _)) = ticks_median(report, n, "after") {
+        if let Some((tps, mem, _, _)) = ticks_median(report, n, "after") {
             t.row(
                 &format!("inproc {n} robots, improved, every robot deciding ≥ {want} ticks/s"),
                 Some(format!("{} ticks/s ({mem:.0} MiB)", fmt_rate(tps))),

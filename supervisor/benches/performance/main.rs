@@ -141,7 +141,8 @@ fn run_all(plan: &Plan, report: &mut Report) -> Result<()> {
             || plan.wants("scale")
             || plan.wants("hosts")
             || plan.wants("record")
-            || plan.wants("inproc");
+            || plan.wants("inproc")
+            || plan.wants("inproc-ticks");
         let ctx = setup::Ctx::new(plan, needs_bins, &scratch)?;
         if plan.wants("system") {
             report.load.push(("system".into(), setup::loadavg()));
@@ -175,7 +176,10 @@ fn run_all(plan: &Plan, report: &mut Report) -> Result<()> {
             report.load.push(("record".into(), setup::loadavg()));
             record::run(plan, &ctx, report);
         }
-        if plan.wants("inproc") {
+        if ["inproc", "inproc-floor", "inproc-ticks"]
+            .iter()
+            .any(|p| plan.wants(p))
+        {
             report.load.push(("inproc".into(), setup::loadavg()));
             inproc::run(plan, &ctx, report);
         }
