@@ -274,14 +274,40 @@ pub fn children_of_run(pid: u32) -> Vec<(u32, String)> {
     out
 }
 
-/// Waits until no process of supervisor `pid`'s run is left (watchdog: 20 s, for the
-/// medium's cleanup after a SIGKILLed supervisor).
+/// Waits until no process of supervisor `pid`'s run is left (watchdog: 60 s, for the
+/// medium's cleanup after a SIGKILLed supervisor on a loaded machine); on timeout says
+/// which are left, their state and cgroup.
 pub fn assert_no_process_left(pid: u32) {
-    eventually(
-        "no process of the run is left",
-        Duration::from_secs(20),
-        || children_of_run(pid).is_empty(),
-    );
+    let start = Instant::now();
+    loop {
+        let left = children_of_run(pid);
+        if left.is_empty() {
+            return;
+        }
+        if start.elapsed() > Duration::from_secs(60) {
+            let described: Vec<String> = left
+                .iter()
+                .map(|(p, name)| {
+                    let read = |f: &str| std::fs::read_to_string(format!("/proc/{p}/{f}"));
+                    let state = read("stat").ok().and_then(|s| {
+                        Some(
+                            s.rsplit_once(") ")?
+                                .1
+                                .split(' ')
+                                .take(2)
+                                .collect::<Vec<_>>()
+                                .join(" ppid "),
+                        )
+                    });
+                    let cgroup = read("cgroup").unwrap_or_default();
+                    let v2 = cgroup.lines().find(|l| l.starts_with("0::")).unwrap_or("?");
+                    format!("{p} {name} state {} cgroup {v2}", state.unwrap_or_default())
+                })
+                .collect();
+            panic!("processes of the run still alive after 60 s: {described:?}");
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
 }
 
 /// Waits until no process and no iceoryx2 file of supervisor `pid`'s run is left

@@ -99,11 +99,18 @@ fn main() -> ExitCode {
         // whatever they started; we step out of it first), wait for the robots (they die
         // with it anyway) and remove the run's files ourselves.
         if let Some(group) = radio_medium::run_group::RunCgroup::from_env() {
-            if group.leave().is_ok() {
-                group.kill(Duration::from_secs(5));
-                group.remove();
+            match group.leave() {
+                Ok(()) => {
+                    group.kill(Duration::from_secs(5));
+                    group.remove();
+                }
+                Err(e) => {
+                    eprintln!("radio-medium: cannot leave the run's cgroup ({e}): killing its processes one by one");
+                    group.kill_others(Duration::from_secs(5));
+                }
             }
         }
+        radio_medium::run_group::kill_by_prefix(&args.prefix);
         let start = Instant::now();
         while any_robot_alive(&args.prefix) && start.elapsed() < Duration::from_secs(5) {
             std::thread::sleep(Duration::from_millis(10));

@@ -135,6 +135,30 @@ impl RunCgroup {
         true
     }
 
+    /// Kills every process in it but this one (SIGKILL, pid by pid, until none is left or
+    /// `limit` passes): what a medium that cannot step out of the cgroup does instead of
+    /// `cgroup.kill`, which would end it too; whether only this one is left.
+    pub fn kill_others(&self, limit: Duration) -> bool {
+        let me = std::process::id() as i32;
+        let start = Instant::now();
+        loop {
+            let others: Vec<i32> = self.pids().filter(|&p| p != me).collect();
+            if others.is_empty() {
+                return true;
+            }
+            for pid in others {
+                let _ = nix::sys::signal::kill(
+                    nix::unistd::Pid::from_raw(pid),
+                    nix::sys::signal::Signal::SIGKILL,
+                );
+            }
+            if start.elapsed() > limit {
+                return false;
+            }
+            std::thread::sleep(Duration::from_millis(2));
+        }
+    }
+
     /// Kills what is left and removes the cgroup.
     pub fn remove(&self) {
         if self.populated() {
@@ -142,6 +166,42 @@ impl RunCgroup {
         }
         let _ = std::fs::remove_dir(&self.path);
     }
+}
+
+/// SIGKILLs every process but this one whose command line carries `--prefix <prefix>`:
+/// the run's processes and what they forked without `exec` (a fork keeps the command
+/// line). What ends a controller's setsid'd forks where the run has no cgroup; returns
+/// how many were signalled.
+pub fn kill_by_prefix(prefix: &str) -> usize {
+    let me = std::process::id();
+    let Ok(entries) = std::fs::read_dir("/proc") else {
+        return 0;
+    };
+    let mut killed = 0;
+    for pid in entries
+        .flatten()
+        .filter_map(|e| e.file_name().to_str()?.parse::<u32>().ok())
+    {
+        if pid == me {
+            continue;
+        }
+        let Ok(cmd) = std::fs::read(format!("/proc/{pid}/cmdline")) else {
+            continue;
+        };
+        let ours = cmd
+            .split(|&b| b == 0)
+            .collect::<Vec<_>>()
+            .windows(2)
+            .any(|w| w[0] == b"--prefix" && w[1] == prefix.as_bytes());
+        if ours {
+            let _ = nix::sys::signal::kill(
+                nix::unistd::Pid::from_raw(pid as i32),
+                nix::sys::signal::Signal::SIGKILL,
+            );
+            killed += 1;
+        }
+    }
+    killed
 }
 
 /// Kills and removes the run cgroups in `dir` whose owner (the pid in the run prefix) is
@@ -165,6 +225,40 @@ fn sweep_stale(dir: &Path) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn kill_by_prefix_ends_exactly_the_processes_carrying_the_prefix() {
+        use std::os::unix::process::ExitStatusExt;
+        let prefix = format!("kill_by_prefix_test_{}_", std::process::id());
+        let spawn = |p: &str| {
+            std::process::Command::new("python3")
+                .args(["-c", "import time; time.sleep(600)", "--prefix", p])
+                .spawn()
+                .expect("python3")
+        };
+        let (mut ours, mut other) = (spawn(&prefix), spawn(&format!("{prefix}x")));
+        let start = Instant::now();
+        // Wait until the interpreter shows its command line (it is set at exec).
+        while !std::fs::read(format!("/proc/{}/cmdline", ours.id()))
+            .unwrap_or_default()
+            .windows(prefix.len())
+            .any(|w| w == prefix.as_bytes())
+        {
+            assert!(
+                start.elapsed() < Duration::from_secs(20),
+                "python3 never started"
+            );
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        assert_eq!(kill_by_prefix(&prefix), 1);
+        assert_eq!(ours.wait().unwrap().signal(), Some(9));
+        assert!(
+            other.try_wait().unwrap().is_none(),
+            "another prefix was killed"
+        );
+        let _ = other.kill();
+        let _ = other.wait();
+    }
 
     #[test]
     fn the_v2_mount_is_found_in_a_hybrid_and_a_pure_layout() {
