@@ -141,8 +141,8 @@ pub fn orientation(relative: f64) -> u8 {
 mod tests {
     use super::*;
     use rand::{Rng, SeedableRng};
-    use std::f64::consts::PI;
     use rand_chacha::ChaCha8Rng;
+    use std::f64::consts::PI;
 
     use crate::sensor::bom_readings as exact;
 

@@ -1,4 +1,4 @@
-//! Part 9 (`--only inproc`): the in-process engine against a floor of the machine.
+//! Part 10 (`--only inproc`): the in-process engine against a floor of the machine.
 //!
 //! 1. A kernel doing the work of one tick's sensing and step as plainly as it can be
 //!    done in f64 ([`kernel`]), side by side with the engine's own sensing (the code the
@@ -136,10 +136,17 @@ pub fn run(plan: &Plan, ctx: &Ctx, report: &mut Report) {
             bins.insert(0, ("before", b.clone()));
         }
         // A million robots take minutes a run (placement alone about one).
-        let reps = if n >= 1_000_000 { 1 } else { plan.inproc_reps.min(3) };
+        let reps = if n >= 1_000_000 {
+            1
+        } else {
+            plan.inproc_reps.min(3)
+        };
         for rep in 0..reps {
             for (which, dir) in &bins {
-                eprintln!("bench: inproc {which} N = {n} rep {} steps {steps}", rep + 1);
+                eprintln!(
+                    "bench: inproc {which} N = {n} rep {} steps {steps}",
+                    rep + 1
+                );
                 match tick_run(ctx, dir, n, steps, which, report) {
                     Ok(r) => {
                         eprintln!(
@@ -239,13 +246,19 @@ fn compare(n: u32, reps: usize) -> Result<FloorCmp> {
     let (mut ks, mut kn, mut kt, mut es, mut et, mut ed) =
         (vec![], vec![], vec![], vec![], vec![], vec![]);
     let (mut kept, mut candidates) = (0, 0);
-    for _ in 0..reps {
+    for rep in 0..reps {
         ks.push(cpu_of(|| k.sort()));
         kn.push(cpu_of(|| (kept, candidates) = k.sense(tick)));
         kt.push(cpu_of(|| k.step()));
         let mut engine_kept = 0;
-        es.push(cpu_of(|| engine_kept = engine_sense(&medium, tick, &order).0));
-        std::hint::black_box(engine_kept);
+        es.push(cpu_of(|| {
+            engine_kept = engine_sense(&medium, tick, &order).0
+        }));
+        // Same world, same hash of (seed, tick, i, j), same rule: the kernel must keep
+        // exactly as many neighbours as the engine (before either has stepped).
+        if rep == 0 && kept != engine_kept {
+            bail!("the kernel kept {kept} neighbours, the engine {engine_kept}: not the same work");
+        }
         et.push(cpu_of(|| medium.step(&actions)));
         // The controllers decide on filled frames, as a robot process gets them.
         ed.push(cpu_of(|| {
@@ -307,6 +320,9 @@ fn tick_run(
         peak = peak.max(peak_mib(pid).unwrap_or(0.0));
         if started.elapsed() > limit {
             stop_child(&mut child, Duration::from_secs(10));
+            leftovers::check_run(pid, report);
+            let _ = std::fs::remove_dir_all(&out);
+            let _ = std::fs::remove_file(&err);
             bail!("supervisor overran {limit:?}");
         }
         let _ = wait_timeout(&mut child, Duration::from_millis(20))?;
@@ -359,7 +375,7 @@ fn ticks_median(report: &Report, n: u32, which: &str) -> Option<(f64, f64, f64, 
 
 pub fn table(report: &Report, o: &mut String) {
     if !report.inproc_floor.is_empty() {
-        let _ = writeln!(o, "## 9. In-process sensing + step against a kernel floor (CPU s of this process per tick, medians)\n");
+        let _ = writeln!(o, "## 10. In-process sensing + step against a kernel floor (CPU s of this process per tick, medians)\n");
         let _ = writeln!(o, "Same world (placed as `supervisor run` places it, defaults with `--noise thesis:10`, two ticks of the improved controllers run); the kernel is `benches/performance/inproc/kernel.rs` (f64, structure of arrays, counting sort into cells, 3×3 runs, one SplitMix64 hash per reading, ≤ 32 nearest kept in order, sectors by sign tests and tangent comparisons, a step).\n");
         let _ = writeln!(o, "| N | neighbours / candidates per robot (kernel) | kernel: sort + sense + step | kernel total | engine: sense + step | engine total | engine / kernel | engine: frames sensed + every controller deciding |");
         let _ = writeln!(o, "|---:|---:|---:|---:|---:|---:|---:|---:|");
@@ -384,7 +400,7 @@ pub fn table(report: &Report, o: &mut String) {
         let _ = writeln!(o);
     }
     if !report.inproc_ticks.is_empty() {
-        let _ = writeln!(o, "## 9b. `supervisor run --transport inproc --algorithm improved`, every robot deciding (medians)\n");
+        let _ = writeln!(o, "## 10b. `supervisor run --transport inproc --algorithm improved`, every robot deciding (medians)\n");
         let _ = writeln!(
             o,
             "| N | steps | build | ticks/s | peak resident memory | process wall s (placement included) | runs |"

@@ -35,15 +35,21 @@
 //! 8. robots on another host: a network namespace with its own `/dev/shm` and a
 //!    `supervisor host` in it (needs root, as CI has), one host against N/2 + N/2, the
 //!    CPU per relayed frame, and a Zenoh TCP round trip next to part 5's.
+//! 9. recording and the matrix model (`record`);
+//! 10. (only with `--only inproc`, or `inproc-floor` / `inproc-ticks` for one half; see
+//!     [`inproc`]) the in-process engine's sensing and step beside a kernel floor doing
+//!     the same work, and whole in-process runs of 10,000 / 100,000 / 1,000,000 robots,
+//!     against the supervisor in `--before DIR` too when given.
 //!
 //! The child processes of parts 4 and 5 are this executable, re-executed with
 //! `SWARM_BENCH_CHILD` set. Every child is reaped and every iceoryx2 and doorbell file is
 //! removed; the bench checks and reports that at the end.
 //!
-//! Options after `--`: `--quick`; `--only system,memory,floor,frames,python,scale,hosts` to run
+//! Options after `--`: `--quick`; `--only system,memory,floor,frames,python,scale,hosts,inproc` to run
 //! some parts; `--shards-of K` to shard the payload floor above K children; `--reps K` to override the repetitions of part 1; `--no-build` to use the
 //! binaries already in `target/release` instead of running `cargo build --release`
-//! first; `--sizes 20,100` to measure only these fleet sizes (parts 1, 3, 4, 6 and 7).
+//! first; `--sizes 20,100` to measure only these fleet sizes (parts 1, 3, 4, 6 and 7);
+//! `--before DIR` to run part 10's whole runs with the `supervisor` in `DIR` too.
 //!
 //! The modules, in the order a bench run goes through them:
 //!

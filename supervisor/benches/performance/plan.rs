@@ -44,7 +44,7 @@ pub struct Plan {
     pub record: (u32, u64),
     /// Part 9: robots and steps of the matrix-model runs.
     pub matrix: Vec<(u32, u64)>,
-    /// Part 9: fleet sizes of the kernel-floor comparison, its repetitions, the whole
+    /// Part 10: fleet sizes of the kernel-floor comparison, its repetitions, the whole
     /// in-process runs (robots, steps), and the supervisor build to compare against.
     pub inproc_floor: Vec<u32>,
     pub inproc_reps: usize,

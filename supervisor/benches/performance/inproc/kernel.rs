@@ -176,11 +176,12 @@ impl Kernel {
                     continue;
                 }
                 let other = self.sid[j];
-                let m = d2.sqrt() * if (mix(pre ^ u64::from(other)) >> 63) == 0 {
-                    down
-                } else {
-                    up
-                };
+                let m = d2.sqrt()
+                    * if (mix(pre ^ u64::from(other)) >> 63) == 0 {
+                        down
+                    } else {
+                        up
+                    };
                 if m > r {
                     continue;
                 }
@@ -240,10 +241,8 @@ const T3: f64 = 0.668_178_637_919_298_9;
 fn bearing(u: f64, v: f64) -> u8 {
     let (a, b) = (u.abs(), v.abs());
     // Sector within the quadrant, 0..=4, by comparisons against the edge tangents.
-    let q = u8::from(b > a * T1)
-        + u8::from(b > a * T3)
-        + u8::from(a < b * T3)
-        + u8::from(a < b * T1);
+    let q =
+        u8::from(b > a * T1) + u8::from(b > a * T3) + u8::from(a < b * T3) + u8::from(a < b * T1);
     match (u >= 0.0, v >= 0.0) {
         (true, true) => q,
         (false, true) => 8 - q,
