@@ -684,7 +684,12 @@ pub struct Scenario {
     /// Robots run on other machines (`[[hosts]]`); the rest stay local. Default none.
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub hosts: Vec<RemoteHost>,
-    /// The secret shared with the hosts (a file, mode 0600); required with hosts.
+    /// The keys folder of the hosts' TLS link (`supervisor keys init`); required with
+    /// hosts.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub keys: Option<PathBuf>,
+    /// An extra secret sealing orders to the hosts (a file, mode 0600, the same on every
+    /// machine). Default none.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub secret_file: Option<PathBuf>,
 }
@@ -695,7 +700,7 @@ pub struct Scenario {
 pub struct RemoteHost {
     /// The host's name, as its agent's `--name` says.
     pub name: String,
-    /// Its agent's Zenoh endpoint, `tcp/ADDRESS:PORT`.
+    /// Its agent's Zenoh endpoint, `tls/ADDRESS:PORT`.
     pub endpoint: String,
     /// How many robots it runs; with neither this nor `percent`, an equal share of the
     /// fleet among the local machine and every host.
@@ -767,7 +772,7 @@ impl Scenario {
             }
             let port_ok = h
                 .endpoint
-                .strip_prefix("tcp/")
+                .strip_prefix("tls/")
                 .and_then(|a| a.rsplit_once(':'))
                 .is_some_and(|(addr, port)| {
                     !addr.is_empty() && port.parse::<u16>().is_ok_and(|p| p > 0)
@@ -776,7 +781,7 @@ impl Scenario {
                 return Err(err(
                     "hosts.endpoint",
                     format!("{:?}", clip(&h.endpoint, 60)),
-                    "tcp/ADDRESS:PORT, e.g. tcp/10.0.0.2:7447",
+                    "tls/ADDRESS:PORT, e.g. tls/10.0.0.2:7447",
                 ));
             }
             match (h.robots, h.percent) {
@@ -789,11 +794,11 @@ impl Scenario {
                 _ => {}
             }
         }
-        if self.secret_file.is_none() {
+        if self.keys.is_none() {
             return Err(err(
-                "secret_file",
+                "keys",
                 "none",
-                "a file of the secret shared with the hosts (mode 0600)",
+                "the folder `supervisor keys init` wrote (ca.pem, supervisor.pem and .key, seal.key)",
             ));
         }
         let shares = self.host_shares();
@@ -850,6 +855,7 @@ impl Default for Scenario {
             poses: false,
             faults: crate::faults::FaultSchedule::default(),
             hosts: Vec::new(),
+            keys: None,
             secret_file: None,
         }
     }
@@ -1511,17 +1517,17 @@ mod tests {
                 "transport = \"inproc\"\n[faults]\nchaos_kill_rate = 0.1",
                 "faults.chaos_kill_rate",
             ),
-            ("[[hosts]]\nname = \"b\"\nendpoint = \"tcp/h:7447\"", "secret_file"),
-            ("secret_file = \"s\"\n[[hosts]]\nname = \"b/*\"\nendpoint = \"tcp/h:7447\"", "hosts.name"),
-            ("secret_file = \"s\"\n[[hosts]]\nname = \"b\"\nendpoint = \"udp/h:7447\"", "hosts.endpoint"),
-            ("secret_file = \"s\"\n[[hosts]]\nname = \"b\"\nendpoint = \"tcp/h:0\"", "hosts.endpoint"),
-            ("secret_file = \"s\"\n[[hosts]]\nname = \"b\"\nendpoint = \"tcp/h:1\"\nrobots = 21", "hosts.robots"),
-            ("secret_file = \"s\"\n[[hosts]]\nname = \"b\"\nendpoint = \"tcp/h:1\"\nrobots = 0", "hosts.robots"),
-            ("secret_file = \"s\"\n[[hosts]]\nname = \"b\"\nendpoint = \"tcp/h:1\"\npercent = 101.0", "hosts.percent"),
-            ("secret_file = \"s\"\n[[hosts]]\nname = \"b\"\nendpoint = \"tcp/h:1\"\npercent = nan", "hosts.percent"),
-            ("secret_file = \"s\"\n[[hosts]]\nname = \"b\"\nendpoint = \"tcp/h:1\"\nrobots = 2\npercent = 5.0", "hosts.percent"),
-            ("secret_file = \"s\"\n[[hosts]]\nname = \"b\"\nendpoint = \"tcp/h:1\"\n[[hosts]]\nname = \"b\"\nendpoint = \"tcp/i:1\"", "hosts.name"),
-            ("transport = \"inproc\"\nsecret_file = \"s\"\n[[hosts]]\nname = \"b\"\nendpoint = \"tcp/h:1\"", "hosts"),
+            ("[[hosts]]\nname = \"b\"\nendpoint = \"tls/h:7447\"", "keys"),
+            ("keys = \"k\"\n[[hosts]]\nname = \"b/*\"\nendpoint = \"tls/h:7447\"", "hosts.name"),
+            ("keys = \"k\"\n[[hosts]]\nname = \"b\"\nendpoint = \"tcp/h:7447\"", "hosts.endpoint"),
+            ("keys = \"k\"\n[[hosts]]\nname = \"b\"\nendpoint = \"tls/h:0\"", "hosts.endpoint"),
+            ("keys = \"k\"\n[[hosts]]\nname = \"b\"\nendpoint = \"tls/h:1\"\nrobots = 21", "hosts.robots"),
+            ("keys = \"k\"\n[[hosts]]\nname = \"b\"\nendpoint = \"tls/h:1\"\nrobots = 0", "hosts.robots"),
+            ("keys = \"k\"\n[[hosts]]\nname = \"b\"\nendpoint = \"tls/h:1\"\npercent = 101.0", "hosts.percent"),
+            ("keys = \"k\"\n[[hosts]]\nname = \"b\"\nendpoint = \"tls/h:1\"\npercent = nan", "hosts.percent"),
+            ("keys = \"k\"\n[[hosts]]\nname = \"b\"\nendpoint = \"tls/h:1\"\nrobots = 2\npercent = 5.0", "hosts.percent"),
+            ("keys = \"k\"\n[[hosts]]\nname = \"b\"\nendpoint = \"tls/h:1\"\n[[hosts]]\nname = \"b\"\nendpoint = \"tls/i:1\"", "hosts.name"),
+            ("transport = \"inproc\"\nkeys = \"k\"\n[[hosts]]\nname = \"b\"\nendpoint = \"tls/h:1\"", "hosts"),
         ] {
             assert_eq!(rejected_field(text), field, "{text}");
         }
@@ -1530,7 +1536,7 @@ mod tests {
     #[test]
     fn hosts_take_the_last_ids_by_count_percentage_or_an_equal_share() {
         let s = Scenario::from_toml(
-            "robots = 40\nsecret_file = \"s\"\n[[hosts]]\nname = \"b\"\nendpoint = \"tcp/h:1\"\nrobots = 10\n[[hosts]]\nname = \"c\"\nendpoint = \"tcp/i:1\"\npercent = 25.0\n[[hosts]]\nname = \"d\"\nendpoint = \"tcp/j:1\"",
+            "robots = 40\nkeys = \"k\"\n[[hosts]]\nname = \"b\"\nendpoint = \"tls/h:1\"\nrobots = 10\n[[hosts]]\nname = \"c\"\nendpoint = \"tls/i:1\"\npercent = 25.0\n[[hosts]]\nname = \"d\"\nendpoint = \"tls/j:1\"",
         )
         .unwrap();
         assert_eq!(s.validate(), Ok(()));

@@ -2,7 +2,7 @@
 //! live next to the code that runs them.
 
 use crate::fleet::relay::RelayArgs;
-use crate::hosts::{agent::HostArgs, bridge::StandInArgs};
+use crate::hosts::{agent::HostArgs, bridge::StandInArgs, keys::KeysArgs};
 use crate::lab::{plot::PlotArgs, study::StudyArgs, sweep::SweepArgs};
 use crate::observe::{replay::ReplayArgs, watch::WatchArgs};
 use crate::scenario::RunArgs;
@@ -45,6 +45,8 @@ pub enum Command {
     /// Serve runs on this machine: robots of a supervisor elsewhere (see docs/hosts.md,
     /// "Several machines").
     Host(HostArgs),
+    /// Make the credentials of the hosts' link: a CA, a certificate and key per machine.
+    Keys(KeysArgs),
     /// Internal: the process that stands in for one remote host's robots (started by `run`).
     #[command(name = "bridge", hide = true)]
     Bridge,

@@ -8,11 +8,47 @@ use std::sync::Arc;
 use supervisor::cli::{Cli, Command};
 use supervisor::{fleet, hosts, lab, observe, run, view};
 
+/// Log lines as `supervisor: LEVEL target: message`: no colour codes unless stderr is a
+/// terminal, and no source paths (Zenoh puts its own in every error's text).
+struct Plain;
+
+impl<S, N> tracing_subscriber::fmt::FormatEvent<S, N> for Plain
+where
+    S: tracing::Subscriber + for<'a> tracing_subscriber::registry::LookupSpan<'a>,
+    N: for<'a> tracing_subscriber::fmt::FormatFields<'a> + 'static,
+{
+    fn format_event(
+        &self,
+        ctx: &tracing_subscriber::fmt::FmtContext<'_, S, N>,
+        mut w: tracing_subscriber::fmt::format::Writer<'_>,
+        event: &tracing::Event<'_>,
+    ) -> std::fmt::Result {
+        let mut text = String::new();
+        use tracing_subscriber::fmt::FormatFields;
+        ctx.format_fields(tracing_subscriber::fmt::format::Writer::new(&mut text), event)?;
+        let m = event.metadata();
+        let room = m.target().split("::").next().unwrap_or("");
+        let text = supervisor::hosts::net::clean(text);
+        // Chosen on purpose: a host is checked by its certificate's name, not its address.
+        if text == "Skipping name verification of TLS server" {
+            return Ok(());
+        }
+        // Zenoh says this of every failed TLS handshake; here it means a peer was refused.
+        if let Some(why) = text.strip_suffix(". Hint: increase the system open file limit.") {
+            return writeln!(w, "supervisor: {} {room}: connection refused: {why}", m.level());
+        }
+        writeln!(w, "supervisor: {} {room}: {text}", m.level())
+    }
+}
+
 fn main() -> ExitCode {
+    use std::io::IsTerminal;
     tracing_subscriber::fmt()
         .with_env_filter(
             tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "warn".into()),
         )
+        .with_ansi(std::io::stderr().is_terminal())
+        .event_format(Plain)
         .with_writer(std::io::stderr)
         .init();
     let cli = Cli::parse();
@@ -40,6 +76,7 @@ fn main() -> ExitCode {
         Command::Render(a) => view::render::main(&a, &stop),
         Command::FleetRelay(a) => fleet::relay::main(&a, &stop),
         Command::Host(a) => hosts::agent::main(&a),
+        Command::Keys(a) => hosts::keys::main(&a),
         Command::Bridge => hosts::bridge::main(),
         Command::StandIn(a) => hosts::bridge::stand_in_main(&a),
     })

@@ -24,8 +24,14 @@ use std::sync::atomic::AtomicBool;
 /// interrupted); bad input is a [`UsageError`].
 pub fn main(args: &RunArgs, stop: &AtomicBool) -> Result<u8> {
     let s = resolve(args)?;
-    if let (false, Some(f)) = (s.hosts.is_empty(), &s.secret_file) {
-        crate::hosts::protocol::Secret::read(f, "--secret-file")?;
+    if !s.hosts.is_empty() {
+        // Credentials that would fail at a host fail here first, naming the file.
+        if let Some(k) = &s.keys {
+            crate::hosts::keys::Credentials::load(k, crate::hosts::keys::SUPERVISOR, "--keys")?;
+        }
+        if let Some(f) = &s.secret_file {
+            crate::hosts::protocol::Secret::read(f, "--secret-file")?;
+        }
     }
     if let Some(r) = &args.record {
         crate::observe::record::check_record_path(r, s.out.as_deref())?;

@@ -118,27 +118,35 @@ impl Fleet<'_> {
                 .status
                 .is_some_and(|st| st.code() == Some(i32::from(CONTROLLER_ERROR_EXIT)));
             if failed && self.reported.insert(r.pid()) {
-                let text = self
-                    .log_dir
-                    .as_ref()
-                    .and_then(|d| std::fs::read_to_string(traceback_path(d, id as u32)).ok())
-                    .unwrap_or_default();
-                let tick = text
-                    .lines()
-                    .rev()
-                    .find_map(|l| l.split_once("controller error at tick ")?.1.parse().ok());
-                let last = text
-                    .lines()
-                    .rev()
-                    .find(|l| !l.trim().is_empty())
-                    .map_or_else(
-                        || "the controller raised (no traceback written)".into(),
-                        str::to_string,
-                    );
+                let (tick, last) = self.traceback_of(id as u32);
                 out.push((id as u32, tick, last));
             }
         }
         out
+    }
+
+    /// The tick robot `id`'s controller raised at (if its traceback says) and the
+    /// traceback's last line, from its file in the run's logs (a remote robot's too: its
+    /// bridge writes it there).
+    fn traceback_of(&self, id: u32) -> (Option<u64>, String) {
+        let text = self
+            .log_dir
+            .as_ref()
+            .and_then(|d| std::fs::read_to_string(traceback_path(d, id)).ok())
+            .unwrap_or_default();
+        let tick = text
+            .lines()
+            .rev()
+            .find_map(|l| l.split_once("controller error at tick ")?.1.parse().ok());
+        let last = text
+            .lines()
+            .rev()
+            .find(|l| !l.trim().is_empty())
+            .map_or_else(
+                || "the controller raised (no traceback written)".into(),
+                str::to_string,
+            );
+        (tick, last)
     }
 
     fn reap(&mut self) {
@@ -385,10 +393,9 @@ fn drive(
     stats.pids.push(relay.process.pid());
 
     if !s.hosts.is_empty() {
-        let secret = s.secret_file.clone().context("secret_file")?;
         let run = fleet.prefix.trim_end_matches('_').to_string();
         for (h, ids) in s.hosts.iter().zip(s.host_ids()) {
-            let r = Remote::start(s, h, ids, fleet.prefix, &run, &secret)?;
+            let r = Remote::start(s, h, ids, fleet.prefix, &run, fleet.log_dir.as_deref())?;
             stats.pids.push(r.pid());
             fleet.remotes.push(r);
         }
@@ -416,13 +423,29 @@ fn drive(
                 })?;
             }
         }
+        let mut remote_errors = vec![];
         for r in fleet.remotes.iter_mut() {
             for e in r.poll() {
-                if e == HostEvent::Lost {
-                    tracing::warn!(host = %r.report.name, "host lost: its robots are dead");
-                    r.ids.clone().for_each(|id| injector.note_host_lost(id));
+                match e {
+                    HostEvent::Lost => {
+                        tracing::warn!(host = %r.report.name, "host lost: its robots are dead");
+                        r.ids.clone().for_each(|id| injector.note_host_lost(id));
+                    }
+                    HostEvent::ControllerError(id) => remote_errors.push(id),
+                    HostEvent::Dead(_) => {}
                 }
             }
+        }
+        for id in remote_errors {
+            let (tick, last_line) = fleet.traceback_of(id);
+            injector.note_controller_error(id);
+            events.push(Event {
+                tick: tick.unwrap_or(expected.saturating_sub(1)),
+                wall_seconds: t_start.elapsed().as_secs_f64(),
+                robot: Some(id),
+                kind: EventKind::ControllerError,
+                cause: last_line,
+            })?;
         }
         let mut got_any = false;
         while let Some(m) = relay.next(s.robots)? {

@@ -1,28 +1,33 @@
-//! What travels between a run's supervisor side and a host agent over Zenoh.
+//! What travels between a run's supervisor side and a host agent over Zenoh, and how each
+//! piece is sealed.
 //!
-//! Keys: `swarm/host/<name>/challenge` and `swarm/host/<name>/order` (queries to the host
-//! agent), `swarm/host/<name>/clock` (clock pings); per run `swarm/run/<run>/f/<id>`
-//! (frames to robot `id`), `swarm/run/<run>/a/<id>` (its actions), `…/dead/<id>` (a
-//! robot's death), and liveliness tokens `…/host` and `…/medium` (each side's presence).
+//! Keys: `swarm/host/<name>/challenge`, `…/order` and `…/clock` (queries to the agent);
+//! per run `swarm/run/<run>/down` (a tick's frames for the host, one message), `…/up`
+//! (its robots' actions, one message a tick), `…/dead` (a robot's death), and liveliness
+//! tokens `…/host` and `…/medium` (each side's presence). See [`crate::hosts::batch`] for
+//! the per-run messages.
 //!
-//! Orders are bincode, sealed with an HMAC-SHA3-256 of the shared secret over the host's
-//! name, a counter and the body: a start must carry the host's latest challenge, later
-//! orders of the run a counter above the last one, so nothing recorded can be replayed.
-//! Frames and actions are a compact byte layout (header and valid entries only), decoded
-//! with every length checked and then validated as shared memory is.
+//! Everything is sealed with HMAC-SHA3-256 under the seal key every machine holds
+//! (`seal.key`, mixed with `--secret-file` when one is given). A run's key is derived from
+//! the host, the run id and the challenge the host gave this run's bridge, so an order,
+//! a reply, a frame or an action of one run never opens in another. Challenges are
+//! stateless on the host (a tag under a key only the host process knows, over the
+//! requester's nonce and the time), live [`CHALLENGE_LIFE`], and are used once: a flood of
+//! challenge queries changes nothing.
 
 use crate::usage::UsageError;
 use hmac::{Hmac, Mac};
 use serde::{Deserialize, Serialize};
-use shared::wire::{Action, Broadcast, Frame, HeardNeighbour, Neighbour, MAX_NEIGHBOURS};
+use std::time::Duration;
 
 /// The host agent's default listening endpoint; open this TCP port on a host's firewall.
-pub const DEFAULT_LISTEN: &str = "tcp/0.0.0.0:7447";
-
-/// Longest secret file read.
-const MAX_SECRET: u64 = 4096;
+pub const DEFAULT_LISTEN: &str = "tls/0.0.0.0:7447";
 /// Longest order accepted (a scenario is a few KB of JSON).
 pub const MAX_ORDER: usize = 1 << 20;
+/// How long a challenge may be answered.
+pub const CHALLENGE_LIFE: Duration = Duration::from_secs(30);
+/// Longest secret file read.
+const MAX_SECRET: u64 = 4096;
 
 /// A host-level key: `swarm/host/<name>/<what>`.
 pub fn host_key(name: &str, what: &str) -> String {
@@ -34,11 +39,6 @@ pub fn run_key(run: &str, what: &str) -> String {
     format!("swarm/run/{run}/{what}")
 }
 
-/// The robot id at the end of a key `…/<id>`.
-pub fn id_of_key(key: &str) -> Option<u32> {
-    key.rsplit('/').next()?.parse().ok()
-}
-
 /// Whether `s` is a name usable in a key (host names, run ids): no wildcards or slashes.
 pub fn valid_name(s: &str) -> bool {
     !s.is_empty()
@@ -47,7 +47,24 @@ pub fn valid_name(s: &str) -> bool {
             .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_' || c == '.')
 }
 
-/// The shared secret of the supervisor and its hosts.
+/// A MAC: HMAC-SHA3-256.
+pub type Tag = [u8; 32];
+
+fn mac(key: &[u8], label: &str, parts: &[&[u8]]) -> Tag {
+    let mut m = Hmac::<sha3::Sha3_256>::new_from_slice(key).expect("HMAC takes any key");
+    for p in std::iter::once(label.as_bytes()).chain(parts.iter().copied()) {
+        m.update(&(p.len() as u64).to_le_bytes());
+        m.update(p);
+    }
+    m.finalize().into_bytes().into()
+}
+
+/// Compares in time independent of where the bytes differ.
+fn same(a: &[u8], b: &[u8]) -> bool {
+    a.len() == b.len() && a.iter().zip(b).fold(0u8, |d, (x, y)| d | (x ^ y)) == 0
+}
+
+/// A key shared by the supervisor and its hosts (`seal.key`, or a `--secret-file`).
 #[derive(Clone)]
 pub struct Secret(Vec<u8>);
 
@@ -58,13 +75,13 @@ impl std::fmt::Debug for Secret {
 }
 
 impl Secret {
-    /// Reads a secret file: it must be a regular file readable and writable by its owner
+    /// Reads a key file: it must be a regular file readable and writable by its owner
     /// only (mode 0600 or stricter) and hold 16 bytes or more (surrounding whitespace is
     /// not part of it).
     pub fn read(path: &std::path::Path, flag: &str) -> Result<Self, UsageError> {
         use std::io::Read;
         use std::os::unix::fs::PermissionsExt;
-        let bad = |why: String| UsageError(format!("{flag} {}: {why}", path.display()));
+        let bad = |why: String| UsageError(format!("{flag}: {}: {why}", path.display()));
         let meta = std::fs::metadata(path).map_err(|e| bad(e.to_string()))?;
         if !meta.is_file() {
             return Err(bad("not a regular file".into()));
@@ -72,7 +89,7 @@ impl Secret {
         let mode = meta.permissions().mode() & 0o777;
         if mode & 0o077 != 0 {
             return Err(bad(format!(
-                "mode {mode:04o}: the secret must be readable by its owner only (chmod 600)"
+                "mode {mode:04o}: the key must be readable by its owner only (chmod 600)"
             )));
         }
         let mut text = Vec::new();
@@ -89,19 +106,162 @@ impl Secret {
         Ok(Self(trimmed.to_vec()))
     }
 
-    #[cfg(test)]
-    pub(crate) fn from_bytes(b: &[u8]) -> Self {
+    /// A secret of these bytes (tests, benches).
+    pub fn from_bytes(b: &[u8]) -> Self {
         Self(b.to_vec())
     }
 
-    fn mac(&self, host: &str, counter: u64, body: &[u8]) -> Hmac<sha3::Sha3_256> {
-        let mut m = Hmac::<sha3::Sha3_256>::new_from_slice(&self.0).expect("HMAC takes any key");
-        m.update(&(host.len() as u64).to_le_bytes());
-        m.update(host.as_bytes());
-        m.update(&counter.to_le_bytes());
-        m.update(body);
-        m
+    /// This key with `extra` mixed in (`--secret-file` on top of `seal.key`).
+    pub fn with(&self, extra: Option<&Secret>) -> Self {
+        match extra {
+            None => self.clone(),
+            Some(e) => Self(mac(&self.0, "with-secret-file", &[&e.0]).to_vec()),
+        }
     }
+
+    fn tag(&self, label: &str, parts: &[&[u8]]) -> Tag {
+        mac(&self.0, label, parts)
+    }
+
+    /// The key of run `run` on host `host`, opened by `challenge`.
+    pub fn run_key(&self, host: &str, run: &str, challenge: &Challenge) -> RunKey {
+        RunKey(self.tag(
+            "run",
+            &[host.as_bytes(), run.as_bytes(), &challenge.bytes()],
+        ))
+    }
+}
+
+/// The key of one run on one host: frames, actions, deaths, orders and replies of the run
+/// are sealed with it.
+#[derive(Clone)]
+pub struct RunKey(Tag);
+
+impl RunKey {
+    /// The tag of `parts` under `label`.
+    pub fn tag(&self, label: &str, parts: &[&[u8]]) -> Tag {
+        mac(&self.0, label, parts)
+    }
+    /// Whether `tag` is that of `parts` under `label`.
+    pub fn check(&self, label: &str, parts: &[&[u8]], tag: &[u8]) -> bool {
+        same(&self.tag(label, parts), tag)
+    }
+}
+
+/// A requester's nonce (each query of a bridge carries a fresh one).
+pub type Nonce = [u8; 16];
+
+/// A host's challenge to one requester.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Challenge {
+    /// When the host issued it, ms on the host's monotonic clock.
+    pub issued_ms: u64,
+    /// Random.
+    pub nonce: Nonce,
+    /// The host's tag over the requester's nonce, the time and `nonce`.
+    pub tag: Tag,
+}
+
+impl Challenge {
+    fn bytes(&self) -> Vec<u8> {
+        let mut b = self.issued_ms.to_le_bytes().to_vec();
+        b.extend_from_slice(&self.nonce);
+        b.extend_from_slice(&self.tag);
+        b
+    }
+}
+
+/// The host's side of challenges: issues them without keeping any, and takes each once.
+pub struct Challenger {
+    key: Tag,
+    used: std::sync::Mutex<Vec<(u64, Nonce)>>,
+}
+
+impl Default for Challenger {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl Challenger {
+    /// A challenger with a fresh key known only to this process.
+    pub fn new() -> Self {
+        Self {
+            key: rand::random(),
+            used: std::sync::Mutex::new(Vec::new()),
+        }
+    }
+
+    fn tag(&self, requester: &Nonce, issued_ms: u64, nonce: &Nonce) -> Tag {
+        mac(&self.key, "challenge", &[requester, &issued_ms.to_le_bytes(), nonce])
+    }
+
+    /// A challenge for `requester`, at `now_ms`.
+    pub fn issue(&self, requester: &Nonce, now_ms: u64) -> Challenge {
+        let nonce: Nonce = rand::random();
+        Challenge {
+            issued_ms: now_ms,
+            nonce,
+            tag: self.tag(requester, now_ms, &nonce),
+        }
+    }
+
+    /// Takes `c` for `requester` at `now_ms`: it must be this process's, for this
+    /// requester, at most [`CHALLENGE_LIFE`] old and not taken before.
+    pub fn take(&self, requester: &Nonce, c: &Challenge, now_ms: u64) -> Result<(), Refusal> {
+        if !same(&self.tag(requester, c.issued_ms, &c.nonce), &c.tag) {
+            return Err(Refusal::NotOurChallenge);
+        }
+        let life = CHALLENGE_LIFE.as_millis() as u64;
+        if now_ms < c.issued_ms || now_ms - c.issued_ms > life {
+            return Err(Refusal::StaleChallenge);
+        }
+        let mut used = self.used.lock().unwrap_or_else(|e| e.into_inner());
+        // Only sealed starts get here, so this list stays as short as the runs of a minute.
+        used.retain(|(t, _)| now_ms.saturating_sub(*t) <= life);
+        if used.iter().any(|(_, n)| *n == c.nonce) {
+            return Err(Refusal::Replayed);
+        }
+        used.push((c.issued_ms, c.nonce));
+        Ok(())
+    }
+}
+
+/// A challenge reply as bytes, sealed with the shared key for `host` and `requester`.
+pub fn seal_challenge(key: &Secret, host: &str, requester: &Nonce, c: &Challenge) -> Vec<u8> {
+    let mut b = c.bytes();
+    b.extend_from_slice(&key.tag("challenge-reply", &[host.as_bytes(), requester, &c.bytes()]));
+    b
+}
+
+/// The challenge in a reply, if `host` sealed it for `requester`.
+pub fn open_challenge(key: &Secret, host: &str, requester: &Nonce, b: &[u8]) -> Option<Challenge> {
+    if b.len() != 8 + 16 + 32 + 32 {
+        return None;
+    }
+    let c = Challenge {
+        issued_ms: u64::from_le_bytes(b[..8].try_into().ok()?),
+        nonce: b[8..24].try_into().ok()?,
+        tag: b[24..56].try_into().ok()?,
+    };
+    let t = key.tag("challenge-reply", &[host.as_bytes(), requester, &c.bytes()]);
+    same(&t, &b[56..]).then_some(c)
+}
+
+/// A clock reply: the host's clock `now_ns` for ping `nonce`, sealed.
+pub fn seal_clock(key: &Secret, host: &str, nonce: &[u8], now_ns: u64) -> Vec<u8> {
+    let mut b = now_ns.to_le_bytes().to_vec();
+    b.extend_from_slice(&key.tag("clock", &[host.as_bytes(), nonce, &b]));
+    b
+}
+
+/// The host's clock in a reply to ping `nonce`, if `host` sealed it.
+pub fn open_clock(key: &Secret, host: &str, nonce: &[u8], b: &[u8]) -> Option<u64> {
+    if b.len() != 8 + 32 {
+        return None;
+    }
+    let t = key.tag("clock", &[host.as_bytes(), nonce, &b[..8]]);
+    same(&t, &b[8..]).then(|| u64::from_le_bytes(b[..8].try_into().unwrap_or_default()))
 }
 
 /// An order to a host agent.
@@ -124,8 +284,6 @@ pub enum Order {
 /// What a host needs to run its share of a run.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Start {
-    /// The run's id (a key segment).
-    pub run: String,
     /// The resolved scenario, as JSON; the host validates it as `run` does.
     pub scenario: String,
     /// The robots this host runs.
@@ -137,10 +295,14 @@ pub struct Start {
     pub clock_offset_ns: i64,
 }
 
-/// A sealed order: who it is for is in the MAC, not in the message.
+/// A sealed order: the run and challenge it belongs to, its place in the run, and the
+/// order, under the run's key.
 #[derive(Debug, Serialize, Deserialize)]
 struct Sealed {
-    counter: u64,
+    run: String,
+    requester: Nonce,
+    challenge: Challenge,
+    seq: u64,
     body: Vec<u8>,
     mac: Vec<u8>,
 }
@@ -149,15 +311,74 @@ fn config() -> impl bincode::config::Config {
     bincode::config::standard().with_limit::<MAX_ORDER>()
 }
 
-/// `order` for host `host`, sealed with `secret` and `counter`.
-pub fn seal(secret: &Secret, host: &str, counter: u64, order: &Order) -> Vec<u8> {
-    let body = bincode::serde::encode_to_vec(order, config()).unwrap_or_default();
-    let mac = secret
-        .mac(host, counter, &body)
-        .finalize()
-        .into_bytes()
-        .to_vec();
-    bincode::serde::encode_to_vec(&Sealed { counter, body, mac }, config()).unwrap_or_default()
+fn decode_all<T: serde::de::DeserializeOwned>(b: &[u8]) -> Option<T> {
+    if b.len() > MAX_ORDER {
+        return None;
+    }
+    bincode::serde::decode_from_slice(b, config())
+        .ok()
+        .filter(|(_, used)| *used == b.len())
+        .map(|(v, _)| v)
+}
+
+/// Where a bridge's orders belong: its run on one host.
+#[derive(Clone)]
+pub struct RunSeal {
+    /// The host.
+    pub host: String,
+    /// The run id.
+    pub run: String,
+    /// The bridge's nonce the challenge was issued to.
+    pub requester: Nonce,
+    /// The host's challenge.
+    pub challenge: Challenge,
+    /// The run's key.
+    pub key: RunKey,
+}
+
+impl RunSeal {
+    /// The seal of run `run` on `host`, opened by `challenge` issued to `requester`.
+    pub fn new(shared: &Secret, host: &str, run: &str, requester: Nonce, challenge: Challenge) -> Self {
+        Self {
+            key: shared.run_key(host, run, &challenge),
+            host: host.into(),
+            run: run.into(),
+            requester,
+            challenge,
+        }
+    }
+
+    /// Order number `seq` of the run, sealed.
+    pub fn order(&self, seq: u64, order: &Order) -> Vec<u8> {
+        let body = bincode::serde::encode_to_vec(order, config()).unwrap_or_default();
+        let mac = self
+            .key
+            .tag("order", &[self.run.as_bytes(), &seq.to_le_bytes(), &body])
+            .to_vec();
+        let s = Sealed {
+            run: self.run.clone(),
+            requester: self.requester,
+            challenge: self.challenge.clone(),
+            seq,
+            body,
+            mac,
+        };
+        bincode::serde::encode_to_vec(&s, config()).unwrap_or_default()
+    }
+
+    /// The reply to order `seq`, if sealed by the host for it (a refusal may come
+    /// unsealed: the host refuses what it cannot open).
+    pub fn reply(&self, seq: u64, b: &[u8]) -> Option<Reply> {
+        match decode_all::<WireReply>(b)? {
+            WireReply::Plain(why) => Some(Reply::Refused(why)),
+            WireReply::Sealed { body, mac } => {
+                let ok = self
+                    .key
+                    .check("reply", &[self.run.as_bytes(), &seq.to_le_bytes(), &body], &mac);
+                ok.then(|| decode_all(&body)).flatten()
+            }
+        }
+    }
 }
 
 /// Why an order was refused.
@@ -166,31 +387,59 @@ pub enum Refusal {
     /// Not an order at all.
     #[error("not a sealed order")]
     Garbage,
-    /// The MAC does not match: a wrong or missing secret.
-    #[error("wrong secret")]
-    WrongSecret,
+    /// The MAC does not match: other keys, or a changed order.
+    #[error("wrong seal (another keys folder or secret?)")]
+    WrongSeal,
+    /// A challenge this host did not issue, or not to this requester.
+    #[error("not a challenge of this host")]
+    NotOurChallenge,
+    /// A challenge older than its life.
+    #[error("a stale challenge")]
+    StaleChallenge,
+    /// An order already obeyed, or a challenge already used.
+    #[error("a replayed order")]
+    Replayed,
+    /// An order of a run this host is not serving.
+    #[error("an order of another run")]
+    OtherRun,
 }
 
-/// The counter and order in `bytes`, if they were sealed with `secret` for `host`.
-pub fn unseal(secret: &Secret, host: &str, bytes: &[u8]) -> Result<(u64, Order), Refusal> {
-    if bytes.len() > MAX_ORDER {
+/// An order opened: what it is, where it belongs, and the run's key it opened with.
+pub struct Opened {
+    /// Its run.
+    pub run: String,
+    /// The requester the run's challenge was issued to.
+    pub requester: Nonce,
+    /// The run's challenge.
+    pub challenge: Challenge,
+    /// Its number in the run.
+    pub seq: u64,
+    /// The order.
+    pub order: Order,
+    /// The run's key.
+    pub key: RunKey,
+}
+
+/// The order in `bytes`, if sealed for `host` with `shared` (its challenge, freshness and
+/// number are the agent's to check).
+pub fn open_order(shared: &Secret, host: &str, bytes: &[u8]) -> Result<Opened, Refusal> {
+    let s: Sealed = decode_all(bytes).ok_or(Refusal::Garbage)?;
+    if !valid_name(&s.run) {
         return Err(Refusal::Garbage);
     }
-    let (s, used): (Sealed, usize) =
-        bincode::serde::decode_from_slice(bytes, config()).map_err(|_| Refusal::Garbage)?;
-    if used != bytes.len() {
-        return Err(Refusal::Garbage);
+    let key = shared.run_key(host, &s.run, &s.challenge);
+    if !key.check("order", &[s.run.as_bytes(), &s.seq.to_le_bytes(), &s.body], &s.mac) {
+        return Err(Refusal::WrongSeal);
     }
-    secret
-        .mac(host, s.counter, &s.body)
-        .verify_slice(&s.mac)
-        .map_err(|_| Refusal::WrongSecret)?;
-    let (order, used): (Order, usize) =
-        bincode::serde::decode_from_slice(&s.body, config()).map_err(|_| Refusal::Garbage)?;
-    if used != s.body.len() {
-        return Err(Refusal::Garbage);
-    }
-    Ok((s.counter, order))
+    let order = decode_all(&s.body).ok_or(Refusal::Garbage)?;
+    Ok(Opened {
+        run: s.run,
+        requester: s.requester,
+        challenge: s.challenge,
+        seq: s.seq,
+        order,
+        key,
+    })
 }
 
 /// A host agent's answer to an order.
@@ -209,180 +458,24 @@ pub enum Reply {
     },
 }
 
-/// A reply as bytes.
-pub fn encode_reply(r: &Reply) -> Vec<u8> {
-    bincode::serde::encode_to_vec(r, config()).unwrap_or_default()
+#[derive(Serialize, Deserialize)]
+enum WireReply {
+    Plain(String),
+    Sealed { body: Vec<u8>, mac: Vec<u8> },
 }
 
-/// A reply from bytes (`None`: garbage).
-pub fn decode_reply(b: &[u8]) -> Option<Reply> {
-    bincode::serde::decode_from_slice(b, config())
-        .ok()
-        .filter(|(_, used)| *used == b.len())
-        .map(|(r, _)| r)
+/// A refusal of something that could not be opened, as bytes (unsealed).
+pub fn plain_refusal(why: &str) -> Vec<u8> {
+    bincode::serde::encode_to_vec(WireReply::Plain(why.into()), config()).unwrap_or_default()
 }
 
-/// Why received bytes are no frame or action.
-#[derive(Debug, PartialEq, Eq, thiserror::Error)]
-#[error("malformed {0}")]
-pub struct Malformed(&'static str);
-
-struct Reader<'a> {
-    b: &'a [u8],
-    what: &'static str,
-}
-
-impl Reader<'_> {
-    fn take<const N: usize>(&mut self) -> Result<[u8; N], Malformed> {
-        let (head, rest) = self
-            .b
-            .split_first_chunk::<N>()
-            .ok_or(Malformed(self.what))?;
-        self.b = rest;
-        Ok(*head)
-    }
-    fn u8(&mut self) -> Result<u8, Malformed> {
-        Ok(self.take::<1>()?[0])
-    }
-    fn u32(&mut self) -> Result<u32, Malformed> {
-        Ok(u32::from_le_bytes(self.take()?))
-    }
-    fn u64(&mut self) -> Result<u64, Malformed> {
-        Ok(u64::from_le_bytes(self.take()?))
-    }
-    fn f64(&mut self) -> Result<f64, Malformed> {
-        Ok(f64::from_le_bytes(self.take()?))
-    }
-    fn count(&mut self) -> Result<usize, Malformed> {
-        let n = self.u32()? as usize;
-        if n > MAX_NEIGHBOURS {
-            return Err(Malformed(self.what));
-        }
-        Ok(n)
-    }
-    fn end(&self) -> Result<(), Malformed> {
-        if self.b.is_empty() {
-            Ok(())
-        } else {
-            Err(Malformed(self.what))
-        }
-    }
-}
-
-fn put_broadcast(b: &Broadcast, out: &mut Vec<u8>) {
-    let e = b.entries();
-    out.extend_from_slice(&b.sender.to_le_bytes());
-    out.extend_from_slice(&(e.len() as u32).to_le_bytes());
-    out.extend_from_slice(&b.root.to_le_bytes());
-    out.extend_from_slice(&b.hops.to_le_bytes());
-    out.extend_from_slice(&b.heading.to_le_bytes());
-    for h in e {
-        out.extend_from_slice(&h.id.to_le_bytes());
-        out.push(h.follow);
-        out.extend_from_slice(&h.range.to_le_bytes());
-    }
-}
-
-fn get_broadcast(r: &mut Reader, b: &mut Broadcast) -> Result<(), Malformed> {
-    b.sender = r.u32()?;
-    let n = r.count()?;
-    b.len = n as u32;
-    b.root = r.u32()?;
-    b.hops = r.u32()?;
-    b.heading = r.f64()?;
-    for e in &mut b.entries[..n] {
-        *e = HeardNeighbour {
-            id: r.u32()?,
-            follow: r.u8()?,
-            _pad: [0; 3],
-            range: r.f64()?,
-        };
-    }
-    Ok(())
-}
-
-/// Appends `f`'s header and valid entries to `out`.
-pub fn encode_frame(f: &Frame, out: &mut Vec<u8>) {
-    out.extend_from_slice(&f.tick.to_le_bytes());
-    out.extend_from_slice(&f.sent_at_ns.to_le_bytes());
-    out.extend_from_slice(&f.robot.to_le_bytes());
-    out.extend_from_slice(&f.flags.to_le_bytes());
-    out.extend_from_slice(&f.compass.to_le_bytes());
-    let n = f.neighbours();
-    let b = f.broadcasts();
-    out.extend_from_slice(&(n.len() as u32).to_le_bytes());
-    out.extend_from_slice(&(b.len() as u32).to_le_bytes());
-    for x in n {
-        out.extend_from_slice(&x.id.to_le_bytes());
-        out.push(x.bearing_sector);
-        out.push(x.orientation_sector);
-        out.extend_from_slice(&x.range.to_le_bytes());
-    }
-    for x in b {
-        put_broadcast(x, out);
-    }
-}
-
-/// Reads a frame written by [`encode_frame`] into `f` (entries past the counts are left
-/// as they were); the caller still validates it.
-pub fn decode_frame(bytes: &[u8], f: &mut Frame) -> Result<(), Malformed> {
-    let mut r = Reader {
-        b: bytes,
-        what: "frame",
-    };
-    f.tick = r.u64()?;
-    f.sent_at_ns = r.u64()?;
-    f.robot = r.u32()?;
-    f.flags = r.u32()?;
-    f.compass = r.f64()?;
-    let n = r.count()?;
-    let b = r.count()?;
-    f.neighbour_count = n as u32;
-    f.broadcast_count = b as u32;
-    for x in &mut f.neighbours[..n] {
-        *x = Neighbour {
-            id: r.u32()?,
-            bearing_sector: r.u8()?,
-            orientation_sector: r.u8()?,
-            _pad: [0; 2],
-            range: r.f64()?,
-        };
-    }
-    for x in &mut f.broadcasts[..b] {
-        get_broadcast(&mut r, x)?;
-    }
-    r.end()
-}
-
-/// Appends `a` to `out`.
-pub fn encode_action(a: &Action, out: &mut Vec<u8>) {
-    out.extend_from_slice(&a.tick.to_le_bytes());
-    out.extend_from_slice(&a.sent_at_ns.to_le_bytes());
-    out.extend_from_slice(&a.frame_sent_at_ns.to_le_bytes());
-    out.extend_from_slice(&a.robot.to_le_bytes());
-    out.push(a.state);
-    out.push(a.kind);
-    out.extend_from_slice(&a.heading.to_le_bytes());
-    put_broadcast(&a.broadcast, out);
-}
-
-/// Reads an action written by [`encode_action`]; the caller still validates it.
-pub fn decode_action(bytes: &[u8]) -> Result<Action, Malformed> {
-    let mut r = Reader {
-        b: bytes,
-        what: "action",
-    };
-    let mut a = Action::hello(0);
-    a.tick = r.u64()?;
-    a.sent_at_ns = r.u64()?;
-    a.frame_sent_at_ns = r.u64()?;
-    a.robot = r.u32()?;
-    a.state = r.u8()?;
-    a.kind = r.u8()?;
-    a.heading = r.f64()?;
-    get_broadcast(&mut r, &mut a.broadcast)?;
-    r.end()?;
-    Ok(a)
+/// The reply to order `seq` of run `run`, sealed with the run's key.
+pub fn seal_reply(key: &RunKey, run: &str, seq: u64, r: &Reply) -> Vec<u8> {
+    let body = bincode::serde::encode_to_vec(r, config()).unwrap_or_default();
+    let mac = key
+        .tag("reply", &[run.as_bytes(), &seq.to_le_bytes(), &body])
+        .to_vec();
+    bincode::serde::encode_to_vec(WireReply::Sealed { body, mac }, config()).unwrap_or_default()
 }
 
 /// CPU time (user + system) this process has used so far, s.
@@ -396,11 +489,9 @@ pub fn own_cpu_seconds() -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use shared::wire::RobotState;
 
     fn start() -> Order {
         Order::Start(Start {
-            run: "r1".into(),
             scenario: "{}".into(),
             ids: vec![3, 4],
             timing: "{}".into(),
@@ -409,57 +500,56 @@ mod tests {
     }
 
     #[test]
-    fn a_sealed_order_opens_only_with_its_secret_and_host() {
-        let s = Secret::from_bytes(b"0123456789abcdef");
-        let sealed = seal(&s, "b", 42, &start());
-        assert_eq!(unseal(&s, "b", &sealed), Ok((42, start())));
+    fn an_order_opens_only_with_its_key_host_and_run() {
+        let k = Secret::from_bytes(b"0123456789abcdef");
+        let host = Challenger::new();
+        let req: Nonce = [7; 16];
+        let c = host.issue(&req, 1000);
+        let seal = RunSeal::new(&k, "b", "r1", req, c.clone());
+        let sealed = seal.order(0, &start());
+        let o = open_order(&k, "b", &sealed).ok().unwrap();
+        assert_eq!((o.run.as_str(), o.seq, &o.order), ("r1", 0, &start()));
+        assert_eq!(host.take(&o.requester, &o.challenge, 2000), Ok(()));
+        // Used once only, and only for its requester.
+        assert_eq!(host.take(&o.requester, &o.challenge, 2000), Err(Refusal::Replayed));
+        assert_eq!(host.take(&[8; 16], &c, 2000), Err(Refusal::NotOurChallenge));
         let other = Secret::from_bytes(b"0123456789abcdeX");
-        assert_eq!(unseal(&other, "b", &sealed), Err(Refusal::WrongSecret));
-        assert_eq!(unseal(&s, "c", &sealed), Err(Refusal::WrongSecret));
+        assert!(matches!(open_order(&other, "b", &sealed), Err(Refusal::WrongSeal)));
+        assert!(matches!(open_order(&k, "c", &sealed), Err(Refusal::WrongSeal)));
         let mut flipped = sealed.clone();
-        let last = flipped.len() - 40;
-        flipped[last] ^= 1;
-        assert!(unseal(&s, "b", &flipped).is_err());
-        assert_eq!(unseal(&s, "b", b"\xff\xff\xff"), Err(Refusal::Garbage));
+        let at = flipped.len() - 40;
+        flipped[at] ^= 1;
+        assert!(open_order(&k, "b", &flipped).is_err());
+        assert!(matches!(open_order(&k, "b", b"\xff\xff\xff"), Err(Refusal::Garbage)));
+        // A stale challenge, and one of another host process.
+        let late = host.issue(&req, 0);
+        let life = CHALLENGE_LIFE.as_millis() as u64;
+        assert_eq!(host.take(&req, &late, life + 1), Err(Refusal::StaleChallenge));
+        assert_eq!(Challenger::new().take(&req, &host.issue(&req, 5), 5), Err(Refusal::NotOurChallenge));
     }
 
     #[test]
-    fn frames_and_actions_survive_the_codec_and_truncations_are_malformed() {
-        let mut f = Frame::empty(5, 9);
-        f.sent_at_ns = 123;
-        f.compass = 1.5;
-        f.neighbour_count = 2;
-        f.neighbours[1].id = 7;
-        f.neighbours[1].range = 0.25;
-        f.broadcast_count = 1;
-        f.broadcasts[0] = Broadcast::empty(7);
-        f.broadcasts[0].len = 1;
-        f.broadcasts[0].entries[0].id = 5;
-        let mut bytes = vec![];
-        encode_frame(&f, &mut bytes);
-        let mut g = Frame::boxed_zeroed();
-        decode_frame(&bytes, &mut g).unwrap();
-        assert_eq!(*g, f);
-        for cut in 0..bytes.len() {
-            assert!(decode_frame(&bytes[..cut], &mut g).is_err(), "cut at {cut}");
-        }
-        bytes.push(0);
-        assert!(decode_frame(&bytes, &mut g).is_err());
-
-        let mut a = Action::new(5, 9, 2.0, RobotState::Forward);
-        a.frame_sent_at_ns = 123;
-        let mut bytes = vec![];
-        encode_action(&a, &mut bytes);
-        assert_eq!(decode_action(&bytes), Ok(a));
-        assert!(decode_action(&bytes[..bytes.len() - 1]).is_err());
-    }
-
-    #[test]
-    fn a_count_over_capacity_is_malformed_not_a_panic() {
-        let mut bytes = vec![0u8; 32];
-        bytes.extend_from_slice(&1000u32.to_le_bytes());
-        bytes.extend_from_slice(&0u32.to_le_bytes());
-        assert!(decode_frame(&bytes, &mut Frame::boxed_zeroed()).is_err());
+    fn replies_challenges_and_clock_readings_open_only_where_sealed() {
+        let k = Secret::from_bytes(b"0123456789abcdef");
+        let host = Challenger::new();
+        let c = host.issue(&[1; 16], 9);
+        let b = seal_challenge(&k, "b", &[1; 16], &c);
+        assert_eq!(open_challenge(&k, "b", &[1; 16], &b), Some(c.clone()));
+        assert_eq!(open_challenge(&k, "b", &[2; 16], &b), None);
+        let seal = RunSeal::new(&k, "b", "r1", [1; 16], c.clone());
+        let r = Reply::Ended { invalid: 3, cpu_seconds: 1.0 };
+        let sealed = seal_reply(&seal.key, "r1", 4, &r);
+        assert_eq!(seal.reply(4, &sealed), Some(r.clone()));
+        assert_eq!(seal.reply(5, &sealed), None, "another order's reply");
+        let other = RunSeal::new(&k, "b", "r2", [1; 16], c);
+        assert_eq!(other.reply(4, &sealed), None, "another run's reply");
+        assert_eq!(seal.reply(4, &plain_refusal("busy")), Some(Reply::Refused("busy".into())));
+        let clock = seal_clock(&k, "b", b"ping-1", 42);
+        assert_eq!(open_clock(&k, "b", b"ping-1", &clock), Some(42));
+        assert_eq!(open_clock(&k, "b", b"ping-2", &clock), None);
+        assert_eq!(open_clock(&k, "b", b"ping-1", &0u64.to_le_bytes()), None);
+        let with = k.with(Some(&Secret::from_bytes(b"another-secret-16")));
+        assert_eq!(open_clock(&with, "b", b"ping-1", &clock), None);
     }
 
     #[test]

@@ -20,6 +20,8 @@ const START_TIMEOUT: Duration = Duration::from_secs(60);
 pub enum HostEvent {
     /// The host reaped robot `id`.
     Dead(u32),
+    /// Robot `id`'s controller raised (its traceback is in the run's logs).
+    ControllerError(u32),
     /// The host is gone (its agent died, or the link is down): all its robots are dead.
     Lost,
 }
@@ -44,7 +46,7 @@ impl Remote {
         ids: std::ops::Range<u32>,
         prefix: &str,
         run: &str,
-        secret_file: &std::path::Path,
+        log_dir: Option<&std::path::Path>,
     ) -> Result<Self> {
         let exe = std::env::current_exe().context("locating this executable")?;
         let mut c = Command::new(exe);
@@ -71,7 +73,9 @@ impl Remote {
             run: run.into(),
             host: h.name.clone(),
             endpoint: h.endpoint.clone(),
-            secret_file: secret_file.into(),
+            keys: s.keys.clone().context("keys")?,
+            secret_file: s.secret_file.clone(),
+            log_dir: log_dir.map(Into::into),
             scenario: serde_json::to_string(&shared)?,
             robots: s.robots,
             ids: ids.clone().collect(),
@@ -95,7 +99,11 @@ impl Remote {
             let left = START_TIMEOUT.saturating_sub(t0.elapsed());
             let line = match r.lines.recv_timeout(left) {
                 Ok(l) => l,
-                Err(_) => {
+                Err(mpsc::RecvTimeoutError::Disconnected) => {
+                    let _ = r.child.wait();
+                    bail!("host {}: the bridge ended before the run started (see its message above)", h.name);
+                }
+                Err(mpsc::RecvTimeoutError::Timeout) => {
                     let _ = r.child.kill();
                     bail!(
                         "host {} at {}: no answer within {START_TIMEOUT:?} (is `supervisor host` running there, and its port open?)",
@@ -123,6 +131,10 @@ impl Remote {
                     h.endpoint
                 ));
             }
+            if let Some(why) = line.strip_prefix("UNREACHABLE ") {
+                let _ = r.child.wait();
+                return Err(anyhow!("host {} is unreachable: {why}", h.name));
+            }
         }
     }
 
@@ -141,6 +153,8 @@ impl Remote {
         while let Ok(l) = self.lines.try_recv() {
             if let Some(id) = l.strip_prefix("dead ").and_then(|v| v.parse().ok()) {
                 out.push(HostEvent::Dead(id));
+            } else if let Some(id) = l.strip_prefix("failed ").and_then(|v| v.parse().ok()) {
+                out.push(HostEvent::ControllerError(id));
             } else if l == "lost" {
                 self.report.lost = true;
                 out.push(HostEvent::Lost);

@@ -165,10 +165,13 @@ pub struct RunArgs {
     /// Serve the run to a browser while it runs (records it to DIR/recording.swarm) [default address: 127.0.0.1:8080].
     #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = "127.0.0.1:8080")]
     pub serve: Option<std::net::SocketAddr>,
-    /// Run robots on another machine running `supervisor host`: NAME=tcp/ADDRESS:PORT[:SHARE], SHARE a count or a percentage (e.g. b=tcp/10.0.0.2:7447:20, or :50%) [default share: an equal one]; repeatable, the rest stay local.
+    /// Run robots on another machine running `supervisor host`: NAME=tls/ADDRESS:PORT[:SHARE], SHARE a count or a percentage (e.g. b=tls/10.0.0.2:7447:20, or :50%) [default share: an equal one]; repeatable, the rest stay local.
     #[arg(long, value_name = "NAME=ENDPOINT[:SHARE]", value_parser = clap::builder::ValueParser::new(parse_host))]
     pub host: Vec<shared::scenario::RemoteHost>,
-    /// The secret shared with the hosts (a file of 16+ bytes, mode 0600); required with hosts.
+    /// The keys folder of the hosts' link (`supervisor keys init`: ca.pem, supervisor.pem and .key, seal.key); required with hosts.
+    #[arg(long, value_name = "DIR")]
+    pub keys: Option<PathBuf>,
+    /// An extra secret sealing orders to the hosts (a file of 16+ bytes, mode 0600, the same on every machine).
     #[arg(long, value_name = "FILE")]
     pub secret_file: Option<PathBuf>,
     /// Folder holding radio-medium, robot-agent and robot-agent-python (for Python controllers) [default: next to this executable; env SWARM_BIN_DIR].
@@ -176,11 +179,11 @@ pub struct RunArgs {
     pub bin_dir: Option<PathBuf>,
 }
 
-/// `NAME=tcp/ADDRESS:PORT[:SHARE]`: a third colon-separated part is the share.
+/// `NAME=tls/ADDRESS:PORT[:SHARE]`: a third colon-separated part is the share.
 fn parse_host(s: &str) -> Result<shared::scenario::RemoteHost, String> {
     let (name, endpoint) = s
         .split_once('=')
-        .ok_or_else(|| format!("{s:?}: NAME=tcp/ADDRESS:PORT[:SHARE]"))?;
+        .ok_or_else(|| format!("{s:?}: NAME=tls/ADDRESS:PORT[:SHARE]"))?;
     let mut endpoint = endpoint.to_string();
     let (mut robots, mut percent) = (None, None);
     if endpoint.matches(':').count() >= 2 {
@@ -386,6 +389,9 @@ impl RunArgs {
         }
         if !self.host.is_empty() {
             s.hosts = self.host.clone();
+        }
+        if self.keys.is_some() {
+            s.keys = self.keys.clone();
         }
         if self.secret_file.is_some() {
             s.secret_file = self.secret_file.clone();

@@ -1,0 +1,338 @@
+//! A host agent's two relay loops for its run: the bridge's frames (one sealed batch a
+//! tick) into the robots' `frame/<id>` services, and the robots' actions back out (one
+//! sealed batch a tick). Every batch is checked: sealed for this run and direction, a
+//! number above the last, entries for this host's robots only, each frame for the
+//! batch's tick and past the robot's last one; anything else is dropped and counted,
+//! never delivered.
+
+use crate::hosts::batch::{
+    decode_frame, encode_action, max_batch, open_batch, BatchWriter, DOWN, UP,
+};
+use crate::hosts::protocol::{run_key, RunKey};
+use anyhow::{anyhow, Result};
+use radio_medium::process::{create_action_port, create_frame_port, loan_frame};
+use shared::doorbell::{Doorbell, GROUP};
+use shared::scenario::Timing;
+use shared::wire::{ActionKind, Frame};
+use std::collections::{BTreeMap, BTreeSet};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::{mpsc, Arc, Mutex};
+use std::time::{Duration, Instant};
+use zenoh::Wait;
+
+/// How long one wait may block before the loops look at everything again.
+const WAKE_BOUND: Duration = Duration::from_millis(20);
+/// Batches of frames held for the relay at most (oldest dropped past this).
+const QUEUE: usize = 64;
+
+/// Which robots still owe the tick's action, and since when.
+#[derive(Default)]
+struct Owed {
+    tick: u64,
+    robots: BTreeSet<u32>,
+    since: Option<Instant>,
+}
+
+/// What both loops share.
+#[derive(Clone)]
+pub struct Relay {
+    /// The session.
+    pub session: zenoh::Session,
+    /// The run id.
+    pub run: String,
+    /// The run's key.
+    pub key: RunKey,
+    /// The robots' iceoryx2 prefix on this host.
+    pub prefix: String,
+    /// This host's robots.
+    pub ids: Vec<u32>,
+    /// Fleet size.
+    pub robots: u32,
+    /// The run's doorbell here.
+    pub bell: Arc<Doorbell>,
+    /// Set when the run ends.
+    pub stop: Arc<AtomicBool>,
+    /// Messages dropped.
+    pub invalid: Arc<AtomicU64>,
+    /// Lockstep or async.
+    pub timing: Timing,
+    /// After this, a tick's actions go out without the robots that have not answered.
+    pub partial_after: Duration,
+    owed: Arc<Mutex<Owed>>,
+}
+
+impl Relay {
+    /// The relay of a run (its loops are started by [`Relay::spawn`]).
+    #[allow(clippy::too_many_arguments)]
+    pub fn new(
+        session: zenoh::Session,
+        run: &str,
+        key: RunKey,
+        prefix: &str,
+        ids: &[u32],
+        robots: u32,
+        bell: Arc<Doorbell>,
+        timing: Timing,
+        deadline: Duration,
+    ) -> Self {
+        Self {
+            session,
+            run: run.into(),
+            key,
+            prefix: prefix.into(),
+            ids: ids.to_vec(),
+            robots,
+            bell,
+            stop: Arc::new(AtomicBool::new(false)),
+            invalid: Arc::new(AtomicU64::new(0)),
+            timing,
+            // A quarter of the medium's deadline: the rest of it is for the way back.
+            partial_after: (deadline / 4).clamp(Duration::from_millis(2), Duration::from_millis(250)),
+            owed: Arc::default(),
+        }
+    }
+
+    fn done(&self) -> bool {
+        self.stop.load(Ordering::Relaxed) || shared::ipc::termination_requested()
+    }
+
+    fn count_invalid(&self, n: u64) {
+        self.invalid.fetch_add(n, Ordering::Relaxed);
+    }
+
+    /// Starts both loops; returns once both are ready (or one failed).
+    pub fn spawn(&self, attribute: String) -> Result<Vec<std::thread::JoinHandle<()>>> {
+        let (tx, rx) = mpsc::channel::<Result<()>>();
+        let (a, b) = (self.clone(), self.clone());
+        let (ta, tb) = (tx.clone(), tx);
+        let threads = vec![
+            std::thread::spawn(move || {
+                if let Err(e) = a.frames_in(&attribute, &ta) {
+                    let _ = ta.send(Err(e));
+                }
+            }),
+            std::thread::spawn(move || {
+                if let Err(e) = b.actions_out(&tb) {
+                    let _ = tb.send(Err(e));
+                }
+            }),
+        ];
+        for _ in 0..2 {
+            rx.recv_timeout(Duration::from_secs(30))
+                .map_err(|_| anyhow!("the relay did not come up"))??;
+        }
+        Ok(threads)
+    }
+
+    /// Zenoh → each robot's `frame/<id>`, then the robots' doorbell words.
+    fn frames_in(&self, attribute: &str, ready: &mpsc::Sender<Result<()>>) -> Result<()> {
+        let node = robot_agent::port::node(&self.prefix, "host-frames")?;
+        let mut ports = BTreeMap::new();
+        for &id in &self.ids {
+            ports.insert(id, create_frame_port(&node, id, attribute)?);
+        }
+        let sub = self
+            .session
+            .declare_subscriber(run_key(&self.run, DOWN))
+            .with(zenoh::handlers::RingChannel::new(QUEUE))
+            .wait()
+            .map_err(|e| anyhow!("subscribing to frames: {e}"))?;
+        let _ = ready.send(Ok(()));
+        let mut inbox = Inbox {
+            scratch: Frame::boxed_zeroed(),
+            last_seq: None,
+            last_tick: BTreeMap::new(),
+            max: max_batch(self.ids.len(), crate::hosts::batch::max_frame_bytes()),
+        };
+        while !self.done() {
+            let Ok(Some(sample)) = sub.recv_timeout(WAKE_BOUND) else {
+                continue;
+            };
+            let bytes = sample.payload().to_bytes();
+            self.deliver(&bytes, &ports, &mut inbox);
+        }
+        Ok(())
+    }
+
+    /// One batch of frames into the robots' services.
+    fn deliver(&self, bytes: &[u8], ports: &BTreeMap<u32, FramePort>, inbox: &mut Inbox) {
+        let Ok(batch) = open_batch(&self.key, DOWN, bytes, inbox.max) else {
+            return self.count_invalid(1);
+        };
+        if inbox.last_seq.is_some_and(|s| batch.seq <= s) {
+            return self.count_invalid(1);
+        }
+        inbox.last_seq = Some(batch.seq);
+        // Owed before the robots see their frames: an answer may come at once.
+        if self.timing == Timing::Lockstep {
+            let mut owed = self.owed.lock().unwrap_or_else(|e| e.into_inner());
+            owed.tick = batch.tick;
+            owed.robots = batch
+                .entries()
+                .flatten()
+                .filter(|(id, b)| ports.contains_key(id) && !crate::hosts::batch::is_stop_frame(b))
+                .map(|(id, _)| id)
+                .collect();
+            owed.since = Some(Instant::now());
+        }
+        let mut groups = BTreeSet::new();
+        for entry in batch.entries() {
+            let Some((id, p)) = entry
+                .ok()
+                .and_then(|(id, b)| inbox.check(id, b, batch.tick, self.robots, ports).then_some(id))
+                .and_then(|id| Some((id, ports.get(&id)?)))
+            else {
+                self.count_invalid(1);
+                continue;
+            };
+            let sent = loan_frame(p).ok().and_then(|mut out| {
+                out.payload_mut().copy_valid_from(&inbox.scratch);
+                out.send().ok()
+            });
+            if sent.is_none() {
+                continue;
+            }
+            if self.timing == Timing::Async || inbox.scratch.is_stop() {
+                self.bell.ring_robot(id);
+            }
+            groups.insert(id / GROUP);
+        }
+        for g in groups {
+            self.bell.ring_group_of(g * GROUP);
+        }
+    }
+
+    /// The robots' `action/<id>` → one sealed batch a tick, on their posts to the doorbell.
+    fn actions_out(&self, ready: &mpsc::Sender<Result<()>>) -> Result<()> {
+        let node = robot_agent::port::node(&self.prefix, "host-actions")?;
+        let mut ports = BTreeMap::new();
+        for &id in &self.ids {
+            ports.insert(id, create_action_port(&node, id)?);
+        }
+        let publisher = self
+            .session
+            .declare_publisher(run_key(&self.run, UP))
+            .congestion_control(zenoh::qos::CongestionControl::Block)
+            .wait()
+            .map_err(|e| anyhow!("declaring the action publisher: {e}"))?;
+        let _ = ready.send(Ok(()));
+        let mut out = Outbox {
+            pending: Vec::new(),
+            seq: 0,
+            buf: Vec::with_capacity(4096),
+        };
+        let mut mail = Vec::new();
+        let bound = WAKE_BOUND.min(self.partial_after);
+        while !self.done() {
+            let seen = self.bell.medium_seq();
+            mail.clear();
+            self.bell.take_mail(|i| mail.push(i));
+            if mail.is_empty() {
+                self.bell.wait_medium(seen, bound);
+                self.bell.take_mail(|i| mail.push(i));
+            }
+            // After a quiet wait, look at everyone: a post may have been written wrong.
+            let which: Vec<u32> = if mail.is_empty() {
+                self.ids.clone()
+            } else {
+                std::mem::take(&mut mail)
+            };
+            for id in which {
+                let Some(sub) = ports.get(&id) else { continue };
+                while let Ok(Some(sample)) = sub.receive() {
+                    let a = *sample.payload();
+                    if a.validate(id, self.robots).is_err() {
+                        self.count_invalid(1);
+                        continue;
+                    }
+                    out.pending.push(a);
+                }
+            }
+            if self.flush_now(&out.pending) {
+                out.send(&publisher, &self.key)?;
+            }
+        }
+        Ok(())
+    }
+
+    /// Whether the actions held go out now: every robot owing the tick answered, or the
+    /// partial bound passed, or the run is async, or a hello is among them.
+    fn flush_now(&self, pending: &[shared::wire::Action]) -> bool {
+        if pending.is_empty() {
+            return false;
+        }
+        if self.timing == Timing::Async || pending.iter().any(|a| a.kind() == Some(ActionKind::Hello)) {
+            return true;
+        }
+        let mut owed = self.owed.lock().unwrap_or_else(|e| e.into_inner());
+        for a in pending {
+            if a.tick == owed.tick {
+                owed.robots.remove(&a.robot);
+            }
+        }
+        owed.robots.is_empty() || owed.since.is_some_and(|t| t.elapsed() >= self.partial_after)
+    }
+}
+
+type FramePort = iceoryx2::port::publisher::Publisher<shared::ipc::Service, Frame, ()>;
+
+/// What the frame loop remembers between batches.
+struct Inbox {
+    scratch: Box<Frame>,
+    last_seq: Option<u64>,
+    last_tick: BTreeMap<u32, u64>,
+    max: usize,
+}
+
+impl Inbox {
+    /// Whether `bytes` is robot `id`'s frame, one of ours for `tick` past its last (then
+    /// it is in `scratch`).
+    fn check(
+        &mut self,
+        id: u32,
+        bytes: &[u8],
+        tick: u64,
+        robots: u32,
+        ports: &BTreeMap<u32, FramePort>,
+    ) -> bool {
+        let ok = ports.contains_key(&id)
+            && decode_frame(bytes, &mut self.scratch).is_ok()
+            && self.scratch.validate(id, robots).is_ok();
+        if !ok {
+            return false;
+        }
+        if !self.scratch.is_stop() {
+            let fresh =
+                self.scratch.tick == tick && self.last_tick.get(&id).is_none_or(|&t| tick > t);
+            if !fresh {
+                return false;
+            }
+            self.last_tick.insert(id, tick);
+        }
+        true
+    }
+}
+
+/// The actions held for the next batch.
+struct Outbox {
+    pending: Vec<shared::wire::Action>,
+    seq: u64,
+    buf: Vec<u8>,
+}
+
+impl Outbox {
+    fn send(&mut self, publisher: &zenoh::pubsub::Publisher<'_>, key: &RunKey) -> Result<()> {
+        let tick = self.pending.iter().map(|a| a.tick).max().unwrap_or(0);
+        let mut w = BatchWriter::new(std::mem::take(&mut self.buf), self.seq, tick);
+        for a in self.pending.drain(..) {
+            w.push(a.robot, |b| encode_action(&a, b));
+        }
+        self.seq += 1;
+        let bytes = w.seal(key, UP);
+        publisher
+            .put(bytes)
+            .wait()
+            .map_err(|e| anyhow!("sending actions: {e}"))?;
+        Ok(())
+    }
+}

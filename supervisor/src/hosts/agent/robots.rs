@@ -1,0 +1,294 @@
+//! The run a host agent serves: its robot processes, its relay, and the deaths it reports.
+
+use super::relay::Relay;
+use crate::hosts::batch::{BatchWriter, CONTROLLER_ERROR, DEAD, DIED, MAX_TRACEBACK};
+use crate::hosts::protocol::{own_cpu_seconds, run_key, Challenge, Reply, RunKey, Start};
+use anyhow::{anyhow, Context, Result};
+use iceoryx2::prelude::*;
+use robot_agent::process::{traceback_path, CONTROLLER_ERROR_EXIT};
+use shared::clock::RobotTiming;
+use shared::controller_config::ControllerConfig;
+use shared::doorbell::Doorbell;
+use shared::ipc;
+use shared::scenario::Scenario;
+use std::collections::BTreeMap;
+use std::os::unix::process::CommandExt;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+use zenoh::Wait;
+
+/// One robot process of the run.
+struct Robot {
+    child: Child,
+    reported: bool,
+}
+
+/// Ends `child` (resumed first, so a paused one can act on SIGTERM) within `grace`.
+fn stop_child(child: &mut Child, grace: Duration) {
+    use nix::sys::signal::{kill, Signal};
+    let pid = nix::unistd::Pid::from_raw(child.id() as i32);
+    if matches!(child.try_wait(), Ok(None)) {
+        let _ = kill(pid, Signal::SIGTERM);
+        let _ = kill(pid, Signal::SIGCONT);
+    }
+    let t0 = Instant::now();
+    while matches!(child.try_wait(), Ok(None)) && t0.elapsed() < grace {
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    if matches!(child.try_wait(), Ok(None)) {
+        let _ = child.kill();
+    }
+    let _ = child.wait();
+}
+
+/// The run this host serves.
+pub struct HostRun {
+    /// Its id.
+    pub run: String,
+    /// The challenge it was started with.
+    pub challenge: Challenge,
+    /// The number of the last order obeyed.
+    pub seq: u64,
+    /// The agent's CPU time when it started, s.
+    pub cpu_at_start: f64,
+    /// The relay (and its count of invalid messages).
+    pub relay: Relay,
+    /// Set when the supervisor's side is gone.
+    pub medium_lost: Arc<AtomicBool>,
+    scenario: Scenario,
+    robot_bin: PathBuf,
+    logs: PathBuf,
+    robots: BTreeMap<u32, Robot>,
+    retired: Vec<Child>,
+    dead_seq: u64,
+    threads: Vec<std::thread::JoinHandle<()>>,
+    _token: zenoh::liveliness::LivelinessToken,
+    _medium_watch: zenoh::pubsub::Subscriber<()>,
+    _lock: radio_medium::cleanup::RunLock,
+}
+
+impl HostRun {
+    /// Starts run `run` (its challenge and key) as `start` and its checked `plan` say.
+    pub fn start(
+        session: &zenoh::Session,
+        robot_bin: &Path,
+        (run, challenge, key): (&str, Challenge, RunKey),
+        start: &Start,
+        (scenario, timing): (Scenario, RobotTiming),
+    ) -> Result<Self> {
+        let python = robot_bin.with_file_name(robot_agent::PYTHON_BINARY);
+        if scenario.has_python() && !python.is_file() {
+            anyhow::bail!(
+                "no {} next to this executable: it runs the scenario's Python controllers",
+                python.display()
+            );
+        }
+        radio_medium::cleanup::sweep_stale_runs();
+        let prefix = ipc::run_prefix(std::process::id(), rand::random::<u32>());
+        let lock = radio_medium::cleanup::RunLock::create(&prefix)
+            .with_context(|| format!("creating the run's owner lock for {prefix}"))?;
+        let bell = Arc::new(Doorbell::create(&prefix, scenario.robots)?);
+        bell.expect(0);
+        let relay = Relay::new(
+            session.clone(),
+            run,
+            key,
+            &prefix,
+            &start.ids,
+            scenario.robots,
+            bell,
+            timing.timing,
+            Duration::from_millis(scenario.deadline_ms),
+        );
+        let medium_lost = Arc::new(AtomicBool::new(false));
+        let lost = Arc::clone(&medium_lost);
+        let medium_watch = session
+            .liveliness()
+            .declare_subscriber(run_key(run, "medium"))
+            .callback(move |s| {
+                if s.kind() == zenoh::sample::SampleKind::Delete {
+                    lost.store(true, Ordering::Relaxed);
+                }
+            })
+            .wait()
+            .map_err(|e| anyhow!("watching the supervisor's side: {e}"))?;
+        let token = session
+            .liveliness()
+            .declare_token(run_key(run, "host"))
+            .wait()
+            .map_err(|e| anyhow!("declaring this host's presence: {e}"))?;
+        let logs = std::env::temp_dir().join(format!("{prefix}logs"));
+        let mut r = Self {
+            run: run.into(),
+            challenge,
+            seq: 0,
+            cpu_at_start: own_cpu_seconds(),
+            threads: relay.spawn(timing.to_attribute())?,
+            relay,
+            medium_lost,
+            scenario,
+            robot_bin: robot_bin.to_path_buf(),
+            logs,
+            robots: BTreeMap::new(),
+            retired: vec![],
+            dead_seq: 0,
+            _token: token,
+            _medium_watch: medium_watch,
+            _lock: lock,
+        };
+        for &id in &start.ids {
+            let child = r.spawn(id)?;
+            r.robots.insert(
+                id,
+                Robot {
+                    child,
+                    reported: false,
+                },
+            );
+        }
+        Ok(r)
+    }
+
+    fn spawn(&self, id: u32) -> Result<Child> {
+        let cfg = ControllerConfig::for_robot(&self.scenario, id);
+        // As the supervisor does: only a Python robot pays for libpython.
+        let bin = match cfg.algorithm {
+            shared::scenario::Algorithm::Python(_) => {
+                self.robot_bin.with_file_name(robot_agent::PYTHON_BINARY)
+            }
+            _ => self.robot_bin.clone(),
+        };
+        let cfg = serde_json::to_string(&cfg)?;
+        let mut c = Command::new(&bin);
+        c.arg("--prefix")
+            .arg(&self.relay.prefix)
+            .arg("--parent-pid")
+            .arg(std::process::id().to_string())
+            .arg("--config")
+            .arg(cfg)
+            .arg("--log-dir")
+            .arg(&self.logs)
+            .stdin(Stdio::null())
+            .process_group(0);
+        c.spawn().with_context(|| format!("starting robot {id}"))
+    }
+
+    /// Sends `sig` to robot `id`.
+    pub fn signal(&mut self, id: u32, sig: nix::sys::signal::Signal) -> Reply {
+        match self.robots.get_mut(&id) {
+            Some(r) => {
+                if matches!(r.child.try_wait(), Ok(None)) {
+                    let _ = nix::sys::signal::kill(
+                        nix::unistd::Pid::from_raw(r.child.id() as i32),
+                        sig,
+                    );
+                }
+                Reply::Ok
+            }
+            None => self.not_here(id),
+        }
+    }
+
+    fn not_here(&self, id: u32) -> Reply {
+        self.relay.invalid.fetch_add(1, Ordering::Relaxed);
+        Reply::Refused(format!("robot {id} is not on this host"))
+    }
+
+    /// Replaces robot `id` by a fresh process.
+    pub fn respawn(&mut self, id: u32) -> Reply {
+        let Some(old) = self.robots.remove(&id) else {
+            return self.not_here(id);
+        };
+        let mut child = old.child;
+        let _ = child.kill();
+        let _ = child.wait();
+        remove_dead_nodes(&self.relay.prefix);
+        match self.spawn(id) {
+            Ok(c) => {
+                self.robots.insert(
+                    id,
+                    Robot {
+                        child: c,
+                        reported: false,
+                    },
+                );
+                Reply::Ok
+            }
+            Err(e) => {
+                self.retired.push(child);
+                Reply::Refused(format!("{e:#}"))
+            }
+        }
+    }
+
+    /// Reaps exited robots and says so on `…/dead`, with the traceback of a controller
+    /// that raised.
+    pub fn reap_and_report(&mut self) {
+        let mut dead = vec![];
+        for (id, r) in self.robots.iter_mut() {
+            if r.reported {
+                continue;
+            }
+            if let Ok(Some(st)) = r.child.try_wait() {
+                r.reported = true;
+                dead.push((*id, st.code() == Some(i32::from(CONTROLLER_ERROR_EXIT))));
+            }
+        }
+        for (id, failed) in dead {
+            self.report_death(id, failed);
+        }
+    }
+
+    fn report_death(&mut self, id: u32, failed: bool) {
+        let traceback = if failed { read_traceback(&self.logs, id) } else { vec![] };
+        let mut w = BatchWriter::new(vec![], self.dead_seq, 0);
+        w.push(id, |b| {
+            b.push(if failed { CONTROLLER_ERROR } else { DIED });
+            b.extend_from_slice(&traceback);
+        });
+        self.dead_seq += 1;
+        let _ = self
+            .relay
+            .session
+            .put(run_key(&self.run, DEAD), w.seal(&self.relay.key, DEAD))
+            .wait();
+    }
+
+    /// Stops the relay and every robot, and removes the run's files.
+    pub fn end(mut self) {
+        self.relay.stop.store(true, Ordering::Relaxed);
+        for r in self.robots.values_mut() {
+            stop_child(&mut r.child, Duration::from_secs(2));
+        }
+        for c in self.retired.iter_mut() {
+            stop_child(c, Duration::from_millis(100));
+        }
+        for t in self.threads.drain(..) {
+            let _ = t.join();
+        }
+        radio_medium::cleanup::remove_run_files(&self.relay.prefix);
+        let _ = std::fs::remove_dir_all(&self.logs);
+    }
+}
+
+/// Robot `id`'s traceback, at most [`MAX_TRACEBACK`] bytes of it (its end).
+fn read_traceback(logs: &Path, id: u32) -> Vec<u8> {
+    let b = std::fs::read(traceback_path(logs, id)).unwrap_or_default();
+    b[b.len().saturating_sub(MAX_TRACEBACK)..].to_vec()
+}
+
+/// Removes the resources of this host's dead robot nodes (before a respawn).
+fn remove_dead_nodes(prefix: &str) {
+    let Ok(config) = ipc::config(prefix) else {
+        return;
+    };
+    let _ = Node::<ipc::Service>::list(&config, |state| {
+        if let NodeState::Dead(dead) = state {
+            let _ = dead.try_remove_stale_resources();
+        }
+        CallbackProgression::Continue
+    });
+}
