@@ -4,11 +4,8 @@
 use crate::common::{
     assert_nothing_left, csv_rows, eventually, poses_of_run, run, scratch, summary, Running,
 };
-use crate::netns::{secret, Machine};
+use crate::netns::{keys, Machine};
 use std::time::Duration;
-use zenoh::Wait;
-
-const SECRET: &str = "a-shared-secret-for-the-host-tests\n";
 
 fn out_of(dir: &std::path::Path, name: &str) -> std::path::PathBuf {
     dir.join(name)
@@ -17,14 +14,14 @@ fn out_of(dir: &std::path::Path, name: &str) -> std::path::PathBuf {
 #[test]
 fn forty_robots_split_twenty_and_twenty_give_the_poses_of_one_host_and_of_inproc() {
     let dir = scratch("hosts-lockstep");
-    let key = secret(&dir, "secret", SECRET);
+    let key = keys(&dir, &["b", "c"]);
     let mut b = Machine::new("b", &dir);
     b.start_agent(&key, None);
     for algorithm in ["improved", "alpha"] {
         let common = ["--robots", "40", "--steps", "60", "--algorithm", algorithm];
         let host = b.host_flag(20);
         let mut split: Vec<&str> = common.to_vec();
-        split.extend(["--host", &host, "--secret-file", key.to_str().unwrap()]);
+        split.extend(["--host", &host, "--keys", key.to_str().unwrap()]);
         let two = poses_of_run(
             &split,
             "iceoryx2",
@@ -56,156 +53,9 @@ fn forty_robots_split_twenty_and_twenty_give_the_poses_of_one_host_and_of_inproc
 }
 
 #[test]
-fn a_host_obeys_only_the_secret_and_a_valid_scenario_and_drops_garbage() {
-    let dir = scratch("hosts-security");
-    let key = secret(&dir, "secret", SECRET);
-    let wrong = secret(&dir, "wrong", "another-secret-of-enough-length\n");
-    let mut b = Machine::new("b", &dir);
-    b.start_agent(&key, None);
-    let host = b.host_flag(4);
-    let base = ["run", "--robots", "8", "--steps", "20", "--host", &host];
-
-    // Wrong secret: refused and logged on the host, nothing started there.
-    let out = out_of(&dir, "wrong-run");
-    let mut a = base.to_vec();
-    a.extend([
-        "--secret-file",
-        wrong.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-    ]);
-    let o = run(&a);
-    assert_eq!(o.status.code(), Some(1));
-    let s = summary(&out);
-    assert_eq!(s["reason"], "error");
-    assert!(
-        s["detail"]
-            .as_str()
-            .unwrap()
-            .contains("refused the run: wrong secret"),
-        "{}",
-        s["detail"]
-    );
-    assert!(b.log_text().contains("order refused: wrong secret"));
-    assert!(!b.log_text().contains("started robots"));
-    assert!(b.robots().is_empty());
-
-    // No secret, or one others may read: bad input, nothing started anywhere.
-    let o = run(&base);
-    assert_eq!(o.status.code(), Some(2));
-    assert!(String::from_utf8_lossy(&o.stderr).contains("secret_file"));
-    let open = dir.join("open");
-    std::fs::write(&open, SECRET).unwrap();
-    let mut a = base.to_vec();
-    a.extend(["--secret-file", open.to_str().unwrap()]);
-    let o = run(&a);
-    assert_eq!(o.status.code(), Some(2));
-    assert!(String::from_utf8_lossy(&o.stderr).contains("--secret-file"));
-    // An agent without a secret does not start.
-    let o = crate::common::supervisor().args(["host"]).output().unwrap();
-    assert_eq!(o.status.code(), Some(2));
-    assert!(String::from_utf8_lossy(&o.stderr).contains("--secret-file"));
-
-    // Straight to the agent: garbage, a replay-free order with the right secret but an
-    // out-of-range scenario, and a robot id outside the run.
-    use supervisor::hosts::bridge::ask;
-    use supervisor::hosts::protocol::{decode_reply, host_key, seal, Order, Reply, Secret, Start};
-    let session = supervisor::hosts::net::connect(&b.endpoint()).expect("reaching the host");
-    let good = Secret::read(&key, "secret").unwrap();
-    let order = host_key("b", "order");
-    let reply = decode_reply(&ask(&session, &order, vec![0xff; 300]).unwrap()).unwrap();
-    assert!(matches!(reply, Reply::Refused(ref w) if w.contains("not a sealed order")));
-    let timing = r#"{"timing":"lockstep","clock":{"epoch_ns":0,"time_scale":1.0},"control_hz":1.0,"jitter":0.0,"drift_ppm":0.0}"#;
-    let mut bad = serde_json::to_value(shared::scenario::Scenario::default()).unwrap();
-    bad["robots"] = 0.into();
-    for (scenario, ids, what) in [
-        (bad.to_string(), vec![0], "robots"),
-        (
-            serde_json::to_string(&shared::scenario::Scenario::default()).unwrap(),
-            vec![3, 25],
-            "outside the run",
-        ),
-    ] {
-        let challenge = ask(&session, &host_key("b", "challenge"), vec![]).unwrap();
-        let c = u64::from_le_bytes(challenge.try_into().unwrap());
-        let start = Order::Start(Start {
-            run: "probe".into(),
-            scenario,
-            ids,
-            timing: timing.into(),
-            clock_offset_ns: 0,
-        });
-        let reply = decode_reply(&ask(&session, &order, seal(&good, "b", c, &start)).unwrap());
-        assert!(
-            matches!(reply, Some(Reply::Refused(ref w)) if w.contains(what)),
-            "{reply:?}"
-        );
-    }
-    assert!(!b.log_text().contains("started robots"));
-    assert!(b.robots().is_empty());
-
-    // Random bytes on a running run's keys: dropped and counted; the run completes.
-    let out = out_of(&dir, "garbage");
-    let host = b.host_flag(4);
-    let mut r = Running::start(&[
-        "run",
-        "--robots",
-        "8",
-        "--steps",
-        "400",
-        "--tick-period-ms",
-        "5",
-        "--host",
-        &host,
-        "--secret-file",
-        key.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-    ]);
-    eventually("the host runs its robots", Duration::from_secs(30), || {
-        b.log_text().contains("started robots")
-    });
-    let run_id = b
-        .log_text()
-        .lines()
-        .find_map(|l| {
-            l.split("run ")
-                .nth(1)?
-                .split(':')
-                .next()
-                .map(str::to_string)
-        })
-        .expect("the run's id in the host's log");
-    for key in ["f/4", "f/5", "a/4", "a/6", "dead/99", "f/77"] {
-        for n in [0usize, 3, 64, 5000] {
-            let bytes: Vec<u8> = (0..n).map(|i| (i * 37 + 11) as u8).collect();
-            session
-                .put(format!("swarm/run/{run_id}/{key}"), bytes)
-                .wait()
-                .unwrap();
-        }
-    }
-    let st = r.wait();
-    assert!(st.success(), "{st}");
-    let s = summary(&out);
-    assert_eq!(s["reason"], "completed");
-    let h = &s["hosts"][0];
-    let (on_host, on_bridge) = (
-        h["invalid_messages_host"].as_u64().unwrap(),
-        h["invalid_messages_bridge"].as_u64().unwrap(),
-    );
-    // 12 frames on the host's keys; 8 actions and 4 deaths on the bridge's.
-    assert_eq!(on_host, 12, "{h}");
-    assert_eq!(on_bridge, 12, "{h}");
-    assert_nothing_left(r.pid());
-    b.assert_nothing_left();
-    let _ = session.close().wait();
-}
-
-#[test]
 fn remote_deaths_are_detected_and_a_lost_host_loses_only_its_robots() {
     let dir = scratch("hosts-faults");
-    let key = secret(&dir, "secret", SECRET);
+    let key = keys(&dir, &["b", "c"]);
     let mut b = Machine::new("b", &dir);
     let mut c = Machine::new("c", &dir);
     b.start_agent(&key, None);
@@ -228,7 +78,7 @@ fn remote_deaths_are_detected_and_a_lost_host_loses_only_its_robots() {
         &hc,
         "--kill",
         "9@5",
-        "--secret-file",
+        "--keys",
         key.to_str().unwrap(),
         "--out",
         out.to_str().unwrap(),
@@ -297,7 +147,7 @@ fn remote_deaths_are_detected_and_a_lost_host_loses_only_its_robots() {
         "3000",
         "--host",
         &hb,
-        "--secret-file",
+        "--keys",
         key.to_str().unwrap(),
         "--out",
         out2.to_str().unwrap(),
@@ -337,7 +187,7 @@ fn remote_deaths_are_detected_and_a_lost_host_loses_only_its_robots() {
         &hb,
         "--host",
         &hc,
-        "--secret-file",
+        "--keys",
         key.to_str().unwrap(),
         "--out",
         out3.to_str().unwrap(),
@@ -374,7 +224,7 @@ fn median_of(dir: &std::path::Path, column: &str) -> f64 {
 #[test]
 fn async_over_a_delayed_link_measures_the_delay_and_the_hosts_clock_offset() {
     let dir = scratch("hosts-async");
-    let key = secret(&dir, "secret", SECRET);
+    let key = keys(&dir, &["b", "c"]);
     // Two hosts whose clocks are 5 s ahead of ours, each reached through a relay on its
     // link: b's adds nothing, c's delays what c sends by 20 ms ± 1 ms (2 ms, measured alone,
     // rose the median by 1.87 ms, but under a loaded 2-vCPU CI machine the noise of
@@ -407,7 +257,7 @@ fn async_over_a_delayed_link_measures_the_delay_and_the_hosts_clock_offset() {
             "500",
             "--host",
             host,
-            "--secret-file",
+            "--keys",
             key.to_str().unwrap(),
             "--out",
             out.to_str().unwrap(),
@@ -457,7 +307,7 @@ fn async_over_a_delayed_link_measures_the_delay_and_the_hosts_clock_offset() {
 #[test]
 fn remote_robots_obey_pause_resume_kill_and_respawn_orders() {
     let dir = scratch("hosts-orders");
-    let key = secret(&dir, "secret", SECRET);
+    let key = keys(&dir, &["b", "c"]);
     let mut b = Machine::new("b", &dir);
     b.start_agent(&key, None);
     let host = b.host_flag(4);
@@ -479,7 +329,7 @@ fn remote_robots_obey_pause_resume_kill_and_respawn_orders() {
         "10",
         "--host",
         &host,
-        "--secret-file",
+        "--keys",
         key.to_str().unwrap(),
         "--record",
         dir.join("orders.swarm").to_str().unwrap(),
@@ -541,7 +391,7 @@ fn remote_robots_obey_pause_resume_kill_and_respawn_orders() {
         "10",
         "--host",
         &host,
-        "--secret-file",
+        "--keys",
         key.to_str().unwrap(),
         "--out",
         out.to_str().unwrap(),

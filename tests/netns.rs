@@ -1,8 +1,10 @@
 //! Machines made on one: a network namespace per remote host, joined to this one by a
-//! veth pair with addresses of our own (10.213.N.1 here, 10.213.N.2 there), and a mount
-//! namespace with a private tmpfs on `/dev/shm`, so no shared-memory path crosses hosts.
-//! Everything made is deleted on drop, a panic included. Needs root (as CI has); without
-//! it the test fails, loudly.
+//! veth pair with addresses of our own (10.X.Y.1 here, 10.X.Y.2 there, a /24 no interface
+//! of this machine has, chosen from the process id so that test runs of several checkouts
+//! at once do not collide), and a mount namespace with a private tmpfs on `/dev/shm`, so
+//! no shared-memory path crosses hosts. Hosts are reached over TLS with the credentials of
+//! [`keys`]. Everything made is deleted on drop, a panic included. Needs root (as CI has);
+//! without it the test fails, loudly.
 
 use crate::common::{bin_dir, eventually};
 use std::path::{Path, PathBuf};
@@ -28,13 +30,54 @@ fn ip(args: &[&str]) {
     );
 }
 
-/// A secret file (mode 0600) in `dir`.
-pub fn secret(dir: &Path, name: &str, text: &str) -> PathBuf {
-    use std::os::unix::fs::PermissionsExt;
-    let p = dir.join(name);
-    std::fs::write(&p, text).unwrap();
-    std::fs::set_permissions(&p, std::fs::Permissions::from_mode(0o600)).unwrap();
-    p
+/// A keys folder for the supervisor and `hosts` in `dir` (`supervisor keys init`).
+pub fn keys(dir: &Path, hosts: &[&str]) -> PathBuf {
+    let k = dir.join("keys");
+    let o = crate::common::supervisor()
+        .args(["keys", "init"])
+        .arg(&k)
+        .args(["--hosts", &hosts.join(",")])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "keys init: {}", String::from_utf8_lossy(&o.stderr));
+    k
+}
+
+/// A /24 of 10.0.0.0/8 for machine `n` of this process that no interface here uses, and
+/// a lock that keeps other test processes from taking one until it is dropped (after our
+/// address is on the link, where their scan sees it).
+fn free_subnet(n: u32) -> ((u8, u8), std::fs::File) {
+    let lock = std::fs::OpenOptions::new()
+        .create(true)
+        .write(true)
+        .truncate(false)
+        .open("/tmp/swarm-netns.lock")
+        .unwrap();
+    flock_exclusive(&lock);
+    let out = Command::new("ip").args(["-o", "-4", "addr"]).output().unwrap();
+    let used = String::from_utf8_lossy(&out.stdout).to_string();
+    const SPAN: u32 = 200 * 256;
+    let start = std::process::id().wrapping_mul(64).wrapping_add(n) % SPAN;
+    for k in 0..SPAN {
+        let i = (start + k) % SPAN;
+        let (x, y) = (20 + (i / 256) as u8, (i % 256) as u8);
+        if !used.contains(&format!(" 10.{x}.{y}.")) {
+            return ((x, y), lock);
+        }
+    }
+    panic!("no free 10.x.y.0/24 for a test machine");
+}
+
+/// Waits for an exclusive `flock` on `f` (released when `f` closes).
+fn flock_exclusive(f: &std::fs::File) {
+    use std::os::fd::AsRawFd;
+    extern "C" {
+        fn flock(fd: i32, op: i32) -> i32;
+    }
+    const LOCK_EX: i32 = 2;
+    // SAFETY: flock(2) on a descriptor this function's caller owns and keeps open.
+    let r = unsafe { flock(f.as_raw_fd(), LOCK_EX) };
+    assert_eq!(r, 0, "flock /tmp/swarm-netns.lock");
 }
 
 /// One remote machine: a namespace, its link, and maybe its host agent.
@@ -61,11 +104,11 @@ impl Machine {
         let ns = format!("sw{pid}n{n}");
         let link = format!("sw{pid}v{n}");
         let peer = format!("sw{pid}p{n}");
-        let net = 100 + (pid % 100) + n; // below 256 for up to 55 machines a process
+        let ((x, y), lock) = free_subnet(n);
         let m = Self {
             ns: ns.clone(),
             link: link.clone(),
-            addr: format!("10.213.{net}.2"),
+            addr: format!("10.{x}.{y}.2"),
             name: name.into(),
             agent: None,
             log: dir.join(format!("host-{name}.log")),
@@ -73,25 +116,27 @@ impl Machine {
         ip(&["netns", "add", &ns]);
         ip(&["link", "add", &link, "type", "veth", "peer", "name", &peer]);
         ip(&["link", "set", &peer, "netns", &ns]);
-        ip(&["addr", "add", &format!("10.213.{net}.1/24"), "dev", &link]);
+        ip(&["addr", "add", &format!("10.{x}.{y}.1/24"), "dev", &link]);
         ip(&["link", "set", &link, "up"]);
         ip(&[
             "-n",
             &ns,
             "addr",
             "add",
-            &format!("10.213.{net}.2/24"),
+            &format!("10.{x}.{y}.2/24"),
             "dev",
             &peer,
         ]);
         ip(&["-n", &ns, "link", "set", &peer, "up"]);
         ip(&["-n", &ns, "link", "set", "lo", "up"]);
+        // Our address is on the link now: the next machine's scan sees it.
+        drop(lock);
         m
     }
 
-    /// `tcp/ADDRESS:PORT` of its agent.
+    /// `tls/ADDRESS:PORT` of its agent.
     pub fn endpoint(&self) -> String {
-        format!("tcp/{}:{PORT}", self.addr)
+        format!("tls/{}:{PORT}", self.addr)
     }
 
     /// `NAME=ENDPOINT:SHARE` for `--host`.
@@ -102,14 +147,14 @@ impl Machine {
     /// Starts `supervisor host` inside, with a private `/dev/shm`, and with a clock
     /// `clock_ahead_s` seconds ahead of ours when given (a time namespace: the agent and
     /// its robots all read the moved `CLOCK_MONOTONIC`). Waits until it listens.
-    pub fn start_agent(&mut self, secret: &Path, clock_ahead_s: Option<u32>) {
+    pub fn start_agent(&mut self, keys: &Path, clock_ahead_s: Option<u32>) {
         let exe = bin_dir().join("supervisor");
         let script = format!(
-            "mount -t tmpfs tmpfs /dev/shm && exec '{}' host --listen tcp/{}:{PORT} --name {} --secret-file '{}'",
+            "mount -t tmpfs tmpfs /dev/shm && exec '{}' host --listen tls/{}:{PORT} --name {} --keys '{}'",
             exe.display(),
             self.addr,
             self.name,
-            secret.display()
+            keys.display()
         );
         let log = std::fs::OpenOptions::new()
             .create(true)

@@ -7,6 +7,7 @@ mod common;
 mod faults;
 mod hostile;
 mod hosts;
+mod hosts_security;
 mod isolation;
 mod lockstep;
 mod netns;

@@ -173,6 +173,7 @@ pub fn execute_with(
         invalid_samples: InvalidCounts {
             action: rec.invalid_actions,
             snapshot: stats.invalid_snapshots,
+            network: InvalidCounts::network_of(&stats.hosts),
         },
         scenario: s.clone(),
         hosts: std::mem::take(&mut stats.hosts),
@@ -213,10 +214,20 @@ pub fn execute_with(
 /// One line per fact, for the terminal.
 pub fn describe(o: &RunOutcome) -> String {
     let s = &o.summary;
+    // A run that never ticked has no swarm to describe: what stopped it, and where.
+    if s.ticks_recorded == 0 && s.reason == "error" {
+        return format!(
+            "{} robots, {} steps: did not start: {}\n  details in {}",
+            s.robots,
+            s.steps,
+            s.detail.as_deref().unwrap_or("an error"),
+            o.dir.display()
+        );
+    }
     let f = s.r#final.unwrap_or_default();
     let mut out = format!(
         "{} robots, {} steps, {} over {}{}, seed {}: {}\n  final tick {}: alive {}, connected {}, sub-swarms {}, distance {:.3}\n  {:.0} ticks/s over {:.2} s wall; {} deadline misses; {} invalid samples\n  results in {}",
-        s.robots, s.steps, s.algorithm, s.transport, if s.scenario.timing == shared::scenario::Timing::Async { " (async)" } else { "" }, s.seed, s.reason, f.tick, f.alive, f.connected, f.subswarms, f.distance, s.ticks_per_second, s.wall_seconds, s.deadline_misses, s.invalid_samples.action + s.invalid_samples.snapshot, o.dir.display()
+        s.robots, s.steps, s.algorithm, s.transport, if s.scenario.timing == shared::scenario::Timing::Async { " (async)" } else { "" }, s.seed, s.reason, f.tick, f.alive, f.connected, f.subswarms, f.distance, s.ticks_per_second, s.wall_seconds, s.deadline_misses, s.invalid_samples.action + s.invalid_samples.snapshot + s.invalid_samples.network.unwrap_or(0), o.dir.display()
     );
     if let Some(d) = &s.detail {
         out.push_str(&format!("\n  {d}"));

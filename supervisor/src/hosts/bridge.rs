@@ -188,6 +188,8 @@ pub fn run() -> Result<()> {
         offset_ns: AtomicU64::new(0),
         relayed: AtomicU64::new(0),
         sent_tick: AtomicU64::new(0),
+        sent_batches: AtomicU64::new(0),
+        received_batches: AtomicU64::new(0),
     });
     // The frames side first: it learns the run's timing from the medium's services.
     let (timing_tx, timing_rx) = mpsc::channel();
@@ -234,11 +236,14 @@ pub fn run() -> Result<()> {
     let _ = st.actions.join();
     drop(host_watch);
     link.stand_ins.lock().unwrap_or_else(|e| e.into_inner()).close();
+    let n = |a: &AtomicU64| a.load(Ordering::Relaxed);
     say(&format!(
-        "ended {host_invalid} {} {host_cpu} {} {}",
-        link.invalid.load(Ordering::Relaxed),
+        "ended {host_invalid} {} {host_cpu} {} {} {} {}",
+        n(&link.invalid),
         own_cpu_seconds(),
-        link.relayed.load(Ordering::Relaxed)
+        n(&link.relayed),
+        n(&link.sent_batches),
+        n(&link.received_batches),
     ));
     let _ = st.session.close().wait();
     Ok(())

@@ -171,12 +171,14 @@ impl Remote {
                 .split_whitespace()
                 .filter_map(|x| x.parse().ok())
                 .collect();
-            if let [h, b, host_cpu, bridge_cpu, frames] = v[..] {
+            if let [h, b, host_cpu, bridge_cpu, frames, sent, received] = v[..] {
                 self.report.invalid_messages_host = h as u64;
                 self.report.invalid_messages_bridge = b as u64;
                 self.report.host_cpu_seconds = host_cpu;
                 self.report.bridge_cpu_seconds = bridge_cpu;
                 self.report.frames_relayed = frames as u64;
+                self.report.messages_to_host = sent as u64;
+                self.report.messages_from_host = received as u64;
             }
         }
     }

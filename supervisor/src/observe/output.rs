@@ -191,6 +191,12 @@ pub struct HostReport {
     pub invalid_messages_bridge: u64,
     /// Frames the bridge relayed to the host.
     pub frames_relayed: u64,
+    /// Messages of frames the bridge sent the host (one a tick).
+    #[serde(default)]
+    pub messages_to_host: u64,
+    /// Messages of actions the bridge took from the host (one a tick).
+    #[serde(default)]
+    pub messages_from_host: u64,
     /// CPU time of the bridge process (this machine), s.
     pub bridge_cpu_seconds: f64,
     /// CPU time of the host agent during the run (not its robots'), s.
@@ -244,6 +250,22 @@ pub struct InvalidCounts {
     pub action: u64,
     /// Snapshots dropped by the supervisor.
     pub snapshot: u64,
+    /// Messages from the network dropped by the hosts' agents and bridges (forged,
+    /// replayed, of another run or robot, malformed); omitted without hosts.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub network: Option<u64>,
+}
+
+impl InvalidCounts {
+    /// What the hosts of a run dropped, all sides together (`None` without hosts).
+    pub fn network_of(hosts: &[HostReport]) -> Option<u64> {
+        (!hosts.is_empty()).then(|| {
+            hosts
+                .iter()
+                .map(|h| h.invalid_messages_host + h.invalid_messages_bridge)
+                .sum()
+        })
+    }
 }
 
 impl Summary {

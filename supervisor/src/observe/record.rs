@@ -558,6 +558,7 @@ pub(crate) mod tests {
             invalid_samples: InvalidCounts {
                 action: 0,
                 snapshot: 3,
+                network: None,
             },
             events: Default::default(),
             detection: None,

@@ -289,7 +289,7 @@ pub fn replay(file: &Path, out: Option<&Path>, partial: bool) -> Result<Replayed
         .as_ref()
         .and_then(|v| v.get("cpu")?.as_u64())
         .map(|c| c as usize);
-    let hosts = live
+    let hosts: Vec<crate::observe::output::HostReport> = live
         .as_ref()
         .and_then(|v| serde_json::from_value(v.get("hosts")?.clone()).ok())
         .unwrap_or_default();
@@ -313,6 +313,7 @@ pub fn replay(file: &Path, out: Option<&Path>, partial: bool) -> Result<Replayed
         invalid_samples: InvalidCounts {
             action: rec.invalid_actions,
             snapshot,
+            network: InvalidCounts::network_of(&hosts),
         },
         scenario: s.clone(),
         hosts,

@@ -45,6 +45,10 @@ pub struct Link {
     pub relayed: AtomicU64,
     /// The newest tick whose frames went to the host.
     pub sent_tick: AtomicU64,
+    /// Messages of frames sent.
+    pub sent_batches: AtomicU64,
+    /// Messages of actions taken.
+    pub received_batches: AtomicU64,
     /// The stand-ins.
     pub stand_ins: Mutex<StandIns>,
 }
@@ -112,7 +116,9 @@ pub fn frames_out(
                 out.add(link, &f)?;
             }
         }
-        out.flush()?;
+        if out.flush()? {
+            link.sent_batches.fetch_add(1, Ordering::Relaxed);
+        }
         link.bell.wait_group(watch, seen, bound);
     }
     Ok(())
@@ -133,6 +139,7 @@ impl Downlink<'_> {
         let tick = if f.is_stop() { link.sent_tick.load(Ordering::Relaxed) } else { f.tick };
         if !f.is_stop() && self.batch.is_some() && link.sent_tick.load(Ordering::Relaxed) != tick {
             self.flush()?;
+            link.sent_batches.fetch_add(1, Ordering::Relaxed);
         }
         if !f.is_stop() {
             link.sent_tick.store(tick, Ordering::Relaxed);
@@ -145,17 +152,18 @@ impl Downlink<'_> {
         Ok(())
     }
 
-    /// Sends the batch gathered, if any: one message.
-    fn flush(&mut self) -> Result<()> {
+    /// Sends the batch gathered, if any, as one message; true when one went.
+    fn flush(&mut self) -> Result<bool> {
         let Some(w) = self.batch.take() else {
-            return Ok(());
+            return Ok(false);
         };
         self.seq += 1;
         let bytes = w.seal(&self.key, DOWN);
         self.publisher
             .put(bytes)
             .wait()
-            .map_err(|e| anyhow!("sending frames: {e}"))
+            .map_err(|e| anyhow!("sending frames: {e}"))?;
+        Ok(true)
     }
 }
 
@@ -195,6 +203,7 @@ pub fn actions_in(
             continue;
         }
         last_seq = Some(batch.seq);
+        link.received_batches.fetch_add(1, Ordering::Relaxed);
         for entry in batch.entries() {
             let checked = entry.ok().and_then(|(id, b)| {
                 let a = decode_action(b).ok()?;
