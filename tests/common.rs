@@ -28,6 +28,14 @@ pub fn bin_dir() -> &'static Path {
         if release {
             c.arg("--release");
         }
+        // What `cargo test` sets for this crate would differ from a build in a shell and
+        // make build scripts that watch it (ring's) rebuild everything after them.
+        for (k, _) in std::env::vars_os() {
+            let k = k.to_string_lossy().to_string();
+            if k.starts_with("CARGO_PKG_") || k.starts_with("CARGO_MANIFEST_") || k == "CARGO_CRATE_NAME" || k == "CARGO_PRIMARY_PACKAGE" {
+                c.env_remove(k);
+            }
+        }
         let st = c.status().expect("running cargo build");
         assert!(st.success(), "building the binaries failed");
         let target = std::env::var_os("CARGO_TARGET_DIR")

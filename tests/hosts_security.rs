@@ -308,7 +308,7 @@ struct Recorded {
 /// Run A driven through the real host with the bridge's own calls: start robots 4..8,
 /// kill robot 5, end; every order's bytes kept.
 fn record_a_run(session: &zenoh::Session, creds: &Credentials) -> Recorded {
-    let requester: Nonce = std::array::from_fn(|i| (std::process::id() as u8).wrapping_add(i as u8 * 31));
+    let requester: Nonce = std::array::from_fn(|i| (std::process::id() as u8).wrapping_add((i as u8).wrapping_mul(31)));
     let c = ask(session, &host_key("b", "challenge"), requester.to_vec()).unwrap();
     let c = open_challenge(&creds.seal, "b", &requester, &c).expect("a sealed challenge");
     let seal = RunSeal::new(&creds.seal, "b", "recorded-run", requester, c);

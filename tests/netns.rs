@@ -302,7 +302,7 @@ impl Drop for Machine {
 /// `delay_us` ± `jitter_us` (uniform, order kept) late the other way (what the target
 /// sends). A real delay in the link's path: this test kernel has no `sch_netem`.
 pub struct DelayRelay {
-    /// `tcp/127.0.0.1:PORT` to connect to instead of the target.
+    /// `tls/127.0.0.1:PORT` to connect to instead of the target.
     pub endpoint: String,
     stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
     /// How long each delayed chunk was really held, µs.
@@ -319,7 +319,7 @@ impl DelayRelay {
         use std::time::Instant;
         let listener = TcpListener::bind("127.0.0.1:0").unwrap();
         listener.set_nonblocking(true).unwrap();
-        let endpoint = format!("tcp/{}", listener.local_addr().unwrap());
+        let endpoint = format!("tls/{}", listener.local_addr().unwrap());
         let stop = Arc::new(AtomicBool::new(false));
         let held = Arc::new(std::sync::Mutex::new(Vec::new()));
         let (target, halt, record) = (target.to_string(), Arc::clone(&stop), Arc::clone(&held));

@@ -1,10 +1,11 @@
 //! Part 8: robots on another machine. A network namespace with its own `/dev/shm` stands
 //! for the second host (veth link, no added delay), its `supervisor host` reached over
-//! Zenoh TCP. Side by side in one run: lockstep ticks/s of N robots on one host and of
-//! N/2 + N/2 split over the two; the CPU the bridge and the host agent spend per relayed
-//! frame; and one payload's round trip bench → echo in the namespace → bench over Zenoh
-//! TCP at 64 B, 4 KiB and a full frame (as the bridge encodes it), next to part 5's
-//! iceoryx2 + doorbell round trip of the same size when part 4 ran.
+//! Zenoh TLS with the credentials of `supervisor keys init`. Side by side in one run:
+//! lockstep ticks/s of N robots on one host and of N/2 + N/2 split over the two; the CPU
+//! the bridge and the host agent spend per relayed frame; and one payload's round trip
+//! bench → echo in the namespace → bench over Zenoh TLS at 64 B, 4 KiB and a full frame
+//! (as the bridge encodes it), next to part 5's iceoryx2 + doorbell round trip of the same
+//! size when part 4 ran.
 
 use super::common::{stop_child, wait_timeout, CHILD_ENV};
 use super::leftovers;
@@ -18,7 +19,6 @@ use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 use zenoh::Wait;
 
-const SECRET: &str = "the-bench-secret-of-part-seven\n";
 const PORT: u16 = 7447;
 const ECHO_PORT: u16 = 7448;
 
@@ -29,6 +29,8 @@ pub struct HostRow {
     /// µs of CPU per relayed frame: bridge, host agent.
     pub bridge_us: Vec<f64>,
     pub agent_us: Vec<f64>,
+    /// Zenoh messages per tick, to the host and back.
+    pub per_tick: Vec<(f64, f64)>,
 }
 
 pub struct EchoRow {
@@ -67,17 +69,17 @@ impl Machine {
             format!("swb{pid}v"),
             format!("swb{pid}p"),
         );
-        let net = 200 + pid % 50;
+        let net = free_subnet()?;
         let m = Self {
             ns: ns.clone(),
             link: link.clone(),
-            addr: format!("10.214.{net}.2"),
+            addr: format!("10.{net}.2"),
             agent: None,
         };
         ip(&["netns", "add", &ns])?;
         ip(&["link", "add", &link, "type", "veth", "peer", "name", &peer])?;
         ip(&["link", "set", &peer, "netns", &ns])?;
-        ip(&["addr", "add", &format!("10.214.{net}.1/24"), "dev", &link])?;
+        ip(&["addr", "add", &format!("10.{net}.1/24"), "dev", &link])?;
         ip(&["link", "set", &link, "up"])?;
         ip(&[
             "-n",
@@ -116,6 +118,19 @@ impl Machine {
     }
 }
 
+/// `X.Y` of a 10.X.Y.0/24 no interface here has, from this process's id (the tests take
+/// theirs from 10.20 to 10.219; this takes 10.230 and up).
+fn free_subnet() -> Result<String> {
+    let out = Command::new("ip").args(["-o", "-4", "addr"]).output()?;
+    let used = String::from_utf8_lossy(&out.stdout).to_string();
+    let start = std::process::id() % (20 * 256);
+    (0..20 * 256)
+        .map(|k| (start + k) % (20 * 256))
+        .map(|i| format!("{}.{}", 230 + i / 256, i % 256))
+        .find(|n| !used.contains(&format!(" 10.{n}.")))
+        .context("no free 10.x.y.0/24 for the host")
+}
+
 impl Drop for Machine {
     fn drop(&mut self) {
         if let Some(mut a) = self.agent.take() {
@@ -141,15 +156,15 @@ pub fn run(plan: &Plan, ctx: &Ctx, report: &mut Report) {
 
 fn measure(plan: &Plan, ctx: &Ctx, report: &mut Report) -> Result<()> {
     let mut m = Machine::new()?;
-    let secret = ctx.scratch.join("host-secret");
-    std::fs::write(&secret, SECRET)?;
-    std::fs::set_permissions(&secret, std::os::unix::fs::PermissionsExt::from_mode(0o600))?;
+    let keys = ctx.scratch.join("host-keys");
+    let _ = std::fs::remove_dir_all(&keys);
+    supervisor::hosts::keys::init(&keys, &["b".into()], 1)?;
     let log = ctx.scratch.join("host-agent.log");
     let mut c = m.command(&format!(
-        "'{}' host --listen tcp/{}:{PORT} --name b --secret-file '{}'",
+        "'{}' host --listen tls/{}:{PORT} --name b --keys '{}'",
         ctx.bins.join("supervisor").display(),
         m.addr,
-        secret.display()
+        keys.display()
     ));
     c.stderr(std::fs::File::create(&log)?);
     m.agent = Some(c.spawn().context("starting the host agent")?);
@@ -171,16 +186,20 @@ fn measure(plan: &Plan, ctx: &Ctx, report: &mut Report) -> Result<()> {
             split: vec![],
             bridge_us: vec![],
             agent_us: vec![],
+            per_tick: vec![],
         };
-        let host = format!("b=tcp/{}:{PORT}:{}", m.addr, n / 2);
+        let host = format!("b=tls/{}:{PORT}:{}", m.addr, n / 2);
         for _ in 0..plan.reps {
             match lockstep(ctx, n, plan.hosts_steps, None, report) {
                 Ok((tps, _)) => row.one.push(tps),
                 Err(e) => report.fail(format!("hosts part, one host, N = {n}"), e),
             }
-            match lockstep(ctx, n, plan.hosts_steps, Some((&host, &secret)), report) {
+            match lockstep(ctx, n, plan.hosts_steps, Some((&host, &keys)), report) {
                 Ok((tps, h)) => {
                     row.split.push(tps);
+                    let ticks = (plan.hosts_steps + 1) as f64;
+                    let count = |k: &str| h[k].as_f64().unwrap_or(f64::NAN) / ticks;
+                    row.per_tick.push((count("messages_to_host"), count("messages_from_host")));
                     let frames = h["frames_relayed"].as_f64().unwrap_or(0.0).max(1.0);
                     row.bridge_us
                         .push(h["bridge_cpu_seconds"].as_f64().unwrap_or(f64::NAN) * 1e6 / frames);
@@ -192,7 +211,7 @@ fn measure(plan: &Plan, ctx: &Ctx, report: &mut Report) -> Result<()> {
         }
         report.hosts.push(row);
     }
-    echo(plan, ctx, &m, report)
+    echo(plan, ctx, &m, &keys, report)
 }
 
 /// ticks/s of one lockstep run, and its `hosts[0]` when split.
@@ -211,8 +230,8 @@ fn lockstep(
         &format!("hosts-{n}"),
         report,
         |c| {
-            if let Some((h, s)) = host {
-                c.args(["--host", h, "--secret-file"]).arg(s);
+            if let Some((h, k)) = host {
+                c.args(["--host", h, "--keys"]).arg(k);
             }
         },
     )?;
@@ -256,25 +275,28 @@ fn full_frame_bytes() -> usize {
     out.len()
 }
 
-fn echo(plan: &Plan, ctx: &Ctx, m: &Machine, report: &mut Report) -> Result<()> {
+fn echo(plan: &Plan, ctx: &Ctx, m: &Machine, keys: &std::path::Path, report: &mut Report) -> Result<()> {
+    use supervisor::hosts::keys::{Credentials, SUPERVISOR};
     let exe = std::env::current_exe()?;
     let mut c = m.command(&format!("'{}'", exe.display()));
+    let endpoint = format!("tls/{}:{ECHO_PORT}", m.addr);
     c.env(CHILD_ENV, "hosts-echo")
-        .env("SWARM_BENCH_ECHO", format!("tcp/{}:{ECHO_PORT}", m.addr))
+        .env("SWARM_BENCH_ECHO", &endpoint)
+        .env("SWARM_BENCH_ECHO_KEYS", keys)
         .stderr(Stdio::inherit());
     let mut child = c.spawn().context("starting the echo")?;
+    let creds = Credentials::load(keys, SUPERVISOR, "keys")?;
     let r = (|| -> Result<()> {
-        let session = supervisor::hosts::net::connect(&format!("tcp/{}:{ECHO_PORT}", m.addr))
-            .or_else(|_| {
-                std::thread::sleep(Duration::from_millis(500));
-                supervisor::hosts::net::connect(&format!("tcp/{}:{ECHO_PORT}", m.addr))
-            })?;
+        let session = supervisor::hosts::net::connect(&endpoint, "b", &creds).or_else(|_| {
+            std::thread::sleep(Duration::from_millis(500));
+            supervisor::hosts::net::connect(&endpoint, "b", &creds)
+        })?;
         let pong = session
-            .declare_subscriber("bench/pong")
+            .declare_subscriber("swarm/bench/pong")
             .wait()
             .map_err(|e| anyhow::anyhow!("{e}"))?;
         let ping = session
-            .declare_publisher("bench/ping")
+            .declare_publisher("swarm/bench/ping")
             .wait()
             .map_err(|e| anyhow::anyhow!("{e}"))?;
         for size in [64, 4096, full_frame_bytes()] {
@@ -310,14 +332,17 @@ fn echo(plan: &Plan, ctx: &Ctx, m: &Machine, report: &mut Report) -> Result<()> 
 
 /// The echo in the namespace: every `bench/ping` back as `bench/pong`.
 pub fn child_echo() -> Result<()> {
+    use supervisor::hosts::keys::{host_identity, Credentials};
     let endpoint = std::env::var("SWARM_BENCH_ECHO")?;
-    let session = supervisor::hosts::net::listen(&endpoint)?;
+    let keys = std::env::var("SWARM_BENCH_ECHO_KEYS")?;
+    let creds = Credentials::load(keys.as_ref(), &host_identity("b"), "keys")?;
+    let session = supervisor::hosts::net::listen(&endpoint, &creds)?;
     let publisher = session
-        .declare_publisher("bench/pong")
+        .declare_publisher("swarm/bench/pong")
         .wait()
         .map_err(|e| anyhow::anyhow!("{e}"))?;
     let sub = session
-        .declare_subscriber("bench/ping")
+        .declare_subscriber("swarm/bench/ping")
         .wait()
         .map_err(|e| anyhow::anyhow!("{e}"))?;
     while let Ok(s) = sub.recv() {
@@ -330,22 +355,26 @@ pub fn child_echo() -> Result<()> {
 }
 
 pub fn table(report: &Report, o: &mut String) {
-    let _ = writeln!(o, "## 8. Robots on another host (Zenoh TCP over a veth link to a network namespace, no added delay)\n");
-    let _ = writeln!(o, "| N | one host, ticks/s | N/2 + N/2, ticks/s | one / split | bridge CPU µs per frame | host agent CPU µs per frame |");
-    let _ = writeln!(o, "|---:|---:|---:|---:|---:|---:|");
+    let _ = writeln!(o, "## 8. Robots on another host (Zenoh TLS over a veth link to a network namespace, no added delay)\n");
+    let _ = writeln!(o, "| N | one host, ticks/s | N/2 + N/2, ticks/s | split wall / one wall | bridge CPU µs per frame | host agent CPU µs per frame | messages per tick to / from the host |");
+    let _ = writeln!(o, "|---:|---:|---:|---:|---:|---:|---:|");
     for r in &report.hosts {
         let (a, b) = (median(&r.one), median(&r.split));
+        let to: Vec<f64> = r.per_tick.iter().map(|p| p.0).collect();
+        let from: Vec<f64> = r.per_tick.iter().map(|p| p.1).collect();
         let _ = writeln!(
             o,
-            "| {} | {a:.0} | {b:.0} | {:.2}× | {:.1} | {:.1} |",
+            "| {} | {a:.0} | {b:.0} | {:.2}× | {:.1} | {:.1} | {:.2} / {:.2} |",
             r.n,
             a / b,
             median(&r.bridge_us),
-            median(&r.agent_us)
+            median(&r.agent_us),
+            median(&to),
+            median(&from)
         );
     }
-    let _ = writeln!(o, "\nLockstep, improved, the run's own `ticks_per_second`, medians over the repetitions (the two alternating). CPU per frame: the bridge's whole CPU time and the host agent's during the run, over the frames the bridge relayed (each frame's action comes back through both too).\n");
-    let _ = writeln!(o, "| payload | Zenoh TCP round trip p50 µs | p99 µs | iceoryx2 + doorbell (part 5) p50 µs | p99 µs |");
+    let _ = writeln!(o, "\nLockstep, improved, the run's own `ticks_per_second` (its tick loop's wall time is steps over it, so the ratio of the two is the ratio of wall times), medians over the repetitions (the two alternating). CPU per frame: the bridge's whole CPU time and the host agent's during the run, over the frames the bridge relayed (each frame's action comes back through both too).\n");
+    let _ = writeln!(o, "| payload | Zenoh TLS round trip p50 µs | p99 µs | iceoryx2 + doorbell (part 5) p50 µs | p99 µs |");
     let _ = writeln!(o, "|---:|---:|---:|---:|---:|");
     for e in &report.host_echo {
         let local = report
@@ -366,11 +395,13 @@ pub fn table(report: &Report, o: &mut String) {
 }
 
 pub fn targets(report: &Report, t: &mut super::report::Targets) {
-    let r = report.hosts.iter().find(|r| r.n == 40);
-    let ratio = r.map(|r| median(&r.one) / median(&r.split));
-    t.row(
-        "two-host lockstep within 3× of one host at 40 robots",
-        ratio.map(|x| format!("{x:.2}× slower")),
-        ratio.map(|x| x <= 3.0),
-    );
+    for n in [40, 200] {
+        let r = report.hosts.iter().find(|r| r.n == n);
+        let ratio = r.map(|r| median(&r.one) / median(&r.split));
+        t.row(
+            &format!("two-host lockstep (TLS) within 1.5× of one host's wall time at {n} robots"),
+            ratio.map(|x| format!("{x:.2}×")),
+            ratio.map(|x| x <= 1.5),
+        );
+    }
 }
