@@ -32,7 +32,11 @@ pub fn bin_dir() -> &'static Path {
         // make build scripts that watch it (ring's) rebuild everything after them.
         for (k, _) in std::env::vars_os() {
             let k = k.to_string_lossy().to_string();
-            if k.starts_with("CARGO_PKG_") || k.starts_with("CARGO_MANIFEST_") || k == "CARGO_CRATE_NAME" || k == "CARGO_PRIMARY_PACKAGE" {
+            if k.starts_with("CARGO_PKG_")
+                || k.starts_with("CARGO_MANIFEST_")
+                || k == "CARGO_CRATE_NAME"
+                || k == "CARGO_PRIMARY_PACKAGE"
+            {
                 c.env_remove(k);
             }
         }

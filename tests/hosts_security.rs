@@ -3,7 +3,7 @@
 //! crate's own Zenoh session holding the supervisor's credentials (an insider) for
 //! forgeries and replays.
 
-use crate::common::{csv_rows, eventually, run, rows_so_far, scratch, summary, Running};
+use crate::common::{csv_rows, eventually, rows_so_far, run, scratch, summary, Running};
 use crate::netns::{keys, Machine, PORT};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
@@ -80,7 +80,10 @@ fn python() -> Command {
         .args(["-c", "import zenoh"])
         .status()
         .is_ok_and(|s| s.success());
-    assert!(ok, "python3 with eclipse-zenoh 1.10.2 is needed (.ci/run installs it)");
+    assert!(
+        ok,
+        "python3 with eclipse-zenoh 1.10.2 is needed (.ci/run installs it)"
+    );
     Command::new("python3")
 }
 
@@ -102,7 +105,10 @@ fn client(dir: &Path, what: &str, m: &Machine, k: &Path, identity: &str, stop: &
 fn finish(mut c: Child, stop: &Path) -> String {
     std::fs::write(stop, "").unwrap();
     let out = std::io::read_to_string(c.stdout.take().unwrap()).unwrap();
-    assert!(c.wait().unwrap().success(), "the Python client failed: {out}");
+    assert!(
+        c.wait().unwrap().success(),
+        "the Python client failed: {out}"
+    );
     out
 }
 
@@ -130,7 +136,15 @@ fn run_id(m: &Machine, nth: usize) -> String {
 }
 
 fn args<'a>(host: &'a str, k: &'a Path, out: &'a Path, extra: &[&'a str]) -> Vec<&'a str> {
-    let mut a = vec!["run", "--robots", "8", "--host", host, "--keys", k.to_str().unwrap()];
+    let mut a = vec![
+        "run",
+        "--robots",
+        "8",
+        "--host",
+        host,
+        "--keys",
+        k.to_str().unwrap(),
+    ];
     a.extend_from_slice(extra);
     a.extend(["--out", out.to_str().unwrap()]);
     a
@@ -174,7 +188,11 @@ fn an_outsider_cannot_open_a_session_and_a_wrong_credential_stops_at_the_door() 
             String::from_utf8_lossy(&o.stderr)
         );
     }
-    assert!(b.log_text().contains("connection refused"), "{}", b.log_text());
+    assert!(
+        b.log_text().contains("connection refused"),
+        "{}",
+        b.log_text()
+    );
 
     // Another host's certificate (this CA's) opens a session but is let see nothing: no
     // frame, no action, no query of the supervisor's, while a run goes on.
@@ -190,20 +208,39 @@ fn an_outsider_cannot_open_a_session_and_a_wrong_credential_stops_at_the_door() 
     assert_eq!(seen["queries"], 0, "{seen}");
     // The run's own log lines are plain: no colour codes, no source paths.
     let text = out_text(&o) + &b.log_text();
-    assert!(!text.contains("\x1b[") && !text.contains(".cargo/"), "{text}");
+    assert!(
+        !text.contains("\x1b[") && !text.contains(".cargo/"),
+        "{text}"
+    );
 
     // Credentials of another CA at the supervisor: stopped at the TLS handshake.
-    let o = run(&args(&host, &other, &dir.join("other-run"), &["--steps", "10"]));
+    let o = run(&args(
+        &host,
+        &other,
+        &dir.join("other-run"),
+        &["--steps", "10"],
+    ));
     assert_eq!(o.status.code(), Some(1), "{}", out_text(&o));
-    assert!(out_text(&o).contains("host b is unreachable"), "{}", out_text(&o));
-    assert!(!out_text(&o).contains("final tick"), "a run that never started: {}", out_text(&o));
+    assert!(
+        out_text(&o).contains("host b is unreachable"),
+        "{}",
+        out_text(&o)
+    );
+    assert!(
+        !out_text(&o).contains("final tick"),
+        "a run that never started: {}",
+        out_text(&o)
+    );
     assert_eq!(b.log_text().matches("started robots").count(), 1);
     // A host that is down is unreachable, not "refusing".
     let down = format!("c=tls/{}:{}:2", b.addr, PORT + 1);
     let o = run(&args(&down, &k, &dir.join("down"), &["--steps", "10"]));
     assert_eq!(o.status.code(), Some(1));
     let t = out_text(&o);
-    assert!(t.contains("host c is unreachable") && !t.contains("refused"), "{t}");
+    assert!(
+        t.contains("host c is unreachable") && !t.contains("refused"),
+        "{t}"
+    );
 
     // Bad credentials and endpoints are bad input (exit 2), naming what is wrong.
     let sup = |a: &[&str]| crate::common::supervisor().args(a).output().unwrap();
@@ -211,11 +248,55 @@ fn an_outsider_cannot_open_a_session_and_a_wrong_credential_stops_at_the_door() 
     let kp = k.to_str().unwrap();
     for (a, says) in [
         (vec!["run", "--robots", "8", "--host", &host_flag], "keys"),
-        (vec!["run", "--robots", "8", "--host", "b=tcp/10.0.0.2:7447:4", "--keys", kp], "hosts.endpoint"),
+        (
+            vec![
+                "run",
+                "--robots",
+                "8",
+                "--host",
+                "b=tcp/10.0.0.2:7447:4",
+                "--keys",
+                kp,
+            ],
+            "hosts.endpoint",
+        ),
         (vec!["host", "--name", "b"], "--keys"),
-        (vec!["host", "--name", "b", "--keys", kp, "--listen", "tcp/127.0.0.1:7447"], "--listen"),
-        (vec!["host", "--name", "b", "--keys", kp, "--listen", "tls/127.0.0.1:99999"], "--listen"),
-        (vec!["host", "--name", "b", "--keys", kp, "--listen", "tls/10.255.254.253:7447"], "--listen"),
+        (
+            vec![
+                "host",
+                "--name",
+                "b",
+                "--keys",
+                kp,
+                "--listen",
+                "tcp/127.0.0.1:7447",
+            ],
+            "--listen",
+        ),
+        (
+            vec![
+                "host",
+                "--name",
+                "b",
+                "--keys",
+                kp,
+                "--listen",
+                "tls/127.0.0.1:99999",
+            ],
+            "--listen",
+        ),
+        (
+            vec![
+                "host",
+                "--name",
+                "b",
+                "--keys",
+                kp,
+                "--listen",
+                "tls/10.255.254.253:7447",
+            ],
+            "--listen",
+        ),
         (vec!["host", "--name", "x", "--keys", kp], "host-x.pem"),
     ] {
         let o = sup(&a);
@@ -223,10 +304,18 @@ fn an_outsider_cannot_open_a_session_and_a_wrong_credential_stops_at_the_door() 
         assert!(out_text(&o).contains(says), "{a:?}: {}", out_text(&o));
     }
     use std::os::unix::fs::PermissionsExt;
-    std::fs::set_permissions(k.join("supervisor.key"), std::fs::Permissions::from_mode(0o644)).unwrap();
+    std::fs::set_permissions(
+        k.join("supervisor.key"),
+        std::fs::Permissions::from_mode(0o644),
+    )
+    .unwrap();
     let o = sup(&args(&host_flag, &k, &dir.join("open-key"), &[]));
     assert_eq!(o.status.code(), Some(2));
-    assert!(out_text(&o).contains("supervisor.key") && out_text(&o).contains("0644"), "{}", out_text(&o));
+    assert!(
+        out_text(&o).contains("supervisor.key") && out_text(&o).contains("0644"),
+        "{}",
+        out_text(&o)
+    );
     b.assert_nothing_left();
 }
 
@@ -251,7 +340,9 @@ fn forged_frames_actions_and_deaths_are_counted_and_change_nothing() {
     let (session, creds) = insider(&b, &k);
     // A run key this insider can make (it holds seal.key) but not the run's: it never
     // saw the challenge the host gave the run's bridge.
-    let guess = creds.seal.run_key("b", &id, &Challenger::new().issue(&[0; 16], 0));
+    let guess = creds
+        .seal
+        .run_key("b", &id, &Challenger::new().issue(&[0; 16], 0));
     let batch = |tick: u64, label: &str, robot: u32, body: &[u8]| {
         let mut w = BatchWriter::new(vec![], 1 << 40, tick);
         w.push(robot, |b| b.extend_from_slice(body));
@@ -267,7 +358,12 @@ fn forged_frames_actions_and_deaths_are_counted_and_change_nothing() {
     let garbage = |n: usize| (0..n).map(|i| (i * 37 + 11) as u8).collect::<Vec<u8>>();
     // To the host: a far-tick frame for robot 4, and garbage. To the bridge (through the
     // host): an action for robot 5, a death of robot 5, and garbage.
-    let down = [batch(100_000, DOWN, 4, &far), garbage(0), garbage(64), garbage(5000)];
+    let down = [
+        batch(100_000, DOWN, 4, &far),
+        garbage(0),
+        garbage(64),
+        garbage(5000),
+    ];
     let up = [batch(30, UP, 5, &act), garbage(3), garbage(5000)];
     let dead = [batch(0, DEAD, 5, &[0]), garbage(40)];
     for (what, msgs) in [(DOWN, &down[..]), (UP, &up[..]), (DEAD, &dead[..])] {
@@ -279,7 +375,8 @@ fn forged_frames_actions_and_deaths_are_counted_and_change_nothing() {
     assert!(st.success(), "{st}");
     let _ = session.close().wait();
     assert!(
-        std::fs::read(forged.join("poses.csv")).unwrap() == std::fs::read(clean.join("poses.csv")).unwrap(),
+        std::fs::read(forged.join("poses.csv")).unwrap()
+            == std::fs::read(clean.join("poses.csv")).unwrap(),
         "the forgeries changed the poses"
     );
     let s = summary(&forged);
@@ -288,11 +385,21 @@ fn forged_frames_actions_and_deaths_are_counted_and_change_nothing() {
     assert_eq!(s["final"]["alive"], 8);
     let h = &s["hosts"][0];
     assert_eq!(h["invalid_messages_host"], down.len() as u64, "{h}");
-    assert_eq!(h["invalid_messages_bridge"], (up.len() + dead.len()) as u64, "{h}");
-    assert_eq!(s["invalid_samples"]["network"], (down.len() + up.len() + dead.len()) as u64);
+    assert_eq!(
+        h["invalid_messages_bridge"],
+        (up.len() + dead.len()) as u64,
+        "{h}"
+    );
+    assert_eq!(
+        s["invalid_samples"]["network"],
+        (down.len() + up.len() + dead.len()) as u64
+    );
     assert_eq!(summary(&clean)["invalid_samples"]["network"], 0);
     // One message a tick each way (121 ticks, the stop frames, the robots' hellos).
-    let (to, from) = (h["messages_to_host"].as_u64().unwrap(), h["messages_from_host"].as_u64().unwrap());
+    let (to, from) = (
+        h["messages_to_host"].as_u64().unwrap(),
+        h["messages_from_host"].as_u64().unwrap(),
+    );
     assert!((121..=124).contains(&to), "{h}");
     assert!((121..=126).contains(&from), "{h}");
     b.assert_nothing_left();
@@ -308,7 +415,9 @@ struct Recorded {
 /// Run A driven through the real host with the bridge's own calls: start robots 4..8,
 /// kill robot 5, end; every order's bytes kept.
 fn record_a_run(session: &zenoh::Session, creds: &Credentials) -> Recorded {
-    let requester: Nonce = std::array::from_fn(|i| (std::process::id() as u8).wrapping_add((i as u8).wrapping_mul(31)));
+    let requester: Nonce = std::array::from_fn(|i| {
+        (std::process::id() as u8).wrapping_add((i as u8).wrapping_mul(31))
+    });
     let c = ask(session, &host_key("b", "challenge"), requester.to_vec()).unwrap();
     let c = open_challenge(&creds.seal, "b", &requester, &c).expect("a sealed challenge");
     let seal = RunSeal::new(&creds.seal, "b", "recorded-run", requester, c);
@@ -324,8 +433,14 @@ fn record_a_run(session: &zenoh::Session, creds: &Credentials) -> Recorded {
     let mut orders = vec![];
     for (seq, o) in [(0, start), (1, Order::Kill(5)), (2, Order::End)] {
         let bytes = seal.order(seq, &o);
-        let reply = seal.reply(seq, &ask(session, &host_key("b", "order"), bytes.clone()).unwrap());
-        assert!(matches!(reply, Some(Reply::Ok | Reply::Ended { .. })), "{o:?}: {reply:?}");
+        let reply = seal.reply(
+            seq,
+            &ask(session, &host_key("b", "order"), bytes.clone()).unwrap(),
+        );
+        assert!(
+            matches!(reply, Some(Reply::Ok | Reply::Ended { .. })),
+            "{o:?}: {reply:?}"
+        );
         orders.push((seq, bytes));
     }
     Recorded { seal, orders }
@@ -342,7 +457,12 @@ fn orders_recorded_in_one_run_are_refused_in_a_later_one_and_kill_nothing() {
     b.assert_nothing_left();
     let host = b.host_flag(4);
     let out = dir.join("later");
-    let mut r = Running::start(&args(&host, &k, &out, &["--steps", "200", "--tick-period-ms", "10"]));
+    let mut r = Running::start(&args(
+        &host,
+        &k,
+        &out,
+        &["--steps", "200", "--tick-period-ms", "10"],
+    ));
     let id = run_id(&b, 2);
     eventually("the run is going", Duration::from_secs(30), || {
         rows_so_far(&out.join("metrics.csv")) > 10
@@ -350,7 +470,10 @@ fn orders_recorded_in_one_run_are_refused_in_a_later_one_and_kill_nothing() {
     for (seq, bytes) in &rec.orders {
         let reply = ask(&session, &host_key("b", "order"), bytes.clone()).unwrap();
         let reply = rec.seal.reply(*seq, &reply);
-        assert!(matches!(reply, Some(Reply::Refused(_))), "order {seq}: {reply:?}");
+        assert!(
+            matches!(reply, Some(Reply::Refused(_))),
+            "order {seq}: {reply:?}"
+        );
     }
     // A kill for this very run, sealed by an insider without the run's challenge.
     let c = Challenger::new().issue(&[1; 16], 0);
@@ -367,9 +490,15 @@ fn orders_recorded_in_one_run_are_refused_in_a_later_one_and_kill_nothing() {
     assert!(events.iter().all(|e| &e[3] != "death"), "{events:?}");
     let log = b.log_text();
     assert!(log.contains("order refused: a replayed order"), "{log}");
-    assert!(log.contains("order refused: an order of another run"), "{log}");
+    assert!(
+        log.contains("order refused: an order of another run"),
+        "{log}"
+    );
     // Refusals during the run count among its invalid messages.
-    assert_eq!(s["hosts"][0]["invalid_messages_host"], rec.orders.len() as u64 + 1);
+    assert_eq!(
+        s["hosts"][0]["invalid_messages_host"],
+        rec.orders.len() as u64 + 1
+    );
     b.assert_nothing_left();
 }
 
@@ -389,7 +518,9 @@ fn a_challenge_flood_and_500_idle_connections_do_not_stop_a_run_from_starting() 
             .and_then(|t| t.trim().parse::<u64>().ok())
             .unwrap_or(0)
     };
-    eventually("the flood is on", Duration::from_secs(30), || count(()) >= 100);
+    eventually("the flood is on", Duration::from_secs(30), || {
+        count(()) >= 100
+    });
     raise_own_open_file_limit();
     let idle: Vec<std::net::TcpStream> = (0..500)
         .map(|_| std::net::TcpStream::connect((b.addr.as_str(), PORT)).expect("an idle connection"))
@@ -430,21 +561,37 @@ fn a_remote_python_exception_gives_controller_error_and_its_traceback_here() {
     let algorithm = format!("python:{}", ctl.display());
     let host = b.host_flag(4);
     let out = dir.join("py");
-    let o = run(&args(&host, &k, &out, &["--steps", "30", "--algorithm", &algorithm]));
+    let o = run(&args(
+        &host,
+        &k,
+        &out,
+        &["--steps", "30", "--algorithm", &algorithm],
+    ));
     assert!(o.status.success(), "{}", out_text(&o));
     let s = summary(&out);
     assert_eq!(s["final"]["alive"], 7);
     let events = csv_rows(&out.join("events.csv"));
-    let err: Vec<_> = events.iter().filter(|e| &e[3] == "controller-error").collect();
+    let err: Vec<_> = events
+        .iter()
+        .filter(|e| &e[3] == "controller-error")
+        .collect();
     assert_eq!(err.len(), 1, "{events:?}");
     assert_eq!((&err[0][0], &err[0][2]), ("5", "6"));
     assert_eq!(&err[0][4], "ZeroDivisionError: division by zero");
     assert!(
-        events.iter().any(|e| &e[3] == "death" && &e[2] == "6" && &e[4] == "controller-error" && &e[5] == "b"),
+        events.iter().any(|e| &e[3] == "death"
+            && &e[2] == "6"
+            && &e[4] == "controller-error"
+            && &e[5] == "b"),
         "{events:?}"
     );
     let tb = std::fs::read_to_string(out.join("logs/robot-6.traceback")).unwrap();
-    for w in ["at tick 5", "Traceback (most recent call last)", "faulty.py", "in helper"] {
+    for w in [
+        "at tick 5",
+        "Traceback (most recent call last)",
+        "faulty.py",
+        "in helper",
+    ] {
         assert!(tb.contains(w), "traceback lacks {w:?}:\n{tb}");
     }
     b.assert_nothing_left();

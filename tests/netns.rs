@@ -39,7 +39,11 @@ pub fn keys(dir: &Path, hosts: &[&str]) -> PathBuf {
         .args(["--hosts", &hosts.join(",")])
         .output()
         .unwrap();
-    assert!(o.status.success(), "keys init: {}", String::from_utf8_lossy(&o.stderr));
+    assert!(
+        o.status.success(),
+        "keys init: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
     k
 }
 
@@ -54,7 +58,10 @@ fn free_subnet(n: u32) -> ((u8, u8), std::fs::File) {
         .open("/tmp/swarm-netns.lock")
         .unwrap();
     flock_exclusive(&lock);
-    let out = Command::new("ip").args(["-o", "-4", "addr"]).output().unwrap();
+    let out = Command::new("ip")
+        .args(["-o", "-4", "addr"])
+        .output()
+        .unwrap();
     let used = String::from_utf8_lossy(&out.stdout).to_string();
     const SPAN: u32 = 200 * 256;
     let start = std::process::id().wrapping_mul(64).wrapping_add(n) % SPAN;

@@ -25,7 +25,10 @@ where
     ) -> std::fmt::Result {
         let mut text = String::new();
         use tracing_subscriber::fmt::FormatFields;
-        ctx.format_fields(tracing_subscriber::fmt::format::Writer::new(&mut text), event)?;
+        ctx.format_fields(
+            tracing_subscriber::fmt::format::Writer::new(&mut text),
+            event,
+        )?;
         let m = event.metadata();
         let room = m.target().split("::").next().unwrap_or("");
         let text = supervisor::hosts::net::clean(text);
@@ -35,7 +38,11 @@ where
         }
         // Zenoh says this of every failed TLS handshake; here it means a peer was refused.
         if let Some(why) = text.strip_suffix(". Hint: increase the system open file limit.") {
-            return writeln!(w, "supervisor: {} {room}: connection refused: {why}", m.level());
+            return writeln!(
+                w,
+                "supervisor: {} {room}: connection refused: {why}",
+                m.level()
+            );
         }
         writeln!(w, "supervisor: {} {room}: {text}", m.level())
     }

@@ -199,7 +199,8 @@ fn measure(plan: &Plan, ctx: &Ctx, report: &mut Report) -> Result<()> {
                     row.split.push(tps);
                     let ticks = (plan.hosts_steps + 1) as f64;
                     let count = |k: &str| h[k].as_f64().unwrap_or(f64::NAN) / ticks;
-                    row.per_tick.push((count("messages_to_host"), count("messages_from_host")));
+                    row.per_tick
+                        .push((count("messages_to_host"), count("messages_from_host")));
                     let frames = h["frames_relayed"].as_f64().unwrap_or(0.0).max(1.0);
                     row.bridge_us
                         .push(h["bridge_cpu_seconds"].as_f64().unwrap_or(f64::NAN) * 1e6 / frames);
@@ -275,7 +276,13 @@ fn full_frame_bytes() -> usize {
     out.len()
 }
 
-fn echo(plan: &Plan, ctx: &Ctx, m: &Machine, keys: &std::path::Path, report: &mut Report) -> Result<()> {
+fn echo(
+    plan: &Plan,
+    ctx: &Ctx,
+    m: &Machine,
+    keys: &std::path::Path,
+    report: &mut Report,
+) -> Result<()> {
     use supervisor::hosts::keys::{Credentials, SUPERVISOR};
     let exe = std::env::current_exe()?;
     let mut c = m.command(&format!("'{}'", exe.display()));

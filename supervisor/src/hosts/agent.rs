@@ -148,7 +148,10 @@ fn clock_queryable(
     session
         .declare_queryable(host_key(&cfg.name, "clock"))
         .callback(move |q| {
-            let nonce = q.payload().map(|p| p.to_bytes().to_vec()).unwrap_or_default();
+            let nonce = q
+                .payload()
+                .map(|p| p.to_bytes().to_vec())
+                .unwrap_or_default();
             if nonce.len() != 16 {
                 return;
             }
@@ -175,7 +178,10 @@ fn challenge_queryable(
             let Some(requester) = requester else { return };
             let c = ch.issue(&requester, monotonic_ms());
             let _ = q
-                .reply(q.key_expr().clone(), seal_challenge(&seal, &name, &requester, &c))
+                .reply(
+                    q.key_expr().clone(),
+                    seal_challenge(&seal, &name, &requester, &c),
+                )
                 .wait();
         })
         .wait()
@@ -364,7 +370,8 @@ pub fn main(a: &HostArgs) -> Result<u8> {
         .map_err(|e| UsageError(format!("--listen {e}")))?;
     let Some(dir) = &a.keys else {
         return Err(UsageError(
-            "--keys: required (the folder `supervisor keys init` wrote, with this host's files)".into(),
+            "--keys: required (the folder `supervisor keys init` wrote, with this host's files)"
+                .into(),
         )
         .into());
     };

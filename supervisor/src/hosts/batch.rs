@@ -408,10 +408,19 @@ mod tests {
         assert_eq!((b.seq, b.tick), (7, 42));
         let e: Vec<_> = b.entries().collect();
         assert_eq!(e, vec![Ok((3, &b"abc"[..])), Ok((9, &b""[..]))]);
-        assert_eq!(open_batch(&key, UP, &sealed, 1 << 20).err(), Some(BadBatch::Unsealed));
+        assert_eq!(
+            open_batch(&key, UP, &sealed, 1 << 20).err(),
+            Some(BadBatch::Unsealed)
+        );
         let other = k.run_key("b", "r2", &c);
-        assert_eq!(open_batch(&other, DOWN, &sealed, 1 << 20).err(), Some(BadBatch::Unsealed));
-        assert_eq!(open_batch(&key, DOWN, &sealed, 10).err(), Some(BadBatch::Unsealed));
+        assert_eq!(
+            open_batch(&other, DOWN, &sealed, 1 << 20).err(),
+            Some(BadBatch::Unsealed)
+        );
+        assert_eq!(
+            open_batch(&key, DOWN, &sealed, 10).err(),
+            Some(BadBatch::Unsealed)
+        );
         // A sealed batch whose count lies: its entries end in an error, never a panic.
         let mut w = BatchWriter::new(vec![], 1, 1);
         w.push(3, |b| b.extend_from_slice(b"abc"));

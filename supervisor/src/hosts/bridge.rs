@@ -104,7 +104,12 @@ pub fn ask(session: &zenoh::Session, key: &str, payload: Vec<u8>) -> Result<Vec<
 
 /// The host's clock offset from sealed pings (a reply that does not open is dropped and
 /// counted).
-fn clock_offset(session: &zenoh::Session, host: &str, seal: &Secret, invalid: &AtomicU64) -> Option<Offset> {
+fn clock_offset(
+    session: &zenoh::Session,
+    host: &str,
+    seal: &Secret,
+    invalid: &AtomicU64,
+) -> Option<Offset> {
     let mut pairs = Vec::with_capacity(PINGS);
     for _ in 0..PINGS {
         let nonce: Nonce = rand::random();
@@ -235,7 +240,10 @@ pub fn run() -> Result<()> {
     let _ = frames.join();
     let _ = st.actions.join();
     drop(host_watch);
-    link.stand_ins.lock().unwrap_or_else(|e| e.into_inner()).close();
+    link.stand_ins
+        .lock()
+        .unwrap_or_else(|e| e.into_inner())
+        .close();
     let n = |a: &AtomicU64| a.load(Ordering::Relaxed);
     say(&format!(
         "ended {host_invalid} {} {host_cpu} {} {} {} {}",
@@ -304,7 +312,9 @@ fn start_with_host(
             let _ = ready_tx.send(Err(e));
         }
     });
-    let relay_up = ready_rx.recv().map_err(|_| anyhow!("the action relay ended"));
+    let relay_up = ready_rx
+        .recv()
+        .map_err(|_| anyhow!("the action relay ended"));
     if let Err(e) = relay_up.and_then(|r| r) {
         return Err(NoStart::Refused(format!("{e:#}")));
     }
@@ -368,12 +378,7 @@ fn watch_host(
 
 /// Orders from the supervisor until stdin closes; deaths and the host's loss as they
 /// come. True when the host was lost.
-fn serve_orders(
-    link: &Link,
-    orders: &mut Orders,
-    deaths: &Deaths,
-    lost: &AtomicBool,
-) -> bool {
+fn serve_orders(link: &Link, orders: &mut Orders, deaths: &Deaths, lost: &AtomicBool) -> bool {
     let (order_tx, order_rx) = mpsc::channel::<Option<String>>();
     std::thread::spawn(move || {
         for l in std::io::stdin().lock().lines() {
@@ -393,7 +398,12 @@ fn serve_orders(
             _ => {}
         }
         while let Ok(Some(s)) = deaths.try_recv() {
-            death(link, &orders.seal.key, &s.payload().to_bytes(), &mut dead_seq);
+            death(
+                link,
+                &orders.seal.key,
+                &s.payload().to_bytes(),
+                &mut dead_seq,
+            );
         }
         if !host_gone && lost.load(Ordering::Relaxed) {
             host_gone = true;
@@ -437,7 +447,9 @@ fn death(link: &Link, key: &crate::hosts::protocol::RunKey, bytes: &[u8], last: 
     };
     *last = Some(batch.seq);
     for entry in batch.entries() {
-        let Some((id, body)) = entry.ok().filter(|(id, b)| input.ids.contains(id) && !b.is_empty())
+        let Some((id, body)) = entry
+            .ok()
+            .filter(|(id, b)| input.ids.contains(id) && !b.is_empty())
         else {
             link.invalid.fetch_add(1, Ordering::Relaxed);
             continue;

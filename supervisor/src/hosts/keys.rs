@@ -92,7 +92,10 @@ fn check_cert(
     if !v.is_valid() {
         let now = ASN1Time::now();
         return Err(bad(if now > v.not_after {
-            format!("expired on {} (make new keys: supervisor keys init)", v.not_after)
+            format!(
+                "expired on {} (make new keys: supervisor keys init)",
+                v.not_after
+            )
         } else {
             format!("not valid before {}", v.not_before)
         }));
@@ -104,7 +107,9 @@ fn check_cert(
         .and_then(|n| n.as_str().ok())
         .unwrap_or("");
     if cn != identity {
-        return Err(bad(format!("the certificate of {cn:?}, not of {identity:?}")));
+        return Err(bad(format!(
+            "the certificate of {cn:?}, not of {identity:?}"
+        )));
     }
     c.verify_signature(Some(ca.public_key()))
         .map_err(|_| bad("not signed by this folder's CA (ca.pem)".into()))?;
@@ -283,7 +288,10 @@ pub fn main(a: &KeysArgs) -> anyhow::Result<u8> {
     }
     init(&a.dir, &a.hosts, a.days)?;
     let d = a.dir.display();
-    println!("keys for the supervisor and {} host(s) in {d}", a.hosts.len());
+    println!(
+        "keys for the supervisor and {} host(s) in {d}",
+        a.hosts.len()
+    );
     for h in &a.hosts {
         println!(
             "  host {h}: copy {d}/{{{CA_CERT},{SEAL_KEY},host-{h}.pem,host-{h}.key}} to its keys folder"
@@ -314,20 +322,31 @@ mod tests {
         assert_eq!(mode(SEAL_KEY), 0o600);
         assert_eq!(mode(CA_KEY), 0o600);
         // A host not made: missing file, named.
-        let e = Credentials::load(&d, &host_identity("x"), "--keys").unwrap_err().0;
+        let e = Credentials::load(&d, &host_identity("x"), "--keys")
+            .unwrap_err()
+            .0;
         assert!(e.contains("host-x.pem"), "{e}");
         // Another host's key beside b's certificate.
         std::fs::copy(d.join("host-c.key"), d.join("host-b.key")).unwrap();
-        let e = Credentials::load(&d, &host_identity("b"), "--keys").unwrap_err().0;
-        assert!(e.contains("host-b.key") && e.contains("does not match"), "{e}");
+        let e = Credentials::load(&d, &host_identity("b"), "--keys")
+            .unwrap_err()
+            .0;
+        assert!(
+            e.contains("host-b.key") && e.contains("does not match"),
+            "{e}"
+        );
         // c's certificate under b's name.
         std::fs::copy(d.join("host-c.pem"), d.join("host-b.pem")).unwrap();
-        let e = Credentials::load(&d, &host_identity("b"), "--keys").unwrap_err().0;
+        let e = Credentials::load(&d, &host_identity("b"), "--keys")
+            .unwrap_err()
+            .0;
         assert!(e.contains("host-b.pem") && e.contains("host-c"), "{e}");
         // A key others may read.
         std::fs::set_permissions(d.join("host-c.key"), std::fs::Permissions::from_mode(0o644))
             .unwrap();
-        let e = Credentials::load(&d, &host_identity("c"), "--keys").unwrap_err().0;
+        let e = Credentials::load(&d, &host_identity("c"), "--keys")
+            .unwrap_err()
+            .0;
         assert!(e.contains("host-c.key") && e.contains("0644"), "{e}");
         // A second init into the same folder is refused.
         assert!(init(&d, &["b".into()], 30).is_err());
@@ -342,12 +361,20 @@ mod tests {
         // b's certificate from another folder: another CA.
         std::fs::copy(other.join("host-b.pem"), d.join("host-b.pem")).unwrap();
         std::fs::copy(other.join("host-b.key"), d.join("host-b.key")).unwrap();
-        let e = Credentials::load(&d, &host_identity("b"), "--keys").unwrap_err().0;
+        let e = Credentials::load(&d, &host_identity("b"), "--keys")
+            .unwrap_err()
+            .0;
         assert!(e.contains("host-b.pem") && e.contains("CA"), "{e}");
         // An expired folder.
         let old = scratch("old");
         let now = time::OffsetDateTime::now_utc();
-        init_valid(&old, &["b".into()], now - time::Duration::days(10), now - time::Duration::days(2)).unwrap();
+        init_valid(
+            &old,
+            &["b".into()],
+            now - time::Duration::days(10),
+            now - time::Duration::days(2),
+        )
+        .unwrap();
         let e = Credentials::load(&old, SUPERVISOR, "--keys").unwrap_err().0;
         assert!(e.contains("ca.pem") && e.contains("expired"), "{e}");
         std::fs::remove_dir_all(&old).unwrap();

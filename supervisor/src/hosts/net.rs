@@ -35,7 +35,9 @@ pub fn clean(e: impl std::fmt::Display) -> String {
         out.push_str(&rest[..i]);
         let tail = &rest[i + 5..];
         let end = tail.find(".rs:").map(|j| {
-            let digits = tail[j + 4..].find(|c: char| !c.is_ascii_digit()).unwrap_or(tail.len() - j - 4);
+            let digits = tail[j + 4..]
+                .find(|c: char| !c.is_ascii_digit())
+                .unwrap_or(tail.len() - j - 4);
             j + 4 + digits
         });
         match end {
@@ -96,17 +98,41 @@ fn base(mode: &str, creds: &Credentials, peer: &str, queryables: bool) -> Result
     set(&mut c, "scouting/multicast/enabled", "false")?;
     set(&mut c, "transport/link/tx/lease", &LEASE_MS.to_string())?;
     set(&mut c, "transport/link/tx/keep_alive", "4")?;
-    set(&mut c, "transport/link/rx/max_message_size", &MAX_MESSAGE.to_string())?;
+    set(
+        &mut c,
+        "transport/link/rx/max_message_size",
+        &MAX_MESSAGE.to_string(),
+    )?;
     set(&mut c, "transport/link/protocols", "[\"tls\"]")?;
-    set(&mut c, "transport/unicast/max_sessions", &MAX_SESSIONS.to_string())?;
-    set(&mut c, "transport/unicast/accept_pending", &ACCEPT_PENDING.to_string())?;
-    set(&mut c, "transport/unicast/accept_timeout", &HANDSHAKE_MS.to_string())?;
-    set(&mut c, "transport/link/tls/root_ca_certificate", &path(&creds.ca)?)?;
+    set(
+        &mut c,
+        "transport/unicast/max_sessions",
+        &MAX_SESSIONS.to_string(),
+    )?;
+    set(
+        &mut c,
+        "transport/unicast/accept_pending",
+        &ACCEPT_PENDING.to_string(),
+    )?;
+    set(
+        &mut c,
+        "transport/unicast/accept_timeout",
+        &HANDSHAKE_MS.to_string(),
+    )?;
+    set(
+        &mut c,
+        "transport/link/tls/root_ca_certificate",
+        &path(&creds.ca)?,
+    )?;
     set(&mut c, "transport/link/tls/enable_mtls", "true")?;
     // The peer is checked by its certificate's name (the access rules), not by the
     // address it was reached at: hosts are named, not addressed, in their certificates.
     set(&mut c, "transport/link/tls/verify_name_on_connect", "false")?;
-    set(&mut c, "transport/link/tls/close_link_on_expiration", "true")?;
+    set(
+        &mut c,
+        "transport/link/tls/close_link_on_expiration",
+        "true",
+    )?;
     set(&mut c, "timestamping/enabled", "false")?;
     set(&mut c, "access_control", &acl(peer, queryables)?)?;
     Ok(c)
@@ -130,8 +156,16 @@ pub fn check_endpoint(endpoint: &str) -> Result<(), String> {
 /// A host agent's session listening on `endpoint`: only the supervisor may talk to it.
 pub fn listen(endpoint: &str, creds: &Credentials) -> Result<zenoh::Session> {
     let mut c = base("peer", creds, SUPERVISOR, false)?;
-    set(&mut c, "transport/link/tls/listen_private_key", &path(&creds.key)?)?;
-    set(&mut c, "transport/link/tls/listen_certificate", &path(&creds.cert)?)?;
+    set(
+        &mut c,
+        "transport/link/tls/listen_private_key",
+        &path(&creds.key)?,
+    )?;
+    set(
+        &mut c,
+        "transport/link/tls/listen_certificate",
+        &path(&creds.cert)?,
+    )?;
     let e = format!("{endpoint}#tls_handshake_timeout_ms={HANDSHAKE_MS}");
     set(&mut c, "listen/endpoints", &serde_json::to_string(&[e])?)?;
     set(&mut c, "listen/exit_on_failure", "true")?;
@@ -155,9 +189,21 @@ pub struct Unreachable {
 /// A bridge's session to host `host` at `endpoint`: only that host may talk to it.
 pub fn connect(endpoint: &str, host: &str, creds: &Credentials) -> Result<zenoh::Session> {
     let mut c = base("client", creds, &host_identity(host), true)?;
-    set(&mut c, "transport/link/tls/connect_private_key", &path(&creds.key)?)?;
-    set(&mut c, "transport/link/tls/connect_certificate", &path(&creds.cert)?)?;
-    set(&mut c, "connect/endpoints", &serde_json::to_string(&[endpoint])?)?;
+    set(
+        &mut c,
+        "transport/link/tls/connect_private_key",
+        &path(&creds.key)?,
+    )?;
+    set(
+        &mut c,
+        "transport/link/tls/connect_certificate",
+        &path(&creds.cert)?,
+    )?;
+    set(
+        &mut c,
+        "connect/endpoints",
+        &serde_json::to_string(&[endpoint])?,
+    )?;
     set(&mut c, "connect/timeout_ms", "5000")?;
     set(&mut c, "connect/exit_on_failure", "true")?;
     zenoh::open(c).wait().map_err(|e| {
@@ -177,15 +223,27 @@ mod tests {
     #[test]
     fn zenoh_errors_lose_their_source_paths() {
         let raw = "Unable to connect to any of [tls/1.2.3.4:7]. Timeout! at /root/.cargo/registry/src/index.crates.io-1949cf8c6b5b557f/zenoh-1.10.2/src/net/runtime/orchestrator.rs:388.";
-        assert_eq!(clean(raw), "Unable to connect to any of [tls/1.2.3.4:7]. Timeout!");
-        assert_eq!(clean("invalid port value at /x/lib.rs:62. then more"), "invalid port value then more");
+        assert_eq!(
+            clean(raw),
+            "Unable to connect to any of [tls/1.2.3.4:7]. Timeout!"
+        );
+        assert_eq!(
+            clean("invalid port value at /x/lib.rs:62. then more"),
+            "invalid port value then more"
+        );
         assert_eq!(clean("plain"), "plain");
     }
 
     #[test]
     fn only_tls_endpoints_with_a_real_port_pass() {
         assert!(check_endpoint("tls/10.0.0.2:7447").is_ok());
-        for bad in ["tcp/10.0.0.2:7447", "tls/10.0.0.2:99999", "tls/:7447", "tls/h:0", "tls/h"] {
+        for bad in [
+            "tcp/10.0.0.2:7447",
+            "tls/10.0.0.2:99999",
+            "tls/:7447",
+            "tls/h:0",
+            "tls/h",
+        ] {
             assert!(check_endpoint(bad).is_err(), "{bad}");
         }
     }

@@ -193,7 +193,11 @@ impl Challenger {
     }
 
     fn tag(&self, requester: &Nonce, issued_ms: u64, nonce: &Nonce) -> Tag {
-        mac(&self.key, "challenge", &[requester, &issued_ms.to_le_bytes(), nonce])
+        mac(
+            &self.key,
+            "challenge",
+            &[requester, &issued_ms.to_le_bytes(), nonce],
+        )
     }
 
     /// A challenge for `requester`, at `now_ms`.
@@ -338,7 +342,13 @@ pub struct RunSeal {
 
 impl RunSeal {
     /// The seal of run `run` on `host`, opened by `challenge` issued to `requester`.
-    pub fn new(shared: &Secret, host: &str, run: &str, requester: Nonce, challenge: Challenge) -> Self {
+    pub fn new(
+        shared: &Secret,
+        host: &str,
+        run: &str,
+        requester: Nonce,
+        challenge: Challenge,
+    ) -> Self {
         Self {
             key: shared.run_key(host, run, &challenge),
             host: host.into(),
@@ -372,9 +382,11 @@ impl RunSeal {
         match decode_all::<WireReply>(b)? {
             WireReply::Plain(why) => Some(Reply::Refused(why)),
             WireReply::Sealed { body, mac } => {
-                let ok = self
-                    .key
-                    .check("reply", &[self.run.as_bytes(), &seq.to_le_bytes(), &body], &mac);
+                let ok = self.key.check(
+                    "reply",
+                    &[self.run.as_bytes(), &seq.to_le_bytes(), &body],
+                    &mac,
+                );
                 ok.then(|| decode_all(&body)).flatten()
             }
         }
@@ -428,7 +440,11 @@ pub fn open_order(shared: &Secret, host: &str, bytes: &[u8]) -> Result<Opened, R
         return Err(Refusal::Garbage);
     }
     let key = shared.run_key(host, &s.run, &s.challenge);
-    if !key.check("order", &[s.run.as_bytes(), &s.seq.to_le_bytes(), &s.body], &s.mac) {
+    if !key.check(
+        "order",
+        &[s.run.as_bytes(), &s.seq.to_le_bytes(), &s.body],
+        &s.mac,
+    ) {
         return Err(Refusal::WrongSeal);
     }
     let order = decode_all(&s.body).ok_or(Refusal::Garbage)?;
@@ -511,21 +527,39 @@ mod tests {
         assert_eq!((o.run.as_str(), o.seq, &o.order), ("r1", 0, &start()));
         assert_eq!(host.take(&o.requester, &o.challenge, 2000), Ok(()));
         // Used once only, and only for its requester.
-        assert_eq!(host.take(&o.requester, &o.challenge, 2000), Err(Refusal::Replayed));
+        assert_eq!(
+            host.take(&o.requester, &o.challenge, 2000),
+            Err(Refusal::Replayed)
+        );
         assert_eq!(host.take(&[8; 16], &c, 2000), Err(Refusal::NotOurChallenge));
         let other = Secret::from_bytes(b"0123456789abcdeX");
-        assert!(matches!(open_order(&other, "b", &sealed), Err(Refusal::WrongSeal)));
-        assert!(matches!(open_order(&k, "c", &sealed), Err(Refusal::WrongSeal)));
+        assert!(matches!(
+            open_order(&other, "b", &sealed),
+            Err(Refusal::WrongSeal)
+        ));
+        assert!(matches!(
+            open_order(&k, "c", &sealed),
+            Err(Refusal::WrongSeal)
+        ));
         let mut flipped = sealed.clone();
         let at = flipped.len() - 40;
         flipped[at] ^= 1;
         assert!(open_order(&k, "b", &flipped).is_err());
-        assert!(matches!(open_order(&k, "b", b"\xff\xff\xff"), Err(Refusal::Garbage)));
+        assert!(matches!(
+            open_order(&k, "b", b"\xff\xff\xff"),
+            Err(Refusal::Garbage)
+        ));
         // A stale challenge, and one of another host process.
         let late = host.issue(&req, 0);
         let life = CHALLENGE_LIFE.as_millis() as u64;
-        assert_eq!(host.take(&req, &late, life + 1), Err(Refusal::StaleChallenge));
-        assert_eq!(Challenger::new().take(&req, &host.issue(&req, 5), 5), Err(Refusal::NotOurChallenge));
+        assert_eq!(
+            host.take(&req, &late, life + 1),
+            Err(Refusal::StaleChallenge)
+        );
+        assert_eq!(
+            Challenger::new().take(&req, &host.issue(&req, 5), 5),
+            Err(Refusal::NotOurChallenge)
+        );
     }
 
     #[test]
@@ -537,13 +571,19 @@ mod tests {
         assert_eq!(open_challenge(&k, "b", &[1; 16], &b), Some(c.clone()));
         assert_eq!(open_challenge(&k, "b", &[2; 16], &b), None);
         let seal = RunSeal::new(&k, "b", "r1", [1; 16], c.clone());
-        let r = Reply::Ended { invalid: 3, cpu_seconds: 1.0 };
+        let r = Reply::Ended {
+            invalid: 3,
+            cpu_seconds: 1.0,
+        };
         let sealed = seal_reply(&seal.key, "r1", 4, &r);
         assert_eq!(seal.reply(4, &sealed), Some(r.clone()));
         assert_eq!(seal.reply(5, &sealed), None, "another order's reply");
         let other = RunSeal::new(&k, "b", "r2", [1; 16], c);
         assert_eq!(other.reply(4, &sealed), None, "another run's reply");
-        assert_eq!(seal.reply(4, &plain_refusal("busy")), Some(Reply::Refused("busy".into())));
+        assert_eq!(
+            seal.reply(4, &plain_refusal("busy")),
+            Some(Reply::Refused("busy".into()))
+        );
         let clock = seal_clock(&k, "b", b"ping-1", 42);
         assert_eq!(open_clock(&k, "b", b"ping-1", &clock), Some(42));
         assert_eq!(open_clock(&k, "b", b"ping-2", &clock), None);

@@ -101,7 +101,10 @@ impl Remote {
                 Ok(l) => l,
                 Err(mpsc::RecvTimeoutError::Disconnected) => {
                     let _ = r.child.wait();
-                    bail!("host {}: the bridge ended before the run started (see its message above)", h.name);
+                    bail!(
+                        "host {}: the bridge ended before the run started (see its message above)",
+                        h.name
+                    );
                 }
                 Err(mpsc::RecvTimeoutError::Timeout) => {
                     let _ = r.child.kill();

@@ -87,7 +87,8 @@ impl Relay {
             invalid: Arc::new(AtomicU64::new(0)),
             timing,
             // A quarter of the medium's deadline: the rest of it is for the way back.
-            partial_after: (deadline / 4).clamp(Duration::from_millis(2), Duration::from_millis(250)),
+            partial_after: (deadline / 4)
+                .clamp(Duration::from_millis(2), Duration::from_millis(250)),
             owed: Arc::default(),
         }
     }
@@ -179,7 +180,11 @@ impl Relay {
         for entry in batch.entries() {
             let Some((id, p)) = entry
                 .ok()
-                .and_then(|(id, b)| inbox.check(id, b, batch.tick, self.robots, ports).then_some(id))
+                .and_then(|(id, b)| {
+                    inbox
+                        .check(id, b, batch.tick, self.robots, ports)
+                        .then_some(id)
+                })
                 .and_then(|id| Some((id, ports.get(&id)?)))
             else {
                 self.count_invalid(1);
@@ -261,7 +266,9 @@ impl Relay {
         if pending.is_empty() {
             return false;
         }
-        if self.timing == Timing::Async || pending.iter().any(|a| a.kind() == Some(ActionKind::Hello)) {
+        if self.timing == Timing::Async
+            || pending.iter().any(|a| a.kind() == Some(ActionKind::Hello))
+        {
             return true;
         }
         let mut owed = self.owed.lock().unwrap_or_else(|e| e.into_inner());
@@ -270,7 +277,10 @@ impl Relay {
                 owed.robots.remove(&a.robot);
             }
         }
-        owed.robots.is_empty() || owed.since.is_some_and(|t| t.elapsed() >= self.partial_after)
+        owed.robots.is_empty()
+            || owed
+                .since
+                .is_some_and(|t| t.elapsed() >= self.partial_after)
     }
 }
 

@@ -243,7 +243,11 @@ impl HostRun {
     }
 
     fn report_death(&mut self, id: u32, failed: bool) {
-        let traceback = if failed { read_traceback(&self.logs, id) } else { vec![] };
+        let traceback = if failed {
+            read_traceback(&self.logs, id)
+        } else {
+            vec![]
+        };
         let mut w = BatchWriter::new(vec![], self.dead_seq, 0);
         w.push(id, |b| {
             b.push(if failed { CONTROLLER_ERROR } else { DIED });

@@ -78,7 +78,10 @@ pub fn frames_out(
     }
     let first = inboxes.first().map(|(_, i)| *i.timing());
     let mode = first.map_or(Timing::Lockstep, |t| t.timing);
-    let _ = timing.send(Ok((first.map(|t| t.to_attribute()).unwrap_or_default(), mode)));
+    let _ = timing.send(Ok((
+        first.map(|t| t.to_attribute()).unwrap_or_default(),
+        mode,
+    )));
     let Ok((session, key)) = start.recv() else {
         return Ok(());
     };
@@ -91,7 +94,11 @@ pub fn frames_out(
     // frames ring only each robot's own word, of which one wait can watch one: there the
     // wait is a 1 ms poll, so a frame waits at most that long here.
     let watch = input.ids.iter().copied().max().unwrap_or(0);
-    let bound = if mode == Timing::Async { ASYNC_POLL } else { WAKE_BOUND };
+    let bound = if mode == Timing::Async {
+        ASYNC_POLL
+    } else {
+        WAKE_BOUND
+    };
     let mut out = Downlink {
         publisher,
         key,
@@ -136,7 +143,11 @@ struct Downlink<'a> {
 impl Downlink<'_> {
     /// Adds `f`; a frame of another tick sends the batch so far first.
     fn add(&mut self, link: &Link, f: &Frame) -> Result<()> {
-        let tick = if f.is_stop() { link.sent_tick.load(Ordering::Relaxed) } else { f.tick };
+        let tick = if f.is_stop() {
+            link.sent_tick.load(Ordering::Relaxed)
+        } else {
+            f.tick
+        };
         if !f.is_stop() && self.batch.is_some() && link.sent_tick.load(Ordering::Relaxed) != tick {
             self.flush()?;
             link.sent_batches.fetch_add(1, Ordering::Relaxed);
@@ -244,7 +255,10 @@ fn deliver(link: &Link, id: u32, out: &ActionOutbox, mut a: Action) -> Result<()
 }
 
 /// Starts `f(link)` on its own thread.
-pub fn spawn(link: &Arc<Link>, f: impl FnOnce(&Link) + Send + 'static) -> std::thread::JoinHandle<()> {
+pub fn spawn(
+    link: &Arc<Link>,
+    f: impl FnOnce(&Link) + Send + 'static,
+) -> std::thread::JoinHandle<()> {
     let link = Arc::clone(link);
     std::thread::spawn(move || f(&link))
 }
