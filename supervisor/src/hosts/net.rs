@@ -21,8 +21,9 @@ pub const MAX_SESSIONS: usize = 8;
 /// Links past TLS that may wait at once for their Zenoh handshake.
 pub const ACCEPT_PENDING: usize = 16;
 /// How long a TCP connection may take to finish its TLS handshake, ms: an idle one is
-/// dropped after this.
-pub const HANDSHAKE_MS: u64 = 3000;
+/// dropped after this (Zenoh's default; shorter ones failed real handshakes on a loaded
+/// 2-core machine).
+pub const HANDSHAKE_MS: u64 = 10_000;
 /// Largest message reassembled, bytes (a tick's frames for 2,000 robots fit).
 pub const MAX_MESSAGE: usize = 64 << 20;
 
@@ -204,7 +205,7 @@ pub fn connect(endpoint: &str, host: &str, creds: &Credentials) -> Result<zenoh:
         "connect/endpoints",
         &serde_json::to_string(&[endpoint])?,
     )?;
-    set(&mut c, "connect/timeout_ms", "5000")?;
+    set(&mut c, "connect/timeout_ms", "10000")?;
     set(&mut c, "connect/exit_on_failure", "true")?;
     zenoh::open(c).wait().map_err(|e| {
         Unreachable {

@@ -7,7 +7,7 @@
 //! tokens `…/host` and `…/medium` (each side's presence). See [`crate::hosts::batch`] for
 //! the per-run messages.
 //!
-//! Everything is sealed with HMAC-SHA3-256 under the seal key every machine holds
+//! Everything is sealed with HMAC-SHA-256 (ring's, the TLS link's own crypto) under the seal key every machine holds
 //! (`seal.key`, mixed with `--secret-file` when one is given). A run's key is derived from
 //! the host, the run id and the challenge the host gave this run's bridge, so an order,
 //! a reply, a frame or an action of one run never opens in another. Challenges are
@@ -16,7 +16,6 @@
 //! challenge queries changes nothing.
 
 use crate::usage::UsageError;
-use hmac::{Hmac, Mac};
 use serde::{Deserialize, Serialize};
 use std::time::Duration;
 
@@ -47,16 +46,18 @@ pub fn valid_name(s: &str) -> bool {
             .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_' || c == '.')
 }
 
-/// A MAC: HMAC-SHA3-256.
+/// A MAC: HMAC-SHA-256.
 pub type Tag = [u8; 32];
 
 fn mac(key: &[u8], label: &str, parts: &[&[u8]]) -> Tag {
-    let mut m = Hmac::<sha3::Sha3_256>::new_from_slice(key).expect("HMAC takes any key");
+    let mut m = ring::hmac::Context::with_key(&ring::hmac::Key::new(ring::hmac::HMAC_SHA256, key));
     for p in std::iter::once(label.as_bytes()).chain(parts.iter().copied()) {
         m.update(&(p.len() as u64).to_le_bytes());
         m.update(p);
     }
-    m.finalize().into_bytes().into()
+    let mut t = [0u8; 32];
+    t.copy_from_slice(m.sign().as_ref());
+    t
 }
 
 /// Compares in time independent of where the bytes differ.

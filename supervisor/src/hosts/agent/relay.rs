@@ -119,8 +119,16 @@ impl Relay {
             }),
         ];
         for _ in 0..2 {
-            rx.recv_timeout(Duration::from_secs(30))
-                .map_err(|_| anyhow!("the relay did not come up"))??;
+            let up = rx
+                .recv_timeout(Duration::from_secs(30))
+                .map_err(|_| anyhow!("the relay did not come up"))
+                .and_then(|r| r);
+            if let Err(e) = up {
+                // The other loop ends too, and both are reaped.
+                self.stop.store(true, Ordering::Relaxed);
+                threads.into_iter().for_each(|t| drop(t.join()));
+                return Err(e);
+            }
         }
         Ok(threads)
     }
