@@ -8,7 +8,9 @@
 //! - [`controller`]: the thesis's controllers (grid alpha, continuous alpha, beta,
 //!   improved) and the layers they share (collision avoidance, control input).
 //! - [`python`]: the Python door: a class in a user's file as a controller, run by an
-//!   embedded CPython that is handed the same frame, as plain values.
+//!   embedded CPython that is handed the same frame, as plain values. Only with the cargo
+//!   feature `python` (it needs libpython); [`python_door`] is what callers use, and
+//!   refuses a Python controller with how to build the door when it is not built.
 //! - [`build`]: picks the controller a [`ControllerConfig`] names; [`build_rust`] the
 //!   same without the Python door.
 //! - [`port`]: the robot's side of the transport (its two services and the doorbell).
@@ -17,16 +19,21 @@
 //!   controller copies every frame it sees.
 //! - [`Senses`]: what a controller reads — a frame, or the in-process engine's view of
 //!   the medium's buffers ([`Controller::try_step_senses`]), so that no frame is filled.
+//! - [`sandbox`]: the box a robot process enters before its controller's first line.
 //! - [`process`]: the robot process loop over iceoryx2, and [`cli`] its command line,
 //!   shared by the two robot binaries: `robot-agent` (Rust controllers; it never loads
-//!   libpython, ~1.2 MiB less private memory per robot) and `robot-agent-python`.
+//!   libpython, ~1.2 MiB less private memory per robot) and `robot-agent-python` (built only
+//!   with the feature `python`).
 #![warn(missing_docs)]
 
 pub mod cli;
 pub mod controller;
 pub mod port;
 pub mod process;
+#[cfg(feature = "python")]
 pub mod python;
+pub mod python_door;
+pub mod sandbox;
 pub mod senses;
 
 pub use controller::{build, build_rust, PYTHON_BINARY};
@@ -36,6 +43,15 @@ use shared::wire::{Action, Frame};
 
 /// Makes the controller a configuration names: what a robot binary can run.
 pub type Builder = fn(&ControllerConfig) -> Result<Box<dyn Controller>, ControllerError>;
+
+/// What the controller a configuration names may read inside its box (see [`sandbox`]):
+/// nothing for a Rust one, `python::readable` for a Python one.
+pub type Readable = fn(&ControllerConfig) -> Vec<std::path::PathBuf>;
+
+/// The [`Readable`] of controllers that read no file.
+pub fn reads_nothing(_: &ControllerConfig) -> Vec<std::path::PathBuf> {
+    Vec::new()
+}
 
 /// A robot controller, in the spirit of ARGoS's `CCI_Controller`: sensors in, actuators
 /// out, nothing else.

@@ -18,7 +18,8 @@
 use crate::fleet::affinity::CpuPlan;
 use crate::fleet::faults::{FaultInjector, FleetControl};
 use crate::fleet::limits;
-use crate::fleet::process::{child_command, reap_all, Tracked};
+use crate::fleet::logs::RobotLogs;
+use crate::fleet::process::{child_command, reap_all, robot_command, RunGroup, Tracked};
 use crate::fleet::relay::{Message, Relay, DRAIN};
 use crate::hosts::remote::{HostEvent, Remote};
 use crate::observe::events::{Event, EventKind, EventLog};
@@ -63,12 +64,32 @@ pub struct ProcessStats {
     pub hosts: Vec<HostReport>,
 }
 
+/// The tick a traceback says its controller raised at, and its last line.
+fn traceback_summary(text: &str) -> (Option<u64>, String) {
+    let tick = text
+        .lines()
+        .rev()
+        .find_map(|l| l.split_once("controller error at tick ")?.1.parse().ok());
+    let last = text
+        .lines()
+        .rev()
+        .find(|l| !l.trim().is_empty())
+        .map_or_else(
+            || "the controller raised (no traceback written)".into(),
+            str::to_string,
+        );
+    (tick, last)
+}
+
 fn raise_fd_limit(s: &Scenario) {
     // A publisher keeps one fd per subscriber connection; give the fleet room (the
     // children inherit the limit).
     use nix::sys::resource::{getrlimit, setrlimit, Resource};
     if let Ok((soft, hard)) = getrlimit(Resource::RLIMIT_NOFILE) {
-        let want = (limits::Needs::of_scenario(s).medium_fds + 1024).min(hard);
+        // This process holds one pipe per robot (its log).
+        let want = (limits::Needs::of_scenario(s).medium_fds + 1024)
+            .max(u64::from(s.robots) + 1024)
+            .min(hard);
         if soft < want {
             let _ = setrlimit(Resource::RLIMIT_NOFILE, want, hard);
         }
@@ -85,8 +106,12 @@ struct Fleet<'a> {
     retired: Vec<Tracked>,
     pids: Vec<u32>,
     cpus: CpuPlan,
-    /// The run's log folder, passed to the robots for their controllers' tracebacks.
+    /// The run's log folder, where the robots' output and tracebacks go.
     log_dir: Option<PathBuf>,
+    /// The keeper of the robots' logs.
+    logs: Option<RobotLogs>,
+    /// What every process of the run joins.
+    group: &'a RunGroup,
     /// Pids whose controller error was already logged.
     reported: std::collections::BTreeSet<u32>,
     /// Robots `0..local` run here; the rest on the remote hosts.
@@ -98,12 +123,11 @@ struct Fleet<'a> {
 impl Fleet<'_> {
     fn spawn(&mut self, id: u32) -> Result<Tracked> {
         let cfg = ControllerConfig::for_robot(self.scenario, id);
-        let mut c = child_command(self.bins.robot_for(&cfg.algorithm), self.prefix);
-        c.arg("--config").arg(serde_json::to_string(&cfg)?);
-        if let Some(dir) = &self.log_dir {
-            c.arg("--log-dir").arg(dir);
-        }
-        let child = c.spawn().with_context(|| format!("starting robot {id}"))?;
+        let bin = self.bins.robot_for(&cfg.algorithm);
+        let mut c = robot_command(bin, self.prefix, &cfg, self.group, self.logs.as_ref())?;
+        let child = c
+            .spawn()
+            .with_context(|| format!("starting robot {id} ({})", bin.display()))?;
         self.cpus.apply_robot(child.id(), id);
         self.pids.push(child.id());
         Ok(Tracked::new(child))
@@ -118,35 +142,28 @@ impl Fleet<'_> {
                 .status
                 .is_some_and(|st| st.code() == Some(i32::from(CONTROLLER_ERROR_EXIT)));
             if failed && self.reported.insert(r.pid()) {
-                let (tick, last) = self.traceback_of(id as u32);
+                let text = self.keep_traceback(id as u32).unwrap_or_default();
+                let (tick, last) = traceback_summary(&text);
                 out.push((id as u32, tick, last));
             }
         }
         out
     }
 
-    /// The tick robot `id`'s controller raised at (if its traceback says) and the
-    /// traceback's last line, from its file in the run's logs (a remote robot's too: its
-    /// bridge writes it there).
-    fn traceback_of(&self, id: u32) -> (Option<u64>, String) {
+    /// The traceback robot `id` wrote last to its log, kept in its traceback file too.
+    fn keep_traceback(&self, id: u32) -> Option<String> {
+        self.logs.as_ref()?.take_traceback(id, Duration::from_secs(2))
+    }
+
+    /// The tick remote robot `id`'s controller raised at and the traceback's last line,
+    /// from the file its bridge wrote in the run's logs.
+    fn remote_traceback(&self, id: u32) -> (Option<u64>, String) {
         let text = self
             .log_dir
             .as_ref()
             .and_then(|d| std::fs::read_to_string(traceback_path(d, id)).ok())
             .unwrap_or_default();
-        let tick = text
-            .lines()
-            .rev()
-            .find_map(|l| l.split_once("controller error at tick ")?.1.parse().ok());
-        let last = text
-            .lines()
-            .rev()
-            .find(|l| !l.trim().is_empty())
-            .map_or_else(
-                || "the controller raised (no traceback written)".into(),
-                str::to_string,
-            );
-        (tick, last)
+        traceback_summary(&text)
     }
 
     fn reap(&mut self) {
@@ -208,7 +225,8 @@ impl FleetControl for Fleet<'_> {
 
 /// A run's processes, torn down when this goes out of scope however the run ended (a
 /// panic included): the medium first (it stops the robots), then the relay, the robots
-/// and their predecessors; then the run's files go.
+/// and their predecessors, then whatever is left in the run's group; then the run's
+/// files go.
 struct Live<'a> {
     prefix: String,
     medium: Option<Tracked>,
@@ -241,6 +259,9 @@ impl Drop for Live<'_> {
         }
         reap_all(&mut self.fleet.robots, Duration::from_secs(2));
         reap_all(&mut self.fleet.retired, Duration::from_secs(1));
+        self.fleet.group.end();
+        // Every writer is gone: what the pipes hold reaches the files.
+        drop(self.fleet.logs.take());
         radio_medium::cleanup::remove_run_files(&self.prefix);
     }
 }
@@ -265,6 +286,15 @@ pub fn run_processes(
         .with_context(|| format!("creating the run's owner lock for {prefix}"))?;
     let cpus = CpuPlan::for_scenario(s);
     stats.cpu = cpus.cpu();
+    let group = RunGroup::create(&prefix);
+    let log_dir = events.log_dir();
+    let logs = match &log_dir {
+        Some(d) => Some(
+            RobotLogs::start(d)
+                .with_context(|| format!("starting the robots' logs in {}", d.display()))?,
+        ),
+        None => None,
+    };
     let mut live = Live {
         prefix: prefix.clone(),
         medium: None,
@@ -277,7 +307,9 @@ pub fn run_processes(
             retired: vec![],
             pids: vec![],
             cpus,
-            log_dir: events.log_dir(),
+            log_dir,
+            logs,
+            group: &group,
             reported: Default::default(),
             local: s.robots - s.host_ids().iter().map(|r| r.len() as u32).sum::<u32>(),
             remotes: vec![],
@@ -357,6 +389,7 @@ fn drive(
     let fleet = &mut live.fleet;
     let mut cmd = child_command(&fleet.bins.medium, fleet.prefix);
     cmd.stdin(Stdio::piped()).stdout(Stdio::piped());
+    fleet.group.enrol(&mut cmd);
     let mut child = cmd
         .spawn()
         .with_context(|| format!("starting {}", fleet.bins.medium.display()))?;
@@ -437,7 +470,7 @@ fn drive(
             }
         }
         for id in remote_errors {
-            let (tick, last_line) = fleet.traceback_of(id);
+            let (tick, last_line) = fleet.remote_traceback(id);
             injector.note_controller_error(id);
             events.push(Event {
                 tick: tick.unwrap_or(expected.saturating_sub(1)),

@@ -5,16 +5,18 @@ use crate::hosts::batch::{BatchWriter, CONTROLLER_ERROR, DEAD, DIED, MAX_TRACEBA
 use crate::hosts::protocol::{own_cpu_seconds, run_key, Challenge, Reply, RunKey, Start};
 use anyhow::{anyhow, Context, Result};
 use iceoryx2::prelude::*;
-use robot_agent::process::{traceback_path, CONTROLLER_ERROR_EXIT};
+use crate::fleet::logs::RobotLogs;
+use crate::fleet::process::{robot_command, RunGroup};
+use crate::scenario::Binaries;
+use robot_agent::process::CONTROLLER_ERROR_EXIT;
 use shared::clock::RobotTiming;
 use shared::controller_config::ControllerConfig;
 use shared::doorbell::Doorbell;
 use shared::ipc;
 use shared::scenario::Scenario;
 use std::collections::BTreeMap;
-use std::os::unix::process::CommandExt;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::process::Child;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -59,8 +61,12 @@ pub struct HostRun {
     /// Set when the supervisor's side is gone.
     pub medium_lost: Arc<AtomicBool>,
     scenario: Scenario,
-    robot_bin: PathBuf,
+    bins: Binaries,
     logs: PathBuf,
+    /// The keeper of the robots' output (`logs/robot-<id>.log`, bounded).
+    robot_logs: Option<RobotLogs>,
+    /// What every robot of the run joins (its cgroup, or this process as subreaper).
+    group: RunGroup,
     robots: BTreeMap<u32, Robot>,
     retired: Vec<Child>,
     dead_seq: u64,
@@ -121,6 +127,13 @@ impl HostRun {
             .wait()
             .map_err(|e| anyhow!("declaring this host's presence: {e}"))?;
         let logs = std::env::temp_dir().join(format!("{prefix}logs"));
+        let robot_logs = RobotLogs::start(&logs)
+            .with_context(|| format!("starting the robots' logs in {}", logs.display()))?;
+        let bins = Binaries {
+            medium: robot_bin.with_file_name("radio-medium"),
+            robot: robot_bin.to_path_buf(),
+            python,
+        };
         let mut r = Self {
             run: run.into(),
             challenge,
@@ -130,8 +143,10 @@ impl HostRun {
             relay,
             medium_lost,
             scenario,
-            robot_bin: robot_bin.to_path_buf(),
+            bins,
+            group: RunGroup::create(&prefix),
             logs,
+            robot_logs: Some(robot_logs),
             robots: BTreeMap::new(),
             retired: vec![],
             dead_seq: 0,
@@ -152,28 +167,20 @@ impl HostRun {
         Ok(r)
     }
 
+    /// Starts robot `id` as the supervisor starts its local robots (the one
+    /// [`robot_command`]: its box, its log, the run's group).
     fn spawn(&self, id: u32) -> Result<Child> {
         let cfg = ControllerConfig::for_robot(&self.scenario, id);
-        // As the supervisor does: only a Python robot pays for libpython.
-        let bin = match cfg.algorithm {
-            shared::scenario::Algorithm::Python(_) => {
-                self.robot_bin.with_file_name(robot_agent::PYTHON_BINARY)
-            }
-            _ => self.robot_bin.clone(),
-        };
-        let cfg = serde_json::to_string(&cfg)?;
-        let mut c = Command::new(&bin);
-        c.arg("--prefix")
-            .arg(&self.relay.prefix)
-            .arg("--parent-pid")
-            .arg(std::process::id().to_string())
-            .arg("--config")
-            .arg(cfg)
-            .arg("--log-dir")
-            .arg(&self.logs)
-            .stdin(Stdio::null())
-            .process_group(0);
-        c.spawn().with_context(|| format!("starting robot {id}"))
+        let bin = self.bins.robot_for(&cfg.algorithm);
+        let mut c = robot_command(
+            bin,
+            &self.relay.prefix,
+            &cfg,
+            &self.group,
+            self.robot_logs.as_ref(),
+        )?;
+        c.spawn()
+            .with_context(|| format!("starting robot {id} ({})", bin.display()))
     }
 
     /// Sends `sig` to robot `id`.
@@ -243,10 +250,16 @@ impl HostRun {
     }
 
     fn report_death(&mut self, id: u32, failed: bool) {
-        let traceback = if failed {
-            read_traceback(&self.logs, id)
-        } else {
-            vec![]
+        let traceback = match (&self.robot_logs, failed) {
+            (Some(logs), true) => {
+                let t = logs
+                    .take_traceback(id, Duration::from_secs(2))
+                    .unwrap_or_default()
+                    .into_bytes();
+                // Its end: the exception's last line.
+                t[t.len().saturating_sub(MAX_TRACEBACK)..].to_vec()
+            }
+            _ => vec![],
         };
         let mut w = BatchWriter::new(vec![], self.dead_seq, 0);
         w.push(id, |b| {
@@ -273,15 +286,12 @@ impl HostRun {
         for t in self.threads.drain(..) {
             let _ = t.join();
         }
+        // What a robot started ends with the run; its log keeper has read every pipe.
+        self.group.end();
+        drop(self.robot_logs.take());
         radio_medium::cleanup::remove_run_files(&self.relay.prefix);
         let _ = std::fs::remove_dir_all(&self.logs);
     }
-}
-
-/// Robot `id`'s traceback, at most [`MAX_TRACEBACK`] bytes of it (its end).
-fn read_traceback(logs: &Path, id: u32) -> Vec<u8> {
-    let b = std::fs::read(traceback_path(logs, id)).unwrap_or_default();
-    b[b.len().saturating_sub(MAX_TRACEBACK)..].to_vec()
 }
 
 /// Removes the resources of this host's dead robot nodes (before a respawn).
