@@ -1,5 +1,5 @@
 //! Robots on other machines: host agents in network namespaces (see `netns`), reached
-//! over Zenoh TCP on veth links.
+//! over Zenoh TLS on veth links.
 
 use crate::common::{
     assert_nothing_left, csv_rows, eventually, poses_of_run, run, scratch, summary, Running,

@@ -152,7 +152,9 @@ impl Fleet<'_> {
 
     /// The traceback robot `id` wrote last to its log, kept in its traceback file too.
     fn keep_traceback(&self, id: u32) -> Option<String> {
-        self.logs.as_ref()?.take_traceback(id, Duration::from_secs(2))
+        self.logs
+            .as_ref()?
+            .take_traceback(id, Duration::from_secs(2))
     }
 
     /// The tick remote robot `id`'s controller raised at and the traceback's last line,

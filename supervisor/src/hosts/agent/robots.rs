@@ -1,13 +1,13 @@
 //! The run a host agent serves: its robot processes, its relay, and the deaths it reports.
 
 use super::relay::Relay;
-use crate::hosts::batch::{BatchWriter, CONTROLLER_ERROR, DEAD, DIED, MAX_TRACEBACK};
-use crate::hosts::protocol::{own_cpu_seconds, run_key, Challenge, Reply, RunKey, Start};
-use anyhow::{anyhow, Context, Result};
-use iceoryx2::prelude::*;
 use crate::fleet::logs::RobotLogs;
 use crate::fleet::process::{robot_command, RunGroup};
+use crate::hosts::batch::{BatchWriter, CONTROLLER_ERROR, DEAD, DIED, MAX_TRACEBACK};
+use crate::hosts::protocol::{own_cpu_seconds, run_key, Challenge, Reply, RunKey, Start};
 use crate::scenario::Binaries;
+use anyhow::{anyhow, Context, Result};
+use iceoryx2::prelude::*;
 use robot_agent::process::CONTROLLER_ERROR_EXIT;
 use shared::clock::RobotTiming;
 use shared::controller_config::ControllerConfig;
