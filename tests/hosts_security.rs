@@ -421,8 +421,10 @@ fn record_a_run(session: &zenoh::Session, creds: &Credentials) -> Recorded {
     let c = ask(session, &host_key("b", "challenge"), requester.to_vec()).unwrap();
     let c = open_challenge(&creds.seal, "b", &requester, &c).expect("a sealed challenge");
     let seal = RunSeal::new(&creds.seal, "b", "recorded-run", requester, c);
-    let mut s = shared::scenario::Scenario::default();
-    s.robots = 8;
+    let s = shared::scenario::Scenario {
+        robots: 8,
+        ..Default::default()
+    };
     let timing = r#"{"timing":"lockstep","clock":{"epoch_ns":0,"time_scale":1.0},"control_hz":1.0,"jitter":0.0,"drift_ppm":0.0}"#;
     let start = Order::Start(Start {
         scenario: serde_json::to_string(&s).unwrap(),

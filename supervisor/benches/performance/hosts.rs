@@ -272,7 +272,7 @@ fn full_frame_bytes() -> usize {
         b.len = MAX_NEIGHBOURS as u32;
     }
     let mut out = vec![];
-    supervisor::hosts::protocol::encode_frame(&f, &mut out);
+    supervisor::hosts::batch::encode_frame(&f, &mut out);
     out.len()
 }
 
