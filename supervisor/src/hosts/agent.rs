@@ -6,8 +6,8 @@
 //! [`CHALLENGE_LIFE`] ago and never took before; later orders must be of that run and
 //! numbered above the last. The scenario is validated as `run` validates one, and its
 //! robot ids must be the run's. For the run it plays the medium's part on this machine
-//! ([`relay`]): it creates the robots' `frame/<id>` and `action/<id>` services and a
-//! doorbell under its own iceoryx2 prefix, starts the `robot-agent` (`robot-agent-python`
+//! ([`relay`]): it creates the robots' `frame/<id>/0` and `action/<id>/0` services, a
+//! doorbell and the lives segment under its own iceoryx2 prefix, starts the `robot-agent` (`robot-agent-python`
 //! for a Python controller) next to its own executable for each of its robots (each dies
 //! with it), relays frames in and actions out, reports each robot's death as it reaps it
 //! (with the traceback when its controller raised), and obeys kill, pause, resume and

@@ -1,9 +1,11 @@
 //! The bridge: on the medium's machine, one process per remote host that stands in for
 //! that host's robots.
 //!
-//! For each of them it is the one subscriber of `frame/<id>` and the one publisher of
-//! `action/<id>`, and it posts to the run's doorbell as a `robot-agent` would, so the
-//! medium and the lockstep protocol do not know the robot is elsewhere ([`relay`]). The
+//! For each of them it is the one subscriber of `frame/<id>/<life>` and the one publisher
+//! of `action/<id>/<life>`, following each robot's life as the medium moves it on (a
+//! respawned robot's hello goes out on the new life's services), and it posts to the
+//! run's doorbell as a `robot-agent` would, so the medium and the lockstep protocol do not
+//! know the robot is elsewhere ([`relay`]). The
 //! medium tells a robot's death from its node `robot-<id>`'s process; the bridge keeps one
 //! tiny stand-in process per remote robot holding that node ([`stand_in`]). So the medium
 //! stays the single owner of truth.

@@ -133,12 +133,12 @@ impl Relay {
         Ok(threads)
     }
 
-    /// Zenoh → each robot's `frame/<id>`, then the robots' doorbell words.
+    /// Zenoh → each robot's `frame/<id>/0`, then the robots' doorbell words.
     fn frames_in(&self, attribute: &str, ready: &mpsc::Sender<Result<()>>) -> Result<()> {
         let node = robot_agent::port::node(&self.prefix, "host-frames")?;
         let mut ports = BTreeMap::new();
         for &id in &self.ids {
-            ports.insert(id, create_frame_port(&node, id, attribute)?);
+            ports.insert(id, create_frame_port(&node, id, 0, attribute)?);
         }
         let sub = self
             .session
@@ -215,12 +215,12 @@ impl Relay {
         }
     }
 
-    /// The robots' `action/<id>` → one sealed batch a tick, on their posts to the doorbell.
+    /// The robots' `action/<id>/0` → one sealed batch a tick, on their posts to the doorbell.
     fn actions_out(&self, ready: &mpsc::Sender<Result<()>>) -> Result<()> {
         let node = robot_agent::port::node(&self.prefix, "host-actions")?;
         let mut ports = BTreeMap::new();
         for &id in &self.ids {
-            ports.insert(id, create_action_port(&node, id)?);
+            ports.insert(id, create_action_port(&node, id, 0)?);
         }
         let publisher = self
             .session

@@ -73,6 +73,7 @@ pub struct HostRun {
     threads: Vec<std::thread::JoinHandle<()>>,
     _token: zenoh::liveliness::LivelinessToken,
     _medium_watch: zenoh::pubsub::Subscriber<()>,
+    _lives: shared::lives::Lives,
     _lock: radio_medium::cleanup::RunLock,
 }
 
@@ -98,6 +99,9 @@ impl HostRun {
             .with_context(|| format!("creating the run's owner lock for {prefix}"))?;
         let bell = Arc::new(Doorbell::create(&prefix, scenario.robots)?);
         bell.expect(0);
+        // Its robots stay in their first life: a respawn here first removes the dead
+        // robot's node, and the medium's side binds each life (see the bridge).
+        let lives = shared::lives::Lives::create(&prefix, scenario.robots)?;
         let relay = Relay::new(
             session.clone(),
             run,
@@ -152,6 +156,7 @@ impl HostRun {
             dead_seq: 0,
             _token: token,
             _medium_watch: medium_watch,
+            _lives: lives,
             _lock: lock,
         };
         for &id in &start.ids {

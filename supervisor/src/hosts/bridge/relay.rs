@@ -19,7 +19,7 @@ use shared::wire::{Action, ActionKind, Frame, FRAME_STOP};
 use std::collections::BTreeMap;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{mpsc, Arc, Mutex};
-use std::time::Duration;
+use std::time::{Duration, Instant};
 use zenoh::Wait;
 
 /// How long one wait may block before the loops look at everything again.
@@ -72,9 +72,10 @@ pub fn frames_out(
 ) -> Result<()> {
     let input = &link.input;
     let node = robot_agent::port::node(&input.prefix, &format!("bridge-{}-frames", input.host))?;
+    let lives = robot_agent::port::lives(&input.prefix, input.robots)?;
     let mut inboxes = Vec::with_capacity(input.ids.len());
     for &id in &input.ids {
-        inboxes.push((id, FrameInbox::open(&node, id, input.robots)?));
+        inboxes.push((id, FrameInbox::open(&node, id, input.robots, &lives)?));
     }
     let first = inboxes.first().map(|(_, i)| *i.timing());
     let mode = first.map_or(Timing::Lockstep, |t| t.timing);
@@ -110,6 +111,19 @@ pub fn frames_out(
     let mut invalid = 0u64;
     while !link.done() {
         let seen = link.bell.group_seq(watch);
+        for (id, inbox) in inboxes.iter_mut() {
+            let life = lives.life(*id);
+            if life != inbox.life() {
+                // The medium moved the robot on (it died here or there): the new life's
+                // services exist once its word says so.
+                match FrameInbox::try_open(&node, *id, input.robots, life) {
+                    Ok(fresh) => *inbox = fresh,
+                    Err(e) => {
+                        tracing::debug!(robot = id, life, error = %e, "next life not open yet")
+                    }
+                }
+            }
+        }
         for (k, (id, inbox)) in inboxes.iter().enumerate() {
             let ended = inbox.drain(&mut invalid, |f| {
                 link.relayed.fetch_add(1, Ordering::Relaxed);
@@ -178,7 +192,7 @@ impl Downlink<'_> {
     }
 }
 
-/// Zenoh → the medium's `action/<id>` for the host's robots, and the doorbell.
+/// Zenoh → the medium's `action/<id>/<life>` for the host's robots, and the doorbell.
 pub fn actions_in(
     link: &Link,
     session: &zenoh::Session,
@@ -188,9 +202,10 @@ pub fn actions_in(
 ) -> Result<()> {
     let input = &link.input;
     let node = robot_agent::port::node(&input.prefix, &format!("bridge-{}-actions", input.host))?;
+    let lives = robot_agent::port::lives(&input.prefix, input.robots)?;
     let mut outboxes = BTreeMap::new();
     for &id in &input.ids {
-        outboxes.insert(id, ActionOutbox::open(&node, id)?);
+        outboxes.insert(id, ActionOutbox::open(&node, id, &lives)?);
     }
     let sub = session
         .declare_subscriber(run_key(&input.run, UP))
@@ -216,6 +231,9 @@ pub fn actions_in(
         last_seq = Some(batch.seq);
         link.received_batches.fetch_add(1, Ordering::Relaxed);
         for entry in batch.entries() {
+            if let Ok((id, _)) = entry {
+                follow_life(&node, &lives, id, &mut outboxes);
+            }
             let checked = entry.ok().and_then(|(id, b)| {
                 let a = decode_action(b).ok()?;
                 let out = outboxes.get(&id)?;
@@ -232,6 +250,31 @@ pub fn actions_in(
         }
     }
     Ok(())
+}
+
+/// Moves robot `id`'s outbox to the robot's current life, if the medium moved it on
+/// (tried for a moment: the new life's services exist once its word says so, unless
+/// another process holds them, when the medium moves it on again).
+fn follow_life(
+    node: &iceoryx2::prelude::Node<ipc::Service>,
+    lives: &shared::lives::Lives,
+    id: u32,
+    outboxes: &mut BTreeMap<u32, ActionOutbox>,
+) {
+    let Some(mine) = outboxes.get(&id).map(ActionOutbox::life) else {
+        return;
+    };
+    let t0 = Instant::now();
+    while lives.life(id) != mine && t0.elapsed() < Duration::from_secs(1) {
+        let life = lives.life(id);
+        match ActionOutbox::try_open(node, id, life) {
+            Ok(fresh) => {
+                outboxes.insert(id, fresh);
+                return;
+            }
+            Err(_) => lives.wait_change(id, life, Duration::from_millis(5)),
+        }
+    }
 }
 
 /// One checked action to the medium.
