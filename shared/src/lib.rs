@@ -6,6 +6,7 @@
 //!   [`wire::RobotTruth`]/[`wire::SnapshotHeader`] (medium → supervisor: ground truth).
 //!   Each has a validator, because a sample in shared memory is input from outside.
 //! - [`scenario`]: the run's configuration as read from TOML and flags, and its validation.
+//! - [`rules`]: the improved algorithm's variants (`thesis`, `robust`) and their rules.
 //! - [`faults`]: the fault schedule (kill, pause, respawn, chaos) and its syntax.
 //! - [`controller_config`]: the part of the scenario a robot is allowed to know.
 //! - [`geometry`]: angles, BOM sectors, grid directions and the connectivity predicate.
@@ -25,6 +26,7 @@ pub mod ipc;
 pub mod lives;
 pub mod rng;
 pub mod scenario;
+pub use scenario::rules;
 pub mod wire;
 
 /// A robot's identity: its index in the fleet, `0..robots`.

@@ -14,6 +14,7 @@ pub mod improved;
 pub mod lcs;
 #[cfg(test)]
 pub(crate) mod test_world;
+pub mod tracker;
 
 use crate::{Controller, ControllerError};
 use shared::controller_config::ControllerConfig;

@@ -24,6 +24,7 @@ mod algorithm;
 mod error;
 mod hosts;
 mod options;
+pub mod rules;
 pub mod settings;
 mod timing;
 mod validate;
@@ -39,6 +40,10 @@ pub use timing::AsyncTiming;
 pub use values::{parse_ms, ControlInput, Delay, Noise, NOISE_ALLOWED};
 
 use crate::faults::FaultSchedule;
+use rules::{
+    Annulus, AvoidBroadcast, AvoidClosing, AvoidContact, AvoidUntil, BroadcastGap, RangeEstimate,
+    RangeSharing, RuleChoices, Rules, Vanished, Variant,
+};
 use serde::{Deserialize, Serialize};
 use settings::{Allowed, File, Flag, Group, Syntax};
 use std::path::PathBuf;
@@ -84,7 +89,7 @@ settings::settings! {
             => Flag::new("R").allowed(Allowed::Text(format!("0 < r <= {:e}", validate::MAX_DISTANCE).into()));
         step_length: f64 = 0.1, "Step length d per tick"
             => Flag::new("D").allowed(Allowed::Text("0 < d < r".into()));
-        noise: Noise = Noise::None, "Range noise: none, thesis:P (±P % with random sign), gaussian:SIGMA"
+        noise: Noise = Noise::None, "Range noise: none, thesis:P (±P % with random sign), uniform:P (uniform in ±P %), thesis-pair:P / uniform-pair:P (one draw per pair and tick), gaussian:SIGMA"
             => Flag::new("MODEL").allowed(Allowed::Text(NOISE_ALLOWED.into())).sweep("--noise");
         avoid_radius: f64 = 0.2, "Avoidance radius r_a (§4.1)"
             => Flag::new("RA").allowed(Allowed::Text("0 < r_a < r".into()));
@@ -105,6 +110,36 @@ settings::settings! {
         lone_turn: LoneTurn = LoneTurn::Keep,
             "Improved: the density turn of a lost robot that senses no one, keep (no turn) or uturn (180°)"
             => Flag::new("keep|uturn");
+        variant: Variant = Variant::Thesis,
+            "Improved: the reading of its rules, thesis or robust (docs/algorithms.md); each rule option below overrides it"
+            => Flag::new("thesis|robust");
+        range_estimate: Option<RangeEstimate> = None,
+            "Improved: the range acted on, raw (this tick's reading) or tracked (last estimate moved by both robots' steps, pulled towards the reading); unset: the variant's"
+            => Flag::new("raw|tracked").unset("the variant's");
+        range_sharing: Option<RangeSharing> = None,
+            "Improved: a track uses own readings only, or shared (also the neighbour's broadcast estimate of the pair); unset: the variant's"
+            => Flag::new("own|shared").unset("the variant's");
+        vanished: Option<Vanished> = None,
+            "Improved: a tracked neighbour not sensed this tick is dropped, or held while its track is within r; unset: the variant's"
+            => Flag::new("drop|hold").unset("the variant's");
+        avoid_closing: Option<AvoidClosing> = None,
+            "Improved: collision avoidance's closing test, range (shorter than last tick) or heading (the BOM bearing and orientation say the steps close in); unset: the variant's"
+            => Flag::new("range|heading").unset("the variant's");
+        avoid_contact: Option<AvoidContact> = None,
+            "Improved: two robots closer than r_a/2 and not moving apart, ignore (only the closing test) or yield (the lower id U-turns); unset: the variant's"
+            => Flag::new("ignore|yield").unset("the variant's");
+        avoid_until: Option<AvoidUntil> = None,
+            "Improved: collision avoidance steers for the U-turn's tick only (turn), or until the robots turned from are outside r_a (clear); unset: the variant's"
+            => Flag::new("turn|clear").unset("the variant's");
+        avoid_broadcast: Option<AvoidBroadcast> = None,
+            "Improved: the heading broadcast on an avoidance tick, turned (the U-turn) or kept (the heading before it); unset: the variant's"
+            => Flag::new("turned|kept").unset("the variant's");
+        annulus: Option<Annulus> = None,
+            "Improved: the bridge annulus, fixed or hysteresis (a pair leaves one step length d inside the inner radius); unset: the variant's"
+            => Flag::new("fixed|hysteresis").unset("the variant's");
+        broadcast_gap: Option<BroadcastGap> = None,
+            "Improved: a sensed neighbour's lost broadcast, drop or hold (its last one, a few ticks old at most, stands in); unset: the variant's"
+            => Flag::new("drop|hold").unset("the variant's");
         control: Option<ControlInput> = None,
             "Control input HEADING@TICK (§4.2), heading in degrees (East 0, North 90) or N/S/E/W"
             => Flag::new("HEADING@TICK").allowed(Allowed::Text(
@@ -189,6 +224,23 @@ settings::settings! {
 }
 
 impl Scenario {
+    /// The improved algorithm's rules: the variant's, with the rules given on their own
+    /// laid over them.
+    pub fn rules(&self) -> Rules {
+        RuleChoices {
+            range_estimate: self.range_estimate,
+            range_sharing: self.range_sharing,
+            vanished: self.vanished,
+            avoid_closing: self.avoid_closing,
+            avoid_contact: self.avoid_contact,
+            avoid_until: self.avoid_until,
+            avoid_broadcast: self.avoid_broadcast,
+            annulus: self.annulus,
+            broadcast_gap: self.broadcast_gap,
+        }
+        .resolve(self.variant)
+    }
+
     /// The controller robot `id` runs: its override's, else `algorithm`.
     pub fn algorithm_of(&self, id: u32) -> &Algorithm {
         self.overrides

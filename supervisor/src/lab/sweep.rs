@@ -124,7 +124,7 @@ pub struct SweepArgs {
     #[arg(long, value_name = "S", help = super::with_default("Base seed S; run (placement p, repetition k) has seed S + p·K + k", "seed"), allow_negative_numbers = true, value_parser = super::whole::<u64>)]
     pub seed: Option<u64>,
     /// Range noise.
-    #[arg(long, value_name = "MODEL", help = super::with_default("Range noise: none, thesis:P (±P % with random sign), gaussian:SIGMA", "noise"), value_parser = clap::builder::ValueParser::new(parse_from_str::<Noise>))]
+    #[arg(long, value_name = "MODEL", help = super::with_default("Range noise: none, thesis:P (±P % with random sign), uniform:P (uniform in ±P %), thesis-pair:P / uniform-pair:P (one draw per pair and tick), gaussian:SIGMA", "noise"), value_parser = clap::builder::ValueParser::new(parse_from_str::<Noise>))]
     pub noise: Option<Noise>,
     /// Collision-avoidance layer.
     #[arg(long, value_name = "on|off", help = super::with_default("Collision-avoidance layer", "collision_avoidance"))]
@@ -145,7 +145,7 @@ pub struct SweepArgs {
     #[arg(long)]
     pub no_plots: bool,
     /// Run only part I of N of the grid (runs i with i mod N = I-1); `sweep merge` joins the parts [default: 1/1].
-    #[arg(long, value_name = "I/N", value_parser = clap::builder::ValueParser::new(parse_from_str::<Shard>))]
+    #[arg(long, value_name = "I/N", allow_hyphen_values = true, value_parser = clap::builder::ValueParser::new(parse_from_str::<Shard>))]
     pub shard: Option<Shard>,
 }
 
@@ -298,7 +298,7 @@ pub fn layout_seed_supported() -> bool {
 }
 
 /// The columns of `sweep.csv`, in order.
-pub const COLUMNS: [&str; 27] = [
+pub const COLUMNS: [&str; 30] = [
     "algorithm",
     "robots",
     "alpha",
@@ -326,6 +326,9 @@ pub const COLUMNS: [&str; 27] = [
     "deadline_misses",
     "wall_seconds",
     "dir",
+    "variant",
+    "near_contacts",
+    "min_distance",
 ];
 
 /// One run of the grid.
@@ -400,6 +403,13 @@ pub struct Row {
     pub wall_seconds: f64,
     /// The run's folder, relative to the sweep folder.
     pub dir: String,
+    /// The improved algorithm's variant (`thesis` or `robust`).
+    pub variant: String,
+    /// Near contacts summed over the recorded ticks (pair-ticks; see `metrics.csv`).
+    pub near_contacts: u64,
+    /// The smallest distance between two live robots at any recorded tick; `None` when
+    /// no two were ever within `r`.
+    pub min_distance: Option<f64>,
 }
 
 impl Row {
@@ -433,6 +443,9 @@ impl Row {
             self.deadline_misses.to_string(),
             format!("{:.3}", self.wall_seconds),
             self.dir.clone(),
+            self.variant.clone(),
+            self.near_contacts.to_string(),
+            self.min_distance.map_or(String::new(), |d| d.to_string()),
         ]
     }
 }
@@ -760,6 +773,30 @@ pub fn read_metrics(path: &Path) -> Result<Vec<(u64, u32, u32, f64)>> {
     Ok(out)
 }
 
+/// The near contacts summed over every row of a run's `metrics.csv` and the smallest
+/// `min_distance` of any row.
+pub fn read_contacts(path: &Path) -> Result<(u64, Option<f64>)> {
+    let (mut r, [n, m]) = super::open_csv(path, ["near_contacts", "min_distance"])?;
+    let (mut sum, mut least) = (0u64, None::<f64>);
+    for rec in r.records() {
+        let rec = rec.with_context(|| format!("reading {}", path.display()))?;
+        let near: u64 = rec
+            .get(n)
+            .unwrap_or("")
+            .parse()
+            .with_context(|| format!("{}: bad near_contacts", path.display()))?;
+        sum += near;
+        let d = rec.get(m).unwrap_or("");
+        if !d.is_empty() {
+            let d: f64 = d
+                .parse()
+                .with_context(|| format!("{}: bad min_distance", path.display()))?;
+            least = Some(least.map_or(d, |l| l.min(d)));
+        }
+    }
+    Ok((sum, least))
+}
+
 fn row_for(job: &Job, sweep_dir: &Path) -> Row {
     let s = &job.scenario;
     Row {
@@ -775,6 +812,7 @@ fn row_for(job: &Job, sweep_dir: &Path) -> Row {
         noise: s.noise.to_string(),
         collision_avoidance: if s.collision_avoidance { "on" } else { "off" }.into(),
         transport: s.transport.to_string(),
+        variant: s.variant.to_string(),
         dir: s
             .out
             .as_deref()
@@ -832,6 +870,12 @@ fn run_job(
             note.get_or_insert(format!("{}: {e:#}", job.name));
         }
     }
+    match read_contacts(&dir.join("metrics.csv")) {
+        Ok((near, least)) => (row.near_contacts, row.min_distance) = (near, least),
+        Err(e) => {
+            note.get_or_insert(format!("{}: {e:#}", job.name));
+        }
+    }
     (row, note)
 }
 
@@ -850,7 +894,7 @@ pub fn write_sweep_csv(dir: &Path, rows: &[Row]) -> Result<()> {
 }
 
 /// Columns of `means.csv`.
-pub const MEANS_COLUMNS: [&str; 23] = [
+pub const MEANS_COLUMNS: [&str; 26] = [
     "algorithm",
     "robots",
     "alpha",
@@ -874,11 +918,14 @@ pub const MEANS_COLUMNS: [&str; 23] = [
     "final_distance_mean",
     "mean_speed_mean",
     "max_subswarms_max",
+    "variant",
+    "near_contacts_per_robot_tick_mean",
+    "min_distance_min",
 ];
 
 /// Writes `means.csv`: per parameter set, the completed runs' mean, min and max.
 pub fn write_means_csv(dir: &Path, rows: &[Row]) -> Result<()> {
-    type Key = (String, u32, u32, u32, String, String, u64);
+    type Key = (String, u32, u32, u32, String, String, u64, String);
     let mut groups: BTreeMap<Key, Vec<&Row>> = BTreeMap::new();
     let order: Vec<Key> = {
         let mut seen = HashSet::new();
@@ -892,6 +939,7 @@ pub fn write_means_csv(dir: &Path, rows: &[Row]) -> Result<()> {
                 r.noise.clone(),
                 r.collision_avoidance.clone(),
                 r.steps,
+                r.variant.clone(),
             );
             if seen.insert(k.clone()) {
                 v.push(k.clone());
@@ -920,6 +968,14 @@ pub fn write_means_csv(dir: &Path, rows: &[Row]) -> Result<()> {
             let dist = stats(&|r| r.final_distance);
             let speed = stats(&|r| r.mean_speed);
             let maxsub = stats(&|r| f64::from(r.max_subswarms));
+            // Pair-ticks per robot-tick: near contacts over robots × recorded ticks.
+            let near = stats(&|r| {
+                r.near_contacts as f64 / (f64::from(r.robots) * r.ticks_recorded.max(1) as f64)
+            });
+            let least = g
+                .iter()
+                .filter_map(|r| r.min_distance)
+                .fold(None::<f64>, |m, d| Some(m.map_or(d, |m| m.min(d))));
             let f = |v: f64| format!("{v:.3}");
             w.write_record([
                 k.0.clone(),
@@ -945,6 +1001,9 @@ pub fn write_means_csv(dir: &Path, rows: &[Row]) -> Result<()> {
                 f(dist.0),
                 format!("{:.5}", speed.0),
                 f(maxsub.2),
+                k.7.clone(),
+                format!("{:.6}", near.0),
+                least.map_or(String::new(), |d| format!("{d:.4}")),
             ])?;
         }
         w.flush()?;
@@ -968,6 +1027,16 @@ pub fn main(args: &SweepArgs, stop: &AtomicBool) -> anyhow::Result<u8> {
     if stop.load(Ordering::Relaxed) {
         eprintln!("supervisor sweep: interrupted while planning; nothing was started");
         return Ok(130);
+    }
+    if args.shard.is_some() && shard.index > grid.len() {
+        return Err(crate::usage::UsageError(format!(
+            "--shard {shard}: the grid has {}, so part {} would be empty; split it into at \
+             most {} parts; nothing was written",
+            super::count(grid.len(), "run", "runs"),
+            shard.index,
+            grid.len().max(1)
+        ))
+        .into());
     }
     let mut marker = plan.base.clone();
     marker.out = Some(plan.out.clone());

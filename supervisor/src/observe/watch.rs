@@ -16,7 +16,7 @@
 pub mod keys;
 pub mod view;
 
-use crate::observe::metrics::{centroid, compute, TickMetrics};
+use crate::observe::metrics::{centroid, compute, MetricParams, TickMetrics};
 use crate::observe::record::Source;
 use crate::observe::record::RUN_RECORDING;
 use crate::observe::scene::{Scene, TRAIL};
@@ -92,7 +92,10 @@ pub fn main(args: &WatchArgs) -> Result<u8> {
         (None, None) => return Err(UsageError("give --recording FILE or --run DIR".into()).into()),
     };
     if !std::io::stdout().is_terminal() {
-        bail!("watch needs a terminal (standard output is not one)");
+        // As `run --watch`: bad input, exit 2.
+        return Err(
+            UsageError("watch needs a terminal (standard output is not one)".into()).into(),
+        );
     }
     let quit = Arc::new(AtomicBool::new(false));
     for sig in [
@@ -428,16 +431,16 @@ impl App {
         if self.start.is_none() {
             self.start = self.source.load(0).ok().map(|r| centroid(&r.truth));
         }
-        let (radius, alpha) = self
-            .source
-            .scenario()
-            .map_or((1.0, 1), |s| (s.radius, s.alpha));
+        let params = self.source.scenario().map_or(
+            MetricParams::of(&shared::scenario::Scenario::default()),
+            MetricParams::of,
+        );
         let start = self.start.flatten();
         // The scene first: it loads the trail's ticks up to `t`, so `t` is then cached.
         let scene = Scene::recorded(&mut self.source, t, TRAIL);
         let (scene, tick, wall_ns, m) = match scene.and_then(|sc| {
             let r = self.source.load(t)?;
-            let m = compute(r.header.tick, &r.truth, radius, alpha, start);
+            let m = compute(r.header.tick, &r.truth, params, start);
             Ok((sc, r.header.tick, r.wall_ns, m))
         }) {
             Ok(v) => v,

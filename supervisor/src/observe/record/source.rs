@@ -61,6 +61,8 @@ pub struct Source {
     cached: Option<TickRecord>,
     payload: Vec<u8>,
     scratch: Vec<u8>,
+    /// Ticks and events indexed at most ([`Source::limited`]).
+    limits: (usize, usize),
 }
 
 impl Source {
@@ -83,7 +85,25 @@ impl Source {
             cached: None,
             payload: vec![],
             scratch: vec![],
+            limits: (usize::MAX, usize::MAX),
         }
+    }
+
+    /// Indexes at most `ticks` ticks and `events` events (a server's memory bound): a
+    /// longer file reads as damaged after them, saying so.
+    pub fn limited(mut self, ticks: usize, events: usize) -> Self {
+        self.limits = (ticks, events);
+        self
+    }
+
+    /// A source on a file the caller opened (and checked: a reader of untrusted folders
+    /// opens it without following links, see `observe::files`); `path` names it in
+    /// messages. It counts as growing only once its size changes.
+    pub fn opened(path: &Path, file: File) -> Self {
+        let mut s = Self::new(path);
+        s.size = file.metadata().map_or(0, |m| m.len());
+        s.file = Some(file);
+        s
     }
 
     /// The file.
@@ -109,6 +129,16 @@ impl Source {
     /// The end record, once indexed.
     pub fn end(&self) -> Option<&RunEnd> {
         self.end.as_ref()
+    }
+
+    /// Where and how the file is damaged, once a damaged frame is indexed.
+    pub fn damage(&self) -> Option<&ReadError> {
+        self.damage.as_ref()
+    }
+
+    /// Whether the file could not be read as a recording at all (why is in [`Self::status`]).
+    pub fn unreadable(&self) -> bool {
+        self.fatal.is_some()
     }
 
     /// Whether nothing more will come: the end record is in, or the file is damaged.
@@ -143,7 +173,15 @@ impl Source {
         }
         let t0 = Instant::now();
         if self.file.is_none() {
-            match File::open(&self.path) {
+            // Never a blocking open: a FIFO or a device there is refused, not waited on.
+            match crate::observe::files::open_named(&self.path) {
+                Err(crate::observe::files::OpenError::Kind(k)) => {
+                    self.fatal = Some(format!(
+                        "{} is {k}, not a recording file",
+                        self.path.display()
+                    ));
+                    return;
+                }
                 Ok(f) => {
                     if !self.seen_missing {
                         // A cut or stalled file is not live just because it was opened.
@@ -204,6 +242,18 @@ impl Source {
             let damage = match read_frame(&mut r, &mut payload) {
                 Ok(None) | Err(FrameError::Torn) => break, // not written yet
                 Ok(Some(head)) => match head.base() {
+                    kind::KEY | kind::DELTA if self.ticks.len() >= self.limits.0 => {
+                        Some(Damage::Corrupt(format!(
+                            "more than {} ticks: this reader indexes no more",
+                            self.limits.0
+                        )))
+                    }
+                    kind::EVENT if self.events.len() >= self.limits.1 => {
+                        Some(Damage::Corrupt(format!(
+                            "more than {} events: this reader indexes no more",
+                            self.limits.1
+                        )))
+                    }
                     kind::KEY | kind::DELTA => {
                         if head.tick != self.ticks.len() as u64 {
                             Some(Damage::Corrupt(format!(
@@ -392,6 +442,38 @@ mod tests {
             "{}",
             src.status()
         );
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn a_limited_source_indexes_no_more_than_its_limit_and_says_so() {
+        let dir = tempdir("source-limit");
+        let path = dir.join("long.swarm");
+        let s = Scenario {
+            robots: 5,
+            ..Default::default()
+        };
+        let mut rec = Recording::create(&path, &s).unwrap();
+        for (h, t) in &synthetic(5, 100, 3) {
+            rec.tick(h, t).unwrap();
+        }
+        rec.finish(&crate::observe::record::tests::summary_for(&s, 100))
+            .unwrap();
+        let mut src = Source::opened(&path, std::fs::File::open(&path).unwrap()).limited(64, 1000);
+        src.poll(Duration::from_secs(1));
+        assert_eq!(src.last_tick(), Some(63));
+        // Damaged from there on: nothing more will come, as after a corrupt frame.
+        assert!(src.finished());
+        assert!(
+            src.status().starts_with("damaged") && src.status().contains("more than 64 ticks"),
+            "{}",
+            src.status()
+        );
+        let mut whole =
+            Source::opened(&path, std::fs::File::open(&path).unwrap()).limited(100, 1000);
+        whole.poll(Duration::from_secs(1));
+        assert_eq!(whole.last_tick(), Some(99));
+        assert_eq!(whole.status(), "complete (completed)");
         let _ = std::fs::remove_dir_all(&dir);
     }
 }
