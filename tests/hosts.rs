@@ -273,6 +273,10 @@ fn async_over_a_delayed_link_measures_the_delay_and_the_hosts_clock_offset() {
     for out in [&plain, &delayed] {
         assert_eq!(summary(out)["reason"], "completed");
         let h = &summary(out)["hosts"][0];
+        // A link that drops and comes back at once (Zenoh's TLS link does, under load)
+        // loses no host.
+        assert_eq!(h["lost"], false, "host lost: {h}");
+        assert!(h["link_drops"].is_u64(), "no link_drops in {h}");
         let off = h["clock_offset_ns"].as_i64().unwrap();
         let unc = h["clock_uncertainty_ns"].as_i64().unwrap();
         // The estimate's bound holds by construction; 5 s ± what a ping round trip allows.

@@ -294,7 +294,15 @@ impl Agent<'_> {
     fn watch_run(&mut self) {
         let Some(r) = self.run.as_mut() else { return };
         r.reap_and_report();
-        if r.medium_lost.load(Ordering::Relaxed) {
+        let drops = r.medium.drops();
+        if drops > r.link_drops_said {
+            r.link_drops_said = drops;
+            eprintln!(
+                "host {}: run {}: the link to the supervisor dropped and came back ({drops} so far)",
+                self.cfg.name, r.run
+            );
+        }
+        if r.medium.lost() {
             eprintln!(
                 "host {}: run {}: the supervisor's side is gone; ending the run",
                 self.cfg.name, r.run

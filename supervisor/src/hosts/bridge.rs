@@ -30,6 +30,7 @@ use crate::hosts::batch::{open_batch, CONTROLLER_ERROR, DEAD, MAX_TRACEBACK};
 use crate::hosts::clock::{estimate, Offset};
 use crate::hosts::keys::{Credentials, SUPERVISOR};
 use crate::hosts::net::{clean, Unreachable};
+use crate::hosts::presence::Presence;
 use crate::hosts::protocol::{
     host_key, open_challenge, open_clock, own_cpu_seconds, run_key, Nonce, Order, Reply, RunSeal,
     Secret, Start,
@@ -222,11 +223,11 @@ pub fn run() -> Result<()> {
         }
     };
     let _ = start_tx.send((st.session.clone(), st.orders.seal.key.clone()));
-    let lost = Arc::new(AtomicBool::new(false));
-    let host_watch = watch_host(&st.session, &link.input.run, &lost)?;
+    let (host, host_watch) = Presence::watch(&st.session, run_key(&link.input.run, "host"), true)
+        .map_err(|e| anyhow!("watching the host: {e}"))?;
     let o = link.offset_ns.load(Ordering::Relaxed) as i64;
     say(&format!("READY {o} {}", st.clock));
-    let host_gone = serve_orders(&link, &mut st.orders, &st.deaths, &lost);
+    let host_gone = serve_orders(&link, &mut st.orders, &st.deaths, &host);
     let (host_invalid, host_cpu) = if host_gone {
         (0, 0.0)
     } else {
@@ -248,12 +249,13 @@ pub fn run() -> Result<()> {
         .close();
     let n = |a: &AtomicU64| a.load(Ordering::Relaxed);
     say(&format!(
-        "ended {host_invalid} {} {host_cpu} {} {} {} {}",
+        "ended {host_invalid} {} {host_cpu} {} {} {} {} {}",
         n(&link.invalid),
         own_cpu_seconds(),
         n(&link.relayed),
         n(&link.sent_batches),
         n(&link.received_batches),
+        host.drops(),
     ));
     let _ = st.session.close().wait();
     Ok(())
@@ -358,29 +360,9 @@ fn start_with_host(
     })
 }
 
-/// Watches the host's presence: `lost` is set when it goes.
-fn watch_host(
-    session: &zenoh::Session,
-    run: &str,
-    lost: &Arc<AtomicBool>,
-) -> Result<zenoh::pubsub::Subscriber<()>> {
-    let lost = Arc::clone(lost);
-    session
-        .liveliness()
-        .declare_subscriber(run_key(run, "host"))
-        .history(true)
-        .callback(move |s| {
-            if s.kind() == zenoh::sample::SampleKind::Delete {
-                lost.store(true, Ordering::Relaxed);
-            }
-        })
-        .wait()
-        .map_err(|e| anyhow!("watching the host: {}", clean(e)))
-}
-
 /// Orders from the supervisor until stdin closes; deaths and the host's loss as they
 /// come. True when the host was lost.
-fn serve_orders(link: &Link, orders: &mut Orders, deaths: &Deaths, lost: &AtomicBool) -> bool {
+fn serve_orders(link: &Link, orders: &mut Orders, deaths: &Deaths, host: &Presence) -> bool {
     let (order_tx, order_rx) = mpsc::channel::<Option<String>>();
     std::thread::spawn(move || {
         for l in std::io::stdin().lock().lines() {
@@ -393,6 +375,7 @@ fn serve_orders(link: &Link, orders: &mut Orders, deaths: &Deaths, lost: &Atomic
     });
     let mut host_gone = false;
     let mut dead_seq = None;
+    let mut drops_said = 0;
     while !ipc::termination_requested() {
         match order_rx.recv_timeout(WAKE_BOUND) {
             Ok(Some(l)) if !host_gone => pass_order(link, orders, &l),
@@ -407,7 +390,11 @@ fn serve_orders(link: &Link, orders: &mut Orders, deaths: &Deaths, lost: &Atomic
                 &mut dead_seq,
             );
         }
-        if !host_gone && lost.load(Ordering::Relaxed) {
+        if host.drops() > drops_said {
+            drops_said = host.drops();
+            tracing::warn!(host = %link.input.host, "the link to the host dropped and came back ({drops_said} so far)");
+        }
+        if !host_gone && host.lost() {
             host_gone = true;
             // Said first, so the supervisor knows the cause before the medium sees deaths.
             say("lost");

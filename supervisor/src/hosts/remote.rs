@@ -174,7 +174,8 @@ impl Remote {
                 .split_whitespace()
                 .filter_map(|x| x.parse().ok())
                 .collect();
-            if let [h, b, host_cpu, bridge_cpu, frames, sent, received] = v[..] {
+            if let [h, b, host_cpu, bridge_cpu, frames, sent, received, drops] = v[..] {
+                self.report.link_drops = drops as u64;
                 self.report.invalid_messages_host = h as u64;
                 self.report.invalid_messages_bridge = b as u64;
                 self.report.host_cpu_seconds = host_cpu;

@@ -205,6 +205,10 @@ pub struct HostReport {
     /// Messages of actions the bridge took from the host (one a tick).
     #[serde(default)]
     pub messages_from_host: u64,
+    /// Times the link to the host dropped and came back within the grace (messages in
+    /// flight then are lost; see `hosts::presence`).
+    #[serde(default)]
+    pub link_drops: u64,
     /// CPU time of the bridge process (this machine), s.
     pub bridge_cpu_seconds: f64,
     /// CPU time of the host agent during the run (not its robots'), s.

@@ -4,6 +4,7 @@ use super::relay::Relay;
 use crate::fleet::logs::RobotLogs;
 use crate::fleet::process::{robot_command, RunGroup};
 use crate::hosts::batch::{BatchWriter, CONTROLLER_ERROR, DEAD, DIED, MAX_TRACEBACK};
+use crate::hosts::presence::Presence;
 use crate::hosts::protocol::{own_cpu_seconds, run_key, Challenge, Reply, RunKey, Start};
 use crate::scenario::Binaries;
 use anyhow::{anyhow, Context, Result};
@@ -17,7 +18,7 @@ use shared::scenario::Scenario;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::Child;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::Ordering;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 use zenoh::Wait;
@@ -58,8 +59,8 @@ pub struct HostRun {
     pub cpu_at_start: f64,
     /// The relay (and its count of invalid messages).
     pub relay: Relay,
-    /// Set when the supervisor's side is gone.
-    pub medium_lost: Arc<AtomicBool>,
+    /// The supervisor's side (its bridge's token).
+    pub medium: Arc<Presence>,
     scenario: Scenario,
     bins: Binaries,
     logs: PathBuf,
@@ -70,6 +71,8 @@ pub struct HostRun {
     robots: BTreeMap<u32, Robot>,
     retired: Vec<Child>,
     dead_seq: u64,
+    /// Link drops already said in the host's log.
+    pub link_drops_said: u64,
     threads: Vec<std::thread::JoinHandle<()>>,
     _token: zenoh::liveliness::LivelinessToken,
     _medium_watch: zenoh::pubsub::Subscriber<()>,
@@ -113,17 +116,7 @@ impl HostRun {
             timing.timing,
             Duration::from_millis(scenario.deadline_ms),
         );
-        let medium_lost = Arc::new(AtomicBool::new(false));
-        let lost = Arc::clone(&medium_lost);
-        let medium_watch = session
-            .liveliness()
-            .declare_subscriber(run_key(run, "medium"))
-            .callback(move |s| {
-                if s.kind() == zenoh::sample::SampleKind::Delete {
-                    lost.store(true, Ordering::Relaxed);
-                }
-            })
-            .wait()
+        let (medium, medium_watch) = Presence::watch(session, run_key(run, "medium"), false)
             .map_err(|e| anyhow!("watching the supervisor's side: {e}"))?;
         let token = session
             .liveliness()
@@ -145,7 +138,7 @@ impl HostRun {
             cpu_at_start: own_cpu_seconds(),
             threads: relay.spawn(timing.to_attribute())?,
             relay,
-            medium_lost,
+            medium,
             scenario,
             bins,
             group: RunGroup::create(&prefix),
@@ -154,6 +147,7 @@ impl HostRun {
             robots: BTreeMap::new(),
             retired: vec![],
             dead_seq: 0,
+            link_drops_said: 0,
             _token: token,
             _medium_watch: medium_watch,
             _lives: lives,
