@@ -168,8 +168,8 @@ fn an_outsider_cannot_open_a_session_and_a_wrong_credential_stops_at_the_door() 
     let f = |d: &Path, n: &str| d.join(n).display().to_string();
     let tries = serde_json::json!([
         ["tcp", raw, {}],
-        ["tls-bare", ep, {"verify_name_on_connect": false}],
-        ["tls-ca-only", ep, {"root_ca_certificate": f(&k, "ca.pem"), "verify_name_on_connect": false}],
+        ["quic-bare", ep, {"verify_name_on_connect": false}],
+        ["quic-ca-only", ep, {"root_ca_certificate": f(&k, "ca.pem"), "verify_name_on_connect": false}],
         ["other-ca", ep, {"root_ca_certificate": f(&other, "ca.pem"), "connect_certificate": f(&other, "supervisor.pem"),
           "connect_private_key": f(&other, "supervisor.key"), "enable_mtls": true, "verify_name_on_connect": false}],
         ["other-cert", ep, {"root_ca_certificate": f(&k, "ca.pem"), "connect_certificate": f(&other, "supervisor.pem"),
@@ -181,7 +181,7 @@ fn an_outsider_cannot_open_a_session_and_a_wrong_credential_stops_at_the_door() 
         .output()
         .unwrap();
     let said = String::from_utf8_lossy(&o.stdout).to_string();
-    for label in ["tcp", "tls-bare", "tls-ca-only", "other-ca", "other-cert"] {
+    for label in ["tcp", "quic-bare", "quic-ca-only", "other-ca", "other-cert"] {
         assert!(
             said.contains(&format!("{label} refused")),
             "{label}: {said}{}",
@@ -233,7 +233,7 @@ fn an_outsider_cannot_open_a_session_and_a_wrong_credential_stops_at_the_door() 
     );
     assert_eq!(b.log_text().matches("started robots").count(), 1);
     // A host that is down is unreachable, not "refusing".
-    let down = format!("c=tls/{}:{}:2", b.addr, PORT + 1);
+    let down = format!("c=quic/{}:{}:2", b.addr, PORT + 1);
     let o = run(&args(&down, &k, &dir.join("down"), &["--steps", "10"]));
     assert_eq!(o.status.code(), Some(1));
     let t = out_text(&o);
@@ -281,7 +281,7 @@ fn an_outsider_cannot_open_a_session_and_a_wrong_credential_stops_at_the_door() 
                 "--keys",
                 kp,
                 "--listen",
-                "tls/127.0.0.1:99999",
+                "quic/127.0.0.1:99999",
             ],
             "--listen",
         ),
@@ -293,7 +293,7 @@ fn an_outsider_cannot_open_a_session_and_a_wrong_credential_stops_at_the_door() 
                 "--keys",
                 kp,
                 "--listen",
-                "tls/10.255.254.253:7447",
+                "quic/10.255.254.253:7447",
             ],
             "--listen",
         ),
@@ -505,13 +505,13 @@ fn orders_recorded_in_one_run_are_refused_in_a_later_one_and_kill_nothing() {
 }
 
 #[test]
-fn a_challenge_flood_and_500_idle_connections_do_not_stop_a_run_from_starting() {
+fn a_challenge_flood_and_500_junk_datagrams_do_not_stop_a_run_from_starting() {
     let dir = scratch("hosts-flood");
     let k = keys(&dir, &["b"]);
     let mut b = Machine::new("b", &dir);
     b.start_agent(&k, None);
     // Another requester with the supervisor's own credentials asks for challenges as fast
-    // as it can, and 500 TCP connections sit idle on the host's port.
+    // as it can.
     let stop = dir.join("flood-stop");
     let flood = client(&dir, "flood", &b, &k, SUPERVISOR, &stop);
     let count = |_: ()| {
@@ -523,9 +523,19 @@ fn a_challenge_flood_and_500_idle_connections_do_not_stop_a_run_from_starting() 
     eventually("the flood is on", Duration::from_secs(30), || {
         count(()) >= 100
     });
+    // 500 sockets each send the host's port a datagram of junk the size of a QUIC
+    // Initial, and stay open.
     raise_own_open_file_limit();
-    let idle: Vec<std::net::TcpStream> = (0..500)
-        .map(|_| std::net::TcpStream::connect((b.addr.as_str(), PORT)).expect("an idle connection"))
+    let idle: Vec<std::net::UdpSocket> = (0..500u32)
+        .map(|i| {
+            let s = std::net::UdpSocket::bind("0.0.0.0:0").expect("a socket");
+            let junk: Vec<u8> = (0..1200u32)
+                .map(|j| (i.wrapping_mul(2654435761) ^ j.wrapping_mul(40503)) as u8)
+                .collect();
+            s.send_to(&junk, (b.addr.as_str(), PORT))
+                .expect("a datagram");
+            s
+        })
         .collect();
     let host = b.host_flag(4);
     for n in 0..2 {

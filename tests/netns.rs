@@ -141,9 +141,9 @@ impl Machine {
         m
     }
 
-    /// `tls/ADDRESS:PORT` of its agent.
+    /// `quic/ADDRESS:PORT` of its agent.
     pub fn endpoint(&self) -> String {
-        format!("tls/{}:{PORT}", self.addr)
+        format!("quic/{}:{PORT}", self.addr)
     }
 
     /// `NAME=ENDPOINT:SHARE` for `--host`.
@@ -157,7 +157,7 @@ impl Machine {
     pub fn start_agent(&mut self, keys: &Path, clock_ahead_s: Option<u32>) {
         let exe = bin_dir().join("supervisor");
         let script = format!(
-            "mount -t tmpfs tmpfs /dev/shm && exec '{}' host --listen tls/{}:{PORT} --name {} --keys '{}'",
+            "mount -t tmpfs tmpfs /dev/shm && exec '{}' host --listen quic/{}:{PORT} --name {} --keys '{}'",
             exe.display(),
             self.addr,
             self.name,
@@ -305,97 +305,92 @@ impl Drop for Machine {
     }
 }
 
-/// A TCP relay on this machine that passes bytes on to `target` at once one way and
-/// `delay_us` ± `jitter_us` (uniform, order kept) late the other way (what the target
-/// sends). A real delay in the link's path: this test kernel has no `sch_netem`.
+/// A UDP relay on this machine (the link is QUIC) that passes datagrams on to `target`
+/// at once one way and `delay_us` ± `jitter_us` (uniform, order kept) late the other way
+/// (what the target sends). A real delay in the link's path: this test kernel has no
+/// `sch_netem`.
 pub struct DelayRelay {
-    /// `tls/127.0.0.1:PORT` to connect to instead of the target.
+    /// `quic/127.0.0.1:PORT` to connect to instead of the target.
     pub endpoint: String,
     stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
-    /// How long each delayed chunk was really held, µs.
+    /// How long each delayed datagram was really held, µs.
     held: std::sync::Arc<std::sync::Mutex<Vec<u64>>>,
 }
 
 impl DelayRelay {
     /// Starts relaying to `target` (`ADDRESS:PORT`).
     pub fn start(target: &str, delay_us: u64, jitter_us: u64) -> Self {
-        use std::io::{Read, Write};
-        use std::net::{TcpListener, TcpStream};
+        use std::collections::HashMap;
+        use std::net::UdpSocket;
         use std::sync::atomic::AtomicBool;
         use std::sync::Arc;
         use std::time::Instant;
-        let listener = TcpListener::bind("127.0.0.1:0").unwrap();
-        listener.set_nonblocking(true).unwrap();
-        let endpoint = format!("tls/{}", listener.local_addr().unwrap());
+        let front = Arc::new(UdpSocket::bind("127.0.0.1:0").unwrap());
+        front
+            .set_read_timeout(Some(Duration::from_millis(50)))
+            .unwrap();
+        let endpoint = format!("quic/{}", front.local_addr().unwrap());
         let stop = Arc::new(AtomicBool::new(false));
         let held = Arc::new(std::sync::Mutex::new(Vec::new()));
         let (target, halt, record) = (target.to_string(), Arc::clone(&stop), Arc::clone(&held));
         std::thread::spawn(move || {
             let mut seed = 0x9E37_79B9_7F4A_7C15u64;
+            // One upstream socket per client address (a reconnect comes from a new port).
+            let mut upstream: HashMap<std::net::SocketAddr, Arc<UdpSocket>> = HashMap::new();
+            let mut buf = vec![0u8; 65536];
             while !halt.load(Ordering::Relaxed) {
-                let Ok((inbound, _)) = listener.accept() else {
-                    std::thread::sleep(Duration::from_millis(5));
+                let Ok((n, from)) = front.recv_from(&mut buf) else {
                     continue;
                 };
-                inbound.set_nonblocking(false).unwrap();
-                let Ok(outbound) = TcpStream::connect(&target) else {
-                    continue;
-                };
-                let _ = inbound.set_nodelay(true);
-                let _ = outbound.set_nodelay(true);
-                // Ours → target: at once.
-                let (mut from, mut to) =
-                    (inbound.try_clone().unwrap(), outbound.try_clone().unwrap());
-                std::thread::spawn(move || {
-                    let mut buf = vec![0u8; 65536];
-                    while let Ok(n) = from.read(&mut buf) {
-                        if n == 0 || to.write_all(&buf[..n]).is_err() {
-                            break;
+                let up = upstream.entry(from).or_insert_with(|| {
+                    let up = Arc::new(UdpSocket::bind("0.0.0.0:0").unwrap());
+                    up.connect(&target).unwrap();
+                    up.set_read_timeout(Some(Duration::from_millis(50)))
+                        .unwrap();
+                    seed = seed
+                        .wrapping_mul(6364136223846793005)
+                        .wrapping_add(1442695040888963407);
+                    let mut rng = seed;
+                    // Target → client: each datagram held until its time, never before
+                    // the last.
+                    let (tx, rx) = std::sync::mpsc::channel::<(Instant, Instant, Vec<u8>)>();
+                    let (reader, halt) = (Arc::clone(&up), Arc::clone(&halt));
+                    std::thread::spawn(move || {
+                        let mut last = Instant::now();
+                        let mut buf = vec![0u8; 65536];
+                        while !halt.load(Ordering::Relaxed) {
+                            let Ok(n) = reader.recv(&mut buf) else {
+                                continue;
+                            };
+                            rng ^= rng << 13;
+                            rng ^= rng >> 7;
+                            rng ^= rng << 17;
+                            let spread = 2 * jitter_us + 1;
+                            let d = delay_us + (rng % spread) - jitter_us;
+                            let now = Instant::now();
+                            last = last.max(now + Duration::from_micros(d));
+                            if tx.send((now, last, buf[..n].to_vec())).is_err() {
+                                break;
+                            }
                         }
-                    }
-                    let _ = to.shutdown(std::net::Shutdown::Both);
+                    });
+                    let (back, record) = (Arc::clone(&front), Arc::clone(&record));
+                    std::thread::spawn(move || {
+                        for (read, at, bytes) in rx {
+                            let now = Instant::now();
+                            if at > now {
+                                std::thread::sleep(at - now);
+                            }
+                            if back.send_to(&bytes, from).is_err() {
+                                break;
+                            }
+                            let h = read.elapsed().as_micros() as u64;
+                            record.lock().unwrap().push(h);
+                        }
+                    });
+                    up
                 });
-                // Target → ours: each chunk held until its time, never before the last.
-                let (tx, rx) = std::sync::mpsc::channel::<(Instant, Instant, Vec<u8>)>();
-                let record = Arc::clone(&record);
-                let (mut from, mut to) = (outbound, inbound);
-                seed = seed
-                    .wrapping_mul(6364136223846793005)
-                    .wrapping_add(1442695040888963407);
-                let mut rng = seed;
-                std::thread::spawn(move || {
-                    let mut last = Instant::now();
-                    let mut buf = vec![0u8; 65536];
-                    while let Ok(n) = from.read(&mut buf) {
-                        if n == 0 {
-                            break;
-                        }
-                        rng ^= rng << 13;
-                        rng ^= rng >> 7;
-                        rng ^= rng << 17;
-                        let spread = 2 * jitter_us + 1;
-                        let d = delay_us + (rng % spread) - jitter_us;
-                        let now = Instant::now();
-                        last = last.max(now + Duration::from_micros(d));
-                        if tx.send((now, last, buf[..n].to_vec())).is_err() {
-                            break;
-                        }
-                    }
-                });
-                std::thread::spawn(move || {
-                    for (read, at, bytes) in rx {
-                        let now = Instant::now();
-                        if at > now {
-                            std::thread::sleep(at - now);
-                        }
-                        if to.write_all(&bytes).is_err() {
-                            break;
-                        }
-                        let h = read.elapsed().as_micros() as u64;
-                        record.lock().unwrap().push(h);
-                    }
-                    let _ = to.shutdown(std::net::Shutdown::Both);
-                });
+                let _ = up.send(&buf[..n]);
             }
         });
         Self {

@@ -36,8 +36,11 @@ where
         if text == "Skipping name verification of TLS server" {
             return Ok(());
         }
-        // Zenoh says this of every failed TLS handshake; here it means a peer was refused.
-        if let Some(why) = text.strip_suffix(". Hint: increase the system open file limit.") {
+        // Zenoh says this of every failed QUIC handshake; here it means a peer was refused.
+        if let Some(why) = text
+            .strip_suffix(" Hint: increase the system open file limit.")
+            .map(|w| w.trim_end_matches('.'))
+        {
             return writeln!(
                 w,
                 "supervisor: {} {room}: connection refused: {why}",

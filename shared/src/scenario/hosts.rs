@@ -13,7 +13,7 @@ use std::str::FromStr;
 pub struct RemoteHost {
     /// The host's name, as its agent's `--name` says.
     pub name: String,
-    /// Its agent's Zenoh endpoint, `tls/ADDRESS:PORT`.
+    /// Its agent's Zenoh endpoint, `quic/ADDRESS:PORT`.
     pub endpoint: String,
     /// How many robots it runs; with neither this nor `percent`, an equal share of the
     /// fleet among the local machine and every host.
@@ -85,7 +85,7 @@ impl Scenario {
             }
             let port_ok = h
                 .endpoint
-                .strip_prefix("tls/")
+                .strip_prefix("quic/")
                 .and_then(|a| a.rsplit_once(':'))
                 .is_some_and(|(addr, port)| {
                     !addr.is_empty() && port.parse::<u16>().is_ok_and(|p| p > 0)
@@ -94,7 +94,7 @@ impl Scenario {
                 return Err(err(
                     "hosts.endpoint",
                     format!("{:?}", clip(&h.endpoint, 60)),
-                    "tls/ADDRESS:PORT, e.g. tls/10.0.0.2:7447",
+                    "quic/ADDRESS:PORT, e.g. quic/10.0.0.2:7447",
                 ));
             }
             match (h.robots, h.percent) {
@@ -134,14 +134,14 @@ impl Scenario {
     }
 }
 
-/// `NAME=tls/ADDRESS:PORT[:SHARE]` (the `--host` flag): a third colon-separated part is
+/// `NAME=quic/ADDRESS:PORT[:SHARE]` (the `--host` flag): a third colon-separated part is
 /// the share, a count or a percentage.
 impl FromStr for RemoteHost {
     type Err = String;
     fn from_str(s: &str) -> Result<Self, String> {
         let (name, endpoint) = s
             .split_once('=')
-            .ok_or_else(|| format!("{s:?}: NAME=tls/ADDRESS:PORT[:SHARE]"))?;
+            .ok_or_else(|| format!("{s:?}: NAME=quic/ADDRESS:PORT[:SHARE]"))?;
         let mut endpoint = endpoint.to_string();
         let (mut robots, mut percent) = (None, None);
         if endpoint.matches(':').count() >= 2 {

@@ -178,7 +178,7 @@ settings::settings! {
         faults: FaultSchedule = FaultSchedule::default(), "Faults to inject" => Group;
         #[serde(skip_serializing_if = "Vec::is_empty")]
         hosts: Vec<RemoteHost> = Vec::new(),
-            "Run robots on another machine running `supervisor host`: NAME=tls/ADDRESS:PORT[:SHARE], SHARE a count or a percentage (e.g. b=tls/10.0.0.2:7447:20, or :50%), an equal share without; repeatable, the rest stay local ([[hosts]] in the file)"
+            "Run robots on another machine running `supervisor host`: NAME=quic/ADDRESS:PORT[:SHARE], SHARE a count or a percentage (e.g. b=quic/10.0.0.2:7447:20, or :50%), an equal share without; repeatable, the rest stay local ([[hosts]] in the file)"
             => Flag::new("NAME=ENDPOINT[:SHARE]").named("host").syntax(Syntax::Replace);
         #[serde(skip_serializing_if = "Option::is_none")]
         keys: Option<PathBuf> = None,

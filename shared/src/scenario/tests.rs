@@ -278,17 +278,17 @@ fn every_hostile_value_is_named_by_its_field() {
             "transport = \"inproc\"\n[faults]\nchaos_kill_rate = 0.1",
             "faults.chaos_kill_rate",
         ),
-        ("[[hosts]]\nname = \"b\"\nendpoint = \"tls/h:7447\"", "keys"),
-        ("keys = \"k\"\n[[hosts]]\nname = \"b/*\"\nendpoint = \"tls/h:7447\"", "hosts.name"),
+        ("[[hosts]]\nname = \"b\"\nendpoint = \"quic/h:7447\"", "keys"),
+        ("keys = \"k\"\n[[hosts]]\nname = \"b/*\"\nendpoint = \"quic/h:7447\"", "hosts.name"),
         ("keys = \"k\"\n[[hosts]]\nname = \"b\"\nendpoint = \"tcp/h:7447\"", "hosts.endpoint"),
-        ("keys = \"k\"\n[[hosts]]\nname = \"b\"\nendpoint = \"tls/h:0\"", "hosts.endpoint"),
-        ("keys = \"k\"\n[[hosts]]\nname = \"b\"\nendpoint = \"tls/h:1\"\nrobots = 21", "hosts.robots"),
-        ("keys = \"k\"\n[[hosts]]\nname = \"b\"\nendpoint = \"tls/h:1\"\nrobots = 0", "hosts.robots"),
-        ("keys = \"k\"\n[[hosts]]\nname = \"b\"\nendpoint = \"tls/h:1\"\npercent = 101.0", "hosts.percent"),
-        ("keys = \"k\"\n[[hosts]]\nname = \"b\"\nendpoint = \"tls/h:1\"\npercent = nan", "hosts.percent"),
-        ("keys = \"k\"\n[[hosts]]\nname = \"b\"\nendpoint = \"tls/h:1\"\nrobots = 2\npercent = 5.0", "hosts.percent"),
-        ("keys = \"k\"\n[[hosts]]\nname = \"b\"\nendpoint = \"tls/h:1\"\n[[hosts]]\nname = \"b\"\nendpoint = \"tls/i:1\"", "hosts.name"),
-        ("transport = \"inproc\"\nkeys = \"k\"\n[[hosts]]\nname = \"b\"\nendpoint = \"tls/h:1\"", "hosts"),
+        ("keys = \"k\"\n[[hosts]]\nname = \"b\"\nendpoint = \"quic/h:0\"", "hosts.endpoint"),
+        ("keys = \"k\"\n[[hosts]]\nname = \"b\"\nendpoint = \"quic/h:1\"\nrobots = 21", "hosts.robots"),
+        ("keys = \"k\"\n[[hosts]]\nname = \"b\"\nendpoint = \"quic/h:1\"\nrobots = 0", "hosts.robots"),
+        ("keys = \"k\"\n[[hosts]]\nname = \"b\"\nendpoint = \"quic/h:1\"\npercent = 101.0", "hosts.percent"),
+        ("keys = \"k\"\n[[hosts]]\nname = \"b\"\nendpoint = \"quic/h:1\"\npercent = nan", "hosts.percent"),
+        ("keys = \"k\"\n[[hosts]]\nname = \"b\"\nendpoint = \"quic/h:1\"\nrobots = 2\npercent = 5.0", "hosts.percent"),
+        ("keys = \"k\"\n[[hosts]]\nname = \"b\"\nendpoint = \"quic/h:1\"\n[[hosts]]\nname = \"b\"\nendpoint = \"quic/i:1\"", "hosts.name"),
+        ("transport = \"inproc\"\nkeys = \"k\"\n[[hosts]]\nname = \"b\"\nendpoint = \"quic/h:1\"", "hosts"),
     ] {
         assert_eq!(rejected_field(text), field, "{text}");
     }
@@ -297,7 +297,7 @@ fn every_hostile_value_is_named_by_its_field() {
 #[test]
 fn hosts_take_the_last_ids_by_count_percentage_or_an_equal_share() {
     let s = Scenario::from_toml(
-        "robots = 40\nkeys = \"k\"\n[[hosts]]\nname = \"b\"\nendpoint = \"tls/h:1\"\nrobots = 10\n[[hosts]]\nname = \"c\"\nendpoint = \"tls/i:1\"\npercent = 25.0\n[[hosts]]\nname = \"d\"\nendpoint = \"tls/j:1\"",
+        "robots = 40\nkeys = \"k\"\n[[hosts]]\nname = \"b\"\nendpoint = \"quic/h:1\"\nrobots = 10\n[[hosts]]\nname = \"c\"\nendpoint = \"quic/i:1\"\npercent = 25.0\n[[hosts]]\nname = \"d\"\nendpoint = \"quic/j:1\"",
     )
     .unwrap();
     assert_eq!(s.validate(), Ok(()));

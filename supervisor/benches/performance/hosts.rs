@@ -161,7 +161,7 @@ fn measure(plan: &Plan, ctx: &Ctx, report: &mut Report) -> Result<()> {
     supervisor::hosts::keys::init(&keys, &["b".into()], 1)?;
     let log = ctx.scratch.join("host-agent.log");
     let mut c = m.command(&format!(
-        "'{}' host --listen tls/{}:{PORT} --name b --keys '{}'",
+        "'{}' host --listen quic/{}:{PORT} --name b --keys '{}'",
         ctx.bins.join("supervisor").display(),
         m.addr,
         keys.display()
@@ -188,7 +188,7 @@ fn measure(plan: &Plan, ctx: &Ctx, report: &mut Report) -> Result<()> {
             agent_us: vec![],
             per_tick: vec![],
         };
-        let host = format!("b=tls/{}:{PORT}:{}", m.addr, n / 2);
+        let host = format!("b=quic/{}:{PORT}:{}", m.addr, n / 2);
         for _ in 0..plan.reps {
             match lockstep(ctx, n, plan.hosts_steps, None, report) {
                 Ok((tps, _)) => row.one.push(tps),
@@ -286,7 +286,7 @@ fn echo(
     use supervisor::hosts::keys::{Credentials, SUPERVISOR};
     let exe = std::env::current_exe()?;
     let mut c = m.command(&format!("'{}'", exe.display()));
-    let endpoint = format!("tls/{}:{ECHO_PORT}", m.addr);
+    let endpoint = format!("quic/{}:{ECHO_PORT}", m.addr);
     c.env(CHILD_ENV, "hosts-echo")
         .env("SWARM_BENCH_ECHO", &endpoint)
         .env("SWARM_BENCH_ECHO_KEYS", keys)

@@ -343,7 +343,7 @@ fn check_start(start: &Start) -> Result<(Scenario, RobotTiming), String> {
 /// `supervisor host`: serve runs on this machine.
 #[derive(clap::Args, Debug)]
 pub struct HostArgs {
-    /// The Zenoh endpoint to listen on, tls/ADDRESS:PORT (open its TCP port to the supervisor's machine).
+    /// The Zenoh endpoint to listen on, quic/ADDRESS:PORT (open its TCP port to the supervisor's machine).
     #[arg(long, default_value = crate::hosts::protocol::DEFAULT_LISTEN)]
     pub listen: String,
     /// This host's name, as the supervisor's `--host NAME=…` calls it (default: the

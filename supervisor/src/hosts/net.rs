@@ -1,13 +1,16 @@
 //! The one Zenoh session of a process, configured for a run's hosts.
 //!
-//! TLS only, with mutual authentication: both sides present a certificate of the keys
-//! folder's CA, so a process without one cannot open a session at all, and everything of
-//! a run crosses the network encrypted. On top, Zenoh's access control admits only the
-//! expected peer by its certificate's common name (`supervisor` at a host, `host-<name>`
-//! at a bridge) and, at a host, never lets a peer declare a queryable, so nobody but the
-//! host answers the supervisor's queries. No scouting of any kind, a bounded number of
-//! sessions and of pending links, a bounded message size, and a short link lease so that
-//! a host whose link goes down is seen gone within about a second.
+//! QUIC only (TLS 1.3 inside), with mutual authentication: both sides present a
+//! certificate of the keys folder's CA, so a process without one cannot open a session at
+//! all, and everything of a run crosses the network encrypted. Not Zenoh's TLS-over-TCP
+//! link: it shares one rustls connection between its reader and writer (zenoh#2557) and
+//! dropped its link every second or so under load (see docs/hosts.md). On top, Zenoh's
+//! access control admits only the expected peer by its certificate's common name
+//! (`supervisor` at a host, `host-<name>` at a bridge) and, at a host, never lets a peer
+//! declare a queryable, so nobody but the host answers the supervisor's queries. No
+//! scouting of any kind, a bounded number of sessions and of pending links, a bounded
+//! message size, and a short link lease so that a host whose link goes down is seen gone
+//! within about a second.
 
 use crate::hosts::keys::{host_identity, Credentials, SUPERVISOR};
 use anyhow::{anyhow, Result};
@@ -20,7 +23,7 @@ pub const LEASE_MS: u64 = 1000;
 pub const MAX_SESSIONS: usize = 8;
 /// Links past TLS that may wait at once for their Zenoh handshake.
 pub const ACCEPT_PENDING: usize = 16;
-/// How long a TCP connection may take to finish its TLS handshake, ms: an idle one is
+/// How long a new link may take to finish its Zenoh handshake, ms: an idle one is
 /// dropped after this (Zenoh's default; shorter ones failed real handshakes on a loaded
 /// 2-core machine).
 pub const HANDSHAKE_MS: u64 = 10_000;
@@ -104,7 +107,7 @@ fn base(mode: &str, creds: &Credentials, peer: &str, queryables: bool) -> Result
         "transport/link/rx/max_message_size",
         &MAX_MESSAGE.to_string(),
     )?;
-    set(&mut c, "transport/link/protocols", "[\"tls\"]")?;
+    set(&mut c, "transport/link/protocols", "[\"quic\"]")?;
     set(
         &mut c,
         "transport/unicast/max_sessions",
@@ -139,17 +142,17 @@ fn base(mode: &str, creds: &Credentials, peer: &str, queryables: bool) -> Result
     Ok(c)
 }
 
-/// Whether `endpoint` is `tls/ADDRESS:PORT` with a port Zenoh can listen on or reach.
+/// Whether `endpoint` is `quic/ADDRESS:PORT` with a port Zenoh can listen on or reach.
 pub fn check_endpoint(endpoint: &str) -> Result<(), String> {
     let ok = endpoint
-        .strip_prefix("tls/")
+        .strip_prefix("quic/")
         .and_then(|a| a.rsplit_once(':'))
         .is_some_and(|(addr, port)| !addr.is_empty() && port.parse::<u16>().is_ok_and(|p| p > 0));
     if ok {
         Ok(())
     } else {
         Err(format!(
-            "{endpoint:?}: tls/ADDRESS:PORT with a port in 1..=65535, e.g. tls/10.0.0.2:7447"
+            "{endpoint:?}: quic/ADDRESS:PORT with a port in 1..=65535, e.g. quic/10.0.0.2:7447"
         ))
     }
 }
@@ -167,8 +170,11 @@ pub fn listen(endpoint: &str, creds: &Credentials) -> Result<zenoh::Session> {
         "transport/link/tls/listen_certificate",
         &path(&creds.cert)?,
     )?;
-    let e = format!("{endpoint}#tls_handshake_timeout_ms={HANDSHAKE_MS}");
-    set(&mut c, "listen/endpoints", &serde_json::to_string(&[e])?)?;
+    set(
+        &mut c,
+        "listen/endpoints",
+        &serde_json::to_string(&[endpoint])?,
+    )?;
     set(&mut c, "listen/exit_on_failure", "true")?;
     zenoh::open(c)
         .wait()
@@ -223,10 +229,10 @@ mod tests {
 
     #[test]
     fn zenoh_errors_lose_their_source_paths() {
-        let raw = "Unable to connect to any of [tls/1.2.3.4:7]. Timeout! at /root/.cargo/registry/src/index.crates.io-1949cf8c6b5b557f/zenoh-1.10.2/src/net/runtime/orchestrator.rs:388.";
+        let raw = "Unable to connect to any of [quic/1.2.3.4:7]. Timeout! at /root/.cargo/registry/src/index.crates.io-1949cf8c6b5b557f/zenoh-1.10.2/src/net/runtime/orchestrator.rs:388.";
         assert_eq!(
             clean(raw),
-            "Unable to connect to any of [tls/1.2.3.4:7]. Timeout!"
+            "Unable to connect to any of [quic/1.2.3.4:7]. Timeout!"
         );
         assert_eq!(
             clean("invalid port value at /x/lib.rs:62. then more"),
@@ -237,13 +243,13 @@ mod tests {
 
     #[test]
     fn only_tls_endpoints_with_a_real_port_pass() {
-        assert!(check_endpoint("tls/10.0.0.2:7447").is_ok());
+        assert!(check_endpoint("quic/10.0.0.2:7447").is_ok());
         for bad in [
             "tcp/10.0.0.2:7447",
-            "tls/10.0.0.2:99999",
-            "tls/:7447",
-            "tls/h:0",
-            "tls/h",
+            "quic/10.0.0.2:99999",
+            "quic/:7447",
+            "quic/h:0",
+            "quic/h",
         ] {
             assert!(check_endpoint(bad).is_err(), "{bad}");
         }

@@ -1,13 +1,11 @@
 //! Whether the peer's liveliness token is there, with a grace for a link that drops and
 //! comes back at once.
 //!
-//! Zenoh 1.10's TLS link shares one rustls connection between its read and write tasks
-//! (an `UnsafeCell` in `zenoh-link-tls`); while the reader decrypts, rustls briefly marks
-//! the connection "handshake not complete", and a write in that window fails. The
-//! session then reconnects within milliseconds and declares its tokens again, but the
-//! peer first sees them deleted. Measured here in async runs with robots on a host: a
-//! drop every few seconds under load. So a token that is gone for longer than [`GRACE`]
-//! is a lost peer, and one that comes back within it is a link that dropped (said once).
+//! When a link drops and Zenoh reconnects, the session declares its tokens again, but the
+//! peer first sees them deleted. Zenoh 1.10's TLS link did so every second or so under
+//! load (a write racing its reader; the reason the hosts moved to QUIC); a real network
+//! blips too. So a token that is gone for longer than [`GRACE`] is a lost peer, and one
+//! that comes back within it is a link that dropped (counted, and said once).
 
 use crate::hosts::net::{clean, LEASE_MS};
 use anyhow::{anyhow, Result};

@@ -20,7 +20,7 @@ use serde::{Deserialize, Serialize};
 use std::time::Duration;
 
 /// The host agent's default listening endpoint; open this TCP port on a host's firewall.
-pub const DEFAULT_LISTEN: &str = "tls/0.0.0.0:7447";
+pub const DEFAULT_LISTEN: &str = "quic/0.0.0.0:7447";
 /// Longest order accepted (a scenario is a few KB of JSON).
 pub const MAX_ORDER: usize = 1 << 20;
 /// How long a challenge may be answered.
