@@ -182,7 +182,7 @@ settings::settings! {
             => Flag::new("NAME=ENDPOINT[:SHARE]").named("host").syntax(Syntax::Replace);
         #[serde(skip_serializing_if = "Option::is_none")]
         keys: Option<PathBuf> = None,
-            "The keys folder of the hosts' TLS link (`supervisor keys init`: ca.pem, supervisor.pem and .key, seal.key); required with hosts"
+            "The keys folder of the hosts' QUIC link (`supervisor keys init`: ca.pem, supervisor.pem and .key, seal.key); required with hosts"
             => Flag::new("DIR");
         #[serde(skip_serializing_if = "Option::is_none")]
         secret_file: Option<PathBuf> = None,

@@ -1,9 +1,9 @@
 //! Part 8: robots on another machine. A network namespace with its own `/dev/shm` stands
 //! for the second host (veth link, no added delay), its `supervisor host` reached over
-//! Zenoh TLS with the credentials of `supervisor keys init`. Side by side in one run:
+//! Zenoh QUIC with the credentials of `supervisor keys init`. Side by side in one run:
 //! lockstep ticks/s of N robots on one host and of N/2 + N/2 split over the two; the CPU
 //! the bridge and the host agent spend per relayed frame; and one payload's round trip
-//! bench → echo in the namespace → bench over Zenoh TLS at 64 B, 4 KiB and a full frame
+//! bench → echo in the namespace → bench over Zenoh QUIC at 64 B, 4 KiB and a full frame
 //! (as the bridge encodes it), next to part 5's iceoryx2 + doorbell round trip of the same
 //! size when part 4 ran.
 
@@ -362,7 +362,7 @@ pub fn child_echo() -> Result<()> {
 }
 
 pub fn table(report: &Report, o: &mut String) {
-    let _ = writeln!(o, "## 8. Robots on another host (Zenoh TLS over a veth link to a network namespace, no added delay)\n");
+    let _ = writeln!(o, "## 8. Robots on another host (Zenoh QUIC over a veth link to a network namespace, no added delay)\n");
     let _ = writeln!(o, "| N | one host, ticks/s | N/2 + N/2, ticks/s | split wall / one wall | bridge CPU µs per frame | host agent CPU µs per frame | messages per tick to / from the host |");
     let _ = writeln!(o, "|---:|---:|---:|---:|---:|---:|---:|");
     for r in &report.hosts {
@@ -381,7 +381,7 @@ pub fn table(report: &Report, o: &mut String) {
         );
     }
     let _ = writeln!(o, "\nLockstep, improved, the run's own `ticks_per_second` (its tick loop's wall time is steps over it, so the ratio of the two is the ratio of wall times), medians over the repetitions (the two alternating). CPU per frame: the bridge's whole CPU time and the host agent's during the run, over the frames the bridge relayed (each frame's action comes back through both too).\n");
-    let _ = writeln!(o, "| payload | Zenoh TLS round trip p50 µs | p99 µs | iceoryx2 + doorbell (part 5) p50 µs | p99 µs |");
+    let _ = writeln!(o, "| payload | Zenoh QUIC round trip p50 µs | p99 µs | iceoryx2 + doorbell (part 5) p50 µs | p99 µs |");
     let _ = writeln!(o, "|---:|---:|---:|---:|---:|");
     for e in &report.host_echo {
         let local = report
@@ -406,7 +406,7 @@ pub fn targets(report: &Report, t: &mut super::report::Targets) {
         let r = report.hosts.iter().find(|r| r.n == n);
         let ratio = r.map(|r| median(&r.one) / median(&r.split));
         t.row(
-            &format!("two-host lockstep (TLS) within 1.5× of one host's wall time at {n} robots"),
+            &format!("two-host lockstep (QUIC) within 1.5× of one host's wall time at {n} robots"),
             ratio.map(|x| format!("{x:.2}×")),
             ratio.map(|x| x <= 1.5),
         );

@@ -1,6 +1,6 @@
 //! `supervisor host`: the agent on each extra machine.
 //!
-//! It listens on TLS and admits only the supervisor's certificate (see [`crate::hosts::net`]).
+//! It listens on QUIC (TLS 1.3 inside) and admits only the supervisor's certificate (see [`crate::hosts::net`]).
 //! It starts nothing until a run asks: a start order must be sealed under the run's key,
 //! which answers a challenge this agent gave that very requester less than
 //! [`CHALLENGE_LIFE`] ago and never took before; later orders must be of that run and
@@ -60,7 +60,7 @@ pub struct HostConfig {
     pub listen: String,
     /// This host's name, as the supervisor's `--host NAME=…` calls it.
     pub name: String,
-    /// Its TLS credentials.
+    /// Its credentials (certificate, key, CA).
     pub creds: Credentials,
     /// The seal key (with `--secret-file` mixed in, when given).
     pub seal: Secret,
@@ -128,8 +128,8 @@ pub fn serve(cfg: &HostConfig) -> Result<()> {
     Ok(())
 }
 
-/// Idle connections each hold a descriptor until their TLS handshake times out: allow as
-/// many as the hard limit lets this process hold.
+/// Sessions, links and the run's robots' logs each hold descriptors: allow as many as the
+/// hard limit lets this process hold.
 fn raise_open_file_limit() {
     use nix::sys::resource::{getrlimit, setrlimit, Resource};
     if let Ok((soft, hard)) = getrlimit(Resource::RLIMIT_NOFILE) {

@@ -10,7 +10,7 @@
 //! tiny stand-in process per remote robot holding that node ([`stand_in`]). So the medium
 //! stays the single owner of truth.
 //!
-//! The run with the host goes: a TLS session (the supervisor's certificate), the host's
+//! The run with the host goes: a QUIC session (the supervisor's certificate), the host's
 //! clock from sealed pings, a challenge for this bridge's own nonce, the run's key from
 //! it, and the start order sealed under that key; later orders are numbered.
 //!

@@ -1,4 +1,4 @@
-//! **hosts** — robots on other machines, over Eclipse Zenoh on TLS: the credentials
+//! **hosts** — robots on other machines, over Eclipse Zenoh on QUIC (TLS 1.3 inside): the credentials
 //! (`supervisor keys init`, [`keys`]), the host agent each extra machine runs ([`agent`],
 //! `supervisor host`), the bridge that stands in for one host's robots on the medium's
 //! machine ([`bridge`]), how orders, replies and clock readings are sealed ([`protocol`]),

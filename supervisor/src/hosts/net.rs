@@ -21,7 +21,7 @@ pub const LEASE_MS: u64 = 1000;
 /// Sessions a host agent keeps at once (a run's bridge, a second supervisor's bridge
 /// being told "busy", one going away).
 pub const MAX_SESSIONS: usize = 8;
-/// Links past TLS that may wait at once for their Zenoh handshake.
+/// Links past the QUIC handshake that may wait at once for their Zenoh handshake.
 pub const ACCEPT_PENDING: usize = 16;
 /// How long a new link may take to finish its Zenoh handshake, ms: an idle one is
 /// dropped after this (Zenoh's default; shorter ones failed real handshakes on a loaded
