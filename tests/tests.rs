@@ -8,6 +8,7 @@ mod docs;
 mod faults;
 mod hostile;
 mod hosts;
+mod hosts_security;
 mod isolation;
 mod lockstep;
 mod netns;

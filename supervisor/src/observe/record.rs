@@ -565,6 +565,7 @@ pub(crate) mod tests {
             invalid_samples: InvalidCounts {
                 action: 0,
                 snapshot: 3,
+                network: None,
                 ..Default::default()
             },
             events: Default::default(),
