@@ -44,7 +44,9 @@ use shared::doorbell::Doorbell;
 use shared::ipc::{self, Service};
 use shared::lives::Lives;
 use shared::scenario::{Scenario, Timing};
+use shared::timeline::{Kind, Recorder, TraceOut};
 use shared::wire::{Action, ActionKind, Frame, RobotTruth, SnapshotHeader, FRAME_STOP};
+use std::cell::RefCell;
 use std::io::Write;
 use std::time::{Duration, Instant};
 
@@ -70,6 +72,9 @@ pub struct MediumInput {
     pub initial: Vec<(f64, f64, f64)>,
     /// Ticks the medium may run ahead of the supervisor's acks, `1..=MAX_ACK_WINDOW`.
     pub ack_window: u64,
+    /// Where the medium records its timeline (`supervisor run --trace`), if it does.
+    #[serde(default)]
+    pub trace: Option<TraceOut>,
 }
 
 /// Counters the medium reports at the end.
@@ -185,9 +190,29 @@ pub(crate) struct Io<'a> {
     /// When the lives not bound yet were last looked at, and their nodes.
     guarded: Instant,
     guarded_nodes: Instant,
+    /// The medium's timeline, when traced.
+    trace: RefCell<Option<Recorder>>,
 }
 
 impl Io<'_> {
+    /// `CLOCK_MONOTONIC` when tracing, else 0 (no clock read).
+    #[inline]
+    pub(crate) fn trace_now(&self) -> u64 {
+        if self.trace.borrow().is_some() {
+            monotonic_ns()
+        } else {
+            0
+        }
+    }
+
+    /// Records a span (or, with `start == end`, an instant or a counter) when tracing.
+    #[inline]
+    pub(crate) fn mark(&self, kind: Kind, tick: u64, start: u64, end: u64, value: u64) {
+        if let Some(r) = self.trace.borrow_mut().as_mut() {
+            r.span(kind, tick, start, end, value);
+        }
+    }
+
     /// Run-clock time now, ns.
     pub(crate) fn now_ns(&self) -> u64 {
         self.clock.run_ns(monotonic_ns())
@@ -353,11 +378,24 @@ impl Io<'_> {
         header: &mut SnapshotHeader,
         medium: &Medium,
     ) -> Result<()> {
+        let t0 = self.trace_now();
         header.published_at_ns = self.now_ns();
         let mut sample = self.snap_pub.loan_slice_uninit(self.n)?;
         *sample.user_header_mut() = *header;
         let sample = sample.write_from_fn(|i| medium.world().robots[i]);
         sample.send()?;
+        if t0 != 0 {
+            let t1 = self.trace_now();
+            self.mark(Kind::Snapshot, header.tick, t0, t1, 0);
+            self.mark(Kind::Aoi, header.tick, t1, t1, header.aoi_p50_us.into());
+            self.mark(
+                Kind::Latency,
+                header.tick,
+                t1,
+                t1,
+                header.latency_p50_us.into(),
+            );
+        }
         if self.window == 1 || header.last == 1 || header.tick.is_multiple_of(SNAPSHOT_WAKE_EVERY) {
             self.wake_supervisor()?;
         }
@@ -447,6 +485,12 @@ pub fn run(prefix: &str, input: MediumInput) -> Result<MediumReport> {
         );
     }
     let n = s.robots as usize;
+    let trace = match &input.trace {
+        Some(t) => Some(
+            Recorder::open(t).with_context(|| format!("opening its trace {}", t.path.display()))?,
+        ),
+        None => None,
+    };
     let clock = RunClock {
         epoch_ns: monotonic_ns(),
         time_scale: if s.timing == Timing::Async {
@@ -541,6 +585,7 @@ pub fn run(prefix: &str, input: MediumInput) -> Result<MediumReport> {
         foreign_samples: 0,
         guarded: Instant::now(),
         guarded_nodes: Instant::now(),
+        trace: RefCell::new(trace),
         ack_sub: &ack_sub,
         snap_pub: &snap_pub,
         snap_notifier: &snap_notifier,

@@ -13,7 +13,7 @@
 //! behind (it was paused, say), it does not catch up: the next instant is one period from
 //! now. The controller decides on frames only; the clock only says when.
 
-use super::{decide, parent_alive, Exit, WAKE_BOUND};
+use super::{decide, parent_alive, Exit, Tracer, WAKE_BOUND};
 use crate::port::FrameInbox;
 use crate::Controller;
 use anyhow::Result;
@@ -92,6 +92,7 @@ pub fn run(
     cfg: &ControllerConfig,
     timing: &RobotTiming,
     parent: Option<u32>,
+    tracer: &mut Tracer,
 ) -> Result<Exit> {
     let mut pacer = Pacer::new(cfg.seed, timing);
     let mut newest = Box::<Frame>::default();
@@ -117,17 +118,23 @@ pub fn run(
         }
         // Read before looking, so a ring after the look ends the next wait at once.
         seen = io.bell.robot_seq(cfg.id);
+        let t0 = tracer.now();
+        let mut took = false;
         let stopped = io.frames.drain(&mut invalid, |frame| {
             let key = (frame.sent_at_ns, frame.tick);
             if newest_key.is_none_or(|k| key > k) {
                 newest.copy_valid_from(frame);
                 newest_key = Some(key);
                 fresh = true;
+                took = true;
             }
             Ok(())
         })?;
         if stopped {
             return Ok(Exit::Stopped);
+        }
+        if took {
+            tracer.sensed(&newest, t0, tracer.now());
         }
         let now = Instant::now();
         if next.is_none() && newest_key.is_some() {
@@ -135,10 +142,13 @@ pub fn run(
         }
         if let Some(at) = next.filter(|&at| now >= at) {
             if fresh {
+                let t1 = tracer.now();
                 let mut action = decide(&newest, &mut warned, |f| controller.try_step(f))?;
                 action.frame_sent_at_ns = newest.sent_at_ns;
                 fresh = false;
+                let t2 = tracer.now();
                 (io.send)(action)?;
+                tracer.acted(newest.tick, t1, t2, tracer.now());
             }
             let mut following = at + pacer.next_period();
             if following <= now {

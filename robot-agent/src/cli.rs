@@ -28,6 +28,13 @@ struct Args {
     /// `robot-<id>.traceback` there. Accepted for the callers that still pass it.
     #[arg(long)]
     log_dir: Option<std::path::PathBuf>,
+    /// Record this robot's timeline (`supervisor run --trace`) and append it to this file
+    /// (opened before the robot enters its box).
+    #[arg(long)]
+    trace: Option<std::path::PathBuf>,
+    /// Bytes the trace file may hold.
+    #[arg(long, default_value_t = 64 << 20)]
+    trace_cap: u64,
 }
 
 /// The robot binary `name`, with controllers made by `build` that may read what
@@ -61,7 +68,19 @@ pub fn main(name: &'static str, build: Builder, readable: Readable) -> ExitCode 
             return ExitCode::from(2);
         }
     };
-    let r = run(name, &args.prefix, &cfg, args.parent_pid, build, readable);
+    let trace = args.trace.map(|path| shared::timeline::TraceOut {
+        path,
+        cap: args.trace_cap,
+    });
+    let r = run(
+        name,
+        &args.prefix,
+        &cfg,
+        args.parent_pid,
+        trace.as_ref(),
+        build,
+        readable,
+    );
     ExitCode::from(exit_code(name, &cfg, r))
 }
 

@@ -32,8 +32,10 @@ pub mod async_loop;
 use crate::port::{FrameSample, RobotPort};
 use crate::{sandbox, Builder, ControllerConfig, ControllerError, Readable, Recall, StepError};
 use anyhow::{bail, Context, Result};
+use shared::clock::RunClock;
 use shared::ipc;
 use shared::scenario::Timing;
+use shared::timeline::{Kind, Recorder, TraceOut};
 use shared::wire::{Action, Frame, RobotState};
 use std::path::{Path, PathBuf};
 use std::time::Duration;
@@ -193,14 +195,62 @@ pub(crate) fn monotonic_ns() -> u64 {
     })
 }
 
+/// The robot's timeline for `--trace`: its own buffer, written at its end (and every
+/// [`shared::timeline::CHUNK`] marks). Off, it reads no clock.
+pub struct Tracer {
+    rec: Option<Recorder>,
+    clock: RunClock,
+}
+
+impl Tracer {
+    /// `CLOCK_MONOTONIC` when tracing, else 0.
+    #[inline]
+    pub(crate) fn now(&self) -> u64 {
+        if self.rec.is_some() {
+            monotonic_ns()
+        } else {
+            0
+        }
+    }
+
+    /// One answered frame: taken off the subscriber `t0..t1`, decided `t1..t2`, its action
+    /// published `t2..t3`.
+    pub(crate) fn answered(&mut self, frame: &Frame, [t0, t1, t2, t3]: [u64; 4]) {
+        if let Some(r) = self.rec.as_mut() {
+            let sent = self.clock.monotonic_ns(frame.sent_at_ns);
+            r.span(Kind::Sense, frame.tick, t0, t1, sent);
+            r.span(Kind::Decide, frame.tick, t1, t2, 0);
+            r.span(Kind::Act, frame.tick, t2, t3, 0);
+        }
+    }
+
+    /// Frames taken off the subscriber `t0..t1`, the newest `frame` (async).
+    pub(crate) fn sensed(&mut self, frame: &Frame, t0: u64, t1: u64) {
+        if let Some(r) = self.rec.as_mut() {
+            let sent = self.clock.monotonic_ns(frame.sent_at_ns);
+            r.span(Kind::Sense, frame.tick, t0, t1, sent);
+        }
+    }
+
+    /// The frame of `tick` decided `t0..t1` and its action published `t1..t2` (async).
+    pub(crate) fn acted(&mut self, tick: u64, t0: u64, t1: u64, t2: u64) {
+        if let Some(r) = self.rec.as_mut() {
+            r.span(Kind::Decide, tick, t0, t1, 0);
+            r.span(Kind::Act, tick, t1, t2, 0);
+        }
+    }
+}
+
 /// Runs robot `cfg.id` of binary `name` in the run with iceoryx2 prefix `prefix`, its
 /// controller made by `build` once the robot is in its box ([`crate::sandbox`]), which
-/// lets the controller read what `readable` names.
+/// lets the controller read what `readable` names; with `trace`, it records its timeline
+/// there.
 pub fn run(
     name: &'static str,
     prefix: &str,
     cfg: &ControllerConfig,
     parent: Option<u32>,
+    trace: Option<&TraceOut>,
     build: Builder,
     readable: Readable,
 ) -> Result<Exit> {
@@ -217,6 +267,19 @@ pub fn run(
     let port = std::mem::ManuallyDrop::new(RobotPort::open(prefix, cfg.id, cfg.robots)?);
     // Installs the signal handler before anyone can signal us.
     ipc::catch_termination();
+    // Opened before the box, which opens nothing; a trace that cannot be written is
+    // said and the robot runs untraced (the trace only observes).
+    let rec = trace.and_then(|t| {
+        Recorder::open(t)
+            .map_err(|e| {
+                eprintln!(
+                    "{name} {}: cannot open its trace {}: {e}",
+                    cfg.id,
+                    t.path.display()
+                )
+            })
+            .ok()
+    });
     // Everything is open: from here on the process can open nothing, so neither can its
     // controller, which is built (a Python file imported) only inside the box.
     let policy = sandbox::Policy {
@@ -233,6 +296,7 @@ pub fn run(
 
     let timing = *port.frames.timing();
     let clock = timing.clock;
+    let mut tracer = Tracer { rec, clock };
     let bell = &port.bell;
     let stamped = timing.timing == Timing::Async;
     let send = |mut a: Action| -> Result<()> {
@@ -254,7 +318,7 @@ pub fn run(
             send: &send,
             life_ended: &|| port.life_ended(),
         };
-        return async_loop::run(&io, controller.as_mut(), cfg, &timing, parent);
+        return async_loop::run(&io, controller.as_mut(), cfg, &timing, parent, &mut tracer);
     }
     let mut next_tick = 0u64;
     let mut invalid = 0u64;
@@ -263,6 +327,7 @@ pub fn run(
     let mut seen = bell.group_seq(cfg.id);
     loop {
         let stopped = loop {
+            let t0 = tracer.now();
             let Some(frame) = port.frames.next(&mut invalid)? else {
                 break false;
             };
@@ -272,12 +337,15 @@ pub fn run(
             if frame.tick < next_tick {
                 continue;
             }
+            let t1 = tracer.now();
             let mut action = decide(&frame, &mut warned, |f| {
                 controller.try_step_recalling(f, &mut held)
             })?;
             action.frame_sent_at_ns = frame.sent_at_ns;
             next_tick = frame.tick + 1;
+            let t2 = tracer.now();
             send(action)?;
+            tracer.answered(&frame, [t0, t1, t2, tracer.now()]);
             // After the send: releasing the older sample is off the medium's wait.
             held.0 = Some(frame);
         };

@@ -42,6 +42,16 @@ impl RunClock {
             .saturating_add((since as f64 * self.time_scale) as u64)
     }
 
+    /// The monotonic time (ns) at run-clock time `run_ns` (the inverse of [`Self::run_ns`]).
+    pub fn monotonic_ns(&self, run_ns: u64) -> u64 {
+        let since = run_ns.saturating_sub(self.epoch_ns);
+        if self.time_scale == 1.0 {
+            return self.epoch_ns.saturating_add(since);
+        }
+        self.epoch_ns
+            .saturating_add((since as f64 / self.time_scale) as u64)
+    }
+
     /// The wall duration of a run-clock span of `run_ns` ns (negative spans give zero).
     pub fn wall(&self, run_ns: f64) -> Duration {
         if run_ns.is_nan() || run_ns <= 0.0 {

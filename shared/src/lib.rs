@@ -13,6 +13,7 @@
 //! - [`rng`]: deterministic seed derivation, so results do not depend on message order.
 //! - [`ipc`]: iceoryx2 configuration and service names for one isolated run.
 //! - [`lives`]: which life (generation of its services) each robot of a run is in.
+//! - [`timeline`]: the marks a traced process records for `--trace`, and their file.
 //!
 //! No behaviour lives here: stepping, sensing and control are in their own crates.
 #![warn(missing_docs)]
@@ -27,6 +28,7 @@ pub mod lives;
 pub mod rng;
 pub mod scenario;
 pub use scenario::rules;
+pub mod timeline;
 pub mod wire;
 
 /// A robot's identity: its index in the fleet, `0..robots`.

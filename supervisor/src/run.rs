@@ -146,14 +146,35 @@ pub fn execute_with(
         )?),
         _ => None,
     };
+    let trace_dir = match (&s.trace, s.transport) {
+        (Some(_), Transport::Iceoryx2) => {
+            let d = crate::observe::timeline::dir_of(dir);
+            std::fs::create_dir_all(&d).with_context(|| format!("creating {}", d.display()))?;
+            Some(d)
+        }
+        _ => None,
+    };
     let mut sink = crate::observe::record::Tee::new(&mut rec, recording);
     let ending = match s.transport {
         Transport::Inproc => run_inproc(s, &initial, &mut sink, stop, &mut events),
-        Transport::Iceoryx2 => Binaries::locate(bin_dir, s)
-            .and_then(|b| run_processes(s, &initial, &b, &mut sink, &mut events, stop, &mut stats)),
+        Transport::Iceoryx2 => Binaries::locate(bin_dir, s).and_then(|b| {
+            run_processes(
+                s,
+                &initial,
+                &b,
+                trace_dir.as_deref(),
+                &mut sink,
+                &mut events,
+                stop,
+                &mut stats,
+            )
+        }),
         Transport::Matrix => crate::engines::matrix_run::run_matrix(s, &initial, &mut sink, stop),
     };
     let recording = sink.into_recording();
+    if let (Some(d), Some(file)) = (&trace_dir, &s.trace) {
+        write_trace(s, d, file, &events, stats.started_ns);
+    }
     let (reason, detail, code) = match &ending {
         Ok(Ending::Completed) => ("completed", None, 0),
         Ok(Ending::Interrupted) => ("interrupted", None, 130),
@@ -232,6 +253,26 @@ pub fn execute_with(
         summary,
         exit_code: code,
     })
+}
+
+/// Merges the run's timeline into `file` and removes the processes' own files; a trace
+/// that cannot be written is said, and the run's other files stand.
+fn write_trace(s: &Scenario, d: &Path, file: &Path, events: &EventLog, started_ns: u64) {
+    use crate::observe::timeline;
+    match timeline::merge(s, d, events.events(), started_ns, file) {
+        Ok(m) => {
+            for w in timeline::warnings(&m, s) {
+                eprintln!("{w}");
+            }
+            tracing::info!(events = m.events, robots = m.robots, "trace written");
+            let _ = std::fs::remove_dir_all(d);
+        }
+        Err(e) => eprintln!(
+            "trace: cannot write {}: {e:#} (the processes' own files stay in {})",
+            file.display(),
+            d.display()
+        ),
+    }
 }
 
 /// One line per fact, for the terminal.

@@ -36,6 +36,7 @@ use super::{percentiles_us, revive_on_hello, Io, MediumReport, WAKE_BOUND};
 use crate::Medium;
 use anyhow::Result;
 use shared::clock::RunClock;
+use shared::timeline::Kind as Mark;
 use shared::wire::{Action, ActionKind, Broadcast, Frame, SnapshotHeader};
 use std::time::{Duration, Instant};
 
@@ -260,6 +261,7 @@ pub(crate) fn run(io: &mut Io, medium: &mut Medium, report: &mut MediumReport) -
         if now >= physics.next() {
             if io.may_step(tick) {
                 let wall0 = Instant::now();
+                let step_at = io.trace_now();
                 for (i, slot) in actions.iter_mut().enumerate() {
                     *slot = if medium.is_alive(i as u32) {
                         st.pending[i].take()
@@ -271,6 +273,7 @@ pub(crate) fn run(io: &mut Io, medium: &mut Medium, report: &mut MediumReport) -
                     }
                 }
                 medium.step(&actions);
+                io.mark(Mark::Step, tick, step_at, io.trace_now(), 0);
                 tick += 1;
                 let p = std::mem::take(&mut st.period);
                 header = SnapshotHeader {
@@ -316,6 +319,12 @@ pub(crate) fn run(io: &mut Io, medium: &mut Medium, report: &mut MediumReport) -
             }
         }
         if now >= sense.next() {
+            // From the instant the frames are stamped with.
+            let frames_at = if io.trace_now() != 0 {
+                st.clock.monotonic_ns(now)
+            } else {
+                0
+            };
             for i in 0..n {
                 if !medium.is_alive(i as u32) {
                     continue;
@@ -348,6 +357,7 @@ pub(crate) fn run(io: &mut Io, medium: &mut Medium, report: &mut MediumReport) -
                     st.frames.push(now + delay, CompactFrame::of(&scratch));
                 }
             }
+            io.mark(Mark::Frames, tick, frames_at, io.trace_now(), 0);
             sense.advance(now);
         }
         while let Some((_, cf)) = st.frames.pop_due(now) {

@@ -11,6 +11,7 @@ use super::{percentiles_us, revive_on_hello, Io, MediumReport, WAKE_BOUND};
 use crate::Medium;
 use anyhow::Result;
 use shared::doorbell::GROUP;
+use shared::timeline::Kind;
 use shared::wire::{Action, ActionKind, SnapshotHeader};
 use std::time::{Duration, Instant};
 
@@ -118,6 +119,7 @@ pub(crate) fn run(io: &mut Io, medium: &mut Medium, report: &mut MediumReport) -
         }
 
         let t0 = Instant::now();
+        let frames_at = io.trace_now();
         header = SnapshotHeader {
             robots: s.robots,
             ..Default::default()
@@ -135,6 +137,8 @@ pub(crate) fn run(io: &mut Io, medium: &mut Medium, report: &mut MediumReport) -
             send_frames(io, medium, tick, &pending, &mut unserved, &mut header)?;
         }
         report.frames_sent += u64::from(header.frames_sent);
+        let wait_at = io.trace_now();
+        io.mark(Kind::Frames, tick, frames_at, wait_at, 0);
         let tick_deadline = t0
             + deadline
             + if tick == 0 {
@@ -206,6 +210,13 @@ pub(crate) fn run(io: &mut Io, medium: &mut Medium, report: &mut MediumReport) -
         if signalled {
             break;
         }
+        let step_at = io.trace_now();
+        io.mark(Kind::Wait, tick, wait_at, step_at, 0);
+        if step_at != 0 && waiting > 0 {
+            for i in (0..n).filter(|&i| pending[i]) {
+                io.mark(Kind::Miss, tick, step_at, step_at, i as u64);
+            }
+        }
         header.truncated_neighbours += io.ports.take_truncated();
         header.deadline_misses = waiting as u32;
         report.deadline_misses += waiting as u64;
@@ -217,6 +228,7 @@ pub(crate) fn run(io: &mut Io, medium: &mut Medium, report: &mut MediumReport) -
             }
         }
         medium.step(&actions);
+        io.mark(Kind::Step, tick, step_at, io.trace_now(), 0);
         step_wall = t0.elapsed();
     }
     Ok(())

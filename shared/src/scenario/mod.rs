@@ -37,7 +37,7 @@ pub use options::{Affinity, CpuLayout, FollowHeading, FollowPriority, FollowTimi
 pub use options::{Timing, Transport};
 pub use settings::OutOfType;
 pub use timing::AsyncTiming;
-pub use values::{parse_ms, ControlInput, Delay, Noise, NOISE_ALLOWED};
+pub use values::{parse_ms, ControlInput, Delay, Noise, RobotSet, NOISE_ALLOWED};
 
 use crate::faults::FaultSchedule;
 use rules::{
@@ -170,6 +170,15 @@ settings::settings! {
             => Flag::new("DIR").unset("a fresh folder under runs/");
         poses: bool = false, "Also write poses.csv (every robot's true pose at every tick)"
             => Flag::present();
+        trace: Option<PathBuf> = None,
+            "Write the run's timeline to FILE: Chrome trace-event JSON for Perfetto or chrome://tracing (docs/timing.md); transport iceoryx2"
+            => Flag::new("FILE").unset("no trace");
+        trace_robots: Option<RobotSet> = None,
+            "The robots whose timeline the trace holds: ids and ranges, e.g. 0-9,20"
+            => Flag::new("IDS").allowed(Allowed::Text("ids of the fleet".into())).unset("every robot");
+        trace_limit_mb: u64 = 256,
+            "Largest trace, MiB: past it the trace is cut (and says so) and each process's own file is capped at its share"
+            => Flag::new("MB").allowed(Allowed::Range(1.0, 1_048_576.0));
         /// Refused by default: every robot process enters a box that refuses them (see
         /// `docs/robots.md`).
         robot_processes: bool = false,

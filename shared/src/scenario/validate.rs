@@ -1,7 +1,7 @@
 //! [`Scenario::validate`]: every field's range and the relations between fields.
 
 use super::error::{err, positive, ScenarioError};
-use super::{settings, Algorithm, Noise, Scenario, Timing, Transport, NOISE_ALLOWED};
+use super::{settings, Algorithm, Noise, RobotSet, Scenario, Timing, Transport, NOISE_ALLOWED};
 use super::{MAX_PROCESS_ROBOTS, MAX_ROBOTS};
 
 /// Distances stay well inside f64: squared ranges (spatial queries, placement) must not
@@ -197,6 +197,22 @@ impl Scenario {
             ));
         }
         self.check_hosts()?;
+        if self.trace.is_some() && self.transport != Transport::Iceoryx2 {
+            return Err(err(
+                "trace",
+                format!("a trace with transport {}", self.transport),
+                "a trace only with transport iceoryx2 (inproc and matrix are not traced yet)",
+            ));
+        }
+        if let Some(m) = self.trace_robots.as_ref().and_then(|t| t.max()) {
+            if m >= self.robots {
+                return Err(err(
+                    "trace_robots",
+                    String::from(self.trace_robots.clone().unwrap_or(RobotSet(vec![]))),
+                    format!("ids of the fleet, 0..={}", self.robots - 1),
+                ));
+            }
+        }
         self.faults.check(self.robots, self.steps)?;
         // Faults signal robot processes; the in-process engines have none, and a run that
         // quietly ignored them would look like a swarm that survived them.

@@ -188,6 +188,57 @@ impl From<Delay> for String {
     }
 }
 
+/// A set of robot ids as ranges, `0-9,20,30-39` (each range inclusive).
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(try_from = "String", into = "String")]
+pub struct RobotSet(pub Vec<std::ops::RangeInclusive<u32>>);
+
+impl RobotSet {
+    /// Whether it holds robot `id`.
+    pub fn contains(&self, id: u32) -> bool {
+        self.0.iter().any(|r| r.contains(&id))
+    }
+
+    /// The highest id it names.
+    pub fn max(&self) -> Option<u32> {
+        self.0.iter().map(|r| *r.end()).max()
+    }
+}
+
+impl FromStr for RobotSet {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        let bad = || format!("{s:?} is not robot ids and ranges (e.g. 0-9,20)");
+        let mut out = Vec::new();
+        for part in s.split(',') {
+            let part = part.trim();
+            let (a, b) = part.split_once('-').unwrap_or((part, part));
+            let a: u32 = a.trim().parse().map_err(|_| bad())?;
+            let b: u32 = b.trim().parse().map_err(|_| bad())?;
+            if a > b {
+                return Err(bad());
+            }
+            out.push(a..=b);
+        }
+        Ok(Self(out))
+    }
+}
+
+impl From<RobotSet> for String {
+    fn from(r: RobotSet) -> String {
+        r.0.iter()
+            .map(|r| {
+                if r.start() == r.end() {
+                    r.start().to_string()
+                } else {
+                    format!("{}-{}", r.start(), r.end())
+                }
+            })
+            .collect::<Vec<_>>()
+            .join(",")
+    }
+}
+
 /// `TryFrom<String>` through `FromStr`, for the types serde reads as strings.
 macro_rules! from_string {
     ($($t:ty),*) => {$(
@@ -199,7 +250,7 @@ macro_rules! from_string {
         }
     )*};
 }
-from_string!(Noise, ControlInput, Delay);
+from_string!(Noise, ControlInput, Delay, RobotSet);
 
 impl From<Noise> for String {
     fn from(n: Noise) -> String {
@@ -379,6 +430,7 @@ macro_rules! text_value {
 text_value!(
     Noise => |n: &Noise| n.to_string(),
     ControlInput => |c: &ControlInput| String::from(*c),
+    RobotSet => |r: &RobotSet| String::from(r.clone()),
 );
 
 impl Shown for Delay {

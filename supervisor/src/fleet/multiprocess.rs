@@ -64,6 +64,8 @@ pub struct ProcessStats {
     pub detection_seconds: Vec<f64>,
     /// The remote hosts of the run.
     pub hosts: Vec<HostReport>,
+    /// `CLOCK_MONOTONIC` when the run started (events' `wall_seconds` count from it), ns.
+    pub started_ns: u64,
 }
 
 fn raise_fd_limit(s: &Scenario) {
@@ -103,6 +105,8 @@ struct Fleet<'a> {
     local: u32,
     /// The remote hosts, in the scenario's order.
     remotes: Vec<Remote>,
+    /// Where traced processes write their timelines, when the run is traced.
+    trace_dir: Option<&'a std::path::Path>,
 }
 
 impl Fleet<'_> {
@@ -110,6 +114,12 @@ impl Fleet<'_> {
         let cfg = ControllerConfig::for_robot(self.scenario, id);
         let bin = self.bins.robot_for(&cfg.algorithm);
         let mut c = robot_command(bin, self.prefix, &cfg, self.group, self.logs.as_ref())?;
+        if let Some(t) = crate::observe::timeline::robot_out(self.scenario, self.trace_dir, id) {
+            c.arg("--trace")
+                .arg(&t.path)
+                .arg("--trace-cap")
+                .arg(t.cap.to_string());
+        }
         let child = c
             .spawn()
             .with_context(|| format!("starting robot {id} ({})", bin.display()))?;
@@ -265,10 +275,12 @@ impl Drop for Live<'_> {
 }
 
 /// Runs `s` as real processes.
+#[allow(clippy::too_many_arguments)]
 pub fn run_processes(
     s: &Scenario,
     initial: &[(f64, f64, f64)],
     bins: &Binaries,
+    trace_dir: Option<&std::path::Path>,
     sink: &mut dyn TickSink,
     events: &mut EventLog,
     stop: &AtomicBool,
@@ -312,6 +324,7 @@ pub fn run_processes(
             reported: Default::default(),
             local: s.robots - s.host_ids().iter().map(|r| r.len() as u32).sum::<u32>(),
             remotes: vec![],
+            trace_dir,
         },
     };
     // A panic still ends in a summary (reason `error`) and a teardown.
@@ -372,6 +385,7 @@ fn drive(
     live: &mut Live,
 ) -> Result<Ending> {
     let t_start = Instant::now();
+    stats.started_ns = crate::observe::timeline::monotonic_ns();
     // A respawned robot that has not said hello within the liveness limit is dead.
     let mut injector = FaultInjector::new(
         s.faults.clone(),
@@ -396,6 +410,7 @@ fn drive(
         scenario: s.clone(),
         initial: initial.to_vec(),
         ack_window,
+        trace: crate::observe::timeline::medium_out(s, fleet.trace_dir),
     })?;
     let mut stdin = child.stdin.take().context("medium stdin")?;
     let stdout = child.stdout.take().context("medium stdout")?;

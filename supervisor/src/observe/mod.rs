@@ -4,7 +4,8 @@
 //! [`events`] log, [`record`]ings, their [`replay`], the terminal view ([`watch`]), and
 //! the display list every picture of a tick is drawn from ([`scene`]), and how a reader
 //! opens the files it is pointed at ([`files`]: no link followed, only regular files,
-//! bounded reads; the run folder's lock that says a run is live).
+//! bounded reads; the run folder's lock that says a run is live), and the run's
+//! [`timeline`] trace (`--trace`).
 //!
 //! May use: `scenario`, `usage`.
 
@@ -17,4 +18,5 @@ pub mod record;
 pub mod replay;
 pub mod scene;
 pub mod sink;
+pub mod timeline;
 pub mod watch;
