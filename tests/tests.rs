@@ -18,5 +18,6 @@ mod robots;
 mod sweep;
 mod teardown;
 mod timing;
+mod trace;
 mod validation;
 mod view;

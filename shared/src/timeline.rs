@@ -3,8 +3,8 @@
 //!
 //! A traced process (the medium, a robot) keeps its [`Mark`]s in its own buffer — no lock
 //! shared with anyone, no system call per mark — and appends them as text to its own
-//! file in the run folder, one `write` per [`CHUNK`] marks and once at its end (so a
-//! killed robot loses at most its last chunk). The supervisor merges the files into one
+//! file in the run folder, one `write` per [`CHUNK`] marks or [`HOLD_NS`] of them, and
+//! once at its end (so a killed robot loses at most its last 100 ms). The supervisor merges the files into one
 //! trace at the end of the run. Times are `CLOCK_MONOTONIC` ns, which every process on
 //! one machine shares.
 //!
@@ -17,6 +17,9 @@ use std::path::Path;
 
 /// Marks held before one `write`.
 pub const CHUNK: usize = 4096;
+/// Marks are held at most this long (ns, by their own times) before one `write`: a
+/// killed process loses at most this much of its timeline.
+pub const HOLD_NS: u64 = 100_000_000;
 
 /// What a mark is.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -157,10 +160,12 @@ impl Recorder {
         }
     }
 
-    /// Holds one mark; every [`CHUNK`] marks they are written.
+    /// Holds one mark; every [`CHUNK`] marks, or when the first held is [`HOLD_NS`]
+    /// older, they are written.
     #[inline]
     pub fn push(&mut self, mark: Mark) {
-        if self.marks.len() == CHUNK {
+        let held_since = self.marks.first().map_or(mark.start, |m| m.start);
+        if self.marks.len() == CHUNK || mark.end.saturating_sub(held_since) > HOLD_NS {
             self.flush();
         }
         self.marks.push(mark);

@@ -319,12 +319,7 @@ pub(crate) fn run(io: &mut Io, medium: &mut Medium, report: &mut MediumReport) -
             }
         }
         if now >= sense.next() {
-            // From the instant the frames are stamped with.
-            let frames_at = if io.trace_now() != 0 {
-                st.clock.monotonic_ns(now)
-            } else {
-                0
-            };
+            let frames_at = io.trace_now();
             for i in 0..n {
                 if !medium.is_alive(i as u32) {
                     continue;
@@ -357,7 +352,14 @@ pub(crate) fn run(io: &mut Io, medium: &mut Medium, report: &mut MediumReport) -
                     st.frames.push(now + delay, CompactFrame::of(&scratch));
                 }
             }
-            io.mark(Mark::Frames, tick, frames_at, io.trace_now(), 0);
+            // Its value is the instant the round's frames are stamped with (`now`, read
+            // before the step above), so the merge finds the round of a frame.
+            let stamp = if frames_at != 0 {
+                st.clock.monotonic_ns(now)
+            } else {
+                0
+            };
+            io.mark(Mark::Frames, tick, frames_at, io.trace_now(), stamp);
             sense.advance(now);
         }
         while let Some((_, cf)) = st.frames.pop_due(now) {

@@ -1,0 +1,284 @@
+//! `supervisor run --trace`: the merged timeline of real processes, checked structurally
+//! (no viewer runs here: Perfetto's UI needs the network). Each check could fail on a
+//! wrong trace: an unclosed or overlapping span, a flow that ends before it starts or
+//! binds to no slice, a decide outside its sense and act, a track of an untraced robot.
+
+use crate::common::{run, scratch};
+use serde_json::Value;
+use std::collections::{BTreeMap, BTreeSet};
+use std::path::Path;
+
+/// Tolerance of a comparison of two µs times written with ns digits.
+const EPS: f64 = 5e-4;
+
+/// What a trace holds, once its structure is checked.
+struct Checked {
+    /// Robot ids with a track.
+    robots: BTreeSet<u32>,
+    /// (robot, tick) of every robot whose sense, decide and act of a tick were all found.
+    answered: BTreeSet<(u32, u64)>,
+    /// Flows by category.
+    flows: BTreeMap<String, usize>,
+    /// Names of instants.
+    instants: BTreeMap<String, usize>,
+    /// Names of counters.
+    counters: BTreeSet<String>,
+    events: Vec<Value>,
+}
+
+fn num(e: &Value, k: &str) -> f64 {
+    e[k].as_f64().unwrap_or_else(|| panic!("{k} of {e}"))
+}
+
+fn track(e: &Value) -> (u64, u64) {
+    (e["pid"].as_u64().unwrap(), e["tid"].as_u64().unwrap())
+}
+
+/// Parses `path` and checks every structural rule; panics naming the first broken one.
+fn check(path: &Path) -> Checked {
+    let text = std::fs::read_to_string(path).expect("the trace file");
+    let doc: Value = serde_json::from_str(&text).expect("the trace parses as JSON");
+    let events = doc["traceEvents"].as_array().expect("traceEvents").clone();
+    assert!(!events.is_empty());
+    let mut robots = BTreeSet::new();
+    let mut spans: BTreeMap<(u64, u64), Vec<(f64, f64, String, u64)>> = BTreeMap::new();
+    let mut flow_ends: BTreeMap<
+        u64,
+        (Option<(f64, (u64, u64))>, Option<(f64, (u64, u64))>, String),
+    > = BTreeMap::new();
+    let (mut instants, mut counters) = (BTreeMap::new(), BTreeSet::new());
+    let mut open: BTreeMap<(u64, u64), i64> = BTreeMap::new();
+    for e in &events {
+        let ph = e["ph"].as_str().expect("ph");
+        match ph {
+            "M" => {
+                if e["name"] == "thread_name" {
+                    if let Some(id) = e["args"]["name"].as_str().unwrap().strip_prefix("robot ") {
+                        robots.insert(id.parse::<u32>().unwrap());
+                    }
+                }
+            }
+            "X" => {
+                let (ts, dur) = (num(e, "ts"), num(e, "dur"));
+                assert!(ts >= 0.0 && dur >= 0.0, "a span with a negative time: {e}");
+                let tick = e["args"]["tick"].as_u64().expect("a span's tick");
+                let name = e["name"].as_str().unwrap().to_string();
+                spans
+                    .entry(track(e))
+                    .or_default()
+                    .push((ts, ts + dur, name, tick));
+            }
+            "B" => *open.entry(track(e)).or_default() += 1,
+            "E" => *open.entry(track(e)).or_default() -= 1,
+            "s" | "f" => {
+                let id = e["id"].as_u64().expect("a flow's id");
+                let end = (num(e, "ts"), track(e));
+                let cat = e["cat"].as_str().unwrap().to_string();
+                let slot = flow_ends.entry(id).or_insert((None, None, cat));
+                let which = if ph == "s" { &mut slot.0 } else { &mut slot.1 };
+                assert!(which.replace(end).is_none(), "flow {id} has two {ph} ends");
+            }
+            "i" => {
+                *instants
+                    .entry(e["name"].as_str().unwrap().to_string())
+                    .or_insert(0) += 1
+            }
+            "C" => {
+                counters.insert(e["name"].as_str().unwrap().to_string());
+            }
+            other => panic!("an event of an unexpected phase {other}: {e}"),
+        }
+    }
+    assert!(open.values().all(|&n| n == 0), "B/E unbalanced: {open:?}");
+    for (t, v) in spans.iter_mut() {
+        v.sort_by(|a, b| a.0.total_cmp(&b.0));
+        for w in v.windows(2) {
+            assert!(
+                w[1].0 + EPS >= w[0].1,
+                "spans overlap on track {t:?}: {:?} and {:?}",
+                w[0],
+                w[1]
+            );
+        }
+    }
+    let inside = |(ts, t): (f64, (u64, u64))| {
+        spans
+            .get(&t)
+            .is_some_and(|v| v.iter().any(|s| s.0 <= ts + EPS && ts <= s.1 + EPS))
+    };
+    let mut flows = BTreeMap::new();
+    for (id, (s, f, cat)) in &flow_ends {
+        let (s, f) = (
+            s.expect("a flow without its start"),
+            f.expect("a flow without its end"),
+        );
+        assert!(
+            f.0 + EPS >= s.0,
+            "flow {id} ends at {} before it starts at {}",
+            f.0,
+            s.0
+        );
+        assert!(
+            inside(s) && inside(f),
+            "flow {id}'s ends are not inside slices"
+        );
+        *flows.entry(cat.clone()).or_insert(0) += 1;
+    }
+    let mut answered = BTreeSet::new();
+    for id in &robots {
+        let Some(v) = spans.get(&(3, 1000 + u64::from(*id))) else {
+            continue;
+        };
+        let mut by_tick: BTreeMap<u64, BTreeMap<&str, (f64, f64)>> = BTreeMap::new();
+        for (a, b, name, tick) in v {
+            by_tick.entry(*tick).or_default().insert(name, (*a, *b));
+        }
+        for (tick, m) in by_tick {
+            if let (Some(s), Some(d), Some(a)) = (m.get("sense"), m.get("decide"), m.get("act")) {
+                assert!(
+                    s.1 <= d.0 + EPS && d.1 <= a.0 + EPS,
+                    "robot {id} tick {tick}: decide {d:?} is not between sense {s:?} and act {a:?}"
+                );
+                answered.insert((*id, tick));
+            }
+        }
+    }
+    Checked {
+        robots,
+        answered,
+        flows,
+        instants,
+        counters,
+        events,
+    }
+}
+
+fn traced_run(name: &str, extra: &[&str]) -> (std::path::PathBuf, Checked, String) {
+    let dir = scratch(name);
+    let (out, file) = (dir.join("run"), dir.join("trace.json"));
+    let mut args = vec![
+        "run",
+        "--out",
+        out.to_str().unwrap(),
+        "--trace",
+        file.to_str().unwrap(),
+    ];
+    args.extend_from_slice(extra);
+    let o = run(&args);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(
+        !out.join("trace").exists(),
+        "the processes' own files are removed after the merge"
+    );
+    let c = check(&file);
+    (dir, c, String::from_utf8_lossy(&o.stderr).into_owned())
+}
+
+#[test]
+fn a_lockstep_trace_holds_every_traced_robot_s_sense_decide_act_with_flows_and_the_kill() {
+    let (dir, c, _) = traced_run(
+        "lockstep",
+        &[
+            "--robots",
+            "6",
+            "--steps",
+            "12",
+            "--tick-period-ms",
+            "40",
+            "--trace-robots",
+            "1-2,4",
+            "--kill",
+            "2@8",
+        ],
+    );
+    assert_eq!(
+        c.robots,
+        BTreeSet::from([1, 2, 4]),
+        "--trace-robots limits the tracks"
+    );
+    for id in [1, 4] {
+        for tick in 0..12 {
+            assert!(c.answered.contains(&(id, tick)), "robot {id} tick {tick}");
+        }
+    }
+    // Killed at tick 8: it answered until then (what it held, at most 100 ms = 2.5 ticks,
+    // is lost with it), never after.
+    assert!(c.answered.contains(&(2, 2)), "{:?}", c.answered);
+    assert!(!c.answered.contains(&(2, 11)));
+    // One frame flow and one action flow per traced answer (the medium used each).
+    assert!(c.flows["frame"] >= c.answered.len(), "{:?}", c.flows);
+    assert!(c.flows["action"] + 3 >= c.answered.len(), "{:?}", c.flows);
+    assert!(
+        c.instants.get("kill") >= Some(&2),
+        "on the supervisor's and robot 2's tracks: {:?}",
+        c.instants
+    );
+    for phase in ["frames", "wait", "step", "snapshot"] {
+        assert!(
+            c.events.iter().any(|e| e["pid"] == 2 && e["name"] == phase),
+            "the medium's {phase}"
+        );
+    }
+    assert!(c.counters.contains("aoi_p50_us") && c.counters.contains("latency_p50_us"));
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn an_async_trace_has_the_same_structure_and_flows_to_the_step_that_used_the_action() {
+    let (dir, c, _) = traced_run(
+        "async",
+        &["--robots", "4", "--steps", "40", "--timing", "async"],
+    );
+    assert_eq!(c.robots, BTreeSet::from([0, 1, 2, 3]));
+    assert!(c.answered.len() >= 40, "{} answers", c.answered.len());
+    assert!(
+        c.flows["frame"] >= 40 && c.flows["action"] >= 20,
+        "{:?}",
+        c.flows
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_trace_past_its_limit_is_cut_says_so_and_still_parses() {
+    let (dir, c, stderr) = traced_run(
+        "cap",
+        &["--robots", "3", "--steps", "2500", "--trace-limit-mb", "1"],
+    );
+    assert!(
+        stderr.contains("reached its share of --trace-limit-mb 1"),
+        "{stderr}"
+    );
+    assert!(c.instants.get("trace file full") >= Some(&1));
+    assert!(std::fs::metadata(dir.join("trace.json")).unwrap().len() <= 1 << 20);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_trace_of_an_untraceable_run_or_of_robots_outside_the_fleet_is_refused() {
+    let dir = scratch("refused");
+    let (file, o_dir) = (dir.join("t.json"), dir.join("o"));
+    for (extra, field) in [
+        (&["--transport", "inproc"][..], "trace"),
+        (&["--trace-robots", "2-7"][..], "trace_robots"),
+        (&["--trace-robots", "x"][..], "--trace-robots"),
+    ] {
+        let mut args = vec![
+            "run",
+            "--robots",
+            "5",
+            "--steps",
+            "2",
+            "--trace",
+            file.to_str().unwrap(),
+        ];
+        args.extend_from_slice(extra);
+        args.extend(["--out", o_dir.to_str().unwrap()]);
+        let o = run(&args);
+        assert_eq!(o.status.code(), Some(2), "{extra:?}");
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(err.contains(field), "{extra:?}: {err}");
+        assert!(!file.exists());
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
