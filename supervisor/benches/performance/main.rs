@@ -40,7 +40,9 @@
 //! `SWARM_BENCH_CHILD` set. Every child is reaped and every iceoryx2 and doorbell file is
 //! removed; the bench checks and reports that at the end.
 //!
-//! Options after `--`: `--quick`; `--only system,memory,floor,frames,python,scale,hosts` to run
+//! 10. (see [`trace`]) what `--trace` costs at 100 robots, every robot traced.
+//!
+//! Options after `--`: `--quick`; `--only system,memory,floor,frames,python,scale,hosts,trace` to run
 //! some parts; `--shards-of K` to shard the payload floor above K children; `--reps K` to override the repetitions of part 1; `--no-build` to use the
 //! binaries already in `target/release` instead of running `cargo build --release`
 //! first; `--sizes 20,100` to measure only these fleet sizes (parts 1, 3, 4, 6 and 7).
@@ -74,6 +76,7 @@ mod scale;
 mod setup;
 mod startup;
 mod system;
+mod trace;
 
 use anyhow::{anyhow, Result};
 use plan::Plan;
@@ -139,7 +142,8 @@ fn run_all(plan: &Plan, report: &mut Report) -> Result<()> {
             || plan.wants("python")
             || plan.wants("scale")
             || plan.wants("hosts")
-            || plan.wants("record");
+            || plan.wants("record")
+            || plan.wants("trace");
         let ctx = setup::Ctx::new(plan, needs_bins, &scratch)?;
         if plan.wants("system") {
             report.load.push(("system".into(), setup::loadavg()));
@@ -172,6 +176,10 @@ fn run_all(plan: &Plan, report: &mut Report) -> Result<()> {
         if plan.wants("record") {
             report.load.push(("record".into(), setup::loadavg()));
             record::run(plan, &ctx, report);
+        }
+        if plan.wants("trace") {
+            report.load.push(("trace".into(), setup::loadavg()));
+            trace::run(plan, &ctx, report);
         }
         Ok(())
     })();

@@ -1,5 +1,5 @@
 //! The suite's options (`--quick`, `--only` — parts `system`, `memory`, `floor`,
-//! `frames`, `python`, `hosts`, `record`, and `scale` and `million`, which are not in the default run —, `--reps`,
+//! `frames`, `python`, `hosts`, `record`, `trace`, and `scale` and `million`, which are not in the default run —, `--reps`,
 //! `--no-build`, `--sizes`, `--shards-of`, and the smoke run) turned into what to measure.
 
 use super::payload_floor::AUTO_SHARDING;
@@ -44,6 +44,8 @@ pub struct Plan {
     pub record: (u32, u64),
     /// Part 9: robots and steps of the matrix-model runs.
     pub matrix: Vec<(u32, u64)>,
+    /// Part 10: robots and steps of the runs without and with `--trace`.
+    pub trace: (u32, u64),
 }
 
 impl Plan {
@@ -62,7 +64,7 @@ impl Plan {
             .map(|v| v.split(',').map(str::to_string).collect())
             .unwrap_or_else(|| {
                 [
-                    "system", "memory", "floor", "frames", "python", "hosts", "record",
+                    "system", "memory", "floor", "frames", "python", "hosts", "record", "trace",
                 ]
                 .map(String::from)
                 .to_vec()
@@ -97,6 +99,7 @@ impl Plan {
                 hosts_steps: 20,
                 record: (8, 20),
                 matrix: vec![(8, 20)],
+                trace: (8, 20),
             }
         } else if quick {
             Self {
@@ -121,6 +124,7 @@ impl Plan {
                 hosts_steps: 200,
                 record: (1000, 500),
                 matrix: vec![(20, 2000), (200, 200)],
+                trace: (100, 500),
             }
         } else {
             Self {
@@ -145,6 +149,7 @@ impl Plan {
                 hosts_steps: 500,
                 record: (1000, 10_000),
                 matrix: vec![(20, 20_000), (200, 2_000), (2000, 50)],
+                trace: (100, 2000),
             }
         };
         // `--shards-of K`: the payload floor in shards of K children above K (K a

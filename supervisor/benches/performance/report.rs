@@ -12,7 +12,8 @@ use super::python::PyRow;
 use super::record::{MatrixRow, RecordRow};
 use super::scale::ScaleRow;
 use super::system::SystemRow;
-use super::{floor, frames, hosts, memory, python, record, scale, startup, system};
+use super::trace::TraceRow;
+use super::{floor, frames, hosts, memory, python, record, scale, startup, system, trace};
 use shared::ipc;
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
@@ -35,6 +36,7 @@ pub struct Report {
     pub hosts: Vec<HostRow>,
     pub host_echo: Vec<EchoRow>,
     pub record: Vec<RecordRow>,
+    pub trace: Vec<TraceRow>,
     pub matrix: Vec<MatrixRow>,
     pub leftovers: Vec<String>,
     pub failures: Vec<String>,
@@ -177,6 +179,9 @@ impl Report {
         if !self.record.is_empty() || !self.matrix.is_empty() {
             record::table(self, &mut o);
         }
+        if !self.trace.is_empty() {
+            trace::table(self, &mut o);
+        }
         let _ = writeln!(o, "## RLIMIT_NOFILE\n\n{}\n", self.nofile);
         let _ = writeln!(o, "## Targets\n");
         let _ = writeln!(o, "| target | measured | |\n|---|---|---|");
@@ -188,6 +193,7 @@ impl Report {
         frames::targets(self, &mut t);
         scale::targets(self, &mut t);
         hosts::targets(self, &mut t);
+        trace::targets(self, &mut t);
         let _ = writeln!(o, "\n## Left behind\n");
         if self.leftovers.is_empty() {
             let _ = writeln!(o, "Nothing: every child reaped, no zombie, no iceoryx2 or doorbell file of the bench or of its {} supervisor runs in /dev/shm (iceoryx2's root {} included).", self.supervisor_pids.len(), ipc::ROOT_PATH);
