@@ -240,6 +240,28 @@ fn an_async_trace_has_the_same_structure_and_flows_to_the_step_that_used_the_act
 }
 
 #[test]
+fn an_in_process_trace_has_every_robot_s_tick_and_the_engine_s_phases() {
+    let (dir, c, _) = traced_run(
+        "inproc",
+        &["--robots", "4", "--steps", "10", "--transport", "inproc"],
+    );
+    assert_eq!(c.robots, BTreeSet::from([0, 1, 2, 3]));
+    assert_eq!(c.answered.len(), 40);
+    assert_eq!(
+        c.flows.get("action"),
+        Some(&40),
+        "each action to the step that used it"
+    );
+    for phase in ["robots", "step"] {
+        assert!(
+            c.events.iter().any(|e| e["pid"] == 2 && e["name"] == phase),
+            "{phase}"
+        );
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
 fn a_trace_past_its_limit_is_cut_says_so_and_still_parses() {
     let (dir, c, stderr) = traced_run(
         "cap",
@@ -259,7 +281,10 @@ fn a_trace_of_an_untraceable_run_or_of_robots_outside_the_fleet_is_refused() {
     let dir = scratch("refused");
     let (file, o_dir) = (dir.join("t.json"), dir.join("o"));
     for (extra, field) in [
-        (&["--transport", "inproc"][..], "trace"),
+        (
+            &["--transport", "matrix", "--algorithm", "alpha"][..],
+            "trace",
+        ),
         (&["--trace-robots", "2-7"][..], "trace_robots"),
         (&["--trace-robots", "x"][..], "--trace-robots"),
     ] {

@@ -38,6 +38,8 @@ pub enum Kind {
     Step,
     /// Medium: publishing the truth snapshot.
     Snapshot,
+    /// In-process engine: every robot senses and decides (on the thread pool).
+    Robots,
     /// Medium: robot `value` missed the tick's deadline (an instant).
     Miss,
     /// Medium: the median age of information, µs (`value`, a counter).
@@ -49,7 +51,7 @@ pub enum Kind {
 }
 
 impl Kind {
-    const ALL: [Kind; 11] = [
+    const ALL: [Kind; 12] = [
         Kind::Sense,
         Kind::Decide,
         Kind::Act,
@@ -57,6 +59,7 @@ impl Kind {
         Kind::Wait,
         Kind::Step,
         Kind::Snapshot,
+        Kind::Robots,
         Kind::Miss,
         Kind::Aoi,
         Kind::Latency,
@@ -73,6 +76,7 @@ impl Kind {
             Kind::Wait => "wait",
             Kind::Step => "step",
             Kind::Snapshot => "snapshot",
+            Kind::Robots => "robots",
             Kind::Miss => "deadline-miss",
             Kind::Aoi => "aoi_p50_us",
             Kind::Latency => "latency_p50_us",

@@ -147,7 +147,7 @@ pub fn execute_with(
         _ => None,
     };
     let trace_dir = match (&s.trace, s.transport) {
-        (Some(_), Transport::Iceoryx2) => {
+        (Some(_), Transport::Iceoryx2 | Transport::Inproc) => {
             let d = crate::observe::timeline::dir_of(dir);
             std::fs::create_dir_all(&d).with_context(|| format!("creating {}", d.display()))?;
             Some(d)
@@ -156,7 +156,18 @@ pub fn execute_with(
     };
     let mut sink = crate::observe::record::Tee::new(&mut rec, recording);
     let ending = match s.transport {
-        Transport::Inproc => run_inproc(s, &initial, &mut sink, stop, &mut events),
+        Transport::Inproc => {
+            // The in-process engine's events count from within a few µs of this.
+            stats.started_ns = crate::observe::timeline::monotonic_ns();
+            run_inproc(
+                s,
+                &initial,
+                &mut sink,
+                stop,
+                &mut events,
+                trace_dir.as_deref(),
+            )
+        }
         Transport::Iceoryx2 => Binaries::locate(bin_dir, s).and_then(|b| {
             run_processes(
                 s,

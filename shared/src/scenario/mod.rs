@@ -171,7 +171,7 @@ settings::settings! {
         poses: bool = false, "Also write poses.csv (every robot's true pose at every tick)"
             => Flag::present();
         trace: Option<PathBuf> = None,
-            "Write the run's timeline to FILE: Chrome trace-event JSON for Perfetto or chrome://tracing (docs/timing.md); transport iceoryx2"
+            "Write the run's timeline to FILE: Chrome trace-event JSON for Perfetto or chrome://tracing (docs/timing.md); transports iceoryx2 and inproc"
             => Flag::new("FILE").unset("no trace");
         trace_robots: Option<RobotSet> = None,
             "The robots whose timeline the trace holds: ids and ranges, e.g. 0-9,20"

@@ -197,11 +197,11 @@ impl Scenario {
             ));
         }
         self.check_hosts()?;
-        if self.trace.is_some() && self.transport != Transport::Iceoryx2 {
+        if self.trace.is_some() && self.transport == Transport::Matrix {
             return Err(err(
                 "trace",
-                format!("a trace with transport {}", self.transport),
-                "a trace only with transport iceoryx2 (inproc and matrix are not traced yet)",
+                "a trace with transport matrix",
+                "a trace only with transport iceoryx2 or inproc (the matrix model has no robots to trace)",
             ));
         }
         if let Some(m) = self.trace_robots.as_ref().and_then(|t| t.max()) {

@@ -23,6 +23,7 @@ use robot_agent::process::{write_traceback, ControllerFailed};
 use robot_agent::{Controller, Recall, Senses, StepError};
 use shared::controller_config::ControllerConfig;
 use shared::scenario::Scenario;
+use shared::timeline::{Kind, Mark};
 use shared::wire::{Action, Broadcast, Frame, Neighbour, SnapshotHeader, MAX_NEIGHBOURS};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
@@ -47,6 +48,9 @@ struct Slot {
     failed: Option<ControllerFailed>,
     /// What its last frame held, for [`Recalled`].
     sensed: Sensed,
+    /// Its timeline (`--trace`), when traced: its own buffer, so the pool's threads
+    /// share nothing to record.
+    marks: Option<Vec<Mark>>,
 }
 
 /// The part of a robot's last frame the medium cannot rebuild: the rest are the
@@ -116,6 +120,7 @@ impl Fleet {
                 ),
                 failed: None,
                 sensed: Sensed::default(),
+                marks: crate::observe::timeline::traced(s, id).then(Vec::new),
             })
             .collect();
         let fleet = Self {
@@ -309,6 +314,15 @@ fn decide_one(
     if !medium.is_alive(slot.id) {
         return (0, 0, 0);
     }
+    let traced = slot.marks.is_some();
+    let now = || {
+        if traced {
+            crate::observe::timeline::monotonic_ns()
+        } else {
+            0
+        }
+    };
+    let t0 = now();
     let (kept, stats) =
         medium.sense_neighbours(tick, slot.id, &mut scratch.neighbours, &mut scratch.sense);
     let neighbours = &scratch.neighbours[..kept];
@@ -333,16 +347,18 @@ fn decide_one(
         sensed: &slot.sensed,
         frame: &mut scratch.previous,
     };
+    let t1 = now();
     let stepped = slot
         .controller
         .try_step_senses(&view, &mut recall, &mut scratch.frame);
+    let t2 = now();
     let truncated = stats.truncated;
     let sensed = &mut slot.sensed;
     sensed.tick = Some(tick);
     sensed.compass = compass;
     sensed.neighbours.clear();
     sensed.neighbours.extend_from_slice(neighbours);
-    match stepped {
+    let answered = match stepped {
         Ok(a) => {
             *action = Some(a);
             (1, truncated, 0)
@@ -358,16 +374,57 @@ fn decide_one(
             });
             (1, truncated, 0)
         }
+    };
+    if let Some(marks) = slot.marks.as_mut() {
+        let t3 = crate::observe::timeline::monotonic_ns();
+        for (kind, start, end) in [
+            (Kind::Sense, t0, t1),
+            (Kind::Decide, t1, t2),
+            (Kind::Act, t2, t3),
+        ] {
+            marks.push(Mark {
+                kind,
+                tick,
+                start,
+                end,
+                value: 0,
+            });
+        }
     }
+    answered
 }
 
-/// Runs `s` in this process.
+/// Writes the engine's and the traced robots' marks where the merge reads them.
+fn write_marks(
+    s: &Scenario,
+    dir: &std::path::Path,
+    engine: Vec<Mark>,
+    fleet: &mut Fleet,
+) -> std::io::Result<()> {
+    use crate::observe::timeline::{medium_out, robot_out};
+    use shared::timeline::Recorder;
+    if let Some(out) = medium_out(s, Some(dir)) {
+        let mut r = Recorder::open(&out)?;
+        engine.into_iter().for_each(|m| r.push(m));
+    }
+    for slot in &mut fleet.slots {
+        if let (Some(marks), Some(out)) = (slot.marks.take(), robot_out(s, Some(dir), slot.id)) {
+            let mut r = Recorder::open(&out)?;
+            marks.into_iter().for_each(|m| r.push(m));
+        }
+    }
+    Ok(())
+}
+
+/// Runs `s` in this process; with `trace_dir`, the traced robots' and the engine's
+/// timelines are written there at the end (see [`crate::observe::timeline`]).
 pub fn run_inproc(
     s: &Scenario,
     initial: &[(f64, f64, f64)],
     sink: &mut dyn TickSink,
     stop: &AtomicBool,
     events: &mut EventLog,
+    trace_dir: Option<&std::path::Path>,
 ) -> Result<Ending> {
     let started = Instant::now();
     let done = AtomicBool::new(false);
@@ -375,7 +432,7 @@ pub fn run_inproc(
         if s.has_python() {
             scope.spawn(|| interrupt_python_on_stop(stop, &done));
         }
-        let ended = run_loop(s, initial, sink, stop, events, started);
+        let ended = run_loop(s, initial, sink, stop, events, started, trace_dir);
         done.store(true, Ordering::Relaxed);
         ended
     })
@@ -399,11 +456,68 @@ fn run_loop(
     stop: &AtomicBool,
     events: &mut EventLog,
     started: Instant,
+    trace_dir: Option<&std::path::Path>,
 ) -> Result<Ending> {
     let mut medium = Medium::new(MediumParams::from_scenario(s), initial_truth(initial));
     let (mut fleet, unbuilt) = Fleet::new(s);
-    for (id, failed) in &unbuilt {
-        stop_robot(&mut medium, events, 0, 0.0, *id, failed)?;
+    let mut engine: Vec<Mark> = Vec::new();
+    let ended = ticks(
+        s,
+        sink,
+        stop,
+        events,
+        started,
+        &mut medium,
+        &mut fleet,
+        &unbuilt,
+        trace_dir.map(|_| &mut engine),
+    );
+    if let Some(d) = trace_dir {
+        if let Err(e) = write_marks(s, d, engine, &mut fleet) {
+            eprintln!(
+                "trace: cannot write the in-process marks to {}: {e}",
+                d.display()
+            );
+        }
+    }
+    ended
+}
+
+/// The ticks of [`run_loop`]; the engine's phases go to `engine` when traced.
+#[allow(clippy::too_many_arguments)]
+fn ticks(
+    s: &Scenario,
+    sink: &mut dyn TickSink,
+    stop: &AtomicBool,
+    events: &mut EventLog,
+    started: Instant,
+    medium: &mut Medium,
+    fleet: &mut Fleet,
+    unbuilt: &[(u32, ControllerFailed)],
+    mut engine: Option<&mut Vec<Mark>>,
+) -> Result<Ending> {
+    let mut mark = |kind: Kind, tick: u64, start: u64| {
+        if let Some(e) = engine.as_deref_mut() {
+            let end = crate::observe::timeline::monotonic_ns();
+            e.push(Mark {
+                kind,
+                tick,
+                start,
+                end,
+                value: 0,
+            });
+        }
+    };
+    let traced = s.trace.is_some();
+    let now = || {
+        if traced {
+            crate::observe::timeline::monotonic_ns()
+        } else {
+            0
+        }
+    };
+    for (id, failed) in unbuilt {
+        stop_robot(medium, events, 0, 0.0, *id, failed)?;
     }
     let mut header = SnapshotHeader {
         robots: s.robots,
@@ -421,30 +535,34 @@ fn run_loop(
             break;
         }
         let t0 = Instant::now();
-        fleet.order_by_place(&medium);
+        fleet.order_by_place(medium);
         let ordering = t0.elapsed();
         let mut decided = Decided::default();
         // The sink (metrics, files) reads the same world the robots sense: it runs on
         // this thread while the pool decides.
+        let robots_at = now();
         let sunk = if fleet.parallel() {
             rayon::in_place_scope(|scope| {
-                let (m, f, d) = (&medium, &mut fleet, &mut decided);
+                let (m, f, d) = (&*medium, &mut *fleet, &mut decided);
                 scope.spawn(move |_| *d = f.decide(m, tick));
                 sink.tick(&header, &medium.world().robots)
             })
         } else {
             let r = sink.tick(&header, &medium.world().robots);
-            decided = fleet.decide(&medium, tick);
+            decided = fleet.decide(medium, tick);
             r
         };
+        mark(Kind::Robots, tick, robots_at);
         sunk?;
         let t0 = Instant::now();
         let wall = started.elapsed().as_secs_f64();
         let failures = fleet.failures();
         for (id, failed) in &failures {
-            stop_robot(&mut medium, events, tick, wall, *id, failed)?;
+            stop_robot(medium, events, tick, wall, *id, failed)?;
         }
+        let step_at = now();
         medium.step_with(|i| fleet.action(i));
+        mark(Kind::Step, tick, step_at);
         header = SnapshotHeader {
             robots: s.robots,
             frames_sent: decided.frames,

@@ -2,7 +2,8 @@
 //! its marks, and their merge into one Chrome trace-event JSON file at the end.
 //!
 //! Tracks: the supervisor (pid 1: kills, pauses, respawns, deaths as instants), the
-//! medium (pid 2: its tick phases `frames`, `wait`, `step`, `snapshot`, deadline misses,
+//! medium (pid 2: its tick phases `frames`, `wait`, `step`, `snapshot` — in process,
+//! `robots` (every robot senses and decides) and `step` —, deadline misses,
 //! the median age of information and loop latency as counters) and one thread track per
 //! traced robot under pid 3 (`sense`, `decide`, `act`). Flow arrows go from the medium's
 //! `frames` slice that published a frame to the robot's `sense` slice that took it, and
@@ -250,8 +251,12 @@ pub fn merge(
     o.w.write_all(br#"{"displayTimeUnit":"ms","traceEvents":["#)?;
     o.name(SUPERVISOR, true, "supervisor", 0)?;
     o.name(SUPERVISOR, false, "supervisor", 0)?;
-    o.name(MEDIUM, true, "radio-medium", 1)?;
-    o.name(MEDIUM, false, "radio-medium", 0)?;
+    let medium_name = match s.transport {
+        shared::scenario::Transport::Inproc => "radio-medium (in process)",
+        _ => "radio-medium",
+    };
+    o.name(MEDIUM, true, medium_name, 1)?;
+    o.name(MEDIUM, false, medium_name, 0)?;
     o.name((ROBOTS_PID, ROBOT_TID0), true, "robots", 2)?;
     for (id, _) in &robots {
         o.name(
