@@ -11,6 +11,13 @@ use std::path::Path;
 /// Tolerance of a comparison of two µs times written with ns digits.
 const EPS: f64 = 5e-4;
 
+/// A track: (pid, tid).
+type Track = (u64, u64);
+/// A span: start, end (µs), name, tick.
+type Span = (f64, f64, String, u64);
+/// One end of a flow: its time and track.
+type End = Option<(f64, Track)>;
+
 /// What a trace holds, once its structure is checked.
 struct Checked {
     /// Robot ids with a track.
@@ -41,11 +48,8 @@ fn check(path: &Path) -> Checked {
     let events = doc["traceEvents"].as_array().expect("traceEvents").clone();
     assert!(!events.is_empty());
     let mut robots = BTreeSet::new();
-    let mut spans: BTreeMap<(u64, u64), Vec<(f64, f64, String, u64)>> = BTreeMap::new();
-    let mut flow_ends: BTreeMap<
-        u64,
-        (Option<(f64, (u64, u64))>, Option<(f64, (u64, u64))>, String),
-    > = BTreeMap::new();
+    let mut spans: BTreeMap<Track, Vec<Span>> = BTreeMap::new();
+    let mut flow_ends: BTreeMap<u64, (End, End, String)> = BTreeMap::new();
     let (mut instants, mut counters) = (BTreeMap::new(), BTreeSet::new());
     let mut open: BTreeMap<(u64, u64), i64> = BTreeMap::new();
     for e in &events {
