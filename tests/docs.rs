@@ -68,6 +68,7 @@ fn every_flag_of_every_subcommand_is_on_the_page_that_documents_it() {
         (&["serve"], "docs/view.md"),
         (&["render"], "docs/view.md"),
         (&["host"], "docs/hosts.md"),
+        (&["verify"], "docs/timing.md"),
     ];
     let mut missing = Vec::new();
     for (command, page) in pages {

@@ -311,3 +311,45 @@ fn a_trace_of_an_untraceable_run_or_of_robots_outside_the_fleet_is_refused() {
     }
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn verify_finds_a_lockstep_recording_identical_on_both_transports_and_an_async_one_different() {
+    let dir = scratch("verify");
+    for (name, extra, want_code, want) in [
+        (
+            "iox",
+            &["--transport", "iceoryx2"][..],
+            0,
+            "identical, 16 ticks",
+        ),
+        (
+            "inproc",
+            &["--transport", "inproc"][..],
+            0,
+            "identical, 16 ticks",
+        ),
+        ("async", &["--timing", "async"][..], 1, "differs at tick"),
+    ] {
+        let (out, rec) = (dir.join(name), dir.join(format!("{name}.swarm")));
+        let mut args = vec![
+            "run",
+            "--robots",
+            "4",
+            "--steps",
+            "15",
+            "--out",
+            out.to_str().unwrap(),
+        ];
+        args.extend(["--record", rec.to_str().unwrap()]);
+        args.extend_from_slice(extra);
+        assert!(run(&args).status.success());
+        let o = run(&["verify", rec.to_str().unwrap()]);
+        let said = String::from_utf8_lossy(&o.stdout);
+        assert_eq!(o.status.code(), Some(want_code), "{name}: {said}");
+        assert!(said.contains(want), "{name}: {said}");
+    }
+    let o = run(&["verify", dir.join("none.swarm").to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("REC"));
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -3,7 +3,7 @@
 
 use crate::fleet::relay::RelayArgs;
 use crate::hosts::{agent::HostArgs, bridge::StandInArgs};
-use crate::lab::{plot::PlotArgs, study::StudyArgs, sweep::SweepArgs};
+use crate::lab::{plot::PlotArgs, study::StudyArgs, sweep::SweepArgs, verify::VerifyArgs};
 use crate::observe::{replay::ReplayArgs, watch::WatchArgs};
 use crate::scenario::RunArgs;
 use crate::view::{render::RenderArgs, server::ServeArgs};
@@ -39,6 +39,8 @@ pub enum Command {
     Serve(ServeArgs),
     /// Draw a recording as an animated GIF or an MP4 video.
     Render(RenderArgs),
+    /// Rerun a recording's scenario and report the first tick whose world differs.
+    Verify(VerifyArgs),
     /// Internal: the process of a run that maps its shared memory (started by `run`).
     #[command(name = "fleet-relay", hide = true)]
     FleetRelay(RelayArgs),

@@ -38,6 +38,7 @@ fn main() -> ExitCode {
         Command::Study(a) => lab::study::main(&a, &stop),
         Command::Serve(a) => view::server::main(&a, &stop),
         Command::Render(a) => view::render::main(&a, &stop),
+        Command::Verify(a) => lab::verify::main(&a, &stop),
         Command::FleetRelay(a) => fleet::relay::main(&a, &stop),
         Command::Host(a) => hosts::agent::main(&a),
         Command::Bridge => hosts::bridge::main(),

@@ -1,6 +1,7 @@
 //! **lab** — many runs at once: parameter [`sweep`]s (the thesis's chapter-6 protocol),
-//! timing [`study`]s, the figures drawn from them ([`plot`]), and the one worker
-//! [`pool`] both run their jobs on.
+//! timing [`study`]s, the figures drawn from them ([`plot`]), the one worker
+//! [`pool`] both run their jobs on, and [`verify`] (a recording's scenario rerun and
+//! compared tick by tick).
 //!
 //! May use: `run`, `observe`, `scenario`, `usage`.
 
@@ -9,6 +10,7 @@ pub mod pool;
 pub mod shard;
 pub mod study;
 pub mod sweep;
+pub mod verify;
 
 use anyhow::{Context, Result};
 

@@ -182,6 +182,38 @@ counters! {
     18 => foreign_samples: u32,
 }
 
+/// The tag of a tick's world hash ([`world_hash`]) among its counters (outside
+/// [`COUNTERS`]: it is no `SnapshotHeader` field; older readers ignore it).
+pub const WORLD_HASH_TAG: u8 = 200;
+
+/// A hash of one tick's world: FNV-1a over every robot's x, y, heading bits, state and
+/// alive flag, in id order. Equal worlds hash equal on every machine; `supervisor verify`
+/// compares a rerun's with a recording's.
+pub fn world_hash(truth: &[RobotTruth]) -> u64 {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    let mut eat = |bytes: &[u8]| {
+        for &b in bytes {
+            h ^= u64::from(b);
+            h = h.wrapping_mul(0x0100_0000_01b3);
+        }
+    };
+    for t in truth {
+        eat(&t.x.to_bits().to_le_bytes());
+        eat(&t.y.to_bits().to_le_bytes());
+        eat(&t.heading.to_bits().to_le_bytes());
+        eat(&[t.state, t.alive]);
+    }
+    h
+}
+
+/// The world hash a tick's counters carry, if they do.
+pub(crate) fn hash_from_meta(m: &TickMeta) -> Option<u64> {
+    m.counters
+        .iter()
+        .find(|&&(tag, _)| tag == WORLD_HASH_TAG)
+        .map(|&(_, v)| v)
+}
+
 /// The files a run writes into its output folder, which `--record` may not name.
 pub const RUN_FILES: [&str; 7] = [
     "scenario.toml",
@@ -414,11 +446,9 @@ impl TickSink for Recording {
         }
         self.cols.clear();
         self.codec.encode(truth, key, &mut self.cols);
-        format::build_tick(
-            &meta_from_header(h, wall_ns, truth.len()),
-            &self.cols,
-            &mut self.raw,
-        )?;
+        let mut meta = meta_from_header(h, wall_ns, truth.len());
+        meta.counters.push((WORLD_HASH_TAG, world_hash(truth)));
+        format::build_tick(&meta, &self.cols, &mut self.raw)?;
         self.frame.clear();
         let k = if key { kind::KEY } else { kind::DELTA };
         format::push_frame(&mut self.frame, k, h.tick, &self.raw, self.opts.compress);

@@ -21,6 +21,9 @@ pub struct TickRecord {
     pub wall_ns: u64,
     /// Every robot's truth.
     pub truth: Vec<RobotTruth>,
+    /// The world hash written with it (`record::world_hash`); `None` in recordings older
+    /// than the hash.
+    pub world_hash: Option<u64>,
 }
 
 /// What a recording holds, in file order.
@@ -213,6 +216,7 @@ impl<R: Read> Reader<R> {
                 Item::Tick(TickRecord {
                     header: header_from_meta(head.tick, &meta)?,
                     wall_ns: meta.wall_ns,
+                    world_hash: super::hash_from_meta(&meta),
                     truth,
                 })
             }

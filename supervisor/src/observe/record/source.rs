@@ -364,6 +364,7 @@ impl Source {
         Ok(TickRecord {
             header: header_from_meta(head.tick, &meta).map_err(err)?,
             wall_ns: meta.wall_ns,
+            world_hash: super::hash_from_meta(&meta),
             truth,
         })
     }
