@@ -313,7 +313,8 @@ fn a_trace_of_an_untraceable_run_or_of_robots_outside_the_fleet_is_refused() {
 }
 
 #[test]
-fn verify_finds_a_lockstep_recording_identical_on_both_transports_and_an_async_one_different() {
+fn verify_finds_a_lockstep_recording_identical_on_both_transports_and_says_async_is_not_deterministic(
+) {
     let dir = scratch("verify");
     for (name, extra, want_code, want) in [
         (
@@ -328,7 +329,8 @@ fn verify_finds_a_lockstep_recording_identical_on_both_transports_and_an_async_o
             0,
             "identical, 16 ticks",
         ),
-        ("async", &["--timing", "async"][..], 1, "differs at tick"),
+        // Async may by chance come out the same; when it differs, verify says why.
+        ("async", &["--timing", "async"][..], -1, ""),
     ] {
         let (out, rec) = (dir.join(name), dir.join(format!("{name}.swarm")));
         let mut args = vec![
@@ -345,6 +347,17 @@ fn verify_finds_a_lockstep_recording_identical_on_both_transports_and_an_async_o
         assert!(run(&args).status.success());
         let o = run(&["verify", rec.to_str().unwrap()]);
         let said = String::from_utf8_lossy(&o.stdout);
+        if want_code < 0 {
+            match o.status.code() {
+                Some(0) => assert!(said.contains("identical, 16 ticks"), "{said}"),
+                Some(1) => assert!(
+                    said.contains("differs at tick") && said.contains("not deterministic"),
+                    "{said}"
+                ),
+                c => panic!("{name}: exit {c:?}: {said}"),
+            }
+            continue;
+        }
         assert_eq!(o.status.code(), Some(want_code), "{name}: {said}");
         assert!(said.contains(want), "{name}: {said}");
     }
