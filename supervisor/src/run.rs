@@ -27,8 +27,14 @@ use std::sync::atomic::AtomicBool;
 /// interrupted); bad input is a [`UsageError`].
 pub fn main(args: &RunArgs, stop: &AtomicBool) -> Result<u8> {
     let s = resolve(args)?;
-    if let (false, Some(f)) = (s.hosts.is_empty(), &s.secret_file) {
-        crate::hosts::protocol::Secret::read(f, "--secret-file")?;
+    if !s.hosts.is_empty() {
+        // Credentials that would fail at a host fail here first, naming the file.
+        if let Some(k) = &s.keys {
+            crate::hosts::keys::Credentials::load(k, crate::hosts::keys::SUPERVISOR, "--keys")?;
+        }
+        if let Some(f) = &s.secret_file {
+            crate::hosts::protocol::Secret::read(f, "--secret-file")?;
+        }
     }
     if let Some(r) = &args.record {
         crate::observe::record::check_record_path(r, s.out.as_deref())?;
@@ -229,6 +235,7 @@ pub fn execute_with(
             foreign_ports: rec.foreign_ports,
             foreign_samples: rec.foreign_samples,
             snapshot: stats.invalid_snapshots,
+            network: InvalidCounts::network_of(&stats.hosts),
         },
         scenario: s.clone(),
         hosts: std::mem::take(&mut stats.hosts),
@@ -289,10 +296,20 @@ fn write_trace(s: &Scenario, d: &Path, file: &Path, events: &EventLog, started_n
 /// One line per fact, for the terminal.
 pub fn describe(o: &RunOutcome) -> String {
     let s = &o.summary;
+    // A run that never ticked has no swarm to describe: what stopped it, and where.
+    if s.ticks_recorded == 0 && s.reason == "error" {
+        return format!(
+            "{} robots, {} steps: did not start: {}\n  details in {}",
+            s.robots,
+            s.steps,
+            s.detail.as_deref().unwrap_or("an error"),
+            o.dir.display()
+        );
+    }
     let f = s.r#final.unwrap_or_default();
     let mut out = format!(
         "{} robots, {} steps, {} over {}{}, seed {}: {}\n  final tick {}: alive {}, connected {}, sub-swarms {}, distance {:.3}\n  {:.0} ticks/s over {:.2} s wall; {} deadline misses; {} invalid samples\n  results in {}",
-        s.robots, s.steps, s.algorithm, s.transport, if s.scenario.timing == shared::scenario::Timing::Async { " (async)" } else { "" }, s.seed, s.reason, f.tick, f.alive, f.connected, f.subswarms, f.distance, s.ticks_per_second, s.wall_seconds, s.deadline_misses, s.invalid_samples.action + s.invalid_samples.snapshot, o.dir.display()
+        s.robots, s.steps, s.algorithm, s.transport, if s.scenario.timing == shared::scenario::Timing::Async { " (async)" } else { "" }, s.seed, s.reason, f.tick, f.alive, f.connected, f.subswarms, f.distance, s.ticks_per_second, s.wall_seconds, s.deadline_misses, s.invalid_samples.action + s.invalid_samples.snapshot + s.invalid_samples.network.unwrap_or(0), o.dir.display()
     );
     if let Some(d) = &s.detail {
         out.push_str(&format!("\n  {d}"));

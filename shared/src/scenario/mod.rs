@@ -187,11 +187,15 @@ settings::settings! {
         faults: FaultSchedule = FaultSchedule::default(), "Faults to inject" => Group;
         #[serde(skip_serializing_if = "Vec::is_empty")]
         hosts: Vec<RemoteHost> = Vec::new(),
-            "Run robots on another machine running `supervisor host`: NAME=tcp/ADDRESS:PORT[:SHARE], SHARE a count or a percentage (e.g. b=tcp/10.0.0.2:7447:20, or :50%), an equal share without; repeatable, the rest stay local ([[hosts]] in the file)"
+            "Run robots on another machine running `supervisor host`: NAME=quic/ADDRESS:PORT[:SHARE], SHARE a count or a percentage (e.g. b=quic/10.0.0.2:7447:20, or :50%), an equal share without; repeatable, the rest stay local ([[hosts]] in the file)"
             => Flag::new("NAME=ENDPOINT[:SHARE]").named("host").syntax(Syntax::Replace);
         #[serde(skip_serializing_if = "Option::is_none")]
+        keys: Option<PathBuf> = None,
+            "The keys folder of the hosts' QUIC link (`supervisor keys init`: ca.pem, supervisor.pem and .key, seal.key); required with hosts"
+            => Flag::new("DIR");
+        #[serde(skip_serializing_if = "Option::is_none")]
         secret_file: Option<PathBuf> = None,
-            "The secret shared with the hosts (a file of 16+ bytes, mode 0600); required with hosts"
+            "An extra secret sealing orders to the hosts (a file of 16+ bytes, mode 0600, the same on every machine)"
             => Flag::new("FILE");
     }
 }

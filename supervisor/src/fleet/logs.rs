@@ -114,6 +114,24 @@ impl RobotLogs {
         true
     }
 
+    /// The traceback robot `id` wrote last to its log (it can open no file in its box),
+    /// once its pipes closed (up to `limit`), appended to `robot-<id>.traceback` in the
+    /// log folder too. The one reader of a robot's traceback, a host agent's too.
+    pub fn take_traceback(&self, id: u32, limit: Duration) -> Option<String> {
+        self.wait_closed(id, limit);
+        let log = std::fs::read_to_string(log_path(&self.dir, id)).ok()?;
+        let marker = robot_agent::process::traceback_marker(id);
+        let start = log
+            .rfind(&format!("\n{marker}"))
+            .map(|i| i + 1)
+            .or_else(|| log.starts_with(&marker).then_some(0))?;
+        let text = &log[start..];
+        if let Err(e) = robot_agent::process::append_traceback(&self.dir, id, text) {
+            tracing::warn!(robot = id, "cannot keep the traceback: {e}");
+        }
+        Some(text.to_string())
+    }
+
     fn lock(&self) -> std::sync::MutexGuard<'_, State> {
         self.shared.state.lock().unwrap_or_else(|e| e.into_inner())
     }

@@ -18,7 +18,7 @@
 use crate::fleet::affinity::CpuPlan;
 use crate::fleet::faults::{FaultInjector, FleetControl};
 use crate::fleet::limits;
-use crate::fleet::logs::{log_path, RobotLogs};
+use crate::fleet::logs::RobotLogs;
 use crate::fleet::process::{child_command, reap_all, robot_command, RunGroup, Tracked};
 use crate::fleet::relay::{Message, Relay, DRAIN};
 use crate::hosts::remote::{HostEvent, Remote};
@@ -29,7 +29,7 @@ use crate::scenario::Binaries;
 use anyhow::{bail, Context, Result};
 use nix::sys::signal::Signal;
 use radio_medium::process::{MediumInput, MAX_ACK_WINDOW};
-use robot_agent::process::{append_traceback, traceback_marker, CONTROLLER_ERROR_EXIT};
+use robot_agent::process::{traceback_path, CONTROLLER_ERROR_EXIT};
 use shared::controller_config::ControllerConfig;
 use shared::ipc;
 use shared::scenario::Scenario;
@@ -66,6 +66,23 @@ pub struct ProcessStats {
     pub hosts: Vec<HostReport>,
     /// `CLOCK_MONOTONIC` when the run started (events' `wall_seconds` count from it), ns.
     pub started_ns: u64,
+}
+
+/// The tick a traceback says its controller raised at, and its last line.
+fn traceback_summary(text: &str) -> (Option<u64>, String) {
+    let tick = text
+        .lines()
+        .rev()
+        .find_map(|l| l.split_once("controller error at tick ")?.1.parse().ok());
+    let last = text
+        .lines()
+        .rev()
+        .find(|l| !l.trim().is_empty())
+        .map_or_else(
+            || "the controller raised (no traceback written)".into(),
+            str::to_string,
+        );
+    (tick, last)
 }
 
 fn raise_fd_limit(s: &Scenario) {
@@ -138,40 +155,29 @@ impl Fleet<'_> {
                 .is_some_and(|st| st.code() == Some(i32::from(CONTROLLER_ERROR_EXIT)));
             if failed && self.reported.insert(r.pid()) {
                 let text = self.keep_traceback(id as u32).unwrap_or_default();
-                let tick = text
-                    .lines()
-                    .rev()
-                    .find_map(|l| l.split_once("controller error at tick ")?.1.parse().ok());
-                let last = text
-                    .lines()
-                    .rev()
-                    .find(|l| !l.trim().is_empty())
-                    .map_or_else(
-                        || "the controller raised (no traceback written)".into(),
-                        str::to_string,
-                    );
+                let (tick, last) = traceback_summary(&text);
                 out.push((id as u32, tick, last));
             }
         }
         out
     }
 
-    /// The traceback robot `id` wrote last to its log (it can open no file in its box),
-    /// appended to `robot-<id>.traceback` in the log folder too.
+    /// The traceback robot `id` wrote last to its log, kept in its traceback file too.
     fn keep_traceback(&self, id: u32) -> Option<String> {
-        let (logs, dir) = (self.logs.as_ref()?, self.log_dir.as_ref()?);
-        logs.wait_closed(id, Duration::from_secs(2));
-        let log = std::fs::read_to_string(log_path(dir, id)).ok()?;
-        let marker = traceback_marker(id);
-        let start = log
-            .rfind(&format!("\n{marker}"))
-            .map(|i| i + 1)
-            .or_else(|| log.starts_with(&marker).then_some(0))?;
-        let text = &log[start..];
-        if let Err(e) = append_traceback(dir, id, text) {
-            tracing::warn!(robot = id, "cannot keep the traceback: {e}");
-        }
-        Some(text.to_string())
+        self.logs
+            .as_ref()?
+            .take_traceback(id, Duration::from_secs(2))
+    }
+
+    /// The tick remote robot `id`'s controller raised at and the traceback's last line,
+    /// from the file its bridge wrote in the run's logs.
+    fn remote_traceback(&self, id: u32) -> (Option<u64>, String) {
+        let text = self
+            .log_dir
+            .as_ref()
+            .and_then(|d| std::fs::read_to_string(traceback_path(d, id)).ok())
+            .unwrap_or_default();
+        traceback_summary(&text)
     }
 
     fn reap(&mut self) {
@@ -440,10 +446,9 @@ fn drive(
     stats.pids.push(relay.process.pid());
 
     if !s.hosts.is_empty() {
-        let secret = s.secret_file.clone().context("secret_file")?;
         let run = fleet.prefix.trim_end_matches('_').to_string();
         for (h, ids) in s.hosts.iter().zip(s.host_ids()) {
-            let r = Remote::start(s, h, ids, fleet.prefix, &run, &secret)?;
+            let r = Remote::start(s, h, ids, fleet.prefix, &run, fleet.log_dir.as_deref())?;
             stats.pids.push(r.pid());
             fleet.remotes.push(r);
         }
@@ -471,13 +476,29 @@ fn drive(
                 })?;
             }
         }
+        let mut remote_errors = vec![];
         for r in fleet.remotes.iter_mut() {
             for e in r.poll() {
-                if e == HostEvent::Lost {
-                    tracing::warn!(host = %r.report.name, "host lost: its robots are dead");
-                    r.ids.clone().for_each(|id| injector.note_host_lost(id));
+                match e {
+                    HostEvent::Lost => {
+                        tracing::warn!(host = %r.report.name, "host lost: its robots are dead");
+                        r.ids.clone().for_each(|id| injector.note_host_lost(id));
+                    }
+                    HostEvent::ControllerError(id) => remote_errors.push(id),
+                    HostEvent::Dead(_) => {}
                 }
             }
+        }
+        for id in remote_errors {
+            let (tick, last_line) = fleet.remote_traceback(id);
+            injector.note_controller_error(id);
+            events.push(Event {
+                tick: tick.unwrap_or(expected.saturating_sub(1)),
+                wall_seconds: t_start.elapsed().as_secs_f64(),
+                robot: Some(id),
+                kind: EventKind::ControllerError,
+                cause: last_line,
+            })?;
         }
         let mut got_any = false;
         while let Some(m) = relay.next(s.robots)? {

@@ -298,7 +298,7 @@ pub fn replay(file: &Path, out: Option<&Path>, partial: bool) -> Result<Replayed
         .as_ref()
         .and_then(|v| serde_json::from_value(v.get("cpus")?.clone()).ok())
         .unwrap_or_default();
-    let hosts = live
+    let hosts: Vec<crate::observe::output::HostReport> = live
         .as_ref()
         .and_then(|v| serde_json::from_value(v.get("hosts")?.clone()).ok())
         .unwrap_or_default();
@@ -325,6 +325,7 @@ pub fn replay(file: &Path, out: Option<&Path>, partial: bool) -> Result<Replayed
             foreign_ports: rec.foreign_ports,
             foreign_samples: rec.foreign_samples,
             snapshot,
+            network: InvalidCounts::network_of(&hosts),
         },
         scenario: s.clone(),
         hosts,
