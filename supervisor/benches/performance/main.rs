@@ -45,7 +45,9 @@
 //! `SWARM_BENCH_CHILD` set. Every child is reaped and every iceoryx2 and doorbell file is
 //! removed; the bench checks and reports that at the end.
 //!
-//! Options after `--`: `--quick`; `--only system,memory,floor,frames,python,scale,hosts,inproc` to run
+//! 11. (see [`trace`]) what `--trace` costs at 100 robots, every robot traced.
+//!
+//! Options after `--`: `--quick`; `--only system,memory,floor,frames,python,scale,hosts,inproc,trace` to run
 //! some parts; `--shards-of K` to shard the payload floor above K children; `--reps K` to override the repetitions of part 1; `--no-build` to use the
 //! binaries already in `target/release` instead of running `cargo build --release`
 //! first; `--sizes 20,100` to measure only these fleet sizes (parts 1, 3, 4, 6 and 7);
@@ -81,6 +83,7 @@ mod scale;
 mod setup;
 mod startup;
 mod system;
+mod trace;
 
 use anyhow::{anyhow, Result};
 use plan::Plan;
@@ -148,7 +151,8 @@ fn run_all(plan: &Plan, report: &mut Report) -> Result<()> {
             || plan.wants("hosts")
             || plan.wants("record")
             || plan.wants("inproc")
-            || plan.wants("inproc-ticks");
+            || plan.wants("inproc-ticks")
+            || plan.wants("trace");
         let ctx = setup::Ctx::new(plan, needs_bins, &scratch)?;
         if plan.wants("system") {
             report.load.push(("system".into(), setup::loadavg()));
@@ -188,6 +192,10 @@ fn run_all(plan: &Plan, report: &mut Report) -> Result<()> {
         {
             report.load.push(("inproc".into(), setup::loadavg()));
             inproc::run(plan, &ctx, report);
+        }
+        if plan.wants("trace") {
+            report.load.push(("trace".into(), setup::loadavg()));
+            trace::run(plan, &ctx, report);
         }
         Ok(())
     })();

@@ -1,5 +1,5 @@
 //! The suite's options (`--quick`, `--only` — parts `system`, `memory`, `floor`,
-//! `frames`, `python`, `hosts`, `record`, and `scale` and `million`, which are not in the default run —, `--reps`,
+//! `frames`, `python`, `hosts`, `record`, `trace`, and `scale` and `million`, which are not in the default run —, `--reps`,
 //! `--no-build`, `--sizes`, `--shards-of`, and the smoke run) turned into what to measure.
 
 use super::payload_floor::AUTO_SHARDING;
@@ -50,6 +50,8 @@ pub struct Plan {
     pub inproc_reps: usize,
     pub inproc_ticks: Vec<(u32, u64)>,
     pub before: Option<std::path::PathBuf>,
+    /// Part 11: robots and steps of the runs without and with `--trace`.
+    pub trace: (u32, u64),
 }
 
 impl Plan {
@@ -68,7 +70,7 @@ impl Plan {
             .map(|v| v.split(',').map(str::to_string).collect())
             .unwrap_or_else(|| {
                 [
-                    "system", "memory", "floor", "frames", "python", "hosts", "record",
+                    "system", "memory", "floor", "frames", "python", "hosts", "record", "trace",
                 ]
                 .map(String::from)
                 .to_vec()
@@ -107,6 +109,7 @@ impl Plan {
                 inproc_reps: 1,
                 inproc_ticks: vec![(100, 5)],
                 before: None,
+                trace: (8, 20),
             }
         } else if quick {
             Self {
@@ -135,6 +138,7 @@ impl Plan {
                 inproc_reps: 3,
                 inproc_ticks: vec![(10_000, 50)],
                 before: None,
+                trace: (100, 500),
             }
         } else {
             Self {
@@ -163,6 +167,7 @@ impl Plan {
                 inproc_reps: 5,
                 inproc_ticks: vec![(10_000, 300), (100_000, 30), (1_000_000, 4)],
                 before: None,
+                trace: (100, 2000),
             }
         };
         // `--shards-of K`: the payload floor in shards of K children above K (K a
