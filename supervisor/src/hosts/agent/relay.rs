@@ -226,6 +226,8 @@ impl Relay {
             .session
             .declare_publisher(run_key(&self.run, UP))
             .congestion_control(zenoh::qos::CongestionControl::Block)
+            // Sent at once, not held for Zenoh's batching: one message a tick, on its path.
+            .express(true)
             .wait()
             .map_err(|e| anyhow!("declaring the action publisher: {e}"))?;
         let _ = ready.send(Ok(()));

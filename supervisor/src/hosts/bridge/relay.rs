@@ -26,7 +26,9 @@ use zenoh::Wait;
 const WAKE_BOUND: Duration = Duration::from_millis(20);
 /// How often async frames are looked for.
 const ASYNC_POLL: Duration = Duration::from_millis(1);
-/// Batches of actions held for the relay at most (oldest dropped past this).
+/// Batches of actions held for the relay at most beyond one per robot of the host (oldest
+/// dropped past this): every robot's hello comes alone and at once at the start, and 64
+/// alone lost hellos of a 100-robot host.
 const QUEUE: usize = 64;
 
 /// What the bridge's threads share.
@@ -89,6 +91,8 @@ pub fn frames_out(
     let publisher = session
         .declare_publisher(run_key(&input.run, DOWN))
         .congestion_control(zenoh::qos::CongestionControl::Block)
+        // Sent at once, not held for Zenoh's batching: one message a tick, on its path.
+        .express(true)
         .wait()
         .map_err(|e| anyhow!("declaring the frame publisher: {e}"))?;
     // The medium rings groups in id order: the last group of ours is rung last. Async
@@ -209,7 +213,7 @@ pub fn actions_in(
     }
     let sub = session
         .declare_subscriber(run_key(&input.run, UP))
-        .with(zenoh::handlers::RingChannel::new(QUEUE))
+        .with(zenoh::handlers::RingChannel::new(QUEUE + input.ids.len()))
         .wait()
         .map_err(|e| anyhow!("subscribing to actions: {e}"))?;
     let _ = ready.send(Ok(()));
