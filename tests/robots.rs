@@ -129,7 +129,7 @@ fn a_boxed_python_robot_opens_no_file_of_its_run_truncates_nothing_starts_nothin
     // 100 MB printed: the log keeps a bounded tail; the terminal got none of it.
     let printed = log(&out, 1);
     assert!(
-        printed.len() as u64 <= supervisor::fleet::logs::LOG_LIMIT,
+        printed.len() as u64 <= supervisor::children::logs::LOG_LIMIT,
         "{}",
         printed.len()
     );

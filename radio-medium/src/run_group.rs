@@ -10,7 +10,7 @@
 //! files; the next run kills and removes any cgroup whose owner is gone. Where no cgroup
 //! can be made (no v2 mount, no right to write one), the supervisor falls back to one
 //! process group for the run and becomes a child subreaper (see the supervisor's
-//! `fleet::process`).
+//! `children::process`).
 
 use std::io::Write;
 use std::path::{Path, PathBuf};

@@ -10,6 +10,7 @@
 //! - [`view`]: the browser view (`serve`) and video export (`render`).
 //! - [`hosts`]: robots on other machines over Zenoh — the host agent (`supervisor host`),
 //!   the bridge that stands in for a host's robots, sealed orders, the clock offset.
+//! - [`children`]: a child process of a run — started in the run's group, reaped, its log.
 //! - [`observe`]: what looks at a run — the tick sink, metrics, files, events,
 //!   recordings, replay and the terminal view.
 //! - [`scenario`]: what the user asked for — flags and TOML resolved into a `Scenario`,
@@ -18,11 +19,12 @@
 //!
 //! **Dependency direction:** each room uses only rooms below it in this list, except
 //! that `engines`, `fleet` and `view` are peers that never use each other (`cli` → `lab` →
-//! `run` → `engines` | `fleet` | `view` → `hosts` → `observe` → `scenario` → `usage`). The unit test
+//! `run` → `engines` | `fleet` | `view` → `hosts` → `children` → `observe` → `scenario` → `usage`). The unit test
 //! `rooms::no_room_uses_a_room_above_it` reads every `crate::` path in the crate's
 //! non-test code and fails on any that points the other way.
 #![warn(missing_docs)]
 
+pub mod children;
 pub mod cli;
 pub mod engines;
 pub mod fleet;

@@ -10,6 +10,7 @@ const RANKS: &[&[&str]] = &[
     &["run"],
     &["engines", "fleet", "view"],
     &["hosts"],
+    &["children"],
     &["observe"],
     &["scenario"],
     &["usage"],

@@ -15,11 +15,11 @@
 //! `controller-error` event with the traceback's last line, and the death the medium
 //! then detects has the cause `controller-error`.
 
+use crate::children::logs::RobotLogs;
+use crate::children::process::{child_command, reap_all, robot_command, RunGroup, Tracked};
 use crate::fleet::affinity::CpuPlan;
 use crate::fleet::faults::{FaultInjector, FleetControl};
 use crate::fleet::limits;
-use crate::fleet::logs::RobotLogs;
-use crate::fleet::process::{child_command, reap_all, robot_command, RunGroup, Tracked};
 use crate::fleet::relay::{Message, Relay, DRAIN};
 use crate::hosts::remote::{HostEvent, Remote};
 use crate::observe::events::{Event, EventKind, EventLog};

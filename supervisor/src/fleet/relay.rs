@@ -20,7 +20,7 @@
 //! `D`. The relay ends when its stdin closes. Both ends run the same executable, so the
 //! bytes are the types' own ([`shared::wire::invariants::as_bytes`]).
 
-use crate::fleet::process::Tracked;
+use crate::children::process::Tracked;
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use iceoryx2::port::subscriber::Subscriber;

@@ -7,7 +7,7 @@
 //! host ([`remote`]). Inside a machine iceoryx2 and the doorbell stay the transport; the
 //! medium never knows which robots are remote.
 //!
-//! May use: `observe`, `scenario`, `usage`.
+//! May use: `children`, `observe`, `scenario`, `usage`.
 
 pub mod agent;
 pub mod batch;

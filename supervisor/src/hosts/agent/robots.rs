@@ -1,8 +1,8 @@
 //! The run a host agent serves: its robot processes, its relay, and the deaths it reports.
 
 use super::relay::Relay;
-use crate::fleet::logs::RobotLogs;
-use crate::fleet::process::{robot_command, RunGroup};
+use crate::children::logs::RobotLogs;
+use crate::children::process::{robot_command, RunGroup};
 use crate::hosts::batch::{BatchWriter, CONTROLLER_ERROR, DEAD, DIED, MAX_TRACEBACK};
 use crate::hosts::presence::Presence;
 use crate::hosts::protocol::{own_cpu_seconds, run_key, Challenge, Reply, RunKey, Start};

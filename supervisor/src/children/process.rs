@@ -11,9 +11,9 @@
 //! that such processes become its children and are ended with the run. A robot is
 //! started by [`robot_command`], the one place that says how (the host agent's robots
 //! too): its box is its own business (it enters it at start-up), its output goes to its
-//! log ([`crate::fleet::logs`]).
+//! log ([`crate::children::logs`]).
 
-use crate::fleet::logs::RobotLogs;
+use crate::children::logs::RobotLogs;
 use nix::sys::signal::{kill, Signal};
 use nix::unistd::Pid;
 use radio_medium::run_group::RunCgroup;
@@ -58,7 +58,7 @@ pub fn robot_command(
                     std::fs::OpenOptions::new()
                         .create(true)
                         .append(true)
-                        .open(crate::fleet::logs::log_path(logs.dir(), cfg.id))?
+                        .open(crate::children::logs::log_path(logs.dir(), cfg.id))?
                         .into()
                 }
             };
