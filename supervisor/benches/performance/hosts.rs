@@ -306,6 +306,21 @@ fn echo(
             .declare_publisher("swarm/bench/ping")
             .wait()
             .map_err(|e| anyhow::anyhow!("{e}"))?;
+        // A put goes only where a subscriber is known: until the two sides' declarations
+        // have crossed, pings are dropped, so ping until the first pong comes back.
+        let first = Instant::now();
+        loop {
+            ping.put(vec![0x5au8; 64])
+                .wait()
+                .map_err(|e| anyhow::anyhow!("{e}"))?;
+            if let Ok(Some(_)) = pong.recv_timeout(Duration::from_millis(100)) {
+                break;
+            }
+            if first.elapsed() > Duration::from_secs(10) {
+                bail!("no echo within 10 s of connecting");
+            }
+        }
+        while let Ok(Some(_)) = pong.try_recv() {}
         for size in [64, 4096, full_frame_bytes()] {
             let payload = vec![0x5au8; size];
             let mut times = Vec::with_capacity(plan.frame_round_trips);
