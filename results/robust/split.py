@@ -23,7 +23,7 @@ def read(path):
 
 
 def components(rows, r):
-    live = [i for i, p in enumerate(rows) if p["alive"] == "true"]
+    live = [i for i, p in enumerate(rows) if p["alive"] in ("1", "true")]
     parent = {i: i for i in live}
 
     def find(i):

@@ -18,11 +18,12 @@
 //! priority") applied to two robots about to touch, so that a Follow cannot glue them.
 //!
 //! With `avoid_until = clear` a robot that turned away keeps its new heading, above every
-//! other layer, while a robot it turned from is still inside `r_a`.
+//! other layer, while a robot it turned from is still inside `r_a`; with `apart`, also
+//! only while that robot is not moving on its heading (BOM orientation sector 0).
 
 use crate::senses::{broadcasts, Senses};
 use shared::geometry::{bom_sector_centre, wrap_signed, BOM_SECTOR_WIDTH};
-use shared::rules::{AvoidClosing, AvoidContact, AvoidUntil};
+use shared::rules::{AvoidAgain, AvoidClosing, AvoidContact, AvoidUntil};
 use shared::wire::Neighbour;
 
 /// Remembers the previous tick's ranges and says when to U-turn.
@@ -79,8 +80,11 @@ pub struct Avoider {
     closing: AvoidClosing,
     contact: AvoidContact,
     until: AvoidUntil,
+    again: AvoidAgain,
     /// The robots it turned from, while the avoidance lasts.
     avoided: Vec<u32>,
+    /// Whether it U-turned at the tick before.
+    turned: bool,
 }
 
 /// Pairs closer than this fraction of `r_a` are about to touch (`avoid_contact`).
@@ -94,12 +98,30 @@ impl Avoider {
             closing,
             contact,
             until,
+            again: AvoidAgain::Any,
             avoided: Vec::new(),
+            turned: false,
         }
+    }
+
+    /// The same layer with `again` deciding whether it U-turns on two ticks running.
+    pub fn with_again(mut self, again: AvoidAgain) -> Self {
+        self.again = again;
+        self
     }
 
     /// What to do on `frame`, with avoidance radius `r_a`.
     pub fn check<S: Senses + ?Sized>(&mut self, frame: &S, r_a: f64) -> Threat {
+        let threat = self.decide(frame, r_a);
+        let threat = match threat {
+            Threat::Turn if self.turned && self.again == AvoidAgain::Skip => Threat::Hold,
+            t => t,
+        };
+        self.turned = threat == Threat::Turn;
+        threat
+    }
+
+    fn decide<S: Senses + ?Sized>(&mut self, frame: &S, r_a: f64) -> Threat {
         // A robot it already turned from does not turn it again: after a U-turn a pair
         // abeam is still "not moving apart" by the sector centres, and turning back
         // every tick would hold the two together in place.
@@ -121,11 +143,12 @@ impl Avoider {
         if self.until == AvoidUntil::Turn {
             return if turn { Threat::Turn } else { Threat::None };
         }
+        let apart = self.until == AvoidUntil::Apart;
         let inside = |id: u32| {
             frame
                 .neighbours()
                 .iter()
-                .any(|n| n.id == id && n.range < r_a)
+                .any(|n| n.id == id && n.range < r_a && !(apart && n.orientation_sector == 0))
         };
         if turn {
             self.avoided.clear();
@@ -275,5 +298,58 @@ mod tests {
             AvoidUntil::Turn,
         );
         assert_eq!(ignore.check(&beside(0.05, 4, 0), 0.2), Threat::None);
+    }
+
+    #[test]
+    fn apart_lets_go_of_a_pair_on_one_heading_that_clear_holds_together() {
+        // Robot 0 turned from robot 1 (head-on), then both turned: now abeam, 0.12 apart,
+        // on one heading (orientation sector 0), inside r_a = 0.2.
+        let run = |until| {
+            let mut a = Avoider::new(AvoidClosing::Heading, AvoidContact::Ignore, until);
+            assert_eq!(a.check(&beside(0.15, 0, 8), 0.2), Threat::Turn);
+            a.check(&beside(0.12, 4, 0), 0.2)
+        };
+        assert_eq!(
+            run(AvoidUntil::Clear),
+            Threat::Hold,
+            "clear: glued in avoidance"
+        );
+        assert_eq!(run(AvoidUntil::Apart), Threat::None);
+        // Still facing it (not on one heading): apart holds as clear does.
+        let mut a = Avoider::new(
+            AvoidClosing::Heading,
+            AvoidContact::Ignore,
+            AvoidUntil::Apart,
+        );
+        assert_eq!(a.check(&beside(0.15, 0, 8), 0.2), Threat::Turn);
+        assert_eq!(a.check(&beside(0.17, 8, 8), 0.2), Threat::Hold);
+    }
+
+    #[test]
+    fn skip_keeps_the_new_heading_on_the_tick_after_a_u_turn() {
+        // Head-on with robot 1, then a fresh robot 2 head-on at the next tick.
+        let next = || {
+            let mut f = frame_with(&[(2, 0.15)]);
+            f.neighbours[0].orientation_sector = 8;
+            f
+        };
+        let run = |again| {
+            let mut a = Avoider::new(
+                AvoidClosing::Heading,
+                AvoidContact::Ignore,
+                AvoidUntil::Turn,
+            )
+            .with_again(again);
+            let first = a.check(&beside(0.15, 0, 8), 0.2);
+            (first, a.check(&next(), 0.2), a.check(&next(), 0.2))
+        };
+        assert_eq!(
+            run(AvoidAgain::Any),
+            (Threat::Turn, Threat::Turn, Threat::Turn)
+        );
+        assert_eq!(
+            run(AvoidAgain::Skip),
+            (Threat::Turn, Threat::Hold, Threat::Turn)
+        );
     }
 }

@@ -30,8 +30,10 @@
 //!   is always obeyed (n's only link is m). `pair`: priority is the id; asked by several,
 //!   n follows the highest id. `chain` (default): each broadcast carries the root of the
 //!   Follow chain its sender is in (itself when it follows nobody) and the hops to it; n
-//!   follows the asker with the highest root (then fewest hops, then highest id), and a
-//!   mutual asker only if its root is higher than n's own id. Never an asker whose root
+//!   follows the asker with the highest root (then fewest hops, then highest id). Who
+//!   wins a mutual Follow is the rule [`MutualFollow`]: `root`, a mutual asker only if its
+//!   root is higher than n's own id; `rank`, only if its chain ranks above n's own chain
+//!   as n broadcast it (both robots compare the same two broadcasts). Never an asker whose root
 //!   is n (a loop), nor one whose chain is as long as the fleet (a stale loop counting
 //!   up). This is an interpretation: the thesis speaks of two robots only. With `pair`
 //!   a robot can keep its heading while its neighbours leave to follow a third.
@@ -42,6 +44,7 @@
 use crate::senses::{broadcasts, Senses};
 use shared::controller_config::ControllerConfig;
 use shared::geometry::{bom_sector_centre, within_radius};
+use shared::rules::MutualFollow;
 use shared::scenario::{FollowHeading, FollowPriority, FollowTiming};
 use shared::wire::{Broadcast, Neighbour};
 use std::cmp::Reverse;
@@ -114,25 +117,48 @@ where
         })
 }
 
-/// The asker this robot follows, by `priority`, or none (of equal askers, the last).
+/// How this robot picks whom it follows: `priority`, and with `chain` the `mutual` rule;
+/// `own` is the (root, hops) this robot broadcast at the tick before.
+#[derive(Clone, Copy, Debug)]
+pub struct Priority {
+    /// See [`FollowPriority`].
+    pub priority: FollowPriority,
+    /// See [`MutualFollow`].
+    pub mutual: MutualFollow,
+    /// This robot's own chain, as it broadcast it last.
+    pub own: (u32, u32),
+}
+
+/// The rank of a chain: higher root, then fewer hops, then higher id.
+fn rank(root: u32, hops: u32, id: u32) -> (u32, Reverse<u32>, u32) {
+    (root, Reverse(hops), id)
+}
+
+/// The asker this robot follows, by `how`, or none (of equal askers, the last).
 pub fn leader<'a>(
     me: u32,
     robots: u32,
     askers: impl Iterator<Item = Asker<'a>>,
-    priority: FollowPriority,
+    how: Priority,
 ) -> Option<Asker<'a>> {
-    match priority {
+    match how.priority {
         FollowPriority::Pair => askers
             .filter(|a| !(a.mutual && a.broadcast.sender < me))
             .max_by_key(|a| a.broadcast.sender),
         FollowPriority::Chain => askers
             .filter(|a| {
                 let b = a.broadcast;
-                b.root != me && b.hops.saturating_add(1) < robots && (!a.mutual || b.root > me)
+                let wins = match how.mutual {
+                    MutualFollow::Root => b.root > me,
+                    MutualFollow::Rank => {
+                        rank(b.root, b.hops, b.sender) > rank(how.own.0, how.own.1, me)
+                    }
+                };
+                b.root != me && b.hops.saturating_add(1) < robots && (!a.mutual || wins)
             })
             .max_by_key(|a| {
                 let b = a.broadcast;
-                (b.root, Reverse(b.hops), b.sender)
+                rank(b.root, b.hops, b.sender)
             }),
     }
 }
@@ -159,5 +185,79 @@ pub fn chain_after(me: u32, robots: u32, lead: Option<&Asker<'_>>) -> (u32, u32)
             (a.broadcast.root, a.broadcast.hops + 1)
         }
         _ => (me, 0),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Bridges 1 and 2 ask each other; 1 is in a chain rooted at 5, 2 in one rooted at 4,
+    /// each root above the other bridge's id.
+    fn crossed(me: u32, mutual: MutualFollow) -> Option<u32> {
+        let mut b = [Broadcast::empty(1), Broadcast::empty(2)];
+        (b[0].root, b[0].hops, b[0].heading) = (5, 1, 1.0);
+        (b[1].root, b[1].hops, b[1].heading) = (4, 1, 2.0);
+        let n = Neighbour {
+            range: 0.9,
+            ..Neighbour::EMPTY
+        };
+        let (own, other) = if me == 1 {
+            (&b[0], &b[1])
+        } else {
+            (&b[1], &b[0])
+        };
+        let asker = Asker {
+            neighbour: &n,
+            broadcast: other,
+            mutual: true,
+        };
+        let how = Priority {
+            priority: FollowPriority::Chain,
+            mutual,
+            own: (own.root, own.hops),
+        };
+        leader(me, 6, std::iter::once(asker), how).map(|a| a.broadcast.sender)
+    }
+
+    #[test]
+    fn in_a_mutual_follow_of_crossed_chains_root_follows_both_ways_and_rank_one_way() {
+        assert_eq!(
+            (
+                crossed(1, MutualFollow::Root),
+                crossed(2, MutualFollow::Root)
+            ),
+            (Some(2), Some(1)),
+            "root: each root is above the other's id, so both follow and swap headings"
+        );
+        assert_eq!(
+            (
+                crossed(1, MutualFollow::Rank),
+                crossed(2, MutualFollow::Rank)
+            ),
+            (None, Some(1)),
+            "rank: the chain rooted at 5 ranks above the one rooted at 4"
+        );
+    }
+
+    #[test]
+    fn with_no_chains_both_rules_give_the_mutual_follow_to_the_higher_id() {
+        for mutual in [MutualFollow::Root, MutualFollow::Rank] {
+            let b = Broadcast::empty(7);
+            let n = Neighbour::EMPTY;
+            let asker = |mutual_ask| Asker {
+                neighbour: &n,
+                broadcast: &b,
+                mutual: mutual_ask,
+            };
+            let how = |me| Priority {
+                priority: FollowPriority::Chain,
+                mutual,
+                own: (me, 0),
+            };
+            assert!(leader(3, 10, std::iter::once(asker(true)), how(3)).is_some());
+            assert!(leader(9, 10, std::iter::once(asker(true)), how(9)).is_none());
+            assert!(leader(9, 10, std::iter::once(asker(false)), how(9)).is_some());
+        }
     }
 }

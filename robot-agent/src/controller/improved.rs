@@ -27,7 +27,7 @@ use super::avoidance::{Avoider, Threat};
 use super::connections;
 use super::control_input::active_heading;
 use super::follow::{
-    adopted_heading, askers, chain_after, follow_targets_into, in_annulus, leader,
+    adopted_heading, askers, chain_after, follow_targets_into, in_annulus, leader, Priority,
 };
 use super::lcs::{density_turn, fill_broadcast, LcsParams};
 use super::tracker::{TrackParams, Tracker};
@@ -35,9 +35,9 @@ use crate::{Controller, Recall, Senses, StepError};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use shared::controller_config::ControllerConfig;
-use shared::geometry::{within_radius, wrap_angle};
+use shared::geometry::{within_radius, wrap_angle, wrap_signed};
 use shared::rules::{
-    Annulus, AvoidBroadcast, BroadcastGap, RangeEstimate, RangeSharing, Rules, Vanished,
+    Annulus, AvoidBroadcast, BroadcastGap, RangeEstimate, RangeSharing, RegainTurn, Rules, Vanished,
 };
 use shared::scenario::LoneTurn;
 use shared::wire::{Action, Broadcast, Frame, Neighbour, RobotState, MAX_NEIGHBOURS};
@@ -62,6 +62,8 @@ pub struct Improved {
     in_annulus: Vec<u32>,
     /// Whether the rules keep tracks (then `in_annulus` says who is in the annulus).
     tracked: bool,
+    /// The (root, hops) of the Follow chain this robot broadcast last.
+    chain: (u32, u32),
 }
 
 impl Improved {
@@ -83,7 +85,8 @@ impl Improved {
                 cfg.rules.avoid_closing,
                 cfg.rules.avoid_contact,
                 cfg.rules.avoid_until,
-            ),
+            )
+            .with_again(cfg.rules.avoid_again),
             kept: 0.0,
             rng: ChaCha8Rng::seed_from_u64(cfg.seed),
             previous: None,
@@ -91,6 +94,7 @@ impl Improved {
             tracker: tracked.then(Tracker::new),
             in_annulus: Vec::with_capacity(if tracked { MAX_NEIGHBOURS } else { 0 }),
             tracked,
+            chain: (cfg.id, 0),
         }
     }
 
@@ -126,12 +130,22 @@ impl Improved {
                     })
             }
             (true, true) => {
-                let turn = if self.rng.random_bool(0.5) {
-                    FRAC_PI_2
-                } else {
-                    -FRAC_PI_2
+                let inward = match self.cfg.rules.regain_turn {
+                    RegainTurn::Keep => {
+                        self.coherence = next_state(self.coherence, !connected);
+                        return compass;
+                    }
+                    RegainTurn::Random => None,
+                    // Positive when the density is to the left of the heading.
+                    RegainTurn::Inward => density_turn(frame, &self.params)
+                        .map(|d| wrap_signed(d.mean_angle))
+                        .filter(|a| a.abs() > 1e-9),
                 };
-                compass + turn
+                let left = match inward {
+                    Some(a) => a > 0.0,
+                    None => self.rng.random_bool(0.5),
+                };
+                compass + if left { FRAC_PI_2 } else { -FRAC_PI_2 }
             }
         };
         self.coherence = next_state(self.coherence, !connected);
@@ -333,7 +347,11 @@ impl Improved {
                 frame.robot(),
                 cfg.robots,
                 askers(frame, cfg, &flagging, annulus),
-                cfg.follow_priority,
+                Priority {
+                    priority: cfg.follow_priority,
+                    mutual: rules.mutual_follow,
+                    own: self.chain,
+                },
             )
         } else {
             None
@@ -380,6 +398,7 @@ impl Improved {
             action.broadcast.heading = wrap_angle(h);
         }
         (action.broadcast.root, action.broadcast.hops) = (root, hops);
+        self.chain = (root, hops);
         fill_broadcast(&mut action, frame, |n| flagging.contains(&n.id));
         self.flagging = flagging;
         action
@@ -811,6 +830,35 @@ mod tests {
         let a = r.step(&paired.frame(0, 1, &[]));
         assert_eq!(a.robot_state(), RobotState::Forward);
         assert!(near(a.heading, 0.5 + FRAC_PI_2, 0.0) || near(a.heading, 0.5 - FRAC_PI_2, 0.0));
+    }
+
+    #[test]
+    fn inward_regains_its_connection_turning_towards_the_neighbour_it_senses_and_keep_not_at_all() {
+        // The neighbour is 0.5 rad to the right of heading 0.5 (then 0.5 to the left of
+        // heading -0.5): the quarter turn goes its way, whatever the seed.
+        for (heading, side) in [(0.5, -FRAC_PI_2), (-0.5, FRAC_PI_2)] {
+            for seed in 0..8 {
+                let alone = World::new(1.0, &[(0.0, 0.0, heading)]);
+                let paired = World::new(1.0, &[(0.0, 0.0, heading), (0.3, 0.0, 0.0)]);
+                let mut cfg = config(0, Algorithm::Improved);
+                (cfg.seed, cfg.rules.regain_turn) = (seed, RegainTurn::Inward);
+                let mut r = Improved::new(&cfg);
+                r.step(&alone.frame(0, 0, &[]));
+                let a = r.step(&paired.frame(0, 1, &[]));
+                assert_eq!(a.robot_state(), RobotState::Forward);
+                assert!(
+                    near(a.heading, heading + side, 0.0),
+                    "seed {seed}: {}",
+                    a.heading
+                );
+                cfg.rules.regain_turn = RegainTurn::Keep;
+                let mut r = Improved::new(&cfg);
+                r.step(&alone.frame(0, 0, &[]));
+                let a = r.step(&paired.frame(0, 1, &[]));
+                assert_eq!(a.robot_state(), RobotState::Forward);
+                assert!(near(a.heading, heading, 0.0), "keep: {}", a.heading);
+            }
+        }
     }
 
     #[test]

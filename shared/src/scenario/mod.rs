@@ -41,8 +41,8 @@ pub use values::{parse_ms, ControlInput, Delay, Noise, RobotSet, NOISE_ALLOWED};
 
 use crate::faults::FaultSchedule;
 use rules::{
-    Annulus, AvoidBroadcast, AvoidClosing, AvoidContact, AvoidUntil, BroadcastGap, RangeEstimate,
-    RangeSharing, RuleChoices, Rules, Vanished, Variant,
+    Annulus, AvoidAgain, AvoidBroadcast, AvoidClosing, AvoidContact, AvoidUntil, BroadcastGap,
+    MutualFollow, RangeEstimate, RangeSharing, RegainTurn, RuleChoices, Rules, Vanished, Variant,
 };
 use serde::{Deserialize, Serialize};
 use settings::{Allowed, File, Flag, Group, Syntax};
@@ -129,8 +129,14 @@ settings::settings! {
             "Improved: two robots closer than r_a/2 and not moving apart, ignore (only the closing test) or yield (the lower id U-turns); unset: the variant's"
             => Flag::new("ignore|yield").unset("the variant's");
         avoid_until: Option<AvoidUntil> = None,
-            "Improved: collision avoidance steers for the U-turn's tick only (turn), or until the robots turned from are outside r_a (clear); unset: the variant's"
-            => Flag::new("turn|clear").unset("the variant's");
+            "Improved: collision avoidance steers for the U-turn's tick only (turn), until the robots turned from are outside r_a (clear), or outside r_a or on its heading (apart); unset: the variant's"
+            => Flag::new("turn|clear|apart").unset("the variant's");
+        avoid_again: Option<AvoidAgain> = None,
+            "Improved: collision avoidance may U-turn a robot on two ticks running (any) or not on the tick after a U-turn (skip); unset: the variant's"
+            => Flag::new("any|skip").unset("the variant's");
+        regain_turn: Option<RegainTurn> = None,
+            "Improved: the ±90° turn of a robot regaining its connection in Coherence, random (left or right), inward (the side of the density it senses) or keep (no turn); unset: the variant's"
+            => Flag::new("random|inward|keep").unset("the variant's");
         avoid_broadcast: Option<AvoidBroadcast> = None,
             "Improved: the heading broadcast on an avoidance tick, turned (the U-turn) or kept (the heading before it); unset: the variant's"
             => Flag::new("turned|kept").unset("the variant's");
@@ -140,6 +146,9 @@ settings::settings! {
         broadcast_gap: Option<BroadcastGap> = None,
             "Improved: a sensed neighbour's lost broadcast, drop or hold (its last one, a few ticks old at most, stands in); unset: the variant's"
             => Flag::new("drop|hold").unset("the variant's");
+        mutual_follow: Option<MutualFollow> = None,
+            "Improved, chain priority: who wins a mutual Follow, root (the asker whose root is above my id) or rank (the chain that ranks higher, both broadcasts compared); unset: the variant's"
+            => Flag::new("root|rank").unset("the variant's");
         control: Option<ControlInput> = None,
             "Control input HEADING@TICK (§4.2), heading in degrees (East 0, North 90) or N/S/E/W"
             => Flag::new("HEADING@TICK").allowed(Allowed::Text(
@@ -243,9 +252,12 @@ impl Scenario {
             avoid_closing: self.avoid_closing,
             avoid_contact: self.avoid_contact,
             avoid_until: self.avoid_until,
+            avoid_again: self.avoid_again,
+            regain_turn: self.regain_turn,
             avoid_broadcast: self.avoid_broadcast,
             annulus: self.annulus,
             broadcast_gap: self.broadcast_gap,
+            mutual_follow: self.mutual_follow,
         }
         .resolve(self.variant)
     }

@@ -87,6 +87,41 @@ named_option! {
         Turn = "turn",
         /// Until the robots it turned from are outside `r_a`: it keeps its new heading.
         Clear = "clear",
+        /// As `clear`, but a robot it turned from that now moves on its heading (seen in
+        /// BOM orientation sector 0) no longer holds it: two robots side by side on one
+        /// heading are not on a collision course, and holding both in avoidance carries
+        /// them away from the swarm together.
+        Apart = "apart",
+    }
+}
+
+named_option! {
+    /// The ±90° turn of a robot that regains its connection in the Coherence state
+    /// (improved, "Coh + con").
+    RegainTurn {
+        /// Left or right at random (the thesis).
+        Random = "random",
+        /// The side towards the density of the neighbours it senses (the same density
+        /// the Forward robot turns towards when it loses them): at the edge of range a
+        /// noisy reading makes a robot lose and regain a neighbour within a few ticks, and
+        /// a random turn then sends it away from the swarm half the time.
+        Inward = "inward",
+        /// No turn: the density turn at the loss, a tick before, already points it back
+        /// towards the neighbours it lost.
+        Keep = "keep",
+    }
+}
+
+named_option! {
+    /// Whether collision avoidance may U-turn a robot on two ticks running.
+    AvoidAgain {
+        /// Whenever its test fires (the thesis): in a dense cluster a robot can turn back
+        /// every tick and stand still, each tick's U-turn bringing it inside `r_a` of
+        /// another neighbour.
+        Any = "any",
+        /// Not on the tick after a U-turn: that tick it keeps its new heading (it moves a
+        /// step `d` away from what it turned from before it can turn again).
+        Skip = "skip",
     }
 }
 
@@ -123,6 +158,22 @@ named_option! {
     }
 }
 
+named_option! {
+    /// Which side of a mutual Follow (two bridges asking each other, the thesis's
+    /// deadlock) follows the other, with `follow_priority = "chain"`.
+    MutualFollow {
+        /// n follows m when m's root is above n's id: with no chains, the higher id wins
+        /// (the thesis). Two bridges whose roots are each above the other's id follow each
+        /// other and swap headings every tick.
+        Root = "root",
+        /// n follows m when m's chain, as m broadcast it, ranks above n's own, as n
+        /// broadcast it (higher root, then fewer hops, then higher id): both robots compare
+        /// the same two broadcasts, so exactly one of them follows. With no chains, the
+        /// higher id wins (the thesis).
+        Rank = "rank",
+    }
+}
+
 /// The rules a run's improved robots use, resolved from a variant and the rules given on
 /// their own.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -140,12 +191,18 @@ pub struct Rules {
     pub avoid_contact: AvoidContact,
     /// See [`AvoidUntil`].
     pub avoid_until: AvoidUntil,
+    /// See [`AvoidAgain`].
+    pub avoid_again: AvoidAgain,
+    /// See [`RegainTurn`].
+    pub regain_turn: RegainTurn,
     /// See [`AvoidBroadcast`].
     pub avoid_broadcast: AvoidBroadcast,
     /// See [`Annulus`].
     pub annulus: Annulus,
     /// See [`BroadcastGap`].
     pub broadcast_gap: BroadcastGap,
+    /// See [`MutualFollow`].
+    pub mutual_follow: MutualFollow,
 }
 
 impl Rules {
@@ -159,9 +216,12 @@ impl Rules {
                 avoid_closing: AvoidClosing::Range,
                 avoid_contact: AvoidContact::Ignore,
                 avoid_until: AvoidUntil::Turn,
+                avoid_again: AvoidAgain::Any,
+                regain_turn: RegainTurn::Random,
                 avoid_broadcast: AvoidBroadcast::Turned,
                 annulus: Annulus::Fixed,
                 broadcast_gap: BroadcastGap::Drop,
+                mutual_follow: MutualFollow::Root,
             },
             Variant::Robust => Self {
                 range_estimate: RangeEstimate::Tracked,
@@ -169,10 +229,13 @@ impl Rules {
                 vanished: Vanished::Hold,
                 avoid_closing: AvoidClosing::Heading,
                 avoid_contact: AvoidContact::Yield,
-                avoid_until: AvoidUntil::Clear,
+                avoid_until: AvoidUntil::Apart,
+                avoid_again: AvoidAgain::Skip,
+                regain_turn: RegainTurn::Keep,
                 avoid_broadcast: AvoidBroadcast::Kept,
                 annulus: Annulus::Hysteresis,
                 broadcast_gap: BroadcastGap::Hold,
+                mutual_follow: MutualFollow::Root,
             },
         }
     }
@@ -199,12 +262,18 @@ pub struct RuleChoices {
     pub avoid_contact: Option<AvoidContact>,
     /// See [`AvoidUntil`].
     pub avoid_until: Option<AvoidUntil>,
+    /// See [`AvoidAgain`].
+    pub avoid_again: Option<AvoidAgain>,
+    /// See [`RegainTurn`].
+    pub regain_turn: Option<RegainTurn>,
     /// See [`AvoidBroadcast`].
     pub avoid_broadcast: Option<AvoidBroadcast>,
     /// See [`Annulus`].
     pub annulus: Option<Annulus>,
     /// See [`BroadcastGap`].
     pub broadcast_gap: Option<BroadcastGap>,
+    /// See [`MutualFollow`].
+    pub mutual_follow: Option<MutualFollow>,
 }
 
 impl RuleChoices {
@@ -218,9 +287,12 @@ impl RuleChoices {
             avoid_closing: self.avoid_closing.unwrap_or(v.avoid_closing),
             avoid_contact: self.avoid_contact.unwrap_or(v.avoid_contact),
             avoid_until: self.avoid_until.unwrap_or(v.avoid_until),
+            avoid_again: self.avoid_again.unwrap_or(v.avoid_again),
+            regain_turn: self.regain_turn.unwrap_or(v.regain_turn),
             avoid_broadcast: self.avoid_broadcast.unwrap_or(v.avoid_broadcast),
             annulus: self.annulus.unwrap_or(v.annulus),
             broadcast_gap: self.broadcast_gap.unwrap_or(v.broadcast_gap),
+            mutual_follow: self.mutual_follow.unwrap_or(v.mutual_follow),
         }
     }
 }
