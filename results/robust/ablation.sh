@@ -10,7 +10,8 @@ for rule in "-" range_estimate=raw range_sharing=own vanished=drop avoid_closing
     regain_turn=random avoid_broadcast=turned annulus=fixed broadcast_gap=drop \
     mutual_follow=rank; do
   if [ "$rule" = - ]; then set_=(); label=robust; else set_=(--set "$rule"); label=${rule/=/-}; fi
-  line=$("$here/grid.py" --bin "$bin" --out "$out/$label" --variant robust --seed "$seed" \
-    --runs "$runs" "${set_[@]}" 2>/dev/null | tail -1)
+  # One folder: the reference sweep (noise-free thesis) is run once for all labels.
+  line=$("$here/grid.py" --bin "$bin" --out "$out" --label "$label" --variant robust \
+    --seed "$seed" --runs "$runs" "${set_[@]}" 2>/dev/null | tail -1)
   echo "| $rule ${line#| all }"
 done
