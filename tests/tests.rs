@@ -16,6 +16,7 @@ mod python;
 mod readers;
 mod record;
 mod robots;
+mod robust;
 mod sweep;
 mod teardown;
 mod timing;
