@@ -567,3 +567,31 @@ fn a_controller_that_never_returns_misses_its_deadlines_and_the_run_goes_on() {
     assert_eq!(s["final"]["alive"], 3);
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn in_process_a_controller_that_never_returns_still_ends_on_sigterm_with_its_summary() {
+    let dir = scratch("py-stuck-inproc");
+    let algorithm = faulty(&dir, 1, 5, "while True:\n                pass");
+    let out = dir.join("run");
+    let mut sup = Running::start(&[
+        "run",
+        "--robots",
+        "3",
+        "--steps",
+        "100000",
+        "--transport",
+        "inproc",
+        "--algorithm",
+        &algorithm,
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    // Ticks 0-4 are written; at tick 5 robot 1's step never returns.
+    sup.wait_for_rows(4);
+    let status = sup.stop(nix::sys::signal::Signal::SIGTERM);
+    assert!(!status.success(), "an interrupted run exits non-zero");
+    let s = summary(&out);
+    assert_eq!(s["reason"], "interrupted", "{s}");
+    assert_nothing_left(sup.pid());
+    let _ = std::fs::remove_dir_all(&dir);
+}
