@@ -120,12 +120,7 @@ impl RunCgroup {
         let start = Instant::now();
         while self.populated() {
             if killed.is_err() {
-                for pid in self.pids() {
-                    let _ = nix::sys::signal::kill(
-                        nix::unistd::Pid::from_raw(pid),
-                        nix::sys::signal::Signal::SIGKILL,
-                    );
-                }
+                sigkill_each(self.pids());
             }
             if start.elapsed() > limit {
                 return false;
@@ -146,12 +141,7 @@ impl RunCgroup {
             if others.is_empty() {
                 return true;
             }
-            for pid in others {
-                let _ = nix::sys::signal::kill(
-                    nix::unistd::Pid::from_raw(pid),
-                    nix::sys::signal::Signal::SIGKILL,
-                );
-            }
+            sigkill_each(others.into_iter());
             if start.elapsed() > limit {
                 return false;
             }
@@ -165,6 +155,16 @@ impl RunCgroup {
             self.kill(Duration::from_secs(5));
         }
         let _ = std::fs::remove_dir(&self.path);
+    }
+}
+
+/// SIGKILLs each of `pids` (one that is gone already is no error).
+fn sigkill_each(pids: impl Iterator<Item = i32>) {
+    for pid in pids {
+        let _ = nix::sys::signal::kill(
+            nix::unistd::Pid::from_raw(pid),
+            nix::sys::signal::Signal::SIGKILL,
+        );
     }
 }
 
@@ -194,10 +194,7 @@ pub fn kill_by_prefix(prefix: &str) -> usize {
             .windows(2)
             .any(|w| w[0] == b"--prefix" && w[1] == prefix.as_bytes());
         if ours {
-            let _ = nix::sys::signal::kill(
-                nix::unistd::Pid::from_raw(pid as i32),
-                nix::sys::signal::Signal::SIGKILL,
-            );
+            sigkill_each(std::iter::once(pid as i32));
             killed += 1;
         }
     }
