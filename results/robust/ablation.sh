@@ -6,7 +6,7 @@ set -eu
 bin=$1 out=$2 seed=$3 runs=$4
 here=$(dirname "$0")
 for rule in "-" range_estimate=raw range_sharing=own vanished=drop avoid_closing=range \
-    avoid_contact=ignore avoid_until=turn avoid_until=clear avoid_again=any \
+    avoid_contact=ignore avoid_until=turn avoid_until=clear avoid_until=apart avoid_again=any \
     regain_turn=random avoid_broadcast=turned annulus=fixed broadcast_gap=drop \
     mutual_follow=rank; do
   if [ "$rule" = - ]; then set_=(); label=robust; else set_=(--set "$rule"); label=${rule/=/-}; fi

@@ -22,7 +22,7 @@
 //! only while that robot is not moving on its heading (BOM orientation sector 0).
 
 use crate::senses::{broadcasts, Senses};
-use shared::geometry::{bom_sector_centre, wrap_signed, BOM_SECTOR_WIDTH};
+use shared::geometry::{bom_sector_centre, wrap_signed, BOM_SECTORS, BOM_SECTOR_WIDTH};
 use shared::rules::{AvoidAgain, AvoidClosing, AvoidContact, AvoidUntil};
 use shared::wire::Neighbour;
 
@@ -143,12 +143,18 @@ impl Avoider {
         if self.until == AvoidUntil::Turn {
             return if turn { Threat::Turn } else { Threat::None };
         }
-        let apart = self.until == AvoidUntil::Apart;
+        // Sectors either side of 0 that count as "on its heading" (none: `clear`).
+        let along = match self.until {
+            AvoidUntil::Apart => Some(0),
+            AvoidUntil::Along => Some(1),
+            _ => None,
+        };
+        let on_heading = |sector: u8| along.is_some_and(|w| sector.min(BOM_SECTORS - sector) <= w);
         let inside = |id: u32| {
             frame
                 .neighbours()
                 .iter()
-                .any(|n| n.id == id && n.range < r_a && !(apart && n.orientation_sector == 0))
+                .any(|n| n.id == id && n.range < r_a && !on_heading(n.orientation_sector))
         };
         if turn {
             self.avoided.clear();
@@ -315,6 +321,7 @@ mod tests {
             "clear: glued in avoidance"
         );
         assert_eq!(run(AvoidUntil::Apart), Threat::None);
+        assert_eq!(run(AvoidUntil::Along), Threat::None);
         // Still facing it (not on one heading): apart holds as clear does.
         let mut a = Avoider::new(
             AvoidClosing::Heading,
@@ -351,5 +358,19 @@ mod tests {
             run(AvoidAgain::Skip),
             (Threat::Turn, Threat::Hold, Threat::Turn)
         );
+    }
+
+    #[test]
+    fn along_also_lets_go_of_a_pair_one_sector_off_its_heading_and_apart_does_not() {
+        let run = |until, sector| {
+            let mut a = Avoider::new(AvoidClosing::Heading, AvoidContact::Ignore, until);
+            assert_eq!(a.check(&beside(0.15, 0, 8), 0.2), Threat::Turn);
+            a.check(&beside(0.12, 4, sector), 0.2)
+        };
+        for sector in [1, 15] {
+            assert_eq!(run(AvoidUntil::Apart, sector), Threat::Hold);
+            assert_eq!(run(AvoidUntil::Along, sector), Threat::None);
+        }
+        assert_eq!(run(AvoidUntil::Along, 2), Threat::Hold);
     }
 }

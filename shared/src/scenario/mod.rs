@@ -129,8 +129,8 @@ settings::settings! {
             "Improved: two robots closer than r_a/2 and not moving apart, ignore (only the closing test) or yield (the lower id U-turns); unset: the variant's"
             => Flag::new("ignore|yield").unset("the variant's");
         avoid_until: Option<AvoidUntil> = None,
-            "Improved: collision avoidance steers for the U-turn's tick only (turn), until the robots turned from are outside r_a (clear), or outside r_a or on its heading (apart); unset: the variant's"
-            => Flag::new("turn|clear|apart").unset("the variant's");
+            "Improved: collision avoidance steers for the U-turn's tick only (turn), until the robots turned from are outside r_a (clear), outside r_a or on its heading (apart), or within a BOM sector of it (along); unset: the variant's"
+            => Flag::new("turn|clear|apart|along").unset("the variant's");
         avoid_again: Option<AvoidAgain> = None,
             "Improved: collision avoidance may U-turn a robot on two ticks running (any) or not on the tick after a U-turn (skip); unset: the variant's"
             => Flag::new("any|skip").unset("the variant's");

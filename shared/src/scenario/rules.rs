@@ -92,6 +92,10 @@ named_option! {
         /// heading are not on a collision course, and holding both in avoidance carries
         /// them away from the swarm together.
         Apart = "apart",
+        /// As `apart`, with "on its heading" read one BOM sector wider (orientation sector
+        /// 15, 0 or 1, within about 34°): robots that turned from each other and move 12°
+        /// apart are still released.
+        Along = "along",
     }
 }
 
@@ -229,7 +233,7 @@ impl Rules {
                 vanished: Vanished::Hold,
                 avoid_closing: AvoidClosing::Heading,
                 avoid_contact: AvoidContact::Yield,
-                avoid_until: AvoidUntil::Apart,
+                avoid_until: AvoidUntil::Along,
                 avoid_again: AvoidAgain::Skip,
                 regain_turn: RegainTurn::Keep,
                 avoid_broadcast: AvoidBroadcast::Kept,
