@@ -4,41 +4,43 @@
 
 use crate::common::*;
 
-/// The sub-swarms column of every `metrics.csv` row, and the last row's distance.
-fn subswarms_and_distance(out: &std::path::Path) -> (Vec<u32>, f64) {
+/// Runs 20 robots for 1,000 ticks with `seed`, `variant` and `extra` into `out`; the
+/// sub-swarms column of every `metrics.csv` row, and the last row's distance.
+fn run_20(out: &std::path::Path, seed: &str, variant: &str, extra: &[&str]) -> (Vec<u32>, f64) {
+    let mut args = vec![
+        "run",
+        "--robots",
+        "20",
+        "--steps",
+        "1000",
+        "--seed",
+        seed,
+        "--variant",
+        variant,
+    ];
+    args.extend_from_slice(extra);
+    args.extend_from_slice(&["--out", out.to_str().unwrap()]);
+    let status = run(&args).status;
+    assert!(status.success(), "{args:?}: {status}");
     let rows = csv_rows(&out.join("metrics.csv"));
     let subs = rows.iter().map(|r| r[3].parse().unwrap()).collect();
     let distance = rows.last().expect("a metrics row")[4].parse().unwrap();
     (subs, distance)
 }
 
-fn run_ok(args: &[&str]) {
-    let out = run(args);
-    assert!(out.status.success(), "{args:?}: {}", out.status);
-}
+const GAUSSIAN: &[&str] = &["--noise", "gaussian:0.1"];
 
 #[test]
 fn under_a_gaussian_range_error_the_robust_swarm_stays_whole_and_travels_where_the_thesis_s_splits()
 {
     let dir = scratch("robust-gaussian");
     for seed in ["1", "2", "3"] {
-        let out = dir.join(format!("robust-{seed}"));
-        run_ok(&[
-            "run",
-            "--robots",
-            "20",
-            "--steps",
-            "1000",
-            "--seed",
+        let (subs, distance) = run_20(
+            &dir.join(format!("robust-{seed}")),
             seed,
-            "--variant",
             "robust",
-            "--noise",
-            "gaussian:0.1",
-            "--out",
-            out.to_str().unwrap(),
-        ]);
-        let (subs, distance) = subswarms_and_distance(&out);
+            GAUSSIAN,
+        );
         assert_eq!(subs.len(), 1001);
         assert!(
             subs.iter().all(|&s| s == 1),
@@ -49,23 +51,7 @@ fn under_a_gaussian_range_error_the_robust_swarm_stays_whole_and_travels_where_t
         assert!(distance > 80.0, "seed {seed}: travelled {distance}");
     }
     // The same world with the thesis's reading of every rule breaks apart.
-    let out = dir.join("thesis-1");
-    run_ok(&[
-        "run",
-        "--robots",
-        "20",
-        "--steps",
-        "1000",
-        "--seed",
-        "1",
-        "--variant",
-        "thesis",
-        "--noise",
-        "gaussian:0.1",
-        "--out",
-        out.to_str().unwrap(),
-    ]);
-    let (subs, _) = subswarms_and_distance(&out);
+    let (subs, _) = run_20(&dir.join("thesis-1"), "1", "thesis", GAUSSIAN);
     assert!(
         *subs.last().unwrap() > 1,
         "the thesis variant held: the test proves little"
@@ -76,28 +62,16 @@ fn under_a_gaussian_range_error_the_robust_swarm_stays_whole_and_travels_where_t
 #[test]
 fn with_jitter_and_lost_broadcasts_the_robust_swarm_ends_whole_in_async_time() {
     let dir = scratch("robust-async");
+    let lossy = [
+        "--timing",
+        "async",
+        "--jitter",
+        "0.2",
+        "--radio-loss",
+        "0.1",
+    ];
     for seed in ["1", "2"] {
-        let out = dir.join(format!("async-{seed}"));
-        run_ok(&[
-            "run",
-            "--robots",
-            "20",
-            "--steps",
-            "1000",
-            "--seed",
-            seed,
-            "--variant",
-            "robust",
-            "--timing",
-            "async",
-            "--jitter",
-            "0.2",
-            "--radio-loss",
-            "0.1",
-            "--out",
-            out.to_str().unwrap(),
-        ]);
-        let (subs, distance) = subswarms_and_distance(&out);
+        let (subs, distance) = run_20(&dir.join(format!("async-{seed}")), seed, "robust", &lossy);
         assert_eq!(*subs.last().unwrap(), 1, "seed {seed}: {subs:?}");
         assert!(distance > 80.0, "seed {seed}: travelled {distance}");
     }

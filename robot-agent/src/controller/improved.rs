@@ -129,27 +129,27 @@ impl Improved {
                         LoneTurn::Keep => compass,
                     })
             }
-            (true, true) => {
-                let inward = match self.cfg.rules.regain_turn {
-                    RegainTurn::Keep => {
-                        self.coherence = next_state(self.coherence, !connected);
-                        return compass;
-                    }
-                    RegainTurn::Random => None,
-                    // Positive when the density is to the left of the heading.
-                    RegainTurn::Inward => density_turn(frame, &self.params)
-                        .map(|d| wrap_signed(d.mean_angle))
-                        .filter(|a| a.abs() > 1e-9),
-                };
-                let left = match inward {
-                    Some(a) => a > 0.0,
-                    None => self.rng.random_bool(0.5),
-                };
-                compass + if left { FRAC_PI_2 } else { -FRAC_PI_2 }
-            }
+            (true, true) => self.regain_heading(frame, compass),
         };
         self.coherence = next_state(self.coherence, !connected);
         heading
+    }
+
+    /// The heading of a robot regaining its connection in Coherence ("Coh + con").
+    fn regain_heading<S: Senses + ?Sized>(&mut self, frame: &S, compass: f64) -> f64 {
+        let inward = match self.cfg.rules.regain_turn {
+            RegainTurn::Keep => return compass,
+            RegainTurn::Random => None,
+            // Positive when the density is to the left of the heading.
+            RegainTurn::Inward => density_turn(frame, &self.params)
+                .map(|d| wrap_signed(d.mean_angle))
+                .filter(|a| a.abs() > 1e-9),
+        };
+        let left = match inward {
+            Some(a) => a > 0.0,
+            None => self.rng.random_bool(0.5),
+        };
+        compass + if left { FRAC_PI_2 } else { -FRAC_PI_2 }
     }
 }
 
