@@ -101,10 +101,20 @@ where
     'a: 'b,
 {
     let me = frame.robot();
+    let ns = frame.neighbours();
+    // Broadcasts come in their senders' order among the neighbours, so each search starts
+    // after the last one found: one pass over the neighbours, not one per broadcast.
+    let mut next = 0;
     broadcasts(frame)
         .filter(move |b| b.sender != me)
         .filter_map(move |b| {
-            let n = frame.neighbours().iter().find(|n| n.id == b.sender)?;
+            let sent = |n: &Neighbour| n.id == b.sender;
+            let at = match ns[next..].iter().position(sent) {
+                Some(k) => next + k,
+                None => ns[..next].iter().position(sent)?,
+            };
+            next = at + 1;
+            let n = &ns[at];
             let asks = match cfg.follow_timing {
                 FollowTiming::Signal => b.entries().iter().any(|e| e.id == me && e.follow == 1),
                 FollowTiming::Sensed => annulus(n) && b.entries().iter().any(|e| e.id != me),
