@@ -227,15 +227,19 @@ mod tests {
     fn kill_by_prefix_ends_exactly_the_processes_carrying_the_prefix() {
         use std::os::unix::process::ExitStatusExt;
         let prefix = format!("kill_by_prefix_test_{}_", std::process::id());
+        // `sh` blocks in its builtin `read` on a pipe no one writes: one process, no child,
+        // and no launcher in between (a `python3` on PATH may be a pyenv shim whose
+        // short-lived shell carries the same arguments).
         let spawn = |p: &str| {
-            std::process::Command::new("python3")
-                .args(["-c", "import time; time.sleep(600)", "--prefix", p])
+            std::process::Command::new("/bin/sh")
+                .args(["-c", "read never", "sh", "--prefix", p])
+                .stdin(std::process::Stdio::piped())
                 .spawn()
-                .expect("python3")
+                .expect("/bin/sh")
         };
         let (mut ours, mut other) = (spawn(&prefix), spawn(&format!("{prefix}x")));
         let start = Instant::now();
-        // Wait until the interpreter shows its command line (it is set at exec).
+        // Wait until the shell shows its command line (it is set at exec).
         while !std::fs::read(format!("/proc/{}/cmdline", ours.id()))
             .unwrap_or_default()
             .windows(prefix.len())
@@ -243,7 +247,7 @@ mod tests {
         {
             assert!(
                 start.elapsed() < Duration::from_secs(20),
-                "python3 never started"
+                "sh never started"
             );
             std::thread::sleep(Duration::from_millis(5));
         }
