@@ -9,6 +9,8 @@
 //! - [`Medium`]: one tick's sensing ([`Medium::sense_into`]) and stepping
 //!   ([`Medium::step`]), pure functions of (world, actions, seed, tick). Both transports —
 //!   the `radio-medium` process and the supervisor's in-process engine — run this code.
+//! - [`link`]: whether a message on a link is lost (Bernoulli, Gilbert–Elliott,
+//!   distance), from hashes of the seed and who and when.
 //! - [`cleanup`]: removing a run's iceoryx2 files when it is over.
 //! - [`cpus`]: which CPU a process of a `split` run goes on.
 //! - [`fatal`]: a message on stderr before a fault in shared memory ends the process.
@@ -25,6 +27,7 @@ pub mod bom;
 pub mod cleanup;
 pub mod cpus;
 pub mod fatal;
+pub mod link;
 pub mod process;
 pub mod reach;
 pub mod run_group;

@@ -1,10 +1,12 @@
 //! Ground truth and the pure per-tick functions over it.
 
 use crate::bom::BomRing;
+use crate::link::LinkLoss;
 use crate::reach::{Near, Reach};
 use crate::sensor::Ranges;
 use shared::geometry::{within_radius, wrap_angle, GridDirection};
-use shared::scenario::{Noise, Scenario};
+use shared::rng::{derive, mix, unit_of, Domain};
+use shared::scenario::{Noise, RadioLoss, Scenario, Timing};
 use shared::wire::{Action, Broadcast, Frame, Neighbour, RobotTruth, MAX_NEIGHBOURS};
 
 /// What the medium needs of a scenario.
@@ -23,6 +25,9 @@ pub struct MediumParams {
     pub seed: u64,
     /// Exact axis-aligned moves (grid alpha).
     pub grid: bool,
+    /// Loss of each broadcast on each link (lockstep; an async run's channel has its own).
+    #[serde(default)]
+    pub loss: RadioLoss,
 }
 
 impl MediumParams {
@@ -51,8 +56,41 @@ impl MediumParams {
             noise: s.noise,
             seed: s.seed,
             grid: s.algorithm.is_grid(),
+            loss: match s.timing {
+                Timing::Lockstep => s.asynchronous.radio_loss,
+                Timing::Async => RadioLoss::default(),
+            },
         }
     }
+
+    /// Whether the broadcast `from` sent with its action of `tick − 1` reaches `id` at
+    /// `tick`, the two `d` apart (truth). The draw is a hash of (seed, tick, sender,
+    /// receiver) and a Gilbert–Elliott link's state a function of the same
+    /// ([`crate::link`]): nothing depends on which engine or thread asks, or in what order.
+    pub fn link_keeps(&self, tick: u64, id: u32, from: u32, d: f64) -> bool {
+        let l = LinkLoss::new(self.loss);
+        if l.is_none() {
+            return true;
+        }
+        let link = derive(self.seed, Domain::Link, &[u64::from(from), u64::from(id)]);
+        !l.lost(link_draw(link, tick), link, tick, d / self.radius)
+    }
+
+    /// The probability [`MediumParams::link_keeps`] loses that broadcast, for the log.
+    pub fn link_loss(&self, tick: u64, id: u32, from: u32, d: f64) -> f64 {
+        let link = derive(self.seed, Domain::Link, &[u64::from(from), u64::from(id)]);
+        LinkLoss::new(self.loss).probability(link, tick, d / self.radius)
+    }
+}
+
+/// The loss draw of a message on `link` at `tick` (apart from the chain's own draws).
+fn link_draw(link: u64, tick: u64) -> f64 {
+    unit_of(mix(mix(link ^ tick) ^ 3))
+}
+
+/// The true distance of two robots.
+fn apart(a: &RobotTruth, b: &RobotTruth) -> f64 {
+    (a.x - b.x).hypot(a.y - b.y)
 }
 
 /// The initial truth of robots at `(x, y, heading)`: alive, Forward, headings wrapped.
@@ -94,6 +132,9 @@ pub struct Medium {
     /// What `in_flight` was before the last step: the broadcasts heard at the tick
     /// before, from which [`Medium::recall_into`] rebuilds a robot's previous frame.
     heard_before: Vec<Option<Broadcast>>,
+    /// The truth before the last step, kept only when a link's loss depends on distance
+    /// (a recalled frame's links are the tick before's).
+    truth_before: Vec<RobotTruth>,
     /// How often each robot was revived: a revived robot is another process.
     revivals: Vec<u32>,
     reach: Reach,
@@ -159,7 +200,7 @@ pub struct Sensing<'a, W: ?Sized> {
     pub world: &'a W,
 }
 
-impl<W: WorldView + ?Sized> Sensing<'_, W> {
+impl<'a, W: WorldView + ?Sized> Sensing<'a, W> {
     /// Fills `frame` with what live robot `id` senses and hears at `tick`: neighbours
     /// whose measured range is within `r` (nearest first, at most [`MAX_NEIGHBOURS`]),
     /// and the broadcasts in flight from exactly those neighbours. Only the valid
@@ -179,7 +220,7 @@ impl<W: WorldView + ?Sized> Sensing<'_, W> {
         frame.neighbour_count = kept as u32;
         let mut heard = 0usize;
         for n in &frame.neighbours[..kept] {
-            if let Some(b) = self.world.in_flight(n.id) {
+            if let Some(b) = self.heard(tick, id, n.id) {
                 frame.broadcasts[heard].copy_valid_from(b);
                 heard += 1;
             }
@@ -188,9 +229,17 @@ impl<W: WorldView + ?Sized> Sensing<'_, W> {
         stats
     }
 
+    /// The broadcast live robot `id` hears at `tick` from its sensed neighbour `from`:
+    /// the one in flight, unless the link loses it ([`MediumParams::link_keeps`]).
+    pub fn heard(&self, tick: u64, id: u32, from: u32) -> Option<&'a Broadcast> {
+        let b = self.world.in_flight(from)?;
+        let d = apart(self.world.truth(id), self.world.truth(from));
+        self.params.link_keeps(tick, id, from, d).then_some(b)
+    }
+
     /// The neighbours live robot `id` senses at `tick`, nearest first, into
     /// `neighbours[..kept]`; (kept, counters). Its frame is these, its compass (its
-    /// heading) and [`WorldView::in_flight`] of each of them that has a broadcast, in
+    /// heading) and [`Sensing::heard`] of each of them that has a broadcast, in
     /// their order: [`Sensing::frame`] writes exactly that, and the in-process engine
     /// reads the broadcasts in place instead.
     pub fn neighbours(
@@ -254,6 +303,7 @@ impl Medium {
             world: World { robots: initial },
             in_flight: vec![None; n],
             heard_before: vec![None; n],
+            truth_before: Vec::new(),
             revivals: vec![0; n],
             reach: Reach::default(),
             scratch: SenseScratch::default(),
@@ -369,6 +419,12 @@ impl Medium {
         self.in_flight.get(sender as usize)?.as_ref()
     }
 
+    /// [`Sensing::heard`] of this world: what live robot `id` hears at `tick` from its
+    /// sensed neighbour `from`.
+    pub fn heard(&self, tick: u64, id: u32, from: u32) -> Option<&Broadcast> {
+        self.sensing().heard(tick, id, from)
+    }
+
     /// Rebuilds the frame robot `id` was sensed at `tick`, the tick before the last step,
     /// from what it sensed then (`compass`, `neighbours` as that frame held them) and the
     /// broadcasts in flight then: equal to that frame but for `sent_at_ns` (0).
@@ -389,11 +445,21 @@ impl Medium {
         frame.neighbour_count = kept as u32;
         frame.neighbours[..kept].copy_from_slice(&neighbours[..kept]);
         let mut heard = 0usize;
+        let truth = |i: u32| {
+            self.truth_before
+                .get(i as usize)
+                .copied()
+                .unwrap_or_default()
+        };
         for n in &neighbours[..kept] {
             if let Some(b) = self
                 .heard_before
                 .get(n.id as usize)
                 .and_then(Option::as_ref)
+                .filter(|_| {
+                    let d = apart(&truth(id), &truth(n.id));
+                    self.params.link_keeps(tick, id, n.id, d)
+                })
             {
                 frame.broadcasts[heard].copy_valid_from(b);
                 heard += 1;
@@ -414,6 +480,9 @@ impl Medium {
         let p = &self.params;
         // Every entry of `in_flight` is written below.
         std::mem::swap(&mut self.in_flight, &mut self.heard_before);
+        if matches!(p.loss, RadioLoss::Distance { .. }) {
+            self.truth_before.clone_from(&self.world.robots);
+        }
         for (i, r) in self.world.robots.iter_mut().enumerate() {
             if r.alive != 1 {
                 self.in_flight[i] = None;
@@ -470,6 +539,7 @@ mod tests {
             noise,
             seed: 7,
             grid: false,
+            loss: RadioLoss::default(),
         }
     }
 

@@ -29,6 +29,8 @@ pub enum Domain {
     Channel = 4,
     /// Fault injection draws.
     Faults = 5,
+    /// Lockstep radio-link draws (loss per tick, sender and receiver).
+    Link = 6,
 }
 
 /// Derives a sub-seed from the run seed, a domain and any number of ids.

@@ -2,8 +2,10 @@
 //! broadcasts, and the queue that holds delayed messages until their run-clock release.
 //!
 //! - **Loss**: a message is lost when `shared::rng::unit(seed, Channel, [kind, tick,
-//!   robot, k]) < radio_loss`, where `k` counts that robot's messages of that kind at that
-//!   tick (0 for the first). The draw depends on who and when, never on arrival order.
+//!   robot, k])` is below the loss model's probability, where `k` counts that robot's
+//!   messages of that kind at that tick (0 for the first). The draw depends on who and
+//!   when, never on arrival order. A Gilbert–Elliott chain is one per robot and kind
+//!   (its frames, its broadcasts), stepped per tick ([`crate::link`]).
 //! - **Delay**: `fixed + random × u`, `u` drawn the same way from another stream. A message
 //!   with zero delay is delivered at once; the others wait in a [`DelayQueue`] ordered by
 //!   release time (ties in the order queued), so a random delay can reorder messages.
@@ -11,7 +13,8 @@
 //! Delayed frames are kept compact ([`CompactFrame`]: only the valid entries), since a
 //! full [`Frame`] is 17 KB and a queue holds `robots × sense_hz × delay` of them.
 
-use shared::rng::{unit, Domain};
+use crate::link::LinkLoss;
+use shared::rng::{derive, unit, Domain};
 use shared::scenario::AsyncTiming;
 use shared::wire::{Broadcast, Frame, HeardNeighbour, Neighbour};
 use std::cmp::{Ordering, Reverse};
@@ -31,7 +34,7 @@ pub(crate) enum Kind {
 #[derive(Clone, Copy, Debug)]
 pub(crate) struct Channel {
     seed: u64,
-    loss: f64,
+    loss: LinkLoss,
     fixed_ns: f64,
     random_ns: f64,
 }
@@ -41,7 +44,7 @@ impl Channel {
     pub(crate) fn new(seed: u64, a: &AsyncTiming) -> Self {
         Self {
             seed,
-            loss: a.radio_loss,
+            loss: LinkLoss::new(a.radio_loss),
             fixed_ns: a.radio_delay.fixed_ms * 1e6,
             random_ns: a.radio_delay.random_ms * 1e6,
         }
@@ -49,12 +52,21 @@ impl Channel {
 
     /// Whether message `k` of `robot` of this kind at `tick` is lost.
     pub(crate) fn lost(&self, kind: Kind, tick: u64, robot: u32, k: u64) -> bool {
-        self.loss > 0.0
-            && unit(
-                self.seed,
-                Domain::Channel,
-                &[kind as u64, tick, u64::from(robot), k],
-            ) < self.loss
+        if self.loss.is_none() {
+            return false;
+        }
+        let draw = unit(
+            self.seed,
+            Domain::Channel,
+            &[kind as u64, tick, u64::from(robot), k],
+        );
+        let link = derive(
+            self.seed,
+            Domain::Channel,
+            &[0x200 | kind as u64, u64::from(robot)],
+        );
+        // An async message has no one distance (validation refuses that model here).
+        self.loss.lost(draw, link, tick, 0.0)
     }
 
     /// Its delay, run-clock ns.
@@ -212,7 +224,7 @@ mod tests {
     #[test]
     fn loss_draws_depend_on_who_and_when_only_and_hit_the_asked_rate() {
         let a = AsyncTiming {
-            radio_loss: 0.3,
+            radio_loss: shared::scenario::RadioLoss::Bernoulli { p: 0.3 },
             ..Default::default()
         };
         let c = Channel::new(9, &a);

@@ -16,6 +16,7 @@
 //! - [`values`]: settings written as text with a syntax of their own (noise, control
 //!   input, radio delay) and how a flag reads each type;
 //! - [`timing`]: the settings of async runs;
+//! - [`link`]: the radio's loss model ([`RadioLoss`]);
 //! - [`hosts`]: robots on other machines and each one's share of the fleet;
 //! - [`validate`](Scenario::validate): the ranges and the relations between fields;
 //! - [`error`]: the error that names a field, and how a long value is shown in it.
@@ -23,6 +24,7 @@
 mod algorithm;
 mod error;
 mod hosts;
+mod link;
 mod options;
 pub mod rules;
 pub mod settings;
@@ -33,6 +35,7 @@ mod values;
 pub use algorithm::{Algorithm, Override, PythonController};
 pub use error::{shown, ScenarioError};
 pub use hosts::RemoteHost;
+pub use link::{RadioLoss, GE_MIN_STEP, LOSS_ALLOWED};
 pub use options::{Affinity, CpuLayout, FollowHeading, FollowPriority, FollowTiming, LoneTurn};
 pub use options::{Timing, Transport};
 pub use settings::OutOfType;

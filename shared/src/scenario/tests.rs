@@ -394,6 +394,48 @@ fn async_settings_that_would_stop_a_clock_or_go_back_in_time_are_rejected() {
     assert_eq!(s.validate().unwrap_err().field, "asynchronous.radio_delay");
 }
 
+#[test]
+fn radio_loss_models_are_read_in_either_timing_and_bad_ones_name_the_key() {
+    for (text, field) in [
+        (
+            "[asynchronous]\nradio_loss = 1.5",
+            "asynchronous.radio_loss",
+        ),
+        (
+            "[asynchronous]\nradio_loss = -0.1",
+            "asynchronous.radio_loss",
+        ),
+        (
+            "timing = \"async\"\n[asynchronous]\nradio_loss = \"distance:0,0.5\"",
+            "asynchronous.radio_loss",
+        ),
+        ("[asynchronous]\nradio_loss = \"ge:0.1,0.2,0\"", "parse"),
+        (
+            "[asynchronous]\nradio_loss = \"ge:0.1,0.2,0,0.9\"",
+            "accepted",
+        ),
+        (
+            "[asynchronous]\nradio_loss = \"distance:0,0.5\"",
+            "accepted",
+        ),
+        (
+            "timing = \"async\"\n[asynchronous]\nradio_loss = \"ge:0.1,0.2,0,0.9\"",
+            "accepted",
+        ),
+        ("[asynchronous]\nradio_loss = 0.25", "accepted"),
+    ] {
+        let got = rejected_field(text);
+        assert!(got.starts_with(field), "{text}: {got}");
+    }
+    // A model's parse error says the key and what is allowed.
+    let e = Scenario::from_toml("[asynchronous]\nradio_loss = \"ge:0.1\"").unwrap_err();
+    let e = e.to_string();
+    assert!(e.contains("radio_loss") && e.contains("ge:P_GB"), "{e}");
+    // A probability stays a number in TOML, so older files and outputs read the same.
+    let s = Scenario::from_toml("[asynchronous]\nradio_loss = 0.25").unwrap();
+    assert!(toml::to_string(&s).unwrap().contains("radio_loss = 0.25"));
+}
+
 mod properties {
     use super::super::*;
     use proptest::prelude::*;
@@ -777,10 +819,11 @@ mod table {
         assert!(k > 40 && f > 40, "{k} settings, {f} flags");
         let default = Scenario::default();
         for r in rows {
-            // Only the async table's settings are refused in lockstep.
+            // Only the async table's settings are refused in lockstep, but for the
+            // radio's loss, which lockstep draws per link.
             assert_eq!(
                 r.async_only,
-                r.key.starts_with("asynchronous."),
+                r.key.starts_with("asynchronous.") && r.key != "asynchronous.radio_loss",
                 "{}",
                 r.key
             );

@@ -2,7 +2,7 @@
 //! and the robots' loops, their jitter and drift, and the radio's delay and loss.
 
 use super::settings::{Allowed, Flag, Syntax};
-use super::Delay;
+use super::{Delay, RadioLoss};
 use serde::{Deserialize, Serialize};
 
 super::settings::settings! {
@@ -40,10 +40,11 @@ super::settings::settings! {
                 .allowed(Allowed::Text("FIXED, RANDOM >= 0 and FIXED + RANDOM <= 60000".into()))
                 .async_only()
                 .study("--parameter delay");
-        radio_loss: f64 = 0.0, "Probability a broadcast or frame is lost"
-            => Flag::new("P")
-                .allowed(Allowed::Range(0.0, 1.0))
-                .async_only()
+        // Not async-only: lockstep draws a loss per (tick, sender, receiver) link.
+        radio_loss: RadioLoss = RadioLoss::default(),
+            "Loss of radio messages: a probability P, ge:P_GB,P_BG,LOSS_G,LOSS_B (Gilbert-Elliott bursts) or distance:P0,P1 (lockstep: per link and tick; async: frames and broadcasts, docs/timing.md)"
+            => Flag::new("MODEL")
+                .allowed(Allowed::Text(super::link::LOSS_ALLOWED.into()))
                 .study("--parameter loss");
         liveness_ms: f64 = 2000.0,
             "A robot silent this long (run-clock ms, or 2s) is declared dead"

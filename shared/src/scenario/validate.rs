@@ -2,7 +2,7 @@
 
 use super::error::{err, positive, ScenarioError};
 use super::{settings, Algorithm, Noise, RobotSet, Scenario, Timing, Transport, NOISE_ALLOWED};
-use super::{MAX_PROCESS_ROBOTS, MAX_ROBOTS};
+use super::{RadioLoss, LOSS_ALLOWED, MAX_PROCESS_ROBOTS, MAX_ROBOTS};
 
 /// Distances stay well inside f64: squared ranges (spatial queries, placement) must not
 /// overflow to infinity, and every other length is below `radius`.
@@ -112,6 +112,18 @@ impl Scenario {
                     "a multiple of 90 degrees (N/S/E/W) for the grid algorithm",
                 ));
             }
+        }
+        let loss = self.asynchronous.radio_loss;
+        if !loss.is_valid() {
+            return Err(err("asynchronous.radio_loss", loss, LOSS_ALLOWED));
+        }
+        // An async broadcast is lost for all its receivers at once: no one distance.
+        if self.timing == Timing::Async && matches!(loss, RadioLoss::Distance { .. }) {
+            return Err(err(
+                "asynchronous.radio_loss",
+                loss,
+                "a probability or ge:... with timing async (distance:P0,P1 only in lockstep)",
+            ));
         }
         // Each part of a delay must be a time by itself, not only their sum.
         let d = self.asynchronous.radio_delay;

@@ -328,7 +328,10 @@ fn decide_one(
     let neighbours = &scratch.neighbours[..kept];
     let mut heard = [&NO_BROADCAST; MAX_NEIGHBOURS];
     let mut count = 0;
-    for b in neighbours.iter().filter_map(|n| medium.in_flight(n.id)) {
+    for b in neighbours
+        .iter()
+        .filter_map(|n| medium.heard(tick, slot.id, n.id))
+    {
         heard[count] = b;
         count += 1;
     }

@@ -1091,6 +1091,7 @@ mod tests {
             noise: Noise::None,
             seed: s.seed,
             grid: true,
+            loss: Default::default(),
         };
         let mut medium = Medium::new(params, init.to_vec());
         let mut ctrls: Vec<AlphaGrid> = (0..s.robots)

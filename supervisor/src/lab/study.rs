@@ -151,7 +151,7 @@ impl Parameter {
                     random_ms: a.radio_delay.random_ms,
                 }
             }
-            Self::Loss => a.radio_loss = v,
+            Self::Loss => a.radio_loss = shared::scenario::RadioLoss::Bernoulli { p: v },
             Self::ControlHz => a.control_hz = v,
         }
     }
