@@ -13,6 +13,7 @@ mod isolation;
 mod lockstep;
 mod netns;
 mod python;
+mod radio;
 mod readers;
 mod record;
 mod robots;

@@ -11,6 +11,7 @@
 //!   the `radio-medium` process and the supervisor's in-process engine — run this code.
 //! - [`link`]: whether a message on a link is lost (Bernoulli, Gilbert–Elliott,
 //!   distance), from hashes of the seed and who and when.
+//! - [`radio_log`]: `--radio-log`, a CSV row per broadcast offered on a link.
 //! - [`cleanup`]: removing a run's iceoryx2 files when it is over.
 //! - [`cpus`]: which CPU a process of a `split` run goes on.
 //! - [`fatal`]: a message on stderr before a fault in shared memory ends the process.
@@ -29,6 +30,7 @@ pub mod cpus;
 pub mod fatal;
 pub mod link;
 pub mod process;
+pub mod radio_log;
 pub mod reach;
 pub mod run_group;
 pub mod sensor;

@@ -72,14 +72,18 @@ impl MediumParams {
         if l.is_none() {
             return true;
         }
-        let link = derive(self.seed, Domain::Link, &[u64::from(from), u64::from(id)]);
+        let link = self.link_seed(id, from);
         !l.lost(link_draw(link, tick), link, tick, d / self.radius)
     }
 
     /// The probability [`MediumParams::link_keeps`] loses that broadcast, for the log.
     pub fn link_loss(&self, tick: u64, id: u32, from: u32, d: f64) -> f64 {
-        let link = derive(self.seed, Domain::Link, &[u64::from(from), u64::from(id)]);
-        LinkLoss::new(self.loss).probability(link, tick, d / self.radius)
+        LinkLoss::new(self.loss).probability(self.link_seed(id, from), tick, d / self.radius)
+    }
+
+    /// The derived seed of the directed link `from` → `id`.
+    pub fn link_seed(&self, id: u32, from: u32) -> u64 {
+        derive(self.seed, Domain::Link, &[u64::from(from), u64::from(id)])
     }
 }
 

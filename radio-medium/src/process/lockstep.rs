@@ -8,8 +8,9 @@
 
 use super::ports::count_unserved;
 use super::{percentiles_us, revive_on_hello, Io, MediumReport, WAKE_BOUND};
+use crate::radio_log::RadioLog;
 use crate::Medium;
-use anyhow::Result;
+use anyhow::{Context, Result};
 use shared::doorbell::GROUP;
 use shared::timeline::Kind;
 use shared::wire::{Action, ActionKind, SnapshotHeader};
@@ -51,6 +52,13 @@ pub(crate) fn run(io: &mut Io, medium: &mut Medium, report: &mut MediumReport) -
     let mut signalled = false;
     // Ticks in a row each live robot's frame reached nobody.
     let mut unserved: Vec<u32> = vec![0; n];
+    let mut radio_log = match &s.radio_log {
+        Some(p) => Some(
+            RadioLog::create(p)
+                .with_context(|| format!("creating the radio log {}", p.display()))?,
+        ),
+        None => None,
+    };
     for tick in 0..=s.steps {
         header.tick = tick;
         header.live = medium.live();
@@ -118,6 +126,9 @@ pub(crate) fn run(io: &mut Io, medium: &mut Medium, report: &mut MediumReport) -
             break;
         }
 
+        if let Some(log) = radio_log.as_mut() {
+            log.tick(medium, tick).context("writing the radio log")?;
+        }
         let t0 = Instant::now();
         let frames_at = io.trace_now();
         header = SnapshotHeader {
@@ -230,6 +241,9 @@ pub(crate) fn run(io: &mut Io, medium: &mut Medium, report: &mut MediumReport) -
         medium.step(&actions);
         io.mark(Kind::Step, tick, step_at, io.trace_now(), 0);
         step_wall = t0.elapsed();
+    }
+    if let Some(log) = radio_log {
+        log.finish().context("writing the radio log")?;
     }
     Ok(())
 }

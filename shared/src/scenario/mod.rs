@@ -185,6 +185,9 @@ settings::settings! {
         trace: Option<PathBuf> = None,
             "Write the run's timeline to FILE: Chrome trace-event JSON for Perfetto or chrome://tracing (docs/timing.md); transports iceoryx2 and inproc"
             => Flag::new("FILE").unset("no trace");
+        radio_log: Option<PathBuf> = None,
+            "Write a CSV row per broadcast offered on a link (sender, receiver, tick sent and delivered, lost and why) to FILE, at most 5,000,000 rows; lockstep, transports iceoryx2 and inproc (docs/timing.md)"
+            => Flag::new("FILE").unset("no log");
         trace_robots: Option<RobotSet> = None,
             "The robots whose timeline the trace holds: ids and ranges, e.g. 0-9,20"
             => Flag::new("IDS").allowed(Allowed::Text("ids of the fleet".into())).unset("every robot");

@@ -125,6 +125,15 @@ impl Scenario {
                 "a probability or ge:... with timing async (distance:P0,P1 only in lockstep)",
             ));
         }
+        if self.radio_log.is_some()
+            && (self.timing == Timing::Async || self.transport == Transport::Matrix)
+        {
+            return Err(err(
+                "radio_log",
+                "a radio log",
+                "only in lockstep, with transport iceoryx2 or inproc",
+            ));
+        }
         // Each part of a delay must be a time by itself, not only their sum.
         let d = self.asynchronous.radio_delay;
         let sum = d.fixed_ms + d.random_ms;

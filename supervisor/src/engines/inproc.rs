@@ -17,6 +17,7 @@
 use crate::observe::events::{Event, EventKind, EventLog};
 use crate::observe::sink::{Ending, TickSink};
 use anyhow::{Context, Result};
+use radio_medium::radio_log::RadioLog;
 use radio_medium::{Medium, MediumParams, SenseScratch};
 use rayon::prelude::*;
 use robot_agent::process::{write_traceback, ControllerFailed};
@@ -526,6 +527,13 @@ fn ticks(
         robots: s.robots,
         ..Default::default()
     };
+    let mut radio_log = match &s.radio_log {
+        Some(p) => Some(
+            RadioLog::create(p)
+                .with_context(|| format!("creating the radio log {}", p.display()))?,
+        ),
+        None => None,
+    };
     for tick in 0..=s.steps {
         if stop.load(Ordering::Relaxed) {
             return Ok(Ending::Interrupted);
@@ -536,6 +544,9 @@ fn ticks(
         if tick == s.steps {
             sink.tick(&header, &medium.world().robots)?;
             break;
+        }
+        if let Some(log) = radio_log.as_mut() {
+            log.tick(medium, tick).context("writing the radio log")?;
         }
         let t0 = Instant::now();
         fleet.order_by_place(medium);
@@ -575,6 +586,9 @@ fn ticks(
             step_wall_ns: (ordering + decided.wall + t0.elapsed()).as_nanos() as u64,
             ..Default::default()
         };
+    }
+    if let Some(log) = radio_log {
+        log.finish().context("writing the radio log")?;
     }
     Ok(Ending::Completed)
 }

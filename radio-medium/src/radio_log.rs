@@ -1,0 +1,116 @@
+//! `--radio-log FILE`: one CSV row per broadcast offered on a link in a lockstep run —
+//! each live robot's sensed neighbour that had a broadcast in flight at a tick — and
+//! whether the link delivered it.
+//!
+//! Columns: `tick_sent,tick_delivered,sender,receiver,outcome,why,distance,loss`.
+//! `tick_delivered` is empty for a lost message; `outcome` is `delivered` or `lost`;
+//! `why` names the model's state (`bernoulli`, `ge-good`, `ge-bad`, `distance`, or
+//! `none` with no loss model); `loss` is the probability the link lost it with. Pairs
+//! out of sensing range are no rows: they never hear each other. A log holds at most
+//! [`MAX_ROWS`] rows (about 0.3 GB); past it the rest is left out and the run warns once.
+//!
+//! The log is rebuilt from the world the robots sensed, by the same code that heard
+//! ([`crate::Sensing::heard`]), so the medium and the in-process engine write the same.
+
+use crate::link::bad_at;
+use crate::{Medium, SenseScratch};
+use shared::scenario::RadioLoss;
+use shared::wire::{Neighbour, MAX_NEIGHBOURS};
+use std::fs::File;
+use std::io::{BufWriter, Write};
+use std::path::Path;
+
+/// The most rows a log holds.
+pub const MAX_ROWS: u64 = 5_000_000;
+
+/// The CSV header.
+pub const HEADER: &str = "tick_sent,tick_delivered,sender,receiver,outcome,why,distance,loss";
+
+/// A radio log being written.
+pub struct RadioLog {
+    out: BufWriter<File>,
+    rows: u64,
+    scratch: SenseScratch,
+    neighbours: Box<[Neighbour; MAX_NEIGHBOURS]>,
+}
+
+impl RadioLog {
+    /// Creates (or truncates) the log at `path` and writes its header.
+    pub fn create(path: &Path) -> std::io::Result<Self> {
+        let mut out = BufWriter::new(File::create(path)?);
+        writeln!(out, "{HEADER}")?;
+        Ok(Self {
+            out,
+            rows: 0,
+            scratch: SenseScratch::default(),
+            neighbours: Box::new([Neighbour::EMPTY; MAX_NEIGHBOURS]),
+        })
+    }
+
+    /// Writes the rows of `tick`: what each live robot heard or lost at it, from the
+    /// world as it is before the tick's step.
+    pub fn tick(&mut self, medium: &Medium, tick: u64) -> std::io::Result<()> {
+        if self.rows >= MAX_ROWS {
+            return Ok(());
+        }
+        let p = medium.params();
+        let robots = &medium.world().robots;
+        for id in 0..p.robots {
+            if !medium.is_alive(id) {
+                continue;
+            }
+            let (kept, _) =
+                medium.sense_neighbours(tick, id, &mut self.neighbours, &mut self.scratch);
+            for n in &self.neighbours[..kept] {
+                if medium.in_flight(n.id).is_none() {
+                    continue;
+                }
+                let (a, b) = (&robots[id as usize], &robots[n.id as usize]);
+                let d = (a.x - b.x).hypot(a.y - b.y);
+                let heard = medium.heard(tick, id, n.id).is_some();
+                let why = why(&p.loss, p.link_seed(id, n.id), tick);
+                let loss = p.link_loss(tick, id, n.id, d);
+                let sent = tick.saturating_sub(1);
+                let (delivered, outcome) = if heard {
+                    (tick.to_string(), "delivered")
+                } else {
+                    (String::new(), "lost")
+                };
+                writeln!(
+                    self.out,
+                    "{sent},{delivered},{},{id},{outcome},{why},{d},{loss}",
+                    n.id
+                )?;
+                self.rows += 1;
+                if self.rows == MAX_ROWS {
+                    tracing::warn!("the radio log holds {MAX_ROWS} rows; the rest is left out");
+                    return Ok(());
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Flushes what is buffered.
+    pub fn finish(mut self) -> std::io::Result<()> {
+        self.out.flush()
+    }
+}
+
+/// The model's name, and a Gilbert–Elliott link's state at `tick`.
+fn why(loss: &RadioLoss, link: u64, tick: u64) -> &'static str {
+    if loss.is_none() {
+        return "none";
+    }
+    match *loss {
+        RadioLoss::Bernoulli { .. } => "bernoulli",
+        RadioLoss::Distance { .. } => "distance",
+        RadioLoss::GilbertElliott { p_gb, p_bg, .. } => {
+            if bad_at(link, tick, p_gb, p_bg) {
+                "ge-bad"
+            } else {
+                "ge-good"
+            }
+        }
+    }
+}

@@ -1,0 +1,134 @@
+//! Radio links as models in lockstep: a lossy run is the same over both transports, and
+//! its `--radio-log` loses at the model's rates.
+
+use crate::common::*;
+
+/// The log's rows: (outcome, why, distance), each row's ticks checked.
+fn log_rows(path: &std::path::Path) -> Vec<(String, String, f64)> {
+    csv_rows(path)
+        .iter()
+        .map(|r| {
+            let sent: u64 = r[0].parse().unwrap();
+            match &r[4] {
+                "delivered" => assert_eq!(r[1].parse::<u64>().unwrap(), sent + 1, "{r:?}"),
+                "lost" => assert_eq!(&r[1], "", "{r:?}"),
+                other => panic!("outcome {other:?}"),
+            }
+            (r[4].to_string(), r[5].to_string(), r[6].parse().unwrap())
+        })
+        .collect()
+}
+
+fn lost_share<'a>(rows: impl Iterator<Item = &'a (String, String, f64)>) -> (f64, usize) {
+    let (mut lost, mut n) = (0usize, 0usize);
+    for r in rows {
+        n += 1;
+        lost += usize::from(r.0 == "lost");
+    }
+    (lost as f64 / n.max(1) as f64, n)
+}
+
+#[test]
+fn a_bursty_lockstep_run_is_the_same_over_both_transports_and_its_log_loses_at_the_model_s_rates() {
+    let dir = scratch("radio-ge");
+    let base = [
+        "--robots",
+        "20",
+        "--steps",
+        "200",
+        "--algorithm",
+        "beta",
+        "--seed",
+        "3",
+    ];
+    let runs: Vec<(Vec<u8>, std::path::PathBuf)> = ["iceoryx2", "inproc"]
+        .iter()
+        .map(|t| {
+            let log = dir.join(format!("{t}.csv"));
+            let mut args = base.to_vec();
+            args.extend([
+                "--radio-loss",
+                "ge:0.05,0.2,0.02,0.9",
+                "--radio-log",
+                log.to_str().unwrap(),
+            ]);
+            (poses_of_run(&args, t, &dir.join(t)), log)
+        })
+        .collect();
+    assert!(
+        runs[0].0 == runs[1].0,
+        "poses.csv differ between iceoryx2 and inproc"
+    );
+    let logs: Vec<Vec<u8>> = runs.iter().map(|r| std::fs::read(&r.1).unwrap()).collect();
+    assert!(logs[0] == logs[1], "the radio logs differ");
+    // The swarm's own figures too (the timing columns are wall clock, not the run's).
+    let figures = |t: &str| -> Vec<Vec<String>> {
+        csv_rows(&dir.join(t).join("metrics.csv"))
+            .iter()
+            .map(|r| {
+                [0, 1, 2, 3, 4, 15, 16]
+                    .iter()
+                    .map(|&c| r[c].to_string())
+                    .collect()
+            })
+            .collect()
+    };
+    assert_eq!(figures("iceoryx2"), figures("inproc"));
+    // The loss changed what the robots heard, so the equality means something.
+    let clean = poses_of_run(&base, "inproc", &dir.join("clean"));
+    assert!(
+        clean != runs[1].0,
+        "the lossy run moved as the lossless one"
+    );
+
+    let rows = log_rows(&runs[1].1);
+    // 20 robots × ~9 sensed neighbours × 199 ticks.
+    assert!(rows.len() > 5_000, "{} rows", rows.len());
+    // Given its state a link loses by an independent draw: binomial bounds at 5 sd.
+    for (state, p) in [("ge-good", 0.02), ("ge-bad", 0.9)] {
+        let (rate, n) = lost_share(rows.iter().filter(|r| r.1 == state));
+        let bound = 5.0 * (p * (1.0 - p) / n as f64).sqrt();
+        assert!(
+            n > 500 && (rate - p).abs() < bound,
+            "{state}: lost {rate} of {n}, want {p} ± {bound}"
+        );
+    }
+    // Bad a fifth of the time (0.05 / (0.05 + 0.2)), overall 0.196 lost. The chain's
+    // draws are correlated in time (variance ×7) and a link's rows with it: 0.06 is
+    // over 5 of those sd at these counts.
+    let bad = rows.iter().filter(|r| r.1 == "ge-bad").count() as f64 / rows.len() as f64;
+    assert!((bad - 0.2).abs() < 0.06, "bad share {bad}");
+    let (rate, _) = lost_share(rows.iter());
+    assert!((rate - 0.196).abs() < 0.06, "lost {rate}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn distance_loss_cuts_the_long_links_of_a_run_more() {
+    let dir = scratch("radio-distance");
+    let log = dir.join("log.csv");
+    let args = [
+        "--robots",
+        "20",
+        "--steps",
+        "100",
+        "--seed",
+        "4",
+        "--radio-loss",
+        "distance:0,1",
+        "--radio-log",
+        log.to_str().unwrap(),
+    ];
+    poses_of_run(&args, "inproc", &dir.join("run"));
+    let rows = log_rows(&log);
+    let mut d: Vec<f64> = rows.iter().map(|r| r.2).collect();
+    d.sort_by(f64::total_cmp);
+    let median = d[d.len() / 2];
+    let (near, n_near) = lost_share(rows.iter().filter(|r| r.2 < median));
+    let (far, n_far) = lost_share(rows.iter().filter(|r| r.2 >= median));
+    assert!(rows.iter().all(|r| r.1 == "distance"));
+    // Loss d / r: the far half loses more by far more than the binomial noise of each.
+    let sd = (0.25 / n_near.min(n_far) as f64).sqrt();
+    assert!(far - near > 10.0 * sd, "near {near}, far {far} (sd {sd})");
+    let _ = std::fs::remove_dir_all(&dir);
+}
