@@ -15,7 +15,7 @@
 
 use crate::link::LinkLoss;
 use shared::rng::{derive, unit, Domain};
-use shared::scenario::AsyncTiming;
+use shared::scenario::{AsyncTiming, DelayShape};
 use shared::wire::{Broadcast, Frame, HeardNeighbour, Neighbour};
 use std::cmp::{Ordering, Reverse};
 use std::collections::BinaryHeap;
@@ -37,7 +37,12 @@ pub(crate) struct Channel {
     loss: LinkLoss,
     fixed_ns: f64,
     random_ns: f64,
+    shape: DelayShape,
 }
+
+/// The longest delay a draw gives, ns: the tail of a normal or log-normal is cut here, the
+/// longest a fixed-plus-uniform delay may be.
+const MAX_DELAY_NS: f64 = 60e9;
 
 impl Channel {
     /// The channel of a run.
@@ -47,6 +52,7 @@ impl Channel {
             loss: LinkLoss::new(a.radio_loss),
             fixed_ns: a.radio_delay.fixed_ms * 1e6,
             random_ns: a.radio_delay.random_ms * 1e6,
+            shape: a.radio_delay.shape,
         }
     }
 
@@ -71,18 +77,36 @@ impl Channel {
 
     /// Its delay, run-clock ns.
     pub(crate) fn delay_ns(&self, kind: Kind, tick: u64, robot: u32, k: u64) -> u64 {
-        let r = if self.random_ns > 0.0 {
-            self.random_ns
-                * unit(
-                    self.seed,
-                    Domain::Channel,
-                    &[0x100 | kind as u64, tick, u64::from(robot), k],
-                )
-        } else {
-            0.0
+        if self.random_ns <= 0.0 {
+            return self.fixed_ns.round() as u64;
+        }
+        // The uniform delay's one draw is the stream it always was; the normal's second
+        // (Box–Muller) comes from a stream of its own.
+        let draw = |stream: u64| {
+            unit(
+                self.seed,
+                Domain::Channel,
+                &[stream | kind as u64, tick, u64::from(robot), k],
+            )
         };
-        (self.fixed_ns + r).round() as u64
+        let u = draw(0x100);
+        let d = match self.shape {
+            DelayShape::Uniform => self.fixed_ns + self.random_ns * u,
+            DelayShape::Normal => {
+                (self.fixed_ns + self.random_ns * normal(u, draw(0x300))).max(0.0)
+            }
+            // `random_ns` is the log's sigma scaled as a time: undo the ms → ns.
+            DelayShape::LogNormal => {
+                self.fixed_ns * (self.random_ns / 1e6 * normal(u, draw(0x300))).exp()
+            }
+        };
+        d.min(MAX_DELAY_NS).round() as u64
     }
+}
+
+/// A standard normal from two uniforms in `[0, 1)` (Box–Muller).
+fn normal(u1: f64, u2: f64) -> f64 {
+    (-2.0 * (1.0 - u1).ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
 }
 
 struct Entry<T> {
@@ -251,6 +275,7 @@ mod tests {
             radio_delay: Delay {
                 fixed_ms: 20.0,
                 random_ms: 10.0,
+                ..Delay::default()
             },
             ..Default::default()
         };
@@ -265,6 +290,70 @@ mod tests {
             Channel::new(1, &AsyncTiming::default()).delay_ns(Kind::Frame, 3, 3, 0),
             0
         );
+    }
+
+    /// Mean and standard deviation of `n` delays of `text`, ms.
+    fn moments(text: &str, n: u64) -> (f64, f64, Vec<f64>) {
+        let a = AsyncTiming {
+            radio_delay: text.parse().unwrap(),
+            ..Default::default()
+        };
+        let c = Channel::new(3, &a);
+        let d: Vec<f64> = (0..n)
+            .map(|t| c.delay_ns(Kind::Broadcast, t, 1, 0) as f64 / 1e6)
+            .collect();
+        let mean = d.iter().sum::<f64>() / n as f64;
+        let var = d.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1) as f64;
+        (mean, var.sqrt(), d)
+    }
+
+    #[test]
+    fn uniform_and_normal_delays_have_their_mean_and_spread() {
+        let n = 100_000;
+        // uniform:10,30: mean 20, sd 20 / √12 = 5.77; the mean's sd is 0.018 ms.
+        let (mean, sd, d) = moments("uniform:10,30", n);
+        assert!(d.iter().all(|&x| (10.0..=30.0).contains(&x)));
+        assert!(
+            (mean - 20.0).abs() < 5.0 * 5.77 / (n as f64).sqrt(),
+            "{mean}"
+        );
+        assert!((sd - 5.77).abs() < 0.05, "{sd}");
+        // normal:50,10 is cut at 0 five sigma below the mean: practically untouched.
+        let (mean, sd, _) = moments("normal:50,10", n);
+        assert!(
+            (mean - 50.0).abs() < 5.0 * 10.0 / (n as f64).sqrt(),
+            "{mean}"
+        );
+        // The sample sd's own sd is σ / √(2n) = 0.022.
+        assert!((sd - 10.0).abs() < 5.0 * 0.022, "{sd}");
+        // normal:5,10 is cut at 0: no negative delay, and about Φ(−0.5) = 31 % at 0.
+        let (_, _, d) = moments("normal:5,10", n);
+        let zero = d.iter().filter(|&&x| x == 0.0).count() as f64 / n as f64;
+        assert!(d.iter().all(|&x| x >= 0.0));
+        assert!(
+            (zero - 0.3085).abs() < 5.0 * (0.3085 * 0.6915 / n as f64).sqrt(),
+            "{zero}"
+        );
+    }
+
+    #[test]
+    fn a_lognormal_delay_has_its_median_and_the_log_its_sigma() {
+        let n = 100_000;
+        let (mean, _, d) = moments("lognormal:20,0.5", n);
+        // ln d is normal(ln 20, 0.5): its mean's sd is 0.0016, its sd's 0.0011.
+        let logs: Vec<f64> = d.iter().map(|x| x.ln()).collect();
+        let m = logs.iter().sum::<f64>() / n as f64;
+        let s = (logs.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (n - 1) as f64).sqrt();
+        // Delays are whole ns: the log of a 20 ms delay is exact to 1e-7.
+        assert!(
+            (m - 20f64.ln()).abs() < 5.0 * 0.5 / (n as f64).sqrt(),
+            "{m}"
+        );
+        assert!((s - 0.5).abs() < 5.0 * 0.5 / (2.0 * n as f64).sqrt(), "{s}");
+        // The long right tail: the mean is the median times e^(σ²/2) = 22.66.
+        assert!((mean - 22.66).abs() < 0.2, "{mean}");
+        let (_, _, d) = moments("lognormal:20,5", 1000);
+        assert!(d.iter().all(|&x| x <= 60_000.0), "the tail is cut at 60 s");
     }
 
     #[test]

@@ -40,7 +40,8 @@ pub use options::{Affinity, CpuLayout, FollowHeading, FollowPriority, FollowTimi
 pub use options::{Timing, Transport};
 pub use settings::OutOfType;
 pub use timing::AsyncTiming;
-pub use values::{parse_ms, ControlInput, Delay, Noise, RobotSet, NOISE_ALLOWED};
+pub use values::{parse_ms, ControlInput, Delay, DelayShape, Noise, RobotSet};
+pub use values::{DELAY_ALLOWED, NOISE_ALLOWED};
 
 use crate::faults::FaultSchedule;
 use rules::{

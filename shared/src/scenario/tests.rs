@@ -390,6 +390,7 @@ fn async_settings_that_would_stop_a_clock_or_go_back_in_time_are_rejected() {
     s.asynchronous.radio_delay = Delay {
         fixed_ms: -10.0,
         random_ms: 20.0,
+        ..Delay::default()
     };
     assert_eq!(s.validate().unwrap_err().field, "asynchronous.radio_delay");
 }
@@ -434,6 +435,43 @@ fn radio_loss_models_are_read_in_either_timing_and_bad_ones_name_the_key() {
     // A probability stays a number in TOML, so older files and outputs read the same.
     let s = Scenario::from_toml("[asynchronous]\nradio_loss = 0.25").unwrap();
     assert!(toml::to_string(&s).unwrap().contains("radio_loss = 0.25"));
+}
+
+#[test]
+fn radio_delay_models_read_their_parameters_and_bad_ones_name_the_key() {
+    use super::DelayShape;
+    let d: Delay = "normal:20,5".parse().unwrap();
+    assert_eq!(
+        (d.fixed_ms, d.random_ms, d.shape),
+        (20.0, 5.0, DelayShape::Normal)
+    );
+    let d: Delay = "uniform:10,30".parse().unwrap();
+    assert_eq!(
+        (d.fixed_ms, d.random_ms, d.shape),
+        (10.0, 20.0, DelayShape::Uniform)
+    );
+    assert_eq!(
+        String::from("lognormal:20,0.5".parse::<Delay>().unwrap()),
+        "lognormal:20,0.5"
+    );
+    for text in ["uniform:30,10", "normal:20", "pareto:1,2", "normal:-1,2"] {
+        let e = text.parse::<Delay>().unwrap_err();
+        assert!(e.contains("lognormal:MEDIAN,SIGMA"), "{text}: {e}");
+    }
+    for (text, field) in [
+        (
+            "[asynchronous]\nradio_delay = \"lognormal:20,6\"",
+            "asynchronous.radio_delay",
+        ),
+        (
+            "[asynchronous]\nradio_delay = \"normal:70000,1\"",
+            "asynchronous.radio_delay",
+        ),
+        ("[asynchronous]\nradio_delay = \"normal:50,10\"", "accepted"),
+        ("[asynchronous]\nradio_delay = \"uniform:1,2\"", "accepted"),
+    ] {
+        assert_eq!(rejected_field(text), field, "{text}");
+    }
 }
 
 mod properties {

@@ -34,10 +34,10 @@ super::settings::settings! {
             "Largest per-robot clock drift, ppm (each robot draws its own, seeded)"
             => Flag::new("PPM").named("drift").allowed(Allowed::Below(0.0, 1e6)).async_only();
         radio_delay: Delay = Delay::default(),
-            "Delay of broadcasts and frames, FIXED[+RANDOM] ms (or with units: 20ms+5ms, 0.02s)"
-            => Flag::new("MS[+MS]")
+            "Delay of broadcasts and frames, ms: FIXED[+RANDOM] (or with units: 20ms+5ms, 0.02s), uniform:A,B, normal:MU,SIGMA or lognormal:MEDIAN,SIGMA (docs/timing.md)"
+            => Flag::new("DELAY")
                 .syntax(Syntax::Millis)
-                .allowed(Allowed::Text("FIXED, RANDOM >= 0 and FIXED + RANDOM <= 60000".into()))
+                .allowed(Allowed::Text(super::DELAY_ALLOWED.into()))
                 .async_only()
                 .study("--parameter delay");
         // Not async-only: lockstep draws a loss per (tick, sender, receiver) link.

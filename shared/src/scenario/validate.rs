@@ -2,7 +2,7 @@
 
 use super::error::{err, positive, ScenarioError};
 use super::{settings, Algorithm, Noise, RobotSet, Scenario, Timing, Transport, NOISE_ALLOWED};
-use super::{RadioLoss, LOSS_ALLOWED, MAX_PROCESS_ROBOTS, MAX_ROBOTS};
+use super::{DelayShape, RadioLoss, DELAY_ALLOWED, LOSS_ALLOWED, MAX_PROCESS_ROBOTS, MAX_ROBOTS};
 
 /// Distances stay well inside f64: squared ranges (spatial queries, placement) must not
 /// overflow to infinity, and every other length is below `radius`.
@@ -136,19 +136,20 @@ impl Scenario {
         }
         // Each part of a delay must be a time by itself, not only their sum.
         let d = self.asynchronous.radio_delay;
-        let sum = d.fixed_ms + d.random_ms;
-        if !(sum.is_finite() && (0.0..=60_000.0).contains(&sum)) {
-            return Err(err("asynchronous.radio_delay", sum, "0..=60000"));
-        }
-        if !(d.fixed_ms.is_finite()
+        let parts = d.fixed_ms.is_finite()
             && d.random_ms.is_finite()
             && d.fixed_ms >= 0.0
-            && d.random_ms >= 0.0)
-        {
+            && d.random_ms >= 0.0;
+        let fits = match d.shape {
+            DelayShape::Uniform => d.fixed_ms + d.random_ms <= 60_000.0,
+            DelayShape::Normal => d.fixed_ms <= 60_000.0 && d.random_ms <= 60_000.0,
+            DelayShape::LogNormal => d.fixed_ms <= 60_000.0 && d.random_ms <= 5.0,
+        };
+        if !(parts && fits) {
             return Err(err(
                 "asynchronous.radio_delay",
                 String::from(d),
-                "FIXED[+RANDOM] ms with FIXED, RANDOM >= 0 and FIXED + RANDOM <= 60000",
+                DELAY_ALLOWED,
             ));
         }
         if self.timing == Timing::Async && self.transport != Transport::Iceoryx2 {

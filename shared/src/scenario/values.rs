@@ -154,21 +154,85 @@ impl From<ControlInput> for String {
     }
 }
 
-/// A per-message delay: `FIXED[+RANDOM]` milliseconds, the random part uniform in
-/// `[0, RANDOM]`, e.g. `20+10`.
+/// A per-message delay, milliseconds: `FIXED[+RANDOM]` (the random part uniform in
+/// `[0, RANDOM]`, e.g. `20+10`; `uniform:A,B` is `A+(B−A)`), `normal:MU,SIGMA` (cut at
+/// 0) or `lognormal:MEDIAN,SIGMA` (`MEDIAN · e^(SIGMA·z)`, a long right tail).
 #[derive(Clone, Copy, Debug, PartialEq, Default, Serialize, Deserialize)]
 #[serde(try_from = "String", into = "String")]
 pub struct Delay {
-    /// Fixed part, ms.
+    /// Fixed part, mean or median, ms.
     pub fixed_ms: f64,
-    /// Upper bound of the uniform random part, ms.
+    /// Upper bound of the uniform part, or the normal's standard deviation, ms; or the
+    /// log-normal's `SIGMA` (of the logarithm, no unit).
     pub random_ms: f64,
+    /// How the random part is drawn.
+    pub shape: DelayShape,
+}
+
+/// How a [`Delay`]'s random part is drawn.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum DelayShape {
+    /// `fixed + random · u`, `u` uniform in `[0, 1)`.
+    #[default]
+    Uniform,
+    /// `max(0, fixed + random · z)`, `z` standard normal.
+    Normal,
+    /// `fixed · e^(random · z)`: log-normal with median `fixed`.
+    LogNormal,
+}
+
+/// The delays a scenario allows.
+pub const DELAY_ALLOWED: &str = "FIXED[+RANDOM], uniform:A,B (A <= B), normal:MU,SIGMA or lognormal:MEDIAN,SIGMA (SIGMA of the log, 0..=5), milliseconds >= 0 up to 60000";
+
+impl Delay {
+    /// The model's text of a shape with two parameters `a`, `b`.
+    fn model(text: &str, ms: impl Fn(&str) -> Result<f64, String>) -> Result<Self, String> {
+        let bad = || format!("{text:?} is not a delay; allowed: {DELAY_ALLOWED}");
+        let (kind, args) = text.split_once(':').ok_or_else(bad)?;
+        let (a, b) = args.split_once(',').ok_or_else(bad)?;
+        let a = ms(a.trim()).map_err(|_| bad())?;
+        let d = match kind.trim() {
+            "uniform" => {
+                let b = ms(b.trim()).map_err(|_| bad())?;
+                Self {
+                    fixed_ms: a,
+                    random_ms: b - a,
+                    shape: DelayShape::Uniform,
+                }
+            }
+            "normal" => Self {
+                fixed_ms: a,
+                random_ms: ms(b.trim()).map_err(|_| bad())?,
+                shape: DelayShape::Normal,
+            },
+            "lognormal" => Self {
+                fixed_ms: a,
+                random_ms: b.trim().parse().map_err(|_| bad())?,
+                shape: DelayShape::LogNormal,
+            },
+            _ => return Err(bad()),
+        };
+        if d.fixed_ms.is_finite()
+            && d.random_ms.is_finite()
+            && d.fixed_ms >= 0.0
+            && d.random_ms >= 0.0
+        {
+            Ok(d)
+        } else {
+            Err(bad())
+        }
+    }
 }
 
 impl FromStr for Delay {
     type Err = String;
     fn from_str(s: &str) -> Result<Self, String> {
-        let bad = || format!("{s:?} is not FIXED[+RANDOM] milliseconds (e.g. 20 or 20+10)");
+        if s.contains(':') {
+            return Self::model(s, |t| t.parse().map_err(|_| String::new()));
+        }
+        let bad = || {
+            format!("{s:?} is not FIXED[+RANDOM] milliseconds (e.g. 20 or 20+10); allowed: {DELAY_ALLOWED}")
+        };
         let (f, r) = s.split_once('+').unwrap_or((s, "0"));
         let fixed_ms: f64 = f.parse().map_err(|_| bad())?;
         let random_ms: f64 = r.parse().map_err(|_| bad())?;
@@ -178,13 +242,18 @@ impl FromStr for Delay {
         Ok(Self {
             fixed_ms,
             random_ms,
+            shape: DelayShape::Uniform,
         })
     }
 }
 
 impl From<Delay> for String {
     fn from(d: Delay) -> String {
-        format!("{}+{}", d.fixed_ms, d.random_ms)
+        match d.shape {
+            DelayShape::Uniform => format!("{}+{}", d.fixed_ms, d.random_ms),
+            DelayShape::Normal => format!("normal:{},{}", d.fixed_ms, d.random_ms),
+            DelayShape::LogNormal => format!("lognormal:{},{}", d.fixed_ms, d.random_ms),
+        }
     }
 }
 
@@ -435,7 +504,7 @@ text_value!(
 
 impl Shown for Delay {
     fn show(&self) -> String {
-        if self.random_ms == 0.0 {
+        if self.random_ms == 0.0 && self.shape == DelayShape::Uniform {
             self.fixed_ms.to_string()
         } else {
             String::from(*self)
@@ -449,11 +518,15 @@ impl Value for Delay {
     }
     /// `FIXED[+RANDOM]`, each part a time as [`parse_ms`] reads it.
     fn parse_millis(text: &str) -> Parsed<Self> {
+        if text.contains(':') {
+            return Ok((Delay::model(text, parse_ms)?, None));
+        }
         let (f, r) = text.split_once('+').unwrap_or((text, "0"));
         Ok((
             Delay {
                 fixed_ms: parse_ms(f)?,
                 random_ms: parse_ms(r)?,
+                shape: DelayShape::Uniform,
             },
             None,
         ))

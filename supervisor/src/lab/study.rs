@@ -148,7 +148,7 @@ impl Parameter {
             Self::Delay => {
                 a.radio_delay = Delay {
                     fixed_ms: v,
-                    random_ms: a.radio_delay.random_ms,
+                    ..a.radio_delay
                 }
             }
             Self::Loss => a.radio_loss = shared::scenario::RadioLoss::Bernoulli { p: v },

@@ -167,6 +167,11 @@ mod tests {
             ),
             (20.0, 10.0)
         );
+        let mut n = Scenario::default();
+        let a = parse(&["--radio-delay", "normal:20ms,0.005s"]).unwrap();
+        assert_eq!(a.settings.apply(&mut n), Ok(None));
+        let d = n.asynchronous.radio_delay;
+        assert_eq!((d.fixed_ms, d.random_ms), (20.0, 5.0));
         assert!(parse(&["--deadline-ms", "1.5ms"]).is_err());
         assert!(parse(&["--liveness-ms", "5min"])
             .unwrap_err()
