@@ -132,3 +132,54 @@ fn distance_loss_cuts_the_long_links_of_a_run_more() {
     assert!(far - near > 10.0 * sd, "near {near}, far {far} (sd {sd})");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn verify_proves_a_lossy_lockstep_rerun_identical_and_finds_a_difference_planted_in_a_copy() {
+    use supervisor::observe::record::{Item, Reader, Recording};
+    use supervisor::observe::sink::TickSink;
+    let dir = scratch("radio-verify");
+    let rec = dir.join("run.swarm");
+    let o = run(&[
+        "run",
+        "--robots",
+        "8",
+        "--steps",
+        "30",
+        "--seed",
+        "6",
+        "--algorithm",
+        "beta",
+        "--transport",
+        "inproc",
+        "--radio-loss",
+        "ge:0.1,0.3,0,1",
+        "--record",
+        rec.to_str().unwrap(),
+        "--out",
+        dir.join("run").to_str().unwrap(),
+    ]);
+    assert!(o.status.success());
+    let o = run(&["verify", rec.to_str().unwrap()]);
+    let said = String::from_utf8_lossy(&o.stdout);
+    assert_eq!(o.status.code(), Some(0), "{said}");
+    assert!(said.contains("identical, 31 ticks"), "{said}");
+
+    // A copy whose tick 7 has robot 2 moved by a nanometre's worth.
+    let planted = dir.join("planted.swarm");
+    let mut r = Reader::open(&rec).unwrap().unwrap();
+    let mut w = Recording::create(&planted, r.scenario()).unwrap();
+    while let Some(item) = r.next_item().unwrap() {
+        if let Item::Tick(mut t) = item {
+            if t.header.tick == 7 {
+                t.truth[2].x += 1e-9;
+            }
+            w.tick(&t.header, &t.truth).unwrap();
+        }
+    }
+    drop(w);
+    let o = run(&["verify", planted.to_str().unwrap()]);
+    let said = String::from_utf8_lossy(&o.stdout);
+    assert_eq!(o.status.code(), Some(1), "{said}");
+    assert!(said.contains("differs at tick 7 (robot 2 first)"), "{said}");
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -126,6 +126,8 @@ pub fn main(args: &VerifyArgs, stop: &AtomicBool) -> Result<u8> {
     let (dir, rec) = (scratch.join("run"), scratch.join("rerun.swarm"));
     s.out = Some(dir.clone());
     s.trace = None;
+    // The rerun must not overwrite the recorded run's radio log.
+    s.radio_log = None;
     let result = (|| -> Result<(Verdict, Option<String>)> {
         std::fs::create_dir_all(&dir)?;
         let outcome = crate::run::execute_with(
