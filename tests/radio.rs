@@ -134,6 +134,42 @@ fn distance_loss_cuts_the_long_links_of_a_run_more() {
 }
 
 #[test]
+fn bad_radio_models_and_log_paths_exit_2_naming_the_flag_before_anything_is_written() {
+    let dir = scratch("radio-bad");
+    let out = dir.join("run");
+    let o = out.to_str().unwrap();
+    for (args, flag) in [
+        (vec!["--radio-loss", "ge:0.1,0.2"], "--radio-loss"),
+        (vec!["--radio-loss", "1.5"], "--radio-loss"),
+        (
+            vec!["--radio-loss", "distance:0,1", "--timing", "async"],
+            "--radio-loss",
+        ),
+        (
+            vec!["--radio-log", "/nonexistent-folder/log.csv"],
+            "--radio-log",
+        ),
+        (
+            vec!["--radio-log", "log.csv", "--timing", "async"],
+            "--radio-log",
+        ),
+        (
+            vec!["--radio-delay", "normal:20", "--timing", "async"],
+            "--radio-delay",
+        ),
+    ] {
+        let mut a = vec!["run", "--robots", "4", "--steps", "5", "--out", o];
+        a.extend(args.iter().copied());
+        let r = run(&a);
+        let err = String::from_utf8_lossy(&r.stderr);
+        assert_eq!(r.status.code(), Some(2), "{args:?}: {err}");
+        assert!(err.contains(flag), "{args:?}: {err}");
+        assert!(!out.exists(), "{args:?} wrote its folder");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
 fn verify_proves_a_lossy_lockstep_rerun_identical_and_finds_a_difference_planted_in_a_copy() {
     use supervisor::observe::record::{Item, Reader, Recording};
     use supervisor::observe::sink::TickSink;

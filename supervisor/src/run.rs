@@ -15,6 +15,7 @@ use crate::observe::sink::{Ending, Recorder};
 use crate::scenario::placement::place;
 use crate::scenario::Binaries;
 use crate::scenario::{resolve, RunArgs};
+use crate::usage::UsageError;
 use crate::view::runs::Runs;
 use crate::view::server::Bound;
 use anyhow::{Context, Result};
@@ -22,6 +23,29 @@ use shared::scenario::{Scenario, Transport};
 use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::AtomicBool;
+
+/// Checks a `--radio-log FILE` before anything starts: a file name in a folder that
+/// exists (the medium or the engine creates it, or truncates what is there).
+fn check_radio_log_path(log: &std::path::Path) -> std::result::Result<(), UsageError> {
+    let parent = match log.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p,
+        _ => std::path::Path::new("."),
+    };
+    let why = if log.file_name().is_none() || log.is_dir() {
+        "not a file name".to_string()
+    } else if !parent.is_dir() {
+        format!(
+            "folder {} does not exist (create it first)",
+            parent.display()
+        )
+    } else {
+        return Ok(());
+    };
+    Err(UsageError(format!(
+        "--radio-log {}: {why}; nothing was written",
+        log.display()
+    )))
+}
 
 /// `supervisor run`: the exit code (0 completed, 1 error or medium died, 130
 /// interrupted); bad input is a [`UsageError`].
@@ -38,6 +62,9 @@ pub fn main(args: &RunArgs, stop: &AtomicBool) -> Result<u8> {
     }
     if let Some(r) = &args.record {
         crate::observe::record::check_record_path(r, s.out.as_deref())?;
+    }
+    if let Some(log) = &s.radio_log {
+        check_radio_log_path(log)?;
     }
     // Before anything is written: a fleet the machine cannot hold is bad input, and so
     // is a busy `--serve` port.
