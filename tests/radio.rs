@@ -219,3 +219,27 @@ fn verify_proves_a_lossy_lockstep_rerun_identical_and_finds_a_difference_planted
     assert!(said.contains("differs at tick 7 (robot 2 first)"), "{said}");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn port_workers_hear_the_same_lossy_links_as_the_in_process_engine() {
+    let dir = scratch("radio-ports");
+    // 130 robots in workers of 64: the workers sense, a third path to the same hearing.
+    let args = [
+        "--robots",
+        "130",
+        "--robots-per-port-worker",
+        "64",
+        "--steps",
+        "20",
+        "--seed",
+        "5",
+        "--algorithm",
+        "beta",
+        "--radio-loss",
+        "ge:0.05,0.2,0.02,0.9",
+    ];
+    let pa = poses_of_run(&args, "iceoryx2", &dir.join("ipc"));
+    let pb = poses_of_run(&args, "inproc", &dir.join("inproc"));
+    assert!(pa == pb, "poses.csv differ between port workers and inproc");
+    let _ = std::fs::remove_dir_all(&dir);
+}
