@@ -14,10 +14,10 @@
 //!   `2 / (1 − |1 − p_gb − p_bg|)` hashes a message; the scenario bounds it).
 
 use shared::rng::{mix, unit_of};
-use shared::scenario::{RadioLoss, GE_MIN_STEP};
+use shared::scenario::RadioLoss;
 
 /// How far back a chain's state is looked for: with each tick fixing it with
-/// probability at least [`GE_MIN_STEP`], missing it this far back has odds below 1e-28.
+/// probability at least `shared::scenario::GE_MIN_STEP`, missing it this far back has odds below 1e-28.
 const LOOKBACK: u64 = 1 << 16;
 
 /// A link's loss model over a run.
@@ -29,7 +29,6 @@ pub struct LinkLoss {
 impl LinkLoss {
     /// The model `loss`.
     pub fn new(loss: RadioLoss) -> Self {
-        debug_assert!(loss.is_valid() && GE_MIN_STEP > 0.0);
         Self { loss }
     }
 
@@ -182,6 +181,14 @@ mod tests {
         assert!((far - 0.72).abs() < five_sd(0.72, N as f64), "{far}");
         // Past r it is the loss at r.
         assert!((l.probability(0, 0, 3.0) - 0.8).abs() < 1e-12);
+    }
+
+    #[test]
+    fn a_chain_no_draw_can_fix_still_ends_its_look_back() {
+        // Refused by validation (P_GB = P_BG = 0 never leaves its state): bounded anyway.
+        // With P_GB = 0 a Good chain stays Good: from the start drawn LOOKBACK back on.
+        let first = bad_at(9, 1 << 20, 0.0, 0.0);
+        assert_eq!(first, bad_at(9, 1 << 20, 0.0, 0.0));
     }
 
     #[test]

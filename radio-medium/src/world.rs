@@ -237,6 +237,9 @@ impl<'a, W: WorldView + ?Sized> Sensing<'a, W> {
     /// the one in flight, unless the link loses it ([`MediumParams::link_keeps`]).
     pub fn heard(&self, tick: u64, id: u32, from: u32) -> Option<&'a Broadcast> {
         let b = self.world.in_flight(from)?;
+        if self.params.loss.is_none() {
+            return Some(b);
+        }
         let d = apart(self.world.truth(id), self.world.truth(from));
         self.params.link_keeps(tick, id, from, d).then_some(b)
     }
@@ -634,6 +637,54 @@ mod tests {
                 .collect::<Vec<_>>(),
             vec![2]
         );
+    }
+
+    #[test]
+    fn a_lossy_link_drops_broadcasts_not_neighbours_and_a_recalled_frame_lost_the_same() {
+        // Robot 0 with 20 neighbours in range, a broadcast in flight from each.
+        let world: Vec<RobotTruth> = (0..21)
+            .map(|i| truth(0.04 * f64::from(i), 0.01 * f64::from(i % 3), 0.0))
+            .collect();
+        let lossy = |loss: &str| MediumParams {
+            robots: 21,
+            loss: loss.parse().unwrap(),
+            ..params(Noise::None)
+        };
+        let actions: Vec<Option<Action>> = (0..21)
+            .map(|i| Some(Action::new(i, 0, 0.0, RobotState::Forward)))
+            .collect();
+        let heard = |loss: &str, ticks: u64| {
+            let mut m = Medium::new(lossy(loss), world.clone());
+            let (mut kept, mut offered) = (0, 0);
+            for t in 1..=ticks {
+                m.step(&actions);
+                let mut f = Frame::empty(0, 0);
+                m.sense_into(t, 0, &mut f);
+                assert_eq!(f.neighbour_count, 20, "loss never hides a neighbour");
+                // What the engine reads in place is what the frame holds.
+                let direct: Vec<u32> = f
+                    .neighbours()
+                    .iter()
+                    .filter_map(|n| m.heard(t, 0, n.id).map(|b| b.sender))
+                    .collect();
+                let framed: Vec<u32> = f.broadcasts().iter().map(|b| b.sender).collect();
+                assert_eq!(direct, framed);
+                let before = f;
+                m.step(&actions);
+                let mut recalled = Frame::empty(0, 0);
+                m.recall_into(t, 0, before.compass, before.neighbours(), &mut recalled);
+                assert_eq!(recalled, before, "a recalled frame lost what its tick lost");
+                kept += f.broadcast_count;
+                offered += 20;
+            }
+            (kept, offered)
+        };
+        assert_eq!(heard("0", 3), (60, 60));
+        assert_eq!(heard("1", 3).0, 0);
+        let (kept, offered) = heard("distance:0,1", 20);
+        assert!(kept > 0 && kept < offered, "{kept} of {offered}");
+        let (kept, offered) = heard("ge:0.2,0.2,0,1", 20);
+        assert!(kept > 0 && kept < offered, "{kept} of {offered}");
     }
 
     #[test]
