@@ -66,7 +66,7 @@ fn a_bursty_lockstep_run_is_the_same_over_both_transports_and_its_log_loses_at_t
         csv_rows(&dir.join(t).join("metrics.csv"))
             .iter()
             .map(|r| {
-                [0, 1, 2, 3, 4, 15, 16]
+                [0, 1, 2, 3, 4, 14, 15, 16]
                     .iter()
                     .map(|&c| r[c].to_string())
                     .collect()
@@ -100,6 +100,15 @@ fn a_bursty_lockstep_run_is_the_same_over_both_transports_and_its_log_loses_at_t
     assert!((bad - 0.2).abs() < 0.06, "bad share {bad}");
     let (rate, _) = lost_share(rows.iter());
     assert!((rate - 0.196).abs() < 0.06, "lost {rate}");
+    // metrics.csv's dropped_broadcasts counts the same losses, tick by tick.
+    let dropped: u64 = csv_rows(&dir.join("inproc").join("metrics.csv"))
+        .iter()
+        .map(|r| r[14].parse::<u64>().unwrap())
+        .sum();
+    assert_eq!(
+        dropped as usize,
+        rows.iter().filter(|r| r.0 == "lost").count()
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }
 
@@ -241,5 +250,14 @@ fn port_workers_hear_the_same_lossy_links_as_the_in_process_engine() {
     let pa = poses_of_run(&args, "iceoryx2", &dir.join("ipc"));
     let pb = poses_of_run(&args, "inproc", &dir.join("inproc"));
     assert!(pa == pb, "poses.csv differ between port workers and inproc");
+    let dropped = |run: &str| -> Vec<u64> {
+        csv_rows(&dir.join(run).join("metrics.csv"))
+            .iter()
+            .map(|r| r[14].parse().unwrap())
+            .collect()
+    };
+    let (da, db) = (dropped("ipc"), dropped("inproc"));
+    assert_eq!(da, db, "broadcasts lost per tick");
+    assert!(da.iter().sum::<u64>() > 0, "nothing was lost: {da:?}");
     let _ = std::fs::remove_dir_all(&dir);
 }

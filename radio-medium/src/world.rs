@@ -124,6 +124,8 @@ pub struct World {
 pub struct SenseStats {
     /// Neighbours left out for lack of frame capacity.
     pub truncated: u32,
+    /// Broadcasts in flight from a sensed neighbour that the link lost (lockstep).
+    pub lost: u32,
 }
 
 /// The medium's state across ticks: the world, the broadcasts in flight, and scratch.
@@ -223,25 +225,34 @@ impl<'a, W: WorldView + ?Sized> Sensing<'a, W> {
         frame.compass = self.world.truth(id).heading;
         frame.neighbour_count = kept as u32;
         let mut heard = 0usize;
+        let mut lost = 0u32;
         for n in &frame.neighbours[..kept] {
-            if let Some(b) = self.heard(tick, id, n.id) {
-                frame.broadcasts[heard].copy_valid_from(b);
-                heard += 1;
+            if let Some(b) = self.world.in_flight(n.id) {
+                if self.keeps(tick, id, n.id) {
+                    frame.broadcasts[heard].copy_valid_from(b);
+                    heard += 1;
+                } else {
+                    lost += 1;
+                }
             }
         }
         frame.broadcast_count = heard as u32;
-        stats
+        SenseStats { lost, ..stats }
     }
 
     /// The broadcast live robot `id` hears at `tick` from its sensed neighbour `from`:
     /// the one in flight, unless the link loses it ([`MediumParams::link_keeps`]).
     pub fn heard(&self, tick: u64, id: u32, from: u32) -> Option<&'a Broadcast> {
         let b = self.world.in_flight(from)?;
-        if self.params.loss.is_none() {
-            return Some(b);
+        self.keeps(tick, id, from).then_some(b)
+    }
+
+    /// Whether the link `from` → `id` keeps what `from` sent ([`MediumParams::link_keeps`]).
+    fn keeps(&self, tick: u64, id: u32, from: u32) -> bool {
+        self.params.loss.is_none() || {
+            let d = apart(self.world.truth(id), self.world.truth(from));
+            self.params.link_keeps(tick, id, from, d)
         }
-        let d = apart(self.world.truth(id), self.world.truth(from));
-        self.params.link_keeps(tick, id, from, d).then_some(b)
     }
 
     /// The neighbours live robot `id` senses at `tick`, nearest first, into
@@ -296,6 +307,7 @@ impl<'a, W: WorldView + ?Sized> Sensing<'a, W> {
         }
         let stats = SenseStats {
             truncated: (keys.len() - kept) as u32,
+            lost: 0,
         };
         (kept, stats)
     }

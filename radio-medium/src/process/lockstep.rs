@@ -229,6 +229,7 @@ pub(crate) fn run(io: &mut Io, medium: &mut Medium, report: &mut MediumReport) -
             }
         }
         header.truncated_neighbours += io.ports.take_truncated();
+        header.dropped_broadcasts += io.ports.take_lost();
         header.deadline_misses = waiting as u32;
         report.deadline_misses += waiting as u64;
         header.actions_received = actions.iter().filter(|a| a.is_some()).count() as u32;
@@ -261,13 +262,14 @@ fn send_frames(
     let n = pending.len();
     for (i, &p) in pending.iter().enumerate() {
         if p {
-            let mut truncated = 0;
+            let mut stats = crate::SenseStats::default();
             let clock = io.clock;
             let served = io.ports.send_frame(i, |f| {
-                truncated = medium.sense_into(tick, i as u32, f).truncated;
+                stats = medium.sense_into(tick, i as u32, f);
                 f.sent_at_ns = clock.run_ns(super::monotonic_ns());
             })?;
-            header.truncated_neighbours += truncated;
+            header.truncated_neighbours += stats.truncated;
+            header.dropped_broadcasts += stats.lost;
             count_unserved(&mut unserved[i], served, i as u32)?;
             header.frames_sent += 1;
         }

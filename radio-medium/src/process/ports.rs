@@ -89,7 +89,8 @@ pub struct Forwarded {
     pub kind: u32,
     /// With `HELLO` the robot's pid, with `FOREIGN`, `INTRUDED` and `FOREIGN_PORTS` how
     /// many, with
-    /// `ROUND` the neighbours left out of its frames for lack of capacity.
+    /// `ROUND` the neighbours left out of its frames for lack of capacity, with `LOST`
+    /// the broadcasts its robots' links lost.
     pub value: u32,
 }
 
@@ -108,6 +109,8 @@ impl Forwarded {
     /// `value` ports of processes that are not the run's were on the life the worker
     /// just dropped (counted once per life, as it goes).
     pub const FOREIGN_PORTS: u32 = 5;
+    /// No action: `value` broadcasts the round's links lost (sent before its `ROUND`).
+    pub const LOST: u32 = 6;
 }
 
 /// What the medium learns about robot `i` from its ports, in either layout.
@@ -209,6 +212,8 @@ pub(crate) struct Worker {
     child: RefCell<Option<Child>>,
     /// Truncated neighbours the worker reported since [`Ports::take_truncated`].
     truncated: std::cell::Cell<u32>,
+    /// Broadcasts lost on links the worker reported since [`Ports::take_lost`].
+    lost: std::cell::Cell<u32>,
     frames: Publisher<Service, Frame, PortFrame>,
     actions: Subscriber<Service, Action, Forwarded>,
     index: u32,
@@ -384,6 +389,7 @@ impl Ports {
                 Ok(Worker {
                     child: RefCell::new(None),
                     truncated: std::cell::Cell::new(0),
+                    lost: std::cell::Cell::new(0),
                     frames,
                     actions,
                     index: k,
@@ -582,6 +588,14 @@ impl Ports {
         }
     }
 
+    /// The broadcasts the sensing workers' links lost since the last call.
+    pub(crate) fn take_lost(&self) -> u32 {
+        match self {
+            Self::Direct(_) => 0,
+            Self::Workers { workers, .. } => workers.iter().map(|w| w.lost.take()).sum(),
+        }
+    }
+
     /// Workers: forward what is pending, then end and reap every worker (bounded).
     pub(crate) fn shutdown(&self, bell: &Doorbell) {
         let Self::Workers { workers, .. } = self else {
@@ -634,6 +648,10 @@ fn drain_worker(w: &Worker, per: u32, on: &mut dyn FnMut(usize, Mail)) -> usize 
                 let Forwarded { robot, kind, value } = *s.user_header();
                 if kind == Forwarded::ROUND {
                     w.truncated.set(w.truncated.get().saturating_add(value));
+                    continue;
+                }
+                if kind == Forwarded::LOST {
+                    w.lost.set(w.lost.get().saturating_add(value));
                     continue;
                 }
                 // Only the worker writes the header; a robot outside its range is a bug.

@@ -38,6 +38,8 @@ struct Decided {
     truncated: u32,
     /// Answers that were not actions.
     invalid: u32,
+    /// Broadcasts the links lost.
+    lost: u32,
     wall: Duration,
 }
 
@@ -163,13 +165,13 @@ impl Fleet {
     /// the counters are sums, so the result does not depend on the number of threads.
     fn decide(&mut self, medium: &Medium, tick: u64) -> Decided {
         let t0 = Instant::now();
-        let (frames, truncated, invalid) = if !self.parallel() {
+        let (frames, truncated, invalid, lost) = if !self.parallel() {
             let scratch = &mut self.scratch;
             self.slots
                 .iter_mut()
                 .zip(self.actions.iter_mut())
                 .map(|(slot, action)| decide_one(medium, tick, slot, action, scratch))
-                .fold((0, 0, 0), |a, b| (a.0 + b.0, a.1 + b.1, a.2 + b.2))
+                .fold((0, 0, 0, 0), add)
         } else {
             self.slots
                 .par_iter_mut()
@@ -179,12 +181,13 @@ impl Fleet {
                 .map_init(Scratch::default, |scratch, (slot, action)| {
                     decide_one(medium, tick, slot, action, scratch)
                 })
-                .reduce(|| (0, 0, 0), |a, b| (a.0 + b.0, a.1 + b.1, a.2 + b.2))
+                .reduce(|| (0, 0, 0, 0), add)
         };
         Decided {
             frames,
             truncated,
             invalid,
+            lost,
             wall: t0.elapsed(),
         }
     }
@@ -302,18 +305,25 @@ impl Default for Scratch {
     }
 }
 
-/// Senses robot `slot`'s frame and runs its controller; (frames sent, neighbours cut,
-/// answers dropped).
+/// What deciding robots counted: (frames sent, neighbours cut, answers dropped,
+/// broadcasts lost).
+type Counts = (u32, u32, u32, u32);
+
+fn add(a: Counts, b: Counts) -> Counts {
+    (a.0 + b.0, a.1 + b.1, a.2 + b.2, a.3 + b.3)
+}
+
+/// Senses robot `slot`'s frame and runs its controller: its [`Counts`].
 fn decide_one(
     medium: &Medium,
     tick: u64,
     slot: &mut Slot,
     action: &mut Option<Action>,
     scratch: &mut Scratch,
-) -> (u32, u32, u32) {
+) -> Counts {
     *action = None;
     if !medium.is_alive(slot.id) {
-        return (0, 0, 0);
+        return (0, 0, 0, 0);
     }
     let traced = slot.marks.is_some();
     let now = || {
@@ -329,12 +339,18 @@ fn decide_one(
     let neighbours = &scratch.neighbours[..kept];
     let mut heard = [&NO_BROADCAST; MAX_NEIGHBOURS];
     let mut count = 0;
-    for b in neighbours
+    let mut lost = 0;
+    for n in neighbours
         .iter()
-        .filter_map(|n| medium.heard(tick, slot.id, n.id))
+        .filter(|n| medium.in_flight(n.id).is_some())
     {
-        heard[count] = b;
-        count += 1;
+        match medium.heard(tick, slot.id, n.id) {
+            Some(b) => {
+                heard[count] = b;
+                count += 1;
+            }
+            None => lost += 1,
+        }
     }
     let compass = medium.world().robots[slot.id as usize].heading;
     let view = View {
@@ -365,18 +381,18 @@ fn decide_one(
     let answered = match stepped {
         Ok(a) => {
             *action = Some(a);
-            (1, truncated, 0)
+            (1, truncated, 0, lost)
         }
         Err(StepError::Garbage(why)) => {
             tracing::warn!(robot = slot.id, tick, %why, "dropping an answer that is not an action");
-            (1, truncated, 1)
+            (1, truncated, 1, lost)
         }
         Err(StepError::Raised(error)) => {
             slot.failed = Some(ControllerFailed {
                 tick: Some(tick),
                 error,
             });
-            (1, truncated, 0)
+            (1, truncated, 0, lost)
         }
     };
     if let Some(marks) = slot.marks.as_mut() {
@@ -583,6 +599,7 @@ fn ticks(
             actions_received: decided.frames - decided.invalid - failures.len() as u32,
             invalid_samples: decided.invalid,
             truncated_neighbours: decided.truncated,
+            dropped_broadcasts: decided.lost,
             step_wall_ns: (ordering + decided.wall + t0.elapsed()).as_nanos() as u64,
             ..Default::default()
         };

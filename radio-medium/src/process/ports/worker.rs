@@ -218,8 +218,17 @@ pub fn run(prefix: &str, input: &WorkerInput, parent_alive: impl Fn() -> bool) -
                         entries.len()
                     );
                 }
-                let truncated =
+                let (truncated, lost) =
                     senser.round(tick, entries, &ports, first, &mut unserved, &bell, k)?;
+                // Only a lossy run says so: a lossless one sends what it always did.
+                if lost > 0 {
+                    tell(
+                        0,
+                        Forwarded::LOST,
+                        lost,
+                        Action::new(0, tick, 0.0, RobotState::Forward),
+                    )?;
+                }
                 tell(
                     0,
                     Forwarded::ROUND,
@@ -308,7 +317,7 @@ impl Senser<'_> {
     /// Senses and sends the frame of tick `tick` of every live robot of `first..` (one
     /// per port) from `entries`, waking each doorbell group once its frames are out; the
     /// round is counted before the first ring, so only the post completing it wakes
-    /// the worker. Returns the neighbours truncated.
+    /// the worker. Returns the neighbours truncated and the broadcasts lost.
     #[allow(clippy::too_many_arguments)]
     fn round(
         &mut self,
@@ -319,7 +328,7 @@ impl Senser<'_> {
         unserved: &mut [u32],
         bell: &Doorbell,
         k: u32,
-    ) -> Result<u32> {
+    ) -> Result<(u32, u32)> {
         let reach = self.params.reach_of(entries.iter().map(|e| &e.truth));
         let view = world::View(entries);
         let sensing = Sensing {
@@ -331,7 +340,7 @@ impl Senser<'_> {
         let live = mine.iter().filter(|e| e.truth.alive == 1).count() as u32;
         bell.restart_port_round(k);
         bell.expect_at_port(k, live);
-        let mut truncated = 0u32;
+        let (mut truncated, mut lost) = (0u32, 0u32);
         for (g, group) in ports.chunks(GROUP as usize).enumerate() {
             let mut any = false;
             for (j, port) in group.iter().enumerate() {
@@ -345,7 +354,8 @@ impl Senser<'_> {
                 }
                 let mut out = loan_frame(&port.ports.frames)?;
                 let f = out.payload_mut();
-                truncated += sensing.frame(tick, i, f, &mut self.scratch).truncated;
+                let stats = sensing.frame(tick, i, f, &mut self.scratch);
+                (truncated, lost) = (truncated + stats.truncated, lost + stats.lost);
                 f.sent_at_ns = self.clock.run_ns(monotonic_ns());
                 let delivered = out.send()?;
                 count_unserved(&mut unserved[i as usize - first as usize], delivered > 0, i)?;
@@ -355,7 +365,7 @@ impl Senser<'_> {
                 bell.ring_group_of(first + (g as u32) * GROUP);
             }
         }
-        Ok(truncated)
+        Ok((truncated, lost))
     }
 }
 
