@@ -1,10 +1,12 @@
 //! Ground truth and the pure per-tick functions over it.
 
 use crate::bom::BomRing;
+use crate::link::LinkLoss;
 use crate::reach::{Near, Reach};
 use crate::sensor::Ranges;
 use shared::geometry::{within_radius, wrap_angle, GridDirection};
-use shared::scenario::{Noise, Scenario};
+use shared::rng::{derive, mix, unit_of, Domain};
+use shared::scenario::{Noise, RadioLoss, Scenario, Timing};
 use shared::wire::{Action, Broadcast, Frame, Neighbour, RobotTruth, MAX_NEIGHBOURS};
 
 /// What the medium needs of a scenario.
@@ -23,6 +25,9 @@ pub struct MediumParams {
     pub seed: u64,
     /// Exact axis-aligned moves (grid alpha).
     pub grid: bool,
+    /// Loss of each broadcast on each link (lockstep; an async run's channel has its own).
+    #[serde(default)]
+    pub loss: RadioLoss,
 }
 
 impl MediumParams {
@@ -51,8 +56,45 @@ impl MediumParams {
             noise: s.noise,
             seed: s.seed,
             grid: s.algorithm.is_grid(),
+            loss: match s.timing {
+                Timing::Lockstep => s.asynchronous.radio_loss,
+                Timing::Async => RadioLoss::default(),
+            },
         }
     }
+
+    /// Whether the broadcast `from` sent with its action of `tick − 1` reaches `id` at
+    /// `tick`, the two `d` apart (truth). The draw is a hash of (seed, tick, sender,
+    /// receiver) and a Gilbert–Elliott link's state a function of the same
+    /// ([`crate::link`]): nothing depends on which engine or thread asks, or in what order.
+    pub fn link_keeps(&self, tick: u64, id: u32, from: u32, d: f64) -> bool {
+        let l = LinkLoss::new(self.loss);
+        if l.is_none() {
+            return true;
+        }
+        let link = self.link_seed(id, from);
+        !l.lost(link_draw(link, tick), link, tick, d / self.radius)
+    }
+
+    /// The probability [`MediumParams::link_keeps`] loses that broadcast, for the log.
+    pub fn link_loss(&self, tick: u64, id: u32, from: u32, d: f64) -> f64 {
+        LinkLoss::new(self.loss).probability(self.link_seed(id, from), tick, d / self.radius)
+    }
+
+    /// The derived seed of the directed link `from` → `id`.
+    pub fn link_seed(&self, id: u32, from: u32) -> u64 {
+        derive(self.seed, Domain::Link, &[u64::from(from), u64::from(id)])
+    }
+}
+
+/// The loss draw of a message on `link` at `tick` (apart from the chain's own draws).
+fn link_draw(link: u64, tick: u64) -> f64 {
+    unit_of(mix(mix(link ^ tick) ^ 3))
+}
+
+/// The true distance of two robots.
+fn apart(a: &RobotTruth, b: &RobotTruth) -> f64 {
+    (a.x - b.x).hypot(a.y - b.y)
 }
 
 /// The initial truth of robots at `(x, y, heading)`: alive, Forward, headings wrapped.
@@ -82,6 +124,8 @@ pub struct World {
 pub struct SenseStats {
     /// Neighbours left out for lack of frame capacity.
     pub truncated: u32,
+    /// Broadcasts in flight from a sensed neighbour that the link lost (lockstep).
+    pub lost: u32,
 }
 
 /// The medium's state across ticks: the world, the broadcasts in flight, and scratch.
@@ -94,6 +138,9 @@ pub struct Medium {
     /// What `in_flight` was before the last step: the broadcasts heard at the tick
     /// before, from which [`Medium::recall_into`] rebuilds a robot's previous frame.
     heard_before: Vec<Option<Broadcast>>,
+    /// The truth before the last step, kept only when a link's loss depends on distance
+    /// (a recalled frame's links are the tick before's).
+    truth_before: Vec<RobotTruth>,
     /// How often each robot was revived: a revived robot is another process.
     revivals: Vec<u32>,
     reach: Reach,
@@ -159,7 +206,7 @@ pub struct Sensing<'a, W: ?Sized> {
     pub world: &'a W,
 }
 
-impl<W: WorldView + ?Sized> Sensing<'_, W> {
+impl<'a, W: WorldView + ?Sized> Sensing<'a, W> {
     /// Fills `frame` with what live robot `id` senses and hears at `tick`: neighbours
     /// whose measured range is within `r` (nearest first, at most [`MAX_NEIGHBOURS`]),
     /// and the broadcasts in flight from exactly those neighbours. Only the valid
@@ -178,19 +225,39 @@ impl<W: WorldView + ?Sized> Sensing<'_, W> {
         frame.compass = self.world.truth(id).heading;
         frame.neighbour_count = kept as u32;
         let mut heard = 0usize;
+        let mut lost = 0u32;
         for n in &frame.neighbours[..kept] {
             if let Some(b) = self.world.in_flight(n.id) {
-                frame.broadcasts[heard].copy_valid_from(b);
-                heard += 1;
+                if self.keeps(tick, id, n.id) {
+                    frame.broadcasts[heard].copy_valid_from(b);
+                    heard += 1;
+                } else {
+                    lost += 1;
+                }
             }
         }
         frame.broadcast_count = heard as u32;
-        stats
+        SenseStats { lost, ..stats }
+    }
+
+    /// The broadcast live robot `id` hears at `tick` from its sensed neighbour `from`:
+    /// the one in flight, unless the link loses it ([`MediumParams::link_keeps`]).
+    pub fn heard(&self, tick: u64, id: u32, from: u32) -> Option<&'a Broadcast> {
+        let b = self.world.in_flight(from)?;
+        self.keeps(tick, id, from).then_some(b)
+    }
+
+    /// Whether the link `from` → `id` keeps what `from` sent ([`MediumParams::link_keeps`]).
+    fn keeps(&self, tick: u64, id: u32, from: u32) -> bool {
+        self.params.loss.is_none() || {
+            let d = apart(self.world.truth(id), self.world.truth(from));
+            self.params.link_keeps(tick, id, from, d)
+        }
     }
 
     /// The neighbours live robot `id` senses at `tick`, nearest first, into
     /// `neighbours[..kept]`; (kept, counters). Its frame is these, its compass (its
-    /// heading) and [`WorldView::in_flight`] of each of them that has a broadcast, in
+    /// heading) and [`Sensing::heard`] of each of them that has a broadcast, in
     /// their order: [`Sensing::frame`] writes exactly that, and the in-process engine
     /// reads the broadcasts in place instead.
     pub fn neighbours(
@@ -240,6 +307,7 @@ impl<W: WorldView + ?Sized> Sensing<'_, W> {
         }
         let stats = SenseStats {
             truncated: (keys.len() - kept) as u32,
+            lost: 0,
         };
         (kept, stats)
     }
@@ -254,6 +322,7 @@ impl Medium {
             world: World { robots: initial },
             in_flight: vec![None; n],
             heard_before: vec![None; n],
+            truth_before: Vec::new(),
             revivals: vec![0; n],
             reach: Reach::default(),
             scratch: SenseScratch::default(),
@@ -369,6 +438,12 @@ impl Medium {
         self.in_flight.get(sender as usize)?.as_ref()
     }
 
+    /// [`Sensing::heard`] of this world: what live robot `id` hears at `tick` from its
+    /// sensed neighbour `from`.
+    pub fn heard(&self, tick: u64, id: u32, from: u32) -> Option<&Broadcast> {
+        self.sensing().heard(tick, id, from)
+    }
+
     /// Rebuilds the frame robot `id` was sensed at `tick`, the tick before the last step,
     /// from what it sensed then (`compass`, `neighbours` as that frame held them) and the
     /// broadcasts in flight then: equal to that frame but for `sent_at_ns` (0).
@@ -389,11 +464,21 @@ impl Medium {
         frame.neighbour_count = kept as u32;
         frame.neighbours[..kept].copy_from_slice(&neighbours[..kept]);
         let mut heard = 0usize;
+        let truth = |i: u32| {
+            self.truth_before
+                .get(i as usize)
+                .copied()
+                .unwrap_or_default()
+        };
         for n in &neighbours[..kept] {
             if let Some(b) = self
                 .heard_before
                 .get(n.id as usize)
                 .and_then(Option::as_ref)
+                .filter(|_| {
+                    let d = apart(&truth(id), &truth(n.id));
+                    self.params.link_keeps(tick, id, n.id, d)
+                })
             {
                 frame.broadcasts[heard].copy_valid_from(b);
                 heard += 1;
@@ -414,6 +499,9 @@ impl Medium {
         let p = &self.params;
         // Every entry of `in_flight` is written below.
         std::mem::swap(&mut self.in_flight, &mut self.heard_before);
+        if matches!(p.loss, RadioLoss::Distance { .. }) {
+            self.truth_before.clone_from(&self.world.robots);
+        }
         for (i, r) in self.world.robots.iter_mut().enumerate() {
             if r.alive != 1 {
                 self.in_flight[i] = None;
@@ -470,6 +558,7 @@ mod tests {
             noise,
             seed: 7,
             grid: false,
+            loss: RadioLoss::default(),
         }
     }
 
@@ -560,6 +649,54 @@ mod tests {
                 .collect::<Vec<_>>(),
             vec![2]
         );
+    }
+
+    #[test]
+    fn a_lossy_link_drops_broadcasts_not_neighbours_and_a_recalled_frame_lost_the_same() {
+        // Robot 0 with 20 neighbours in range, a broadcast in flight from each.
+        let world: Vec<RobotTruth> = (0..21)
+            .map(|i| truth(0.04 * f64::from(i), 0.01 * f64::from(i % 3), 0.0))
+            .collect();
+        let lossy = |loss: &str| MediumParams {
+            robots: 21,
+            loss: loss.parse().unwrap(),
+            ..params(Noise::None)
+        };
+        let actions: Vec<Option<Action>> = (0..21)
+            .map(|i| Some(Action::new(i, 0, 0.0, RobotState::Forward)))
+            .collect();
+        let heard = |loss: &str, ticks: u64| {
+            let mut m = Medium::new(lossy(loss), world.clone());
+            let (mut kept, mut offered) = (0, 0);
+            for t in 1..=ticks {
+                m.step(&actions);
+                let mut f = Frame::empty(0, 0);
+                m.sense_into(t, 0, &mut f);
+                assert_eq!(f.neighbour_count, 20, "loss never hides a neighbour");
+                // What the engine reads in place is what the frame holds.
+                let direct: Vec<u32> = f
+                    .neighbours()
+                    .iter()
+                    .filter_map(|n| m.heard(t, 0, n.id).map(|b| b.sender))
+                    .collect();
+                let framed: Vec<u32> = f.broadcasts().iter().map(|b| b.sender).collect();
+                assert_eq!(direct, framed);
+                let before = f;
+                m.step(&actions);
+                let mut recalled = Frame::empty(0, 0);
+                m.recall_into(t, 0, before.compass, before.neighbours(), &mut recalled);
+                assert_eq!(recalled, before, "a recalled frame lost what its tick lost");
+                kept += f.broadcast_count;
+                offered += 20;
+            }
+            (kept, offered)
+        };
+        assert_eq!(heard("0", 3), (60, 60));
+        assert_eq!(heard("1", 3).0, 0);
+        let (kept, offered) = heard("distance:0,1", 20);
+        assert!(kept > 0 && kept < offered, "{kept} of {offered}");
+        let (kept, offered) = heard("ge:0.2,0.2,0,1", 20);
+        assert!(kept > 0 && kept < offered, "{kept} of {offered}");
     }
 
     #[test]

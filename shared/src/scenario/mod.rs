@@ -16,6 +16,7 @@
 //! - [`values`]: settings written as text with a syntax of their own (noise, control
 //!   input, radio delay) and how a flag reads each type;
 //! - [`timing`]: the settings of async runs;
+//! - [`link`]: the radio's loss model ([`RadioLoss`]);
 //! - [`hosts`]: robots on other machines and each one's share of the fleet;
 //! - [`validate`](Scenario::validate): the ranges and the relations between fields;
 //! - [`error`]: the error that names a field, and how a long value is shown in it.
@@ -23,6 +24,7 @@
 mod algorithm;
 mod error;
 mod hosts;
+mod link;
 mod options;
 pub mod rules;
 pub mod settings;
@@ -33,11 +35,13 @@ mod values;
 pub use algorithm::{Algorithm, Override, PythonController};
 pub use error::{shown, ScenarioError};
 pub use hosts::RemoteHost;
+pub use link::{RadioLoss, GE_MIN_STEP, LOSS_ALLOWED};
 pub use options::{Affinity, CpuLayout, FollowHeading, FollowPriority, FollowTiming, LoneTurn};
 pub use options::{Timing, Transport};
 pub use settings::OutOfType;
 pub use timing::AsyncTiming;
-pub use values::{parse_ms, ControlInput, Delay, Noise, RobotSet, NOISE_ALLOWED};
+pub use values::{parse_ms, ControlInput, Delay, DelayShape, Noise, RobotSet};
+pub use values::{DELAY_ALLOWED, NOISE_ALLOWED};
 
 use crate::faults::FaultSchedule;
 use rules::{
@@ -182,6 +186,9 @@ settings::settings! {
         trace: Option<PathBuf> = None,
             "Write the run's timeline to FILE: Chrome trace-event JSON for Perfetto or chrome://tracing (docs/timing.md); transports iceoryx2 and inproc"
             => Flag::new("FILE").unset("no trace");
+        radio_log: Option<PathBuf> = None,
+            "Write a CSV row per broadcast offered on a link (sender, receiver, tick sent and delivered, lost and why) to FILE, at most 5,000,000 rows; lockstep, transports iceoryx2 and inproc (docs/timing.md)"
+            => Flag::new("FILE").unset("no log");
         trace_robots: Option<RobotSet> = None,
             "The robots whose timeline the trace holds: ids and ranges, e.g. 0-9,20"
             => Flag::new("IDS").allowed(Allowed::Text("ids of the fleet".into())).unset("every robot");

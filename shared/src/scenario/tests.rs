@@ -390,8 +390,88 @@ fn async_settings_that_would_stop_a_clock_or_go_back_in_time_are_rejected() {
     s.asynchronous.radio_delay = Delay {
         fixed_ms: -10.0,
         random_ms: 20.0,
+        ..Delay::default()
     };
     assert_eq!(s.validate().unwrap_err().field, "asynchronous.radio_delay");
+}
+
+#[test]
+fn radio_loss_models_are_read_in_either_timing_and_bad_ones_name_the_key() {
+    for (text, field) in [
+        (
+            "[asynchronous]\nradio_loss = 1.5",
+            "asynchronous.radio_loss",
+        ),
+        (
+            "[asynchronous]\nradio_loss = -0.1",
+            "asynchronous.radio_loss",
+        ),
+        (
+            "timing = \"async\"\n[asynchronous]\nradio_loss = \"distance:0,0.5\"",
+            "asynchronous.radio_loss",
+        ),
+        ("[asynchronous]\nradio_loss = \"ge:0.1,0.2,0\"", "parse"),
+        (
+            "[asynchronous]\nradio_loss = \"ge:0.1,0.2,0,0.9\"",
+            "accepted",
+        ),
+        (
+            "[asynchronous]\nradio_loss = \"distance:0,0.5\"",
+            "accepted",
+        ),
+        (
+            "timing = \"async\"\n[asynchronous]\nradio_loss = \"ge:0.1,0.2,0,0.9\"",
+            "accepted",
+        ),
+        ("[asynchronous]\nradio_loss = 0.25", "accepted"),
+    ] {
+        let got = rejected_field(text);
+        assert!(got.starts_with(field), "{text}: {got}");
+    }
+    // A model's parse error says the key and what is allowed.
+    let e = Scenario::from_toml("[asynchronous]\nradio_loss = \"ge:0.1\"").unwrap_err();
+    let e = e.to_string();
+    assert!(e.contains("radio_loss") && e.contains("ge:P_GB"), "{e}");
+    // A probability stays a number in TOML, so older files and outputs read the same.
+    let s = Scenario::from_toml("[asynchronous]\nradio_loss = 0.25").unwrap();
+    assert!(toml::to_string(&s).unwrap().contains("radio_loss = 0.25"));
+}
+
+#[test]
+fn radio_delay_models_read_their_parameters_and_bad_ones_name_the_key() {
+    use super::DelayShape;
+    let d: Delay = "normal:20,5".parse().unwrap();
+    assert_eq!(
+        (d.fixed_ms, d.random_ms, d.shape),
+        (20.0, 5.0, DelayShape::Normal)
+    );
+    let d: Delay = "uniform:10,30".parse().unwrap();
+    assert_eq!(
+        (d.fixed_ms, d.random_ms, d.shape),
+        (10.0, 20.0, DelayShape::Uniform)
+    );
+    assert_eq!(
+        String::from("lognormal:20,0.5".parse::<Delay>().unwrap()),
+        "lognormal:20,0.5"
+    );
+    for text in ["uniform:30,10", "normal:20", "pareto:1,2", "normal:-1,2"] {
+        let e = text.parse::<Delay>().unwrap_err();
+        assert!(e.contains("lognormal:MEDIAN,SIGMA"), "{text}: {e}");
+    }
+    for (text, field) in [
+        (
+            "[asynchronous]\nradio_delay = \"lognormal:20,6\"",
+            "asynchronous.radio_delay",
+        ),
+        (
+            "[asynchronous]\nradio_delay = \"normal:70000,1\"",
+            "asynchronous.radio_delay",
+        ),
+        ("[asynchronous]\nradio_delay = \"normal:50,10\"", "accepted"),
+        ("[asynchronous]\nradio_delay = \"uniform:1,2\"", "accepted"),
+    ] {
+        assert_eq!(rejected_field(text), field, "{text}");
+    }
 }
 
 mod properties {
@@ -777,10 +857,11 @@ mod table {
         assert!(k > 40 && f > 40, "{k} settings, {f} flags");
         let default = Scenario::default();
         for r in rows {
-            // Only the async table's settings are refused in lockstep.
+            // Only the async table's settings are refused in lockstep, but for the
+            // radio's loss, which lockstep draws per link.
             assert_eq!(
                 r.async_only,
-                r.key.starts_with("asynchronous."),
+                r.key.starts_with("asynchronous.") && r.key != "asynchronous.radio_loss",
                 "{}",
                 r.key
             );

@@ -17,6 +17,7 @@
 use crate::observe::events::{Event, EventKind, EventLog};
 use crate::observe::sink::{Ending, TickSink};
 use anyhow::{Context, Result};
+use radio_medium::radio_log::RadioLog;
 use radio_medium::{Medium, MediumParams, SenseScratch};
 use rayon::prelude::*;
 use robot_agent::process::{write_traceback, ControllerFailed};
@@ -37,6 +38,8 @@ struct Decided {
     truncated: u32,
     /// Answers that were not actions.
     invalid: u32,
+    /// Broadcasts the links lost.
+    lost: u32,
     wall: Duration,
 }
 
@@ -162,13 +165,13 @@ impl Fleet {
     /// the counters are sums, so the result does not depend on the number of threads.
     fn decide(&mut self, medium: &Medium, tick: u64) -> Decided {
         let t0 = Instant::now();
-        let (frames, truncated, invalid) = if !self.parallel() {
+        let (frames, truncated, invalid, lost) = if !self.parallel() {
             let scratch = &mut self.scratch;
             self.slots
                 .iter_mut()
                 .zip(self.actions.iter_mut())
                 .map(|(slot, action)| decide_one(medium, tick, slot, action, scratch))
-                .fold((0, 0, 0), |a, b| (a.0 + b.0, a.1 + b.1, a.2 + b.2))
+                .fold((0, 0, 0, 0), add)
         } else {
             self.slots
                 .par_iter_mut()
@@ -178,12 +181,13 @@ impl Fleet {
                 .map_init(Scratch::default, |scratch, (slot, action)| {
                     decide_one(medium, tick, slot, action, scratch)
                 })
-                .reduce(|| (0, 0, 0), |a, b| (a.0 + b.0, a.1 + b.1, a.2 + b.2))
+                .reduce(|| (0, 0, 0, 0), add)
         };
         Decided {
             frames,
             truncated,
             invalid,
+            lost,
             wall: t0.elapsed(),
         }
     }
@@ -301,18 +305,25 @@ impl Default for Scratch {
     }
 }
 
-/// Senses robot `slot`'s frame and runs its controller; (frames sent, neighbours cut,
-/// answers dropped).
+/// What deciding robots counted: (frames sent, neighbours cut, answers dropped,
+/// broadcasts lost).
+type Counts = (u32, u32, u32, u32);
+
+fn add(a: Counts, b: Counts) -> Counts {
+    (a.0 + b.0, a.1 + b.1, a.2 + b.2, a.3 + b.3)
+}
+
+/// Senses robot `slot`'s frame and runs its controller: its [`Counts`].
 fn decide_one(
     medium: &Medium,
     tick: u64,
     slot: &mut Slot,
     action: &mut Option<Action>,
     scratch: &mut Scratch,
-) -> (u32, u32, u32) {
+) -> Counts {
     *action = None;
     if !medium.is_alive(slot.id) {
-        return (0, 0, 0);
+        return (0, 0, 0, 0);
     }
     let traced = slot.marks.is_some();
     let now = || {
@@ -328,9 +339,18 @@ fn decide_one(
     let neighbours = &scratch.neighbours[..kept];
     let mut heard = [&NO_BROADCAST; MAX_NEIGHBOURS];
     let mut count = 0;
-    for b in neighbours.iter().filter_map(|n| medium.in_flight(n.id)) {
-        heard[count] = b;
-        count += 1;
+    let mut lost = 0;
+    for n in neighbours
+        .iter()
+        .filter(|n| medium.in_flight(n.id).is_some())
+    {
+        match medium.heard(tick, slot.id, n.id) {
+            Some(b) => {
+                heard[count] = b;
+                count += 1;
+            }
+            None => lost += 1,
+        }
     }
     let compass = medium.world().robots[slot.id as usize].heading;
     let view = View {
@@ -361,18 +381,18 @@ fn decide_one(
     let answered = match stepped {
         Ok(a) => {
             *action = Some(a);
-            (1, truncated, 0)
+            (1, truncated, 0, lost)
         }
         Err(StepError::Garbage(why)) => {
             tracing::warn!(robot = slot.id, tick, %why, "dropping an answer that is not an action");
-            (1, truncated, 1)
+            (1, truncated, 1, lost)
         }
         Err(StepError::Raised(error)) => {
             slot.failed = Some(ControllerFailed {
                 tick: Some(tick),
                 error,
             });
-            (1, truncated, 0)
+            (1, truncated, 0, lost)
         }
     };
     if let Some(marks) = slot.marks.as_mut() {
@@ -523,6 +543,13 @@ fn ticks(
         robots: s.robots,
         ..Default::default()
     };
+    let mut radio_log = match &s.radio_log {
+        Some(p) => Some(
+            RadioLog::create(p)
+                .with_context(|| format!("creating the radio log {}", p.display()))?,
+        ),
+        None => None,
+    };
     for tick in 0..=s.steps {
         if stop.load(Ordering::Relaxed) {
             return Ok(Ending::Interrupted);
@@ -533,6 +560,9 @@ fn ticks(
         if tick == s.steps {
             sink.tick(&header, &medium.world().robots)?;
             break;
+        }
+        if let Some(log) = radio_log.as_mut() {
+            log.tick(medium, tick).context("writing the radio log")?;
         }
         let t0 = Instant::now();
         fleet.order_by_place(medium);
@@ -569,9 +599,13 @@ fn ticks(
             actions_received: decided.frames - decided.invalid - failures.len() as u32,
             invalid_samples: decided.invalid,
             truncated_neighbours: decided.truncated,
+            dropped_broadcasts: decided.lost,
             step_wall_ns: (ordering + decided.wall + t0.elapsed()).as_nanos() as u64,
             ..Default::default()
         };
+    }
+    if let Some(log) = radio_log {
+        log.finish().context("writing the radio log")?;
     }
     Ok(Ending::Completed)
 }

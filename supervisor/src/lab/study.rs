@@ -148,10 +148,10 @@ impl Parameter {
             Self::Delay => {
                 a.radio_delay = Delay {
                     fixed_ms: v,
-                    random_ms: a.radio_delay.random_ms,
+                    ..a.radio_delay
                 }
             }
-            Self::Loss => a.radio_loss = v,
+            Self::Loss => a.radio_loss = shared::scenario::RadioLoss::Bernoulli { p: v },
             Self::ControlHz => a.control_hz = v,
         }
     }
