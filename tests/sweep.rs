@@ -396,6 +396,24 @@ fn bad_sweep_flags_exit_2_naming_the_flag_and_start_nothing() {
     let r = run(&["plot", dir.to_str().unwrap()]);
     assert_eq!(r.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&r.stderr).contains("sweep.csv"));
+    // A hand-edited sweep.csv: a field that is no number, a column gone.
+    let header = supervisor_sweep_columns().join(",");
+    let mut row: Vec<&str> = vec!["1"; supervisor_sweep_columns().len()];
+    row[1] = "ten";
+    let csv = dir.join("sweep.csv");
+    for (text, says) in [
+        (
+            format!("{header}\n{}\n", row.join(",")),
+            "row 2: robots = \"ten\"",
+        ),
+        (header.replace("alpha,", "") + "\n", "no column alpha"),
+    ] {
+        std::fs::write(&csv, text).unwrap();
+        let r = run(&["plot", dir.to_str().unwrap()]);
+        assert_eq!(r.status.code(), Some(2), "{says}");
+        let err = String::from_utf8_lossy(&r.stderr);
+        assert!(err.contains("sweep.csv") && err.contains(says), "{err}");
+    }
     let _ = std::fs::remove_dir_all(&dir);
 }
 
@@ -747,5 +765,5 @@ fn a_sweep_run_in_three_shards_and_merged_equals_the_unsharded_sweep() {
 
 /// The header of `sweep.csv`, as the supervisor writes it.
 fn supervisor_sweep_columns() -> Vec<&'static str> {
-    supervisor::lab::sweep::COLUMNS.to_vec()
+    supervisor::lab::sweep_csv::columns().to_vec()
 }

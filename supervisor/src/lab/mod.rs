@@ -9,7 +9,10 @@ pub mod plot;
 pub mod pool;
 pub mod shard;
 pub mod study;
+pub mod study_csv;
 pub mod sweep;
+pub mod sweep_csv;
+pub mod table;
 pub mod verify;
 
 use anyhow::{Context, Result};

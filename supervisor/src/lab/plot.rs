@@ -25,6 +25,8 @@
 //! into the binary, so no system font library is needed. Drawing is deterministic: the
 //! same folder gives byte-identical files.
 
+use super::sweep_csv::{read_sweep_csv, Row};
+use super::table::read_progress;
 pub(crate) use crate::observe::font::{register_font, FONT};
 use crate::usage::UsageError;
 use anyhow::{anyhow, Context, Result};
@@ -54,7 +56,9 @@ pub fn main(args: &PlotArgs) -> anyhow::Result<u8> {
         ))
         .into());
     }
-    let files = draw_folder(&args.dir)?;
+    // A sweep.csv that does not read is the caller's file: exit 2, naming it.
+    let runs = read_sweep(&args.dir).map_err(|e| UsageError(format!("{e:#}")))?;
+    let files = draw_runs(&args.dir, &runs)?;
     println!(
         "{} plot files in {}",
         files.len(),
@@ -67,59 +71,11 @@ const WIDTH: u32 = 1100;
 const HEIGHT: u32 = 640;
 const LEGEND_WIDTH: u32 = 210;
 const MAX_POINTS: usize = 1000;
-/// One completed run listed in `sweep.csv`.
-#[derive(Clone, Debug)]
-struct RunRef {
-    algorithm: String,
-    robots: u32,
-    alpha: u32,
-    beta: u32,
-    placement: String,
-    repetition: String,
-    noise: String,
-    collision_avoidance: String,
-    dir: PathBuf,
-}
-
-fn read_sweep(dir: &Path) -> Result<Vec<RunRef>> {
-    let path = dir.join("sweep.csv");
-    let names = [
-        "algorithm",
-        "robots",
-        "alpha",
-        "beta",
-        "placement",
-        "repetition",
-        "noise",
-        "collision_avoidance",
-        "reason",
-        "dir",
-    ];
-    let (mut r, c) = super::open_csv(&path, names)?;
-    let mut out = Vec::new();
-    for rec in r.records() {
-        let rec = rec.with_context(|| format!("reading {}", path.display()))?;
-        let f = |i: usize| rec.get(c[i]).unwrap_or("").to_string();
-        if f(8) != "completed" {
-            continue;
-        }
-        let num = |i: usize| -> Result<u32> {
-            f(i).parse()
-                .with_context(|| format!("{}: bad {} {:?}", path.display(), names[i], f(i)))
-        };
-        out.push(RunRef {
-            algorithm: f(0),
-            robots: num(1)?,
-            alpha: num(2)?,
-            beta: num(3)?,
-            placement: f(4),
-            repetition: f(5),
-            noise: f(6),
-            collision_avoidance: f(7),
-            dir: dir.join(f(9)),
-        });
-    }
-    Ok(out)
+/// The completed runs `dir/sweep.csv` lists.
+fn read_sweep(dir: &Path) -> Result<Vec<Row>> {
+    let mut rows = read_sweep_csv(&dir.join("sweep.csv"), false)?;
+    rows.retain(|r| r.reason == "completed");
+    Ok(rows)
 }
 
 /// Mean, minimum and maximum over runs, tick by tick (possibly windowed).
@@ -470,8 +426,8 @@ fn noise_tag(noise: &str) -> String {
     noise.replace(':', "")
 }
 
-fn count_distinct<'a>(it: impl Iterator<Item = &'a String>) -> usize {
-    let mut v: Vec<&String> = it.collect();
+fn count_distinct<T: Ord>(it: impl Iterator<Item = T>) -> usize {
+    let mut v: Vec<T> = it.collect();
     v.sort();
     v.dedup();
     v.len()
@@ -479,14 +435,18 @@ fn count_distinct<'a>(it: impl Iterator<Item = &'a String>) -> usize {
 
 /// Draws every figure of the sweep folder `dir` into `dir/plots/`; returns the files.
 pub fn draw_folder(dir: &Path) -> Result<Vec<PathBuf>> {
-    let runs = read_sweep(dir)?;
+    draw_runs(dir, &read_sweep(dir)?)
+}
+
+/// Draws the figures of `runs` (the completed runs of `dir/sweep.csv`) into `dir/plots/`.
+fn draw_runs(dir: &Path, runs: &[Row]) -> Result<Vec<PathBuf>> {
     let out = dir.join("plots");
     std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
     // Groups in the order sweep.csv lists them; series by parameter value.
     type GroupKey = (String, u32, String, String);
     let mut order: Vec<GroupKey> = Vec::new();
-    let mut groups: BTreeMap<GroupKey, BTreeMap<u32, Vec<&RunRef>>> = BTreeMap::new();
-    for r in &runs {
+    let mut groups: BTreeMap<GroupKey, BTreeMap<u32, Vec<&Row>>> = BTreeMap::new();
+    for r in runs {
         let k = (
             r.algorithm.clone(),
             r.robots,
@@ -511,19 +471,19 @@ pub fn draw_folder(dir: &Path) -> Result<Vec<PathBuf>> {
         let mut x_max = 0f64;
         let mut max_sub = 1f64;
         let mut max_dist = 0f64;
-        let mut all: Vec<&RunRef> = Vec::new();
+        let mut all: Vec<&Row> = Vec::new();
         for (i, (&p, rs)) in series.iter().enumerate() {
             all.extend(rs.iter().copied());
             let mut ticks: Vec<u64> = Vec::new();
             let mut cols: [Vec<Vec<f64>>; 3] = [vec![], vec![], vec![]];
             for r in rs {
-                let m = crate::lab::sweep::read_metrics(&r.dir.join("metrics.csv"))?;
+                let m = read_progress(&dir.join(&r.dir).join("metrics.csv"))?;
                 if m.len() > ticks.len() {
-                    ticks = m.iter().map(|x| x.0).collect();
+                    ticks = m.iter().map(|x| x.tick).collect();
                 }
-                cols[0].push(m.iter().map(|x| f64::from(x.1)).collect());
-                cols[1].push(m.iter().map(|x| f64::from(x.2)).collect());
-                cols[2].push(m.iter().map(|x| x.3).collect());
+                cols[0].push(m.iter().map(|x| f64::from(x.connected)).collect());
+                cols[1].push(m.iter().map(|x| f64::from(x.subswarms)).collect());
+                cols[2].push(m.iter().map(|x| x.distance).collect());
             }
             let label = if alg == "beta" {
                 format!("β = {p} (α = 1)")

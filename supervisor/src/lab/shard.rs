@@ -12,7 +12,7 @@
 //! unsharded one byte for byte. The run folders are linked (or copied) into the merged
 //! folder's `runs/`.
 
-use super::sweep::{write_means_csv, write_sweep_csv, Plan, Row, COLUMNS};
+use super::sweep_csv::{read_sweep_csv, write_means_csv, write_sweep_csv, Row};
 use crate::usage::UsageError;
 use anyhow::{Context, Result};
 use clap::Args;
@@ -62,23 +62,6 @@ impl Shard {
     pub fn grid_index(&self, k: usize) -> usize {
         k * self.count + self.index - 1
     }
-}
-
-/// What makes two sweeps the same grid: the base scenario (without its folder) and the
-/// axes. Parts of one sweep carry equal values.
-pub fn grid_identity(p: &Plan) -> Value {
-    let mut base = p.base.clone();
-    base.out = None;
-    json!({
-        "base": serde_json::to_value(&base).unwrap_or(Value::Null),
-        "algorithms": p.algorithms.iter().map(|a| a.to_string()).collect::<Vec<_>>(),
-        "sizes": p.sizes,
-        "alphas": p.alphas,
-        "betas": p.betas,
-        "placements": p.placements,
-        "repetitions": p.repetitions,
-        "seed": p.seed,
-    })
 }
 
 /// `supervisor sweep merge` arguments.
@@ -162,7 +145,7 @@ fn read_part(dir: &Path) -> Result<Part, UsageError> {
             dir.display()
         )));
     }
-    let rows = read_rows(&dir.join("sweep.csv")).map_err(|e| usage(format!("{e:#}")))?;
+    let rows = read_sweep_csv(&dir.join("sweep.csv"), true).map_err(|e| usage(format!("{e:#}")))?;
     if rows.len() != planned || rows.iter().filter(|r| r.reason == "completed").count() != completed
     {
         return Err(usage(format!(
@@ -179,86 +162,6 @@ fn read_part(dir: &Path) -> Result<Part, UsageError> {
         meta,
         rows,
     })
-}
-
-/// The rows of a `sweep.csv`, as written (see [`COLUMNS`]).
-fn read_rows(path: &Path) -> Result<Vec<Row>> {
-    let (mut r, cols) = super::open_csv(path, COLUMNS)?;
-    let mut rows = Vec::new();
-    for (line, rec) in r.records().enumerate() {
-        let rec = rec.with_context(|| format!("reading {}", path.display()))?;
-        let at = |c: usize| rec.get(cols[c]).unwrap_or("");
-        let num = |c: usize| -> Result<u64> {
-            at(c).parse().with_context(|| {
-                format!(
-                    "{} row {}: {} = {:?} is not a whole number",
-                    path.display(),
-                    line + 2,
-                    COLUMNS[c],
-                    at(c)
-                )
-            })
-        };
-        let real = |c: usize| -> Result<f64> {
-            at(c).parse().with_context(|| {
-                format!(
-                    "{} row {}: {} = {:?} is not a number",
-                    path.display(),
-                    line + 2,
-                    COLUMNS[c],
-                    at(c)
-                )
-            })
-        };
-        let small = |c: usize| -> Result<u32> {
-            u32::try_from(num(c)?)
-                .with_context(|| format!("{}: {} too large", path.display(), COLUMNS[c]))
-        };
-        let maybe = |c: usize| -> Result<Option<u64>> {
-            if at(c).is_empty() {
-                Ok(None)
-            } else {
-                num(c).map(Some)
-            }
-        };
-        rows.push(Row {
-            algorithm: at(0).into(),
-            robots: small(1)?,
-            alpha: small(2)?,
-            beta: small(3)?,
-            placement: small(4)?,
-            repetition: small(5)?,
-            seed: num(6)?,
-            layout_seed: num(7)?,
-            steps: num(8)?,
-            noise: at(9).into(),
-            collision_avoidance: at(10).into(),
-            transport: at(11).into(),
-            reason: at(12).into(),
-            ticks_recorded: num(13)?,
-            final_tick: num(14)?,
-            final_alive: small(15)?,
-            final_subswarms: small(16)?,
-            final_connected: small(17)?,
-            final_distance: real(18)?,
-            max_subswarms: small(19)?,
-            min_connected: small(20)?,
-            time_to_stabilise: maybe(21)?,
-            time_to_settle: maybe(22)?,
-            mean_speed: real(23)?,
-            deadline_misses: num(24)?,
-            wall_seconds: real(25)?,
-            dir: at(26).into(),
-            variant: at(27).into(),
-            near_contacts: num(28)?,
-            min_distance: if at(29).is_empty() {
-                None
-            } else {
-                Some(real(29)?)
-            },
-        });
-    }
-    Ok(rows)
 }
 
 /// The parts sorted by index, checked to be all `N` parts of one grid.

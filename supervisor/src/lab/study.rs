@@ -35,6 +35,7 @@
 //! columns are the medians over the run's ticks of the per-tick figures (ticks where they
 //! are 0, i.e. unknown, left out); dropped counts are sums over the run.
 
+use super::study_csv::{self, write_study_csv, Row};
 use crate::observe::output::prepare_out;
 use crate::run::execute;
 use crate::usage::UsageError;
@@ -379,139 +380,6 @@ fn value_tag(v: f64) -> String {
     format!("{v}")
 }
 
-/// The columns of `study.csv`, in order.
-pub const COLUMNS: [&str; 34] = [
-    "parameter",
-    "value",
-    "repetition",
-    "seed",
-    "algorithm",
-    "robots",
-    "steps",
-    "physics_hz",
-    "time_scale",
-    "sense_hz",
-    "control_hz",
-    "jitter",
-    "drift_ppm",
-    "radio_delay",
-    "radio_loss",
-    "liveness_ms",
-    "reason",
-    "ticks_recorded",
-    "final_tick",
-    "final_alive",
-    "final_subswarms",
-    "final_connected",
-    "final_distance",
-    "run_seconds",
-    "speed",
-    "aoi_p50_us",
-    "aoi_p99_us",
-    "latency_p50_us",
-    "latency_p99_us",
-    "dropped_frames",
-    "dropped_broadcasts",
-    "deadline_misses",
-    "wall_seconds",
-    "dir",
-];
-
-/// One row of `study.csv`.
-#[derive(Clone, Debug, Default, PartialEq)]
-pub struct Row {
-    /// The job's value and repetition.
-    pub value: f64,
-    /// Repetition.
-    pub repetition: u32,
-    /// The run's scenario.
-    pub scenario: Scenario,
-    /// How the run ended.
-    pub reason: String,
-    /// Rows of `metrics.csv`.
-    pub ticks_recorded: u64,
-    /// Last recorded tick.
-    pub final_tick: u64,
-    /// Live robots then.
-    pub final_alive: u32,
-    /// Sub-swarms then.
-    pub final_subswarms: u32,
-    /// Connected robots then.
-    pub final_connected: u32,
-    /// Centroid displacement then.
-    pub final_distance: f64,
-    /// Median over ticks of the per-tick medians and 99th percentiles, µs.
-    pub aoi: (u64, u64),
-    /// The same for the loop latency.
-    pub latency: (u64, u64),
-    /// Dropped frames and broadcasts over the run.
-    pub dropped: (u64, u64),
-    /// Deadline misses (lockstep only; 0 here).
-    pub deadline_misses: u64,
-    /// Wall time of the run, s.
-    pub wall_seconds: f64,
-    /// The run's folder, relative to the study folder.
-    pub dir: String,
-}
-
-impl Row {
-    /// Run-clock seconds the physics covered.
-    pub fn run_seconds(&self) -> f64 {
-        self.final_tick as f64 / self.scenario.asynchronous.physics_hz
-    }
-
-    /// Final distance per run-clock second.
-    pub fn speed(&self) -> f64 {
-        let t = self.run_seconds();
-        if t > 0.0 {
-            self.final_distance / t
-        } else {
-            0.0
-        }
-    }
-
-    fn record(&self, parameter: Parameter) -> Vec<String> {
-        let s = &self.scenario;
-        let a = &s.asynchronous;
-        vec![
-            parameter.name().into(),
-            self.value.to_string(),
-            self.repetition.to_string(),
-            s.seed.to_string(),
-            s.algorithm.to_string(),
-            s.robots.to_string(),
-            s.steps.to_string(),
-            a.physics_hz.to_string(),
-            a.time_scale.to_string(),
-            a.sense_hz.to_string(),
-            a.control_hz.to_string(),
-            a.jitter.to_string(),
-            a.drift_ppm.to_string(),
-            String::from(a.radio_delay),
-            a.radio_loss.to_string(),
-            a.liveness_ms.to_string(),
-            self.reason.clone(),
-            self.ticks_recorded.to_string(),
-            self.final_tick.to_string(),
-            self.final_alive.to_string(),
-            self.final_subswarms.to_string(),
-            self.final_connected.to_string(),
-            self.final_distance.to_string(),
-            format!("{:.3}", self.run_seconds()),
-            format!("{:.5}", self.speed()),
-            self.aoi.0.to_string(),
-            self.aoi.1.to_string(),
-            self.latency.0.to_string(),
-            self.latency.1.to_string(),
-            self.dropped.0.to_string(),
-            self.dropped.1.to_string(),
-            self.deadline_misses.to_string(),
-            format!("{:.3}", self.wall_seconds),
-            self.dir.clone(),
-        ]
-    }
-}
-
 /// (aoi (p50, p99), latency (p50, p99), dropped (frames, broadcasts)).
 type TimingFigures = ((u64, u64), (u64, u64), (u64, u64));
 
@@ -607,20 +475,6 @@ fn run_job(job: &Job, bin_dir: Option<&Path>, stop: &AtomicBool) -> (Row, Option
     }
 }
 
-/// Writes `study.csv` into `dir` (write, then rename).
-pub fn write_study_csv(dir: &Path, parameter: Parameter, rows: &[Row]) -> Result<()> {
-    let tmp = dir.join(".study.csv.tmp");
-    {
-        let mut w = csv::Writer::from_path(&tmp).context("writing study.csv")?;
-        w.write_record(COLUMNS)?;
-        for r in rows {
-            w.write_record(r.record(parameter))?;
-        }
-        w.flush()?;
-    }
-    std::fs::rename(&tmp, dir.join("study.csv")).context("writing study.csv")
-}
-
 /// Runs a study; returns the exit code: 0 when every run completed, 130 when stopped by a
 /// signal, 1 when some run failed.
 pub fn main(args: &StudyArgs, stop: &AtomicBool) -> anyhow::Result<u8> {
@@ -662,7 +516,7 @@ pub fn main(args: &StudyArgs, stop: &AtomicBool) -> anyhow::Result<u8> {
     )?;
     let rows: Vec<Row> = results.into_iter().flatten().map(|(row, _)| row).collect();
     let wall = started.elapsed().as_secs_f64();
-    write_study_csv(&dir, a.parameter, &rows)?;
+    write_study_csv(&dir, a.parameter.name(), &rows)?;
     let completed = rows.iter().filter(|r| r.reason == "completed").count();
     let interrupted = stop.load(Ordering::Relaxed);
     let argv: Vec<String> = std::env::args().collect();
@@ -710,67 +564,15 @@ pub fn main(args: &StudyArgs, stop: &AtomicBool) -> anyhow::Result<u8> {
 }
 
 /// Reads a study folder's `study.csv` back (each run's scenario from its
-/// `scenario.toml`).
+/// `scenario.toml`), with the parameter its rows vary.
 pub fn read_study_csv(dir: &Path) -> Result<(Parameter, Vec<Row>)> {
-    let path = dir.join("study.csv");
-    let names = [
-        "parameter",
-        "value",
-        "repetition",
-        "reason",
-        "ticks_recorded",
-        "final_tick",
-        "final_alive",
-        "final_subswarms",
-        "final_connected",
-        "final_distance",
-        "aoi_p50_us",
-        "aoi_p99_us",
-        "latency_p50_us",
-        "latency_p99_us",
-        "dropped_frames",
-        "dropped_broadcasts",
-        "deadline_misses",
-        "wall_seconds",
-        "dir",
-    ];
-    let (mut r, c) = super::open_csv(&path, names)?;
-    let mut parameter = None;
-    let mut rows = Vec::new();
-    for rec in r.records() {
-        let rec = rec.with_context(|| format!("reading {}", path.display()))?;
-        let f = |k: usize| rec.get(c[k]).unwrap_or("");
-        let bad = |k: usize| format!("{}: bad {} {:?}", path.display(), names[k], f(k));
-        let p = Parameter::from_str(f(0), true).map_err(|_| anyhow!(bad(0)))?;
-        if parameter.is_some_and(|q| q != p) {
-            anyhow::bail!("{}: more than one parameter", path.display());
-        }
-        parameter = Some(p);
-        let num = |k: usize| -> Result<f64> { f(k).parse::<f64>().with_context(|| bad(k)) };
-        let scenario = std::fs::read_to_string(dir.join(f(18)).join("scenario.toml"))
-            .ok()
-            .and_then(|t| Scenario::from_toml(&t).ok())
-            .unwrap_or_default();
-        rows.push(Row {
-            value: num(1)?,
-            repetition: num(2)? as u32,
-            scenario,
-            reason: f(3).to_string(),
-            ticks_recorded: num(4)? as u64,
-            final_tick: num(5)? as u64,
-            final_alive: num(6)? as u32,
-            final_subswarms: num(7)? as u32,
-            final_connected: num(8)? as u32,
-            final_distance: num(9)?,
-            aoi: (num(10)? as u64, num(11)? as u64),
-            latency: (num(12)? as u64, num(13)? as u64),
-            dropped: (num(14)? as u64, num(15)? as u64),
-            deadline_misses: num(16)? as u64,
-            wall_seconds: num(17)?,
-            dir: f(18).to_string(),
-        });
-    }
-    let parameter = parameter.with_context(|| format!("{}: no runs", path.display()))?;
+    let (name, rows) = study_csv::read_study_csv(dir)?;
+    let parameter = Parameter::from_str(&name, true).map_err(|_| {
+        anyhow!(
+            "{}: parameter {name:?} is not one of jitter, delay, loss, control-hz",
+            dir.join("study.csv").display()
+        )
+    })?;
     Ok((parameter, rows))
 }
 
@@ -783,7 +585,8 @@ fn replot(dir: &Path) -> Result<u8> {
         ))
         .into());
     }
-    let (parameter, rows) = read_study_csv(dir)?;
+    // A study.csv that does not read is the caller's file: exit 2, naming it.
+    let (parameter, rows) = read_study_csv(dir).map_err(|e| UsageError(format!("{e:#}")))?;
     let files = draw(dir, parameter, &rows)?;
     println!(
         "{} plot files in {}",
@@ -1234,7 +1037,7 @@ mod tests {
             .collect();
         let files = draw(&dir, Parameter::Loss, &rows).unwrap();
         assert_eq!(files.len(), 8);
-        write_study_csv(&dir, Parameter::Loss, &rows).unwrap();
+        write_study_csv(&dir, Parameter::Loss.name(), &rows).unwrap();
         let (p, back) = read_study_csv(&dir).unwrap();
         assert_eq!(p, Parameter::Loss);
         assert_eq!(back.len(), 4);

@@ -56,13 +56,15 @@
 //!   tick, where distance is the displacement of the live robots' centroid from tick 0
 //!   (not the path length). The step length `d` (default 0.1) bounds it.
 
-use super::shard::{grid_identity, MergeArgs, Shard};
+use super::shard::{MergeArgs, Shard};
+use super::sweep_csv::{write_means_csv, write_sweep_csv, Row};
+use super::table::{read_contacts, read_progress};
 use crate::run::execute;
 use crate::usage::UsageError;
 use anyhow::{Context, Result};
 use clap::Args;
 use shared::scenario::{Algorithm, Noise, Scenario, Transport};
-use std::collections::{BTreeMap, HashSet};
+use std::collections::HashSet;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use std::str::FromStr;
@@ -297,40 +299,6 @@ pub fn layout_seed_supported() -> bool {
     with_layout_seed(&Scenario::default(), 1).is_some()
 }
 
-/// The columns of `sweep.csv`, in order.
-pub const COLUMNS: [&str; 30] = [
-    "algorithm",
-    "robots",
-    "alpha",
-    "beta",
-    "placement",
-    "repetition",
-    "seed",
-    "layout_seed",
-    "steps",
-    "noise",
-    "collision_avoidance",
-    "transport",
-    "reason",
-    "ticks_recorded",
-    "final_tick",
-    "final_alive",
-    "final_subswarms",
-    "final_connected",
-    "final_distance",
-    "max_subswarms",
-    "min_connected",
-    "time_to_stabilise",
-    "time_to_settle",
-    "mean_speed",
-    "deadline_misses",
-    "wall_seconds",
-    "dir",
-    "variant",
-    "near_contacts",
-    "min_distance",
-];
-
 /// One run of the grid.
 #[derive(Clone, Debug)]
 pub struct Job {
@@ -344,110 +312,6 @@ pub struct Job {
     pub layout_seed: u64,
     /// The scenario, validated, `out` set.
     pub scenario: Scenario,
-}
-
-/// One row of `sweep.csv`.
-#[derive(Clone, Debug, Default, PartialEq)]
-pub struct Row {
-    /// Algorithm name.
-    pub algorithm: String,
-    /// Swarm size.
-    pub robots: u32,
-    /// α of the scenario.
-    pub alpha: u32,
-    /// β of the scenario.
-    pub beta: u32,
-    /// Placement index.
-    pub placement: u32,
-    /// Repetition index.
-    pub repetition: u32,
-    /// Run seed.
-    pub seed: u64,
-    /// Seed of the layout.
-    pub layout_seed: u64,
-    /// Steps asked for.
-    pub steps: u64,
-    /// Noise model.
-    pub noise: String,
-    /// `on` or `off`.
-    pub collision_avoidance: String,
-    /// Transport name.
-    pub transport: String,
-    /// `completed`, `interrupted`, `medium-died`, `shared-memory-damaged` or `error`.
-    pub reason: String,
-    /// Rows of the run's `metrics.csv`.
-    pub ticks_recorded: u64,
-    /// Last recorded tick.
-    pub final_tick: u64,
-    /// Live robots at the last tick.
-    pub final_alive: u32,
-    /// Sub-swarms at the last tick.
-    pub final_subswarms: u32,
-    /// Connected robots at the last tick.
-    pub final_connected: u32,
-    /// Centroid displacement at the last tick.
-    pub final_distance: f64,
-    /// Most sub-swarms at any tick.
-    pub max_subswarms: u32,
-    /// Fewest connected robots at any tick.
-    pub min_connected: u32,
-    /// See [`time_to_stabilise`]; empty when nothing was recorded.
-    pub time_to_stabilise: Option<u64>,
-    /// See [`time_to_settle`]; empty when nothing was recorded.
-    pub time_to_settle: Option<u64>,
-    /// See [`mean_speed`].
-    pub mean_speed: f64,
-    /// Deadline misses over the run.
-    pub deadline_misses: u64,
-    /// Wall time of the run, s.
-    pub wall_seconds: f64,
-    /// The run's folder, relative to the sweep folder.
-    pub dir: String,
-    /// The improved algorithm's variant (`thesis` or `robust`).
-    pub variant: String,
-    /// Near contacts summed over the recorded ticks (pair-ticks; see `metrics.csv`).
-    pub near_contacts: u64,
-    /// The smallest distance between two live robots at any recorded tick; `None` when
-    /// no two were ever within `r`.
-    pub min_distance: Option<f64>,
-}
-
-impl Row {
-    fn record(&self) -> Vec<String> {
-        vec![
-            self.algorithm.clone(),
-            self.robots.to_string(),
-            self.alpha.to_string(),
-            self.beta.to_string(),
-            self.placement.to_string(),
-            self.repetition.to_string(),
-            self.seed.to_string(),
-            self.layout_seed.to_string(),
-            self.steps.to_string(),
-            self.noise.clone(),
-            self.collision_avoidance.clone(),
-            self.transport.clone(),
-            self.reason.clone(),
-            self.ticks_recorded.to_string(),
-            self.final_tick.to_string(),
-            self.final_alive.to_string(),
-            self.final_subswarms.to_string(),
-            self.final_connected.to_string(),
-            self.final_distance.to_string(),
-            self.max_subswarms.to_string(),
-            self.min_connected.to_string(),
-            self.time_to_stabilise
-                .map_or(String::new(), |t| t.to_string()),
-            self.time_to_settle.map_or(String::new(), |t| t.to_string()),
-            self.mean_speed.to_string(),
-            self.deadline_misses.to_string(),
-            format!("{:.3}", self.wall_seconds),
-            self.dir.clone(),
-            self.variant.clone(),
-            self.near_contacts.to_string(),
-            self.min_distance.map_or(String::new(), |d| d.to_string()),
-        ]
-    }
 }
 
 /// The resolved sweep: its base scenario, its grid axes and where it goes.
@@ -473,6 +337,25 @@ pub struct Plan {
     pub jobs: usize,
     /// Results folder.
     pub out: PathBuf,
+}
+
+impl Plan {
+    /// What makes two sweeps the same grid: the base scenario (without its folder) and
+    /// the axes. Parts of one sweep carry equal values (`sweep.json`'s `"grid"`).
+    pub fn identity(&self) -> serde_json::Value {
+        let mut base = self.base.clone();
+        base.out = None;
+        serde_json::json!({
+            "base": serde_json::to_value(&base).unwrap_or(serde_json::Value::Null),
+            "algorithms": self.algorithms.iter().map(|a| a.to_string()).collect::<Vec<_>>(),
+            "sizes": self.sizes,
+            "alphas": self.alphas,
+            "betas": self.betas,
+            "placements": self.placements,
+            "repetitions": self.repetitions,
+            "seed": self.seed,
+        })
+    }
 }
 
 fn usage(msg: impl Into<String>) -> UsageError {
@@ -751,52 +634,6 @@ pub(crate) fn too_many_runs(what: &str, runs: u128, factors: &[(u128, &str)]) ->
     ))
 }
 
-/// `(tick, connected, subswarms, distance)` of every row of a run's `metrics.csv`.
-pub fn read_metrics(path: &Path) -> Result<Vec<(u64, u32, u32, f64)>> {
-    let (mut r, [t, c, s, d]) =
-        super::open_csv(path, ["tick", "connected", "subswarms", "distance"])?;
-    let mut out = Vec::new();
-    for rec in r.records() {
-        let rec = rec.with_context(|| format!("reading {}", path.display()))?;
-        let f = |i: usize| rec.get(i).unwrap_or("");
-        out.push((
-            f(t).parse()
-                .with_context(|| format!("{}: bad tick", path.display()))?,
-            f(c).parse()
-                .with_context(|| format!("{}: bad connected", path.display()))?,
-            f(s).parse()
-                .with_context(|| format!("{}: bad subswarms", path.display()))?,
-            f(d).parse()
-                .with_context(|| format!("{}: bad distance", path.display()))?,
-        ));
-    }
-    Ok(out)
-}
-
-/// The near contacts summed over every row of a run's `metrics.csv` and the smallest
-/// `min_distance` of any row.
-pub fn read_contacts(path: &Path) -> Result<(u64, Option<f64>)> {
-    let (mut r, [n, m]) = super::open_csv(path, ["near_contacts", "min_distance"])?;
-    let (mut sum, mut least) = (0u64, None::<f64>);
-    for rec in r.records() {
-        let rec = rec.with_context(|| format!("reading {}", path.display()))?;
-        let near: u64 = rec
-            .get(n)
-            .unwrap_or("")
-            .parse()
-            .with_context(|| format!("{}: bad near_contacts", path.display()))?;
-        sum += near;
-        let d = rec.get(m).unwrap_or("");
-        if !d.is_empty() {
-            let d: f64 = d
-                .parse()
-                .with_context(|| format!("{}: bad min_distance", path.display()))?;
-            least = Some(least.map_or(d, |l| l.min(d)));
-        }
-    }
-    Ok((sum, least))
-}
-
 fn row_for(job: &Job, sweep_dir: &Path) -> Row {
     let s = &job.scenario;
     Row {
@@ -850,20 +687,23 @@ fn run_job(
         .detail
         .clone()
         .map(|d| format!("{}: {} ({d})", job.name, sm.reason));
-    match read_metrics(&dir.join("metrics.csv")) {
+    match read_progress(&dir.join("metrics.csv")) {
         Ok(m) if !m.is_empty() => {
             let last = m[m.len() - 1];
-            row.final_tick = last.0;
-            row.final_connected = last.1;
-            row.final_subswarms = last.2;
-            row.final_distance = last.3;
+            row.final_tick = last.tick;
+            row.final_connected = last.connected;
+            row.final_subswarms = last.subswarms;
+            row.final_distance = last.distance;
             row.final_alive = sm.r#final.map_or(0, |f| f.alive);
-            row.max_subswarms = m.iter().map(|r| r.2).max().unwrap_or(0);
-            row.min_connected = m.iter().map(|r| r.1).min().unwrap_or(0);
-            let cs: Vec<(u64, u32, u32)> = m.iter().map(|r| (r.0, r.1, r.2)).collect();
+            row.max_subswarms = m.iter().map(|r| r.subswarms).max().unwrap_or(0);
+            row.min_connected = m.iter().map(|r| r.connected).min().unwrap_or(0);
+            let cs: Vec<(u64, u32, u32)> = m
+                .iter()
+                .map(|r| (r.tick, r.connected, r.subswarms))
+                .collect();
             row.time_to_stabilise = time_to_stabilise(&cs);
             row.time_to_settle = time_to_settle(&cs);
-            row.mean_speed = mean_speed(last.3, last.0);
+            row.mean_speed = mean_speed(last.distance, last.tick);
         }
         Ok(_) => {}
         Err(e) => {
@@ -877,138 +717,6 @@ fn run_job(
         }
     }
     (row, note)
-}
-
-/// Writes `rows` as `sweep.csv` into `dir` (atomically: write, then rename).
-pub fn write_sweep_csv(dir: &Path, rows: &[Row]) -> Result<()> {
-    let tmp = dir.join(".sweep.csv.tmp");
-    {
-        let mut w = csv::Writer::from_path(&tmp).context("writing sweep.csv")?;
-        w.write_record(COLUMNS)?;
-        for r in rows {
-            w.write_record(r.record())?;
-        }
-        w.flush()?;
-    }
-    std::fs::rename(&tmp, dir.join("sweep.csv")).context("writing sweep.csv")
-}
-
-/// Columns of `means.csv`.
-pub const MEANS_COLUMNS: [&str; 26] = [
-    "algorithm",
-    "robots",
-    "alpha",
-    "beta",
-    "noise",
-    "collision_avoidance",
-    "steps",
-    "runs",
-    "final_subswarms_mean",
-    "final_subswarms_min",
-    "final_subswarms_max",
-    "final_connected_mean",
-    "final_connected_min",
-    "final_connected_max",
-    "time_to_stabilise_mean",
-    "time_to_stabilise_min",
-    "time_to_stabilise_max",
-    "time_to_settle_mean",
-    "time_to_settle_min",
-    "time_to_settle_max",
-    "final_distance_mean",
-    "mean_speed_mean",
-    "max_subswarms_max",
-    "variant",
-    "near_contacts_per_robot_tick_mean",
-    "min_distance_min",
-];
-
-/// Writes `means.csv`: per parameter set, the completed runs' mean, min and max.
-pub fn write_means_csv(dir: &Path, rows: &[Row]) -> Result<()> {
-    type Key = (String, u32, u32, u32, String, String, u64, String);
-    let mut groups: BTreeMap<Key, Vec<&Row>> = BTreeMap::new();
-    let order: Vec<Key> = {
-        let mut seen = HashSet::new();
-        let mut v = Vec::new();
-        for r in rows.iter().filter(|r| r.reason == "completed") {
-            let k = (
-                r.algorithm.clone(),
-                r.robots,
-                r.alpha,
-                r.beta,
-                r.noise.clone(),
-                r.collision_avoidance.clone(),
-                r.steps,
-                r.variant.clone(),
-            );
-            if seen.insert(k.clone()) {
-                v.push(k.clone());
-            }
-            groups.entry(k).or_default().push(r);
-        }
-        v
-    };
-    let tmp = dir.join(".means.csv.tmp");
-    {
-        let mut w = csv::Writer::from_path(&tmp).context("writing means.csv")?;
-        w.write_record(MEANS_COLUMNS)?;
-        for k in order {
-            let g = &groups[&k];
-            let stats = |f: &dyn Fn(&Row) -> f64| {
-                let v: Vec<f64> = g.iter().map(|r| f(r)).collect();
-                let mean = v.iter().sum::<f64>() / v.len() as f64;
-                let min = v.iter().cloned().fold(f64::INFINITY, f64::min);
-                let max = v.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
-                (mean, min, max)
-            };
-            let sub = stats(&|r| f64::from(r.final_subswarms));
-            let con = stats(&|r| f64::from(r.final_connected));
-            let tts = stats(&|r| r.time_to_stabilise.unwrap_or(r.final_tick) as f64);
-            let settle = stats(&|r| r.time_to_settle.unwrap_or(r.final_tick) as f64);
-            let dist = stats(&|r| r.final_distance);
-            let speed = stats(&|r| r.mean_speed);
-            let maxsub = stats(&|r| f64::from(r.max_subswarms));
-            // Pair-ticks per robot-tick: near contacts over robots × recorded ticks.
-            let near = stats(&|r| {
-                r.near_contacts as f64 / (f64::from(r.robots) * r.ticks_recorded.max(1) as f64)
-            });
-            let least = g
-                .iter()
-                .filter_map(|r| r.min_distance)
-                .fold(None::<f64>, |m, d| Some(m.map_or(d, |m| m.min(d))));
-            let f = |v: f64| format!("{v:.3}");
-            w.write_record([
-                k.0.clone(),
-                k.1.to_string(),
-                k.2.to_string(),
-                k.3.to_string(),
-                k.4.clone(),
-                k.5.clone(),
-                k.6.to_string(),
-                g.len().to_string(),
-                f(sub.0),
-                f(sub.1),
-                f(sub.2),
-                f(con.0),
-                f(con.1),
-                f(con.2),
-                f(tts.0),
-                f(tts.1),
-                f(tts.2),
-                f(settle.0),
-                f(settle.1),
-                f(settle.2),
-                f(dist.0),
-                format!("{:.5}", speed.0),
-                f(maxsub.2),
-                k.7.clone(),
-                format!("{:.6}", near.0),
-                least.map_or(String::new(), |d| format!("{d:.4}")),
-            ])?;
-        }
-        w.flush()?;
-    }
-    std::fs::rename(&tmp, dir.join("means.csv")).context("writing means.csv")
 }
 
 fn json_escape(s: &str) -> String {
@@ -1107,7 +815,7 @@ pub fn main(args: &SweepArgs, stop: &AtomicBool) -> anyhow::Result<u8> {
     let _ = writeln!(json, "  \"interrupted\": {interrupted},");
     let _ = writeln!(json, "  \"fixed_layouts\": {},", layout_seed_supported());
     let _ = writeln!(json, "  \"wall_seconds\": {wall:.3},");
-    let _ = writeln!(json, "  \"grid\": {}", grid_identity(&plan));
+    let _ = writeln!(json, "  \"grid\": {}", plan.identity());
     json.push_str("}\n");
     std::fs::write(dir.join("sweep.json"), json).context("writing sweep.json")?;
     let mut plot_note = String::new();

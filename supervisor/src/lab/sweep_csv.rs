@@ -1,0 +1,263 @@
+//! The tables of a sweep folder: `sweep.csv` ([`Row`], one per run started) and
+//! `means.csv` ([`Means`], one per parameter set over its completed runs). Each is one
+//! struct; its header is the struct's fields ([`super::table`]).
+
+use super::table::{self, display, display_opt, fixed, fixed_opt};
+use anyhow::Result;
+use serde::{Deserialize, Serialize};
+use std::collections::{BTreeMap, HashSet};
+use std::path::Path;
+
+/// One row of `sweep.csv`: one run that was started. The header is these fields in order.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Row {
+    /// Algorithm name.
+    pub algorithm: String,
+    /// Swarm size.
+    pub robots: u32,
+    /// α of the scenario.
+    pub alpha: u32,
+    /// β of the scenario.
+    pub beta: u32,
+    /// Placement index.
+    pub placement: u32,
+    /// Repetition index.
+    pub repetition: u32,
+    /// Run seed.
+    pub seed: u64,
+    /// Seed of the layout.
+    pub layout_seed: u64,
+    /// Steps asked for.
+    pub steps: u64,
+    /// Noise model.
+    pub noise: String,
+    /// `on` or `off`.
+    pub collision_avoidance: String,
+    /// Transport name.
+    pub transport: String,
+    /// `completed`, `interrupted`, `medium-died`, `shared-memory-damaged` or `error`.
+    pub reason: String,
+    /// Rows of the run's `metrics.csv`.
+    pub ticks_recorded: u64,
+    /// Last recorded tick.
+    pub final_tick: u64,
+    /// Live robots at the last tick.
+    pub final_alive: u32,
+    /// Sub-swarms at the last tick.
+    pub final_subswarms: u32,
+    /// Connected robots at the last tick.
+    pub final_connected: u32,
+    /// Centroid displacement at the last tick.
+    #[serde(serialize_with = "display::serialize")]
+    pub final_distance: f64,
+    /// Most sub-swarms at any tick.
+    pub max_subswarms: u32,
+    /// Fewest connected robots at any tick.
+    pub min_connected: u32,
+    /// See [`time_to_stabilise`]; empty when nothing was recorded.
+    pub time_to_stabilise: Option<u64>,
+    /// See [`time_to_settle`]; empty when nothing was recorded.
+    #[serde(default)]
+    pub time_to_settle: Option<u64>,
+    /// See [`mean_speed`].
+    #[serde(serialize_with = "display::serialize")]
+    pub mean_speed: f64,
+    /// Deadline misses over the run.
+    pub deadline_misses: u64,
+    /// Wall time of the run, s.
+    #[serde(serialize_with = "fixed::<3, _>")]
+    pub wall_seconds: f64,
+    /// The run's folder, relative to the sweep folder.
+    pub dir: String,
+    /// The improved algorithm's variant (`thesis` or `robust`).
+    #[serde(default)]
+    pub variant: String,
+    /// Near contacts summed over the recorded ticks (pair-ticks; see `metrics.csv`).
+    #[serde(default)]
+    pub near_contacts: u64,
+    /// The smallest distance between two live robots at any recorded tick; `None` when
+    /// no two were ever within `r`.
+    #[serde(default, serialize_with = "display_opt::serialize")]
+    pub min_distance: Option<f64>,
+}
+
+impl Row {
+    /// The columns sweeps written before them lack (e.g. `results/ch6-iceoryx2`): a
+    /// redraw reads such a `sweep.csv` with their defaults.
+    pub const LATER: [&'static str; 4] =
+        ["time_to_settle", "variant", "near_contacts", "min_distance"];
+}
+
+/// The header of `sweep.csv`.
+pub fn columns() -> &'static [&'static str] {
+    table::columns::<Row>()
+}
+
+/// Writes `rows` as `sweep.csv` into `dir` (atomically: write, then rename).
+pub fn write_sweep_csv(dir: &Path, rows: &[Row]) -> Result<()> {
+    table::write(dir, "sweep.csv", rows)
+}
+
+/// The rows of the `sweep.csv` at `path`. With `all_columns` every column must be there
+/// (a part to merge is written by this build); without, [`Row::LATER`] may be missing.
+pub fn read_sweep_csv(path: &Path, all_columns: bool) -> Result<Vec<Row>> {
+    table::read(path, if all_columns { &[] } else { &Row::LATER })
+}
+
+/// One row of `means.csv`: one parameter set, over its completed runs.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Means {
+    /// Algorithm name.
+    pub algorithm: String,
+    /// Swarm size.
+    pub robots: u32,
+    /// α.
+    pub alpha: u32,
+    /// β.
+    pub beta: u32,
+    /// Noise model.
+    pub noise: String,
+    /// `on` or `off`.
+    pub collision_avoidance: String,
+    /// Steps asked for.
+    pub steps: u64,
+    /// Completed runs of the set.
+    pub runs: usize,
+    /// Final sub-swarms: mean, min, max.
+    #[serde(serialize_with = "fixed::<3, _>")]
+    pub final_subswarms_mean: f64,
+    #[serde(serialize_with = "fixed::<3, _>")]
+    /// Its minimum.
+    pub final_subswarms_min: f64,
+    #[serde(serialize_with = "fixed::<3, _>")]
+    /// Its maximum.
+    pub final_subswarms_max: f64,
+    /// Final connected robots: mean, min, max.
+    #[serde(serialize_with = "fixed::<3, _>")]
+    pub final_connected_mean: f64,
+    #[serde(serialize_with = "fixed::<3, _>")]
+    /// Its minimum.
+    pub final_connected_min: f64,
+    #[serde(serialize_with = "fixed::<3, _>")]
+    /// Its maximum.
+    pub final_connected_max: f64,
+    /// Time to stabilise (the final tick when it never did): mean, min, max.
+    #[serde(serialize_with = "fixed::<3, _>")]
+    pub time_to_stabilise_mean: f64,
+    #[serde(serialize_with = "fixed::<3, _>")]
+    /// Its minimum.
+    pub time_to_stabilise_min: f64,
+    #[serde(serialize_with = "fixed::<3, _>")]
+    /// Its maximum.
+    pub time_to_stabilise_max: f64,
+    /// Time to settle (the final tick when it never did): mean, min, max.
+    #[serde(serialize_with = "fixed::<3, _>")]
+    pub time_to_settle_mean: f64,
+    #[serde(serialize_with = "fixed::<3, _>")]
+    /// Its minimum.
+    pub time_to_settle_min: f64,
+    #[serde(serialize_with = "fixed::<3, _>")]
+    /// Its maximum.
+    pub time_to_settle_max: f64,
+    /// Mean final distance.
+    #[serde(serialize_with = "fixed::<3, _>")]
+    pub final_distance_mean: f64,
+    /// Mean of the runs' mean speeds.
+    #[serde(serialize_with = "fixed::<5, _>")]
+    pub mean_speed_mean: f64,
+    /// Most sub-swarms at any tick of any run.
+    #[serde(serialize_with = "fixed::<3, _>")]
+    pub max_subswarms_max: f64,
+    /// The improved algorithm's variant.
+    pub variant: String,
+    /// Near contacts per robot and recorded tick, mean over the runs (pair-ticks).
+    #[serde(serialize_with = "fixed::<6, _>")]
+    pub near_contacts_per_robot_tick_mean: f64,
+    /// The smallest distance between two live robots in any run; `None` when none came
+    /// within `r`.
+    #[serde(serialize_with = "fixed_opt::<4, _>")]
+    pub min_distance_min: Option<f64>,
+}
+
+/// Mean, minimum and maximum of `f` over `g`.
+fn stats(g: &[&Row], f: impl Fn(&Row) -> f64) -> (f64, f64, f64) {
+    let v: Vec<f64> = g.iter().map(|r| f(r)).collect();
+    let mean = v.iter().sum::<f64>() / v.len() as f64;
+    let min = v.iter().cloned().fold(f64::INFINITY, f64::min);
+    let max = v.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
+    (mean, min, max)
+}
+
+/// Per parameter set (in the order `rows` first lists it), the completed runs' figures.
+pub fn means(rows: &[Row]) -> Vec<Means> {
+    type Key = (String, u32, u32, u32, String, String, u64, String);
+    let mut groups: BTreeMap<Key, Vec<&Row>> = BTreeMap::new();
+    let mut order: Vec<Key> = Vec::new();
+    let mut seen = HashSet::new();
+    for r in rows.iter().filter(|r| r.reason == "completed") {
+        let k = (
+            r.algorithm.clone(),
+            r.robots,
+            r.alpha,
+            r.beta,
+            r.noise.clone(),
+            r.collision_avoidance.clone(),
+            r.steps,
+            r.variant.clone(),
+        );
+        if seen.insert(k.clone()) {
+            order.push(k.clone());
+        }
+        groups.entry(k).or_default().push(r);
+    }
+    order
+        .into_iter()
+        .map(|k| {
+            let g = &groups[&k];
+            let sub = stats(g, |r| f64::from(r.final_subswarms));
+            let con = stats(g, |r| f64::from(r.final_connected));
+            let tts = stats(g, |r| r.time_to_stabilise.unwrap_or(r.final_tick) as f64);
+            let settle = stats(g, |r| r.time_to_settle.unwrap_or(r.final_tick) as f64);
+            // Pair-ticks per robot-tick: near contacts over robots × recorded ticks.
+            let near = stats(g, |r| {
+                r.near_contacts as f64 / (f64::from(r.robots) * r.ticks_recorded.max(1) as f64)
+            });
+            Means {
+                runs: g.len(),
+                final_subswarms_mean: sub.0,
+                final_subswarms_min: sub.1,
+                final_subswarms_max: sub.2,
+                final_connected_mean: con.0,
+                final_connected_min: con.1,
+                final_connected_max: con.2,
+                time_to_stabilise_mean: tts.0,
+                time_to_stabilise_min: tts.1,
+                time_to_stabilise_max: tts.2,
+                time_to_settle_mean: settle.0,
+                time_to_settle_min: settle.1,
+                time_to_settle_max: settle.2,
+                final_distance_mean: stats(g, |r| r.final_distance).0,
+                mean_speed_mean: stats(g, |r| r.mean_speed).0,
+                max_subswarms_max: stats(g, |r| f64::from(r.max_subswarms)).2,
+                near_contacts_per_robot_tick_mean: near.0,
+                min_distance_min: g
+                    .iter()
+                    .filter_map(|r| r.min_distance)
+                    .fold(None::<f64>, |m, d| Some(m.map_or(d, |m| m.min(d)))),
+                algorithm: k.0,
+                robots: k.1,
+                alpha: k.2,
+                beta: k.3,
+                noise: k.4,
+                collision_avoidance: k.5,
+                steps: k.6,
+                variant: k.7,
+            }
+        })
+        .collect()
+}
+
+/// Writes `means.csv` into `dir`: per parameter set, the completed runs' mean, min and max.
+pub fn write_means_csv(dir: &Path, rows: &[Row]) -> Result<()> {
+    table::write(dir, "means.csv", &means(rows))
+}
