@@ -11,8 +11,9 @@
 //!
 //! The medium hands the clock and the robot's timing to each robot as an attribute of the
 //! robot's `frame/<id>` service ([`TIMING_ATTRIBUTE`], JSON of [`RobotTiming`]), so a
-//! respawned robot finds it too. Reading `CLOCK_MONOTONIC` is left to the processes (this
-//! crate has no behaviour, and no OS dependency).
+//! respawned robot finds it too. This module only does the arithmetic; reading
+//! `CLOCK_MONOTONIC` is left to the processes, so the conversion can be tested with
+//! made-up readings.
 
 use crate::scenario::{Scenario, Timing};
 use serde::{Deserialize, Serialize};

@@ -14,8 +14,12 @@
 //! - [`ipc`]: iceoryx2 configuration and service names for one isolated run.
 //! - [`lives`]: which life (generation of its services) each robot of a run is in.
 //! - [`timeline`]: the marks a traced process records for `--trace`, and their file.
+//! - [`doorbell`]: the run's wake-ups, futex words in one shared-memory segment.
 //!
-//! No behaviour lives here: stepping, sensing and control are in their own crates.
+//! Stepping, sensing and control live in their own crates. What runs here is what every
+//! process of a run must do the same way: validate, derive seeds, convert the run clock,
+//! and the two shared-memory segments all of them map ([`doorbell`], [`lives`]), the
+//! only OS calls of this crate.
 #![warn(missing_docs)]
 
 pub mod clock;

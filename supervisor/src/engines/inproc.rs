@@ -1,9 +1,10 @@
-//! The run loop shared by every transport, and the in-process transport.
+//! The in-process transport: the medium and every controller in one process.
 //!
-//! A transport produces one truth snapshot per tick; a [`TickSink`] consumes it (metrics,
-//! files). The in-process transport runs the very same `radio_medium::Medium` and
-//! `robot_agent` controllers as the processes do, so with the same seed both give
-//! bit-identical trajectories.
+//! Each transport has its own loop (this one, `fleet::multiprocess` for iceoryx2, and
+//! `matrix_run`); what they share is the [`TickSink`] that consumes each tick's truth
+//! snapshot (metrics, files) and the [`Ending`] they return. This transport runs the
+//! very same `radio_medium::Medium` and `robot_agent` controllers as the processes do,
+//! so with the same seed both give bit-identical trajectories.
 //!
 //! A controller that raises (a Python one) stops its robot as a dead process would: the
 //! robot is marked dead in the world at that tick, its traceback is written to the run's

@@ -76,13 +76,12 @@
 //!   [`shared::wire::MAX_NEIGHBOURS`] (32). `Connect` still agrees while `α ≤ 32`, but
 //!   the observer can differ for a robot with more than 32 neighbours within `r` (a
 //!   truncated neighbour reads `+∞` at `n − 1`).
-//! - The medium pre-selects candidates with its R*-tree test `dx² + dy² ≤ r²` before
-//!   applying [`within_radius`] to the square root. When `dx² + dy²` is one ulp above
-//!   `r²` but its square root rounds to `r` (with `r = 1`: `1 + 2⁻⁵²`, which a 0.1
-//!   lattice with accumulated drift does reach, e.g. at a 3-4-5 offset), the matrix model
-//!   counts the pair as connected and the micro robot does not sense it. The fix belongs
-//!   in the medium (search a few ulps wider and let `within_radius` decide); with it, the
-//!   `r = 1` lattice runs are bit-identical too.
+//! - Pairs at exactly `r` no longer differ: `dx² + dy²` can be one ulp above `r²` while its square
+//!   root rounds to `r` (with `r = 1`: `1 + 2⁻⁵²`, which a 0.1 lattice with accumulated
+//!   drift reaches, e.g. at a 3-4-5 offset). The medium's uniform grid
+//!   (`radio_medium::reach`) searches a few ulps wider and leaves the decision to
+//!   [`within_radius`], as the matrix model does, so the `r = 1` lattice runs are
+//!   bit-identical too (an earlier R*-tree test `dx² + dy² ≤ r²` dropped such pairs).
 //!
 //! # Cost
 //!

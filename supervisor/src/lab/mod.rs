@@ -1,7 +1,8 @@
 //! **lab** — many runs at once: parameter [`sweep`]s (the thesis's chapter-6 protocol),
 //! timing [`study`]s, the figures drawn from them ([`plot`]), the one worker
 //! [`pool`] both run their jobs on, and [`verify`] (a recording's scenario rerun and
-//! compared tick by tick).
+//! compared tick by tick). The tables they write are one row type each
+//! ([`sweep_csv`], [`study_csv`]), read and written by header name through [`table`].
 //!
 //! May use: `run`, `observe`, `scenario`, `usage`.
 

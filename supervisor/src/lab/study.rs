@@ -23,7 +23,7 @@
 //! that runs do not compete for the CPU (which would itself add timing noise).
 //!
 //! Outputs, as `supervisor sweep` lays them out: `DIR/runs/<parameter>-<value>-r<k>/` (each
-//! run's own files), `DIR/study.csv` (one row per run started: [`COLUMNS`]),
+//! run's own files), `DIR/study.csv` (one row per run started: [`super::study_csv::Record`]),
 //! `DIR/study.json` (command, counts, wall time) and in `DIR/plots/` the SVG and PNG
 //! figures `subswarms_vs_<parameter>`, `connected_vs_<parameter>`, `speed_vs_<parameter>`
 //! and `aoi_vs_<parameter>`: the mean over the completed repetitions of each value, with

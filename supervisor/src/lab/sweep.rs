@@ -35,8 +35,9 @@
 //! # Outputs
 //!
 //! `DIR/runs/<name>/` holds each run's own files (as `supervisor run` writes them);
-//! `DIR/sweep.csv` has one row per run that was started (see [`COLUMNS`]);
-//! `DIR/means.csv` aggregates the completed runs of each parameter set;
+//! `DIR/sweep.csv` has one row per run that was started (see [`super::sweep_csv::Row`]);
+//! `DIR/means.csv` aggregates the completed runs of each parameter set
+//! ([`super::sweep_csv::Means`]);
 //! `DIR/sweep.json` the command, the grid size and the wall time; `DIR/plots/` the figures
 //! ([`crate::lab::plot`]).
 //!

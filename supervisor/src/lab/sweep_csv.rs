@@ -54,12 +54,12 @@ pub struct Row {
     pub max_subswarms: u32,
     /// Fewest connected robots at any tick.
     pub min_connected: u32,
-    /// See [`time_to_stabilise`]; empty when nothing was recorded.
+    /// See [`super::sweep::time_to_stabilise`]; empty when nothing was recorded.
     pub time_to_stabilise: Option<u64>,
-    /// See [`time_to_settle`]; empty when nothing was recorded.
+    /// See [`super::sweep::time_to_settle`]; empty when nothing was recorded.
     #[serde(default)]
     pub time_to_settle: Option<u64>,
-    /// See [`mean_speed`].
+    /// See [`super::sweep::mean_speed`].
     #[serde(serialize_with = "display::serialize")]
     pub mean_speed: f64,
     /// Deadline misses over the run.

@@ -1,7 +1,7 @@
 //! The CSV tables a batch writes and reads back (`sweep.csv`, `means.csv`, `study.csv`).
 //!
 //! A table is one row type deriving `Serialize` and `Deserialize`: its header is the
-//! struct's field names in order ([`columns`]), written by [`write`] and read back by
+//! struct's field names in order ([`columns`]), written by [`write()`] and read back by
 //! header name by [`read`], never by position. Numbers keep the formatting the files have
 //! always had: a float is written as Rust's `Display` prints it ([`display`]), not as the
 //! `csv` crate would (`1.0` for `1`), and a measurement rounded to a fixed number of
