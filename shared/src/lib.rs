@@ -18,8 +18,8 @@
 //!
 //! Stepping, sensing and control live in their own crates. What runs here is what every
 //! process of a run must do the same way: validate, derive seeds, convert the run clock,
-//! and the two shared-memory segments all of them map ([`doorbell`], [`lives`]), the
-//! only OS calls of this crate.
+//! write and read a traced process's timeline file, and map the two shared-memory
+//! segments they all share ([`doorbell`], [`lives`]).
 #![warn(missing_docs)]
 
 pub mod clock;
