@@ -48,7 +48,7 @@ pub fn main(args: &RunArgs, stop: &AtomicBool) -> Result<u8> {
     };
     let dir = prepare_out(&s)?;
     // The browser view reads the run's recording, so serving implies one.
-    let own_recording = dir.join(crate::observe::record::RUN_RECORDING);
+    let own_recording = crate::observe::run_dir::RunDir::new(&dir).recording();
     let record = match (&args.record, args.serve) {
         (Some(r), _) => Some(r.as_path()),
         (None, Some(_)) => Some(own_recording.as_path()),
@@ -125,7 +125,7 @@ pub fn execute_with(
     let _lock = RunFolderLock::take(dir)
         .with_context(|| format!("locking the run folder {}", dir.display()))?;
     std::fs::write(
-        dir.join("scenario.toml"),
+        crate::observe::run_dir::RunDir::new(dir).scenario(),
         toml::to_string(s).context("serialising scenario")?,
     )
     .context("writing scenario.toml")?;

@@ -28,6 +28,7 @@
 use super::sweep_csv::{read_sweep_csv, Row};
 use super::table::read_progress;
 pub(crate) use crate::observe::font::{register_font, FONT};
+use crate::observe::run_dir::RunDir;
 use crate::usage::UsageError;
 use anyhow::{anyhow, Context, Result};
 use clap::Args;
@@ -477,7 +478,7 @@ fn draw_runs(dir: &Path, runs: &[Row]) -> Result<Vec<PathBuf>> {
             let mut ticks: Vec<u64> = Vec::new();
             let mut cols: [Vec<Vec<f64>>; 3] = [vec![], vec![], vec![]];
             for r in rs {
-                let m = read_progress(&dir.join(&r.dir).join("metrics.csv"))?;
+                let m = read_progress(&RunDir::new(dir.join(&r.dir)).metrics())?;
                 if m.len() > ticks.len() {
                     ticks = m.iter().map(|x| x.tick).collect();
                 }

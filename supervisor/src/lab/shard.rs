@@ -13,6 +13,7 @@
 //! folder's `runs/`.
 
 use super::sweep_csv::{read_sweep_csv, write_means_csv, write_sweep_csv, Row};
+use crate::observe::run_dir::RunDir;
 use crate::usage::UsageError;
 use anyhow::{Context, Result};
 use clap::Args;
@@ -253,11 +254,11 @@ fn check_run_folders(p: &Part) -> Result<(), UsageError> {
                     p.dir.join(&row.dir).display()
                 ))
             })?;
-        folder.file("metrics.csv").map_err(|e| {
+        folder.file(RunDir::METRICS).map_err(|e| {
             usage(format!(
                 "{}: {} {e}",
                 at(),
-                p.dir.join(&row.dir).join("metrics.csv").display()
+                RunDir::new(p.dir.join(&row.dir)).metrics().display()
             ))
         })?;
     }

@@ -37,6 +37,7 @@
 
 use super::study_csv::{self, write_study_csv, Row};
 use crate::observe::output::prepare_out;
+use crate::observe::run_dir::RunDir;
 use crate::run::execute;
 use crate::usage::UsageError;
 use anyhow::{anyhow, Context, Result};
@@ -461,7 +462,7 @@ fn run_job(job: &Job, bin_dir: Option<&Path>, stop: &AtomicBool) -> (Row, Option
                 .detail
                 .as_ref()
                 .map(|d| format!("{}: {} ({d})", job.name, s.reason));
-            match timing_figures(&run_dir.join("metrics.csv")) {
+            match timing_figures(&RunDir::new(&run_dir).metrics()) {
                 Ok((aoi, latency, dropped)) => {
                     row.aoi = aoi;
                     row.latency = latency;

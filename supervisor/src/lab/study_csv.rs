@@ -3,6 +3,7 @@
 //! timing study varies, flat, beside the figures ([`super::table`]).
 
 use super::table::{self, display, fixed};
+use crate::observe::run_dir::RunDir;
 use anyhow::{Context, Result};
 use serde::{Deserialize, Serialize};
 use shared::scenario::Scenario;
@@ -241,7 +242,7 @@ pub fn read_study_csv(dir: &Path) -> Result<(String, Vec<Row>)> {
     let rows = records
         .into_iter()
         .map(|r| {
-            let scenario = std::fs::read_to_string(dir.join(&r.dir).join("scenario.toml"))
+            let scenario = std::fs::read_to_string(RunDir::new(dir.join(&r.dir)).scenario())
                 .ok()
                 .and_then(|t| Scenario::from_toml(&t).ok())
                 .unwrap_or_default();

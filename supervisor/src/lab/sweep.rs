@@ -60,6 +60,7 @@
 use super::shard::{MergeArgs, Shard};
 use super::sweep_csv::{write_means_csv, write_sweep_csv, Row};
 use super::table::{read_contacts, read_progress};
+use crate::observe::run_dir::RunDir;
 use crate::run::execute;
 use crate::usage::UsageError;
 use anyhow::{Context, Result};
@@ -688,7 +689,8 @@ fn run_job(
         .detail
         .clone()
         .map(|d| format!("{}: {} ({d})", job.name, sm.reason));
-    match read_progress(&dir.join("metrics.csv")) {
+    let metrics = RunDir::new(&dir).metrics();
+    match read_progress(&metrics) {
         Ok(m) if !m.is_empty() => {
             let last = m[m.len() - 1];
             row.final_tick = last.tick;
@@ -711,7 +713,7 @@ fn run_job(
             note.get_or_insert(format!("{}: {e:#}", job.name));
         }
     }
-    match read_contacts(&dir.join("metrics.csv")) {
+    match read_contacts(&metrics) {
         Ok((near, least)) => (row.near_contacts, row.min_distance) = (near, least),
         Err(e) => {
             note.get_or_insert(format!("{}: {e:#}", job.name));

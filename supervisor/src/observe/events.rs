@@ -70,8 +70,8 @@ impl EventLog {
     /// A log writing `events.csv` in `dir`.
     pub fn create(dir: &std::path::Path) -> anyhow::Result<Self> {
         use anyhow::Context;
-        let mut w =
-            csv::Writer::from_path(dir.join("events.csv")).context("creating events.csv")?;
+        let mut w = csv::Writer::from_path(crate::observe::run_dir::RunDir::new(dir).events())
+            .context("creating events.csv")?;
         w.write_record(["tick", "wall_seconds", "robot", "kind", "cause", "host"])?;
         w.flush()?;
         Ok(Self {
@@ -113,7 +113,9 @@ impl EventLog {
     /// The run's log folder (`logs/` beside `events.csv`), for controllers' tracebacks;
     /// `None` for a log kept in memory.
     pub fn log_dir(&self) -> Option<std::path::PathBuf> {
-        self.dir.as_ref().map(|d| d.join("logs"))
+        self.dir
+            .as_ref()
+            .map(|d| crate::observe::run_dir::RunDir::new(d).logs())
     }
 
     /// Appends an event and flushes it.

@@ -5,7 +5,8 @@
 //! the display list every picture of a tick is drawn from ([`scene`]), and how a reader
 //! opens the files it is pointed at ([`files`]: no link followed, only regular files,
 //! bounded reads; the run folder's lock that says a run is live), and the run's
-//! [`timeline`] trace (`--trace`).
+//! [`timeline`] trace (`--trace`). A run folder's file names are said once, in
+//! [`run_dir`].
 //!
 //! May use: `scenario`, `usage`.
 
@@ -16,6 +17,7 @@ pub mod metrics;
 pub mod output;
 pub mod record;
 pub mod replay;
+pub mod run_dir;
 pub mod scene;
 pub mod sink;
 pub mod timeline;

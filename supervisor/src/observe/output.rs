@@ -2,6 +2,7 @@
 //! `summary.json` at the end, however the run ends.
 
 use crate::observe::metrics::TickMetrics;
+use crate::observe::run_dir::RunDir;
 use crate::usage::UsageError;
 use anyhow::{Context, Result};
 use serde::Serialize;
@@ -44,11 +45,11 @@ impl Outputs {
     /// Creates the files in `dir` (which must exist).
     pub fn create(dir: &Path, poses: bool) -> Result<Self> {
         let mut metrics =
-            csv::Writer::from_path(dir.join("metrics.csv")).context("creating metrics.csv")?;
+            csv::Writer::from_path(RunDir::new(dir).metrics()).context("creating metrics.csv")?;
         metrics.write_record(METRICS_HEADER)?;
         metrics.flush()?;
         let poses = if poses {
-            let f = File::create(dir.join("poses.csv")).context("creating poses.csv")?;
+            let f = File::create(RunDir::new(dir).poses()).context("creating poses.csv")?;
             let mut w = csv::Writer::from_writer(BufWriter::new(f));
             w.write_record(["tick", "id", "x", "y", "heading", "state", "alive"])?;
             Some(w)
@@ -289,9 +290,9 @@ impl InvalidCounts {
 impl Summary {
     /// Writes `summary.json` into `dir` atomically (write, then rename).
     pub fn write(&self, dir: &Path) -> Result<()> {
-        let tmp = dir.join(".summary.json.tmp");
+        let (tmp, to) = (RunDir::new(dir).summary_tmp(), RunDir::new(dir).summary());
         let written = std::fs::write(&tmp, serde_json::to_string_pretty(self)? + "\n")
-            .and_then(|()| std::fs::rename(&tmp, dir.join("summary.json")));
+            .and_then(|()| std::fs::rename(&tmp, &to));
         if let Err(e) = written {
             // A full disk: leave no half file behind.
             let _ = std::fs::remove_file(&tmp);
@@ -350,7 +351,7 @@ pub fn prepare_out(s: &shared::scenario::Scenario) -> Result<PathBuf, UsageError
             dir.display()
         ))
     })?;
-    let probe = dir.join(".write-test");
+    let probe = RunDir::new(&dir).write_test();
     std::fs::write(&probe, b"").map_err(|e| {
         if created {
             // Leave nothing behind: remove the folder this call made.

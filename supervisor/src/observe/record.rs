@@ -23,6 +23,7 @@ pub use source::Source;
 
 use crate::observe::events::{Event, EventKind};
 use crate::observe::output::Summary;
+use crate::observe::run_dir::RunDir;
 use crate::observe::sink::TickSink;
 use anyhow::{bail, Context, Result};
 use format::{kind, FrameError, TruthCodec, KEYFRAME_INTERVAL};
@@ -32,10 +33,6 @@ use std::fs::File;
 use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
-
-/// The file name a run's recording has in its output folder (or a link of that name to
-/// the `--record` file elsewhere), where `supervisor watch --run DIR` looks.
-pub const RUN_RECORDING: &str = "recording.swarm";
 
 /// How a recording is written (the defaults are what `--record` uses).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -214,20 +211,9 @@ pub(crate) fn hash_from_meta(m: &TickMeta) -> Option<u64> {
         .map(|&(_, v)| v)
 }
 
-/// The files a run writes into its output folder, which `--record` may not name.
-pub const RUN_FILES: [&str; 7] = [
-    "scenario.toml",
-    "metrics.csv",
-    "events.csv",
-    "poses.csv",
-    "summary.json",
-    ".summary.json.tmp",
-    ".write-test",
-];
-
 /// Checks a `--record FILE` before anything is written: its folder exists (or is the
 /// run's `out` folder, which the run is about to create), the file does not (nothing is
-/// overwritten), and inside `out` it is none of the run's own files ([`RUN_FILES`]).
+/// overwritten), and inside `out` it is none of the run's own files ([`RunDir::OWN`]).
 pub fn check_record_path(
     record: &Path,
     out: Option<&Path>,
@@ -257,7 +243,7 @@ pub fn check_record_path(
     };
     let in_out = out.is_some_and(|o| lexical(o) == lexical(parent));
     if in_out {
-        if let Some(own) = RUN_FILES.iter().find(|f| name == **f) {
+        if let Some(own) = RunDir::OWN.iter().find(|f| name == **f) {
             return bad(format!(
                 "{own} is one of the run's own files in --out; choose another name"
             ));
@@ -281,7 +267,7 @@ impl Recording {
     /// (then `dir/recording.swarm` links to it when it is elsewhere), else at
     /// `dir/recording.swarm`.
     pub fn create_for_run(dir: &Path, record: Option<&Path>, s: &Scenario) -> Result<Self> {
-        let default = dir.join(RUN_RECORDING);
+        let default = RunDir::new(dir).recording();
         let path = record.map_or_else(|| default.clone(), Path::to_path_buf);
         let rec = Self::create(&path, s)?;
         if record.is_some() {

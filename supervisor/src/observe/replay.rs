@@ -213,7 +213,7 @@ pub fn replay(file: &Path, out: Option<&Path>, partial: bool) -> Result<Replayed
     s.out = recorded_out;
 
     std::fs::write(
-        dir.join("scenario.toml"),
+        crate::observe::run_dir::RunDir::new(&dir).scenario(),
         toml::to_string(&s).context("serialising scenario")?,
     )
     .context("writing scenario.toml")?;

@@ -18,7 +18,7 @@ pub mod view;
 
 use crate::observe::metrics::{centroid, compute, MetricParams, TickMetrics};
 use crate::observe::record::Source;
-use crate::observe::record::RUN_RECORDING;
+use crate::observe::run_dir::RunDir;
 use crate::observe::scene::{Scene, TRAIL};
 use crate::usage::UsageError;
 use anyhow::{bail, Result};
@@ -84,10 +84,14 @@ pub fn main(args: &WatchArgs) -> Result<u8> {
             if !d.is_dir() {
                 return Err(UsageError(format!("--run {}: no such folder", d.display())).into());
             }
-            if !d.join(RUN_RECORDING).exists() {
+            if !d.join(RunDir::RECORDING).exists() {
                 return follow_metrics(d);
             }
-            (d.join(RUN_RECORDING), format!("run {}", d.display()), true)
+            (
+                d.join(RunDir::RECORDING),
+                format!("run {}", d.display()),
+                true,
+            )
         }
         (None, None) => return Err(UsageError("give --recording FILE or --run DIR".into()).into()),
     };
@@ -134,8 +138,9 @@ fn follow_metrics(dir: &Path) -> Result<u8> {
     )?;
     let (mut shown, mut changed) = (None::<u64>, Instant::now());
     loop {
-        let finished = dir.join("summary.json").exists();
-        if let Some(m) = last_metrics_row(&dir.join("metrics.csv")) {
+        let run = crate::observe::run_dir::RunDir::new(dir);
+        let finished = run.summary().exists();
+        if let Some(m) = last_metrics_row(&run.metrics()) {
             if shown != Some(m.tick) {
                 shown = Some(m.tick);
                 changed = Instant::now();
@@ -147,7 +152,7 @@ fn follow_metrics(dir: &Path) -> Result<u8> {
             }
         }
         if finished {
-            let reason = std::fs::read_to_string(dir.join("summary.json"))
+            let reason = std::fs::read_to_string(run.summary())
                 .ok()
                 .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
                 .and_then(|v| v["reason"].as_str().map(str::to_string))

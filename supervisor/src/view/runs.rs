@@ -16,7 +16,7 @@
 
 use crate::observe::files::{read_capped, Folder, OpenError};
 use crate::observe::record::Source;
-use crate::observe::record::RUN_RECORDING;
+use crate::observe::run_dir::RunDir;
 use crate::observe::scene::Scene;
 use serde::Serialize;
 use serde_json::{json, Value};
@@ -193,7 +193,7 @@ impl Runs {
     /// How run `id` stands, and its summary if readable.
     pub fn state(&self, run: &Folder, id: &str) -> (RunState, Option<Value>) {
         let live = run.held();
-        let summary = Self::small(run, id, "summary.json").and_then(|t| {
+        let summary = Self::small(run, id, RunDir::SUMMARY).and_then(|t| {
             let v: Value = serde_json::from_str(&t)
                 .map_err(|e| refuse(422, format!("summary.json is not valid JSON ({e})")))?;
             match v.get("reason").and_then(Value::as_str) {
@@ -233,7 +233,7 @@ impl Runs {
 
     fn info(&self, id: &str, run: &Folder) -> RunInfo {
         let (state, summary) = self.state(run, id);
-        let scenario: Option<toml::Value> = Self::small(run, id, "scenario.toml")
+        let scenario: Option<toml::Value> = Self::small(run, id, RunDir::SCENARIO)
             .ok()
             .and_then(|t| toml::from_str(&t).ok());
         let field = |k: &str| {
@@ -258,7 +258,7 @@ impl Runs {
             reason: state.reason,
             r#final: summary.map_or(Value::Null, |s| s["final"].clone()),
             recording: run
-                .recording(RUN_RECORDING)
+                .recording(RunDir::RECORDING)
                 .is_ok_and(|f| starts_with_magic(&f)),
             live: state.live,
             problem: state.problem,
@@ -268,8 +268,8 @@ impl Runs {
     /// The source of run `id`'s recording: the one opened before if it is the same file.
     fn source(&self, id: &str, run: &Folder) -> Result<Arc<Mutex<Source>>, Refusal> {
         let file = run
-            .recording(RUN_RECORDING)
-            .map_err(|e| file_refusal(id, RUN_RECORDING, &e))?;
+            .recording(RunDir::RECORDING)
+            .map_err(|e| file_refusal(id, RunDir::RECORDING, &e))?;
         let meta = file.metadata().map_err(|e| refuse(500, e.to_string()))?;
         let file_id = (meta.dev(), meta.ino());
         let mut guard = self
@@ -291,7 +291,7 @@ impl Runs {
                 cache.remove(&oldest);
             }
         }
-        let label = run.path().join(RUN_RECORDING);
+        let label = run.path().join(RunDir::RECORDING);
         let source = Arc::new(Mutex::new(
             Source::opened(&label, file).limited(MAX_INDEXED_TICKS, MAX_INDEXED_EVENTS),
         ));

@@ -16,6 +16,7 @@
 //! `{"error": "..."}`, axum's own rejections included.
 
 use super::runs::{check_trail, refuse, scene_of, Refusal, Runs};
+use crate::observe::run_dir::RunDir;
 use crate::usage::UsageError;
 use anyhow::{Context, Result};
 use axum::body::Body;
@@ -271,7 +272,7 @@ pub fn router(runs: Runs, allow_host: &[String]) -> Router {
             get(
                 |State(a): State<Shared>,
                  UrlPath(id): UrlPath<String>,
-                 Query(q): Query<PageQuery>| { table(a, id, "metrics.csv", q) },
+                 Query(q): Query<PageQuery>| { table(a, id, RunDir::METRICS, q) },
             ),
         )
         .route(
@@ -279,7 +280,7 @@ pub fn router(runs: Runs, allow_host: &[String]) -> Router {
             get(
                 |State(a): State<Shared>,
                  UrlPath(id): UrlPath<String>,
-                 Query(q): Query<PageQuery>| { table(a, id, "events.csv", q) },
+                 Query(q): Query<PageQuery>| { table(a, id, RunDir::EVENTS, q) },
             ),
         )
         .route("/api/runs/{id}/live", get(live))
