@@ -127,7 +127,16 @@ ASYNC_OUTCOME = {"distance", "final.distance", "final_distance", "speed", "subsw
 for name in change:
     if name.split(os.sep)[0] in ("study", "restudy"):
         noisy.setdefault(generic(name), set()).update(ASYNC_OUTCOME)
-extra = {name: parts - noisy.get(generic(name), set()) for name, parts in change.items()}
+# Wall-clock times are measurement in every file, whether or not the rerun moved them.
+WALL = {"wall_seconds", "wall_seconds_longest_part", "step_wall_us", "ticks_per_second",
+        "startup_seconds"}
+
+
+def measured(name, part):
+    return part in noisy.get(generic(name), set()) or part.split(".")[-1] in WALL
+
+
+extra = {name: {p for p in parts if not measured(name, p)} for name, parts in change.items()}
 extra = {k: v for k, v in extra.items() if v}
 if extra:
     report("differences of the change beyond a rerun's (NOT identical)", n1, extra)

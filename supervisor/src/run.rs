@@ -10,8 +10,8 @@ use crate::fleet::multiprocess::{run_processes, ProcessStats};
 use crate::observe::events::EventLog;
 use crate::observe::files::RunFolderLock;
 use crate::observe::output::prepare_out;
-use crate::observe::output::{InvalidCounts, Summary};
-use crate::observe::sink::{Ending, Recorder};
+use crate::observe::output::Summary;
+use crate::observe::sink::{Ending, Outcome, Recorder};
 use crate::scenario::placement::place;
 use crate::scenario::Binaries;
 use crate::scenario::{resolve, RunArgs};
@@ -199,28 +199,16 @@ pub fn execute_with(
         Ok(Ending::SharedMemoryDamaged(d)) => ("shared-memory-damaged", Some(d.clone()), 1),
         Err(e) => ("error", Some(format!("{e:#}")), 1),
     };
-    let wall = rec.wall_seconds();
-    let rows = rec.rows();
-    let summary = Summary {
-        robots: s.robots,
-        steps: s.steps,
-        seed: s.seed,
-        algorithm: s.algorithm.to_string(),
-        transport: s.transport.to_string(),
+    let outcome = Outcome {
         reason: reason.into(),
         detail,
         r#final: rec.last(),
-        ticks_recorded: rows,
-        wall_seconds: wall,
-        ticks_per_second: if wall > 0.0 {
-            rows.saturating_sub(1) as f64 / wall
-        } else {
-            0.0
-        },
+        ticks_recorded: rec.rows(),
+        wall_seconds: rec.wall_seconds(),
+        ticks_per_second: None,
         startup_seconds: stats.startup_seconds,
         cpu: stats.cpu,
         cpus: std::mem::take(&mut stats.cpus),
-        deadline_misses: rec.deadline_misses,
         events: events
             .counts()
             .iter()
@@ -230,16 +218,10 @@ pub fn execute_with(
             &stats.detection_ticks,
             &stats.detection_seconds,
         ),
-        invalid_samples: InvalidCounts {
-            action: rec.invalid_actions,
-            foreign_ports: rec.foreign_ports,
-            foreign_samples: rec.foreign_samples,
-            snapshot: stats.invalid_snapshots,
-            network: InvalidCounts::network_of(&stats.hosts),
-        },
-        scenario: s.clone(),
+        invalid_snapshots: stats.invalid_snapshots,
         hosts: std::mem::take(&mut stats.hosts),
     };
+    let summary = rec.summary(s, outcome);
     if let Err(w) = summary.write(dir) {
         // Say what ended the run too, not only that the summary could not follow it.
         return Err(match &summary.detail {

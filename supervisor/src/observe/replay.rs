@@ -23,10 +23,10 @@
 
 use crate::observe::events::EventLog;
 use crate::observe::metrics::{centroid, TickMetrics};
-use crate::observe::output::{Detection, InvalidCounts, Summary};
+use crate::observe::output::{Detection, Summary};
 use crate::observe::record::{self, Item, Reader, RunEnd, Scan};
-use crate::observe::sink::Recorder;
 use crate::observe::sink::TickSink;
+use crate::observe::sink::{Outcome, Recorder};
 use crate::usage::UsageError;
 use anyhow::{anyhow, Context, Result};
 use clap::Args;
@@ -263,23 +263,18 @@ pub fn replay(file: &Path, out: Option<&Path>, partial: bool) -> Result<Replayed
             e.reason.clone(),
             e.detail.clone(),
             e.wall_seconds,
-            e.ticks_per_second,
+            Some(e.ticks_per_second),
             e.startup_seconds,
             e.invalid_snapshots,
             detection_of(e),
         ),
         None => {
             let wall = last.as_ref().map_or(0.0, |l| l.2 as f64 / 1e9);
-            let tps = if wall > 0.0 {
-                rows.saturating_sub(1) as f64 / wall
-            } else {
-                0.0
-            };
             (
                 "partial-recording".to_string(),
                 problem.clone(),
                 wall,
-                tps,
+                None,
                 0.0,
                 0,
                 None,
@@ -302,12 +297,7 @@ pub fn replay(file: &Path, out: Option<&Path>, partial: bool) -> Result<Replayed
         .as_ref()
         .and_then(|v| serde_json::from_value(v.get("hosts")?.clone()).ok())
         .unwrap_or_default();
-    let summary = Summary {
-        robots: s.robots,
-        steps: s.steps,
-        seed: s.seed,
-        algorithm: s.algorithm.to_string(),
-        transport: s.transport.to_string(),
+    let outcome = Outcome {
         reason,
         detail,
         r#final,
@@ -317,19 +307,12 @@ pub fn replay(file: &Path, out: Option<&Path>, partial: bool) -> Result<Replayed
         startup_seconds: startup,
         cpu,
         cpus,
-        deadline_misses: rec.deadline_misses,
         events: counts,
         detection,
-        invalid_samples: InvalidCounts {
-            action: rec.invalid_actions,
-            foreign_ports: rec.foreign_ports,
-            foreign_samples: rec.foreign_samples,
-            snapshot,
-            network: InvalidCounts::network_of(&hosts),
-        },
-        scenario: s.clone(),
+        invalid_snapshots: snapshot,
         hosts,
     };
+    let summary = rec.summary(&s, outcome);
     summary.write(&dir)?;
     let differs = end.map(|e| {
         let live: serde_json::Value =

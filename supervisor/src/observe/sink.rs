@@ -1,12 +1,14 @@
 //! What a transport feeds, tick by tick ([`TickSink`]), how its run ended ([`Ending`]),
 //! and the run's own sink, the [`Recorder`], which turns snapshots into metrics rows and
-//! files.
+//! files, and at the end into `summary.json` ([`Recorder::summary`], for a run and for
+//! its replay alike).
 
 use super::metrics::{centroid, compute, MetricParams, TickMetrics};
-use super::output::Outputs;
+use super::output::{Detection, HostReport, InvalidCounts, Outputs, Summary};
 use anyhow::Result;
 use shared::scenario::Scenario;
 use shared::wire::{RobotTruth, SnapshotHeader};
+use std::collections::BTreeMap;
 use std::path::Path;
 use std::time::Instant;
 
@@ -98,6 +100,79 @@ impl Recorder {
         match (self.first_at, self.last_at) {
             (Some(a), Some(b)) => (b - a).as_secs_f64(),
             _ => 0.0,
+        }
+    }
+}
+
+/// How a run ended and what was measured beside its ticks: what `summary.json` says that
+/// the [`Recorder`] does not know. A run and its replay each fill one in.
+#[derive(Clone, Debug, Default)]
+pub struct Outcome {
+    /// `completed`, `interrupted`, `medium-died`, `shared-memory-damaged`, `error` (or a
+    /// replay's `partial-recording`).
+    pub reason: String,
+    /// Details of the reason, if any.
+    pub detail: Option<String>,
+    /// The last metrics row.
+    pub r#final: Option<TickMetrics>,
+    /// Rows in `metrics.csv`.
+    pub ticks_recorded: u64,
+    /// Wall time from the first to the last tick, s.
+    pub wall_seconds: f64,
+    /// Steps per second as the run measured it; `None`: from the rows and the wall time.
+    pub ticks_per_second: Option<f64>,
+    /// Wall time of fleet start-up, s.
+    pub startup_seconds: f64,
+    /// The one CPU the run was kept on, if it was.
+    pub cpu: Option<usize>,
+    /// The CPUs a split run dealt its robots round.
+    pub cpus: Vec<usize>,
+    /// Fault and detection events, per kind.
+    pub events: BTreeMap<String, u64>,
+    /// How fast the medium detected the deaths the supervisor caused.
+    pub detection: Option<Detection>,
+    /// Snapshots the supervisor dropped.
+    pub invalid_snapshots: u64,
+    /// The machines that ran robots besides this one.
+    pub hosts: Vec<HostReport>,
+}
+
+impl Recorder {
+    /// The `summary.json` of a run of `s` that ended as `o`: the one place a summary is
+    /// made, for a run and for a replay of its recording.
+    pub fn summary(&self, s: &Scenario, o: Outcome) -> Summary {
+        let ticks_per_second = o.ticks_per_second.unwrap_or(if o.wall_seconds > 0.0 {
+            o.ticks_recorded.saturating_sub(1) as f64 / o.wall_seconds
+        } else {
+            0.0
+        });
+        Summary {
+            robots: s.robots,
+            steps: s.steps,
+            seed: s.seed,
+            algorithm: s.algorithm.to_string(),
+            transport: s.transport.to_string(),
+            reason: o.reason,
+            detail: o.detail,
+            r#final: o.r#final,
+            ticks_recorded: o.ticks_recorded,
+            wall_seconds: o.wall_seconds,
+            ticks_per_second,
+            startup_seconds: o.startup_seconds,
+            cpu: o.cpu,
+            cpus: o.cpus,
+            deadline_misses: self.deadline_misses,
+            events: o.events,
+            detection: o.detection,
+            invalid_samples: InvalidCounts {
+                action: self.invalid_actions,
+                foreign_ports: self.foreign_ports,
+                foreign_samples: self.foreign_samples,
+                snapshot: o.invalid_snapshots,
+                network: InvalidCounts::network_of(&o.hosts),
+            },
+            scenario: s.clone(),
+            hosts: o.hosts,
         }
     }
 }
