@@ -6,6 +6,7 @@
 //!
 //! May use: `run`, `observe`, `scenario`, `usage`.
 
+pub mod lists;
 pub mod plot;
 pub mod pool;
 pub mod shard;

@@ -57,6 +57,7 @@
 //!   tick, where distance is the displacement of the live robots' centroid from tick 0
 //!   (not the path length). The step length `d` (default 0.1) bounds it.
 
+use super::lists::{AlgorithmList, NumList};
 use super::shard::{MergeArgs, Shard};
 use super::sweep_csv::{write_means_csv, write_sweep_csv, Row};
 use super::table::{read_contacts, read_progress};
@@ -90,8 +91,6 @@ pub const DEFAULT_TRANSPORT: Transport = Transport::Inproc;
 pub const DEFAULT_PLACEMENTS: u32 = 3;
 /// Default `--repetitions`.
 pub const DEFAULT_REPETITIONS: u32 = 3;
-/// The longest list `--sizes`, `--alphas` or `--betas` may expand to.
-pub const MAX_LIST: usize = 10_000;
 
 /// `supervisor sweep` flags.
 #[derive(Args, Debug, Default)]
@@ -171,111 +170,6 @@ pub enum Switch {
 
 fn parse_from_str<T: FromStr<Err = String>>(s: &str) -> Result<T, String> {
     s.parse::<T>()
-}
-
-/// A comma-separated list of numbers and inclusive ranges, e.g. `1,2,5` or `1-15` or
-/// `1-3,8`: in the order given, duplicates dropped.
-#[derive(Clone, Debug, PartialEq, Eq)]
-pub struct NumList(pub Vec<u32>);
-
-impl FromStr for NumList {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
-        parse_list(s).map(NumList)
-    }
-}
-
-/// Parses a [`NumList`].
-pub fn parse_list(s: &str) -> Result<Vec<u32>, String> {
-    let hint = "a comma-separated list of numbers or ranges, e.g. 1,2,5 or 1-15";
-    let num = |t: &str| {
-        t.trim()
-            .parse::<u32>()
-            .map_err(|_| format!("{:?} is not a whole number ≥ 0 (expected {hint})", t.trim()))
-    };
-    let mut out = Vec::new();
-    let mut seen = HashSet::new();
-    for item in s.split(',') {
-        let item = item.trim();
-        if item.is_empty() {
-            return Err(format!("{s:?} has an empty item (expected {hint})"));
-        }
-        let (a, b) = match item.split_once('-') {
-            Some((a, b)) => (num(a)?, num(b)?),
-            None => {
-                let v = num(item)?;
-                (v, v)
-            }
-        };
-        if a > b {
-            return Err(format!("range {item:?} runs backwards (write {b}-{a})"));
-        }
-        if (b - a) as usize >= MAX_LIST || out.len() + (b - a) as usize >= MAX_LIST {
-            return Err(format!("{s:?} has more than {MAX_LIST} values"));
-        }
-        for v in a..=b {
-            if seen.insert(v) {
-                out.push(v);
-            }
-        }
-    }
-    Ok(out)
-}
-
-/// A comma-separated list of algorithm names, duplicates dropped.
-#[derive(Clone, Debug, PartialEq, Eq)]
-pub struct AlgorithmList(pub Vec<Algorithm>);
-
-impl FromStr for AlgorithmList {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
-        let mut out = Vec::new();
-        for item in s.split(',') {
-            let a: Algorithm = item
-                .trim()
-                .parse()
-                .map_err(|e| format!("{:?} is not an algorithm: {e}", item.trim()))?;
-            if a.python().is_some() {
-                return Err(format!(
-                    "{:?}: a sweep takes built-in algorithms; run a Python controller with `supervisor run`",
-                    item.trim()
-                ));
-            }
-            if !out.contains(&a) {
-                out.push(a);
-            }
-        }
-        Ok(Self(out))
-    }
-}
-
-/// The first tick from which on `connected` and `subswarms` keep their final values up to
-/// the end; `rows` are `(tick, connected, subswarms)` in tick order. `None` for no rows.
-pub fn time_to_stabilise(rows: &[(u64, u32, u32)]) -> Option<u64> {
-    settled_within(rows, 0)
-}
-
-/// Like [`time_to_stabilise`], but `connected` may differ from its final value by one.
-pub fn time_to_settle(rows: &[(u64, u32, u32)]) -> Option<u64> {
-    settled_within(rows, 1)
-}
-
-fn settled_within(rows: &[(u64, u32, u32)], tolerance: u32) -> Option<u64> {
-    let &(_, c, s) = rows.last()?;
-    let first_stable = rows
-        .iter()
-        .rposition(|&(_, ci, si)| ci.abs_diff(c) > tolerance || si != s)
-        .map_or(0, |i| i + 1);
-    Some(rows[first_stable].0)
-}
-
-/// Final distance over the final tick (distance units per tick); 0 at tick 0.
-pub fn mean_speed(final_distance: f64, final_tick: u64) -> f64 {
-    if final_tick == 0 {
-        0.0
-    } else {
-        final_distance / final_tick as f64
-    }
 }
 
 /// The seed of run (placement `p`, repetition `k`): `base + p·repetitions + k`, wrapping.
@@ -692,21 +586,8 @@ fn run_job(
     let metrics = RunDir::new(&dir).metrics();
     match read_progress(&metrics) {
         Ok(m) if !m.is_empty() => {
-            let last = m[m.len() - 1];
-            row.final_tick = last.tick;
-            row.final_connected = last.connected;
-            row.final_subswarms = last.subswarms;
-            row.final_distance = last.distance;
+            row.measure(&m);
             row.final_alive = sm.r#final.map_or(0, |f| f.alive);
-            row.max_subswarms = m.iter().map(|r| r.subswarms).max().unwrap_or(0);
-            row.min_connected = m.iter().map(|r| r.connected).min().unwrap_or(0);
-            let cs: Vec<(u64, u32, u32)> = m
-                .iter()
-                .map(|r| (r.tick, r.connected, r.subswarms))
-                .collect();
-            row.time_to_stabilise = time_to_stabilise(&cs);
-            row.time_to_settle = time_to_settle(&cs);
-            row.mean_speed = mean_speed(last.distance, last.tick);
         }
         Ok(_) => {}
         Err(e) => {
@@ -857,75 +738,6 @@ pub fn main(args: &SweepArgs, stop: &AtomicBool) -> anyhow::Result<u8> {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn lists_take_numbers_and_ranges_in_order_without_duplicates() {
-        assert_eq!(parse_list("1,2,5").unwrap(), vec![1, 2, 5]);
-        assert_eq!(parse_list("1-4").unwrap(), vec![1, 2, 3, 4]);
-        assert_eq!(parse_list(" 8 , 20 ").unwrap(), vec![8, 20]);
-        assert_eq!(
-            parse_list("10-12,1,11,3-3").unwrap(),
-            vec![10, 11, 12, 1, 3]
-        );
-        assert_eq!(parse_list("7").unwrap(), vec![7]);
-        for bad in [
-            "", "1,,2", "a", "1-", "-3", "5-2", "1.5", "1-2-3", "0-100000",
-        ] {
-            assert!(parse_list(bad).is_err(), "{bad:?} should be rejected");
-        }
-        assert!(parse_list("5-2").unwrap_err().contains("backwards"));
-        let a: AlgorithmList = "alpha,improved,alpha-grid".parse().unwrap();
-        assert_eq!(a.0, vec![Algorithm::Alpha, Algorithm::Improved]);
-        assert!("alpha,gamma"
-            .parse::<AlgorithmList>()
-            .unwrap_err()
-            .contains("gamma"));
-    }
-
-    #[test]
-    fn stabilisation_is_the_first_tick_after_the_last_change() {
-        let rows = |v: &[(u32, u32)]| -> Vec<(u64, u32, u32)> {
-            v.iter()
-                .enumerate()
-                .map(|(t, &(c, s))| (t as u64, c, s))
-                .collect()
-        };
-        assert_eq!(time_to_stabilise(&[]), None);
-        // Never changes: stable from the start.
-        assert_eq!(time_to_stabilise(&rows(&[(8, 1); 5])), Some(0));
-        // Connected settles at tick 3.
-        assert_eq!(
-            time_to_stabilise(&rows(&[(5, 1), (6, 1), (5, 1), (7, 1), (7, 1)])),
-            Some(3)
-        );
-        // A sub-swarm change alone counts too, and an earlier visit of the final value
-        // does not.
-        assert_eq!(
-            time_to_stabilise(&rows(&[(7, 1), (7, 2), (7, 1), (7, 1)])),
-            Some(2)
-        );
-        // Still changing at the last tick: the last tick.
-        assert_eq!(time_to_stabilise(&rows(&[(1, 1), (2, 1), (3, 1)])), Some(2));
-        // With ±1 on connected, a one-robot flicker is settled; a sub-swarm change is not.
-        let flicker = rows(&[(3, 2), (5, 1), (6, 1), (5, 1), (6, 1), (6, 1)]);
-        assert_eq!(time_to_stabilise(&flicker), Some(4));
-        assert_eq!(time_to_settle(&flicker), Some(1));
-        assert_eq!(time_to_settle(&rows(&[(6, 1), (6, 2), (6, 1)])), Some(2));
-        assert_eq!(time_to_settle(&rows(&[(4, 1), (6, 1), (6, 1)])), Some(1));
-        assert_eq!(time_to_settle(&[]), None);
-        // Ticks are read from the rows, not their positions.
-        assert_eq!(
-            time_to_stabilise(&[(10, 1, 1), (20, 2, 1), (30, 2, 1)]),
-            Some(20)
-        );
-    }
-
-    #[test]
-    fn mean_speed_is_final_distance_per_tick() {
-        assert_eq!(mean_speed(30.0, 500), 0.06);
-        assert_eq!(mean_speed(5.0, 0), 0.0);
-        assert_eq!(mean_speed(0.0, 100), 0.0);
-    }
 
     #[test]
     fn the_default_grid_is_the_thesis_protocol() {

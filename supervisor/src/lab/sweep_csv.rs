@@ -2,7 +2,7 @@
 //! `means.csv` ([`Means`], one per parameter set over its completed runs). Each is one
 //! struct; its header is the struct's fields ([`super::table`]).
 
-use super::table::{self, display, display_opt, fixed, fixed_opt};
+use super::table::{self, display, display_opt, fixed, fixed_opt, Progress};
 use anyhow::Result;
 use serde::{Deserialize, Serialize};
 use std::collections::{BTreeMap, HashSet};
@@ -54,12 +54,12 @@ pub struct Row {
     pub max_subswarms: u32,
     /// Fewest connected robots at any tick.
     pub min_connected: u32,
-    /// See [`super::sweep::time_to_stabilise`]; empty when nothing was recorded.
+    /// See [`time_to_stabilise`]; empty when nothing was recorded.
     pub time_to_stabilise: Option<u64>,
-    /// See [`super::sweep::time_to_settle`]; empty when nothing was recorded.
+    /// See [`time_to_settle`]; empty when nothing was recorded.
     #[serde(default)]
     pub time_to_settle: Option<u64>,
-    /// See [`super::sweep::mean_speed`].
+    /// See [`mean_speed`].
     #[serde(serialize_with = "display::serialize")]
     pub mean_speed: f64,
     /// Deadline misses over the run.
@@ -82,10 +82,58 @@ pub struct Row {
 }
 
 impl Row {
+    /// Fills in the figures of a run's `metrics.csv` ticks `m` (in tick order, at least
+    /// one): the last tick's, the extremes and the times to stabilise and settle.
+    pub fn measure(&mut self, m: &[Progress]) {
+        let Some(&last) = m.last() else { return };
+        self.final_tick = last.tick;
+        self.final_connected = last.connected;
+        self.final_subswarms = last.subswarms;
+        self.final_distance = last.distance;
+        self.max_subswarms = m.iter().map(|r| r.subswarms).max().unwrap_or(0);
+        self.min_connected = m.iter().map(|r| r.connected).min().unwrap_or(0);
+        let cs: Vec<(u64, u32, u32)> = m
+            .iter()
+            .map(|r| (r.tick, r.connected, r.subswarms))
+            .collect();
+        self.time_to_stabilise = time_to_stabilise(&cs);
+        self.time_to_settle = time_to_settle(&cs);
+        self.mean_speed = mean_speed(last.distance, last.tick);
+    }
+
     /// The columns sweeps written before them lack (e.g. `results/ch6-iceoryx2`): a
     /// redraw reads such a `sweep.csv` with their defaults.
     pub const LATER: [&'static str; 4] =
         ["time_to_settle", "variant", "near_contacts", "min_distance"];
+}
+
+/// The first tick from which on `connected` and `subswarms` keep their final values up to
+/// the end; `rows` are `(tick, connected, subswarms)` in tick order. `None` for no rows.
+pub fn time_to_stabilise(rows: &[(u64, u32, u32)]) -> Option<u64> {
+    settled_within(rows, 0)
+}
+
+/// Like [`time_to_stabilise`], but `connected` may differ from its final value by one.
+pub fn time_to_settle(rows: &[(u64, u32, u32)]) -> Option<u64> {
+    settled_within(rows, 1)
+}
+
+fn settled_within(rows: &[(u64, u32, u32)], tolerance: u32) -> Option<u64> {
+    let &(_, c, s) = rows.last()?;
+    let first_stable = rows
+        .iter()
+        .rposition(|&(_, ci, si)| ci.abs_diff(c) > tolerance || si != s)
+        .map_or(0, |i| i + 1);
+    Some(rows[first_stable].0)
+}
+
+/// Final distance over the final tick (distance units per tick); 0 at tick 0.
+pub fn mean_speed(final_distance: f64, final_tick: u64) -> f64 {
+    if final_tick == 0 {
+        0.0
+    } else {
+        final_distance / final_tick as f64
+    }
 }
 
 /// The header of `sweep.csv`.
@@ -260,4 +308,54 @@ pub fn means(rows: &[Row]) -> Vec<Means> {
 /// Writes `means.csv` into `dir`: per parameter set, the completed runs' mean, min and max.
 pub fn write_means_csv(dir: &Path, rows: &[Row]) -> Result<()> {
     table::write(dir, "means.csv", &means(rows))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn stabilisation_is_the_first_tick_after_the_last_change() {
+        let rows = |v: &[(u32, u32)]| -> Vec<(u64, u32, u32)> {
+            v.iter()
+                .enumerate()
+                .map(|(t, &(c, s))| (t as u64, c, s))
+                .collect()
+        };
+        assert_eq!(time_to_stabilise(&[]), None);
+        // Never changes: stable from the start.
+        assert_eq!(time_to_stabilise(&rows(&[(8, 1); 5])), Some(0));
+        // Connected settles at tick 3.
+        assert_eq!(
+            time_to_stabilise(&rows(&[(5, 1), (6, 1), (5, 1), (7, 1), (7, 1)])),
+            Some(3)
+        );
+        // A sub-swarm change alone counts too, and an earlier visit of the final value
+        // does not.
+        assert_eq!(
+            time_to_stabilise(&rows(&[(7, 1), (7, 2), (7, 1), (7, 1)])),
+            Some(2)
+        );
+        // Still changing at the last tick: the last tick.
+        assert_eq!(time_to_stabilise(&rows(&[(1, 1), (2, 1), (3, 1)])), Some(2));
+        // With ±1 on connected, a one-robot flicker is settled; a sub-swarm change is not.
+        let flicker = rows(&[(3, 2), (5, 1), (6, 1), (5, 1), (6, 1), (6, 1)]);
+        assert_eq!(time_to_stabilise(&flicker), Some(4));
+        assert_eq!(time_to_settle(&flicker), Some(1));
+        assert_eq!(time_to_settle(&rows(&[(6, 1), (6, 2), (6, 1)])), Some(2));
+        assert_eq!(time_to_settle(&rows(&[(4, 1), (6, 1), (6, 1)])), Some(1));
+        assert_eq!(time_to_settle(&[]), None);
+        // Ticks are read from the rows, not their positions.
+        assert_eq!(
+            time_to_stabilise(&[(10, 1, 1), (20, 2, 1), (30, 2, 1)]),
+            Some(20)
+        );
+    }
+
+    #[test]
+    fn mean_speed_is_final_distance_per_tick() {
+        assert_eq!(mean_speed(30.0, 500), 0.06);
+        assert_eq!(mean_speed(5.0, 0), 0.0);
+        assert_eq!(mean_speed(0.0, 100), 0.0);
+    }
 }
