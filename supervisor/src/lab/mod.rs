@@ -12,6 +12,8 @@ pub mod pool;
 pub mod shard;
 pub mod study;
 pub mod study_csv;
+pub mod study_parameter;
+pub mod study_plot;
 pub mod sweep;
 pub mod sweep_csv;
 pub mod table;
