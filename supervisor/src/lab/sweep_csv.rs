@@ -358,4 +358,63 @@ mod tests {
         assert_eq!(mean_speed(5.0, 0), 0.0);
         assert_eq!(mean_speed(0.0, 100), 0.0);
     }
+
+    /// The committed `results/*/sweep.csv` (written by earlier builds, some without the
+    /// later columns) and their `means.csv`.
+    fn committed() -> Vec<std::path::PathBuf> {
+        let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../results");
+        let mut found = Vec::new();
+        let mut stack = vec![root];
+        while let Some(d) = stack.pop() {
+            for e in std::fs::read_dir(&d).into_iter().flatten().flatten() {
+                let p = e.path();
+                if p.is_dir() {
+                    stack.push(p);
+                } else if p.file_name().is_some_and(|n| n == "sweep.csv") {
+                    found.push(p);
+                }
+            }
+        }
+        found
+    }
+
+    /// Each column of `a` that `b` also has, value for value.
+    fn same_columns(a: &Path, b: &Path) {
+        let read = |p: &Path| {
+            let mut r = csv::Reader::from_path(p).unwrap();
+            let h = r.headers().unwrap().clone();
+            let rows: Vec<csv::StringRecord> = r.records().map(Result::unwrap).collect();
+            (h, rows)
+        };
+        let ((ha, ra), (hb, rb)) = (read(a), read(b));
+        assert_eq!(ra.len(), rb.len(), "{}", a.display());
+        for (i, name) in ha.iter().enumerate() {
+            let j = hb.iter().position(|h| h == name).unwrap();
+            for (x, y) in ra.iter().zip(&rb) {
+                assert_eq!(x.get(i), y.get(j), "{} column {name}", a.display());
+            }
+        }
+    }
+
+    #[test]
+    fn committed_sweeps_read_and_write_back_their_values_and_means_digit_for_digit() {
+        let files = committed();
+        assert!(files.len() > 20, "{files:?}");
+        let tmp = std::env::temp_dir().join(format!("sweep-csv-{}", std::process::id()));
+        std::fs::create_dir_all(&tmp).unwrap();
+        for f in files {
+            let rows = read_sweep_csv(&f, false).unwrap();
+            write_sweep_csv(&tmp, &rows).unwrap();
+            same_columns(&f, &tmp.join("sweep.csv"));
+            write_means_csv(&tmp, &rows).unwrap();
+            same_columns(&f.with_file_name("means.csv"), &tmp.join("means.csv"));
+            // A part to merge must have every column.
+            let text = std::fs::read_to_string(&f).unwrap();
+            let header: Vec<&str> = text.lines().next().unwrap_or("").split(',').collect();
+            if columns().iter().any(|c| !header.contains(c)) {
+                assert!(read_sweep_csv(&f, true).is_err());
+            }
+        }
+        let _ = std::fs::remove_dir_all(&tmp);
+    }
 }
