@@ -21,6 +21,27 @@ pub mod verify;
 
 use anyhow::{Context, Result};
 
+/// The names of a batch folder's own files (a sweep's or a study's); each run's folder
+/// under [`BatchDir::RUNS`] is a [`crate::observe::run_dir::RunDir`].
+pub struct BatchDir;
+
+impl BatchDir {
+    /// One row per run of a sweep ([`sweep_csv::Row`]).
+    pub const SWEEP_CSV: &'static str = "sweep.csv";
+    /// One row per parameter set of a sweep ([`sweep_csv::Means`]).
+    pub const MEANS_CSV: &'static str = "means.csv";
+    /// A sweep's command, grid and counts.
+    pub const SWEEP_JSON: &'static str = "sweep.json";
+    /// One row per run of a study ([`study_csv::Record`]).
+    pub const STUDY_CSV: &'static str = "study.csv";
+    /// A study's command and counts.
+    pub const STUDY_JSON: &'static str = "study.json";
+    /// The figures.
+    pub const PLOTS: &'static str = "plots";
+    /// The runs' own folders.
+    pub const RUNS: &'static str = "runs";
+}
+
 /// The most runs one sweep or one study may plan. A larger grid is refused before
 /// anything is written (exit 2, naming the flags whose product passes it): each run
 /// leaves a folder and a row held in memory until the end, and 100,000 runs like the

@@ -27,6 +27,7 @@
 
 use super::sweep_csv::{read_sweep_csv, Row};
 use super::table::read_progress;
+use super::BatchDir;
 pub(crate) use crate::observe::font::{register_font, FONT};
 use crate::observe::run_dir::RunDir;
 use crate::usage::UsageError;
@@ -50,7 +51,7 @@ pub struct PlotArgs {
 
 /// Redraws plots; returns the exit code.
 pub fn main(args: &PlotArgs) -> anyhow::Result<u8> {
-    if !args.dir.join("sweep.csv").is_file() {
+    if !args.dir.join(BatchDir::SWEEP_CSV).is_file() {
         return Err(UsageError(format!(
             "DIR {}: no sweep.csv there (give the folder a `supervisor sweep` wrote)",
             args.dir.display()
@@ -63,7 +64,7 @@ pub fn main(args: &PlotArgs) -> anyhow::Result<u8> {
     println!(
         "{} plot files in {}",
         files.len(),
-        args.dir.join("plots").display()
+        args.dir.join(BatchDir::PLOTS).display()
     );
     Ok(0)
 }
@@ -74,7 +75,7 @@ const LEGEND_WIDTH: u32 = 210;
 const MAX_POINTS: usize = 1000;
 /// The completed runs `dir/sweep.csv` lists.
 fn read_sweep(dir: &Path) -> Result<Vec<Row>> {
-    let mut rows = read_sweep_csv(&dir.join("sweep.csv"), false)?;
+    let mut rows = read_sweep_csv(&dir.join(BatchDir::SWEEP_CSV), false)?;
     rows.retain(|r| r.reason == "completed");
     Ok(rows)
 }
@@ -441,7 +442,7 @@ pub fn draw_folder(dir: &Path) -> Result<Vec<PathBuf>> {
 
 /// Draws the figures of `runs` (the completed runs of `dir/sweep.csv`) into `dir/plots/`.
 fn draw_runs(dir: &Path, runs: &[Row]) -> Result<Vec<PathBuf>> {
-    let out = dir.join("plots");
+    let out = dir.join(BatchDir::PLOTS);
     std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
     // Groups in the order sweep.csv lists them; series by parameter value.
     type GroupKey = (String, u32, String, String);

@@ -13,6 +13,7 @@
 //! folder's `runs/`.
 
 use super::sweep_csv::{read_sweep_csv, write_means_csv, write_sweep_csv, Row};
+use super::BatchDir;
 use crate::observe::run_dir::RunDir;
 use crate::usage::UsageError;
 use anyhow::{Context, Result};
@@ -94,7 +95,7 @@ fn usage(msg: impl Into<String>) -> UsageError {
 }
 
 fn read_part(dir: &Path) -> Result<Part, UsageError> {
-    let json_path = dir.join("sweep.json");
+    let json_path = dir.join(BatchDir::SWEEP_JSON);
     let text = std::fs::read_to_string(&json_path).map_err(|e| {
         usage(format!(
             "{}: not a sweep part ({}: {e})",
@@ -146,7 +147,8 @@ fn read_part(dir: &Path) -> Result<Part, UsageError> {
             dir.display()
         )));
     }
-    let rows = read_sweep_csv(&dir.join("sweep.csv"), true).map_err(|e| usage(format!("{e:#}")))?;
+    let rows = read_sweep_csv(&dir.join(BatchDir::SWEEP_CSV), true)
+        .map_err(|e| usage(format!("{e:#}")))?;
     if rows.len() != planned || rows.iter().filter(|r| r.reason == "completed").count() != completed
     {
         return Err(usage(format!(
@@ -235,17 +237,30 @@ fn link_tree(from: &Path, to: &Path) -> Result<()> {
 /// Checks that every row's run folder is in its part: `runs/<name>`, a real folder (not a
 /// link) holding a regular `metrics.csv` (what the merged plots read).
 fn check_run_folders(p: &Part) -> Result<(), UsageError> {
-    let runs = crate::observe::files::Folder::open(&p.dir.join("runs"));
+    let runs = crate::observe::files::Folder::open(&p.dir.join(BatchDir::RUNS));
     for (i, row) in p.rows.iter().enumerate() {
-        let at = || format!("{} row {}", p.dir.join("sweep.csv").display(), i + 2);
+        let at = || {
+            format!(
+                "{} row {}",
+                p.dir.join(BatchDir::SWEEP_CSV).display(),
+                i + 2
+            )
+        };
         let name = row
             .dir
-            .strip_prefix("runs/")
+            .strip_prefix(BatchDir::RUNS)
+            .and_then(|n| n.strip_prefix('/'))
             .filter(|n| crate::observe::files::plain_name(n))
             .ok_or_else(|| usage(format!("{}: dir {:?} is not runs/<name>", at(), row.dir)))?;
         let folder = runs
             .as_ref()
-            .map_err(|e| usage(format!("{}: {}: {e}", at(), p.dir.join("runs").display())))?
+            .map_err(|e| {
+                usage(format!(
+                    "{}: {}: {e}",
+                    at(),
+                    p.dir.join(BatchDir::RUNS).display()
+                ))
+            })?
             .folder(name)
             .map_err(|e| {
                 usage(format!(
@@ -287,7 +302,7 @@ pub fn merge(args: &MergeArgs) -> Result<u8> {
         })
         .collect();
     let out = args.out.clone().unwrap_or_else(|| {
-        PathBuf::from("runs").join(format!(
+        PathBuf::from(BatchDir::RUNS).join(format!(
             "sweep-merge-{}-{:04x}",
             crate::observe::output::local_stamp(),
             rand::random::<u16>()
@@ -296,9 +311,9 @@ pub fn merge(args: &MergeArgs) -> Result<u8> {
     let staged = crate::observe::output::Staged::create(&out, "--out")?;
     let dir = staged.path();
     for p in &parts {
-        let runs = p.dir.join("runs");
+        let runs = p.dir.join(BatchDir::RUNS);
         if runs.is_dir() {
-            link_tree(&runs, &dir.join("runs"))?;
+            link_tree(&runs, &dir.join(BatchDir::RUNS))?;
         }
     }
     write_sweep_csv(dir, &rows)?;
@@ -320,7 +335,7 @@ pub fn merge(args: &MergeArgs) -> Result<u8> {
         "grid": parts[0].grid.clone(),
     });
     std::fs::write(
-        dir.join("sweep.json"),
+        dir.join(BatchDir::SWEEP_JSON),
         serde_json::to_string_pretty(&meta)? + "\n",
     )
     .context("writing sweep.json")?;

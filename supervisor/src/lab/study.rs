@@ -38,6 +38,7 @@
 use super::study_csv::{self, write_study_csv, Row};
 pub use super::study_parameter::Parameter;
 use super::study_plot::{draw, summary_lines};
+use super::BatchDir;
 use crate::observe::output::prepare_out;
 use crate::observe::run_dir::RunDir;
 use crate::run::execute;
@@ -179,7 +180,7 @@ impl Plan {
         let mut s = self.base.clone();
         self.parameter.apply(&mut s, v);
         s.seed = self.base.seed.wrapping_add(u64::from(k));
-        s.out = Some(self.out.join("runs").join(&name));
+        s.out = Some(self.out.join(BatchDir::RUNS).join(&name));
         Job {
             name,
             value: v,
@@ -248,7 +249,7 @@ pub fn plan(a: &TimingArgs) -> Result<Plan, UsageError> {
         ));
     }
     let out = a.out.clone().unwrap_or_else(|| {
-        PathBuf::from("runs").join(format!(
+        PathBuf::from(BatchDir::RUNS).join(format!(
             "study-{}-{}-{:04x}",
             a.parameter.name(),
             crate::observe::output::local_stamp(),
@@ -344,7 +345,7 @@ fn run_job(job: &Job, bin_dir: Option<&Path>, stop: &AtomicBool) -> (Row, Option
         repetition: job.repetition,
         scenario: job.scenario.clone(),
         reason: "error".into(),
-        dir: format!("runs/{}", job.name),
+        dir: format!("{}/{}", BatchDir::RUNS, job.name),
         ..Default::default()
     };
     let run_dir = match prepare_out(&job.scenario) {
@@ -442,14 +443,14 @@ pub fn main(args: &StudyArgs, stop: &AtomicBool) -> anyhow::Result<u8> {
     let _ = writeln!(json, "  \"interrupted\": {interrupted},");
     let _ = writeln!(json, "  \"wall_seconds\": {wall:.3}");
     json.push_str("}\n");
-    std::fs::write(dir.join("study.json"), json).context("writing study.json")?;
+    std::fs::write(dir.join(BatchDir::STUDY_JSON), json).context("writing study.json")?;
     let mut plot_note = String::new();
     if !a.no_plots && completed > 0 {
         let files = draw(&dir, a.parameter, &rows).context("drawing the plots")?;
         plot_note = format!(
             "; {} plot files in {}",
             files.len(),
-            dir.join("plots").display()
+            dir.join(BatchDir::PLOTS).display()
         );
     }
     println!(
@@ -478,7 +479,7 @@ pub fn read_study_csv(dir: &Path) -> Result<(Parameter, Vec<Row>)> {
     let parameter = Parameter::from_str(&name, true).map_err(|_| {
         anyhow!(
             "{}: parameter {name:?} is not one of jitter, delay, loss, control-hz",
-            dir.join("study.csv").display()
+            dir.join(BatchDir::STUDY_CSV).display()
         )
     })?;
     Ok((parameter, rows))
@@ -486,7 +487,7 @@ pub fn read_study_csv(dir: &Path) -> Result<(Parameter, Vec<Row>)> {
 
 /// `supervisor study plot DIR`.
 fn replot(dir: &Path) -> Result<u8> {
-    if !dir.join("study.csv").is_file() {
+    if !dir.join(BatchDir::STUDY_CSV).is_file() {
         return Err(UsageError(format!(
             "DIR {}: no study.csv there (give the folder a `supervisor study timing` wrote)",
             dir.display()
@@ -499,7 +500,7 @@ fn replot(dir: &Path) -> Result<u8> {
     println!(
         "{} plot files in {}",
         files.len(),
-        dir.join("plots").display()
+        dir.join(BatchDir::PLOTS).display()
     );
     for line in summary_lines(parameter, &rows) {
         println!("  {line}");

@@ -3,6 +3,7 @@
 //! timing study varies, flat, beside the figures ([`super::table`]).
 
 use super::table::{self, display, fixed};
+use super::BatchDir;
 use crate::observe::run_dir::RunDir;
 use anyhow::{Context, Result};
 use serde::{Deserialize, Serialize};
@@ -224,13 +225,13 @@ pub fn columns() -> &'static [&'static str] {
 /// Writes `study.csv` into `dir`: `rows` of a study of `parameter` (write, then rename).
 pub fn write_study_csv(dir: &Path, parameter: &str, rows: &[Row]) -> Result<()> {
     let records: Vec<Record> = rows.iter().map(|r| Record::of(parameter, r)).collect();
-    table::write(dir, "study.csv", &records)
+    table::write(dir, BatchDir::STUDY_CSV, &records)
 }
 
 /// Reads a study folder's `study.csv` back (each run's scenario from its
 /// `scenario.toml`); returns the parameter its rows vary and the rows.
 pub fn read_study_csv(dir: &Path) -> Result<(String, Vec<Row>)> {
-    let path = dir.join("study.csv");
+    let path = dir.join(BatchDir::STUDY_CSV);
     let records: Vec<Record> = table::read(&path, &[])?;
     let parameter = records
         .first()

@@ -5,6 +5,7 @@
 use super::plot::{draw_header, house_grid, register_font, write_svg_and_png, FONT};
 use super::study_csv::Row;
 use super::study_parameter::Parameter;
+use super::BatchDir;
 use anyhow::{Context, Result};
 use plotters::coord::Shift;
 use plotters::prelude::*;
@@ -202,7 +203,7 @@ fn draw_figure(stem: &Path, f: &Figure) -> Result<Vec<PathBuf>> {
 /// Draws the study's figures into `dir/plots/`; returns the files.
 pub fn draw(dir: &Path, parameter: Parameter, rows: &[Row]) -> Result<Vec<PathBuf>> {
     register_font()?;
-    let out = dir.join("plots");
+    let out = dir.join(BatchDir::PLOTS);
     std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
     let Some(first) = rows.iter().find(|r| r.reason == "completed") else {
         return Ok(Vec::new());

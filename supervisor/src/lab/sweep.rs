@@ -61,6 +61,7 @@ use super::lists::{AlgorithmList, NumList};
 use super::shard::{MergeArgs, Shard};
 use super::sweep_csv::{write_means_csv, write_sweep_csv, Row};
 use super::table::{read_contacts, read_progress};
+use super::BatchDir;
 use crate::observe::run_dir::RunDir;
 use crate::run::execute;
 use crate::usage::UsageError;
@@ -333,7 +334,7 @@ pub fn plan(args: &SweepArgs) -> Result<Plan, UsageError> {
         None => std::thread::available_parallelism().map_or(1, |n| n.get()),
     };
     let out = args.out.clone().unwrap_or_else(|| {
-        PathBuf::from("runs").join(format!(
+        PathBuf::from(BatchDir::RUNS).join(format!(
             "sweep-{}-{:04x}",
             crate::observe::output::local_stamp(),
             rand::random::<u16>()
@@ -413,7 +414,7 @@ impl Grid {
         s.beta = beta;
         s.seed = seed;
         s.placement.index = placement;
-        s.out = Some(p.out.join("runs").join(&name));
+        s.out = Some(p.out.join(BatchDir::RUNS).join(&name));
         let (scenario, layout_seed) = match self
             .fixed_layouts
             .then(|| with_layout_seed(&s, p.seed))
@@ -701,7 +702,7 @@ pub fn main(args: &SweepArgs, stop: &AtomicBool) -> anyhow::Result<u8> {
     let _ = writeln!(json, "  \"wall_seconds\": {wall:.3},");
     let _ = writeln!(json, "  \"grid\": {}", plan.identity());
     json.push_str("}\n");
-    std::fs::write(dir.join("sweep.json"), json).context("writing sweep.json")?;
+    std::fs::write(dir.join(BatchDir::SWEEP_JSON), json).context("writing sweep.json")?;
     let mut plot_note = String::new();
     if !args.no_plots && completed > 0 {
         match crate::lab::plot::draw_folder(&dir) {
@@ -709,7 +710,7 @@ pub fn main(args: &SweepArgs, stop: &AtomicBool) -> anyhow::Result<u8> {
                 plot_note = format!(
                     "; {} plot files in {}",
                     files.len(),
-                    dir.join("plots").display()
+                    dir.join(BatchDir::PLOTS).display()
                 )
             }
             Err(e) => {

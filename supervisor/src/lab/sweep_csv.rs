@@ -3,6 +3,7 @@
 //! struct; its header is the struct's fields ([`super::table`]).
 
 use super::table::{self, display, display_opt, fixed, fixed_opt, Progress};
+use super::BatchDir;
 use anyhow::Result;
 use serde::{Deserialize, Serialize};
 use std::collections::{BTreeMap, HashSet};
@@ -143,7 +144,7 @@ pub fn columns() -> &'static [&'static str] {
 
 /// Writes `rows` as `sweep.csv` into `dir` (atomically: write, then rename).
 pub fn write_sweep_csv(dir: &Path, rows: &[Row]) -> Result<()> {
-    table::write(dir, "sweep.csv", rows)
+    table::write(dir, BatchDir::SWEEP_CSV, rows)
 }
 
 /// The rows of the `sweep.csv` at `path`. With `all_columns` every column must be there
@@ -307,7 +308,7 @@ pub fn means(rows: &[Row]) -> Vec<Means> {
 
 /// Writes `means.csv` into `dir`: per parameter set, the completed runs' mean, min and max.
 pub fn write_means_csv(dir: &Path, rows: &[Row]) -> Result<()> {
-    table::write(dir, "means.csv", &means(rows))
+    table::write(dir, BatchDir::MEANS_CSV, &means(rows))
 }
 
 #[cfg(test)]
