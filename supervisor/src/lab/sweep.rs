@@ -43,19 +43,20 @@
 //!
 //! # Definitions
 //!
-//! - **time to stabilise** ([`super::sweep_csv::time_to_stabilise`]): the first recorded tick from which on
-//!   both `connected` and `subswarms` keep exactly their final values up to the last
-//!   recorded tick. A swarm that never changes has 0; one still changing at the end has
-//!   the last tick. No tolerance: both are small integers, and a ±1 flicker is exactly the
-//!   unrest the thesis calls "never stabilises".
-//! - **time to settle** ([`super::sweep_csv::time_to_settle`]): the same with a tolerance of ±1 on
-//!   `connected` (sub-swarms still exact): the first tick from which on `connected` stays
-//!   within one robot of its final value and `subswarms` equals its final value. It
-//!   ignores a single robot flickering across the radius, closer to reading a figure by
-//!   eye ("stabilises at about the 150th time step").
-//! - **mean speed** ([`super::sweep_csv::mean_speed`]): final distance / final tick, in distance units per
-//!   tick, where distance is the displacement of the live robots' centroid from tick 0
-//!   (not the path length). The step length `d` (default 0.1) bounds it.
+//! - **time to stabilise** ([`super::sweep_csv::time_to_stabilise`]): the first recorded
+//!   tick from which on both `connected` and `subswarms` keep exactly their final values
+//!   up to the last recorded tick. A swarm that never changes has 0; one still changing
+//!   at the end has the last tick. No tolerance: both are small integers, and a ±1
+//!   flicker is exactly the unrest the thesis calls "never stabilises".
+//! - **time to settle** ([`super::sweep_csv::time_to_settle`]): the same with a tolerance
+//!   of ±1 on `connected` (sub-swarms still exact): the first tick from which on
+//!   `connected` stays within one robot of its final value and `subswarms` equals its
+//!   final value. It ignores a single robot flickering across the radius, closer to
+//!   reading a figure by eye ("stabilises at about the 150th time step").
+//! - **mean speed** ([`super::sweep_csv::mean_speed`]): final distance / final tick, in
+//!   distance units per tick, where distance is the displacement of the live robots'
+//!   centroid from tick 0 (not the path length). The step length `d` (default 0.1)
+//!   bounds it.
 
 use super::lists::{AlgorithmList, NumList};
 use super::shard::{MergeArgs, Shard};
