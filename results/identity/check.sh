@@ -36,7 +36,7 @@ produce() { # BIN_DIR OUT
         echo "study failed in $out"
     cp -r "$out/study" "$out/restudy" && rm -rf "$out/restudy/plots"
     "$s" study plot "$out/restudy" >/dev/null 2>&1 || echo "study plot failed in $out"
-    "$s" run --robots 8 --steps 60 --seed 4 --transport inproc --out "$out/run" \
+    "$s" run --robots 8 --steps 60 --seed 4 --transport inproc --poses --out "$out/run" \
         --record "$out/run.swarm" >/dev/null 2>&1 || echo "run failed in $out"
     "$s" replay "$out/run.swarm" --out "$out/replay" >/dev/null 2>&1 ||
         echo "replay failed in $out"

@@ -2,7 +2,7 @@
 //! timing [`study`]s, the figures drawn from them ([`plot`]), the one worker
 //! [`pool`] both run their jobs on, and [`verify`] (a recording's scenario rerun and
 //! compared tick by tick). The tables they write are one row type each
-//! ([`sweep_csv`], [`study_csv`]), read and written by header name through [`table`].
+//! ([`sweep_csv`], [`study_csv`]), read and written by header name through [`crate::observe::table`].
 //!
 //! May use: `run`, `observe`, `scenario`, `usage`.
 
@@ -16,7 +16,7 @@ pub mod study_parameter;
 pub mod study_plot;
 pub mod sweep;
 pub mod sweep_csv;
-pub mod table;
+
 pub mod verify;
 
 use anyhow::{Context, Result};

@@ -26,10 +26,10 @@
 //! same folder gives byte-identical files.
 
 use super::sweep_csv::{read_sweep_csv, Row};
-use super::table::read_progress;
 use super::BatchDir;
 pub(crate) use crate::observe::font::{register_font, FONT};
 use crate::observe::run_dir::RunDir;
+use crate::observe::table::read_progress;
 use crate::usage::UsageError;
 use anyhow::{anyhow, Context, Result};
 use clap::Args;

@@ -1,10 +1,10 @@
 //! The table of a study folder: `study.csv`, one [`Record`] per run started. A run's
 //! result is held as a [`Row`] (its scenario whole); the file has the settings a
-//! timing study varies, flat, beside the figures ([`super::table`]).
+//! timing study varies, flat, beside the figures ([`crate::observe::table`]).
 
-use super::table::{self, display, fixed};
 use super::BatchDir;
 use crate::observe::run_dir::RunDir;
+use crate::observe::table::{self, display, fixed};
 use anyhow::{Context, Result};
 use serde::{Deserialize, Serialize};
 use shared::scenario::Scenario;

@@ -61,9 +61,9 @@
 use super::lists::{AlgorithmList, NumList};
 use super::shard::{MergeArgs, Shard};
 use super::sweep_csv::{write_means_csv, write_sweep_csv, Row};
-use super::table::{read_contacts, read_progress};
 use super::BatchDir;
 use crate::observe::run_dir::RunDir;
+use crate::observe::table::{read_contacts, read_progress};
 use crate::run::execute;
 use crate::usage::UsageError;
 use anyhow::{Context, Result};

@@ -1,9 +1,9 @@
 //! The tables of a sweep folder: `sweep.csv` ([`Row`], one per run started) and
 //! `means.csv` ([`Means`], one per parameter set over its completed runs). Each is one
-//! struct; its header is the struct's fields ([`super::table`]).
+//! struct; its header is the struct's fields ([`crate::observe::table`]).
 
-use super::table::{self, display, display_opt, fixed, fixed_opt, Progress};
 use super::BatchDir;
+use crate::observe::table::{self, display, display_opt, fixed, fixed_opt, Progress};
 use anyhow::Result;
 use serde::{Deserialize, Serialize};
 use std::collections::{BTreeMap, HashSet};

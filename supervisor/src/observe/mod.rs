@@ -20,5 +20,6 @@ pub mod replay;
 pub mod run_dir;
 pub mod scene;
 pub mod sink;
+pub mod table;
 pub mod timeline;
 pub mod watch;

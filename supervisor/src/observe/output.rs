@@ -3,6 +3,7 @@
 
 use crate::observe::metrics::TickMetrics;
 use crate::observe::run_dir::RunDir;
+use crate::observe::table::{self, display, display_opt};
 use crate::usage::UsageError;
 use anyhow::{Context, Result};
 use serde::Serialize;
@@ -11,26 +12,93 @@ use std::fs::File;
 use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 
-/// Header of `metrics.csv`.
-pub const METRICS_HEADER: [&str; 17] = [
-    "tick",
-    "alive",
-    "connected",
-    "subswarms",
-    "distance",
-    "deadline_misses",
-    "invalid_samples",
-    "truncated",
-    "step_wall_us",
-    "aoi_p50_us",
-    "aoi_p99_us",
-    "latency_p50_us",
-    "latency_p99_us",
-    "dropped_frames",
-    "dropped_broadcasts",
-    "near_contacts",
-    "min_distance",
-];
+/// One line of `metrics.csv`: a tick's [`TickMetrics`] in the file's column order.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, serde::Deserialize)]
+pub struct MetricsRow {
+    /// Tick.
+    pub tick: u64,
+    /// Live robots.
+    pub alive: u32,
+    /// Connected robots.
+    pub connected: u32,
+    /// Sub-swarms.
+    pub subswarms: u32,
+    /// Centroid displacement from tick 0.
+    #[serde(serialize_with = "display::serialize")]
+    pub distance: f64,
+    /// Deadline misses in the step into this tick.
+    pub deadline_misses: u32,
+    /// Samples dropped as invalid.
+    pub invalid_samples: u32,
+    /// Neighbours left out of frames.
+    pub truncated: u32,
+    /// Wall time of the step, µs.
+    pub step_wall_us: u64,
+    /// Age of information, median, µs.
+    pub aoi_p50_us: u32,
+    /// Age of information, 99th percentile, µs.
+    pub aoi_p99_us: u32,
+    /// Loop latency, median, µs.
+    pub latency_p50_us: u32,
+    /// Loop latency, 99th percentile, µs.
+    pub latency_p99_us: u32,
+    /// Frames dropped.
+    pub dropped_frames: u32,
+    /// Broadcasts dropped.
+    pub dropped_broadcasts: u32,
+    /// Near contacts (pairs).
+    pub near_contacts: u32,
+    /// The smallest distance between two live robots; empty when none are within `r`.
+    #[serde(serialize_with = "display_opt::serialize")]
+    pub min_distance: Option<f64>,
+}
+
+impl From<&TickMetrics> for MetricsRow {
+    fn from(m: &TickMetrics) -> Self {
+        Self {
+            tick: m.tick,
+            alive: m.alive,
+            connected: m.connected,
+            subswarms: m.subswarms,
+            distance: m.distance,
+            deadline_misses: m.deadline_misses,
+            invalid_samples: m.invalid_samples,
+            truncated: m.truncated,
+            step_wall_us: m.step_wall_us,
+            aoi_p50_us: m.aoi_p50_us,
+            aoi_p99_us: m.aoi_p99_us,
+            latency_p50_us: m.latency_p50_us,
+            latency_p99_us: m.latency_p99_us,
+            dropped_frames: m.dropped_frames,
+            dropped_broadcasts: m.dropped_broadcasts,
+            near_contacts: m.near_contacts,
+            min_distance: m.min_distance,
+        }
+    }
+}
+
+/// One line of `poses.csv`: one robot at one tick.
+#[derive(Clone, Debug, PartialEq, Serialize, serde::Deserialize)]
+pub struct PoseRow {
+    /// Tick.
+    pub tick: u64,
+    /// Robot id.
+    pub id: usize,
+    /// Position; floats as `{}` prints them (Rust's shortest round-trip form), so files
+    /// compare byte for byte.
+    #[serde(serialize_with = "display::serialize")]
+    pub x: f64,
+    /// See `x`.
+    #[serde(serialize_with = "display::serialize")]
+    pub y: f64,
+    /// Heading, rad.
+    #[serde(serialize_with = "display::serialize")]
+    pub heading: f64,
+    /// The robot's state by name (`?` for a value that is none).
+    pub state: std::borrow::Cow<'static, str>,
+    /// 1 when alive.
+    pub alive: u8,
+}
 
 /// Writes `metrics.csv` (and `poses.csv` when asked), one flush per tick.
 pub struct Outputs {
@@ -44,15 +112,12 @@ pub struct Outputs {
 impl Outputs {
     /// Creates the files in `dir` (which must exist).
     pub fn create(dir: &Path, poses: bool) -> Result<Self> {
-        let mut metrics =
-            csv::Writer::from_path(RunDir::new(dir).metrics()).context("creating metrics.csv")?;
-        metrics.write_record(METRICS_HEADER)?;
+        let f = File::create(RunDir::new(dir).metrics()).context("creating metrics.csv")?;
+        let mut metrics = table::writer::<MetricsRow, _>(f)?;
         metrics.flush()?;
         let poses = if poses {
             let f = File::create(RunDir::new(dir).poses()).context("creating poses.csv")?;
-            let mut w = csv::Writer::from_writer(BufWriter::new(f));
-            w.write_record(["tick", "id", "x", "y", "heading", "state", "alive"])?;
-            Some(w)
+            Some(table::writer::<PoseRow, _>(BufWriter::new(f))?)
         } else {
             None
         };
@@ -72,43 +137,23 @@ impl Outputs {
 
     /// Appends one tick and flushes it to disk.
     pub fn write_tick(&mut self, m: &TickMetrics, truth: &[RobotTruth]) -> Result<()> {
-        let d = m.distance.to_string();
         self.metrics
-            .write_record([
-                m.tick.to_string().as_str(),
-                &m.alive.to_string(),
-                &m.connected.to_string(),
-                &m.subswarms.to_string(),
-                &d,
-                &m.deadline_misses.to_string(),
-                &m.invalid_samples.to_string(),
-                &m.truncated.to_string(),
-                &m.step_wall_us.to_string(),
-                &m.aoi_p50_us.to_string(),
-                &m.aoi_p99_us.to_string(),
-                &m.latency_p50_us.to_string(),
-                &m.latency_p99_us.to_string(),
-                &m.dropped_frames.to_string(),
-                &m.dropped_broadcasts.to_string(),
-                &m.near_contacts.to_string(),
-                &m.min_distance.map_or(String::new(), |d| d.to_string()),
-            ])
+            .serialize(MetricsRow::from(m))
             .and_then(|()| Ok(self.metrics.flush()?))
             .context("writing metrics.csv")?;
         if let Some(p) = &mut self.poses {
-            let tick = m.tick.to_string();
             for (i, r) in truth.iter().enumerate() {
-                // `{}` on f64 is Rust's shortest round-trip form: files compare byte for byte.
-                let state = RobotState::from_u8(r.state).map_or("?", |s| s.name());
-                p.write_record([
-                    tick.as_str(),
-                    &i.to_string(),
-                    &r.x.to_string(),
-                    &r.y.to_string(),
-                    &r.heading.to_string(),
-                    state,
-                    &r.alive.to_string(),
-                ])
+                p.serialize(PoseRow {
+                    tick: m.tick,
+                    id: i,
+                    x: r.x,
+                    y: r.y,
+                    heading: r.heading,
+                    state: RobotState::from_u8(r.state)
+                        .map_or("?", |s| s.name())
+                        .into(),
+                    alive: r.alive,
+                })
                 .context("writing poses.csv")?;
             }
             p.flush().context("writing poses.csv")?;

@@ -1,4 +1,5 @@
-//! The CSV tables a batch writes and reads back (`sweep.csv`, `means.csv`, `study.csv`).
+//! The CSV tables: what a run writes (`metrics.csv`, `poses.csv`) and what a batch
+//! writes and reads back (`sweep.csv`, `means.csv`, `study.csv`).
 //!
 //! A table is one row type deriving `Serialize` and `Deserialize`: its header is the
 //! struct's field names in order ([`columns`]), written by [`write()`] and read back by
@@ -49,17 +50,22 @@ impl<'de> de::Deserializer<'de> for &mut Fields {
     }
 }
 
+/// A writer of rows of `T` that writes the header of `T` first, rows or no rows (the
+/// `csv` crate would write a header only with the first row).
+pub fn writer<T: DeserializeOwned, W: std::io::Write>(to: W) -> csv::Result<csv::Writer<W>> {
+    let mut w = csv::WriterBuilder::new().has_headers(false).from_writer(to);
+    w.write_record(columns::<T>())?;
+    Ok(w)
+}
+
 /// Writes `rows` as `dir/name` under the header of `T`, also when there are no rows
 /// (atomically: a hidden file, then a rename).
 pub fn write<T: Serialize + DeserializeOwned>(dir: &Path, name: &str, rows: &[T]) -> Result<()> {
     let tmp = dir.join(format!(".{name}.tmp"));
     let what = || format!("writing {name}");
     {
-        let mut w = csv::WriterBuilder::new()
-            .has_headers(false)
-            .from_path(&tmp)
-            .with_context(what)?;
-        w.write_record(columns::<T>()).with_context(what)?;
+        let file = std::fs::File::create(&tmp).with_context(what)?;
+        let mut w = writer::<T, _>(file).with_context(what)?;
         for r in rows {
             w.serialize(r).with_context(what)?;
         }
