@@ -40,6 +40,12 @@ produce() { # BIN_DIR OUT
         --record "$out/run.swarm" >/dev/null 2>&1 || echo "run failed in $out"
     "$s" replay "$out/run.swarm" --out "$out/replay" >/dev/null 2>&1 ||
         echo "replay failed in $out"
+    # Robot processes with a kill: events.csv has rows.
+    "$s" run --robots 8 --steps 60 --seed 4 --transport iceoryx2 --kill 2@30 --bin-dir "$bin" \
+        --out "$out/faults" --record "$out/faults.swarm" >/dev/null 2>&1 ||
+        echo "faults run failed in $out"
+    "$s" replay "$out/faults.swarm" --out "$out/faults-replay" >/dev/null 2>&1 ||
+        echo "faults replay failed in $out"
 }
 
 produce "$before" "$work/before"
@@ -47,7 +53,9 @@ produce "$before" "$work/before-again"
 produce "$after" "$work/after"
 # The after build replays the before build's recording too.
 mkdir -p "$work/cross"
-"$after/supervisor" replay "$work/before/run.swarm" --out "$work/cross/replay-of-before" \
-    >/dev/null 2>&1 || echo "replay of the before recording failed"
+for r in run faults; do
+    "$after/supervisor" replay "$work/before/$r.swarm" --out "$work/cross/$r" \
+        >/dev/null 2>&1 || echo "replay of the before recording $r.swarm failed"
+done
 
 python3 "$here/compare.py" "$work" "$before" "$after"

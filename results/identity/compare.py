@@ -102,19 +102,22 @@ n0, noise = compare("before", "before-again")
 n1, change = compare("before", "after")
 report("before vs before-again (the same build twice)", n0, noise)
 report("before vs after", n1, change)
-b_path = os.path.join(work, "cross/replay-of-before/metrics.csv")
 ok = True
-if os.path.exists(b_path):
+for run, replayed in [("run", "replay"), ("faults", "faults-replay")]:
+    cross = os.path.join(work, "cross", run)
+    if not os.path.exists(os.path.join(cross, "metrics.csv")):
+        print(f"== the after build did not replay the before build's {run}.swarm")
+        ok = False
+        continue
     for f in ["metrics.csv", "events.csv", "poses.csv", "summary.json", "scenario.toml"]:
-        p, q = os.path.join(work, "before/replay", f), os.path.join(work, "cross/replay-of-before", f)
+        p, q = os.path.join(work, "before", replayed, f), os.path.join(cross, f)
         if os.path.exists(p) or os.path.exists(q):
             same = os.path.exists(p) and os.path.exists(q) and \
-                normal(open(p, "rb").read(), "before/replay") == normal(open(q, "rb").read(), "cross/replay-of-before")
-            print(f"== before's recording replayed by both builds: {f} {'identical' if same else 'DIFFERS'}")
+                normal(open(p, "rb").read(), "before/" + replayed) == \
+                normal(open(q, "rb").read(), "cross/" + run)
+            print(f"== before's {run}.swarm replayed by both builds: {f} "
+                  f"{'identical' if same else 'DIFFERS'}")
             ok &= same
-else:
-    print("== the after build did not replay the before recording")
-    ok = False
 # Measurement is judged by kind of file: a rerun need not move every file's clock columns.
 noisy = {}
 for name, parts in noise.items():
@@ -127,13 +130,15 @@ ASYNC_OUTCOME = {"distance", "final.distance", "final_distance", "speed", "subsw
 for name in change:
     if name.split(os.sep)[0] in ("study", "restudy"):
         noisy.setdefault(generic(name), set()).update(ASYNC_OUTCOME)
-# Wall-clock times are measurement in every file, whether or not the rerun moved them.
+# Wall-clock times are measurement in every file, whether or not the rerun moved them;
+# so is `cpu` (and `cpus`), the CPU the scheduler had the supervisor on when a
+# single-CPU run was pinned (sched_getcpu in fleet/affinity.rs).
 WALL = {"wall_seconds", "wall_seconds_longest_part", "step_wall_us", "ticks_per_second",
-        "startup_seconds"}
+        "startup_seconds", "cpu", "cpus"}
 
 
 def measured(name, part):
-    return part in noisy.get(generic(name), set()) or part.split(".")[-1] in WALL
+    return part in noisy.get(generic(name), set()) or part.split(".")[-1].split("[")[0] in WALL
 
 
 extra = {name: {p for p in parts if not measured(name, p)} for name, parts in change.items()}

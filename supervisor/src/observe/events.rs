@@ -57,6 +57,32 @@ pub struct Event {
     pub cause: String,
 }
 
+/// The machine of robot `id` among `hosts` (id ranges and names): `local` if none.
+fn host_in(hosts: &[(std::ops::Range<u32>, String)], id: u32) -> &str {
+    hosts
+        .iter()
+        .find(|(r, _)| r.contains(&id))
+        .map_or("local", |(_, n)| n.as_str())
+}
+
+/// One line of `events.csv`.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct EventRow<'a> {
+    /// [`Event::tick`].
+    pub tick: u64,
+    /// [`Event::wall_seconds`], to the µs.
+    #[serde(serialize_with = "crate::observe::table::fixed::<6, _>")]
+    pub wall_seconds: f64,
+    /// [`Event::robot`]; empty when it concerns none.
+    pub robot: Option<u32>,
+    /// [`EventKind::name`].
+    pub kind: std::borrow::Cow<'a, str>,
+    /// [`Event::cause`].
+    pub cause: std::borrow::Cow<'a, str>,
+    /// The robot's machine (`local` or a host's name); empty without a robot.
+    pub host: std::borrow::Cow<'a, str>,
+}
+
 /// `events.csv`, flushed after every event, and the counts for `summary.json`.
 pub struct EventLog {
     dir: Option<std::path::PathBuf>,
@@ -70,9 +96,9 @@ impl EventLog {
     /// A log writing `events.csv` in `dir`.
     pub fn create(dir: &std::path::Path) -> anyhow::Result<Self> {
         use anyhow::Context;
-        let mut w = csv::Writer::from_path(crate::observe::run_dir::RunDir::new(dir).events())
+        let f = std::fs::File::create(crate::observe::run_dir::RunDir::new(dir).events())
             .context("creating events.csv")?;
-        w.write_record(["tick", "wall_seconds", "robot", "kind", "cause", "host"])?;
+        let mut w = crate::observe::table::writer::<EventRow<'static>, _>(f)?;
         w.flush()?;
         Ok(Self {
             dir: Some(dir.to_path_buf()),
@@ -104,10 +130,7 @@ impl EventLog {
 
     /// The machine robot `id` runs on: a host's name, or `local`.
     pub fn host_of(&self, id: u32) -> &str {
-        self.hosts
-            .iter()
-            .find(|(r, _)| r.contains(&id))
-            .map_or("local", |(_, n)| n.as_str())
+        host_in(&self.hosts, id)
     }
 
     /// The run's log folder (`logs/` beside `events.csv`), for controllers' tracebacks;
@@ -120,18 +143,15 @@ impl EventLog {
 
     /// Appends an event and flushes it.
     pub fn push(&mut self, e: Event) -> anyhow::Result<()> {
-        let host = e
-            .robot
-            .map_or(String::new(), |r| self.host_of(r).to_string());
         if let Some(w) = &mut self.writer {
-            w.write_record([
-                e.tick.to_string(),
-                format!("{:.6}", e.wall_seconds),
-                e.robot.map_or(String::new(), |r| r.to_string()),
-                e.kind.name().to_string(),
-                e.cause.clone(),
-                host,
-            ])?;
+            w.serialize(EventRow {
+                tick: e.tick,
+                wall_seconds: e.wall_seconds,
+                robot: e.robot,
+                kind: e.kind.name().into(),
+                cause: e.cause.as_str().into(),
+                host: e.robot.map_or("", |r| host_in(&self.hosts, r)).into(),
+            })?;
             w.flush()?;
         }
         *self.counts.entry(e.kind.name()).or_default() += 1;
