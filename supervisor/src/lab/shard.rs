@@ -12,7 +12,9 @@
 //! unsharded one byte for byte. The run folders are linked (or copied) into the merged
 //! folder's `runs/`.
 
-use super::sweep::{write_means_csv, write_sweep_csv, Plan, Row, COLUMNS};
+use super::sweep_csv::{read_sweep_csv, write_means_csv, write_sweep_csv, Row};
+use super::BatchDir;
+use crate::observe::run_dir::RunDir;
 use crate::usage::UsageError;
 use anyhow::{Context, Result};
 use clap::Args;
@@ -64,23 +66,6 @@ impl Shard {
     }
 }
 
-/// What makes two sweeps the same grid: the base scenario (without its folder) and the
-/// axes. Parts of one sweep carry equal values.
-pub fn grid_identity(p: &Plan) -> Value {
-    let mut base = p.base.clone();
-    base.out = None;
-    json!({
-        "base": serde_json::to_value(&base).unwrap_or(Value::Null),
-        "algorithms": p.algorithms.iter().map(|a| a.to_string()).collect::<Vec<_>>(),
-        "sizes": p.sizes,
-        "alphas": p.alphas,
-        "betas": p.betas,
-        "placements": p.placements,
-        "repetitions": p.repetitions,
-        "seed": p.seed,
-    })
-}
-
 /// `supervisor sweep merge` arguments.
 #[derive(Args, Debug)]
 pub struct MergeArgs {
@@ -110,7 +95,7 @@ fn usage(msg: impl Into<String>) -> UsageError {
 }
 
 fn read_part(dir: &Path) -> Result<Part, UsageError> {
-    let json_path = dir.join("sweep.json");
+    let json_path = dir.join(BatchDir::SWEEP_JSON);
     let text = std::fs::read_to_string(&json_path).map_err(|e| {
         usage(format!(
             "{}: not a sweep part ({}: {e})",
@@ -162,7 +147,8 @@ fn read_part(dir: &Path) -> Result<Part, UsageError> {
             dir.display()
         )));
     }
-    let rows = read_rows(&dir.join("sweep.csv")).map_err(|e| usage(format!("{e:#}")))?;
+    let rows = read_sweep_csv(&dir.join(BatchDir::SWEEP_CSV), true)
+        .map_err(|e| usage(format!("{e:#}")))?;
     if rows.len() != planned || rows.iter().filter(|r| r.reason == "completed").count() != completed
     {
         return Err(usage(format!(
@@ -179,86 +165,6 @@ fn read_part(dir: &Path) -> Result<Part, UsageError> {
         meta,
         rows,
     })
-}
-
-/// The rows of a `sweep.csv`, as written (see [`COLUMNS`]).
-fn read_rows(path: &Path) -> Result<Vec<Row>> {
-    let (mut r, cols) = super::open_csv(path, COLUMNS)?;
-    let mut rows = Vec::new();
-    for (line, rec) in r.records().enumerate() {
-        let rec = rec.with_context(|| format!("reading {}", path.display()))?;
-        let at = |c: usize| rec.get(cols[c]).unwrap_or("");
-        let num = |c: usize| -> Result<u64> {
-            at(c).parse().with_context(|| {
-                format!(
-                    "{} row {}: {} = {:?} is not a whole number",
-                    path.display(),
-                    line + 2,
-                    COLUMNS[c],
-                    at(c)
-                )
-            })
-        };
-        let real = |c: usize| -> Result<f64> {
-            at(c).parse().with_context(|| {
-                format!(
-                    "{} row {}: {} = {:?} is not a number",
-                    path.display(),
-                    line + 2,
-                    COLUMNS[c],
-                    at(c)
-                )
-            })
-        };
-        let small = |c: usize| -> Result<u32> {
-            u32::try_from(num(c)?)
-                .with_context(|| format!("{}: {} too large", path.display(), COLUMNS[c]))
-        };
-        let maybe = |c: usize| -> Result<Option<u64>> {
-            if at(c).is_empty() {
-                Ok(None)
-            } else {
-                num(c).map(Some)
-            }
-        };
-        rows.push(Row {
-            algorithm: at(0).into(),
-            robots: small(1)?,
-            alpha: small(2)?,
-            beta: small(3)?,
-            placement: small(4)?,
-            repetition: small(5)?,
-            seed: num(6)?,
-            layout_seed: num(7)?,
-            steps: num(8)?,
-            noise: at(9).into(),
-            collision_avoidance: at(10).into(),
-            transport: at(11).into(),
-            reason: at(12).into(),
-            ticks_recorded: num(13)?,
-            final_tick: num(14)?,
-            final_alive: small(15)?,
-            final_subswarms: small(16)?,
-            final_connected: small(17)?,
-            final_distance: real(18)?,
-            max_subswarms: small(19)?,
-            min_connected: small(20)?,
-            time_to_stabilise: maybe(21)?,
-            time_to_settle: maybe(22)?,
-            mean_speed: real(23)?,
-            deadline_misses: num(24)?,
-            wall_seconds: real(25)?,
-            dir: at(26).into(),
-            variant: at(27).into(),
-            near_contacts: num(28)?,
-            min_distance: if at(29).is_empty() {
-                None
-            } else {
-                Some(real(29)?)
-            },
-        });
-    }
-    Ok(rows)
 }
 
 /// The parts sorted by index, checked to be all `N` parts of one grid.
@@ -331,17 +237,30 @@ fn link_tree(from: &Path, to: &Path) -> Result<()> {
 /// Checks that every row's run folder is in its part: `runs/<name>`, a real folder (not a
 /// link) holding a regular `metrics.csv` (what the merged plots read).
 fn check_run_folders(p: &Part) -> Result<(), UsageError> {
-    let runs = crate::observe::files::Folder::open(&p.dir.join("runs"));
+    let runs = crate::observe::files::Folder::open(&p.dir.join(BatchDir::RUNS));
     for (i, row) in p.rows.iter().enumerate() {
-        let at = || format!("{} row {}", p.dir.join("sweep.csv").display(), i + 2);
+        let at = || {
+            format!(
+                "{} row {}",
+                p.dir.join(BatchDir::SWEEP_CSV).display(),
+                i + 2
+            )
+        };
         let name = row
             .dir
-            .strip_prefix("runs/")
+            .strip_prefix(BatchDir::RUNS)
+            .and_then(|n| n.strip_prefix('/'))
             .filter(|n| crate::observe::files::plain_name(n))
             .ok_or_else(|| usage(format!("{}: dir {:?} is not runs/<name>", at(), row.dir)))?;
         let folder = runs
             .as_ref()
-            .map_err(|e| usage(format!("{}: {}: {e}", at(), p.dir.join("runs").display())))?
+            .map_err(|e| {
+                usage(format!(
+                    "{}: {}: {e}",
+                    at(),
+                    p.dir.join(BatchDir::RUNS).display()
+                ))
+            })?
             .folder(name)
             .map_err(|e| {
                 usage(format!(
@@ -350,11 +269,11 @@ fn check_run_folders(p: &Part) -> Result<(), UsageError> {
                     p.dir.join(&row.dir).display()
                 ))
             })?;
-        folder.file("metrics.csv").map_err(|e| {
+        folder.file(RunDir::METRICS).map_err(|e| {
             usage(format!(
                 "{}: {} {e}",
                 at(),
-                p.dir.join(&row.dir).join("metrics.csv").display()
+                RunDir::new(p.dir.join(&row.dir)).metrics().display()
             ))
         })?;
     }
@@ -383,7 +302,7 @@ pub fn merge(args: &MergeArgs) -> Result<u8> {
         })
         .collect();
     let out = args.out.clone().unwrap_or_else(|| {
-        PathBuf::from("runs").join(format!(
+        PathBuf::from(BatchDir::RUNS).join(format!(
             "sweep-merge-{}-{:04x}",
             crate::observe::output::local_stamp(),
             rand::random::<u16>()
@@ -392,9 +311,9 @@ pub fn merge(args: &MergeArgs) -> Result<u8> {
     let staged = crate::observe::output::Staged::create(&out, "--out")?;
     let dir = staged.path();
     for p in &parts {
-        let runs = p.dir.join("runs");
+        let runs = p.dir.join(BatchDir::RUNS);
         if runs.is_dir() {
-            link_tree(&runs, &dir.join("runs"))?;
+            link_tree(&runs, &dir.join(BatchDir::RUNS))?;
         }
     }
     write_sweep_csv(dir, &rows)?;
@@ -416,7 +335,7 @@ pub fn merge(args: &MergeArgs) -> Result<u8> {
         "grid": parts[0].grid.clone(),
     });
     std::fs::write(
-        dir.join("sweep.json"),
+        dir.join(BatchDir::SWEEP_JSON),
         serde_json::to_string_pretty(&meta)? + "\n",
     )
     .context("writing sweep.json")?;

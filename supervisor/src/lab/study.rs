@@ -23,7 +23,7 @@
 //! that runs do not compete for the CPU (which would itself add timing noise).
 //!
 //! Outputs, as `supervisor sweep` lays them out: `DIR/runs/<parameter>-<value>-r<k>/` (each
-//! run's own files), `DIR/study.csv` (one row per run started: [`COLUMNS`]),
+//! run's own files), `DIR/study.csv` (one row per run started: [`super::study_csv::Record`]),
 //! `DIR/study.json` (command, counts, wall time) and in `DIR/plots/` the SVG and PNG
 //! figures `subswarms_vs_<parameter>`, `connected_vs_<parameter>`, `speed_vs_<parameter>`
 //! and `aoi_vs_<parameter>`: the mean over the completed repetitions of each value, with
@@ -35,16 +35,17 @@
 //! columns are the medians over the run's ticks of the per-tick figures (ticks where they
 //! are 0, i.e. unknown, left out); dropped counts are sums over the run.
 
+use super::study_csv::{self, write_study_csv, Row};
+pub use super::study_parameter::Parameter;
+use super::study_plot::{draw, summary_lines};
+use super::BatchDir;
 use crate::observe::output::prepare_out;
+use crate::observe::run_dir::RunDir;
 use crate::run::execute;
 use crate::usage::UsageError;
 use anyhow::{anyhow, Context, Result};
 use clap::{Args, Subcommand, ValueEnum};
-use plotters::coord::Shift;
-use plotters::prelude::*;
-use plotters::style::text_anchor::{HPos, Pos, VPos};
-use shared::scenario::{Algorithm, Delay, Scenario, Timing, Transport};
-use std::collections::BTreeMap;
+use shared::scenario::{Algorithm, Scenario, Timing, Transport};
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -73,97 +74,6 @@ pub struct PlotArgs {
     /// A timing study's folder (the one holding study.csv); plots go to DIR/plots/.
     #[arg(value_name = "DIR")]
     pub dir: PathBuf,
-}
-
-/// The timing parameter a study sweeps.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
-pub enum Parameter {
-    /// Control-period jitter, a fraction of the period (or N%).
-    Jitter,
-    /// Fixed radio delay of frames and broadcasts, ms.
-    Delay,
-    /// Loss probability of frames and broadcasts (or N%).
-    Loss,
-    /// The robots' control rate, Hz.
-    ControlHz,
-}
-
-impl Parameter {
-    /// Its name on the command line and in files.
-    pub fn name(self) -> &'static str {
-        match self {
-            Self::Jitter => "jitter",
-            Self::Delay => "delay",
-            Self::Loss => "loss",
-            Self::ControlHz => "control-hz",
-        }
-    }
-
-    /// Axis label, with the unit plotted.
-    fn axis(self) -> &'static str {
-        match self {
-            Self::Jitter => "control-period jitter (% of the period)",
-            Self::Delay => "radio delay of frames and broadcasts (ms)",
-            Self::Loss => "radio loss of frames and broadcasts (%)",
-            Self::ControlHz => "control rate (Hz)",
-        }
-    }
-
-    /// The value as plotted (fractions as percentages).
-    fn shown(self, v: f64) -> f64 {
-        match self {
-            Self::Jitter | Self::Loss => v * 100.0,
-            _ => v,
-        }
-    }
-
-    /// Parses one value of `--values`.
-    pub fn parse_value(self, text: &str) -> Result<f64, String> {
-        let t = text.trim();
-        let (num, percent) = match t.strip_suffix('%') {
-            Some(n) => (n.trim(), true),
-            None => (t, false),
-        };
-        let v: f64 = if self == Self::Delay && !percent {
-            shared::scenario::parse_ms(num)?
-        } else {
-            num.parse().map_err(|_| format!("{t:?} is not a number"))?
-        };
-        if !v.is_finite() {
-            return Err(format!("{t:?} is not a finite number"));
-        }
-        let v = match (self, percent) {
-            (Self::Jitter | Self::Loss, true) => v / 100.0,
-            (_, true) => return Err(format!("{t:?}: a percentage only for jitter and loss")),
-            _ => v,
-        };
-        Ok(v)
-    }
-
-    /// Sets the parameter in `s`.
-    pub fn apply(self, s: &mut Scenario, v: f64) {
-        let a = &mut s.asynchronous;
-        match self {
-            Self::Jitter => a.jitter = v,
-            Self::Delay => {
-                a.radio_delay = Delay {
-                    fixed_ms: v,
-                    ..a.radio_delay
-                }
-            }
-            Self::Loss => a.radio_loss = shared::scenario::RadioLoss::Bernoulli { p: v },
-            Self::ControlHz => a.control_hz = v,
-        }
-    }
-
-    /// The scenario field it sets (the settings table's row whose study flag names it).
-    fn field(self) -> &'static str {
-        let flag = format!("--parameter {}", self.name());
-        shared::scenario::settings::table()
-            .iter()
-            .find(|s| s.study == Some(flag.as_str()))
-            .map_or("", |s| s.key)
-    }
 }
 
 /// `supervisor study timing` flags.
@@ -270,7 +180,7 @@ impl Plan {
         let mut s = self.base.clone();
         self.parameter.apply(&mut s, v);
         s.seed = self.base.seed.wrapping_add(u64::from(k));
-        s.out = Some(self.out.join("runs").join(&name));
+        s.out = Some(self.out.join(BatchDir::RUNS).join(&name));
         Job {
             name,
             value: v,
@@ -339,7 +249,7 @@ pub fn plan(a: &TimingArgs) -> Result<Plan, UsageError> {
         ));
     }
     let out = a.out.clone().unwrap_or_else(|| {
-        PathBuf::from("runs").join(format!(
+        PathBuf::from(BatchDir::RUNS).join(format!(
             "study-{}-{}-{:04x}",
             a.parameter.name(),
             crate::observe::output::local_stamp(),
@@ -377,139 +287,6 @@ pub fn plan(a: &TimingArgs) -> Result<Plan, UsageError> {
 /// A value as a folder-name tag: `0.25` → `0.25`, `20` → `20`.
 fn value_tag(v: f64) -> String {
     format!("{v}")
-}
-
-/// The columns of `study.csv`, in order.
-pub const COLUMNS: [&str; 34] = [
-    "parameter",
-    "value",
-    "repetition",
-    "seed",
-    "algorithm",
-    "robots",
-    "steps",
-    "physics_hz",
-    "time_scale",
-    "sense_hz",
-    "control_hz",
-    "jitter",
-    "drift_ppm",
-    "radio_delay",
-    "radio_loss",
-    "liveness_ms",
-    "reason",
-    "ticks_recorded",
-    "final_tick",
-    "final_alive",
-    "final_subswarms",
-    "final_connected",
-    "final_distance",
-    "run_seconds",
-    "speed",
-    "aoi_p50_us",
-    "aoi_p99_us",
-    "latency_p50_us",
-    "latency_p99_us",
-    "dropped_frames",
-    "dropped_broadcasts",
-    "deadline_misses",
-    "wall_seconds",
-    "dir",
-];
-
-/// One row of `study.csv`.
-#[derive(Clone, Debug, Default, PartialEq)]
-pub struct Row {
-    /// The job's value and repetition.
-    pub value: f64,
-    /// Repetition.
-    pub repetition: u32,
-    /// The run's scenario.
-    pub scenario: Scenario,
-    /// How the run ended.
-    pub reason: String,
-    /// Rows of `metrics.csv`.
-    pub ticks_recorded: u64,
-    /// Last recorded tick.
-    pub final_tick: u64,
-    /// Live robots then.
-    pub final_alive: u32,
-    /// Sub-swarms then.
-    pub final_subswarms: u32,
-    /// Connected robots then.
-    pub final_connected: u32,
-    /// Centroid displacement then.
-    pub final_distance: f64,
-    /// Median over ticks of the per-tick medians and 99th percentiles, µs.
-    pub aoi: (u64, u64),
-    /// The same for the loop latency.
-    pub latency: (u64, u64),
-    /// Dropped frames and broadcasts over the run.
-    pub dropped: (u64, u64),
-    /// Deadline misses (lockstep only; 0 here).
-    pub deadline_misses: u64,
-    /// Wall time of the run, s.
-    pub wall_seconds: f64,
-    /// The run's folder, relative to the study folder.
-    pub dir: String,
-}
-
-impl Row {
-    /// Run-clock seconds the physics covered.
-    pub fn run_seconds(&self) -> f64 {
-        self.final_tick as f64 / self.scenario.asynchronous.physics_hz
-    }
-
-    /// Final distance per run-clock second.
-    pub fn speed(&self) -> f64 {
-        let t = self.run_seconds();
-        if t > 0.0 {
-            self.final_distance / t
-        } else {
-            0.0
-        }
-    }
-
-    fn record(&self, parameter: Parameter) -> Vec<String> {
-        let s = &self.scenario;
-        let a = &s.asynchronous;
-        vec![
-            parameter.name().into(),
-            self.value.to_string(),
-            self.repetition.to_string(),
-            s.seed.to_string(),
-            s.algorithm.to_string(),
-            s.robots.to_string(),
-            s.steps.to_string(),
-            a.physics_hz.to_string(),
-            a.time_scale.to_string(),
-            a.sense_hz.to_string(),
-            a.control_hz.to_string(),
-            a.jitter.to_string(),
-            a.drift_ppm.to_string(),
-            String::from(a.radio_delay),
-            a.radio_loss.to_string(),
-            a.liveness_ms.to_string(),
-            self.reason.clone(),
-            self.ticks_recorded.to_string(),
-            self.final_tick.to_string(),
-            self.final_alive.to_string(),
-            self.final_subswarms.to_string(),
-            self.final_connected.to_string(),
-            self.final_distance.to_string(),
-            format!("{:.3}", self.run_seconds()),
-            format!("{:.5}", self.speed()),
-            self.aoi.0.to_string(),
-            self.aoi.1.to_string(),
-            self.latency.0.to_string(),
-            self.latency.1.to_string(),
-            self.dropped.0.to_string(),
-            self.dropped.1.to_string(),
-            self.deadline_misses.to_string(),
-            format!("{:.3}", self.wall_seconds),
-            self.dir.clone(),
-        ]
-    }
 }
 
 /// (aoi (p50, p99), latency (p50, p99), dropped (frames, broadcasts)).
@@ -568,7 +345,7 @@ fn run_job(job: &Job, bin_dir: Option<&Path>, stop: &AtomicBool) -> (Row, Option
         repetition: job.repetition,
         scenario: job.scenario.clone(),
         reason: "error".into(),
-        dir: format!("runs/{}", job.name),
+        dir: format!("{}/{}", BatchDir::RUNS, job.name),
         ..Default::default()
     };
     let run_dir = match prepare_out(&job.scenario) {
@@ -593,7 +370,7 @@ fn run_job(job: &Job, bin_dir: Option<&Path>, stop: &AtomicBool) -> (Row, Option
                 .detail
                 .as_ref()
                 .map(|d| format!("{}: {} ({d})", job.name, s.reason));
-            match timing_figures(&run_dir.join("metrics.csv")) {
+            match timing_figures(&RunDir::new(&run_dir).metrics()) {
                 Ok((aoi, latency, dropped)) => {
                     row.aoi = aoi;
                     row.latency = latency;
@@ -605,20 +382,6 @@ fn run_job(job: &Job, bin_dir: Option<&Path>, stop: &AtomicBool) -> (Row, Option
         }
         Err(e) => (row, Some(format!("{}: {e:#}", job.name))),
     }
-}
-
-/// Writes `study.csv` into `dir` (write, then rename).
-pub fn write_study_csv(dir: &Path, parameter: Parameter, rows: &[Row]) -> Result<()> {
-    let tmp = dir.join(".study.csv.tmp");
-    {
-        let mut w = csv::Writer::from_path(&tmp).context("writing study.csv")?;
-        w.write_record(COLUMNS)?;
-        for r in rows {
-            w.write_record(r.record(parameter))?;
-        }
-        w.flush()?;
-    }
-    std::fs::rename(&tmp, dir.join("study.csv")).context("writing study.csv")
 }
 
 /// Runs a study; returns the exit code: 0 when every run completed, 130 when stopped by a
@@ -662,7 +425,7 @@ pub fn main(args: &StudyArgs, stop: &AtomicBool) -> anyhow::Result<u8> {
     )?;
     let rows: Vec<Row> = results.into_iter().flatten().map(|(row, _)| row).collect();
     let wall = started.elapsed().as_secs_f64();
-    write_study_csv(&dir, a.parameter, &rows)?;
+    write_study_csv(&dir, a.parameter.name(), &rows)?;
     let completed = rows.iter().filter(|r| r.reason == "completed").count();
     let interrupted = stop.load(Ordering::Relaxed);
     let argv: Vec<String> = std::env::args().collect();
@@ -680,14 +443,14 @@ pub fn main(args: &StudyArgs, stop: &AtomicBool) -> anyhow::Result<u8> {
     let _ = writeln!(json, "  \"interrupted\": {interrupted},");
     let _ = writeln!(json, "  \"wall_seconds\": {wall:.3}");
     json.push_str("}\n");
-    std::fs::write(dir.join("study.json"), json).context("writing study.json")?;
+    std::fs::write(dir.join(BatchDir::STUDY_JSON), json).context("writing study.json")?;
     let mut plot_note = String::new();
     if !a.no_plots && completed > 0 {
         let files = draw(&dir, a.parameter, &rows).context("drawing the plots")?;
         plot_note = format!(
             "; {} plot files in {}",
             files.len(),
-            dir.join("plots").display()
+            dir.join(BatchDir::PLOTS).display()
         );
     }
     println!(
@@ -710,375 +473,39 @@ pub fn main(args: &StudyArgs, stop: &AtomicBool) -> anyhow::Result<u8> {
 }
 
 /// Reads a study folder's `study.csv` back (each run's scenario from its
-/// `scenario.toml`).
+/// `scenario.toml`), with the parameter its rows vary.
 pub fn read_study_csv(dir: &Path) -> Result<(Parameter, Vec<Row>)> {
-    let path = dir.join("study.csv");
-    let names = [
-        "parameter",
-        "value",
-        "repetition",
-        "reason",
-        "ticks_recorded",
-        "final_tick",
-        "final_alive",
-        "final_subswarms",
-        "final_connected",
-        "final_distance",
-        "aoi_p50_us",
-        "aoi_p99_us",
-        "latency_p50_us",
-        "latency_p99_us",
-        "dropped_frames",
-        "dropped_broadcasts",
-        "deadline_misses",
-        "wall_seconds",
-        "dir",
-    ];
-    let (mut r, c) = super::open_csv(&path, names)?;
-    let mut parameter = None;
-    let mut rows = Vec::new();
-    for rec in r.records() {
-        let rec = rec.with_context(|| format!("reading {}", path.display()))?;
-        let f = |k: usize| rec.get(c[k]).unwrap_or("");
-        let bad = |k: usize| format!("{}: bad {} {:?}", path.display(), names[k], f(k));
-        let p = Parameter::from_str(f(0), true).map_err(|_| anyhow!(bad(0)))?;
-        if parameter.is_some_and(|q| q != p) {
-            anyhow::bail!("{}: more than one parameter", path.display());
-        }
-        parameter = Some(p);
-        let num = |k: usize| -> Result<f64> { f(k).parse::<f64>().with_context(|| bad(k)) };
-        let scenario = std::fs::read_to_string(dir.join(f(18)).join("scenario.toml"))
-            .ok()
-            .and_then(|t| Scenario::from_toml(&t).ok())
-            .unwrap_or_default();
-        rows.push(Row {
-            value: num(1)?,
-            repetition: num(2)? as u32,
-            scenario,
-            reason: f(3).to_string(),
-            ticks_recorded: num(4)? as u64,
-            final_tick: num(5)? as u64,
-            final_alive: num(6)? as u32,
-            final_subswarms: num(7)? as u32,
-            final_connected: num(8)? as u32,
-            final_distance: num(9)?,
-            aoi: (num(10)? as u64, num(11)? as u64),
-            latency: (num(12)? as u64, num(13)? as u64),
-            dropped: (num(14)? as u64, num(15)? as u64),
-            deadline_misses: num(16)? as u64,
-            wall_seconds: num(17)?,
-            dir: f(18).to_string(),
-        });
-    }
-    let parameter = parameter.with_context(|| format!("{}: no runs", path.display()))?;
+    let (name, rows) = study_csv::read_study_csv(dir)?;
+    let parameter = Parameter::from_str(&name, true).map_err(|_| {
+        anyhow!(
+            "{}: parameter {name:?} is not one of jitter, delay, loss, control-hz",
+            dir.join(BatchDir::STUDY_CSV).display()
+        )
+    })?;
     Ok((parameter, rows))
 }
 
 /// `supervisor study plot DIR`.
 fn replot(dir: &Path) -> Result<u8> {
-    if !dir.join("study.csv").is_file() {
+    if !dir.join(BatchDir::STUDY_CSV).is_file() {
         return Err(UsageError(format!(
             "DIR {}: no study.csv there (give the folder a `supervisor study timing` wrote)",
             dir.display()
         ))
         .into());
     }
-    let (parameter, rows) = read_study_csv(dir)?;
+    // A study.csv that does not read is the caller's file: exit 2, naming it.
+    let (parameter, rows) = read_study_csv(dir).map_err(|e| UsageError(format!("{e:#}")))?;
     let files = draw(dir, parameter, &rows)?;
     println!(
         "{} plot files in {}",
         files.len(),
-        dir.join("plots").display()
+        dir.join(BatchDir::PLOTS).display()
     );
     for line in summary_lines(parameter, &rows) {
         println!("  {line}");
     }
     Ok(0)
-}
-
-/// Mean, minimum and maximum of one metric at one value, over completed runs.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Point {
-    /// The value, as plotted.
-    pub x: f64,
-    /// Mean.
-    pub mean: f64,
-    /// Minimum.
-    pub lo: f64,
-    /// Maximum.
-    pub hi: f64,
-    /// Runs.
-    pub runs: usize,
-}
-
-/// Per value (ascending), the statistics of `metric` over the completed runs.
-pub fn points(parameter: Parameter, rows: &[Row], metric: impl Fn(&Row) -> f64) -> Vec<Point> {
-    let mut by: BTreeMap<u64, (f64, Vec<f64>)> = BTreeMap::new();
-    for r in rows.iter().filter(|r| r.reason == "completed") {
-        // Order by value; the key is the value's bits made monotonic.
-        let bits = r.value.to_bits();
-        let key = if r.value >= 0.0 {
-            bits | (1 << 63)
-        } else {
-            !bits
-        };
-        by.entry(key)
-            .or_insert((r.value, Vec::new()))
-            .1
-            .push(metric(r));
-    }
-    by.values()
-        .map(|(v, xs)| Point {
-            x: parameter.shown(*v),
-            mean: xs.iter().sum::<f64>() / xs.len() as f64,
-            lo: xs.iter().cloned().fold(f64::INFINITY, f64::min),
-            hi: xs.iter().cloned().fold(f64::NEG_INFINITY, f64::max),
-            runs: xs.len(),
-        })
-        .collect()
-}
-
-fn summary_lines(parameter: Parameter, rows: &[Row]) -> Vec<String> {
-    let sub = points(parameter, rows, |r| f64::from(r.final_subswarms));
-    let con = points(parameter, rows, |r| f64::from(r.final_connected));
-    let spd = points(parameter, rows, Row::speed);
-    let aoi = points(parameter, rows, |r| r.aoi.0 as f64 / 1000.0);
-    sub.iter()
-        .zip(&con)
-        .zip(&spd)
-        .zip(&aoi)
-        .map(|(((s, c), v), a)| {
-            format!(
-                "{} {}: sub-swarms {:.2} [{}-{}], connected {:.1} [{}-{}], speed {:.4} [{:.4}-{:.4}], AoI p50 {:.1} ms ({} runs)",
-                parameter.name(),
-                label_number(&s.x),
-                s.mean,
-                s.lo,
-                s.hi,
-                c.mean,
-                c.lo,
-                c.hi,
-                v.mean,
-                v.lo,
-                v.hi,
-                a.mean,
-                s.runs
-            )
-        })
-        .collect()
-}
-
-const WIDTH: u32 = 1000;
-const HEIGHT: u32 = 560;
-use crate::lab::plot::{draw_header, house_grid, register_font, write_svg_and_png, FONT};
-
-fn label_number(v: &f64) -> String {
-    if (v - v.round()).abs() < 1e-9 {
-        format!("{}", v.round() as i64)
-    } else {
-        let s = if v.abs() >= 10.0 {
-            format!("{v:.1}")
-        } else {
-            format!("{v:.2}")
-        };
-        s.trim_end_matches('0').trim_end_matches('.').to_string()
-    }
-}
-
-struct Figure<'a> {
-    title: String,
-    subtitle: String,
-    x_label: &'a str,
-    y_label: &'a str,
-    points: Vec<Point>,
-    y_floor: f64,
-}
-
-fn render<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, f: &Figure) -> Result<(), String>
-where
-    DB::ErrorType: 'static,
-{
-    let e = |x: DrawingAreaErrorKind<DB::ErrorType>| x.to_string();
-    let (top, plot) = draw_header(root, &f.title, &f.subtitle)?;
-    let (x0, x1) = f
-        .points
-        .iter()
-        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| {
-            (a.min(p.x), b.max(p.x))
-        });
-    let pad = if x1 > x0 { (x1 - x0) * 0.05 } else { 1.0 };
-    let y_hi = f.points.iter().map(|p| p.hi).fold(f.y_floor, f64::max) * 1.1;
-    let y_hi = if y_hi > 0.0 { y_hi } else { 1.0 };
-    let mut chart = ChartBuilder::on(&plot)
-        .margin(14)
-        .x_label_area_size(50)
-        .y_label_area_size(70)
-        .build_cartesian_2d((x0 - pad)..(x1 + pad), 0f64..y_hi)
-        .map_err(e)?;
-    house_grid(chart.configure_mesh().x_desc(f.x_label).y_desc(f.y_label))
-        .draw()
-        .map_err(e)?;
-    let blue = RGBColor(0x1f, 0x77, 0xb4);
-    let band: Vec<(f64, f64)> = f
-        .points
-        .iter()
-        .map(|p| (p.x, p.hi))
-        .chain(f.points.iter().rev().map(|p| (p.x, p.lo)))
-        .collect();
-    chart
-        .draw_series(std::iter::once(Polygon::new(band, blue.mix(0.18).filled())))
-        .map_err(e)?;
-    for p in &f.points {
-        chart
-            .draw_series(std::iter::once(PathElement::new(
-                vec![(p.x, p.lo), (p.x, p.hi)],
-                blue.mix(0.5).stroke_width(1),
-            )))
-            .map_err(e)?;
-    }
-    chart
-        .draw_series(LineSeries::new(
-            f.points.iter().map(|p| (p.x, p.mean)),
-            blue.stroke_width(2),
-        ))
-        .map_err(e)?;
-    chart
-        .draw_series(
-            f.points
-                .iter()
-                .map(|p| Circle::new((p.x, p.mean), 4, blue.filled())),
-        )
-        .map_err(e)?;
-    // The legend sits in the header, where it can hide no data.
-    let text = (FONT, 14)
-        .into_font()
-        .color(&BLACK)
-        .pos(Pos::new(HPos::Left, VPos::Center));
-    let x = WIDTH as i32 - 200;
-    top.draw(&PathElement::new(
-        vec![(x, 16), (x + 28, 16)],
-        blue.stroke_width(2),
-    ))
-    .map_err(e)?;
-    top.draw(&Circle::new((x + 14, 16), 4, blue.filled()))
-        .map_err(e)?;
-    top.draw_text("mean over runs", &text, (x + 36, 16))
-        .map_err(e)?;
-    top.draw(&Rectangle::new(
-        [(x, 32), (x + 28, 44)],
-        blue.mix(0.18).filled(),
-    ))
-    .map_err(e)?;
-    top.draw_text("min–max over runs", &text, (x + 36, 38))
-        .map_err(e)?;
-    root.present().map_err(e)?;
-    Ok(())
-}
-
-fn draw_figure(stem: &Path, f: &Figure) -> Result<Vec<PathBuf>> {
-    write_svg_and_png(
-        stem,
-        (WIDTH, HEIGHT),
-        |root| render(root, f),
-        |root| render(root, f),
-    )
-}
-
-/// Draws the study's figures into `dir/plots/`; returns the files.
-pub fn draw(dir: &Path, parameter: Parameter, rows: &[Row]) -> Result<Vec<PathBuf>> {
-    register_font()?;
-    let out = dir.join("plots");
-    std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
-    let Some(first) = rows.iter().find(|r| r.reason == "completed") else {
-        return Ok(Vec::new());
-    };
-    let s = &first.scenario;
-    let a = &s.asynchronous;
-    let reps = points(parameter, rows, |_| 0.0)
-        .iter()
-        .map(|p| p.runs)
-        .max()
-        .unwrap_or(0);
-    let fixed = match parameter {
-        Parameter::Jitter => format!(
-            "control {} Hz, delay {} ms, loss {}",
-            a.control_hz,
-            String::from(a.radio_delay),
-            a.radio_loss
-        ),
-        Parameter::Delay => format!(
-            "control {} Hz, jitter {}, loss {}",
-            a.control_hz, a.jitter, a.radio_loss
-        ),
-        Parameter::Loss => format!(
-            "control {} Hz, jitter {}, delay {} ms",
-            a.control_hz,
-            a.jitter,
-            String::from(a.radio_delay)
-        ),
-        Parameter::ControlHz => format!(
-            "jitter {}, delay {} ms, loss {}",
-            a.jitter,
-            String::from(a.radio_delay),
-            a.radio_loss
-        ),
-    };
-    let subtitle = format!(
-        "async, physics {} Hz, sense {} Hz, {fixed}; {} steps; {} runs per value (seeds {}..)",
-        a.physics_hz,
-        a.sense_hz,
-        s.steps,
-        reps,
-        rows.iter().map(|r| r.scenario.seed).min().unwrap_or(0)
-    );
-    let who = format!("{}, {} robots", s.algorithm, s.robots);
-    let p = parameter.name();
-    let figures = [
-        (
-            "subswarms",
-            format!("Sub-swarms against {p} — {who}"),
-            "sub-swarms at the end (count)",
-            points(parameter, rows, |r| f64::from(r.final_subswarms)),
-            1.0,
-        ),
-        (
-            "connected",
-            format!("Connected robots against {p} — {who}"),
-            "connected robots at the end (robots)",
-            points(parameter, rows, |r| f64::from(r.final_connected)),
-            f64::from(s.robots),
-        ),
-        (
-            "speed",
-            format!("Speed against {p} — {who}"),
-            "final distance / run time (units per s)",
-            points(parameter, rows, Row::speed),
-            0.0,
-        ),
-        (
-            "aoi",
-            format!("Age of information against {p} — {who}"),
-            "age of information, median (ms)",
-            points(parameter, rows, |r| r.aoi.0 as f64 / 1000.0),
-            0.0,
-        ),
-    ];
-    let mut files = Vec::new();
-    for (stem, title, y_label, pts, floor) in figures {
-        let f = Figure {
-            title,
-            subtitle: subtitle.clone(),
-            x_label: parameter.axis(),
-            y_label,
-            points: pts,
-            y_floor: floor,
-        };
-        files.extend(draw_figure(
-            &out.join(format!("{stem}_vs_{}", p.replace('-', "_"))),
-            &f,
-        )?);
-    }
-    Ok(files)
 }
 
 #[cfg(test)]
@@ -1183,34 +610,6 @@ mod tests {
     }
 
     #[test]
-    fn points_are_per_value_in_order_over_completed_runs_and_speed_is_distance_per_second() {
-        let row = |value: f64, sub: u32, reason: &str| Row {
-            value,
-            final_subswarms: sub,
-            reason: reason.into(),
-            ..Default::default()
-        };
-        let rows = [
-            row(0.5, 2, "completed"),
-            row(0.0, 1, "completed"),
-            row(0.5, 4, "completed"),
-            row(0.5, 9, "error"),
-        ];
-        let p = points(Parameter::Jitter, &rows, |r| f64::from(r.final_subswarms));
-        assert_eq!(p.len(), 2);
-        assert_eq!((p[0].x, p[0].mean, p[0].runs), (0.0, 1.0, 1));
-        assert_eq!(
-            (p[1].x, p[1].mean, p[1].lo, p[1].hi, p[1].runs),
-            (50.0, 3.0, 2.0, 4.0, 2)
-        );
-        let mut r = row(0.0, 1, "completed");
-        r.final_tick = 100;
-        r.final_distance = 4.0;
-        assert_eq!(r.run_seconds(), 2.0, "100 steps at the default 50 Hz");
-        assert_eq!(r.speed(), 2.0);
-    }
-
-    #[test]
     fn figures_are_drawn_as_svg_and_png() {
         let dir = std::env::temp_dir().join(format!("study-plot-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&dir);
@@ -1234,7 +633,7 @@ mod tests {
             .collect();
         let files = draw(&dir, Parameter::Loss, &rows).unwrap();
         assert_eq!(files.len(), 8);
-        write_study_csv(&dir, Parameter::Loss, &rows).unwrap();
+        write_study_csv(&dir, Parameter::Loss.name(), &rows).unwrap();
         let (p, back) = read_study_csv(&dir).unwrap();
         assert_eq!(p, Parameter::Loss);
         assert_eq!(back.len(), 4);

@@ -35,34 +35,41 @@
 //! # Outputs
 //!
 //! `DIR/runs/<name>/` holds each run's own files (as `supervisor run` writes them);
-//! `DIR/sweep.csv` has one row per run that was started (see [`COLUMNS`]);
-//! `DIR/means.csv` aggregates the completed runs of each parameter set;
+//! `DIR/sweep.csv` has one row per run that was started (see [`super::sweep_csv::Row`]);
+//! `DIR/means.csv` aggregates the completed runs of each parameter set
+//! ([`super::sweep_csv::Means`]);
 //! `DIR/sweep.json` the command, the grid size and the wall time; `DIR/plots/` the figures
 //! ([`crate::lab::plot`]).
 //!
 //! # Definitions
 //!
-//! - **time to stabilise** ([`time_to_stabilise`]): the first recorded tick from which on
-//!   both `connected` and `subswarms` keep exactly their final values up to the last
-//!   recorded tick. A swarm that never changes has 0; one still changing at the end has
-//!   the last tick. No tolerance: both are small integers, and a ±1 flicker is exactly the
-//!   unrest the thesis calls "never stabilises".
-//! - **time to settle** ([`time_to_settle`]): the same with a tolerance of ±1 on
-//!   `connected` (sub-swarms still exact): the first tick from which on `connected` stays
-//!   within one robot of its final value and `subswarms` equals its final value. It
-//!   ignores a single robot flickering across the radius, closer to reading a figure by
-//!   eye ("stabilises at about the 150th time step").
-//! - **mean speed** ([`mean_speed`]): final distance / final tick, in distance units per
-//!   tick, where distance is the displacement of the live robots' centroid from tick 0
-//!   (not the path length). The step length `d` (default 0.1) bounds it.
+//! - **time to stabilise** ([`super::sweep_csv::time_to_stabilise`]): the first recorded
+//!   tick from which on both `connected` and `subswarms` keep exactly their final values
+//!   up to the last recorded tick. A swarm that never changes has 0; one still changing
+//!   at the end has the last tick. No tolerance: both are small integers, and a ±1
+//!   flicker is exactly the unrest the thesis calls "never stabilises".
+//! - **time to settle** ([`super::sweep_csv::time_to_settle`]): the same with a tolerance
+//!   of ±1 on `connected` (sub-swarms still exact): the first tick from which on
+//!   `connected` stays within one robot of its final value and `subswarms` equals its
+//!   final value. It ignores a single robot flickering across the radius, closer to
+//!   reading a figure by eye ("stabilises at about the 150th time step").
+//! - **mean speed** ([`super::sweep_csv::mean_speed`]): final distance / final tick, in
+//!   distance units per tick, where distance is the displacement of the live robots'
+//!   centroid from tick 0 (not the path length). The step length `d` (default 0.1)
+//!   bounds it.
 
-use super::shard::{grid_identity, MergeArgs, Shard};
+use super::lists::{AlgorithmList, NumList};
+use super::shard::{MergeArgs, Shard};
+use super::sweep_csv::{write_means_csv, write_sweep_csv, Row};
+use super::BatchDir;
+use crate::observe::run_dir::RunDir;
+use crate::observe::table::{read_contacts, read_progress};
 use crate::run::execute;
 use crate::usage::UsageError;
 use anyhow::{Context, Result};
 use clap::Args;
 use shared::scenario::{Algorithm, Noise, Scenario, Transport};
-use std::collections::{BTreeMap, HashSet};
+use std::collections::HashSet;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use std::str::FromStr;
@@ -86,8 +93,6 @@ pub const DEFAULT_TRANSPORT: Transport = Transport::Inproc;
 pub const DEFAULT_PLACEMENTS: u32 = 3;
 /// Default `--repetitions`.
 pub const DEFAULT_REPETITIONS: u32 = 3;
-/// The longest list `--sizes`, `--alphas` or `--betas` may expand to.
-pub const MAX_LIST: usize = 10_000;
 
 /// `supervisor sweep` flags.
 #[derive(Args, Debug, Default)]
@@ -169,111 +174,6 @@ fn parse_from_str<T: FromStr<Err = String>>(s: &str) -> Result<T, String> {
     s.parse::<T>()
 }
 
-/// A comma-separated list of numbers and inclusive ranges, e.g. `1,2,5` or `1-15` or
-/// `1-3,8`: in the order given, duplicates dropped.
-#[derive(Clone, Debug, PartialEq, Eq)]
-pub struct NumList(pub Vec<u32>);
-
-impl FromStr for NumList {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
-        parse_list(s).map(NumList)
-    }
-}
-
-/// Parses a [`NumList`].
-pub fn parse_list(s: &str) -> Result<Vec<u32>, String> {
-    let hint = "a comma-separated list of numbers or ranges, e.g. 1,2,5 or 1-15";
-    let num = |t: &str| {
-        t.trim()
-            .parse::<u32>()
-            .map_err(|_| format!("{:?} is not a whole number ≥ 0 (expected {hint})", t.trim()))
-    };
-    let mut out = Vec::new();
-    let mut seen = HashSet::new();
-    for item in s.split(',') {
-        let item = item.trim();
-        if item.is_empty() {
-            return Err(format!("{s:?} has an empty item (expected {hint})"));
-        }
-        let (a, b) = match item.split_once('-') {
-            Some((a, b)) => (num(a)?, num(b)?),
-            None => {
-                let v = num(item)?;
-                (v, v)
-            }
-        };
-        if a > b {
-            return Err(format!("range {item:?} runs backwards (write {b}-{a})"));
-        }
-        if (b - a) as usize >= MAX_LIST || out.len() + (b - a) as usize >= MAX_LIST {
-            return Err(format!("{s:?} has more than {MAX_LIST} values"));
-        }
-        for v in a..=b {
-            if seen.insert(v) {
-                out.push(v);
-            }
-        }
-    }
-    Ok(out)
-}
-
-/// A comma-separated list of algorithm names, duplicates dropped.
-#[derive(Clone, Debug, PartialEq, Eq)]
-pub struct AlgorithmList(pub Vec<Algorithm>);
-
-impl FromStr for AlgorithmList {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
-        let mut out = Vec::new();
-        for item in s.split(',') {
-            let a: Algorithm = item
-                .trim()
-                .parse()
-                .map_err(|e| format!("{:?} is not an algorithm: {e}", item.trim()))?;
-            if a.python().is_some() {
-                return Err(format!(
-                    "{:?}: a sweep takes built-in algorithms; run a Python controller with `supervisor run`",
-                    item.trim()
-                ));
-            }
-            if !out.contains(&a) {
-                out.push(a);
-            }
-        }
-        Ok(Self(out))
-    }
-}
-
-/// The first tick from which on `connected` and `subswarms` keep their final values up to
-/// the end; `rows` are `(tick, connected, subswarms)` in tick order. `None` for no rows.
-pub fn time_to_stabilise(rows: &[(u64, u32, u32)]) -> Option<u64> {
-    settled_within(rows, 0)
-}
-
-/// Like [`time_to_stabilise`], but `connected` may differ from its final value by one.
-pub fn time_to_settle(rows: &[(u64, u32, u32)]) -> Option<u64> {
-    settled_within(rows, 1)
-}
-
-fn settled_within(rows: &[(u64, u32, u32)], tolerance: u32) -> Option<u64> {
-    let &(_, c, s) = rows.last()?;
-    let first_stable = rows
-        .iter()
-        .rposition(|&(_, ci, si)| ci.abs_diff(c) > tolerance || si != s)
-        .map_or(0, |i| i + 1);
-    Some(rows[first_stable].0)
-}
-
-/// Final distance over the final tick (distance units per tick); 0 at tick 0.
-pub fn mean_speed(final_distance: f64, final_tick: u64) -> f64 {
-    if final_tick == 0 {
-        0.0
-    } else {
-        final_distance / final_tick as f64
-    }
-}
-
 /// The seed of run (placement `p`, repetition `k`): `base + p·repetitions + k`, wrapping.
 pub fn run_seed(base: u64, p: u32, k: u32, repetitions: u32) -> u64 {
     base.wrapping_add(u64::from(p) * u64::from(repetitions) + u64::from(k))
@@ -297,40 +197,6 @@ pub fn layout_seed_supported() -> bool {
     with_layout_seed(&Scenario::default(), 1).is_some()
 }
 
-/// The columns of `sweep.csv`, in order.
-pub const COLUMNS: [&str; 30] = [
-    "algorithm",
-    "robots",
-    "alpha",
-    "beta",
-    "placement",
-    "repetition",
-    "seed",
-    "layout_seed",
-    "steps",
-    "noise",
-    "collision_avoidance",
-    "transport",
-    "reason",
-    "ticks_recorded",
-    "final_tick",
-    "final_alive",
-    "final_subswarms",
-    "final_connected",
-    "final_distance",
-    "max_subswarms",
-    "min_connected",
-    "time_to_stabilise",
-    "time_to_settle",
-    "mean_speed",
-    "deadline_misses",
-    "wall_seconds",
-    "dir",
-    "variant",
-    "near_contacts",
-    "min_distance",
-];
-
 /// One run of the grid.
 #[derive(Clone, Debug)]
 pub struct Job {
@@ -344,110 +210,6 @@ pub struct Job {
     pub layout_seed: u64,
     /// The scenario, validated, `out` set.
     pub scenario: Scenario,
-}
-
-/// One row of `sweep.csv`.
-#[derive(Clone, Debug, Default, PartialEq)]
-pub struct Row {
-    /// Algorithm name.
-    pub algorithm: String,
-    /// Swarm size.
-    pub robots: u32,
-    /// α of the scenario.
-    pub alpha: u32,
-    /// β of the scenario.
-    pub beta: u32,
-    /// Placement index.
-    pub placement: u32,
-    /// Repetition index.
-    pub repetition: u32,
-    /// Run seed.
-    pub seed: u64,
-    /// Seed of the layout.
-    pub layout_seed: u64,
-    /// Steps asked for.
-    pub steps: u64,
-    /// Noise model.
-    pub noise: String,
-    /// `on` or `off`.
-    pub collision_avoidance: String,
-    /// Transport name.
-    pub transport: String,
-    /// `completed`, `interrupted`, `medium-died`, `shared-memory-damaged` or `error`.
-    pub reason: String,
-    /// Rows of the run's `metrics.csv`.
-    pub ticks_recorded: u64,
-    /// Last recorded tick.
-    pub final_tick: u64,
-    /// Live robots at the last tick.
-    pub final_alive: u32,
-    /// Sub-swarms at the last tick.
-    pub final_subswarms: u32,
-    /// Connected robots at the last tick.
-    pub final_connected: u32,
-    /// Centroid displacement at the last tick.
-    pub final_distance: f64,
-    /// Most sub-swarms at any tick.
-    pub max_subswarms: u32,
-    /// Fewest connected robots at any tick.
-    pub min_connected: u32,
-    /// See [`time_to_stabilise`]; empty when nothing was recorded.
-    pub time_to_stabilise: Option<u64>,
-    /// See [`time_to_settle`]; empty when nothing was recorded.
-    pub time_to_settle: Option<u64>,
-    /// See [`mean_speed`].
-    pub mean_speed: f64,
-    /// Deadline misses over the run.
-    pub deadline_misses: u64,
-    /// Wall time of the run, s.
-    pub wall_seconds: f64,
-    /// The run's folder, relative to the sweep folder.
-    pub dir: String,
-    /// The improved algorithm's variant (`thesis` or `robust`).
-    pub variant: String,
-    /// Near contacts summed over the recorded ticks (pair-ticks; see `metrics.csv`).
-    pub near_contacts: u64,
-    /// The smallest distance between two live robots at any recorded tick; `None` when
-    /// no two were ever within `r`.
-    pub min_distance: Option<f64>,
-}
-
-impl Row {
-    fn record(&self) -> Vec<String> {
-        vec![
-            self.algorithm.clone(),
-            self.robots.to_string(),
-            self.alpha.to_string(),
-            self.beta.to_string(),
-            self.placement.to_string(),
-            self.repetition.to_string(),
-            self.seed.to_string(),
-            self.layout_seed.to_string(),
-            self.steps.to_string(),
-            self.noise.clone(),
-            self.collision_avoidance.clone(),
-            self.transport.clone(),
-            self.reason.clone(),
-            self.ticks_recorded.to_string(),
-            self.final_tick.to_string(),
-            self.final_alive.to_string(),
-            self.final_subswarms.to_string(),
-            self.final_connected.to_string(),
-            self.final_distance.to_string(),
-            self.max_subswarms.to_string(),
-            self.min_connected.to_string(),
-            self.time_to_stabilise
-                .map_or(String::new(), |t| t.to_string()),
-            self.time_to_settle.map_or(String::new(), |t| t.to_string()),
-            self.mean_speed.to_string(),
-            self.deadline_misses.to_string(),
-            format!("{:.3}", self.wall_seconds),
-            self.dir.clone(),
-            self.variant.clone(),
-            self.near_contacts.to_string(),
-            self.min_distance.map_or(String::new(), |d| d.to_string()),
-        ]
-    }
 }
 
 /// The resolved sweep: its base scenario, its grid axes and where it goes.
@@ -473,6 +235,25 @@ pub struct Plan {
     pub jobs: usize,
     /// Results folder.
     pub out: PathBuf,
+}
+
+impl Plan {
+    /// What makes two sweeps the same grid: the base scenario (without its folder) and
+    /// the axes. Parts of one sweep carry equal values (`sweep.json`'s `"grid"`).
+    pub fn identity(&self) -> serde_json::Value {
+        let mut base = self.base.clone();
+        base.out = None;
+        serde_json::json!({
+            "base": serde_json::to_value(&base).unwrap_or(serde_json::Value::Null),
+            "algorithms": self.algorithms.iter().map(|a| a.to_string()).collect::<Vec<_>>(),
+            "sizes": self.sizes,
+            "alphas": self.alphas,
+            "betas": self.betas,
+            "placements": self.placements,
+            "repetitions": self.repetitions,
+            "seed": self.seed,
+        })
+    }
 }
 
 fn usage(msg: impl Into<String>) -> UsageError {
@@ -554,7 +335,7 @@ pub fn plan(args: &SweepArgs) -> Result<Plan, UsageError> {
         None => std::thread::available_parallelism().map_or(1, |n| n.get()),
     };
     let out = args.out.clone().unwrap_or_else(|| {
-        PathBuf::from("runs").join(format!(
+        PathBuf::from(BatchDir::RUNS).join(format!(
             "sweep-{}-{:04x}",
             crate::observe::output::local_stamp(),
             rand::random::<u16>()
@@ -634,7 +415,7 @@ impl Grid {
         s.beta = beta;
         s.seed = seed;
         s.placement.index = placement;
-        s.out = Some(p.out.join("runs").join(&name));
+        s.out = Some(p.out.join(BatchDir::RUNS).join(&name));
         let (scenario, layout_seed) = match self
             .fixed_layouts
             .then(|| with_layout_seed(&s, p.seed))
@@ -751,52 +532,6 @@ pub(crate) fn too_many_runs(what: &str, runs: u128, factors: &[(u128, &str)]) ->
     ))
 }
 
-/// `(tick, connected, subswarms, distance)` of every row of a run's `metrics.csv`.
-pub fn read_metrics(path: &Path) -> Result<Vec<(u64, u32, u32, f64)>> {
-    let (mut r, [t, c, s, d]) =
-        super::open_csv(path, ["tick", "connected", "subswarms", "distance"])?;
-    let mut out = Vec::new();
-    for rec in r.records() {
-        let rec = rec.with_context(|| format!("reading {}", path.display()))?;
-        let f = |i: usize| rec.get(i).unwrap_or("");
-        out.push((
-            f(t).parse()
-                .with_context(|| format!("{}: bad tick", path.display()))?,
-            f(c).parse()
-                .with_context(|| format!("{}: bad connected", path.display()))?,
-            f(s).parse()
-                .with_context(|| format!("{}: bad subswarms", path.display()))?,
-            f(d).parse()
-                .with_context(|| format!("{}: bad distance", path.display()))?,
-        ));
-    }
-    Ok(out)
-}
-
-/// The near contacts summed over every row of a run's `metrics.csv` and the smallest
-/// `min_distance` of any row.
-pub fn read_contacts(path: &Path) -> Result<(u64, Option<f64>)> {
-    let (mut r, [n, m]) = super::open_csv(path, ["near_contacts", "min_distance"])?;
-    let (mut sum, mut least) = (0u64, None::<f64>);
-    for rec in r.records() {
-        let rec = rec.with_context(|| format!("reading {}", path.display()))?;
-        let near: u64 = rec
-            .get(n)
-            .unwrap_or("")
-            .parse()
-            .with_context(|| format!("{}: bad near_contacts", path.display()))?;
-        sum += near;
-        let d = rec.get(m).unwrap_or("");
-        if !d.is_empty() {
-            let d: f64 = d
-                .parse()
-                .with_context(|| format!("{}: bad min_distance", path.display()))?;
-            least = Some(least.map_or(d, |l| l.min(d)));
-        }
-    }
-    Ok((sum, least))
-}
-
 fn row_for(job: &Job, sweep_dir: &Path) -> Row {
     let s = &job.scenario;
     Row {
@@ -850,165 +585,24 @@ fn run_job(
         .detail
         .clone()
         .map(|d| format!("{}: {} ({d})", job.name, sm.reason));
-    match read_metrics(&dir.join("metrics.csv")) {
+    let metrics = RunDir::new(&dir).metrics();
+    match read_progress(&metrics) {
         Ok(m) if !m.is_empty() => {
-            let last = m[m.len() - 1];
-            row.final_tick = last.0;
-            row.final_connected = last.1;
-            row.final_subswarms = last.2;
-            row.final_distance = last.3;
+            row.measure(&m);
             row.final_alive = sm.r#final.map_or(0, |f| f.alive);
-            row.max_subswarms = m.iter().map(|r| r.2).max().unwrap_or(0);
-            row.min_connected = m.iter().map(|r| r.1).min().unwrap_or(0);
-            let cs: Vec<(u64, u32, u32)> = m.iter().map(|r| (r.0, r.1, r.2)).collect();
-            row.time_to_stabilise = time_to_stabilise(&cs);
-            row.time_to_settle = time_to_settle(&cs);
-            row.mean_speed = mean_speed(last.3, last.0);
         }
         Ok(_) => {}
         Err(e) => {
             note.get_or_insert(format!("{}: {e:#}", job.name));
         }
     }
-    match read_contacts(&dir.join("metrics.csv")) {
+    match read_contacts(&metrics) {
         Ok((near, least)) => (row.near_contacts, row.min_distance) = (near, least),
         Err(e) => {
             note.get_or_insert(format!("{}: {e:#}", job.name));
         }
     }
     (row, note)
-}
-
-/// Writes `rows` as `sweep.csv` into `dir` (atomically: write, then rename).
-pub fn write_sweep_csv(dir: &Path, rows: &[Row]) -> Result<()> {
-    let tmp = dir.join(".sweep.csv.tmp");
-    {
-        let mut w = csv::Writer::from_path(&tmp).context("writing sweep.csv")?;
-        w.write_record(COLUMNS)?;
-        for r in rows {
-            w.write_record(r.record())?;
-        }
-        w.flush()?;
-    }
-    std::fs::rename(&tmp, dir.join("sweep.csv")).context("writing sweep.csv")
-}
-
-/// Columns of `means.csv`.
-pub const MEANS_COLUMNS: [&str; 26] = [
-    "algorithm",
-    "robots",
-    "alpha",
-    "beta",
-    "noise",
-    "collision_avoidance",
-    "steps",
-    "runs",
-    "final_subswarms_mean",
-    "final_subswarms_min",
-    "final_subswarms_max",
-    "final_connected_mean",
-    "final_connected_min",
-    "final_connected_max",
-    "time_to_stabilise_mean",
-    "time_to_stabilise_min",
-    "time_to_stabilise_max",
-    "time_to_settle_mean",
-    "time_to_settle_min",
-    "time_to_settle_max",
-    "final_distance_mean",
-    "mean_speed_mean",
-    "max_subswarms_max",
-    "variant",
-    "near_contacts_per_robot_tick_mean",
-    "min_distance_min",
-];
-
-/// Writes `means.csv`: per parameter set, the completed runs' mean, min and max.
-pub fn write_means_csv(dir: &Path, rows: &[Row]) -> Result<()> {
-    type Key = (String, u32, u32, u32, String, String, u64, String);
-    let mut groups: BTreeMap<Key, Vec<&Row>> = BTreeMap::new();
-    let order: Vec<Key> = {
-        let mut seen = HashSet::new();
-        let mut v = Vec::new();
-        for r in rows.iter().filter(|r| r.reason == "completed") {
-            let k = (
-                r.algorithm.clone(),
-                r.robots,
-                r.alpha,
-                r.beta,
-                r.noise.clone(),
-                r.collision_avoidance.clone(),
-                r.steps,
-                r.variant.clone(),
-            );
-            if seen.insert(k.clone()) {
-                v.push(k.clone());
-            }
-            groups.entry(k).or_default().push(r);
-        }
-        v
-    };
-    let tmp = dir.join(".means.csv.tmp");
-    {
-        let mut w = csv::Writer::from_path(&tmp).context("writing means.csv")?;
-        w.write_record(MEANS_COLUMNS)?;
-        for k in order {
-            let g = &groups[&k];
-            let stats = |f: &dyn Fn(&Row) -> f64| {
-                let v: Vec<f64> = g.iter().map(|r| f(r)).collect();
-                let mean = v.iter().sum::<f64>() / v.len() as f64;
-                let min = v.iter().cloned().fold(f64::INFINITY, f64::min);
-                let max = v.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
-                (mean, min, max)
-            };
-            let sub = stats(&|r| f64::from(r.final_subswarms));
-            let con = stats(&|r| f64::from(r.final_connected));
-            let tts = stats(&|r| r.time_to_stabilise.unwrap_or(r.final_tick) as f64);
-            let settle = stats(&|r| r.time_to_settle.unwrap_or(r.final_tick) as f64);
-            let dist = stats(&|r| r.final_distance);
-            let speed = stats(&|r| r.mean_speed);
-            let maxsub = stats(&|r| f64::from(r.max_subswarms));
-            // Pair-ticks per robot-tick: near contacts over robots × recorded ticks.
-            let near = stats(&|r| {
-                r.near_contacts as f64 / (f64::from(r.robots) * r.ticks_recorded.max(1) as f64)
-            });
-            let least = g
-                .iter()
-                .filter_map(|r| r.min_distance)
-                .fold(None::<f64>, |m, d| Some(m.map_or(d, |m| m.min(d))));
-            let f = |v: f64| format!("{v:.3}");
-            w.write_record([
-                k.0.clone(),
-                k.1.to_string(),
-                k.2.to_string(),
-                k.3.to_string(),
-                k.4.clone(),
-                k.5.clone(),
-                k.6.to_string(),
-                g.len().to_string(),
-                f(sub.0),
-                f(sub.1),
-                f(sub.2),
-                f(con.0),
-                f(con.1),
-                f(con.2),
-                f(tts.0),
-                f(tts.1),
-                f(tts.2),
-                f(settle.0),
-                f(settle.1),
-                f(settle.2),
-                f(dist.0),
-                format!("{:.5}", speed.0),
-                f(maxsub.2),
-                k.7.clone(),
-                format!("{:.6}", near.0),
-                least.map_or(String::new(), |d| format!("{d:.4}")),
-            ])?;
-        }
-        w.flush()?;
-    }
-    std::fs::rename(&tmp, dir.join("means.csv")).context("writing means.csv")
 }
 
 fn json_escape(s: &str) -> String {
@@ -1107,9 +701,9 @@ pub fn main(args: &SweepArgs, stop: &AtomicBool) -> anyhow::Result<u8> {
     let _ = writeln!(json, "  \"interrupted\": {interrupted},");
     let _ = writeln!(json, "  \"fixed_layouts\": {},", layout_seed_supported());
     let _ = writeln!(json, "  \"wall_seconds\": {wall:.3},");
-    let _ = writeln!(json, "  \"grid\": {}", grid_identity(&plan));
+    let _ = writeln!(json, "  \"grid\": {}", plan.identity());
     json.push_str("}\n");
-    std::fs::write(dir.join("sweep.json"), json).context("writing sweep.json")?;
+    std::fs::write(dir.join(BatchDir::SWEEP_JSON), json).context("writing sweep.json")?;
     let mut plot_note = String::new();
     if !args.no_plots && completed > 0 {
         match crate::lab::plot::draw_folder(&dir) {
@@ -1117,7 +711,7 @@ pub fn main(args: &SweepArgs, stop: &AtomicBool) -> anyhow::Result<u8> {
                 plot_note = format!(
                     "; {} plot files in {}",
                     files.len(),
-                    dir.join("plots").display()
+                    dir.join(BatchDir::PLOTS).display()
                 )
             }
             Err(e) => {
@@ -1146,75 +740,6 @@ pub fn main(args: &SweepArgs, stop: &AtomicBool) -> anyhow::Result<u8> {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn lists_take_numbers_and_ranges_in_order_without_duplicates() {
-        assert_eq!(parse_list("1,2,5").unwrap(), vec![1, 2, 5]);
-        assert_eq!(parse_list("1-4").unwrap(), vec![1, 2, 3, 4]);
-        assert_eq!(parse_list(" 8 , 20 ").unwrap(), vec![8, 20]);
-        assert_eq!(
-            parse_list("10-12,1,11,3-3").unwrap(),
-            vec![10, 11, 12, 1, 3]
-        );
-        assert_eq!(parse_list("7").unwrap(), vec![7]);
-        for bad in [
-            "", "1,,2", "a", "1-", "-3", "5-2", "1.5", "1-2-3", "0-100000",
-        ] {
-            assert!(parse_list(bad).is_err(), "{bad:?} should be rejected");
-        }
-        assert!(parse_list("5-2").unwrap_err().contains("backwards"));
-        let a: AlgorithmList = "alpha,improved,alpha-grid".parse().unwrap();
-        assert_eq!(a.0, vec![Algorithm::Alpha, Algorithm::Improved]);
-        assert!("alpha,gamma"
-            .parse::<AlgorithmList>()
-            .unwrap_err()
-            .contains("gamma"));
-    }
-
-    #[test]
-    fn stabilisation_is_the_first_tick_after_the_last_change() {
-        let rows = |v: &[(u32, u32)]| -> Vec<(u64, u32, u32)> {
-            v.iter()
-                .enumerate()
-                .map(|(t, &(c, s))| (t as u64, c, s))
-                .collect()
-        };
-        assert_eq!(time_to_stabilise(&[]), None);
-        // Never changes: stable from the start.
-        assert_eq!(time_to_stabilise(&rows(&[(8, 1); 5])), Some(0));
-        // Connected settles at tick 3.
-        assert_eq!(
-            time_to_stabilise(&rows(&[(5, 1), (6, 1), (5, 1), (7, 1), (7, 1)])),
-            Some(3)
-        );
-        // A sub-swarm change alone counts too, and an earlier visit of the final value
-        // does not.
-        assert_eq!(
-            time_to_stabilise(&rows(&[(7, 1), (7, 2), (7, 1), (7, 1)])),
-            Some(2)
-        );
-        // Still changing at the last tick: the last tick.
-        assert_eq!(time_to_stabilise(&rows(&[(1, 1), (2, 1), (3, 1)])), Some(2));
-        // With ±1 on connected, a one-robot flicker is settled; a sub-swarm change is not.
-        let flicker = rows(&[(3, 2), (5, 1), (6, 1), (5, 1), (6, 1), (6, 1)]);
-        assert_eq!(time_to_stabilise(&flicker), Some(4));
-        assert_eq!(time_to_settle(&flicker), Some(1));
-        assert_eq!(time_to_settle(&rows(&[(6, 1), (6, 2), (6, 1)])), Some(2));
-        assert_eq!(time_to_settle(&rows(&[(4, 1), (6, 1), (6, 1)])), Some(1));
-        assert_eq!(time_to_settle(&[]), None);
-        // Ticks are read from the rows, not their positions.
-        assert_eq!(
-            time_to_stabilise(&[(10, 1, 1), (20, 2, 1), (30, 2, 1)]),
-            Some(20)
-        );
-    }
-
-    #[test]
-    fn mean_speed_is_final_distance_per_tick() {
-        assert_eq!(mean_speed(30.0, 500), 0.06);
-        assert_eq!(mean_speed(5.0, 0), 0.0);
-        assert_eq!(mean_speed(0.0, 100), 0.0);
-    }
 
     #[test]
     fn the_default_grid_is_the_thesis_protocol() {
