@@ -103,9 +103,8 @@ pub struct Record {
     pub drift_ppm: f64,
     /// The radio delay as the scenario writes it (`FIXED[+RANDOM]` ms).
     pub radio_delay: String,
-    /// Loss probability of frames and broadcasts.
-    #[serde(serialize_with = "display::serialize")]
-    pub radio_loss: f64,
+    /// The radio loss as the scenario writes it (a probability, or a model such as `ge:…`).
+    pub radio_loss: String,
     /// Silence after which a robot is declared dead, run-clock ms.
     #[serde(serialize_with = "display::serialize")]
     pub liveness_ms: f64,
@@ -171,7 +170,7 @@ impl Record {
             jitter: a.jitter,
             drift_ppm: a.drift_ppm,
             radio_delay: String::from(a.radio_delay),
-            radio_loss: a.radio_loss,
+            radio_loss: a.radio_loss.to_string(),
             liveness_ms: a.liveness_ms,
             reason: row.reason.clone(),
             ticks_recorded: row.ticks_recorded,
