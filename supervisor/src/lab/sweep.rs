@@ -20,7 +20,7 @@
 //! written in the `layout_seed` column. Should the scenario gain a field `placement.seed`
 //! (the layout's seed, independent of the run seed), the sweep uses it by itself: it then
 //! sets `placement.seed = S` so that the three repetitions of a placement share one layout
-//! and differ only by the run seed (see [`layout_seed_supported`]). The same seeds are
+//! and differ only by the run seed (see [`with_layout_seed`]). The same seeds are
 //! used for every algorithm, size and α, so α values are compared on the same layouts.
 //!
 //! # Defaults (the thesis's chapter-6 protocol, Table 1)
@@ -179,22 +179,13 @@ pub fn run_seed(base: u64, p: u32, k: u32, repetitions: u32) -> u64 {
     base.wrapping_add(u64::from(p) * u64::from(repetitions) + u64::from(k))
 }
 
-/// `s` with `placement.seed = layout_seed`, if the scenario type has that field (it makes
-/// the layout independent of the run seed); `None` while it does not.
+/// `s` with `placement.seed = layout_seed` (the layout then does not follow the run seed);
+/// `None` for a seed TOML cannot write (above `i64::MAX`), as `scenario.toml` must hold it.
 pub fn with_layout_seed(s: &Scenario, layout_seed: u64) -> Option<Scenario> {
-    let mut table = toml::Table::try_from(s).ok()?;
-    let seed = i64::try_from(layout_seed).ok()?;
-    table
-        .get_mut("placement")?
-        .as_table_mut()?
-        .insert("seed".into(), toml::Value::Integer(seed));
-    let text = toml::to_string(&table).ok()?;
-    Scenario::from_toml(&text).ok()
-}
-
-/// Whether the scenario can fix a layout independently of the run seed (`placement.seed`).
-pub fn layout_seed_supported() -> bool {
-    with_layout_seed(&Scenario::default(), 1).is_some()
+    i64::try_from(layout_seed).ok()?;
+    let mut fixed = s.clone();
+    fixed.placement.seed = Some(layout_seed);
+    Some(fixed)
 }
 
 /// One run of the grid.
@@ -381,7 +372,6 @@ pub struct Grid {
     plan: Plan,
     /// `(algorithm, size, α, β)` of every parameter set, in grid order.
     sets: Vec<(Algorithm, u32, u32, u32)>,
-    fixed_layouts: bool,
 }
 
 impl Grid {
@@ -416,11 +406,7 @@ impl Grid {
         s.seed = seed;
         s.placement.index = placement;
         s.out = Some(p.out.join(BatchDir::RUNS).join(&name));
-        let (scenario, layout_seed) = match self
-            .fixed_layouts
-            .then(|| with_layout_seed(&s, p.seed))
-            .flatten()
-        {
+        let (scenario, layout_seed) = match with_layout_seed(&s, p.seed) {
             Some(fixed) => (fixed, p.seed),
             None => (s, seed),
         };
@@ -487,7 +473,6 @@ pub fn grid(p: &Plan, stop: &AtomicBool) -> Result<Grid, UsageError> {
     let mut g = Grid {
         plan: p.clone(),
         sets: Vec::with_capacity(sets as usize),
-        fixed_layouts: layout_seed_supported(),
     };
     for algorithm in &p.algorithms {
         for &n in &p.sizes {
@@ -699,7 +684,7 @@ pub fn main(args: &SweepArgs, stop: &AtomicBool) -> anyhow::Result<u8> {
     let _ = writeln!(json, "  \"runs_recorded\": {},", rows.len());
     let _ = writeln!(json, "  \"runs_completed\": {completed},");
     let _ = writeln!(json, "  \"interrupted\": {interrupted},");
-    let _ = writeln!(json, "  \"fixed_layouts\": {},", layout_seed_supported());
+    let _ = writeln!(json, "  \"fixed_layouts\": true,");
     let _ = writeln!(json, "  \"wall_seconds\": {wall:.3},");
     let _ = writeln!(json, "  \"grid\": {}", plan.identity());
     json.push_str("}\n");

@@ -53,15 +53,9 @@ fn repetitions_share_a_layout_when_the_scenario_allows_it_and_differ_by_seed() {
         a.scenario.seed, b.scenario.seed,
         "repetitions differ by seed"
     );
-    if layout_seed_supported() {
-        let pos =
-            |v: Vec<(f64, f64, f64)>| v.into_iter().map(|(x, y, _)| (x, y)).collect::<Vec<_>>();
-        assert_eq!(pos(place(a)), pos(place(b)), "one layout per placement");
-        assert_eq!(a.layout_seed, b.layout_seed);
-    } else {
-        assert_ne!(place(a), place(b));
-        assert_eq!(a.layout_seed, a.scenario.seed);
-    }
+    let pos = |v: Vec<(f64, f64, f64)>| v.into_iter().map(|(x, y, _)| (x, y)).collect::<Vec<_>>();
+    assert_eq!(pos(place(a)), pos(place(b)), "one layout per placement");
+    assert_eq!(a.layout_seed, b.layout_seed);
     assert_ne!(place(a), place(&jobs[3]), "placements differ");
 }
 
