@@ -282,3 +282,70 @@ fn with_port_workers_killed_robots_are_detected_and_respawned_and_a_paused_one_c
     assert_eq!(alive.last().unwrap(), "130", "both are back");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn a_kill_has_a_recovery_entry_that_agrees_with_metrics_csv() {
+    let dir = scratch("recovery");
+    let out = dir.join("r");
+    let o = run(&[
+        "run",
+        "--robots",
+        "8",
+        "--steps",
+        "150",
+        "--kill",
+        "2,5@40",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success());
+    let s = summary(&out);
+    let rec = s["recovery"].as_array().expect("a recovery array");
+    assert_eq!(rec.len(), 1, "{rec:?}");
+    let f = &rec[0];
+    assert_eq!(f["kind"], "kill");
+    assert_eq!(f["cause"], "schedule");
+    assert_eq!(f["robots"], serde_json::json!([2, 5]));
+    let kills: Vec<u64> = csv_rows(&out.join("events.csv"))
+        .iter()
+        .filter(|r| &r[3] == "kill")
+        .map(|r| r[0].parse().unwrap())
+        .collect();
+    let at = f["at"].as_u64().unwrap();
+    assert_eq!(kills, [at, at]);
+    // The same measure, taken again from metrics.csv: (tick, alive, connected, subswarms).
+    let rows: Vec<(u64, u32, u32, u32)> = csv_rows(&out.join("metrics.csv"))
+        .iter()
+        .map(|r| {
+            (
+                r[0].parse().unwrap(),
+                r[1].parse().unwrap(),
+                r[2].parse().unwrap(),
+                r[3].parse().unwrap(),
+            )
+        })
+        .collect();
+    let whole = |r: &(u64, u32, u32, u32)| r.3 == 1 && r.2 == r.1;
+    let after: Vec<_> = rows.iter().filter(|r| r.0 > at).collect();
+    assert!(
+        after.iter().any(|r| r.1 == 6),
+        "the two deaths show in metrics.csv"
+    );
+    let (heal, upto) = match after.iter().position(|r| !whole(r)) {
+        None => (Some(0), after.len()),
+        Some(d) => match after[d..].iter().position(|r| whole(r)) {
+            Some(h) => (Some(after[d + h].0 - at), d + h + 1),
+            None => (None, after.len()),
+        },
+    };
+    assert_eq!(f["heal_ticks"].as_u64(), heal, "{f}");
+    let least = after[..upto].iter().map(|r| r.2).min();
+    assert_eq!(f["min_connected"].as_u64(), least.map(u64::from), "{f}");
+    let lost = f["lost"].as_u64().unwrap();
+    let (first, last) = (rows[at as usize], rows[rows.len() - 1]);
+    if whole(&first) && whole(&last) {
+        assert_eq!(lost, u64::from(first.1 - last.1), "{f}");
+    }
+    assert!(lost <= 8);
+    let _ = std::fs::remove_dir_all(&dir);
+}

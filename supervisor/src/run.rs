@@ -257,6 +257,7 @@ pub fn execute_with(
             &stats.detection_ticks,
             &stats.detection_seconds,
         ),
+        recovery: rec.recovery(events.events()),
         invalid_samples: InvalidCounts {
             action: rec.invalid_actions,
             foreign_ports: rec.foreign_ports,

@@ -52,6 +52,9 @@ pub struct TickMetrics {
     pub dropped_frames: u32,
     /// Broadcasts the channel dropped.
     pub dropped_broadcasts: u32,
+    /// Robots in the largest sub-swarm (for recovery; not a `metrics.csv` column).
+    #[serde(skip)]
+    pub largest: u32,
 }
 
 /// A near contact is a pair closer than this fraction of the avoidance radius `r_a`.
@@ -179,6 +182,11 @@ pub fn compute(
         .collect();
     let mut roots: Vec<usize> = live.iter().map(|&i| uf.find(i)).collect();
     roots.sort_unstable();
+    let largest = roots
+        .chunk_by(|a, b| a == b)
+        .map(|c| c.len())
+        .max()
+        .unwrap_or(0);
     roots.dedup();
     let distance = match (start, centroid(truth)) {
         (Some((x0, y0)), Some((x, y))) => distance(x0, y0, x, y),
@@ -189,6 +197,7 @@ pub fn compute(
         alive: live.len() as u32,
         connected: live.iter().filter(|&&i| degree[i] >= alpha).count() as u32,
         subswarms: roots.len() as u32,
+        largest: largest as u32,
         distance,
         near_contacts,
         min_distance,
@@ -233,6 +242,7 @@ mod tests {
         assert_eq!(components(&t, 1.0), 3);
         let m = compute(0, &t, p(1), centroid(&t));
         assert_eq!((m.alive, m.connected, m.subswarms), (6, 5, 3));
+        assert_eq!(m.largest, 3, "the chain");
         let m2 = compute(0, &t, p(2), None);
         assert_eq!(
             m2.connected, 1,

@@ -5,7 +5,8 @@
 //! the display list every picture of a tick is drawn from ([`scene`]), and how a reader
 //! opens the files it is pointed at ([`files`]: no link followed, only regular files,
 //! bounded reads; the run folder's lock that says a run is live), and the run's
-//! [`timeline`] trace (`--trace`).
+//! [`timeline`] trace (`--trace`), and how the swarm came back from each fault
+//! ([`recovery`]).
 //!
 //! May use: `scenario`, `usage`.
 
@@ -15,6 +16,7 @@ pub mod font;
 pub mod metrics;
 pub mod output;
 pub mod record;
+pub mod recovery;
 pub mod replay;
 pub mod scene;
 pub mod sink;

@@ -169,6 +169,9 @@ pub struct Summary {
     pub events: std::collections::BTreeMap<String, u64>,
     /// How fast the medium detected the deaths the supervisor caused.
     pub detection: Option<Detection>,
+    /// How the swarm recovered from each fault, in event order (see
+    /// [`recovery`](crate::observe::recovery)).
+    pub recovery: Vec<crate::observe::recovery::Recovery>,
     /// The resolved scenario.
     pub scenario: shared::scenario::Scenario,
     /// The machines that ran robots besides this one (none: all ran here).

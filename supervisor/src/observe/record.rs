@@ -600,6 +600,7 @@ pub(crate) mod tests {
             },
             events: Default::default(),
             detection: None,
+            recovery: vec![],
             scenario: s.clone(),
             hosts: vec![],
         }

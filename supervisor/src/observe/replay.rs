@@ -320,6 +320,7 @@ pub fn replay(file: &Path, out: Option<&Path>, partial: bool) -> Result<Replayed
         deadline_misses: rec.deadline_misses,
         events: counts,
         detection,
+        recovery: rec.recovery(events.events()),
         invalid_samples: InvalidCounts {
             action: rec.invalid_actions,
             foreign_ports: rec.foreign_ports,

@@ -4,6 +4,7 @@
 
 use super::metrics::{centroid, compute, MetricParams, TickMetrics};
 use super::output::Outputs;
+use super::recovery::SwarmRow;
 use anyhow::Result;
 use shared::scenario::Scenario;
 use shared::wire::{RobotTruth, SnapshotHeader};
@@ -65,6 +66,7 @@ pub struct Recorder {
     pub foreign_ports: u64,
     /// See `foreign_ports`.
     pub foreign_samples: u64,
+    swarm: Vec<SwarmRow>,
 }
 
 impl Recorder {
@@ -80,6 +82,7 @@ impl Recorder {
             invalid_actions: 0,
             foreign_ports: 0,
             foreign_samples: 0,
+            swarm: Vec::new(),
         })
     }
 
@@ -91,6 +94,11 @@ impl Recorder {
     /// Rows written.
     pub fn rows(&self) -> u64 {
         self.outputs.rows()
+    }
+
+    /// Recovery from each fault of `events`, measured on the rows written so far.
+    pub fn recovery(&self, events: &[super::events::Event]) -> Vec<super::recovery::Recovery> {
+        super::recovery::recovery(&self.swarm, events)
     }
 
     /// Seconds from the first tick to the last.
@@ -115,6 +123,13 @@ impl TickSink for Recorder {
         self.invalid_actions += u64::from(h.invalid_samples);
         self.foreign_ports += u64::from(h.foreign_ports);
         self.foreign_samples += u64::from(h.foreign_samples);
+        self.swarm.push(SwarmRow {
+            tick: m.tick,
+            alive: m.alive,
+            connected: m.connected,
+            subswarms: m.subswarms,
+            largest: m.largest,
+        });
         self.outputs.write_tick(&m, truth)
     }
 }
