@@ -215,6 +215,8 @@ fn a_small_sweep_writes_one_row_per_run_and_plots_that_plot_redraws_identically(
         "time_to_stabilise",
         "time_to_settle",
         "mean_speed",
+        "faults",
+        "heal_ticks_max",
     ] {
         assert!(
             header.contains(&c),
@@ -235,6 +237,7 @@ fn a_small_sweep_writes_one_row_per_run_and_plots_that_plot_redraws_identically(
         assert_eq!(&r[col("repetition")], "0");
         assert_eq!(&r[col("reason")], "completed");
         assert_eq!(&r[col("transport")], "inproc");
+        assert_eq!((&r[col("faults")], &r[col("heal_ticks_max")]), ("0", ""));
         // Seed S + p·K + k with S = 11, K = 1.
         assert_eq!(
             r[col("seed")].parse::<u64>().unwrap(),

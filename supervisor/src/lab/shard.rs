@@ -256,6 +256,8 @@ fn read_rows(path: &Path) -> Result<Vec<Row>> {
             } else {
                 Some(real(29)?)
             },
+            faults: small(30)?,
+            heal_ticks_max: maybe(31)?,
         });
     }
     Ok(rows)

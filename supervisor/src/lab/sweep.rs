@@ -55,6 +55,8 @@
 //! - **mean speed** ([`mean_speed`]): final distance / final tick, in distance units per
 //!   tick, where distance is the displacement of the live robots' centroid from tick 0
 //!   (not the path length). The step length `d` (default 0.1) bounds it.
+//! - **faults**, **heal_ticks_max**: the run's `summary.json` `recovery` entries and the
+//!   longest self-heal time among them (empty when none, or one never healed).
 
 use super::shard::{grid_identity, MergeArgs, Shard};
 use crate::run::execute;
@@ -298,7 +300,7 @@ pub fn layout_seed_supported() -> bool {
 }
 
 /// The columns of `sweep.csv`, in order.
-pub const COLUMNS: [&str; 30] = [
+pub const COLUMNS: [&str; 32] = [
     "algorithm",
     "robots",
     "alpha",
@@ -329,6 +331,8 @@ pub const COLUMNS: [&str; 30] = [
     "variant",
     "near_contacts",
     "min_distance",
+    "faults",
+    "heal_ticks_max",
 ];
 
 /// One run of the grid.
@@ -410,6 +414,11 @@ pub struct Row {
     /// The smallest distance between two live robots at any recorded tick; `None` when
     /// no two were ever within `r`.
     pub min_distance: Option<f64>,
+    /// Faults of the run (`summary.json`'s `recovery` entries).
+    pub faults: u32,
+    /// The longest self-heal time over them; `None` when there was none or one never
+    /// healed.
+    pub heal_ticks_max: Option<u64>,
 }
 
 impl Row {
@@ -446,6 +455,8 @@ impl Row {
             self.variant.clone(),
             self.near_contacts.to_string(),
             self.min_distance.map_or(String::new(), |d| d.to_string()),
+            self.faults.to_string(),
+            self.heal_ticks_max.map_or(String::new(), |t| t.to_string()),
         ]
     }
 }
@@ -846,6 +857,13 @@ fn run_job(
     row.ticks_recorded = sm.ticks_recorded;
     row.deadline_misses = sm.deadline_misses;
     row.wall_seconds = sm.wall_seconds;
+    row.faults = sm.recovery.len() as u32;
+    row.heal_ticks_max = sm
+        .recovery
+        .iter()
+        .map(|f| f.heal_ticks)
+        .collect::<Option<Vec<u64>>>()
+        .and_then(|h| h.into_iter().max());
     let mut note = sm
         .detail
         .clone()
