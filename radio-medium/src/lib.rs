@@ -37,5 +37,5 @@ pub mod sensor;
 mod world;
 
 pub use world::{
-    initial_truth, Medium, MediumParams, SenseScratch, SenseStats, Sensing, World, WorldView,
+    cut, initial_truth, Medium, MediumParams, SenseScratch, SenseStats, Sensing, World, WorldView,
 };

@@ -14,6 +14,7 @@
 
 use crate::link::bad_at;
 use crate::{Medium, SenseScratch};
+use shared::faults::RadioFaultKind;
 use shared::scenario::RadioLoss;
 use shared::wire::{Neighbour, MAX_NEIGHBOURS};
 use std::fs::File;
@@ -68,7 +69,17 @@ impl RadioLog {
                 let (a, b) = (&robots[id as usize], &robots[n.id as usize]);
                 let d = (a.x - b.x).hypot(a.y - b.y);
                 let heard = medium.heard(tick, id, n.id).is_some();
-                let why = why(&p.loss, p.link_seed(id, n.id), tick);
+                // A radio fault's cut is named first: it loses the broadcast whatever the link.
+                let fault = p
+                    .radio_faults
+                    .iter()
+                    .find(|f| crate::cut(f, tick, id, n.id, a, b));
+                let why = match fault.map(|f| f.kind) {
+                    Some(RadioFaultKind::Mute) => "mute",
+                    Some(RadioFaultKind::Deaf) => "deaf",
+                    Some(RadioFaultKind::Partition) => "partition",
+                    None => why(&p.loss, p.link_seed(id, n.id), tick),
+                };
                 let loss = p.link_loss(tick, id, n.id, d);
                 let sent = tick.saturating_sub(1);
                 let (delivered, outcome) = if heard {

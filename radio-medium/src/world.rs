@@ -4,6 +4,7 @@ use crate::bom::BomRing;
 use crate::link::LinkLoss;
 use crate::reach::{Near, Reach};
 use crate::sensor::Ranges;
+use shared::faults::{Line, RadioFault, RadioFaultKind};
 use shared::geometry::{within_radius, wrap_angle, GridDirection};
 use shared::rng::{derive, mix, unit_of, Domain};
 use shared::scenario::{Noise, RadioLoss, Scenario, Timing};
@@ -28,6 +29,9 @@ pub struct MediumParams {
     /// Loss of each broadcast on each link (lockstep; an async run's channel has its own).
     #[serde(default)]
     pub loss: RadioLoss,
+    /// Radio faults (mute, deaf, partition), lockstep; none by default.
+    #[serde(default)]
+    pub radio_faults: Vec<RadioFault>,
 }
 
 impl MediumParams {
@@ -60,6 +64,7 @@ impl MediumParams {
                 Timing::Lockstep => s.asynchronous.radio_loss,
                 Timing::Async => RadioLoss::default(),
             },
+            radio_faults: Vec::new(),
         }
     }
 
@@ -76,6 +81,20 @@ impl MediumParams {
         !l.lost(link_draw(link, tick), link, tick, d / self.radius)
     }
 
+    /// Whether the broadcast `from` (truth `b`) sent reaches `id` (truth `a`) at `tick`:
+    /// no radio fault cuts it ([`cut`]) and the link keeps it
+    /// ([`MediumParams::link_keeps`]).
+    pub fn delivers(&self, tick: u64, id: u32, from: u32, a: &RobotTruth, b: &RobotTruth) -> bool {
+        if self
+            .radio_faults
+            .iter()
+            .any(|f| cut(f, tick, id, from, a, b))
+        {
+            return false;
+        }
+        self.loss.is_none() || self.link_keeps(tick, id, from, apart(a, b))
+    }
+
     /// The probability [`MediumParams::link_keeps`] loses that broadcast, for the log.
     pub fn link_loss(&self, tick: u64, id: u32, from: u32, d: f64) -> f64 {
         LinkLoss::new(self.loss).probability(self.link_seed(id, from), tick, d / self.radius)
@@ -84,6 +103,23 @@ impl MediumParams {
     /// The derived seed of the directed link `from` → `id`.
     pub fn link_seed(&self, id: u32, from: u32) -> u64 {
         derive(self.seed, Domain::Link, &[u64::from(from), u64::from(id)])
+    }
+}
+
+/// Whether radio fault `f` loses the broadcast `from` (at `b`) sent to `id` (at `a`)
+/// at `tick`. A robot exactly on a partition's line is on its far side (`x >= X`).
+pub fn cut(f: &RadioFault, tick: u64, id: u32, from: u32, a: &RobotTruth, b: &RobotTruth) -> bool {
+    if !f.active(tick) {
+        return false;
+    }
+    match f.kind {
+        RadioFaultKind::Mute => f.robots.contains(&from),
+        RadioFaultKind::Deaf => f.robots.contains(&id),
+        RadioFaultKind::Partition => match f.line {
+            Some(Line::X(x)) => (a.x >= x) != (b.x >= x),
+            Some(Line::Y(y)) => (a.y >= y) != (b.y >= y),
+            None => false,
+        },
     }
 }
 
@@ -139,7 +175,7 @@ pub struct Medium {
     /// before, from which [`Medium::recall_into`] rebuilds a robot's previous frame.
     heard_before: Vec<Option<Broadcast>>,
     /// The truth before the last step, kept only when a link's loss depends on distance
-    /// (a recalled frame's links are the tick before's).
+    /// or a partition on position (a recalled frame's links are the tick before's).
     truth_before: Vec<RobotTruth>,
     /// How often each robot was revived: a revived robot is another process.
     revivals: Vec<u32>,
@@ -247,12 +283,11 @@ impl<'a, W: WorldView + ?Sized> Sensing<'a, W> {
         self.keeps(tick, id, from).then_some(b)
     }
 
-    /// Whether the link `from` → `id` keeps what `from` sent ([`MediumParams::link_keeps`]).
+    /// Whether `from`'s broadcast reaches `id` ([`MediumParams::delivers`]).
     fn keeps(&self, tick: u64, id: u32, from: u32) -> bool {
-        self.params.loss.is_none() || {
-            let d = apart(self.world.truth(id), self.world.truth(from));
-            self.params.link_keeps(tick, id, from, d)
-        }
+        let p = self.params;
+        (p.loss.is_none() && p.radio_faults.is_empty())
+            || p.delivers(tick, id, from, self.world.truth(id), self.world.truth(from))
     }
 
     /// The neighbours live robot `id` senses at `tick`, nearest first, into
@@ -476,8 +511,8 @@ impl Medium {
                 .get(n.id as usize)
                 .and_then(Option::as_ref)
                 .filter(|_| {
-                    let d = apart(&truth(id), &truth(n.id));
-                    self.params.link_keeps(tick, id, n.id, d)
+                    self.params
+                        .delivers(tick, id, n.id, &truth(id), &truth(n.id))
                 })
             {
                 frame.broadcasts[heard].copy_valid_from(b);
@@ -499,7 +534,11 @@ impl Medium {
         let p = &self.params;
         // Every entry of `in_flight` is written below.
         std::mem::swap(&mut self.in_flight, &mut self.heard_before);
-        if matches!(p.loss, RadioLoss::Distance { .. }) {
+        let partition = p
+            .radio_faults
+            .iter()
+            .any(|f| f.kind == RadioFaultKind::Partition);
+        if matches!(p.loss, RadioLoss::Distance { .. }) || partition {
             self.truth_before.clone_from(&self.world.robots);
         }
         for (i, r) in self.world.robots.iter_mut().enumerate() {
@@ -559,6 +598,7 @@ mod tests {
             seed: 7,
             grid: false,
             loss: RadioLoss::default(),
+            radio_faults: vec![],
         }
     }
 
@@ -649,6 +689,103 @@ mod tests {
                 .collect::<Vec<_>>(),
             vec![2]
         );
+    }
+
+    /// Robots at `pts`, each with a broadcast in flight; what each hears at tick 1
+    /// (senders, per receiver) under `faults`, checked against the frame and the recall.
+    fn hearing(pts: &[(f64, f64)], faults: Vec<RadioFault>, tick: u64) -> Vec<Vec<u32>> {
+        let n = pts.len() as u32;
+        let world: Vec<RobotTruth> = pts.iter().map(|&(x, y)| truth(x, y, 0.0)).collect();
+        let mut m = Medium::new(
+            MediumParams {
+                robots: n,
+                radius: 10.0,
+                step_length: 0.0,
+                radio_faults: faults,
+                ..params(Noise::None)
+            },
+            world,
+        );
+        let actions: Vec<Option<Action>> = (0..n)
+            .map(|i| Some(Action::new(i, 0, 0.0, RobotState::Forward)))
+            .collect();
+        m.step(&actions);
+        let heard: Vec<(Frame, Vec<u32>)> = (0..n)
+            .map(|id| {
+                let mut f = Frame::empty(0, 0);
+                m.sense_into(tick, id, &mut f);
+                assert_eq!(f.neighbour_count, n - 1, "faults never hide a neighbour");
+                let direct: Vec<u32> = f
+                    .neighbours()
+                    .iter()
+                    .filter_map(|b| m.heard(tick, id, b.id).map(|b| b.sender))
+                    .collect();
+                let framed: Vec<u32> = f.broadcasts().iter().map(|b| b.sender).collect();
+                assert_eq!(direct, framed);
+                let mut s = framed;
+                s.sort_unstable();
+                (f, s)
+            })
+            .collect();
+        m.step(&actions);
+        for (id, (f, _)) in heard.iter().enumerate() {
+            let mut r = Frame::empty(0, 0);
+            m.recall_into(tick, id as u32, f.compass, f.neighbours(), &mut r);
+            assert_eq!(&r, f, "a recalled frame lost what its tick lost");
+        }
+        heard.into_iter().map(|(_, s)| s).collect()
+    }
+
+    fn radio(kind: RadioFaultKind, robots: Vec<u32>, line: Option<Line>) -> RadioFault {
+        RadioFault {
+            kind,
+            robots,
+            line,
+            at: 0,
+            r#for: 1,
+        }
+    }
+
+    #[test]
+    fn a_deaf_robot_hears_nothing_and_a_mute_one_is_heard_by_no_one() {
+        let pts = [(0.0, 0.0), (1.0, 0.0), (2.0, 0.0), (3.0, 0.0)];
+        let all = |except: u32| -> Vec<u32> { (0..4).filter(|&i| i != except).collect() };
+        let deaf = hearing(&pts, vec![radio(RadioFaultKind::Deaf, vec![1], None)], 1);
+        assert_eq!(deaf, [vec![1, 2, 3], vec![], vec![0, 1, 3], vec![0, 1, 2]]);
+        let mute = hearing(&pts, vec![radio(RadioFaultKind::Mute, vec![2], None)], 1);
+        assert_eq!(mute, [vec![1, 3], vec![0, 3], all(2), vec![0, 1]]);
+        // Outside its span a fault does nothing.
+        let after = hearing(&pts, vec![radio(RadioFaultKind::Mute, vec![2], None)], 2);
+        assert_eq!(after, (0..4).map(all).collect::<Vec<_>>());
+    }
+
+    #[test]
+    fn a_partition_cuts_exactly_the_links_that_cross_its_line() {
+        // Two on each side of x = 1, one of them on the line (the far side), and a
+        // horizontal line that cuts nothing here.
+        let pts = [(0.0, 0.0), (0.5, 1.0), (1.0, 0.0), (2.0, 1.0)];
+        let x = hearing(
+            &pts,
+            vec![radio(RadioFaultKind::Partition, vec![], Some(Line::X(1.0)))],
+            1,
+        );
+        assert_eq!(x, [vec![1], vec![0], vec![3], vec![2]]);
+        let y = hearing(
+            &pts,
+            vec![radio(RadioFaultKind::Partition, vec![], Some(Line::Y(0.5)))],
+            1,
+        );
+        assert_eq!(y, [vec![2], vec![3], vec![0], vec![1]]);
+        let none = hearing(
+            &pts,
+            vec![radio(
+                RadioFaultKind::Partition,
+                vec![],
+                Some(Line::Y(-5.0)),
+            )],
+            1,
+        );
+        assert!(none.iter().all(|h| h.len() == 3));
     }
 
     #[test]

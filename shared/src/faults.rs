@@ -134,6 +134,54 @@ string_serde!(PauseSpec, |p: &PauseSpec| format!(
     p.target, p.tick, p.duration
 ));
 
+/// What a radio fault does to broadcasts, in lockstep.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum RadioFaultKind {
+    /// The robots' broadcasts are lost to everyone; they still hear.
+    Mute,
+    /// The robots' frames carry no broadcasts; they are still heard.
+    Deaf,
+    /// No broadcast crosses the line.
+    Partition,
+}
+
+/// A line across the arena: `x = X` or `y = Y`.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Line {
+    /// The vertical line `x = X`.
+    X(f64),
+    /// The horizontal line `y = Y`.
+    Y(f64),
+}
+
+/// A radio fault over a span of ticks: it acts on the frames of ticks
+/// `at + 1 ..= at + for` (like a kill at `at`, applied after tick `at` is recorded).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RadioFault {
+    /// What it does.
+    pub kind: RadioFaultKind,
+    /// The robots it hits (mute, deaf).
+    #[serde(default)]
+    pub robots: Vec<u32>,
+    /// The line no broadcast crosses (partition).
+    #[serde(default)]
+    pub line: Option<Line>,
+    /// The tick it starts after.
+    pub at: u64,
+    /// How many ticks it lasts.
+    pub r#for: u64,
+}
+
+impl RadioFault {
+    /// Whether it acts on the frames of `tick`.
+    pub fn active(&self, tick: u64) -> bool {
+        tick > self.at && tick - self.at <= self.r#for
+    }
+}
+
 /// The most kills, and the most pauses, one schedule may hold (a scheduled fault per
 /// tick of a 100,000-tick run; a chaos rate covers anything denser).
 pub const MAX_SCHEDULED: usize = 100_000;

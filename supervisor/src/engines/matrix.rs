@@ -1092,6 +1092,7 @@ mod tests {
             seed: s.seed,
             grid: true,
             loss: Default::default(),
+            radio_faults: vec![],
         };
         let mut medium = Medium::new(params, init.to_vec());
         let mut ctrls: Vec<AlphaGrid> = (0..s.robots)
