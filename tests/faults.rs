@@ -349,3 +349,99 @@ fn a_kill_has_a_recovery_entry_that_agrees_with_metrics_csv() {
     assert!(lost <= 8);
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn a_toml_schedule_of_mute_and_partition_gives_the_same_run_over_both_transports() {
+    let dir = scratch("radio-faults");
+    let cfg = dir.join("faults.toml");
+    std::fs::write(
+        &cfg,
+        r#"
+[[faults.schedule]]
+kind = "mute"
+robots = [0, 3]
+at = 20
+for = 60
+
+[[faults.schedule]]
+kind = "partition"
+line = { x = 0.0 }
+at = 50
+for = 100
+"#,
+    )
+    .unwrap();
+    let base = [
+        "--robots",
+        "16",
+        "--steps",
+        "200",
+        "--algorithm",
+        "beta",
+        "--seed",
+        "5",
+    ];
+    let runs: Vec<(Vec<u8>, std::path::PathBuf)> = ["iceoryx2", "inproc"]
+        .iter()
+        .map(|t| {
+            let log = dir.join(format!("{t}.csv"));
+            let mut args = base.to_vec();
+            args.extend([
+                "--config",
+                cfg.to_str().unwrap(),
+                "--radio-log",
+                log.to_str().unwrap(),
+            ]);
+            (poses_of_run(&args, t, &dir.join(t)), log)
+        })
+        .collect();
+    assert!(
+        runs[0].0 == runs[1].0,
+        "poses.csv differ between iceoryx2 and inproc"
+    );
+    let logs: Vec<String> = runs
+        .iter()
+        .map(|r| std::fs::read_to_string(&r.1).unwrap())
+        .collect();
+    assert!(logs[0] == logs[1], "the radio logs differ");
+    // Each fault cut something, and only in its span (frames of at+1..=at+for).
+    for (why, span) in [("mute", 21..=80u64), ("partition", 51..=150)] {
+        let ticks: Vec<u64> = logs[0]
+            .lines()
+            .skip(1)
+            .map(|l| l.split(',').collect::<Vec<_>>())
+            .filter(|c| c[5] == why)
+            .map(|c| c[0].parse::<u64>().unwrap() + 1)
+            .collect();
+        assert!(!ticks.is_empty(), "no broadcast lost to {why}");
+        assert!(ticks.iter().all(|t| span.contains(t)), "{why}: {ticks:?}");
+    }
+    for t in ["iceoryx2", "inproc"] {
+        let ev: Vec<(String, String, String)> = csv_rows(&dir.join(t).join("events.csv"))
+            .iter()
+            .map(|r| (r[0].to_string(), r[2].to_string(), r[3].to_string()))
+            .collect();
+        let want = |tick: &str, robot: &str, kind: &str| {
+            assert!(
+                ev.contains(&(tick.into(), robot.into(), kind.into())),
+                "{t}: no {kind} of {robot:?} at {tick}: {ev:?}"
+            );
+        };
+        want("20", "0", "mute");
+        want("20", "3", "mute");
+        want("80", "0", "fault-end");
+        want("50", "", "partition");
+        want("150", "", "fault-end");
+        let kinds: Vec<String> = summary(&dir.join(t))["recovery"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|f| f["kind"].as_str().unwrap().to_string())
+            .collect();
+        assert_eq!(kinds, ["mute", "partition"], "{t}");
+    }
+    // The faults changed what the robots heard, so the equality means something.
+    let clean = poses_of_run(&base, "inproc", &dir.join("clean"));
+    assert!(clean != runs[1].0, "the faults changed nothing");
+    let _ = std::fs::remove_dir_all(&dir);
+}

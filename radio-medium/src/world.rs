@@ -64,7 +64,10 @@ impl MediumParams {
                 Timing::Lockstep => s.asynchronous.radio_loss,
                 Timing::Async => RadioLoss::default(),
             },
-            radio_faults: Vec::new(),
+            radio_faults: match s.timing {
+                Timing::Lockstep => s.faults.radio(),
+                Timing::Async => Vec::new(),
+            },
         }
     }
 

@@ -10,7 +10,7 @@
 //!   `restart_window` ticks (then it stays dead).
 //! - `--chaos-kill-rate R`: each live robot is killed with probability R per tick (seeded).
 
-use crate::scenario::settings::{Allowed, Flag, Parsed, Shown, Syntax, Value};
+use crate::scenario::settings::{Allowed, File, Flag, Parsed, Shown, Syntax, Value};
 use crate::scenario::ScenarioError;
 use serde::{Deserialize, Serialize};
 use std::fmt;
@@ -211,6 +211,69 @@ crate::scenario::settings::settings! {
             => Flag::new("TICKS").allowed(Allowed::Text("at least 1".into()));
         chaos_kill_rate: f64 = 0.0, "Random kills: probability per live robot per tick, seeded"
             => Flag::new("RATE").allowed(Allowed::Text("a probability in [0, 1]".into()));
+        schedule: Vec<FaultEntry> = Vec::new(),
+            "Faults as data: [[faults.schedule]] with kind (kill, pause, respawn, mute, deaf, partition), robots, at, for, line"
+            => File::new(Allowed::Text("see docs/faults.md".into()));
+    }
+}
+
+/// What a `[[faults.schedule]]` entry does.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum FaultKind {
+    /// SIGKILL `robots` at `at` (as `--kill`).
+    Kill,
+    /// SIGSTOP `robots` at `at`, SIGCONT `for` ticks later (as `--pause`).
+    Pause,
+    /// Respawn every dead robot `for` ticks after its death (as `--respawn-after`).
+    Respawn,
+    /// `robots`' broadcasts are lost to everyone for `for` ticks (lockstep).
+    Mute,
+    /// `robots` hear no broadcast for `for` ticks (lockstep).
+    Deaf,
+    /// No broadcast crosses `line` for `for` ticks (lockstep).
+    Partition,
+}
+
+/// The robots of an entry: ids, or `"#N"` (N drawn from the seed, kill and pause).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(untagged)]
+pub enum Robots {
+    /// These robots.
+    Ids(Vec<u32>),
+    /// `"#N"`.
+    Drawn(String),
+}
+
+impl Default for Robots {
+    fn default() -> Self {
+        Self::Ids(Vec::new())
+    }
+}
+
+/// One `[[faults.schedule]]` entry.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FaultEntry {
+    /// What it does.
+    pub kind: FaultKind,
+    /// Whom it hits (kill, pause, mute, deaf).
+    #[serde(default)]
+    pub robots: Robots,
+    /// The line of a partition: `{ x = X }` or `{ y = Y }`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub line: Option<Line>,
+    /// The tick it starts after (kill, pause, mute, deaf, partition).
+    #[serde(default)]
+    pub at: u64,
+    /// How many ticks it lasts (pause, mute, deaf, partition; respawn: the delay).
+    #[serde(default)]
+    pub r#for: u64,
+}
+
+impl Shown for FaultEntry {
+    fn show(&self) -> String {
+        format!("{self:?}")
     }
 }
 
@@ -221,6 +284,130 @@ impl FaultSchedule {
             && self.pause.is_empty()
             && self.respawn_after.is_none()
             && self.chaos_kill_rate == 0.0
+            && self.schedule.is_empty()
+    }
+
+    /// The schedule with its `[[faults.schedule]]` kills, pauses and respawn laid into
+    /// `kill`, `pause` and `respawn_after` (what the fleet carries out); radio faults
+    /// are [`FaultSchedule::radio`]'s. Call on a checked schedule.
+    pub fn expanded(&self) -> FaultSchedule {
+        let mut f = self.clone();
+        for e in std::mem::take(&mut f.schedule) {
+            let target = match &e.robots {
+                Robots::Ids(ids) => Target::Ids(ids.clone()),
+                Robots::Drawn(s) => s.parse().unwrap_or(Target::Ids(vec![])),
+            };
+            match e.kind {
+                FaultKind::Kill => f.kill.push(KillSpec { target, tick: e.at }),
+                FaultKind::Pause => f.pause.push(PauseSpec {
+                    target,
+                    tick: e.at,
+                    duration: e.r#for,
+                }),
+                FaultKind::Respawn => f.respawn_after = Some(e.r#for),
+                FaultKind::Mute | FaultKind::Deaf | FaultKind::Partition => {}
+            }
+        }
+        f
+    }
+
+    /// The `[[faults.schedule]]` radio faults (mute, deaf, partition).
+    pub fn radio(&self) -> Vec<RadioFault> {
+        self.schedule
+            .iter()
+            .filter_map(|e| {
+                let kind = match e.kind {
+                    FaultKind::Mute => RadioFaultKind::Mute,
+                    FaultKind::Deaf => RadioFaultKind::Deaf,
+                    FaultKind::Partition => RadioFaultKind::Partition,
+                    _ => return None,
+                };
+                let robots = match &e.robots {
+                    Robots::Ids(ids) => ids.clone(),
+                    Robots::Drawn(_) => vec![],
+                };
+                Some(RadioFault {
+                    kind,
+                    robots,
+                    line: e.line,
+                    at: e.at,
+                    r#for: e.r#for,
+                })
+            })
+            .collect()
+    }
+
+    /// Checks the `[[faults.schedule]]` entries; the error names the entry's key.
+    fn check_entries(&self, robots: u32, steps: u64) -> Result<(), ScenarioError> {
+        for (i, e) in self.schedule.iter().enumerate() {
+            let key = |k: &str| format!("faults.schedule[{i}].{k}");
+            let radio = matches!(
+                e.kind,
+                FaultKind::Mute | FaultKind::Deaf | FaultKind::Partition
+            );
+            if e.at > steps {
+                return Err(fault(
+                    &key("at"),
+                    e.at.to_string(),
+                    format!("a tick within the run (0..={steps})"),
+                ));
+            }
+            let spans = !matches!(e.kind, FaultKind::Kill);
+            if spans && (e.r#for == 0 || e.at.saturating_add(e.r#for) > steps) {
+                return Err(fault(
+                    &key("for"),
+                    e.r#for.to_string(),
+                    format!("at least 1 tick, ending within the run (at + for <= {steps})"),
+                ));
+            }
+            let hits = matches!(
+                e.kind,
+                FaultKind::Kill | FaultKind::Pause | FaultKind::Mute | FaultKind::Deaf
+            );
+            match &e.robots {
+                Robots::Ids(ids) if hits && ids.is_empty() => {
+                    return Err(fault(&key("robots"), "[]", "at least one robot id"));
+                }
+                Robots::Ids(ids) if !hits && !ids.is_empty() => {
+                    return Err(fault(
+                        &key("robots"),
+                        format!("{ids:?}"),
+                        "no robots for a respawn or a partition",
+                    ));
+                }
+                Robots::Ids(ids) => {
+                    if let Some(i) = ids.iter().find(|&&i| i >= robots) {
+                        return Err(fault(
+                            &key("robots"),
+                            format!("{ids:?}"),
+                            format!("robot ids below {robots}; robot {i} does not exist"),
+                        ));
+                    }
+                }
+                Robots::Drawn(s) => {
+                    let ok = matches!(s.parse(), Ok(Target::Count(n)) if n >= 1 && n <= robots);
+                    if radio || !hits || !ok {
+                        return Err(fault(
+                            &key("robots"),
+                            s.clone(),
+                            format!("a list of ids, or \"#N\" (1 <= N <= {robots}) for a kill or a pause"),
+                        ));
+                    }
+                }
+            }
+            let line_ok = match e.line {
+                Some(Line::X(v) | Line::Y(v)) => e.kind == FaultKind::Partition && v.is_finite(),
+                None => e.kind != FaultKind::Partition,
+            };
+            if !line_ok {
+                return Err(fault(
+                    &key("line"),
+                    format!("{:?}", e.line),
+                    "{ x = X } or { y = Y }, a finite number, for a partition only",
+                ));
+            }
+        }
+        Ok(())
     }
 
     /// Checks the schedule against the run; the error names the field.
@@ -231,6 +418,10 @@ impl FaultSchedule {
     /// the same tick would depend on the order they are applied in), a respawn delay and
     /// restart window are at least one tick, and the chaos rate is a probability.
     pub fn check(&self, robots: u32, steps: u64) -> Result<(), ScenarioError> {
+        self.check_entries(robots, steps)?;
+        if !self.schedule.is_empty() {
+            return self.expanded().check(robots, steps);
+        }
         let target_ok = |t: &Target| match t {
             Target::Ids(ids) if ids.is_empty() => Some("at least one robot id".to_string()),
             Target::Ids(ids) => ids
@@ -519,5 +710,119 @@ mod tests {
             };
             assert_eq!(h.check(4, 100).unwrap_err().field, "faults.chaos_kill_rate");
         }
+    }
+}
+
+#[cfg(test)]
+mod schedule_tests {
+    use super::*;
+
+    fn parse(text: &str) -> FaultSchedule {
+        toml::from_str(text).unwrap()
+    }
+
+    #[test]
+    fn a_toml_schedule_maps_kills_pauses_and_respawns_and_keeps_radio_faults_apart() {
+        let f = parse(
+            r##"
+            [[schedule]]
+            kind = "kill"
+            robots = [1, 2]
+            at = 10
+            [[schedule]]
+            kind = "pause"
+            robots = "#2"
+            at = 20
+            for = 5
+            [[schedule]]
+            kind = "respawn"
+            for = 7
+            [[schedule]]
+            kind = "mute"
+            robots = [3]
+            at = 4
+            for = 6
+            [[schedule]]
+            kind = "partition"
+            line = { x = 1.5 }
+            at = 8
+            for = 2
+            "##,
+        );
+        assert!(f.check(5, 100).is_ok(), "{:?}", f.check(5, 100));
+        assert!(!f.is_empty());
+        let e = f.expanded();
+        assert!(e.schedule.is_empty());
+        assert_eq!(e.kill, ["1,2@10".parse().unwrap()]);
+        assert_eq!(e.pause, ["#2@20+5".parse().unwrap()]);
+        assert_eq!(e.respawn_after, Some(7));
+        let r = f.radio();
+        assert_eq!(r.len(), 2);
+        assert_eq!(
+            (r[0].kind, &r[0].robots[..]),
+            (RadioFaultKind::Mute, &[3][..])
+        );
+        assert_eq!(r[1].line, Some(Line::X(1.5)));
+        assert!((r[1].active(9), r[1].active(10)) == (true, true));
+        assert!(!r[1].active(8) && !r[1].active(11));
+        // Only radio faults: nothing for the fleet to do.
+        assert!(
+            parse("[[schedule]]\nkind = \"deaf\"\nrobots = [0]\nat = 1\nfor = 1")
+                .expanded()
+                .is_empty()
+        );
+    }
+
+    #[test]
+    fn a_bad_entry_is_refused_naming_its_key() {
+        for (text, key) in [
+            (
+                "kind = \"mute\"\nrobots = [9]\nat = 1\nfor = 1",
+                "faults.schedule[0].robots",
+            ),
+            (
+                "kind = \"mute\"\nrobots = \"#2\"\nat = 1\nfor = 1",
+                "faults.schedule[0].robots",
+            ),
+            (
+                "kind = \"deaf\"\nat = 1\nfor = 1",
+                "faults.schedule[0].robots",
+            ),
+            (
+                "kind = \"deaf\"\nrobots = [1]\nat = 1",
+                "faults.schedule[0].for",
+            ),
+            (
+                "kind = \"mute\"\nrobots = [1]\nat = 99\nfor = 5",
+                "faults.schedule[0].for",
+            ),
+            (
+                "kind = \"kill\"\nrobots = [1]\nat = 101",
+                "faults.schedule[0].at",
+            ),
+            (
+                "kind = \"partition\"\nat = 1\nfor = 1",
+                "faults.schedule[0].line",
+            ),
+            (
+                "kind = \"partition\"\nline = { y = nan }\nat = 1\nfor = 1",
+                "faults.schedule[0].line",
+            ),
+            (
+                "kind = \"partition\"\nrobots = [1]\nline = { y = 0 }\nat = 1\nfor = 1",
+                "faults.schedule[0].robots",
+            ),
+            (
+                "kind = \"mute\"\nrobots = [1]\nline = { y = 0 }\nat = 1\nfor = 1",
+                "faults.schedule[0].line",
+            ),
+        ] {
+            let f = parse(&format!("[[schedule]]\n{text}"));
+            assert_eq!(f.check(4, 100).unwrap_err().field, key, "{text}");
+        }
+        assert!(toml::from_str::<FaultSchedule>("[[schedule]]\nkind = \"melt\"").is_err());
+        assert!(
+            toml::from_str::<FaultSchedule>("[[schedule]]\nkind = \"kill\"\nwhen = 3").is_err()
+        );
     }
 }

@@ -238,8 +238,17 @@ impl Scenario {
         self.faults.check(self.robots, self.steps)?;
         // Faults signal robot processes; the in-process engines have none, and a run that
         // quietly ignored them would look like a swarm that survived them.
+        if !self.faults.radio().is_empty()
+            && (self.timing != super::Timing::Lockstep || self.transport == Transport::Matrix)
+        {
+            return Err(err(
+                "faults.schedule",
+                "a mute, deaf or partition fault",
+                "radio faults only in lockstep, with transport iceoryx2 or inproc",
+            ));
+        }
         if self.transport != Transport::Iceoryx2 {
-            let f = &self.faults;
+            let f = &self.faults.expanded();
             let scheduled = [
                 ("faults.kill", !f.kill.is_empty()),
                 ("faults.pause", !f.pause.is_empty()),

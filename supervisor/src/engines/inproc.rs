@@ -14,7 +14,7 @@
 //! Ctrl-C or SIGTERM still end it: a watcher raises `KeyboardInterrupt` in every thread
 //! running Python until the run loop sees the request and ends it `interrupted`.
 
-use crate::observe::events::{Event, EventKind, EventLog};
+use crate::observe::events::{radio_fault_events, Event, EventKind, EventLog};
 use crate::observe::sink::{Ending, TickSink};
 use anyhow::{Context, Result};
 use radio_medium::radio_log::RadioLog;
@@ -543,6 +543,7 @@ fn ticks(
         robots: s.robots,
         ..Default::default()
     };
+    let radio_faults = s.faults.radio();
     let mut radio_log = match &s.radio_log {
         Some(p) => Some(
             RadioLog::create(p)
@@ -559,6 +560,7 @@ fn ticks(
         header.last = u32::from(tick == s.steps);
         if tick == s.steps {
             sink.tick(&header, &medium.world().robots)?;
+            radio_fault_events(&radio_faults, tick, started.elapsed().as_secs_f64(), events)?;
             break;
         }
         if let Some(log) = radio_log.as_mut() {
@@ -584,6 +586,7 @@ fn ticks(
         };
         mark(Kind::Robots, tick, robots_at);
         sunk?;
+        radio_fault_events(&radio_faults, tick, started.elapsed().as_secs_f64(), events)?;
         let t0 = Instant::now();
         let wall = started.elapsed().as_secs_f64();
         let failures = fleet.failures();

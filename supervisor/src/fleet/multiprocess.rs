@@ -393,8 +393,9 @@ fn drive(
     let t_start = Instant::now();
     stats.started_ns = crate::observe::timeline::monotonic_ns();
     // A respawned robot that has not said hello within the liveness limit is dead.
+    let radio_faults = s.faults.radio();
     let mut injector = FaultInjector::new(
-        s.faults.clone(),
+        s.faults.expanded(),
         s.seed,
         s.robots,
         s.asynchronous.liveness_ms / 1000.0,
@@ -518,6 +519,12 @@ fn drive(
                 first = false;
             }
             sink.tick(&h, &truth)?;
+            crate::observe::events::radio_fault_events(
+                &radio_faults,
+                h.tick,
+                t_start.elapsed().as_secs_f64(),
+                events,
+            )?;
             injector.on_tick(
                 h.tick,
                 &truth,

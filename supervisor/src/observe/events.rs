@@ -24,6 +24,14 @@ pub enum EventKind {
     MediumDeath,
     /// A robot's controller raised (cause: the exception's last line); the robot stops.
     ControllerError,
+    /// A mute fault started on the robot.
+    Mute,
+    /// A deaf fault started on the robot.
+    Deaf,
+    /// A partition started (no robot; the cause names the line).
+    Partition,
+    /// A mute, deaf or partition fault ended (cause: which).
+    FaultEnd,
 }
 
 impl EventKind {
@@ -38,6 +46,10 @@ impl EventKind {
             Self::RestartLimit => "restart-limit",
             Self::MediumDeath => "medium-death",
             Self::ControllerError => "controller-error",
+            Self::Mute => "mute",
+            Self::Deaf => "deaf",
+            Self::Partition => "partition",
+            Self::FaultEnd => "fault-end",
         }
     }
 }
@@ -146,6 +158,51 @@ impl EventLog {
     pub fn events(&self) -> &[Event] {
         &self.all
     }
+}
+
+/// Logs the starts and ends of the radio faults `faults` at `tick` (recorded): a fault
+/// at `at` starts after tick `at` and ends after tick `at + for`.
+pub fn radio_fault_events(
+    faults: &[shared::faults::RadioFault],
+    tick: u64,
+    wall_seconds: f64,
+    log: &mut EventLog,
+) -> anyhow::Result<()> {
+    use shared::faults::{Line, RadioFaultKind};
+    for f in faults {
+        let (kind, name) = match f.kind {
+            RadioFaultKind::Mute => (EventKind::Mute, "mute"),
+            RadioFaultKind::Deaf => (EventKind::Deaf, "deaf"),
+            RadioFaultKind::Partition => (EventKind::Partition, "partition"),
+        };
+        let (kind, cause) = if tick == f.at {
+            let cause = match f.line {
+                Some(Line::X(x)) => format!("schedule, x = {x}, {} ticks", f.r#for),
+                Some(Line::Y(y)) => format!("schedule, y = {y}, {} ticks", f.r#for),
+                None => format!("schedule, {} ticks", f.r#for),
+            };
+            (kind, cause)
+        } else if tick == f.at.saturating_add(f.r#for) {
+            (EventKind::FaultEnd, name.to_string())
+        } else {
+            continue;
+        };
+        let robots: Vec<Option<u32>> = if f.robots.is_empty() {
+            vec![None]
+        } else {
+            f.robots.iter().copied().map(Some).collect()
+        };
+        for robot in robots {
+            log.push(Event {
+                tick,
+                wall_seconds,
+                robot,
+                kind,
+                cause: cause.clone(),
+            })?;
+        }
+    }
+    Ok(())
 }
 
 #[cfg(test)]

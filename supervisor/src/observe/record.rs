@@ -97,6 +97,10 @@ pub fn event_code(k: EventKind) -> u8 {
         EventKind::RestartLimit => 6,
         EventKind::MediumDeath => 7,
         EventKind::ControllerError => 8,
+        EventKind::Mute => 9,
+        EventKind::Deaf => 10,
+        EventKind::Partition => 11,
+        EventKind::FaultEnd => 12,
     }
 }
 
@@ -110,6 +114,10 @@ fn event_kind(code: u8) -> Option<EventKind> {
         6 => EventKind::RestartLimit,
         7 => EventKind::MediumDeath,
         8 => EventKind::ControllerError,
+        9 => EventKind::Mute,
+        10 => EventKind::Deaf,
+        11 => EventKind::Partition,
+        12 => EventKind::FaultEnd,
         _ => return None,
     })
 }

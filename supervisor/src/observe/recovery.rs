@@ -1,6 +1,7 @@
 //! How the swarm recovered from each fault of a run: `summary.json`'s `recovery` array.
 //!
-//! A fault is the kills, pauses or respawns of one tick and one cause in the event log.
+//! A fault is the kills, pauses, respawns, mutes, deafs or partitions of one tick and
+//! one cause in the event log.
 //! The swarm is *whole* at a tick when it is one sub-swarm and every live robot is
 //! connected. For a fault at tick `at` (the last tick recorded before it was applied, so
 //! its effect shows from `at + 1`):
@@ -42,7 +43,7 @@ impl SwarmRow {
 /// One fault and how the swarm came back from it.
 #[derive(Clone, Debug, PartialEq, Eq, Serialize, serde::Deserialize)]
 pub struct Recovery {
-    /// `kill`, `pause` or `respawn`.
+    /// `kill`, `pause`, `respawn`, `mute`, `deaf` or `partition`.
     pub kind: String,
     /// Who injected it (`schedule`, `chaos`, `restart-policy`, ...).
     pub cause: String,
@@ -65,7 +66,12 @@ fn faults(events: &[Event]) -> Vec<Recovery> {
     for e in events {
         if !matches!(
             e.kind,
-            EventKind::Kill | EventKind::Pause | EventKind::Respawn
+            EventKind::Kill
+                | EventKind::Pause
+                | EventKind::Respawn
+                | EventKind::Mute
+                | EventKind::Deaf
+                | EventKind::Partition
         ) {
             continue;
         }
