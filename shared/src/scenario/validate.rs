@@ -248,8 +248,11 @@ impl Scenario {
             ));
         }
         if self.transport != Transport::Iceoryx2 {
-            let f = &self.faults.expanded();
+            let f = &self.faults;
+            // A process fault among `[[faults.schedule]]` (radio faults run in process).
+            let listed = f.schedule.len() > f.radio().len();
             let scheduled = [
+                ("faults.schedule", listed),
                 ("faults.kill", !f.kill.is_empty()),
                 ("faults.pause", !f.pause.is_empty()),
                 ("faults.respawn_after", f.respawn_after.is_some()),
