@@ -65,7 +65,7 @@ impl MediumParams {
                 Timing::Async => RadioLoss::default(),
             },
             radio_faults: match s.timing {
-                Timing::Lockstep => s.faults.radio(),
+                Timing::Lockstep => s.faults.radio(s.seed, s.robots),
                 Timing::Async => Vec::new(),
             },
         }

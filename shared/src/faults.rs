@@ -311,11 +311,14 @@ impl FaultSchedule {
         f
     }
 
-    /// The `[[faults.schedule]]` radio faults (mute, deaf, partition).
-    pub fn radio(&self) -> Vec<RadioFault> {
+    /// The `[[faults.schedule]]` radio faults (mute, deaf, partition) of a run with
+    /// this `seed` and fleet size: a `"#N"` is N robots drawn from the seed (the same
+    /// draw in every process, whatever is alive).
+    pub fn radio(&self, seed: u64, fleet: u32) -> Vec<RadioFault> {
         self.schedule
             .iter()
-            .filter_map(|e| {
+            .enumerate()
+            .filter_map(|(i, e)| {
                 let kind = match e.kind {
                     FaultKind::Mute => RadioFaultKind::Mute,
                     FaultKind::Deaf => RadioFaultKind::Deaf,
@@ -324,7 +327,10 @@ impl FaultSchedule {
                 };
                 let robots = match &e.robots {
                     Robots::Ids(ids) => ids.clone(),
-                    Robots::Drawn(_) => vec![],
+                    Robots::Drawn(s) => match s.parse() {
+                        Ok(Target::Count(n)) => drawn(seed, fleet, i as u64, n),
+                        _ => vec![],
+                    },
                 };
                 Some(RadioFault {
                     kind,
@@ -341,10 +347,6 @@ impl FaultSchedule {
     fn check_entries(&self, robots: u32, steps: u64) -> Result<(), ScenarioError> {
         for (i, e) in self.schedule.iter().enumerate() {
             let key = |k: &str| format!("faults.schedule[{i}].{k}");
-            let radio = matches!(
-                e.kind,
-                FaultKind::Mute | FaultKind::Deaf | FaultKind::Partition
-            );
             if e.at > steps {
                 return Err(fault(
                     &key("at"),
@@ -386,11 +388,11 @@ impl FaultSchedule {
                 }
                 Robots::Drawn(s) => {
                     let ok = matches!(s.parse(), Ok(Target::Count(n)) if n >= 1 && n <= robots);
-                    if radio || !hits || !ok {
+                    if !hits || !ok {
                         return Err(fault(
                             &key("robots"),
                             s.clone(),
-                            format!("a list of ids, or \"#N\" (1 <= N <= {robots}) for a kill or a pause"),
+                            format!("a list of ids, or \"#N\" with 1 <= N <= {robots}"),
                         ));
                     }
                 }
@@ -523,6 +525,18 @@ impl FaultSchedule {
         }
         Ok(())
     }
+}
+
+/// `n` of robots `0..fleet` drawn for schedule entry `entry`, ascending.
+fn drawn(seed: u64, fleet: u32, entry: u64, n: u32) -> Vec<u32> {
+    use crate::rng::{derive, Domain};
+    // Apart from the fleet's own fault draws, which hash (tick, salt).
+    const RADIO: u64 = 0x5241_4449_4f00_0000;
+    let mut ids: Vec<u32> = (0..fleet).collect();
+    ids.sort_by_key(|&id| derive(seed, Domain::Faults, &[RADIO, entry, u64::from(id)]));
+    ids.truncate(n as usize);
+    ids.sort_unstable();
+    ids
 }
 
 /// A fault setting's error, the value as given (a schedule's text is the user's own).
@@ -756,7 +770,7 @@ mod schedule_tests {
         assert_eq!(e.kill, ["1,2@10".parse().unwrap()]);
         assert_eq!(e.pause, ["#2@20+5".parse().unwrap()]);
         assert_eq!(e.respawn_after, Some(7));
-        let r = f.radio();
+        let r = f.radio(1, 5);
         assert_eq!(r.len(), 2);
         assert_eq!(
             (r[0].kind, &r[0].robots[..]),
@@ -765,6 +779,19 @@ mod schedule_tests {
         assert_eq!(r[1].line, Some(Line::X(1.5)));
         assert!((r[1].active(9), r[1].active(10)) == (true, true));
         assert!(!r[1].active(8) && !r[1].active(11));
+        // "#N" draws N robots from the seed, the same each time.
+        let d = parse("[[schedule]]\nkind = \"deaf\"\nrobots = \"#3\"\nat = 1\nfor = 1");
+        assert!(d.check(10, 100).is_ok());
+        let picked = d.radio(7, 10)[0].robots.clone();
+        assert_eq!(picked.len(), 3);
+        assert!(picked.windows(2).all(|w| w[0] < w[1]) && picked[2] < 10);
+        assert_eq!(d.radio(7, 10)[0].robots, picked);
+        assert!((0..20).any(|seed| d.radio(seed, 10)[0].robots != picked));
+        let p = "[[schedule]]\nkind = \"partition\"\nrobots = \"#1\"\nline = { x = 0 }\nat = 1\nfor = 1";
+        assert_eq!(
+            parse(p).check(4, 100).unwrap_err().field,
+            "faults.schedule[0].robots"
+        );
         // Only radio faults: nothing for the fleet to do.
         assert!(
             parse("[[schedule]]\nkind = \"deaf\"\nrobots = [0]\nat = 1\nfor = 1")
@@ -781,7 +808,7 @@ mod schedule_tests {
                 "faults.schedule[0].robots",
             ),
             (
-                "kind = \"mute\"\nrobots = \"#2\"\nat = 1\nfor = 1",
+                "kind = \"mute\"\nrobots = \"#5\"\nat = 1\nfor = 1",
                 "faults.schedule[0].robots",
             ),
             (

@@ -238,7 +238,7 @@ impl Scenario {
         self.faults.check(self.robots, self.steps)?;
         // Faults signal robot processes; the in-process engines have none, and a run that
         // quietly ignored them would look like a swarm that survived them.
-        if !self.faults.radio().is_empty()
+        if !self.faults.radio(self.seed, self.robots).is_empty()
             && (self.timing != super::Timing::Lockstep || self.transport == Transport::Matrix)
         {
             return Err(err(
@@ -250,7 +250,7 @@ impl Scenario {
         if self.transport != Transport::Iceoryx2 {
             let f = &self.faults;
             // A process fault among `[[faults.schedule]]` (radio faults run in process).
-            let listed = f.schedule.len() > f.radio().len();
+            let listed = f.schedule.len() > f.radio(self.seed, self.robots).len();
             let scheduled = [
                 ("faults.schedule", listed),
                 ("faults.kill", !f.kill.is_empty()),

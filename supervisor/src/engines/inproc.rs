@@ -543,7 +543,7 @@ fn ticks(
         robots: s.robots,
         ..Default::default()
     };
-    let radio_faults = s.faults.radio();
+    let radio_faults = s.faults.radio(s.seed, s.robots);
     let mut radio_log = match &s.radio_log {
         Some(p) => Some(
             RadioLog::create(p)

@@ -393,7 +393,7 @@ fn drive(
     let t_start = Instant::now();
     stats.started_ns = crate::observe::timeline::monotonic_ns();
     // A respawned robot that has not said hello within the liveness limit is dead.
-    let radio_faults = s.faults.radio();
+    let radio_faults = s.faults.radio(s.seed, s.robots);
     let mut injector = FaultInjector::new(
         s.faults.expanded(),
         s.seed,
