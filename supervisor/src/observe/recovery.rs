@@ -78,9 +78,13 @@ fn faults(events: &[Event]) -> Vec<Recovery> {
         let kind = e.kind.name();
         // A pause's cause says its length ("schedule, 3 ticks"): group by its source.
         let cause = e.cause.split(',').next().unwrap_or_default();
+        // Events come in tick order: only the faults of this tick can be the same one
+        // (a schedule may hold 100,000 of them).
         let same = out
             .iter_mut()
-            .find(|f| f.at == e.tick && f.kind == kind && f.cause == cause);
+            .rev()
+            .take_while(|f| f.at == e.tick)
+            .find(|f| f.kind == kind && f.cause == cause);
         let f = match same {
             Some(f) => f,
             None => {
@@ -114,28 +118,71 @@ pub fn recovery(rows: &[SwarmRow], events: &[Event]) -> Vec<Recovery> {
     ats.sort_unstable();
     ats.dedup();
     let last = rows.last().copied().unwrap_or_default();
+    // Lookups in O(1) per fault: a run may hold 100,000 faults over 100,000 ticks.
+    let n = rows.len();
+    let (mut next_whole, mut next_broken) = (vec![n; n + 1], vec![n; n + 1]);
+    for i in (0..n).rev() {
+        let w = rows[i].whole();
+        next_whole[i] = if w { i } else { next_whole[i + 1] };
+        next_broken[i] = if w { next_broken[i + 1] } else { i };
+    }
+    let least = RangeMin::new(rows.iter().map(|r| r.connected).collect());
     for f in &mut fs {
-        let next = ats.iter().copied().find(|&a| a > f.at).unwrap_or(u64::MAX);
+        let next = ats
+            .get(ats.partition_point(|&a| a <= f.at))
+            .copied()
+            .unwrap_or(u64::MAX);
         let base = rows.partition_point(|r| r.tick <= f.at);
         let before = base.checked_sub(1).map_or(last, |i| rows[i]);
-        let after = &rows[base..];
         f.lost = before.largest.saturating_sub(last.largest);
-        if after.is_empty() {
+        if base == n {
             continue;
         }
         // At least the first tick after counts, even when the next fault comes at once.
-        let window = after.partition_point(|r| r.tick < next).max(1);
-        let (heal, upto) = match after[..window].iter().position(|r| !r.whole()) {
-            None => (Some(f.at), window),
-            Some(d) => match after[d..].iter().position(SwarmRow::whole) {
-                Some(h) => (Some(after[d + h].tick), d + h + 1),
-                None => (None, after.len()),
-            },
+        let window = rows.partition_point(|r| r.tick < next).max(base + 1);
+        let d = next_broken[base];
+        let (heal, upto) = if d >= window {
+            (Some(f.at), window)
+        } else if next_whole[d] < n {
+            (Some(rows[next_whole[d]].tick), next_whole[d] + 1)
+        } else {
+            (None, n)
         };
         f.heal_ticks = heal.map(|t| t - f.at);
-        f.min_connected = after[..upto].iter().map(|r| r.connected).min();
+        f.min_connected = least.min(base, upto);
     }
     fs
+}
+
+/// Minimum of any range of a fixed list in O(1) (a sparse table).
+struct RangeMin {
+    levels: Vec<Vec<u32>>,
+}
+
+impl RangeMin {
+    fn new(v: Vec<u32>) -> Self {
+        let n = v.len();
+        let mut levels = vec![v];
+        let mut w = 1;
+        // Level k holds the minima of the windows of 2^k from each start.
+        while 2 * w <= n {
+            let prev = levels.last().expect("level 0");
+            let next = (0..=n - 2 * w).map(|i| prev[i].min(prev[i + w])).collect();
+            levels.push(next);
+            w *= 2;
+        }
+        Self { levels }
+    }
+
+    /// The least of `lo..hi`; `None` when empty.
+    fn min(&self, lo: usize, hi: usize) -> Option<u32> {
+        if lo >= hi {
+            return None;
+        }
+        let k = (usize::BITS - 1 - (hi - lo).leading_zeros()) as usize;
+        let l = &self.levels[k];
+        Some(l[lo].min(l[hi - (1 << k)]))
+    }
 }
 
 #[cfg(test)]
@@ -164,6 +211,41 @@ mod tests {
             kind,
             cause: cause.into(),
         }
+    }
+
+    #[test]
+    fn the_range_minimum_is_the_scan_s() {
+        let v: Vec<u32> = (0..37u32).map(|i| (i * 7919) % 23).collect();
+        let m = RangeMin::new(v.clone());
+        for lo in 0..v.len() {
+            for hi in lo..=v.len() {
+                assert_eq!(m.min(lo, hi), v[lo..hi].iter().copied().min(), "{lo}..{hi}");
+            }
+        }
+        assert_eq!(RangeMin::new(vec![]).min(0, 0), None);
+    }
+
+    #[test]
+    fn a_fault_per_tick_of_a_long_broken_run_is_measured_for_each() {
+        // 100,000 kills over 100,000 ticks of a swarm that never heals: linear work.
+        let n = 100_000u64;
+        let r: Vec<SwarmRow> = (0..n)
+            .map(|t| SwarmRow {
+                tick: t,
+                alive: 10,
+                connected: (t % 7) as u32,
+                subswarms: 2,
+                largest: 5,
+            })
+            .collect();
+        let e: Vec<Event> = (0..n)
+            .map(|t| ev(t, (t % 10) as u32, EventKind::Kill, "chaos"))
+            .collect();
+        let got = recovery(&r, &e);
+        assert_eq!(got.len(), n as usize);
+        assert!(got[..n as usize - 7]
+            .iter()
+            .all(|f| f.heal_ticks.is_none() && f.min_connected == Some(0)));
     }
 
     #[test]
