@@ -351,7 +351,7 @@ fn a_kill_has_a_recovery_entry_that_agrees_with_metrics_csv() {
 }
 
 #[test]
-fn a_toml_schedule_of_mute_and_partition_gives_the_same_run_over_both_transports() {
+fn a_toml_schedule_of_mute_partition_and_bias_gives_the_same_run_over_both_transports() {
     let dir = scratch("radio-faults");
     let cfg = dir.join("faults.toml");
     std::fs::write(
@@ -368,6 +368,14 @@ kind = "partition"
 line = { x = 0.0 }
 at = 50
 for = 100
+
+[[faults.schedule]]
+kind = "sensor-bias"
+robots = [5]
+scale = 1.3
+offset = 0.1
+at = 160
+for = 30
 "#,
     )
     .unwrap();
@@ -432,13 +440,15 @@ for = 100
         want("80", "0", "fault-end");
         want("50", "", "partition");
         want("150", "", "fault-end");
+        want("160", "5", "sensor-bias");
+        want("190", "5", "fault-end");
         let kinds: Vec<String> = summary(&dir.join(t))["recovery"]
             .as_array()
             .unwrap()
             .iter()
             .map(|f| f["kind"].as_str().unwrap().to_string())
             .collect();
-        assert_eq!(kinds, ["mute", "partition"], "{t}");
+        assert_eq!(kinds, ["mute", "partition", "sensor-bias"], "{t}");
     }
     // The faults changed what the robots heard, so the equality means something.
     let clean = poses_of_run(&base, "inproc", &dir.join("clean"));

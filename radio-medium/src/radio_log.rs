@@ -78,6 +78,7 @@ impl RadioLog {
                     Some(RadioFaultKind::Mute) => "mute",
                     Some(RadioFaultKind::Deaf) => "deaf",
                     Some(RadioFaultKind::Partition) => "partition",
+                    Some(RadioFaultKind::SensorBias) => "sensor-bias",
                     None => why(&p.loss, p.link_seed(id, n.id), tick),
                 };
                 let loss = p.link_loss(tick, id, n.id, d);

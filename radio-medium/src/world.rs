@@ -123,7 +123,18 @@ pub fn cut(f: &RadioFault, tick: u64, id: u32, from: u32, a: &RobotTruth, b: &Ro
             Some(Line::Y(y)) => (a.y >= y) != (b.y >= y),
             None => false,
         },
+        RadioFaultKind::SensorBias => false,
     }
+}
+
+/// Range `m` as robot `id` measures it at `tick` under the sensor biases of `faults`.
+fn biased(faults: &[RadioFault], tick: u64, id: u32, m: f64) -> f64 {
+    faults
+        .iter()
+        .filter(|f| f.kind == RadioFaultKind::SensorBias && f.active(tick))
+        .filter(|f| f.robots.contains(&id))
+        .filter_map(|f| f.bias)
+        .fold(m, |m, b| m * b.scale + b.offset)
 }
 
 /// The loss draw of a message on `link` at `tick` (apart from the chain's own draws).
@@ -317,7 +328,7 @@ impl<'a, W: WorldView + ?Sized> Sensing<'a, W> {
             if n.id == id {
                 return;
             }
-            let m = ranges.range(n.id, n.d2.sqrt());
+            let m = biased(&p.radio_faults, tick, id, ranges.range(n.id, n.d2.sqrt()));
             if within_radius(m, p.radius) {
                 keys.push((nearness(m, n.id) << 32) | found.len() as u128);
                 found.push(n);
@@ -744,6 +755,7 @@ mod tests {
             kind,
             robots,
             line,
+            bias: None,
             at: 0,
             r#for: 1,
         }
@@ -760,6 +772,41 @@ mod tests {
         // Outside its span a fault does nothing.
         let after = hearing(&pts, vec![radio(RadioFaultKind::Mute, vec![2], None)], 2);
         assert_eq!(after, (0..4).map(all).collect::<Vec<_>>());
+    }
+
+    #[test]
+    fn a_biased_robot_measures_scaled_and_offset_ranges_and_others_do_not() {
+        let world = vec![
+            truth(0.0, 0.0, 0.0),
+            truth(1.0, 0.0, 0.0),
+            truth(2.5, 0.0, 0.0),
+        ];
+        let bias = RadioFault {
+            bias: Some(shared::faults::Bias {
+                scale: 2.0,
+                offset: 0.25,
+            }),
+            ..radio(RadioFaultKind::SensorBias, vec![0], None)
+        };
+        let m = Medium::new(
+            MediumParams {
+                robots: 3,
+                radius: 3.0,
+                radio_faults: vec![bias],
+                ..params(Noise::None)
+            },
+            world,
+        );
+        let ranges = |tick: u64, id: u32| -> Vec<(u32, f64)> {
+            let mut f = Frame::empty(0, 0);
+            let mut m = Medium::new(m.params().clone(), m.world().robots.clone());
+            m.sense_into(tick, id, &mut f);
+            f.neighbours().iter().map(|n| (n.id, n.range)).collect()
+        };
+        // 1 × 2 + 0.25 = 2.25 is within r = 3; 2.5 × 2 + 0.25 = 5.25 is not.
+        assert_eq!(ranges(1, 0), [(1, 2.25)]);
+        assert_eq!(ranges(1, 1), [(0, 1.0), (2, 1.5)]);
+        assert_eq!(ranges(2, 0), [(1, 1.0), (2, 2.5)], "outside its span");
     }
 
     #[test]

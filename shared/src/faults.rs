@@ -144,6 +144,18 @@ pub enum RadioFaultKind {
     Deaf,
     /// No broadcast crosses the line.
     Partition,
+    /// The robots measure every range as `range × scale + offset`.
+    SensorBias,
+}
+
+/// A sensor bias: a measured range becomes `range × scale + offset`.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Bias {
+    /// Factor, > 0.
+    pub scale: f64,
+    /// Offset, in the units of `r`.
+    pub offset: f64,
 }
 
 /// A line across the arena: `x = X` or `y = Y`.
@@ -169,6 +181,9 @@ pub struct RadioFault {
     /// The line no broadcast crosses (partition).
     #[serde(default)]
     pub line: Option<Line>,
+    /// The bias of a sensor-bias.
+    #[serde(default)]
+    pub bias: Option<Bias>,
     /// The tick it starts after.
     pub at: u64,
     /// How many ticks it lasts.
@@ -212,7 +227,7 @@ crate::scenario::settings::settings! {
         chaos_kill_rate: f64 = 0.0, "Random kills: probability per live robot per tick, seeded"
             => Flag::new("RATE").allowed(Allowed::Text("a probability in [0, 1]".into()));
         schedule: Vec<FaultEntry> = Vec::new(),
-            "Faults as data: [[faults.schedule]] with kind (kill, pause, respawn, mute, deaf, partition), robots, at, for, line"
+            "Faults as data: [[faults.schedule]] with kind (kill, pause, respawn, mute, deaf, partition, sensor-bias), robots, at, for, line, scale, offset"
             => File::new(Allowed::Text("see docs/faults.md".into()));
     }
 }
@@ -233,6 +248,8 @@ pub enum FaultKind {
     Deaf,
     /// No broadcast crosses `line` for `for` ticks (lockstep).
     Partition,
+    /// `robots` measure ranges as `range × scale + offset` for `for` ticks (lockstep).
+    SensorBias,
 }
 
 /// The robots of an entry: ids, or `"#N"` (N drawn from the seed, kill and pause).
@@ -263,6 +280,12 @@ pub struct FaultEntry {
     /// The line of a partition: `{ x = X }` or `{ y = Y }`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub line: Option<Line>,
+    /// A sensor-bias's factor (default 1).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub scale: Option<f64>,
+    /// A sensor-bias's offset (default 0).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub offset: Option<f64>,
     /// The tick it starts after (kill, pause, mute, deaf, partition).
     #[serde(default)]
     pub at: u64,
@@ -305,7 +328,10 @@ impl FaultSchedule {
                     duration: e.r#for,
                 }),
                 FaultKind::Respawn => f.respawn_after = Some(e.r#for),
-                FaultKind::Mute | FaultKind::Deaf | FaultKind::Partition => {}
+                FaultKind::Mute
+                | FaultKind::Deaf
+                | FaultKind::Partition
+                | FaultKind::SensorBias => {}
             }
         }
         f
@@ -323,6 +349,7 @@ impl FaultSchedule {
                     FaultKind::Mute => RadioFaultKind::Mute,
                     FaultKind::Deaf => RadioFaultKind::Deaf,
                     FaultKind::Partition => RadioFaultKind::Partition,
+                    FaultKind::SensorBias => RadioFaultKind::SensorBias,
                     _ => return None,
                 };
                 let robots = match &e.robots {
@@ -336,6 +363,10 @@ impl FaultSchedule {
                     kind,
                     robots,
                     line: e.line,
+                    bias: (e.kind == FaultKind::SensorBias).then(|| Bias {
+                        scale: e.scale.unwrap_or(1.0),
+                        offset: e.offset.unwrap_or(0.0),
+                    }),
                     at: e.at,
                     r#for: e.r#for,
                 })
@@ -364,7 +395,11 @@ impl FaultSchedule {
             }
             let hits = matches!(
                 e.kind,
-                FaultKind::Kill | FaultKind::Pause | FaultKind::Mute | FaultKind::Deaf
+                FaultKind::Kill
+                    | FaultKind::Pause
+                    | FaultKind::Mute
+                    | FaultKind::Deaf
+                    | FaultKind::SensorBias
             );
             match &e.robots {
                 Robots::Ids(ids) if hits && ids.is_empty() => {
@@ -401,6 +436,25 @@ impl FaultSchedule {
                 Some(Line::X(v) | Line::Y(v)) => e.kind == FaultKind::Partition && v.is_finite(),
                 None => e.kind != FaultKind::Partition,
             };
+            let biased = e.kind == FaultKind::SensorBias;
+            for (k, v, ok) in [
+                (
+                    "scale",
+                    e.scale,
+                    e.scale.is_none_or(|v| v.is_finite() && v > 0.0),
+                ),
+                ("offset", e.offset, e.offset.is_none_or(f64::is_finite)),
+            ] {
+                if let Some(v) = v {
+                    if !biased || !ok {
+                        return Err(fault(
+                            &key(k),
+                            v.to_string(),
+                            "for a sensor-bias only: scale > 0, offset finite",
+                        ));
+                    }
+                }
+            }
             if !line_ok {
                 return Err(fault(
                     &key("line"),
@@ -771,6 +825,32 @@ mod schedule_tests {
         assert_eq!(e.pause, ["#2@20+5".parse().unwrap()]);
         assert_eq!(e.respawn_after, Some(7));
         let r = f.radio(1, 5);
+        let b = parse(
+            "[[schedule]]\nkind = \"sensor-bias\"\nrobots = [2]\nscale = 1.5\nat = 1\nfor = 3",
+        );
+        assert!(b.check(4, 100).is_ok());
+        assert_eq!(
+            b.radio(1, 4)[0].bias,
+            Some(Bias {
+                scale: 1.5,
+                offset: 0.0
+            })
+        );
+        for bad in ["scale = 0", "offset = inf"] {
+            let t = format!(
+                "[[schedule]]\nkind = \"sensor-bias\"\nrobots = [2]\n{bad}\nat = 1\nfor = 3"
+            );
+            assert!(parse(&t)
+                .check(4, 100)
+                .unwrap_err()
+                .field
+                .starts_with("faults.schedule[0]."));
+        }
+        let t = "[[schedule]]\nkind = \"mute\"\nrobots = [2]\nscale = 2\nat = 1\nfor = 3";
+        assert_eq!(
+            parse(t).check(4, 100).unwrap_err().field,
+            "faults.schedule[0].scale"
+        );
         assert_eq!(r.len(), 2);
         assert_eq!(
             (r[0].kind, &r[0].robots[..]),

@@ -30,8 +30,10 @@ pub enum EventKind {
     Deaf,
     /// A partition started (no robot; the cause names the line).
     Partition,
-    /// A mute, deaf or partition fault ended (cause: which).
+    /// A mute, deaf, partition or sensor-bias fault ended (cause: which).
     FaultEnd,
+    /// A sensor bias started on the robot.
+    SensorBias,
 }
 
 impl EventKind {
@@ -50,6 +52,7 @@ impl EventKind {
             Self::Deaf => "deaf",
             Self::Partition => "partition",
             Self::FaultEnd => "fault-end",
+            Self::SensorBias => "sensor-bias",
         }
     }
 }
@@ -174,12 +177,19 @@ pub fn radio_fault_events(
             RadioFaultKind::Mute => (EventKind::Mute, "mute"),
             RadioFaultKind::Deaf => (EventKind::Deaf, "deaf"),
             RadioFaultKind::Partition => (EventKind::Partition, "partition"),
+            RadioFaultKind::SensorBias => (EventKind::SensorBias, "sensor-bias"),
         };
         let (kind, cause) = if tick == f.at {
             let cause = match f.line {
                 Some(Line::X(x)) => format!("schedule, x = {x}, {} ticks", f.r#for),
                 Some(Line::Y(y)) => format!("schedule, y = {y}, {} ticks", f.r#for),
-                None => format!("schedule, {} ticks", f.r#for),
+                None => match f.bias {
+                    Some(b) => format!(
+                        "schedule, range × {} + {}, {} ticks",
+                        b.scale, b.offset, f.r#for
+                    ),
+                    None => format!("schedule, {} ticks", f.r#for),
+                },
             };
             (kind, cause)
         } else if tick == f.at.saturating_add(f.r#for) {

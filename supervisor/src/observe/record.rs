@@ -101,6 +101,7 @@ pub fn event_code(k: EventKind) -> u8 {
         EventKind::Deaf => 10,
         EventKind::Partition => 11,
         EventKind::FaultEnd => 12,
+        EventKind::SensorBias => 13,
     }
 }
 
@@ -118,6 +119,7 @@ fn event_kind(code: u8) -> Option<EventKind> {
         10 => EventKind::Deaf,
         11 => EventKind::Partition,
         12 => EventKind::FaultEnd,
+        13 => EventKind::SensorBias,
         _ => return None,
     })
 }

@@ -72,6 +72,7 @@ fn faults(events: &[Event]) -> Vec<Recovery> {
                 | EventKind::Mute
                 | EventKind::Deaf
                 | EventKind::Partition
+                | EventKind::SensorBias
         ) {
             continue;
         }
