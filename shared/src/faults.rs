@@ -393,6 +393,9 @@ impl FaultSchedule {
                     format!("at least 1 tick, ending within the run (at + for <= {steps})"),
                 ));
             }
+            if !spans && e.r#for != 0 {
+                return Err(fault(&key("for"), e.r#for.to_string(), "none for a kill"));
+            }
             let hits = matches!(
                 e.kind,
                 FaultKind::Kill
@@ -846,6 +849,11 @@ mod schedule_tests {
                 .field
                 .starts_with("faults.schedule[0]."));
         }
+        let k = "[[schedule]]\nkind = \"kill\"\nrobots = [2]\nat = 1\nfor = 3";
+        assert_eq!(
+            parse(k).check(4, 100).unwrap_err().field,
+            "faults.schedule[0].for"
+        );
         let t = "[[schedule]]\nkind = \"mute\"\nrobots = [2]\nscale = 2\nat = 1\nfor = 3";
         assert_eq!(
             parse(t).check(4, 100).unwrap_err().field,
