@@ -282,3 +282,176 @@ fn with_port_workers_killed_robots_are_detected_and_respawned_and_a_paused_one_c
     assert_eq!(alive.last().unwrap(), "130", "both are back");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn a_kill_has_a_recovery_entry_that_agrees_with_metrics_csv() {
+    let dir = scratch("recovery");
+    let out = dir.join("r");
+    let o = run(&[
+        "run",
+        "--robots",
+        "8",
+        "--steps",
+        "150",
+        "--kill",
+        "2,5@40",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success());
+    let s = summary(&out);
+    let rec = s["recovery"].as_array().expect("a recovery array");
+    assert_eq!(rec.len(), 1, "{rec:?}");
+    let f = &rec[0];
+    assert_eq!(f["kind"], "kill");
+    assert_eq!(f["cause"], "schedule");
+    assert_eq!(f["robots"], serde_json::json!([2, 5]));
+    let kills: Vec<u64> = csv_rows(&out.join("events.csv"))
+        .iter()
+        .filter(|r| &r[3] == "kill")
+        .map(|r| r[0].parse().unwrap())
+        .collect();
+    let at = f["at"].as_u64().unwrap();
+    assert_eq!(kills, [at, at]);
+    // The same measure, taken again from metrics.csv: (tick, alive, connected, subswarms).
+    let rows: Vec<(u64, u32, u32, u32)> = csv_rows(&out.join("metrics.csv"))
+        .iter()
+        .map(|r| {
+            (
+                r[0].parse().unwrap(),
+                r[1].parse().unwrap(),
+                r[2].parse().unwrap(),
+                r[3].parse().unwrap(),
+            )
+        })
+        .collect();
+    let whole = |r: &(u64, u32, u32, u32)| r.3 == 1 && r.2 == r.1;
+    let after: Vec<_> = rows.iter().filter(|r| r.0 > at).collect();
+    assert!(
+        after.iter().any(|r| r.1 == 6),
+        "the two deaths show in metrics.csv"
+    );
+    let (heal, upto) = match after.iter().position(|r| !whole(r)) {
+        None => (Some(0), after.len()),
+        Some(d) => match after[d..].iter().position(|r| whole(r)) {
+            Some(h) => (Some(after[d + h].0 - at), d + h + 1),
+            None => (None, after.len()),
+        },
+    };
+    assert_eq!(f["heal_ticks"].as_u64(), heal, "{f}");
+    let least = after[..upto].iter().map(|r| r.2).min();
+    assert_eq!(f["min_connected"].as_u64(), least.map(u64::from), "{f}");
+    let lost = f["lost"].as_u64().unwrap();
+    let (first, last) = (rows[at as usize], rows[rows.len() - 1]);
+    if whole(&first) && whole(&last) {
+        assert_eq!(lost, u64::from(first.1 - last.1), "{f}");
+    }
+    assert!(lost <= 8);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_toml_schedule_of_mute_partition_and_bias_gives_the_same_run_over_both_transports() {
+    let dir = scratch("radio-faults");
+    let cfg = dir.join("faults.toml");
+    std::fs::write(
+        &cfg,
+        r#"
+[[faults.schedule]]
+kind = "mute"
+robots = [0, 3]
+at = 20
+for = 60
+
+[[faults.schedule]]
+kind = "partition"
+line = { x = 0.0 }
+at = 50
+for = 100
+
+[[faults.schedule]]
+kind = "sensor-bias"
+robots = [5]
+scale = 1.3
+offset = 0.1
+at = 160
+for = 30
+"#,
+    )
+    .unwrap();
+    let base = [
+        "--robots",
+        "16",
+        "--steps",
+        "200",
+        "--algorithm",
+        "beta",
+        "--seed",
+        "5",
+    ];
+    let runs: Vec<(Vec<u8>, std::path::PathBuf)> = ["iceoryx2", "inproc"]
+        .iter()
+        .map(|t| {
+            let log = dir.join(format!("{t}.csv"));
+            let mut args = base.to_vec();
+            args.extend([
+                "--config",
+                cfg.to_str().unwrap(),
+                "--radio-log",
+                log.to_str().unwrap(),
+            ]);
+            (poses_of_run(&args, t, &dir.join(t)), log)
+        })
+        .collect();
+    assert!(
+        runs[0].0 == runs[1].0,
+        "poses.csv differ between iceoryx2 and inproc"
+    );
+    let logs: Vec<String> = runs
+        .iter()
+        .map(|r| std::fs::read_to_string(&r.1).unwrap())
+        .collect();
+    assert!(logs[0] == logs[1], "the radio logs differ");
+    // Each fault cut something, and only in its span (frames of at+1..=at+for).
+    for (why, span) in [("mute", 21..=80u64), ("partition", 51..=150)] {
+        let ticks: Vec<u64> = logs[0]
+            .lines()
+            .skip(1)
+            .map(|l| l.split(',').collect::<Vec<_>>())
+            .filter(|c| c[5] == why)
+            .map(|c| c[0].parse::<u64>().unwrap() + 1)
+            .collect();
+        assert!(!ticks.is_empty(), "no broadcast lost to {why}");
+        assert!(ticks.iter().all(|t| span.contains(t)), "{why}: {ticks:?}");
+    }
+    for t in ["iceoryx2", "inproc"] {
+        let ev: Vec<(String, String, String)> = csv_rows(&dir.join(t).join("events.csv"))
+            .iter()
+            .map(|r| (r[0].to_string(), r[2].to_string(), r[3].to_string()))
+            .collect();
+        let want = |tick: &str, robot: &str, kind: &str| {
+            assert!(
+                ev.contains(&(tick.into(), robot.into(), kind.into())),
+                "{t}: no {kind} of {robot:?} at {tick}: {ev:?}"
+            );
+        };
+        want("20", "0", "mute");
+        want("20", "3", "mute");
+        want("80", "0", "fault-end");
+        want("50", "", "partition");
+        want("150", "", "fault-end");
+        want("160", "5", "sensor-bias");
+        want("190", "5", "fault-end");
+        let kinds: Vec<String> = summary(&dir.join(t))["recovery"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|f| f["kind"].as_str().unwrap().to_string())
+            .collect();
+        assert_eq!(kinds, ["mute", "partition", "sensor-bias"], "{t}");
+    }
+    // The faults changed what the robots heard, so the equality means something.
+    let clean = poses_of_run(&base, "inproc", &dir.join("clean"));
+    assert!(clean != runs[1].0, "the faults changed nothing");
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -10,7 +10,7 @@
 //!   `restart_window` ticks (then it stays dead).
 //! - `--chaos-kill-rate R`: each live robot is killed with probability R per tick (seeded).
 
-use crate::scenario::settings::{Allowed, Flag, Parsed, Shown, Syntax, Value};
+use crate::scenario::settings::{Allowed, File, Flag, Parsed, Shown, Syntax, Value};
 use crate::scenario::ScenarioError;
 use serde::{Deserialize, Serialize};
 use std::fmt;
@@ -134,6 +134,69 @@ string_serde!(PauseSpec, |p: &PauseSpec| format!(
     p.target, p.tick, p.duration
 ));
 
+/// What a radio fault does to broadcasts, in lockstep.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum RadioFaultKind {
+    /// The robots' broadcasts are lost to everyone; they still hear.
+    Mute,
+    /// The robots' frames carry no broadcasts; they are still heard.
+    Deaf,
+    /// No broadcast crosses the line.
+    Partition,
+    /// The robots measure every range as `range × scale + offset`.
+    SensorBias,
+}
+
+/// A sensor bias: a measured range becomes `range × scale + offset`.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Bias {
+    /// Factor, > 0.
+    pub scale: f64,
+    /// Offset, in the units of `r`.
+    pub offset: f64,
+}
+
+/// A line across the arena: `x = X` or `y = Y`.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Line {
+    /// The vertical line `x = X`.
+    X(f64),
+    /// The horizontal line `y = Y`.
+    Y(f64),
+}
+
+/// A radio fault over a span of ticks: it acts on the frames of ticks
+/// `at + 1 ..= at + for` (like a kill at `at`, applied after tick `at` is recorded).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RadioFault {
+    /// What it does.
+    pub kind: RadioFaultKind,
+    /// The robots it hits (mute, deaf).
+    #[serde(default)]
+    pub robots: Vec<u32>,
+    /// The line no broadcast crosses (partition).
+    #[serde(default)]
+    pub line: Option<Line>,
+    /// The bias of a sensor-bias.
+    #[serde(default)]
+    pub bias: Option<Bias>,
+    /// The tick it starts after.
+    pub at: u64,
+    /// How many ticks it lasts.
+    pub r#for: u64,
+}
+
+impl RadioFault {
+    /// Whether it acts on the frames of `tick`.
+    pub fn active(&self, tick: u64) -> bool {
+        tick > self.at && tick - self.at <= self.r#for
+    }
+}
+
 /// The most kills, and the most pauses, one schedule may hold (a scheduled fault per
 /// tick of a 100,000-tick run; a chaos rate covers anything denser).
 pub const MAX_SCHEDULED: usize = 100_000;
@@ -163,6 +226,77 @@ crate::scenario::settings::settings! {
             => Flag::new("TICKS").allowed(Allowed::Text("at least 1".into()));
         chaos_kill_rate: f64 = 0.0, "Random kills: probability per live robot per tick, seeded"
             => Flag::new("RATE").allowed(Allowed::Text("a probability in [0, 1]".into()));
+        schedule: Vec<FaultEntry> = Vec::new(),
+            "Faults as data: [[faults.schedule]] with kind (kill, pause, respawn, mute, deaf, partition, sensor-bias), robots, at, for, line, scale, offset"
+            => File::new(Allowed::Text("see docs/faults.md".into()));
+    }
+}
+
+/// What a `[[faults.schedule]]` entry does.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum FaultKind {
+    /// SIGKILL `robots` at `at` (as `--kill`).
+    Kill,
+    /// SIGSTOP `robots` at `at`, SIGCONT `for` ticks later (as `--pause`).
+    Pause,
+    /// Respawn every dead robot `for` ticks after its death (as `--respawn-after`).
+    Respawn,
+    /// `robots`' broadcasts are lost to everyone for `for` ticks (lockstep).
+    Mute,
+    /// `robots` hear no broadcast for `for` ticks (lockstep).
+    Deaf,
+    /// No broadcast crosses `line` for `for` ticks (lockstep).
+    Partition,
+    /// `robots` measure ranges as `range × scale + offset` for `for` ticks (lockstep).
+    SensorBias,
+}
+
+/// The robots of an entry: ids, or `"#N"` (N drawn from the seed, kill and pause).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(untagged)]
+pub enum Robots {
+    /// These robots.
+    Ids(Vec<u32>),
+    /// `"#N"`.
+    Drawn(String),
+}
+
+impl Default for Robots {
+    fn default() -> Self {
+        Self::Ids(Vec::new())
+    }
+}
+
+/// One `[[faults.schedule]]` entry.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FaultEntry {
+    /// What it does.
+    pub kind: FaultKind,
+    /// Whom it hits (kill, pause, mute, deaf).
+    #[serde(default)]
+    pub robots: Robots,
+    /// The line of a partition: `{ x = X }` or `{ y = Y }`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub line: Option<Line>,
+    /// A sensor-bias's factor (default 1).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub scale: Option<f64>,
+    /// A sensor-bias's offset (default 0).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub offset: Option<f64>,
+    /// The tick it starts after (kill, pause, mute, deaf, partition).
+    #[serde(default)]
+    pub at: u64,
+    /// How many ticks it lasts (pause, mute, deaf, partition; respawn: the delay).
+    #[serde(default)]
+    pub r#for: u64,
+}
+
+impl Shown for FaultEntry {
+    fn show(&self) -> String {
+        format!("{self:?}")
     }
 }
 
@@ -173,6 +307,166 @@ impl FaultSchedule {
             && self.pause.is_empty()
             && self.respawn_after.is_none()
             && self.chaos_kill_rate == 0.0
+            && self.schedule.is_empty()
+    }
+
+    /// The schedule with its `[[faults.schedule]]` kills, pauses and respawn laid into
+    /// `kill`, `pause` and `respawn_after` (what the fleet carries out); radio faults
+    /// are [`FaultSchedule::radio`]'s. Call on a checked schedule.
+    pub fn expanded(&self) -> FaultSchedule {
+        let mut f = self.clone();
+        for e in std::mem::take(&mut f.schedule) {
+            let target = match &e.robots {
+                Robots::Ids(ids) => Target::Ids(ids.clone()),
+                Robots::Drawn(s) => s.parse().unwrap_or(Target::Ids(vec![])),
+            };
+            match e.kind {
+                FaultKind::Kill => f.kill.push(KillSpec { target, tick: e.at }),
+                FaultKind::Pause => f.pause.push(PauseSpec {
+                    target,
+                    tick: e.at,
+                    duration: e.r#for,
+                }),
+                FaultKind::Respawn => f.respawn_after = Some(e.r#for),
+                FaultKind::Mute
+                | FaultKind::Deaf
+                | FaultKind::Partition
+                | FaultKind::SensorBias => {}
+            }
+        }
+        f
+    }
+
+    /// The `[[faults.schedule]]` radio faults (mute, deaf, partition) of a run with
+    /// this `seed` and fleet size: a `"#N"` is N robots drawn from the seed (the same
+    /// draw in every process, whatever is alive).
+    pub fn radio(&self, seed: u64, fleet: u32) -> Vec<RadioFault> {
+        self.schedule
+            .iter()
+            .enumerate()
+            .filter_map(|(i, e)| {
+                let kind = match e.kind {
+                    FaultKind::Mute => RadioFaultKind::Mute,
+                    FaultKind::Deaf => RadioFaultKind::Deaf,
+                    FaultKind::Partition => RadioFaultKind::Partition,
+                    FaultKind::SensorBias => RadioFaultKind::SensorBias,
+                    _ => return None,
+                };
+                let robots = match &e.robots {
+                    Robots::Ids(ids) => ids.clone(),
+                    Robots::Drawn(s) => match s.parse() {
+                        Ok(Target::Count(n)) => drawn(seed, fleet, i as u64, n),
+                        _ => vec![],
+                    },
+                };
+                Some(RadioFault {
+                    kind,
+                    robots,
+                    line: e.line,
+                    bias: (e.kind == FaultKind::SensorBias).then(|| Bias {
+                        scale: e.scale.unwrap_or(1.0),
+                        offset: e.offset.unwrap_or(0.0),
+                    }),
+                    at: e.at,
+                    r#for: e.r#for,
+                })
+            })
+            .collect()
+    }
+
+    /// Checks the `[[faults.schedule]]` entries; the error names the entry's key.
+    fn check_entries(&self, robots: u32, steps: u64) -> Result<(), ScenarioError> {
+        for (i, e) in self.schedule.iter().enumerate() {
+            let key = |k: &str| format!("faults.schedule[{i}].{k}");
+            if e.at > steps {
+                return Err(fault(
+                    &key("at"),
+                    e.at.to_string(),
+                    format!("a tick within the run (0..={steps})"),
+                ));
+            }
+            let spans = !matches!(e.kind, FaultKind::Kill);
+            if spans && (e.r#for == 0 || e.at.saturating_add(e.r#for) > steps) {
+                return Err(fault(
+                    &key("for"),
+                    e.r#for.to_string(),
+                    format!("at least 1 tick, ending within the run (at + for <= {steps})"),
+                ));
+            }
+            if !spans && e.r#for != 0 {
+                return Err(fault(&key("for"), e.r#for.to_string(), "none for a kill"));
+            }
+            let hits = matches!(
+                e.kind,
+                FaultKind::Kill
+                    | FaultKind::Pause
+                    | FaultKind::Mute
+                    | FaultKind::Deaf
+                    | FaultKind::SensorBias
+            );
+            match &e.robots {
+                Robots::Ids(ids) if hits && ids.is_empty() => {
+                    return Err(fault(&key("robots"), "[]", "at least one robot id"));
+                }
+                Robots::Ids(ids) if !hits && !ids.is_empty() => {
+                    return Err(fault(
+                        &key("robots"),
+                        format!("{ids:?}"),
+                        "no robots for a respawn or a partition",
+                    ));
+                }
+                Robots::Ids(ids) => {
+                    if let Some(i) = ids.iter().find(|&&i| i >= robots) {
+                        return Err(fault(
+                            &key("robots"),
+                            format!("{ids:?}"),
+                            format!("robot ids below {robots}; robot {i} does not exist"),
+                        ));
+                    }
+                }
+                Robots::Drawn(s) => {
+                    let ok = matches!(s.parse(), Ok(Target::Count(n)) if n >= 1 && n <= robots);
+                    if !hits || !ok {
+                        return Err(fault(
+                            &key("robots"),
+                            s.clone(),
+                            format!("a list of ids, or \"#N\" with 1 <= N <= {robots}"),
+                        ));
+                    }
+                }
+            }
+            let line_ok = match e.line {
+                Some(Line::X(v) | Line::Y(v)) => e.kind == FaultKind::Partition && v.is_finite(),
+                None => e.kind != FaultKind::Partition,
+            };
+            let biased = e.kind == FaultKind::SensorBias;
+            for (k, v, ok) in [
+                (
+                    "scale",
+                    e.scale,
+                    e.scale.is_none_or(|v| v.is_finite() && v > 0.0),
+                ),
+                ("offset", e.offset, e.offset.is_none_or(f64::is_finite)),
+            ] {
+                if let Some(v) = v {
+                    if !biased || !ok {
+                        return Err(fault(
+                            &key(k),
+                            v.to_string(),
+                            "for a sensor-bias only: scale > 0, offset finite",
+                        ));
+                    }
+                }
+            }
+            if !line_ok {
+                return Err(fault(
+                    &key("line"),
+                    format!("{:?}", e.line),
+                    "{ x = X } or { y = Y }, a finite number, for a partition only",
+                ));
+            }
+        }
+        Ok(())
     }
 
     /// Checks the schedule against the run; the error names the field.
@@ -183,6 +477,10 @@ impl FaultSchedule {
     /// the same tick would depend on the order they are applied in), a respawn delay and
     /// restart window are at least one tick, and the chaos rate is a probability.
     pub fn check(&self, robots: u32, steps: u64) -> Result<(), ScenarioError> {
+        self.check_entries(robots, steps)?;
+        if !self.schedule.is_empty() {
+            return self.expanded().check(robots, steps);
+        }
         let target_ok = |t: &Target| match t {
             Target::Ids(ids) if ids.is_empty() => Some("at least one robot id".to_string()),
             Target::Ids(ids) => ids
@@ -284,6 +582,18 @@ impl FaultSchedule {
         }
         Ok(())
     }
+}
+
+/// `n` of robots `0..fleet` drawn for schedule entry `entry`, ascending.
+fn drawn(seed: u64, fleet: u32, entry: u64, n: u32) -> Vec<u32> {
+    use crate::rng::{derive, Domain};
+    // Apart from the fleet's own fault draws, which hash (tick, salt).
+    const RADIO: u64 = 0x5241_4449_4f00_0000;
+    let mut ids: Vec<u32> = (0..fleet).collect();
+    ids.sort_by_key(|&id| derive(seed, Domain::Faults, &[RADIO, entry, u64::from(id)]));
+    ids.truncate(n as usize);
+    ids.sort_unstable();
+    ids
 }
 
 /// A fault setting's error, the value as given (a schedule's text is the user's own).
@@ -471,5 +781,163 @@ mod tests {
             };
             assert_eq!(h.check(4, 100).unwrap_err().field, "faults.chaos_kill_rate");
         }
+    }
+}
+
+#[cfg(test)]
+mod schedule_tests {
+    use super::*;
+
+    fn parse(text: &str) -> FaultSchedule {
+        toml::from_str(text).unwrap()
+    }
+
+    #[test]
+    fn a_toml_schedule_maps_kills_pauses_and_respawns_and_keeps_radio_faults_apart() {
+        let f = parse(
+            r##"
+            [[schedule]]
+            kind = "kill"
+            robots = [1, 2]
+            at = 10
+            [[schedule]]
+            kind = "pause"
+            robots = "#2"
+            at = 20
+            for = 5
+            [[schedule]]
+            kind = "respawn"
+            for = 7
+            [[schedule]]
+            kind = "mute"
+            robots = [3]
+            at = 4
+            for = 6
+            [[schedule]]
+            kind = "partition"
+            line = { x = 1.5 }
+            at = 8
+            for = 2
+            "##,
+        );
+        assert!(f.check(5, 100).is_ok(), "{:?}", f.check(5, 100));
+        assert!(!f.is_empty());
+        let e = f.expanded();
+        assert!(e.schedule.is_empty());
+        assert_eq!(e.kill, ["1,2@10".parse().unwrap()]);
+        assert_eq!(e.pause, ["#2@20+5".parse().unwrap()]);
+        assert_eq!(e.respawn_after, Some(7));
+        let r = f.radio(1, 5);
+        let b = parse(
+            "[[schedule]]\nkind = \"sensor-bias\"\nrobots = [2]\nscale = 1.5\nat = 1\nfor = 3",
+        );
+        assert!(b.check(4, 100).is_ok());
+        assert_eq!(
+            b.radio(1, 4)[0].bias,
+            Some(Bias {
+                scale: 1.5,
+                offset: 0.0
+            })
+        );
+        for bad in ["scale = 0", "offset = inf"] {
+            let t = format!(
+                "[[schedule]]\nkind = \"sensor-bias\"\nrobots = [2]\n{bad}\nat = 1\nfor = 3"
+            );
+            assert!(parse(&t)
+                .check(4, 100)
+                .unwrap_err()
+                .field
+                .starts_with("faults.schedule[0]."));
+        }
+        let k = "[[schedule]]\nkind = \"kill\"\nrobots = [2]\nat = 1\nfor = 3";
+        assert_eq!(
+            parse(k).check(4, 100).unwrap_err().field,
+            "faults.schedule[0].for"
+        );
+        let t = "[[schedule]]\nkind = \"mute\"\nrobots = [2]\nscale = 2\nat = 1\nfor = 3";
+        assert_eq!(
+            parse(t).check(4, 100).unwrap_err().field,
+            "faults.schedule[0].scale"
+        );
+        assert_eq!(r.len(), 2);
+        assert_eq!(
+            (r[0].kind, &r[0].robots[..]),
+            (RadioFaultKind::Mute, &[3][..])
+        );
+        assert_eq!(r[1].line, Some(Line::X(1.5)));
+        assert!((r[1].active(9), r[1].active(10)) == (true, true));
+        assert!(!r[1].active(8) && !r[1].active(11));
+        // "#N" draws N robots from the seed, the same each time.
+        let d = parse("[[schedule]]\nkind = \"deaf\"\nrobots = \"#3\"\nat = 1\nfor = 1");
+        assert!(d.check(10, 100).is_ok());
+        let picked = d.radio(7, 10)[0].robots.clone();
+        assert_eq!(picked.len(), 3);
+        assert!(picked.windows(2).all(|w| w[0] < w[1]) && picked[2] < 10);
+        assert_eq!(d.radio(7, 10)[0].robots, picked);
+        assert!((0..20).any(|seed| d.radio(seed, 10)[0].robots != picked));
+        let p = "[[schedule]]\nkind = \"partition\"\nrobots = \"#1\"\nline = { x = 0 }\nat = 1\nfor = 1";
+        assert_eq!(
+            parse(p).check(4, 100).unwrap_err().field,
+            "faults.schedule[0].robots"
+        );
+        // Only radio faults: nothing for the fleet to do.
+        assert!(
+            parse("[[schedule]]\nkind = \"deaf\"\nrobots = [0]\nat = 1\nfor = 1")
+                .expanded()
+                .is_empty()
+        );
+    }
+
+    #[test]
+    fn a_bad_entry_is_refused_naming_its_key() {
+        for (text, key) in [
+            (
+                "kind = \"mute\"\nrobots = [9]\nat = 1\nfor = 1",
+                "faults.schedule[0].robots",
+            ),
+            (
+                "kind = \"mute\"\nrobots = \"#5\"\nat = 1\nfor = 1",
+                "faults.schedule[0].robots",
+            ),
+            (
+                "kind = \"deaf\"\nat = 1\nfor = 1",
+                "faults.schedule[0].robots",
+            ),
+            (
+                "kind = \"deaf\"\nrobots = [1]\nat = 1",
+                "faults.schedule[0].for",
+            ),
+            (
+                "kind = \"mute\"\nrobots = [1]\nat = 99\nfor = 5",
+                "faults.schedule[0].for",
+            ),
+            (
+                "kind = \"kill\"\nrobots = [1]\nat = 101",
+                "faults.schedule[0].at",
+            ),
+            (
+                "kind = \"partition\"\nat = 1\nfor = 1",
+                "faults.schedule[0].line",
+            ),
+            (
+                "kind = \"partition\"\nline = { y = nan }\nat = 1\nfor = 1",
+                "faults.schedule[0].line",
+            ),
+            (
+                "kind = \"partition\"\nrobots = [1]\nline = { y = 0 }\nat = 1\nfor = 1",
+                "faults.schedule[0].robots",
+            ),
+            (
+                "kind = \"mute\"\nrobots = [1]\nline = { y = 0 }\nat = 1\nfor = 1",
+                "faults.schedule[0].line",
+            ),
+        ] {
+            let f = parse(&format!("[[schedule]]\n{text}"));
+            assert_eq!(f.check(4, 100).unwrap_err().field, key, "{text}");
+        }
+        assert!(toml::from_str::<FaultSchedule>("[[schedule]]\nkind = \"melt\"").is_err());
+        assert!(
+            toml::from_str::<FaultSchedule>("[[schedule]]\nkind = \"kill\"\nwhen = 3").is_err()
+        );
     }
 }

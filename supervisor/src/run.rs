@@ -246,6 +246,7 @@ pub fn execute_with(
             &stats.detection_seconds,
         ),
         invalid_snapshots: stats.invalid_snapshots,
+        recovery: rec.recovery(events.events()),
         hosts: std::mem::take(&mut stats.hosts),
     };
     let summary = rec.summary(s, outcome);

@@ -238,9 +238,21 @@ impl Scenario {
         self.faults.check(self.robots, self.steps)?;
         // Faults signal robot processes; the in-process engines have none, and a run that
         // quietly ignored them would look like a swarm that survived them.
+        if !self.faults.radio(self.seed, self.robots).is_empty()
+            && (self.timing != super::Timing::Lockstep || self.transport == Transport::Matrix)
+        {
+            return Err(err(
+                "faults.schedule",
+                "a mute, deaf or partition fault",
+                "radio faults only in lockstep, with transport iceoryx2 or inproc",
+            ));
+        }
         if self.transport != Transport::Iceoryx2 {
             let f = &self.faults;
+            // A process fault among `[[faults.schedule]]` (radio faults run in process).
+            let listed = f.schedule.len() > f.radio(self.seed, self.robots).len();
             let scheduled = [
+                ("faults.schedule", listed),
                 ("faults.kill", !f.kill.is_empty()),
                 ("faults.pause", !f.pause.is_empty()),
                 ("faults.respawn_after", f.respawn_after.is_some()),

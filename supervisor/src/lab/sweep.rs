@@ -566,6 +566,13 @@ fn run_job(
     row.ticks_recorded = sm.ticks_recorded;
     row.deadline_misses = sm.deadline_misses;
     row.wall_seconds = sm.wall_seconds;
+    row.faults = sm.recovery.len() as u32;
+    row.heal_ticks_max = sm
+        .recovery
+        .iter()
+        .map(|f| f.heal_ticks)
+        .collect::<Option<Vec<u64>>>()
+        .and_then(|h| h.into_iter().max());
     let mut note = sm
         .detail
         .clone()

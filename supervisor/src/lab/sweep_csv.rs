@@ -80,6 +80,13 @@ pub struct Row {
     /// no two were ever within `r`.
     #[serde(default, serialize_with = "display_opt::serialize")]
     pub min_distance: Option<f64>,
+    /// Faults of the run (`summary.json`'s `recovery` entries).
+    #[serde(default)]
+    pub faults: u32,
+    /// The longest self-heal time over them; `None` when there was none or one never
+    /// healed.
+    #[serde(default)]
+    pub heal_ticks_max: Option<u64>,
 }
 
 impl Row {
@@ -104,8 +111,14 @@ impl Row {
 
     /// The columns sweeps written before them lack (e.g. `results/ch6-iceoryx2`): a
     /// redraw reads such a `sweep.csv` with their defaults.
-    pub const LATER: [&'static str; 4] =
-        ["time_to_settle", "variant", "near_contacts", "min_distance"];
+    pub const LATER: [&'static str; 6] = [
+        "time_to_settle",
+        "variant",
+        "near_contacts",
+        "min_distance",
+        "faults",
+        "heal_ticks_max",
+    ];
 }
 
 /// The first tick from which on `connected` and `subswarms` keep their final values up to

@@ -310,6 +310,7 @@ pub fn replay(file: &Path, out: Option<&Path>, partial: bool) -> Result<Replayed
         events: counts,
         detection,
         invalid_snapshots: snapshot,
+        recovery: rec.recovery(events.events()),
         hosts,
     };
     let summary = rec.summary(&s, outcome);

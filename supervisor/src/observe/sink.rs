@@ -5,6 +5,7 @@
 
 use super::metrics::{centroid, compute, MetricParams, TickMetrics};
 use super::output::{Detection, HostReport, InvalidCounts, Outputs, Summary};
+use super::recovery::{Recovery, SwarmRow};
 use anyhow::Result;
 use shared::scenario::Scenario;
 use shared::wire::{RobotTruth, SnapshotHeader};
@@ -67,6 +68,7 @@ pub struct Recorder {
     pub foreign_ports: u64,
     /// See `foreign_ports`.
     pub foreign_samples: u64,
+    swarm: Vec<SwarmRow>,
 }
 
 impl Recorder {
@@ -82,6 +84,7 @@ impl Recorder {
             invalid_actions: 0,
             foreign_ports: 0,
             foreign_samples: 0,
+            swarm: Vec::new(),
         })
     }
 
@@ -93,6 +96,11 @@ impl Recorder {
     /// Rows written.
     pub fn rows(&self) -> u64 {
         self.outputs.rows()
+    }
+
+    /// Recovery from each fault of `events`, measured on the rows written so far.
+    pub fn recovery(&self, events: &[super::events::Event]) -> Vec<Recovery> {
+        super::recovery::recovery(&self.swarm, events)
     }
 
     /// Seconds from the first tick to the last.
@@ -133,6 +141,8 @@ pub struct Outcome {
     pub detection: Option<Detection>,
     /// Snapshots the supervisor dropped.
     pub invalid_snapshots: u64,
+    /// How the swarm came back from each fault ([`Recorder::recovery`]).
+    pub recovery: Vec<Recovery>,
     /// The machines that ran robots besides this one.
     pub hosts: Vec<HostReport>,
 }
@@ -164,6 +174,7 @@ impl Recorder {
             deadline_misses: self.deadline_misses,
             events: o.events,
             detection: o.detection,
+            recovery: o.recovery,
             invalid_samples: InvalidCounts {
                 action: self.invalid_actions,
                 foreign_ports: self.foreign_ports,
@@ -190,6 +201,13 @@ impl TickSink for Recorder {
         self.invalid_actions += u64::from(h.invalid_samples);
         self.foreign_ports += u64::from(h.foreign_ports);
         self.foreign_samples += u64::from(h.foreign_samples);
+        self.swarm.push(SwarmRow {
+            tick: m.tick,
+            alive: m.alive,
+            connected: m.connected,
+            subswarms: m.subswarms,
+            largest: m.largest,
+        });
         self.outputs.write_tick(&m, truth)
     }
 }

@@ -87,6 +87,7 @@ pub(crate) fn summary_for(s: &Scenario, ticks: u64) -> Summary {
         },
         events: Default::default(),
         detection: None,
+        recovery: vec![],
         scenario: s.clone(),
         hosts: vec![],
     }
