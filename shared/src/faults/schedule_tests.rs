@@ -1,0 +1,151 @@
+use super::*;
+
+fn parse(text: &str) -> FaultSchedule {
+    toml::from_str(text).unwrap()
+}
+
+#[test]
+fn a_toml_schedule_maps_kills_pauses_and_respawns_and_keeps_radio_faults_apart() {
+    let f = parse(
+        r##"
+        [[schedule]]
+        kind = "kill"
+        robots = [1, 2]
+        at = 10
+        [[schedule]]
+        kind = "pause"
+        robots = "#2"
+        at = 20
+        for = 5
+        [[schedule]]
+        kind = "respawn"
+        for = 7
+        [[schedule]]
+        kind = "mute"
+        robots = [3]
+        at = 4
+        for = 6
+        [[schedule]]
+        kind = "partition"
+        line = { x = 1.5 }
+        at = 8
+        for = 2
+        "##,
+    );
+    assert!(f.check(5, 100).is_ok(), "{:?}", f.check(5, 100));
+    assert!(!f.is_empty());
+    let e = f.expanded();
+    assert!(e.schedule.is_empty());
+    assert_eq!(e.kill, ["1,2@10".parse().unwrap()]);
+    assert_eq!(e.pause, ["#2@20+5".parse().unwrap()]);
+    assert_eq!(e.respawn_after, Some(7));
+    let r = f.radio(1, 5);
+    let b =
+        parse("[[schedule]]\nkind = \"sensor-bias\"\nrobots = [2]\nscale = 1.5\nat = 1\nfor = 3");
+    assert!(b.check(4, 100).is_ok());
+    assert_eq!(
+        b.radio(1, 4)[0].bias,
+        Some(Bias {
+            scale: 1.5,
+            offset: 0.0
+        })
+    );
+    for bad in ["scale = 0", "offset = inf"] {
+        let t =
+            format!("[[schedule]]\nkind = \"sensor-bias\"\nrobots = [2]\n{bad}\nat = 1\nfor = 3");
+        assert!(parse(&t)
+            .check(4, 100)
+            .unwrap_err()
+            .field
+            .starts_with("faults.schedule[0]."));
+    }
+    let k = "[[schedule]]\nkind = \"kill\"\nrobots = [2]\nat = 1\nfor = 3";
+    assert_eq!(
+        parse(k).check(4, 100).unwrap_err().field,
+        "faults.schedule[0].for"
+    );
+    let t = "[[schedule]]\nkind = \"mute\"\nrobots = [2]\nscale = 2\nat = 1\nfor = 3";
+    assert_eq!(
+        parse(t).check(4, 100).unwrap_err().field,
+        "faults.schedule[0].scale"
+    );
+    assert_eq!(r.len(), 2);
+    assert_eq!(
+        (r[0].kind, &r[0].robots[..]),
+        (RadioFaultKind::Mute, &[3][..])
+    );
+    assert_eq!(r[1].line, Some(Line::X(1.5)));
+    assert!((r[1].active(9), r[1].active(10)) == (true, true));
+    assert!(!r[1].active(8) && !r[1].active(11));
+    // "#N" draws N robots from the seed, the same each time.
+    let d = parse("[[schedule]]\nkind = \"deaf\"\nrobots = \"#3\"\nat = 1\nfor = 1");
+    assert!(d.check(10, 100).is_ok());
+    let picked = d.radio(7, 10)[0].robots.clone();
+    assert_eq!(picked.len(), 3);
+    assert!(picked.windows(2).all(|w| w[0] < w[1]) && picked[2] < 10);
+    assert_eq!(d.radio(7, 10)[0].robots, picked);
+    assert!((0..20).any(|seed| d.radio(seed, 10)[0].robots != picked));
+    let p =
+        "[[schedule]]\nkind = \"partition\"\nrobots = \"#1\"\nline = { x = 0 }\nat = 1\nfor = 1";
+    assert_eq!(
+        parse(p).check(4, 100).unwrap_err().field,
+        "faults.schedule[0].robots"
+    );
+    // Only radio faults: nothing for the fleet to do.
+    assert!(
+        parse("[[schedule]]\nkind = \"deaf\"\nrobots = [0]\nat = 1\nfor = 1")
+            .expanded()
+            .is_empty()
+    );
+}
+
+#[test]
+fn a_bad_entry_is_refused_naming_its_key() {
+    for (text, key) in [
+        (
+            "kind = \"mute\"\nrobots = [9]\nat = 1\nfor = 1",
+            "faults.schedule[0].robots",
+        ),
+        (
+            "kind = \"mute\"\nrobots = \"#5\"\nat = 1\nfor = 1",
+            "faults.schedule[0].robots",
+        ),
+        (
+            "kind = \"deaf\"\nat = 1\nfor = 1",
+            "faults.schedule[0].robots",
+        ),
+        (
+            "kind = \"deaf\"\nrobots = [1]\nat = 1",
+            "faults.schedule[0].for",
+        ),
+        (
+            "kind = \"mute\"\nrobots = [1]\nat = 99\nfor = 5",
+            "faults.schedule[0].for",
+        ),
+        (
+            "kind = \"kill\"\nrobots = [1]\nat = 101",
+            "faults.schedule[0].at",
+        ),
+        (
+            "kind = \"partition\"\nat = 1\nfor = 1",
+            "faults.schedule[0].line",
+        ),
+        (
+            "kind = \"partition\"\nline = { y = nan }\nat = 1\nfor = 1",
+            "faults.schedule[0].line",
+        ),
+        (
+            "kind = \"partition\"\nrobots = [1]\nline = { y = 0 }\nat = 1\nfor = 1",
+            "faults.schedule[0].robots",
+        ),
+        (
+            "kind = \"mute\"\nrobots = [1]\nline = { y = 0 }\nat = 1\nfor = 1",
+            "faults.schedule[0].line",
+        ),
+    ] {
+        let f = parse(&format!("[[schedule]]\n{text}"));
+        assert_eq!(f.check(4, 100).unwrap_err().field, key, "{text}");
+    }
+    assert!(toml::from_str::<FaultSchedule>("[[schedule]]\nkind = \"melt\"").is_err());
+    assert!(toml::from_str::<FaultSchedule>("[[schedule]]\nkind = \"kill\"\nwhen = 3").is_err());
+}
