@@ -382,6 +382,22 @@ pub fn csv_rows(path: &Path) -> Vec<csv::StringRecord> {
     r.records().map(|x| x.unwrap()).collect()
 }
 
+/// Column `name` of a run folder's `metrics.csv`, one whole number per tick, found by its
+/// header (never by position: columns are added at the end over time).
+pub fn metric_column(dir: &Path, name: &str) -> Vec<u64> {
+    let path = dir.join("metrics.csv");
+    let mut r = csv::Reader::from_path(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let at = r
+        .headers()
+        .unwrap()
+        .iter()
+        .position(|h| h == name)
+        .unwrap_or_else(|| panic!("{}: no column {name}", path.display()));
+    r.records()
+        .map(|x| x.unwrap()[at].parse().unwrap())
+        .collect()
+}
+
 /// `summary.json` of a run folder.
 pub fn summary(dir: &Path) -> serde_json::Value {
     serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap()

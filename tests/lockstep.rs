@@ -107,12 +107,7 @@ fn port_workers_give_the_same_run_and_hold_the_medium_s_descriptors() {
     assert!(pa == pb, "poses.csv differ between port workers and inproc");
     // The workers sense the frames: what they left out for lack of capacity is what the
     // in-process medium left out, tick by tick, and the start is crowded enough for some.
-    let truncated = |run: &str| -> Vec<u64> {
-        csv_rows(&dir.join(run).join("metrics.csv"))
-            .iter()
-            .map(|r| r[7].parse().unwrap())
-            .collect()
-    };
+    let truncated = |run: &str| metric_column(&dir.join(run), "truncated");
     let (ta, tb) = (truncated("ipc"), truncated("inproc"));
     assert_eq!(ta, tb, "truncated neighbours per tick");
     assert!(ta.iter().any(|&t| t > 0), "nothing was truncated: {ta:?}");

@@ -101,9 +101,8 @@ fn a_bursty_lockstep_run_is_the_same_over_both_transports_and_its_log_loses_at_t
     let (rate, _) = lost_share(rows.iter());
     assert!((rate - 0.196).abs() < 0.06, "lost {rate}");
     // metrics.csv's dropped_broadcasts counts the same losses, tick by tick.
-    let dropped: u64 = csv_rows(&dir.join("inproc").join("metrics.csv"))
+    let dropped: u64 = metric_column(&dir.join("inproc"), "dropped_broadcasts")
         .iter()
-        .map(|r| r[14].parse::<u64>().unwrap())
         .sum();
     assert_eq!(
         dropped as usize,
@@ -250,12 +249,7 @@ fn port_workers_hear_the_same_lossy_links_as_the_in_process_engine() {
     let pa = poses_of_run(&args, "iceoryx2", &dir.join("ipc"));
     let pb = poses_of_run(&args, "inproc", &dir.join("inproc"));
     assert!(pa == pb, "poses.csv differ between port workers and inproc");
-    let dropped = |run: &str| -> Vec<u64> {
-        csv_rows(&dir.join(run).join("metrics.csv"))
-            .iter()
-            .map(|r| r[14].parse().unwrap())
-            .collect()
-    };
+    let dropped = |run: &str| metric_column(&dir.join(run), "dropped_broadcasts");
     let (da, db) = (dropped("ipc"), dropped("inproc"));
     assert_eq!(da, db, "broadcasts lost per tick");
     assert!(da.iter().sum::<u64>() > 0, "nothing was lost: {da:?}");
