@@ -10,7 +10,7 @@ use crate::fleet::multiprocess::{run_processes, ProcessStats};
 use crate::observe::events::EventLog;
 use crate::observe::files::RunFolderLock;
 use crate::observe::output::prepare_out;
-use crate::observe::output::Summary;
+use crate::observe::output::{Reason, Summary};
 use crate::observe::sink::{Ending, Outcome, Recorder};
 use crate::scenario::placement::place;
 use crate::scenario::Binaries;
@@ -220,14 +220,14 @@ pub fn execute_with(
         write_trace(s, d, file, &events, stats.started_ns);
     }
     let (reason, detail, code) = match &ending {
-        Ok(Ending::Completed) => ("completed", None, 0),
-        Ok(Ending::Interrupted) => ("interrupted", None, 130),
-        Ok(Ending::MediumDied(d)) => ("medium-died", Some(d.clone()), 1),
-        Ok(Ending::SharedMemoryDamaged(d)) => ("shared-memory-damaged", Some(d.clone()), 1),
-        Err(e) => ("error", Some(format!("{e:#}")), 1),
+        Ok(Ending::Completed) => (Reason::Completed, None, 0),
+        Ok(Ending::Interrupted) => (Reason::Interrupted, None, 130),
+        Ok(Ending::MediumDied(d)) => (Reason::MediumDied, Some(d.clone()), 1),
+        Ok(Ending::SharedMemoryDamaged(d)) => (Reason::SharedMemoryDamaged, Some(d.clone()), 1),
+        Err(e) => (Reason::Error, Some(format!("{e:#}")), 1),
     };
     let outcome = Outcome {
-        reason: reason.into(),
+        reason,
         detail,
         r#final: rec.last(),
         ticks_recorded: rec.rows(),
@@ -253,7 +253,7 @@ pub fn execute_with(
     if let Err(w) = summary.write(dir) {
         // Say what ended the run too, not only that the summary could not follow it.
         return Err(match &summary.detail {
-            Some(d) if summary.reason == "error" => anyhow::anyhow!("{d}; then {w:#}"),
+            Some(d) if summary.reason == Reason::Error => anyhow::anyhow!("{d}; then {w:#}"),
             _ => w,
         });
     }
@@ -307,7 +307,7 @@ fn write_trace(s: &Scenario, d: &Path, file: &Path, events: &EventLog, started_n
 pub fn describe(o: &RunOutcome) -> String {
     let s = &o.summary;
     // A run that never ticked has no swarm to describe: what stopped it, and where.
-    if s.ticks_recorded == 0 && s.reason == "error" {
+    if s.ticks_recorded == 0 && s.reason == Reason::Error {
         return format!(
             "{} robots, {} steps: did not start: {}\n  details in {}",
             s.robots,

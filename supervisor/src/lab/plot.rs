@@ -28,6 +28,7 @@
 use super::sweep_csv::{read_sweep_csv, Row};
 use super::BatchDir;
 pub(crate) use crate::observe::font::{register_font, FONT};
+use crate::observe::output::Reason;
 use crate::observe::run_dir::RunDir;
 use crate::observe::table::read_progress;
 use crate::usage::UsageError;
@@ -76,7 +77,7 @@ const MAX_POINTS: usize = 1000;
 /// The completed runs `dir/sweep.csv` lists.
 fn read_sweep(dir: &Path) -> Result<Vec<Row>> {
     let mut rows = read_sweep_csv(&dir.join(BatchDir::SWEEP_CSV), false)?;
-    rows.retain(|r| r.reason == "completed");
+    rows.retain(|r| r.reason == Reason::Completed);
     Ok(rows)
 }
 

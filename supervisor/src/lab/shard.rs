@@ -14,6 +14,7 @@
 
 use super::sweep_csv::{read_sweep_csv, write_means_csv, write_sweep_csv, Row};
 use super::BatchDir;
+use crate::observe::output::Reason;
 use crate::observe::run_dir::RunDir;
 use crate::usage::UsageError;
 use anyhow::{Context, Result};
@@ -149,7 +150,12 @@ fn read_part(dir: &Path) -> Result<Part, UsageError> {
     }
     let rows = read_sweep_csv(&dir.join(BatchDir::SWEEP_CSV), true)
         .map_err(|e| usage(format!("{e:#}")))?;
-    if rows.len() != planned || rows.iter().filter(|r| r.reason == "completed").count() != completed
+    if rows.len() != planned
+        || rows
+            .iter()
+            .filter(|r| r.reason == Reason::Completed)
+            .count()
+            != completed
     {
         return Err(usage(format!(
             "{}: sweep.csv has {} rows, sweep.json says {planned} ({completed} completed)",
@@ -318,7 +324,10 @@ pub fn merge(args: &MergeArgs) -> Result<u8> {
     }
     write_sweep_csv(dir, &rows)?;
     write_means_csv(dir, &rows)?;
-    let completed = rows.iter().filter(|r| r.reason == "completed").count();
+    let completed = rows
+        .iter()
+        .filter(|r| r.reason == Reason::Completed)
+        .count();
     let wall = parts
         .iter()
         .filter_map(|p| p.meta.get("wall_seconds").and_then(Value::as_f64))

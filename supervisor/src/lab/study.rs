@@ -39,7 +39,7 @@ use super::study_csv::{self, write_study_csv, Row};
 pub use super::study_parameter::Parameter;
 use super::study_plot::{draw, summary_lines};
 use super::BatchDir;
-use crate::observe::output::prepare_out;
+use crate::observe::output::{prepare_out, Reason};
 use crate::observe::run_dir::RunDir;
 use crate::run::execute;
 use crate::usage::UsageError;
@@ -344,7 +344,7 @@ fn run_job(job: &Job, bin_dir: Option<&Path>, stop: &AtomicBool) -> (Row, Option
         value: job.value,
         repetition: job.repetition,
         scenario: job.scenario.clone(),
-        reason: "error".into(),
+        reason: Reason::Error,
         dir: format!("{}/{}", BatchDir::RUNS, job.name),
         ..Default::default()
     };
@@ -355,7 +355,7 @@ fn run_job(job: &Job, bin_dir: Option<&Path>, stop: &AtomicBool) -> (Row, Option
     match execute(&job.scenario, &run_dir, bin_dir, stop) {
         Ok(o) => {
             let s = &o.summary;
-            row.reason = s.reason.clone();
+            row.reason = s.reason;
             row.ticks_recorded = s.ticks_recorded;
             row.wall_seconds = s.wall_seconds;
             row.deadline_misses = s.deadline_misses;
@@ -426,7 +426,10 @@ pub fn main(args: &StudyArgs, stop: &AtomicBool) -> anyhow::Result<u8> {
     let rows: Vec<Row> = results.into_iter().flatten().map(|(row, _)| row).collect();
     let wall = started.elapsed().as_secs_f64();
     write_study_csv(&dir, a.parameter.name(), &rows)?;
-    let completed = rows.iter().filter(|r| r.reason == "completed").count();
+    let completed = rows
+        .iter()
+        .filter(|r| r.reason == Reason::Completed)
+        .count();
     let interrupted = stop.load(Ordering::Relaxed);
     let argv: Vec<String> = std::env::args().collect();
     let mut json = String::from("{\n");
@@ -626,7 +629,7 @@ mod tests {
                 final_connected: 10,
                 final_tick: 50,
                 final_distance: 1.0,
-                reason: "completed".into(),
+                reason: Reason::Completed,
                 scenario: s.clone(),
                 ..Default::default()
             })

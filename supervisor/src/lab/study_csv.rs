@@ -3,6 +3,7 @@
 //! timing study varies, flat, beside the figures ([`crate::observe::table`]).
 
 use super::BatchDir;
+use crate::observe::output::Reason;
 use crate::observe::run_dir::RunDir;
 use crate::observe::table::{self, display, fixed};
 use anyhow::{Context, Result};
@@ -20,7 +21,7 @@ pub struct Row {
     /// The run's scenario.
     pub scenario: Scenario,
     /// How the run ended.
-    pub reason: String,
+    pub reason: Reason,
     /// Rows of `metrics.csv`.
     pub ticks_recorded: u64,
     /// Last recorded tick.
@@ -109,7 +110,7 @@ pub struct Record {
     #[serde(serialize_with = "display::serialize")]
     pub liveness_ms: f64,
     /// How the run ended.
-    pub reason: String,
+    pub reason: Reason,
     /// Rows of `metrics.csv`.
     pub ticks_recorded: u64,
     /// Last recorded tick.
@@ -172,7 +173,7 @@ impl Record {
             radio_delay: String::from(a.radio_delay),
             radio_loss: a.radio_loss.to_string(),
             liveness_ms: a.liveness_ms,
-            reason: row.reason.clone(),
+            reason: row.reason,
             ticks_recorded: row.ticks_recorded,
             final_tick: row.final_tick,
             final_alive: row.final_alive,

@@ -6,6 +6,7 @@ use super::plot::{draw_header, house_grid, register_font, write_svg_and_png, FON
 use super::study_csv::Row;
 use super::study_parameter::Parameter;
 use super::BatchDir;
+use crate::observe::output::Reason;
 use anyhow::{Context, Result};
 use plotters::coord::Shift;
 use plotters::prelude::*;
@@ -31,7 +32,7 @@ pub struct Point {
 /// Per value (ascending), the statistics of `metric` over the completed runs.
 pub fn points(parameter: Parameter, rows: &[Row], metric: impl Fn(&Row) -> f64) -> Vec<Point> {
     let mut by: BTreeMap<u64, (f64, Vec<f64>)> = BTreeMap::new();
-    for r in rows.iter().filter(|r| r.reason == "completed") {
+    for r in rows.iter().filter(|r| r.reason == Reason::Completed) {
         // Order by value; the key is the value's bits made monotonic.
         let bits = r.value.to_bits();
         let key = if r.value >= 0.0 {
@@ -205,7 +206,7 @@ pub fn draw(dir: &Path, parameter: Parameter, rows: &[Row]) -> Result<Vec<PathBu
     register_font()?;
     let out = dir.join(BatchDir::PLOTS);
     std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
-    let Some(first) = rows.iter().find(|r| r.reason == "completed") else {
+    let Some(first) = rows.iter().find(|r| r.reason == Reason::Completed) else {
         return Ok(Vec::new());
     };
     let s = &first.scenario;
@@ -303,17 +304,17 @@ mod tests {
 
     #[test]
     fn points_are_per_value_in_order_over_completed_runs_and_speed_is_distance_per_second() {
-        let row = |value: f64, sub: u32, reason: &str| Row {
+        let row = |value: f64, sub: u32, reason: Reason| Row {
             value,
             final_subswarms: sub,
-            reason: reason.into(),
+            reason,
             ..Default::default()
         };
         let rows = [
-            row(0.5, 2, "completed"),
-            row(0.0, 1, "completed"),
-            row(0.5, 4, "completed"),
-            row(0.5, 9, "error"),
+            row(0.5, 2, Reason::Completed),
+            row(0.0, 1, Reason::Completed),
+            row(0.5, 4, Reason::Completed),
+            row(0.5, 9, Reason::Error),
         ];
         let p = points(Parameter::Jitter, &rows, |r| f64::from(r.final_subswarms));
         assert_eq!(p.len(), 2);
@@ -322,7 +323,7 @@ mod tests {
             (p[1].x, p[1].mean, p[1].lo, p[1].hi, p[1].runs),
             (50.0, 3.0, 2.0, 4.0, 2)
         );
-        let mut r = row(0.0, 1, "completed");
+        let mut r = row(0.0, 1, Reason::Completed);
         r.final_tick = 100;
         r.final_distance = 4.0;
         assert_eq!(r.run_seconds(), 2.0, "100 steps at the default 50 Hz");

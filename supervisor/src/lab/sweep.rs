@@ -62,6 +62,7 @@ use super::lists::{AlgorithmList, NumList};
 use super::shard::{MergeArgs, Shard};
 use super::sweep_csv::{write_means_csv, write_sweep_csv, Row};
 use super::BatchDir;
+use crate::observe::output::Reason;
 use crate::observe::run_dir::RunDir;
 use crate::observe::table::{read_contacts, read_progress};
 use crate::run::execute;
@@ -557,12 +558,12 @@ fn run_job(
     let o = match outcome {
         Ok(o) => o,
         Err(e) => {
-            row.reason = "error".into();
+            row.reason = Reason::Error;
             return (row, Some(format!("{}: {e:#}", job.name)));
         }
     };
     let sm = &o.summary;
-    row.reason = sm.reason.clone();
+    row.reason = sm.reason;
     row.ticks_recorded = sm.ticks_recorded;
     row.deadline_misses = sm.deadline_misses;
     row.wall_seconds = sm.wall_seconds;
@@ -666,10 +667,13 @@ pub fn main(args: &SweepArgs, stop: &AtomicBool) -> anyhow::Result<u8> {
     let wall = started.elapsed().as_secs_f64();
     write_sweep_csv(&dir, &rows)?;
     write_means_csv(&dir, &rows)?;
-    let completed = rows.iter().filter(|r| r.reason == "completed").count();
+    let completed = rows
+        .iter()
+        .filter(|r| r.reason == Reason::Completed)
+        .count();
     let failed = rows
         .iter()
-        .filter(|r| r.reason != "completed" && r.reason != "interrupted")
+        .filter(|r| !matches!(r.reason, Reason::Completed | Reason::Interrupted))
         .count();
     let interrupted = stop.load(Ordering::Relaxed);
     let argv: Vec<String> = std::env::args().collect();

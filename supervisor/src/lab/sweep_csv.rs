@@ -3,6 +3,7 @@
 //! struct; its header is the struct's fields ([`crate::observe::table`]).
 
 use super::BatchDir;
+use crate::observe::output::Reason;
 use crate::observe::table::{self, display, display_opt, fixed, fixed_opt, Progress};
 use anyhow::Result;
 use serde::{Deserialize, Serialize};
@@ -36,8 +37,8 @@ pub struct Row {
     pub collision_avoidance: String,
     /// Transport name.
     pub transport: String,
-    /// `completed`, `interrupted`, `medium-died`, `shared-memory-damaged` or `error`.
-    pub reason: String,
+    /// How the run ended.
+    pub reason: Reason,
     /// Rows of the run's `metrics.csv`.
     pub ticks_recorded: u64,
     /// Last recorded tick.
@@ -256,7 +257,7 @@ pub fn means(rows: &[Row]) -> Vec<Means> {
     let mut groups: BTreeMap<Key, Vec<&Row>> = BTreeMap::new();
     let mut order: Vec<Key> = Vec::new();
     let mut seen = HashSet::new();
-    for r in rows.iter().filter(|r| r.reason == "completed") {
+    for r in rows.iter().filter(|r| r.reason == Reason::Completed) {
         let k = (
             r.algorithm.clone(),
             r.robots,
@@ -408,6 +409,33 @@ mod tests {
                 assert_eq!(x.get(i), y.get(j), "{} column {name}", a.display());
             }
         }
+    }
+
+    #[test]
+    fn a_row_whose_reason_is_not_a_known_word_is_refused_with_its_line_and_word() {
+        let tmp = std::env::temp_dir().join(format!("sweep-reason-{}", std::process::id()));
+        std::fs::create_dir_all(&tmp).unwrap();
+        let rows = [
+            Row {
+                reason: Reason::Completed,
+                ..Row::default()
+            },
+            Row {
+                reason: Reason::MediumDied,
+                ..Row::default()
+            },
+        ];
+        write_sweep_csv(&tmp, &rows).unwrap();
+        let path = tmp.join("sweep.csv");
+        assert_eq!(read_sweep_csv(&path, true).unwrap(), rows);
+        let text = std::fs::read_to_string(&path).unwrap();
+        std::fs::write(&path, text.replace(",medium-died,", ",medium-dead,")).unwrap();
+        let e = format!("{:#}", read_sweep_csv(&path, true).unwrap_err());
+        assert!(
+            e.contains("row 3: \"medium-dead\" is not a run's reason"),
+            "{e}"
+        );
+        let _ = std::fs::remove_dir_all(&tmp);
     }
 
     #[test]

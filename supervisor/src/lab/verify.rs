@@ -8,6 +8,7 @@
 //! is verified all the same, and will differ (its robots run on their own clocks): the
 //! report says so. The rerun runs in a scratch folder that is removed afterwards.
 
+use crate::observe::output::Reason;
 use crate::observe::record::{world_hash, Item, Reader, TickRecord};
 use crate::usage::UsageError;
 use anyhow::{Context, Result};
@@ -139,7 +140,7 @@ pub fn main(args: &VerifyArgs, stop: &AtomicBool) -> Result<u8> {
             false,
             None,
         )?;
-        if outcome.summary.reason != "completed" {
+        if outcome.summary.reason != Reason::Completed {
             anyhow::bail!("the rerun ended {}", outcome.summary.reason);
         }
         let (recorded, damage) = ticks_of(&args.file)?;

@@ -174,6 +174,99 @@ impl Outputs {
     }
 }
 
+/// How a run ended: `summary.json`'s `reason`, the `reason` column of `sweep.csv` and
+/// `study.csv`, and the recording's end record. Each file holds it as its word
+/// ([`Reason::word`]), serialised as a string by hand: a derived enum would be a variant
+/// number in the recording's bincode, not the word it has always held.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
+pub enum Reason {
+    /// Every step ran (exit 0).
+    Completed,
+    /// A signal stopped the run (exit 130).
+    Interrupted,
+    /// The medium process died; `detail` says how.
+    MediumDied,
+    /// The run's shared memory was damaged from outside; `detail` names the signal.
+    SharedMemoryDamaged,
+    /// A replay's recording ends before its end record; `detail` says what is missing.
+    PartialRecording,
+    /// Anything else stopped the run; also a batch row whose run never reported.
+    #[default]
+    Error,
+}
+
+impl Reason {
+    /// Every reason, in the order of the enum.
+    pub const ALL: [Reason; 6] = [
+        Reason::Completed,
+        Reason::Interrupted,
+        Reason::MediumDied,
+        Reason::SharedMemoryDamaged,
+        Reason::PartialRecording,
+        Reason::Error,
+    ];
+
+    /// The word the files hold.
+    pub fn word(self) -> &'static str {
+        match self {
+            Reason::Completed => "completed",
+            Reason::Interrupted => "interrupted",
+            Reason::MediumDied => "medium-died",
+            Reason::SharedMemoryDamaged => "shared-memory-damaged",
+            Reason::PartialRecording => "partial-recording",
+            Reason::Error => "error",
+        }
+    }
+}
+
+impl std::fmt::Display for Reason {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.word())
+    }
+}
+
+/// A word that is not a [`Reason`] (a damaged file, or one from another build).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ReasonParseError(String);
+
+impl std::fmt::Display for ReasonParseError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let known: Vec<&str> = Reason::ALL.iter().map(|r| r.word()).collect();
+        write!(
+            f,
+            "{:?} is not a run's reason ({})",
+            self.0,
+            known.join(", ")
+        )
+    }
+}
+
+impl std::error::Error for ReasonParseError {}
+
+impl std::str::FromStr for Reason {
+    type Err = ReasonParseError;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        Reason::ALL
+            .into_iter()
+            .find(|r| r.word() == s)
+            .ok_or_else(|| ReasonParseError(s.to_string()))
+    }
+}
+
+impl Serialize for Reason {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        s.serialize_str(self.word())
+    }
+}
+
+impl<'de> serde::Deserialize<'de> for Reason {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        let word = String::deserialize(d)?;
+        word.parse().map_err(serde::de::Error::custom)
+    }
+}
+
 /// `summary.json`.
 #[derive(Debug, Serialize)]
 pub struct Summary {
@@ -187,8 +280,8 @@ pub struct Summary {
     pub algorithm: String,
     /// Transport name.
     pub transport: String,
-    /// How the run ended: `completed`, `interrupted`, `medium-died`, `shared-memory-damaged`, `error`.
-    pub reason: String,
+    /// How the run ended.
+    pub reason: Reason,
     /// Details of the reason, if any.
     pub detail: Option<String>,
     /// The last metrics row.
@@ -537,5 +630,50 @@ mod stamp_tests {
         }
         let year: i32 = t[..4].parse().unwrap();
         assert!(year >= 2024, "{t}");
+    }
+}
+
+#[cfg(test)]
+mod reason_tests {
+    use super::Reason;
+    use crate::observe::record::codec;
+
+    #[test]
+    fn each_reason_is_its_word_in_json_display_and_the_recording() {
+        let words = [
+            "completed",
+            "interrupted",
+            "medium-died",
+            "shared-memory-damaged",
+            "partial-recording",
+            "error",
+        ];
+        for (r, w) in Reason::ALL.into_iter().zip(words) {
+            assert_eq!(r.to_string(), w);
+            assert_eq!(w.parse::<Reason>(), Ok(r));
+            assert_eq!(serde_json::to_string(&r).unwrap(), format!("\"{w}\""));
+            assert_eq!(
+                serde_json::from_str::<Reason>(&format!("\"{w}\"")).unwrap(),
+                r
+            );
+            // The end record of recordings written when the field was a string.
+            let (mut ours, mut before) = (Vec::new(), Vec::new());
+            codec::encode(&r, &mut ours).unwrap();
+            codec::encode(&w, &mut before).unwrap();
+            assert_eq!(ours, before, "{w}");
+            assert_eq!(codec::decode::<Reason>(&before), Ok(r));
+        }
+    }
+
+    #[test]
+    fn an_unknown_word_is_an_error_that_names_it() {
+        let e = "Completed".parse::<Reason>().unwrap_err().to_string();
+        assert!(e.contains("\"Completed\" is not a run's reason"), "{e}");
+        assert!(e.contains("medium-died"), "{e}");
+        let e = serde_json::from_str::<Reason>("\"exploded\"").unwrap_err();
+        assert!(e.to_string().contains("\"exploded\""), "{e}");
+        let mut bytes = Vec::new();
+        codec::encode(&"exploded", &mut bytes).unwrap();
+        assert!(codec::decode::<Reason>(&bytes).is_err());
     }
 }

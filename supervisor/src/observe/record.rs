@@ -400,7 +400,7 @@ impl Recording {
     /// failed earlier, returns that failure (the file is readable up to its last tick).
     pub fn finish(mut self, summary: &Summary) -> Result<RecordingStats> {
         let end = RunEnd {
-            reason: summary.reason.clone(),
+            reason: summary.reason,
             detail: summary.detail.clone(),
             ticks_recorded: summary.ticks_recorded,
             wall_seconds: summary.wall_seconds,

@@ -23,7 +23,7 @@
 
 use crate::observe::events::EventLog;
 use crate::observe::metrics::{centroid, TickMetrics};
-use crate::observe::output::{Detection, Summary};
+use crate::observe::output::{Detection, Reason, Summary};
 use crate::observe::record::{self, Item, Reader, RunEnd, Scan};
 use crate::observe::sink::TickSink;
 use crate::observe::sink::{Outcome, Recorder};
@@ -260,7 +260,7 @@ pub fn replay(file: &Path, out: Option<&Path>, partial: bool) -> Result<Replayed
     };
     let (reason, detail, wall, tps, startup, snapshot, detection) = match end {
         Some(e) => (
-            e.reason.clone(),
+            e.reason,
             e.detail.clone(),
             e.wall_seconds,
             Some(e.ticks_per_second),
@@ -271,7 +271,7 @@ pub fn replay(file: &Path, out: Option<&Path>, partial: bool) -> Result<Replayed
         None => {
             let wall = last.as_ref().map_or(0.0, |l| l.2 as f64 / 1e9);
             (
-                "partial-recording".to_string(),
+                Reason::PartialRecording,
                 problem.clone(),
                 wall,
                 None,
@@ -355,7 +355,7 @@ mod tests {
         let m = lines(&r.dir.join("metrics.csv"));
         assert_eq!(m.len(), 1 + world.len());
         assert_eq!(r.summary.ticks_recorded, 90);
-        assert_eq!(r.summary.reason, "completed");
+        assert_eq!(r.summary.reason, Reason::Completed);
         assert_eq!(r.summary.scenario, s);
         // The synthetic end record was made from a summary without `final` and events:
         // those differ; what it holds (the wall-clock fields, reason...) is taken over.
@@ -421,7 +421,7 @@ mod tests {
                     let m = lines(&r.dir.join("metrics.csv"));
                     assert_eq!(m.len() as u64, t + 2, "cut {cut}: header and ticks 0..={t}");
                     assert_eq!(m[..], full[..m.len()], "the rows are the whole replay's");
-                    assert_eq!(r.summary.reason, "partial-recording");
+                    assert_eq!(r.summary.reason, Reason::PartialRecording);
                     assert_eq!(r.summary.ticks_recorded, t + 1);
                     assert!(r.problem.is_some());
                 }

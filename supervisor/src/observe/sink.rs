@@ -4,7 +4,7 @@
 //! its replay alike).
 
 use super::metrics::{centroid, compute, MetricParams, TickMetrics};
-use super::output::{Detection, HostReport, InvalidCounts, Outputs, Summary};
+use super::output::{Detection, HostReport, InvalidCounts, Outputs, Reason, Summary};
 use super::recovery::{Recovery, SwarmRow};
 use anyhow::Result;
 use shared::scenario::Scenario;
@@ -116,9 +116,8 @@ impl Recorder {
 /// the [`Recorder`] does not know. A run and its replay each fill one in.
 #[derive(Clone, Debug, Default)]
 pub struct Outcome {
-    /// `completed`, `interrupted`, `medium-died`, `shared-memory-damaged`, `error` (or a
-    /// replay's `partial-recording`).
-    pub reason: String,
+    /// How the run ended.
+    pub reason: Reason,
     /// Details of the reason, if any.
     pub detail: Option<String>,
     /// The last metrics row.

@@ -152,12 +152,18 @@ fn follow_metrics(dir: &Path) -> Result<u8> {
             }
         }
         if finished {
-            let reason = std::fs::read_to_string(run.summary())
-                .ok()
-                .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
-                .and_then(|v| v["reason"].as_str().map(str::to_string))
-                .unwrap_or_else(|| "?".into());
-            writeln!(out, "run ended: {reason}")?;
+            #[derive(serde::Deserialize)]
+            struct End {
+                reason: crate::observe::output::Reason,
+            }
+            // A damaged summary, or one from another build, says so, and the follow ends.
+            match std::fs::read_to_string(run.summary())
+                .map_err(|e| e.to_string())
+                .and_then(|t| serde_json::from_str::<End>(&t).map_err(|e| e.to_string()))
+            {
+                Ok(end) => writeln!(out, "run ended: {}", end.reason)?,
+                Err(e) => writeln!(out, "run ended; its summary.json cannot be read: {e}")?,
+            }
             return Ok(0);
         }
         if quit.load(Ordering::Relaxed) {

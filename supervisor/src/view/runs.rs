@@ -15,6 +15,7 @@
 //! the run's JSON and the live stream.
 
 use crate::observe::files::{read_capped, Folder, OpenError};
+use crate::observe::output::Reason;
 use crate::observe::record::Source;
 use crate::observe::run_dir::RunDir;
 use crate::observe::scene::Scene;
@@ -196,15 +197,20 @@ impl Runs {
         let summary = Self::small(run, id, RunDir::SUMMARY).and_then(|t| {
             let v: Value = serde_json::from_str(&t)
                 .map_err(|e| refuse(422, format!("summary.json is not valid JSON ({e})")))?;
-            match v.get("reason").and_then(Value::as_str) {
-                Some(_) => Ok(v),
+            match v
+                .get("reason")
+                .and_then(Value::as_str)
+                .map(str::parse::<Reason>)
+            {
+                Some(Ok(reason)) => Ok((reason, v)),
+                Some(Err(e)) => Err(refuse(422, format!("summary.json: {e}"))),
                 None => Err(refuse(422, "summary.json has no \"reason\"")),
             }
         });
         match summary {
-            Ok(v) => (
+            Ok((reason, v)) => (
                 RunState {
-                    reason: v["reason"].as_str().unwrap_or_default().to_string(),
+                    reason: reason.to_string(),
                     live,
                     problem: None,
                 },
@@ -481,10 +487,15 @@ mod tests {
     fn a_run_is_live_only_while_its_folder_is_held_and_its_reason_is_from_disk() {
         let root = std::env::temp_dir().join(format!("runs-state-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&root);
-        for d in ["empty", "corrupt", "done", "going"] {
+        for d in ["empty", "corrupt", "unknown", "done", "going"] {
             std::fs::create_dir_all(root.join(d)).unwrap();
         }
         std::fs::write(root.join("corrupt/summary.json"), b"{\"reason\": \"compl").unwrap();
+        std::fs::write(
+            root.join("unknown/summary.json"),
+            b"{\"reason\": \"exploded\"}",
+        )
+        .unwrap();
         std::fs::write(
             root.join("done/summary.json"),
             b"{\"reason\": \"completed\"}",
@@ -501,6 +512,12 @@ mod tests {
         let c = state("corrupt");
         assert_eq!((c.reason.as_str(), c.live), ("incomplete", false));
         assert!(c.problem.unwrap().contains("not valid JSON"));
+        let u = state("unknown");
+        assert_eq!((u.reason.as_str(), u.live), ("incomplete", false));
+        assert!(u
+            .problem
+            .unwrap()
+            .contains("\"exploded\" is not a run's reason"));
         assert_eq!(state("done").reason, "completed");
         let g = state("going");
         assert_eq!(

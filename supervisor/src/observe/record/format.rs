@@ -124,7 +124,7 @@ pub struct EventRecord {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct RunEnd {
     /// `Summary::reason`.
-    pub reason: String,
+    pub reason: crate::observe::output::Reason,
     /// `Summary::detail`.
     pub detail: Option<String>,
     /// `Summary::ticks_recorded` (a consistency check).

@@ -69,7 +69,7 @@ pub(crate) fn summary_for(s: &Scenario, ticks: u64) -> Summary {
         seed: s.seed,
         algorithm: s.algorithm.to_string(),
         transport: s.transport.to_string(),
-        reason: "completed".into(),
+        reason: crate::observe::output::Reason::Completed,
         detail: None,
         r#final: None,
         ticks_recorded: ticks,
@@ -195,7 +195,7 @@ fn a_recording_reads_back_bit_for_bit_with_its_events_and_end() {
                     events.push(e);
                 }
                 Item::End(end) => {
-                    assert_eq!(end.reason, "completed");
+                    assert_eq!(end.reason, crate::observe::output::Reason::Completed);
                     assert_eq!(end.ticks_recorded, 150);
                     assert_eq!(end.invalid_snapshots, 3);
                 }
