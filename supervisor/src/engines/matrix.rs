@@ -222,29 +222,56 @@ struct ColumnOut {
     all_h: bool,
 }
 
+/// What column `j` of the `N × N` matrices is computed from.
+#[derive(Clone, Copy)]
+struct ColumnReads<'a> {
+    /// Positions `X`, `Y` and alive flags, one per robot.
+    xs: &'a [f64],
+    ys: &'a [f64],
+    alive: &'a [u8],
+    /// Connectivity radius `r` and avoidance radius `r_a`.
+    r: f64,
+    r_a: f64,
+    /// Column `j` of `A(n−1)` (unread when `PREV` is false).
+    a_prev: &'a [f64],
+}
+
+/// Column `j` of each `N × N` matrix a tick writes.
+struct ColumnWrites<'a> {
+    a: &'a mut [f64],
+    c: &'a mut [f64],
+    f: &'a mut [f64],
+    g: &'a mut [f64],
+    d: &'a mut [u8],
+    in_radius: &'a mut [u8],
+    distance_change: &'a mut [u8],
+    h: &'a mut [u8],
+}
+
 /// Fills column `j` of every `N × N` matrix. `PREV`: whether `A(n−1)` exists.
 ///
 /// Kept free of the struct so the borrows of the many buffers stay disjoint, and
 /// generic over `PREV` so the inner loop has no tick-invariant branch.
-#[allow(clippy::too_many_arguments)]
 #[inline(always)]
-fn column<const PREV: bool>(
-    j: usize,
-    xs: &[f64],
-    ys: &[f64],
-    alive: &[u8],
-    r: f64,
-    r_a: f64,
-    a: &mut [f64],
-    a_prev: &[f64],
-    c: &mut [f64],
-    f: &mut [f64],
-    g: &mut [f64],
-    d: &mut [u8],
-    in_radius: &mut [u8],
-    distance_change: &mut [u8],
-    h: &mut [u8],
-) -> ColumnOut {
+fn column<const PREV: bool>(j: usize, read: ColumnReads, write: ColumnWrites) -> ColumnOut {
+    let ColumnReads {
+        xs,
+        ys,
+        alive,
+        r,
+        r_a,
+        a_prev,
+    } = read;
+    let ColumnWrites {
+        a,
+        c,
+        f,
+        g,
+        d,
+        in_radius,
+        distance_change,
+        h,
+    } = write;
     let n = xs.len();
     // Equal lengths up front let the compiler drop the bounds checks below.
     let (ys, alive) = (&ys[..n], &alive[..n]);
@@ -448,12 +475,16 @@ impl MatrixModel {
             self.has_previous = true;
         }
         let n = self.len();
-        let (r, r_a) = (self.radius, self.avoid_radius);
-        let xs = self.x.as_slice();
-        let ys = self.y.as_slice();
-        let alive = &self.alive[..];
-        let a = self.a.as_mut_slice();
+        let world = ColumnReads {
+            xs: self.x.as_slice(),
+            ys: self.y.as_slice(),
+            alive: &self.alive[..],
+            r: self.radius,
+            r_a: self.avoid_radius,
+            a_prev: &[],
+        };
         let a_prev = self.a_prev.as_slice();
+        let a = self.a.as_mut_slice();
         let c = self.c.as_mut_slice();
         let f = self.f.as_mut_slice();
         let g = self.g.as_mut_slice();
@@ -464,27 +495,24 @@ impl MatrixModel {
         let alpha_plus_one = u64::from(self.alpha) + 1;
         for j in 0..n {
             let s = j * n..(j + 1) * n;
-            let args = (
-                &mut a[s.clone()],
-                &a_prev[s.clone()],
-                &mut c[s.clone()],
-                &mut f[s.clone()],
-                &mut g[s.clone()],
-                &mut d[s.clone()],
-                &mut in_radius[s.clone()],
-                &mut distance_change[s.clone()],
-                &mut h[s],
-            );
+            let read = ColumnReads {
+                a_prev: &a_prev[s.clone()],
+                ..world
+            };
+            let write = ColumnWrites {
+                a: &mut a[s.clone()],
+                c: &mut c[s.clone()],
+                f: &mut f[s.clone()],
+                g: &mut g[s.clone()],
+                d: &mut d[s.clone()],
+                in_radius: &mut in_radius[s.clone()],
+                distance_change: &mut distance_change[s.clone()],
+                h: &mut h[s],
+            };
             let out = if self.has_previous {
-                column::<true>(
-                    j, xs, ys, alive, r, r_a, args.0, args.1, args.2, args.3, args.4, args.5,
-                    args.6, args.7, args.8,
-                )
+                column::<true>(j, read, write)
             } else {
-                column::<false>(
-                    j, xs, ys, alive, r, r_a, args.0, args.1, args.2, args.3, args.4, args.5,
-                    args.6, args.7, args.8,
-                )
+                column::<false>(j, read, write)
             };
             // D and H are symmetric, so column j reduces like row j (the thesis's rows).
             self.connect[j] = u8::from(out.zeros < alpha_plus_one);
