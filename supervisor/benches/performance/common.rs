@@ -1,11 +1,13 @@
 //! What the parts share: K child processes of this executable under one iceoryx2 prefix
 //! (started, stopped, reaped, their files removed), timed rounds and round trips, the
-//! child's side of the start-up, CPU pinning and signals.
+//! parent's wait for every child's doorbell post, the child's side of the start-up, CPU
+//! pinning and signals.
 
 use super::report::{percentiles, Report, Stats};
 use anyhow::{anyhow, bail, Context, Result};
 use iceoryx2::prelude::{NodeBuilder, ServiceName};
 use nix::sys::signal::Signal;
+use shared::doorbell::Doorbell;
 use shared::ipc::{self, Service};
 use std::process::{Child, Command, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
@@ -210,6 +212,49 @@ pub fn timed_round_trips(
 /// The round trips before the measured ones; also the block size of interleaved blocks.
 pub fn warm_up_round_trips(round_trips: usize) -> usize {
     (round_trips / 10).max(1)
+}
+
+/// A doorbell floor at one N (part 4's, and the payload floor's beneath its payload).
+pub struct BellRow {
+    pub n: u32,
+    pub rounds_per_s: f64,
+    pub p50_us: f64,
+    pub p99_us: f64,
+    /// Parent waits that ran out their 20 ms bound during the measured rounds.
+    pub timeouts: u64,
+    /// The CPU parent and children were pinned to (`CpuPlan` of a lockstep run of N).
+    pub cpu: Option<usize>,
+}
+
+/// Calls `drain` (it marks the children that answered in `answered` and says how many it
+/// newly marked), then waits on the medium's word (20 ms bound), until every child is
+/// marked or `limit` has passed; a timeout drains again, like a ring.
+pub fn collect_until_all(
+    bell: &Doorbell,
+    answered: &mut [bool],
+    limit: Duration,
+    timeouts: &mut u64,
+    mut drain: impl FnMut(&mut [bool]) -> Result<usize>,
+) -> Result<()> {
+    let mut pending = answered.iter().filter(|a| !**a).count();
+    let start = Instant::now();
+    loop {
+        let seen = bell.medium_seq();
+        pending -= drain(answered)?;
+        if pending == 0 {
+            return Ok(());
+        }
+        if start.elapsed() > limit {
+            bail!(
+                "{pending} of {} children did not answer within {limit:?}",
+                answered.len()
+            );
+        }
+        bell.wait_medium(seen, PARENT_WAKE);
+        if bell.medium_seq() == seen {
+            *timeouts += 1;
+        }
+    }
 }
 
 pub fn service_name(s: &str) -> Result<ServiceName> {

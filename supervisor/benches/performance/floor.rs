@@ -4,12 +4,13 @@
 //! (the former path, for reference). Also the children's side of both.
 
 use super::common::{
-    child_env, child_node, count_fds, hello_limit, node, retry, service_name, warm_then_timed,
-    Children, SavedAffinity, CHILD_WAKE, ID_ENV, PARENT_WAKE, PING, PREFIX_ENV, SIZE_ENV, STOP,
+    child_env, child_node, collect_until_all, count_fds, hello_limit, node, retry, service_name,
+    warm_then_timed, BellRow, Children, SavedAffinity, CHILD_WAKE, ID_ENV, PARENT_WAKE, PING,
+    PREFIX_ENV, SIZE_ENV, STOP,
 };
+use super::payload_floor::PayloadRow;
 use super::plan::Plan;
-use super::report::{fmt_rate, verdict, Report, Stats, Targets};
-use super::system::pinned;
+use super::report::{fmt_rate, verdict, Figures, PartReport, Report, Stats, Targets};
 use anyhow::{bail, Context, Result};
 use iceoryx2::port::event_id::EventId;
 use iceoryx2::port::listener::Listener;
@@ -37,19 +38,17 @@ pub struct FloorRow {
     pub parent_fds: usize,
 }
 
-/// The doorbell floor at one N.
-pub struct BellRow {
-    pub n: u32,
-    pub rounds_per_s: f64,
-    pub p50_us: f64,
-    pub p99_us: f64,
-    /// Parent waits that ran out their 20 ms bound during the measured rounds.
-    pub timeouts: u64,
-    /// The CPU parent and children were pinned to (`CpuPlan` of a lockstep run of N).
-    pub cpu: Option<usize>,
+/// Part 4's rows: the doorbell, payload and iceoryx2-event floors.
+#[derive(Default)]
+pub struct FloorReport {
+    pub floor: Vec<FloorRow>,
+    pub bell: Vec<BellRow>,
+    /// The payload floor (doorbell + one frame and one action per child per round).
+    pub payload: Vec<PayloadRow>,
 }
 
-pub fn run(plan: &Plan, report: &mut Report) {
+pub fn run(plan: &Plan, report: &mut Report) -> FloorReport {
+    let mut out = FloorReport::default();
     for &n in &plan.floor {
         eprintln!("bench: doorbell floor at N = {n}");
         match doorbell_floor(n, plan.floor_secs, report) {
@@ -59,11 +58,11 @@ pub fn run(plan: &Plan, report: &mut Report) {
                     fmt_rate(b.rounds_per_s),
                     b.cpu
                 );
-                report.bell.push(b)
+                out.bell.push(b)
             }
             Err(e) => report.fail(format!("doorbell floor at N = {n}"), e),
         }
-        payload_floor(n, plan.sharding, plan, report);
+        payload_floor(n, plan.sharding, plan, report, &mut out.payload);
         // Its one parent holds 8 fds per child: 2,000 reach the hard limit of 20,000.
         if n > DIRECT_UP_TO {
             eprintln!("bench: iceoryx2-event floor at N = {n}: not run (above {DIRECT_UP_TO})");
@@ -77,20 +76,31 @@ pub fn run(plan: &Plan, report: &mut Report) {
                     fmt_rate(f.rounds_per_s),
                     f.startup_s
                 );
-                report.floor.push(f)
+                out.floor.push(f)
             }
             Err(e) => report.fail(format!("iceoryx2-event floor at N = {n}"), e),
         }
     }
     for &(n, sharding) in &plan.payload_only {
-        payload_floor(n, sharding, plan, report);
+        payload_floor(n, sharding, plan, report, &mut out.payload);
     }
-    if let Some(f) = report.floor.iter().max_by_key(|f| f.n) {
+    if let Some(f) = out.floor.iter().max_by_key(|f| f.n) {
         let _ = write!(report.nofile, " The iceoryx2-event floor parent held {} fds at N = {} (one listener socket per child, plus notifier sockets and the epoll fd).", f.parent_fds, f.n);
     }
+    // Table 2 shows the event floor's start-up beside the system's (the first row at N).
+    for f in out.floor.iter().rev() {
+        report.figures.floor_startup_s.insert(f.n, f.startup_s);
+    }
+    out
 }
 
-fn payload_floor(n: u32, sharding: (u32, u32), plan: &Plan, report: &mut Report) {
+fn payload_floor(
+    n: u32,
+    sharding: (u32, u32),
+    plan: &Plan,
+    report: &mut Report,
+    out: &mut Vec<PayloadRow>,
+) {
     eprintln!("bench: payload floor at N = {n}");
     match super::payload_floor::payload_floor(n, sharding, plan.floor_secs, report) {
         Ok(p) => {
@@ -99,7 +109,7 @@ fn payload_floor(n: u32, sharding: (u32, u32), plan: &Plan, report: &mut Report)
                 fmt_rate(p.floor.rounds_per_s),
                 p.shards
             );
-            report.payload.push(p)
+            out.push(p)
         }
         Err(e) => report.fail(format!("payload floor at N = {n}"), e),
     }
@@ -314,37 +324,6 @@ fn collect_posts(
     })
 }
 
-/// Calls `drain` (it marks the children that answered in `answered` and says how many it
-/// newly marked), then waits on the medium's word (20 ms bound), until every child is
-/// marked or `limit` has passed; a timeout drains again, like a ring.
-pub fn collect_until_all(
-    bell: &Doorbell,
-    answered: &mut [bool],
-    limit: Duration,
-    timeouts: &mut u64,
-    mut drain: impl FnMut(&mut [bool]) -> Result<usize>,
-) -> Result<()> {
-    let mut pending = answered.iter().filter(|a| !**a).count();
-    let start = Instant::now();
-    loop {
-        let seen = bell.medium_seq();
-        pending -= drain(answered)?;
-        if pending == 0 {
-            return Ok(());
-        }
-        if start.elapsed() > limit {
-            bail!(
-                "{pending} of {} children did not answer within {limit:?}",
-                answered.len()
-            );
-        }
-        bell.wait_medium(seen, PARENT_WAKE);
-        if bell.medium_seq() == seen {
-            *timeouts += 1;
-        }
-    }
-}
-
 /// An iceoryx2-event floor child: one notify per ping; STOP (or a termination request)
 /// stops it.
 pub fn child_events() -> Result<()> {
@@ -406,38 +385,42 @@ pub fn child_bell() -> Result<()> {
     }
 }
 
-pub fn table(report: &Report, o: &mut String) {
-    let _ = writeln!(
+impl PartReport for FloorReport {
+    fn tables(&self, figures: &Figures, o: &mut String) {
+        if self.floor.is_empty() && self.bell.is_empty() {
+            return;
+        }
+        let _ = writeln!(
         o,
         "## 4. The floor: bare wake-up ping 1 → N processes → 1, and the full system against it\n"
     );
-    let _ = writeln!(o, "Doorbell floor: one futex segment, `expect(N)` + one ring per group of 32 (`ring_group_of`, as the lockstep medium), each child `post(id)`; parent and children on one CPU when `affinity = auto` pins a lockstep run of N (as the system). The system wakes up this way: its ratio to this floor is the target. Payload floor: the doorbell floor plus one header-only `Frame` sample per child per round on its own `frame/<id>` and one `Action` back on its own `action/<id>` (the medium's port functions, the robot's `RobotPort`, both sides validating), pinned the same way: the transport a tick cannot do without, no sensing, controller, world step or snapshot; it bounds the system when the target is out of reach. Above 1,024 children its parent holds no port: shard processes of 1,024 children each (as the medium's port workers) hold them, the parent publishes each round's tick to every shard and rings its port word, each shard sends its children's frames, rings their groups, takes and validates their actions and counts them in the parent's `arrived` (`post_forwarded`); no action reaches the parent. iceoryx2-event floor: one event service pair per child, WaitSets, no pinning (the former wake-up path), for reference; not run above 1,024 children (its one parent holds 8 fds per child and reached the hard limit of 20,000 at 2,000).\n");
-    let _ = writeln!(o, "| N | doorbell floor rounds/s | round p50 µs | round p99 µs | 20 ms timeouts | doorbell floor CPU | system ticks/s | system pinned | doorbell floor / system | ≤ 1.5× | payload floor rounds/s | payload floor shards | payload round p50 µs | payload round p99 µs | payload floor / system | iceoryx2-event floor rounds/s | event round p50 µs | event round p99 µs | lost wake-ups recovered | parent fds | event floor / system |");
-    let _ = writeln!(
+        let _ = writeln!(o, "Doorbell floor: one futex segment, `expect(N)` + one ring per group of 32 (`ring_group_of`, as the lockstep medium), each child `post(id)`; parent and children on one CPU when `affinity = auto` pins a lockstep run of N (as the system). The system wakes up this way: its ratio to this floor is the target. Payload floor: the doorbell floor plus one header-only `Frame` sample per child per round on its own `frame/<id>` and one `Action` back on its own `action/<id>` (the medium's port functions, the robot's `RobotPort`, both sides validating), pinned the same way: the transport a tick cannot do without, no sensing, controller, world step or snapshot; it bounds the system when the target is out of reach. Above 1,024 children its parent holds no port: shard processes of 1,024 children each (as the medium's port workers) hold them, the parent publishes each round's tick to every shard and rings its port word, each shard sends its children's frames, rings their groups, takes and validates their actions and counts them in the parent's `arrived` (`post_forwarded`); no action reaches the parent. iceoryx2-event floor: one event service pair per child, WaitSets, no pinning (the former wake-up path), for reference; not run above 1,024 children (its one parent holds 8 fds per child and reached the hard limit of 20,000 at 2,000).\n");
+        let _ = writeln!(o, "| N | doorbell floor rounds/s | round p50 µs | round p99 µs | 20 ms timeouts | doorbell floor CPU | system ticks/s | system pinned | doorbell floor / system | ≤ 1.5× | payload floor rounds/s | payload floor shards | payload round p50 µs | payload round p99 µs | payload floor / system | iceoryx2-event floor rounds/s | event round p50 µs | event round p99 µs | lost wake-ups recovered | parent fds | event floor / system |");
+        let _ = writeln!(
         o,
         "|---:|---:|---:|---:|---:|---|---:|---|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"
     );
-    let mut ns: Vec<u32> = report
-        .bell
-        .iter()
-        .map(|b| b.n)
-        .chain(report.payload.iter().map(|p| p.floor.n))
-        .chain(report.floor.iter().map(|f| f.n))
-        .collect();
-    ns.sort_unstable();
-    ns.dedup();
-    let dash = || "—".to_string();
-    for n in ns {
-        let sys = report.iox_tps(n);
-        let b = report.bell.iter().find(|b| b.n == n);
-        let f = report.floor.iter().find(|f| f.n == n);
-        let p = report.payload.iter().find(|p| p.floor.n == n);
-        let shards = p.map(|p| p.shards);
-        let p = p.map(|p| &p.floor);
-        let p_ratio = p.zip(sys).map(|(p, s)| p.rounds_per_s / s);
-        let b_ratio = b.zip(sys).map(|(b, s)| b.rounds_per_s / s);
-        let f_ratio = f.zip(sys).map(|(f, s)| f.rounds_per_s / s);
-        let _ =
+        let mut ns: Vec<u32> = self
+            .bell
+            .iter()
+            .map(|b| b.n)
+            .chain(self.payload.iter().map(|p| p.floor.n))
+            .chain(self.floor.iter().map(|f| f.n))
+            .collect();
+        ns.sort_unstable();
+        ns.dedup();
+        let dash = || "—".to_string();
+        for n in ns {
+            let sys = figures.iox_tps(n);
+            let b = self.bell.iter().find(|b| b.n == n);
+            let f = self.floor.iter().find(|f| f.n == n);
+            let p = self.payload.iter().find(|p| p.floor.n == n);
+            let shards = p.map(|p| p.shards);
+            let p = p.map(|p| &p.floor);
+            let p_ratio = p.zip(sys).map(|(p, s)| p.rounds_per_s / s);
+            let b_ratio = b.zip(sys).map(|(b, s)| b.rounds_per_s / s);
+            let f_ratio = f.zip(sys).map(|(f, s)| f.rounds_per_s / s);
+            let _ =
             writeln!(
             o,
             "| {n} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
@@ -447,7 +430,7 @@ pub fn table(report: &Report, o: &mut String) {
             b.map_or(dash(), |b| b.timeouts.to_string()),
             b.map_or(dash(), |b| cpu_label(b.n, b.cpu)),
             sys.map_or(dash(), fmt_rate),
-            report.system.get(&n).map_or(dash(), |r| pinned(&r.iox)),
+            figures.system.get(&n).map_or(dash(), |s| s.pinned.clone()),
             b_ratio.map_or(dash(), |r| format!("{r:.1}×")),
             b_ratio.map_or("—", |r| verdict(r <= 1.5)),
             p.map_or(dash(), |p| fmt_rate(p.rounds_per_s)),
@@ -462,48 +445,49 @@ pub fn table(report: &Report, o: &mut String) {
             f.map_or(dash(), |f| f.parent_fds.to_string()),
             f_ratio.map_or(dash(), |r| format!("{r:.1}×")),
         );
+        }
+        let _ = writeln!(o);
     }
-    let _ = writeln!(o);
-}
 
-pub fn targets(report: &Report, t: &mut Targets) {
-    let worst_floor = report
-        .bell
-        .iter()
-        .filter_map(|f| report.iox_tps(f.n).map(|s| (f.n, f.rounds_per_s / s)))
-        .fold(None, |a: Option<(u32, f64)>, b| {
-            if a.is_none_or(|a| b.1 > a.1) {
-                Some(b)
-            } else {
-                a
-            }
-        });
-    t.row(
-        "full system within 1.5× of the doorbell floor at every N",
-        worst_floor.map(|(n, r)| format!("worst {r:.1}× at N = {n}")),
-        worst_floor.map(|(_, r)| r <= 1.5),
-    );
-    let worst_payload = report
-        .payload
-        .iter()
-        .map(|p| &p.floor)
-        .filter_map(|p| report.iox_tps(p.n).map(|s| (p.n, p.rounds_per_s / s)))
-        .max_by(|a, b| a.1.total_cmp(&b.1));
-    t.row(
+    fn targets(&self, figures: &Figures, t: &mut Targets) {
+        let worst_floor = self
+            .bell
+            .iter()
+            .filter_map(|f| figures.iox_tps(f.n).map(|s| (f.n, f.rounds_per_s / s)))
+            .fold(None, |a: Option<(u32, f64)>, b| {
+                if a.is_none_or(|a| b.1 > a.1) {
+                    Some(b)
+                } else {
+                    a
+                }
+            });
+        t.row(
+            "full system within 1.5× of the doorbell floor at every N",
+            worst_floor.map(|(n, r)| format!("worst {r:.1}× at N = {n}")),
+            worst_floor.map(|(_, r)| r <= 1.5),
+        );
+        let worst_payload = self
+            .payload
+            .iter()
+            .map(|p| &p.floor)
+            .filter_map(|p| figures.iox_tps(p.n).map(|s| (p.n, p.rounds_per_s / s)))
+            .max_by(|a, b| a.1.total_cmp(&b.1));
+        t.row(
         "(bound) full system against the payload floor (doorbell + one frame and one action per robot)",
         worst_payload.map(|(n, r)| format!("worst {r:.1}× at N = {n}")),
         None,
     );
-    let worst_event = report
-        .floor
-        .iter()
-        .filter_map(|f| report.iox_tps(f.n).map(|s| (f.n, f.rounds_per_s / s)))
-        .max_by(|a, b| a.1.total_cmp(&b.1));
-    t.row(
-        "(reference) full system against the iceoryx2-event floor",
-        worst_event.map(|(n, r)| format!("worst {r:.1}× at N = {n}")),
-        None,
-    );
+        let worst_event = self
+            .floor
+            .iter()
+            .filter_map(|f| figures.iox_tps(f.n).map(|s| (f.n, f.rounds_per_s / s)))
+            .max_by(|a, b| a.1.total_cmp(&b.1));
+        t.row(
+            "(reference) full system against the iceoryx2-event floor",
+            worst_event.map(|(n, r)| format!("worst {r:.1}× at N = {n}")),
+            None,
+        );
+    }
 }
 
 /// Where a floor of `n` children ran: its CPU, split by block (`affinity = auto` from

@@ -9,7 +9,7 @@ use super::common::{
     STOP, TAG_ENV,
 };
 use super::plan::Plan;
-use super::report::{human_size, percentiles, Report, Stats, Targets};
+use super::report::{human_size, percentiles, Figures, PartReport, Report, Stats, Targets};
 use anyhow::{bail, Context, Result};
 use iceoryx2::port::event_id::EventId;
 use iceoryx2::port::listener::Listener;
@@ -47,14 +47,26 @@ pub struct FrameRow {
     pub iox_timeouts: u64,
 }
 
-pub fn run(plan: &Plan, scratch: &Path, report: &mut Report) {
+/// Part 5's rows, one per frame size.
+#[derive(Default)]
+pub struct FramesReport {
+    pub frames: Vec<FrameRow>,
+}
+
+pub fn run(plan: &Plan, scratch: &Path, report: &mut Report) -> FramesReport {
+    let mut out = FramesReport::default();
     for &size in &FRAME_SIZES {
         eprintln!("bench: frame exchange at {}", human_size(size));
         match frames(size, plan.frame_round_trips, scratch, report) {
-            Ok(f) => report.frames.push(f),
+            Ok(f) => out.frames.push(f),
             Err(e) => report.fail(format!("frames at {size} B"), e),
         }
     }
+    // Part 8 shows the system's path beside its Zenoh round trips (the first row a size).
+    for f in out.frames.iter().rev() {
+        report.figures.bell_round_trip.insert(f.size, f.bell);
+    }
+    out
 }
 
 /// The names of the pub-sub (and event) pair `fx/<tag>/down`, `fx/<tag>/up`.
@@ -500,98 +512,103 @@ pub fn child_uds() -> Result<()> {
     }
 }
 
-pub fn table(report: &Report, o: &mut String) {
-    let _ = writeln!(
-        o,
-        "## 5. One frame medium → robot → medium (round trip, µs, p50 / p99)\n"
-    );
-    let _ = writeln!(o, "| payload | iceoryx2 events + WaitSet | Unix socket (blocking) | iceoryx2 / UDS (p50) | iceoryx2, both on one CPU | UDS, both on one CPU | iceoryx2 / UDS on one CPU (p50) | iceoryx2 + doorbell (the system's path) | doorbell / UDS (p50) | iceoryx2 + doorbell, one CPU | doorbell / UDS on one CPU (p50) | iceoryx2 busy-poll | round trips each |");
-    let _ = writeln!(
-        o,
-        "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"
-    );
-    let pq = |s: &Stats| {
-        if s.n == 0 {
-            "—".to_string()
-        } else {
-            format!("{:.1} / {:.1}", s.p50_us, s.p99_us)
+impl PartReport for FramesReport {
+    fn tables(&self, _: &Figures, o: &mut String) {
+        if self.frames.is_empty() {
+            return;
         }
-    };
-    for f in &report.frames {
         let _ = writeln!(
             o,
-            "| {} | {} | {} | {:.2} | {} | {} | {:.2} | {} | {:.2} | {} | {:.2} | {} | {} |",
-            human_size(f.size),
-            pq(&f.iox),
-            pq(&f.uds),
-            f.iox.p50_us / f.uds.p50_us,
-            pq(&f.iox_one),
-            pq(&f.uds_one),
-            f.iox_one.p50_us / f.uds_one.p50_us,
-            pq(&f.bell),
-            f.bell.p50_us / f.uds.p50_us,
-            pq(&f.bell_one),
-            f.bell_one.p50_us / f.uds_one.p50_us,
-            pq(&f.spin),
-            f.iox.n
+            "## 5. One frame medium → robot → medium (round trip, µs, p50 / p99)\n"
         );
-    }
-    let t: u64 = report.frames.iter().map(|f| f.iox_timeouts).sum();
-    let _ = writeln!(o, "\nBoth sides copy the payload in and out (iceoryx2: into the loaned sample and out of the received one; UDS: write and read). iceoryx2 waits that hit the {} ms bound (lost wake-ups): {t}.\n", CHILD_WAKE.as_millis());
-}
-
-pub fn targets(report: &Report, t: &mut Targets) {
-    let spread =
-        |p: Vec<f64>| super::report::max(&p) / p.iter().copied().fold(f64::INFINITY, f64::min);
-    // iceoryx2 events (the former path), then the system's path (pub-sub woken by the
-    // doorbell), each against the socket, spread and on one CPU, and flat in size.
-    type Path = fn(&FrameRow) -> (&Stats, &Stats);
-    let paths: [(&str, Path); 2] = [
-        ("iceoryx2 frame exchange", |f| (&f.iox, &f.iox_one)),
-        ("iceoryx2 + doorbell (the system's path)", |f| {
-            (&f.bell, &f.bell_one)
-        }),
-    ];
-    let frames = &report.frames;
-    for (name, path) in paths {
-        let measured = !frames.is_empty() && frames.iter().all(|f| path(f).0.n > 0);
-        let ratios = |one: bool| {
-            frames
-                .iter()
-                .map(|f| {
-                    let (s, s1) = path(f);
-                    let r = if one {
-                        s1.p50_us / f.uds_one.p50_us
-                    } else {
-                        s.p50_us / f.uds.p50_us
-                    };
-                    format!("{} {r:.2}×", human_size(f.size))
-                })
-                .collect::<Vec<_>>()
-                .join(", ")
+        let _ = writeln!(o, "| payload | iceoryx2 events + WaitSet | Unix socket (blocking) | iceoryx2 / UDS (p50) | iceoryx2, both on one CPU | UDS, both on one CPU | iceoryx2 / UDS on one CPU (p50) | iceoryx2 + doorbell (the system's path) | doorbell / UDS (p50) | iceoryx2 + doorbell, one CPU | doorbell / UDS on one CPU (p50) | iceoryx2 busy-poll | round trips each |");
+        let _ = writeln!(
+            o,
+            "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"
+        );
+        let pq = |s: &Stats| {
+            if s.n == 0 {
+                "—".to_string()
+            } else {
+                format!("{:.1} / {:.1}", s.p50_us, s.p99_us)
+            }
         };
-        let ok = measured.then(|| frames.iter().all(|f| path(f).0.p50_us <= f.uds.p50_us));
-        let one_ok = frames.iter().all(|f| path(f).1.p50_us <= f.uds_one.p50_us);
-        t.row(
-            &format!("{name} no slower than UDS at any size (p50 ratio / UDS)"),
-            ok.map(|_| {
-                format!(
-                    "{}; both on one CPU: {} ({})",
-                    ratios(false),
-                    ratios(true),
-                    if one_ok { "met" } else { "missed" }
-                )
+        for f in &self.frames {
+            let _ = writeln!(
+                o,
+                "| {} | {} | {} | {:.2} | {} | {} | {:.2} | {} | {:.2} | {} | {:.2} | {} | {} |",
+                human_size(f.size),
+                pq(&f.iox),
+                pq(&f.uds),
+                f.iox.p50_us / f.uds.p50_us,
+                pq(&f.iox_one),
+                pq(&f.uds_one),
+                f.iox_one.p50_us / f.uds_one.p50_us,
+                pq(&f.bell),
+                f.bell.p50_us / f.uds.p50_us,
+                pq(&f.bell_one),
+                f.bell_one.p50_us / f.uds_one.p50_us,
+                pq(&f.spin),
+                f.iox.n
+            );
+        }
+        let t: u64 = self.frames.iter().map(|f| f.iox_timeouts).sum();
+        let _ = writeln!(o, "\nBoth sides copy the payload in and out (iceoryx2: into the loaned sample and out of the received one; UDS: write and read). iceoryx2 waits that hit the {} ms bound (lost wake-ups): {t}.\n", CHILD_WAKE.as_millis());
+    }
+
+    fn targets(&self, _: &Figures, t: &mut Targets) {
+        let spread =
+            |p: Vec<f64>| super::report::max(&p) / p.iter().copied().fold(f64::INFINITY, f64::min);
+        // iceoryx2 events (the former path), then the system's path (pub-sub woken by the
+        // doorbell), each against the socket, spread and on one CPU, and flat in size.
+        type Path = fn(&FrameRow) -> (&Stats, &Stats);
+        let paths: [(&str, Path); 2] = [
+            ("iceoryx2 frame exchange", |f| (&f.iox, &f.iox_one)),
+            ("iceoryx2 + doorbell (the system's path)", |f| {
+                (&f.bell, &f.bell_one)
             }),
-            ok,
-        );
-        let flat = (measured && frames.len() >= 2)
-            .then(|| spread(frames.iter().map(|f| path(f).0.p50_us).collect()));
-        let flat_one = spread(frames.iter().map(|f| path(f).1.p50_us).collect());
-        let flat_uds = spread(frames.iter().map(|f| f.uds.p50_us).collect());
-        t.row(
-            "… and flat in size (largest / smallest p50, ≤ 1.5)",
-            flat.map(|r| format!("{r:.2} (one CPU {flat_one:.2}; UDS {flat_uds:.2})")),
-            flat.map(|r| r <= 1.5),
-        );
+        ];
+        let frames = &self.frames;
+        for (name, path) in paths {
+            let measured = !frames.is_empty() && frames.iter().all(|f| path(f).0.n > 0);
+            let ratios = |one: bool| {
+                frames
+                    .iter()
+                    .map(|f| {
+                        let (s, s1) = path(f);
+                        let r = if one {
+                            s1.p50_us / f.uds_one.p50_us
+                        } else {
+                            s.p50_us / f.uds.p50_us
+                        };
+                        format!("{} {r:.2}×", human_size(f.size))
+                    })
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            };
+            let ok = measured.then(|| frames.iter().all(|f| path(f).0.p50_us <= f.uds.p50_us));
+            let one_ok = frames.iter().all(|f| path(f).1.p50_us <= f.uds_one.p50_us);
+            t.row(
+                &format!("{name} no slower than UDS at any size (p50 ratio / UDS)"),
+                ok.map(|_| {
+                    format!(
+                        "{}; both on one CPU: {} ({})",
+                        ratios(false),
+                        ratios(true),
+                        if one_ok { "met" } else { "missed" }
+                    )
+                }),
+                ok,
+            );
+            let flat = (measured && frames.len() >= 2)
+                .then(|| spread(frames.iter().map(|f| path(f).0.p50_us).collect()));
+            let flat_one = spread(frames.iter().map(|f| path(f).1.p50_us).collect());
+            let flat_uds = spread(frames.iter().map(|f| f.uds.p50_us).collect());
+            t.row(
+                "… and flat in size (largest / smallest p50, ≤ 1.5)",
+                flat.map(|r| format!("{r:.2} (one CPU {flat_one:.2}; UDS {flat_uds:.2})")),
+                flat.map(|r| r <= 1.5),
+            );
+        }
     }
 }

@@ -10,7 +10,7 @@
 use super::common::{stop_child, wait_timeout, CHILD_ENV};
 use super::leftovers;
 use super::plan::Plan;
-use super::report::{median, percentiles, Report, Stats};
+use super::report::{median, percentiles, Figures, PartReport, Report, Stats, Targets};
 use super::setup::Ctx;
 use super::system::SupervisorRun;
 use anyhow::{bail, Context, Result};
@@ -148,13 +148,22 @@ impl Drop for Machine {
     }
 }
 
-pub fn run(plan: &Plan, ctx: &Ctx, report: &mut Report) {
-    if let Err(e) = measure(plan, ctx, report) {
-        report.fail("hosts part".into(), e);
-    }
+/// Part 8's rows: one host against two, and the Zenoh round trips.
+#[derive(Default)]
+pub struct HostsReport {
+    pub hosts: Vec<HostRow>,
+    pub host_echo: Vec<EchoRow>,
 }
 
-fn measure(plan: &Plan, ctx: &Ctx, report: &mut Report) -> Result<()> {
+pub fn run(plan: &Plan, ctx: &Ctx, report: &mut Report) -> HostsReport {
+    let mut out = HostsReport::default();
+    if let Err(e) = measure(plan, ctx, report, &mut out) {
+        report.fail("hosts part".into(), e);
+    }
+    out
+}
+
+fn measure(plan: &Plan, ctx: &Ctx, report: &mut Report, out: &mut HostsReport) -> Result<()> {
     let mut m = Machine::new()?;
     let keys = ctx.scratch.join("host-keys");
     let _ = std::fs::remove_dir_all(&keys);
@@ -210,9 +219,9 @@ fn measure(plan: &Plan, ctx: &Ctx, report: &mut Report) -> Result<()> {
                 Err(e) => report.fail(format!("hosts part, split, N = {n}"), e),
             }
         }
-        report.hosts.push(row);
+        out.hosts.push(row);
     }
-    echo(plan, ctx, &m, &keys, report)
+    echo(plan, ctx, &m, &keys, &mut out.host_echo)
 }
 
 /// ticks/s of one lockstep run, and its `hosts[0]` when split.
@@ -281,7 +290,7 @@ fn echo(
     ctx: &Ctx,
     m: &Machine,
     keys: &std::path::Path,
-    report: &mut Report,
+    out: &mut Vec<EchoRow>,
 ) -> Result<()> {
     use supervisor::hosts::keys::{Credentials, SUPERVISOR};
     let exe = std::env::current_exe()?;
@@ -338,7 +347,7 @@ fn echo(
                     times.push(t0.elapsed().as_nanos() as u64);
                 }
             }
-            report.host_echo.push(EchoRow {
+            out.push(EchoRow {
                 size,
                 zenoh: percentiles(&mut times),
             });
@@ -376,54 +385,57 @@ pub fn child_echo() -> Result<()> {
     Ok(())
 }
 
-pub fn table(report: &Report, o: &mut String) {
-    let _ = writeln!(o, "## 8. Robots on another host (Zenoh QUIC over a veth link to a network namespace, no added delay)\n");
-    let _ = writeln!(o, "| N | one host, ticks/s | N/2 + N/2, ticks/s | split wall / one wall | bridge CPU µs per frame | host agent CPU µs per frame | messages per tick to / from the host |");
-    let _ = writeln!(o, "|---:|---:|---:|---:|---:|---:|---:|");
-    for r in &report.hosts {
-        let (a, b) = (median(&r.one), median(&r.split));
-        let to: Vec<f64> = r.per_tick.iter().map(|p| p.0).collect();
-        let from: Vec<f64> = r.per_tick.iter().map(|p| p.1).collect();
-        let _ = writeln!(
-            o,
-            "| {} | {a:.0} | {b:.0} | {:.2}× | {:.1} | {:.1} | {:.2} / {:.2} |",
-            r.n,
-            a / b,
-            median(&r.bridge_us),
-            median(&r.agent_us),
-            median(&to),
-            median(&from)
-        );
+impl PartReport for HostsReport {
+    fn tables(&self, figures: &Figures, o: &mut String) {
+        if self.hosts.is_empty() && self.host_echo.is_empty() {
+            return;
+        }
+        let _ = writeln!(o, "## 8. Robots on another host (Zenoh QUIC over a veth link to a network namespace, no added delay)\n");
+        let _ = writeln!(o, "| N | one host, ticks/s | N/2 + N/2, ticks/s | split wall / one wall | bridge CPU µs per frame | host agent CPU µs per frame | messages per tick to / from the host |");
+        let _ = writeln!(o, "|---:|---:|---:|---:|---:|---:|---:|");
+        for r in &self.hosts {
+            let (a, b) = (median(&r.one), median(&r.split));
+            let to: Vec<f64> = r.per_tick.iter().map(|p| p.0).collect();
+            let from: Vec<f64> = r.per_tick.iter().map(|p| p.1).collect();
+            let _ = writeln!(
+                o,
+                "| {} | {a:.0} | {b:.0} | {:.2}× | {:.1} | {:.1} | {:.2} / {:.2} |",
+                r.n,
+                a / b,
+                median(&r.bridge_us),
+                median(&r.agent_us),
+                median(&to),
+                median(&from)
+            );
+        }
+        let _ = writeln!(o, "\nLockstep, improved, the run's own `ticks_per_second` (its tick loop's wall time is steps over it, so the ratio of the two is the ratio of wall times), medians over the repetitions (the two alternating). CPU per frame: the bridge's whole CPU time and the host agent's during the run, over the frames the bridge relayed (each frame's action comes back through both too).\n");
+        let _ = writeln!(o, "| payload | Zenoh QUIC round trip p50 µs | p99 µs | iceoryx2 + doorbell (part 5) p50 µs | p99 µs |");
+        let _ = writeln!(o, "|---:|---:|---:|---:|---:|");
+        for e in &self.host_echo {
+            let local = figures.bell_round_trip.get(&e.size);
+            let (l50, l99) = local.map_or(("—".into(), "—".into()), |s| {
+                (format!("{:.1}", s.p50_us), format!("{:.1}", s.p99_us))
+            });
+            let _ = writeln!(
+                o,
+                "| {} B | {:.1} | {:.1} | {l50} | {l99} |",
+                e.size, e.zenoh.p50_us, e.zenoh.p99_us
+            );
+        }
+        let _ = writeln!(o, "\nOne payload at a time, bench → echo process in the namespace → bench, {} round trips after a warm-up; the full frame is a frame with every neighbour and broadcast entry as the bridge encodes it (header and valid entries only).\n", self.host_echo.first().map_or(0, |e| e.zenoh.n));
     }
-    let _ = writeln!(o, "\nLockstep, improved, the run's own `ticks_per_second` (its tick loop's wall time is steps over it, so the ratio of the two is the ratio of wall times), medians over the repetitions (the two alternating). CPU per frame: the bridge's whole CPU time and the host agent's during the run, over the frames the bridge relayed (each frame's action comes back through both too).\n");
-    let _ = writeln!(o, "| payload | Zenoh QUIC round trip p50 µs | p99 µs | iceoryx2 + doorbell (part 5) p50 µs | p99 µs |");
-    let _ = writeln!(o, "|---:|---:|---:|---:|---:|");
-    for e in &report.host_echo {
-        let local = report
-            .frames
-            .iter()
-            .find(|f| f.size == e.size)
-            .map(|f| f.bell);
-        let (l50, l99) = local.map_or(("—".into(), "—".into()), |s| {
-            (format!("{:.1}", s.p50_us), format!("{:.1}", s.p99_us))
-        });
-        let _ = writeln!(
-            o,
-            "| {} B | {:.1} | {:.1} | {l50} | {l99} |",
-            e.size, e.zenoh.p50_us, e.zenoh.p99_us
-        );
-    }
-    let _ = writeln!(o, "\nOne payload at a time, bench → echo process in the namespace → bench, {} round trips after a warm-up; the full frame is a frame with every neighbour and broadcast entry as the bridge encodes it (header and valid entries only).\n", report.host_echo.first().map_or(0, |e| e.zenoh.n));
-}
 
-pub fn targets(report: &Report, t: &mut super::report::Targets) {
-    for n in [40, 200] {
-        let r = report.hosts.iter().find(|r| r.n == n);
-        let ratio = r.map(|r| median(&r.one) / median(&r.split));
-        t.row(
-            &format!("two-host lockstep (QUIC) within 1.5× of one host's wall time at {n} robots"),
-            ratio.map(|x| format!("{x:.2}×")),
-            ratio.map(|x| x <= 1.5),
-        );
+    fn targets(&self, _: &Figures, t: &mut Targets) {
+        for n in [40, 200] {
+            let r = self.hosts.iter().find(|r| r.n == n);
+            let ratio = r.map(|r| median(&r.one) / median(&r.split));
+            t.row(
+                &format!(
+                    "two-host lockstep (QUIC) within 1.5× of one host's wall time at {n} robots"
+                ),
+                ratio.map(|x| format!("{x:.2}×")),
+                ratio.map(|x| x <= 1.5),
+            );
+        }
     }
 }

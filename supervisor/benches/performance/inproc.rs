@@ -15,7 +15,7 @@
 use super::common::{stop_child, wait_timeout};
 use super::leftovers;
 use super::plan::Plan;
-use super::report::{fmt_rate, median, Report, Targets};
+use super::report::{fmt_rate, median, Figures, PartReport, Report, Targets};
 use super::setup::Ctx;
 use anyhow::{bail, Context, Result};
 use nix::sys::resource::{getrusage, UsageWho};
@@ -103,7 +103,15 @@ fn scenario(n: u32) -> Scenario {
     }
 }
 
-pub fn run(plan: &Plan, ctx: &Ctx, report: &mut Report) {
+/// Part 10's rows: the kernel-floor comparisons and the whole in-process runs.
+#[derive(Default)]
+pub struct InprocReport {
+    pub inproc_floor: Vec<FloorCmp>,
+    pub inproc_ticks: Vec<TickRun>,
+}
+
+pub fn run(plan: &Plan, ctx: &Ctx, report: &mut Report) -> InprocReport {
+    let mut out = InprocReport::default();
     let all = plan.wants("inproc");
     let floor: &[u32] = if all || plan.wants("inproc-floor") {
         &plan.inproc_floor
@@ -125,7 +133,7 @@ pub fn run(plan: &Plan, ctx: &Ctx, report: &mut Report) {
                     row.engine(),
                     row.ratio()
                 );
-                report.inproc_floor.push(row)
+                out.inproc_floor.push(row)
             }
             Err(e) => report.fail(format!("inproc floor N = {n}"), e),
         }
@@ -154,13 +162,14 @@ pub fn run(plan: &Plan, ctx: &Ctx, report: &mut Report) {
                             fmt_rate(r.tps),
                             r.peak_mib
                         );
-                        report.inproc_ticks.push(r)
+                        out.inproc_ticks.push(r)
                     }
                     Err(e) => report.fail(format!("inproc {which} N = {n} rep {}", rep + 1), e),
                 }
             }
         }
     }
+    out
 }
 
 /// The world after two warm ticks, and the actions of the last one.
@@ -358,9 +367,8 @@ fn tick_run(
 }
 
 /// (ticks/s, peak MiB, process wall s) medians and the number of runs.
-fn ticks_median(report: &Report, n: u32, which: &str) -> Option<(f64, f64, f64, usize)> {
-    let runs: Vec<&TickRun> = report
-        .inproc_ticks
+fn ticks_median(ticks: &[TickRun], n: u32, which: &str) -> Option<(f64, f64, f64, usize)> {
+    let runs: Vec<&TickRun> = ticks
         .iter()
         .filter(|r| r.n == n && r.which == which)
         .collect();
@@ -373,14 +381,15 @@ fn ticks_median(report: &Report, n: u32, which: &str) -> Option<(f64, f64, f64, 
     Some((median(&tps), median(&mem), median(&wall), runs.len()))
 }
 
-pub fn table(report: &Report, o: &mut String) {
-    if !report.inproc_floor.is_empty() {
-        let _ = writeln!(o, "## 10. In-process sensing + step against a kernel floor (CPU s of this process per tick, medians)\n");
-        let _ = writeln!(o, "Same world (placed as `supervisor run` places it, defaults with `--noise thesis:10`, two ticks of the improved controllers run); the kernel is `benches/performance/inproc/kernel.rs` (f64, structure of arrays, counting sort into cells, 3×3 runs, one SplitMix64 hash per reading, ≤ 32 nearest kept in order, sectors by sign tests and tangent comparisons, a step).\n");
-        let _ = writeln!(o, "| N | neighbours / candidates per robot (kernel) | kernel: sort + sense + step | kernel total | engine: sense + step | engine total | engine / kernel | engine: frames sensed + every controller deciding |");
-        let _ = writeln!(o, "|---:|---:|---:|---:|---:|---:|---:|---:|");
-        for r in &report.inproc_floor {
-            let _ = writeln!(
+impl PartReport for InprocReport {
+    fn tables(&self, _: &Figures, o: &mut String) {
+        if !self.inproc_floor.is_empty() {
+            let _ = writeln!(o, "## 10. In-process sensing + step against a kernel floor (CPU s of this process per tick, medians)\n");
+            let _ = writeln!(o, "Same world (placed as `supervisor run` places it, defaults with `--noise thesis:10`, two ticks of the improved controllers run); the kernel is `benches/performance/inproc/kernel.rs` (f64, structure of arrays, counting sort into cells, 3×3 runs, one SplitMix64 hash per reading, ≤ 32 nearest kept in order, sectors by sign tests and tangent comparisons, a step).\n");
+            let _ = writeln!(o, "| N | neighbours / candidates per robot (kernel) | kernel: sort + sense + step | kernel total | engine: sense + step | engine total | engine / kernel | engine: frames sensed + every controller deciding |");
+            let _ = writeln!(o, "|---:|---:|---:|---:|---:|---:|---:|---:|");
+            for r in &self.inproc_floor {
+                let _ = writeln!(
                 o,
                 "| {} | {:.1} / {:.1} | {:.4} + {:.4} + {:.4} | {:.4} | {:.4} + {:.4} | {:.4} | {:.2} | {:.4} |",
                 r.n,
@@ -396,52 +405,53 @@ pub fn table(report: &Report, o: &mut String) {
                 r.ratio(),
                 r.engine_decide
             );
+            }
+            let _ = writeln!(o);
         }
-        let _ = writeln!(o);
-    }
-    if !report.inproc_ticks.is_empty() {
-        let _ = writeln!(o, "## 10b. `supervisor run --transport inproc --algorithm improved`, every robot deciding (medians)\n");
-        let _ = writeln!(
+        if !self.inproc_ticks.is_empty() {
+            let _ = writeln!(o, "## 10b. `supervisor run --transport inproc --algorithm improved`, every robot deciding (medians)\n");
+            let _ = writeln!(
             o,
             "| N | steps | build | ticks/s | peak resident memory | process wall s (placement included) | runs |"
         );
-        let _ = writeln!(o, "|---:|---:|---|---:|---:|---:|---:|");
-        let mut sizes: Vec<(u32, u64)> =
-            report.inproc_ticks.iter().map(|r| (r.n, r.steps)).collect();
-        sizes.dedup();
-        for (n, steps) in sizes {
-            for which in ["before", "after"] {
-                if let Some((tps, mem, wall, k)) = ticks_median(report, n, which) {
-                    let _ = writeln!(
-                        o,
-                        "| {n} | {steps} | {which} | {} | {mem:.0} MiB | {wall:.1} | {k} |",
-                        fmt_rate(tps)
-                    );
+            let _ = writeln!(o, "|---:|---:|---|---:|---:|---:|---:|");
+            let mut sizes: Vec<(u32, u64)> =
+                self.inproc_ticks.iter().map(|r| (r.n, r.steps)).collect();
+            sizes.dedup();
+            for (n, steps) in sizes {
+                for which in ["before", "after"] {
+                    if let Some((tps, mem, wall, k)) = ticks_median(&self.inproc_ticks, n, which) {
+                        let _ = writeln!(
+                            o,
+                            "| {n} | {steps} | {which} | {} | {mem:.0} MiB | {wall:.1} | {k} |",
+                            fmt_rate(tps)
+                        );
+                    }
                 }
             }
+            let _ = writeln!(o);
         }
-        let _ = writeln!(o);
     }
-}
 
-pub fn targets(report: &Report, t: &mut Targets) {
-    for r in &report.inproc_floor {
-        t.row(
-            &format!(
-                "inproc sensing + step at {} robots ≤ 1.5× the kernel floor",
-                r.n
-            ),
-            Some(format!("{:.2}×", r.ratio())),
-            Some(r.ratio() <= 1.5),
-        );
-    }
-    for (n, want) in [(10_000, 100.0), (100_000, 10.0), (1_000_000, 1.0)] {
-        if let Some((tps, mem, _, _)) = ticks_median(report, n, "after") {
+    fn targets(&self, _: &Figures, t: &mut Targets) {
+        for r in &self.inproc_floor {
             t.row(
-                &format!("inproc {n} robots, improved, every robot deciding ≥ {want} ticks/s"),
-                Some(format!("{} ticks/s ({mem:.0} MiB)", fmt_rate(tps))),
-                Some(tps >= want),
+                &format!(
+                    "inproc sensing + step at {} robots ≤ 1.5× the kernel floor",
+                    r.n
+                ),
+                Some(format!("{:.2}×", r.ratio())),
+                Some(r.ratio() <= 1.5),
             );
+        }
+        for (n, want) in [(10_000, 100.0), (100_000, 10.0), (1_000_000, 1.0)] {
+            if let Some((tps, mem, _, _)) = ticks_median(&self.inproc_ticks, n, "after") {
+                t.row(
+                    &format!("inproc {n} robots, improved, every robot deciding ≥ {want} ticks/s"),
+                    Some(format!("{} ticks/s ({mem:.0} MiB)", fmt_rate(tps))),
+                    Some(tps >= want),
+                );
+            }
         }
     }
 }

@@ -58,13 +58,17 @@
 //! - [`plan`]: the options above, turned into what to measure;
 //! - [`setup`]: the binaries, the file-descriptor limit, the scratch folder, the load;
 //! - [`system`] (part 1), [`startup`] (part 2), [`memory`] (part 3), [`floor`] (part 4;
-//!   its payload floor in [`payload_floor`], sharded in [`payload_shard`]),
-//!   [`frames`] (part 5), [`python`] (part 6), [`scale`] (part 7), [`hosts`] (part 8): each measures its
-//!   part, and prints its table and its targets;
+//!   its payload floor in [`payload_floor`], sharded in [`payload_shard`], the parent's
+//!   side of a child in [`payload_port`]), [`frames`] (part 5), [`python`] (part 6),
+//!   [`scale`] (part 7), [`hosts`] (part 8), [`record`] (part 9), [`inproc`] (part 10),
+//!   [`trace`] (part 11): each measures its part and returns its report (its rows, its
+//!   tables and its targets), run from one list ([`PARTS`]);
 //! - [`common`]: what the parts share: starting K child processes of this executable and
-//!   reaping them, timing rounds and round trips, CPU pinning, signals;
+//!   reaping them, timing rounds and round trips, waiting for doorbell posts, CPU
+//!   pinning, signals;
 //! - [`leftovers`]: what a run or the bench left on the machine;
-//! - [`report`]: the rows of every part and the report they make.
+//! - [`report`]: the report types ([`report::PartReport`], the figures one part shows
+//!   of another) and the writer; it knows no part, and no part imports another's report.
 
 mod common;
 mod floor;
@@ -74,6 +78,7 @@ mod inproc;
 mod leftovers;
 mod memory;
 mod payload_floor;
+mod payload_port;
 mod payload_shard;
 mod plan;
 mod python;
@@ -87,7 +92,7 @@ mod trace;
 
 use anyhow::{anyhow, Result};
 use plan::Plan;
-use report::Report;
+use report::{PartReport, Report};
 use std::time::Instant;
 
 /// Also the entry point of the `bench_smoke` test target (`tests/bench_smoke.rs`).
@@ -136,6 +141,85 @@ fn is_smoke() -> bool {
             .is_some_and(|n| n.starts_with("bench_smoke"))
 }
 
+/// A part of the suite.
+struct Part {
+    /// The `--only` names that select it; the first is its label in the load line.
+    selected_by: &'static [&'static str],
+    /// Those of them that need the supervisor's binaries.
+    needs_bins: &'static [&'static str],
+    run: fn(&Plan, &setup::Ctx, &mut Report) -> Box<dyn PartReport>,
+    /// Its report when it does not run (its targets still say "not measured").
+    not_run: fn() -> Box<dyn PartReport>,
+}
+
+fn empty<R: PartReport + Default + 'static>() -> Box<dyn PartReport> {
+    Box::new(R::default())
+}
+
+/// Every part, in the order they run and print.
+const PARTS: &[Part] = &[
+    Part {
+        selected_by: &["system"],
+        needs_bins: &["system"],
+        run: |p, c, r| Box::new(system::run(p, c, r)),
+        not_run: empty::<system::SystemReport>,
+    },
+    Part {
+        selected_by: &["memory"],
+        needs_bins: &["memory"],
+        run: |p, c, r| Box::new(memory::run(p, c, r)),
+        not_run: empty::<memory::MemoryReport>,
+    },
+    Part {
+        selected_by: &["floor"],
+        needs_bins: &[],
+        run: |p, _, r| Box::new(floor::run(p, r)),
+        not_run: empty::<floor::FloorReport>,
+    },
+    Part {
+        selected_by: &["frames"],
+        needs_bins: &[],
+        run: |p, c, r| Box::new(frames::run(p, &c.scratch, r)),
+        not_run: empty::<frames::FramesReport>,
+    },
+    Part {
+        selected_by: &["python"],
+        needs_bins: &["python"],
+        run: |p, c, r| Box::new(python::run(p, c, r)),
+        not_run: empty::<python::PythonReport>,
+    },
+    Part {
+        selected_by: &["scale"],
+        needs_bins: &["scale"],
+        run: |p, c, r| Box::new(scale::run(p, c, r)),
+        not_run: empty::<scale::ScaleReport>,
+    },
+    Part {
+        selected_by: &["hosts"],
+        needs_bins: &["hosts"],
+        run: |p, c, r| Box::new(hosts::run(p, c, r)),
+        not_run: empty::<hosts::HostsReport>,
+    },
+    Part {
+        selected_by: &["record"],
+        needs_bins: &["record"],
+        run: |p, c, r| Box::new(record::run(p, c, r)),
+        not_run: empty::<record::RecordReport>,
+    },
+    Part {
+        selected_by: &["inproc", "inproc-floor", "inproc-ticks"],
+        needs_bins: &["inproc", "inproc-ticks"],
+        run: |p, c, r| Box::new(inproc::run(p, c, r)),
+        not_run: empty::<inproc::InprocReport>,
+    },
+    Part {
+        selected_by: &["trace"],
+        needs_bins: &["trace"],
+        run: |p, c, r| Box::new(trace::run(p, c, r)),
+        not_run: empty::<trace::TraceReport>,
+    },
+];
+
 /// Every part the plan wants, in order; the leftovers are checked whatever happened.
 fn run_all(plan: &Plan, report: &mut Report) -> Result<()> {
     let (soft0, hard0, soft1, hard1) = setup::raise_nofile();
@@ -144,61 +228,28 @@ fn run_all(plan: &Plan, report: &mut Report) -> Result<()> {
     let _ = std::fs::remove_dir_all(&scratch);
     std::fs::create_dir_all(&scratch)?;
     let result = (|| -> Result<()> {
-        let needs_bins = plan.wants("system")
-            || plan.wants("memory")
-            || plan.wants("python")
-            || plan.wants("scale")
-            || plan.wants("hosts")
-            || plan.wants("record")
-            || plan.wants("inproc")
-            || plan.wants("inproc-ticks")
-            || plan.wants("trace");
-        let ctx = setup::Ctx::new(plan, needs_bins, &scratch)?;
-        if plan.wants("system") {
-            report.load.push(("system".into(), setup::loadavg()));
-            system::run(plan, &ctx, report);
-        }
-        if plan.wants("memory") {
-            report.load.push(("memory".into(), setup::loadavg()));
-            memory::run(plan, &ctx, report);
-        }
-        if plan.wants("floor") {
-            report.load.push(("floor".into(), setup::loadavg()));
-            floor::run(plan, report);
-        }
-        if plan.wants("frames") {
-            report.load.push(("frames".into(), setup::loadavg()));
-            frames::run(plan, &scratch, report);
-        }
-        if plan.wants("python") {
-            report.load.push(("python".into(), setup::loadavg()));
-            python::run(plan, &ctx, report);
-        }
-        if plan.wants("scale") {
-            report.load.push(("scale".into(), setup::loadavg()));
-            scale::run(plan, &ctx, report);
-        }
-        if plan.wants("hosts") {
-            report.load.push(("hosts".into(), setup::loadavg()));
-            hosts::run(plan, &ctx, report);
-        }
-        if plan.wants("record") {
-            report.load.push(("record".into(), setup::loadavg()));
-            record::run(plan, &ctx, report);
-        }
-        if ["inproc", "inproc-floor", "inproc-ticks"]
+        let needs_bins = PARTS
             .iter()
-            .any(|p| plan.wants(p))
-        {
-            report.load.push(("inproc".into(), setup::loadavg()));
-            inproc::run(plan, &ctx, report);
-        }
-        if plan.wants("trace") {
-            report.load.push(("trace".into(), setup::loadavg()));
-            trace::run(plan, &ctx, report);
+            .flat_map(|p| p.needs_bins)
+            .any(|name| plan.wants(name));
+        let ctx = setup::Ctx::new(plan, needs_bins, &scratch)?;
+        for part in PARTS {
+            let r = if part.selected_by.iter().any(|name| plan.wants(name)) {
+                report
+                    .load
+                    .push((part.selected_by[0].into(), setup::loadavg()));
+                (part.run)(plan, &ctx, report)
+            } else {
+                (part.not_run)()
+            };
+            report.parts.push(r);
         }
         Ok(())
     })();
+    // Parts not reached still say "not measured" in the targets.
+    for part in &PARTS[report.parts.len()..] {
+        report.parts.push((part.not_run)());
+    }
     let _ = std::fs::remove_dir_all(&scratch);
     report.load.push(("end".into(), setup::loadavg()));
     leftovers::check_bench(report);

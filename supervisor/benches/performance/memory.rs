@@ -6,7 +6,7 @@
 use super::common::stop_child;
 use super::leftovers::{self, children_of_run};
 use super::plan::Plan;
-use super::report::{max, median, Report, Targets};
+use super::report::{max, median, Figures, PartReport, Report, Targets};
 use super::setup::Ctx;
 use super::system::SupervisorRun;
 use anyhow::{bail, Result};
@@ -29,13 +29,20 @@ pub struct MemRow {
     pub alive: u32,
 }
 
-pub fn run(plan: &Plan, ctx: &Ctx, report: &mut Report) {
+/// Part 3's rows, one per fleet size.
+#[derive(Default)]
+pub struct MemoryReport {
+    pub memory: Vec<MemRow>,
+}
+
+pub fn run(plan: &Plan, ctx: &Ctx, report: &mut Report) -> MemoryReport {
+    let mut out = MemoryReport::default();
     for &n in &plan.memory {
         eprintln!("bench: memory at N = {n}");
         // First as a user would start it (soft limit 1024): the supervisor must raise
         // the limit itself. If that fails, say so and measure with the bench's limit.
         match measure(ctx, n, true, report) {
-            Ok(m) => report.memory.push(m),
+            Ok(m) => out.memory.push(m),
             Err(e) => {
                 let _ = write!(
                     report.nofile,
@@ -45,12 +52,13 @@ pub fn run(plan: &Plan, ctx: &Ctx, report: &mut Report) {
                     "bench:   failed with soft limit 1024 ({e:#}); again with the bench's limit"
                 );
                 match measure(ctx, n, false, report) {
-                    Ok(m) => report.memory.push(m),
+                    Ok(m) => out.memory.push(m),
                     Err(e) => report.fail(format!("memory at N = {n}"), e),
                 }
             }
         }
     }
+    out
 }
 
 /// (Rss, Pss, Private_Clean + Private_Dirty) of process `pid`, MiB.
@@ -198,15 +206,19 @@ pub fn sample(run: &mut SupervisorRun, n: u32, low_soft: bool) -> Result<MemRow>
     Ok(row)
 }
 
-pub fn table(report: &Report, o: &mut String) {
-    let _ = writeln!(o, "## 3. Memory per robot process (smaps_rollup, MiB)\n");
-    let _ = writeln!(o, "| N | robots sampled (alive for the medium) | private median | private max | RSS median | PSS median | medium private | supervisor private | medium fds (per robot) | supervisor started with soft NOFILE | medium's NOFILE (soft hard) |");
-    let _ = writeln!(
-        o,
-        "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"
-    );
-    for m in &report.memory {
+impl PartReport for MemoryReport {
+    fn tables(&self, _: &Figures, o: &mut String) {
+        if self.memory.is_empty() {
+            return;
+        }
+        let _ = writeln!(o, "## 3. Memory per robot process (smaps_rollup, MiB)\n");
+        let _ = writeln!(o, "| N | robots sampled (alive for the medium) | private median | private max | RSS median | PSS median | medium private | supervisor private | medium fds (per robot) | supervisor started with soft NOFILE | medium's NOFILE (soft hard) |");
         let _ = writeln!(
+            o,
+            "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"
+        );
+        for m in &self.memory {
+            let _ = writeln!(
             o,
             "| {} | {} ({}) | {:.2} | {:.2} | {:.2} | {:.2} | {:.1} | {:.1} | {} ({:.1}) | {} | {} |",
             m.n,
@@ -223,19 +235,20 @@ pub fn table(report: &Report, o: &mut String) {
             m.started_soft,
             m.medium_nofile
         );
+        }
+        let _ = writeln!(o, "\nPrivate = Private_Clean + Private_Dirty (pages mapped by this process alone, shared memory included), sampled after 20 ticks.\n");
     }
-    let _ = writeln!(o, "\nPrivate = Private_Clean + Private_Dirty (pages mapped by this process alone, shared memory included), sampled after 20 ticks.\n");
-}
 
-pub fn targets(report: &Report, t: &mut Targets) {
-    let worst_mem = report
-        .memory
-        .iter()
-        .map(|m| max(&m.private_mib))
-        .fold(f64::NAN, f64::max);
-    t.row(
-        "≤ 4 MiB private memory per robot",
-        (!report.memory.is_empty()).then(|| format!("max {worst_mem:.2} MiB")),
-        (!report.memory.is_empty()).then_some(worst_mem <= 4.0),
-    );
+    fn targets(&self, _: &Figures, t: &mut Targets) {
+        let worst_mem = self
+            .memory
+            .iter()
+            .map(|m| max(&m.private_mib))
+            .fold(f64::NAN, f64::max);
+        t.row(
+            "≤ 4 MiB private memory per robot",
+            (!self.memory.is_empty()).then(|| format!("max {worst_mem:.2} MiB")),
+            (!self.memory.is_empty()).then_some(worst_mem <= 4.0),
+        );
+    }
 }

@@ -6,24 +6,21 @@
 //! cost nothing. A frame carries its header only (no neighbours), so it measures the
 //! sample's path, not the copy of sensed entries.
 //!
-//! Above [`DIRECT_UP_TO`] children one process cannot hold every child's ports (ten
+//! Above [`radio_medium::process::ports::DIRECT_UP_TO`] children one process cannot hold every child's ports (ten
 //! descriptors each, under the hard `RLIMIT_NOFILE`), so, as the medium hands them to
 //! port workers, the parent hands them to shard processes ([`super::payload_shard`]).
 
-use super::common::{child_env, hello_limit, Children, ID_ENV, PREFIX_ENV, SIZE_ENV};
-use super::floor::{collect_until_all, BellRow};
+use super::common::{
+    child_env, collect_until_all, hello_limit, BellRow, Children, ID_ENV, PREFIX_ENV, SIZE_ENV,
+};
+use super::payload_port::{Port, ROUND_LIMIT};
 use super::report::{Report, Stats};
 use anyhow::{Context, Result};
-use iceoryx2::port::publisher::Publisher;
-use iceoryx2::port::subscriber::Subscriber;
-use radio_medium::process::ports::{AUTO_ROBOTS_PER_WORKER, DIRECT_UP_TO};
-use radio_medium::process::{create_action_port, create_frame_port, loan_frame};
 use robot_agent::port::RobotPort;
-use shared::clock::RobotTiming;
 use shared::doorbell::{Doorbell, GROUP};
-use shared::ipc::{self, Service};
+use shared::ipc;
 use shared::scenario::Scenario;
-use shared::wire::{Action, ActionKind, Frame, RobotState, FRAME_STOP};
+use shared::wire::{Action, RobotState, FRAME_STOP};
 use std::time::Duration;
 use supervisor::fleet::affinity::CpuPlan;
 
@@ -34,13 +31,6 @@ pub struct PayloadRow {
     pub shards: u32,
 }
 
-/// Bound on one round's actions in the parent's wait, direct or sharded.
-pub const ROUND_LIMIT: Duration = Duration::from_secs(30);
-
-/// Who holds the ports of `n` children: `(direct_up_to, per_shard)` as the medium
-/// decides (see [`robots_per_shard`]).
-pub const AUTO_SHARDING: (u32, u32) = (DIRECT_UP_TO, AUTO_ROBOTS_PER_WORKER);
-
 /// Children per shard for `n` children: 0 (the parent holds every port) up to
 /// `direct_up_to`, `per_shard` above it, as the medium splits robots among port workers.
 pub fn robots_per_shard(n: u32, (direct_up_to, per_shard): (u32, u32)) -> u32 {
@@ -48,58 +38,6 @@ pub fn robots_per_shard(n: u32, (direct_up_to, per_shard): (u32, u32)) -> u32 {
         per_shard
     } else {
         0
-    }
-}
-
-/// The medium's side of one child: its frame publisher and action subscriber.
-pub struct Port {
-    pub frames: Publisher<Service, Frame, ()>,
-    pub actions: Subscriber<Service, Action, ()>,
-}
-
-impl Port {
-    /// Creates child `i`'s `frame/<i>/0` and `action/<i>/0` as the medium does (the
-    /// children stay in their first life).
-    pub fn create(node: &iceoryx2::node::Node<Service>, i: u32) -> Result<Self> {
-        let timing = RobotTiming::plain_lockstep().to_attribute();
-        Ok(Self {
-            frames: create_frame_port(node, i, 0, &timing)?,
-            actions: create_action_port(node, i, 0)?,
-        })
-    }
-
-    /// Sends child `i` a header-only frame for `tick` (with `flags`).
-    pub fn send(&self, i: u32, tick: u64, flags: u32) -> Result<()> {
-        let mut f = loan_frame(&self.frames)?;
-        write_header(f.payload_mut(), i, tick);
-        f.payload_mut().flags = flags;
-        f.send()?;
-        Ok(())
-    }
-
-    /// Takes what child `i` of a fleet of `robots` sent; marks it in `answered` (false
-    /// before) if one of them is valid and what `tick` wants: an `Act` for that tick, its
-    /// hello when `None`. Whether it newly marked it.
-    pub fn take_answer(
-        &self,
-        i: u32,
-        robots: u32,
-        tick: Option<u64>,
-        answered: &mut bool,
-    ) -> Result<bool> {
-        let mut newly = false;
-        while let Some(s) = self.actions.receive()? {
-            let a: &Action = s.payload();
-            let wanted = match tick {
-                None => a.kind() == Some(ActionKind::Hello),
-                Some(t) => a.kind() == Some(ActionKind::Act) && a.tick == t,
-            };
-            if a.validate(i, robots).is_ok() && wanted && !*answered {
-                *answered = true;
-                newly = true;
-            }
-        }
-        Ok(newly)
     }
 }
 
@@ -164,13 +102,6 @@ fn rounds_with_children(
     }
     bell.ring_everyone();
     r
-}
-
-/// A frame's header for `robot` at `tick`, no neighbours: the loaned sample's entries
-/// past the counts are never read.
-fn write_header(f: &mut Frame, robot: u32, tick: u64) {
-    (f.tick, f.sent_at_ns, f.robot, f.flags, f.compass) = (tick, 0, robot, 0, 0.0);
-    (f.neighbour_count, f.broadcast_count) = (0, 0);
 }
 
 fn measure(

@@ -1,4 +1,4 @@
-//! Part 4's payload floor above [`super::payload_floor::AUTO_SHARDING`]'s direct limit:
+//! Part 4's payload floor above [`super::plan::AUTO_SHARDING`]'s direct limit:
 //! the parent's side split as the medium splits its ports among port workers.
 //!
 //! Shard `k` (this executable in the `payload-shard` role) holds the frame publishers and
@@ -24,7 +24,7 @@ use super::common::{
     child_env, child_node, hello_limit, service_name, signal, warm_then_timed, Children,
     PARENT_WAKE, PER_ENV, PREFIX_ENV, SIZE_ENV,
 };
-use super::payload_floor::{Port, ROUND_LIMIT};
+use super::payload_port::{Port, ROUND_LIMIT};
 use super::report::Stats;
 use anyhow::{bail, Context, Result};
 use iceoryx2::port::publisher::Publisher;

@@ -2,7 +2,11 @@
 //! `frames`, `python`, `hosts`, `record`, `trace`, and `scale` and `million`, which are not in the default run —, `--reps`,
 //! `--no-build`, `--sizes`, `--shards-of`, and the smoke run) turned into what to measure.
 
-use super::payload_floor::AUTO_SHARDING;
+use radio_medium::process::ports::{AUTO_ROBOTS_PER_WORKER, DIRECT_UP_TO};
+
+/// Who holds the payload floor's ports of `n` children: `(direct_up_to, per_shard)` as
+/// the medium decides (see `payload_floor::robots_per_shard`).
+pub const AUTO_SHARDING: (u32, u32) = (DIRECT_UP_TO, AUTO_ROBOTS_PER_WORKER);
 
 pub struct Plan {
     pub quick: bool,

@@ -8,7 +8,7 @@ use super::common::stop_child;
 use super::leftovers;
 use super::memory::sample;
 use super::plan::Plan;
-use super::report::{median, Report};
+use super::report::{median, Figures, PartReport, Report};
 use super::setup::Ctx;
 use super::system::SupervisorRun;
 use anyhow::{bail, Context, Result};
@@ -32,7 +32,14 @@ fn python_alpha() -> String {
     format!("python:{}", file.display())
 }
 
-pub fn run(plan: &Plan, ctx: &Ctx, report: &mut Report) {
+/// Part 6's rows, one per fleet size.
+#[derive(Default)]
+pub struct PythonReport {
+    pub python: Vec<PyRow>,
+}
+
+pub fn run(plan: &Plan, ctx: &Ctx, report: &mut Report) -> PythonReport {
+    let mut out = PythonReport::default();
     let py = python_alpha();
     for &n in &plan.python {
         eprintln!("bench: python against rust at N = {n}");
@@ -60,8 +67,9 @@ pub fn run(plan: &Plan, ctx: &Ctx, report: &mut Report) {
                 Err(e) => report.fail(format!("python part, memory of {alg} at N = {n}"), e),
             }
         }
-        report.python.push(row);
+        out.python.push(row);
     }
+    out
 }
 
 fn us_per_robot_tick(ctx: &Ctx, n: u32, steps: u64, alg: &str, report: &mut Report) -> Result<f64> {
@@ -103,26 +111,31 @@ fn private_per_robot(ctx: &Ctx, n: u32, alg: &str, report: &mut Report) -> Resul
     Ok(median(&row?.private_mib))
 }
 
-pub fn table(report: &Report, o: &mut String) {
-    let _ = writeln!(
-        o,
-        "## 6. Python against Rust controllers (grid alpha, lockstep over iceoryx2)\n"
-    );
-    let _ = writeln!(o, "| N | Rust µs per robot-tick | Python µs per robot-tick | Python / Rust | private MiB per robot, Rust | private MiB per robot, Python |");
-    let _ = writeln!(o, "|---:|---:|---:|---:|---:|---:|");
-    for r in &report.python {
-        let (a, b) = (median(&r.rust_us), median(&r.python_us));
+impl PartReport for PythonReport {
+    fn tables(&self, _: &Figures, o: &mut String) {
+        if self.python.is_empty() {
+            return;
+        }
         let _ = writeln!(
             o,
-            "| {} | {a:.1} | {b:.1} | {:.1}× | {:.2} | {:.2} |",
-            r.n,
-            b / a,
-            r.rust_private_mib,
-            r.python_private_mib
+            "## 6. Python against Rust controllers (grid alpha, lockstep over iceoryx2)\n"
         );
-    }
-    let _ = writeln!(
+        let _ = writeln!(o, "| N | Rust µs per robot-tick | Python µs per robot-tick | Python / Rust | private MiB per robot, Rust | private MiB per robot, Python |");
+        let _ = writeln!(o, "|---:|---:|---:|---:|---:|---:|");
+        for r in &self.python {
+            let (a, b) = (median(&r.rust_us), median(&r.python_us));
+            let _ = writeln!(
+                o,
+                "| {} | {a:.1} | {b:.1} | {:.1}× | {:.2} | {:.2} |",
+                r.n,
+                b / a,
+                r.rust_private_mib,
+                r.python_private_mib
+            );
+        }
+        let _ = writeln!(
         o,
         "\nµs per robot-tick = 1e6 / (ticks/s × N), the run's own `ticks_per_second`; medians over the repetitions, the two controllers alternating. Memory: Private_Clean + Private_Dirty of each robot process after 20 ticks, median over the fleet.\n"
     );
+    }
 }

@@ -7,7 +7,7 @@
 //!   thesis's matrix model.
 
 use super::plan::Plan;
-use super::report::{median, Report};
+use super::report::{median, Figures, PartReport, Report};
 use super::setup::Ctx;
 use super::system::SupervisorRun;
 use anyhow::{bail, Context, Result};
@@ -29,7 +29,15 @@ pub struct MatrixRow {
     pub tps: Vec<f64>,
 }
 
-pub fn run(plan: &Plan, ctx: &Ctx, report: &mut Report) {
+/// Part 9's rows: recording, and the matrix model.
+#[derive(Default)]
+pub struct RecordReport {
+    pub record: Vec<RecordRow>,
+    pub matrix: Vec<MatrixRow>,
+}
+
+pub fn run(plan: &Plan, ctx: &Ctx, report: &mut Report) -> RecordReport {
+    let mut out = RecordReport::default();
     let (n, steps) = plan.record;
     eprintln!("bench: recording at N = {n}, {steps} steps");
     let mut row = RecordRow {
@@ -61,7 +69,7 @@ pub fn run(plan: &Plan, ctx: &Ctx, report: &mut Report) {
             let _ = std::fs::remove_file(&file);
         }
     }
-    report.record.push(row);
+    out.record.push(row);
     for &(n, steps) in &plan.matrix {
         eprintln!("bench: matrix model at N = {n}");
         let mut row = MatrixRow {
@@ -75,8 +83,9 @@ pub fn run(plan: &Plan, ctx: &Ctx, report: &mut Report) {
                 Err(e) => report.fail(format!("matrix model at N = {n}"), e),
             }
         }
-        report.matrix.push(row);
+        out.matrix.push(row);
     }
+    out
 }
 
 /// One completed run's `ticks_per_second`.
@@ -104,33 +113,38 @@ fn one_run(
     Ok(tps)
 }
 
-pub fn table(report: &Report, o: &mut String) {
-    let _ = writeln!(o, "## 9. Recording, and the matrix model\n");
-    let _ = writeln!(o, "| N | steps | in-process ticks/s | with `--record` | recording's cost | file MB | bytes per tick | MB per 10,000 ticks |");
-    let _ = writeln!(o, "|---:|---:|---:|---:|---:|---:|---:|---:|");
-    for r in &report.record {
-        let (a, b) = (median(&r.plain_tps), median(&r.recorded_tps));
-        let per_tick = r.bytes as f64 / (r.steps + 1) as f64;
+impl PartReport for RecordReport {
+    fn tables(&self, _: &Figures, o: &mut String) {
+        if self.record.is_empty() && self.matrix.is_empty() {
+            return;
+        }
+        let _ = writeln!(o, "## 9. Recording, and the matrix model\n");
+        let _ = writeln!(o, "| N | steps | in-process ticks/s | with `--record` | recording's cost | file MB | bytes per tick | MB per 10,000 ticks |");
+        let _ = writeln!(o, "|---:|---:|---:|---:|---:|---:|---:|---:|");
+        for r in &self.record {
+            let (a, b) = (median(&r.plain_tps), median(&r.recorded_tps));
+            let per_tick = r.bytes as f64 / (r.steps + 1) as f64;
+            let _ = writeln!(
+                o,
+                "| {} | {} | {a:.1} | {b:.1} | {:+.1} % | {:.2} | {per_tick:.0} | {:.1} |",
+                r.n,
+                r.steps,
+                100.0 * (a / b - 1.0),
+                r.bytes as f64 / 1e6,
+                per_tick * 10_000.0 / 1e6
+            );
+        }
         let _ = writeln!(
-            o,
-            "| {} | {} | {a:.1} | {b:.1} | {:+.1} % | {:.2} | {per_tick:.0} | {:.1} |",
-            r.n,
-            r.steps,
-            100.0 * (a / b - 1.0),
-            r.bytes as f64 / 1e6,
-            per_tick * 10_000.0 / 1e6
-        );
-    }
-    let _ = writeln!(
         o,
         "\nImproved algorithm in process, the two alternating; medians of `ticks_per_second`; the cost is the time per tick the recording adds.\n"
     );
-    let _ = writeln!(o, "| N | steps | matrix model ticks/s |\n|---:|---:|---:|");
-    for r in &report.matrix {
-        let _ = writeln!(o, "| {} | {} | {:.1} |", r.n, r.steps, median(&r.tps));
-    }
-    let _ = writeln!(
+        let _ = writeln!(o, "| N | steps | matrix model ticks/s |\n|---:|---:|---:|");
+        for r in &self.matrix {
+            let _ = writeln!(o, "| {} | {} | {:.1} |", r.n, r.steps, median(&r.tps));
+        }
+        let _ = writeln!(
         o,
         "\n`--transport matrix --algorithm alpha` (the thesis's chapters 3-4 model); medians of `ticks_per_second`.\n"
     );
+    }
 }

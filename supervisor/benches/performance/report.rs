@@ -1,46 +1,57 @@
-//! The rows every part measured and the Markdown report they make: a header, each part's
-//! table, the file-descriptor limits, the targets (each part's, in part order), what was
-//! left behind and what failed.
+//! The report of a bench run and its writer: a header, each part's tables, the
+//! file-descriptor limits, the targets (each part's, in part order), what was left behind
+//! and what failed. A part's rows are its own ([`PartReport`]); this module knows no part.
 
-use super::floor::{BellRow, FloorRow};
-use super::frames::FrameRow;
-use super::hosts::{EchoRow, HostRow};
-use super::inproc::{FloorCmp, TickRun};
-use super::memory::MemRow;
-use super::payload_floor::PayloadRow;
 use super::plan::Plan;
-use super::python::PyRow;
-use super::record::{MatrixRow, RecordRow};
-use super::scale::ScaleRow;
-use super::system::SystemRow;
-use super::trace::TraceRow;
-use super::{floor, frames, hosts, inproc, memory, python, record, scale, startup, system, trace};
 use shared::ipc;
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::time::Duration;
 
+/// What one part measured, kept until the report is written: its tables and its rows of
+/// the Targets table are drawn then, so a table can show a figure of a later part.
+pub trait PartReport {
+    /// Its Markdown tables; nothing when it measured nothing.
+    fn tables(&self, figures: &Figures, o: &mut String);
+    /// Its rows of the Targets table ("not measured" when it measured nothing).
+    fn targets(&self, _figures: &Figures, _t: &mut Targets) {}
+}
+
+/// Figures one part measures that another part's table shows beside its own.
+#[derive(Default)]
+pub struct Figures {
+    /// Part 1, per fleet size: the iceoryx2 runs' median ticks/s (None: no valid run)
+    /// and the CPUs they were pinned to.
+    pub system: BTreeMap<u32, SystemFigure>,
+    /// Part 4, per fleet size: the iceoryx2-event floor's start-up, s.
+    pub floor_startup_s: BTreeMap<u32, f64>,
+    /// Part 5, per payload size in bytes: the iceoryx2 + doorbell round trip.
+    pub bell_round_trip: BTreeMap<usize, Stats>,
+}
+
+/// Part 1's figures at one fleet size.
+pub struct SystemFigure {
+    pub iox_tps: Option<f64>,
+    /// "CPU 1", "no", or the mix (summary `cpu` of its iceoryx2 runs).
+    pub pinned: String,
+}
+
+impl Figures {
+    pub fn iox_tps(&self, n: u32) -> Option<f64> {
+        self.system.get(&n).and_then(|s| s.iox_tps)
+    }
+}
+
+/// The whole bench: each part's report, and what the bench keeps across parts (the
+/// runs and prefixes to check for leftovers, what failed, what was left behind).
 #[derive(Default)]
 pub struct Report {
     pub nofile: String,
     /// Load average (1, 5, 15 min) when each part started, and at the end.
     pub load: Vec<(String, String)>,
-    pub system: BTreeMap<u32, SystemRow>,
-    pub memory: Vec<MemRow>,
-    pub floor: Vec<FloorRow>,
-    pub bell: Vec<BellRow>,
-    /// The payload floor (doorbell + one frame and one action per child per round).
-    pub payload: Vec<PayloadRow>,
-    pub frames: Vec<FrameRow>,
-    pub python: Vec<PyRow>,
-    pub scale: Vec<ScaleRow>,
-    pub hosts: Vec<HostRow>,
-    pub host_echo: Vec<EchoRow>,
-    pub record: Vec<RecordRow>,
-    pub trace: Vec<TraceRow>,
-    pub matrix: Vec<MatrixRow>,
-    pub inproc_floor: Vec<FloorCmp>,
-    pub inproc_ticks: Vec<TickRun>,
+    /// Every part's report in the order of main's list (a part not run: its empty one).
+    pub parts: Vec<Box<dyn PartReport>>,
+    pub figures: Figures,
     pub leftovers: Vec<String>,
     pub failures: Vec<String>,
     pub supervisor_pids: Vec<u32>,
@@ -130,6 +141,11 @@ impl Targets<'_> {
     }
 }
 
+/// What a target measured when every run it needed failed.
+pub fn no_valid_run(tried: bool) -> Option<String> {
+    tried.then(|| "no valid run (see Failures)".to_string())
+}
+
 impl Report {
     /// Records a measurement that failed: `what`, then the error.
     pub fn fail(&mut self, what: String, e: anyhow::Error) {
@@ -157,48 +173,16 @@ impl Report {
             "Load average (1 5 15 min) when each part started: {}. Anything else running on the machine is in these figures.\n",
             self.load.iter().map(|(p, l)| format!("{p} {l}")).collect::<Vec<_>>().join("; ")
         );
-        if !self.system.is_empty() {
-            system::table(self, &mut o);
-            startup::table(self, &mut o);
-        }
-        if !self.memory.is_empty() {
-            memory::table(self, &mut o);
-        }
-        if !self.floor.is_empty() || !self.bell.is_empty() {
-            floor::table(self, &mut o);
-        }
-        if !self.frames.is_empty() {
-            frames::table(self, &mut o);
-        }
-        if !self.python.is_empty() {
-            python::table(self, &mut o);
-        }
-        if !self.scale.is_empty() {
-            scale::table(self, &mut o);
-        }
-        if !self.hosts.is_empty() || !self.host_echo.is_empty() {
-            hosts::table(self, &mut o);
-        }
-        if !self.record.is_empty() || !self.matrix.is_empty() {
-            record::table(self, &mut o);
-        }
-        inproc::table(self, &mut o);
-        if !self.trace.is_empty() {
-            trace::table(self, &mut o);
+        for p in &self.parts {
+            p.tables(&self.figures, &mut o);
         }
         let _ = writeln!(o, "## RLIMIT_NOFILE\n\n{}\n", self.nofile);
         let _ = writeln!(o, "## Targets\n");
         let _ = writeln!(o, "| target | measured | |\n|---|---|---|");
         let mut t = Targets(&mut o);
-        system::targets(self, &mut t);
-        startup::targets(self, &mut t);
-        memory::targets(self, &mut t);
-        floor::targets(self, &mut t);
-        frames::targets(self, &mut t);
-        scale::targets(self, &mut t);
-        hosts::targets(self, &mut t);
-        inproc::targets(self, &mut t);
-        trace::targets(self, &mut t);
+        for p in &self.parts {
+            p.targets(&self.figures, &mut t);
+        }
         let _ = writeln!(o, "\n## Left behind\n");
         if self.leftovers.is_empty() {
             let _ = writeln!(o, "Nothing: every child reaped, no zombie, no iceoryx2 or doorbell file of the bench or of its {} supervisor runs in /dev/shm (iceoryx2's root {} included).", self.supervisor_pids.len(), ipc::ROOT_PATH);

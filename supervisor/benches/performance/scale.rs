@@ -11,7 +11,7 @@ use super::common::stop_child;
 use super::leftovers::{self, children_of_run};
 use super::memory::{sample, smaps_rollup};
 use super::plan::Plan;
-use super::report::{max, median, Report, Targets};
+use super::report::{max, median, Figures, PartReport, Report, Targets};
 use super::setup::Ctx;
 use super::system::SupervisorRun;
 use anyhow::{Context, Result};
@@ -47,7 +47,14 @@ pub struct ScaleRow {
     pub payload_shards: u32,
 }
 
-pub fn run(plan: &Plan, ctx: &Ctx, report: &mut Report) {
+/// Part 7's rows, one per fleet size.
+#[derive(Default)]
+pub struct ScaleReport {
+    pub scale: Vec<ScaleRow>,
+}
+
+pub fn run(plan: &Plan, ctx: &Ctx, report: &mut Report) -> ScaleReport {
+    let mut out = ScaleReport::default();
     for &n in &plan.scale {
         eprintln!("bench: scale at N = {n}");
         match measure(ctx, n, report) {
@@ -69,11 +76,12 @@ pub fn run(plan: &Plan, ctx: &Ctx, report: &mut Report) {
                     }
                     Err(e) => report.fail(format!("payload floor at N = {n} (part 7)"), e),
                 }
-                report.scale.push(r)
+                out.scale.push(r)
             }
             Err(e) => report.fail(format!("scale at N = {n}"), e),
         }
     }
+    out
 }
 
 fn mem_available_gib() -> f64 {
@@ -186,19 +194,23 @@ fn measure(ctx: &Ctx, n: u32, report: &mut Report) -> Result<ScaleRow> {
     Ok(row)
 }
 
-pub fn table(report: &Report, o: &mut String) {
-    let _ = writeln!(
-        o,
-        "## 7. The biggest fleet of robot processes (`--only scale`)\n"
-    );
-    let _ = writeln!(o, "| N | MemAvailable before, GiB | start-up s | ticks/s over the run | ticks/s running | ticks | fewest alive | medium fds (per robot) | medium private MiB (KiB per robot) | port workers | worker fds, most | workers private MiB (KiB per robot) | robot private median / max MiB | robot PSS median MiB | nothing left after SIGTERM | doorbell floor at N, rounds/s | floor / system | payload floor at N, rounds/s | payload floor shards | payload floor / system |");
-    let _ = writeln!(
+impl PartReport for ScaleReport {
+    fn tables(&self, _: &Figures, o: &mut String) {
+        if self.scale.is_empty() {
+            return;
+        }
+        let _ = writeln!(
+            o,
+            "## 7. The biggest fleet of robot processes (`--only scale`)\n"
+        );
+        let _ = writeln!(o, "| N | MemAvailable before, GiB | start-up s | ticks/s over the run | ticks/s running | ticks | fewest alive | medium fds (per robot) | medium private MiB (KiB per robot) | port workers | worker fds, most | workers private MiB (KiB per robot) | robot private median / max MiB | robot PSS median MiB | nothing left after SIGTERM | doorbell floor at N, rounds/s | floor / system | payload floor at N, rounds/s | payload floor shards | payload floor / system |");
+        let _ = writeln!(
         o,
         "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|---:|---:|---:|---:|---:|"
     );
-    for r in &report.scale {
-        let n = f64::from(r.n);
-        let _ = writeln!(
+        for r in &self.scale {
+            let n = f64::from(r.n);
+            let _ = writeln!(
             o,
             "| {} | {:.1} | {:.1} | {:.2} | {:.2} | {} | {} | {} ({:.3}) | {:.1} ({:.1}) | {} | {} | {:.1} ({:.1}) | {:.2} / {:.2} | {:.2} | {} | {:.1} | {:.1}× | {:.1} | {} | {:.1}× |",
             r.n,
@@ -226,21 +238,21 @@ pub fn table(report: &Report, o: &mut String) {
             r.payload_shards,
             r.payload_rounds_per_s / r.running_tps
         );
+        }
+        let _ = writeln!(o, "\nThe medium's side of the robots' iceoryx2 ports lives in port workers above 1,024 robots (ten descriptors per robot there, under the hard limit per process); private memory sampled after 20 ticks. Ticks/s over the run is the run's own `ticks_per_second` (its first tick, when every robot first touches its shared memory, and the memory sample included); running is the rows of `metrics.csv` over the 10 s after the sample, and the floors (measured after a warm-up too) are compared with it. The doorbell floor (part 4's) runs right after at the same N: N bare processes woken by group and posting back, no payload, no controller; the system's ticks/s cannot pass it. Then part 4's payload floor at the same N: the doorbell floor plus one header-only frame and one action per child per round, its parent's side in shards of 1,024 children above 1,024 (as the medium's port workers): what the transport allows here, without sensing, controller or world step.\n");
     }
-    let _ = writeln!(o, "\nThe medium's side of the robots' iceoryx2 ports lives in port workers above 1,024 robots (ten descriptors per robot there, under the hard limit per process); private memory sampled after 20 ticks. Ticks/s over the run is the run's own `ticks_per_second` (its first tick, when every robot first touches its shared memory, and the memory sample included); running is the rows of `metrics.csv` over the 10 s after the sample, and the floors (measured after a warm-up too) are compared with it. The doorbell floor (part 4's) runs right after at the same N: N bare processes woken by group and posting back, no payload, no controller; the system's ticks/s cannot pass it. Then part 4's payload floor at the same N: the doorbell floor plus one header-only frame and one action per child per round, its parent's side in shards of 1,024 children above 1,024 (as the medium's port workers): what the transport allows here, without sensing, controller or world step.\n");
-}
 
-pub fn targets(report: &Report, t: &mut Targets) {
-    let r = report.scale.iter().max_by_key(|r| r.n);
-    let at = |f: &dyn Fn(&ScaleRow) -> String| r.map(|r| format!("{} at N = {}", f(r), r.n));
-    // Only a 10,000-robot run says met or missed; a smaller one is shown, not judged.
-    let ok = |c: &dyn Fn(&ScaleRow) -> bool| r.filter(|r| r.n >= 10_000).map(c);
-    t.row(
-        "10,000 robot processes up and registered ≤ 30 s",
-        at(&|r| format!("{:.1} s", r.startup_s)),
-        ok(&|r| r.startup_s <= 30.0),
-    );
-    t.row(
+    fn targets(&self, _: &Figures, t: &mut Targets) {
+        let r = self.scale.iter().max_by_key(|r| r.n);
+        let at = |f: &dyn Fn(&ScaleRow) -> String| r.map(|r| format!("{} at N = {}", f(r), r.n));
+        // Only a 10,000-robot run says met or missed; a smaller one is shown, not judged.
+        let ok = |c: &dyn Fn(&ScaleRow) -> bool| r.filter(|r| r.n >= 10_000).map(c);
+        t.row(
+            "10,000 robot processes up and registered ≤ 30 s",
+            at(&|r| format!("{:.1} s", r.startup_s)),
+            ok(&|r| r.startup_s <= 30.0),
+        );
+        t.row(
         "… ≥ 5 ticks/s with every robot alive",
         at(&|r| {
             format!(
@@ -250,41 +262,44 @@ pub fn targets(report: &Report, t: &mut Targets) {
         }),
         ok(&|r| r.running_tps >= 5.0 && r.alive_min == r.n),
     );
-    t.row(
-        "… ≤ 2 fds per robot in the medium",
-        at(&|r| {
-            format!(
-                "{:.3} per robot (port workers: {} fds for up to 1,024 robots each)",
-                r.medium_fds as f64 / f64::from(r.n),
-                r.worker_fds_max
-            )
-        }),
-        ok(&|r| r.medium_fds as f64 <= 2.0 * f64::from(r.n)),
-    );
-    t.row(
-        "… ≤ 1 MiB private memory per robot",
-        at(&|r| format!("max {:.2} MiB", r.robot_private_max)),
-        ok(&|r| r.robot_private_max <= 1.0),
-    );
-    t.row(
-        "… ≤ 64 KiB per robot in the medium (port workers included)",
-        at(&|r| {
-            format!(
-                "{:.1} KiB",
-                (r.medium_private_mib + r.workers_private_mib) * 1024.0 / f64::from(r.n)
-            )
-        }),
-        ok(&|r| (r.medium_private_mib + r.workers_private_mib) * 1024.0 / f64::from(r.n) <= 64.0),
-    );
-    t.row(
-        "… nothing left after SIGTERM",
-        at(&|r| {
-            if r.clean {
-                "nothing".into()
-            } else {
-                "something (see Left behind)".into()
-            }
-        }),
-        ok(&|r| r.clean),
-    );
+        t.row(
+            "… ≤ 2 fds per robot in the medium",
+            at(&|r| {
+                format!(
+                    "{:.3} per robot (port workers: {} fds for up to 1,024 robots each)",
+                    r.medium_fds as f64 / f64::from(r.n),
+                    r.worker_fds_max
+                )
+            }),
+            ok(&|r| r.medium_fds as f64 <= 2.0 * f64::from(r.n)),
+        );
+        t.row(
+            "… ≤ 1 MiB private memory per robot",
+            at(&|r| format!("max {:.2} MiB", r.robot_private_max)),
+            ok(&|r| r.robot_private_max <= 1.0),
+        );
+        t.row(
+            "… ≤ 64 KiB per robot in the medium (port workers included)",
+            at(&|r| {
+                format!(
+                    "{:.1} KiB",
+                    (r.medium_private_mib + r.workers_private_mib) * 1024.0 / f64::from(r.n)
+                )
+            }),
+            ok(&|r| {
+                (r.medium_private_mib + r.workers_private_mib) * 1024.0 / f64::from(r.n) <= 64.0
+            }),
+        );
+        t.row(
+            "… nothing left after SIGTERM",
+            at(&|r| {
+                if r.clean {
+                    "nothing".into()
+                } else {
+                    "something (see Left behind)".into()
+                }
+            }),
+            ok(&|r| r.clean),
+        );
+    }
 }

@@ -2,19 +2,13 @@
 //! registered (`startup_seconds` of the part-1 runs' summaries), beside the start-up of
 //! the part-4 event floor (creating the services, starting the processes, every hello).
 
-use super::report::{max, median, Report, Targets};
-use super::system::no_valid_run;
+use super::report::{max, median, no_valid_run, Figures, Targets};
+use std::collections::BTreeMap;
 use std::fmt::Write as _;
 
-impl Report {
-    /// The median start-up of the iceoryx2 runs of `n` robots.
-    pub fn startup(&self, n: u32) -> Option<f64> {
-        self.median_of(n, |r| &r.iox, |x| x.startup)
-    }
-}
-
-/// Table 2 (printed with part 1's, whose runs it reads).
-pub fn table(report: &Report, o: &mut String) {
+/// Table 2 (printed with part 1's, whose runs it reads): the start-up of each iceoryx2
+/// run, s, per fleet size.
+pub fn table(startups: &BTreeMap<u32, Vec<f64>>, figures: &Figures, o: &mut String) {
     let _ = writeln!(
         o,
         "\n## 2. Fleet start-up over iceoryx2 (medium spawn → first snapshot, s)\n"
@@ -24,34 +18,32 @@ pub fn table(report: &Report, o: &mut String) {
         "| N | median | min | max | floor start-up (part 4: create services, start processes, every hello) |"
     );
     let _ = writeln!(o, "|---:|---:|---:|---:|---:|");
-    for (n, r) in &report.system {
-        if r.iox.is_empty() {
-            continue;
-        }
-        let v: Vec<f64> = r.iox.iter().map(|x| x.startup).collect();
-        let fl = report
-            .floor
-            .iter()
-            .find(|f| f.n == *n)
-            .map_or("—".into(), |f| format!("{:.3}", f.startup_s));
+    for (n, v) in startups {
+        let fl = figures
+            .floor_startup_s
+            .get(n)
+            .map_or("—".into(), |s| format!("{s:.3}"));
         let _ = writeln!(
             o,
             "| {n} | {:.3} | {:.3} | {:.3} | {fl} |",
-            median(&v),
+            median(v),
             v.iter().copied().fold(f64::INFINITY, f64::min),
-            max(&v)
+            max(v)
         );
     }
     let _ = writeln!(o);
 }
 
-pub fn targets(report: &Report, t: &mut Targets) {
-    let tried_iox_1k = report.tried_iox_1k();
-    let s1k = report.startup(1000);
+/// `median_1k`: the median start-up at 1,000 robots; `tried_iox_1k`: such runs were
+/// tried and none was valid.
+pub fn targets(median_1k: Option<f64>, tried_iox_1k: bool, t: &mut Targets) {
     t.row(
         "1,000 robots up and registered ≤ 5 s",
-        s1k.map(|v| format!("{v:.2} s"))
+        median_1k
+            .map(|v| format!("{v:.2} s"))
             .or_else(|| no_valid_run(tried_iox_1k)),
-        s1k.map(|v| v <= 5.0).or(tried_iox_1k.then_some(false)),
+        median_1k
+            .map(|v| v <= 5.0)
+            .or(tried_iox_1k.then_some(false)),
     );
 }

@@ -6,9 +6,13 @@
 use super::common::{stop_child, wait_timeout};
 use super::leftovers;
 use super::plan::Plan;
-use super::report::{fmt_rate, median, Report, Targets};
+use super::report::{
+    fmt_rate, median, no_valid_run, Figures, PartReport, Report, SystemFigure, Targets,
+};
 use super::setup::Ctx;
+use super::startup;
 use anyhow::{bail, Context, Result};
+use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::path::PathBuf;
 use std::process::{Child, Command, Stdio};
@@ -33,7 +37,13 @@ pub struct RunResult {
     pub cpu: Option<u64>,
 }
 
-impl Report {
+/// Part 1's runs, per fleet size (part 2 reads their start-up).
+#[derive(Default)]
+pub struct SystemReport {
+    pub system: BTreeMap<u32, SystemRow>,
+}
+
+impl SystemReport {
     /// The median of `field` over the runs `runs` picks at `n` robots; None without any.
     pub fn median_of(
         &self,
@@ -60,11 +70,25 @@ impl Report {
     pub fn tried_iox_1k(&self) -> bool {
         self.system.get(&1000).is_some_and(|r| r.iox.is_empty())
     }
-}
 
-/// What a target measured when every run it needed failed.
-pub fn no_valid_run(tried: bool) -> Option<String> {
-    tried.then(|| "no valid run (see Failures)".to_string())
+    /// The median start-up of the iceoryx2 runs of `n` robots.
+    pub fn startup(&self, n: u32) -> Option<f64> {
+        self.median_of(n, |r| &r.iox, |x| x.startup)
+    }
+
+    /// What part 4 shows beside its floors.
+    fn figures(&self) -> BTreeMap<u32, SystemFigure> {
+        self.system
+            .iter()
+            .map(|(&n, r)| {
+                let figure = SystemFigure {
+                    iox_tps: self.iox_tps(n),
+                    pinned: pinned(&r.iox),
+                };
+                (n, figure)
+            })
+            .collect()
+    }
 }
 
 /// "CPU 1", "no", or the mix, of the runs' `cpu` fields.
@@ -95,7 +119,8 @@ fn steps_for(tps: f64, secs: f64) -> u64 {
     ((tps * secs).round() as u64).clamp(10, 200_000)
 }
 
-pub fn run(plan: &Plan, ctx: &Ctx, report: &mut Report) {
+pub fn run(plan: &Plan, ctx: &Ctx, report: &mut Report) -> SystemReport {
+    let mut out = SystemReport::default();
     for &n in &plan.both {
         let mut row = SystemRow::default();
         let mut steps = [
@@ -136,7 +161,7 @@ pub fn run(plan: &Plan, ctx: &Ctx, report: &mut Report) {
                 }
             }
         }
-        report.system.insert(n, row);
+        out.system.insert(n, row);
     }
     for &(n, fixed) in &plan.inproc_only {
         let mut row = SystemRow::default();
@@ -158,8 +183,10 @@ pub fn run(plan: &Plan, ctx: &Ctx, report: &mut Report) {
                 Err(e) => report.fail(format!("inproc N = {n} rep {}", rep + 1), e),
             }
         }
-        report.system.insert(n, row);
+        out.system.insert(n, row);
     }
+    report.figures.system = out.figures();
+    out
 }
 
 /// `supervisor run --robots n --steps s --algorithm improved --transport t` in a fresh
@@ -331,93 +358,116 @@ fn run_supervisor(
     Ok(r)
 }
 
-/// Table 1 and the per-run figures.
-pub fn table(report: &Report, o: &mut String) {
-    let _ = writeln!(
-        o,
-        "## 1. Lockstep throughput, `supervisor run --algorithm improved` (median ticks/s)\n"
-    );
-    let _ = writeln!(o, "| N | iceoryx2 ticks/s | inproc ticks/s | iceoryx2 / inproc | inproc is × faster | steps (iceoryx2 / inproc) | runs | deadline misses | iceoryx2 runs pinned (summary `cpu`) |");
-    let _ = writeln!(o, "|---:|---:|---:|---:|---:|---:|---:|---:|---|");
-    for (n, r) in &report.system {
-        let a = report.iox_tps(*n);
-        let b = report.inproc_tps(*n);
-        let steps = |v: &[RunResult]| {
-            let s: Vec<String> = v.iter().map(|x| x.steps.to_string()).collect();
-            if s.is_empty() {
-                "—".into()
-            } else {
-                s.join(",")
-            }
-        };
-        let misses: u64 = r.iox.iter().map(|x| x.misses).sum();
-        let _ = writeln!(
-            o,
-            "| {n} | {} | {} | {} | {} | {} / {} | {} + {} | {} | {} |",
-            a.map_or("—".into(), fmt_rate),
-            b.map_or("—".into(), fmt_rate),
-            a.zip(b)
-                .map_or("—".into(), |(a, b)| format!("{:.3}", a / b)),
-            a.zip(b)
-                .map_or("—".into(), |(a, b)| format!("{:.1}×", b / a)),
-            steps(&r.iox),
-            steps(&r.inproc),
-            r.iox.len(),
-            r.inproc.len(),
-            misses,
-            pinned(&r.iox)
-        );
+impl PartReport for SystemReport {
+    /// Table 1 and the per-run figures, then table 2 (start-up, from the same runs).
+    fn tables(&self, figures: &Figures, o: &mut String) {
+        if self.system.is_empty() {
+            return;
+        }
+        self.table(o);
+        let startups = self
+            .system
+            .iter()
+            .filter(|(_, r)| !r.iox.is_empty())
+            .map(|(&n, r)| (n, r.iox.iter().map(|x| x.startup).collect()))
+            .collect();
+        startup::table(&startups, figures, o);
     }
-    let _ = writeln!(
-        o,
-        "\nPer-run ticks/s (iceoryx2 | inproc), supervisor process wall s and the pinned CPU in brackets:\n"
-    );
-    for (n, r) in &report.system {
-        let l = |v: &[RunResult]| {
-            v.iter()
-                .map(|x| {
-                    let cpu = x.cpu.map_or(String::new(), |c| format!(", cpu {c}"));
-                    format!("{} [{:.1}{cpu}]", fmt_rate(x.tps), x.process_secs)
-                })
-                .collect::<Vec<_>>()
-                .join(", ")
-        };
-        let _ = writeln!(o, "- N = {n}: {} | {}", l(&r.iox), l(&r.inproc));
+
+    fn targets(&self, _: &Figures, t: &mut Targets) {
+        self.targets_of_part_1(t);
+        startup::targets(self.startup(1000), self.tried_iox_1k(), t);
     }
 }
 
-pub fn targets(report: &Report, t: &mut Targets) {
-    let tried_iox_1k = report.tried_iox_1k();
-    let i20 = report.iox_tps(20);
-    t.row(
-        "lockstep iceoryx2, 20 robots ≥ 5,000 ticks/s",
-        i20.map(|v| format!("{} ticks/s", fmt_rate(v))),
-        i20.map(|v| v >= 5000.0),
-    );
-    let i1k = report.iox_tps(1000);
-    t.row(
-        "1,000 robot processes ≥ 100 ticks/s",
-        i1k.map(|v| format!("{} ticks/s", fmt_rate(v)))
-            .or_else(|| no_valid_run(tried_iox_1k)),
-        i1k.map(|v| v >= 100.0).or(tried_iox_1k.then_some(false)),
-    );
-    let r20 = i20.zip(report.inproc_tps(20)).map(|(a, b)| b / a);
-    t.row(
-        "20 robots multi-process within 5× of inproc",
-        r20.map(|r| format!("inproc {r:.1}× faster")),
-        r20.map(|r| r <= 5.0),
-    );
-    let p100k = report.inproc_tps(100_000);
-    t.row(
-        "inproc 100,000 robots ≥ 10 ticks/s (improved)",
-        p100k.map(|v| format!("{} ticks/s", fmt_rate(v))),
-        p100k.map(|v| v >= 10.0),
-    );
-    if let Some(v) = report.inproc_tps(1_000_000) {
-        t.row(
-            "inproc 1,000,000 robots runs (improved; `--only million`)",
-            Some(format!("{} ticks/s", fmt_rate(v))),
-            Some(true),
+impl SystemReport {
+    fn table(&self, o: &mut String) {
+        let _ = writeln!(
+            o,
+            "## 1. Lockstep throughput, `supervisor run --algorithm improved` (median ticks/s)\n"
         );
+        let _ = writeln!(o, "| N | iceoryx2 ticks/s | inproc ticks/s | iceoryx2 / inproc | inproc is × faster | steps (iceoryx2 / inproc) | runs | deadline misses | iceoryx2 runs pinned (summary `cpu`) |");
+        let _ = writeln!(o, "|---:|---:|---:|---:|---:|---:|---:|---:|---|");
+        for (n, r) in &self.system {
+            let a = self.iox_tps(*n);
+            let b = self.inproc_tps(*n);
+            let steps = |v: &[RunResult]| {
+                let s: Vec<String> = v.iter().map(|x| x.steps.to_string()).collect();
+                if s.is_empty() {
+                    "—".into()
+                } else {
+                    s.join(",")
+                }
+            };
+            let misses: u64 = r.iox.iter().map(|x| x.misses).sum();
+            let _ = writeln!(
+                o,
+                "| {n} | {} | {} | {} | {} | {} / {} | {} + {} | {} | {} |",
+                a.map_or("—".into(), fmt_rate),
+                b.map_or("—".into(), fmt_rate),
+                a.zip(b)
+                    .map_or("—".into(), |(a, b)| format!("{:.3}", a / b)),
+                a.zip(b)
+                    .map_or("—".into(), |(a, b)| format!("{:.1}×", b / a)),
+                steps(&r.iox),
+                steps(&r.inproc),
+                r.iox.len(),
+                r.inproc.len(),
+                misses,
+                pinned(&r.iox)
+            );
+        }
+        let _ = writeln!(
+        o,
+        "\nPer-run ticks/s (iceoryx2 | inproc), supervisor process wall s and the pinned CPU in brackets:\n"
+    );
+        for (n, r) in &self.system {
+            let l = |v: &[RunResult]| {
+                v.iter()
+                    .map(|x| {
+                        let cpu = x.cpu.map_or(String::new(), |c| format!(", cpu {c}"));
+                        format!("{} [{:.1}{cpu}]", fmt_rate(x.tps), x.process_secs)
+                    })
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            };
+            let _ = writeln!(o, "- N = {n}: {} | {}", l(&r.iox), l(&r.inproc));
+        }
+    }
+
+    fn targets_of_part_1(&self, t: &mut Targets) {
+        let tried_iox_1k = self.tried_iox_1k();
+        let i20 = self.iox_tps(20);
+        t.row(
+            "lockstep iceoryx2, 20 robots ≥ 5,000 ticks/s",
+            i20.map(|v| format!("{} ticks/s", fmt_rate(v))),
+            i20.map(|v| v >= 5000.0),
+        );
+        let i1k = self.iox_tps(1000);
+        t.row(
+            "1,000 robot processes ≥ 100 ticks/s",
+            i1k.map(|v| format!("{} ticks/s", fmt_rate(v)))
+                .or_else(|| no_valid_run(tried_iox_1k)),
+            i1k.map(|v| v >= 100.0).or(tried_iox_1k.then_some(false)),
+        );
+        let r20 = i20.zip(self.inproc_tps(20)).map(|(a, b)| b / a);
+        t.row(
+            "20 robots multi-process within 5× of inproc",
+            r20.map(|r| format!("inproc {r:.1}× faster")),
+            r20.map(|r| r <= 5.0),
+        );
+        let p100k = self.inproc_tps(100_000);
+        t.row(
+            "inproc 100,000 robots ≥ 10 ticks/s (improved)",
+            p100k.map(|v| format!("{} ticks/s", fmt_rate(v))),
+            p100k.map(|v| v >= 10.0),
+        );
+        if let Some(v) = self.inproc_tps(1_000_000) {
+            t.row(
+                "inproc 1,000,000 robots runs (improved; `--only million`)",
+                Some(format!("{} ticks/s", fmt_rate(v))),
+                Some(true),
+            );
+        }
     }
 }

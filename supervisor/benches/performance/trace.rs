@@ -5,7 +5,7 @@
 //! tick, and the trace's size.
 
 use super::plan::Plan;
-use super::report::{median, Report, Targets};
+use super::report::{median, Figures, PartReport, Report, Targets};
 use super::setup::Ctx;
 use super::system::SupervisorRun;
 use anyhow::{bail, Context, Result};
@@ -32,7 +32,14 @@ fn children_cpu() -> f64 {
     })
 }
 
-pub fn run(plan: &Plan, ctx: &Ctx, report: &mut Report) {
+/// Part 11's rows.
+#[derive(Default)]
+pub struct TraceReport {
+    pub trace: Vec<TraceRow>,
+}
+
+pub fn run(plan: &Plan, ctx: &Ctx, report: &mut Report) -> TraceReport {
+    let mut out = TraceReport::default();
     let (n, steps) = plan.trace;
     eprintln!("bench: trace overhead at N = {n}, {steps} steps");
     let mut row = TraceRow {
@@ -65,7 +72,8 @@ pub fn run(plan: &Plan, ctx: &Ctx, report: &mut Report) {
             let _ = std::fs::remove_file(&file);
         }
     }
-    report.trace.push(row);
+    out.trace.push(row);
+    out
 }
 
 fn one_run(
@@ -100,38 +108,43 @@ fn ratios(r: &TraceRow) -> (f64, f64) {
     )
 }
 
-pub fn table(report: &Report, o: &mut String) {
-    let _ = writeln!(o, "## 11. The trace's cost\n");
-    let _ = writeln!(o, "| N | steps | ticks/s | with `--trace` | CPU s per run | with `--trace` | CPU cost | trace MB | bytes per robot-tick |");
-    let _ = writeln!(o, "|---:|---:|---:|---:|---:|---:|---:|---:|---:|");
-    for r in &report.trace {
-        let (cpu, _) = ratios(r);
+impl PartReport for TraceReport {
+    fn tables(&self, _: &Figures, o: &mut String) {
+        if self.trace.is_empty() {
+            return;
+        }
+        let _ = writeln!(o, "## 11. The trace's cost\n");
+        let _ = writeln!(o, "| N | steps | ticks/s | with `--trace` | CPU s per run | with `--trace` | CPU cost | trace MB | bytes per robot-tick |");
+        let _ = writeln!(o, "|---:|---:|---:|---:|---:|---:|---:|---:|---:|");
+        for r in &self.trace {
+            let (cpu, _) = ratios(r);
+            let _ = writeln!(
+                o,
+                "| {} | {} | {:.1} | {:.1} | {:.2} | {:.2} | {:+.1} % | {:.2} | {:.0} |",
+                r.n,
+                r.steps,
+                median(&r.plain_tps),
+                median(&r.traced_tps),
+                median(&r.plain_cpu),
+                median(&r.traced_cpu),
+                100.0 * (cpu - 1.0),
+                r.bytes as f64 / 1e6,
+                r.bytes as f64 / ((r.steps + 1) * u64::from(r.n)) as f64
+            );
+        }
         let _ = writeln!(
-            o,
-            "| {} | {} | {:.1} | {:.1} | {:.2} | {:.2} | {:+.1} % | {:.2} | {:.0} |",
-            r.n,
-            r.steps,
-            median(&r.plain_tps),
-            median(&r.traced_tps),
-            median(&r.plain_cpu),
-            median(&r.traced_cpu),
-            100.0 * (cpu - 1.0),
-            r.bytes as f64 / 1e6,
-            r.bytes as f64 / ((r.steps + 1) * u64::from(r.n)) as f64
-        );
-    }
-    let _ = writeln!(
         o,
         "\nLockstep over iceoryx2, every robot traced, the two alternating; medians; CPU is the whole run's (supervisor, medium, relay, robots; the merge included).\n"
     );
-}
+    }
 
-pub fn targets(report: &Report, t: &mut Targets) {
-    let r = report.trace.iter().find(|r| r.n == 100);
-    let cpu = r.map(|r| ratios(r).0);
-    t.row(
-        "`--trace` costs ≤ 10 % CPU at 100 robots, every robot traced",
-        cpu.map(|x| format!("{:+.1} %", 100.0 * (x - 1.0))),
-        cpu.map(|x| x <= 1.10),
-    );
+    fn targets(&self, _: &Figures, t: &mut Targets) {
+        let r = self.trace.iter().find(|r| r.n == 100);
+        let cpu = r.map(|r| ratios(r).0);
+        t.row(
+            "`--trace` costs ≤ 10 % CPU at 100 robots, every robot traced",
+            cpu.map(|x| format!("{:+.1} %", 100.0 * (x - 1.0))),
+            cpu.map(|x| x <= 1.10),
+        );
+    }
 }
