@@ -276,10 +276,15 @@ pub fn children_of_run(pid: u32) -> Vec<(u32, String)> {
             .any(|w| w[0] == "--parent-pid" && w[1] == pid.to_string())
         {
             // A zombie still counts: it was not reaped.
-            let name = Path::new(&args[0])
+            let mut name = Path::new(&args[0])
                 .file_name()
                 .map(|n| n.to_string_lossy().into_owned())
                 .unwrap_or_default();
+            // A forked robot carries its fork server's command line; its name tells them
+            // apart (`robot-<id>`).
+            if args.iter().any(|a| a == "--fork-server") && forked_robot_id(p).is_none() {
+                name = "fork-server".into();
+            }
             out.push((p, name));
         }
     }
@@ -428,11 +433,35 @@ pub fn robot_pids(pid: u32) -> std::collections::BTreeMap<u32, u32> {
             .nth(1)
             .and_then(|r| r.split(|c: char| !c.is_ascii_digit()).next())
             .and_then(|d| d.parse().ok())
+            .or_else(|| forked_robot_id(p))
         {
             out.insert(id, p);
         }
     }
     out
+}
+
+/// The id of robot process `pid` if a fork server forked it: it has no `--config` of
+/// its own, and names itself `robot-<id>`.
+pub fn forked_robot_id(pid: u32) -> Option<u32> {
+    let comm = std::fs::read_to_string(format!("/proc/{pid}/comm")).ok()?;
+    comm.trim_end().strip_prefix("robot-")?.parse().ok()
+}
+
+/// The id of robot process `pid`: from its `--config`, or its name when it was forked.
+pub fn robot_id_of(pid: u32) -> Option<u32> {
+    let cmd = std::fs::read(format!("/proc/{pid}/cmdline")).ok()?;
+    let args: Vec<String> = cmd
+        .split(|&b| b == 0)
+        .map(|a| String::from_utf8_lossy(a).into_owned())
+        .collect();
+    match args.windows(2).find(|w| w[0] == "--config") {
+        Some(w) => {
+            let v: serde_json::Value = serde_json::from_str(&w[1]).ok()?;
+            Some(v["id"].as_u64()? as u32)
+        }
+        None => forked_robot_id(pid),
+    }
 }
 
 /// Pid of the medium of supervisor `pid`.

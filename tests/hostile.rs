@@ -234,6 +234,10 @@ fn a_respawn_that_never_says_hello_is_a_death_and_counts_against_the_restart_lim
         "10",
         "--max-restarts",
         "2",
+        // The script above stands between the supervisor and each exec; a forked robot
+        // never passes through it.
+        "--spawn",
+        "exec",
         "--bin-dir",
         bins.to_str().unwrap(),
         "--out",

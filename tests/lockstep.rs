@@ -136,7 +136,7 @@ fn port_workers_give_the_same_run_and_hold_the_medium_s_descriptors() {
     let robots: Vec<(u32, u32)> = children_of_run(sup.pid())
         .into_iter()
         .filter(|(_, name)| name == "robot-agent")
-        .map(|(pid, _)| (pid, robot_id_of(pid)))
+        .map(|(pid, _)| (pid, robot_id_of(pid).expect("a robot's id")))
         .collect();
     assert_eq!(robots.len(), 130);
     for (pid, id) in robots {
@@ -156,20 +156,4 @@ fn port_workers_give_the_same_run_and_hold_the_medium_s_descriptors() {
     assert!(s["cpu"].is_null(), "{}", s["cpu"]);
     assert_eq!(s["cpus"], serde_json::json!(allowed), "summary.json's cpus");
     let _ = std::fs::remove_dir_all(&dir);
-}
-
-/// The id in robot process `pid`'s `--config`.
-fn robot_id_of(pid: u32) -> u32 {
-    let cmd = std::fs::read(format!("/proc/{pid}/cmdline")).unwrap();
-    let args: Vec<String> = cmd
-        .split(|&b| b == 0)
-        .map(|a| String::from_utf8_lossy(a).into_owned())
-        .collect();
-    let config = args
-        .windows(2)
-        .find(|w| w[0] == "--config")
-        .map(|w| w[1].clone())
-        .unwrap();
-    let v: serde_json::Value = serde_json::from_str(&config).unwrap();
-    v["id"].as_u64().unwrap() as u32
 }

@@ -37,8 +37,8 @@ fn interrupt_mid_run(sig: Signal, name: &str) {
         !run_files(sup.pid()).is_empty(),
         "the run should have iceoryx2 files while it runs"
     );
-    // The medium, the supervisor's snapshot relay and 6 robots.
-    assert_eq!(children_of_run(sup.pid()).len(), 8);
+    // The medium, the supervisor's snapshot relay, the fork server and 6 robots.
+    assert_eq!(children_of_run(sup.pid()).len(), 9);
     sup.stop(sig);
     // Processes and files go away right after the supervisor; the medium's cleanup after
     // a SIGKILLed supervisor has a bounded time.

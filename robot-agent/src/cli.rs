@@ -18,8 +18,8 @@ struct Args {
     #[arg(long)]
     prefix: String,
     /// The robot's configuration as JSON (id, seed, controller parameters).
-    #[arg(long)]
-    config: String,
+    #[arg(long, required_unless_present = "fork_server")]
+    config: Option<String>,
     /// The supervisor's pid: the robot exits when its parent is no longer this process.
     #[arg(long)]
     parent_pid: Option<u32>,
@@ -35,11 +35,16 @@ struct Args {
     /// Bytes the trace file may hold.
     #[arg(long, default_value_t = 64 << 20)]
     trace_cap: u64,
+    /// Serve the run as its fork server: start robots by forking this process, as the
+    /// supervisor asks on stdin (see `robot_agent::fork_server`).
+    #[arg(long, hide = true, conflicts_with = "config")]
+    fork_server: bool,
 }
 
 /// The robot binary `name`, with controllers made by `build` that may read what
-/// `readable` says in their box: parses the arguments, runs the robot, and says how it
-/// ended as an exit code ([`exit_code`]).
+/// `readable` says in their box: parses the arguments, runs the robot (or, with
+/// `--fork-server`, the run's fork server), and says how it ended as an exit code
+/// ([`exit_code`]).
 pub fn main(name: &'static str, build: Builder, readable: Readable) -> ExitCode {
     tracing_subscriber::fmt()
         .with_env_filter(tracing_subscriber::EnvFilter::from_default_env())
@@ -61,7 +66,17 @@ pub fn main(name: &'static str, build: Builder, readable: Readable) -> ExitCode 
         eprintln!("{name}: cannot set parent-death signal: {e}");
         return ExitCode::from(1);
     }
-    let cfg: ControllerConfig = match serde_json::from_str(&args.config).context("--config") {
+    if args.fork_server {
+        let robot = crate::fork_server::Robot {
+            name,
+            prefix: args.prefix,
+            build,
+            readable,
+        };
+        return ExitCode::from(crate::fork_server::serve(&robot, args.parent_pid));
+    }
+    let config = args.config.as_deref().unwrap_or_default();
+    let cfg: ControllerConfig = match serde_json::from_str(config).context("--config") {
         Ok(c) => c,
         Err(e) => {
             eprintln!("{name}: invalid --config: {e:#}");

@@ -20,6 +20,8 @@
 //! - [`Senses`]: what a controller reads — a frame, or the in-process engine's view of
 //!   the medium's buffers ([`Controller::try_step_senses`]), so that no frame is filled.
 //! - [`sandbox`]: the box a robot process enters before its controller's first line.
+//! - [`fork_server`]: a loaded robot binary that starts a run's robots by forking itself
+//!   (`supervisor run --spawn fork`), each child then a robot as [`process`] runs one.
 //! - [`process`]: the robot process loop over iceoryx2, and [`cli`] its command line,
 //!   shared by the two robot binaries: `robot-agent` (Rust controllers; it never loads
 //!   libpython, ~1.2 MiB less private memory per robot) and `robot-agent-python` (built only
@@ -28,6 +30,7 @@
 
 pub mod cli;
 pub mod controller;
+pub mod fork_server;
 pub mod port;
 pub mod process;
 #[cfg(feature = "python")]

@@ -36,7 +36,9 @@ pub use algorithm::{Algorithm, Override, PythonController};
 pub use error::{shown, ScenarioError};
 pub use hosts::RemoteHost;
 pub use link::{RadioLoss, GE_MIN_STEP, LOSS_ALLOWED};
-pub use options::{Affinity, CpuLayout, FollowHeading, FollowPriority, FollowTiming, LoneTurn};
+pub use options::{
+    Affinity, CpuLayout, FollowHeading, FollowPriority, FollowTiming, LoneTurn, Spawn,
+};
 pub use options::{Timing, Transport};
 pub use settings::OutOfType;
 pub use timing::AsyncTiming;
@@ -171,6 +173,11 @@ settings::settings! {
         affinity: Affinity = Affinity::Auto,
             "CPUs of the medium and robots: auto (lockstep: one CPU for a small fleet, split for a big one), single, split, spread"
             => Flag::new("MODE");
+        // Fork is the default (measured: BENCHMARKS.md); exec for Python robots and a
+        // --bin-dir robot binary that cannot serve as a fork server.
+        spawn: Spawn = Spawn::Fork,
+            "How robot processes start (transport iceoryx2): fork (from one loaded robot-agent; Python robots and a --bin-dir binary that cannot serve are exec'd) or exec (one exec per robot)"
+            => Flag::new("HOW");
         /// iceoryx2 keeps ten descriptors per robot open on the medium's side, so one
         /// process holds at most about 1,900 robots under a hard `RLIMIT_NOFILE` of 20,000.
         robots_per_port_worker: u32 = 0,

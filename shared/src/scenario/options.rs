@@ -169,6 +169,22 @@ named_option! {
     }
 }
 
+named_option! {
+    /// How robot processes are started (transport iceoryx2). Either way every robot is a
+    /// process of its own that opens its own ports and enters the same box before its
+    /// controller runs (docs/robots.md); a fork skips the dynamic loader an `exec` pays
+    /// per robot (BENCHMARKS.md, "Start-up by a fork server").
+    Spawn default Fork {
+        /// Robots with a Rust controller are forked from one loaded `robot-agent` of the
+        /// run (its fork server). Exec stays where a fork cannot serve: Python robots (an
+        /// interpreter is not forked) and a `--bin-dir` robot binary that is not built on
+        /// `robot_agent::cli` (it cannot be a fork server). Default.
+        Fork = "fork",
+        /// One `exec` of the robot binary per robot.
+        Exec = "exec",
+    }
+}
+
 /// What [`Affinity`] comes to for a run.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum CpuLayout {

@@ -578,6 +578,7 @@ mod properties {
         "deadline_ms",
         "tick_period_ms",
         "affinity",
+        "spawn",
         "robots_per_port_worker",
         "out",
         "poses",

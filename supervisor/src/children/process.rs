@@ -18,7 +18,7 @@ use nix::sys::signal::{kill, Signal};
 use nix::unistd::Pid;
 use radio_medium::run_group::RunCgroup;
 use shared::controller_config::ControllerConfig;
-use std::os::fd::AsRawFd;
+use std::os::fd::{AsRawFd, OwnedFd};
 use std::os::unix::process::CommandExt;
 use std::path::Path;
 use std::process::{Child, Command, ExitStatus, Stdio};
@@ -47,32 +47,37 @@ pub fn robot_command(
 ) -> anyhow::Result<Command> {
     let mut c = child_command(bin, prefix);
     c.arg("--config").arg(serde_json::to_string(cfg)?);
-    match logs {
-        Some(logs) => {
-            let out: std::os::fd::OwnedFd = match logs.pipe_for(cfg.id) {
-                Ok(p) => p,
-                // Past this process's descriptors (a fleet near the hard limit): straight
-                // to its file, unbounded.
-                Err(e) => {
-                    tracing::warn!(robot = cfg.id, "no log pipe ({e}): output unbounded");
-                    std::fs::OpenOptions::new()
-                        .create(true)
-                        .append(true)
-                        .open(crate::children::logs::log_path(logs.dir(), cfg.id))?
-                        .into()
-                }
-            };
+    match log_of(cfg.id, logs)? {
+        Some(out) => {
             c.stdout(Stdio::from(out.try_clone()?))
-                .stderr(Stdio::from(out))
-                .arg("--log-dir")
-                .arg(logs.dir());
+                .stderr(Stdio::from(out));
         }
         None => {
             c.stdout(Stdio::null()).stderr(Stdio::null());
         }
     }
+    if let Some(logs) = logs {
+        c.arg("--log-dir").arg(logs.dir());
+    }
     group.enrol(&mut c);
     Ok(c)
+}
+
+/// Where robot `id`'s output goes: its log pipe, or (past this process's descriptors, a
+/// fleet near the hard limit) straight to its file, unbounded; nowhere without logs.
+pub fn log_of(id: u32, logs: Option<&RobotLogs>) -> anyhow::Result<Option<OwnedFd>> {
+    let Some(logs) = logs else { return Ok(None) };
+    Ok(Some(match logs.pipe_for(id) {
+        Ok(p) => p,
+        Err(e) => {
+            tracing::warn!(robot = id, "no log pipe ({e}): output unbounded");
+            std::fs::OpenOptions::new()
+                .create(true)
+                .append(true)
+                .open(crate::children::logs::log_path(logs.dir(), id))?
+                .into()
+        }
+    }))
 }
 
 /// What every process of a run belongs to, so that they all end together.
@@ -194,44 +199,140 @@ fn reap_orphans(prefix: &str) {
     }
 }
 
-/// A child process and its last known status.
+/// A process of the run and its last known status: a child of ours, or a robot of the
+/// run's fork server (its status comes from the server's reports).
 #[derive(Debug)]
 pub struct Tracked {
-    /// The child.
-    pub child: Child,
+    of: Of,
     /// Its exit status once reaped.
     pub status: Option<ExitStatus>,
+}
+
+#[derive(Debug)]
+enum Of {
+    Child(Child),
+    Forked(u32, std::sync::Arc<Exits>),
 }
 
 impl Tracked {
     /// Tracks a spawned child.
     pub fn new(child: Child) -> Self {
         Self {
-            child,
+            of: Of::Child(child),
             status: None,
         }
     }
 
-    /// Reaps the child if it has exited; returns true if it is gone.
+    /// Tracks robot `pid` of the fork server whose reports go to `exits`.
+    pub fn forked(pid: u32, exits: std::sync::Arc<Exits>) -> Self {
+        Self {
+            of: Of::Forked(pid, exits),
+            status: None,
+        }
+    }
+
+    /// Reaps the child if it has exited (a forked robot: whether its server reported
+    /// it); returns true if it is gone.
     pub fn poll(&mut self) -> bool {
         if self.status.is_none() {
-            if let Ok(Some(s)) = self.child.try_wait() {
-                self.status = Some(s);
-            }
+            self.status = match &mut self.of {
+                Of::Child(c) => c.try_wait().ok().flatten(),
+                Of::Forked(pid, exits) => exits.of(*pid),
+            };
         }
         self.status.is_some()
     }
 
-    /// Sends a signal unless the child has been reaped (a reaped pid may be reused).
+    /// Sends a signal unless the process is known to be gone (a reaped pid may be reused;
+    /// a forked robot's pid is reaped by its server, which reports it at once).
     pub fn signal(&mut self, sig: Signal) {
         if !self.poll() {
-            let _ = kill(Pid::from_raw(self.child.id() as i32), sig);
+            let _ = kill(Pid::from_raw(self.pid() as i32), sig);
         }
     }
 
     /// The pid.
     pub fn pid(&self) -> u32 {
-        self.child.id()
+        match &self.of {
+            Of::Child(c) => c.id(),
+            Of::Forked(pid, _) => *pid,
+        }
+    }
+
+    /// Waits until it is gone (a forked robot: up to `bound` for its server's report).
+    fn wait(&mut self, bound: Duration) {
+        match &mut self.of {
+            Of::Child(c) => {
+                if let Ok(s) = c.wait() {
+                    self.status = Some(s);
+                }
+            }
+            Of::Forked(pid, exits) => self.status = exits.wait(*pid, bound),
+        }
+    }
+}
+
+/// Exit statuses of a fork server's robots, by pid, as the server reports them; once
+/// the server is gone, every robot not reported counts as killed (it died with the
+/// server: `PR_SET_PDEATHSIG`).
+#[derive(Debug, Default)]
+pub struct Exits {
+    ended: std::sync::Mutex<Ended>,
+    changed: std::sync::Condvar,
+}
+
+#[derive(Debug, Default)]
+struct Ended {
+    by_pid: std::collections::HashMap<u32, ExitStatus>,
+    server_gone: bool,
+}
+
+impl Ended {
+    fn of(&self, pid: u32) -> Option<ExitStatus> {
+        use std::os::unix::process::ExitStatusExt;
+        self.by_pid.get(&pid).copied().or_else(|| {
+            self.server_gone
+                .then(|| ExitStatus::from_raw(Signal::SIGKILL as i32))
+        })
+    }
+}
+
+impl Exits {
+    fn lock(&self) -> std::sync::MutexGuard<'_, Ended> {
+        self.ended.lock().unwrap_or_else(|e| e.into_inner())
+    }
+
+    /// Robot `pid`'s status, once it ended.
+    pub fn of(&self, pid: u32) -> Option<ExitStatus> {
+        self.lock().of(pid)
+    }
+
+    /// Robot `pid`'s status, waiting up to `bound` for it.
+    pub fn wait(&self, pid: u32, bound: Duration) -> Option<ExitStatus> {
+        let g = self.lock();
+        let (g, _) = self
+            .changed
+            .wait_timeout_while(g, bound, |e| e.of(pid).is_none())
+            .unwrap_or_else(|e| e.into_inner());
+        g.of(pid)
+    }
+
+    /// Robot `pid` ended with `status`.
+    pub fn record(&self, pid: u32, status: ExitStatus) {
+        self.lock().by_pid.insert(pid, status);
+        self.changed.notify_all();
+    }
+
+    /// Pid `pid` is a new robot's: an earlier robot's end under the same pid (the kernel
+    /// reuses pids) is not its.
+    pub fn forget(&self, pid: u32) {
+        self.lock().by_pid.remove(&pid);
+    }
+
+    /// The server is gone.
+    pub fn close(&self) {
+        self.lock().server_gone = true;
+        self.changed.notify_all();
     }
 }
 
@@ -244,9 +345,13 @@ pub fn reap_all(children: &mut [Tracked], grace: Duration) {
     for c in children.iter_mut() {
         if !c.poll() {
             c.signal(Signal::SIGKILL);
-            if let Ok(s) = c.child.wait() {
-                c.status = Some(s);
-            }
+        }
+    }
+    // A forked robot's end is reported by its server: together, not one bound each.
+    let t0 = Instant::now();
+    for c in children.iter_mut() {
+        if !c.poll() {
+            c.wait(Duration::from_secs(2).saturating_sub(t0.elapsed()));
         }
     }
 }

@@ -15,8 +15,9 @@
 //! `controller-error` event with the traceback's last line, and the death the medium
 //! then detects has the cause `controller-error`.
 
+use crate::children::fork_server::ForkServer;
 use crate::children::logs::RobotLogs;
-use crate::children::process::{child_command, reap_all, robot_command, RunGroup, Tracked};
+use crate::children::process::{child_command, log_of, reap_all, robot_command, RunGroup, Tracked};
 use crate::fleet::affinity::CpuPlan;
 use crate::fleet::faults::{FaultInjector, FleetControl};
 use crate::fleet::limits;
@@ -32,7 +33,7 @@ use radio_medium::process::{MediumInput, MAX_ACK_WINDOW};
 use robot_agent::process::{traceback_path, CONTROLLER_ERROR_EXIT};
 use shared::controller_config::ControllerConfig;
 use shared::ipc;
-use shared::scenario::Scenario;
+use shared::scenario::{Scenario, Spawn};
 use std::io::{BufRead, BufReader, Write};
 use std::path::PathBuf;
 use std::process::Stdio;
@@ -124,13 +125,102 @@ struct Fleet<'a> {
     remotes: Vec<Remote>,
     /// Where traced processes write their timelines, when the run is traced.
     trace_dir: Option<&'a std::path::Path>,
+    /// The run's fork server, when robots with a Rust controller are forked from it.
+    forks: Option<ForkServer>,
+    /// Whether the log said that Python robots are exec'd all the same.
+    said_python: bool,
 }
 
 impl Fleet<'_> {
+    /// Starts the run's fork server when the scenario's `spawn` is `fork` and some local
+    /// robot has a Rust controller; it loads while the relay starts.
+    fn start_fork_server(&mut self) -> Result<()> {
+        let rust_robots = (0..self.local).any(|i| {
+            ControllerConfig::for_robot(self.scenario, i)
+                .algorithm
+                .python()
+                .is_none()
+        });
+        if self.scenario.spawn != Spawn::Fork || !rust_robots {
+            return Ok(());
+        }
+        let log = self.log_dir.as_ref().map(|d| d.join("fork-server.log"));
+        let f = ForkServer::start(&self.bins.robot, self.prefix, self.group, log.as_deref())?;
+        self.cpus.apply(f.process.pid());
+        self.pids.push(f.process.pid());
+        self.forks = Some(f);
+        Ok(())
+    }
+
+    /// The fork server, if there is one that can serve: a robot binary (`--bin-dir`) not
+    /// built on `robot_agent::cli` cannot, and its robots are exec'd.
+    fn server(&mut self) -> Option<&ForkServer> {
+        let f = self.forks.as_mut()?;
+        if f.ready() {
+            return self.forks.as_ref();
+        }
+        tracing::warn!(
+            "{} cannot serve as a fork server: one exec per robot",
+            self.bins.robot.display()
+        );
+        let mut gone = self.forks.take()?;
+        gone.close();
+        None
+    }
+
+    /// Starts robots `ids`: those with a Rust controller forked from the fork server (all
+    /// asked at once), the rest one exec each.
+    fn spawn_all(&mut self, ids: std::ops::Range<u32>) -> Result<Vec<Tracked>> {
+        let cfgs: Vec<ControllerConfig> = ids
+            .map(|i| ControllerConfig::for_robot(self.scenario, i))
+            .collect();
+        let mut out: Vec<Option<Tracked>> = (0..cfgs.len()).map(|_| None).collect();
+        let forked: Vec<usize> = (0..cfgs.len())
+            .filter(|&k| cfgs[k].algorithm.python().is_none())
+            .collect();
+        if !self.said_python && forked.len() < cfgs.len() && self.forks.is_some() {
+            self.said_python = true;
+            tracing::info!("Python robots are exec'd (an interpreter is not forked)");
+        }
+        if !forked.is_empty() && self.server().is_some() {
+            let mut asks = Vec::with_capacity(forked.len());
+            for &k in &forked {
+                let cfg = &cfgs[k];
+                let trace =
+                    crate::observe::timeline::robot_out(self.scenario, self.trace_dir, cfg.id);
+                let req = robot_agent::fork_server::Request {
+                    config: cfg.clone(),
+                    trace,
+                };
+                asks.push((req, log_of(cfg.id, self.logs.as_ref())?));
+            }
+            let f = self.forks.as_ref().context("the fork server")?;
+            let pids = f.spawn(asks)?;
+            let exits = f.exits();
+            for (&k, pid) in forked.iter().zip(pids) {
+                self.cpus.apply_robot(pid, cfgs[k].id);
+                self.pids.push(pid);
+                out[k] = Some(Tracked::forked(pid, Arc::clone(&exits)));
+            }
+        }
+        for (k, cfg) in cfgs.iter().enumerate() {
+            if out[k].is_none() {
+                out[k] = Some(self.exec(cfg)?);
+            }
+        }
+        Ok(out.into_iter().flatten().collect())
+    }
+
     fn spawn(&mut self, id: u32) -> Result<Tracked> {
-        let cfg = ControllerConfig::for_robot(self.scenario, id);
+        self.spawn_all(id..id + 1)?
+            .pop()
+            .context("no robot started")
+    }
+
+    fn exec(&mut self, cfg: &ControllerConfig) -> Result<Tracked> {
+        let id = cfg.id;
         let bin = self.bins.robot_for(&cfg.algorithm);
-        let mut c = robot_command(bin, self.prefix, &cfg, self.group, self.logs.as_ref())?;
+        let mut c = robot_command(bin, self.prefix, cfg, self.group, self.logs.as_ref())?;
         if let Some(t) = crate::observe::timeline::robot_out(self.scenario, self.trace_dir, id) {
             c.arg("--trace")
                 .arg(&t.path)
@@ -273,6 +363,10 @@ impl Drop for Live<'_> {
         }
         reap_all(&mut self.fleet.robots, Duration::from_secs(2));
         reap_all(&mut self.fleet.retired, Duration::from_secs(1));
+        // After its robots: it kills and reaps any left.
+        if let Some(f) = self.fleet.forks.as_mut() {
+            f.close();
+        }
         self.fleet.group.end();
         // Every writer is gone: what the pipes hold reaches the files.
         drop(self.fleet.logs.take());
@@ -331,6 +425,8 @@ pub fn run_processes(
             local: s.robots - s.host_ids().iter().map(|r| r.len() as u32).sum::<u32>(),
             remotes: vec![],
             trace_dir,
+            forks: None,
+            said_python: false,
         },
     };
     // A panic still ends in a summary (reason `error`) and a teardown.
@@ -436,6 +532,10 @@ fn drive(
         bail!("the medium exited before it was ready (see its message above)");
     }
 
+    // After the medium made the run's files: what a robot binary does before its box
+    // (cli::main) it does once, in the server, as each exec'd robot would, seeing them.
+    fleet.start_fork_server()?;
+
     // Everything in shared memory goes through the relay; this process maps none of it.
     let creation = ipc::config(fleet.prefix)
         .map_err(anyhow::Error::msg)?
@@ -454,10 +554,8 @@ fn drive(
             fleet.remotes.push(r);
         }
     }
-    for i in 0..fleet.local {
-        let r = fleet.spawn(i)?;
-        fleet.robots.push(r);
-    }
+    let started = fleet.spawn_all(0..fleet.local)?;
+    fleet.robots.extend(started);
 
     let mut expected = 0u64;
     let mut first = true;
