@@ -30,10 +30,20 @@ pub fn children_of_run(pid: u32) -> Vec<(u32, String)> {
             .windows(2)
             .any(|w| w[0] == "--parent-pid" && w[1] == want)
         {
-            let name = Path::new(&args[0])
+            let mut name = Path::new(&args[0])
                 .file_name()
                 .map(|n| n.to_string_lossy().into_owned())
                 .unwrap_or_default();
+            // A forked robot carries its fork server's command line and names itself
+            // `robot-<id>`; the server does not.
+            let comm = std::fs::read_to_string(format!("/proc/{p}/comm")).unwrap_or_default();
+            let forked = comm
+                .trim_end()
+                .strip_prefix("robot-")
+                .is_some_and(|id| id.parse::<u32>().is_ok());
+            if args.iter().any(|a| a == "--fork-server") && !forked {
+                name = "fork-server".into();
+            }
             out.push((p, name));
         }
     }

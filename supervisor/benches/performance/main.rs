@@ -57,7 +57,7 @@
 //!
 //! - [`plan`]: the options above, turned into what to measure;
 //! - [`setup`]: the binaries, the file-descriptor limit, the scratch folder, the load;
-//! - [`system`] (part 1), [`startup`] (part 2), [`memory`] (part 3), [`floor`] (part 4;
+//! - [`system`] (part 1), [`startup`] (part 2), [`spawn`] (part 2b: fork against exec), [`memory`] (part 3), [`floor`] (part 4;
 //!   its payload floor in [`payload_floor`], sharded in [`payload_shard`], the parent's
 //!   side of a child in [`payload_port`]), [`frames`] (part 5), [`python`] (part 6),
 //!   [`scale`] (part 7), [`hosts`] (part 8), [`record`] (part 9), [`inproc`] (part 10),
@@ -86,6 +86,7 @@ mod record;
 mod report;
 mod scale;
 mod setup;
+mod spawn;
 mod startup;
 mod system;
 mod trace;
@@ -163,6 +164,12 @@ const PARTS: &[Part] = &[
         needs_bins: &["system"],
         run: |p, c, r| Box::new(system::run(p, c, r)),
         not_run: empty::<system::SystemReport>,
+    },
+    Part {
+        selected_by: &["startup"],
+        needs_bins: &["startup"],
+        run: |p, c, r| Box::new(spawn::run(p, c, r)),
+        not_run: empty::<spawn::SpawnReport>,
     },
     Part {
         selected_by: &["memory"],

@@ -1,5 +1,5 @@
 //! The suite's options (`--quick`, `--only` — parts `system`, `memory`, `floor`,
-//! `frames`, `python`, `hosts`, `record`, `trace`, and `scale` and `million`, which are not in the default run —, `--reps`,
+//! `startup`, `frames`, `python`, `hosts`, `record`, `trace`, and `scale` and `million`, which are not in the default run —, `--reps`,
 //! `--no-build`, `--sizes`, `--shards-of`, and the smoke run) turned into what to measure.
 
 use radio_medium::process::ports::{AUTO_ROBOTS_PER_WORKER, DIRECT_UP_TO};
@@ -39,6 +39,8 @@ pub struct Plan {
     pub payload_only: Vec<(u32, (u32, u32))>,
     /// Fleet sizes of part 7 (`--only scale`: not in the default parts).
     pub scale: Vec<u32>,
+    /// Fleet sizes of part 2b, fork against exec (with `scale` asked too, its sizes also).
+    pub startup: Vec<u32>,
     pub frame_round_trips: usize,
     /// Fleet sizes of part 7 (one host against two).
     pub hosts: Vec<u32>,
@@ -74,7 +76,8 @@ impl Plan {
             .map(|v| v.split(',').map(str::to_string).collect())
             .unwrap_or_else(|| {
                 [
-                    "system", "memory", "floor", "frames", "python", "hosts", "record", "trace",
+                    "system", "startup", "memory", "floor", "frames", "python", "hosts", "record",
+                    "trace",
                 ]
                 .map(String::from)
                 .to_vec()
@@ -104,6 +107,7 @@ impl Plan {
                 // Two shards (64 + 8 children): the sharded path at a smoke test's size.
                 payload_only: vec![(72, (64, 64))],
                 scale: vec![8],
+                startup: vec![8],
                 frame_round_trips: 400,
                 hosts: vec![8],
                 hosts_steps: 20,
@@ -133,6 +137,7 @@ impl Plan {
                 sharding: AUTO_SHARDING,
                 payload_only: vec![],
                 scale: vec![2_000],
+                startup: vec![100],
                 frame_round_trips: 3000,
                 hosts: vec![40],
                 hosts_steps: 200,
@@ -162,6 +167,7 @@ impl Plan {
                 sharding: AUTO_SHARDING,
                 payload_only: vec![],
                 scale: vec![10_000],
+                startup: vec![1000],
                 frame_round_trips: 20_000,
                 hosts: vec![40, 200],
                 hosts_steps: 500,
@@ -186,7 +192,16 @@ impl Plan {
             plan.memory = n.clone();
             plan.python = n.clone();
             plan.scale = n.clone();
+            plan.startup = n.clone();
             plan.floor = n;
+        }
+        // `--only startup,scale`: the start-up of the biggest fleet by both paths too.
+        if plan.wants("scale") && plan.wants("startup") {
+            for &n in &plan.scale {
+                if !plan.startup.contains(&n) {
+                    plan.startup.push(n);
+                }
+            }
         }
         // `--only million`: one in-process run of 1,000,000 robots in part 1's table
         // (about 3 minutes here, most of it start-up), alone unless part 1 is asked too.
