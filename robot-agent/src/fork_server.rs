@@ -78,16 +78,28 @@ pub fn serve(robot: &Robot, parent: Option<u32>) -> u8 {
         nix::sys::signal::SigSet::empty(),
     );
     // SAFETY: the handler only stores to an atomic.
-    if unsafe { nix::sys::signal::sigaction(nix::sys::signal::Signal::SIGCHLD, &action) }.is_err()
-        || say(&socket, "ready").is_err()
-    {
+    if unsafe { nix::sys::signal::sigaction(nix::sys::signal::Signal::SIGCHLD, &action) }.is_err() {
         return 1;
     }
-    let mut children: Vec<u32> = Vec::new();
+    // Once here, not once per robot: the box's shared part (every robot inherits it),
+    // and the CPU's features, which the standard library probes on first use (each probe
+    // traps to the hypervisor in a VM).
+    if let Err(e) = crate::sandbox::enter_shared() {
+        eprintln!("{}: fork server: cannot enter the box: {e}", robot.name);
+        return 1;
+    }
+    #[cfg(target_arch = "x86_64")]
+    let _ = std::arch::is_x86_feature_detected!("avx2");
+    if say(&socket, "ready").is_err() {
+        return 1;
+    }
+    let mut children: std::collections::HashSet<u32> = std::collections::HashSet::new();
     let mut buf = vec![0u8; MAX_REQUEST];
     let code = loop {
-        CHILD_ENDED.store(false, Ordering::Relaxed);
-        reap(&socket, &mut children);
+        // Only after a SIGCHLD: each wait scans every child (10,000 in a big fleet).
+        if CHILD_ENDED.swap(false, Ordering::Relaxed) {
+            reap(&socket, &mut children);
+        }
         if parent.is_some_and(|p| nix::unistd::getppid().as_raw() as u32 != p) {
             break 0;
         }
@@ -96,7 +108,7 @@ pub fn serve(robot: &Robot, parent: Option<u32>) -> u8 {
             Ok(Some((text, log))) => {
                 let line = match spawn(robot, me, &text, log) {
                     (id, Ok(pid)) => {
-                        children.push(pid);
+                        children.insert(pid);
                         format!("spawned {id} {pid}")
                     }
                     (id, Err(why)) => format!("failed {id} {why}"),
@@ -134,7 +146,7 @@ fn say(socket: &OwnedFd, line: &str) -> nix::Result<usize> {
 }
 
 /// Reports every robot that ended since the last look.
-fn reap(socket: &OwnedFd, children: &mut Vec<u32>) {
+fn reap(socket: &OwnedFd, children: &mut std::collections::HashSet<u32>) {
     loop {
         let mut status = 0;
         // SAFETY: a non-blocking wait for any child; `status` is ours.
@@ -142,7 +154,7 @@ fn reap(socket: &OwnedFd, children: &mut Vec<u32>) {
         if pid <= 0 {
             return;
         }
-        children.retain(|&c| c != pid as u32);
+        children.remove(&(pid as u32));
         let _ = say(socket, &format!("exited {pid} {status}"));
     }
 }

@@ -24,6 +24,7 @@
 //! words: the medium validates every sample and bounds every wait).
 
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
 
 /// What a robot's box lets through beyond its ports.
 #[derive(Clone, Debug, Default, PartialEq, Eq)]
@@ -68,16 +69,37 @@ impl From<seccompiler::BackendError> for SandboxError {
 }
 
 /// Enters the box for good (this thread and every thread it starts later; call it
-/// while the process has one thread).
+/// while the process has one thread). In a child of a fork server the filters every
+/// robot shares are in place already ([`enter_shared`]): only its own part is added.
 pub fn enter(policy: &Policy) -> Result<Entered, SandboxError> {
+    if !SHARED_ENTERED.load(Ordering::Relaxed) {
+        enter_shared()?;
+    }
+    drop_capabilities()?;
+    let landlock = landlock_rules(&policy.read)?;
+    apply(&own_filter(policy.processes)?)?;
+    Ok(Entered { landlock })
+}
+
+/// Whether this process (or the fork server it was forked from) entered the part of
+/// the box every robot shares.
+static SHARED_ENTERED: AtomicBool = AtomicBool::new(false);
+
+/// The part of the box every robot shares — `no_new_privs` and the system calls no
+/// robot may make — for good. A fork server enters it once, before it forks its
+/// robots, which inherit it: the kernel checks a filter against every system call
+/// number when it is installed (measured: about a sixth of a forked robot's start-up
+/// CPU when each robot installed the whole filter itself).
+pub fn enter_shared() -> Result<(), SandboxError> {
     rustix::thread::set_no_new_privs(true).map_err(|e| SandboxError::Os {
         what: "PR_SET_NO_NEW_PRIVS",
         err: e.into(),
     })?;
-    drop_capabilities()?;
-    let landlock = landlock_rules(&policy.read)?;
-    seccomp(policy.processes)?;
-    Ok(Entered { landlock })
+    let (deny, clone3) = shared_filters()?;
+    apply(&deny)?;
+    apply(&clone3)?;
+    SHARED_ENTERED.store(true, Ordering::Relaxed);
+    Ok(())
 }
 
 fn drop_capabilities() -> Result<(), SandboxError> {
@@ -121,20 +143,23 @@ fn landlock_rules(read: &[PathBuf]) -> Result<landlock::RulesetStatus, SandboxEr
     Ok(ruleset.restrict_self()?.ruleset)
 }
 
-/// The system calls a boxed robot may not make, each answered with `EPERM` (`clone3`
-/// with `ENOSYS`, so that the C library starts threads with `clone`, whose flags a
-/// filter can read).
-fn seccomp(processes: bool) -> Result<(), SandboxError> {
-    use seccompiler::{
-        apply_filter, BpfProgram, SeccompAction, SeccompCmpArgLen, SeccompCmpOp, SeccompCondition,
-        SeccompFilter, SeccompRule,
-    };
-    use std::collections::BTreeMap;
-    let arch: seccompiler::TargetArch = std::env::consts::ARCH.try_into()?;
-    let mut denied: BTreeMap<i64, Vec<SeccompRule>> = [
-        libc::SYS_ftruncate,
-        libc::SYS_truncate,
-        libc::SYS_fallocate,
+type Filter = seccompiler::BpfProgram;
+
+fn apply(f: &Filter) -> Result<(), SandboxError> {
+    Ok(seccompiler::apply_filter(f)?)
+}
+
+fn arch() -> Result<seccompiler::TargetArch, SandboxError> {
+    Ok(std::env::consts::ARCH.try_into()?)
+}
+
+/// The system calls no robot may make, before its box or in it, each answered with
+/// `EPERM` (sockets, tracing, mounts, namespaces…); and `clone3` with
+/// `ENOSYS`, so that the C library starts threads (and a fork server its robots) with
+/// `clone`, whose flags a filter can read.
+fn shared_filters() -> Result<(Filter, Filter), SandboxError> {
+    use seccompiler::{SeccompAction, SeccompFilter};
+    let denied = [
         libc::SYS_socket,
         libc::SYS_socketpair,
         libc::SYS_ptrace,
@@ -166,34 +191,52 @@ fn seccomp(processes: bool) -> Result<(), SandboxError> {
     .into_iter()
     .map(|s| (s, vec![]))
     .collect();
-    if !processes {
-        for s in [libc::SYS_execve, libc::SYS_execveat] {
-            denied.insert(s, vec![]);
-        }
-        #[cfg(target_arch = "x86_64")]
-        for s in [libc::SYS_fork, libc::SYS_vfork] {
-            denied.insert(s, vec![]);
-        }
-        // A clone that is not a thread of this process.
-        let not_a_thread = SeccompCondition::new(
-            0,
-            SeccompCmpArgLen::Qword,
-            SeccompCmpOp::MaskedEq(libc::CLONE_THREAD as u64),
-            0,
-        )?;
-        denied.insert(libc::SYS_clone, vec![SeccompRule::new(vec![not_a_thread])?]);
-    }
     let eperm = SeccompAction::Errno(libc::EPERM as u32);
-    let deny: BpfProgram =
-        SeccompFilter::new(denied, SeccompAction::Allow, eperm, arch)?.try_into()?;
-    let clone3: BpfProgram = SeccompFilter::new(
+    let deny = SeccompFilter::new(denied, SeccompAction::Allow, eperm, arch()?)?.try_into()?;
+    let clone3 = SeccompFilter::new(
         [(libc::SYS_clone3, vec![])].into_iter().collect(),
         SeccompAction::Allow,
         SeccompAction::Errno(libc::ENOSYS as u32),
-        arch,
+        arch()?,
     )?
     .try_into()?;
-    apply_filter(&deny)?;
-    apply_filter(&clone3)?;
-    Ok(())
+    Ok((deny, clone3))
+}
+
+/// What a robot does before its box and never after, each answered with `EPERM`: no
+/// truncation of any file (iceoryx2 sizes the segments a robot creates with it; the
+/// doorbell and the segments it holds are `MAP_SHARED`, and truncating one would be a
+/// SIGBUS in the medium), and no new process — `execve`, `fork`, `vfork`, a `clone`
+/// that is not a thread of this process — unless the scenario allows robot processes.
+/// Each robot installs it itself (a fork server must fork).
+fn own_filter(processes: bool) -> Result<Filter, SandboxError> {
+    use seccompiler::{
+        SeccompAction, SeccompCmpArgLen, SeccompCmpOp, SeccompCondition, SeccompFilter, SeccompRule,
+    };
+    use std::collections::BTreeMap;
+    let mut denied: BTreeMap<i64, Vec<SeccompRule>> =
+        [libc::SYS_ftruncate, libc::SYS_truncate, libc::SYS_fallocate]
+            .into_iter()
+            .map(|s| (s, vec![]))
+            .collect();
+    if processes {
+        let eperm = SeccompAction::Errno(libc::EPERM as u32);
+        return Ok(SeccompFilter::new(denied, SeccompAction::Allow, eperm, arch()?)?.try_into()?);
+    }
+    for s in [libc::SYS_execve, libc::SYS_execveat] {
+        denied.insert(s, vec![]);
+    }
+    #[cfg(target_arch = "x86_64")]
+    for s in [libc::SYS_fork, libc::SYS_vfork] {
+        denied.insert(s, vec![]);
+    }
+    let not_a_thread = SeccompCondition::new(
+        0,
+        SeccompCmpArgLen::Qword,
+        SeccompCmpOp::MaskedEq(libc::CLONE_THREAD as u64),
+        0,
+    )?;
+    denied.insert(libc::SYS_clone, vec![SeccompRule::new(vec![not_a_thread])?]);
+    let eperm = SeccompAction::Errno(libc::EPERM as u32);
+    Ok(SeccompFilter::new(denied, SeccompAction::Allow, eperm, arch()?)?.try_into()?)
 }

@@ -109,11 +109,18 @@ impl ForkServer {
         Arc::clone(&self.exits)
     }
 
-    /// Asks for every robot of `robots` (its request and log descriptor) at once, then
-    /// takes the answers: each robot's pid, in order.
-    pub fn spawn(&self, robots: Vec<(Request, Option<OwnedFd>)>) -> Result<Vec<u32>> {
-        let n = robots.len();
-        for (req, log) in robots {
+    /// Asks for every robot of `robots` (its request and log descriptor), one after the
+    /// other without waiting, then takes the answers: each robot's pid, in order. Each
+    /// log descriptor is made only when its request goes out and closed right after, so a
+    /// fleet of 10,000 never holds them all (the hard limit is 20,000).
+    pub fn spawn(
+        &self,
+        robots: impl IntoIterator<Item = Result<(Request, Option<OwnedFd>)>>,
+    ) -> Result<Vec<u32>> {
+        let mut n = 0;
+        for robot in robots {
+            let (req, log) = robot?;
+            n += 1;
             let text = format!("spawn {}", serde_json::to_string(&req)?);
             let iov = [IoSlice::new(text.as_bytes())];
             let fds: Vec<i32> = log.iter().map(AsRawFd::as_raw_fd).collect();

@@ -1,15 +1,15 @@
 //! Every robot's output in its own file: `logs/robot-<id>.log`, bounded, the tail kept.
 //!
 //! A robot's stdout and stderr are one pipe whose other end this process reads on a
-//! thread of its own (one `poll` over every robot's pipe: robots rarely print, so it
-//! rarely wakes). What arrives is appended to the robot's file; when the file passes
+//! thread of its own (one `epoll` over every robot's pipe: it wakes for the pipes that
+//! have something, never scans the fleet's; robots rarely print, so it rarely wakes). What arrives is appended to the robot's file; when the file passes
 //! [`LOG_LIMIT`] it is cut to its newest half, from a line start, under a line that says
 //! how much was dropped. So nothing a controller prints reaches the supervisor's
 //! terminal, two robots' lines never mix, and a robot that prints 100 MB costs its own
 //! time (its writes wait for the pipe) and one bounded file.
 
-use nix::poll::{poll, PollFd, PollFlags, PollTimeout};
-use std::collections::BTreeMap;
+use nix::sys::epoll::{Epoll, EpollCreateFlags, EpollEvent, EpollFlags, EpollTimeout};
+use std::collections::{BTreeMap, HashMap};
 use std::io::{Read, Seek, SeekFrom, Write};
 use std::os::fd::{AsFd, OwnedFd};
 use std::path::{Path, PathBuf};
@@ -152,18 +152,39 @@ impl Drop for RobotLogs {
 type Sizes = BTreeMap<u32, u64>;
 
 fn keep(dir: &Path, shared: &Shared, mut wake: std::fs::File) {
-    let mut pipes: Vec<Pipe> = Vec::new();
+    // The wake pipe is key 0; each robot pipe has a key of its own, never reused.
+    let Ok(epoll) = Epoll::new(EpollCreateFlags::EPOLL_CLOEXEC).and_then(|e| {
+        e.add(&wake, EpollEvent::new(EpollFlags::EPOLLIN, 0))
+            .map(|()| e)
+    }) else {
+        tracing::warn!("robot logs: no epoll: robots' output is not kept");
+        return;
+    };
+    let mut pipes: HashMap<u64, Pipe> = HashMap::new();
+    let mut next_key = 1u64;
     let mut sizes = Sizes::new();
     let mut buf = vec![0u8; 64 * 1024];
+    let mut events = vec![EpollEvent::empty(); 256];
     loop {
-        let stop = {
+        let (new, stop) = {
             let mut st = shared.state.lock().unwrap_or_else(|e| e.into_inner());
-            pipes.append(&mut st.new);
-            st.stop
+            (std::mem::take(&mut st.new), st.stop)
         };
+        for p in new {
+            let key = next_key;
+            next_key += 1;
+            if epoll
+                .add(&p.fd, EpollEvent::new(EpollFlags::EPOLLIN, key))
+                .is_ok()
+            {
+                pipes.insert(key, p);
+            } else {
+                closed(shared, p.id);
+            }
+        }
         if stop {
             // Whatever is buffered, without waiting for writers that may never close.
-            for p in &mut pipes {
+            for p in pipes.values_mut() {
                 let _ = nix::fcntl::fcntl(
                     p.fd.as_fd(),
                     nix::fcntl::FcntlArg::F_SETFL(nix::fcntl::OFlag::O_NONBLOCK),
@@ -174,43 +195,39 @@ fn keep(dir: &Path, shared: &Shared, mut wake: std::fs::File) {
             }
             return;
         }
-        let mut fds: Vec<PollFd> = Vec::with_capacity(pipes.len() + 1);
-        fds.push(PollFd::new(wake.as_fd(), PollFlags::POLLIN));
-        fds.extend(
-            pipes
-                .iter()
-                .map(|p| PollFd::new(p.fd.as_fd(), PollFlags::POLLIN)),
-        );
-        if poll(&mut fds, PollTimeout::from(1000u16)).is_err() {
-            continue;
-        }
-        let ready: Vec<bool> = fds
-            .iter()
-            .map(|f| f.revents().is_some_and(|r| !r.is_empty()))
-            .collect();
-        drop(fds);
-        if ready[0] {
-            let _ = wake.read(&mut buf);
-        }
-        let mut gone = vec![];
-        for (k, p) in pipes.iter_mut().enumerate() {
-            if !ready[k + 1] {
+        let n = match epoll.wait(&mut events, EpollTimeout::from(1000u16)) {
+            Ok(n) => n,
+            Err(_) => continue,
+        };
+        for ev in &events[..n] {
+            let key = ev.data();
+            if key == 0 {
+                let _ = wake.read(&mut buf);
                 continue;
             }
+            let Some(p) = pipes.get_mut(&key) else {
+                continue;
+            };
             match p.fd.read(&mut buf) {
-                Ok(0) | Err(_) => gone.push(k),
-                Ok(n) => append(dir, p.id, &buf[..n], &mut sizes),
+                Ok(n @ 1..) => append(dir, p.id, &buf[..n], &mut sizes),
+                Ok(0) | Err(_) => {
+                    if let Some(p) = pipes.remove(&key) {
+                        let _ = epoll.delete(&p.fd);
+                        closed(shared, p.id);
+                    }
+                }
             }
-        }
-        for k in gone.into_iter().rev() {
-            let p = pipes.swap_remove(k);
-            let mut st = shared.state.lock().unwrap_or_else(|e| e.into_inner());
-            if let Some(n) = st.open.get_mut(&p.id) {
-                *n = n.saturating_sub(1);
-            }
-            shared.closed.notify_all();
         }
     }
+}
+
+/// One pipe of robot `id` is closed and read to its end.
+fn closed(shared: &Shared, id: u32) {
+    let mut st = shared.state.lock().unwrap_or_else(|e| e.into_inner());
+    if let Some(n) = st.open.get_mut(&id) {
+        *n = n.saturating_sub(1);
+    }
+    shared.closed.notify_all();
 }
 
 /// Appends `bytes` to robot `id`'s file, cutting it back when it passes the limit.

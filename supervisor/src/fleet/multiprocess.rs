@@ -183,17 +183,15 @@ impl Fleet<'_> {
             tracing::info!("Python robots are exec'd (an interpreter is not forked)");
         }
         if !forked.is_empty() && self.server().is_some() {
-            let mut asks = Vec::with_capacity(forked.len());
-            for &k in &forked {
+            let (scenario, trace_dir, logs) = (self.scenario, self.trace_dir, self.logs.as_ref());
+            let asks = forked.iter().map(|&k| {
                 let cfg = &cfgs[k];
-                let trace =
-                    crate::observe::timeline::robot_out(self.scenario, self.trace_dir, cfg.id);
                 let req = robot_agent::fork_server::Request {
                     config: cfg.clone(),
-                    trace,
+                    trace: crate::observe::timeline::robot_out(scenario, trace_dir, cfg.id),
                 };
-                asks.push((req, log_of(cfg.id, self.logs.as_ref())?));
-            }
+                Ok((req, log_of(cfg.id, logs)?))
+            });
             let f = self.forks.as_ref().context("the fork server")?;
             let pids = f.spawn(asks)?;
             let exits = f.exits();
@@ -531,6 +529,8 @@ fn drive(
     if line.trim() != "READY" {
         bail!("the medium exited before it was ready (see its message above)");
     }
+    let ms = |t: Instant| t.elapsed().as_millis() as u64;
+    tracing::info!(ms = ms(t_start), "medium ready");
 
     // After the medium made the run's files: what a robot binary does before its box
     // (cli::main) it does once, in the server, as each exec'd robot would, seeing them.
@@ -556,6 +556,7 @@ fn drive(
     }
     let started = fleet.spawn_all(0..fleet.local)?;
     fleet.robots.extend(started);
+    tracing::info!(robots = fleet.local, ms = ms(t_start), "robots started");
 
     let mut expected = 0u64;
     let mut first = true;
