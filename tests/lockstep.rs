@@ -157,3 +157,25 @@ fn port_workers_give_the_same_run_and_hold_the_medium_s_descriptors() {
     assert_eq!(s["cpus"], serde_json::json!(allowed), "summary.json's cpus");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn forked_and_execd_robots_give_identical_poses() {
+    let dir = scratch("spawn");
+    let (a, b) = (dir.join("fork"), dir.join("exec"));
+    let args = |spawn: &'static str| {
+        [
+            "--robots", "12", "--steps", "200", "--seed", "11", "--spawn", spawn,
+        ]
+    };
+    let pa = poses_of_run(&args("fork"), "iceoryx2", &a);
+    let pb = poses_of_run(&args("exec"), "iceoryx2", &b);
+    assert_eq!(pa.iter().filter(|&&c| c == b'\n').count(), 1 + 201 * 12);
+    assert!(
+        pa == pb,
+        "poses.csv differ between forked and exec'd robots"
+    );
+    // Only the forked fleet had a fork server (its log is made when it starts).
+    assert!(a.join("logs/fork-server.log").exists());
+    assert!(!b.join("logs/fork-server.log").exists());
+    let _ = std::fs::remove_dir_all(&dir);
+}
