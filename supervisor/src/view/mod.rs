@@ -9,6 +9,7 @@
 
 pub mod draw;
 pub mod listener;
+pub mod refusal;
 pub mod render;
 pub mod runs;
 pub mod server;

@@ -14,6 +14,7 @@
 //! `running` while live, else `incomplete` (with the `problem`), the same in the index,
 //! the run's JSON and the live stream.
 
+use super::refusal::{refuse, Refusal};
 use crate::observe::files::{read_capped, Folder, OpenError};
 use crate::observe::output::Reason;
 use crate::observe::record::Source;
@@ -26,23 +27,6 @@ use std::os::unix::fs::MetadataExt;
 use std::path::Path;
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
-
-/// Why a request about runs fails: the status it answers with and a message.
-#[derive(Debug, Clone, PartialEq, Eq)]
-pub struct Refusal {
-    /// HTTP status.
-    pub status: u16,
-    /// What is wrong, for the user.
-    pub message: String,
-}
-
-/// A [`Refusal`].
-pub fn refuse(status: u16, message: impl Into<String>) -> Refusal {
-    Refusal {
-        status,
-        message: message.into(),
-    }
-}
 
 /// At most this many ticks per `ticks` request.
 pub const MAX_TICKS_PER_REQUEST: u64 = 500;

@@ -15,7 +15,8 @@
 //! ([`super::listener`]). Every refusal is a 4xx (or 503) with
 //! `{"error": "..."}`, axum's own rejections included.
 
-use super::runs::{check_trail, refuse, scene_of, Refusal, Runs};
+use super::refusal::{refuse, Refusal};
+use super::runs::{check_trail, scene_of, Runs};
 use crate::observe::run_dir::RunDir;
 use crate::usage::UsageError;
 use anyhow::{Context, Result};

@@ -7,7 +7,7 @@
 //! run's table: a header line of at most [`MAX_HEADER`] bytes whose first column is
 //! `tick`.
 
-use super::runs::{refuse, Refusal};
+use super::refusal::{refuse, Refusal};
 use serde_json::{json, Value};
 use std::fs::File;
 use std::os::unix::fs::FileExt;
