@@ -21,9 +21,11 @@
 //! `ended …` (invalid messages each side dropped, CPU, frames). Closing stdin or SIGTERM
 //! ends the run on the host too.
 
+mod input;
 mod relay;
 pub mod stand_in;
 
+pub use input::BridgeInput;
 pub use stand_in::{stand_in_main, StandInArgs};
 
 use crate::hosts::batch::{open_batch, CONTROLLER_ERROR, DEAD, MAX_TRACEBACK};
@@ -37,12 +39,10 @@ use crate::hosts::protocol::{
 };
 use anyhow::{anyhow, Context, Result};
 use relay::Link;
-use serde::{Deserialize, Serialize};
 use shared::ipc;
 use shared::scenario::Timing;
 use std::collections::BTreeMap;
 use std::io::{BufRead, Write};
-use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{mpsc, Arc, Mutex};
 use std::time::Duration;
@@ -56,31 +56,6 @@ const PINGS: usize = 16;
 const QUERY_TIMEOUT: Duration = Duration::from_secs(5);
 /// Death notices held at most.
 const DEATH_QUEUE: usize = 256;
-
-/// What the supervisor tells its bridge to one host.
-#[derive(Clone, Debug, Serialize, Deserialize)]
-pub struct BridgeInput {
-    /// The medium's iceoryx2 prefix.
-    pub prefix: String,
-    /// The run id (a Zenoh key segment).
-    pub run: String,
-    /// The host's name.
-    pub host: String,
-    /// Its Zenoh endpoint.
-    pub endpoint: String,
-    /// The keys folder.
-    pub keys: PathBuf,
-    /// An extra secret on orders.
-    pub secret_file: Option<PathBuf>,
-    /// Where robot tracebacks go (the run's `logs/`).
-    pub log_dir: Option<PathBuf>,
-    /// The resolved scenario, JSON.
-    pub scenario: String,
-    /// Fleet size.
-    pub robots: u32,
-    /// The robots on that host.
-    pub ids: Vec<u32>,
-}
 
 fn say(line: &str) {
     let mut out = std::io::stdout().lock();

@@ -4,8 +4,8 @@
 //! only, valid, and (lockstep) for no tick the bridge has not sent yet. Anything else is
 //! dropped and counted.
 
+use super::input::BridgeInput;
 use super::stand_in::StandIns;
-use super::BridgeInput;
 use crate::hosts::batch::{
     decode_action, encode_frame, max_action_bytes, max_batch, open_batch, BatchWriter, DOWN, UP,
 };
