@@ -4,7 +4,7 @@ use super::format::{
     kind, read_frame, read_prefix, split_tick, unpack, FileHeader, FrameError, HeaderError, RunEnd,
     TruthCodec,
 };
-use super::{event_from_record, header_from_meta};
+use super::translate::{event_from_record, hash_from_meta, header_from_meta};
 use crate::observe::events::Event;
 use shared::scenario::Scenario;
 use shared::wire::{RobotTruth, SnapshotHeader};
@@ -216,7 +216,7 @@ impl<R: Read> Reader<R> {
                 Item::Tick(TickRecord {
                     header: header_from_meta(head.tick, &meta)?,
                     wall_ns: meta.wall_ns,
-                    world_hash: super::hash_from_meta(&meta),
+                    world_hash: hash_from_meta(&meta),
                     truth,
                 })
             }

@@ -7,7 +7,8 @@ use crate::observe::record::format::{
     TruthCodec,
 };
 use crate::observe::record::reader::scenario_of;
-use crate::observe::record::{event_from_record, header_from_meta, Damage, ReadError, TickRecord};
+use crate::observe::record::reader::{Damage, ReadError, TickRecord};
+use crate::observe::record::translate::{event_from_record, hash_from_meta, header_from_meta};
 use shared::scenario::Scenario;
 use std::fs::File;
 use std::io::Read;
@@ -364,7 +365,7 @@ impl Source {
         Ok(TickRecord {
             header: header_from_meta(head.tick, &meta).map_err(err)?,
             wall_ns: meta.wall_ns,
-            world_hash: super::hash_from_meta(&meta),
+            world_hash: hash_from_meta(&meta),
             truth,
         })
     }

@@ -1,4 +1,5 @@
 use super::*;
+use crate::observe::events::EventKind;
 use crate::observe::output::InvalidCounts;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
