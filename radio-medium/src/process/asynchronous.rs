@@ -32,7 +32,8 @@
 //! broadcasts dropped since the previous snapshot.
 
 use super::channel::{Channel, CompactFrame, DelayQueue, InAir, Kind};
-use super::{percentiles_us, revive_on_hello, Io, MediumReport, WAKE_BOUND};
+use super::io::{percentiles_us, revive_on_hello, Io, WAKE_BOUND};
+use super::report::MediumReport;
 use crate::Medium;
 use anyhow::Result;
 use shared::clock::RunClock;

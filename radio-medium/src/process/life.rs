@@ -20,15 +20,26 @@
 //! by hand instead of through iceoryx2 is beyond what any such check can stop; the robots
 //! themselves are kept from it by their box.
 
-use super::{service_name, RobotPorts};
 use anyhow::{Context, Result};
 use iceoryx2::identifiers::UniquePublisherId;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use iceoryx2::service::attribute::{AttributeKey, AttributeValue};
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSub;
 use shared::clock::TIMING_ATTRIBUTE;
 use shared::ipc::{self, Service};
 use shared::wire::{Action, ActionKind, Frame};
+
+/// The ports of one robot's services, medium side.
+pub(crate) struct RobotPorts {
+    pub(crate) frames: Publisher<Service, Frame, ()>,
+    pub(crate) actions: Subscriber<Service, Action, ()>,
+}
+
+pub(crate) fn service_name(s: &str) -> Result<ServiceName> {
+    s.try_into().with_context(|| format!("service name {s:?}"))
+}
 
 /// How many generations below the supervisor a robot process may be: its child (an
 /// exec'd robot, the bridge), its grandchild (a robot forked by the fork server).

@@ -6,8 +6,10 @@
 //! Timestamps are stamped and summarised (age of information, loop latency) but never
 //! read by a decision: which action counts is decided by its tick alone.
 
+use super::io::{percentiles_us, revive_on_hello, Io, WAKE_BOUND};
+use super::monotonic::monotonic_ns;
 use super::ports::count_unserved;
-use super::{percentiles_us, revive_on_hello, Io, MediumReport, WAKE_BOUND};
+use super::report::MediumReport;
 use crate::radio_log::RadioLog;
 use crate::Medium;
 use anyhow::{Context, Result};
@@ -266,7 +268,7 @@ fn send_frames(
             let clock = io.clock;
             let served = io.ports.send_frame(i, |f| {
                 stats = medium.sense_into(tick, i as u32, f);
-                f.sent_at_ns = clock.run_ns(super::monotonic_ns());
+                f.sent_at_ns = clock.run_ns(monotonic_ns());
             })?;
             header.truncated_neighbours += stats.truncated;
             header.dropped_broadcasts += stats.lost;

@@ -29,8 +29,8 @@
 pub mod worker;
 pub mod world;
 
+use super::frame_loan::loan_frame;
 use super::life::{Intruders, LifePorts, Received};
-use super::loan_frame;
 use crate::{Medium, MediumParams};
 use anyhow::{bail, Context, Result};
 use iceoryx2::port::publisher::Publisher;

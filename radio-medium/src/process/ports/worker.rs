@@ -26,8 +26,9 @@ use super::{
     count_unserved, port_action_service, port_frame_service, port_node_name, world, Forwarded,
     PortFrame, WorkerInput,
 };
+use crate::process::frame_loan::loan_frame;
 use crate::process::life::{LifePorts, Received};
-use crate::process::{loan_frame, monotonic_ns};
+use crate::process::monotonic::monotonic_ns;
 use crate::{MediumParams, SenseScratch, Sensing};
 use anyhow::{bail, Context, Result};
 use iceoryx2::prelude::*;
