@@ -2,12 +2,13 @@
 //! `robot-agent-python` the Python door as well. They differ only in their [`Builder`],
 //! so that the plain one refers to nothing of libpython and the loader never maps it.
 
+use crate::brain::{Builder, Readable};
 use crate::process::{
     run, traceback_text, ControllerFailed, Exit, CONTROLLER_ERROR_EXIT, LIFE_ENDED_EXIT,
 };
-use crate::{Builder, ControllerConfig, Readable};
 use anyhow::Context;
 use clap::{CommandFactory, FromArgMatches, Parser};
+use shared::controller_config::ControllerConfig;
 use std::process::ExitCode;
 
 /// One robot of a swarm run. Started by the supervisor, not by hand.

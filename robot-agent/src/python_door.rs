@@ -3,7 +3,7 @@
 //! so needs libpython to build and to run. Without the feature a Python controller is
 //! refused with [`NOT_BUILT`], which says how to build it.
 
-use crate::{Controller, ControllerError};
+use crate::brain::{Controller, ControllerError};
 use shared::controller_config::ControllerConfig;
 use shared::scenario::PythonController;
 

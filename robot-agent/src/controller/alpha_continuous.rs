@@ -12,10 +12,10 @@
 //!   the radio carries the same load under every controller.
 
 use super::avoidance::CollisionObserver;
-use super::connections;
+use super::connections::connections;
 use super::control_input::active_heading;
 use super::lcs::fill_broadcast;
-use crate::Controller;
+use crate::brain::Controller;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use shared::controller_config::ControllerConfig;

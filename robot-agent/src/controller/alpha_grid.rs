@@ -11,9 +11,9 @@
 //! reported for the tick is `Avoidance` when that layer fired.
 
 use super::avoidance::CollisionObserver;
-use super::connections;
+use super::connections::connections;
 use super::control_input::active_heading;
-use crate::Controller;
+use crate::brain::Controller;
 use shared::controller_config::ControllerConfig;
 use shared::geometry::GridDirection;
 use shared::wire::{Action, Frame, RobotState};

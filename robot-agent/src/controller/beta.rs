@@ -15,7 +15,7 @@
 use super::avoidance::CollisionObserver;
 use super::control_input::active_heading;
 use super::lcs::fill_broadcast;
-use crate::Controller;
+use crate::brain::Controller;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use shared::controller_config::ControllerConfig;

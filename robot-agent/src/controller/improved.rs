@@ -24,14 +24,15 @@
 
 use super::alpha_grid::next_state;
 use super::avoidance::{Avoider, Threat};
-use super::connections;
+use super::connections::connections;
 use super::control_input::active_heading;
 use super::follow::{
     adopted_heading, askers, chain_after, follow_targets_into, in_annulus, leader, Priority,
 };
 use super::lcs::{density_turn, fill_broadcast, LcsParams};
 use super::tracker::{TrackParams, Tracker};
-use crate::{Controller, Recall, Senses, StepError};
+use crate::brain::{Controller, Recall, StepError};
+use crate::senses::Senses;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use shared::controller_config::ControllerConfig;

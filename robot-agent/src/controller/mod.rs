@@ -8,6 +8,7 @@ pub mod alpha_continuous;
 pub mod alpha_grid;
 pub mod avoidance;
 pub mod beta;
+pub mod connections;
 pub mod control_input;
 pub mod follow;
 pub mod improved;
@@ -16,7 +17,9 @@ pub mod lcs;
 pub(crate) mod test_world;
 pub mod tracker;
 
-use crate::{Controller, ControllerError};
+pub use connections::connections;
+
+use crate::brain::{Controller, ControllerError};
 use shared::controller_config::ControllerConfig;
 use shared::scenario::Algorithm;
 
@@ -52,16 +55,6 @@ pub fn build_rust(cfg: &ControllerConfig) -> Result<Box<dyn Controller>, Control
 
 /// The executable that runs Python controllers (the plain `robot-agent` runs the rest).
 pub const PYTHON_BINARY: &str = "robot-agent-python";
-
-/// Number of sensed neighbours whose measured range is within `r` (the robot's own
-/// Connect count: with noise, a neighbour in radio range can look out of range).
-pub fn connections<S: crate::Senses + ?Sized>(frame: &S, r: f64) -> usize {
-    frame
-        .neighbours()
-        .iter()
-        .filter(|n| shared::geometry::within_radius(n.range, r))
-        .count()
-}
 
 #[cfg(test)]
 mod tests {

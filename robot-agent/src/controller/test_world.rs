@@ -5,7 +5,7 @@
 //! tick and ordered pair) and a robot senses those whose measured range is within `radius`,
 //! hearing the broadcasts of exactly those.
 
-use crate::Controller;
+use crate::brain::Controller;
 use shared::controller_config::ControllerConfig;
 use shared::geometry::{bom_sector, distance, within_radius};
 use shared::rng::{unit, Domain};

@@ -15,7 +15,7 @@
 //! [`StepError::Raised`] with the whole traceback; an answer that is not a valid action
 //! is a [`StepError::Garbage`]. Nothing here panics on what Python returns.
 
-use crate::{Controller, ControllerError, StepError};
+use crate::brain::{Controller, ControllerError, StepError};
 use pyo3::prelude::*;
 use pyo3::sync::PyOnceLock;
 use pyo3::types::{PyList, PyTuple};
