@@ -13,9 +13,11 @@
 //! behind (it was paused, say), it does not catch up: the next instant is one period from
 //! now. The controller decides on frames only; the clock only says when.
 
-use super::{decide, parent_alive, Exit, Tracer, WAKE_BOUND};
+use super::answer::decide;
+use super::exit::{parent_alive, Exit};
+use super::tracer::Tracer;
+use crate::brain::Controller;
 use crate::port::FrameInbox;
-use crate::Controller;
 use anyhow::Result;
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
@@ -26,6 +28,9 @@ use shared::ipc;
 use shared::rng::{rng_for, unit, Domain};
 use shared::wire::{Action, Frame};
 use std::time::{Duration, Instant};
+
+/// How long one wait of the async loop may block before it re-checks everything.
+const WAKE_BOUND: Duration = Duration::from_millis(100);
 
 /// Salt of the robot's timing draws (its controller uses its seed directly).
 const TIMING_STREAM: u64 = 0x7131_4E00;

@@ -26,17 +26,29 @@
 //! 1,000-robot run's CPU: a cold vDSO page after every wake-up). The controller never
 //! sees a clock.
 
+mod answer;
 #[path = "async_loop.rs"]
 pub mod async_loop;
+mod exit;
+mod tracer;
 
+pub(crate) use answer::decide;
+use answer::{at, NAME};
+pub use answer::{binary_name, ControllerFailed};
+use exit::parent_alive;
+pub use exit::Exit;
+pub(crate) use tracer::monotonic_ns;
+pub use tracer::Tracer;
+
+use crate::brain::{Builder, Readable, Recall};
 use crate::port::{FrameSample, RobotPort};
-use crate::{sandbox, Builder, ControllerConfig, ControllerError, Readable, Recall, StepError};
+use crate::sandbox;
 use anyhow::{bail, Context, Result};
-use shared::clock::RunClock;
+use shared::controller_config::ControllerConfig;
 use shared::ipc;
 use shared::scenario::Timing;
-use shared::timeline::{Kind, Recorder, TraceOut};
-use shared::wire::{Action, Frame, RobotState};
+use shared::timeline::{Recorder, TraceOut};
+use shared::wire::{Action, Frame};
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
@@ -44,20 +56,6 @@ use std::time::Duration;
 pub const CONTROLLER_ERROR_EXIT: u8 = 4;
 /// Exit code of a robot whose life the medium ended ([`Exit::LifeEnded`]).
 pub const LIFE_ENDED_EXIT: u8 = 5;
-
-/// The robot's controller raised: the robot stops.
-#[derive(Debug, thiserror::Error)]
-#[error("controller error {}: {error}", at(*.tick))]
-pub struct ControllerFailed {
-    /// The tick of the frame it raised on; `None` when it raised at construction.
-    pub tick: Option<u64>,
-    /// What it raised.
-    pub error: ControllerError,
-}
-
-fn at(tick: Option<u64>) -> String {
-    tick.map_or("at construction".into(), |t| format!("at tick {t}"))
-}
 
 /// Where robot `id`'s tracebacks go in a log folder.
 pub fn traceback_path(log_dir: &Path, id: u32) -> PathBuf {
@@ -105,47 +103,6 @@ pub fn write_traceback(
     append_traceback(log_dir, id, &traceback_text(id, failed))
 }
 
-static NAME: std::sync::OnceLock<&'static str> = std::sync::OnceLock::new();
-
-/// The robot binary's name, for its messages.
-pub fn binary_name() -> &'static str {
-    NAME.get().copied().unwrap_or("robot-agent")
-}
-
-/// Runs the controller's `step` on one frame: the action to send. An answer that is not an
-/// action becomes one the medium drops and counts (reported on stderr the first time);
-/// a raise is [`ControllerFailed`].
-pub(crate) fn decide(
-    frame: &Frame,
-    warned: &mut bool,
-    step: impl FnOnce(&Frame) -> Result<Action, StepError>,
-) -> Result<Action> {
-    match step(frame) {
-        Ok(a) => Ok(a),
-        Err(StepError::Garbage(why)) => {
-            if !std::mem::replace(warned, true) {
-                eprintln!(
-                    "{} {}: tick {}: {why}; the answer is dropped (and every such one after it)",
-                    binary_name(),
-                    frame.robot,
-                    frame.tick
-                );
-            }
-            Ok(Action::new(
-                frame.robot,
-                frame.tick,
-                f64::NAN,
-                RobotState::Forward,
-            ))
-        }
-        Err(StepError::Raised(error)) => Err(ControllerFailed {
-            tick: Some(frame.tick),
-            error,
-        }
-        .into()),
-    }
-}
-
 /// The frame the robot last stepped on, held in shared memory (two borrowed samples at a
 /// time, iceoryx2's default bound): a controller that recalls it needs no copy per step.
 struct Held(Option<FrameSample>);
@@ -156,9 +113,6 @@ impl Recall for Held {
     }
 }
 
-/// How long one wait of the async loop may block before it re-checks everything.
-const WAKE_BOUND: Duration = Duration::from_millis(100);
-
 /// How long a lockstep robot's wait for its group's ring may block. Nothing is lost to
 /// a long one: a ring always moves the word, SIGTERM interrupts the wait, and the kernel
 /// kills the robot with its supervisor (`PR_SET_PDEATHSIG`); the bound only re-checks the
@@ -166,80 +120,6 @@ const WAKE_BOUND: Duration = Duration::from_millis(100);
 /// long because a fleet of 10,000 waits between ticks that last longer than 100 ms, and
 /// every robot waking on its own ten times a second is a run queue thousands deep.
 pub const LOCKSTEP_WAKE_BOUND: Duration = Duration::from_secs(1);
-
-/// Why the loop ended.
-#[derive(Debug, PartialEq, Eq)]
-pub enum Exit {
-    /// The medium sent a stop frame.
-    Stopped,
-    /// SIGTERM or SIGINT.
-    Signalled,
-    /// The supervisor that started us is gone.
-    Orphaned,
-    /// The medium ended the robot's life (it declared it dead, or gave the life up
-    /// before the robot's hello bound it): its services are gone, and a boxed robot
-    /// cannot open its next life's.
-    LifeEnded,
-}
-
-/// Whether `parent` is still our parent (a re-parented orphan has another ppid).
-fn parent_alive(parent: Option<u32>) -> bool {
-    parent.is_none_or(|p| nix::unistd::getppid().as_raw() as u32 == p)
-}
-
-/// `CLOCK_MONOTONIC`, ns: the time base every process of the run shares.
-pub(crate) fn monotonic_ns() -> u64 {
-    use nix::time::{clock_gettime, ClockId};
-    clock_gettime(ClockId::CLOCK_MONOTONIC).map_or(0, |t| {
-        t.tv_sec() as u64 * 1_000_000_000 + t.tv_nsec() as u64
-    })
-}
-
-/// The robot's timeline for `--trace`: its own buffer, written at its end (and every
-/// [`shared::timeline::CHUNK`] marks). Off, it reads no clock.
-pub struct Tracer {
-    rec: Option<Recorder>,
-    clock: RunClock,
-}
-
-impl Tracer {
-    /// `CLOCK_MONOTONIC` when tracing, else 0.
-    #[inline]
-    pub(crate) fn now(&self) -> u64 {
-        if self.rec.is_some() {
-            monotonic_ns()
-        } else {
-            0
-        }
-    }
-
-    /// One answered frame: taken off the subscriber `t0..t1`, decided `t1..t2`, its action
-    /// published `t2..t3`.
-    pub(crate) fn answered(&mut self, frame: &Frame, [t0, t1, t2, t3]: [u64; 4]) {
-        if let Some(r) = self.rec.as_mut() {
-            let sent = self.clock.monotonic_ns(frame.sent_at_ns);
-            r.span(Kind::Sense, frame.tick, t0, t1, sent);
-            r.span(Kind::Decide, frame.tick, t1, t2, 0);
-            r.span(Kind::Act, frame.tick, t2, t3, 0);
-        }
-    }
-
-    /// Frames taken off the subscriber `t0..t1`, the newest `frame` (async).
-    pub(crate) fn sensed(&mut self, frame: &Frame, t0: u64, t1: u64) {
-        if let Some(r) = self.rec.as_mut() {
-            let sent = self.clock.monotonic_ns(frame.sent_at_ns);
-            r.span(Kind::Sense, frame.tick, t0, t1, sent);
-        }
-    }
-
-    /// The frame of `tick` decided `t0..t1` and its action published `t1..t2` (async).
-    pub(crate) fn acted(&mut self, tick: u64, t0: u64, t1: u64, t2: u64) {
-        if let Some(r) = self.rec.as_mut() {
-            r.span(Kind::Decide, tick, t0, t1, 0);
-            r.span(Kind::Act, tick, t1, t2, 0);
-        }
-    }
-}
 
 /// Runs robot `cfg.id` of binary `name` in the run with iceoryx2 prefix `prefix`, its
 /// controller made by `build` once the robot is in its box ([`crate::sandbox`]), which
