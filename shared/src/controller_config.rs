@@ -1,12 +1,12 @@
 //! What a robot process is told at start: its id, its own seed and the controller's
 //! parameters. Never the layout or anyone else's state (rule 1).
 
+use crate::ids::RobotId;
 use crate::rng::{derive, Domain};
 use crate::rules::Rules;
 use crate::scenario::{
     Algorithm, ControlInput, FollowHeading, FollowPriority, FollowTiming, LoneTurn, Scenario,
 };
-use crate::RobotId;
 use serde::{Deserialize, Serialize};
 
 /// A robot's configuration, passed to its process as JSON.

@@ -27,6 +27,7 @@ pub mod controller_config;
 pub mod doorbell;
 pub mod faults;
 pub mod geometry;
+pub mod ids;
 pub mod ipc;
 pub mod lives;
 pub mod rng;
@@ -35,5 +36,4 @@ pub use scenario::rules;
 pub mod timeline;
 pub mod wire;
 
-/// A robot's identity: its index in the fleet, `0..robots`.
-pub type RobotId = u32;
+pub use ids::RobotId;

@@ -1,7 +1,8 @@
 //! Robot → medium: the heading the robot turns to, its state, and its radio broadcast.
 
-use super::{check_finite, check_id, Broadcast, InvalidSample, RobotState};
-use crate::RobotId;
+use super::frame::Broadcast;
+use super::sample::{check_finite, check_id, InvalidSample, RobotState};
+use crate::ids::RobotId;
 use iceoryx2::prelude::ZeroCopySend;
 
 /// What an [`Action`] sample means.

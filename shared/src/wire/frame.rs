@@ -1,8 +1,8 @@
 //! Medium → robot: one sensor frame per tick, holding only what the robot can sense and hear.
 
-use super::{check_count, check_finite, check_id, InvalidSample, MAX_NEIGHBOURS};
+use super::sample::{check_count, check_finite, check_id, InvalidSample, MAX_NEIGHBOURS};
 use crate::geometry::BOM_SECTORS;
-use crate::RobotId;
+use crate::ids::RobotId;
 use iceoryx2::prelude::ZeroCopySend;
 use std::f64::consts::TAU;
 

@@ -1,7 +1,7 @@
 //! Medium → supervisor: the ground truth after each tick, as a slice of [`RobotTruth`]
 //! with a [`SnapshotHeader`] as iceoryx2 user header.
 
-use super::{check_finite, InvalidSample, RobotState};
+use super::sample::{check_finite, InvalidSample, RobotState};
 use iceoryx2::prelude::ZeroCopySend;
 
 /// One robot's true pose and status.
