@@ -1,7 +1,9 @@
 //! Integration tests: each starts the real `supervisor`, `radio-medium` and `robot-agent`
-//! binaries and checks what they leave on disk and on the machine.
+//! binaries and checks what they leave on disk and on the machine; `circles` reads the
+//! sources instead, for import circles between modules.
 
 mod algorithms;
+mod circles;
 mod coherence;
 mod common;
 mod docs;
