@@ -3,9 +3,7 @@
 //! so that the plain one refers to nothing of libpython and the loader never maps it.
 
 use crate::brain::{Builder, Readable};
-use crate::process::{
-    run, traceback_text, ControllerFailed, Exit, CONTROLLER_ERROR_EXIT, LIFE_ENDED_EXIT,
-};
+use crate::process::{exit_code, run};
 use anyhow::Context;
 use clap::{CommandFactory, FromArgMatches, Parser};
 use shared::controller_config::ControllerConfig;
@@ -45,7 +43,7 @@ struct Args {
 /// The robot binary `name`, with controllers made by `build` that may read what
 /// `readable` says in their box: parses the arguments, runs the robot (or, with
 /// `--fork-server`, the run's fork server), and says how it ended as an exit code
-/// ([`exit_code`]).
+/// ([`exit_code`](crate::process::exit_code)).
 pub fn main(name: &'static str, build: Builder, readable: Readable) -> ExitCode {
     tracing_subscriber::fmt()
         .with_env_filter(tracing_subscriber::EnvFilter::from_default_env())
@@ -100,35 +98,3 @@ pub fn main(name: &'static str, build: Builder, readable: Readable) -> ExitCode 
     ExitCode::from(exit_code(name, &cfg, r))
 }
 
-/// How robot `cfg.id` of binary `name` ended, as its exit code (said on stderr when it
-/// is not a plain end): 0 stopped or signalled, 3 orphaned, [`CONTROLLER_ERROR_EXIT`]
-/// the controller raised, [`LIFE_ENDED_EXIT`] the medium ended the robot's life, 1 any
-/// other failure (2 is bad arguments, before a robot runs).
-pub fn exit_code(name: &str, cfg: &ControllerConfig, r: anyhow::Result<Exit>) -> u8 {
-    match r {
-        Ok(Exit::Stopped | Exit::Signalled) => 0,
-        Ok(Exit::Orphaned) => 3,
-        Ok(Exit::LifeEnded) => {
-            eprintln!(
-                "{name} {}: the medium ended this robot's life (it was declared dead); exiting",
-                cfg.id
-            );
-            LIFE_ENDED_EXIT
-        }
-        Err(e) => match e.downcast_ref::<ControllerFailed>() {
-            Some(failed) => {
-                // One write, so that nothing the controller printed lands inside it.
-                eprint!(
-                    "{name} {}: {failed}; the robot stops; its traceback:\n{}",
-                    cfg.id,
-                    traceback_text(cfg.id, failed)
-                );
-                CONTROLLER_ERROR_EXIT
-            }
-            None => {
-                eprintln!("{name} {}: {e:#}", cfg.id);
-                1
-            }
-        },
-    }
-}

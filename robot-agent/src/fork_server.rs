@@ -264,5 +264,5 @@ fn become_robot(robot: &Robot, server: u32, req: &Request, log: Option<OwnedFd>)
         robot.build,
         robot.readable,
     );
-    crate::cli::exit_code(robot.name, cfg, r)
+    crate::process::exit_code(robot.name, cfg, r)
 }

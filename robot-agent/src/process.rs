@@ -79,6 +79,39 @@ pub fn traceback_text(id: u32, failed: &ControllerFailed) -> String {
     text
 }
 
+/// How robot `cfg.id` of binary `name` ended, as its exit code (said on stderr when it
+/// is not a plain end): 0 stopped or signalled, 3 orphaned, [`CONTROLLER_ERROR_EXIT`]
+/// the controller raised, [`LIFE_ENDED_EXIT`] the medium ended the robot's life, 1 any
+/// other failure (2 is bad arguments, before a robot runs).
+pub fn exit_code(name: &str, cfg: &ControllerConfig, r: Result<Exit>) -> u8 {
+    match r {
+        Ok(Exit::Stopped | Exit::Signalled) => 0,
+        Ok(Exit::Orphaned) => 3,
+        Ok(Exit::LifeEnded) => {
+            eprintln!(
+                "{name} {}: the medium ended this robot's life (it was declared dead); exiting",
+                cfg.id
+            );
+            LIFE_ENDED_EXIT
+        }
+        Err(e) => match e.downcast_ref::<ControllerFailed>() {
+            Some(failed) => {
+                // One write, so that nothing the controller printed lands inside it.
+                eprint!(
+                    "{name} {}: {failed}; the robot stops; its traceback:\n{}",
+                    cfg.id,
+                    traceback_text(cfg.id, failed)
+                );
+                CONTROLLER_ERROR_EXIT
+            }
+            None => {
+                eprintln!("{name} {}: {e:#}", cfg.id);
+                1
+            }
+        },
+    }
+}
+
 /// Appends `text` (a [`traceback_text`]) to robot `id`'s traceback file in `log_dir`
 /// (created if needed).
 pub fn append_traceback(log_dir: &Path, id: u32, text: &str) -> std::io::Result<PathBuf> {
