@@ -97,4 +97,3 @@ pub fn main(name: &'static str, build: Builder, readable: Readable) -> ExitCode 
     );
     ExitCode::from(exit_code(name, &cfg, r))
 }
-
