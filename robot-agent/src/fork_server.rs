@@ -141,8 +141,16 @@ pub fn serve(robot: &Robot, parent: Option<u32>) -> u8 {
     code
 }
 
+/// Sends one message, again when a robot's end (SIGCHLD, no `SA_RESTART`) interrupts
+/// a send that waits for room: 1,000 robots ending at once fill the socket, and a report
+/// dropped on `EINTR` left the supervisor waiting 4 s for a robot already gone.
 fn say(socket: &OwnedFd, line: &str) -> nix::Result<usize> {
-    send(socket.as_raw_fd(), line.as_bytes(), MsgFlags::MSG_NOSIGNAL)
+    loop {
+        match send(socket.as_raw_fd(), line.as_bytes(), MsgFlags::MSG_NOSIGNAL) {
+            Err(nix::Error::EINTR) => continue,
+            r => return r,
+        }
+    }
 }
 
 /// Reports every robot that ended since the last look.

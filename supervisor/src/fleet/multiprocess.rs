@@ -338,12 +338,16 @@ struct Live<'a> {
 
 impl Drop for Live<'_> {
     fn drop(&mut self) {
+        let t0 = Instant::now();
+        let step =
+            |what: &str| tracing::debug!(ms = t0.elapsed().as_millis() as u64, "teardown: {what}");
         if let Some(m) = self.medium.as_mut() {
             // A medium stopped from outside must be resumed to act on SIGTERM.
             m.signal(Signal::SIGTERM);
             m.signal(Signal::SIGCONT);
             reap_all(std::slice::from_mut(m), Duration::from_secs(3));
         }
+        step("medium reaped");
         for r in self.fleet.remotes.iter_mut() {
             r.finish(Duration::from_secs(5));
         }
@@ -359,16 +363,22 @@ impl Drop for Live<'_> {
         if let Some(r) = self.relay.as_mut() {
             reap_all(std::slice::from_mut(&mut r.process), Duration::from_secs(1));
         }
+        step("relay reaped");
         reap_all(&mut self.fleet.robots, Duration::from_secs(2));
         reap_all(&mut self.fleet.retired, Duration::from_secs(1));
+        step("robots reaped");
         // After its robots: it kills and reaps any left.
         if let Some(f) = self.fleet.forks.as_mut() {
             f.close();
         }
+        step("fork server closed");
         self.fleet.group.end();
+        step("group ended");
         // Every writer is gone: what the pipes hold reaches the files.
         drop(self.fleet.logs.take());
+        step("logs closed");
         radio_medium::cleanup::remove_run_files(&self.prefix);
+        step("files removed");
     }
 }
 
