@@ -403,6 +403,50 @@ pub fn metric_column(dir: &Path, name: &str) -> Vec<u64> {
         .collect()
 }
 
+/// The columns `names` of a run folder's `metrics.csv`, every row, as written.
+pub fn metric_columns(dir: &Path, names: &[&str]) -> Vec<Vec<String>> {
+    let path = dir.join("metrics.csv");
+    let mut r = csv::Reader::from_path(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let header = r.headers().unwrap().clone();
+    let at: Vec<usize> = names
+        .iter()
+        .map(|n| {
+            header
+                .iter()
+                .position(|h| h == *n)
+                .unwrap_or_else(|| panic!("{}: no column {n}", path.display()))
+        })
+        .collect();
+    r.records()
+        .map(|x| {
+            let x = x.unwrap();
+            at.iter().map(|&i| x[i].to_string()).collect()
+        })
+        .collect()
+}
+
+/// The run `args` over iceoryx2 and in process, each with `--poses` in `dir/<transport>`
+/// and `--radio-log dir/<transport>.csv`: asserts both give the same poses and the same
+/// radio log, and returns the poses and the log's path of each (iceoryx2 first).
+pub fn twin_runs_with_radio_logs(dir: &Path, args: &[&str]) -> Vec<(Vec<u8>, PathBuf)> {
+    let runs: Vec<(Vec<u8>, PathBuf)> = ["iceoryx2", "inproc"]
+        .iter()
+        .map(|t| {
+            let log = dir.join(format!("{t}.csv"));
+            let mut a = args.to_vec();
+            a.extend(["--radio-log", log.to_str().unwrap()]);
+            (poses_of_run(&a, t, &dir.join(t)), log)
+        })
+        .collect();
+    assert!(
+        runs[0].0 == runs[1].0,
+        "poses.csv differ between iceoryx2 and inproc"
+    );
+    let logs: Vec<Vec<u8>> = runs.iter().map(|r| std::fs::read(&r.1).unwrap()).collect();
+    assert!(logs[0] == logs[1], "the radio logs differ");
+    runs
+}
+
 /// `summary.json` of a run folder.
 pub fn summary(dir: &Path) -> serde_json::Value {
     serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap()

@@ -389,32 +389,13 @@ for = 30
         "--seed",
         "5",
     ];
-    let runs: Vec<(Vec<u8>, std::path::PathBuf)> = ["iceoryx2", "inproc"]
-        .iter()
-        .map(|t| {
-            let log = dir.join(format!("{t}.csv"));
-            let mut args = base.to_vec();
-            args.extend([
-                "--config",
-                cfg.to_str().unwrap(),
-                "--radio-log",
-                log.to_str().unwrap(),
-            ]);
-            (poses_of_run(&args, t, &dir.join(t)), log)
-        })
-        .collect();
-    assert!(
-        runs[0].0 == runs[1].0,
-        "poses.csv differ between iceoryx2 and inproc"
-    );
-    let logs: Vec<String> = runs
-        .iter()
-        .map(|r| std::fs::read_to_string(&r.1).unwrap())
-        .collect();
-    assert!(logs[0] == logs[1], "the radio logs differ");
+    let mut args = base.to_vec();
+    args.extend(["--config", cfg.to_str().unwrap()]);
+    let runs = twin_runs_with_radio_logs(&dir, &args);
+    let log = std::fs::read_to_string(&runs[0].1).unwrap();
     // Each fault cut something, and only in its span (frames of at+1..=at+for).
     for (why, span) in [("mute", 21..=80u64), ("partition", 51..=150)] {
-        let ticks: Vec<u64> = logs[0]
+        let ticks: Vec<u64> = log
             .lines()
             .skip(1)
             .map(|l| l.split(',').collect::<Vec<_>>())

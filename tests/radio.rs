@@ -41,37 +41,22 @@ fn a_bursty_lockstep_run_is_the_same_over_both_transports_and_its_log_loses_at_t
         "--seed",
         "3",
     ];
-    let runs: Vec<(Vec<u8>, std::path::PathBuf)> = ["iceoryx2", "inproc"]
-        .iter()
-        .map(|t| {
-            let log = dir.join(format!("{t}.csv"));
-            let mut args = base.to_vec();
-            args.extend([
-                "--radio-loss",
-                "ge:0.05,0.2,0.02,0.9",
-                "--radio-log",
-                log.to_str().unwrap(),
-            ]);
-            (poses_of_run(&args, t, &dir.join(t)), log)
-        })
-        .collect();
-    assert!(
-        runs[0].0 == runs[1].0,
-        "poses.csv differ between iceoryx2 and inproc"
-    );
-    let logs: Vec<Vec<u8>> = runs.iter().map(|r| std::fs::read(&r.1).unwrap()).collect();
-    assert!(logs[0] == logs[1], "the radio logs differ");
+    let mut args = base.to_vec();
+    args.extend(["--radio-loss", "ge:0.05,0.2,0.02,0.9"]);
+    let runs = twin_runs_with_radio_logs(&dir, &args);
     // The swarm's own figures too (the timing columns are wall clock, not the run's).
-    let figures = |t: &str| -> Vec<Vec<String>> {
-        csv_rows(&dir.join(t).join("metrics.csv"))
-            .iter()
-            .map(|r| {
-                [0, 1, 2, 3, 4, 14, 15, 16]
-                    .iter()
-                    .map(|&c| r[c].to_string())
-                    .collect()
-            })
-            .collect()
+    let figures = |t: &str| {
+        let names = [
+            "tick",
+            "alive",
+            "connected",
+            "subswarms",
+            "distance",
+            "dropped_broadcasts",
+            "near_contacts",
+            "min_distance",
+        ];
+        metric_columns(&dir.join(t), &names)
     };
     assert_eq!(figures("iceoryx2"), figures("inproc"));
     // The loss changed what the robots heard, so the equality means something.

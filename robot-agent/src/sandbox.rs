@@ -219,24 +219,22 @@ fn own_filter(processes: bool) -> Result<Filter, SandboxError> {
             .into_iter()
             .map(|s| (s, vec![]))
             .collect();
-    if processes {
-        let eperm = SeccompAction::Errno(libc::EPERM as u32);
-        return Ok(SeccompFilter::new(denied, SeccompAction::Allow, eperm, arch()?)?.try_into()?);
+    if !processes {
+        for s in [libc::SYS_execve, libc::SYS_execveat] {
+            denied.insert(s, vec![]);
+        }
+        #[cfg(target_arch = "x86_64")]
+        for s in [libc::SYS_fork, libc::SYS_vfork] {
+            denied.insert(s, vec![]);
+        }
+        let not_a_thread = SeccompCondition::new(
+            0,
+            SeccompCmpArgLen::Qword,
+            SeccompCmpOp::MaskedEq(libc::CLONE_THREAD as u64),
+            0,
+        )?;
+        denied.insert(libc::SYS_clone, vec![SeccompRule::new(vec![not_a_thread])?]);
     }
-    for s in [libc::SYS_execve, libc::SYS_execveat] {
-        denied.insert(s, vec![]);
-    }
-    #[cfg(target_arch = "x86_64")]
-    for s in [libc::SYS_fork, libc::SYS_vfork] {
-        denied.insert(s, vec![]);
-    }
-    let not_a_thread = SeccompCondition::new(
-        0,
-        SeccompCmpArgLen::Qword,
-        SeccompCmpOp::MaskedEq(libc::CLONE_THREAD as u64),
-        0,
-    )?;
-    denied.insert(libc::SYS_clone, vec![SeccompRule::new(vec![not_a_thread])?]);
     let eperm = SeccompAction::Errno(libc::EPERM as u32);
     Ok(SeccompFilter::new(denied, SeccompAction::Allow, eperm, arch()?)?.try_into()?)
 }

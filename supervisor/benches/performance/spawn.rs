@@ -9,7 +9,7 @@ use super::plan::Plan;
 use super::report::{max, median, Figures, PartReport, Report, Targets};
 use super::setup::Ctx;
 use super::system::SupervisorRun;
-use anyhow::{Context, Result};
+use anyhow::Result;
 use std::fmt::Write as _;
 use std::time::Duration;
 
@@ -69,14 +69,13 @@ fn one(ctx: &Ctx, n: u32, mode: &'static str, report: &mut Report) -> Result<Spa
         c.args(["--spawn", mode]);
     })?;
     let limit = Duration::from_secs(120) + Duration::from_millis(40 * u64::from(n));
-    // Read before `completed_summary` removes the folder.
-    let misses = || -> Result<u64> {
-        let text = std::fs::read_to_string(run.out.join("metrics.csv"))?;
-        early_misses(&text)
-    };
     let status = wait_timeout(&mut run.child, limit)?;
     let process_s = run.started.elapsed().as_secs_f64();
-    let early = if status.is_some() { misses() } else { Ok(0) };
+    // Read before `completed_summary` removes the folder.
+    let early = match status {
+        Some(_) => early_misses(&run.out.join("metrics.csv")),
+        None => Ok(0),
+    };
     let s = run.completed_summary(Duration::from_secs(1), report)?;
     Ok(SpawnRow {
         n,
@@ -87,34 +86,21 @@ fn one(ctx: &Ctx, n: u32, mode: &'static str, report: &mut Report) -> Result<Spa
     })
 }
 
-/// Deadline misses of ticks 0-5 in a `metrics.csv` (its `tick` and `deadline_misses`
-/// columns, by header).
-fn early_misses(csv: &str) -> Result<u64> {
-    let mut lines = csv.lines();
-    let header: Vec<&str> = lines
-        .next()
-        .context("metrics.csv is empty")?
-        .split(',')
-        .collect();
-    let col = |name: &str| {
-        header
-            .iter()
-            .position(|h| *h == name)
-            .with_context(|| format!("metrics.csv has no {name} column"))
-    };
-    let (tick, missed) = (col("tick")?, col("deadline_misses")?);
-    let mut sum = 0;
-    for l in lines {
-        let f: Vec<&str> = l.split(',').collect();
-        let t: u64 = f.get(tick).and_then(|v| v.parse().ok()).context("a tick")?;
-        if t <= 5 {
-            sum += f
-                .get(missed)
-                .and_then(|v| v.parse::<u64>().ok())
-                .context("deadline_misses")?;
-        }
-    }
-    Ok(sum)
+/// The two columns of `metrics.csv` a start-up run reads.
+#[derive(serde::Deserialize)]
+struct Misses {
+    tick: u64,
+    deadline_misses: u64,
+}
+
+/// Deadline misses of ticks 0-5 in the `metrics.csv` at `path`.
+fn early_misses(path: &std::path::Path) -> Result<u64> {
+    let rows: Vec<Misses> = supervisor::observe::table::read(path, &[])?;
+    Ok(rows
+        .iter()
+        .filter(|r| r.tick <= 5)
+        .map(|r| r.deadline_misses)
+        .sum())
 }
 
 impl PartReport for SpawnReport {
