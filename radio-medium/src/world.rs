@@ -560,8 +560,10 @@ impl Medium {
                 self.in_flight[i] = None;
                 continue;
             }
+            let mut stand = false;
             match action_of(i) {
                 Some(a) => {
+                    stand = a.stand == 1;
                     r.heading = wrap_angle(a.heading);
                     r.state = a.state;
                     // Only the valid entries: a broadcast is ~0.5 KB, mostly unused.
@@ -572,7 +574,9 @@ impl Medium {
                 }
                 None => self.in_flight[i] = None,
             }
-            let (dx, dy) = if p.grid {
+            let (dx, dy) = if stand {
+                (0.0, 0.0)
+            } else if p.grid {
                 GridDirection::nearest(r.heading).displacement(p.step_length)
             } else {
                 (

@@ -8,7 +8,7 @@ here=$(dirname "$0")
 for rule in "-" range_estimate=raw range_sharing=own vanished=drop avoid_closing=range \
     avoid_contact=ignore avoid_until=turn avoid_until=clear avoid_until=apart avoid_again=any \
     regain_turn=random avoid_broadcast=turned annulus=fixed broadcast_gap=drop \
-    mutual_follow=rank; do
+    mutual_follow=rank start=move; do
   if [ "$rule" = - ]; then set_=(); label=robust; else set_=(--set "$rule"); label=${rule/=/-}; fi
   # One folder: the reference sweep (noise-free thesis) is run once for all labels.
   line=$("$here/grid.py" --bin "$bin" --out "$out" --label "$label" --variant robust \

@@ -413,3 +413,20 @@ fn a_crowded_frame_keeps_the_nearest_and_counts_the_rest() {
     assert_eq!(s.truncated, 5);
     assert_eq!(f.neighbours().last().unwrap().id, MAX_NEIGHBOURS as u32);
 }
+
+#[test]
+fn a_standing_robot_turns_but_takes_no_step() {
+    let mut m = Medium::new(
+        params(Noise::None),
+        vec![truth(0.0, 0.0, 0.0), truth(0.5, 0.0, 0.0)],
+    );
+    let mut stand = Action::new(0, 0, 1.0, RobotState::Forward);
+    stand.stand = 1;
+    m.step(&[
+        Some(stand),
+        Some(Action::new(1, 0, 0.0, RobotState::Forward)),
+    ]);
+    let r = &m.world().robots;
+    assert_eq!((r[0].x, r[0].y, r[0].heading), (0.0, 0.0, 1.0));
+    assert!(r[1].x > 0.5, "the other robot steps");
+}

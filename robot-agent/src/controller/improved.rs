@@ -38,7 +38,8 @@ use rand_chacha::ChaCha8Rng;
 use shared::controller_config::ControllerConfig;
 use shared::geometry::{within_radius, wrap_angle, wrap_signed};
 use shared::rules::{
-    Annulus, AvoidBroadcast, BroadcastGap, RangeEstimate, RangeSharing, RegainTurn, Rules, Vanished,
+    Annulus, AvoidBroadcast, BroadcastGap, RangeEstimate, RangeSharing, RegainTurn, Rules, Start,
+    Vanished,
 };
 use shared::scenario::LoneTurn;
 use shared::wire::{Action, Broadcast, Frame, Neighbour, RobotState, MAX_NEIGHBOURS};
@@ -65,6 +66,8 @@ pub struct Improved {
     tracked: bool,
     /// The (root, hops) of the Follow chain this robot broadcast last.
     chain: (u32, u32),
+    /// Ticks before this one the robot stands.
+    settle: u64,
 }
 
 impl Improved {
@@ -96,6 +99,10 @@ impl Improved {
             in_annulus: Vec::with_capacity(if tracked { MAX_NEIGHBOURS } else { 0 }),
             tracked,
             chain: (cfg.id, 0),
+            settle: match cfg.rules.start {
+                Start::Move => 0,
+                Start::Settle => u64::from(cfg.robots),
+            },
         }
     }
 
@@ -294,7 +301,8 @@ impl Improved {
             frame,
             &TrackParams {
                 radius: r,
-                step: d,
+                // Robots stood for the ticks before `settle`: no step to predict.
+                step: if frame.tick() <= self.settle { 0.0 } else { d },
                 sharing: rules.range_sharing == RangeSharing::Shared,
                 hold: rules.vanished == Vanished::Hold,
             },
@@ -399,6 +407,7 @@ impl Improved {
             action.broadcast.heading = wrap_angle(h);
         }
         (action.broadcast.root, action.broadcast.hops) = (root, hops);
+        action.stand = u8::from(frame.tick() < self.settle);
         self.chain = (root, hops);
         fill_broadcast(&mut action, frame, |n| flagging.contains(&n.id));
         self.flagging = flagging;

@@ -48,7 +48,8 @@ pub use values::{DELAY_ALLOWED, NOISE_ALLOWED};
 use crate::faults::FaultSchedule;
 use rules::{
     Annulus, AvoidAgain, AvoidBroadcast, AvoidClosing, AvoidContact, AvoidUntil, BroadcastGap,
-    MutualFollow, RangeEstimate, RangeSharing, RegainTurn, RuleChoices, Rules, Vanished, Variant,
+    MutualFollow, RangeEstimate, RangeSharing, RegainTurn, RuleChoices, Rules, Start, Vanished,
+    Variant,
 };
 use serde::{Deserialize, Serialize};
 use settings::{Allowed, File, Flag, Group, Syntax};
@@ -155,6 +156,9 @@ settings::settings! {
         mutual_follow: Option<MutualFollow> = None,
             "Improved, chain priority: who wins a mutual Follow, root (the asker whose root is above my id) or rank (the chain that ranks higher, both broadcasts compared); unset: the variant's"
             => Flag::new("root|rank").unset("the variant's");
+        start: Option<Start> = None,
+            "Improved: a robot steps from the first tick (move) or stands for its first N ticks, N the fleet size, sensing, broadcasting and turning (settle); unset: the variant's"
+            => Flag::new("move|settle").unset("the variant's");
         control: Option<ControlInput> = None,
             "Control input HEADING@TICK (§4.2), heading in degrees (East 0, North 90) or N/S/E/W"
             => Flag::new("HEADING@TICK").allowed(Allowed::Text(
@@ -272,6 +276,7 @@ impl Scenario {
             annulus: self.annulus,
             broadcast_gap: self.broadcast_gap,
             mutual_follow: self.mutual_follow,
+            start: self.start,
         }
         .resolve(self.variant)
     }

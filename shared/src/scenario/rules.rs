@@ -117,6 +117,19 @@ named_option! {
 }
 
 named_option! {
+    /// How a robot begins a run.
+    Start {
+        /// It steps from the first tick (the thesis).
+        Move = "move",
+        /// It stands for its first N ticks, N the fleet size: it senses, broadcasts and
+        /// turns but takes no step. A Follow chain spreads its root's heading one hop a
+        /// tick and is at most N − 1 hops long, so by then every chain has its root's
+        /// heading, and the range tracks have learnt the sensor, before anyone moves.
+        Settle = "settle",
+    }
+}
+
+named_option! {
     /// Whether collision avoidance may U-turn a robot on two ticks running.
     AvoidAgain {
         /// Whenever its test fires (the thesis): in a dense cluster a robot can turn back
@@ -207,6 +220,8 @@ pub struct Rules {
     pub broadcast_gap: BroadcastGap,
     /// See [`MutualFollow`].
     pub mutual_follow: MutualFollow,
+    /// See [`Start`].
+    pub start: Start,
 }
 
 impl Rules {
@@ -226,6 +241,7 @@ impl Rules {
                 annulus: Annulus::Fixed,
                 broadcast_gap: BroadcastGap::Drop,
                 mutual_follow: MutualFollow::Root,
+                start: Start::Move,
             },
             Variant::Robust => Self {
                 range_estimate: RangeEstimate::Tracked,
@@ -240,6 +256,7 @@ impl Rules {
                 annulus: Annulus::Hysteresis,
                 broadcast_gap: BroadcastGap::Hold,
                 mutual_follow: MutualFollow::Root,
+                start: Start::Settle,
             },
         }
     }
@@ -278,6 +295,8 @@ pub struct RuleChoices {
     pub broadcast_gap: Option<BroadcastGap>,
     /// See [`MutualFollow`].
     pub mutual_follow: Option<MutualFollow>,
+    /// See [`Start`].
+    pub start: Option<Start>,
 }
 
 impl RuleChoices {
@@ -297,6 +316,7 @@ impl RuleChoices {
             annulus: self.annulus.unwrap_or(v.annulus),
             broadcast_gap: self.broadcast_gap.unwrap_or(v.broadcast_gap),
             mutual_follow: self.mutual_follow.unwrap_or(v.mutual_follow),
+            start: self.start.unwrap_or(v.start),
         }
     }
 }

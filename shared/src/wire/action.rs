@@ -33,8 +33,10 @@ pub struct Action {
     pub state: u8,
     /// [`ActionKind`] as a byte.
     pub kind: u8,
+    /// 1: the robot turns to `heading` but takes no step this tick; 0: it steps.
+    pub stand: u8,
     /// Explicit padding.
-    pub _pad: [u8; 2],
+    pub _pad: [u8; 1],
     /// The compass heading to turn to before moving, radians.
     pub heading: f64,
     /// What the robot broadcasts; heard by robots in range at the next tick.
@@ -58,7 +60,8 @@ impl Action {
             robot,
             state: state as u8,
             kind: ActionKind::Act as u8,
-            _pad: [0; 2],
+            stand: 0,
+            _pad: [0; 1],
             heading,
             broadcast,
         }
@@ -111,6 +114,12 @@ impl Action {
                 code: self.state,
             });
         }
+        if self.stand > 1 {
+            return Err(InvalidSample::UnknownCode {
+                field: "action.stand",
+                code: self.stand,
+            });
+        }
         check_finite(self.heading, "action.heading")?;
         self.broadcast.validate(robots)
     }
@@ -148,6 +157,17 @@ mod tests {
         assert!(matches!(
             d.validate(2, 4),
             Err(InvalidSample::UnknownCode { .. })
+        ));
+        let mut e = a;
+        e.stand = 1;
+        assert_eq!(e.validate(2, 4), Ok(()));
+        e.stand = 2;
+        assert!(matches!(
+            e.validate(2, 4),
+            Err(InvalidSample::UnknownCode {
+                field: "action.stand",
+                code: 2
+            })
         ));
     }
 }

@@ -305,6 +305,7 @@ pub fn encode_action(a: &Action, out: &mut Vec<u8>) {
     out.extend_from_slice(&a.robot.to_le_bytes());
     out.push(a.state);
     out.push(a.kind);
+    out.push(a.stand);
     out.extend_from_slice(&a.heading.to_le_bytes());
     put_broadcast(&a.broadcast, out);
 }
@@ -322,6 +323,7 @@ pub fn decode_action(bytes: &[u8]) -> Result<Action, Malformed> {
     a.robot = r.u32()?;
     a.state = r.u8()?;
     a.kind = r.u8()?;
+    a.stand = r.u8()?;
     a.heading = r.f64()?;
     get_broadcast(&mut r, &mut a.broadcast)?;
     r.end()?;

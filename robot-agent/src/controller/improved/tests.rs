@@ -500,3 +500,26 @@ fn a_lost_broadcast_is_bridged_by_the_last_one_heard() {
     let dropped = run(BroadcastGap::Drop);
     assert_ne!(dropped[1].robot_state(), RobotState::BridgeAvoidance);
 }
+
+#[test]
+fn with_settle_a_robot_stands_for_as_many_ticks_as_the_fleet_has_robots_then_steps() {
+    let world = cut_vertex();
+    let mut c = fleet(3, |cfg| (cfg.robots, cfg.rules.start) = (3, Start::Settle));
+    let mut heard = Vec::new();
+    for t in 0..5 {
+        let a = world.step(&mut c, t, &heard);
+        let standing: Vec<u8> = a.iter().map(|a| a.stand).collect();
+        let want = u8::from(t < 3);
+        assert_eq!(standing, vec![want; 3], "tick {t}");
+        if t == 1 {
+            assert_eq!(
+                a[1].robot_state(),
+                RobotState::BridgeAvoidance,
+                "it still follows"
+            );
+        }
+        heard = broadcasts(&a);
+    }
+    let a = fleet(3, |_| {})[0].step(&world.frame(0, 0, &[]));
+    assert_eq!(a.stand, 0, "the thesis's robots step from the first tick");
+}
