@@ -193,6 +193,9 @@ pub struct Medium {
     truth_before: Vec<RobotTruth>,
     /// How often each robot was revived: a revived robot is another process.
     revivals: Vec<u32>,
+    /// Whether each robot's last action stood: a step with no new action from it (a
+    /// missed deadline, or an async robot slower than the physics) does what it last did.
+    standing: Vec<bool>,
     reach: Reach,
     scratch: SenseScratch,
 }
@@ -373,6 +376,7 @@ impl Medium {
             heard_before: vec![None; n],
             truth_before: Vec::new(),
             revivals: vec![0; n],
+            standing: vec![false; n],
             reach: Reach::default(),
             scratch: SenseScratch::default(),
         };
@@ -435,6 +439,7 @@ impl Medium {
             }
             r.alive = 1;
             self.revivals[id as usize] += 1;
+            self.standing[id as usize] = false;
             self.reindex();
         }
     }
@@ -560,10 +565,9 @@ impl Medium {
                 self.in_flight[i] = None;
                 continue;
             }
-            let mut stand = false;
             match action_of(i) {
                 Some(a) => {
-                    stand = a.stand == 1;
+                    self.standing[i] = a.stand == 1;
                     r.heading = wrap_angle(a.heading);
                     r.state = a.state;
                     // Only the valid entries: a broadcast is ~0.5 KB, mostly unused.
@@ -574,7 +578,7 @@ impl Medium {
                 }
                 None => self.in_flight[i] = None,
             }
-            let (dx, dy) = if stand {
+            let (dx, dy) = if self.standing[i] {
                 (0.0, 0.0)
             } else if p.grid {
                 GridDirection::nearest(r.heading).displacement(p.step_length)

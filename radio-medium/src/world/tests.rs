@@ -429,4 +429,11 @@ fn a_standing_robot_turns_but_takes_no_step() {
     let r = &m.world().robots;
     assert_eq!((r[0].x, r[0].y, r[0].heading), (0.0, 0.0, 1.0));
     assert!(r[1].x > 0.5, "the other robot steps");
+    m.step(&[None, None]);
+    assert_eq!(m.world().robots[0].x, 0.0, "no new action: it still stands");
+    m.step(&[Some(Action::new(0, 2, 0.0, RobotState::Forward)), None]);
+    assert!(
+        m.world().robots[0].x > 0.0,
+        "a stepping action moves it again"
+    );
 }
