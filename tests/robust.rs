@@ -85,3 +85,46 @@ fn with_jitter_and_lost_broadcasts_the_robust_swarm_mostly_ends_whole_in_async_t
     assert!(whole >= 3, "sub-swarms at the end, seeds 1-6: {ends:?}");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// `start = settle` (robust): over iceoryx2, every robot of 8 stays where it was placed
+/// for its first 8 ticks, turning as Follow chains settle, and steps from tick 8 on; the
+/// thesis's robots step at once.
+#[test]
+fn robust_robots_stand_for_as_many_ticks_as_the_fleet_has_robots_then_step() {
+    let dir = scratch("robust-settle");
+    for (variant, still) in [("robust", 8usize), ("thesis", 0)] {
+        let out = dir.join(variant);
+        poses_of_run(
+            &[
+                "--robots",
+                "8",
+                "--steps",
+                "12",
+                "--seed",
+                "5",
+                "--variant",
+                variant,
+            ],
+            "iceoryx2",
+            &out,
+        );
+        let rows = csv_rows(&out.join("poses.csv"));
+        for id in 0..8 {
+            let at = |t: usize| {
+                rows.iter()
+                    .find(|r| r[0] == *t.to_string() && r[1] == *id.to_string())
+                    .map(|r| (r[2].to_string(), r[3].to_string()))
+                    .unwrap_or_else(|| panic!("{variant}: no pose of robot {id} at tick {t}"))
+            };
+            for t in 1..=still {
+                assert_eq!(at(t), at(0), "{variant}: robot {id} moved at tick {t}");
+            }
+            assert_ne!(
+                at(still + 1),
+                at(still),
+                "{variant}: robot {id} never stepped"
+            );
+        }
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -4,8 +4,8 @@
 //! Each rule is a named option whose first value is the thesis's reading. A
 //! [`Variant`] sets all of them at once; a rule given on its own overrides its variant's
 //! value. Every rule uses only what a robot senses or hears (architecture rule 1): its
-//! own ranges, BOM sectors and compass, its step length, and its neighbours' broadcasts.
-//! Why each robust reading exists, and what it measured, is in `docs/algorithms.md`.
+//! own ranges, BOM sectors and compass, its step length, the fleet size it was started
+//! with, and its neighbours' broadcasts. Why each robust reading exists, and what it measured, is in `docs/algorithms.md`.
 
 use super::options::named_option;
 use serde::{Deserialize, Serialize};
