@@ -1,11 +1,12 @@
 //! **lab** — many runs at once: parameter [`sweep`]s (the thesis's chapter-6 protocol),
-//! timing [`study`]s, the figures drawn from them ([`plot`]), the one worker
-//! [`pool`] both run their jobs on, and [`verify`] (a recording's scenario rerun and
-//! compared tick by tick). The tables they write are one row type each
+//! timing [`study`]s, the one [`batch`] pipeline both are (jobs run on the worker
+//! [`pool`], rows, tables, JSON, plots), the figures drawn from them ([`plot`]), and
+//! [`verify`] (a recording's scenario rerun and compared tick by tick). The tables they write are one row type each
 //! ([`sweep_csv`], [`study_csv`]), read and written by header name through [`crate::observe::table`].
 //!
 //! May use: `run`, `observe`, `scenario`, `usage`.
 
+pub mod batch;
 pub mod lists;
 pub mod plot;
 pub mod pool;

@@ -60,8 +60,8 @@ pub fn main(args: &PlotArgs) -> anyhow::Result<u8> {
         .into());
     }
     // A sweep.csv that does not read is the caller's file: exit 2, naming it.
-    let runs = read_sweep(&args.dir).map_err(|e| UsageError(format!("{e:#}")))?;
-    let files = draw_runs(&args.dir, &runs)?;
+    let rows = read_sweep(&args.dir).map_err(|e| UsageError(format!("{e:#}")))?;
+    let files = draw_rows(&args.dir, &rows)?;
     println!(
         "{} plot files in {}",
         files.len(),
@@ -74,11 +74,9 @@ const WIDTH: u32 = 1100;
 const HEIGHT: u32 = 640;
 const LEGEND_WIDTH: u32 = 210;
 const MAX_POINTS: usize = 1000;
-/// The completed runs `dir/sweep.csv` lists.
+/// The runs `dir/sweep.csv` lists.
 fn read_sweep(dir: &Path) -> Result<Vec<Row>> {
-    let mut rows = read_sweep_csv(&dir.join(BatchDir::SWEEP_CSV), false)?;
-    rows.retain(|r| r.reason == Reason::Completed);
-    Ok(rows)
+    read_sweep_csv(&dir.join(BatchDir::SWEEP_CSV), false)
 }
 
 /// Mean, minimum and maximum over runs, tick by tick (possibly windowed).
@@ -438,11 +436,13 @@ fn count_distinct<T: Ord>(it: impl Iterator<Item = T>) -> usize {
 
 /// Draws every figure of the sweep folder `dir` into `dir/plots/`; returns the files.
 pub fn draw_folder(dir: &Path) -> Result<Vec<PathBuf>> {
-    draw_runs(dir, &read_sweep(dir)?)
+    draw_rows(dir, &read_sweep(dir)?)
 }
 
-/// Draws the figures of `runs` (the completed runs of `dir/sweep.csv`) into `dir/plots/`.
-fn draw_runs(dir: &Path, runs: &[Row]) -> Result<Vec<PathBuf>> {
+/// Draws the figures of the completed runs among a sweep's `rows` (those of
+/// `dir/sweep.csv`) into `dir/plots/`; returns the files.
+pub fn draw_rows(dir: &Path, rows: &[Row]) -> Result<Vec<PathBuf>> {
+    let runs = rows.iter().filter(|r| r.reason == Reason::Completed);
     let out = dir.join(BatchDir::PLOTS);
     std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
     // Groups in the order sweep.csv lists them; series by parameter value.

@@ -307,13 +307,10 @@ pub fn merge(args: &MergeArgs) -> Result<u8> {
             part.rows[i / parts.len()].clone()
         })
         .collect();
-    let out = args.out.clone().unwrap_or_else(|| {
-        PathBuf::from(BatchDir::RUNS).join(format!(
-            "sweep-merge-{}-{:04x}",
-            crate::observe::output::local_stamp(),
-            rand::random::<u16>()
-        ))
-    });
+    let out = args
+        .out
+        .clone()
+        .unwrap_or_else(|| super::batch::plan::fresh_folder("sweep-merge"));
     let staged = crate::observe::output::Staged::create(&out, "--out")?;
     let dir = staged.path();
     for p in &parts {
@@ -350,7 +347,7 @@ pub fn merge(args: &MergeArgs) -> Result<u8> {
     .context("writing sweep.json")?;
     let mut plot_note = String::new();
     if !args.no_plots && completed > 0 {
-        let files = crate::lab::plot::draw_folder(dir)?;
+        let files = crate::lab::plot::draw_rows(dir, &rows)?;
         plot_note = format!("; {} plot files", files.len());
     }
     let dir = staged.commit()?;

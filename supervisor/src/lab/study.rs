@@ -239,7 +239,7 @@ pub fn plan(a: &TimingArgs) -> Result<Plan, UsageError> {
     }
     let runs = values.len() as u128 * u128::from(a.repetitions);
     if runs > u128::from(crate::lab::MAX_RUNS) {
-        return Err(crate::lab::sweep::too_many_runs(
+        return Err(crate::lab::batch::plan::too_many_runs(
             "study",
             runs,
             &[

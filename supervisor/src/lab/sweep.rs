@@ -58,24 +58,23 @@
 //!   centroid from tick 0 (not the path length). The step length `d` (default 0.1)
 //!   bounds it.
 
+use super::batch::job::RunRow;
+use super::batch::pipeline::{self, Batch, Totals};
+use super::batch::plan::{at_least_one, base_scenario, check, fresh_folder, too_many_runs};
 use super::lists::{AlgorithmList, NumList};
 use super::shard::{MergeArgs, Shard};
 use super::sweep_csv::{write_means_csv, write_sweep_csv, Row};
 use super::BatchDir;
-use crate::observe::output::Reason;
+use crate::observe::output::{Reason, Summary};
 use crate::observe::run_dir::RunDir;
 use crate::observe::table::{read_contacts, read_progress};
-use crate::run::execute;
 use crate::usage::UsageError;
-use anyhow::{Context, Result};
+use anyhow::Result;
 use clap::Args;
 use shared::scenario::{Algorithm, Noise, Scenario, Transport};
-use std::collections::HashSet;
-use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use std::str::FromStr;
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::time::Instant;
 
 /// Default `--steps`.
 pub const DEFAULT_STEPS: u64 = 1000;
@@ -189,20 +188,19 @@ pub fn with_layout_seed(s: &Scenario, layout_seed: u64) -> Option<Scenario> {
     Some(fixed)
 }
 
-/// One run of the grid.
-#[derive(Clone, Debug)]
-pub struct Job {
-    /// Folder name under `runs/`.
-    pub name: String,
+/// What a sweep's row says of a run besides its scenario.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Labels {
     /// Placement index.
     pub placement: u32,
     /// Repetition index.
     pub repetition: u32,
     /// The seed the layout was drawn from.
     pub layout_seed: u64,
-    /// The scenario, validated, `out` set.
-    pub scenario: Scenario,
 }
+
+/// One run of the grid (its scenario validated with its parameter set's).
+pub type Job = super::batch::job::Job<Labels>;
 
 /// The resolved sweep: its base scenario, its grid axes and where it goes.
 #[derive(Clone, Debug)]
@@ -261,19 +259,7 @@ fn flag_of(field: &str) -> String {
 
 /// Resolves the flags (and the base scenario file) into a plan; nothing is started.
 pub fn plan(args: &SweepArgs) -> Result<Plan, UsageError> {
-    let (mut base, keys) = match &args.config {
-        Some(p) => {
-            let text = std::fs::read_to_string(p)
-                .map_err(|e| usage(format!("--config {}: {e}", p.display())))?;
-            let s = Scenario::from_toml(&text)
-                .map_err(|e| usage(format!("--config {}: {e}", p.display())))?;
-            let keys: HashSet<String> = toml::from_str::<toml::Table>(&text)
-                .map(|t| t.keys().cloned().collect())
-                .unwrap_or_default();
-            (s, keys)
-        }
-        None => (Scenario::default(), HashSet::new()),
-    };
+    let (mut base, keys) = base_scenario(args.config.as_deref())?;
     // The sweep's own defaults where neither a flag nor the file says otherwise.
     base.steps = args.steps.unwrap_or(if keys.contains("steps") {
         base.steps
@@ -313,26 +299,19 @@ pub fn plan(args: &SweepArgs) -> Result<Plan, UsageError> {
     if betas.contains(&0) {
         return Err(usage("--betas: β = 0 is not allowed (β ≥ 1)"));
     }
-    let placements = args.placements.unwrap_or(DEFAULT_PLACEMENTS);
-    if placements == 0 {
-        return Err(usage("--placements: must be at least 1"));
-    }
-    let repetitions = args.repetitions.unwrap_or(DEFAULT_REPETITIONS);
-    if repetitions == 0 {
-        return Err(usage("--repetitions: must be at least 1"));
-    }
+    let placements = at_least_one(
+        "--placements",
+        args.placements.unwrap_or(DEFAULT_PLACEMENTS),
+    )?;
+    let repetitions = at_least_one(
+        "--repetitions",
+        args.repetitions.unwrap_or(DEFAULT_REPETITIONS),
+    )?;
     let jobs = match args.jobs {
-        Some(0) => return Err(usage("--jobs: must be at least 1")),
-        Some(j) => j,
+        Some(j) => at_least_one("--jobs", j)?,
         None => std::thread::available_parallelism().map_or(1, |n| n.get()),
     };
-    let out = args.out.clone().unwrap_or_else(|| {
-        PathBuf::from(BatchDir::RUNS).join(format!(
-            "sweep-{}-{:04x}",
-            crate::observe::output::local_stamp(),
-            rand::random::<u16>()
-        ))
-    });
+    let out = args.out.clone().unwrap_or_else(|| fresh_folder("sweep"));
     Ok(Plan {
         base,
         algorithms,
@@ -406,18 +385,16 @@ impl Grid {
         s.beta = beta;
         s.seed = seed;
         s.placement.index = placement;
-        s.out = Some(p.out.join(BatchDir::RUNS).join(&name));
         let (scenario, layout_seed) = match with_layout_seed(&s, p.seed) {
             Some(fixed) => (fixed, p.seed),
             None => (s, seed),
         };
-        Job {
-            name,
+        let labels = Labels {
             placement,
             repetition,
             layout_seed,
-            scenario,
-        }
+        };
+        Job::new(&p.out, name, scenario, labels)
     }
 
     /// The plan it was built from.
@@ -486,120 +463,164 @@ pub fn grid(p: &Plan, stop: &AtomicBool) -> Result<Grid, UsageError> {
         if stop.load(Ordering::Relaxed) {
             break;
         }
-        let job = g.job(set * g.per_set());
-        if job.scenario.has_python() {
-            return Err(usage(format!("{}: a sweep takes built-in algorithms; run a Python controller with `supervisor run`", job.name)));
-        }
-        job.scenario
-            .validate()
-            .map_err(|e| usage(format!("{}: {e} [flag {}]", job.name, flag_of(&e.field))))?;
+        check("sweep", &g.job(set * g.per_set()), |e| flag_of(&e.field))?;
     }
     Ok(g)
 }
 
-/// The error for a batch past [`MAX_RUNS`](crate::lab::MAX_RUNS): its size as the product
-/// of its `factors` (count, what and which flag), naming the flags that multiply past it.
-pub(crate) fn too_many_runs(what: &str, runs: u128, factors: &[(u128, &str)]) -> UsageError {
-    let product = factors
-        .iter()
-        .map(|(n, name)| format!("{n} {name}"))
-        .collect::<Vec<_>>()
-        .join(" × ");
-    let largest = factors
-        .iter()
-        .max_by_key(|(n, _)| *n)
-        .map_or("", |(_, name)| name);
-    usage(format!(
-        "the {what} would be {runs} runs ({product}), more than the {} runs one {what} may plan; lower {}",
-        crate::lab::MAX_RUNS,
-        largest
-            .split_once('(')
-            .map_or(largest, |(_, f)| f.trim_end_matches(')'))
-    ))
-}
+impl RunRow for Row {
+    type Labels = Labels;
 
-fn row_for(job: &Job, sweep_dir: &Path) -> Row {
-    let s = &job.scenario;
-    Row {
-        algorithm: s.algorithm.to_string(),
-        robots: s.robots,
-        alpha: s.alpha,
-        beta: s.beta,
-        placement: job.placement,
-        repetition: job.repetition,
-        seed: s.seed,
-        layout_seed: job.layout_seed,
-        steps: s.steps,
-        noise: s.noise.to_string(),
-        collision_avoidance: if s.collision_avoidance { "on" } else { "off" }.into(),
-        transport: s.transport.to_string(),
-        variant: s.variant.to_string(),
-        dir: s
-            .out
-            .as_deref()
-            .and_then(|d| d.strip_prefix(sweep_dir).ok())
-            .map_or(String::new(), |d| d.to_string_lossy().into_owned()),
-        ..Row::default()
+    fn planned(job: &Job) -> Self {
+        let s = &job.scenario;
+        Row {
+            algorithm: s.algorithm.to_string(),
+            robots: s.robots,
+            alpha: s.alpha,
+            beta: s.beta,
+            placement: job.labels.placement,
+            repetition: job.labels.repetition,
+            seed: s.seed,
+            layout_seed: job.labels.layout_seed,
+            steps: s.steps,
+            noise: s.noise.to_string(),
+            collision_avoidance: if s.collision_avoidance { "on" } else { "off" }.into(),
+            transport: s.transport.to_string(),
+            variant: s.variant.to_string(),
+            reason: Reason::Error,
+            dir: job.dir(),
+            ..Row::default()
+        }
+    }
+
+    fn ran(&mut self, sm: &Summary, run: &RunDir) -> Result<()> {
+        self.reason = sm.reason;
+        self.ticks_recorded = sm.ticks_recorded;
+        self.deadline_misses = sm.deadline_misses;
+        self.wall_seconds = sm.wall_seconds;
+        self.faults = sm.recovery.len() as u32;
+        self.heal_ticks_max = sm
+            .recovery
+            .iter()
+            .map(|f| f.heal_ticks)
+            .collect::<Option<Vec<u64>>>()
+            .and_then(|h| h.into_iter().max());
+        let metrics = run.metrics();
+        let progress = read_progress(&metrics).map(|m| {
+            if !m.is_empty() {
+                self.measure(&m);
+                self.final_alive = sm.r#final.map_or(0, |f| f.alive);
+            }
+        });
+        let contacts = read_contacts(&metrics)
+            .map(|(near, least)| (self.near_contacts, self.min_distance) = (near, least));
+        progress.and(contacts)
+    }
+
+    fn reason(&self) -> Reason {
+        self.reason
     }
 }
 
-/// Runs one job; never fails (a failure is the row's `reason`).
-fn run_job(
-    job: &Job,
-    sweep_dir: &Path,
-    bin_dir: Option<&Path>,
-    stop: &AtomicBool,
-) -> (Row, Option<String>) {
-    let mut row = row_for(job, sweep_dir);
-    let dir = job.scenario.out.clone().unwrap_or_default();
-    let outcome = std::fs::create_dir_all(&dir)
-        .with_context(|| format!("creating {}", dir.display()))
-        .and_then(|_| execute(&job.scenario, &dir, bin_dir, stop));
-    let o = match outcome {
-        Ok(o) => o,
-        Err(e) => {
-            row.reason = Reason::Error;
-            return (row, Some(format!("{}: {e:#}", job.name)));
-        }
-    };
-    let sm = &o.summary;
-    row.reason = sm.reason;
-    row.ticks_recorded = sm.ticks_recorded;
-    row.deadline_misses = sm.deadline_misses;
-    row.wall_seconds = sm.wall_seconds;
-    row.faults = sm.recovery.len() as u32;
-    row.heal_ticks_max = sm
-        .recovery
-        .iter()
-        .map(|f| f.heal_ticks)
-        .collect::<Option<Vec<u64>>>()
-        .and_then(|h| h.into_iter().max());
-    let mut note = sm
-        .detail
-        .clone()
-        .map(|d| format!("{}: {} ({d})", job.name, sm.reason));
-    let metrics = RunDir::new(&dir).metrics();
-    match read_progress(&metrics) {
-        Ok(m) if !m.is_empty() => {
-            row.measure(&m);
-            row.final_alive = sm.r#final.map_or(0, |f| f.alive);
-        }
-        Ok(_) => {}
-        Err(e) => {
-            note.get_or_insert(format!("{}: {e:#}", job.name));
-        }
-    }
-    match read_contacts(&metrics) {
-        Ok((near, least)) => (row.near_contacts, row.min_distance) = (near, least),
-        Err(e) => {
-            note.get_or_insert(format!("{}: {e:#}", job.name));
-        }
-    }
-    (row, note)
+/// The runs of one part of a grid (all of it, unsharded) as a batch, with its progress
+/// bar weighted by robots × ticks.
+struct Sweep<'a> {
+    grid: &'a Grid,
+    shard: Shard,
+    /// Whether `--shard` was given (the JSON file then names the part).
+    sharded: bool,
+    bar: indicatif::ProgressBar,
 }
 
-fn json_escape(s: &str) -> String {
-    serde_json::to_string(s).unwrap_or_else(|_| "\"\"".into())
+/// The work of a run for the progress bar: robot-ticks.
+fn work(s: &Scenario) -> u64 {
+    u64::from(s.robots).saturating_mul(s.steps.saturating_add(1))
+}
+
+impl<'a> Sweep<'a> {
+    fn new(grid: &'a Grid, shard: Shard, sharded: bool) -> Self {
+        let n = shard.len(grid.len());
+        let total_work: u64 = (0..n)
+            .map(|k| {
+                let robots = grid.sets[shard.grid_index(k) / grid.per_set()].1;
+                u64::from(robots).saturating_mul(grid.plan.base.steps.saturating_add(1))
+            })
+            .fold(0, u64::saturating_add);
+        let bar = indicatif::ProgressBar::new(total_work);
+        bar.set_style(
+            indicatif::ProgressStyle::with_template(
+                "{elapsed_precise} [{bar:40}] {msg}, {percent}% of the work, about {eta} left",
+            )
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
+            .progress_chars("=> "),
+        );
+        bar.set_message(format!("0/{n} runs"));
+        Self {
+            grid,
+            shard,
+            sharded,
+            bar,
+        }
+    }
+}
+
+impl Batch for Sweep<'_> {
+    type Row = Row;
+    const JSON: &'static str = BatchDir::SWEEP_JSON;
+
+    fn runs(&self) -> usize {
+        self.shard.len(self.grid.len())
+    }
+
+    fn job(&self, k: usize) -> Job {
+        self.grid.job(self.shard.grid_index(k))
+    }
+
+    fn finished(&self, k: usize, job: &Job, _: &Row, note: Option<&str>) {
+        if let Some(note) = note {
+            self.bar.println(format!("supervisor sweep: {note}"));
+        }
+        self.bar.set_message(format!("{k}/{} runs", self.runs()));
+        self.bar.inc(work(&job.scenario));
+    }
+
+    fn all_finished(&self) {
+        self.bar.finish_and_clear();
+    }
+
+    fn write_tables(&self, dir: &Path, rows: &[Row]) -> Result<()> {
+        write_sweep_csv(dir, rows)?;
+        write_means_csv(dir, rows)
+    }
+
+    fn json(&self, t: &Totals) -> Vec<(&'static str, String)> {
+        // The command as sweeps have always written it: `", "` between the arguments.
+        let command: Vec<String> = std::env::args()
+            .map(|a| serde_json::to_string(&a).unwrap_or_else(|_| "\"\"".into()))
+            .collect();
+        let mut fields = vec![
+            ("command", format!("[{}]", command.join(", "))),
+            ("jobs", t.workers.to_string()),
+        ];
+        if self.sharded {
+            fields.push(("shard", format!("\"{}\"", self.shard)));
+        }
+        fields.extend([
+            ("runs_in_grid", self.grid.len().to_string()),
+            ("runs_planned", t.planned.to_string()),
+            ("runs_recorded", t.recorded.to_string()),
+            ("runs_completed", t.completed.to_string()),
+            ("interrupted", t.interrupted.to_string()),
+            ("fixed_layouts", "true".into()),
+            ("wall_seconds", format!("{:.3}", t.wall_seconds)),
+            ("grid", self.grid.plan.identity().to_string()),
+        ]);
+        fields
+    }
+
+    fn draw(&self, dir: &Path, rows: &[Row]) -> Result<Vec<PathBuf>> {
+        crate::lab::plot::draw_rows(dir, rows)
+    }
 }
 
 /// Runs a sweep; returns the exit code: 0 when every run completed, 130 when stopped by
@@ -625,112 +646,34 @@ pub fn main(args: &SweepArgs, stop: &AtomicBool) -> anyhow::Result<u8> {
         ))
         .into());
     }
-    let mut marker = plan.base.clone();
-    marker.out = Some(plan.out.clone());
-    let dir = crate::observe::output::prepare_out(&marker)?;
-    let started = Instant::now();
-    let n = shard.len(grid.len());
-    let total_work: u64 = (0..n)
-        .map(|k| {
-            let robots = grid.sets[shard.grid_index(k) / grid.per_set()].1;
-            u64::from(robots).saturating_mul(plan.base.steps.saturating_add(1))
-        })
-        .fold(0, u64::saturating_add);
-    let pb = indicatif::ProgressBar::new(total_work);
-    pb.set_style(
-        indicatif::ProgressStyle::with_template(
-            "{elapsed_precise} [{bar:40}] {msg}, {percent}% of the work, about {eta} left",
-        )
-        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
-        .progress_chars("=> "),
-    );
-    pb.set_message(format!("0/{n} runs"));
-    let workers = plan.jobs.min(n).max(1);
-    let results = crate::lab::pool::run_all(
-        n,
-        workers,
+    let dir = super::batch::plan::prepare(&plan.base, &plan.out)?;
+    let sweep = Sweep::new(&grid, shard, args.shard.is_some());
+    let ran = pipeline::run(
+        &sweep,
+        &dir,
+        plan.jobs,
+        args.bin_dir.as_deref(),
+        args.no_plots,
         stop,
-        |k| grid.job(shard.grid_index(k)),
-        |job| run_job(job, &dir, args.bin_dir.as_deref(), stop),
-        |k, job, (_, note)| {
-            if let Some(note) = note {
-                pb.println(format!("supervisor sweep: {note}"));
-            }
-            pb.set_message(format!("{k}/{n} runs"));
-            pb.inc(
-                u64::from(job.scenario.robots).saturating_mul(job.scenario.steps.saturating_add(1)),
-            );
-        },
     )?;
-    pb.finish_and_clear();
-    let rows: Vec<Row> = results.into_iter().flatten().map(|(row, _)| row).collect();
-    let wall = started.elapsed().as_secs_f64();
-    write_sweep_csv(&dir, &rows)?;
-    write_means_csv(&dir, &rows)?;
-    let completed = rows
-        .iter()
-        .filter(|r| r.reason == Reason::Completed)
-        .count();
-    let failed = rows
-        .iter()
-        .filter(|r| !matches!(r.reason, Reason::Completed | Reason::Interrupted))
-        .count();
-    let interrupted = stop.load(Ordering::Relaxed);
-    let argv: Vec<String> = std::env::args().collect();
-    let mut json = String::from("{\n");
-    let _ = writeln!(
-        json,
-        "  \"command\": [{}],",
-        argv.iter()
-            .map(|a| json_escape(a))
-            .collect::<Vec<_>>()
-            .join(", ")
-    );
-    let _ = writeln!(json, "  \"jobs\": {workers},");
-    if args.shard.is_some() {
-        let _ = writeln!(json, "  \"shard\": \"{shard}\",");
-    }
-    let _ = writeln!(json, "  \"runs_in_grid\": {},", grid.len());
-    let _ = writeln!(json, "  \"runs_planned\": {n},");
-    let _ = writeln!(json, "  \"runs_recorded\": {},", rows.len());
-    let _ = writeln!(json, "  \"runs_completed\": {completed},");
-    let _ = writeln!(json, "  \"interrupted\": {interrupted},");
-    let _ = writeln!(json, "  \"fixed_layouts\": true,");
-    let _ = writeln!(json, "  \"wall_seconds\": {wall:.3},");
-    let _ = writeln!(json, "  \"grid\": {}", plan.identity());
-    json.push_str("}\n");
-    std::fs::write(dir.join(BatchDir::SWEEP_JSON), json).context("writing sweep.json")?;
-    let mut plot_note = String::new();
-    if !args.no_plots && completed > 0 {
-        match crate::lab::plot::draw_folder(&dir) {
-            Ok(files) => {
-                plot_note = format!(
-                    "; {} plot files in {}",
-                    files.len(),
-                    dir.join(BatchDir::PLOTS).display()
-                )
-            }
-            Err(e) => {
-                eprintln!("supervisor sweep: drawing the plots failed: {e:#}");
-                return Ok(1);
-            }
-        }
-    }
+    let t = ran.totals;
     println!(
-        "{} of {} recorded ({completed} completed{}{}) in {wall:.1} s with {workers} at a time; results in {}{plot_note}",
-        rows.len(),
-        super::count(n, "run", "runs"),
-        if failed > 0 { format!(", {failed} failed") } else { String::new() },
-        if interrupted { ", interrupted" } else { "" },
-        dir.display()
+        "{} of {} recorded ({} completed{}{}) in {:.1} s with {} at a time; results in {}{}",
+        t.recorded,
+        super::count(t.planned, "run", "runs"),
+        t.completed,
+        if t.failed > 0 {
+            format!(", {} failed", t.failed)
+        } else {
+            String::new()
+        },
+        if t.interrupted { ", interrupted" } else { "" },
+        t.wall_seconds,
+        t.workers,
+        dir.display(),
+        ran.plot_note
     );
-    Ok(if interrupted {
-        130
-    } else if failed > 0 || completed < n {
-        1
-    } else {
-        0
-    })
+    Ok(t.exit_code())
 }
 
 #[cfg(test)]

@@ -1,4 +1,5 @@
 use super::*;
+use std::collections::HashSet;
 
 #[test]
 fn the_default_grid_is_the_thesis_protocol() {
@@ -26,8 +27,8 @@ fn the_default_grid_is_the_thesis_protocol() {
     assert_eq!(seeds, (1..=9).collect::<Vec<_>>());
     assert_eq!(
         (
-            jobs[4].placement,
-            jobs[4].repetition,
+            jobs[4].labels.placement,
+            jobs[4].labels.repetition,
             jobs[4].scenario.placement.index
         ),
         (1, 1, 1)
@@ -48,14 +49,14 @@ fn repetitions_share_a_layout_when_the_scenario_allows_it_and_differ_by_seed() {
     let jobs: Vec<Job> = (0..g.len()).map(|i| g.job(i)).collect();
     let place = |j: &Job| crate::scenario::placement::place(&j.scenario);
     let (a, b) = (&jobs[0], &jobs[1]);
-    assert_eq!((a.placement, b.placement), (0, 0));
+    assert_eq!((a.labels.placement, b.labels.placement), (0, 0));
     assert_ne!(
         a.scenario.seed, b.scenario.seed,
         "repetitions differ by seed"
     );
     let pos = |v: Vec<(f64, f64, f64)>| v.into_iter().map(|(x, y, _)| (x, y)).collect::<Vec<_>>();
     assert_eq!(pos(place(a)), pos(place(b)), "one layout per placement");
-    assert_eq!(a.layout_seed, b.layout_seed);
+    assert_eq!(a.labels.layout_seed, b.labels.layout_seed);
     assert_ne!(place(a), place(&jobs[3]), "placements differ");
 }
 
@@ -148,7 +149,7 @@ fn a_grid_past_the_run_limit_is_refused_naming_the_flags_that_multiply_it() {
     let g = grid(&plan(&one).unwrap(), &AtomicBool::new(false)).unwrap();
     assert_eq!(g.len() as u64, crate::lab::MAX_RUNS);
     assert_eq!(
-        g.job(g.len() - 1).repetition,
+        g.job(g.len() - 1).labels.repetition,
         crate::lab::MAX_RUNS as u32 - 1
     );
 }
