@@ -35,21 +35,21 @@
 //! columns are the medians over the run's ticks of the per-tick figures (ticks where they
 //! are 0, i.e. unknown, left out); dropped counts are sums over the run.
 
+use super::batch::job::RunRow;
+use super::batch::pipeline::{self, Batch, Totals};
+use super::batch::plan::{at_least_one, base_scenario, check, fresh_folder, too_many_runs};
 use super::study_csv::{self, write_study_csv, Row};
 pub use super::study_parameter::Parameter;
 use super::study_plot::{draw, summary_lines};
 use super::BatchDir;
-use crate::observe::output::{prepare_out, Reason};
+use crate::observe::output::{Reason, Summary};
 use crate::observe::run_dir::RunDir;
-use crate::run::execute;
 use crate::usage::UsageError;
 use anyhow::{anyhow, Context, Result};
 use clap::{Args, Subcommand, ValueEnum};
 use shared::scenario::{Algorithm, Scenario, Timing, Transport};
-use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::time::Instant;
+use std::sync::atomic::AtomicBool;
 
 /// `supervisor study` flags.
 #[derive(Args, Debug)]
@@ -128,18 +128,17 @@ fn parse_algorithm(s: &str) -> Result<Algorithm, String> {
     Ok(a)
 }
 
-/// One run of a study.
-#[derive(Clone, Debug)]
-pub struct Job {
-    /// Folder name under `runs/`.
-    pub name: String,
+/// What a study's row says of a run besides its scenario.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Labels {
     /// The parameter's value.
     pub value: f64,
     /// Repetition index.
     pub repetition: u32,
-    /// The scenario, validated, `out` set.
-    pub scenario: Scenario,
 }
+
+/// One run of a study (its scenario validated with its value's).
+pub type Job = super::batch::job::Job<Labels>;
 
 fn usage(msg: impl Into<String>) -> UsageError {
     UsageError(msg.into())
@@ -180,13 +179,11 @@ impl Plan {
         let mut s = self.base.clone();
         self.parameter.apply(&mut s, v);
         s.seed = self.base.seed.wrapping_add(u64::from(k));
-        s.out = Some(self.out.join(BatchDir::RUNS).join(&name));
-        Job {
-            name,
+        let labels = Labels {
             value: v,
             repetition: k,
-            scenario: s,
-        }
+        };
+        Job::new(&self.out, name, s, labels)
     }
 }
 
@@ -194,15 +191,7 @@ impl Plan {
 /// a value's repetitions differ by, never makes a scenario invalid); refused when it
 /// would be more than [`MAX_RUNS`](crate::lab::MAX_RUNS) runs. Nothing is started.
 pub fn plan(a: &TimingArgs) -> Result<Plan, UsageError> {
-    let mut base = match &a.config {
-        Some(p) => {
-            let text = std::fs::read_to_string(p)
-                .map_err(|e| usage(format!("--config {}: {e}", p.display())))?;
-            Scenario::from_toml(&text)
-                .map_err(|e| usage(format!("--config {}: {e}", p.display())))?
-        }
-        None => Scenario::default(),
-    };
+    let (mut base, _) = base_scenario(a.config.as_deref())?;
     base.timing = Timing::Async;
     base.transport = Transport::Iceoryx2;
     base.poses = false;
@@ -218,12 +207,8 @@ pub fn plan(a: &TimingArgs) -> Result<Plan, UsageError> {
     if let Some(v) = a.seed {
         base.seed = v;
     }
-    if a.repetitions == 0 {
-        return Err(usage("--repetitions: must be at least 1"));
-    }
-    if a.jobs == 0 {
-        return Err(usage("--jobs: must be at least 1"));
-    }
+    at_least_one("--repetitions", a.repetitions)?;
+    at_least_one("--jobs", a.jobs)?;
     let mut values: Vec<f64> = Vec::new();
     for item in a.values.split(',') {
         let v = a
@@ -239,7 +224,7 @@ pub fn plan(a: &TimingArgs) -> Result<Plan, UsageError> {
     }
     let runs = values.len() as u128 * u128::from(a.repetitions);
     if runs > u128::from(crate::lab::MAX_RUNS) {
-        return Err(crate::lab::batch::plan::too_many_runs(
+        return Err(too_many_runs(
             "study",
             runs,
             &[
@@ -248,14 +233,10 @@ pub fn plan(a: &TimingArgs) -> Result<Plan, UsageError> {
             ],
         ));
     }
-    let out = a.out.clone().unwrap_or_else(|| {
-        PathBuf::from(BatchDir::RUNS).join(format!(
-            "study-{}-{}-{:04x}",
-            a.parameter.name(),
-            crate::observe::output::local_stamp(),
-            rand::random::<u16>()
-        ))
-    });
+    let out = a
+        .out
+        .clone()
+        .unwrap_or_else(|| fresh_folder(&format!("study-{}", a.parameter.name())));
     let p = Plan {
         base,
         parameter: a.parameter,
@@ -264,21 +245,20 @@ pub fn plan(a: &TimingArgs) -> Result<Plan, UsageError> {
         out,
     };
     for i in (0..p.len()).step_by(p.repetitions as usize) {
-        let Job { name, scenario, .. } = p.job(i);
-        if scenario.has_python() {
-            return Err(UsageError(format!("{name}: a study takes built-in algorithms; run a Python controller with `supervisor run`")));
-        }
-        scenario.validate().map_err(|e| {
-            let flag = match shared::scenario::settings::setting(&e.field).and_then(|s| s.study) {
+        let job = p.job(i);
+        check("study", &job, |e| {
+            match shared::scenario::settings::setting(&e.field).and_then(|s| s.study) {
                 _ if e.field == a.parameter.field() => "--values".to_string(),
                 Some(f) if !f.starts_with("--parameter") => f.to_string(),
                 // α and β are bounded by the size, which a study sets.
                 _ if e.field == "alpha" || e.field == "beta" => {
-                    format!("--config (field {}; --robots {})", e.field, scenario.robots)
+                    format!(
+                        "--config (field {}; --robots {})",
+                        e.field, job.scenario.robots
+                    )
                 }
                 _ => format!("--config (field {})", e.field),
-            };
-            usage(format!("{name}: {e} [flag {flag}]"))
+            }
         })?;
     }
     Ok(p)
@@ -339,48 +319,94 @@ fn timing_figures(path: &Path) -> Result<TimingFigures> {
     ))
 }
 
-fn run_job(job: &Job, bin_dir: Option<&Path>, stop: &AtomicBool) -> (Row, Option<String>) {
-    let mut row = Row {
-        value: job.value,
-        repetition: job.repetition,
-        scenario: job.scenario.clone(),
-        reason: Reason::Error,
-        dir: format!("{}/{}", BatchDir::RUNS, job.name),
-        ..Default::default()
-    };
-    let run_dir = match prepare_out(&job.scenario) {
-        Ok(d) => d,
-        Err(e) => return (row, Some(format!("{}: {e}", job.name))),
-    };
-    match execute(&job.scenario, &run_dir, bin_dir, stop) {
-        Ok(o) => {
-            let s = &o.summary;
-            row.reason = s.reason;
-            row.ticks_recorded = s.ticks_recorded;
-            row.wall_seconds = s.wall_seconds;
-            row.deadline_misses = s.deadline_misses;
-            if let Some(f) = s.r#final {
-                row.final_tick = f.tick;
-                row.final_alive = f.alive;
-                row.final_subswarms = f.subswarms;
-                row.final_connected = f.connected;
-                row.final_distance = f.distance;
-            }
-            let note = s
-                .detail
-                .as_ref()
-                .map(|d| format!("{}: {} ({d})", job.name, s.reason));
-            match timing_figures(&RunDir::new(&run_dir).metrics()) {
-                Ok((aoi, latency, dropped)) => {
-                    row.aoi = aoi;
-                    row.latency = latency;
-                    row.dropped = dropped;
-                    (row, note)
-                }
-                Err(e) => (row, Some(format!("{}: {e:#}", job.name))),
-            }
+impl RunRow for Row {
+    type Labels = Labels;
+
+    fn planned(job: &Job) -> Self {
+        Row {
+            value: job.labels.value,
+            repetition: job.labels.repetition,
+            scenario: job.scenario.clone(),
+            reason: Reason::Error,
+            dir: job.dir(),
+            ..Default::default()
         }
-        Err(e) => (row, Some(format!("{}: {e:#}", job.name))),
+    }
+
+    fn ran(&mut self, s: &Summary, run: &RunDir) -> Result<()> {
+        self.reason = s.reason;
+        self.ticks_recorded = s.ticks_recorded;
+        self.wall_seconds = s.wall_seconds;
+        self.deadline_misses = s.deadline_misses;
+        if let Some(f) = s.r#final {
+            self.final_tick = f.tick;
+            self.final_alive = f.alive;
+            self.final_subswarms = f.subswarms;
+            self.final_connected = f.connected;
+            self.final_distance = f.distance;
+        }
+        (self.aoi, self.latency, self.dropped) = timing_figures(&run.metrics())?;
+        Ok(())
+    }
+
+    fn reason(&self) -> Reason {
+        self.reason
+    }
+}
+
+/// A study of one parameter as a batch.
+struct Timings<'a> {
+    plan: &'a Plan,
+}
+
+impl Batch for Timings<'_> {
+    type Row = Row;
+    const JSON: &'static str = BatchDir::STUDY_JSON;
+
+    fn runs(&self) -> usize {
+        self.plan.len()
+    }
+
+    fn job(&self, k: usize) -> Job {
+        self.plan.job(k)
+    }
+
+    fn finished(&self, k: usize, job: &Job, row: &Row, note: Option<&str>) {
+        eprintln!(
+            "supervisor study: {k}/{} {}: {}, sub-swarms {}, connected {}, speed {:.4}{}",
+            self.runs(),
+            job.name,
+            row.reason,
+            row.final_subswarms,
+            row.final_connected,
+            row.speed(),
+            note.map_or(String::new(), |x| format!(" — {x}"))
+        );
+    }
+
+    fn write_tables(&self, dir: &Path, rows: &[Row]) -> Result<()> {
+        write_study_csv(dir, self.plan.parameter.name(), rows)
+    }
+
+    fn json(&self, t: &Totals) -> Vec<(&'static str, String)> {
+        let argv: Vec<String> = std::env::args().collect();
+        vec![
+            (
+                "command",
+                serde_json::to_string(&argv).unwrap_or_else(|_| "[]".into()),
+            ),
+            ("parameter", format!("\"{}\"", self.plan.parameter.name())),
+            ("jobs", t.workers.to_string()),
+            ("runs_planned", t.planned.to_string()),
+            ("runs_recorded", t.recorded.to_string()),
+            ("runs_completed", t.completed.to_string()),
+            ("interrupted", t.interrupted.to_string()),
+            ("wall_seconds", format!("{:.3}", t.wall_seconds)),
+        ]
+    }
+
+    fn draw(&self, dir: &Path, rows: &[Row]) -> Result<Vec<PathBuf>> {
+        draw(dir, self.plan.parameter, rows)
     }
 }
 
@@ -392,87 +418,33 @@ pub fn main(args: &StudyArgs, stop: &AtomicBool) -> anyhow::Result<u8> {
         Study::Plot(p) => return replot(&p.dir),
     };
     let plan = plan(a)?;
-    let mut marker = plan.base.clone();
-    marker.out = Some(plan.out.clone());
-    let dir = prepare_out(&marker)?;
-    let started = Instant::now();
+    let dir = super::batch::plan::prepare(&plan.base, &plan.out)?;
     let n = plan.len();
-    let workers = a.jobs.min(n).max(1);
     eprintln!(
-        "supervisor study: {} ({} × {}), {workers} at a time, into {}",
+        "supervisor study: {} ({} × {}), {} at a time, into {}",
         super::count(n, "run", "runs"),
-        super::count(n / a.repetitions as usize, "value", "values"),
+        super::count(plan.values.len(), "value", "values"),
         super::count(a.repetitions as usize, "repetition", "repetitions"),
+        pipeline::workers(a.jobs, n),
         dir.display()
     );
-    let results = crate::lab::pool::run_all(
-        n,
-        workers,
-        stop,
-        |i| plan.job(i),
-        |job| run_job(job, a.bin_dir.as_deref(), stop),
-        |k, job, (row, note)| {
-            eprintln!(
-                "supervisor study: {k}/{n} {}: {}, sub-swarms {}, connected {}, speed {:.4}{}",
-                job.name,
-                row.reason,
-                row.final_subswarms,
-                row.final_connected,
-                row.speed(),
-                note.as_ref().map_or(String::new(), |x| format!(" — {x}"))
-            );
-        },
-    )?;
-    let rows: Vec<Row> = results.into_iter().flatten().map(|(row, _)| row).collect();
-    let wall = started.elapsed().as_secs_f64();
-    write_study_csv(&dir, a.parameter.name(), &rows)?;
-    let completed = rows
-        .iter()
-        .filter(|r| r.reason == Reason::Completed)
-        .count();
-    let interrupted = stop.load(Ordering::Relaxed);
-    let argv: Vec<String> = std::env::args().collect();
-    let mut json = String::from("{\n");
-    let _ = writeln!(
-        json,
-        "  \"command\": {},",
-        serde_json::to_string(&argv).unwrap_or_else(|_| "[]".into())
-    );
-    let _ = writeln!(json, "  \"parameter\": \"{}\",", a.parameter.name());
-    let _ = writeln!(json, "  \"jobs\": {workers},");
-    let _ = writeln!(json, "  \"runs_planned\": {n},");
-    let _ = writeln!(json, "  \"runs_recorded\": {},", rows.len());
-    let _ = writeln!(json, "  \"runs_completed\": {completed},");
-    let _ = writeln!(json, "  \"interrupted\": {interrupted},");
-    let _ = writeln!(json, "  \"wall_seconds\": {wall:.3}");
-    json.push_str("}\n");
-    std::fs::write(dir.join(BatchDir::STUDY_JSON), json).context("writing study.json")?;
-    let mut plot_note = String::new();
-    if !a.no_plots && completed > 0 {
-        let files = draw(&dir, a.parameter, &rows).context("drawing the plots")?;
-        plot_note = format!(
-            "; {} plot files in {}",
-            files.len(),
-            dir.join(BatchDir::PLOTS).display()
-        );
-    }
+    let study = Timings { plan: &plan };
+    let ran = pipeline::run(&study, &dir, a.jobs, a.bin_dir.as_deref(), a.no_plots, stop)?;
+    let t = ran.totals;
     println!(
-        "{} of {} recorded ({completed} completed{}) in {wall:.1} s; results in {}{plot_note}",
-        rows.len(),
+        "{} of {} recorded ({} completed{}) in {:.1} s; results in {}{}",
+        t.recorded,
         super::count(n, "run", "runs"),
-        if interrupted { ", interrupted" } else { "" },
-        dir.display()
+        t.completed,
+        if t.interrupted { ", interrupted" } else { "" },
+        t.wall_seconds,
+        dir.display(),
+        ran.plot_note
     );
-    for line in summary_lines(a.parameter, &rows) {
+    for line in summary_lines(a.parameter, &ran.rows) {
         println!("  {line}");
     }
-    Ok(if interrupted {
-        130
-    } else if completed < n {
-        1
-    } else {
-        0
-    })
+    Ok(t.exit_code())
 }
 
 /// Reads a study folder's `study.csv` back (each run's scenario from its
