@@ -17,10 +17,9 @@
 //! and `placement.index = p`. The placement generator derives the layout (positions and
 //! headings) from (seed, placement index), so with the current generator every
 //! (placement, repetition) pair is its own random layout; the seed of the layout is
-//! written in the `layout_seed` column. Should the scenario gain a field `placement.seed`
-//! (the layout's seed, independent of the run seed), the sweep uses it by itself: it then
-//! sets `placement.seed = S` so that the three repetitions of a placement share one layout
-//! and differ only by the run seed (see [`with_layout_seed`]). The same seeds are
+//! written in the `layout_seed` column. The sweep sets `placement.seed = S` (the layout's
+//! seed, independent of the run seed), so that the repetitions of a placement share one
+//! layout and differ only by the run seed (see [`with_layout_seed`]). The same seeds are
 //! used for every algorithm, size and α, so α values are compared on the same layouts.
 //!
 //! # Defaults (the thesis's chapter-6 protocol, Table 1)
