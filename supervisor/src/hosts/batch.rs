@@ -33,7 +33,7 @@ pub fn max_frame_bytes() -> usize {
 
 /// The longest encoded action.
 pub fn max_action_bytes() -> usize {
-    8 + 8 + 8 + 4 + 1 + 1 + 8 + MAX_BROADCAST
+    8 + 8 + 8 + 4 + 1 + 1 + 1 + 8 + MAX_BROADCAST
 }
 
 /// The longest batch of `n` entries of at most `entry` bytes.
@@ -360,6 +360,7 @@ mod tests {
 
         let mut a = Action::new(5, 9, 2.0, RobotState::Forward);
         a.frame_sent_at_ns = 123;
+        a.stand = 1;
         let mut bytes = vec![];
         encode_action(&a, &mut bytes);
         assert_eq!(decode_action(&bytes), Ok(a));
