@@ -82,19 +82,19 @@ pub fn rounds_with_shards(
                 .create()?)
         })
         .collect::<Result<Vec<_>>>()?;
-    let mut shards = Vec::with_capacity(orders.len());
-    let mut children = Vec::with_capacity(n as usize);
-    let r = measure(
+    let mut started = Started {
+        shards: Vec::with_capacity(orders.len()),
+        children: Vec::with_capacity(n as usize),
+    };
+    let parent = Parent {
         n,
         per,
-        secs,
-        &bell,
-        &orders,
+        bell: &bell,
+        orders: &orders,
         plan,
-        kids,
-        &mut shards,
-        &mut children,
-    );
+    };
+    let r = measure(&parent, secs, kids, &mut started);
+    let Started { shards, children } = started;
     for (k, o) in (0..).zip(&orders) {
         let _ = o.send_copy(STOP_ORDER);
         bell.ring_port(k);
@@ -112,18 +112,35 @@ pub fn rounds_with_shards(
     r
 }
 
-#[allow(clippy::too_many_arguments)]
-fn measure(
+/// The sharded parent's fleet and what it made for it, named: `n` and `per` are both
+/// counts of children.
+struct Parent<'a> {
     n: u32,
     per: u32,
+    bell: &'a Doorbell,
+    orders: &'a [Publisher<Service, u64, ()>],
+    plan: &'a CpuPlan,
+}
+
+/// The pids the parent started: its shards and, through them, their children.
+struct Started {
+    shards: Vec<u32>,
+    children: Vec<u32>,
+}
+
+fn measure(
+    parent: &Parent,
     secs: f64,
-    bell: &Doorbell,
-    orders: &[Publisher<Service, u64, ()>],
-    plan: &CpuPlan,
     kids: &mut Children,
-    shards: &mut Vec<u32>,
-    children: &mut Vec<u32>,
+    started: &mut Started,
 ) -> Result<(f64, Stats, u64)> {
+    let Parent {
+        n,
+        per,
+        bell,
+        orders,
+        plan,
+    } = *parent;
     // Each shard's hello: one forwarded post once its children's ports exist.
     let seen = bell.medium_seq();
     bell.expect(orders.len() as u32);
@@ -131,17 +148,17 @@ fn measure(
         let extra = [(SIZE_ENV, n.to_string()), (PER_ENV, per.to_string())];
         let pid = kids.spawn("payload-shard", k, &extra)?;
         plan.apply_port_worker(pid, k);
-        shards.push(pid);
+        started.shards.push(pid);
     }
+    let shards = &started.shards;
     // Bounded by N: the shards share the machine's cores creating every child's ports.
     wait_all(bell, seen, hello_limit(n), kids, shards, &mut 0).context("shards' hellos")?;
     // The children's hellos, forwarded by their shards.
     let seen = bell.medium_seq();
     bell.expect(n);
-    kids.spawn_robots("payload", n, plan, children)?;
+    kids.spawn_robots("payload", n, plan, &mut started.children)?;
     wait_all(bell, seen, hello_limit(n), kids, shards, &mut 0).context("children's hellos")?;
     let mut tick = 0u64;
-    let shards = &shards[..];
     warm_then_timed(secs, |timeouts| {
         let seen = bell.medium_seq();
         bell.expect(n);
