@@ -10,7 +10,7 @@ use super::memory::sample;
 use super::plan::Plan;
 use super::report::{median, Figures, PartReport, Report};
 use super::setup::Ctx;
-use super::system::SupervisorRun;
+use super::system::{RunSpec, SupervisorRun};
 use anyhow::{bail, Context, Result};
 use std::fmt::Write as _;
 use std::path::PathBuf;
@@ -73,16 +73,14 @@ pub fn run(plan: &Plan, ctx: &Ctx, report: &mut Report) -> PythonReport {
 }
 
 fn us_per_robot_tick(ctx: &Ctx, n: u32, steps: u64, alg: &str, report: &mut Report) -> Result<f64> {
-    let mut run = SupervisorRun::start_algorithm(
-        ctx,
-        n,
+    let spec = RunSpec {
+        robots: n,
         steps,
-        "iceoryx2",
-        alg,
-        &format!("python-{n}"),
-        report,
-        |_| {},
-    )?;
+        transport: "iceoryx2",
+        algorithm: alg,
+        tag: &format!("python-{n}"),
+    };
+    let mut run = SupervisorRun::start_algorithm(ctx, &spec, report, |_| {})?;
     let s = run.completed_summary(Duration::from_secs(300), report)?;
     let tps = s["ticks_per_second"].as_f64().context("ticks_per_second")?;
     if tps <= 0.0 {
@@ -93,16 +91,14 @@ fn us_per_robot_tick(ctx: &Ctx, n: u32, steps: u64, alg: &str, report: &mut Repo
 
 /// The median private memory of the run's robot processes, MiB.
 fn private_per_robot(ctx: &Ctx, n: u32, alg: &str, report: &mut Report) -> Result<f64> {
-    let mut run = SupervisorRun::start_algorithm(
-        ctx,
-        n,
-        100_000_000,
-        "iceoryx2",
-        alg,
-        &format!("python-memory-{n}"),
-        report,
-        |_| {},
-    )?;
+    let spec = RunSpec {
+        robots: n,
+        steps: 100_000_000,
+        transport: "iceoryx2",
+        algorithm: alg,
+        tag: &format!("python-memory-{n}"),
+    };
+    let mut run = SupervisorRun::start_algorithm(ctx, &spec, report, |_| {})?;
     let pid = run.pid;
     let row = sample(&mut run, n, false);
     stop_child(&mut run.child, Duration::from_secs(30));

@@ -9,7 +9,7 @@
 use super::plan::Plan;
 use super::report::{median, Figures, PartReport, Report};
 use super::setup::Ctx;
-use super::system::SupervisorRun;
+use super::system::{RunSpec, SupervisorRun};
 use anyhow::{bail, Context, Result};
 use std::fmt::Write as _;
 use std::time::Duration;
@@ -99,12 +99,18 @@ fn one_run(
     report: &mut Report,
 ) -> Result<f64> {
     let tag = format!("{transport}-{algorithm}-{n}");
-    let mut run =
-        SupervisorRun::start_algorithm(ctx, n, steps, transport, algorithm, &tag, report, |c| {
-            if let Some(f) = record {
-                c.arg("--record").arg(f);
-            }
-        })?;
+    let spec = RunSpec {
+        robots: n,
+        steps,
+        transport,
+        algorithm,
+        tag: &tag,
+    };
+    let mut run = SupervisorRun::start_algorithm(ctx, &spec, report, |c| {
+        if let Some(f) = record {
+            c.arg("--record").arg(f);
+        }
+    })?;
     let s = run.completed_summary(Duration::from_secs(600), report)?;
     let tps = s["ticks_per_second"].as_f64().context("ticks_per_second")?;
     if tps <= 0.0 {

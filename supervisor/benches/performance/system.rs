@@ -189,6 +189,17 @@ pub fn run(plan: &Plan, ctx: &Ctx, report: &mut Report) -> SystemReport {
     out
 }
 
+/// What [`SupervisorRun::start_algorithm`] runs, named: transport, algorithm and tag are
+/// all strings.
+pub struct RunSpec<'a> {
+    pub robots: u32,
+    pub steps: u64,
+    pub transport: &'a str,
+    pub algorithm: &'a str,
+    /// Names the run's folder in the scratch folder.
+    pub tag: &'a str,
+}
+
 /// `supervisor run --robots n --steps s --algorithm improved --transport t` in a fresh
 /// folder of the scratch folder, its stderr in a file beside it.
 pub struct SupervisorRun {
@@ -212,21 +223,30 @@ impl SupervisorRun {
         report: &mut Report,
         adjust: impl FnOnce(&mut Command),
     ) -> Result<Self> {
-        Self::start_algorithm(ctx, n, steps, transport, "improved", tag, report, adjust)
+        let spec = RunSpec {
+            robots: n,
+            steps,
+            transport,
+            algorithm: "improved",
+            tag,
+        };
+        Self::start_algorithm(ctx, &spec, report, adjust)
     }
 
     /// [`SupervisorRun::start`] with another `--algorithm`.
-    #[allow(clippy::too_many_arguments)]
     pub fn start_algorithm(
         ctx: &Ctx,
-        n: u32,
-        steps: u64,
-        transport: &str,
-        algorithm: &str,
-        tag: &str,
+        spec: &RunSpec,
         report: &mut Report,
         adjust: impl FnOnce(&mut Command),
     ) -> Result<Self> {
+        let RunSpec {
+            robots: n,
+            steps,
+            transport,
+            algorithm,
+            tag,
+        } = *spec;
         let out = ctx.out_dir(tag);
         let err_path = ctx.scratch.join(format!(
             "{}.stderr",
