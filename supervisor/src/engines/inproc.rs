@@ -453,7 +453,14 @@ pub fn run_inproc(
         if s.has_python() {
             scope.spawn(|| interrupt_python_on_stop(stop, &done));
         }
-        let ended = run_loop(s, initial, sink, stop, events, started, trace_dir);
+        let run = Run {
+            s,
+            sink,
+            stop,
+            events,
+            started,
+        };
+        let ended = run_loop(run, initial, trace_dir);
         done.store(true, Ordering::Relaxed);
         ended
     })
@@ -470,24 +477,27 @@ fn interrupt_python_on_stop(stop: &AtomicBool, done: &AtomicBool) {
     }
 }
 
-fn run_loop(
-    s: &Scenario,
-    initial: &[(f64, f64, f64)],
-    sink: &mut dyn TickSink,
-    stop: &AtomicBool,
-    events: &mut EventLog,
+/// What a run's ticks read and report to, besides the medium and the robots.
+struct Run<'a> {
+    s: &'a Scenario,
+    sink: &'a mut dyn TickSink,
+    stop: &'a AtomicBool,
+    events: &'a mut EventLog,
+    /// When the run started (its events' wall seconds count from it).
     started: Instant,
+}
+
+fn run_loop(
+    run: Run,
+    initial: &[(f64, f64, f64)],
     trace_dir: Option<&std::path::Path>,
 ) -> Result<Ending> {
+    let s = run.s;
     let mut medium = Medium::new(MediumParams::from_scenario(s), initial_truth(initial));
     let (mut fleet, unbuilt) = Fleet::new(s);
     let mut engine: Vec<Mark> = Vec::new();
     let ended = ticks(
-        s,
-        sink,
-        stop,
-        events,
-        started,
+        run,
         &mut medium,
         &mut fleet,
         &unbuilt,
@@ -505,18 +515,20 @@ fn run_loop(
 }
 
 /// The ticks of [`run_loop`]; the engine's phases go to `engine` when traced.
-#[allow(clippy::too_many_arguments)]
 fn ticks(
-    s: &Scenario,
-    sink: &mut dyn TickSink,
-    stop: &AtomicBool,
-    events: &mut EventLog,
-    started: Instant,
+    run: Run,
     medium: &mut Medium,
     fleet: &mut Fleet,
     unbuilt: &[(u32, ControllerFailed)],
     mut engine: Option<&mut Vec<Mark>>,
 ) -> Result<Ending> {
+    let Run {
+        s,
+        sink,
+        stop,
+        events,
+        started,
+    } = run;
     let mut mark = |kind: Kind, tick: u64, start: u64| {
         if let Some(e) = engine.as_deref_mut() {
             let end = crate::observe::timeline::monotonic_ns();
