@@ -61,20 +61,35 @@ pub struct Relay {
     owed: Arc<Mutex<Owed>>,
 }
 
+/// What [`Relay::new`] makes a relay of, named: the run id and the prefix are both
+/// strings.
+pub struct RelayParts<'a> {
+    pub session: zenoh::Session,
+    pub run: &'a str,
+    pub key: RunKey,
+    pub prefix: &'a str,
+    pub ids: &'a [u32],
+    pub robots: u32,
+    pub bell: Arc<Doorbell>,
+    pub timing: Timing,
+    /// The medium's deadline for a tick's actions.
+    pub deadline: Duration,
+}
+
 impl Relay {
     /// The relay of a run (its loops are started by [`Relay::spawn`]).
-    #[allow(clippy::too_many_arguments)]
-    pub fn new(
-        session: zenoh::Session,
-        run: &str,
-        key: RunKey,
-        prefix: &str,
-        ids: &[u32],
-        robots: u32,
-        bell: Arc<Doorbell>,
-        timing: Timing,
-        deadline: Duration,
-    ) -> Self {
+    pub fn new(parts: RelayParts) -> Self {
+        let RelayParts {
+            session,
+            run,
+            key,
+            prefix,
+            ids,
+            robots,
+            bell,
+            timing,
+            deadline,
+        } = parts;
         Self {
             session,
             run: run.into(),

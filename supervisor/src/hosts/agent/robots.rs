@@ -1,6 +1,6 @@
 //! The run a host agent serves: its robot processes, its relay, and the deaths it reports.
 
-use super::relay::Relay;
+use super::relay::{Relay, RelayParts};
 use crate::children::logs::RobotLogs;
 use crate::children::process::{robot_command, RunGroup};
 use crate::hosts::batch::{BatchWriter, CONTROLLER_ERROR, DEAD, DIED, MAX_TRACEBACK};
@@ -105,17 +105,17 @@ impl HostRun {
         // Its robots stay in their first life: a respawn here first removes the dead
         // robot's node, and the medium's side binds each life (see the bridge).
         let lives = shared::lives::Lives::create(&prefix, scenario.robots)?;
-        let relay = Relay::new(
-            session.clone(),
+        let relay = Relay::new(RelayParts {
+            session: session.clone(),
             run,
             key,
-            &prefix,
-            &start.ids,
-            scenario.robots,
+            prefix: &prefix,
+            ids: &start.ids,
+            robots: scenario.robots,
             bell,
-            timing.timing,
-            Duration::from_millis(scenario.deadline_ms),
-        );
+            timing: timing.timing,
+            deadline: Duration::from_millis(scenario.deadline_ms),
+        });
         let (medium, medium_watch) = Presence::watch(session, run_key(run, "medium"), false)
             .map_err(|e| anyhow!("watching the supervisor's side: {e}"))?;
         let token = session
