@@ -6,7 +6,7 @@
 //! May use: `engines`, `fleet`, `hosts`, `observe`, `scenario`, `usage`, `view`.
 
 use crate::engines::inproc::run_inproc;
-use crate::fleet::multiprocess::{run_processes, ProcessStats};
+use crate::fleet::multiprocess::{run_processes, Outlets, ProcessStats};
 use crate::observe::events::EventLog;
 use crate::observe::files::RunFolderLock;
 use crate::observe::output::prepare_out;
@@ -202,16 +202,12 @@ pub fn execute_with(
             )
         }
         Transport::Iceoryx2 => Binaries::locate(bin_dir, s).and_then(|b| {
-            run_processes(
-                s,
-                &initial,
-                &b,
-                trace_dir.as_deref(),
-                &mut sink,
-                &mut events,
-                stop,
-                &mut stats,
-            )
+            let outlets = Outlets {
+                sink: &mut sink,
+                events: &mut events,
+                stats: &mut stats,
+            };
+            run_processes(s, &initial, &b, trace_dir.as_deref(), stop, outlets)
         }),
         Transport::Matrix => crate::engines::matrix_run::run_matrix(s, &initial, &mut sink, stop),
     };

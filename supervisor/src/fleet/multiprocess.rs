@@ -382,18 +382,30 @@ impl Drop for Live<'_> {
     }
 }
 
+/// Where [`run_processes`] writes what the run did: its ticks, its events, its figures.
+pub struct Outlets<'a> {
+    /// Each tick's snapshot.
+    pub sink: &'a mut dyn TickSink,
+    /// The run's events.
+    pub events: &'a mut EventLog,
+    /// What it reports besides the ticks.
+    pub stats: &'a mut ProcessStats,
+}
+
 /// Runs `s` as real processes.
-#[allow(clippy::too_many_arguments)]
 pub fn run_processes(
     s: &Scenario,
     initial: &[(f64, f64, f64)],
     bins: &Binaries,
     trace_dir: Option<&std::path::Path>,
-    sink: &mut dyn TickSink,
-    events: &mut EventLog,
     stop: &AtomicBool,
-    stats: &mut ProcessStats,
+    outlets: Outlets,
 ) -> Result<Ending> {
+    let Outlets {
+        sink,
+        events,
+        stats,
+    } = outlets;
     limits::check(s, &limits::Limits::here())?;
     raise_fd_limit(s);
     radio_medium::cleanup::sweep_stale_runs();
