@@ -167,9 +167,16 @@ pub fn run(prefix: &str, input: MediumInput) -> Result<MediumReport> {
     let params = MediumParams::from_scenario(&s);
     // Lockstep workers sense their robots' frames; async frames are the channel's.
     let sensing = (s.timing == Timing::Lockstep).then_some(&params);
-    let ports = ports::Ports::create(
-        &node, &config, prefix, s.robots, per_worker, &timing, layout, sensing, root,
-    )?;
+    let plan = ports::PortsPlan {
+        prefix,
+        robots: s.robots,
+        per: per_worker,
+        timing: &timing,
+        layout,
+        sensing,
+        root,
+    };
+    let ports = ports::Ports::create(&node, &config, &plan)?;
     let snap_name = service_name(ipc::SNAPSHOT_SERVICE)?;
     let snapshots = node
         .service_builder(&snap_name)

@@ -247,22 +247,41 @@ fn service_name(s: &str) -> Result<ServiceName> {
     s.try_into().with_context(|| format!("service name {s:?}"))
 }
 
+/// What [`Ports::create`] makes, named: robots, per and root are all `u32`, prefix and
+/// timing both strings.
+pub(crate) struct PortsPlan<'a> {
+    /// The run's iceoryx2 prefix (the workers' `--prefix`).
+    pub prefix: &'a str,
+    /// Fleet size.
+    pub robots: u32,
+    /// Robots per port worker; 0: no workers.
+    pub per: u32,
+    /// The timing attribute of the frame services.
+    pub timing: &'a str,
+    pub layout: CpuLayout,
+    pub sensing: Option<&'a MediumParams>,
+    /// See [`WorkerInput::root`].
+    pub root: u32,
+}
+
 impl Ports {
     /// Creates the ports of `robots`: directly, or by starting workers of `per` robots,
     /// each on its block's CPU when `layout` is split ([`crate::cpus`]). Workers sense
     /// their robots' frames with `sensing` (lockstep) from the [`world`] of each tick.
-    #[allow(clippy::too_many_arguments)]
     pub(crate) fn create(
         node: &Node<Service>,
         config: &iceoryx2::config::Config,
-        prefix: &str,
-        robots: u32,
-        per: u32,
-        timing: &str,
-        layout: CpuLayout,
-        sensing: Option<&MediumParams>,
-        root: u32,
+        plan: &PortsPlan,
     ) -> Result<Self> {
+        let PortsPlan {
+            prefix,
+            robots,
+            per,
+            timing,
+            layout,
+            sensing,
+            root,
+        } = *plan;
         if per == 0 {
             let node = NodeBuilder::new()
                 .name(&NodeName::new(MEDIUM_PORTS_NODE)?)
