@@ -146,6 +146,9 @@ pub fn run(prefix: &str, input: &WorkerInput, parent_alive: impl Fn() -> bool) -
         params,
         clock,
         scratch: SenseScratch::default(),
+        bell: &bell,
+        worker: k,
+        first,
     });
     let root = input.root;
     let tell = |robot: u32, kind: u32, value: u32, payload: Action| -> Result<()> {
@@ -219,8 +222,7 @@ pub fn run(prefix: &str, input: &WorkerInput, parent_alive: impl Fn() -> bool) -
                         entries.len()
                     );
                 }
-                let (truncated, lost) =
-                    senser.round(tick, entries, &ports, first, &mut unserved, &bell, k)?;
+                let (truncated, lost) = senser.round(tick, entries, &ports, &mut unserved)?;
                 // Only a lossy run says so: a lossless one sends what it always did.
                 if lost > 0 {
                     tell(
@@ -312,6 +314,11 @@ struct Senser<'a> {
     params: &'a MediumParams,
     clock: RunClock,
     scratch: SenseScratch,
+    bell: &'a Doorbell,
+    /// This worker's index (its doorbell port word).
+    worker: u32,
+    /// Its first robot.
+    first: u32,
 }
 
 impl Senser<'_> {
@@ -319,17 +326,14 @@ impl Senser<'_> {
     /// per port) from `entries`, waking each doorbell group once its frames are out; the
     /// round is counted before the first ring, so only the post completing it wakes
     /// the worker. Returns the neighbours truncated and the broadcasts lost.
-    #[allow(clippy::too_many_arguments)]
     fn round(
         &mut self,
         tick: u64,
         entries: &[world::Entry],
         ports: &[LifePorts],
-        first: u32,
         unserved: &mut [u32],
-        bell: &Doorbell,
-        k: u32,
     ) -> Result<(u32, u32)> {
+        let (bell, k, first) = (self.bell, self.worker, self.first);
         let reach = self.params.reach_of(entries.iter().map(|e| &e.truth));
         let view = world::View(entries);
         let sensing = Sensing {
