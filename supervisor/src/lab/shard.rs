@@ -91,24 +91,20 @@ struct Part {
     rows: Vec<Row>,
 }
 
-fn usage(msg: impl Into<String>) -> UsageError {
-    UsageError(msg.into())
-}
-
 fn read_part(dir: &Path) -> Result<Part, UsageError> {
     let json_path = dir.join(BatchDir::SWEEP_JSON);
     let text = std::fs::read_to_string(&json_path).map_err(|e| {
-        usage(format!(
+        UsageError::new(format!(
             "{}: not a sweep part ({}: {e})",
             dir.display(),
             json_path.display()
         ))
     })?;
-    let meta: Value =
-        serde_json::from_str(&text).map_err(|e| usage(format!("{}: {e}", json_path.display())))?;
+    let meta: Value = serde_json::from_str(&text)
+        .map_err(|e| UsageError::new(format!("{}: {e}", json_path.display())))?;
     let field = |name: &str| {
         meta.get(name).ok_or_else(|| {
-            usage(format!(
+            UsageError::new(format!(
                 "{}: no \"{name}\"; is {} a part written by `sweep --shard I/N`?",
                 json_path.display(),
                 dir.display()
@@ -119,10 +115,10 @@ fn read_part(dir: &Path) -> Result<Part, UsageError> {
         .as_str()
         .unwrap_or_default()
         .parse()
-        .map_err(|e| usage(format!("{}: \"shard\": {e}", json_path.display())))?;
+        .map_err(|e| UsageError::new(format!("{}: \"shard\": {e}", json_path.display())))?;
     let count = |name: &str| -> Result<usize, UsageError> {
         field(name)?.as_u64().map(|v| v as usize).ok_or_else(|| {
-            usage(format!(
+            UsageError::new(format!(
                 "{}: \"{name}\" is not a count",
                 json_path.display()
             ))
@@ -136,20 +132,20 @@ fn read_part(dir: &Path) -> Result<Part, UsageError> {
     );
     let grid = field("grid")?.clone();
     if planned != shard.len(runs_in_grid) {
-        return Err(usage(format!(
+        return Err(UsageError::new(format!(
             "{}: part {shard} of a {runs_in_grid}-run grid plans {planned} runs, not {}",
             json_path.display(),
             shard.len(runs_in_grid)
         )));
     }
     if meta.get("interrupted") == Some(&Value::Bool(true)) || recorded != planned {
-        return Err(usage(format!(
+        return Err(UsageError::new(format!(
             "{}: part {shard} is incomplete ({recorded} of {planned} runs recorded); run it again",
             dir.display()
         )));
     }
     let rows = read_sweep_csv(&dir.join(BatchDir::SWEEP_CSV), true)
-        .map_err(|e| usage(format!("{e:#}")))?;
+        .map_err(|e| UsageError::new(format!("{e:#}")))?;
     if rows.len() != planned
         || rows
             .iter()
@@ -157,7 +153,7 @@ fn read_part(dir: &Path) -> Result<Part, UsageError> {
             .count()
             != completed
     {
-        return Err(usage(format!(
+        return Err(UsageError::new(format!(
             "{}: sweep.csv has {} rows, sweep.json says {planned} ({completed} completed)",
             dir.display(),
             rows.len()
@@ -180,14 +176,14 @@ fn check_parts(mut parts: Vec<Part>) -> Result<Vec<Part>, UsageError> {
     let n = first.shard.count;
     for p in &parts[1..] {
         if p.grid != first.grid || p.runs_in_grid != first.runs_in_grid {
-            return Err(usage(format!(
+            return Err(UsageError::new(format!(
                 "{} and {} are parts of different sweeps (their grids differ)",
                 first.dir.display(),
                 p.dir.display()
             )));
         }
         if p.shard.count != n {
-            return Err(usage(format!(
+            return Err(UsageError::new(format!(
                 "{} is part {} but {} is part {}: not one split",
                 first.dir.display(),
                 first.shard,
@@ -198,7 +194,7 @@ fn check_parts(mut parts: Vec<Part>) -> Result<Vec<Part>, UsageError> {
     }
     for w in parts.windows(2) {
         if w[0].shard == w[1].shard {
-            return Err(usage(format!(
+            return Err(UsageError::new(format!(
                 "{} and {} are both part {}",
                 w[0].dir.display(),
                 w[1].dir.display(),
@@ -216,7 +212,7 @@ fn check_parts(mut parts: Vec<Part>) -> Result<Vec<Part>, UsageError> {
         } else {
             ("parts", "are")
         };
-        return Err(usage(format!(
+        return Err(UsageError::new(format!(
             "{what} {} {verb} missing: merge takes all {n} parts",
             missing.join(", ")
         )));
@@ -257,11 +253,13 @@ fn check_run_folders(p: &Part) -> Result<(), UsageError> {
             .strip_prefix(BatchDir::RUNS)
             .and_then(|n| n.strip_prefix('/'))
             .filter(|n| crate::observe::files::plain_name(n))
-            .ok_or_else(|| usage(format!("{}: dir {:?} is not runs/<name>", at(), row.dir)))?;
+            .ok_or_else(|| {
+                UsageError::new(format!("{}: dir {:?} is not runs/<name>", at(), row.dir))
+            })?;
         let folder = runs
             .as_ref()
             .map_err(|e| {
-                usage(format!(
+                UsageError::new(format!(
                     "{}: {}: {e}",
                     at(),
                     p.dir.join(BatchDir::RUNS).display()
@@ -269,14 +267,14 @@ fn check_run_folders(p: &Part) -> Result<(), UsageError> {
             })?
             .folder(name)
             .map_err(|e| {
-                usage(format!(
+                UsageError::new(format!(
                     "{}: its run folder {} {e}",
                     at(),
                     p.dir.join(&row.dir).display()
                 ))
             })?;
         folder.file(RunDir::METRICS).map_err(|e| {
-            usage(format!(
+            UsageError::new(format!(
                 "{}: {} {e}",
                 at(),
                 RunDir::new(p.dir.join(&row.dir)).metrics().display()

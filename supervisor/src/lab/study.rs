@@ -140,10 +140,6 @@ pub struct Labels {
 /// One run of a study (its scenario validated with its value's).
 pub type Job = super::batch::job::Job<Labels>;
 
-fn usage(msg: impl Into<String>) -> UsageError {
-    UsageError(msg.into())
-}
-
 /// The resolved study: its base scenario, the values, the repetitions and where it goes.
 /// Each run's [`Job`] is built when it is asked for ([`Plan::job`]).
 #[derive(Clone, Debug)]
@@ -214,12 +210,12 @@ pub fn plan(a: &TimingArgs) -> Result<Plan, UsageError> {
         let v = a
             .parameter
             .parse_value(item)
-            .map_err(|e| usage(format!("--values: {e}")))?;
+            .map_err(|e| UsageError::new(format!("--values: {e}")))?;
         if !values.contains(&v) {
             values.push(v);
         }
         if values.len() > 1000 {
-            return Err(usage("--values: more than 1000 values"));
+            return Err(UsageError::new("--values: more than 1000 values"));
         }
     }
     let runs = values.len() as u128 * u128::from(a.repetitions);

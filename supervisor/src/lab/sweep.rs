@@ -245,10 +245,6 @@ impl Plan {
     }
 }
 
-fn usage(msg: impl Into<String>) -> UsageError {
-    UsageError(msg.into())
-}
-
 /// The flag a scenario field is set by in a sweep (the settings table says which).
 fn flag_of(field: &str) -> String {
     shared::scenario::settings::setting(field)
@@ -288,15 +284,15 @@ pub fn plan(args: &SweepArgs) -> Result<Plan, UsageError> {
         .map_or((1..=DEFAULT_ALPHA_MAX).collect(), |l| l.0);
     let betas = args.betas.clone().map_or(DEFAULT_BETAS.to_vec(), |l| l.0);
     if let Some(&n) = sizes.iter().find(|&&n| n == 0) {
-        return Err(usage(format!(
+        return Err(UsageError::new(format!(
             "--sizes: {n} robots is not a swarm (sizes ≥ 1)"
         )));
     }
     if alphas.contains(&0) {
-        return Err(usage("--alphas: α = 0 is not allowed (α ≥ 1)"));
+        return Err(UsageError::new("--alphas: α = 0 is not allowed (α ≥ 1)"));
     }
     if betas.contains(&0) {
-        return Err(usage("--betas: β = 0 is not allowed (β ≥ 1)"));
+        return Err(UsageError::new("--betas: β = 0 is not allowed (β ≥ 1)"));
     }
     let placements = at_least_one(
         "--placements",
@@ -427,7 +423,7 @@ pub fn grid(p: &Plan, stop: &AtomicBool) -> Result<Grid, UsageError> {
         }
     }
     if sets == 0 {
-        return Err(usage(format!(
+        return Err(UsageError::new(format!(
             "--alphas/--betas: no value is ≤ size − 1 for any of --sizes {:?}; the grid is empty",
             p.sizes
         )));
