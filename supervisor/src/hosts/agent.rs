@@ -19,7 +19,7 @@ mod relay;
 mod robots;
 
 use crate::hosts::keys::{host_identity, Credentials};
-use crate::hosts::net::clean;
+use crate::hosts::net::{clean, CannotListen};
 use crate::hosts::protocol::{
     host_key, open_order, own_cpu_seconds, plain_refusal, seal_challenge, seal_clock, seal_reply,
     valid_name, Challenger, Nonce, Opened, Order, Refusal, Reply, Secret, Start,
@@ -396,8 +396,8 @@ pub fn main(a: &HostArgs) -> Result<u8> {
         creds,
         seal,
     })
-    .map_err(|e| match e.to_string().starts_with("cannot listen on") {
-        // An address this machine does not have, or a port in use: the argument's fault.
+    .map_err(|e| match e.is::<CannotListen>() {
+        // The argument's fault.
         true => UsageError(format!("--listen {e:#}")).into(),
         false => e,
     })?;

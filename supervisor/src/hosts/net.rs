@@ -176,9 +176,22 @@ pub fn listen(endpoint: &str, creds: &Credentials) -> Result<zenoh::Session> {
         &serde_json::to_string(&[endpoint])?,
     )?;
     set(&mut c, "listen/exit_on_failure", "true")?;
-    zenoh::open(c)
-        .wait()
-        .map_err(|e| anyhow!("cannot listen on {endpoint}: {}", clean(e)))
+    let session = zenoh::open(c).wait().map_err(|e| CannotListen {
+        endpoint: endpoint.into(),
+        why: clean(e),
+    })?;
+    Ok(session)
+}
+
+/// Why a host agent could not listen: its `--listen` names an address this machine
+/// lacks or a port in use.
+#[derive(Debug, thiserror::Error)]
+#[error("cannot listen on {endpoint}: {why}")]
+pub struct CannotListen {
+    /// The endpoint.
+    pub endpoint: String,
+    /// What Zenoh said.
+    pub why: String,
 }
 
 /// Why a host could not be reached.
