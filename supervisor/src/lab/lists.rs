@@ -14,26 +14,74 @@ pub const MAX_LIST: usize = 10_000;
 pub struct NumList(pub Vec<u32>);
 
 impl FromStr for NumList {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
+    type Err = ListError;
+    fn from_str(s: &str) -> Result<Self, ListError> {
         parse_list(s).map(NumList)
     }
 }
 
+const HINT: &str = "a comma-separated list of numbers or ranges, e.g. 1,2,5 or 1-15";
+
+/// Why a list flag's value is refused; each names the item or list at fault.
+#[derive(Debug, thiserror::Error)]
+pub enum ListError {
+    /// An item that is not a `u32`.
+    #[error("{item:?} is not a whole number ≥ 0 (expected {HINT})")]
+    NotWhole {
+        /// The item, trimmed.
+        item: String,
+    },
+    /// Two commas with nothing between, or an empty list.
+    #[error("{list:?} has an empty item (expected {HINT})")]
+    EmptyItem {
+        /// The whole list.
+        list: String,
+    },
+    /// `A-B` with `A > B`.
+    #[error("range {item:?} runs backwards (write {to}-{from})")]
+    Backwards {
+        /// The range as given.
+        item: String,
+        /// Its first number.
+        from: u32,
+        /// Its last number.
+        to: u32,
+    },
+    /// More than [`MAX_LIST`] values.
+    #[error("{list:?} has more than {MAX_LIST} values")]
+    TooLong {
+        /// The whole list.
+        list: String,
+    },
+    /// An item that is not an algorithm's name.
+    #[error("{item:?} is not an algorithm: {why}")]
+    NotAlgorithm {
+        /// The item, trimmed.
+        item: String,
+        /// What [`Algorithm`]'s parser said.
+        why: String,
+    },
+    /// A Python controller, which only `supervisor run` runs.
+    #[error("{item:?}: a sweep takes built-in algorithms; run a Python controller with `supervisor run`")]
+    Python {
+        /// The item, trimmed.
+        item: String,
+    },
+}
+
 /// Parses a [`NumList`].
-pub fn parse_list(s: &str) -> Result<Vec<u32>, String> {
-    let hint = "a comma-separated list of numbers or ranges, e.g. 1,2,5 or 1-15";
+pub fn parse_list(s: &str) -> Result<Vec<u32>, ListError> {
     let num = |t: &str| {
-        t.trim()
-            .parse::<u32>()
-            .map_err(|_| format!("{:?} is not a whole number ≥ 0 (expected {hint})", t.trim()))
+        t.trim().parse::<u32>().map_err(|_| ListError::NotWhole {
+            item: t.trim().into(),
+        })
     };
     let mut out = Vec::new();
     let mut seen = HashSet::new();
     for item in s.split(',') {
         let item = item.trim();
         if item.is_empty() {
-            return Err(format!("{s:?} has an empty item (expected {hint})"));
+            return Err(ListError::EmptyItem { list: s.into() });
         }
         let (a, b) = match item.split_once('-') {
             Some((a, b)) => (num(a)?, num(b)?),
@@ -43,10 +91,14 @@ pub fn parse_list(s: &str) -> Result<Vec<u32>, String> {
             }
         };
         if a > b {
-            return Err(format!("range {item:?} runs backwards (write {b}-{a})"));
+            return Err(ListError::Backwards {
+                item: item.into(),
+                from: a,
+                to: b,
+            });
         }
         if (b - a) as usize >= MAX_LIST || out.len() + (b - a) as usize >= MAX_LIST {
-            return Err(format!("{s:?} has more than {MAX_LIST} values"));
+            return Err(ListError::TooLong { list: s.into() });
         }
         for v in a..=b {
             if seen.insert(v) {
@@ -62,19 +114,16 @@ pub fn parse_list(s: &str) -> Result<Vec<u32>, String> {
 pub struct AlgorithmList(pub Vec<Algorithm>);
 
 impl FromStr for AlgorithmList {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
+    type Err = ListError;
+    fn from_str(s: &str) -> Result<Self, ListError> {
         let mut out = Vec::new();
-        for item in s.split(',') {
-            let a: Algorithm = item
-                .trim()
-                .parse()
-                .map_err(|e| format!("{:?} is not an algorithm: {e}", item.trim()))?;
+        for item in s.split(',').map(str::trim) {
+            let a: Algorithm = item.parse().map_err(|why| ListError::NotAlgorithm {
+                item: item.into(),
+                why,
+            })?;
             if a.python().is_some() {
-                return Err(format!(
-                    "{:?}: a sweep takes built-in algorithms; run a Python controller with `supervisor run`",
-                    item.trim()
-                ));
+                return Err(ListError::Python { item: item.into() });
             }
             if !out.contains(&a) {
                 out.push(a);
@@ -103,12 +152,15 @@ mod tests {
         ] {
             assert!(parse_list(bad).is_err(), "{bad:?} should be rejected");
         }
-        assert!(parse_list("5-2").unwrap_err().contains("backwards"));
+        assert_eq!(
+            parse_list("5-2").unwrap_err().to_string(),
+            "range \"5-2\" runs backwards (write 2-5)"
+        );
         let a: AlgorithmList = "alpha,improved,alpha-grid".parse().unwrap();
         assert_eq!(a.0, vec![Algorithm::Alpha, Algorithm::Improved]);
-        assert!("alpha,gamma"
-            .parse::<AlgorithmList>()
-            .unwrap_err()
-            .contains("gamma"));
+        assert!(matches!(
+            "alpha,gamma".parse::<AlgorithmList>(),
+            Err(ListError::NotAlgorithm { item, .. }) if item == "gamma"
+        ));
     }
 }

@@ -169,8 +169,8 @@ pub enum Switch {
     Off,
 }
 
-fn parse_from_str<T: FromStr<Err = String>>(s: &str) -> Result<T, String> {
-    s.parse::<T>()
+fn parse_from_str<T: FromStr<Err: std::fmt::Display>>(s: &str) -> Result<T, String> {
+    s.parse::<T>().map_err(|e| e.to_string())
 }
 
 /// The seed of run (placement `p`, repetition `k`): `base + p·repetitions + k`, wrapping.
