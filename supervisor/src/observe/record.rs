@@ -20,7 +20,7 @@ pub mod translate;
 
 pub use format::{FileHeader, RunEnd, TickMeta};
 pub use reader::{scan, Damage, Item, ReadError, Reader, Scan, TickRecord};
-pub use source::Source;
+pub use source::{LoadError, Source};
 pub use translate::{event_code, world_hash, COUNTERS, WORLD_HASH_TAG};
 
 use crate::observe::events::Event;

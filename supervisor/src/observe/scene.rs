@@ -12,7 +12,7 @@
 //! (`observe::watch::view`, whose camera counts Braille dots instead of pixels).
 
 use super::metrics::component_labels;
-use super::record::Source;
+use super::record::{LoadError, Source};
 use serde::Serialize;
 use shared::wire::{RobotState, RobotTruth};
 
@@ -151,7 +151,7 @@ impl Scene {
 impl Scene {
     /// The scene of recorded tick `t` of `src`, with the live robots' positions of the
     /// `trail` ticks before it as trails: what every viewer of a recording draws.
-    pub fn recorded(src: &mut Source, t: u64, trail: u64) -> Result<Self, String> {
+    pub fn recorded(src: &mut Source, t: u64, trail: u64) -> Result<Self, LoadError> {
         let radius = src.scenario().map_or(1.0, |s| s.radius);
         let mut trails: Vec<Vec<[f64; 2]>> = Vec::new();
         for k in t.saturating_sub(trail)..t {

@@ -352,7 +352,7 @@ impl Runs {
             let last = in_range(src, to)?;
             let mut out = Vec::new();
             for t in from..=to.min(last) {
-                let rec = src.load(t).map_err(|e| refuse(500, e))?;
+                let rec = src.load(t).map_err(|e| refuse(500, e.to_string()))?;
                 let robots: Vec<Value> = rec
                     .truth
                     .iter()
@@ -414,7 +414,7 @@ pub fn scene_of(src: &mut Source, t: Option<u64>, trail: u64) -> Result<Scene, R
             .last_tick()
             .ok_or_else(|| refuse(404, "no tick recorded yet"))?,
     };
-    Scene::recorded(src, t, trail).map_err(|e| refuse(500, e))
+    Scene::recorded(src, t, trail).map_err(|e| refuse(500, e.to_string()))
 }
 
 fn in_range(src: &Source, t: u64) -> Result<u64, Refusal> {

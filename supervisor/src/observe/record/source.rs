@@ -313,14 +313,14 @@ impl Source {
 
     /// The truth of tick `t` (an indexed tick). Decodes from the group's key frame unless
     /// `t` follows the tick decoded last.
-    pub fn load(&mut self, t: u64) -> Result<&TickRecord, String> {
-        let idx = usize::try_from(t).map_err(|_| "tick out of range".to_string())?;
+    pub fn load(&mut self, t: u64) -> Result<&TickRecord, LoadError> {
+        let idx = usize::try_from(t).map_err(|_| LoadError::OutOfRange)?;
         if idx >= self.ticks.len() {
-            return Err(format!("tick {t} is not recorded (yet)"));
+            return Err(LoadError::NotRecorded(t));
         }
         let cached = self.cached.as_ref().map(|c| c.header.tick);
         if cached == Some(t) {
-            return self.cached.as_ref().ok_or_else(String::new);
+            return self.cached.as_ref().ok_or(LoadError::NotRecorded(t));
         }
         let from = if cached.is_some_and(|c| c + 1 == t) || self.ticks[idx].key {
             idx
@@ -328,46 +328,73 @@ impl Source {
             (0..=idx)
                 .rev()
                 .find(|&i| self.ticks[i].key)
-                .ok_or("no key frame before this tick")?
+                .ok_or(LoadError::NoKeyFrame)?
         };
         if !self.ticks[from].key && cached.map(|c| c + 1) != Some(t) {
-            return Err("no key frame before this tick".into());
+            return Err(LoadError::NoKeyFrame);
         }
-        for i in from..=idx {
+        for i in from..idx {
             let rec = self.decode(i)?;
             self.cached = Some(rec);
         }
-        self.cached.as_ref().ok_or_else(String::new)
+        let rec = self.decode(idx)?;
+        Ok(self.cached.insert(rec))
     }
 
-    fn decode(&mut self, i: usize) -> Result<TickRecord, String> {
-        let file = self.file.as_ref().ok_or("no file")?;
+    fn decode(&mut self, i: usize) -> Result<TickRecord, LoadError> {
+        let file = self.file.as_ref().ok_or(LoadError::NoFile)?;
         let r = self.ticks[i];
         let mut at = At {
             file,
             pos: r.offset,
         };
-        let err = |e: FrameError| match e {
-            FrameError::Torn => "frame vanished (file truncated?)".to_string(),
-            FrameError::Corrupt(s) => s,
-            FrameError::Io(e) => e.to_string(),
-        };
-        let head = read_frame(&mut at, &mut self.payload)
-            .map_err(err)?
-            .ok_or("frame vanished (file truncated?)")?;
-        let raw = unpack(&head, &self.payload, &mut self.scratch).map_err(err)?;
-        let (meta, cols) = split_tick(raw).map_err(err)?;
+        let head = read_frame(&mut at, &mut self.payload)?.ok_or(LoadError::Vanished)?;
+        let raw = unpack(&head, &self.payload, &mut self.scratch)?;
+        let (meta, cols) = split_tick(raw)?;
         let mut truth = vec![];
         if let Err(e) = self.codec.decode(cols, meta.n as usize, r.key, &mut truth) {
             self.cached = None;
-            return Err(e);
+            return Err(LoadError::Frame(e));
         }
         Ok(TickRecord {
-            header: header_from_meta(head.tick, &meta).map_err(err)?,
+            header: header_from_meta(head.tick, &meta)?,
             wall_ns: meta.wall_ns,
             world_hash: hash_from_meta(&meta),
             truth,
         })
+    }
+}
+
+/// Why [`Source::load`] has no truth for a tick.
+#[derive(Debug, thiserror::Error)]
+pub enum LoadError {
+    /// A tick past `usize`.
+    #[error("tick out of range")]
+    OutOfRange,
+    /// A tick not indexed, or not written yet.
+    #[error("tick {0} is not recorded (yet)")]
+    NotRecorded(u64),
+    /// No key frame to decode the tick's delta from.
+    #[error("no key frame before this tick")]
+    NoKeyFrame,
+    /// The file is not open.
+    #[error("no file")]
+    NoFile,
+    /// The indexed frame is no longer there.
+    #[error("frame vanished (file truncated?)")]
+    Vanished,
+    /// The frame is damaged or could not be read: what was wrong.
+    #[error("{0}")]
+    Frame(String),
+}
+
+impl From<FrameError> for LoadError {
+    fn from(e: FrameError) -> Self {
+        match e {
+            FrameError::Torn => Self::Vanished,
+            FrameError::Corrupt(s) => Self::Frame(s),
+            FrameError::Io(e) => Self::Frame(e.to_string()),
+        }
     }
 }
 
@@ -413,7 +440,7 @@ mod tests {
                 .all(|(a, b)| a.x.to_bits() == b.x.to_bits()
                     && a.heading.to_bits() == b.heading.to_bits()));
         }
-        assert!(src.load(300).is_err());
+        assert!(matches!(src.load(300), Err(LoadError::NotRecorded(300))));
         rec.finish(&crate::observe::record::tests::summary_for(&s, 300))
             .unwrap();
         src.poll(Duration::from_secs(1));
