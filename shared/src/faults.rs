@@ -27,25 +27,51 @@ pub enum Target {
     Percent(f64),
 }
 
+/// Why a fault's text is refused; each carries the text at fault.
+#[derive(Debug, thiserror::Error)]
+pub enum SpecError {
+    /// `#N` with no whole `N`.
+    #[error("{0:?}: #N needs a whole number")]
+    Count(String),
+    /// `P%` with no number `P`.
+    #[error("{0:?}: P% needs a number")]
+    Percent(String),
+    /// `P%` outside (0, 100].
+    #[error("{0:?}: the percentage must be in (0, 100]")]
+    PercentRange(String),
+    /// A target of none of the forms.
+    #[error("{0:?} is not ID[,ID...], #N or P%")]
+    Target(String),
+    /// A kill with no `@`.
+    #[error("{0:?} is not TARGET@TICK (e.g. 3@200, #5@200, 50%@400)")]
+    Kill(String),
+    /// A kill whose tick is not whole.
+    #[error("{0:?}: TICK must be a whole number")]
+    KillTick(String),
+    /// A pause not of the form `TARGET@TICK+DURATION`.
+    #[error("{0:?} is not TARGET@TICK+DURATION (e.g. 7@100+50)")]
+    Pause(String),
+}
+
 impl FromStr for Target {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
+    type Err = SpecError;
+    fn from_str(s: &str) -> Result<Self, SpecError> {
         if let Some(n) = s.strip_prefix('#') {
             return n
                 .parse()
                 .map(Target::Count)
-                .map_err(|_| format!("{s:?}: #N needs a whole number"));
+                .map_err(|_| SpecError::Count(s.into()));
         }
         if let Some(p) = s.strip_suffix('%') {
-            let v: f64 = p.parse().map_err(|_| format!("{s:?}: P% needs a number"))?;
+            let v: f64 = p.parse().map_err(|_| SpecError::Percent(s.into()))?;
             if !(v.is_finite() && v > 0.0 && v <= 100.0) {
-                return Err(format!("{s:?}: the percentage must be in (0, 100]"));
+                return Err(SpecError::PercentRange(s.into()));
             }
             return Ok(Target::Percent(v));
         }
         let ids: Result<Vec<u32>, _> = s.split(',').map(str::parse).collect();
         ids.map(Target::Ids)
-            .map_err(|_| format!("{s:?} is not ID[,ID...], #N or P%"))
+            .map_err(|_| SpecError::Target(s.into()))
     }
 }
 
@@ -84,24 +110,22 @@ pub struct PauseSpec {
 }
 
 impl FromStr for KillSpec {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
+    type Err = SpecError;
+    fn from_str(s: &str) -> Result<Self, SpecError> {
         let (t, tick) = s
             .rsplit_once('@')
-            .ok_or_else(|| format!("{s:?} is not TARGET@TICK (e.g. 3@200, #5@200, 50%@400)"))?;
+            .ok_or_else(|| SpecError::Kill(s.into()))?;
         Ok(Self {
             target: t.parse()?,
-            tick: tick
-                .parse()
-                .map_err(|_| format!("{s:?}: TICK must be a whole number"))?,
+            tick: tick.parse().map_err(|_| SpecError::KillTick(s.into()))?,
         })
     }
 }
 
 impl FromStr for PauseSpec {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
-        let bad = || format!("{s:?} is not TARGET@TICK+DURATION (e.g. 7@100+50)");
+    type Err = SpecError;
+    fn from_str(s: &str) -> Result<Self, SpecError> {
+        let bad = || SpecError::Pause(s.into());
         let (t, rest) = s.rsplit_once('@').ok_or_else(bad)?;
         let (tick, dur) = rest.split_once('+').ok_or_else(bad)?;
         Ok(Self {
@@ -115,8 +139,8 @@ impl FromStr for PauseSpec {
 macro_rules! string_serde {
     ($t:ty, $fmt:expr) => {
         impl TryFrom<String> for $t {
-            type Error = String;
-            fn try_from(s: String) -> Result<Self, String> {
+            type Error = SpecError;
+            fn try_from(s: String) -> Result<Self, SpecError> {
                 s.parse()
             }
         }
@@ -614,7 +638,9 @@ macro_rules! spec_value {
         }
         impl Value for $t {
             fn parse(text: &str) -> Parsed<Self> {
-                text.parse().map(|v| (v, None))
+                text.parse()
+                    .map(|v| (v, None))
+                    .map_err(|e: SpecError| e.to_string())
             }
         }
     )*};

@@ -12,8 +12,14 @@ fn the_flag_syntax_parses_and_prints_back() {
         (Target::Ids(vec![7]), 100, 50)
     );
     assert!("7@100".parse::<PauseSpec>().is_err());
-    assert!("x@1".parse::<KillSpec>().is_err());
-    assert!("150%@1".parse::<KillSpec>().is_err());
+    assert_eq!(
+        "x@1".parse::<KillSpec>().unwrap_err().to_string(),
+        r#""x" is not ID[,ID...], #N or P%"#
+    );
+    assert!(matches!(
+        "150%@1".parse::<KillSpec>(),
+        Err(SpecError::PercentRange(t)) if t == "150%"
+    ));
 }
 
 #[test]
