@@ -213,7 +213,7 @@ impl Agent<'_> {
                 let (key, run, seq) = (o.key.clone(), o.run.clone(), o.seq);
                 let r = match self.obey(o) {
                     Ok(r) => r,
-                    Err(why) => self.refuse(&why),
+                    Err(why) => self.refuse(&why.to_string()),
                 };
                 seal_reply(&key, &run, seq, &r)
             }
@@ -221,18 +221,18 @@ impl Agent<'_> {
     }
 
     /// Carries out one sealed order, or says why not.
-    fn obey(&mut self, o: Opened) -> Result<Reply, String> {
+    fn obey(&mut self, o: Opened) -> Result<Reply, Refused> {
         if let Order::Start(start) = &o.order {
             return self.start(&o, start);
         }
         let Some(r) = self.run.as_mut() else {
-            return Err(Refusal::OtherRun.to_string());
+            return Err(Refusal::OtherRun.into());
         };
         if o.run != r.run || o.challenge != r.challenge {
-            return Err(Refusal::OtherRun.to_string());
+            return Err(Refusal::OtherRun.into());
         }
         if o.seq <= r.seq {
-            return Err(Refusal::Replayed.to_string());
+            return Err(Refusal::Replayed.into());
         }
         r.seq = o.seq;
         use nix::sys::signal::Signal;
@@ -246,15 +246,14 @@ impl Agent<'_> {
         })
     }
 
-    fn start(&mut self, o: &Opened, start: &Start) -> Result<Reply, String> {
+    fn start(&mut self, o: &Opened, start: &Start) -> Result<Reply, Refused> {
         if o.seq != 0 {
-            return Err("a start must be its run's first order".into());
+            return Err(Refused::NotFirst);
         }
         self.challenger
-            .take(&o.requester, &o.challenge, monotonic_ms())
-            .map_err(|e| e.to_string())?;
+            .take(&o.requester, &o.challenge, monotonic_ms())?;
         if let Some(r) = &self.run {
-            return Err(format!("busy with run {}", r.run));
+            return Err(Refused::Busy(r.run.clone()));
         }
         let plan = check_start(start)?;
         let r = HostRun::start(
@@ -264,7 +263,7 @@ impl Agent<'_> {
             start,
             plan,
         )
-        .map_err(|e| format!("cannot start: {e:#}"))?;
+        .map_err(|e| Refused::CannotStart(format!("{e:#}")))?;
         eprintln!(
             "host {}: run {}: started robots {:?}",
             self.cfg.name, o.run, start.ids
@@ -314,28 +313,65 @@ impl Agent<'_> {
     }
 }
 
+/// Why an order is refused, as the refusal the requester is told.
+#[derive(Debug, thiserror::Error)]
+enum Refused {
+    /// The order itself is not valid here.
+    #[error(transparent)]
+    Order(#[from] Refusal),
+    /// A start numbered after other orders.
+    #[error("a start must be its run's first order")]
+    NotFirst,
+    /// A start while the named run is served.
+    #[error("busy with run {0}")]
+    Busy(String),
+    /// The start's scenario does not parse or validate.
+    #[error("scenario: {0}")]
+    Scenario(String),
+    /// The start's timing attribute is not readable.
+    #[error("{0}")]
+    Timing(String),
+    /// The start names no robot.
+    #[error("ids: empty")]
+    NoIds,
+    /// The start names a robot twice.
+    #[error("ids: a robot named twice")]
+    IdTwice,
+    /// The start names a robot the run does not have.
+    #[error("ids: robot {id} is outside the run's 0..{robots}")]
+    IdOutside {
+        /// The robot.
+        id: u32,
+        /// The run's robots.
+        robots: u32,
+    },
+    /// Starting the robots failed.
+    #[error("cannot start: {0}")]
+    CannotStart(String),
+}
+
 /// The scenario and timing of a start order, checked as `run` checks them.
-fn check_start(start: &Start) -> Result<(Scenario, RobotTiming), String> {
+fn check_start(start: &Start) -> Result<(Scenario, RobotTiming), Refused> {
     let s: Scenario =
-        serde_json::from_str(&start.scenario).map_err(|e| format!("scenario: {e}"))?;
-    s.validate().map_err(|e| format!("scenario: {e}"))?;
-    let mut timing = RobotTiming::from_attribute(&start.timing)?;
+        serde_json::from_str(&start.scenario).map_err(|e| Refused::Scenario(e.to_string()))?;
+    s.validate().map_err(|e| Refused::Scenario(e.to_string()))?;
+    let mut timing = RobotTiming::from_attribute(&start.timing).map_err(Refused::Timing)?;
     timing.clock.epoch_ns = timing
         .clock
         .epoch_ns
         .saturating_add_signed(start.clock_offset_ns);
     if start.ids.is_empty() {
-        return Err("ids: empty".into());
+        return Err(Refused::NoIds);
     }
     let unique: BTreeSet<u32> = start.ids.iter().copied().collect();
     if unique.len() != start.ids.len() {
-        return Err("ids: a robot named twice".into());
+        return Err(Refused::IdTwice);
     }
-    if let Some(bad) = start.ids.iter().find(|&&i| i >= s.robots) {
-        return Err(format!(
-            "ids: robot {bad} is outside the run's 0..{}",
-            s.robots
-        ));
+    if let Some(&id) = start.ids.iter().find(|&&i| i >= s.robots) {
+        return Err(Refused::IdOutside {
+            id,
+            robots: s.robots,
+        });
     }
     Ok((s, timing))
 }
