@@ -42,7 +42,7 @@ pub use options::{
 pub use options::{Timing, Transport};
 pub use settings::OutOfType;
 pub use timing::AsyncTiming;
-pub use values::{parse_ms, ControlInput, Delay, DelayShape, Noise, RobotSet};
+pub use values::{parse_ms, ControlInput, Delay, DelayShape, Noise, RobotSet, ValueError};
 pub use values::{DELAY_ALLOWED, NOISE_ALLOWED};
 
 use crate::faults::FaultSchedule;

@@ -455,7 +455,7 @@ fn radio_delay_models_read_their_parameters_and_bad_ones_name_the_key() {
         "lognormal:20,0.5"
     );
     for text in ["uniform:30,10", "normal:20", "pareto:1,2", "normal:-1,2"] {
-        let e = text.parse::<Delay>().unwrap_err();
+        let e = text.parse::<Delay>().unwrap_err().to_string();
         assert!(e.contains("lognormal:MEDIAN,SIGMA"), "{text}: {e}");
     }
     for (text, field) in [

@@ -77,9 +77,9 @@ impl Noise {
 pub const NOISE_ALLOWED: &str = "none, thesis:P, uniform:P, thesis-pair:P or uniform-pair:P with 0 <= P < 100, or gaussian:SIGMA with SIGMA >= 0";
 
 impl FromStr for Noise {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
-        let bad = || format!("{s:?} is not a noise model; allowed: {NOISE_ALLOWED}");
+    type Err = ValueError;
+    fn from_str(s: &str) -> Result<Self, ValueError> {
+        let bad = || ValueError::Noise(s.into());
         if s == "none" {
             return Ok(Self::None);
         }
@@ -122,13 +122,9 @@ pub struct ControlInput {
 }
 
 impl FromStr for ControlInput {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
-        let bad = || {
-            format!(
-                "{s:?} is not HEADING@TICK (HEADING in degrees or N/S/E/W, e.g. 90@100 or N@100)"
-            )
-        };
+    type Err = ValueError;
+    fn from_str(s: &str) -> Result<Self, ValueError> {
+        let bad = || ValueError::Control(s.into());
         let (h, t) = s.split_once('@').ok_or_else(bad)?;
         let heading_deg = match h {
             "N" | "n" => 90.0,
@@ -186,14 +182,14 @@ pub const DELAY_ALLOWED: &str = "FIXED[+RANDOM], uniform:A,B (A <= B), normal:MU
 
 impl Delay {
     /// The model's text of a shape with two parameters `a`, `b`.
-    fn model(text: &str, ms: impl Fn(&str) -> Result<f64, String>) -> Result<Self, String> {
-        let bad = || format!("{text:?} is not a delay; allowed: {DELAY_ALLOWED}");
+    fn model(text: &str, ms: impl Fn(&str) -> Option<f64>) -> Result<Self, ValueError> {
+        let bad = || ValueError::DelayModel(text.into());
         let (kind, args) = text.split_once(':').ok_or_else(bad)?;
         let (a, b) = args.split_once(',').ok_or_else(bad)?;
-        let a = ms(a.trim()).map_err(|_| bad())?;
+        let a = ms(a.trim()).ok_or_else(bad)?;
         let d = match kind.trim() {
             "uniform" => {
-                let b = ms(b.trim()).map_err(|_| bad())?;
+                let b = ms(b.trim()).ok_or_else(bad)?;
                 Self {
                     fixed_ms: a,
                     random_ms: b - a,
@@ -202,7 +198,7 @@ impl Delay {
             }
             "normal" => Self {
                 fixed_ms: a,
-                random_ms: ms(b.trim()).map_err(|_| bad())?,
+                random_ms: ms(b.trim()).ok_or_else(bad)?,
                 shape: DelayShape::Normal,
             },
             "lognormal" => Self {
@@ -225,14 +221,12 @@ impl Delay {
 }
 
 impl FromStr for Delay {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
+    type Err = ValueError;
+    fn from_str(s: &str) -> Result<Self, ValueError> {
         if s.contains(':') {
-            return Self::model(s, |t| t.parse().map_err(|_| String::new()));
+            return Self::model(s, |t| t.parse().ok());
         }
-        let bad = || {
-            format!("{s:?} is not FIXED[+RANDOM] milliseconds (e.g. 20 or 20+10); allowed: {DELAY_ALLOWED}")
-        };
+        let bad = || ValueError::Delay(s.into());
         let (f, r) = s.split_once('+').unwrap_or((s, "0"));
         let fixed_ms: f64 = f.parse().map_err(|_| bad())?;
         let random_ms: f64 = r.parse().map_err(|_| bad())?;
@@ -275,9 +269,9 @@ impl RobotSet {
 }
 
 impl FromStr for RobotSet {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
-        let bad = || format!("{s:?} is not robot ids and ranges (e.g. 0-9,20)");
+    type Err = ValueError;
+    fn from_str(s: &str) -> Result<Self, ValueError> {
+        let bad = || ValueError::Robots(s.into());
         let mut out = Vec::new();
         for part in s.split(',') {
             let part = part.trim();
@@ -312,8 +306,8 @@ impl From<RobotSet> for String {
 macro_rules! from_string {
     ($($t:ty),*) => {$(
         impl TryFrom<String> for $t {
-            type Error = String;
-            fn try_from(s: String) -> Result<Self, String> {
+            type Error = ValueError;
+            fn try_from(s: String) -> Result<Self, ValueError> {
                 s.parse()
             }
         }
@@ -327,8 +321,33 @@ impl From<Noise> for String {
     }
 }
 
+/// Why a value's text is refused: the text, and what it should have been.
+#[derive(Debug, thiserror::Error)]
+pub enum ValueError {
+    /// Not a [`Noise`].
+    #[error("{0:?} is not a noise model; allowed: {NOISE_ALLOWED}")]
+    Noise(String),
+    /// Not a [`ControlInput`].
+    #[error("{0:?} is not HEADING@TICK (HEADING in degrees or N/S/E/W, e.g. 90@100 or N@100)")]
+    Control(String),
+    /// A [`Delay`] model (`KIND:A,B`) that is not one.
+    #[error("{0:?} is not a delay; allowed: {DELAY_ALLOWED}")]
+    DelayModel(String),
+    /// A [`Delay`] that is not `FIXED[+RANDOM]`.
+    #[error(
+        "{0:?} is not FIXED[+RANDOM] milliseconds (e.g. 20 or 20+10); allowed: {DELAY_ALLOWED}"
+    )]
+    Delay(String),
+    /// Not a [`RobotSet`].
+    #[error("{0:?} is not robot ids and ranges (e.g. 0-9,20)")]
+    Robots(String),
+    /// Not a time as [`parse_ms`] reads one.
+    #[error("{0:?} is not a time: milliseconds (20), or a number with ms or s (20ms, 1.5s)")]
+    Time(String),
+}
+
 /// A time in milliseconds: a number (milliseconds), or a number with `ms` or `s`.
-pub fn parse_ms(s: &str) -> Result<f64, String> {
+pub fn parse_ms(s: &str) -> Result<f64, ValueError> {
     let t = s.trim();
     let (num, scale) = if let Some(n) = t.strip_suffix("ms") {
         (n, 1.0)
@@ -337,14 +356,17 @@ pub fn parse_ms(s: &str) -> Result<f64, String> {
     } else {
         (t, 1.0)
     };
-    num.trim().parse::<f64>().map(|v| v * scale).map_err(|_| {
-        format!("{s:?} is not a time: milliseconds (20), or a number with ms or s (20ms, 1.5s)")
-    })
+    num.trim()
+        .parse::<f64>()
+        .map(|v| v * scale)
+        .map_err(|_| ValueError::Time(s.into()))
 }
 
 /// A value of a type with a `FromStr` that says what it allows.
-pub(crate) fn parsed<T: FromStr<Err = String>>(text: &str) -> Parsed<T> {
-    text.parse().map(|v| (v, None))
+pub(crate) fn parsed<T: FromStr<Err: fmt::Display>>(text: &str) -> Parsed<T> {
+    text.parse::<T>()
+        .map(|v| (v, None))
+        .map_err(|e| e.to_string())
 }
 
 /// A whole number of type `T`: any whole number is read, and one past the type is its
@@ -378,7 +400,7 @@ macro_rules! unsigned {
                 Ok(whole(v, <$t>::MAX))
             }
             fn parse_millis(text: &str) -> Parsed<Self> {
-                let ms = parse_ms(text)?;
+                let ms = parse_ms(text).map_err(|e| e.to_string())?;
                 if !(ms.is_finite() && ms.fract() == 0.0 && ms.abs() < 1e30) {
                     return Err(format!("{text:?} is not a whole number of milliseconds"));
                 }
@@ -406,7 +428,7 @@ impl Value for f64 {
             .map_err(|e: std::num::ParseFloatError| e.to_string())
     }
     fn parse_millis(text: &str) -> Parsed<Self> {
-        parse_ms(text).map(|v| (v, None))
+        parse_ms(text).map(|v| (v, None)).map_err(|e| e.to_string())
     }
     const NUMBER: bool = true;
 }
@@ -518,17 +540,18 @@ impl Value for Delay {
     }
     /// `FIXED[+RANDOM]`, each part a time as [`parse_ms`] reads it.
     fn parse_millis(text: &str) -> Parsed<Self> {
-        if text.contains(':') {
-            return Ok((Delay::model(text, parse_ms)?, None));
-        }
-        let (f, r) = text.split_once('+').unwrap_or((text, "0"));
-        Ok((
-            Delay {
-                fixed_ms: parse_ms(f)?,
-                random_ms: parse_ms(r)?,
-                shape: DelayShape::Uniform,
-            },
-            None,
-        ))
+        let delay = if text.contains(':') {
+            Delay::model(text, |t| parse_ms(t).ok())
+        } else {
+            let (f, r) = text.split_once('+').unwrap_or((text, "0"));
+            parse_ms(f).and_then(|fixed_ms| {
+                Ok(Delay {
+                    fixed_ms,
+                    random_ms: parse_ms(r)?,
+                    shape: DelayShape::Uniform,
+                })
+            })
+        };
+        delay.map(|d| (d, None)).map_err(|e| e.to_string())
     }
 }

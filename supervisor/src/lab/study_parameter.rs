@@ -54,7 +54,7 @@ impl Parameter {
             None => (t, false),
         };
         let v: f64 = if self == Self::Delay && !percent {
-            shared::scenario::parse_ms(num)?
+            shared::scenario::parse_ms(num).map_err(|e| e.to_string())?
         } else {
             num.parse().map_err(|_| format!("{t:?} is not a number"))?
         };
