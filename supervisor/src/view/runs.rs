@@ -59,11 +59,39 @@ pub struct Runs {
     sources: Mutex<(HashMap<String, Opened>, u64)>,
 }
 
+/// What the index says of a run: how it ended, or that it has not (yet).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Standing {
+    /// It ended, for this reason (`summary.json`'s).
+    Ended(Reason),
+    /// No readable summary, and its writer still holds the folder.
+    Running,
+    /// No readable summary, and nothing holds the folder.
+    Incomplete,
+}
+
+impl Standing {
+    /// The word the API and the page show: the reason's, `running` or `incomplete`.
+    pub fn word(self) -> &'static str {
+        match self {
+            Self::Ended(r) => r.word(),
+            Self::Running => "running",
+            Self::Incomplete => "incomplete",
+        }
+    }
+}
+
+impl Serialize for Standing {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        s.serialize_str(self.word())
+    }
+}
+
 /// How a run stands, from what is on disk.
 #[derive(Debug, Clone, Serialize, PartialEq, Eq)]
 pub struct RunState {
-    /// `summary.json`'s `reason`; else `running` while live, else `incomplete`.
-    pub reason: String,
+    /// See [`Standing`].
+    pub reason: Standing,
     /// Whether its writer holds the run folder's lock now.
     pub live: bool,
     /// What is wrong with the run's files, if anything.
@@ -78,7 +106,7 @@ pub struct RunInfo {
     /// The resolved scenario's main fields (from `scenario.toml`), if readable.
     pub scenario: Value,
     /// See [`RunState::reason`].
-    pub reason: String,
+    pub reason: Standing,
     /// The last metrics row (`summary.json`'s `final`).
     pub r#final: Value,
     /// Whether a recording file is there (a regular file, or the `--record` link to one,
@@ -194,7 +222,7 @@ impl Runs {
         match summary {
             Ok((reason, v)) => (
                 RunState {
-                    reason: reason.to_string(),
+                    reason: Standing::Ended(reason),
                     live,
                     problem: None,
                 },
@@ -210,9 +238,12 @@ impl Runs {
                     ),
                     _ => Some(r.message),
                 };
-                let reason = if live { "running" } else { "incomplete" };
                 let state = RunState {
-                    reason: reason.into(),
+                    reason: if live {
+                        Standing::Running
+                    } else {
+                        Standing::Incomplete
+                    },
                     live,
                     problem,
                 };
@@ -489,24 +520,25 @@ mod tests {
         let runs = Runs::new(&root).unwrap();
         let state = |id: &str| runs.state(&runs.dir(id).unwrap(), id).0;
         assert_eq!(
-            (state("empty").reason.as_str(), state("empty").live),
-            ("incomplete", false)
+            (state("empty").reason.word(), state("empty").live),
+            ("incomplete", false),
+            "the word the page shows"
         );
         assert!(state("empty").problem.is_some());
         let c = state("corrupt");
-        assert_eq!((c.reason.as_str(), c.live), ("incomplete", false));
+        assert_eq!((c.reason, c.live), (Standing::Incomplete, false));
         assert!(c.problem.unwrap().contains("not valid JSON"));
         let u = state("unknown");
-        assert_eq!((u.reason.as_str(), u.live), ("incomplete", false));
+        assert_eq!((u.reason, u.live), (Standing::Incomplete, false));
         assert!(u
             .problem
             .unwrap()
             .contains("\"exploded\" is not a run's reason"));
-        assert_eq!(state("done").reason, "completed");
+        assert_eq!(state("done").reason, Standing::Ended(Reason::Completed));
         let g = state("going");
         assert_eq!(
-            (g.reason.as_str(), g.live, g.problem),
-            ("running", true, None)
+            (g.reason, g.live, g.problem),
+            (Standing::Running, true, None)
         );
         let _ = std::fs::remove_dir_all(&root);
     }
