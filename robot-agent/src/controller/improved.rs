@@ -66,7 +66,7 @@ pub struct Improved {
     tracked: bool,
     /// The (root, hops) of the Follow chain this robot broadcast last.
     chain: (u32, u32),
-    /// Ticks before this one the robot stands.
+    /// The robot stands on every tick before this one (`start = settle`).
     settle: u64,
 }
 
@@ -104,6 +104,11 @@ impl Improved {
                 Start::Settle => u64::from(cfg.robots),
             },
         }
+    }
+
+    /// Whether the robot stands at `tick` (`start = settle`), taking no step.
+    fn stands(&self, tick: u64) -> bool {
+        tick < self.settle
     }
 
     /// The absolute heading towards neighbour density, from this frame or the last.
@@ -301,8 +306,12 @@ impl Improved {
             frame,
             &TrackParams {
                 radius: r,
-                // Robots stood for the ticks before `settle`: no step to predict.
-                step: if frame.tick() <= self.settle { 0.0 } else { d },
+                // Everyone stood on the tick before: no step to predict.
+                step: if frame.tick().checked_sub(1).is_some_and(|t| self.stands(t)) {
+                    0.0
+                } else {
+                    d
+                },
                 sharing: rules.range_sharing == RangeSharing::Shared,
                 hold: rules.vanished == Vanished::Hold,
             },
@@ -407,7 +416,7 @@ impl Improved {
             action.broadcast.heading = wrap_angle(h);
         }
         (action.broadcast.root, action.broadcast.hops) = (root, hops);
-        action.stand = u8::from(frame.tick() < self.settle);
+        action.stand = u8::from(self.stands(frame.tick()));
         self.chain = (root, hops);
         fill_broadcast(&mut action, frame, |n| flagging.contains(&n.id));
         self.flagging = flagging;
