@@ -80,7 +80,7 @@ fn main() -> ExitCode {
         Command::Sweep(a) => lab::sweep::main(&a, &stop),
         Command::Plot(a) => lab::plot::main(&a),
         Command::Replay(a) => observe::replay::main(&a),
-        Command::Watch(a) => observe::watch::main(&a),
+        Command::Watch(a) => observe::watch::main(&a, &stop),
         Command::Study(a) => lab::study::main(&a, &stop),
         Command::Serve(a) => view::server::main(&a, &stop),
         Command::Render(a) => view::render::main(&a, &stop),

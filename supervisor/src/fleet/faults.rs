@@ -242,14 +242,7 @@ impl FaultInjector {
                 }
             }
         }
-        let due: Vec<u32> = self
-            .resumes
-            .iter()
-            .filter(|(_, &t)| t <= tick)
-            .map(|(&id, _)| id)
-            .collect();
-        for id in due {
-            self.resumes.remove(&id);
+        for id in take_due(&mut self.resumes, tick) {
             fleet.resume(id);
             log.push(Event {
                 tick,
@@ -259,14 +252,7 @@ impl FaultInjector {
                 cause: "schedule".into(),
             })?;
         }
-        let due: Vec<u32> = self
-            .respawns
-            .iter()
-            .filter(|(_, &t)| t <= tick)
-            .map(|(&id, _)| id)
-            .collect();
-        for id in due {
-            self.respawns.remove(&id);
+        for id in take_due(&mut self.respawns, tick) {
             self.restarts.entry(id).or_default().push(tick);
             log.push(Event {
                 tick,
@@ -333,6 +319,19 @@ impl FaultInjector {
     pub fn active(&self) -> bool {
         !self.schedule.is_empty()
     }
+}
+
+/// Takes out of `pending` (robot → tick) every robot whose tick has come.
+fn take_due(pending: &mut BTreeMap<u32, u64>, tick: u64) -> Vec<u32> {
+    let due: Vec<u32> = pending
+        .iter()
+        .filter(|(_, &t)| t <= tick)
+        .map(|(&id, _)| id)
+        .collect();
+    for id in &due {
+        pending.remove(id);
+    }
+    due
 }
 
 #[cfg(test)]

@@ -69,6 +69,24 @@ pub struct ProcessStats {
     pub started_ns: u64,
 }
 
+/// The event of robot `id`'s controller failing at `tick` (the tick before `expected`
+/// when its traceback does not say).
+fn controller_error(
+    id: u32,
+    tick: Option<u64>,
+    expected: u64,
+    t_start: Instant,
+    last_line: String,
+) -> Event {
+    Event {
+        tick: tick.unwrap_or(expected.saturating_sub(1)),
+        wall_seconds: t_start.elapsed().as_secs_f64(),
+        robot: Some(id),
+        kind: EventKind::ControllerError,
+        cause: last_line,
+    }
+}
+
 /// The tick a traceback says its controller raised at, and its last line.
 fn traceback_summary(text: &str) -> (Option<u64>, String) {
     let tick = text
@@ -589,13 +607,7 @@ fn drive(
             fleet.reap();
             for (id, tick, last_line) in fleet.controller_errors() {
                 injector.note_controller_error(id);
-                events.push(Event {
-                    tick: tick.unwrap_or(expected.saturating_sub(1)),
-                    wall_seconds: t_start.elapsed().as_secs_f64(),
-                    robot: Some(id),
-                    kind: EventKind::ControllerError,
-                    cause: last_line,
-                })?;
+                events.push(controller_error(id, tick, expected, t_start, last_line))?;
             }
         }
         let mut remote_errors = vec![];
@@ -614,13 +626,7 @@ fn drive(
         for id in remote_errors {
             let (tick, last_line) = fleet.remote_traceback(id);
             injector.note_controller_error(id);
-            events.push(Event {
-                tick: tick.unwrap_or(expected.saturating_sub(1)),
-                wall_seconds: t_start.elapsed().as_secs_f64(),
-                robot: Some(id),
-                kind: EventKind::ControllerError,
-                cause: last_line,
-            })?;
+            events.push(controller_error(id, tick, expected, t_start, last_line))?;
         }
         let mut got_any = false;
         while let Some(m) = relay.next(s.robots)? {

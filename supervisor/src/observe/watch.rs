@@ -48,8 +48,9 @@ pub struct WatchArgs {
     pub speed: f64,
 }
 
-/// Opens the live view; returns the exit code.
-pub fn main(args: &WatchArgs) -> Result<u8> {
+/// Opens the live view; returns the exit code. `quit` is set by SIGINT, SIGTERM and
+/// SIGHUP (`main.rs`).
+pub fn main(args: &WatchArgs, quit: &AtomicBool) -> Result<u8> {
     if !(args.speed.is_finite() && args.speed > 0.0) {
         return Err(UsageError(format!("--speed {}: must be a number > 0", args.speed)).into());
     }
@@ -85,7 +86,7 @@ pub fn main(args: &WatchArgs) -> Result<u8> {
                 return Err(UsageError(format!("--run {}: no such folder", d.display())).into());
             }
             if !d.join(RunDir::RECORDING).exists() {
-                return follow_metrics(d);
+                return follow_metrics(d, quit);
             }
             (
                 d.join(RunDir::RECORDING),
@@ -101,18 +102,10 @@ pub fn main(args: &WatchArgs) -> Result<u8> {
             UsageError("watch needs a terminal (standard output is not one)".into()).into(),
         );
     }
-    let quit = Arc::new(AtomicBool::new(false));
-    for sig in [
-        signal_hook::consts::SIGINT,
-        signal_hook::consts::SIGTERM,
-        signal_hook::consts::SIGHUP,
-    ] {
-        signal_hook::flag::register(sig, Arc::clone(&quit))?;
-    }
     let mut app = App::new(Source::new(&path), label, follow, args.speed);
     let mut keys = Keyboard::open()?;
     let mut term = ratatui::try_init()?;
-    let r = run_loop(&mut app, &mut term, &mut keys, &quit, &|| {});
+    let r = run_loop(&mut app, &mut term, &mut keys, quit, &|| {});
     ratatui::restore();
     r.map(|_| 0)
 }
@@ -121,15 +114,7 @@ pub fn main(args: &WatchArgs) -> Result<u8> {
 /// grows (checked every 200 ms), until `summary.json` appears (then its reason), a
 /// signal, or 10 s without a new row from a run that never wrote its summary. Works in
 /// any terminal, or none.
-fn follow_metrics(dir: &Path) -> Result<u8> {
-    let quit = Arc::new(AtomicBool::new(false));
-    for sig in [
-        signal_hook::consts::SIGINT,
-        signal_hook::consts::SIGTERM,
-        signal_hook::consts::SIGHUP,
-    ] {
-        signal_hook::flag::register(sig, Arc::clone(&quit))?;
-    }
+fn follow_metrics(dir: &Path, quit: &AtomicBool) -> Result<u8> {
     let mut out = std::io::stdout();
     writeln!(
         out,

@@ -213,9 +213,17 @@ pub fn main(args: &RenderArgs, stop: &AtomicBool) -> Result<u8> {
             if subswarms == 1 { "" } else { "s" }
         )
     };
+    let frames = Frames {
+        args,
+        src: &mut src,
+        ticks: &ticks,
+        stop,
+        bar: &bar,
+        title: &title,
+    };
     let result = match format {
-        Format::Gif => write_gif(args, &staged.tmp, &mut src, &ticks, stop, &bar, &title),
-        Format::Mp4 => write_mp4(args, &staged.tmp, &mut src, &ticks, stop, &bar, &title),
+        Format::Gif => write_gif(&staged.tmp, frames),
+        Format::Mp4 => write_mp4(&staged.tmp, frames),
     };
     bar.finish_and_clear();
     // The hidden file goes with `staged` on failure: nothing is left at --out.
@@ -232,34 +240,43 @@ pub fn main(args: &RenderArgs, stop: &AtomicBool) -> Result<u8> {
     Ok(0)
 }
 
-/// Draws tick `t` into an RGB buffer of the frame size.
-fn frame(
-    args: &RenderArgs,
-    src: &mut Source,
-    t: u64,
-    buf: &mut [u8],
-    title: &dyn Fn(u64, u32) -> String,
-) -> Result<()> {
-    let (w, h) = args.size;
-    let scene =
-        scene_of(src, Some(t), args.trail.min(t)).map_err(|r| anyhow::anyhow!(r.message))?;
-    let root = BitMapBackend::with_buffer(buf, (w, h)).into_drawing_area();
-    let cam = camera_for(&scene, w, h);
-    draw_scene(&root, &scene, &cam, &title(t, scene.subswarms)).map_err(anyhow::Error::msg)?;
-    root.present().map_err(|e| anyhow::anyhow!("{e}"))?;
-    Ok(())
+/// The video's frames, drawn one after the other into one buffer.
+struct Frames<'a> {
+    args: &'a RenderArgs,
+    src: &'a mut Source,
+    ticks: &'a [u64],
+    stop: &'a AtomicBool,
+    bar: &'a indicatif::ProgressBar,
+    title: &'a dyn Fn(u64, u32) -> String,
 }
 
-fn write_gif(
-    args: &RenderArgs,
-    path: &Path,
-    src: &mut Source,
-    ticks: &[u64],
-    stop: &AtomicBool,
-    bar: &indicatif::ProgressBar,
-    title: &dyn Fn(u64, u32) -> String,
-) -> Result<()> {
-    let (w, h) = args.size;
+impl Frames<'_> {
+    /// Draws each tick into an RGB buffer of the frame size and hands it to `put`;
+    /// stops at a signal.
+    fn each(self, mut put: impl FnMut(&[u8]) -> Result<()>) -> Result<()> {
+        let (w, h) = self.args.size;
+        let mut buf = vec![0u8; (w * h * 3) as usize];
+        for &t in self.ticks {
+            if self.stop.load(Ordering::Relaxed) {
+                bail!("interrupted");
+            }
+            let scene = scene_of(self.src, Some(t), self.args.trail.min(t))
+                .map_err(|r| anyhow::anyhow!(r.message))?;
+            let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
+            let cam = camera_for(&scene, w, h);
+            draw_scene(&root, &scene, &cam, &(self.title)(t, scene.subswarms))
+                .map_err(anyhow::Error::msg)?;
+            root.present().map_err(|e| anyhow::anyhow!("{e}"))?;
+            drop(root);
+            put(&buf)?;
+            self.bar.inc(1);
+        }
+        Ok(())
+    }
+}
+
+fn write_gif(path: &Path, frames: Frames) -> Result<()> {
+    let (w, h) = frames.args.size;
     let file = std::fs::File::create(path).context("creating the file")?;
     // The encoder's error is the I/O error and has it as its source: say it once.
     let writing = |e: gif::EncodingError| anyhow::anyhow!("writing: {e}");
@@ -267,18 +284,12 @@ fn write_gif(
         .map_err(writing)?;
     enc.set_repeat(gif::Repeat::Infinite).map_err(writing)?;
     // GIF delays are in hundredths of a second.
-    let delay = ((1000 / args.fps + 5) / 10) as u16;
-    let mut buf = vec![0u8; (w * h * 3) as usize];
-    for &t in ticks {
-        if stop.load(Ordering::Relaxed) {
-            bail!("interrupted");
-        }
-        frame(args, src, t, &mut buf, title)?;
-        let mut f = gif::Frame::from_rgb_speed(w as u16, h as u16, &buf, 10);
+    let delay = ((1000 / frames.args.fps + 5) / 10) as u16;
+    frames.each(|buf| {
+        let mut f = gif::Frame::from_rgb_speed(w as u16, h as u16, buf, 10);
         f.delay = delay;
-        enc.write_frame(&f).map_err(writing)?;
-        bar.inc(1);
-    }
+        enc.write_frame(&f).map_err(writing)
+    })?;
     let file = enc
         .into_inner()
         .map_err(|e| anyhow::anyhow!("writing: {e}"))?;
@@ -290,16 +301,9 @@ fn write_gif(
     Ok(())
 }
 
-fn write_mp4(
-    args: &RenderArgs,
-    path: &Path,
-    src: &mut Source,
-    ticks: &[u64],
-    stop: &AtomicBool,
-    bar: &indicatif::ProgressBar,
-    title: &dyn Fn(u64, u32) -> String,
-) -> Result<()> {
-    let (w, h) = args.size;
+fn write_mp4(path: &Path, frames: Frames) -> Result<()> {
+    let (w, h) = frames.args.size;
+    let fps = frames.args.fps;
     let mut child = Command::new("ffmpeg")
         .args([
             "-y",
@@ -310,14 +314,7 @@ fn write_mp4(
             "-pix_fmt",
             "rgb24",
         ])
-        .args([
-            "-s",
-            &format!("{w}x{h}"),
-            "-r",
-            &args.fps.to_string(),
-            "-i",
-            "-",
-        ])
+        .args(["-s", &format!("{w}x{h}"), "-r", &fps.to_string(), "-i", "-"])
         .args([
             "-pix_fmt",
             "yuv420p",
@@ -329,18 +326,7 @@ fn write_mp4(
         .spawn()
         .context("starting ffmpeg")?;
     let mut pipe = child.stdin.take().context("ffmpeg stdin")?;
-    let mut buf = vec![0u8; (w * h * 3) as usize];
-    let drawn = (|| -> Result<()> {
-        for &t in ticks {
-            if stop.load(Ordering::Relaxed) {
-                bail!("interrupted");
-            }
-            frame(args, src, t, &mut buf, title)?;
-            pipe.write_all(&buf).context("writing to ffmpeg")?;
-            bar.inc(1);
-        }
-        Ok(())
-    })();
+    let drawn = frames.each(|buf| pipe.write_all(buf).context("writing to ffmpeg"));
     drop(pipe);
     let status = child.wait().context("waiting for ffmpeg")?;
     drawn?;
