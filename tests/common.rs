@@ -77,6 +77,26 @@ fn built() -> &'static (PathBuf, PathBuf) {
     })
 }
 
+/// The Python that holds the official clients the tests play outsiders with
+/// (`eclipse-zenoh`, `iceoryx2`): `.ci/run` installs them in a venv of their own and names
+/// it in `SWARM_CI_PYTHON`; otherwise the `python3` on PATH.
+pub fn client_python(module: &str) -> Command {
+    let python = std::env::var_os("SWARM_CI_PYTHON").map_or_else(
+        || PathBuf::from("python3"),
+        |v| PathBuf::from(v).join("bin/python3"),
+    );
+    let ok = Command::new(&python)
+        .args(["-c", &format!("import {module}")])
+        .status()
+        .is_ok_and(|s| s.success());
+    assert!(
+        ok,
+        "{} with the Python package `{module}` is needed (.ci/run installs it)",
+        python.display()
+    );
+    Command::new(python)
+}
+
 /// A fresh, empty scratch folder for one test.
 pub fn scratch(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("swarm-it-{}-{name}", std::process::id()));

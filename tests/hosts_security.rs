@@ -3,10 +3,12 @@
 //! crate's own Zenoh session holding the supervisor's credentials (an insider) for
 //! forgeries and replays.
 
-use crate::common::{csv_rows, eventually, rows_so_far, run, scratch, summary, Running};
+use crate::common::{
+    client_python, csv_rows, eventually, rows_so_far, run, scratch, summary, Running,
+};
 use crate::netns::{keys, Machine, PORT};
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::process::{Child, Stdio};
 use std::time::Duration;
 use supervisor::hosts::batch::{BatchWriter, DEAD, DOWN, UP};
 use supervisor::hosts::bridge::ask;
@@ -75,22 +77,10 @@ fn client_script(dir: &Path) -> PathBuf {
     p
 }
 
-fn python() -> Command {
-    let ok = Command::new("python3")
-        .args(["-c", "import zenoh"])
-        .status()
-        .is_ok_and(|s| s.success());
-    assert!(
-        ok,
-        "python3 with eclipse-zenoh 1.10.2 is needed (.ci/run installs it)"
-    );
-    Command::new("python3")
-}
-
 /// The Python client in the background (`spy` or `flood`) with `identity`'s credentials
 /// from `k`; it stops when `stop` exists and prints what it saw.
 fn client(dir: &Path, what: &str, m: &Machine, k: &Path, identity: &str, stop: &Path) -> Child {
-    let child = python()
+    let child = client_python("zenoh")
         .arg(client_script(dir))
         .args([what, &m.endpoint(), stop.to_str().unwrap()])
         .arg(k.join("ca.pem"))

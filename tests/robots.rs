@@ -241,13 +241,13 @@ fn a_rogue_chasing_a_dead_robots_ports_reads_nothing_moves_nothing_is_counted_an
             Some(format!("swarm_{pid}_{}_", rest.split('_').next()?))
         })
         .expect("the run's prefix");
-    let mut rogue = std::process::Command::new("python3")
+    let mut rogue = client_python("iceoryx2")
         .arg(&rogue_py)
         .args([&prefix, "3"])
         .arg(&rogue_log)
         .arg(&stop)
         .spawn()
-        .expect("python3 with the iceoryx2 package");
+        .expect("the rogue's Python");
     // Past the respawn, with time for the rogue to chase the respawned robot's lives.
     sup.wait_for_rows((kill_at + respawn_after + 30) as usize);
     std::fs::write(&stop, "").unwrap();
