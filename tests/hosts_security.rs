@@ -165,7 +165,7 @@ fn an_outsider_cannot_open_a_session_and_a_wrong_credential_stops_at_the_door() 
         ["other-cert", ep, {"root_ca_certificate": f(&k, "ca.pem"), "connect_certificate": f(&other, "supervisor.pem"),
           "connect_private_key": f(&other, "supervisor.key"), "enable_mtls": true, "verify_name_on_connect": false}],
     ]);
-    let o = python()
+    let o = client_python("zenoh")
         .arg(client_script(&dir))
         .args(["attempt", &ep, "-", &tries.to_string()])
         .output()
