@@ -10,8 +10,8 @@
 //!   `restart_window` ticks (then it stays dead).
 //! - `--chaos-kill-rate R`: each live robot is killed with probability R per tick (seeded).
 
-use crate::scenario::settings::{Allowed, File, Flag, Parsed, Shown, Syntax, Value};
 use crate::scenario::ScenarioError;
+use crate::settings::{Allowed, File, Flag, Parsed, Shown, Syntax, Value};
 use serde::{Deserialize, Serialize};
 use std::fmt;
 use std::str::FromStr;
@@ -225,11 +225,11 @@ impl RadioFault {
 /// tick of a 100,000-tick run; a chaos rate covers anything denser).
 pub const MAX_SCHEDULED: usize = 100_000;
 
-crate::scenario::settings::settings! {
+crate::settings::settings! {
     /// All faults of a run (`[faults]`).
     #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
     #[serde(deny_unknown_fields, default)]
-    pub struct FaultSchedule in faults {
+    pub struct FaultSchedule {
         kill: Vec<KillSpec> = Vec::new(),
             "Kill robots: ID[,ID...]@TICK, #N@TICK (N random live robots) or P%@TICK; repeatable"
             => Flag::new("TARGET@TICK")

@@ -6,6 +6,8 @@
 //!   [`wire::RobotTruth`]/[`wire::SnapshotHeader`] (medium → supervisor: ground truth).
 //!   Each has a validator, because a sample in shared memory is input from outside.
 //! - [`scenario`]: the run's configuration as read from TOML and flags, and its validation.
+//! - [`settings`]: how a setting is declared once (key, type, default, doc, flag), for the
+//!   scenario and the faults alike.
 //! - [`rules`]: the improved algorithm's variants (`thesis`, `robust`) and their rules.
 //! - [`faults`]: the fault schedule (kill, pause, respawn, chaos) and its syntax.
 //! - [`controller_config`]: the part of the scenario a robot is allowed to know.
@@ -32,6 +34,7 @@ pub mod ipc;
 pub mod lives;
 pub mod rng;
 pub mod scenario;
+pub mod settings;
 pub use scenario::rules;
 pub mod timeline;
 pub mod wire;

@@ -163,19 +163,19 @@ pub struct Override {
     pub algorithm: Algorithm,
 }
 
-impl super::settings::Shown for Algorithm {
+impl crate::settings::Shown for Algorithm {
     fn show(&self) -> String {
         self.name()
     }
 }
 
-impl super::settings::Value for Algorithm {
-    fn parse(text: &str) -> super::settings::Parsed<Self> {
+impl crate::settings::Value for Algorithm {
+    fn parse(text: &str) -> crate::settings::Parsed<Self> {
         super::values::parsed(text)
     }
 }
 
-impl super::settings::Shown for Override {
+impl crate::settings::Shown for Override {
     fn show(&self) -> String {
         let ids: Vec<String> = self.robots.iter().map(u32::to_string).collect();
         format!("{}: {}", ids.join(","), self.algorithm)

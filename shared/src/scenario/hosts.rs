@@ -2,8 +2,8 @@
 //! which ids it runs, and the checks of the host list.
 
 use super::error::{clip, err, shown, ScenarioError};
-use super::settings::{Parsed, Shown, Value};
 use super::{Scenario, Transport};
+use crate::settings::{Parsed, Shown, Value};
 use serde::{Deserialize, Serialize};
 use std::str::FromStr;
 

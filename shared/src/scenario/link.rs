@@ -2,7 +2,7 @@
 //! Gilbert–Elliott chain or a loss growing with distance. The draws are the medium's
 //! (`radio_medium::link`); here is only what a scenario says.
 
-use super::settings::{Parsed, Shown, Value};
+use crate::settings::{Parsed, Shown, Value};
 use serde::{Deserialize, Deserializer, Serialize, Serializer};
 use std::fmt;
 use std::str::FromStr;

@@ -3,7 +3,7 @@
 //! A scenario comes from a TOML file and/or command-line flags (flags win). Unknown keys
 //! are rejected, and [`Scenario::validate`] names the field, the value and what is allowed.
 //!
-//! Each setting is declared once, in the [`settings!`](settings) blocks below and in
+//! Each setting is declared once, in the [`settings!`](crate::settings) blocks below and in
 //! [`timing`], [`Placement`] and [`crate::faults`]: its key, type, default, doc line and
 //! flag; [`settings::table`] is every setting, from which the command line, its help, the
 //! validator's plain ranges, the sweep and study hints and the defaults table of
@@ -32,6 +32,7 @@ mod timing;
 mod validate;
 mod values;
 
+pub use crate::settings::OutOfType;
 pub use algorithm::{Algorithm, Override, PythonController};
 pub use error::{shown, ScenarioError};
 pub use hosts::RemoteHost;
@@ -40,19 +41,18 @@ pub use options::{
     Affinity, CpuLayout, FollowHeading, FollowPriority, FollowTiming, LoneTurn, Spawn,
 };
 pub use options::{Timing, Transport};
-pub use settings::OutOfType;
 pub use timing::AsyncTiming;
 pub use values::{parse_ms, ControlInput, Delay, DelayShape, Noise, RobotSet, ValueError};
 pub use values::{DELAY_ALLOWED, NOISE_ALLOWED};
 
 use crate::faults::FaultSchedule;
+use crate::settings::{Allowed, File, Flag, Group, Syntax};
 use rules::{
     Annulus, AvoidAgain, AvoidBroadcast, AvoidClosing, AvoidContact, AvoidUntil, BroadcastGap,
     MutualFollow, RangeEstimate, RangeSharing, RegainTurn, RuleChoices, Rules, Start, Vanished,
     Variant,
 };
 use serde::{Deserialize, Serialize};
-use settings::{Allowed, File, Flag, Group, Syntax};
 use std::path::PathBuf;
 
 /// The largest fleet of robot processes (transport iceoryx2) a scenario may ask for: one
@@ -66,7 +66,7 @@ pub const MAX_PROCESS_ROBOTS: u32 = 30_000;
 /// The largest fleet a scenario may ask for.
 pub const MAX_ROBOTS: u32 = 1_000_000;
 
-settings::settings! {
+crate::settings::settings! {
     /// A whole run's configuration. Distances are in the thesis's unitless distance units.
     #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
     #[serde(deny_unknown_fields, default)]
@@ -238,11 +238,11 @@ fn neighbours() -> Allowed {
     )
 }
 
-settings::settings! {
+crate::settings::settings! {
     /// The seeded initial layout (see the supervisor's placement generator).
     #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
     #[serde(deny_unknown_fields, default)]
-    pub struct Placement in placement {
+    pub struct Placement {
         index: u32 = 0,
             "Which seeded initial layout to use (the thesis uses 3 per parameter set)"
             => Flag::new("K").named("placement").sweep("--placements");

@@ -48,7 +48,7 @@ macro_rules! named_option {
             }
         }
 
-        impl super::settings::Shown for $name {
+        impl crate::settings::Shown for $name {
             fn show(&self) -> String {
                 self.name().into()
             }
@@ -57,8 +57,8 @@ macro_rules! named_option {
             }
         }
 
-        impl super::settings::Value for $name {
-            fn parse(text: &str) -> super::settings::Parsed<Self> {
+        impl crate::settings::Value for $name {
+            fn parse(text: &str) -> crate::settings::Parsed<Self> {
                 super::values::parsed(text)
             }
         }

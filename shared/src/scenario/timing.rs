@@ -1,16 +1,16 @@
 //! The settings of async runs (`[asynchronous]`): the rates of the physics, the frames
 //! and the robots' loops, their jitter and drift, and the radio's delay and loss.
 
-use super::settings::{Allowed, Flag, Syntax};
 use super::{Delay, RadioLoss};
+use crate::settings::{Allowed, Flag, Syntax};
 use serde::{Deserialize, Serialize};
 
-super::settings::settings! {
+crate::settings::settings! {
     /// Settings of `timing = "async"`. All rates are in run-clock Hz; the run clock runs
     /// `time_scale` times faster than the wall clock.
     #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
     #[serde(deny_unknown_fields, default)]
-    pub struct AsyncTiming in asynchronous {
+    pub struct AsyncTiming {
         physics_hz: f64 = 50.0,
             "Physics steps per run-clock second; one step moves a robot step_length"
             => Flag::new("HZ").allowed(Allowed::Range(0.1, 100_000.0)).async_only();

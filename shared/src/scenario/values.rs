@@ -1,7 +1,7 @@
 //! Values written as text: the noise model, the control input and a radio delay, each
 //! with its syntax, and how a flag reads every type a setting has ([`Value`]).
 
-use super::settings::{Parsed, Shown, Value};
+use crate::settings::{Parsed, Shown, Value};
 use serde::{Deserialize, Serialize};
 use std::fmt;
 use std::path::PathBuf;
