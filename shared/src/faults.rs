@@ -10,7 +10,7 @@
 //!   `restart_window` ticks (then it stays dead).
 //! - `--chaos-kill-rate R`: each live robot is killed with probability R per tick (seeded).
 
-use crate::scenario::ScenarioError;
+use crate::scenario::error::ScenarioError;
 use crate::settings::{Allowed, File, Flag, Parsed, Shown, Syntax, Value};
 use serde::{Deserialize, Serialize};
 use std::fmt;

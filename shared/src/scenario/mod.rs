@@ -22,7 +22,7 @@
 //! - [`error`]: the error that names a field, and how a long value is shown in it.
 
 mod algorithm;
-mod error;
+pub(crate) mod error;
 mod hosts;
 mod link;
 mod options;
