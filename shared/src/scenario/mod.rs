@@ -289,6 +289,16 @@ impl Scenario {
             .map_or(&self.algorithm, |o| &o.algorithm)
     }
 
+    /// How many robots each of [`Scenario::hosts`] runs, in order.
+    pub fn host_shares(&self) -> Vec<u32> {
+        hosts::shares(&self.hosts, self.robots)
+    }
+
+    /// The robot ids each host runs: the last ids of the fleet, hosts in order.
+    pub fn host_ids(&self) -> Vec<std::ops::Range<u32>> {
+        hosts::ids(&self.hosts, self.robots)
+    }
+
     /// Whether any robot runs a Python controller.
     pub fn has_python(&self) -> bool {
         self.algorithm.python().is_some()

@@ -218,7 +218,12 @@ impl Scenario {
                 ),
             ));
         }
-        self.check_hosts()?;
+        super::hosts::check(
+            &self.hosts,
+            self.robots,
+            self.transport,
+            self.keys.as_deref(),
+        )?;
         if self.trace.is_some() && self.transport == Transport::Matrix {
             return Err(err(
                 "trace",
