@@ -66,6 +66,10 @@ pub const MAX_PROCESS_ROBOTS: u32 = 30_000;
 /// The largest fleet a scenario may ask for.
 pub const MAX_ROBOTS: u32 = 1_000_000;
 
+/// Distances stay well inside f64: squared ranges (spatial queries, placement) must not
+/// overflow to infinity, and every other length is below `radius`.
+const MAX_DISTANCE: f64 = 1e9;
+
 crate::settings::settings! {
     /// A whole run's configuration. Distances are in the thesis's unitless distance units.
     #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -93,7 +97,7 @@ crate::settings::settings! {
         beta: u32 = 1, "β, shared connections the beta algorithm keeps"
             => Flag::new("B").allowed(neighbours()).sweep("--betas");
         radius: f64 = 1.0, "Connectivity radius r"
-            => Flag::new("R").allowed(Allowed::Text(format!("0 < r <= {:e}", validate::MAX_DISTANCE).into()));
+            => Flag::new("R").allowed(Allowed::Text(format!("0 < r <= {:e}", MAX_DISTANCE).into()));
         step_length: f64 = 0.1, "Step length d per tick"
             => Flag::new("D").allowed(Allowed::Text("0 < d < r".into()));
         noise: Noise = Noise::None, "Range noise: none, thesis:P (±P % with random sign), uniform:P (uniform in ±P %), thesis-pair:P / uniform-pair:P (one draw per pair and tick), gaussian:SIGMA"

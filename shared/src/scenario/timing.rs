@@ -1,7 +1,8 @@
 //! The settings of async runs (`[asynchronous]`): the rates of the physics, the frames
 //! and the robots' loops, their jitter and drift, and the radio's delay and loss.
 
-use super::{Delay, RadioLoss};
+use super::link::{RadioLoss, LOSS_ALLOWED};
+use super::values::{Delay, DELAY_ALLOWED};
 use crate::settings::{Allowed, Flag, Syntax};
 use serde::{Deserialize, Serialize};
 
@@ -37,14 +38,14 @@ crate::settings::settings! {
             "Delay of broadcasts and frames, ms: FIXED[+RANDOM] (or with units: 20ms+5ms, 0.02s), uniform:A,B, normal:MU,SIGMA or lognormal:MEDIAN,SIGMA (docs/timing.md)"
             => Flag::new("DELAY")
                 .syntax(Syntax::Millis)
-                .allowed(Allowed::Text(super::DELAY_ALLOWED.into()))
+                .allowed(Allowed::Text(DELAY_ALLOWED.into()))
                 .async_only()
                 .study("--parameter delay");
         // Not async-only: lockstep draws a loss per (tick, sender, receiver) link.
         radio_loss: RadioLoss = RadioLoss::default(),
             "Loss of radio messages: a probability P, ge:P_GB,P_BG,LOSS_G,LOSS_B (Gilbert-Elliott bursts) or distance:P0,P1 (lockstep: per link and tick; async: frames and broadcasts, docs/timing.md)"
             => Flag::new("MODEL")
-                .allowed(Allowed::Text(super::link::LOSS_ALLOWED.into()))
+                .allowed(Allowed::Text(LOSS_ALLOWED.into()))
                 .study("--parameter loss");
         liveness_ms: f64 = 2000.0,
             "A robot silent this long (run-clock ms, or 2s) is declared dead"

@@ -1,12 +1,12 @@
 //! [`Scenario::validate`]: every field's range and the relations between fields.
 
+use super::algorithm::Algorithm;
 use super::error::{err, positive, ScenarioError};
-use super::{settings, Algorithm, Noise, RobotSet, Scenario, Timing, Transport, NOISE_ALLOWED};
-use super::{DelayShape, RadioLoss, DELAY_ALLOWED, LOSS_ALLOWED, MAX_PROCESS_ROBOTS, MAX_ROBOTS};
-
-/// Distances stay well inside f64: squared ranges (spatial queries, placement) must not
-/// overflow to infinity, and every other length is below `radius`.
-pub(super) const MAX_DISTANCE: f64 = 1e9;
+use super::link::{RadioLoss, LOSS_ALLOWED};
+use super::options::{Timing, Transport};
+use super::values::{DelayShape, Noise, RobotSet, DELAY_ALLOWED, NOISE_ALLOWED};
+use super::{hosts, settings};
+use super::{Scenario, MAX_DISTANCE, MAX_PROCESS_ROBOTS, MAX_ROBOTS};
 
 impl Scenario {
     /// Checks every field's range and the relations between fields.
@@ -218,7 +218,7 @@ impl Scenario {
                 ),
             ));
         }
-        super::hosts::check(
+        hosts::check(
             &self.hosts,
             self.robots,
             self.transport,
@@ -244,7 +244,7 @@ impl Scenario {
         // Faults signal robot processes; the in-process engines have none, and a run that
         // quietly ignored them would look like a swarm that survived them.
         if !self.faults.radio(self.seed, self.robots).is_empty()
-            && (self.timing != super::Timing::Lockstep || self.transport == Transport::Matrix)
+            && (self.timing != Timing::Lockstep || self.transport == Transport::Matrix)
         {
             return Err(err(
                 "faults.schedule",
