@@ -468,23 +468,9 @@ fn circles(g: &Graph) -> Vec<String> {
     out
 }
 
-/// The one circle left, held to exactly these modules so it can only shrink.
-/// `scenario::settings` reads and writes each setting through `fn(&Scenario)` (and its
-/// `settings!` macro names `Scenario`), while `Scenario` and the modules of its field
-/// types (faults, timing, values, …) declare their settings with it. Breaking it means
-/// rows generic over the struct that holds them, or the `Grouped` impls moved beside
-/// `Scenario`: a change of its own.
-const KNOWN: &[(&str, &str)] = &[(
-    "shared/src/lib.rs",
-    "circle: faults ↔ scenario ↔ scenario::algorithm ↔ scenario::hosts ↔ scenario::link ↔ \
-     scenario::options ↔ scenario::rules ↔ scenario::settings ↔ scenario::timing ↔ \
-     scenario::validate ↔ scenario::values",
-)];
-
 #[test]
 fn no_module_names_a_module_that_names_it_back() {
     let mut found = Vec::new();
-    let mut known_seen = vec![false; KNOWN.len()];
     let mut read = BTreeSet::new();
     for root in roots() {
         let modules = file_modules(&root);
@@ -496,14 +482,7 @@ fn no_module_names_a_module_that_names_it_back() {
             })
             .collect();
         for c in circles(&graph(&texts)) {
-            let first = c.lines().next().unwrap_or_default();
-            match KNOWN
-                .iter()
-                .position(|(r, k)| root.ends_with(r) && first == *k)
-            {
-                Some(i) => known_seen[i] = true,
-                None => found.push(format!("{}: {c}", root.display())),
-            }
+            found.push(format!("{}: {c}", root.display()));
         }
     }
     // A file the walk of `mod` declarations missed would go unchecked.
@@ -526,12 +505,6 @@ fn no_module_names_a_module_that_names_it_back() {
     assert!(read.len() > 200, "read only {} files", read.len());
     assert!(unread.is_empty(), "files no module declares: {unread:?}");
     assert!(found.is_empty(), "import circles:\n{}", found.join("\n"));
-    for (seen, (root, circle)) in known_seen.iter().zip(KNOWN) {
-        assert!(
-            seen,
-            "{root}: `{circle}` is gone or changed: take it out of KNOWN"
-        );
-    }
 }
 
 fn planted(files: &[(&str, &str)]) -> Vec<String> {
