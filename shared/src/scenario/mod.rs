@@ -3,7 +3,7 @@
 //! A scenario comes from a TOML file and/or command-line flags (flags win). Unknown keys
 //! are rejected, and [`Scenario::validate`] names the field, the value and what is allowed.
 //!
-//! Each setting is declared once, in the [`settings!`](settings) blocks below and in
+//! Each setting is declared once, in the [`settings!`](crate::settings) blocks below and in
 //! [`timing`], [`Placement`] and [`crate::faults`]: its key, type, default, doc line and
 //! flag; [`settings::table`] is every setting, from which the command line, its help, the
 //! validator's plain ranges, the sweep and study hints and the defaults table of
@@ -22,7 +22,7 @@
 //! - [`error`]: the error that names a field, and how a long value is shown in it.
 
 mod algorithm;
-mod error;
+pub(crate) mod error;
 mod hosts;
 mod link;
 mod options;
@@ -32,6 +32,7 @@ mod timing;
 mod validate;
 mod values;
 
+pub use crate::settings::OutOfType;
 pub use algorithm::{Algorithm, Override, PythonController};
 pub use error::{shown, ScenarioError};
 pub use hosts::RemoteHost;
@@ -40,19 +41,18 @@ pub use options::{
     Affinity, CpuLayout, FollowHeading, FollowPriority, FollowTiming, LoneTurn, Spawn,
 };
 pub use options::{Timing, Transport};
-pub use settings::OutOfType;
 pub use timing::AsyncTiming;
 pub use values::{parse_ms, ControlInput, Delay, DelayShape, Noise, RobotSet, ValueError};
 pub use values::{DELAY_ALLOWED, NOISE_ALLOWED};
 
 use crate::faults::FaultSchedule;
+use crate::settings::{Allowed, File, Flag, Group, Syntax};
 use rules::{
     Annulus, AvoidAgain, AvoidBroadcast, AvoidClosing, AvoidContact, AvoidUntil, BroadcastGap,
     MutualFollow, RangeEstimate, RangeSharing, RegainTurn, RuleChoices, Rules, Start, Vanished,
     Variant,
 };
 use serde::{Deserialize, Serialize};
-use settings::{Allowed, File, Flag, Group, Syntax};
 use std::path::PathBuf;
 
 /// The largest fleet of robot processes (transport iceoryx2) a scenario may ask for: one
@@ -66,7 +66,11 @@ pub const MAX_PROCESS_ROBOTS: u32 = 30_000;
 /// The largest fleet a scenario may ask for.
 pub const MAX_ROBOTS: u32 = 1_000_000;
 
-settings::settings! {
+/// Distances stay well inside f64: squared ranges (spatial queries, placement) must not
+/// overflow to infinity, and every other length is below `radius`.
+const MAX_DISTANCE: f64 = 1e9;
+
+crate::settings::settings! {
     /// A whole run's configuration. Distances are in the thesis's unitless distance units.
     #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
     #[serde(deny_unknown_fields, default)]
@@ -93,7 +97,7 @@ settings::settings! {
         beta: u32 = 1, "β, shared connections the beta algorithm keeps"
             => Flag::new("B").allowed(neighbours()).sweep("--betas");
         radius: f64 = 1.0, "Connectivity radius r"
-            => Flag::new("R").allowed(Allowed::Text(format!("0 < r <= {:e}", validate::MAX_DISTANCE).into()));
+            => Flag::new("R").allowed(Allowed::Text(format!("0 < r <= {:e}", MAX_DISTANCE).into()));
         step_length: f64 = 0.1, "Step length d per tick"
             => Flag::new("D").allowed(Allowed::Text("0 < d < r".into()));
         noise: Noise = Noise::None, "Range noise: none, thesis:P (±P % with random sign), uniform:P (uniform in ±P %), thesis-pair:P / uniform-pair:P (one draw per pair and tick), gaussian:SIGMA"
@@ -238,11 +242,11 @@ fn neighbours() -> Allowed {
     )
 }
 
-settings::settings! {
+crate::settings::settings! {
     /// The seeded initial layout (see the supervisor's placement generator).
     #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
     #[serde(deny_unknown_fields, default)]
-    pub struct Placement in placement {
+    pub struct Placement {
         index: u32 = 0,
             "Which seeded initial layout to use (the thesis uses 3 per parameter set)"
             => Flag::new("K").named("placement").sweep("--placements");
@@ -287,6 +291,16 @@ impl Scenario {
             .iter()
             .find(|o| o.robots.contains(&id))
             .map_or(&self.algorithm, |o| &o.algorithm)
+    }
+
+    /// How many robots each of [`Scenario::hosts`] runs, in order.
+    pub fn host_shares(&self) -> Vec<u32> {
+        hosts::shares(&self.hosts, self.robots)
+    }
+
+    /// The robot ids each host runs: the last ids of the fleet, hosts in order.
+    pub fn host_ids(&self) -> Vec<std::ops::Range<u32>> {
+        hosts::ids(&self.hosts, self.robots)
     }
 
     /// Whether any robot runs a Python controller.
