@@ -25,12 +25,8 @@
 //! faulty process costs time, never a decision. The segment is `/dev/shm/<prefix>doorbell`
 //! and goes with the run's other files.
 
-use rustix::fd::OwnedFd;
-use rustix::fs::Mode;
-use rustix::mm::{mmap, munmap, MapFlags, ProtFlags};
-use rustix::shm;
+use crate::segment::{Segment, SegmentError, Shape};
 use rustix::thread::futex;
-use std::ptr::NonNull;
 use std::sync::atomic::{AtomicU32, AtomicU64, Ordering};
 use std::time::Duration;
 
@@ -44,31 +40,23 @@ const EXPECTED: usize = 3 * LINE + 4;
 const ROBOT_WORDS: usize = 4 * LINE;
 
 /// Why a doorbell could not be made or opened.
-#[derive(Debug, thiserror::Error)]
-pub enum DoorbellError {
-    /// A system call failed.
-    #[error("doorbell {name}: {what}: {err}")]
-    Os {
-        /// The segment.
-        name: String,
-        /// The call.
-        what: &'static str,
-        /// The error.
-        err: rustix::io::Errno,
-    },
-    /// The segment is not one of a run of this size.
-    #[error("doorbell {name}: {why}")]
-    Invalid {
-        /// The segment.
-        name: String,
-        /// What is wrong.
-        why: String,
-    },
-}
+pub type DoorbellError = SegmentError;
 
 /// The shared-memory name of the doorbell of the run with `prefix`.
 pub fn name(prefix: &str) -> String {
     format!("/{prefix}doorbell")
+}
+
+/// The doorbell segment of a run of `robots`, `len` bytes.
+fn shape(name: &str, len: usize, robots: u32) -> Shape<'_> {
+    Shape {
+        kind: "doorbell",
+        name,
+        len,
+        header: HEADER,
+        magic: MAGIC,
+        robots,
+    }
 }
 
 /// Robots per group word: a lockstep medium wakes a group as soon as its frames are out,
@@ -102,18 +90,13 @@ fn layout(robots: u32) -> (usize, usize, usize) {
 
 /// One run's doorbell, mapped.
 pub struct Doorbell {
-    base: NonNull<u8>,
-    len: usize,
+    seg: Segment,
     mail: usize,
     ports: usize,
     robots: u32,
     /// Robots per port worker; 0 when the medium holds every robot's ports itself.
     per_port: u32,
 }
-
-// Only atomics are accessed through the mapping.
-unsafe impl Send for Doorbell {}
-unsafe impl Sync for Doorbell {}
 
 impl std::fmt::Debug for Doorbell {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
@@ -138,116 +121,60 @@ impl Doorbell {
         per_port: u32,
     ) -> Result<Self, DoorbellError> {
         let name = name(prefix);
-        if !per_port.is_multiple_of(PORT_ALIGN) {
-            return Err(DoorbellError::Invalid {
-                name,
-                why: format!("{per_port} robots per port worker is not a multiple of {PORT_ALIGN}"),
-            });
-        }
-        let os = |what, err| DoorbellError::Os {
-            name: name.clone(),
-            what,
-            err,
-        };
-        let fd = shm::open(
-            name.as_str(),
-            shm::OFlags::CREATE | shm::OFlags::EXCL | shm::OFlags::RDWR,
-            Mode::RUSR | Mode::WUSR,
-        )
-        .map_err(|e| os("shm_open", e))?;
         let (mail, ports, len) = layout(robots);
-        rustix::fs::ftruncate(&fd, len as u64).map_err(|e| os("ftruncate", e))?;
-        let mut bell = Self::map(&fd, len, (mail, ports), robots).map_err(|e| os("mmap", e))?;
-        bell.per_port = per_port;
-        bell.word(HEADER + 4).store(robots, Ordering::Relaxed);
-        bell.word(HEADER + 8).store(per_port, Ordering::Relaxed);
-        bell.word(HEADER).store(MAGIC, Ordering::Release);
-        Ok(bell)
+        let shape = shape(&name, len, robots);
+        if !per_port.is_multiple_of(PORT_ALIGN) {
+            return Err(shape.invalid(format!(
+                "{per_port} robots per port worker is not a multiple of {PORT_ALIGN}"
+            )));
+        }
+        let seg = Segment::create(&shape, |seg| {
+            seg.word(HEADER + 8).store(per_port, Ordering::Relaxed);
+        })?;
+        Ok(Self {
+            seg,
+            mail,
+            ports,
+            robots,
+            per_port,
+        })
     }
 
     /// Opens the doorbell the medium of a run of `robots` created.
     pub fn open(prefix: &str, robots: u32) -> Result<Self, DoorbellError> {
         let name = name(prefix);
-        let os = |what, err| DoorbellError::Os {
-            name: name.clone(),
-            what,
-            err,
-        };
-        let fd = shm::open(name.as_str(), shm::OFlags::RDWR, Mode::empty())
-            .map_err(|e| os("shm_open", e))?;
         let (mail, ports, len) = layout(robots);
-        let size = rustix::fs::fstat(&fd).map_err(|e| os("fstat", e))?.st_size;
-        if size != len as i64 {
-            return Err(DoorbellError::Invalid {
-                name,
-                why: format!("{size} bytes, a run of {robots} robots needs {len}"),
-            });
-        }
-        let mut bell = Self::map(&fd, len, (mail, ports), robots).map_err(|e| os("mmap", e))?;
-        let (magic, n) = (
-            bell.word(HEADER).load(Ordering::Acquire),
-            bell.word(HEADER + 4).load(Ordering::Relaxed),
-        );
-        if magic != MAGIC || n != robots {
-            return Err(DoorbellError::Invalid {
-                name,
-                why: format!("not ready or not this run's (magic {magic:#x}, robots {n})"),
-            });
-        }
+        let shape = shape(&name, len, robots);
+        let seg = Segment::open(&shape, true)?;
         // Read once: a value written wrong later cannot send posts out of bounds.
-        let per_port = bell.word(HEADER + 8).load(Ordering::Relaxed);
+        let per_port = seg.word(HEADER + 8).load(Ordering::Relaxed);
         if !per_port.is_multiple_of(PORT_ALIGN) {
-            return Err(DoorbellError::Invalid {
-                name,
-                why: format!("{per_port} robots per port worker"),
-            });
+            return Err(shape.invalid(format!("{per_port} robots per port worker")));
         }
-        bell.per_port = per_port;
-        Ok(bell)
-    }
-
-    fn map(
-        fd: &OwnedFd,
-        len: usize,
-        (mail, ports): (usize, usize),
-        robots: u32,
-    ) -> rustix::io::Result<Self> {
-        // SAFETY: a fresh shared mapping of the whole segment; unmapped in Drop only.
-        let p = unsafe {
-            mmap(
-                std::ptr::null_mut(),
-                len,
-                ProtFlags::READ | ProtFlags::WRITE,
-                MapFlags::SHARED,
-                fd,
-                0,
-            )?
-        };
         Ok(Self {
-            base: NonNull::new(p.cast()).ok_or(rustix::io::Errno::NOMEM)?,
-            len,
+            seg,
             mail,
             ports,
             robots,
-            per_port: 0,
+            per_port,
         })
     }
 
     fn word(&self, offset: usize) -> &AtomicU32 {
         debug_assert!(
-            offset.is_multiple_of(4)
-                && (offset + 4 <= self.mail || (offset >= self.ports && offset + 4 <= self.len))
+            offset + 4 <= self.mail || (offset >= self.ports && offset + 4 <= self.seg.len())
         );
-        // SAFETY: in bounds and aligned (page-aligned base); any bit pattern is a valid u32.
-        unsafe { &*self.base.as_ptr().add(offset).cast::<AtomicU32>() }
+        self.seg.word(offset)
     }
 
     fn mail_word(&self, k: usize) -> &AtomicU64 {
-        debug_assert!(self.mail + 8 * k + 8 <= self.len);
-        // SAFETY: as `word`; `mail` is a multiple of 64.
+        debug_assert!(self.mail + 8 * k + 8 <= self.seg.len());
+        // SAFETY: in bounds, and aligned: the base is page-aligned and `mail` a multiple
+        // of 64; any bit pattern is a valid u64.
         unsafe {
             &*self
-                .base
+                .seg
+                .base()
                 .as_ptr()
                 .add(self.mail + 8 * k)
                 .cast::<AtomicU64>()
@@ -449,13 +376,6 @@ impl Doorbell {
     }
 }
 
-impl Drop for Doorbell {
-    fn drop(&mut self) {
-        // SAFETY: the mapping made in `map`, unmapped once.
-        let _ = unsafe { munmap(self.base.as_ptr().cast(), self.len) };
-    }
-}
-
 /// Adds `m` to `arrived`; whether that reached `expected`.
 fn count_in(arrived: &AtomicU32, expected: &AtomicU32, m: u32) -> bool {
     let now = arrived.fetch_add(m, Ordering::AcqRel).wrapping_add(m);
@@ -485,12 +405,7 @@ mod tests {
         crate::ipc::run_prefix(std::process::id(), rand::random::<u32>()) + tag
     }
 
-    struct Unlink(String);
-    impl Drop for Unlink {
-        fn drop(&mut self) {
-            let _ = shm::unlink(self.0.as_str());
-        }
-    }
+    use crate::segment::Unlink;
 
     #[test]
     fn mail_names_exactly_the_robots_that_posted_once_each() {

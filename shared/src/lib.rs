@@ -17,6 +17,8 @@
 //! - [`lives`]: which life (generation of its services) each robot of a run is in.
 //! - [`timeline`]: the marks a traced process records for `--trace`, and their file.
 //! - [`doorbell`]: the run's wake-ups, futex words in one shared-memory segment.
+//! - [`segment`]: how such a segment is made, opened and checked (the doorbell's, the
+//!   lives').
 //!
 //! Stepping, sensing and control live in their own crates. What runs here is what every
 //! process of a run must do the same way: validate, derive seeds, convert the run clock,
@@ -34,6 +36,7 @@ pub mod ipc;
 pub mod lives;
 pub mod rng;
 pub mod scenario;
+pub mod segment;
 pub mod settings;
 pub use scenario::rules;
 pub mod timeline;

@@ -13,12 +13,8 @@
 //! before opening their ports and wait on it when a life is refused them. A word moves
 //! only forward.
 
-use rustix::fd::OwnedFd;
-use rustix::fs::Mode;
-use rustix::mm::{mmap, munmap, MapFlags, ProtFlags};
-use rustix::shm;
+use crate::segment::{Segment, SegmentError, Shape};
 use rustix::thread::futex;
-use std::ptr::NonNull;
 use std::sync::atomic::{AtomicU32, Ordering};
 use std::time::Duration;
 
@@ -26,31 +22,23 @@ const MAGIC: u32 = 0x5357_4c56; // "SWLV"
 const WORDS: usize = 64;
 
 /// Why the lives segment could not be made or opened.
-#[derive(Debug, thiserror::Error)]
-pub enum LivesError {
-    /// A system call failed.
-    #[error("lives {name}: {what}: {err}")]
-    Os {
-        /// The segment.
-        name: String,
-        /// The call.
-        what: &'static str,
-        /// The error.
-        err: rustix::io::Errno,
-    },
-    /// The segment is not one of a run of this size.
-    #[error("lives {name}: {why}")]
-    Invalid {
-        /// The segment.
-        name: String,
-        /// What is wrong.
-        why: String,
-    },
-}
+pub type LivesError = SegmentError;
 
 /// The shared-memory name of the lives of the run with `prefix`.
 pub fn name(prefix: &str) -> String {
     format!("/{prefix}lives")
+}
+
+/// The lives segment of a run of `robots`.
+fn shape(name: &str, robots: u32) -> Shape<'_> {
+    Shape {
+        kind: "lives",
+        name,
+        len: len(robots),
+        header: 0,
+        magic: MAGIC,
+        robots,
+    }
 }
 
 fn len(robots: u32) -> usize {
@@ -59,15 +47,10 @@ fn len(robots: u32) -> usize {
 
 /// One run's lives, mapped: writable by their holder, read-only for robots.
 pub struct Lives {
-    base: NonNull<u8>,
-    len: usize,
+    seg: Segment,
     robots: u32,
     writable: bool,
 }
-
-// Only atomics are accessed through the mapping.
-unsafe impl Send for Lives {}
-unsafe impl Sync for Lives {}
 
 impl std::fmt::Debug for Lives {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
@@ -82,83 +65,27 @@ impl Lives {
     /// Creates the lives of a run of `robots`, every robot in life 0 (it must not exist).
     pub fn create(prefix: &str, robots: u32) -> Result<Self, LivesError> {
         let name = name(prefix);
-        let os = |what, err| LivesError::Os {
-            name: name.clone(),
-            what,
-            err,
-        };
-        let fd = shm::open(
-            name.as_str(),
-            shm::OFlags::CREATE | shm::OFlags::EXCL | shm::OFlags::RDWR,
-            Mode::RUSR | Mode::WUSR,
-        )
-        .map_err(|e| os("shm_open", e))?;
-        rustix::fs::ftruncate(&fd, len(robots) as u64).map_err(|e| os("ftruncate", e))?;
-        let lives = Self::map(&fd, robots, true).map_err(|e| os("mmap", e))?;
-        lives.word(4).store(robots, Ordering::Relaxed);
-        lives.word(0).store(MAGIC, Ordering::Release);
-        Ok(lives)
+        let seg = Segment::create(&shape(&name, robots), |_| {})?;
+        Ok(Self {
+            seg,
+            robots,
+            writable: true,
+        })
     }
 
     /// Opens the lives of a run of `robots` read-only (a robot, a port worker, a bridge).
     pub fn open(prefix: &str, robots: u32) -> Result<Self, LivesError> {
         let name = name(prefix);
-        let os = |what, err| LivesError::Os {
-            name: name.clone(),
-            what,
-            err,
-        };
-        let fd = shm::open(name.as_str(), shm::OFlags::RDONLY, Mode::empty())
-            .map_err(|e| os("shm_open", e))?;
-        let size = rustix::fs::fstat(&fd).map_err(|e| os("fstat", e))?.st_size;
-        if size != len(robots) as i64 {
-            return Err(LivesError::Invalid {
-                name,
-                why: format!(
-                    "{size} bytes, a run of {robots} robots needs {}",
-                    len(robots)
-                ),
-            });
-        }
-        let lives = Self::map(&fd, robots, false).map_err(|e| os("mmap", e))?;
-        let (magic, n) = (
-            lives.word(0).load(Ordering::Acquire),
-            lives.word(4).load(Ordering::Relaxed),
-        );
-        if magic != MAGIC || n != robots {
-            return Err(LivesError::Invalid {
-                name,
-                why: format!("not ready or not this run's (magic {magic:#x}, robots {n})"),
-            });
-        }
-        Ok(lives)
-    }
-
-    fn map(fd: &OwnedFd, robots: u32, writable: bool) -> rustix::io::Result<Self> {
-        let prot = if writable {
-            ProtFlags::READ | ProtFlags::WRITE
-        } else {
-            ProtFlags::READ
-        };
-        let len = len(robots);
-        // SAFETY: a fresh shared mapping of the whole segment; unmapped in Drop only.
-        let p = unsafe { mmap(std::ptr::null_mut(), len, prot, MapFlags::SHARED, fd, 0)? };
+        let seg = Segment::open(&shape(&name, robots), false)?;
         Ok(Self {
-            base: NonNull::new(p.cast()).ok_or(rustix::io::Errno::NOMEM)?,
-            len,
+            seg,
             robots,
-            writable,
+            writable: false,
         })
     }
 
-    fn word(&self, offset: usize) -> &AtomicU32 {
-        debug_assert!(offset.is_multiple_of(4) && offset + 4 <= self.len);
-        // SAFETY: in bounds and aligned (page-aligned base); any bit pattern is a valid u32.
-        unsafe { &*self.base.as_ptr().add(offset).cast::<AtomicU32>() }
-    }
-
     fn robot_word(&self, id: u32) -> Option<&AtomicU32> {
-        (id < self.robots).then(|| self.word(WORDS + 4 * id as usize))
+        (id < self.robots).then(|| self.seg.word(WORDS + 4 * id as usize))
     }
 
     /// Fleet size.
@@ -199,24 +126,12 @@ impl Lives {
     }
 }
 
-impl Drop for Lives {
-    fn drop(&mut self) {
-        // SAFETY: the mapping made in `map`, unmapped once.
-        let _ = unsafe { munmap(self.base.as_ptr().cast(), self.len) };
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
     use std::time::Instant;
 
-    struct Unlink(String);
-    impl Drop for Unlink {
-        fn drop(&mut self) {
-            let _ = shm::unlink(self.0.as_str());
-        }
-    }
+    use crate::segment::Unlink;
 
     #[test]
     fn a_robot_reads_what_the_holder_writes_and_is_woken_by_it() {
