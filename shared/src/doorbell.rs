@@ -25,7 +25,7 @@
 //! faulty process costs time, never a decision. The segment is `/dev/shm/<prefix>doorbell`
 //! and goes with the run's other files.
 
-use crate::segment::{Segment, SegmentError, Shape};
+use crate::segment::{wait, Segment, SegmentError, Shape};
 use rustix::thread::futex;
 use std::sync::atomic::{AtomicU32, AtomicU64, Ordering};
 use std::time::Duration;
@@ -385,15 +385,6 @@ fn count_in(arrived: &AtomicU32, expected: &AtomicU32, m: u32) -> bool {
 fn ring(w: &AtomicU32, waiters: u32) {
     w.fetch_add(1, Ordering::Release);
     let _ = futex::wake(w, futex::Flags::empty(), waiters);
-}
-
-fn wait(w: &AtomicU32, seen: u32, timeout: Duration) {
-    let ts = rustix::time::Timespec {
-        tv_sec: timeout.as_secs() as _,
-        tv_nsec: timeout.subsec_nanos() as _,
-    };
-    // A moved word (EAGAIN), a timeout, a signal: the caller looks again either way.
-    let _ = futex::wait(w, futex::Flags::empty(), seen, Some(&ts));
 }
 
 #[cfg(test)]

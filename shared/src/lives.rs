@@ -13,7 +13,7 @@
 //! before opening their ports and wait on it when a life is refused them. A word moves
 //! only forward.
 
-use crate::segment::{Segment, SegmentError, Shape};
+use crate::segment::{wait, Segment, SegmentError, Shape};
 use rustix::thread::futex;
 use std::sync::atomic::{AtomicU32, Ordering};
 use std::time::Duration;
@@ -117,12 +117,7 @@ impl Lives {
             std::thread::sleep(timeout);
             return;
         };
-        let ts = rustix::time::Timespec {
-            tv_sec: timeout.as_secs() as _,
-            tv_nsec: timeout.subsec_nanos() as _,
-        };
-        // A moved word (EAGAIN), a timeout, a signal: the caller looks again either way.
-        let _ = futex::wait(w, futex::Flags::empty(), seen, Some(&ts));
+        wait(w, seen, timeout);
     }
 }
 

@@ -6,8 +6,10 @@
 use rustix::fs::Mode;
 use rustix::mm::{mmap, munmap, MapFlags, ProtFlags};
 use rustix::shm;
+use rustix::thread::futex;
 use std::ptr::NonNull;
 use std::sync::atomic::{AtomicU32, Ordering};
+use std::time::Duration;
 
 /// Why a segment could not be made or opened.
 #[derive(Debug, thiserror::Error)]
@@ -152,6 +154,16 @@ impl Segment {
     pub(crate) fn base(&self) -> NonNull<u8> {
         self.base
     }
+}
+
+/// Waits until the word `w` of a segment moves from `seen`, at most `timeout`.
+pub(crate) fn wait(w: &AtomicU32, seen: u32, timeout: Duration) {
+    let ts = rustix::time::Timespec {
+        tv_sec: timeout.as_secs() as _,
+        tv_nsec: timeout.subsec_nanos() as _,
+    };
+    // A moved word (EAGAIN), a timeout, a signal: the caller looks again either way.
+    let _ = futex::wait(w, futex::Flags::empty(), seen, Some(&ts));
 }
 
 impl Drop for Segment {
