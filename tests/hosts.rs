@@ -1,5 +1,5 @@
 //! Robots on other machines: host agents in network namespaces (see `netns`), reached
-//! over Zenoh TLS on veth links.
+//! over Zenoh QUIC (TLS certificates) on veth links.
 
 use crate::common::{
     assert_nothing_left, csv_rows, eventually, poses_of_run, run, scratch, summary, Running,
@@ -49,6 +49,26 @@ fn forty_robots_split_twenty_and_twenty_give_the_poses_of_one_host_and_of_inproc
         assert_eq!(ids, (20..40).collect::<Vec<u64>>());
         assert!(b.log_text().contains("started robots [20, 21,"));
     }
+    // A kill on each side on one tick: the remote robot dies on the tick the local one
+    // does (the bridge drops its stand-in at the order, not when the host reports back),
+    // so the poses are still one host's.
+    let kill = ["--robots", "40", "--steps", "60", "--kill", "3,30@20"];
+    let host = b.host_flag(20);
+    let mut split: Vec<&str> = kill.to_vec();
+    split.extend(["--host", &host, "--keys", key.to_str().unwrap()]);
+    let two = poses_of_run(&split, "iceoryx2", &out_of(&dir, "two-kill"));
+    let one = poses_of_run(&kill, "iceoryx2", &out_of(&dir, "one-kill"));
+    assert!(two == one, "a kill on two hosts differs from one host's");
+    let deaths: Vec<(String, String)> = csv_rows(&out_of(&dir, "two-kill").join("events.csv"))
+        .iter()
+        .filter(|e| &e[3] == "death")
+        .map(|e| (e[0].to_string(), e[2].to_string()))
+        .collect();
+    assert_eq!(
+        deaths,
+        [("21".into(), "3".into()), ("21".into(), "30".into())],
+        "both deaths on the tick after the kill"
+    );
     b.assert_nothing_left();
 }
 

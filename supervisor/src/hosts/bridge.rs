@@ -7,8 +7,10 @@
 //! run's doorbell as a `robot-agent` would, so the medium and the lockstep protocol do not
 //! know the robot is elsewhere ([`relay`]). The
 //! medium tells a robot's death from its node `robot-<id>`'s process; the bridge keeps one
-//! tiny stand-in process per remote robot holding that node ([`stand_in`]). So the medium
-//! stays the single owner of truth.
+//! tiny stand-in process per remote robot holding that node ([`stand_in`]), and kills it
+//! when the host reports the robot dead or at once when the supervisor orders a kill
+//! (so a remote kill is seen on the tick a local one is). So the medium stays the single
+//! owner of truth.
 //!
 //! The run with the host goes: a QUIC session (the supervisor's certificate), the host's
 //! clock from sealed pings, a challenge for this bridge's own nonce, the run's key from
@@ -392,6 +394,14 @@ fn pass_order(link: &Link, orders: &mut Orders, l: &str) {
         (Some("respawn"), Some(id)) => Order::Respawn(id),
         _ => return,
     };
+    if let Order::Kill(id) = order {
+        // Dead here at once, as a local robot is at SIGKILL: the medium finds its node
+        // gone on the tick it would find a local one's, whatever the link's delay.
+        link.stand_ins
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .kill(id);
+    }
     match orders.send(&order) {
         Ok(Reply::Ok) => {}
         r => eprintln!("bridge {}: order {l:?}: {r:?}", link.input.host),

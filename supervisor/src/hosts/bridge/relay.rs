@@ -283,18 +283,19 @@ fn follow_life(
 
 /// One checked action to the medium.
 fn deliver(link: &Link, id: u32, out: &ActionOutbox, mut a: Action) -> Result<()> {
+    let mut stand_ins = link.stand_ins.lock().unwrap_or_else(|e| e.into_inner());
     if a.kind() == Some(ActionKind::Hello) {
         // The medium must find the robot's node before it hears the hello.
-        let up = link
-            .stand_ins
-            .lock()
-            .unwrap_or_else(|e| e.into_inner())
-            .ensure(id);
-        if let Err(e) = up {
+        if let Err(e) = stand_ins.ensure(id) {
             eprintln!("bridge {}: {e:#}", link.input.host);
             return Ok(());
         }
+    } else if !stand_ins.live.contains_key(&id) {
+        // Killed here (its order still on the way to the host) or dead there: what it
+        // sent since goes nowhere, as nothing leaves a killed local robot.
+        return Ok(());
     }
+    drop(stand_ins);
     // The robot stamped its host's clock: bring it to the medium's.
     let offset = link.offset_ns.load(Ordering::Relaxed) as i64;
     a.sent_at_ns = a.sent_at_ns.saturating_add_signed(offset.saturating_neg());

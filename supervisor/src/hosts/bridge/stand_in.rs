@@ -1,6 +1,7 @@
 //! The stand-ins: one tiny process per remote robot on the medium's machine, holding the
 //! robot's iceoryx2 node so the medium tells its death as it does a local robot's (the
-//! bridge kills the stand-in when the host reports the robot dead or is lost).
+//! bridge kills the stand-in when the supervisor orders the robot killed, when the host
+//! reports it dead, or when the host is lost).
 
 use anyhow::{bail, Context, Result};
 use shared::ipc;
