@@ -1,20 +1,23 @@
 //! The timeline a process records for `supervisor run --trace`: its marks and the file
 //! they go to.
 //!
-//! A traced process (the medium, a robot) keeps its [`Mark`]s in its own buffer — no lock
-//! shared with anyone, no system call per mark — and appends them as text to its own
-//! file in the run folder, one `write` per [`CHUNK`] marks or [`HOLD_NS`] of them, and
-//! once at its end (so a killed robot loses at most its last 100 ms). The supervisor merges the files into one
-//! trace at the end of the run. Times are `CLOCK_MONOTONIC` ns, which every process on
-//! one machine shares.
+//! A traced process (the medium, a robot) keeps its [`Mark`]s in its own buffer, as
+//! fixed-size binary records — no lock shared with anyone, no system call and no
+//! formatting per mark — and appends them to its own file in the run folder, one
+//! `write` per [`CHUNK`] marks or [`HOLD_NS`] of them, and once at its end (so a killed
+//! robot loses at most its last 100 ms). The supervisor merges the files into one trace
+//! at the end of the run. Times are `CLOCK_MONOTONIC` ns, which every process on one
+//! machine shares.
 //!
-//! A line is `KIND TICK START END VALUE`; a file that reached its byte cap ends with
-//! `full TICK 0 0 0`, so the merger can say where it was cut.
+//! A record is four native-endian `u64`s: `kind + 1 | tick << 8`, start, end, value. A
+//! file that reached its byte cap ends with a `full` record of the tick it was cut at,
+//! so the merger can say where.
 
-use std::fmt::Write as _;
 use std::io::Write as _;
 use std::path::Path;
 
+/// Bytes of one record in a file.
+pub const RECORD: usize = 32;
 /// Marks held before one `write`.
 pub const CHUNK: usize = 4096;
 /// Marks are held at most this long (ns, by their own times) before one `write`: a
@@ -51,7 +54,8 @@ pub enum Kind {
 }
 
 impl Kind {
-    const ALL: [Kind; 12] = [
+    /// Every kind, in declaration order (`kind as usize` indexes it).
+    pub const ALL: [Kind; 12] = [
         Kind::Sense,
         Kind::Decide,
         Kind::Act,
@@ -66,7 +70,7 @@ impl Kind {
         Kind::Full,
     ];
 
-    /// Its name in a file and in the trace.
+    /// Its name in the trace.
     pub fn name(self) -> &'static str {
         match self {
             Kind::Sense => "sense",
@@ -88,6 +92,17 @@ impl Kind {
     pub fn from_name(name: &str) -> Option<Kind> {
         Kind::ALL.into_iter().find(|k| k.name() == name)
     }
+
+    /// Its code in a record (0 is no record).
+    fn code(self) -> u64 {
+        self as u64 + 1
+    }
+
+    fn from_code(code: u64) -> Option<Kind> {
+        Kind::ALL
+            .get(usize::try_from(code.checked_sub(1)?).ok()?)
+            .copied()
+    }
 }
 
 /// One mark: a span `start..end`, an instant or a counter value (`start == end`).
@@ -106,15 +121,22 @@ pub struct Mark {
 }
 
 impl Mark {
-    /// Reads one line; `None` for a line that is not a mark.
-    pub fn parse(line: &str) -> Option<Mark> {
-        let mut f = line.split_ascii_whitespace();
-        let kind = Kind::from_name(f.next()?)?;
-        let mut num = || f.next()?.parse::<u64>().ok();
-        let (tick, start, end, value) = (num()?, num()?, num()?, num()?);
+    /// Its record's four words: the header (`kind + 1 | tick << 8`), start, end, value.
+    pub fn words(&self) -> [u64; 4] {
+        [
+            self.kind.code() | self.tick << 8,
+            self.start,
+            self.end,
+            self.value,
+        ]
+    }
+
+    /// Reads one record; `None` for one that is not a mark.
+    pub fn from_words([head, start, end, value]: [u64; 4]) -> Option<Mark> {
+        let kind = Kind::from_code(head & 0xff)?;
         (end >= start).then_some(Mark {
             kind,
-            tick,
+            tick: head >> 8,
             start,
             end,
             value,
@@ -135,8 +157,10 @@ pub struct TraceOut {
 #[derive(Debug)]
 pub struct Recorder {
     file: std::fs::File,
-    marks: Vec<Mark>,
-    text: String,
+    /// The records held.
+    held: Vec<u8>,
+    /// The first held mark's start.
+    held_since: u64,
     room: u64,
     full: bool,
 }
@@ -150,29 +174,51 @@ impl Recorder {
             .append(true)
             .open(&out.path)?;
         let had = file.metadata()?.len();
-        Ok(Self::new(file, out.cap.saturating_sub(had)))
-    }
-
-    /// A recorder writing to `file`, at most `room` bytes.
-    pub fn new(file: std::fs::File, room: u64) -> Self {
-        Self {
+        Ok(Self {
             file,
-            marks: Vec::with_capacity(CHUNK),
-            text: String::new(),
-            room,
+            held: Vec::with_capacity(CHUNK * RECORD),
+            held_since: 0,
+            room: out.cap.saturating_sub(had),
             full: false,
-        }
+        })
     }
 
     /// Holds one mark; every [`CHUNK`] marks, or when the first held is [`HOLD_NS`]
-    /// older, they are written.
+    /// older, they are written. Past the cap, a last `full` record and nothing more.
     #[inline]
     pub fn push(&mut self, mark: Mark) {
-        let held_since = self.marks.first().map_or(mark.start, |m| m.start);
-        if self.marks.len() == CHUNK || mark.end.saturating_sub(held_since) > HOLD_NS {
+        if self.full {
+            return;
+        }
+        if self.held.is_empty() {
+            self.held_since = mark.start;
+        } else if self.held.len() == CHUNK * RECORD
+            || mark.end.saturating_sub(self.held_since) > HOLD_NS
+        {
+            self.flush();
+            self.held_since = mark.start;
+        }
+        // Room for this mark and the `full` record is kept.
+        let mark = if (self.held.len() + 2 * RECORD) as u64 > self.room {
+            self.full = true;
+            Mark {
+                kind: Kind::Full,
+                start: 0,
+                end: 0,
+                value: 0,
+                ..mark
+            }
+        } else {
+            mark
+        };
+        if (self.held.len() + RECORD) as u64 <= self.room {
+            for w in mark.words() {
+                self.held.extend_from_slice(&w.to_ne_bytes());
+            }
+        }
+        if self.full {
             self.flush();
         }
-        self.marks.push(mark);
     }
 
     /// Holds a span of `kind` at `tick`, `start..end`.
@@ -187,40 +233,15 @@ impl Recorder {
         });
     }
 
-    /// Writes the marks held (one `write`); past the cap, a last `full` line and nothing
-    /// more. A failed write is given up quietly: the trace is an observer of the run.
+    /// Writes the marks held (one `write`). A failed write is given up quietly: the
+    /// trace is an observer of the run.
     pub fn flush(&mut self) {
-        if self.marks.is_empty() || self.full {
-            self.marks.clear();
+        if self.held.is_empty() {
             return;
         }
-        self.text.clear();
-        let mut cut = None;
-        for m in &self.marks {
-            let before = self.text.len();
-            let _ = writeln!(
-                self.text,
-                "{} {} {} {} {}",
-                m.kind.name(),
-                m.tick,
-                m.start,
-                m.end,
-                m.value
-            );
-            // Room for the `full` line is kept.
-            if self.text.len() as u64 + 64 > self.room {
-                self.text.truncate(before);
-                cut = Some(m.tick);
-                break;
-            }
-        }
-        if let Some(tick) = cut {
-            let _ = writeln!(self.text, "full {tick} 0 0 0");
-            self.full = true;
-        }
-        self.room = self.room.saturating_sub(self.text.len() as u64);
-        let _ = self.file.write_all(self.text.as_bytes());
-        self.marks.clear();
+        let _ = self.file.write_all(&self.held);
+        self.room = self.room.saturating_sub(self.held.len() as u64);
+        self.held.clear();
     }
 }
 
@@ -230,19 +251,19 @@ impl Drop for Recorder {
     }
 }
 
-/// Reads the marks of a file: the marks, lines that were not marks, and the tick of a
-/// `full` line if there was one. Reads at most `limit` bytes of it.
+/// Reads the marks of a file: the marks, records that were not marks, and the tick of
+/// a `full` record if there was one. Reads at most `limit` bytes of it.
 pub fn read(path: &Path, limit: u64) -> std::io::Result<(Vec<Mark>, u64, Option<u64>)> {
-    use std::io::{BufRead, Read};
-    let file = std::fs::File::open(path)?;
-    let mut marks = Vec::new();
+    use std::io::Read;
+    let mut bytes = Vec::new();
+    std::fs::File::open(path)?
+        .take(limit)
+        .read_to_end(&mut bytes)?;
+    let mut marks = Vec::with_capacity(bytes.len() / RECORD);
     let (mut bad, mut full) = (0, None);
-    for line in std::io::BufReader::new(file.take(limit)).lines() {
-        let Ok(line) = line else {
-            bad += 1;
-            continue;
-        };
-        match Mark::parse(&line) {
+    for r in bytes.chunks_exact(RECORD) {
+        let word = |i: usize| u64::from_ne_bytes(r[8 * i..8 * i + 8].try_into().unwrap());
+        match Mark::from_words([word(0), word(1), word(2), word(3)]) {
             Some(m) if m.kind == Kind::Full => full = Some(m.tick),
             Some(m) => marks.push(m),
             None => bad += 1,
@@ -255,25 +276,26 @@ pub fn read(path: &Path, limit: u64) -> std::io::Result<(Vec<Mark>, u64, Option<
 mod tests {
     use super::*;
 
-    #[test]
-    fn marks_written_are_read_back_and_a_cap_ends_the_file_with_a_full_line() {
-        let dir = std::env::temp_dir().join(format!("timeline-{}", std::process::id()));
+    fn out(name: &str, cap: u64) -> (std::path::PathBuf, TraceOut) {
+        let dir = std::env::temp_dir().join(format!("timeline-{}-{name}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         let path = dir.join("r.trace");
         let _ = std::fs::remove_file(&path);
-        let out = TraceOut {
-            path: path.clone(),
-            cap: 1000,
-        };
+        (dir, TraceOut { path, cap })
+    }
+
+    #[test]
+    fn marks_written_are_read_back_and_a_cap_ends_the_file_with_a_full_record() {
+        let (dir, out) = out("cap", 1000);
         {
             let mut r = Recorder::open(&out).unwrap();
             for t in 0..100 {
                 r.span(Kind::Sense, t, 10 * t, 10 * t + 5, 7);
             }
         }
-        let (marks, bad, full) = read(&path, u64::MAX).unwrap();
+        let (marks, bad, full) = read(&out.path, u64::MAX).unwrap();
         assert_eq!(bad, 0);
-        assert!(!marks.is_empty() && marks.len() < 100, "{}", marks.len());
+        assert_eq!(marks.len(), 1000 / RECORD - 1);
         assert_eq!(full, Some(marks.len() as u64));
         assert_eq!(
             marks[3],
@@ -285,20 +307,51 @@ mod tests {
                 value: 7
             }
         );
-        assert!(std::fs::metadata(&path).unwrap().len() <= 1000);
+        assert!(std::fs::metadata(&out.path).unwrap().len() <= 1000);
         std::fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]
-    fn a_line_that_is_not_a_mark_is_refused() {
-        for l in [
-            "",
-            "sense 1 2",
-            "nonsense 1 2 3 4",
-            "act 1 5 4 0",
-            "act -1 2 3 4",
+    fn a_reopened_file_keeps_its_marks_and_continues_after_them() {
+        let (dir, out) = out("again", 1 << 16);
+        for life in 0..2 {
+            let mut r = Recorder::open(&out).unwrap();
+            for t in 0..10 {
+                r.span(Kind::Act, 10 * life + t, t, t + 1, 0);
+            }
+        }
+        let (marks, bad, full) = read(&out.path, u64::MAX).unwrap();
+        assert_eq!((bad, full), (0, None));
+        let ticks: Vec<u64> = marks.iter().map(|m| m.tick).collect();
+        assert_eq!(ticks, (0..20).collect::<Vec<_>>());
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn kinds_are_listed_in_their_order_with_distinct_names() {
+        for (i, k) in Kind::ALL.into_iter().enumerate() {
+            assert_eq!(k as usize, i);
+            assert_eq!(Kind::from_name(k.name()), Some(k));
+        }
+    }
+
+    #[test]
+    fn a_record_that_is_not_a_mark_is_refused() {
+        let ok = Mark {
+            kind: Kind::Act,
+            tick: 1,
+            start: 4,
+            end: 5,
+            value: 0,
+        };
+        assert_eq!(Mark::from_words(ok.words()), Some(ok));
+        for w in [
+            [0, 1, 2, 3],
+            [13, 1, 2, 3],
+            [0xff | 1 << 8, 1, 2, 3],
+            [Kind::Act.code() | 1 << 8, 5, 4, 0],
         ] {
-            assert_eq!(Mark::parse(l), None, "{l:?}");
+            assert_eq!(Mark::from_words(w), None, "{w:?}");
         }
     }
 }

@@ -12,8 +12,7 @@ pub(crate) fn monotonic_ns() -> u64 {
     })
 }
 
-/// The robot's timeline for `--trace`: its own buffer, written at its end (and every
-/// [`shared::timeline::CHUNK`] marks). Off, it reads no clock.
+/// The robot's timeline for `--trace`: its own file, mapped. Off, it reads no clock.
 pub struct Tracer {
     pub(super) rec: Option<Recorder>,
     pub(super) clock: RunClock,
