@@ -20,7 +20,6 @@ use crate::observe::events::Event;
 use anyhow::{Context, Result};
 use shared::scenario::Scenario;
 use shared::timeline::{self, Kind, Mark, TraceOut};
-use std::fmt::Write as _;
 use std::io::Write as _;
 use std::path::{Path, PathBuf};
 
@@ -88,74 +87,242 @@ pub struct Merged {
     pub cut: bool,
 }
 
-/// The JSON writer, counting bytes against the limit.
+/// Bytes of JSON held before one `write`.
+const BLOCK: usize = 1 << 20;
+
+/// One hot event's text (a span or a flow's end: each bounded), its separator first,
+/// built in a fixed array so that each piece is a few moves, not a `memcpy` call.
+struct Line {
+    b: [u8; 256],
+    n: usize,
+}
+
+impl Line {
+    const SEP: &'static [u8] = b",\n";
+
+    /// Empties it but for the separator.
+    #[inline(always)]
+    fn clear(&mut self) {
+        self.b[..2].copy_from_slice(Self::SEP);
+        self.n = 2;
+    }
+
+    #[inline(always)]
+    fn s(&mut self, s: &[u8]) {
+        self.b[self.n..self.n + s.len()].copy_from_slice(s);
+        self.n += s.len();
+    }
+
+    /// `v` in decimal, written in place two digits at a time.
+    #[inline(always)]
+    fn u(&mut self, mut v: u64) {
+        const PAIRS: &[u8; 200] = b"000102030405060708091011121314151617181920212223242526272829\
+            303132333435363738394041424344454647484950515253545556575859\
+            606162636465666768697071727374757677787980818283848586878889\
+            90919293949596979899";
+        let end = self.n + v.checked_ilog10().unwrap_or(0) as usize + 1;
+        let mut i = end;
+        while v >= 100 {
+            let d = (v % 100) as usize * 2;
+            v /= 100;
+            i -= 2;
+            self.b[i..i + 2].copy_from_slice(&PAIRS[d..d + 2]);
+        }
+        if v >= 10 {
+            let d = v as usize * 2;
+            self.b[i - 2..i].copy_from_slice(&PAIRS[d..d + 2]);
+        } else {
+            self.b[i - 1] = b'0' + v as u8;
+        }
+        self.n = end;
+    }
+
+    /// `ns` as µs with three decimals.
+    #[inline(always)]
+    fn us(&mut self, ns: u64) {
+        self.u(ns / 1000);
+        let f = ns % 1000;
+        let digit = |d: u64| b'0' + d as u8;
+        self.s(&[b'.', digit(f / 100), digit(f / 10 % 10), digit(f % 10)]);
+    }
+}
+
+/// A track's event openings, written once: a span's of each kind up to its `ts`, and
+/// each flow end's up to its `ts`.
+struct Track {
+    ids: (u32, u32),
+    spans: Vec<Vec<u8>>,
+    /// (`s` frame, `f` frame, `s` action, `f` action).
+    flows: [Vec<u8>; 4],
+}
+
+impl Track {
+    fn new(ids: (u32, u32)) -> Self {
+        let (pid, tid) = ids;
+        let track = format!(r#""pid":{pid},"tid":{tid},"ts":"#);
+        let flow = |cat: &str, ph: &str| {
+            let bp = if ph == "f" { r#""bp":"e","# } else { "" };
+            format!(r#"{{"name":"{cat}","cat":"{cat}","ph":"{ph}",{bp}{track}"#).into_bytes()
+        };
+        Self {
+            ids,
+            spans: Kind::ALL
+                .iter()
+                .map(|k| format!(r#"{{"name":"{}","ph":"X",{track}"#, k.name()).into_bytes())
+                .collect(),
+            flows: [
+                flow("frame", "s"),
+                flow("frame", "f"),
+                flow("action", "s"),
+                flow("action", "f"),
+            ],
+        }
+    }
+}
+
+/// A flow's kind and end, as [`Track::flows`] orders them.
+#[derive(Clone, Copy)]
+enum FlowEnd {
+    FrameStart = 0,
+    FrameEnd = 1,
+    ActionStart = 2,
+    ActionEnd = 3,
+}
+
+/// A JSON string.
+fn json_str(s: &str) -> Result<String> {
+    Ok(serde_json::to_string(s)?)
+}
+
+/// The JSON writer: events written into one buffer, the buffer in blocks; their bytes
+/// counted against the limit.
 struct Out {
-    w: std::io::BufWriter<std::fs::File>,
+    file: std::fs::File,
+    buf: Vec<u8>,
+    line: Line,
     origin: u64,
+    /// Bytes of the events kept (separators included).
     bytes: u64,
     limit: u64,
     events: u64,
     cut: bool,
-    line: String,
 }
 
 impl Out {
-    fn ts(&self, ns: u64) -> String {
-        let rel = ns.saturating_sub(self.origin);
-        format!("{}.{:03}", rel / 1000, rel % 1000)
+    fn new(file: std::fs::File, origin: u64, limit: u64) -> Self {
+        Self {
+            file,
+            buf: Vec::with_capacity(BLOCK + 4096),
+            line: Line { b: [0; 256], n: 0 },
+            origin,
+            bytes: 0,
+            limit,
+            events: 0,
+            cut: false,
+        }
     }
 
-    /// Writes one event (the text of an object); false once the limit is reached.
-    fn event(&mut self, body: std::fmt::Arguments) -> Result<bool> {
-        if self.cut {
-            return Ok(false);
-        }
-        self.line.clear();
-        let _ = self.line.write_fmt(body);
-        // Room for the cut's own instant and the closing brackets.
-        if self.bytes + self.line.len() as u64 + 512 > self.limit {
+    /// Counts an event of `len` bytes if it fits, with room for the cut's own instant and
+    /// the closing brackets; false once the limit is reached.
+    #[inline]
+    fn fits(&mut self, len: usize) -> bool {
+        if self.cut || self.bytes + len as u64 + 510 > self.limit {
             self.cut = true;
+            return false;
+        }
+        self.bytes += len as u64;
+        self.events += 1;
+        true
+    }
+
+    #[inline]
+    fn spill(&mut self) -> Result<()> {
+        if self.buf.len() >= BLOCK {
+            self.file.write_all(&self.buf)?;
+            self.buf.clear();
+        }
+        Ok(())
+    }
+
+    /// Writes one event, `sep_and_text` (the first event has no comma).
+    fn event(&mut self, sep_and_text: &[u8]) -> Result<bool> {
+        let text = &sep_and_text[usize::from(self.events == 0)..];
+        if !self.fits(text.len()) {
             return Ok(false);
         }
-        let sep = if self.events == 0 { "\n" } else { ",\n" };
-        self.w.write_all(sep.as_bytes())?;
-        self.w.write_all(self.line.as_bytes())?;
-        self.bytes += (sep.len() + self.line.len()) as u64;
-        self.events += 1;
+        self.buf.extend_from_slice(text);
+        self.spill()?;
         Ok(true)
     }
 
-    fn span(&mut self, (pid, tid): (u32, u32), cat: &str, m: &Mark) -> Result<bool> {
-        let (ts, dur) = (self.ts(m.start), m.end - m.start);
+    /// Writes the line built.
+    #[inline]
+    fn line(&mut self) -> Result<bool> {
+        let n = std::mem::replace(&mut self.line.n, 0);
+        let skip = usize::from(self.events == 0);
+        if !self.fits(n - skip) {
+            return Ok(false);
+        }
+        self.buf.extend_from_slice(&self.line.b[skip..n]);
+        self.spill()?;
+        Ok(true)
+    }
+
+    fn span(&mut self, track: &Track, m: &Mark) -> Result<bool> {
+        if self.cut {
+            return Ok(false);
+        }
+        let l = &mut self.line;
+        l.clear();
+        l.s(&track.spans[m.kind as usize]);
+        l.us(m.start.saturating_sub(self.origin));
+        l.s(br#","dur":"#);
+        l.us(m.end - m.start);
+        l.s(br#","args":{"tick":"#);
+        l.u(m.tick);
+        l.s(b"}}");
+        self.line()
+    }
+
+    /// One end of flow `id` (a finish binds to the enclosing slice).
+    fn flow(&mut self, track: &Track, end: FlowEnd, id: u64, at: u64) -> Result<bool> {
+        if self.cut {
+            return Ok(false);
+        }
+        let l = &mut self.line;
+        l.clear();
+        l.s(&track.flows[end as usize]);
+        l.us(at.saturating_sub(self.origin));
+        l.s(br#","id":"#);
+        l.u(id);
+        l.s(b"}");
+        self.line()
+    }
+
+    fn counter(&mut self, track: &Track, m: &Mark) -> Result<bool> {
+        let (pid, tid) = track.ids;
         let name = m.kind.name();
-        let tick = m.tick;
-        let d = format!("{}.{:03}", dur / 1000, dur % 1000);
-        self.event(format_args!(
-            r#"{{"name":"{name}","cat":"{cat}","ph":"X","pid":{pid},"tid":{tid},"ts":{ts},"dur":{d},"args":{{"tick":{tick}}}}}"#
+        self.other(format_args!(
+            r#"{{"name":"{name}","ph":"C","pid":{pid},"tid":{tid},"ts":{},"args":{{"{name}":{}}}}}"#,
+            Us(m.start.saturating_sub(self.origin)),
+            m.value
         ))
+    }
+
+    /// Any other event (rare: formatted).
+    fn other(&mut self, text: std::fmt::Arguments) -> Result<bool> {
+        if self.cut {
+            return Ok(false);
+        }
+        let text = format!(",\n{text}");
+        self.event(text.as_bytes())
     }
 
     fn instant(&mut self, (pid, tid): (u32, u32), name: &str, at: u64, args: &str) -> Result<bool> {
-        let ts = self.ts(at);
-        let name = serde_json::to_string(name)?;
-        self.event(format_args!(
+        let name = json_str(name)?;
+        let ts = Us(at.saturating_sub(self.origin));
+        self.other(format_args!(
             r#"{{"name":{name},"ph":"i","s":"t","pid":{pid},"tid":{tid},"ts":{ts},"args":{args}}}"#
-        ))
-    }
-
-    /// One end of flow `id`: `s` (start) or `f` (finish, bound to the enclosing slice).
-    fn flow(
-        &mut self,
-        (pid, tid): (u32, u32),
-        ph: char,
-        cat: &str,
-        id: u64,
-        at: u64,
-    ) -> Result<bool> {
-        let ts = self.ts(at);
-        let bp = if ph == 'f' { r#","bp":"e""# } else { "" };
-        self.event(format_args!(
-            r#"{{"name":"{cat}","cat":"{cat}","ph":"{ph}","id":{id},"pid":{pid},"tid":{tid},"ts":{ts}{bp}}}"#
         ))
     }
 
@@ -171,30 +338,129 @@ impl Out {
         } else {
             ("thread_name", "thread_sort_index")
         };
-        let name = serde_json::to_string(name)?;
-        self.event(format_args!(
+        let name = json_str(name)?;
+        self.other(format_args!(
             r#"{{"name":"{what}","ph":"M","pid":{pid},"tid":{tid},"args":{{"name":{name}}}}}"#
         ))?;
-        self.event(format_args!(
+        self.other(format_args!(
             r#"{{"name":"{sort_what}","ph":"M","pid":{pid},"tid":{tid},"args":{{"sort_index":{sort}}}}}"#
         ))
     }
+
+    /// Writes what is held and the closing brackets.
+    fn finish(mut self) -> Result<u64> {
+        self.buf.extend_from_slice(b"\n]}\n");
+        self.file.write_all(&self.buf)?;
+        Ok(self.events)
+    }
 }
 
-/// The medium's `frames` slice a frame published at `sent` came from: the slice holding
-/// `sent` (lockstep stamps each frame inside it), else the one stamped `sent` (async
-/// stamps a round's frames with its start); the flow starts at the returned instant.
-fn frame_origin(frames: &[Mark], sent: u64) -> Option<u64> {
-    let k = frames.partition_point(|m| m.start <= sent);
-    if k > 0 && frames[k - 1].end >= sent {
-        return Some(sent);
+/// ns shown as µs with three decimals.
+struct Us(u64);
+
+impl std::fmt::Display for Us {
+    fn fmt(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+        write!(f, "{}.{:03}", self.0 / 1000, self.0 % 1000)
     }
-    frames.iter().find(|m| m.value == sent).map(|m| m.start)
+}
+
+/// The medium's `frames` slices, sorted by start, and by their stamp (`value`, then
+/// start) for [`frame_origin`].
+struct Frames {
+    by_start: Vec<Mark>,
+    by_stamp: Vec<(u64, u64)>,
+}
+
+impl Frames {
+    fn new(medium: &[Mark]) -> Self {
+        let mut by_start: Vec<Mark> = medium
+            .iter()
+            .filter(|m| m.kind == Kind::Frames)
+            .copied()
+            .collect();
+        by_start.sort_by_key(|m| m.start);
+        let mut by_stamp: Vec<(u64, u64)> = by_start.iter().map(|m| (m.value, m.start)).collect();
+        by_stamp.sort_unstable();
+        Self { by_start, by_stamp }
+    }
+
+    /// The medium's `frames` slice a frame published at `sent` came from: the slice
+    /// holding `sent` (lockstep stamps each frame inside it), else the first one stamped
+    /// `sent` (async stamps a round's frames with its start); the flow starts at the
+    /// returned instant. `at` is where the robot's last search ended.
+    fn origin(&self, sent: u64, at: &mut [usize; 2]) -> Option<u64> {
+        let frames = &self.by_start;
+        let k = partition_near(frames, &mut at[0], |m| m.start <= sent);
+        if k > 0 && frames[k - 1].end >= sent {
+            return Some(sent);
+        }
+        let j = partition_near(&self.by_stamp, &mut at[1], |&(v, _)| v < sent);
+        self.by_stamp
+            .get(j)
+            .filter(|&&(v, _)| v == sent)
+            .map(|&(_, start)| start)
+    }
+}
+
+/// The medium's `step` slices, sorted by start, and their (tick, start, index) sorted,
+/// to find the step that used an action without a scan per action.
+struct Steps {
+    by_start: Vec<Mark>,
+    by_tick: Vec<(u64, u64, usize)>,
+}
+
+impl Steps {
+    fn new(medium: &[Mark]) -> Self {
+        let mut by_start: Vec<Mark> = medium
+            .iter()
+            .filter(|m| m.kind == Kind::Step)
+            .copied()
+            .collect();
+        by_start.sort_by_key(|m| m.start);
+        let mut by_tick: Vec<(u64, u64, usize)> = by_start
+            .iter()
+            .enumerate()
+            .map(|(k, m)| (m.tick, m.start, k))
+            .collect();
+        by_tick.sort_unstable();
+        Self { by_start, by_tick }
+    }
+
+    /// Lockstep: the first step of the act's tick starting at or after the act (the
+    /// medium may step before the robot's send returned). Async: the first step after
+    /// the action was published. `at` is where the robot's last search ended.
+    fn used(&self, act: &Mark, lockstep: bool, at: &mut usize) -> Option<usize> {
+        if lockstep {
+            let j = partition_near(&self.by_tick, at, |&(t, s, _)| {
+                (t, s) < (act.tick, act.start)
+            });
+            let &(t, _, k) = self.by_tick.get(j)?;
+            // The earliest-starting such step is the first by start too.
+            (t == act.tick).then_some(k)
+        } else {
+            Some(partition_near(&self.by_start, at, |st| st.start < act.end))
+                .filter(|&k| k < self.by_start.len())
+        }
+    }
+}
+
+/// `v.partition_point(pred)`, trying first where the last search ended (`at`) and the
+/// index after it: a robot's marks come in time order, a tick at a time.
+fn partition_near<T>(v: &[T], at: &mut usize, pred: impl Fn(&T) -> bool) -> usize {
+    let is =
+        |k: usize| k <= v.len() && (k == 0 || pred(&v[k - 1])) && (k == v.len() || !pred(&v[k]));
+    let k = [*at, *at + 1]
+        .into_iter()
+        .find(|&k| is(k))
+        .unwrap_or_else(|| v.partition_point(&pred));
+    *at = k;
+    k
 }
 
 /// Merges the files in `trace_dir` and the supervisor's `events` into `out`: every
 /// traced robot of `s`, the medium and the supervisor; `started_ns` is the run's start
-/// (events count their `wall_seconds` from it, and it is the trace's zero).
+/// (events count their `wall_seconds` from it, and it is the trace's zero). Robots'
+/// files are read one at a time, as they are written out.
 pub fn merge(
     s: &Scenario,
     trace_dir: &Path,
@@ -204,7 +470,7 @@ pub fn merge(
 ) -> Result<Merged> {
     let mut merged = Merged::default();
     let read_limit = share(s).saturating_add(4096);
-    let mut read = |p: &Path, who: String| -> Vec<Mark> {
+    let read = |merged: &mut Merged, p: &Path, who: String| -> Vec<Mark> {
         match timeline::read(p, read_limit) {
             Ok((marks, bad, full)) => {
                 merged.bad_lines += bad;
@@ -216,39 +482,25 @@ pub fn merge(
             Err(_) => Vec::new(),
         }
     };
-    let medium = read(&trace_dir.join("medium.trace"), "radio-medium".into());
-    let mut robots: Vec<(u32, Vec<Mark>)> = Vec::new();
-    for id in (0..s.robots).filter(|&i| traced(s, i)) {
-        let p = trace_dir.join(format!("robot-{id}.trace"));
-        if p.exists() {
-            robots.push((id, read(&p, format!("robot {id}"))));
-        }
-    }
+    let medium = read(
+        &mut merged,
+        &trace_dir.join("medium.trace"),
+        "radio-medium".into(),
+    );
+    let robots: Vec<(u32, PathBuf)> = (0..s.robots)
+        .filter(|&i| traced(s, i))
+        .map(|id| (id, trace_dir.join(format!("robot-{id}.trace"))))
+        .filter(|(_, p)| p.exists())
+        .collect();
     merged.robots = robots.len() as u32;
-    let mut frames: Vec<Mark> = medium
-        .iter()
-        .filter(|m| m.kind == Kind::Frames)
-        .copied()
-        .collect();
-    frames.sort_by_key(|m| m.start);
-    let mut steps: Vec<Mark> = medium
-        .iter()
-        .filter(|m| m.kind == Kind::Step)
-        .copied()
-        .collect();
-    steps.sort_by_key(|m| m.start);
+    let frames = Frames::new(&medium);
+    let steps = Steps::new(&medium);
 
     let file = std::fs::File::create(out).with_context(|| format!("creating {}", out.display()))?;
-    let mut o = Out {
-        w: std::io::BufWriter::new(file),
-        origin: started_ns,
-        bytes: 0,
-        limit: s.trace_limit_mb << 20,
-        events: 0,
-        cut: false,
-        line: String::new(),
-    };
-    o.w.write_all(br#"{"displayTimeUnit":"ms","traceEvents":["#)?;
+    let mut o = Out::new(file, started_ns, s.trace_limit_mb << 20);
+    o.buf
+        .extend_from_slice(br#"{"displayTimeUnit":"ms","traceEvents":["#);
+    let medium_track = Track::new(MEDIUM);
     o.name(SUPERVISOR, true, "supervisor", 0)?;
     o.name(SUPERVISOR, false, "supervisor", 0)?;
     let medium_name = match s.transport {
@@ -290,48 +542,42 @@ pub fn merge(
                 }
             }
             Kind::Aoi | Kind::Latency => {
-                let (name, ts, v) = (m.kind.name(), o.ts(m.start), m.value);
-                let (pid, tid) = MEDIUM;
-                o.event(format_args!(
-                    r#"{{"name":"{name}","ph":"C","pid":{pid},"tid":{tid},"ts":{ts},"args":{{"{name}":{v}}}}}"#
-                ))?;
+                o.counter(&medium_track, m)?;
             }
             _ => {
-                o.span(MEDIUM, "medium", m)?;
+                o.span(&medium_track, m)?;
             }
         }
     }
     let mut flow_id = 0u64;
     let lockstep = s.timing == shared::scenario::Timing::Lockstep;
-    for (id, marks) in &robots {
-        let track = (ROBOTS_PID, ROBOT_TID0 + id);
+    for (id, path) in &robots {
+        if o.cut {
+            // Nothing more is written; a capped file is still said.
+            let _ = read(&mut merged, path, format!("robot {id}"));
+            continue;
+        }
+        let marks = read(&mut merged, path, format!("robot {id}"));
+        let track = Track::new((ROBOTS_PID, ROBOT_TID0 + id));
         // Async: (step index, act) of the last action before each step.
         let mut used: Vec<(usize, Mark)> = Vec::new();
-        for m in marks {
-            o.span(track, "robot", m)?;
+        let (mut frame_at, mut step_at) = ([0, 0], 0);
+        for m in &marks {
+            o.span(&track, m)?;
             match m.kind {
                 Kind::Sense if m.value != 0 => {
-                    if let Some(from) = frame_origin(&frames, m.value) {
+                    if let Some(from) = frames.origin(m.value, &mut frame_at) {
                         // Inside the sense slice, not before the publish.
                         let to = from.max(m.start) + (m.end - from.max(m.start)) / 2;
                         if from <= to && to <= m.end {
                             flow_id += 1;
-                            o.flow(MEDIUM, 's', "frame", flow_id, from)?;
-                            o.flow(track, 'f', "frame", flow_id, to)?;
+                            o.flow(&medium_track, FlowEnd::FrameStart, flow_id, from)?;
+                            o.flow(&track, FlowEnd::FrameEnd, flow_id, to)?;
                         }
                     }
                 }
                 Kind::Act => {
-                    let k = if lockstep {
-                        // The medium may step before the robot's send returned.
-                        steps
-                            .iter()
-                            .position(|st| st.tick == m.tick && st.start >= m.start)
-                    } else {
-                        Some(steps.partition_point(|st| st.start < m.end))
-                            .filter(|&k| k < steps.len())
-                    };
-                    if let Some(k) = k {
+                    if let Some(k) = steps.used(m, lockstep, &mut step_at) {
                         match used.last_mut() {
                             Some(last) if last.0 == k => last.1 = *m,
                             _ => used.push((k, *m)),
@@ -342,17 +588,16 @@ pub fn merge(
             }
         }
         for (k, act) in used {
-            let st = steps[k];
+            let st = steps.by_start[k];
             let to = st.start + (st.end - st.start) / 2;
             flow_id += 1;
             o.flow(
-                track,
-                's',
-                "action",
+                &track,
+                FlowEnd::ActionStart,
                 flow_id,
                 (act.start + (act.end - act.start) / 2).min(to),
             )?;
-            o.flow(MEDIUM, 'f', "action", flow_id, to)?;
+            o.flow(&medium_track, FlowEnd::ActionEnd, flow_id, to)?;
         }
     }
     if o.cut {
@@ -366,9 +611,7 @@ pub fn merge(
         let args = format!(r#"{{"tick":{tick},"who":{}}}"#, serde_json::to_string(who)?);
         o.instant(SUPERVISOR, "trace file full", started_ns, &args)?;
     }
-    o.w.write_all(b"\n]}\n")?;
-    o.w.flush()?;
-    merged.events = o.events;
+    merged.events = o.finish()?;
     Ok(merged)
 }
 
@@ -388,4 +631,38 @@ pub fn warnings(m: &Merged, s: &Scenario) -> Vec<String> {
         ));
     }
     w
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn line(f: impl FnOnce(&mut Line)) -> String {
+        let mut l = Line { b: [0; 256], n: 0 };
+        f(&mut l);
+        String::from_utf8(l.b[..l.n].to_vec()).unwrap()
+    }
+
+    #[test]
+    fn numbers_and_times_are_written_as_fmt_writes_them() {
+        for v in [0, 7, 10, 99, 100, 101, 12_345, 999_999, 1 << 40, u64::MAX] {
+            assert_eq!(line(|l| l.u(v)), v.to_string());
+            assert_eq!(line(|l| l.us(v)), Us(v).to_string());
+            assert_eq!(line(|l| l.us(v)), format!("{}.{:03}", v / 1000, v % 1000));
+        }
+    }
+
+    #[test]
+    fn a_search_near_the_last_one_finds_what_a_binary_search_finds() {
+        let v: Vec<u64> = (0..200).map(|i| i * 3 / 2).collect();
+        let mut at = 0;
+        for x in (0..320).chain((0..320).rev()).chain([5, 290, 0, 400, 17]) {
+            assert_eq!(
+                partition_near(&v, &mut at, |&e| e < x),
+                v.partition_point(|&e| e < x),
+                "{x}"
+            );
+        }
+        assert_eq!(partition_near(&[] as &[u64], &mut at, |_| true), 0);
+    }
 }
