@@ -203,13 +203,15 @@ struct Out {
     origin: u64,
     /// Bytes of the events kept (separators included).
     bytes: u64,
+    /// Bytes the events may take; `reserve` of them are kept for the closing instants.
     limit: u64,
+    reserve: u64,
     events: u64,
     cut: bool,
 }
 
 impl Out {
-    fn new(file: std::fs::File, origin: u64, limit: u64) -> Self {
+    fn new(file: std::fs::File, origin: u64, limit: u64, reserve: u64) -> Self {
         Self {
             file,
             buf: Vec::with_capacity(BLOCK + 4096),
@@ -217,16 +219,17 @@ impl Out {
             origin,
             bytes: 0,
             limit,
+            reserve,
             events: 0,
             cut: false,
         }
     }
 
-    /// Counts an event of `len` bytes if it fits, with room for the cut's own instant and
-    /// the closing brackets; false once the limit is reached.
+    /// Counts an event of `len` bytes if it fits, with room for the closing instants and
+    /// brackets; false once the limit is reached.
     #[inline]
     fn fits(&mut self, len: usize) -> bool {
-        if self.cut || self.bytes + len as u64 + 510 > self.limit {
+        if self.cut || self.bytes + len as u64 + self.reserve > self.limit {
             self.cut = true;
             return false;
         }
@@ -497,7 +500,9 @@ pub fn merge(
     let steps = Steps::new(&medium);
 
     let file = std::fs::File::create(out).with_context(|| format!("creating {}", out.display()))?;
-    let mut o = Out::new(file, started_ns, s.trace_limit_mb << 20);
+    // The closing instants (the cut, each full file) have room kept for them.
+    let reserve = 512 + 256 * (robots.len() as u64 + 1);
+    let mut o = Out::new(file, started_ns, s.trace_limit_mb << 20, reserve);
     o.buf
         .extend_from_slice(br#"{"displayTimeUnit":"ms","traceEvents":["#);
     let medium_track = Track::new(MEDIUM);
@@ -600,12 +605,13 @@ pub fn merge(
             o.flow(&medium_track, FlowEnd::ActionEnd, flow_id, to)?;
         }
     }
-    if o.cut {
-        o.cut = false;
+    // The closing instants use the room kept for them.
+    merged.cut = o.cut;
+    (o.cut, o.reserve) = (false, 8);
+    if merged.cut {
         let at = medium.iter().map(|m| m.end).max().unwrap_or(started_ns);
         let args = format!(r#"{{"limit_mb":{}}}"#, s.trace_limit_mb);
         o.instant(SUPERVISOR, "trace cut at its limit", at, &args)?;
-        merged.cut = true;
     }
     for (who, tick) in &merged.capped {
         let args = format!(r#"{{"tick":{tick},"who":{}}}"#, serde_json::to_string(who)?);
@@ -636,6 +642,68 @@ pub fn warnings(m: &Merged, s: &Scenario) -> Vec<String> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use shared::timeline::Recorder;
+
+    /// A lockstep run's files: the medium's phases and `n` robots' marks for `ticks`.
+    fn write_run(dir: &Path, s: &Scenario, ticks: u64) {
+        let open = |name: String| {
+            Recorder::open(&TraceOut {
+                path: dir.join(name),
+                cap: share(s),
+            })
+            .unwrap()
+        };
+        let mut medium = open("medium.trace".into());
+        let mut robots: Vec<Recorder> = (0..s.robots)
+            .map(|i| open(format!("robot-{i}.trace")))
+            .collect();
+        for tick in 0..ticks {
+            let t = 1_000_000 + tick * 100_000;
+            medium.span(Kind::Frames, tick, t, t + 10_000, 0);
+            medium.span(Kind::Wait, tick, t + 10_000, t + 50_000, 0);
+            medium.span(Kind::Step, tick, t + 50_000, t + 60_000, 0);
+            medium.span(Kind::Aoi, tick, t + 60_000, t + 60_000, 7);
+            for (i, r) in robots.iter_mut().enumerate() {
+                let sent = t + 100 * i as u64;
+                let a = t + 12_000 + 1000 * i as u64;
+                r.span(Kind::Sense, tick, a, a + 500, sent);
+                r.span(Kind::Decide, tick, a + 500, a + 900, 0);
+                r.span(Kind::Act, tick, a + 900, a + 1000, 0);
+            }
+        }
+    }
+
+    #[test]
+    fn a_cut_trace_ends_with_the_cut_and_full_instants_within_its_limit() {
+        let dir = std::env::temp_dir().join(format!("merge-cut-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        let s = Scenario {
+            robots: 3,
+            trace: Some(dir.join("t.json")),
+            trace_limit_mb: 1,
+            ..Scenario::default()
+        };
+        write_run(&dir, &s, 4000);
+        let out = dir.join("t.json");
+        let m = merge(&s, &dir, &[], 0, &out).unwrap();
+        assert!(m.cut && !m.capped.is_empty(), "{m:?}");
+        assert!(std::fs::metadata(&out).unwrap().len() <= 1 << 20);
+        let doc: serde_json::Value = serde_json::from_slice(&std::fs::read(&out).unwrap()).unwrap();
+        let names: Vec<&str> = doc["traceEvents"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .filter_map(|e| e["name"].as_str())
+            .collect();
+        assert!(names.contains(&"trace cut at its limit"));
+        assert_eq!(
+            names.iter().filter(|&&n| n == "trace file full").count(),
+            m.capped.len()
+        );
+        assert!(names.contains(&"frame") && names.contains(&"action"));
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 
     fn line(f: impl FnOnce(&mut Line)) -> String {
         let mut l = Line { b: [0; 256], n: 0 };
