@@ -12,9 +12,10 @@
 //! action before it). Times are µs since the supervisor started the run, on the
 //! `CLOCK_MONOTONIC` every process of the machine shares.
 //!
-//! Bounded: each process's own file holds at most its share of `trace_limit_mb` (a
-//! quarter of it: a mark grows about fourfold as JSON), and the merged file stops at the
-//! limit with a last instant (and a message) that says where it was cut.
+//! Bounded: each process's own file holds at most its share of `trace_limit_mb` (an
+//! eighth of it: a 32-byte mark grows about sixfold as JSON, its flows included), and the
+//! merged file stops at the limit with a last instant (and a message) that says where it
+//! was cut.
 
 use crate::observe::events::Event;
 use anyhow::{Context, Result};
@@ -52,7 +53,7 @@ fn traced_count(s: &Scenario) -> u64 {
 }
 
 fn share(s: &Scenario) -> u64 {
-    (s.trace_limit_mb << 20) / 4 / (traced_count(s) + 1)
+    (s.trace_limit_mb << 20) / 8 / (traced_count(s) + 1)
 }
 
 /// Where robot `id` writes its marks, when it is traced.
@@ -644,12 +645,13 @@ mod tests {
     use super::*;
     use shared::timeline::Recorder;
 
-    /// A lockstep run's files: the medium's phases and `n` robots' marks for `ticks`.
-    fn write_run(dir: &Path, s: &Scenario, ticks: u64) {
+    /// A lockstep run's files, each capped at `cap` bytes: the medium's phases and the
+    /// robots' marks for `ticks`.
+    fn write_run(dir: &Path, s: &Scenario, ticks: u64, cap: u64) {
         let open = |name: String| {
             Recorder::open(&TraceOut {
                 path: dir.join(name),
-                cap: share(s),
+                cap,
             })
             .unwrap()
         };
@@ -674,6 +676,36 @@ mod tests {
     }
 
     #[test]
+    fn every_answer_gets_its_frame_and_action_flows() {
+        let dir = std::env::temp_dir().join(format!("merge-flows-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        let s = Scenario {
+            robots: 3,
+            trace: Some(dir.join("t.json")),
+            ..Scenario::default()
+        };
+        write_run(&dir, &s, 50, share(&s));
+        let out = dir.join("t.json");
+        let m = merge(&s, &dir, &[], 0, &out).unwrap();
+        assert!(!m.cut && m.capped.is_empty() && m.bad_lines == 0, "{m:?}");
+        let doc: serde_json::Value = serde_json::from_slice(&std::fs::read(&out).unwrap()).unwrap();
+        let count = |ph: &str, name: &str| {
+            doc["traceEvents"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .filter(|e| e["ph"] == ph && e["name"] == name)
+                .count()
+        };
+        for flow in ["frame", "action"] {
+            assert_eq!((count("s", flow), count("f", flow)), (150, 150), "{flow}");
+        }
+        assert_eq!((count("X", "sense"), count("X", "step")), (150, 50));
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
     fn a_cut_trace_ends_with_the_cut_and_full_instants_within_its_limit() {
         let dir = std::env::temp_dir().join(format!("merge-cut-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&dir);
@@ -684,9 +716,19 @@ mod tests {
             trace_limit_mb: 1,
             ..Scenario::default()
         };
-        write_run(&dir, &s, 4000);
+        // Full files, and more kills than the limit holds.
+        write_run(&dir, &s, 4000, share(&s));
+        let kills: Vec<Event> = (0..10_000)
+            .map(|i| Event {
+                tick: i,
+                wall_seconds: i as f64 * 1e-3,
+                robot: Some(1),
+                kind: crate::observe::events::EventKind::Kill,
+                cause: "schedule".into(),
+            })
+            .collect();
         let out = dir.join("t.json");
-        let m = merge(&s, &dir, &[], 0, &out).unwrap();
+        let m = merge(&s, &dir, &kills, 0, &out).unwrap();
         assert!(m.cut && !m.capped.is_empty(), "{m:?}");
         assert!(std::fs::metadata(&out).unwrap().len() <= 1 << 20);
         let doc: serde_json::Value = serde_json::from_slice(&std::fs::read(&out).unwrap()).unwrap();
@@ -701,7 +743,6 @@ mod tests {
             names.iter().filter(|&&n| n == "trace file full").count(),
             m.capped.len()
         );
-        assert!(names.contains(&"frame") && names.contains(&"action"));
         std::fs::remove_dir_all(&dir).unwrap();
     }
 
