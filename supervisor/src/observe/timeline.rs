@@ -368,6 +368,13 @@ impl std::fmt::Display for Us {
     }
 }
 
+/// The medium's marks of `kind`, sorted by start.
+fn by_start(medium: &[Mark], kind: Kind) -> Vec<Mark> {
+    let mut marks: Vec<Mark> = medium.iter().filter(|m| m.kind == kind).copied().collect();
+    marks.sort_by_key(|m| m.start);
+    marks
+}
+
 /// The medium's `frames` slices, sorted by start, and by their stamp (`value`, then
 /// start) for [`frame_origin`].
 struct Frames {
@@ -377,12 +384,7 @@ struct Frames {
 
 impl Frames {
     fn new(medium: &[Mark]) -> Self {
-        let mut by_start: Vec<Mark> = medium
-            .iter()
-            .filter(|m| m.kind == Kind::Frames)
-            .copied()
-            .collect();
-        by_start.sort_by_key(|m| m.start);
+        let by_start = by_start(medium, Kind::Frames);
         let mut by_stamp: Vec<(u64, u64)> = by_start.iter().map(|m| (m.value, m.start)).collect();
         by_stamp.sort_unstable();
         Self { by_start, by_stamp }
@@ -415,12 +417,7 @@ struct Steps {
 
 impl Steps {
     fn new(medium: &[Mark]) -> Self {
-        let mut by_start: Vec<Mark> = medium
-            .iter()
-            .filter(|m| m.kind == Kind::Step)
-            .copied()
-            .collect();
-        by_start.sort_by_key(|m| m.start);
+        let by_start = by_start(medium, Kind::Step);
         let mut by_tick: Vec<(u64, u64, usize)> = by_start
             .iter()
             .enumerate()
