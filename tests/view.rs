@@ -429,6 +429,182 @@ fn the_replay_page_draws_each_robot_where_the_recording_puts_it_in_its_sub_swarm
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// The lasting faults of `events.csv`, each start paired with its `fault-end`:
+/// (kind, robot, from, to).
+fn fault_spans_of(events_csv: &Path) -> Vec<(String, Option<u64>, u64, u64)> {
+    let mut r = csv::Reader::from_path(events_csv).unwrap();
+    let rows: Vec<csv::StringRecord> = r.records().map(Result::unwrap).collect();
+    let mut out = Vec::new();
+    for (k, row) in rows.iter().enumerate() {
+        if !matches!(&row[3], "partition" | "mute") {
+            continue;
+        }
+        let end = rows[k..]
+            .iter()
+            .find(|e| &e[3] == "fault-end" && &e[4] == &row[3] && e[2] == row[2])
+            .expect("each fault of the run ends");
+        out.push((
+            row[3].to_string(),
+            row[2].parse().ok(),
+            row[0].parse().unwrap(),
+            end[0].parse().unwrap(),
+        ));
+    }
+    out
+}
+
+#[test]
+fn the_run_page_marks_fault_spans_and_radio_drops_on_its_timeline_and_chart() {
+    let dir = scratch("serve-faults");
+    let runs = dir.join("runs");
+    std::fs::create_dir_all(&runs).unwrap();
+    let config = dir.join("faults.toml");
+    std::fs::write(
+        &config,
+        "[[faults.schedule]]\nkind = \"partition\"\nline = { x = 0.0 }\nat = 10\nfor = 30\n\
+         [[faults.schedule]]\nkind = \"mute\"\nrobots = [3]\nat = 50\nfor = 20\n",
+    )
+    .unwrap();
+    let out = runs.join("f1");
+    let o = run(&[
+        "run",
+        "--robots",
+        "20",
+        "--steps",
+        "80",
+        "--transport",
+        "inproc",
+        "--config",
+        config.to_str().unwrap(),
+        "--record",
+        dir.join("f1.swarm").to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let spans = fault_spans_of(&out.join("events.csv"));
+    assert_eq!(spans.len(), 2, "{spans:?}");
+    let s = serve(&runs);
+    let meta = get_json(&format!("{}/api/runs/f1", s.base));
+    let served: Vec<(String, Option<u64>, u64, u64)> = meta["faults"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|f| {
+            (
+                f["kind"].as_str().unwrap().to_string(),
+                f["robot"].as_u64(),
+                f["from"].as_u64().unwrap(),
+                f["to"].as_u64().unwrap(),
+            )
+        })
+        .collect();
+    assert_eq!(
+        served, spans,
+        "the run's JSON pairs each fault with its end"
+    );
+    // Drops per tick, from metrics.csv: the partition loses the broadcasts that cross x = 0.
+    let mut m = csv::Reader::from_path(out.join("metrics.csv")).unwrap();
+    let h = m.headers().unwrap().clone();
+    let col = |n: &str| h.iter().position(|c| c == n).unwrap();
+    let (ti, df, db) = (
+        col("tick"),
+        col("dropped_frames"),
+        col("dropped_broadcasts"),
+    );
+    let drops: Vec<(u64, u64)> = m
+        .records()
+        .map(|r| {
+            let r = r.unwrap();
+            let n = |i: usize| r[i].parse::<u64>().unwrap();
+            (n(ti), n(df) + n(db))
+        })
+        .collect();
+    let dropped = |t: u64| drops.iter().find(|d| d.0 == t).map_or(0, |d| d.1);
+    let (p_from, p_to) = (spans[0].2, spans[0].3);
+    let lossy = (p_from + 1..=p_to)
+        .find(|&t| dropped(t) > 0)
+        .expect("the partition cuts some links");
+    let quiet = (1..p_from)
+        .find(|&t| (t.saturating_sub(1)..=t + 1).all(|u| dropped(u) == 0))
+        .expect("a tick before any fault loses nothing");
+
+    let b = Browser::start();
+    b.open(&format!("{}/runs/f1?tick=60", s.base));
+    eventually("the page draws its chart", Duration::from_secs(30), || {
+        b.js("return !!(window.swarmView && window.swarmView.ready && window.swarmView.chartDrawn && window.swarmView.timeline)")
+            == json!(true)
+    });
+    let g = b.js(
+        "const t = document.getElementById('timeline').getBoundingClientRect();\
+         const c = document.getElementById('chart').getBoundingClientRect();\
+         return {tl: window.swarmView.timeline, t: [t.left, t.top], c: [c.left, c.top, c.height]};",
+    );
+    let img = b.screenshot();
+    let f = |v: &Value| v.as_f64().unwrap();
+    let tl = &g["tl"];
+    let (left, right, width, t_max) = (
+        f(&tl["left"]),
+        f(&tl["right"]),
+        f(&tl["width"]),
+        f(&tl["tMax"]),
+    );
+    let x_of = |t: u64| left + (width - left - right) * t as f64 / t_max;
+    let lane = |name: &str| -> (f64, f64) {
+        let l = tl["lanes"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|l| l["name"] == name)
+            .unwrap_or_else(|| panic!("no {name} lane: {tl}"));
+        (f(&l["y"]), f(&l["h"]))
+    };
+    let (tx, ty) = (f(&g["t"][0]), f(&g["t"][1]));
+    let at = |name: &str, t: u64, bottom: bool| {
+        let (y, h) = lane(name);
+        let yy = if bottom { y + h - 1.0 } else { y + h / 2.0 };
+        pixel(&img, tx + x_of(t) + 2.0, ty + yy)
+    };
+    const BACK: [u8; 3] = [0xf4, 0xf4, 0xf4];
+    let (m_from, m_to) = (spans[1].2, spans[1].3);
+    assert_eq!(
+        at("partition", (p_from + p_to) / 2, false),
+        [0x8c, 0x56, 0x4b]
+    );
+    assert_eq!(at("partition", p_to + 5, false), BACK);
+    assert_eq!(at("partition", p_from.saturating_sub(3), false), BACK);
+    assert_eq!(at("mute", (m_from + m_to) / 2, false), [0xff, 0x7f, 0x0e]);
+    assert_eq!(at("mute", m_from - 3, false), BACK);
+    assert_eq!(
+        at("drops", lossy, true),
+        [0xa0, 0xa0, 0xa0],
+        "tick {lossy} lost messages"
+    );
+    assert_eq!(at("drops", quiet, true), BACK, "tick {quiet} lost none");
+    // The chart: the partition's band (its colour at 18 % over white) fills the column of a
+    // tick inside it and none outside.
+    let band = |t: u64| {
+        let (cx, cy, ch) = (f(&g["c"][0]), f(&g["c"][1]), f(&g["c"][2]));
+        (0..ch as u32)
+            .filter(|&y| {
+                let p = pixel(&img, cx + x_of(t) + 2.0, cy + f64::from(y));
+                p.iter()
+                    .zip([234u8, 225, 223])
+                    .all(|(a, b)| a.abs_diff(b) <= 3)
+            })
+            .count()
+    };
+    let inside = band((p_from + p_to) / 2);
+    assert!(
+        inside > 100,
+        "the partition's band covers {inside} px of its column"
+    );
+    assert_eq!(band(p_to + 5), 0, "no band after the partition");
+    drop(b);
+    drop(s);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 #[test]
 fn the_live_view_advances_while_a_run_goes_and_does_not_change_it() {
     let dir = scratch("serve-live");

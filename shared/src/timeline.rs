@@ -51,11 +51,14 @@ pub enum Kind {
     Latency,
     /// The file reached its cap at this tick; nothing after it was kept.
     Full,
+    /// Medium: radio messages (frames and broadcasts) lost in the tick (`value`, a
+    /// counter). Last, so the earlier kinds keep their codes.
+    Dropped,
 }
 
 impl Kind {
     /// Every kind, in declaration order (`kind as usize` indexes it).
-    pub const ALL: [Kind; 12] = [
+    pub const ALL: [Kind; 13] = [
         Kind::Sense,
         Kind::Decide,
         Kind::Act,
@@ -68,6 +71,7 @@ impl Kind {
         Kind::Aoi,
         Kind::Latency,
         Kind::Full,
+        Kind::Dropped,
     ];
 
     /// Its name in the trace.
@@ -85,6 +89,7 @@ impl Kind {
             Kind::Aoi => "aoi_p50_us",
             Kind::Latency => "latency_p50_us",
             Kind::Full => "full",
+            Kind::Dropped => "dropped",
         }
     }
 

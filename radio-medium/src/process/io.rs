@@ -268,6 +268,8 @@ impl Io<'_> {
                 t1,
                 header.latency_p50_us.into(),
             );
+            let dropped = header.dropped_frames + header.dropped_broadcasts;
+            self.mark(Kind::Dropped, header.tick, t1, t1, dropped.into());
         }
         if self.window == 1 || header.last == 1 || header.tick.is_multiple_of(SNAPSHOT_WAKE_EVERY) {
             self.wake_supervisor()?;

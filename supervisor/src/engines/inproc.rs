@@ -529,7 +529,7 @@ fn ticks(
         events,
         started,
     } = run;
-    let mut mark = |kind: Kind, tick: u64, start: u64| {
+    let mut mark = |kind: Kind, tick: u64, start: u64, value: u64| {
         if let Some(e) = engine.as_deref_mut() {
             let end = crate::observe::timeline::monotonic_ns();
             e.push(Mark {
@@ -537,7 +537,7 @@ fn ticks(
                 tick,
                 start,
                 end,
-                value: 0,
+                value,
             });
         }
     };
@@ -597,7 +597,7 @@ fn ticks(
             decided = fleet.decide(medium, tick);
             r
         };
-        mark(Kind::Robots, tick, robots_at);
+        mark(Kind::Robots, tick, robots_at, 0);
         sunk?;
         radio_fault_events(&radio_faults, tick, started.elapsed().as_secs_f64(), events)?;
         let t0 = Instant::now();
@@ -608,7 +608,7 @@ fn ticks(
         }
         let step_at = now();
         medium.step_with(|i| fleet.action(i));
-        mark(Kind::Step, tick, step_at);
+        mark(Kind::Step, tick, step_at, 0);
         header = SnapshotHeader {
             robots: s.robots,
             frames_sent: decided.frames,
@@ -619,6 +619,7 @@ fn ticks(
             step_wall_ns: (ordering + decided.wall + t0.elapsed()).as_nanos() as u64,
             ..Default::default()
         };
+        mark(Kind::Dropped, tick, now(), decided.lost.into());
     }
     if let Some(log) = radio_log {
         log.finish().context("writing the radio log")?;

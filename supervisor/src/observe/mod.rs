@@ -5,8 +5,8 @@
 //! the display list every picture of a tick is drawn from ([`scene`]), and how a reader
 //! opens the files it is pointed at ([`files`]: no link followed, only regular files,
 //! bounded reads; the run folder's lock that says a run is live), and the run's
-//! [`timeline`] trace (`--trace`), and how the swarm came back from each fault
-//! ([`recovery`]). A run folder's file names are said once, in [`run_dir`].
+//! [`timeline`] trace (`--trace`), how the swarm came back from each fault
+//! ([`recovery`]), and the faults that last as [`spans`] of ticks. A run folder's file names are said once, in [`run_dir`].
 //!
 //! May use: `scenario`, `usage`.
 
@@ -21,6 +21,7 @@ pub mod replay;
 pub mod run_dir;
 pub mod scene;
 pub mod sink;
+pub mod spans;
 pub mod table;
 pub mod timeline;
 pub mod watch;

@@ -4,7 +4,7 @@
 //! Tracks: the supervisor (pid 1: kills, pauses, respawns, deaths as instants), the
 //! medium (pid 2: its tick phases `frames`, `wait`, `step`, `snapshot` — in process,
 //! `robots` (every robot senses and decides) and `step` —, deadline misses,
-//! the median age of information and loop latency as counters) and one thread track per
+//! the median age of information, loop latency and radio messages lost as counters) and one thread track per
 //! traced robot under pid 3 (`sense`, `decide`, `act`). Flow arrows go from the medium's
 //! `frames` slice that published a frame to the robot's `sense` slice that took it, and
 //! from a robot's `act` slice to the medium's `step` slice that used the action (in
@@ -544,7 +544,7 @@ pub fn merge(
                     )?;
                 }
             }
-            Kind::Aoi | Kind::Latency => {
+            Kind::Aoi | Kind::Latency | Kind::Dropped => {
                 o.counter(&medium_track, m)?;
             }
             _ => {

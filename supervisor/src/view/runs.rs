@@ -20,6 +20,7 @@ use crate::observe::output::Reason;
 use crate::observe::record::Source;
 use crate::observe::run_dir::RunDir;
 use crate::observe::scene::Scene;
+use crate::observe::spans::spans;
 use serde::Serialize;
 use serde_json::{json, Value};
 use std::collections::HashMap;
@@ -361,6 +362,7 @@ impl Runs {
                 "status": src.status(),
                 "events": &events[..events.len().min(MAX_EVENTS)],
                 "events_left_out": events.len().saturating_sub(MAX_EVENTS),
+                "faults": spans(events).into_iter().take(MAX_EVENTS).collect::<Vec<_>>(),
                 "reason": state.reason,
                 "live": state.live,
                 "problem": state.problem,

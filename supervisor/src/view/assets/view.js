@@ -8,6 +8,7 @@ const id = decodeURIComponent(location.pathname.split('/').pop());
 const q = new URLSearchParams(location.search);
 const arena = document.getElementById('arena'), ctx = arena.getContext('2d');
 const chart = document.getElementById('chart'), cctx = chart.getContext('2d');
+const timeline = document.getElementById('timeline'), tctx = timeline.getContext('2d');
 const el = (x) => document.getElementById(x);
 const view = {
   ready: false, tick: null, camera: null, subswarms: null, robots: 0, scenesShown: 0,
@@ -124,13 +125,72 @@ function show(t) {
     .finally(() => { inFlight = false; if (wanted !== t0) show(wanted); });
 }
 
+// Faults that last (the server pairs each start with its end) and their colours.
+const FAULT_COLOURS = { pause: '#9467bd', mute: '#ff7f0e', deaf: '#17becf', partition: '#8c564b',
+                        'sensor-bias': '#bcbd22' };
+const faultColour = (kind) => FAULT_COLOURS[kind] || '#e377c2';
+const DROPS = '#a0a0a0', LANE = 12, LANE_GAP = 3, PLOT_L = 50, PLOT_R = 60;
+
+// Radio messages lost each tick (frames and broadcasts), from metrics.csv.
+function dropsOf(rows, col) {
+  const cs = ['dropped_frames', 'dropped_broadcasts'].map(col).filter((c) => c >= 0);
+  return rows.map((r) => cs.reduce((s, c) => s + (r[c] || 0), 0));
+}
+
+// The timeline under the controls: one lane per kind of lasting fault, one of the other
+// events, one of the radio drops, on the chart's time axis; a click goes to that tick.
+function drawTimeline(tMax, ticks, drops) {
+  const faults = meta.faults || [];
+  const kinds = [...new Set(faults.map((f) => f.kind))];
+  const names = [...kinds, 'events', 'drops'];
+  const W = timeline.width, H = names.length * (LANE + LANE_GAP) + LANE_GAP;
+  if (timeline.height !== H) timeline.height = H;
+  const x = (t) => PLOT_L + (W - PLOT_L - PLOT_R) * t / tMax;
+  const lanes = names.map((name, k) => ({ name, y: LANE_GAP + k * (LANE + LANE_GAP), h: LANE }));
+  tctx.fillStyle = '#fff'; tctx.fillRect(0, 0, W, H);
+  tctx.font = '10px "DejaVu Sans", sans-serif'; tctx.textBaseline = 'middle';
+  for (const l of lanes) {
+    tctx.fillStyle = '#f4f4f4'; tctx.fillRect(PLOT_L, l.y, W - PLOT_L - PLOT_R, l.h);
+    tctx.fillStyle = '#555'; tctx.fillText(l.name, 4, l.y + l.h / 2);
+  }
+  for (const f of faults) {
+    const l = lanes[kinds.indexOf(f.kind)];
+    const a = x(f.from), b = x(f.to ?? tMax);
+    tctx.fillStyle = faultColour(f.kind); tctx.fillRect(a, l.y, Math.max(b - a, 2), l.h);
+  }
+  const ev = lanes[kinds.length];
+  for (const e of meta.events || []) {
+    if (e.kind === 'fault-end' || e.kind === 'resume' || kinds.includes(e.kind)) continue;
+    tctx.fillStyle = e.kind === 'kill' || e.kind === 'death' ? '#d62728' : e.kind === 'respawn' ? '#2ca02c' : '#555';
+    tctx.fillRect(x(e.tick) - 1, ev.y, 3, ev.h);
+  }
+  const dl = lanes[kinds.length + 1];
+  const dMax = drops.reduce((m, d) => Math.max(m, d), 0);
+  const w = Math.max(1, (W - PLOT_L - PLOT_R) / tMax);
+  tctx.fillStyle = DROPS;
+  drops.forEach((d, k) => {
+    if (d > 0) { const h = Math.max(1, dl.h * d / dMax); tctx.fillRect(x(ticks[k]), dl.y + dl.h - h, w, h); }
+  });
+  if (view.tick !== null) { tctx.fillStyle = '#000'; tctx.fillRect(Math.round(x(view.tick)), 0, 1, H); }
+  view.timeline = { left: PLOT_L, right: PLOT_R, width: W, tMax, lanes, dropsMax: dMax };
+}
+
+timeline.addEventListener('click', (e) => {
+  if (!view.timeline) return;
+  const { left, right, width, tMax } = view.timeline;
+  el('status').dataset.following = 'no';
+  show(Math.round((e.offsetX - left) / (width - left - right) * tMax));
+});
+
 function drawChart() {
-  const W = chart.width, H = chart.height, L = 50, R = 60, T = 12, B = 28;
+  const W = chart.width, H = chart.height, L = PLOT_L, R = PLOT_R, T = 12, B = 28;
   cctx.fillStyle = '#fff'; cctx.fillRect(0, 0, W, H);
   if (!metrics || !metrics.rows.length) return;
   const col = (n) => metrics.columns.indexOf(n);
   const ticks = metrics.rows.map((r) => r[col('tick')]);
   const tMax = Math.max(meta.scenario.steps, ticks[ticks.length - 1], 1);
+  const drops = dropsOf(metrics.rows, col);
+  drawTimeline(tMax, ticks, drops);
   const nMax = Math.max(meta.scenario.robots, 1);
   const dMax = metrics.rows.reduce((m, r) => Math.max(m, r[col('distance')]), 1e-9);
   const x = (t) => L + (W - L - R) * t / tMax;
@@ -138,6 +198,18 @@ function drawChart() {
   const yD = (v) => H - B - (H - T - B) * v / dMax;
   cctx.strokeStyle = '#ddd'; cctx.lineWidth = 1;
   cctx.strokeRect(L, T, W - L - R, H - T - B);
+  // Lasting faults as bands behind the series, drops as bars in the lowest quarter.
+  cctx.globalAlpha = 0.18;
+  for (const f of meta.faults || []) {
+    const a = x(f.from), b = x(f.to ?? tMax);
+    cctx.fillStyle = faultColour(f.kind); cctx.fillRect(a, T, Math.max(b - a, 2), H - T - B);
+  }
+  cctx.globalAlpha = 1;
+  const dropMax = drops.reduce((m, d) => Math.max(m, d), 0);
+  cctx.fillStyle = DROPS;
+  drops.forEach((d, k) => {
+    if (d > 0) { const h = (H - T - B) / 4 * d / dropMax; cctx.fillRect(x(ticks[k]), H - B - h, Math.max(1, (W - L - R) / tMax), h); }
+  });
   cctx.fillStyle = '#555'; cctx.font = '12px "DejaVu Sans", sans-serif'; cctx.textBaseline = 'middle';
   cctx.fillText(String(nMax), 8, yN(nMax)); cctx.fillText('0', 8, yN(0));
   cctx.fillText(dMax.toFixed(2), W - R + 6, yD(dMax)); cctx.fillText('time (ticks)', L, H - 10);
@@ -157,8 +229,12 @@ function drawChart() {
     cctx.strokeStyle = '#000'; cctx.lineWidth = 1; cctx.beginPath();
     cctx.moveTo(x(view.tick) + 0.5, T); cctx.lineTo(x(view.tick) + 0.5, H - B); cctx.stroke();
   }
+  const kinds = [...new Set((meta.faults || []).map((f) => f.kind))];
   el('legend').innerHTML = series.map(([n, c]) => `<span style="color:${c}">■</span> ${n}`).join(' &nbsp; ') +
-    ' (distance on the right axis) &nbsp; <span style="color:#d62728">▮</span> kill/death <span style="color:#2ca02c">▮</span> respawn <span style="color:#9467bd">▮</span> other event';
+    ' (distance on the right axis) &nbsp; <span style="color:#d62728">▮</span> kill/death <span style="color:#2ca02c">▮</span> respawn <span style="color:#9467bd">▮</span> other event' +
+    kinds.map((k) => ` &nbsp; <span style="color:${faultColour(k)}">█</span> ${k}`).join('') +
+    (dropMax > 0 ? ` &nbsp; <span style="color:${DROPS}">▮</span> radio drops (at most ${dropMax} a tick)` : '');
+  view.chartDrawn = (view.chartDrawn || 0) + 1;
 }
 
 // metrics.csv comes a page at a time (at most 5,000 rows each); the next page starts at
