@@ -228,6 +228,45 @@ fn a_lockstep_trace_holds_every_traced_robot_s_sense_decide_act_with_flows_and_t
 }
 
 #[test]
+fn the_medium_s_dropped_counter_adds_up_to_the_messages_metrics_csv_says_were_lost() {
+    for transport in ["iceoryx2", "inproc"] {
+        let (dir, c, _) = traced_run(
+            &format!("dropped-{transport}"),
+            &[
+                "--robots",
+                "12",
+                "--steps",
+                "40",
+                "--radio-loss",
+                "0.3",
+                "--transport",
+                transport,
+            ],
+        );
+        let counted: u64 = c
+            .events
+            .iter()
+            .filter(|e| e["ph"] == "C" && e["name"] == "dropped" && e["pid"] == 2)
+            .map(|e| e["args"]["dropped"].as_u64().unwrap())
+            .sum();
+        let mut m = csv::Reader::from_path(dir.join("run/metrics.csv")).unwrap();
+        let h = m.headers().unwrap().clone();
+        let col = |n: &str| h.iter().position(|c| c == n).unwrap();
+        let (df, db) = (col("dropped_frames"), col("dropped_broadcasts"));
+        let lost: u64 = m
+            .records()
+            .map(|r| {
+                let r = r.unwrap();
+                r[df].parse::<u64>().unwrap() + r[db].parse::<u64>().unwrap()
+            })
+            .sum();
+        assert!(lost > 0, "{transport}: a 30 % loss loses messages");
+        assert_eq!(counted, lost, "{transport}: the counter and metrics.csv");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}
+
+#[test]
 fn an_async_trace_has_the_same_structure_and_flows_to_the_step_that_used_the_action() {
     let (dir, c, _) = traced_run(
         "async",
