@@ -10,14 +10,17 @@
 //! machine shares.
 //!
 //! A record is four native-endian `u64`s: `kind + 1 | tick << 8`, start, end, value. A
-//! file that reached its byte cap ends with a `full` record of the tick it was cut at,
-//! so the merger can say where.
+//! file starts with a [`HEADER`] record (so a file of another format, e.g. left by binaries
+//! of another build, is refused rather than read as marks) and, when it reached its byte
+//! cap, ends with a `full` record of the tick it was cut at, so the merger can say where.
 
 use std::io::Write as _;
 use std::path::Path;
 
 /// Bytes of one record in a file.
 pub const RECORD: usize = 32;
+/// A file's first record: `swarmtrc` and the format's version.
+pub const HEADER: [u64; 4] = [u64::from_le_bytes(*b"swarmtrc"), 1, 0, 0];
 /// Marks held before one `write`.
 pub const CHUNK: usize = 4096;
 /// Marks are held at most this long (ns, by their own times) before one `write`: a
@@ -178,7 +181,12 @@ impl Recorder {
             .create(true)
             .append(true)
             .open(&out.path)?;
-        let had = file.metadata()?.len();
+        let mut had = file.metadata()?.len();
+        let mut file = file;
+        if had == 0 {
+            file.write_all(&HEADER.map(u64::to_ne_bytes).concat())?;
+            had = RECORD as u64;
+        }
         Ok(Self {
             file,
             held: Vec::with_capacity(CHUNK * RECORD),
@@ -257,13 +265,22 @@ impl Drop for Recorder {
 }
 
 /// Reads the marks of a file: the marks, records that were not marks, and the tick of
-/// a `full` record if there was one. Reads at most `limit` bytes of it.
+/// a `full` record if there was one. Reads at most `limit` bytes of it. A file that does
+/// not start with [`HEADER`] is refused (`InvalidData`).
 pub fn read(path: &Path, limit: u64) -> std::io::Result<(Vec<Mark>, u64, Option<u64>)> {
     use std::io::Read;
     let mut bytes = Vec::new();
     std::fs::File::open(path)?
         .take(limit)
         .read_to_end(&mut bytes)?;
+    let header = HEADER.map(u64::to_ne_bytes).concat();
+    if !bytes.starts_with(&header) {
+        return Err(std::io::Error::new(
+            std::io::ErrorKind::InvalidData,
+            "not a trace file of this build (its header is missing)",
+        ));
+    }
+    let bytes = &bytes[RECORD..];
     let mut marks = Vec::with_capacity(bytes.len() / RECORD);
     let (mut bad, mut full) = (0, None);
     for r in bytes.chunks_exact(RECORD) {
@@ -300,7 +317,8 @@ mod tests {
         }
         let (marks, bad, full) = read(&out.path, u64::MAX).unwrap();
         assert_eq!(bad, 0);
-        assert_eq!(marks.len(), 1000 / RECORD - 1);
+        // The header, the marks, the `full` record.
+        assert_eq!(marks.len(), 1000 / RECORD - 2);
         assert_eq!(full, Some(marks.len() as u64));
         assert_eq!(
             marks[3],
@@ -341,6 +359,23 @@ mod tests {
     }
 
     #[test]
+    fn a_file_without_the_header_is_refused_not_read_as_marks() {
+        let (dir, out) = out("headless", 1 << 16);
+        let forged = Mark {
+            kind: Kind::Sense,
+            tick: 1,
+            start: 2,
+            end: 3,
+            value: 0,
+        };
+        std::fs::write(&out.path, forged.words().map(u64::to_ne_bytes).concat()).unwrap();
+        let e = read(&out.path, u64::MAX).unwrap_err();
+        assert_eq!(e.kind(), std::io::ErrorKind::InvalidData);
+        assert!(e.to_string().contains("header"), "{e}");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
     fn a_record_that_is_not_a_mark_is_refused() {
         let ok = Mark {
             kind: Kind::Act,
@@ -352,7 +387,7 @@ mod tests {
         assert_eq!(Mark::from_words(ok.words()), Some(ok));
         for w in [
             [0, 1, 2, 3],
-            [13, 1, 2, 3],
+            [Kind::ALL.len() as u64 + 1, 1, 2, 3],
             [0xff | 1 << 8, 1, 2, 3],
             [Kind::Act.code() | 1 << 8, 5, 4, 0],
         ] {

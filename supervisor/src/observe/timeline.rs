@@ -82,8 +82,10 @@ pub struct Merged {
     pub robots: u32,
     /// Files that hit their cap: (who, tick).
     pub capped: Vec<(String, u64)>,
-    /// Lines that were not marks.
+    /// Records that were not marks.
     pub bad_lines: u64,
+    /// Files left out whole: (who, why).
+    pub unreadable: Vec<(String, String)>,
     /// Whether the merged file was cut at the limit.
     pub cut: bool,
 }
@@ -480,7 +482,11 @@ pub fn merge(
                 }
                 marks
             }
-            Err(_) => Vec::new(),
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => Vec::new(),
+            Err(e) => {
+                merged.unreadable.push((who, e.to_string()));
+                Vec::new()
+            }
         }
     };
     let medium = read(
@@ -628,6 +634,15 @@ pub fn warnings(m: &Merged, s: &Scenario) -> Vec<String> {
             s.trace_limit_mb
         ));
     }
+    for (who, why) in &m.unreadable {
+        w.push(format!("trace: {who}'s own file was left out: {why}"));
+    }
+    if m.bad_lines > 0 {
+        w.push(format!(
+            "trace: {} records of the processes' own files were not marks and were left out",
+            m.bad_lines
+        ));
+    }
     for (who, tick) in &m.capped {
         w.push(format!(
             "trace: {who}'s own file reached its share of --trace-limit-mb {} at tick {tick}; its later events are left out",
@@ -699,6 +714,46 @@ mod tests {
             assert_eq!((count("s", flow), count("f", flow)), (150, 150), "{flow}");
         }
         assert_eq!((count("X", "sense"), count("X", "step")), (150, 50));
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn a_file_of_another_format_is_left_out_and_said() {
+        let dir = std::env::temp_dir().join(format!("merge-alien-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        let s = Scenario {
+            robots: 3,
+            trace: Some(dir.join("t.json")),
+            ..Scenario::default()
+        };
+        write_run(&dir, &s, 20, share(&s));
+        // Robot 1's file as an older build wrote it: text, no header.
+        std::fs::write(dir.join("robot-1.trace"), "sense 3 100 200 0\n".repeat(40)).unwrap();
+        let out = dir.join("t.json");
+        let m = merge(&s, &dir, &[], 0, &out).unwrap();
+        assert_eq!(m.unreadable.len(), 1, "{m:?}");
+        assert_eq!(m.unreadable[0].0, "robot 1");
+        let w = warnings(&m, &s).join("\n");
+        assert!(
+            w.contains("robot 1's own file was left out") && w.contains("header"),
+            "{w}"
+        );
+        let doc: serde_json::Value = serde_json::from_slice(&std::fs::read(&out).unwrap()).unwrap();
+        let spans_of = |tid: u64| {
+            doc["traceEvents"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .filter(|e| e["ph"] == "X" && e["tid"] == tid)
+                .count()
+        };
+        assert_eq!(
+            spans_of(u64::from(ROBOT_TID0) + 1),
+            0,
+            "nothing of robot 1's file"
+        );
+        assert_eq!(spans_of(u64::from(ROBOT_TID0)), 60);
         std::fs::remove_dir_all(&dir).unwrap();
     }
 
