@@ -254,6 +254,12 @@ function loadMetrics() {
   return page();
 }
 
+// The run's JSON (its events and fault spans grow while it goes), then its new metrics.
+function refresh() {
+  return fetch(`/api/runs/${encodeURIComponent(id)}`).then((r) => r.ok ? r.json() : meta)
+    .then((m) => { meta = m; return loadMetrics(); }).then(drawChart);
+}
+
 function goLive() {
   source = new EventSource(`/api/runs/${encodeURIComponent(id)}/live?trail=${TRAIL}`);
   source.addEventListener('scene', (ev) => {
@@ -265,9 +271,9 @@ function goLive() {
   source.addEventListener('end', () => {
     source.close(); view.live = false;
     el('status').textContent = 'finished'; el('status').className = '';
-    fetch(`/api/runs/${encodeURIComponent(id)}`).then((r) => r.json()).then((m) => { meta = m; return loadMetrics(); }).then(drawChart);
+    refresh();
   });
-  setInterval(() => { if (view.live) loadMetrics().then(drawChart); }, 1000);
+  setInterval(() => { if (view.live) refresh(); }, 1000);
 }
 
 fetch(`/api/runs/${encodeURIComponent(id)}`)
