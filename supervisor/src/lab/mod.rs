@@ -15,6 +15,7 @@ pub mod study;
 pub mod study_csv;
 pub mod study_parameter;
 pub mod study_plot;
+pub mod study_values;
 pub mod sweep;
 pub mod sweep_csv;
 
@@ -35,6 +36,10 @@ impl BatchDir {
     pub const SWEEP_JSON: &'static str = "sweep.json";
     /// One row per run of a study ([`study_csv::Record`]).
     pub const STUDY_CSV: &'static str = "study.csv";
+    /// One row per value of a study ([`study_values::ValueRecord`]).
+    pub const VALUES_CSV: &'static str = "values.csv";
+    /// The same as a Markdown table.
+    pub const VALUES_MD: &'static str = "values.md";
     /// A study's command and counts.
     pub const STUDY_JSON: &'static str = "study.json";
     /// The figures.

@@ -1,15 +1,22 @@
-//! `supervisor study timing`: sweeps one timing parameter of async runs and plots what it
-//! does to the swarm.
+//! `supervisor study`: sweeps one scenario setting over values and plots what it does to
+//! the swarm and how the swarm recovers from its faults.
 //!
 //! ```text
-//! supervisor study timing --parameter jitter|delay|loss|control-hz --values LIST
+//! supervisor study --parameter KEY (--values LIST | --value V ...) [--timing T] [--transport T]
 //!     [--algorithm A] [--robots N] [--steps T] [--repetitions K] [--seed S] [--jobs J]
 //!     [--out DIR] [--config FILE.toml] [--bin-dir DIR] [--no-plots]
+//! supervisor study timing --parameter jitter|delay|loss|control-hz --values LIST [...]
 //! supervisor study plot DIR      # redraw a study's plots from its study.csv
 //! ```
 //!
-//! Every run is `timing = "async"` over iceoryx2, starting from `--config` (or the
-//! defaults) with the parameter set to one value:
+//! `--parameter` is any setting a `supervisor run` flag sets, by its TOML key in the
+//! settings table (`faults.chaos_kill_rate`, `asynchronous.radio_loss`); each value is laid
+//! over it as the flag's text would be ([`super::study_parameter`]). `--values` is
+//! comma-separated, or `;`-separated when it holds a `;` (values with commas in them, such
+//! as `ge:0.01,0.3,0,1`); `--value` gives one value verbatim and repeats. Every run starts
+//! from `--config` (or the defaults) with `--timing`/`--transport` laid over it.
+//!
+//! `study timing` is the same over async iceoryx2 runs, with the timing names:
 //!
 //! | `--parameter` | sets | a value is |
 //! |---|---|---|
@@ -19,61 +26,91 @@
 //! | `control-hz` | `asynchronous.control_hz` | the robots' control rate, run-clock Hz |
 //!
 //! Repetition `k` of every value has seed `S + k` (placement index 0), so the values are
-//! compared on the same K layouts and seeds. Runs are real time: `--jobs` defaults to 1 so
-//! that runs do not compete for the CPU (which would itself add timing noise).
+//! compared on the same K layouts and seeds. `--jobs` defaults to 1: async runs are real
+//! time, and runs that compete for the CPU would add timing noise of their own.
 //!
 //! Outputs, as `supervisor sweep` lays them out: `DIR/runs/<parameter>-<value>-r<k>/` (each
 //! run's own files), `DIR/study.csv` (one row per run started: [`super::study_csv::Record`]),
+//! `DIR/values.csv` and `DIR/values.md` (one row per value: [`super::study_csv::ValueRecord`]),
 //! `DIR/study.json` (command, counts, wall time) and in `DIR/plots/` the SVG and PNG
-//! figures `subswarms_vs_<parameter>`, `connected_vs_<parameter>`, `speed_vs_<parameter>`
-//! and `aoi_vs_<parameter>`: the mean over the completed repetitions of each value, with
-//! the band from their minimum to their maximum.
+//! figures `{subswarms,connected,speed,aoi,recovery}_vs_<parameter>`
+//! ([`super::study_plot`]).
 //!
 //! Definitions: final values are those of the last recorded tick. **Speed** is the final
 //! distance (centroid displacement) over the run time `final_tick / physics_hz` (run-clock
 //! seconds), in distance units per run-clock second. The age of information and latency
 //! columns are the medians over the run's ticks of the per-tick figures (ticks where they
-//! are 0, i.e. unknown, left out); dropped counts are sums over the run.
+//! are 0, i.e. unknown, left out); dropped counts are sums over the run. The recovery
+//! columns are taken from each run's `summary.json` `recovery` array
+//! ([`crate::observe::recovery`]).
 
 use super::batch::job::RunRow;
 use super::batch::pipeline::{self, Batch, Totals};
 use super::batch::plan::{at_least_one, base_scenario, check, fresh_folder, too_many_runs};
 use super::study_csv::{self, write_study_csv, Row};
-pub use super::study_parameter::Parameter;
+use super::study_parameter::tag;
+pub use super::study_parameter::{Parameter, TimingName, Value};
 use super::study_plot::{draw, summary_lines};
 use super::BatchDir;
 use crate::observe::output::{Reason, Summary};
 use crate::observe::run_dir::RunDir;
 use crate::usage::UsageError;
-use anyhow::{anyhow, Context, Result};
-use clap::{Args, Subcommand, ValueEnum};
+use anyhow::{Context, Result};
+use clap::{Args, Subcommand};
 use shared::scenario::{Algorithm, Scenario, Timing, Transport};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::AtomicBool;
 
-/// `supervisor study` flags.
+/// `supervisor study` flags: a study of any setting, or a subcommand.
 #[derive(Args, Debug)]
+#[command(args_conflicts_with_subcommands = true, subcommand_negates_reqs = true)]
 pub struct StudyArgs {
-    /// Which study.
+    /// A timing study, or redrawing a study's plots.
     #[command(subcommand)]
-    pub study: Study,
+    pub study: Option<Study>,
+    /// The study of any setting.
+    #[command(flatten)]
+    pub setting: SettingArgs,
 }
 
-/// The studies.
+/// The subcommands of `supervisor study`.
 #[derive(Subcommand, Debug)]
 pub enum Study {
     /// Sweep one timing parameter of async runs over values.
     Timing(TimingArgs),
-    /// Redraw the plots of a timing study's folder without rerunning it.
+    /// Redraw the plots of a study's folder without rerunning it.
     Plot(PlotArgs),
 }
 
 /// `supervisor study plot` flags.
 #[derive(Args, Debug, Clone)]
 pub struct PlotArgs {
-    /// A timing study's folder (the one holding study.csv); plots go to DIR/plots/.
+    /// A study's folder (the one holding study.csv); plots go to DIR/plots/.
     #[arg(value_name = "DIR")]
     pub dir: PathBuf,
+}
+
+/// `supervisor study --parameter KEY` flags.
+#[derive(Args, Debug, Clone, Default)]
+pub struct SettingArgs {
+    /// The setting to sweep: its TOML key in docs/run.md's settings table (faults.chaos_kill_rate, asynchronous.radio_loss, ...) or a timing name (jitter, delay, loss, control-hz).
+    #[arg(long, value_name = "KEY", required = true)]
+    pub parameter: Option<String>,
+    /// Its values, comma-separated, or ;-separated when one holds a comma (ge:0.01,0.3,0,1;0.1); each as the setting's flag takes it.
+    #[arg(long, value_name = "LIST", allow_hyphen_values = true)]
+    pub values: Option<String>,
+    /// One value, verbatim (repeatable; after those of --values).
+    #[arg(long, value_name = "V", allow_hyphen_values = true)]
+    pub value: Vec<String>,
+    /// Timing mode of every run, lockstep or async [default: the config's, or lockstep].
+    #[arg(long, value_name = "MODE")]
+    pub timing: Option<String>,
+    /// Transport of every run, iceoryx2 or inproc [default: the config's, or iceoryx2].
+    #[arg(long, value_name = "NAME")]
+    pub transport: Option<String>,
+    /// The flags every study takes.
+    #[command(flatten)]
+    pub common: Common,
 }
 
 /// `supervisor study timing` flags.
@@ -81,10 +118,18 @@ pub struct PlotArgs {
 pub struct TimingArgs {
     /// The parameter to sweep: jitter, delay, loss, control-hz.
     #[arg(long, value_enum)]
-    pub parameter: Parameter,
+    pub parameter: TimingName,
     /// Its values, comma-separated (jitter and loss as fractions or N%, delay in ms of fixed delay, control-hz in Hz).
     #[arg(long, value_name = "LIST", allow_hyphen_values = true)]
     pub values: String,
+    /// The flags every study takes.
+    #[command(flatten)]
+    pub common: Common,
+}
+
+/// The flags of every study.
+#[derive(Args, Debug, Clone, Default)]
+pub struct Common {
     /// Base scenario (TOML); the flags and the swept parameter override its fields.
     #[arg(long, value_name = "FILE.toml")]
     pub config: Option<PathBuf>,
@@ -103,7 +148,7 @@ pub struct TimingArgs {
     /// Base seed.
     #[arg(long, value_name = "S", help = super::with_default("Base seed S", "seed"), allow_negative_numbers = true, value_parser = super::whole::<u64>)]
     pub seed: Option<u64>,
-    /// Runs at a time (runs are real time: more than one makes them compete for the CPU).
+    /// Runs at a time (async runs are real time: more than one makes them compete for the CPU).
     #[arg(long, value_name = "J", default_value_t = 1, allow_negative_numbers = true, value_parser = super::whole::<usize>)]
     pub jobs: usize,
     /// Results folder; must not exist or be empty [default: a fresh folder under runs/].
@@ -129,10 +174,10 @@ fn parse_algorithm(s: &str) -> Result<Algorithm, String> {
 }
 
 /// What a study's row says of a run besides its scenario.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq)]
 pub struct Labels {
     /// The parameter's value.
-    pub value: f64,
+    pub value: Value,
     /// Repetition index.
     pub repetition: u32,
 }
@@ -144,12 +189,14 @@ pub type Job = super::batch::job::Job<Labels>;
 /// Each run's [`Job`] is built when it is asked for ([`Plan::job`]).
 #[derive(Clone, Debug)]
 pub struct Plan {
-    /// The scenario every run starts from (async, iceoryx2).
+    /// The scenario every run starts from.
     pub base: Scenario,
     /// The swept parameter.
     pub parameter: Parameter,
     /// Its values, in the order given, duplicates dropped.
-    pub values: Vec<f64>,
+    pub values: Vec<Value>,
+    /// Each value's folder-name tag (unique).
+    tags: Vec<String>,
     /// Runs per value.
     pub repetitions: u32,
     /// Results folder.
@@ -169,27 +216,76 @@ impl Plan {
 
     /// Run `i` (`i < len()`): value `i / K`, repetition `i % K`.
     pub fn job(&self, i: usize) -> Job {
-        let v = self.values[i / self.repetitions as usize];
+        let j = i / self.repetitions as usize;
+        let v = &self.values[j];
         let k = (i % self.repetitions as usize) as u32;
-        let name = format!("{}-{}-r{k}", self.parameter.name(), value_tag(v));
+        let name = format!("{}-{}-r{k}", tag(&self.parameter.name), self.tags[j]);
         let mut s = self.base.clone();
-        self.parameter.apply(&mut s, v);
         s.seed = self.base.seed.wrapping_add(u64::from(k));
+        self.parameter.apply(&mut s, v);
         let labels = Labels {
-            value: v,
+            value: v.clone(),
             repetition: k,
         };
         Job::new(&self.out, name, s, labels)
     }
 }
 
+/// A study's values: `--values` split on `;` when it holds one, else on `,`; then each
+/// `--value`.
+fn value_texts(list: Option<&str>, more: &[String]) -> Vec<String> {
+    let mut out: Vec<String> = match list {
+        Some(l) if l.contains(';') => l.split(';').map(String::from).collect(),
+        Some(l) => l.split(',').map(String::from).collect(),
+        None => Vec::new(),
+    };
+    out.extend(more.iter().cloned());
+    out
+}
+
+/// The plan of `supervisor study --parameter KEY`.
+pub fn plan_setting(a: &SettingArgs) -> Result<Plan, UsageError> {
+    let name = a.parameter.as_deref().unwrap_or_default();
+    let parameter =
+        Parameter::named(name).map_err(|e| UsageError(format!("--parameter {name}: {e}")))?;
+    let (mut base, _) = base_scenario(a.common.config.as_deref())?;
+    for (flag, key, text) in [
+        ("--timing", "timing", &a.timing),
+        ("--transport", "transport", &a.transport),
+    ] {
+        if let (Some(t), Some(row)) = (text, shared::scenario::settings::setting(key)) {
+            row.apply(&mut base, std::slice::from_ref(t))
+                .map_err(|e| UsageError(format!("{flag} {t}: {e}")))?;
+        }
+    }
+    let texts = value_texts(a.values.as_deref(), &a.value);
+    if texts.is_empty() {
+        return Err(UsageError(format!(
+            "--values: give the values of {} (--values LIST or --value V)",
+            parameter.key()
+        )));
+    }
+    plan(base, parameter, &texts, &a.common)
+}
+
+/// The plan of `supervisor study timing`: async iceoryx2 runs.
+pub fn plan_timing(a: &TimingArgs) -> Result<Plan, UsageError> {
+    let (mut base, _) = base_scenario(a.common.config.as_deref())?;
+    base.timing = Timing::Async;
+    base.transport = Transport::Iceoryx2;
+    let texts = value_texts(Some(&a.values), &[]);
+    plan(base, Parameter::timing(a.parameter), &texts, &a.common)
+}
+
 /// The base scenario and the runs of a study, validated (one run per value: the seed, all
 /// a value's repetitions differ by, never makes a scenario invalid); refused when it
 /// would be more than [`MAX_RUNS`](crate::lab::MAX_RUNS) runs. Nothing is started.
-pub fn plan(a: &TimingArgs) -> Result<Plan, UsageError> {
-    let (mut base, _) = base_scenario(a.config.as_deref())?;
-    base.timing = Timing::Async;
-    base.transport = Transport::Iceoryx2;
+fn plan(
+    mut base: Scenario,
+    parameter: Parameter,
+    texts: &[String],
+    a: &Common,
+) -> Result<Plan, UsageError> {
     base.poses = false;
     if let Some(v) = &a.algorithm {
         base.algorithm = v.clone();
@@ -205,13 +301,18 @@ pub fn plan(a: &TimingArgs) -> Result<Plan, UsageError> {
     }
     at_least_one("--repetitions", a.repetitions)?;
     at_least_one("--jobs", a.jobs)?;
-    let mut values: Vec<f64> = Vec::new();
-    for item in a.values.split(',') {
-        let v = a
-            .parameter
-            .parse_value(item)
-            .map_err(|e| UsageError::new(format!("--values: {e}")))?;
-        if !values.contains(&v) {
+    let key = parameter.key();
+    let mut values: Vec<Value> = Vec::new();
+    for item in texts {
+        let v = parameter.parse_value(&base, item).map_err(|e| {
+            let hint = if item.contains(':') && !item.contains(',') {
+                " (a value with commas: separate the values with ';' or give each with --value)"
+            } else {
+                ""
+            };
+            UsageError::new(format!("--values: {key}: {e}{hint}"))
+        })?;
+        if !values.iter().any(|w| w.label == v.label) {
             values.push(v);
         }
         if values.len() > 1000 {
@@ -232,11 +333,22 @@ pub fn plan(a: &TimingArgs) -> Result<Plan, UsageError> {
     let out = a
         .out
         .clone()
-        .unwrap_or_else(|| fresh_folder(&format!("study-{}", a.parameter.name())));
+        .unwrap_or_else(|| fresh_folder(&format!("study-{}", tag(&parameter.name))));
+    let mut tags: Vec<String> = Vec::new();
+    for (i, v) in values.iter().enumerate() {
+        let t = tag(&v.label);
+        let t = if tags.contains(&t) {
+            format!("{t}-v{i}")
+        } else {
+            t
+        };
+        tags.push(t);
+    }
     let p = Plan {
         base,
-        parameter: a.parameter,
+        parameter,
         values,
+        tags,
         repetitions: a.repetitions,
         out,
     };
@@ -244,7 +356,7 @@ pub fn plan(a: &TimingArgs) -> Result<Plan, UsageError> {
         let job = p.job(i);
         check("study", &job, |e| {
             match shared::scenario::settings::setting(&e.field).and_then(|s| s.study) {
-                _ if e.field == a.parameter.field() => "--values".to_string(),
+                _ if e.field == key => format!("--values (setting {key})"),
                 Some(f) if !f.starts_with("--parameter") => f.to_string(),
                 // α and β are bounded by the size, which a study sets.
                 _ if e.field == "alpha" || e.field == "beta" => {
@@ -258,11 +370,6 @@ pub fn plan(a: &TimingArgs) -> Result<Plan, UsageError> {
         })?;
     }
     Ok(p)
-}
-
-/// A value as a folder-name tag: `0.25` → `0.25`, `20` → `20`.
-fn value_tag(v: f64) -> String {
-    format!("{v}")
 }
 
 /// (aoi (p50, p99), latency (p50, p99), dropped (frames, broadcasts)).
@@ -320,7 +427,7 @@ impl RunRow for Row {
 
     fn planned(job: &Job) -> Self {
         Row {
-            value: job.labels.value,
+            value: job.labels.value.label.clone(),
             repetition: job.labels.repetition,
             scenario: job.scenario.clone(),
             reason: Reason::Error,
@@ -341,6 +448,7 @@ impl RunRow for Row {
             self.final_connected = f.connected;
             self.final_distance = f.distance;
         }
+        self.recovery = s.recovery.clone();
         (self.aoi, self.latency, self.dropped) = timing_figures(&run.metrics())?;
         Ok(())
     }
@@ -369,19 +477,20 @@ impl Batch for Timings<'_> {
 
     fn finished(&self, k: usize, job: &Job, row: &Row, note: Option<&str>) {
         eprintln!(
-            "supervisor study: {k}/{} {}: {}, sub-swarms {}, connected {}, speed {:.4}{}",
+            "supervisor study: {k}/{} {}: {}, sub-swarms {}, connected {}, speed {:.4}, {}{}",
             self.runs(),
             job.name,
             row.reason,
             row.final_subswarms,
             row.final_connected,
             row.speed(),
+            super::count(row.recovery.len(), "fault", "faults"),
             note.map_or(String::new(), |x| format!(" — {x}"))
         );
     }
 
     fn write_tables(&self, dir: &Path, rows: &[Row]) -> Result<()> {
-        write_study_csv(dir, self.plan.parameter.name(), rows)
+        write_study_csv(dir, &self.plan.parameter, rows)
     }
 
     fn json(&self, t: &Totals) -> Vec<(&'static str, String)> {
@@ -391,7 +500,11 @@ impl Batch for Timings<'_> {
                 "command",
                 serde_json::to_string(&argv).unwrap_or_else(|_| "[]".into()),
             ),
-            ("parameter", format!("\"{}\"", self.plan.parameter.name())),
+            (
+                "parameter",
+                serde_json::to_string(&self.plan.parameter.name).unwrap_or_default(),
+            ),
+            ("setting", format!("\"{}\"", self.plan.parameter.key())),
             ("jobs", t.workers.to_string()),
             ("runs_planned", t.planned.to_string()),
             ("runs_recorded", t.recorded.to_string()),
@@ -402,30 +515,38 @@ impl Batch for Timings<'_> {
     }
 
     fn draw(&self, dir: &Path, rows: &[Row]) -> Result<Vec<PathBuf>> {
-        draw(dir, self.plan.parameter, rows)
+        draw(dir, &self.plan.parameter, rows)
     }
 }
 
 /// Runs a study; returns the exit code: 0 when every run completed, 130 when stopped by a
-/// signal, 1 when some run failed.
+/// signal, 1 otherwise.
 pub fn main(args: &StudyArgs, stop: &AtomicBool) -> anyhow::Result<u8> {
-    let a = match &args.study {
-        Study::Timing(a) => a,
-        Study::Plot(p) => return replot(&p.dir),
+    let (plan, common) = match &args.study {
+        Some(Study::Timing(a)) => (plan_timing(a)?, &a.common),
+        Some(Study::Plot(p)) => return replot(&p.dir),
+        None => (plan_setting(&args.setting)?, &args.setting.common),
     };
-    let plan = plan(a)?;
     let dir = super::batch::plan::prepare(&plan.base, &plan.out)?;
     let n = plan.len();
     eprintln!(
-        "supervisor study: {} ({} × {}), {} at a time, into {}",
+        "supervisor study: {} ({} of {} × {}), {} at a time, into {}",
         super::count(n, "run", "runs"),
         super::count(plan.values.len(), "value", "values"),
-        super::count(a.repetitions as usize, "repetition", "repetitions"),
-        pipeline::workers(a.jobs, n),
+        plan.parameter.key(),
+        super::count(common.repetitions as usize, "repetition", "repetitions"),
+        pipeline::workers(common.jobs, n),
         dir.display()
     );
     let study = Timings { plan: &plan };
-    let ran = pipeline::run(&study, &dir, a.jobs, a.bin_dir.as_deref(), a.no_plots, stop)?;
+    let ran = pipeline::run(
+        &study,
+        &dir,
+        common.jobs,
+        common.bin_dir.as_deref(),
+        common.no_plots,
+        stop,
+    )?;
     let t = ran.totals;
     println!(
         "{} of {} recorded ({} completed{}) in {:.1} s; results in {}{}",
@@ -437,19 +558,20 @@ pub fn main(args: &StudyArgs, stop: &AtomicBool) -> anyhow::Result<u8> {
         dir.display(),
         ran.plot_note
     );
-    for line in summary_lines(a.parameter, &ran.rows) {
+    for line in summary_lines(&plan.parameter, &ran.rows) {
         println!("  {line}");
     }
     Ok(t.exit_code())
 }
 
 /// Reads a study folder's `study.csv` back (each run's scenario from its
-/// `scenario.toml`), with the parameter its rows vary.
+/// `scenario.toml`, its recovery from its `summary.json`), with the parameter its rows
+/// vary.
 pub fn read_study_csv(dir: &Path) -> Result<(Parameter, Vec<Row>)> {
     let (name, rows) = study_csv::read_study_csv(dir)?;
-    let parameter = Parameter::from_str(&name, true).map_err(|_| {
-        anyhow!(
-            "{}: parameter {name:?} is not one of jitter, delay, loss, control-hz",
+    let parameter = Parameter::named(&name).map_err(|e| {
+        anyhow::anyhow!(
+            "{}: parameter {name:?}: {e}",
             dir.join(BatchDir::STUDY_CSV).display()
         )
     })?;
@@ -460,20 +582,20 @@ pub fn read_study_csv(dir: &Path) -> Result<(Parameter, Vec<Row>)> {
 fn replot(dir: &Path) -> Result<u8> {
     if !dir.join(BatchDir::STUDY_CSV).is_file() {
         return Err(UsageError(format!(
-            "DIR {}: no study.csv there (give the folder a `supervisor study timing` wrote)",
+            "DIR {}: no study.csv there (give the folder a `supervisor study` wrote)",
             dir.display()
         ))
         .into());
     }
     // A study.csv that does not read is the caller's file: exit 2, naming it.
     let (parameter, rows) = read_study_csv(dir).map_err(|e| UsageError(format!("{e:#}")))?;
-    let files = draw(dir, parameter, &rows)?;
+    let files = draw(dir, &parameter, &rows)?;
     println!(
         "{} plot files in {}",
         files.len(),
         dir.join(BatchDir::PLOTS).display()
     );
-    for line in summary_lines(parameter, &rows) {
+    for line in summary_lines(&parameter, &rows) {
         println!("  {line}");
     }
     Ok(0)
@@ -482,52 +604,72 @@ fn replot(dir: &Path) -> Result<u8> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use clap::ValueEnum;
 
     #[test]
-    fn every_parameter_is_a_setting_the_settings_table_says_a_study_varies() {
-        for p in Parameter::value_variants() {
-            let key = p.field();
-            assert!(key.starts_with("asynchronous."), "{}: {key:?}", p.name());
+    fn every_timing_name_is_a_setting_the_settings_table_says_a_study_varies() {
+        for t in TimingName::value_variants() {
+            let p = Parameter::timing(*t);
+            assert!(
+                p.key().starts_with("asynchronous."),
+                "{}: {}",
+                p.name,
+                p.key()
+            );
             let mut s = Scenario::default();
-            p.apply(&mut s, 0.5);
-            let row = shared::scenario::settings::setting(key).unwrap();
-            assert_ne!(row.shown(&s), row.default, "{} sets {key}", p.name());
+            let v = p.parse_value(&s, "0.5").unwrap();
+            p.apply(&mut s, &v);
+            assert_ne!(p.setting.shown(&s), p.setting.default, "{} sets it", p.name);
         }
     }
 
-    fn args(parameter: Parameter, values: &str) -> TimingArgs {
-        TimingArgs {
-            parameter,
-            values: values.into(),
-            config: None,
-            algorithm: None,
+    fn common() -> Common {
+        Common {
             robots: Some(8),
             steps: Some(50),
             repetitions: 2,
             seed: Some(10),
             jobs: 1,
             out: Some(PathBuf::from("/nonexistent/study")),
-            bin_dir: None,
             no_plots: true,
+            ..Default::default()
+        }
+    }
+
+    fn args(parameter: TimingName, values: &str) -> TimingArgs {
+        TimingArgs {
+            parameter,
+            values: values.into(),
+            common: common(),
+        }
+    }
+
+    fn any(parameter: &str, values: &str) -> SettingArgs {
+        SettingArgs {
+            parameter: Some(parameter.into()),
+            values: Some(values.into()),
+            transport: Some("iceoryx2".into()),
+            common: common(),
+            ..Default::default()
         }
     }
 
     #[test]
     fn values_take_fractions_percentages_and_milliseconds() {
-        assert_eq!(Parameter::Jitter.parse_value("25%"), Ok(0.25));
-        assert_eq!(Parameter::Loss.parse_value(" 0.1 "), Ok(0.1));
-        assert_eq!(Parameter::Delay.parse_value("40"), Ok(40.0));
-        assert_eq!(Parameter::Delay.parse_value("40ms"), Ok(40.0));
-        assert_eq!(Parameter::Delay.parse_value("0.04s"), Ok(40.0));
-        assert!(Parameter::Delay.parse_value("40%").is_err());
-        assert!(Parameter::ControlHz.parse_value("fast").is_err());
-        assert!(Parameter::Jitter.parse_value("nan").is_err());
+        assert_eq!(TimingName::Jitter.parse_value("25%"), Ok(0.25));
+        assert_eq!(TimingName::Loss.parse_value(" 0.1 "), Ok(0.1));
+        assert_eq!(TimingName::Delay.parse_value("40"), Ok(40.0));
+        assert_eq!(TimingName::Delay.parse_value("40ms"), Ok(40.0));
+        assert_eq!(TimingName::Delay.parse_value("0.04s"), Ok(40.0));
+        assert!(TimingName::Delay.parse_value("40%").is_err());
+        assert!(TimingName::ControlHz.parse_value("fast").is_err());
+        assert!(TimingName::Jitter.parse_value("nan").is_err());
     }
 
     #[test]
     fn a_plan_has_one_async_run_per_value_and_repetition_on_shared_seeds() {
         let jobs_of = |p: Plan| (0..p.len()).map(|i| p.job(i)).collect::<Vec<_>>();
-        let p = plan(&args(Parameter::Delay, "0,20,20,50")).unwrap();
+        let p = plan_timing(&args(TimingName::Delay, "0,20,20,50")).unwrap();
         let out = p.out.clone();
         let jobs = jobs_of(p);
         assert_eq!(jobs.len(), 3 * 2, "duplicates dropped");
@@ -542,34 +684,117 @@ mod tests {
             jobs[3].scenario.out,
             Some(out.join("runs").join("delay-20-r1"))
         );
-        let jobs = jobs_of(plan(&args(Parameter::ControlHz, "5,25")).unwrap());
+        let jobs = jobs_of(plan_timing(&args(TimingName::ControlHz, "5,25")).unwrap());
         assert_eq!(jobs[2].scenario.asynchronous.control_hz, 25.0);
     }
 
     #[test]
-    fn out_of_range_values_and_counts_name_their_flag() {
-        let e = plan(&args(Parameter::Jitter, "0,150%")).unwrap_err().0;
-        assert!(e.contains("--values") && e.contains("jitter"), "{e}");
-        let e = plan(&args(Parameter::Loss, "0,x")).unwrap_err().0;
-        assert!(e.contains("--values"), "{e}");
-        let e = plan(&TimingArgs {
-            repetitions: 0,
-            ..args(Parameter::Loss, "0")
+    fn any_setting_is_swept_by_its_key_with_commas_inside_values_split_on_semicolons() {
+        let p = plan_setting(&any("faults.chaos_kill_rate", "0,0.001,0.001")).unwrap();
+        assert_eq!(p.len(), 2 * 2);
+        let j = p.job(3);
+        assert_eq!(j.scenario.faults.chaos_kill_rate, 0.001);
+        assert_eq!(j.scenario.transport, Transport::Iceoryx2);
+        assert_eq!(j.scenario.timing, Timing::Lockstep, "the config's timing");
+        assert!(
+            j.name.starts_with("faults.chaos_kill_rate-0.001-r1"),
+            "{}",
+            j.name
+        );
+        let p = plan_setting(&any("asynchronous.radio_loss", "ge:0.01,0.3,0,1;0.1")).unwrap();
+        assert_eq!(
+            p.values
+                .iter()
+                .map(|v| v.label.as_str())
+                .collect::<Vec<_>>(),
+            ["ge:0.01,0.3,0,1", "0.1"]
+        );
+        assert_eq!(
+            p.job(0).scenario.asynchronous.radio_loss.to_string(),
+            "ge:0.01,0.3,0,1"
+        );
+        // One value with commas, given whole.
+        let p = plan_setting(&SettingArgs {
+            values: None,
+            value: vec!["ge:0.01,0.3,0,1".into()],
+            ..any("asynchronous.radio_loss", "")
         })
+        .unwrap();
+        assert_eq!(p.values.len(), 1);
+        // A time in the setting's syntax goes by the setting's spelling.
+        let p = plan_setting(&any("deadline_ms", "2s,500")).unwrap();
+        assert_eq!(
+            p.values
+                .iter()
+                .map(|v| v.label.as_str())
+                .collect::<Vec<_>>(),
+            ["2000", "500"]
+        );
+    }
+
+    #[test]
+    fn bad_parameters_and_values_name_the_argument_and_the_setting() {
+        let e = plan_setting(&any("faults.nope", "0")).unwrap_err().0;
+        assert!(e.contains("--parameter faults.nope"), "{e}");
+        let e = plan_setting(&any("faults.schedule", "0")).unwrap_err().0;
+        assert!(e.contains("--parameter") && e.contains("file only"), "{e}");
+        let e = plan_setting(&any("faults.chaos_kill_rate", "0,x"))
+            .unwrap_err()
+            .0;
+        assert!(
+            e.contains("--values") && e.contains("faults.chaos_kill_rate"),
+            "{e}"
+        );
+        let e = plan_setting(&any("faults.chaos_kill_rate", "0,2"))
+            .unwrap_err()
+            .0;
+        assert!(
+            e.contains("--values") && e.contains("faults.chaos_kill_rate"),
+            "{e}"
+        );
+        let e = plan_setting(&any("asynchronous.radio_loss", "ge:0.1,0.2,0,1"))
+            .unwrap_err()
+            .0;
+        assert!(e.contains("';'"), "{e}");
+        let e = plan_setting(&SettingArgs {
+            transport: Some("carrier-pigeon".into()),
+            ..any("faults.chaos_kill_rate", "0")
+        })
+        .unwrap_err()
+        .0;
+        assert!(e.contains("--transport"), "{e}");
+    }
+
+    #[test]
+    fn out_of_range_values_and_counts_name_their_flag() {
+        let e = plan_timing(&args(TimingName::Jitter, "0,150%"))
+            .unwrap_err()
+            .0;
+        assert!(e.contains("--values") && e.contains("jitter"), "{e}");
+        let e = plan_timing(&args(TimingName::Loss, "0,x")).unwrap_err().0;
+        assert!(e.contains("--values"), "{e}");
+        let with = |c: Common| TimingArgs {
+            common: c,
+            ..args(TimingName::Loss, "0,0.1")
+        };
+        let e = plan_timing(&with(Common {
+            repetitions: 0,
+            ..common()
+        }))
         .unwrap_err()
         .0;
         assert!(e.contains("--repetitions"), "{e}");
-        let e = plan(&TimingArgs {
+        let e = plan_timing(&with(Common {
             robots: Some(0),
-            ..args(Parameter::Loss, "0")
-        })
+            ..common()
+        }))
         .unwrap_err()
         .0;
         assert!(e.contains("--robots"), "{e}");
-        let e = plan(&TimingArgs {
+        let e = plan_timing(&with(Common {
             repetitions: u32::MAX,
-            ..args(Parameter::Loss, "0,0.1")
-        })
+            ..common()
+        }))
         .unwrap_err()
         .0;
         assert!(
@@ -589,33 +814,64 @@ mod tests {
             timing: Timing::Async,
             ..Scenario::default()
         };
-        let rows: Vec<Row> = [(0.0, 1), (0.0, 2), (0.3, 3), (0.3, 5)]
-            .iter()
-            .map(|&(value, sub)| Row {
-                value,
-                final_subswarms: sub,
-                final_connected: 10,
-                final_tick: 50,
-                final_distance: 1.0,
-                reason: Reason::Completed,
-                scenario: s.clone(),
-                ..Default::default()
-            })
-            .collect();
-        let files = draw(&dir, Parameter::Loss, &rows).unwrap();
-        assert_eq!(files.len(), 8);
-        write_study_csv(&dir, Parameter::Loss.name(), &rows).unwrap();
+        let fault = |heal| crate::observe::recovery::Recovery {
+            kind: "kill".into(),
+            cause: "chaos".into(),
+            robots: vec![2],
+            at: 10,
+            heal_ticks: heal,
+            min_connected: Some(7),
+            lost: 1,
+        };
+        let rows: Vec<Row> = [
+            ("0", 1, None),
+            ("0", 2, None),
+            ("0.3", 3, Some(4)),
+            ("0.3", 5, None),
+        ]
+        .iter()
+        .map(|&(value, sub, heal)| Row {
+            value: value.into(),
+            final_subswarms: sub,
+            final_connected: 10,
+            final_tick: 50,
+            final_distance: 1.0,
+            reason: Reason::Completed,
+            scenario: s.clone(),
+            recovery: if value == "0" {
+                vec![]
+            } else {
+                vec![fault(heal)]
+            },
+            ..Default::default()
+        })
+        .collect();
+        let loss = Parameter::timing(TimingName::Loss);
+        let files = draw(&dir, &loss, &rows).unwrap();
+        assert_eq!(files.len(), 10);
+        write_study_csv(&dir, &loss, &rows).unwrap();
         let (p, back) = read_study_csv(&dir).unwrap();
-        assert_eq!(p, Parameter::Loss);
+        assert_eq!(p, loss);
         assert_eq!(back.len(), 4);
         assert_eq!(
             back.iter()
-                .map(|r| (r.value, r.final_subswarms, r.final_tick))
+                .map(|r| (r.value.clone(), r.final_subswarms, r.final_tick))
                 .collect::<Vec<_>>(),
             rows.iter()
-                .map(|r| (r.value, r.final_subswarms, r.final_tick))
+                .map(|r| (r.value.clone(), r.final_subswarms, r.final_tick))
                 .collect::<Vec<_>>()
         );
+        let values = std::fs::read_to_string(dir.join("values.csv")).unwrap();
+        let lines: Vec<&str> = values.lines().collect();
+        assert_eq!(lines.len(), 3, "{values}");
+        assert!(lines[0].ends_with(
+            "faults,heal_ticks_median,heal_ticks_max,never_healed,min_connected_median,lost_median"
+        ));
+        assert!(lines[1].ends_with(",0,,,0,,"), "{values}");
+        assert!(lines[2].ends_with(",2,4,4,1,7,1"), "{values}");
+        assert!(std::fs::read_to_string(dir.join("values.md"))
+            .unwrap()
+            .contains("| loss | 0.3 |"));
         assert_eq!(replot(&dir).unwrap(), 0);
         for f in &files {
             assert!(
@@ -628,6 +884,11 @@ mod tests {
             std::fs::read_to_string(dir.join("plots/subswarms_vs_loss.svg"))
                 .unwrap()
                 .contains("Sub-swarms against loss")
+        );
+        assert!(
+            std::fs::read_to_string(dir.join("plots/recovery_vs_loss.svg"))
+                .unwrap()
+                .contains("self-heal time")
         );
         let _ = std::fs::remove_dir_all(&dir);
     }

@@ -1,9 +1,13 @@
 //! The table of a study folder: `study.csv`, one [`Record`] per run started. A run's
 //! result is held as a [`Row`] (its scenario whole); the file has the settings a
-//! timing study varies, flat, beside the figures ([`crate::observe::table`]).
+//! timing study varies, flat, beside the figures and how the swarm recovered from the
+//! run's faults ([`crate::observe::table`]).
 
+use super::study_parameter::Parameter;
+use super::study_values::RecoveryStats;
 use super::BatchDir;
 use crate::observe::output::Reason;
+use crate::observe::recovery::Recovery;
 use crate::observe::run_dir::RunDir;
 use crate::observe::table::{self, display, fixed};
 use anyhow::{Context, Result};
@@ -14,8 +18,8 @@ use std::path::Path;
 /// One row of `study.csv`.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct Row {
-    /// The job's value and repetition.
-    pub value: f64,
+    /// The parameter's value in this run, as the setting shows it.
+    pub value: String,
     /// Repetition.
     pub repetition: u32,
     /// The run's scenario.
@@ -46,6 +50,8 @@ pub struct Row {
     pub wall_seconds: f64,
     /// The run's folder, relative to the study folder.
     pub dir: String,
+    /// How the swarm recovered from each fault (`summary.json`'s `recovery`).
+    pub recovery: Vec<Recovery>,
 }
 
 impl Row {
@@ -68,11 +74,11 @@ impl Row {
 /// One line of `study.csv`; its fields in order are the header.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct Record {
-    /// The parameter the study varies (`jitter`, `delay`, `loss`, `control-hz`).
+    /// The parameter the study varies: a setting's key (`faults.chaos_kill_rate`) or a
+    /// timing name (`jitter`, `delay`, `loss`, `control-hz`).
     pub parameter: String,
-    /// Its value in this run.
-    #[serde(serialize_with = "display::serialize")]
-    pub value: f64,
+    /// Its value in this run (a number, or a text such as a loss model).
+    pub value: String,
     /// Repetition.
     pub repetition: u32,
     /// Run seed.
@@ -149,16 +155,46 @@ pub struct Record {
     pub wall_seconds: f64,
     /// The run's folder, relative to the study folder.
     pub dir: String,
+    /// Faults of the run (`summary.json`'s `recovery` entries; this and the next columns
+    /// are [`RecoveryStats`] over them).
+    #[serde(default)]
+    pub faults: usize,
+    /// Median self-heal time over the faults that healed, ticks.
+    #[serde(default)]
+    pub heal_ticks_median: Option<u64>,
+    /// Longest self-heal time.
+    #[serde(default)]
+    pub heal_ticks_max: Option<u64>,
+    /// Faults the swarm never healed from.
+    #[serde(default)]
+    pub never_healed: usize,
+    /// Median over the faults of the fewest connected robots.
+    #[serde(default)]
+    pub min_connected_median: Option<u32>,
+    /// Median over the faults of the robots lost for good.
+    #[serde(default)]
+    pub lost_median: Option<u32>,
 }
+
+/// The recovery columns, which older study folders lack.
+const RECOVERY_COLUMNS: &[&str] = &[
+    "faults",
+    "heal_ticks_median",
+    "heal_ticks_max",
+    "never_healed",
+    "min_connected_median",
+    "lost_median",
+];
 
 impl Record {
     /// The line of `row` in a study of `parameter`.
     pub fn of(parameter: &str, row: &Row) -> Self {
         let s = &row.scenario;
         let a = &s.asynchronous;
+        let r = RecoveryStats::of(&row.recovery);
         Self {
             parameter: parameter.into(),
-            value: row.value,
+            value: row.value.clone(),
             repetition: row.repetition,
             seed: s.seed,
             algorithm: s.algorithm.to_string(),
@@ -191,11 +227,18 @@ impl Record {
             deadline_misses: row.deadline_misses,
             wall_seconds: row.wall_seconds,
             dir: row.dir.clone(),
+            faults: r.faults,
+            heal_ticks_median: r.heal_median,
+            heal_ticks_max: r.heal_max,
+            never_healed: r.never_healed,
+            min_connected_median: r.min_connected_median,
+            lost_median: r.lost_median,
         }
     }
 
-    /// The run's result again, with `scenario` (the line has only the timing settings).
-    fn into_row(self, scenario: Scenario) -> Row {
+    /// The run's result again, with `scenario` and `recovery` (the line has only the
+    /// timing settings and the recovery's statistics).
+    fn into_row(self, scenario: Scenario, recovery: Vec<Recovery>) -> Row {
         Row {
             value: self.value,
             repetition: self.repetition,
@@ -213,6 +256,7 @@ impl Record {
             deadline_misses: self.deadline_misses,
             wall_seconds: self.wall_seconds,
             dir: self.dir,
+            recovery,
         }
     }
 }
@@ -222,17 +266,29 @@ pub fn columns() -> &'static [&'static str] {
     table::columns::<Record>()
 }
 
-/// Writes `study.csv` into `dir`: `rows` of a study of `parameter` (write, then rename).
-pub fn write_study_csv(dir: &Path, parameter: &str, rows: &[Row]) -> Result<()> {
-    let records: Vec<Record> = rows.iter().map(|r| Record::of(parameter, r)).collect();
-    table::write(dir, BatchDir::STUDY_CSV, &records)
+/// Writes `study.csv` into `dir`, `rows` of a study of `parameter` (write, then rename),
+/// and its per-value table ([`super::study_values::write_values`]).
+pub fn write_study_csv(dir: &Path, parameter: &Parameter, rows: &[Row]) -> Result<()> {
+    let records: Vec<Record> = rows
+        .iter()
+        .map(|r| Record::of(&parameter.name, r))
+        .collect();
+    table::write(dir, BatchDir::STUDY_CSV, &records)?;
+    super::study_values::write_values(dir, parameter, rows)
+}
+
+/// What a study reads of a run's `summary.json`.
+#[derive(Deserialize)]
+struct SummaryRecovery {
+    #[serde(default)]
+    recovery: Vec<Recovery>,
 }
 
 /// Reads a study folder's `study.csv` back (each run's scenario from its
 /// `scenario.toml`); returns the parameter its rows vary and the rows.
 pub fn read_study_csv(dir: &Path) -> Result<(String, Vec<Row>)> {
     let path = dir.join(BatchDir::STUDY_CSV);
-    let records: Vec<Record> = table::read(&path, &[])?;
+    let records: Vec<Record> = table::read(&path, RECOVERY_COLUMNS)?;
     let parameter = records
         .first()
         .map(|r| r.parameter.clone())
@@ -243,11 +299,17 @@ pub fn read_study_csv(dir: &Path) -> Result<(String, Vec<Row>)> {
     let rows = records
         .into_iter()
         .map(|r| {
-            let scenario = std::fs::read_to_string(RunDir::new(dir.join(&r.dir)).scenario())
+            let run = RunDir::new(dir.join(&r.dir));
+            let scenario = std::fs::read_to_string(run.scenario())
                 .ok()
                 .and_then(|t| Scenario::from_toml(&t).ok())
                 .unwrap_or_default();
-            r.into_row(scenario)
+            let recovery = std::fs::read_to_string(run.summary())
+                .ok()
+                .and_then(|t| serde_json::from_str::<SummaryRecovery>(&t).ok())
+                .map(|s| s.recovery)
+                .unwrap_or_default();
+            r.into_row(scenario, recovery)
         })
         .collect();
     Ok((parameter, rows))
