@@ -62,6 +62,7 @@ fn every_flag_of_every_subcommand_is_on_the_page_that_documents_it() {
         (&["run"], "docs/run.md"),
         (&["sweep"], "docs/sweeps.md"),
         (&["sweep", "merge"], "docs/sweeps.md"),
+        (&["study"], "docs/sweeps.md"),
         (&["study", "timing"], "docs/sweeps.md"),
         (&["replay"], "docs/view.md"),
         (&["watch"], "docs/view.md"),

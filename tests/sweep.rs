@@ -770,3 +770,240 @@ fn a_sweep_run_in_three_shards_and_merged_equals_the_unsharded_sweep() {
 fn supervisor_sweep_columns() -> Vec<&'static str> {
     supervisor::lab::sweep_csv::columns().to_vec()
 }
+
+/// The named columns of a study's CSV file, by header, row by row.
+fn study_columns(path: &Path, keep: &[&str]) -> Vec<Vec<String>> {
+    let mut r = csv::Reader::from_path(path).unwrap();
+    let h: Vec<String> = r.headers().unwrap().iter().map(String::from).collect();
+    let at: Vec<usize> = keep
+        .iter()
+        .map(|k| {
+            h.iter()
+                .position(|c| c == k)
+                .unwrap_or_else(|| panic!("{}: no column {k}", path.display()))
+        })
+        .collect();
+    r.records()
+        .map(|rec| {
+            let rec = rec.unwrap();
+            at.iter().map(|&i| rec[i].to_string()).collect()
+        })
+        .collect()
+}
+
+/// `supervisor study` over a fault setting: each run's recovery columns are its
+/// summary.json's, a rate of 0 has no fault, and the recovery plot is drawn.
+#[test]
+fn a_study_of_the_chaos_kill_rate_measures_recovery_per_value_and_plots_it() {
+    let dir = scratch("study-chaos");
+    let out = dir.join("s");
+    let o = run_bounded(&[
+        "study",
+        "--parameter",
+        "faults.chaos_kill_rate",
+        "--values",
+        "0,0.01",
+        "--repetitions",
+        "2",
+        "--robots",
+        "8",
+        "--steps",
+        "80",
+        "--transport",
+        "iceoryx2",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let recovery = [
+        "faults",
+        "heal_ticks_median",
+        "heal_ticks_max",
+        "never_healed",
+        "min_connected_median",
+        "lost_median",
+    ];
+    let mut keep = vec!["parameter", "value", "reason", "dir"];
+    keep.extend(recovery);
+    let runs = study_columns(&out.join("study.csv"), &keep);
+    assert_eq!(runs.len(), 4);
+    for r in &runs {
+        assert_eq!(
+            (r[0].as_str(), r[2].as_str()),
+            ("faults.chaos_kill_rate", "completed")
+        );
+        let faults = summary(&out.join(&r[3]))["recovery"]
+            .as_array()
+            .unwrap()
+            .clone();
+        assert_eq!(
+            r[4],
+            faults.len().to_string(),
+            "{r:?}: the summary's faults"
+        );
+        let healed: Vec<u64> = faults
+            .iter()
+            .filter_map(|f| f["heal_ticks"].as_u64())
+            .collect();
+        assert_eq!(
+            r[6],
+            healed.iter().max().map_or(String::new(), |m| m.to_string()),
+            "{r:?}"
+        );
+        assert_eq!(r[7], (faults.len() - healed.len()).to_string(), "{r:?}");
+        if r[1] == "0" {
+            assert_eq!(&r[4..], ["0", "", "", "0", "", ""], "no fault at rate 0");
+        }
+    }
+    let values = study_columns(
+        &out.join("values.csv"),
+        &[&["value", "runs"][..], &recovery].concat(),
+    );
+    assert_eq!(values.len(), 2);
+    assert_eq!(values[0][..3], ["0", "2", "0"]);
+    let (value, faults) = (&values[1][0], values[1][2].parse::<usize>().unwrap());
+    assert_eq!(value, "0.01");
+    assert!(
+        faults > 0,
+        "8 robots at 1 % a tick over 80 ticks: {values:?}"
+    );
+    assert!(
+        !values[1][6].is_empty(),
+        "a min_connected median: {values:?}"
+    );
+    assert!(!values[1][7].is_empty(), "a lost median: {values:?}");
+    let md = std::fs::read_to_string(out.join("values.md")).unwrap();
+    assert!(
+        md.contains("| heal_ticks_median |") && md.contains("| 0.01 |"),
+        "{md}"
+    );
+    let plots = out.join("plots");
+    let svg = plots.join("recovery_vs_faults_chaos_kill_rate.svg");
+    assert_valid_svg(&svg);
+    let text = std::fs::read_to_string(&svg).unwrap();
+    for series in [
+        "self-heal time",
+        "robots lost for good",
+        "median over faults",
+    ] {
+        assert!(text.contains(series), "{}: no {series}", svg.display());
+    }
+    assert!(
+        text.contains("<circle"),
+        "{}: no point drawn",
+        svg.display()
+    );
+    assert_eq!(
+        assert_valid_png(&plots.join("recovery_vs_faults_chaos_kill_rate.png")),
+        (1000, 1060)
+    );
+    // `study plot` redraws it from the folder (recovery read back from each summary.json).
+    std::fs::remove_file(&svg).unwrap();
+    let o = run_bounded(&["study", "plot", out.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_eq!(std::fs::read_to_string(&svg).unwrap(), text);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// A loss model is a text value: the study runs it and plots it on a categorical axis.
+#[test]
+fn a_study_of_loss_models_runs_text_values_in_the_order_given() {
+    let dir = scratch("study-loss-models");
+    let out = dir.join("s");
+    let o = run_bounded(&[
+        "study",
+        "--parameter",
+        "asynchronous.radio_loss",
+        "--values",
+        "ge:0.05,0.3,0,1;0.2",
+        "--repetitions",
+        "1",
+        "--robots",
+        "6",
+        "--steps",
+        "40",
+        "--transport",
+        "inproc",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let rows = study_columns(&out.join("study.csv"), &["value", "radio_loss", "reason"]);
+    assert_eq!(
+        rows,
+        [
+            ["ge:0.05,0.3,0,1", "ge:0.05,0.3,0,1", "completed"],
+            ["0.2", "0.2", "completed"]
+        ]
+    );
+    let svg = out.join("plots/subswarms_vs_asynchronous_radio_loss.svg");
+    assert_valid_svg(&svg);
+    let text = std::fs::read_to_string(&svg).unwrap();
+    // Each text element's content stands on the line after its tag; the values label
+    // the x axis (one row of texts) in the order given, left to right.
+    let lines: Vec<&str> = text.lines().collect();
+    let attr = |tag: &str, name: &str| -> f64 {
+        let at = format!(" {name}=\"");
+        let v = &tag[tag.find(&at).expect("a text's position") + at.len()..];
+        v[..v.find('"').unwrap()].parse().unwrap()
+    };
+    let placed = |label: &str| -> Vec<(f64, f64)> {
+        (1..lines.len())
+            .filter(|&i| lines[i].trim() == label)
+            .map(|i| (attr(lines[i - 1], "x"), attr(lines[i - 1], "y")))
+            .collect()
+    };
+    let ge = placed("ge:0.05,0.3,0,1");
+    assert_eq!(ge.len(), 1, "{}: the model labels the axis", svg.display());
+    let (x, y) = ge[0];
+    assert!(
+        placed("0.2").iter().any(|&(x2, y2)| y2 == y && x2 > x),
+        "{}: 0.2 labels the axis right of the model",
+        svg.display()
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// A name that is no setting, a file-only setting and a value out of the setting's range
+/// exit 2 naming the argument and the setting, before anything is written.
+#[test]
+fn a_study_of_a_bad_parameter_or_value_exits_2_naming_it() {
+    let dir = scratch("study-bad");
+    let out = dir.join("never");
+    let o = out.to_str().unwrap();
+    for (args, names) in [
+        (
+            &["--parameter", "faults.nope", "--values", "0"][..],
+            &["--parameter", "faults.nope"][..],
+        ),
+        (
+            &["--parameter", "faults.schedule", "--values", "0"],
+            &["--parameter", "faults.schedule"],
+        ),
+        (
+            &["--parameter", "faults.chaos_kill_rate", "--values", "0,2"],
+            &["--values", "faults.chaos_kill_rate"],
+        ),
+        (
+            &[
+                "--parameter",
+                "asynchronous.radio_loss",
+                "--values",
+                "0,bursty",
+            ],
+            &["--values", "asynchronous.radio_loss"],
+        ),
+    ] {
+        let mut full = vec!["study"];
+        full.extend(args);
+        full.extend(["--robots", "4", "--steps", "5", "--out", o]);
+        let r = run_bounded(&full);
+        let err = String::from_utf8_lossy(&r.stderr);
+        assert_eq!(r.status.code(), Some(2), "{args:?}: {err}");
+        for n in names {
+            assert!(err.contains(n), "{args:?}: does not name {n}: {err}");
+        }
+        assert!(!out.exists(), "{args:?} created the results folder");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
