@@ -425,8 +425,12 @@ pub fn metric_column(dir: &Path, name: &str) -> Vec<u64> {
 
 /// The columns `names` of a run folder's `metrics.csv`, every row, as written.
 pub fn metric_columns(dir: &Path, names: &[&str]) -> Vec<Vec<String>> {
-    let path = dir.join("metrics.csv");
-    let mut r = csv::Reader::from_path(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    csv_columns(&dir.join("metrics.csv"), names)
+}
+
+/// The columns `names` of the CSV file at `path`, found by header, every row, as written.
+pub fn csv_columns(path: &Path, names: &[&str]) -> Vec<Vec<String>> {
+    let mut r = csv::Reader::from_path(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
     let header = r.headers().unwrap().clone();
     let at: Vec<usize> = names
         .iter()

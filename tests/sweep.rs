@@ -771,26 +771,6 @@ fn supervisor_sweep_columns() -> Vec<&'static str> {
     supervisor::lab::sweep_csv::columns().to_vec()
 }
 
-/// The named columns of a study's CSV file, by header, row by row.
-fn study_columns(path: &Path, keep: &[&str]) -> Vec<Vec<String>> {
-    let mut r = csv::Reader::from_path(path).unwrap();
-    let h: Vec<String> = r.headers().unwrap().iter().map(String::from).collect();
-    let at: Vec<usize> = keep
-        .iter()
-        .map(|k| {
-            h.iter()
-                .position(|c| c == k)
-                .unwrap_or_else(|| panic!("{}: no column {k}", path.display()))
-        })
-        .collect();
-    r.records()
-        .map(|rec| {
-            let rec = rec.unwrap();
-            at.iter().map(|&i| rec[i].to_string()).collect()
-        })
-        .collect()
-}
-
 /// `supervisor study` over a fault setting: each run's recovery columns are its
 /// summary.json's, a rate of 0 has no fault, and the recovery plot is drawn.
 #[test]
@@ -825,7 +805,7 @@ fn a_study_of_the_chaos_kill_rate_measures_recovery_per_value_and_plots_it() {
     ];
     let mut keep = vec!["parameter", "value", "reason", "dir"];
     keep.extend(recovery);
-    let runs = study_columns(&out.join("study.csv"), &keep);
+    let runs = csv_columns(&out.join("study.csv"), &keep);
     assert_eq!(runs.len(), 4);
     for r in &runs {
         assert_eq!(
@@ -855,7 +835,7 @@ fn a_study_of_the_chaos_kill_rate_measures_recovery_per_value_and_plots_it() {
             assert_eq!(&r[4..], ["0", "", "", "0", "", ""], "no fault at rate 0");
         }
     }
-    let values = study_columns(
+    let values = csv_columns(
         &out.join("values.csv"),
         &[&["value", "runs"][..], &recovery].concat(),
     );
@@ -928,7 +908,7 @@ fn a_study_of_loss_models_runs_text_values_in_the_order_given() {
         out.to_str().unwrap(),
     ]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let rows = study_columns(&out.join("study.csv"), &["value", "radio_loss", "reason"]);
+    let rows = csv_columns(&out.join("study.csv"), &["value", "radio_loss", "reason"]);
     assert_eq!(
         rows,
         [

@@ -33,7 +33,7 @@ pub enum Command {
     Replay(ReplayArgs),
     /// Watch a running run or a recording in the terminal.
     Watch(WatchArgs),
-    /// Sweep one timing parameter and plot what it does to the swarm.
+    /// Sweep one setting over values and plot what it does to the swarm and its recovery.
     Study(StudyArgs),
     /// Serve the runs of a folder to a browser: index, replay and live view, JSON API.
     Serve(ServeArgs),

@@ -235,7 +235,12 @@ impl Plan {
 /// `--value`.
 fn value_texts(list: Option<&str>, more: &[String]) -> Vec<String> {
     let mut out: Vec<String> = match list {
-        Some(l) if l.contains(';') => l.split(';').map(String::from).collect(),
+        // A trailing `;` (a single value with commas) ends the list.
+        Some(l) if l.contains(';') => l
+            .split(';')
+            .filter(|v| !v.trim().is_empty())
+            .map(String::from)
+            .collect(),
         Some(l) => l.split(',').map(String::from).collect(),
         None => Vec::new(),
     };
@@ -701,7 +706,7 @@ mod tests {
             "{}",
             j.name
         );
-        let p = plan_setting(&any("asynchronous.radio_loss", "ge:0.01,0.3,0,1;0.1")).unwrap();
+        let p = plan_setting(&any("asynchronous.radio_loss", "ge:0.01,0.3,0,1;0.1;")).unwrap();
         assert_eq!(
             p.values
                 .iter()
