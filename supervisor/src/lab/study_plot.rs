@@ -240,12 +240,12 @@ fn held(parameter: &Parameter, s: &shared::scenario::Scenario) -> String {
             a.physics_hz, a.sense_hz
         ));
     }
-    for (key, what) in [
-        ("asynchronous.control_hz", "control Hz"),
-        ("asynchronous.jitter", "jitter"),
-        ("asynchronous.radio_delay", "delay ms"),
-        ("asynchronous.radio_loss", "loss"),
-        ("faults.chaos_kill_rate", "chaos kill rate"),
+    for (key, what, unit) in [
+        ("asynchronous.control_hz", "control", " Hz"),
+        ("asynchronous.jitter", "jitter", ""),
+        ("asynchronous.radio_delay", "delay", " ms"),
+        ("asynchronous.radio_loss", "loss", ""),
+        ("faults.chaos_kill_rate", "chaos kill rate", ""),
     ] {
         let Some(row) = shared::scenario::settings::setting(key) else {
             continue;
@@ -255,7 +255,7 @@ fn held(parameter: &Parameter, s: &shared::scenario::Scenario) -> String {
             && (v != row.default || key.starts_with("asynchronous."))
             && (s.timing == shared::scenario::Timing::Async || !row.async_only);
         if shown {
-            parts.push(format!("{what} {v}"));
+            parts.push(format!("{what} {v}{unit}"));
         }
     }
     parts.join(", ")
