@@ -166,6 +166,72 @@ fn the_well_formedness_check_rejects_broken_xml() {
 }
 
 #[test]
+fn a_sweep_with_faults_gives_each_run_s_recovery_figures_from_its_summary() {
+    let dir = scratch("sweep-faults");
+    let (cfg, out) = (dir.join("faults.toml"), dir.join("results"));
+    std::fs::write(
+        &cfg,
+        "[[faults.schedule]]\nkind = \"partition\"\nline = { x = 0.0 }\nat = 5\nfor = 40\n\
+         [[faults.schedule]]\nkind = \"mute\"\nrobots = [1]\nat = 50\nfor = 10\n",
+    )
+    .unwrap();
+    let o = run(&[
+        "sweep",
+        "--config",
+        cfg.to_str().unwrap(),
+        "--algorithms",
+        "improved",
+        "--sizes",
+        "12,20",
+        "--alphas",
+        "2",
+        "--placements",
+        "2",
+        "--steps",
+        "80",
+        "--transport",
+        "inproc",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let rows = csv_columns(
+        &out.join("sweep.csv"),
+        &[
+            "dir",
+            "faults",
+            "heal_ticks_max",
+            "fault_min_connected",
+            "fault_lost_max",
+        ],
+    );
+    assert_eq!(rows.len(), 4);
+    for r in rows {
+        let rec = summary(&out.join(&r[0]))["recovery"]
+            .as_array()
+            .unwrap()
+            .clone();
+        assert_eq!(r[1], rec.len().to_string());
+        assert_eq!(rec.len(), 2, "{}: {rec:?}", r[0]);
+        let least = rec.iter().filter_map(|f| f["min_connected"].as_u64()).min();
+        let most = rec.iter().map(|f| f["lost"].as_u64().unwrap()).max();
+        assert_eq!(
+            r[3],
+            least.map_or(String::new(), |v| v.to_string()),
+            "{}",
+            r[0]
+        );
+        assert_eq!(
+            r[4],
+            most.map_or(String::new(), |v| v.to_string()),
+            "{}",
+            r[0]
+        );
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
 fn a_small_sweep_writes_one_row_per_run_and_plots_that_plot_redraws_identically() {
     let dir = scratch("sweep");
     let out = dir.join("results");
@@ -217,6 +283,8 @@ fn a_small_sweep_writes_one_row_per_run_and_plots_that_plot_redraws_identically(
         "mean_speed",
         "faults",
         "heal_ticks_max",
+        "fault_min_connected",
+        "fault_lost_max",
     ] {
         assert!(
             header.contains(&c),
@@ -238,6 +306,10 @@ fn a_small_sweep_writes_one_row_per_run_and_plots_that_plot_redraws_identically(
         assert_eq!(&r[col("reason")], "completed");
         assert_eq!(&r[col("transport")], "inproc");
         assert_eq!((&r[col("faults")], &r[col("heal_ticks_max")]), ("0", ""));
+        assert_eq!(
+            (&r[col("fault_min_connected")], &r[col("fault_lost_max")]),
+            ("", "")
+        );
         // Seed S + p·K + k with S = 11, K = 1.
         assert_eq!(
             r[col("seed")].parse::<u64>().unwrap(),

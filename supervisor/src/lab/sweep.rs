@@ -500,6 +500,8 @@ impl RunRow for Row {
             .map(|f| f.heal_ticks)
             .collect::<Option<Vec<u64>>>()
             .and_then(|h| h.into_iter().max());
+        self.fault_min_connected = sm.recovery.iter().filter_map(|f| f.min_connected).min();
+        self.fault_lost_max = sm.recovery.iter().map(|f| f.lost).max();
         let metrics = run.metrics();
         let progress = read_progress(&metrics).map(|m| {
             if !m.is_empty() {

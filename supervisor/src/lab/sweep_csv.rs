@@ -88,6 +88,13 @@ pub struct Row {
     /// healed.
     #[serde(default)]
     pub heal_ticks_max: Option<u64>,
+    /// The fewest connected robots while the swarm healed from any of them (the least of
+    /// their `min_connected`); `None` when there was none.
+    #[serde(default)]
+    pub fault_min_connected: Option<u32>,
+    /// The most robots one of them lost for good (`lost`); `None` when there was none.
+    #[serde(default)]
+    pub fault_lost_max: Option<u32>,
 }
 
 impl Row {
@@ -112,13 +119,15 @@ impl Row {
 
     /// The columns sweeps written before them lack (e.g. `results/ch6-iceoryx2`): a
     /// redraw reads such a `sweep.csv` with their defaults.
-    pub const LATER: [&'static str; 6] = [
+    pub const LATER: [&'static str; 8] = [
         "time_to_settle",
         "variant",
         "near_contacts",
         "min_distance",
         "faults",
         "heal_ticks_max",
+        "fault_min_connected",
+        "fault_lost_max",
     ];
 }
 
