@@ -187,6 +187,8 @@ fn a_sweep_with_faults_gives_each_run_s_recovery_figures_from_its_summary() {
         "2",
         "--placements",
         "2",
+        "--repetitions",
+        "1",
         "--steps",
         "80",
         "--transport",

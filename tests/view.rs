@@ -441,7 +441,7 @@ fn fault_spans_of(events_csv: &Path) -> Vec<(String, Option<u64>, u64, u64)> {
         }
         let end = rows[k..]
             .iter()
-            .find(|e| &e[3] == "fault-end" && &e[4] == &row[3] && e[2] == row[2])
+            .find(|e| &e[3] == "fault-end" && e[4] == row[3] && e[2] == row[2])
             .expect("each fault of the run ends");
         out.push((
             row[3].to_string(),
