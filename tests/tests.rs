@@ -16,6 +16,7 @@ mod lockstep;
 mod netns;
 mod python;
 mod radio;
+mod radio_delay;
 mod readers;
 mod record;
 mod robots;

@@ -11,6 +11,7 @@
 //!   the `radio-medium` process and the supervisor's in-process engine — run this code.
 //! - [`link`]: whether a message on a link is lost (Bernoulli, Gilbert–Elliott,
 //!   distance), from hashes of the seed and who and when.
+//! - [`delay`]: lockstep radio delays, whole ticks a broadcast is held on its link.
 //! - [`radio_log`]: `--radio-log`, a CSV row per broadcast offered on a link.
 //! - [`cleanup`]: removing a run's iceoryx2 files when it is over.
 //! - [`cpus`]: which CPU a process of a `split` run goes on.
@@ -27,6 +28,7 @@
 pub mod bom;
 pub mod cleanup;
 pub mod cpus;
+pub mod delay;
 pub mod fatal;
 pub mod link;
 pub mod process;
@@ -37,5 +39,6 @@ pub mod sensor;
 mod world;
 
 pub use world::{
-    cut, initial_truth, Medium, MediumParams, SenseScratch, SenseStats, Sensing, World, WorldView,
+    cut, initial_truth, Fate, Medium, MediumParams, SenseScratch, SenseStats, Sensing, World,
+    WorldView,
 };

@@ -1,4 +1,5 @@
-//! Radio links as models: whether one message on one link is lost ([`RadioLoss`]).
+//! Radio links as models: whether one message on one link is lost ([`RadioLoss`]), and
+//! how long a delay model holds it ([`delay_draw`]).
 //!
 //! Every draw is a hash of the run seed and who and when (never of arrival order), so a
 //! lossy lockstep run is the same over every transport:
@@ -14,7 +15,7 @@
 //!   `2 / (1 − |1 − p_gb − p_bg|)` hashes a message; the scenario bounds it).
 
 use shared::rng::{mix, unit_of};
-use shared::scenario::RadioLoss;
+use shared::scenario::{DelayShape, RadioLoss};
 
 /// How far back a chain's state is looked for: with each tick fixing it with
 /// probability at least `shared::scenario::GE_MIN_STEP`, missing it this far back has odds below 1e-28.
@@ -63,6 +64,29 @@ impl LinkLoss {
             RadioLoss::Distance { p0, p1 } => p0 + (p1 - p0) * frac.clamp(0.0, 1.0),
         }
     }
+}
+
+/// A delay of model `shape` in the unit of `fixed` (its fixed part, mean or median) and
+/// `spread` (the uniform part's width or the normal's sigma, in that unit; the log-normal's
+/// sigma of the log, no unit), from a uniform `u` in `[0, 1)` and, for the normal ones, a
+/// second uniform `u2()`. A normal draw below 0 is 0.
+pub fn delay_draw(
+    shape: DelayShape,
+    fixed: f64,
+    spread: f64,
+    u: f64,
+    u2: impl FnOnce() -> f64,
+) -> f64 {
+    match shape {
+        DelayShape::Uniform => fixed + spread * u,
+        DelayShape::Normal => (fixed + spread * normal(u, u2())).max(0.0),
+        DelayShape::LogNormal => fixed * (spread * normal(u, u2())).exp(),
+    }
+}
+
+/// A standard normal from two uniforms in `[0, 1)` (Box–Muller).
+fn normal(u1: f64, u2: f64) -> f64 {
+    (-2.0 * (1.0 - u1).ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
 }
 
 /// The chain's step draw at tick `t`.

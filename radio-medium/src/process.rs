@@ -165,8 +165,9 @@ pub fn run(prefix: &str, input: MediumInput) -> Result<MediumReport> {
     let root = nix::unistd::getppid().as_raw() as u32;
     let layout = s.affinity.layout(s.robots, s.timing);
     let params = MediumParams::from_scenario(&s);
-    // Lockstep workers sense their robots' frames; async frames are the channel's.
-    let sensing = (s.timing == Timing::Lockstep).then_some(&params);
+    // Lockstep workers sense their robots' frames; async frames are the channel's. With a
+    // delay model the medium senses: the held broadcasts are its own.
+    let sensing = (s.timing == Timing::Lockstep && params.delay.is_none()).then_some(&params);
     let plan = ports::PortsPlan {
         prefix,
         robots: s.robots,

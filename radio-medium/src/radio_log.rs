@@ -12,7 +12,9 @@
 //! The log is rebuilt from the world the robots sensed, by the same code that heard
 //! ([`crate::Sensing::heard`]), so the medium and the in-process engine write the same.
 
+use crate::delay::Dropped;
 use crate::link::bad_at;
+use crate::Fate;
 use crate::{Medium, SenseScratch};
 use shared::faults::RadioFaultKind;
 use shared::scenario::RadioLoss;
@@ -62,43 +64,103 @@ impl RadioLog {
             }
             let (kept, _) =
                 medium.sense_neighbours(tick, id, &mut self.neighbours, &mut self.scratch);
-            for n in &self.neighbours[..kept] {
+            for k in 0..kept {
+                let n = self.neighbours[k];
                 if medium.in_flight(n.id).is_none() {
                     continue;
                 }
                 let (a, b) = (&robots[id as usize], &robots[n.id as usize]);
                 let d = (a.x - b.x).hypot(a.y - b.y);
-                let heard = medium.heard(tick, id, n.id).is_some();
-                // A radio fault's cut is named first: it loses the broadcast whatever the link.
-                let fault = p
-                    .radio_faults
-                    .iter()
-                    .find(|f| crate::cut(f, tick, id, n.id, a, b));
-                let why = match fault.map(|f| f.kind) {
-                    Some(RadioFaultKind::Mute) => "mute",
-                    Some(RadioFaultKind::Deaf) => "deaf",
-                    Some(RadioFaultKind::Partition) => "partition",
-                    Some(RadioFaultKind::SensorBias) => "sensor-bias",
-                    None => why(&p.loss, p.link_seed(id, n.id), tick),
-                };
-                let loss = p.link_loss(tick, id, n.id, d);
-                let sent = tick.saturating_sub(1);
-                let (delivered, outcome) = if heard {
-                    (tick.to_string(), "delivered")
-                } else {
-                    (String::new(), "lost")
-                };
-                writeln!(
-                    self.out,
-                    "{sent},{delivered},{},{id},{outcome},{why},{d},{loss}",
-                    n.id
-                )?;
-                self.rows += 1;
-                if self.rows == MAX_ROWS {
-                    tracing::warn!("the radio log holds {MAX_ROWS} rows; the rest is left out");
+                let fate = medium.fate(tick, id, n.id);
+                if let Fate::Held(_) = fate {
+                    // Its row is written when it arrives or is dropped.
+                    continue;
+                }
+                let delivered = (fate == Fate::Heard).then_some(tick);
+                self.row(medium, tick, n.id, id, d, delivered, None)?;
+                if self.rows >= MAX_ROWS {
                     return Ok(());
                 }
             }
+            for h in medium.arrivals(id).0 {
+                self.row(
+                    medium,
+                    h.offered,
+                    h.sender,
+                    id,
+                    h.distance,
+                    Some(tick),
+                    None,
+                )?;
+            }
+        }
+        for (h, dropped) in medium.dropped_held() {
+            let why = match dropped {
+                Dropped::Dead => "dead",
+                Dropped::Overflow => "overflow",
+            };
+            self.row(
+                medium,
+                h.offered,
+                h.sender,
+                h.receiver,
+                h.distance,
+                None,
+                Some(why),
+            )?;
+        }
+        Ok(())
+    }
+
+    /// One row: the broadcast `from` sent, offered to `id` at `offered`, the two `d`
+    /// apart then; heard at `delivered` or lost (`dropped` names why after a hold).
+    #[allow(clippy::too_many_arguments)]
+    fn row(
+        &mut self,
+        medium: &Medium,
+        offered: u64,
+        from: u32,
+        id: u32,
+        d: f64,
+        delivered: Option<u64>,
+        dropped: Option<&str>,
+    ) -> std::io::Result<()> {
+        if self.rows >= MAX_ROWS {
+            return Ok(());
+        }
+        let p = medium.params();
+        let robots = &medium.world().robots;
+        let (a, b) = (&robots[id as usize], &robots[from as usize]);
+        // A radio fault's cut is named first: it loses the broadcast whatever the link. Only
+        // a lost broadcast is looked up, and only one lost when offered (now).
+        let fault = (delivered.is_none() && dropped.is_none())
+            .then(|| {
+                p.radio_faults
+                    .iter()
+                    .find(|f| crate::cut(f, offered, id, from, a, b))
+            })
+            .flatten();
+        let why = match (dropped, fault.map(|f| f.kind)) {
+            (Some(why), _) => why,
+            (None, Some(RadioFaultKind::Mute)) => "mute",
+            (None, Some(RadioFaultKind::Deaf)) => "deaf",
+            (None, Some(RadioFaultKind::Partition)) => "partition",
+            (None, Some(RadioFaultKind::SensorBias)) => "sensor-bias",
+            (None, None) => why(&p.loss, p.link_seed(id, from), offered),
+        };
+        let loss = p.link_loss(offered, id, from, d);
+        let sent = offered.saturating_sub(1);
+        let (delivered, outcome) = match delivered {
+            Some(t) => (t.to_string(), "delivered"),
+            None => (String::new(), "lost"),
+        };
+        writeln!(
+            self.out,
+            "{sent},{delivered},{from},{id},{outcome},{why},{d},{loss}"
+        )?;
+        self.rows += 1;
+        if self.rows == MAX_ROWS {
+            tracing::warn!("the radio log holds {MAX_ROWS} rows; the rest is left out");
         }
         Ok(())
     }

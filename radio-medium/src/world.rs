@@ -1,6 +1,7 @@
 //! Ground truth and the pure per-tick functions over it.
 
 use crate::bom::BomRing;
+use crate::delay::{Delays, Dropped, Held, TickDelay};
 use crate::link::LinkLoss;
 use crate::reach::{Near, Reach};
 use crate::sensor::Ranges;
@@ -9,6 +10,7 @@ use shared::geometry::{within_radius, wrap_angle, GridDirection};
 use shared::rng::{derive, mix, unit_of, Domain};
 use shared::scenario::{Noise, RadioLoss, Scenario, Timing};
 use shared::wire::{Action, Broadcast, Frame, Neighbour, RobotTruth, MAX_NEIGHBOURS};
+use std::sync::Arc;
 
 /// What the medium needs of a scenario.
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -32,6 +34,20 @@ pub struct MediumParams {
     /// Radio faults (mute, deaf, partition), lockstep; none by default.
     #[serde(default)]
     pub radio_faults: Vec<RadioFault>,
+    /// Whole ticks each kept broadcast is held on its link (lockstep); none by default.
+    #[serde(default)]
+    pub delay: Option<TickDelay>,
+}
+
+/// What becomes of a broadcast offered on a link at a tick.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Fate {
+    /// Heard in the receiver's frame of the tick.
+    Heard,
+    /// Lost by the link or cut by a radio fault.
+    Lost,
+    /// Kept, and held this many ticks ([`crate::delay`]).
+    Held(u64),
 }
 
 impl MediumParams {
@@ -68,6 +84,24 @@ impl MediumParams {
                 Timing::Lockstep => s.faults.radio(s.seed, s.robots),
                 Timing::Async => Vec::new(),
             },
+            delay: match s.timing {
+                Timing::Lockstep => {
+                    TickDelay::new(s.asynchronous.radio_delay, s.asynchronous.physics_hz)
+                }
+                Timing::Async => None,
+            },
+        }
+    }
+
+    /// The fate of the broadcast `from` (truth `b`) sent, offered to `id` (truth `a`) at
+    /// `tick`: lost ([`MediumParams::delivers`]), else heard now or held.
+    pub fn fate(&self, tick: u64, id: u32, from: u32, a: &RobotTruth, b: &RobotTruth) -> Fate {
+        if !self.delivers(tick, id, from, a, b) {
+            return Fate::Lost;
+        }
+        match self.delay.map_or(0, |d| d.ticks(self.seed, tick, from, id)) {
+            0 => Fate::Heard,
+            k => Fate::Held(k),
         }
     }
 
@@ -198,6 +232,8 @@ pub struct Medium {
     standing: Vec<bool>,
     reach: Reach,
     scratch: SenseScratch,
+    /// Broadcasts held on their links (lockstep delays).
+    delays: Delays,
 }
 
 /// Working memory of one sensing: the candidates of a frame as [`nearness`] keys, each
@@ -236,6 +272,11 @@ pub trait WorldView {
     fn truth(&self, id: u32) -> &RobotTruth;
     /// The broadcast robot `id` sent with its last action, heard at this tick.
     fn in_flight(&self, id: u32) -> Option<&Broadcast>;
+    /// The held broadcasts robot `id` hears at this tick, after the others, and how many
+    /// its frame had no slot for ([`crate::delay`]).
+    fn arrivals(&self, _id: u32) -> (&[Held], u32) {
+        (&[], 0)
+    }
 }
 
 impl WorldView for Medium {
@@ -245,6 +286,10 @@ impl WorldView for Medium {
 
     fn in_flight(&self, id: u32) -> Option<&Broadcast> {
         Medium::in_flight(self, id)
+    }
+
+    fn arrivals(&self, id: u32) -> (&[Held], u32) {
+        Medium::arrivals(self, id)
     }
 }
 
@@ -281,30 +326,42 @@ impl<'a, W: WorldView + ?Sized> Sensing<'a, W> {
         let mut lost = 0u32;
         for n in &frame.neighbours[..kept] {
             if let Some(b) = self.world.in_flight(n.id) {
-                if self.keeps(tick, id, n.id) {
-                    frame.broadcasts[heard].copy_valid_from(b);
-                    heard += 1;
-                } else {
-                    lost += 1;
+                match self.fate(tick, id, n.id) {
+                    Fate::Heard => {
+                        frame.broadcasts[heard].copy_valid_from(b);
+                        heard += 1;
+                    }
+                    Fate::Lost => lost += 1,
+                    Fate::Held(_) => {}
                 }
             }
         }
+        let (arrived, overflowed) = self.world.arrivals(id);
+        for h in arrived {
+            frame.broadcasts[heard].copy_valid_from(&h.broadcast);
+            heard += 1;
+        }
         frame.broadcast_count = heard as u32;
-        SenseStats { lost, ..stats }
+        SenseStats {
+            lost: lost + overflowed,
+            ..stats
+        }
     }
 
     /// The broadcast live robot `id` hears at `tick` from its sensed neighbour `from`:
-    /// the one in flight, unless the link loses it ([`MediumParams::link_keeps`]).
+    /// the one in flight, unless the link loses or holds it ([`Sensing::fate`]).
     pub fn heard(&self, tick: u64, id: u32, from: u32) -> Option<&'a Broadcast> {
         let b = self.world.in_flight(from)?;
-        self.keeps(tick, id, from).then_some(b)
+        (self.fate(tick, id, from) == Fate::Heard).then_some(b)
     }
 
-    /// Whether `from`'s broadcast reaches `id` ([`MediumParams::delivers`]).
-    fn keeps(&self, tick: u64, id: u32, from: u32) -> bool {
+    /// What becomes of `from`'s broadcast offered to `id` ([`MediumParams::fate`]).
+    pub fn fate(&self, tick: u64, id: u32, from: u32) -> Fate {
         let p = self.params;
-        (p.loss.is_none() && p.radio_faults.is_empty())
-            || p.delivers(tick, id, from, self.world.truth(id), self.world.truth(from))
+        if p.loss.is_none() && p.radio_faults.is_empty() && p.delay.is_none() {
+            return Fate::Heard;
+        }
+        p.fate(tick, id, from, self.world.truth(id), self.world.truth(from))
     }
 
     /// The neighbours live robot `id` senses at `tick`, nearest first, into
@@ -379,6 +436,7 @@ impl Medium {
             standing: vec![false; n],
             reach: Reach::default(),
             scratch: SenseScratch::default(),
+            delays: Delays::new(n),
         };
         m.reindex();
         m
@@ -498,6 +556,102 @@ impl Medium {
         self.sensing().heard(tick, id, from)
     }
 
+    /// [`Sensing::fate`] of this world.
+    pub fn fate(&self, tick: u64, id: u32, from: u32) -> Fate {
+        self.sensing().fate(tick, id, from)
+    }
+
+    /// The held broadcasts live robot `id` hears at this tick after the others, and how
+    /// many its frame had no slot for ([`Medium::offer`]).
+    pub fn arrivals(&self, id: u32) -> (&[Held], u32) {
+        let d = &self.delays;
+        match d.arrived.get(id as usize) {
+            Some(a) => (a, d.overflowed[id as usize]),
+            None => (&[], 0),
+        }
+    }
+
+    /// The held broadcasts due at this tick that were not heard, and why.
+    pub fn dropped_held(&self) -> &[(Held, Dropped)] {
+        &self.delays.dropped
+    }
+
+    /// The held broadcasts due at this tick whose receiver was dead: lost like those a
+    /// frame had no slot for, but counted here (a dead robot has no frame).
+    pub fn held_lost_to_dead(&self) -> u32 {
+        let dead = self.delays.dropped.iter().filter(|d| d.1 == Dropped::Dead);
+        dead.count() as u32
+    }
+
+    /// The broadcasts held on their links now.
+    pub fn held(&self) -> usize {
+        self.delays.held()
+    }
+
+    /// Decides the links of `tick` with a delay model (every engine calls it once per
+    /// tick, before the tick's frames, and nothing else then changes the world): holds
+    /// each broadcast offered now that the link keeps for later ticks, and takes the ones
+    /// due now, which the frames of `tick` hear after the undelayed ones ([`crate::delay`]).
+    /// Without a delay model it does nothing.
+    pub fn offer(&mut self, tick: u64) {
+        if self.params.delay.is_none() {
+            return;
+        }
+        let due = self.delays.start(tick);
+        let n = self.world.robots.len();
+        let mut undelayed = vec![0usize; n];
+        let mut sent: Vec<Option<Arc<Broadcast>>> = vec![None; n];
+        let mut neighbours = Box::new([Neighbour::EMPTY; MAX_NEIGHBOURS]);
+        let mut scratch = std::mem::take(&mut self.scratch);
+        let mut held = Vec::new();
+        for id in 0..n as u32 {
+            if !self.is_alive(id) {
+                continue;
+            }
+            let (kept, _) = self.sense_neighbours(tick, id, &mut neighbours, &mut scratch);
+            for nb in &neighbours[..kept] {
+                let Some(b) = self.in_flight(nb.id) else {
+                    continue;
+                };
+                match self.fate(tick, id, nb.id) {
+                    Fate::Heard => undelayed[id as usize] += 1,
+                    Fate::Lost => {}
+                    Fate::Held(k) => {
+                        let broadcast = sent[nb.id as usize]
+                            .get_or_insert_with(|| Arc::new(*b))
+                            .clone();
+                        let (a, o) = (self.truth(id), self.truth(nb.id));
+                        held.push((
+                            tick + k,
+                            Held {
+                                receiver: id,
+                                sender: nb.id,
+                                offered: tick,
+                                distance: apart(a, o),
+                                broadcast,
+                            },
+                        ));
+                    }
+                }
+            }
+        }
+        self.scratch = scratch;
+        for (due, h) in held {
+            self.delays.hold(due, h);
+        }
+        for h in due {
+            let r = h.receiver as usize;
+            if !self.is_alive(h.receiver) {
+                self.delays.dropped.push((h, Dropped::Dead));
+            } else if undelayed[r] + self.delays.arrived[r].len() >= MAX_NEIGHBOURS {
+                self.delays.overflowed[r] += 1;
+                self.delays.dropped.push((h, Dropped::Overflow));
+            } else {
+                self.delays.arrived[r].push(h);
+            }
+        }
+    }
+
     /// Rebuilds the frame robot `id` was sensed at `tick`, the tick before the last step,
     /// from what it sensed then (`compass`, `neighbours` as that frame held them) and the
     /// broadcasts in flight then: equal to that frame but for `sent_at_ns` (0).
@@ -530,13 +684,22 @@ impl Medium {
                 .get(n.id as usize)
                 .and_then(Option::as_ref)
                 .filter(|_| {
-                    self.params
-                        .delivers(tick, id, n.id, &truth(id), &truth(n.id))
+                    self.params.fate(tick, id, n.id, &truth(id), &truth(n.id)) == Fate::Heard
                 })
             {
                 frame.broadcasts[heard].copy_valid_from(b);
                 heard += 1;
             }
+        }
+        for h in self
+            .delays
+            .arrived_before
+            .get(id as usize)
+            .into_iter()
+            .flatten()
+        {
+            frame.broadcasts[heard].copy_valid_from(&h.broadcast);
+            heard += 1;
         }
         frame.broadcast_count = heard as u32;
     }

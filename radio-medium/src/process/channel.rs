@@ -13,7 +13,7 @@
 //! Delayed frames are kept compact ([`CompactFrame`]: only the valid entries), since a
 //! full [`Frame`] is 17 KB and a queue holds `robots × sense_hz × delay` of them.
 
-use crate::link::LinkLoss;
+use crate::link::{delay_draw, LinkLoss};
 use shared::rng::{derive, unit, Domain};
 use shared::scenario::{AsyncTiming, DelayShape};
 use shared::wire::{Broadcast, Frame, HeardNeighbour, Neighbour};
@@ -89,24 +89,16 @@ impl Channel {
                 &[stream | kind as u64, tick, u64::from(robot), k],
             )
         };
-        let u = draw(0x100);
-        let d = match self.shape {
-            DelayShape::Uniform => self.fixed_ns + self.random_ns * u,
-            DelayShape::Normal => {
-                (self.fixed_ns + self.random_ns * normal(u, draw(0x300))).max(0.0)
-            }
-            // `random_ns` is the log's sigma scaled as a time: undo the ms → ns.
-            DelayShape::LogNormal => {
-                self.fixed_ns * (self.random_ns / 1e6 * normal(u, draw(0x300))).exp()
-            }
+        // `random_ns` is a log-normal's sigma scaled as a time: undo the ms → ns.
+        let spread = match self.shape {
+            DelayShape::LogNormal => self.random_ns / 1e6,
+            _ => self.random_ns,
         };
+        let d = delay_draw(self.shape, self.fixed_ns, spread, draw(0x100), || {
+            draw(0x300)
+        });
         d.min(MAX_DELAY_NS).round() as u64
     }
-}
-
-/// A standard normal from two uniforms in `[0, 1)` (Box–Muller).
-fn normal(u1: f64, u2: f64) -> f64 {
-    (-2.0 * (1.0 - u1).ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
 }
 
 struct Entry<T> {

@@ -128,6 +128,8 @@ pub(crate) fn run(io: &mut Io, medium: &mut Medium, report: &mut MediumReport) -
             break;
         }
 
+        // The tick's held broadcasts, decided before its frames (a delay model only).
+        medium.offer(tick);
         if let Some(log) = radio_log.as_mut() {
             log.tick(medium, tick).context("writing the radio log")?;
         }
@@ -232,6 +234,7 @@ pub(crate) fn run(io: &mut Io, medium: &mut Medium, report: &mut MediumReport) -
         }
         header.truncated_neighbours += io.ports.take_truncated();
         header.dropped_broadcasts += io.ports.take_lost();
+        header.dropped_broadcasts += medium.held_lost_to_dead();
         header.deadline_misses = waiting as u32;
         report.deadline_misses += waiting as u64;
         header.actions_received = actions.iter().filter(|a| a.is_some()).count() as u32;

@@ -22,6 +22,7 @@ fn params(noise: Noise) -> MediumParams {
         grid: false,
         loss: RadioLoss::default(),
         radio_faults: vec![],
+        delay: None,
     }
 }
 

@@ -859,10 +859,11 @@ mod table {
         let default = Scenario::default();
         for r in rows {
             // Only the async table's settings are refused in lockstep, but for the
-            // radio's loss, which lockstep draws per link.
+            // radio's loss and delay, which lockstep draws per link.
+            let link = ["asynchronous.radio_loss", "asynchronous.radio_delay"];
             assert_eq!(
                 r.async_only,
-                r.key.starts_with("asynchronous.") && r.key != "asynchronous.radio_loss",
+                r.key.starts_with("asynchronous.") && !link.contains(&r.key),
                 "{}",
                 r.key
             );

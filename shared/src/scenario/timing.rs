@@ -13,7 +13,7 @@ crate::settings::settings! {
     #[serde(deny_unknown_fields, default)]
     pub struct AsyncTiming {
         physics_hz: f64 = 50.0,
-            "Physics steps per run-clock second; one step moves a robot step_length"
+            "Physics steps per run-clock second; one step moves a robot step_length (in lockstep with --radio-delay: ticks per second, the delay's unit)"
             => Flag::new("HZ").allowed(Allowed::Range(0.1, 100_000.0)).async_only();
         time_scale: f64 = 1.0, "Run clock / wall clock, > 1 runs faster than real time"
             => Flag::new("X").allowed(Allowed::Range(0.001, 1000.0)).async_only();
@@ -34,14 +34,15 @@ crate::settings::settings! {
         drift_ppm: f64 = 0.0,
             "Largest per-robot clock drift, ppm (each robot draws its own, seeded)"
             => Flag::new("PPM").named("drift").allowed(Allowed::Below(0.0, 1e6)).async_only();
+        // Not async-only (see radio_loss).
         radio_delay: Delay = Delay::default(),
-            "Delay of broadcasts and frames, ms: FIXED[+RANDOM] (or with units: 20ms+5ms, 0.02s), uniform:A,B, normal:MU,SIGMA or lognormal:MEDIAN,SIGMA (docs/timing.md)"
+            "Delay of radio messages, ms: FIXED[+RANDOM] (or with units: 20ms+5ms, 0.02s), uniform:A,B, normal:MU,SIGMA or lognormal:MEDIAN,SIGMA (lockstep: broadcasts, in whole ticks of 1 / physics_hz; async: frames and broadcasts, docs/timing.md)"
             => Flag::new("DELAY")
                 .syntax(Syntax::Millis)
                 .allowed(Allowed::Text(DELAY_ALLOWED.into()))
-                .async_only()
                 .study("--parameter delay");
-        // Not async-only: lockstep draws a loss per (tick, sender, receiver) link.
+        // Neither is async-only: lockstep draws a loss and a delay per (tick, sender,
+        // receiver) link.
         radio_loss: RadioLoss = RadioLoss::default(),
             "Loss of radio messages: a probability P, ge:P_GB,P_BG,LOSS_G,LOSS_B (Gilbert-Elliott bursts) or distance:P0,P1 (lockstep: per link and tick; async: frames and broadcasts, docs/timing.md)"
             => Flag::new("MODEL")

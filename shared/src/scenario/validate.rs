@@ -152,6 +152,17 @@ impl Scenario {
                 DELAY_ALLOWED,
             ));
         }
+        // The matrix model has no radio messages to hold.
+        if self.timing == Timing::Lockstep
+            && self.transport == Transport::Matrix
+            && d != super::values::Delay::default()
+        {
+            return Err(err(
+                "asynchronous.radio_delay",
+                String::from(d),
+                "no delay with transport matrix (lockstep delays with iceoryx2 or inproc)",
+            ));
+        }
         if self.timing == Timing::Async && self.transport != Transport::Iceoryx2 {
             return Err(err(
                 "timing",

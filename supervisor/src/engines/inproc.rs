@@ -19,7 +19,7 @@ use crate::observe::events::{radio_fault_events, Event, EventKind, EventLog};
 use crate::observe::sink::{Ending, TickSink};
 use anyhow::{Context, Result};
 use radio_medium::radio_log::RadioLog;
-use radio_medium::{Medium, MediumParams, SenseScratch};
+use radio_medium::{Fate, Medium, MediumParams, SenseScratch};
 use rayon::prelude::*;
 use robot_agent::process::{write_traceback, ControllerFailed};
 use robot_agent::{Controller, Recall, Senses, StepError};
@@ -341,18 +341,25 @@ fn decide_one(
     let mut heard = [&NO_BROADCAST; MAX_NEIGHBOURS];
     let mut count = 0;
     let mut lost = 0;
-    for n in neighbours
-        .iter()
-        .filter(|n| medium.in_flight(n.id).is_some())
-    {
-        match medium.heard(tick, slot.id, n.id) {
-            Some(b) => {
+    for n in neighbours {
+        let Some(b) = medium.in_flight(n.id) else {
+            continue;
+        };
+        match medium.fate(tick, slot.id, n.id) {
+            Fate::Heard => {
                 heard[count] = b;
                 count += 1;
             }
-            None => lost += 1,
+            Fate::Lost => lost += 1,
+            Fate::Held(_) => {}
         }
     }
+    let (arrived, overflowed) = medium.arrivals(slot.id);
+    for h in arrived {
+        heard[count] = &h.broadcast;
+        count += 1;
+    }
+    lost += overflowed;
     let compass = medium.world().robots[slot.id as usize].heading;
     let view = View {
         robot: slot.id,
@@ -576,6 +583,8 @@ fn ticks(
             radio_fault_events(&radio_faults, tick, started.elapsed().as_secs_f64(), events)?;
             break;
         }
+        // The tick's held broadcasts, decided before its frames (a delay model only).
+        medium.offer(tick);
         if let Some(log) = radio_log.as_mut() {
             log.tick(medium, tick).context("writing the radio log")?;
         }
@@ -615,7 +624,7 @@ fn ticks(
             actions_received: decided.frames - decided.invalid - failures.len() as u32,
             invalid_samples: decided.invalid,
             truncated_neighbours: decided.truncated,
-            dropped_broadcasts: decided.lost,
+            dropped_broadcasts: decided.lost + medium.held_lost_to_dead(),
             step_wall_ns: (ordering + decided.wall + t0.elapsed()).as_nanos() as u64,
             ..Default::default()
         };

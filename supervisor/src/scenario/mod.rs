@@ -49,7 +49,10 @@ pub fn resolve(args: &RunArgs) -> Result<Scenario, UsageError> {
     s.validate()
         .map_err(|e| UsageError(format!("{e} [{}]", hint(&e.field))))?;
     if s.timing == shared::scenario::Timing::Lockstep {
-        if let Some(flag) = args.settings.async_only_flags().first() {
+        // A lockstep delay's ticks are 1 / physics_hz long: the rate is not ignored then.
+        let delayed = s.asynchronous.radio_delay != shared::scenario::Delay::default();
+        let ignored = args.settings.async_only_flags();
+        if let Some(flag) = ignored.iter().find(|&&f| !(delayed && f == "--physics-hz")) {
             return Err(UsageError(format!(
                 "{flag}: only with --timing async; this run is lockstep, where it would be stored and ignored (add --timing async, or drop {flag})"
             )));
