@@ -169,4 +169,25 @@ mod tests {
             .count();
         assert_eq!(differ, 100);
     }
+
+    /// The draws of `text` over many links: (mean, share at most `at`).
+    fn draws(text: &str, at: f64) -> (f64, f64, f64) {
+        let m = model(text, 50.0);
+        let d: Vec<f64> = (0..N).map(|t| m.ms(1, t, 3, 4)).collect();
+        let mean = d.iter().sum::<f64>() / N as f64;
+        let below = d.iter().filter(|&&x| x <= at).count() as f64 / N as f64;
+        (mean, below, N as f64)
+    }
+
+    const N: u64 = 40_000;
+
+    #[test]
+    fn normal_and_log_normal_draws_have_their_mean_and_median() {
+        // normal:50,10: mean 50 (the cut at 0 is 5 sigma away), standard error 10 / √n.
+        let (mean, _, n) = draws("normal:50,10", 0.0);
+        assert!((mean - 50.0).abs() < 4.0 * 10.0 / n.sqrt(), "{mean}");
+        // lognormal:20,0.5: half the draws at most the median 20 (binomial sd √(¼ / n)).
+        let (_, below, n) = draws("lognormal:20,0.5", 20.0);
+        assert!((below - 0.5).abs() < 4.0 * (0.25 / n).sqrt(), "{below}");
+    }
 }

@@ -654,7 +654,9 @@ impl Medium {
 
     /// Rebuilds the frame robot `id` was sensed at `tick`, the tick before the last step,
     /// from what it sensed then (`compass`, `neighbours` as that frame held them) and the
-    /// broadcasts in flight then: equal to that frame but for `sent_at_ns` (0).
+    /// broadcasts in flight then: equal to that frame but for `sent_at_ns` (0). With a
+    /// delay model, after [`Medium::offer`] of the tick after (the held ones of `tick`
+    /// are kept one tick, as the broadcasts in flight).
     pub fn recall_into(
         &self,
         tick: u64,

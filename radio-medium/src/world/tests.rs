@@ -1,4 +1,5 @@
 use super::*;
+use crate::delay::{Dropped, TickDelay};
 use shared::wire::RobotState;
 
 fn truth(x: f64, y: f64, heading: f64) -> RobotTruth {
@@ -437,4 +438,70 @@ fn a_standing_robot_turns_but_takes_no_step() {
         m.world().robots[0].x > 0.0,
         "a stepping action moves it again"
     );
+}
+
+#[test]
+fn a_held_broadcast_arrives_after_its_sender_died_and_is_dropped_for_a_dead_receiver() {
+    // Fixed 30 ms at 50 Hz: held ⌈1.5⌉ = 2 ticks.
+    let p = MediumParams {
+        robots: 3,
+        delay: TickDelay::new("30".parse().unwrap(), 50.0),
+        ..params(Noise::None)
+    };
+    let world = vec![
+        truth(0.0, 0.0, 0.0),
+        truth(0.3, 0.0, 0.0),
+        truth(0.0, 0.2, 0.0),
+    ];
+    let mut m = Medium::new(p, world);
+    let all: Vec<Option<Action>> = (0..3)
+        .map(|i| Some(Action::new(i, 0, 0.0, RobotState::Forward)))
+        .collect();
+    m.step(&all);
+    let senders = |m: &Medium, t: u64, id: u32| {
+        let mut f = Frame::empty(0, 0);
+        m.sense_with(t, id, &mut f, &mut SenseScratch::default());
+        f.broadcasts().iter().map(|b| b.sender).collect::<Vec<_>>()
+    };
+    m.offer(1);
+    assert_eq!(
+        senders(&m, 1, 0),
+        Vec::<u32>::new(),
+        "held, not heard at once"
+    );
+    assert_eq!(m.held(), 6, "each of the 3 heard by the 2 others");
+    m.kill(1);
+    m.step(&[None, None, None]);
+    m.offer(2);
+    assert_eq!(senders(&m, 2, 0), Vec::<u32>::new());
+    m.kill(2);
+    m.step(&[None, None, None]);
+    m.offer(3);
+    // Robot 1 died at tick 1 and is sensed by no one: its broadcast arrives anyway, in
+    // the order offered (nearest first).
+    assert_eq!(senders(&m, 3, 0), vec![2, 1]);
+    let lost: Vec<(u32, u32, Dropped)> = m
+        .dropped_held()
+        .iter()
+        .map(|(h, d)| (h.sender, h.receiver, *d))
+        .collect();
+    assert_eq!(
+        lost,
+        [
+            (0, 1, Dropped::Dead),
+            (2, 1, Dropped::Dead),
+            (0, 2, Dropped::Dead),
+            (1, 2, Dropped::Dead)
+        ]
+    );
+    assert_eq!(m.held_lost_to_dead(), 4);
+    assert_eq!(m.held(), 0);
+    // The frame rebuilt at the next tick (its arrivals decided) holds them too.
+    let mut f = Frame::empty(0, 0);
+    m.sense_with(3, 0, &mut f, &mut SenseScratch::default());
+    m.step(&[None, None, None]);
+    m.offer(4);
+    let mut r = Frame::empty(0, 0);
+    m.recall_into(3, 0, f.compass, f.neighbours(), &mut r);
+    assert_eq!(r.broadcasts(), f.broadcasts());
 }
