@@ -26,4 +26,5 @@ mod teardown;
 mod timing;
 mod trace;
 mod validation;
+mod verify;
 mod view;
