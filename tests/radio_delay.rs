@@ -135,3 +135,34 @@ fn lockstep_delays_with_the_matrix_model_or_a_rate_without_a_delay_exit_2_naming
     }
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn with_a_delay_the_medium_senses_for_its_port_workers_and_hears_as_the_in_process_engine() {
+    let dir = scratch("delay-ports");
+    // 130 robots in workers of 64: with a delay model the workers forward the frames the
+    // medium senses (the held broadcasts are the medium's).
+    let args = [
+        "--robots",
+        "130",
+        "--robots-per-port-worker",
+        "64",
+        "--steps",
+        "20",
+        "--seed",
+        "5",
+        "--algorithm",
+        "beta",
+        "--radio-delay",
+        "normal:30,20",
+    ];
+    let pa = poses_of_run(&args, "iceoryx2", &dir.join("ipc"));
+    let pb = poses_of_run(&args, "inproc", &dir.join("inproc"));
+    assert!(pa == pb, "poses.csv differ between port workers and inproc");
+    let dropped = |run: &str| metric_column(&dir.join(run), "dropped_broadcasts");
+    assert_eq!(
+        dropped("ipc"),
+        dropped("inproc"),
+        "broadcasts lost per tick"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
