@@ -150,6 +150,24 @@ fn bad_radio_models_and_log_paths_exit_2_naming_the_flag_before_anything_is_writ
             vec!["--radio-delay", "normal:20", "--timing", "async"],
             "--radio-delay",
         ),
+        // Lockstep delays: none in the matrix model, none out of range; a rate only with
+        // a delay (it is the length of a tick then).
+        (
+            vec![
+                "--radio-delay",
+                "20",
+                "--transport",
+                "matrix",
+                "--algorithm",
+                "alpha",
+            ],
+            "asynchronous.radio_delay",
+        ),
+        (
+            vec!["--radio-delay", "lognormal:20,6"],
+            "asynchronous.radio_delay",
+        ),
+        (vec!["--physics-hz", "25"], "--timing async"),
     ] {
         let mut a = vec!["run", "--robots", "4", "--steps", "5", "--out", o];
         a.extend(args.iter().copied());
@@ -164,8 +182,6 @@ fn bad_radio_models_and_log_paths_exit_2_naming_the_flag_before_anything_is_writ
 
 #[test]
 fn verify_proves_a_lossy_lockstep_rerun_identical_and_finds_a_difference_planted_in_a_copy() {
-    use supervisor::observe::record::{Item, Reader, Recording};
-    use supervisor::observe::sink::TickSink;
     let dir = scratch("radio-verify");
     let rec = dir.join("run.swarm");
     let o = run(&[
@@ -195,17 +211,7 @@ fn verify_proves_a_lossy_lockstep_rerun_identical_and_finds_a_difference_planted
 
     // A copy whose tick 7 has robot 2 moved by a nanometre's worth.
     let planted = dir.join("planted.swarm");
-    let mut r = Reader::open(&rec).unwrap().unwrap();
-    let mut w = Recording::create(&planted, r.scenario()).unwrap();
-    while let Some(item) = r.next_item().unwrap() {
-        if let Item::Tick(mut t) = item {
-            if t.header.tick == 7 {
-                t.truth[2].x += 1e-9;
-            }
-            w.tick(&t.header, &t.truth).unwrap();
-        }
-    }
-    drop(w);
+    crate::verify::planted(&rec, &planted, 7, 2);
     let o = run(&["verify", planted.to_str().unwrap()]);
     let said = String::from_utf8_lossy(&o.stdout);
     assert_eq!(o.status.code(), Some(1), "{said}");
@@ -214,29 +220,46 @@ fn verify_proves_a_lossy_lockstep_rerun_identical_and_finds_a_difference_planted
 }
 
 #[test]
-fn port_workers_hear_the_same_lossy_links_as_the_in_process_engine() {
+fn port_workers_hear_the_same_lossy_and_delayed_links_as_the_in_process_engine() {
     let dir = scratch("radio-ports");
-    // 130 robots in workers of 64: the workers sense, a third path to the same hearing.
-    let args = [
-        "--robots",
-        "130",
-        "--robots-per-port-worker",
-        "64",
-        "--steps",
-        "20",
-        "--seed",
-        "5",
-        "--algorithm",
-        "beta",
-        "--radio-loss",
-        "ge:0.05,0.2,0.02,0.9",
-    ];
-    let pa = poses_of_run(&args, "iceoryx2", &dir.join("ipc"));
-    let pb = poses_of_run(&args, "inproc", &dir.join("inproc"));
-    assert!(pa == pb, "poses.csv differ between port workers and inproc");
-    let dropped = |run: &str| metric_column(&dir.join(run), "dropped_broadcasts");
-    let (da, db) = (dropped("ipc"), dropped("inproc"));
-    assert_eq!(da, db, "broadcasts lost per tick");
-    assert!(da.iter().sum::<u64>() > 0, "nothing was lost: {da:?}");
+    let loss = ["--radio-loss", "ge:0.05,0.2,0.02,0.9"];
+    // Lossy: the workers sense, a third path to the same hearing. Delayed too: the
+    // workers forward the frames the medium senses (the held broadcasts are its own).
+    for (name, model) in [
+        ("lossy", loss.to_vec()),
+        (
+            "delayed",
+            [&loss[..], &["--radio-delay", "normal:30,20"]].concat(),
+        ),
+    ] {
+        // 130 robots in workers of 64.
+        let mut args = vec![
+            "--robots",
+            "130",
+            "--robots-per-port-worker",
+            "64",
+            "--steps",
+            "20",
+            "--seed",
+            "5",
+            "--algorithm",
+            "beta",
+        ];
+        args.extend(model);
+        let (ipc, inproc) = (format!("{name}-ipc"), format!("{name}-inproc"));
+        let pa = poses_of_run(&args, "iceoryx2", &dir.join(&ipc));
+        let pb = poses_of_run(&args, "inproc", &dir.join(&inproc));
+        assert!(
+            pa == pb,
+            "{name}: poses.csv differ between port workers and inproc"
+        );
+        let dropped = |run: &str| metric_column(&dir.join(run), "dropped_broadcasts");
+        let (da, db) = (dropped(&ipc), dropped(&inproc));
+        assert_eq!(da, db, "{name}: broadcasts lost per tick");
+        assert!(
+            da.iter().sum::<u64>() > 0,
+            "{name}: nothing was lost: {da:?}"
+        );
+    }
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -13,7 +13,7 @@ fn verify(rec: &Path) -> (Option<i32>, String) {
 }
 
 /// A copy of `rec` at `to` with robot `robot` moved by a nanometre at `tick`.
-fn planted(rec: &Path, to: &Path, tick: u64, robot: usize) {
+pub fn planted(rec: &Path, to: &Path, tick: u64, robot: usize) {
     use supervisor::observe::record::{Item, Reader, Recording};
     use supervisor::observe::sink::TickSink;
     let mut r = Reader::open(rec).unwrap().unwrap();
