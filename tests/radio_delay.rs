@@ -46,6 +46,8 @@ fn a_delayed_lockstep_run_is_the_same_over_both_transports_and_differs_from_an_u
             "connected",
             "subswarms",
             "dropped_broadcasts",
+            "delayed_broadcasts",
+            "held_broadcasts",
         ];
         metric_columns(&dir.join(t), &names)
     };
@@ -61,6 +63,11 @@ fn a_delayed_lockstep_run_is_the_same_over_both_transports_and_differs_from_an_u
         .iter()
         .sum();
     assert_eq!(dropped as usize, lost.len(), "{lost:?}");
+    // And those heard after a hold, which are the log's delivered rows held a tick or more.
+    let delayed: u64 = metric_column(&dir.join("inproc"), "delayed_broadcasts")
+        .iter()
+        .sum();
+    assert_eq!(delayed as usize, held.iter().filter(|&&k| k > 0).count());
     let _ = std::fs::remove_dir_all(&dir);
 }
 

@@ -583,6 +583,11 @@ impl Medium {
         dead.count() as u32
     }
 
+    /// The held broadcasts heard at this tick.
+    pub fn held_heard(&self) -> u32 {
+        self.delays.arrived.iter().map(Vec::len).sum::<usize>() as u32
+    }
+
     /// The broadcasts held on their links now.
     pub fn held(&self) -> usize {
         self.delays.held()

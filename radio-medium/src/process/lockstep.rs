@@ -235,6 +235,8 @@ pub(crate) fn run(io: &mut Io, medium: &mut Medium, report: &mut MediumReport) -
         header.truncated_neighbours += io.ports.take_truncated();
         header.dropped_broadcasts += io.ports.take_lost();
         header.dropped_broadcasts += medium.held_lost_to_dead();
+        header.delayed_broadcasts = medium.held_heard();
+        header.held_broadcasts = medium.held() as u32;
         header.deadline_misses = waiting as u32;
         report.deadline_misses += waiting as u64;
         header.actions_received = actions.iter().filter(|a| a.is_some()).count() as u32;

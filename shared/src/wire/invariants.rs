@@ -43,7 +43,7 @@ const _: () = {
     );
     assert!(size_of::<Action>() == 8 + 8 + 8 + 4 + 1 + 1 + 2 + 8 + size_of::<Broadcast>());
     assert!(size_of::<RobotTruth>() == 8 * 3 + 1 + 1 + 6);
-    assert!(size_of::<SnapshotHeader>() == 8 * 3 + 4 * 16);
+    assert!(size_of::<SnapshotHeader>() == 8 * 3 + 4 * 18);
 };
 
 mod sealed {

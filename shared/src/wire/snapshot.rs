@@ -92,4 +92,8 @@ pub struct SnapshotHeader {
     pub foreign_ports: u32,
     /// Samples of processes that are not the run's dropped during the previous tick.
     pub foreign_samples: u32,
+    /// Broadcasts heard during the previous tick after a lockstep radio delay held them.
+    pub delayed_broadcasts: u32,
+    /// Broadcasts held on their links after the previous tick's frames, still to arrive.
+    pub held_broadcasts: u32,
 }

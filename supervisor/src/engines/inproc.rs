@@ -625,6 +625,8 @@ fn ticks(
             invalid_samples: decided.invalid,
             truncated_neighbours: decided.truncated,
             dropped_broadcasts: decided.lost + medium.held_lost_to_dead(),
+            delayed_broadcasts: medium.held_heard(),
+            held_broadcasts: medium.held() as u32,
             step_wall_ns: (ordering + decided.wall + t0.elapsed()).as_nanos() as u64,
             ..Default::default()
         };

@@ -52,6 +52,10 @@ pub struct TickMetrics {
     pub dropped_frames: u32,
     /// Broadcasts the channel dropped.
     pub dropped_broadcasts: u32,
+    /// Broadcasts heard after a lockstep delay held them.
+    pub delayed_broadcasts: u32,
+    /// Broadcasts held on their links, still to arrive.
+    pub held_broadcasts: u32,
     /// Robots in the largest sub-swarm (for recovery; not a `metrics.csv` column).
     #[serde(skip)]
     pub largest: u32,

@@ -51,6 +51,10 @@ pub struct MetricsRow {
     /// The smallest distance between two live robots; empty when none are within `r`.
     #[serde(serialize_with = "display_opt::serialize")]
     pub min_distance: Option<f64>,
+    /// Broadcasts heard after a lockstep delay held them.
+    pub delayed_broadcasts: u32,
+    /// Broadcasts held on their links, still to arrive.
+    pub held_broadcasts: u32,
 }
 
 impl From<&TickMetrics> for MetricsRow {
@@ -73,6 +77,8 @@ impl From<&TickMetrics> for MetricsRow {
             dropped_broadcasts: m.dropped_broadcasts,
             near_contacts: m.near_contacts,
             min_distance: m.min_distance,
+            delayed_broadcasts: m.delayed_broadcasts,
+            held_broadcasts: m.held_broadcasts,
         }
     }
 }

@@ -50,6 +50,8 @@ pub fn tick_metrics(
     m.latency_p99_us = h.latency_p99_us;
     m.dropped_frames = h.dropped_frames;
     m.dropped_broadcasts = h.dropped_broadcasts;
+    m.delayed_broadcasts = h.delayed_broadcasts;
+    m.held_broadcasts = h.held_broadcasts;
     m
 }
 

@@ -110,6 +110,8 @@ counters! {
     16 => dropped_broadcasts: u32,
     17 => foreign_ports: u32,
     18 => foreign_samples: u32,
+    19 => delayed_broadcasts: u32,
+    20 => held_broadcasts: u32,
 }
 
 /// The tag of a tick's world hash ([`world_hash`]) among its counters (outside
