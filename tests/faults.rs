@@ -436,3 +436,72 @@ for = 30
     assert!(clean != runs[1].0, "the faults changed nothing");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn a_sensor_freeze_repeats_frames_the_same_way_in_port_workers_and_in_process() {
+    let dir = scratch("sensor-freeze");
+    let cfg = dir.join("faults.toml");
+    std::fs::write(
+        &cfg,
+        "[[faults.schedule]]\nkind = \"sensor-freeze\"\nrobots = [2, 7]\nat = 5\nfor = 60\n",
+    )
+    .unwrap();
+    // Early, while headings still differ (later the whole swarm follows one heading).
+    // The improved controller reads broadcasts and recalls its previous frame; the
+    // medium senses in a port worker, the in-process engine keeps its own copies.
+    let base = ["--robots", "16", "--steps", "160", "--seed", "5"];
+    let mut args = base.to_vec();
+    args.extend([
+        "--robots-per-port-worker",
+        "64",
+        "--config",
+        cfg.to_str().unwrap(),
+    ]);
+    let runs = twin_runs_with_radio_logs(&dir, &args);
+    // A frozen robot's frames of ticks 6..=65 are not sensed: nothing is offered to
+    // it then, and it hears again before and after.
+    let log = std::fs::read_to_string(&runs[0].1).unwrap();
+    let heard_at: Vec<(u32, u64)> = log
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').collect::<Vec<_>>())
+        .map(|c| (c[3].parse().unwrap(), c[0].parse::<u64>().unwrap() + 1))
+        .collect();
+    let offered =
+        |id: u32| -> Vec<u64> { heard_at.iter().filter(|r| r.0 == id).map(|r| r.1).collect() };
+    for id in [2, 7] {
+        let ticks = offered(id);
+        assert!(
+            ticks.iter().all(|t| !(6..=65).contains(t)),
+            "{id}: {ticks:?}"
+        );
+        assert!(ticks.iter().any(|&t| t <= 5), "{id}: {ticks:?}");
+    }
+    // After the span it senses again (unless the freeze lost it from the swarm).
+    assert!(
+        [2, 7].iter().any(|&id| offered(id).iter().any(|&t| t > 65)),
+        "no frozen robot heard again"
+    );
+    assert!(heard_at.iter().any(|r| (6..=65).contains(&r.1)));
+    for t in ["iceoryx2", "inproc"] {
+        let ev: Vec<(String, String, String)> = csv_rows(&dir.join(t).join("events.csv"))
+            .iter()
+            .map(|r| (r[0].to_string(), r[2].to_string(), r[3].to_string()))
+            .collect();
+        for id in ["2", "7"] {
+            assert!(
+                ev.contains(&("5".into(), id.into(), "sensor-freeze".into())),
+                "{t}: {ev:?}"
+            );
+            assert!(
+                ev.contains(&("65".into(), id.into(), "fault-end".into())),
+                "{t}: {ev:?}"
+            );
+        }
+        let kinds = summary(&dir.join(t))["recovery"].as_array().unwrap().len();
+        assert_eq!(kinds, 1, "{t}");
+    }
+    let clean = poses_of_run(&base, "inproc", &dir.join("clean"));
+    assert!(clean != runs[1].0, "the freeze changed nothing");
+    let _ = std::fs::remove_dir_all(&dir);
+}

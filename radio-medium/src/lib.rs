@@ -11,6 +11,7 @@
 //!   the `radio-medium` process and the supervisor's in-process engine — run this code.
 //! - [`link`]: whether a message on a link is lost (Bernoulli, Gilbert–Elliott,
 //!   distance), from hashes of the seed and who and when.
+//! - [`freeze`]: a sensor-freeze's kept frames.
 //! - [`radio_log`]: `--radio-log`, a CSV row per broadcast offered on a link.
 //! - [`cleanup`]: removing a run's iceoryx2 files when it is over.
 //! - [`cpus`]: which CPU a process of a `split` run goes on.
@@ -28,6 +29,7 @@ pub mod bom;
 pub mod cleanup;
 pub mod cpus;
 pub mod fatal;
+pub mod freeze;
 pub mod link;
 pub mod process;
 pub mod radio_log;

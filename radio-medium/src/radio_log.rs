@@ -57,7 +57,8 @@ impl RadioLog {
         let p = medium.params();
         let robots = &medium.world().robots;
         for id in 0..p.robots {
-            if !medium.is_alive(id) {
+            // A frozen robot's frame is not sensed: nothing is offered to it.
+            if !medium.is_alive(id) || crate::freeze::frozen_at(p, tick, id) {
                 continue;
             }
             let (kept, _) =
@@ -79,6 +80,7 @@ impl RadioLog {
                     Some(RadioFaultKind::Deaf) => "deaf",
                     Some(RadioFaultKind::Partition) => "partition",
                     Some(RadioFaultKind::SensorBias) => "sensor-bias",
+                    Some(RadioFaultKind::SensorFreeze) => "sensor-freeze",
                     None => why(&p.loss, p.link_seed(id, n.id), tick),
                 };
                 let loss = p.link_loss(tick, id, n.id, d);

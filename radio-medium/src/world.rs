@@ -123,7 +123,7 @@ pub fn cut(f: &RadioFault, tick: u64, id: u32, from: u32, a: &RobotTruth, b: &Ro
             Some(Line::Y(y)) => (a.y >= y) != (b.y >= y),
             None => false,
         },
-        RadioFaultKind::SensorBias => false,
+        RadioFaultKind::SensorBias | RadioFaultKind::SensorFreeze => false,
     }
 }
 
@@ -198,6 +198,8 @@ pub struct Medium {
     standing: Vec<bool>,
     reach: Reach,
     scratch: SenseScratch,
+    /// The frames kept for sensor-freezes of the robots it senses itself.
+    freezer: crate::freeze::Freezer,
 }
 
 /// Working memory of one sensing: the candidates of a frame as [`nearness`] keys, each
@@ -379,6 +381,7 @@ impl Medium {
             standing: vec![false; n],
             reach: Reach::default(),
             scratch: SenseScratch::default(),
+            freezer: Default::default(),
         };
         m.reindex();
         m
@@ -448,11 +451,14 @@ impl Medium {
         self.reach = self.params.reach_of(self.world.robots.iter());
     }
 
-    /// Fills `frame` with what live robot `id` senses and hears at `tick` ([`Sensing::frame`]).
+    /// Fills `frame` with what live robot `id` senses and hears at `tick` ([`Sensing::frame`]),
+    /// or its kept frame while a sensor-freeze holds it ([`crate::freeze`]).
     pub fn sense_into(&mut self, tick: u64, id: u32, frame: &mut Frame) -> SenseStats {
         let mut scratch = std::mem::take(&mut self.scratch);
-        let stats = self.sense_with(tick, id, frame, &mut scratch);
+        let mut freezer = std::mem::take(&mut self.freezer);
+        let stats = freezer.sense(&self.sensing(), tick, id, frame, &mut scratch);
         self.scratch = scratch;
+        self.freezer = freezer;
         stats
     }
 

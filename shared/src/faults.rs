@@ -170,6 +170,8 @@ pub enum RadioFaultKind {
     Partition,
     /// The robots measure every range as `range × scale + offset`.
     SensorBias,
+    /// The robots' frames repeat the last frame they got before the fault.
+    SensorFreeze,
 }
 
 /// A sensor bias: a measured range becomes `range × scale + offset`.
@@ -251,7 +253,7 @@ crate::settings::settings! {
         chaos_kill_rate: f64 = 0.0, "Random kills: probability per live robot per tick, seeded"
             => Flag::new("RATE").allowed(Allowed::Text("a probability in [0, 1]".into()));
         schedule: Vec<FaultEntry> = Vec::new(),
-            "Faults as data: [[faults.schedule]] with kind (kill, pause, respawn, mute, deaf, partition, sensor-bias), robots, at, for, line, scale, offset"
+            "Faults as data: [[faults.schedule]] with kind (kill, pause, respawn, mute, deaf, partition, sensor-bias, sensor-freeze), robots, at, for, line, scale, offset"
             => File::new(Allowed::Text("see docs/faults.md".into()));
     }
 }
@@ -274,6 +276,8 @@ pub enum FaultKind {
     Partition,
     /// `robots` measure ranges as `range × scale + offset` for `for` ticks (lockstep).
     SensorBias,
+    /// `robots`' frames repeat their frame of tick `at` for `for` ticks (lockstep).
+    SensorFreeze,
 }
 
 /// The robots of an entry: ids, or `"#N"` (N drawn from the seed, kill and pause).
@@ -355,13 +359,14 @@ impl FaultSchedule {
                 FaultKind::Mute
                 | FaultKind::Deaf
                 | FaultKind::Partition
-                | FaultKind::SensorBias => {}
+                | FaultKind::SensorBias
+                | FaultKind::SensorFreeze => {}
             }
         }
         f
     }
 
-    /// The `[[faults.schedule]]` radio faults (mute, deaf, partition) of a run with
+    /// The `[[faults.schedule]]` radio faults (mute, deaf, partition, sensor faults) of a run with
     /// this `seed` and fleet size: a `"#N"` is N robots drawn from the seed (the same
     /// draw in every process, whatever is alive).
     pub fn radio(&self, seed: u64, fleet: u32) -> Vec<RadioFault> {
@@ -374,6 +379,7 @@ impl FaultSchedule {
                     FaultKind::Deaf => RadioFaultKind::Deaf,
                     FaultKind::Partition => RadioFaultKind::Partition,
                     FaultKind::SensorBias => RadioFaultKind::SensorBias,
+                    FaultKind::SensorFreeze => RadioFaultKind::SensorFreeze,
                     _ => return None,
                 };
                 let robots = match &e.robots {
@@ -427,6 +433,7 @@ impl FaultSchedule {
                     | FaultKind::Mute
                     | FaultKind::Deaf
                     | FaultKind::SensorBias
+                    | FaultKind::SensorFreeze
             );
             match &e.robots {
                 Robots::Ids(ids) if hits && ids.is_empty() => {

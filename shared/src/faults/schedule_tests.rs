@@ -149,3 +149,27 @@ fn a_bad_entry_is_refused_naming_its_key() {
     assert!(toml::from_str::<FaultSchedule>("[[schedule]]\nkind = \"melt\"").is_err());
     assert!(toml::from_str::<FaultSchedule>("[[schedule]]\nkind = \"kill\"\nwhen = 3").is_err());
 }
+
+#[test]
+fn a_sensor_freeze_is_a_radio_fault_of_its_robots_and_needs_a_span() {
+    let f = parse("[[schedule]]\nkind = \"sensor-freeze\"\nrobots = [1, 3]\nat = 4\nfor = 2");
+    assert!(f.check(4, 100).is_ok());
+    assert!(f.expanded().is_empty(), "nothing for the fleet to do");
+    let r = &f.radio(1, 4)[0];
+    assert_eq!(
+        (r.kind, &r.robots[..]),
+        (RadioFaultKind::SensorFreeze, &[1, 3][..])
+    );
+    assert!(!r.active(4) && r.active(5) && r.active(6) && !r.active(7));
+    for (bad, key) in [
+        ("robots = [1]\nat = 4", "for"),
+        ("robots = []\nat = 4\nfor = 2", "robots"),
+        ("robots = [1]\nscale = 2\nat = 4\nfor = 2", "scale"),
+    ] {
+        let t = format!("[[schedule]]\nkind = \"sensor-freeze\"\n{bad}");
+        assert_eq!(
+            parse(&t).check(4, 100).unwrap_err().field,
+            format!("faults.schedule[0].{key}")
+        );
+    }
+}

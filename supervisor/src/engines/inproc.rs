@@ -18,8 +18,9 @@
 use crate::observe::events::{radio_fault_events, Event, EventKind, EventLog};
 use crate::observe::sink::{Ending, TickSink};
 use anyhow::{Context, Result};
+use radio_medium::freeze::{starts_after, Freezer};
 use radio_medium::radio_log::RadioLog;
-use radio_medium::{Medium, MediumParams, SenseScratch};
+use radio_medium::{Medium, MediumParams, SenseScratch, SenseStats};
 use rayon::prelude::*;
 use robot_agent::process::{write_traceback, ControllerFailed};
 use robot_agent::{Controller, Recall, Senses, StepError};
@@ -52,6 +53,8 @@ struct Slot {
     failed: Option<ControllerFailed>,
     /// What its last frame held, for [`Recalled`].
     sensed: Sensed,
+    /// Its frame kept for a sensor-freeze.
+    freezer: Freezer,
     /// Its timeline (`--trace`), when traced: its own buffer, so the pool's threads
     /// share nothing to record.
     marks: Option<Vec<Mark>>,
@@ -65,6 +68,8 @@ struct Sensed {
     tick: Option<u64>,
     compass: f64,
     neighbours: Vec<Neighbour>,
+    /// Whether it was a sensor-freeze's kept frame.
+    frozen: bool,
 }
 
 /// A robot's previous frame, rebuilt by the medium only when its controller asks (an
@@ -75,6 +80,7 @@ struct Recalled<'a> {
     /// The tick being decided.
     tick: u64,
     sensed: &'a Sensed,
+    freezer: &'a Freezer,
     frame: &'a mut Frame,
 }
 
@@ -88,6 +94,13 @@ impl Recall for Recalled<'_> {
             return None;
         }
         let s = self.sensed;
+        if s.frozen {
+            // As a robot process keeps it: the kept frame, as sent at `then`.
+            self.frame.copy_valid_from(self.freezer.kept(self.id)?);
+            self.frame.tick = then;
+            self.frame.sent_at_ns = 0;
+            return Some(self.frame);
+        }
         self.medium
             .recall_into(then, self.id, s.compass, &s.neighbours, self.frame);
         Some(self.frame)
@@ -124,6 +137,7 @@ impl Fleet {
                 ),
                 failed: None,
                 sensed: Sensed::default(),
+                freezer: Freezer::default(),
                 marks: crate::observe::timeline::traced(s, id).then(Vec::new),
             })
             .collect();
@@ -335,15 +349,29 @@ fn decide_one(
         }
     };
     let t0 = now();
-    let (kept, stats) =
-        medium.sense_neighbours(tick, slot.id, &mut scratch.neighbours, &mut scratch.sense);
-    let neighbours = &scratch.neighbours[..kept];
+    let p = medium.params();
+    let frozen = slot.freezer.frozen(p, tick, slot.id);
+    let (neighbours, compass, stats) = match frozen {
+        Some(f) => (f.neighbours(), f.compass, SenseStats::default()),
+        None => {
+            let (kept, stats) =
+                medium.sense_neighbours(tick, slot.id, &mut scratch.neighbours, &mut scratch.sense);
+            let compass = medium.world().robots[slot.id as usize].heading;
+            (&scratch.neighbours[..kept], compass, stats)
+        }
+    };
     let mut heard = [&NO_BROADCAST; MAX_NEIGHBOURS];
     let mut count = 0;
     let mut lost = 0;
+    if let Some(f) = frozen {
+        for b in f.broadcasts() {
+            heard[count] = b;
+            count += 1;
+        }
+    }
     for n in neighbours
         .iter()
-        .filter(|n| medium.in_flight(n.id).is_some())
+        .filter(|n| frozen.is_none() && medium.in_flight(n.id).is_some())
     {
         match medium.heard(tick, slot.id, n.id) {
             Some(b) => {
@@ -353,7 +381,6 @@ fn decide_one(
             None => lost += 1,
         }
     }
-    let compass = medium.world().robots[slot.id as usize].heading;
     let view = View {
         robot: slot.id,
         tick,
@@ -366,6 +393,7 @@ fn decide_one(
         id: slot.id,
         tick,
         sensed: &slot.sensed,
+        freezer: &slot.freezer,
         frame: &mut scratch.previous,
     };
     let t1 = now();
@@ -379,6 +407,14 @@ fn decide_one(
     sensed.compass = compass;
     sensed.neighbours.clear();
     sensed.neighbours.extend_from_slice(neighbours);
+    sensed.frozen = frozen.is_some();
+    if !sensed.frozen && starts_after(p, tick, slot.id) {
+        // The medium keeps the frame it sent; here it is sensed once more to be kept.
+        medium.sense_with(tick, slot.id, &mut scratch.frame, &mut scratch.sense);
+        slot.freezer.after(p, tick, slot.id, &scratch.frame);
+    } else if !sensed.frozen {
+        slot.freezer.forget_thawed(p, tick, slot.id);
+    }
     let answered = match stepped {
         Ok(a) => {
             *action = Some(a);

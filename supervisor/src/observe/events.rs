@@ -30,10 +30,12 @@ pub enum EventKind {
     Deaf,
     /// A partition started (no robot; the cause names the line).
     Partition,
-    /// A mute, deaf, partition or sensor-bias fault ended (cause: which).
+    /// A mute, deaf, partition, sensor-bias or sensor-freeze fault ended (cause: which).
     FaultEnd,
     /// A sensor bias started on the robot.
     SensorBias,
+    /// A sensor freeze started on the robot.
+    SensorFreeze,
 }
 
 impl EventKind {
@@ -53,6 +55,7 @@ impl EventKind {
             Self::Partition => "partition",
             Self::FaultEnd => "fault-end",
             Self::SensorBias => "sensor-bias",
+            Self::SensorFreeze => "sensor-freeze",
         }
     }
 }
@@ -200,6 +203,7 @@ pub fn radio_fault_events(
             RadioFaultKind::Deaf => (EventKind::Deaf, "deaf"),
             RadioFaultKind::Partition => (EventKind::Partition, "partition"),
             RadioFaultKind::SensorBias => (EventKind::SensorBias, "sensor-bias"),
+            RadioFaultKind::SensorFreeze => (EventKind::SensorFreeze, "sensor-freeze"),
         };
         let (kind, cause) = if tick == f.at {
             let cause = match f.line {

@@ -73,6 +73,7 @@ fn faults(events: &[Event]) -> Vec<Recovery> {
                 | EventKind::Deaf
                 | EventKind::Partition
                 | EventKind::SensorBias
+                | EventKind::SensorFreeze
         ) {
             continue;
         }

@@ -149,6 +149,7 @@ pub fn run(prefix: &str, input: &WorkerInput, parent_alive: impl Fn() -> bool) -
         bell: &bell,
         worker: k,
         first,
+        freezer: Default::default(),
     });
     let root = input.root;
     let tell = |robot: u32, kind: u32, value: u32, payload: Action| -> Result<()> {
@@ -319,6 +320,8 @@ struct Senser<'a> {
     worker: u32,
     /// Its first robot.
     first: u32,
+    /// Its robots' sensor-freezes.
+    freezer: crate::freeze::Freezer,
 }
 
 impl Senser<'_> {
@@ -359,7 +362,7 @@ impl Senser<'_> {
                 }
                 let mut out = loan_frame(&port.ports.frames)?;
                 let f = out.payload_mut();
-                let stats = sensing.frame(tick, i, f, &mut self.scratch);
+                let stats = self.freezer.sense(&sensing, tick, i, f, &mut self.scratch);
                 (truncated, lost) = (truncated + stats.truncated, lost + stats.lost);
                 f.sent_at_ns = self.clock.run_ns(monotonic_ns());
                 let delivered = out.send()?;

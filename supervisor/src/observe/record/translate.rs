@@ -22,6 +22,7 @@ pub fn event_code(k: EventKind) -> u8 {
         EventKind::Partition => 11,
         EventKind::FaultEnd => 12,
         EventKind::SensorBias => 13,
+        EventKind::SensorFreeze => 14,
     }
 }
 
@@ -40,6 +41,7 @@ fn event_kind(code: u8) -> Option<EventKind> {
         11 => EventKind::Partition,
         12 => EventKind::FaultEnd,
         13 => EventKind::SensorBias,
+        14 => EventKind::SensorFreeze,
         _ => return None,
     })
 }
