@@ -505,3 +505,110 @@ fn a_sensor_freeze_repeats_frames_the_same_way_in_port_workers_and_in_process() 
     assert!(clean != runs[1].0, "the freeze changed nothing");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// (id, x, y) of the live robots of a run's `poses.csv` at `tick`.
+fn live_at(dir: &std::path::Path, tick: u64) -> Vec<(u32, f64, f64)> {
+    csv_rows(&dir.join("poses.csv"))
+        .iter()
+        .filter(|r| r[0].parse::<u64>().unwrap() == tick && &r[6] == "1")
+        .map(|r| {
+            (
+                r[1].parse().unwrap(),
+                r[2].parse().unwrap(),
+                r[3].parse().unwrap(),
+            )
+        })
+        .collect()
+}
+
+/// A region holding the live robots of `live` whose x is at most the median's, and no
+/// other: `(x0, x1, y0, y1)`.
+fn west_half(live: &[(u32, f64, f64)]) -> (f64, f64, f64, f64) {
+    let mut xs: Vec<f64> = live.iter().map(|r| r.1).collect();
+    xs.sort_by(f64::total_cmp);
+    let ys = live.iter().map(|r| r.2);
+    let (lo, hi) = ys.fold((f64::MAX, f64::MIN), |(a, b), y| (a.min(y), b.max(y)));
+    (xs[0] - 1.0, xs[xs.len() / 2], lo - 1.0, hi + 1.0)
+}
+
+/// The robots of `events.csv` rows of `kind` at `tick`, ascending.
+fn hit(dir: &std::path::Path, tick: u64, kind: &str) -> Vec<u32> {
+    let mut ids: Vec<u32> = csv_rows(&dir.join("events.csv"))
+        .iter()
+        .filter(|r| r[0] == *tick.to_string() && &r[3] == kind)
+        .map(|r| r[2].parse().unwrap())
+        .collect();
+    ids.sort_unstable();
+    ids
+}
+
+#[test]
+fn a_kill_and_a_mute_by_region_hit_exactly_the_robots_inside_it_at_their_tick() {
+    let dir = scratch("region-faults");
+    let base = ["--robots", "16", "--steps", "60", "--seed", "9"];
+    // The clean run's poses at ticks 10 and 20 are the faulted runs' too: a fault at
+    // `at` acts after that tick.
+    poses_of_run(&base, "inproc", &dir.join("clean"));
+    let region = |tick| {
+        let (x0, x1, y0, y1) = west_half(&live_at(&dir.join("clean"), tick));
+        format!("{{ region = {{ x = [{x0}, {x1}], y = [{y0}, {y1}] }} }}")
+    };
+    let cfg = dir.join("faults.toml");
+    std::fs::write(
+        &cfg,
+        format!(
+            "[[faults.schedule]]\nkind = \"mute\"\nrobots = {}\nat = 10\nfor = 30\n\n\
+             [[faults.schedule]]\nkind = \"kill\"\nrobots = {}\nat = 20\n",
+            region(10),
+            region(20)
+        ),
+    )
+    .unwrap();
+    let mut args = base.to_vec();
+    args.extend(["--config", cfg.to_str().unwrap()]);
+    let out = dir.join("iceoryx2");
+    poses_of_run(&args, "iceoryx2", &out);
+    for (tick, kind) in [(10, "mute"), (20, "kill")] {
+        let live = live_at(&out, tick);
+        let (x0, x1, y0, y1) = west_half(&live_at(&dir.join("clean"), tick));
+        let inside: Vec<u32> = live
+            .iter()
+            .filter(|r| (x0..=x1).contains(&r.1) && (y0..=y1).contains(&r.2))
+            .map(|r| r.0)
+            .collect();
+        assert!(
+            !inside.is_empty() && inside.len() < live.len(),
+            "{inside:?}"
+        );
+        assert_eq!(hit(&out, tick, kind), inside, "{kind}");
+    }
+    // The medium (and the in-process engine) muted the robots the supervisor logged.
+    let mute = dir.join("mute.toml");
+    std::fs::write(
+        &mute,
+        format!(
+            "[[faults.schedule]]\nkind = \"mute\"\nrobots = {}\nat = 10\nfor = 30\n",
+            region(10)
+        ),
+    )
+    .unwrap();
+    let mut args = base.to_vec();
+    args.extend(["--config", mute.to_str().unwrap()]);
+    let twins = dir.join("twins");
+    std::fs::create_dir_all(&twins).unwrap();
+    let runs = twin_runs_with_radio_logs(&twins, &args);
+    let muted = hit(&twins.join("inproc"), 10, "mute");
+    assert_eq!(muted, hit(&out, 10, "mute"));
+    let cut: std::collections::BTreeSet<u32> = std::fs::read_to_string(&runs[0].1)
+        .unwrap()
+        .lines()
+        .map(|l| l.split(',').collect::<Vec<_>>())
+        .filter(|c| c[5] == "mute")
+        .map(|c| c[2].parse().unwrap())
+        .collect();
+    assert!(
+        !cut.is_empty() && cut.iter().all(|id| muted.contains(id)),
+        "{cut:?} {muted:?}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}

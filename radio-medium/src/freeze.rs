@@ -114,6 +114,7 @@ mod tests {
             robots: vec![0],
             line: None,
             bias: None,
+            region: None,
             at: 1,
             r#for: 3,
         };

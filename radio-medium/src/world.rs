@@ -397,6 +397,13 @@ impl Medium {
         &self.params
     }
 
+    /// Gives the radio faults over a region starting after `tick` their robots: the live
+    /// ones inside it now ([`shared::faults::resolve_regions`]). Call before sensing `tick`.
+    pub fn resolve_regions(&mut self, tick: u64) {
+        let robots = &self.world.robots;
+        shared::faults::resolve_regions(&mut self.params.radio_faults, tick, || robots);
+    }
+
     /// Number of live robots.
     pub fn live(&self) -> u32 {
         self.world.robots.iter().filter(|r| r.alive == 1).count() as u32

@@ -3,7 +3,8 @@
 //! Syntax (flags and TOML strings alike):
 //! - `--kill ID@TICK`, `--kill ID,ID,...@TICK`: SIGKILL those robots at TICK;
 //!   `--kill #N@TICK`: N robots drawn at random among the live; `--kill P%@TICK`: P % of
-//!   the live robots (rounded down, at least one when P > 0).
+//!   the live robots (rounded down, at least one when P > 0); `--kill region(X0..X1,Y0..Y1)@TICK`:
+//!   the live robots inside that rectangle (bounds included) in the snapshot of TICK.
 //! - `--pause TARGET@TICK+DURATION`: SIGSTOP at TICK, SIGCONT DURATION ticks later.
 //! - `--respawn-after T`: every dead robot is started again T ticks after it died, with
 //!   its identity and its last true pose, at most `max_restarts` times within
@@ -12,6 +13,7 @@
 
 use crate::scenario::error::ScenarioError;
 use crate::settings::{Allowed, File, Flag, Parsed, Shown, Syntax, Value};
+use crate::wire::RobotTruth;
 use serde::{Deserialize, Serialize};
 use std::fmt;
 use std::str::FromStr;
@@ -25,6 +27,75 @@ pub enum Target {
     Count(u32),
     /// This percentage of the live robots, drawn at random.
     Percent(f64),
+    /// The live robots inside this region at the fault's tick.
+    Region(Region),
+}
+
+/// A rectangle of the arena, bounds included: `x[0] <= x <= x[1]`, `y[0] <= y <= y[1]`
+/// (TOML `{ x = [X0, X1], y = [Y0, Y1] }`, text `region(X0..X1,Y0..Y1)`).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Region {
+    /// From, to.
+    pub x: [f64; 2],
+    /// From, to.
+    pub y: [f64; 2],
+}
+
+impl Region {
+    /// Whether its bounds are finite and it is not empty (`X0 < X1`, `Y0 < Y1`).
+    pub fn valid(&self) -> bool {
+        let [x0, x1] = self.x;
+        let [y0, y1] = self.y;
+        [x0, x1, y0, y1].iter().all(|v| v.is_finite()) && x0 < x1 && y0 < y1
+    }
+
+    /// The live robots of `truths` (robot `i` the `i`-th) inside it, ascending.
+    pub fn robots_in<'a>(&self, truths: impl IntoIterator<Item = &'a RobotTruth>) -> Vec<u32> {
+        let inside = |t: &RobotTruth| {
+            (self.x[0]..=self.x[1]).contains(&t.x) && (self.y[0]..=self.y[1]).contains(&t.y)
+        };
+        truths
+            .into_iter()
+            .enumerate()
+            .filter(|(_, t)| t.alive == 1 && inside(t))
+            .map(|(i, _)| i as u32)
+            .collect()
+    }
+}
+
+impl FromStr for Region {
+    type Err = SpecError;
+    fn from_str(s: &str) -> Result<Self, SpecError> {
+        let bad = || SpecError::Region(s.into());
+        let body = s
+            .strip_prefix("region(")
+            .and_then(|b| b.strip_suffix(')'))
+            .ok_or_else(bad)?;
+        let (x, y) = body.split_once(',').ok_or_else(bad)?;
+        let span = |t: &str| -> Result<[f64; 2], SpecError> {
+            let (a, b) = t.split_once("..").ok_or_else(bad)?;
+            Ok([a.parse().map_err(|_| bad())?, b.parse().map_err(|_| bad())?])
+        };
+        let r = Region {
+            x: span(x)?,
+            y: span(y)?,
+        };
+        if !r.valid() {
+            return Err(bad());
+        }
+        Ok(r)
+    }
+}
+
+impl fmt::Display for Region {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(
+            f,
+            "region({}..{},{}..{})",
+            self.x[0], self.x[1], self.y[0], self.y[1]
+        )
+    }
 }
 
 /// Why a fault's text is refused; each carries the text at fault.
@@ -40,8 +111,11 @@ pub enum SpecError {
     #[error("{0:?}: the percentage must be in (0, 100]")]
     PercentRange(String),
     /// A target of none of the forms.
-    #[error("{0:?} is not ID[,ID...], #N or P%")]
+    #[error("{0:?} is not ID[,ID...], #N, P% or region(X0..X1,Y0..Y1)")]
     Target(String),
+    /// A region not of the form `region(X0..X1,Y0..Y1)` with finite X0 < X1, Y0 < Y1.
+    #[error("{0:?} is not region(X0..X1,Y0..Y1) with finite X0 < X1 and Y0 < Y1")]
+    Region(String),
     /// A kill with no `@`.
     #[error("{0:?} is not TARGET@TICK (e.g. 3@200, #5@200, 50%@400)")]
     Kill(String),
@@ -61,6 +135,9 @@ impl FromStr for Target {
                 .parse()
                 .map(Target::Count)
                 .map_err(|_| SpecError::Count(s.into()));
+        }
+        if s.starts_with("region(") {
+            return s.parse().map(Target::Region);
         }
         if let Some(p) = s.strip_suffix('%') {
             let v: f64 = p.parse().map_err(|_| SpecError::Percent(s.into()))?;
@@ -83,6 +160,7 @@ impl fmt::Display for Target {
             }
             Target::Count(n) => write!(f, "#{n}"),
             Target::Percent(p) => write!(f, "{p}%"),
+            Target::Region(r) => write!(f, "{r}"),
         }
     }
 }
@@ -210,6 +288,10 @@ pub struct RadioFault {
     /// The bias of a sensor-bias.
     #[serde(default)]
     pub bias: Option<Bias>,
+    /// The region whose live robots at tick `at` it hits, `robots` then filled by
+    /// [`RadioFault::resolve`].
+    #[serde(default)]
+    pub region: Option<Region>,
     /// The tick it starts after.
     pub at: u64,
     /// How many ticks it lasts.
@@ -220,6 +302,30 @@ impl RadioFault {
     /// Whether it acts on the frames of `tick`.
     pub fn active(&self, tick: u64) -> bool {
         tick > self.at && tick - self.at <= self.r#for
+    }
+
+    /// At tick `at`, a region's fault takes as its robots the live robots inside the
+    /// region in `truths`, the world of that tick (robot `i` the `i`-th).
+    pub fn resolve<'a>(&mut self, tick: u64, truths: impl IntoIterator<Item = &'a RobotTruth>) {
+        if let (Some(r), true) = (self.region, tick == self.at) {
+            self.robots = r.robots_in(truths);
+        }
+    }
+}
+
+/// [`RadioFault::resolve`] of each of `faults` at `tick`; `truths` is asked for only
+/// when a region's fault starts after `tick`.
+pub fn resolve_regions<'a, I: IntoIterator<Item = &'a RobotTruth>>(
+    faults: &mut [RadioFault],
+    tick: u64,
+    truths: impl FnOnce() -> I,
+) {
+    if !faults.iter().any(|f| f.region.is_some() && f.at == tick) {
+        return;
+    }
+    let truths: Vec<&RobotTruth> = truths().into_iter().collect();
+    for f in faults {
+        f.resolve(tick, truths.iter().copied());
     }
 }
 
@@ -233,7 +339,7 @@ crate::settings::settings! {
     #[serde(deny_unknown_fields, default)]
     pub struct FaultSchedule {
         kill: Vec<KillSpec> = Vec::new(),
-            "Kill robots: ID[,ID...]@TICK, #N@TICK (N random live robots) or P%@TICK; repeatable"
+            "Kill robots: ID[,ID...]@TICK, #N@TICK (N random live robots), P%@TICK or region(X0..X1,Y0..Y1)@TICK (the live robots inside); repeatable"
             => Flag::new("TARGET@TICK")
                 .syntax(Syntax::Append)
                 .allowed(Allowed::Text("ticks within the run, robots of the fleet".into()));
@@ -280,7 +386,7 @@ pub enum FaultKind {
     SensorFreeze,
 }
 
-/// The robots of an entry: ids, or `"#N"` (N drawn from the seed, kill and pause).
+/// The robots of an entry: ids, `"#N"` (N drawn from the seed), or a region.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(untagged)]
 pub enum Robots {
@@ -288,6 +394,11 @@ pub enum Robots {
     Ids(Vec<u32>),
     /// `"#N"`.
     Drawn(String),
+    /// `{ region = { x = [X0, X1], y = [Y0, Y1] } }`: the live robots inside at `at`.
+    Area {
+        /// The region.
+        region: Region,
+    },
 }
 
 impl Default for Robots {
@@ -347,6 +458,7 @@ impl FaultSchedule {
             let target = match &e.robots {
                 Robots::Ids(ids) => Target::Ids(ids.clone()),
                 Robots::Drawn(s) => s.parse().unwrap_or(Target::Ids(vec![])),
+                Robots::Area { region } => Target::Region(*region),
             };
             match e.kind {
                 FaultKind::Kill => f.kill.push(KillSpec { target, tick: e.at }),
@@ -388,6 +500,11 @@ impl FaultSchedule {
                         Ok(Target::Count(n)) => drawn(seed, fleet, i as u64, n),
                         _ => vec![],
                     },
+                    Robots::Area { .. } => vec![],
+                };
+                let region = match &e.robots {
+                    Robots::Area { region } => Some(*region),
+                    _ => None,
                 };
                 Some(RadioFault {
                     kind,
@@ -397,6 +514,7 @@ impl FaultSchedule {
                         scale: e.scale.unwrap_or(1.0),
                         offset: e.offset.unwrap_or(0.0),
                     }),
+                    region,
                     at: e.at,
                     r#for: e.r#for,
                 })
@@ -452,6 +570,15 @@ impl FaultSchedule {
                             &key("robots"),
                             format!("{ids:?}"),
                             format!("robot ids below {robots}; robot {i} does not exist"),
+                        ));
+                    }
+                }
+                Robots::Area { region } => {
+                    if !hits || !region.valid() {
+                        return Err(fault(
+                            &key("robots"),
+                            format!("{region:?}"),
+                            "a region { x = [X0, X1], y = [Y0, Y1] } with finite X0 < X1 and Y0 < Y1, for a fault that hits robots",
                         ));
                     }
                 }
@@ -523,6 +650,9 @@ impl FaultSchedule {
             }
             Target::Percent(p) if !(p.is_finite() && *p > 0.0 && *p <= 100.0) => {
                 Some("P% with 0 < P <= 100".to_string())
+            }
+            Target::Region(r) if !r.valid() => {
+                Some("region(X0..X1,Y0..Y1) with finite X0 < X1 and Y0 < Y1".to_string())
             }
             _ => None,
         };

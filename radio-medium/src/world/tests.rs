@@ -165,6 +165,7 @@ fn radio(kind: RadioFaultKind, robots: Vec<u32>, line: Option<Line>) -> RadioFau
         robots,
         line,
         bias: None,
+        region: None,
         at: 0,
         r#for: 1,
     }

@@ -173,3 +173,67 @@ fn a_sensor_freeze_is_a_radio_fault_of_its_robots_and_needs_a_span() {
         );
     }
 }
+
+#[test]
+fn a_region_hits_the_live_robots_inside_it_bounds_included_and_bad_ones_name_robots() {
+    let f = parse(
+        "[[schedule]]\nkind = \"mute\"\nrobots = { region = { x = [0, 2], y = [-1, 1] } }\nat = 3\nfor = 2\n\
+         [[schedule]]\nkind = \"kill\"\nrobots = { region = { x = [0, 2], y = [-1, 1] } }\nat = 3",
+    );
+    assert!(f.check(4, 100).is_ok(), "{:?}", f.check(4, 100));
+    let region = Region {
+        x: [0.0, 2.0],
+        y: [-1.0, 1.0],
+    };
+    assert_eq!(f.expanded().kill[0].target, Target::Region(region));
+    let mut r = f.radio(1, 4);
+    assert!(r[0].robots.is_empty(), "no robots before its tick");
+    let at = |x: f64, y: f64, alive: u8| RobotTruth {
+        x,
+        y,
+        alive,
+        ..RobotTruth::default()
+    };
+    // On the edge, inside but dead, outside, inside.
+    let world = [
+        at(2.0, -1.0, 1),
+        at(1.0, 0.0, 0),
+        at(2.1, 0.0, 1),
+        at(0.5, 0.5, 1),
+    ];
+    resolve_regions(&mut r, 2, || &world);
+    assert!(r[0].robots.is_empty(), "only at its tick");
+    resolve_regions(&mut r, 3, || &world);
+    assert_eq!(r[0].robots, [0, 3]);
+    // The flag form round-trips.
+    let k: KillSpec = "region(0..2,-1..1)@3".parse().unwrap();
+    assert_eq!(k.target, Target::Region(region));
+    assert_eq!(String::from(k.clone()).parse::<KillSpec>().unwrap(), k);
+    for bad in [
+        "x = [2, 0], y = [0, 1]",
+        "x = [0, 0], y = [0, 1]",
+        "x = [0, inf], y = [0, 1]",
+        "x = [0, nan], y = [0, 1]",
+    ] {
+        let t = format!(
+            "[[schedule]]\nkind = \"deaf\"\nrobots = {{ region = {{ {bad} }} }}\nat = 1\nfor = 1"
+        );
+        assert_eq!(
+            parse(&t).check(4, 100).unwrap_err().field,
+            "faults.schedule[0].robots",
+            "{bad}"
+        );
+    }
+    let p = "[[schedule]]\nkind = \"partition\"\nrobots = { region = { x = [0, 1], y = [0, 1] } }\nline = { x = 0 }\nat = 1\nfor = 1";
+    assert_eq!(
+        parse(p).check(4, 100).unwrap_err().field,
+        "faults.schedule[0].robots"
+    );
+    for bad in [
+        "region(1..0,0..1)@3",
+        "region(0..1)@3",
+        "region(0..x,0..1)@3",
+    ] {
+        assert!(bad.parse::<KillSpec>().is_err(), "{bad}");
+    }
+}

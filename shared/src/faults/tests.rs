@@ -14,7 +14,7 @@ fn the_flag_syntax_parses_and_prints_back() {
     assert!("7@100".parse::<PauseSpec>().is_err());
     assert_eq!(
         "x@1".parse::<KillSpec>().unwrap_err().to_string(),
-        r#""x" is not ID[,ID...], #N or P%"#
+        r#""x" is not ID[,ID...], #N, P% or region(X0..X1,Y0..Y1)"#
     );
     assert!(matches!(
         "150%@1".parse::<KillSpec>(),

@@ -592,7 +592,7 @@ fn ticks(
         robots: s.robots,
         ..Default::default()
     };
-    let radio_faults = s.faults.radio(s.seed, s.robots);
+    let mut radio_faults = s.faults.radio(s.seed, s.robots);
     let mut radio_log = match &s.radio_log {
         Some(p) => Some(
             RadioLog::create(p)
@@ -607,6 +607,9 @@ fn ticks(
         header.tick = tick;
         header.live = medium.live();
         header.last = u32::from(tick == s.steps);
+        // A region's robots are those inside it in the world the robots sense at `at`.
+        medium.resolve_regions(tick);
+        shared::faults::resolve_regions(&mut radio_faults, tick, || &medium.world().robots);
         if tick == s.steps {
             sink.tick(&header, &medium.world().robots)?;
             radio_fault_events(&radio_faults, tick, started.elapsed().as_secs_f64(), events)?;

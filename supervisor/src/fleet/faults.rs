@@ -106,7 +106,8 @@ impl FaultInjector {
         self.host_lost.insert(id);
     }
 
-    fn pick(&self, target: &Target, tick: u64, salt: u64) -> Vec<u32> {
+    /// The robots `target` names at `tick`, whose world is `truth`.
+    fn pick(&self, target: &Target, tick: u64, salt: u64, truth: &[RobotTruth]) -> Vec<u32> {
         let live: Vec<u32> = (0..self.alive.len() as u32)
             .filter(|&i| self.alive[i as usize])
             .collect();
@@ -119,6 +120,7 @@ impl FaultInjector {
                     .filter(|&i| self.alive.get(i as usize) == Some(&true))
                     .collect()
             }
+            Target::Region(r) => return r.robots_in(truth),
             Target::Count(n) => (*n as usize).min(live.len()),
             Target::Percent(p) => ((live.len() as f64 * p / 100.0).floor() as usize)
                 .max(1)
@@ -203,7 +205,7 @@ impl FaultInjector {
             .get(&tick)
             .into_iter()
             .flatten()
-            .map(|&j| self.pick(&self.schedule.kill[j].target, tick, j as u64))
+            .map(|&j| self.pick(&self.schedule.kill[j].target, tick, j as u64, truth))
             .collect();
         for id in kills.into_iter().flatten() {
             kill(self, id, "schedule", log, fleet)?;
@@ -224,7 +226,10 @@ impl FaultInjector {
             .flatten()
             .map(|&j| {
                 let p = &self.schedule.pause[j];
-                (self.pick(&p.target, tick, 1000 + j as u64), p.duration)
+                (
+                    self.pick(&p.target, tick, 1000 + j as u64, truth),
+                    p.duration,
+                )
             })
             .collect();
         for (ids, duration) in pauses {

@@ -527,7 +527,7 @@ fn drive(
     let t_start = Instant::now();
     stats.started_ns = crate::observe::timeline::monotonic_ns();
     // A respawned robot that has not said hello within the liveness limit is dead.
-    let radio_faults = s.faults.radio(s.seed, s.robots);
+    let mut radio_faults = s.faults.radio(s.seed, s.robots);
     let mut injector = FaultInjector::new(
         s.faults.expanded(),
         s.seed,
@@ -646,6 +646,7 @@ fn drive(
                 first = false;
             }
             sink.tick(&h, &truth)?;
+            shared::faults::resolve_regions(&mut radio_faults, h.tick, || &truth[..]);
             crate::observe::events::radio_fault_events(
                 &radio_faults,
                 h.tick,

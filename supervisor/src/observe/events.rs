@@ -205,6 +205,10 @@ pub fn radio_fault_events(
             RadioFaultKind::SensorBias => (EventKind::SensorBias, "sensor-bias"),
             RadioFaultKind::SensorFreeze => (EventKind::SensorFreeze, "sensor-freeze"),
         };
+        if f.region.is_some() && f.robots.is_empty() {
+            // A region that held no live robot at `at`: the fault hits no one.
+            continue;
+        }
         let (kind, cause) = if tick == f.at {
             let cause = match f.line {
                 Some(Line::X(x)) => format!("schedule, x = {x}, {} ticks", f.r#for),
@@ -214,7 +218,10 @@ pub fn radio_fault_events(
                         "schedule, range × {} + {}, {} ticks",
                         b.scale, b.offset, f.r#for
                     ),
-                    None => format!("schedule, {} ticks", f.r#for),
+                    None => match f.region {
+                        Some(r) => format!("schedule, {r}, {} ticks", f.r#for),
+                        None => format!("schedule, {} ticks", f.r#for),
+                    },
                 },
             };
             (kind, cause)

@@ -143,7 +143,7 @@ pub fn run(prefix: &str, input: &WorkerInput, parent_alive: impl Fn() -> bool) -
     let mut timed_out = false;
     let mut last_full_drain = Instant::now();
     let mut sensing = input.sensing.as_ref().map(|params| Senser {
-        params,
+        params: params.clone(),
         clock,
         scratch: SenseScratch::default(),
         bell: &bell,
@@ -312,7 +312,8 @@ pub fn run(prefix: &str, input: &WorkerInput, parent_alive: impl Fn() -> bool) -
 
 /// A worker's sensing of its robots' lockstep frames.
 struct Senser<'a> {
-    params: &'a MediumParams,
+    /// Its own copy: a region's fault gets its robots here as in the medium.
+    params: MediumParams,
     clock: RunClock,
     scratch: SenseScratch,
     bell: &'a Doorbell,
@@ -337,10 +338,13 @@ impl Senser<'_> {
         unserved: &mut [u32],
     ) -> Result<(u32, u32)> {
         let (bell, k, first) = (self.bell, self.worker, self.first);
+        shared::faults::resolve_regions(&mut self.params.radio_faults, tick, || {
+            entries.iter().map(|e| &e.truth)
+        });
         let reach = self.params.reach_of(entries.iter().map(|e| &e.truth));
         let view = world::View(entries);
         let sensing = Sensing {
-            params: self.params,
+            params: &self.params,
             reach: &reach,
             world: &view,
         };
