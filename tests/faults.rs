@@ -612,3 +612,118 @@ fn a_kill_and_a_mute_by_region_hit_exactly_the_robots_inside_it_at_their_tick() 
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// (tick, robot, kind, cause) of a run's `events.csv` rows of `kinds`.
+fn events_of(dir: &std::path::Path, kinds: &[&str]) -> Vec<(String, String, String, String)> {
+    csv_rows(&dir.join("events.csv"))
+        .iter()
+        .filter(|r| kinds.contains(&&r[3]))
+        .map(|r| (r[0].into(), r[2].into(), r[3].into(), r[4].into()))
+        .collect()
+}
+
+#[test]
+fn chaos_mutes_and_deafs_are_the_same_over_both_transports_at_their_rate() {
+    let dir = scratch("chaos-radio");
+    let (robots, steps, rate) = (30u32, 300u64, 0.01);
+    let (r, n) = (robots.to_string(), steps.to_string());
+    let args = [
+        "--robots",
+        &r,
+        "--steps",
+        &n,
+        "--seed",
+        "3",
+        "--algorithm",
+        "beta",
+        "--chaos",
+        "mute:0.01:3",
+        "--chaos",
+        "deaf:0.005:2",
+    ];
+    let runs = twin_runs_with_radio_logs(&dir, &args);
+    let kinds = ["mute", "deaf", "fault-end"];
+    let ev = events_of(&dir.join("iceoryx2"), &kinds);
+    assert_eq!(ev, events_of(&dir.join("inproc"), &kinds));
+    assert!(
+        ev.iter()
+            .all(|e| e.2 == "fault-end" || e.3.starts_with("chaos, ")),
+        "{ev:?}"
+    );
+    // Nobody dies: every robot draws at every tick 0..=steps. Binomial(n, p): the count
+    // lies within 5 standard deviations of np (a miss has probability below 1e-6).
+    let tries = f64::from(robots) * (steps + 1) as f64;
+    let (mean, sd) = (tries * rate, (tries * rate * (1.0 - rate)).sqrt());
+    let mutes = ev.iter().filter(|e| e.2 == "mute").count() as f64;
+    assert!(
+        (mutes - mean).abs() < 5.0 * sd,
+        "{mutes} mutes, expected {mean} ± {sd}"
+    );
+    // The medium cut exactly while a drawn mute held: a lost broadcast's sender was muted.
+    let log = std::fs::read_to_string(&runs[0].1).unwrap();
+    let muted_at = |sender: &str, tick: u64| {
+        ev.iter().any(|e| {
+            let at: u64 = e.0.parse().unwrap();
+            e.2 == "mute" && e.1 == sender && at < tick && tick <= at + 3
+        })
+    };
+    let cuts: Vec<(String, u64)> = log
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').map(str::to_string).collect::<Vec<_>>())
+        .filter(|c| c[5] == "mute")
+        .map(|c| (c[2].clone(), c[0].parse::<u64>().unwrap() + 1))
+        .collect();
+    assert!(!cuts.is_empty());
+    assert!(cuts.iter().all(|(s, t)| muted_at(s, *t)), "{cuts:?}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_seeded_chaos_of_kills_and_pauses_injects_the_same_faults_twice() {
+    let dir = scratch("chaos-fleet");
+    let args = [
+        "--robots",
+        "20",
+        "--steps",
+        "150",
+        "--seed",
+        "4",
+        "--chaos",
+        "kill:0.002",
+        "--chaos",
+        "pause:0.004:5",
+    ];
+    let kinds = ["kill", "pause", "resume"];
+    let ev: Vec<_> = ["a", "b"]
+        .iter()
+        .map(|k| {
+            // Paused robots miss deadlines; the faults land on their ticks all the same.
+            let out = dir.join(k);
+            let mut a = vec![
+                "run",
+                "--transport",
+                "iceoryx2",
+                "--out",
+                out.to_str().unwrap(),
+            ];
+            a.extend(args);
+            assert!(run(&a).status.success(), "{a:?}");
+            events_of(&out, &kinds)
+        })
+        .collect();
+    assert_eq!(ev[0], ev[1]);
+    for kind in ["kill", "pause"] {
+        assert!(
+            ev[0].iter().any(|e| e.2 == kind),
+            "no chaos {kind}: {:?}",
+            ev[0]
+        );
+    }
+    assert!(
+        ev[0].iter().all(|e| e.3.starts_with("chaos")),
+        "{:?}",
+        ev[0]
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -301,6 +301,16 @@ const FILES: &[Case] = &[
         "[faults]\nchaos_kill_rate = nan\n",
         &["invalid value for `faults.chaos_kill_rate`", "NaN"],
     ),
+    file(
+        "chaos spec of no kind",
+        "[faults]\nchaos = [\"boil:0.1:2\"]\n",
+        &["chaos = ", "\"boil:0.1:2\" is not KIND:RATE[:FOR]"],
+    ),
+    file(
+        "chaos span past the run",
+        "steps = 10\n[faults]\nchaos = [\"mute:0.1:30\"]\n",
+        &["invalid value for `faults.chaos`", "mute:0.1:30", "1..=10"],
+    ),
     Case {
         name: "a flag makes a valid file invalid",
         config: Config::Toml("robots = 10\n"),
@@ -585,6 +595,26 @@ const FLAGS: &[Case] = &[
         "chaos rate NaN",
         &["--chaos-kill-rate", "NaN"],
         &["invalid value for `faults.chaos_kill_rate`", "NaN"],
+    ),
+    flags(
+        "chaos pause with no span",
+        &["--chaos", "pause:0.1"],
+        &[
+            "for '--chaos <KIND:RATE[:FOR]>'",
+            "\"pause:0.1\" is not KIND:RATE[:FOR]",
+        ],
+    ),
+    flags(
+        "chaos mute in async",
+        &[
+            "--chaos",
+            "mute:0.1:3",
+            "--timing",
+            "async",
+            "--transport",
+            "iceoryx2",
+        ],
+        &["invalid value for `faults.chaos`", "only in lockstep"],
     ),
 ];
 

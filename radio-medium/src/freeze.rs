@@ -115,6 +115,7 @@ mod tests {
             line: None,
             bias: None,
             region: None,
+            chaos: false,
             at: 1,
             r#for: 3,
         };
@@ -127,6 +128,7 @@ mod tests {
             grid: false,
             loss: RadioLoss::default(),
             radio_faults: vec![freeze],
+            radio_chaos: vec![],
         };
         let start = [(0.0, 0.0, 0.0), (0.5, 0.0, 1.0), (0.0, 0.6, 2.0)];
         let mut m = Medium::new(params, initial_truth(&start));

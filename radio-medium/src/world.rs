@@ -4,7 +4,7 @@ use crate::bom::BomRing;
 use crate::link::LinkLoss;
 use crate::reach::{Near, Reach};
 use crate::sensor::Ranges;
-use shared::faults::{Line, RadioFault, RadioFaultKind};
+use shared::faults::{ChaosDraw, Line, RadioFault, RadioFaultKind};
 use shared::geometry::{within_radius, wrap_angle, GridDirection};
 use shared::rng::{derive, mix, unit_of, Domain};
 use shared::scenario::{Noise, RadioLoss, Scenario, Timing};
@@ -29,9 +29,12 @@ pub struct MediumParams {
     /// Loss of each broadcast on each link (lockstep; an async run's channel has its own).
     #[serde(default)]
     pub loss: RadioLoss,
-    /// Radio faults (mute, deaf, partition), lockstep; none by default.
+    /// Radio faults (mute, deaf, partition, sensor faults), lockstep; none by default.
     #[serde(default)]
     pub radio_faults: Vec<RadioFault>,
+    /// The chaos specs whose faults the medium carries out (mute, deaf), lockstep.
+    #[serde(default)]
+    pub radio_chaos: Vec<ChaosDraw>,
 }
 
 impl MediumParams {
@@ -68,7 +71,22 @@ impl MediumParams {
                 Timing::Lockstep => s.faults.radio(s.seed, s.robots),
                 Timing::Async => Vec::new(),
             },
+            radio_chaos: match s.timing {
+                Timing::Lockstep => s.faults.radio_chaos(),
+                Timing::Async => Vec::new(),
+            },
         }
+    }
+
+    /// The radio faults of `tick` in the world `truths` gives
+    /// ([`shared::faults::radio_faults_at`]). Call at every tick before sensing it.
+    pub fn faults_at<'a, I: IntoIterator<Item = &'a RobotTruth>>(
+        &mut self,
+        tick: u64,
+        truths: impl FnOnce() -> I,
+    ) {
+        let (chaos, seed) = (&self.radio_chaos, self.seed);
+        shared::faults::radio_faults_at(&mut self.radio_faults, chaos, seed, tick, truths);
     }
 
     /// Whether the broadcast `from` sent with its action of `tick − 1` reaches `id` at
@@ -397,11 +415,11 @@ impl Medium {
         &self.params
     }
 
-    /// Gives the radio faults over a region starting after `tick` their robots: the live
-    /// ones inside it now ([`shared::faults::resolve_regions`]). Call before sensing `tick`.
-    pub fn resolve_regions(&mut self, tick: u64) {
+    /// The radio faults of `tick` in the world now ([`MediumParams::faults_at`]). Call at
+    /// every tick before sensing it.
+    pub fn faults_at(&mut self, tick: u64) {
         let robots = &self.world.robots;
-        shared::faults::resolve_regions(&mut self.params.radio_faults, tick, || robots);
+        self.params.faults_at(tick, || robots);
     }
 
     /// Number of live robots.

@@ -1,4 +1,4 @@
-//! The fault schedule: kills, pauses, respawns and random chaos.
+//! The fault schedule: kills, pauses, respawns, radio and sensor faults, and random chaos.
 //!
 //! Syntax (flags and TOML strings alike):
 //! - `--kill ID@TICK`, `--kill ID,ID,...@TICK`: SIGKILL those robots at TICK;
@@ -10,6 +10,8 @@
 //!   its identity and its last true pose, at most `max_restarts` times within
 //!   `restart_window` ticks (then it stays dead).
 //! - `--chaos-kill-rate R`: each live robot is killed with probability R per tick (seeded).
+//! - `--chaos KIND:RATE[:FOR]`: each live robot starts a fault of KIND with probability RATE
+//!   per tick ([`chaos`]).
 
 use crate::scenario::error::ScenarioError;
 use crate::settings::{Allowed, File, Flag, Parsed, Shown, Syntax, Value};
@@ -113,6 +115,9 @@ pub enum SpecError {
     /// A target of none of the forms.
     #[error("{0:?} is not ID[,ID...], #N, P% or region(X0..X1,Y0..Y1)")]
     Target(String),
+    /// A chaos spec not of the form `KIND:RATE[:FOR]`.
+    #[error("{0:?} is not KIND:RATE[:FOR]: kill:RATE, or pause, mute or deaf :RATE:FOR, RATE a probability in [0, 1], FOR >= 1 ticks")]
+    Chaos(String),
     /// A region not of the form `region(X0..X1,Y0..Y1)` with finite X0 < X1, Y0 < Y1.
     #[error("{0:?} is not region(X0..X1,Y0..Y1) with finite X0 < X1 and Y0 < Y1")]
     Region(String),
@@ -292,6 +297,9 @@ pub struct RadioFault {
     /// [`RadioFault::resolve`].
     #[serde(default)]
     pub region: Option<Region>,
+    /// Whether `--chaos` drew it (else the schedule holds it).
+    #[serde(default)]
+    pub chaos: bool,
     /// The tick it starts after.
     pub at: u64,
     /// How many ticks it lasts.
@@ -313,20 +321,32 @@ impl RadioFault {
     }
 }
 
-/// [`RadioFault::resolve`] of each of `faults` at `tick`; `truths` is asked for only
-/// when a region's fault starts after `tick`.
-pub fn resolve_regions<'a, I: IntoIterator<Item = &'a RobotTruth>>(
-    faults: &mut [RadioFault],
+/// The radio faults of `tick`, in the world `truths` gives of it (robot `i` the
+/// `i`-th, asked for only when needed): the regions of the faults starting after `tick`
+/// resolved ([`RadioFault::resolve`]), the faults `chaos` draws at `tick` added, and
+/// drawn ones over before `tick` dropped. Every process that senses or logs calls it at
+/// every tick, so all hold the same faults.
+pub fn radio_faults_at<'a, I: IntoIterator<Item = &'a RobotTruth>>(
+    faults: &mut Vec<RadioFault>,
+    chaos: &[ChaosDraw],
+    seed: u64,
     tick: u64,
     truths: impl FnOnce() -> I,
 ) {
-    if !faults.iter().any(|f| f.region.is_some() && f.at == tick) {
+    let regions = faults.iter().any(|f| f.region.is_some() && f.at == tick);
+    if !regions && chaos.is_empty() {
         return;
     }
     let truths: Vec<&RobotTruth> = truths().into_iter().collect();
-    for f in faults {
+    for f in faults.iter_mut() {
         f.resolve(tick, truths.iter().copied());
     }
+    faults.retain(|f| !(f.chaos && f.at.saturating_add(f.r#for) < tick));
+    faults.extend(
+        chaos
+            .iter()
+            .filter_map(|c| c.radio_at(seed, tick, truths.iter().copied())),
+    );
 }
 
 /// The most kills, and the most pauses, one schedule may hold (a scheduled fault per
@@ -356,8 +376,13 @@ crate::settings::settings! {
             => Flag::new("K").allowed(Allowed::Text("at least 1 with respawn_after".into()));
         restart_window: u64 = 1000, "Window of the restart limit, ticks"
             => Flag::new("TICKS").allowed(Allowed::Text("at least 1".into()));
-        chaos_kill_rate: f64 = 0.0, "Random kills: probability per live robot per tick, seeded"
+        chaos_kill_rate: f64 = 0.0, "Random kills: probability per live robot per tick, seeded (= --chaos kill:RATE)"
             => Flag::new("RATE").allowed(Allowed::Text("a probability in [0, 1]".into()));
+        chaos: Vec<ChaosSpec> = Vec::new(),
+            "Random faults: each live robot starts one of KIND with probability RATE per tick, lasting FOR ticks, seeded; KIND kill (no FOR), pause, mute or deaf; repeatable"
+            => Flag::new("KIND:RATE[:FOR]").syntax(Syntax::Append).allowed(Allowed::Text(
+                "RATE in [0, 1], FOR 1..=steps; mute and deaf in lockstep only".into(),
+            ));
         schedule: Vec<FaultEntry> = Vec::new(),
             "Faults as data: [[faults.schedule]] with kind (kill, pause, respawn, mute, deaf, partition, sensor-bias, sensor-freeze), robots, at, for, line, scale, offset"
             => File::new(Allowed::Text("see docs/faults.md".into()));
@@ -446,6 +471,7 @@ impl FaultSchedule {
             && self.pause.is_empty()
             && self.respawn_after.is_none()
             && self.chaos_kill_rate == 0.0
+            && self.chaos.is_empty()
             && self.schedule.is_empty()
     }
 
@@ -515,11 +541,33 @@ impl FaultSchedule {
                         offset: e.offset.unwrap_or(0.0),
                     }),
                     region,
+                    chaos: false,
                     at: e.at,
                     r#for: e.r#for,
                 })
             })
             .collect()
+    }
+
+    /// The chaos draws of the run: `chaos_kill_rate` first (as `kill:RATE`), then `chaos`.
+    pub fn chaos_draws(&self) -> Vec<ChaosDraw> {
+        let mut specs = Vec::new();
+        if self.chaos_kill_rate > 0.0 {
+            specs.push(ChaosSpec {
+                kind: ChaosKind::Kill,
+                rate: self.chaos_kill_rate,
+                r#for: 0,
+            });
+        }
+        specs.extend(self.chaos.iter().cloned());
+        ChaosDraw::of(&specs)
+    }
+
+    /// The chaos draws the medium carries out (mute, deaf).
+    pub fn radio_chaos(&self) -> Vec<ChaosDraw> {
+        let mut d = self.chaos_draws();
+        d.retain(|c| c.spec.kind.radio().is_some());
+        d
     }
 
     /// Checks the `[[faults.schedule]]` entries; the error names the entry's key.
@@ -734,6 +782,13 @@ impl FaultSchedule {
         if self.restart_window == 0 {
             return Err(fault("faults.restart_window", "0", "at least 1 tick"));
         }
+        if let Some(c) = self.chaos.iter().find(|c| c.r#for > steps) {
+            return Err(fault(
+                "faults.chaos",
+                c.to_string(),
+                format!("FOR within the run (1..={steps})"),
+            ));
+        }
         if !(self.chaos_kill_rate.is_finite() && (0.0..=1.0).contains(&self.chaos_kill_rate)) {
             return Err(fault(
                 "faults.chaos_kill_rate",
@@ -783,6 +838,9 @@ macro_rules! spec_value {
     )*};
 }
 spec_value!(KillSpec, PauseSpec);
+
+pub mod chaos;
+pub use chaos::{ChaosDraw, ChaosKind, ChaosSpec};
 
 #[cfg(test)]
 mod tests;

@@ -128,7 +128,7 @@ pub(crate) fn run(io: &mut Io, medium: &mut Medium, report: &mut MediumReport) -
             break;
         }
 
-        medium.resolve_regions(tick);
+        medium.faults_at(tick);
         if let Some(log) = radio_log.as_mut() {
             log.tick(medium, tick).context("writing the radio log")?;
         }

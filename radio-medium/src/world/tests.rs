@@ -22,6 +22,7 @@ fn params(noise: Noise) -> MediumParams {
         grid: false,
         loss: RadioLoss::default(),
         radio_faults: vec![],
+        radio_chaos: vec![],
     }
 }
 
@@ -166,6 +167,7 @@ fn radio(kind: RadioFaultKind, robots: Vec<u32>, line: Option<Line>) -> RadioFau
         line,
         bias: None,
         region: None,
+        chaos: false,
         at: 0,
         r#for: 1,
     }

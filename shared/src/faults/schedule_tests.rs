@@ -201,9 +201,9 @@ fn a_region_hits_the_live_robots_inside_it_bounds_included_and_bad_ones_name_rob
         at(2.1, 0.0, 1),
         at(0.5, 0.5, 1),
     ];
-    resolve_regions(&mut r, 2, || &world);
+    radio_faults_at(&mut r, &[], 1, 2, || &world);
     assert!(r[0].robots.is_empty(), "only at its tick");
-    resolve_regions(&mut r, 3, || &world);
+    radio_faults_at(&mut r, &[], 1, 3, || &world);
     assert_eq!(r[0].robots, [0, 3]);
     // The flag form round-trips.
     let k: KillSpec = "region(0..2,-1..1)@3".parse().unwrap();
@@ -236,4 +236,28 @@ fn a_region_hits_the_live_robots_inside_it_bounds_included_and_bad_ones_name_rob
     ] {
         assert!(bad.parse::<KillSpec>().is_err(), "{bad}");
     }
+}
+
+#[test]
+fn chaos_kill_rate_is_the_first_kill_spec_and_chaos_lists_parse_from_toml() {
+    let old = FaultSchedule {
+        chaos_kill_rate: 0.25,
+        ..FaultSchedule::default()
+    };
+    let new = parse("chaos = [\"kill:0.25\"]");
+    assert_eq!(old.chaos_draws(), new.chaos_draws());
+    let both = parse("chaos_kill_rate = 0.25\nchaos = [\"kill:0.1\", \"mute:0.5:4\"]");
+    let d = both.chaos_draws();
+    assert_eq!(d[0], old.chaos_draws()[0]);
+    assert_ne!(d[0].salt, d[1].salt, "a second kill spec draws apart");
+    assert_eq!(both.radio_chaos(), d[2..]);
+    assert!(!both.is_empty());
+    assert!(both.check(4, 100).is_ok());
+    assert_eq!(
+        parse("chaos = [\"deaf:0.1:200\"]")
+            .check(4, 100)
+            .unwrap_err()
+            .field,
+        "faults.chaos"
+    );
 }

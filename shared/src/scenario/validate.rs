@@ -243,13 +243,19 @@ impl Scenario {
         self.faults.check(self.robots, self.steps)?;
         // Faults signal robot processes; the in-process engines have none, and a run that
         // quietly ignored them would look like a swarm that survived them.
-        if !self.faults.radio(self.seed, self.robots).is_empty()
-            && (self.timing != Timing::Lockstep || self.transport == Transport::Matrix)
-        {
+        let not_in_medium = self.timing != Timing::Lockstep || self.transport == Transport::Matrix;
+        if !self.faults.radio(self.seed, self.robots).is_empty() && not_in_medium {
             return Err(err(
                 "faults.schedule",
                 "a mute, deaf or partition fault",
                 "radio faults only in lockstep, with transport iceoryx2 or inproc",
+            ));
+        }
+        if let Some(c) = self.faults.radio_chaos().first().filter(|_| not_in_medium) {
+            return Err(err(
+                "faults.chaos",
+                c.spec.to_string(),
+                "chaos mutes and deafs only in lockstep, with transport iceoryx2 or inproc",
             ));
         }
         if self.transport != Transport::Iceoryx2 {
@@ -262,6 +268,10 @@ impl Scenario {
                 ("faults.pause", !f.pause.is_empty()),
                 ("faults.respawn_after", f.respawn_after.is_some()),
                 ("faults.chaos_kill_rate", f.chaos_kill_rate > 0.0),
+                (
+                    "faults.chaos",
+                    f.chaos.iter().any(|c| c.kind.radio().is_none()),
+                ),
             ];
             if let Some((field, _)) = scheduled.iter().find(|(_, on)| *on) {
                 return Err(err(

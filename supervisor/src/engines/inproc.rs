@@ -592,7 +592,6 @@ fn ticks(
         robots: s.robots,
         ..Default::default()
     };
-    let mut radio_faults = s.faults.radio(s.seed, s.robots);
     let mut radio_log = match &s.radio_log {
         Some(p) => Some(
             RadioLog::create(p)
@@ -607,12 +606,16 @@ fn ticks(
         header.tick = tick;
         header.live = medium.live();
         header.last = u32::from(tick == s.steps);
-        // A region's robots are those inside it in the world the robots sense at `at`.
-        medium.resolve_regions(tick);
-        shared::faults::resolve_regions(&mut radio_faults, tick, || &medium.world().robots);
+        // A region's robots, and chaos, come from the world the robots sense at `tick`.
+        medium.faults_at(tick);
         if tick == s.steps {
             sink.tick(&header, &medium.world().robots)?;
-            radio_fault_events(&radio_faults, tick, started.elapsed().as_secs_f64(), events)?;
+            radio_fault_events(
+                &medium.params().radio_faults,
+                tick,
+                started.elapsed().as_secs_f64(),
+                events,
+            )?;
             break;
         }
         if let Some(log) = radio_log.as_mut() {
@@ -638,7 +641,12 @@ fn ticks(
         };
         mark(Kind::Robots, tick, robots_at);
         sunk?;
-        radio_fault_events(&radio_faults, tick, started.elapsed().as_secs_f64(), events)?;
+        radio_fault_events(
+            &medium.params().radio_faults,
+            tick,
+            started.elapsed().as_secs_f64(),
+            events,
+        )?;
         let t0 = Instant::now();
         let wall = started.elapsed().as_secs_f64();
         let failures = fleet.failures();

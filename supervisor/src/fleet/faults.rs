@@ -3,13 +3,14 @@
 //! After each snapshot the [`FaultInjector`] compares the alive flags with the previous
 //! tick's to log every death the medium detected (whoever caused it), then applies what
 //! the schedule says for this tick: kills (SIGKILL), pauses (SIGSTOP, then SIGCONT),
-//! respawns after a delay under an Erlang/OTP-style restart limit, and seeded chaos kills.
+//! respawns after a delay under an Erlang/OTP-style restart limit, and seeded chaos kills
+//! and pauses (`--chaos`; its mutes and deafs are the medium's).
 
 use crate::observe::events::{Event, EventKind, EventLog};
 use anyhow::Result;
 use rand::seq::SliceRandom;
-use shared::faults::{FaultSchedule, Target};
-use shared::rng::{rng_for, unit, Domain};
+use shared::faults::{ChaosDraw, ChaosKind, FaultSchedule, Target};
+use shared::rng::{rng_for, Domain};
 use shared::wire::RobotTruth;
 use std::collections::BTreeMap;
 
@@ -44,6 +45,10 @@ pub struct FaultInjector {
     killed_by_us: BTreeMap<u32, (u64, &'static str)>,
     /// Pending resumes: robot → tick.
     resumes: BTreeMap<u32, u64>,
+    /// What paused each robot of `resumes` (`schedule`, `chaos`).
+    resume_cause: BTreeMap<u32, &'static str>,
+    /// The chaos draws (`--chaos-kill-rate` and `--chaos`).
+    chaos: Vec<ChaosDraw>,
     /// Pending respawns: robot → tick.
     respawns: BTreeMap<u32, u64>,
     /// Respawn ticks per robot, for the restart limit.
@@ -81,11 +86,13 @@ impl FaultInjector {
             pauses_at: by_tick(schedule.pause.iter().map(|p| p.tick)),
             awaiting_hello: BTreeMap::new(),
             hello_limit,
+            chaos: schedule.chaos_draws(),
             schedule,
             seed,
             alive: vec![true; robots as usize],
             killed_by_us: BTreeMap::new(),
             resumes: BTreeMap::new(),
+            resume_cause: BTreeMap::new(),
             respawns: BTreeMap::new(),
             restarts: BTreeMap::new(),
             detection_ticks: vec![],
@@ -210,13 +217,22 @@ impl FaultInjector {
         for id in kills.into_iter().flatten() {
             kill(self, id, "schedule", log, fleet)?;
         }
-        if self.schedule.chaos_kill_rate > 0.0 {
-            for id in 0..self.alive.len() as u32 {
-                if unit(self.seed, Domain::Faults, &[tick, u64::from(id), 0xC4A05])
-                    < self.schedule.chaos_kill_rate
-                {
-                    kill(self, id, "chaos", log, fleet)?;
-                }
+        // Chaos: one draw per (spec, tick, robot), the medium's kinds left to it.
+        let drawn: Vec<(u32, ChaosKind, u64)> = self
+            .chaos
+            .iter()
+            .filter(|c| c.spec.kind.radio().is_none())
+            .flat_map(|c| {
+                (0..self.alive.len() as u32)
+                    .filter(|&id| c.hits(self.seed, tick, id))
+                    .map(|id| (id, c.spec.kind, c.spec.r#for))
+            })
+            .collect();
+        let mut chaos_pauses: Vec<(u32, u64)> = Vec::new();
+        for (id, kind, r#for) in drawn {
+            match kind {
+                ChaosKind::Kill => kill(self, id, "chaos", log, fleet)?,
+                _ => chaos_pauses.push((id, r#for)),
             }
         }
         let pauses: Vec<(Vec<u32>, u64)> = self
@@ -232,29 +248,34 @@ impl FaultInjector {
                 )
             })
             .collect();
-        for (ids, duration) in pauses {
-            for id in ids {
-                if !self.resumes.contains_key(&id) && !self.killed_by_us.contains_key(&id) {
-                    fleet.pause(id);
-                    self.resumes.insert(id, tick + duration);
-                    log.push(Event {
-                        tick,
-                        wall_seconds: wall,
-                        robot: Some(id),
-                        kind: EventKind::Pause,
-                        cause: format!("schedule, {duration} ticks"),
-                    })?;
-                }
+        let pauses = pauses
+            .into_iter()
+            .flat_map(|(ids, d)| ids.into_iter().map(move |id| (id, d, "schedule")))
+            .chain(chaos_pauses.into_iter().map(|(id, d)| (id, d, "chaos")));
+        for (id, duration, why) in pauses {
+            let live = self.alive[id as usize];
+            if live && !self.resumes.contains_key(&id) && !self.killed_by_us.contains_key(&id) {
+                fleet.pause(id);
+                self.resumes.insert(id, tick + duration);
+                self.resume_cause.insert(id, why);
+                log.push(Event {
+                    tick,
+                    wall_seconds: wall,
+                    robot: Some(id),
+                    kind: EventKind::Pause,
+                    cause: format!("{why}, {duration} ticks"),
+                })?;
             }
         }
         for id in take_due(&mut self.resumes, tick) {
             fleet.resume(id);
+            let why = self.resume_cause.remove(&id).unwrap_or("schedule");
             log.push(Event {
                 tick,
                 wall_seconds: wall,
                 robot: Some(id),
                 kind: EventKind::Resume,
-                cause: "schedule".into(),
+                cause: why.into(),
             })?;
         }
         for id in take_due(&mut self.respawns, tick) {

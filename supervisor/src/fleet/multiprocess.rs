@@ -527,7 +527,8 @@ fn drive(
     let t_start = Instant::now();
     stats.started_ns = crate::observe::timeline::monotonic_ns();
     // A respawned robot that has not said hello within the liveness limit is dead.
-    let mut radio_faults = s.faults.radio(s.seed, s.robots);
+    // The medium's radio faults, followed here as it follows them, for their events.
+    let mut radio = radio_medium::MediumParams::from_scenario(s);
     let mut injector = FaultInjector::new(
         s.faults.expanded(),
         s.seed,
@@ -646,9 +647,9 @@ fn drive(
                 first = false;
             }
             sink.tick(&h, &truth)?;
-            shared::faults::resolve_regions(&mut radio_faults, h.tick, || &truth[..]);
+            radio.faults_at(h.tick, || &truth[..]);
             crate::observe::events::radio_fault_events(
-                &radio_faults,
+                &radio.radio_faults,
                 h.tick,
                 t_start.elapsed().as_secs_f64(),
                 events,

@@ -220,6 +220,7 @@ pub fn radio_fault_events(
                     ),
                     None => match f.region {
                         Some(r) => format!("schedule, {r}, {} ticks", f.r#for),
+                        None if f.chaos => format!("chaos, {} ticks", f.r#for),
                         None => format!("schedule, {} ticks", f.r#for),
                     },
                 },

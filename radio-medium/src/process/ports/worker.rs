@@ -338,9 +338,8 @@ impl Senser<'_> {
         unserved: &mut [u32],
     ) -> Result<(u32, u32)> {
         let (bell, k, first) = (self.bell, self.worker, self.first);
-        shared::faults::resolve_regions(&mut self.params.radio_faults, tick, || {
-            entries.iter().map(|e| &e.truth)
-        });
+        self.params
+            .faults_at(tick, || entries.iter().map(|e| &e.truth));
         let reach = self.params.reach_of(entries.iter().map(|e| &e.truth));
         let view = world::View(entries);
         let sensing = Sensing {

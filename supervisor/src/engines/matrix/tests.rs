@@ -418,6 +418,7 @@ fn micro_run(s: &Scenario, init: &[RobotTruth], ticks: u64) -> Vec<Vec<RobotTrut
         grid: true,
         loss: Default::default(),
         radio_faults: vec![],
+        radio_chaos: vec![],
     };
     let mut medium = Medium::new(params, init.to_vec());
     let mut ctrls: Vec<AlphaGrid> = (0..s.robots)
