@@ -608,14 +608,13 @@ fn ticks(
         header.last = u32::from(tick == s.steps);
         // A region's robots, and chaos, come from the world the robots sense at `tick`.
         medium.faults_at(tick);
+        let fault_events = |m: &Medium, events: &mut EventLog| {
+            let wall = started.elapsed().as_secs_f64();
+            radio_fault_events(&m.params().radio_faults, tick, wall, events)
+        };
         if tick == s.steps {
             sink.tick(&header, &medium.world().robots)?;
-            radio_fault_events(
-                &medium.params().radio_faults,
-                tick,
-                started.elapsed().as_secs_f64(),
-                events,
-            )?;
+            fault_events(medium, events)?;
             break;
         }
         if let Some(log) = radio_log.as_mut() {
@@ -641,12 +640,7 @@ fn ticks(
         };
         mark(Kind::Robots, tick, robots_at);
         sunk?;
-        radio_fault_events(
-            &medium.params().radio_faults,
-            tick,
-            started.elapsed().as_secs_f64(),
-            events,
-        )?;
+        fault_events(medium, events)?;
         let t0 = Instant::now();
         let wall = started.elapsed().as_secs_f64();
         let failures = fleet.failures();
