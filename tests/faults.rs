@@ -727,3 +727,55 @@ fn a_seeded_chaos_of_kills_and_pauses_injects_the_same_faults_twice() {
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn a_clock_stepped_back_robot_acts_late_and_its_age_of_information_shows_the_jump() {
+    let dir = scratch("clock-step");
+    let cfg = dir.join("faults.toml");
+    std::fs::write(
+        &cfg,
+        "[[faults.schedule]]\nkind = \"clock-step\"\nrobots = [2]\nat = 40\noffset_ms = -2000\n",
+    )
+    .unwrap();
+    let out = dir.join("r");
+    let o = run(&[
+        "run",
+        "--transport",
+        "iceoryx2",
+        "--timing",
+        "async",
+        "--robots",
+        "6",
+        "--steps",
+        "200",
+        "--config",
+        cfg.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success());
+    assert_eq!(
+        events_of(&out, &["clock-step"]),
+        [(
+            "40".into(),
+            "2".into(),
+            "clock-step".into(),
+            "schedule, -2000 ms".into()
+        )]
+    );
+    // Robot 2 waits 2 s more for its next control instant: the age of the frame its
+    // heading was decided on climbs to about 2 s after tick 40, and never before.
+    let aoi: Vec<(u64, f64)> = csv_rows(&out.join("metrics.csv"))
+        .iter()
+        .map(|r| (r[0].parse().unwrap(), r[10].parse().unwrap()))
+        .collect();
+    let max = |from: u64, to: u64| {
+        aoi.iter()
+            .filter(|a| (from..to).contains(&a.0))
+            .map(|a| a.1)
+            .fold(0.0, f64::max)
+    };
+    assert!(max(41, 201) >= 1.8e6, "{aoi:?}");
+    assert!(max(0, 41) < 1.0e6, "{aoi:?}");
+    let _ = std::fs::remove_dir_all(&dir);
+}

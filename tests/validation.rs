@@ -307,6 +307,11 @@ const FILES: &[Case] = &[
         &["chaos = ", "\"boil:0.1:2\" is not KIND:RATE[:FOR]"],
     ),
     file(
+        "clock-step in lockstep",
+        "[[faults.schedule]]\nkind = \"clock-step\"\nrobots = [1]\nat = 5\noffset_ms = 100\n",
+        &["invalid value for `faults.schedule`", "timing async"],
+    ),
+    file(
         "chaos span past the run",
         "steps = 10\n[faults]\nchaos = [\"mute:0.1:30\"]\n",
         &["invalid value for `faults.chaos`", "mute:0.1:30", "1..=10"],

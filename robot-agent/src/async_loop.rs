@@ -78,6 +78,51 @@ impl Pacer {
     }
 }
 
+/// The robot's scheduled clock-steps: its clock jumps by `ms` once the world passes tick
+/// `at` (its newest frame is of a later tick), if this process held a frame of `at` or
+/// before (a robot started after `at`, respawned, has the clock as it is).
+struct ClockSteps {
+    /// (at, ms, whether a frame of `at` or before was held), pending.
+    pending: Vec<(u64, f64, bool)>,
+    /// Wall seconds per run-clock second.
+    wall_per_run: f64,
+}
+
+impl ClockSteps {
+    fn new(steps: &[(u64, f64)], t: &RobotTiming) -> Self {
+        Self {
+            pending: steps.iter().map(|&(at, ms)| (at, ms, false)).collect(),
+            wall_per_run: 1.0 / t.clock.time_scale,
+        }
+    }
+
+    /// After taking a frame of `tick`: jumps the clock of each step now due. The next
+    /// control instant is a reading of the robot's clock, so a jump forward by `ms`
+    /// brings it `ms` sooner and a jump back puts it off by `ms`.
+    fn follow(&mut self, tick: u64, next: &mut Option<Instant>) {
+        if self.pending.is_empty() {
+            return;
+        }
+        for (at, ms, before) in &mut self.pending {
+            if tick <= *at {
+                *before = true;
+            } else if *before {
+                if let Some(n) = next.as_mut() {
+                    let by = Duration::from_secs_f64(ms.abs() / 1e3 * self.wall_per_run);
+                    *n = if *ms > 0.0 {
+                        n.checked_sub(by).unwrap_or(*n)
+                    } else {
+                        *n + by
+                    };
+                }
+                tracing::info!(at = *at, ms = *ms, "clock-step");
+            }
+        }
+        // Applied, or passed unseen (never to apply).
+        self.pending.retain(|&(at, ..)| tick <= at);
+    }
+}
+
 /// The robot's ports.
 pub struct Io<'a> {
     /// Frames from the medium.
@@ -109,6 +154,7 @@ pub fn run(
     let mut next: Option<Instant> = None;
     tracing::debug!(robot = cfg.id, period = ?pacer.period(), "async control loop");
     let mut seen = io.bell.robot_seq(cfg.id);
+    let mut clock = ClockSteps::new(&cfg.clock_steps, timing);
     loop {
         let timeout = next.map_or(WAKE_BOUND, |w| {
             w.saturating_duration_since(Instant::now()).min(WAKE_BOUND)
@@ -140,6 +186,7 @@ pub fn run(
         }
         if took {
             tracer.sensed(&newest, t0, tracer.now());
+            clock.follow(newest.tick, &mut next);
         }
         let now = Instant::now();
         if next.is_none() && newest_key.is_some() {
@@ -217,5 +264,34 @@ mod tests {
         let seed = (0..200).find(|&s| Pacer::drift_ppm(s, 1e5) > 5e4).unwrap();
         let mut p = Pacer::new(seed, &timing(1.0, 0.0, 1e5, 1.0));
         assert!(p.next_period() < Duration::from_millis(953));
+    }
+
+    #[test]
+    fn a_clock_step_moves_the_next_instant_once_the_world_passes_its_tick() {
+        let t = timing(10.0, 0.0, 0.0, 2.0);
+        let base = Instant::now() + Duration::from_secs(10);
+        let mut next = Some(base);
+        let mut c = ClockSteps::new(&[(5, -1000.0), (7, 400.0)], &t);
+        for tick in [3, 5] {
+            c.follow(tick, &mut next);
+        }
+        assert_eq!(next, Some(base), "not before the world passes tick 5");
+        c.follow(6, &mut next);
+        // Run-clock ms at time scale 2: half as many wall ms.
+        assert_eq!(next, Some(base + Duration::from_millis(500)));
+        c.follow(6, &mut next);
+        assert_eq!(next, Some(base + Duration::from_millis(500)), "once");
+        c.follow(9, &mut next);
+        assert_eq!(
+            next,
+            Some(base + Duration::from_millis(300)),
+            "forward: sooner"
+        );
+        // A process whose first frame is past the step's tick (respawned) keeps its clock.
+        let mut later = Some(base);
+        let mut r = ClockSteps::new(&[(5, -1000.0)], &t);
+        r.follow(8, &mut later);
+        r.follow(9, &mut later);
+        assert_eq!(later, Some(base));
     }
 }

@@ -53,6 +53,9 @@ pub struct ControllerConfig {
     /// `robot_processes`).
     #[serde(default)]
     pub processes: bool,
+    /// Its clock-steps (async): (tick, jump in run-clock ms), from the fault schedule.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub clock_steps: Vec<(u64, f64)>,
 }
 
 impl ControllerConfig {
@@ -78,6 +81,13 @@ impl ControllerConfig {
             rules: scenario.rules(),
             control: scenario.control,
             processes: scenario.robot_processes,
+            clock_steps: scenario
+                .faults
+                .clock_steps(scenario.seed, scenario.robots)
+                .into_iter()
+                .filter(|s| s.0 == id)
+                .map(|(_, at, ms)| (at, ms))
+                .collect(),
         }
     }
 }

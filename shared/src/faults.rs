@@ -384,7 +384,7 @@ crate::settings::settings! {
                 "RATE in [0, 1], FOR 1..=steps; mute and deaf in lockstep only".into(),
             ));
         schedule: Vec<FaultEntry> = Vec::new(),
-            "Faults as data: [[faults.schedule]] with kind (kill, pause, respawn, mute, deaf, partition, sensor-bias, sensor-freeze), robots, at, for, line, scale, offset"
+            "Faults as data: [[faults.schedule]] with kind (kill, pause, respawn, mute, deaf, partition, sensor-bias, sensor-freeze, clock-step), robots, at, for, line, scale, offset, offset_ms"
             => File::new(Allowed::Text("see docs/faults.md".into()));
     }
 }
@@ -409,6 +409,8 @@ pub enum FaultKind {
     SensorBias,
     /// `robots`' frames repeat their frame of tick `at` for `for` ticks (lockstep).
     SensorFreeze,
+    /// `robots`' clocks jump by `offset_ms` at tick `at` (async).
+    ClockStep,
 }
 
 /// The robots of an entry: ids, `"#N"` (N drawn from the seed), or a region.
@@ -450,6 +452,9 @@ pub struct FaultEntry {
     /// A sensor-bias's offset (default 0).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub offset: Option<f64>,
+    /// A clock-step's jump, ms (run clock): > 0 forward, < 0 back.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub offset_ms: Option<f64>,
     /// The tick it starts after (kill, pause, mute, deaf, partition).
     #[serde(default)]
     pub at: u64,
@@ -498,7 +503,8 @@ impl FaultSchedule {
                 | FaultKind::Deaf
                 | FaultKind::Partition
                 | FaultKind::SensorBias
-                | FaultKind::SensorFreeze => {}
+                | FaultKind::SensorFreeze
+                | FaultKind::ClockStep => {}
             }
         }
         f
@@ -570,6 +576,28 @@ impl FaultSchedule {
         d
     }
 
+    /// The clock-steps of a run with this `seed` and fleet size: (robot, at, offset_ms),
+    /// a `"#N"` drawn as [`FaultSchedule::radio`] draws it.
+    pub fn clock_steps(&self, seed: u64, fleet: u32) -> Vec<(u32, u64, f64)> {
+        let mut out = Vec::new();
+        for (i, e) in self.schedule.iter().enumerate() {
+            if e.kind != FaultKind::ClockStep {
+                continue;
+            }
+            let robots = match &e.robots {
+                Robots::Ids(ids) => ids.clone(),
+                Robots::Drawn(s) => match s.parse() {
+                    Ok(Target::Count(n)) => drawn(seed, fleet, i as u64, n),
+                    _ => vec![],
+                },
+                Robots::Area { .. } => vec![],
+            };
+            let offset = e.offset_ms.unwrap_or(0.0);
+            out.extend(robots.into_iter().map(|id| (id, e.at, offset)));
+        }
+        out
+    }
+
     /// Checks the `[[faults.schedule]]` entries; the error names the entry's key.
     fn check_entries(&self, robots: u32, steps: u64) -> Result<(), ScenarioError> {
         for (i, e) in self.schedule.iter().enumerate() {
@@ -581,7 +609,7 @@ impl FaultSchedule {
                     format!("a tick within the run (0..={steps})"),
                 ));
             }
-            let spans = !matches!(e.kind, FaultKind::Kill);
+            let spans = !matches!(e.kind, FaultKind::Kill | FaultKind::ClockStep);
             if spans && (e.r#for == 0 || e.at.saturating_add(e.r#for) > steps) {
                 return Err(fault(
                     &key("for"),
@@ -590,7 +618,11 @@ impl FaultSchedule {
                 ));
             }
             if !spans && e.r#for != 0 {
-                return Err(fault(&key("for"), e.r#for.to_string(), "none for a kill"));
+                return Err(fault(
+                    &key("for"),
+                    e.r#for.to_string(),
+                    "none for a kill or a clock-step",
+                ));
             }
             let hits = matches!(
                 e.kind,
@@ -600,6 +632,7 @@ impl FaultSchedule {
                     | FaultKind::Deaf
                     | FaultKind::SensorBias
                     | FaultKind::SensorFreeze
+                    | FaultKind::ClockStep
             );
             match &e.robots {
                 Robots::Ids(ids) if hits && ids.is_empty() => {
@@ -622,7 +655,7 @@ impl FaultSchedule {
                     }
                 }
                 Robots::Area { region } => {
-                    if !hits || !region.valid() {
+                    if !hits || !region.valid() || e.kind == FaultKind::ClockStep {
                         return Err(fault(
                             &key("robots"),
                             format!("{region:?}"),
@@ -662,6 +695,18 @@ impl FaultSchedule {
                             "for a sensor-bias only: scale > 0, offset finite",
                         ));
                     }
+                }
+            }
+            let stepped = e.kind == FaultKind::ClockStep;
+            match e.offset_ms {
+                Some(v) if stepped && v.is_finite() && v != 0.0 => {}
+                None if !stepped => {}
+                v => {
+                    return Err(fault(
+                        &key("offset_ms"),
+                        format!("{v:?}"),
+                        "a finite, non-zero number of ms, for a clock-step only (and needed there)",
+                    ))
                 }
             }
             if !line_ok {

@@ -146,6 +146,7 @@ pub(crate) fn config(id: u32, algorithm: Algorithm) -> ControllerConfig {
         rules: shared::rules::Rules::default(),
         control: None,
         processes: false,
+        clock_steps: vec![],
     }
 }
 

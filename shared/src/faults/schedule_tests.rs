@@ -261,3 +261,32 @@ fn chaos_kill_rate_is_the_first_kill_spec_and_chaos_lists_parse_from_toml() {
         "faults.chaos"
     );
 }
+
+#[test]
+fn a_clock_step_names_robots_a_tick_and_a_jump_and_nothing_else() {
+    let f = parse("[[schedule]]\nkind = \"clock-step\"\nrobots = [1, 3]\nat = 4\noffset_ms = -250");
+    assert!(f.check(4, 100).is_ok());
+    assert_eq!(f.clock_steps(1, 4), [(1, 4, -250.0), (3, 4, -250.0)]);
+    assert!(f.radio(1, 4).is_empty() && f.expanded().kill.is_empty());
+    for (bad, key) in [
+        ("robots = [1]\nat = 4", "offset_ms"),
+        ("robots = [1]\nat = 4\noffset_ms = 0", "offset_ms"),
+        ("robots = [1]\nat = 4\noffset_ms = 5\nfor = 2", "for"),
+        (
+            "robots = { region = { x = [0, 1], y = [0, 1] } }\nat = 4\noffset_ms = 5",
+            "robots",
+        ),
+    ] {
+        let t = format!("[[schedule]]\nkind = \"clock-step\"\n{bad}");
+        assert_eq!(
+            parse(&t).check(4, 100).unwrap_err().field,
+            format!("faults.schedule[0].{key}"),
+            "{bad}"
+        );
+    }
+    let m = "[[schedule]]\nkind = \"mute\"\nrobots = [1]\nat = 4\nfor = 1\noffset_ms = 5";
+    assert_eq!(
+        parse(m).check(4, 100).unwrap_err().field,
+        "faults.schedule[0].offset_ms"
+    );
+}

@@ -251,6 +251,15 @@ impl Scenario {
                 "radio faults only in lockstep, with transport iceoryx2 or inproc",
             ));
         }
+        if !self.faults.clock_steps(self.seed, self.robots).is_empty()
+            && self.timing != Timing::Async
+        {
+            return Err(err(
+                "faults.schedule",
+                "a clock-step",
+                "clock-steps only with timing async (a lockstep robot has no clock of its own)",
+            ));
+        }
         if let Some(c) = self.faults.radio_chaos().first().filter(|_| not_in_medium) {
             return Err(err(
                 "faults.chaos",

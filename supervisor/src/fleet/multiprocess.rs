@@ -529,6 +529,7 @@ fn drive(
     // A respawned robot that has not said hello within the liveness limit is dead.
     // The medium's radio faults, followed here as it follows them, for their events.
     let mut radio = radio_medium::MediumParams::from_scenario(s);
+    let clock_steps = s.faults.clock_steps(s.seed, s.robots);
     let mut injector = FaultInjector::new(
         s.faults.expanded(),
         s.seed,
@@ -648,6 +649,16 @@ fn drive(
             }
             sink.tick(&h, &truth)?;
             radio.faults_at(h.tick, || &truth[..]);
+            // The robot jumps its own clock; the event is logged at its tick.
+            for &(id, _, ms) in clock_steps.iter().filter(|c| c.1 == h.tick) {
+                events.push(crate::observe::events::Event {
+                    tick: h.tick,
+                    wall_seconds: t_start.elapsed().as_secs_f64(),
+                    robot: Some(id),
+                    kind: crate::observe::events::EventKind::ClockStep,
+                    cause: format!("schedule, {ms} ms"),
+                })?;
+            }
             crate::observe::events::radio_fault_events(
                 &radio.radio_faults,
                 h.tick,

@@ -36,6 +36,8 @@ pub enum EventKind {
     SensorBias,
     /// A sensor freeze started on the robot.
     SensorFreeze,
+    /// The robot's clock was stepped (async; cause: by how much).
+    ClockStep,
 }
 
 impl EventKind {
@@ -56,6 +58,7 @@ impl EventKind {
             Self::FaultEnd => "fault-end",
             Self::SensorBias => "sensor-bias",
             Self::SensorFreeze => "sensor-freeze",
+            Self::ClockStep => "clock-step",
         }
     }
 }

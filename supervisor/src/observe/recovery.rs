@@ -74,6 +74,7 @@ fn faults(events: &[Event]) -> Vec<Recovery> {
                 | EventKind::Partition
                 | EventKind::SensorBias
                 | EventKind::SensorFreeze
+                | EventKind::ClockStep
         ) {
             continue;
         }

@@ -23,6 +23,7 @@ pub fn event_code(k: EventKind) -> u8 {
         EventKind::FaultEnd => 12,
         EventKind::SensorBias => 13,
         EventKind::SensorFreeze => 14,
+        EventKind::ClockStep => 15,
     }
 }
 
@@ -42,6 +43,7 @@ fn event_kind(code: u8) -> Option<EventKind> {
         12 => EventKind::FaultEnd,
         13 => EventKind::SensorBias,
         14 => EventKind::SensorFreeze,
+        15 => EventKind::ClockStep,
         _ => return None,
     })
 }
