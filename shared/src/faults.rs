@@ -428,6 +428,22 @@ pub enum Robots {
     },
 }
 
+impl Robots {
+    /// The robots known before the run, of schedule entry `entry`: ids, or `"#N"` drawn
+    /// from the seed (the same draw in every process, whatever is alive); none for a
+    /// region (resolved at its tick).
+    fn fixed(&self, seed: u64, fleet: u32, entry: u64) -> Vec<u32> {
+        match self {
+            Robots::Ids(ids) => ids.clone(),
+            Robots::Drawn(s) => match s.parse() {
+                Ok(Target::Count(n)) => drawn(seed, fleet, entry, n),
+                _ => vec![],
+            },
+            Robots::Area { .. } => vec![],
+        }
+    }
+}
+
 impl Default for Robots {
     fn default() -> Self {
         Self::Ids(Vec::new())
@@ -526,14 +542,7 @@ impl FaultSchedule {
                     FaultKind::SensorFreeze => RadioFaultKind::SensorFreeze,
                     _ => return None,
                 };
-                let robots = match &e.robots {
-                    Robots::Ids(ids) => ids.clone(),
-                    Robots::Drawn(s) => match s.parse() {
-                        Ok(Target::Count(n)) => drawn(seed, fleet, i as u64, n),
-                        _ => vec![],
-                    },
-                    Robots::Area { .. } => vec![],
-                };
+                let robots = e.robots.fixed(seed, fleet, i as u64);
                 let region = match &e.robots {
                     Robots::Area { region } => Some(*region),
                     _ => None,
@@ -584,14 +593,7 @@ impl FaultSchedule {
             if e.kind != FaultKind::ClockStep {
                 continue;
             }
-            let robots = match &e.robots {
-                Robots::Ids(ids) => ids.clone(),
-                Robots::Drawn(s) => match s.parse() {
-                    Ok(Target::Count(n)) => drawn(seed, fleet, i as u64, n),
-                    _ => vec![],
-                },
-                Robots::Area { .. } => vec![],
-            };
+            let robots = e.robots.fixed(seed, fleet, i as u64);
             let offset = e.offset_ms.unwrap_or(0.0);
             out.extend(robots.into_iter().map(|id| (id, e.at, offset)));
         }
