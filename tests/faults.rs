@@ -436,3 +436,346 @@ for = 30
     assert!(clean != runs[1].0, "the faults changed nothing");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn a_sensor_freeze_repeats_frames_the_same_way_in_port_workers_and_in_process() {
+    let dir = scratch("sensor-freeze");
+    let cfg = dir.join("faults.toml");
+    std::fs::write(
+        &cfg,
+        "[[faults.schedule]]\nkind = \"sensor-freeze\"\nrobots = [2, 7]\nat = 5\nfor = 60\n",
+    )
+    .unwrap();
+    // Early, while headings still differ (later the whole swarm follows one heading).
+    // The improved controller reads broadcasts and recalls its previous frame; the
+    // medium senses in a port worker, the in-process engine keeps its own copies.
+    let base = ["--robots", "16", "--steps", "160", "--seed", "5"];
+    let mut args = base.to_vec();
+    args.extend([
+        "--robots-per-port-worker",
+        "64",
+        "--config",
+        cfg.to_str().unwrap(),
+    ]);
+    let runs = twin_runs_with_radio_logs(&dir, &args);
+    // A frozen robot's frames of ticks 6..=65 are not sensed: nothing is offered to
+    // it then, and it hears again before and after.
+    let log = std::fs::read_to_string(&runs[0].1).unwrap();
+    let heard_at: Vec<(u32, u64)> = log
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').collect::<Vec<_>>())
+        .map(|c| (c[3].parse().unwrap(), c[0].parse::<u64>().unwrap() + 1))
+        .collect();
+    let offered =
+        |id: u32| -> Vec<u64> { heard_at.iter().filter(|r| r.0 == id).map(|r| r.1).collect() };
+    for id in [2, 7] {
+        let ticks = offered(id);
+        assert!(
+            ticks.iter().all(|t| !(6..=65).contains(t)),
+            "{id}: {ticks:?}"
+        );
+        assert!(ticks.iter().any(|&t| t <= 5), "{id}: {ticks:?}");
+    }
+    // After the span it senses again (unless the freeze lost it from the swarm).
+    assert!(
+        [2, 7].iter().any(|&id| offered(id).iter().any(|&t| t > 65)),
+        "no frozen robot heard again"
+    );
+    assert!(heard_at.iter().any(|r| (6..=65).contains(&r.1)));
+    for t in ["iceoryx2", "inproc"] {
+        let ev: Vec<(String, String, String)> = csv_rows(&dir.join(t).join("events.csv"))
+            .iter()
+            .map(|r| (r[0].to_string(), r[2].to_string(), r[3].to_string()))
+            .collect();
+        for id in ["2", "7"] {
+            assert!(
+                ev.contains(&("5".into(), id.into(), "sensor-freeze".into())),
+                "{t}: {ev:?}"
+            );
+            assert!(
+                ev.contains(&("65".into(), id.into(), "fault-end".into())),
+                "{t}: {ev:?}"
+            );
+        }
+        let kinds = summary(&dir.join(t))["recovery"].as_array().unwrap().len();
+        assert_eq!(kinds, 1, "{t}");
+    }
+    let clean = poses_of_run(&base, "inproc", &dir.join("clean"));
+    assert!(clean != runs[1].0, "the freeze changed nothing");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// (id, x, y) of the live robots of a run's `poses.csv` at `tick`.
+fn live_at(dir: &std::path::Path, tick: u64) -> Vec<(u32, f64, f64)> {
+    csv_rows(&dir.join("poses.csv"))
+        .iter()
+        .filter(|r| r[0].parse::<u64>().unwrap() == tick && &r[6] == "1")
+        .map(|r| {
+            (
+                r[1].parse().unwrap(),
+                r[2].parse().unwrap(),
+                r[3].parse().unwrap(),
+            )
+        })
+        .collect()
+}
+
+/// A region holding the live robots of `live` whose x is at most the median's, and no
+/// other: `(x0, x1, y0, y1)`.
+fn west_half(live: &[(u32, f64, f64)]) -> (f64, f64, f64, f64) {
+    let mut xs: Vec<f64> = live.iter().map(|r| r.1).collect();
+    xs.sort_by(f64::total_cmp);
+    let ys = live.iter().map(|r| r.2);
+    let (lo, hi) = ys.fold((f64::MAX, f64::MIN), |(a, b), y| (a.min(y), b.max(y)));
+    (xs[0] - 1.0, xs[xs.len() / 2], lo - 1.0, hi + 1.0)
+}
+
+/// The robots of `events.csv` rows of `kind` at `tick`, ascending.
+fn hit(dir: &std::path::Path, tick: u64, kind: &str) -> Vec<u32> {
+    let mut ids: Vec<u32> = csv_rows(&dir.join("events.csv"))
+        .iter()
+        .filter(|r| r[0] == *tick.to_string() && &r[3] == kind)
+        .map(|r| r[2].parse().unwrap())
+        .collect();
+    ids.sort_unstable();
+    ids
+}
+
+#[test]
+fn a_kill_and_a_mute_by_region_hit_exactly_the_robots_inside_it_at_their_tick() {
+    let dir = scratch("region-faults");
+    let base = ["--robots", "16", "--steps", "60", "--seed", "9"];
+    // The clean run's poses at ticks 10 and 20 are the faulted runs' too: a fault at
+    // `at` acts after that tick.
+    poses_of_run(&base, "inproc", &dir.join("clean"));
+    let region = |tick| {
+        let (x0, x1, y0, y1) = west_half(&live_at(&dir.join("clean"), tick));
+        format!("{{ region = {{ x = [{x0}, {x1}], y = [{y0}, {y1}] }} }}")
+    };
+    let cfg = dir.join("faults.toml");
+    std::fs::write(
+        &cfg,
+        format!(
+            "[[faults.schedule]]\nkind = \"mute\"\nrobots = {}\nat = 10\nfor = 30\n\n\
+             [[faults.schedule]]\nkind = \"kill\"\nrobots = {}\nat = 20\n",
+            region(10),
+            region(20)
+        ),
+    )
+    .unwrap();
+    let mut args = base.to_vec();
+    args.extend(["--config", cfg.to_str().unwrap()]);
+    let out = dir.join("iceoryx2");
+    poses_of_run(&args, "iceoryx2", &out);
+    for (tick, kind) in [(10, "mute"), (20, "kill")] {
+        let live = live_at(&out, tick);
+        let (x0, x1, y0, y1) = west_half(&live_at(&dir.join("clean"), tick));
+        let inside: Vec<u32> = live
+            .iter()
+            .filter(|r| (x0..=x1).contains(&r.1) && (y0..=y1).contains(&r.2))
+            .map(|r| r.0)
+            .collect();
+        assert!(
+            !inside.is_empty() && inside.len() < live.len(),
+            "{inside:?}"
+        );
+        assert_eq!(hit(&out, tick, kind), inside, "{kind}");
+    }
+    // The medium (and the in-process engine) muted the robots the supervisor logged.
+    let mute = dir.join("mute.toml");
+    std::fs::write(
+        &mute,
+        format!(
+            "[[faults.schedule]]\nkind = \"mute\"\nrobots = {}\nat = 10\nfor = 30\n",
+            region(10)
+        ),
+    )
+    .unwrap();
+    let mut args = base.to_vec();
+    args.extend(["--config", mute.to_str().unwrap()]);
+    let twins = dir.join("twins");
+    std::fs::create_dir_all(&twins).unwrap();
+    let runs = twin_runs_with_radio_logs(&twins, &args);
+    let muted = hit(&twins.join("inproc"), 10, "mute");
+    assert_eq!(muted, hit(&out, 10, "mute"));
+    let cut: std::collections::BTreeSet<u32> = std::fs::read_to_string(&runs[0].1)
+        .unwrap()
+        .lines()
+        .map(|l| l.split(',').collect::<Vec<_>>())
+        .filter(|c| c[5] == "mute")
+        .map(|c| c[2].parse().unwrap())
+        .collect();
+    assert!(
+        !cut.is_empty() && cut.iter().all(|id| muted.contains(id)),
+        "{cut:?} {muted:?}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// (tick, robot, kind, cause) of a run's `events.csv` rows of `kinds`.
+fn events_of(dir: &std::path::Path, kinds: &[&str]) -> Vec<(String, String, String, String)> {
+    csv_rows(&dir.join("events.csv"))
+        .iter()
+        .filter(|r| kinds.contains(&&r[3]))
+        .map(|r| (r[0].into(), r[2].into(), r[3].into(), r[4].into()))
+        .collect()
+}
+
+#[test]
+fn chaos_mutes_and_deafs_are_the_same_over_both_transports_at_their_rate() {
+    let dir = scratch("chaos-radio");
+    let (robots, steps, rate) = (30u32, 300u64, 0.01);
+    let (r, n) = (robots.to_string(), steps.to_string());
+    let args = [
+        "--robots",
+        &r,
+        "--steps",
+        &n,
+        "--seed",
+        "3",
+        "--algorithm",
+        "beta",
+        "--chaos",
+        "mute:0.01:3",
+        "--chaos",
+        "deaf:0.005:2",
+    ];
+    let runs = twin_runs_with_radio_logs(&dir, &args);
+    let kinds = ["mute", "deaf", "fault-end"];
+    let ev = events_of(&dir.join("iceoryx2"), &kinds);
+    assert_eq!(ev, events_of(&dir.join("inproc"), &kinds));
+    assert!(
+        ev.iter()
+            .all(|e| e.2 == "fault-end" || e.3.starts_with("chaos, ")),
+        "{ev:?}"
+    );
+    // Nobody dies: every robot draws at every tick 0..=steps. Binomial(n, p): the count
+    // lies within 5 standard deviations of np (a miss has probability below 1e-6).
+    let tries = f64::from(robots) * (steps + 1) as f64;
+    let (mean, sd) = (tries * rate, (tries * rate * (1.0 - rate)).sqrt());
+    let mutes = ev.iter().filter(|e| e.2 == "mute").count() as f64;
+    assert!(
+        (mutes - mean).abs() < 5.0 * sd,
+        "{mutes} mutes, expected {mean} ± {sd}"
+    );
+    // The medium cut exactly while a drawn mute held: a lost broadcast's sender was muted.
+    let log = std::fs::read_to_string(&runs[0].1).unwrap();
+    let muted_at = |sender: &str, tick: u64| {
+        ev.iter().any(|e| {
+            let at: u64 = e.0.parse().unwrap();
+            e.2 == "mute" && e.1 == sender && at < tick && tick <= at + 3
+        })
+    };
+    let cuts: Vec<(String, u64)> = log
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').map(str::to_string).collect::<Vec<_>>())
+        .filter(|c| c[5] == "mute")
+        .map(|c| (c[2].clone(), c[0].parse::<u64>().unwrap() + 1))
+        .collect();
+    assert!(!cuts.is_empty());
+    assert!(cuts.iter().all(|(s, t)| muted_at(s, *t)), "{cuts:?}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_seeded_chaos_of_kills_and_pauses_injects_the_same_faults_twice() {
+    let dir = scratch("chaos-fleet");
+    let args = [
+        "--robots",
+        "20",
+        "--steps",
+        "150",
+        "--seed",
+        "4",
+        "--chaos",
+        "kill:0.002",
+        "--chaos",
+        "pause:0.004:5",
+    ];
+    let kinds = ["kill", "pause", "resume"];
+    let ev: Vec<_> = ["a", "b"]
+        .iter()
+        .map(|k| {
+            // Paused robots miss deadlines; the faults land on their ticks all the same.
+            let out = dir.join(k);
+            let mut a = vec![
+                "run",
+                "--transport",
+                "iceoryx2",
+                "--out",
+                out.to_str().unwrap(),
+            ];
+            a.extend(args);
+            assert!(run(&a).status.success(), "{a:?}");
+            events_of(&out, &kinds)
+        })
+        .collect();
+    assert_eq!(ev[0], ev[1]);
+    for kind in ["kill", "pause"] {
+        assert!(
+            ev[0].iter().any(|e| e.2 == kind),
+            "no chaos {kind}: {:?}",
+            ev[0]
+        );
+    }
+    assert!(
+        ev[0].iter().all(|e| e.3.starts_with("chaos")),
+        "{:?}",
+        ev[0]
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_clock_stepped_back_robot_acts_late_and_its_age_of_information_shows_the_jump() {
+    let dir = scratch("clock-step");
+    let cfg = dir.join("faults.toml");
+    std::fs::write(
+        &cfg,
+        "[[faults.schedule]]\nkind = \"clock-step\"\nrobots = [2]\nat = 40\noffset_ms = -2000\n",
+    )
+    .unwrap();
+    let out = dir.join("r");
+    let o = run(&[
+        "run",
+        "--transport",
+        "iceoryx2",
+        "--timing",
+        "async",
+        "--robots",
+        "6",
+        "--steps",
+        "200",
+        "--config",
+        cfg.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success());
+    assert_eq!(
+        events_of(&out, &["clock-step"]),
+        [(
+            "40".into(),
+            "2".into(),
+            "clock-step".into(),
+            "schedule, -2000 ms".into()
+        )]
+    );
+    // Robot 2 waits 2 s more for its next control instant: the age of the frame its
+    // heading was decided on climbs to about 2 s after tick 40, and never before.
+    let aoi: Vec<(u64, f64)> = csv_rows(&out.join("metrics.csv"))
+        .iter()
+        .map(|r| (r[0].parse().unwrap(), r[10].parse().unwrap()))
+        .collect();
+    let max = |from: u64, to: u64| {
+        aoi.iter()
+            .filter(|a| (from..to).contains(&a.0))
+            .map(|a| a.1)
+            .fold(0.0, f64::max)
+    };
+    assert!(max(41, 201) >= 1.8e6, "{aoi:?}");
+    assert!(max(0, 41) < 1.0e6, "{aoi:?}");
+    let _ = std::fs::remove_dir_all(&dir);
+}

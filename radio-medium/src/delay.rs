@@ -90,6 +90,8 @@ pub enum Dropped {
     Dead,
     /// Its receiver's frame had no slot left.
     Overflow,
+    /// Its receiver was under a sensor-freeze at delivery (its frame repeats an old one).
+    Frozen,
 }
 
 /// The broadcasts held, and those arriving at the tick.

@@ -12,6 +12,7 @@
 //! - [`link`]: whether a message on a link is lost (Bernoulli, Gilbert–Elliott,
 //!   distance), from hashes of the seed and who and when.
 //! - [`delay`]: lockstep radio delays, whole ticks a broadcast is held on its link.
+//! - [`freeze`]: a sensor-freeze's kept frames.
 //! - [`radio_log`]: `--radio-log`, a CSV row per broadcast offered on a link.
 //! - [`cleanup`]: removing a run's iceoryx2 files when it is over.
 //! - [`cpus`]: which CPU a process of a `split` run goes on.
@@ -30,6 +31,7 @@ pub mod cleanup;
 pub mod cpus;
 pub mod delay;
 pub mod fatal;
+pub mod freeze;
 pub mod link;
 pub mod process;
 pub mod radio_log;

@@ -59,7 +59,8 @@ impl RadioLog {
         let p = medium.params();
         let robots = &medium.world().robots;
         for id in 0..p.robots {
-            if !medium.is_alive(id) {
+            // A frozen robot's frame is not sensed: nothing is offered to it.
+            if !medium.is_alive(id) || crate::freeze::frozen_at(p, tick, id) {
                 continue;
             }
             let (kept, _) =
@@ -98,6 +99,7 @@ impl RadioLog {
             let why = match dropped {
                 Dropped::Dead => "dead",
                 Dropped::Overflow => "overflow",
+                Dropped::Frozen => "sensor-freeze",
             };
             self.row(
                 medium,
@@ -146,6 +148,7 @@ impl RadioLog {
             (None, Some(RadioFaultKind::Deaf)) => "deaf",
             (None, Some(RadioFaultKind::Partition)) => "partition",
             (None, Some(RadioFaultKind::SensorBias)) => "sensor-bias",
+            (None, Some(RadioFaultKind::SensorFreeze)) => "sensor-freeze",
             (None, None) => why(&p.loss, p.link_seed(id, from), offered),
         };
         let loss = p.link_loss(offered, id, from, d);

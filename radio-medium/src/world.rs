@@ -5,7 +5,7 @@ use crate::delay::{Delays, Dropped, Held, TickDelay};
 use crate::link::LinkLoss;
 use crate::reach::{Near, Reach};
 use crate::sensor::Ranges;
-use shared::faults::{Line, RadioFault, RadioFaultKind};
+use shared::faults::{ChaosDraw, Line, RadioFault, RadioFaultKind};
 use shared::geometry::{within_radius, wrap_angle, GridDirection};
 use shared::rng::{derive, mix, unit_of, Domain};
 use shared::scenario::{Noise, RadioLoss, Scenario, Timing};
@@ -31,12 +31,15 @@ pub struct MediumParams {
     /// Loss of each broadcast on each link (lockstep; an async run's channel has its own).
     #[serde(default)]
     pub loss: RadioLoss,
-    /// Radio faults (mute, deaf, partition), lockstep; none by default.
+    /// Radio faults (mute, deaf, partition, sensor faults), lockstep; none by default.
     #[serde(default)]
     pub radio_faults: Vec<RadioFault>,
     /// Whole ticks each kept broadcast is held on its link (lockstep); none by default.
     #[serde(default)]
     pub delay: Option<TickDelay>,
+    /// The chaos specs whose faults the medium carries out (mute, deaf), lockstep.
+    #[serde(default)]
+    pub radio_chaos: Vec<ChaosDraw>,
 }
 
 /// What becomes of a broadcast offered on a link at a tick.
@@ -90,6 +93,10 @@ impl MediumParams {
                 }
                 Timing::Async => None,
             },
+            radio_chaos: match s.timing {
+                Timing::Lockstep => s.faults.radio_chaos(),
+                Timing::Async => Vec::new(),
+            },
         }
     }
 
@@ -103,6 +110,17 @@ impl MediumParams {
             0 => Fate::Heard,
             k => Fate::Held(k),
         }
+    }
+
+    /// The radio faults of `tick` in the world `truths` gives
+    /// ([`shared::faults::radio_faults_at`]). Call at every tick before sensing it.
+    pub fn faults_at<'a, I: IntoIterator<Item = &'a RobotTruth>>(
+        &mut self,
+        tick: u64,
+        truths: impl FnOnce() -> I,
+    ) {
+        let (chaos, seed) = (&self.radio_chaos, self.seed);
+        shared::faults::radio_faults_at(&mut self.radio_faults, chaos, seed, tick, truths);
     }
 
     /// Whether the broadcast `from` sent with its action of `tick − 1` reaches `id` at
@@ -157,7 +175,7 @@ pub fn cut(f: &RadioFault, tick: u64, id: u32, from: u32, a: &RobotTruth, b: &Ro
             Some(Line::Y(y)) => (a.y >= y) != (b.y >= y),
             None => false,
         },
-        RadioFaultKind::SensorBias => false,
+        RadioFaultKind::SensorBias | RadioFaultKind::SensorFreeze => false,
     }
 }
 
@@ -234,6 +252,8 @@ pub struct Medium {
     scratch: SenseScratch,
     /// Broadcasts held on their links (lockstep delays).
     delays: Delays,
+    /// The frames kept for sensor-freezes of the robots it senses itself.
+    freezer: crate::freeze::Freezer,
 }
 
 /// Working memory of one sensing: the candidates of a frame as [`nearness`] keys, each
@@ -437,6 +457,7 @@ impl Medium {
             reach: Reach::default(),
             scratch: SenseScratch::default(),
             delays: Delays::new(n),
+            freezer: Default::default(),
         };
         m.reindex();
         m
@@ -450,6 +471,13 @@ impl Medium {
     /// The parameters.
     pub fn params(&self) -> &MediumParams {
         &self.params
+    }
+
+    /// The radio faults of `tick` in the world now ([`MediumParams::faults_at`]). Call at
+    /// every tick before sensing it.
+    pub fn faults_at(&mut self, tick: u64) {
+        let robots = &self.world.robots;
+        self.params.faults_at(tick, || robots);
     }
 
     /// Number of live robots.
@@ -506,11 +534,14 @@ impl Medium {
         self.reach = self.params.reach_of(self.world.robots.iter());
     }
 
-    /// Fills `frame` with what live robot `id` senses and hears at `tick` ([`Sensing::frame`]).
+    /// Fills `frame` with what live robot `id` senses and hears at `tick` ([`Sensing::frame`]),
+    /// or its kept frame while a sensor-freeze holds it ([`crate::freeze`]).
     pub fn sense_into(&mut self, tick: u64, id: u32, frame: &mut Frame) -> SenseStats {
         let mut scratch = std::mem::take(&mut self.scratch);
-        let stats = self.sense_with(tick, id, frame, &mut scratch);
+        let mut freezer = std::mem::take(&mut self.freezer);
+        let stats = freezer.sense(&self.sensing(), tick, id, frame, &mut scratch);
         self.scratch = scratch;
+        self.freezer = freezer;
         stats
     }
 
@@ -576,11 +607,11 @@ impl Medium {
         &self.delays.dropped
     }
 
-    /// The held broadcasts due at this tick whose receiver was dead: lost like those a
-    /// frame had no slot for, but counted here (a dead robot has no frame).
+    /// The held broadcasts due at this tick whose receiver was dead or frozen: lost like
+    /// those a frame had no slot for, but counted here (neither has a frame sensed now).
     pub fn held_lost_to_dead(&self) -> u32 {
-        let dead = self.delays.dropped.iter().filter(|d| d.1 == Dropped::Dead);
-        dead.count() as u32
+        let gone = (self.delays.dropped.iter()).filter(|d| d.1 != Dropped::Overflow);
+        gone.count() as u32
     }
 
     /// The held broadcasts heard at this tick.
@@ -610,7 +641,8 @@ impl Medium {
         let mut scratch = std::mem::take(&mut self.scratch);
         let mut held = Vec::new();
         for id in 0..n as u32 {
-            if !self.is_alive(id) {
+            // A frozen robot senses nothing: nothing is offered to it.
+            if !self.is_alive(id) || crate::freeze::frozen_at(&self.params, tick, id) {
                 continue;
             }
             let (kept, _) = self.sense_neighbours(tick, id, &mut neighbours, &mut scratch);
@@ -648,6 +680,8 @@ impl Medium {
             let r = h.receiver as usize;
             if !self.is_alive(h.receiver) {
                 self.delays.dropped.push((h, Dropped::Dead));
+            } else if crate::freeze::frozen_at(&self.params, tick, h.receiver) {
+                self.delays.dropped.push((h, Dropped::Frozen));
             } else if undelayed[r] + self.delays.arrived[r].len() >= MAX_NEIGHBOURS {
                 self.delays.overflowed[r] += 1;
                 self.delays.dropped.push((h, Dropped::Overflow));

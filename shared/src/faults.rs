@@ -1,17 +1,21 @@
-//! The fault schedule: kills, pauses, respawns and random chaos.
+//! The fault schedule: kills, pauses, respawns, radio and sensor faults, and random chaos.
 //!
 //! Syntax (flags and TOML strings alike):
 //! - `--kill ID@TICK`, `--kill ID,ID,...@TICK`: SIGKILL those robots at TICK;
 //!   `--kill #N@TICK`: N robots drawn at random among the live; `--kill P%@TICK`: P % of
-//!   the live robots (rounded down, at least one when P > 0).
+//!   the live robots (rounded down, at least one when P > 0); `--kill region(X0..X1,Y0..Y1)@TICK`:
+//!   the live robots inside that rectangle (bounds included) in the snapshot of TICK.
 //! - `--pause TARGET@TICK+DURATION`: SIGSTOP at TICK, SIGCONT DURATION ticks later.
 //! - `--respawn-after T`: every dead robot is started again T ticks after it died, with
 //!   its identity and its last true pose, at most `max_restarts` times within
 //!   `restart_window` ticks (then it stays dead).
 //! - `--chaos-kill-rate R`: each live robot is killed with probability R per tick (seeded).
+//! - `--chaos KIND:RATE[:FOR]`: each live robot starts a fault of KIND with probability RATE
+//!   per tick ([`chaos`]).
 
 use crate::scenario::error::ScenarioError;
 use crate::settings::{Allowed, File, Flag, Parsed, Shown, Syntax, Value};
+use crate::wire::RobotTruth;
 use serde::{Deserialize, Serialize};
 use std::fmt;
 use std::str::FromStr;
@@ -25,6 +29,75 @@ pub enum Target {
     Count(u32),
     /// This percentage of the live robots, drawn at random.
     Percent(f64),
+    /// The live robots inside this region at the fault's tick.
+    Region(Region),
+}
+
+/// A rectangle of the arena, bounds included: `x[0] <= x <= x[1]`, `y[0] <= y <= y[1]`
+/// (TOML `{ x = [X0, X1], y = [Y0, Y1] }`, text `region(X0..X1,Y0..Y1)`).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Region {
+    /// From, to.
+    pub x: [f64; 2],
+    /// From, to.
+    pub y: [f64; 2],
+}
+
+impl Region {
+    /// Whether its bounds are finite and it is not empty (`X0 < X1`, `Y0 < Y1`).
+    pub fn valid(&self) -> bool {
+        let [x0, x1] = self.x;
+        let [y0, y1] = self.y;
+        [x0, x1, y0, y1].iter().all(|v| v.is_finite()) && x0 < x1 && y0 < y1
+    }
+
+    /// The live robots of `truths` (robot `i` the `i`-th) inside it, ascending.
+    pub fn robots_in<'a>(&self, truths: impl IntoIterator<Item = &'a RobotTruth>) -> Vec<u32> {
+        let inside = |t: &RobotTruth| {
+            (self.x[0]..=self.x[1]).contains(&t.x) && (self.y[0]..=self.y[1]).contains(&t.y)
+        };
+        truths
+            .into_iter()
+            .enumerate()
+            .filter(|(_, t)| t.alive == 1 && inside(t))
+            .map(|(i, _)| i as u32)
+            .collect()
+    }
+}
+
+impl FromStr for Region {
+    type Err = SpecError;
+    fn from_str(s: &str) -> Result<Self, SpecError> {
+        let bad = || SpecError::Region(s.into());
+        let body = s
+            .strip_prefix("region(")
+            .and_then(|b| b.strip_suffix(')'))
+            .ok_or_else(bad)?;
+        let (x, y) = body.split_once(',').ok_or_else(bad)?;
+        let span = |t: &str| -> Result<[f64; 2], SpecError> {
+            let (a, b) = t.split_once("..").ok_or_else(bad)?;
+            Ok([a.parse().map_err(|_| bad())?, b.parse().map_err(|_| bad())?])
+        };
+        let r = Region {
+            x: span(x)?,
+            y: span(y)?,
+        };
+        if !r.valid() {
+            return Err(bad());
+        }
+        Ok(r)
+    }
+}
+
+impl fmt::Display for Region {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(
+            f,
+            "region({}..{},{}..{})",
+            self.x[0], self.x[1], self.y[0], self.y[1]
+        )
+    }
 }
 
 /// Why a fault's text is refused; each carries the text at fault.
@@ -40,8 +113,14 @@ pub enum SpecError {
     #[error("{0:?}: the percentage must be in (0, 100]")]
     PercentRange(String),
     /// A target of none of the forms.
-    #[error("{0:?} is not ID[,ID...], #N or P%")]
+    #[error("{0:?} is not ID[,ID...], #N, P% or region(X0..X1,Y0..Y1)")]
     Target(String),
+    /// A chaos spec not of the form `KIND:RATE[:FOR]`.
+    #[error("{0:?} is not KIND:RATE[:FOR]: kill:RATE, or pause, mute or deaf :RATE:FOR, RATE a probability in [0, 1], FOR >= 1 ticks")]
+    Chaos(String),
+    /// A region not of the form `region(X0..X1,Y0..Y1)` with finite X0 < X1, Y0 < Y1.
+    #[error("{0:?} is not region(X0..X1,Y0..Y1) with finite X0 < X1 and Y0 < Y1")]
+    Region(String),
     /// A kill with no `@`.
     #[error("{0:?} is not TARGET@TICK (e.g. 3@200, #5@200, 50%@400)")]
     Kill(String),
@@ -61,6 +140,9 @@ impl FromStr for Target {
                 .parse()
                 .map(Target::Count)
                 .map_err(|_| SpecError::Count(s.into()));
+        }
+        if s.starts_with("region(") {
+            return s.parse().map(Target::Region);
         }
         if let Some(p) = s.strip_suffix('%') {
             let v: f64 = p.parse().map_err(|_| SpecError::Percent(s.into()))?;
@@ -83,6 +165,7 @@ impl fmt::Display for Target {
             }
             Target::Count(n) => write!(f, "#{n}"),
             Target::Percent(p) => write!(f, "{p}%"),
+            Target::Region(r) => write!(f, "{r}"),
         }
     }
 }
@@ -170,6 +253,8 @@ pub enum RadioFaultKind {
     Partition,
     /// The robots measure every range as `range × scale + offset`.
     SensorBias,
+    /// The robots' frames repeat the last frame they got before the fault.
+    SensorFreeze,
 }
 
 /// A sensor bias: a measured range becomes `range × scale + offset`.
@@ -208,6 +293,13 @@ pub struct RadioFault {
     /// The bias of a sensor-bias.
     #[serde(default)]
     pub bias: Option<Bias>,
+    /// The region whose live robots at tick `at` it hits, `robots` then filled by
+    /// [`RadioFault::resolve`].
+    #[serde(default)]
+    pub region: Option<Region>,
+    /// Whether `--chaos` drew it (else the schedule holds it).
+    #[serde(default)]
+    pub chaos: bool,
     /// The tick it starts after.
     pub at: u64,
     /// How many ticks it lasts.
@@ -219,6 +311,42 @@ impl RadioFault {
     pub fn active(&self, tick: u64) -> bool {
         tick > self.at && tick - self.at <= self.r#for
     }
+
+    /// At tick `at`, a region's fault takes as its robots the live robots inside the
+    /// region in `truths`, the world of that tick (robot `i` the `i`-th).
+    pub fn resolve<'a>(&mut self, tick: u64, truths: impl IntoIterator<Item = &'a RobotTruth>) {
+        if let (Some(r), true) = (self.region, tick == self.at) {
+            self.robots = r.robots_in(truths);
+        }
+    }
+}
+
+/// The radio faults of `tick`, in the world `truths` gives of it (robot `i` the
+/// `i`-th, asked for only when needed): the regions of the faults starting after `tick`
+/// resolved ([`RadioFault::resolve`]), the faults `chaos` draws at `tick` added, and
+/// drawn ones over before `tick` dropped. Every process that senses or logs calls it at
+/// every tick, so all hold the same faults.
+pub fn radio_faults_at<'a, I: IntoIterator<Item = &'a RobotTruth>>(
+    faults: &mut Vec<RadioFault>,
+    chaos: &[ChaosDraw],
+    seed: u64,
+    tick: u64,
+    truths: impl FnOnce() -> I,
+) {
+    let regions = faults.iter().any(|f| f.region.is_some() && f.at == tick);
+    if !regions && chaos.is_empty() {
+        return;
+    }
+    let truths: Vec<&RobotTruth> = truths().into_iter().collect();
+    for f in faults.iter_mut() {
+        f.resolve(tick, truths.iter().copied());
+    }
+    faults.retain(|f| !(f.chaos && f.at.saturating_add(f.r#for) < tick));
+    faults.extend(
+        chaos
+            .iter()
+            .filter_map(|c| c.radio_at(seed, tick, truths.iter().copied())),
+    );
 }
 
 /// The most kills, and the most pauses, one schedule may hold (a scheduled fault per
@@ -231,7 +359,7 @@ crate::settings::settings! {
     #[serde(deny_unknown_fields, default)]
     pub struct FaultSchedule {
         kill: Vec<KillSpec> = Vec::new(),
-            "Kill robots: ID[,ID...]@TICK, #N@TICK (N random live robots) or P%@TICK; repeatable"
+            "Kill robots: ID[,ID...]@TICK, #N@TICK (N random live robots), P%@TICK or region(X0..X1,Y0..Y1)@TICK (the live robots inside); repeatable"
             => Flag::new("TARGET@TICK")
                 .syntax(Syntax::Append)
                 .allowed(Allowed::Text("ticks within the run, robots of the fleet".into()));
@@ -248,10 +376,15 @@ crate::settings::settings! {
             => Flag::new("K").allowed(Allowed::Text("at least 1 with respawn_after".into()));
         restart_window: u64 = 1000, "Window of the restart limit, ticks"
             => Flag::new("TICKS").allowed(Allowed::Text("at least 1".into()));
-        chaos_kill_rate: f64 = 0.0, "Random kills: probability per live robot per tick, seeded"
+        chaos_kill_rate: f64 = 0.0, "Random kills: probability per live robot per tick, seeded (= --chaos kill:RATE)"
             => Flag::new("RATE").allowed(Allowed::Text("a probability in [0, 1]".into()));
+        chaos: Vec<ChaosSpec> = Vec::new(),
+            "Random faults: each live robot starts one of KIND with probability RATE per tick, lasting FOR ticks, seeded; KIND kill (no FOR), pause, mute or deaf; repeatable"
+            => Flag::new("KIND:RATE[:FOR]").syntax(Syntax::Append).allowed(Allowed::Text(
+                "RATE in [0, 1], FOR 1..=steps; mute and deaf in lockstep only".into(),
+            ));
         schedule: Vec<FaultEntry> = Vec::new(),
-            "Faults as data: [[faults.schedule]] with kind (kill, pause, respawn, mute, deaf, partition, sensor-bias), robots, at, for, line, scale, offset"
+            "Faults as data: [[faults.schedule]] with kind (kill, pause, respawn, mute, deaf, partition, sensor-bias, sensor-freeze, clock-step), robots, at, for, line, scale, offset, offset_ms"
             => File::new(Allowed::Text("see docs/faults.md".into()));
     }
 }
@@ -274,9 +407,13 @@ pub enum FaultKind {
     Partition,
     /// `robots` measure ranges as `range × scale + offset` for `for` ticks (lockstep).
     SensorBias,
+    /// `robots`' frames repeat their frame of tick `at` for `for` ticks (lockstep).
+    SensorFreeze,
+    /// `robots`' clocks jump by `offset_ms` at tick `at` (async).
+    ClockStep,
 }
 
-/// The robots of an entry: ids, or `"#N"` (N drawn from the seed, kill and pause).
+/// The robots of an entry: ids, `"#N"` (N drawn from the seed), or a region.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(untagged)]
 pub enum Robots {
@@ -284,6 +421,27 @@ pub enum Robots {
     Ids(Vec<u32>),
     /// `"#N"`.
     Drawn(String),
+    /// `{ region = { x = [X0, X1], y = [Y0, Y1] } }`: the live robots inside at `at`.
+    Area {
+        /// The region.
+        region: Region,
+    },
+}
+
+impl Robots {
+    /// The robots known before the run, of schedule entry `entry`: ids, or `"#N"` drawn
+    /// from the seed (the same draw in every process, whatever is alive); none for a
+    /// region (resolved at its tick).
+    fn fixed(&self, seed: u64, fleet: u32, entry: u64) -> Vec<u32> {
+        match self {
+            Robots::Ids(ids) => ids.clone(),
+            Robots::Drawn(s) => match s.parse() {
+                Ok(Target::Count(n)) => drawn(seed, fleet, entry, n),
+                _ => vec![],
+            },
+            Robots::Area { .. } => vec![],
+        }
+    }
 }
 
 impl Default for Robots {
@@ -310,6 +468,9 @@ pub struct FaultEntry {
     /// A sensor-bias's offset (default 0).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub offset: Option<f64>,
+    /// A clock-step's jump, ms (run clock): > 0 forward, < 0 back.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub offset_ms: Option<f64>,
     /// The tick it starts after (kill, pause, mute, deaf, partition).
     #[serde(default)]
     pub at: u64,
@@ -331,6 +492,7 @@ impl FaultSchedule {
             && self.pause.is_empty()
             && self.respawn_after.is_none()
             && self.chaos_kill_rate == 0.0
+            && self.chaos.is_empty()
             && self.schedule.is_empty()
     }
 
@@ -343,6 +505,7 @@ impl FaultSchedule {
             let target = match &e.robots {
                 Robots::Ids(ids) => Target::Ids(ids.clone()),
                 Robots::Drawn(s) => s.parse().unwrap_or(Target::Ids(vec![])),
+                Robots::Area { region } => Target::Region(*region),
             };
             match e.kind {
                 FaultKind::Kill => f.kill.push(KillSpec { target, tick: e.at }),
@@ -355,13 +518,15 @@ impl FaultSchedule {
                 FaultKind::Mute
                 | FaultKind::Deaf
                 | FaultKind::Partition
-                | FaultKind::SensorBias => {}
+                | FaultKind::SensorBias
+                | FaultKind::SensorFreeze
+                | FaultKind::ClockStep => {}
             }
         }
         f
     }
 
-    /// The `[[faults.schedule]]` radio faults (mute, deaf, partition) of a run with
+    /// The `[[faults.schedule]]` radio faults (mute, deaf, partition, sensor faults) of a run with
     /// this `seed` and fleet size: a `"#N"` is N robots drawn from the seed (the same
     /// draw in every process, whatever is alive).
     pub fn radio(&self, seed: u64, fleet: u32) -> Vec<RadioFault> {
@@ -374,14 +539,13 @@ impl FaultSchedule {
                     FaultKind::Deaf => RadioFaultKind::Deaf,
                     FaultKind::Partition => RadioFaultKind::Partition,
                     FaultKind::SensorBias => RadioFaultKind::SensorBias,
+                    FaultKind::SensorFreeze => RadioFaultKind::SensorFreeze,
                     _ => return None,
                 };
-                let robots = match &e.robots {
-                    Robots::Ids(ids) => ids.clone(),
-                    Robots::Drawn(s) => match s.parse() {
-                        Ok(Target::Count(n)) => drawn(seed, fleet, i as u64, n),
-                        _ => vec![],
-                    },
+                let robots = e.robots.fixed(seed, fleet, i as u64);
+                let region = match &e.robots {
+                    Robots::Area { region } => Some(*region),
+                    _ => None,
                 };
                 Some(RadioFault {
                     kind,
@@ -391,11 +555,49 @@ impl FaultSchedule {
                         scale: e.scale.unwrap_or(1.0),
                         offset: e.offset.unwrap_or(0.0),
                     }),
+                    region,
+                    chaos: false,
                     at: e.at,
                     r#for: e.r#for,
                 })
             })
             .collect()
+    }
+
+    /// The chaos draws of the run: `chaos_kill_rate` first (as `kill:RATE`), then `chaos`.
+    pub fn chaos_draws(&self) -> Vec<ChaosDraw> {
+        let mut specs = Vec::new();
+        if self.chaos_kill_rate > 0.0 {
+            specs.push(ChaosSpec {
+                kind: ChaosKind::Kill,
+                rate: self.chaos_kill_rate,
+                r#for: 0,
+            });
+        }
+        specs.extend(self.chaos.iter().cloned());
+        ChaosDraw::of(&specs)
+    }
+
+    /// The chaos draws the medium carries out (mute, deaf).
+    pub fn radio_chaos(&self) -> Vec<ChaosDraw> {
+        let mut d = self.chaos_draws();
+        d.retain(|c| c.spec.kind.radio().is_some());
+        d
+    }
+
+    /// The clock-steps of a run with this `seed` and fleet size: (robot, at, offset_ms),
+    /// a `"#N"` drawn as [`FaultSchedule::radio`] draws it.
+    pub fn clock_steps(&self, seed: u64, fleet: u32) -> Vec<(u32, u64, f64)> {
+        let mut out = Vec::new();
+        for (i, e) in self.schedule.iter().enumerate() {
+            if e.kind != FaultKind::ClockStep {
+                continue;
+            }
+            let robots = e.robots.fixed(seed, fleet, i as u64);
+            let offset = e.offset_ms.unwrap_or(0.0);
+            out.extend(robots.into_iter().map(|id| (id, e.at, offset)));
+        }
+        out
     }
 
     /// Checks the `[[faults.schedule]]` entries; the error names the entry's key.
@@ -409,7 +611,7 @@ impl FaultSchedule {
                     format!("a tick within the run (0..={steps})"),
                 ));
             }
-            let spans = !matches!(e.kind, FaultKind::Kill);
+            let spans = !matches!(e.kind, FaultKind::Kill | FaultKind::ClockStep);
             if spans && (e.r#for == 0 || e.at.saturating_add(e.r#for) > steps) {
                 return Err(fault(
                     &key("for"),
@@ -418,7 +620,11 @@ impl FaultSchedule {
                 ));
             }
             if !spans && e.r#for != 0 {
-                return Err(fault(&key("for"), e.r#for.to_string(), "none for a kill"));
+                return Err(fault(
+                    &key("for"),
+                    e.r#for.to_string(),
+                    "none for a kill or a clock-step",
+                ));
             }
             let hits = matches!(
                 e.kind,
@@ -427,6 +633,8 @@ impl FaultSchedule {
                     | FaultKind::Mute
                     | FaultKind::Deaf
                     | FaultKind::SensorBias
+                    | FaultKind::SensorFreeze
+                    | FaultKind::ClockStep
             );
             match &e.robots {
                 Robots::Ids(ids) if hits && ids.is_empty() => {
@@ -445,6 +653,15 @@ impl FaultSchedule {
                             &key("robots"),
                             format!("{ids:?}"),
                             format!("robot ids below {robots}; robot {i} does not exist"),
+                        ));
+                    }
+                }
+                Robots::Area { region } => {
+                    if !hits || !region.valid() || e.kind == FaultKind::ClockStep {
+                        return Err(fault(
+                            &key("robots"),
+                            format!("{region:?}"),
+                            "a region { x = [X0, X1], y = [Y0, Y1] } with finite X0 < X1 and Y0 < Y1, for a fault that hits robots",
                         ));
                     }
                 }
@@ -482,6 +699,18 @@ impl FaultSchedule {
                     }
                 }
             }
+            let stepped = e.kind == FaultKind::ClockStep;
+            match e.offset_ms {
+                Some(v) if stepped && v.is_finite() && v != 0.0 => {}
+                None if !stepped => {}
+                v => {
+                    return Err(fault(
+                        &key("offset_ms"),
+                        format!("{v:?}"),
+                        "a finite, non-zero number of ms, for a clock-step only (and needed there)",
+                    ))
+                }
+            }
             if !line_ok {
                 return Err(fault(
                     &key("line"),
@@ -516,6 +745,9 @@ impl FaultSchedule {
             }
             Target::Percent(p) if !(p.is_finite() && *p > 0.0 && *p <= 100.0) => {
                 Some("P% with 0 < P <= 100".to_string())
+            }
+            Target::Region(r) if !r.valid() => {
+                Some("region(X0..X1,Y0..Y1) with finite X0 < X1 and Y0 < Y1".to_string())
             }
             _ => None,
         };
@@ -597,6 +829,13 @@ impl FaultSchedule {
         if self.restart_window == 0 {
             return Err(fault("faults.restart_window", "0", "at least 1 tick"));
         }
+        if let Some(c) = self.chaos.iter().find(|c| c.r#for > steps) {
+            return Err(fault(
+                "faults.chaos",
+                c.to_string(),
+                format!("FOR within the run (1..={steps})"),
+            ));
+        }
         if !(self.chaos_kill_rate.is_finite() && (0.0..=1.0).contains(&self.chaos_kill_rate)) {
             return Err(fault(
                 "faults.chaos_kill_rate",
@@ -646,6 +885,9 @@ macro_rules! spec_value {
     )*};
 }
 spec_value!(KillSpec, PauseSpec);
+
+pub mod chaos;
+pub use chaos::{ChaosDraw, ChaosKind, ChaosSpec};
 
 #[cfg(test)]
 mod tests;

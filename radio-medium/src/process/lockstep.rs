@@ -128,6 +128,7 @@ pub(crate) fn run(io: &mut Io, medium: &mut Medium, report: &mut MediumReport) -
             break;
         }
 
+        medium.faults_at(tick);
         // The tick's held broadcasts, decided before its frames (a delay model only).
         medium.offer(tick);
         if let Some(log) = radio_log.as_mut() {

@@ -24,6 +24,7 @@ fn params(noise: Noise) -> MediumParams {
         loss: RadioLoss::default(),
         radio_faults: vec![],
         delay: None,
+        radio_chaos: vec![],
     }
 }
 
@@ -167,6 +168,8 @@ fn radio(kind: RadioFaultKind, robots: Vec<u32>, line: Option<Line>) -> RadioFau
         robots,
         line,
         bias: None,
+        region: None,
+        chaos: false,
         at: 0,
         r#for: 1,
     }

@@ -149,3 +149,144 @@ fn a_bad_entry_is_refused_naming_its_key() {
     assert!(toml::from_str::<FaultSchedule>("[[schedule]]\nkind = \"melt\"").is_err());
     assert!(toml::from_str::<FaultSchedule>("[[schedule]]\nkind = \"kill\"\nwhen = 3").is_err());
 }
+
+#[test]
+fn a_sensor_freeze_is_a_radio_fault_of_its_robots_and_needs_a_span() {
+    let f = parse("[[schedule]]\nkind = \"sensor-freeze\"\nrobots = [1, 3]\nat = 4\nfor = 2");
+    assert!(f.check(4, 100).is_ok());
+    assert!(f.expanded().is_empty(), "nothing for the fleet to do");
+    let r = &f.radio(1, 4)[0];
+    assert_eq!(
+        (r.kind, &r.robots[..]),
+        (RadioFaultKind::SensorFreeze, &[1, 3][..])
+    );
+    assert!(!r.active(4) && r.active(5) && r.active(6) && !r.active(7));
+    for (bad, key) in [
+        ("robots = [1]\nat = 4", "for"),
+        ("robots = []\nat = 4\nfor = 2", "robots"),
+        ("robots = [1]\nscale = 2\nat = 4\nfor = 2", "scale"),
+    ] {
+        let t = format!("[[schedule]]\nkind = \"sensor-freeze\"\n{bad}");
+        assert_eq!(
+            parse(&t).check(4, 100).unwrap_err().field,
+            format!("faults.schedule[0].{key}")
+        );
+    }
+}
+
+#[test]
+fn a_region_hits_the_live_robots_inside_it_bounds_included_and_bad_ones_name_robots() {
+    let f = parse(
+        "[[schedule]]\nkind = \"mute\"\nrobots = { region = { x = [0, 2], y = [-1, 1] } }\nat = 3\nfor = 2\n\
+         [[schedule]]\nkind = \"kill\"\nrobots = { region = { x = [0, 2], y = [-1, 1] } }\nat = 3",
+    );
+    assert!(f.check(4, 100).is_ok(), "{:?}", f.check(4, 100));
+    let region = Region {
+        x: [0.0, 2.0],
+        y: [-1.0, 1.0],
+    };
+    assert_eq!(f.expanded().kill[0].target, Target::Region(region));
+    let mut r = f.radio(1, 4);
+    assert!(r[0].robots.is_empty(), "no robots before its tick");
+    let at = |x: f64, y: f64, alive: u8| RobotTruth {
+        x,
+        y,
+        alive,
+        ..RobotTruth::default()
+    };
+    // On the edge, inside but dead, outside, inside.
+    let world = [
+        at(2.0, -1.0, 1),
+        at(1.0, 0.0, 0),
+        at(2.1, 0.0, 1),
+        at(0.5, 0.5, 1),
+    ];
+    radio_faults_at(&mut r, &[], 1, 2, || &world);
+    assert!(r[0].robots.is_empty(), "only at its tick");
+    radio_faults_at(&mut r, &[], 1, 3, || &world);
+    assert_eq!(r[0].robots, [0, 3]);
+    // The flag form round-trips.
+    let k: KillSpec = "region(0..2,-1..1)@3".parse().unwrap();
+    assert_eq!(k.target, Target::Region(region));
+    assert_eq!(String::from(k.clone()).parse::<KillSpec>().unwrap(), k);
+    for bad in [
+        "x = [2, 0], y = [0, 1]",
+        "x = [0, 0], y = [0, 1]",
+        "x = [0, inf], y = [0, 1]",
+        "x = [0, nan], y = [0, 1]",
+    ] {
+        let t = format!(
+            "[[schedule]]\nkind = \"deaf\"\nrobots = {{ region = {{ {bad} }} }}\nat = 1\nfor = 1"
+        );
+        assert_eq!(
+            parse(&t).check(4, 100).unwrap_err().field,
+            "faults.schedule[0].robots",
+            "{bad}"
+        );
+    }
+    let p = "[[schedule]]\nkind = \"partition\"\nrobots = { region = { x = [0, 1], y = [0, 1] } }\nline = { x = 0 }\nat = 1\nfor = 1";
+    assert_eq!(
+        parse(p).check(4, 100).unwrap_err().field,
+        "faults.schedule[0].robots"
+    );
+    for bad in [
+        "region(1..0,0..1)@3",
+        "region(0..1)@3",
+        "region(0..x,0..1)@3",
+    ] {
+        assert!(bad.parse::<KillSpec>().is_err(), "{bad}");
+    }
+}
+
+#[test]
+fn chaos_kill_rate_is_the_first_kill_spec_and_chaos_lists_parse_from_toml() {
+    let old = FaultSchedule {
+        chaos_kill_rate: 0.25,
+        ..FaultSchedule::default()
+    };
+    let new = parse("chaos = [\"kill:0.25\"]");
+    assert_eq!(old.chaos_draws(), new.chaos_draws());
+    let both = parse("chaos_kill_rate = 0.25\nchaos = [\"kill:0.1\", \"mute:0.5:4\"]");
+    let d = both.chaos_draws();
+    assert_eq!(d[0], old.chaos_draws()[0]);
+    assert_ne!(d[0].salt, d[1].salt, "a second kill spec draws apart");
+    assert_eq!(both.radio_chaos(), d[2..]);
+    assert!(!both.is_empty());
+    assert!(both.check(4, 100).is_ok());
+    assert_eq!(
+        parse("chaos = [\"deaf:0.1:200\"]")
+            .check(4, 100)
+            .unwrap_err()
+            .field,
+        "faults.chaos"
+    );
+}
+
+#[test]
+fn a_clock_step_names_robots_a_tick_and_a_jump_and_nothing_else() {
+    let f = parse("[[schedule]]\nkind = \"clock-step\"\nrobots = [1, 3]\nat = 4\noffset_ms = -250");
+    assert!(f.check(4, 100).is_ok());
+    assert_eq!(f.clock_steps(1, 4), [(1, 4, -250.0), (3, 4, -250.0)]);
+    assert!(f.radio(1, 4).is_empty() && f.expanded().kill.is_empty());
+    for (bad, key) in [
+        ("robots = [1]\nat = 4", "offset_ms"),
+        ("robots = [1]\nat = 4\noffset_ms = 0", "offset_ms"),
+        ("robots = [1]\nat = 4\noffset_ms = 5\nfor = 2", "for"),
+        (
+            "robots = { region = { x = [0, 1], y = [0, 1] } }\nat = 4\noffset_ms = 5",
+            "robots",
+        ),
+    ] {
+        let t = format!("[[schedule]]\nkind = \"clock-step\"\n{bad}");
+        assert_eq!(
+            parse(&t).check(4, 100).unwrap_err().field,
+            format!("faults.schedule[0].{key}"),
+            "{bad}"
+        );
+    }
+    let m = "[[schedule]]\nkind = \"mute\"\nrobots = [1]\nat = 4\nfor = 1\noffset_ms = 5";
+    assert_eq!(
+        parse(m).check(4, 100).unwrap_err().field,
+        "faults.schedule[0].offset_ms"
+    );
+}

@@ -30,10 +30,14 @@ pub enum EventKind {
     Deaf,
     /// A partition started (no robot; the cause names the line).
     Partition,
-    /// A mute, deaf, partition or sensor-bias fault ended (cause: which).
+    /// A mute, deaf, partition, sensor-bias or sensor-freeze fault ended (cause: which).
     FaultEnd,
     /// A sensor bias started on the robot.
     SensorBias,
+    /// A sensor freeze started on the robot.
+    SensorFreeze,
+    /// The robot's clock was stepped (async; cause: by how much).
+    ClockStep,
 }
 
 impl EventKind {
@@ -53,6 +57,8 @@ impl EventKind {
             Self::Partition => "partition",
             Self::FaultEnd => "fault-end",
             Self::SensorBias => "sensor-bias",
+            Self::SensorFreeze => "sensor-freeze",
+            Self::ClockStep => "clock-step",
         }
     }
 }
@@ -200,7 +206,12 @@ pub fn radio_fault_events(
             RadioFaultKind::Deaf => (EventKind::Deaf, "deaf"),
             RadioFaultKind::Partition => (EventKind::Partition, "partition"),
             RadioFaultKind::SensorBias => (EventKind::SensorBias, "sensor-bias"),
+            RadioFaultKind::SensorFreeze => (EventKind::SensorFreeze, "sensor-freeze"),
         };
+        if f.region.is_some() && f.robots.is_empty() {
+            // A region that held no live robot at `at`: the fault hits no one.
+            continue;
+        }
         let (kind, cause) = if tick == f.at {
             let cause = match f.line {
                 Some(Line::X(x)) => format!("schedule, x = {x}, {} ticks", f.r#for),
@@ -210,7 +221,11 @@ pub fn radio_fault_events(
                         "schedule, range × {} + {}, {} ticks",
                         b.scale, b.offset, f.r#for
                     ),
-                    None => format!("schedule, {} ticks", f.r#for),
+                    None => match f.region {
+                        Some(r) => format!("schedule, {r}, {} ticks", f.r#for),
+                        None if f.chaos => format!("chaos, {} ticks", f.r#for),
+                        None => format!("schedule, {} ticks", f.r#for),
+                    },
                 },
             };
             (kind, cause)

@@ -73,6 +73,8 @@ fn faults(events: &[Event]) -> Vec<Recovery> {
                 | EventKind::Deaf
                 | EventKind::Partition
                 | EventKind::SensorBias
+                | EventKind::SensorFreeze
+                | EventKind::ClockStep
         ) {
             continue;
         }

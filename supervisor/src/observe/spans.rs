@@ -1,4 +1,4 @@
-//! Faults that last, as spans: each pause, mute, deaf, partition or sensor bias from the
+//! Faults that last, as spans: each pause, mute, deaf, partition, sensor bias or freeze from the
 //! event that started it to the event that ended it, for the pictures of a run (the
 //! browser view's chart and timeline). Computed from the event log alone, so a live run
 //! and its recording give the same spans.
@@ -23,9 +23,11 @@ pub struct FaultSpan {
 fn ended_by(kind: EventKind) -> Option<EventKind> {
     match kind {
         EventKind::Pause => Some(EventKind::Resume),
-        EventKind::Mute | EventKind::Deaf | EventKind::Partition | EventKind::SensorBias => {
-            Some(EventKind::FaultEnd)
-        }
+        EventKind::Mute
+        | EventKind::Deaf
+        | EventKind::Partition
+        | EventKind::SensorBias
+        | EventKind::SensorFreeze => Some(EventKind::FaultEnd),
         EventKind::Kill
         | EventKind::Resume
         | EventKind::Respawn
@@ -33,7 +35,8 @@ fn ended_by(kind: EventKind) -> Option<EventKind> {
         | EventKind::RestartLimit
         | EventKind::MediumDeath
         | EventKind::ControllerError
-        | EventKind::FaultEnd => None,
+        | EventKind::FaultEnd
+        | EventKind::ClockStep => None,
     }
 }
 

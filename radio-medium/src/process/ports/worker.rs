@@ -143,12 +143,13 @@ pub fn run(prefix: &str, input: &WorkerInput, parent_alive: impl Fn() -> bool) -
     let mut timed_out = false;
     let mut last_full_drain = Instant::now();
     let mut sensing = input.sensing.as_ref().map(|params| Senser {
-        params,
+        params: params.clone(),
         clock,
         scratch: SenseScratch::default(),
         bell: &bell,
         worker: k,
         first,
+        freezer: Default::default(),
     });
     let root = input.root;
     let tell = |robot: u32, kind: u32, value: u32, payload: Action| -> Result<()> {
@@ -311,7 +312,8 @@ pub fn run(prefix: &str, input: &WorkerInput, parent_alive: impl Fn() -> bool) -
 
 /// A worker's sensing of its robots' lockstep frames.
 struct Senser<'a> {
-    params: &'a MediumParams,
+    /// Its own copy: a region's fault gets its robots here as in the medium.
+    params: MediumParams,
     clock: RunClock,
     scratch: SenseScratch,
     bell: &'a Doorbell,
@@ -319,6 +321,8 @@ struct Senser<'a> {
     worker: u32,
     /// Its first robot.
     first: u32,
+    /// Its robots' sensor-freezes.
+    freezer: crate::freeze::Freezer,
 }
 
 impl Senser<'_> {
@@ -334,10 +338,12 @@ impl Senser<'_> {
         unserved: &mut [u32],
     ) -> Result<(u32, u32)> {
         let (bell, k, first) = (self.bell, self.worker, self.first);
+        self.params
+            .faults_at(tick, || entries.iter().map(|e| &e.truth));
         let reach = self.params.reach_of(entries.iter().map(|e| &e.truth));
         let view = world::View(entries);
         let sensing = Sensing {
-            params: self.params,
+            params: &self.params,
             reach: &reach,
             world: &view,
         };
@@ -359,7 +365,7 @@ impl Senser<'_> {
                 }
                 let mut out = loan_frame(&port.ports.frames)?;
                 let f = out.payload_mut();
-                let stats = sensing.frame(tick, i, f, &mut self.scratch);
+                let stats = self.freezer.sense(&sensing, tick, i, f, &mut self.scratch);
                 (truncated, lost) = (truncated + stats.truncated, lost + stats.lost);
                 f.sent_at_ns = self.clock.run_ns(monotonic_ns());
                 let delivered = out.send()?;

@@ -22,6 +22,8 @@ pub fn event_code(k: EventKind) -> u8 {
         EventKind::Partition => 11,
         EventKind::FaultEnd => 12,
         EventKind::SensorBias => 13,
+        EventKind::SensorFreeze => 14,
+        EventKind::ClockStep => 15,
     }
 }
 
@@ -40,6 +42,8 @@ fn event_kind(code: u8) -> Option<EventKind> {
         11 => EventKind::Partition,
         12 => EventKind::FaultEnd,
         13 => EventKind::SensorBias,
+        14 => EventKind::SensorFreeze,
+        15 => EventKind::ClockStep,
         _ => return None,
     })
 }

@@ -127,7 +127,7 @@ function show(t) {
 
 // Faults that last (the server pairs each start with its end) and their colours.
 const FAULT_COLOURS = { pause: '#9467bd', mute: '#ff7f0e', deaf: '#17becf', partition: '#8c564b',
-                        'sensor-bias': '#bcbd22' };
+                        'sensor-bias': '#bcbd22', 'sensor-freeze': '#5254a3' };
 const faultColour = (kind) => FAULT_COLOURS[kind] || '#e377c2';
 const DROPS = '#a0a0a0', LANE = 12, LANE_GAP = 3, PLOT_L = 50, PLOT_R = 60;
 
