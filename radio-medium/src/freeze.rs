@@ -129,6 +129,7 @@ mod tests {
             loss: RadioLoss::default(),
             radio_faults: vec![freeze],
             radio_chaos: vec![],
+            delay: None,
         };
         let start = [(0.0, 0.0, 0.0), (0.5, 0.0, 1.0), (0.0, 0.6, 2.0)];
         let mut m = Medium::new(params, initial_truth(&start));
