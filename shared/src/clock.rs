@@ -44,13 +44,20 @@ impl RunClock {
     }
 
     /// The monotonic time (ns) at run-clock time `run_ns` (the inverse of [`Self::run_ns`]).
+    /// A time before the epoch is not clamped to it: a host whose clock is ahead reads the
+    /// medium's stamps as before its own epoch, and the trace needs them as they were.
     pub fn monotonic_ns(&self, run_ns: u64) -> u64 {
-        let since = run_ns.saturating_sub(self.epoch_ns);
         if self.time_scale == 1.0 {
-            return self.epoch_ns.saturating_add(since);
+            return run_ns;
         }
-        self.epoch_ns
-            .saturating_add((since as f64 / self.time_scale) as u64)
+        match run_ns.checked_sub(self.epoch_ns) {
+            Some(since) => self
+                .epoch_ns
+                .saturating_add((since as f64 / self.time_scale) as u64),
+            None => self
+                .epoch_ns
+                .saturating_sub(((self.epoch_ns - run_ns) as f64 / self.time_scale) as u64),
+        }
     }
 
     /// The wall duration of a run-clock span of `run_ns` ns (negative spans give zero).
@@ -149,6 +156,10 @@ mod tests {
             time_scale: 4.0,
         };
         assert_eq!(f.run_ns(2_000), 5_000);
+        assert_eq!(f.monotonic_ns(5_000), 2_000);
+        // A stamp from before the epoch (a host ahead reads the medium's) keeps its place.
+        assert_eq!(f.monotonic_ns(600), 900);
+        assert_eq!(c.monotonic_ns(10), 10);
         assert_eq!(f.wall(4_000.0), Duration::from_nanos(1_000));
         assert_eq!(f.wall(-3.0), Duration::ZERO);
     }

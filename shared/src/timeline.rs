@@ -52,13 +52,19 @@ pub enum Kind {
     /// The file reached its cap at this tick; nothing after it was kept.
     Full,
     /// Medium: radio messages (frames and broadcasts) lost in the tick (`value`, a
-    /// counter). Last, so the earlier kinds keep their codes.
+    /// counter). Later kinds come last, so the earlier kinds keep their codes.
     Dropped,
+    /// A host agent or a bridge: one batch of frames relayed across machines (`value`:
+    /// its entries).
+    RelayFrames,
+    /// A host agent or a bridge: one batch of actions relayed across machines (`value`:
+    /// its entries).
+    RelayActions,
 }
 
 impl Kind {
     /// Every kind, in declaration order (`kind as usize` indexes it).
-    pub const ALL: [Kind; 13] = [
+    pub const ALL: [Kind; 15] = [
         Kind::Sense,
         Kind::Decide,
         Kind::Act,
@@ -72,6 +78,8 @@ impl Kind {
         Kind::Latency,
         Kind::Full,
         Kind::Dropped,
+        Kind::RelayFrames,
+        Kind::RelayActions,
     ];
 
     /// Its name in the trace.
@@ -90,6 +98,8 @@ impl Kind {
             Kind::Latency => "latency_p50_us",
             Kind::Full => "full",
             Kind::Dropped => "dropped",
+            Kind::RelayFrames => "relay-frames",
+            Kind::RelayActions => "relay-actions",
         }
     }
 
@@ -217,9 +227,7 @@ impl Recorder {
             mark
         };
         if (self.held.len() + RECORD) as u64 <= self.room {
-            for w in mark.words() {
-                self.held.extend_from_slice(&w.to_ne_bytes());
-            }
+            put(&mark, &mut self.held);
         }
         if self.full {
             self.flush();
@@ -256,6 +264,25 @@ impl Drop for Recorder {
     }
 }
 
+/// The records of `bytes`, each a mark or `None` for one that is not (a trailing part of
+/// a record is left out).
+pub fn records(bytes: &[u8]) -> impl Iterator<Item = Option<Mark>> + '_ {
+    bytes.chunks_exact(RECORD).map(|r| {
+        let mut w = [0u64; 4];
+        for (i, w) in w.iter_mut().enumerate() {
+            *w = u64::from_ne_bytes(r[8 * i..8 * i + 8].try_into().unwrap_or_default());
+        }
+        Mark::from_words(w)
+    })
+}
+
+/// Appends `m`'s record to `out`.
+pub fn put(m: &Mark, out: &mut Vec<u8>) {
+    for w in m.words() {
+        out.extend_from_slice(&w.to_ne_bytes());
+    }
+}
+
 /// Reads the marks of a file: the marks, records that were not marks, and the tick of
 /// a `full` record if there was one. Reads at most `limit` bytes of it.
 pub fn read(path: &Path, limit: u64) -> std::io::Result<(Vec<Mark>, u64, Option<u64>)> {
@@ -266,9 +293,8 @@ pub fn read(path: &Path, limit: u64) -> std::io::Result<(Vec<Mark>, u64, Option<
         .read_to_end(&mut bytes)?;
     let mut marks = Vec::with_capacity(bytes.len() / RECORD);
     let (mut bad, mut full) = (0, None);
-    for r in bytes.chunks_exact(RECORD) {
-        let word = |i: usize| u64::from_ne_bytes(r[8 * i..8 * i + 8].try_into().unwrap());
-        match Mark::from_words([word(0), word(1), word(2), word(3)]) {
+    for m in records(&bytes) {
+        match m {
             Some(m) if m.kind == Kind::Full => full = Some(m.tick),
             Some(m) => marks.push(m),
             None => bad += 1,
@@ -352,7 +378,7 @@ mod tests {
         assert_eq!(Mark::from_words(ok.words()), Some(ok));
         for w in [
             [0, 1, 2, 3],
-            [13, 1, 2, 3],
+            [Kind::ALL.len() as u64 + 1, 1, 2, 3],
             [0xff | 1 << 8, 1, 2, 3],
             [Kind::Act.code() | 1 << 8, 5, 4, 0],
         ] {

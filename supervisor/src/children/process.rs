@@ -63,6 +63,16 @@ pub fn robot_command(
     Ok(c)
 }
 
+/// Gives the robot command `c` its trace file, when it has one.
+pub fn trace_args(c: &mut Command, trace: Option<&shared::timeline::TraceOut>) {
+    if let Some(t) = trace {
+        c.arg("--trace")
+            .arg(&t.path)
+            .arg("--trace-cap")
+            .arg(t.cap.to_string());
+    }
+}
+
 /// Where robot `id`'s output goes: its log pipe, or (past this process's descriptors, a
 /// fleet near the hard limit) straight to its file, unbounded; nowhere without logs.
 pub fn log_of(id: u32, logs: Option<&RobotLogs>) -> anyhow::Result<Option<OwnedFd>> {

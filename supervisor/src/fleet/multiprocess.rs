@@ -237,12 +237,8 @@ impl Fleet<'_> {
         let id = cfg.id;
         let bin = self.bins.robot_for(&cfg.algorithm);
         let mut c = robot_command(bin, self.prefix, cfg, self.group, self.logs.as_ref())?;
-        if let Some(t) = crate::observe::timeline::robot_out(self.scenario, self.trace_dir, id) {
-            c.arg("--trace")
-                .arg(&t.path)
-                .arg("--trace-cap")
-                .arg(t.cap.to_string());
-        }
+        let trace = crate::observe::timeline::robot_out(self.scenario, self.trace_dir, id);
+        crate::children::process::trace_args(&mut c, trace.as_ref());
         let child = c
             .spawn()
             .with_context(|| format!("starting robot {id} ({})", bin.display()))?;
@@ -589,7 +585,15 @@ fn drive(
     if !s.hosts.is_empty() {
         let run = fleet.prefix.trim_end_matches('_').to_string();
         for (h, ids) in s.hosts.iter().zip(s.host_ids()) {
-            let r = Remote::start(s, h, ids, fleet.prefix, &run, fleet.log_dir.as_deref())?;
+            let r = Remote::start(
+                s,
+                h,
+                ids,
+                fleet.prefix,
+                &run,
+                fleet.log_dir.as_deref(),
+                fleet.trace_dir,
+            )?;
             stats.pids.push(r.pid());
             fleet.remotes.push(r);
         }

@@ -16,6 +16,7 @@
 //! one run at a time; everything it refuses is logged and counted.
 
 mod relay;
+pub use relay::recorder;
 mod robots;
 
 use crate::hosts::keys::{host_identity, Credentials};
@@ -123,7 +124,7 @@ pub fn serve(cfg: &HostConfig) -> Result<()> {
     }
     if let Some(r) = agent.run.take() {
         eprintln!("host {}: stopped; ending run {}", cfg.name, r.run);
-        r.end();
+        r.end(false);
     }
     Ok(())
 }
@@ -257,6 +258,7 @@ impl Agent<'_> {
         }
         let plan = check_start(start)?;
         let r = HostRun::start(
+            &self.cfg.name,
             &self.session,
             &self.robot_bin,
             (&o.run, o.challenge.clone(), o.key.clone()),
@@ -282,10 +284,11 @@ impl Agent<'_> {
             "host {}: run {} ended; {invalid} invalid messages dropped",
             self.cfg.name, r.run
         );
-        r.end();
+        let trace_messages = r.end(true);
         Reply::Ended {
             invalid,
             cpu_seconds,
+            trace_messages,
         }
     }
 
@@ -307,7 +310,7 @@ impl Agent<'_> {
                 self.cfg.name, r.run
             );
             if let Some(r) = self.run.take() {
-                r.end();
+                r.end(false);
             }
         }
     }

@@ -67,10 +67,20 @@ fn say(line: &str) {
 
 /// One query to a host agent: the first reply's payload.
 pub fn ask(session: &zenoh::Session, key: &str, payload: Vec<u8>) -> Result<Vec<u8>> {
+    ask_within(session, key, payload, QUERY_TIMEOUT)
+}
+
+/// [`ask`], waiting up to `timeout`.
+fn ask_within(
+    session: &zenoh::Session,
+    key: &str,
+    payload: Vec<u8>,
+    timeout: Duration,
+) -> Result<Vec<u8>> {
     let replies = session
         .get(key)
         .payload(payload)
-        .timeout(QUERY_TIMEOUT)
+        .timeout(timeout)
         .wait()
         .map_err(|e| anyhow!("query {key}: {}", clean(e)))?;
     match replies.recv() {
@@ -78,7 +88,7 @@ pub fn ask(session: &zenoh::Session, key: &str, payload: Vec<u8>) -> Result<Vec<
             Ok(sample) => Ok(sample.payload().to_bytes().to_vec()),
             Err(e) => anyhow::bail!("query {key}: {:?}", e.payload().to_bytes()),
         },
-        Err(_) => anyhow::bail!("no answer from the host agent to {key} within {QUERY_TIMEOUT:?}"),
+        Err(_) => anyhow::bail!("no answer from the host agent to {key} within {timeout:?}"),
     }
 }
 
@@ -125,12 +135,17 @@ struct Orders {
 
 impl Orders {
     fn send(&mut self, order: &Order) -> Result<Reply> {
+        self.send_within(order, QUERY_TIMEOUT)
+    }
+
+    fn send_within(&mut self, order: &Order, timeout: Duration) -> Result<Reply> {
         let seq = self.seq;
         self.seq += 1;
-        let b = ask(
+        let b = ask_within(
             &self.session,
             &host_key(&self.seal.host, "order"),
             self.seal.order(seq, order),
+            timeout,
         )?;
         self.seal
             .reply(seq, &b)
@@ -187,6 +202,8 @@ pub fn run() -> Result<()> {
     let (attribute, timing) = timing_rx
         .recv()
         .map_err(|_| anyhow!("the frame relay ended"))??;
+    let time_scale =
+        shared::clock::RobotTiming::from_attribute(&attribute).map_or(1.0, |t| t.clock.time_scale);
     let started = start_with_host(&link, &creds, &seal, attribute, timing);
     let mut st = match started {
         Ok(s) => s,
@@ -208,11 +225,20 @@ pub fn run() -> Result<()> {
     let (host_invalid, host_cpu) = if host_gone {
         (0, 0.0)
     } else {
-        match st.orders.send(&Order::End) {
+        let trace = trace_inbox(&link, &st, time_scale);
+        // A traced run's end order is answered once its trace is sent.
+        let within = QUERY_TIMEOUT + u32::from(trace.is_some()) * crate::hosts::trace::WAIT;
+        match st.orders.send_within(&Order::End, within) {
             Ok(Reply::Ended {
                 invalid,
                 cpu_seconds,
-            }) => (invalid, cpu_seconds),
+                trace_messages,
+            }) => {
+                if let Some((inbox, _sub)) = trace {
+                    take_trace(&link, &inbox, trace_messages);
+                }
+                (invalid, cpu_seconds)
+            }
             _ => (0, 0.0),
         }
     };
@@ -236,6 +262,62 @@ pub fn run() -> Result<()> {
     ));
     let _ = st.session.close().wait();
     Ok(())
+}
+
+type TraceSub = zenoh::pubsub::Subscriber<()>;
+
+/// Where the host's trace goes, listening before the end order (the host sends it
+/// before it replies), when the run is traced.
+fn trace_inbox(
+    link: &Link,
+    st: &Started,
+    time_scale: f64,
+) -> Option<(Arc<crate::hosts::trace::Inbox>, TraceSub)> {
+    use crate::hosts::trace::{Inbox, Shift, TRACE};
+    let input = &link.input;
+    let inbox = Arc::new(Inbox {
+        dir: input.trace_dir.clone()?,
+        host: input.host.clone(),
+        traced: input.traced.clone(),
+        cap: input.trace_cap,
+        key: st.orders.seal.key.clone(),
+        shift: Shift {
+            offset_ns: link.offset_ns.load(Ordering::Relaxed) as i64,
+            time_scale,
+        },
+        got: Mutex::default(),
+        rung: std::sync::Condvar::new(),
+    });
+    let ib = Arc::clone(&inbox);
+    let sub = st
+        .session
+        .declare_subscriber(run_key(&input.run, TRACE))
+        .callback(move |s| ib.take(&s.payload().to_bytes()))
+        .wait();
+    match sub {
+        Ok(sub) => Some((inbox, sub)),
+        Err(e) => {
+            eprintln!(
+                "bridge {}: no trace from the host: {}",
+                input.host,
+                clean(e)
+            );
+            None
+        }
+    }
+}
+
+/// Waits for the `n` trace messages the host sent; what was dropped counts as invalid.
+fn take_trace(link: &Link, inbox: &crate::hosts::trace::Inbox, n: u64) {
+    let came = inbox.wait_for(n);
+    let got = inbox.got.lock().unwrap_or_else(|e| e.into_inner());
+    if came < n || got.bad_records > 0 || got.dropped > 0 {
+        eprintln!(
+            "bridge {}: trace: {came} of {n} messages came; {} records were not marks, {} messages or entries dropped",
+            link.input.host, got.bad_records, got.dropped
+        );
+    }
+    link.invalid.fetch_add(got.dropped, Ordering::Relaxed);
 }
 
 fn stop_early(link: &Link, frames: std::thread::JoinHandle<()>) -> Result<()> {

@@ -3,7 +3,7 @@
 //! `supervisor host`), the bridge that stands in for one host's robots on the medium's
 //! machine ([`bridge`]), how orders, replies and clock readings are sealed ([`protocol`]),
 //! the per-run messages, one a tick each way ([`batch`]), the one Zenoh session of a
-//! process ([`net`]), a peer's presence through a dropping link ([`presence`]), a host's clock offset ([`clock`]) and the supervisor's handle on a
+//! process ([`net`]), a peer's presence through a dropping link ([`presence`]), a host's clock offset ([`clock`]), a traced run's marks from a host ([`trace`]) and the supervisor's handle on a
 //! host ([`remote`]). Inside a machine iceoryx2 and the doorbell stay the transport; the
 //! medium never knows which robots are remote.
 //!
@@ -18,3 +18,4 @@ pub mod net;
 pub mod presence;
 pub mod protocol;
 pub mod remote;
+pub mod trace;

@@ -472,6 +472,8 @@ pub enum Reply {
         invalid: u64,
         /// CPU time the agent spent during the run (its own, not its robots'), s.
         cpu_seconds: f64,
+        /// Messages of the run's trace sent before this reply (`…/trace`).
+        trace_messages: u64,
     },
 }
 
@@ -575,6 +577,7 @@ mod tests {
         let r = Reply::Ended {
             invalid: 3,
             cpu_seconds: 1.0,
+            trace_messages: 2,
         };
         let sealed = seal_reply(&seal.key, "r1", 4, &r);
         assert_eq!(seal.reply(4, &sealed), Some(r.clone()));

@@ -35,6 +35,8 @@ pub struct Remote {
     pub report: HostReport,
     /// Its robots.
     pub ids: std::ops::Range<u32>,
+    /// Whether the run is traced (its end then waits for the host's trace too).
+    traced: bool,
 }
 
 impl Remote {
@@ -47,6 +49,7 @@ impl Remote {
         prefix: &str,
         run: &str,
         log_dir: Option<&std::path::Path>,
+        trace_dir: Option<&std::path::Path>,
     ) -> Result<Self> {
         let exe = std::env::current_exe().context("locating this executable")?;
         let mut c = Command::new(exe);
@@ -79,6 +82,12 @@ impl Remote {
             scenario: serde_json::to_string(&shared)?,
             robots: s.robots,
             ids: ids.clone().collect(),
+            trace_dir: trace_dir.map(Into::into),
+            trace_cap: crate::observe::timeline::share(s),
+            traced: ids
+                .clone()
+                .filter(|&i| crate::observe::timeline::traced(s, i))
+                .collect(),
         };
         writeln!(stdin, "{}", serde_json::to_string(&input)?)?;
         stdin.flush()?;
@@ -93,6 +102,7 @@ impl Remote {
                 ..Default::default()
             },
             ids,
+            traced: trace_dir.is_some(),
         };
         let t0 = Instant::now();
         loop {
@@ -188,8 +198,10 @@ impl Remote {
     }
 
     /// Ends the host's part of the run (stdin closed: the bridge sends the end order and
-    /// reports its counts), within `grace`; then the bridge is killed and reaped.
+    /// reports its counts), within `grace` (and the time the host's trace may take); then
+    /// the bridge is killed and reaped.
     pub fn finish(&mut self, grace: Duration) {
+        let grace = grace + 2 * u32::from(self.traced) * crate::hosts::trace::WAIT;
         drop(self.stdin.take());
         let t0 = Instant::now();
         while t0.elapsed() < grace {

@@ -12,6 +12,15 @@
 //! action before it). Times are µs since the supervisor started the run, on the
 //! `CLOCK_MONOTONIC` every process of the machine shares.
 //!
+//! Remote hosts (`--host`): their robots' files come back through their bridge, already
+//! moved onto this machine's clock by the measured offset ([`crate::hosts::trace`]), and
+//! go on the robots' tracks like local ones; each host has a process of four tracks, its
+//! agent's and its bridge's two relay loops (`relay-frames`, `relay-actions` per batch).
+//! A remote robot's frame arrows are matched by the frame's own stamp, which crossed the
+//! link unchanged (exact); its action arrows in lockstep go to the step of the act's tick
+//! (exact), but in async which step first used the action depends on when it crossed
+//! the link, which no mark says: there a remote robot has no action arrows.
+//!
 //! Bounded: each process's own file holds at most its share of `trace_limit_mb` (an
 //! eighth of it: a 32-byte mark grows about sixfold as JSON, its flows included), and the
 //! merged file stops at the limit with a last instant (and a message) that says where it
@@ -29,6 +38,16 @@ const MEDIUM: (u32, u32) = (2, 2);
 const ROBOTS_PID: u32 = 3;
 /// A robot's tid: unique across the trace (viewers key threads by tid).
 const ROBOT_TID0: u32 = 1000;
+/// Host `k`'s pid is this plus `k`; its relay loops' tids follow [`HOST_TID0`].
+const HOST_PID0: u32 = 10;
+const HOST_TID0: u32 = 100;
+/// A host's relay loops: (who, what, track name).
+const RELAYS: [(&str, &str, &str); 4] = [
+    ("agent", "frames", "agent: frames in"),
+    ("agent", "actions", "agent: actions out"),
+    ("bridge", "frames", "bridge: frames out"),
+    ("bridge", "actions", "bridge: actions in"),
+];
 
 /// `CLOCK_MONOTONIC`, ns.
 pub fn monotonic_ns() -> u64 {
@@ -52,8 +71,11 @@ fn traced_count(s: &Scenario) -> u64 {
     (0..s.robots).filter(|&i| traced(s, i)).count() as u64
 }
 
-fn share(s: &Scenario) -> u64 {
-    (s.trace_limit_mb << 20) / 8 / (traced_count(s) + 1)
+/// Each file's cap: an eighth of the limit over the traced robots, the medium and each
+/// host's four relay loops.
+pub fn share(s: &Scenario) -> u64 {
+    let files = traced_count(s) + 1 + RELAYS.len() as u64 * s.hosts.len() as u64;
+    (s.trace_limit_mb << 20) / 8 / files
 }
 
 /// Where robot `id` writes its marks, when it is traced.
@@ -63,6 +85,22 @@ pub fn robot_out(s: &Scenario, dir: Option<&Path>, id: u32) -> Option<TraceOut> 
         path: dir.join(format!("robot-{id}.trace")),
         cap: share(s),
     })
+}
+
+/// Where a host's relay loop writes its marks (`who` `agent` or `bridge`, `what`
+/// `frames` or `actions`), when the run is traced.
+pub fn relay_out(
+    s: &Scenario,
+    dir: Option<&Path>,
+    who: &str,
+    host: &str,
+    what: &str,
+) -> Option<TraceOut> {
+    Some(TraceOut {
+        path: dir?.join(crate::hosts::trace::relay_file(who, host, what)),
+        cap: share(s),
+    })
+    .filter(|_| s.trace.is_some())
 }
 
 /// Where the medium writes its marks, when the run is traced.
@@ -82,7 +120,7 @@ pub struct Merged {
     pub robots: u32,
     /// Files that hit their cap: (who, tick).
     pub capped: Vec<(String, u64)>,
-    /// Lines that were not marks.
+    /// Records that were not marks (a remote host's included).
     pub bad_lines: u64,
     /// Whether the merged file was cut at the limit.
     pub cut: bool,
@@ -499,7 +537,8 @@ pub fn merge(
 
     let file = std::fs::File::create(out).with_context(|| format!("creating {}", out.display()))?;
     // The closing instants (the cut, each full file) have room kept for them.
-    let reserve = 512 + 256 * (robots.len() as u64 + 1);
+    let reserve =
+        512 + 256 * (robots.len() as u64 + 1 + RELAYS.len() as u64 * s.hosts.len() as u64);
     let mut o = Out::new(file, started_ns, s.trace_limit_mb << 20, reserve);
     o.buf
         .extend_from_slice(br#"{"displayTimeUnit":"ms","traceEvents":["#);
@@ -521,6 +560,23 @@ pub fn merge(
             *id,
         )?;
     }
+    let mut relays = Vec::new();
+    for (k, h) in s.hosts.iter().enumerate() {
+        let pid = HOST_PID0 + k as u32;
+        o.name(
+            (pid, HOST_TID0),
+            true,
+            &format!("host {}", h.name),
+            3 + k as u32,
+        )?;
+        for (j, (who, what, name)) in RELAYS.iter().enumerate() {
+            let ids = (pid, HOST_TID0 + (RELAYS.len() * k + j) as u32);
+            o.name(ids, false, name, j as u32)?;
+            let path = trace_dir.join(crate::hosts::trace::relay_file(who, &h.name, what));
+            relays.push((Track::new(ids), path, format!("host {}'s {name}", h.name)));
+        }
+    }
+    let remote: Vec<std::ops::Range<u32>> = s.host_ids();
     for e in events {
         let at = started_ns + (e.wall_seconds * 1e9) as u64;
         let args =
@@ -552,6 +608,11 @@ pub fn merge(
             }
         }
     }
+    for (track, path, who) in &relays {
+        for m in read(&mut merged, path, who.clone()) {
+            o.span(track, &m)?;
+        }
+    }
     let mut flow_id = 0u64;
     let lockstep = s.timing == shared::scenario::Timing::Lockstep;
     for (id, path) in &robots {
@@ -562,6 +623,8 @@ pub fn merge(
         }
         let marks = read(&mut merged, path, format!("robot {id}"));
         let track = Track::new((ROBOTS_PID, ROBOT_TID0 + id));
+        // Which step used a remote robot's async action is not known (see above).
+        let action_arrows = lockstep || !remote.iter().any(|r| r.contains(id));
         // Async: (step index, act) of the last action before each step.
         let mut used: Vec<(usize, Mark)> = Vec::new();
         let (mut frame_at, mut step_at) = ([0, 0], 0);
@@ -579,7 +642,7 @@ pub fn merge(
                         }
                     }
                 }
-                Kind::Act => {
+                Kind::Act if action_arrows => {
                     if let Some(k) = steps.used(m, lockstep, &mut step_at) {
                         match used.last_mut() {
                             Some(last) if last.0 == k => last.1 = *m,
@@ -626,6 +689,12 @@ pub fn warnings(m: &Merged, s: &Scenario) -> Vec<String> {
         w.push(format!(
             "trace: cut at --trace-limit-mb {} (later robots' events are left out); raise it or trace fewer robots (--trace-robots)",
             s.trace_limit_mb
+        ));
+    }
+    if m.bad_lines > 0 {
+        w.push(format!(
+            "trace: {} records were not marks and are left out (a file damaged, or sent wrong by a host)",
+            m.bad_lines
         ));
     }
     for (who, tick) in &m.capped {

@@ -5,6 +5,7 @@
 //! batch's tick and past the robot's last one; anything else is dropped and counted,
 //! never delivered.
 
+use crate::hosts::agent::monotonic_ns;
 use crate::hosts::batch::{
     decode_frame, encode_action, max_batch, open_batch, BatchWriter, DOWN, UP,
 };
@@ -13,6 +14,7 @@ use anyhow::{anyhow, Result};
 use radio_medium::process::{create_action_port, create_frame_port, loan_frame};
 use shared::doorbell::{Doorbell, GROUP};
 use shared::scenario::Timing;
+use shared::timeline::{Kind, Recorder, TraceOut};
 use shared::wire::{ActionKind, Frame};
 use std::collections::{BTreeMap, BTreeSet};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
@@ -58,6 +60,8 @@ pub struct Relay {
     pub timing: Timing,
     /// After this, a tick's actions go out without the robots that have not answered.
     pub partial_after: Duration,
+    /// The frame and the action loops' trace files, when the run is traced.
+    pub trace: [Option<TraceOut>; 2],
     owed: Arc<Mutex<Owed>>,
 }
 
@@ -74,6 +78,8 @@ pub struct RelayParts<'a> {
     pub timing: Timing,
     /// The medium's deadline for a tick's actions.
     pub deadline: Duration,
+    /// The frame and the action loops' trace files, when the run is traced.
+    pub trace: [Option<TraceOut>; 2],
 }
 
 impl Relay {
@@ -89,6 +95,7 @@ impl Relay {
             bell,
             timing,
             deadline,
+            trace,
         } = parts;
         Self {
             session,
@@ -104,6 +111,7 @@ impl Relay {
             // A quarter of the medium's deadline: the rest of it is for the way back.
             partial_after: (deadline / 4)
                 .clamp(Duration::from_millis(2), Duration::from_millis(250)),
+            trace,
             owed: Arc::default(),
         }
     }
@@ -168,23 +176,35 @@ impl Relay {
             last_tick: BTreeMap::new(),
             max: max_batch(self.ids.len(), crate::hosts::batch::max_frame_bytes()),
         };
+        let mut rec = recorder(&self.trace[0]);
         while !self.done() {
             let Ok(Some(sample)) = sub.recv_timeout(WAKE_BOUND) else {
                 continue;
             };
+            let t0 = rec.as_ref().map_or(0, |_| monotonic_ns());
             let bytes = sample.payload().to_bytes();
-            self.deliver(&bytes, &ports, &mut inbox);
+            let (tick, n) = self.deliver(&bytes, &ports, &mut inbox);
+            if let Some(r) = rec.as_mut() {
+                r.span(Kind::RelayFrames, tick, t0, monotonic_ns(), n);
+            }
         }
         Ok(())
     }
 
-    /// One batch of frames into the robots' services.
-    fn deliver(&self, bytes: &[u8], ports: &BTreeMap<u32, FramePort>, inbox: &mut Inbox) {
+    /// One batch of frames into the robots' services: its tick and the frames delivered.
+    fn deliver(
+        &self,
+        bytes: &[u8],
+        ports: &BTreeMap<u32, FramePort>,
+        inbox: &mut Inbox,
+    ) -> (u64, u64) {
         let Ok(batch) = open_batch(&self.key, DOWN, bytes, inbox.max) else {
-            return self.count_invalid(1);
+            self.count_invalid(1);
+            return (0, 0);
         };
         if inbox.last_seq.is_some_and(|s| batch.seq <= s) {
-            return self.count_invalid(1);
+            self.count_invalid(1);
+            return (batch.tick, 0);
         }
         inbox.last_seq = Some(batch.seq);
         // Owed before the robots see their frames: an answer may come at once.
@@ -200,6 +220,7 @@ impl Relay {
             owed.since = Some(Instant::now());
         }
         let mut groups = BTreeSet::new();
+        let mut delivered = 0;
         for entry in batch.entries() {
             let Some((id, p)) = entry
                 .ok()
@@ -220,6 +241,7 @@ impl Relay {
             if sent.is_none() {
                 continue;
             }
+            delivered += 1;
             if self.timing == Timing::Async || inbox.scratch.is_stop() {
                 self.bell.ring_robot(id);
             }
@@ -228,6 +250,7 @@ impl Relay {
         for g in groups {
             self.bell.ring_group_of(g * GROUP);
         }
+        (batch.tick, delivered)
     }
 
     /// The robots' `action/<id>/0` → one sealed batch a tick, on their posts to the doorbell.
@@ -253,6 +276,9 @@ impl Relay {
         };
         let mut mail = Vec::new();
         let bound = WAKE_BOUND.min(self.partial_after);
+        let mut rec = recorder(&self.trace[1]);
+        // When the batch's first action was taken.
+        let mut since = 0;
         while !self.done() {
             let seen = self.bell.medium_seq();
             mail.clear();
@@ -275,11 +301,17 @@ impl Relay {
                         self.count_invalid(1);
                         continue;
                     }
+                    if out.pending.is_empty() && rec.is_some() {
+                        since = monotonic_ns();
+                    }
                     out.pending.push(a);
                 }
             }
             if self.flush_now(&out.pending) {
-                out.send(&publisher, &self.key)?;
+                let (tick, n) = out.send(&publisher, &self.key)?;
+                if let Some(r) = rec.as_mut() {
+                    r.span(Kind::RelayActions, tick, since, monotonic_ns(), n);
+                }
             }
         }
         Ok(())
@@ -356,8 +388,14 @@ struct Outbox {
 }
 
 impl Outbox {
-    fn send(&mut self, publisher: &zenoh::pubsub::Publisher<'_>, key: &RunKey) -> Result<()> {
+    /// Sends the actions held: their (newest) tick and number.
+    fn send(
+        &mut self,
+        publisher: &zenoh::pubsub::Publisher<'_>,
+        key: &RunKey,
+    ) -> Result<(u64, u64)> {
         let tick = self.pending.iter().map(|a| a.tick).max().unwrap_or(0);
+        let n = self.pending.len() as u64;
         let mut w = BatchWriter::new(std::mem::take(&mut self.buf), self.seq, tick);
         for a in self.pending.drain(..) {
             w.push(a.robot, |b| encode_action(&a, b));
@@ -368,6 +406,12 @@ impl Outbox {
             .put(bytes)
             .wait()
             .map_err(|e| anyhow!("sending actions: {e}"))?;
-        Ok(())
+        Ok((tick, n))
     }
+}
+
+/// A relay loop's recorder, when the run is traced (one that cannot open is given up:
+/// the trace only observes).
+pub fn recorder(out: &Option<TraceOut>) -> Option<Recorder> {
+    out.as_ref().and_then(|t| Recorder::open(t).ok())
 }

@@ -51,6 +51,8 @@ fn stop_child(child: &mut Child, grace: Duration) {
 pub struct HostRun {
     /// Its id.
     pub run: String,
+    /// This host's name.
+    host: String,
     /// The challenge it was started with.
     pub challenge: Challenge,
     /// The number of the last order obeyed.
@@ -64,6 +66,8 @@ pub struct HostRun {
     scenario: Scenario,
     bins: Binaries,
     logs: PathBuf,
+    /// The traced run's own files here (its robots' and the relay's), sent back at its end.
+    trace_dir: Option<PathBuf>,
     /// The keeper of the robots' output (`logs/robot-<id>.log`, bounded).
     robot_logs: Option<RobotLogs>,
     /// What every robot of the run joins (its cgroup, or this process as subreaper).
@@ -83,6 +87,7 @@ pub struct HostRun {
 impl HostRun {
     /// Starts run `run` (its challenge and key) as `start` and its checked `plan` say.
     pub fn start(
+        host: &str,
         session: &zenoh::Session,
         robot_bin: &Path,
         (run, challenge, key): (&str, Challenge, RunKey),
@@ -105,6 +110,23 @@ impl HostRun {
         // Its robots stay in their first life: a respawn here first removes the dead
         // robot's node, and the medium's side binds each life (see the bridge).
         let lives = shared::lives::Lives::create(&prefix, scenario.robots)?;
+        let trace_dir = scenario
+            .trace
+            .is_some()
+            .then(|| std::env::temp_dir().join(format!("{prefix}trace")));
+        if let Some(d) = &trace_dir {
+            std::fs::create_dir_all(d).with_context(|| format!("creating {}", d.display()))?;
+        }
+        let relay_out = |what| {
+            crate::observe::timeline::relay_out(
+                &scenario,
+                trace_dir.as_deref(),
+                "agent",
+                host,
+                what,
+            )
+        };
+        let trace = [relay_out("frames"), relay_out("actions")];
         let relay = Relay::new(RelayParts {
             session: session.clone(),
             run,
@@ -115,6 +137,7 @@ impl HostRun {
             bell,
             timing: timing.timing,
             deadline: Duration::from_millis(scenario.deadline_ms),
+            trace,
         });
         let (medium, medium_watch) = Presence::watch(session, run_key(run, "medium"), false)
             .map_err(|e| anyhow!("watching the supervisor's side: {e}"))?;
@@ -133,6 +156,7 @@ impl HostRun {
         };
         let mut r = Self {
             run: run.into(),
+            host: host.into(),
             challenge,
             seq: 0,
             cpu_at_start: own_cpu_seconds(),
@@ -143,6 +167,7 @@ impl HostRun {
             bins,
             group: RunGroup::create(&prefix),
             logs,
+            trace_dir,
             robot_logs: Some(robot_logs),
             robots: BTreeMap::new(),
             retired: vec![],
@@ -178,6 +203,9 @@ impl HostRun {
             &self.group,
             self.robot_logs.as_ref(),
         )?;
+        let trace =
+            crate::observe::timeline::robot_out(&self.scenario, self.trace_dir.as_deref(), id);
+        crate::children::process::trace_args(&mut c, trace.as_ref());
         c.spawn()
             .with_context(|| format!("starting robot {id} ({})", bin.display()))
     }
@@ -273,8 +301,9 @@ impl HostRun {
             .wait();
     }
 
-    /// Stops the relay and every robot, and removes the run's files.
-    pub fn end(mut self) {
+    /// Stops the relay and every robot, sends the trace back when `send_trace` (the
+    /// messages sent), and removes the run's files.
+    pub fn end(mut self, send_trace: bool) -> u64 {
         self.relay.stop.store(true, Ordering::Relaxed);
         for r in self.robots.values_mut() {
             stop_child(&mut r.child, Duration::from_secs(2));
@@ -288,8 +317,43 @@ impl HostRun {
         // What a robot started ends with the run; its log keeper has read every pipe.
         self.group.end();
         drop(self.robot_logs.take());
+        let mut sent = 0;
+        if let Some(d) = self.trace_dir.take() {
+            if send_trace {
+                sent = self.send_trace(&d);
+            }
+            let _ = std::fs::remove_dir_all(&d);
+        }
         radio_medium::cleanup::remove_run_files(&self.relay.prefix);
         let _ = std::fs::remove_dir_all(&self.logs);
+        sent
+    }
+
+    /// Sends the files in trace folder `d` (the robots' and the relay's) to the bridge.
+    fn send_trace(&self, d: &Path) -> u64 {
+        use crate::hosts::trace::{relay_file, AGENT_ACTIONS, AGENT_FRAMES};
+        let s = &self.scenario;
+        let mut files: Vec<(u32, PathBuf)> = self
+            .relay
+            .ids
+            .iter()
+            .filter_map(|&id| {
+                Some((
+                    id,
+                    crate::observe::timeline::robot_out(s, Some(d), id)?.path,
+                ))
+            })
+            .collect();
+        files.push((
+            AGENT_FRAMES,
+            d.join(relay_file("agent", &self.host, "frames")),
+        ));
+        files.push((
+            AGENT_ACTIONS,
+            d.join(relay_file("agent", &self.host, "actions")),
+        ));
+        let cap = crate::observe::timeline::share(s);
+        crate::hosts::trace::send(&self.relay.session, &self.relay.key, &self.run, &files, cap)
     }
 }
 

@@ -27,4 +27,23 @@ pub struct BridgeInput {
     pub robots: u32,
     /// The robots on that host.
     pub ids: Vec<u32>,
+    /// The run's trace folder, when the run is traced.
+    pub trace_dir: Option<PathBuf>,
+    /// Bytes each trace file may hold.
+    pub trace_cap: u64,
+    /// The host's robots that are traced.
+    pub traced: Vec<u32>,
+}
+
+impl BridgeInput {
+    /// Where the bridge's relay loop `what` (`frames`, `actions`) writes its marks.
+    pub fn relay_trace(&self, what: &str) -> Option<shared::timeline::TraceOut> {
+        Some(shared::timeline::TraceOut {
+            path: self
+                .trace_dir
+                .as_ref()?
+                .join(crate::hosts::trace::relay_file("bridge", &self.host, what)),
+            cap: self.trace_cap,
+        })
+    }
 }

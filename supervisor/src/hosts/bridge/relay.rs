@@ -6,6 +6,8 @@
 
 use super::input::BridgeInput;
 use super::stand_in::StandIns;
+use crate::hosts::agent::monotonic_ns;
+use crate::hosts::agent::recorder;
 use crate::hosts::batch::{
     decode_action, encode_frame, max_action_bytes, max_batch, open_batch, BatchWriter, DOWN, UP,
 };
@@ -15,6 +17,7 @@ use robot_agent::port::{ActionOutbox, FrameInbox};
 use shared::doorbell::Doorbell;
 use shared::ipc;
 use shared::scenario::Timing;
+use shared::timeline::{Kind, Recorder};
 use shared::wire::{Action, ActionKind, Frame, FRAME_STOP};
 use std::collections::BTreeMap;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
@@ -110,6 +113,9 @@ pub fn frames_out(
         seq: 0,
         batch: None,
         buf: Vec::with_capacity(64 * 1024),
+        rec: recorder(&input.relay_trace("frames")),
+        since: 0,
+        tick: 0,
     };
     let mut stopped = vec![false; inboxes.len()];
     let mut invalid = 0u64;
@@ -156,6 +162,10 @@ struct Downlink<'a> {
     seq: u64,
     batch: Option<BatchWriter>,
     buf: Vec<u8>,
+    /// Its trace, when the run is traced: each batch from its first frame to its send.
+    rec: Option<Recorder>,
+    since: u64,
+    tick: u64,
 }
 
 impl Downlink<'_> {
@@ -173,6 +183,9 @@ impl Downlink<'_> {
         if !f.is_stop() {
             link.sent_tick.store(tick, Ordering::Relaxed);
         }
+        if self.batch.is_none() && self.rec.is_some() {
+            (self.since, self.tick) = (monotonic_ns(), tick);
+        }
         let seq = self.seq;
         let buf = &mut self.buf;
         self.batch
@@ -187,11 +200,15 @@ impl Downlink<'_> {
             return Ok(false);
         };
         self.seq += 1;
+        let n = u64::from(w.count());
         let bytes = w.seal(&self.key, DOWN);
         self.publisher
             .put(bytes)
             .wait()
             .map_err(|e| anyhow!("sending frames: {e}"))?;
+        if let Some(r) = self.rec.as_mut() {
+            r.span(Kind::RelayFrames, self.tick, self.since, monotonic_ns(), n);
+        }
         Ok(true)
     }
 }
@@ -219,10 +236,12 @@ pub fn actions_in(
     let _ = ready.send(Ok(()));
     let max = max_batch(input.ids.len(), max_action_bytes());
     let mut last_seq = None;
+    let mut rec = recorder(&input.relay_trace("actions"));
     while !link.done() {
         let Ok(Some(sample)) = sub.recv_timeout(WAKE_BOUND) else {
             continue;
         };
+        let t0 = rec.as_ref().map_or(0, |_| monotonic_ns());
         let bytes = sample.payload().to_bytes();
         let Ok(batch) = open_batch(key, UP, &bytes, max) else {
             link.count_invalid();
@@ -234,6 +253,7 @@ pub fn actions_in(
         }
         last_seq = Some(batch.seq);
         link.received_batches.fetch_add(1, Ordering::Relaxed);
+        let mut delivered = 0;
         for entry in batch.entries() {
             if let Ok((id, _)) = entry {
                 follow_life(&node, &lives, id, &mut outboxes);
@@ -248,9 +268,21 @@ pub fn actions_in(
                 (!ahead).then_some((id, out, a))
             });
             match checked {
-                Some((id, out, a)) => deliver(link, id, out, a)?,
+                Some((id, out, a)) => {
+                    deliver(link, id, out, a)?;
+                    delivered += 1;
+                }
                 None => link.count_invalid(),
             }
+        }
+        if let Some(r) = rec.as_mut() {
+            r.span(
+                Kind::RelayActions,
+                batch.tick,
+                t0,
+                monotonic_ns(),
+                delivered,
+            );
         }
     }
     Ok(())
