@@ -405,3 +405,147 @@ fn verify_finds_a_lockstep_recording_identical_on_both_transports_and_says_async
     assert!(String::from_utf8_lossy(&o.stderr).contains("REC"));
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// The spans of robot `id`'s track named `name`, by tick: (start, end) µs.
+fn robot_spans(c: &Checked, id: u32, name: &str) -> BTreeMap<u64, (f64, f64)> {
+    let tid = 1000 + u64::from(id);
+    c.events
+        .iter()
+        .filter(|e| e["ph"] == "X" && e["pid"] == 3 && e["tid"] == tid && e["name"] == name)
+        .map(|e| {
+            let ts = num(e, "ts");
+            (
+                e["args"]["tick"].as_u64().unwrap(),
+                (ts, ts + num(e, "dur")),
+            )
+        })
+        .collect()
+}
+
+/// The medium's spans named `name`, by tick (the first of a tick).
+fn medium_spans(c: &Checked, name: &str) -> BTreeMap<u64, (f64, f64)> {
+    let mut out = BTreeMap::new();
+    for e in c
+        .events
+        .iter()
+        .filter(|e| e["ph"] == "X" && e["pid"] == 2 && e["name"] == name)
+    {
+        let ts = num(e, "ts");
+        out.entry(e["args"]["tick"].as_u64().unwrap())
+            .or_insert((ts, ts + num(e, "dur")));
+    }
+    out
+}
+
+/// Flows of `cat` with their `ph` end on robot `id`'s track.
+fn flows_on(c: &Checked, cat: &str, ph: &str, id: u32) -> usize {
+    let tid = 1000 + u64::from(id);
+    c.events
+        .iter()
+        .filter(|e| e["ph"] == ph && e["cat"] == cat && e["pid"] == 3 && e["tid"] == tid)
+        .count()
+}
+
+#[test]
+fn a_two_host_trace_puts_the_remote_robots_on_the_supervisor_s_clock_beside_the_host_s_relays() {
+    use crate::netns::{keys, Machine};
+    let dir = scratch("trace-hosts");
+    let key = keys(&dir, &["b"]);
+    let mut b = Machine::new("b", &dir);
+    // Five seconds ahead: a remote mark not moved by the offset would be 5 s off.
+    b.start_agent(&key, Some(5));
+    let host = b.host_flag(3);
+    let hosts = ["--host", &host, "--keys", key.to_str().unwrap()];
+    let steps = 20u64;
+    let mut lockstep = vec!["--robots", "6", "--steps", "20", "--tick-period-ms", "40"];
+    lockstep.extend(["--trace-robots", "1-4"]);
+    lockstep.extend(hosts);
+    let (run_dir, c, stderr) = traced_run("hosts-lockstep", &lockstep);
+    assert!(!stderr.contains("trace:"), "nothing left out: {stderr}");
+    assert_eq!(c.robots, BTreeSet::from([1, 2, 3, 4]), "3 and 4 are on b");
+    for id in 1..=4 {
+        for tick in 0..steps {
+            assert!(c.answered.contains(&(id, tick)), "robot {id} tick {tick}");
+        }
+    }
+    let s = crate::common::summary(&run_dir.join("run"));
+    let offset = s["hosts"][0]["clock_offset_ns"].as_i64().unwrap();
+    assert!(
+        (offset - 5_000_000_000).abs() < 100_000_000,
+        "offset {offset}"
+    );
+    // On the supervisor's clock within the offset's uncertainty: each remote robot
+    // senses after the medium began publishing the tick's frames and has acted before the
+    // medium's step of the tick ends (the step waits for the action).
+    let u = s["hosts"][0]["clock_uncertainty_ns"].as_f64().unwrap() / 1000.0 + EPS;
+    let (frames, steps_of) = (medium_spans(&c, "frames"), medium_spans(&c, "step"));
+    for id in [3, 4] {
+        let (sense, act) = (robot_spans(&c, id, "sense"), robot_spans(&c, id, "act"));
+        for tick in 0..steps {
+            let (f, st) = (frames[&tick], steps_of[&tick]);
+            assert!(
+                sense[&tick].0 + u >= f.0 && act[&tick].1 <= st.1 + u,
+                "robot {id} tick {tick}: sense {:?} act {:?} outside frames {f:?} .. step {st:?} (± {u} µs)",
+                sense[&tick],
+                act[&tick]
+            );
+        }
+        // The frame's own stamp crossed the link: its arrow is found every tick.
+        assert!(
+            flows_on(&c, "frame", "f", id) >= steps as usize,
+            "robot {id}'s frame arrows"
+        );
+        assert!(
+            flows_on(&c, "action", "s", id) + 2 >= steps as usize,
+            "robot {id}'s action arrows"
+        );
+    }
+    // Host b's process: its agent's and its bridge's relay loops, a batch a tick each.
+    for (tid, name) in [
+        (100, "agent: frames in"),
+        (101, "agent: actions out"),
+        (102, "bridge: frames out"),
+        (103, "bridge: actions in"),
+    ] {
+        assert!(
+            c.events.iter().any(|e| e["ph"] == "M"
+                && e["pid"] == 10
+                && e["tid"] == tid
+                && e["args"]["name"] == name),
+            "{name}'s track"
+        );
+        let spans = c
+            .events
+            .iter()
+            .filter(|e| e["ph"] == "X" && e["pid"] == 10 && e["tid"] == tid)
+            .count();
+        assert!(spans as u64 >= steps, "{name}: {spans} batches");
+    }
+
+    // Async: the same structure; which step used a remote robot's action is not known,
+    // so it has no action arrows, but its frame arrows are found.
+    let mut async_args = vec!["--robots", "4", "--steps", "40", "--timing", "async"];
+    async_args.extend(hosts);
+    let (_, a, stderr) = traced_run("hosts-async", &async_args);
+    assert!(!stderr.contains("trace:"), "nothing left out: {stderr}");
+    assert_eq!(a.robots, BTreeSet::from([0, 1, 2, 3]));
+    for id in [2, 3] {
+        let answers = a.answered.iter().filter(|(r, _)| *r == id).count();
+        assert!(answers >= 10, "remote robot {id}: {answers} answers");
+        assert!(
+            flows_on(&a, "frame", "f", id) >= 10,
+            "remote robot {id}'s frame arrows"
+        );
+        assert_eq!(
+            flows_on(&a, "action", "s", id),
+            0,
+            "remote robot {id}'s action arrows"
+        );
+    }
+    assert!(
+        flows_on(&a, "action", "s", 0) >= 5,
+        "a local robot keeps its action arrows"
+    );
+    b.assert_nothing_left();
+    let _ = std::fs::remove_dir_all(&dir);
+}
