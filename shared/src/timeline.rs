@@ -55,13 +55,19 @@ pub enum Kind {
     /// The file reached its cap at this tick; nothing after it was kept.
     Full,
     /// Medium: radio messages (frames and broadcasts) lost in the tick (`value`, a
-    /// counter). Last, so the earlier kinds keep their codes.
+    /// counter). Later kinds come last, so the earlier kinds keep their codes.
     Dropped,
+    /// A host agent or a bridge: one batch of frames relayed across machines (`value`:
+    /// its entries).
+    RelayFrames,
+    /// A host agent or a bridge: one batch of actions relayed across machines (`value`:
+    /// its entries).
+    RelayActions,
 }
 
 impl Kind {
     /// Every kind, in declaration order (`kind as usize` indexes it).
-    pub const ALL: [Kind; 13] = [
+    pub const ALL: [Kind; 15] = [
         Kind::Sense,
         Kind::Decide,
         Kind::Act,
@@ -75,6 +81,8 @@ impl Kind {
         Kind::Latency,
         Kind::Full,
         Kind::Dropped,
+        Kind::RelayFrames,
+        Kind::RelayActions,
     ];
 
     /// Its name in the trace.
@@ -93,6 +101,8 @@ impl Kind {
             Kind::Latency => "latency_p50_us",
             Kind::Full => "full",
             Kind::Dropped => "dropped",
+            Kind::RelayFrames => "relay-frames",
+            Kind::RelayActions => "relay-actions",
         }
     }
 
@@ -177,16 +187,10 @@ impl Recorder {
     /// Opens (appending) the file `out` names; open it before the process enters its
     /// box, which opens nothing.
     pub fn open(out: &TraceOut) -> std::io::Result<Self> {
-        let file = std::fs::OpenOptions::new()
-            .create(true)
-            .append(true)
-            .open(&out.path)?;
-        let mut had = file.metadata()?.len();
-        let mut file = file;
-        if had == 0 {
-            file.write_all(&HEADER.map(u64::to_ne_bytes).concat())?;
-            had = RECORD as u64;
-        }
+        // Created with its header when new.
+        append(&out.path, &[])?;
+        let file = std::fs::OpenOptions::new().append(true).open(&out.path)?;
+        let had = file.metadata()?.len();
         Ok(Self {
             file,
             held: Vec::with_capacity(CHUNK * RECORD),
@@ -225,9 +229,7 @@ impl Recorder {
             mark
         };
         if (self.held.len() + RECORD) as u64 <= self.room {
-            for w in mark.words() {
-                self.held.extend_from_slice(&w.to_ne_bytes());
-            }
+            put(&mark, &mut self.held);
         }
         if self.full {
             self.flush();
@@ -264,6 +266,42 @@ impl Drop for Recorder {
     }
 }
 
+/// The records of `bytes`, each a mark or `None` for one that is not (a trailing part of
+/// a record is left out).
+pub fn records(bytes: &[u8]) -> impl Iterator<Item = Option<Mark>> + '_ {
+    bytes.chunks_exact(RECORD).map(|r| {
+        let mut w = [0u64; 4];
+        for (i, w) in w.iter_mut().enumerate() {
+            *w = u64::from_ne_bytes(r[8 * i..8 * i + 8].try_into().unwrap_or_default());
+        }
+        Mark::from_words(w)
+    })
+}
+
+/// A file's records after its [`HEADER`]; `None` when it does not start with one.
+pub fn body(file: &[u8]) -> Option<&[u8]> {
+    file.strip_prefix(&HEADER.map(u64::to_ne_bytes).concat()[..])
+}
+
+/// Appends `records` to the file at `path`, starting it with the [`HEADER`] when it is new.
+pub fn append(path: &Path, records: &[u8]) -> std::io::Result<()> {
+    let mut file = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(path)?;
+    if file.metadata()?.len() == 0 {
+        file.write_all(&HEADER.map(u64::to_ne_bytes).concat())?;
+    }
+    file.write_all(records)
+}
+
+/// Appends `m`'s record to `out`.
+pub fn put(m: &Mark, out: &mut Vec<u8>) {
+    for w in m.words() {
+        out.extend_from_slice(&w.to_ne_bytes());
+    }
+}
+
 /// Reads the marks of a file: the marks, records that were not marks, and the tick of
 /// a `full` record if there was one. Reads at most `limit` bytes of it. A file that does
 /// not start with [`HEADER`] is refused (`InvalidData`).
@@ -273,19 +311,16 @@ pub fn read(path: &Path, limit: u64) -> std::io::Result<(Vec<Mark>, u64, Option<
     std::fs::File::open(path)?
         .take(limit)
         .read_to_end(&mut bytes)?;
-    let header = HEADER.map(u64::to_ne_bytes).concat();
-    if !bytes.starts_with(&header) {
-        return Err(std::io::Error::new(
+    let bytes = body(&bytes).ok_or_else(|| {
+        std::io::Error::new(
             std::io::ErrorKind::InvalidData,
             "not a trace file of this build (its header is missing)",
-        ));
-    }
-    let bytes = &bytes[RECORD..];
+        )
+    })?;
     let mut marks = Vec::with_capacity(bytes.len() / RECORD);
     let (mut bad, mut full) = (0, None);
-    for r in bytes.chunks_exact(RECORD) {
-        let word = |i: usize| u64::from_ne_bytes(r[8 * i..8 * i + 8].try_into().unwrap());
-        match Mark::from_words([word(0), word(1), word(2), word(3)]) {
+    for m in records(&bytes) {
+        match m {
             Some(m) if m.kind == Kind::Full => full = Some(m.tick),
             Some(m) => marks.push(m),
             None => bad += 1,
