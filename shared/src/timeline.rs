@@ -319,7 +319,7 @@ pub fn read(path: &Path, limit: u64) -> std::io::Result<(Vec<Mark>, u64, Option<
     })?;
     let mut marks = Vec::with_capacity(bytes.len() / RECORD);
     let (mut bad, mut full) = (0, None);
-    for m in records(&bytes) {
+    for m in records(bytes) {
         match m {
             Some(m) if m.kind == Kind::Full => full = Some(m.tick),
             Some(m) => marks.push(m),

@@ -14,8 +14,8 @@ use crate::hosts::batch::{open_batch, BatchWriter};
 use crate::hosts::protocol::{run_key, RunKey};
 use shared::timeline::{self, Kind, Mark, RECORD};
 use std::collections::BTreeMap;
-use std::io::{Read, Write};
-use std::path::{Path, PathBuf};
+use std::io::Read;
+use std::path::PathBuf;
 use std::sync::{Condvar, Mutex};
 use std::time::Duration;
 use zenoh::Wait;
@@ -263,7 +263,7 @@ mod tests {
         Secret::from_bytes(b"a-test-secret-of-16").run_key("b", "r1", &c)
     }
 
-    fn inbox(dir: &Path, cap: u64) -> Inbox {
+    fn inbox(dir: &std::path::Path, cap: u64) -> Inbox {
         Inbox {
             dir: dir.into(),
             host: "b".into(),
