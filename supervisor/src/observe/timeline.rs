@@ -750,9 +750,9 @@ mod tests {
         }
     }
 
-    #[test]
-    fn every_answer_gets_its_frame_and_action_flows() {
-        let dir = std::env::temp_dir().join(format!("merge-flows-{}", std::process::id()));
+    /// A fresh folder `merge-NAME-PID` and a traced scenario of three robots.
+    fn three_robots(name: &str) -> (PathBuf, Scenario) {
+        let dir = std::env::temp_dir().join(format!("merge-{name}-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&dir);
         std::fs::create_dir_all(&dir).unwrap();
         let s = Scenario {
@@ -760,6 +760,12 @@ mod tests {
             trace: Some(dir.join("t.json")),
             ..Scenario::default()
         };
+        (dir, s)
+    }
+
+    #[test]
+    fn every_answer_gets_its_frame_and_action_flows() {
+        let (dir, s) = three_robots("flows");
         write_run(&dir, &s, 50, share(&s));
         let out = dir.join("t.json");
         let m = merge(&s, &dir, &[], 0, &out).unwrap();
@@ -782,14 +788,7 @@ mod tests {
 
     #[test]
     fn a_file_of_another_format_is_left_out_and_said() {
-        let dir = std::env::temp_dir().join(format!("merge-alien-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&dir);
-        std::fs::create_dir_all(&dir).unwrap();
-        let s = Scenario {
-            robots: 3,
-            trace: Some(dir.join("t.json")),
-            ..Scenario::default()
-        };
+        let (dir, s) = three_robots("alien");
         write_run(&dir, &s, 20, share(&s));
         // Robot 1's file as an older build wrote it: text, no header.
         std::fs::write(dir.join("robot-1.trace"), "sense 3 100 200 0\n".repeat(40)).unwrap();
@@ -822,15 +821,8 @@ mod tests {
 
     #[test]
     fn a_cut_trace_ends_with_the_cut_and_full_instants_within_its_limit() {
-        let dir = std::env::temp_dir().join(format!("merge-cut-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&dir);
-        std::fs::create_dir_all(&dir).unwrap();
-        let s = Scenario {
-            robots: 3,
-            trace: Some(dir.join("t.json")),
-            trace_limit_mb: 1,
-            ..Scenario::default()
-        };
+        let (dir, mut s) = three_robots("cut");
+        s.trace_limit_mb = 1;
         // Full files, and more kills than the limit holds.
         write_run(&dir, &s, 4000, share(&s));
         let kills: Vec<Event> = (0..10_000)
