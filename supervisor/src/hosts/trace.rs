@@ -12,6 +12,7 @@
 
 use crate::hosts::batch::{open_batch, BatchWriter};
 use crate::hosts::protocol::{run_key, RunKey};
+use crate::observe::timeline::relay_file;
 use shared::timeline::{self, Kind, Mark, RECORD};
 use std::collections::BTreeMap;
 use std::io::Read;
@@ -30,12 +31,6 @@ pub const AGENT_FRAMES: u32 = u32::MAX;
 pub const AGENT_ACTIONS: u32 = u32::MAX - 1;
 /// How long the bridge waits for the messages the host said it sent.
 pub const WAIT: Duration = Duration::from_secs(10);
-
-/// One relay loop's file name in the trace folder: `who` is `agent` or `bridge`,
-/// `what` `frames` or `actions`.
-pub fn relay_file(who: &str, host: &str, what: &str) -> String {
-    format!("{who}-{host}-{what}.trace")
-}
 
 /// Sends the files `(entry id, path)` (each read up to `cap` bytes) on `…/trace` of run
 /// `run`; returns the messages sent.

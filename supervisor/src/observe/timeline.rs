@@ -87,6 +87,12 @@ pub fn robot_out(s: &Scenario, dir: Option<&Path>, id: u32) -> Option<TraceOut> 
     })
 }
 
+/// One relay loop's file name in the trace folder: `who` is `agent` or `bridge`,
+/// `what` `frames` or `actions`.
+pub fn relay_file(who: &str, host: &str, what: &str) -> String {
+    format!("{who}-{host}-{what}.trace")
+}
+
 /// Where a host's relay loop writes its marks (`who` `agent` or `bridge`, `what`
 /// `frames` or `actions`), when the run is traced.
 pub fn relay_out(
@@ -97,7 +103,7 @@ pub fn relay_out(
     what: &str,
 ) -> Option<TraceOut> {
     Some(TraceOut {
-        path: dir?.join(crate::hosts::trace::relay_file(who, host, what)),
+        path: dir?.join(relay_file(who, host, what)),
         cap: share(s),
     })
     .filter(|_| s.trace.is_some())
@@ -578,7 +584,7 @@ pub fn merge(
         for (j, (who, what, name)) in RELAYS.iter().enumerate() {
             let ids = (pid, HOST_TID0 + (RELAYS.len() * k + j) as u32);
             o.name(ids, false, name, j as u32)?;
-            let path = trace_dir.join(crate::hosts::trace::relay_file(who, &h.name, what));
+            let path = trace_dir.join(relay_file(who, &h.name, what));
             relays.push((Track::new(ids), path, format!("host {}'s {name}", h.name)));
         }
     }

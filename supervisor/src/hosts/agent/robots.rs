@@ -331,7 +331,8 @@ impl HostRun {
 
     /// Sends the files in trace folder `d` (the robots' and the relay's) to the bridge.
     fn send_trace(&self, d: &Path) -> u64 {
-        use crate::hosts::trace::{relay_file, AGENT_ACTIONS, AGENT_FRAMES};
+        use crate::hosts::trace::{AGENT_ACTIONS, AGENT_FRAMES};
+        use crate::observe::timeline::relay_file;
         let s = &self.scenario;
         let mut files: Vec<(u32, PathBuf)> = self
             .relay

@@ -42,7 +42,9 @@ impl BridgeInput {
             path: self
                 .trace_dir
                 .as_ref()?
-                .join(crate::hosts::trace::relay_file("bridge", &self.host, what)),
+                .join(crate::observe::timeline::relay_file(
+                    "bridge", &self.host, what,
+                )),
             cap: self.trace_cap,
         })
     }
