@@ -640,9 +640,11 @@ fn chaos_mutes_and_deafs_are_the_same_over_both_transports_at_their_rate() {
         "mute:0.01:3",
         "--chaos",
         "deaf:0.005:2",
+        "--chaos",
+        "sensor-freeze:0.005:4",
     ];
     let runs = twin_runs_with_radio_logs(&dir, &args);
-    let kinds = ["mute", "deaf", "fault-end"];
+    let kinds = ["mute", "deaf", "sensor-freeze", "fault-end"];
     let ev = events_of(&dir.join("iceoryx2"), &kinds);
     assert_eq!(ev, events_of(&dir.join("inproc"), &kinds));
     assert!(
@@ -676,6 +678,25 @@ fn chaos_mutes_and_deafs_are_the_same_over_both_transports_at_their_rate() {
         .collect();
     assert!(!cuts.is_empty());
     assert!(cuts.iter().all(|(s, t)| muted_at(s, *t)), "{cuts:?}");
+    // A frozen robot's frame is not sensed: no row has it as receiver while it is frozen.
+    let freezes: Vec<(String, u64)> = ev
+        .iter()
+        .filter(|e| e.2 == "sensor-freeze")
+        .map(|e| (e.1.clone(), e.0.parse().unwrap()))
+        .collect();
+    assert!(!freezes.is_empty(), "no chaos freeze drawn");
+    let frozen_rows = log
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').map(str::to_string).collect::<Vec<_>>())
+        .filter(|c| {
+            let got: u64 = c[0].parse::<u64>().unwrap() + 1;
+            freezes
+                .iter()
+                .any(|(r, at)| &c[3] == r && *at < got && got <= at + 4)
+        })
+        .count();
+    assert_eq!(frozen_rows, 0, "rows offered to a frozen robot");
     let _ = std::fs::remove_dir_all(&dir);
 }
 

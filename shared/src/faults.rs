@@ -116,7 +116,7 @@ pub enum SpecError {
     #[error("{0:?} is not ID[,ID...], #N, P% or region(X0..X1,Y0..Y1)")]
     Target(String),
     /// A chaos spec not of the form `KIND:RATE[:FOR]`.
-    #[error("{0:?} is not KIND:RATE[:FOR]: kill:RATE, or pause, mute or deaf :RATE:FOR, RATE a probability in [0, 1], FOR >= 1 ticks")]
+    #[error("{0:?} is not KIND:RATE[:FOR]: kill:RATE, or pause, mute, deaf or sensor-freeze :RATE:FOR, RATE a probability in [0, 1], FOR >= 1 ticks")]
     Chaos(String),
     /// A region not of the form `region(X0..X1,Y0..Y1)` with finite X0 < X1, Y0 < Y1.
     #[error("{0:?} is not region(X0..X1,Y0..Y1) with finite X0 < X1 and Y0 < Y1")]
@@ -379,9 +379,9 @@ crate::settings::settings! {
         chaos_kill_rate: f64 = 0.0, "Random kills: probability per live robot per tick, seeded (= --chaos kill:RATE)"
             => Flag::new("RATE").allowed(Allowed::Text("a probability in [0, 1]".into()));
         chaos: Vec<ChaosSpec> = Vec::new(),
-            "Random faults: each live robot starts one of KIND with probability RATE per tick, lasting FOR ticks, seeded; KIND kill (no FOR), pause, mute or deaf; repeatable"
+            "Random faults: each live robot starts one of KIND with probability RATE per tick, lasting FOR ticks, seeded; KIND kill (no FOR), pause, mute, deaf or sensor-freeze; repeatable"
             => Flag::new("KIND:RATE[:FOR]").syntax(Syntax::Append).allowed(Allowed::Text(
-                "RATE in [0, 1], FOR 1..=steps; mute and deaf in lockstep only".into(),
+                "RATE in [0, 1], FOR 1..=steps; mute, deaf and sensor-freeze in lockstep only".into(),
             ));
         schedule: Vec<FaultEntry> = Vec::new(),
             "Faults as data: [[faults.schedule]] with kind (kill, pause, respawn, mute, deaf, partition, sensor-bias, sensor-freeze, clock-step), robots, at, for, line, scale, offset, offset_ms"
@@ -578,7 +578,7 @@ impl FaultSchedule {
         ChaosDraw::of(&specs)
     }
 
-    /// The chaos draws the medium carries out (mute, deaf).
+    /// The chaos draws the medium carries out (mute, deaf, sensor-freeze).
     pub fn radio_chaos(&self) -> Vec<ChaosDraw> {
         let mut d = self.chaos_draws();
         d.retain(|c| c.spec.kind.radio().is_some());

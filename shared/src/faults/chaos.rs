@@ -25,6 +25,8 @@ pub enum ChaosKind {
     Mute,
     /// It hears nothing for FOR ticks (the medium's, lockstep).
     Deaf,
+    /// Its frames repeat its frame of the tick drawn for FOR ticks (the medium's, lockstep).
+    SensorFreeze,
 }
 
 impl ChaosKind {
@@ -35,6 +37,7 @@ impl ChaosKind {
             Self::Pause => "pause",
             Self::Mute => "mute",
             Self::Deaf => "deaf",
+            Self::SensorFreeze => "sensor-freeze",
         }
     }
 
@@ -43,6 +46,7 @@ impl ChaosKind {
         match self {
             Self::Mute => Some(RadioFaultKind::Mute),
             Self::Deaf => Some(RadioFaultKind::Deaf),
+            Self::SensorFreeze => Some(RadioFaultKind::SensorFreeze),
             Self::Kill | Self::Pause => None,
         }
     }
@@ -54,6 +58,7 @@ impl ChaosKind {
             Self::Pause => 0xC4A06,
             Self::Mute => 0xC4A07,
             Self::Deaf => 0xC4A08,
+            Self::SensorFreeze => 0xC4A09,
         }
     }
 }
@@ -80,6 +85,7 @@ impl FromStr for ChaosSpec {
             Some("pause") => ChaosKind::Pause,
             Some("mute") => ChaosKind::Mute,
             Some("deaf") => ChaosKind::Deaf,
+            Some("sensor-freeze") => ChaosKind::SensorFreeze,
             _ => return Err(bad()),
         };
         let rate: f64 = parts.next().ok_or_else(bad)?.parse().map_err(|_| bad())?;
@@ -178,7 +184,13 @@ mod tests {
 
     #[test]
     fn specs_parse_print_back_and_refuse_what_is_not_one() {
-        for ok in ["kill:0.001", "pause:0.01:20", "mute:1:3", "deaf:0:1"] {
+        for ok in [
+            "kill:0.001",
+            "pause:0.01:20",
+            "mute:1:3",
+            "deaf:0:1",
+            "sensor-freeze:0.01:4",
+        ] {
             let c: ChaosSpec = ok.parse().unwrap();
             assert_eq!(c.to_string(), ok);
         }
@@ -193,6 +205,7 @@ mod tests {
             "boil:0.1:2",
             "deaf:0.1:2:3",
             "mute:x:2",
+            "sensor-freeze:0.1",
         ] {
             assert!(bad.parse::<ChaosSpec>().is_err(), "{bad}");
         }

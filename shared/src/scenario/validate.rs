@@ -275,7 +275,7 @@ impl Scenario {
             return Err(err(
                 "faults.chaos",
                 c.spec.to_string(),
-                "chaos mutes and deafs only in lockstep, with transport iceoryx2 or inproc",
+                "chaos mutes, deafs and sensor freezes only in lockstep, with transport iceoryx2 or inproc",
             ));
         }
         if self.transport != Transport::Iceoryx2 {

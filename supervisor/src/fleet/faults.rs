@@ -4,7 +4,7 @@
 //! tick's to log every death the medium detected (whoever caused it), then applies what
 //! the schedule says for this tick: kills (SIGKILL), pauses (SIGSTOP, then SIGCONT),
 //! respawns after a delay under an Erlang/OTP-style restart limit, and seeded chaos kills
-//! and pauses (`--chaos`; its mutes and deafs are the medium's).
+//! and pauses (`--chaos`; its mutes, deafs and freezes are the medium's).
 
 use crate::observe::events::{Event, EventKind, EventLog};
 use anyhow::Result;
