@@ -407,9 +407,9 @@ const FLAGS: &[Case] = &[
         &["--jitter", "--timing async", "lockstep"],
     ),
     flags(
-        "an async-only delay in a lockstep run",
-        &["--radio-delay", "20ms"],
-        &["--radio-delay", "--timing async"],
+        "a physics rate in a lockstep run with no delay to time",
+        &["--physics-hz", "25"],
+        &["--physics-hz", "--timing async"],
     ),
     flags(
         "a time in an unknown unit",

@@ -9,9 +9,7 @@
 //! medium for the ports it holds, each port worker for its robots, the in-process engine
 //! per robot; each sees every frame of its robots, so all keep the same copies.
 
-use crate::world::{Sensing, WorldView};
-use crate::{MediumParams, SenseScratch, SenseStats};
-use shared::faults::RadioFaultKind;
+use shared::faults::{RadioFault, RadioFaultKind};
 use shared::wire::Frame;
 use std::collections::HashMap;
 
@@ -22,26 +20,26 @@ pub struct Freezer {
 }
 
 /// Whether a sensor-freeze of robot `id` is active at `tick`.
-pub fn frozen_at(p: &MediumParams, tick: u64, id: u32) -> bool {
-    freezes(p, id).any(|f| f.active(tick))
+pub fn frozen_at(faults: &[RadioFault], tick: u64, id: u32) -> bool {
+    freezes(faults, id).any(|f| f.active(tick))
 }
 
 /// The sensor-freezes of robot `id`.
-fn freezes(p: &MediumParams, id: u32) -> impl Iterator<Item = &shared::faults::RadioFault> {
-    p.radio_faults
+fn freezes(faults: &[RadioFault], id: u32) -> impl Iterator<Item = &RadioFault> {
+    faults
         .iter()
         .filter(move |f| f.kind == RadioFaultKind::SensorFreeze && f.robots.contains(&id))
 }
 
 /// Whether a sensor-freeze of robot `id` starts after `tick`: its frame of `tick` is kept.
-pub fn starts_after(p: &MediumParams, tick: u64, id: u32) -> bool {
-    freezes(p, id).any(|f| f.at == tick)
+pub fn starts_after(faults: &[RadioFault], tick: u64, id: u32) -> bool {
+    freezes(faults, id).any(|f| f.at == tick)
 }
 
 impl Freezer {
     /// Robot `id`'s kept frame when a freeze of it is active at `tick`.
-    pub fn frozen(&self, p: &MediumParams, tick: u64, id: u32) -> Option<&Frame> {
-        if self.kept.is_empty() || !frozen_at(p, tick, id) {
+    pub fn frozen(&self, faults: &[RadioFault], tick: u64, id: u32) -> Option<&Frame> {
+        if self.kept.is_empty() || !frozen_at(faults, tick, id) {
             return None;
         }
         self.kept.get(&id).map(|f| &**f)
@@ -56,45 +54,45 @@ impl Freezer {
     /// After robot `id` got `frame` at `tick`: keeps a copy when a freeze of it starts
     /// after `tick` (a frozen frame is kept again as it is), and forgets the copy once no
     /// freeze of it is active at `tick`.
-    pub fn after(&mut self, p: &MediumParams, tick: u64, id: u32, frame: &Frame) {
-        if p.radio_faults.is_empty() {
+    pub fn after(&mut self, faults: &[RadioFault], tick: u64, id: u32, frame: &Frame) {
+        if faults.is_empty() {
             return;
         }
-        if starts_after(p, tick, id) {
+        if starts_after(faults, tick, id) {
             let kept = self.kept.entry(id).or_insert_with(Frame::boxed_zeroed);
             kept.copy_valid_from(frame);
         } else {
-            self.forget_thawed(p, tick, id);
+            self.forget_thawed(faults, tick, id);
         }
     }
 
     /// Forgets robot `id`'s kept frame once no freeze of it is active at `tick`.
-    pub fn forget_thawed(&mut self, p: &MediumParams, tick: u64, id: u32) {
-        if !self.kept.is_empty() && !frozen_at(p, tick, id) {
+    pub fn forget_thawed(&mut self, faults: &[RadioFault], tick: u64, id: u32) {
+        if !self.kept.is_empty() && !frozen_at(faults, tick, id) {
             self.kept.remove(&id);
         }
     }
 
     /// Fills `frame` with robot `id`'s frame of `tick`: its kept frame (with this `tick`)
-    /// while frozen, else what [`Sensing::frame`] senses; then [`Freezer::after`].
-    pub fn sense<W: WorldView + ?Sized>(
+    /// while frozen, else what `fresh` senses; then [`Freezer::after`]. A frozen frame is
+    /// not sensed, so its counters are the default.
+    pub fn sense<S: Default>(
         &mut self,
-        sensing: &Sensing<'_, W>,
+        faults: &[RadioFault],
         tick: u64,
         id: u32,
         frame: &mut Frame,
-        scratch: &mut SenseScratch,
-    ) -> SenseStats {
-        let p = sensing.params;
-        let stats = match self.frozen(p, tick, id) {
+        fresh: impl FnOnce(&mut Frame) -> S,
+    ) -> S {
+        let stats = match self.frozen(faults, tick, id) {
             Some(kept) => {
                 frame.copy_valid_from(kept);
                 frame.tick = tick;
-                SenseStats::default()
+                S::default()
             }
-            None => sensing.frame(tick, id, frame, scratch),
+            None => fresh(frame),
         };
-        self.after(p, tick, id, frame);
+        self.after(faults, tick, id, frame);
         stats
     }
 }

@@ -60,7 +60,7 @@ impl RadioLog {
         let robots = &medium.world().robots;
         for id in 0..p.robots {
             // A frozen robot's frame is not sensed: nothing is offered to it.
-            if !medium.is_alive(id) || crate::freeze::frozen_at(p, tick, id) {
+            if !medium.is_alive(id) || crate::freeze::frozen_at(&p.radio_faults, tick, id) {
                 continue;
             }
             let (kept, _) =

@@ -539,7 +539,9 @@ impl Medium {
     pub fn sense_into(&mut self, tick: u64, id: u32, frame: &mut Frame) -> SenseStats {
         let mut scratch = std::mem::take(&mut self.scratch);
         let mut freezer = std::mem::take(&mut self.freezer);
-        let stats = freezer.sense(&self.sensing(), tick, id, frame, &mut scratch);
+        let stats = freezer.sense(&self.params.radio_faults, tick, id, frame, |f| {
+            self.sensing().frame(tick, id, f, &mut scratch)
+        });
         self.scratch = scratch;
         self.freezer = freezer;
         stats
@@ -642,7 +644,7 @@ impl Medium {
         let mut held = Vec::new();
         for id in 0..n as u32 {
             // A frozen robot senses nothing: nothing is offered to it.
-            if !self.is_alive(id) || crate::freeze::frozen_at(&self.params, tick, id) {
+            if !self.is_alive(id) || crate::freeze::frozen_at(&self.params.radio_faults, tick, id) {
                 continue;
             }
             let (kept, _) = self.sense_neighbours(tick, id, &mut neighbours, &mut scratch);
@@ -680,7 +682,7 @@ impl Medium {
             let r = h.receiver as usize;
             if !self.is_alive(h.receiver) {
                 self.delays.dropped.push((h, Dropped::Dead));
-            } else if crate::freeze::frozen_at(&self.params, tick, h.receiver) {
+            } else if crate::freeze::frozen_at(&self.params.radio_faults, tick, h.receiver) {
                 self.delays.dropped.push((h, Dropped::Frozen));
             } else if undelayed[r] + self.delays.arrived[r].len() >= MAX_NEIGHBOURS {
                 self.delays.overflowed[r] += 1;

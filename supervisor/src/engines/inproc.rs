@@ -350,7 +350,7 @@ fn decide_one(
     };
     let t0 = now();
     let p = medium.params();
-    let frozen = slot.freezer.frozen(p, tick, slot.id);
+    let frozen = slot.freezer.frozen(&p.radio_faults, tick, slot.id);
     let (neighbours, compass, stats) = match frozen {
         Some(f) => (f.neighbours(), f.compass, SenseStats::default()),
         None => {
@@ -417,12 +417,13 @@ fn decide_one(
     sensed.neighbours.clear();
     sensed.neighbours.extend_from_slice(neighbours);
     sensed.frozen = frozen.is_some();
-    if !sensed.frozen && starts_after(p, tick, slot.id) {
+    if !sensed.frozen && starts_after(&p.radio_faults, tick, slot.id) {
         // The medium keeps the frame it sent; here it is sensed once more to be kept.
         medium.sense_with(tick, slot.id, &mut scratch.frame, &mut scratch.sense);
-        slot.freezer.after(p, tick, slot.id, &scratch.frame);
+        slot.freezer
+            .after(&p.radio_faults, tick, slot.id, &scratch.frame);
     } else if !sensed.frozen {
-        slot.freezer.forget_thawed(p, tick, slot.id);
+        slot.freezer.forget_thawed(&p.radio_faults, tick, slot.id);
     }
     let answered = match stepped {
         Ok(a) => {

@@ -2,7 +2,8 @@
 //! timing [`study`]s, the one [`batch`] pipeline both are (jobs run on the worker
 //! [`pool`], rows, tables, JSON, plots), the figures drawn from them ([`plot`]), and
 //! [`verify`] (a recording's scenario rerun and compared tick by tick). The tables they write are one row type each
-//! ([`sweep_csv`], [`study_csv`]), read and written by header name through [`crate::observe::table`].
+//! ([`sweep_csv`], [`study_csv`]), read and written by header name through [`crate::observe::table`];
+//! the recovery figures over a set of faults are [`recovery_stats`].
 //!
 //! May use: `run`, `observe`, `scenario`, `usage`.
 
@@ -10,6 +11,7 @@ pub mod batch;
 pub mod lists;
 pub mod plot;
 pub mod pool;
+pub mod recovery_stats;
 pub mod shard;
 pub mod study;
 pub mod study_csv;

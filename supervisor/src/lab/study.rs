@@ -51,6 +51,7 @@ use super::study_csv::{self, write_study_csv, Row};
 use super::study_parameter::tag;
 pub use super::study_parameter::{Parameter, TimingName, Value};
 use super::study_plot::{draw, summary_lines};
+use super::study_values::write_values;
 use super::BatchDir;
 use crate::observe::output::{Reason, Summary};
 use crate::observe::run_dir::RunDir;
@@ -495,7 +496,8 @@ impl Batch for Timings<'_> {
     }
 
     fn write_tables(&self, dir: &Path, rows: &[Row]) -> Result<()> {
-        write_study_csv(dir, &self.plan.parameter, rows)
+        write_study_csv(dir, &self.plan.parameter, rows)?;
+        write_values(dir, &self.plan.parameter, rows)
     }
 
     fn json(&self, t: &Totals) -> Vec<(&'static str, String)> {
@@ -855,6 +857,7 @@ mod tests {
         let files = draw(&dir, &loss, &rows).unwrap();
         assert_eq!(files.len(), 10);
         write_study_csv(&dir, &loss, &rows).unwrap();
+        write_values(&dir, &loss, &rows).unwrap();
         let (p, back) = read_study_csv(&dir).unwrap();
         assert_eq!(p, loss);
         assert_eq!(back.len(), 4);

@@ -3,8 +3,8 @@
 //! timing study varies, flat, beside the figures and how the swarm recovered from the
 //! run's faults ([`crate::observe::table`]).
 
+use super::recovery_stats::RecoveryStats;
 use super::study_parameter::Parameter;
-use super::study_values::RecoveryStats;
 use super::BatchDir;
 use crate::observe::output::Reason;
 use crate::observe::recovery::Recovery;
@@ -266,15 +266,13 @@ pub fn columns() -> &'static [&'static str] {
     table::columns::<Record>()
 }
 
-/// Writes `study.csv` into `dir`, `rows` of a study of `parameter` (write, then rename),
-/// and its per-value table ([`super::study_values::write_values`]).
+/// Writes `study.csv` into `dir`, `rows` of a study of `parameter` (write, then rename).
 pub fn write_study_csv(dir: &Path, parameter: &Parameter, rows: &[Row]) -> Result<()> {
     let records: Vec<Record> = rows
         .iter()
         .map(|r| Record::of(&parameter.name, r))
         .collect();
-    table::write(dir, BatchDir::STUDY_CSV, &records)?;
-    super::study_values::write_values(dir, parameter, rows)
+    table::write(dir, BatchDir::STUDY_CSV, &records)
 }
 
 /// What a study reads of a run's `summary.json`.

@@ -5,9 +5,10 @@
 //! values are not all numbers is drawn on a categorical axis, in the order given.
 
 use super::plot::{draw_header, house_grid, register_font, write_svg_and_png, FONT};
+use super::recovery_stats::RecoveryStats;
 use super::study_csv::Row;
 use super::study_parameter::Parameter;
-use super::study_values::{groups, points, recovery_points, Group, Point, RecoveryStats};
+use super::study_values::{groups, points, recovery_points, Group, Point};
 use super::BatchDir;
 use crate::observe::output::Reason;
 use anyhow::{Context, Result};

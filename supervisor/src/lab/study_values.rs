@@ -6,10 +6,10 @@
 //! The values are on a numeric axis when every one is a number (ascending), else on a
 //! categorical one in the order given (a loss model's text).
 
+use super::recovery_stats::RecoveryStats;
 use super::study_csv::Row;
 use super::study_parameter::Parameter;
 use crate::observe::output::Reason;
-use crate::observe::recovery::Recovery;
 use crate::observe::table::{self, display, fixed};
 use anyhow::{Context, Result};
 use serde::{Deserialize, Serialize};
@@ -103,54 +103,7 @@ pub fn points(groups: &[Group], metric: impl Fn(&Row) -> f64) -> Vec<Point> {
         .collect()
 }
 
-/// How a swarm recovered from a set of faults (one run's, or all of a value's runs').
-/// Medians are the lower middle value of an even count (a tick count that happened).
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
-pub struct RecoveryStats {
-    /// Faults.
-    pub faults: usize,
-    /// Median self-heal time over the faults that healed, ticks.
-    pub heal_median: Option<u64>,
-    /// Least of those.
-    pub heal_min: Option<u64>,
-    /// Largest of those.
-    pub heal_max: Option<u64>,
-    /// Faults the swarm never healed from.
-    pub never_healed: usize,
-    /// Median of the fewest connected robots over the faults (that a tick followed).
-    pub min_connected_median: Option<u32>,
-    /// Median robots lost for good.
-    pub lost_median: Option<u32>,
-    /// Least robots lost for good.
-    pub lost_min: Option<u32>,
-    /// Most robots lost for good.
-    pub lost_max: Option<u32>,
-}
-
-fn lower_median<T: Copy + Ord>(mut v: Vec<T>) -> Option<T> {
-    v.sort_unstable();
-    v.get(v.len().checked_sub(1)? / 2).copied()
-}
-
 impl RecoveryStats {
-    /// Over `faults`.
-    pub fn of<'a>(faults: impl IntoIterator<Item = &'a Recovery>) -> Self {
-        let fs: Vec<&Recovery> = faults.into_iter().collect();
-        let heal: Vec<u64> = fs.iter().filter_map(|f| f.heal_ticks).collect();
-        let lost: Vec<u32> = fs.iter().map(|f| f.lost).collect();
-        Self {
-            faults: fs.len(),
-            heal_min: heal.iter().min().copied(),
-            heal_max: heal.iter().max().copied(),
-            never_healed: fs.len() - heal.len(),
-            heal_median: lower_median(heal),
-            min_connected_median: lower_median(fs.iter().filter_map(|f| f.min_connected).collect()),
-            lost_min: lost.iter().min().copied(),
-            lost_max: lost.iter().max().copied(),
-            lost_median: lower_median(lost),
-        }
-    }
-
     /// Over the faults of a value's completed runs.
     pub fn of_group(g: &Group) -> Self {
         Self::of(g.completed.iter().flat_map(|r| &r.recovery))
@@ -286,6 +239,7 @@ pub fn write_values(dir: &Path, parameter: &Parameter, rows: &[Row]) -> Result<(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::observe::recovery::Recovery;
 
     fn fault(heal: Option<u64>, min: Option<u32>, lost: u32) -> Recovery {
         Recovery {

@@ -365,7 +365,12 @@ impl Senser<'_> {
                 }
                 let mut out = loan_frame(&port.ports.frames)?;
                 let f = out.payload_mut();
-                let stats = self.freezer.sense(&sensing, tick, i, f, &mut self.scratch);
+                let scratch = &mut self.scratch;
+                let stats = self
+                    .freezer
+                    .sense(&sensing.params.radio_faults, tick, i, f, |f| {
+                        sensing.frame(tick, i, f, scratch)
+                    });
                 (truncated, lost) = (truncated + stats.truncated, lost + stats.lost);
                 f.sent_at_ns = self.clock.run_ns(monotonic_ns());
                 let delivered = out.send()?;

@@ -5,11 +5,11 @@
 //! batch's tick and past the robot's last one; anything else is dropped and counted,
 //! never delivered.
 
-use crate::hosts::agent::monotonic_ns;
 use crate::hosts::batch::{
     decode_frame, encode_action, max_batch, open_batch, BatchWriter, DOWN, UP,
 };
 use crate::hosts::protocol::{run_key, RunKey};
+use crate::observe::timeline::monotonic_ns;
 use anyhow::{anyhow, Result};
 use radio_medium::process::{create_action_port, create_frame_port, loan_frame};
 use shared::doorbell::{Doorbell, GROUP};
