@@ -100,38 +100,6 @@ impl fmt::Display for Region {
     }
 }
 
-/// Why a fault's text is refused; each carries the text at fault.
-#[derive(Debug, thiserror::Error)]
-pub enum SpecError {
-    /// `#N` with no whole `N`.
-    #[error("{0:?}: #N needs a whole number")]
-    Count(String),
-    /// `P%` with no number `P`.
-    #[error("{0:?}: P% needs a number")]
-    Percent(String),
-    /// `P%` outside (0, 100].
-    #[error("{0:?}: the percentage must be in (0, 100]")]
-    PercentRange(String),
-    /// A target of none of the forms.
-    #[error("{0:?} is not ID[,ID...], #N, P% or region(X0..X1,Y0..Y1)")]
-    Target(String),
-    /// A chaos spec not of the form `KIND:RATE[:FOR]`.
-    #[error("{0:?} is not KIND:RATE[:FOR]: kill:RATE, or pause, mute, deaf or sensor-freeze :RATE:FOR, RATE a probability in [0, 1], FOR >= 1 ticks")]
-    Chaos(String),
-    /// A region not of the form `region(X0..X1,Y0..Y1)` with finite X0 < X1, Y0 < Y1.
-    #[error("{0:?} is not region(X0..X1,Y0..Y1) with finite X0 < X1 and Y0 < Y1")]
-    Region(String),
-    /// A kill with no `@`.
-    #[error("{0:?} is not TARGET@TICK (e.g. 3@200, #5@200, 50%@400)")]
-    Kill(String),
-    /// A kill whose tick is not whole.
-    #[error("{0:?}: TICK must be a whole number")]
-    KillTick(String),
-    /// A pause not of the form `TARGET@TICK+DURATION`.
-    #[error("{0:?} is not TARGET@TICK+DURATION (e.g. 7@100+50)")]
-    Pause(String),
-}
-
 impl FromStr for Target {
     type Err = SpecError;
     fn from_str(s: &str) -> Result<Self, SpecError> {
@@ -888,6 +856,51 @@ spec_value!(KillSpec, PauseSpec);
 
 pub mod chaos;
 pub use chaos::{ChaosDraw, ChaosKind, ChaosSpec};
+
+mod spec_error;
+pub use spec_error::SpecError;
+
+impl ChaosKind {
+    /// The medium's fault a chaos kind is, if the medium carries it out (else the fleet does).
+    pub fn radio(self) -> Option<RadioFaultKind> {
+        match self {
+            Self::Mute => Some(RadioFaultKind::Mute),
+            Self::Deaf => Some(RadioFaultKind::Deaf),
+            Self::SensorFreeze => Some(RadioFaultKind::SensorFreeze),
+            Self::Kill | Self::Pause => None,
+        }
+    }
+}
+
+impl ChaosDraw {
+    /// The radio fault this spec starts at `tick` among the live robots of `truths`
+    /// (robot `i` the `i`-th), if it is a radio kind and any robot drew it.
+    pub fn radio_at<'a>(
+        &self,
+        seed: u64,
+        tick: u64,
+        truths: impl IntoIterator<Item = &'a RobotTruth>,
+    ) -> Option<RadioFault> {
+        let kind = self.spec.kind.radio()?;
+        let robots: Vec<u32> = truths
+            .into_iter()
+            .enumerate()
+            .map(|(i, t)| (i as u32, t))
+            .filter(|(i, t)| t.alive == 1 && self.hits(seed, tick, *i))
+            .map(|(i, _)| i)
+            .collect();
+        (!robots.is_empty()).then_some(RadioFault {
+            kind,
+            robots,
+            line: None,
+            bias: None,
+            region: None,
+            chaos: true,
+            at: tick,
+            r#for: self.spec.r#for,
+        })
+    }
+}
 
 #[cfg(test)]
 mod tests;

@@ -5,10 +5,9 @@
 //! spec of that kind), never of arrival order, so every process draws the same.
 //! `--chaos-kill-rate R` is `kill:R`, the first kill spec, with the draws it always had.
 
-use super::{RadioFault, RadioFaultKind, SpecError};
+use super::spec_error::SpecError;
 use crate::rng::{unit, Domain};
 use crate::settings::{Parsed, Shown, Value};
-use crate::wire::RobotTruth;
 use serde::{Deserialize, Serialize};
 use std::fmt;
 use std::str::FromStr;
@@ -38,16 +37,6 @@ impl ChaosKind {
             Self::Mute => "mute",
             Self::Deaf => "deaf",
             Self::SensorFreeze => "sensor-freeze",
-        }
-    }
-
-    /// Whether the medium carries it out (else the fleet does).
-    pub fn radio(self) -> Option<RadioFaultKind> {
-        match self {
-            Self::Mute => Some(RadioFaultKind::Mute),
-            Self::Deaf => Some(RadioFaultKind::Deaf),
-            Self::SensorFreeze => Some(RadioFaultKind::SensorFreeze),
-            Self::Kill | Self::Pause => None,
         }
     }
 
@@ -147,34 +136,6 @@ impl ChaosDraw {
     pub fn hits(&self, seed: u64, tick: u64, id: u32) -> bool {
         self.spec.rate > 0.0
             && unit(seed, Domain::Faults, &[tick, u64::from(id), self.salt]) < self.spec.rate
-    }
-
-    /// The radio fault this spec starts at `tick` among the live robots of `truths`
-    /// (robot `i` the `i`-th), if it is a radio kind and any robot drew it.
-    pub fn radio_at<'a>(
-        &self,
-        seed: u64,
-        tick: u64,
-        truths: impl IntoIterator<Item = &'a RobotTruth>,
-    ) -> Option<RadioFault> {
-        let kind = self.spec.kind.radio()?;
-        let robots: Vec<u32> = truths
-            .into_iter()
-            .enumerate()
-            .map(|(i, t)| (i as u32, t))
-            .filter(|(i, t)| t.alive == 1 && self.hits(seed, tick, *i))
-            .map(|(i, _)| i)
-            .collect();
-        (!robots.is_empty()).then_some(RadioFault {
-            kind,
-            robots,
-            line: None,
-            bias: None,
-            region: None,
-            chaos: true,
-            at: tick,
-            r#for: self.spec.r#for,
-        })
     }
 }
 
