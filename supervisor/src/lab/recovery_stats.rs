@@ -20,6 +20,8 @@ pub struct RecoveryStats {
     pub never_healed: usize,
     /// Median of the fewest connected robots over the faults (that a tick followed).
     pub min_connected_median: Option<u32>,
+    /// Least of those.
+    pub min_connected_min: Option<u32>,
     /// Median robots lost for good.
     pub lost_median: Option<u32>,
     /// Least robots lost for good.
@@ -45,6 +47,7 @@ impl RecoveryStats {
             heal_max: heal.iter().max().copied(),
             never_healed: fs.len() - heal.len(),
             heal_median: lower_median(heal),
+            min_connected_min: fs.iter().filter_map(|f| f.min_connected).min(),
             min_connected_median: lower_median(fs.iter().filter_map(|f| f.min_connected).collect()),
             lost_min: lost.iter().min().copied(),
             lost_max: lost.iter().max().copied(),

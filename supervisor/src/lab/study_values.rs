@@ -271,6 +271,7 @@ mod tests {
                 heal_max: Some(10),
                 never_healed: 1,
                 min_connected_median: Some(4),
+                min_connected_min: Some(2),
                 lost_median: Some(0),
                 lost_min: Some(0),
                 lost_max: Some(3),

@@ -61,6 +61,7 @@ use super::batch::job::RunRow;
 use super::batch::pipeline::{self, Batch, Totals};
 use super::batch::plan::{at_least_one, base_scenario, check, fresh_folder, too_many_runs};
 use super::lists::{AlgorithmList, NumList};
+use super::recovery_stats::RecoveryStats;
 use super::shard::{MergeArgs, Shard};
 use super::sweep_csv::{write_means_csv, write_sweep_csv, Row};
 use super::BatchDir;
@@ -500,8 +501,8 @@ impl RunRow for Row {
             .map(|f| f.heal_ticks)
             .collect::<Option<Vec<u64>>>()
             .and_then(|h| h.into_iter().max());
-        self.fault_min_connected = sm.recovery.iter().filter_map(|f| f.min_connected).min();
-        self.fault_lost_max = sm.recovery.iter().map(|f| f.lost).max();
+        let r = RecoveryStats::of(&sm.recovery);
+        (self.fault_min_connected, self.fault_lost_max) = (r.min_connected_min, r.lost_max);
         let metrics = run.metrics();
         let progress = read_progress(&metrics).map(|m| {
             if !m.is_empty() {

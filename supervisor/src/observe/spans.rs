@@ -5,6 +5,7 @@
 
 use super::events::{Event, EventKind};
 use serde::Serialize;
+use std::collections::{HashMap, VecDeque};
 
 /// One fault over a span of ticks.
 #[derive(Clone, Debug, PartialEq, Eq, Serialize)]
@@ -40,34 +41,41 @@ fn ended_by(kind: EventKind) -> Option<EventKind> {
     }
 }
 
-/// Whether `end` ends the open span `s` (a `fault-end` names its kind in its cause).
-fn ends(end: &Event, s: &FaultSpan, by: EventKind) -> bool {
-    end.kind == by && end.robot == s.robot && (by != EventKind::FaultEnd || end.cause == s.kind)
+/// What an open span waits for: its robot, the kind of event that ends it and its own
+/// kind's name (a `fault-end` names the kind it ends in its cause; a resume ends a pause).
+type Awaited = (Option<u32>, EventKind, String);
+
+/// The key an end event `e` closes, if it closes any.
+fn closes(e: &Event) -> Option<Awaited> {
+    let name = match e.kind {
+        EventKind::Resume => EventKind::Pause.name().to_string(),
+        EventKind::FaultEnd => e.cause.clone(),
+        _ => return None,
+    };
+    Some((e.robot, e.kind, name))
 }
 
 /// The spans of `events`, in the order they started. An end event closes the earliest
-/// open span it can end; one that ends none is ignored (the log may start mid-run).
+/// open span it can end; one that ends none is ignored (the log may start mid-run). Open
+/// spans are found by key, so a long log (a chaos run's) costs one pass.
 pub fn spans(events: &[Event]) -> Vec<FaultSpan> {
-    let mut out: Vec<(FaultSpan, EventKind)> = Vec::new();
+    let mut out: Vec<FaultSpan> = Vec::new();
+    let mut open: HashMap<Awaited, VecDeque<usize>> = HashMap::new();
     for e in events {
         if let Some(by) = ended_by(e.kind) {
-            out.push((
-                FaultSpan {
-                    kind: e.kind.name(),
-                    robot: e.robot,
-                    from: e.tick,
-                    to: None,
-                },
-                by,
-            ));
-        } else if let Some((s, _)) = out
-            .iter_mut()
-            .find(|(s, by)| s.to.is_none() && ends(e, s, *by))
-        {
-            s.to = Some(e.tick);
+            let key = (e.robot, by, e.kind.name().to_string());
+            open.entry(key).or_default().push_back(out.len());
+            out.push(FaultSpan {
+                kind: e.kind.name(),
+                robot: e.robot,
+                from: e.tick,
+                to: None,
+            });
+        } else if let Some(i) = closes(e).and_then(|k| open.get_mut(&k)?.pop_front()) {
+            out[i].to = Some(e.tick);
         }
     }
-    out.into_iter().map(|(s, _)| s).collect()
+    out
 }
 
 #[cfg(test)]

@@ -189,7 +189,9 @@ function drawChart() {
   const col = (n) => metrics.columns.indexOf(n);
   const ticks = metrics.rows.map((r) => r[col('tick')]);
   const tMax = Math.max(meta.scenario.steps, ticks[ticks.length - 1], 1);
-  const drops = dropsOf(metrics.rows, col);
+  // Drops change only when rows come, not with every tick drawn.
+  if (!metrics.drops || metrics.drops.length !== metrics.rows.length) metrics.drops = dropsOf(metrics.rows, col);
+  const drops = metrics.drops;
   drawTimeline(tMax, ticks, drops);
   const nMax = Math.max(meta.scenario.robots, 1);
   const dMax = metrics.rows.reduce((m, r) => Math.max(m, r[col('distance')]), 1e-9);
