@@ -10,7 +10,7 @@ use crate::netns::{keys, Machine, PORT};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Stdio};
 use std::time::Duration;
-use supervisor::hosts::batch::{BatchWriter, DEAD, DOWN, UP};
+use supervisor::hosts::batch::{BatchWriter, FrameBatch, DEAD, DOWN, UP};
 use supervisor::hosts::bridge::ask;
 use supervisor::hosts::keys::{Credentials, SUPERVISOR};
 use supervisor::hosts::protocol::{
@@ -338,22 +338,18 @@ fn forged_frames_actions_and_deaths_are_counted_and_change_nothing() {
         w.push(robot, |b| b.extend_from_slice(body));
         w.seal(&guess, label)
     };
-    let mut far = vec![];
     let mut f = shared::wire::Frame::empty(4, 100_000);
     f.compass = 1.0;
-    supervisor::hosts::batch::encode_frame(&f, &mut far);
+    let mut far = FrameBatch::new(vec![], Default::default(), 1 << 40, 100_000);
+    far.push(&f);
+    let (far, _) = far.seal(&guess);
     let mut act = vec![];
     let a = shared::wire::Action::new(5, 30, 1.0, shared::wire::RobotState::Forward);
     supervisor::hosts::batch::encode_action(&a, &mut act);
     let garbage = |n: usize| (0..n).map(|i| (i * 37 + 11) as u8).collect::<Vec<u8>>();
     // To the host: a far-tick frame for robot 4, and garbage. To the bridge (through the
     // host): an action for robot 5, a death of robot 5, and garbage.
-    let down = [
-        batch(100_000, DOWN, 4, &far),
-        garbage(0),
-        garbage(64),
-        garbage(5000),
-    ];
+    let down = [far, garbage(0), garbage(64), garbage(5000)];
     let up = [batch(30, UP, 5, &act), garbage(3), garbage(5000)];
     let dead = [batch(0, DEAD, 5, &[0]), garbage(40)];
     for (what, msgs) in [(DOWN, &down[..]), (UP, &up[..]), (DEAD, &dead[..])] {

@@ -3,10 +3,14 @@
 //! `…/dead` a robot's death. Each is a [`Batch`]: a number (rising, per direction), a tick,
 //! entries of (robot id, bytes), and a tag under the run's key over all of it; frames and
 //! actions inside are a compact byte layout (header and valid entries only), decoded with
-//! every length checked and then validated as shared memory is.
+//! every length checked and then validated as shared memory is. A batch of frames
+//! ([`FrameBatch`]) carries each distinct broadcast once, in a last entry of its own
+//! ([`BROADCASTS`]), and its frames name broadcasts by index: one robot's broadcast is
+//! heard by most of its neighbours, so carrying it in every frame sent it ~27 times.
 
 use crate::hosts::protocol::{RunKey, Tag};
 use shared::wire::{Action, Broadcast, Frame, HeardNeighbour, Neighbour, MAX_NEIGHBOURS};
+use std::collections::HashMap;
 
 /// Frames for the host (bridge → host).
 pub const DOWN: &str = "down";
@@ -26,9 +30,14 @@ const TAG: usize = 32;
 /// An encoded broadcast with every entry.
 const MAX_BROADCAST: usize = 4 + 4 + 4 + 4 + 8 + MAX_NEIGHBOURS * (4 + 1 + 8);
 
-/// The longest encoded frame (every neighbour and broadcast entry).
-pub fn max_frame_bytes() -> usize {
-    40 + MAX_NEIGHBOURS * (4 + 1 + 1 + 8) + MAX_NEIGHBOURS * MAX_BROADCAST
+/// The robot id of a frame batch's last entry: its broadcasts.
+pub const BROADCASTS: u32 = u32::MAX;
+
+/// The longest frame batch for `n` robots: each frame with every neighbour, and every
+/// broadcast of them distinct.
+pub fn max_frame_batch(n: usize) -> usize {
+    let frame = 40 + MAX_NEIGHBOURS * (4 + 1 + 1 + 8 + 4);
+    max_batch(n, frame) + 8 + 4 + n * MAX_NEIGHBOURS * MAX_BROADCAST
 }
 
 /// The longest encoded action.
@@ -244,8 +253,105 @@ fn get_broadcast(r: &mut Reader, b: &mut Broadcast) -> Result<(), Malformed> {
     Ok(())
 }
 
-/// Appends `f`'s header and valid entries to `out`.
-pub fn encode_frame(f: &Frame, out: &mut Vec<u8>) {
+/// A batch of frames being written: each distinct broadcast is kept once, in the table
+/// that [`FrameBatch::seal`] appends as the last entry.
+pub struct FrameBatch {
+    batch: BatchWriter,
+    table: BroadcastTable,
+}
+
+impl FrameBatch {
+    /// Batch number `seq` of tick `tick`, reusing `buf` and `table`.
+    pub fn new(buf: Vec<u8>, mut table: BroadcastTable, seq: u64, tick: u64) -> Self {
+        table.clear();
+        Self {
+            batch: BatchWriter::new(buf, seq, tick),
+            table,
+        }
+    }
+
+    /// Adds `f`, its broadcasts by index into the table.
+    pub fn push(&mut self, f: &Frame) {
+        let table = &mut self.table;
+        self.batch.push(f.robot, |out| encode_frame(f, table, out));
+    }
+
+    /// Frames so far.
+    pub fn count(&self) -> u32 {
+        self.batch.count()
+    }
+
+    /// The batch with its table, sealed under `key`; and the table, to be reused.
+    pub fn seal(mut self, key: &RunKey) -> (Vec<u8>, BroadcastTable) {
+        let table = &self.table;
+        self.batch.push(BROADCASTS, |out| table.write(out));
+        (self.batch.seal(key, DOWN), self.table)
+    }
+}
+
+/// The distinct broadcasts of a frame batch, encoded, and where each sender's are.
+#[derive(Default)]
+pub struct BroadcastTable {
+    bytes: Vec<u8>,
+    count: u32,
+    /// Per sender: (start, end, index) of its broadcasts in `bytes`.
+    by_sender: HashMap<u32, Vec<(usize, usize, u32)>>,
+    scratch: Vec<u8>,
+}
+
+impl BroadcastTable {
+    fn clear(&mut self) {
+        self.bytes.clear();
+        self.count = 0;
+        self.by_sender.values_mut().for_each(Vec::clear);
+    }
+
+    /// The index of `b`, added if no broadcast so far has its bytes.
+    fn index_of(&mut self, b: &Broadcast) -> u32 {
+        self.scratch.clear();
+        put_broadcast(b, &mut self.scratch);
+        let known = self.by_sender.entry(b.sender).or_default();
+        if let Some(&(_, _, i)) = known
+            .iter()
+            .find(|&&(start, end, _)| self.bytes[start..end] == self.scratch[..])
+        {
+            return i;
+        }
+        let start = self.bytes.len();
+        self.bytes.extend_from_slice(&self.scratch);
+        let i = self.count;
+        self.count += 1;
+        known.push((start, self.bytes.len(), i));
+        i
+    }
+
+    fn write(&self, out: &mut Vec<u8>) {
+        out.extend_from_slice(&self.count.to_le_bytes());
+        out.extend_from_slice(&self.bytes);
+    }
+}
+
+/// The broadcasts of a received frame batch, read from its table entry into `into`
+/// (reused between batches).
+pub fn read_broadcasts(bytes: &[u8], into: &mut Vec<Broadcast>) -> Result<(), Malformed> {
+    let mut r = Reader {
+        b: bytes,
+        what: "broadcast table",
+    };
+    let n = r.u32()? as usize;
+    // Each takes at least 24 bytes: a count past that is a lie, not an allocation.
+    if n > r.b.len() / 24 {
+        return Err(Malformed("broadcast table"));
+    }
+    into.resize(n, Broadcast::empty(0));
+    for b in into.iter_mut() {
+        get_broadcast(&mut r, b)?;
+    }
+    r.end()
+}
+
+/// Appends `f`'s header and valid entries to `out`, its broadcasts as indices into `table`.
+fn encode_frame(f: &Frame, table: &mut BroadcastTable, out: &mut Vec<u8>) {
     out.extend_from_slice(&f.tick.to_le_bytes());
     out.extend_from_slice(&f.sent_at_ns.to_le_bytes());
     out.extend_from_slice(&f.robot.to_le_bytes());
@@ -262,13 +368,13 @@ pub fn encode_frame(f: &Frame, out: &mut Vec<u8>) {
         out.extend_from_slice(&x.range.to_le_bytes());
     }
     for x in b {
-        put_broadcast(x, out);
+        out.extend_from_slice(&table.index_of(x).to_le_bytes());
     }
 }
 
-/// Reads a frame written by [`encode_frame`] into `f` (entries past the counts are left
-/// as they were); the caller still validates it.
-pub fn decode_frame(bytes: &[u8], f: &mut Frame) -> Result<(), Malformed> {
+/// Reads a frame written by [`FrameBatch::push`] into `f`, its broadcasts from `table`
+/// (entries past the counts are left as they were); the caller still validates it.
+pub fn decode_frame(bytes: &[u8], table: &[Broadcast], f: &mut Frame) -> Result<(), Malformed> {
     let mut r = Reader {
         b: bytes,
         what: "frame",
@@ -292,7 +398,14 @@ pub fn decode_frame(bytes: &[u8], f: &mut Frame) -> Result<(), Malformed> {
         };
     }
     for x in &mut f.broadcasts[..b] {
-        get_broadcast(&mut r, x)?;
+        let from = table.get(r.u32()? as usize).ok_or(Malformed("frame"))?;
+        let len = from.len as usize;
+        x.sender = from.sender;
+        x.len = from.len;
+        x.root = from.root;
+        x.hops = from.hops;
+        x.heading = from.heading;
+        x.entries[..len].copy_from_slice(&from.entries[..len]);
     }
     r.end()
 }
@@ -335,29 +448,118 @@ mod tests {
     use super::*;
     use shared::wire::RobotState;
 
-    #[test]
-    fn frames_and_actions_survive_the_codec_and_truncations_are_malformed() {
-        let mut f = Frame::empty(5, 9);
+    fn key() -> RunKey {
+        let k = crate::hosts::protocol::Secret::from_bytes(b"0123456789abcdef");
+        let c = crate::hosts::protocol::Challenger::new().issue(&[0; 16], 0);
+        k.run_key("b", "r1", &c)
+    }
+
+    /// `frames` through a sealed batch and back: (id, frame) each, and the batch's size.
+    fn round_trip(frames: &[&Frame]) -> (Vec<(u32, Box<Frame>)>, usize) {
+        let mut w = FrameBatch::new(vec![], BroadcastTable::default(), 1, 9);
+        for f in frames {
+            w.push(f);
+        }
+        let key = key();
+        let (sealed, _) = w.seal(&key);
+        let b = open_batch(&key, DOWN, &sealed, max_frame_batch(frames.len())).ok();
+        let b = b.unwrap();
+        let entries: Vec<_> = b.entries().map(Result::unwrap).collect();
+        let (last, table_bytes) = *entries.last().unwrap();
+        assert_eq!(last, BROADCASTS);
+        let mut table = vec![];
+        read_broadcasts(table_bytes, &mut table).unwrap();
+        let out = entries[..entries.len() - 1]
+            .iter()
+            .map(|&(id, bytes)| {
+                let mut g = Frame::boxed_zeroed();
+                decode_frame(bytes, &table, &mut g).unwrap();
+                (id, g)
+            })
+            .collect();
+        (out, sealed.len())
+    }
+
+    fn sample_frame(robot: u32, senders: &[u32]) -> Box<Frame> {
+        let mut f = Frame::boxed_zeroed();
+        *f = Frame::empty(robot, 9);
         f.sent_at_ns = 123;
         f.compass = 1.5;
-        f.neighbour_count = 2;
-        f.neighbours[1].id = 7;
-        f.neighbours[1].range = 0.25;
-        f.broadcast_count = 1;
-        f.broadcasts[0] = Broadcast::empty(7);
-        f.broadcasts[0].len = 1;
-        f.broadcasts[0].entries[0].id = 5;
+        f.neighbour_count = senders.len() as u32;
+        f.broadcast_count = senders.len() as u32;
+        for (k, &s) in senders.iter().enumerate() {
+            f.neighbours[k].id = s;
+            f.neighbours[k].range = 0.25 + k as f64;
+            f.broadcasts[k] = Broadcast::empty(s);
+            f.broadcasts[k].len = 2;
+            f.broadcasts[k].heading = f64::from(s);
+            f.broadcasts[k].entries[1].id = s + 1;
+        }
+        f
+    }
+
+    #[test]
+    fn frames_survive_the_batch_and_each_broadcast_travels_once() {
+        let one = sample_frame(5, &[7, 8]);
+        let mut two = sample_frame(6, &[7, 8, 9]);
+        // Robot 8's broadcast as robot 6 heard it differs (a delayed one): kept apart.
+        two.broadcasts[1].hops = 3;
+        let (back, _) = round_trip(&[&one, &two]);
+        assert_eq!(back.len(), 2);
+        assert_eq!((back[0].0, &back[0].1), (5, &one));
+        assert_eq!((back[1].0, &back[1].1), (6, &two));
+        // 20 robots all hearing the same 20: the batch grows by a frame's neighbours, not
+        // by its broadcasts.
+        let senders: Vec<u32> = (100..120).collect();
+        let frames: Vec<_> = (0..20).map(|r| sample_frame(r, &senders)).collect();
+        let refs: Vec<&Frame> = frames.iter().map(|f| &**f).collect();
+        let (back, size) = round_trip(&refs);
+        assert!(back.iter().zip(&frames).all(|((_, g), f)| g == f));
+        let each_broadcast = 24 + 2 * 13;
+        assert!(size < 20 * 20 * each_broadcast, "{size} bytes");
+    }
+
+    #[test]
+    fn truncated_or_lying_frames_and_tables_are_malformed_not_a_panic() {
+        let f = sample_frame(5, &[7, 8]);
+        let mut table = BroadcastTable::default();
         let mut bytes = vec![];
-        encode_frame(&f, &mut bytes);
+        encode_frame(&f, &mut table, &mut bytes);
+        let mut t = vec![];
+        table.write(&mut t);
+        let mut read = vec![];
+        read_broadcasts(&t, &mut read).unwrap();
         let mut g = Frame::boxed_zeroed();
-        decode_frame(&bytes, &mut g).unwrap();
-        assert_eq!(*g, f);
+        decode_frame(&bytes, &read, &mut g).unwrap();
+        assert_eq!(g, f);
         for cut in 0..bytes.len() {
-            assert!(decode_frame(&bytes[..cut], &mut g).is_err(), "cut at {cut}");
+            assert!(
+                decode_frame(&bytes[..cut], &read, &mut g).is_err(),
+                "cut at {cut}"
+            );
         }
         bytes.push(0);
-        assert!(decode_frame(&bytes, &mut g).is_err());
+        assert!(decode_frame(&bytes, &read, &mut g).is_err());
+        // An index past the table.
+        bytes.pop();
+        assert!(decode_frame(&bytes, &read[..1], &mut g).is_err());
+        for cut in 0..t.len() {
+            assert!(
+                read_broadcasts(&t[..cut], &mut read).is_err(),
+                "cut at {cut}"
+            );
+        }
+        let mut lying = u32::MAX.to_le_bytes().to_vec();
+        lying.extend_from_slice(&[0; 48]);
+        assert!(read_broadcasts(&lying, &mut read).is_err());
+        let mut over = vec![0u8; 32];
+        over.extend_from_slice(&1000u32.to_le_bytes());
+        over.extend_from_slice(&0u32.to_le_bytes());
+        assert!(decode_frame(&over, &read, &mut g).is_err());
+    }
 
+    #[test]
+    fn actions_survive_the_codec_and_truncations_are_malformed() {
         let mut a = Action::new(5, 9, 2.0, RobotState::Forward);
         a.frame_sent_at_ns = 123;
         a.stand = 1;
@@ -368,28 +570,28 @@ mod tests {
     }
 
     #[test]
-    fn a_count_over_capacity_is_malformed_not_a_panic() {
-        let mut bytes = vec![0u8; 32];
-        bytes.extend_from_slice(&1000u32.to_le_bytes());
-        bytes.extend_from_slice(&0u32.to_le_bytes());
-        assert!(decode_frame(&bytes, &mut Frame::boxed_zeroed()).is_err());
-    }
-
-    #[test]
-    fn the_bounds_hold_the_fullest_frame_and_action_and_stop_is_read_in_place() {
-        let mut f = Frame::boxed_zeroed();
-        f.neighbour_count = MAX_NEIGHBOURS as u32;
-        f.broadcast_count = MAX_NEIGHBOURS as u32;
-        for b in f.broadcasts.iter_mut() {
-            b.len = MAX_NEIGHBOURS as u32;
+    fn the_bounds_hold_the_fullest_batch_and_action_and_stop_is_read_in_place() {
+        let mut frames = vec![];
+        for r in 0..3u32 {
+            let mut f = Frame::boxed_zeroed();
+            f.robot = r;
+            f.neighbour_count = MAX_NEIGHBOURS as u32;
+            f.broadcast_count = MAX_NEIGHBOURS as u32;
+            for (k, b) in f.broadcasts.iter_mut().enumerate() {
+                b.sender = r * 100 + k as u32;
+                b.len = MAX_NEIGHBOURS as u32;
+            }
+            frames.push(f);
         }
+        let refs: Vec<&Frame> = frames.iter().map(|f| &**f).collect();
+        let (_, size) = round_trip(&refs);
+        assert_eq!(size, max_frame_batch(3));
         let mut out = vec![];
-        encode_frame(&f, &mut out);
-        assert_eq!(out.len(), max_frame_bytes());
+        encode_frame(&frames[0], &mut BroadcastTable::default(), &mut out);
         assert!(!is_stop_frame(&out));
-        f.flags = shared::wire::FRAME_STOP;
+        frames[0].flags = shared::wire::FRAME_STOP;
         out.clear();
-        encode_frame(&f, &mut out);
+        encode_frame(&frames[0], &mut BroadcastTable::default(), &mut out);
         assert!(is_stop_frame(&out));
         let mut a = Action::hello(1);
         a.broadcast.len = MAX_NEIGHBOURS as u32;

@@ -6,7 +6,8 @@
 //! never delivered.
 
 use crate::hosts::batch::{
-    decode_frame, encode_action, max_batch, open_batch, BatchWriter, DOWN, UP,
+    decode_frame, encode_action, max_frame_batch, open_batch, read_broadcasts, BatchWriter,
+    BROADCASTS, DOWN, UP,
 };
 use crate::hosts::protocol::{run_key, RunKey};
 use crate::observe::timeline::monotonic_ns;
@@ -172,9 +173,10 @@ impl Relay {
         let _ = ready.send(Ok(()));
         let mut inbox = Inbox {
             scratch: Frame::boxed_zeroed(),
+            broadcasts: Vec::new(),
             last_seq: None,
             last_tick: BTreeMap::new(),
-            max: max_batch(self.ids.len(), crate::hosts::batch::max_frame_bytes()),
+            max: max_frame_batch(self.ids.len()),
         };
         let mut rec = recorder(&self.trace[0]);
         while !self.done() {
@@ -206,6 +208,14 @@ impl Relay {
             self.count_invalid(1);
             return (batch.tick, 0);
         }
+        // The table is the last entry; a batch without a readable one is refused whole.
+        let table = batch.entries().last().and_then(Result::ok);
+        if !table.is_some_and(|(id, b)| {
+            id == BROADCASTS && read_broadcasts(b, &mut inbox.broadcasts).is_ok()
+        }) {
+            self.count_invalid(1);
+            return (batch.tick, 0);
+        }
         inbox.last_seq = Some(batch.seq);
         // Owed before the robots see their frames: an answer may come at once.
         if self.timing == Timing::Lockstep {
@@ -222,6 +232,9 @@ impl Relay {
         let mut groups = BTreeSet::new();
         let mut delivered = 0;
         for entry in batch.entries() {
+            if entry.as_ref().is_ok_and(|&(id, _)| id == BROADCASTS) {
+                continue;
+            }
             let Some((id, p)) = entry
                 .ok()
                 .and_then(|(id, b)| {
@@ -346,6 +359,8 @@ type FramePort = iceoryx2::port::publisher::Publisher<shared::ipc::Service, Fram
 /// What the frame loop remembers between batches.
 struct Inbox {
     scratch: Box<Frame>,
+    /// The broadcasts of the batch being delivered.
+    broadcasts: Vec<shared::wire::Broadcast>,
     last_seq: Option<u64>,
     last_tick: BTreeMap<u32, u64>,
     max: usize,
@@ -363,7 +378,7 @@ impl Inbox {
         ports: &BTreeMap<u32, FramePort>,
     ) -> bool {
         let ok = ports.contains_key(&id)
-            && decode_frame(bytes, &mut self.scratch).is_ok()
+            && decode_frame(bytes, &self.broadcasts, &mut self.scratch).is_ok()
             && self.scratch.validate(id, robots).is_ok();
         if !ok {
             return false;

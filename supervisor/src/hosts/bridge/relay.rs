@@ -9,7 +9,7 @@ use super::stand_in::StandIns;
 use crate::hosts::agent::monotonic_ns;
 use crate::hosts::agent::recorder;
 use crate::hosts::batch::{
-    decode_action, encode_frame, max_action_bytes, max_batch, open_batch, BatchWriter, DOWN, UP,
+    decode_action, max_action_bytes, max_batch, open_batch, BroadcastTable, FrameBatch, DOWN, UP,
 };
 use crate::hosts::protocol::{run_key, RunKey};
 use anyhow::{anyhow, Result};
@@ -113,6 +113,7 @@ pub fn frames_out(
         seq: 0,
         batch: None,
         buf: Vec::with_capacity(64 * 1024),
+        table: BroadcastTable::default(),
         rec: recorder(&input.relay_trace("frames")),
         since: 0,
         tick: 0,
@@ -160,8 +161,9 @@ struct Downlink<'a> {
     publisher: zenoh::pubsub::Publisher<'a>,
     key: RunKey,
     seq: u64,
-    batch: Option<BatchWriter>,
+    batch: Option<FrameBatch>,
     buf: Vec<u8>,
+    table: BroadcastTable,
     /// Its trace, when the run is traced: each batch from its first frame to its send.
     rec: Option<Recorder>,
     since: u64,
@@ -186,11 +188,12 @@ impl Downlink<'_> {
         if self.batch.is_none() && self.rec.is_some() {
             (self.since, self.tick) = (monotonic_ns(), tick);
         }
-        let seq = self.seq;
-        let buf = &mut self.buf;
+        let (seq, buf, table) = (self.seq, &mut self.buf, &mut self.table);
         self.batch
-            .get_or_insert_with(|| BatchWriter::new(std::mem::take(buf), seq, tick))
-            .push(f.robot, |b| encode_frame(f, b));
+            .get_or_insert_with(|| {
+                FrameBatch::new(std::mem::take(buf), std::mem::take(table), seq, tick)
+            })
+            .push(f);
         Ok(())
     }
 
@@ -201,7 +204,8 @@ impl Downlink<'_> {
         };
         self.seq += 1;
         let n = u64::from(w.count());
-        let bytes = w.seal(&self.key, DOWN);
+        let (bytes, table) = w.seal(&self.key);
+        self.table = table;
         self.publisher
             .put(bytes)
             .wait()
