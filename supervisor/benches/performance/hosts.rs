@@ -36,6 +36,9 @@ pub struct HostRow {
 pub struct EchoRow {
     pub size: usize,
     pub zenoh: Stats,
+    /// The same payload as one UDP datagram each way over the same link: the kernel's
+    /// round trip, under any transport.
+    pub udp: Stats,
 }
 
 /// A network namespace linked to this one, deleted on drop.
@@ -270,19 +273,10 @@ fn lockstep(
     ))
 }
 
-/// The encoded size of a frame holding every neighbour and every broadcast entry.
+/// The size of the largest one-frame batch the bridge sends: every neighbour, every
+/// broadcast entry, each broadcast from another sender.
 fn full_frame_bytes() -> usize {
-    use shared::wire::{Broadcast, Frame, MAX_NEIGHBOURS};
-    let mut f = Frame::boxed_zeroed();
-    f.neighbour_count = MAX_NEIGHBOURS as u32;
-    f.broadcast_count = MAX_NEIGHBOURS as u32;
-    for b in f.broadcasts.iter_mut() {
-        *b = Broadcast::empty(0);
-        b.len = MAX_NEIGHBOURS as u32;
-    }
-    let mut out = vec![];
-    supervisor::hosts::batch::encode_frame(&f, &mut out);
-    out.len()
+    supervisor::hosts::batch::max_frame_batch(1)
 }
 
 fn echo(
@@ -311,8 +305,10 @@ fn echo(
             .declare_subscriber("swarm/bench/pong")
             .wait()
             .map_err(|e| anyhow::anyhow!("{e}"))?;
+        // Express, as the link's frames and actions go.
         let ping = session
             .declare_publisher("swarm/bench/ping")
+            .express(true)
             .wait()
             .map_err(|e| anyhow::anyhow!("{e}"))?;
         // A put goes only where a subscriber is known: until the two sides' declarations
@@ -350,6 +346,7 @@ fn echo(
             out.push(EchoRow {
                 size,
                 zenoh: percentiles(&mut times),
+                udp: udp_echo(&m.addr, size, plan.frame_round_trips)?,
             });
         }
         let _ = session.close().wait();
@@ -361,15 +358,52 @@ fn echo(
     r
 }
 
-/// The echo in the namespace: every `bench/ping` back as `bench/pong`.
+/// Round trips of one `size`-byte datagram to the echo's UDP port at `addr`.
+fn udp_echo(addr: &str, size: usize, n: usize) -> Result<Stats> {
+    let sock = std::net::UdpSocket::bind("0.0.0.0:0")?;
+    sock.connect((addr, ECHO_PORT + 1))?;
+    sock.set_read_timeout(Some(Duration::from_millis(200)))?;
+    let payload = vec![0x5au8; size];
+    let mut back = vec![0u8; size + 1];
+    let mut times = Vec::with_capacity(n);
+    let warm = n / 10 + 1;
+    let (mut lost, mut answered) = (0, 0);
+    while times.len() < n {
+        let t0 = Instant::now();
+        sock.send(&payload)?;
+        if sock.recv(&mut back).is_err() {
+            lost += 1;
+            if lost > 100 {
+                bail!("UDP echo at {size} B: over 100 datagrams lost");
+            }
+            continue;
+        }
+        answered += 1;
+        if answered > warm {
+            times.push(t0.elapsed().as_nanos() as u64);
+        }
+    }
+    Ok(percentiles(&mut times))
+}
+
+/// The echo in the namespace: every `bench/ping` back as `bench/pong`, and every
+/// datagram to its UDP port back to its sender.
 pub fn child_echo() -> Result<()> {
     use supervisor::hosts::keys::{host_identity, Credentials};
     let endpoint = std::env::var("SWARM_BENCH_ECHO")?;
     let keys = std::env::var("SWARM_BENCH_ECHO_KEYS")?;
     let creds = Credentials::load(keys.as_ref(), &host_identity("b"), "keys")?;
+    let udp = std::net::UdpSocket::bind(("0.0.0.0", ECHO_PORT + 1))?;
+    std::thread::spawn(move || {
+        let mut buf = vec![0u8; 65536];
+        while let Ok((n, from)) = udp.recv_from(&mut buf) {
+            let _ = udp.send_to(&buf[..n], from);
+        }
+    });
     let session = supervisor::hosts::net::listen(&endpoint, &creds)?;
     let publisher = session
         .declare_publisher("swarm/bench/pong")
+        .express(true)
         .wait()
         .map_err(|e| anyhow::anyhow!("{e}"))?;
     let sub = session
@@ -391,15 +425,18 @@ impl PartReport for HostsReport {
             return;
         }
         let _ = writeln!(o, "## 8. Robots on another host (Zenoh QUIC over a veth link to a network namespace, no added delay)\n");
-        let _ = writeln!(o, "| N | one host, ticks/s | N/2 + N/2, ticks/s | split wall / one wall | bridge CPU µs per frame | host agent CPU µs per frame | messages per tick to / from the host |");
-        let _ = writeln!(o, "|---:|---:|---:|---:|---:|---:|---:|");
+        let _ = writeln!(o, "| N | one host, ticks/s | N/2 + N/2, ticks/s | split wall / one wall | round-trip floor | bridge CPU µs per frame | host agent CPU µs per frame | messages per tick to / from the host |");
+        let _ = writeln!(o, "|---:|---:|---:|---:|---:|---:|---:|---:|");
         for r in &self.hosts {
             let (a, b) = (median(&r.one), median(&r.split));
             let to: Vec<f64> = r.per_tick.iter().map(|p| p.0).collect();
             let from: Vec<f64> = r.per_tick.iter().map(|p| p.1).collect();
+            let floor = self
+                .round_trip_floor(r)
+                .map_or("—".into(), |f| format!("{f:.2}×"));
             let _ = writeln!(
                 o,
-                "| {} | {a:.0} | {b:.0} | {:.2}× | {:.1} | {:.1} | {:.2} / {:.2} |",
+                "| {} | {a:.0} | {b:.0} | {:.2}× | {floor} | {:.1} | {:.1} | {:.2} / {:.2} |",
                 r.n,
                 a / b,
                 median(&r.bridge_us),
@@ -409,8 +446,9 @@ impl PartReport for HostsReport {
             );
         }
         let _ = writeln!(o, "\nLockstep, improved, the run's own `ticks_per_second` (its tick loop's wall time is steps over it, so the ratio of the two is the ratio of wall times), medians over the repetitions (the two alternating). CPU per frame: the bridge's whole CPU time and the host agent's during the run, over the frames the bridge relayed (each frame's action comes back through both too).\n");
-        let _ = writeln!(o, "| payload | Zenoh QUIC round trip p50 µs | p99 µs | iceoryx2 + doorbell (part 5) p50 µs | p99 µs |");
-        let _ = writeln!(o, "|---:|---:|---:|---:|---:|");
+        let _ = writeln!(o, "Round-trip floor: what the split run's wall time would be over one host's if the link cost nothing but one Zenoh round trip a tick on the critical path (frames there, actions back), one host's tick + the 64 B Zenoh p50 below, over one host's tick.\n");
+        let _ = writeln!(o, "| payload | Zenoh QUIC round trip p50 µs | p99 µs | UDP datagram round trip p50 µs | p99 µs | iceoryx2 + doorbell (part 5) p50 µs | p99 µs |");
+        let _ = writeln!(o, "|---:|---:|---:|---:|---:|---:|---:|");
         for e in &self.host_echo {
             let local = figures.bell_round_trip.get(&e.size);
             let (l50, l99) = local.map_or(("—".into(), "—".into()), |s| {
@@ -418,24 +456,37 @@ impl PartReport for HostsReport {
             });
             let _ = writeln!(
                 o,
-                "| {} B | {:.1} | {:.1} | {l50} | {l99} |",
-                e.size, e.zenoh.p50_us, e.zenoh.p99_us
+                "| {} B | {:.1} | {:.1} | {:.1} | {:.1} | {l50} | {l99} |",
+                e.size, e.zenoh.p50_us, e.zenoh.p99_us, e.udp.p50_us, e.udp.p99_us
             );
         }
-        let _ = writeln!(o, "\nOne payload at a time, bench → echo process in the namespace → bench, {} round trips after a warm-up; the full frame is a frame with every neighbour and broadcast entry as the bridge encodes it (header and valid entries only).\n", self.host_echo.first().map_or(0, |e| e.zenoh.n));
+        let _ = writeln!(o, "\nOne payload at a time, bench → echo process in the namespace → bench, {} round trips after a warm-up; the full frame is the largest one-frame batch the bridge sends (every neighbour and broadcast entry, each broadcast from another sender, sealed).\n", self.host_echo.first().map_or(0, |e| e.zenoh.n));
     }
 
     fn targets(&self, _: &Figures, t: &mut Targets) {
         for n in [40, 200] {
             let r = self.hosts.iter().find(|r| r.n == n);
             let ratio = r.map(|r| median(&r.one) / median(&r.split));
+            let floor = r.and_then(|r| self.round_trip_floor(r));
             t.row(
                 &format!(
                     "two-host lockstep (QUIC) within 1.5× of one host's wall time at {n} robots"
                 ),
-                ratio.map(|x| format!("{x:.2}×")),
+                ratio.map(|x| match floor {
+                    Some(f) => format!("{x:.2}× (round-trip floor {f:.2}×)"),
+                    None => format!("{x:.2}×"),
+                }),
                 ratio.map(|x| x <= 1.5),
             );
         }
+    }
+}
+
+impl HostsReport {
+    /// One host's tick plus one 64 B Zenoh round trip, over one host's tick.
+    fn round_trip_floor(&self, r: &HostRow) -> Option<f64> {
+        let rtt = self.host_echo.iter().find(|e| e.size == 64)?.zenoh.p50_us * 1e-6;
+        let tick = 1.0 / median(&r.one);
+        (tick.is_finite() && rtt > 0.0).then(|| (tick + rtt) / tick)
     }
 }
