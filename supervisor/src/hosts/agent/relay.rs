@@ -228,6 +228,8 @@ impl Relay {
                 .map(|(id, _)| id)
                 .collect();
             owed.since = Some(Instant::now());
+            // Only the post that completes the tick wakes the action loop, not each one.
+            self.bell.expect(owed.robots.len() as u32);
         }
         let mut groups = BTreeSet::new();
         let mut delivered = 0;
