@@ -176,7 +176,9 @@ pub fn sweep_stale_runs() -> usize {
 /// the medium's ports for anyone to take. Such a file is made private in place.
 pub fn make_run_files_private(prefix: &str) -> std::io::Result<usize> {
     let me = std::fs::metadata("/proc/self")?.uid();
-    let locked = files_this_process_locks();
+    // Only when a file needs it: it reads the fdinfo of every descriptor (ten thousand
+    // at 1,000 robots), and before READY the files are private already but one.
+    let mut locks = None;
     let mut changed = 0;
     for p in files_with_prefix(&iceoryx2_dirs(), prefix) {
         // Looked at before opening: most files are private already.
@@ -186,7 +188,10 @@ pub fn make_run_files_private(prefix: &str) -> std::io::Result<usize> {
         if !seen.is_file() || seen.uid() != me || seen.mode() & 0o077 == 0 {
             continue;
         }
-        if locked.contains(&(seen.dev(), seen.ino())) {
+        if locks
+            .get_or_insert_with(files_this_process_locks)
+            .contains(&(seen.dev(), seen.ino()))
+        {
             std::fs::set_permissions(&p, std::fs::Permissions::from_mode(seen.mode() & 0o700))?;
             changed += 1;
             continue;

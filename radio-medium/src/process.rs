@@ -4,7 +4,9 @@
 //! `action/<id>` (one publisher, one subscriber, two nodes: nobody else can join), the
 //! `snapshot` slice service to the supervisor, and the run's [`Doorbell`] for wake-ups
 //! (futex words in shared memory instead of iceoryx2 event services, which cost four
-//! system calls and two sockets per wake-up). It says `READY` on stdout, waits for every
+//! system calls and two sockets per wake-up). It says `MADE <n>` on stdout as robots
+//! `0..n` have their services (batches: a robot can start before the rest are made),
+//! then `READY`, waits for every
 //! robot's hello, then runs the run in one of two timing modes:
 //!
 //! - [`lockstep`] (default, deterministic): tick by tick — publish the truth, send each
@@ -176,6 +178,12 @@ pub fn run(prefix: &str, input: MediumInput) -> Result<MediumReport> {
         layout,
         sensing,
         root,
+        made: &|n| {
+            // Robots `0..n` may start: the supervisor needs no more than their services,
+            // the doorbell and the lives (made above).
+            println!("MADE {n}");
+            let _ = std::io::stdout().flush();
+        },
     };
     let ports = ports::Ports::create(&node, &config, &plan)?;
     let snap_name = service_name(ipc::SNAPSHOT_SERVICE)?;

@@ -262,7 +262,14 @@ pub(crate) struct PortsPlan<'a> {
     pub sensing: Option<&'a MediumParams>,
     /// See [`WorkerInput::root`].
     pub root: u32,
+    /// Told `n` when robots `0..n` have their services (the supervisor starts them
+    /// then, while the rest are made).
+    pub made: &'a dyn Fn(u32),
 }
+
+/// Robots whose services the medium makes before it says so ([`PortsPlan::made`]): a
+/// robot can start that much sooner, for one line on the pipe per batch.
+const MADE_BATCH: u32 = 64;
 
 impl Ports {
     /// Creates the ports of `robots`: directly, or by starting workers of `per` robots,
@@ -281,6 +288,7 @@ impl Ports {
             layout,
             sensing,
             root,
+            made,
         } = *plan;
         if per == 0 {
             let node = NodeBuilder::new()
@@ -289,7 +297,13 @@ impl Ports {
                 .create::<Service>()
                 .context("creating the node of the robots' services")?;
             let robots = (0..robots)
-                .map(|i| LifePorts::create(&node, i, 0, timing).map(RefCell::new))
+                .map(|i| {
+                    let p = LifePorts::create(&node, i, 0, timing).map(RefCell::new);
+                    if (i + 1) % MADE_BATCH == 0 {
+                        made(i + 1);
+                    }
+                    p
+                })
                 .collect::<Result<_>>()?;
             return Ok(Self::Direct(Direct {
                 node,
@@ -418,6 +432,8 @@ impl Ports {
                 Ok(w) => {
                     *w.child.borrow_mut() = child;
                     workers.push(w);
+                    // Only now: a worker forwards its robots' hellos to this subscriber.
+                    made((k + 1).saturating_mul(per).min(robots));
                 }
                 Err(e) => {
                     let mut rest: Vec<Option<Child>> = vec![child];

@@ -1,9 +1,10 @@
 //! The iceoryx2 transport: one `radio-medium` and N `robot-agent` processes.
 //!
-//! The supervisor starts the medium (scenario and layout on its stdin), waits for its
-//! `READY`, starts its snapshot [`relay`](crate::fleet::relay) (the one process of the
-//! supervisor's that maps the run's shared memory, so damage to it cannot crash this one)
-//! and the robots, then consumes the truth snapshots, acknowledging them so
+//! The supervisor starts the medium (scenario and layout on its stdin) and the robots as
+//! the medium says their services are made (`MADE <n>`), and after its `READY` its
+//! snapshot [`relay`](crate::fleet::relay) (the one process of the supervisor's that maps
+//! the run's shared memory, so damage to it cannot crash this one) and the rest of the
+//! robots, then consumes the truth snapshots, acknowledging them so
 //! the medium never runs too far ahead (with a fault schedule it runs in step, so faults
 //! land on their tick). It injects faults, logs deaths, watches the medium, and stops on
 //! SIGINT/SIGTERM. SIGCHLD wakes it, so a dead child is reaped at once (an unreaped
@@ -560,19 +561,37 @@ fn drive(
         .write_all(&input)
         .context("sending the scenario to the medium")?;
     drop(stdin);
-    let mut line = String::new();
-    BufReader::new(stdout)
-        .read_line(&mut line)
-        .context("waiting for the medium")?;
-    if line.trim() != "READY" {
-        bail!("the medium exited before it was ready (see its message above)");
-    }
-    let ms = |t: Instant| t.elapsed().as_millis() as u64;
-    tracing::info!(ms = ms(t_start), "medium ready");
-
-    // After the medium made the run's files: what a robot binary does before its box
-    // (cli::main) it does once, in the server, as each exec'd robot would, seeing them.
+    // It loads while the medium makes the run's files: it opens none of them.
     fleet.start_fork_server()?;
+    // Robots start as the medium says their services are made (`MADE <n>`: robots
+    // `0..n`), while it makes the rest: a robot opens only its own services, the
+    // doorbell and the lives, which come first.
+    let ms = |t: Instant| t.elapsed().as_millis() as u64;
+    let mut out = BufReader::new(stdout);
+    let mut line = String::new();
+    let mut started = 0;
+    loop {
+        line.clear();
+        out.read_line(&mut line).context("waiting for the medium")?;
+        let said = line.trim();
+        if said == "READY" {
+            break;
+        }
+        let Some(made) = said
+            .strip_prefix("MADE ")
+            .and_then(|n| n.parse::<u32>().ok())
+        else {
+            bail!("the medium exited before it was ready (see its message above)");
+        };
+        let upto = made.min(fleet.local);
+        if upto > started {
+            let batch = fleet.spawn_all(started..upto)?;
+            fleet.robots.extend(batch);
+            started = upto;
+        }
+    }
+    drop(out);
+    tracing::info!(ms = ms(t_start), started, "medium ready");
 
     // Everything in shared memory goes through the relay; this process maps none of it.
     let creation = ipc::config(fleet.prefix)
@@ -600,8 +619,8 @@ fn drive(
             fleet.remotes.push(r);
         }
     }
-    let started = fleet.spawn_all(0..fleet.local)?;
-    fleet.robots.extend(started);
+    let rest = fleet.spawn_all(started..fleet.local)?;
+    fleet.robots.extend(rest);
     tracing::info!(robots = fleet.local, ms = ms(t_start), "robots started");
 
     let mut expected = 0u64;
