@@ -84,7 +84,9 @@ pub fn serve(robot: &Robot, parent: Option<u32>) -> u8 {
     // Once here, not once per robot: the box's shared part (every robot inherits it),
     // and the CPU's features, which the standard library probes on first use (each probe
     // traps to the hypervisor in a VM).
-    if let Err(e) = crate::sandbox::enter_shared() {
+    if let Err(e) =
+        crate::sandbox::enter_shared().and_then(|()| crate::sandbox::compile_own_filters())
+    {
         eprintln!("{}: fork server: cannot enter the box: {e}", robot.name);
         return 1;
     }

@@ -77,8 +77,22 @@ pub fn enter(policy: &Policy) -> Result<Entered, SandboxError> {
     }
     drop_capabilities()?;
     let landlock = landlock_rules(&policy.read)?;
-    apply(&own_filter(policy.processes)?)?;
+    match OWN_FILTERS.get() {
+        Some(f) => apply(&f[usize::from(policy.processes)])?,
+        None => apply(&own_filter(policy.processes)?)?,
+    }
     Ok(Entered { landlock })
+}
+
+/// The robots' own filters ([`own_filter`], without and with processes), compiled once
+/// by a fork server ([`compile_own_filters`]) rather than once in each robot.
+static OWN_FILTERS: std::sync::OnceLock<[Filter; 2]> = std::sync::OnceLock::new();
+
+/// Compiles the filters each robot adds to the shared ones, for the robots this process
+/// will fork (a fork server).
+pub fn compile_own_filters() -> Result<(), SandboxError> {
+    let _ = OWN_FILTERS.set([own_filter(false)?, own_filter(true)?]);
+    Ok(())
 }
 
 /// Whether this process (or the fork server it was forked from) entered the part of
