@@ -279,6 +279,17 @@ pub fn run(prefix: &str, input: MediumInput) -> Result<MediumReport> {
             return Ok(report);
         }
     }
+    // The supervisor starts its snapshot relay after READY, and its robots before: they
+    // may all have said hello by then, and tick 0 must not go out to nobody.
+    while snapshots.dynamic_config().number_of_subscribers() == 0 {
+        if start.elapsed() > startup_limit {
+            bail!("the supervisor did not subscribe to the snapshots within {startup_limit:?}");
+        }
+        if ipc::termination_requested() {
+            return Ok(report);
+        }
+        std::thread::sleep(Duration::from_millis(1));
+    }
     tracing::info!(
         robots = n,
         ms = start.elapsed().as_millis() as u64,
