@@ -20,21 +20,53 @@ use std::f64::consts::TAU;
 
 const TRIES: usize = 1000;
 
+/// Points a cell holds in place; more go to [`Placed::spill`] (only waived separations
+/// crowd a cell that far: robots at least the separation apart fit about 6 in one).
+const INLINE: usize = 4;
+
+/// One cell of [`Placed`]: its first [`INLINE`] points in place, and how many it has.
+#[derive(Clone, Copy, Default)]
+struct Cell {
+    len: u32,
+    pts: [(f64, f64); INLINE],
+}
+
 /// The robots placed so far, in square cells twice the separation wide: every robot
-/// closer than the separation to a point is in the 3×3 cells around it. (An R*-tree
-/// spent ~95 % of a 1,000,000-robot start-up in these queries.)
+/// closer than the separation to a point is in the 3×3 cells around it. The cells are
+/// a dense grid grown as the swarm spreads, each holding its first points in place, so a
+/// query costs a few cache lines (a hash map of vectors, three cache misses a cell at a
+/// million robots, took minutes; an R*-tree spent ~95 % of a start-up in these queries).
 struct Placed {
     sep: f64,
     cell: f64,
-    cells: FxHashMap<(i64, i64), Vec<(f64, f64)>>,
+    /// The key of `cells[0]`, and the grid's width and height in cells.
+    origin: (i64, i64),
+    w: usize,
+    h: usize,
+    cells: Vec<Cell>,
+    /// Points past a cell's [`INLINE`], and those of cells outside a grid too big to grow.
+    spill: FxHashMap<(i64, i64), Vec<(f64, f64)>>,
+    /// The most cells the grid may have.
+    max_cells: usize,
+    /// The grid stopped growing (it would exceed `max_cells`): a cell outside it keeps
+    /// its points in `spill` for good.
+    capped: bool,
+    any: bool,
 }
 
 impl Placed {
-    fn new(sep: f64) -> Self {
+    fn new(sep: f64, robots: usize) -> Self {
         Self {
             sep,
             cell: 2.0 * sep,
-            cells: FxHashMap::default(),
+            origin: (0, 0),
+            w: 0,
+            h: 0,
+            cells: Vec::new(),
+            spill: FxHashMap::default(),
+            max_cells: 16 * robots + 4096,
+            capped: false,
+            any: false,
         }
     }
 
@@ -45,32 +77,124 @@ impl Placed {
         )
     }
 
+    /// The place in `cells` of the cell keyed `k`, if the grid covers it.
+    fn slot(&self, k: (i64, i64)) -> Option<usize> {
+        let (i, j) = (
+            k.0.checked_sub(self.origin.0)?,
+            k.1.checked_sub(self.origin.1)?,
+        );
+        let (i, j) = (usize::try_from(i).ok()?, usize::try_from(j).ok()?);
+        (i < self.w && j < self.h).then(|| j * self.w + i)
+    }
+
+    /// Grows the grid to cover key `k` with room to spare, unless it would exceed
+    /// `max_cells`.
+    fn cover(&mut self, k: (i64, i64)) {
+        let (lo, hi) = if self.cells.is_empty() {
+            (
+                (k.0.saturating_sub(32), k.1.saturating_sub(32)),
+                (k.0.saturating_add(32), k.1.saturating_add(32)),
+            )
+        } else {
+            let (w, h) = (self.w as i64, self.h as i64);
+            let (x0, y0) = self.origin;
+            let (x1, y1) = (x0 + w - 1, y0 + h - 1);
+            // Doubled on the side that ran out, so the copies cost O(1) a point.
+            let grow = |v: i64, lo: i64, hi: i64, size: i64| {
+                (
+                    if v < lo {
+                        v.min(lo.saturating_sub(size))
+                    } else {
+                        lo
+                    },
+                    if v > hi {
+                        v.max(hi.saturating_add(size))
+                    } else {
+                        hi
+                    },
+                )
+            };
+            let (nx0, nx1) = grow(k.0, x0, x1, w);
+            let (ny0, ny1) = grow(k.1, y0, y1, h);
+            ((nx0, ny0), (nx1, ny1))
+        };
+        let size = |a: i64, b: i64| {
+            b.checked_sub(a)
+                .and_then(|d| d.checked_add(1))
+                .and_then(|d| usize::try_from(d).ok())
+        };
+        let fits = |c: usize| c <= self.max_cells;
+        let (Some(nw), Some(nh)) = (size(lo.0, hi.0), size(lo.1, hi.1)) else {
+            self.capped = true;
+            return;
+        };
+        if !nw.checked_mul(nh).is_some_and(fits) {
+            self.capped = true;
+            return;
+        }
+        let mut cells = vec![Cell::default(); nw * nh];
+        for j in 0..self.h {
+            for i in 0..self.w {
+                let (ki, kj) = (self.origin.0 + i as i64, self.origin.1 + j as i64);
+                let at = (kj - lo.1) as usize * nw + (ki - lo.0) as usize;
+                cells[at] = self.cells[j * self.w + i];
+            }
+        }
+        (self.cells, self.origin, self.w, self.h) = (cells, lo, nw, nh);
+    }
+
     fn insert(&mut self, x: f64, y: f64) {
         if self.sep > 0.0 {
+            self.any = true;
             let k = self.key(x, y);
-            self.cells.entry(k).or_default().push((x, y));
+            if self.slot(k).is_none() && !self.capped {
+                self.cover(k);
+            }
+            match self.slot(k) {
+                Some(at) if (self.cells[at].len as usize) < INLINE => {
+                    let c = &mut self.cells[at];
+                    c.pts[c.len as usize] = (x, y);
+                    c.len += 1;
+                }
+                Some(at) => {
+                    self.cells[at].len += 1;
+                    self.spill.entry(k).or_default().push((x, y));
+                }
+                None => self.spill.entry(k).or_default().push((x, y)),
+            }
         }
     }
 
     /// Whether a robot is closer than the separation to `(x, y)`: squared distance at
     /// most `sep²` (the test the R*-tree's radius query made), then distance below it.
     fn crowded(&self, x: f64, y: f64) -> bool {
-        // Empty also when the separation is not positive: then nothing is ever crowded.
-        if self.cells.is_empty() {
+        // Nothing placed also when the separation is not positive: then nothing is ever
+        // crowded.
+        if !self.any {
             return false;
         }
         let sep = self.sep;
+        let near = |&(qx, qy): &(f64, f64)| {
+            let (dx, dy) = (qx - x, qy - y);
+            dx * dx + dy * dy <= sep * sep && distance(qx, qy, x, y) < sep
+        };
+        let in_cell = |k: (i64, i64)| match self.slot(k) {
+            Some(at) => {
+                let c = &self.cells[at];
+                let inline = (c.len as usize).min(INLINE);
+                c.pts[..inline].iter().any(near)
+                    || (c.len as usize > INLINE && self.spill[&k].iter().any(near))
+            }
+            None => self.spill.get(&k).is_some_and(|v| v.iter().any(near)),
+        };
         let (cx, cy) = self.key(x, y);
-        (cx.saturating_sub(1)..=cx.saturating_add(1)).any(|i| {
-            (cy.saturating_sub(1)..=cy.saturating_add(1)).any(|j| {
-                self.cells.get(&(i, j)).is_some_and(|v| {
-                    v.iter().any(|&(qx, qy)| {
-                        let (dx, dy) = (qx - x, qy - y);
-                        dx * dx + dy * dy <= sep * sep && distance(qx, qy, x, y) < sep
-                    })
-                })
+        // The point's own cell first: it is the likeliest to crowd it. The answer is the
+        // same in any order.
+        in_cell((cx, cy))
+            || (cx.saturating_sub(1)..=cx.saturating_add(1)).any(|i| {
+                (cy.saturating_sub(1)..=cy.saturating_add(1))
+                    .any(|j| (i, j) != (cx, cy) && in_cell((i, j)))
             })
-        })
     }
 }
 
@@ -93,7 +217,7 @@ pub fn place(s: &Scenario) -> Vec<(f64, f64, f64)> {
     let grid = s.algorithm.is_grid();
     let snap = |v: f64| if grid { (v / d).round() * d } else { v };
     let mut pts: Vec<(f64, f64)> = Vec::with_capacity(n);
-    let mut placed = Placed::new(sep);
+    let mut placed = Placed::new(sep, n);
     for i in 0..n {
         let p = if i == 0 {
             (0.0, 0.0)
@@ -167,6 +291,94 @@ mod tests {
                     prop_assert!(((x / s.step_length).round() * s.step_length - x).abs() < 1e-12);
                     prop_assert!(((y / s.step_length).round() * s.step_length - y).abs() < 1e-12);
                 }
+            }
+        }
+    }
+
+    /// The placed robots as a hash map of each cell's vector: the index `Placed`
+    /// replaced, kept as the reference its answers are compared with.
+    struct Reference {
+        sep: f64,
+        cells: FxHashMap<(i64, i64), Vec<(f64, f64)>>,
+    }
+
+    impl Reference {
+        fn key(&self, x: f64, y: f64) -> (i64, i64) {
+            let cell = 2.0 * self.sep;
+            ((x / cell).floor() as i64, (y / cell).floor() as i64)
+        }
+
+        fn insert(&mut self, x: f64, y: f64) {
+            if self.sep > 0.0 {
+                let k = self.key(x, y);
+                self.cells.entry(k).or_default().push((x, y));
+            }
+        }
+
+        fn crowded(&self, x: f64, y: f64) -> bool {
+            let sep = self.sep;
+            let (cx, cy) = self.key(x, y);
+            (cx.saturating_sub(1)..=cx.saturating_add(1)).any(|i| {
+                (cy.saturating_sub(1)..=cy.saturating_add(1)).any(|j| {
+                    self.cells.get(&(i, j)).is_some_and(|v| {
+                        v.iter().any(|&(qx, qy)| {
+                            let (dx, dy) = (qx - x, qy - y);
+                            dx * dx + dy * dy <= sep * sep && distance(qx, qy, x, y) < sep
+                        })
+                    })
+                })
+            })
+        }
+    }
+
+    #[test]
+    fn the_grid_of_placed_robots_answers_as_the_hash_map_it_replaced() {
+        use rand::SeedableRng;
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        // Spread robots, clusters past a cell's room (waived separations), a grid capped
+        // small so that far robots spill, odd separations and coordinates.
+        for (sep, robots, spread, capped) in [
+            (0.25, 3000, 12.0, false),
+            (0.25, 3000, 0.6, false),
+            (0.4, 4000, 100.0, true),
+            (1e-3, 500, 1.0, false),
+            (0.0, 100, 5.0, false),
+            (-1.0, 100, 5.0, false),
+            (0.3, 300, 1e12, false),
+        ] {
+            let mut placed = Placed::new(sep, if capped { 10 } else { robots });
+            let mut reference = Reference {
+                sep,
+                cells: FxHashMap::default(),
+            };
+            let mut draw = |rng: &mut rand_chacha::ChaCha8Rng| {
+                (
+                    (rng.random::<f64>() - 0.3) * spread,
+                    (rng.random::<f64>() - 0.6) * spread,
+                )
+            };
+            for _ in 0..robots {
+                let (x, y) = draw(&mut rng);
+                for _ in 0..4 {
+                    let (qx, qy) = draw(&mut rng);
+                    assert_eq!(placed.crowded(qx, qy), reference.crowded(qx, qy));
+                    // Near a placed robot, around the separation.
+                    let (nx, ny) = (x + sep * (rng.random::<f64>() * 2.0 - 1.0), y);
+                    assert_eq!(placed.crowded(nx, ny), reference.crowded(nx, ny));
+                }
+                placed.insert(x, y);
+                reference.insert(x, y);
+            }
+            let hits = (0..2000)
+                .filter(|_| {
+                    let (qx, qy) = draw(&mut rng);
+                    let crowded = reference.crowded(qx, qy);
+                    assert_eq!(placed.crowded(qx, qy), crowded, "sep {sep}");
+                    crowded
+                })
+                .count();
+            if sep > 0.1 && spread < 20.0 {
+                assert!(hits > 100, "the queries should find crowding ({hits})");
             }
         }
     }
