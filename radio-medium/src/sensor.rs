@@ -60,6 +60,10 @@ pub struct Ranges {
     receiver: u32,
     /// `derive(seed, RangeNoise, [tick, receiver])`.
     prefix: u64,
+    /// `thesis:P`'s two factors, `1 + (−P)/100` and `1 + P/100`: `sign · P / 100` is
+    /// `±(P / 100)` exactly (the sign is ±1 and division rounds symmetrically), so each
+    /// reading multiplies by one of them, bit for bit the formula, without a division.
+    thesis: [f64; 2],
 }
 
 impl Ranges {
@@ -71,6 +75,12 @@ impl Ranges {
             tick,
             receiver,
             prefix: derive(seed, Domain::RangeNoise, &[tick, u64::from(receiver)]),
+            thesis: match noise {
+                Noise::Thesis { percent } => {
+                    [1.0 + -1.0 * percent / 100.0, 1.0 + 1.0 * percent / 100.0]
+                }
+                _ => [1.0; 2],
+            },
         }
     }
 
@@ -81,10 +91,7 @@ impl Ranges {
         let draw = || unit_of(mix(self.prefix ^ u64::from(sender)));
         match self.noise {
             Noise::None => d,
-            Noise::Thesis { percent } => {
-                let sign = if draw() < 0.5 { -1.0 } else { 1.0 };
-                d * (1.0 + sign * percent / 100.0)
-            }
+            Noise::Thesis { .. } => d * self.thesis[usize::from(draw() >= 0.5)],
             Noise::Uniform { percent } => d * (1.0 + (2.0 * draw() - 1.0) * percent / 100.0),
             _ => measured_range(self.noise, self.seed, self.tick, self.receiver, sender, d),
         }
@@ -201,6 +208,8 @@ mod tests {
             Noise::None,
             Noise::Thesis { percent: 10.0 },
             Noise::Thesis { percent: 33.3 },
+            Noise::Thesis { percent: 0.7 },
+            Noise::Thesis { percent: 99.9 },
             Noise::Uniform { percent: 25.0 },
             Noise::ThesisPair { percent: 25.0 },
             Noise::UniformPair { percent: 5.0 },

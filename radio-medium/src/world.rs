@@ -402,13 +402,19 @@ impl<'a, W: WorldView + ?Sized> Sensing<'a, W> {
         keys.clear();
         found.clear();
         let ranges = Ranges::new(p.noise, p.seed, tick, id);
+        // Whether a sensor bias may apply (else `biased` is the identity): asked once a
+        // frame, not once a reading.
+        let bias = (p.radio_faults.iter()).any(|f| f.kind == RadioFaultKind::SensorBias);
         // The index holds the truth's own poses: its offsets are the ones `distance`
         // and the BOM readings would compute from the truth.
         self.reach.within_near(me.x, me.y, p.search_radius(), |n| {
             if n.id == id {
                 return;
             }
-            let m = biased(&p.radio_faults, tick, id, ranges.range(n.id, n.d2.sqrt()));
+            let mut m = ranges.range(n.id, n.d2.sqrt());
+            if bias {
+                m = biased(&p.radio_faults, tick, id, m);
+            }
             if within_radius(m, p.radius) {
                 keys.push((nearness(m, n.id) << 32) | found.len() as u128);
                 found.push(n);
@@ -597,6 +603,10 @@ impl Medium {
     /// The held broadcasts live robot `id` hears at this tick after the others, and how
     /// many its frame had no slot for ([`Medium::offer`]).
     pub fn arrivals(&self, id: u32) -> (&[Held], u32) {
+        if self.params.delay.is_none() {
+            // Nothing is ever held: no need to read the robot's (empty) lists.
+            return (&[], 0);
+        }
         let d = &self.delays;
         match d.arrived.get(id as usize) {
             Some(a) => (a, d.overflowed[id as usize]),
