@@ -186,6 +186,13 @@ impl Reach {
     /// of each other, and possibly a few a rounding error beyond it (the caller filters
     /// by exact distance). The order, of the pairs and within one, is unspecified.
     pub fn pairs(&self, radius: f64, mut f: impl FnMut(u32, u32)) {
+        self.pairs_near(radius, |a, b, _| f(a, b));
+    }
+
+    /// [`Reach::pairs`], giving each pair's squared distance as `dx² + dy²` of the
+    /// indexed coordinates, so that a caller need not look the two up again: either
+    /// order of the two gives the same bits (`b − a` is exactly `−(a − b)`).
+    pub fn pairs_near(&self, radius: f64, mut f: impl FnMut(u32, u32, f64)) {
         if self.entries.is_empty() {
             return;
         }
@@ -209,8 +216,9 @@ impl Reach {
                     let a = self.entries[i];
                     let mut visit = |e: &Entry| {
                         let (dx, dy) = (e.x - a.x, e.y - a.y);
-                        if dx * dx + dy * dy <= r2 {
-                            f(a.id, e.id);
+                        let d2 = dx * dx + dy * dy;
+                        if d2 <= r2 {
+                            f(a.id, e.id, d2);
                         }
                     };
                     self.entries[i + 1..right].iter().for_each(&mut visit);
@@ -312,8 +320,10 @@ mod tests {
         ) {
             let reach = Reach::build(pts.iter().copied(), built);
             let mut got = vec![];
-            reach.pairs(radius, |a, b| {
-                let (p, q) = (pts[a as usize], pts[b as usize]);
+            reach.pairs_near(radius, |a, b, d2| {
+                let (p, q) = (pts[a.min(b) as usize], pts[a.max(b) as usize]);
+                // The squared distance is the very sum `distance` takes, in either order.
+                assert_eq!(d2.sqrt().to_bits(), distance(p.1, p.2, q.1, q.2).to_bits());
                 if within_radius(distance(p.1, p.2, q.1, q.2), radius) {
                     got.push((a.min(b), a.max(b)));
                 }

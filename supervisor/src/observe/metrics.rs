@@ -86,10 +86,11 @@ fn edges(truth: &[RobotTruth], r: f64, mut f: impl FnMut(usize, usize, f64)) {
             .map(|(i, t)| (i as u32, t.x, t.y)),
         r,
     );
-    reach.pairs(r, |a, b| {
+    // The index's squared distance is `distance`'s own sum (the index holds the truth's
+    // coordinates), so the two truths need not be read again.
+    reach.pairs_near(r, |a, b, d2| {
         let (i, j) = (a.min(b) as usize, a.max(b) as usize);
-        let (p, q) = (&truth[i], &truth[j]);
-        let d = distance(p.x, p.y, q.x, q.y);
+        let d = d2.sqrt();
         if within_radius(d, r) {
             f(i, j, d);
         }
