@@ -158,8 +158,9 @@ impl Fleet {
             self.rank[id as usize] = k as u32;
         }
         let rank = &self.rank;
-        self.slots
-            .sort_unstable_by_key(|s| (rank[s.id as usize], s.id));
+        // The keys are unique, so a stable sort gives the same order; it is the one that
+        // is fast on last tick's order, which moves little (runs of it stay sorted).
+        self.slots.sort_by_key(|s| (rank[s.id as usize], s.id));
         for (k, s) in self.slots.iter().enumerate() {
             self.slot_of[s.id as usize] = k as u32;
         }
