@@ -133,7 +133,18 @@ pub fn orientation(relative: f64) -> u8 {
     if w >= TAU {
         w = 0.0;
     }
-    let k = ((w + BOM_SECTOR_WIDTH / 2.0) / BOM_SECTOR_WIDTH) as u8;
+    let x = w + BOM_SECTOR_WIDTH / 2.0;
+    // The quotient by a product with the reciprocal (a division was 14 % of a reading):
+    // both are within 1e-14 of the true quotient (under 16.5), so away from an integer
+    // they truncate alike; near one, the division itself decides.
+    let q = x * (1.0 / BOM_SECTOR_WIDTH);
+    let t = q as u8;
+    let f = q - f64::from(t);
+    let k = if f > MARGIN && f < 1.0 - MARGIN {
+        t
+    } else {
+        (x / BOM_SECTOR_WIDTH) as u8
+    };
     k % BOM_SECTORS
 }
 
@@ -265,6 +276,31 @@ mod tests {
                         );
                         assert_eq!(got, want, "dx {dx:e} dy {dy:e} own {own:e} other {other:e}");
                     }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn orientation_of_many_differences_of_headings_equals_the_exact_formula() {
+        let mut x = 0x9E37_79B9_7F4A_7C15u64;
+        for _ in 0..2_000_000 {
+            x = shared::rng::mix(x);
+            let (a, b) = (
+                (x >> 11) as f64,
+                (x & 0x1F_FFFF) as f64 / (1u64 << 21) as f64,
+            );
+            let (own, other) = (a / (1u64 << 53) as f64 * TAU, b * TAU);
+            let r = other - own;
+            assert_eq!(orientation(r), bom_sector(r), "{r:e}");
+        }
+        // Every sector edge and its neighbours, from both sides of zero.
+        for k in 0..=2 * BOM_SECTORS {
+            let edge = (f64::from(k) - 0.5) * BOM_SECTOR_WIDTH - TAU;
+            for n in -64..=64 {
+                let r = ulps(edge, n);
+                if r.abs() < TAU {
+                    assert_eq!(orientation(r), bom_sector(r), "{r:e}");
                 }
             }
         }
