@@ -107,8 +107,21 @@ fn build(cfg: &ControllerConfig) -> Result<Box<dyn Controller>, ControllerError>
 fn main() -> std::process::ExitCode {
     let args: Vec<String> = std::env::args().collect();
     if let Some(prefix) = args.windows(2).find(|w| w[0] == "--prefix").map(|w| &w[1]) {
+        // Robots may start while the medium still makes the run's files: look once the
+        // doorbell and the lives are there (a robot that waited to look around).
+        let shm = Path::new("/dev/shm");
+        let names = [shared::doorbell::name(prefix), shared::lives::name(prefix)];
+        let ready = || {
+            names
+                .iter()
+                .all(|n| Path::new(&format!("/dev/shm{n}")).exists())
+        };
+        let since = std::time::Instant::now();
+        while !ready() && since.elapsed() < std::time::Duration::from_secs(10) {
+            std::thread::sleep(std::time::Duration::from_millis(5));
+        }
         let mut found = vec![];
-        files_of(Path::new("/dev/shm"), prefix, &mut found);
+        files_of(shm, prefix, &mut found);
         let _ = TARGETS.set(found);
     }
     robot_agent::cli::main("hostile-robot", build, robot_agent::reads_nothing)
