@@ -76,9 +76,7 @@ impl Ranges {
             receiver,
             prefix: derive(seed, Domain::RangeNoise, &[tick, u64::from(receiver)]),
             thesis: match noise {
-                Noise::Thesis { percent } => {
-                    [1.0 + -1.0 * percent / 100.0, 1.0 + 1.0 * percent / 100.0]
-                }
+                Noise::Thesis { percent } => [1.0 - percent / 100.0, 1.0 + percent / 100.0],
                 _ => [1.0; 2],
             },
         }

@@ -830,9 +830,9 @@ impl Medium {
         for (k, &id) in order.iter().enumerate() {
             at[id as usize] = k as u32;
         }
-        for id in 0..at.len() {
-            if at[id] == u32::MAX {
-                at[id] = order.len() as u32;
+        for (id, slot) in at.iter_mut().enumerate() {
+            if *slot == u32::MAX {
+                *slot = order.len() as u32;
                 order.push(id as u32);
             }
         }
