@@ -333,7 +333,7 @@ mod tests {
 
     #[test]
     fn the_grid_of_placed_robots_answers_as_the_hash_map_it_replaced() {
-        use rand::SeedableRng;
+        use rand::{Rng, SeedableRng};
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
         // Spread robots, clusters past a cell's room (waived separations), a grid capped
         // small so that far robots spill, odd separations and coordinates.
@@ -351,7 +351,7 @@ mod tests {
                 sep,
                 cells: FxHashMap::default(),
             };
-            let mut draw = |rng: &mut rand_chacha::ChaCha8Rng| {
+            let draw = |rng: &mut rand_chacha::ChaCha8Rng| {
                 (
                     (rng.random::<f64>() - 0.3) * spread,
                     (rng.random::<f64>() - 0.6) * spread,
