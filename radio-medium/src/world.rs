@@ -789,16 +789,7 @@ impl Medium {
         if matches!(p.loss, RadioLoss::Distance { .. }) || partition {
             self.truth_before.clone_from(&self.world.robots);
         }
-        let n = self.world.robots.len();
-        if self.flight_order.len() != n {
-            self.flight_order = (0..n as u32).collect();
-        }
-        // In the last step's order, the one the tick was decided in, so that the actions
-        // (kept by the caller in that order) are read in turn; each robot moves alone,
-        // so the order changes nothing else.
-        for &id in &self.flight_order {
-            let i = id as usize;
-            let r = &mut self.world.robots[i];
+        for (i, r) in self.world.robots.iter_mut().enumerate() {
             if r.alive != 1 {
                 continue;
             }
