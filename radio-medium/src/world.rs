@@ -235,21 +235,11 @@ pub struct SenseStats {
 pub struct Medium {
     params: MediumParams,
     world: World,
-    /// Broadcast of each robot sent with its last action, heard at the next tick; robot
-    /// `id`'s is `in_flight[flight_at[id]]`.
+    /// Broadcast of each robot sent with its last action, heard at the next tick.
     in_flight: Vec<Option<Broadcast>>,
-    /// Where each robot's broadcast is in `in_flight`: the live robots in the index's
-    /// place order, then the rest. Sensing reads a robot's neighbours' broadcasts, which
-    /// are so mostly next to each other in memory (by id they are anywhere, ~0.5 KB
-    /// apiece: a cache miss per neighbour).
-    flight_at: Vec<u32>,
-    /// What `in_flight` (and `flight_at`) were before the last step: the broadcasts
-    /// heard at the tick before, from which [`Medium::recall_into`] rebuilds a robot's
-    /// previous frame.
+    /// What `in_flight` was before the last step: the broadcasts heard at the tick
+    /// before, from which [`Medium::recall_into`] rebuilds a robot's previous frame.
     heard_before: Vec<Option<Broadcast>>,
-    heard_at: Vec<u32>,
-    /// The ids in `in_flight`'s order (scratch of [`Medium::step_with`]).
-    flight_order: Vec<u32>,
     /// The truth before the last step, kept only when a link's loss depends on distance
     /// or a partition on position (a recalled frame's links are the tick before's).
     truth_before: Vec<RobotTruth>,
@@ -466,10 +456,7 @@ impl Medium {
             params,
             world: World { robots: initial },
             in_flight: vec![None; n],
-            flight_at: (0..n as u32).collect(),
             heard_before: vec![None; n],
-            heard_at: (0..n as u32).collect(),
-            flight_order: Vec::new(),
             truth_before: Vec::new(),
             revivals: vec![0; n],
             standing: vec![false; n],
@@ -540,7 +527,7 @@ impl Medium {
             }
             if r.alive != 1 {
                 // Killed since the last step: its old broadcast is not the new robot's.
-                self.in_flight[self.flight_at[id as usize] as usize] = None;
+                self.in_flight[id as usize] = None;
             }
             r.alive = 1;
             self.revivals[id as usize] += 1;
@@ -599,8 +586,7 @@ impl Medium {
     /// The broadcast robot `sender` sent with its last action, heard at this tick by the
     /// robots that sense it; `None` for none or an unknown id.
     pub fn in_flight(&self, sender: u32) -> Option<&Broadcast> {
-        let at = *self.flight_at.get(sender as usize)?;
-        self.in_flight[at as usize].as_ref()
+        self.in_flight.get(sender as usize)?.as_ref()
     }
 
     /// [`Sensing::heard`] of this world: what live robot `id` hears at `tick` from its
@@ -746,8 +732,10 @@ impl Medium {
                 .unwrap_or_default()
         };
         for n in &neighbours[..kept] {
-            if let Some(b) = (self.heard_at.get(n.id as usize))
-                .and_then(|&at| self.heard_before[at as usize].as_ref())
+            if let Some(b) = self
+                .heard_before
+                .get(n.id as usize)
+                .and_then(Option::as_ref)
                 .filter(|_| {
                     self.params.fate(tick, id, n.id, &truth(id), &truth(n.id)) == Fate::Heard
                 })
@@ -781,7 +769,6 @@ impl Medium {
         let p = &self.params;
         // Every entry of `in_flight` is written below.
         std::mem::swap(&mut self.in_flight, &mut self.heard_before);
-        std::mem::swap(&mut self.flight_at, &mut self.heard_at);
         let partition = p
             .radio_faults
             .iter()
@@ -791,12 +778,21 @@ impl Medium {
         }
         for (i, r) in self.world.robots.iter_mut().enumerate() {
             if r.alive != 1 {
+                self.in_flight[i] = None;
                 continue;
             }
-            if let Some(a) = action_of(i) {
-                self.standing[i] = a.stand == 1;
-                r.heading = wrap_angle(a.heading);
-                r.state = a.state;
+            match action_of(i) {
+                Some(a) => {
+                    self.standing[i] = a.stand == 1;
+                    r.heading = wrap_angle(a.heading);
+                    r.state = a.state;
+                    // Only the valid entries: a broadcast is ~0.5 KB, mostly unused.
+                    match &mut self.in_flight[i] {
+                        Some(b) => b.copy_valid_from(&a.broadcast),
+                        slot => *slot = Some(a.broadcast),
+                    }
+                }
+                None => self.in_flight[i] = None,
             }
             let (dx, dy) = if self.standing[i] {
                 (0.0, 0.0)
@@ -812,33 +808,6 @@ impl Medium {
             r.y += dy;
         }
         self.reindex();
-        // The broadcasts sent now, in the new place order (the order the next tick is
-        // sensed in), the robots the index leaves out after.
-        let (order, at) = (&mut self.flight_order, &mut self.flight_at);
-        order.clear();
-        order.extend(self.reach.ids());
-        at.fill(u32::MAX);
-        for (k, &id) in order.iter().enumerate() {
-            at[id as usize] = k as u32;
-        }
-        for (id, slot) in at.iter_mut().enumerate() {
-            if *slot == u32::MAX {
-                *slot = order.len() as u32;
-                order.push(id as u32);
-            }
-        }
-        for (slot, &id) in self.in_flight.iter_mut().zip(order.iter()) {
-            let i = id as usize;
-            let sent = (self.world.robots[i].alive == 1)
-                .then(|| action_of(i))
-                .flatten();
-            match (sent, slot) {
-                // Only the valid entries: a broadcast is ~0.5 KB, mostly unused.
-                (Some(a), Some(b)) => b.copy_valid_from(&a.broadcast),
-                (Some(a), slot) => *slot = Some(a.broadcast),
-                (None, slot) => *slot = None,
-            }
-        }
     }
 }
 
