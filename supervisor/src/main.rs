@@ -53,6 +53,8 @@ where
 
 fn main() -> ExitCode {
     use std::io::IsTerminal;
+    // First, while this is the only thread.
+    supervisor::hosts::net::use_one_runtime();
     tracing_subscriber::fmt()
         .with_env_filter(
             tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "warn".into()),

@@ -98,6 +98,8 @@ use std::time::Instant;
 
 /// Also the entry point of the `bench_smoke` test target (`tests/bench_smoke.rs`).
 pub fn main() {
+    // The echo's two ends use Zenoh as the link does.
+    supervisor::hosts::net::use_one_runtime();
     if let Ok(role) = std::env::var(common::CHILD_ENV) {
         std::process::exit(child_main(&role));
     }

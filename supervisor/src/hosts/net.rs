@@ -30,6 +30,26 @@ pub const HANDSHAKE_MS: u64 = 10_000;
 /// Largest message reassembled, bytes (a tick's frames for 2,000 robots fit).
 pub const MAX_MESSAGE: usize = 64 << 20;
 
+/// Zenoh's runtimes (RON, its `ZENOH_RUNTIME`): every one handed over to one
+/// application runtime of two threads. By default Zenoh runs five (app, acceptor, tx,
+/// rx, net), so a message crosses several threads on each side of the link; measured
+/// here, one runtime cut the 64 B QUIC round trip from 340-370 µs to 150-155 µs p50
+/// (docs/hosts.md, "Speed").
+pub const RUNTIME: &str =
+    "(rx: (handover: app), acc: (handover: app), tx: (handover: app), net: (handover: app), app: (worker_threads: 2))";
+
+/// Sets [`RUNTIME`] for this process and its children unless `ZENOH_RUNTIME` is set
+/// already (the user's own choice stands). Call before any thread starts: Zenoh reads it
+/// once, at its first use.
+pub fn use_one_runtime() {
+    if std::env::var_os(RUNTIME_ENV).is_none() {
+        std::env::set_var(RUNTIME_ENV, RUNTIME);
+    }
+}
+
+/// The variable Zenoh reads its runtimes from.
+const RUNTIME_ENV: &str = "ZENOH_RUNTIME";
+
 /// Zenoh's error text without its source locations (` at /…/file.rs:12.`).
 pub fn clean(e: impl std::fmt::Display) -> String {
     let s = e.to_string();
