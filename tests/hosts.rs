@@ -446,3 +446,60 @@ fn remote_robots_obey_pause_resume_kill_and_respawn_orders() {
     );
     assert_nothing_left(r.pid());
 }
+
+/// The names of process `pid`'s threads that Zenoh's runtimes made (`app-0`, `rx-1`, …).
+fn zenoh_threads(pid: u32) -> Vec<String> {
+    let mut names: Vec<String> = std::fs::read_dir(format!("/proc/{pid}/task"))
+        .unwrap()
+        .flatten()
+        .filter_map(|t| std::fs::read_to_string(t.path().join("comm")).ok())
+        .map(|c| c.trim().to_string())
+        .filter(|c| {
+            c.split_once('-').is_some_and(|(rt, k)| {
+                ["app", "acc", "tx", "rx", "net"].contains(&rt) && k.parse::<u32>().is_ok()
+            })
+        })
+        .collect();
+    names.sort();
+    names
+}
+
+#[test]
+fn zenoh_runs_on_one_runtime_unless_the_user_chose_its_runtimes() {
+    let dir = scratch("hosts-runtime");
+    let key = keys(&dir, &["b", "c"]);
+    let mut b = Machine::new("b", &dir);
+    b.start_agent(&key, None);
+    let mut c = Machine::new("c", &dir);
+    // Zenoh's own defaults, chosen by the user: a runtime per role again.
+    c.env
+        .push(("ZENOH_RUNTIME".into(), "(app: (worker_threads: 1))".into()));
+    c.start_agent(&key, None);
+    let one = zenoh_threads(b.agent_pid());
+    assert!(
+        !one.is_empty() && one.iter().all(|t| t.starts_with("app-")),
+        "the agent's Zenoh threads should all be the application runtime's: {one:?}"
+    );
+    let own = zenoh_threads(c.agent_pid());
+    assert!(
+        own.iter().any(|t| t.starts_with("acc-")),
+        "with the user's ZENOH_RUNTIME the listener runs on Zenoh's acceptor runtime: {own:?}"
+    );
+    // And the one runtime carries a run.
+    let host = b.host_flag(4);
+    let out = out_of(&dir, "run");
+    let r = run(&[
+        "--robots",
+        "8",
+        "--steps",
+        "30",
+        "--host",
+        &host,
+        "--keys",
+        key.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    assert_eq!(summary(&out)["reason"], "completed");
+}

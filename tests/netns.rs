@@ -101,6 +101,8 @@ pub struct Machine {
     pub agent: Option<Child>,
     /// Where the agent's stderr goes.
     pub log: PathBuf,
+    /// Variables set for the agent, beside ours.
+    pub env: Vec<(String, String)>,
 }
 
 impl Machine {
@@ -119,6 +121,7 @@ impl Machine {
             name: name.into(),
             agent: None,
             log: dir.join(format!("host-{name}.log")),
+            env: Vec::new(),
         };
         ip(&["netns", "add", &ns]);
         ip(&["link", "add", &link, "type", "veth", "peer", "name", &peer]);
@@ -189,6 +192,7 @@ impl Machine {
             ]);
         }
         c.args(["sh", "-c", &script])
+            .envs(self.env.iter().map(|(k, v)| (k, v)))
             .stdin(Stdio::null())
             .stdout(Stdio::null())
             .stderr(log);
