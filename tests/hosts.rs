@@ -489,6 +489,7 @@ fn zenoh_runs_on_one_runtime_unless_the_user_chose_its_runtimes() {
     let host = b.host_flag(4);
     let out = out_of(&dir, "run");
     let r = run(&[
+        "run",
         "--robots",
         "8",
         "--steps",
