@@ -33,7 +33,7 @@ pub const MAX_MESSAGE: usize = 64 << 20;
 /// Zenoh's runtimes (RON, its `ZENOH_RUNTIME`): every one handed over to one
 /// application runtime of two threads. By default Zenoh runs five (app, acceptor, tx,
 /// rx, net), so a message crosses several threads on each side of the link; measured
-/// here, one runtime cut the 64 B QUIC round trip from 275-382 µs to 168-218 µs p50
+/// here, one runtime cut the 64 B QUIC round trip from 270-382 µs to 149-218 µs p50
 /// (docs/hosts.md, "Speed").
 pub const RUNTIME: &str =
     "(rx: (handover: app), acc: (handover: app), tx: (handover: app), net: (handover: app), app: (worker_threads: 2))";
