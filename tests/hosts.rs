@@ -504,3 +504,79 @@ fn zenoh_runs_on_one_runtime_unless_the_user_chose_its_runtimes() {
     assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
     assert_eq!(summary(&out)["reason"], "completed");
 }
+
+/// The CPU wake-up latency target in force now, µs.
+fn cpu_latency_now() -> i32 {
+    let b = std::fs::read("/dev/cpu_dma_latency").expect("reading /dev/cpu_dma_latency");
+    i32::from_ne_bytes(b[..4].try_into().unwrap())
+}
+
+/// Whether process `pid` has `/dev/cpu_dma_latency` open.
+fn holds_cpu_latency(pid: u32) -> bool {
+    std::fs::read_dir(format!("/proc/{pid}/fd"))
+        .map(|fds| {
+            fds.flatten().any(|f| {
+                std::fs::read_link(f.path())
+                    .is_ok_and(|t| t == std::path::Path::new("/dev/cpu_dma_latency"))
+            })
+        })
+        .unwrap_or(false)
+}
+
+#[test]
+fn a_cpu_latency_target_is_held_here_and_on_the_host_while_the_run_lasts_and_changes_no_pose() {
+    let dir = scratch("hosts-cpu-latency");
+    let key = keys(&dir, &["b"]);
+    let mut b = Machine::new("b", &dir);
+    b.start_agent(&key, None);
+    let before = cpu_latency_now();
+    assert_ne!(
+        before, 0,
+        "something else holds the target at 0: ours cannot be told"
+    );
+    let host = b.host_flag(4);
+    let out = out_of(&dir, "held");
+    let mut r = Running::start(&[
+        "run",
+        "--robots",
+        "8",
+        "--steps",
+        "1000000",
+        "--tick-period-ms",
+        "5",
+        "--cpu-latency-us",
+        "0",
+        "--host",
+        &host,
+        "--keys",
+        key.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    eventually(
+        "the target is 0, held here and on b",
+        Duration::from_secs(30),
+        || cpu_latency_now() == 0 && holds_cpu_latency(r.pid()) && holds_cpu_latency(b.agent_pid()),
+    );
+    r.stop(nix::sys::signal::Signal::SIGTERM);
+    eventually(
+        "the target is given back when the run ends",
+        Duration::from_secs(20),
+        || cpu_latency_now() == before && !holds_cpu_latency(b.agent_pid()),
+    );
+    // Timing only: a lockstep run's poses are one host's without it.
+    let common = ["--robots", "16", "--steps", "60"];
+    let mut split: Vec<&str> = common.to_vec();
+    split.extend([
+        "--cpu-latency-us",
+        "0",
+        "--host",
+        &host,
+        "--keys",
+        key.to_str().unwrap(),
+    ]);
+    let held = poses_of_run(&split, "iceoryx2", &out_of(&dir, "held-poses"));
+    let plain = poses_of_run(&common, "iceoryx2", &out_of(&dir, "plain-poses"));
+    assert!(held.len() > 500, "poses.csv too short");
+    assert!(held == plain, "holding the target changed the poses");
+}

@@ -28,6 +28,7 @@
 
 pub mod clock;
 pub mod controller_config;
+pub mod cpu_latency;
 pub mod doorbell;
 pub mod faults;
 pub mod geometry;

@@ -73,6 +73,8 @@ pub fn main(args: &RunArgs, stop: &AtomicBool) -> Result<u8> {
         Some(addr) => Some(crate::view::server::bind(addr, "--serve")?),
         None => None,
     };
+    // Tried before anything is written; held again for the run by `execute_with`.
+    drop(hold_cpu_latency(&s)?);
     let dir = prepare_out(&s)?;
     // The browser view reads the run's recording, so serving implies one.
     let own_recording = crate::observe::run_dir::RunDir::new(&dir).recording();
@@ -92,6 +94,14 @@ pub fn main(args: &RunArgs, stop: &AtomicBool) -> Result<u8> {
     )?;
     let _ = writeln!(std::io::stdout(), "{}", describe(&o));
     Ok(o.exit_code)
+}
+
+/// The scenario's `cpu_latency_us`, held (bad input when this process cannot).
+fn hold_cpu_latency(s: &Scenario) -> Result<Option<shared::cpu_latency::CpuLatency>> {
+    s.cpu_latency_us
+        .map(shared::cpu_latency::CpuLatency::hold)
+        .transpose()
+        .map_err(|e| crate::usage::UsageError(format!("--cpu-latency-us: {e}")).into())
 }
 
 /// Serves exactly the run folder `dir`, and says where to look.
@@ -149,6 +159,8 @@ pub fn execute_with(
     watch: bool,
     serve: Option<Bound>,
 ) -> Result<RunOutcome> {
+    // Held until the run's end, its children's included (dropped last but one).
+    let _cpu_latency = hold_cpu_latency(s)?;
     let _lock = RunFolderLock::take(dir)
         .with_context(|| format!("locking the run folder {}", dir.display()))?;
     std::fs::write(

@@ -215,6 +215,12 @@ crate::settings::settings! {
         robot_processes: bool = false,
             "Let robot controllers start processes inside their box (fork, exec); refused by default (see docs/robots.md)"
             => Flag::present();
+        /// The kernel's CPU wake-up latency target held for the run, on every machine
+        /// of it (`shared::cpu_latency`).
+        #[serde(skip_serializing_if = "Option::is_none")]
+        cpu_latency_us: Option<u32> = None,
+            "Hold the kernel's CPU wake-up latency target (PM QoS, /dev/cpu_dma_latency) at US while the run lasts, here and on its hosts: 0 keeps idle CPUs polling instead of halting, so every wake-up of the run's processes is quicker, at a busy core per idle CPU (docs/timing.md); needs write access to the device (root)"
+            => Flag::new("US").allowed(Allowed::Range(0.0, 2_147_483_647.0)).unset("the kernel's own");
         faults: FaultSchedule = FaultSchedule::default(), "Faults to inject" => Group;
         #[serde(skip_serializing_if = "Vec::is_empty")]
         hosts: Vec<RemoteHost> = Vec::new(),

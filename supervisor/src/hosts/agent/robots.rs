@@ -82,6 +82,8 @@ pub struct HostRun {
     _medium_watch: zenoh::pubsub::Subscriber<()>,
     _lives: shared::lives::Lives,
     _lock: radio_medium::cleanup::RunLock,
+    /// The run's `cpu_latency_us` on this machine too.
+    _cpu_latency: Option<shared::cpu_latency::CpuLatency>,
 }
 
 impl HostRun {
@@ -101,6 +103,11 @@ impl HostRun {
                 python.display()
             );
         }
+        let cpu_latency = scenario
+            .cpu_latency_us
+            .map(shared::cpu_latency::CpuLatency::hold)
+            .transpose()
+            .context("cpu_latency_us")?;
         radio_medium::cleanup::sweep_stale_runs();
         let prefix = ipc::run_prefix(std::process::id(), rand::random::<u32>());
         let lock = radio_medium::cleanup::RunLock::create(&prefix)
@@ -177,6 +184,7 @@ impl HostRun {
             _medium_watch: medium_watch,
             _lives: lives,
             _lock: lock,
+            _cpu_latency: cpu_latency,
         };
         for &id in &start.ids {
             let child = r.spawn(id)?;
