@@ -534,6 +534,31 @@ fn a_cpu_latency_target_is_held_here_and_on_the_host_while_the_run_lasts_and_cha
         before, 0,
         "something else holds the target at 0: ours cannot be told"
     );
+    // Without write access to the device: bad input, exit 2, nothing written.
+    let denied = out_of(&dir, "denied");
+    let o = std::process::Command::new("setpriv")
+        .args(["--reuid", "65534", "--regid", "65534", "--clear-groups"])
+        .arg(crate::common::bin_dir().join("supervisor"))
+        .args([
+            "run",
+            "--robots",
+            "4",
+            "--steps",
+            "3",
+            "--cpu-latency-us",
+            "0",
+            "--out",
+        ])
+        .arg(&denied)
+        .output()
+        .expect("running setpriv (util-linux)");
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("--cpu-latency-us") && err.contains("/dev/cpu_dma_latency"),
+        "{err}"
+    );
+    assert!(!denied.exists(), "a refused run wrote its folder");
     let host = b.host_flag(4);
     let out = out_of(&dir, "held");
     let mut r = Running::start(&[
