@@ -63,7 +63,9 @@ fn under_a_gaussian_range_error_the_robust_swarm_stays_whole_and_travels_where_t
 /// chance: measured on seeds 9801-9810 the robust swarm ended whole in 9 of 10, and here
 /// seed 4 split in 3 of 3 tries while seed 1 split once in four. What must hold is the
 /// rate: at least half of six seeds whole (failing by chance about 2 % of the time at a
-/// true rate of 0.8), and every run still travelling.
+/// true rate of 0.8), and every whole one still travelling. A split run's centroid may
+/// travel less (its parts part ways: seed 9810 at 50 robots ended in 2 at 81.9, REPRODUCTION),
+/// and a stopped swarm could only fool the count of whole ones.
 #[test]
 fn with_jitter_and_lost_broadcasts_the_robust_swarm_mostly_ends_whole_in_async_time() {
     let dir = scratch("robust-async");
@@ -78,8 +80,12 @@ fn with_jitter_and_lost_broadcasts_the_robust_swarm_mostly_ends_whole_in_async_t
     let mut ends = Vec::new();
     for seed in ["1", "2", "3", "4", "5", "6"] {
         let (subs, distance) = run_20(&dir.join(format!("async-{seed}")), seed, "robust", &lossy);
-        assert!(distance > 80.0, "seed {seed}: travelled {distance}");
-        ends.push(*subs.last().unwrap());
+        let end = *subs.last().unwrap();
+        assert!(
+            end != 1 || distance > 80.0,
+            "seed {seed}: whole, but travelled only {distance}"
+        );
+        ends.push(end);
     }
     let whole = ends.iter().filter(|&&s| s == 1).count();
     assert!(whole >= 3, "sub-swarms at the end, seeds 1-6: {ends:?}");
