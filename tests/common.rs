@@ -351,11 +351,30 @@ pub fn assert_no_process_left(pid: u32) {
 /// (watchdog: 20 s each).
 pub fn assert_nothing_left(pid: u32) {
     assert_no_process_left(pid);
-    eventually(
-        "no iceoryx2 file of the run is left",
-        Duration::from_secs(20),
-        || run_files(pid).is_empty(),
-    );
+    let start = Instant::now();
+    loop {
+        let left = run_files(pid);
+        if left.is_empty() {
+            return;
+        }
+        // Which files, and how old: what a failure needs to be traced to its writer.
+        assert!(
+            start.elapsed() < Duration::from_secs(20),
+            "timed out waiting until no iceoryx2 file of the run is left: {} left, e.g. {:?}",
+            left.len(),
+            left.iter()
+                .take(8)
+                .map(|p| {
+                    let age = std::fs::metadata(p)
+                        .and_then(|m| m.modified())
+                        .ok()
+                        .and_then(|t| t.elapsed().ok());
+                    format!("{} ({age:?} old)", p.display())
+                })
+                .collect::<Vec<_>>()
+        );
+        std::thread::sleep(Duration::from_millis(10));
+    }
 }
 
 /// iceoryx2 files of runs started by supervisor `pid`.
