@@ -360,7 +360,7 @@ pub fn assert_nothing_left(pid: u32) {
         // Which files, and how old: what a failure needs to be traced to its writer.
         assert!(
             start.elapsed() < Duration::from_secs(20),
-            "timed out waiting until no iceoryx2 file of the run is left: {} left, e.g. {:?}",
+            "timed out waiting until no iceoryx2 file of the run of supervisor {pid} is left: {} left, e.g. {:?}",
             left.len(),
             left.iter()
                 .take(8)

@@ -110,7 +110,7 @@ impl RunLock {
 
 /// Whether the run with `prefix`, started by process `pid`, is alive: someone holds its
 /// owner lock. A run without an owner file is one of an older version: its pid decides.
-fn run_alive(prefix: &str, pid: u32) -> bool {
+pub(crate) fn run_alive(prefix: &str, pid: u32) -> bool {
     match std::fs::OpenOptions::new()
         .read(true)
         .custom_flags(nix::libc::O_NOFOLLOW)

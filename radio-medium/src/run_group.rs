@@ -7,7 +7,8 @@
 //! `exec`, so a process a controller forks, even one that calls `setsid` and ignores
 //! SIGTERM, is in it too. The run ends with `cgroup.kill`; a medium that outlives its
 //! supervisor (SIGKILLed) leaves the cgroup and kills it before it removes the run's
-//! files; the next run kills and removes any cgroup whose owner is gone. Where no cgroup
+//! files; the next run kills and removes any cgroup of a run nobody holds (its owner lock
+//! free), then that run's files. Where no cgroup
 //! can be made (no v2 mount, no right to write one), the supervisor falls back to one
 //! process group for the run and becomes a child subreaper (see the supervisor's
 //! `children::process`).
@@ -149,12 +150,11 @@ impl RunCgroup {
         }
     }
 
-    /// Kills what is left and removes the cgroup.
-    pub fn remove(&self) {
-        if self.populated() {
-            self.kill(Duration::from_secs(5));
-        }
+    /// Kills what is in it and removes it; whether it emptied.
+    pub fn remove(&self) -> bool {
+        let empty = !self.populated() || self.kill(Duration::from_secs(5));
         let _ = std::fs::remove_dir(&self.path);
+        empty
     }
 }
 
@@ -201,8 +201,10 @@ pub fn kill_by_prefix(prefix: &str) -> usize {
     killed
 }
 
-/// Kills and removes the run cgroups in `dir` whose owner (the pid in the run prefix) is
-/// gone: what a SIGKILLed supervisor whose medium could not clean up left.
+/// Kills and removes the run cgroups in `dir` of runs no process holds any more (their
+/// owner lock is free), then their files: what a SIGKILLed supervisor whose medium could
+/// not clean up left. A run whose supervisor is gone but whose medium still holds the lock
+/// is left alone: that medium is cleaning up, and killing it here would leave its files.
 fn sweep_stale(dir: &Path) {
     let Ok(entries) = std::fs::read_dir(dir) else {
         return;
@@ -212,9 +214,10 @@ fn sweep_stale(dir: &Path) {
         let Some(owner) = shared::ipc::prefix_owner(&name) else {
             continue;
         };
-        let alive = std::path::Path::new(&format!("/proc/{owner}")).exists();
-        if !alive {
-            RunCgroup { path: e.path() }.remove();
+        let prefix = format!("{name}_");
+        // Its files only once none of its processes is left.
+        if !crate::cleanup::run_alive(&prefix, owner) && (RunCgroup { path: e.path() }).remove() {
+            crate::cleanup::remove_run_files(&prefix);
         }
     }
 }
@@ -259,6 +262,56 @@ mod tests {
         );
         let _ = other.kill();
         let _ = other.wait();
+    }
+
+    /// A run whose supervisor is gone: its cgroup holds a process, and its owner lock is
+    /// held (by this test, as a medium cleaning up would). The sweep leaves it alone;
+    /// once the lock is free, it kills the process and removes the cgroup and the files.
+    #[test]
+    fn the_stale_sweep_spares_a_run_whose_lock_is_held_and_clears_it_once_free() {
+        use std::os::unix::process::ExitStatusExt;
+        let mut gone = std::process::Command::new("/bin/true").spawn().unwrap();
+        let dead = gone.id();
+        gone.wait().unwrap();
+        let prefix = format!("swarm_{dead}_{:08x}_", rand::random::<u32>());
+        let dir = parent_dir().expect("a cgroup v2 this process may write");
+        let group = dir.join(prefix.trim_end_matches('_'));
+        std::fs::create_dir(&group).unwrap();
+        let mut member = std::process::Command::new("/bin/sleep")
+            .arg("60")
+            .spawn()
+            .unwrap();
+        let joined = std::fs::write(group.join("cgroup.procs"), member.id().to_string());
+        let lock = crate::cleanup::RunLock::create(&prefix).unwrap();
+        let file = PathBuf::from(format!("/dev/shm/{prefix}test.data"));
+        std::fs::write(&file, b"x").unwrap();
+
+        sweep_stale(&dir);
+        let spared = (
+            member.try_wait().unwrap().is_none(),
+            group.exists(),
+            file.exists(),
+        );
+        drop(lock);
+        sweep_stale(&dir);
+        let cleared = (group.exists(), file.exists());
+        let _ = member.kill();
+        let status = member.wait().unwrap();
+        let _ = std::fs::remove_dir(&group);
+        crate::cleanup::remove_run_files(&prefix);
+
+        joined.expect("moving a process into the run's cgroup");
+        assert_eq!(
+            spared,
+            (true, true, true),
+            "(process, cgroup, file) while locked"
+        );
+        assert_eq!(cleared, (false, false), "(cgroup, file) once free");
+        assert_eq!(
+            status.signal(),
+            Some(9),
+            "the sweep killed the run's process"
+        );
     }
 
     #[test]

@@ -165,7 +165,9 @@ impl RunGroup {
     /// one, the orphans that came to us (SIGKILLed and reaped).
     pub fn end(&self) {
         match self.cgroup() {
-            Some(g) => g.remove(),
+            Some(g) => {
+                g.remove();
+            }
             None => reap_orphans(&self.prefix),
         }
     }
