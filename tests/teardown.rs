@@ -2,6 +2,7 @@
 
 use crate::common::*;
 use nix::sys::signal::Signal;
+use std::time::Duration;
 
 #[test]
 fn a_run_that_ends_normally_leaves_nothing_behind() {
@@ -59,6 +60,40 @@ fn sigint_to_the_supervisor_leaves_nothing_behind() {
 #[test]
 fn sigkill_to_the_supervisor_leaves_nothing_behind() {
     interrupt_mid_run(Signal::SIGKILL, "sigkill");
+}
+
+/// Every process of a run stopped (`kill -STOP`, as a debugger or a user may), then its
+/// supervisor SIGKILLed: the medium, in a process group of its own, is orphaned with a
+/// stopped member, so the kernel sends it SIGHUP and SIGCONT. It must take the hangup as
+/// the end of the run and clean up, not die of it and leave the run's files.
+#[test]
+fn a_stopped_run_whose_supervisor_is_killed_leaves_nothing_behind() {
+    let dir = scratch("stopped-run");
+    let mut sup = Running::long_run(6, &[], &dir.join("r"));
+    sup.wait_for_rows(9);
+    let mut stopped = children_of_run(sup.pid());
+    assert!(
+        stopped.iter().any(|(_, n)| n == "radio-medium"),
+        "{stopped:?}"
+    );
+    stopped.push((sup.pid(), "supervisor".into()));
+    for (p, _) in &stopped {
+        signal_pid(*p, Signal::SIGSTOP);
+    }
+    // Stopped indeed: the kernel looks for stopped members when the group is orphaned.
+    let state = |p: u32| {
+        std::fs::read_to_string(format!("/proc/{p}/stat"))
+            .ok()
+            .and_then(|s| s.rsplit_once(") ")?.1.chars().next())
+    };
+    eventually(
+        "every process of the run is stopped",
+        Duration::from_secs(20),
+        || stopped.iter().all(|(p, _)| state(*p) == Some('T')),
+    );
+    sup.stop(Signal::SIGKILL);
+    assert_nothing_left(sup.pid());
+    let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]

@@ -56,13 +56,19 @@ pub fn config(prefix: &str) -> Result<Config, String> {
 static TERMINATION: std::sync::OnceLock<std::sync::Arc<std::sync::atomic::AtomicBool>> =
     std::sync::OnceLock::new();
 
-/// From now on SIGTERM and SIGINT only set a flag the loops read at their next bounded
-/// wait ([`termination_requested`]), so they can end in order. A plain load per loop:
-/// iceoryx2's own signal flag takes a mutex on every read.
+/// From now on SIGTERM, SIGINT and SIGHUP only set a flag the loops read at their next
+/// bounded wait ([`termination_requested`]), so they can end in order. A plain load per
+/// loop: iceoryx2's own signal flag takes a mutex on every read. SIGHUP too: the kernel
+/// sends it (and SIGCONT) to a stopped process whose group its parent's death orphans,
+/// and a medium that died of it would leave the run's files.
 pub fn catch_termination() {
     TERMINATION.get_or_init(|| {
         let flag = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
-        for sig in [signal_hook::consts::SIGTERM, signal_hook::consts::SIGINT] {
+        for sig in [
+            signal_hook::consts::SIGTERM,
+            signal_hook::consts::SIGINT,
+            signal_hook::consts::SIGHUP,
+        ] {
             if let Err(e) = signal_hook::flag::register(sig, std::sync::Arc::clone(&flag)) {
                 eprintln!("cannot catch signal {sig}: {e}");
             }
@@ -71,7 +77,7 @@ pub fn catch_termination() {
     });
 }
 
-/// Whether SIGTERM or SIGINT arrived since [`catch_termination`].
+/// Whether SIGTERM, SIGINT or SIGHUP arrived since [`catch_termination`].
 pub fn termination_requested() -> bool {
     TERMINATION
         .get()
