@@ -5,7 +5,8 @@
 //! the bridge and the host agent spend per relayed frame; and one payload's round trip
 //! bench → echo in the namespace → bench over Zenoh QUIC at 64 B, 4 KiB and a full frame
 //! (as the bridge encodes it), next to part 5's iceoryx2 + doorbell round trip of the same
-//! size when part 4 ran.
+//! size when part 4 ran. Both runs again with `--cpu-latency-us 0` (idle CPUs poll
+//! instead of halting, on both "machines"), side by side.
 
 use super::common::{stop_child, wait_timeout, CHILD_ENV};
 use super::leftovers;
@@ -26,6 +27,9 @@ pub struct HostRow {
     pub n: u32,
     pub one: Vec<f64>,
     pub split: Vec<f64>,
+    /// The same with `--cpu-latency-us 0`.
+    pub one_held: Vec<f64>,
+    pub split_held: Vec<f64>,
     /// µs of CPU per relayed frame: bridge, host agent.
     pub bridge_us: Vec<f64>,
     pub agent_us: Vec<f64>,
@@ -196,17 +200,26 @@ fn measure(plan: &Plan, ctx: &Ctx, report: &mut Report, out: &mut HostsReport) -
             n,
             one: vec![],
             split: vec![],
+            one_held: vec![],
+            split_held: vec![],
             bridge_us: vec![],
             agent_us: vec![],
             per_tick: vec![],
         };
         let host = format!("b=quic/{}:{PORT}:{}", m.addr, n / 2);
         for _ in 0..plan.reps {
-            match lockstep(ctx, n, plan.hosts_steps, None, report) {
+            match lockstep(ctx, n, plan.hosts_steps, None, false, report) {
                 Ok((tps, _)) => row.one.push(tps),
                 Err(e) => report.fail(format!("hosts part, one host, N = {n}"), e),
             }
-            match lockstep(ctx, n, plan.hosts_steps, Some((&host, &keys)), report) {
+            match lockstep(
+                ctx,
+                n,
+                plan.hosts_steps,
+                Some((&host, &keys)),
+                false,
+                report,
+            ) {
                 Ok((tps, h)) => {
                     row.split.push(tps);
                     let ticks = (plan.hosts_steps + 1) as f64;
@@ -221,6 +234,14 @@ fn measure(plan: &Plan, ctx: &Ctx, report: &mut Report, out: &mut HostsReport) -
                 }
                 Err(e) => report.fail(format!("hosts part, split, N = {n}"), e),
             }
+            match lockstep(ctx, n, plan.hosts_steps, None, true, report) {
+                Ok((tps, _)) => row.one_held.push(tps),
+                Err(e) => report.fail(format!("hosts part, one host held, N = {n}"), e),
+            }
+            match lockstep(ctx, n, plan.hosts_steps, Some((&host, &keys)), true, report) {
+                Ok((tps, _)) => row.split_held.push(tps),
+                Err(e) => report.fail(format!("hosts part, split held, N = {n}"), e),
+            }
         }
         out.hosts.push(row);
     }
@@ -233,6 +254,7 @@ fn lockstep(
     n: u32,
     steps: u64,
     host: Option<(&str, &std::path::Path)>,
+    held: bool,
     report: &mut Report,
 ) -> Result<(f64, serde_json::Value)> {
     let mut run = SupervisorRun::start(
@@ -245,6 +267,9 @@ fn lockstep(
         |c| {
             if let Some((h, k)) = host {
                 c.args(["--host", h, "--keys"]).arg(k);
+            }
+            if held {
+                c.args(["--cpu-latency-us", "0"]);
             }
         },
     )?;
@@ -425,8 +450,11 @@ impl PartReport for HostsReport {
             return;
         }
         let _ = writeln!(o, "## 8. Robots on another host (Zenoh QUIC over a veth link to a network namespace, no added delay)\n");
-        let _ = writeln!(o, "| N | one host, ticks/s | N/2 + N/2, ticks/s | split wall / one wall | round-trip floor | bridge CPU µs per frame | host agent CPU µs per frame | messages per tick to / from the host |");
-        let _ = writeln!(o, "|---:|---:|---:|---:|---:|---:|---:|---:|");
+        let _ = writeln!(o, "| N | one host, ticks/s | N/2 + N/2, ticks/s | split wall / one wall | round-trip floor | bridge CPU µs per frame | host agent CPU µs per frame | messages per tick to / from the host | `--cpu-latency-us 0`: one host, ticks/s | … N/2 + N/2, ticks/s | … split wall / one wall |");
+        let _ = writeln!(
+            o,
+            "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"
+        );
         for r in &self.hosts {
             let (a, b) = (median(&r.one), median(&r.split));
             let to: Vec<f64> = r.per_tick.iter().map(|p| p.0).collect();
@@ -434,18 +462,20 @@ impl PartReport for HostsReport {
             let floor = self
                 .round_trip_floor(r)
                 .map_or("—".into(), |f| format!("{f:.2}×"));
+            let (c, d) = (median(&r.one_held), median(&r.split_held));
             let _ = writeln!(
                 o,
-                "| {} | {a:.0} | {b:.0} | {:.2}× | {floor} | {:.1} | {:.1} | {:.2} / {:.2} |",
+                "| {} | {a:.0} | {b:.0} | {:.2}× | {floor} | {:.1} | {:.1} | {:.2} / {:.2} | {c:.0} | {d:.0} | {:.2}× |",
                 r.n,
                 a / b,
                 median(&r.bridge_us),
                 median(&r.agent_us),
                 median(&to),
-                median(&from)
+                median(&from),
+                c / d
             );
         }
-        let _ = writeln!(o, "\nLockstep, improved, the run's own `ticks_per_second` (its tick loop's wall time is steps over it, so the ratio of the two is the ratio of wall times), medians over the repetitions (the two alternating). CPU per frame: the bridge's whole CPU time and the host agent's during the run, over the frames the bridge relayed (each frame's action comes back through both too).\n");
+        let _ = writeln!(o, "\nLockstep, improved, the run's own `ticks_per_second` (its tick loop's wall time is steps over it, so the ratio of the two is the ratio of wall times), medians over the repetitions (the four alternating: one host, split, then both with `--cpu-latency-us 0`, which holds the kernel's CPU wake-up latency target at 0 in the supervisor and the host agent for the run, so idle CPUs poll instead of halting). CPU per frame: the bridge's whole CPU time and the host agent's during the run, over the frames the bridge relayed (each frame's action comes back through both too).\n");
         let _ = writeln!(o, "Round-trip floor: what the split run's wall time would be over one host's if the link cost nothing but one Zenoh round trip a tick on the critical path (frames there, actions back), one host's tick + the 64 B Zenoh p50 below, over one host's tick.\n");
         let _ = writeln!(o, "| payload | Zenoh QUIC round trip p50 µs | p99 µs | UDP datagram round trip p50 µs | p99 µs | iceoryx2 + doorbell (part 5) p50 µs | p99 µs |");
         let _ = writeln!(o, "|---:|---:|---:|---:|---:|---:|---:|");
@@ -477,6 +507,12 @@ impl PartReport for HostsReport {
                     None => format!("{x:.2}×"),
                 }),
                 ratio.map(|x| x <= 1.5),
+            );
+            let held = r.map(|r| median(&r.one_held) / median(&r.split_held));
+            t.row(
+                &format!("… with `--cpu-latency-us 0` on both hosts, at {n} robots"),
+                held.map(|x| format!("{x:.2}×")),
+                held.map(|x| x <= 1.5),
             );
         }
     }
