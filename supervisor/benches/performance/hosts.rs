@@ -39,6 +39,8 @@ pub struct HostRow {
 
 pub struct EchoRow {
     pub size: usize,
+    /// Measured with the CPU wake-up latency target held at 0 (as `--cpu-latency-us 0`).
+    pub held: bool,
     pub zenoh: Stats,
     /// The same payload as one UDP datagram each way over the same link: the kernel's
     /// round trip, under any transport.
@@ -351,7 +353,15 @@ fn echo(
             }
         }
         while let Ok(Some(_)) = pong.try_recv() {}
-        for size in [64, 4096, full_frame_bytes()] {
+        for (held, size) in [false, true]
+            .into_iter()
+            .flat_map(|h| [64, 4096, full_frame_bytes()].map(|s| (h, s)))
+        {
+            // The whole machine's target, so the echo's side too, as a run's would be.
+            let _latency = held
+                .then(|| shared::cpu_latency::CpuLatency::hold(0))
+                .transpose()
+                .context("holding the CPU wake-up latency target at 0")?;
             let payload = vec![0x5au8; size];
             let mut times = Vec::with_capacity(plan.frame_round_trips);
             let warm = plan.frame_round_trips / 10 + 1;
@@ -370,6 +380,7 @@ fn echo(
             }
             out.push(EchoRow {
                 size,
+                held,
                 zenoh: percentiles(&mut times),
                 udp: udp_echo(&m.addr, size, plan.frame_round_trips)?,
             });
@@ -450,22 +461,24 @@ impl PartReport for HostsReport {
             return;
         }
         let _ = writeln!(o, "## 8. Robots on another host (Zenoh QUIC over a veth link to a network namespace, no added delay)\n");
-        let _ = writeln!(o, "| N | one host, ticks/s | N/2 + N/2, ticks/s | split wall / one wall | round-trip floor | bridge CPU µs per frame | host agent CPU µs per frame | messages per tick to / from the host | `--cpu-latency-us 0`: one host, ticks/s | … N/2 + N/2, ticks/s | … split wall / one wall |");
+        let _ = writeln!(o, "| N | one host, ticks/s | N/2 + N/2, ticks/s | split wall / one wall | round-trip floor | bridge CPU µs per frame | host agent CPU µs per frame | messages per tick to / from the host | `--cpu-latency-us 0`: one host, ticks/s | … N/2 + N/2, ticks/s | … split wall / one wall | … round-trip floor |");
         let _ = writeln!(
             o,
-            "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"
+            "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"
         );
         for r in &self.hosts {
             let (a, b) = (median(&r.one), median(&r.split));
             let to: Vec<f64> = r.per_tick.iter().map(|p| p.0).collect();
             let from: Vec<f64> = r.per_tick.iter().map(|p| p.1).collect();
-            let floor = self
-                .round_trip_floor(r)
-                .map_or("—".into(), |f| format!("{f:.2}×"));
+            let floor = |held| {
+                self.round_trip_floor(r, held)
+                    .map_or("—".into(), |f| format!("{f:.2}×"))
+            };
+            let (floor, floor_held) = (floor(false), floor(true));
             let (c, d) = (median(&r.one_held), median(&r.split_held));
             let _ = writeln!(
                 o,
-                "| {} | {a:.0} | {b:.0} | {:.2}× | {floor} | {:.1} | {:.1} | {:.2} / {:.2} | {c:.0} | {d:.0} | {:.2}× |",
+                "| {} | {a:.0} | {b:.0} | {:.2}× | {floor} | {:.1} | {:.1} | {:.2} / {:.2} | {c:.0} | {d:.0} | {:.2}× | {floor_held} |",
                 r.n,
                 a / b,
                 median(&r.bridge_us),
@@ -476,9 +489,9 @@ impl PartReport for HostsReport {
             );
         }
         let _ = writeln!(o, "\nLockstep, improved, the run's own `ticks_per_second` (its tick loop's wall time is steps over it, so the ratio of the two is the ratio of wall times), medians over the repetitions (the four alternating: one host, split, then both with `--cpu-latency-us 0`, which holds the kernel's CPU wake-up latency target at 0 in the supervisor and the host agent for the run, so idle CPUs poll instead of halting). CPU per frame: the bridge's whole CPU time and the host agent's during the run, over the frames the bridge relayed (each frame's action comes back through both too).\n");
-        let _ = writeln!(o, "Round-trip floor: what the split run's wall time would be over one host's if the link cost nothing but one Zenoh round trip a tick on the critical path (frames there, actions back), one host's tick + the 64 B Zenoh p50 below, over one host's tick.\n");
-        let _ = writeln!(o, "| payload | Zenoh QUIC round trip p50 µs | p99 µs | UDP datagram round trip p50 µs | p99 µs | iceoryx2 + doorbell (part 5) p50 µs | p99 µs |");
-        let _ = writeln!(o, "|---:|---:|---:|---:|---:|---:|---:|");
+        let _ = writeln!(o, "Round-trip floor: what the split run's wall time would be over one host's if the link cost nothing but one Zenoh round trip a tick on the critical path (frames there, actions back), one host's tick + the 64 B Zenoh p50 below, over one host's tick (held: both measured with `--cpu-latency-us 0`).\n");
+        let _ = writeln!(o, "| payload | CPU latency target | Zenoh QUIC round trip p50 µs | p99 µs | UDP datagram round trip p50 µs | p99 µs | iceoryx2 + doorbell (part 5) p50 µs | p99 µs |");
+        let _ = writeln!(o, "|---:|---|---:|---:|---:|---:|---:|---:|");
         for e in &self.host_echo {
             let local = figures.bell_round_trip.get(&e.size);
             let (l50, l99) = local.map_or(("—".into(), "—".into()), |s| {
@@ -486,8 +499,13 @@ impl PartReport for HostsReport {
             });
             let _ = writeln!(
                 o,
-                "| {} B | {:.1} | {:.1} | {:.1} | {:.1} | {l50} | {l99} |",
-                e.size, e.zenoh.p50_us, e.zenoh.p99_us, e.udp.p50_us, e.udp.p99_us
+                "| {} B | {} | {:.1} | {:.1} | {:.1} | {:.1} | {l50} | {l99} |",
+                e.size,
+                if e.held { "held at 0" } else { "the kernel's" },
+                e.zenoh.p50_us,
+                e.zenoh.p99_us,
+                e.udp.p50_us,
+                e.udp.p99_us
             );
         }
         let _ = writeln!(o, "\nOne payload at a time, bench → echo process in the namespace → bench, {} round trips after a warm-up; the full frame is the largest one-frame batch the bridge sends (every neighbour and broadcast entry, each broadcast from another sender, sealed).\n", self.host_echo.first().map_or(0, |e| e.zenoh.n));
@@ -497,7 +515,7 @@ impl PartReport for HostsReport {
         for n in [40, 200] {
             let r = self.hosts.iter().find(|r| r.n == n);
             let ratio = r.map(|r| median(&r.one) / median(&r.split));
-            let floor = r.and_then(|r| self.round_trip_floor(r));
+            let floor = r.and_then(|r| self.round_trip_floor(r, false));
             t.row(
                 &format!(
                     "two-host lockstep (QUIC) within 1.5× of one host's wall time at {n} robots"
@@ -509,9 +527,13 @@ impl PartReport for HostsReport {
                 ratio.map(|x| x <= 1.5),
             );
             let held = r.map(|r| median(&r.one_held) / median(&r.split_held));
+            let floor = r.and_then(|r| self.round_trip_floor(r, true));
             t.row(
                 &format!("… with `--cpu-latency-us 0` on both hosts, at {n} robots"),
-                held.map(|x| format!("{x:.2}×")),
+                held.map(|x| match floor {
+                    Some(f) => format!("{x:.2}× (round-trip floor {f:.2}×)"),
+                    None => format!("{x:.2}×"),
+                }),
                 held.map(|x| x <= 1.5),
             );
         }
@@ -519,10 +541,17 @@ impl PartReport for HostsReport {
 }
 
 impl HostsReport {
-    /// One host's tick plus one 64 B Zenoh round trip, over one host's tick.
-    fn round_trip_floor(&self, r: &HostRow) -> Option<f64> {
-        let rtt = self.host_echo.iter().find(|e| e.size == 64)?.zenoh.p50_us * 1e-6;
-        let tick = 1.0 / median(&r.one);
+    /// One host's tick plus one 64 B Zenoh round trip, over one host's tick; both with the
+    /// CPU latency target `held` at 0 or not.
+    fn round_trip_floor(&self, r: &HostRow, held: bool) -> Option<f64> {
+        let rtt = self
+            .host_echo
+            .iter()
+            .find(|e| e.size == 64 && e.held == held)?
+            .zenoh
+            .p50_us
+            * 1e-6;
+        let tick = 1.0 / median(if held { &r.one_held } else { &r.one });
         (tick.is_finite() && rtt > 0.0).then(|| (tick + rtt) / tick)
     }
 }
