@@ -295,8 +295,10 @@ mod tests {
         drop(lock);
         sweep_stale(&dir);
         let cleared = (group.exists(), file.exists());
+        // Before our own kill below: the sweep's, reaped here.
+        let ended = member.try_wait().unwrap();
         let _ = member.kill();
-        let status = member.wait().unwrap();
+        let _ = member.wait();
         let _ = std::fs::remove_dir(&group);
         crate::cleanup::remove_run_files(&prefix);
 
@@ -308,7 +310,7 @@ mod tests {
         );
         assert_eq!(cleared, (false, false), "(cgroup, file) once free");
         assert_eq!(
-            status.signal(),
+            ended.and_then(|s| s.signal()),
             Some(9),
             "the sweep killed the run's process"
         );
