@@ -983,3 +983,46 @@ fn negative_counts_for_sweep_and_study_exit_2_naming_the_flag() {
     }
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// A reader that has gone (`supervisor … | head -1`) is input from outside too: the
+/// command does its work and exits 0, with no panic, when every write to stdout fails.
+#[test]
+fn a_closed_stdout_stops_the_printing_not_the_work() {
+    let dir = scratch("closed-stdout");
+    let keys = dir.join("keys");
+    let out = dir.join("run");
+    let cases: [Vec<&str>; 2] = [
+        vec!["keys", "init", keys.to_str().unwrap(), "--hosts", "a,b"],
+        vec![
+            "run",
+            "--robots",
+            "4",
+            "--steps",
+            "5",
+            "--transport",
+            "inproc",
+            "--out",
+            out.to_str().unwrap(),
+        ],
+    ];
+    for args in &cases {
+        // The read end is closed before the child starts, so its first write fails.
+        let (reader, writer) = std::io::pipe().unwrap();
+        drop(reader);
+        let o = supervisor()
+            .args(args)
+            .stdout(writer)
+            .stderr(std::process::Stdio::piped())
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(o.status.success(), "{args:?}: {} {err}", o.status);
+        assert!(!err.contains("panicked"), "{args:?}: {err}");
+    }
+    assert!(keys.join("host-b.key").exists(), "keys init wrote no key");
+    assert!(
+        out.join("summary.json").exists(),
+        "the run wrote no summary"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}

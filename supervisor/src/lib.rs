@@ -24,6 +24,15 @@
 //! non-test code and fails on any that points the other way.
 #![warn(missing_docs)]
 
+/// `println!` that a closed stdout cannot make panic: when the reader has gone
+/// (`supervisor study plot DIR | head -1`) the printing stops, not the command's work.
+macro_rules! say {
+    ($($line:tt)*) => {{
+        use std::io::Write as _;
+        let _ = writeln!(std::io::stdout(), $($line)*);
+    }};
+}
+
 pub mod children;
 pub mod cli;
 pub mod engines;

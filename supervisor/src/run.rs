@@ -20,7 +20,6 @@ use crate::view::runs::Runs;
 use crate::view::server::Bound;
 use anyhow::{Context, Result};
 use shared::scenario::{Scenario, Transport};
-use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::AtomicBool;
 
@@ -92,7 +91,7 @@ pub fn main(args: &RunArgs, stop: &AtomicBool) -> Result<u8> {
         args.watch,
         bound,
     )?;
-    let _ = writeln!(std::io::stdout(), "{}", describe(&o));
+    say!("{}", describe(&o));
     Ok(o.exit_code)
 }
 
@@ -115,8 +114,7 @@ fn start_server(dir: &Path, bound: Bound) -> Result<crate::view::server::Server>
     let id = dir
         .file_name()
         .map_or_else(String::new, |n| n.to_string_lossy().into_owned());
-    let _ = writeln!(
-        std::io::stdout(),
+    say!(
         "live view: http://{}/runs/{id} (served until the run ends)",
         server.addr
     );

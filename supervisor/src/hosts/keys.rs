@@ -288,16 +288,16 @@ pub fn main(a: &KeysArgs) -> anyhow::Result<u8> {
     }
     init(&a.dir, &a.hosts, a.days)?;
     let d = a.dir.display();
-    println!(
+    say!(
         "keys for the supervisor and {} host(s) in {d}",
         a.hosts.len()
     );
     for h in &a.hosts {
-        println!(
+        say!(
             "  host {h}: copy {d}/{{{CA_CERT},{SEAL_KEY},host-{h}.pem,host-{h}.key}} to its keys folder"
         );
     }
-    println!("  keep {d}/{CA_KEY} on this machine only");
+    say!("  keep {d}/{CA_KEY} on this machine only");
     Ok(0)
 }
 

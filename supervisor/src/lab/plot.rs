@@ -62,7 +62,7 @@ pub fn main(args: &PlotArgs) -> anyhow::Result<u8> {
     // A sweep.csv that does not read is the caller's file: exit 2, naming it.
     let rows = read_sweep(&args.dir).map_err(|e| UsageError(format!("{e:#}")))?;
     let files = draw_rows(&args.dir, &rows)?;
-    println!(
+    say!(
         "{} plot files in {}",
         files.len(),
         args.dir.join(BatchDir::PLOTS).display()

@@ -349,7 +349,7 @@ pub fn merge(args: &MergeArgs) -> Result<u8> {
         plot_note = format!("; {} plot files", files.len());
     }
     let dir = staged.commit()?;
-    println!(
+    say!(
         "{} parts merged: {} ({completed} completed); results in {}{plot_note}",
         parts.len(),
         super::count(n, "run", "runs"),

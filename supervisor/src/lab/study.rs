@@ -555,7 +555,7 @@ pub fn main(args: &StudyArgs, stop: &AtomicBool) -> anyhow::Result<u8> {
         stop,
     )?;
     let t = ran.totals;
-    println!(
+    say!(
         "{} of {} recorded ({} completed{}) in {:.1} s; results in {}{}",
         t.recorded,
         super::count(n, "run", "runs"),
@@ -566,7 +566,7 @@ pub fn main(args: &StudyArgs, stop: &AtomicBool) -> anyhow::Result<u8> {
         ran.plot_note
     );
     for line in summary_lines(&plan.parameter, &ran.rows) {
-        println!("  {line}");
+        say!("  {line}");
     }
     Ok(t.exit_code())
 }
@@ -597,13 +597,13 @@ fn replot(dir: &Path) -> Result<u8> {
     // A study.csv that does not read is the caller's file: exit 2, naming it.
     let (parameter, rows) = read_study_csv(dir).map_err(|e| UsageError(format!("{e:#}")))?;
     let files = draw(dir, &parameter, &rows)?;
-    println!(
+    say!(
         "{} plot files in {}",
         files.len(),
         dir.join(BatchDir::PLOTS).display()
     );
     for line in summary_lines(&parameter, &rows) {
-        println!("  {line}");
+        say!("  {line}");
     }
     Ok(0)
 }

@@ -655,7 +655,7 @@ pub fn main(args: &SweepArgs, stop: &AtomicBool) -> anyhow::Result<u8> {
         stop,
     )?;
     let t = ran.totals;
-    println!(
+    say!(
         "{} of {} recorded ({} completed{}{}) in {:.1} s with {} at a time; results in {}{}",
         t.recorded,
         super::count(t.planned, "run", "runs"),

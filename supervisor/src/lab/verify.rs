@@ -150,25 +150,25 @@ pub fn main(args: &VerifyArgs, stop: &AtomicBool) -> Result<u8> {
     let _ = std::fs::remove_dir_all(&scratch);
     let (verdict, damage) = result?;
     if let Some(d) = damage {
-        println!("the recording is readable only in part ({d}): its readable ticks are compared");
+        say!("the recording is readable only in part ({d}): its readable ticks are compared");
     }
     let code = match verdict {
         Verdict::Identical { ticks } => {
-            println!("identical, {ticks} ticks");
+            say!("identical, {ticks} ticks");
             0
         }
         Verdict::Differs { tick, robot } => {
             let who = robot.map_or(String::new(), |r| format!(" (robot {r} first)"));
-            println!("differs at tick {tick}{who}");
+            say!("differs at tick {tick}{who}");
             1
         }
         Verdict::Shorter { recorded, rerun } => {
-            println!("the recording has {recorded} ticks, the rerun {rerun}; the common ones are identical");
+            say!("the recording has {recorded} ticks, the rerun {rerun}; the common ones are identical");
             1
         }
     };
     if code != 0 && s.timing == Timing::Async {
-        println!("(an async run is not deterministic: its robots run on their own clocks)");
+        say!("(an async run is not deterministic: its robots run on their own clocks)");
     }
     Ok(code)
 }

@@ -52,7 +52,7 @@ pub struct ReplayArgs {
 /// Replays a recording; returns the exit code.
 pub fn main(args: &ReplayArgs) -> Result<u8> {
     let r = replay(&args.file, args.out.as_deref(), args.partial)?;
-    println!("{}", r.describe());
+    say!("{}", r.describe());
     Ok(0)
 }
 

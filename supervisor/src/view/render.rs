@@ -229,7 +229,7 @@ pub fn main(args: &RenderArgs, stop: &AtomicBool) -> Result<u8> {
     // The hidden file goes with `staged` on failure: nothing is left at --out.
     result.with_context(|| format!("--out {}: nothing was written", args.out.display()))?;
     staged.commit()?;
-    println!(
+    say!(
         "{} frames ({}x{}, {} fps) written to {}",
         ticks.len(),
         w,
