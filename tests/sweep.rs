@@ -233,6 +233,71 @@ fn a_sweep_with_faults_gives_each_run_s_recovery_figures_from_its_summary() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// A scenario's radio log and trace, in a sweep, are each run's own, in its folder: one
+/// path for all would have the runs (two at a time) write over one another.
+#[test]
+fn a_sweep_gives_each_run_its_own_radio_log_and_trace_in_its_folder() {
+    let dir = scratch("sweep-own-logs");
+    std::fs::write(
+        dir.join("logs.toml"),
+        "radio_log = \"radio.csv\"\ntrace = \"trace.json\"\n[asynchronous]\nradio_loss = 0.2\n",
+    )
+    .unwrap();
+    let o = supervisor()
+        .current_dir(&dir)
+        .args([
+            "sweep",
+            "--config",
+            "logs.toml",
+            "--algorithms",
+            "improved",
+            "--sizes",
+            "6,9",
+            "--alphas",
+            "2",
+            "--placements",
+            "1",
+            "--repetitions",
+            "2",
+            "--steps",
+            "30",
+            "--jobs",
+            "2",
+            "--transport",
+            "inproc",
+            "--no-plots",
+            "--out",
+            "results",
+        ])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    for stray in ["radio.csv", "trace.json"] {
+        assert!(
+            !dir.join(stray).exists(),
+            "{stray} written beside the config"
+        );
+    }
+    let rows = csv_columns(&dir.join("results/sweep.csv"), &["dir"]);
+    assert_eq!(rows.len(), 4);
+    for r in rows {
+        let run = dir.join("results").join(&r[0]);
+        // Each log holds exactly its own run's losses, tick by tick as metrics.csv counts.
+        let lost = csv_rows(&run.join("radio.csv"))
+            .iter()
+            .filter(|row| &row[4] == "lost")
+            .count();
+        let dropped: u64 = metric_column(&run, "dropped_broadcasts").iter().sum();
+        assert!(lost > 0, "{}: nothing lost at 0.2", r[0]);
+        assert_eq!(lost as u64, dropped, "{}", r[0]);
+        let trace: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(run.join("trace.json")).unwrap())
+                .unwrap_or_else(|e| panic!("{}: trace.json: {e}", r[0]));
+        assert!(trace.is_object() || trace.is_array(), "{}", r[0]);
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 #[test]
 fn a_small_sweep_writes_one_row_per_run_and_plots_that_plot_redraws_identically() {
     let dir = scratch("sweep");

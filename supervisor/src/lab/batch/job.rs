@@ -7,7 +7,7 @@ use crate::observe::run_dir::RunDir;
 use crate::run::execute;
 use anyhow::{Context, Result};
 use shared::scenario::Scenario;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::sync::atomic::AtomicBool;
 
 /// One run of a batch.
@@ -23,9 +23,18 @@ pub struct Job<L> {
 }
 
 impl<L> Job<L> {
-    /// A job run into `batch_dir/runs/name`.
+    /// A job run into `batch_dir/runs/name`. Its radio log and trace, if the scenario
+    /// asks for them, go into that folder under their file names: one path for every run
+    /// would have the runs write one file over the other, at the same time.
     pub fn new(batch_dir: &Path, name: String, mut scenario: Scenario, labels: L) -> Self {
-        scenario.out = Some(batch_dir.join(BatchDir::RUNS).join(&name));
+        let dir = batch_dir.join(BatchDir::RUNS).join(&name);
+        let own = |file: &Option<PathBuf>| {
+            file.as_ref()
+                .map(|f| dir.join(f.file_name().unwrap_or(f.as_os_str())))
+        };
+        scenario.radio_log = own(&scenario.radio_log);
+        scenario.trace = own(&scenario.trace);
+        scenario.out = Some(dir);
         Self {
             name,
             scenario,
