@@ -312,6 +312,11 @@ const FILES: &[Case] = &[
         &["invalid value for `faults.schedule`", "timing async"],
     ),
     file(
+        "sensor bias in async",
+        "timing = \"async\"\ntransport = \"iceoryx2\"\n[[faults.schedule]]\nkind = \"sensor-bias\"\nrobots = [1]\nat = 5\nfor = 3\nscale = 1.2\n",
+        &["invalid value for `faults.schedule`", "a sensor-bias fault", "only in lockstep"],
+    ),
+    file(
         "chaos span past the run",
         "steps = 10\n[faults]\nchaos = [\"mute:0.1:30\"]\n",
         &["invalid value for `faults.chaos`", "mute:0.1:30", "1..=10"],

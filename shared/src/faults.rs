@@ -225,6 +225,19 @@ pub enum RadioFaultKind {
     SensorFreeze,
 }
 
+impl RadioFaultKind {
+    /// The kind as a schedule names it (`kind = "sensor-bias"`).
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Mute => "mute",
+            Self::Deaf => "deaf",
+            Self::Partition => "partition",
+            Self::SensorBias => "sensor-bias",
+            Self::SensorFreeze => "sensor-freeze",
+        }
+    }
+}
+
 /// A sensor bias: a measured range becomes `range × scale + offset`.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]

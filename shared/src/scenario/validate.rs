@@ -255,12 +255,14 @@ impl Scenario {
         // Faults signal robot processes; the in-process engines have none, and a run that
         // quietly ignored them would look like a swarm that survived them.
         let not_in_medium = self.timing != Timing::Lockstep || self.transport == Transport::Matrix;
-        if !self.faults.radio(self.seed, self.robots).is_empty() && not_in_medium {
-            return Err(err(
-                "faults.schedule",
-                "a mute, deaf or partition fault",
-                "radio faults only in lockstep, with transport iceoryx2 or inproc",
-            ));
+        if let Some(f) = self.faults.radio(self.seed, self.robots).first() {
+            if not_in_medium {
+                return Err(err(
+                    "faults.schedule",
+                    format!("a {} fault", f.kind.name()),
+                    "faults the medium carries out (mute, deaf, partition, sensor-bias, sensor-freeze) only in lockstep, with transport iceoryx2 or inproc",
+                ));
+            }
         }
         if !self.faults.clock_steps(self.seed, self.robots).is_empty()
             && self.timing != Timing::Async
