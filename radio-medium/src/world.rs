@@ -235,11 +235,21 @@ pub struct SenseStats {
 pub struct Medium {
     params: MediumParams,
     world: World,
-    /// Broadcast of each robot sent with its last action, heard at the next tick.
+    /// Broadcast of each robot sent with its last action, heard at the next tick; robot
+    /// `id`'s is `in_flight[flight_at[id]]`.
     in_flight: Vec<Option<Broadcast>>,
-    /// What `in_flight` was before the last step: the broadcasts heard at the tick
-    /// before, from which [`Medium::recall_into`] rebuilds a robot's previous frame.
+    /// Where each robot's broadcast is in `in_flight`: the live robots in the index's
+    /// place order, then the rest. Sensing reads a robot's neighbours' broadcasts, which
+    /// are so mostly next to each other in memory (by id they are anywhere, ~0.5 KB
+    /// apiece: a cache miss per neighbour).
+    flight_at: Vec<u32>,
+    /// What `in_flight` (and `flight_at`) were before the last step: the broadcasts
+    /// heard at the tick before, from which [`Medium::recall_into`] rebuilds a robot's
+    /// previous frame.
     heard_before: Vec<Option<Broadcast>>,
+    heard_at: Vec<u32>,
+    /// The ids in `in_flight`'s order (scratch of [`Medium::step_with`]).
+    flight_order: Vec<u32>,
     /// The truth before the last step, kept only when a link's loss depends on distance
     /// or a partition on position (a recalled frame's links are the tick before's).
     truth_before: Vec<RobotTruth>,
@@ -456,7 +466,10 @@ impl Medium {
             params,
             world: World { robots: initial },
             in_flight: vec![None; n],
+            flight_at: (0..n as u32).collect(),
             heard_before: vec![None; n],
+            heard_at: (0..n as u32).collect(),
+            flight_order: Vec::new(),
             truth_before: Vec::new(),
             revivals: vec![0; n],
             standing: vec![false; n],
@@ -527,7 +540,7 @@ impl Medium {
             }
             if r.alive != 1 {
                 // Killed since the last step: its old broadcast is not the new robot's.
-                self.in_flight[id as usize] = None;
+                self.in_flight[self.flight_at[id as usize] as usize] = None;
             }
             r.alive = 1;
             self.revivals[id as usize] += 1;
@@ -586,7 +599,8 @@ impl Medium {
     /// The broadcast robot `sender` sent with its last action, heard at this tick by the
     /// robots that sense it; `None` for none or an unknown id.
     pub fn in_flight(&self, sender: u32) -> Option<&Broadcast> {
-        self.in_flight.get(sender as usize)?.as_ref()
+        let at = *self.flight_at.get(sender as usize)?;
+        self.in_flight[at as usize].as_ref()
     }
 
     /// [`Sensing::heard`] of this world: what live robot `id` hears at `tick` from its
@@ -732,10 +746,8 @@ impl Medium {
                 .unwrap_or_default()
         };
         for n in &neighbours[..kept] {
-            if let Some(b) = self
-                .heard_before
-                .get(n.id as usize)
-                .and_then(Option::as_ref)
+            if let Some(b) = (self.heard_at.get(n.id as usize))
+                .and_then(|&at| self.heard_before[at as usize].as_ref())
                 .filter(|_| {
                     self.params.fate(tick, id, n.id, &truth(id), &truth(n.id)) == Fate::Heard
                 })
@@ -769,6 +781,7 @@ impl Medium {
         let p = &self.params;
         // Every entry of `in_flight` is written below.
         std::mem::swap(&mut self.in_flight, &mut self.heard_before);
+        std::mem::swap(&mut self.flight_at, &mut self.heard_at);
         let partition = p
             .radio_faults
             .iter()
@@ -776,23 +789,23 @@ impl Medium {
         if matches!(p.loss, RadioLoss::Distance { .. }) || partition {
             self.truth_before.clone_from(&self.world.robots);
         }
-        for (i, r) in self.world.robots.iter_mut().enumerate() {
+        let n = self.world.robots.len();
+        if self.flight_order.len() != n {
+            self.flight_order = (0..n as u32).collect();
+        }
+        // In the last step's order, the one the tick was decided in, so that the actions
+        // (kept by the caller in that order) are read in turn; each robot moves alone,
+        // so the order changes nothing else.
+        for &id in &self.flight_order {
+            let i = id as usize;
+            let r = &mut self.world.robots[i];
             if r.alive != 1 {
-                self.in_flight[i] = None;
                 continue;
             }
-            match action_of(i) {
-                Some(a) => {
-                    self.standing[i] = a.stand == 1;
-                    r.heading = wrap_angle(a.heading);
-                    r.state = a.state;
-                    // Only the valid entries: a broadcast is ~0.5 KB, mostly unused.
-                    match &mut self.in_flight[i] {
-                        Some(b) => b.copy_valid_from(&a.broadcast),
-                        slot => *slot = Some(a.broadcast),
-                    }
-                }
-                None => self.in_flight[i] = None,
+            if let Some(a) = action_of(i) {
+                self.standing[i] = a.stand == 1;
+                r.heading = wrap_angle(a.heading);
+                r.state = a.state;
             }
             let (dx, dy) = if self.standing[i] {
                 (0.0, 0.0)
@@ -808,6 +821,33 @@ impl Medium {
             r.y += dy;
         }
         self.reindex();
+        // The broadcasts sent now, in the new place order (the order the next tick is
+        // sensed in), the robots the index leaves out after.
+        let (order, at) = (&mut self.flight_order, &mut self.flight_at);
+        order.clear();
+        order.extend(self.reach.ids());
+        at.fill(u32::MAX);
+        for (k, &id) in order.iter().enumerate() {
+            at[id as usize] = k as u32;
+        }
+        for (id, place) in at.iter_mut().enumerate() {
+            if *place == u32::MAX {
+                *place = order.len() as u32;
+                order.push(id as u32);
+            }
+        }
+        for (slot, &id) in self.in_flight.iter_mut().zip(order.iter()) {
+            let i = id as usize;
+            let sent = (self.world.robots[i].alive == 1)
+                .then(|| action_of(i))
+                .flatten();
+            match (sent, slot) {
+                // Only the valid entries: a broadcast is ~0.5 KB, mostly unused.
+                (Some(a), Some(b)) => b.copy_valid_from(&a.broadcast),
+                (Some(a), slot) => *slot = Some(a.broadcast),
+                (None, slot) => *slot = None,
+            }
+        }
     }
 }
 

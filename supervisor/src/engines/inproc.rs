@@ -116,7 +116,10 @@ struct Fleet {
     actions: Vec<Option<Action>>,
     /// Robot id → its slot.
     slot_of: Vec<u32>,
-    rank: Vec<u32>,
+    /// Scratch of [`Self::order_by_place`]: whether a robot is in the index, and the
+    /// slot each new place takes its robot from.
+    placed: Vec<bool>,
+    from: Vec<u32>,
     /// The frames and sensing scratch of the single-threaded path.
     scratch: Scratch,
 }
@@ -145,22 +148,31 @@ impl Fleet {
             slots,
             actions: vec![None; n],
             slot_of: (0..s.robots).collect(),
-            rank: vec![0; n],
+            placed: vec![false; n],
+            from: Vec::with_capacity(n),
             scratch: Scratch::default(),
         };
         (fleet, unbuilt)
     }
 
-    /// Follows the robots' moves: the medium's place order, dead robots last.
+    /// Follows the robots' moves: the medium's place order, dead robots last by id. Each
+    /// slot's place is known, so the slots are moved there, not sorted: a sort moved every
+    /// slot several times a tick, on one thread.
     fn order_by_place(&mut self, medium: &Medium) {
-        self.rank.fill(u32::MAX);
-        for (k, id) in medium.live_by_place().enumerate() {
-            self.rank[id as usize] = k as u32;
+        let n = self.slots.len();
+        self.from.clear();
+        self.placed.fill(false);
+        for id in medium.live_by_place() {
+            self.placed[id as usize] = true;
+            self.from.push(self.slot_of[id as usize]);
         }
-        let rank = &self.rank;
-        // The keys are unique, so a stable sort gives the same order; it is the one that
-        // is fast on last tick's order, which moves little (runs of it stay sorted).
-        self.slots.sort_by_key(|s| (rank[s.id as usize], s.id));
+        for id in 0..n {
+            if !self.placed[id] {
+                self.from.push(self.slot_of[id]);
+            }
+        }
+        assert_eq!(self.from.len(), n, "the index names each live robot once");
+        permute(&mut self.slots, &mut self.from);
         for (k, s) in self.slots.iter().enumerate() {
             self.slot_of[s.id as usize] = k as u32;
         }
@@ -327,6 +339,22 @@ type Counts = (u32, u32, u32, u32);
 
 fn add(a: Counts, b: Counts) -> Counts {
     (a.0 + b.0, a.1 + b.1, a.2 + b.2, a.3 + b.3)
+}
+
+/// Puts `items[from[k]]` at `k` for every `k`, in place, by following the permutation's
+/// cycles (one swap an item out of place); `from` must be a permutation, and is left the
+/// identity.
+fn permute<T>(items: &mut [T], from: &mut [u32]) {
+    for start in 0..items.len() {
+        let mut k = start;
+        while from[k] as usize != start {
+            let src = from[k] as usize;
+            items.swap(k, src);
+            from[k] = k as u32;
+            k = src;
+        }
+        from[k] = k as u32;
+    }
 }
 
 /// Senses robot `slot`'s frame and runs its controller: its [`Counts`].
@@ -688,6 +716,24 @@ mod tests {
     use super::*;
     use shared::scenario::{Algorithm, FollowTiming, Noise};
     use shared::wire::RobotState;
+
+    #[test]
+    fn permute_puts_each_item_where_from_says_and_leaves_from_the_identity() {
+        use rand::{seq::SliceRandom, SeedableRng};
+        let mut rng = rand::rngs::StdRng::seed_from_u64(7);
+        for n in [0usize, 1, 2, 3, 10, 257] {
+            for _ in 0..20 {
+                let mut from: Vec<u32> = (0..n as u32).collect();
+                from.shuffle(&mut rng);
+                let items: Vec<String> = (0..n).map(|i| format!("item {i}")).collect();
+                let want: Vec<String> = from.iter().map(|&k| items[k as usize].clone()).collect();
+                let mut got = items.clone();
+                permute(&mut got, &mut from);
+                assert_eq!(got, want, "n = {n}");
+                assert!(from.iter().enumerate().all(|(k, &f)| f as usize == k));
+            }
+        }
+    }
 
     /// `n` robots on a jittered lattice 0.3 apart, headings all different: dense enough
     /// that frames hold many neighbours and broadcasts.
