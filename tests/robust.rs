@@ -83,13 +83,28 @@ fn with_jitter_and_lost_broadcasts_the_robust_swarm_mostly_ends_whole_in_async_t
         let end = *subs.last().unwrap();
         assert!(
             end != 1 || distance > 80.0,
-            "seed {seed}: whole, but travelled only {distance}"
+            "seed {seed}: whole, but travelled only {distance}; {}",
+            how_it_ran(&dir.join(format!("async-{seed}")))
         );
         ends.push(end);
     }
     let whole = ends.iter().filter(|&&s| s == 1).count();
     assert!(whole >= 3, "sub-swarms at the end, seeds 1-6: {ends:?}");
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// What a failure should say of an async run besides its end: the robots alive at the
+/// end, the ticks it was split, and its events (deaths say the machine starved robots
+/// past their liveness limit).
+fn how_it_ran(out: &std::path::Path) -> String {
+    let rows = csv_rows(&out.join("metrics.csv"));
+    let split = rows.iter().filter(|r| &r[3] != "1").count();
+    let alive = rows.last().map_or(String::new(), |r| r[1].to_string());
+    let events = std::fs::read_to_string(out.join("events.csv")).unwrap_or_default();
+    format!(
+        "{alive} alive at the end, split in {split} of {} ticks, events:\n{events}",
+        rows.len()
+    )
 }
 
 /// `start = settle` (robust): over iceoryx2, every robot of 8 stays where it was placed
