@@ -248,7 +248,7 @@ pub struct Medium {
     /// previous frame.
     heard_before: Vec<Option<Broadcast>>,
     heard_at: Vec<u32>,
-    /// The ids in `in_flight`'s order (scratch of [`Medium::step_with`]).
+    /// The ids in `in_flight`'s order, which the next step also moves the robots in.
     flight_order: Vec<u32>,
     /// The truth before the last step, kept only when a link's loss depends on distance
     /// or a partition on position (a recalled frame's links are the tick before's).
@@ -469,7 +469,7 @@ impl Medium {
             flight_at: (0..n as u32).collect(),
             heard_before: vec![None; n],
             heard_at: (0..n as u32).collect(),
-            flight_order: Vec::new(),
+            flight_order: (0..n as u32).collect(),
             truth_before: Vec::new(),
             revivals: vec![0; n],
             standing: vec![false; n],
@@ -788,10 +788,6 @@ impl Medium {
             .any(|f| f.kind == RadioFaultKind::Partition);
         if matches!(p.loss, RadioLoss::Distance { .. }) || partition {
             self.truth_before.clone_from(&self.world.robots);
-        }
-        let n = self.world.robots.len();
-        if self.flight_order.len() != n {
-            self.flight_order = (0..n as u32).collect();
         }
         // In the last step's order, the one the tick was decided in, so that the actions
         // (kept by the caller in that order) are read in turn; each robot moves alone,

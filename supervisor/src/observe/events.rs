@@ -201,12 +201,13 @@ pub fn radio_fault_events(
 ) -> anyhow::Result<()> {
     use shared::faults::{Line, RadioFaultKind};
     for f in faults {
-        let (kind, name) = match f.kind {
-            RadioFaultKind::Mute => (EventKind::Mute, "mute"),
-            RadioFaultKind::Deaf => (EventKind::Deaf, "deaf"),
-            RadioFaultKind::Partition => (EventKind::Partition, "partition"),
-            RadioFaultKind::SensorBias => (EventKind::SensorBias, "sensor-bias"),
-            RadioFaultKind::SensorFreeze => (EventKind::SensorFreeze, "sensor-freeze"),
+        let name = f.kind.name();
+        let kind = match f.kind {
+            RadioFaultKind::Mute => EventKind::Mute,
+            RadioFaultKind::Deaf => EventKind::Deaf,
+            RadioFaultKind::Partition => EventKind::Partition,
+            RadioFaultKind::SensorBias => EventKind::SensorBias,
+            RadioFaultKind::SensorFreeze => EventKind::SensorFreeze,
         };
         if f.region.is_some() && f.robots.is_empty() {
             // A region that held no live robot at `at`: the fault hits no one.
