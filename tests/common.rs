@@ -258,10 +258,22 @@ impl Drop for Running {
 }
 
 /// Polls `cond` until it holds (watchdog: `limit`); panics with `what` otherwise.
-pub fn eventually(what: &str, limit: Duration, mut cond: impl FnMut() -> bool) {
+pub fn eventually(what: &str, limit: Duration, cond: impl FnMut() -> bool) {
+    eventually_or(what, limit, cond, String::new);
+}
+
+/// [`eventually`], whose failure also says what `detail` finds then.
+pub fn eventually_or(
+    what: &str,
+    limit: Duration,
+    mut cond: impl FnMut() -> bool,
+    detail: impl FnOnce() -> String,
+) {
     let start = Instant::now();
     while !cond() {
-        assert!(start.elapsed() < limit, "timed out waiting until {what}");
+        if start.elapsed() >= limit {
+            panic!("timed out waiting until {what}{}", detail());
+        }
         std::thread::sleep(Duration::from_millis(10));
     }
 }
@@ -351,30 +363,28 @@ pub fn assert_no_process_left(pid: u32) {
 /// (watchdog: 20 s each).
 pub fn assert_nothing_left(pid: u32) {
     assert_no_process_left(pid);
-    let start = Instant::now();
-    loop {
+    // Which files, and how old: what a failure needs to be traced to its writer.
+    let detail = || {
         let left = run_files(pid);
-        if left.is_empty() {
-            return;
-        }
-        // Which files, and how old: what a failure needs to be traced to its writer.
-        assert!(
-            start.elapsed() < Duration::from_secs(20),
-            "timed out waiting until no iceoryx2 file of the run of supervisor {pid} is left: {} left, e.g. {:?}",
-            left.len(),
-            left.iter()
-                .take(8)
-                .map(|p| {
-                    let age = std::fs::metadata(p)
-                        .and_then(|m| m.modified())
-                        .ok()
-                        .and_then(|t| t.elapsed().ok());
-                    format!("{} ({age:?} old)", p.display())
-                })
-                .collect::<Vec<_>>()
-        );
-        std::thread::sleep(Duration::from_millis(10));
-    }
+        let some: Vec<String> = left
+            .iter()
+            .take(8)
+            .map(|p| {
+                let age = std::fs::metadata(p)
+                    .and_then(|m| m.modified())
+                    .ok()
+                    .and_then(|t| t.elapsed().ok());
+                format!("{} ({age:?} old)", p.display())
+            })
+            .collect();
+        format!(": {} left, e.g. {some:?}", left.len())
+    };
+    eventually_or(
+        &format!("no iceoryx2 file of the run of supervisor {pid} is left"),
+        Duration::from_secs(20),
+        || run_files(pid).is_empty(),
+        detail,
+    );
 }
 
 /// iceoryx2 files of runs started by supervisor `pid`.
