@@ -317,7 +317,9 @@ impl LifePorts {
     }
 }
 
-pub(crate) fn frame_service(
+/// Robot `id`'s `frame/<id>/<life>` service as the medium makes it (the bench's start-up
+/// floor makes them so too).
+pub fn frame_service(
     node: &Node<Service>,
     id: u32,
     life: u32,
@@ -342,7 +344,8 @@ pub(crate) fn frame_service(
         .with_context(|| format!("creating {f}"))
 }
 
-pub(crate) fn action_service(
+/// Robot `id`'s `action/<id>/<life>` service as the medium makes it.
+pub fn action_service(
     node: &Node<Service>,
     id: u32,
     life: u32,

@@ -57,7 +57,7 @@
 //!
 //! - [`plan`]: the options above, turned into what to measure;
 //! - [`setup`]: the binaries, the file-descriptor limit, the scratch folder, the load;
-//! - [`system`] (part 1), [`startup`] (part 2), [`spawn`] (part 2b: fork against exec), [`memory`] (part 3), [`floor`] (part 4;
+//! - [`system`] (part 1), [`startup`] (part 2), [`spawn`] (part 2b: fork against exec, beside [`spawn_floor`], iceoryx2's own cost), [`memory`] (part 3), [`floor`] (part 4;
 //!   its payload floor in [`payload_floor`], sharded in [`payload_shard`], the parent's
 //!   side of a child in [`payload_port`]), [`frames`] (part 5), [`python`] (part 6),
 //!   [`scale`] (part 7), [`hosts`] (part 8), [`record`] (part 9), [`inproc`] (part 10),
@@ -87,6 +87,7 @@ mod report;
 mod scale;
 mod setup;
 mod spawn;
+mod spawn_floor;
 mod startup;
 mod system;
 mod trace;
@@ -282,6 +283,7 @@ fn child_main(role: &str) -> i32 {
         "frames-bell" => frames::child_bell(),
         "frames-uds" => frames::child_uds(),
         "hosts-echo" => hosts::child_echo(),
+        spawn_floor::ROLE => spawn_floor::child(),
         other => Err(anyhow!("unknown child role {other:?}")),
     };
     match r {

@@ -2,12 +2,15 @@
 //! forked from the run's fork server against one exec each (`--spawn fork|exec`), runs of
 //! a few ticks taken in turn (fork, exec, fork, exec…) so that both see the same load:
 //! the start-up (medium spawn → every robot registered), the whole process's time, and
-//! the deadline misses of ticks 0-5.
+//! the deadline misses of ticks 0-5. After each pair, the same size through
+//! [`spawn_floor`](super::spawn_floor): iceoryx2's own cost of the fleet's services and
+//! ports, forked the same way, with nothing of the system around it.
 
 use super::common::wait_timeout;
 use super::plan::Plan;
 use super::report::{max, median, Figures, PartReport, Report, Targets};
 use super::setup::Ctx;
+use super::spawn_floor::{self, FloorStart};
 use super::system::SupervisorRun;
 use anyhow::Result;
 use std::fmt::Write as _;
@@ -34,6 +37,8 @@ pub struct SpawnRow {
 #[derive(Default)]
 pub struct SpawnReport {
     pub rows: Vec<SpawnRow>,
+    /// The floor's runs, by size.
+    pub floor: Vec<(u32, FloorStart)>,
 }
 
 /// Every start-up run, fork and exec in turn, `plan.reps` of each per size.
@@ -57,6 +62,17 @@ pub fn run(plan: &Plan, ctx: &Ctx, report: &mut Report) -> SpawnReport {
                     }
                     Err(e) => report.fail(format!("start-up of {n} robots by {mode}"), e),
                 }
+            }
+            eprintln!("bench: iceoryx2's start-up floor of {n} robots");
+            match spawn_floor::run(n, report) {
+                Ok(f) => {
+                    eprintln!(
+                        "bench:   up in {:.2} s, CPU {:.2} s (the medium's side {:.2} s)",
+                        f.up_s, f.cpu_s, f.medium_cpu_s
+                    );
+                    out.floor.push((n, f));
+                }
+                Err(e) => report.fail(format!("start-up floor of {n} robots"), e),
             }
         }
     }
@@ -114,8 +130,12 @@ impl PartReport for SpawnReport {
             "\n## 2b. Start-up by the fork server against one exec per robot (`--only startup`)\n"
         );
         let _ = writeln!(o, "Runs of {STEPS} ticks, fork and exec in turn. Start-up: medium spawn → every robot registered (`startup_seconds`); process: the supervisor from start to exit, the teardown included.\n");
-        let _ = writeln!(o, "| N | runs each | fork start-up median (min–max) s | exec start-up median (min–max) s | fork / exec | fork process s | exec process s | misses in ticks 0-5, fork / exec (most) |");
-        let _ = writeln!(o, "|---:|---:|---:|---:|---:|---:|---:|---:|");
+        let _ = writeln!(o, "The floor: iceoryx2 alone making the same services and ports, the robots forked the same way, nothing else (`spawn_floor`); its CPU is the whole floor's, the medium's side in brackets.\n");
+        let _ = writeln!(o, "| N | runs each | fork start-up median (min–max) s | exec start-up median (min–max) s | fork / exec | fork process s | exec process s | misses in ticks 0-5, fork / exec (most) | floor up median (min–max) s | fork / floor | floor CPU s (medium's side) |");
+        let _ = writeln!(
+            o,
+            "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"
+        );
         let mut sizes: Vec<u32> = self.rows.iter().map(|r| r.n).collect();
         sizes.dedup();
         for n in sizes {
@@ -138,9 +158,29 @@ impl PartReport for SpawnReport {
                 )
             };
             let most = |v: &[&SpawnRow]| v.iter().map(|r| r.early_misses).max().unwrap_or(0);
+            let fl: Vec<&FloorStart> = self
+                .floor
+                .iter()
+                .filter(|(m, _)| *m == n)
+                .map(|(_, f)| f)
+                .collect();
+            let fl_up: Vec<f64> = fl.iter().map(|f| f.up_s).collect();
+            let (floor, ratio, cpu) = if fl.is_empty() {
+                ("—".to_string(), "—".to_string(), "—".to_string())
+            } else {
+                (
+                    range(&fl_up),
+                    format!("{:.2}×", median(&up(&f)) / median(&fl_up)),
+                    format!(
+                        "{:.2} ({:.2})",
+                        median(&fl.iter().map(|f| f.cpu_s).collect::<Vec<_>>()),
+                        median(&fl.iter().map(|f| f.medium_cpu_s).collect::<Vec<_>>())
+                    ),
+                )
+            };
             let _ = writeln!(
                 o,
-                "| {n} | {} / {} | {} | {} | {:.2}× | {:.2} | {:.2} | {} / {} |",
+                "| {n} | {} / {} | {} | {} | {:.2}× | {:.2} | {:.2} | {} / {} | {floor} | {ratio} | {cpu} |",
                 f.len(),
                 e.len(),
                 range(&up(&f)),
