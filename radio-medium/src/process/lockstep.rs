@@ -54,6 +54,7 @@ pub(crate) fn run(io: &mut Io, medium: &mut Medium, report: &mut MediumReport) -
     let mut signalled = false;
     // Ticks in a row each live robot's frame reached nobody.
     let mut unserved: Vec<u32> = vec![0; n];
+    let order = frame_order(n as u32, &s.host_ids());
     let mut radio_log = match &s.radio_log {
         Some(p) => Some(
             RadioLog::create(p)
@@ -150,7 +151,15 @@ pub(crate) fn run(io: &mut Io, medium: &mut Medium, report: &mut MediumReport) -
             io.ports.send_world(tick, medium, io.bell)?;
             header.frames_sent = waiting as u32;
         } else {
-            send_frames(io, medium, tick, &pending, &mut unserved, &mut header)?;
+            send_frames(
+                io,
+                medium,
+                tick,
+                &order,
+                &pending,
+                &mut unserved,
+                &mut header,
+            )?;
         }
         report.frames_sent += u64::from(header.frames_sent);
         let wait_at = io.trace_now();
@@ -257,34 +266,115 @@ pub(crate) fn run(io: &mut Io, medium: &mut Medium, report: &mut MediumReport) -
     Ok(())
 }
 
-/// Senses every pending robot's frame and sends it, waking each group once its frames are
-/// out: the medium senses itself when it holds the ports (with workers, they sense).
+/// One step of sending a tick's frames.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum FrameStep {
+    /// Robot `i`'s frame, if it is owed one.
+    Send(u32),
+    /// Ring the group of robot `i`.
+    Ring(u32),
+}
+
+/// The order a tick's frames go out in, for `n` robots of which `remote` run on other
+/// hosts: each host's robots first, at once, then a ring of the group its bridge waits on
+/// (its last robot's), so that the bridge carries them while the medium makes the local
+/// ones (in id order the hosts' robots, the last ids, went last); then the local robots
+/// in id order, each group with local robots rung as soon as its frames are out. Local
+/// robots woken with a bridge's group look, find no frame yet, and wait again.
+fn frame_order(n: u32, remote: &[std::ops::Range<u32>]) -> Vec<FrameStep> {
+    let mut steps = Vec::with_capacity(n as usize + n.div_ceil(GROUP) as usize);
+    for r in remote.iter().filter(|r| !r.is_empty()) {
+        steps.extend(r.clone().map(FrameStep::Send));
+        steps.push(FrameStep::Ring(r.end - 1));
+    }
+    let mut local_in_group = false;
+    for i in 0..n {
+        if !remote.iter().any(|r| r.contains(&i)) {
+            steps.push(FrameStep::Send(i));
+            local_in_group = true;
+        }
+        // One system call per group, as soon as its frames are out.
+        if (i + 1).is_multiple_of(GROUP) || i + 1 == n {
+            if local_in_group {
+                steps.push(FrameStep::Ring(i));
+            }
+            local_in_group = false;
+        }
+    }
+    steps
+}
+
+/// Senses every pending robot's frame and sends it, in `order` ([`frame_order`]): the
+/// medium senses itself when it holds the ports (with workers, they sense).
 fn send_frames(
     io: &mut Io,
     medium: &mut Medium,
     tick: u64,
+    order: &[FrameStep],
     pending: &[bool],
     unserved: &mut [u32],
     header: &mut SnapshotHeader,
 ) -> Result<()> {
-    let n = pending.len();
-    for (i, &p) in pending.iter().enumerate() {
-        if p {
-            let mut stats = crate::SenseStats::default();
-            let clock = io.clock;
-            let served = io.ports.send_frame(i, |f| {
-                stats = medium.sense_into(tick, i as u32, f);
-                f.sent_at_ns = clock.run_ns(monotonic_ns());
-            })?;
-            header.truncated_neighbours += stats.truncated;
-            header.dropped_broadcasts += stats.lost;
-            count_unserved(&mut unserved[i], served, i as u32)?;
-            header.frames_sent += 1;
-        }
-        // One system call per group, as soon as the group's frames are out.
-        if (i as u32 + 1).is_multiple_of(GROUP) || i + 1 == n {
-            io.ports.ring_group_of(io.bell, i as u32);
-        }
+    for &step in order {
+        let i = match step {
+            FrameStep::Ring(i) => {
+                io.ports.ring_group_of(io.bell, i);
+                continue;
+            }
+            FrameStep::Send(i) if pending[i as usize] => i as usize,
+            FrameStep::Send(_) => continue,
+        };
+        let mut stats = crate::SenseStats::default();
+        let clock = io.clock;
+        let served = io.ports.send_frame(i, |f| {
+            stats = medium.sense_into(tick, i as u32, f);
+            f.sent_at_ns = clock.run_ns(monotonic_ns());
+        })?;
+        header.truncated_neighbours += stats.truncated;
+        header.dropped_broadcasts += stats.lost;
+        count_unserved(&mut unserved[i], served, i as u32)?;
+        header.frames_sent += 1;
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use FrameStep::{Ring, Send};
+
+    #[test]
+    fn without_hosts_frames_go_in_id_order_and_each_group_is_rung_once_its_frames_are_out() {
+        let steps = frame_order(70, &[]);
+        let mut want: Vec<FrameStep> = (0..32).map(Send).collect();
+        want.push(Ring(31));
+        want.extend((32..64).map(Send));
+        want.push(Ring(63));
+        want.extend((64..70).map(Send));
+        want.push(Ring(69));
+        assert_eq!(steps, want);
+    }
+
+    #[test]
+    fn hosts_robots_go_first_each_host_rung_at_its_last_then_the_local_groups() {
+        // Robots 0..20 here, 20..30 on one host, 30..70 on another.
+        let steps = frame_order(70, &[20..30, 30..70]);
+        let mut want: Vec<FrameStep> = (20..30).map(Send).collect();
+        want.push(Ring(29));
+        want.extend((30..70).map(Send));
+        want.push(Ring(69));
+        want.extend((0..20).map(Send));
+        // Group 0..32 holds the local robots; 32..64 and 64..70 hold none.
+        want.push(Ring(31));
+        assert_eq!(steps, want);
+        let mut sent: Vec<u32> = steps
+            .iter()
+            .filter_map(|s| match s {
+                Send(i) => Some(*i),
+                Ring(_) => None,
+            })
+            .collect();
+        sent.sort_unstable();
+        assert_eq!(sent, (0..70).collect::<Vec<_>>(), "each robot once");
+    }
 }
