@@ -231,7 +231,9 @@ impl Relay {
             // Only the post that completes the tick wakes the action loop, not each one.
             self.bell.expect(owed.robots.len() as u32);
         }
-        let mut groups = BTreeSet::new();
+        // Each group is rung once its frames are in (the batch holds them in id order),
+        // so its robots run while the next group's are copied.
+        let mut group: Option<u32> = None;
         let mut delivered = 0;
         for entry in batch.entries() {
             if entry.as_ref().is_ok_and(|&(id, _)| id == BROADCASTS) {
@@ -260,9 +262,12 @@ impl Relay {
             if self.timing == Timing::Async || inbox.scratch.is_stop() {
                 self.bell.ring_robot(id);
             }
-            groups.insert(id / GROUP);
+            if let Some(done) = group.filter(|&g| g != id / GROUP) {
+                self.bell.ring_group_of(done * GROUP);
+            }
+            group = Some(id / GROUP);
         }
-        for g in groups {
+        if let Some(g) = group {
             self.bell.ring_group_of(g * GROUP);
         }
         (batch.tick, delivered)
