@@ -108,6 +108,13 @@ fn remote_deaths_are_detected_and_a_lost_host_loses_only_its_robots() {
         Duration::from_secs(30),
         || b.robots().len() == 4 && c.robots().len() == 4,
     );
+    // As here, a host forks robots with a Rust controller from its fork server.
+    for p in b.robots().into_iter().chain(c.robots()) {
+        assert!(
+            crate::common::forked_robot_id(p).is_some_and(|id| (4..12).contains(&id)),
+            "host robot {p} was not forked from the host's fork server"
+        );
+    }
     let rows = || crate::common::rows_so_far(&out.join("metrics.csv"));
     eventually("the run is going", Duration::from_secs(30), || rows() > 20);
     // A robot on b killed from outside.

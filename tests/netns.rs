@@ -225,11 +225,13 @@ impl Machine {
         std::fs::read_to_string(&self.log).unwrap_or_default()
     }
 
-    /// Pids of the robot processes the agent started (they name it as parent).
+    /// Pids of the robot processes the agent started (they name it as parent; its fork
+    /// server does too, and is not a robot).
     pub fn robots(&self) -> Vec<u32> {
         let pid = self.agent_pid();
         crate::common::children_of_run(pid)
             .into_iter()
+            .filter(|(_, name)| name != "fork-server")
             .map(|(p, _)| p)
             .collect()
     }

@@ -1,8 +1,9 @@
 //! The run a host agent serves: its robot processes, its relay, and the deaths it reports.
 
 use super::relay::{Relay, RelayParts};
+use crate::children::fork_server::ForkServer;
 use crate::children::logs::RobotLogs;
-use crate::children::process::{robot_command, RunGroup};
+use crate::children::process::{log_of, reap_all, robot_command, RunGroup, Tracked};
 use crate::hosts::batch::{BatchWriter, CONTROLLER_ERROR, DEAD, DIED, MAX_TRACEBACK};
 use crate::hosts::presence::Presence;
 use crate::hosts::protocol::{own_cpu_seconds, run_key, Challenge, Reply, RunKey, Start};
@@ -17,34 +18,23 @@ use shared::ipc;
 use shared::scenario::Scenario;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
-use std::process::Child;
 use std::sync::atomic::Ordering;
 use std::sync::Arc;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 use zenoh::Wait;
 
 /// One robot process of the run.
 struct Robot {
-    child: Child,
+    child: Tracked,
     reported: bool,
 }
 
 /// Ends `child` (resumed first, so a paused one can act on SIGTERM) within `grace`.
-fn stop_child(child: &mut Child, grace: Duration) {
-    use nix::sys::signal::{kill, Signal};
-    let pid = nix::unistd::Pid::from_raw(child.id() as i32);
-    if matches!(child.try_wait(), Ok(None)) {
-        let _ = kill(pid, Signal::SIGTERM);
-        let _ = kill(pid, Signal::SIGCONT);
-    }
-    let t0 = Instant::now();
-    while matches!(child.try_wait(), Ok(None)) && t0.elapsed() < grace {
-        std::thread::sleep(Duration::from_millis(5));
-    }
-    if matches!(child.try_wait(), Ok(None)) {
-        let _ = child.kill();
-    }
-    let _ = child.wait();
+fn stop_child(child: &mut Tracked, grace: Duration) {
+    use nix::sys::signal::Signal;
+    child.signal(Signal::SIGTERM);
+    child.signal(Signal::SIGCONT);
+    reap_all(std::slice::from_mut(child), grace);
 }
 
 /// The run this host serves.
@@ -73,7 +63,11 @@ pub struct HostRun {
     /// What every robot of the run joins (its cgroup, or this process as subreaper).
     group: RunGroup,
     robots: BTreeMap<u32, Robot>,
-    retired: Vec<Child>,
+    retired: Vec<Tracked>,
+    /// Where robots with a Rust controller are forked from (`spawn = "fork"`), as the
+    /// supervisor forks its own: an exec'd robot ticked at 300 against 440-520 ticks/s
+    /// forked (200 robots, one host).
+    forks: Option<ForkServer>,
     dead_seq: u64,
     /// Link drops already said in the host's log.
     pub link_drops_said: u64,
@@ -161,6 +155,16 @@ impl HostRun {
             robot: robot_bin.to_path_buf(),
             python,
         };
+        let group = RunGroup::create(&prefix);
+        let rust_robots = start.ids.iter().any(|&i| {
+            ControllerConfig::for_robot(&scenario, i)
+                .algorithm
+                .python()
+                .is_none()
+        });
+        let forks = (scenario.spawn == shared::scenario::Spawn::Fork && rust_robots)
+            .then(|| ForkServer::start(&bins.robot, &prefix, &group, None))
+            .transpose()?;
         let mut r = Self {
             run: run.into(),
             host: host.into(),
@@ -172,7 +176,8 @@ impl HostRun {
             medium,
             scenario,
             bins,
-            group: RunGroup::create(&prefix),
+            group,
+            forks,
             logs,
             trace_dir,
             robot_logs: Some(robot_logs),
@@ -199,10 +204,36 @@ impl HostRun {
         Ok(r)
     }
 
-    /// Starts robot `id` as the supervisor starts its local robots (the one
-    /// [`robot_command`]: its box, its log, the run's group).
-    fn spawn(&self, id: u32) -> Result<Child> {
+    /// Starts robot `id` as the supervisor starts its local robots: forked from the fork
+    /// server when it has a Rust controller and the server serves, else the one
+    /// [`robot_command`] (its box, its log, the run's group).
+    fn spawn(&mut self, id: u32) -> Result<Tracked> {
         let cfg = ControllerConfig::for_robot(&self.scenario, id);
+        if cfg.algorithm.python().is_none() {
+            if let Some(f) = self.forks.as_mut() {
+                if f.ready() {
+                    let req = robot_agent::fork_server::Request {
+                        config: cfg.clone(),
+                        trace: crate::observe::timeline::robot_out(
+                            &self.scenario,
+                            self.trace_dir.as_deref(),
+                            id,
+                        ),
+                    };
+                    let log = log_of(id, self.robot_logs.as_ref());
+                    let pid = f
+                        .spawn([log.map(|l| (req, l))])?
+                        .pop()
+                        .context("the fork server started no robot")?;
+                    return Ok(Tracked::forked(pid, f.exits()));
+                }
+                eprintln!(
+                    "{} cannot serve as a fork server: one exec per robot",
+                    self.bins.robot.display()
+                );
+                self.forks = None;
+            }
+        }
         let bin = self.bins.robot_for(&cfg.algorithm);
         let mut c = robot_command(
             bin,
@@ -215,6 +246,7 @@ impl HostRun {
             crate::observe::timeline::robot_out(&self.scenario, self.trace_dir.as_deref(), id);
         crate::children::process::trace_args(&mut c, trace.as_ref());
         c.spawn()
+            .map(Tracked::new)
             .with_context(|| format!("starting robot {id} ({})", bin.display()))
     }
 
@@ -222,12 +254,7 @@ impl HostRun {
     pub fn signal(&mut self, id: u32, sig: nix::sys::signal::Signal) -> Reply {
         match self.robots.get_mut(&id) {
             Some(r) => {
-                if matches!(r.child.try_wait(), Ok(None)) {
-                    let _ = nix::sys::signal::kill(
-                        nix::unistd::Pid::from_raw(r.child.id() as i32),
-                        sig,
-                    );
-                }
+                r.child.signal(sig);
                 Reply::Ok
             }
             None => self.not_here(id),
@@ -245,8 +272,8 @@ impl HostRun {
             return self.not_here(id);
         };
         let mut child = old.child;
-        let _ = child.kill();
-        let _ = child.wait();
+        child.signal(nix::sys::signal::Signal::SIGKILL);
+        reap_all(std::slice::from_mut(&mut child), Duration::ZERO);
         remove_dead_nodes(&self.relay.prefix);
         match self.spawn(id) {
             Ok(c) => {
@@ -274,7 +301,7 @@ impl HostRun {
             if r.reported {
                 continue;
             }
-            if let Ok(Some(st)) = r.child.try_wait() {
+            if let Some(st) = r.child.poll().then_some(r.child.status).flatten() {
                 r.reported = true;
                 dead.push((*id, st.code() == Some(i32::from(CONTROLLER_ERROR_EXIT))));
             }
@@ -319,6 +346,8 @@ impl HostRun {
         for c in self.retired.iter_mut() {
             stop_child(c, Duration::from_millis(100));
         }
+        // It kills what is left of its robots.
+        drop(self.forks.take());
         for t in self.threads.drain(..) {
             let _ = t.join();
         }
