@@ -46,6 +46,34 @@ impl std::fmt::Debug for ForkServer {
     }
 }
 
+/// Whether a run of `s` wants a fork server for robots `ids`: `spawn = "fork"` and one of
+/// them has a Rust controller (Python robots are exec'd).
+pub fn wanted(s: &shared::scenario::Scenario, mut ids: impl Iterator<Item = u32>) -> bool {
+    s.spawn == shared::scenario::Spawn::Fork
+        && ids.any(|i| {
+            shared::controller_config::ControllerConfig::for_robot(s, i)
+                .algorithm
+                .python()
+                .is_none()
+        })
+}
+
+/// The fork server in `slot` if it serves; one that cannot (a robot binary not built on
+/// `robot_agent::cli`) is closed and dropped, once, with a warning naming `bin`.
+pub fn serving<'a>(slot: &'a mut Option<ForkServer>, bin: &Path) -> Option<&'a ForkServer> {
+    if slot.as_mut()?.ready() {
+        return slot.as_ref();
+    }
+    tracing::warn!(
+        "{} cannot serve as a fork server: one exec per robot",
+        bin.display()
+    );
+    if let Some(mut gone) = slot.take() {
+        gone.close();
+    }
+    None
+}
+
 impl ForkServer {
     /// Starts `bin --fork-server` for the run with `prefix`, in `group`, its own output
     /// to `log` (nowhere without one). It loads while the caller goes on; [`Self::ready`]

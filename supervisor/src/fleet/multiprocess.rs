@@ -34,7 +34,7 @@ use radio_medium::process::{MediumInput, MAX_ACK_WINDOW};
 use robot_agent::process::{traceback_path, CONTROLLER_ERROR_EXIT};
 use shared::controller_config::ControllerConfig;
 use shared::ipc;
-use shared::scenario::{Scenario, Spawn};
+use shared::scenario::Scenario;
 use std::io::{BufRead, BufReader, Write};
 use std::path::PathBuf;
 use std::process::Stdio;
@@ -154,13 +154,7 @@ impl Fleet<'_> {
     /// Starts the run's fork server when the scenario's `spawn` is `fork` and some local
     /// robot has a Rust controller; it loads while the relay starts.
     fn start_fork_server(&mut self) -> Result<()> {
-        let rust_robots = (0..self.local).any(|i| {
-            ControllerConfig::for_robot(self.scenario, i)
-                .algorithm
-                .python()
-                .is_none()
-        });
-        if self.scenario.spawn != Spawn::Fork || !rust_robots {
+        if !crate::children::fork_server::wanted(self.scenario, 0..self.local) {
             return Ok(());
         }
         let log = self.log_dir.as_ref().map(|d| d.join("fork-server.log"));
@@ -174,17 +168,7 @@ impl Fleet<'_> {
     /// The fork server, if there is one that can serve: a robot binary (`--bin-dir`) not
     /// built on `robot_agent::cli` cannot, and its robots are exec'd.
     fn server(&mut self) -> Option<&ForkServer> {
-        let f = self.forks.as_mut()?;
-        if f.ready() {
-            return self.forks.as_ref();
-        }
-        tracing::warn!(
-            "{} cannot serve as a fork server: one exec per robot",
-            self.bins.robot.display()
-        );
-        let mut gone = self.forks.take()?;
-        gone.close();
-        None
+        crate::children::fork_server::serving(&mut self.forks, &self.bins.robot)
     }
 
     /// Starts robots `ids`: those with a Rust controller forked from the fork server (all

@@ -156,13 +156,7 @@ impl HostRun {
             python,
         };
         let group = RunGroup::create(&prefix);
-        let rust_robots = start.ids.iter().any(|&i| {
-            ControllerConfig::for_robot(&scenario, i)
-                .algorithm
-                .python()
-                .is_none()
-        });
-        let forks = (scenario.spawn == shared::scenario::Spawn::Fork && rust_robots)
+        let forks = crate::children::fork_server::wanted(&scenario, start.ids.iter().copied())
             .then(|| ForkServer::start(&bins.robot, &prefix, &group, None))
             .transpose()?;
         let mut r = Self {
@@ -210,28 +204,23 @@ impl HostRun {
     fn spawn(&mut self, id: u32) -> Result<Tracked> {
         let cfg = ControllerConfig::for_robot(&self.scenario, id);
         if cfg.algorithm.python().is_none() {
-            if let Some(f) = self.forks.as_mut() {
-                if f.ready() {
-                    let req = robot_agent::fork_server::Request {
-                        config: cfg.clone(),
-                        trace: crate::observe::timeline::robot_out(
-                            &self.scenario,
-                            self.trace_dir.as_deref(),
-                            id,
-                        ),
-                    };
-                    let log = log_of(id, self.robot_logs.as_ref());
-                    let pid = f
-                        .spawn([log.map(|l| (req, l))])?
-                        .pop()
-                        .context("the fork server started no robot")?;
-                    return Ok(Tracked::forked(pid, f.exits()));
-                }
-                eprintln!(
-                    "{} cannot serve as a fork server: one exec per robot",
-                    self.bins.robot.display()
-                );
-                self.forks = None;
+            if let Some(f) =
+                crate::children::fork_server::serving(&mut self.forks, &self.bins.robot)
+            {
+                let req = robot_agent::fork_server::Request {
+                    config: cfg.clone(),
+                    trace: crate::observe::timeline::robot_out(
+                        &self.scenario,
+                        self.trace_dir.as_deref(),
+                        id,
+                    ),
+                };
+                let log = log_of(id, self.robot_logs.as_ref());
+                let pid = f
+                    .spawn([log.map(|l| (req, l))])?
+                    .pop()
+                    .context("the fork server started no robot")?;
+                return Ok(Tracked::forked(pid, f.exits()));
             }
         }
         let bin = self.bins.robot_for(&cfg.algorithm);
