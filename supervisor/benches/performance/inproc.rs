@@ -18,7 +18,7 @@ use super::plan::Plan;
 use super::report::{fmt_rate, median, Figures, PartReport, Report, Targets};
 use super::setup::Ctx;
 use anyhow::{bail, Context, Result};
-use nix::sys::resource::{getrusage, UsageWho};
+use nix::sys::resource::UsageWho;
 use radio_medium::{initial_truth, Medium, MediumParams, SenseScratch};
 use rayon::prelude::*;
 use robot_agent::{Controller, Recall};
@@ -72,10 +72,7 @@ pub struct TickRun {
 }
 
 fn cpu_seconds() -> f64 {
-    getrusage(UsageWho::RUSAGE_SELF).map_or(f64::NAN, |u| {
-        let s = |t: nix::sys::time::TimeVal| t.tv_sec() as f64 + t.tv_usec() as f64 * 1e-6;
-        s(u.user_time()) + s(u.system_time())
-    })
+    super::common::cpu_seconds(UsageWho::RUSAGE_SELF).unwrap_or(f64::NAN)
 }
 
 fn cpu_of(pass: impl FnOnce()) -> f64 {

@@ -1,6 +1,7 @@
 //! Part 2b's floor: what iceoryx2 0.10 alone costs to bring N robots up, the way the
 //! system does it and with nothing else. A child of the bench stands in for the medium
-//! (above 1,024 robots, workers of 1,024 each, as the medium's port workers): it makes each robot's two services and its ports on them
+//! (above 1,024 robots, workers of 1,024 each, as the medium's port workers): it makes
+//! each robot's two services and its ports on them
 //! ([`radio_medium::process::life`]'s own builders) and, as each robot's are made, asks
 //! a forker (forked from it before it made anything, as the fork server is) for the
 //! robot; each forked robot makes its node and opens its frame subscriber and action
@@ -9,14 +10,14 @@
 //! doorbell, lives, hello, supervisor or log: the system's start-up minus this floor is
 //! what the system adds.
 
-use super::common::{child_env, wait_timeout, PREFIX_ENV, SIZE_ENV};
+use super::common::{child_env, cpu_seconds, wait_timeout, PREFIX_ENV, SIZE_ENV};
 use super::report::Report;
 use anyhow::{bail, Context, Result};
-use nix::sys::resource::{getrusage, UsageWho};
+use nix::sys::resource::UsageWho;
 use nix::unistd::{fork, ForkResult};
 use radio_medium::process::ports::DIRECT_UP_TO;
 use std::io::{BufRead, BufReader, Read, Write};
-use std::os::fd::{AsRawFd, OwnedFd};
+use std::os::fd::OwnedFd;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
@@ -77,9 +78,7 @@ pub fn run(n: u32, report: &mut Report) -> Result<FloorStart> {
 
 /// User + system CPU s of this process's reaped children.
 fn children_cpu() -> Result<f64> {
-    let u = getrusage(UsageWho::RUSAGE_CHILDREN)?;
-    let s = |t: nix::sys::time::TimeVal| t.tv_sec() as f64 + t.tv_usec() as f64 * 1e-6;
-    Ok(s(u.user_time()) + s(u.system_time()))
+    Ok(cpu_seconds(UsageWho::RUSAGE_CHILDREN)?)
 }
 
 /// The stand-in medium (a child of the bench, one thread): prints `UP <s> <CPU s of the
@@ -175,9 +174,8 @@ fn worker(prefix: &str, ids: std::ops::Range<u32>, ask: OwnedFd, go: &OwnedFd) -
 
 /// Blocks until every write end of `fd` is closed.
 fn wait_closed(fd: &OwnedFd) {
-    let mut b = 0u8;
-    // SAFETY: a plain read into a byte this function owns.
-    while unsafe { libc::read(fd.as_raw_fd(), (&raw mut b).cast(), 1) } > 0 {}
+    let mut b = [0u8];
+    while matches!(nix::unistd::read(fd, &mut b), Ok(n) if n > 0) {}
 }
 
 /// The fork server's stand-in: a robot for each id asked, then every robot reaped.
@@ -225,8 +223,7 @@ fn robot(prefix: &str, n: u32, id: u32, ready: &OwnedFd, go: &OwnedFd) -> i32 {
             return 1;
         }
     };
-    // SAFETY: a plain write of one byte on a descriptor this process owns.
-    if unsafe { libc::write(ready.as_raw_fd(), [1u8].as_ptr().cast(), 1) } != 1 {
+    if nix::unistd::write(ready, &[1u8]) != Ok(1) {
         return 1;
     }
     wait_closed(go);

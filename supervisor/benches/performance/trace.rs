@@ -25,11 +25,7 @@ pub struct TraceRow {
 }
 
 fn children_cpu() -> f64 {
-    use nix::sys::resource::{getrusage, UsageWho};
-    getrusage(UsageWho::RUSAGE_CHILDREN).map_or(0.0, |u| {
-        let t = |v: nix::sys::time::TimeVal| v.tv_sec() as f64 + v.tv_usec() as f64 * 1e-6;
-        t(u.user_time()) + t(u.system_time())
-    })
+    super::common::cpu_seconds(nix::sys::resource::UsageWho::RUSAGE_CHILDREN).unwrap_or(0.0)
 }
 
 /// Part 11's rows.
