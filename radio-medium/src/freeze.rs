@@ -11,12 +11,14 @@
 
 use shared::faults::{RadioFault, RadioFaultKind};
 use shared::wire::Frame;
-use std::collections::HashMap;
+use std::collections::BTreeMap;
 
 /// The kept frames of the frozen robots one sensing site serves.
 #[derive(Debug, Default)]
 pub struct Freezer {
-    kept: HashMap<u32, Box<Frame>>,
+    // A B-tree: empty, it is 24 bytes and no allocation, and every in-process robot
+    // carries one.
+    kept: BTreeMap<u32, Box<Frame>>,
 }
 
 /// Whether a sensor-freeze of robot `id` is active at `tick`.

@@ -49,15 +49,17 @@ struct Decided {
 struct Slot {
     id: u32,
     controller: Box<dyn Controller>,
-    /// What the controller raised this tick.
-    failed: Option<ControllerFailed>,
+    /// What the controller raised this tick (boxed, as the marks: the slots are moved
+    /// every tick, and the rare fields would make each half as large again).
+    failed: Option<Box<ControllerFailed>>,
     /// What its last frame held, for [`Recalled`].
     sensed: Sensed,
     /// Its frame kept for a sensor-freeze.
     freezer: Freezer,
     /// Its timeline (`--trace`), when traced: its own buffer, so the pool's threads
     /// share nothing to record.
-    marks: Option<Vec<Mark>>,
+    #[allow(clippy::box_collection, reason = "8 bytes in every slot, not 24")]
+    marks: Option<Box<Vec<Mark>>>,
 }
 
 /// The part of a robot's last frame the medium cannot rebuild: the rest are the
@@ -141,7 +143,7 @@ impl Fleet {
                 failed: None,
                 sensed: Sensed::default(),
                 freezer: Freezer::default(),
-                marks: crate::observe::timeline::traced(s, id).then(Vec::new),
+                marks: crate::observe::timeline::traced(s, id).then(Box::default),
             })
             .collect();
         let fleet = Self {
@@ -224,7 +226,7 @@ impl Fleet {
     fn failures(&mut self) -> Vec<(u32, ControllerFailed)> {
         self.slots
             .iter_mut()
-            .filter_map(|s| Some((s.id, s.failed.take()?)))
+            .filter_map(|s| Some((s.id, *s.failed.take()?)))
             .collect()
     }
 }
@@ -464,10 +466,10 @@ fn decide_one(
             (1, truncated, 1, lost)
         }
         Err(StepError::Raised(error)) => {
-            slot.failed = Some(ControllerFailed {
+            slot.failed = Some(Box::new(ControllerFailed {
                 tick: Some(tick),
                 error,
-            });
+            }));
             (1, truncated, 0, lost)
         }
     };
