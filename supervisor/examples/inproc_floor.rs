@@ -12,7 +12,7 @@
 //! the median CPU seconds (user + system of this process) and wall seconds per pass.
 
 use anyhow::{Context, Result};
-use nix::sys::resource::{getrusage, UsageWho};
+use nix::sys::resource::UsageWho;
 use radio_medium::{initial_truth, Medium, MediumParams, SenseScratch};
 use rayon::prelude::*;
 use robot_agent::{Controller, Recall};
@@ -33,9 +33,7 @@ impl Recall for Forgotten {
 }
 
 fn cpu_seconds() -> Result<f64> {
-    let u = getrusage(UsageWho::RUSAGE_SELF).context("getrusage")?;
-    let s = |t: nix::sys::time::TimeVal| t.tv_sec() as f64 + t.tv_usec() as f64 * 1e-6;
-    Ok(s(u.user_time()) + s(u.system_time()))
+    supervisor::children::process::cpu_seconds(UsageWho::RUSAGE_SELF).context("getrusage")
 }
 
 /// Median (CPU s, wall s) of `reps` runs of `pass`.

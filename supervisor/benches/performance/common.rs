@@ -293,12 +293,7 @@ pub fn retry<T>(mut f: impl FnMut() -> Result<T>) -> Result<T> {
     }
 }
 
-/// User + system CPU seconds of `who` (this process, or its reaped children).
-pub fn cpu_seconds(who: nix::sys::resource::UsageWho) -> nix::Result<f64> {
-    let u = nix::sys::resource::getrusage(who)?;
-    let s = |t: nix::sys::time::TimeVal| t.tv_sec() as f64 + t.tv_usec() as f64 * 1e-6;
-    Ok(s(u.user_time()) + s(u.system_time()))
-}
+pub use supervisor::children::process::cpu_seconds;
 
 pub fn count_fds() -> usize {
     std::fs::read_dir("/proc/self/fd").map_or(0, |d| d.count())

@@ -348,6 +348,13 @@ impl Exits {
     }
 }
 
+/// User + system CPU seconds of `who`: this process, or its children reaped so far.
+pub fn cpu_seconds(who: nix::sys::resource::UsageWho) -> nix::Result<f64> {
+    let u = nix::sys::resource::getrusage(who)?;
+    let s = |t: nix::sys::time::TimeVal| t.tv_sec() as f64 + t.tv_usec() as f64 * 1e-6;
+    Ok(s(u.user_time()) + s(u.system_time()))
+}
+
 /// Waits up to `grace` for every child to exit, then SIGKILLs the rest and reaps them.
 pub fn reap_all(children: &mut [Tracked], grace: Duration) {
     let start = Instant::now();

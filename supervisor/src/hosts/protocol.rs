@@ -497,12 +497,9 @@ pub fn seal_reply(key: &RunKey, run: &str, seq: u64, r: &Reply) -> Vec<u8> {
     bincode::serde::encode_to_vec(WireReply::Sealed { body, mac }, config()).unwrap_or_default()
 }
 
-/// CPU time (user + system) this process has used so far, s.
+/// CPU time (user + system) this process has used so far, s (0 if unreadable).
 pub fn own_cpu_seconds() -> f64 {
-    nix::sys::resource::getrusage(nix::sys::resource::UsageWho::RUSAGE_SELF).map_or(0.0, |u| {
-        let t = |v: nix::sys::time::TimeVal| v.tv_sec() as f64 + v.tv_usec() as f64 * 1e-6;
-        t(u.user_time()) + t(u.system_time())
-    })
+    crate::children::process::cpu_seconds(nix::sys::resource::UsageWho::RUSAGE_SELF).unwrap_or(0.0)
 }
 
 #[cfg(test)]
