@@ -372,13 +372,7 @@ fn decide_one(
         return (0, 0, 0, 0);
     }
     let traced = slot.marks.is_some();
-    let now = || {
-        if traced {
-            crate::observe::timeline::monotonic_ns()
-        } else {
-            0
-        }
-    };
+    let now = || stamp(traced);
     let t0 = now();
     let p = medium.params();
     let frozen = slot.freezer.frozen(&p.radio_faults, tick, slot.id);
@@ -606,9 +600,9 @@ fn ticks(
         events,
         started,
     } = run;
-    let mut mark = |kind: Kind, tick: u64, start: u64, value: u64| {
+    let mut mark = |kind: Kind, tick: u64, start: u64, end: Option<u64>, value: u64| {
         if let Some(e) = engine.as_deref_mut() {
-            let end = crate::observe::timeline::monotonic_ns();
+            let end = end.unwrap_or_else(crate::observe::timeline::monotonic_ns);
             e.push(Mark {
                 kind,
                 tick,
@@ -619,13 +613,7 @@ fn ticks(
         }
     };
     let traced = s.trace.is_some();
-    let now = || {
-        if traced {
-            crate::observe::timeline::monotonic_ns()
-        } else {
-            0
-        }
-    };
+    let now = || stamp(traced);
     for (id, failed) in unbuilt {
         stop_robot(medium, events, 0, 0.0, *id, failed)?;
     }
@@ -633,6 +621,7 @@ fn ticks(
         robots: s.robots,
         ..Default::default()
     };
+    let mut truth = Vec::new();
     let mut radio_log = match &s.radio_log {
         Some(p) => Some(
             RadioLog::create(p)
@@ -666,34 +655,98 @@ fn ticks(
         let t0 = Instant::now();
         fleet.order_by_place(medium);
         let ordering = t0.elapsed();
-        let mut decided = Decided::default();
-        // The sink (metrics, files) reads the same world the robots sense: it runs on
-        // this thread while the pool decides.
         let robots_at = now();
-        let sunk = if fleet.parallel() {
-            rayon::in_place_scope(|scope| {
-                let (m, f, d) = (&*medium, &mut *fleet, &mut decided);
-                scope.spawn(move |_| *d = f.decide(m, tick));
-                sink.tick(&header, &medium.world().robots)
-            })
-        } else {
-            let r = sink.tick(&header, &medium.world().robots);
-            decided = fleet.decide(medium, tick);
-            r
+        let decided = fleet.decide(medium, tick);
+        mark(Kind::Robots, tick, robots_at, None, 0);
+        let after = Tail {
+            s,
+            tick,
+            started,
+            traced,
+            ordering,
         };
-        mark(Kind::Robots, tick, robots_at, 0);
-        sunk?;
-        fault_events(medium, events)?;
-        let t0 = Instant::now();
+        // The sink (metrics, files) reads the world the robots sensed: on a pool, it runs
+        // on this thread over a copy while the pool steps the world, which is one thread's
+        // work too, so the two share the cores the robots had.
+        let (next, step) = if fleet.parallel() {
+            truth.clone_from(&medium.world().robots);
+            let mut stepped = None;
+            let sunk = rayon::in_place_scope(|scope| {
+                let (m, f, e, d, out) = (
+                    &mut *medium,
+                    &mut *fleet,
+                    &mut *events,
+                    &decided,
+                    &mut stepped,
+                );
+                scope.spawn(move |_| *out = Some(after.run(m, f, e, d)));
+                sink.tick(&header, &truth)
+            });
+            sunk?;
+            stepped.context("the step did not run")??
+        } else {
+            sink.tick(&header, &medium.world().robots)?;
+            after.run(medium, fleet, events, &decided)?
+        };
+        header = next;
+        mark(Kind::Step, tick, step.0, Some(step.1), 0);
+        mark(Kind::Dropped, tick, now(), None, decided.lost.into());
+    }
+    if let Some(log) = radio_log {
+        log.finish().context("writing the radio log")?;
+    }
+    Ok(Ending::Completed)
+}
+
+/// The clock of a traced run's marks (monotonic ns), or 0 when nothing is traced.
+fn stamp(traced: bool) -> u64 {
+    if traced {
+        crate::observe::timeline::monotonic_ns()
+    } else {
+        0
+    }
+}
+
+/// What follows the robots' decisions in a tick.
+#[derive(Clone, Copy)]
+struct Tail<'a> {
+    s: &'a Scenario,
+    tick: u64,
+    started: Instant,
+    traced: bool,
+    /// How long the slots took to be put in place order, for the tick's wall time.
+    ordering: Duration,
+}
+
+impl Tail<'_> {
+    /// The tick's fault events, the raised controllers stopped and the world stepped: the
+    /// next tick's header, and when the step ran.
+    fn run(
+        self,
+        medium: &mut Medium,
+        fleet: &mut Fleet,
+        events: &mut EventLog,
+        decided: &Decided,
+    ) -> Result<(SnapshotHeader, (u64, u64))> {
+        let Self {
+            s,
+            tick,
+            started,
+            traced,
+            ordering,
+        } = self;
+        let now = || stamp(traced);
         let wall = started.elapsed().as_secs_f64();
+        radio_fault_events(&medium.params().radio_faults, tick, wall, events)?;
+        let t0 = Instant::now();
         let failures = fleet.failures();
         for (id, failed) in &failures {
             stop_robot(medium, events, tick, wall, *id, failed)?;
         }
         let step_at = now();
         medium.step_with(|i| fleet.action(i));
-        mark(Kind::Step, tick, step_at, 0);
-        header = SnapshotHeader {
+        let step_end = now();
+        let header = SnapshotHeader {
             robots: s.robots,
             frames_sent: decided.frames,
             actions_received: decided.frames - decided.invalid - failures.len() as u32,
@@ -705,12 +758,8 @@ fn ticks(
             step_wall_ns: (ordering + decided.wall + t0.elapsed()).as_nanos() as u64,
             ..Default::default()
         };
-        mark(Kind::Dropped, tick, now(), decided.lost.into());
+        Ok((header, (step_at, step_end)))
     }
-    if let Some(log) = radio_log {
-        log.finish().context("writing the radio log")?;
-    }
-    Ok(Ending::Completed)
 }
 
 #[cfg(test)]
