@@ -181,3 +181,31 @@ fn matrix_model_robots_in_process_and_robot_processes_agree_on_grid_alpha() {
     assert!(String::from_utf8_lossy(&o.stderr).contains("transport"));
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// From 700 robots the in-process engine decides on its thread pool and writes the tick's
+/// files over a copy of the world while the pool steps it: the matrix model, which has no
+/// pool, must still place every robot the same.
+#[test]
+fn the_in_process_pool_agrees_with_the_matrix_model_at_800_robots() {
+    let dir = scratch("pool");
+    let args = [
+        "--algorithm",
+        "alpha",
+        "--robots",
+        "800",
+        "--steps",
+        "40",
+        "--seed",
+        "21",
+    ];
+    let m = poses_of_run(&args, "matrix", &dir.join("matrix"));
+    let i = poses_of_run(&args, "inproc", &dir.join("inproc"));
+    assert!(m == i, "matrix and inproc differ at 800 robots");
+    assert_eq!(
+        String::from_utf8_lossy(&i).lines().count(),
+        1 + 41 * 800,
+        "a pose per robot and tick"
+    );
+    assert!(String::from_utf8_lossy(&i).contains("coherence"));
+    let _ = std::fs::remove_dir_all(&dir);
+}
