@@ -7,12 +7,15 @@
 //! forked robot's [`Tracked`] reads) and raises SIGCHLD in this process, so the run's
 //! loop looks at once, as for a child of its own.
 
-use crate::children::process::{child_command, reap_all, Exits, RunGroup, Tracked};
+use crate::children::logs::RobotLogs;
+use crate::children::process::{child_command, log_of, reap_all, Exits, RunGroup, Tracked};
 use anyhow::{bail, Context, Result};
 use nix::sys::socket::{
     recv, sendmsg, socketpair, AddressFamily, ControlMessage, MsgFlags, SockFlag, SockType,
 };
 use robot_agent::fork_server::Request;
+use shared::controller_config::ControllerConfig;
+use shared::timeline::TraceOut;
 use std::io::IoSlice;
 use std::os::fd::{AsRawFd, OwnedFd};
 use std::os::unix::process::ExitStatusExt;
@@ -47,15 +50,30 @@ impl std::fmt::Debug for ForkServer {
 }
 
 /// Whether a run of `s` wants a fork server for robots `ids`: `spawn = "fork"` and one of
-/// them has a Rust controller (Python robots are exec'd).
+/// them is [`forkable`].
 pub fn wanted(s: &shared::scenario::Scenario, mut ids: impl Iterator<Item = u32>) -> bool {
     s.spawn == shared::scenario::Spawn::Fork
-        && ids.any(|i| {
-            shared::controller_config::ControllerConfig::for_robot(s, i)
-                .algorithm
-                .python()
-                .is_none()
-        })
+        && ids.any(|i| forkable(&ControllerConfig::for_robot(s, i)))
+}
+
+/// Whether robot `cfg` is forked: a Rust controller (an interpreter is not forked, so
+/// Python robots are exec'd).
+pub fn forkable(cfg: &ControllerConfig) -> bool {
+    cfg.algorithm.python().is_none()
+}
+
+/// What the server is asked for robot `cfg`: its configuration, its timeline (`trace`)
+/// and its log, for [`ForkServer::spawn`].
+pub fn ask(
+    cfg: &ControllerConfig,
+    trace: Option<TraceOut>,
+    logs: Option<&RobotLogs>,
+) -> Result<(Request, Option<OwnedFd>)> {
+    let req = Request {
+        config: cfg.clone(),
+        trace,
+    };
+    Ok((req, log_of(cfg.id, logs)?))
 }
 
 /// The fork server in `slot` if it serves; one that cannot (a robot binary not built on

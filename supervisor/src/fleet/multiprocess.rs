@@ -18,7 +18,7 @@
 
 use crate::children::fork_server::ForkServer;
 use crate::children::logs::RobotLogs;
-use crate::children::process::{child_command, log_of, reap_all, robot_command, RunGroup, Tracked};
+use crate::children::process::{child_command, reap_all, robot_command, RunGroup, Tracked};
 use crate::fleet::affinity::CpuPlan;
 use crate::fleet::faults::{FaultInjector, FleetControl};
 use crate::fleet::limits;
@@ -179,7 +179,7 @@ impl Fleet<'_> {
             .collect();
         let mut out: Vec<Option<Tracked>> = (0..cfgs.len()).map(|_| None).collect();
         let forked: Vec<usize> = (0..cfgs.len())
-            .filter(|&k| cfgs[k].algorithm.python().is_none())
+            .filter(|&k| crate::children::fork_server::forkable(&cfgs[k]))
             .collect();
         if !self.said_python && forked.len() < cfgs.len() && self.forks.is_some() {
             self.said_python = true;
@@ -189,11 +189,8 @@ impl Fleet<'_> {
             let (scenario, trace_dir, logs) = (self.scenario, self.trace_dir, self.logs.as_ref());
             let asks = forked.iter().map(|&k| {
                 let cfg = &cfgs[k];
-                let req = robot_agent::fork_server::Request {
-                    config: cfg.clone(),
-                    trace: crate::observe::timeline::robot_out(scenario, trace_dir, cfg.id),
-                };
-                Ok((req, log_of(cfg.id, logs)?))
+                let trace = crate::observe::timeline::robot_out(scenario, trace_dir, cfg.id);
+                crate::children::fork_server::ask(cfg, trace, logs)
             });
             let f = self.forks.as_ref().context("the fork server")?;
             let pids = f.spawn(asks)?;

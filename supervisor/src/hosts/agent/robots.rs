@@ -3,7 +3,7 @@
 use super::relay::{Relay, RelayParts};
 use crate::children::fork_server::ForkServer;
 use crate::children::logs::RobotLogs;
-use crate::children::process::{log_of, reap_all, robot_command, RunGroup, Tracked};
+use crate::children::process::{reap_all, robot_command, RunGroup, Tracked};
 use crate::hosts::batch::{BatchWriter, CONTROLLER_ERROR, DEAD, DIED, MAX_TRACEBACK};
 use crate::hosts::presence::Presence;
 use crate::hosts::protocol::{own_cpu_seconds, run_key, Challenge, Reply, RunKey, Start};
@@ -203,21 +203,15 @@ impl HostRun {
     /// [`robot_command`] (its box, its log, the run's group).
     fn spawn(&mut self, id: u32) -> Result<Tracked> {
         let cfg = ControllerConfig::for_robot(&self.scenario, id);
-        if cfg.algorithm.python().is_none() {
+        let trace =
+            crate::observe::timeline::robot_out(&self.scenario, self.trace_dir.as_deref(), id);
+        if crate::children::fork_server::forkable(&cfg) {
             if let Some(f) =
                 crate::children::fork_server::serving(&mut self.forks, &self.bins.robot)
             {
-                let req = robot_agent::fork_server::Request {
-                    config: cfg.clone(),
-                    trace: crate::observe::timeline::robot_out(
-                        &self.scenario,
-                        self.trace_dir.as_deref(),
-                        id,
-                    ),
-                };
-                let log = log_of(id, self.robot_logs.as_ref());
+                let ask = crate::children::fork_server::ask(&cfg, trace, self.robot_logs.as_ref());
                 let pid = f
-                    .spawn([log.map(|l| (req, l))])?
+                    .spawn([ask])?
                     .pop()
                     .context("the fork server started no robot")?;
                 return Ok(Tracked::forked(pid, f.exits()));
@@ -231,8 +225,6 @@ impl HostRun {
             &self.group,
             self.robot_logs.as_ref(),
         )?;
-        let trace =
-            crate::observe::timeline::robot_out(&self.scenario, self.trace_dir.as_deref(), id);
         crate::children::process::trace_args(&mut c, trace.as_ref());
         c.spawn()
             .map(Tracked::new)
