@@ -603,6 +603,13 @@ impl Medium {
         self.in_flight[at as usize].as_ref()
     }
 
+    /// Where the broadcast in flight from `sender` is kept (or `None` for an unknown
+    /// id), without reading it: for a caller that fetches it into cache ahead of use.
+    pub fn in_flight_slot(&self, sender: u32) -> Option<&Option<Broadcast>> {
+        let at = *self.flight_at.get(sender as usize)?;
+        self.in_flight.get(at as usize)
+    }
+
     /// [`Sensing::heard`] of this world: what live robot `id` hears at `tick` from its
     /// sensed neighbour `from`.
     pub fn heard(&self, tick: u64, id: u32, from: u32) -> Option<&Broadcast> {

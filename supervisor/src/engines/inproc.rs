@@ -15,6 +15,7 @@
 //! Ctrl-C or SIGTERM still end it: a watcher raises `KeyboardInterrupt` in every thread
 //! running Python until the run loop sees the request and ends it `interrupted`.
 
+use super::prefetch::prefetch;
 use crate::observe::events::{radio_fault_events, Event, EventKind, EventLog};
 use crate::observe::sink::{Ending, TickSink};
 use anyhow::{Context, Result};
@@ -204,12 +205,18 @@ impl Fleet {
                 .fold((0, 0, 0, 0), add)
         } else {
             self.slots
-                .par_iter_mut()
-                .zip(self.actions.par_iter_mut())
-                // A frame is ~17 KB: one per batch of robots, not one per robot.
-                .with_min_len(256)
-                .map_init(Scratch::default, |scratch, (slot, action)| {
-                    decide_one(medium, tick, slot, action, scratch)
+                .par_chunks_mut(CHUNK)
+                .zip(self.actions.par_chunks_mut(CHUNK))
+                .map_init(Scratch::default, |scratch, (slots, actions)| {
+                    let mut counts = (0, 0, 0, 0);
+                    for k in 0..slots.len() {
+                        if let Some(next) = slots.get(k + AHEAD) {
+                            prefetch_controller(next);
+                        }
+                        let got = decide_one(medium, tick, &mut slots[k], &mut actions[k], scratch);
+                        counts = add(counts, got);
+                    }
+                    counts
                 })
                 .reduce(|| (0, 0, 0, 0), add)
         };
@@ -335,6 +342,17 @@ impl Default for Scratch {
     }
 }
 
+/// Robots a pool's task decides in turn: a frame is ~17 KB, one per batch of robots.
+const CHUNK: usize = 256;
+
+/// How many robots ahead a controller's memory is fetched (measured: 4 gained no more).
+const AHEAD: usize = 2;
+
+/// Asks the CPU to fetch `slot`'s controller into cache (see [`prefetch`]).
+fn prefetch_controller(slot: &Slot) {
+    prefetch(&*slot.controller, 1024);
+}
+
 /// What deciding robots counted: (frames sent, neighbours cut, answers dropped,
 /// broadcasts lost).
 type Counts = (u32, u32, u32, u32);
@@ -392,6 +410,14 @@ fn decide_one(
         for b in f.broadcasts() {
             heard[count] = b;
             count += 1;
+        }
+    }
+    if frozen.is_none() {
+        // Its header and first entries, which the controller reads next.
+        for n in neighbours {
+            if let Some(b) = medium.in_flight_slot(n.id) {
+                prefetch(b, 256);
+            }
         }
     }
     for n in neighbours.iter().filter(|_| frozen.is_none()) {

@@ -9,3 +9,4 @@
 pub mod inproc;
 pub mod matrix;
 pub mod matrix_run;
+mod prefetch;
