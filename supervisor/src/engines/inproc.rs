@@ -351,6 +351,7 @@ const AHEAD: usize = 2;
 /// Asks the CPU to fetch `slot`'s controller into cache (see [`prefetch`]).
 fn prefetch_controller(slot: &Slot) {
     prefetch(&*slot.controller, 1024);
+    prefetch(slot.sensed.neighbours.as_slice(), 512);
 }
 
 /// What deciding robots counted: (frames sent, neighbours cut, answers dropped,
