@@ -342,8 +342,10 @@ impl Default for Scratch {
     }
 }
 
-/// Robots a pool's task decides in turn: a frame is ~17 KB, one per batch of robots.
-const CHUNK: usize = 256;
+/// Robots a pool's task decides in turn. Small, so that at the end of the decisions
+/// neither thread waits long for the other's last batch (256 robots take ~0.5 ms of
+/// a 13 ms tick at 10,000); the frames are a thread's, not a batch's.
+const CHUNK: usize = 64;
 
 /// How many robots ahead a controller's memory is fetched (measured: 4 gained no more).
 const AHEAD: usize = 2;
