@@ -63,6 +63,20 @@ struct Slot {
     marks: Option<Box<Vec<Mark>>>,
 }
 
+impl Slot {
+    /// A slot holding nothing (no allocation): the other side of [`gather`].
+    fn hole() -> Self {
+        Self {
+            id: u32::MAX,
+            controller: Box::new(Stopped),
+            failed: None,
+            sensed: Sensed::default(),
+            freezer: Freezer::default(),
+            marks: None,
+        }
+    }
+}
+
 /// The part of a robot's last frame the medium cannot rebuild: the rest are the
 /// broadcasts then in flight, which the medium keeps for one step.
 #[derive(Default)]
@@ -123,6 +137,8 @@ struct Fleet {
     /// slot each new place takes its robot from.
     placed: Vec<bool>,
     from: Vec<u32>,
+    /// As many empty slots as robots, for [`gather`].
+    holes: Vec<Slot>,
     /// The frames and sensing scratch of the single-threaded path.
     scratch: Scratch,
 }
@@ -153,6 +169,7 @@ impl Fleet {
             slot_of: (0..s.robots).collect(),
             placed: vec![false; n],
             from: Vec::with_capacity(n),
+            holes: (0..n).map(|_| Slot::hole()).collect(),
             scratch: Scratch::default(),
         };
         (fleet, unbuilt)
@@ -175,7 +192,7 @@ impl Fleet {
             }
         }
         assert_eq!(self.from.len(), n, "the index names each live robot once");
-        permute(&mut self.slots, &mut self.from);
+        gather(&mut self.slots, &mut self.holes, &self.from);
         for (k, s) in self.slots.iter().enumerate() {
             self.slot_of[s.id as usize] = k as u32;
         }
@@ -364,20 +381,18 @@ fn add(a: Counts, b: Counts) -> Counts {
     (a.0 + b.0, a.1 + b.1, a.2 + b.2, a.3 + b.3)
 }
 
-/// Puts `items[from[k]]` at `k` for every `k`, in place, by following the permutation's
-/// cycles (one swap an item out of place); `from` must be a permutation, and is left the
-/// identity.
-fn permute<T>(items: &mut [T], from: &mut [u32]) {
-    for start in 0..items.len() {
-        let mut k = start;
-        while from[k] as usize != start {
-            let src = from[k] as usize;
-            items.swap(k, src);
-            from[k] = k as u32;
-            k = src;
-        }
-        from[k] = k as u32;
+/// Puts `items[from[k]]` at `k` for every `k` (`from` a permutation), each item swapped
+/// with the hole at its new place in `holes` (as many as `items`), then the two lists
+/// swapped: `holes` is left the holes. New places are written in turn and read near
+/// where they are (a robot that changes cell shifts the rest of the order by one), where
+/// following the permutation's cycles took about four times as long (100,000 robots:
+/// 7.3-7.7 ms a tick against 1.7-2.9), for one more slot's memory per robot.
+fn gather<T>(items: &mut Vec<T>, holes: &mut Vec<T>, from: &[u32]) {
+    assert_eq!(holes.len(), items.len(), "a hole for every item");
+    for (hole, &f) in holes.iter_mut().zip(from) {
+        std::mem::swap(hole, &mut items[f as usize]);
     }
+    std::mem::swap(items, holes);
 }
 
 /// Senses robot `slot`'s frame and runs its controller: its [`Counts`].
@@ -798,7 +813,7 @@ mod tests {
     use shared::wire::RobotState;
 
     #[test]
-    fn permute_puts_each_item_where_from_says_and_leaves_from_the_identity() {
+    fn gather_puts_each_item_where_from_says_and_leaves_the_holes() {
         use rand::{seq::SliceRandom, SeedableRng};
         let mut rng = rand::rngs::StdRng::seed_from_u64(7);
         for n in [0usize, 1, 2, 3, 10, 257] {
@@ -807,10 +822,10 @@ mod tests {
                 from.shuffle(&mut rng);
                 let items: Vec<String> = (0..n).map(|i| format!("item {i}")).collect();
                 let want: Vec<String> = from.iter().map(|&k| items[k as usize].clone()).collect();
-                let mut got = items.clone();
-                permute(&mut got, &mut from);
+                let (mut got, mut holes) = (items.clone(), vec![String::new(); n]);
+                gather(&mut got, &mut holes, &from);
                 assert_eq!(got, want, "n = {n}");
-                assert!(from.iter().enumerate().all(|(k, &f)| f as usize == k));
+                assert!(holes.iter().all(String::is_empty), "n = {n}");
             }
         }
     }
