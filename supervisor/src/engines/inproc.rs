@@ -182,20 +182,26 @@ impl Fleet {
         let n = self.slots.len();
         self.from.clear();
         self.placed.fill(false);
+        // Each robot's slot is read once, then set to its new place.
+        let mut take = |id: usize, from: &mut Vec<u32>| {
+            from.push(std::mem::replace(&mut self.slot_of[id], from.len() as u32));
+        };
         for id in medium.live_by_place() {
             self.placed[id as usize] = true;
-            self.from.push(self.slot_of[id as usize]);
+            take(id as usize, &mut self.from);
         }
         for id in 0..n {
             if !self.placed[id] {
-                self.from.push(self.slot_of[id]);
+                take(id, &mut self.from);
             }
         }
         assert_eq!(self.from.len(), n, "the index names each live robot once");
         gather(&mut self.slots, &mut self.holes, &self.from);
-        for (k, s) in self.slots.iter().enumerate() {
-            self.slot_of[s.id as usize] = k as u32;
-        }
+        debug_assert!(self
+            .slots
+            .iter()
+            .enumerate()
+            .all(|(k, s)| self.slot_of[s.id as usize] == k as u32));
     }
 
     /// Whether ticks are decided on the thread pool (see [`PARALLEL_FROM`]).
