@@ -391,7 +391,7 @@ fn add(a: Counts, b: Counts) -> Counts {
 /// with the hole at its new place in `holes` (as many as `items`), then the two lists
 /// swapped: `holes` is left the holes. New places are written in turn and read near
 /// where they are (a robot that changes cell shifts the rest of the order by one), where
-/// following the permutation's cycles took about four times as long (100,000 robots:
+/// following the permutation's cycles took three to four times as long (100,000 robots:
 /// 7.3-7.7 ms a tick against 1.7-2.9), for one more slot's memory per robot.
 fn gather<T>(items: &mut Vec<T>, holes: &mut Vec<T>, from: &[u32]) {
     assert_eq!(holes.len(), items.len(), "a hole for every item");
