@@ -261,6 +261,75 @@ mod tests {
         assert_eq!(components(&at(&[(0.0, 0.0)]), 1.0), 1);
     }
 
+    /// The metrics by their definition: every pair of live robots compared, robots by id.
+    fn by_definition(truth: &[RobotTruth], p: MetricParams) -> TickMetrics {
+        let live: Vec<usize> = (0..truth.len()).filter(|&i| truth[i].alive == 1).collect();
+        let mut uf = UnionFind::<usize>::new(truth.len());
+        let mut degree = vec![0u32; truth.len()];
+        let (mut near_contacts, mut min_distance) = (0, None::<f64>);
+        for (k, &i) in live.iter().enumerate() {
+            for &j in &live[k + 1..] {
+                let (a, b) = (&truth[i], &truth[j]);
+                let d = distance(a.x, a.y, b.x, b.y);
+                if within_radius(d, p.radius) {
+                    degree[i] += 1;
+                    degree[j] += 1;
+                    uf.union(i, j);
+                    near_contacts += u32::from(d < p.avoid_radius * NEAR_CONTACT_FRACTION);
+                    min_distance = Some(min_distance.map_or(d, |m: f64| m.min(d)));
+                }
+            }
+        }
+        let mut size = std::collections::HashMap::new();
+        for &i in &live {
+            *size.entry(uf.find(i)).or_insert(0u32) += 1;
+        }
+        TickMetrics {
+            alive: live.len() as u32,
+            connected: live.iter().filter(|&&i| degree[i] >= p.alpha).count() as u32,
+            subswarms: size.len() as u32,
+            largest: size.values().copied().max().unwrap_or(0),
+            near_contacts,
+            min_distance,
+            ..Default::default()
+        }
+    }
+
+    #[test]
+    fn metrics_by_place_equal_the_definition_with_dead_and_lost_robots() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand::rngs::StdRng::seed_from_u64(33);
+        for round in 0..60 {
+            let n = rng.random_range(0..120);
+            let side = rng.random_range(1.0..12.0);
+            let mut t: Vec<RobotTruth> = (0..n)
+                .map(|_| RobotTruth {
+                    x: rng.random_range(0.0..side),
+                    y: rng.random_range(0.0..side),
+                    alive: u8::from(rng.random_bool(0.9)),
+                    ..Default::default()
+                })
+                .collect();
+            // A live robot with a position that is not a number is nobody's neighbour.
+            if n > 0 && round % 3 == 0 {
+                t[0] = RobotTruth {
+                    x: f64::NAN,
+                    alive: 1,
+                    ..t[0]
+                };
+            }
+            for alpha in [0, 1, 3] {
+                let params = MetricParams {
+                    radius: 1.0,
+                    alpha,
+                    avoid_radius: 0.3,
+                };
+                let (got, want) = (compute(0, &t, params, None), by_definition(&t, params));
+                assert_eq!(got, want, "round {round}, {n} robots, alpha {alpha}");
+            }
+        }
+    }
+
     #[test]
     fn distance_is_the_centroid_displacement() {
         let t0 = at(&[(0.0, 0.0), (2.0, 0.0)]);
