@@ -712,7 +712,6 @@ fn ticks(
             s,
             tick,
             started,
-            traced,
             ordering,
         };
         // The sink (metrics, files) reads the world the robots sensed: on a pool, it runs
@@ -763,7 +762,6 @@ struct Tail<'a> {
     s: &'a Scenario,
     tick: u64,
     started: Instant,
-    traced: bool,
     /// How long the slots took to be put in place order, for the tick's wall time.
     ordering: Duration,
 }
@@ -782,10 +780,9 @@ impl Tail<'_> {
             s,
             tick,
             started,
-            traced,
             ordering,
         } = self;
-        let now = || stamp(traced);
+        let now = || stamp(s.trace.is_some());
         let wall = started.elapsed().as_secs_f64();
         radio_fault_events(&medium.params().radio_faults, tick, wall, events)?;
         let t0 = Instant::now();
